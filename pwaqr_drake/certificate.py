@@ -1,0 +1,215 @@
+"""Checking a synthesized controller's Lyapunov certificate after the solve.
+
+A solver's "solved" is not a proof: on badly conditioned problems it returns points that
+violate the LMIs by 1e-6 in absolute terms, which after inverting a small ``W`` can be a
+violation of tens of percent in P-space (NOTES.md). So every result is re-checked in
+P-space, at the returned values:
+
+* ``P_i > 0`` for every mode, reported as ``lambda_min(P_i) / lambda_max(P_i)``;
+* for every pair ``(i, j)`` in ``S`` the decrease matrix of (15)/(16),
+  ``[A_cl' P_j A_cl - P_i + Q_i + K_i' R_i K_i, A_cl' P_j a; a' P_j A_cl, a' P_j a]`` minus the
+  S-procedure term of (9) where one is used, is negative semidefinite; the reported
+  margin is its largest eigenvalue divided by the sum of the norms of its terms, so it is
+  scale free and a margin <= ``tolerance`` passes;
+* sampled states of every cell satisfy ``V(x+) - V(x) + x'Q x + u'R u <= 0``, normalized the
+  same way, and every sampled transition ``(i, j)`` belongs to ``S``.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.geometry.optimization import HPolyhedron
+
+from .errors import OutsideDomainError
+
+#: Default relative tolerance of the certificate (see the module docstring).
+DEFAULT_TOLERANCE = 1e-6
+
+#: Half-width of the box ``[-r, r]^n`` that bounds the sampling of unbounded cells. The
+#: decrease condition of a linear mode is homogeneous, so the radius does not matter there.
+DEFAULT_SAMPLE_RADIUS = 1.0
+
+
+@dataclass(frozen=True)
+class PairCheck:
+    """The decrease condition of one transition ``(i, j)``.
+
+    ``margin`` is the largest eigenvalue of the (normalized) decrease matrix; the pair
+    passes when ``margin <= tolerance``.
+    """
+
+    pair: tuple
+    margin: float
+
+
+@dataclass(frozen=True)
+class CellSamples:
+    """The sampled decrease condition on one cell.
+
+    Attributes
+    ----------
+    mode : int
+    count : int
+        Number of states sampled in the cell (0 when the cell has no interior in the
+        sampling box).
+    worst : float
+        Largest normalized ``dV + l`` over the samples (<= tolerance passes).
+    outside_transitions : tuple of (int, int)
+        Transitions seen from samples that are not in ``S`` (each a failure).
+    escaped : int
+        Samples whose successor left the domain (reported, not a failure: the paper's
+        certificate is about the decrease of ``V`` inside the domain).
+    """
+
+    mode: int
+    count: int
+    worst: float
+    outside_transitions: tuple
+    escaped: int
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The result of :func:`certify`; ``passed`` is True only when every check holds."""
+
+    tolerance: float
+    lyapunov: tuple
+    pairs: tuple
+    cells: tuple
+    failures: tuple = field(default_factory=tuple)
+
+    @property
+    def passed(self):
+        """True when no check failed."""
+        return not self.failures
+
+    @property
+    def worst_pair_margin(self):
+        """The largest normalized eigenvalue over all decrease matrices."""
+        return max(check.margin for check in self.pairs)
+
+    @property
+    def worst_sample(self):
+        """The largest normalized sampled ``dV + l`` over all cells."""
+        sampled = [cell.worst for cell in self.cells if cell.count]
+        return max(sampled) if sampled else float("nan")
+
+    def summary(self):
+        """One line for reports."""
+        state = "passed" if self.passed else "FAILED: " + "; ".join(self.failures)
+        return (f"certificate {state} (worst pair margin {self.worst_pair_margin:.3g}, "
+                f"worst sample {self.worst_sample:.3g}, tolerance {self.tolerance:g})")
+
+
+def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R):
+    """The matrix of (15) for one pair, in ``[x; 1]`` coordinates, with its scale.
+
+    Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u`` for
+    ``u = K x + b`` and ``V = x' P x``, and ``scale`` is the sum of the norms of its three
+    terms (used to normalize eigenvalues).
+    """
+    n = A.shape[0]
+    step = np.hstack([A + B @ K, (B @ b + c)[:, None]])
+    control = np.hstack([K, b[:, None]])
+    lift = np.hstack([np.eye(n), np.zeros((n, 1))])
+    next_value = step.T @ P_j @ step
+    value = lift.T @ P_i @ lift
+    stage = lift.T @ Q @ lift + control.T @ R @ control
+    scale = np.linalg.norm(next_value, 2) + np.linalg.norm(value, 2) + np.linalg.norm(stage, 2)
+    return next_value - value + stage, max(scale, np.finfo(float).tiny)
+
+
+def _sample_cell(cell, domain, radius, count, generator):
+    n = cell.ambient_dimension()
+    region = cell.Intersection(domain)
+    if not region.IsBounded():
+        region = region.Intersection(HPolyhedron.MakeBox(-radius * np.ones(n), radius * np.ones(n)))
+    try:
+        center = region.ChebyshevCenter()
+    except RuntimeError:
+        return np.zeros((0, n))
+    H, h = region.A(), region.b()
+    slack = h - H @ center
+    if H.shape[0] and np.min(slack) <= 1e-9 * (1.0 + np.max(np.abs(h))):
+        return np.zeros((0, n))
+    samples, previous = [], center
+    for _ in range(count):
+        previous = region.UniformSample(generator, previous, mixing_steps=5)
+        samples.append(previous)
+    return np.array(samples)
+
+
+def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_TOLERANCE,
+            samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0):
+    """Check the Lyapunov certificate of a PWA control law; see the module docstring.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : tuples of per-mode cost matrices (as from ``pwa.per_mode_costs``)
+    law : PiecewiseAffineControlLaw
+    P : sequence of (n, n) arrays, ``V(x) = x' P_i x`` on cell ``i``
+    transitions : tuple of (i, j)
+    sprocedure : dict, optional
+        ``{(i, j): [T, ...]}``: for a pair certified by the S-procedure (9), the terms
+        ``lambda_p [F' F, F' f; f' F, f' f - 1]`` already multiplied by their multipliers;
+        the pair passes when ``M - T_p`` is NSD for one ``p`` (union of the slabs).
+    tolerance : float
+    samples_per_cell : int
+    sample_radius : float
+    seed : int
+
+    Returns
+    -------
+    Certificate
+    """
+    failures = []
+    lyapunov = []
+    for i, P_i in enumerate(P):
+        eigenvalues = np.linalg.eigvalsh(0.5 * (P_i + P_i.T))
+        ratio = float(eigenvalues[0] / eigenvalues[-1]) if eigenvalues[-1] > 0 else -np.inf
+        lyapunov.append(ratio)
+        if not np.all(np.isfinite(P_i)) or ratio <= 0:
+            failures.append(f"P_{i} is not positive definite (lambda_min/lambda_max = {ratio:.3g})")
+
+    pairs = []
+    for i, j in transitions:
+        M, scale = decrease_matrix(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
+                                   P[i], P[j], Q[i], R[i])
+        terms = (sprocedure or {}).get((i, j), [np.zeros_like(M)])
+        margin = min(float(np.max(np.linalg.eigvalsh(M - T))) / scale for T in terms)
+        pairs.append(PairCheck(pair=(i, j), margin=margin))
+        if not margin <= tolerance:
+            failures.append(f"decrease matrix of pair ({i}, {j}) has normalized eigenvalue {margin:.3g}")
+
+    allowed = set(transitions)
+    generator = RandomGenerator(seed)
+    cells = []
+    for i, cell in enumerate(pwa.cells):
+        samples = _sample_cell(cell, pwa.domain, sample_radius, samples_per_cell, generator)
+        worst, outside, escaped = -np.inf, set(), 0
+        for x in samples:
+            u = law.K[i] @ x + law.b[i]
+            successor = pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i]
+            try:
+                j = pwa.mode_of(successor)
+            except OutsideDomainError:
+                escaped += 1
+                continue
+            if (i, j) not in allowed:
+                outside.add((i, j))
+                continue
+            now, after = x @ P[i] @ x, successor @ P[j] @ successor
+            stage = x @ Q[i] @ x + u @ R[i] @ u
+            worst = max(worst, (after - now + stage) / max(after + now + stage, np.finfo(float).tiny))
+        cells.append(CellSamples(mode=i, count=len(samples), worst=float(worst),
+                                 outside_transitions=tuple(sorted(outside)), escaped=escaped))
+        if worst > tolerance:
+            failures.append(f"sampled states of cell {i} violate the decrease condition "
+                            f"(normalized {worst:.3g})")
+        if outside:
+            failures.append(f"sampled states of cell {i} make transitions {sorted(outside)} "
+                            "that are not in S")
+    return Certificate(tolerance=tolerance, lyapunov=tuple(lyapunov), pairs=tuple(pairs),
+                       cells=tuple(cells), failures=tuple(failures))

@@ -1,0 +1,31 @@
+"""Exceptions raised by pwaqr-drake.
+
+Every error about bad input derives from :class:`PwaqrValueError`, itself a
+:class:`ValueError`, so ``except ValueError`` keeps working for callers that do
+not care about the detail. Messages name the offending mode, matrix and shape.
+"""
+
+
+class PwaqrValueError(ValueError):
+    """Base class of every bad-input error raised by pwaqr-drake."""
+
+
+class ShapeError(PwaqrValueError):
+    """A matrix or vector has the wrong shape, or a list has the wrong length."""
+
+
+class ModelError(PwaqrValueError):
+    """A PWA model violates an assumption of the paper (non-finite data,
+    an affine term in a cell that contains the origin, the origin in no cell, ...)."""
+
+
+class CostError(PwaqrValueError):
+    """A cost matrix is not symmetric positive (semi)definite as required by (12)."""
+
+
+class MethodError(PwaqrValueError):
+    """A synthesis method was asked for something it cannot certify."""
+
+
+class OutsideDomainError(PwaqrValueError):
+    """A state lies outside every cell (or outside the domain) of a PWA model."""
