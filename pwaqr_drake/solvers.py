@@ -23,7 +23,7 @@ _SOLVERS = {
 DEFAULT_OPTIONS = {
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10,
                  "tol_ktratio": 1e-8, "max_iter": 500},
-    "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200000},
+    "scs": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 50000},
     "csdp": {},
     "mosek": {},
 }

@@ -33,6 +33,7 @@ the decrease matrix of pair ``(i, j)``. The refined gains are kept only when the
 certificate is at least as good as the unrefined ones.
 """
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -68,9 +69,15 @@ class PLSynthesisResult:
         Solver name, Drake's and the solver's status, build and solve times (summed
         over the passes).
     certificate : Certificate or None
-        None only when the solver returned no solution.
+        None only when the solver returned no usable solution.
+    controller : PiecewiseAffineControlLaw or None
+        The certified control law; None unless ``success`` (``K`` and ``P`` stay available
+        for inspection).
     refined : bool
-        Whether the recentred solve and the gain refinement were applied and kept.
+        Whether the recentred second solve was applied (module docstring).
+    gains_refined : bool
+        Whether the dual-based gain refinement was applied and kept (it is kept only when
+        its certificate is at least as good; it needs a solver that returns duals).
     success : bool
         True only when the solver succeeded and the certificate passed.
     message : str
@@ -87,6 +94,7 @@ class PLSynthesisResult:
     report: SolveReport
     certificate: object
     refined: bool
+    gains_refined: bool
     success: bool
     message: str
     controller: PiecewiseAffineControlLaw | None
@@ -94,7 +102,7 @@ class PLSynthesisResult:
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) of Lemma 1/2 on the cost (12) from ``x0``."""
         if self.controller is None:
-            raise MethodError(f"{self.method} returned no controller: {self.message}")
+            raise MethodError(f"{self.method} returned no certified controller: {self.message}")
         x0 = np.asarray(x0, dtype=float)
         i = self.controller.mode_of(x0)
         return float(x0 @ self.P[i] @ x0)
@@ -152,7 +160,7 @@ class _Formulation:
             for i, W in enumerate(self.W):
                 prog.AddLinearCost(-W.coefficients(T[i].T @ T[i]), 0.0, W.variables)
 
-    def solve(self, solver_name, solver, options):
+    def solve(self, solver, options):
         start = time.perf_counter()
         result = solver.Solve(self.prog, None, options)
         return result, time.perf_counter() - start
@@ -174,11 +182,18 @@ class _Formulation:
             if dual is None:
                 return None
             value = block.evaluate(result)
-            if np.linalg.norm(value @ dual) > 1e-6 * np.linalg.norm(value) * np.linalg.norm(dual):
+            # A dual that does not annihilate the LMI (wrong convention, no dual) is unusable.
+            if np.linalg.norm(value @ dual) > 1e-3 * np.linalg.norm(value) * np.linalg.norm(dual):
                 return None
             embed = self.T[i] @ Wp[i]
             weights[(i, j)] = embed @ dual[:n, :n] @ embed.T
         return weights
+
+
+def _is_positive_definite(W):
+    """``W > 0`` with a condition number a double can invert (below 1e12)."""
+    eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
+    return bool(eigenvalues[-1] > 0 and eigenvalues[0] > 1e-12 * eigenvalues[-1])
 
 
 def _lyapunov_and_gains(method, W, Y, Wp, T, gamma):
@@ -277,36 +292,49 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
     solver_name, solver_instance = make_solver(solver)
     options = make_options(solver_name, solver_instance, solver_options)
 
-    n = pwa.num_states
-    T = [np.eye(n)] * pwa.num_modes
-    passes = 2 if refine and method != "SDP3" else 1
-    build_time = solve_time = 0.0
-    for pass_index in range(passes):
+    times = {"build": 0.0, "solve": 0.0}
+
+    def solve_pass(T):
         start = time.perf_counter()
         formulation = _Formulation(pwa, Q, R, method, x0, transitions, T)
-        build_time += time.perf_counter() - start
-        result, seconds = formulation.solve(solver_name, solver_instance, options)
-        solve_time += seconds
-        report = SolveReport(solver=solver_name,
-                             solution_result=result.get_solution_result().name,
-                             status=solver_status(result), build_time=build_time,
-                             solve_time=solve_time)
-        if not report.solved:
-            break
-        W, Y, Wp, gamma = formulation.values(result)
-        if pass_index + 1 < passes:
-            try:
-                T = [np.linalg.cholesky(0.5 * (w + w.T)) for w in W]
-            except np.linalg.LinAlgError:
-                break
+        times["build"] += time.perf_counter() - start
+        result, seconds = formulation.solve(solver_instance, options)
+        times["solve"] += seconds
+        report = SolveReport(solver=solver_name, solution_result=result.get_solution_result().name,
+                             status=solver_status(result), build_time=times["build"],
+                             solve_time=times["solve"])
+        return formulation, result, report
 
+    formulation, result, report = solve_pass([np.eye(pwa.num_states)] * pwa.num_modes)
     if not report.solved:
         return PLSynthesisResult(
             method=method, K=(), P=(), W=(), Y=(), gamma=None, transitions=transitions,
-            report=report, certificate=None, refined=False, success=False,
+            report=report, certificate=None, refined=False, gains_refined=False, success=False,
             message=f"solver {solver_name} failed: {report.solution_result} ({report.status})",
             controller=None)
+    W, Y, Wp, gamma = formulation.values(result)
+    refined = False
+    if refine and method != "SDP3" and all(_is_positive_definite(w) for w in W):
+        second = solve_pass([np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
+        # A failed recentred pass leaves the first, still valid, solution in place.
+        if second[2].solved:
+            formulation, result, report = second
+            W, Y, Wp, gamma = formulation.values(result)
+            refined = True
+        else:
+            report = dataclasses.replace(report, build_time=times["build"],
+                                         solve_time=times["solve"])
 
+    singular = [i for i, w in enumerate(W) if not _is_positive_definite(w)]
+    if singular:
+        return PLSynthesisResult(
+            method=method, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            transitions=transitions, report=report, certificate=None, refined=False,
+            gains_refined=False, success=False, controller=None,
+            message=(f"solver {solver_name} reported {report.solution_result} ({report.status}) "
+                     f"but W_i is not (numerically) positive definite for modes {singular}, so "
+                     "there is no P = W^-1: the solve is inaccurate, or the optimum sits at a "
+                     "singular W (is every mode stabilizable within S?)"))
     P, K = _lyapunov_and_gains(method, W, Y, Wp, formulation.T, gamma)
 
     def check(gains):
@@ -315,12 +343,12 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
                             samples_per_cell=samples_per_cell, seed=seed)
 
     law, certificate = check(K)
-    refined = passes == 2
+    gains_refined = False
     weights = formulation.gain_weights(result, Wp) if refine else None
     if weights is not None:
         refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
         if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
-            law, certificate = refined_law, refined_certificate
+            law, certificate, gains_refined = refined_law, refined_certificate, True
             K = list(law.K)
             Y = [k @ w for k, w in zip(K, W)]
     success = certificate.passed
@@ -330,4 +358,4 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
     return PLSynthesisResult(
         method=method, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
         transitions=transitions, report=report, certificate=certificate, refined=refined,
-        success=success, message=message, controller=law)
+        gains_refined=gains_refined, success=success, message=message, controller=law if success else None)
