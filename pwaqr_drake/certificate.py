@@ -10,7 +10,8 @@ P-space, at the returned values:
   ``[A_cl' P_j A_cl - P_i + Q_i + K_i' R_i K_i, A_cl' P_j a; a' P_j A_cl, a' P_j a]`` minus the
   S-procedure term of (9) where one is used, is negative semidefinite; the reported
   margin is its largest eigenvalue divided by the sum of the norms of its terms, so it is
-  scale free and a margin <= ``tolerance`` passes;
+  scale free and a margin <= ``tolerance`` passes (``< 0`` when strict decrease is
+  claimed);
 * sampled states of every cell satisfy ``V(x+) - V(x) + x'Q x + u'R u <= 0``, normalized the
   same way, and every sampled transition ``(i, j)`` belongs to ``S``.
 """
@@ -141,7 +142,7 @@ def _sample_cell(cell, domain, radius, count, generator):
 
 
 def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_TOLERANCE,
-            samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0):
+            strict=False, samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0):
     """Check the Lyapunov certificate of a PWA control law; see the module docstring.
 
     Parameters
@@ -154,8 +155,12 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     sprocedure : dict, optional
         ``{(i, j): [T, ...]}``: for a pair certified by the S-procedure (9), the terms
         ``lambda_p [F' F, F' f; f' F, f' f - 1]`` already multiplied by their multipliers;
-        the pair passes when ``M - T_p`` is NSD for one ``p`` (union of the slabs).
+        the pair passes when ``M - T_p`` is NSD for every ``p`` (the cell lies in the union
+        of the slabs, so each slab's condition is needed).
     tolerance : float
+    strict : bool
+        Require strict decrease (margins ``< 0``), as the stabilizing LMIs (10)/(11) claim;
+        with zero ``Q`` and ``R`` this checks ``dV < 0``.
     samples_per_cell : int
     sample_radius : float
     seed : int
@@ -164,6 +169,7 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     -------
     Certificate
     """
+    threshold = 0.0 if strict else tolerance
     failures = []
     lyapunov = []
     for i, P_i in enumerate(P):
@@ -177,11 +183,19 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     for i, j in transitions:
         M, scale = decrease_matrix(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
                                    P[i], P[j], Q[i], R[i])
-        terms = (sprocedure or {}).get((i, j), [np.zeros_like(M)])
-        margin = min(float(np.max(np.linalg.eigvalsh(M - T))) / scale for T in terms)
+        terms = (sprocedure or {}).get((i, j))
+        if terms is None:
+            terms = [np.zeros_like(M)]
+            if not (np.any(pwa.c[i]) or np.any(law.b[i])):
+                # (16) for a linear pair: the row of the constant is zero, so the x-block
+                # alone decides (and a strict claim is not masked by that zero eigenvalue).
+                M, terms = M[:-1, :-1], [np.zeros_like(M[:-1, :-1])]
+        margin = max(float(np.max(np.linalg.eigvalsh(M - T))) / (scale + np.linalg.norm(T, 2))
+                     for T in terms)
         pairs.append(PairCheck(pair=(i, j), margin=margin))
-        if not margin <= tolerance:
-            failures.append(f"decrease matrix of pair ({i}, {j}) has normalized eigenvalue {margin:.3g}")
+        if not margin <= threshold:
+            failures.append(f"decrease matrix of pair ({i}, {j}) has normalized eigenvalue "
+                            f"{margin:.3g}" + (" (strict decrease required)" if strict else ""))
 
     allowed = set(transitions)
     generator = RandomGenerator(seed)
@@ -205,7 +219,7 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
             worst = max(worst, (after - now + stage) / max(after + now + stage, np.finfo(float).tiny))
         cells.append(CellSamples(mode=i, count=len(samples), worst=float(worst),
                                  outside_transitions=tuple(sorted(outside)), escaped=escaped))
-        if worst > tolerance:
+        if worst > threshold:
             failures.append(f"sampled states of cell {i} violate the decrease condition "
                             f"(normalized {worst:.3g})")
         if outside:

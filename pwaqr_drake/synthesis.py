@@ -1,8 +1,8 @@
-"""Piecewise-linear controller synthesis by SDP: SDP1-SDP4 of Section III.
+"""Piecewise-linear controller synthesis by SDP: Section II-B and Section III.
 
 Every method solves LMIs in ``W_i = P_i^{-1}`` and ``Y_i = K_i W_i`` (one block per pair
-``(i, j)`` of the transition set ``S``) and returns the PL controller ``u = K_i x`` with the
-piecewise-quadratic Lyapunov function ``V(x) = x' P_i x``:
+``(i, j)`` of the transition set ``S``, and per slab for cell-bounded pairs) and returns the
+PL controller ``u = K_i x`` with the piecewise-quadratic Lyapunov function ``V = x' P_i x``:
 
 * ``"SDP1"``, eq. (18): minimize ``gamma`` with ``[gamma, x0'; x0, W_{i(0)}] >= 0`` and (17);
   ``gamma`` bounds the cost from ``x0`` (Lemma 2).
@@ -11,11 +11,23 @@ piecewise-quadratic Lyapunov function ``V(x) = x' P_i x``:
 * ``"SDP3"``, eq. (24): the feasibility problem of (17). Its answer is whatever interior
   point the solver returns, so its cost is solver dependent (NOTES.md).
 * ``"SDP4"``, eq. (25): ``P_i = gamma W_i^{-1}``, minimize ``gamma`` with (22).
+* ``"SDP1*"`` ... ``"SDP4*"``: the same objectives with the cell-bounded LMIs, (19) for pairs
+  leaving an ``I0`` cell and (20) for each slab of an ``I1`` cell ((21) for SDP1*).
+* ``"stabilize"``: the feasibility SDP of Section II-B, (11) on ``I0`` and (10) on ``I1``,
+  with the strict inequalities imposed as ``>= t I``; ``t`` is maximized under the
+  normalization ``W_i <= I`` and reported as the margin (``t <= 0`` means no strictly
+  feasible point exists). It certifies stability only, not a cost.
 
 (17) has a zero diagonal entry in the row of ``a_i``, so it is infeasible for any pair whose
-mode has ``a_i != 0`` (NOTES.md); these methods therefore require ``c_i = 0`` in every mode,
-and that row and column are dropped. ``Q_i^{1/2}`` is replaced by a factor ``C_i`` with
-``C_i' C_i = Q_i`` and ``rank(Q_i)`` rows, which leaves the LMI equivalent and smaller.
+mode has ``a_i != 0`` (NOTES.md); the unstarred methods therefore require ``c_i = 0`` in
+every mode, and that row and column are dropped. ``Q_i^{1/2}`` is replaced by a factor
+``C_i`` with ``C_i' C_i = Q_i`` and ``rank(Q_i)`` rows, which leaves the LMI equivalent and
+smaller. (20) prints its (3,3) block as ``*``; it is ``beta (f f' - 1)`` as in (10). With a
+one-row ``F`` (a slab, :mod:`pwaqr_drake.cells`) (20) is exactly equivalent to the
+S-procedure condition (9) with cost, ``M15 - (1/beta) S <= 0``. We give each pair and slab
+its own multiplier ``beta_ijp`` (the paper writes ``beta_ip``, shared over ``j``; separate
+multipliers are equally valid and less conservative). For SDP4* the multiplier in P-space
+is ``gamma / beta``.
 
 Numerics. Interior-point solvers stop at a relative accuracy of about their tolerance,
 which in ``W`` is absolute: for an ill-conditioned ``W`` (the cart-pole's DARE solution
@@ -40,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
+from .cells import automatic_slabs, reachable_transitions, validate_slabs
 from .certificate import DEFAULT_TOLERANCE, certify
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, ShapeError
@@ -47,8 +60,17 @@ from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .solvers import SolveReport, make_options, make_solver, solver_status
 
 #: The methods of this module, with the paper's equation numbers.
-METHODS = {"SDP1": "(18)", "SDP2": "(23)", "SDP3": "(24)", "SDP4": "(25)"}
+METHODS = {
+    "SDP1": "(18)", "SDP2": "(23)", "SDP3": "(24)", "SDP4": "(25)",
+    "SDP1*": "(21)", "SDP2*": "(23) on (19)/(20)", "SDP3*": "(24) on (19)/(20)",
+    "SDP4*": "(25) on (19)/(20)", "stabilize": "(10)/(11)",
+}
 _NEEDS_X0 = ("SDP1", "SDP4")
+_CELL_BOUNDED = ("SDP1*", "SDP2*", "SDP3*", "SDP4*", "stabilize")
+
+#: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
+#: solver reports an accurate solution.
+INITIAL_SCALES = (1.0, 10.0, 0.1, 100.0, 0.01)
 
 
 @dataclass(frozen=True)
@@ -60,28 +82,36 @@ class PLSynthesisResult:
     method : str
     K, P, W, Y : tuple of ndarray
         Per mode: gains (``u = K_i x``), Lyapunov matrices, and the SDP variables
-        (``P_i = W_i^{-1}``, or ``gamma W_i^{-1}`` for SDP4; ``K_i = Y_i W_i^{-1}``).
+        (``P_i = W_i^{-1}``, or ``gamma W_i^{-1}`` for SDP4/SDP4*; ``K_i = Y_i W_i^{-1}``).
     gamma : float or None
         The optimal ``gamma`` of SDP1/SDP4 (a bound on the cost from ``x0``), else None.
     transitions : tuple of (int, int)
         The transition set ``S`` used.
+    slabs : dict
+        ``{mode: (Slab, ...)}`` bounding the ``I1`` cells (cell-bounded methods only).
+    multipliers : dict
+        ``{(i, j, p): lambda}``: the P-space S-procedure multiplier of (9) for pair ``(i, j)``
+        and slab ``p`` (``1 / beta``, or ``gamma / beta`` for SDP4*).
+    margin : float or None
+        For ``"stabilize"``, the maximized margin ``t`` of the strict LMIs (``W_i <= I``).
     report : SolveReport
         Solver name, Drake's and the solver's status, build and solve times (summed
         over the passes).
     certificate : Certificate or None
         None only when the solver returned no usable solution.
-    controller : PiecewiseAffineControlLaw or None
-        The certified control law; None unless ``success`` (``K`` and ``P`` stay available
-        for inspection).
     refined : bool
         Whether the recentred second solve was applied (module docstring).
     gains_refined : bool
-        Whether the dual-based gain refinement was applied and kept (it is kept only when
-        its certificate is at least as good; it needs a solver that returns duals).
+        Whether the dual-based gain refinement was applied to some mode and kept (it is
+        kept only when its certificate is at least as good; it needs a solver that returns
+        duals, and applies to modes whose pairs are all (17)/(19) blocks).
     success : bool
         True only when the solver succeeded and the certificate passed.
     message : str
         Why ``success`` is False, or a summary of the certificate.
+    controller : PiecewiseAffineControlLaw or None
+        The certified control law; None unless ``success`` (``K`` and ``P`` stay available
+        for inspection).
     """
 
     method: str
@@ -91,6 +121,9 @@ class PLSynthesisResult:
     Y: tuple
     gamma: float | None
     transitions: tuple
+    slabs: dict
+    multipliers: dict
+    margin: float | None
     report: SolveReport
     certificate: object
     refined: bool
@@ -103,6 +136,8 @@ class PLSynthesisResult:
         """``x0' P_{i(0)} x0``: the bound (14) of Lemma 1/2 on the cost (12) from ``x0``."""
         if self.controller is None:
             raise MethodError(f"{self.method} returned no certified controller: {self.message}")
+        if self.method == "stabilize":
+            raise MethodError("'stabilize' certifies stability only; it bounds no cost")
         x0 = np.asarray(x0, dtype=float)
         i = self.controller.mode_of(x0)
         return float(x0 @ self.P[i] @ x0)
@@ -116,39 +151,45 @@ def _cost_factor(Q):
 
 
 class _Formulation:
-    """One pass of SDP1-SDP4 in recentred variables ``W_i = T_i W'_i T_i'``."""
+    """One pass of a method in recentred variables ``W_i = T_i W'_i T_i'``, ``Y_i = Y'_i T_i'``.
 
-    def __init__(self, pwa, Q, R, method, x0, transitions, T):
-        self.pwa, self.method, self.transitions, self.T = pwa, method, transitions, T
+    Recentring is a congruence of every block by ``diag(T_i^{-1}, T_j^{-1}, 1, I, I)``, so
+    each block keeps the paper's form with the data ``T_j^{-1} A_i T_i``, ``T_j^{-1} B_i``,
+    ``T_j^{-1} c_i``, ``F T_i`` and ``C_i T_i``.
+    """
+
+    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T):
+        self.pwa, self.method, self.T = pwa, method, T
         n, m = pwa.num_states, pwa.num_inputs
+        base = method.rstrip("*")
         prog = MathematicalProgram()
         self.prog = prog
         self.W = [MatrixVariable(prog, n, n, symmetric=True, name=f"W{i}")
                   for i in range(pwa.num_modes)]
         self.Y = [MatrixVariable(prog, m, n, name=f"Y{i}") for i in range(pwa.num_modes)]
-        self.gamma = MatrixVariable(prog, 1, 1, name="gamma") if method in _NEEDS_X0 else None
+        self.gamma = MatrixVariable(prog, 1, 1, name="gamma") if base in _NEEDS_X0 else None
+        self.margin = MatrixVariable(prog, 1, 1, name="t") if method == "stabilize" else None
+        self.beta = {}
         T_inv = [np.linalg.inv(t) for t in T]
         self.blocks = {}
         for i, j in transitions:
-            C, R_half = _cost_factor(Q[i]), np.linalg.cholesky(R[i]).T
-            block = AffineBlockMatrix([n, n, C.shape[0], m])
-            block.add(0, 0, self.W[i])
-            block.add(1, 0, self.W[i], left=T_inv[j] @ pwa.A[i] @ T[i])
-            block.add(1, 0, self.Y[i], left=T_inv[j] @ pwa.B[i])
-            block.add(1, 1, self.W[j])
-            block.add(2, 0, self.W[i], left=C @ T[i])
-            block.add(3, 0, self.Y[i], left=R_half)
-            if method == "SDP4":
-                block.add_scaled(2, 2, self.gamma, np.eye(C.shape[0]))
-                block.add_scaled(3, 3, self.gamma, np.eye(m))
+            A = T_inv[j] @ pwa.A[i] @ T[i]
+            B = T_inv[j] @ pwa.B[i]
+            c = T_inv[j] @ pwa.c[i]
+            costs = None if method == "stabilize" else (_cost_factor(Q[i]) @ T[i],
+                                                        np.linalg.cholesky(R[i]).T)
+            if i in slabs:
+                for p, slab in enumerate(slabs[i]):
+                    beta = MatrixVariable(prog, 1, 1, name=f"beta{i}_{j}_{p}")
+                    self.beta[(i, j, p)] = beta
+                    self._add_block((i, j, p), i, j, A, B, costs,
+                                    slab=(slab.F @ T[i], slab.f, c, beta))
             else:
-                block.add_constant(2, 2, np.eye(C.shape[0]))
-                block.add_constant(3, 3, np.eye(m))
-            self.blocks[(i, j)] = (block, block.bind(prog))
-        if method in _NEEDS_X0:
+                self._add_block((i, j), i, j, A, B, costs)
+        if base in _NEEDS_X0:
             i0 = pwa.mode_of(x0)
             start = AffineBlockMatrix([1, n])
-            if method == "SDP1":
+            if base == "SDP1":
                 start.add_scaled(0, 0, self.gamma, np.ones((1, 1)))
             else:
                 start.add_constant(0, 0, np.ones((1, 1)))
@@ -156,9 +197,48 @@ class _Formulation:
             start.add(1, 1, self.W[i0])
             start.bind(prog)
             prog.AddLinearCost(self.gamma.coefficients(np.ones((1, 1))), 0.0, self.gamma.variables)
-        elif method == "SDP2":
+        elif base == "SDP2":
             for i, W in enumerate(self.W):
                 prog.AddLinearCost(-W.coefficients(T[i].T @ T[i]), 0.0, W.variables)
+        elif method == "stabilize":
+            for i, W in enumerate(self.W):
+                bound = AffineBlockMatrix([n])
+                bound.add_constant(0, 0, T_inv[i] @ T_inv[i].T)
+                bound.add(0, 0, W, left=-np.eye(n))
+                bound.bind(prog)
+            prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
+
+    def _add_block(self, key, i, j, A, B, costs, slab=None):
+        """(17)/(19) (``slab`` None) or (20), or (11)/(10) when ``costs`` is None."""
+        n, m = B.shape
+        sizes = [n, n] + ([1] if slab is not None else [])
+        if costs is not None:
+            sizes += [costs[0].shape[0], m]
+        block = AffineBlockMatrix(sizes)
+        block.add(0, 0, self.W[i])
+        block.add(1, 0, self.W[i], left=A)
+        block.add(1, 0, self.Y[i], left=B)
+        block.add(1, 1, self.W[j])
+        if slab is not None:
+            F, f, c, beta = slab
+            block.add_scaled(1, 1, beta, np.outer(c, c))
+            block.add(2, 0, self.W[i], left=F[None, :])
+            block.add_scaled(2, 1, beta, f * c[None, :])
+            block.add_scaled(2, 2, beta, np.array([[f * f - 1.0]]))
+        if costs is not None:
+            C, R_half = costs
+            first = len(sizes) - 2
+            block.add(first, 0, self.W[i], left=C)
+            block.add(first + 1, 0, self.Y[i], left=R_half)
+            for k, size in ((first, C.shape[0]), (first + 1, m)):
+                if self.method.rstrip("*") == "SDP4":
+                    block.add_scaled(k, k, self.gamma, np.eye(size))
+                else:
+                    block.add_constant(k, k, np.eye(size))
+        else:
+            for k, size in enumerate(sizes):
+                block.add_scaled(k, k, self.margin, -np.eye(size))
+        self.blocks[key] = (block, block.bind(self.prog))
 
     def solve(self, solver, options):
         start = time.perf_counter()
@@ -166,18 +246,22 @@ class _Formulation:
         return result, time.perf_counter() - start
 
     def values(self, result):
-        """Original-coordinate ``(W, Y, Wp, gamma)`` at a solution."""
+        """Original-coordinate ``W``, ``Y``, recentred ``W'``, ``gamma`` and ``beta``."""
         Wp = [v.value(result) for v in self.W]
         W = [t @ w @ t.T for t, w in zip(self.T, Wp)]
         Y = [v.value(result) @ t.T for t, v in zip(self.T, self.Y)]
         gamma = float(self.gamma.value(result)[0, 0]) if self.gamma is not None else None
-        return W, Y, Wp, gamma
+        beta = {key: float(v.value(result)[0, 0]) for key, v in self.beta.items()}
+        return W, Y, Wp, gamma, beta
 
     def gain_weights(self, result, Wp):
-        """P-space complementarity weights ``Omega_ij = W_i Z11_ij W_i`` from the duals."""
+        """P-space complementarity weights ``Omega_ij = W_i Z11_ij W_i`` of the (17)/(19)
+        blocks, from the solver's duals; None when the solver gives no usable dual."""
         weights = {}
         n = self.pwa.num_states
-        for (i, j), (block, binding) in self.blocks.items():
+        for key, (block, binding) in self.blocks.items():
+            if len(key) == 3:
+                continue
             dual = dual_matrix(result, binding, block.size)
             if dual is None:
                 return None
@@ -185,8 +269,8 @@ class _Formulation:
             # A dual that does not annihilate the LMI (wrong convention, no dual) is unusable.
             if np.linalg.norm(value @ dual) > 1e-3 * np.linalg.norm(value) * np.linalg.norm(dual):
                 return None
-            embed = self.T[i] @ Wp[i]
-            weights[(i, j)] = embed @ dual[:n, :n] @ embed.T
+            embed = self.T[key[0]] @ Wp[key[0]]
+            weights[key] = embed @ dual[:n, :n] @ embed.T
         return weights
 
 
@@ -196,51 +280,86 @@ def _is_positive_definite(W):
     return bool(eigenvalues[-1] > 0 and eigenvalues[0] > 1e-12 * eigenvalues[-1])
 
 
-def _lyapunov_and_gains(method, W, Y, Wp, T, gamma):
+def _lyapunov_and_gains(scale, W, Y, Wp, T):
     P, K = [], []
     for w, y, wp, t in zip(W, Y, Wp, T):
         t_inv = np.linalg.inv(t)
         p = t_inv.T @ np.linalg.solve(wp, t_inv)
-        P.append(0.5 * (p + p.T) * (gamma if method == "SDP4" else 1.0))
+        P.append(0.5 * (p + p.T) * scale)
         K.append(np.linalg.solve(w, y.T).T)
     return P, K
 
 
 def _refine_gains(pwa, R, K, P, transitions, weights):
-    """Minimize ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>`` per mode (module docstring)."""
+    """Minimize ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>`` for each mode all of whose
+    pairs have weights (module docstring); other modes keep their gains."""
     refined = []
     for i, K_i in enumerate(K):
+        pairs = [(a, j) for a, j in transitions if a == i]
+        if not all(pair in weights for pair in pairs):
+            refined.append(K_i)
+            continue
         m, n = K_i.shape
         lhs, rhs = np.zeros((m * n, m * n)), np.zeros(m * n)
-        for (a, j), omega in weights.items():
-            if a != i:
-                continue
-            BP = pwa.B[i].T @ P[j]
+        for pair in pairs:
+            BP = pwa.B[i].T @ P[pair[1]]
             H = R[i] + BP @ pwa.B[i]
             K_ij = -np.linalg.solve(H, BP @ pwa.A[i])
-            lhs += np.kron(omega, H)
-            rhs += (H @ (K_ij - K_i) @ omega).reshape(-1, order="F")
+            lhs += np.kron(weights[pair], H)
+            rhs += (H @ (K_ij - K_i) @ weights[pair]).reshape(-1, order="F")
         delta = np.linalg.lstsq(lhs, rhs, rcond=1e-12)[0].reshape((m, n), order="F")
         refined.append(K_i + delta)
     return refined
 
 
-def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=None,
-                  solver_options=None, refine=True, tolerance=DEFAULT_TOLERANCE,
+def _check_arguments(pwa, method, x0, slabs):
+    if method not in METHODS:
+        raise MethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if method not in _CELL_BOUNDED:
+        for i, c in enumerate(pwa.c):
+            if np.any(c):
+                raise MethodError(
+                    f"mode {i} has an affine term c = {c}; (17) has a zero diagonal entry in the "
+                    f"row of a_i and is infeasible for such a mode, so {method} cannot certify "
+                    f"it. Use the cell-bounded method '{method}*' (eqs. (19)/(20)) or the PWA "
+                    "controller (29).")
+        if slabs is not None:
+            raise MethodError(f"{method} does not use cell bounds; slabs go with the starred "
+                              "methods and 'stabilize'")
+    if method.rstrip("*") in _NEEDS_X0:
+        if x0 is None:
+            raise MethodError(f"{method} depends on the initial state: give x0")
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (pwa.num_states,):
+            raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
+        return x0
+    if x0 is not None:
+        raise MethodError(f"{method} does not depend on the initial state; do not give x0")
+    return None
+
+
+def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=None,
+                  solver=None, solver_options=None, refine=True, tolerance=DEFAULT_TOLERANCE,
                   samples_per_cell=200, seed=0):
     """Synthesize a PL controller ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
     ----------
     pwa : PiecewiseAffineSystem
-        Every mode must have ``c_i = 0`` (see the module docstring).
+        For the unstarred methods every mode must have ``c_i = 0`` (module docstring).
     Q, R : array_like or sequence of array_like
-        Cost matrices of (12), shared or one per mode.
-    method : {"SDP1", "SDP2", "SDP3", "SDP4"}
+        Cost matrices of (12), shared or one per mode (ignored by ``"stabilize"`` beyond
+        their validation).
+    method : str
+        One of :data:`METHODS`: ``"SDP1"``-``"SDP4"``, ``"SDP1*"``-``"SDP4*"``, ``"stabilize"``.
     x0 : array_like, optional
-        Initial state; required by SDP1 and SDP4, refused by the others.
-    transitions : sequence of (int, int), optional
-        The transition set ``S``; all pairs when omitted.
+        Initial state; required by SDP1/SDP4 (and starred), refused by the others.
+    transitions : sequence of (int, int) or "reachable", optional
+        The transition set ``S``: all pairs when omitted, or computed by one-step
+        reachability (:func:`pwaqr_drake.cells.reachable_transitions`).
+    slabs : dict, optional
+        ``{mode: [(F, f), ...]}`` for every ``I1`` mode (cell-bounded methods only); computed
+        by :func:`pwaqr_drake.cells.automatic_slabs` when omitted.
     solver : {"clarabel", "scs", "csdp", "mosek"}, optional
         Clarabel when omitted.
     solver_options : dict, optional
@@ -248,7 +367,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
         :data:`pwaqr_drake.solvers.DEFAULT_OPTIONS`.
     refine : bool
         Apply the recentred second solve and the gain refinement (module docstring).
-        SDP3 is a feasibility problem and is always solved once.
+        SDP3, SDP3* and ``"stabilize"`` are solved once.
     tolerance : float
         Relative tolerance of the certificate (:mod:`pwaqr_drake.certificate`).
     samples_per_cell : int
@@ -265,38 +384,28 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
     Raises
     ------
     MethodError
-        Unknown method, an affine mode, ``x0`` missing or superfluous, solver unavailable.
+        Unknown method, an affine mode given to an unstarred method, ``x0`` missing or
+        superfluous, slabs given to an unstarred method, solver unavailable.
     """
-    if method not in METHODS:
-        starred = method.endswith("*")
-        hint = (" (the cell-bounded methods SDP1*-SDP4* are not available in this version)"
-                if starred else "")
-        raise MethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}{hint}")
-    for i, c in enumerate(pwa.c):
-        if np.any(c):
-            raise MethodError(
-                f"mode {i} has an affine term c = {c}; (17) has a zero diagonal entry in the row "
-                f"of a_i and is infeasible for such a mode, so {method} cannot certify it. Use a "
-                "cell-bounded method (SDP1*-SDP4*, eqs. (19)/(20)) or the PWA controller (29).")
-    if method in _NEEDS_X0:
-        if x0 is None:
-            raise MethodError(f"{method} depends on the initial state: give x0")
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (pwa.num_states,):
-            raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
-    elif x0 is not None:
-        raise MethodError(f"{method} does not depend on the initial state; do not give x0")
+    x0 = _check_arguments(pwa, method, x0, slabs)
     Q, R = pwa.per_mode_costs(Q, R)
+    if isinstance(transitions, str):
+        if transitions != "reachable":
+            raise MethodError(f"transitions must be pairs or 'reachable'; got {transitions!r}")
+        transitions = reachable_transitions(pwa)
     transitions = (pwa.all_transitions() if transitions is None
                    else pwa.check_transitions(transitions))
+    if method in _CELL_BOUNDED:
+        slabs = automatic_slabs(pwa) if slabs is None else validate_slabs(pwa, slabs)
+    else:
+        slabs = {}
     solver_name, solver_instance = make_solver(solver)
     options = make_options(solver_name, solver_instance, solver_options)
-
     times = {"build": 0.0, "solve": 0.0}
 
     def solve_pass(T):
         start = time.perf_counter()
-        formulation = _Formulation(pwa, Q, R, method, x0, transitions, T)
+        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T)
         times["build"] += time.perf_counter() - start
         result, seconds = formulation.solve(solver_instance, options)
         times["solve"] += seconds
@@ -305,57 +414,88 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, solver=No
                              solve_time=times["solve"])
         return formulation, result, report
 
-    formulation, result, report = solve_pass([np.eye(pwa.num_states)] * pwa.num_modes)
-    if not report.solved:
+    def failure(report, message, W=(), Y=(), gamma=None):
         return PLSynthesisResult(
-            method=method, K=(), P=(), W=(), Y=(), gamma=None, transitions=transitions,
-            report=report, certificate=None, refined=False, gains_refined=False, success=False,
-            message=f"solver {solver_name} failed: {report.solution_result} ({report.status})",
-            controller=None)
-    W, Y, Wp, gamma = formulation.values(result)
+            method=method, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            transitions=transitions, slabs=slabs, multipliers={}, margin=None, report=report,
+            certificate=None, refined=False, gains_refined=False, success=False,
+            message=message, controller=None)
+
+    # Interior-point solvers are sensitive to the scale of W (the SDP1* pendulum fails at
+    # W' = W and solves at W' = 100 W); on a failed or inaccurate pass, rescale and retry.
+    attempts = []
+    for scale in INITIAL_SCALES:
+        attempts.append(solve_pass([np.eye(pwa.num_states) / np.sqrt(scale)] * pwa.num_modes))
+        if attempts[-1][2].accurate:
+            break
+    formulation, result, report = (next((a for a in attempts if a[2].accurate), None)
+                                   or next((a for a in attempts if a[2].solved), attempts[0]))
+    report = dataclasses.replace(report, build_time=times["build"], solve_time=times["solve"])
+    if not report.solved:
+        return failure(report, f"solver {solver_name} failed: {report.solution_result} "
+                               f"({report.status})")
+    W, Y, Wp, gamma, beta = formulation.values(result)
     refined = False
-    if refine and method != "SDP3" and all(_is_positive_definite(w) for w in W):
+    feasibility = method in ("SDP3", "SDP3*", "stabilize")
+    if refine and not feasibility and all(_is_positive_definite(w) for w in W):
         second = solve_pass([np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
         # A failed recentred pass leaves the first, still valid, solution in place.
         if second[2].solved:
             formulation, result, report = second
-            W, Y, Wp, gamma = formulation.values(result)
+            W, Y, Wp, gamma, beta = formulation.values(result)
             refined = True
         else:
             report = dataclasses.replace(report, build_time=times["build"],
                                          solve_time=times["solve"])
 
+    said = f"solver {solver_name} reported {report.solution_result} ({report.status})"
     singular = [i for i, w in enumerate(W) if not _is_positive_definite(w)]
     if singular:
-        return PLSynthesisResult(
-            method=method, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
-            transitions=transitions, report=report, certificate=None, refined=False,
-            gains_refined=False, success=False, controller=None,
-            message=(f"solver {solver_name} reported {report.solution_result} ({report.status}) "
-                     f"but W_i is not (numerically) positive definite for modes {singular}, so "
-                     "there is no P = W^-1: the solve is inaccurate, or the optimum sits at a "
-                     "singular W (is every mode stabilizable within S?)"))
-    P, K = _lyapunov_and_gains(method, W, Y, Wp, formulation.T, gamma)
+        return failure(report, f"{said} but W_i is not (numerically) positive definite for "
+                               f"modes {singular}, so there is no P = W^-1: the solve is "
+                               "inaccurate, or the optimum sits at a singular W (is every mode "
+                               "stabilizable within S?)", W, Y, gamma)
+    small = [key for key, value in beta.items() if not value > 0]
+    if small:
+        return failure(report, f"{said} but the S-procedure multipliers beta of {small} are not "
+                               "positive", W, Y, gamma)
+    margin = (float(formulation.margin.value(result)[0, 0]) if method == "stabilize" else None)
+    if margin is not None and not margin > 0:
+        return failure(report, f"{said} but the largest margin of the strict LMIs (10)/(11) is "
+                               f"t = {margin:.3g} <= 0: no strictly feasible point exists",
+                       W, Y)
+    scale = gamma if method.rstrip("*") == "SDP4" else 1.0
+    P, K = _lyapunov_and_gains(scale, W, Y, Wp, formulation.T)
+    multipliers = {key: scale / value for key, value in beta.items()}
+    sprocedure = {}
+    for (i, j, p), value in multipliers.items():
+        sprocedure.setdefault((i, j), []).append(value * slabs[i][p].matrix())
+    if method == "stabilize":
+        zero_q = tuple(np.zeros_like(q) for q in Q)
+        zero_r = tuple(np.zeros_like(r) for r in R)
 
     def check(gains):
         law = PiecewiseAffineControlLaw(pwa, gains)
-        return law, certify(pwa, Q, R, law, P, transitions, tolerance=tolerance,
+        if method == "stabilize":
+            return law, certify(pwa, zero_q, zero_r, law, P, transitions, sprocedure,
+                                tolerance=tolerance, strict=True,
+                                samples_per_cell=samples_per_cell, seed=seed)
+        return law, certify(pwa, Q, R, law, P, transitions, sprocedure, tolerance=tolerance,
                             samples_per_cell=samples_per_cell, seed=seed)
 
     law, certificate = check(K)
     gains_refined = False
-    weights = formulation.gain_weights(result, Wp) if refine else None
-    if weights is not None:
+    weights = formulation.gain_weights(result, Wp) if refine and not feasibility else None
+    if weights:
         refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
         if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
             law, certificate, gains_refined = refined_law, refined_certificate, True
             K = list(law.K)
             Y = [k @ w for k, w in zip(K, W)]
     success = certificate.passed
-    message = certificate.summary() if success else (
-        f"solver {solver_name} reported {report.solution_result} ({report.status}) but the "
-        f"{certificate.summary()}")
+    message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
     return PLSynthesisResult(
         method=method, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
-        transitions=transitions, report=report, certificate=certificate, refined=refined,
-        gains_refined=gains_refined, success=success, message=message, controller=law if success else None)
+        transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
+        report=report, certificate=certificate, refined=refined, gains_refined=gains_refined,
+        success=success, message=message, controller=law if success else None)

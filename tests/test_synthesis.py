@@ -156,5 +156,5 @@ def test_method_errors_name_the_problem():
     left = cell_from_geq(np.array([[-1.0]]), np.array([-1.0]))
     affine = PiecewiseAffineSystem([np.eye(1)] * 2, [np.ones((1, 1))] * 2,
                                    c=[np.zeros(1), np.array([0.3])], cells=[left, right])
-    with pytest.raises(MethodError, match=r"mode 1 has an affine term .*SDP1\*-SDP4\*"):
+    with pytest.raises(MethodError, match=r"mode 1 has an affine term .*cell-bounded method .SDP2\*."):
         synthesize_pl(affine, np.eye(1), np.eye(1))
