@@ -6,16 +6,22 @@ Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 
 from .certificate import Certificate, certify
 from .control import PiecewiseAffineControlLaw
+from .drake_systems import (ClosedLoop, OperatingPoint, PiecewiseAffinePlant,
+                            PiecewiseLinearController, build_closed_loop)
 from .errors import (CostError, MethodError, ModelError, OutsideDomainError, PwaqrValueError,
                      ShapeError)
+from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
 from .synthesis import METHODS, PLSynthesisResult, synthesize_pl
+from .taylor import check_partition, taylor_pwa
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "CostError", "METHODS", "MethodError", "ModelError", "OutsideDomainError",
-    "PLSynthesisResult", "PiecewiseAffineControlLaw", "PiecewiseAffineSystem", "PwaqrValueError",
-    "ShapeError", "Trajectory", "box", "cell_from_geq", "certify", "synthesize_pl", "whole_space",
+    "Certificate", "ClosedLoop", "CostError", "METHODS", "MethodError", "ModelError",
+    "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PiecewiseAffineControlLaw",
+    "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
+    "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
+    "certify", "check_partition", "record_to_html", "synthesize_pl", "taylor_pwa", "whole_space",
 ]

@@ -1,0 +1,51 @@
+"""The README's example runs, and the command line reproduces the paper's numbers."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pwaqr_drake.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_readme_example_runs_and_prints_what_it_says(capsys):
+    readme = (ROOT / "README.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", readme, re.S)[0]
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out.split()
+    assert float(printed[0]) == pytest.approx(143.5464, abs=1e-4)
+    assert float(printed[2]) == pytest.approx(154.9974, abs=1e-4)
+
+
+def test_readme_test_command_is_what_ci_runs():
+    readme = (ROOT / "README.md").read_text()
+    command = 'python3 -m pip install -q -e ".[test]" && python3 -m pytest -q'
+    assert command in readme
+    assert command in (ROOT / ".ci" / "run").read_text()
+
+
+def test_reproduce_quick_writes_the_report(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--quick",
+                 "--only", "four_cell", "contact_walls"]) == 0
+    table = capsys.readouterr().out
+    assert "| four_cell | SDP2 cost from [-4, -5] | 143.546" in table
+    results = json.loads((tmp_path / "results.json").read_text())
+    rows = {(r["experiment"], r["quantity"]): r for r in results["rows"]}
+    assert rows[("four_cell", "SDP4 certified bound from [-4, -5]")]["ours"] == pytest.approx(151.7155, abs=2e-3)
+    assert rows[("pendulum_wall", "SDP2* certificate")]["ours"] == "passed"
+    assert (tmp_path / "report.md").read_text().startswith("# pwaqr-drake")
+    assert (tmp_path / "four_cell_trajectories.png").stat().st_size > 10_000
+
+
+def test_cli_help_lists_the_commands_and_rejects_unknown_experiments(tmp_path):
+    help_text = build_parser().format_help()
+    assert "reproduce" in help_text
+    completed = subprocess.run([sys.executable, "-m", "pwaqr_drake.cli", "reproduce", "--out",
+                                str(tmp_path), "--only", "nonsense"], capture_output=True, text=True)
+    assert completed.returncode != 0
+    assert "unknown experiments ['nonsense']" in completed.stderr
