@@ -13,6 +13,61 @@ def _reproduce(args):
     return 0
 
 
+def _vector(text):
+    try:
+        return [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}")
+
+
+def _synthesize(args):
+    from .fileio import load_system, save_result
+    from .synthesis import synthesize_pl
+
+    system = load_system(args.system)
+    print(f"{system.name}: {system.pwa}")
+    result = synthesize_pl(system.pwa, system.Q, system.R, method=args.method,
+                           x0=args.x0, transitions=system.synthesis_transitions,
+                           solver=args.solver)
+    report = result.report
+    print(f"{args.method} with {report.solver}: {report.solution_result} ({report.status}), "
+          f"build {report.build_time:.3f} s, solve {report.solve_time:.3f} s")
+    print(result.message)
+    for i, K in enumerate(result.K):
+        print(f"K_{i} = {K.tolist()}")
+    if result.success and args.x0 is not None:
+        print(f"certified cost bound from x0: {result.cost_bound(args.x0):.6g}")
+    save_result(args.out, result)
+    print(f"wrote {args.out}")
+    return 0 if result.success else 1
+
+
+def _simulate(args):
+    from .fileio import load_result, load_system
+
+    system = load_system(args.system)
+    saved = load_result(args.result)
+    law = saved.control_law(system.pwa)
+    trajectory = system.pwa.simulate(args.x0, law, args.steps, system.Q, system.R)
+    print(f"cost over {args.steps} steps: {trajectory.cost:.6g}")
+    if saved.metadata["method"] != "stabilize":
+        print(f"certified bound x0' P x0: {saved.cost_bound(system.pwa, args.x0):.6g}")
+    print(f"final state: {trajectory.states[-1].tolist()}")
+    print(f"modes visited: {sorted(set(trajectory.modes.tolist()))}")
+    if args.plot:
+        from matplotlib.figure import Figure
+
+        figure = Figure(figsize=(7, 5))
+        states, modes = figure.add_subplot(2, 1, 1), figure.add_subplot(2, 1, 2)
+        states.plot(trajectory.states, marker=".")
+        states.set(ylabel="x", title=f"{system.name}: {saved.metadata['method']} from {args.x0}")
+        modes.step(range(len(trajectory.modes)), trajectory.modes, where="post")
+        modes.set(xlabel="step", ylabel="mode")
+        figure.savefig(args.plot, dpi=120)
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def build_parser():
     """The argument parser (exposed for the documentation and the tests)."""
     parser = argparse.ArgumentParser(
@@ -30,13 +85,45 @@ def build_parser():
     reproduce.add_argument("--only", nargs="+", metavar="NAME",
                            help="run only these experiments")
     reproduce.set_defaults(run=_reproduce)
+
+    synthesize = commands.add_parser(
+        "synthesize", help="synthesize a certified controller for a system file",
+        description="Read a PWA system from a YAML/JSON file (see pwaqr_drake.fileio), "
+                    "synthesize a PL controller, check its certificate, and write the result. "
+                    "Exit status 1 when the result is not certified.")
+    synthesize.add_argument("system", help="system file (.yaml, .yml or .json)")
+    synthesize.add_argument("--method", default="SDP2", help="SDP1..SDP4, SDP1*..SDP4* or "
+                            "stabilize (default: SDP2)")
+    synthesize.add_argument("--x0", type=_vector, help="initial state, e.g. --x0=-4,-5 "
+                            "(SDP1/SDP4 and starred)")
+    synthesize.add_argument("--solver", help="clarabel (default), scs, csdp or mosek")
+    synthesize.add_argument("--out", default="result.npz", help="result file (default: result.npz)")
+    synthesize.set_defaults(run=_synthesize)
+
+    simulate = commands.add_parser(
+        "simulate", help="simulate a saved controller on its system",
+        description="Simulate the closed loop of a saved result from --x0; print the cost, "
+                    "the certified bound and the modes visited.")
+    simulate.add_argument("system", help="system file")
+    simulate.add_argument("result", help="result file written by 'synthesize'")
+    simulate.add_argument("--x0", type=_vector, required=True,
+                          help="initial state, e.g. --x0=-4,-5 (use = before a minus sign)")
+    simulate.add_argument("--steps", type=int, default=200, help="steps (default: 200)")
+    simulate.add_argument("--plot", help="write a PNG of the states and modes")
+    simulate.set_defaults(run=_simulate)
     return parser
 
 
 def main(argv=None):
-    """Entry point of the console script."""
-    args = build_parser().parse_args(argv)
-    return args.run(args)
+    """Entry point of the console script; bad input exits with status 2 and the reason."""
+    from .errors import PwaqrValueError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except PwaqrValueError as error:
+        parser.exit(2, f"pwaqr-drake: error: {error}\n")
 
 
 if __name__ == "__main__":
