@@ -4,6 +4,7 @@ Implements Han & Tedrake, *Feedback Design for Multi-contact Push Recovery via L
 Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 """
 
+from .bmi import PWASynthesisResult, synthesize_pwa
 from .certificate import Certificate, certify
 from .control import PiecewiseAffineControlLaw
 from .drake_systems import (ClosedLoop, OperatingPoint, PiecewiseAffinePlant,
@@ -20,8 +21,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "ClosedLoop", "CostError", "METHODS", "MethodError", "ModelError",
-    "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PiecewiseAffineControlLaw",
+    "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisResult",
+    "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certify", "check_partition", "record_to_html", "synthesize_pl", "taylor_pwa", "whole_space",
+    "certify", "check_partition", "record_to_html", "synthesize_pl", "synthesize_pwa", "taylor_pwa",
+    "whole_space",
 ]

@@ -14,6 +14,11 @@ P-space, at the returned values:
   claimed);
 * sampled states of every cell satisfy ``V(x+) - V(x) + x'Q x + u'R u <= 0``, normalized the
   same way, and every sampled transition ``(i, j)`` belongs to ``S``.
+
+``V`` is ``x' P_i x`` (the PL methods) or, when ``q`` and ``r`` are given, the full form (27)
+``x' P_i x + 2 q_i' x + r_i`` of the PWA controllers (:mod:`pwaqr_drake.bmi`), whose
+decrease condition (28) has the same ``[x; 1]`` matrix with the linear and constant terms
+added.
 """
 
 from dataclasses import dataclass, field
@@ -103,19 +108,27 @@ class Certificate:
                 f"worst sample {self.worst_sample:.3g}, tolerance {self.tolerance:g})")
 
 
-def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R):
-    """The matrix of (15) for one pair, in ``[x; 1]`` coordinates, with its scale.
+def lyapunov_matrix(P, q=None, r=0.0):
+    """``[P, q; q', r]``: the full-form ``V(x) = x'P x + 2 q'x + r`` (27) in ``[x; 1]``."""
+    n = P.shape[0]
+    q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
+    return np.block([[P, q[:, None]], [q[None, :], np.array([[float(r)]])]])
+
+
+def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0, r_j=0.0):
+    """The matrix of (15), or of (28) for the full form, for one pair in ``[x; 1]`` coordinates.
 
     Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u`` for
-    ``u = K x + b`` and ``V = x' P x``, and ``scale`` is the sum of the norms of its three
-    terms (used to normalize eigenvalues).
+    ``u = K x + b`` and ``V = x' P x`` (``q``, ``r`` omitted) or ``V = x'P x + 2 q'x + r``, and
+    ``scale`` is the sum of the norms of its three terms (used to normalize eigenvalues).
     """
     n = A.shape[0]
-    step = np.hstack([A + B @ K, (B @ b + c)[:, None]])
+    step = np.vstack([np.hstack([A + B @ K, (B @ b + c)[:, None]]),
+                      np.append(np.zeros(n), 1.0)[None, :]])
     control = np.hstack([K, b[:, None]])
     lift = np.hstack([np.eye(n), np.zeros((n, 1))])
-    next_value = step.T @ P_j @ step
-    value = lift.T @ P_i @ lift
+    next_value = step.T @ lyapunov_matrix(P_j, q_j, r_j) @ step
+    value = lyapunov_matrix(P_i, q_i, r_i)
     stage = lift.T @ Q @ lift + control.T @ R @ control
     scale = np.linalg.norm(next_value, 2) + np.linalg.norm(value, 2) + np.linalg.norm(stage, 2)
     return next_value - value + stage, max(scale, np.finfo(float).tiny)
@@ -142,7 +155,8 @@ def _sample_cell(cell, domain, radius, count, generator):
 
 
 def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_TOLERANCE,
-            strict=False, samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0):
+            strict=False, samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0,
+            q=None, r=None):
     """Check the Lyapunov certificate of a PWA control law; see the module docstring.
 
     Parameters
@@ -154,7 +168,8 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     transitions : tuple of (i, j)
     sprocedure : dict, optional
         ``{(i, j): [T, ...]}``: for a pair certified by the S-procedure (9), the terms
-        ``lambda_p [F' F, F' f; f' F, f' f - 1]`` already multiplied by their multipliers;
+        ``lambda_p [F' F, F' f; f' F, f' f - 1]`` already multiplied by their multipliers
+        (any matrix ``T`` with ``[x; 1]' T [x; 1] <= 0`` on the cell will do);
         the pair passes when ``M - T_p`` is NSD for every ``p`` (the cell lies in the union
         of the slabs, so each slab's condition is needed).
     tolerance : float
@@ -164,11 +179,16 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     samples_per_cell : int
     sample_radius : float
     seed : int
+    q, r : sequences, optional
+        Linear and constant terms of the full-form ``V`` (27), one ``(n,)`` vector and one
+        scalar per mode; zero when omitted.
 
     Returns
     -------
     Certificate
     """
+    q = [np.zeros(pwa.num_states)] * pwa.num_modes if q is None else [np.asarray(v, float) for v in q]
+    r = [0.0] * pwa.num_modes if r is None else [float(v) for v in r]
     threshold = 0.0 if strict else tolerance
     failures = []
     lyapunov = []
@@ -182,11 +202,12 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
     pairs = []
     for i, j in transitions:
         M, scale = decrease_matrix(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
-                                   P[i], P[j], Q[i], R[i])
+                                   P[i], P[j], Q[i], R[i], q[i], q[j], r[i], r[j])
         terms = (sprocedure or {}).get((i, j))
         if terms is None:
             terms = [np.zeros_like(M)]
-            if not (np.any(pwa.c[i]) or np.any(law.b[i])):
+            if not (np.any(pwa.c[i]) or np.any(law.b[i]) or np.any(q[i]) or np.any(q[j])
+                    or r[i] or r[j]):
                 # (16) for a linear pair: the row of the constant is zero, so the x-block
                 # alone decides (and a strict claim is not masked by that zero eigenvalue).
                 M, terms = M[:-1, :-1], [np.zeros_like(M[:-1, :-1])]
@@ -214,9 +235,12 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
             if (i, j) not in allowed:
                 outside.add((i, j))
                 continue
-            now, after = x @ P[i] @ x, successor @ P[j] @ successor
+            now = x @ P[i] @ x + 2.0 * q[i] @ x + r[i]
+            after = successor @ P[j] @ successor + 2.0 * q[j] @ successor + r[j]
             stage = x @ Q[i] @ x + u @ R[i] @ u
-            worst = max(worst, (after - now + stage) / max(after + now + stage, np.finfo(float).tiny))
+            # |V| in the normalization: the full form may be negative off its own cell.
+            worst = max(worst, (after - now + stage)
+                        / max(abs(after) + abs(now) + stage, np.finfo(float).tiny))
         cells.append(CellSamples(mode=i, count=len(samples), worst=float(worst),
                                  outside_transitions=tuple(sorted(outside)), escaped=escaped))
         if worst > threshold:
