@@ -1,0 +1,200 @@
+"""HybridMPC against brute-force enumeration of mode sequences and against the DARE."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+from pydrake.math import DiscreteAlgebraicRiccatiEquation
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+
+from pwaqr_drake import (CostError, MethodError, ModelError, OutsideDomainError,
+                         PiecewiseAffineSystem, ShapeError, box)
+from pwaqr_drake.mpc import HybridMPC, HybridMPCController, brute_force
+from pwaqr_drake.systems import four_cell
+
+BOUNDS = {"state_bounds": ([-10.0, -10.0], [10.0, 10.0]), "input_bounds": ([-20.0], [20.0])}
+HAS_SCIP = importlib.util.find_spec("pyscipopt") is not None
+SOLVERS = ["bnb", pytest.param("scip", marks=pytest.mark.skipif(
+    not HAS_SCIP, reason="pyscipopt (the 'mpc' extra) is not installed"))]
+
+
+def four_cell_mpc(horizon, **kwargs):
+    return HybridMPC(four_cell.make_system(), horizon, four_cell.Q, four_cell.R,
+                     **{**BOUNDS, **kwargs})
+
+
+def assert_optimum(solution, reference, solver):
+    """SCIP proves optimality; Drake's branch and bound stops at a gap of 1e-2 (absolute or
+    relative, fixed in its C++ and not exposed to Python), so it may return a solution that
+    much above the optimum, never below it."""
+    assert solution.success
+    if solver == "scip":
+        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+    else:
+        assert reference.cost - 1e-6 <= solution.cost
+        assert solution.cost <= reference.cost + max(1e-2, 1e-2 * reference.cost)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("formulation", ["big-M", "convex-hull"])
+@pytest.mark.parametrize("x0", [[-4.0, -5.0], [3.0, 2.0], [1.0, -3.0]])
+def test_four_cell_matches_brute_force(x0, formulation, solver):
+    mpc = four_cell_mpc(3, formulation=formulation, solver=solver)
+    solution = mpc.solve(x0)
+    reference = brute_force(mpc, x0)
+    assert reference.sequences == 4 ** 3
+    assert_optimum(solution, reference, solver)
+    # The predicted trajectory obeys the PWA dynamics in the predicted modes, and each
+    # predicted state lies in its predicted cell.
+    pwa = mpc.pwa
+    for k, i in enumerate(solution.modes):
+        x, u = solution.states[k], solution.inputs[k]
+        assert np.allclose(solution.states[k + 1], pwa.A[i] @ x + pwa.B[i] @ u, atol=1e-5)
+        assert np.all(pwa.cells[i].A() @ x <= pwa.cells[i].b() + 1e-5)
+    cost = sum(x @ four_cell.Q @ x + u @ four_cell.R @ u
+               for x, u in zip(solution.states[:-1], solution.inputs))
+    assert cost == pytest.approx(solution.cost, rel=1e-5)
+
+
+@pytest.mark.skipif(not HAS_SCIP, reason="pyscipopt (the 'mpc' extra) is not installed")
+def test_scip_finds_the_brute_force_mode_sequence_with_active_bounds():
+    # Tight input bounds make the constraints active: the MIQP must still match enumeration.
+    mpc = four_cell_mpc(4, solver="scip", input_bounds=([-0.3], [0.3]))
+    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc, [-4.0, -5.0])
+    assert np.max(np.abs(reference.inputs)) == pytest.approx(0.3, abs=1e-6)
+    assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+    assert np.array_equal(solution.modes, reference.modes)
+    assert np.allclose(solution.inputs, reference.inputs, atol=1e-4)
+
+
+def affine_two_mode_system():
+    """Mode-dependent B, R and an affine term: exercises the split inputs and per-mode costs."""
+    A = [np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[1.0, 0.1], [-0.5, 0.9]])]
+    B = [np.array([[0.0], [0.1]]), np.array([[0.0], [0.05]])]
+    c = [np.zeros(2), np.array([0.0, 0.05])]
+    cells = [box([-2.0, -3.0], [0.5, 3.0]), box([0.5, -3.0], [2.0, 3.0])]
+    return PiecewiseAffineSystem(A, B, c=c, cells=cells, domain=box([-2.0, -3.0], [2.0, 3.0]))
+
+
+@pytest.mark.parametrize("formulation", ["big-M", "convex-hull"])
+def test_affine_modes_with_mode_dependent_costs_match_brute_force(formulation):
+    pwa = affine_two_mode_system()
+    Q = [np.eye(2), np.diag([3.0, 1.0])]
+    R = [np.eye(1), 2.0 * np.eye(1)]
+    mpc = HybridMPC(pwa, 4, Q, R, terminal_cost=np.eye(2), input_bounds=([-5.0], [5.0]),
+                    formulation=formulation)
+    assert mpc.split_inputs and mpc.split_costs
+    for x0 in ([1.5, 0.0], [0.3, 1.0]):
+        assert_optimum(mpc.solve(x0), brute_force(mpc, x0), "bnb")
+
+
+def test_long_horizon_first_move_approaches_lqr():
+    A = np.array([[1.2, 0.5], [0.0, 0.9]])
+    B = np.array([[0.0], [1.0]])
+    Q, R = np.eye(2), np.eye(1)
+    P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    pwa = PiecewiseAffineSystem.from_linear(A, B)
+    x0 = np.array([1.0, -0.5])
+    bounds = {"state_bounds": ([-50.0, -50.0], [50.0, 50.0])}
+    errors = []
+    for horizon in (2, 10, 30):
+        u0 = HybridMPC(pwa, horizon, Q, R, **bounds).solve(x0).inputs[0]
+        errors.append(abs(u0[0] - (K @ x0)[0]))
+    assert errors[0] > 0.1 and errors[-1] < 1e-6
+    assert errors[0] > errors[1] > errors[2]
+    # With the DARE terminal cost the horizon-1 first move is the LQR move, and the
+    # optimal cost is the cost-to-go x0' P x0.
+    exact = HybridMPC(pwa, 1, Q, R, terminal_cost=P, **bounds).solve(x0)
+    assert exact.inputs[0] == pytest.approx(K @ x0, abs=1e-6)
+    assert exact.cost == pytest.approx(x0 @ P @ x0, rel=1e-6)
+
+
+class _PwaPlant(LeafSystem):
+    """Discrete-time plant x[k+1] = pwa.step(x[k], u[k]) (test-only reference wiring)."""
+
+    def __init__(self, pwa, x0):
+        super().__init__()
+        self.pwa = pwa
+        self.DeclareVectorInputPort("u", BasicVector(pwa.num_inputs))
+        state = self.DeclareDiscreteState(np.asarray(x0, dtype=float))
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0, 0.0, self._update)
+        self.DeclareStateOutputPort("x", state)
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state_vector().CopyToVector()
+        u = self.get_input_port(0).Eval(context)
+        discrete_state.set_value(self.pwa.step(x, u))
+
+
+def test_leaf_system_closes_the_receding_horizon_loop():
+    mpc = four_cell_mpc(3, formulation="convex-hull")
+    x0 = np.array([-4.0, -5.0])
+    steps = 4
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(_PwaPlant(mpc.pwa, x0))
+    controller = builder.AddSystem(HybridMPCController(mpc))
+    builder.Connect(plant.get_output_port(0), controller.get_input_port(0))
+    builder.Connect(controller.get_output_port(0), plant.get_input_port(0))
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(steps - 0.5)
+    reached = plant.GetMyContextFromRoot(simulator.get_context()).get_discrete_state_vector()
+    expected = mpc.pwa.simulate(x0, mpc.control, steps).states[-1]
+    assert reached.CopyToVector() == pytest.approx(expected, abs=1e-9)
+
+
+def test_missing_state_bounds_are_refused_by_name():
+    with pytest.raises(ModelError, match="state_bounds"):
+        HybridMPC(four_cell.make_system(), 3, four_cell.Q, four_cell.R)
+    with pytest.raises(ModelError, match=r"coordinates \[1\]"):
+        HybridMPC(four_cell.make_system(), 3, four_cell.Q, four_cell.R,
+                  state_bounds=([-1.0, -np.inf], [1.0, np.inf]))
+
+
+def test_split_inputs_need_input_bounds():
+    with pytest.raises(ModelError, match="input_bounds"):
+        HybridMPC(affine_two_mode_system(), 3, np.eye(2), np.eye(1))
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    ({"horizon": 0}, ShapeError, "horizon"),
+    ({"horizon": 2.5}, ShapeError, "horizon"),
+    ({"formulation": "sos1"}, MethodError, "formulation"),
+    ({"solver": "cplex"}, MethodError, "solver"),
+    ({"relaxation_solver": "scs"}, MethodError, "relaxation"),
+    ({"terminal_cost": np.eye(3)}, ShapeError, "terminal_cost"),
+    ({"terminal_cost": -np.eye(2)}, CostError, "terminal_cost"),
+    ({"state_bounds": ([1.0, 1.0], [-1.0, -1.0])}, ShapeError, "state_bounds"),
+    ({"state_bounds": ([1.0], [2.0])}, ShapeError, "state_bounds"),
+    ({"input_bounds": "wide"}, ShapeError, "input_bounds"),
+    ({"solver_options": {"gap": 0.0}}, MethodError, "gap"),
+])
+def test_bad_arguments_raise_named_errors(kwargs, error, match):
+    kwargs = {"horizon": 2, **kwargs}
+    with pytest.raises(error, match=match):
+        four_cell_mpc(**kwargs)
+
+
+@pytest.mark.skipif(HAS_SCIP, reason="pyscipopt is installed")
+def test_scip_without_pyscipopt_names_the_extra():
+    with pytest.raises(MethodError, match="pyscipopt"):
+        four_cell_mpc(2, solver="scip")
+
+
+def test_unlicensed_solver_is_refused():
+    from pydrake.solvers import GurobiSolver
+    if GurobiSolver().available() and GurobiSolver().enabled():
+        pytest.skip("Gurobi is licensed here")
+    with pytest.raises(MethodError, match="gurobi"):
+        four_cell_mpc(2, solver="gurobi")
+
+
+def test_bad_initial_states_raise_named_errors():
+    mpc = four_cell_mpc(2)
+    with pytest.raises(OutsideDomainError, match="x0"):
+        mpc.solve([11.0, 0.0])
+    with pytest.raises(ShapeError, match="x0"):
+        mpc.solve([1.0, 2.0, 3.0])
+    with pytest.raises(MethodError, match="max_sequences"):
+        brute_force(mpc, [1.0, 1.0], max_sequences=10)
