@@ -128,11 +128,84 @@ def contact_walls(out_dir, quick):
     return rows
 
 
+def pwa_controller(out_dir, quick):
+    """Section IV (not evaluated in the paper): the PWA controller of the BMIs (29) against
+    SDP2* on the contact-wall systems: certified bound and cost summed over seeded runs."""
+    from .bmi import synthesize_pwa
+    from .systems import pendulum_wall, spring_wall
+
+    rows = []
+    for name, module in (("spring_wall", spring_wall), ("pendulum_wall", pendulum_wall)):
+        pwa = module.make_system()
+        pwa_result = synthesize_pwa(pwa, module.Q, module.R)
+        pl_result = pwa_result.start
+        rows.append(Row(name, "PWA (29) certificate", "passed" if pwa_result.success else "FAILED",
+                        None, pwa_result.message))
+        if not pwa_result.success:
+            continue
+        half = len(pwa.domain.b()) // 2
+        states = initial_states_in_box(-0.6 * pwa.domain.b()[half:], 0.6 * pwa.domain.b()[:half],
+                                       20 if quick else 100, seed=3)
+        totals = {}
+        for label, result in (("SDP2*", pl_result), ("PWA", pwa_result)):
+            runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)
+            totals[label] = (float(np.sum(runs.costs)),
+                             float(sum(result.cost_bound(x) for x in states)))
+        rows += [
+            Row(name, f"sum of bounds over {len(states)} runs: PWA / SDP2*",
+                totals["PWA"][1] / totals["SDP2*"][1]),
+            Row(name, f"sum of costs over {len(states)} runs: PWA / SDP2*",
+                totals["PWA"][0] / totals["SDP2*"][0]),
+            Row(name, "alternation steps, seconds",
+                f"{len(pwa_result.iterations)}, {pwa_result.solve_time:.2f}"),
+        ]
+    return rows
+
+
+def mpc_baseline(out_dir, quick):
+    """The paper's argument against hybrid MPC, measured on the 4-cell system from
+    x0 = [-4, -5]: online seconds per control step and the closed-loop cost."""
+    from .mpc import HybridMPC
+    from .sweep import closed_loop_cost
+    from .systems import four_cell as system
+
+    pwa = system.make_system()
+    sdp2 = synthesize_pl(pwa, system.Q, system.R)
+    law_time = _seconds_per_call(sdp2.controller, system.PAPER_X0)
+    sdp2_cost = pwa.simulate(system.PAPER_X0, sdp2.controller, 300, system.Q, system.R).cost
+    rows = [Row("mpc", "SDP2 law: seconds per control step", law_time),
+            Row("mpc", "SDP2 closed-loop cost", sdp2_cost)]
+    for horizon in (5,) if quick else (5, 10):
+        mpc = HybridMPC(pwa, horizon, system.Q, system.R, formulation="convex-hull",
+                        state_bounds=(-10 * np.ones(2), 10 * np.ones(2)),
+                        solver_options={"max_explored_nodes": 5000})
+        solution = mpc.solve(system.PAPER_X0)
+        closed_loop = closed_loop_cost(pwa, mpc.control, system.PAPER_X0, system.Q, system.R,
+                                       max_steps=300, tol=1e-4)
+        rows += [
+            Row("mpc", f"MIQP MPC N={horizon}: seconds per step / SDP2 law's",
+                solution.solve_time / law_time, None,
+                f"{solution.solve_time:.3g} s per step, Drake branch and bound ({solution.status})"),
+            Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's",
+                closed_loop.cost / sdp2_cost, None, "MPC run stops at norm(x) <= 1e-4 norm(x0)"),
+        ]
+    return rows
+
+
+def _seconds_per_call(function, argument, repeats=200):
+    start = time.perf_counter()
+    for _ in range(repeats):
+        function(argument)
+    return (time.perf_counter() - start) / repeats
+
+
 #: The experiments run by :func:`reproduce`, in order.
 EXPERIMENTS = {
     "cartpole": cartpole,
     "four_cell": four_cell,
     "contact_walls": contact_walls,
+    "pwa_controller": pwa_controller,
+    "mpc_baseline": mpc_baseline,
 }
 
 
