@@ -2,38 +2,21 @@
 
 import numpy as np
 import pytest
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
+from pwaqr_drake.testing import dare_gain, random_stabilizable_system
 
-def dare_gain(A, B, Q, R):
-    """``(K, P)`` of the DARE in the paper's sign convention ``u = K x``."""
-    P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
-    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), P
+__all__ = ["dare_gain", "random_linear_systems"]
 
 
 def random_linear_systems(count, seed):
-    """``count`` random ``(A, B, Q, R)`` with n up to 10 and m up to 4, stabilizable and
-    detectable (the DARE has a stabilizing solution); every other Q is rank deficient."""
+    """``count`` random ``(A, B, Q, R)`` with n up to 10 and m up to 4 whose DARE has a
+    stabilizing solution; every other Q is diagonal and rank deficient."""
     rng = np.random.default_rng(seed)
     systems = []
-    while len(systems) < count:
+    for index in range(count):
         n = int(rng.integers(2, 11))
         m = int(rng.integers(1, min(4, n) + 1))
-        A = rng.normal(size=(n, n)) * rng.uniform(0.5, 1.5) / np.sqrt(n)
-        B = rng.normal(size=(n, m))
-        if len(systems) % 2:
-            C = rng.normal(size=(n, n))
-            Q = C.T @ C + 1e-3 * np.eye(n)
-        else:
-            # Diagonal with exact zeros: rank deficient, yet exactly PSD for Drake's check.
-            Q = np.diag(rng.uniform(0.1, 3.0, n) * (rng.uniform(size=n) < 0.7))
-        G = rng.normal(size=(m, m))
-        R = G @ G.T + 0.1 * np.eye(m)
-        try:
-            dare_gain(A, B, Q, R)
-        except RuntimeError:
-            continue
-        systems.append((A, B, Q, R))
+        systems.append(random_stabilizable_system(rng, n, m, diagonal_q=index % 2 == 0))
     return systems
 
 
