@@ -128,6 +128,31 @@ def contact_walls(out_dir, quick):
     return rows
 
 
+def box_valkyrie(out_dir, quick):
+    """Section V-C: SDP2* on the box Valkyrie, push recovery on the contact plant against the
+    no-contact LQR, the Meshcat recording and the fig. 6-like stills."""
+    from .systems import box_valkyrie as system
+
+    numbers = system.reproduce(out_dir, quick)
+    layout, sdp = numbers["layout"], numbers["sdp2_star"]
+    contact = max(run["right_hand_contact_steps"] for run in numbers["sdp2_star_runs"])
+    return [
+        Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
+            f"plant {layout['plant_states']}/{layout['inputs']}, PWA {layout['pwa_states']}/"
+            f"{layout['inputs']}/{layout['modes']}", "20/8/4", "see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
+            f"{sdp['build_time']:.2f} / {sdp['solve_time']:.1f}", None, sdp["solver"]),
+        Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
+            f"{numbers['largest_recovered']['sdp2_star']:g} / "
+            f"{numbers['largest_recovered']['lqr']:g}"),
+        Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
+            numbers["shown_settle_steps"], "about 30"),
+        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)", contact,
+            "hand contacts the wall", "not reproduced: see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "Meshcat recording", "box_valkyrie_meshcat.html"),
+    ]
+
+
 def pwa_controller(out_dir, quick):
     """Section IV (not evaluated in the paper): the PWA controller of the BMIs (29) against
     SDP2* on the contact-wall systems: certified bound and cost summed over seeded runs."""
@@ -204,6 +229,7 @@ EXPERIMENTS = {
     "cartpole": cartpole,
     "four_cell": four_cell,
     "contact_walls": contact_walls,
+    "box_valkyrie": box_valkyrie,
     "pwa_controller": pwa_controller,
     "mpc_baseline": mpc_baseline,
 }

@@ -150,23 +150,87 @@ def _cost_factor(Q):
     return (vectors[:, keep] * np.sqrt(eigenvalues[keep])).T
 
 
+def decoupled_groups(pwa, Q, R, x0=None, slabs=None):
+    """Partition the states and inputs into groups that no data of the SDP couples.
+
+    Two states (or a state and an input) are coupled when an entry of some ``A_i``,
+    ``B_i``, ``Q_i`` or ``R_i`` links them, when both carry an affine term ``c_i`` or a
+    slab row ``F`` of the same mode (they share the constant row of (19)/(20)), or when
+    both are nonzero in ``x0`` (the start block of (18)/(25)). The groups are the
+    connected components. If every datum is block diagonal in them, the LMIs of every
+    method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
+    restricted to the same blocks, and the restriction loses nothing: the principal
+    submatrices of a feasible ``(W, Y)`` are feasible and carry the same objective
+    (``trace W`` and ``gamma`` are unchanged). So one big block per pair becomes several
+    small ones, and an interior-point solver's work per iteration (cubic in the block
+    size) drops accordingly.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        ``(states, inputs)`` index arrays per group; inputs that act on no state join the
+        first group.
+    """
+    n, m = pwa.num_states, pwa.num_inputs
+    parent = list(range(n + m))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    def join(indices):
+        indices = [int(k) for k in indices]
+        for k in indices[1:]:
+            parent[find(k)] = find(indices[0])
+
+    for i in range(pwa.num_modes):
+        for a, b in zip(*np.nonzero(pwa.A[i])):
+            join([a, b])
+        for a, u in zip(*np.nonzero(pwa.B[i])):
+            join([a, n + u])
+        for a, b in zip(*np.nonzero(Q[i])):
+            join([a, b])
+        for u, v in zip(*np.nonzero(R[i])):
+            join([n + u, n + v])
+        shared = list(np.flatnonzero(pwa.c[i]))
+        for slab in (slabs or {}).get(i, ()):
+            shared += list(np.flatnonzero(slab.F))
+        join(shared)
+    if x0 is not None:
+        join(np.flatnonzero(x0))
+    roots = [find(a) for a in range(n)]
+    groups = [(np.array([a for a in range(n) if roots[a] == r]),
+               np.array([u for u in range(m) if find(n + u) == r], dtype=int))
+              for r in dict.fromkeys(roots)]
+    free = [u for u in range(m) if find(n + u) not in roots]
+    if free:
+        groups[0] = (groups[0][0], np.sort(np.concatenate([groups[0][1], free])).astype(int))
+    return groups
+
+
 class _Formulation:
     """One pass of a method in recentred variables ``W_i = T_i W'_i T_i'``, ``Y_i = Y'_i T_i'``.
 
     Recentring is a congruence of every block by ``diag(T_i^{-1}, T_j^{-1}, 1, I, I)``, so
     each block keeps the paper's form with the data ``T_j^{-1} A_i T_i``, ``T_j^{-1} B_i``,
-    ``T_j^{-1} c_i``, ``F T_i`` and ``C_i T_i``.
+    ``T_j^{-1} c_i``, ``F T_i`` and ``C_i T_i``. ``W_i`` and ``Y_i`` are block diagonal in the
+    :func:`decoupled_groups` (so is every ``T_i``, being a Cholesky factor of such a ``W_i``),
+    and every block of the paper is imposed as one LMI per group.
     """
 
-    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T):
-        self.pwa, self.method, self.T = pwa, method, T
-        n, m = pwa.num_states, pwa.num_inputs
+    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups):
+        self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
+        self.slab_modes = set(slabs)
         base = method.rstrip("*")
         prog = MathematicalProgram()
         self.prog = prog
-        self.W = [MatrixVariable(prog, n, n, symmetric=True, name=f"W{i}")
-                  for i in range(pwa.num_modes)]
-        self.Y = [MatrixVariable(prog, m, n, name=f"Y{i}") for i in range(pwa.num_modes)]
+        s = pwa.num_modes
+        self.W = [[MatrixVariable(prog, len(x), len(x), symmetric=True, name=f"W{i}_{g}")
+                   for g, (x, _) in enumerate(groups)] for i in range(s)]
+        self.Y = [[MatrixVariable(prog, len(u), len(x), name=f"Y{i}_{g}")
+                   for g, (x, u) in enumerate(groups)] for i in range(s)]
         self.gamma = MatrixVariable(prog, 1, 1, name="gamma") if base in _NEEDS_X0 else None
         self.margin = MatrixVariable(prog, 1, 1, name="t") if method == "stabilize" else None
         self.beta = {}
@@ -176,60 +240,71 @@ class _Formulation:
             A = T_inv[j] @ pwa.A[i] @ T[i]
             B = T_inv[j] @ pwa.B[i]
             c = T_inv[j] @ pwa.c[i]
-            costs = None if method == "stabilize" else (_cost_factor(Q[i]) @ T[i],
-                                                        np.linalg.cholesky(R[i]).T)
-            if i in slabs:
-                for p, slab in enumerate(slabs[i]):
-                    beta = MatrixVariable(prog, 1, 1, name=f"beta{i}_{j}_{p}")
-                    self.beta[(i, j, p)] = beta
-                    self._add_block((i, j, p), i, j, A, B, costs,
-                                    slab=(slab.F @ T[i], slab.f, c, beta))
-            else:
-                self._add_block((i, j), i, j, A, B, costs)
+            for g, (x, u) in enumerate(groups):
+                sub = np.ix_(x, x)
+                costs = None if method == "stabilize" else (
+                    _cost_factor(Q[i][sub]) @ T[i][sub], np.linalg.cholesky(R[i][np.ix_(u, u)]).T)
+                args = (i, j, g, A[sub], B[np.ix_(x, u)], costs)
+                if i in slabs and np.any(slabs[i][0].F[x]):
+                    for p, slab in enumerate(slabs[i]):
+                        beta = MatrixVariable(prog, 1, 1, name=f"beta{i}_{j}_{p}")
+                        self.beta[(i, j, p)] = beta
+                        self._add_block((i, j, p, g), *args,
+                                        slab=((slab.F @ T[i])[x], slab.f, c[x], beta))
+                else:
+                    self._add_block((i, j, g), *args)
         if base in _NEEDS_X0:
             i0 = pwa.mode_of(x0)
-            start = AffineBlockMatrix([1, n])
+            g0 = next(g for g, (x, _) in enumerate(groups) if np.any(x0[x]) or len(groups) == 1)
+            x = groups[g0][0]
+            start = AffineBlockMatrix([1, len(x)])
             if base == "SDP1":
                 start.add_scaled(0, 0, self.gamma, np.ones((1, 1)))
             else:
                 start.add_constant(0, 0, np.ones((1, 1)))
-            start.add_constant(1, 0, (T_inv[i0] @ x0)[:, None])
-            start.add(1, 1, self.W[i0])
+            start.add_constant(1, 0, (T_inv[i0] @ x0)[x][:, None])
+            start.add(1, 1, self.W[i0][g0])
             start.bind(prog)
             prog.AddLinearCost(self.gamma.coefficients(np.ones((1, 1))), 0.0, self.gamma.variables)
         elif base == "SDP2":
-            for i, W in enumerate(self.W):
-                prog.AddLinearCost(-W.coefficients(T[i].T @ T[i]), 0.0, W.variables)
+            for i in range(s):
+                weight = T[i].T @ T[i]
+                for (x, _), W in zip(groups, self.W[i]):
+                    prog.AddLinearCost(-W.coefficients(weight[np.ix_(x, x)]), 0.0, W.variables)
         elif method == "stabilize":
-            for i, W in enumerate(self.W):
-                bound = AffineBlockMatrix([n])
-                bound.add_constant(0, 0, T_inv[i] @ T_inv[i].T)
-                bound.add(0, 0, W, left=-np.eye(n))
-                bound.bind(prog)
+            for i in range(s):
+                bound_matrix = T_inv[i] @ T_inv[i].T
+                for (x, _), W in zip(groups, self.W[i]):
+                    bound = AffineBlockMatrix([len(x)])
+                    bound.add_constant(0, 0, bound_matrix[np.ix_(x, x)])
+                    bound.add(0, 0, W, left=-np.eye(len(x)))
+                    bound.bind(prog)
             prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
 
-    def _add_block(self, key, i, j, A, B, costs, slab=None):
-        """(17)/(19) (``slab`` None) or (20), or (11)/(10) when ``costs`` is None."""
+    def _add_block(self, key, i, j, g, A, B, costs, slab=None):
+        """(17)/(19) (``slab`` None) or (20), or (11)/(10) when ``costs`` is None, for the
+        states and inputs of group ``g``."""
         n, m = B.shape
+        W_i, W_j, Y_i = self.W[i][g], self.W[j][g], self.Y[i][g]
         sizes = [n, n] + ([1] if slab is not None else [])
         if costs is not None:
             sizes += [costs[0].shape[0], m]
         block = AffineBlockMatrix(sizes)
-        block.add(0, 0, self.W[i])
-        block.add(1, 0, self.W[i], left=A)
-        block.add(1, 0, self.Y[i], left=B)
-        block.add(1, 1, self.W[j])
+        block.add(0, 0, W_i)
+        block.add(1, 0, W_i, left=A)
+        block.add(1, 0, Y_i, left=B)
+        block.add(1, 1, W_j)
         if slab is not None:
             F, f, c, beta = slab
             block.add_scaled(1, 1, beta, np.outer(c, c))
-            block.add(2, 0, self.W[i], left=F[None, :])
+            block.add(2, 0, W_i, left=F[None, :])
             block.add_scaled(2, 1, beta, f * c[None, :])
             block.add_scaled(2, 2, beta, np.array([[f * f - 1.0]]))
         if costs is not None:
             C, R_half = costs
             first = len(sizes) - 2
-            block.add(first, 0, self.W[i], left=C)
-            block.add(first + 1, 0, self.Y[i], left=R_half)
+            block.add(first, 0, W_i, left=C)
+            block.add(first + 1, 0, Y_i, left=R_half)
             for k, size in ((first, C.shape[0]), (first + 1, m)):
                 if self.method.rstrip("*") == "SDP4":
                     block.add_scaled(k, k, self.gamma, np.eye(size))
@@ -245,11 +320,23 @@ class _Formulation:
         result = solver.Solve(self.prog, None, options)
         return result, time.perf_counter() - start
 
+    def _assemble(self, result, variables, shape):
+        """The full per-mode matrices from the group blocks of ``variables``."""
+        full = []
+        for blocks in variables:
+            value = np.zeros(shape)
+            for (x, u), block in zip(self.groups, blocks):
+                rows = x if shape[0] == shape[1] else u
+                value[np.ix_(rows, x)] = block.value(result)
+            full.append(value)
+        return full
+
     def values(self, result):
         """Original-coordinate ``W``, ``Y``, recentred ``W'``, ``gamma`` and ``beta``."""
-        Wp = [v.value(result) for v in self.W]
+        n, m = self.pwa.num_states, self.pwa.num_inputs
+        Wp = self._assemble(result, self.W, (n, n))
         W = [t @ w @ t.T for t, w in zip(self.T, Wp)]
-        Y = [v.value(result) @ t.T for t, v in zip(self.T, self.Y)]
+        Y = [y @ t.T for t, y in zip(self.T, self._assemble(result, self.Y, (m, n)))]
         gamma = float(self.gamma.value(result)[0, 0]) if self.gamma is not None else None
         beta = {key: float(v.value(result)[0, 0]) for key, v in self.beta.items()}
         return W, Y, Wp, gamma, beta
@@ -257,10 +344,10 @@ class _Formulation:
     def gain_weights(self, result, Wp):
         """P-space complementarity weights ``Omega_ij = W_i Z11_ij W_i`` of the (17)/(19)
         blocks, from the solver's duals; None when the solver gives no usable dual."""
-        weights = {}
+        duals = {}
         n = self.pwa.num_states
         for key, (block, binding) in self.blocks.items():
-            if len(key) == 3:
+            if len(key) == 4:
                 continue
             dual = dual_matrix(result, binding, block.size)
             if dual is None:
@@ -269,8 +356,16 @@ class _Formulation:
             # A dual that does not annihilate the LMI (wrong convention, no dual) is unusable.
             if np.linalg.norm(value @ dual) > 1e-3 * np.linalg.norm(value) * np.linalg.norm(dual):
                 return None
-            embed = self.T[key[0]] @ Wp[key[0]]
-            weights[key] = embed @ dual[:n, :n] @ embed.T
+            x = self.groups[key[2]][0]
+            full = duals.setdefault(key[:2], np.zeros((n, n)))
+            full[np.ix_(x, x)] = dual[:len(x), :len(x)]
+        weights = {}
+        for (i, j), dual in duals.items():
+            # Pairs of slab modes have (20) blocks, which the refinement does not use.
+            if i in self.slab_modes:
+                continue
+            embed = self.T[i] @ Wp[i]
+            weights[(i, j)] = embed @ dual @ embed.T
         return weights
 
 
@@ -403,9 +498,11 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     options = make_options(solver_name, solver_instance, solver_options)
     times = {"build": 0.0, "solve": 0.0}
 
+    groups = decoupled_groups(pwa, Q, R, x0, slabs)
+
     def solve_pass(T):
         start = time.perf_counter()
-        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T)
+        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups)
         times["build"] += time.perf_counter() - start
         result, seconds = formulation.solve(solver_instance, options)
         times["solve"] += seconds

@@ -1,0 +1,55 @@
+"""The box Valkyrie Meshcat recording renders in a real browser (headless Chromium).
+
+Skipped when ``chromium`` is not on PATH (CI: ``apt-get install -y chromium``).
+"""
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from PIL import Image
+from pydrake.geometry import Meshcat
+
+from pwaqr_drake.meshcat_tools import record_to_html
+from pwaqr_drake.systems import box_valkyrie as bv
+from pwaqr_drake.systems.box_valkyrie_meshcat import add_static_scene, record_push, save_pose_sequence
+
+PARAMS = bv.BoxValkyrieParameters()
+CHROMIUM = shutil.which("chromium")
+
+
+def screenshot(html, png, tmp_path):
+    subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync",
+                    f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
+                    "--virtual-time-budget=8000", f"--screenshot={png}", f"file://{html}"],
+                   check=True, capture_output=True, timeout=120)
+    return np.asarray(Image.open(png).convert("RGB"), dtype=float)
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return Meshcat()
+
+
+def test_pose_sequence_png(tmp_path):
+    run = bv.simulate_push(bv.no_contact_lqr(PARAMS), 0.3, PARAMS, steps=30)
+    path = save_pose_sequence(PARAMS, run["plant_states"], tmp_path / "poses.png")
+    assert Image.open(path).size[0] > 600
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not on PATH (apt-get install chromium)")
+def test_recording_renders_in_chromium(meshcat, tmp_path):
+    html = record_push(bv.no_contact_lqr(PARAMS), 0.3, tmp_path / "push.html", PARAMS,
+                       steps=20, meshcat=meshcat)
+    assert html.stat().st_size > 100_000
+    robot = screenshot(html, tmp_path / "robot.png", tmp_path)
+    meshcat.Delete()
+    add_static_scene(meshcat, PARAMS)
+    empty_html = record_to_html(meshcat, lambda: None, tmp_path / "empty.html")
+    empty = screenshot(empty_html, tmp_path / "empty.png", tmp_path)
+    assert robot.std() > 1.0                       # not a blank page
+    # The red body box is drawn: many pixels differ from the scene without the robot.
+    assert np.mean(np.abs(robot - empty).max(axis=2) > 30) > 0.002
