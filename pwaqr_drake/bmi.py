@@ -278,6 +278,28 @@ def _halfspace_term(block, row, variable, H, h, n):
     block.add(row, row, variable, left=-e @ h[None, :], right=e.T)
 
 
+def _add_cell_terms(program, block, key, slab, facets, terms):
+    """Add the S-procedure terms of pair ``key = (i, j, p)`` to ``block`` and bind it.
+
+    The slab term ``lambda [F'F, F'f; fF, f^2 - 1]`` (when ``slab`` is given) and the
+    half-space term of the cell's facets (when ``facets`` is given), each with new
+    nonnegative multipliers, recorded in ``terms[(i, j)]``.
+    """
+    i, j, p = key
+    entry = {}
+    if slab is not None:
+        lam = program.nonnegative(1, f"lam{i}_{j}_{p}")
+        block.add_scaled(0, 0, lam, slab.matrix())
+        entry["slab"] = (lam, slab.matrix())
+    if facets is not None:
+        H, h = facets[i]
+        mu = program.nonnegative(len(h), f"mu{i}_{j}_{p}")
+        _halfspace_term(block, 0, mu, H, h, H.shape[1])
+        entry["halfspace"] = (mu, H, h)
+    block.bind(program.prog)
+    terms.setdefault((i, j), []).append(entry)
+
+
 class _Program:
     """A Drake program with the bookkeeping of nonnegative multipliers."""
 
@@ -332,18 +354,8 @@ def _v_step(pwa, Q, R, K, b, transitions, slabs, facets, positivity, points, cel
             add_value(block, i, 1.0)
             add_value(block, j, -1.0, left=step)
             block.add_constant(0, 0, -stage)
-            entry = {}
-            if slab is not None:
-                lam = program.nonnegative(1, f"lam{i}_{j}_{p}")
-                block.add_scaled(0, 0, lam, slab.matrix())
-                entry["slab"] = (lam, slab.matrix())
-            if cell_bounds:
-                H, h = facets[i]
-                mu = program.nonnegative(len(h), f"mu{i}_{j}_{p}")
-                _halfspace_term(block, 0, mu, H, h, n)
-                entry["halfspace"] = (mu, H, h)
-            block.bind(program.prog)
-            terms.setdefault((i, j), []).append(entry)
+            _add_cell_terms(program, block, (i, j, p), slab, facets if cell_bounds else None,
+                            terms)
     for i in range(s):
         definite = AffineBlockMatrix([n])
         definite.add(0, 0, P[i])
@@ -436,18 +448,8 @@ def _k_step(pwa, Q, R, P, q, r, transitions, slabs, facets, cell_bounds, affine,
             if C.shape[0]:
                 block.add_constant(3, 0, C @ L)
                 block.add_scaled(3, 3, theta, np.eye(C.shape[0]))
-            entry = {}
-            if slab is not None:
-                lam = program.nonnegative(1, f"lam{i}_{j}_{p}")
-                block.add_scaled(0, 0, lam, slab.matrix())
-                entry["slab"] = (lam, slab.matrix())
-            if cell_bounds:
-                H, h = facets[i]
-                mu = program.nonnegative(len(h), f"mu{i}_{j}_{p}")
-                _halfspace_term(block, 0, mu, H, h, n)
-                entry["halfspace"] = (mu, H, h)
-            block.bind(program.prog)
-            terms.setdefault((i, j), []).append(entry)
+            _add_cell_terms(program, block, (i, j, p), slab, facets if cell_bounds else None,
+                            terms)
     program.prog.AddLinearCost(np.ones(1), 0.0, theta.variables)
     result = solver.Solve(program.prog, None, options)
     status = result.get_solution_result().name
@@ -660,6 +662,8 @@ def synthesize_pwa(pwa, Q, R, transitions=None, slabs=None, positivity_facets=No
             controller=law if success else None)
 
     sprocedure = None
+    # The gains the last successful V-step certified (restored if a later V-step fails).
+    previous = (K, b)
     for iteration in range(1, max_iterations + 2):
         began = time.perf_counter()
         status, values = _v_step(pwa, Q, R, K, b, transitions, slabs, facets, positivity,

@@ -20,9 +20,7 @@ import numpy as np
 from pydrake.symbolic import Variable, cos, max as symbolic_max, sin
 from pydrake.systems.primitives import SymbolicVectorSystem
 
-from pwaqr_drake import box
-from pwaqr_drake.drake_systems import OperatingPoint
-from pwaqr_drake.taylor import taylor_pwa
+from ._wall import two_cell_wall_pwa
 
 
 @dataclass(frozen=True)
@@ -55,10 +53,5 @@ def make_continuous_system(params=PendulumWallParameters()):
 
 def make_system(params=PendulumWallParameters()):
     """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 on the wall."""
-    a, w, rate = params.angle_limit, params.wall_angle, params.rate_limit
-    free = box([-a, -rate], [w, rate])
-    wall = box([w, -rate], [a, rate])
-    upright = OperatingPoint(np.zeros(2), np.zeros(1))
-    points = [upright, OperatingPoint(np.array([0.5 * (w + a), 0.0]), np.zeros(1))]
-    return taylor_pwa(make_continuous_system(params), points, [free, wall], upright,
-                      params.time_step, discretization="zoh", domain=box([-a, -rate], [a, rate]))
+    return two_cell_wall_pwa(make_continuous_system(params), params.wall_angle,
+                             params.angle_limit, params.rate_limit, params.time_step)

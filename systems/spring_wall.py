@@ -15,9 +15,7 @@ import numpy as np
 from pydrake.symbolic import Variable, max as symbolic_max
 from pydrake.systems.primitives import SymbolicVectorSystem
 
-from pwaqr_drake import box
-from pwaqr_drake.drake_systems import OperatingPoint
-from pwaqr_drake.taylor import taylor_pwa
+from ._wall import two_cell_wall_pwa
 
 
 @dataclass(frozen=True)
@@ -45,11 +43,5 @@ def make_continuous_system(params=SpringWallParameters()):
 
 def make_system(params=SpringWallParameters()):
     """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 against the wall."""
-    P, V = params.position_limit, params.velocity_limit
-    free = box([-P, -V], [params.wall, V])
-    wall = box([params.wall, -V], [P, V])
-    points = [OperatingPoint(np.zeros(2), np.zeros(1)),
-              OperatingPoint(np.array([0.5 * (params.wall + P), 0.0]), np.zeros(1))]
-    return taylor_pwa(make_continuous_system(params), points, [free, wall],
-                      OperatingPoint(np.zeros(2), np.zeros(1)), params.time_step,
-                      discretization="zoh", domain=box([-P, -V], [P, V]))
+    return two_cell_wall_pwa(make_continuous_system(params), params.wall, params.position_limit,
+                             params.velocity_limit, params.time_step)
