@@ -63,10 +63,6 @@ def make_options(name, solver, overrides=None):
     return options
 
 
-#: Solver statuses that Drake reports as ``kSolutionFound`` but that mean reduced accuracy.
-_INACCURATE = ("status=AlmostSolved", "scs_status=2")
-
-
 @dataclass(frozen=True)
 class SolveReport:
     """What the solver said.
@@ -90,14 +86,9 @@ class SolveReport:
 
     @property
     def solved(self):
-        """True when Drake reports ``kSolutionFound``."""
+        """True when Drake reports ``kSolutionFound`` (which includes Clarabel's
+        ``AlmostSolved`` and SCS's "solved inaccurate": see ``status``)."""
         return self.solution_result == "kSolutionFound"
-
-    @property
-    def accurate(self):
-        """``solved`` and not flagged inaccurate by the solver (Drake maps Clarabel's
-        ``AlmostSolved`` and SCS's "solved inaccurate" to ``kSolutionFound`` too)."""
-        return self.solved and self.status not in _INACCURATE
 
 
 def solver_status(result):

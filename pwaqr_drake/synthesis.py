@@ -69,7 +69,7 @@ _NEEDS_X0 = ("SDP1", "SDP4")
 _CELL_BOUNDED = ("SDP1*", "SDP2*", "SDP3*", "SDP4*", "stabilize")
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
-#: solver reports an accurate solution.
+#: solver reports a solution.
 INITIAL_SCALES = (1.0, 10.0, 0.1, 100.0, 0.01)
 
 
@@ -519,14 +519,14 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
             message=message, controller=None)
 
     # Interior-point solvers are sensitive to the scale of W (the SDP1* pendulum fails at
-    # W' = W and solves at W' = 100 W); on a failed or inaccurate pass, rescale and retry.
-    attempts = []
+    # W' = W and solves at W' = 100 W); on a failed pass, rescale and retry. A pass that is
+    # solved but flagged inaccurate is kept: the recentred pass sharpens it and the
+    # certificate judges it (retrying it cost the box Valkyrie 5x for nothing).
     for scale in INITIAL_SCALES:
-        attempts.append(solve_pass([np.eye(pwa.num_states) / np.sqrt(scale)] * pwa.num_modes))
-        if attempts[-1][2].accurate:
+        formulation, result, report = solve_pass(
+            [np.eye(pwa.num_states) / np.sqrt(scale)] * pwa.num_modes)
+        if report.solved:
             break
-    formulation, result, report = (next((a for a in attempts if a[2].accurate), None)
-                                   or next((a for a in attempts if a[2].solved), attempts[0]))
     report = dataclasses.replace(report, build_time=times["build"], solve_time=times["solve"])
     if not report.solved:
         return failure(report, f"solver {solver_name} failed: {report.solution_result} "
