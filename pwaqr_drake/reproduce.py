@@ -148,7 +148,7 @@ def box_valkyrie(out_dir, quick):
         Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
             numbers["shown_settle_steps"], "about 30"),
         Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)", contact,
-            "hand contacts the wall", "not reproduced: see docs/box_valkyrie.md"),
+            "hand contacts the wall", "a brief push (1-2 steps); see docs/box_valkyrie.md"),
         Row("box_valkyrie", "Meshcat recording", "box_valkyrie_meshcat.html"),
     ]
 

@@ -40,14 +40,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat
 from pydrake.geometry.optimization import HPolyhedron
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 
-from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineControlLaw,
+from pwaqr_drake import (MethodError, ModelError, OutsideDomainError, PiecewiseAffineControlLaw,
                          PiecewiseAffineSystem, ShapeError, synthesize_pl)
 from pwaqr_drake.cells import automatic_slabs
 from pwaqr_drake.drake_systems import PiecewiseLinearController, build_closed_loop
@@ -106,7 +105,11 @@ class BoxValkyrieParameters:
     foot_x : float
         Feet at x = -foot_x and +foot_x.
     hand_x, hand_z : float
-        Nominal hand points (+-hand_x, hand_z): chest height, arms held out towards the walls.
+        Nominal hand points (+-hand_x, hand_z): chest height, arms held out with the palms
+        2 cm short of the walls (braced, as in a narrow corridor). With a 10 cm gap the PL
+        controller of SDP2* never reaches the wall for pushes the feet cannot handle: the
+        wall's affine term ``k * hand_gap`` (2000 N at 10 cm) makes the contact mode costly
+        to certify (docs/box_valkyrie.md, "Design").
     wall_x : float
         Walls at x = -wall_x and +wall_x (the paper's 0.5).
     foot_reach, hand_reach : (float, float)
@@ -128,7 +131,7 @@ class BoxValkyrieParameters:
     time_step: float = 0.05
     com_height: float = 1.0
     foot_x: float = 0.2
-    hand_x: float = 0.4
+    hand_x: float = 0.48
     hand_z: float = 1.2
     wall_x: float = 0.5
     foot_reach: tuple = (0.25, 0.1)
@@ -171,18 +174,30 @@ class BoxValkyrieParameters:
         return self.wall_x - self.hand_x
 
 
+#: Weight of each foot's horizontal displacement dx in Q (per m^2). The foot friction force
+#: is ``k dx``, so this is 1e5 / k^2 = 2.5e-4 per N^2 of foot shear at k = 2e4: the floor
+#: friction is the scarce budget (its cone is a hard limit of the plant), the wall force
+#: (priced only through the hand offset, weight 1) is cheap, so decelerating with the hand
+#: is preferred. With weight 1 the feet take the whole push at once and slide at 0.4 m/s.
+FOOT_SHEAR_WEIGHT = 1.0e5
+
+
 #: Cost of (12) used for synthesis (the paper gives none): the CoM position and velocity
-#: dominate, the limb coordinates keep the posture, and R prices limb speed.
+#: dominate, foot shear is expensive, the other limb coordinates keep the posture, and R
+#: prices limb speed.
 def cost_matrices(params=BoxValkyrieParameters()):
     """``(Q, R)`` of the push-recovery experiment.
 
-    ``Q`` weights the CoM position (100 per m^2) and velocity (10), the foot displacements
-    (1, their forces are ``k d``), the hand offsets (1) and the wall displacements (1); ``R``
+    ``Q`` weights the CoM position (100 per m^2) and velocity (10), the feet's horizontal
+    displacements (:data:`FOOT_SHEAR_WEIGHT`, their friction force is ``k dx``), their
+    vertical displacements (1), the hand offsets (1) and the wall displacements (1); ``R``
     weights every limb speed by 0.1 (s/m)^2, so the limbs may move fast to shape the forces.
     """
     q = np.ones(NUM_STATES)
     q[_COM] = 100.0
     q[_VEL] = 10.0
+    for foot in FEET:
+        q[_FOOT[foot][0]] = FOOT_SHEAR_WEIGHT
     return np.diag(q), 0.1 * np.eye(NUM_INPUTS)
 
 
@@ -661,7 +676,9 @@ def simulate_push(law, push, params=BoxValkyrieParameters(), steps=RECOVERY_STEP
         ``recovered``, ``settle_steps`` (first step after which the CoM stays within
         :data:`SETTLE_POSITION` and :data:`SETTLE_SPEED`; None if never), ``events``
         (counts), ``first_uncovered`` ((step, names) or None), ``right_hand_contact_steps``,
-        ``max_com_x``, ``cost`` (the cost (12) in PWA coordinates), and ``plant_states``.
+        ``max_com_x``, ``cost`` (the cost (12) in PWA coordinates), ``left_domain`` (the
+        step at which the state left the PWA domain, where a PWA control law is undefined
+        and the run stops; None if never) and ``plant_states``.
     """
     loop, plant, plant_logger, _ = build_push_recovery(law, params, meshcat)
     x0, _ = equilibrium(params)
@@ -670,13 +687,22 @@ def simulate_push(law, push, params=BoxValkyrieParameters(), steps=RECOVERY_STEP
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     plant.SetState(plant.GetMyMutableContextFromRoot(context), x0)
-    simulator.AdvanceTo(steps * params.time_step)
+    left_domain = None
+    try:
+        simulator.AdvanceTo(steps * params.time_step)
+    except OutsideDomainError:
+        # The law has no mode for the state (e.g. a bounce off the wall faster than
+        # max_speed): the push is not recovered; keep the states up to there.
+        left_domain = len(plant_logger.FindLog(context).data().T)
     states = plant_logger.FindLog(context).data().T
-    events = plant.get_output_port_events().Eval(plant.GetMyContextFromRoot(context))
-    return _summarize(params, states, events, push)
+    plant_context = plant.GetMyContextFromRoot(context)
+    if left_domain is not None:
+        states = np.vstack([states, plant.get_output_port_x().Eval(plant_context)])
+    events = plant.get_output_port_events().Eval(plant_context)
+    return _summarize(params, states, events, push, left_domain)
 
 
-def _summarize(params, states, events, push):
+def _summarize(params, states, events, push, left_domain=None):
     Q, R = cost_matrices(params)
     T, t = state_map(params)
     pwa_states = states @ T.T + t
@@ -697,13 +723,14 @@ def _summarize(params, states, events, push):
                  + np.einsum("ka,ab,kb->", inputs, R, inputs))
     return {
         "push": float(push),
-        "recovered": bool(first is None and settle is not None),
+        "recovered": bool(first is None and settle is not None and left_domain is None),
         "settle_steps": settle,
         "events": dict(zip(EVENT_NAMES, (float(v) for v in events))),
         "first_uncovered": first,
         "right_hand_contact_steps": int(np.sum(states[:, 18] >= params.wall_x)),
         "max_com_x": float(states[:, 0].max()),
         "cost": cost,
+        "left_domain": left_domain,
         "plant_states": states,
     }
 
@@ -735,6 +762,19 @@ def largest_recovered(runs):
     return best
 
 
+#: Steps drawn by :func:`reproduce` in the fig. 6-like stills.
+POSE_STAMPS = (0, 1, 2, 5, 15, 30)
+
+
+def shown_push(ours, baseline):
+    """The push of fig. 6: the smallest one of the sweep that ``ours`` recovers and the
+    ``baseline`` does not (the largest recovered by ``ours`` if there is none; 0 if none)."""
+    for a, b in sorted(zip(ours, baseline), key=lambda pair: pair[0]["push"]):
+        if a["recovered"] and not b["recovered"]:
+            return a["push"]
+    return largest_recovered(ours)
+
+
 def reproduce(out_dir, quick=True, params=BoxValkyrieParameters()):
     """Section V-C: synthesis times, push recovery of SDP2* vs. the no-contact LQR, and the
     Meshcat recording and fig. 6-like stills.
@@ -759,11 +799,13 @@ def reproduce(out_dir, quick=True, params=BoxValkyrieParameters()):
     if not result.success:
         raise MethodError(f"SDP2* on the box Valkyrie failed: {result.message}")
     lqr = no_contact_lqr(params)
-    pushes = np.round(np.arange(0.1, 0.61 if quick else 2.01, 0.1 if quick else 0.05), 3)
+    pushes = np.round(np.arange(0.2, 1.61, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
     sdp_runs, lqr_runs = push_sweep(result.controller, pushes, params), push_sweep(lqr, pushes, params)
-    show = largest_recovered(sdp_runs) or float(pushes[0])
+    show = shown_push(sdp_runs, lqr_runs) or float(pushes[0])
     run = simulate_push(result.controller, show, params)
-    save_pose_sequence(params, run["plant_states"], out_dir / "box_valkyrie_poses.png")
+    # The hand is on the wall at steps 1-2 (fig. 6 samples every 5 steps and would miss it).
+    save_pose_sequence(params, run["plant_states"], out_dir / "box_valkyrie_poses.png",
+                       stamps=POSE_STAMPS)
     record_push(result.controller, show, out_dir / "box_valkyrie_meshcat.html", params)
     numbers = {
         "quick": bool(quick),
