@@ -10,8 +10,9 @@ reporting the program build time and the solver time separately, per solver:
   ``3 s - 2`` neighbour pairs (``"neighbours"``). The neighbour set times the smaller SDP
   only: one step can cross a middle slab, so the certificate finds sampled transitions
   outside it and reports the result uncertified;
-* every mode is linear (``c_i = 0``, as SDP2 requires), ``A_i = A_0 + 0.02 G_i`` around a
-  common ``A_0 = I + 0.1 G_0`` (``G`` standard normal), and all modes share ``B`` (n x 2,
+* every mode is linear (``c_i = 0``, as SDP2 requires), ``A_i = A_0 + 0.02 G_i / sqrt(n)``
+  around a common ``A_0 = I + 0.1 G_0 / sqrt(n)`` (``G`` standard normal; the ``sqrt(n)``
+  keeps the spectrum comparable across ``n``), and all modes share ``B`` (n x 2,
   standard normal), seeded by ``(s, n)``. Independent ``A_i = I + 0.1 G_i`` made most
   families uncertifiable (near-infeasible SDPs that Clarabel ends as ``AlmostSolved``),
   which times the solver's failure, not the synthesis.
@@ -57,8 +58,9 @@ def synthetic_pwa(num_modes, num_states, seed=0):
         lower[0] = -big if i == 0 else edges[i]
         upper[0] = big if i == num_modes - 1 else edges[i + 1]
         cells.append(box(lower, upper))
-    common = np.eye(num_states) + 0.1 * rng.standard_normal((num_states, num_states))
-    A = [common + 0.02 * rng.standard_normal((num_states, num_states))
+    spread = 1.0 / np.sqrt(num_states)   # keeps the spectral radius of A_0 - I near 0.1
+    common = np.eye(num_states) + 0.1 * spread * rng.standard_normal((num_states, num_states))
+    A = [common + 0.02 * spread * rng.standard_normal((num_states, num_states))
          for _ in range(num_modes)]
     B = rng.standard_normal((num_states, INPUTS))
     return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells)
