@@ -4,7 +4,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import OutsideDomainError
+from .cells import support
+from .errors import ModelError, OutsideDomainError
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,18 @@ def initial_states_in_box(lower, upper, count, seed):
     rng = np.random.default_rng(seed)
     return rng.uniform(np.asarray(lower, float), np.asarray(upper, float),
                        size=(count, len(lower)))
+
+
+def initial_states_in_domain(pwa, fraction, count, seed):
+    """``count`` seeded uniform samples of the domain's bounding box shrunk by ``fraction``
+    about the origin (the box from one LP per coordinate and sign)."""
+    H, h = pwa.domain.A(), pwa.domain.b()
+    axes = np.eye(pwa.num_states)
+    upper = np.array([support(H, h, axis) for axis in axes])
+    lower = np.array([-support(H, h, -axis) for axis in axes])
+    if not np.all(np.isfinite(upper)) or not np.all(np.isfinite(lower)):
+        raise ModelError("the domain is unbounded: give a box to initial_states_in_box")
+    return initial_states_in_box(fraction * lower, fraction * upper, count, seed)
 
 
 def run_closed_loop(pwa, law, initial_states, steps, Q, R):

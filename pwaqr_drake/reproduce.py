@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from . import __version__
 from .cells import automatic_slabs
-from .evaluation import initial_states_in_box, run_closed_loop
+from .evaluation import initial_states_in_domain, run_closed_loop
 from .synthesis import synthesize_pl
 
 
@@ -113,9 +113,7 @@ def contact_walls(out_dir, quick):
                         None, result.message))
         if not result.success:
             continue
-        half = len(pwa.domain.b()) // 2
-        states = initial_states_in_box(-0.6 * pwa.domain.b()[half:], 0.6 * pwa.domain.b()[:half],
-                                       20 if quick else 100, seed=7)
+        states = initial_states_in_domain(pwa, 0.6, 20 if quick else 100, seed=7)
         runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)
         bounds = np.array([result.cost_bound(x) for x in states])
         rows += [
@@ -168,9 +166,7 @@ def pwa_controller(out_dir, quick):
                         None, pwa_result.message))
         if not pwa_result.success:
             continue
-        half = len(pwa.domain.b()) // 2
-        states = initial_states_in_box(-0.6 * pwa.domain.b()[half:], 0.6 * pwa.domain.b()[:half],
-                                       20 if quick else 100, seed=3)
+        states = initial_states_in_domain(pwa, 0.6, 20 if quick else 100, seed=3)
         totals = {}
         for label, result in (("SDP2*", pl_result), ("PWA", pwa_result)):
             runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)

@@ -98,3 +98,14 @@ def test_unstarred_methods_refuse_the_affine_wall_mode(system):
     with pytest.raises(MethodError, match="SDP2 does not use cell bounds"):
         synthesize_pl(four_cell.make_system(), four_cell.Q, four_cell.R, method="SDP2",
                       slabs={1: [(np.array([[-1.0, 0.0]]), 2.0)]})
+
+
+def test_initial_states_in_domain_match_the_box_and_refuse_unbounded_domains():
+    from pwaqr_drake import ModelError
+    from pwaqr_drake.evaluation import initial_states_in_domain
+    pwa = spring_wall.make_system()
+    lower, upper = box_of(pwa, 0.6)
+    np.testing.assert_array_equal(initial_states_in_domain(pwa, 0.6, 5, seed=7),
+                                  initial_states_in_box(lower, upper, 5, seed=7))
+    with pytest.raises(ModelError, match="domain is unbounded"):
+        initial_states_in_domain(four_cell.make_system(), 0.6, 5, seed=0)
