@@ -6,6 +6,7 @@ Each experiment is a function ``(out_dir, quick) -> list of Row`` registered in
 ``pwaqr-drake reproduce`` calls it.
 """
 
+import importlib.util
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -186,7 +187,7 @@ def pwa_controller(out_dir, quick):
 def mpc_baseline(out_dir, quick):
     """The paper's argument against hybrid MPC, measured on the 4-cell system from
     x0 = [-4, -5]: online seconds per control step and the closed-loop cost."""
-    from .mpc import HybridMPC
+    from .mpc import HybridMPC, MPCSolveError
     from .sweep import closed_loop_cost
     from .systems import four_cell as system
 
@@ -196,20 +197,27 @@ def mpc_baseline(out_dir, quick):
     sdp2_cost = pwa.simulate(system.PAPER_X0, sdp2.controller, 300, system.Q, system.R).cost
     rows = [Row("mpc", "SDP2 law: seconds per control step", law_time),
             Row("mpc", "SDP2 closed-loop cost", sdp2_cost)]
-    for horizon in (5,) if quick else (5, 10):
+    # SCIP when installed (it solves every horizon here); Drake's branch and bound otherwise.
+    solver, options = (("scip", {"limits/time": 60.0}) if importlib.util.find_spec("pyscipopt")
+                       else ("bnb", {"max_explored_nodes": 5000}))
+    for horizon in (5,) if quick else (5, 10, 20):
         mpc = HybridMPC(pwa, horizon, system.Q, system.R, formulation="convex-hull",
-                        state_bounds=(-10 * np.ones(2), 10 * np.ones(2)),
-                        solver_options={"max_explored_nodes": 5000})
+                        state_bounds=(-10 * np.ones(2), 10 * np.ones(2)), solver=solver,
+                        solver_options=options)
         solution = mpc.solve(system.PAPER_X0)
-        closed_loop = closed_loop_cost(pwa, mpc.control, system.PAPER_X0, system.Q, system.R,
-                                       max_steps=300, tol=1e-4)
-        rows += [
-            Row("mpc", f"MIQP MPC N={horizon}: seconds per step / SDP2 law's",
-                solution.solve_time / law_time, None,
-                f"{solution.solve_time:.3g} s per step, Drake branch and bound ({solution.status})"),
-            Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's",
-                closed_loop.cost / sdp2_cost, None, "MPC run stops at norm(x) <= 1e-4 norm(x0)"),
-        ]
+        rows.append(Row("mpc", f"MIQP MPC N={horizon}: seconds per step / SDP2 law's",
+                        solution.solve_time / law_time, None,
+                        f"{solution.solve_time:.3g} s per step, {solver} ({solution.status})"))
+        try:
+            closed_loop = closed_loop_cost(pwa, mpc.control, system.PAPER_X0, system.Q,
+                                           system.R, max_steps=300, tol=1e-4)
+        except MPCSolveError as error:
+            rows.append(Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's", "FAILED",
+                            None, str(error)))
+            continue
+        rows.append(Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's",
+                        closed_loop.cost / sdp2_cost, None,
+                        "MPC run stops at norm(x) <= 1e-4 norm(x0)"))
     return rows
 
 
