@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pwaqr_drake import PiecewiseAffineControlLaw, synthesize_pl
-from pwaqr_drake.cells import support
+from pwaqr_drake.cells import bounding_box
 from pwaqr_drake.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.systems import pendulum_wall, spring_wall
 from pwaqr_drake.testing import dare_gain
@@ -60,10 +60,7 @@ WALL_MODE = 1
 
 def domain_box(pwa, fraction):
     """``fraction`` times the bounding box of the domain, as ``(lower, upper)`` (2n LPs)."""
-    H, h = pwa.domain.A(), pwa.domain.b()
-    axes = np.eye(pwa.num_states)
-    upper = np.array([support(H, h, axis) for axis in axes])
-    lower = np.array([-support(H, h, -axis) for axis in axes])
+    lower, upper = bounding_box(pwa.domain.A(), pwa.domain.b())
     return fraction * lower, fraction * upper
 
 

@@ -18,7 +18,7 @@ give no slab.
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram, Solve
+from pydrake.solvers import ClpSolver, MathematicalProgram, SolutionResult, Solve
 
 from .errors import ModelError, ShapeError
 
@@ -46,6 +46,28 @@ class Slab:
         return abs(float(self.F @ x) + self.f) <= 1.0 + tolerance
 
 
+def _maximize(H, h, direction):
+    """``max direction' x`` over ``{x : H x <= h}`` by an LP (CLP): a float, ``inf`` when
+    unbounded, None when the polyhedron is empty."""
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(H.shape[1], "x")
+    if H.shape[0]:
+        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
+    prog.AddLinearCost(-np.asarray(direction, dtype=float), 0.0, x)
+    result = ClpSolver().Solve(prog)
+    outcome = result.get_solution_result()
+    if outcome == SolutionResult.kInfeasibleOrUnbounded:
+        # Tell the two apart with the feasibility problem (the zero direction).
+        return None if _maximize(H, h, np.zeros(H.shape[1])) is None else np.inf
+    if outcome == SolutionResult.kUnbounded:
+        return np.inf
+    if outcome == SolutionResult.kInfeasibleConstraints:
+        return None
+    if not result.is_success():
+        raise ModelError(f"a bounding LP failed: {outcome.name}")
+    return -result.get_optimal_cost()
+
+
 def support(H, h, direction):
     """``max direction' x`` over ``{x : H x <= h}`` by an LP; ``inf`` if unbounded.
 
@@ -54,24 +76,23 @@ def support(H, h, direction):
     ModelError
         The polyhedron is empty.
     """
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(H.shape[1], "x")
-    prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    prog.AddLinearCost(-np.asarray(direction, dtype=float), 0.0, x)
-    result = Solve(prog)
-    name = result.get_solution_result().name
-    if name == "kUnbounded" or name == "kInfeasibleOrUnbounded" and _feasible(H, h):
-        return np.inf
-    if not result.is_success():
-        raise ModelError(f"the polyhedron is empty (LP status {name})")
-    return -result.get_optimal_cost()
+    value = _maximize(H, h, direction)
+    if value is None:
+        raise ModelError("the polyhedron is empty")
+    return value
 
 
-def _feasible(H, h):
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(H.shape[1], "x")
-    prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    return Solve(prog).is_success()
+def bounding_box(H, h):
+    """Coordinatewise ``(lower, upper)`` of ``{x : H x <= h}`` (2 n LPs; entries may be
+    infinite); None when the polyhedron is empty."""
+    n = H.shape[1]
+    upper, lower = np.empty(n), np.empty(n)
+    for j, axis in enumerate(np.eye(n)):
+        top = _maximize(H, h, axis)
+        if top is None:
+            return None
+        upper[j], lower[j] = top, -_maximize(H, h, -axis)
+    return lower, upper
 
 
 def _region(pwa, i):

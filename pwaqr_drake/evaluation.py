@@ -4,7 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cells import support
+from .cells import bounding_box
 from .errors import ModelError, OutsideDomainError
 
 
@@ -47,10 +47,7 @@ def initial_states_in_box(lower, upper, count, seed):
 def initial_states_in_domain(pwa, fraction, count, seed):
     """``count`` seeded uniform samples of the domain's bounding box shrunk by ``fraction``
     about the origin (the box from one LP per coordinate and sign)."""
-    H, h = pwa.domain.A(), pwa.domain.b()
-    axes = np.eye(pwa.num_states)
-    upper = np.array([support(H, h, axis) for axis in axes])
-    lower = np.array([-support(H, h, -axis) for axis in axes])
+    lower, upper = bounding_box(pwa.domain.A(), pwa.domain.b())
     if not np.all(np.isfinite(upper)) or not np.all(np.isfinite(lower)):
         raise ModelError("the domain is unbounded: give a box to initial_states_in_box")
     return initial_states_in_box(fraction * lower, fraction * upper, count, seed)

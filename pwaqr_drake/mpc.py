@@ -40,12 +40,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import (ClarabelSolver, ClpSolver, GurobiSolver, MathematicalProgram,
+from pydrake.solvers import (ClarabelSolver, GurobiSolver, MathematicalProgram,
                              MixedIntegerBranchAndBound, MosekSolver, OsqpSolver, SolutionResult,
                              SolverOptions)
 from pydrake.symbolic import Variable
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from .cells import bounding_box, support
 from .errors import CostError, MethodError, ModelError, OutsideDomainError, ShapeError
 from .pwa import MEMBERSHIP_TOLERANCE
 
@@ -143,36 +144,6 @@ def _bounds_polyhedron(bounds, dimension, name):
                        np.concatenate([upper[finite_upper], -lower[finite_lower]]))
 
 
-def _lp_max(direction, G, g):
-    """``max direction' x`` over ``{G x <= g}`` by an LP (CLP): a float, ``inf`` or None (empty)."""
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(G.shape[1])
-    if G.shape[0]:
-        prog.AddLinearConstraint(G, np.full(G.shape[0], -np.inf), g, x)
-    prog.AddLinearCost(-np.asarray(direction, dtype=float), 0.0, x)
-    result = ClpSolver().Solve(prog)
-    outcome = result.get_solution_result()
-    if outcome == SolutionResult.kInfeasibleConstraints:
-        return None
-    if outcome in (SolutionResult.kUnbounded, SolutionResult.kInfeasibleOrUnbounded):
-        return np.inf
-    if not result.is_success():
-        raise ModelError(f"bounding LP failed: {outcome.name}")
-    return -result.get_optimal_cost()
-
-
-def _box_of(G, g):
-    """Coordinatewise ``(lower, upper)`` of ``{G x <= g}`` (2 n LPs); None if it is empty."""
-    n = G.shape[1]
-    upper, lower = np.empty(n), np.empty(n)
-    for j, e in enumerate(np.eye(n)):
-        top = _lp_max(e, G, g)
-        if top is None:
-            return None
-        upper[j], lower[j] = top, -_lp_max(-e, G, g)
-    return lower, upper
-
-
 def _psd(matrix, shape, name, strict=False):
     M = np.asarray(matrix, dtype=float)
     if M.shape != shape:
@@ -252,7 +223,7 @@ class HybridMPC:
         if state_bounds is not None:
             domain = domain.Intersection(_bounds_polyhedron(state_bounds, n, "state_bounds"))
         self.G, self.g = domain.A(), domain.b()
-        box = _box_of(self.G, self.g)
+        box = bounding_box(self.G, self.g)
         if box is None:
             raise ModelError("the state set (domain ∩ state_bounds) is empty")
         if not np.all(np.isfinite(box[0]) & np.isfinite(box[1])):
@@ -272,7 +243,7 @@ class HybridMPC:
         else:
             U = _bounds_polyhedron(input_bounds, m, "input_bounds")
             self.F, self.f = U.A(), U.b()
-        self.input_box = _box_of(self.F, self.f)
+        self.input_box = bounding_box(self.F, self.f)
         if self.input_box is None:
             raise ModelError("input_bounds describe an empty set")
         if self.split_inputs and not np.all(np.isfinite(self.input_box[0])
@@ -285,13 +256,13 @@ class HybridMPC:
         self.modes, self.mode_boxes, self.cell_big_m = [], [], []
         for i, cell in enumerate(pwa.cells):
             H, h = cell.A(), cell.b()
-            cell_box = _box_of(np.vstack([H, self.G]), np.concatenate([h, self.g]))
+            cell_box = bounding_box(np.vstack([H, self.G]), np.concatenate([h, self.g]))
             if cell_box is None:
                 continue
             self.modes.append(i)
             self.mode_boxes.append(cell_box)
             self.cell_big_m.append(np.array(
-                [max(0.0, _lp_max(row, self.G, self.g) - hr) for row, hr in zip(H, h)]))
+                [max(0.0, support(self.G, self.g, row) - hr) for row, hr in zip(H, h)]))
         self._build()
         self._backend = _make_backend(self, solver, solver_options)
 
