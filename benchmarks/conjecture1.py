@@ -79,7 +79,7 @@ def solve_one(A, B, Q, R, K_dare, P_dare, solver):
         "success": result.success,
         "status": f"{result.report.solution_result} ({result.report.status})",
         "message": None if result.success else result.message,
-        "refined": result.refined,
+        "recentred": result.recentred,
         "gains_refined": result.gains_refined,
         "K_error": relative_error(result.K[0], K_dare) if returned else None,
         "P_error": relative_error(result.P[0], P_dare) if returned else None,

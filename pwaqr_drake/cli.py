@@ -20,6 +20,10 @@ def _vector(text):
         raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}")
 
 
+#: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
+PROGRESS_AFTER = 3.0
+
+
 def _synthesize(args):
     from .fileio import load_system, save_result
     from .synthesis import synthesize_pl
@@ -28,10 +32,13 @@ def _synthesize(args):
     print(f"{system.name}: {system.pwa}")
     result = synthesize_pl(system.pwa, system.Q, system.R, method=args.method,
                            x0=args.x0, transitions=system.synthesis_transitions,
-                           solver=args.solver)
+                           solver=args.solver, verbose=PROGRESS_AFTER)
     report = result.report
     print(f"{args.method} with {report.solver}: {report.solution_result} ({report.status}), "
           f"build {report.build_time:.3f} s, solve {report.solve_time:.3f} s")
+    for record in report.passes:
+        iterations = "" if record.iterations is None else f", {record.iterations} iterations"
+        print(f"  {record.kind} pass: {record.status}{iterations}, {record.solve_time:.3f} s")
     print(result.message)
     for i, K in enumerate(result.K):
         print(f"K_{i} = {K.tolist()}")
@@ -96,7 +103,8 @@ def build_parser():
                             "stabilize (default: SDP2)")
     synthesize.add_argument("--x0", type=_vector, help="initial state, e.g. --x0=-4,-5 "
                             "(SDP1/SDP4 and starred)")
-    synthesize.add_argument("--solver", help="clarabel (default), scs, csdp or mosek")
+    synthesize.add_argument("--solver", help="clarabel (default: the PyPI build), drake-clarabel, "
+                            "scs, csdp or mosek")
     synthesize.add_argument("--out", default="result.npz", help="result file (default: result.npz)")
     synthesize.set_defaults(run=_synthesize)
 

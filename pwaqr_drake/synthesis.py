@@ -45,37 +45,40 @@ the decrease matrix of pair ``(i, j)``. The refined gains are kept only when the
 certificate is at least as good as the unrefined ones.
 """
 
+from __future__ import annotations
+
 import dataclasses
+import sys
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.solvers import MathematicalProgram
 
 from .cells import automatic_slabs, reachable_transitions, validate_slabs
-from .certificate import DEFAULT_TOLERANCE, certify
+from .certificate import DEFAULT_TOLERANCE, Certificate, certify
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
-from .solvers import SolveReport, make_options, make_solver, solver_status
-
-#: The methods of this module, with the paper's equation numbers.
-METHODS = {
-    "SDP1": "(18)", "SDP2": "(23)", "SDP3": "(24)", "SDP4": "(25)",
-    "SDP1*": "(21)", "SDP2*": "(23) on (19)/(20)", "SDP3*": "(24) on (19)/(20)",
-    "SDP4*": "(25) on (19)/(20)", "stabilize": "(10)/(11)",
-}
-_NEEDS_X0 = ("SDP1", "SDP4")
-_CELL_BOUNDED = ("SDP1*", "SDP2*", "SDP3*", "SDP4*", "stabilize")
+from .methods import METHODS, Method, get_method
+from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
 #: solver reports a solution.
 INITIAL_SCALES = (1.0, 10.0, 0.1, 100.0, 0.01)
 
+#: A first pass whose recentred solution ``W'_i`` has a condition number above this is
+#: solved again, recentred at its own solution (module docstring): below it the solver's
+#: absolute accuracy in ``W'`` is already a relative accuracy in ``P``.
+RECENTRE_ABOVE = 100.0
+_SPLIT_FROM = 2
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class PLSynthesisResult:
-    """A synthesized PL controller with its Lyapunov function and certificate.
+    """A synthesized PL control law with its Lyapunov function and certificate.
 
     Attributes
     ----------
@@ -95,11 +98,12 @@ class PLSynthesisResult:
     margin : float or None
         For ``"stabilize"``, the maximized margin ``t`` of the strict LMIs (``W_i <= I``).
     report : SolveReport
-        Solver name, Drake's and the solver's status, build and solve times (summed
-        over the passes).
+        Solver name, Drake's and the solver's status of the last pass, build and solve
+        times summed over the passes, and one :class:`~pwaqr_drake.solvers.PassRecord`
+        per pass.
     certificate : Certificate or None
         None only when the solver returned no usable solution.
-    refined : bool
+    recentred : bool
         Whether the recentred second solve was applied (module docstring).
     gains_refined : bool
         Whether the dual-based gain refinement was applied to some mode and kept (it is
@@ -109,9 +113,10 @@ class PLSynthesisResult:
         True only when the solver succeeded and the certificate passed.
     message : str
         Why ``success`` is False, or a summary of the certificate.
-    controller : PiecewiseAffineControlLaw or None
-        The certified control law; None unless ``success`` (``K`` and ``P`` stay available
-        for inspection).
+    law : PiecewiseAffineControlLaw or None
+        The certified control law ``u = K_i x``; None unless ``success`` (``K`` and ``P``
+        stay available for inspection). The controller *System* that runs it in a Diagram
+        is :class:`pwaqr_drake.PiecewiseLinearController`.
     """
 
     method: str
@@ -125,21 +130,39 @@ class PLSynthesisResult:
     multipliers: dict
     margin: float | None
     report: SolveReport
-    certificate: object
-    refined: bool
+    certificate: Certificate | None
+    recentred: bool
     gains_refined: bool
     success: bool
     message: str
-    controller: PiecewiseAffineControlLaw | None
+    law: PiecewiseAffineControlLaw | None
 
-    def cost_bound(self, x0):
+    def __repr__(self) -> str:
+        return (f"PLSynthesisResult(method={self.method!r}, success={self.success}, "
+                f"modes={len(self.K)}, gamma={self.gamma}, message={self.message!r})")
+
+    @property
+    def controller(self) -> PiecewiseAffineControlLaw | None:
+        """Deprecated alias of :attr:`law` (it is a control law, not a controller System)."""
+        warnings.warn("PLSynthesisResult.controller is deprecated; use .law",
+                      DeprecationWarning, stacklevel=2)
+        return self.law
+
+    @property
+    def refined(self) -> bool:
+        """Deprecated alias of :attr:`recentred`."""
+        warnings.warn("PLSynthesisResult.refined is deprecated; use .recentred",
+                      DeprecationWarning, stacklevel=2)
+        return self.recentred
+
+    def cost_bound(self, x0) -> float:
         """``x0' P_{i(0)} x0``: the bound (14) of Lemma 1/2 on the cost (12) from ``x0``."""
-        if self.controller is None:
+        if self.law is None:
             raise MethodError(f"{self.method} returned no certified controller: {self.message}")
-        if self.method == "stabilize":
-            raise MethodError("'stabilize' certifies stability only; it bounds no cost")
+        if not get_method(self.method).certifies_cost:
+            raise MethodError(f"{self.method!r} certifies stability only; it bounds no cost")
         x0 = np.asarray(x0, dtype=float)
-        i = self.controller.mode_of(x0)
+        i = self.law.mode_of(x0)
         return float(x0 @ self.P[i] @ x0)
 
 
@@ -216,14 +239,26 @@ class _Formulation:
     Recentring is a congruence of every block by ``diag(T_i^{-1}, T_j^{-1}, 1, I, I)``, so
     each block keeps the paper's form with the data ``T_j^{-1} A_i T_i``, ``T_j^{-1} B_i``,
     ``T_j^{-1} c_i``, ``F T_i`` and ``C_i T_i``. ``W_i`` and ``Y_i`` are block diagonal in the
-    :func:`decoupled_groups` (so is every ``T_i``, being a Cholesky factor of such a ``W_i``),
-    and every block of the paper is imposed as one LMI per group.
+    :func:`decoupled_groups` (so is every ``T_i``), and every block of the paper is imposed
+    as one LMI per group.
+
+    The cost rows of (17)/(19)/(20), ``C_i W_i`` and ``R_i^{1/2} Y_i``, depend on the mode
+    ``i`` only, yet the paper repeats them in the block of every pair ``(i, j)``. By a Schur
+    complement on their identity blocks a pair block says
+    ``[W_i - N_i' N_i, M_ij'; M_ij, W_j] >= 0`` (plus the slab row of (20)) with
+    ``N_i = [C_i W_i; R_i^{1/2} Y_i]``; we impose it as
+    ``[W_i - Z_i, M_ij'; M_ij, W_j] >= 0`` with one new symmetric ``Z_i`` per mode and
+    ``[Z_i, N_i'; N_i, I] >= 0`` (``gamma I`` for SDP4). This is exact: given a feasible
+    point of the paper's LMIs, ``Z_i = N_i' N_i`` is feasible, and conversely
+    ``Z_i >= N_i' N_i`` makes each paper block the sum of the new pair block and
+    ``diag(Z_i - N_i' N_i, 0) >= 0``. The pair blocks shrink from ``2n + rank(Q_i) + m`` to
+    ``2n`` rows, and an interior-point iteration, whose cost grows with the sixth power of
+    the block size in Clarabel, gets several times cheaper.
     """
 
     def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups):
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
         self.slab_modes = set(slabs)
-        base = method.rstrip("*")
         prog = MathematicalProgram()
         self.prog = prog
         s = pwa.num_modes
@@ -231,20 +266,38 @@ class _Formulation:
                    for g, (x, _) in enumerate(groups)] for i in range(s)]
         self.Y = [[MatrixVariable(prog, len(u), len(x), name=f"Y{i}_{g}")
                    for g, (x, u) in enumerate(groups)] for i in range(s)]
-        self.gamma = MatrixVariable(prog, 1, 1, name="gamma") if base in _NEEDS_X0 else None
-        self.margin = MatrixVariable(prog, 1, 1, name="t") if method == "stabilize" else None
+        self.gamma = MatrixVariable(prog, 1, 1, name="gamma") if method.needs_x0 else None
+        self.margin = (MatrixVariable(prog, 1, 1, name="t") if method.objective == "margin"
+                       else None)
         self.beta = {}
         T_inv = [np.linalg.inv(t) for t in T]
         self.blocks = {}
+        costs = {}
+        if method.certifies_cost:
+            for i in range(s):
+                costs[i] = [(_cost_factor(Q[i][np.ix_(x, x)]) @ T[i][np.ix_(x, x)],
+                             np.linalg.cholesky(R[i][np.ix_(u, u)]).T) for x, u in groups]
+        # The cost rows move to Z_i where two or more pairs leave mode i; with one pair
+        # there is nothing to share, and the paper's block is kept (it is also solved a
+        # little more accurately: Conjecture 1's gains within 1e-8 rather than 3e-8).
+        leaving = [sum(1 for a, _ in transitions if a == i) for i in range(s)]
+        self.Z = {}
+        for i in costs:
+            if leaving[i] >= _SPLIT_FROM:
+                self.Z[i] = [MatrixVariable(prog, len(x), len(x), symmetric=True,
+                                            name=f"Z{i}_{g}") for g, (x, _) in enumerate(groups)]
+                for g, (C, R_half) in enumerate(costs[i]):
+                    block = AffineBlockMatrix([C.shape[1], C.shape[0], R_half.shape[0]])
+                    block.add(0, 0, self.Z[i][g])
+                    self._add_cost_rows(block, 1, i, g, C, R_half)
+                    block.bind(prog)
+        self.costs = costs
         for i, j in transitions:
             A = T_inv[j] @ pwa.A[i] @ T[i]
             B = T_inv[j] @ pwa.B[i]
             c = T_inv[j] @ pwa.c[i]
             for g, (x, u) in enumerate(groups):
-                sub = np.ix_(x, x)
-                costs = None if method == "stabilize" else (
-                    _cost_factor(Q[i][sub]) @ T[i][sub], np.linalg.cholesky(R[i][np.ix_(u, u)]).T)
-                args = (i, j, g, A[sub], B[np.ix_(x, u)], costs)
+                args = (i, j, g, A[np.ix_(x, x)], B[np.ix_(x, u)])
                 if i in slabs and np.any(slabs[i][0].F[x]):
                     for p, slab in enumerate(slabs[i]):
                         beta = MatrixVariable(prog, 1, 1, name=f"beta{i}_{j}_{p}")
@@ -253,12 +306,12 @@ class _Formulation:
                                         slab=((slab.F @ T[i])[x], slab.f, c[x], beta))
                 else:
                     self._add_block((i, j, g), *args)
-        if base in _NEEDS_X0:
+        if method.needs_x0:
             i0 = pwa.mode_of(x0)
             g0 = next(g for g, (x, _) in enumerate(groups) if np.any(x0[x]) or len(groups) == 1)
             x = groups[g0][0]
             start = AffineBlockMatrix([1, len(x)])
-            if base == "SDP1":
+            if method.objective == "bound":
                 start.add_scaled(0, 0, self.gamma, np.ones((1, 1)))
             else:
                 start.add_constant(0, 0, np.ones((1, 1)))
@@ -266,12 +319,12 @@ class _Formulation:
             start.add(1, 1, self.W[i0][g0])
             start.bind(prog)
             prog.AddLinearCost(self.gamma.coefficients(np.ones((1, 1))), 0.0, self.gamma.variables)
-        elif base == "SDP2":
+        elif method.objective == "trace":
             for i in range(s):
                 weight = T[i].T @ T[i]
                 for (x, _), W in zip(groups, self.W[i]):
                     prog.AddLinearCost(-W.coefficients(weight[np.ix_(x, x)]), 0.0, W.variables)
-        elif method == "stabilize":
+        elif method.objective == "margin":
             for i in range(s):
                 bound_matrix = T_inv[i] @ T_inv[i].T
                 for (x, _), W in zip(groups, self.W[i]):
@@ -281,14 +334,28 @@ class _Formulation:
                     bound.bind(prog)
             prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
 
-    def _add_block(self, key, i, j, g, A, B, costs, slab=None):
-        """(17)/(19) (``slab`` None) or (20), or (11)/(10) when ``costs`` is None, for the
-        states and inputs of group ``g``."""
+    def _add_cost_rows(self, block, first, i, g, C, R_half):
+        """Rows ``C_i W_i`` and ``R_i^{1/2} Y_i`` with their identity (``gamma I`` for SDP4)
+        diagonal blocks at block rows ``first``, ``first + 1`` of ``block``."""
+        block.add(first, 0, self.W[i][g], left=C)
+        block.add(first + 1, 0, self.Y[i][g], left=R_half)
+        for k, size in ((first, C.shape[0]), (first + 1, R_half.shape[0])):
+            if self.method.gamma_scaling:
+                block.add_scaled(k, k, self.gamma, np.eye(size))
+            else:
+                block.add_constant(k, k, np.eye(size))
+
+    def _add_block(self, key, i, j, g, A, B, slab=None):
+        """The pair block of (17)/(19) (``slab`` None) or (20), with its cost rows moved to
+        ``Z_i`` where that mode has one (class docstring), or (11)/(10) for
+        ``"stabilize"``, for the states and inputs of group ``g``."""
         n, m = B.shape
         W_i, W_j, Y_i = self.W[i][g], self.W[j][g], self.Y[i][g]
         sizes = [n, n] + ([1] if slab is not None else [])
-        if costs is not None:
-            sizes += [costs[0].shape[0], m]
+        inline = i in self.costs and i not in self.Z
+        if inline:
+            C, R_half = self.costs[i][g]
+            sizes += [C.shape[0], m]
         block = AffineBlockMatrix(sizes)
         block.add(0, 0, W_i)
         block.add(1, 0, W_i, left=A)
@@ -300,25 +367,14 @@ class _Formulation:
             block.add(2, 0, W_i, left=F[None, :])
             block.add_scaled(2, 1, beta, f * c[None, :])
             block.add_scaled(2, 2, beta, np.array([[f * f - 1.0]]))
-        if costs is not None:
-            C, R_half = costs
-            first = len(sizes) - 2
-            block.add(first, 0, W_i, left=C)
-            block.add(first + 1, 0, Y_i, left=R_half)
-            for k, size in ((first, C.shape[0]), (first + 1, m)):
-                if self.method.rstrip("*") == "SDP4":
-                    block.add_scaled(k, k, self.gamma, np.eye(size))
-                else:
-                    block.add_constant(k, k, np.eye(size))
+        if inline:
+            self._add_cost_rows(block, len(sizes) - 2, i, g, C, R_half)
+        elif i in self.Z:
+            block.add(0, 0, self.Z[i][g], left=-np.eye(n))
         else:
             for k, size in enumerate(sizes):
                 block.add_scaled(k, k, self.margin, -np.eye(size))
         self.blocks[key] = (block, block.bind(self.prog))
-
-    def solve(self, solver, options):
-        start = time.perf_counter()
-        result = solver.Solve(self.prog, None, options)
-        return result, time.perf_counter() - start
 
     def _assemble(self, result, variables, shape):
         """The full per-mode matrices from the group blocks of ``variables``."""
@@ -407,36 +463,111 @@ def _refine_gains(pwa, R, K, P, transitions, weights):
     return refined
 
 
-def _check_arguments(pwa, method, x0, slabs):
-    if method not in METHODS:
-        raise MethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if method not in _CELL_BOUNDED:
+def _check_arguments(pwa, method: Method, x0, slabs):
+    if not method.cell_bounded:
         for i, c in enumerate(pwa.c):
             if np.any(c):
                 raise MethodError(
                     f"mode {i} has an affine term c = {c}; (17) has a zero diagonal entry in the "
-                    f"row of a_i and is infeasible for such a mode, so {method} cannot certify "
-                    f"it. Use the cell-bounded method '{method}*' (eqs. (19)/(20)) or the PWA "
-                    "controller (29).")
+                    f"row of a_i and is infeasible for such a mode, so {method.name} cannot "
+                    f"certify it. Use the cell-bounded method '{method.name}*' (eqs. (19)/(20)) "
+                    "or the PWA controller (29).")
         if slabs is not None:
-            raise MethodError(f"{method} does not use cell bounds; slabs go with the starred "
-                              "methods and 'stabilize'")
-    if method.rstrip("*") in _NEEDS_X0:
+            raise MethodError(f"{method.name} does not use cell bounds; slabs go with the "
+                              "starred methods and 'stabilize'")
+    if method.needs_x0:
         if x0 is None:
-            raise MethodError(f"{method} depends on the initial state: give x0")
+            raise MethodError(f"{method.name} depends on the initial state: give x0")
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (pwa.num_states,):
             raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
         return x0
     if x0 is not None:
-        raise MethodError(f"{method} does not depend on the initial state; do not give x0")
+        raise MethodError(f"{method.name} does not depend on the initial state; do not give x0")
     return None
 
 
+def _dare_solution(A, B, Q, R):
+    """The stabilizing DARE solution, or None where there is none (pydrake 1.51 raises
+    SystemExit, not its documented RuntimeError, when stabilizability fails)."""
+    if B.shape[1] == 0:
+        return None
+    try:
+        P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
+    except (RuntimeError, SystemExit, ValueError):
+        return None
+    return P if np.all(np.isfinite(P)) and _is_positive_definite(P) else None
+
+
+def preconditioner(pwa, Q, R, groups):
+    """Recentring factors ``T_i`` for the first pass, from each mode's DARE.
+
+    For a linear system the SDP2 optimum is the DARE solution (Conjecture 1), and for a
+    PWA system each mode's ``P_i`` is near its own mode's Riccati solution. So the first
+    pass is posed in ``W_i = T_i W'_i T_i'`` with ``T_i T_i' = P_dare,i^{-1}`` (per decoupled
+    group; the affine terms are ignored), where the solution ``W'`` is near a multiple of
+    ``I``: already well scaled, so that the solver's absolute accuracy is a relative one
+    in ``P``, and often no second, recentred pass is needed. A mode or group with no
+    stabilizing Riccati solution borrows another mode's factor for that group, or ``I``.
+    The optimum does not depend on ``T`` (a change of variables); only the conditioning does.
+
+    Returns
+    -------
+    list of ndarray
+        ``T_i`` per mode, lower triangular and block diagonal in the groups.
+    """
+    n = pwa.num_states
+    factors = [[None] * len(groups) for _ in range(pwa.num_modes)]
+    for g, (x, u) in enumerate(groups):
+        for i in range(pwa.num_modes):
+            P = _dare_solution(pwa.A[i][np.ix_(x, x)], pwa.B[i][np.ix_(x, u)],
+                               Q[i][np.ix_(x, x)], R[i][np.ix_(u, u)])
+            if P is not None:
+                factors[i][g] = np.linalg.cholesky(np.linalg.inv(0.5 * (P + P.T)))
+        fallback = next((f[g] for f in factors if f[g] is not None), np.eye(len(x)))
+        for f in factors:
+            if f[g] is None:
+                f[g] = fallback
+    T = []
+    for blocks in factors:
+        t = np.zeros((n, n))
+        for (x, _), block in zip(groups, blocks):
+            t[np.ix_(x, x)] = block
+        T.append(t)
+    return T
+
+
+def _condition(W):
+    eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
+    return float(eigenvalues[-1] / eigenvalues[0]) if eigenvalues[0] > 0 else np.inf
+
+
+class _ProgressPrinter:
+    """Prints ``label: iteration k, t s`` to stderr, in place, once a pass runs longer than
+    ``after`` seconds (at once when ``after`` is 0)."""
+
+    def __init__(self, after):
+        self.after = after
+        self.label = ""
+        self.shown = False
+
+    def __call__(self, iteration, seconds):
+        if seconds >= self.after:
+            self.shown = True
+            print(f"\r  {self.label}: iteration {iteration}, {seconds:.1f} s", end="",
+                  file=sys.stderr, flush=True)
+
+    def done(self):
+        if self.shown:
+            print(file=sys.stderr, flush=True)
+        self.shown = False
+
+
 def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=None,
-                  solver=None, solver_options=None, refine=True, tolerance=DEFAULT_TOLERANCE,
-                  samples_per_cell=200, seed=0):
-    """Synthesize a PL controller ``u = K_i x`` and PWQ Lyapunov function by SDP.
+                  solver=None, solver_options=None, refine=True, precondition=True,
+                  decouple=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0,
+                  verbose=False) -> PLSynthesisResult:
+    """Synthesize a PL control law ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
     ----------
@@ -445,8 +576,9 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     Q, R : array_like or sequence of array_like
         Cost matrices of (12), shared or one per mode (ignored by ``"stabilize"`` beyond
         their validation).
-    method : str
-        One of :data:`METHODS`: ``"SDP1"``-``"SDP4"``, ``"SDP1*"``-``"SDP4*"``, ``"stabilize"``.
+    method : str or Method
+        One of :data:`pwaqr_drake.methods.METHODS`: ``"SDP1"``-``"SDP4"``,
+        ``"SDP1*"``-``"SDP4*"``, ``"stabilize"``.
     x0 : array_like, optional
         Initial state; required by SDP1/SDP4 (and starred), refused by the others.
     transitions : sequence of (int, int) or "reachable", optional
@@ -455,20 +587,30 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     slabs : dict, optional
         ``{mode: [(F, f), ...]}`` for every ``I1`` mode (cell-bounded methods only); computed
         by :func:`pwaqr_drake.cells.automatic_slabs` when omitted.
-    solver : {"clarabel", "scs", "csdp", "mosek"}, optional
-        Clarabel when omitted.
+    solver : {"clarabel", "drake-clarabel", "scs", "csdp", "mosek"}, optional
+        ``"clarabel"`` (the PyPI build with ``faer``) when omitted.
     solver_options : dict, optional
-        Drake option names and values for the chosen solver, applied over
+        The chosen solver's option names and values, applied over
         :data:`pwaqr_drake.solvers.DEFAULT_OPTIONS`.
     refine : bool
-        Apply the recentred second solve and the gain refinement (module docstring).
-        SDP3, SDP3* and ``"stabilize"`` are solved once.
+        Apply the recentred second solve where the first is not already well scaled, and
+        the gain refinement (module docstring). SDP3, SDP3* and ``"stabilize"`` are solved
+        once.
+    precondition : bool
+        Pose the first pass in the coordinates of :func:`preconditioner` (each mode's DARE)
+        instead of the original ones.
+    decouple : bool
+        Impose each LMI per group of :func:`decoupled_groups` (exact); False poses one
+        block per pair over all states (for measurements).
     tolerance : float
         Relative tolerance of the certificate (:mod:`pwaqr_drake.certificate`).
     samples_per_cell : int
         States sampled per cell by the certificate.
     seed : int
         Seed of the certificate's sampling.
+    verbose : bool or float
+        Print the solver's iterations to stderr: ``True`` from the start, a number of
+        seconds to start once a pass has run that long (the command line uses 3).
 
     Returns
     -------
@@ -482,6 +624,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         Unknown method, an affine mode given to an unstarred method, ``x0`` missing or
         superfluous, slabs given to an unstarred method, solver unavailable.
     """
+    method = get_method(method)
     x0 = _check_arguments(pwa, method, x0, slabs)
     Q, R = pwa.per_mode_costs(Q, R)
     if isinstance(transitions, str):
@@ -490,60 +633,77 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         transitions = reachable_transitions(pwa)
     transitions = (pwa.all_transitions() if transitions is None
                    else pwa.check_transitions(transitions))
-    if method in _CELL_BOUNDED:
+    if method.cell_bounded:
         slabs = automatic_slabs(pwa) if slabs is None else validate_slabs(pwa, slabs)
     else:
         slabs = {}
-    solver_name, solver_instance = make_solver(solver)
+    printer = None
+    if verbose is not False and verbose is not None:
+        printer = _ProgressPrinter(0.0 if verbose is True else float(verbose))
+    solver_name, solver_instance = make_solver(solver, progress=printer)
     options = make_options(solver_name, solver_instance, solver_options)
-    times = {"build": 0.0, "solve": 0.0}
+    groups = (decoupled_groups(pwa, Q, R, x0, slabs) if decouple
+              else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
+    passes = []
 
-    groups = decoupled_groups(pwa, Q, R, x0, slabs)
-
-    def solve_pass(T):
+    def solve_pass(kind, T, scale=1.0):
         start = time.perf_counter()
         formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups)
-        times["build"] += time.perf_counter() - start
-        result, seconds = formulation.solve(solver_instance, options)
-        times["solve"] += seconds
-        report = SolveReport(solver=solver_name, solution_result=result.get_solution_result().name,
-                             status=solver_status(result), build_time=times["build"],
-                             solve_time=times["solve"])
+        build = time.perf_counter() - start
+        if printer is not None:
+            printer.label = f"{method.name} {kind} pass"
+        start = time.perf_counter()
+        result = solver_instance.Solve(formulation.prog, None, options)
+        seconds = time.perf_counter() - start
+        if printer is not None:
+            printer.done()
+        details = result.get_solver_details()
+        passes.append(PassRecord(
+            kind=kind, scale=scale, solution_result=result.get_solution_result().name,
+            status=solver_status(result), iterations=getattr(details, "iterations", None),
+            build_time=build, solve_time=seconds))
+        report = SolveReport(solver=solver_name, solution_result=passes[-1].solution_result,
+                             status=passes[-1].status,
+                             build_time=sum(p.build_time for p in passes),
+                             solve_time=sum(p.solve_time for p in passes),
+                             passes=tuple(passes))
         return formulation, result, report
 
     def failure(report, message, W=(), Y=(), gamma=None):
         return PLSynthesisResult(
-            method=method, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            method=method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
             transitions=transitions, slabs=slabs, multipliers={}, margin=None, report=report,
-            certificate=None, refined=False, gains_refined=False, success=False,
-            message=message, controller=None)
+            certificate=None, recentred=False, gains_refined=False, success=False,
+            message=message, law=None)
 
+    T0 = (preconditioner(pwa, Q, R, groups) if precondition
+          else [np.eye(pwa.num_states)] * pwa.num_modes)
     # Interior-point solvers are sensitive to the scale of W (the SDP1* pendulum fails at
     # W' = W and solves at W' = 100 W); on a failed pass, rescale and retry. A pass that is
     # solved but flagged inaccurate is kept: the recentred pass sharpens it and the
     # certificate judges it (retrying it cost the box Valkyrie 5x for nothing).
     for scale in INITIAL_SCALES:
         formulation, result, report = solve_pass(
-            [np.eye(pwa.num_states) / np.sqrt(scale)] * pwa.num_modes)
+            "first", [t / np.sqrt(scale) for t in T0], scale)
         if report.solved:
             break
-    report = dataclasses.replace(report, build_time=times["build"], solve_time=times["solve"])
     if not report.solved:
         return failure(report, f"solver {solver_name} failed: {report.solution_result} "
                                f"({report.status})")
     W, Y, Wp, gamma, beta = formulation.values(result)
-    refined = False
-    feasibility = method in ("SDP3", "SDP3*", "stabilize")
-    if refine and not feasibility and all(_is_positive_definite(w) for w in W):
-        second = solve_pass([np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
-        # A failed recentred pass leaves the first, still valid, solution in place.
+    recentred = False
+    if (refine and not method.feasibility_only and all(_is_positive_definite(w) for w in W)
+            and max(_condition(w) for w in Wp) > RECENTRE_ABOVE):
+        second = solve_pass("recentred", [np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
+        # A failed recentred pass leaves the first, still valid, solution in place; the
+        # report keeps that pass's status and lists both passes.
         if second[2].solved:
             formulation, result, report = second
             W, Y, Wp, gamma, beta = formulation.values(result)
-            refined = True
+            recentred = True
         else:
-            report = dataclasses.replace(report, build_time=times["build"],
-                                         solve_time=times["solve"])
+            report = dataclasses.replace(second[2], solution_result=report.solution_result,
+                                         status=report.status)
 
     said = f"solver {solver_name} reported {report.solution_result} ({report.status})"
     singular = [i for i, w in enumerate(W) if not _is_positive_definite(w)]
@@ -556,33 +716,34 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     if small:
         return failure(report, f"{said} but the S-procedure multipliers beta of {small} are not "
                                "positive", W, Y, gamma)
-    margin = (float(formulation.margin.value(result)[0, 0]) if method == "stabilize" else None)
+    margin = (float(formulation.margin.value(result)[0, 0]) if formulation.margin is not None
+              else None)
     if margin is not None and not margin > 0:
         return failure(report, f"{said} but the largest margin of the strict LMIs (10)/(11) is "
                                f"t = {margin:.3g} <= 0: no strictly feasible point exists",
                        W, Y)
-    scale = gamma if method.rstrip("*") == "SDP4" else 1.0
+    scale = gamma if method.gamma_scaling else 1.0
     P, K = _lyapunov_and_gains(scale, W, Y, Wp, formulation.T)
     multipliers = {key: scale / value for key, value in beta.items()}
     sprocedure = {}
     for (i, j, p), value in multipliers.items():
         sprocedure.setdefault((i, j), []).append(value * slabs[i][p].matrix())
-    if method == "stabilize":
-        zero_q = tuple(np.zeros_like(q) for q in Q)
-        zero_r = tuple(np.zeros_like(r) for r in R)
+    if method.certifies_cost:
+        check_Q, check_R = Q, R
+    else:
+        check_Q = tuple(np.zeros_like(q) for q in Q)
+        check_R = tuple(np.zeros_like(r) for r in R)
 
     def check(gains):
         law = PiecewiseAffineControlLaw(pwa, gains)
-        if method == "stabilize":
-            return law, certify(pwa, zero_q, zero_r, law, P, transitions, sprocedure,
-                                tolerance=tolerance, strict=True,
-                                samples_per_cell=samples_per_cell, seed=seed)
-        return law, certify(pwa, Q, R, law, P, transitions, sprocedure, tolerance=tolerance,
+        return law, certify(pwa, check_Q, check_R, law, P, transitions, sprocedure,
+                            tolerance=tolerance, strict=not method.certifies_cost,
                             samples_per_cell=samples_per_cell, seed=seed)
 
     law, certificate = check(K)
     gains_refined = False
-    weights = formulation.gain_weights(result, Wp) if refine and not feasibility else None
+    weights = (formulation.gain_weights(result, Wp) if refine and not method.feasibility_only
+               else None)
     if weights:
         refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
         if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
@@ -592,7 +753,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     success = certificate.passed
     message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
     return PLSynthesisResult(
-        method=method, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
+        method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
         transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
-        report=report, certificate=certificate, refined=refined, gains_refined=gains_refined,
-        success=success, message=message, controller=law if success else None)
+        report=report, certificate=certificate, recentred=recentred,
+        gains_refined=gains_refined, success=success, message=message,
+        law=law if success else None)

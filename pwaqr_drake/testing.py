@@ -90,3 +90,75 @@ def random_stabilizable_system(rng, n, m, diagonal_q=False):
             continue
         return A, B, Q, R
     raise RuntimeError(f"no stabilizable system with n={n}, m={m} in {MAX_ATTEMPTS} draws")
+
+
+def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
+    """A well-conditioned PWA family with a common quadratic certificate by construction.
+
+    ``A_0 = I + 0.1 G_0 / sqrt(n)``, ``B`` standard normal (``n x m``), ``K_0, P_0`` the DARE
+    gain and solution of ``(A_0, B, I, I)``, so that ``rho = ||A_0 + B K_0||`` in the
+    ``P_0``-norm is below 1. Each mode is ``A_i = A_0 + D_i`` with ``D_i`` a normal matrix
+    scaled to ``P_0``-norm ``spread (1 - rho)``: ``x' P_0 x`` then decreases under
+    ``u = K_0 x`` in every mode, so SDP2 on any transition set is feasible, and ``P_0``
+    (hence the certificate) has a moderate condition number. The cells are ``s`` slabs along
+    ``x_1`` (breakpoints evenly spaced in ``[-1, 1]``), every mode linear (``c_i = 0``).
+
+    Returns
+    -------
+    PiecewiseAffineSystem
+    """
+    from .polyhedra import box
+    from .pwa import PiecewiseAffineSystem
+
+    n, m = num_states, num_inputs
+    rng = np.random.default_rng([seed, num_modes, n, m])
+    A0 = np.eye(n) + 0.1 * rng.standard_normal((n, n)) / np.sqrt(n)
+    B = rng.standard_normal((n, m))
+    K0, P0 = dare_gain(A0, B, np.eye(n), np.eye(m))
+    root = np.linalg.cholesky(P0).T                 # P0 = root' root
+    root_inv = np.linalg.inv(root)
+
+    def p_norm(M):
+        return np.linalg.norm(root @ M @ root_inv, 2)
+
+    rho = p_norm(A0 + B @ K0)
+    A = []
+    for _ in range(num_modes):
+        D = rng.standard_normal((n, n))
+        A.append(A0 + D * (spread * (1.0 - rho) / p_norm(D)))
+    edges = np.linspace(-1.0, 1.0, num_modes + 1)
+    big = 1e3  # the other coordinates are unbounded in every cell
+    cells = []
+    for i in range(num_modes):
+        lower, upper = np.full(n, -big), np.full(n, big)
+        lower[0] = -big if i == 0 else edges[i]
+        upper[0] = big if i == num_modes - 1 else edges[i + 1]
+        cells.append(box(lower, upper))
+    return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells)
+
+
+def change_coordinates(pwa, S, Q, R):
+    """The system and costs in the coordinates ``z`` with ``x = S z``.
+
+    ``z+ = S^{-1} A_i S z + S^{-1} B_i u + S^{-1} c_i`` on the cells ``H_i S z <= h_i``, with
+    ``Q_i -> S' Q_i S``. A dense ``S`` hides any sparsity structure of the model (e.g. the
+    decoupled groups of :func:`pwaqr_drake.synthesis.decoupled_groups`) while leaving every
+    SDP of the paper equivalent (``W -> S^{-1} W S^{-T}``, ``K -> K S``).
+
+    Returns
+    -------
+    pwa, Q, R
+    """
+    from pydrake.geometry.optimization import HPolyhedron
+
+    from .pwa import PiecewiseAffineSystem
+
+    S = np.asarray(S, dtype=float)
+    S_inv = np.linalg.inv(S)
+    Qs, Rs = pwa.per_mode_costs(Q, R)
+    system = PiecewiseAffineSystem(
+        [S_inv @ A @ S for A in pwa.A], [S_inv @ B for B in pwa.B],
+        c=[S_inv @ c for c in pwa.c],
+        cells=[HPolyhedron(cell.A() @ S, cell.b()) for cell in pwa.cells],
+        domain=HPolyhedron(pwa.domain.A() @ S, pwa.domain.b()))
+    return system, tuple(S.T @ q @ S for q in Qs), Rs

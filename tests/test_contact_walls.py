@@ -84,7 +84,12 @@ def test_with_a_contact_cost_sdp2_star_beats_the_lqr_on_wall_hits():
 
 def test_a_stiff_wall_solved_by_the_solver_is_refused_by_the_certificate():
     pwa = spring_wall.make_system(spring_wall.SpringWallParameters(stiffness=1e4))
-    result = synthesize_pl(pwa, spring_wall.Q, spring_wall.R, method="SDP2*")
+    # The default pipeline fails outright here (NumericalError at every scale); Drake's
+    # Clarabel in the original coordinates returns a point it calls solved.
+    default = synthesize_pl(pwa, spring_wall.Q, spring_wall.R, method="SDP2*")
+    assert not default.success and default.law is None
+    result = synthesize_pl(pwa, spring_wall.Q, spring_wall.R, method="SDP2*",
+                           solver="drake-clarabel", precondition=False)
     assert result.report.solved
     assert not result.success and result.controller is None
     assert "certificate FAILED" in result.message

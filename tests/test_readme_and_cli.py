@@ -49,3 +49,16 @@ def test_cli_help_lists_the_commands_and_rejects_unknown_experiments(tmp_path):
                                 str(tmp_path), "--only", "nonsense"], capture_output=True, text=True)
     assert completed.returncode != 0
     assert "unknown experiments ['nonsense']" in completed.stderr
+
+
+def test_synthesize_shows_solver_progress_and_every_pass(tmp_path, capsys, monkeypatch):
+    import pwaqr_drake.cli as cli
+    monkeypatch.setattr(cli, "PROGRESS_AFTER", 0.0)   # as if every pass were slow
+    out = tmp_path / "result.npz"
+    assert main(["synthesize", str(ROOT / "examples" / "four_cell.yaml"), "--method", "SDP2",
+                 "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    iterations = re.findall(r"SDP2 first pass: iteration (\d+), [\d.]+ s", captured.err)
+    assert iterations and int(iterations[-1]) >= 5
+    assert re.search(r"first pass: status=Solved, \d+ iterations, [\d.]+ s", captured.out)
+    assert out.exists()

@@ -75,22 +75,28 @@ def test_cartpole_sdp2_equals_the_dare_to_1e6(matrices):
             else cartpole.linearize_upright())
     result = synthesize_pl(PiecewiseAffineSystem.from_linear(A, B), cartpole.Q, cartpole.R)
     K, P = dare_gain(A, B, cartpole.Q, cartpole.R)
-    assert result.success and result.refined
+    assert result.success
     assert relative(result.K[0], K) < 1e-6
     assert relative(result.P[0], P) < 1e-6
     if matrices == "printed":
         np.testing.assert_allclose(result.K[0], [[0.80266, -214.6731, 4.27649, -46.40300]], atol=1e-4)
 
 
-def test_conjecture1_on_50_random_systems(linear_systems):
+@pytest.mark.parametrize("precondition", [True, False])
+def test_conjecture1_on_50_random_systems(linear_systems, precondition):
+    # Preconditioned, the first pass is posed in the DARE's coordinates; without it, the
+    # first pass runs in the original coordinates and the recentred pass does the work.
+    # Either way the SDP, not a Riccati solver, determines K and P.
     errors = []
     for A, B, Q, R in linear_systems:
-        result = synthesize_pl(PiecewiseAffineSystem.from_linear(A, B), Q, R)
+        result = synthesize_pl(PiecewiseAffineSystem.from_linear(A, B), Q, R,
+                               precondition=precondition)
         assert result.success, result.message
         K, P = dare_gain(A, B, Q, R)
         errors.append((relative(result.K[0], K), relative(result.P[0], P)))
     errors = np.array(errors)
-    assert errors.max() < 1e-6, errors.max(axis=0)
+    assert errors[:, 0].max() < 1e-8, errors.max(axis=0)
+    assert errors[:, 1].max() < 5e-8, errors.max(axis=0)
 
 
 def test_other_solvers_are_selectable():
@@ -105,8 +111,11 @@ def test_other_solvers_are_selectable():
 
 def test_a_solved_but_inaccurate_result_is_not_a_success():
     # SCS at 1e-3 stops early and reports success; the P-space certificate must refuse it.
+    # (Preconditioned by the DARE the problem is so well scaled that even SCS at 1e-3
+    # certifies, so the badly scaled original coordinates are used here.)
     result = synthesize_pl(cartpole.make_system(), cartpole.Q, cartpole.R, solver="scs",
-                           solver_options={"eps_abs": 1e-3, "eps_rel": 1e-3})
+                           solver_options={"eps_abs": 1e-3, "eps_rel": 1e-3},
+                           precondition=False)
     assert result.report.solved
     assert not result.success
     assert result.controller is None
