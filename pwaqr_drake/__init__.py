@@ -4,27 +4,29 @@ Implements Han & Tedrake, *Feedback Design for Multi-contact Push Recovery via L
 Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 """
 
-from .bmi import PWASynthesisResult, synthesize_pwa
-from .certificate import Certificate, certify
-from .control import PiecewiseAffineControlLaw
+from .bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
+from .certificate import Certificate, CertificateOptions, certify
+from .control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, lqr
 from .drake_systems import (ClosedLoop, OperatingPoint, PiecewiseAffinePlant,
                             PiecewiseLinearController, build_closed_loop)
-from .errors import (CostError, MethodError, ModelError, OutsideDomainError, PwaqrValueError,
-                     ShapeError)
+from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
+                     PwaqrValueError, ShapeError)
 from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
+from .simulation import simulate_closed_loop
 from .synthesis import METHODS, PLSynthesisResult, synthesize_pl
 from .taylor import check_partition, taylor_pwa
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "ClosedLoop", "CostError", "METHODS", "MethodError", "ModelError",
-    "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisResult",
+    "Certificate", "CertificateOptions", "ClosedLoop", "CostError", "LinearQuadraticRegulator",
+    "METHODS", "MethodError", "ModelError", "OperatingPoint", "OptionError",
+    "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",
     "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certify", "check_partition", "record_to_html", "synthesize_pl", "synthesize_pwa", "taylor_pwa",
-    "whole_space",
+    "certify", "check_partition", "lqr", "record_to_html", "simulate_closed_loop", "synthesize_pl",
+    "synthesize_pwa", "taylor_pwa", "whole_space",
 ]

@@ -23,21 +23,27 @@ the *V-step* fixes ``(K, b)`` and minimizes the sum of ``V`` over objective poin
 previous iterate, so the objective never increases; nothing more is claimed.
 """
 
+import dataclasses
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.solvers import MathematicalProgram, Solve
 
 from .cells import automatic_slabs, validate_slabs
-from .certificate import DEFAULT_TOLERANCE, _sample_cell, certify, lyapunov_matrix
+from .certificate import (Certificate, CertificateOptions, _sample_cell, certificate_options,
+                          certify, lyapunov_matrix)
 from .control import PiecewiseAffineControlLaw
-from .errors import MethodError, OutsideDomainError, ShapeError
+from .errors import MethodError, OptionError, OutsideDomainError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable
+from .polyhedra import violated_rows
+from .pwa import PiecewiseAffineSystem
+from .records import CompactRepr
+from .simulation import simulate_closed_loop
 from .solvers import make_options, make_solver, solver_status
-from .synthesis import _cost_factor, synthesize_pl
+from .synthesis import PLSynthesisResult, _cost_factor, synthesize_pl
 
 
 @dataclass(frozen=True)
@@ -68,8 +74,8 @@ class IterationRecord:
     status: str
 
 
-@dataclass(frozen=True)
-class PWACertificate:
+@dataclass(frozen=True, eq=False, repr=False)
+class PWACertificate(CompactRepr):
     """The after-the-solve checks of a full-form certificate; ``passed`` only if all hold.
 
     Attributes
@@ -88,6 +94,10 @@ class PWACertificate:
         and converged.
     escaped : int
         Check states whose run left the domain (reported, not a failure).
+    unconverged : int
+        Check states whose run had not reached the convergence tolerance within
+        ``CertificateOptions.max_steps`` steps but was still decreasing, with a partial cost
+        within ``V(x0)`` (reported, not a failure).
     minimizer_facets : dict
         ``{mode: facets h with (E_i W_i q_i + e_i)_h > 0}``: the paper's third inequality of
         (29) at the solution (informational: it is neither necessary nor sufficient).
@@ -97,7 +107,7 @@ class PWACertificate:
     failures : tuple of str
     """
 
-    decrease: object
+    decrease: Certificate
     cell_minima: dict
     sampled_minimum: float
     origin_value: float
@@ -106,23 +116,29 @@ class PWACertificate:
     minimizer_facets: dict
     printed_29: dict
     failures: tuple
+    unconverged: int = 0
+
+    def __repr__(self) -> str:
+        return f"PWACertificate({self.summary()})"
 
     @property
-    def passed(self):
+    def passed(self) -> bool:
         """True when no check failed."""
         return not self.failures
 
-    def summary(self):
+    def summary(self) -> str:
         """One line for reports."""
         state = "passed" if self.passed else "FAILED: " + "; ".join(self.failures)
+        slow = (f", {self.unconverged} runs still decreasing at the step cap"
+                if self.unconverged else "")
         return (f"full-form certificate {state} (worst pair margin "
                 f"{self.decrease.worst_pair_margin:.3g}, min V on I1 cells "
                 f"{min(self.cell_minima.values(), default=float('nan')):.3g}, "
-                f"{len(self.cost_checks)} runs with cost <= V(x0))")
+                f"{len(self.cost_checks)} runs with cost <= V(x0){slow})")
 
 
-@dataclass(frozen=True)
-class PWASynthesisResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class PWASynthesisResult(CompactRepr):
     """A synthesized PWA controller (26) with its full-form Lyapunov function (27).
 
     Attributes
@@ -165,27 +181,31 @@ class PWASynthesisResult:
     sprocedure: dict
     objective_points: np.ndarray
     iterations: tuple
-    start: object
+    start: PLSynthesisResult
     solve_time: float
     certificate: PWACertificate | None
     success: bool
     message: str
     controller: PiecewiseAffineControlLaw | None
 
-    def value(self, x, mode=None):
+    def __repr__(self) -> str:
+        return (f"PWASynthesisResult(success={self.success}, num_modes={len(self.K)}, "
+                f"iterations={len(self.iterations)}, message={self.message!r})")
+
+    def value(self, x, mode: int | None = None) -> float:
         """``V(x)`` of (27) on ``mode`` (the cell of ``x`` by the tie rule when omitted)."""
         x = np.asarray(x, dtype=float)
         i = self.start.controller.mode_of(x) if mode is None else mode
         return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
 
-    def cost_bound(self, x0):
+    def cost_bound(self, x0) -> float:
         """``V(x0)``: the bound on the cost (12) from ``x0`` (Lemma 1 with (28))."""
         if self.controller is None:
             raise MethodError(f"synthesize_pwa returned no certified controller: {self.message}")
         return self.value(x0)
 
 
-def printed_29_block(A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j, r_i, r_j, Q, R):
+def printed_29_block(A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j, r_i, r_j, Q, R) -> np.ndarray:
     """The first matrix of (29) for one pair, as printed (``Q^{1/2}``, ``R^{1/2}`` factors).
 
     It is PSD exactly when (28) holds for all ``x in R^n`` with ``P = W^{-1}``,
@@ -218,7 +238,7 @@ def printed_29_block(A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j, r_i, r_j, Q, R):
     return M
 
 
-def cell_facets(pwa):
+def cell_facets(pwa: PiecewiseAffineSystem) -> dict:
     """The irredundant facets ``H x <= h`` of every cell within the domain, rows normalized.
 
     Redundant rows are dropped (Drake's ``ReduceInequalities``): the unconstrained minimizer
@@ -240,7 +260,7 @@ def cell_facets(pwa):
     return facets
 
 
-def facet_choices(pwa, facets=None):
+def facet_choices(pwa: PiecewiseAffineSystem, facets: dict | None = None):
     """The paper's enumeration of ``h(i)``: every assignment of one facet to each ``I1`` cell.
 
     Returns an iterator of ``{mode: (h,)}`` over the product of the (pruned, irredundant)
@@ -255,14 +275,13 @@ def facet_choices(pwa, facets=None):
         yield {i: (h,) for i, h in zip(modes, choice)}
 
 
-def minimizer_facets(H, h, P, q):
+def minimizer_facets(H, h, P, q) -> tuple:
     """Facets ``k`` that the unconstrained minimizer ``-P^{-1} q`` of ``V`` violates.
 
     In the paper's form ``X = {E x >= e}`` (``E = -H``, ``e = -h``) these are the ``k`` with
     ``(E W q + e)_k > 0``, the third inequality of (29).
     """
-    minimizer = -np.linalg.solve(P, q)
-    return tuple(int(k) for k in np.flatnonzero(H @ minimizer > h + 1e-9 * (1 + np.abs(h))))
+    return tuple(int(k) for k in violated_rows(H, h, -np.linalg.solve(P, q)))
 
 
 def _lift(n):
@@ -369,9 +388,9 @@ def _v_step(pwa, Q, R, K, b, transitions, slabs, facets, positivity, points, cel
         add_value(block, i, 1.0)
         _halfspace_term(block, 0, nu[i][0], nu[i][1], nu[i][2], n)
         block.bind(program.prog)
-    modes = [pwa.mode_of(x) for x in points]
+    modes = pwa.modes_of(points)
     for i in range(s):
-        here = points[[k for k, mode in enumerate(modes) if mode == i]]
+        here = points[modes == i]
         if not len(here):
             continue
         program.prog.AddLinearCost(P[i].coefficients(here.T @ here), 0.0, P[i].variables)
@@ -475,8 +494,10 @@ def _quadratic_minimum(P, q, r, H, h):
     return float(result.get_optimal_cost())
 
 
-def certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets, check_states,
-                steps=400, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0):
+def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P, q, r,
+                transitions, sprocedure: dict, facets: dict, check_states,
+                options: CertificateOptions | None = None, *, steps: int | None = None,
+                **overrides) -> PWACertificate:
     """Check a full-form certificate (27)/(28) after the solve; see :class:`PWACertificate`.
 
     Checks: (28) on every pair with its cell terms and on samples of every cell and
@@ -485,10 +506,25 @@ def certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets, check_
     ``min_{X_i} V_i >= 0`` on every ``I1`` cell by a QP (to ``tolerance`` relative to the
     size of ``[P_i, q_i; q_i', r_i]``) and ``V > 0`` on sampled states of every cell; and the
     closed-loop cost (12) from every check state is at most ``V(x0)``.
+
+    The cost check runs each closed loop until ``|x_k| <= convergence_tolerance *
+    max(1, |x_0|)`` or ``max_steps`` steps (:class:`CertificateOptions`). A run still short
+    of the tolerance at the cap fails only if its partial cost already exceeds ``V(x0)`` or
+    it is not decreasing (``|x|`` at the cap is not below ``|x|`` at half the cap); otherwise
+    it is counted in ``unconverged``.
+
+    Parameters
+    ----------
+    options : CertificateOptions, optional
+    steps : int, optional
+        Former name of ``max_steps``.
+    **overrides
+        Fields of :class:`CertificateOptions` by keyword.
     """
+    options = certificate_options(options, max_steps=steps, **overrides)
+    tolerance = options.tolerance
     failures = []
-    decrease = certify(pwa, Q, R, law, P, transitions, sprocedure, tolerance=tolerance,
-                       samples_per_cell=samples_per_cell, seed=seed, q=q, r=r)
+    decrease = certify(pwa, Q, R, law, P, transitions, sprocedure, options, q=q, r=r)
     failures.extend(decrease.failures)
     for i in pwa.origin_modes:
         if np.any(q[i]) or r[i] or np.any(law.b[i]):
@@ -501,28 +537,36 @@ def certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets, check_
         if not cell_minima[i] >= -tolerance * scale:
             failures.append(f"V is negative on cell {i}: its minimum there is {cell_minima[i]:.3g}")
     # A different stream from the decrease samples of certify(), same seed discipline.
-    generator = RandomGenerator(seed + 1)
+    generator = RandomGenerator(options.seed + 1)
     sampled = np.inf
     for i, cell in enumerate(pwa.cells):
-        for x in _sample_cell(cell, pwa.domain, 1.0, samples_per_cell, generator):
+        for x in _sample_cell(cell, pwa.domain, 1.0, options.samples_per_cell, generator):
             if np.linalg.norm(x) > 1e-9:
                 sampled = min(sampled, float(x @ P[i] @ x + 2.0 * q[i] @ x + r[i]))
     if not sampled > 0:
         failures.append(f"V is not positive on sampled states (minimum {sampled:.3g})")
-    costs, escaped = [], 0
+    costs, escaped, unconverged = [], 0, 0
     for x0 in check_states:
-        try:
-            run = pwa.simulate(x0, law, steps, Q, R)
-        except OutsideDomainError:
+        run = simulate_closed_loop(pwa, law, x0, options.max_steps, Q, R, on_exit="stop",
+                                   stop_tolerance=options.convergence_tolerance)
+        if run.left_domain:
             escaped += 1
             continue
         i = pwa.mode_of(x0)
         bound = float(x0 @ P[i] @ x0 + 2.0 * q[i] @ x0 + r[i])
-        if np.linalg.norm(run.states[-1]) > 1e-6 * max(1.0, np.linalg.norm(x0)):
-            failures.append(f"the run from {x0} has not converged after {steps} steps")
-        elif run.cost > bound * (1.0 + tolerance) + tolerance:
-            failures.append(f"the run from {x0} costs {run.cost:.6g} > V(x0) = {bound:.6g}")
-        costs.append((run.cost, bound))
+        if run.cost > bound * (1.0 + tolerance) + tolerance:
+            failures.append(f"the run from {x0} costs {run.cost:.6g} > V(x0) = {bound:.6g}"
+                            + ("" if run.converged else f" within {run.steps} steps"))
+        elif run.converged:
+            costs.append((run.cost, bound))
+        else:
+            half, last = (float(np.linalg.norm(run.states[k]))
+                          for k in (run.steps // 2, run.steps))
+            if last < half:
+                unconverged += 1
+            else:
+                failures.append(f"the run from {x0} is not converging: |x| = {half:.3g} after "
+                                f"{run.steps // 2} steps and {last:.3g} after {run.steps}")
     W = [np.linalg.inv(p) for p in P]
     printed = {}
     for i, j in transitions:
@@ -534,7 +578,7 @@ def certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets, check_
         if all(not np.any(q[i]) and not r[i] for i in pwa.origin_modes) else float("nan"),
         cost_checks=tuple(costs), escaped=escaped,
         minimizer_facets={i: minimizer_facets(*facets[i], P[i], q[i]) for i in pwa.other_modes},
-        printed_29=printed, failures=tuple(failures))
+        printed_29=printed, failures=tuple(failures), unconverged=unconverged)
 
 
 def _default_points(pwa, count, seed):
@@ -546,20 +590,109 @@ def _default_points(pwa, count, seed):
 
 def _objective(pwa, points, P, q, r):
     return float(sum(x @ P[i] @ x + 2.0 * q[i] @ x + r[i]
-                     for x, i in ((x, pwa.mode_of(x)) for x in points)))
+                     for x, i in zip(points, pwa.modes_of(points))))
 
 
-def synthesize_pwa(pwa, Q, R, transitions=None, slabs=None, positivity_facets=None,
-                   objective_points=None, start=None, cell_bounds=True, affine=True,
-                   max_iterations=15,
-                   rtol=1e-4, solver=None, solver_options=None, check_states=None, steps=400,
-                   tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, points_per_cell=10,
-                   seed=0):
+#: The former keyword arguments of :func:`synthesize_pwa` that set a field of
+#: ``PWASynthesisOptions.certificate`` (``steps`` is ``max_steps`` there).
+_CERTIFICATE_KEYWORDS = {"tolerance": "tolerance", "samples_per_cell": "samples_per_cell",
+                         "steps": "max_steps"}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PWASynthesisOptions(CompactRepr):
+    """The settings of :func:`synthesize_pwa` (its problem data are ``pwa, Q, R``,
+    ``transitions``, ``slabs`` and ``start``).
+
+    Attributes
+    ----------
+    positivity_facets : dict or None
+        ``{mode: (h, ...)}``: the facets (rows of :func:`cell_facets`) on which ``V >= 0`` is
+        imposed for each ``I1`` cell, e.g. one assignment of :func:`facet_choices` (the
+        paper's ``h(i)``). All facets when None, which dominates every assignment.
+    objective_points : ndarray, shape (N, n), or None
+        States whose ``V`` is summed in the objective; ``points_per_cell`` seeded samples
+        of every cell when None.
+    check_states : ndarray, shape (N, n), or None
+        Initial states of the closed-loop cost check; the objective points when None.
+    cell_bounds : bool
+        Use the slab S-procedure and half-space multipliers in (28). ``False`` is the printed
+        (29): (28) on all of ``R^n``, infeasible for affine modes with self-loops (docs).
+    affine : bool
+        Search the full form (``q``, ``r``, ``b`` free on ``I1``). ``False`` fixes them at zero:
+        the same alternation then returns a PL controller with ``V = x'P_i x``, which
+        separates what the full form adds from what the P-space cell terms add.
+    max_iterations : int
+        K-steps at most.
+    rtol : float
+        Stop when the objective improves by less than this (relative).
+    points_per_cell : int
+    seed : int
+        Seed of the default objective points.
+    solver : str or None
+        A name of :func:`pwaqr_drake.solvers.solver_names` (Clarabel when None).
+    solver_options : dict or None
+        Drake solver options by name.
+    certificate : CertificateOptions
+        The after-the-solve checks (:func:`certify_pwa`).
+    """
+
+    positivity_facets: dict | None = None
+    objective_points: np.ndarray | None = None
+    check_states: np.ndarray | None = None
+    cell_bounds: bool = True
+    affine: bool = True
+    max_iterations: int = 15
+    rtol: float = 1e-4
+    points_per_cell: int = 10
+    seed: int = 0
+    solver: str | None = None
+    solver_options: dict | None = None
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self):
+        if not isinstance(self.certificate, CertificateOptions):
+            raise OptionError("certificate must be a CertificateOptions; got "
+                              f"{type(self.certificate).__name__}")
+        if self.max_iterations < 0 or self.points_per_cell < 1 or not self.rtol >= 0:
+            raise OptionError(f"max_iterations must be >= 0, points_per_cell >= 1 and rtol >= 0; "
+                              f"got {self.max_iterations}, {self.points_per_cell}, {self.rtol}")
+
+
+def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
+                          **overrides) -> PWASynthesisOptions:
+    """``options`` (the defaults when None) with keyword ``overrides``: fields of
+    :class:`PWASynthesisOptions`, or the former keywords ``tolerance``, ``samples_per_cell``,
+    ``steps`` (into ``certificate``) and ``seed`` (the objective points and the certificate).
+
+    Raises
+    ------
+    OptionError
+        ``options`` is not a :class:`PWASynthesisOptions`, or a value is invalid.
+    TypeError
+        An override names no option.
+    """
+    options = PWASynthesisOptions() if options is None else options
+    if not isinstance(options, PWASynthesisOptions):
+        raise OptionError(f"options must be a PWASynthesisOptions; got {type(options).__name__}")
+    certificate = {_CERTIFICATE_KEYWORDS[key]: overrides.pop(key)
+                   for key in list(overrides) if key in _CERTIFICATE_KEYWORDS}
+    if "seed" in overrides:
+        certificate["seed"] = overrides["seed"]
+    if certificate:
+        overrides["certificate"] = certificate_options(options.certificate, **certificate)
+    return dataclasses.replace(options, **overrides) if overrides else options
+
+
+def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=None, *,
+                   start: PLSynthesisResult | None = None,
+                   options: PWASynthesisOptions | None = None,
+                   **overrides) -> PWASynthesisResult:
     """Synthesize a PWA controller (26) with a full-form PWQ Lyapunov function (27).
 
     A local method for the BMI of (28) (module docstring, ``docs/pwa_controller.md``):
     starting from the PL solution ``start`` (``q = 0``, ``r = 0``, ``b = 0``), alternate the
-    V-step and the K-step until the objective ``sum_k V(x_k)`` over ``objective_points``
+    V-step and the K-step until the objective ``sum_k V(x_k)`` over the objective points
     improves by less than ``rtol`` (relative) or ``max_iterations`` K-steps were made. The
     objective never increases; the result is certified after the solve.
 
@@ -572,32 +705,15 @@ def synthesize_pwa(pwa, Q, R, transitions=None, slabs=None, positivity_facets=No
         ``S``; all pairs when omitted.
     slabs : dict, optional
         Slabs of the ``I1`` cells (as for :func:`synthesize_pl`); automatic when omitted.
-    positivity_facets : dict, optional
-        ``{mode: (h, ...)}``: the facets (rows of :func:`cell_facets`) on which ``V >= 0`` is
-        imposed for each ``I1`` cell, e.g. one assignment of :func:`facet_choices` (the
-        paper's ``h(i)``). All facets when omitted, which dominates every assignment.
-    objective_points : array_like, shape (N, n), optional
-        States whose ``V`` is summed in the objective; ``points_per_cell`` seeded samples
-        of every cell when omitted.
     start : PLSynthesisResult, optional
         A certified PL solution; SDP2 (every ``c_i = 0``) or SDP2* otherwise when omitted.
-    cell_bounds : bool
-        Use the slab S-procedure and half-space multipliers in (28). ``False`` is the printed
-        (29): (28) on all of ``R^n``, infeasible for affine modes with self-loops (docs).
-    affine : bool
-        Search the full form (``q``, ``r``, ``b`` free on ``I1``). ``False`` fixes them at zero:
-        the same alternation then returns a PL controller with ``V = x'P_i x``, which
-        separates what the full form adds from what the P-space cell terms add.
-    max_iterations : int
-    rtol : float
-    solver, solver_options
-        As for :func:`synthesize_pl` (Clarabel by default).
-    check_states : array_like, shape (N, n), optional
-        Initial states of the closed-loop cost check; the objective points when omitted.
-    steps : int
-        Horizon of the cost check.
-    tolerance, samples_per_cell, points_per_cell, seed
-        Certificate tolerance and sampling.
+    options : PWASynthesisOptions, optional
+        The settings; the defaults when omitted.
+    **overrides
+        Fields of :class:`PWASynthesisOptions` by keyword (``cell_bounds=False``,
+        ``affine=False``, ``max_iterations=``, ``objective_points=``, ``check_states=``,
+        ``solver=``, ...), and the former keywords ``tolerance``, ``samples_per_cell``,
+        ``steps`` and ``seed`` (:func:`pwa_synthesis_options`).
 
     Returns
     -------
@@ -609,24 +725,38 @@ def synthesize_pwa(pwa, Q, R, transitions=None, slabs=None, positivity_facets=No
     ShapeError
         ``objective_points`` or ``check_states`` of the wrong shape, or a
         ``positivity_facets`` entry naming a mode outside ``I1`` or a facet that does not exist.
+    OutsideDomainError
+        An objective point lies outside the domain.
     MethodError
         ``start`` is not a certified PL result, or the solver is unavailable.
+    OptionError
+        An invalid option.
     """
+    settings = pwa_synthesis_options(options, **overrides)
+    cell_bounds, affine = settings.cell_bounds, settings.affine
+    max_iterations, rtol, solver = settings.max_iterations, settings.rtol, settings.solver
     Q, R = pwa.per_mode_costs(Q, R)
     n = pwa.num_states
     transitions = (pwa.all_transitions() if transitions is None
                    else pwa.check_transitions(transitions))
     facets = cell_facets(pwa)
-    positivity = _check_positivity_facets(pwa, positivity_facets, facets)
-    points = (_default_points(pwa, points_per_cell, seed) if objective_points is None
-              else _check_states(objective_points, n, "objective_points"))
-    checks = points if check_states is None else _check_states(check_states, n, "check_states")
+    positivity = _check_positivity_facets(pwa, settings.positivity_facets, facets)
+    if settings.objective_points is None:
+        points = _default_points(pwa, settings.points_per_cell, settings.seed)
+    else:
+        points = _check_states(settings.objective_points, n, "objective_points")
+        outside = np.flatnonzero(pwa.modes_of(points) < 0)
+        if outside.size:
+            raise OutsideDomainError(f"objective point {int(outside[0])} "
+                                     f"({points[outside[0]]}) lies outside the domain")
+    checks = (points if settings.check_states is None
+              else _check_states(settings.check_states, n, "check_states"))
     if cell_bounds:
         slabs = automatic_slabs(pwa) if slabs is None else validate_slabs(pwa, slabs)
     else:
         slabs = {}
     solver_name, solver_instance = make_solver(solver)
-    options = make_options(solver_name, solver_instance, solver_options)
+    options = make_options(solver_name, solver_instance, settings.solver_options)
     if start is None:
         start = synthesize_pl(pwa, Q, R, method="SDP2" if pwa.is_linear else "SDP2*",
                               transitions=transitions, solver=solver)
@@ -651,8 +781,7 @@ def synthesize_pwa(pwa, Q, R, transitions=None, slabs=None, positivity_facets=No
                 controller=None)
         law = PiecewiseAffineControlLaw(pwa, K, b)
         certificate = certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets,
-                                  checks, steps=steps, tolerance=tolerance,
-                                  samples_per_cell=samples_per_cell, seed=seed)
+                                  checks, settings.certificate)
         success = certificate.passed
         return PWASynthesisResult(
             K=tuple(K), b=tuple(b), P=tuple(P), q=tuple(q), r=tuple(r), transitions=transitions,

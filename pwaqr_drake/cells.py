@@ -5,7 +5,7 @@
 ``f`` in ``R^r`` its eigenvalues are ``beta (|f|^2 - 1)`` and ``-beta`` (``r - 1`` times), so
 any full-dimensional ellipsoid (``r >= 2``) makes the LMI infeasible. The construction works
 for one-row ``F``: a *slab* ``{x : |F x + f| <= 1}`` with ``|f| > 1``, i.e. one that contains
-the cell and excludes the origin (NOTES.md). Several slabs per cell are the paper's
+the cell and excludes the origin (``docs/math.md``, "Cell bounds are slabs"). Several slabs per cell are the paper's
 ``p = 1..n_i``: one LMI per slab, all imposed, which is valid whenever the cell lies in
 their union (and in particular when each slab contains the cell).
 
@@ -21,12 +21,14 @@ import numpy as np
 from pydrake.solvers import ClpSolver, MathematicalProgram, SolutionResult, Solve
 
 from .errors import ModelError, ShapeError
+from .polyhedra import MEMBERSHIP_TOLERANCE, contains
+from .pwa import PiecewiseAffineSystem
 
 #: A facet excludes the origin when ``h_k < -ORIGIN_MARGIN * |H_k|``.
 ORIGIN_MARGIN = 1e-9
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Slab:
     """The slab ``{x : |F x + f| <= 1}`` bounding cell ``mode``; ``F`` is a row, ``|f| > 1``."""
 
@@ -34,16 +36,18 @@ class Slab:
     F: np.ndarray
     f: float
 
-    def matrix(self):
+    def matrix(self) -> np.ndarray:
         """``[F' F, F' f; f F, f^2 - 1]``: the quadratic form of (9), ``<= 0`` on the slab."""
         g = np.append(self.F, self.f)
         lifted = np.outer(g, g)
         lifted[-1, -1] -= 1.0
         return lifted
 
-    def contains(self, x, tolerance=1e-9):
-        """True when ``|F x + f| <= 1`` (within ``tolerance``)."""
-        return abs(float(self.F @ x) + self.f) <= 1.0 + tolerance
+    def contains(self, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> bool:
+        """True when ``-1 <= F x + f <= 1`` by the membership rule of
+        :func:`pwaqr_drake.polyhedra.contains`."""
+        return contains(np.vstack([self.F, -self.F]), np.array([1.0 - self.f, 1.0 + self.f]), x,
+                        tolerance)
 
 
 def _maximize(H, h, direction):
@@ -68,7 +72,7 @@ def _maximize(H, h, direction):
     return -result.get_optimal_cost()
 
 
-def support(H, h, direction):
+def support(H, h, direction) -> float:
     """``max direction' x`` over ``{x : H x <= h}`` by an LP; ``inf`` if unbounded.
 
     Raises
@@ -82,7 +86,7 @@ def support(H, h, direction):
     return value
 
 
-def bounding_box(H, h):
+def bounding_box(H, h) -> tuple | None:
     """Coordinatewise ``(lower, upper)`` of ``{x : H x <= h}`` (2 n LPs; entries may be
     infinite); None when the polyhedron is empty."""
     n = H.shape[1]
@@ -101,7 +105,7 @@ def _region(pwa, i):
     return np.vstack([cell.A(), domain.A()]), np.concatenate([cell.b(), domain.b()])
 
 
-def automatic_slabs(pwa):
+def automatic_slabs(pwa: PiecewiseAffineSystem) -> dict:
     """Slabs for every ``I1`` cell, one per facet that excludes the origin (module docstring).
 
     Returns
@@ -138,7 +142,7 @@ def automatic_slabs(pwa):
     return slabs
 
 
-def validate_slabs(pwa, slabs):
+def validate_slabs(pwa: PiecewiseAffineSystem, slabs: dict) -> dict:
     """Check user-given slabs and return them as ``{mode: (Slab, ...)}``.
 
     ``slabs`` maps each ``I1`` mode to a list of ``(F, f)`` pairs (or :class:`Slab`). A
@@ -189,7 +193,8 @@ def validate_slabs(pwa, slabs):
     return checked
 
 
-def reachable_transitions(pwa, input_lower=None, input_upper=None):
+def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
+                          input_upper=None) -> tuple:
     """The transition set ``S`` by one-step reachability: one LP per pair.
 
     ``(i, j)`` is kept when some ``x`` in cell ``i`` (within the domain) and some input

@@ -2,8 +2,8 @@
 
 A solver's "solved" is not a proof: on badly conditioned problems it returns points that
 violate the LMIs by 1e-6 in absolute terms, which after inverting a small ``W`` can be a
-violation of tens of percent in P-space (NOTES.md). So every result is re-checked in
-P-space, at the returned values:
+violation of tens of percent in P-space (``docs/math.md``, "Why a certificate after the
+solve"). So every result is re-checked in P-space, at the returned values:
 
 * ``P_i > 0`` for every mode, reported as ``lambda_min(P_i) / lambda_max(P_i)``;
 * for every pair ``(i, j)`` in ``S`` the decrease matrix of (15)/(16),
@@ -21,13 +21,18 @@ decrease condition (28) has the same ``[x; 1]`` matrix with the linear and const
 added.
 """
 
+import dataclasses
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.geometry.optimization import HPolyhedron
 
-from .errors import OutsideDomainError
+from .control import PiecewiseAffineControlLaw
+from .errors import OptionError
+from .pwa import PiecewiseAffineSystem
+from .records import CompactRepr
 
 #: Default relative tolerance of the certificate (see the module docstring).
 DEFAULT_TOLERANCE = 1e-6
@@ -35,6 +40,74 @@ DEFAULT_TOLERANCE = 1e-6
 #: Half-width of the box ``[-r, r]^n`` that bounds the sampling of unbounded cells. The
 #: decrease condition of a linear mode is homogeneous, so the radius does not matter there.
 DEFAULT_SAMPLE_RADIUS = 1.0
+
+
+@dataclass(frozen=True)
+class CertificateOptions:
+    """How a certificate is checked after the solve (:func:`certify`, and
+    :func:`pwaqr_drake.bmi.certify_pwa`, which also runs closed loops).
+
+    Attributes
+    ----------
+    tolerance : float
+        Relative tolerance of every check (module docstring).
+    strict : bool
+        Require strict decrease (margins ``< 0``), as the stabilizing LMIs (10)/(11) claim.
+    samples_per_cell : int
+        Sampled states per cell for the sampled decrease check.
+    sample_radius : float
+        Half-width of the box that bounds the sampling of unbounded cells.
+    seed : int
+        Seed of the sampling (Drake's ``RandomGenerator``).
+    max_steps : int
+        Cap of each closed-loop run of the cost check of ``certify_pwa``; a run stops
+        earlier once ``|x_k| <= convergence_tolerance * max(1, |x_0|)``.
+    convergence_tolerance : float
+        The stopping tolerance of those runs.
+
+    Raises
+    ------
+    OptionError
+        A negative tolerance or count, a radius or convergence tolerance that is not positive.
+    """
+
+    tolerance: float = DEFAULT_TOLERANCE
+    strict: bool = False
+    samples_per_cell: int = 200
+    sample_radius: float = DEFAULT_SAMPLE_RADIUS
+    seed: int = 0
+    max_steps: int = 20_000
+    convergence_tolerance: float = 1e-6
+
+    def __post_init__(self):
+        if not self.tolerance >= 0:
+            raise OptionError(f"tolerance must be non-negative; got {self.tolerance!r}")
+        for name in ("samples_per_cell", "max_steps", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+                raise OptionError(f"{name} must be a non-negative integer; got {value!r}")
+        for name in ("sample_radius", "convergence_tolerance"):
+            if not getattr(self, name) > 0:
+                raise OptionError(f"{name} must be positive; got {getattr(self, name)!r}")
+
+
+def certificate_options(options: CertificateOptions | None = None,
+                        **overrides) -> CertificateOptions:
+    """``options`` (the defaults when None) with the keyword ``overrides`` applied.
+
+    Raises
+    ------
+    OptionError
+        ``options`` is not a :class:`CertificateOptions`, or a value is invalid.
+    TypeError
+        An override names no option.
+    """
+    if options is None:
+        options = CertificateOptions()
+    if not isinstance(options, CertificateOptions):
+        raise OptionError(f"options must be a CertificateOptions; got {type(options).__name__}")
+    overrides = {key: value for key, value in overrides.items() if value is not None}
+    return dataclasses.replace(options, **overrides) if overrides else options
 
 
 @dataclass(frozen=True)
@@ -75,9 +148,19 @@ class CellSamples:
     escaped: int
 
 
-@dataclass(frozen=True)
-class Certificate:
-    """The result of :func:`certify`; ``passed`` is True only when every check holds."""
+@dataclass(frozen=True, eq=False, repr=False)
+class Certificate(CompactRepr):
+    """The result of :func:`certify`; ``passed`` is True only when every check holds.
+
+    Attributes
+    ----------
+    tolerance : float
+    lyapunov : tuple of float
+        ``lambda_min(P_i) / lambda_max(P_i)`` per mode.
+    pairs : tuple of PairCheck
+    cells : tuple of CellSamples
+    failures : tuple of str
+    """
 
     tolerance: float
     lyapunov: tuple
@@ -85,37 +168,41 @@ class Certificate:
     cells: tuple
     failures: tuple = field(default_factory=tuple)
 
+    def __repr__(self) -> str:
+        return f"Certificate({self.summary()})"
+
     @property
-    def passed(self):
+    def passed(self) -> bool:
         """True when no check failed."""
         return not self.failures
 
     @property
-    def worst_pair_margin(self):
+    def worst_pair_margin(self) -> float:
         """The largest normalized eigenvalue over all decrease matrices."""
         return max(check.margin for check in self.pairs)
 
     @property
-    def worst_sample(self):
+    def worst_sample(self) -> float:
         """The largest normalized sampled ``dV + l`` over all cells."""
         sampled = [cell.worst for cell in self.cells if cell.count]
         return max(sampled) if sampled else float("nan")
 
-    def summary(self):
+    def summary(self) -> str:
         """One line for reports."""
         state = "passed" if self.passed else "FAILED: " + "; ".join(self.failures)
         return (f"certificate {state} (worst pair margin {self.worst_pair_margin:.3g}, "
                 f"worst sample {self.worst_sample:.3g}, tolerance {self.tolerance:g})")
 
 
-def lyapunov_matrix(P, q=None, r=0.0):
+def lyapunov_matrix(P, q=None, r=0.0) -> np.ndarray:
     """``[P, q; q', r]``: the full-form ``V(x) = x'P x + 2 q'x + r`` (27) in ``[x; 1]``."""
     n = P.shape[0]
     q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
     return np.block([[P, q[:, None]], [q[None, :], np.array([[float(r)]])]])
 
 
-def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0, r_j=0.0):
+def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
+                    r_j=0.0) -> tuple:
     """The matrix of (15), or of (28) for the full form, for one pair in ``[x; 1]`` coordinates.
 
     Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u`` for
@@ -154,9 +241,9 @@ def _sample_cell(cell, domain, radius, count, generator):
     return np.array(samples)
 
 
-def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_TOLERANCE,
-            strict=False, samples_per_cell=200, sample_radius=DEFAULT_SAMPLE_RADIUS, seed=0,
-            q=None, r=None):
+def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P, transitions,
+            sprocedure: dict | None = None, options: CertificateOptions | None = None, *,
+            q=None, r=None, **overrides) -> Certificate:
     """Check the Lyapunov certificate of a PWA control law; see the module docstring.
 
     Parameters
@@ -172,21 +259,21 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
         (any matrix ``T`` with ``[x; 1]' T [x; 1] <= 0`` on the cell will do);
         the pair passes when ``M - T_p`` is NSD for every ``p`` (the cell lies in the union
         of the slabs, so each slab's condition is needed).
-    tolerance : float
-    strict : bool
-        Require strict decrease (margins ``< 0``), as the stabilizing LMIs (10)/(11) claim;
-        with zero ``Q`` and ``R`` this checks ``dV < 0``.
-    samples_per_cell : int
-    sample_radius : float
-    seed : int
+    options : CertificateOptions, optional
+        Tolerance, strictness and sampling; the defaults when omitted.
     q, r : sequences, optional
         Linear and constant terms of the full-form ``V`` (27), one ``(n,)`` vector and one
         scalar per mode; zero when omitted.
+    **overrides
+        Fields of :class:`CertificateOptions` by keyword (``tolerance=``, ``strict=``,
+        ``samples_per_cell=``, ``sample_radius=``, ``seed=``), applied to ``options``.
 
     Returns
     -------
     Certificate
     """
+    options = certificate_options(options, **overrides)
+    tolerance, strict = options.tolerance, options.strict
     q = [np.zeros(pwa.num_states)] * pwa.num_modes if q is None else [np.asarray(v, float) for v in q]
     r = [0.0] * pwa.num_modes if r is None else [float(v) for v in r]
     threshold = 0.0 if strict else tolerance
@@ -219,17 +306,17 @@ def certify(pwa, Q, R, law, P, transitions, sprocedure=None, tolerance=DEFAULT_T
                             f"{margin:.3g}" + (" (strict decrease required)" if strict else ""))
 
     allowed = set(transitions)
-    generator = RandomGenerator(seed)
+    generator = RandomGenerator(options.seed)
     cells = []
     for i, cell in enumerate(pwa.cells):
-        samples = _sample_cell(cell, pwa.domain, sample_radius, samples_per_cell, generator)
+        samples = _sample_cell(cell, pwa.domain, options.sample_radius,
+                               options.samples_per_cell, generator)
         worst, outside, escaped = -np.inf, set(), 0
         for x in samples:
             u = law.K[i] @ x + law.b[i]
             successor = pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i]
-            try:
-                j = pwa.mode_of(successor)
-            except OutsideDomainError:
+            j = pwa.modes_of(successor[None, :])[0]
+            if j < 0:
                 escaped += 1
                 continue
             if (i, j) not in allowed:

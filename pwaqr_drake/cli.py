@@ -68,7 +68,7 @@ def _simulate(args):
     return 0
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the documentation and the tests)."""
     parser = argparse.ArgumentParser(
         prog="pwaqr-drake",
@@ -114,7 +114,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv=None) -> int:
     """Entry point of the console script; bad input exits with status 2 and the reason."""
     from .errors import PwaqrValueError
 

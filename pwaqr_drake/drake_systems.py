@@ -17,12 +17,14 @@ import numpy as np
 from pydrake.geometry import MeshcatVisualizer
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
+from pydrake.systems.framework import (Diagram, DiagramBuilder, EventStatus, LeafSystem,
+                                       OutputPort, System)
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
 
 from .control import PiecewiseAffineControlLaw
 from .errors import ModelError, ShapeError
 from .pwa import PiecewiseAffineSystem, Trajectory
+from .records import CompactRepr
 
 
 def _vector(value, size, what):
@@ -52,7 +54,7 @@ def _time_step(time_step):
     return float(time_step)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class OperatingPoint:
     """The point ``(x*, u*)`` about which a PWA model is expressed.
 
@@ -78,8 +80,14 @@ class OperatingPoint:
                 raise ModelError(f"operating point {name} has non-finite entries")
             object.__setattr__(self, name, value)
 
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, OperatingPoint) and np.array_equal(self.state, other.state)
+                and np.array_equal(self.input, other.input))
+
+    __hash__ = None
+
     @classmethod
-    def zero(cls, num_states, num_inputs):
+    def zero(cls, num_states: int, num_inputs: int) -> "OperatingPoint":
         """The origin ``(0, 0)``: model coordinates are the plant's own."""
         return cls(np.zeros(num_states), np.zeros(num_inputs))
 
@@ -117,7 +125,7 @@ class PiecewiseAffinePlant(LeafSystem):
         ``initial_state`` has the wrong size.
     """
 
-    def __init__(self, pwa, time_step, initial_state=None):
+    def __init__(self, pwa: PiecewiseAffineSystem, time_step: float, initial_state=None) -> None:
         LeafSystem.__init__(self)
         if not isinstance(pwa, PiecewiseAffineSystem):
             raise ModelError(f"pwa must be a PiecewiseAffineSystem; got {type(pwa).__name__}")
@@ -137,12 +145,12 @@ class PiecewiseAffinePlant(LeafSystem):
             period_sec=self._time_step, offset_sec=0.0, update=self._update)
 
     @property
-    def pwa(self):
+    def pwa(self) -> PiecewiseAffineSystem:
         """The wrapped :class:`PiecewiseAffineSystem`."""
         return self._pwa
 
     @property
-    def time_step(self):
+    def time_step(self) -> float:
         """The update period in seconds."""
         return self._time_step
 
@@ -158,7 +166,7 @@ class PiecewiseAffinePlant(LeafSystem):
         """The mode output port ``mode``."""
         return self._mode_port
 
-    def SetState(self, context, x):
+    def SetState(self, context, x) -> None:
         """Set the state of ``context`` (this System's own context) to ``x``."""
         context.SetDiscreteState(self._state_index, _vector(x, self._pwa.num_states, "state x"))
 
@@ -213,7 +221,8 @@ class PiecewiseLinearController(LeafSystem):
         The operating point or the limits do not match the law's dimensions.
     """
 
-    def __init__(self, controller, operating_point=None, input_limits=None):
+    def __init__(self, controller: PiecewiseAffineControlLaw,
+                 operating_point: OperatingPoint | None = None, input_limits=None) -> None:
         LeafSystem.__init__(self)
         if not isinstance(controller, PiecewiseAffineControlLaw):
             raise ModelError(
@@ -250,17 +259,17 @@ class PiecewiseLinearController(LeafSystem):
         self._mode_port = self.DeclareVectorOutputPort(name="mode", size=1, calc=self._calc_mode)
 
     @property
-    def controller(self):
+    def controller(self) -> PiecewiseAffineControlLaw:
         """The wrapped :class:`PiecewiseAffineControlLaw`."""
         return self._controller
 
     @property
-    def operating_point(self):
+    def operating_point(self) -> OperatingPoint:
         """The :class:`OperatingPoint` ``(x*, u*)``."""
         return self._operating_point
 
     @property
-    def input_limits(self):
+    def input_limits(self) -> tuple | None:
         """``(lower, upper)`` arrays, or None without saturation."""
         return self._limits
 
@@ -276,7 +285,7 @@ class PiecewiseLinearController(LeafSystem):
         """The mode output port ``mode``."""
         return self._mode_port
 
-    def control(self, x):
+    def control(self, x) -> np.ndarray:
         """``u = u* + K_i (x - x*) + b_i``, clipped to the input limits, for a plant state ``x``."""
         u = self._operating_point.input + self._controller(x - self._operating_point.state)
         return u if self._limits is None else np.clip(u, *self._limits)
@@ -289,9 +298,12 @@ class PiecewiseLinearController(LeafSystem):
         output.SetAtIndex(0, float(self._controller.mode_of(deviation)))
 
 
-@dataclass
-class ClosedLoop:
+@dataclass(eq=False, repr=False)
+class ClosedLoop(CompactRepr):
     """A closed-loop ``Diagram`` returned by :func:`build_closed_loop`, with its parts.
+
+    ``controller`` is the Drake System that evaluates the control law (the law itself is
+    ``closed_loop.controller.controller``, a :class:`PiecewiseAffineControlLaw`).
 
     Attributes
     ----------
@@ -309,18 +321,18 @@ class ClosedLoop:
     visualizer : MeshcatVisualizer or None
     """
 
-    diagram: object
-    plant: object
-    controller: PiecewiseLinearController
-    zero_order_hold: object
+    diagram: Diagram
+    plant: System
+    controller: "PiecewiseLinearController"
+    zero_order_hold: ZeroOrderHold | None
     time_step: float
-    state_port: object
-    state_logger: object
-    input_logger: object
-    mode_logger: object
-    visualizer: object
+    state_port: OutputPort
+    state_logger: VectorLogSink | None
+    input_logger: VectorLogSink | None
+    mode_logger: VectorLogSink | None
+    visualizer: MeshcatVisualizer | None
 
-    def set_initial_state(self, context, x0):
+    def set_initial_state(self, context, x0) -> None:
         """Write the plant state ``x0`` into the Diagram's ``context``."""
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         n = self.controller.get_input_port_x().size()
@@ -332,7 +344,8 @@ class ClosedLoop:
         else:
             raise ModelError("cannot tell which state of the plant the controller's x is")
 
-    def simulate(self, x0, steps, simulator=None, stop_when=None):
+    def simulate(self, x0, steps: int, simulator: Simulator | None = None,
+                 stop_when=None) -> Trajectory:
         """Simulate ``steps`` periods from the plant state ``x0`` and read the loggers.
 
         Parameters
@@ -401,9 +414,10 @@ def _default_ports(plant):
     return plant.get_input_port(), plant.get_output_port()
 
 
-def build_closed_loop(plant, controller, time_step, *, builder=None, input_port=None,
-                      state_port=None, log=True, scene_graph=None, meshcat=None,
-                      visualizer_params=None):
+def build_closed_loop(plant: System, controller: "PiecewiseLinearController", time_step: float, *,
+                      builder: DiagramBuilder | None = None, input_port=None, state_port=None,
+                      log: bool = True, scene_graph=None, meshcat=None,
+                      visualizer_params=None) -> ClosedLoop:
     """Wire ``plant`` and ``controller`` into a closed-loop ``Diagram``.
 
     The controller reads the plant's state port and drives the plant's input port. A plant

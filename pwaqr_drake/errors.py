@@ -29,3 +29,8 @@ class MethodError(PwaqrValueError):
 
 class OutsideDomainError(PwaqrValueError):
     """A state lies outside every cell (or outside the domain) of a PWA model."""
+
+
+class OptionError(PwaqrValueError):
+    """An argument or option has an invalid value (a negative step count, an unknown
+    policy name, a tolerance that is not positive, ...)."""

@@ -5,11 +5,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cells import bounding_box
-from .errors import ModelError, OutsideDomainError
+from .errors import ModelError
+from .pwa import OUTSIDE, PiecewiseAffineSystem
+from .records import CompactRepr
+from .simulation import simulate_closed_loop
 
 
-@dataclass(frozen=True)
-class ClosedLoopRuns:
+@dataclass(frozen=True, eq=False, repr=False)
+class ClosedLoopRuns(CompactRepr):
     """Closed-loop runs of one control law from a set of initial states.
 
     Attributes
@@ -20,7 +23,7 @@ class ClosedLoopRuns:
     final_norms : ndarray, shape (N,)
         ``|x_T|`` at the end of the horizon (``inf`` where the run left the domain).
     visited : tuple of frozenset
-        The modes each run visited.
+        The modes each run visited (empty for a run that left the domain).
     """
 
     initial_states: np.ndarray
@@ -28,23 +31,24 @@ class ClosedLoopRuns:
     final_norms: np.ndarray
     visited: tuple
 
-    def converged(self, tolerance=1e-6):
+    def converged(self, tolerance: float = 1e-6) -> np.ndarray:
         """Runs that stayed in the domain and ended within ``tolerance`` of the origin."""
         return self.final_norms <= tolerance
 
-    def visiting(self, mode):
+    def visiting(self, mode: int) -> np.ndarray:
         """Runs that visited ``mode`` at least once."""
         return np.array([mode in modes for modes in self.visited])
 
 
-def initial_states_in_box(lower, upper, count, seed):
+def initial_states_in_box(lower, upper, count: int, seed: int) -> np.ndarray:
     """``count`` seeded uniform samples of the box ``[lower, upper]``."""
     rng = np.random.default_rng(seed)
     return rng.uniform(np.asarray(lower, float), np.asarray(upper, float),
                        size=(count, len(lower)))
 
 
-def initial_states_in_domain(pwa, fraction, count, seed):
+def initial_states_in_domain(pwa: PiecewiseAffineSystem, fraction: float, count: int,
+                             seed: int) -> np.ndarray:
     """``count`` seeded uniform samples of the domain's bounding box shrunk by ``fraction``
     about the origin (the box from one LP per coordinate and sign)."""
     lower, upper = bounding_box(pwa.domain.A(), pwa.domain.b())
@@ -53,20 +57,20 @@ def initial_states_in_domain(pwa, fraction, count, seed):
     return initial_states_in_box(fraction * lower, fraction * upper, count, seed)
 
 
-def run_closed_loop(pwa, law, initial_states, steps, Q, R):
-    """Simulate ``law`` on ``pwa`` from every initial state for ``steps`` steps."""
+def run_closed_loop(pwa: PiecewiseAffineSystem, law, initial_states, steps: int, Q,
+                    R) -> ClosedLoopRuns:
+    """Simulate ``law`` on ``pwa`` from every initial state for ``steps`` steps.
+
+    :func:`~pwaqr_drake.simulation.simulate_closed_loop` with ``on_exit="inf"``: a run that
+    leaves the domain gets an infinite cost and final norm.
+    """
     costs, norms, visited = [], [], []
     for x0 in initial_states:
-        try:
-            trajectory = pwa.simulate(x0, law, steps, Q, R)
-        except OutsideDomainError:
-            costs.append(np.inf)
-            norms.append(np.inf)
-            visited.append(frozenset())
-            continue
-        costs.append(trajectory.cost)
-        norms.append(float(np.linalg.norm(trajectory.states[-1])))
-        visited.append(frozenset(int(i) for i in trajectory.modes))
+        run = simulate_closed_loop(pwa, law, x0, steps, Q, R, on_exit="inf")
+        costs.append(run.cost)
+        norms.append(np.inf if run.left_domain else float(np.linalg.norm(run.states[-1])))
+        visited.append(frozenset() if run.left_domain
+                       else frozenset(int(i) for i in run.modes if i != OUTSIDE))
     return ClosedLoopRuns(initial_states=np.asarray(initial_states, float),
                           costs=np.array(costs), final_norms=np.array(norms),
                           visited=tuple(visited))

@@ -47,14 +47,15 @@ from .control import PiecewiseAffineControlLaw
 from .errors import PwaqrValueError
 from .polyhedra import box, cell_from_geq
 from .pwa import PiecewiseAffineSystem
+from .records import CompactRepr
 
 
 class SystemFileError(PwaqrValueError):
     """A system or result file is malformed; the message names the file, line and key."""
 
 
-@dataclass(frozen=True)
-class SystemFile:
+@dataclass(frozen=True, eq=False, repr=False)
+class SystemFile(CompactRepr):
     """What a system file describes.
 
     Attributes
@@ -70,11 +71,11 @@ class SystemFile:
     pwa: PiecewiseAffineSystem
     Q: tuple
     R: tuple
-    transitions: object
+    transitions: tuple | str
     name: str
 
     @property
-    def synthesis_transitions(self):
+    def synthesis_transitions(self) -> tuple | None:
         """The ``transitions`` argument for :func:`~pwaqr_drake.synthesize_pl`."""
         return None if self.transitions == "all" else self.transitions
 
@@ -148,7 +149,7 @@ class _Reader:
         self.fail(node, where, "give H/h, E/e or lower/upper")
 
 
-def load_system(path):
+def load_system(path) -> SystemFile:
     """Read a system file (module docstring) and return a :class:`SystemFile`.
 
     Raises
@@ -222,7 +223,8 @@ def _polyhedron_dict(polyhedron):
     return {"H": polyhedron.A().tolist(), "h": polyhedron.b().tolist()}
 
 
-def save_system(path, pwa, Q, R, transitions="all", name=None):
+def save_system(path, pwa: PiecewiseAffineSystem, Q, R, transitions: tuple | str = "all",
+                name: str | None = None) -> None:
     """Write ``pwa`` and its costs as a system file; YAML, or JSON for a ``.json`` path."""
     Q, R = pwa.per_mode_costs(Q, R)
     modes = []
@@ -240,8 +242,8 @@ def save_system(path, pwa, Q, R, transitions="all", name=None):
     path.write_text(text)
 
 
-@dataclass(frozen=True)
-class SavedResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class SavedResult(CompactRepr):
     """A synthesis result read back by :func:`load_result`.
 
     Attributes
@@ -257,7 +259,7 @@ class SavedResult:
     Y: tuple
     metadata: dict
 
-    def control_law(self, pwa):
+    def control_law(self, pwa: PiecewiseAffineSystem) -> PiecewiseAffineControlLaw:
         """The saved gains as a :class:`~pwaqr_drake.PiecewiseAffineControlLaw` on ``pwa``."""
         if not self.metadata.get("success"):
             raise SystemFileError(
@@ -265,13 +267,13 @@ class SavedResult:
                 f"{self.metadata.get('message')}")
         return PiecewiseAffineControlLaw(pwa, self.K)
 
-    def cost_bound(self, pwa, x0):
+    def cost_bound(self, pwa: PiecewiseAffineSystem, x0) -> float:
         """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``."""
         x0 = np.asarray(x0, dtype=float)
         return float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
 
 
-def save_result(path, result):
+def save_result(path, result) -> None:
     """Write a :class:`~pwaqr_drake.PLSynthesisResult` as npz + JSON metadata."""
     metadata = {
         "pwaqr_drake": version("pwaqr-drake"), "drake": version("drake"),
@@ -292,7 +294,7 @@ def save_result(path, result):
         np.savez(handle, metadata=json.dumps(metadata), **arrays)
 
 
-def load_result(path):
+def load_result(path) -> SavedResult:
     """Read a result written by :func:`save_result`.
 
     Raises

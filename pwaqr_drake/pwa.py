@@ -6,18 +6,22 @@ The paper calls the affine term ``a_i``; we call it ``c_i`` (``a`` is Drake's
 name for the inequality matrix of an ``HPolyhedron``).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
 from .errors import CostError, ModelError, OutsideDomainError, ShapeError
-from .polyhedra import whole_space
+from .polyhedra import (INTERIOR_TOLERANCE, MEMBERSHIP_TOLERANCE, PolyhedronStack, contains,
+                        inscribed_ball, whole_space)
+from .records import CompactRepr
 
-#: Slack used when testing membership of a point in a cell: ``H x <= h + tol * (1 + |h|)``.
-#: Points on a shared boundary belong to every adjacent cell; :meth:`PiecewiseAffineSystem.mode_of`
-#: then returns the lowest index (the tie rule).
-MEMBERSHIP_TOLERANCE = 1e-9
+__all__ = ["MEMBERSHIP_TOLERANCE", "OUTSIDE", "PiecewiseAffineSystem", "Trajectory"]
+
+#: The mode recorded for a state outside the domain (or in no cell): see
+#: :meth:`PiecewiseAffineSystem.modes_of` and :class:`Trajectory`.
+OUTSIDE = -1
 
 
 def _as_matrix(value, shape, what):
@@ -29,30 +33,49 @@ def _as_matrix(value, shape, what):
     return array
 
 
-@dataclass(frozen=True)
-class Trajectory:
-    """A closed-loop trajectory returned by :meth:`PiecewiseAffineSystem.simulate`.
+@dataclass(frozen=True, eq=False, repr=False)
+class Trajectory(CompactRepr):
+    """A closed-loop trajectory (:func:`pwaqr_drake.simulation.simulate_closed_loop`).
 
     Attributes
     ----------
-    states : ndarray, shape (steps + 1, n)
-    inputs : ndarray, shape (steps, m)
-    modes : ndarray of int, shape (steps + 1,)
-        The cell of each state (tie rule of :meth:`PiecewiseAffineSystem.mode_of`).
-    stage_costs : ndarray, shape (steps,) or None
+    states : ndarray, shape (k + 1, n)
+        ``x_0 .. x_k``; after an exit from the domain the last row is the state outside.
+    inputs : ndarray, shape (k, m)
+    modes : ndarray of int, shape (k + 1,)
+        The cell of each state (tie rule of :meth:`PiecewiseAffineSystem.mode_of`);
+        :data:`OUTSIDE` for a state that left the domain.
+    stage_costs : ndarray, shape (k,) or None
         ``x_k' Q_{i(k)} x_k + u_k' R_{i(k)} u_k``, eq. (12); None when no cost was given.
+    left_domain : bool
+        The run ended because its last state left the domain (or lies in no cell).
+    converged : bool or None
+        With a stopping tolerance: whether the run reached it; None without one.
+    on_exit : str
+        The exit policy the run was simulated with (``"raise"``, ``"stop"`` or ``"inf"``).
     """
 
     states: np.ndarray
     inputs: np.ndarray
     modes: np.ndarray
     stage_costs: np.ndarray | None
+    left_domain: bool = False
+    converged: bool | None = None
+    on_exit: str = "raise"
 
     @property
-    def cost(self):
-        """The accumulated cost (12) over the simulated horizon."""
+    def steps(self) -> int:
+        """The number of steps simulated (inputs applied)."""
+        return len(self.inputs)
+
+    @property
+    def cost(self) -> float:
+        """The accumulated cost (12) over the simulated steps; ``inf`` for a run that left
+        the domain under ``on_exit="inf"``."""
         if self.stage_costs is None:
             raise ValueError("this trajectory was simulated without Q and R")
+        if self.left_domain and self.on_exit == "inf":
+            return float("inf")
         return float(np.sum(self.stage_costs))
 
 
@@ -76,11 +99,13 @@ class PiecewiseAffineSystem:
     ShapeError
         A matrix has the wrong shape, or the lists disagree in length.
     ModelError
-        Non-finite data; the origin lies in no cell or outside the domain; a cell that
-        contains the origin has ``c_i != 0`` (the paper assumes ``a_i = 0`` on ``I0``).
+        Non-finite data; a cell is empty or has no interior within the domain (one LP per
+        cell, :func:`pwaqr_drake.polyhedra.inscribed_ball`); the origin lies in no cell or
+        outside the domain; a cell that contains the origin has ``c_i != 0`` (the paper
+        assumes ``a_i = 0`` on ``I0``).
     """
 
-    def __init__(self, A, B, c=None, cells=None, domain=None):
+    def __init__(self, A, B, c=None, cells=None, domain=None) -> None:
         A = list(A)
         B = list(B)
         if not A:
@@ -125,11 +150,26 @@ class PiecewiseAffineSystem:
             raise ShapeError(f"domain must be an HPolyhedron in R^{n}")
         self._domain = domain
 
+        for i, cell in enumerate(cells):
+            radius, _ = inscribed_ball(np.vstack([cell.A(), domain.A()]),
+                                       np.concatenate([cell.b(), domain.b()]))
+            if radius < -INTERIOR_TOLERANCE:
+                raise ModelError(f"mode {i}: the cell is empty within the domain")
+            if radius <= INTERIOR_TOLERANCE:
+                # A flat cell holds only boundary points of its neighbours; the tie rule
+                # would hand them to it and no sample of it could check a certificate.
+                raise ModelError(f"mode {i}: the cell has no interior within the domain "
+                                 f"(largest inscribed ball radius {radius:.3g})")
+        # Cells first, the domain last (see _locate).
+        self._lookup = PolyhedronStack([*cells, domain])
+        self._num_modes = len(cells)
+        self._state_shape = (n,)
+
         origin = np.zeros(n)
-        if not self._contains(domain.A(), domain.b(), origin):
+        if not contains(domain.A(), domain.b(), origin):
             raise ModelError("the origin lies outside the domain")
         self._origin_modes = tuple(
-            i for i, cell in enumerate(cells) if self._contains(cell.A(), cell.b(), origin))
+            i for i, cell in enumerate(cells) if contains(cell.A(), cell.b(), origin))
         if not self._origin_modes:
             raise ModelError("the origin lies in no cell; the paper requires it to be an equilibrium")
         for i in self._origin_modes:
@@ -139,75 +179,71 @@ class PiecewiseAffineSystem:
                     "(the paper assumes a_i = 0 for i in I0)")
 
     @classmethod
-    def from_linear(cls, A, B):
+    def from_linear(cls, A, B) -> "PiecewiseAffineSystem":
         """The one-mode PWA system ``x+ = A x + B u`` on the whole space."""
         return cls([A], [B])
 
-    @staticmethod
-    def _contains(H, h, x):
-        return bool(np.all(H @ x <= h + MEMBERSHIP_TOLERANCE * (1.0 + np.abs(h))))
-
     @property
-    def num_modes(self):
+    def num_modes(self) -> int:
         """Number of modes (cells) ``s``."""
         return len(self._A)
 
     @property
-    def num_states(self):
+    def num_states(self) -> int:
         """State dimension ``n``."""
         return self._A[0].shape[0]
 
     @property
-    def num_inputs(self):
+    def num_inputs(self) -> int:
         """Input dimension ``m``."""
         return self._B[0].shape[1]
 
     @property
-    def A(self):
+    def A(self) -> tuple:
         """Tuple of the modes' state matrices."""
         return self._A
 
     @property
-    def B(self):
+    def B(self) -> tuple:
         """Tuple of the modes' input matrices."""
         return self._B
 
     @property
-    def c(self):
+    def c(self) -> tuple:
         """Tuple of the modes' affine terms (the paper's ``a_i``)."""
         return self._c
 
     @property
-    def cells(self):
+    def cells(self) -> tuple:
         """Tuple of the modes' cells as ``HPolyhedron``."""
         return self._cells
 
     @property
-    def domain(self):
+    def domain(self) -> HPolyhedron:
         """The state set ``𝕏`` as an ``HPolyhedron``."""
         return self._domain
 
     @property
-    def origin_modes(self):
+    def origin_modes(self) -> tuple:
         """``I0``: the indices of the cells that contain the origin."""
         return self._origin_modes
 
     @property
-    def other_modes(self):
+    def other_modes(self) -> tuple:
         """``I1 = I \\ I0``: the cells that do not contain the origin."""
         return tuple(i for i in range(self.num_modes) if i not in self._origin_modes)
 
     @property
-    def is_linear(self):
+    def is_linear(self) -> bool:
         """True when every affine term is zero (every mode is linear)."""
         return all(not np.any(ci) for ci in self._c)
 
-    def all_transitions(self):
+    def all_transitions(self) -> tuple:
         """The default transition set ``S = I x I`` as a tuple of pairs ``(i, j)``."""
         s = self.num_modes
         return tuple((i, j) for i in range(s) for j in range(s))
 
-    def check_transitions(self, transitions):
+    def check_transitions(self, transitions) -> tuple:
         """Validate a user-given transition set ``S`` and return it as a sorted tuple.
 
         Raises
@@ -231,32 +267,73 @@ class PiecewiseAffineSystem:
                 raise ShapeError(f"mode {i} has no outgoing transition in S")
         return pairs
 
-    def mode_of(self, x):
+    def _locate(self, x) -> int:
+        """The lowest cell containing ``x`` (shape (n,), float); ``-1`` outside the domain
+        (or for NaN), ``-2`` inside the domain but in no cell."""
+        excess = self._lookup.excess(x)
+        if excess[-1] != 0.0:
+            return -1
+        # The domain's excess is 0, so the first minimum is the lowest containing cell, or
+        # the domain itself when no cell contains x.
+        i = int(excess.argmin())
+        return i if i < self._num_modes else -2
+
+    def mode_of(self, x) -> int:
         """Return the index of the cell containing ``x``.
 
         A point on a boundary shared by several cells belongs to all of them (within
-        :data:`MEMBERSHIP_TOLERANCE`); the lowest index is returned.
+        :data:`MEMBERSHIP_TOLERANCE`); the lowest index is returned. The cells' inequalities
+        are stacked once at construction, so this is one matrix-vector product.
 
         Raises
         ------
+        ShapeError
+            ``x`` is not a vector of size ``n``.
+        ModelError
+            ``x`` has non-finite entries.
         OutsideDomainError
             ``x`` lies outside the domain or in no cell.
         """
-        x = _as_matrix(x, (self.num_states,), "state x")
-        if not self._contains(self._domain.A(), self._domain.b(), x):
-            raise OutsideDomainError(f"state {x} lies outside the domain")
-        for i, cell in enumerate(self._cells):
-            if self._contains(cell.A(), cell.b(), x):
-                return i
-        raise OutsideDomainError(f"state {x} lies in no cell")
+        x = np.asarray(x, dtype=float)
+        if x.shape != self._state_shape:
+            raise ShapeError(f"state x must have shape ({self.num_states},); got {x.shape}")
+        i = self._locate(x)
+        # x'x is finite for every finite x short of overflow; the exact test settles the rest.
+        if i < 0 or (not math.isfinite(x @ x) and not np.isfinite(x).all()):
+            _as_matrix(x, (self.num_states,), "state x")
+            where = "outside the domain" if i == -1 else "in no cell"
+            raise OutsideDomainError(f"state {x} lies {where}")
+        return i
 
-    def step(self, x, u):
+    def modes_of(self, states) -> np.ndarray:
+        """The cell of every row of ``states`` (shape (N, n)), :data:`OUTSIDE` for a row
+        outside the domain or in no cell; the tie rule of :meth:`mode_of`.
+
+        Raises
+        ------
+        ShapeError
+            ``states`` is not an (N, n) array.
+        ModelError
+            ``states`` has non-finite entries.
+        """
+        states = np.asarray(states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != self.num_states:
+            raise ShapeError(f"states must have shape (N, {self.num_states}); "
+                             f"got {states.shape}")
+        _as_matrix(states, states.shape, "states")
+        inside = self._lookup.contains_many(states)
+        modes = inside[:, :-1].argmax(axis=1)
+        found = inside[:, :-1].any(axis=1) & inside[:, -1]
+        return np.where(found, modes, OUTSIDE)
+
+    def step(self, x, u) -> np.ndarray:
         """Return ``A_i x + B_i u + c_i`` with ``i = mode_of(x)``."""
         i = self.mode_of(x)
+        x = np.asarray(x, dtype=float)
         u = _as_matrix(u, (self.num_inputs,), "input u")
         return self._A[i] @ x + self._B[i] @ u + self._c[i]
 
-    def per_mode_costs(self, Q, R):
+    def per_mode_costs(self, Q, R) -> tuple:
         """Validate the cost matrices of (12) and return them as per-mode tuples.
 
         ``Q`` and ``R`` are either one matrix shared by all modes or a sequence with one
@@ -294,8 +371,13 @@ class PiecewiseAffineSystem:
             Rs.append(0.5 * (Ri + Ri.T))
         return tuple(Qs), tuple(Rs)
 
-    def simulate(self, x0, controller, steps, Q=None, R=None):
-        """Simulate the closed loop ``x+ = A_i x + B_i controller(x) + c_i``.
+    def simulate(self, x0, controller, steps, Q=None, R=None) -> Trajectory:
+        """Simulate the closed loop ``x+ = A_i x + B_i controller(x) + c_i`` for ``steps``
+        steps; a state outside the domain raises.
+
+        The same as :func:`pwaqr_drake.simulation.simulate_closed_loop` with
+        ``on_exit="raise"`` (which also offers ``"stop"``, ``"inf"`` and a stopping
+        tolerance).
 
         Parameters
         ----------
@@ -303,7 +385,7 @@ class PiecewiseAffineSystem:
         controller : callable
             ``controller(x) -> u`` with ``u`` of shape (m,).
         steps : int
-            Number of steps to simulate.
+            Number of steps to simulate (non-negative).
         Q, R : optional
             Cost matrices of (12) (shared or per mode); when given, the stage costs are
             recorded and :attr:`Trajectory.cost` is their sum.
@@ -311,28 +393,18 @@ class PiecewiseAffineSystem:
         Returns
         -------
         Trajectory
-        """
-        if (Q is None) != (R is None):
-            raise ShapeError("give both Q and R, or neither")
-        costs = self.per_mode_costs(Q, R) if Q is not None else None
-        x = _as_matrix(x0, (self.num_states,), "initial state x0")
-        states, inputs, modes, stage = [x], [], [self.mode_of(x)], []
-        for _ in range(int(steps)):
-            i = modes[-1]
-            u = _as_matrix(controller(x), (self.num_inputs,), "controller output u")
-            if costs is not None:
-                stage.append(float(x @ costs[0][i] @ x + u @ costs[1][i] @ u))
-            x = self._A[i] @ x + self._B[i] @ u + self._c[i]
-            states.append(x)
-            inputs.append(u)
-            modes.append(self.mode_of(x))
-        return Trajectory(
-            states=np.array(states),
-            inputs=np.array(inputs).reshape(int(steps), self.num_inputs),
-            modes=np.array(modes, dtype=int),
-            stage_costs=np.array(stage) if costs is not None else None,
-        )
 
-    def __repr__(self):
+        Raises
+        ------
+        OptionError
+            ``steps`` is not a non-negative integer.
+        OutsideDomainError
+            A state of the run lies outside the domain or in no cell.
+        """
+        from .simulation import simulate_closed_loop
+
+        return simulate_closed_loop(self, controller, x0, steps, Q, R, on_exit="raise")
+
+    def __repr__(self) -> str:
         return (f"PiecewiseAffineSystem(num_modes={self.num_modes}, num_states={self.num_states}, "
                 f"num_inputs={self.num_inputs}, origin_modes={self.origin_modes})")

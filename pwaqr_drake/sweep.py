@@ -13,7 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from .errors import MethodError, OutsideDomainError, ShapeError
+from .errors import MethodError, ShapeError
+from .pwa import PiecewiseAffineSystem
+from .records import CompactRepr
+from .simulation import simulate_closed_loop
 from .synthesis import METHODS, synthesize_pl
 
 #: The controllers compared in Fig. 4.
@@ -42,36 +45,26 @@ class ClosedLoopCost:
     converged: bool
 
 
-def closed_loop_cost(pwa, controller, x0, Q, R, max_steps=200, tol=1e-8):
+def closed_loop_cost(pwa: PiecewiseAffineSystem, controller, x0, Q, R, max_steps: int = 200,
+                     tol: float = 1e-8) -> ClosedLoopCost:
     """Simulate ``x+ = A_i x + B_i u + c_i``, ``u = controller(x)``, and sum the cost (12).
 
     The paper sums "until convergence"; we stop once ``|x_k| <= tol * max(1, |x_0|)`` (the
-    rest of the cost is below ``tol^2`` of the first stage's) or after ``max_steps`` steps.
+    rest of the cost is below ``tol^2`` of the first stage's) or after ``max_steps`` steps:
+    :func:`~pwaqr_drake.simulation.simulate_closed_loop` with ``on_exit="stop"`` and
+    ``stop_tolerance=tol``.
 
     Returns
     -------
     ClosedLoopCost
     """
-    Qs, Rs = pwa.per_mode_costs(Q, R)
-    x = np.asarray(x0, dtype=float)
-    threshold = tol * max(1.0, float(np.linalg.norm(x)))
-    cost = 0.0
-    for step in range(int(max_steps)):
-        if np.linalg.norm(x) <= threshold:
-            return ClosedLoopCost(cost=cost, steps=step, converged=True)
-        try:
-            i = pwa.mode_of(x)
-        except OutsideDomainError:
-            return ClosedLoopCost(cost=cost, steps=step, converged=False)
-        u = np.asarray(controller(x), dtype=float)
-        cost += float(x @ Qs[i] @ x + u @ Rs[i] @ u)
-        x = pwa.step(x, u)
-    return ClosedLoopCost(cost=cost, steps=int(max_steps),
-                          converged=bool(np.linalg.norm(x) <= threshold))
+    run = simulate_closed_loop(pwa, controller, x0, max_steps, Q, R, on_exit="stop",
+                               stop_tolerance=tol)
+    return ClosedLoopCost(cost=run.cost, steps=run.steps, converged=bool(run.converged))
 
 
-@dataclass(frozen=True)
-class SweepResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class SweepResult(CompactRepr):
     """Closed-loop costs of several SDP controllers over a set of initial states.
 
     Attributes
@@ -92,7 +85,7 @@ class SweepResult:
     bounds: np.ndarray
     success: np.ndarray
 
-    def best_methods(self):
+    def best_methods(self) -> tuple:
         """Per initial state, the method of least closed-loop cost (None if all failed)."""
         best = []
         for row in self.costs:
@@ -100,7 +93,8 @@ class SweepResult:
         return tuple(best)
 
 
-def run_tasks(function, arguments, executor=None, progress=True, description=None):
+def run_tasks(function, arguments, executor=None, progress: bool = True,
+              description: str | None = None) -> list:
     """``[function(*a) for a in arguments]``, on ``executor`` when one is given.
 
     ``executor`` is anything with ``submit(fn, *args) -> future`` whose futures have
@@ -139,8 +133,9 @@ def _simulate(pwa, Q, R, result, x0, max_steps, tol):
     return (run.cost if run.converged else np.nan), result.cost_bound(x0), True
 
 
-def sweep(pwa, Q, R, initial_states, methods=FIG4_METHODS, max_steps=200, tol=1e-8,
-          executor=None, progress=True, synthesis_options=None):
+def sweep(pwa: PiecewiseAffineSystem, Q, R, initial_states, methods=FIG4_METHODS,
+          max_steps: int = 200, tol: float = 1e-8, executor=None, progress: bool = True,
+          synthesis_options: dict | None = None) -> SweepResult:
     """Closed-loop cost of each SDP method from each initial state (the data of Fig. 4).
 
     SDP2 and SDP3 (and their starred variants) do not depend on ``x0`` and are synthesized
@@ -206,7 +201,7 @@ def sweep(pwa, Q, R, initial_states, methods=FIG4_METHODS, max_steps=200, tol=1e
                        success=success)
 
 
-def plot_best(result, ax=None):
+def plot_best(result: SweepResult, ax=None):
     """Scatter the initial states of a 2-D sweep coloured by their least-cost method (Fig. 4).
 
     Returns the matplotlib axes.

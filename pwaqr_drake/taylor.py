@@ -18,55 +18,17 @@ that no two overlap (their intersection has no interior).
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import MathematicalProgram, Solve
 from pydrake.systems.analysis import DiscreteTimeApproximation
-from pydrake.systems.framework import OutputPortSelection
+from pydrake.systems.framework import OutputPortSelection, System
 from pydrake.systems.primitives import AffineSystem, FirstOrderTaylorApproximation
 
 from .drake_systems import OperatingPoint
 from .errors import ModelError, ShapeError
-from .polyhedra import whole_space
-from .pwa import MEMBERSHIP_TOLERANCE, PiecewiseAffineSystem
+from .polyhedra import INTERIOR_TOLERANCE, contains, inscribed_ball, whole_space
+from .pwa import PiecewiseAffineSystem
 
 #: Discretizations accepted by :func:`taylor_pwa`.
 DISCRETIZATIONS = ("euler", "zoh")
-
-#: A polyhedron whose largest inscribed ball (capped at radius 1) has a radius at most this
-#: is treated as having no interior by :func:`check_partition`.
-INTERIOR_TOLERANCE = 1e-7
-
-
-def _normalized(H, h):
-    """``(H, h)`` with unit-norm rows; zero rows are dropped (or make the set empty)."""
-    norms = np.linalg.norm(H, axis=1)
-    keep = norms > 0
-    empty = bool(np.any(h[~keep] < 0))
-    return H[keep] / norms[keep, None], h[keep] / norms[keep], empty
-
-
-def _inscribed_ball(H, h):
-    """``(r, x)``: the largest ball ``B(x, r)`` inside ``{H x <= h}``, ``r`` capped at 1.
-
-    The cap keeps the LP bounded for unbounded sets; ``r <= 0`` means no interior. Returns
-    ``(-inf, None)`` for a set made empty by a zero row.
-    """
-    H, h, empty = _normalized(np.asarray(H, float), np.asarray(h, float))
-    if empty:
-        return -np.inf, None
-    n = H.shape[1]
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(n, "x")
-    r = prog.NewContinuousVariables(1, "r")
-    if H.shape[0]:
-        prog.AddLinearConstraint(np.hstack([H, np.ones((H.shape[0], 1))]),
-                                 np.full(H.shape[0], -np.inf), h, np.concatenate([x, r]))
-    prog.AddBoundingBoxConstraint(-np.inf, 1.0, r)
-    prog.AddLinearCost(-r[0])
-    result = Solve(prog)
-    if not result.is_success():
-        raise ModelError(f"the partition LP failed ({result.get_solution_result().name})")
-    return float(result.GetSolution(r)[0]), result.GetSolution(x)
-
 
 def _first_uncovered_point(domain, cells, tolerance):
     """A point of ``domain`` in no cell (a set-difference recursion of LPs), or None.
@@ -78,13 +40,13 @@ def _first_uncovered_point(domain, cells, tolerance):
     stack = [(domain.A(), domain.b(), 0)]
     while stack:
         H, h, k = stack.pop()
-        radius, point = _inscribed_ball(H, h)
+        radius, point = inscribed_ball(H, h)
         if radius <= tolerance:
             continue
         if k == len(cells):
             return point
         C, d = cells[k].A(), cells[k].b()
-        if _inscribed_ball(np.vstack([H, C]), np.concatenate([h, d]))[0] <= tolerance:
+        if inscribed_ball(np.vstack([H, C]), np.concatenate([h, d]))[0] <= tolerance:
             stack.append((H, h, k + 1))
             continue
         for row in range(C.shape[0]):
@@ -93,7 +55,8 @@ def _first_uncovered_point(domain, cells, tolerance):
     return None
 
 
-def check_partition(cells, domain=None, tolerance=INTERIOR_TOLERANCE):
+def check_partition(cells, domain: HPolyhedron | None = None,
+                    tolerance: float = INTERIOR_TOLERANCE) -> None:
     """Check by LPs that ``cells`` partition ``domain``: they cover it and do not overlap.
 
     Two cells overlap when their intersection with the domain contains a ball of radius
@@ -131,7 +94,7 @@ def check_partition(cells, domain=None, tolerance=INTERIOR_TOLERANCE):
                              f"expected {n} (that of cell 0)")
     for i in range(len(cells)):
         for j in range(i + 1, len(cells)):
-            radius, point = _inscribed_ball(
+            radius, point = inscribed_ball(
                 np.vstack([domain.A(), cells[i].A(), cells[j].A()]),
                 np.concatenate([domain.b(), cells[i].b(), cells[j].b()]))
             if radius > tolerance:
@@ -153,8 +116,10 @@ def _affine_model(system, context, input_port, point):
     return affine.A(), affine.B(), affine.f0()
 
 
-def taylor_pwa(system, operating_points, cells, origin, time_step, *, discretization="euler",
-               domain=None, input_port=None, equilibrium_tolerance=1e-9, check=True):
+def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, time_step: float,
+               *, discretization: str = "euler", domain: HPolyhedron | None = None,
+               input_port=None, equilibrium_tolerance: float = 1e-9,
+               check: bool = True) -> PiecewiseAffineSystem:
     """A PWA system (1) from Taylor expansions of a continuous-time Drake System.
 
     Mode ``i`` is the first-order Taylor expansion of ``xdot = f(x, u)`` at
@@ -235,8 +200,7 @@ def taylor_pwa(system, operating_points, cells, origin, time_step, *, discretiza
     A, B, c = [], [], []
     for i, (point, cell) in enumerate(zip(operating_points, cells)):
         deviation = point.state - origin.state
-        slack = MEMBERSHIP_TOLERANCE * (1 + np.abs(cell.b()))
-        if not np.all(cell.A() @ deviation <= cell.b() + slack):
+        if not contains(cell.A(), cell.b(), deviation):
             raise ModelError(f"operating point {i} (deviation {deviation}) lies outside cell {i}")
         J_x, J_u, f0 = _affine_model(system, context, input_port, point)
         # xdot = J_x x + J_u u + f0 in the plant's coordinates becomes, in deviations,
@@ -253,7 +217,7 @@ def taylor_pwa(system, operating_points, cells, origin, time_step, *, discretiza
             A.append(discrete.A())
             B.append(discrete.B())
             c.append(discrete.f0())
-        if np.all(cell.b() >= -slack):  # the cell contains the origin (deviation 0)
+        if contains(cell.A(), cell.b(), np.zeros(n)):
             scale = equilibrium_tolerance * (1.0 + np.max(np.abs(origin.state)))
             if np.max(np.abs(c[-1])) > scale:
                 raise ModelError(

@@ -8,7 +8,9 @@ distribution.
 """
 
 import numpy as np
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
+
+from .control import lqr
+from .errors import ModelError
 
 #: Draws allowed before :func:`random_stabilizable_system` gives up (a rejection is rare:
 #: none among the 50 systems of the test suite).
@@ -16,32 +18,17 @@ MAX_ATTEMPTS = 100
 
 
 def dare_gain(A, B, Q, R):
-    """The DARE gain and solution in the paper's sign convention ``u = K x``.
-
-    Parameters
-    ----------
-    A : (n, n) array_like
-    B : (n, m) array_like
-    Q : (n, n) array_like
-        Symmetric positive semidefinite.
-    R : (m, m) array_like
-        Symmetric positive definite.
-
-    Returns
-    -------
-    K : ndarray, shape (m, n)
-        ``-(R + B' P B)^{-1} B' P A``.
-    P : ndarray, shape (n, n)
-        The stabilizing solution of the DARE.
+    """The DARE gain and solution in the paper's sign convention ``u = K x``: the pair
+    ``(K, P)`` of :func:`pwaqr_drake.control.lqr` (Drake's
+    ``DiscreteTimeLinearQuadraticRegulator``).
 
     Raises
     ------
-    SystemExit
-        ``(A, B)`` is not stabilizable or ``(A, Q^{1/2})`` not detectable (pydrake 1.51
-        raises SystemExit here, although its documentation says RuntimeError).
+    ModelError
+        ``(A, B)`` is not stabilizable or the DARE has no stabilizing solution.
     """
-    P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
-    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), P
+    result = lqr(A, B, Q, R)
+    return result.K, result.P
 
 
 def random_stabilizable_system(rng, n, m, diagonal_q=False):
@@ -82,11 +69,9 @@ def random_stabilizable_system(rng, n, m, diagonal_q=False):
             Q = C.T @ C + 1e-3 * np.eye(n)
         G = rng.normal(size=(m, m))
         R = G @ G.T + 0.1 * np.eye(m)
-        # pydrake 1.51 raises SystemExit, not the documented RuntimeError, when the DARE's
-        # stabilizability or detectability precondition fails.
         try:
-            dare_gain(A, B, Q, R)
-        except (RuntimeError, SystemExit):
+            lqr(A, B, Q, R)
+        except ModelError:
             continue
         return A, B, Q, R
     raise RuntimeError(f"no stabilizable system with n={n}, m={m} in {MAX_ATTEMPTS} draws")

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from conftest import dare_gain
 
-from pwaqr_drake import (MethodError, PiecewiseAffineSystem, ShapeError, box, synthesize_pl)
+from pwaqr_drake import (CertificateOptions, MethodError, OptionError, PiecewiseAffineSystem,
+                         PWASynthesisOptions, ShapeError, box, synthesize_pl)
 from pwaqr_drake.bmi import (cell_facets, certify_pwa, facet_choices, minimizer_facets,
-                             printed_29_block, synthesize_pwa)
+                             printed_29_block, pwa_synthesis_options, synthesize_pwa)
 from pwaqr_drake.certificate import decrease_matrix
 from pwaqr_drake.control import PiecewiseAffineControlLaw
 from pwaqr_drake.evaluation import initial_states_in_box, run_closed_loop
@@ -219,3 +220,58 @@ def test_bad_inputs_raise_our_errors():
     result = synthesize_pwa(pwa, Q, R, cell_bounds=False)
     with pytest.raises(MethodError, match="no certified controller"):
         result.cost_bound(np.zeros(2))
+
+
+def one_mode_loop(a_closed, Q, x0=(1.0,)):
+    """``x+ = x + u`` with ``u = (a_closed - 1) x`` on R, and its exact ``V = p x^2``."""
+    pwa = PiecewiseAffineSystem.from_linear(np.eye(1), np.eye(1))
+    k = a_closed - 1.0
+    law = PiecewiseAffineControlLaw(pwa, [np.array([[k]])])
+    Q, R = (np.array([[Q]]),), (np.eye(1),)
+    p = (Q[0][0, 0] + k * k) / (1.0 - a_closed ** 2) if a_closed < 1 else 1.0
+    return pwa, law, Q, R, [np.array([[p]])], [np.zeros(1)], [0.0], np.array([x0])
+
+
+def test_a_slowly_converging_loop_is_not_reported_as_divergent():
+    # x+ = 0.999 x: after 400 steps |x| = 0.67 |x0|; |x| <= 1e-6 takes 13809 steps.
+    pwa, law, Q, R, P, q, r, states = one_mode_loop(0.999, 1e-3)
+    facets = cell_facets(pwa)
+    full = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, facets, states)
+    assert full.passed and full.unconverged == 0
+    (cost, bound), = full.cost_checks
+    assert bound == pytest.approx(P[0][0, 0]) and cost == pytest.approx(bound, rel=1e-9)
+    short = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, facets, states, steps=400)
+    assert short.passed and short.unconverged == 1 and not short.cost_checks
+    assert "1 runs still decreasing at the step cap" in short.summary()
+
+
+def test_a_loop_that_does_not_converge_fails_the_cost_check():
+    # x+ = x with Q = 0: V = x^2 does not increase and the cost is 0 <= V, but x stays put.
+    pwa, law, Q, R, P, q, r, states = one_mode_loop(1.0, 0.0)
+    result = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, cell_facets(pwa), states,
+                         CertificateOptions(max_steps=50))
+    assert result.failures == ("the run from [1.] is not converging: |x| = 1 after 25 steps "
+                               "and 1 after 50",)
+
+
+def test_options_and_the_former_keywords_are_the_same_settings():
+    options = pwa_synthesis_options(steps=400, seed=2, affine=False, tolerance=1e-7)
+    assert (options.affine, options.seed) == (False, 2)
+    assert (options.certificate.max_steps, options.certificate.seed,
+            options.certificate.tolerance) == (400, 2, 1e-7)
+    assert pwa_synthesis_options(options) is options
+    with pytest.raises(TypeError):
+        pwa_synthesis_options(no_such_option=1)
+    with pytest.raises(OptionError, match="max_iterations must be >= 0"):
+        PWASynthesisOptions(max_iterations=-1)
+    with pytest.raises(OptionError, match="options must be a PWASynthesisOptions"):
+        synthesize_pwa(PiecewiseAffineSystem.from_linear(np.eye(1), np.eye(1)), np.eye(1),
+                       np.eye(1), options=CertificateOptions())
+
+
+def test_result_repr_is_one_line(solved):
+    _, _, result = solved
+    text = repr(result)
+    assert text.startswith("PWASynthesisResult(success=True") and "\n" not in text
+    assert repr(result.certificate).startswith("PWACertificate(full-form certificate passed")
+    assert result == result

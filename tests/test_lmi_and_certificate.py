@@ -5,7 +5,8 @@ import pytest
 from conftest import dare_gain
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from pwaqr_drake import PiecewiseAffineControlLaw, PiecewiseAffineSystem, ShapeError, certify
+from pwaqr_drake import (CertificateOptions, OptionError, PiecewiseAffineControlLaw,
+                         PiecewiseAffineSystem, ShapeError, certify)
 from pwaqr_drake.certificate import decrease_matrix
 from pwaqr_drake.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from pwaqr_drake.systems import cartpole, four_cell
@@ -113,3 +114,23 @@ def test_control_law_validates_its_gains():
     law = PiecewiseAffineControlLaw(pwa, [np.full((1, 2), float(i)) for i in range(4)],
                                     b=[np.array([10.0 * i]) for i in range(4)])
     np.testing.assert_allclose(law([-1.0, -1.0]), [-4.0 + 20.0])
+
+
+def test_certificate_options_equal_the_keywords_and_are_validated():
+    pwa = cartpole.make_system()
+    Q, R = pwa.per_mode_costs(cartpole.Q, cartpole.R)
+    K, P = dare_gain(pwa.A[0], pwa.B[0], cartpole.Q, cartpole.R)
+    law = PiecewiseAffineControlLaw(pwa, [K])
+    by_options = certify(pwa, Q, R, law, [P], ((0, 0),),
+                         options=CertificateOptions(samples_per_cell=20, seed=3))
+    by_keywords = certify(pwa, Q, R, law, [P], ((0, 0),), samples_per_cell=20, seed=3)
+    assert by_options.passed and by_options.cells[0].count == 20
+    assert by_options.worst_sample == by_keywords.worst_sample
+    assert by_options.worst_sample != certify(pwa, Q, R, law, [P], ((0, 0),),
+                                              samples_per_cell=20, seed=4).worst_sample
+    assert repr(by_options).startswith("Certificate(certificate passed")
+    for bad in (dict(tolerance=-1.0), dict(samples_per_cell=2.5), dict(sample_radius=0.0)):
+        with pytest.raises(OptionError):
+            CertificateOptions(**bad)
+    with pytest.raises(TypeError):
+        certify(pwa, Q, R, law, [P], ((0, 0),), tolerence=1e-3)

@@ -2,10 +2,14 @@
 
 import numpy as np
 import pytest
+from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import (CostError, ModelError, OutsideDomainError, PiecewiseAffineSystem,
-                         PwaqrValueError, ShapeError, box, cell_from_geq)
-from pwaqr_drake.systems import four_cell
+from pwaqr_drake import (CostError, ModelError, OptionError, OutsideDomainError,
+                         PiecewiseAffineSystem, PwaqrValueError, ShapeError, box, cell_from_geq)
+from pwaqr_drake.cells import bounding_box
+from pwaqr_drake.polyhedra import contains
+from pwaqr_drake.pwa import OUTSIDE
+from pwaqr_drake.systems import box_valkyrie, four_cell
 
 
 def half_planes():
@@ -16,7 +20,7 @@ def half_planes():
 
 
 def test_errors_are_value_errors_of_ours():
-    for error in (ShapeError, ModelError, CostError, OutsideDomainError):
+    for error in (ShapeError, ModelError, CostError, OutsideDomainError, OptionError):
         assert issubclass(error, PwaqrValueError) and issubclass(error, ValueError)
 
 
@@ -138,3 +142,77 @@ def test_from_linear_is_one_mode_on_the_whole_space():
     pwa = PiecewiseAffineSystem.from_linear(np.eye(3), np.ones((3, 2)))
     assert (pwa.num_modes, pwa.num_states, pwa.num_inputs) == (1, 3, 2)
     assert pwa.mode_of([1e9, -1e9, 3.0]) == 0
+
+
+@pytest.mark.parametrize("lower, upper, error, message", [
+    ([0.0], [np.inf], ModelError, "box: upper bound 0 is inf; bounds must be finite"),
+    ([-np.inf, 0.0], [1.0, 1.0], ModelError, "box: lower bound 0 is -inf"),
+    ([np.nan], [1.0], ModelError, "box: lower bound 0 is nan"),
+    ([1.0], [0.0], ModelError, r"box: lower > upper in coordinate 0 \(1.0 > 0.0\)"),
+    ([0.0, 0.0], [1.0], ShapeError, "box: lower and upper must be vectors of one size"),
+    ([[0.0]], [[1.0]], ShapeError, "box: lower and upper must be vectors"),
+])
+def test_box_refuses_bad_bounds_instead_of_aborting_in_drake(lower, upper, error, message):
+    # Drake's MakeBox asserts (and kills the process) on a non-finite bound.
+    with pytest.raises(error, match=message):
+        box(lower, upper)
+
+
+@pytest.mark.parametrize("cell, domain, message", [
+    (HPolyhedron(np.array([[1.0], [-1.0]]), np.array([-3.0, -2.0])), None,
+     "mode 1: the cell is empty within the domain"),
+    (box([2.0], [3.0]), box([-1.0], [1.0]), "mode 1: the cell is empty within the domain"),
+    (box([1.0], [1.0]), None, "mode 1: the cell has no interior within the domain"),
+])
+def test_empty_and_flat_cells_are_refused_with_their_mode(cell, domain, message):
+    with pytest.raises(ModelError, match=message):
+        PiecewiseAffineSystem([np.eye(1)] * 2, [np.ones((1, 1))] * 2,
+                              cells=[box([-1.0], [1.0]), cell], domain=domain)
+
+
+def brute_force_mode(pwa, x):
+    """The lowest cell containing ``x`` by one membership test per polyhedron, or OUTSIDE."""
+    if not contains(pwa.domain.A(), pwa.domain.b(), x):
+        return OUTSIDE
+    return next((i for i, cell in enumerate(pwa.cells) if contains(cell.A(), cell.b(), x)),
+                OUTSIDE)
+
+
+def test_stacked_lookup_equals_brute_force_on_the_box_valkyrie_and_four_cell():
+    rng = np.random.default_rng(12)
+    valkyrie = box_valkyrie.make_system()
+    lower, upper = bounding_box(valkyrie.domain.A(), valkyrie.domain.b())
+    for pwa, states in ((valkyrie, rng.uniform(0.5 * lower, 0.5 * upper, size=(400, 12))),
+                        (four_cell.make_system(), np.vstack([
+                            rng.normal(size=(200, 2)), [[0.0, -3.0], [-3.0, 0.0], [0.0, 0.0]]]))):
+        expected = np.array([brute_force_mode(pwa, x) for x in states])
+        assert set(expected) >= {0, 1, 2, 3}     # every mode is hit
+        assert (OUTSIDE in expected) == (pwa is valkyrie)   # the four-cell domain is R^2
+        np.testing.assert_array_equal(pwa.modes_of(states), expected)
+        for x, mode in zip(states, expected):
+            if mode == OUTSIDE:
+                with pytest.raises(OutsideDomainError):
+                    pwa.mode_of(x)
+            else:
+                assert pwa.mode_of(x) == mode
+    hits = pwa.modes_of(states)
+    assert hits[-3:].tolist() == [1, 2, 0]             # the tie rule, batched
+
+
+def test_mode_lookup_refuses_bad_states():
+    pwa = four_cell.make_system()
+    with pytest.raises(ShapeError, match=r"state x must have shape \(2,\); got \(3,\)"):
+        pwa.mode_of([1.0, 2.0, 3.0])
+    with pytest.raises(ModelError, match="state x has non-finite entries"):
+        pwa.mode_of([np.inf, 1.0])
+    with pytest.raises(ShapeError, match=r"states must have shape \(N, 2\)"):
+        pwa.modes_of(np.ones(2))
+    with pytest.raises(ModelError, match="states has non-finite entries"):
+        pwa.modes_of([[np.nan, 1.0]])
+
+
+def test_trajectory_repr_is_short_and_equality_does_not_raise():
+    pwa = four_cell.make_system()
+    run = pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50, four_cell.Q, four_cell.R)
+    assert repr(run).startswith("Trajectory(states=array(51, 2), inputs=array(50, 1)")
+    assert run == run and run != pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50)
