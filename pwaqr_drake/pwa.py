@@ -390,16 +390,8 @@ class PiecewiseAffineSystem:
             Cost matrices of (12) (shared or per mode); when given, the stage costs are
             recorded and :attr:`Trajectory.cost` is their sum.
 
-        Returns
-        -------
-        Trajectory
-
-        Raises
-        ------
-        OptionError
-            ``steps`` is not a non-negative integer.
-        OutsideDomainError
-            A state of the run lies outside the domain or in no cell.
+        Returns a :class:`Trajectory`; raises ``OptionError`` for a bad ``steps`` and
+        ``OutsideDomainError`` when a state of the run leaves the domain.
         """
         from .simulation import simulate_closed_loop
 

@@ -50,3 +50,14 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
         assert r["num_transitions"] == expected
         assert r["build_time"] > 0 and r["solve_time"] > 0
     assert Path(document["plot"]).stat().st_size > 0
+
+
+def test_law_step_quick_writes_its_json(tmp_path):
+    document = load("law_step").run(quick=True, out=tmp_path)
+    saved = json.loads(Path(document["json"]).read_text())
+    records = {r["system"]: r for r in saved["records"]}
+    assert set(records) == {"box_valkyrie", "four_cell"}
+    assert (records["box_valkyrie"]["num_states"], records["box_valkyrie"]["num_modes"]) == (12, 4)
+    for r in records.values():
+        assert r["states_timed"] > 0 and r["law_step_us"] > 0 and r["baseline_mode_of_us"] > 0
+        assert len(r["modes_seen"]) >= 2
