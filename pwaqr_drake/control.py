@@ -47,6 +47,7 @@ class PiecewiseAffineControlLaw:
         self.pwa = pwa
         self.K = tuple(K)
         self.b = tuple(b)
+        self._affine = any(np.any(v) for v in self.b)
 
     def mode_of(self, x) -> int:
         """The cell whose gain applies at ``x``."""
@@ -56,13 +57,12 @@ class PiecewiseAffineControlLaw:
         """``u = K_i x + b_i`` with ``i = mode_of(x)``."""
         x = np.asarray(x, dtype=float)
         i = self.pwa.mode_of(x)
-        return self.K[i] @ x + self.b[i]
+        return self.K[i] @ x + self.b[i] if self._affine else self.K[i] @ x
 
     def __repr__(self) -> str:
-        affine = any(np.any(v) for v in self.b)
         return (f"PiecewiseAffineControlLaw(num_modes={len(self.K)}, "
                 f"num_states={self.pwa.num_states}, num_inputs={self.pwa.num_inputs}, "
-                f"affine={affine})")
+                f"affine={self._affine})")
 
 
 @dataclass(frozen=True, eq=False, repr=False)

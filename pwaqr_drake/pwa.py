@@ -164,6 +164,9 @@ class PiecewiseAffineSystem:
         self._lookup = PolyhedronStack([*cells, domain])
         self._num_modes = len(cells)
         self._state_shape = (n,)
+        # In a bounded domain a non-finite state always has a positive or NaN excess over
+        # some domain row, so the lookup itself rejects it (see mode_of).
+        self._lookup_rejects_non_finite = domain.IsBounded()
 
         origin = np.zeros(n)
         if not contains(domain.A(), domain.b(), origin):
@@ -298,8 +301,9 @@ class PiecewiseAffineSystem:
         if x.shape != self._state_shape:
             raise ShapeError(f"state x must have shape ({self.num_states},); got {x.shape}")
         i = self._locate(x)
-        # x'x is finite for every finite x short of overflow; the exact test settles the rest.
-        if i < 0 or (not math.isfinite(x @ x) and not np.isfinite(x).all()):
+        # The sum is finite for every finite x short of overflow; the exact test settles that.
+        if i < 0 or (not self._lookup_rejects_non_finite and not math.isfinite(x.sum())
+                     and not np.isfinite(x).all()):
             _as_matrix(x, (self.num_states,), "state x")
             where = "outside the domain" if i == -1 else "in no cell"
             raise OutsideDomainError(f"state {x} lies {where}")

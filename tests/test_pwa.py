@@ -199,6 +199,7 @@ def test_stacked_lookup_equals_brute_force_on_the_box_valkyrie_and_four_cell():
     assert hits[-3:].tolist() == [1, 2, 0]             # the tie rule, batched
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 def test_mode_lookup_refuses_bad_states():
     pwa = four_cell.make_system()
     with pytest.raises(ShapeError, match=r"state x must have shape \(2,\); got \(3,\)"):
@@ -216,3 +217,21 @@ def test_trajectory_repr_is_short_and_equality_does_not_raise():
     run = pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50, four_cell.Q, four_cell.R)
     assert repr(run).startswith("Trajectory(states=array(51, 2), inputs=array(50, 1)")
     assert run == run and run != pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@pytest.mark.parametrize("x", [[np.inf, 0.0], [np.nan, 0.0], [np.inf, -np.inf], [1e308, 1e308]])
+def test_non_finite_states_are_refused_in_bounded_and_unbounded_domains(x):
+    bounded = PiecewiseAffineSystem([np.eye(2)], [np.ones((2, 1))], cells=[box([-1, -1], [1, 1])],
+                                    domain=box([-1, -1], [1, 1]))
+    one_sided = PiecewiseAffineSystem([np.eye(2)], [np.ones((2, 1))],
+                                      cells=[HPolyhedron(np.array([[-1.0, 0.0]]), np.array([1.0]))])
+    finite = np.all(np.isfinite(x))
+    with pytest.raises(OutsideDomainError if finite else ModelError):
+        bounded.mode_of(x)
+    if finite:
+        assert one_sided.mode_of(x) == 0        # the sum overflows; the state is still finite
+    else:
+        with pytest.raises(ModelError, match="non-finite"):
+            one_sided.mode_of(x)
