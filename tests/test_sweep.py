@@ -19,7 +19,7 @@ def serial():
 
 def test_sweep_reproduces_the_paper_costs_at_minus4_minus5(serial):
     # Section V-B: SDP1 145.3563, SDP2 143.5464, SDP4 145.3563, gamma = 151.7155 (SDP3 is
-    # solver dependent, NOTES.md).
+    # solver dependent: a feasibility problem, docs/math.md).
     costs = dict(zip(serial.methods, serial.costs[0]))
     for method in ("SDP1", "SDP2", "SDP4"):
         assert costs[method] == pytest.approx(four_cell.PAPER_COSTS[method], abs=2e-3)
