@@ -11,8 +11,10 @@ and the 4-cell system, this times on the same seeded states of the domain
 * ``baseline_mode_of``: the former lookup, which read every cell's ``A()``/``b()`` from its
   ``HPolyhedron`` on each call (kept here only as the reference of the ratio).
 
-Each time is the best of several repeats of a loop over the states, per call. The gains are
-the LQR gain of mode 0 in every mode (the lookup, not the gain, is what is measured).
+Each time is the best over many short repeats of a loop over the states, per call: on a
+shared machine the best repeat is the one that ran uninterrupted, and the ratio to the
+baseline is measured in the same run. The gains are the LQR gain of mode 0 in every mode
+(the lookup, not the gain, is what is measured).
 
 Usage::
 
@@ -40,8 +42,8 @@ from pwaqr_drake.systems import box_valkyrie, four_cell
 
 RESULTS = Path(__file__).resolve().parent / "results"
 #: (states, repeats) of the two modes.
-QUICK = (50, 3)
-FULL = (500, 7)
+QUICK = (50, 20)
+FULL = (100, 400)
 #: The target of issue 12 for one law step on the box Valkyrie, in microseconds.
 TARGET_US = 5.0
 

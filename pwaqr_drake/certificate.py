@@ -312,10 +312,10 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
         samples = _sample_cell(cell, pwa.domain, options.sample_radius,
                                options.samples_per_cell, generator)
         worst, outside, escaped = -np.inf, set(), 0
-        for x in samples:
-            u = law.K[i] @ x + law.b[i]
-            successor = pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i]
-            j = pwa.modes_of(successor[None, :])[0]
+        inputs = samples @ law.K[i].T + law.b[i]
+        successors = samples @ pwa.A[i].T + inputs @ pwa.B[i].T + pwa.c[i]
+        targets = pwa.modes_of(successors).tolist()
+        for x, u, successor, j in zip(samples, inputs, successors, targets):
             if j < 0:
                 escaped += 1
                 continue

@@ -17,8 +17,8 @@ import numpy as np
 from pydrake.geometry import MeshcatVisualizer
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (Diagram, DiagramBuilder, EventStatus, LeafSystem,
-                                       OutputPort, System)
+from pydrake.systems.framework import (Diagram, DiagramBuilder, EventStatus, InputPort,
+                                       LeafSystem, OutputPort, System)
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
 
 from .control import PiecewiseAffineControlLaw
@@ -154,15 +154,15 @@ class PiecewiseAffinePlant(LeafSystem):
         """The update period in seconds."""
         return self._time_step
 
-    def get_input_port_u(self):
+    def get_input_port_u(self) -> InputPort:
         """The input port ``u``."""
         return self._u_port
 
-    def get_output_port_x(self):
+    def get_output_port_x(self) -> OutputPort:
         """The state output port ``x``."""
         return self._x_port
 
-    def get_output_port_mode(self):
+    def get_output_port_mode(self) -> OutputPort:
         """The mode output port ``mode``."""
         return self._mode_port
 
@@ -273,15 +273,15 @@ class PiecewiseLinearController(LeafSystem):
         """``(lower, upper)`` arrays, or None without saturation."""
         return self._limits
 
-    def get_input_port_x(self):
+    def get_input_port_x(self) -> InputPort:
         """The state input port ``x``."""
         return self._x_port
 
-    def get_output_port_u(self):
+    def get_output_port_u(self) -> OutputPort:
         """The control output port ``u``."""
         return self._u_port
 
-    def get_output_port_mode(self):
+    def get_output_port_mode(self) -> OutputPort:
         """The mode output port ``mode``."""
         return self._mode_port
 

@@ -137,6 +137,10 @@ def test_cli_synthesize_and_simulate(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "cost over 300 steps: 145.35" in printed and "certified bound x0' P x0: 151.71" in printed
     assert plot.stat().st_size > 10_000
+    with pytest.raises(SystemExit) as exit_info:
+        main(["simulate", str(EXAMPLE), str(out), "--x0=-4,-5", "--steps=-3"])
+    assert exit_info.value.code == 2
+    assert "steps must be a non-negative integer; got -3" in capsys.readouterr().err
 
 
 def test_cli_reports_bad_files_with_status_2(tmp_path, capsys):
