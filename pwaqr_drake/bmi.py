@@ -680,7 +680,8 @@ def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
     if "seed" in overrides:
         certificate["seed"] = overrides["seed"]
     if certificate:
-        overrides["certificate"] = certificate_options(options.certificate, **certificate)
+        base = overrides.get("certificate", options.certificate)
+        overrides["certificate"] = certificate_options(base, **certificate)
     return dataclasses.replace(options, **overrides) if overrides else options
 
 

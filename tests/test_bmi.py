@@ -260,6 +260,8 @@ def test_options_and_the_former_keywords_are_the_same_settings():
     assert (options.certificate.max_steps, options.certificate.seed,
             options.certificate.tolerance) == (400, 2, 1e-7)
     assert pwa_synthesis_options(options) is options
+    given = pwa_synthesis_options(certificate=CertificateOptions(samples_per_cell=7), steps=9)
+    assert (given.certificate.samples_per_cell, given.certificate.max_steps) == (7, 9)
     with pytest.raises(TypeError):
         pwa_synthesis_options(no_such_option=1)
     with pytest.raises(OptionError, match="max_iterations must be >= 0"):
