@@ -20,6 +20,9 @@ from .errors import ModelError, ShapeError
 #: Relative slack of the membership test ``H x <= h + tol * (1 + |h|)`` (module docstring).
 MEMBERSHIP_TOLERANCE = 1e-9
 
+#: States per block in :meth:`PolyhedronStack.contains_many`.
+BATCH_ROWS = 4096
+
 #: A polyhedron whose largest inscribed ball (radius capped at 1) has a radius at most this
 #: has no interior (:func:`inscribed_ball`).
 INTERIOR_TOLERANCE = 1e-7
@@ -154,9 +157,17 @@ class PolyhedronStack:
         return self.excess(x) == 0.0
 
     def contains_many(self, states) -> np.ndarray:
-        """``(N, size)`` booleans: which polyhedra contain each row of ``states`` (N, n)."""
-        excess = np.maximum(states @ self._HT - self._bound, 0.0)
-        return excess @ self._owner_T == 0.0
+        """``(N, size)`` booleans: which polyhedra contain each row of ``states`` (N, n).
+
+        The rows are taken :data:`BATCH_ROWS` at a time, which bounds the memory of the
+        intermediate ``(rows, stacked inequalities)`` array.
+        """
+        inside = np.empty((len(states), self.size), dtype=bool)
+        for start in range(0, len(states), BATCH_ROWS):
+            block = states[start:start + BATCH_ROWS]
+            excess = np.maximum(block @ self._HT - self._bound, 0.0)
+            inside[start:start + BATCH_ROWS] = excess @ self._owner_T == 0.0
+        return inside
 
 
 def inscribed_ball(H, h) -> tuple:

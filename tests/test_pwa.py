@@ -235,3 +235,14 @@ def test_non_finite_states_are_refused_in_bounded_and_unbounded_domains(x):
     else:
         with pytest.raises(ModelError, match="non-finite"):
             one_sided.mode_of(x)
+
+
+def test_batched_lookup_in_blocks_equals_one_block(monkeypatch):
+    import pwaqr_drake.polyhedra as polyhedra
+
+    pwa = four_cell.make_system()
+    states = np.random.default_rng(3).normal(size=(25, 2))
+    whole = pwa.modes_of(states)
+    monkeypatch.setattr(polyhedra, "BATCH_ROWS", 4)
+    np.testing.assert_array_equal(pwa.modes_of(states), whole)
+    assert pwa.modes_of(np.zeros((0, 2))).shape == (0,)
