@@ -75,8 +75,12 @@ def sample_states(pwa, count, seed=0):
     """``count`` seeded states inside the domain (the four-cell domain is ``R^2``)."""
     if pwa.domain.A().shape[0] == 0:
         return np.random.default_rng(seed).uniform(-5.0, 5.0, size=(count, pwa.num_states))
-    states = initial_states_in_domain(pwa, 0.9, 4 * count, seed)
-    return states[pwa.modes_of(states) >= 0][:count]
+    # About a third of the half-size bounding box of the box Valkyrie's domain is inside it.
+    states = initial_states_in_domain(pwa, 0.5, 20 * count, seed)
+    inside = states[pwa.modes_of(states) >= 0][:count]
+    if len(inside) < count:
+        raise RuntimeError(f"only {len(inside)} of {20 * count} samples lie in the domain")
+    return inside
 
 
 def per_call(function, states, repeats):
