@@ -54,13 +54,12 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.solvers import MathematicalProgram
 
 from .cells import automatic_slabs, reachable_transitions, validate_slabs
 from .certificate import DEFAULT_TOLERANCE, Certificate, certify
-from .control import PiecewiseAffineControlLaw
-from .errors import MethodError, ShapeError
+from .control import PiecewiseAffineControlLaw, lqr
+from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
@@ -488,15 +487,14 @@ def _check_arguments(pwa, method: Method, x0, slabs):
 
 
 def _dare_solution(A, B, Q, R):
-    """The stabilizing DARE solution, or None where there is none (pydrake 1.51 raises
-    SystemExit, not its documented RuntimeError, when stabilizability fails)."""
+    """The stabilizing Riccati solution, or None where there is none."""
     if B.shape[1] == 0:
         return None
     try:
-        P = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
-    except (RuntimeError, SystemExit, ValueError):
+        P = lqr(A, B, Q, R).P
+    except ModelError:
         return None
-    return P if np.all(np.isfinite(P)) and _is_positive_definite(P) else None
+    return P if _is_positive_definite(P) else None
 
 
 def preconditioner(pwa, Q, R, groups):
