@@ -130,25 +130,23 @@ def contact_walls(out_dir, quick):
 def box_valkyrie(out_dir, quick):
     """Section V-C: SDP2* on the box Valkyrie, push recovery on the contact plant against the
     no-contact LQR, the Meshcat recording and the fig. 6-like stills."""
-    from .systems import box_valkyrie as system
+    from .experiments import box_valkyrie as experiment
 
-    numbers = system.reproduce(out_dir, quick)
-    layout, sdp = numbers["layout"], numbers["sdp2_star"]
-    contact = max(run["right_hand_contact_steps"] for run in numbers["sdp2_star_runs"])
+    result = experiment.run(out_dir, quick)
     return [
         Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
-            f"plant {layout['plant_states']}/{layout['inputs']}, PWA {layout['pwa_states']}/"
-            f"{layout['inputs']}/{layout['modes']}", "20/8/4", "see docs/box_valkyrie.md"),
+            f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
+            f"{result.num_inputs}/{result.num_modes}", "20/8/4", "see docs/box_valkyrie.md"),
         Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
-            f"{sdp['build_time']:.2f} / {sdp['solve_time']:.1f}", None, sdp["solver"]),
+            f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
         Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
-            f"{numbers['largest_recovered']['sdp2_star']:g} / "
-            f"{numbers['largest_recovered']['lqr']:g}"),
+            f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}"),
         Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
-            numbers["shown_settle_steps"], "about 30"),
-        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)", contact,
-            "hand contacts the wall", "a brief push (1-2 steps); see docs/box_valkyrie.md"),
-        Row("box_valkyrie", "Meshcat recording", "box_valkyrie_meshcat.html"),
+            result.shown_settle_steps, "about 30"),
+        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",
+            result.most_right_hand_contact_steps, "hand contacts the wall",
+            "a brief push (1-2 steps); see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "Meshcat recording", result.meshcat_html.name),
     ]
 
 

@@ -1,9 +1,10 @@
-"""The box Valkyrie model (systems/box_valkyrie.py): layout, well-posedness, plant vs. PWA."""
+"""The box Valkyrie model (systems/box_valkyrie/): layout, well-posedness, plant vs. PWA."""
 
 import numpy as np
 import pytest
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 
 from pwaqr_drake import ModelError
 from pwaqr_drake.synthesis import decoupled_groups
@@ -43,9 +44,8 @@ def test_every_mode_is_stabilizable(pwa, mode):
     for lam in np.linalg.eigvals(A):
         if abs(lam) >= 1 - 1e-9:
             assert np.linalg.matrix_rank(np.hstack([A - lam * np.eye(12), B])) == 12
-    P = DiscreteAlgebraicRiccatiEquation(A=A, B=B, Q=np.eye(12), R=np.eye(8))
-    K = -np.linalg.solve(np.eye(8) + B.T @ P @ B, B.T @ P @ A)
-    assert np.max(np.abs(np.linalg.eigvals(A + B @ K))) < 1
+    K, _ = DiscreteTimeLinearQuadraticRegulator(A, B, np.eye(12), np.eye(8))
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1
 
 
 def linearized_plant(x, u, eps=1e-7):
@@ -75,8 +75,9 @@ def test_hand_height_would_be_an_uncontrollable_contact_mode():
     # reason why the hand heights are not PWA states (module docstring).
     x_star, u = bv.equilibrium(PARAMS)
     x = x_star.copy()
-    x[18] = x[16] = PARAMS.wall_x          # rhand p2 and p1 on the wall
-    x[18] += 0.01
+    view = bv.PlantState(x)
+    view.rhand_p1_x = PARAMS.wall_x          # rhand p1 on the wall, p2 1 cm into it
+    view.rhand_p2_x = PARAMS.wall_x + 0.01
     A, B = linearized_plant(x, u)
     i = bv.plant_state_names().index("rhand_p1_z")
     assert np.allclose(A[i], np.eye(20)[i]) and np.allclose(B[i], 0)
@@ -94,16 +95,18 @@ def test_synthesis_splits_into_an_x_and_a_z_problem(pwa):
 def sample_state(rng, mode):
     """A random PWA state near the equilibrium with the hand contacts of ``mode``."""
     x = np.zeros(12)
-    x[0:2] = rng.uniform(-0.05, 0.05, 2)
-    x[2:4] = rng.uniform(-0.3, 0.3, 2)
-    x[4:8] = rng.uniform(-0.5, 0.5, 4) * PARAMS.foot_penetration * np.array(
-        [PARAMS.foot_friction, 1.0] * 2)
-    x[8:10] = rng.uniform(-0.05, 0.05, 2)
-    for side, contact, ix, idz in ((-1, mode in (1, 3), 8, 10), (1, mode in (2, 3), 9, 11)):
+    view = bv.PwaState(x)
+    view.com_x, view.com_z = rng.uniform(-0.05, 0.05, 2)
+    view.com_vx, view.com_vz = rng.uniform(-0.3, 0.3, 2)
+    scale = PARAMS.foot_penetration
+    view.lfoot_dx, view.rfoot_dx = rng.uniform(-0.5, 0.5, 2) * scale * PARAMS.foot_friction
+    view.lfoot_dz, view.rfoot_dz = rng.uniform(-0.5, 0.5, 2) * scale
+    view.lhand_x, view.rhand_x = rng.uniform(-0.05, 0.05, 2)
+    for side, hand, contact in ((-1, "lhand", mode in (1, 3)), (1, "rhand", mode in (2, 3))):
         if contact:
             penetration = rng.uniform(0.0, 0.02)
-            x[ix] = side * (PARAMS.hand_gap + penetration) - x[0]
-            x[idz] = rng.uniform(-1.0, 1.0) * PARAMS.friction * penetration
+            setattr(view, f"{hand}_x", side * (PARAMS.hand_gap + penetration) - view.com_x)
+            setattr(view, f"{hand}_dz", rng.uniform(-1.0, 1.0) * PARAMS.friction * penetration)
     return x
 
 
@@ -123,9 +126,11 @@ def test_plant_matches_pwa_inside_its_assumptions(pwa, mode):
             continue
         expected = pwa.A[mode] @ x + pwa.B[mode] @ u + pwa.c[mode]
         got = bv.to_pwa_state(PARAMS, x_plant)
-        released = [x_plant[14] > -PARAMS.wall_x, x_plant[18] < PARAMS.wall_x]
-        keep = np.ones(12, bool)
-        keep[10:12] = ~np.array(released)
+        after = bv.PlantState(x_plant)
+        keep = bv.PwaState(np.ones(12, bool))
+        keep.lhand_dz = after.lhand_p2_x <= -PARAMS.wall_x       # still on its wall
+        keep.rhand_dz = after.rhand_p2_x >= PARAMS.wall_x
+        keep = np.asarray(keep)
         assert np.max(np.abs(expected - got)[keep]) < 1e-12
         compared += 1
 
@@ -147,32 +152,33 @@ def events_of(x, u):
 def test_plant_flags_foot_lift_sliding_and_reach():
     x_star, u = bv.equilibrium(PARAMS)
     lift = u.copy()
-    lift[1] = 1.0
+    bv.LimbVelocities(lift).lfoot_vz = 1.0
     assert events_of(x_star, lift)["foot_lift"] == 1
     slide = u.copy()
-    slide[2] = 1.0          # right foot 5 cm sideways, beyond mu * 3.2 cm
+    bv.LimbVelocities(slide).rfoot_vx = 1.0     # right foot 5 cm sideways, beyond mu * 3.2 cm
     x_next = bv.plant_step(PARAMS, x_star, slide)[0]
     assert events_of(x_star, slide)["sliding"] == 1
-    p1, p2 = x_next[4:].reshape(4, 2, 2)[1]
+    p1, p2 = bv.limb_points(x_next)[bv.LIMBS.index("rfoot")]
     assert p2[0] - p1[0] == pytest.approx(PARAMS.foot_friction * -p2[1])   # on the cone
     reach = u.copy()
-    reach[5] = 6.0          # left hand up 0.3 m, past its reach
+    bv.LimbVelocities(reach).lhand_vz = 6.0     # left hand up 0.3 m, past its reach
     assert events_of(x_star, reach)["reach"] == 1
 
 
 def test_plant_splits_and_recombines_a_hand():
     x_star, _ = bv.equilibrium(PARAMS)
     u = np.zeros(8)
-    u[6] = (PARAMS.hand_gap + 0.01) / PARAMS.time_step
+    rhand = bv.LIMBS.index("rhand")
+    bv.LimbVelocities(u).rhand_vx = (PARAMS.hand_gap + 0.01) / PARAMS.time_step
     x1 = bv.plant_step(PARAMS, x_star, u)[0]
     assert events_of(x_star, u)["hand_contact_made"] == 1
-    p1, p2 = x1[4:].reshape(4, 2, 2)[3]
+    p1, p2 = bv.limb_points(x1)[rhand]
     assert p1[0] == PARAMS.wall_x and p1[1] == p2[1]
-    u[6] = -0.02 / PARAMS.time_step
+    bv.LimbVelocities(u).rhand_vx = -0.02 / PARAMS.time_step
     x2 = bv.plant_step(PARAMS, x1, u)[0]
     assert events_of(x1, u)["hand_contact_broken"] == 1
-    p1, p2 = x2[4:].reshape(4, 2, 2)[3]
-    assert np.array_equal(p1, p2) and x2[2] < 0    # the wall pushed the body left
+    p1, p2 = bv.limb_points(x2)[rhand]
+    assert np.array_equal(p1, p2) and bv.PlantState(x2).com_vx < 0   # the wall pushed left
 
 
 def test_leaf_system_steps_like_plant_step():
@@ -181,7 +187,7 @@ def test_leaf_system_steps_like_plant_step():
     context = simulator.get_mutable_context()
     x0, _ = bv.equilibrium(PARAMS)
     x0 = x0.copy()
-    x0[2] = 0.2
+    bv.PlantState(x0).com_vx = 0.2
     plant.SetState(context, x0)
     u = np.full(8, 0.01)
     plant.get_input_port_u().FixValue(context, u)
@@ -190,3 +196,36 @@ def test_leaf_system_steps_like_plant_step():
     for _ in range(3):
         expected = bv.plant_step(PARAMS, expected, u)[0]
     assert np.allclose(plant.get_output_port_x().Eval(context), expected, atol=1e-14)
+
+
+def test_named_views_match_the_name_lists():
+    x = np.arange(20.0)
+    assert bv.PlantState(x).rhand_p2_x == bv.plant_state_names().index("rhand_p2_x")
+    limbs = bv.limb_points(x)
+    assert limbs.shape == (4, 2, 2)
+    assert limbs[bv.LIMBS.index("lhand"), 0, 1] == bv.plant_state_names().index("lhand_p1_z")
+    np.testing.assert_array_equal(bv.plant_state(x[:2], x[2:4], limbs), x)
+    assert bv.PwaState(np.arange(12.0)).rhand_dz == bv.state_names().index("rhand_dz")
+
+
+@pytest.mark.parametrize("name", ["simulate_push", "push_sweep", "no_contact_lqr",
+                                  "synthesize", "largest_recovered", "RECOVERY_STEPS"])
+def test_moved_experiment_names_warn_and_resolve(name):
+    from pwaqr_drake.experiments import box_valkyrie as experiment
+
+    with pytest.warns(DeprecationWarning, match=f"experiments.box_valkyrie.{name}"):
+        assert getattr(bv, name) is getattr(experiment, name)
+
+
+def test_old_meshcat_module_warns_and_resolves():
+    from pwaqr_drake.experiments.box_valkyrie import record_push
+    from pwaqr_drake.systems.box_valkyrie import meshcat
+
+    with pytest.warns(DeprecationWarning):
+        from pwaqr_drake.systems.box_valkyrie_meshcat import record_push as old
+    assert old is record_push
+    with pytest.warns(DeprecationWarning):
+        from pwaqr_drake.systems.box_valkyrie_meshcat import save_pose_sequence
+    assert save_pose_sequence is meshcat.save_pose_sequence
+    with pytest.raises(AttributeError):
+        bv.nonexistent_name

@@ -11,9 +11,12 @@ import pytest
 from PIL import Image
 from pydrake.geometry import Meshcat
 
+from pydrake.systems.analysis import Simulator
+
+from pwaqr_drake.experiments.box_valkyrie import no_contact_lqr, record_push, simulate_push
 from pwaqr_drake.meshcat_tools import record_to_html
 from pwaqr_drake.systems import box_valkyrie as bv
-from pwaqr_drake.systems.box_valkyrie_meshcat import add_static_scene, record_push, save_pose_sequence
+from pwaqr_drake.systems.box_valkyrie.meshcat import add_static_scene, save_pose_sequence
 
 PARAMS = bv.BoxValkyrieParameters()
 CHROMIUM = shutil.which("chromium")
@@ -35,14 +38,24 @@ def meshcat():
 
 
 def test_pose_sequence_png(tmp_path):
-    run = bv.simulate_push(bv.no_contact_lqr(PARAMS), 0.3, PARAMS, steps=30)
-    path = save_pose_sequence(PARAMS, run["plant_states"], tmp_path / "poses.png")
+    run = simulate_push(no_contact_lqr(PARAMS), 0.3, PARAMS, steps=30)
+    path = save_pose_sequence(PARAMS, run.plant_states, tmp_path / "poses.png")
     assert Image.open(path).size[0] > 600
+
+
+def test_visualizer_draws_in_its_initialization_event():
+    meshcat = Meshcat()
+    loop, plant, _, visualizer = bv.build_push_recovery(no_contact_lqr(PARAMS), PARAMS, meshcat)
+    assert visualizer is not None
+    # Building the Diagram draws nothing; initializing the Simulator draws the scene.
+    assert not meshcat.HasPath("/box_valkyrie/body")
+    Simulator(loop.diagram).Initialize()
+    assert meshcat.HasPath("/box_valkyrie/body") and meshcat.HasPath("/box_valkyrie/right_wall")
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not on PATH (apt-get install chromium)")
 def test_recording_renders_in_chromium(meshcat, tmp_path):
-    html = record_push(bv.no_contact_lqr(PARAMS), 0.3, tmp_path / "push.html", PARAMS,
+    html = record_push(no_contact_lqr(PARAMS), 0.3, tmp_path / "push.html", PARAMS,
                        steps=20, meshcat=meshcat)
     assert html.stat().st_size > 100_000
     robot = screenshot(html, tmp_path / "robot.png", tmp_path)

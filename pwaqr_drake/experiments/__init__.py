@@ -1,0 +1,20 @@
+"""The experiments of the paper and beyond, one module each; each returns a frozen result.
+
+* :mod:`.cartpole` — Section V-A: SDP2 = LQR on Drake's cart-pole, recovery regions on the
+  nonlinear plant, a multi-mode Taylor PWA, Meshcat recording.
+* :mod:`.four_cell` — Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5].
+* :mod:`.contact_walls` — SDP2* and the other cell-bounded methods on the spring wall and
+  the pendulum and wall, against the no-contact LQR.
+* :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
+* :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
+
+Each module has ``run(out_dir, quick) -> <Result>``; :mod:`pwaqr_drake.reproduce` turns the
+results into its report table and the scripts of ``benchmarks/`` write them as JSON
+(:func:`to_json`). The MPC baseline lives in :mod:`pwaqr_drake.mpc` and
+``benchmarks/mpc_vs_sdp.py``.
+"""
+
+from .baselines import free_mode_lqr
+from .serialize import to_json, write_json
+
+__all__ = ["free_mode_lqr", "to_json", "write_json"]

@@ -1,0 +1,186 @@
+"""The 4-mode PWA model (1) of the box Valkyrie, generated from its parameters.
+
+The modes follow the plant's time stepping (forces at the start of the step, symplectic
+Euler for the CoM, explicit Euler for the limb points) inside the assumptions the plant
+flags; the derivation is in ``docs/box_valkyrie.md``.
+"""
+
+import numpy as np
+from pydrake.geometry.optimization import HPolyhedron
+
+from pwaqr_drake import PiecewiseAffineSystem
+from pwaqr_drake.cells import Slab, automatic_slabs
+
+from .layout import (COM, FEET, FOOT, HAND_X, HANDS, INPUT, MODE_CONTACTS, NUM_INPUTS,
+                     NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters)
+
+#: Weight of each foot's horizontal displacement dx in Q (per m^2). The foot friction force
+#: is ``k dx``, so this is 1e5 / k^2 = 2.5e-4 per N^2 of foot shear at k = 2e4: the floor
+#: friction is the scarce budget (its cone is a hard limit of the plant), the wall force
+#: (priced only through the hand offset, weight 1) is cheap, so decelerating with the hand
+#: is preferred. With weight 1 the feet take the whole push at once and slide at 0.4 m/s.
+FOOT_SHEAR_WEIGHT = 1.0e5
+
+
+def cost_matrices(params: BoxValkyrieParameters = BoxValkyrieParameters()
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` of the cost (12) of the push-recovery experiment (the paper gives none).
+
+    ``Q`` weights the CoM position (100 per m^2) and velocity (10), the feet's horizontal
+    displacements (:data:`FOOT_SHEAR_WEIGHT`, their friction force is ``k dx``), their
+    vertical displacements (1), the hand offsets (1) and the wall displacements (1); ``R``
+    weights every limb speed by 0.1 (s/m)^2, so the limbs may move fast to shape the forces.
+    """
+    q = np.ones(NUM_STATES)
+    q[COM] = 100.0
+    q[VEL] = 10.0
+    for foot in FEET:
+        q[FOOT[foot][0]] = FOOT_SHEAR_WEIGHT
+    return np.diag(q), 0.1 * np.eye(NUM_INPUTS)
+
+
+def _unit(index):
+    return np.eye(NUM_STATES)[index]
+
+
+def _penetration_row(params, hand):
+    """``(a, b)`` with the hand's penetration into its wall ``= a @ x + b``."""
+    return SIDE[hand] * (_unit(COM[0]) + _unit(HAND_X[hand])), -params.hand_gap
+
+
+def mode_dynamics(params: BoxValkyrieParameters, left_contact: bool, right_contact: bool
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, c)`` of one mode of (1), from the time stepping of the plant.
+
+    The net force on the CoM is affine in x, ``F = G x + g``: each foot gives
+    ``(0, m g / 2) - k d`` (the preload is written ``m g / 2`` so that it cancels gravity
+    exactly); a hand in contact gives the normal force ``-side * k * (a x + b)`` with
+    ``a x + b`` its penetration (``b = -hand_gap`` makes ``c != 0``: extrapolated to the
+    origin, the wall pulls with ``k * hand_gap``) and the friction ``-k dz``. Then
+    ``v+ = v + dt F / m``, ``com+ = com + dt v+``, ``d+ = d + dt u_foot``,
+    ``hand_x+ = hand_x + dt (u_hand_x - v_x+)`` (measured from the moving CoM), and
+    ``dz+ = dz + dt u_hand_z`` in contact, 0 out of contact (the hand recombines).
+    """
+    dt, m, k = params.time_step, params.mass, params.stiffness
+    contacts = dict(zip(HANDS, (left_contact, right_contact)))
+    G = np.zeros((2, NUM_STATES))
+    g = np.array([0.0, -m * params.gravity])
+    for foot in FEET:
+        G -= k * _unit(FOOT[foot])
+        g[1] += params.foot_preload
+    for hand in HANDS:
+        if contacts[hand]:
+            a, b = _penetration_row(params, hand)
+            G[0] -= SIDE[hand] * k * a
+            g[0] -= SIDE[hand] * k * b
+            G[1] -= k * _unit(SHEAR[hand])
+    A = np.zeros((NUM_STATES, NUM_STATES))
+    B = np.zeros((NUM_STATES, NUM_INPUTS))
+    c = np.zeros(NUM_STATES)
+    A_v, c_v = _unit(VEL) + dt / m * G, dt / m * g
+    A[VEL], c[VEL] = A_v, c_v
+    A[COM], c[COM] = _unit(COM) + dt * A_v, dt * c_v
+    inputs = np.eye(NUM_INPUTS)
+    for foot in FEET:
+        A[FOOT[foot]] = _unit(FOOT[foot])
+        B[FOOT[foot]] = dt * inputs[INPUT[foot]]
+    for hand in HANDS:
+        row = HAND_X[hand]
+        A[row] = _unit(row) - dt * A_v[0]
+        B[row] = dt * inputs[INPUT[hand][0]]
+        c[row] = -dt * c_v[0]
+        if contacts[hand]:
+            A[SHEAR[hand], SHEAR[hand]] = 1.0
+            B[SHEAR[hand]] = dt * inputs[INPUT[hand][1]]
+    return A, B, c
+
+
+def domain_inequalities(params: BoxValkyrieParameters) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, h)`` of the domain: where the PWA model holds.
+
+    Rows: each foot's friction cone ``|dx| <= mu_foot * (delta - dz)`` (which also keeps it
+    on the floor) and its force bound; each foot's reach box relative to the CoM; each
+    hand's x reach, penetration bound and ``|dz| <= mu * max_penetration``; the CoM speed
+    range. The hands' friction cones hold only in contact, so they belong to the cells.
+    """
+    mu, delta = params.foot_friction, params.foot_penetration
+    rows, rhs = [], []
+    for foot in FEET:
+        dx, dz = _unit(FOOT[foot][0]), _unit(FOOT[foot][1])
+        rows += [dx + mu * dz, -dx + mu * dz, -dz]
+        rhs += [mu * delta, mu * delta, params.max_penetration - delta]
+        for axis, half_width in enumerate(params.foot_reach):
+            offset = _unit(FOOT[foot][axis]) - _unit(COM[axis])
+            rows += [offset, -offset]
+            rhs += [half_width, half_width]
+    for hand in HANDS:
+        reach = _unit(HAND_X[hand])
+        a, b = _penetration_row(params, hand)
+        shear = _unit(SHEAR[hand])
+        rows += [reach, -reach, a, shear, -shear]
+        rhs += [params.hand_reach[0]] * 2 + [params.max_penetration - b]
+        rhs += [params.friction * params.max_penetration] * 2
+    for axis in VEL:
+        rows += [_unit(axis), -_unit(axis)]
+        rhs += [params.max_speed] * 2
+    return np.array(rows), np.array(rhs)
+
+
+def cell_inequalities(params: BoxValkyrieParameters, left_contact: bool, right_contact: bool
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, h)`` of one mode's cell (without the domain rows).
+
+    A hand is in contact where its p2 is at or past its wall with ``|dz| <= mu *
+    penetration``, and out of contact where p2 is at or short of the wall. The cells cover
+    the domain except where a hand in contact is outside its cone: the plant slides there.
+    """
+    rows, rhs = [], []
+    mu = params.friction
+    for hand, contact in zip(HANDS, (left_contact, right_contact)):
+        a, b = _penetration_row(params, hand)
+        if contact:
+            shear = _unit(SHEAR[hand])
+            rows += [-a, shear - mu * a, -shear - mu * a]
+            rhs += [b, mu * b, mu * b]
+        else:
+            rows.append(a)
+            rhs.append(-b)
+    return np.array(rows), np.array(rhs)
+
+
+def make_system(params: BoxValkyrieParameters = BoxValkyrieParameters()
+                ) -> PiecewiseAffineSystem:
+    """The 4-mode PWA model (1) of the box Valkyrie, generated from ``params``.
+
+    Modes :data:`~.layout.MODE_NAMES`; mode 0 contains the origin and has ``c_0 = 0``; the
+    hand-contact modes have affine terms from the walls (both cancel in mode 3 at the
+    symmetric nominal pose, whose cell still excludes the origin).
+    """
+    H_dom, h_dom = domain_inequalities(params)
+    A, B, c, cells = [], [], [], []
+    for contacts in MODE_CONTACTS:
+        A_i, B_i, c_i = mode_dynamics(params, *contacts)
+        H, h = cell_inequalities(params, *contacts)
+        A.append(A_i)
+        B.append(B_i)
+        c.append(c_i)
+        cells.append(HPolyhedron(np.vstack([H, H_dom]), np.concatenate([h, h_dom])))
+    return PiecewiseAffineSystem(A, B, c, cells=cells, domain=HPolyhedron(H_dom, h_dom))
+
+
+def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]:
+    """One slab per hand-contact cell for the S-procedure of (19)/(20): the penetration
+    facet of :func:`cell_inequalities` (for mode 3, the left hand's), bounded by the domain.
+
+    One slab containing the cell is a valid bound by itself, and each further slab adds an
+    LMI per pair that must hold too (:mod:`pwaqr_drake.cells`). The penetration slab involves
+    only x-axis states, so the synthesis splits into an x and a z problem
+    (:func:`pwaqr_drake.synthesis.decoupled_groups`); the friction-facet slabs would couple
+    them.
+    """
+    z_states = [COM[1], VEL[1], FOOT["lfoot"][1], FOOT["rfoot"][1], SHEAR["lhand"],
+                SHEAR["rhand"]]
+    slabs = {}
+    for mode, found in automatic_slabs(pwa).items():
+        slabs[mode] = tuple(s for s in found if not np.any(s.F[z_states]))[:1]
+    return slabs

@@ -1,0 +1,210 @@
+"""The physical box Valkyrie: its contact rules as a Drake discrete ``LeafSystem``.
+
+A limb out of contact is one point p; in contact it splits into a non-penetrating point p1
+on the surface and a penetrating point p2, and the surface pushes the body with
+``k (p1 - p2)`` (fig. 8). p2 is kept in the "reflected friction cone"
+``|(p2 - p1)_t| <= mu * penetration``; where p2 would leave it, p1 slides along the surface.
+The plant counts the events the PWA model (:mod:`.model`) does not cover.
+"""
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput
+
+from pwaqr_drake import ShapeError
+from pwaqr_drake.control import PiecewiseAffineControlLaw
+from pwaqr_drake.drake_systems import ClosedLoop, PiecewiseLinearController, build_closed_loop
+
+from .layout import (EVENT_NAMES, HANDS, INPUT, LIMBS, NUM_INPUTS, NUM_PLANT_STATES,
+                     PLANT_COM, PLANT_VEL, POINTS, BoxValkyrieParameters, equilibrium,
+                     limb_points, nominal_offsets, plant_state, state_map, surfaces)
+from .meshcat import BoxValkyrieVisualizer
+
+_P2 = POINTS.index("p2")
+
+
+def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the physical box Valkyrie with its contact rules.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    x : array_like, shape (20,)
+        Absolute state (:func:`~.layout.plant_state_names`).
+    u : array_like, shape (8,)
+        Commanded velocity of each limb's p2.
+
+    Returns
+    -------
+    x_next : ndarray, shape (20,)
+    events : ndarray, shape (len(EVENT_NAMES),)
+        1.0 for each event that happened in the step.
+
+    Notes
+    -----
+    A limb is in contact when its p2 is at or past its surface; the force of the step is
+    ``k (p1 - p2)`` of the limbs in contact at its start. After the limbs move: a limb that
+    reaches its surface splits, p1 being the projection of p2 (the projection, not the
+    crossing point, keeps the first contact step affine); a limb whose p2 leaves the surface
+    recombines (p1 = p2; for a foot a ``foot_lift``); a limb in contact whose p2 leaves the
+    reflected cone slides: p1 is dragged along the surface until p2 is on the cone.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if x.shape != (NUM_PLANT_STATES,) or u.shape != (NUM_INPUTS,):
+        raise ShapeError(f"plant_step needs x of shape ({NUM_PLANT_STATES},) and u of shape "
+                         f"({NUM_INPUTS},); got {x.shape} and {u.shape}")
+    k, m, dt = params.stiffness, params.mass, params.time_step
+    walls = surfaces(params)
+    com, vel = x[PLANT_COM], x[PLANT_VEL]
+    limbs = limb_points(x)
+    in_contact = [s.penetration(p2) >= 0.0 for s, (_, p2) in zip(walls, limbs)]
+    force = np.array([0.0, -m * params.gravity])
+    for (p1, p2), contact in zip(limbs, in_contact):
+        if contact:
+            force += k * (p1 - p2)
+    vel_next = vel + dt * force / m
+    com_next = com + dt * vel_next
+
+    events = dict.fromkeys(EVENT_NAMES, False)
+    offsets = nominal_offsets(params)
+    for index, (limb, surface) in enumerate(zip(LIMBS, walls)):
+        is_hand = limb in HANDS
+        reach = params.hand_reach if is_hand else params.foot_reach
+        friction = params.friction if is_hand else params.foot_friction
+        p1 = limbs[index, 0]
+        p2 = limbs[index, 1] + dt * u[INPUT[limb]]
+        penetration = surface.penetration(p2)
+        if penetration < 0.0:
+            p1 = p2
+            if in_contact[index]:
+                events["hand_contact_broken" if is_hand else "foot_lift"] = True
+        elif not in_contact[index]:
+            p1 = surface.project(p2)
+            events["hand_contact_made"] = True
+        else:
+            shear = p2[surface.tangent] - p1[surface.tangent]
+            limit = friction * penetration
+            if abs(shear) > limit:
+                p1 = p1.copy()
+                p1[surface.tangent] = p2[surface.tangent] - np.sign(shear) * limit
+                events["sliding"] = True
+        if penetration > params.max_penetration:
+            events["overload"] = True
+        if np.any(np.abs(p2 - com_next - offsets[index]) > np.asarray(reach)):
+            events["reach"] = True
+        limbs[index] = (p1, p2)
+    if np.any(np.abs(vel_next) > params.max_speed):
+        events["speed"] = True
+    return (plant_state(com_next, vel_next, limbs),
+            np.array([float(events[name]) for name in EVENT_NAMES]))
+
+
+def implied_inputs(params: BoxValkyrieParameters, states: np.ndarray) -> np.ndarray:
+    """The limb velocities, shape (T - 1, 8), that moved every p2 between consecutive plant
+    states of ``states`` (T, 20): the inverse of the plant's limb motion."""
+    p2 = limb_points(states)[:, :, _P2]
+    moved = np.diff(p2, axis=0) / params.time_step
+    inputs = np.zeros((len(states) - 1, NUM_INPUTS))
+    for k, limb in enumerate(LIMBS):
+        inputs[:, INPUT[limb]] = moved[:, k]
+    return inputs
+
+
+class BoxValkyriePlant(LeafSystem):
+    """The box Valkyrie with its contact rules (:func:`plant_step`) as a discrete-time
+    Drake System.
+
+    Ports
+    -----
+    input ``u`` (8)
+        Commanded velocity of each limb's p2 (:func:`~.layout.input_names`).
+    output ``x`` (20)
+        The absolute state (:func:`~.layout.plant_state_names`); no direct feedthrough.
+    output ``events`` (len(EVENT_NAMES))
+        Per event, the number of steps in which it happened since the initial state.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The update period is ``params.time_step``, the one :func:`~.model.make_system`
+        assumes.
+    """
+
+    def __init__(self, params: BoxValkyrieParameters = BoxValkyrieParameters()):
+        LeafSystem.__init__(self)
+        self._params = params
+        x_star, _ = equilibrium(params)
+        self._u_port = self.DeclareVectorInputPort(name="u", size=NUM_INPUTS)
+        self._x_index = self.DeclareDiscreteState(x_star)
+        self._events_index = self.DeclareDiscreteState(len(EVENT_NAMES))
+        self._x_port = self.DeclareStateOutputPort(name="x", state_index=self._x_index)
+        self._events_port = self.DeclareStateOutputPort(name="events",
+                                                        state_index=self._events_index)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=params.time_step, offset_sec=0.0,
+                                                update=self._update)
+
+    @property
+    def params(self) -> BoxValkyrieParameters:
+        """The :class:`~.layout.BoxValkyrieParameters`."""
+        return self._params
+
+    def get_input_port_u(self):
+        """The input port ``u``."""
+        return self._u_port
+
+    def get_output_port_x(self):
+        """The state output port ``x``."""
+        return self._x_port
+
+    def get_output_port_events(self):
+        """The event-count output port ``events``."""
+        return self._events_port
+
+    def SetState(self, context, x: np.ndarray) -> None:
+        """Set the absolute state of ``context`` (this System's own) and zero the counts."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (NUM_PLANT_STATES,):
+            raise ShapeError(f"x must have shape ({NUM_PLANT_STATES},); got {x.shape}")
+        context.SetDiscreteState(self._x_index, x)
+        context.SetDiscreteState(self._events_index, np.zeros(len(EVENT_NAMES)))
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._x_index).get_value()
+        counts = context.get_discrete_state(self._events_index).get_value()
+        x_next, events = plant_step(self._params, x, self._u_port.Eval(context))
+        discrete_state.set_value(self._x_index, x_next)
+        discrete_state.set_value(self._events_index, counts + events)
+
+
+def build_push_recovery(law: PiecewiseAffineControlLaw,
+                        params: BoxValkyrieParameters = BoxValkyrieParameters(),
+                        meshcat=None):
+    """The :class:`BoxValkyriePlant` in closed loop with a PWA control law.
+
+    The law acts on the PWA state, an affine function of the plant state
+    (:func:`~.layout.state_map`), computed by an ``AffineSystem`` between the plant and the
+    :class:`~pwaqr_drake.drake_systems.PiecewiseLinearController`.
+
+    Returns
+    -------
+    (ClosedLoop, BoxValkyriePlant, VectorLogSink, BoxValkyrieVisualizer or None)
+        The loop, its plant, the logger of the plant state (one sample per step), and the
+        visualizer on ``meshcat`` (None without one).
+    """
+    T, t = state_map(params)
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(BoxValkyriePlant(params))
+    to_pwa = builder.AddSystem(AffineSystem(D=T, y0=t))
+    builder.Connect(plant.get_output_port_x(), to_pwa.get_input_port())
+    plant_logger = LogVectorOutput(plant.get_output_port_x(), builder,
+                                   publish_period=params.time_step)
+    visualizer = None
+    if meshcat is not None:
+        visualizer = builder.AddSystem(BoxValkyrieVisualizer(meshcat, params))
+        builder.Connect(plant.get_output_port_x(), visualizer.get_input_port_x())
+    loop: ClosedLoop = build_closed_loop(plant, PiecewiseLinearController(law), params.time_step,
+                                         builder=builder, input_port=plant.get_input_port_u(),
+                                         state_port=to_pwa.get_output_port())
+    return loop, plant, plant_logger, visualizer
