@@ -1,9 +1,10 @@
 """Reproduce the paper's experiments: our numbers beside the paper's, figures and JSON.
 
-Each experiment is a function ``(out_dir, quick) -> list of Row`` registered in
-:data:`EXPERIMENTS`; :func:`reproduce` runs them all, writes ``report.md`` and
-``results.json`` into the output folder, and returns the rows. The command line's
-``pwaqr-drake reproduce`` calls it.
+The experiments live in :mod:`pwaqr_drake.experiments`, one module each returning a frozen
+result; here each is a function ``(out_dir, quick) -> list of Row`` registered in
+:data:`EXPERIMENTS` that runs one and puts its numbers beside the paper's.
+:func:`reproduce` runs them all, writes ``report.md`` and ``results.json`` into the output
+folder, and returns the rows. The command line's ``pwaqr-drake reproduce`` calls it.
 """
 
 import importlib.util
@@ -13,12 +14,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
 from . import __version__
-from .cells import automatic_slabs
-from .evaluation import initial_states_in_domain, run_closed_loop
 from .synthesis import synthesize_pl
 
 
@@ -45,85 +43,80 @@ class Row:
 
 def four_cell(out_dir, quick):
     """Section V-B: costs from x0 = [-4, -5] of SDP1-SDP4, gamma, and fig. 5."""
+    from .experiments import four_cell as experiment
     from .systems import four_cell as system
 
-    pwa = system.make_system()
-    rows, figure = [], Figure(figsize=(6, 5))
-    axes = figure.add_subplot()
-    for method in ("SDP1", "SDP2", "SDP3", "SDP4"):
-        x0 = system.PAPER_X0 if method in ("SDP1", "SDP4") else None
-        result = synthesize_pl(pwa, system.Q, system.R, method=method, x0=x0)
-        if not result.success:
-            rows.append(Row("four_cell", f"{method} cost from [-4, -5]", "FAILED",
-                            system.PAPER_COSTS[method], result.message))
+    rows = []
+    for run in experiment.run(out_dir, quick).runs:
+        if not run.success:
+            rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", "FAILED",
+                            system.PAPER_COSTS[run.method], run.message))
             continue
-        trajectory = pwa.simulate(system.PAPER_X0, result.controller, 300, system.Q, system.R)
-        note = "feasibility SDP: solver dependent" if method == "SDP3" else ""
-        rows.append(Row("four_cell", f"{method} cost from [-4, -5]", round(trajectory.cost, 4),
-                        system.PAPER_COSTS[method], note))
-        rows.append(Row("four_cell", f"{method} certified bound from [-4, -5]",
-                        round(result.cost_bound(system.PAPER_X0), 4),
-                        system.PAPER_GAMMA if method in ("SDP1", "SDP4") else None))
-        axes.plot(*trajectory.states.T, marker=".", label=method)
-    axes.axhline(0, color="gray", lw=0.5)
-    axes.axvline(0, color="gray", lw=0.5)
-    axes.set(xlabel="x1", ylabel="x2", title="4-cell system from x0 = [-4, -5] (fig. 5)")
-    axes.legend()
-    figure.savefig(Path(out_dir) / "four_cell_trajectories.png", dpi=120)
+        note = "feasibility SDP: solver dependent" if run.method == "SDP3" else ""
+        rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", round(run.cost, 4),
+                        system.PAPER_COSTS[run.method], note))
+        rows.append(Row("four_cell", f"{run.method} certified bound from [-4, -5]",
+                        round(run.bound, 4),
+                        system.PAPER_GAMMA if run.method in experiment.NEEDS_X0 else None))
     return rows
+
+
+def _region(region):
+    """A recovery region as one report cell: the grid fraction and the centre row's interval."""
+    centre = int(np.argmin(np.abs(region.offsets)))
+    interval = region.interval(centre)
+    angles = "none" if interval is None else np.round(interval, 2).tolist()
+    return (f"{region.fraction_recovered:.1%} of the grid; angles {angles} rad at offset "
+            f"{region.offsets[centre]:g} m")
 
 
 def cartpole(out_dir, quick):
     """Section V-A: SDP2 = LQR on the cart-pole linearized from Drake's plant, its recovery
     region on the nonlinear plant beside a multi-mode Taylor PWA's, and a Meshcat recording."""
-    from .systems import cartpole as system
+    from .experiments import cartpole as experiment
 
-    numbers = system.reproduce(out_dir, quick)
-
-    def region(summary):
-        if "unavailable" in summary:
-            return "unavailable: " + summary["unavailable"]
-        centre = min(summary["intervals"], key=lambda row: abs(row["cart_offset"]))
-        return (f"{summary['fraction_recovered']:.1%} of the grid; angles "
-                f"{np.round(centre['angle_interval'], 2).tolist()} rad at offset "
-                f"{centre['cart_offset']:g} m")
-
+    result = experiment.run(out_dir, quick)
+    multimode = (_region(result.multimode_recovery) if result.multimode_recovery is not None
+                 else f"not certified: {result.multimode_message}")
     return [
-        Row("cartpole", "max abs(Taylor A - printed A)", numbers["taylor_vs_paper_A_max_abs"],
+        Row("cartpole", "max abs(Taylor A - printed A)", result.taylor_vs_paper_A_max_abs,
             None, "the paper prints A to 4 digits"),
-        Row("cartpole", "SDP2 gain K", np.array2string(np.array(numbers["sdp2_gain"]), precision=4),
-            np.array2string(np.array(numbers["paper_gain"]), precision=4)),
-        Row("cartpole", "SDP2 vs DARE: relative error of K", numbers["sdp2_vs_dare_relative_error"],
-            "exact", "Conjecture 1"),
-        Row("cartpole", "LQR recovery on the nonlinear plant", region(numbers["lqr_recovery"])),
-        Row("cartpole", "multi-mode PWA SDP2* recovery", region(numbers["multimode_recovery"])),
-        Row("cartpole", "Meshcat recording", Path(numbers["meshcat_html"]).name),
+        Row("cartpole", "SDP2 gain K", np.array2string(result.sdp2_gain.ravel(), precision=4),
+            np.array2string(result.paper_gain.ravel(), precision=4)),
+        Row("cartpole", "SDP2 vs LQR (Drake): relative error of K",
+            result.sdp2_vs_lqr_relative_error, "exact", "Conjecture 1"),
+        Row("cartpole", "LQR recovery on the nonlinear plant", _region(result.lqr_recovery)),
+        Row("cartpole", "multi-mode PWA SDP2* recovery", multimode),
+        Row("cartpole", "Meshcat recording", result.meshcat_html.name),
     ]
 
 
 def contact_walls(out_dir, quick):
     """Affine contact modes (not in the paper): SDP2* on the spring wall and the pendulum."""
-    from .systems import pendulum_wall, spring_wall
+    from .experiments import contact_walls as experiment
 
     rows = []
-    for name, module in (("spring_wall", spring_wall), ("pendulum_wall", pendulum_wall)):
-        pwa = module.make_system()
-        result = synthesize_pl(pwa, module.Q, module.R, method="SDP2*")
-        slab = automatic_slabs(pwa)[1][0]
-        rows.append(Row(name, "SDP2* certificate", "passed" if result.success else "FAILED",
-                        None, result.message))
-        if not result.success:
+    for result in experiment.run(out_dir, quick):
+        name, sdp2 = result.system, result.method("SDP2*")
+        rows.append(Row(name, "SDP2* certificate", "passed" if sdp2.success else "FAILED",
+                        None, sdp2.message))
+        if result.samples is None:
             continue
-        states = initial_states_in_domain(pwa, 0.6, 20 if quick else 100, seed=7)
-        runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)
-        bounds = np.array([result.cost_bound(x) for x in states])
+        samples = result.samples
+        F, f = result.slab
         rows += [
-            Row(name, "slab of the wall cell (F, f)", f"{np.round(slab.F, 4)}, {slab.f:.4f}"),
-            Row(name, "worst normalized pair margin", result.certificate.worst_pair_margin),
-            Row(name, f"runs converged / hit the wall (of {len(states)})",
-                f"{int(runs.converged().sum())} / {int(runs.visiting(1).sum())}"),
-            Row(name, "max cost / certified bound", float(np.max(runs.costs / bounds))),
+            Row(name, "slab of the wall cell (F, f)", f"{np.round(F, 4)}, {f:.4f}"),
+            Row(name, "worst normalized pair margin", sdp2.worst_pair_margin),
+            Row(name, f"runs converged / hit the wall (of {samples.count})",
+                f"{samples.converged} / {samples.hits_wall}"),
+            Row(name, "max cost / certified bound", samples.cost_over_bound.max),
         ]
+        for comparison in result.lqr:
+            if comparison.success:
+                rows.append(Row(name, f"SDP2* / no-contact LQR median cost ratio on wall hits "
+                                      f"({comparison.cost})", comparison.ratio_on_hits.median,
+                                None, f"SDP2* cheaper in {comparison.sdp2_wins} of "
+                                      f"{comparison.hits_either}"))
     return rows
 
 
@@ -153,31 +146,22 @@ def box_valkyrie(out_dir, quick):
 def pwa_controller(out_dir, quick):
     """Section IV (not evaluated in the paper): the PWA controller of the BMIs (29) against
     SDP2* on the contact-wall systems: certified bound and cost summed over seeded runs."""
-    from .bmi import synthesize_pwa
-    from .systems import pendulum_wall, spring_wall
+    from .experiments import pwa_controller as experiment
 
     rows = []
-    for name, module in (("spring_wall", spring_wall), ("pendulum_wall", pendulum_wall)):
-        pwa = module.make_system()
-        pwa_result = synthesize_pwa(pwa, module.Q, module.R)
-        pl_result = pwa_result.start
-        rows.append(Row(name, "PWA (29) certificate", "passed" if pwa_result.success else "FAILED",
-                        None, pwa_result.message))
-        if not pwa_result.success:
+    for result in experiment.run(out_dir, quick):
+        name, ours, start = result.system, result.pwa, result.sdp2_star
+        rows.append(Row(name, "PWA (29) certificate", "passed" if ours.success else "FAILED",
+                        None, ours.message))
+        if not (ours.success and start.success):
             continue
-        states = initial_states_in_domain(pwa, 0.6, 20 if quick else 100, seed=3)
-        totals = {}
-        for label, result in (("SDP2*", pl_result), ("PWA", pwa_result)):
-            runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)
-            totals[label] = (float(np.sum(runs.costs)),
-                             float(sum(result.cost_bound(x) for x in states)))
+        count = ours.evaluation.runs
         rows += [
-            Row(name, f"sum of bounds over {len(states)} runs: PWA / SDP2*",
-                totals["PWA"][1] / totals["SDP2*"][1]),
-            Row(name, f"sum of costs over {len(states)} runs: PWA / SDP2*",
-                totals["PWA"][0] / totals["SDP2*"][0]),
-            Row(name, "alternation steps, seconds",
-                f"{len(pwa_result.iterations)}, {pwa_result.solve_time:.2f}"),
+            Row(name, f"sum of bounds over {count} runs: PWA / SDP2*",
+                ours.evaluation.bound / start.evaluation.bound),
+            Row(name, f"sum of costs over {count} runs: PWA / SDP2*",
+                ours.evaluation.cost / start.evaluation.cost),
+            Row(name, "alternation steps, seconds", f"{len(ours.iterations)}, {ours.seconds:.2f}"),
         ]
     return rows
 

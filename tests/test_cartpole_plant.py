@@ -9,15 +9,16 @@ import pytest
 from pwaqr_drake import OutsideDomainError
 from pwaqr_drake.drake_systems import PiecewiseAffinePlant, PiecewiseLinearController
 from pwaqr_drake.drake_systems import build_closed_loop
+from pwaqr_drake.experiments import cartpole as experiment
 from pwaqr_drake.systems import cartpole
 from pwaqr_drake.taylor import check_partition
 
-STEPS = int(round(cartpole.RECOVERY_DURATION / cartpole.TIME_STEP))
+STEPS = int(round(experiment.RECOVERY_DURATION / cartpole.TIME_STEP))
 
 
 @pytest.fixture(scope="module")
 def lqr():
-    return cartpole.synthesize_lqr()
+    return experiment.synthesize_lqr()
 
 
 @pytest.fixture(scope="module")
@@ -29,11 +30,11 @@ def test_sdp2_gain_is_the_papers(lqr):
     np.testing.assert_allclose(lqr.K[0], cartpole.PAPER_K, atol=2e-3)
 
 
-@pytest.mark.parametrize("deviation", cartpole.CONVERGENCE_STATES.tolist())
+@pytest.mark.parametrize("deviation", experiment.CONVERGENCE_STATES.tolist())
 def test_nonlinear_closed_loop_converges(nonlinear_loop, deviation):
     trajectory = nonlinear_loop.simulate(cartpole.UPRIGHT_STATE + deviation, STEPS)
     final = trajectory.states[-1] - cartpole.UPRIGHT_STATE
-    assert np.max(np.abs(final)) < cartpole.RECOVERY_TOLERANCE
+    assert np.max(np.abs(final)) < experiment.RECOVERY_TOLERANCE
     assert np.max(np.abs(trajectory.states[:, 1] - np.pi)) <= abs(deviation[1]) + 0.3
 
 
@@ -54,14 +55,14 @@ def test_nonlinear_matches_zoh_linear_model_near_upright(lqr, nonlinear_loop):
 def test_lqr_recovery_boundary(nonlinear_loop):
     # Measured (benchmarks/cartpole_recovery.py): the LQR recovers from rest for initial
     # tilts up to about 1.1-1.2 rad, at cart offsets -1, 0 and 1 m alike.
-    region = cartpole.recovery_region(nonlinear_loop, [-1.2, -1.1, 0.0, 1.1, 1.2], [-1.0, 1.0])
+    region = experiment.recovery_region(nonlinear_loop, [-1.2, -1.1, 0.0, 1.1, 1.2], [-1.0, 1.0])
     np.testing.assert_array_equal(region.recovered, [[False, True, True, True, False]] * 2)
     assert region.interval(0) == (-1.1, 1.1)
     assert region.summary()["fraction_recovered"] == pytest.approx(0.6)
 
 
 def test_recovery_region_interval_logic():
-    region = cartpole.RecoveryRegion(
+    region = experiment.RecoveryRegion(
         angles=np.array([-0.2, -0.1, 0.0, 0.1, 0.2]), offsets=np.array([0.0, 1.0]),
         recovered=np.array([[True, False, True, True, False], [True, True, False, True, True]]))
     assert region.interval(0) == (0.0, 0.1)
@@ -104,7 +105,7 @@ def test_multimode_taylor_system():
 
 def test_meshcat_html_contains_the_recording(lqr, tmp_path):
     duration = 2.0
-    path = cartpole.record_meshcat_html(lqr.controller, cartpole.MESHCAT_STATE,
+    path = cartpole.record_meshcat_html(lqr.controller, experiment.MESHCAT_STATE,
                                         tmp_path / "sub" / "cartpole.html", duration=duration)
     html = path.read_text()
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:200]
@@ -122,11 +123,11 @@ def test_meshcat_html_contains_the_recording(lqr, tmp_path):
 
 
 def test_multimode_sdp2_star_recovers_at_least_the_upright_region(nonlinear_loop):
-    result = cartpole.synthesize_taylor(method="SDP2*")
+    result = experiment.synthesize_taylor(method="SDP2*")
     assert result.success, result.message
     multi_loop = cartpole.build_nonlinear_closed_loop(result.controller)
     angles = [-0.6, -0.3, 0.0, 0.3, 0.6]
-    multi = cartpole.recovery_region(multi_loop, angles, [0.0])
+    multi = experiment.recovery_region(multi_loop, angles, [0.0])
     assert multi.recovered.all()
     # The certified PWA controller follows the PWA model on its own plant exactly.
     pwa = result.controller.pwa
@@ -136,3 +137,20 @@ def test_multimode_sdp2_star_recovers_at_least_the_upright_region(nonlinear_loop
     x0 = np.array([0.0, 0.5, 0.0, 0.0])
     np.testing.assert_array_equal(model_loop.simulate(x0, 50).states,
                                   pwa.simulate(x0, result.controller, 50).states)
+
+
+def test_lqr_baseline_is_drakes_and_equals_sdp2(lqr):
+    # free_mode_lqr uses Drake's DiscreteTimeLinearQuadraticRegulator (u = -K x there).
+    from pwaqr_drake.experiments import free_mode_lqr
+
+    pwa = cartpole.make_system()
+    law = free_mode_lqr(pwa, cartpole.Q, cartpole.R)
+    np.testing.assert_allclose(law.K[0], lqr.K[0], rtol=1e-6)
+    np.testing.assert_allclose(law.K[0], cartpole.PAPER_K, atol=2e-3)
+
+
+@pytest.mark.parametrize("name", ["synthesize_lqr", "recovery_region", "RecoveryRegion",
+                                  "CONVERGENCE_STATES", "RECOVERY_DURATION"])
+def test_moved_experiment_names_warn_and_resolve(name):
+    with pytest.warns(DeprecationWarning, match=f"experiments.cartpole.{name}"):
+        assert getattr(cartpole, name) is getattr(experiment, name)

@@ -11,6 +11,7 @@ from pwaqr_drake import (ModelError, PiecewiseAffineControlLaw, PiecewiseAffineS
                          cell_from_geq, synthesize_pl)
 from pwaqr_drake.drake_systems import (OperatingPoint, PiecewiseAffinePlant,
                                        PiecewiseLinearController, build_closed_loop)
+from pwaqr_drake.experiments.cartpole import synthesize_lqr
 from pwaqr_drake.systems import cartpole, four_cell
 
 DT = 0.1
@@ -167,7 +168,7 @@ def test_stop_when_ends_early():
 
 
 def test_meshcat_visualizer_is_added():
-    closed_loop = cartpole.build_nonlinear_closed_loop(cartpole.synthesize_lqr().controller,
+    closed_loop = cartpole.build_nonlinear_closed_loop(synthesize_lqr().controller,
                                                        meshcat=Meshcat())
     assert closed_loop.visualizer is not None and closed_loop.zero_order_hold is not None
 

@@ -5,7 +5,6 @@ import pytest
 import scipy.linalg
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.common import FindResourceOrThrow
 from pydrake.systems.primitives import Integrator
 
 from pwaqr_drake import ModelError, ShapeError, box, cell_from_geq, whole_space
@@ -163,7 +162,7 @@ def test_taylor_pwa_bad_input(plant):
         taylor_pwa(plant, [origin], [cartpole.angle_cell(-0.1, 0.1)], origin, DT,
                    domain=cartpole.angle_cell(-0.2, 0.2), input_port=port)
     discrete = MultibodyPlant(time_step=0.01)
-    Parser(discrete).AddModels(FindResourceOrThrow(cartpole.SDF_URL))
+    Parser(discrete).AddModelsFromUrl(cartpole.SDF_URL)
     discrete.Finalize()
     with pytest.raises(ModelError, match="must be continuous-time"):
         taylor_pwa(discrete, [origin], whole, origin, DT,

@@ -1,0 +1,84 @@
+"""Section V-B: SDP1-SDP4 on the 4-cell system, costs and bounds from x0 = [-4, -5], fig. 5."""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from pwaqr_drake.synthesis import synthesize_pl
+from pwaqr_drake.systems import four_cell as system
+
+#: The methods of Section V-B, and those whose objective depends on x0.
+METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
+NEEDS_X0 = ("SDP1", "SDP4")
+#: Steps simulated: every certified closed loop is at machine zero well before.
+STEPS = 300
+
+
+@dataclass(frozen=True)
+class MethodRun:
+    """One method synthesized on the 4-cell system and simulated from ``PAPER_X0``.
+
+    Attributes
+    ----------
+    method : str
+    success : bool
+    message : str
+    cost : float or None
+        The cost (12) over :data:`STEPS` steps (None if not certified).
+    bound : float or None
+        The certified bound (14) from x0.
+    gamma : float or None
+        SDP1/SDP4's optimal gamma.
+    states : ndarray, shape (STEPS + 1, 2), or None
+    """
+
+    method: str
+    success: bool
+    message: str
+    cost: float | None
+    bound: float | None
+    gamma: float | None
+    states: np.ndarray | None = field(default=None, repr=False, compare=False,
+                                      metadata={"json": False})
+
+
+@dataclass(frozen=True)
+class FourCellResult:
+    """The runs of :data:`METHODS` from ``x0`` and the figure written."""
+
+    x0: tuple[float, ...]
+    runs: tuple[MethodRun, ...]
+    figure: Path
+
+
+def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
+    """Synthesize ``method`` (for ``x0`` where it needs one) and simulate it from ``x0``."""
+    pwa = system.make_system()
+    result = synthesize_pl(pwa, system.Q, system.R, method=method,
+                           x0=x0 if method in NEEDS_X0 else None)
+    if not result.success:
+        return MethodRun(method, False, result.message, None, None, result.gamma)
+    trajectory = pwa.simulate(x0, result.controller, STEPS, system.Q, system.R)
+    return MethodRun(method, True, result.message, float(trajectory.cost),
+                     float(result.cost_bound(x0)), result.gamma, trajectory.states)
+
+
+def run(out_dir, quick: bool = True) -> FourCellResult:
+    """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5 written to
+    ``out_dir/four_cell_trajectories.png`` (``quick`` changes nothing here)."""
+    runs = tuple(run_method(method) for method in METHODS)
+    figure = Figure(figsize=(6, 5))
+    axes = figure.add_subplot()
+    for method_run in runs:
+        if method_run.success:
+            axes.plot(*method_run.states.T, marker=".", label=method_run.method)
+    axes.axhline(0, color="gray", lw=0.5)
+    axes.axvline(0, color="gray", lw=0.5)
+    axes.set(xlabel="x1", ylabel="x2", title="4-cell system from x0 = [-4, -5] (fig. 5)")
+    axes.legend()
+    path = Path(out_dir) / "four_cell_trajectories.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    return FourCellResult(tuple(float(v) for v in system.PAPER_X0), runs, path)

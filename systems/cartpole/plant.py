@@ -1,0 +1,116 @@
+"""Drake's nonlinear cart-pole (``cart_pole.sdf``) and its closed loop with a PWA law.
+
+The state is ``[x, theta, xdot, thetadot]`` with ``theta = pi`` upright; the input is the
+horizontal force on the cart. The continuous ``MultibodyPlant`` runs under a PWA control law
+through a zero-order hold (:func:`build_nonlinear_closed_loop`), optionally drawn by Drake's
+``MeshcatVisualizer`` and recorded to HTML (:func:`record_meshcat_html`).
+"""
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from pwaqr_drake.control import PiecewiseAffineControlLaw
+from pwaqr_drake.drake_systems import (ClosedLoop, OperatingPoint, PiecewiseLinearController,
+                                       build_closed_loop)
+from pwaqr_drake.meshcat_tools import record_to_html
+
+#: Drake's bundled cart-pole, with exactly the parameters of Table I.
+SDF_URL = "package://drake/examples/multibody/cart_pole/cart_pole.sdf"
+#: The zero-order-hold period of the paper (Table I).
+TIME_STEP = 0.05
+
+#: The upright equilibrium (state, input).
+UPRIGHT_STATE = np.array([0.0, np.pi, 0.0, 0.0])
+UPRIGHT_INPUT = np.zeros(1)
+
+#: A pole beyond this angle from the upright has fallen (a simulation may stop there).
+FALLEN_ANGLE = np.pi / 2
+
+#: 2-D Meshcat view box ``(xmin, xmax, ymin, ymax)`` in metres.
+VIEW_BOX = (-2.5, 2.5, -1.0, 1.0)
+
+
+def make_plant() -> MultibodyPlant:
+    """Drake's continuous-time cart-pole ``MultibodyPlant`` (finalized), from the bundled SDF."""
+    plant = MultibodyPlant(time_step=0.0)
+    Parser(plant).AddModelsFromUrl(SDF_URL)
+    plant.Finalize()
+    return plant
+
+
+def add_plant(builder: DiagramBuilder):
+    """Add the continuous cart-pole ``MultibodyPlant`` and its ``SceneGraph`` to ``builder``;
+    returns both."""
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    Parser(plant).AddModelsFromUrl(SDF_URL)
+    plant.Finalize()
+    return plant, scene_graph
+
+
+def upright_operating_point() -> OperatingPoint:
+    """The upright equilibrium as an :class:`~pwaqr_drake.drake_systems.OperatingPoint`."""
+    return OperatingPoint(UPRIGHT_STATE, UPRIGHT_INPUT)
+
+
+def build_nonlinear_closed_loop(controller: PiecewiseAffineControlLaw,
+                                time_step: float = TIME_STEP, input_limits=None,
+                                meshcat=None) -> ClosedLoop:
+    """Drake's continuous cart-pole driven by ``u = u* + K_i (x - x*)`` through a ZOH.
+
+    Parameters
+    ----------
+    controller : PiecewiseAffineControlLaw
+        A law on a PWA model in deviations from :data:`UPRIGHT_STATE`, :data:`UPRIGHT_INPUT`.
+    time_step : float
+        Zero-order-hold period.
+    input_limits : (lower, upper), optional
+        Force saturation (see :class:`~pwaqr_drake.drake_systems.PiecewiseLinearController`).
+    meshcat : Meshcat, optional
+        Add a ``MeshcatVisualizer`` on it.
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = add_plant(builder)
+    system = PiecewiseLinearController(controller, upright_operating_point(), input_limits)
+    return build_closed_loop(plant, system, time_step, builder=builder,
+                             scene_graph=scene_graph, meshcat=meshcat)
+
+
+def has_fallen(x: np.ndarray) -> bool:
+    """True when the pole is more than :data:`FALLEN_ANGLE` from the upright."""
+    return abs(x[1] - UPRIGHT_STATE[1]) > FALLEN_ANGLE
+
+
+def record_meshcat_html(controller: PiecewiseAffineControlLaw, x0: np.ndarray, path,
+                        duration: float = 5.0, meshcat=None) -> Path:
+    """Simulate the nonlinear closed loop from ``x0`` in Meshcat (2-D) and save it as HTML.
+
+    Parameters
+    ----------
+    controller : PiecewiseAffineControlLaw
+    x0 : array_like, shape (4,)
+        Initial plant state (``theta = pi`` upright).
+    path : str or Path
+        The standalone HTML file to write (:func:`~pwaqr_drake.meshcat_tools.record_to_html`).
+    duration : float
+        Simulated seconds.
+    meshcat : Meshcat, optional
+        A new one (a local server) when omitted.
+    """
+    meshcat = Meshcat() if meshcat is None else meshcat
+    xmin, xmax, ymin, ymax = VIEW_BOX
+    meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
+    closed_loop = build_nonlinear_closed_loop(controller, meshcat=meshcat)
+    simulator = Simulator(closed_loop.diagram)
+    closed_loop.set_initial_state(simulator.get_mutable_context(), x0)
+
+    def run():
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+
+    return record_to_html(meshcat, run, path)
