@@ -5,8 +5,8 @@ DARE solution. For each state dimension ``n`` this script draws seeded random sy
 :func:`pwaqr_drake.testing.random_stabilizable_system` (the distribution of the test suite;
 ``m`` uniform in ``1..min(4, n)``, every other ``Q`` diagonal and rank deficient), solves
 SDP2 with each solver, and records the relative Frobenius errors of ``K`` and ``P`` against
-``pydrake.math.DiscreteAlgebraicRiccatiEquation``, the build and solve times, and whether
-the result was certified.
+the gain and DARE solution of Drake's ``DiscreteTimeLinearQuadraticRegulator``, the build
+and solve times, and whether the result was certified.
 
 Usage::
 
@@ -31,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 from tqdm import tqdm
 
 from pwaqr_drake import PiecewiseAffineSystem, synthesize_pl
 from pwaqr_drake.solvers import make_solver, solver_names
-from pwaqr_drake.testing import dare_gain, random_stabilizable_system
+from pwaqr_drake.testing import random_stabilizable_system
 
 RESULTS = Path(__file__).resolve().parent / "results"
 #: (largest n, systems per n) of the two modes.
@@ -94,7 +95,8 @@ def run_n(n, count, seed, solvers, bar):
     records = []
     for index, (A, B, Q, R) in enumerate(draw_systems(n, count, seed)):
         start = time.perf_counter()
-        K_dare, P_dare = dare_gain(A, B, Q, R)
+        K_dare, P_dare = DiscreteTimeLinearQuadraticRegulator(A, B, Q, R)
+        K_dare = -K_dare  # the paper's u = K x; Drake's u = -K x
         system = {"n": n, "m": B.shape[1], "index": index, "q_rank": int(np.linalg.matrix_rank(Q)),
                   "dare_time": time.perf_counter() - start,
                   "dare_condition": float(np.linalg.cond(P_dare))}

@@ -50,3 +50,25 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
         assert r["num_transitions"] == expected
         assert r["build_time"] > 0 and r["solve_time"] > 0
     assert Path(document["plot"]).stat().st_size > 0
+
+
+def test_contact_walls_quick_writes_its_json(tmp_path):
+    out = tmp_path / "contact_walls.json"
+    assert load("contact_walls").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [s["system"] for s in saved["systems"]] == ["spring_wall", "pendulum_wall"]
+    for system in saved["systems"]:
+        assert [m["method"] for m in system["methods"]] == ["SDP1*", "SDP2*", "SDP3*", "SDP4*",
+                                                             "stabilize"]
+        assert system["samples"]["count"] == saved["config"]["sample_count"] == 20
+        assert len(system["lqr"]) == 2 and all(r["success"] for r in system["lqr"])
+
+
+def test_pwa_vs_pl_quick_writes_its_json(tmp_path):
+    out = tmp_path / "pwa_vs_pl.json"
+    assert load("pwa_vs_pl").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    for system in saved["systems"]:
+        assert system["pwa"]["success"] and not system["printed_29_success"]
+        assert system["pwa"]["evaluation"]["runs"] == saved["config"]["states"] == 50
+        assert len(system["pwa_details"]["q"]) == 2
