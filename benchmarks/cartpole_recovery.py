@@ -28,10 +28,10 @@ from pwaqr_drake.experiments import write_json
 from pwaqr_drake.systems import cartpole
 
 
-def measure(name, controller, angles, offsets, input_limits=None):
-    """The recovery region of one controller, its wall time, and a printed summary."""
+def measure(name, law, angles, offsets, input_limits=None):
+    """The recovery region of one control law, its wall time, and a printed summary."""
     start = time.perf_counter()
-    closed_loop = cartpole.build_nonlinear_closed_loop(controller, input_limits=input_limits)
+    closed_loop = cartpole.build_nonlinear_closed_loop(law, input_limits=input_limits)
     region = experiment.recovery_region(closed_loop, angles, offsets)
     seconds = time.perf_counter() - start
     print(f"{name}: {seconds:.1f} s, {100 * region.fraction_recovered:.1f}% of grid")

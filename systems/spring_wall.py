@@ -6,7 +6,7 @@ dynamics (a Drake ``SymbolicVectorSystem`` with ``max``) are expanded by Taylor 
 and discretized by a zero-order hold, which is exact here: both modes are affine. The wall
 mode has the affine term ``k wall / m`` (times the hold), so it needs the cell-bounded
 methods (SDP1*-SDP4*); its cell ``wall <= p <= position limit`` gives the slab
-``1 <= p <= 3`` of NOTES.md with the default parameters.
+``1 <= p <= 3`` with the default parameters (``docs/math.md``, the note on (20)).
 """
 
 from dataclasses import dataclass

@@ -58,14 +58,14 @@ def upright_operating_point() -> OperatingPoint:
     return OperatingPoint(UPRIGHT_STATE, UPRIGHT_INPUT)
 
 
-def build_nonlinear_closed_loop(controller: PiecewiseAffineControlLaw,
+def build_nonlinear_closed_loop(law: PiecewiseAffineControlLaw,
                                 time_step: float = TIME_STEP, input_limits=None,
                                 meshcat=None) -> ClosedLoop:
     """Drake's continuous cart-pole driven by ``u = u* + K_i (x - x*)`` through a ZOH.
 
     Parameters
     ----------
-    controller : PiecewiseAffineControlLaw
+    law : PiecewiseAffineControlLaw
         A law on a PWA model in deviations from :data:`UPRIGHT_STATE`, :data:`UPRIGHT_INPUT`.
     time_step : float
         Zero-order-hold period.
@@ -76,8 +76,8 @@ def build_nonlinear_closed_loop(controller: PiecewiseAffineControlLaw,
     """
     builder = DiagramBuilder()
     plant, scene_graph = add_plant(builder)
-    system = PiecewiseLinearController(controller, upright_operating_point(), input_limits)
-    return build_closed_loop(plant, system, time_step, builder=builder,
+    controller = PiecewiseLinearController(law, upright_operating_point(), input_limits)
+    return build_closed_loop(plant, controller, time_step, builder=builder,
                              scene_graph=scene_graph, meshcat=meshcat)
 
 
@@ -86,13 +86,13 @@ def has_fallen(x: np.ndarray) -> bool:
     return abs(x[1] - UPRIGHT_STATE[1]) > FALLEN_ANGLE
 
 
-def record_meshcat_html(controller: PiecewiseAffineControlLaw, x0: np.ndarray, path,
+def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path,
                         duration: float = 5.0, meshcat=None) -> Path:
     """Simulate the nonlinear closed loop from ``x0`` in Meshcat (2-D) and save it as HTML.
 
     Parameters
     ----------
-    controller : PiecewiseAffineControlLaw
+    law : PiecewiseAffineControlLaw
     x0 : array_like, shape (4,)
         Initial plant state (``theta = pi`` upright).
     path : str or Path
@@ -105,7 +105,7 @@ def record_meshcat_html(controller: PiecewiseAffineControlLaw, x0: np.ndarray, p
     meshcat = Meshcat() if meshcat is None else meshcat
     xmin, xmax, ymin, ymax = VIEW_BOX
     meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
-    closed_loop = build_nonlinear_closed_loop(controller, meshcat=meshcat)
+    closed_loop = build_nonlinear_closed_loop(law, meshcat=meshcat)
     simulator = Simulator(closed_loop.diagram)
     closed_loop.set_initial_state(simulator.get_mutable_context(), x0)
 
