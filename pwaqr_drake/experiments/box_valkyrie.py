@@ -7,8 +7,10 @@ BoxValkyriePlant`) against the no-contact LQR, and a run is recorded on Meshcat 
 fig. 6-like stills.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 from pydrake.geometry import Meshcat
@@ -71,8 +73,9 @@ class PushRun:
         :data:`UNCOVERED_EVENTS`, and the state never left the PWA domain.
     settle_steps : int or None
         First step after which the CoM stays settled; None if never.
-    events : dict
-        Per event of :data:`EVENT_NAMES`, the number of steps in which it happened.
+    events : Mapping
+        Per event of :data:`EVENT_NAMES`, the number of steps in which it happened
+        (read-only).
     first_uncovered : (int, tuple of str) or None
         The first step with an uncovered event and their names.
     right_hand_contact_steps : int
@@ -90,7 +93,7 @@ class PushRun:
     push: float
     recovered: bool
     settle_steps: int | None
-    events: dict[str, float]
+    events: Mapping[str, float]
     first_uncovered: tuple[int, tuple[str, ...]] | None
     right_hand_contact_steps: int
     max_com_x: float
@@ -156,7 +159,7 @@ def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np
         push=float(push),
         recovered=bool(first is None and settle is not None and left_domain is None),
         settle_steps=settle,
-        events=dict(zip(EVENT_NAMES, (float(v) for v in events))),
+        events=MappingProxyType(dict(zip(EVENT_NAMES, (float(v) for v in events)))),
         first_uncovered=first,
         right_hand_contact_steps=int(np.sum(plant_view.rhand_p2_x >= params.wall_x)),
         max_com_x=float(np.max(plant_view.com_x)),
