@@ -20,7 +20,7 @@ The package (derivation in ``docs/box_valkyrie.md``):
 
 The push-recovery experiment is :mod:`pwaqr_drake.experiments.box_valkyrie`.
 
-Why 12 PWA states and not 20 ("a well-posedness trap", ``docs/box_valkyrie.md``). A sticking
+Why 12 PWA states and not 20 (``docs/box_valkyrie.md``, "Why 12 PWA states, not 20"). A sticking
 contact point p1 is conserved: as a state it is a unit row of ``A`` with a zero row of ``B``,
 an uncontrollable eigenvalue 1. The feet's p1 are therefore parameters (the paper keeps the
 feet at their equilibrium points) and only the foot displacement ``d = p2 - p1`` is a state.

@@ -9,7 +9,7 @@ The plant counts the events the PWA model (:mod:`.model`) does not cover.
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import AffineSystem, LogVectorOutput
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput, VectorLogSink
 
 from pwaqr_drake import ShapeError
 from pwaqr_drake.control import PiecewiseAffineControlLaw
@@ -180,7 +180,9 @@ class BoxValkyriePlant(LeafSystem):
 
 def build_push_recovery(law: PiecewiseAffineControlLaw,
                         params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                        meshcat=None):
+                        meshcat=None
+                        ) -> tuple[ClosedLoop, BoxValkyriePlant, VectorLogSink,
+                                   BoxValkyrieVisualizer | None]:
     """The :class:`BoxValkyriePlant` in closed loop with a PWA control law.
 
     The law acts on the PWA state, an affine function of the plant state
@@ -204,7 +206,7 @@ def build_push_recovery(law: PiecewiseAffineControlLaw,
     if meshcat is not None:
         visualizer = builder.AddSystem(BoxValkyrieVisualizer(meshcat, params))
         builder.Connect(plant.get_output_port_x(), visualizer.get_input_port_x())
-    loop: ClosedLoop = build_closed_loop(plant, PiecewiseLinearController(law), params.time_step,
-                                         builder=builder, input_port=plant.get_input_port_u(),
-                                         state_port=to_pwa.get_output_port())
+    loop = build_closed_loop(plant, PiecewiseLinearController(law), params.time_step,
+                             builder=builder, input_port=plant.get_input_port_u(),
+                             state_port=to_pwa.get_output_port())
     return loop, plant, plant_logger, visualizer
