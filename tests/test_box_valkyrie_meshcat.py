@@ -3,6 +3,8 @@
 Skipped when ``chromium`` is not on PATH (CI: ``apt-get install -y chromium``).
 """
 
+import base64
+import re
 import shutil
 import subprocess
 
@@ -51,6 +53,19 @@ def test_visualizer_draws_in_its_initialization_event():
     assert not meshcat.HasPath("/box_valkyrie/body")
     Simulator(loop.diagram).Initialize()
     assert meshcat.HasPath("/box_valkyrie/body") and meshcat.HasPath("/box_valkyrie/right_wall")
+
+
+def test_recording_holds_the_scene_and_the_animation(meshcat, tmp_path):
+    # The scene is set up by the visualizer's initialization event, inside the recording.
+    html = record_push(no_contact_lqr(PARAMS), 0.3, tmp_path / "push.html", PARAMS, steps=20,
+                       meshcat=meshcat).read_text()
+    payloads = [base64.b64decode(blob) for blob in re.findall(r'base64,([A-Za-z0-9+/=]+)"', html)]
+    animations = [p for p in payloads if b"set_animation" in p]
+    assert len(animations) == 1
+    for path in (b"/box_valkyrie/body", b"/box_valkyrie/rhand/p2", b"/box_valkyrie/rhand/force"):
+        assert path in animations[0]
+        assert any(b"set_object" in p and path in p for p in payloads)
+    meshcat.Delete()
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not on PATH (apt-get install chromium)")
