@@ -61,3 +61,25 @@ def test_law_step_quick_writes_its_json(tmp_path):
     for r in records.values():
         assert r["states_timed"] > 0 and r["law_step_us"] > 0 and r["baseline_mode_of_us"] > 0
         assert len(r["modes_seen"]) >= 2
+
+
+def test_contact_walls_quick_writes_its_json(tmp_path):
+    out = tmp_path / "contact_walls.json"
+    assert load("contact_walls").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [s["system"] for s in saved["systems"]] == ["spring_wall", "pendulum_wall"]
+    for system in saved["systems"]:
+        assert [m["method"] for m in system["methods"]] == ["SDP1*", "SDP2*", "SDP3*", "SDP4*",
+                                                             "stabilize"]
+        assert system["samples"]["count"] == saved["config"]["sample_count"] == 20
+        assert len(system["lqr"]) == 2 and all(r["success"] for r in system["lqr"])
+
+
+def test_pwa_vs_pl_quick_writes_its_json(tmp_path):
+    out = tmp_path / "pwa_vs_pl.json"
+    assert load("pwa_vs_pl").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    for system in saved["systems"]:
+        assert system["pwa"]["success"] and not system["printed_29_success"]
+        assert system["pwa"]["evaluation"]["runs"] == saved["config"]["states"] == 50
+        assert len(system["pwa_details"]["q"]) == 2
