@@ -50,13 +50,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     angles, offsets = experiment.recovery_grid(args.quick)
     lqr = experiment.synthesize_lqr()
-    records = [measure("lqr", lqr.controller, angles, offsets)]
+    records = [measure("lqr", lqr.law, angles, offsets)]
     for limit in args.limits:
-        records.append(measure(f"lqr_saturated_{limit:g}", lqr.controller, angles, offsets,
+        records.append(measure(f"lqr_saturated_{limit:g}", lqr.law, angles, offsets,
                                input_limits=(-limit, limit)))
     multi = experiment.synthesize_taylor(method="SDP2*")
     if multi.success:
-        records.append(measure("multimode_SDP2*", multi.controller, angles, offsets))
+        records.append(measure("multimode_SDP2*", multi.law, angles, offsets))
     else:
         records.append({"controller": "multimode_SDP2*", "success": False,
                         "message": multi.message})

@@ -203,7 +203,7 @@ def online_section(system, horizons, formulations, solver, quick):
     # Every third state of the full grid: the per-step times vary little across states.
     states = system.initial_states(quick)[::1 if quick else 3]
     pwa = system.make()
-    law = synthesize_pl(pwa, system.Q, system.R, method=system.online_method).controller
+    law = synthesize_pl(pwa, system.Q, system.R, method=system.online_method).law
     median, worst = time_law(law, states, repeats=200 if quick else 2000)
     records = [OnlineRecord(system.name, system.online_method, None, None, None, median, worst,
                             (), 1.0)]

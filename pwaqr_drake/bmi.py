@@ -40,7 +40,7 @@ from .errors import MethodError, OptionError, OutsideDomainError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable
 from .polyhedra import violated_rows
 from .pwa import PiecewiseAffineSystem
-from .records import CompactRepr
+from .records import CompactRepr, renamed_attribute
 from .simulation import simulate_closed_loop
 from .solvers import make_options, make_solver, solver_status
 from .synthesis import PLSynthesisResult, _cost_factor, synthesize_pl
@@ -166,8 +166,8 @@ class PWASynthesisResult(CompactRepr):
     success : bool
         True only when every step solved and the certificate passed.
     message : str
-    controller : PiecewiseAffineControlLaw or None
-        None unless ``success``.
+    law : PiecewiseAffineControlLaw or None
+        The certified control law; None unless ``success``.
     """
 
     K: tuple
@@ -186,7 +186,9 @@ class PWASynthesisResult(CompactRepr):
     certificate: PWACertificate | None
     success: bool
     message: str
-    controller: PiecewiseAffineControlLaw | None
+    law: PiecewiseAffineControlLaw | None
+
+    controller = renamed_attribute("controller", "law")
 
     def __repr__(self) -> str:
         return (f"PWASynthesisResult(success={self.success}, num_modes={len(self.K)}, "
@@ -195,12 +197,12 @@ class PWASynthesisResult(CompactRepr):
     def value(self, x, mode: int | None = None) -> float:
         """``V(x)`` of (27) on ``mode`` (the cell of ``x`` by the tie rule when omitted)."""
         x = np.asarray(x, dtype=float)
-        i = self.start.controller.mode_of(x) if mode is None else mode
+        i = self.start.law.mode_of(x) if mode is None else mode
         return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
 
     def cost_bound(self, x0) -> float:
         """``V(x0)``: the bound on the cost (12) from ``x0`` (Lemma 1 with (28))."""
-        if self.controller is None:
+        if self.law is None:
             raise MethodError(f"synthesize_pwa returned no certified controller: {self.message}")
         return self.value(x0)
 
@@ -761,12 +763,12 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
     if start is None:
         start = synthesize_pl(pwa, Q, R, method="SDP2" if pwa.is_linear else "SDP2*",
                               transitions=transitions, solver=solver)
-    if getattr(start, "controller", None) is None:
+    if getattr(start, "law", None) is None:
         raise MethodError("start must be a certified PLSynthesisResult "
                           f"({getattr(start, 'message', type(start).__name__)})")
 
     s = pwa.num_modes
-    K, b = list(start.controller.K), [np.zeros(pwa.num_inputs)] * s
+    K, b = list(start.law.K), [np.zeros(pwa.num_inputs)] * s
     P, q, r = list(start.P), [np.zeros(n)] * s, [0.0] * s
     log = [IterationRecord(0, "start", _objective(pwa, points, P, q, r), None, 0.0, "start")]
     clock = time.perf_counter()
@@ -779,7 +781,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
                 transitions=transitions, slabs=slabs, facets=facets, sprocedure={},
                 objective_points=points, iterations=tuple(log), start=start,
                 solve_time=elapsed, certificate=None, success=False, message=message,
-                controller=None)
+                law=None)
         law = PiecewiseAffineControlLaw(pwa, K, b)
         certificate = certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets,
                                   checks, settings.certificate)
@@ -789,7 +791,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
             slabs=slabs, facets=facets, sprocedure=sprocedure, objective_points=points,
             iterations=tuple(log), start=start, solve_time=elapsed, certificate=certificate,
             success=success, message=f"{message}; {certificate.summary()}",
-            controller=law if success else None)
+            law=law if success else None)
 
     sprocedure = None
     # The gains the last successful V-step certified (restored if a later V-step fails).

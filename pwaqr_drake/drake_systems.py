@@ -24,7 +24,7 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrder
 from .control import PiecewiseAffineControlLaw
 from .errors import ModelError, ShapeError
 from .pwa import PiecewiseAffineSystem, Trajectory
-from .records import CompactRepr
+from .records import CompactRepr, renamed_attribute
 
 
 def _vector(value, size, what):
@@ -205,8 +205,8 @@ class PiecewiseLinearController(LeafSystem):
 
     Parameters
     ----------
-    controller : PiecewiseAffineControlLaw
-        For example ``synthesize_pl(...).controller``.
+    law : PiecewiseAffineControlLaw
+        For example ``synthesize_pl(...).law``.
     operating_point : OperatingPoint, optional
         ``(x*, u*)`` about which the law's PWA model is expressed; the origin when omitted.
     input_limits : (array_like, array_like), optional
@@ -215,19 +215,19 @@ class PiecewiseLinearController(LeafSystem):
     Raises
     ------
     ModelError
-        ``controller`` is not a :class:`PiecewiseAffineControlLaw`; a lower limit exceeds
+        ``law`` is not a :class:`PiecewiseAffineControlLaw`; a lower limit exceeds
         its upper limit.
     ShapeError
         The operating point or the limits do not match the law's dimensions.
     """
 
-    def __init__(self, controller: PiecewiseAffineControlLaw,
+    def __init__(self, law: PiecewiseAffineControlLaw,
                  operating_point: OperatingPoint | None = None, input_limits=None) -> None:
         LeafSystem.__init__(self)
-        if not isinstance(controller, PiecewiseAffineControlLaw):
+        if not isinstance(law, PiecewiseAffineControlLaw):
             raise ModelError(
-                f"controller must be a PiecewiseAffineControlLaw; got {type(controller).__name__}")
-        n, m = controller.pwa.num_states, controller.pwa.num_inputs
+                f"law must be a PiecewiseAffineControlLaw; got {type(law).__name__}")
+        n, m = law.pwa.num_states, law.pwa.num_inputs
         if operating_point is None:
             operating_point = OperatingPoint.zero(n, m)
         if not isinstance(operating_point, OperatingPoint):
@@ -237,7 +237,7 @@ class PiecewiseLinearController(LeafSystem):
             raise ShapeError(
                 f"operating point has state size {operating_point.state.size} and input size "
                 f"{operating_point.input.size}; the control law has n = {n}, m = {m}")
-        self._controller = controller
+        self._law = law
         self._operating_point = operating_point
         if input_limits is None:
             self._limits = None
@@ -259,9 +259,11 @@ class PiecewiseLinearController(LeafSystem):
         self._mode_port = self.DeclareVectorOutputPort(name="mode", size=1, calc=self._calc_mode)
 
     @property
-    def controller(self) -> PiecewiseAffineControlLaw:
+    def law(self) -> PiecewiseAffineControlLaw:
         """The wrapped :class:`PiecewiseAffineControlLaw`."""
-        return self._controller
+        return self._law
+
+    controller = renamed_attribute("controller", "law")
 
     @property
     def operating_point(self) -> OperatingPoint:
@@ -287,7 +289,7 @@ class PiecewiseLinearController(LeafSystem):
 
     def control(self, x) -> np.ndarray:
         """``u = u* + K_i (x - x*) + b_i``, clipped to the input limits, for a plant state ``x``."""
-        u = self._operating_point.input + self._controller(x - self._operating_point.state)
+        u = self._operating_point.input + self._law(x - self._operating_point.state)
         return u if self._limits is None else np.clip(u, *self._limits)
 
     def _calc_u(self, context, output):
@@ -295,7 +297,7 @@ class PiecewiseLinearController(LeafSystem):
 
     def _calc_mode(self, context, output):
         deviation = self._x_port.Eval(context) - self._operating_point.state
-        output.SetAtIndex(0, float(self._controller.mode_of(deviation)))
+        output.SetAtIndex(0, float(self._law.mode_of(deviation)))
 
 
 @dataclass(eq=False, repr=False)
@@ -303,7 +305,7 @@ class ClosedLoop(CompactRepr):
     """A closed-loop ``Diagram`` returned by :func:`build_closed_loop`, with its parts.
 
     ``controller`` is the Drake System that evaluates the control law (the law itself is
-    ``closed_loop.controller.controller``, a :class:`PiecewiseAffineControlLaw`).
+    ``closed_loop.controller.law``, a :class:`PiecewiseAffineControlLaw`).
 
     Attributes
     ----------

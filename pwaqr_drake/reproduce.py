@@ -175,8 +175,8 @@ def mpc_baseline(out_dir, quick):
 
     pwa = system.make_system()
     sdp2 = synthesize_pl(pwa, system.Q, system.R)
-    law_time = _seconds_per_call(sdp2.controller, system.PAPER_X0)
-    sdp2_cost = pwa.simulate(system.PAPER_X0, sdp2.controller, 300, system.Q, system.R).cost
+    law_time = _seconds_per_call(sdp2.law, system.PAPER_X0)
+    sdp2_cost = pwa.simulate(system.PAPER_X0, sdp2.law, 300, system.Q, system.R).cost
     rows = [Row("mpc", "SDP2 law: seconds per control step", law_time),
             Row("mpc", "SDP2 closed-loop cost", sdp2_cost)]
     # SCIP when installed (it solves every horizon here); Drake's branch and bound otherwise.

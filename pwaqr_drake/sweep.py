@@ -129,7 +129,7 @@ def _synthesize_and_simulate(pwa, Q, R, method, x0, max_steps, tol, options):
 def _simulate(pwa, Q, R, result, x0, max_steps, tol):
     if not result.success:
         return np.nan, np.nan, False
-    run = closed_loop_cost(pwa, result.controller, x0, Q, R, max_steps=max_steps, tol=tol)
+    run = closed_loop_cost(pwa, result.law, x0, Q, R, max_steps=max_steps, tol=tol)
     return (run.cost if run.converged else np.nan), result.cost_bound(x0), True
 
 

@@ -50,7 +50,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +61,7 @@ from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
+from .records import renamed_attribute
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
@@ -140,19 +140,8 @@ class PLSynthesisResult:
         return (f"PLSynthesisResult(method={self.method!r}, success={self.success}, "
                 f"modes={len(self.K)}, gamma={self.gamma}, message={self.message!r})")
 
-    @property
-    def controller(self) -> PiecewiseAffineControlLaw | None:
-        """Deprecated alias of :attr:`law` (it is a control law, not a controller System)."""
-        warnings.warn("PLSynthesisResult.controller is deprecated; use .law",
-                      DeprecationWarning, stacklevel=2)
-        return self.law
-
-    @property
-    def refined(self) -> bool:
-        """Deprecated alias of :attr:`recentred`."""
-        warnings.warn("PLSynthesisResult.refined is deprecated; use .recentred",
-                      DeprecationWarning, stacklevel=2)
-        return self.recentred
+    controller = renamed_attribute("controller", "law")
+    refined = renamed_attribute("refined", "recentred")
 
     def cost_bound(self, x0) -> float:
         """``x0' P_{i(0)} x0``: the bound (14) of Lemma 1/2 on the cost (12) from ``x0``."""

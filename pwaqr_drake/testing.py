@@ -122,17 +122,20 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
     return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells)
 
 
-def change_coordinates(pwa, S, Q, R):
-    """The system and costs in the coordinates ``z`` with ``x = S z``.
+def change_coordinates(pwa, S, Q, R, slabs=None):
+    """The system, costs (and slabs) in the coordinates ``z`` with ``x = S z``.
 
     ``z+ = S^{-1} A_i S z + S^{-1} B_i u + S^{-1} c_i`` on the cells ``H_i S z <= h_i``, with
-    ``Q_i -> S' Q_i S``. A dense ``S`` hides any sparsity structure of the model (e.g. the
-    decoupled groups of :func:`pwaqr_drake.synthesis.decoupled_groups`) while leaving every
-    SDP of the paper equivalent (``W -> S^{-1} W S^{-T}``, ``K -> K S``).
+    ``Q_i -> S' Q_i S`` and each slab ``|F x + f| <= 1`` as ``|F S z + f| <= 1``. A dense ``S``
+    hides any sparsity structure of the model (e.g. the decoupled groups of
+    :func:`pwaqr_drake.synthesis.decoupled_groups`) while every LMI of the paper keeps an
+    equivalent one (``W -> S^{-1} W S^{-T}``, ``Y -> Y S^{-T}``, ``K -> K S``); the SDP1/SDP4
+    bounds from corresponding states are the same, SDP2's trace objective is not invariant.
 
     Returns
     -------
     pwa, Q, R
+        And the slabs ``{mode: [(F S, f), ...]}`` as a fourth item when ``slabs`` is given.
     """
     from pydrake.geometry.optimization import HPolyhedron
 
@@ -146,4 +149,16 @@ def change_coordinates(pwa, S, Q, R):
         c=[S_inv @ c for c in pwa.c],
         cells=[HPolyhedron(cell.A() @ S, cell.b()) for cell in pwa.cells],
         domain=HPolyhedron(pwa.domain.A() @ S, pwa.domain.b()))
-    return system, tuple(S.T @ q @ S for q in Qs), Rs
+    costs = tuple(S.T @ q @ S for q in Qs)
+    if slabs is None:
+        return system, costs, Rs
+    moved = {mode: [(slab.F @ S, slab.f) for slab in found] for mode, found in slabs.items()}
+    return system, costs, Rs, moved
+
+
+def hiding_transform(num_states, seed=0):
+    """A seeded dense, well-conditioned ``S`` (a random rotation times a diagonal scaling in
+    ``[0.5, 2]``) for :func:`change_coordinates`."""
+    rng = np.random.default_rng([seed, num_states])
+    rotation = np.linalg.qr(rng.standard_normal((num_states, num_states)))[0]
+    return rotation @ np.diag(rng.uniform(0.5, 2.0, num_states))

@@ -40,16 +40,17 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
 
 
 def test_synthesis_scaling_quick_writes_its_json(tmp_path):
-    document = load("synthesis_scaling").run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("synthesis_scaling").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "synthesis_scaling_quick.json").read_text())
     records = saved["records"]
-    assert {(r["transition_set"], r["num_modes"]) for r in records} == {
-        (t, s) for t in ("all", "neighbours") for s in (2, 3, 4)}
+    assert {(r["solver"], r["pipeline"], r["num_modes"]) for r in records} == {
+        (solver, pipeline, s) for solver in ("clarabel", "drake-clarabel")
+        for pipeline in ("full", "one pass") for s in (2, 3, 4)}
     for r in records:
-        expected = r["num_modes"] ** 2 if r["transition_set"] == "all" else 3 * r["num_modes"] - 2
-        assert r["num_transitions"] == expected
-        assert r["build_time"] > 0 and r["solve_time"] > 0
-    assert Path(document["plot"]).stat().st_size > 0
+        assert r["success"], r          # the family is certifiable by construction
+        assert r["num_transitions"] == r["num_modes"] ** 2
+        assert 0 < r["solve_time"] <= r["total_time"] and r["iterations"] > 0
+    assert (tmp_path / "synthesis_scaling_quick.png").stat().st_size > 0
 
 
 def test_law_step_quick_writes_its_json(tmp_path):

@@ -68,7 +68,7 @@ def test_printed_29_block_is_psd_exactly_when_28_holds_on_all_of_rn(sign):
 def test_printed_29_is_infeasible_for_the_spring_wall_and_the_cell_terms_fix_it(solved):
     module, pwa, result = solved
     printed = synthesize_pwa(pwa, module.Q, module.R, cell_bounds=False, start=result.start)
-    assert not printed.success and printed.controller is None
+    assert not printed.success and printed.law is None
     assert "first V-step is infeasible" in printed.message and "printed (29)" in printed.message
     assert result.success, result.message
     # At the certified solution, the printed (29) (all x) fails for the wall's self-loop.
@@ -126,8 +126,8 @@ def test_known_answer_a_linear_system_cut_into_cells_gives_back_lqr():
     assert result.start.method == "SDP2"
     _, P_lqr = dare_gain(pwa.A[0], pwa.B[0], spring_wall.Q, spring_wall.R)
     states = initial_states_in_box([-1.5, -3.0], [1.5, 3.0], 20, seed=1)
-    ours = run_closed_loop(pwa, result.controller, states, 400, spring_wall.Q, spring_wall.R)
-    sdp2 = run_closed_loop(pwa, result.start.controller, states, 400, spring_wall.Q,
+    ours = run_closed_loop(pwa, result.law, states, 400, spring_wall.Q, spring_wall.R)
+    sdp2 = run_closed_loop(pwa, result.start.law, states, 400, spring_wall.Q,
                            spring_wall.R)
     assert np.all(np.isfinite(ours.costs)) and np.all(ours.costs <= sdp2.costs * (1 + 1e-6))
     for x0 in result.objective_points:

@@ -33,7 +33,7 @@ def test_sdp2_star_is_certified_over_all_16_pairs(sdp2_star):
 def test_recovers_a_push_and_settles(sdp2_star):
     # Foot shear is expensive (FOOT_SHEAR_WEIGHT), so a small push is absorbed slowly by the
     # feet: about 37 steps at 0.3 m/s (12 with the former foot weight 1, which slid at 0.4).
-    run = experiment.simulate_push(sdp2_star.controller, 0.3, PARAMS)
+    run = experiment.simulate_push(sdp2_star.law, 0.3, PARAMS)
     assert run.recovered, run.first_uncovered
     assert run.settle_steps <= 40
     _settled_and_clean(run)
@@ -43,7 +43,7 @@ def test_right_hand_pushes_on_the_wall_where_the_lqr_fails(sdp2_star):
     push = 1.0
     lqr = experiment.simulate_push(experiment.no_contact_lqr(PARAMS), push, PARAMS)
     assert not lqr.recovered
-    run = experiment.simulate_push(sdp2_star.controller, push, PARAMS)
+    run = experiment.simulate_push(sdp2_star.law, push, PARAMS)
     assert run.recovered, run.first_uncovered
     assert run.right_hand_contact_steps >= 1
     assert run.events["hand_contact_made"] >= 1
@@ -54,14 +54,14 @@ def test_right_hand_pushes_on_the_wall_where_the_lqr_fails(sdp2_star):
 
 
 def test_sliding_is_detected_beyond_the_friction_budget(sdp2_star):
-    run = experiment.simulate_push(sdp2_star.controller, 1.8, PARAMS, steps=40)
+    run = experiment.simulate_push(sdp2_star.law, 1.8, PARAMS, steps=40)
     assert not run.recovered and run.events["sliding"] > 0
 
 
 @pytest.mark.slow
 def test_push_sweep_against_the_lqr(sdp2_star):
     pushes = [0.2, 0.4, 0.6, 0.8, 1.2, 1.6]
-    ours = experiment.push_sweep(sdp2_star.controller, pushes, PARAMS)
+    ours = experiment.push_sweep(sdp2_star.law, pushes, PARAMS)
     lqr = experiment.push_sweep(experiment.no_contact_lqr(PARAMS), pushes, PARAMS)
     assert experiment.largest_recovered(ours) >= 1.6
     assert experiment.largest_recovered(lqr) <= 0.6

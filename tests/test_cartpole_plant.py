@@ -23,7 +23,7 @@ def lqr():
 
 @pytest.fixture(scope="module")
 def nonlinear_loop(lqr):
-    return cartpole.build_nonlinear_closed_loop(lqr.controller)
+    return cartpole.build_nonlinear_closed_loop(lqr.law)
 
 
 def test_sdp2_gain_is_the_papers(lqr):
@@ -46,7 +46,7 @@ def test_nonlinear_matches_zoh_linear_model_near_upright(lqr, nonlinear_loop):
     steps = 60
     nonlinear = nonlinear_loop.simulate(cartpole.UPRIGHT_STATE + deviation, steps)
     model = cartpole.make_taylor_system(modes_per_side=0, discretization="zoh")
-    linear = model.simulate(deviation, lqr.controller, steps)
+    linear = model.simulate(deviation, lqr.law, steps)
     error = np.max(np.abs(nonlinear.states - cartpole.UPRIGHT_STATE - linear.states))
     assert error < 2e-3 * np.max(np.abs(linear.states))
     np.testing.assert_allclose(nonlinear.inputs[0], lqr.K[0] @ deviation, rtol=1e-12)
@@ -71,7 +71,7 @@ def test_recovery_region_interval_logic():
 
 
 def test_saturated_controller_respects_the_limit(lqr):
-    closed_loop = cartpole.build_nonlinear_closed_loop(lqr.controller, input_limits=(-20, 20))
+    closed_loop = cartpole.build_nonlinear_closed_loop(lqr.law, input_limits=(-20, 20))
     trajectory = closed_loop.simulate(cartpole.UPRIGHT_STATE + [0.0, 0.3, 0.0, 0.0], 100,
                                       stop_when=cartpole.has_fallen)
     assert np.max(np.abs(trajectory.inputs)) == 20.0  # the unsaturated law asks for 64 N
@@ -105,7 +105,7 @@ def test_multimode_taylor_system():
 
 def test_meshcat_html_contains_the_recording(lqr, tmp_path):
     duration = 2.0
-    path = cartpole.record_meshcat_html(lqr.controller, experiment.MESHCAT_STATE,
+    path = cartpole.record_meshcat_html(lqr.law, experiment.MESHCAT_STATE,
                                         tmp_path / "sub" / "cartpole.html", duration=duration)
     html = path.read_text()
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:200]
@@ -125,18 +125,18 @@ def test_meshcat_html_contains_the_recording(lqr, tmp_path):
 def test_multimode_sdp2_star_recovers_at_least_the_upright_region(nonlinear_loop):
     result = experiment.synthesize_taylor(method="SDP2*")
     assert result.success, result.message
-    multi_loop = cartpole.build_nonlinear_closed_loop(result.controller)
+    multi_loop = cartpole.build_nonlinear_closed_loop(result.law)
     angles = [-0.6, -0.3, 0.0, 0.3, 0.6]
     multi = experiment.recovery_region(multi_loop, angles, [0.0])
     assert multi.recovered.all()
     # The certified PWA controller follows the PWA model on its own plant exactly.
-    pwa = result.controller.pwa
+    pwa = result.law.pwa
     model_loop = build_closed_loop(PiecewiseAffinePlant(pwa, cartpole.TIME_STEP),
-                                   PiecewiseLinearController(result.controller),
+                                   PiecewiseLinearController(result.law),
                                    cartpole.TIME_STEP)
     x0 = np.array([0.0, 0.5, 0.0, 0.0])
     np.testing.assert_array_equal(model_loop.simulate(x0, 50).states,
-                                  pwa.simulate(x0, result.controller, 50).states)
+                                  pwa.simulate(x0, result.law, 50).states)
 
 
 def test_lqr_baseline_is_drakes_and_equals_sdp2(lqr):

@@ -39,7 +39,7 @@ def test_every_cell_bounded_method_is_certified(system, method):
             result.cost_bound(np.ones(2))
     elif x0 is not None:
         assert result.cost_bound(x0) == pytest.approx(result.gamma, rel=1e-5)
-        cost = pwa.simulate(x0, result.controller, 400, module.Q, module.R).cost
+        cost = pwa.simulate(x0, result.law, 400, module.Q, module.R).cost
         assert cost <= result.cost_bound(x0)
 
 
@@ -48,7 +48,7 @@ def test_sdp2_star_closed_loop_from_100_states_converges_within_its_bound(system
     result = synthesize_pl(pwa, module.Q, module.R, method="SDP2*")
     assert result.success, result.message
     states = initial_states_in_box(*box_of(pwa, 0.6), 100, seed=7)
-    runs = run_closed_loop(pwa, result.controller, states, 400, module.Q, module.R)
+    runs = run_closed_loop(pwa, result.law, states, 400, module.Q, module.R)
     assert np.all(runs.converged(1e-6))
     bounds = np.array([result.cost_bound(x0) for x0 in states])
     assert np.all(runs.costs <= bounds * (1 + 1e-9))
@@ -73,7 +73,7 @@ def test_with_a_contact_cost_sdp2_star_beats_the_lqr_on_wall_hits():
     K_lqr, _ = dare_gain(pwa.A[0], pwa.B[0], Q[0], spring_wall.R)
     lqr = PiecewiseAffineControlLaw(pwa, [K_lqr, K_lqr])
     states = initial_states_in_box(*box_of(pwa, 0.6), 100, seed=0)
-    ours = run_closed_loop(pwa, result.controller, states, 400, Q, spring_wall.R)
+    ours = run_closed_loop(pwa, result.law, states, 400, Q, spring_wall.R)
     theirs = run_closed_loop(pwa, lqr, states, 400, Q, spring_wall.R)
     hits = ours.visiting(1)
     ratio = ours.costs[hits] / theirs.costs[hits]
@@ -91,7 +91,7 @@ def test_a_stiff_wall_solved_by_the_solver_is_refused_by_the_certificate():
     result = synthesize_pl(pwa, spring_wall.Q, spring_wall.R, method="SDP2*",
                            solver="drake-clarabel", precondition=False)
     assert result.report.solved
-    assert not result.success and result.controller is None
+    assert not result.success and result.law is None
     assert "certificate FAILED" in result.message
     assert result.certificate.worst_pair_margin > 1e-2
 

@@ -40,7 +40,7 @@ def test_plant_ports():
 
 def test_controller_ports(four_cell_sdp2):
     _, result = four_cell_sdp2
-    controller = PiecewiseLinearController(result.controller)
+    controller = PiecewiseLinearController(result.law)
     assert [controller.get_input_port(0).get_name()] == ["x"]
     assert controller.get_input_port_x().size() == 2
     assert [controller.get_output_port(i).get_name() for i in range(2)] == ["u", "mode"]
@@ -91,11 +91,11 @@ def test_plant_affine_terms_and_initial_state():
 def test_diagram_trajectory_equals_pwa_simulate(four_cell_sdp2):
     pwa, result = four_cell_sdp2
     closed_loop = build_closed_loop(PiecewiseAffinePlant(pwa, DT),
-                                    PiecewiseLinearController(result.controller), DT)
+                                    PiecewiseLinearController(result.law), DT)
     assert closed_loop.zero_order_hold is None
     steps = 40
     x0 = np.array([4.0, 1.0])  # a run through all four cells
-    reference = pwa.simulate(x0, result.controller, steps)
+    reference = pwa.simulate(x0, result.law, steps)
     trajectory = closed_loop.simulate(x0, steps)
     np.testing.assert_array_equal(trajectory.states, reference.states)
     np.testing.assert_array_equal(trajectory.inputs, reference.inputs)
@@ -112,10 +112,10 @@ def test_diagram_on_linear_cartpole_equals_pwa_simulate():
     pwa = cartpole.make_system()
     result = synthesize_pl(pwa, cartpole.Q, cartpole.R, method="SDP2")
     closed_loop = build_closed_loop(PiecewiseAffinePlant(pwa, cartpole.TIME_STEP),
-                                    PiecewiseLinearController(result.controller),
+                                    PiecewiseLinearController(result.law),
                                     cartpole.TIME_STEP)
     x0 = np.array([0.3, 0.2, -0.1, 0.4])
-    reference = pwa.simulate(x0, result.controller, 100)
+    reference = pwa.simulate(x0, result.law, 100)
     np.testing.assert_array_equal(closed_loop.simulate(x0, 100).states, reference.states)
 
 
@@ -168,7 +168,7 @@ def test_stop_when_ends_early():
 
 
 def test_meshcat_visualizer_is_added():
-    closed_loop = cartpole.build_nonlinear_closed_loop(synthesize_lqr().controller,
+    closed_loop = cartpole.build_nonlinear_closed_loop(synthesize_lqr().law,
                                                        meshcat=Meshcat())
     assert closed_loop.visualizer is not None and closed_loop.zero_order_hold is not None
 
@@ -184,29 +184,29 @@ def test_bad_input_raises_named_errors(four_cell_sdp2):
     with pytest.raises(ModelError, match="PiecewiseAffineControlLaw"):
         PiecewiseLinearController(lambda x: x)
     with pytest.raises(ShapeError, match="state size 3"):
-        PiecewiseLinearController(result.controller, OperatingPoint(np.zeros(3), np.zeros(1)))
+        PiecewiseLinearController(result.law, OperatingPoint(np.zeros(3), np.zeros(1)))
     with pytest.raises(ModelError, match="OperatingPoint"):
-        PiecewiseLinearController(result.controller, (np.zeros(2), np.zeros(1)))
+        PiecewiseLinearController(result.law, (np.zeros(2), np.zeros(1)))
     with pytest.raises(ModelError, match="lower > upper for input 0"):
-        PiecewiseLinearController(result.controller, input_limits=(1.0, -1.0))
+        PiecewiseLinearController(result.law, input_limits=(1.0, -1.0))
     with pytest.raises(ShapeError, match="upper input limit"):
-        PiecewiseLinearController(result.controller, input_limits=(-1.0, [1.0, 2.0]))
+        PiecewiseLinearController(result.law, input_limits=(-1.0, [1.0, 2.0]))
     with pytest.raises(ModelError, match="lower input limit must not be NaN"):
-        PiecewiseLinearController(result.controller, input_limits=(np.nan, 1.0))
+        PiecewiseLinearController(result.law, input_limits=(np.nan, 1.0))
     with pytest.raises(ShapeError, match="pair"):
-        PiecewiseLinearController(result.controller, input_limits=1.0)
+        PiecewiseLinearController(result.law, input_limits=1.0)
     with pytest.raises(ShapeError, match="operating point state"):
         OperatingPoint(np.zeros((2, 2)), np.zeros(1))
     with pytest.raises(ModelError, match="non-finite"):
         OperatingPoint(np.array([np.nan, 0.0]), np.zeros(1))
 
-    controller = PiecewiseLinearController(result.controller)
+    controller = PiecewiseLinearController(result.law)
     with pytest.raises(ModelError, match="updates every 0.1 s but the controller period is 0.2"):
         build_closed_loop(PiecewiseAffinePlant(pwa, DT), controller, 0.2)
     with pytest.raises(ModelError, match="scene_graph"):
         build_closed_loop(PiecewiseAffinePlant(pwa, DT), controller, DT, meshcat=object())
     with pytest.raises(ModelError, match="PiecewiseLinearController"):
-        build_closed_loop(PiecewiseAffinePlant(pwa, DT), result.controller, DT)
+        build_closed_loop(PiecewiseAffinePlant(pwa, DT), result.law, DT)
     with pytest.raises(ShapeError, match="has size 4; the controller expects x of size 2"):
         build_closed_loop(cartpole.make_plant(), controller, DT)
     with pytest.raises(ModelError, match="name the input and state ports"):
@@ -215,6 +215,6 @@ def test_bad_input_raises_named_errors(four_cell_sdp2):
     with pytest.raises(ModelError, match="log=False"):
         closed_loop.simulate(four_cell.PAPER_X0, 3)
     logged = build_closed_loop(PiecewiseAffinePlant(pwa, DT),
-                               PiecewiseLinearController(result.controller), DT)
+                               PiecewiseLinearController(result.law), DT)
     with pytest.raises(ShapeError, match="initial state x0"):
         logged.simulate([1.0, 2.0, 3.0], 3)

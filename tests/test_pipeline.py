@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import pwaqr_drake.synthesis as synthesis
-from pwaqr_drake import synthesize_pl
+from pwaqr_drake import PiecewiseLinearController, synthesize_pl
 from pwaqr_drake.methods import METHODS, get_method
 from pwaqr_drake.errors import MethodError
 from pwaqr_drake.testing import certifiable_family, change_coordinates
@@ -51,11 +51,9 @@ def test_a_hidden_change_of_coordinates_gives_the_same_certified_bound(system):
     pwa = module.make_system()
     method, x0 = ("SDP1", four_cell.PAPER_X0) if system == "four_cell" else ("SDP1*", [2.0, 0.0])
     S = np.random.default_rng(3).standard_normal((2, 2)) + 2 * np.eye(2)
-    hidden, Q, R = change_coordinates(pwa, S, module.Q, module.R)
-    slabs = None
-    if system == "spring_wall":
-        slabs = {i: [(s.F @ S, s.f) for s in found]
-                 for i, found in synthesis.automatic_slabs(pwa).items()}
+    slabs = synthesis.automatic_slabs(pwa) if system == "spring_wall" else None
+    hidden, Q, R, *moved = change_coordinates(pwa, S, module.Q, module.R, slabs)
+    slabs = moved[0] if moved else None
     ours = synthesize_pl(pwa, module.Q, module.R, method=method, x0=x0)
     theirs = synthesize_pl(hidden, Q, R, method=method, x0=np.linalg.solve(S, x0), slabs=slabs)
     assert ours.success and theirs.success
@@ -79,5 +77,8 @@ def test_deprecated_result_names_warn_and_still_answer():
         assert result.controller is result.law
     with pytest.warns(DeprecationWarning, match="use .recentred"):
         assert result.refined == result.recentred
+    system = PiecewiseLinearController(result.law)
+    with pytest.warns(DeprecationWarning, match="PiecewiseLinearController.controller"):
+        assert system.controller is system.law is result.law
     assert "PLSynthesisResult(method='SDP2', success=True" in repr(result)
     assert "[[" not in repr(result)

@@ -30,7 +30,7 @@ def test_sweep_reproduces_the_paper_costs_at_minus4_minus5(serial):
 
 def test_sweep_costs_equal_an_independent_simulation(serial):
     pwa = four_cell.make_system()
-    law = synthesize_pl(pwa, four_cell.Q, four_cell.R, method="SDP4", x0=STATES[1]).controller
+    law = synthesize_pl(pwa, four_cell.Q, four_cell.R, method="SDP4", x0=STATES[1]).law
     reference = pwa.simulate(STATES[1], law, 200, four_cell.Q, four_cell.R).cost
     assert serial.costs[1, serial.methods.index("SDP4")] == pytest.approx(reference, rel=1e-9)
     assert np.all(serial.costs <= serial.bounds * (1 + 1e-6))  # Lemma 2: cost <= bound

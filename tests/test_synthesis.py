@@ -27,7 +27,7 @@ def test_four_cell_costs_reproduce_the_paper(four_cell_results, method):
     pwa, results = four_cell_results
     result = results[method]
     assert result.success, result.message
-    trajectory = pwa.simulate(four_cell.PAPER_X0, result.controller, 300, four_cell.Q, four_cell.R)
+    trajectory = pwa.simulate(four_cell.PAPER_X0, result.law, 300, four_cell.Q, four_cell.R)
     assert trajectory.cost == pytest.approx(four_cell.PAPER_COSTS[method], abs=2e-3)
     assert np.linalg.norm(trajectory.states[-1]) < 1e-12
 
@@ -46,13 +46,13 @@ def test_every_trajectory_cost_is_within_its_certified_bound(four_cell_results, 
     result = results[method]
     assert result.success, result.message
     for x0 in X0S:
-        cost = pwa.simulate(x0, result.controller, 300, four_cell.Q, four_cell.R).cost
+        cost = pwa.simulate(x0, result.law, 300, four_cell.Q, four_cell.R).cost
         assert cost <= result.cost_bound(x0) * (1 + 1e-9)
 
 
 def test_sdp3_is_a_feasible_point_whose_cost_is_solver_dependent(four_cell_results):
     pwa, results = four_cell_results
-    cost = pwa.simulate(four_cell.PAPER_X0, results["SDP3"].controller, 300,
+    cost = pwa.simulate(four_cell.PAPER_X0, results["SDP3"].law, 300,
                         four_cell.Q, four_cell.R).cost
     # The paper's 144.4355 is one interior point among many; any certified point is at
     # least as costly as the best certified design at x0 and within the SDP3 bound.
@@ -118,7 +118,7 @@ def test_a_solved_but_inaccurate_result_is_not_a_success():
                            precondition=False)
     assert result.report.solved
     assert not result.success
-    assert result.controller is None
+    assert result.law is None
     assert "solver scs reported kSolutionFound" in result.message
 
 
@@ -126,7 +126,7 @@ def test_an_unstabilizable_system_is_reported_not_returned():
     pwa = PiecewiseAffineSystem.from_linear(2.0 * np.eye(2), np.zeros((2, 1)))
     result = synthesize_pl(pwa, np.eye(2), np.eye(1))
     assert not result.success
-    assert result.controller is None
+    assert result.law is None
     assert "clarabel" in result.message
     with pytest.raises(MethodError, match="returned no certified controller"):
         result.cost_bound(np.ones(2))
@@ -147,7 +147,7 @@ def test_per_mode_costs_are_certified():
     result = synthesize_pl(pwa, Q, R)
     assert result.success, result.message
     for x0 in X0S:
-        trajectory = pwa.simulate(x0, result.controller, 300, Q, R)
+        trajectory = pwa.simulate(x0, result.law, 300, Q, R)
         assert trajectory.cost <= result.cost_bound(x0) * (1 + 1e-9)
 
 

@@ -7,6 +7,8 @@
   the pendulum and wall, against the no-contact LQR.
 * :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
+* :mod:`.synthesis_scaling` — offline SDP2 time against modes, states and inputs, per
+  solver back end, on a certifiable family.
 
 Each module has ``run(out_dir, quick) -> <Result>``; :mod:`pwaqr_drake.reproduce` turns the
 results into its report table and the scripts of ``benchmarks/`` write them as JSON

@@ -284,13 +284,13 @@ def run(out_dir, quick: bool = True,
         raise MethodError(f"SDP2* on the box Valkyrie failed: {result.message}")
     lqr = no_contact_lqr(params)
     pushes = push_grid(quick)
-    sdp_runs = push_sweep(result.controller, pushes, params)
+    sdp_runs = push_sweep(result.law, pushes, params)
     lqr_runs = push_sweep(lqr, pushes, params)
     show = shown_push(sdp_runs, lqr_runs) or float(pushes[0])
-    shown = simulate_push(result.controller, show, params)
+    shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
                                stamps=POSE_STAMPS)
-    html = record_push(result.controller, show, out_dir / "box_valkyrie_meshcat.html", params)
+    html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params)
     outcome = BoxValkyrieResult(
         quick=bool(quick), num_plant_states=NUM_PLANT_STATES, num_states=NUM_STATES,
         num_inputs=NUM_INPUTS, num_modes=len(MODE_NAMES), success=result.success,

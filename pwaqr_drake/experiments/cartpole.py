@@ -198,14 +198,14 @@ def run(out_dir, quick: bool = True) -> CartpoleResult:
     lqr = synthesize_lqr()
     K_lqr = control.lqr(A, B, Q, R).K
     upright = make_taylor_system(modes_per_side=0)
-    closed_loop = build_nonlinear_closed_loop(lqr.controller)
+    closed_loop = build_nonlinear_closed_loop(lqr.law)
     steps = int(round(RECOVERY_DURATION / TIME_STEP))
     convergence = tuple(
         Convergence(x0, closed_loop.simulate(UPRIGHT_STATE + x0, steps).states[-1]
                     - UPRIGHT_STATE) for x0 in CONVERGENCE_STATES)
     angles, offsets = recovery_grid(quick)
     multi = synthesize_taylor()
-    html = record_meshcat_html(lqr.controller, MESHCAT_STATE, out_dir / "cartpole_meshcat.html",
+    html = record_meshcat_html(lqr.law, MESHCAT_STATE, out_dir / "cartpole_meshcat.html",
                                duration=10.0)
     result = CartpoleResult(
         quick=bool(quick), sdp2_gain=lqr.K[0], lqr_gain=K_lqr, paper_gain=PAPER_K,
@@ -216,7 +216,7 @@ def run(out_dir, quick: bool = True) -> CartpoleResult:
         convergence=convergence, recovery_duration=RECOVERY_DURATION,
         recovery_tolerance=RECOVERY_TOLERANCE, fallen_angle=FALLEN_ANGLE,
         lqr_recovery=recovery_region(closed_loop, angles, offsets),
-        multimode_recovery=(recovery_region(build_nonlinear_closed_loop(multi.controller),
+        multimode_recovery=(recovery_region(build_nonlinear_closed_loop(multi.law),
                                             angles, offsets) if multi.success else None),
         multimode_message=multi.message, meshcat_html=Path(html),
         json=out_dir / "cartpole.json")

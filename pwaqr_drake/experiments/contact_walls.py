@@ -151,7 +151,7 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
     certificate = result.certificate
     cost = hits = bound = None
     if result.success:
-        runs = run_closed_loop(pwa, result.controller, [x0], STEPS, module.Q, module.R)
+        runs = run_closed_loop(pwa, result.law, [x0], STEPS, module.Q, module.R)
         cost = _finite_or_none(costs_with_failures(runs)[0])
         hits = bool(runs.visiting(WALL_MODE)[0])
         # "stabilize" certifies a decrease of V only, not the cost (12).
@@ -171,7 +171,7 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
 def sample_record(pwa: PiecewiseAffineSystem, module: ModuleType, result: PLSynthesisResult,
                   states: np.ndarray) -> SampleRecord:
     """SDP2* (``result``) from every state of ``states``."""
-    runs = run_closed_loop(pwa, result.controller, states, STEPS, module.Q, module.R)
+    runs = run_closed_loop(pwa, result.law, states, STEPS, module.Q, module.R)
     bounds = np.array([result.cost_bound(x0) for x0 in states])
     return SampleRecord(count=len(states), converged=int(runs.converged(CONVERGED).sum()),
                         hits_wall=int(runs.visiting(WALL_MODE).sum()),
@@ -187,7 +187,7 @@ def lqr_comparison(pwa: PiecewiseAffineSystem, module: ModuleType, label: str, Q
         return LqrComparison(cost=label, success=False, message=result.message)
     # The LQR knows only the free dynamics and the free-flight cost Q_0.
     lqr = free_mode_lqr(pwa, Q[0], module.R)
-    ours = run_closed_loop(pwa, result.controller, states, STEPS, Q, module.R)
+    ours = run_closed_loop(pwa, result.law, states, STEPS, Q, module.R)
     theirs = run_closed_loop(pwa, lqr, states, STEPS, Q, module.R)
     hits = ours.visiting(WALL_MODE) | theirs.visiting(WALL_MODE)
     ours_cost, theirs_cost = costs_with_failures(ours), costs_with_failures(theirs)

@@ -60,7 +60,7 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
                            x0=x0 if method in NEEDS_X0 else None)
     if not result.success:
         return MethodRun(method, False, result.message, None, None, result.gamma)
-    trajectory = pwa.simulate(x0, result.controller, STEPS, system.Q, system.R)
+    trajectory = pwa.simulate(x0, result.law, STEPS, system.Q, system.R)
     return MethodRun(method, True, result.message, float(trajectory.cost),
                      float(result.cost_bound(x0)), result.gamma, trajectory.states)
 

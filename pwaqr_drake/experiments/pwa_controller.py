@@ -106,7 +106,7 @@ def evaluate(pwa, module, law, bound, states) -> Evaluation:
 
 
 def _record(name, result, seconds, iterations, pwa, module, states):
-    evaluation = (evaluate(pwa, module, result.controller, result.cost_bound, states)
+    evaluation = (evaluate(pwa, module, result.law, result.cost_bound, states)
                   if result.success else None)
     return ControllerRecord(name, result.success, result.message, seconds,
                             tuple(iterations), evaluation)

@@ -1,0 +1,147 @@
+"""Offline synthesis time of SDP2 (23) against modes, states and inputs, per solver back end.
+
+The family is :func:`pwaqr_drake.testing.certifiable_family`: modes near a common ``A_0``
+with a common quadratic certificate by construction (so every member is certifiable and
+the timings measure synthesis, not failure), cells are slabs along ``x_1``, ``S`` is all
+``s^2`` pairs, ``Q = I``, ``R = I``. Each case is timed twice per back end: the whole
+:func:`pwaqr_drake.synthesize_pl` as a user calls it (``"full"``: preconditioned first pass,
+a recentred pass where needed, gain refinement, certificate) and one pass with
+``refine=False`` (``"one pass"``). A (back end, pipeline) series skips the remaining, larger
+cases once one exceeds ``max_seconds``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pwaqr_drake.experiments.serialize import write_json
+from pwaqr_drake.synthesis import synthesize_pl
+from pwaqr_drake.testing import certifiable_family
+
+#: ``(modes, states, inputs)``: the cases of issue 11's table, then an ``n`` sweep.
+FULL_CASES = ((2, 8, 2), (4, 8, 2), (8, 8, 2), (2, 16, 4), (4, 12, 4), (4, 16, 4),
+              (8, 12, 4), (4, 20, 8), (8, 20, 8),
+              (4, 4, 4), (4, 8, 4), (4, 20, 4), (2, 20, 2), (6, 8, 2))
+QUICK_CASES = ((2, 4, 2), (3, 4, 2), (4, 4, 2))
+PIPELINES = ("full", "one pass")
+
+
+@dataclass(frozen=True)
+class ScalingRecord:
+    """One synthesis of one family member.
+
+    ``total_time`` is the wall time of the call (build, every pass, refinement,
+    certificate); ``iterations`` sums the interior-point iterations of the passes.
+    ``skipped`` records a case not run because a smaller one of the series was too slow.
+    """
+
+    solver: str
+    pipeline: str
+    num_modes: int
+    num_states: int
+    num_inputs: int
+    num_transitions: int
+    build_time: float | None
+    solve_time: float | None
+    total_time: float | None
+    passes: int
+    iterations: int | None
+    success: bool
+    status: str
+    skipped: bool
+
+
+@dataclass(frozen=True)
+class ScalingResult:
+    """Every record of a run, with the settings."""
+
+    quick: bool
+    solvers: tuple
+    max_seconds: float
+    wall_time: float
+    records: tuple
+
+
+def time_case(solver: str, pipeline: str, case: tuple) -> ScalingRecord:
+    """Synthesize SDP2 for one family member with one back end and pipeline."""
+    s, n, m = case
+    pwa = certifiable_family(s, n, m)
+    start = time.perf_counter()
+    result = synthesize_pl(pwa, np.eye(n), np.eye(m), solver=solver,
+                           refine=pipeline == "full")
+    total = time.perf_counter() - start
+    passes = result.report.passes
+    iterations = ([p.iterations for p in passes] if passes else [])
+    return ScalingRecord(
+        solver=solver, pipeline=pipeline, num_modes=s, num_states=n, num_inputs=m,
+        num_transitions=s * s, build_time=result.report.build_time,
+        solve_time=result.report.solve_time, total_time=total, passes=len(passes),
+        iterations=(sum(iterations) if iterations and None not in iterations else None),
+        success=result.success, status=result.report.status, skipped=False)
+
+
+def run(quick: bool = True, solvers=("clarabel", "drake-clarabel"), max_seconds: float = 300.0,
+        progress=print) -> ScalingResult:
+    """Time every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (module docstring)."""
+    cases = QUICK_CASES if quick else FULL_CASES
+    records = []
+    start = time.perf_counter()
+    for solver in solvers:
+        for pipeline in PIPELINES:
+            too_slow = False
+            for case in cases:
+                if too_slow:
+                    s, n, m = case
+                    records.append(ScalingRecord(solver, pipeline, s, n, m, s * s, None, None,
+                                                 None, 0, None, False, "skipped", True))
+                    continue
+                record = time_case(solver, pipeline, case)
+                records.append(record)
+                if progress is not None:
+                    progress(f"{solver:14s} {pipeline:8s} s={case[0]} n={case[1]:2d} "
+                             f"m={case[2]} |S|={case[0] ** 2:2d}  {record.total_time:8.2f} s "
+                             f"({record.passes} passes, {record.iterations} iterations) "
+                             f"certified={record.success}")
+                too_slow = record.total_time > max_seconds
+    return ScalingResult(quick=quick, solvers=tuple(solvers), max_seconds=max_seconds,
+                         wall_time=time.perf_counter() - start, records=tuple(records))
+
+
+def plot(result: ScalingResult, path: Path) -> Path:
+    """Total seconds against ``|S|`` and against ``n``, one marker per back end and pipeline."""
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(10, 4))
+    axes = figure.subplots(1, 2, sharey=True)
+    series = sorted({(r.solver, r.pipeline) for r in result.records})
+    for index, (solver, pipeline) in enumerate(series):
+        rows = [r for r in result.records
+                if (r.solver, r.pipeline) == (solver, pipeline) and not r.skipped]
+        style = dict(marker="o" if pipeline == "full" else "s", linestyle="none",
+                     color=f"C{index}", label=f"{solver}, {pipeline}")
+        axes[0].plot([r.num_transitions for r in rows], [r.total_time for r in rows], **style)
+        axes[1].plot([r.num_states for r in rows], [r.total_time for r in rows], **style)
+    for ax, label in zip(axes, ("|S| (pairs)", "n (states)")):
+        ax.set_xlabel(label)
+        ax.set_yscale("log")
+    axes[0].set_xscale("log")
+    axes[0].set_ylabel("seconds (SDP2, whole call)")
+    axes[1].legend(fontsize="x-small")
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    return path
+
+
+def write(result: ScalingResult, out_dir: Path) -> tuple[Path, Path]:
+    """``synthesis_scaling[_quick].json`` and ``.png`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    suffix = "_quick" if result.quick else ""
+    json_path = out_dir / f"synthesis_scaling{suffix}.json"
+    write_json(json_path, result)
+    return json_path, plot(result, out_dir / f"synthesis_scaling{suffix}.png")
