@@ -57,6 +57,7 @@ from .certificate import DEFAULT_TOLERANCE, certify
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
+from .region import RegionConstraints, add_constraint_lmis, region_from_parts
 from .solvers import SolveReport, make_options, make_solver, solver_status
 
 #: The methods of this module, with the paper's equation numbers.
@@ -112,6 +113,9 @@ class PLSynthesisResult:
     controller : PiecewiseAffineControlLaw or None
         The certified control law; None unless ``success`` (``K`` and ``P`` stay available
         for inspection).
+    region : CertifiedRegion or None
+        With ``input_bounds``, ``state_constraints`` or ``must_contain``: the certified region
+        of :mod:`pwaqr_drake.region` under those constraints, checked after the solve.
     """
 
     method: str
@@ -131,6 +135,7 @@ class PLSynthesisResult:
     success: bool
     message: str
     controller: PiecewiseAffineControlLaw | None
+    region: object = None
 
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) of Lemma 1/2 on the cost (12) from ``x0``."""
@@ -150,13 +155,16 @@ def _cost_factor(Q):
     return (vectors[:, keep] * np.sqrt(eigenvalues[keep])).T
 
 
-def decoupled_groups(pwa, Q, R, x0=None, slabs=None):
+def decoupled_groups(pwa, Q, R, x0=None, slabs=None, coupled=()):
     """Partition the states and inputs into groups that no data of the SDP couples.
 
     Two states (or a state and an input) are coupled when an entry of some ``A_i``,
     ``B_i``, ``Q_i`` or ``R_i`` links them, when both carry an affine term ``c_i`` or a
     slab row ``F`` of the same mode (they share the constant row of (19)/(20)), or when
-    both are nonzero in ``x0`` (the start block of (18)/(25)). The groups are the
+    both are nonzero in ``x0`` (the start block of (18)/(25)), or when both are in one set of
+    ``coupled`` (the states a constraint row links: a row's LMI over several groups is one
+    condition on their sum, :meth:`~pwaqr_drake.region.RegionConstraints.coupled_states`). The
+    groups are the
     connected components. If every datum is block diagonal in them, the LMIs of every
     method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
     restricted to the same blocks, and the restriction loses nothing: the principal
@@ -200,6 +208,8 @@ def decoupled_groups(pwa, Q, R, x0=None, slabs=None):
         join(shared)
     if x0 is not None:
         join(np.flatnonzero(x0))
+    for states in coupled:
+        join(states)
     roots = [find(a) for a in range(n)]
     groups = [(np.array([a for a in range(n) if roots[a] == r]),
                np.array([u for u in range(m) if find(n + u) == r], dtype=int))
@@ -220,7 +230,8 @@ class _Formulation:
     and every block of the paper is imposed as one LMI per group.
     """
 
-    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups):
+    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups, constraints,
+                 level):
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
         self.slab_modes = set(slabs)
         base = method.rstrip("*")
@@ -280,6 +291,8 @@ class _Formulation:
                     bound.add(0, 0, W, left=-np.eye(len(x)))
                     bound.bind(prog)
             prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
+        if constraints.active:
+            add_constraint_lmis(prog, pwa, constraints, self.W, self.Y, T, groups, level)
 
     def _add_block(self, key, i, j, g, A, B, costs, slab=None):
         """(17)/(19) (``slab`` None) or (20), or (11)/(10) when ``costs`` is None, for the
@@ -435,7 +448,8 @@ def _check_arguments(pwa, method, x0, slabs):
 
 def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=None,
                   solver=None, solver_options=None, refine=True, tolerance=DEFAULT_TOLERANCE,
-                  samples_per_cell=200, seed=0):
+                  samples_per_cell=200, seed=0, input_bounds=None, state_constraints=None,
+                  must_contain=None, region_level=None):
     """Synthesize a PL controller ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
@@ -469,6 +483,23 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         States sampled per cell by the certificate.
     seed : int
         Seed of the certificate's sampling.
+    input_bounds : (array_like, array_like), optional
+        ``(u_min, u_max)`` (shape ``(m,)`` each, entries may be infinite) to hold on the
+        certified region.
+    state_constraints : (array_like, array_like), optional
+        ``(G, g)``: ``G x <= g`` to hold on the certified region.
+    must_contain : array_like, optional
+        States, shape ``(p, n)``, that must lie in the certified region. With any of these
+        three the constraint LMIs of :func:`pwaqr_drake.region.add_constraint_lmis` are added
+        (sufficient, not necessary: ``docs/math.md``), the gain refinement is skipped (its
+        complementarity condition ignores them), and ``success`` also requires the exact
+        region (:func:`pwaqr_drake.region.certified_region`) to reach level 1 (``gamma``
+        for SDP4) and to contain ``must_contain``.
+    region_level : float, optional
+        The level ``rho`` of ``V`` whose sublevel set the constraint LMIs certify, for the
+        methods with ``P_i = W_i^{-1}`` (1 when omitted). Refused for SDP4/SDP4*, whose
+        level is their ``gamma`` (``P_i = gamma W_i^{-1}``): minimizing ``gamma`` with
+        ``x0`` and ``must_contain`` in ``{V <= gamma}`` is the natural constrained problem.
 
     Returns
     -------
@@ -480,9 +511,24 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     ------
     MethodError
         Unknown method, an affine mode given to an unstarred method, ``x0`` missing or
-        superfluous, slabs given to an unstarred method, solver unavailable.
+        superfluous, slabs given to an unstarred method, solver unavailable, constraints
+        given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
+    ShapeError, ModelError
+        Badly shaped or inconsistent constraints.
     """
     x0 = _check_arguments(pwa, method, x0, slabs)
+    constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints,
+                                                   must_contain)
+    if constraints.active and method == "stabilize":
+        raise MethodError("'stabilize' normalizes W_i <= I, which fixes the scale the region "
+                          "constraints need; use a cost method (e.g. SDP4) with constraints")
+    scaled = method.rstrip("*") == "SDP4"
+    if region_level is not None and (scaled or not constraints.active):
+        raise MethodError("region_level goes with input_bounds/state_constraints/must_contain "
+                          "and a method with P = W^-1; SDP4 certifies the level gamma")
+    level = 1.0 if region_level is None else float(region_level)
+    if not level > 0:
+        raise MethodError(f"region_level must be positive; got {region_level!r}")
     Q, R = pwa.per_mode_costs(Q, R)
     if isinstance(transitions, str):
         if transitions != "reachable":
@@ -498,11 +544,12 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     options = make_options(solver_name, solver_instance, solver_options)
     times = {"build": 0.0, "solve": 0.0}
 
-    groups = decoupled_groups(pwa, Q, R, x0, slabs)
+    groups = decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
 
     def solve_pass(T):
         start = time.perf_counter()
-        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups)
+        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups,
+                                   constraints, 1.0 if scaled else level)
         times["build"] += time.perf_counter() - start
         result, seconds = formulation.solve(solver_instance, options)
         times["solve"] += seconds
@@ -530,7 +577,10 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     report = dataclasses.replace(report, build_time=times["build"], solve_time=times["solve"])
     if not report.solved:
         return failure(report, f"solver {solver_name} failed: {report.solution_result} "
-                               f"({report.status})")
+                               f"({report.status})" + (
+                                   "; the constraint LMIs (input_bounds, state_constraints, "
+                                   "must_contain) are sufficient conditions and may make the "
+                                   "problem infeasible" if constraints.active else ""))
     W, Y, Wp, gamma, beta = formulation.values(result)
     refined = False
     feasibility = method in ("SDP3", "SDP3*", "stabilize")
@@ -582,7 +632,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
 
     law, certificate = check(K)
     gains_refined = False
-    weights = formulation.gain_weights(result, Wp) if refine and not feasibility else None
+    weights = (formulation.gain_weights(result, Wp)
+               if refine and not feasibility and not constraints.active else None)
     if weights:
         refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
         if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
@@ -591,8 +642,18 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
             Y = [k @ w for k, w in zip(K, W)]
     success = certificate.passed
     message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
+    region = None
+    if constraints.active and success:
+        region = region_from_parts(pwa, law, P, (np.zeros(pwa.num_states),) * pwa.num_modes,
+                                   (0.0,) * pwa.num_modes, transitions,
+                                   constraints)
+        problem = region.shortfall(gamma if scaled else level)
+        if problem:
+            success, message = False, f"{said} and the {certificate.summary()}, but {problem}"
+        else:
+            message += f"; {region.summary()}"
     return PLSynthesisResult(
         method=method, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
         transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
         report=report, certificate=certificate, refined=refined, gains_refined=gains_refined,
-        success=success, message=message, controller=law if success else None)
+        success=success, message=message, controller=law if success else None, region=region)

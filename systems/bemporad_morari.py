@@ -1,0 +1,58 @@
+"""The piecewise-affine example of Bemporad and Morari (Automatica 35(3), 1999).
+
+A planar state that turns by 60 degrees per step and shrinks by 0.8, the sense of rotation
+set by the sign of ``x_1``, with an input that pushes ``x_2``:
+
+    ``x+ = 0.8 [cos a, -sin a; sin a, cos a] x + [0; 1] u``,
+    ``a = pi/3`` for ``x_1 >= 0`` (mode 0), ``a = -pi/3`` for ``x_1 <= 0`` (mode 1),
+
+on the box ``|x_1|, |x_2| <= 10`` with the input limit ``|u| <= 1``. Each mode alone is
+stable (eigenvalues ``0.8 e^{+-i a}``), but the switched system is not: a state near the
+``x_2`` axis is rotated alternately towards and away from it, and the free response leaves
+the box (from ``[10, 10]`` one step of mode 0 reaches ``x_2 = 10.9``). Both cells contain the
+origin and the modes are linear, so every method applies (SDP1-SDP4 included).
+
+The limit is the point of the example: the unconstrained SDP2 controller commands
+``|u| ~ 7`` from ``[9, 9]``; :func:`synthesize` imposes ``|u| <= 1`` on its certified region
+(:mod:`pwaqr_drake.region`). Costs: ``Q = I``, ``R = 1`` (our choice).
+"""
+
+import numpy as np
+
+from pwaqr_drake import PiecewiseAffineSystem, box, synthesize_pl
+
+DECAY = 0.8
+ANGLE = np.pi / 3
+STATE_LIMIT = 10.0
+INPUT_LIMIT = 1.0
+B = np.array([[0.0], [1.0]])
+Q = np.eye(2)
+R = np.eye(1)
+
+#: ``(u_min, u_max)`` for the ``input_bounds=`` of the synthesis and the region.
+INPUT_BOUNDS = (np.array([-INPUT_LIMIT]), np.array([INPUT_LIMIT]))
+
+
+def rotation(angle):
+    """``DECAY`` times the rotation by ``angle``: the state matrix of one mode."""
+    return DECAY * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+
+def make_system():
+    """The 2-mode PWA system: mode 0 on ``x_1 >= 0``, mode 1 on ``x_1 <= 0``, within the box."""
+    limit = STATE_LIMIT
+    return PiecewiseAffineSystem(
+        [rotation(ANGLE), rotation(-ANGLE)], [B, B],
+        cells=[box([0.0, -limit], [limit, limit]), box([-limit, -limit], [0.0, limit])],
+        domain=box([-limit, -limit], [limit, limit]))
+
+
+def synthesize(method="SDP2", must_contain=None, input_bounds=INPUT_BOUNDS, **options):
+    """``synthesize_pl`` on :func:`make_system` with ``|u| <= 1`` on the certified region.
+
+    ``must_contain`` (states of shape ``(p, 2)``) must lie in the certified region;
+    ``input_bounds=None`` gives the unconstrained controller. Returns the
+    :class:`~pwaqr_drake.PLSynthesisResult` (check its ``success``).
+    """
+    return synthesize_pl(make_system(), Q, R, method=method, input_bounds=input_bounds,
+                         must_contain=must_contain, **options)
