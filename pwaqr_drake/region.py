@@ -543,10 +543,10 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
     In the recentred variables ``W_i = T_i W'_i T_i'``, ``Y_i = Y'_i T_i'`` (one
     :class:`~pwaqr_drake.lmi.MatrixVariable` per mode and group in ``W[i][g]``, ``Y[i][g]``),
     each row ``a_x' x + a_u' u <= b`` of mode ``i`` holds on the ellipsoid
-    ``x' W_i^{-1} x <= level`` when ``[W'_i, r'; r, (1 - m)^2 b^2 / level] >= 0`` with
-    ``r = a_x' T_i W'_i + a_u' Y'_i`` (the largest ``a'x`` on it is
+    ``x' W_i^{-1} x <= level`` when ``[W'_i, r'/beta; r/beta, 1/level] >= 0`` with
+    ``r = a_x' T_i W'_i + a_u' Y'_i`` and ``beta = (1 - m) b`` (the largest ``a'x`` on it is
     ``sqrt(level r W'^-1 r')``), and a state ``x0`` of mode ``i = mode_of(x0)`` lies in it
-    when ``[(1 - m) level, (T_i^-1 x0)'; *, W'_i] >= 0``; ``m`` is
+    when ``[1 - m, z'; z, W'_i] >= 0`` with ``z = T_i^-1 x0 / sqrt(level)``; ``m`` is
     :data:`CONSTRAINT_MARGIN`. With ``P_i = W_i^{-1}`` that ellipsoid is ``{V_i <= level}``;
     with SDP4's ``P_i = gamma W_i^{-1}`` and ``level = 1`` it is ``{V_i <= gamma}``.
 
@@ -572,12 +572,15 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
                 raise MethodError(f"mode {i}: the {row} spans the groups {touched}")
             for g in touched:
                 x, u = groups[g]
-                # [W', r'; r, b^2]: the scalar last, so that r is a lower block.
+                # [W', r'/beta; r/beta, 1/level] with beta = (1 - m) b, the scalar last so
+                # that r is a lower block; dividing by beta keeps the entries of order 1
+                # (with b^2 in the corner, a small bound drowns in the solver's tolerance).
+                beta = scale * bound
                 block = AffineBlockMatrix([len(x), 1])
                 block.add(0, 0, W[i][g])
-                block.add(1, 0, W[i][g], left=a_x[x][None, :])
-                block.add(1, 0, Y[i][g], left=a_u[u][None, :])
-                block.add_constant(1, 1, np.array([[(scale * bound) ** 2 / level]]))
+                block.add(1, 0, W[i][g], left=a_x[x][None, :] / beta)
+                block.add(1, 0, Y[i][g], left=a_u[u][None, :] / beta)
+                block.add_constant(1, 1, np.array([[1.0 / level]]))
                 block.bind(prog)
     for k, x0 in enumerate(constraints.must_contain):
         i = pwa.mode_of(x0)
@@ -588,7 +591,7 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
         for g in touched:
             x = groups[g][0]
             block = AffineBlockMatrix([1, len(x)])
-            block.add_constant(0, 0, np.array([[scale * level]]))
-            block.add_constant(1, 0, z[x][:, None])
+            block.add_constant(0, 0, np.array([[scale]]))
+            block.add_constant(1, 0, z[x][:, None] / np.sqrt(level))
             block.add(1, 1, W[i][g])
             block.bind(prog)

@@ -1,0 +1,162 @@
+"""synthesize_pl with input_bounds, state_constraints and must_contain (the constraint LMIs)."""
+
+import numpy as np
+import pytest
+from test_region import modes_of, step_and_check, values
+
+import pwaqr_drake.region as region_module
+from pwaqr_drake import MethodError, PiecewiseAffineSystem, box, synthesize_pl
+from pwaqr_drake.synthesis import decoupled_groups
+from pwaqr_drake.systems import bemporad_morari, spring_wall
+
+DOUBLE_INTEGRATOR = (np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]))
+
+
+def grid_in_region(region, count=201):
+    lower, upper = -region.pwa.domain.b()[2:], region.pwa.domain.b()[:2]
+    axes = [np.linspace(lower[k], upper[k], count) for k in range(2)]
+    X = np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
+    modes = modes_of(region.pwa, X)
+    keep = (modes >= 0)
+    keep[keep] = values(region, X[keep], modes[keep]) <= region.rho
+    return X[keep], modes[keep]
+
+
+@pytest.fixture(scope="module")
+def bemporad_morari_sdp4():
+    return bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
+
+
+def test_bemporad_morari_never_exceeds_its_input_limit_in_its_region(bemporad_morari_sdp4):
+    result = bemporad_morari_sdp4
+    assert result.success, result.message
+    region = result.region
+    assert region.contains(np.array([9.0, 9.0])) and region.rho >= result.gamma
+    assert abs(result.controller(np.array([9.0, 9.0]))[0]) <= 1.0
+    X, modes = grid_in_region(region)
+    assert len(X) > 5000          # a large part of the 201 x 201 grid of the box
+    largest = 0.0
+    for _ in range(80):
+        u = np.concatenate([X[modes == i] @ result.K[i].T for i in range(2)])
+        largest = max(largest, float(np.max(np.abs(u))))
+        successors, bad = step_and_check(region, X, modes)
+        assert not np.any(bad)
+        X, modes = successors, modes_of(region.pwa, successors)
+        assert np.all(values(region, X, modes) <= region.rho * (1 + 1e-12))
+    assert largest <= 1.0
+    assert largest > 0.9          # the limit is used, not avoided by a timid gain
+
+
+def test_unconstrained_bemporad_morari_exceeds_the_limit_where_the_constrained_one_does_not(
+        bemporad_morari_sdp4):
+    free = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]), input_bounds=None)
+    assert free.success and free.region is None
+    assert abs(free.controller(np.array([9.0, 9.0]))[0]) > 2.0
+    assert bemporad_morari_sdp4.gamma > free.gamma     # the limit costs something
+
+
+def test_region_level_for_sdp2():
+    result = bemporad_morari.synthesize(method="SDP2", must_contain=[[9.0, 9.0], [-9.0, 9.0]],
+                                        region_level=400.0)
+    assert result.success, result.message
+    assert result.region.rho >= 400.0
+    assert result.region.contains(np.array([9.0, 9.0]))
+    assert result.region.contains(np.array([-9.0, 9.0]))
+    assert result.gains_refined is False     # refinement ignores the constraint LMIs
+    # At the default level 1 the states cannot be in {V <= 1}: V >= x'Q x = 162 there.
+    low = bemporad_morari.synthesize(method="SDP2", must_contain=[[9.0, 9.0]])
+    assert not low.success and "may make the problem infeasible" in low.message
+    assert low.controller is None
+
+
+def test_infeasible_constraints_are_reported():
+    # From [10, 10] mode 0 reaches x_2 = 10.93 + u: no |u| <= 0.5 keeps it in the box.
+    result = bemporad_morari.synthesize(method="SDP4", x0=np.array([10.0, 10.0]),
+                                        input_bounds=(np.array([-0.5]), np.array([0.5])))
+    assert not result.success and result.controller is None
+    assert "kInfeasibleConstraints" in result.message
+    assert "may make the problem infeasible" in result.message
+
+
+def test_single_linear_mode_constraint_is_exact():
+    # One mode on R^n: the piece is the whole ellipsoid, so the LMI is tight at the optimum.
+    pwa = PiecewiseAffineSystem.from_linear(*DOUBLE_INTEGRATOR)
+    free = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.array([5.0, 0.0]))
+    limited = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.array([5.0, 0.0]),
+                            input_bounds=(np.array([-2.0]), np.array([2.0])))
+    assert limited.success, limited.message
+    assert limited.gamma > 1.2 * free.gamma
+    assert limited.region.rho == pytest.approx(limited.gamma, rel=1e-5)
+    assert limited.region.binding.row.kind == "input"
+
+
+def test_post_solve_check_catches_constraint_lmis_that_promise_too_much(monkeypatch):
+    # A negative margin loosens the LMIs by 1%: the exact region then falls short of gamma.
+    monkeypatch.setattr(region_module, "CONSTRAINT_MARGIN", -1e-2)
+    pwa = PiecewiseAffineSystem.from_linear(*DOUBLE_INTEGRATOR)
+    result = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.array([5.0, 0.0]),
+                           input_bounds=(np.array([-2.0]), np.array([2.0])))
+    assert not result.success and result.controller is None
+    assert "below the level" in result.message and "certificate passed" in result.message
+
+
+def test_state_constraints_couple_decoupled_groups():
+    # Two double integrators side by side: decoupled, until a state row links them.
+    A, B = DOUBLE_INTEGRATOR
+    pwa = PiecewiseAffineSystem.from_linear(np.kron(np.eye(2), A), np.kron(np.eye(2), B))
+    Q, R = pwa.per_mode_costs(np.eye(4), np.eye(2))
+    assert len(decoupled_groups(pwa, Q, R)) == 2
+    assert len(decoupled_groups(pwa, Q, R, coupled=[np.array([0, 2])])) == 1
+    G, g = np.array([[1.0, 0.0, 1.0, 0.0]]), np.array([3.0])
+    x0 = np.array([2.0, 0.0, 0.0, 0.0])
+    result = synthesize_pl(pwa, np.eye(4), np.eye(2), method="SDP4", x0=x0,
+                           state_constraints=(G, g))
+    assert result.success, result.message
+    assert result.region.contains(x0) and result.region.rho >= result.gamma
+    # The constraint binds: the exact region touches the row G x = 3.
+    assert result.region.binding.row.kind == "state"
+    assert G @ result.region.binding.state == pytest.approx(g, rel=1e-9)
+
+
+def test_spring_wall_sdp4_star_with_a_force_limit():
+    # Moving towards the wall at 1 m/s; from [2, 0] (in contact) |u| <= 4 is infeasible for
+    # the ellipsoid conditions (the contact mode's gain is constrained on its whole ellipsoid).
+    pwa = spring_wall.make_system()
+    x0 = np.array([0.5, 1.0])
+    limits = (np.array([-4.0]), np.array([4.0]))
+    result = synthesize_pl(pwa, spring_wall.Q, spring_wall.R, method="SDP4*", x0=x0,
+                           input_bounds=limits)
+    assert result.success, result.message
+    assert result.region.contains(x0) and result.region.binding.row.kind == "input"
+    X, modes = grid_in_region(result.region, 101)
+    u = np.concatenate([X[modes == i] @ result.K[i].T for i in range(2)])
+    assert np.max(np.abs(u)) <= 4.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"method": "stabilize", "input_bounds": bemporad_morari.INPUT_BOUNDS},
+     "'stabilize' normalizes"),
+    ({"method": "SDP4", "x0": np.ones(2), "input_bounds": bemporad_morari.INPUT_BOUNDS,
+      "region_level": 2.0}, "SDP4 certifies the level gamma"),
+    ({"method": "SDP2", "region_level": 2.0}, "region_level goes with"),
+    ({"method": "SDP2", "input_bounds": bemporad_morari.INPUT_BOUNDS, "region_level": -1.0},
+     "region_level must be positive"),
+    ({"method": "SDP2", "input_bounds": (np.array([0.5]), np.array([1.0]))},
+     r"input 0 >= u_min has bound -0.5 <= 0 at the origin"),
+])
+def test_bad_constraint_arguments_are_refused(kwargs, match):
+    pwa = bemporad_morari.make_system()
+    with pytest.raises(MethodError, match=match):
+        synthesize_pl(pwa, bemporad_morari.Q, bemporad_morari.R, **kwargs)
+
+
+def test_successor_rows_keep_the_region_in_the_domain():
+    # A tiny domain binds through the successor rows: no input limit, no state row.
+    pwa = PiecewiseAffineSystem([DOUBLE_INTEGRATOR[0]], [DOUBLE_INTEGRATOR[1]],
+                                cells=[box([-1.0, -1.0], [1.0, 1.0])],
+                                domain=box([-1.0, -1.0], [1.0, 1.0]))
+    result = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.array([0.5, 0.0]),
+                           must_contain=[[0.0, 0.5]])
+    assert result.success, result.message
+    assert result.region.binding.row.kind == "successor"
+    assert result.region.contains(np.array([0.0, 0.5]))
