@@ -529,6 +529,10 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     level = 1.0 if region_level is None else float(region_level)
     if not level > 0:
         raise MethodError(f"region_level must be positive; got {region_level!r}")
+    if constraints.active and scaled:
+        # SDP4's region is {V <= gamma}, which (22) makes contain x0: check it like the others.
+        constraints = dataclasses.replace(
+            constraints, must_contain=np.vstack([constraints.must_contain, x0]))
     Q, R = pwa.per_mode_costs(Q, R)
     if isinstance(transitions, str):
         if transitions != "reachable":
@@ -580,7 +584,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
                                f"({report.status})" + (
                                    "; the constraint LMIs (input_bounds, state_constraints, "
                                    "must_contain) are sufficient conditions and may make the "
-                                   "problem infeasible" if constraints.active else ""))
+                                   "problem infeasible" if constraints.active
+                                   and "Infeasible" in report.solution_result else ""))
     W, Y, Wp, gamma, beta = formulation.values(result)
     refined = False
     feasibility = method in ("SDP3", "SDP3*", "stabilize")

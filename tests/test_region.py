@@ -266,8 +266,8 @@ def test_bad_constraints_are_refused():
     with pytest.raises(ModelError, match="state 0 .* lies outside the domain"):
         RegionConstraints.from_arguments(pwa, must_contain=[[20.0, 0.0]])
     failed = synthesize_pl(pwa, bemporad_morari.Q, bemporad_morari.R, method="SDP4",
-                           x0=np.array([9.0, 9.0]), input_bounds=(np.array([-0.01]),
-                                                                  np.array([0.01])))
+                           x0=np.array([10.0, 10.0]), input_bounds=(np.array([-0.5]),
+                                                                    np.array([0.5])))
     with pytest.raises(MethodError, match="no certified controller"):
         certified_region(failed, pwa)
     region = certified_region(result, pwa)
