@@ -13,9 +13,10 @@ synthesis (SDP4 / SDP4* with ``input_bounds=`` and the state to recover in ``x0`
 * ``cartpole_linear``, ``cartpole_taylor`` (``|u| <= F``, F = 100 N; also 20 N in the full
   run): the largest certified initial pole angle of the unconstrained controller (the LQR on
   the upright linearization, SDP2* on the multi-mode Taylor PWA) under the limit and of the
-  constrained SDP4 / SDP4* (bisection on ``x0 = [0, theta, 0, 0]``), vs the largest angle from
+  constrained SDP4 / SDP4* (a scan of ``x0 = [0, theta, 0, 0]``), vs the largest angle from
   which Drake's nonlinear cart-pole recovers with the saturated controllers (the criterion of
-  ``pwaqr_drake.systems.cartpole.recovery_region``, cart offset 0). A certified region is a
+  ``pwaqr_drake.systems.cartpole.recovery_region``, cart offset 0, within
+  ``RECOVERY_DURATION``). A certified region is a
   statement about the PWA model, not about the nonlinear plant.
 
 Usage::
@@ -38,6 +39,10 @@ from pwaqr_drake.region import certified_region
 from pwaqr_drake.systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
 
 WALL_LIMIT = 4.0
+#: Seconds a cart-pole run may take to return within the recovery tolerance: the constrained
+#: controllers are slow (the cart comes back over about a minute), so the 30 s of
+#: ``benchmarks/cartpole_recovery.py`` would count their runs as failures.
+RECOVERY_DURATION = 100.0
 WALL_STATES = {"spring_wall": np.array([2.0, 0.0]), "pendulum_wall": np.array([0.2, 0.5])}
 
 
@@ -150,25 +155,31 @@ def cartpole_record(quick, limit, model):
     free = synthesize_free()
     region = certified_region(free, pwa, input_bounds=limits)
 
-    def feasible(angle):
+    # A scan, not a bisection: near the edge the solver fails numerically before the
+    # problem becomes infeasible, so feasibility in the angle is not reliably monotone.
+    scan, constrained, attempts = 0.0, None, []
+    for angle in np.round(np.arange(0.1, 1.0001, 0.3 if quick else 0.1), 10):
         result = synthesize_pl(pwa, cartpole.Q, cartpole.R, method=method, x0=angle * tilt,
                                input_bounds=limits)
-        return result if result.success else None
-
-    top = min(1.5, float(pwa.domain.b()[0]) if pwa.domain.b().size else 1.5)
-    angle, constrained = bisect(feasible, 0.0, top, 4 if quick else 8)
+        attempts.append({"angle": float(angle), "success": result.success,
+                         "status": result.report.status})
+        if not result.success:
+            break
+        scan, constrained = float(angle), result
     angles = np.round(np.arange(0.0, 1.5001, 0.1 if quick else 0.02), 10)
     record = {"system": f"cartpole_{model}", "input_limit": limit,
+              "recovery_duration": RECOVERY_DURATION,
               "free": {"method": free.method, "rho": region.rho,
                        "binding": str(region.binding.row),
                        "certified_angle": region.largest_scaling(tilt)},
-              "constrained": {"method": method, "certified_angle": angle,
+              "constrained": {"method": method, "certified_angle": scan, "attempts": attempts,
                               "gamma": None if constrained is None else constrained.gamma}}
     for key, result in (("free", free), ("constrained", constrained)):
         if result is None:
             continue
         loop = cartpole.build_nonlinear_closed_loop(result.controller, input_limits=limits)
-        recovery = cartpole.recovery_region(loop, angles, np.zeros(1))
+        recovery = cartpole.recovery_region(loop, angles, np.zeros(1),
+                                            duration=RECOVERY_DURATION)
         interval = recovery.interval(0)
         record[key]["measured_recovery_angle"] = None if interval is None else interval[1]
     record["seconds"] = time.perf_counter() - start
