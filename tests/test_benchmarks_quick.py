@@ -50,3 +50,17 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
         assert r["num_transitions"] == expected
         assert r["build_time"] > 0 and r["solve_time"] > 0
     assert Path(document["plot"]).stat().st_size > 0
+
+
+def test_certified_regions_quick_writes_its_json(tmp_path):
+    document = load("certified_regions").run(quick=True, out=tmp_path)
+    saved = json.loads(Path(document["json"]).read_text())
+    records = {r["system"]: r for r in saved["records"]}
+    assert set(records) == {"bemporad_morari", "spring_wall", "pendulum_wall",
+                            "cartpole_linear", "cartpole_taylor"}
+    morari = records["bemporad_morari"]["SDP4_constrained"]
+    assert morari["success"] and morari["contains_9_9"]
+    assert morari["largest_input_in_region_and_runs"] <= 1.0
+    for name in ("cartpole_linear", "cartpole_taylor"):
+        assert records[name]["free"]["certified_angle"] > 0
+        assert records[name]["constrained"]["attempts"]

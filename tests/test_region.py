@@ -304,3 +304,13 @@ def test_transition_outside_s_bounds_the_region():
     successor = (pwa.A[1] + pwa.B[1] @ result.K[1]) @ x + pwa.c[1]
     assert pwa.cells[0].PointInSet(successor, 1e-7) and pwa.cells[1].PointInSet(x, 1e-9)
     assert 0 < region.rho < certified_region(result, pwa).rho
+
+
+def test_readme_region_example_runs():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = next(block for block in re.findall(r"```python\n(.*?)```", readme, re.S)
+                if "certified_region" in block)
+    exec(compile(code, "README.md", "exec"), {})
