@@ -7,7 +7,7 @@ import pytest
 from pydrake.geometry.optimization import HPolyhedron, VPolytope
 
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
-                         synthesize_pl)
+                         synthesize_pl, synthesize_pwa)
 from pwaqr_drake.region import ConstraintRow, RegionConstraints, certified_region
 from pwaqr_drake.systems import bemporad_morari, four_cell, spring_wall
 
@@ -36,6 +36,9 @@ CASES = {
     "spring_wall_input": (spring_wall.make_system, spring_wall.Q, spring_wall.R, "SDP2*",
                           (np.array([-4.0]), np.array([4.0])), None),
     "four_cell_domain": (four_cell_in_box, four_cell.Q, four_cell.R, "SDP2", None, None),
+    # The full-form V = x'P x + 2 q'x + r and u = K x + b of the PWA controller (29).
+    "spring_wall_pwa": (spring_wall.make_system, spring_wall.Q, spring_wall.R, "PWA",
+                        (np.array([-4.0]), np.array([4.0])), None),
 }
 
 
@@ -43,7 +46,8 @@ CASES = {
 def case(request):
     make, Q, R, method, inputs, states = CASES[request.param]
     pwa = make()
-    result = synthesize_pl(pwa, Q, R, method=method)
+    result = (synthesize_pwa(pwa, Q, R, max_iterations=3) if method == "PWA"
+              else synthesize_pl(pwa, Q, R, method=method))
     assert result.success, result.message
     region = certified_region(result, pwa, input_bounds=inputs, state_constraints=states)
     return request.param, pwa, result, region
@@ -102,36 +106,40 @@ def polygon_edges(H, h):
 
 
 def violating_polygons(region):
-    """``(mode, H, h)`` of every cell within the domain intersected with the violating side of
-    one constraint row: the sets whose least ``V`` the region's QPs compute."""
+    """``(mode, row, H, h)`` of every cell within the domain intersected with the violating
+    side of one constraint row: the sets whose least ``V`` the region's QPs compute."""
     pwa = region.pwa
     found = []
     for i in range(pwa.num_modes):
         H = np.vstack([pwa.cells[i].A(), pwa.domain.A()])
         h = np.concatenate([pwa.cells[i].b(), pwa.domain.b()])
-        for _, a_x, a_u, bound in region.constraints.rows(pwa, i):
+        for row, a_x, a_u, bound in region.constraints.rows(pwa, i):
             a = a_x + region.law.K[i].T @ a_u
             limit = bound - a_u @ region.law.b[i]
-            found.append((i, np.vstack([H, -a]), np.append(h, -limit)))
+            found.append((i, row, np.vstack([H, -a]), np.append(h, -limit)))
     return found
 
 
-def enumerated_level(region):
-    """The least ``V_i`` over every violating polygon, by enumerating its edges (``V_i`` is a
-    convex quadratic, so its minimum lies on an edge or at the free minimizer)."""
-    best = np.inf
-    for i, H, h in violating_polygons(region):
+def enumerated_levels(region):
+    """``{(mode, row): least V_i}`` over every violating polygon with an interior, by
+    enumerating its edges (``V_i`` is a convex quadratic, so its minimum lies on an edge or at
+    the free minimizer)."""
+    levels = {}
+    for i, row, H, h in violating_polygons(region):
+        if HPolyhedron(H, h).IsEmpty() or not np.all(h - H @ HPolyhedron(H, h).ChebyshevCenter()
+                                                       > 1e-9):
+            continue
         P, q, r = region.P[i], region.q[i], region.r[i]
         free = -np.linalg.solve(P, q)
-        if np.all(H @ free <= h + SLACK):
-            best = min(best, free @ P @ free + 2 * q @ free + r)
+        best = free @ P @ free + 2 * q @ free + r if np.all(H @ free <= h + SLACK) else np.inf
         for p0, p1 in polygon_edges(H, h):
             e = p1 - p0
             alpha, beta = e @ P @ e, e @ (P @ p0 + q)
             s = np.clip(-beta / alpha, 0.0, 1.0) if alpha > 0 else 0.0
             x = p0 + s * e
             best = min(best, x @ P @ x + 2 * q @ x + r)
-    return best
+        levels[(i, row)] = best
+    return levels
 
 
 def sampled_states(region, per_edge=20000, grid=401):
@@ -140,7 +148,7 @@ def sampled_states(region, per_edge=20000, grid=401):
     axes = [np.linspace(lower[k], upper[k], grid) for k in range(2)]
     samples = [np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)]
     s = np.linspace(0.0, 1.0, per_edge)[:, None]
-    for _, H, h in violating_polygons(region):
+    for _, _, H, h in violating_polygons(region):
         edges = polygon_edges(H, h)
         if edges:
             center = np.mean([p0 for p0, _ in edges], axis=0)
@@ -151,9 +159,14 @@ def sampled_states(region, per_edge=20000, grid=401):
 
 def test_level_equals_edge_enumeration(case):
     name, _, _, region = case
-    exact = enumerated_level(region)
+    exact = enumerated_levels(region)
     assert np.isfinite(region.rho), name
-    assert abs(region.rho - exact) <= 1e-9 * max(1.0, exact), (name, region.rho, exact)
+    assert abs(region.rho - min(exact.values())) <= 1e-9 * max(1.0, region.rho), name
+    # Every cell and row: the QP's level is the enumerated one; rows without one never bind.
+    found = {(c.mode, c.row): c.level for c in region.candidates}
+    assert set(found) == set(exact), name
+    for key, level in found.items():
+        assert abs(level - exact[key]) <= 1e-9 * max(1.0, abs(level)), (name, key)
 
 
 def test_level_is_the_largest_invariant_level_by_sampling_and_simulation(case):
@@ -186,7 +199,8 @@ def test_binding_state_attains_the_level_on_its_row(case):
     binding = region.binding
     x = binding.state
     assert pwa.cells[binding.mode].PointInSet(x, 1e-9)
-    V = x @ region.P[binding.mode] @ x
+    i = binding.mode
+    V = x @ region.P[i] @ x + 2 * region.q[i] @ x + region.r[i]
     assert V == pytest.approx(region.rho, rel=1e-12)
     assert region.closed and not binding.attained_inside
     assert region.contains(x) and not region.contains(1.001 * x)
