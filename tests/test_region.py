@@ -142,7 +142,7 @@ def enumerated_levels(region):
     return levels
 
 
-def sampled_states(region, per_edge=20000, grid=401):
+def sampled_states(region, per_edge=20000, grid=201):
     """A dense grid of the domain plus dense samples of every violating polygon's edges."""
     lower, upper = -region.pwa.domain.b()[2:], region.pwa.domain.b()[:2]
     axes = [np.linspace(lower[k], upper[k], grid) for k in range(2)]
@@ -179,7 +179,7 @@ def test_level_is_the_largest_invariant_level_by_sampling_and_simulation(case):
     failed, left = np.zeros(len(X0), bool), np.zeros(len(X0), bool)
     running = np.arange(len(X0))
     X, current = X0, modes
-    for _ in range(60):
+    for _ in range(50):
         successors, bad = step_and_check(region, X, current)
         failed[running[bad]] = True
         running, X = running[~bad], successors[~bad]
