@@ -18,6 +18,7 @@ and within which constraints (``docs/math.md``, "Certified regions"):
   that must be contained.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -535,6 +536,54 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None):
     r = getattr(result, "r", None) or (0.0,) * s
     return region_from_parts(pwa, result.controller, result.P, q, r, result.transitions,
                              constraints)
+
+
+def synthesis_constraints(pwa, method, x0, input_bounds, state_constraints, must_contain,
+                          region_level):
+    """The constraints of :func:`~pwaqr_drake.synthesize_pl` and the level of their LMIs.
+
+    Returns ``(constraints, level)``: ``level`` is the ``level`` argument of
+    :func:`add_constraint_lmis` (``region_level``, default 1; 1 for SDP4/SDP4*, whose
+    ellipsoid ``x' W^-1 x <= 1`` is ``{V <= gamma}``). For SDP4 with constraints ``x0`` joins
+    ``must_contain``: its region is ``{V <= gamma}``, which (22) makes contain ``x0``.
+
+    Raises
+    ------
+    MethodError
+        Constraints given to ``"stabilize"`` (its normalization ``W_i <= I`` fixes the scale
+        the constraints need); ``region_level`` without constraints, with SDP4, or not
+        positive.
+    ShapeError, ModelError
+        From :meth:`RegionConstraints.from_arguments`.
+    """
+    constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints,
+                                                   must_contain)
+    if constraints.active and method == "stabilize":
+        raise MethodError("'stabilize' normalizes W_i <= I, which fixes the scale the region "
+                          "constraints need; use a cost method (e.g. SDP4) with constraints")
+    scaled = method.rstrip("*") == "SDP4"
+    if region_level is not None and (scaled or not constraints.active):
+        raise MethodError("region_level goes with input_bounds/state_constraints/must_contain "
+                          "and a method with P = W^-1; SDP4 certifies the level gamma")
+    level = 1.0 if region_level is None else float(region_level)
+    if not level > 0:
+        raise MethodError(f"region_level must be positive; got {region_level!r}")
+    if constraints.active and scaled:
+        constraints = dataclasses.replace(
+            constraints, must_contain=np.vstack([constraints.must_contain, x0]))
+    return constraints, level
+
+
+def check_region(pwa, law, P, transitions, constraints, level):
+    """The post-solve check of a constrained PL synthesis: ``(region, problem)``.
+
+    ``region`` is the exact :class:`CertifiedRegion` of ``V = x'P_i x`` and ``law``;
+    ``problem`` is :meth:`CertifiedRegion.shortfall` at ``level`` (``""`` when it passes).
+    """
+    n, s = pwa.num_states, pwa.num_modes
+    region = region_from_parts(pwa, law, P, (np.zeros(n),) * s, (0.0,) * s, transitions,
+                               constraints)
+    return region, region.shortfall(level)
 
 
 def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):

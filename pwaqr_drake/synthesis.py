@@ -57,7 +57,7 @@ from .certificate import DEFAULT_TOLERANCE, certify
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
-from .region import RegionConstraints, add_constraint_lmis, region_from_parts
+from .region import add_constraint_lmis, check_region, synthesis_constraints
 from .solvers import SolveReport, make_options, make_solver, solver_status
 
 #: The methods of this module, with the paper's equation numbers.
@@ -493,8 +493,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         three the constraint LMIs of :func:`pwaqr_drake.region.add_constraint_lmis` are added
         (sufficient, not necessary: ``docs/math.md``), the gain refinement is skipped (its
         complementarity condition ignores them), and ``success`` also requires the exact
-        region (:func:`pwaqr_drake.region.certified_region`) to reach level 1 (``gamma``
-        for SDP4) and to contain ``must_contain``.
+        region (:func:`pwaqr_drake.region.certified_region`, in ``region``) to reach the
+        level (``region_level``, or ``gamma`` for SDP4) and to contain ``must_contain``.
     region_level : float, optional
         The level ``rho`` of ``V`` whose sublevel set the constraint LMIs certify, for the
         methods with ``P_i = W_i^{-1}`` (1 when omitted). Refused for SDP4/SDP4*, whose
@@ -517,22 +517,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         Badly shaped or inconsistent constraints.
     """
     x0 = _check_arguments(pwa, method, x0, slabs)
-    constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints,
-                                                   must_contain)
-    if constraints.active and method == "stabilize":
-        raise MethodError("'stabilize' normalizes W_i <= I, which fixes the scale the region "
-                          "constraints need; use a cost method (e.g. SDP4) with constraints")
-    scaled = method.rstrip("*") == "SDP4"
-    if region_level is not None and (scaled or not constraints.active):
-        raise MethodError("region_level goes with input_bounds/state_constraints/must_contain "
-                          "and a method with P = W^-1; SDP4 certifies the level gamma")
-    level = 1.0 if region_level is None else float(region_level)
-    if not level > 0:
-        raise MethodError(f"region_level must be positive; got {region_level!r}")
-    if constraints.active and scaled:
-        # SDP4's region is {V <= gamma}, which (22) makes contain x0: check it like the others.
-        constraints = dataclasses.replace(
-            constraints, must_contain=np.vstack([constraints.must_contain, x0]))
+    constraints, level = synthesis_constraints(pwa, method, x0, input_bounds, state_constraints,
+                                               must_contain, region_level)
     Q, R = pwa.per_mode_costs(Q, R)
     if isinstance(transitions, str):
         if transitions != "reachable":
@@ -553,7 +539,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     def solve_pass(T):
         start = time.perf_counter()
         formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups,
-                                   constraints, 1.0 if scaled else level)
+                                   constraints, level)
         times["build"] += time.perf_counter() - start
         result, seconds = formulation.solve(solver_instance, options)
         times["solve"] += seconds
@@ -649,14 +635,11 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
     region = None
     if constraints.active and success:
-        region = region_from_parts(pwa, law, P, (np.zeros(pwa.num_states),) * pwa.num_modes,
-                                   (0.0,) * pwa.num_modes, transitions,
-                                   constraints)
-        problem = region.shortfall(gamma if scaled else level)
-        if problem:
-            success, message = False, f"{said} and the {certificate.summary()}, but {problem}"
-        else:
-            message += f"; {region.summary()}"
+        region, problem = check_region(pwa, law, P, transitions, constraints,
+                                       level * (gamma if method.rstrip("*") == "SDP4" else 1.0))
+        success = not problem
+        message = (f"{message}; {region.summary()}" if success else
+                   f"{said} and the {certificate.summary()}, but {problem}")
     return PLSynthesisResult(
         method=method, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
         transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
