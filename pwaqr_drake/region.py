@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
-from .cells import _maximize
+from .cells import _maximize, _region, bounding_box
 from .errors import MethodError, ModelError, OutsideDomainError, ShapeError
 from .lmi import AffineBlockMatrix
 
@@ -267,11 +267,13 @@ class CertifiedRegion:
         Raises
         ------
         ShapeError
-            ``direction`` does not have shape ``(n,)``.
+            ``direction`` does not have shape ``(n,)`` or is zero.
         """
         d = np.asarray(direction, dtype=float)
         if d.shape != (self.pwa.num_states,):
             raise ShapeError(f"direction must have shape ({self.pwa.num_states},); got {d.shape}")
+        if not np.any(d):
+            raise ShapeError("direction must be nonzero")
         if not self.contains(np.zeros_like(d)):
             return 0.0
         intervals = []
@@ -323,7 +325,7 @@ class CertifiedRegion:
         if base.shape != (n,):
             raise ShapeError(f"point must have shape ({n},); got {base.shape}")
         if limits is None:
-            box = _bounding_box(self.pwa.domain.A(), self.pwa.domain.b())
+            box = bounding_box(self.pwa.domain.A(), self.pwa.domain.b())
             limits = [(box[0][k], box[1][k]) for k in dims]
             if not np.all(np.isfinite(limits)):
                 raise ShapeError("the domain is unbounded in the slice: give limits")
@@ -370,15 +372,6 @@ class CertifiedRegion:
                 f"binding: cell {self.binding.mode}, {self.binding.row}")
 
 
-def _bounding_box(H, h):
-    from .cells import bounding_box
-
-    box = bounding_box(H, h)
-    if box is None:
-        raise ModelError("the domain is empty")
-    return box
-
-
 def _ray_interval(slopes, bounds):
     """``{t >= 0 : t * slopes <= bounds}`` as ``(lo, hi)`` (``lo > hi`` when empty)."""
     lo, hi = 0.0, np.inf
@@ -390,12 +383,6 @@ def _ray_interval(slopes, bounds):
         elif b < 0:
             return 1.0, 0.0
     return lo, hi
-
-
-def _region(pwa, i):
-    """``(H, h)`` of cell ``i`` within the domain."""
-    return (np.vstack([pwa.cells[i].A(), pwa.domain.A()]),
-            np.concatenate([pwa.cells[i].b(), pwa.domain.b()]))
 
 
 def _least_value(P, q, H, h):

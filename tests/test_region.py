@@ -287,6 +287,8 @@ def test_bad_constraints_are_refused():
     region = certified_region(result, pwa)
     with pytest.raises(ShapeError, match=r"direction must have shape \(2,\)"):
         region.largest_scaling(np.ones(3))
+    with pytest.raises(ShapeError, match="direction must be nonzero"):
+        region.largest_scaling(np.zeros(2))
 
 
 def test_plot_slice_draws_the_region(tmp_path):
@@ -304,6 +306,12 @@ def test_plot_slice_draws_the_region(tmp_path):
     figure.savefig(tmp_path / "slice.png")
     plt.close(figure)
     assert (tmp_path / "slice.png").stat().st_size > 0
+    with pytest.raises(ShapeError, match=r"point must have shape \(2,\)"):
+        region.plot_slice(ax, point=np.zeros(3))
+    line = PiecewiseAffineSystem.from_linear(0.5 * np.eye(2), np.eye(2))
+    unbounded = certified_region(synthesize_pl(line, np.eye(2), np.eye(2)), line)
+    with pytest.raises(ShapeError, match="unbounded in the slice: give limits"):
+        unbounded.plot_slice(ax)
 
 
 def test_transition_outside_s_bounds_the_region():
