@@ -71,7 +71,9 @@ class RegionConstraints:
 
     Build with :meth:`from_arguments`. ``input_lower``/``input_upper`` hold ``-inf``/``inf``
     for unlimited inputs; ``G`` has no rows when there are no state constraints;
-    ``must_contain`` has shape ``(p, n)``.
+    ``must_contain`` has shape ``(p, n)``. ``multipliers`` (synthesis only,
+    :func:`cell_multipliers`) maps ``(mode, row)`` to the cell multipliers ``nu >= 0`` with
+    which :func:`add_constraint_lmis` aggregates that row with the cell's facets.
     """
 
     input_lower: np.ndarray
@@ -79,6 +81,7 @@ class RegionConstraints:
     G: np.ndarray
     g: np.ndarray
     must_contain: np.ndarray
+    multipliers: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_arguments(cls, pwa, input_bounds=None, state_constraints=None, must_contain=None):
@@ -573,6 +576,60 @@ def check_region(pwa, law, P, transitions, constraints, level):
     return region, region.shortfall(level)
 
 
+def _aggregate(nu, H, h, a_x, a_u, bound, groups):
+    """``(a_x - H'nu, b - nu'h)``: the row aggregated with the cell's facets ``H x <= h``.
+
+    For ``x`` in the cell, ``a'x = (a - H'nu)'x + nu'H x <= (a - H'nu)'x + nu'h``, so the
+    aggregated row on the whole ellipsoid implies the row on its piece in the cell, for any
+    ``nu >= 0``. Facets that would link the row to another group are dropped (``nu = 0``
+    there is equally valid), and so is ``nu`` when it leaves no positive bound.
+    """
+    if nu is None:
+        return a_x, bound
+    own = {g for g, (x, u) in enumerate(groups) if np.any(a_x[x]) or np.any(a_u[u])}
+    states = np.concatenate([groups[g][0] for g in own]) if own else np.zeros(0, int)
+    outside = np.ones(H.shape[1], bool)
+    outside[states] = False
+    nu = np.where(np.any(H[:, outside] != 0, axis=1), 0.0, nu)
+    if not bound - nu @ h > 0:
+        return a_x, bound
+    return a_x - H.T @ nu, bound - nu @ h
+
+
+def cell_multipliers(pwa, constraints, W, Y, level=1.0):
+    """``constraints`` with the best cell multipliers for the solution ``(W, Y)``.
+
+    For mode ``i`` and row ``alpha'x <= beta`` (``alpha = a_x + K_i'a_u``, ``K_i = Y_i W_i^-1``),
+    the largest ``alpha'x`` over ``{x' W_i^-1 x <= level} ∩ X_i`` is, by Lagrange duality,
+    ``min_(nu >= 0) sqrt(level (alpha - H'nu)' W_i (alpha - H'nu)) + nu'h`` (a small SOCP,
+    solved by Clarabel); its minimizer ``nu`` aggregates the row with the cell's facets in the
+    next pass (``docs/math.md``). ``(W, Y)`` stays feasible for the aggregated rows, so the
+    next pass can only improve on it. Rows whose SOCP fails keep ``nu = 0``.
+    """
+    multipliers = {}
+    for i in range(pwa.num_modes):
+        H, h = _region(pwa, i)
+        K = np.linalg.solve(W[i], Y[i].T).T
+        factor = np.linalg.cholesky(level * 0.5 * (W[i] + W[i].T))
+        for k, (_, a_x, a_u, _) in enumerate(constraints.rows(pwa, i)):
+            alpha = a_x + K.T @ a_u
+            prog = MathematicalProgram()
+            t = prog.NewContinuousVariables(1, "t")
+            nu = prog.NewContinuousVariables(len(h), "nu")
+            prog.AddBoundingBoxConstraint(0.0, np.inf, nu)
+            # [t; L'(alpha - H'nu)] in the Lorentz cone, with L L' = level W_i.
+            lorentz = np.zeros((1 + len(alpha), 1 + len(h)))
+            lorentz[0, 0] = 1.0
+            lorentz[1:, 1:] = -factor.T @ H.T
+            prog.AddLorentzConeConstraint(lorentz, np.concatenate([[0.0], factor.T @ alpha]),
+                                          np.concatenate([t, nu]))
+            prog.AddLinearCost(np.concatenate([[1.0], h]), 0.0, np.concatenate([t, nu]))
+            result = ClarabelSolver().Solve(prog)
+            if result.is_success():
+                multipliers[(i, k)] = np.maximum(result.GetSolution(nu), 0.0)
+    return dataclasses.replace(constraints, multipliers=multipliers)
+
+
 def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
     """Add the constraint LMIs of ``docs/math.md`` to a synthesis program.
 
@@ -584,7 +641,9 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
     ``sqrt(level r W'^-1 r')``), and a state ``x0`` of mode ``i = mode_of(x0)`` lies in it
     when ``[1 - m, z'; z, W'_i] >= 0`` with ``z = T_i^-1 x0 / sqrt(level)``; ``m`` is
     :data:`CONSTRAINT_MARGIN`. With ``P_i = W_i^{-1}`` that ellipsoid is ``{V_i <= level}``;
-    with SDP4's ``P_i = gamma W_i^{-1}`` and ``level = 1`` it is ``{V_i <= gamma}``.
+    with SDP4's ``P_i = gamma W_i^{-1}`` and ``level = 1`` it is ``{V_i <= gamma}``. Rows with
+    ``constraints.multipliers`` are first aggregated with the cell's facets (:func:`_aggregate`),
+    which imposes them on the piece in the cell rather than on the whole ellipsoid.
 
     Raises
     ------
@@ -595,7 +654,10 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
     """
     scale = 1.0 - CONSTRAINT_MARGIN
     for i in range(pwa.num_modes):
-        for row, a_x, a_u, bound in constraints.rows(pwa, i):
+        H, h = _region(pwa, i)
+        for k, (row, a_x, a_u, bound) in enumerate(constraints.rows(pwa, i)):
+            a_x, bound = _aggregate(constraints.multipliers.get((i, k)), H, h, a_x, a_u, bound,
+                                    groups)
             if not bound > 0:
                 raise MethodError(
                     f"mode {i}: the {row} has bound {bound:.3g} <= 0 at the origin, so no "

@@ -57,7 +57,7 @@ from .certificate import DEFAULT_TOLERANCE, certify
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
-from .region import add_constraint_lmis, check_region, synthesis_constraints
+from .region import add_constraint_lmis, cell_multipliers, check_region, synthesis_constraints
 from .solvers import SolveReport, make_options, make_solver, solver_status
 
 #: The methods of this module, with the paper's equation numbers.
@@ -576,6 +576,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     refined = False
     feasibility = method in ("SDP3", "SDP3*", "stabilize")
     if refine and not feasibility and all(_is_positive_definite(w) for w in W):
+        if constraints.active:
+            constraints = cell_multipliers(pwa, constraints, W, Y, level)
         second = solve_pass([np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
         # A failed recentred pass leaves the first, still valid, solution in place.
         if second[2].solved:

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from test_region import modes_of, step_and_check, values
+from test_region import modes_of, polygon_edges, step_and_check, values
 
 import pwaqr_drake.region as region_module
 from pwaqr_drake import MethodError, PiecewiseAffineSystem, box, synthesize_pl
@@ -160,3 +160,42 @@ def test_successor_rows_keep_the_region_in_the_domain():
     assert result.success, result.message
     assert result.region.binding.row.kind == "successor"
     assert result.region.contains(np.array([0.0, 0.5]))
+
+
+def test_cell_multipliers_give_the_largest_row_value_on_the_piece():
+    # Lagrange duality: min_nu sqrt((a - H'nu)' W (a - H'nu)) + nu'h = max a'x over the
+    # ellipsoid x' W^-1 x <= 1 within the cell; compared with a dense sampling of that piece.
+    pwa = bemporad_morari.make_system()
+    result = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]), input_bounds=None)
+    constraints = region_module.RegionConstraints.from_arguments(pwa, bemporad_morari.INPUT_BOUNDS)
+    with_nu = region_module.cell_multipliers(pwa, constraints, result.W, result.Y)
+    angles = np.linspace(0.0, 2 * np.pi, 20001)
+    circle = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    for i in range(2):
+        L = np.linalg.cholesky(result.W[i])
+        H, h = region_module._region(pwa, i)
+        # The ellipse (filled) and the cell's edges: the maximum is on one of their boundaries.
+        t = np.linspace(0.0, 1.0, 20001)[:, None]
+        pieces = np.vstack([s * circle @ L.T for s in np.linspace(0.0, 1.0, 101)]
+                           + [p0 + t * (p1 - p0) for p0, p1 in polygon_edges(H, h)])
+        inside = np.einsum("ka,ab,kb->k", pieces, np.linalg.inv(result.W[i]), pieces) <= 1.0
+        pieces = pieces[inside & np.all(pieces @ H.T <= h + 1e-12, axis=1)]
+        K = result.K[i]
+        for k, (_, a_x, a_u, _) in enumerate(constraints.rows(pwa, i)):
+            alpha = a_x + K.T @ a_u
+            nu = with_nu.multipliers[(i, k)]
+            d = alpha - H.T @ nu
+            dual = np.sqrt(d @ result.W[i] @ d) + nu @ h
+            sampled = np.max(pieces @ alpha)
+            whole = np.sqrt(alpha @ result.W[i] @ alpha)
+            assert sampled - 1e-7 * whole <= dual <= sampled + 1e-4 * whole, (i, k)
+            assert dual <= whole * (1 + 1e-7)
+
+
+def test_cell_multipliers_only_improve_the_constrained_optimum(monkeypatch):
+    with_nu = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
+    monkeypatch.setattr("pwaqr_drake.synthesis.cell_multipliers",
+                        lambda pwa, constraints, W, Y, level: constraints)
+    without = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
+    assert with_nu.success and without.success
+    assert with_nu.gamma < without.gamma * (1 - 1e-3)
