@@ -14,8 +14,9 @@ and within which constraints (``docs/math.md``, "Certified regions"):
 * :func:`add_constraint_lmis` imposes sufficient conditions for ``rho* >= 1`` (``>= gamma``
   for SDP4) and for given states to lie in ``L`` as LMIs in the paper's ``(W_i, Y_i)``:
   ``[b^2, r(W_i, Y_i); *, W_i] >= 0`` for each row, on the whole ellipsoid
-  ``x' W_i^{-1} x <= 1`` (so conservative), and ``[1, x0'; x0, W_i] >= 0`` for each state
-  that must be contained.
+  ``x' W_i^{-1} x <= 1``, and ``[1, x0'; x0, W_i] >= 0`` for each state that must be
+  contained; :func:`cell_multipliers` then aggregates each row with its cell's facets, so
+  that the recentred pass imposes it on the piece in the cell.
 """
 
 import dataclasses
