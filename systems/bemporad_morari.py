@@ -6,11 +6,11 @@ set by the sign of ``x_1``, with an input that pushes ``x_2``:
     ``x+ = 0.8 [cos a, -sin a; sin a, cos a] x + [0; 1] u``,
     ``a = pi/3`` for ``x_1 >= 0`` (mode 0), ``a = -pi/3`` for ``x_1 <= 0`` (mode 1),
 
-on the box ``|x_1|, |x_2| <= 10`` with the input limit ``|u| <= 1``. Each mode alone is
-stable (eigenvalues ``0.8 e^{+-i a}``), but the switched system is not: a state near the
-``x_2`` axis is rotated alternately towards and away from it, and the free response leaves
-the box (from ``[10, 10]`` one step of mode 0 reaches ``x_2 = 10.9``). Both cells contain the
-origin and the modes are linear, so every method applies (SDP1-SDP4 included).
+on the box ``|x_1|, |x_2| <= 10`` with the input limit ``|u| <= 1``. Both modes shrink the
+Euclidean norm by 0.8 per step, so the free response converges, but the box is not
+invariant: from ``[10, 10]`` one step of mode 0 reaches ``x_2 = 10.93``, and only an input
+``u <= -0.93`` keeps it inside. Both cells contain the origin and the modes are linear, so
+every method applies (SDP1-SDP4 included).
 
 The limit is the point of the example: the unconstrained SDP2 controller commands
 ``|u| ~ 7`` from ``[9, 9]``; :func:`synthesize` imposes ``|u| <= 1`` on its certified region
