@@ -14,17 +14,18 @@ from .errors import (CostError, MethodError, ModelError, OutsideDomainError, Pwa
 from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
+from .region import CertifiedRegion, certified_region
 from .synthesis import METHODS, PLSynthesisResult, synthesize_pl
 from .taylor import check_partition, taylor_pwa
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "ClosedLoop", "CostError", "METHODS", "MethodError", "ModelError",
-    "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisResult",
-    "PiecewiseAffineControlLaw",
+    "Certificate", "CertifiedRegion", "ClosedLoop", "CostError", "METHODS", "MethodError",
+    "ModelError", "OperatingPoint", "OutsideDomainError", "PLSynthesisResult",
+    "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certify", "check_partition", "record_to_html", "synthesize_pl", "synthesize_pwa", "taylor_pwa",
-    "whole_space",
+    "certified_region", "certify", "check_partition", "record_to_html", "synthesize_pl",
+    "synthesize_pwa", "taylor_pwa", "whole_space",
 ]
