@@ -269,6 +269,8 @@ def test_bad_constraints_are_refused():
         certified_region(result, pwa, input_bounds=(np.array([-1.0]), np.array([1.0, 2.0])))
     with pytest.raises(ShapeError, match="must be a pair"):
         certified_region(result, pwa, input_bounds=np.array([1.0]))
+    with pytest.raises(ModelError, match="u_min has NaN entries"):
+        certified_region(result, pwa, input_bounds=(np.array([np.nan]), np.array([1.0])))
     with pytest.raises(ModelError, match="u_min > u_max for inputs"):
         certified_region(result, pwa, input_bounds=(np.array([1.0]), np.array([-1.0])))
     with pytest.raises(ShapeError, match=r"G must have shape \(k, 2\)"):
