@@ -15,18 +15,20 @@ from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
 from .simulation import simulate_closed_loop
+from .region import CertifiedRegion, certified_region
 from .synthesis import METHODS, PLSynthesisResult, synthesize_pl
 from .taylor import check_partition, taylor_pwa
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "CertificateOptions", "ClosedLoop", "CostError", "LinearQuadraticRegulator",
-    "METHODS", "MethodError", "ModelError", "OperatingPoint", "OptionError",
-    "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",
-    "PiecewiseAffineControlLaw",
+    "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
+    "LinearQuadraticRegulator", "METHODS", "MethodError", "ModelError", "OperatingPoint",
+    "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
+    "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certify", "check_partition", "lqr", "record_to_html", "simulate_closed_loop", "synthesize_pl",
+    "certified_region", "certify", "check_partition", "lqr", "record_to_html",
+    "simulate_closed_loop", "synthesize_pl",
     "synthesize_pwa", "taylor_pwa", "whole_space",
 ]

@@ -62,6 +62,8 @@ from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
 from .records import renamed_attribute
+from .region import (CertifiedRegion, add_constraint_lmis, cell_multipliers, check_region,
+                     synthesis_constraints)
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
@@ -116,6 +118,9 @@ class PLSynthesisResult:
         The certified control law ``u = K_i x``; None unless ``success`` (``K`` and ``P``
         stay available for inspection). The controller *System* that runs it in a Diagram
         is :class:`pwaqr_drake.PiecewiseLinearController`.
+    region : CertifiedRegion or None
+        With ``input_bounds``, ``state_constraints`` or ``must_contain``: the certified region
+        of :mod:`pwaqr_drake.region` under those constraints, checked after the solve.
     """
 
     method: str
@@ -135,6 +140,7 @@ class PLSynthesisResult:
     success: bool
     message: str
     law: PiecewiseAffineControlLaw | None
+    region: CertifiedRegion | None = None
 
     def __repr__(self) -> str:
         return (f"PLSynthesisResult(method={self.method!r}, success={self.success}, "
@@ -161,14 +167,16 @@ def _cost_factor(Q):
     return (vectors[:, keep] * np.sqrt(eigenvalues[keep])).T
 
 
-def decoupled_groups(pwa, Q, R, x0=None, slabs=None):
+def decoupled_groups(pwa, Q, R, x0=None, slabs=None, coupled=()):
     """Partition the states and inputs into groups that no data of the SDP couples.
 
     Two states (or a state and an input) are coupled when an entry of some ``A_i``,
     ``B_i``, ``Q_i`` or ``R_i`` links them, when both carry an affine term ``c_i`` or a
     slab row ``F`` of the same mode (they share the constant row of (19)/(20)), or when
-    both are nonzero in ``x0`` (the start block of (18)/(25)). The groups are the
-    connected components. If every datum is block diagonal in them, the LMIs of every
+    both are nonzero in ``x0`` (the start block of (18)/(25)), or when both are in one set of
+    ``coupled`` (the states a constraint row links: a row's LMI over several groups is one
+    condition on their sum, :meth:`~pwaqr_drake.region.RegionConstraints.coupled_states`).
+    The groups are the connected components. If every datum is block diagonal in them, the LMIs of every
     method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
     restricted to the same blocks, and the restriction loses nothing: the principal
     submatrices of a feasible ``(W, Y)`` are feasible and carry the same objective
@@ -211,6 +219,8 @@ def decoupled_groups(pwa, Q, R, x0=None, slabs=None):
         join(shared)
     if x0 is not None:
         join(np.flatnonzero(x0))
+    for states in coupled:
+        join(states)
     roots = [find(a) for a in range(n)]
     groups = [(np.array([a for a in range(n) if roots[a] == r]),
                np.array([u for u in range(m) if find(n + u) == r], dtype=int))
@@ -244,7 +254,8 @@ class _Formulation:
     the block size in Clarabel, gets several times cheaper.
     """
 
-    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups):
+    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups, constraints,
+                 level):
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
         self.slab_modes = set(slabs)
         prog = MathematicalProgram()
@@ -321,6 +332,8 @@ class _Formulation:
                     bound.add(0, 0, W, left=-np.eye(len(x)))
                     bound.bind(prog)
             prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
+        if constraints.active:
+            add_constraint_lmis(prog, pwa, constraints, self.W, self.Y, T, groups, level)
 
     def _add_cost_rows(self, block, first, i, g, C, R_half):
         """Rows ``C_i W_i`` and ``R_i^{1/2} Y_i`` with their identity (``gamma I`` for SDP4)
@@ -553,7 +566,8 @@ class _ProgressPrinter:
 def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=None,
                   solver=None, solver_options=None, refine=True, precondition=True,
                   decouple=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0,
-                  verbose=False) -> PLSynthesisResult:
+                  verbose=False, input_bounds=None, state_constraints=None, must_contain=None,
+                  region_level=None) -> PLSynthesisResult:
     """Synthesize a PL control law ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
@@ -598,6 +612,25 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     verbose : bool or float
         Print the solver's iterations to stderr: ``True`` from the start, a number of
         seconds to start once a pass has run that long (the command line uses 3).
+    input_bounds : (array_like, array_like), optional
+        ``(u_min, u_max)`` (shape ``(m,)`` each, entries may be infinite) to hold on the
+        certified region.
+    state_constraints : (array_like, array_like), optional
+        ``(G, g)``: ``G x <= g`` to hold on the certified region.
+    must_contain : array_like, optional
+        States, shape ``(p, n)``, that must lie in the certified region. With any of these
+        three the constraint LMIs of :func:`pwaqr_drake.region.add_constraint_lmis` are added
+        (sufficient, not necessary: ``docs/math.md``), the recentred pass is always solved
+        (it carries the cell multipliers of :func:`pwaqr_drake.region.cell_multipliers`),
+        the gain refinement is skipped (its complementarity condition ignores them), and
+        ``success`` also requires the exact region
+        (:func:`pwaqr_drake.region.certified_region`, in ``region``) to reach the level
+        (``region_level``, or ``gamma`` for SDP4) and to contain ``must_contain``.
+    region_level : float, optional
+        The level ``rho`` of ``V`` whose sublevel set the constraint LMIs certify, for the
+        methods with ``P_i = W_i^{-1}`` (1 when omitted). Refused for SDP4/SDP4*, whose
+        level is their ``gamma`` (``P_i = gamma W_i^{-1}``): minimizing ``gamma`` with
+        ``x0`` and ``must_contain`` in ``{V <= gamma}`` is the natural constrained problem.
 
     Returns
     -------
@@ -609,10 +642,15 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     ------
     MethodError
         Unknown method, an affine mode given to an unstarred method, ``x0`` missing or
-        superfluous, slabs given to an unstarred method, solver unavailable.
+        superfluous, slabs given to an unstarred method, solver unavailable, constraints
+        given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
+    ShapeError, ModelError
+        Badly shaped or inconsistent constraints.
     """
     method = get_method(method)
     x0 = _check_arguments(pwa, method, x0, slabs)
+    constraints, level = synthesis_constraints(pwa, method, x0, input_bounds, state_constraints,
+                                               must_contain, region_level)
     Q, R = pwa.per_mode_costs(Q, R)
     if isinstance(transitions, str):
         if transitions != "reachable":
@@ -629,13 +667,14 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         printer = _ProgressPrinter(0.0 if verbose is True else float(verbose))
     solver_name, solver_instance = make_solver(solver, progress=printer)
     options = make_options(solver_name, solver_instance, solver_options)
-    groups = (decoupled_groups(pwa, Q, R, x0, slabs) if decouple
+    groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa)) if decouple
               else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
     passes = []
 
     def solve_pass(kind, T, scale=1.0):
         start = time.perf_counter()
-        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups)
+        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups,
+                                   constraints, level)
         build = time.perf_counter() - start
         if printer is not None:
             printer.label = f"{method.name} {kind} pass"
@@ -675,12 +714,17 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         if report.solved:
             break
     if not report.solved:
+        note = ("; the constraint LMIs (input_bounds, state_constraints, must_contain) are "
+                "sufficient conditions and may make the problem infeasible"
+                if constraints.active and "Infeasible" in report.solution_result else "")
         return failure(report, f"solver {solver_name} failed: {report.solution_result} "
-                               f"({report.status})")
+                               f"({report.status}){note}")
     W, Y, Wp, gamma, beta = formulation.values(result)
     recentred = False
     if (refine and not method.feasibility_only and all(_is_positive_definite(w) for w in W)
-            and max(_condition(w) for w in Wp) > RECENTRE_ABOVE):
+            and (constraints.active or max(_condition(w) for w in Wp) > RECENTRE_ABOVE)):
+        if constraints.active:
+            constraints = cell_multipliers(pwa, constraints, W, Y, level)
         second = solve_pass("recentred", [np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
         # A failed recentred pass leaves the first, still valid, solution in place; the
         # report keeps that pass's status and lists both passes.
@@ -729,8 +773,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
 
     law, certificate = check(K)
     gains_refined = False
-    weights = (formulation.gain_weights(result, Wp) if refine and not method.feasibility_only
-               else None)
+    weights = (formulation.gain_weights(result, Wp)
+               if refine and not method.feasibility_only and not constraints.active else None)
     if weights:
         refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
         if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
@@ -739,9 +783,16 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
             Y = [k @ w for k, w in zip(K, W)]
     success = certificate.passed
     message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
+    region = None
+    if constraints.active and success:
+        region, problem = check_region(pwa, law, P, transitions, constraints,
+                                       level * (gamma if method.gamma_scaling else 1.0))
+        success = not problem
+        message = (f"{message}; {region.summary()}" if success else
+                   f"{said} and the {certificate.summary()}, but {problem}")
     return PLSynthesisResult(
         method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
         transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
         report=report, certificate=certificate, recentred=recentred,
         gains_refined=gains_refined, success=success, message=message,
-        law=law if success else None)
+        law=law if success else None, region=region)
