@@ -15,7 +15,7 @@ synthesis (SDP4 / SDP4* with ``input_bounds=`` and the state to recover in ``x0`
   the upright linearization, SDP2* on the multi-mode Taylor PWA) under the limit and of the
   constrained SDP4 / SDP4* (a scan of ``x0 = [0, theta, 0, 0]``), vs the largest angle from
   which Drake's nonlinear cart-pole recovers with the saturated controllers (the criterion of
-  ``pwaqr_drake.systems.cartpole.recovery_region``, cart offset 0, within
+  ``pwaqr_drake.experiments.cartpole.recovery_region``, cart offset 0, within
   ``RECOVERY_DURATION``). A certified region is a
   statement about the PWA model, not about the nonlinear plant.
 
@@ -36,6 +36,7 @@ import numpy as np
 
 from pwaqr_drake import synthesize_pl
 from pwaqr_drake.region import certified_region
+from pwaqr_drake.experiments import cartpole as cartpole_experiment
 from pwaqr_drake.systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
 
 WALL_LIMIT = 4.0
@@ -140,8 +141,8 @@ def wall_record(name, module, quick):
 
 
 CARTPOLE_MODELS = {
-    "linear": (cartpole.make_system, cartpole.synthesize_lqr, "SDP4"),
-    "taylor": (cartpole.make_taylor_system, lambda: cartpole.synthesize_taylor(), "SDP4*"),
+    "linear": (cartpole.make_system, cartpole_experiment.synthesize_lqr, "SDP4"),
+    "taylor": (cartpole.make_taylor_system, lambda: cartpole_experiment.synthesize_taylor(), "SDP4*"),
 }
 
 
@@ -178,7 +179,7 @@ def cartpole_record(quick, limit, model):
         if result is None:
             continue
         loop = cartpole.build_nonlinear_closed_loop(result.law, input_limits=limits)
-        recovery = cartpole.recovery_region(loop, angles, np.zeros(1),
+        recovery = cartpole_experiment.recovery_region(loop, angles, np.zeros(1),
                                             duration=RECOVERY_DURATION)
         interval = recovery.interval(0)
         record[key]["measured_recovery_angle"] = None if interval is None else interval[1]

@@ -151,6 +151,16 @@ def _matrix_rows(builder, columns, coefficients, constant, n):
     return entries, rhs
 
 
+def _refuse_others(every, supported, what):
+    """Raise :class:`UnsupportedProgramError` naming the types of ``every`` binding that is
+    not in ``supported``."""
+    if len(every) != len(supported):
+        known = set(supported)
+        kinds = sorted({type(b.evaluator()).__name__ for b in every if b not in known})
+        raise UnsupportedProgramError(f"the conic back end cannot hold {what} of type "
+                                      + ", ".join(kinds))
+
+
 def to_conic(prog: MathematicalProgram) -> ConicProblem:
     """The conic standard form of ``prog`` (module docstring).
 
@@ -169,24 +179,12 @@ def to_conic(prog: MathematicalProgram) -> ConicProblem:
             raise UnsupportedProgramError(
                 f"variable {v.get_name()} is {v.get_type().name}: the conic back end solves "
                 "continuous programs only (use a mixed-integer solver)")
-    supported_constraints = (
-        list(prog.linear_equality_constraints()) + list(prog.linear_constraints())
-        + list(prog.bounding_box_constraints()) + list(prog.linear_matrix_inequality_constraints())
-        + list(prog.positive_semidefinite_constraints()) + list(prog.lorentz_cone_constraints())
-        + list(prog.rotated_lorentz_cone_constraints()))
-    if len(prog.GetAllConstraints()) != len(supported_constraints):
-        known = set(supported_constraints)
-        other = [b for b in prog.GetAllConstraints() if b not in known]
-        raise UnsupportedProgramError(
-            "the conic back end cannot hold "
-            + ", ".join(sorted({type(b.evaluator()).__name__ for b in other})))
-    supported_costs = list(prog.linear_costs()) + list(prog.quadratic_costs())
-    if len(prog.GetAllCosts()) != len(supported_costs):
-        known = set(supported_costs)
-        other = [b for b in prog.GetAllCosts() if b not in known]
-        raise UnsupportedProgramError(
-            "the conic back end cannot hold costs of type "
-            + ", ".join(sorted({type(b.evaluator()).__name__ for b in other})))
+    _refuse_others(prog.GetAllConstraints(), (
+        *prog.linear_equality_constraints(), *prog.linear_constraints(),
+        *prog.bounding_box_constraints(), *prog.linear_matrix_inequality_constraints(),
+        *prog.positive_semidefinite_constraints(), *prog.lorentz_cone_constraints(),
+        *prog.rotated_lorentz_cone_constraints()), "constraints")
+    _refuse_others(prog.GetAllCosts(), (*prog.linear_costs(), *prog.quadratic_costs()), "costs")
 
     builder = _Builder(prog)
     builder.num_variables = num = prog.num_vars()

@@ -17,6 +17,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import __version__
+from .methods import get_method
 from .synthesis import synthesize_pl
 
 
@@ -52,12 +53,13 @@ def four_cell(out_dir, quick):
             rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", "FAILED",
                             system.PAPER_COSTS[run.method], run.message))
             continue
-        note = "feasibility SDP: solver dependent" if run.method == "SDP3" else ""
+        note = ("feasibility SDP: solver dependent" if get_method(run.method).feasibility_only
+                else "")
         rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", round(run.cost, 4),
                         system.PAPER_COSTS[run.method], note))
         rows.append(Row("four_cell", f"{run.method} certified bound from [-4, -5]",
                         round(run.bound, 4),
-                        system.PAPER_GAMMA if run.method in experiment.NEEDS_X0 else None))
+                        system.PAPER_GAMMA if get_method(run.method).needs_x0 else None))
     return rows
 
 

@@ -13,17 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm.auto import tqdm
 
-from .errors import MethodError, ShapeError
+from .errors import ShapeError
 from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
 from .simulation import simulate_closed_loop
-from .synthesis import METHODS, synthesize_pl
+from .methods import get_method
+from .synthesis import synthesize_pl
 
 #: The controllers compared in Fig. 4.
 FIG4_METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
-#: Methods whose SDP depends on the initial state (solved once per state), with their
-#: cell-bounded variants "SDP1*" and "SDP4*".
-PER_STATE_METHODS = ("SDP1", "SDP4")
 
 
 @dataclass(frozen=True)
@@ -148,7 +146,7 @@ def sweep(pwa: PiecewiseAffineSystem, Q, R, initial_states, methods=FIG4_METHODS
     Q, R : cost matrices of (12)
     initial_states : array_like, shape (k, n)
     methods : sequence of str
-        A subset of :data:`pwaqr_drake.synthesis.METHODS`.
+        A subset of :data:`pwaqr_drake.methods.METHODS`.
     max_steps, tol :
         Passed to :func:`closed_loop_cost`.
     executor : optional
@@ -170,15 +168,14 @@ def sweep(pwa: PiecewiseAffineSystem, Q, R, initial_states, methods=FIG4_METHODS
         ``initial_states`` is not a (k, n) array.
     """
     methods = tuple(methods)
-    for method in methods:
-        if method not in METHODS:
-            raise MethodError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    records = {m: get_method(m) for m in methods}
     states = np.asarray(initial_states, dtype=float)
     if states.ndim != 2 or states.shape[1] != pwa.num_states or not len(states):
         raise ShapeError(f"initial_states must have shape (k, {pwa.num_states}) with k >= 1; "
                          f"got {states.shape}")
     options = dict(synthesis_options or {})
-    per_state = {m: m.rstrip("*") in PER_STATE_METHODS for m in methods}
+    # The methods whose SDP depends on the initial state are solved once per state.
+    per_state = {m: records[m].needs_x0 for m in methods}
     shared = {m: synthesize_pl(pwa, Q, R, method=m, **options)
               for m in methods if not per_state[m]}
     tasks, slots = [], []

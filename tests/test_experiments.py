@@ -23,7 +23,7 @@ def test_four_cell_reproduces_the_papers_costs_and_gamma(four_cell_result):
     assert all(run.success for run in runs.values())
     for method in ("SDP1", "SDP2", "SDP4"):
         assert runs[method].cost == pytest.approx(system.PAPER_COSTS[method], abs=2e-3)
-    for method in four_cell.NEEDS_X0:
+    for method in ("SDP1", "SDP4"):
         assert runs[method].bound == pytest.approx(system.PAPER_GAMMA, abs=2e-3)
     # Every cost is within its certificate's bound (14).
     assert all(run.cost <= run.bound * (1 + 1e-9) for run in runs.values())

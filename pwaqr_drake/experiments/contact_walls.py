@@ -18,6 +18,7 @@ import numpy as np
 
 from pwaqr_drake.cells import automatic_slabs
 from pwaqr_drake.evaluation import ClosedLoopRuns, initial_states_in_domain, run_closed_loop
+from pwaqr_drake.methods import get_method
 from pwaqr_drake.pwa import PiecewiseAffineSystem
 from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
 from pwaqr_drake.systems import pendulum_wall, spring_wall
@@ -28,8 +29,6 @@ SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
 #: Fixed initial states; both lie in the wall cell (also those of tests/test_contact_walls.py).
 X0 = {"spring_wall": np.array([2.0, 0.0]), "pendulum_wall": np.array([0.2, 0.5])}
 METHODS = ("SDP1*", "SDP2*", "SDP3*", "SDP4*", "stabilize")
-#: SDP1* and SDP4* are solved for the fixed x0 (their objective depends on it).
-NEEDS_X0 = ("SDP1*", "SDP4*")
 #: Steps simulated per run: every certified closed loop here is below CONVERGED well before.
 STEPS = 400
 #: A run has converged when ``|x_STEPS| <= CONVERGED``; the remaining cost is then
@@ -147,7 +146,7 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
                   x0: np.ndarray) -> tuple[MethodRecord, PLSynthesisResult]:
     """Synthesize one method and evaluate it from ``x0``."""
     result = synthesize_pl(pwa, module.Q, module.R, method=method,
-                           x0=x0 if method in NEEDS_X0 else None)
+                           x0=x0 if get_method(method).needs_x0 else None)
     certificate = result.certificate
     cost = hits = bound = None
     if result.success:
@@ -155,7 +154,7 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
         cost = _finite_or_none(costs_with_failures(runs)[0])
         hits = bool(runs.visiting(WALL_MODE)[0])
         # "stabilize" certifies a decrease of V only, not the cost (12).
-        bound = None if method == "stabilize" else float(result.cost_bound(x0))
+        bound = float(result.cost_bound(x0)) if get_method(method).certifies_cost else None
     record = MethodRecord(
         method=method, success=result.success, message=result.message,
         status=str(result.report.status), build_time=result.report.build_time,

@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from pwaqr_drake.methods import get_method
 from pwaqr_drake.synthesis import synthesize_pl
 from pwaqr_drake.systems import four_cell as system
 
-#: The methods of Section V-B, and those whose objective depends on x0.
+#: The methods of Section V-B.
 METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
-NEEDS_X0 = ("SDP1", "SDP4")
 #: Steps simulated: every certified closed loop is at machine zero well before.
 STEPS = 300
 
@@ -57,7 +57,7 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
     """Synthesize ``method`` (for ``x0`` where it needs one) and simulate it from ``x0``."""
     pwa = system.make_system()
     result = synthesize_pl(pwa, system.Q, system.R, method=method,
-                           x0=x0 if method in NEEDS_X0 else None)
+                           x0=x0 if get_method(method).needs_x0 else None)
     if not result.success:
         return MethodRun(method, False, result.message, None, None, result.gamma)
     trajectory = pwa.simulate(x0, result.law, STEPS, system.Q, system.R)
