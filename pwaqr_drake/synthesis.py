@@ -53,17 +53,19 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram
+from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
 from .cells import automatic_slabs, reachable_transitions, validate_slabs
 from .certificate import DEFAULT_TOLERANCE, Certificate, certify
+from .conic import ConicResult
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
+from .pwa import PiecewiseAffineSystem
 from .records import renamed_attribute
-from .region import (CertifiedRegion, add_constraint_lmis, cell_multipliers, check_region,
-                     synthesis_constraints)
+from .region import (CertifiedRegion, RegionConstraints, add_constraint_lmis, cell_multipliers,
+                     check_region, synthesis_constraints)
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
@@ -648,151 +650,221 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         Badly shaped or inconsistent constraints.
     """
     method = get_method(method)
-    x0 = _check_arguments(pwa, method, x0, slabs)
-    constraints, level = synthesis_constraints(pwa, method, x0, input_bounds, state_constraints,
-                                               must_contain, region_level)
-    Q, R = pwa.per_mode_costs(Q, R)
-    if isinstance(transitions, str):
-        if transitions != "reachable":
-            raise MethodError(f"transitions must be pairs or 'reachable'; got {transitions!r}")
-        transitions = reachable_transitions(pwa)
-    transitions = (pwa.all_transitions() if transitions is None
-                   else pwa.check_transitions(transitions))
-    if method.cell_bounded:
-        slabs = automatic_slabs(pwa) if slabs is None else validate_slabs(pwa, slabs)
-    else:
-        slabs = {}
+    problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, decouple,
+                               input_bounds, state_constraints, must_contain, region_level)
     printer = None
     if verbose is not False and verbose is not None:
         printer = _ProgressPrinter(0.0 if verbose is True else float(verbose))
     solver_name, solver_instance = make_solver(solver, progress=printer)
-    options = make_options(solver_name, solver_instance, solver_options)
-    groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa)) if decouple
-              else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
-    passes = []
+    passes = _Passes(problem, solver_name, solver_instance,
+                     make_options(solver_name, solver_instance, solver_options), printer)
 
-    def solve_pass(kind, T, scale=1.0):
-        start = time.perf_counter()
-        formulation = _Formulation(pwa, Q, R, method, x0, transitions, slabs, T, groups,
-                                   constraints, level)
-        build = time.perf_counter() - start
-        if printer is not None:
-            printer.label = f"{method.name} {kind} pass"
-        start = time.perf_counter()
-        result = solver_instance.Solve(formulation.prog, None, options)
-        seconds = time.perf_counter() - start
-        if printer is not None:
-            printer.done()
-        details = result.get_solver_details()
-        passes.append(PassRecord(
-            kind=kind, scale=scale, solution_result=result.get_solution_result().name,
-            status=solver_status(result), iterations=getattr(details, "iterations", None),
-            build_time=build, solve_time=seconds))
-        report = SolveReport(solver=solver_name, solution_result=passes[-1].solution_result,
-                             status=passes[-1].status,
-                             build_time=sum(p.build_time for p in passes),
-                             solve_time=sum(p.solve_time for p in passes),
-                             passes=tuple(passes))
-        return formulation, result, report
-
-    def failure(report, message, W=(), Y=(), gamma=None):
-        return PLSynthesisResult(
-            method=method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
-            transitions=transitions, slabs=slabs, multipliers={}, margin=None, report=report,
-            certificate=None, recentred=False, gains_refined=False, success=False,
-            message=message, law=None)
-
-    T0 = (preconditioner(pwa, Q, R, groups) if precondition
+    T0 = (preconditioner(problem.pwa, problem.Q, problem.R, problem.groups) if precondition
           else [np.eye(pwa.num_states)] * pwa.num_modes)
     # Interior-point solvers are sensitive to the scale of W (the SDP1* pendulum fails at
     # W' = W and solves at W' = 100 W); on a failed pass, rescale and retry. A pass that is
     # solved but flagged inaccurate is kept: the recentred pass sharpens it and the
     # certificate judges it (retrying it cost the box Valkyrie 5x for nothing).
     for scale in INITIAL_SCALES:
-        formulation, result, report = solve_pass(
-            "first", [t / np.sqrt(scale) for t in T0], scale)
-        if report.solved:
+        solved = passes.solve("first", [t / np.sqrt(scale) for t in T0], scale=scale)
+        if solved.report.solved:
             break
-    if not report.solved:
+    if not solved.report.solved:
         note = ("; the constraint LMIs (input_bounds, state_constraints, must_contain) are "
                 "sufficient conditions and may make the problem infeasible"
-                if constraints.active and "Infeasible" in report.solution_result else "")
-        return failure(report, f"solver {solver_name} failed: {report.solution_result} "
-                               f"({report.status}){note}")
-    W, Y, Wp, gamma, beta = formulation.values(result)
+                if problem.constraints.active and "Infeasible" in solved.report.solution_result
+                else "")
+        return problem.failure(solved.report, f"solver {solver_name} failed: "
+                                              f"{solved.report.solution_result} "
+                                              f"({solved.report.status}){note}")
     recentred = False
-    if (refine and not method.feasibility_only and all(_is_positive_definite(w) for w in W)
-            and (constraints.active or max(_condition(w) for w in Wp) > RECENTRE_ABOVE)):
-        if constraints.active:
-            constraints = cell_multipliers(pwa, constraints, W, Y, level)
-        second = solve_pass("recentred", [np.linalg.cholesky(0.5 * (w + w.T)) for w in W])
+    if (refine and not method.feasibility_only and all(_is_positive_definite(w) for w in solved.W)
+            and (problem.constraints.active
+                 or max(_condition(w) for w in solved.Wp) > RECENTRE_ABOVE)):
+        constraints = (cell_multipliers(pwa, problem.constraints, solved.W, solved.Y,
+                                        problem.level)
+                       if problem.constraints.active else None)
+        second = passes.solve("recentred",
+                              [np.linalg.cholesky(0.5 * (w + w.T)) for w in solved.W],
+                              constraints=constraints)
         # A failed recentred pass leaves the first, still valid, solution in place; the
         # report keeps that pass's status and lists both passes.
-        if second[2].solved:
-            formulation, result, report = second
-            W, Y, Wp, gamma, beta = formulation.values(result)
-            recentred = True
+        if second.report.solved:
+            solved, recentred = second, True
         else:
-            report = dataclasses.replace(second[2], solution_result=report.solution_result,
-                                         status=report.status)
+            solved = dataclasses.replace(solved, report=dataclasses.replace(
+                second.report, solution_result=solved.report.solution_result,
+                status=solved.report.status))
+    return problem.certified(solved, recentred, refine, tolerance, samples_per_cell, seed)
 
-    said = f"solver {solver_name} reported {report.solution_result} ({report.status})"
-    singular = [i for i, w in enumerate(W) if not _is_positive_definite(w)]
-    if singular:
-        return failure(report, f"{said} but W_i is not (numerically) positive definite for "
-                               f"modes {singular}, so there is no P = W^-1: the solve is "
-                               "inaccurate, or the optimum sits at a singular W (is every mode "
-                               "stabilizable within S?)", W, Y, gamma)
-    small = [key for key, value in beta.items() if not value > 0]
-    if small:
-        return failure(report, f"{said} but the S-procedure multipliers beta of {small} are not "
-                               "positive", W, Y, gamma)
-    margin = (float(formulation.margin.value(result)[0, 0]) if formulation.margin is not None
-              else None)
-    if margin is not None and not margin > 0:
-        return failure(report, f"{said} but the largest margin of the strict LMIs (10)/(11) is "
-                               f"t = {margin:.3g} <= 0: no strictly feasible point exists",
-                       W, Y)
-    scale = gamma if method.gamma_scaling else 1.0
-    P, K = _lyapunov_and_gains(scale, W, Y, Wp, formulation.T)
-    multipliers = {key: scale / value for key, value in beta.items()}
-    sprocedure = {}
-    for (i, j, p), value in multipliers.items():
-        sprocedure.setdefault((i, j), []).append(value * slabs[i][p].matrix())
-    if method.certifies_cost:
-        check_Q, check_R = Q, R
-    else:
-        check_Q = tuple(np.zeros_like(q) for q in Q)
-        check_R = tuple(np.zeros_like(r) for r in R)
 
-    def check(gains):
-        law = PiecewiseAffineControlLaw(pwa, gains)
-        return law, certify(pwa, check_Q, check_R, law, P, transitions, sprocedure,
-                            tolerance=tolerance, strict=not method.certifies_cost,
-                            samples_per_cell=samples_per_cell, seed=seed)
+@dataclass(frozen=True, eq=False)
+class _Problem:
+    """What :func:`synthesize_pl` solves, validated once: the system, per-mode costs, the
+    method record, ``x0``, ``S``, the slabs, the decoupled groups and the region
+    constraints with their level."""
 
-    law, certificate = check(K)
-    gains_refined = False
-    weights = (formulation.gain_weights(result, Wp)
-               if refine and not method.feasibility_only and not constraints.active else None)
-    if weights:
-        refined_law, refined_certificate = check(_refine_gains(pwa, R, K, P, transitions, weights))
-        if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin, tolerance):
-            law, certificate, gains_refined = refined_law, refined_certificate, True
-            K = list(law.K)
-            Y = [k @ w for k, w in zip(K, W)]
-    success = certificate.passed
-    message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
-    region = None
-    if constraints.active and success:
-        region, problem = check_region(pwa, law, P, transitions, constraints,
-                                       level * (gamma if method.gamma_scaling else 1.0))
-        success = not problem
-        message = (f"{message}; {region.summary()}" if success else
-                   f"{said} and the {certificate.summary()}, but {problem}")
-    return PLSynthesisResult(
-        method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
-        transitions=transitions, slabs=slabs, multipliers=multipliers, margin=margin,
-        report=report, certificate=certificate, recentred=recentred,
-        gains_refined=gains_refined, success=success, message=message,
-        law=law if success else None, region=region)
+    pwa: PiecewiseAffineSystem
+    Q: tuple
+    R: tuple
+    method: Method
+    x0: np.ndarray | None
+    transitions: tuple
+    slabs: dict
+    groups: list
+    constraints: RegionConstraints
+    level: float
+
+    @classmethod
+    def prepare(cls, pwa, Q, R, method, x0, transitions, slabs, decouple, input_bounds,
+                state_constraints, must_contain, region_level):
+        x0 = _check_arguments(pwa, method, x0, slabs)
+        constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
+                                                   state_constraints, must_contain, region_level)
+        Q, R = pwa.per_mode_costs(Q, R)
+        if isinstance(transitions, str):
+            if transitions != "reachable":
+                raise MethodError(f"transitions must be pairs or 'reachable'; got {transitions!r}")
+            transitions = reachable_transitions(pwa)
+        transitions = (pwa.all_transitions() if transitions is None
+                       else pwa.check_transitions(transitions))
+        if method.cell_bounded:
+            slabs = automatic_slabs(pwa) if slabs is None else validate_slabs(pwa, slabs)
+        else:
+            slabs = {}
+        groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
+                  if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
+        return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level)
+
+    def formulation(self, T, constraints=None) -> _Formulation:
+        return _Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
+                            self.slabs, T, self.groups, constraints or self.constraints,
+                            self.level)
+
+    def failure(self, report, message, W=(), Y=(), gamma=None) -> PLSynthesisResult:
+        return PLSynthesisResult(
+            method=self.method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            transitions=self.transitions, slabs=self.slabs, multipliers={}, margin=None,
+            report=report, certificate=None, recentred=False, gains_refined=False,
+            success=False, message=message, law=None)
+
+    def certified(self, solved, recentred, refine, tolerance, samples_per_cell, seed
+                  ) -> PLSynthesisResult:
+        """The result of a solved pass: its values checked, ``P`` and ``K`` recovered, the
+        gains refined where that pays, the certificate (and region) checked."""
+        method, report = self.method, solved.report
+        W, Y, gamma = solved.W, solved.Y, solved.gamma
+        said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
+        singular = [i for i, w in enumerate(W) if not _is_positive_definite(w)]
+        if singular:
+            return self.failure(report, f"{said} but W_i is not (numerically) positive definite "
+                                        f"for modes {singular}, so there is no P = W^-1: the "
+                                        "solve is inaccurate, or the optimum sits at a singular "
+                                        "W (is every mode stabilizable within S?)", W, Y, gamma)
+        small = [key for key, value in solved.beta.items() if not value > 0]
+        if small:
+            return self.failure(report, f"{said} but the S-procedure multipliers beta of {small} "
+                                        "are not positive", W, Y, gamma)
+        if solved.margin is not None and not solved.margin > 0:
+            return self.failure(report, f"{said} but the largest margin of the strict LMIs "
+                                        f"(10)/(11) is t = {solved.margin:.3g} <= 0: no strictly "
+                                        "feasible point exists", W, Y)
+        scale = gamma if method.gamma_scaling else 1.0
+        P, K = _lyapunov_and_gains(scale, W, Y, solved.Wp, solved.formulation.T)
+        multipliers = {key: scale / value for key, value in solved.beta.items()}
+        sprocedure = {}
+        for (i, j, p), value in multipliers.items():
+            sprocedure.setdefault((i, j), []).append(value * self.slabs[i][p].matrix())
+        if method.certifies_cost:
+            check_Q, check_R = self.Q, self.R
+        else:
+            check_Q = tuple(np.zeros_like(q) for q in self.Q)
+            check_R = tuple(np.zeros_like(r) for r in self.R)
+
+        def check(gains):
+            law = PiecewiseAffineControlLaw(self.pwa, gains)
+            return law, certify(self.pwa, check_Q, check_R, law, P, self.transitions, sprocedure,
+                                tolerance=tolerance, strict=not method.certifies_cost,
+                                samples_per_cell=samples_per_cell, seed=seed)
+
+        law, certificate = check(K)
+        gains_refined = False
+        weights = (solved.formulation.gain_weights(solved.result, solved.Wp)
+                   if refine and not method.feasibility_only and not self.constraints.active
+                   else None)
+        if weights:
+            refined_law, refined_certificate = check(
+                _refine_gains(self.pwa, self.R, K, P, self.transitions, weights))
+            if refined_certificate.worst_pair_margin <= max(certificate.worst_pair_margin,
+                                                            tolerance):
+                law, certificate, gains_refined = refined_law, refined_certificate, True
+                K = list(law.K)
+                Y = [k @ w for k, w in zip(K, W)]
+        success = certificate.passed
+        message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
+        region = None
+        if self.constraints.active and success:
+            region, shortfall = check_region(self.pwa, law, P, self.transitions,
+                                             self.constraints, self.level * scale)
+            success = not shortfall
+            message = (f"{message}; {region.summary()}" if success else
+                       f"{said} and the {certificate.summary()}, but {shortfall}")
+        return PLSynthesisResult(
+            method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            transitions=self.transitions, slabs=self.slabs, multipliers=multipliers,
+            margin=solved.margin, report=report, certificate=certificate, recentred=recentred,
+            gains_refined=gains_refined, success=success, message=message,
+            law=law if success else None, region=region)
+
+
+@dataclass(frozen=True, eq=False)
+class _Solved:
+    """One pass: its formulation, the solver's result, the report so far and the values."""
+
+    formulation: _Formulation
+    result: MathematicalProgramResult | ConicResult
+    report: SolveReport
+    W: list
+    Y: list
+    Wp: list
+    gamma: float | None
+    beta: dict
+    margin: float | None
+
+
+class _Passes:
+    """Builds and solves the passes of one synthesis and keeps a :class:`PassRecord` of each."""
+
+    def __init__(self, problem, solver_name, solver, options, printer):
+        self.problem, self.solver_name, self.solver = problem, solver_name, solver
+        self.options, self.printer = options, printer
+        self.records = []
+
+    def solve(self, kind, T, scale=1.0, constraints=None) -> _Solved:
+        start = time.perf_counter()
+        formulation = self.problem.formulation(T, constraints)
+        build = time.perf_counter() - start
+        if self.printer is not None:
+            self.printer.label = f"{self.problem.method.name} {kind} pass"
+        start = time.perf_counter()
+        result = self.solver.Solve(formulation.prog, None, self.options)
+        seconds = time.perf_counter() - start
+        if self.printer is not None:
+            self.printer.done()
+        details = result.get_solver_details()
+        self.records.append(PassRecord(
+            kind=kind, scale=scale, solution_result=result.get_solution_result().name,
+            status=solver_status(result), iterations=getattr(details, "iterations", None),
+            build_time=build, solve_time=seconds))
+        report = SolveReport(solver=self.solver_name,
+                             solution_result=self.records[-1].solution_result,
+                             status=self.records[-1].status,
+                             build_time=sum(p.build_time for p in self.records),
+                             solve_time=sum(p.solve_time for p in self.records),
+                             passes=tuple(self.records))
+        if not report.solved:
+            return _Solved(formulation, result, report, [], [], [], None, {}, None)
+        W, Y, Wp, gamma, beta = formulation.values(result)
+        margin = (float(formulation.margin.value(result)[0, 0])
+                  if formulation.margin is not None else None)
+        return _Solved(formulation, result, report, W, Y, Wp, gamma, beta, margin)
