@@ -29,7 +29,20 @@ inputs need bounds only when they are split per mode (mode-dependent ``B_i`` or 
 
 Solvers are pluggable (:data:`SOLVERS`): Drake's ``MixedIntegerBranchAndBound`` (always
 available; it solves one QP relaxation per node with Clarabel or OSQP), SCIP through
-``pyscipopt`` (the optional ``mpc`` extra), and Gurobi or MOSEK through Drake when licensed.
+``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy`` (the pip wheel carries
+a size-limited licence; a full licence is picked up as usual), and MOSEK through Drake when
+licensed. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`,
+:data:`DEFAULT_GAP`); a solve stopped by a limit with a plan in hand returns it
+(``success=True``) with ``optimal=False`` and the proven gap. The reported ``cost`` is
+re-evaluated from the returned plan (inputs and modes, re-simulated from ``x_0``), not read
+from the solver's objective, which for SCIP is an epigraph variable accurate only to its
+feasibility tolerance. In receding horizon (:meth:`HybridMPC.control`) SCIP and Gurobi are
+warm started from the shifted previous mode sequence.
+
+An optional terminal set ``x_N in X_N`` (an HPolyhedron) makes the terminal cost a
+certificate: with ``X_N`` invariant under a terminal controller whose cost-to-go is
+``x'P_N x`` (e.g. :func:`maximal_invariant_set` of the LQR closed loop of the origin's mode,
+with ``P_N`` its DARE solution), the MPC cost is a Lyapunov function (``docs/mpc_comparison.md``).
 :func:`brute_force` is the reference: it enumerates every mode sequence and solves one QP
 for each, which is the "enumerate all mode switch sequences" approach of Section I.
 """
@@ -40,9 +53,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import (ClarabelSolver, GurobiSolver, MathematicalProgram,
-                             MixedIntegerBranchAndBound, MosekSolver, OsqpSolver, SolutionResult,
-                             SolverOptions)
+from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MixedIntegerBranchAndBound,
+                             MosekSolver, OsqpSolver, SolutionResult, SolverOptions)
 from pydrake.symbolic import Variable
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -56,6 +68,16 @@ SOLVERS = ("bnb", "scip", "gurobi", "mosek")
 RELAXATION_SOLVERS = {"clarabel": ClarabelSolver, "osqp": OsqpSolver}
 #: The two mixed-integer formulations of the mode logic (module docstring).
 FORMULATIONS = ("big-M", "convex-hull")
+#: Seconds a solve may take (SCIP, Gurobi, MOSEK) before it returns its best plan.
+DEFAULT_TIME_LIMIT = 30.0
+#: Relative gap (upper - lower) / |upper| at which SCIP, Gurobi and MOSEK stop and report
+#: ``optimal``; Drake's branch and bound has its own, fixed at 1e-2 in its C++.
+DEFAULT_GAP = 1e-6
+#: Nodes Drake's branch and bound may explore (it has no time limit); at the limit its best
+#: plan is returned with ``optimal=False``.
+DEFAULT_MAX_NODES = 2000
+#: Gurobi's error code for a model beyond its size-limited (pip wheel) licence.
+_GUROBI_SIZE_LIMIT = 10010
 
 
 class MPCSolveError(RuntimeError):
@@ -77,11 +99,17 @@ class MPCSolution:
         The predicted mode of ``x_0 .. x_{N-1}`` (on a shared boundary the solver may pick
         any adjacent cell, not the lowest index of :meth:`PiecewiseAffineSystem.mode_of`).
     cost : float
-        The optimal objective (the truncated cost (12) plus the terminal cost).
+        The cost of the returned plan (the truncated cost (12) plus the terminal cost),
+        re-evaluated from ``inputs`` and ``modes``; NaN without a plan.
     status : str
-        The solver's status (Drake's ``SolutionResult`` name, or SCIP's status).
+        The solver's status (Drake's ``SolutionResult`` name, SCIP's or Gurobi's status).
     success : bool
-        True when the solver proved optimality (to its gap tolerance).
+        True when the solver returned a feasible plan (possibly stopped by a limit).
+    optimal : bool
+        True when the solver proved the plan optimal (to its gap tolerance).
+    gap : float
+        The proven relative gap ``(cost - lower bound) / |cost|`` (0 when optimal, NaN when
+        the back end reports no bound: Drake's branch and bound at its node limit).
     solve_time : float
         Wall-clock seconds of the whole online step (updating ``x0`` in the program and
         solving), i.e. what a controller would pay per control step.
@@ -95,6 +123,8 @@ class MPCSolution:
     cost: float
     status: str
     success: bool
+    optimal: bool
+    gap: float
     solve_time: float
     solver: str
 
@@ -122,7 +152,7 @@ class BruteForceSolution:
     feasible: int
 
 
-def _bounds_polyhedron(bounds, dimension, name):
+def bounds_polyhedron(bounds, dimension, name):
     """``bounds`` given as ``(lower, upper)`` or as an HPolyhedron, as an HPolyhedron."""
     if isinstance(bounds, HPolyhedron):
         if bounds.ambient_dimension() != dimension:
@@ -158,6 +188,50 @@ def _psd(matrix, shape, name, strict=False):
     return 0.5 * (M + M.T)
 
 
+def maximal_invariant_set(A, H, h, max_iterations=200, tolerance=1e-9):
+    """The maximal positively invariant set of ``x+ = A x`` in ``{x : H x <= h}``.
+
+    ``O_inf = {x : H A^k x <= h for all k >= 0}`` is computed by adding the rows ``H A^k``
+    until every new row is redundant (an LP each; Gilbert and Tan's algorithm), which
+    happens after finitely many steps when ``A`` is Schur stable and the set is bounded with
+    the origin in its interior. Use it with the LQR closed loop of the origin's mode and
+    ``{x : x in X_i ∩ X, K x in U}`` for a terminal set of :class:`HybridMPC` whose DARE
+    terminal cost is then the exact cost-to-go of the terminal controller.
+
+    Returns
+    -------
+    HPolyhedron
+        ``O_inf`` with redundant inequalities removed.
+
+    Raises
+    ------
+    ModelError
+        ``A`` is not Schur stable, the set is empty, or no finite determination was found
+        within ``max_iterations`` steps.
+    """
+    A, H, h = (np.asarray(v, dtype=float) for v in (A, H, h))
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or H.ndim != 2 or H.shape[1] != A.shape[0] \
+            or h.shape != (H.shape[0],):
+        raise ShapeError(f"need A (n, n), H (r, n), h (r,); got {A.shape}, {H.shape}, {h.shape}")
+    radius = float(np.max(np.abs(np.linalg.eigvals(A))))
+    if radius >= 1.0:
+        raise ModelError(f"A must be Schur stable for a finite invariant set; its spectral "
+                         f"radius is {radius:.6g}")
+    if bounding_box(H, h) is None:
+        raise ModelError("the constraint set {x : H x <= h} is empty")
+    rows, bounds, power = [H], [h], H
+    for _ in range(max_iterations):
+        power = power @ A
+        stacked, limits = np.vstack(rows), np.concatenate(bounds)
+        if all(support(stacked, limits, row) <= bound + tolerance * (1.0 + abs(bound))
+               for row, bound in zip(power, h)):
+            return HPolyhedron(stacked, limits).ReduceInequalities()
+        rows.append(power)
+        bounds.append(h)
+    raise ModelError(f"no finite determination of the invariant set within {max_iterations} "
+                     "steps")
+
+
 class HybridMPC:
     """Receding-horizon hybrid MPC of a PWA system as a Drake ``MathematicalProgram`` MIQP.
 
@@ -172,19 +246,31 @@ class HybridMPC:
         Stage costs of (12), shared or one per mode.
     terminal_cost : (n, n) array_like, optional
         ``P_N`` of the terminal cost ``x_N' P_N x_N``; zero when omitted.
+    terminal_set : HPolyhedron, optional
+        ``X_N``: the constraint ``x_N in X_N`` (e.g. :func:`maximal_invariant_set`).
     input_bounds : (lower, upper) or HPolyhedron, optional
         The input set ``U``. Required when the modes' ``B_i`` or ``R_i`` differ.
     state_bounds : (lower, upper) or HPolyhedron, optional
         Intersected with the PWA domain to give ``X``; imposed on ``x_1 .. x_N``. ``X`` must be
         bounded, so this is required when the domain is unbounded.
-    formulation : {"big-M", "convex-hull"}
+    formulation : {"convex-hull", "big-M"}
+        The hull is the default: its relaxation is at least as tight.
     solver : {"bnb", "scip", "gurobi", "mosek"}
-        ``"bnb"`` is Drake's ``MixedIntegerBranchAndBound``; ``"scip"`` needs ``pyscipopt``.
+        ``"bnb"`` is Drake's ``MixedIntegerBranchAndBound``; ``"scip"`` needs ``pyscipopt``,
+        ``"gurobi"`` needs ``gurobipy``.
     relaxation_solver : {"clarabel", "osqp"}
         The QP solver of the branch-and-bound relaxations (``solver="bnb"`` only).
+    time_limit : float
+        Seconds per solve (SCIP, Gurobi, MOSEK); Drake's branch and bound is limited by
+        ``DEFAULT_MAX_NODES`` nodes instead.
+    gap : float
+        Relative optimality gap at which SCIP, Gurobi and MOSEK stop.
+    warm_start : bool
+        In :meth:`control`, start SCIP and Gurobi from the shifted previous mode sequence.
     solver_options : dict, optional
-        SCIP parameters (e.g. ``{"limits/time": 10.0}``), Drake options for Gurobi/MOSEK, or
-        fields of ``MixedIntegerBranchAndBound.Options`` (``max_explored_nodes``).
+        SCIP parameters (e.g. ``{"limits/nodes": 100}``), Gurobi parameters, Drake options
+        for MOSEK, or fields of ``MixedIntegerBranchAndBound.Options``
+        (``max_explored_nodes``); they override the limits above.
 
     Raises
     ------
@@ -196,12 +282,14 @@ class HybridMPC:
         ``X`` is unbounded, or the inputs must be split per mode and ``U`` is missing or
         unbounded.
     MethodError
-        Unknown formulation or solver, or the solver is not installed or not licensed.
+        Unknown formulation or solver, or the solver is not installed or not licensed
+        (Gurobi's size-limited licence is reported when :meth:`solve` meets it).
     """
 
     def __init__(self, pwa, horizon, Q, R, terminal_cost=None, input_bounds=None,
-                 state_bounds=None, formulation="big-M", solver="bnb",
-                 relaxation_solver="clarabel", solver_options=None):
+                 state_bounds=None, formulation="convex-hull", solver="bnb",
+                 relaxation_solver="clarabel", solver_options=None, terminal_set=None,
+                 time_limit=DEFAULT_TIME_LIMIT, gap=DEFAULT_GAP, warm_start=True):
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ShapeError(f"horizon must be a positive integer; got {horizon!r}")
         if formulation not in FORMULATIONS:
@@ -218,10 +306,20 @@ class HybridMPC:
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         self.terminal_cost = (np.zeros((n, n)) if terminal_cost is None
                               else _psd(terminal_cost, (n, n), "terminal_cost"))
+        if terminal_set is not None and not isinstance(terminal_set, HPolyhedron):
+            raise ShapeError(f"terminal_set must be an HPolyhedron; got {type(terminal_set)}")
+        if terminal_set is not None and terminal_set.ambient_dimension() != n:
+            raise ShapeError(f"terminal_set must live in R^{n}; got dimension "
+                             f"{terminal_set.ambient_dimension()}")
+        self.terminal_set = terminal_set
+        if not (float(time_limit) > 0 and 0 <= float(gap) < 1):
+            raise MethodError(f"need time_limit > 0 and 0 <= gap < 1; got {time_limit}, {gap}")
+        self.time_limit, self.gap, self.warm_start = float(time_limit), float(gap), warm_start
+        self._previous = None
 
         domain = pwa.domain
         if state_bounds is not None:
-            domain = domain.Intersection(_bounds_polyhedron(state_bounds, n, "state_bounds"))
+            domain = domain.Intersection(bounds_polyhedron(state_bounds, n, "state_bounds"))
         self.G, self.g = domain.A(), domain.b()
         box = bounding_box(self.G, self.g)
         if box is None:
@@ -241,7 +339,7 @@ class HybridMPC:
         if input_bounds is None:
             self.F, self.f = np.zeros((0, m)), np.zeros(0)
         else:
-            U = _bounds_polyhedron(input_bounds, m, "input_bounds")
+            U = bounds_polyhedron(input_bounds, m, "input_bounds")
             self.F, self.f = U.A(), U.b()
         self.input_box = bounding_box(self.F, self.f)
         if self.input_box is None:
@@ -329,6 +427,8 @@ class HybridMPC:
                 _add_inequality(prog, [(self.G, self.x[k])], self.g)
         if np.any(self.terminal_cost):
             prog.AddQuadraticCost(2 * self.terminal_cost, np.zeros(n), self.x[N], True)
+        if self.terminal_set is not None:
+            _add_inequality(prog, [(self.terminal_set.A(), self.x[N])], self.terminal_set.b())
 
     def _add_mode_link(self, k, a, i, copy, whole, copy_box, whole_box, cell):
         """Constrain ``copy`` to equal ``whole`` when mode ``i`` is active at step ``k``, else 0.
@@ -376,8 +476,14 @@ class HybridMPC:
                                      "(domain ∩ state_bounds)")
         return x0
 
-    def solve(self, x0):
+    def solve(self, x0, initial_modes=None):
         """Solve the MIQP from ``x0`` and return the :class:`MPCSolution`.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+        initial_modes : sequence of N int, optional
+            A guessed mode sequence (SCIP and Gurobi start from it; others ignore it).
 
         Raises
         ------
@@ -385,37 +491,71 @@ class HybridMPC:
             ``x0`` has the wrong shape or non-finite entries.
         OutsideDomainError
             ``x0`` lies outside ``X``.
+        MethodError
+            Gurobi refused the model (its licence).
         """
         x0 = self._check_x0(x0)
         start = time.perf_counter()
         self.initial.evaluator().set_bounds(x0, x0)
-        status, success, cost, values = self._backend.solve(self, x0)
+        guess = None
+        if initial_modes is not None and len(initial_modes) == self.horizon:
+            guess = np.zeros((self.horizon, len(self.modes)))
+            for k, i in enumerate(initial_modes):
+                if i in self.modes:
+                    guess[k, self.modes.index(i)] = 1.0
+        status, optimal, gap, values = self._backend.solve(self, x0, guess)
         seconds = time.perf_counter() - start
         N, n, m = self.horizon, self.pwa.num_states, self.pwa.num_inputs
         if values is None:
             return MPCSolution(x0=x0, inputs=np.full((N, m), np.nan),
                                states=np.full((N + 1, n), np.nan), modes=np.full(N, -1),
-                               cost=np.nan, status=status, success=False, solve_time=seconds,
-                               solver=self.solver)
-        states = np.array([values(v) for v in self.x])
-        states[0] = x0
+                               cost=np.nan, status=status, success=False, optimal=False,
+                               gap=np.nan, solve_time=seconds, solver=self.solver)
+        inputs = np.array([values(v) for v in self.u]).reshape(N, m)
         delta = np.array([values(d) for d in self.delta])
-        return MPCSolution(x0=x0, inputs=np.array([values(v) for v in self.u]).reshape(N, m),
-                           states=states, modes=np.array(self.modes)[np.argmax(delta, axis=1)],
-                           cost=float(cost), status=status, success=success,
-                           solve_time=seconds, solver=self.solver)
+        modes = np.array(self.modes)[np.argmax(delta, axis=1)]
+        states, cost = self.plan_cost(x0, inputs, modes)
+        return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
+                           status=status, success=True, optimal=optimal,
+                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver)
+
+    def plan_cost(self, x0, inputs, modes):
+        """The states of a plan re-simulated with its modes from ``x0``, and its cost.
+
+        Returns
+        -------
+        states : ndarray, shape (N + 1, n)
+        cost : float
+            ``sum_k x_k'Q_{i(k)} x_k + u_k'R_{i(k)} u_k + x_N'P_N x_N``.
+        """
+        pwa = self.pwa
+        states, cost = [np.asarray(x0, dtype=float)], 0.0
+        for u, i in zip(inputs, modes):
+            x = states[-1]
+            cost += float(x @ self.Q[i] @ x + u @ self.R[i] @ u)
+            states.append(pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i])
+        cost += float(states[-1] @ self.terminal_cost @ states[-1])
+        return np.array(states), cost
 
     def control(self, x):
         """The receding-horizon control ``u_0`` at ``x`` (a controller for ``pwa.simulate``).
 
+        With ``warm_start``, the solve starts from the previous plan's modes shifted by one
+        step (the last mode repeated).
+
         Raises
         ------
         MPCSolveError
-            The solver returned no solution.
+            The solver returned no plan.
         """
-        solution = self.solve(x)
+        guess = None
+        if self.warm_start and self._previous is not None:
+            guess = list(self._previous[1:]) + [self._previous[-1]]
+        solution = self.solve(x, initial_modes=guess)
         if not solution.success:
+            self._previous = None
             raise MPCSolveError(f"hybrid MPC from x = {solution.x0} failed: {solution.status}")
+        self._previous = solution.modes
         return solution.inputs[0]
 
 
@@ -439,12 +579,13 @@ class _DrakeBranchAndBound:
     def __init__(self, mpc, options):
         self.solver_id = RELAXATION_SOLVERS[mpc.relaxation_solver]().solver_id()
         self.options = MixedIntegerBranchAndBound.Options()
+        self.options.max_explored_nodes = DEFAULT_MAX_NODES
         for key, value in (options or {}).items():
             if not hasattr(self.options, key):
                 raise MethodError(f"unknown MixedIntegerBranchAndBound option {key!r}")
             setattr(self.options, key, value)
 
-    def solve(self, mpc, x0):
+    def solve(self, mpc, x0, guess):
         # The tree copies the program, so it is built anew for every x0.
         bnb = MixedIntegerBranchAndBound(mpc.program, self.solver_id, self.options)
         try:
@@ -453,35 +594,77 @@ class _DrakeBranchAndBound:
             # Raised when a node's relaxation ends neither optimal, infeasible nor unbounded
             # (e.g. a numerical error of the QP solver).
             return f"error: {error}", False, np.nan, None
-        if outcome != SolutionResult.kSolutionFound:
-            return outcome.name, False, np.nan, None
-        return outcome.name, True, bnb.GetOptimalCost(), bnb.GetSolution
+        if outcome == SolutionResult.kSolutionFound:
+            return outcome.name, True, 0.0, bnb.GetSolution
+        # At the node limit the best plan found so far is still usable; Drake exposes no
+        # lower bound, so its gap is unknown. Without a plan GetOptimalCost raises.
+        try:
+            found = np.isfinite(bnb.GetOptimalCost())
+        except RuntimeError:
+            found = False
+        return outcome.name, False, np.nan, bnb.GetSolution if found else None
 
 
-class _DrakeSolver:
-    """Gurobi or MOSEK through Drake's ``Solve``."""
+class _Mosek:
+    """MOSEK through Drake's ``Solve``."""
 
     def __init__(self, mpc, options):
-        self.instance = {"gurobi": GurobiSolver, "mosek": MosekSolver}[mpc.solver]()
+        self.instance = MosekSolver()
         if not (self.instance.available() and self.instance.enabled()):
             raise MethodError(f"MPC solver {mpc.solver!r} is not available or not licensed here")
         self.options = SolverOptions()
-        for key, value in (options or {}).items():
+        defaults = {"MSK_DPAR_OPTIMIZER_MAX_TIME": mpc.time_limit,
+                    "MSK_DPAR_MIO_TOL_REL_GAP": mpc.gap}
+        for key, value in {**defaults, **(options or {})}.items():
             self.options.SetOption(self.instance.id(), key, value)
 
-    def solve(self, mpc, x0):
+    def solve(self, mpc, x0, guess):
         result = self.instance.Solve(mpc.program, None, self.options)
         outcome = result.get_solution_result()
         if not result.is_success():
             return outcome.name, False, np.nan, None
-        return outcome.name, True, result.get_optimal_cost(), result.GetSolution
+        return outcome.name, True, 0.0, result.GetSolution
 
 
-class _Scip:
+def _flat_rows(prog):
+    """The linear constraints of ``prog`` as ``(coefficients, variables, lower, upper)`` rows."""
+    for binding in prog.linear_constraints() + prog.linear_equality_constraints():
+        A = binding.evaluator().GetDenseA()
+        lower, upper = binding.evaluator().lower_bound(), binding.evaluator().upper_bound()
+        for row, lo, hi in zip(A, lower, upper):
+            if np.any(row):
+                yield row, binding.variables(), lo, hi
+
+
+class _CopiedModel:
+    """Shared bookkeeping of the back ends that copy the Drake program into their own model."""
+
+    def __init__(self, mpc):
+        self.variables = mpc.program.decision_variables()
+        self.index = {v.get_id(): k for k, v in enumerate(self.variables)}
+        self.binary = [v.get_type() == Variable.Type.BINARY for v in self.variables]
+
+    def columns_of(self, variables):
+        return [self.columns[self.index[v.get_id()]] for v in variables]
+
+    def values(self, flat):
+        def values(variables):
+            return flat[[self.index[v.get_id()] for v in np.ravel(variables)]]
+        return values
+
+    def guess_columns(self, mpc, guess):
+        """``(column, value)`` of the binaries of a guessed mode sequence."""
+        return [(column, float(value)) for k in range(mpc.horizon)
+                for column, value in zip(self.columns_of(mpc.delta[k]), guess[k])]
+
+
+class _Scip(_CopiedModel):
     """SCIP through ``pyscipopt``: the Drake program is copied into a SCIP model once.
 
     SCIP's objective is linear, so the quadratic costs become one epigraph variable
-    ``t >= sum 0.5 v' H v + b' v``; ``x_0`` is changed through its variable bounds.
+    ``t >= sum 0.5 v' H v + b' v``; ``x_0`` is changed through its variable bounds. SCIP has
+    no time limit of its own and reports a gap stop as ``"gaplimit"``: both are set here
+    and a stopped solve with a plan is returned as usable.
     """
 
     def __init__(self, mpc, options):
@@ -490,36 +673,34 @@ class _Scip:
         except ImportError as error:
             raise MethodError("MPC solver 'scip' needs pyscipopt: pip install "
                               "'pwaqr-drake[mpc]'") from error
+        super().__init__(mpc)
         prog = mpc.program
         model = pyscipopt.Model()
         model.hideOutput()
-        for key, value in (options or {}).items():
-            model.setParam(key, value)
-        self.variables = prog.decision_variables()
-        self.index = {v.get_id(): k for k, v in enumerate(self.variables)}
-        columns = [model.addVar(name=f"v{k}", lb=None, ub=None,
-                                vtype="B" if v.get_type() == Variable.Type.BINARY else "C")
-                   for k, v in enumerate(self.variables)]
-        for binding in prog.linear_constraints() + prog.linear_equality_constraints():
-            A = binding.evaluator().GetDenseA()
-            lower, upper = binding.evaluator().lower_bound(), binding.evaluator().upper_bound()
-            cols = [columns[self.index[v.get_id()]] for v in binding.variables()]
-            for row, lo, hi in zip(A, lower, upper):
-                if not np.any(row):
-                    continue
-                expression = pyscipopt.quicksum(a * c for a, c in zip(row, cols) if a != 0.0)
-                if lo == hi:
-                    model.addCons(expression == lo)
-                    continue
-                if np.isfinite(lo):
-                    model.addCons(expression >= lo)
-                if np.isfinite(hi):
-                    model.addCons(expression <= hi)
+        defaults = {"limits/time": mpc.time_limit, "limits/gap": mpc.gap}
+        for key, value in {**defaults, **(options or {})}.items():
+            try:
+                model.setParam(key, value)
+            except KeyError as error:
+                raise MethodError(f"unknown SCIP parameter {key!r}") from error
+        self.columns = [model.addVar(name=f"v{k}", lb=None, ub=None,
+                                     vtype="B" if binary else "C")
+                        for k, binary in enumerate(self.binary)]
+        for row, variables, lo, hi in _flat_rows(prog):
+            expression = pyscipopt.quicksum(a * c for a, c in zip(row, self.columns_of(variables))
+                                            if a != 0.0)
+            if lo == hi:
+                model.addCons(expression == lo)
+                continue
+            if np.isfinite(lo):
+                model.addCons(expression >= lo)
+            if np.isfinite(hi):
+                model.addCons(expression <= hi)
         epigraph = model.addVar(name="t", lb=None, ub=None)
         quadratic = pyscipopt.Expr()
         for binding in prog.quadratic_costs():
             H, b = binding.evaluator().Q(), binding.evaluator().b()
-            cols = [columns[self.index[v.get_id()]] for v in binding.variables()]
+            cols = self.columns_of(binding.variables())
             for r, c in itertools.product(range(len(cols)), repeat=2):
                 if H[r, c] != 0.0:
                     quadratic += 0.5 * H[r, c] * cols[r] * cols[c]
@@ -527,34 +708,119 @@ class _Scip:
             quadratic += binding.evaluator().c()
         model.addCons(quadratic <= epigraph)
         model.setObjective(epigraph, "minimize")
-        self.model, self.columns, self.epigraph = model, columns, epigraph
-        self.initial = [columns[self.index[v.get_id()]] for v in mpc.x[0]]
+        self.model = model
+        self.initial = self.columns_of(mpc.x[0])
 
-    def solve(self, mpc, x0):
+    def solve(self, mpc, x0, guess):
         model = self.model
         model.freeTransform()
         for column, value in zip(self.initial, x0):
             model.chgVarLb(column, value)
             model.chgVarUb(column, value)
+        if guess is not None:
+            # A partial solution: SCIP completes the continuous part by its own sub-solve.
+            start = model.createPartialSol()
+            for column, value in self.guess_columns(mpc, guess):
+                model.setSolVal(start, column, value)
+            model.addSol(start)
         model.optimize()
         status = model.getStatus()
         if model.getNSols() == 0:
             return status, False, np.nan, None
         best = model.getBestSol()
         flat = np.array([best[c] for c in self.columns])
+        # "gaplimit" is the requested proof: optimal to within limits/gap.
+        return (status, status in ("optimal", "gaplimit"), float(model.getGap()),
+                self.values(flat))
 
-        def values(variables):
-            return flat[[self.index[v.get_id()] for v in np.ravel(variables)]]
 
-        return status, status == "optimal", model.getObjVal(), values
+class _Gurobi(_CopiedModel):
+    """Gurobi through ``gurobipy``: the Drake program is copied into a Gurobi model once
+    (quadratic objective, linear constraints); ``x_0`` is changed through variable bounds."""
+
+    def __init__(self, mpc, options):
+        try:
+            import gurobipy
+        except ImportError as error:
+            raise MethodError("MPC solver 'gurobi' needs gurobipy: pip install gurobipy (its "
+                              "wheel carries a size-limited licence)") from error
+        super().__init__(mpc)
+        self.gurobipy = gurobipy
+        try:
+            environment = gurobipy.Env(empty=True)
+            environment.setParam("OutputFlag", 0)
+            environment.start()
+            model = gurobipy.Model(env=environment)
+        except gurobipy.GurobiError as error:
+            raise MethodError(f"Gurobi refused to start (licence?): {error}") from error
+        defaults = {"TimeLimit": mpc.time_limit, "MIPGap": mpc.gap}
+        for key, value in {**defaults, **(options or {})}.items():
+            try:
+                model.setParam(key, value)
+            except gurobipy.GurobiError as error:
+                raise MethodError(f"unknown or bad Gurobi parameter {key!r}: {error}") from error
+        infinity = gurobipy.GRB.INFINITY
+        self.columns = [model.addVar(lb=-infinity, ub=infinity,
+                                     vtype=gurobipy.GRB.BINARY if binary
+                                     else gurobipy.GRB.CONTINUOUS)
+                        for binary in self.binary]
+        for row, variables, lo, hi in _flat_rows(mpc.program):
+            nonzero = np.flatnonzero(row)
+            cols = self.columns_of(variables)
+            expression = gurobipy.LinExpr(row[nonzero].tolist(), [cols[k] for k in nonzero])
+            if lo == hi:
+                model.addLConstr(expression, gurobipy.GRB.EQUAL, lo)
+                continue
+            if np.isfinite(lo):
+                model.addLConstr(expression, gurobipy.GRB.GREATER_EQUAL, lo)
+            if np.isfinite(hi):
+                model.addLConstr(expression, gurobipy.GRB.LESS_EQUAL, hi)
+        objective = gurobipy.QuadExpr()
+        for binding in mpc.program.quadratic_costs():
+            H, b = binding.evaluator().Q(), binding.evaluator().b()
+            cols = self.columns_of(binding.variables())
+            rows, cols_index = np.nonzero(H)
+            objective.addTerms((0.5 * H[rows, cols_index]).tolist(),
+                               [cols[k] for k in rows], [cols[k] for k in cols_index])
+            nonzero = np.flatnonzero(b)
+            objective.addTerms(b[nonzero].tolist(), [cols[k] for k in nonzero])
+            objective.addConstant(binding.evaluator().c())
+        model.setObjective(objective, gurobipy.GRB.MINIMIZE)
+        self.model = model
+        self.initial = self.columns_of(mpc.x[0])
+
+    def solve(self, mpc, x0, guess):
+        GRB = self.gurobipy.GRB
+        for column, value in zip(self.initial, x0):
+            column.LB = column.UB = value
+        for column in self.columns:
+            column.Start = GRB.UNDEFINED
+        if guess is not None:
+            for column, value in self.guess_columns(mpc, guess):
+                column.Start = value
+        try:
+            self.model.optimize()
+        except self.gurobipy.GurobiError as error:
+            if error.errno == _GUROBI_SIZE_LIMIT:
+                raise MethodError(
+                    f"Gurobi's size-limited licence (the pip wheel's) refuses this MIQP "
+                    f"({len(self.columns)} variables, horizon {mpc.horizon}): {error}. Use a "
+                    "full Gurobi licence or another solver ('scip', 'bnb')") from error
+            raise
+        names = {getattr(GRB, name): name for name in ("OPTIMAL", "TIME_LIMIT", "INFEASIBLE",
+                                                       "INF_OR_UNBD", "NODE_LIMIT",
+                                                       "SUBOPTIMAL", "INTERRUPTED", "NUMERIC")}
+        status = names.get(self.model.Status, str(self.model.Status)).lower()
+        if self.model.SolCount == 0:
+            return status, False, np.nan, None
+        flat = np.array([column.X for column in self.columns])
+        return status, self.model.Status == GRB.OPTIMAL, float(self.model.MIPGap), \
+            self.values(flat)
 
 
 def _make_backend(mpc, solver, options):
-    if solver == "bnb":
-        return _DrakeBranchAndBound(mpc, options)
-    if solver == "scip":
-        return _Scip(mpc, options)
-    return _DrakeSolver(mpc, options)
+    return {"bnb": _DrakeBranchAndBound, "scip": _Scip, "gurobi": _Gurobi,
+            "mosek": _Mosek}[solver](mpc, options)
 
 
 def brute_force(mpc, x0, max_sequences=100000):
@@ -603,6 +869,8 @@ def brute_force(mpc, x0, max_sequences=100000):
         for k in range(1, N + 1):
             _add_inequality(prog, [(mpc.G, x[k])], mpc.g)
         prog.AddQuadraticCost(2 * mpc.terminal_cost, np.zeros(n), x[N], True)
+        if mpc.terminal_set is not None:
+            _add_inequality(prog, [(mpc.terminal_set.A(), x[N])], mpc.terminal_set.b())
         result = solver.Solve(prog)
         if not result.is_success():
             continue
@@ -618,20 +886,22 @@ def brute_force(mpc, x0, max_sequences=100000):
                               sequences=enumerated, feasible=feasible)
 
 
-class HybridMPCController(LeafSystem):
-    """A Drake ``LeafSystem`` that applies the receding-horizon control of a :class:`HybridMPC`.
+class MPCController(LeafSystem):
+    """A Drake ``LeafSystem`` that applies the receding-horizon control of an MPC object
+    (:class:`HybridMPC` or :class:`~pwaqr_drake.certified_mpc.CertifiedMPC`).
 
-    Input port ``"state"`` (size ``n``), output port ``"control"`` (size ``m``), direct
-    feedthrough: the output is :meth:`HybridMPC.control` of the input, so wired to a
-    discrete-time plant it closes the loop ``u_k = MPC(x_k)`` with no delay. Drake caches the
-    output, so one MIQP is solved per distinct state.
+    Input port ``"x"`` (size ``n``), output port ``"u"`` (size ``m``): the project's controller
+    port names (they were ``"state"`` and ``"control"`` before 0.2). Direct feedthrough: the
+    output is ``mpc.control`` of the input, so wired to a discrete-time plant it closes the
+    loop ``u_k = MPC(x_k)`` with no delay. Drake caches the output, so one problem is solved
+    per distinct state.
     """
 
     def __init__(self, mpc):
         super().__init__()
         self.mpc = mpc
-        self.DeclareVectorInputPort("state", BasicVector(mpc.pwa.num_states))
-        self.DeclareVectorOutputPort("control", BasicVector(mpc.pwa.num_inputs), self._calc)
+        self.DeclareVectorInputPort("x", BasicVector(mpc.pwa.num_states))
+        self.DeclareVectorOutputPort("u", BasicVector(mpc.pwa.num_inputs), self._calc)
 
     def _calc(self, context, output):
         output.SetFromVector(self.mpc.control(self.get_input_port(0).Eval(context)))

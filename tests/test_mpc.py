@@ -10,11 +10,12 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from pwaqr_drake import (CostError, MethodError, ModelError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
-from pwaqr_drake.mpc import HybridMPC, HybridMPCController, brute_force
-from pwaqr_drake.systems import four_cell
+from pwaqr_drake.mpc import HybridMPC, MPCController, brute_force, maximal_invariant_set
+from pwaqr_drake.systems import four_cell, pendulum_wall
 
 BOUNDS = {"state_bounds": ([-10.0, -10.0], [10.0, 10.0]), "input_bounds": ([-20.0], [20.0])}
 HAS_SCIP = importlib.util.find_spec("pyscipopt") is not None
+HAS_GUROBIPY = importlib.util.find_spec("gurobipy") is not None
 SOLVERS = ["bnb", pytest.param("scip", marks=pytest.mark.skipif(
     not HAS_SCIP, reason="pyscipopt (the 'mpc' extra) is not installed"))]
 
@@ -28,7 +29,7 @@ def assert_optimum(solution, reference, solver):
     """SCIP proves optimality; Drake's branch and bound stops at a gap of 1e-2 (absolute or
     relative, fixed in its C++ and not exposed to Python), so it may return a solution that
     much above the optimum, never below it."""
-    assert solution.success
+    assert solution.success and solution.optimal and solution.gap <= 1e-6
     if solver == "scip":
         assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
     else:
@@ -134,9 +135,9 @@ def test_leaf_system_closes_the_receding_horizon_loop():
     steps = 4
     builder = DiagramBuilder()
     plant = builder.AddSystem(_PwaPlant(mpc.pwa, x0))
-    controller = builder.AddSystem(HybridMPCController(mpc))
-    builder.Connect(plant.get_output_port(0), controller.get_input_port(0))
-    builder.Connect(controller.get_output_port(0), plant.get_input_port(0))
+    controller = builder.AddSystem(MPCController(mpc))
+    builder.Connect(plant.get_output_port(0), controller.GetInputPort("x"))
+    builder.Connect(controller.GetOutputPort("u"), plant.get_input_port(0))
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(steps - 0.5)
     reached = plant.GetMyContextFromRoot(simulator.get_context()).get_discrete_state_vector()
@@ -169,6 +170,9 @@ def test_split_inputs_need_input_bounds():
     ({"state_bounds": ([1.0], [2.0])}, ShapeError, "state_bounds"),
     ({"input_bounds": "wide"}, ShapeError, "input_bounds"),
     ({"solver_options": {"gap": 0.0}}, MethodError, "gap"),
+    ({"time_limit": 0.0}, MethodError, "time_limit"),
+    ({"gap": 1.5}, MethodError, "gap"),
+    ({"terminal_set": np.eye(2)}, ShapeError, "terminal_set"),
 ])
 def test_bad_arguments_raise_named_errors(kwargs, error, match):
     kwargs = {"horizon": 2, **kwargs}
@@ -182,12 +186,36 @@ def test_scip_without_pyscipopt_names_the_extra():
         four_cell_mpc(2, solver="scip")
 
 
-def test_unlicensed_solver_is_refused():
-    from pydrake.solvers import GurobiSolver
-    if GurobiSolver().available() and GurobiSolver().enabled():
-        pytest.skip("Gurobi is licensed here")
-    with pytest.raises(MethodError, match="gurobi"):
+@pytest.mark.skipif(HAS_GUROBIPY, reason="gurobipy is installed")
+def test_gurobi_without_gurobipy_names_the_package():
+    with pytest.raises(MethodError, match="gurobipy"):
         four_cell_mpc(2, solver="gurobi")
+
+
+@pytest.mark.skipif(not HAS_GUROBIPY, reason="gurobipy is not installed")
+@pytest.mark.parametrize("formulation", ["big-M", "convex-hull"])
+def test_gurobi_matches_brute_force_on_a_small_problem(formulation):
+    # N = 3 on the 4-cell system is ~40 variables: within the pip wheel's size-limited licence.
+    mpc = four_cell_mpc(3, solver="gurobi", formulation=formulation)
+    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc, [-4.0, -5.0])
+    assert solution.success and solution.optimal
+    assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+    assert np.array_equal(solution.modes, reference.modes)
+
+
+@pytest.mark.skipif(not HAS_GUROBIPY, reason="gurobipy is not installed")
+def test_gurobi_licence_refusal_is_a_named_error():
+    # 222 variables with quadratic costs: beyond the size-limited licence (measured), fine
+    # with a full licence.
+    pwa = pendulum_wall.make_system()
+    mpc = HybridMPC(pwa, 20, pendulum_wall.Q, pendulum_wall.R, input_bounds=([-30.0], [30.0]),
+                    solver="gurobi")
+    try:
+        solution = mpc.solve([0.3, 0.0])
+    except MethodError as error:
+        assert "licence" in str(error) and "scip" in str(error)
+    else:
+        assert solution.success
 
 
 def test_bad_initial_states_raise_named_errors():
@@ -198,3 +226,98 @@ def test_bad_initial_states_raise_named_errors():
         mpc.solve([1.0, 2.0, 3.0])
     with pytest.raises(MethodError, match="max_sequences"):
         brute_force(mpc, [1.0, 1.0], max_sequences=10)
+
+
+def pendulum_terminal_ingredients():
+    """The DARE cost and the maximal LQR-invariant set of the pendulum's free mode."""
+    pwa = pendulum_wall.make_system()
+    P = DiscreteAlgebraicRiccatiEquation(pwa.A[0], pwa.B[0], pendulum_wall.Q, pendulum_wall.R)
+    K = -np.linalg.solve(pendulum_wall.R + pwa.B[0].T @ P @ pwa.B[0], pwa.B[0].T @ P @ pwa.A[0])
+    H = np.vstack([pwa.cells[0].A(), pwa.domain.A(), K, -K])
+    h = np.concatenate([pwa.cells[0].b(), pwa.domain.b(), [30.0, 30.0]])
+    return pwa, P, K, H, h
+
+
+def test_maximal_invariant_set_is_invariant_and_maximal():
+    pwa, P, K, H, h = pendulum_terminal_ingredients()
+    closed = pwa.A[0] + pwa.B[0] @ K
+    invariant = maximal_invariant_set(closed, H, h)
+    G, g = invariant.A(), invariant.b()
+    # Invariance, by LPs: every facet holds at the successor of every point of the set.
+    from pwaqr_drake.cells import support
+    for row, bound in zip(G, g):
+        assert support(G, g, closed.T @ row) <= bound + 1e-9
+    # Inside the constraints, and maximal: sampled constraint-set points outside the set
+    # leave the constraints within 200 steps, points inside never do.
+    rng = np.random.default_rng(0)
+    lower, upper = np.array([-0.4, -3.0]), np.array([0.1, 3.0])
+    inside = outside = 0
+    for x in rng.uniform(lower, upper, size=(400, 2)):
+        if np.any(H @ x > h):
+            continue
+        trajectory = [x]
+        for _ in range(200):
+            trajectory.append(closed @ trajectory[-1])
+        stays = all(np.all(H @ y <= h + 1e-9) for y in trajectory)
+        member = bool(np.all(G @ x <= g + 1e-9))
+        assert stays == member
+        inside, outside = inside + member, outside + (not member)
+    assert inside > 20 and outside > 20
+
+
+def test_maximal_invariant_set_refuses_an_unstable_loop():
+    with pytest.raises(ModelError, match="Schur"):
+        maximal_invariant_set(np.array([[1.1]]), np.array([[1.0], [-1.0]]), np.ones(2))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_terminal_set_is_imposed_and_matches_brute_force(solver):
+    pwa, P, K, H, h = pendulum_terminal_ingredients()
+    terminal_set = maximal_invariant_set(pwa.A[0] + pwa.B[0] @ K, H, h)
+    mpc = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
+                    terminal_set=terminal_set, input_bounds=([-30.0], [30.0]), solver=solver)
+    x0 = np.array([0.2, -0.5])
+    solution, reference = mpc.solve(x0), brute_force(mpc, x0)
+    assert_optimum(solution, reference, solver)
+    assert terminal_set.PointInSet(solution.states[-1], 1e-6)
+    free = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
+                     input_bounds=([-30.0], [30.0]), solver=solver).solve(x0)
+    assert free.cost <= solution.cost + 1e-6
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_solve_stopped_by_a_limit_returns_its_plan_with_the_gap(solver):
+    options = {"max_explored_nodes": 1} if solver == "bnb" else {"limits/nodes": 1}
+    mpc = four_cell_mpc(6, solver=solver, formulation="big-M", solver_options=options)
+    solution = mpc.solve([-4.0, -5.0])
+    reference = brute_force(mpc, [-4.0, -5.0])
+    if solution.success:
+        assert not solution.optimal or solution.cost <= reference.cost * (1 + 1e-2)
+        assert solution.cost >= reference.cost - 1e-6
+        # The cost is the plan's, re-evaluated: it matches the re-simulated states.
+        states, cost = mpc.plan_cost(solution.x0, solution.inputs, solution.modes)
+        assert cost == pytest.approx(solution.cost)
+        assert np.allclose(states, solution.states)
+        if not solution.optimal and solver == "scip":
+            assert 0 < solution.gap < np.inf
+    else:
+        assert np.isnan(solution.cost) and not solution.optimal
+
+
+@pytest.mark.skipif(not HAS_SCIP, reason="pyscipopt (the 'mpc' extra) is not installed")
+def test_scip_time_limit_default_and_warm_started_receding_horizon():
+    mpc = four_cell_mpc(4, solver="scip")
+    assert mpc._backend.model.getParam("limits/time") == pytest.approx(30.0)
+    cold = four_cell_mpc(4, solver="scip", warm_start=False)
+    x0 = np.array([-4.0, -5.0])
+    # Started from the shifted plan, every receding-horizon solve still reaches the optimum
+    # of a cold solve (the trajectories may differ where x lands on a cell boundary and
+    # the optimum is not unique).
+    x, previous = x0, None
+    for _ in range(5):
+        guess = None if previous is None else list(previous[1:]) + [previous[-1]]
+        warm = mpc.solve(x, initial_modes=guess)
+        assert warm.optimal
+        assert warm.cost == pytest.approx(cold.solve(x).cost, rel=1e-6)
+        previous = warm.modes
+        x = mpc.pwa.step(x, warm.inputs[0])
