@@ -138,7 +138,7 @@ class BruteForceSolution:
     inputs, states, modes, cost
         As in :class:`MPCSolution`, for the best sequence.
     sequences : int
-        Mode sequences enumerated (those whose first mode's cell does not contain ``x0``
+        Mode sequences enumerated (those whose first mode is not the plant's, ``mode_of(x0)``,
         are skipped without a QP).
     feasible : int
         Sequences whose QP was feasible.
@@ -382,6 +382,11 @@ class HybridMPC:
         self.upsilon = ([[prog.NewContinuousVariables(m, f"up{k}_{i}") for i in modes]
                          for k in range(N)] if self.split_inputs else None)
         self.initial = prog.AddBoundingBoxConstraint(np.zeros(n), np.zeros(n), self.x[0])
+        # The first mode is the plant's (the lowest-index cell of x_0): on a boundary of a
+        # discontinuous model another cell within the solver's tolerance would plan with
+        # dynamics the plant does not apply.
+        self.first_mode = prog.AddBoundingBoxConstraint(np.zeros(len(modes)),
+                                                        np.ones(len(modes)), self.delta[0])
         low, high = self.state_box
         ulow, uhigh = self.input_box
         eye_n, eye_m = np.eye(n), np.eye(m)
@@ -497,6 +502,8 @@ class HybridMPC:
         x0 = self._check_x0(x0)
         start = time.perf_counter()
         self.initial.evaluator().set_bounds(x0, x0)
+        first = (np.array(self.modes) == self.pwa.mode_of(x0)).astype(float)
+        self.first_mode.evaluator().set_bounds(first, first)
         guess = None
         if initial_modes is not None and len(initial_modes) == self.horizon:
             guess = np.zeros((self.horizon, len(self.modes)))
@@ -710,11 +717,13 @@ class _Scip(_CopiedModel):
         model.setObjective(epigraph, "minimize")
         self.model = model
         self.initial = self.columns_of(mpc.x[0])
+        self.first = self.columns_of(mpc.delta[0])
 
     def solve(self, mpc, x0, guess):
         model = self.model
         model.freeTransform()
-        for column, value in zip(self.initial, x0):
+        first = mpc.first_mode.evaluator().lower_bound()
+        for column, value in zip(self.initial + self.first, np.concatenate([x0, first])):
             model.chgVarLb(column, value)
             model.chgVarUb(column, value)
         if guess is not None:
@@ -788,10 +797,12 @@ class _Gurobi(_CopiedModel):
         model.setObjective(objective, gurobipy.GRB.MINIMIZE)
         self.model = model
         self.initial = self.columns_of(mpc.x[0])
+        self.first = self.columns_of(mpc.delta[0])
 
     def solve(self, mpc, x0, guess):
         GRB = self.gurobipy.GRB
-        for column, value in zip(self.initial, x0):
+        first = mpc.first_mode.evaluator().lower_bound()
+        for column, value in zip(self.initial + self.first, np.concatenate([x0, first])):
             column.LB = column.UB = value
         for column in self.columns:
             column.Start = GRB.UNDEFINED
@@ -826,7 +837,7 @@ def _make_backend(mpc, solver, options):
 def brute_force(mpc, x0, max_sequences=100000):
     """Solve the MPC problem of ``mpc`` from ``x0`` by enumerating all mode sequences.
 
-    For each sequence ``i(0..N-1)`` whose first cell contains ``x0``, one convex QP with the
+    For each sequence ``i(0..N-1)`` whose first mode is the plant's (``mode_of(x0)``), one convex QP with the
     dynamics and cells of that sequence is solved (Clarabel); the best is returned. This uses
     only the problem data of ``mpc`` (system, costs, bounds), not its mixed-integer program,
     so it is an independent reference for :meth:`HybridMPC.solve`.
@@ -847,8 +858,7 @@ def brute_force(mpc, x0, max_sequences=100000):
     best, enumerated, feasible = None, 0, 0
     for sequence in itertools.product(mpc.modes, repeat=N):
         enumerated += 1
-        first = pwa.cells[sequence[0]]
-        if np.any(first.A() @ x0 > first.b() + MEMBERSHIP_TOLERANCE * (1 + np.abs(first.b()))):
+        if sequence[0] != pwa.mode_of(x0):
             continue
         prog = MathematicalProgram()
         x = [x0] + [prog.NewContinuousVariables(n) for _ in range(N)]
