@@ -10,7 +10,13 @@ measures, for every entry of :data:`SYSTEMS` that takes part in a section:
 * ``cost``: closed-loop cost (12), summed until convergence, of SDP1/2/4 (or the starred
   methods) and of receding-horizon MPC from each initial state; the ratio MPC / SDP;
 * ``fig4``: the Fig. 4 sweep (least-cost method of SDP1-SDP4 per initial state) of the 4-cell
-  system, on the chosen executor.
+  system, on the chosen executor;
+* ``side_by_side``: :func:`pwaqr_drake.mpc_comparison.compare` on the 4-cell and the two wall
+  systems: closed-loop cost and online seconds per step of the PL law, the PWA law,
+  certified short-horizon MPC (N = 1..3) and MIQP MPC (N = 5, 10, 20, best back end), with
+  the cost ratio to MIQP MPC(N = 10) and the sampled certificate of certified MPC;
+* ``backends``: time to proven optimality of every MIQP back end on the pendulum-and-wall
+  problem at N = 10 and 20 with the DARE terminal cost and the LQR-invariant terminal set.
 
 Usage::
 
@@ -36,10 +42,13 @@ from matplotlib.figure import Figure
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from pwaqr_drake import synthesize_pl
+from pwaqr_drake.errors import MethodError
+from pwaqr_drake.evaluation import initial_states_in_domain
 from pwaqr_drake.mpc import HybridMPC, MPCSolveError
+from pwaqr_drake.mpc_comparison import ComparisonSystem, compare, miqp
 from pwaqr_drake.sweep import FIG4_METHODS, ClosedLoopCost, closed_loop_cost, plot_best, run_tasks
 from pwaqr_drake.sweep import sweep as sdp_sweep
-from pwaqr_drake.systems import four_cell, pendulum_wall
+from pwaqr_drake.systems import four_cell, pendulum_wall, spring_wall
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -290,6 +299,89 @@ def make_executor(name, workers):
     return client, close
 
 
+def comparison_systems(quick):
+    """The systems of the side-by-side section (quick: two initial states each)."""
+    count = 2 if quick else 6
+    four = grid([-5, -5], [5, 5], 4)
+    systems = [ComparisonSystem(
+        name="four_cell", make=four_cell.make_system, Q=four_cell.Q, R=four_cell.R,
+        input_bounds=([-20.0], [20.0]), state_bounds=([-10.0, -10.0], [10.0, 10.0]),
+        pl_method="SDP2", terminal="none",
+        states=np.array([[-4.0, -5.0], [3.0, 2.0]]) if quick else four[::2])]
+    for name, module in (("pendulum_wall", pendulum_wall), ("spring_wall", spring_wall)):
+        pwa = module.make_system()
+        systems.append(ComparisonSystem(
+            name=name, make=module.make_system, Q=module.Q, R=module.R,
+            input_bounds=([-30.0], [30.0]), state_bounds=None, pl_method="SDP2*",
+            states=initial_states_in_domain(pwa, 0.6, count, seed=7)))
+    return systems
+
+
+def side_by_side_section(quick):
+    """:func:`compare` on every :func:`comparison_systems` entry."""
+    records, checks = [], []
+    for system in comparison_systems(quick):
+        rows, decrease = compare(system, miqp_horizons=(10,) if quick else (5, 10, 20),
+                                 certified_horizons=(1, 2, 3), max_steps=200, tol=1e-3,
+                                 progress=None if quick else print)
+        records += rows
+        checks += [{"system": system.name, "horizon": h, **asdict(c), "passed": c.passed}
+                   for h, c in decrease.items()]
+    return records, checks
+
+
+def backends_section(quick):
+    """Seconds to proven optimality of every back end on the pendulum-and-wall problem."""
+    pwa = pendulum_wall.make_system()
+    system = comparison_systems(True)[1]
+    states = initial_states_in_domain(pwa, 0.6, 2 if quick else 6, seed=7)
+    solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
+                                          ("bnb", None))
+               if package is None or importlib.util.find_spec(package)]
+    rows = []
+    for horizon in (10,) if quick else (10, 20):
+        for solver in solvers:
+            try:
+                mpc = miqp(system, horizon, solver)
+                solutions = [mpc.solve(x) for x in states]
+            except MethodError as error:
+                rows.append({"horizon": horizon, "solver": solver, "error": str(error)})
+                continue
+            rows.append({"horizon": horizon, "solver": solver,
+                         "seconds": [s.solve_time for s in solutions],
+                         "optimal": [s.optimal for s in solutions],
+                         "feasible": [s.success for s in solutions],
+                         "statuses": [s.status for s in solutions],
+                         "costs": [None if np.isnan(s.cost) else s.cost for s in solutions]})
+    return rows
+
+
+def plot_side_by_side(records, out, suffix):
+    """Cost ratio to MIQP MPC(N = 10) against the median online seconds per step."""
+    figure = Figure(figsize=(7, 4.5))
+    ax = figure.subplots()
+    markers = {"four_cell": "o", "pendulum_wall": "s", "spring_wall": "^"}
+    methods = sorted({(r.method, r.horizon or 0) for r in records}, key=str)
+    for index, (method, horizon) in enumerate(methods):
+        rows = [r for r in records if r.method == method and (r.horizon or 0) == horizon
+                and np.isfinite(r.cost_ratio)]
+        for row in rows:
+            ax.scatter(row.median_step_time, row.cost_ratio, color=f"C{index % 10}",
+                       marker=markers.get(row.system, "x"),
+                       label=f"{method}" + (f" N={horizon}" if horizon else "")
+                       if row is rows[0] else None)
+    ax.set_xscale("log")
+    ax.axhline(1.0, color="k", linewidth=0.8)
+    ax.set_xlabel("median online seconds per step")
+    ax.set_ylabel("closed-loop cost / MIQP MPC(N=10)")
+    ax.set_title("o: 4-cell, s: pendulum wall, ^: spring wall")
+    ax.legend(fontsize="x-small")
+    figure.tight_layout()
+    path = out / f"mpc_cost_vs_time{suffix}.png"
+    figure.savefig(path, dpi=120)
+    return path
+
+
 def plot(online, costs, fig4_result, out, suffix):
     """Write the online-time, cost-ratio and Fig. 4 plots; return their paths."""
     paths = []
@@ -338,7 +430,7 @@ def plot(online, costs, fig4_result, out, suffix):
 
 
 def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2,
-        systems=None):
+        systems=None, side_by_side=True):
     """Run every section and write the JSON and plots; return the JSON document as a dict."""
     solver = solver or default_solver(quick)
     systems = SYSTEMS if systems is None else systems
@@ -357,6 +449,8 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
                  for s in systems if "cost" in s.sections]
         fig4 = [fig4_section(s, 3 if quick else 11, executor, executor_name)
                 for s in systems if "fig4" in s.sections]
+        side, checks = side_by_side_section(quick) if side_by_side else ([], [])
+        backends = backends_section(quick) if side_by_side else []
     finally:
         close()
     document = {
@@ -365,11 +459,15 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "online": [asdict(r) for r in online], "cost": [asdict(r) for r in costs],
         "fig4": [asdict(record) for record, _ in fig4],
+        "side_by_side": [asdict(r) for r in side], "certificate_checks": checks,
+        "backends": backends,
     }
     path = out / f"mpc_vs_sdp{suffix}.json"
     path.write_text(json.dumps(document, indent=1))
     document["plots"] = [str(p) for p in plot(online, costs, fig4[0][1] if fig4 else None,
                                                    out, suffix)]
+    if side:
+        document["plots"].append(str(plot_side_by_side(side, out, suffix)))
     document["json"] = str(path)
     return document
 
@@ -390,6 +488,22 @@ def summary(document):
             lines.append(f"cost   {r['system']:14s} MPC(N={r['mpc_horizon']}) / {method:6s} "
                          f"mean {ratio['mean']:.4f} min {ratio['min']:.4f} max {ratio['max']:.4f} "
                          f"({ratio['count']} states)")
+    for r in document.get("side_by_side", []):
+        label = r["method"] + (f" N={r['horizon']}" if r["horizon"] else "")
+        lines.append(f"side   {r['system']:14s} {label:20s} cost/MIQP(N=10) {r['cost_ratio']:.4f} "
+                     f"median step {r['median_step_time']:.2e} s (max {r['max_step_time']:.2e})"
+                     f" failures {r['failures']}" + (f" {r['solver']}" if r["solver"] else ""))
+    for c in document.get("certificate_checks", []):
+        lines.append(f"cert   {c['system']:14s} N={c['horizon']} passed {c['passed']} worst "
+                     f"{c['worst']:.2e} J_N/V <= {c['worst_bound_ratio']:.3f} ({c['count']} states)")
+    for r in document.get("backends", []):
+        if "error" in r:
+            lines.append(f"solver pendulum N={r['horizon']} {r['solver']}: {r['error'][:90]}")
+            continue
+        lines.append(f"solver pendulum N={r['horizon']} {r['solver']:6s} max "
+                     f"{max(r['seconds']):.2f} s median {np.median(r['seconds']):.2f} s, "
+                     f"proven {sum(r['optimal'])}/{len(r['optimal'])}, feasible "
+                     f"{sum(r['feasible'])}")
     for r in document["fig4"]:
         counts = {m: r["best"].count(m) for m in r["methods"]}
         lines.append(f"fig4   {r['system']:14s} least-cost counts {counts} "

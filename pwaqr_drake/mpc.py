@@ -544,25 +544,28 @@ class HybridMPC:
         cost += float(states[-1] @ self.terminal_cost @ states[-1])
         return np.array(states), cost
 
-    def control(self, x):
-        """The receding-horizon control ``u_0`` at ``x`` (a controller for ``pwa.simulate``).
+    def solve_receding(self, x):
+        """:meth:`solve` from ``x`` as one step of the receding horizon: with ``warm_start``,
+        started from the previous step's modes shifted by one (the last one repeated)."""
+        guess = None
+        if self.warm_start and self._previous is not None:
+            guess = list(self._previous[1:]) + [self._previous[-1]]
+        solution = self.solve(x, initial_modes=guess)
+        self._previous = solution.modes if solution.success else None
+        return solution
 
-        With ``warm_start``, the solve starts from the previous plan's modes shifted by one
-        step (the last mode repeated).
+    def control(self, x):
+        """The receding-horizon control ``u_0`` at ``x`` (a controller for ``pwa.simulate``),
+        by :meth:`solve_receding`.
 
         Raises
         ------
         MPCSolveError
             The solver returned no plan.
         """
-        guess = None
-        if self.warm_start and self._previous is not None:
-            guess = list(self._previous[1:]) + [self._previous[-1]]
-        solution = self.solve(x, initial_modes=guess)
+        solution = self.solve_receding(x)
         if not solution.success:
-            self._previous = None
             raise MPCSolveError(f"hybrid MPC from x = {solution.x0} failed: {solution.status}")
-        self._previous = solution.modes
         return solution.inputs[0]
 
 
