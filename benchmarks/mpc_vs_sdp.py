@@ -16,15 +16,19 @@ measures, for every entry of :data:`SYSTEMS` that takes part in a section:
   certified short-horizon MPC (N = 1..3) and MIQP MPC (N = 5, 10, 20, best back end), with
   the cost ratio to MIQP MPC(N = 10) and the sampled certificate of certified MPC;
 * ``backends``: time to proven optimality of every MIQP back end on the pendulum-and-wall
-  problem at N = 10 and 20 with the DARE terminal cost and the LQR-invariant terminal set.
+  problem at N = 10 and 20 with the DARE terminal cost and the LQR-invariant terminal set;
+* ``box_valkyrie``: push recovery on the box Valkyrie's contact plant of the SDP2* law,
+  certified MPC and MIQP MPC (recovered pushes, cost, seconds per step).
 
 Usage::
 
-    python3 benchmarks/mpc_vs_sdp.py --quick              # < 1 minute, used by the tests
+    python3 benchmarks/mpc_vs_sdp.py --quick              # ~2 minutes, used by the tests
     python3 benchmarks/mpc_vs_sdp.py                      # the full record
     python3 benchmarks/mpc_vs_sdp.py --executor dask --workers 2 --mpc-solver bnb
+    python3 benchmarks/mpc_vs_sdp.py --sections side_by_side backends box_valkyrie
 
-Writes ``mpc_vs_sdp[_quick].json`` and PNG plots to ``--out`` (default benchmarks/results/).
+Writes ``mpc_vs_sdp[_quick].json`` (``mpc_vs_sdp_<sections>[_quick].json`` for a subset of
+the sections) and PNG plots to ``--out`` (default benchmarks/results/).
 A system is one :class:`BenchmarkSystem` entry of :data:`SYSTEMS`; add one to benchmark it.
 """
 
@@ -42,15 +46,19 @@ from matplotlib.figure import Figure
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from pwaqr_drake import synthesize_pl
-from pwaqr_drake.errors import MethodError
-from pwaqr_drake.evaluation import initial_states_in_domain
 from pwaqr_drake.mpc import HybridMPC, MPCSolveError
-from pwaqr_drake.mpc_comparison import ComparisonSystem, compare, miqp
+from pwaqr_drake.mpc_comparison import (backend_times, benchmark_systems,
+                                        box_valkyrie_push_recovery, compare)
 from pwaqr_drake.sweep import FIG4_METHODS, ClosedLoopCost, closed_loop_cost, plot_best, run_tasks
 from pwaqr_drake.sweep import sweep as sdp_sweep
-from pwaqr_drake.systems import four_cell, pendulum_wall, spring_wall
+from pwaqr_drake.systems import four_cell, pendulum_wall
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: The sections of :func:`run`, in order.
+SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
+#: Certified MPC horizons of the side-by-side section (the issue's N = 1..3, and 4, 5 to see
+#: where the wall systems' cost gap closes).
+CERTIFIED_HORIZONS = (1, 2, 3, 4, 5)
 
 
 def grid(lower, upper, points, skip_origin=True):
@@ -279,6 +287,17 @@ def _nan_to_none(array):
     return [[None if np.isnan(v) else float(v) for v in row] for row in np.atleast_2d(array)]
 
 
+def _json_safe(value):
+    """``value`` with every NaN float replaced by None, recursively (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and np.isnan(value):
+        return None
+    return value
+
+
 def make_executor(name, workers):
     """``(executor or None, closer)`` for ``"serial"``, ``"process"`` or ``"dask"``."""
     if name == "serial":
@@ -299,30 +318,12 @@ def make_executor(name, workers):
     return client, close
 
 
-def comparison_systems(quick):
-    """The systems of the side-by-side section (quick: two initial states each)."""
-    count = 2 if quick else 6
-    four = grid([-5, -5], [5, 5], 4)
-    systems = [ComparisonSystem(
-        name="four_cell", make=four_cell.make_system, Q=four_cell.Q, R=four_cell.R,
-        input_bounds=([-20.0], [20.0]), state_bounds=([-10.0, -10.0], [10.0, 10.0]),
-        pl_method="SDP2", terminal="none",
-        states=np.array([[-4.0, -5.0], [3.0, 2.0]]) if quick else four[::2])]
-    for name, module in (("pendulum_wall", pendulum_wall), ("spring_wall", spring_wall)):
-        pwa = module.make_system()
-        systems.append(ComparisonSystem(
-            name=name, make=module.make_system, Q=module.Q, R=module.R,
-            input_bounds=([-30.0], [30.0]), state_bounds=None, pl_method="SDP2*",
-            states=initial_states_in_domain(pwa, 0.6, count, seed=7)))
-    return systems
-
-
 def side_by_side_section(quick):
-    """:func:`compare` on every :func:`comparison_systems` entry."""
+    """:func:`compare` on every :func:`benchmark_systems` entry."""
     records, checks = [], []
-    for system in comparison_systems(quick):
+    for system in benchmark_systems(quick):
         rows, decrease = compare(system, miqp_horizons=(10,) if quick else (5, 10, 20),
-                                 certified_horizons=(1, 2, 3), max_steps=200, tol=1e-3,
+                                 certified_horizons=CERTIFIED_HORIZONS, max_steps=200, tol=1e-3,
                                  progress=None if quick else print)
         records += rows
         checks += [{"system": system.name, "horizon": h, **asdict(c), "passed": c.passed}
@@ -331,29 +332,20 @@ def side_by_side_section(quick):
 
 
 def backends_section(quick):
-    """Seconds to proven optimality of every back end on the pendulum-and-wall problem."""
-    pwa = pendulum_wall.make_system()
-    system = comparison_systems(True)[1]
-    states = initial_states_in_domain(pwa, 0.6, 2 if quick else 6, seed=7)
-    solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
-                                          ("bnb", None))
-               if package is None or importlib.util.find_spec(package)]
-    rows = []
-    for horizon in (10,) if quick else (10, 20):
-        for solver in solvers:
-            try:
-                mpc = miqp(system, horizon, solver)
-                solutions = [mpc.solve(x) for x in states]
-            except MethodError as error:
-                rows.append({"horizon": horizon, "solver": solver, "error": str(error)})
-                continue
-            rows.append({"horizon": horizon, "solver": solver,
-                         "seconds": [s.solve_time for s in solutions],
-                         "optimal": [s.optimal for s in solutions],
-                         "feasible": [s.success for s in solutions],
-                         "statuses": [s.status for s in solutions],
-                         "costs": [None if np.isnan(s.cost) else s.cost for s in solutions]})
-    return rows
+    """:func:`backend_times` on the pendulum-and-wall problem (N = 10, and 20 in full)."""
+    return [asdict(r) for r in backend_times((10,) if quick else (10, 20), 2 if quick else 6)]
+
+
+def box_valkyrie_section(quick):
+    """:func:`box_valkyrie_push_recovery` (MIQP MPC on a few pushes only: it is slow)."""
+    if quick:
+        records = box_valkyrie_push_recovery([1.0], certified_horizons=(1,), miqp_horizon=2,
+                                             steps=40)
+    else:
+        records = box_valkyrie_push_recovery(np.round(np.arange(0.2, 2.01, 0.2), 3),
+                                             certified_horizons=(1, 2, 3), miqp_horizon=5,
+                                             miqp_pushes=[0.6, 1.2], steps=100)
+    return [asdict(r) for r in records]
 
 
 def plot_side_by_side(records, out, suffix):
@@ -430,8 +422,8 @@ def plot(online, costs, fig4_result, out, suffix):
 
 
 def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2,
-        systems=None, side_by_side=True):
-    """Run every section and write the JSON and plots; return the JSON document as a dict."""
+        systems=None, sections=SECTIONS):
+    """Run the sections and write the JSON and plots; return the JSON document as a dict."""
     solver = solver or default_solver(quick)
     systems = SYSTEMS if systems is None else systems
     horizons = (5,) if quick else (5, 10, 20)
@@ -439,18 +431,24 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
     cost_horizon = 5 if quick else 10
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    suffix = "_quick" if quick else ""
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown sections {sorted(unknown)}; choose from {SECTIONS}")
+    suffix = ("" if tuple(sections) == SECTIONS else "_" + "_".join(sections)) \
+        + ("_quick" if quick else "")
     executor, close = make_executor(executor_name, workers)
     start = time.perf_counter()
     try:
-        online = [r for s in systems if "online" in s.sections
+        online = [r for s in systems if "online" in s.sections and "online" in sections
                   for r in online_section(s, horizons, formulations, solver, quick)]
         costs = [cost_section(s, cost_horizon, solver, quick, executor)
-                 for s in systems if "cost" in s.sections]
+                 for s in systems if "cost" in s.sections and "cost" in sections]
         fig4 = [fig4_section(s, 3 if quick else 11, executor, executor_name)
-                for s in systems if "fig4" in s.sections]
-        side, checks = side_by_side_section(quick) if side_by_side else ([], [])
-        backends = backends_section(quick) if side_by_side else []
+                for s in systems if "fig4" in s.sections and "fig4" in sections]
+        side, checks = (side_by_side_section(quick) if "side_by_side" in sections
+                        else ([], []))
+        backends = backends_section(quick) if "backends" in sections else []
+        valkyrie = box_valkyrie_section(quick) if "box_valkyrie" in sections else []
     finally:
         close()
     document = {
@@ -460,16 +458,22 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
         "online": [asdict(r) for r in online], "cost": [asdict(r) for r in costs],
         "fig4": [asdict(record) for record, _ in fig4],
         "side_by_side": [asdict(r) for r in side], "certificate_checks": checks,
-        "backends": backends,
+        "backends": backends, "box_valkyrie": valkyrie,
     }
     path = out / f"mpc_vs_sdp{suffix}.json"
-    path.write_text(json.dumps(document, indent=1))
-    document["plots"] = [str(p) for p in plot(online, costs, fig4[0][1] if fig4 else None,
-                                                   out, suffix)]
+    path.write_text(json.dumps(_json_safe(document), indent=1))
+    document["plots"] = ([str(p) for p in plot(online, costs, fig4[0][1] if fig4 else None,
+                                                    out, suffix)] if online else [])
     if side:
         document["plots"].append(str(plot_side_by_side(side, out, suffix)))
     document["json"] = str(path)
     return document
+
+
+def _f(value, spec):
+    """``value`` formatted with ``spec``; "nan" for None or NaN (JSON round trips)."""
+    return "nan" if value is None or (isinstance(value, float) and np.isnan(value)) \
+        else format(value, spec)
 
 
 def summary(document):
@@ -490,20 +494,29 @@ def summary(document):
                          f"({ratio['count']} states)")
     for r in document.get("side_by_side", []):
         label = r["method"] + (f" N={r['horizon']}" if r["horizon"] else "")
-        lines.append(f"side   {r['system']:14s} {label:20s} cost/MIQP(N=10) {r['cost_ratio']:.4f} "
-                     f"median step {r['median_step_time']:.2e} s (max {r['max_step_time']:.2e})"
+        lines.append(f"side   {r['system']:14s} {label:20s} cost/MIQP(N=10) "
+                     f"{_f(r['cost_ratio'], '.4f')} median step "
+                     f"{_f(r['median_step_time'], '.2e')} s (max {_f(r['max_step_time'], '.2e')})"
                      f" failures {r['failures']}" + (f" {r['solver']}" if r["solver"] else ""))
     for c in document.get("certificate_checks", []):
         lines.append(f"cert   {c['system']:14s} N={c['horizon']} passed {c['passed']} worst "
-                     f"{c['worst']:.2e} J_N/V <= {c['worst_bound_ratio']:.3f} ({c['count']} states)")
+                     f"{_f(c['worst'], '.2e')} J_N/V <= {_f(c['worst_bound_ratio'], '.3f')} "
+                     f"({c['count']} states)")
     for r in document.get("backends", []):
-        if "error" in r:
+        if r["error"]:
             lines.append(f"solver pendulum N={r['horizon']} {r['solver']}: {r['error'][:90]}")
             continue
         lines.append(f"solver pendulum N={r['horizon']} {r['solver']:6s} max "
-                     f"{max(r['seconds']):.2f} s median {np.median(r['seconds']):.2f} s, "
+                     f"{_f(max(r['seconds']), '.2f')} s median "
+                     f"{_f(float(np.median(r['seconds'])), '.2f')} s, "
                      f"proven {sum(r['optimal'])}/{len(r['optimal'])}, feasible "
                      f"{sum(r['feasible'])}")
+    for r in document.get("box_valkyrie", []):
+        label = r["controller"] + (f" N={r['horizon']}" if r["horizon"] else "")
+        lines.append(f"valk   {label:20s} recovered {sum(r['recovered'])}/{len(r['recovered'])} "
+                     f"(largest {r['largest_recovered']:g} m/s) cost "
+                     f"{[_f(v, '.2f') for v in r['costs']]} median step "
+                     f"{_f(r['median_step_time'], '.2e')} s (max {_f(r['max_step_time'], '.2e')})")
     for r in document["fig4"]:
         counts = {m: r["best"].count(m) for m in r["methods"]}
         lines.append(f"fig4   {r['system']:14s} least-cost counts {counts} "
@@ -519,9 +532,11 @@ def main():
                         default=None, help="default: scip if installed (bnb with --quick)")
     parser.add_argument("--executor", choices=("serial", "process", "dask"), default="serial")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     args = parser.parse_args()
     document = run(quick=args.quick, out=args.out, solver=args.mpc_solver,
-                   executor_name=args.executor, workers=args.workers)
+                   executor_name=args.executor, workers=args.workers,
+                   sections=tuple(args.sections))
     print("\n".join(summary(document)))
     print(f"wrote {document['json']} and {', '.join(document['plots'])}")
 

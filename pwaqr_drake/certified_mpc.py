@@ -193,7 +193,7 @@ def invariant_level(pwa, P, q, r, K, b, input_bounds=None):
         ``c``; ``inf`` when no inequality can be violated (e.g. the 4-cell system, whose
         domain is the plane, without input bounds).
     """
-    n, m = pwa.num_states, pwa.num_inputs
+    m = pwa.num_inputs
     G, g = pwa.domain.A(), pwa.domain.b()
     if input_bounds is None:
         Fu, fu = np.zeros((0, m)), np.zeros(0)
@@ -243,7 +243,7 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
     if method in _UNCERTIFIED_COST:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
                           "cannot serve as the terminal cost")
-    n, m, s = pwa.num_states, pwa.num_inputs, pwa.num_modes
+    n, s = pwa.num_states, pwa.num_modes
     P = tuple(np.asarray(p, dtype=float) for p in result.P)
     if len(P) != s or any(p.shape != (n, n) for p in P):
         raise ShapeError(f"the result's P must be {s} matrices of shape ({n}, {n}); is it for "
@@ -289,6 +289,11 @@ class CertifiedMPCSolution:
         ``J_N(x0)``, evaluated from the plan (stage costs plus ``V_j(x_N)``).
     success : bool
         A feasible plan was found (it is then the exact optimum over all sequences).
+    shift_feasible : bool
+        The terminal law's step from ``x_N`` stays in ``D`` with its input in ``U``, so the
+        shifted plan is feasible at the next step and ``J_N`` will decrease by at least
+        this step's stage cost (always True with the invariant terminal constraint; checked
+        per step where ``level=None`` drops it).
     status : str
     sequences : int
         Mode sequences whose first mode is the plant's.
@@ -306,6 +311,7 @@ class CertifiedMPCSolution:
     terminal_piece: int
     cost: float
     success: bool
+    shift_feasible: bool
     status: str
     sequences: int
     qps: int
@@ -564,7 +570,7 @@ class CertifiedMPC:
             return CertifiedMPCSolution(
                 x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
                 modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                status="infeasible", sequences=len(group.sequences), qps=qps,
+                shift_feasible=False, status="infeasible", sequences=len(group.sequences), qps=qps,
                 solve_time=seconds)
         sequence, U = best_plan
         inputs = U.reshape(N, m)
@@ -576,8 +582,23 @@ class CertifiedMPC:
         cost += self.terminal_value(states[-1], sequence[-1])
         return CertifiedMPCSolution(
             x0=x0, inputs=inputs, states=np.array(states), modes=np.array(sequence[:-1]),
-            terminal_piece=int(sequence[-1]), cost=float(cost), success=True, status="optimal",
+            terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
+            shift_feasible=self._shift_feasible(states[-1], sequence[-1]), status="optimal",
             sequences=len(group.sequences), qps=qps, solve_time=seconds)
+
+    def _shift_feasible(self, x_N, piece):
+        """Whether the terminal law of ``piece`` maps ``x_N`` into ``D`` with input in ``U``."""
+        s = self.pwa.num_modes
+        if piece >= len(self.terminals) * s:
+            return True  # the local LQR piece: its region is invariant by construction
+        T, j = self.terminals[piece // s], piece % s
+        u = T.K[j] @ x_N + T.b[j]
+        successor = self.pwa.A[j] @ x_N + self.pwa.B[j] @ u + self.pwa.c[j]
+        G, g = self.pwa.domain.A(), self.pwa.domain.b()
+        scale = FEASIBILITY_TOLERANCE * (1.0 + np.abs(g))
+        return bool(np.all(G @ successor <= g + scale)
+                    and np.all(self.Fu @ u <= self.fu + FEASIBILITY_TOLERANCE
+                               * (1.0 + np.abs(self.fu))))
 
     def control(self, x):
         """The receding-horizon control ``u_0`` at ``x``.

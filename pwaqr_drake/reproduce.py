@@ -6,7 +6,6 @@ Each experiment is a function ``(out_dir, quick) -> list of Row`` registered in
 ``pwaqr-drake reproduce`` calls it.
 """
 
-import importlib.util
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -185,47 +184,13 @@ def pwa_controller(out_dir, quick):
 
 
 def mpc_baseline(out_dir, quick):
-    """The paper's argument against hybrid MPC, measured on the 4-cell system from
-    x0 = [-4, -5]: online seconds per control step and the closed-loop cost."""
-    from .mpc import HybridMPC, MPCSolveError
-    from .sweep import closed_loop_cost
-    from .systems import four_cell as system
+    """The paper's argument against hybrid MPC, measured: closed-loop cost and online seconds
+    per step of the PL and PWA laws, certified short-horizon MPC and MIQP MPC, the MIQP back
+    ends' times, and the box Valkyrie's push recovery (:mod:`pwaqr_drake.mpc_comparison`)."""
+    from .mpc_comparison import reproduce_rows
 
-    pwa = system.make_system()
-    sdp2 = synthesize_pl(pwa, system.Q, system.R)
-    law_time = _seconds_per_call(sdp2.controller, system.PAPER_X0)
-    sdp2_cost = pwa.simulate(system.PAPER_X0, sdp2.controller, 300, system.Q, system.R).cost
-    rows = [Row("mpc", "SDP2 law: seconds per control step", law_time),
-            Row("mpc", "SDP2 closed-loop cost", sdp2_cost)]
-    # SCIP when installed (it solves every horizon here); Drake's branch and bound otherwise.
-    solver, options = (("scip", {"limits/time": 60.0}) if importlib.util.find_spec("pyscipopt")
-                       else ("bnb", {"max_explored_nodes": 5000}))
-    for horizon in (5,) if quick else (5, 10, 20):
-        mpc = HybridMPC(pwa, horizon, system.Q, system.R, formulation="convex-hull",
-                        state_bounds=(-10 * np.ones(2), 10 * np.ones(2)), solver=solver,
-                        solver_options=options)
-        solution = mpc.solve(system.PAPER_X0)
-        rows.append(Row("mpc", f"MIQP MPC N={horizon}: seconds per step / SDP2 law's",
-                        solution.solve_time / law_time, None,
-                        f"{solution.solve_time:.3g} s per step, {solver} ({solution.status})"))
-        try:
-            closed_loop = closed_loop_cost(pwa, mpc.control, system.PAPER_X0, system.Q,
-                                           system.R, max_steps=300, tol=1e-4)
-        except MPCSolveError as error:
-            rows.append(Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's", "FAILED",
-                            None, str(error)))
-            continue
-        rows.append(Row("mpc", f"MIQP MPC N={horizon}: closed-loop cost / SDP2's",
-                        closed_loop.cost / sdp2_cost, None,
-                        "MPC run stops at norm(x) <= 1e-4 norm(x0)"))
-    return rows
-
-
-def _seconds_per_call(function, argument, repeats=200):
-    start = time.perf_counter()
-    for _ in range(repeats):
-        function(argument)
-    return (time.perf_counter() - start) / repeats
+    return [Row("mpc", f"{system}: {quantity}", ours, None, note)
+            for system, quantity, ours, note in reproduce_rows(quick)]
 
 
 #: The experiments run by :func:`reproduce`, in order.

@@ -35,6 +35,17 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
     fig4 = saved["fig4"][0]
     assert len(fig4["best"]) == len(fig4["initial_states"]) == 8
     assert set(fig4["best"]) <= set(fig4["methods"])
+    # The side-by-side section: every method on every system, with the reference at 1.
+    side = saved["side_by_side"]
+    for name in ("four_cell", "pendulum_wall", "spring_wall"):
+        rows = {(r["method"], r["horizon"]): r for r in side if r["system"] == name}
+        assert rows[("MIQP MPC", 10)]["cost_ratio"] == 1.0
+        assert {("certified MPC", h) for h in benchmark.CERTIFIED_HORIZONS} <= set(rows)
+        assert all(r["median_step_time"] > 0 for r in rows.values())
+    assert all(check["passed"] for check in saved["certificate_checks"])
+    assert {r["solver"] for r in saved["backends"]} >= {"bnb"}
+    assert [r["controller"] for r in saved["box_valkyrie"]] == [
+        "SDP2* law", "certified MPC", "MIQP MPC"]
     assert all(Path(p).stat().st_size > 0 for p in document["plots"])
     assert benchmark.summary(saved)
 
