@@ -15,8 +15,9 @@ measures, for every entry of :data:`SYSTEMS` that takes part in a section:
   systems: closed-loop cost and online seconds per step of the PL law, the PWA law,
   certified short-horizon MPC (N = 1..3) and MIQP MPC (N = 5, 10, 20, best back end), with
   the cost ratio to MIQP MPC(N = 10) and the sampled certificate of certified MPC;
-* ``backends``: time to proven optimality of every MIQP back end on the pendulum-and-wall
-  problem at N = 10 and 20 with the DARE terminal cost and the LQR-invariant terminal set;
+* ``backends``: time to proven optimality of every MIQP back end on the 4-cell problem (N = 5,
+  10, 20) and on the pendulum-and-wall problem at N = 10 and 20 with the DARE terminal cost
+  and the LQR-invariant terminal set;
 * ``box_valkyrie``: push recovery on the box Valkyrie's contact plant of the SDP2* law,
   certified MPC and MIQP MPC (recovered pushes, cost, seconds per step).
 
@@ -332,8 +333,12 @@ def side_by_side_section(quick):
 
 
 def backends_section(quick):
-    """:func:`backend_times` on the pendulum-and-wall problem (N = 10, and 20 in full)."""
-    return [asdict(r) for r in backend_times((10,) if quick else (10, 20), 2 if quick else 6)]
+    """:func:`backend_times` on the 4-cell system (N = 5, 10, 20; quick: 5) and the
+    pendulum-and-wall problem (N = 10, 20; quick: 10), from the benchmark's initial states."""
+    four, pendulum = benchmark_systems(quick)[:2]
+    records = backend_times(four, (5,) if quick else (5, 10, 20), four.states)
+    records += backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states)
+    return [asdict(r) for r in records]
 
 
 def box_valkyrie_section(quick):
@@ -504,9 +509,10 @@ def summary(document):
                      f"({c['count']} states)")
     for r in document.get("backends", []):
         if r["error"]:
-            lines.append(f"solver pendulum N={r['horizon']} {r['solver']}: {r['error'][:90]}")
+            lines.append(f"solver {r['system']:14s} N={r['horizon']} {r['solver']}: "
+                         f"{r['error'][:80]}")
             continue
-        lines.append(f"solver pendulum N={r['horizon']} {r['solver']:6s} max "
+        lines.append(f"solver {r['system']:14s} N={r['horizon']} {r['solver']:6s} max "
                      f"{_f(max(r['seconds']), '.2f')} s median "
                      f"{_f(float(np.median(r['seconds'])), '.2f')} s, "
                      f"proven {sum(r['optimal'])}/{len(r['optimal'])}, feasible "

@@ -279,10 +279,11 @@ def benchmark_systems(quick):
 
 @dataclass(frozen=True)
 class BackendRecord:
-    """Single MIQP solves of one back end on the pendulum-and-wall problem.
+    """Single MIQP solves of one back end on one system's problem.
 
     Attributes
     ----------
+    system : str
     horizon : int
     solver : str
     seconds, optimal, feasible, statuses, costs : tuple
@@ -291,6 +292,7 @@ class BackendRecord:
         Why the back end refused the problem ("" if it did not).
     """
 
+    system: str
     horizon: int
     solver: str
     seconds: tuple
@@ -301,14 +303,10 @@ class BackendRecord:
     error: str
 
 
-def backend_times(horizons=(10, 20), count=6):
-    """Time to proven optimality of every installed back end on the pendulum-and-wall MIQP
-    (DARE terminal cost, LQR-invariant terminal set, ``|u| <= 30``) from ``count`` seeded
-    initial states."""
-    system = benchmark_systems(quick=True)[1]
-    from .evaluation import initial_states_in_domain
-
-    states = initial_states_in_domain(system.make(), 0.6, count, seed=7)
+def backend_times(system, horizons, states):
+    """Time to proven optimality of every installed back end on the MIQP of ``system``
+    (:func:`miqp`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
+    set) from each of ``states``, one cold solve each."""
     solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
                                           ("bnb", None))
                if package is None or importlib.util.find_spec(package)]
@@ -319,10 +317,11 @@ def backend_times(horizons=(10, 20), count=6):
                 mpc = miqp(system, horizon, solver)
                 solutions = [mpc.solve(x) for x in states]
             except MethodError as error:
-                records.append(BackendRecord(horizon, solver, (), (), (), (), (), str(error)))
+                records.append(BackendRecord(system.name, horizon, solver, (), (), (), (), (),
+                                             str(error)))
                 continue
             records.append(BackendRecord(
-                horizon=horizon, solver=solver, seconds=tuple(s.solve_time for s in solutions),
+                system=system.name, horizon=horizon, solver=solver, seconds=tuple(s.solve_time for s in solutions),
                 optimal=tuple(s.optimal for s in solutions),
                 feasible=tuple(s.success for s in solutions),
                 statuses=tuple(str(s.status) for s in solutions),
@@ -520,12 +519,13 @@ def reproduce_rows(quick):
             rows.append((system.name, f"certified MPC N={horizon}: sampled J_N decrease",
                          "passed" if check.passed else "FAILED",
                          f"worst {check.worst:.2e}, J_N / V <= {check.worst_bound_ratio:.3f}"))
-    for r in backend_times((10,) if quick else (10, 20), 2 if quick else 6):
+    pendulum = systems[1]
+    for r in backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states):
         quantity = f"MIQP N={r.horizon} (DARE + terminal set), {r.solver}: max seconds"
         if r.error:
-            rows.append(("pendulum_wall", quantity, "refused", r.error[:120]))
+            rows.append((r.system, quantity, "refused", r.error[:120]))
             continue
-        rows.append(("pendulum_wall", quantity, float(np.max(r.seconds)),
+        rows.append((r.system, quantity, float(np.max(r.seconds)),
                      f"proven optimal {sum(r.optimal)}/{len(r.optimal)}, feasible "
                      f"{sum(r.feasible)}"))
     pushes, miqp_pushes = ([1.0], None) if quick else (np.round(np.arange(0.2, 2.01, 0.2), 3),
