@@ -481,14 +481,16 @@ class HybridMPC:
                                      "(domain ∩ state_bounds)")
         return x0
 
-    def solve(self, x0, initial_modes=None):
+    def solve(self, x0, initial_plan=None):
         """Solve the MIQP from ``x0`` and return the :class:`MPCSolution`.
 
         Parameters
         ----------
         x0 : (n,) array_like
-        initial_modes : sequence of N int, optional
-            A guessed mode sequence (SCIP and Gurobi start from it; others ignore it).
+        initial_plan : (inputs, modes), optional
+            A guessed plan, ``(N, m)`` inputs and ``N`` modes: SCIP and Gurobi start from it
+            (re-simulated from ``x0``; a start that violates a constraint is discarded by
+            the solver); the other back ends ignore it.
 
         Raises
         ------
@@ -504,12 +506,7 @@ class HybridMPC:
         self.initial.evaluator().set_bounds(x0, x0)
         first = (np.array(self.modes) == self.pwa.mode_of(x0)).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
-        guess = None
-        if initial_modes is not None and len(initial_modes) == self.horizon:
-            guess = np.zeros((self.horizon, len(self.modes)))
-            for k, i in enumerate(initial_modes):
-                if i in self.modes:
-                    guess[k, self.modes.index(i)] = 1.0
+        guess = None if initial_plan is None else self._plan_values(x0, *initial_plan)
         status, optimal, gap, values = self._backend.solve(self, x0, guess)
         seconds = time.perf_counter() - start
         N, n, m = self.horizon, self.pwa.num_states, self.pwa.num_inputs
@@ -544,14 +541,44 @@ class HybridMPC:
         cost += float(states[-1] @ self.terminal_cost @ states[-1])
         return np.array(states), cost
 
+    def _plan_values(self, x0, inputs, modes):
+        """``{variable id: value}`` of every decision variable for the plan ``(inputs,
+        modes)`` re-simulated from ``x0`` (None if a mode has no binaries here)."""
+        N = self.horizon
+        inputs, modes = np.asarray(inputs, dtype=float), list(modes)
+        if inputs.shape != (N, self.pwa.num_inputs) or len(modes) != N or any(
+                i not in self.modes for i in modes):
+            return None
+        states, cost = self.plan_cost(x0, inputs, modes)
+        values = {}
+
+        def put(variables, numbers):
+            values.update((v.get_id(), float(a)) for v, a in zip(variables, numbers))
+
+        for k in range(N + 1):
+            put(self.x[k], states[k])
+        for k, i in enumerate(modes):
+            active = self.modes.index(i)
+            put(self.u[k], inputs[k])
+            put(self.delta[k], np.eye(len(self.modes))[active])
+            for a in range(len(self.modes)):
+                put(self.xi[k][a], states[k] * (a == active))
+                if self.split_inputs:
+                    put(self.upsilon[k][a], inputs[k] * (a == active))
+        values["cost"] = cost
+        return values
+
     def solve_receding(self, x):
         """:meth:`solve` from ``x`` as one step of the receding horizon: with ``warm_start``,
-        started from the previous step's modes shifted by one (the last one repeated)."""
+        started from the previous plan shifted by one step (its last mode repeated with a
+        zero input)."""
         guess = None
         if self.warm_start and self._previous is not None:
-            guess = list(self._previous[1:]) + [self._previous[-1]]
-        solution = self.solve(x, initial_modes=guess)
-        self._previous = solution.modes if solution.success else None
+            inputs, modes = self._previous
+            guess = (np.vstack([inputs[1:], np.zeros((1, inputs.shape[1]))]),
+                     list(modes[1:]) + [modes[-1]])
+        solution = self.solve(x, initial_plan=guess)
+        self._previous = (solution.inputs, solution.modes) if solution.success else None
         return solution
 
     def control(self, x):
@@ -662,10 +689,10 @@ class _CopiedModel:
             return flat[[self.index[v.get_id()] for v in np.ravel(variables)]]
         return values
 
-    def guess_columns(self, mpc, guess):
-        """``(column, value)`` of the binaries of a guessed mode sequence."""
-        return [(column, float(value)) for k in range(mpc.horizon)
-                for column, value in zip(self.columns_of(mpc.delta[k]), guess[k])]
+    def start_values(self, guess):
+        """``(column index, value)`` of a full start from :meth:`HybridMPC._plan_values`."""
+        return [(k, guess[v.get_id()]) for k, v in enumerate(self.variables)
+                if v.get_id() in guess]
 
 
 class _Scip(_CopiedModel):
@@ -718,7 +745,7 @@ class _Scip(_CopiedModel):
             quadratic += binding.evaluator().c()
         model.addCons(quadratic <= epigraph)
         model.setObjective(epigraph, "minimize")
-        self.model = model
+        self.model, self.epigraph = model, epigraph
         self.initial = self.columns_of(mpc.x[0])
         self.first = self.columns_of(mpc.delta[0])
 
@@ -730,11 +757,13 @@ class _Scip(_CopiedModel):
             model.chgVarLb(column, value)
             model.chgVarUb(column, value)
         if guess is not None:
-            # A partial solution: SCIP completes the continuous part by its own sub-solve.
-            start = model.createPartialSol()
-            for column, value in self.guess_columns(mpc, guess):
-                model.setSolVal(start, column, value)
-            model.addSol(start)
+            # A complete solution (SCIP keeps only feasible ones, and partial ones pile up in
+            # a bounded storage across solves). The epigraph takes the plan's cost.
+            start = model.createSol()
+            for k, value in self.start_values(guess):
+                model.setSolVal(start, self.columns[k], value)
+            model.setSolVal(start, self.epigraph, guess["cost"] * (1 + 1e-9) + 1e-9)
+            model.addSol(start, free=True)
         model.optimize()
         status = model.getStatus()
         if model.getNSols() == 0:
@@ -748,7 +777,13 @@ class _Scip(_CopiedModel):
 
 class _Gurobi(_CopiedModel):
     """Gurobi through ``gurobipy``: the Drake program is copied into a Gurobi model once
-    (quadratic objective, linear constraints); ``x_0`` is changed through variable bounds."""
+    (quadratic objective, linear constraints); ``x_0`` is changed through variable bounds.
+
+    In the convex hull ``x_k = sum_i xi_ki`` (``0 < k < N``) and, with split inputs,
+    ``u_k = sum_i upsilon_ki``: Gurobi gets these as expressions instead of variables, which
+    keeps more models within the pip wheel's size-limited licence (the pendulum and wall at
+    N = 20: 164 variables instead of 222).
+    """
 
     def __init__(self, mpc, options):
         try:
@@ -772,14 +807,19 @@ class _Gurobi(_CopiedModel):
             except gurobipy.GurobiError as error:
                 raise MethodError(f"unknown or bad Gurobi parameter {key!r}: {error}") from error
         infinity = gurobipy.GRB.INFINITY
-        self.columns = [model.addVar(lb=-infinity, ub=infinity,
+        aliases = self._aliases(mpc)
+        self.columns = [None if k in aliases else
+                        model.addVar(lb=-infinity, ub=infinity,
                                      vtype=gurobipy.GRB.BINARY if binary
                                      else gurobipy.GRB.CONTINUOUS)
-                        for binary in self.binary]
+                        for k, binary in enumerate(self.binary)]
+        for k, parts in aliases.items():
+            self.columns[k] = gurobipy.quicksum(self.columns[p] for p in parts)
+        self.variables_only = [c for c in self.columns if isinstance(c, gurobipy.Var)]
         for row, variables, lo, hi in _flat_rows(mpc.program):
             nonzero = np.flatnonzero(row)
             cols = self.columns_of(variables)
-            expression = gurobipy.LinExpr(row[nonzero].tolist(), [cols[k] for k in nonzero])
+            expression = gurobipy.quicksum(row[k] * cols[k] for k in nonzero)
             if lo == hi:
                 model.addLConstr(expression, gurobipy.GRB.EQUAL, lo)
                 continue
@@ -791,35 +831,44 @@ class _Gurobi(_CopiedModel):
         for binding in mpc.program.quadratic_costs():
             H, b = binding.evaluator().Q(), binding.evaluator().b()
             cols = self.columns_of(binding.variables())
-            rows, cols_index = np.nonzero(H)
-            objective.addTerms((0.5 * H[rows, cols_index]).tolist(),
-                               [cols[k] for k in rows], [cols[k] for k in cols_index])
-            nonzero = np.flatnonzero(b)
-            objective.addTerms(b[nonzero].tolist(), [cols[k] for k in nonzero])
-            objective.addConstant(binding.evaluator().c())
+            objective += gurobipy.quicksum(0.5 * H[r, c] * cols[r] * cols[c]
+                                           for r, c in zip(*np.nonzero(H)))
+            objective += gurobipy.quicksum(b[k] * cols[k] for k in np.flatnonzero(b))
+            objective += binding.evaluator().c()
         model.setObjective(objective, gurobipy.GRB.MINIMIZE)
         self.model = model
         self.initial = self.columns_of(mpc.x[0])
         self.first = self.columns_of(mpc.delta[0])
+
+    def _aliases(self, mpc):
+        """``{index of x_k or u_k: indices of its per-mode copies}`` (class docstring)."""
+        if mpc.formulation != "convex-hull":
+            return {}
+        pairs = [(mpc.x[k], mpc.xi[k]) for k in range(1, mpc.horizon)]
+        if mpc.split_inputs:
+            pairs += [(mpc.u[k], mpc.upsilon[k]) for k in range(mpc.horizon)]
+        return {self.index[whole[d].get_id()]: [self.index[copy[d].get_id()] for copy in copies]
+                for whole, copies in pairs for d in range(len(whole))}
 
     def solve(self, mpc, x0, guess):
         GRB = self.gurobipy.GRB
         first = mpc.first_mode.evaluator().lower_bound()
         for column, value in zip(self.initial + self.first, np.concatenate([x0, first])):
             column.LB = column.UB = value
-        for column in self.columns:
+        for column in self.variables_only:
             column.Start = GRB.UNDEFINED
         if guess is not None:
-            for column, value in self.guess_columns(mpc, guess):
-                column.Start = value
+            for k, value in self.start_values(guess):
+                if isinstance(self.columns[k], self.gurobipy.Var):
+                    self.columns[k].Start = value
         try:
             self.model.optimize()
         except self.gurobipy.GurobiError as error:
             if error.errno == _GUROBI_SIZE_LIMIT:
                 raise MethodError(
                     f"Gurobi's size-limited licence (the pip wheel's) refuses this MIQP "
-                    f"({len(self.columns)} variables, horizon {mpc.horizon}): {error}. Use a "
-                    "full Gurobi licence or another solver ('scip', 'bnb')") from error
+                    f"({len(self.variables_only)} variables, horizon {mpc.horizon}): {error}. "
+                    "Use a full Gurobi licence or another solver ('scip', 'bnb')") from error
             raise
         names = {getattr(GRB, name): name for name in ("OPTIMAL", "TIME_LIMIT", "INFEASIBLE",
                                                        "INF_OR_UNBD", "NODE_LIMIT",
@@ -827,7 +876,8 @@ class _Gurobi(_CopiedModel):
         status = names.get(self.model.Status, str(self.model.Status)).lower()
         if self.model.SolCount == 0:
             return status, False, np.nan, None
-        flat = np.array([column.X for column in self.columns])
+        flat = np.array([column.X if isinstance(column, self.gurobipy.Var) else column.getValue()
+                         for column in self.columns])
         return status, self.model.Status == GRB.OPTIMAL, float(self.model.MIPGap), \
             self.values(flat)
 

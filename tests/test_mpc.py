@@ -205,17 +205,31 @@ def test_gurobi_matches_brute_force_on_a_small_problem(formulation):
 
 @pytest.mark.skipif(not HAS_GUROBIPY, reason="gurobipy is not installed")
 def test_gurobi_licence_refusal_is_a_named_error():
-    # 222 variables with quadratic costs: beyond the size-limited licence (measured), fine
+    # 264 variables with quadratic costs: beyond the size-limited licence (measured), fine
     # with a full licence.
-    pwa = pendulum_wall.make_system()
-    mpc = HybridMPC(pwa, 20, pendulum_wall.Q, pendulum_wall.R, input_bounds=([-30.0], [30.0]),
-                    solver="gurobi")
+    mpc = four_cell_mpc(20, solver="gurobi")
     try:
-        solution = mpc.solve([0.3, 0.0])
+        solution = mpc.solve([-4.0, -5.0])
     except MethodError as error:
         assert "licence" in str(error) and "scip" in str(error)
     else:
         assert solution.success
+
+
+@pytest.mark.skipif(not HAS_GUROBIPY, reason="gurobipy is not installed")
+def test_gurobi_hull_copy_with_split_inputs_matches_brute_force():
+    # The pendulum's modes have different B: Gurobi gets x_k and u_k as sums of the per-mode
+    # copies (class docstring of the back end); the optimum must not change.
+    pwa, P, K, H, h = pendulum_terminal_ingredients()
+    terminal_set = maximal_invariant_set(pwa.A[0] + pwa.B[0] @ K, H, h)
+    mpc = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
+                    terminal_set=terminal_set, input_bounds=([-30.0], [30.0]), solver="gurobi")
+    assert mpc.split_inputs
+    for x0 in ([0.2, -0.5], [0.3, 0.0]):
+        solution, reference = mpc.solve(x0), brute_force(mpc, x0)
+        assert solution.optimal
+        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+        assert np.array_equal(solution.modes, reference.modes)
 
 
 def test_bad_initial_states_raise_named_errors():
@@ -306,6 +320,8 @@ def test_a_solve_stopped_by_a_limit_returns_its_plan_with_the_gap(solver):
 
 @pytest.mark.skipif(not HAS_SCIP, reason="pyscipopt (the 'mpc' extra) is not installed")
 def test_scip_time_limit_default_and_warm_started_receding_horizon():
+    # Twelve solves: more than SCIP's storage of partial solutions, which the first
+    # version of the warm start filled.
     mpc = four_cell_mpc(4, solver="scip")
     assert mpc._backend.model.getParam("limits/time") == pytest.approx(30.0)
     cold = four_cell_mpc(4, solver="scip", warm_start=False)
@@ -313,11 +329,12 @@ def test_scip_time_limit_default_and_warm_started_receding_horizon():
     # Started from the shifted plan, every receding-horizon solve still reaches the optimum
     # of a cold solve (the trajectories may differ where x lands on a cell boundary and
     # the optimum is not unique).
-    x, previous = x0, None
-    for _ in range(5):
-        guess = None if previous is None else list(previous[1:]) + [previous[-1]]
-        warm = mpc.solve(x, initial_modes=guess)
+    x = x0
+    for _ in range(12):
+        warm = mpc.solve_receding(x)
         assert warm.optimal
         assert warm.cost == pytest.approx(cold.solve(x).cost, rel=1e-6)
-        previous = warm.modes
         x = mpc.pwa.step(x, warm.inputs[0])
+    # A start from the optimal plan itself is accepted and changes nothing.
+    again = mpc.solve(x0, initial_plan=(cold.solve(x0).inputs, cold.solve(x0).modes))
+    assert again.cost == pytest.approx(cold.solve(x0).cost, rel=1e-9)
