@@ -37,7 +37,7 @@ licensed. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TI
 re-evaluated from the returned plan (inputs and modes, re-simulated from ``x_0``), not read
 from the solver's objective, which for SCIP is an epigraph variable accurate only to its
 feasibility tolerance. In receding horizon (:meth:`HybridMPC.control`) SCIP and Gurobi are
-warm started from the shifted previous mode sequence.
+warm started from the shifted previous plan.
 
 An optional terminal set ``x_N in X_N`` (an HPolyhedron) makes the terminal cost a
 certificate: with ``X_N`` invariant under a terminal controller whose cost-to-go is
@@ -266,7 +266,7 @@ class HybridMPC:
     gap : float
         Relative optimality gap at which SCIP, Gurobi and MOSEK stop.
     warm_start : bool
-        In :meth:`control`, start SCIP and Gurobi from the shifted previous mode sequence.
+        In :meth:`control`, start SCIP and Gurobi from the shifted previous plan.
     solver_options : dict, optional
         SCIP parameters (e.g. ``{"limits/nodes": 100}``), Gurobi parameters, Drake options
         for MOSEK, or fields of ``MixedIntegerBranchAndBound.Options``
@@ -890,8 +890,9 @@ def _make_backend(mpc, solver, options):
 def brute_force(mpc, x0, max_sequences=100000):
     """Solve the MPC problem of ``mpc`` from ``x0`` by enumerating all mode sequences.
 
-    For each sequence ``i(0..N-1)`` whose first mode is the plant's (``mode_of(x0)``), one convex QP with the
-    dynamics and cells of that sequence is solved (Clarabel); the best is returned. This uses
+    For each sequence ``i(0..N-1)`` whose first mode is the plant's (``mode_of(x0)``), one
+    convex QP with the dynamics and cells of that sequence is solved (Clarabel); the best is
+    returned (with the terminal set, when given, imposed on ``x_N``). This uses
     only the problem data of ``mpc`` (system, costs, bounds), not its mixed-integer program,
     so it is an independent reference for :meth:`HybridMPC.solve`.
 

@@ -321,7 +321,8 @@ def backend_times(system, horizons, states):
                                              str(error)))
                 continue
             records.append(BackendRecord(
-                system=system.name, horizon=horizon, solver=solver, seconds=tuple(s.solve_time for s in solutions),
+                system=system.name, horizon=horizon, solver=solver,
+                seconds=tuple(s.solve_time for s in solutions),
                 optimal=tuple(s.optimal for s in solutions),
                 feasible=tuple(s.success for s in solutions),
                 statuses=tuple(str(s.status) for s in solutions),
