@@ -57,9 +57,10 @@ from pwaqr_drake.systems import four_cell, pendulum_wall
 RESULTS = Path(__file__).resolve().parent / "results"
 #: The sections of :func:`run`, in order.
 SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
-#: Certified MPC horizons of the side-by-side section (the issue's N = 1..3, and 4, 5 to see
-#: where the wall systems' cost gap closes).
+#: Certified MPC horizons of the side-by-side section (N = 1..3, and 4, 5 in the full run to
+#: see where the wall systems' cost gap closes).
 CERTIFIED_HORIZONS = (1, 2, 3, 4, 5)
+QUICK_CERTIFIED_HORIZONS = (1, 2, 3)
 
 
 def grid(lower, upper, points, skip_origin=True):
@@ -324,7 +325,9 @@ def side_by_side_section(quick):
     records, checks = [], []
     for system in benchmark_systems(quick):
         rows, decrease = compare(system, miqp_horizons=(10,) if quick else (5, 10, 20),
-                                 certified_horizons=CERTIFIED_HORIZONS, max_steps=200, tol=1e-3,
+                                 certified_horizons=(QUICK_CERTIFIED_HORIZONS if quick
+                                                     else CERTIFIED_HORIZONS),
+                                 max_steps=200, tol=1e-3,
                                  progress=None if quick else print)
         records += rows
         checks += [{"system": system.name, "horizon": h, **asdict(c), "passed": c.passed}

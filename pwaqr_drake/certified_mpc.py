@@ -209,6 +209,9 @@ def invariant_level(pwa, P, q, r, K, b, input_bounds=None):
         rows += [(row @ K[i], f0 - row @ b[i]) for row, f0 in zip(Fu, fu)]
         for row, bound in rows:
             if not np.any(row):
+                # A constant inequality: violated by the whole cell, or by none of it.
+                if bound < 0:
+                    level = min(level, _minimize_quadratic(P[i], q[i], r[i], H, h))
                 continue
             # Points on the hyperplane itself are allowed: violating means row x > bound.
             level = min(level, _minimize_quadratic(P[i], q[i], r[i], H, h, row, bound))

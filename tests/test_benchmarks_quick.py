@@ -40,7 +40,7 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
     for name in ("four_cell", "pendulum_wall", "spring_wall"):
         rows = {(r["method"], r["horizon"]): r for r in side if r["system"] == name}
         assert rows[("MIQP MPC", 10)]["cost_ratio"] == 1.0
-        assert {("certified MPC", h) for h in benchmark.CERTIFIED_HORIZONS} <= set(rows)
+        assert {("certified MPC", h) for h in benchmark.QUICK_CERTIFIED_HORIZONS} <= set(rows)
         assert all(r["median_step_time"] > 0 for r in rows.values())
     assert all(check["passed"] for check in saved["certificate_checks"])
     assert {r["solver"] for r in saved["backends"]} >= {"bnb"}
