@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.figure import Figure
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
@@ -366,7 +367,7 @@ def plot_side_by_side(records, out, suffix):
         rows = [r for r in records if r.method == method and (r.horizon or 0) == horizon
                 and np.isfinite(r.cost_ratio)]
         for row in rows:
-            ax.scatter(row.median_step_time, row.cost_ratio, color=f"C{index % 10}",
+            ax.scatter(row.median_step_time, row.cost_ratio, color=colormaps["tab20"](index % 20),
                        marker=markers.get(row.system, "x"),
                        label=f"{method}" + (f" N={horizon}" if horizon else "")
                        if row is rows[0] else None)
