@@ -10,15 +10,26 @@ measures, for every entry of :data:`SYSTEMS` that takes part in a section:
 * ``cost``: closed-loop cost (12), summed until convergence, of SDP1/2/4 (or the starred
   methods) and of receding-horizon MPC from each initial state; the ratio MPC / SDP;
 * ``fig4``: the Fig. 4 sweep (least-cost method of SDP1-SDP4 per initial state) of the 4-cell
-  system, on the chosen executor.
+  system, on the chosen executor;
+* ``side_by_side``: :func:`pwaqr_drake.mpc_comparison.compare` on the 4-cell and the two wall
+  systems: closed-loop cost and online seconds per step of the PL law, the PWA law,
+  certified short-horizon MPC (N = 1..3) and MIQP MPC (N = 5, 10, 20, best back end), with
+  the cost ratio to MIQP MPC(N = 10) and the sampled certificate of certified MPC;
+* ``backends``: time to proven optimality of every MIQP back end on the 4-cell problem (N = 5,
+  10, 20) and on the pendulum-and-wall problem at N = 10 and 20 with the DARE terminal cost
+  and the LQR-invariant terminal set;
+* ``box_valkyrie``: push recovery on the box Valkyrie's contact plant of the SDP2* law,
+  certified MPC and MIQP MPC (recovered pushes, cost, seconds per step).
 
 Usage::
 
-    python3 benchmarks/mpc_vs_sdp.py --quick              # < 1 minute, used by the tests
+    python3 benchmarks/mpc_vs_sdp.py --quick              # ~2 minutes, used by the tests
     python3 benchmarks/mpc_vs_sdp.py                      # the full record
     python3 benchmarks/mpc_vs_sdp.py --executor dask --workers 2 --mpc-solver bnb
+    python3 benchmarks/mpc_vs_sdp.py --sections side_by_side backends box_valkyrie
 
-Writes ``mpc_vs_sdp[_quick].json`` and PNG plots to ``--out`` (default benchmarks/results/).
+Writes ``mpc_vs_sdp[_quick].json`` (``mpc_vs_sdp_<sections>[_quick].json`` for a subset of
+the sections) and PNG plots to ``--out`` (default benchmarks/results/).
 A system is one :class:`BenchmarkSystem` entry of :data:`SYSTEMS`; add one to benchmark it.
 """
 
@@ -32,16 +43,25 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.figure import Figure
 from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from pwaqr_drake import synthesize_pl
 from pwaqr_drake.mpc import HybridMPC, MPCSolveError
+from pwaqr_drake.mpc_comparison import (backend_times, benchmark_systems,
+                                        box_valkyrie_push_recovery, compare)
 from pwaqr_drake.sweep import FIG4_METHODS, ClosedLoopCost, closed_loop_cost, plot_best, run_tasks
 from pwaqr_drake.sweep import sweep as sdp_sweep
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: The sections of :func:`run`, in order.
+SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
+#: Certified MPC horizons of the side-by-side section (N = 1..3, and 4, 5 in the full run to
+#: see where the wall systems' cost gap closes).
+CERTIFIED_HORIZONS = (1, 2, 3, 4, 5)
+QUICK_CERTIFIED_HORIZONS = (1, 2, 3)
 
 
 def grid(lower, upper, points, skip_origin=True):
@@ -270,6 +290,17 @@ def _nan_to_none(array):
     return [[None if np.isnan(v) else float(v) for v in row] for row in np.atleast_2d(array)]
 
 
+def _json_safe(value):
+    """``value`` with every NaN float replaced by None, recursively (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and np.isnan(value):
+        return None
+    return value
+
+
 def make_executor(name, workers):
     """``(executor or None, closer)`` for ``"serial"``, ``"process"`` or ``"dask"``."""
     if name == "serial":
@@ -288,6 +319,68 @@ def make_executor(name, workers):
         cluster.close()
 
     return client, close
+
+
+def side_by_side_section(quick):
+    """:func:`compare` on every :func:`benchmark_systems` entry."""
+    records, checks = [], []
+    for system in benchmark_systems(quick):
+        rows, decrease = compare(system, miqp_horizons=(10,) if quick else (5, 10, 20),
+                                 certified_horizons=(QUICK_CERTIFIED_HORIZONS if quick
+                                                     else CERTIFIED_HORIZONS),
+                                 max_steps=200, tol=1e-3,
+                                 progress=None if quick else print)
+        records += rows
+        checks += [{"system": system.name, "horizon": h, **asdict(c), "passed": c.passed}
+                   for h, c in decrease.items()]
+    return records, checks
+
+
+def backends_section(quick):
+    """:func:`backend_times` on the 4-cell system (N = 5, 10, 20; quick: 5) and the
+    pendulum-and-wall problem (N = 10, 20; quick: 10), from the benchmark's initial states."""
+    four, pendulum = benchmark_systems(quick)[:2]
+    records = backend_times(four, (5,) if quick else (5, 10, 20), four.states)
+    records += backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states)
+    return [asdict(r) for r in records]
+
+
+def box_valkyrie_section(quick):
+    """:func:`box_valkyrie_push_recovery` (MIQP MPC on a few pushes only: it is slow)."""
+    if quick:
+        records = box_valkyrie_push_recovery([1.0], certified_horizons=(1,), miqp_horizon=2,
+                                             steps=40)
+    else:
+        records = box_valkyrie_push_recovery(np.round(np.arange(0.2, 2.01, 0.2), 3),
+                                             certified_horizons=(1, 2, 3), miqp_horizon=5,
+                                             miqp_pushes=[0.6, 1.2], steps=100)
+    return [asdict(r) for r in records]
+
+
+def plot_side_by_side(records, out, suffix):
+    """Cost ratio to MIQP MPC(N = 10) against the median online seconds per step."""
+    figure = Figure(figsize=(7, 4.5))
+    ax = figure.subplots()
+    markers = {"four_cell": "o", "pendulum_wall": "s", "spring_wall": "^"}
+    methods = sorted({(r.method, r.horizon or 0) for r in records}, key=str)
+    for index, (method, horizon) in enumerate(methods):
+        rows = [r for r in records if r.method == method and (r.horizon or 0) == horizon
+                and np.isfinite(r.cost_ratio)]
+        for row in rows:
+            ax.scatter(row.median_step_time, row.cost_ratio, color=colormaps["tab20"](index % 20),
+                       marker=markers.get(row.system, "x"),
+                       label=f"{method}" + (f" N={horizon}" if horizon else "")
+                       if row is rows[0] else None)
+    ax.set_xscale("log")
+    ax.axhline(1.0, color="k", linewidth=0.8)
+    ax.set_xlabel("median online seconds per step")
+    ax.set_ylabel("closed-loop cost / MIQP MPC(N=10)")
+    ax.set_title("o: 4-cell, s: pendulum wall, ^: spring wall")
+    ax.legend(fontsize="x-small")
+    figure.tight_layout()
+    path = out / f"mpc_cost_vs_time{suffix}.png"
+    figure.savefig(path, dpi=120)
+    return path
 
 
 def plot(online, costs, fig4_result, out, suffix):
@@ -338,8 +431,8 @@ def plot(online, costs, fig4_result, out, suffix):
 
 
 def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2,
-        systems=None):
-    """Run every section and write the JSON and plots; return the JSON document as a dict."""
+        systems=None, sections=SECTIONS):
+    """Run the sections and write the JSON and plots; return the JSON document as a dict."""
     solver = solver or default_solver(quick)
     systems = SYSTEMS if systems is None else systems
     horizons = (5,) if quick else (5, 10, 20)
@@ -347,16 +440,24 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
     cost_horizon = 5 if quick else 10
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    suffix = "_quick" if quick else ""
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown sections {sorted(unknown)}; choose from {SECTIONS}")
+    suffix = ("" if tuple(sections) == SECTIONS else "_" + "_".join(sections)) \
+        + ("_quick" if quick else "")
     executor, close = make_executor(executor_name, workers)
     start = time.perf_counter()
     try:
-        online = [r for s in systems if "online" in s.sections
+        online = [r for s in systems if "online" in s.sections and "online" in sections
                   for r in online_section(s, horizons, formulations, solver, quick)]
         costs = [cost_section(s, cost_horizon, solver, quick, executor)
-                 for s in systems if "cost" in s.sections]
+                 for s in systems if "cost" in s.sections and "cost" in sections]
         fig4 = [fig4_section(s, 3 if quick else 11, executor, executor_name)
-                for s in systems if "fig4" in s.sections]
+                for s in systems if "fig4" in s.sections and "fig4" in sections]
+        side, checks = (side_by_side_section(quick) if "side_by_side" in sections
+                        else ([], []))
+        backends = backends_section(quick) if "backends" in sections else []
+        valkyrie = box_valkyrie_section(quick) if "box_valkyrie" in sections else []
     finally:
         close()
     document = {
@@ -365,13 +466,23 @@ def run(quick=False, out=RESULTS, solver=None, executor_name="serial", workers=2
         "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "online": [asdict(r) for r in online], "cost": [asdict(r) for r in costs],
         "fig4": [asdict(record) for record, _ in fig4],
+        "side_by_side": [asdict(r) for r in side], "certificate_checks": checks,
+        "backends": backends, "box_valkyrie": valkyrie,
     }
     path = out / f"mpc_vs_sdp{suffix}.json"
-    path.write_text(json.dumps(document, indent=1))
-    document["plots"] = [str(p) for p in plot(online, costs, fig4[0][1] if fig4 else None,
-                                                   out, suffix)]
+    path.write_text(json.dumps(_json_safe(document), indent=1))
+    document["plots"] = ([str(p) for p in plot(online, costs, fig4[0][1] if fig4 else None,
+                                                    out, suffix)] if online else [])
+    if side:
+        document["plots"].append(str(plot_side_by_side(side, out, suffix)))
     document["json"] = str(path)
     return document
+
+
+def _f(value, spec):
+    """``value`` formatted with ``spec``; "nan" for None or NaN (JSON round trips)."""
+    return "nan" if value is None or (isinstance(value, float) and np.isnan(value)) \
+        else format(value, spec)
 
 
 def summary(document):
@@ -390,6 +501,32 @@ def summary(document):
             lines.append(f"cost   {r['system']:14s} MPC(N={r['mpc_horizon']}) / {method:6s} "
                          f"mean {ratio['mean']:.4f} min {ratio['min']:.4f} max {ratio['max']:.4f} "
                          f"({ratio['count']} states)")
+    for r in document.get("side_by_side", []):
+        label = r["method"] + (f" N={r['horizon']}" if r["horizon"] else "")
+        lines.append(f"side   {r['system']:14s} {label:20s} cost/MIQP(N=10) "
+                     f"{_f(r['cost_ratio'], '.4f')} median step "
+                     f"{_f(r['median_step_time'], '.2e')} s (max {_f(r['max_step_time'], '.2e')})"
+                     f" failures {r['failures']}" + (f" {r['solver']}" if r["solver"] else ""))
+    for c in document.get("certificate_checks", []):
+        lines.append(f"cert   {c['system']:14s} N={c['horizon']} passed {c['passed']} worst "
+                     f"{_f(c['worst'], '.2e')} J_N/V <= {_f(c['worst_bound_ratio'], '.3f')} "
+                     f"({c['count']} states)")
+    for r in document.get("backends", []):
+        if r["error"]:
+            lines.append(f"solver {r['system']:14s} N={r['horizon']} {r['solver']}: "
+                         f"{r['error'][:80]}")
+            continue
+        lines.append(f"solver {r['system']:14s} N={r['horizon']} {r['solver']:6s} max "
+                     f"{_f(max(r['seconds']), '.2f')} s median "
+                     f"{_f(float(np.median(r['seconds'])), '.2f')} s, "
+                     f"proven {sum(r['optimal'])}/{len(r['optimal'])}, feasible "
+                     f"{sum(r['feasible'])}")
+    for r in document.get("box_valkyrie", []):
+        label = r["controller"] + (f" N={r['horizon']}" if r["horizon"] else "")
+        lines.append(f"valk   {label:20s} recovered {sum(r['recovered'])}/{len(r['recovered'])} "
+                     f"(largest {r['largest_recovered']:g} m/s) cost "
+                     f"{[_f(v, '.2f') for v in r['costs']]} median step "
+                     f"{_f(r['median_step_time'], '.2e')} s (max {_f(r['max_step_time'], '.2e')})")
     for r in document["fig4"]:
         counts = {m: r["best"].count(m) for m in r["methods"]}
         lines.append(f"fig4   {r['system']:14s} least-cost counts {counts} "
@@ -405,9 +542,11 @@ def main():
                         default=None, help="default: scip if installed (bnb with --quick)")
     parser.add_argument("--executor", choices=("serial", "process", "dask"), default="serial")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     args = parser.parse_args()
     document = run(quick=args.quick, out=args.out, solver=args.mpc_solver,
-                   executor_name=args.executor, workers=args.workers)
+                   executor_name=args.executor, workers=args.workers,
+                   sections=tuple(args.sections))
     print("\n".join(summary(document)))
     print(f"wrote {document['json']} and {', '.join(document['plots'])}")
 

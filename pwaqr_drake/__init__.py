@@ -16,14 +16,15 @@ from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
 from .simulation import simulate_closed_loop
 from .region import CertifiedRegion, certified_region
-from .synthesis import METHODS, PLSynthesisResult, synthesize_pl
+from .methods import METHODS, Method
+from .synthesis import PLSynthesisResult, synthesize_pl
 from .taylor import check_partition, taylor_pwa
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
-    "LinearQuadraticRegulator", "METHODS", "MethodError", "ModelError", "OperatingPoint",
+    "LinearQuadraticRegulator", "METHODS", "Method", "MethodError", "ModelError", "OperatingPoint",
     "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",

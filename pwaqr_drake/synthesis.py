@@ -68,6 +68,9 @@ from .region import (CertifiedRegion, RegionConstraints, add_constraint_lmis, ce
                      check_region, synthesis_constraints)
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 
+# METHODS stays importable from here, where it lived before pwaqr_drake.methods.
+__all__ = ["METHODS", "PLSynthesisResult", "decoupled_groups", "preconditioner", "synthesize_pl"]
+
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
 #: solver reports a solution.
 INITIAL_SCALES = (1.0, 10.0, 0.1, 100.0, 0.01)
