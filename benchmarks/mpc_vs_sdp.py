@@ -45,9 +45,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
-from pwaqr_drake import synthesize_pl
+from pwaqr_drake import lqr, synthesize_pl
 from pwaqr_drake.mpc import HybridMPC, MPCSolveError
 from pwaqr_drake.mpc_comparison import (backend_times, benchmark_systems,
                                         box_valkyrie_push_recovery, compare)
@@ -128,7 +127,7 @@ class BenchmarkSystem:
         terminal = None
         if self.terminal == "dare":
             i = pwa.origin_modes[0]
-            terminal = DiscreteAlgebraicRiccatiEquation(pwa.A[i], pwa.B[i], self.Q, self.R)
+            terminal = lqr(pwa.A[i], pwa.B[i], self.Q, self.R).P
         return HybridMPC(pwa, horizon, self.Q, self.R, terminal_cost=terminal,
                          input_bounds=self.input_bounds,
                          state_bounds=self.state_bounds, formulation=formulation, solver=solver,

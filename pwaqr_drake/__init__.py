@@ -7,7 +7,7 @@ Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 from .bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
 from .certificate import Certificate, CertificateOptions, certify
 from .control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, lqr
-from .drake_systems import (ClosedLoop, OperatingPoint, PiecewiseAffinePlant,
+from .drake_systems import (ClosedLoop, MPCController, OperatingPoint, PiecewiseAffinePlant,
                             PiecewiseLinearController, build_closed_loop)
 from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                      PwaqrValueError, ShapeError)
@@ -24,7 +24,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
-    "LinearQuadraticRegulator", "METHODS", "Method", "MethodError", "ModelError", "OperatingPoint",
+    "LinearQuadraticRegulator", "METHODS", "MPCController", "Method", "MethodError", "ModelError", "OperatingPoint",
     "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",

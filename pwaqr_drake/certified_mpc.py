@@ -58,10 +58,11 @@ import scipy.linalg
 import scipy.optimize
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
+from .control import lqr
 from .errors import MethodError, ModelError, ShapeError
 from .mpc import MPCSolveError, bounds_polyhedron, maximal_invariant_set
+from .polyhedra import contains
 
 #: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
 _UNCERTIFIED_COST = ("stabilize",)
@@ -141,8 +142,8 @@ def lqr_terminal(pwa, Q, R, input_bounds=None, mode=None):
                          "origin")
     Qs, Rs = pwa.per_mode_costs(Q, R)
     A, B = pwa.A[i], pwa.B[i]
-    P = DiscreteAlgebraicRiccatiEquation(A, B, Qs[i], Rs[i])
-    K = -np.linalg.solve(Rs[i] + B.T @ P @ B, B.T @ P @ A)
+    regulator = lqr(A, B, Qs[i], Rs[i])
+    P, K = regulator.P, regulator.K
     H, h = _cell_in_domain(pwa, i)
     if input_bounds is not None:
         U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
@@ -239,7 +240,7 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
         The result is not certified, or certifies no cost, or ``level`` exceeds the
         invariant level.
     """
-    if not getattr(result, "success", False) or result.controller is None:
+    if not getattr(result, "success", False) or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
                           f"one with message {getattr(result, 'message', '?')!r}")
     method = getattr(result, "method", "PWA (29)")
@@ -253,8 +254,8 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
                          "this system?")
     q = tuple(np.asarray(v, dtype=float) for v in getattr(result, "q", [np.zeros(n)] * s))
     r = tuple(float(v) for v in getattr(result, "r", [0.0] * s))
-    K = tuple(np.asarray(k, dtype=float) for k in result.controller.K)
-    b = tuple(np.asarray(v, dtype=float) for v in result.controller.b)
+    K = tuple(np.asarray(k, dtype=float) for k in result.law.K)
+    b = tuple(np.asarray(v, dtype=float) for v in result.law.b)
     for i, p in enumerate(P):
         lowest = float(np.min(np.linalg.eigvalsh(0.5 * (p + p.T))))
         if lowest < -1e-9 * max(1.0, float(np.max(np.abs(p)))):
@@ -597,11 +598,9 @@ class CertifiedMPC:
         T, j = self.terminals[piece // s], piece % s
         u = T.K[j] @ x_N + T.b[j]
         successor = self.pwa.A[j] @ x_N + self.pwa.B[j] @ u + self.pwa.c[j]
-        G, g = self.pwa.domain.A(), self.pwa.domain.b()
-        scale = FEASIBILITY_TOLERANCE * (1.0 + np.abs(g))
-        return bool(np.all(G @ successor <= g + scale)
-                    and np.all(self.Fu @ u <= self.fu + FEASIBILITY_TOLERANCE
-                               * (1.0 + np.abs(self.fu))))
+        return (contains(self.pwa.domain.A(), self.pwa.domain.b(), successor,
+                         FEASIBILITY_TOLERANCE)
+                and contains(self.Fu, self.fu, u, FEASIBILITY_TOLERANCE))
 
     def control(self, x):
         """The receding-horizon control ``u_0`` at ``x``.

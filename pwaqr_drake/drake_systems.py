@@ -300,6 +300,36 @@ class PiecewiseLinearController(LeafSystem):
         output.SetAtIndex(0, float(self._law.mode_of(deviation)))
 
 
+class MPCController(LeafSystem):
+    """The receding-horizon control of an MPC object as a System: ``u_k = MPC(x_k)``.
+
+    Wraps a :class:`~pwaqr_drake.mpc.HybridMPC` or a
+    :class:`~pwaqr_drake.certified_mpc.CertifiedMPC` (anything with ``pwa`` and
+    ``control(x)``). Input port ``x`` (size ``n``), output port ``u`` (size ``m``), the ports of
+    :class:`PiecewiseLinearController` (the former ``HybridMPCController`` had ``"state"`` and
+    ``"control"``). Direct feedthrough: wired to a discrete-time plant it closes the loop with
+    no delay; Drake caches the output, so one problem is solved per distinct state.
+    """
+
+    def __init__(self, mpc):
+        super().__init__()
+        self.mpc = mpc
+        self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)
+        self._u_port = self.DeclareVectorOutputPort(name="u", size=mpc.pwa.num_inputs,
+                                                    calc=self._calc_u)
+
+    def get_input_port_x(self) -> InputPort:
+        """The state input port ``x``."""
+        return self._x_port
+
+    def get_output_port_u(self) -> OutputPort:
+        """The control output port ``u``."""
+        return self._u_port
+
+    def _calc_u(self, context, output):
+        output.SetFromVector(self.mpc.control(self._x_port.Eval(context)))
+
+
 @dataclass(eq=False, repr=False)
 class ClosedLoop(CompactRepr):
     """A closed-loop ``Diagram`` returned by :func:`build_closed_loop`, with its parts.

@@ -56,11 +56,10 @@ from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MixedIntegerBranchAndBound,
                              MosekSolver, OsqpSolver, SolutionResult, SolverOptions)
 from pydrake.symbolic import Variable
-from pydrake.systems.framework import BasicVector, LeafSystem
 
 from .cells import bounding_box, support
 from .errors import CostError, MethodError, ModelError, OutsideDomainError, ShapeError
-from .pwa import MEMBERSHIP_TOLERANCE
+from .polyhedra import contains
 
 #: The mixed-integer solvers :class:`HybridMPC` accepts.
 SOLVERS = ("bnb", "scip", "gurobi", "mosek")
@@ -476,7 +475,7 @@ class HybridMPC:
         if x0.shape != (self.pwa.num_states,) or not np.all(np.isfinite(x0)):
             raise ShapeError(f"x0 must be a finite vector of shape ({self.pwa.num_states},); "
                              f"got {x0!r}")
-        if np.any(self.G @ x0 > self.g + MEMBERSHIP_TOLERANCE * (1.0 + np.abs(self.g))):
+        if not contains(self.G, self.g, x0):
             raise OutsideDomainError(f"x0 = {x0} lies outside the MPC state set "
                                      "(domain ∩ state_bounds)")
         return x0
@@ -764,7 +763,21 @@ class _Scip(_CopiedModel):
                 model.setSolVal(start, self.columns[k], value)
             model.setSolVal(start, self.epigraph, guess["cost"] * (1 + 1e-9) + 1e-9)
             model.addSol(start, free=True)
-        model.optimize()
+        try:
+            model.optimize()
+        except Exception as error:  # pyscipopt raises a bare Exception for SCIP errors
+            # SoPlex occasionally fails on an LP relaxation ("error in LP solver"); the solve
+            # is then repeated once from the untransformed model without the warm start, and
+            # a second failure is reported as a status (no plan), not raised.
+            if "LP solver" not in str(error):
+                raise
+            model.freeTransform()
+            try:
+                model.optimize()
+            except Exception as again:
+                if "LP solver" not in str(again):
+                    raise
+                return "lperror", False, np.nan, None
         status = model.getStatus()
         if model.getNSols() == 0:
             return status, False, np.nan, None
@@ -950,22 +963,9 @@ def brute_force(mpc, x0, max_sequences=100000):
                               sequences=enumerated, feasible=feasible)
 
 
-class MPCController(LeafSystem):
-    """A Drake ``LeafSystem`` that applies the receding-horizon control of an MPC object
-    (:class:`HybridMPC` or :class:`~pwaqr_drake.certified_mpc.CertifiedMPC`).
-
-    Input port ``"x"`` (size ``n``), output port ``"u"`` (size ``m``): the project's controller
-    port names (they were ``"state"`` and ``"control"`` before 0.2). Direct feedthrough: the
-    output is ``mpc.control`` of the input, so wired to a discrete-time plant it closes the
-    loop ``u_k = MPC(x_k)`` with no delay. Drake caches the output, so one problem is solved
-    per distinct state.
-    """
-
-    def __init__(self, mpc):
-        super().__init__()
-        self.mpc = mpc
-        self.DeclareVectorInputPort("x", BasicVector(mpc.pwa.num_states))
-        self.DeclareVectorOutputPort("u", BasicVector(mpc.pwa.num_inputs), self._calc)
-
-    def _calc(self, context, output):
-        output.SetFromVector(self.mpc.control(self.get_input_port(0).Eval(context)))
+def __getattr__(name):
+    # MPCController, a System, lives with the other Systems; it stays importable from here.
+    if name == "MPCController":
+        from .drake_systems import MPCController
+        return MPCController
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,11 +21,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.math import DiscreteAlgebraicRiccatiEquation
 
 from .bmi import synthesize_pwa
 from .certified_mpc import CertifiedMPC, check_decrease, lqr_terminal
-from .control import PiecewiseAffineControlLaw
+from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, OutsideDomainError
 from .mpc import HybridMPC, MPCSolveError
 from .synthesis import synthesize_pl
@@ -99,7 +98,7 @@ class MethodRecord:
 
 def _dare(pwa, Q, R):
     i = pwa.origin_modes[0]
-    return DiscreteAlgebraicRiccatiEquation(pwa.A[i], pwa.B[i], Q, R)
+    return lqr(pwa.A[i], pwa.B[i], Q, R).P
 
 
 def miqp(system, horizon, solver):
@@ -184,9 +183,9 @@ def controllers(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3))
     pwa = system.make()
     pl = synthesize_pl(pwa, system.Q, system.R, method=system.pl_method)
     pwa_law = synthesize_pwa(pwa, system.Q, system.R)
-    entries = [(system.pl_method + " law", None, _law(pl.controller) if pl.success else None,
+    entries = [(system.pl_method + " law", None, _law(pl.law) if pl.success else None,
                 None, None),
-               ("PWA law", None, _law(pwa_law.controller) if pwa_law.success else None, None,
+               ("PWA law", None, _law(pwa_law.law) if pwa_law.success else None, None,
                 None)]
     certified = [r for r in (pl, pwa_law) if r.success]
     local = None
@@ -431,15 +430,16 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     -------
     tuple of PushRecord
     """
+    from .experiments import box_valkyrie as experiment
     from .systems import box_valkyrie as robot
 
     params = robot.BoxValkyrieParameters()
     pwa = robot.make_system(params)
     Q, R = robot.cost_matrices(params)
-    sdp = robot.synthesize(params)
+    sdp = experiment.synthesize(params)
     if not sdp.success:
         raise MethodError(f"SDP2* on the box Valkyrie failed: {sdp.message}")
-    entries = [("SDP2* law", None, lambda: sdp.controller, pushes, None)]
+    entries = [("SDP2* law", None, lambda: sdp.law, pushes, None)]
     for horizon in certified_horizons:
         mpc = CertifiedMPC(pwa, sdp, horizon, Q, R, level=None)
         entries.append(("certified MPC", horizon, lambda mpc=mpc: MPCControlLaw(mpc), pushes,
@@ -458,9 +458,9 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
         recovered, costs, times, proven, shifted = [], [], [], [], []
         for push in chosen:
             law = make()
-            run = robot.simulate_push(law, push, params, steps=steps)
-            recovered.append(run["recovered"])
-            costs.append(run["cost"])
+            run = experiment.simulate_push(law, push, params, steps=steps)
+            recovered.append(run.recovered)
+            costs.append(run.cost)
             if isinstance(law, MPCControlLaw):
                 times += law.step_times
                 proven += law.proven
@@ -468,7 +468,7 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
             else:
                 # The law is timed per call on the PWA states of the run.
                 T, t = robot.state_map(params)
-                times += _law_times(law, run["plant_states"] @ T.T + t)
+                times += _law_times(law, run.plant_states @ T.T + t)
         best = 0.0
         for push, ok in sorted(zip(chosen, recovered)):
             if not ok:

@@ -13,7 +13,7 @@ from pwaqr_drake import (MethodError, PiecewiseAffinePlant, PiecewiseAffineSyste
                          synthesize_pl, synthesize_pwa)
 from pwaqr_drake.certified_mpc import (CertifiedMPC, certified_terminal, check_decrease,
                                        invariant_level, lqr_terminal)
-from pwaqr_drake.mpc import MPCController
+from pwaqr_drake import MPCController
 from pwaqr_drake.sweep import closed_loop_cost
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
@@ -137,7 +137,7 @@ def test_invariant_level_is_the_edge_of_invariance(pendulum):
     # Sampled states of Omega_c stay in it (and in U) under the certified law; beyond c some
     # state leaves the domain or needs an input out of bounds.
     rng = np.random.default_rng(1)
-    law = pl.controller
+    law = pl.law
     inside = outside_violations = 0
     for x in rng.uniform([-0.4, -3.0], [0.4, 3.0], size=(4000, 2)):
         i = pwa.mode_of(x)

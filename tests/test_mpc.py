@@ -10,7 +10,8 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from pwaqr_drake import (CostError, MethodError, ModelError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
-from pwaqr_drake.mpc import HybridMPC, MPCController, brute_force, maximal_invariant_set
+from pwaqr_drake import MPCController
+from pwaqr_drake.mpc import HybridMPC, brute_force, maximal_invariant_set
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 BOUNDS = {"state_bounds": ([-10.0, -10.0], [10.0, 10.0]), "input_bounds": ([-20.0], [20.0])}

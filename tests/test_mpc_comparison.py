@@ -31,7 +31,7 @@ def test_adapter_turns_an_infeasible_step_into_no_control():
 
 def test_timed_closed_loop_matches_closed_loop_cost_and_reports_failures():
     pwa = four_cell.make_system()
-    law = synthesize_pl(pwa, four_cell.Q, four_cell.R).controller
+    law = synthesize_pl(pwa, four_cell.Q, four_cell.R).law
     x0 = np.array([3.0, 2.0])
     cost, times, proven = timed_closed_loop(pwa, lambda x: (law(x), True), x0, four_cell.Q,
                                             four_cell.R, 300, 1e-6)
