@@ -46,8 +46,9 @@ QUICK = {"modes": (2, 3, 4), "states": (4,), "solvers": ("clarabel",)}
 FULL = {"modes": (2, 4, 8, 16), "states": (4, 8, 12, 16, 20), "solvers": ("clarabel", "csdp")}
 
 
-def synthetic_pwa(num_modes, num_states, seed=0):
-    """The synthetic family of the module docstring (slab cells along ``x_1``)."""
+def synthetic_pwa(num_modes, num_states, seed=0, num_inputs=INPUTS):
+    """The synthetic family of the module docstring (slab cells along ``x_1``), with
+    ``num_inputs`` columns of the shared ``B`` (drawn last, so the modes do not depend on it)."""
     rng = np.random.default_rng([seed, num_modes, num_states])
     edges = np.linspace(-1.0, 1.0, num_modes + 1)
     big = 1e3  # the other coordinates are unbounded in every cell
@@ -62,7 +63,7 @@ def synthetic_pwa(num_modes, num_states, seed=0):
     common = np.eye(num_states) + 0.1 * spread * rng.standard_normal((num_states, num_states))
     A = [common + 0.02 * spread * rng.standard_normal((num_states, num_states))
          for _ in range(num_modes)]
-    B = rng.standard_normal((num_states, INPUTS))
+    B = rng.standard_normal((num_states, num_inputs))
     return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells)
 
 

@@ -11,6 +11,8 @@ from .drake_systems import (ClosedLoop, OperatingPoint, PiecewiseAffinePlant,
                             PiecewiseLinearController, build_closed_loop)
 from .errors import (CostError, MethodError, ModelError, OutsideDomainError, PwaqrValueError,
                      ShapeError)
+from .gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
+                    synthesize_local)
 from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
@@ -20,11 +22,13 @@ from .taylor import check_partition, taylor_pwa
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "ClosedLoop", "CostError", "METHODS", "MethodError", "ModelError",
+    "Certificate", "ClosedLoop", "CostError", "GainCertificateResult", "LocalSynthesisResult",
+    "METHODS", "MethodError", "ModelError",
     "OperatingPoint", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisResult",
     "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certify", "check_partition", "record_to_html", "synthesize_pl", "synthesize_pwa", "taylor_pwa",
+    "certify", "certify_gains", "check_partition", "lqr_gains", "record_to_html", "synthesize_local",
+    "synthesize_pl", "synthesize_pwa", "taylor_pwa",
     "whole_space",
 ]

@@ -1,0 +1,544 @@
+"""Certifying given gains in P alone, and a local P/K alternation for large systems.
+
+The paper's SDPs (17)-(25) search gains and Lyapunov matrices jointly in ``W = P^{-1}``,
+``Y = K W``, with blocks of size ``2n + rank(Q) + m`` per pair. When the gains ``K_i`` (and
+offsets ``b_i``) are fixed, the decrease condition (16) is *linear in P*, so a certificate
+needs only ``n x n`` blocks (``(n + 1) x (n + 1)`` with the S-procedure term of (9)):
+
+* :func:`certify_gains` solves, for given gains, the P-only SDP (docs/math.md, (G1)-(G3)):
+  for every pair ``(i, j)`` in ``S``,
+  ``A_cl,i' P_j A_cl,i - P_i + Q_i + K_i' R_i K_i <= 0`` (16), or, for a pair whose mode
+  needs the S-procedure (an affine mode or law), the ``[x; 1]`` matrix of (15) minus
+  ``lambda_ijp`` times each slab matrix of :mod:`pwaqr_drake.cells`; ``P_i >= 0``; the
+  objective is ``sum_i trace(P_i)`` or, given ``x0``, the bound ``x0' P_{i(x0)} x0`` (14).
+  The optimum is the tightest PWQ bound for *these* gains; the result is always checked by
+  :func:`pwaqr_drake.certificate.certify`.
+* :func:`synthesize_local` alternates that P-step with a K-step that, for the fixed ``P``,
+  minimizes ``trace(X_i)`` over ``X_i <= P_i`` and ``K_i`` subject to the Schur-complement
+  LMI of ``X_i >= Q_i + K_i' R_i K_i + A_cl,i' P_j A_cl,i`` for every ``j`` (docs/math.md,
+  (G4)). The current ``K_i`` is feasible with ``X_i = P_i`` and any feasible new ``K_i``
+  keeps the current ``P`` feasible in the next P-step, so the bound never increases. On a
+  single linear mode this is Hewer's policy iteration and converges to the DARE. It starts
+  from per-mode LQR gains, is a local method and claims no optimality: its bound is at
+  least the joint optimum of SDP1/SDP1* at ``x0``, and its ``sum_i trace(P_i^{-1})`` at
+  most SDP2's optimum.
+"""
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import MathematicalProgram
+from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
+
+from .cells import automatic_slabs, reachable_transitions, validate_slabs
+from .certificate import DEFAULT_TOLERANCE, Certificate, certify
+from .control import PiecewiseAffineControlLaw
+from .errors import MethodError, ModelError, ShapeError
+from .lmi import AffineBlockMatrix, MatrixVariable
+from .solvers import SolveReport, make_options, make_solver, solver_status
+
+
+@dataclass(frozen=True)
+class GainCertificateResult:
+    """The tightest PWQ certificate of given gains, from :func:`certify_gains`.
+
+    Attributes
+    ----------
+    K, b : tuple of ndarray
+        The given gains and offsets, ``u = K_i x + b_i`` on cell ``i``.
+    P : tuple of ndarray
+        Lyapunov matrices, ``V(x) = x' P_i x``; empty when the solver returned nothing usable.
+    objective : str
+        ``"trace"`` (minimize ``sum_i trace(P_i)``) or ``"x0"`` (minimize ``x0' P x0``).
+    bound : float or None
+        The objective's value at ``P`` (for ``"x0"``, the cost bound (14) from ``x0``).
+    transitions : tuple of (int, int)
+    slabs : dict
+        ``{mode: (Slab, ...)}`` of the modes certified with the S-procedure.
+    multipliers : dict
+        ``{(i, j, p): lambda}``: the S-procedure multiplier of pair ``(i, j)`` and slab ``p``.
+    report : SolveReport
+    certificate : Certificate or None
+        None only when the solver returned no solution.
+    success : bool
+        True only when the solver succeeded and the certificate passed.
+    message : str
+    law : PiecewiseAffineControlLaw or None
+        The certified law; None unless ``success``.
+    """
+
+    K: tuple
+    b: tuple
+    P: tuple
+    objective: str
+    bound: float | None
+    transitions: tuple
+    slabs: dict
+    multipliers: dict
+    report: SolveReport
+    certificate: Certificate | None
+    success: bool
+    message: str
+    law: PiecewiseAffineControlLaw | None
+
+    def cost_bound(self, x0):
+        """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
+        if self.law is None:
+            raise MethodError(f"the gains are not certified: {self.message}")
+        x0 = np.asarray(x0, dtype=float)
+        return float(x0 @ self.P[self.law.mode_of(x0)] @ x0)
+
+
+@dataclass(frozen=True)
+class LocalSynthesisResult:
+    """A PL/PWA law found by the local P/K alternation of :func:`synthesize_local`.
+
+    Attributes
+    ----------
+    method : str
+        ``"local P/K alternation"``.
+    local : bool
+        Always True: a local method; its bound is not claimed optimal.
+    K, b, P, multipliers, transitions, slabs, objective, bound
+        As in :class:`GainCertificateResult`, for the last certified iterate.
+    history : tuple of float
+        The P-step bound of every iterate, starting with the initial gains (non-increasing
+        up to the solver's tolerance; an iterate whose bound rose is not kept).
+    iterations : int
+        Number of K-steps taken.
+    converged : bool
+        The last iteration decreased the bound by less than ``rtol`` (relative).
+    report : SolveReport
+        Of the kept P-step, with build and solve times summed over all SDPs (P and K steps).
+    certificate : Certificate or None
+    success : bool
+        True only when the final P-step solved and its certificate passed.
+    message : str
+    law : PiecewiseAffineControlLaw or None
+        The certified law; None unless ``success``.
+    """
+
+    method: str
+    local: bool
+    K: tuple
+    b: tuple
+    P: tuple
+    multipliers: dict
+    transitions: tuple
+    slabs: dict
+    objective: str
+    bound: float | None
+    history: tuple
+    iterations: int
+    converged: bool
+    report: SolveReport
+    certificate: Certificate | None
+    success: bool
+    message: str
+    law: PiecewiseAffineControlLaw | None
+
+    def cost_bound(self, x0):
+        """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
+        if self.law is None:
+            raise MethodError(f"the local synthesis returned no certified law: {self.message}")
+        x0 = np.asarray(x0, dtype=float)
+        return float(x0 @ self.P[self.law.mode_of(x0)] @ x0)
+
+
+def lqr_gains(pwa, Q, R):
+    """Per-mode discrete LQR gains in our sign convention ``u = K_i x``.
+
+    Each linear mode's ``(A_i, B_i, Q_i, R_i)`` goes to Drake's
+    ``DiscreteTimeLinearQuadraticRegulator`` (which returns ``u = -K x``). An affine mode
+    (``c_i != 0``: its LQR would ignore the drift that moves its equilibrium off the origin)
+    and a mode whose Riccati equation has no stabilizing solution take the gain of the first
+    ``I0`` mode.
+
+    Raises
+    ------
+    ModelError
+        The first ``I0`` mode has no stabilizing LQR gain.
+    """
+    Q, R = pwa.per_mode_costs(Q, R)
+
+    def gain(i):
+        try:
+            K, _ = DiscreteTimeLinearQuadraticRegulator(pwa.A[i], pwa.B[i], Q[i], R[i])
+        except (RuntimeError, SystemExit):
+            # pydrake raises SystemExit when the DARE's preconditions fail.
+            return None
+        return -K
+
+    home = pwa.origin_modes[0]
+    fallback = gain(home)
+    if fallback is None:
+        raise ModelError(f"mode {home} (contains the origin) has no stabilizing LQR gain: "
+                         "(A, B) is not stabilizable or (A, Q^1/2) not detectable")
+    gains = [None if np.any(pwa.c[i]) else gain(i) for i in range(pwa.num_modes)]
+    return tuple(fallback if k is None else k for k in gains)
+
+
+def _transitions(pwa, transitions):
+    if isinstance(transitions, str):
+        if transitions != "reachable":
+            raise MethodError(f"transitions must be pairs or 'reachable'; got {transitions!r}")
+        return reachable_transitions(pwa)
+    return pwa.all_transitions() if transitions is None else pwa.check_transitions(transitions)
+
+
+def _law(pwa, K, b):
+    """The law ``u = K_i x + b_i``, validated (shapes by the law itself)."""
+    law = PiecewiseAffineControlLaw(pwa, K, b)
+    for i, (k, v) in enumerate(zip(law.K, law.b)):
+        if not (np.all(np.isfinite(k)) and np.all(np.isfinite(v))):
+            raise ModelError(f"mode {i}: the gain K or offset b has non-finite entries")
+        if i in pwa.origin_modes and np.any(v):
+            raise MethodError(f"mode {i}: b = {v} is nonzero but cell {i} contains the origin, "
+                              "where V(0) = 0 and u(0) != 0 make the decrease condition (15) "
+                              "fail; only I1 cells may carry an offset")
+    return law
+
+
+def _slab_modes(pwa, law, slabs):
+    """The slabs of the modes certified with the S-procedure (module docstring)."""
+    if slabs is not None:
+        return validate_slabs(pwa, slabs)
+    needed = [i for i in pwa.other_modes if np.any(pwa.c[i]) or np.any(law.b[i])]
+    if not needed:
+        return {}
+    found = automatic_slabs(pwa)
+    return {i: found[i] for i in needed}
+
+
+def _check_x0(pwa, x0):
+    if x0 is None:
+        return None
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (pwa.num_states,):
+        raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
+    pwa.mode_of(x0)
+    return x0
+
+
+def _lifted_maps(pwa, i, K_i, b_i):
+    """``(step, lift, control)`` with ``x+ = step [x; 1]``, ``x = lift [x; 1]``,
+    ``u = control [x; 1]``."""
+    n = pwa.num_states
+    step = np.hstack([pwa.A[i] + pwa.B[i] @ K_i, (pwa.B[i] @ b_i + pwa.c[i])[:, None]])
+    lift = np.hstack([np.eye(n), np.zeros((n, 1))])
+    return step, lift, np.hstack([K_i, b_i[:, None]])
+
+
+class _LyapunovProgram:
+    """The P-only SDP (G1)-(G3) of docs/math.md for fixed gains."""
+
+    def __init__(self, pwa, Q, R, law, transitions, slabs, x0):
+        n = pwa.num_states
+        prog = MathematicalProgram()
+        self.prog = prog
+        self.P = [MatrixVariable(prog, n, n, symmetric=True, name=f"P{i}")
+                  for i in range(pwa.num_modes)]
+        self.multipliers = {}
+        for i, P_i in enumerate(self.P):
+            positive = AffineBlockMatrix([n])
+            positive.add(0, 0, P_i)
+            positive.bind(prog)
+        for i, j in transitions:
+            step, lift, control = _lifted_maps(pwa, i, law.K[i], law.b[i])
+            stage = lift.T @ Q[i] @ lift + control.T @ R[i] @ control
+            if i not in slabs:
+                # (16): linear pair, so the row of the constant is zero; x block only.
+                step, lift, stage = step[:, :n], lift[:, :n], stage[:n, :n]
+            for p, slab in enumerate(slabs.get(i, (None,))):
+                block = AffineBlockMatrix([len(stage)])
+                block.add_constant(0, 0, -stage)
+                block.add(0, 0, self.P[j], left=-step.T, right=step)
+                block.add(0, 0, self.P[i], left=lift.T, right=lift)
+                if slab is not None:
+                    multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{i}_{j}_{p}")
+                    prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                    block.add_scaled(0, 0, multiplier, slab.matrix())
+                    self.multipliers[(i, j, p)] = multiplier
+                block.bind(prog)
+        if x0 is None:
+            for P_i in self.P:
+                prog.AddLinearCost(P_i.coefficients(np.eye(n)), 0.0, P_i.variables)
+        else:
+            P_0 = self.P[pwa.mode_of(x0)]
+            prog.AddLinearCost(P_0.coefficients(np.outer(x0, x0)), 0.0, P_0.variables)
+
+    def values(self, result):
+        P = tuple(0.5 * (v + v.T) for v in (P_i.value(result) for P_i in self.P))
+        multipliers = {key: float(v.value(result)[0, 0]) for key, v in self.multipliers.items()}
+        return P, multipliers
+
+
+def _bound(pwa, P, x0):
+    if x0 is None:
+        return float(sum(np.trace(P_i) for P_i in P))
+    return float(x0 @ P[pwa.mode_of(x0)] @ x0)
+
+
+def _solve(prog, solver_name, solver, options, build_time):
+    start = time.perf_counter()
+    result = solver.Solve(prog, None, options)
+    report = SolveReport(solver=solver_name, solution_result=result.get_solution_result().name,
+                         status=solver_status(result), build_time=build_time,
+                         solve_time=time.perf_counter() - start)
+    return result, report
+
+
+def _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, solver_name, solver, options):
+    """Solve the P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
+    start = time.perf_counter()
+    program = _LyapunovProgram(pwa, Q, R, law, transitions, slabs, x0)
+    result, report = _solve(program.prog, solver_name, solver, options,
+                            time.perf_counter() - start)
+    if not report.solved:
+        return None, {}, report
+    P, multipliers = program.values(result)
+    return P, multipliers, report
+
+
+def _judge(pwa, Q, R, law, P, multipliers, slabs, transitions, report, tolerance,
+           samples_per_cell, seed):
+    """Certificate, success and message of a solved P-step."""
+    said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
+    sprocedure = {}
+    for (i, j, p), value in multipliers.items():
+        sprocedure.setdefault((i, j), []).append(value * slabs[i][p].matrix())
+    certificate = certify(pwa, Q, R, law, P, transitions, sprocedure, tolerance=tolerance,
+                          samples_per_cell=samples_per_cell, seed=seed)
+    success = certificate.passed
+    message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
+    return certificate, success, message
+
+
+def _unsolved_message(report):
+    return (f"solver {report.solver} found no PWQ certificate for these gains: "
+            f"{report.solution_result} ({report.status}); infeasibility means no V = x'P_i x "
+            "certifies them within S (the gains may not stabilize the switched closed loop)")
+
+
+def _prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options):
+    Q, R = pwa.per_mode_costs(Q, R)
+    law = _law(pwa, K, b)
+    x0 = _check_x0(pwa, x0)
+    transitions = _transitions(pwa, transitions)
+    slabs = _slab_modes(pwa, law, slabs)
+    solver_name, solver_instance = make_solver(solver)
+    options = make_options(solver_name, solver_instance, solver_options)
+    return Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options)
+
+
+def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, solver=None,
+                  solver_options=None, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200,
+                  seed=0):
+    """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
+
+    Solves (G1)-(G3) of docs/math.md: the decrease condition (16) for every pair of ``S``
+    (for S-procedure modes the ``[x; 1]`` matrix of (15) minus ``lambda`` times each slab
+    matrix of (9)), ``P_i >= 0``, minimizing ``sum_i trace(P_i)`` or, given ``x0``, the cost
+    bound (14) ``x0' P_{i(x0)} x0``. Blocks are ``n x n`` (or ``(n + 1) x (n + 1)``). The
+    result is checked by :func:`pwaqr_drake.certificate.certify`.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    K : sequence of (m, n) arrays
+        One gain per mode, ``u = K_i x + b_i`` (the paper's sign).
+    Q, R : array_like or sequence of array_like
+        Cost matrices of (12), shared or one per mode.
+    b : sequence of (m,) arrays, optional
+        Offsets of a PWA law (26); zero when omitted; must be zero on ``I0`` cells.
+    x0 : array_like, optional
+        Minimize the bound from ``x0`` instead of ``sum_i trace(P_i)``.
+    transitions : sequence of (int, int) or "reachable", optional
+        The transition set ``S`` (all pairs when omitted).
+    slabs : dict, optional
+        ``{mode: [(F, f), ...]}`` for every ``I1`` mode (as
+        :func:`pwaqr_drake.cells.validate_slabs`), applied to every ``I1`` mode. When
+        omitted, the S-procedure is used only where (16) cannot hold, on the ``I1`` modes
+        with an affine term ``c_i`` or offset ``b_i``, with
+        :func:`pwaqr_drake.cells.automatic_slabs`.
+    solver, solver_options
+        As for :func:`pwaqr_drake.synthesize_pl` (through :mod:`pwaqr_drake.solvers`).
+    tolerance, samples_per_cell, seed
+        Of the certificate (:func:`pwaqr_drake.certificate.certify`).
+
+    Returns
+    -------
+    GainCertificateResult
+        ``success=False`` with the solver status when no certificate exists or the solve
+        failed, or with the certificate's failures when it does not pass.
+
+    Raises
+    ------
+    ShapeError
+        A gain, offset, cost or ``x0`` has the wrong shape (naming the mode and matrix).
+    ModelError
+        Non-finite gains; no slab bounds an ``I1`` cell that needs one.
+    MethodError
+        An offset on an ``I0`` cell; an unknown solver or transition keyword.
+    """
+    Q, R, law, x0, transitions, slabs, (name, instance, options) = _prepare(
+        pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options)
+    P, multipliers, report = _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, name,
+                                            instance, options)
+    objective = "trace" if x0 is None else "x0"
+    if P is None:
+        return GainCertificateResult(
+            K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
+            slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
+            message=_unsolved_message(report), law=None)
+    certificate, success, message = _judge(pwa, Q, R, law, P, multipliers, slabs, transitions,
+                                           report, tolerance, samples_per_cell, seed)
+    return GainCertificateResult(
+        K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
+        transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
+        certificate=certificate, success=success, message=message,
+        law=law if success else None)
+
+
+def _square_root(P):
+    """``L`` with ``L L' = P`` for a PSD ``P`` (eigen-factor, negative rounding clipped)."""
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (P + P.T))
+    return vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
+
+
+def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i):
+    """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``."""
+    n, m = pwa.num_states, pwa.num_inputs
+    prog = MathematicalProgram()
+    X = MatrixVariable(prog, n, n, symmetric=True, name="X")
+    K = MatrixVariable(prog, m, n, name="K")
+    R_half = np.linalg.cholesky(R[i]).T
+    bound = AffineBlockMatrix([n])
+    bound.add_constant(0, 0, P[i])
+    bound.add(0, 0, X, left=-np.eye(n))
+    bound.bind(prog)
+    lifted = i in slabs
+    size = n + 1 if lifted else n
+    # [x; 1] -> x and [x; 1] -> 1, so that K [x; 1]-maps are K @ gain_map + b @ offset_map.
+    gain_map = np.eye(n, size)
+    offset_map = np.eye(1, size, n)
+    drift = np.hstack([pwa.A[i], pwa.c[i][:, None]])[:, :size]
+    for j in successors:
+        L = _square_root(P[j])
+        for p, slab in enumerate(slabs.get(i, (None,))):
+            block = AffineBlockMatrix([size, n, m])
+            block.add(0, 0, X, left=gain_map.T, right=gain_map)
+            block.add_constant(0, 0, -gain_map.T @ Q[i] @ gain_map)
+            block.add_constant(1, 0, L.T @ drift)
+            block.add(1, 0, K, left=L.T @ pwa.B[i], right=gain_map)
+            block.add(2, 0, K, left=R_half, right=gain_map)
+            if lifted:
+                multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{j}_{p}")
+                prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                block.add_scaled(0, 0, multiplier, slab.matrix())
+                block.add_constant(1, 0, L.T @ pwa.B[i] @ b_i[:, None] @ offset_map)
+                block.add_constant(2, 0, R_half @ b_i[:, None] @ offset_map)
+            block.add_constant(1, 1, np.eye(n))
+            block.add_constant(2, 2, np.eye(m))
+            block.bind(prog)
+    prog.AddLinearCost(X.coefficients(np.eye(n)), 0.0, X.variables)
+    return prog, K
+
+
+def _gain_step(pwa, Q, R, law, P, transitions, slabs, solver_name, solver, options, spent):
+    """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain. The build
+    and solve times are added to ``spent``."""
+    gains = []
+    for i in range(pwa.num_modes):
+        start = time.perf_counter()
+        prog, K = _gain_program(pwa, Q, R, i, P, [j for a, j in transitions if a == i], slabs,
+                                law.b[i])
+        result, report = _solve(prog, solver_name, solver, options, time.perf_counter() - start)
+        spent.append(report)
+        gains.append(K.value(result) if report.solved else law.K[i])
+    return gains
+
+
+def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions=None,
+                     slabs=None, solver=None, solver_options=None, max_iterations=30, rtol=1e-6,
+                     tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0):
+    """A PL (or PWA with fixed offsets) law by alternating P-steps and K-steps: local.
+
+    Each iteration solves, for the current ``P``, the K-step SDP (G4) of docs/math.md per
+    mode, then the P-only SDP (G1)-(G3) of :func:`certify_gains` for the new gains. The
+    bound is non-increasing; the method stops when an iteration improves it by less than
+    ``rtol`` (relative) or after ``max_iterations`` K-steps, and the last iterate is
+    certified by :func:`pwaqr_drake.certificate.certify`. It is a *local* method
+    (``local=True``): its bound is at least the joint optimum of SDP1/SDP1* from ``x0``, and
+    no optimality is claimed. Each step needs only blocks of size ``n`` (P-step) and
+    ``2n + m`` (K-step, one small SDP per mode).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : array_like or sequence of array_like
+    x0 : array_like, optional
+        Minimize the bound from ``x0`` (P-step objective) instead of ``sum_i trace(P_i)``.
+    initial_gains : sequence of (m, n) arrays, optional
+        Starting gains; :func:`lqr_gains` when omitted.
+    b : sequence of (m,) arrays, optional
+        Fixed offsets (zero on ``I0``), kept through the iteration.
+    transitions, slabs, solver, solver_options, tolerance, samples_per_cell, seed
+        As for :func:`certify_gains`.
+    max_iterations : int
+    rtol : float
+
+    Returns
+    -------
+    LocalSynthesisResult
+        ``success=False`` when the initial gains admit no certificate (give other
+        ``initial_gains``) or the final certificate fails.
+    """
+    if initial_gains is None:
+        initial_gains = lqr_gains(pwa, Q, R)
+    Q, R, law, x0, transitions, slabs, (name, instance, options) = _prepare(
+        pwa, Q, R, initial_gains, b, transitions, slabs, x0, solver, solver_options)
+    spent = []
+    P, multipliers, report = _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, name,
+                                            instance, options)
+    spent.append(report)
+    history, iterations, converged = [], 0, False
+    if P is not None:
+        history.append(_bound(pwa, P, x0))
+    while P is not None and iterations < max_iterations and not converged:
+        candidate = PiecewiseAffineControlLaw(
+            pwa, _gain_step(pwa, Q, R, law, P, transitions, slabs, name, instance, options, spent),
+            law.b)
+        new_P, new_multipliers, new_report = _lyapunov_step(
+            pwa, Q, R, candidate, transitions, slabs, x0, name, instance, options)
+        spent.append(new_report)
+        iterations += 1
+        if new_P is None:
+            # The last P is feasible for the new gains, so this is a solver failure: keep
+            # the last solved iterate.
+            break
+        bound = _bound(pwa, new_P, x0)
+        history.append(bound)
+        converged = history[-2] - bound <= rtol * abs(history[-2])
+        # A bound above the last one is the solver's rounding; keep the better iterate.
+        if bound <= history[-2]:
+            law, P, multipliers, report = candidate, new_P, new_multipliers, new_report
+    report = dataclasses.replace(report, build_time=sum(r.build_time for r in spent),
+                                 solve_time=sum(r.solve_time for r in spent))
+
+    def result(P, certificate, success, message):
+        return LocalSynthesisResult(
+            method="local P/K alternation", local=True, K=law.K, b=law.b, P=P,
+            multipliers=multipliers, transitions=transitions, slabs=slabs,
+            objective="trace" if x0 is None else "x0", bound=_bound(pwa, P, x0) if P else None,
+            history=tuple(history), iterations=iterations, converged=converged, report=report,
+            certificate=certificate, success=success, message=message,
+            law=law if success else None)
+
+    if P is None:
+        return result((), None, False, "the initial gains: " + _unsolved_message(report))
+    certificate, success, message = _judge(pwa, Q, R, law, P, multipliers, slabs, transitions,
+                                           report, tolerance, samples_per_cell, seed)
+    return result(P, certificate, success, message)
