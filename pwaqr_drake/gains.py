@@ -402,46 +402,46 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         law=law if success else None)
 
 
-def _square_root(P):
-    """``L`` with ``L L' = P`` for a PSD ``P`` (eigen-factor, negative rounding clipped)."""
-    eigenvalues, vectors = np.linalg.eigh(0.5 * (P + P.T))
-    return vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
-
-
 def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i):
-    """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``."""
+    """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``.
+
+    Completing the square in ``K`` turns each pair's condition into one LMI of size
+    ``n + m`` (``n + 1 + m`` with a slab): ``H_j = R_i + B_i' P_j B_i`` carries the whole
+    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed.
+    """
     n, m = pwa.num_states, pwa.num_inputs
     prog = MathematicalProgram()
     X = MatrixVariable(prog, n, n, symmetric=True, name="X")
     K = MatrixVariable(prog, m, n, name="K")
-    R_half = np.linalg.cholesky(R[i]).T
     bound = AffineBlockMatrix([n])
     bound.add_constant(0, 0, P[i])
     bound.add(0, 0, X, left=-np.eye(n))
     bound.bind(prog)
     lifted = i in slabs
     size = n + 1 if lifted else n
-    # [x; 1] -> x and [x; 1] -> 1, so that K [x; 1]-maps are K @ gain_map + b @ offset_map.
+    # Maps of [x; 1] (or x): gain_map z = x, so K~ = K gain_map + b offset_map.
     gain_map = np.eye(n, size)
-    offset_map = np.eye(1, size, n)
+    offset = np.outer(b_i, np.eye(1, size, n)) if lifted else np.zeros((m, n))
     drift = np.hstack([pwa.A[i], pwa.c[i][:, None]])[:, :size]
+    B = pwa.B[i]
     for j in successors:
-        L = _square_root(P[j])
+        H = R[i] + B.T @ P[j] @ B
+        G = B.T @ P[j] @ drift
+        # (G4): [X~ + lambda S - N_j, *; H^1/2 (K~ - K*_j), I] >= 0
+        K_star = -np.linalg.solve(H, G)
+        N = gain_map.T @ Q[i] @ gain_map + drift.T @ P[j] @ drift + G.T @ K_star
+        H_half = np.linalg.cholesky(H).T
         for p, slab in enumerate(slabs.get(i, (None,))):
-            block = AffineBlockMatrix([size, n, m])
+            block = AffineBlockMatrix([size, m])
             block.add(0, 0, X, left=gain_map.T, right=gain_map)
-            block.add_constant(0, 0, -gain_map.T @ Q[i] @ gain_map)
-            block.add_constant(1, 0, L.T @ drift)
-            block.add(1, 0, K, left=L.T @ pwa.B[i], right=gain_map)
-            block.add(2, 0, K, left=R_half, right=gain_map)
-            if lifted:
+            block.add_constant(0, 0, -N)
+            block.add(1, 0, K, left=H_half, right=gain_map)
+            block.add_constant(1, 0, H_half @ (offset - K_star))
+            block.add_constant(1, 1, np.eye(m))
+            if slab is not None:
                 multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{j}_{p}")
                 prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
                 block.add_scaled(0, 0, multiplier, slab.matrix())
-                block.add_constant(1, 0, L.T @ pwa.B[i] @ b_i[:, None] @ offset_map)
-                block.add_constant(2, 0, R_half @ b_i[:, None] @ offset_map)
-            block.add_constant(1, 1, np.eye(n))
-            block.add_constant(2, 2, np.eye(m))
             block.bind(prog)
     prog.AddLinearCost(X.coefficients(np.eye(n)), 0.0, X.variables)
     return prog, K

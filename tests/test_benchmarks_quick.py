@@ -50,3 +50,16 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
         assert r["num_transitions"] == expected
         assert r["build_time"] > 0 and r["solve_time"] > 0
     assert Path(document["plot"]).stat().st_size > 0
+
+
+def test_certify_gains_quick_writes_its_json(tmp_path):
+    document = load("certify_gains").run(quick=True, out=tmp_path)
+    saved = json.loads(Path(document["json"]).read_text())
+    assert [r["system"] for r in saved["small"]] == ["four_cell", "spring_wall"]
+    for r in saved["small"]:
+        assert r["local"]["success"] and r["sdp1"]["success"] and r["sdp2"]["success"]
+        assert r["local_over_sdp1"] >= 1 - 1e-8
+    for r in saved["synthetic"]:
+        assert r["certify"]["cpu_seconds"] > 0 and r["sdp2"] is not None
+        if r["trace_w_ratio"] is not None:
+            assert r["trace_w_ratio"] <= 1 + 1e-8
