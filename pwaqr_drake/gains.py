@@ -110,6 +110,9 @@ class LocalSynthesisResult:
         Number of K-steps taken.
     converged : bool
         The last iteration decreased the bound by less than ``rtol`` (relative).
+    discounts : tuple of float
+        The discounts whose P-steps the annealing tried, in order (empty when the initial
+        gains certified at once).
     report : SolveReport
         Of the kept P-step, with build and solve times summed over all SDPs (P and K steps).
     certificate : Certificate or None
@@ -133,6 +136,7 @@ class LocalSynthesisResult:
     history: tuple
     iterations: int
     converged: bool
+    discounts: tuple
     report: SolveReport
     certificate: Certificate | None
     success: bool
@@ -232,9 +236,10 @@ def _lifted_maps(pwa, i, K_i, b_i):
 
 
 class _LyapunovProgram:
-    """The P-only SDP (G1)-(G3) of docs/math.md for fixed gains."""
+    """The P-only SDP (G1)-(G3) of docs/math.md for fixed gains; ``discount < 1`` multiplies
+    the next-step terms ``P_j`` by it (the annealing of :func:`synthesize_local`)."""
 
-    def __init__(self, pwa, Q, R, law, transitions, slabs, x0):
+    def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0):
         n = pwa.num_states
         prog = MathematicalProgram()
         self.prog = prog
@@ -254,7 +259,7 @@ class _LyapunovProgram:
             for p, slab in enumerate(slabs.get(i, (None,))):
                 block = AffineBlockMatrix([len(stage)])
                 block.add_constant(0, 0, -stage)
-                block.add(0, 0, self.P[j], left=-step.T, right=step)
+                block.add(0, 0, self.P[j], left=-discount * step.T, right=step)
                 block.add(0, 0, self.P[i], left=lift.T, right=lift)
                 if slab is not None:
                     multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{i}_{j}_{p}")
@@ -288,32 +293,6 @@ def _solve(prog, solver_name, solver, options, build_time):
                          status=solver_status(result), build_time=build_time,
                          solve_time=time.perf_counter() - start)
     return result, report
-
-
-def _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, solver_name, solver, options):
-    """Solve the P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
-    start = time.perf_counter()
-    program = _LyapunovProgram(pwa, Q, R, law, transitions, slabs, x0)
-    result, report = _solve(program.prog, solver_name, solver, options,
-                            time.perf_counter() - start)
-    if not report.solved:
-        return None, {}, report
-    P, multipliers = program.values(result)
-    return P, multipliers, report
-
-
-def _judge(pwa, Q, R, law, P, multipliers, slabs, transitions, report, tolerance,
-           samples_per_cell, seed):
-    """Certificate, success and message of a solved P-step."""
-    said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
-    sprocedure = {}
-    for (i, j, p), value in multipliers.items():
-        sprocedure.setdefault((i, j), []).append(value * slabs[i][p].matrix())
-    certificate = certify(pwa, Q, R, law, P, transitions, sprocedure, tolerance=tolerance,
-                          samples_per_cell=samples_per_cell, seed=seed)
-    success = certificate.passed
-    message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
-    return certificate, success, message
 
 
 def _unsolved_message(report):
@@ -383,18 +362,18 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
     MethodError
         An offset on an ``I0`` cell; an unknown solver or transition keyword.
     """
-    Q, R, law, x0, transitions, slabs, (name, instance, options) = _prepare(
-        pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options)
-    P, multipliers, report = _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, name,
-                                            instance, options)
+    context = _Context(pwa, *_prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
+                                        solver_options))
+    law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
+    P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
     if P is None:
         return GainCertificateResult(
             K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
             message=_unsolved_message(report), law=None)
-    certificate, success, message = _judge(pwa, Q, R, law, P, multipliers, slabs, transitions,
-                                           report, tolerance, samples_per_cell, seed)
+    certificate, success, message = context.judge(law, P, multipliers, report, tolerance,
+                                                  samples_per_cell, seed)
     return GainCertificateResult(
         K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
@@ -402,7 +381,7 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         law=law if success else None)
 
 
-def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i):
+def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0):
     """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``.
 
     Completing the square in ``K`` turns each pair's condition into one LMI of size
@@ -425,11 +404,12 @@ def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i):
     drift = np.hstack([pwa.A[i], pwa.c[i][:, None]])[:, :size]
     B = pwa.B[i]
     for j in successors:
-        H = R[i] + B.T @ P[j] @ B
-        G = B.T @ P[j] @ drift
+        next_value = discount * P[j]
+        H = R[i] + B.T @ next_value @ B
+        G = B.T @ next_value @ drift
         # (G4): [X~ + lambda S - N_j, *; H^1/2 (K~ - K*_j), I] >= 0
         K_star = -np.linalg.solve(H, G)
-        N = gain_map.T @ Q[i] @ gain_map + drift.T @ P[j] @ drift + G.T @ K_star
+        N = gain_map.T @ Q[i] @ gain_map + drift.T @ next_value @ drift + G.T @ K_star
         H_half = np.linalg.cholesky(H).T
         for p, slab in enumerate(slabs.get(i, (None,))):
             block = AffineBlockMatrix([size, m])
@@ -447,23 +427,124 @@ def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i):
     return prog, K
 
 
-def _gain_step(pwa, Q, R, law, P, transitions, slabs, solver_name, solver, options, spent):
-    """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain. The build
-    and solve times are added to ``spent``."""
-    gains = []
-    for i in range(pwa.num_modes):
+class _Context:
+    """The data of one problem and its solver, and the P-step and K-step on them; every
+    solve's report is kept in ``spent``."""
+
+    def __init__(self, pwa, Q, R, law, x0, transitions, slabs, solver):
+        self.pwa, self.Q, self.R, self.law, self.x0 = pwa, Q, R, law, x0
+        self.transitions, self.slabs = transitions, slabs
+        self.solver_name, self.solver, self.options = solver
+        self.spent = []
+
+    def _solve(self, prog, start):
+        result, report = _solve(prog, self.solver_name, self.solver, self.options,
+                                time.perf_counter() - start)
+        self.spent.append(report)
+        return result, report
+
+    def lyapunov_step(self, law, discount=1.0):
+        """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
         start = time.perf_counter()
-        prog, K = _gain_program(pwa, Q, R, i, P, [j for a, j in transitions if a == i], slabs,
-                                law.b[i])
-        result, report = _solve(prog, solver_name, solver, options, time.perf_counter() - start)
-        spent.append(report)
-        gains.append(K.value(result) if report.solved else law.K[i])
-    return gains
+        program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
+                                   self.x0, discount)
+        result, report = self._solve(program.prog, start)
+        if not report.solved:
+            return None, {}, report
+        return (*program.values(result), report)
+
+    def gain_step(self, law, P, discount=1.0):
+        """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain."""
+        gains = []
+        for i in range(self.pwa.num_modes):
+            start = time.perf_counter()
+            prog, K = _gain_program(self.pwa, self.Q, self.R, i, P,
+                                    [j for a, j in self.transitions if a == i], self.slabs,
+                                    law.b[i], discount)
+            result, report = self._solve(prog, start)
+            gains.append(K.value(result) if report.solved else law.K[i])
+        return PiecewiseAffineControlLaw(self.pwa, gains, law.b)
+
+    def bound(self, P):
+        return _bound(self.pwa, P, self.x0)
+
+    def judge(self, law, P, multipliers, report, tolerance, samples_per_cell, seed):
+        """Certificate, success and message of a solved P-step (always checked)."""
+        said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
+        sprocedure = {}
+        for (i, j, p), value in multipliers.items():
+            sprocedure.setdefault((i, j), []).append(value * self.slabs[i][p].matrix())
+        certificate = certify(self.pwa, self.Q, self.R, law, P, self.transitions, sprocedure,
+                              tolerance=tolerance, samples_per_cell=samples_per_cell, seed=seed)
+        success = certificate.passed
+        message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
+        return certificate, success, message
+
+    def alternate(self, law, P, multipliers, report, discount, max_iterations, rtol, history):
+        """K-step/P-step pairs from a solved P-step until the bound improves by less than
+        ``rtol``; appends the bounds to ``history``. Returns the kept iterate and
+        ``(iterations, converged)``."""
+        iterations, converged = 0, False
+        while iterations < max_iterations and not converged:
+            candidate = self.gain_step(law, P, discount)
+            new_P, new_multipliers, new_report = self.lyapunov_step(candidate, discount)
+            iterations += 1
+            if new_P is None:
+                # The last P is feasible for the new gains, so this is a solver failure:
+                # keep the last solved iterate.
+                break
+            last, bound = self.bound(P), self.bound(new_P)
+            history.append(bound)
+            converged = last - bound <= rtol * abs(last)
+            # A bound above the last one is the solver's rounding; keep the better iterate.
+            if bound <= last:
+                law, P, multipliers, report = candidate, new_P, new_multipliers, new_report
+        return (law, P, multipliers, report), (iterations, converged)
+
+    def anneal(self, law):
+        """A discount schedule from a certifiable discounted problem up to 1 (module
+        docstring of :func:`synthesize_local`): the last iterate at discount 1 and the
+        discounts used, or None and the discounts tried."""
+        discounts = []
+        discount = 0.5
+        while True:
+            discounts.append(discount)
+            P, multipliers, report = self.lyapunov_step(law, discount)
+            if P is not None:
+                break
+            if discount < MIN_DISCOUNT:
+                return None, tuple(discounts)
+            discount /= 2.0
+        while discount < 1.0 and len(discounts) < MAX_DISCOUNTS:
+            (law, P, multipliers, report), _ = self.alternate(
+                law, P, multipliers, report, discount, ANNEAL_STEPS, ANNEAL_RTOL, [])
+            for candidate in (1.0, discount + 0.5 * (1.0 - discount),
+                              discount + 0.25 * (1.0 - discount)):
+                discounts.append(candidate)
+                found = self.lyapunov_step(law, candidate)
+                if found[0] is not None:
+                    P, multipliers, report = found
+                    discount = candidate
+                    break
+            else:
+                return None, tuple(discounts)
+        if discount < 1.0:
+            return None, tuple(discounts)
+        return (law, P, multipliers, report), tuple(discounts)
+
+
+#: Discounts of the annealing: it starts at 0.5 and halves down to MIN_DISCOUNT until the
+#: start certifies; each level takes up to ANNEAL_STEPS K-steps (to ANNEAL_RTOL) before the
+#: discount is raised, and at most MAX_DISCOUNTS P-steps are tried in all.
+MIN_DISCOUNT = 1e-3
+ANNEAL_STEPS = 5
+ANNEAL_RTOL = 1e-3
+MAX_DISCOUNTS = 40
 
 
 def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions=None,
                      slabs=None, solver=None, solver_options=None, max_iterations=30, rtol=1e-6,
-                     tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0):
+                     anneal=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0):
     """A PL (or PWA with fixed offsets) law by alternating P-steps and K-steps: local.
 
     Each iteration solves, for the current ``P``, the K-step SDP (G4) of docs/math.md per
@@ -473,7 +554,14 @@ def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions
     certified by :func:`pwaqr_drake.certificate.certify`. It is a *local* method
     (``local=True``): its bound is at least the joint optimum of SDP1/SDP1* from ``x0``, and
     no optimality is claimed. Each step needs only blocks of size ``n`` (P-step) and
-    ``2n + m`` (K-step, one small SDP per mode).
+    ``n + m`` (K-step, one small SDP per mode).
+
+    *Annealing.* When the initial gains admit no certificate (per-mode LQR gains often do
+    not survive the switching), the next-step terms are discounted by ``gamma < 1`` in both
+    steps (docs/math.md): the start is certified at ``gamma = 0.5`` (halved until it is),
+    the alternation runs a few K-steps at that discount, and ``gamma`` is raised (to 1, or
+    half or a quarter of the way) as soon as the current gains certify there, until
+    ``gamma = 1``. Only the certificate at ``gamma = 1`` counts.
 
     Parameters
     ----------
@@ -488,57 +576,51 @@ def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions
     transitions, slabs, solver, solver_options, tolerance, samples_per_cell, seed
         As for :func:`certify_gains`.
     max_iterations : int
+        K-steps at discount 1.
     rtol : float
+    anneal : bool
+        Use the discount annealing when the initial gains do not certify.
 
     Returns
     -------
     LocalSynthesisResult
-        ``success=False`` when the initial gains admit no certificate (give other
-        ``initial_gains``) or the final certificate fails.
+        ``success=False`` when neither the initial gains nor the annealing give a
+        certificate (give other ``initial_gains``), or the final certificate fails.
     """
     if initial_gains is None:
         initial_gains = lqr_gains(pwa, Q, R)
-    Q, R, law, x0, transitions, slabs, (name, instance, options) = _prepare(
-        pwa, Q, R, initial_gains, b, transitions, slabs, x0, solver, solver_options)
-    spent = []
-    P, multipliers, report = _lyapunov_step(pwa, Q, R, law, transitions, slabs, x0, name,
-                                            instance, options)
-    spent.append(report)
+    context = _Context(pwa, *_prepare(pwa, Q, R, initial_gains, b, transitions, slabs, x0,
+                                        solver, solver_options))
+    law = context.law
+    P, multipliers, report = context.lyapunov_step(law)
+    discounts = ()
+    if P is None and anneal:
+        found, discounts = context.anneal(law)
+        if found is not None:
+            law, P, multipliers, report = found
     history, iterations, converged = [], 0, False
     if P is not None:
-        history.append(_bound(pwa, P, x0))
-    while P is not None and iterations < max_iterations and not converged:
-        candidate = PiecewiseAffineControlLaw(
-            pwa, _gain_step(pwa, Q, R, law, P, transitions, slabs, name, instance, options, spent),
-            law.b)
-        new_P, new_multipliers, new_report = _lyapunov_step(
-            pwa, Q, R, candidate, transitions, slabs, x0, name, instance, options)
-        spent.append(new_report)
-        iterations += 1
-        if new_P is None:
-            # The last P is feasible for the new gains, so this is a solver failure: keep
-            # the last solved iterate.
-            break
-        bound = _bound(pwa, new_P, x0)
-        history.append(bound)
-        converged = history[-2] - bound <= rtol * abs(history[-2])
-        # A bound above the last one is the solver's rounding; keep the better iterate.
-        if bound <= history[-2]:
-            law, P, multipliers, report = candidate, new_P, new_multipliers, new_report
-    report = dataclasses.replace(report, build_time=sum(r.build_time for r in spent),
-                                 solve_time=sum(r.solve_time for r in spent))
+        history.append(context.bound(P))
+        (law, P, multipliers, report), (iterations, converged) = context.alternate(
+            law, P, multipliers, report, 1.0, max_iterations, rtol, history)
+    report = dataclasses.replace(report, build_time=sum(r.build_time for r in context.spent),
+                                 solve_time=sum(r.solve_time for r in context.spent))
 
     def result(P, certificate, success, message):
         return LocalSynthesisResult(
             method="local P/K alternation", local=True, K=law.K, b=law.b, P=P,
-            multipliers=multipliers, transitions=transitions, slabs=slabs,
-            objective="trace" if x0 is None else "x0", bound=_bound(pwa, P, x0) if P else None,
-            history=tuple(history), iterations=iterations, converged=converged, report=report,
-            certificate=certificate, success=success, message=message,
-            law=law if success else None)
+            multipliers=multipliers, transitions=context.transitions, slabs=context.slabs,
+            objective="trace" if x0 is None else "x0", bound=context.bound(P) if P else None,
+            history=tuple(history), iterations=iterations, converged=converged,
+            discounts=discounts, report=report, certificate=certificate, success=success,
+            message=message, law=law if success else None)
 
     if P is None:
-        return result((), None, False, "the initial gains: " + _unsolved_message(report))
-    certificate, success, message = _judge(pwa, Q, R, law, P, multipliers, slabs, transitions,
-                                           report, tolerance, samples_per_cell, seed)
+        reason = _unsolved_message(report)
+        if discounts:
+            reason += (f"; the discount annealing found no certifiable schedule (tried "
+                       f"{', '.join(f'{d:.4g}' for d in discounts)})")
+        return result((), None, False, "the initial gains: " + reason)
+    certificate, success, message = context.judge(law, P, multipliers, report, tolerance,
+                                                  samples_per_cell, seed)
     return result(P, certificate, success, message)

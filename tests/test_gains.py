@@ -150,9 +150,17 @@ def test_local_law_is_feasible_for_sdp2_so_its_trace_w_is_not_above_sdp2(
     assert again.success and again.bound == pytest.approx(result.bound, rel=1e-7)
 
 
-def test_local_method_reports_initial_gains_without_a_certificate():
+def test_local_method_anneals_the_discount_from_a_destabilizing_start():
     A = np.array([[1.2, 1.0], [0.0, 0.9]])
-    pwa = PiecewiseAffineSystem.from_linear(A, np.array([[0.0], [1.0]]))
-    result = synthesize_local(pwa, np.eye(2), np.eye(1), initial_gains=[np.zeros((1, 2))])
-    assert not result.success and result.law is None and result.iterations == 0
-    assert result.message.startswith("the initial gains")
+    B = np.array([[0.0], [1.0]])
+    pwa = PiecewiseAffineSystem.from_linear(A, B)
+    zero = [np.zeros((1, 2))]
+    plain = synthesize_local(pwa, np.eye(2), np.eye(1), initial_gains=zero, anneal=False)
+    assert not plain.success and plain.law is None and plain.iterations == 0
+    assert plain.message.startswith("the initial gains") and plain.discounts == ()
+    # 0.5 * rho(A)^2 < 1, so u = 0 certifies at discount 0.5, and the annealing climbs to 1.
+    result = synthesize_local(pwa, np.eye(2), np.eye(1), initial_gains=zero, rtol=1e-12)
+    assert result.success, result.message
+    assert result.discounts[0] == 0.5 and result.discounts[-1] == 1.0
+    K, P = dare_gain(A, B, np.eye(2), np.eye(1))
+    assert relative(result.P[0], P) < 1e-7 and relative(result.K[0], K) < 1e-4
