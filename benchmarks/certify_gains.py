@@ -8,10 +8,14 @@ Two sections, both written to ``certify_gains[_quick].json``:
   ``s^2`` pairs in ``S``), ``Q = I``, ``R = I``. For each ``(s, n, m)``: the time and outcome
   of :func:`pwaqr_drake.certify_gains` on the per-mode LQR gains (:func:`lqr_gains`), of
   :func:`pwaqr_drake.synthesize_local` (trace objective) from them, and, up to
-  ``--sdp2-max-states``, of ``synthesize_pl(method="SDP2")`` in the same run (the local
-  method takes at most 5 K-steps in the full grid, 30 with ``--quick``), with the
+  ``--sdp2-max-states`` (default: with ``--quick`` only), of
+  ``synthesize_pl(method="SDP2")`` in the same run (the full grid times at most two K-steps
+  of the local method, without annealing), with the
   ratios of the local law to SDP2: ``sum trace(P_i^-1)`` (at most 1: the local law is
   feasible for SDP2, which maximizes ``sum trace(W_i)``) and ``sum trace(P_i)``.
+* ``robot`` (full run only): the box Valkyrie of Section V-C: the per-mode LQR gains
+  certified, the local law from them (with the discount annealing) against SDP2* (the
+  ``sum trace(W)`` ratio, at most 1, and the CPU-time ratio).
 * ``small``: the 4-cell system of Section V-B from ``[-4, -5]`` and the spring wall from
   ``[2, 0]``: the local bound at ``x0`` over SDP1's (SDP1*'s) optimum ``gamma`` (at least 1:
   a restriction) and over SDP2's (SDP2*'s) bound at ``x0``, with the times.
@@ -35,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from pwaqr_drake import certify_gains, lqr_gains, synthesize_local, synthesize_pl
-from pwaqr_drake.systems import four_cell, spring_wall
+from pwaqr_drake.systems import box_valkyrie, four_cell, spring_wall
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -46,8 +50,10 @@ _spec.loader.exec_module(_scaling)
 synthetic_pwa = _scaling.synthetic_pwa
 QUICK = ((2, 4, 2), (3, 6, 2))
 FULL = ((4, 12, 4), (4, 20, 8), (4, 30, 8), (8, 20, 8))
-#: K-steps of the local method on the synthetic family (the full grid's P-steps take minutes).
-LOCAL_ITERATIONS = {True: 30, False: 5}
+#: K-steps of the local method on the synthetic family, and whether it may anneal: the full
+#: grid's P-steps take minutes, so there it times two K-steps from the LQR gains.
+LOCAL_ITERATIONS = {True: 30, False: 2}
+ANNEAL = {True: True, False: False}
 #: Samples per cell of the certificates (the decrease LMIs are checked exactly regardless).
 SAMPLES = 50
 
@@ -111,14 +117,15 @@ def traces(P, inverse=False):
     return float(sum(np.trace(np.linalg.inv(p) if inverse else p) for p in P))
 
 
-def run_synthetic(s, n, m, sdp2_max_states, max_iterations):
+def run_synthetic(s, n, m, sdp2_max_states, max_iterations, anneal):
     pwa = synthetic_pwa(s, n, num_inputs=m)
     Q, R = np.eye(n), np.eye(m)
     gains, (lqr_seconds, _) = timed(lqr_gains, pwa, Q, R)
     certified, seconds = timed(certify_gains, pwa, gains, Q, R, samples_per_cell=SAMPLES)
     certify = Run(*seconds, certified.success, status(certified), certified.bound)
     local, seconds = timed(synthesize_local, pwa, Q, R, initial_gains=gains,
-                           max_iterations=max_iterations, samples_per_cell=SAMPLES)
+                           max_iterations=max_iterations, anneal=anneal,
+                           samples_per_cell=SAMPLES)
     local_run = Run(*seconds, local.success, status(local), local.bound)
     sdp2 = w_ratio = p_ratio = None
     if n <= sdp2_max_states:
@@ -129,6 +136,36 @@ def run_synthetic(s, n, m, sdp2_max_states, max_iterations):
             p_ratio = traces(local.P) / traces(joint.P)
     return SyntheticRecord(s, n, m, lqr_seconds, certify, local_run, local.iterations,
                            list(local.history), sdp2, w_ratio, p_ratio)
+
+
+@dataclass(frozen=True)
+class RobotRecord:
+    """The box Valkyrie (12 states, 8 inputs, 4 modes, 3 affine): the LQR gains certified,
+    the local law (trace objective, annealed) and SDP2*, with SDP2*'s objective ratio."""
+
+    certify_lqr: Run
+    local: Run
+    local_iterations: int
+    discounts: list
+    sdp2: Run
+    trace_w_ratio: float | None
+    cpu_ratio: float
+
+
+def run_robot():
+    pwa = box_valkyrie.make_system()
+    Q, R = box_valkyrie.cost_matrices()
+    slabs = box_valkyrie.penetration_slabs(pwa)
+    certified, seconds = timed(certify_gains, pwa, lqr_gains(pwa, Q, R), Q, R, slabs=slabs)
+    certify = Run(*seconds, certified.success, status(certified), certified.bound)
+    local, seconds = timed(synthesize_local, pwa, Q, R, slabs=slabs)
+    local_run = Run(*seconds, local.success, status(local), local.bound)
+    joint, seconds = timed(box_valkyrie.synthesize)
+    sdp2 = Run(*seconds, joint.success, status(joint), traces(joint.P) if joint.P else None)
+    ratio = (traces(local.P, inverse=True) / traces(joint.W)
+             if local.success and joint.success else None)
+    return RobotRecord(certify, local_run, local.iterations, list(local.discounts), sdp2, ratio,
+                       local_run.cpu_seconds / sdp2.cpu_seconds)
 
 
 def run_small(name, module, x0, star):
@@ -148,8 +185,8 @@ def run_small(name, module, x0, star):
 def run(quick=False, out=RESULTS, sdp2_max_states=None):
     """Run both sections, write the JSON and return it as a dict."""
     grid = QUICK if quick else FULL
-    sdp2_max_states = (max(n for _, n, _ in grid) if quick else 12) if sdp2_max_states is None \
-        else sdp2_max_states
+    if sdp2_max_states is None:
+        sdp2_max_states = max(n for _, n, _ in grid) if quick else 0
     start = time.perf_counter()
     small = [run_small("four_cell", four_cell, four_cell.PAPER_X0, ""),
              run_small("spring_wall", spring_wall, np.array([2.0, 0.0]), "*")]
@@ -157,9 +194,16 @@ def run(quick=False, out=RESULTS, sdp2_max_states=None):
         print(f"{r.system:11s} local {r.local.bound:.6g} ({r.local.cpu_seconds:.2f} s, "
               f"{r.local_iterations} it)  SDP1 {r.sdp1.bound:.6g} ({r.sdp1.cpu_seconds:.2f} s)  "
               f"SDP2 {r.sdp2.bound:.6g} ({r.sdp2.cpu_seconds:.2f} s)  (CPU seconds)", flush=True)
+    robot = None
+    if not quick:
+        robot = run_robot()
+        print(f"box Valkyrie: LQR gains certified {robot.certify_lqr.success}; local "
+              f"{robot.local.cpu_seconds:.1f} s {robot.local.success} ({robot.local_iterations} "
+              f"it, discounts {robot.discounts}); SDP2* {robot.sdp2.cpu_seconds:.1f} s; "
+              f"trace W ratio {robot.trace_w_ratio}", flush=True)
     synthetic = []
     for s, n, m in grid:
-        record = run_synthetic(s, n, m, sdp2_max_states, LOCAL_ITERATIONS[quick])
+        record = run_synthetic(s, n, m, sdp2_max_states, LOCAL_ITERATIONS[quick], ANNEAL[quick])
         synthetic.append(record)
         joint = (f"SDP2 {record.sdp2.cpu_seconds:7.2f} s {record.sdp2.success} "
                  f"trace W ratio {record.trace_w_ratio}" if record.sdp2 else "SDP2 skipped")
@@ -171,7 +215,9 @@ def run(quick=False, out=RESULTS, sdp2_max_states=None):
     document = {"benchmark": "certify_gains", "quick": quick, "sdp2_max_states": sdp2_max_states,
                 "samples_per_cell": SAMPLES, "wall_time": time.perf_counter() - start,
                 "machine": {"platform": platform.platform(), "python": platform.python_version()},
-                "small": [asdict(r) for r in small], "synthetic": [asdict(r) for r in synthetic]}
+                "small": [asdict(r) for r in small],
+                "robot": asdict(robot) if robot else None,
+                "synthetic": [asdict(r) for r in synthetic]}
     path = out / f"certify_gains{'_quick' if quick else ''}.json"
     path.write_text(json.dumps(document, indent=1))
     document["json"] = str(path)
@@ -183,7 +229,7 @@ def main():
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--sdp2-max-states", type=int, default=None,
-                        help="run the SDP2 baseline up to this n (default: 12; all with --quick)")
+                        help="run the SDP2 baseline up to this n (default: none; all with --quick)")
     args = parser.parse_args()
     print(f"wrote {run(quick=args.quick, out=args.out, sdp2_max_states=args.sdp2_max_states)['json']}")
 
