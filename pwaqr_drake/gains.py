@@ -19,9 +19,10 @@ needs only ``n x n`` blocks (``(n + 1) x (n + 1)`` with the S-procedure term of 
   (G4)). The current ``K_i`` is feasible with ``X_i = P_i`` and any feasible new ``K_i``
   keeps the current ``P`` feasible in the next P-step, so the bound never increases. On a
   single linear mode this is Hewer's policy iteration and converges to the DARE. It starts
-  from per-mode LQR gains, is a local method and claims no optimality: its bound is at
-  least the joint optimum of SDP1/SDP1* at ``x0``, and its ``sum_i trace(P_i^{-1})`` at
-  most SDP2's optimum.
+  from per-mode LQR gains (:func:`lqr_gains`), discounting the next-step terms when those
+  admit no certificate and annealing the discount to 1. It is a local method and claims
+  no optimality: its bound is at least the joint optimum of SDP1/SDP1* at ``x0``, and its
+  ``sum_i trace(P_i^{-1})`` at most SDP2's optimum.
 """
 
 import dataclasses
