@@ -105,10 +105,11 @@ class LocalSynthesisResult:
     K, b, P, multipliers, transitions, slabs, objective, bound
         As in :class:`GainCertificateResult`, for the last certified iterate.
     history : tuple of float
-        The P-step bound of every iterate, starting with the initial gains (non-increasing
-        up to the solver's tolerance; an iterate whose bound rose is not kept).
+        The P-step bound (discount 1) of every iterate, starting with the first gains that
+        certify (the initial ones, or those of the annealing); non-increasing up to the
+        solver's tolerance (an iterate whose bound rose is not kept).
     iterations : int
-        Number of K-steps taken.
+        Number of K-steps taken at discount 1.
     converged : bool
         The last iteration decreased the bound by less than ``rtol`` (relative).
     discounts : tuple of float
