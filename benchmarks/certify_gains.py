@@ -201,7 +201,26 @@ def run(quick=False, out=RESULTS, sdp2_max_states=None):
               f"{robot.local.cpu_seconds:.1f} s {robot.local.success} ({robot.local_iterations} "
               f"it, discounts {robot.discounts}); SDP2* {robot.sdp2.cpu_seconds:.1f} s; "
               f"trace W ratio {robot.trace_w_ratio}", flush=True)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"certify_gains{'_quick' if quick else ''}.json"
     synthetic = []
+
+    def write():
+        # After every record: the full grid runs for long, and a partial record is kept.
+        document = {"benchmark": "certify_gains", "quick": quick,
+                    "sdp2_max_states": sdp2_max_states, "samples_per_cell": SAMPLES,
+                    "wall_time": time.perf_counter() - start,
+                    "complete": len(synthetic) == len(grid),
+                    "machine": {"platform": platform.platform(),
+                                "python": platform.python_version()},
+                    "small": [asdict(r) for r in small],
+                    "robot": asdict(robot) if robot else None,
+                    "synthetic": [asdict(r) for r in synthetic]}
+        path.write_text(json.dumps(document, indent=1))
+        return document
+
+    write()
     for s, n, m in grid:
         record = run_synthetic(s, n, m, sdp2_max_states, LOCAL_ITERATIONS[quick], ANNEAL[quick])
         synthetic.append(record)
@@ -210,16 +229,8 @@ def run(quick=False, out=RESULTS, sdp2_max_states=None):
         print(f"s={s} n={n:2d} m={m}: certify {record.certify.cpu_seconds:7.2f} s "
               f"{record.certify.success}  local {record.local.cpu_seconds:7.2f} s "
               f"{record.local.success} ({record.local_iterations} it)  {joint}", flush=True)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    document = {"benchmark": "certify_gains", "quick": quick, "sdp2_max_states": sdp2_max_states,
-                "samples_per_cell": SAMPLES, "wall_time": time.perf_counter() - start,
-                "machine": {"platform": platform.platform(), "python": platform.python_version()},
-                "small": [asdict(r) for r in small],
-                "robot": asdict(robot) if robot else None,
-                "synthetic": [asdict(r) for r in synthetic]}
-    path = out / f"certify_gains{'_quick' if quick else ''}.json"
-    path.write_text(json.dumps(document, indent=1))
+        write()
+    document = write()
     document["json"] = str(path)
     return document
 
