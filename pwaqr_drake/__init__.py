@@ -11,6 +11,8 @@ from .drake_systems import (ClosedLoop, MPCController, OperatingPoint, Piecewise
                             PiecewiseLinearController, build_closed_loop)
 from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                      PwaqrValueError, ShapeError)
+from .gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
+                    synthesize_local)
 from .meshcat_tools import record_to_html
 from .polyhedra import box, cell_from_geq, whole_space
 from .pwa import PiecewiseAffineSystem, Trajectory
@@ -24,12 +26,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
-    "LinearQuadraticRegulator", "METHODS", "MPCController", "Method", "MethodError", "ModelError", "OperatingPoint",
+    "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisResult", "METHODS",
+    "MPCController", "Method", "MethodError", "ModelError", "OperatingPoint",
     "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certified_region", "certify", "check_partition", "lqr", "record_to_html",
-    "simulate_closed_loop", "synthesize_pl",
-    "synthesize_pwa", "taylor_pwa", "whole_space",
+    "certified_region", "certify", "certify_gains", "check_partition", "lqr", "lqr_gains",
+    "record_to_html", "simulate_closed_loop", "synthesize_local", "synthesize_pl",
 ]
