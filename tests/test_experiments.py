@@ -42,13 +42,14 @@ def test_results_are_frozen_and_their_arrays_stay_out_of_repr(four_cell_result):
 def test_to_json_drops_logs_and_non_finite_numbers(tmp_path):
     run = PushRun(push=0.5, recovered=False, settle_steps=None, events={"speed": 1.0},
                   first_uncovered=(3, ("speed",)), right_hand_contact_steps=0,
-                  max_com_x=float("inf"), cost=np.float64(2.5), left_domain=4,
+                  left_hand_contact_steps=0, max_com_x=float("inf"), cost=np.float64(2.5), left_domain=4,
                   plant_states=np.zeros((5, 20)))
     document = to_json({"runs": (run,), "gain": np.eye(2), "path": tmp_path})
     assert document == {"runs": [{"push": 0.5, "recovered": False, "settle_steps": None,
                                   "events": {"speed": 1.0}, "first_uncovered": [3, ["speed"]],
-                                  "right_hand_contact_steps": 0, "max_com_x": None,
-                                  "cost": 2.5, "left_domain": 4}],
+                                  "right_hand_contact_steps": 0, "left_hand_contact_steps": 0,
+                                  "max_com_x": None, "cost": 2.5, "left_domain": 4,
+                                  "vertical_push": 0.0}],
                         "gain": [[1.0, 0.0], [0.0, 1.0]], "path": str(tmp_path)}
     path = write_json(tmp_path / "sub" / "run.json", run)
     assert json.loads(path.read_text())["left_domain"] == 4

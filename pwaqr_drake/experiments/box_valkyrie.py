@@ -80,6 +80,8 @@ class PushRun:
         The first step with an uncovered event and their names.
     right_hand_contact_steps : int
         Logged steps with the right hand's p2 at or past its wall.
+    left_hand_contact_steps : int
+        The same for the left hand.
     max_com_x : float
     cost : float
         The cost (12) in PWA coordinates, with the inputs implied by the logged states.
@@ -88,6 +90,8 @@ class PushRun:
         undefined and the run stops; None if never.
     plant_states : ndarray, shape (T, 20), or None
         The logged plant states (None in :func:`push_sweep`'s runs).
+    vertical_push : float
+        Initial CoM z-velocity (m/s, up positive).
     """
 
     push: float
@@ -96,28 +100,32 @@ class PushRun:
     events: Mapping[str, float]
     first_uncovered: tuple[int, tuple[str, ...]] | None
     right_hand_contact_steps: int
+    left_hand_contact_steps: int
     max_com_x: float
     cost: float
     left_domain: int | None
     plant_states: np.ndarray | None = field(default=None, repr=False, compare=False,
                                             metadata={"json": False})
+    vertical_push: float = 0.0
 
 
-def _initial_state(params, push):
+def _initial_state(params, push, vertical=0.0):
     x0, _ = equilibrium(params)
     PlantState(x0).com_vx = push
+    PlantState(x0).com_vz = vertical
     return x0
 
 
 def simulate_push(law: PiecewiseAffineControlLaw, push: float,
                   params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                  steps: int = RECOVERY_STEPS, meshcat=None) -> PushRun:
-    """Push the body to the right (initial CoM x-velocity ``push``) and simulate ``law`` on
-    the contact plant for ``steps`` steps; a run that leaves the PWA domain stops there."""
+                  steps: int = RECOVERY_STEPS, meshcat=None, vertical: float = 0.0) -> PushRun:
+    """Push the body (initial CoM velocity ``(push, vertical)``, to the right for
+    ``push > 0``) and simulate ``law`` on the contact plant for ``steps`` steps; a run that
+    leaves the PWA domain stops there."""
     loop, plant, plant_logger, _ = build_push_recovery(law, params, meshcat)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    plant.SetState(plant.GetMyMutableContextFromRoot(context), _initial_state(params, push))
+    plant.SetState(plant.GetMyMutableContextFromRoot(context), _initial_state(params, push, vertical))
     left_domain = None
     try:
         simulator.AdvanceTo(steps * params.time_step)
@@ -130,11 +138,12 @@ def simulate_push(law: PiecewiseAffineControlLaw, push: float,
     if left_domain is not None:
         states = np.vstack([states, plant.get_output_port_x().Eval(plant_context)])
     events = plant.get_output_port_events().Eval(plant_context)
-    return summarize_push(params, states, events, push, left_domain)
+    return summarize_push(params, states, events, push, left_domain, vertical)
 
 
 def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np.ndarray,
-                   push: float, left_domain: int | None = None) -> PushRun:
+                   push: float, left_domain: int | None = None,
+                   vertical: float = 0.0) -> PushRun:
     """The :class:`PushRun` of logged plant states (T, 20) and event counts."""
     Q, R = cost_matrices(params)
     T, t = state_map(params)
@@ -162,10 +171,12 @@ def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np
         events=MappingProxyType(dict(zip(EVENT_NAMES, (float(v) for v in events)))),
         first_uncovered=first,
         right_hand_contact_steps=int(np.sum(plant_view.rhand_p2_x >= params.wall_x)),
+        left_hand_contact_steps=int(np.sum(plant_view.lhand_p2_x <= -params.wall_x)),
         max_com_x=float(np.max(plant_view.com_x)),
         cost=cost,
         left_domain=left_domain,
-        plant_states=states)
+        plant_states=states,
+        vertical_push=float(vertical))
 
 
 def push_sweep(law: PiecewiseAffineControlLaw, pushes,

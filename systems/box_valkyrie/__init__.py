@@ -32,7 +32,8 @@ only through its penetration (x) and its tangential displacement ``dz`` (the fri
 """
 
 from .._deprecation import moved
-from .layout import (EVENT_NAMES, FEET, HANDS, LIMBS, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
+from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_INPUTS,
+                     NUM_PLANT_STATES,
                      NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters, LimbVelocities,
                      PlantState, PwaState, equilibrium, from_pwa_state, input_names,
                      limb_points, plant_state, plant_state_names, state_map, state_names,
@@ -44,7 +45,7 @@ from .plant import BoxValkyriePlant, build_push_recovery, implied_inputs, plant_
 
 __all__ = [
     "BoxValkyrieParameters", "BoxValkyriePlant", "BoxValkyrieVisualizer", "EVENT_NAMES",
-    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LIMBS", "LimbVelocities", "MODE_NAMES",
+    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
     "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
     "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",

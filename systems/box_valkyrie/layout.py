@@ -136,6 +136,16 @@ class BoxValkyrieParameters:
         return self.wall_x - self.hand_x
 
 
+#: Named parameter sets (``docs/box_valkyrie.md``, "Push envelopes"). ``"braced"`` is the
+#: default :class:`BoxValkyrieParameters` (floor friction 0.7: the feet alone can stop nearly
+#: every push the 2 m/s speed range admits); ``"slippery"`` is the same body on a wet or
+#: polished floor (foot friction 0.2, the range of wet tiles), where they provably cannot
+#: (``pwaqr_drake.experiments.push_envelope.feet_only_bound``: 1.14 m/s for a horizontal
+#: push).
+LAYOUTS = {"braced": BoxValkyrieParameters(),
+           "slippery": BoxValkyrieParameters(foot_friction=0.2)}
+
+
 def state_names() -> list[str]:
     """The 12 PWA states, all relative to the equilibrium.
 

@@ -1,0 +1,421 @@
+"""Box Valkyrie: certified and measured push envelopes, with and without the walls.
+
+For a layout (:data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`) and a set of push
+directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both ways):
+
+* the **feet-only bound** (:func:`feet_only_bound`): the largest push that any controller
+  which does not touch the walls can recover without its feet slipping, lifting or leaving
+  their reach, from the impulse the floor's friction cones can give (``docs/box_valkyrie.md``,
+  "Push envelopes");
+* the **best no-contact controller**: constrained SDP4 (:func:`~pwaqr_drake.synthesize_pl`
+  with ``must_contain``) on the model restricted to the no-contact cell
+  (:func:`no_contact_system`), so that its certified region keeps the hands off the walls, the
+  friction cones, reach and force rows of the domain (the successor rows of the region) hold
+  along every run; the push speed is maximized by bisection, for each cost of :func:`costs`;
+* the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
+  same constraints, the same costs;
+* both measured on the contact plant: the largest push of a grid each recovers per direction,
+  and every certified push (fractions of the certified envelope) simulated.
+
+The certified envelope of a controller in a direction is the largest speed ``v`` with the
+push state ``v d`` (CoM velocity along ``d``, everything else at equilibrium) in its
+certified region (:meth:`~pwaqr_drake.region.CertifiedRegion.largest_scaling`).
+"""
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from pwaqr_drake.control import PiecewiseAffineControlLaw
+from pwaqr_drake.errors import ModelError
+from pwaqr_drake.pwa import PiecewiseAffineSystem
+from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
+from pwaqr_drake.systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
+                                                     BoxValkyrieParameters)
+from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cost_matrices,
+                                                    make_system, penetration_slabs)
+
+from .box_valkyrie import PushRun, largest_recovered, simulate_push
+from .serialize import write_json
+
+#: Push directions in degrees from +x (to the right), counter-clockwise: horizontal and 30
+#: degrees up and down, to the right and to the left.
+PUSH_ANGLES = (0.0, 30.0, -30.0, 180.0, 150.0, 210.0)
+#: Fractions of a controller's certified envelope simulated on the plant per direction.
+CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+#: Bisection steps on the push speed (the bracket is ``[0, max_speed]``).
+BISECTION_STEPS = 8
+
+
+def push_direction(angle: float) -> np.ndarray:
+    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x."""
+    radians = np.deg2rad(angle)
+    return np.array([np.cos(radians), np.sin(radians)])
+
+
+def push_state(angle: float, speed: float) -> np.ndarray:
+    """The PWA state (12,) of a push: CoM velocity ``speed`` along :func:`push_direction`,
+    every other state at the equilibrium."""
+    x = np.zeros(NUM_STATES)
+    x[VEL] = speed * push_direction(angle)
+    return x
+
+
+def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
+    """The largest push speed along ``angle`` that the feet alone can possibly recover.
+
+    Necessary for any controller, linear or not, that keeps the hands off the walls and the
+    feet in their friction cones, on the floor and in their reach (``docs/box_valkyrie.md``,
+    "Push envelopes"). With ``N_k`` the feet's total normal force and ``F_k`` their
+    horizontal force at step ``k``, the cones give ``|F_k| <= mu_foot N_k``, and the vertical
+    momentum ``m (vz_(k+1) - vz_k) = dt (N_k - m g)``; summing, against the push direction,
+    ``vx_k >= vx_0 - mu g k dt - mu (vz_k - vz_0)`` and, with ``com_x+ = com_x + dt vx+``,
+
+        com_x(N) >= (vx_0 + mu vz_0) N dt - mu g dt^2 N (N + 1) / 2 - mu (com_z(N) - com_z(0)).
+
+    The feet stay in their reach and cones only while ``com_x <= foot_reach_x + mu_foot
+    max_penetration`` (the foot's p2 at most ``mu_foot max_penetration`` past its fixed p1)
+    and ``com_z - com_height <= foot_reach_z + m g / 2k`` (the foot's p2 at or below the
+    floor), so the push must satisfy ``max_N (right side) <= x_max`` with the rise at its
+    largest. Returns the largest such speed (the right side grows with the speed); pushes
+    with ``vx_0 + mu vz_0 <= 0`` (straight down) have no horizontal bound (inf).
+    """
+    d = push_direction(angle)
+    mu, dt, g = params.foot_friction, params.time_step, params.gravity
+    along = abs(d[0]) + mu * d[1]
+    if along <= 0:
+        return float("inf")
+    rise = params.foot_reach[1] + params.foot_penetration
+    budget = params.foot_reach[0] + mu * params.max_penetration + mu * rise
+    # max over integer N of a N - b N (N + 1) / 2 with a = along v dt, b = mu g dt^2 is
+    # budget exactly when v solves it for the maximizing N; the maximum is increasing in v,
+    # so the largest v is the least over N of (budget + b N (N + 1) / 2) / (along dt N).
+    b = mu * g * dt * dt
+    steps = np.arange(1, 10_000)
+    return float(np.min((budget + b * steps * (steps + 1) / 2) / (along * dt * steps)))
+
+
+def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
+    """The box Valkyrie restricted to its no-contact cell: mode 0's dynamics, with that cell
+    (both hands short of their walls, inside the domain) as the one cell and the domain.
+
+    A certified region of this system keeps every successor in the cell, so its runs never
+    touch a wall; a controller for it is linear (``c_0 = 0``)."""
+    pwa = make_system(params)
+    cell = pwa.cells[0]
+    return PiecewiseAffineSystem([pwa.A[0]], [pwa.B[0]], [pwa.c[0]], cells=[cell], domain=cell)
+
+
+def costs(params: BoxValkyrieParameters) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The costs tried for both controllers: the experiment's :func:`cost_matrices`
+    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1."""
+    Q, R = cost_matrices(params)
+    cheap = Q.copy()
+    for foot in FEET:
+        cheap[FOOT[foot][0], FOOT[foot][0]] = 1.0
+    return {f"foot shear {FOOT_SHEAR_WEIGHT:.0e}": (Q, R), "foot shear 1": (cheap, R)}
+
+
+@dataclass(frozen=True)
+class CertifiedEnvelope:
+    """A push-maximizing constrained synthesis (:func:`certified_envelope`).
+
+    Attributes
+    ----------
+    controller : str
+        ``"no contact"`` (SDP4 on :func:`no_contact_system`) or ``"contact"`` (SDP4* on the
+        4-mode model).
+    cost : str
+        The key of :func:`costs`.
+    speed : float
+        The largest bisected speed at which the synthesis, with every push of ``angles`` at
+        that speed in ``must_contain``, was certified (0 when none was).
+    angles : tuple of float
+    envelope : tuple of float
+        Per angle, the certified envelope of the controller found at ``speed``
+        (``largest_scaling`` of its region; at least ``speed``).
+    rho : float
+        Its region's level; None without a controller.
+    binding : str
+        Its region's binding row and cell.
+    solves : int
+    message : str
+        The message of the synthesis at ``speed`` (or of the last failure).
+    result : PLSynthesisResult or None
+        Not written to JSON.
+    """
+
+    controller: str
+    cost: str
+    speed: float
+    angles: tuple[float, ...]
+    envelope: tuple[float, ...]
+    rho: float | None
+    binding: str
+    solves: int
+    message: str
+    result: PLSynthesisResult | None = field(default=None, repr=False, compare=False,
+                                             metadata={"json": False})
+
+    @property
+    def law(self) -> PiecewiseAffineControlLaw | None:
+        """The certified control law (None when none was certified)."""
+        return None if self.result is None else self.result.law
+
+
+def _synthesize(pwa, Q, R, method, angles, speed, slabs):
+    pushes = [push_state(angle, speed) for angle in angles]
+    return synthesize_pl(pwa, Q, R, method=method, x0=pushes[0], must_contain=pushes,
+                         slabs=slabs)
+
+
+def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
+                       angles=PUSH_ANGLES, steps: int = BISECTION_STEPS) -> CertifiedEnvelope:
+    """Bisect the largest push speed for which the constrained synthesis is certified.
+
+    ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
+    on the 4-mode model with the :func:`penetration_slabs`. The pushes of ``angles`` at the
+    speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
+    reach, force, speed) hold on the region as its successor rows. A failed solve
+    (infeasible or a numerical failure) counts as infeasible: bisection assumes that
+    feasibility is monotone in the speed, which the LMIs are (a smaller push lies in the same
+    ellipsoid) but the solver's reports need not be.
+    """
+    if controller == "no contact":
+        pwa, method, slabs = no_contact_system(params), "SDP4", None
+    elif controller == "contact":
+        pwa, method = make_system(params), "SDP4*"
+        slabs = penetration_slabs(pwa)
+    else:
+        raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
+    Q, R = costs(params)[cost]
+    low, high, best, message, solves = 0.0, params.max_speed, None, "", 0
+    for _ in range(steps):
+        middle = 0.5 * (low + high)
+        # The domain is open at max_speed: a push at it is not in the domain interior.
+        result = _synthesize(pwa, Q, R, method, angles, middle, slabs)
+        solves += 1
+        message = result.message
+        if result.success:
+            low, best = middle, result
+        else:
+            high = middle
+    if best is None:
+        return CertifiedEnvelope(controller, cost, 0.0, tuple(angles), (0.0,) * len(angles),
+                                 None, "", solves, message)
+    region = best.region
+    envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
+    binding = (f"{region.binding.row} in cell {region.binding.mode}" if region.binding
+               else "none")
+    return CertifiedEnvelope(controller, cost, float(low), tuple(angles), envelope,
+                             float(region.rho), binding, solves, best.message, best)
+
+
+def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
+              ) -> PiecewiseAffineControlLaw:
+    """The law run on the contact plant: the contact controller as synthesized, the
+    no-contact gain in every cell of the 4-mode model (like the no-contact LQR)."""
+    pwa = make_system(params)
+    if envelope.controller == "contact":
+        return envelope.law
+    return PiecewiseAffineControlLaw(pwa, [envelope.law.K[0]] * pwa.num_modes)
+
+
+def run_push(law, params: BoxValkyrieParameters, angle: float, speed: float) -> PushRun:
+    """:func:`simulate_push` of a push along ``angle`` at ``speed``, without the state log."""
+    vx, vz = speed * push_direction(angle)
+    return replace(simulate_push(law, float(vx), params, vertical=float(vz)),
+                   plant_states=None)
+
+
+@dataclass(frozen=True)
+class DirectionRuns:
+    """The plant runs of one controller along one push direction.
+
+    Attributes
+    ----------
+    angle : float
+    feet_only_bound : float
+        :func:`feet_only_bound` along the angle.
+    certified : float
+        The certified envelope along the angle.
+    certified_runs : tuple of PushRun
+        The pushes at :data:`CERTIFIED_FRACTIONS` of ``certified``.
+    all_certified_recovered : bool
+        Every one of them recovered without an uncovered event.
+    grid_runs : tuple of PushRun
+        The pushes of the measurement grid.
+    measured : float
+        The largest push of the grid below which every push recovered.
+    """
+
+    angle: float
+    feet_only_bound: float
+    certified: float
+    certified_runs: tuple[PushRun, ...]
+    all_certified_recovered: bool
+    grid_runs: tuple[PushRun, ...]
+    measured: float
+
+
+def measure(params: BoxValkyrieParameters, envelope: CertifiedEnvelope, grid
+            ) -> tuple[DirectionRuns, ...]:
+    """Simulate the controller of ``envelope`` on the contact plant: every certified push
+    (:data:`CERTIFIED_FRACTIONS` of its envelope) and the pushes of ``grid`` per angle."""
+    law = plant_law(params, envelope)
+    rows = []
+    for angle, certified in zip(envelope.angles, envelope.envelope):
+        certified_runs = tuple(run_push(law, params, angle, fraction * certified)
+                               for fraction in CERTIFIED_FRACTIONS if certified > 0)
+        grid_runs = tuple(run_push(law, params, angle, speed) for speed in grid)
+        measured = largest_recovered([replace(r, push=float(speed))
+                                      for r, speed in zip(grid_runs, grid)])
+        rows.append(DirectionRuns(
+            angle=float(angle), feet_only_bound=feet_only_bound(params, angle),
+            certified=float(certified), certified_runs=certified_runs,
+            all_certified_recovered=all(r.recovered for r in certified_runs),
+            grid_runs=grid_runs, measured=float(measured)))
+    return tuple(rows)
+
+
+@dataclass(frozen=True)
+class ControllerEnvelope:
+    """One controller of a layout: its synthesis and its plant runs."""
+
+    synthesis: CertifiedEnvelope
+    directions: tuple[DirectionRuns, ...]
+
+    @property
+    def certified(self) -> float:
+        """The least certified envelope over the directions."""
+        return min(d.certified for d in self.directions)
+
+    @property
+    def measured(self) -> float:
+        """The least measured envelope over the directions."""
+        return min(d.measured for d in self.directions)
+
+    @property
+    def all_certified_recovered(self) -> bool:
+        """Every certified push of every direction recovered on the plant."""
+        return all(d.all_certified_recovered for d in self.directions)
+
+
+@dataclass(frozen=True)
+class LayoutEnvelopes:
+    """The envelopes of one layout (:func:`layout_envelopes`).
+
+    Attributes
+    ----------
+    layout : str
+        The key of :data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`.
+    params : BoxValkyrieParameters
+    feet_only_bound : tuple of float
+        Per angle of :data:`PUSH_ANGLES` (or the quick subset).
+    attempts : tuple of CertifiedEnvelope
+        Every synthesis tried (each controller with each cost).
+    no_contact, contact : ControllerEnvelope
+        The best certified of each controller (largest least envelope), measured.
+    """
+
+    layout: str
+    params: BoxValkyrieParameters
+    feet_only_bound: tuple[float, ...]
+    attempts: tuple[CertifiedEnvelope, ...]
+    no_contact: ControllerEnvelope
+    contact: ControllerEnvelope
+
+    @property
+    def certified_ratio(self) -> float:
+        """Contact over no-contact least certified envelope (inf if the latter is 0)."""
+        return _ratio(self.contact.certified, self.no_contact.certified)
+
+    @property
+    def measured_ratio(self) -> float:
+        """Contact over no-contact least measured envelope."""
+        return _ratio(self.contact.measured, self.no_contact.measured)
+
+
+def _ratio(a, b):
+    return float(a / b) if b > 0 else float("inf")
+
+
+def measurement_grid(params: BoxValkyrieParameters, quick: bool) -> np.ndarray:
+    """The push speeds of the plant measurement: 0.1 to ``max_speed`` by 0.1 (quick: 0.2)."""
+    step = 0.2 if quick else 0.1
+    return np.round(np.arange(step, params.max_speed + 1e-9, step), 3)
+
+
+def layout_envelopes(layout: str, quick: bool = True) -> LayoutEnvelopes:
+    """Certified and measured envelopes of the best no-contact and the contact controller.
+
+    Quick: the horizontal pushes only (angles 0 and 180), the experiment's cost only, a
+    coarser grid and 6 bisection steps.
+    """
+    params = LAYOUTS[layout]
+    angles = (0.0, 180.0) if quick else PUSH_ANGLES
+    names = list(costs(params))[:1] if quick else list(costs(params))
+    steps = 6 if quick else BISECTION_STEPS
+    attempts = tuple(certified_envelope(params, controller, cost, angles, steps)
+                     for controller in ("no contact", "contact") for cost in names)
+    grid = measurement_grid(params, quick)
+    best = {}
+    for controller in ("no contact", "contact"):
+        mine = [a for a in attempts if a.controller == controller]
+        chosen = max(mine, key=lambda a: (min(a.envelope), a.speed))
+        best[controller] = ControllerEnvelope(chosen, measure(params, chosen, grid))
+    return LayoutEnvelopes(layout=layout, params=params,
+                           feet_only_bound=tuple(feet_only_bound(params, a) for a in angles),
+                           attempts=attempts, no_contact=best["no contact"],
+                           contact=best["contact"])
+
+
+def plot(layouts, path) -> Path:
+    """Certified (bars) and measured (markers) envelopes per controller, direction and
+    layout, with the feet-only bound."""
+    figure = Figure(figsize=(5.0 * len(layouts), 3.8), layout="constrained")
+    axes = figure.subplots(1, len(layouts), squeeze=False)[0]
+    for ax, result in zip(axes, layouts):
+        angles = [d.angle for d in result.contact.directions]
+        x = np.arange(len(angles))
+        for offset, (label, controller) in zip((-0.2, 0.2), (("no contact", result.no_contact),
+                                                             ("contact", result.contact))):
+            ax.bar(x + offset, [d.certified for d in controller.directions], width=0.38,
+                   label=f"{label}: certified", alpha=0.7)
+            ax.plot(x + offset, [d.measured for d in controller.directions], "k_" if
+                    label == "contact" else "kx", markersize=14, label=f"{label}: measured")
+        bound = np.minimum(result.feet_only_bound, result.params.max_speed)
+        ax.plot(x, bound, "r.--", label="feet-only bound")
+        ax.set_xticks(x, [f"{a:g}°" for a in angles])
+        ax.set_ylabel("push speed [m/s]")
+        ax.set_title(f"layout '{result.layout}' (floor friction {result.params.foot_friction})")
+        ax.set_ylim(0, result.params.max_speed * 1.05)
+    axes[0].legend(fontsize=7, loc="upper left")
+    path = Path(path)
+    figure.savefig(path, dpi=120)
+    return path
+
+
+@dataclass(frozen=True)
+class PushEnvelopeResult:
+    """What :func:`run` measured: one :class:`LayoutEnvelopes` per layout, and the files."""
+
+    quick: bool
+    layouts: tuple[LayoutEnvelopes, ...]
+    figure: Path
+    json: Path
+
+
+def run(out_dir, quick: bool = True, layouts=("slippery", "braced")) -> PushEnvelopeResult:
+    """The envelopes of every layout; writes ``out_dir/push_envelope.png`` and
+    ``out_dir/push_envelope.json``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = tuple(layout_envelopes(name, quick) for name in layouts)
+    figure = plot(results, out_dir / "push_envelope.png")
+    outcome = PushEnvelopeResult(quick=bool(quick), layouts=results, figure=figure,
+                                 json=out_dir / "push_envelope.json")
+    write_json(outcome.json, outcome)
+    return outcome
