@@ -3,8 +3,8 @@
 Run ``python3 benchmarks/push_envelope.py [--quick] [--out DIR]``. For each layout of
 ``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` (``slippery`` first, then today's ``braced``),
 ``pwaqr_drake.experiments.push_envelope.run``: the feet-only bound per push direction, the
-push-maximizing constrained SDP4 on the no-contact cell and SDP4* on the 4-mode model (each
-with each cost; the best certified kept), their certified envelopes, every certified push and
+push-maximizing constrained SDP4 on the no-contact cell (each cost; the best kept) and SDP4*
+on the 4-mode model, today's SDP2*, their certified envelopes, every certified push and
 a grid of pushes on the contact plant. ``--quick``: horizontal pushes, one cost, a coarse grid.
 Writes ``DIR/push_envelope.json`` and ``DIR/push_envelope.png`` (``DIR`` =
 ``benchmarks/results/push_envelope[_quick]``), and prints the summary.
@@ -23,7 +23,7 @@ def summary(result) -> list[str]:
     for layout in result.layouts:
         lines.append(f"{layout.layout}: feet-only bound "
                      + ", ".join(f"{b:.3f}" for b in layout.feet_only_bound) + " m/s")
-        for name, c in (("no contact", layout.no_contact), ("contact", layout.contact)):
+        for name, c in layout.controllers.items():
             per = ", ".join(f"{d.angle:g}: {d.certified:.3f}/{d.measured:.2f}"
                             for d in c.directions)
             lines.append(f"  {name} ({c.synthesis.cost}): certified/measured [m/s] {per}; "

@@ -14,7 +14,9 @@ directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both 
   along every run; the push speed is maximized by bisection, for each cost of :func:`costs`;
 * the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
   same constraints, the same costs;
-* both measured on the contact plant: the largest push of a grid each recovers per direction,
+* today's SDP2* (:func:`~pwaqr_drake.experiments.box_valkyrie.synthesize`, no constraints
+  in the synthesis) with its certified region under the same rows;
+* all measured on the contact plant: the largest push of a grid each recovers per direction,
   and every certified push (fractions of the certified envelope) simulated.
 
 The certified envelope of a controller in a direction is the largest speed ``v`` with the
@@ -31,13 +33,14 @@ from matplotlib.figure import Figure
 from pwaqr_drake.control import PiecewiseAffineControlLaw
 from pwaqr_drake.errors import ModelError
 from pwaqr_drake.pwa import PiecewiseAffineSystem
+from pwaqr_drake.region import certified_region
 from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
 from pwaqr_drake.systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
                                                      BoxValkyrieParameters)
 from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cost_matrices,
                                                     make_system, penetration_slabs)
 
-from .box_valkyrie import PushRun, largest_recovered, simulate_push
+from .box_valkyrie import PushRun, largest_recovered, simulate_push, synthesize
 from .serialize import write_json
 
 #: Push directions in degrees from +x (to the right), counter-clockwise: horizontal and 30
@@ -45,8 +48,10 @@ from .serialize import write_json
 PUSH_ANGLES = (0.0, 30.0, -30.0, 180.0, 150.0, 210.0)
 #: Fractions of a controller's certified envelope simulated on the plant per direction.
 CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
-#: Bisection steps on the push speed (the bracket is ``[0, max_speed]``).
+#: Bisection steps on the push speed (the bracket is ``[0, max_speed]``), for the
+#: no-contact SDP4 (seconds per solve) and the contact SDP4* (one to two minutes per solve).
 BISECTION_STEPS = 8
+CONTACT_BISECTION_STEPS = 6
 
 
 def push_direction(angle: float) -> np.ndarray:
@@ -125,8 +130,8 @@ class CertifiedEnvelope:
     Attributes
     ----------
     controller : str
-        ``"no contact"`` (SDP4 on :func:`no_contact_system`) or ``"contact"`` (SDP4* on the
-        4-mode model).
+        ``"no contact"`` (SDP4 on :func:`no_contact_system`), ``"contact"`` (SDP4* on the
+        4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no bisection).
     cost : str
         The key of :func:`costs`.
     speed : float
@@ -213,12 +218,27 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
                              float(region.rho), binding, solves, best.message, best)
 
 
+def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
+    """Today's SDP2* (no constraints in its synthesis) and its certified envelope: the
+    region of :func:`~pwaqr_drake.region.certified_region` under the domain's rows."""
+    result = synthesize(params)
+    if not result.success:
+        return CertifiedEnvelope("SDP2*", "foot shear", 0.0, tuple(angles),
+                                 (0.0,) * len(angles), None, "", 1, result.message)
+    region = certified_region(result, make_system(params))
+    envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
+    return CertifiedEnvelope("SDP2*", f"foot shear {FOOT_SHEAR_WEIGHT:.0e}", 0.0, tuple(angles),
+                             envelope, float(region.rho),
+                             f"{region.binding.row} in cell {region.binding.mode}", 1,
+                             result.message, result)
+
+
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
               ) -> PiecewiseAffineControlLaw:
     """The law run on the contact plant: the contact controller as synthesized, the
     no-contact gain in every cell of the 4-mode model (like the no-contact LQR)."""
     pwa = make_system(params)
-    if envelope.controller == "contact":
+    if envelope.controller != "no contact":
         return envelope.law
     return PiecewiseAffineControlLaw(pwa, [envelope.law.K[0]] * pwa.num_modes)
 
@@ -315,9 +335,10 @@ class LayoutEnvelopes:
     feet_only_bound : tuple of float
         Per angle of :data:`PUSH_ANGLES` (or the quick subset).
     attempts : tuple of CertifiedEnvelope
-        Every synthesis tried (each controller with each cost).
-    no_contact, contact : ControllerEnvelope
-        The best certified of each controller (largest least envelope), measured.
+        Every push-maximizing synthesis tried (each controller with each cost).
+    no_contact, contact, sdp2_star : ControllerEnvelope
+        The best certified no-contact and contact controllers (largest least envelope) and
+        today's SDP2*, measured.
     """
 
     layout: str
@@ -326,6 +347,7 @@ class LayoutEnvelopes:
     attempts: tuple[CertifiedEnvelope, ...]
     no_contact: ControllerEnvelope
     contact: ControllerEnvelope
+    sdp2_star: ControllerEnvelope
 
     @property
     def certified_ratio(self) -> float:
@@ -336,6 +358,12 @@ class LayoutEnvelopes:
     def measured_ratio(self) -> float:
         """Contact over no-contact least measured envelope."""
         return _ratio(self.contact.measured, self.no_contact.measured)
+
+    @property
+    def controllers(self) -> dict[str, ControllerEnvelope]:
+        """The three controllers by name."""
+        return {"no contact": self.no_contact, "contact": self.contact,
+                "SDP2*": self.sdp2_star}
 
 
 def _ratio(a, b):
@@ -349,50 +377,56 @@ def measurement_grid(params: BoxValkyrieParameters, quick: bool) -> np.ndarray:
 
 
 def layout_envelopes(layout: str, quick: bool = True) -> LayoutEnvelopes:
-    """Certified and measured envelopes of the best no-contact and the contact controller.
+    """Certified and measured envelopes of the best no-contact controller, the contact
+    controller and today's SDP2* in one layout.
 
-    Quick: the horizontal pushes only (angles 0 and 180), the experiment's cost only, a
-    coarser grid and 6 bisection steps.
+    The no-contact synthesis (seconds per solve) tries every cost of :func:`costs` with
+    :data:`BISECTION_STEPS` steps; the contact one (SDP4* over 16 pairs, one to two minutes
+    per solve) the experiment's cost with :data:`CONTACT_BISECTION_STEPS`. Quick: the
+    horizontal pushes only (angles 0 and 180), the experiment's cost, 6 and 2 steps and a
+    coarser grid.
     """
     params = LAYOUTS[layout]
     angles = (0.0, 180.0) if quick else PUSH_ANGLES
-    names = list(costs(params))[:1] if quick else list(costs(params))
-    steps = 6 if quick else BISECTION_STEPS
-    attempts = tuple(certified_envelope(params, controller, cost, angles, steps)
-                     for controller in ("no contact", "contact") for cost in names)
+    names = list(costs(params))
+    no_contact = tuple(certified_envelope(params, "no contact", cost, angles,
+                                          6 if quick else BISECTION_STEPS)
+                       for cost in (names[:1] if quick else names))
+    contact = (certified_envelope(params, "contact", names[0], angles,
+                                  2 if quick else CONTACT_BISECTION_STEPS),)
     grid = measurement_grid(params, quick)
-    best = {}
-    for controller in ("no contact", "contact"):
-        mine = [a for a in attempts if a.controller == controller]
-        chosen = max(mine, key=lambda a: (min(a.envelope), a.speed))
-        best[controller] = ControllerEnvelope(chosen, measure(params, chosen, grid))
+    chosen = {"no contact": max(no_contact, key=lambda a: (min(a.envelope), a.speed)),
+              "contact": contact[0], "SDP2*": sdp2_star_envelope(params, angles)}
+    measured = {name: ControllerEnvelope(envelope, measure(params, envelope, grid))
+                for name, envelope in chosen.items()}
     return LayoutEnvelopes(layout=layout, params=params,
                            feet_only_bound=tuple(feet_only_bound(params, a) for a in angles),
-                           attempts=attempts, no_contact=best["no contact"],
-                           contact=best["contact"])
+                           attempts=no_contact + contact, no_contact=measured["no contact"],
+                           contact=measured["contact"], sdp2_star=measured["SDP2*"])
 
 
 def plot(layouts, path) -> Path:
-    """Certified (bars) and measured (markers) envelopes per controller, direction and
-    layout, with the feet-only bound."""
-    figure = Figure(figsize=(5.0 * len(layouts), 3.8), layout="constrained")
+    """Certified (bars) and measured (black markers) envelopes per controller, direction
+    and layout, with the feet-only bound (red)."""
+    figure = Figure(figsize=(5.5 * len(layouts), 3.8), layout="constrained")
     axes = figure.subplots(1, len(layouts), squeeze=False)[0]
+    markers = {"no contact": "x", "contact": "_", "SDP2*": "1"}
     for ax, result in zip(axes, layouts):
         angles = [d.angle for d in result.contact.directions]
         x = np.arange(len(angles))
-        for offset, (label, controller) in zip((-0.2, 0.2), (("no contact", result.no_contact),
-                                                             ("contact", result.contact))):
-            ax.bar(x + offset, [d.certified for d in controller.directions], width=0.38,
+        for offset, (label, controller) in zip((-0.27, 0.0, 0.27), result.controllers.items()):
+            ax.bar(x + offset, [d.certified for d in controller.directions], width=0.25,
                    label=f"{label}: certified", alpha=0.7)
-            ax.plot(x + offset, [d.measured for d in controller.directions], "k_" if
-                    label == "contact" else "kx", markersize=14, label=f"{label}: measured")
+            ax.plot(x + offset, [d.measured for d in controller.directions],
+                    "k" + markers[label], markersize=12, linestyle="none",
+                    label=f"{label}: measured")
         bound = np.minimum(result.feet_only_bound, result.params.max_speed)
-        ax.plot(x, bound, "r.--", label="feet-only bound")
+        ax.plot(x, bound, "r.--", label="feet-only bound (capped at the speed range)")
         ax.set_xticks(x, [f"{a:g}°" for a in angles])
         ax.set_ylabel("push speed [m/s]")
-        ax.set_title(f"layout '{result.layout}' (floor friction {result.params.foot_friction})")
+        ax.set_title(f"'{result.layout}': floor friction {result.params.foot_friction}")
         ax.set_ylim(0, result.params.max_speed * 1.05)
-    axes[0].legend(fontsize=7, loc="upper left")
+    axes[0].legend(fontsize=6, loc="upper left")
     path = Path(path)
     figure.savefig(path, dpi=120)
     return path

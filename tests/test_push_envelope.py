@@ -1,0 +1,130 @@
+"""Push envelopes of the box Valkyrie: the feet-only bound, the certified no-contact
+controller and its plant runs (pwaqr_drake.experiments.push_envelope)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pwaqr_drake import ModelError
+from pwaqr_drake.experiments import push_envelope as pe
+from pwaqr_drake.systems import box_valkyrie as bv
+
+SLIPPERY = bv.LAYOUTS["slippery"]
+BRACED = bv.LAYOUTS["braced"]
+
+
+def _braking_peak(params, speed):
+    """Peak com_x of the hardest feet-only braking of a horizontal push, simulated step by
+    step in the model's time stepping: the floor's whole friction mu m g every step."""
+    dt, x, v, peak = params.time_step, 0.0, speed, 0.0
+    while v > 0:
+        v -= dt * params.foot_friction * params.gravity
+        x += dt * v
+        peak = max(peak, x)
+    return peak
+
+
+def test_layouts_keep_today_as_the_default():
+    assert bv.LAYOUTS["braced"] == bv.BoxValkyrieParameters()
+    assert SLIPPERY.foot_friction == 0.2
+    assert dataclasses.replace(SLIPPERY, foot_friction=0.7) == BRACED
+
+
+def test_feet_only_bound_against_a_simulated_braking():
+    for params in (SLIPPERY, BRACED):
+        bound = pe.feet_only_bound(params, 0.0)
+        # The bound: com_x(N) >= braking(N) - mu * rise must stay within the reach budget, so
+        # the braking at mu g peaks exactly at reach + mu * rise at the bound ...
+        rise = params.foot_reach[1] + params.foot_penetration
+        budget = (params.foot_reach[0] + params.foot_friction * params.max_penetration
+                  + params.foot_friction * rise)
+        assert _braking_peak(params, bound) == pytest.approx(budget, rel=1e-9)
+        # ... and beyond it past the budget.
+        assert _braking_peak(params, 1.001 * bound) > budget
+    # Continuous-time limit: v^2 = 2 mu g budget.
+    fine = dataclasses.replace(SLIPPERY, time_step=1e-4)
+    rise = fine.foot_reach[1] + fine.foot_penetration
+    budget = fine.foot_reach[0] + 0.2 * fine.max_penetration + 0.2 * rise
+    assert pe.feet_only_bound(fine) == pytest.approx(np.sqrt(2 * 0.2 * fine.gravity * budget),
+                                                     rel=1e-3)
+
+
+def test_feet_only_bound_per_layout_and_direction():
+    # Today's floor: above the 2 m/s speed range; the slippery floor: well below it.
+    assert pe.feet_only_bound(BRACED, 0.0) == pytest.approx(2.601, abs=1e-3)
+    assert pe.feet_only_bound(SLIPPERY, 0.0) == pytest.approx(1.137, abs=1e-3)
+    # Mirror symmetric; an upward push is harder for the feet, a downward one easier.
+    assert pe.feet_only_bound(SLIPPERY, 180.0) == pytest.approx(pe.feet_only_bound(SLIPPERY))
+    assert pe.feet_only_bound(SLIPPERY, 30.0) < pe.feet_only_bound(SLIPPERY, -30.0)
+    # Only vx_0 + mu vz_0 matters.
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    for angle, along in ((30.0, c + 0.2 * s), (-30.0, c - 0.2 * s)):
+        assert pe.feet_only_bound(SLIPPERY, angle) * along == pytest.approx(
+            pe.feet_only_bound(SLIPPERY))
+    assert pe.feet_only_bound(SLIPPERY, -90.0) == np.inf
+
+
+def test_push_state_and_no_contact_system():
+    x = pe.push_state(30.0, 2.0)
+    view = bv.PwaState(x)
+    assert (view.com_vx, view.com_vz) == pytest.approx((np.sqrt(3.0), 1.0))
+    assert np.count_nonzero(x) == 2
+    free = pe.no_contact_system(SLIPPERY)
+    full = bv.make_system(SLIPPERY)
+    assert free.num_modes == 1
+    assert np.array_equal(free.A[0], full.A[0]) and np.array_equal(free.B[0], full.B[0])
+    assert np.array_equal(free.domain.A(), full.cells[0].A())
+    with pytest.raises(ModelError, match="controller"):
+        pe.certified_envelope(SLIPPERY, "walls", "foot shear 1")
+
+
+@pytest.fixture(scope="module")
+def no_contact():
+    return pe.certified_envelope(SLIPPERY, "no contact", "foot shear 1", angles=(0.0, 150.0),
+                                 steps=5)
+
+
+def test_no_contact_envelope_is_certified_below_the_feet_only_bound(no_contact):
+    assert no_contact.result.success, no_contact.message
+    # Bisection on [0, 2] in 5 steps: 0.8125 (infeasible from 0.875 on).
+    assert no_contact.speed == pytest.approx(0.75, abs=0.07)
+    for angle, envelope in zip(no_contact.angles, no_contact.envelope):
+        assert no_contact.speed - 1e-6 <= envelope <= pe.feet_only_bound(SLIPPERY, angle)
+        assert no_contact.result.region.contains(pe.push_state(angle, 0.999 * envelope))
+
+
+def test_every_certified_no_contact_push_recovers_on_the_plant(no_contact):
+    grid = np.array([0.4, 0.8, 1.2])
+    rows = pe.measure(SLIPPERY, no_contact, grid)
+    for row in rows:
+        assert row.all_certified_recovered
+        for run in row.certified_runs:
+            assert run.recovered and run.first_uncovered is None and run.left_domain is None
+            # The region lies in the no-contact cell: the hands never reach a wall.
+            assert run.left_hand_contact_steps == run.right_hand_contact_steps == 0
+        # Certified <= measured (to the grid); nothing beyond the feet-only bound.
+        assert row.certified <= row.measured + 0.4
+        assert row.measured <= row.feet_only_bound
+    assert rows[1].certified_runs[-1].vertical_push == pytest.approx(
+        0.5 * rows[1].certified)
+
+
+def test_sdp2_star_certified_envelope_is_tiny_but_it_recovers_more():
+    envelope = pe.sdp2_star_envelope(BRACED, angles=(0.0,))
+    assert envelope.result.success
+    # The unconstrained controller's region is bound by a foot cone at the successor.
+    assert envelope.envelope[0] == pytest.approx(0.0123, abs=1e-3)
+    assert "successor" in envelope.binding
+    run = pe.run_push(pe.plant_law(BRACED, envelope), BRACED, 0.0, 1.0)
+    assert run.recovered
+
+
+@pytest.mark.slow
+def test_quick_run_writes_figure_and_json(tmp_path):
+    result = pe.run(tmp_path, quick=True, layouts=("slippery",))
+    layout = result.layouts[0]
+    assert result.figure.stat().st_size > 0 and result.json.stat().st_size > 0
+    for controller in layout.controllers.values():
+        assert controller.all_certified_recovered
+    assert layout.no_contact.certified <= min(layout.feet_only_bound)
