@@ -143,6 +143,28 @@ def box_valkyrie(out_dir, quick):
     ]
 
 
+def push_envelope(out_dir, quick):
+    """Box Valkyrie push envelopes: the feet-only bound, the best certified no-contact
+    controller, the certified contact controller and SDP2*, certified and on the plant, in
+    the slippery layout and today's (quick: the slippery one, horizontal pushes)."""
+    from .experiments import push_envelope as experiment
+
+    result = experiment.run(out_dir, quick,
+                            layouts=("slippery",) if quick else ("slippery", "braced"))
+    rows = []
+    for layout in result.layouts:
+        name = f"push_envelope ({layout.layout})"
+        rows.append(Row(name, "feet-only bound, horizontal push [m/s]",
+                        layout.feet_only_bound[0], None, "any controller off the walls"))
+        for label, controller in layout.controllers.items():
+            rows.append(Row(name, f"{label}: least certified / measured envelope [m/s]",
+                            f"{controller.certified:.3f} / {controller.measured:.2f}", None,
+                            "every certified push recovered: "
+                            f"{controller.all_certified_recovered}"))
+    rows.append(Row("push_envelope", "figure", result.figure.name))
+    return rows
+
+
 def pwa_controller(out_dir, quick):
     """Section IV (not evaluated in the paper): the PWA controller of the BMIs (29) against
     SDP2* on the contact-wall systems: certified bound and cost summed over seeded runs."""
@@ -216,6 +238,7 @@ EXPERIMENTS = {
     "four_cell": four_cell,
     "contact_walls": contact_walls,
     "box_valkyrie": box_valkyrie,
+    "push_envelope": push_envelope,
     "pwa_controller": pwa_controller,
     "mpc_baseline": mpc_baseline,
 }

@@ -6,6 +6,8 @@
 * :mod:`.contact_walls` — SDP2* and the other cell-bounded methods on the spring wall and
   the pendulum and wall, against the no-contact LQR.
 * :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
+* :mod:`.push_envelope` — the box Valkyrie's certified vs measured push envelopes: the
+  feet-only bound, the best no-contact controller, the contact controller, per layout.
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
 * :mod:`.synthesis_scaling` — offline SDP2 time against modes, states and inputs, per
   solver back end, on a certifiable family.
