@@ -37,11 +37,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="horizontal pushes, one cost")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
+    parser.add_argument("--layouts", nargs="+", default=["slippery", "braced"],
+                        help="keys of LAYOUTS (default: slippery braced)")
     args = parser.parse_args(argv)
     out = args.out or (Path(__file__).parent / "results"
                        / ("push_envelope_quick" if args.quick else "push_envelope"))
     start = time.perf_counter()
-    result = push_envelope.run(out, quick=args.quick)
+    result = push_envelope.run(out, quick=args.quick, layouts=tuple(args.layouts))
     print("\n".join(summary(result)))
     print(f"{time.perf_counter() - start:.0f} s; wrote {result.json} and {result.figure}")
     return 0
