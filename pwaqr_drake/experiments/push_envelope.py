@@ -36,7 +36,7 @@ from pwaqr_drake.pwa import PiecewiseAffineSystem
 from pwaqr_drake.region import certified_region
 from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
 from pwaqr_drake.systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
-                                                     BoxValkyrieParameters)
+                                                     BoxValkyrieParameters, state_names)
 from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cost_matrices,
                                                     make_system, penetration_slabs)
 
@@ -212,10 +212,9 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
                                  None, "", solves, message)
     region = best.region
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
-    binding = (f"{region.binding.row} in cell {region.binding.mode}" if region.binding
-               else "none")
     return CertifiedEnvelope(controller, cost, float(low), tuple(angles), envelope,
-                             float(region.rho), binding, solves, best.message, best)
+                             float(region.rho), describe_binding(region), solves, best.message,
+                             best)
 
 
 def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
@@ -228,9 +227,25 @@ def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> Cer
     region = certified_region(result, make_system(params))
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
     return CertifiedEnvelope("SDP2*", f"foot shear {FOOT_SHEAR_WEIGHT:.0e}", 0.0, tuple(angles),
-                             envelope, float(region.rho),
-                             f"{region.binding.row} in cell {region.binding.mode}", 1,
+                             envelope, float(region.rho), describe_binding(region), 1,
                              result.message, result)
+
+
+def describe_binding(region) -> str:
+    """The binding row of a certified region in state names, e.g. ``"successor in cell 0:
+    -1 rfoot_dx + 0.2 rfoot_dz <= 0.00638"`` (a state or successor row ``a'x <= b``)."""
+    binding = region.binding
+    if binding is None:
+        return "none"
+    head = f"{binding.row} in cell {binding.mode}"
+    if binding.row.kind == "successor":
+        a, b = region.pwa.domain.A()[binding.row.index], region.pwa.domain.b()[binding.row.index]
+    elif binding.row.kind == "state":
+        a, b = region.constraints.G[binding.row.index], region.constraints.g[binding.row.index]
+    else:
+        return head
+    terms = " + ".join(f"{c:.3g} {name}" for c, name in zip(a, state_names()) if c != 0)
+    return f"{head}: {terms} <= {b:.3g}"
 
 
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
