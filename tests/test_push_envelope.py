@@ -89,9 +89,9 @@ def test_no_contact_envelope_is_certified_below_the_feet_only_bound(no_contact):
     assert no_contact.result.success, no_contact.message
     # Bisection on [0, 2] in 5 steps: 0.8125 (infeasible from 0.875 on).
     assert no_contact.speed == pytest.approx(0.75, abs=0.07)
-    # What binds is a foot's friction cone at the successor, in state names.
+    # What binds is a foot row (its z reach here) at the successor, in state names.
     assert no_contact.binding.startswith("successor row")
-    assert "_dx" in no_contact.binding and "_dz" in no_contact.binding
+    assert "foot_dz" in no_contact.binding
     for angle, envelope in zip(no_contact.angles, no_contact.envelope):
         assert no_contact.speed - 1e-6 <= envelope <= pe.feet_only_bound(SLIPPERY, angle)
         assert no_contact.result.region.contains(pe.push_state(angle, 0.999 * envelope))
