@@ -49,8 +49,9 @@ class ConstraintRow:
     kind : str
         ``"state"`` (row ``index`` of ``G x <= g``), ``"input"`` (``u[index] <= u_max`` with
         ``side`` ``"upper"``, or ``u[index] >= u_min``), ``"successor"`` (row ``index`` of the
-        domain ``D x+ <= d``, with ``x+ = A_i x + B_i u + c_i``) or ``"transition"`` (the
-        successor lies in cell ``index``, a pair not in ``S``).
+        domain ``D x+ <= d``, with ``x+ = A_i x + B_i u + c_i``), ``"transition"`` (the
+        successor lies in cell ``index``, a pair not in ``S``) or ``"gap"`` (the successor
+        lies in polyhedron ``index`` of ``gaps``, a part of the domain in no cell).
     index : int
     side : str or None
     """
@@ -64,6 +65,8 @@ class ConstraintRow:
             return f"input {self.index} {'<= u_max' if self.side == 'upper' else '>= u_min'}"
         if self.kind == "transition":
             return f"successor in cell {self.index} (pair not in S)"
+        if self.kind == "gap":
+            return f"successor in gap {self.index} (in no cell)"
         return f"{self.kind} row {self.index}"
 
 
@@ -444,11 +447,12 @@ def _candidate(i, row, P, q, r, H, h, violating, strict):
     return LevelCandidate(mode=i, row=row, level=level, state=state, attained_inside=inside)
 
 
-def region_from_parts(pwa, law, P, q, r, transitions, constraints):
+def region_from_parts(pwa, law, P, q, r, transitions, constraints, gaps=()):
     """:class:`CertifiedRegion` of ``V = x'P_i x + 2 q_i'x + r_i`` and the law ``u = K_i x + b_i``.
 
     The lower-level form of :func:`certified_region` (used by the synthesis' post-solve
-    check before its result exists). The decrease of ``V`` is assumed certified.
+    check before its result exists). The decrease of ``V`` is assumed certified. ``gaps``:
+    polyhedra ``(H, h)`` of the domain that no cell covers (:func:`certified_region`).
     """
     candidates = []
     allowed = set(transitions)
@@ -478,6 +482,13 @@ def region_from_parts(pwa, law, P, q, r, transitions, constraints):
                                (H_j @ closed_map, h_j - H_j @ offset), strict=False)
             if found is not None:
                 candidates.append(found)
+        # A successor in a gap lies in no cell: no mode, no decrease (treated as open).
+        for k, (H_g, h_g) in enumerate(gaps):
+            H_g, h_g = np.asarray(H_g, dtype=float), np.asarray(h_g, dtype=float)
+            found = _candidate(i, ConstraintRow("gap", k), P[i], q[i], r[i], H, h,
+                               (H_g @ closed_map, h_g - H_g @ offset), strict=False)
+            if found is not None:
+                candidates.append(found)
     candidates.sort(key=lambda candidate: candidate.level)
     binding = candidates[0] if candidates else None
     rho = binding.level if binding else np.inf
@@ -487,7 +498,7 @@ def region_from_parts(pwa, law, P, q, r, transitions, constraints):
                            constraints=constraints)
 
 
-def certified_region(result, pwa, input_bounds=None, state_constraints=None):
+def certified_region(result, pwa, input_bounds=None, state_constraints=None, gaps=()):
     """The certified invariant region ``L`` of a synthesized controller.
 
     ``rho*`` is the largest level such that ``L = {x in domain : V(x) <= rho*}`` satisfies the
@@ -507,6 +518,12 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None):
         ``(u_min, u_max)``, each of shape ``(m,)``; entries may be infinite.
     state_constraints : (array_like, array_like), optional
         ``(G, g)``: ``G x <= g`` must hold on ``L`` (e.g. friction cones).
+    gaps : sequence of (array_like, array_like), optional
+        Polyhedra ``{x : H x <= h}`` whose union contains every state of the domain that lies
+        in no cell (e.g. a hand on a wall outside its friction cone, where a plant slides).
+        The invariance argument needs every successor in a cell; when the cells do not cover
+        the domain, each gap adds a row ``x+ in gap`` per cell (an open level, like a pair
+        not in ``S``). Without gaps the cells are assumed to cover the domain.
 
     Returns
     -------
@@ -527,7 +544,7 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None):
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
     return region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
-                             constraints)
+                             constraints, gaps)
 
 
 def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constraints,

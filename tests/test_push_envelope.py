@@ -131,3 +131,24 @@ def test_quick_run_writes_figure_and_json(tmp_path):
     for controller in layout.controllers.values():
         assert controller.all_certified_recovered
     assert layout.no_contact.certified <= min(layout.feet_only_bound)
+
+
+def test_cone_gaps_are_the_states_of_the_domain_in_no_cell():
+    from pwaqr_drake.errors import OutsideDomainError
+
+    pwa = bv.make_system(BRACED)
+    gaps = bv.cone_gaps(BRACED)
+    rng = np.random.default_rng(0)
+    counts = {"gap": 0, "cell": 0}
+    for x in rng.uniform(-0.15, 0.15, (20000, 12)):
+        if not pwa.domain.PointInSet(x):
+            continue
+        in_gap = any(np.all(H @ x < h) for H, h in gaps)   # strictly: off the cone boundary
+        try:
+            pwa.mode_of(x)
+            assert not in_gap
+            counts["cell"] += 1
+        except OutsideDomainError:
+            assert any(np.all(H @ x <= h) for H, h in gaps)
+            counts["gap"] += 1
+    assert counts["gap"] >= 10 and counts["cell"] >= 100

@@ -338,3 +338,30 @@ def test_readme_region_example_runs():
     code = next(block for block in re.findall(r"```python\n(.*?)```", readme, re.S)
                 if "certified_region" in block)
     exec(compile(code, "README.md", "exec"), {})
+
+
+def test_gaps_of_the_domain_bound_the_region():
+    # x+ = x / 2 on cells [-1, 0.2] and [0.4, 1] of the domain [-1, 1]; (0.2, 0.4) is in no
+    # cell. From [0.4, 0.8] the successor lands in the gap, so with it rho = V(0.4) = 0.16.
+    from pydrake.geometry.optimization import HPolyhedron
+
+    from pwaqr_drake import PiecewiseAffineSystem
+    from pwaqr_drake.control import PiecewiseAffineControlLaw
+    from pwaqr_drake.region import RegionConstraints, region_from_parts
+
+    def interval(lo, hi):
+        return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
+
+    pwa = PiecewiseAffineSystem([np.array([[0.5]])] * 2, [np.array([[1.0]])] * 2,
+                                cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
+                                domain=interval(-1.0, 1.0))
+    law = PiecewiseAffineControlLaw(pwa, [np.zeros((1, 1))] * 2)
+    parts = (pwa, law, [np.eye(1)] * 2, [np.zeros(1)] * 2, [0.0] * 2, pwa.all_transitions(),
+             RegionConstraints.from_arguments(pwa))
+    assert region_from_parts(*parts).rho == np.inf
+    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+    region = region_from_parts(*parts, gaps=[gap])
+    assert region.rho == pytest.approx(0.16, abs=1e-9)
+    assert region.binding.mode == 1 and str(region.binding.row) == "successor in gap 0 (in no cell)"
+    assert not region.closed and not region.contains(np.array([0.4]))
+    assert region.contains(np.array([-0.39]))

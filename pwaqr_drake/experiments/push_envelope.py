@@ -37,8 +37,9 @@ from pwaqr_drake.region import certified_region
 from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
 from pwaqr_drake.systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
                                                      BoxValkyrieParameters, state_names)
-from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cost_matrices,
-                                                    make_system, penetration_slabs)
+from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps,
+                                                    cost_matrices, make_system,
+                                                    penetration_slabs)
 
 from .box_valkyrie import PushRun, largest_recovered, simulate_push, synthesize
 from .serialize import write_json
@@ -199,18 +200,24 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     low, high, best, message, solves = 0.0, params.max_speed, None, "", 0
     for _ in range(steps):
         middle = 0.5 * (low + high)
-        # The domain is open at max_speed: a push at it is not in the domain interior.
         result = _synthesize(pwa, Q, R, method, angles, middle, slabs)
         solves += 1
         message = result.message
         if result.success:
-            low, best = middle, result
+            region = gap_checked_region(params, pwa, result)
+            outside = [a for a in angles if not region.contains(push_state(a, middle))]
+            if outside:
+                message = (f"{result.message}; but with the cone gaps the region (rho = "
+                           f"{region.rho:.4g}, {describe_binding(region)}) misses the pushes "
+                           f"at {outside}")
+        if result.success and not outside:
+            low, best = middle, (result, region)
         else:
             high = middle
     if best is None:
         return CertifiedEnvelope(controller, cost, 0.0, tuple(angles), (0.0,) * len(angles),
                                  None, "", solves, message)
-    region = best.region
+    best, region = best
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
     return CertifiedEnvelope(controller, cost, float(low), tuple(angles), envelope,
                              float(region.rho), describe_binding(region), solves, best.message,
@@ -224,11 +231,21 @@ def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> Cer
     if not result.success:
         return CertifiedEnvelope("SDP2*", "foot shear", 0.0, tuple(angles),
                                  (0.0,) * len(angles), None, "", 1, result.message)
-    region = certified_region(result, make_system(params))
+    region = gap_checked_region(params, make_system(params), result)
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
     return CertifiedEnvelope("SDP2*", f"foot shear {FOOT_SHEAR_WEIGHT:.0e}", 0.0, tuple(angles),
                              envelope, float(region.rho), describe_binding(region), 1,
                              result.message, result)
+
+
+def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem, result):
+    """The certified region of ``result`` with the hands' cone gaps
+    (:func:`~pwaqr_drake.systems.box_valkyrie.model.cone_gaps`): the 4-mode cells do not
+    cover the domain, and a successor in a gap slides on the plant. The synthesis' own
+    post-solve region assumes covering cells, so this one can be smaller. The no-contact
+    system's one cell is its domain (no gaps)."""
+    gaps = cone_gaps(params) if pwa.num_modes > 1 else ()
+    return certified_region(result, pwa, gaps=gaps)
 
 
 def describe_binding(region) -> str:

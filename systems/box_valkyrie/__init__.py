@@ -39,7 +39,8 @@ from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_I
                      limb_points, plant_state, plant_state_names, state_map, state_names,
                      to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
-from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cost_matrices, domain_inequalities,
+from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
+                    domain_inequalities,
                     make_system, mode_dynamics, penetration_slabs)
 from .plant import BoxValkyriePlant, build_push_recovery, implied_inputs, plant_step
 
@@ -48,6 +49,7 @@ __all__ = [
     "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
     "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
+    "cone_gaps",
     "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",
     "input_names", "limb_points", "make_system", "mode_dynamics", "penetration_slabs",
     "plant_state", "plant_state_names", "plant_step", "save_pose_sequence", "state_map",

@@ -148,6 +148,21 @@ def cell_inequalities(params: BoxValkyrieParameters, left_contact: bool, right_c
     return np.array(rows), np.array(rhs)
 
 
+def cone_gaps(params: BoxValkyrieParameters) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The parts of the domain in no cell: a hand at or past its wall outside its friction
+    cone, ``penetration >= 0`` and ``dz >= mu penetration`` (or ``-dz >= ...``), four
+    polyhedra ``(H, h)`` (``{H x <= h}``, domain rows not repeated). The plant slides there;
+    :func:`pwaqr_drake.region.certified_region` takes them as ``gaps``."""
+    gaps = []
+    for hand in HANDS:
+        a, b = _penetration_row(params, hand)
+        for sign in (1.0, -1.0):
+            shear = sign * _unit(SHEAR[hand])
+            gaps.append((np.array([-a, params.friction * a - shear]),
+                         np.array([b, -params.friction * b])))
+    return gaps
+
+
 def make_system(params: BoxValkyrieParameters = BoxValkyrieParameters()
                 ) -> PiecewiseAffineSystem:
     """The 4-mode PWA model (1) of the box Valkyrie, generated from ``params``.
