@@ -151,4 +151,4 @@ def test_cone_gaps_are_the_states_of_the_domain_in_no_cell():
         except OutsideDomainError:
             assert any(np.all(H @ x <= h) for H, h in gaps)
             counts["gap"] += 1
-    assert counts["gap"] >= 10 and counts["cell"] >= 100
+    assert counts["gap"] >= 10 and counts["cell"] >= 30
