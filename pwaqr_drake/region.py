@@ -536,7 +536,7 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     ShapeError, ModelError
         Bad constraints (:meth:`RegionConstraints.from_arguments`).
     """
-    if getattr(result, "controller", None) is None:
+    if getattr(result, "law", None) is None:
         raise MethodError("the result carries no certified controller: "
                           f"{getattr(result, 'message', '')}")
     constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints)
