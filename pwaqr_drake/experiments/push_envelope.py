@@ -184,7 +184,9 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
     on the 4-mode model with the :func:`penetration_slabs`. The pushes of ``angles`` at the
     speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
-    reach, force, speed) hold on the region as its successor rows. A failed solve
+    reach, force, speed) hold on the region as its successor rows. A certified solve counts
+    only if its region with the cone gaps (:func:`gap_checked_region`) contains every push;
+    the envelope is measured on that region. A failed solve
     (infeasible or a numerical failure) counts as infeasible: bisection assumes that
     feasibility is monotone in the speed, which the LMIs are (a smaller push lies in the same
     ellipsoid) but the solver's reports need not be.
