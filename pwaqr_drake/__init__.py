@@ -34,4 +34,5 @@ __all__ = [
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
     "certified_region", "certify", "certify_gains", "check_partition", "lqr", "lqr_gains",
     "record_to_html", "simulate_closed_loop", "synthesize_local", "synthesize_pl",
+    "synthesize_pwa", "taylor_pwa", "whole_space",
 ]

@@ -32,21 +32,24 @@ only through its penetration (x) and its tangential displacement ``dz`` (the fri
 """
 
 from .._deprecation import moved
-from .layout import (EVENT_NAMES, FEET, HANDS, LIMBS, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
+from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_INPUTS,
+                     NUM_PLANT_STATES,
                      NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters, LimbVelocities,
                      PlantState, PwaState, equilibrium, from_pwa_state, input_names,
                      limb_points, plant_state, plant_state_names, state_map, state_names,
                      to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
-from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cost_matrices, domain_inequalities,
+from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
+                    domain_inequalities,
                     make_system, mode_dynamics, penetration_slabs)
 from .plant import BoxValkyriePlant, build_push_recovery, implied_inputs, plant_step
 
 __all__ = [
     "BoxValkyrieParameters", "BoxValkyriePlant", "BoxValkyrieVisualizer", "EVENT_NAMES",
-    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LIMBS", "LimbVelocities", "MODE_NAMES",
+    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
     "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
+    "cone_gaps",
     "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",
     "input_names", "limb_points", "make_system", "mode_dynamics", "penetration_slabs",
     "plant_state", "plant_state_names", "plant_step", "save_pose_sequence", "state_map",
