@@ -363,9 +363,13 @@ class CertifiedRegion:
         """
         problems = []
         if not self.rho >= level:
+            # The LMIs know no gaps of the cell cover, so a gap row can bind below their level
+            # at an accurate solution; any other binding row means the solve was inaccurate.
+            cause = ("the constraint LMIs do not see gaps in the cell cover"
+                     if self.binding.row.kind == "gap" else "the solve is inaccurate")
             problems.append(f"the certified level rho = {self.rho:.6g} is below the level "
                             f"{level:.6g} that the constraint LMIs promise (binding: cell "
-                            f"{self.binding.mode}, {self.binding.row}): the solve is inaccurate")
+                            f"{self.binding.mode}, {self.binding.row}): {cause}")
         outside = [k for k, x in enumerate(self.constraints.must_contain) if not self.contains(x)]
         if outside:
             problems.append(f"the must_contain states {outside} lie outside the certified "
@@ -583,15 +587,16 @@ def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constrain
     return constraints, level
 
 
-def check_region(pwa, law, P, transitions, constraints, level):
+def check_region(pwa, law, P, transitions, constraints, level, gaps=()):
     """The post-solve check of a constrained PL synthesis: ``(region, problem)``.
 
-    ``region`` is the exact :class:`CertifiedRegion` of ``V = x'P_i x`` and ``law``;
-    ``problem`` is :meth:`CertifiedRegion.shortfall` at ``level`` (``""`` when it passes).
+    ``region`` is the exact :class:`CertifiedRegion` of ``V = x'P_i x`` and ``law`` (bounded
+    by the ``gaps`` of the cell cover, as in :func:`certified_region`); ``problem`` is
+    :meth:`CertifiedRegion.shortfall` at ``level`` (``""`` when it passes).
     """
     n, s = pwa.num_states, pwa.num_modes
     region = region_from_parts(pwa, law, P, (np.zeros(n),) * s, (0.0,) * s, transitions,
-                               constraints)
+                               constraints, gaps)
     return region, region.shortfall(level)
 
 

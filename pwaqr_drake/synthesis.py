@@ -572,7 +572,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
                   solver=None, solver_options=None, refine=True, precondition=True,
                   decouple=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0,
                   verbose=False, input_bounds=None, state_constraints=None, must_contain=None,
-                  region_level=None) -> PLSynthesisResult:
+                  region_level=None, gaps=()) -> PLSynthesisResult:
     """Synthesize a PL control law ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
@@ -636,6 +636,11 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         methods with ``P_i = W_i^{-1}`` (1 when omitted). Refused for SDP4/SDP4*, whose
         level is their ``gamma`` (``P_i = gamma W_i^{-1}``): minimizing ``gamma`` with
         ``x0`` and ``must_contain`` in ``{V <= gamma}`` is the natural constrained problem.
+    gaps : sequence of (array_like, array_like), optional
+        Polyhedra ``(H, h)`` of the domain that lie in no cell (e.g.
+        :func:`pwaqr_drake.systems.box_valkyrie.cone_gaps`): the post-solve region check
+        then also bounds the region by them (:func:`pwaqr_drake.region.certified_region`).
+        Without them the cells are taken to cover the domain.
 
     Returns
     -------
@@ -654,7 +659,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     """
     method = get_method(method)
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, decouple,
-                               input_bounds, state_constraints, must_contain, region_level)
+                               input_bounds, state_constraints, must_contain, region_level, gaps)
     printer = None
     if verbose is not False and verbose is not None:
         printer = _ProgressPrinter(0.0 if verbose is True else float(verbose))
@@ -717,10 +722,11 @@ class _Problem:
     groups: list
     constraints: RegionConstraints
     level: float
+    gaps: tuple
 
     @classmethod
     def prepare(cls, pwa, Q, R, method, x0, transitions, slabs, decouple, input_bounds,
-                state_constraints, must_contain, region_level):
+                state_constraints, must_contain, region_level, gaps):
         x0 = _check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
                                                    state_constraints, must_contain, region_level)
@@ -737,7 +743,8 @@ class _Problem:
             slabs = {}
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
                   if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
-        return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level)
+        return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
+                   tuple(gaps))
 
     def formulation(self, T, constraints=None) -> _Formulation:
         return _Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
@@ -808,7 +815,7 @@ class _Problem:
         region = None
         if self.constraints.active and success:
             region, shortfall = check_region(self.pwa, law, P, self.transitions,
-                                             self.constraints, self.level * scale)
+                                             self.constraints, self.level * scale, self.gaps)
             success = not shortfall
             message = (f"{message}; {region.summary()}" if success else
                        f"{said} and the {certificate.summary()}, but {shortfall}")

@@ -5,7 +5,7 @@ import pytest
 from test_region import modes_of, polygon_edges, step_and_check, values
 
 import pwaqr_drake.region as region_module
-from pwaqr_drake import MethodError, PiecewiseAffineSystem, box, synthesize_pl
+from pwaqr_drake import MethodError, PiecewiseAffineSystem, box, certified_region, synthesize_pl
 from pwaqr_drake.synthesis import decoupled_groups
 from pwaqr_drake.systems import bemporad_morari, spring_wall
 
@@ -199,3 +199,26 @@ def test_cell_multipliers_only_improve_the_constrained_optimum(monkeypatch):
     without = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
     assert with_nu.success and without.success
     assert with_nu.gamma < without.gamma * (1 - 1e-3)
+
+
+def test_gaps_of_the_cell_cover_are_checked_after_the_solve():
+    # x+ = 0.9 x + u on the cells [-1, 0.2] and [0.4, 1] of [-1, 1]: (0.2, 0.4) is in no cell.
+    # The LMIs do not see the gap; the post-solve check must, and refuse x0 = 0.9.
+    from pydrake.geometry.optimization import HPolyhedron
+
+    def interval(lo, hi):
+        return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
+
+    pwa = PiecewiseAffineSystem([np.array([[0.9]])] * 2, [np.array([[1.0]])] * 2,
+                                cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
+                                domain=interval(-1.0, 1.0))
+    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+    arguments = dict(method="SDP4", x0=[0.9], input_bounds=([-10.0], [10.0]))
+    blind = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), **arguments)
+    assert blind.success and blind.region.rho == np.inf
+    seeing = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), gaps=[gap], **arguments)
+    assert not seeing.success and seeing.law is None
+    assert "do not see gaps in the cell cover" in seeing.message
+    expected = certified_region(blind, pwa, input_bounds=([-10.0], [10.0]), gaps=[gap]).rho
+    assert seeing.region is None or seeing.region.rho == pytest.approx(expected, rel=1e-6)
+    assert expected == pytest.approx(0.7126, abs=1e-3) and expected < blind.gamma
