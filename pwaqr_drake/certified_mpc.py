@@ -63,6 +63,7 @@ from .control import lqr
 from .errors import MethodError, ModelError, ShapeError
 from .mpc import MPCSolveError, bounds_polyhedron, maximal_invariant_set
 from .polyhedra import contains
+from .records import CompactRepr
 
 #: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
 _UNCERTIFIED_COST = ("stabilize",)
@@ -101,8 +102,8 @@ class PiecewiseQuadraticTerminal:
         return float(x @ self.P[mode] @ x + 2.0 * self.q[mode] @ x + self.r[mode])
 
 
-@dataclass(frozen=True)
-class LocalTerminal:
+@dataclass(frozen=True, eq=False, repr=False)
+class LocalTerminal(CompactRepr):
     """A second terminal ingredient: the LQR law ``u = K x`` of one mode, whose cost-to-go
     ``x'P x`` (the DARE solution) is exact on an invariant polytope ``region`` of that cell.
 
@@ -274,8 +275,8 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
     return PiecewiseQuadraticTerminal(P=P, q=q, r=r, K=K, b=b, level=chosen, source=method)
 
 
-@dataclass(frozen=True)
-class CertifiedMPCSolution:
+@dataclass(frozen=True, eq=False, repr=False)
+class CertifiedMPCSolution(CompactRepr):
     """One solve of :class:`CertifiedMPC` from ``x0``.
 
     Attributes

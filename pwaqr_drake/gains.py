@@ -37,11 +37,12 @@ from .certificate import DEFAULT_TOLERANCE, Certificate, certify
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable
+from .records import CompactRepr
 from .solvers import SolveReport, make_options, make_solver, solver_status
 
 
-@dataclass(frozen=True)
-class GainCertificateResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class GainCertificateResult(CompactRepr):
     """The tightest PWQ certificate of given gains, from :func:`certify_gains`.
 
     Attributes
@@ -85,14 +86,11 @@ class GainCertificateResult:
 
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
-        if self.law is None:
-            raise MethodError(f"the gains are not certified: {self.message}")
-        x0 = np.asarray(x0, dtype=float)
-        return float(x0 @ self.P[self.law.mode_of(x0)] @ x0)
+        return _cost_bound(self, x0, "the gains are not certified")
 
 
-@dataclass(frozen=True)
-class LocalSynthesisResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class LocalSynthesisResult(CompactRepr):
     """A PL/PWA law found by the local P/K alternation of :func:`synthesize_local`.
 
     Attributes
@@ -146,10 +144,15 @@ class LocalSynthesisResult:
 
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
-        if self.law is None:
-            raise MethodError(f"the local synthesis returned no certified law: {self.message}")
-        x0 = np.asarray(x0, dtype=float)
-        return float(x0 @ self.P[self.law.mode_of(x0)] @ x0)
+        return _cost_bound(self, x0, "the local synthesis returned no certified law")
+
+
+def _cost_bound(result, x0, failure):
+    """``x0' P_{i(0)} x0`` of a certified result; ``MethodError`` naming ``failure`` otherwise."""
+    if result.law is None:
+        raise MethodError(f"{failure}: {result.message}")
+    x0 = np.asarray(x0, dtype=float)
+    return float(x0 @ result.P[result.law.mode_of(x0)] @ x0)
 
 
 def lqr_gains(pwa, Q, R):

@@ -60,6 +60,7 @@ from pydrake.symbolic import Variable
 from .cells import bounding_box, support
 from .errors import CostError, MethodError, ModelError, OutsideDomainError, ShapeError
 from .polyhedra import contains
+from .records import CompactRepr
 
 #: The mixed-integer solvers :class:`HybridMPC` accepts.
 SOLVERS = ("bnb", "scip", "gurobi", "mosek")
@@ -83,8 +84,8 @@ class MPCSolveError(RuntimeError):
     """The MIQP of a control step returned no solution (infeasible, or a solver limit hit)."""
 
 
-@dataclass(frozen=True)
-class MPCSolution:
+@dataclass(frozen=True, eq=False, repr=False)
+class MPCSolution(CompactRepr):
     """One solve of the hybrid MPC problem from ``x0``.
 
     Attributes
@@ -128,8 +129,8 @@ class MPCSolution:
     solver: str
 
 
-@dataclass(frozen=True)
-class BruteForceSolution:
+@dataclass(frozen=True, eq=False, repr=False)
+class BruteForceSolution(CompactRepr):
     """The optimum of the MPC problem by enumerating every mode sequence (one QP each).
 
     Attributes

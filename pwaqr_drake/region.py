@@ -29,6 +29,7 @@ from .cells import _maximize, _region, bounding_box
 from .errors import MethodError, ModelError, OutsideDomainError, ShapeError
 from .lmi import AffineBlockMatrix
 from .methods import Method
+from .records import CompactRepr
 
 #: Relative margin by which the synthesis tightens its constraint LMIs (bounds ``b`` become
 #: ``(1 - margin) b``, the contained states ``x0' W^-1 x0 <= 1 - margin``), so that the exact
@@ -70,8 +71,8 @@ class ConstraintRow:
         return f"{self.kind} row {self.index}"
 
 
-@dataclass(frozen=True)
-class RegionConstraints:
+@dataclass(frozen=True, eq=False, repr=False)
+class RegionConstraints(CompactRepr):
     """Validated constraints: input limits, state constraints and states that must be in ``L``.
 
     Build with :meth:`from_arguments`. ``input_lower``/``input_upper`` hold ``-inf``/``inf``
@@ -198,8 +199,8 @@ def _pair(value, name, form):
     return first, second
 
 
-@dataclass(frozen=True)
-class LevelCandidate:
+@dataclass(frozen=True, eq=False, repr=False)
+class LevelCandidate(CompactRepr):
     """The least ``V_i`` over the states of cell ``mode`` that violate ``row``.
 
     ``state`` is the minimizer (the closest violating state in ``V``); ``attained_inside`` is
