@@ -81,7 +81,9 @@ class ConicProblem:
     constant : float
         Constant term of the costs.
     rows : dict
-        ``{binding: _Rows}`` for every constraint binding.
+        ``{binding: [_Rows, ...]}`` for every constraint binding.
+    index : dict
+        ``{variable id: column}`` of the program's decision variables.
     """
 
     P: sp.csc_matrix
@@ -91,6 +93,7 @@ class ConicProblem:
     cones: list
     constant: float
     rows: dict = field(default_factory=dict)
+    index: dict = field(default_factory=dict)
 
     @property
     def num_variables(self) -> int:
@@ -101,10 +104,9 @@ class _Builder:
     """Stacks constraint rows as COO triplets; rows of one cone kind are grouped."""
 
     def __init__(self, prog: MathematicalProgram):
-        self.prog = prog
         self.index = {v.get_id(): k for k, v in enumerate(prog.decision_variables())}
-        # (kind, entries, rhs, binding, rows-info); ordered so that cones of one kind stay
-        # adjacent, which lets consecutive zero/nonnegative rows share one cone object.
+        self.num_variables = prog.num_vars()
+        # (entries, rhs, binding, rows-info, cone size) per cone kind, stacked in that order.
         self.blocks = {"zero": [], "nonneg": [], "soc": [], "psd": []}
 
     def columns(self, variables) -> np.ndarray:
@@ -119,7 +121,6 @@ class _Builder:
 def _linear_rows(builder, binding, A_dense_or_sparse, lower, upper, columns):
     """``lower <= A x <= upper`` as zero-cone rows (equal bounds) and nonnegative rows."""
     A = sp.csr_matrix(A_dense_or_sparse)
-    A = sp.csr_matrix((A.data, A.indices, A.indptr), shape=A.shape)
     num = A.shape[0]
     equal = np.isfinite(lower) & np.isfinite(upper) & (lower == upper)
     pieces = []
@@ -187,7 +188,7 @@ def to_conic(prog: MathematicalProgram) -> ConicProblem:
     _refuse_others(prog.GetAllCosts(), (*prog.linear_costs(), *prog.quadratic_costs()), "costs")
 
     builder = _Builder(prog)
-    builder.num_variables = num = prog.num_vars()
+    num = builder.num_variables
     q = np.zeros(num)
     P = sp.coo_matrix((num, num))
     constant = 0.0
@@ -268,7 +269,7 @@ def to_conic(prog: MathematicalProgram) -> ConicProblem:
     A = (sp.vstack(blocks, format="csc") if blocks else sp.csc_matrix((0, num)))
     P = sp.triu(P + P.T, format="csc") * 0.5 if P.nnz else sp.csc_matrix((num, num))
     return ConicProblem(P=P, q=q, A=A, b=np.concatenate(rhs) if rhs else np.zeros(0),
-                        cones=cones, constant=constant, rows=rows)
+                        cones=cones, constant=constant, rows=rows, index=builder.index)
 
 
 _STATUS = {
@@ -301,8 +302,8 @@ class ConicSolverDetails:
 class ConicResult:
     """A solve of :func:`solve_conic`, read as a Drake ``MathematicalProgramResult``."""
 
-    def __init__(self, prog, problem, solution, solver_id):
-        self._index = {v.get_id(): k for k, v in enumerate(prog.decision_variables())}
+    def __init__(self, problem, solution, solver_id):
+        self._index = problem.index
         self._problem = problem
         self._x = np.asarray(solution.x, dtype=float)
         self._z = np.asarray(solution.z, dtype=float)
@@ -433,4 +434,4 @@ def solve_conic(prog: MathematicalProgram, settings: dict | None = None,
 
         solver.set_termination_callback(callback)
     solution = solver.solve()
-    return ConicResult(prog, problem, solution, SolverId("clarabel"))
+    return ConicResult(problem, solution, SolverId("clarabel"))

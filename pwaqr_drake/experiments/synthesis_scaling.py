@@ -75,7 +75,7 @@ def time_case(solver: str, pipeline: str, case: tuple) -> ScalingRecord:
                            refine=pipeline == "full")
     total = time.perf_counter() - start
     passes = result.report.passes
-    iterations = ([p.iterations for p in passes] if passes else [])
+    iterations = [p.iterations for p in passes]
     return ScalingRecord(
         solver=solver, pipeline=pipeline, num_modes=s, num_states=n, num_inputs=m,
         num_transitions=s * s, build_time=result.report.build_time,
