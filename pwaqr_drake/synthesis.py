@@ -572,7 +572,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
                   solver=None, solver_options=None, refine=True, precondition=True,
                   decouple=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0,
                   verbose=False, input_bounds=None, state_constraints=None, must_contain=None,
-                  region_level=None, gaps=()) -> PLSynthesisResult:
+                  region_level=None, gaps=(), multipliers_from=None) -> PLSynthesisResult:
     """Synthesize a PL control law ``u = K_i x`` and PWQ Lyapunov function by SDP.
 
     Parameters
@@ -641,6 +641,16 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         :func:`pwaqr_drake.systems.box_valkyrie.cone_gaps`): the post-solve region check
         then also bounds the region by them (:func:`pwaqr_drake.region.certified_region`).
         Without them the cells are taken to cover the domain.
+    multipliers_from : PLSynthesisResult, optional
+        A previous result on the same system (e.g. with a smaller state to contain) whose
+        ``(W, Y)`` gives the cell multipliers of the *first* pass
+        (:func:`pwaqr_drake.region.cell_multipliers`; without it the first pass imposes every
+        constraint row on the whole ellipsoid of each piece). This is continuation: a
+        sequence of growing constraint sets, each seeded by the last certified solution,
+        reaches problems whose first pass is infeasible without multipliers
+        (``docs/math.md``, "Cell multipliers"). Seeded with its own solution the same
+        problem's first pass is feasible at that solution, so its optimum can only improve.
+        Only with constraints.
 
     Returns
     -------
@@ -673,8 +683,10 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     # W' = W and solves at W' = 100 W); on a failed pass, rescale and retry. A pass that is
     # solved but flagged inaccurate is kept: the recentred pass sharpens it and the
     # certificate judges it (retrying it cost the box Valkyrie 5x for nothing).
+    first = problem.seeded_multipliers(multipliers_from)
     for scale in INITIAL_SCALES:
-        solved = passes.solve("first", [t / np.sqrt(scale) for t in T0], scale=scale)
+        solved = passes.solve("first", [t / np.sqrt(scale) for t in T0], scale=scale,
+                              constraints=first)
         if solved.report.solved:
             break
     if not solved.report.solved:
@@ -745,6 +757,28 @@ class _Problem:
                   if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
                    tuple(gaps))
+
+    def seeded_multipliers(self, result) -> RegionConstraints | None:
+        """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
+        or None without it."""
+        if result is None:
+            return None
+        if not self.constraints.active:
+            raise MethodError("multipliers_from seeds the cell multipliers of the constraint "
+                              "LMIs; give input_bounds, state_constraints or must_contain")
+        W, Y = getattr(result, "W", None), getattr(result, "Y", None)
+        n, m, s = self.pwa.num_states, self.pwa.num_inputs, self.pwa.num_modes
+        if W is None or Y is None or len(W) != s or len(Y) != s:
+            raise ShapeError(f"multipliers_from must be a PLSynthesisResult with W and Y for "
+                             f"each of the {s} modes")
+        for i, (w, y) in enumerate(zip(W, Y)):
+            if np.shape(w) != (n, n) or np.shape(y) != (m, n):
+                raise ShapeError(f"multipliers_from: mode {i} has W of shape {np.shape(w)} and "
+                                 f"Y of shape {np.shape(y)}; this system needs ({n}, {n}) and "
+                                 f"({m}, {n})")
+            if not _is_positive_definite(w):
+                raise ModelError(f"multipliers_from: W of mode {i} is not positive definite")
+        return cell_multipliers(self.pwa, self.constraints, W, Y, self.level)
 
     def formulation(self, T, constraints=None) -> _Formulation:
         return _Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,

@@ -1,11 +1,14 @@
 """synthesize_pl with input_bounds, state_constraints and must_contain (the constraint LMIs)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_region import modes_of, polygon_edges, step_and_check, values
 
 import pwaqr_drake.region as region_module
-from pwaqr_drake import MethodError, PiecewiseAffineSystem, box, certified_region, synthesize_pl
+from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
+                         certified_region, synthesize_pl)
 from pwaqr_drake.synthesis import decoupled_groups
 from pwaqr_drake.systems import bemporad_morari, spring_wall
 
@@ -222,3 +225,56 @@ def test_gaps_of_the_cell_cover_are_checked_after_the_solve():
     expected = certified_region(blind, pwa, input_bounds=([-10.0], [10.0]), gaps=[gap]).rho
     assert seeing.region is None or seeing.region.rho == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(0.7126, abs=1e-3) and expected < blind.gamma
+
+
+def _spring_wall_push(speed, **options):
+    # A push (position) towards the wall with |u| <= 4, the state required in the region.
+    x0 = np.array([speed, 0.0])
+    return synthesize_pl(spring_wall.make_system(), spring_wall.Q, spring_wall.R,
+                         method="SDP4*", x0=x0, must_contain=[x0],
+                         input_bounds=([-4.0], [4.0]), **options)
+
+
+def test_multipliers_from_continue_past_an_infeasible_first_pass():
+    # Cold, the first pass at 1.5 is infeasible (every row on the whole ellipsoid of each
+    # piece; measured largest cold push 1.28); seeded by certified solutions at 1.25 and
+    # then 1.4 it is certified, and its exact region contains the push.
+    cold = _spring_wall_push(1.5)
+    assert not cold.success
+    assert cold.report.passes[0].solution_result == "kInfeasibleConstraints"
+    seed = _spring_wall_push(1.25)
+    for speed in (1.4, 1.5):
+        assert seed.success, seed.message
+        seed = _spring_wall_push(speed, multipliers_from=seed)
+    assert seed.success, seed.message
+    assert seed.region.contains(np.array([1.5, 0.0])) and seed.region.rho >= seed.gamma
+    pwa = spring_wall.make_system()
+    X, modes = grid_in_region(seed.region, 101)
+    u = np.concatenate([X[modes == i] @ seed.K[i].T for i in range(pwa.num_modes)])
+    assert np.max(np.abs(u)) <= 4.0
+
+
+def test_multipliers_from_its_own_solution_only_improve_the_optimum():
+    # Seeded with its own solution the first pass is feasible there (docs/math.md).
+    cold = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
+    warm = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]),
+                                      multipliers_from=cold)
+    assert cold.success and warm.success
+    assert warm.gamma <= cold.gamma * (1 + 1e-7)
+
+
+def test_bad_multipliers_from_are_refused():
+    pwa = bemporad_morari.make_system()
+    cold = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
+    with pytest.raises(MethodError, match="give input_bounds"):
+        synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.ones(2),
+                      multipliers_from=cold)
+    with pytest.raises(ShapeError, match="W and Y for each of the 2 modes"):
+        bemporad_morari.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=cold.law)
+    wrong = dataclasses.replace(cold, W=(np.eye(3),) * 2)
+    with pytest.raises(ShapeError, match=r"mode 0 has W of shape \(3, 3\) and Y of shape "
+                                         r"\(1, 2\); this system needs \(2, 2\) and \(1, 2\)"):
+        bemporad_morari.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=wrong)
+    indefinite = dataclasses.replace(cold, W=(np.eye(2), -np.eye(2)))
+    with pytest.raises(ModelError, match="W of mode 1 is not positive definite"):
+        bemporad_morari.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=indefinite)
