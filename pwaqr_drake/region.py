@@ -35,6 +35,8 @@ from .records import CompactRepr
 #: ``(1 - margin) b``, the contained states ``x0' W^-1 x0 <= 1 - margin``), so that the exact
 #: post-solve check passes without a tolerance at a solver accuracy of ~1e-9.
 CONSTRAINT_MARGIN = 1e-6
+#: Share of ``|b|`` that the aggregated bound of a gap row keeps (:func:`cell_multipliers`).
+GAP_SLACK = 0.1
 
 #: A row whose largest value on a cell is within this (relative) of its bound is never
 #: violated there; e.g. a state constraint that coincides with a facet of the cell.
@@ -79,7 +81,10 @@ class RegionConstraints(CompactRepr):
     for unlimited inputs; ``G`` has no rows when there are no state constraints;
     ``must_contain`` has shape ``(p, n)``. ``multipliers`` (synthesis only,
     :func:`cell_multipliers`) maps ``(mode, row)`` to the cell multipliers ``nu >= 0`` with
-    which :func:`add_constraint_lmis` aggregates that row with the cell's facets.
+    which :func:`add_constraint_lmis` aggregates that row with the cell's facets, and
+    ``(mode, ("gap", k))`` to ``(r, nu)``: the row ``r`` of gap ``k`` that the successor
+    violates, with the multipliers of the cell's facets and of the gap's other rows.
+    ``gaps`` (synthesis only, :func:`check_gaps`) are the polyhedra of the domain in no cell.
     """
 
     input_lower: np.ndarray
@@ -88,6 +93,7 @@ class RegionConstraints(CompactRepr):
     g: np.ndarray
     must_contain: np.ndarray
     multipliers: dict = dataclasses.field(default_factory=dict)
+    gaps: tuple = ()
 
     @classmethod
     def from_arguments(cls, pwa, input_bounds=None, state_constraints=None, must_contain=None):
@@ -177,6 +183,23 @@ class RegionConstraints(CompactRepr):
                          float(d_r - D_r @ pwa.c[i])))
         return rows
 
+    def gap_rows(self, pwa, i):
+        """The conditions of mode ``i`` that keep a successor out of each gap.
+
+        Yields ``(k, r, row, facets)`` for gap ``k = {H y <= h}`` and each of its rows ``r``:
+        with ``x+ = A_i x + B_i u + c_i``, ``x+`` is outside the gap when row ``r`` is
+        violated, ``H_r x+ > h_r``, which is the row ``row = (a_x, a_u, b)`` (``a_x'x + a_u'u
+        <= b``, made strict by the margin of :func:`add_constraint_lmis`); it needs to hold
+        only where the gap's other rows hold at ``x+``, the ``facets = (F_x, F_u, f)``
+        (``F_x x + F_u u <= f``) with which it is aggregated (``docs/math.md``).
+        """
+        for k, (H, h) in enumerate(self.gaps):
+            S_x, S_u, bound = H @ pwa.A[i], H @ pwa.B[i], h - H @ pwa.c[i]
+            for r in range(len(h)):
+                others = np.arange(len(h)) != r
+                yield (k, r, (-S_x[r], -S_u[r], -float(bound[r])),
+                       (S_x[others], S_u[others], bound[others]))
+
     def coupled_states(self, pwa):
         """Index sets of states that one constraint row or contained state links.
 
@@ -188,7 +211,32 @@ class RegionConstraints(CompactRepr):
         if self.active:
             sets += [np.flatnonzero(D_r) for D_r in pwa.domain.A()]
         sets += [np.flatnonzero(x) for x in self.must_contain]
+        sets += [np.flatnonzero(np.any(H != 0, axis=0)) for H, _ in self.gaps]
         return [s for s in sets if len(s) > 1]
+
+
+def check_gaps(pwa, gaps) -> tuple:
+    """``gaps`` as a tuple of float pairs ``(H, h)`` (``{x : H x <= h}``), shapes checked.
+
+    Raises
+    ------
+    ShapeError
+        A gap is not a pair, or ``H`` is not ``(k, n)`` with ``h`` of shape ``(k,)``.
+    ModelError
+        A gap has non-finite entries.
+    """
+    checked = []
+    n = pwa.num_states
+    for k, gap in enumerate(gaps):
+        H, h = _pair(gap, f"gaps[{k}]", "(H, h)")
+        H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
+        if H.ndim != 2 or H.shape[1] != n or h.shape != (H.shape[0],):
+            raise ShapeError(f"gaps[{k}]: H must have shape (k, {n}) and h (k,); got H "
+                             f"{H.shape} and h {h.shape}")
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(h))):
+            raise ModelError(f"gaps[{k}]: H and h must be finite")
+        checked.append((H, h))
+    return tuple(checked)
 
 
 def _pair(value, name, form):
@@ -364,9 +412,11 @@ class CertifiedRegion:
         """
         problems = []
         if not self.rho >= level:
-            # The LMIs know no gaps of the cell cover, so a gap row can bind below their level
-            # at an accurate solution; any other binding row means the solve was inaccurate.
-            cause = ("the constraint LMIs do not see gaps in the cell cover"
+            # The LMIs see a gap of the cell cover only through multipliers from a previous
+            # pass (and skip it where none fit), so a gap row can bind below their level at an
+            # accurate solution; any other binding row means the solve was inaccurate.
+            cause = ("the constraint LMIs see gaps in the cell cover only through multipliers "
+                     "from a previous solution, and not every gap"
                      if self.binding.row.kind == "gap" else "the solve is inaccurate")
             problems.append(f"the certified level rho = {self.rho:.6g} is below the level "
                             f"{level:.6g} that the constraint LMIs promise (binding: cell "
@@ -489,7 +539,6 @@ def region_from_parts(pwa, law, P, q, r, transitions, constraints, gaps=()):
                 candidates.append(found)
         # A successor in a gap lies in no cell: no mode, no decrease (treated as open).
         for k, (H_g, h_g) in enumerate(gaps):
-            H_g, h_g = np.asarray(H_g, dtype=float), np.asarray(h_g, dtype=float)
             found = _candidate(i, ConstraintRow("gap", k), P[i], q[i], r[i], H, h,
                                (H_g @ closed_map, h_g - H_g @ offset), strict=False)
             if found is not None:
@@ -549,17 +598,18 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
     return region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
-                             constraints, gaps)
+                             constraints, check_gaps(pwa, gaps))
 
 
 def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constraints,
-                          must_contain, region_level):
+                          must_contain, region_level, gaps=()):
     """The constraints of :func:`~pwaqr_drake.synthesize_pl` and the level of their LMIs.
 
     Returns ``(constraints, level)``: ``level`` is the ``level`` argument of
     :func:`add_constraint_lmis` (``region_level``, default 1; 1 for SDP4/SDP4*, whose
     ellipsoid ``x' W^-1 x <= 1`` is ``{V <= gamma}``). For SDP4 with constraints ``x0`` joins
-    ``must_contain``: its region is ``{V <= gamma}``, which (22) makes contain ``x0``.
+    ``must_contain``: its region is ``{V <= gamma}``, which (22) makes contain ``x0``. The
+    ``gaps`` (:func:`check_gaps`) join the constraints, for :func:`cell_multipliers`.
 
     Raises
     ------
@@ -585,7 +635,7 @@ def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constrain
     if constraints.active and scaled:
         constraints = dataclasses.replace(
             constraints, must_contain=np.vstack([constraints.must_contain, x0]))
-    return constraints, level
+    return dataclasses.replace(constraints, gaps=check_gaps(pwa, gaps)), level
 
 
 def check_region(pwa, law, P, transitions, constraints, level, gaps=()):
@@ -601,24 +651,60 @@ def check_region(pwa, law, P, transitions, constraints, level, gaps=()):
     return region, region.shortfall(level)
 
 
-def _aggregate(nu, H, h, a_x, a_u, bound, groups):
-    """``(a_x - H'nu, b - nu'h)``: the row aggregated with the cell's facets ``H x <= h``.
+def _aggregate(nu, facets, a_x, a_u, bound, groups):
+    """``(a_x - F_x'nu, a_u - F_u'nu, b - nu'f)``: the row aggregated with ``facets``
+    ``(F_x, F_u, f)``, i.e. ``F_x x + F_u u <= f`` (a cell's facets have ``F_u = 0``).
 
-    For ``x`` in the cell, ``a'x = (a - H'nu)'x + nu'H x <= (a - H'nu)'x + nu'h``, so the
-    aggregated row on the whole ellipsoid implies the row on its piece in the cell, for any
-    ``nu >= 0``. Facets that would link the row to another group are dropped (``nu = 0``
-    there is equally valid), and so is ``nu`` when it leaves no positive bound.
+    Where the facets hold, ``a_x'x + a_u'u <= (a_x - F_x'nu)'x + (a_u - F_u'nu)'u + nu'f``, so
+    the aggregated row on the whole ellipsoid implies the row on the part of it where the
+    facets hold, for any ``nu >= 0``. Facets that would link the row to another group are
+    dropped (``nu = 0`` there is equally valid); the bound may come out non-positive (the
+    caller decides).
     """
-    if nu is None:
-        return a_x, bound
+    F_x, F_u, f = facets
     own = {g for g, (x, u) in enumerate(groups) if np.any(a_x[x]) or np.any(a_u[u])}
     states = np.concatenate([groups[g][0] for g in own]) if own else np.zeros(0, int)
-    outside = np.ones(H.shape[1], bool)
-    outside[states] = False
-    nu = np.where(np.any(H[:, outside] != 0, axis=1), 0.0, nu)
-    if not bound - nu @ h > 0:
-        return a_x, bound
-    return a_x - H.T @ nu, bound - nu @ h
+    inputs = np.concatenate([groups[g][1] for g in own]) if own else np.zeros(0, int)
+    outside_x = np.ones(F_x.shape[1], bool)
+    outside_x[states] = False
+    outside_u = np.ones(F_u.shape[1], bool)
+    outside_u[inputs] = False
+    linking = np.any(F_x[:, outside_x] != 0, axis=1) | np.any(F_u[:, outside_u] != 0, axis=1)
+    nu = np.where(linking, 0.0, nu)
+    return a_x - F_x.T @ nu, a_u - F_u.T @ nu, bound - nu @ f
+
+
+def _cell_facets(pwa, i):
+    """The facets ``(F_x, F_u, f)`` of cell ``i`` within the domain (no input part)."""
+    H, h = _region(pwa, i)
+    return H, np.zeros((len(h), pwa.num_inputs)), h
+
+
+def _stack(*facets):
+    return tuple(np.concatenate(parts) for parts in zip(*facets))
+
+
+def _least_bound(alpha, F, f, factor, cap=None):
+    """``min_(nu >= 0) |L'(alpha - F'nu)| + nu'f`` with ``L L' = level W_i`` (an SOCP,
+    Clarabel): the largest ``alpha'x`` on the ellipsoid ``x' W_i^-1 x <= level`` where
+    ``F x <= f``, by Lagrange duality; with ``cap``, over the ``nu`` with ``nu'f <= cap``.
+    Returns ``(value, nu)``, or None when it fails."""
+    prog = MathematicalProgram()
+    t = prog.NewContinuousVariables(1, "t")
+    nu = prog.NewContinuousVariables(len(f), "nu")
+    prog.AddBoundingBoxConstraint(0.0, np.inf, nu)
+    if cap is not None:
+        prog.AddLinearConstraint(f[None, :], -np.inf, cap, nu)
+    lorentz = np.zeros((1 + len(alpha), 1 + len(f)))
+    lorentz[0, 0] = 1.0
+    lorentz[1:, 1:] = -factor.T @ F.T
+    prog.AddLorentzConeConstraint(lorentz, np.concatenate([[0.0], factor.T @ alpha]),
+                                  np.concatenate([t, nu]))
+    prog.AddLinearCost(np.concatenate([[1.0], f]), 0.0, np.concatenate([t, nu]))
+    result = ClarabelSolver().Solve(prog)
+    if not result.is_success():
+        return None
+    return float(result.get_optimal_cost()), np.maximum(result.GetSolution(nu), 0.0)
 
 
 def cell_multipliers(pwa, constraints, W, Y, level=1.0):
@@ -630,28 +716,37 @@ def cell_multipliers(pwa, constraints, W, Y, level=1.0):
     solved by Clarabel); its minimizer ``nu`` aggregates the row with the cell's facets in the
     next pass (``docs/math.md``). ``(W, Y)`` stays feasible for the aggregated rows, so the
     next pass can only improve on it. Rows whose SOCP fails keep ``nu = 0``.
+
+    For each gap of ``constraints.gaps`` and mode, the row of the gap that the successor is
+    made to violate (:meth:`RegionConstraints.gap_rows`) is the one with the most slack at
+    ``(W, Y)``, aggregated with the cell's facets and the gap's other rows, with multipliers
+    that keep :data:`GAP_SLACK` of its bound (so they need not be the minimizer when ``(W,
+    Y)`` violates it); a gap none of whose rows admits such multipliers is left to the
+    post-solve check.
     """
     multipliers = {}
     for i in range(pwa.num_modes):
-        H, h = _region(pwa, i)
+        cell = _cell_facets(pwa, i)
         K = np.linalg.solve(W[i], Y[i].T).T
         factor = np.linalg.cholesky(level * 0.5 * (W[i] + W[i].T))
         for k, (_, a_x, a_u, _) in enumerate(constraints.rows(pwa, i)):
-            alpha = a_x + K.T @ a_u
-            prog = MathematicalProgram()
-            t = prog.NewContinuousVariables(1, "t")
-            nu = prog.NewContinuousVariables(len(h), "nu")
-            prog.AddBoundingBoxConstraint(0.0, np.inf, nu)
-            # [t; L'(alpha - H'nu)] in the Lorentz cone, with L L' = level W_i.
-            lorentz = np.zeros((1 + len(alpha), 1 + len(h)))
-            lorentz[0, 0] = 1.0
-            lorentz[1:, 1:] = -factor.T @ H.T
-            prog.AddLorentzConeConstraint(lorentz, np.concatenate([[0.0], factor.T @ alpha]),
-                                          np.concatenate([t, nu]))
-            prog.AddLinearCost(np.concatenate([[1.0], h]), 0.0, np.concatenate([t, nu]))
-            result = ClarabelSolver().Solve(prog)
-            if result.is_success():
-                multipliers[(i, k)] = np.maximum(result.GetSolution(nu), 0.0)
+            found = _least_bound(a_x + K.T @ a_u, cell[0], cell[2], factor)
+            if found is not None:
+                multipliers[(i, k)] = found[1]
+        best = {}
+        for k, r, (a_x, a_u, b), others in constraints.gap_rows(pwa, i):
+            F_x, F_u, f = _stack(cell, others)
+            # The aggregated bound b - nu'f must stay positive (the origin lies in every
+            # ellipsoid); keeping a tenth of |b| leaves the next pass room to satisfy it
+            # where (W, Y) does not.
+            found = _least_bound(a_x + K.T @ a_u, F_x + F_u @ K, f, factor,
+                                 cap=b - GAP_SLACK * abs(b))
+            if found is None or not b - found[1] @ f > 0:
+                continue
+            if k not in best or found[0] - b < best[k][0]:
+                best[k] = (found[0] - b, r, found[1])
+        for k, (_, r, nu) in best.items():
+            multipliers[(i, ("gap", k))] = (r, nu)
     return dataclasses.replace(constraints, multipliers=multipliers)
 
 
@@ -668,7 +763,10 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
     :data:`CONSTRAINT_MARGIN`. With ``P_i = W_i^{-1}`` that ellipsoid is ``{V_i <= level}``;
     with SDP4's ``P_i = gamma W_i^{-1}`` and ``level = 1`` it is ``{V_i <= gamma}``. Rows with
     ``constraints.multipliers`` are first aggregated with the cell's facets (:func:`_aggregate`),
-    which imposes them on the piece in the cell rather than on the whole ellipsoid.
+    which imposes them on the piece in the cell rather than on the whole ellipsoid. The gaps
+    of ``constraints.gaps`` enter only with multipliers (a successor row of a gap excludes the
+    origin): per mode and gap, its chosen row aggregated with the cell's facets and the gap's
+    other rows (:meth:`RegionConstraints.gap_rows`).
 
     Raises
     ------
@@ -677,34 +775,30 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
         contains, violates it), or a row spans several groups (the groups were built without
         :meth:`RegionConstraints.coupled_states`).
     """
-    scale = 1.0 - CONSTRAINT_MARGIN
     for i in range(pwa.num_modes):
-        H, h = _region(pwa, i)
+        cell = _cell_facets(pwa, i)
         for k, (row, a_x, a_u, bound) in enumerate(constraints.rows(pwa, i)):
-            a_x, bound = _aggregate(constraints.multipliers.get((i, k)), H, h, a_x, a_u, bound,
-                                    groups)
+            nu = constraints.multipliers.get((i, k))
+            if nu is not None:
+                aggregated = _aggregate(nu, cell, a_x, a_u, bound, groups)
+                if aggregated[2] > 0:
+                    a_x, a_u, bound = aggregated
             if not bound > 0:
                 raise MethodError(
                     f"mode {i}: the {row} has bound {bound:.3g} <= 0 at the origin, so no "
                     "ellipsoid x' W_i^-1 x <= 1 satisfies it (constraint LMIs need the origin "
                     "strictly inside every constraint)")
-            a_x = T[i].T @ a_x
-            touched = [g for g, (x, u) in enumerate(groups)
-                       if np.any(a_x[x]) or np.any(a_u[u])]
-            if len(touched) > 1:
-                raise MethodError(f"mode {i}: the {row} spans the groups {touched}")
-            for g in touched:
-                x, u = groups[g]
-                # [W', r'/beta; r/beta, 1/level] with beta = (1 - m) b, the scalar last so
-                # that r is a lower block; dividing by beta keeps the entries of order 1
-                # (with b^2 in the corner, a small bound drowns in the solver's tolerance).
-                beta = scale * bound
-                block = AffineBlockMatrix([len(x), 1])
-                block.add(0, 0, W[i][g])
-                block.add(1, 0, W[i][g], left=a_x[x][None, :] / beta)
-                block.add(1, 0, Y[i][g], left=a_u[u][None, :] / beta)
-                block.add_constant(1, 1, np.array([[1.0 / level]]))
-                block.bind(prog)
+            _add_row_lmi(prog, i, row, a_x, a_u, bound, W, Y, T, groups, level)
+        for k, r, (a_x, a_u, bound), others in constraints.gap_rows(pwa, i):
+            chosen = constraints.multipliers.get((i, ("gap", k)))
+            if chosen is None or chosen[0] != r:
+                continue
+            a_x, a_u, bound = _aggregate(chosen[1], _stack(cell, others), a_x, a_u, bound,
+                                         groups)
+            if bound > 0:
+                _add_row_lmi(prog, i, ConstraintRow("gap", k), a_x, a_u, bound, W, Y, T,
+                             groups, level)
+    scale = 1.0 - CONSTRAINT_MARGIN
     for k, x0 in enumerate(constraints.must_contain):
         i = pwa.mode_of(x0)
         z = np.linalg.solve(T[i], x0)
@@ -718,3 +812,24 @@ def add_constraint_lmis(prog, pwa, constraints, W, Y, T, groups, level=1.0):
             block.add_constant(1, 0, z[x][:, None] / np.sqrt(level))
             block.add(1, 1, W[i][g])
             block.bind(prog)
+
+
+def _add_row_lmi(prog, i, row, a_x, a_u, bound, W, Y, T, groups, level):
+    """``[W'_i, r'/beta; r/beta, 1/level] >= 0`` for the row ``a_x'x + a_u'u <= bound`` of
+    mode ``i`` (:func:`add_constraint_lmis`), in the one group it touches."""
+    a_x = T[i].T @ a_x
+    touched = [g for g, (x, u) in enumerate(groups) if np.any(a_x[x]) or np.any(a_u[u])]
+    if len(touched) > 1:
+        raise MethodError(f"mode {i}: the {row} spans the groups {touched}")
+    for g in touched:
+        x, u = groups[g]
+        # [W', r'/beta; r/beta, 1/level] with beta = (1 - m) b, the scalar last so that r
+        # is a lower block; dividing by beta keeps the entries of order 1 (with b^2 in the
+        # corner, a small bound drowns in the solver's tolerance).
+        beta = (1.0 - CONSTRAINT_MARGIN) * bound
+        block = AffineBlockMatrix([len(x), 1])
+        block.add(0, 0, W[i][g])
+        block.add(1, 0, W[i][g], left=a_x[x][None, :] / beta)
+        block.add(1, 0, Y[i][g], left=a_u[u][None, :] / beta)
+        block.add_constant(1, 1, np.array([[1.0 / level]]))
+        block.bind(prog)

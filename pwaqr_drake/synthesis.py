@@ -639,8 +639,11 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     gaps : sequence of (array_like, array_like), optional
         Polyhedra ``(H, h)`` of the domain that lie in no cell (e.g.
         :func:`pwaqr_drake.systems.box_valkyrie.cone_gaps`): the post-solve region check
-        then also bounds the region by them (:func:`pwaqr_drake.region.certified_region`).
-        Without them the cells are taken to cover the domain.
+        then also bounds the region by them (:func:`pwaqr_drake.region.certified_region`),
+        and the passes that have cell multipliers (the recentred one; the first with
+        ``multipliers_from``) keep the successors of each piece out of them
+        (:func:`pwaqr_drake.region.add_constraint_lmis`). Without them the cells are taken
+        to cover the domain.
     multipliers_from : PLSynthesisResult, optional
         A previous result on the same system (e.g. with a smaller state to contain) whose
         ``(W, Y)`` gives the cell multipliers of the *first* pass
@@ -741,7 +744,8 @@ class _Problem:
                 state_constraints, must_contain, region_level, gaps):
         x0 = _check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
-                                                   state_constraints, must_contain, region_level)
+                                                   state_constraints, must_contain, region_level,
+                                                   gaps)
         Q, R = pwa.per_mode_costs(Q, R)
         if isinstance(transitions, str):
             if transitions != "reachable":
@@ -756,7 +760,7 @@ class _Problem:
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
                   if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   tuple(gaps))
+                   constraints.gaps)
 
     def seeded_multipliers(self, result) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),

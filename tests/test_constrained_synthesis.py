@@ -221,7 +221,7 @@ def test_gaps_of_the_cell_cover_are_checked_after_the_solve():
     assert blind.success and blind.region.rho == np.inf
     seeing = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), gaps=[gap], **arguments)
     assert not seeing.success and seeing.law is None
-    assert "do not see gaps in the cell cover" in seeing.message
+    assert "see gaps in the cell cover only through multipliers" in seeing.message
     expected = certified_region(blind, pwa, input_bounds=([-10.0], [10.0]), gaps=[gap]).rho
     assert seeing.region is None or seeing.region.rho == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(0.7126, abs=1e-3) and expected < blind.gamma
@@ -278,3 +278,34 @@ def test_bad_multipliers_from_are_refused():
     indefinite = dataclasses.replace(cold, W=(np.eye(2), -np.eye(2)))
     with pytest.raises(ModelError, match="W of mode 1 is not positive definite"):
         bemporad_morari.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=indefinite)
+
+
+def test_gap_rows_keep_successors_out_of_a_gap():
+    # The system of the test above with R = 3: blind to the gap, the controller's exact
+    # region with the gap is far below its gamma; seeing it (recentred pass, the row
+    # "x+ < 0.2" of the gap aggregated with "x+ <= 0.4" and the cell's facets) mode 1 jumps
+    # over the gap (x+ = (0.9 + K_1) x <= 0.2 on its piece) and x0 = 0.9 is certified.
+    from pydrake.geometry.optimization import HPolyhedron
+
+    def interval(lo, hi):
+        return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
+
+    pwa = PiecewiseAffineSystem([np.array([[0.9]])] * 2, [np.array([[1.0]])] * 2,
+                                cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
+                                domain=interval(-1.0, 1.0))
+    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+    limits = ([-10.0], [10.0])
+    arguments = dict(method="SDP4", x0=[0.9], input_bounds=limits)
+    blind = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), **arguments)
+    blind_region = certified_region(blind, pwa, input_bounds=limits, gaps=[gap])
+    assert blind.success and blind_region.rho < 0.5 * blind.gamma
+    seeing = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), gaps=[gap], **arguments)
+    assert seeing.success, seeing.message
+    assert seeing.region.rho >= seeing.gamma and seeing.region.contains(np.array([0.9]))
+    # Brute force: every grid state of the region steps outside the gap and stays inside.
+    X = np.linspace(-1.0, 1.0, 4001)[:, None]
+    inside = np.array([seeing.region.contains(x) for x in X])
+    successors = np.array([pwa.step(x, seeing.law(x)) for x in X[inside]])
+    assert inside.sum() > 1000
+    assert not np.any((successors > 0.2) & (successors < 0.4))
+    assert all(seeing.region.contains(x) for x in successors)

@@ -365,3 +365,19 @@ def test_gaps_of_the_domain_bound_the_region():
     assert region.binding.mode == 1 and str(region.binding.row) == "successor in gap 0 (in no cell)"
     assert not region.closed and not region.contains(np.array([0.4]))
     assert region.contains(np.array([-0.39]))
+
+
+def test_bad_gaps_are_refused():
+    from pwaqr_drake import ModelError, ShapeError
+    from pwaqr_drake.region import check_gaps
+    from pwaqr_drake.systems import bemporad_morari
+
+    pwa = bemporad_morari.make_system()
+    assert check_gaps(pwa, [([[1.0, 0.0]], [2.0])])[0][0].shape == (1, 2)
+    with pytest.raises(ShapeError, match=r"gaps\[1\]: H must have shape \(k, 2\) and h \(k,\); "
+                                         r"got H \(1, 3\) and h \(1,\)"):
+        check_gaps(pwa, [([[1.0, 0.0]], [2.0]), ([[1.0, 0.0, 0.0]], [2.0])])
+    with pytest.raises(ShapeError, match=r"gaps\[0\] must be a pair \(H, h\)"):
+        check_gaps(pwa, [np.ones(3)])
+    with pytest.raises(ModelError, match=r"gaps\[0\]: H and h must be finite"):
+        check_gaps(pwa, [([[np.inf, 0.0]], [2.0])])

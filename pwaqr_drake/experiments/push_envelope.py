@@ -52,7 +52,7 @@ CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 #: Bisection steps on the push speed (the bracket is ``[0, max_speed]``), for the
 #: no-contact SDP4 (seconds per solve) and the contact SDP4* (one to two minutes per solve).
 BISECTION_STEPS = 8
-CONTACT_BISECTION_STEPS = 6
+CONTACT_BISECTION_STEPS = 7
 
 
 def push_direction(angle: float) -> np.ndarray:
@@ -171,10 +171,10 @@ class CertifiedEnvelope:
         return None if self.result is None else self.result.law
 
 
-def _synthesize(pwa, Q, R, method, angles, speed, slabs):
+def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed):
     pushes = [push_state(angle, speed) for angle in angles]
     return synthesize_pl(pwa, Q, R, method=method, x0=pushes[0], must_contain=pushes,
-                         slabs=slabs)
+                         slabs=slabs, gaps=gaps, multipliers_from=seed)
 
 
 def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
@@ -182,9 +182,12 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     """Bisect the largest push speed for which the constrained synthesis is certified.
 
     ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
-    on the 4-mode model with the :func:`penetration_slabs`. The pushes of ``angles`` at the
+    on the 4-mode model with the :func:`penetration_slabs` and the hands' cone gaps
+    (``gaps=``, which the constraint LMIs then see). The pushes of ``angles`` at the
     speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
-    reach, force, speed) hold on the region as its successor rows. A certified solve counts
+    reach, force, speed) hold on the region as its successor rows. Each solve after the
+    first certified one is seeded with the cell multipliers of the last certified one
+    (``multipliers_from``: continuation). A certified solve counts
     only if its region with the cone gaps (:func:`gap_checked_region`) contains every push;
     the envelope is measured on that region. A failed solve
     (infeasible or a numerical failure) counts as infeasible: bisection assumes that
@@ -192,17 +195,18 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     ellipsoid) but the solver's reports need not be.
     """
     if controller == "no contact":
-        pwa, method, slabs = no_contact_system(params), "SDP4", None
+        pwa, method, slabs, gaps = no_contact_system(params), "SDP4", None, ()
     elif controller == "contact":
         pwa, method = make_system(params), "SDP4*"
-        slabs = penetration_slabs(pwa)
+        slabs, gaps = penetration_slabs(pwa), cone_gaps(params)
     else:
         raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
     Q, R = costs(params)[cost]
     low, high, best, message, solves = 0.0, params.max_speed, None, "", 0
     for _ in range(steps):
         middle = 0.5 * (low + high)
-        result = _synthesize(pwa, Q, R, method, angles, middle, slabs)
+        result = _synthesize(pwa, Q, R, method, angles, middle, slabs, gaps,
+                             None if best is None else best[0])
         solves += 1
         message = result.message
         if result.success:
