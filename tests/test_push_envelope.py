@@ -82,13 +82,14 @@ def test_push_state_and_no_contact_system():
 @pytest.fixture(scope="module")
 def no_contact():
     return pe.certified_envelope(SLIPPERY, "no contact", "foot shear 1", angles=(0.0, 150.0),
-                                 steps=5)
+                                 steps=3, rung=0.25)
 
 
 def test_no_contact_envelope_is_certified_below_the_feet_only_bound(no_contact):
     assert no_contact.result.success, no_contact.message
-    # Bisection on [0, 2] in 5 steps: 0.8125 (infeasible from 0.875 on).
-    assert no_contact.speed == pytest.approx(0.75, abs=0.07)
+    # Continuation: rungs 0.25, 0.5, 0.75 certified, 1.0 not; 3 bisection steps: 0.8125
+    # (measured; 0.875 and 0.84 fail).
+    assert no_contact.speed == pytest.approx(0.8125, abs=0.04)
     # What binds is a foot row (its z reach here) at the successor, in state names.
     assert no_contact.binding.startswith("successor row")
     assert "foot_dz" in no_contact.binding

@@ -49,10 +49,12 @@ from .serialize import write_json
 PUSH_ANGLES = (0.0, 30.0, -30.0, 180.0, 150.0, 210.0)
 #: Fractions of a controller's certified envelope simulated on the plant per direction.
 CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
-#: Bisection steps on the push speed (the bracket is ``[0, max_speed]``), for the
-#: no-contact SDP4 (seconds per solve) and the contact SDP4* (one to two minutes per solve).
-BISECTION_STEPS = 8
-CONTACT_BISECTION_STEPS = 7
+#: The push-speed search (:func:`certified_envelope`): rungs of the continuation (m/s), and
+#: the bisection steps after it, for the no-contact SDP4 (seconds per solve) and the contact
+#: SDP4* (half a minute to a minute and a half per solve).
+LADDER_STEP = 0.1
+BISECTION_STEPS = 5
+CONTACT_BISECTION_STEPS = 4
 
 
 def push_direction(angle: float) -> np.ndarray:
@@ -178,21 +180,25 @@ def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed):
 
 
 def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
-                       angles=PUSH_ANGLES, steps: int = BISECTION_STEPS) -> CertifiedEnvelope:
-    """Bisect the largest push speed for which the constrained synthesis is certified.
+                       angles=PUSH_ANGLES, steps: int = BISECTION_STEPS,
+                       rung: float = LADDER_STEP) -> CertifiedEnvelope:
+    """The largest push speed for which the constrained synthesis is certified, by
+    continuation.
 
     ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
     on the 4-mode model with the :func:`penetration_slabs` and the hands' cone gaps
     (``gaps=``, which the constraint LMIs then see). The pushes of ``angles`` at the
     speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
-    reach, force, speed) hold on the region as its successor rows. Each solve after the
-    first certified one is seeded with the cell multipliers of the last certified one
-    (``multipliers_from``: continuation). A certified solve counts
-    only if its region with the cone gaps (:func:`gap_checked_region`) contains every push;
-    the envelope is measured on that region. A failed solve
-    (infeasible or a numerical failure) counts as infeasible: bisection assumes that
-    feasibility is monotone in the speed, which the LMIs are (a smaller push lies in the same
-    ellipsoid) but the solver's reports need not be.
+    reach, force, speed) hold on the region as its successor rows. The speed climbs by
+    ``rung`` from ``rung`` while the synthesis is certified, each solve seeded with the cell
+    multipliers of the last certified one (``multipliers_from``), then ``steps`` bisection
+    steps between the last certified and the first failed speed, seeded likewise (a first
+    rung that fails is bisected from 0, unseeded). A certified solve counts only if its region
+    with the cone gaps (:func:`gap_checked_region`) contains every push; the envelope is
+    measured on that region. A failed solve (infeasible or a numerical failure) counts as
+    infeasible: the search assumes that feasibility is monotone in the speed, which the LMIs
+    with given multipliers are (a smaller push lies in the same ellipsoid) but the
+    multipliers and the solver's reports need not be.
     """
     if controller == "no contact":
         pwa, method, slabs, gaps = no_contact_system(params), "SDP4", None, ()
@@ -202,32 +208,44 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     else:
         raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
     Q, R = costs(params)[cost]
-    low, high, best, message, solves = 0.0, params.max_speed, None, "", 0
-    for _ in range(steps):
-        middle = 0.5 * (low + high)
-        result = _synthesize(pwa, Q, R, method, angles, middle, slabs, gaps,
-                             None if best is None else best[0])
+    best, message, solves = None, "", 0
+
+    def attempt(speed):
+        nonlocal best, message, solves
+        result = _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps,
+                             None if best is None else best[1])
         solves += 1
         message = result.message
-        if result.success:
-            region = gap_checked_region(params, pwa, result)
-            outside = [a for a in angles if not region.contains(push_state(a, middle))]
-            if outside:
-                message = (f"{result.message}; but with the cone gaps the region (rho = "
-                           f"{region.rho:.4g}, {describe_binding(region)}) misses the pushes "
-                           f"at {outside}")
-        if result.success and not outside:
-            low, best = middle, (result, region)
+        if not result.success:
+            return False
+        region = gap_checked_region(params, pwa, result)
+        outside = [a for a in angles if not region.contains(push_state(a, speed))]
+        if outside:
+            message = (f"{result.message}; but with the cone gaps the region (rho = "
+                       f"{region.rho:.4g}, {describe_binding(region)}) misses the pushes "
+                       f"at {outside}")
+            return False
+        best = (speed, result, region)
+        return True
+
+    low, high = 0.0, rung
+    while high <= params.max_speed + 1e-12 and attempt(high):
+        low, high = high, high + rung
+    high = min(high, params.max_speed)
+    for _ in range(steps if high > low else 0):
+        middle = 0.5 * (low + high)
+        if attempt(middle):
+            low = middle
         else:
             high = middle
     if best is None:
         return CertifiedEnvelope(controller, cost, 0.0, tuple(angles), (0.0,) * len(angles),
                                  None, "", solves, message)
-    best, region = best
+    speed, result, region = best
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
-    return CertifiedEnvelope(controller, cost, float(low), tuple(angles), envelope,
-                             float(region.rho), describe_binding(region), solves, best.message,
-                             best)
+    return CertifiedEnvelope(controller, cost, float(speed), tuple(angles), envelope,
+                             float(region.rho), describe_binding(region), solves,
+                             result.message, result)
 
 
 def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
@@ -418,20 +436,20 @@ def layout_envelopes(layout: str, quick: bool = True) -> LayoutEnvelopes:
     """Certified and measured envelopes of the best no-contact controller, the contact
     controller and today's SDP2* in one layout.
 
-    The no-contact synthesis (seconds per solve) tries every cost of :func:`costs` with
-    :data:`BISECTION_STEPS` steps; the contact one (SDP4* over 16 pairs, one to two minutes
-    per solve) the experiment's cost with :data:`CONTACT_BISECTION_STEPS`. Quick: the
-    horizontal pushes only (angles 0 and 180), the experiment's cost, 6 and 2 steps and a
-    coarser grid.
+    The no-contact search (seconds per solve) tries every cost of :func:`costs` with
+    :data:`BISECTION_STEPS` steps after the ladder; the contact one (SDP4* over 16 pairs)
+    the experiment's cost with :data:`CONTACT_BISECTION_STEPS`. Quick: the horizontal
+    pushes only (angles 0 and 180), the experiment's cost, rungs of 0.25 m/s and 2 steps
+    (no contact) and of 0.5 m/s and none (contact), and a coarser grid.
     """
     params = LAYOUTS[layout]
     angles = (0.0, 180.0) if quick else PUSH_ANGLES
     names = list(costs(params))
     no_contact = tuple(certified_envelope(params, "no contact", cost, angles,
-                                          6 if quick else BISECTION_STEPS)
+                                          *((2, 0.25) if quick else (BISECTION_STEPS,)))
                        for cost in (names[:1] if quick else names))
     contact = (certified_envelope(params, "contact", names[0], angles,
-                                  2 if quick else CONTACT_BISECTION_STEPS),)
+                                  *((0, 0.5) if quick else (CONTACT_BISECTION_STEPS,))),)
     grid = measurement_grid(params, quick)
     chosen = {"no contact": max(no_contact, key=lambda a: (min(a.envelope), a.speed)),
               "contact": contact[0], "SDP2*": sdp2_star_envelope(params, angles)}
