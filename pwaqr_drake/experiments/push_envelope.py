@@ -11,7 +11,8 @@ directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both 
   with ``must_contain``) on the model restricted to the no-contact cell
   (:func:`no_contact_system`), so that its certified region keeps the hands off the walls, the
   friction cones, reach and force rows of the domain (the successor rows of the region) hold
-  along every run; the push speed is maximized by bisection, for each cost of :func:`costs`;
+  along every run; the push speed is maximized by continuation (:func:`certified_envelope`),
+  for each cost of :func:`costs`;
 * the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
   same constraints, the same costs;
 * today's SDP2* (:func:`~pwaqr_drake.experiments.box_valkyrie.synthesize`, no constraints
@@ -134,11 +135,11 @@ class CertifiedEnvelope:
     ----------
     controller : str
         ``"no contact"`` (SDP4 on :func:`no_contact_system`), ``"contact"`` (SDP4* on the
-        4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no bisection).
+        4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no search).
     cost : str
         The key of :func:`costs`.
     speed : float
-        The largest bisected speed at which the synthesis, with every push of ``angles`` at
+        The largest searched speed at which the synthesis, with every push of ``angles`` at
         that speed in ``must_contain``, was certified (0 when none was).
     angles : tuple of float
     envelope : tuple of float
