@@ -211,7 +211,8 @@ class RegionConstraints(CompactRepr):
         if self.active:
             sets += [np.flatnonzero(D_r) for D_r in pwa.domain.A()]
         sets += [np.flatnonzero(x) for x in self.must_contain]
-        sets += [np.flatnonzero(np.any(H != 0, axis=0)) for H, _ in self.gaps]
+        if self.active:
+            sets += [np.flatnonzero(np.any(H != 0, axis=0)) for H, _ in self.gaps]
         return [s for s in sets if len(s) > 1]
 
 
@@ -597,8 +598,9 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     n, s = pwa.num_states, pwa.num_modes
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
+    gaps = check_gaps(pwa, gaps)
     return region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
-                             constraints, check_gaps(pwa, gaps))
+                             dataclasses.replace(constraints, gaps=gaps), gaps)
 
 
 def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constraints,
@@ -714,15 +716,19 @@ def cell_multipliers(pwa, constraints, W, Y, level=1.0):
     the largest ``alpha'x`` over ``{x' W_i^-1 x <= level} ∩ X_i`` is, by Lagrange duality,
     ``min_(nu >= 0) sqrt(level (alpha - H'nu)' W_i (alpha - H'nu)) + nu'h`` (a small SOCP,
     solved by Clarabel); its minimizer ``nu`` aggregates the row with the cell's facets in the
-    next pass (``docs/math.md``). ``(W, Y)`` stays feasible for the aggregated rows, so the
-    next pass can only improve on it. Rows whose SOCP fails keep ``nu = 0``.
+    next pass (``docs/math.md``). ``(W, Y)`` stays feasible for these aggregated rows (up to
+    the margin of :func:`add_constraint_lmis`), so they do not cut it off. Rows whose SOCP
+    fails keep ``nu = 0``.
 
     For each gap of ``constraints.gaps`` and mode, the row of the gap that the successor is
     made to violate (:meth:`RegionConstraints.gap_rows`) is the one with the most slack at
-    ``(W, Y)``, aggregated with the cell's facets and the gap's other rows, with multipliers
-    that keep :data:`GAP_SLACK` of its bound (so they need not be the minimizer when ``(W,
-    Y)`` violates it); a gap none of whose rows admits such multipliers is left to the
-    post-solve check.
+    ``(W, Y)`` (in the row's own units), aggregated with the cell's facets and the gap's other
+    rows, with multipliers that keep :data:`GAP_SLACK` of its bound. Where that cap binds the
+    multipliers are not the minimizer, and ``(W, Y)`` itself may violate the aggregated row
+    (then the next pass can be infeasible, and the synthesis keeps the previous pass). A gap
+    none of whose rows admits such multipliers, or whose bound the dropping of facets of
+    other groups makes non-positive (:func:`add_constraint_lmis`), is left to the post-solve
+    check.
     """
     multipliers = {}
     for i in range(pwa.num_modes):

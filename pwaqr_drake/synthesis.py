@@ -652,8 +652,9 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         sequence of growing constraint sets, each seeded by the last certified solution,
         reaches problems whose first pass is infeasible without multipliers
         (``docs/math.md``, "Cell multipliers"). Seeded with its own solution the same
-        problem's first pass is feasible at that solution, so its optimum can only improve
-        (for a gap row, where its multipliers' cap does not bind: ``docs/math.md``).
+        problem's first pass is feasible at that solution (up to the constraint margin), so its
+        optimum can only improve (for a gap row, only where its multipliers' cap does not
+        bind: ``docs/math.md``).
         Only with constraints.
 
     Returns

@@ -77,6 +77,8 @@ def test_push_state_and_no_contact_system():
     assert np.array_equal(free.domain.A(), full.cells[0].A())
     with pytest.raises(ModelError, match="controller"):
         pe.certified_envelope(SLIPPERY, "walls", "foot shear 1")
+    with pytest.raises(ModelError, match="rung must be positive; got 0.0"):
+        pe.certified_envelope(SLIPPERY, "no contact", "foot shear 1", rung=0.0)
 
 
 @pytest.fixture(scope="module")

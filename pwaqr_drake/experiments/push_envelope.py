@@ -191,15 +191,20 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     (``gaps=``, which the constraint LMIs then see). The pushes of ``angles`` at the
     speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
     reach, force, speed) hold on the region as its successor rows. The speed climbs by
-    ``rung`` from ``rung`` while the synthesis is certified, each solve seeded with the cell
-    multipliers of the last certified one (``multipliers_from``), then ``steps`` bisection
-    steps between the last certified and the first failed speed, seeded likewise (a first
-    rung that fails is bisected from 0, unseeded). A certified solve counts only if its region
-    with the cone gaps (:func:`gap_checked_region`) contains every push; the envelope is
-    measured on that region. A failed solve (infeasible or a numerical failure) counts as
-    infeasible: the search assumes that feasibility is monotone in the speed, which the LMIs
-    with given multipliers are (a smaller push lies in the same ellipsoid) but the
-    multipliers and the solver's reports need not be.
+    ``rung`` from ``rung`` (at most to ``max_speed``) while the synthesis is certified, each
+    solve seeded with the cell multipliers of the last certified one (``multipliers_from``),
+    then ``steps`` bisection steps between the last certified and the first failed speed
+    (or ``max_speed``), seeded likewise (a first rung that fails is bisected from 0,
+    unseeded). A certified solve has its exact region, bounded by the gaps, containing every
+    push; the envelope is measured on that region. A failed solve (infeasible or a numerical
+    failure) counts as infeasible: the search assumes that feasibility is monotone in the
+    speed, which the LMIs with given multipliers are (a smaller push lies in the same
+    ellipsoid) but the multipliers and the solver's reports need not be.
+
+    Raises
+    ------
+    ModelError
+        An unknown ``controller``, or ``rung`` not positive.
     """
     if controller == "no contact":
         pwa, method, slabs, gaps = no_contact_system(params), "SDP4", None, ()
@@ -219,21 +224,20 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
         message = result.message
         if not result.success:
             return False
-        region = gap_checked_region(params, pwa, result)
-        outside = [a for a in angles if not region.contains(push_state(a, speed))]
-        if outside:
-            message = (f"{result.message}; but with the cone gaps the region (rho = "
-                       f"{region.rho:.4g}, {describe_binding(region)}) misses the pushes "
-                       f"at {outside}")
-            return False
-        best = (speed, result, region)
+        # Certified means the exact region, bounded by the gaps, contains every push.
+        best = (speed, result, result.region)
         return True
 
-    low, high = 0.0, rung
-    while high <= params.max_speed + 1e-12 and attempt(high):
-        low, high = high, high + rung
-    high = min(high, params.max_speed)
-    for _ in range(steps if high > low else 0):
+    if not rung > 0:
+        raise ModelError(f"rung must be positive; got {rung!r}")
+    rungs = int(np.floor(params.max_speed / rung + 1e-9))
+    low, high = 0.0, params.max_speed
+    for k in range(1, rungs + 1):
+        if not attempt(k * rung):
+            high = k * rung
+            break
+        low = k * rung
+    for _ in range(steps if high - low > 1e-6 else 0):
         middle = 0.5 * (low + high)
         if attempt(middle):
             low = middle
@@ -266,9 +270,9 @@ def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> Cer
 def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem, result):
     """The certified region of ``result`` with the hands' cone gaps
     (:func:`~pwaqr_drake.systems.box_valkyrie.model.cone_gaps`): the 4-mode cells do not
-    cover the domain, and a successor in a gap slides on the plant. The synthesis' own
-    post-solve region assumes covering cells, so this one can be smaller. The no-contact
-    system's one cell is its domain (no gaps)."""
+    cover the domain, and a successor in a gap slides on the plant. For a result synthesized
+    without ``gaps=`` (today's SDP2*) this can be smaller than a region that assumes covering
+    cells. The no-contact system's one cell is its domain (no gaps)."""
     gaps = cone_gaps(params) if pwa.num_modes > 1 else ()
     return certified_region(result, pwa, gaps=gaps)
 
