@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_region import modes_of, polygon_edges, step_and_check, values
+from test_region import gapped_line, modes_of, polygon_edges, step_and_check, values
 
 import pwaqr_drake.region as region_module
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
@@ -205,17 +205,9 @@ def test_cell_multipliers_only_improve_the_constrained_optimum(monkeypatch):
 
 
 def test_gaps_of_the_cell_cover_are_checked_after_the_solve():
-    # x+ = 0.9 x + u on the cells [-1, 0.2] and [0.4, 1] of [-1, 1]: (0.2, 0.4) is in no cell.
+    # x+ = 0.9 x + u on gapped_line: (0.2, 0.4) is in no cell.
     # The LMIs do not see the gap; the post-solve check must, and refuse x0 = 0.9.
-    from pydrake.geometry.optimization import HPolyhedron
-
-    def interval(lo, hi):
-        return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
-
-    pwa = PiecewiseAffineSystem([np.array([[0.9]])] * 2, [np.array([[1.0]])] * 2,
-                                cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
-                                domain=interval(-1.0, 1.0))
-    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+    pwa, gap = gapped_line(0.9)
     arguments = dict(method="SDP4", x0=[0.9], input_bounds=([-10.0], [10.0]))
     blind = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), **arguments)
     assert blind.success and blind.region.rho == np.inf
@@ -285,15 +277,7 @@ def test_gap_rows_keep_successors_out_of_a_gap():
     # region with the gap is far below its gamma; seeing it (recentred pass, the row
     # "x+ < 0.2" of the gap aggregated with "x+ <= 0.4" and the cell's facets) mode 1 jumps
     # over the gap (x+ = (0.9 + K_1) x <= 0.2 on its piece) and x0 = 0.9 is certified.
-    from pydrake.geometry.optimization import HPolyhedron
-
-    def interval(lo, hi):
-        return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
-
-    pwa = PiecewiseAffineSystem([np.array([[0.9]])] * 2, [np.array([[1.0]])] * 2,
-                                cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
-                                domain=interval(-1.0, 1.0))
-    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+    pwa, gap = gapped_line(0.9)
     limits = ([-10.0], [10.0])
     arguments = dict(method="SDP4", x0=[0.9], input_bounds=limits)
     blind = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), **arguments)

@@ -340,26 +340,29 @@ def test_readme_region_example_runs():
     exec(compile(code, "README.md", "exec"), {})
 
 
-def test_gaps_of_the_domain_bound_the_region():
-    # x+ = x / 2 on cells [-1, 0.2] and [0.4, 1] of the domain [-1, 1]; (0.2, 0.4) is in no
-    # cell. From [0.4, 0.8] the successor lands in the gap, so with it rho = V(0.4) = 0.16.
-    from pydrake.geometry.optimization import HPolyhedron
-
-    from pwaqr_drake import PiecewiseAffineSystem
-    from pwaqr_drake.control import PiecewiseAffineControlLaw
-    from pwaqr_drake.region import RegionConstraints, region_from_parts
-
+def gapped_line(a):
+    """``x+ = a x + u`` on the cells [-1, 0.2] and [0.4, 1] of the domain [-1, 1], and the gap
+    (0.2, 0.4) that no cell covers, as ``(pwa, (H, h))``."""
     def interval(lo, hi):
         return HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
 
-    pwa = PiecewiseAffineSystem([np.array([[0.5]])] * 2, [np.array([[1.0]])] * 2,
+    pwa = PiecewiseAffineSystem([np.array([[a]])] * 2, [np.array([[1.0]])] * 2,
                                 cells=[interval(-1.0, 0.2), interval(0.4, 1.0)],
                                 domain=interval(-1.0, 1.0))
+    return pwa, (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
+
+
+def test_gaps_of_the_domain_bound_the_region():
+    # x+ = x / 2 on gapped_line: from [0.4, 0.8] the successor lands in the gap, so with it
+    # rho = V(0.4) = 0.16.
+    from pwaqr_drake.control import PiecewiseAffineControlLaw
+    from pwaqr_drake.region import region_from_parts
+
+    pwa, gap = gapped_line(0.5)
     law = PiecewiseAffineControlLaw(pwa, [np.zeros((1, 1))] * 2)
     parts = (pwa, law, [np.eye(1)] * 2, [np.zeros(1)] * 2, [0.0] * 2, pwa.all_transitions(),
              RegionConstraints.from_arguments(pwa))
     assert region_from_parts(*parts).rho == np.inf
-    gap = (np.array([[1.0], [-1.0]]), np.array([0.4, -0.2]))
     region = region_from_parts(*parts, gaps=[gap])
     assert region.rho == pytest.approx(0.16, abs=1e-9)
     assert region.binding.mode == 1 and str(region.binding.row) == "successor in gap 0 (in no cell)"
