@@ -9,8 +9,8 @@ from .certificate import Certificate, CertificateOptions, certify
 from .control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, lqr
 from .drake_systems import (ClosedLoop, MPCController, OperatingPoint, PiecewiseAffinePlant,
                             PiecewiseLinearController, build_closed_loop)
-from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
-                     PwaqrValueError, ShapeError)
+from .errors import (CostError, MethodError, MismatchError, ModelError, OptionError,
+                     OutsideDomainError, PwaqrValueError, ShapeError)
 from .gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
                     synthesize_local)
 from .meshcat_tools import record_to_html
@@ -27,7 +27,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
     "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisResult", "METHODS",
-    "MPCController", "Method", "MethodError", "ModelError", "OperatingPoint",
+    "MPCController", "Method", "MethodError", "MismatchError", "ModelError", "OperatingPoint",
     "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",

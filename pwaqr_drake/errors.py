@@ -34,3 +34,8 @@ class OutsideDomainError(PwaqrValueError):
 class OptionError(PwaqrValueError):
     """An argument or option has an invalid value (a negative step count, an unknown
     policy name, a tolerance that is not positive, ...)."""
+
+
+class MismatchError(PwaqrValueError):
+    """A result is used with a system, costs or constraints other than the ones it
+    certifies (the message names what differs)."""

@@ -16,21 +16,13 @@ from .errors import CostError, ModelError, OutsideDomainError, ShapeError
 from .polyhedra import (INTERIOR_TOLERANCE, MEMBERSHIP_TOLERANCE, PolyhedronStack, contains,
                         inscribed_ball, whole_space)
 from .records import CompactRepr
+from .validation import as_array
 
 __all__ = ["MEMBERSHIP_TOLERANCE", "OUTSIDE", "PiecewiseAffineSystem", "Trajectory"]
 
 #: The mode recorded for a state outside the domain (or in no cell): see
 #: :meth:`PiecewiseAffineSystem.modes_of` and :class:`Trajectory`.
 OUTSIDE = -1
-
-
-def _as_matrix(value, shape, what):
-    array = np.asarray(value, dtype=float)
-    if array.shape != shape:
-        raise ShapeError(f"{what} must have shape {shape}; got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ModelError(f"{what} has non-finite entries")
-    return array
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -119,14 +111,14 @@ class PiecewiseAffineSystem:
         if first_b.ndim != 2:
             raise ShapeError(f"mode 0: B must be a 2-D (n, m) array; got {first_b.shape}")
         n, m = first_a.shape[0], first_b.shape[1]
-        self._A = tuple(_as_matrix(a, (n, n), f"mode {i}: A") for i, a in enumerate(A))
-        self._B = tuple(_as_matrix(b, (n, m), f"mode {i}: B") for i, b in enumerate(B))
+        self._A = tuple(as_array(a, (n, n), f"mode {i}: A") for i, a in enumerate(A))
+        self._B = tuple(as_array(b, (n, m), f"mode {i}: B") for i, b in enumerate(B))
         if c is None:
             c = [np.zeros(n)] * len(A)
         c = list(c)
         if len(c) != len(A):
             raise ShapeError(f"A lists {len(A)} modes but c lists {len(c)}")
-        self._c = tuple(_as_matrix(ci, (n,), f"mode {i}: c") for i, ci in enumerate(c))
+        self._c = tuple(as_array(ci, (n,), f"mode {i}: c") for i, ci in enumerate(c))
 
         if cells is None:
             if len(A) != 1:
@@ -141,8 +133,8 @@ class PiecewiseAffineSystem:
             if cell.ambient_dimension() != n:
                 raise ShapeError(
                     f"mode {i}: cell has ambient dimension {cell.ambient_dimension()}, expected {n}")
-            _as_matrix(cell.A(), (cell.A().shape[0], n), f"mode {i}: cell H")
-            _as_matrix(cell.b(), (cell.A().shape[0],), f"mode {i}: cell h")
+            as_array(cell.A(), (cell.A().shape[0], n), f"mode {i}: cell H")
+            as_array(cell.b(), (cell.A().shape[0],), f"mode {i}: cell h")
         self._cells = tuple(cells)
         if domain is None:
             domain = whole_space(n)
@@ -304,7 +296,7 @@ class PiecewiseAffineSystem:
         # The sum is finite for every finite x short of overflow; the exact test settles that.
         if i < 0 or (not self._lookup_rejects_non_finite and not math.isfinite(x.sum())
                      and not np.isfinite(x).all()):
-            _as_matrix(x, (self.num_states,), "state x")
+            as_array(x, (self.num_states,), "state x")
             where = "outside the domain" if i == -1 else "in no cell"
             raise OutsideDomainError(f"state {x} lies {where}")
         return i
@@ -324,7 +316,7 @@ class PiecewiseAffineSystem:
         if states.ndim != 2 or states.shape[1] != self.num_states:
             raise ShapeError(f"states must have shape (N, {self.num_states}); "
                              f"got {states.shape}")
-        _as_matrix(states, states.shape, "states")
+        as_array(states, states.shape, "states")
         inside = self._lookup.contains_many(states)
         modes = inside[:, :-1].argmax(axis=1)
         found = inside[:, :-1].any(axis=1) & inside[:, -1]
@@ -334,7 +326,7 @@ class PiecewiseAffineSystem:
         """Return ``A_i x + B_i u + c_i`` with ``i = mode_of(x)``."""
         i = self.mode_of(x)
         x = np.asarray(x, dtype=float)
-        u = _as_matrix(u, (self.num_inputs,), "input u")
+        u = as_array(u, (self.num_inputs,), "input u")
         return self._A[i] @ x + self._B[i] @ u + self._c[i]
 
     def per_mode_costs(self, Q, R) -> tuple:
@@ -360,8 +352,8 @@ class PiecewiseAffineSystem:
 
         Qs, Rs = [], []
         for i, (Qi, Ri) in enumerate(zip(expand(Q, "Q"), expand(R, "R"))):
-            Qi = _as_matrix(Qi, (n, n), f"mode {i}: Q")
-            Ri = _as_matrix(Ri, (m, m), f"mode {i}: R")
+            Qi = as_array(Qi, (n, n), f"mode {i}: Q")
+            Ri = as_array(Ri, (m, m), f"mode {i}: R")
             for name, M, strict in (("Q", Qi, False), ("R", Ri, True)):
                 scale = max(1.0, float(np.max(np.abs(M))))
                 if np.max(np.abs(M - M.T)) > 1e-12 * scale:

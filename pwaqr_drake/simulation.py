@@ -28,7 +28,8 @@ import numbers
 import numpy as np
 
 from .errors import OptionError, OutsideDomainError, ShapeError
-from .pwa import OUTSIDE, PiecewiseAffineSystem, Trajectory, _as_matrix
+from .pwa import OUTSIDE, PiecewiseAffineSystem, Trajectory
+from .validation import as_array
 
 #: The exit policies of :func:`simulate_closed_loop`.
 EXIT_POLICIES = ("raise", "stop", "inf")
@@ -89,7 +90,7 @@ def simulate_closed_loop(pwa: PiecewiseAffineSystem, policy, x0, steps: int, Q=N
         raise ShapeError("give both Q and R, or neither")
     Qs, Rs = pwa.per_mode_costs(Q, R) if Q is not None else (None, None)
     n, m = pwa.num_states, pwa.num_inputs
-    x = _as_matrix(x0, (n,), "initial state x0")
+    x = as_array(x0, (n,), "initial state x0")
     threshold = (None if stop_tolerance is None
                  else stop_tolerance * max(1.0, float(np.linalg.norm(x))))
     states, inputs, modes, stage = [x], [], [], []
@@ -110,7 +111,7 @@ def simulate_closed_loop(pwa: PiecewiseAffineSystem, policy, x0, steps: int, Q=N
             break
         if len(inputs) == steps:
             break
-        u = _as_matrix(policy(x), (m,), "policy output u")
+        u = as_array(policy(x), (m,), "policy output u")
         if Qs is not None:
             stage.append(float(x @ Qs[i] @ x + u @ Rs[i] @ u))
         x = pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i]

@@ -1,0 +1,101 @@
+"""Argument checks shared by the public entry points: one home for "what was expected".
+
+Every check either returns the value in its canonical type or raises a member of the
+:class:`~pwaqr_drake.errors.PwaqrValueError` family naming the argument, what was expected
+and what came. Nothing is silently reshaped or converted: a string is never read as a
+number, a boolean never as a count, a float never as an integer.
+"""
+
+import numbers
+
+import numpy as np
+
+from .errors import ModelError, OptionError, ShapeError
+
+__all__ = ["as_array", "flag", "integer", "real"]
+
+
+def _is_number(value) -> bool:
+    # bool is an int in Python; a flag passed where a number is expected is a mistake.
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def as_array(value, shape, what, *, finite=True) -> np.ndarray:
+    """``value`` as a float array of exactly ``shape``.
+
+    Raises
+    ------
+    ShapeError
+        The value is not numeric (strings, objects, ragged nesting) or its shape differs.
+    ModelError
+        ``finite`` and an entry is NaN or infinite.
+    """
+    try:
+        array = np.asarray(value)
+    except ValueError as error:  # ragged nesting
+        raise ShapeError(f"{what} must be numbers in an array of shape {shape}; {error}") from None
+    if array.dtype.kind not in "biuf":
+        raise ShapeError(f"{what} must be numbers in an array of shape {shape}; got entries of "
+                         f"type {array.dtype}")
+    array = array.astype(float)
+    if array.shape != tuple(shape):
+        raise ShapeError(f"{what} must have shape {tuple(shape)}; got {array.shape}")
+    if finite and not np.all(np.isfinite(array)):
+        raise ModelError(f"{what} has non-finite entries")
+    return array
+
+
+def real(value, what, *, lower=None, upper=None, strict=False, allow_inf=False) -> float:
+    """``value`` as a float, not NaN, finite unless ``allow_inf``, within ``[lower, upper]``
+    (``(lower, upper]`` when ``strict``).
+
+    Raises
+    ------
+    OptionError
+        The value is not a real number, is NaN, is infinite without ``allow_inf``, or lies
+        outside the bounds.
+    """
+    expected = "a real number"
+    if lower is not None:
+        expected += f" {'>' if strict else '>='} {lower}"
+    if upper is not None:
+        expected += f"{' and' if lower is not None else ''} <= {upper}"
+    if not _is_number(value) or np.isnan(value) or (not allow_inf and not np.isfinite(value)):
+        raise OptionError(f"{what} must be {'' if allow_inf else 'a finite '}"
+                          f"{expected.removeprefix('a ')}; got {value!r}")
+    number = float(value)
+    below = lower is not None and (number <= lower if strict else number < lower)
+    if below or (upper is not None and number > upper):
+        raise OptionError(f"{what} must be {expected}; got {value!r}")
+    return number
+
+
+def integer(value, what, *, minimum=None, maximum=None) -> int:
+    """``value`` as an int within ``[minimum, maximum]`` (integral numpy types accepted).
+
+    Raises
+    ------
+    OptionError
+        The value is not an integer (a float, a string, a boolean) or lies outside the bounds.
+    """
+    expected = "an integer" + (f" >= {minimum}" if minimum is not None else "") + (
+        f"{' and' if minimum is not None else ''} <= {maximum}" if maximum is not None else "")
+    if not isinstance(value, (numbers.Integral,)) or isinstance(value, (bool, np.bool_)):
+        raise OptionError(f"{what} must be {expected}; got {value!r}")
+    number = int(value)
+    if (minimum is not None and number < minimum) or (maximum is not None and number > maximum):
+        raise OptionError(f"{what} must be {expected}; got {value!r}")
+    return number
+
+
+def flag(value, what) -> bool:
+    """``value`` as a bool (Python or numpy booleans only).
+
+    Raises
+    ------
+    OptionError
+        Anything else, such as the string ``"no"`` (which Python would read as true).
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise OptionError(f"{what} must be True or False; got {value!r}")
+    return bool(value)

@@ -1,0 +1,55 @@
+"""The shared argument checks: each bad kind of value raises a typed error naming the argument."""
+
+import numpy as np
+import pytest
+
+from pwaqr_drake.errors import ModelError, OptionError, ShapeError
+from pwaqr_drake.validation import as_array, flag, integer, real
+
+
+def test_as_array_accepts_numbers_of_the_shape():
+    np.testing.assert_array_equal(as_array([[1, 2], [3, 4]], (2, 2), "A"), [[1.0, 2.0], [3.0, 4.0]])
+
+
+@pytest.mark.parametrize("value, error", [
+    ([[1, 2], [3]], ShapeError), ([["1", "2"], ["3", "4"]], ShapeError), ([1, 2, 3, 4], ShapeError),
+    ([[1, np.nan], [3, 4]], ModelError), ([[1, np.inf], [3, 4]], ModelError)])
+def test_as_array_refuses(value, error):
+    with pytest.raises(error, match="^A "):
+        as_array(value, (2, 2), "A")
+
+
+def test_as_array_may_allow_infinite_entries():
+    assert as_array([np.inf, -1.0], (2,), "bound", finite=False)[0] == np.inf
+
+
+@pytest.mark.parametrize("value", ["1.0", None, np.nan, np.inf, True, -1.0, 0.0])
+def test_real_refuses(value):
+    with pytest.raises(OptionError, match="level must be a"):
+        real(value, "level", lower=0.0, strict=True)
+
+
+def test_real_bounds_and_infinity():
+    assert real(np.float32(2.5), "t", lower=0.0, upper=3.0) == 2.5
+    assert real(np.inf, "t", lower=0.0, allow_inf=True) == np.inf
+    with pytest.raises(OptionError, match="<= 3"):
+        real(4, "t", upper=3.0)
+
+
+@pytest.mark.parametrize("value", [1.0, "3", True, -1, None])
+def test_integer_refuses(value):
+    with pytest.raises(OptionError, match="max_iterations must be an integer >= 0"):
+        integer(value, "max_iterations", minimum=0)
+
+
+def test_integer_accepts_numpy_integers():
+    assert integer(np.int64(3), "N", minimum=1, maximum=10) == 3
+    with pytest.raises(OptionError, match="<= 10"):
+        integer(20000, "N", minimum=1, maximum=10)
+
+
+@pytest.mark.parametrize("value", ["no", 0, 1, None])
+def test_flag_refuses(value):
+    with pytest.raises(OptionError, match="verbose must be True or False"):
+        flag(value, "verbose")
+    assert flag(np.bool_(True), "verbose") is True
