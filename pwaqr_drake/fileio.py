@@ -25,7 +25,9 @@ errors)::
     name: my system             # optional
 
 Every problem is reported as a :class:`SystemFileError` naming the file, the line and the
-key path (``modes[1].A``), and what was expected.
+key path (``modes[1].A``), and what was expected: a bad number by its row and column (or
+its entry in a vector), counted from 0 like the modes; an unknown key with the closest valid
+one. A file that cannot be read or written raises :class:`FileAccessError`.
 
 Result file
 -----------
@@ -34,7 +36,11 @@ JSON text with the package, Drake and numpy versions, the method, the solver rep
 certificate summary, the transition set, ``gamma``, and ``success``.
 """
 
+import difflib
 import json
+import re
+import tempfile
+import zipfile
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -52,6 +58,96 @@ from .records import CompactRepr
 
 class SystemFileError(PwaqrValueError):
     """A system or result file is malformed; the message names the file, line and key."""
+
+
+class FileAccessError(SystemFileError):
+    """A file cannot be read or written (missing, a folder, no permission); the command
+    line's exit status 3."""
+
+
+def check_readable(path, what="file") -> Path:
+    """``path`` as a :class:`~pathlib.Path` once it opens for reading.
+
+    Raises
+    ------
+    FileAccessError
+        Missing, a folder, or not readable.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as error:
+        raise FileAccessError(f"{path}: cannot read the {what}: {error.strerror}") from None
+    return path
+
+
+def check_writable(path, what="file") -> Path:
+    """``path`` once a file can be written there; its folder must exist (it is not created,
+    so that a mistyped folder is not silently made). Nothing is left behind.
+
+    Raises
+    ------
+    FileAccessError
+        The folder is missing, the path is a folder, or it is not writable.
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileAccessError(f"{path}: cannot write the {what}: the folder {path.parent} "
+                              "does not exist")
+    existed = path.exists()
+    try:
+        # Appending nothing to an existing file leaves it as it is.
+        with open(path, "ab"):
+            pass
+    except OSError as error:
+        raise FileAccessError(f"{path}: cannot write the {what}: {error.strerror}") from None
+    if not existed:
+        path.unlink()
+    return path
+
+
+def check_writable_folder(path, what="folder") -> Path:
+    """``path`` once it is a folder where files can be written, created (with its parents)
+    if missing.
+
+    Raises
+    ------
+    FileAccessError
+        It cannot be created (a file in the way, no permission) or is not writable.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        raise FileAccessError(f"{path}: cannot write the {what}: {error.strerror}") from None
+    return path
+
+
+def _shape_text(shape):
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + \
+        ("," if len(shape) == 1 else "") + ")"
+
+
+def _nested_shape(node):
+    """The shape of a rectangular nest of YAML sequences (``()`` for a scalar), or None."""
+    if not isinstance(node, yaml.SequenceNode):
+        return ()
+    shapes = {_nested_shape(child) for child in node.value}
+    if len(shapes) > 1 or None in shapes:
+        return None
+    return (len(node.value),) + (shapes.pop() if shapes else ())
+
+
+def _entry(index):
+    """Words for where an entry sits: ``entry 2`` of a vector, ``row 1, column 0`` of a matrix."""
+    return f"entry {index[0]}" if len(index) == 1 else f"row {index[0]}, column {index[1]}"
+
+
+#: A number written with a decimal comma (``0,9``).
+_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -84,16 +180,17 @@ class _Reader:
     """Walks a composed YAML node tree, reporting errors with file, line and key path."""
 
     def __init__(self, path):
-        self.path = Path(path)
+        self.path = check_readable(path, "system file")
+        self.constructor = yaml.constructor.SafeConstructor()   # YAML's own scalar types
         try:
             self.root = yaml.compose(self.path.read_text())
+        except UnicodeDecodeError:
+            raise SystemFileError(f"{self.path}: not a text (YAML/JSON) file") from None
         except yaml.YAMLError as error:
             mark = getattr(error, "problem_mark", None)
             line = f":{mark.line + 1}" if mark is not None else ""
             raise SystemFileError(f"{self.path}{line}: not valid YAML/JSON: "
                                   f"{getattr(error, 'problem', error)}") from None
-        except OSError as error:
-            raise SystemFileError(f"{self.path}: cannot read: {error.strerror}") from None
         if self.root is None:
             raise SystemFileError(f"{self.path}: the file is empty")
 
@@ -106,8 +203,10 @@ class _Reader:
         items = {}
         for key, value in node.value:
             if key.value not in allowed:
+                guess = difflib.get_close_matches(str(key.value), allowed, n=1)
+                hint = f"did you mean '{guess[0]}'? " if guess else ""
                 self.fail(key, f"{where}.{key.value}" if where else key.value,
-                          f"unknown key; allowed: {', '.join(allowed)}")
+                          f"unknown key; {hint}allowed: {', '.join(allowed)}")
             items[key.value] = value
         for key in required:
             if key not in items:
@@ -115,22 +214,76 @@ class _Reader:
         return items
 
     def array(self, node, where, shape):
-        value = yaml.safe_load(yaml.serialize(node))
-        try:
-            array = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            self.fail(node, where, f"expected numbers in an array of shape {shape}")
-        if array.shape != tuple(shape):
-            self.fail(node, where, f"expected shape {tuple(shape)}, got {array.shape}")
-        if not np.all(np.isfinite(array)):
-            self.fail(node, where, "entries must be finite")
+        """The array at ``node``: first its nesting against ``shape`` (None: any positive
+        length), naming the row that is too short or long, then each entry, naming its row
+        and column and the line it is on."""
+        actual = _nested_shape(node)
+        if actual is None:
+            self._ragged(node, where, shape)
+        if len(actual) != len(shape) or any(e is not None and e != a or a == 0
+                                            for e, a in zip(shape, actual)):
+            if isinstance(node, yaml.ScalarNode):
+                got = repr(node.value)
+            elif len(actual) == 1 and len(shape) == 2:
+                got = f"a flat list of {actual[0]} entries; write each row as a list"
+                width = shape[1] or 1
+                if actual[0] % width == 0:
+                    texts = [child.value for child in node.value]
+                    got += ", e.g. [" + ", ".join(
+                        "[" + ", ".join(texts[k:k + width]) + "]"
+                        for k in range(0, len(texts), width)) + "]"
+            else:
+                got = _shape_text(actual)
+            self.fail(node, where, f"expected shape {_shape_text(shape)}, got {got}")
+        array = np.empty(actual)
+        for index in np.ndindex(*actual):
+            entry = node
+            for k in index:
+                entry = entry.value[k]
+            array[index] = self._number(entry, where, index)
         return array
 
+    def _ragged(self, node, where, shape):
+        """Fail at the first row whose length differs from the expected one (or the first
+        row's); a row that is too long may hold a decimal comma, ``0,9`` reads as 0 and 9."""
+        rows = node.value
+        width = shape[1] if len(shape) == 2 and shape[1] is not None else None
+        for i, row in enumerate(rows):
+            if not isinstance(row, yaml.SequenceNode):
+                self.fail(row, where, f"row {i} is not a list (expected shape "
+                                      f"{_shape_text(shape)})")
+            width = len(row.value) if width is None else width
+            if len(row.value) != width:
+                count = len(row.value)
+                hint = (" (a decimal comma, if any, splits a number in two: write 0.9, "
+                        "not 0,9)" if count > width else "")
+                self.fail(row, where, f"row {i} has {count} entr{'y' if count == 1 else 'ies'}"
+                                      f", expected {width}{hint}")
+        self.fail(node, where, f"expected shape {_shape_text(shape)}: rows of numbers")
+
+    def _number(self, node, where, index):
+        """A finite float from one scalar entry."""
+        value = (self.constructor.construct_object(node) if isinstance(node, yaml.ScalarNode)
+                 else None)
+        if isinstance(value, str):
+            try:
+                # YAML 1.1 reads 1e-3 (no point) as text; Python's float reads it as a number.
+                value = float(value)
+            except ValueError:
+                pass
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            text = node.value if isinstance(node, yaml.ScalarNode) else "a nested list or mapping"
+            hint = (" (decimals are written with a point: 0.9)"
+                    if isinstance(value, str) and _DECIMAL_COMMA.fullmatch(value) else "")
+            self.fail(node, where, f"{_entry(index)}: {text!r} is not a number{hint}")
+        if not np.isfinite(value):
+            self.fail(node, where, f"{_entry(index)}: {node.value!r}: entries must be finite")
+        return float(value)
+
     def rows(self, node, where, columns):
-        value = yaml.safe_load(yaml.serialize(node))
-        if not isinstance(value, list) or not value:
+        if not isinstance(node, yaml.SequenceNode) or not node.value:
             self.fail(node, where, f"expected a non-empty list of rows of length {columns}")
-        return self.array(node, where, (len(value), columns))
+        return self.array(node, where, (len(node.value), columns))
 
     def polyhedron(self, node, where, n):
         items = self.mapping(node, where, ("H", "h", "E", "e", "lower", "upper"))
@@ -166,12 +319,10 @@ def load_system(path) -> SystemFile:
         reader.fail(modes_node, "modes", "expected a non-empty list of modes")
     first = reader.mapping(modes_node.value[0], "modes[0]", ("A", "B", "c", "cell", "Q", "R"),
                            required=("A", "B"))
-    A0 = yaml.safe_load(yaml.serialize(first["A"]))
-    n = len(A0) if isinstance(A0, list) else 0
-    B0 = yaml.safe_load(yaml.serialize(first["B"]))
-    m = len(B0[0]) if isinstance(B0, list) and B0 and isinstance(B0[0], list) else 0
-    if n == 0 or m == 0:
-        reader.fail(modes_node.value[0], "modes[0]", "A must be an n x n and B an n x m list of rows")
+    # The first mode fixes n and m; every matrix (this one's too) is then checked against them.
+    rows = first["A"].value if isinstance(first["A"], yaml.SequenceNode) else ()
+    n = reader.array(first["A"], "modes[0].A", (len(rows) or None,) * 2).shape[0]
+    m = reader.array(first["B"], "modes[0].B", (n, None)).shape[1]
     A, B, c, cells, Q, R = [], [], [], [], [], []
     for i, node in enumerate(modes_node.value):
         where = f"modes[{i}]"
@@ -300,14 +451,15 @@ def load_result(path) -> SavedResult:
     Raises
     ------
     SystemFileError
-        The file is not such a result.
+        The file is not such a result (:class:`FileAccessError`: it cannot be read).
     """
+    path = check_readable(path, "result file")
     try:
         with np.load(path, allow_pickle=False) as data:
             metadata = json.loads(str(data["metadata"]))
             count = sum(1 for key in data.files if key.startswith("K_"))
             arrays = {name: tuple(data[f"{name}_{i}"] for i in range(count))
                       for name in ("K", "P", "W", "Y")}
-    except (OSError, KeyError, ValueError) as error:
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as error:
         raise SystemFileError(f"{path}: not a pwaqr-drake result file ({error})") from None
     return SavedResult(metadata=metadata, **arrays)

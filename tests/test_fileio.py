@@ -96,7 +96,7 @@ def test_not_a_result_file(tmp_path):
      r":2: modes\[0\]: missing key 'cell'"),
     ("modes:\n  - A: [[1, 0], [0, 1]]\n    B: [[0], [1]]\n", r"costs: missing"),
     ("modes:\n  - A: [[1, 0], [0, x]]\n    B: [[0], [1]]\ncosts: {Q: [[1, 0], [0, 1]], R: [[1]]}\n",
-     r":2: modes\[0\]\.A: expected numbers"),
+     r":2: modes\[0\]\.A: row 1, column 1: 'x' is not a number"),
     ("modes:\n  - A: [[1, 0], [0, 1]]\n    B: [[0], [1]]\n    cell: {H: [[1, 0]]}\ncosts: {Q: [[1, 0], [0, 1]], R: [[1]]}\n",
      r":4: modes\[0\]\.cell: give both 'H' and 'h'"),
     ("modes:\n  - A: [[1, 0], [0, 1]]\n    B: [[0], [1]]\n    cell: {H: [[1, 0]], h: [1], lower: [0, 0], upper: [1, 1]}\ncosts: {Q: [[1, 0], [0, 1]], R: [[1]]}\n",
