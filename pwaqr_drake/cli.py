@@ -1,7 +1,16 @@
-"""The ``pwaqr-drake`` command line."""
+"""The ``pwaqr-drake`` command line.
+
+Exit status (:data:`EXIT_STATUS`): 0 certified or done, 1 not certified, 2 bad usage or
+input, 3 a file that cannot be read or written, 130 interrupted (Ctrl-C). Output paths are
+checked before any work, so that a long solve is never lost to a mistyped folder; a user
+error prints one line ``pwaqr-drake: error: ...`` and no traceback.
+"""
 
 import argparse
+import re
 import sys
+import textwrap
+from pathlib import Path
 
 
 def _reproduce(args):
@@ -18,6 +27,54 @@ def _vector(text):
         return [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}")
+
+
+#: Options whose value is a vector (:func:`_vector`), which may start with a minus sign.
+VECTOR_OPTIONS = ("--x0",)
+
+#: A negative number starts a value, not an option: ``-3,2``, ``-.5``.
+_NEGATIVE = re.compile(r"-\.?\d")
+
+
+def _attach_negative_vectors(argv):
+    """``--x0 -3,2`` as ``--x0=-3,2``: argparse reads a token that starts with ``-`` as an
+    option unless it is a single negative number, so ``-3,2`` would leave ``--x0`` without
+    its argument."""
+    joined, tokens = [], iter(argv)
+    for token in tokens:
+        if token == "--":       # everything after it is positional
+            joined += [token, *tokens]
+            break
+        if token in VECTOR_OPTIONS:
+            value = next(tokens, None)
+            if value is not None and _NEGATIVE.match(value):
+                joined.append(f"{token}={value}")
+            else:       # argparse reports a missing value itself
+                joined += [token] if value is None else [token, value]
+        else:
+            joined.append(token)
+    return joined
+
+
+def _image_path(text):
+    """A file name whose suffix matplotlib writes (else it would fail after the simulation)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if Path(text).suffix.lstrip(".").lower() not in kinds:
+        raise argparse.ArgumentTypeError(f"{text!r}: give an image file name ending in one of "
+                                         f"{', '.join('.' + kind for kind in kinds)}")
+    return text
+
+
+def _experiment(name):
+    from .errors import OptionError
+    from .reproduce import experiment_name
+
+    try:
+        return experiment_name(name)
+    except OptionError as error:
+        raise argparse.ArgumentTypeError(str(error))
 
 
 #: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
@@ -75,63 +132,143 @@ def _simulate(args):
     return 0
 
 
+#: The exit status of each outcome, as ``--help`` and the README state it.
+EXIT_STATUS = {
+    "certified or done": 0,
+    "not certified (synthesize)": 1,
+    "bad usage or input (a bad option, file content or value)": 2,
+    "a file that cannot be read or written": 3,
+    "interrupted (Ctrl-C; reproduce first writes the report of what finished)": 130,
+}
+
+_WIDTH = 79
+
+_EPILOG = "exit status:\n" + "\n".join(f"  {code:<3} {what}" for what, code in EXIT_STATUS.items())
+
+
+def _experiments_epilog():
+    from .reproduce import EXPERIMENTS
+
+    # Each experiment's summary paragraph, from the registry itself.
+    lines = [textwrap.fill(re.sub(r":\w+:`([^`]*)`", r"\1", " ".join(
+                               (function.__doc__ or "").split("\n\n")[0].split())),
+                           width=_WIDTH, initial_indent=f"  {name:<15} ",
+                           subsequent_indent=" " * 18)
+             for name, function in EXPERIMENTS.items()]
+    return "experiments (in the order they run):\n" + "\n".join(lines) + "\n\n" + _EPILOG
+
+
+def _wrapped(text):
+    """A description wrapped here, as the formatter keeps the epilogs' line breaks."""
+    return textwrap.fill(text, width=_WIDTH)
+
+
+def _x0_help():
+    from .methods import METHODS
+
+    needs = [name for name, method in METHODS.items() if method.needs_x0]
+    return (f"initial state, e.g. --x0 -4,-5 or --x0=-4,-5; required by {', '.join(needs)} "
+            "(their objective bounds the cost from it), refused by the other methods")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for the documentation and the tests)."""
+    """The argument parser (exposed for the documentation and the tests).
+
+    Each command records, as defaults, the options naming files it writes
+    (``output_files``: the folder must exist) and folders it writes into (``output_folders``:
+    created if missing); :func:`main` checks them before any work.
+    """
+    from .reproduce import EXPERIMENTS
+
+    formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
-        prog="pwaqr-drake",
-        description="Certified piecewise-linear controllers for piecewise-affine systems "
-                    "(Han & Tedrake, Humanoids 2017), on Drake.")
+        prog="pwaqr-drake", formatter_class=formatter, epilog=_EPILOG,
+        description=_wrapped("Certified piecewise-linear controllers for piecewise-affine "
+                             "systems (Han & Tedrake, Humanoids 2017), on Drake."))
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     reproduce = commands.add_parser(
         "reproduce", help="run every experiment of the paper and print our numbers beside its",
-        description="Run every experiment the package has; write report.md, results.json, "
-                    "figures and Meshcat recordings to --out; print the table.")
-    reproduce.add_argument("--out", default="results", help="output folder (default: results)")
+        formatter_class=formatter, epilog=_experiments_epilog(),
+        description=_wrapped("Run every experiment the package has; write report.md, "
+                             "results.json, figures and Meshcat recordings to --out; print the "
+                             "table. Ctrl-C writes the report of the experiments that finished."))
+    reproduce.add_argument("--out", default="results",
+                           help="output folder, created if missing (default: results)")
     reproduce.add_argument("--quick", action="store_true",
                            help="shorter sweeps (minutes instead of tens of minutes)")
-    reproduce.add_argument("--only", nargs="+", metavar="NAME",
-                           help="run only these experiments")
-    reproduce.set_defaults(run=_reproduce)
+    reproduce.add_argument("--only", nargs="+", metavar="NAME", type=_experiment,
+                           help=f"run only these experiments: {', '.join(EXPERIMENTS)}")
+    reproduce.set_defaults(run=_reproduce, output_files=(), output_folders=("out",))
 
     synthesize = commands.add_parser(
         "synthesize", help="synthesize a certified controller for a system file",
-        description="Read a PWA system from a YAML/JSON file (see pwaqr_drake.fileio), "
-                    "synthesize a PL controller, check its certificate, and write the result. "
-                    "Exit status 1 when the result is not certified.")
+        formatter_class=formatter, epilog=_EPILOG,
+        description=_wrapped("Read a PWA system from a YAML/JSON file (see pwaqr_drake.fileio), "
+                             "synthesize a PL controller, check its certificate, and write the "
+                             "result (also when it is not certified, with exit status 1)."))
     synthesize.add_argument("system", help="system file (.yaml, .yml or .json)")
     synthesize.add_argument("--method", default="SDP2", help="SDP1..SDP4, SDP1*..SDP4* or "
                             "stabilize (default: SDP2)")
-    synthesize.add_argument("--x0", type=_vector, help="initial state, e.g. --x0=-4,-5 "
-                            "(SDP1/SDP4 and starred)")
+    synthesize.add_argument(VECTOR_OPTIONS[0], type=_vector, help=_x0_help())
     synthesize.add_argument("--solver", help="clarabel (default: the PyPI build), drake-clarabel, "
                             "scs, csdp or mosek")
-    synthesize.add_argument("--out", default="result.npz", help="result file (default: result.npz)")
-    synthesize.set_defaults(run=_synthesize)
+    synthesize.add_argument("--out", default="result.npz",
+                            help="result file; its folder must exist (default: result.npz)")
+    synthesize.set_defaults(run=_synthesize, output_files=("out",), output_folders=())
 
     simulate = commands.add_parser(
         "simulate", help="simulate a saved controller on its system",
-        description="Simulate the closed loop of a saved result from --x0; print the cost, "
-                    "the certified bound and the modes visited.")
+        formatter_class=formatter, epilog=_EPILOG,
+        description=_wrapped("Simulate the closed loop of a saved result from --x0; print the "
+                             "cost, the certified bound and the modes visited."))
     simulate.add_argument("system", help="system file")
     simulate.add_argument("result", help="result file written by 'synthesize'")
-    simulate.add_argument("--x0", type=_vector, required=True,
-                          help="initial state, e.g. --x0=-4,-5 (use = before a minus sign)")
+    simulate.add_argument(VECTOR_OPTIONS[0], type=_vector, required=True,
+                          help="initial state, e.g. --x0 -4,-5 or --x0=-4,-5")
     simulate.add_argument("--steps", type=int, default=200, help="steps (default: 200)")
-    simulate.add_argument("--plot", help="write a PNG of the states and modes")
-    simulate.set_defaults(run=_simulate)
+    simulate.add_argument("--plot", type=_image_path, help="write a PNG of the states and modes; its folder must "
+                                         "exist")
+    simulate.set_defaults(run=_simulate, output_files=("plot",), output_folders=())
     return parser
 
 
+def _check_outputs(args):
+    """Every output path of the command writable, before any work (FileAccessError)."""
+    from .fileio import check_writable, check_writable_folder
+
+    for option in args.output_files:
+        if getattr(args, option) is not None:
+            check_writable(getattr(args, option), f"--{option} file")
+    for option in args.output_folders:
+        check_writable_folder(getattr(args, option), f"--{option} folder")
+
+
+def _fail(status, message):
+    print(f"pwaqr-drake: {message}", file=sys.stderr)
+    sys.exit(status)
+
+
 def main(argv=None) -> int:
-    """Entry point of the console script; bad input exits with status 2 and the reason."""
+    """Entry point of the console script; returns or exits with a status of
+    :data:`EXIT_STATUS`, a user error as one line on stderr."""
     from .errors import PwaqrValueError
+    from .fileio import FileAccessError
+    from .reproduce import ReproductionInterrupted
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_negative_vectors(sys.argv[1:] if argv is None else argv))
     try:
+        _check_outputs(args)
         return args.run(args)
+    except (FileAccessError, OSError) as error:
+        _fail(3, f"error: {error}")
     except PwaqrValueError as error:
-        parser.exit(2, f"pwaqr-drake: error: {error}\n")
+        _fail(2, f"error: {error}")
+    except ReproductionInterrupted as stop:
+        _fail(130, f"interrupted during {stop.experiment}; wrote the partial report of "
+                   f"{len(stop.finished)} finished experiment(s) to {stop.out_dir}/report.md")
+    except KeyboardInterrupt:
+        _fail(130, "interrupted")
 
 
 if __name__ == "__main__":

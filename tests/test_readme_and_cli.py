@@ -47,8 +47,8 @@ def test_cli_help_lists_the_commands_and_rejects_unknown_experiments(tmp_path):
     assert "reproduce" in help_text
     completed = subprocess.run([sys.executable, "-m", "pwaqr_drake.cli", "reproduce", "--out",
                                 str(tmp_path), "--only", "nonsense"], capture_output=True, text=True)
-    assert completed.returncode != 0
-    assert "unknown experiments ['nonsense']" in completed.stderr
+    assert completed.returncode == 2
+    assert "unknown experiment 'nonsense'" in completed.stderr
 
 
 def test_synthesize_shows_solver_progress_and_every_pass(tmp_path, capsys, monkeypatch):
