@@ -224,6 +224,8 @@ class _Reader:
                                             for e, a in zip(shape, actual)):
             if isinstance(node, yaml.ScalarNode):
                 got = repr(node.value)
+            elif isinstance(node, yaml.MappingNode):
+                got = "a mapping"
             elif len(actual) == 1 and len(shape) == 2:
                 got = f"a flat list of {actual[0]} entries; write each row as a list"
                 width = shape[1] or 1
@@ -246,9 +248,11 @@ class _Reader:
     def _ragged(self, node, where, shape):
         """Fail at the first row whose length differs from the expected one (or the first
         row's); a row that is too long may hold a decimal comma, ``0,9`` reads as 0 and 9."""
-        rows = node.value
+        if len(shape) == 1:
+            i = next(i for i, child in enumerate(node.value) if _nested_shape(child) != ())
+            self.fail(node.value[i], where, f"entry {i}: expected a number, got a list")
         width = shape[1] if len(shape) == 2 and shape[1] is not None else None
-        for i, row in enumerate(rows):
+        for i, row in enumerate(node.value):
             if not isinstance(row, yaml.SequenceNode):
                 self.fail(row, where, f"row {i} is not a list (expected shape "
                                       f"{_shape_text(shape)})")
@@ -276,9 +280,13 @@ class _Reader:
             hint = (" (decimals are written with a point: 0.9)"
                     if isinstance(value, str) and _DECIMAL_COMMA.fullmatch(value) else "")
             self.fail(node, where, f"{_entry(index)}: {text!r} is not a number{hint}")
-        if not np.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:   # an integer beyond the floats
+            number = np.inf
+        if not np.isfinite(number):
             self.fail(node, where, f"{_entry(index)}: {node.value!r}: entries must be finite")
-        return float(value)
+        return number
 
     def rows(self, node, where, columns):
         if not isinstance(node, yaml.SequenceNode) or not node.value:

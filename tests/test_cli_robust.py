@@ -198,6 +198,7 @@ def system_file(tmp_path, A="[[1, 0], [0, 1]]", B="[[0], [1]]", extra=""):
     ({"B": "[0, 1]"}, r":3: modes\[0\]\.B: expected shape \(2, any\), got a flat list of 2 entries; "
                       r"write each row as a list, e.g. \[\[0\], \[1\]\]"),
     ({"A": "[[1, 0], [0, 1]]\n    c: [0, true]"}, r":3: modes\[0\]\.c: entry 1: 'true' is not a number"),
+    ({"A": "[[1, 0], [0, 1]]\n    c: [0, [1]]"}, r":3: modes\[0\]\.c: entry 1: expected a number, got a list"),
     ({"A": "\n      - [1, 0]\n      - [0, .inf]"}, r":4: modes\[0\]\.A: row 1, column 1: '\.inf': entries must be finite"),
     ({"extra": "    cel: {lower: [-1, -1], upper: [1, 1]}\n"},
      r":4: modes\[0\]\.cel: unknown key; did you mean 'cell'\? allowed: A, B, c, cell, Q, R"),
