@@ -1,12 +1,26 @@
-"""Recording a Meshcat scene and exporting it as a standalone HTML file.
+"""Meshcat helpers: recordings as standalone HTML, a camera that frames a planar scene, and
+segments and arrows that follow a state.
 
 Meshcat keeps a recording as a ``MeshcatAnimation`` of the transforms and properties set while
 recording. ``PublishRecording`` sends it to the viewer and ``StaticHtml`` serializes the whole
 scene, the animation included, into one self-contained HTML page (the viewer inlined), which
 plays offline in a browser.
+
+A recording holds transforms and properties only, not geometry: a shape that moves with the
+state is created once with unit size and then posed and scaled every frame. A segment is a
+unit cylinder along its z axis (:func:`segment_pose`); an arrow is a shaft cylinder and a
+cone head (:func:`add_arrow`, :func:`draw_arrow`).
 """
 
 from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Cylinder, Meshcat, MeshcatCone
+from pydrake.math import RigidTransform, RotationMatrix
+
+#: The vertical field of view (degrees) of :func:`frame_xz_view`'s camera: narrow, so that
+#: the perspective barely distorts a planar scene.
+VIEW_FOV = 20.0
 
 
 def record_to_html(meshcat, run, path, frames_per_second=64.0):
@@ -39,3 +53,87 @@ def record_to_html(meshcat, run, path, frames_per_second=64.0):
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml(), encoding="utf-8")
     return path
+
+
+def frame_xz_view(meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
+                  min_aspect: float = 4.0 / 3.0) -> None:
+    """Point Meshcat's camera along +y at the rectangle ``[xmin, xmax] x [zmin, zmax]`` of the
+    x-z plane, centred in the view, and hide the background, grid and axes.
+
+    Meshcat's 2-D mode (``Set2dRenderMode``) is an orthographic camera whose left edge stays
+    put when the viewer's window is resized, so in a window wider than the box the scene sits
+    on the left. A perspective camera keeps its target in the centre for any window; with a
+    narrow field of view (:data:`VIEW_FOV`) it looks nearly orthographic.
+
+    Parameters
+    ----------
+    meshcat : pydrake.geometry.Meshcat
+    xmin, xmax, zmin, zmax : float
+        The rectangle to show (m).
+    min_aspect : float
+        The narrowest window (width / height) in which the whole width still shows.
+    """
+    height = max(zmax - zmin, (xmax - xmin) / min_aspect)
+    distance = 0.5 * height / np.tan(np.radians(0.5 * VIEW_FOV))
+    centre = np.array([0.5 * (xmin + xmax), 0.0, 0.5 * (zmin + zmax)])
+    meshcat.SetCamera(Meshcat.PerspectiveCamera(fov=VIEW_FOV, near=0.1 * distance,
+                                                far=10.0 * distance))
+    meshcat.SetCameraPose(centre - [0.0, distance, 0.0], centre)
+    for path in ("/Background", "/Grid", "/Axes"):
+        meshcat.SetProperty(path, "visible", False)
+
+
+def segment_pose(start: np.ndarray, end: np.ndarray) -> tuple[RigidTransform, float]:
+    """The pose and length that turn a unit cylinder along z, centred at its origin, into the
+    segment from ``start`` to ``end`` (3-vectors): its z axis along the segment, its origin at
+    the midpoint. A zero-length segment gets the identity rotation."""
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    length = float(np.linalg.norm(end - start))
+    rotation = (RotationMatrix.MakeFromOneVector((end - start) / length, 2) if length > 0
+                else RotationMatrix())
+    return RigidTransform(rotation, 0.5 * (start + end)), length
+
+
+def add_segment(meshcat, path: str, radius: float, rgba) -> None:
+    """A unit-length cylinder at ``path`` for :func:`draw_segment` to pose."""
+    meshcat.SetObject(path, Cylinder(radius, 1.0), rgba)
+
+
+def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> None:
+    """Pose the unit cylinder of :func:`add_segment` from ``start`` to ``end`` (at recording
+    ``time``)."""
+    stamp = {} if time is None else {"time_in_recording": time}
+    pose, length = segment_pose(start, end)
+    meshcat.SetTransform(path, pose, **stamp)
+    # A zero scale makes a singular matrix in three.js; a micrometre stands for zero.
+    meshcat.SetProperty(path, "scale", [1.0, 1.0, max(length, 1e-6)], **stamp)
+
+
+def add_arrow(meshcat, path: str, radius: float, head_length: float, rgba) -> None:
+    """An arrow at ``path`` (a shaft and a cone head of ``head_length`` and twice the shaft's
+    ``radius``) for :func:`draw_arrow` to pose."""
+    add_segment(meshcat, f"{path}/shaft", radius, rgba)
+    meshcat.SetObject(f"{path}/head", MeshcatCone(head_length, 2 * radius, 2 * radius), rgba)
+
+
+def draw_arrow(meshcat, path: str, start, vector, head_length: float,
+               time: float | None = None) -> None:
+    """Pose the arrow of :func:`add_arrow` from ``start`` along ``vector`` (3-vectors; the
+    arrow's length is ``|vector|``), at recording ``time``; a zero vector hides it.
+
+    ``head_length`` is the one given to :func:`add_arrow`: an arrow shorter than twice it
+    gets a head scaled down to half its length."""
+    stamp = {} if time is None else {"time_in_recording": time}
+    start, vector = np.asarray(start, dtype=float), np.asarray(vector, dtype=float)
+    length = float(np.linalg.norm(vector))
+    meshcat.SetProperty(path, "visible", length > 0, **stamp)
+    if length == 0:
+        return
+    direction = vector / length
+    head = min(head_length, 0.5 * length)
+    tip = start + vector
+    draw_segment(meshcat, f"{path}/shaft", start, tip - head * direction, time)
+    # The cone's point is at its origin and it opens along +z: point +z back along the arrow.
+    meshcat.SetTransform(f"{path}/head", RigidTransform(
+        RotationMatrix.MakeFromOneVector(-direction, 2), tip), **stamp)
+    meshcat.SetProperty(f"{path}/head", "scale", [head / head_length] * 3, **stamp)

@@ -209,9 +209,9 @@ def shown_push(ours, baseline) -> float:
 def record_push(law: PiecewiseAffineControlLaw, push: float, path,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
                 meshcat=None) -> Path:
-    """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML."""
+    """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML (the
+    visualizer frames the camera on the walls)."""
     meshcat = Meshcat() if meshcat is None else meshcat
-    meshcat.Set2dRenderMode(xmin=-0.8, xmax=0.8, ymin=-0.2, ymax=2.0)
     loop, plant, _, _ = build_push_recovery(law, params, meshcat)
     simulator = Simulator(loop.diagram)
     plant.SetState(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),

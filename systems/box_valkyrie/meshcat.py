@@ -1,18 +1,23 @@
 """Meshcat scene and matplotlib stills of the box Valkyrie (figs. 6 and 7).
 
-The scene is drawn in the x-z plane (Meshcat's y is the depth): the body box around the CoM,
-one sphere per limb point (p1 and p2 both shown; they coincide out of contact), the floor and
-the two walls, and one cylinder per limb in contact along its force ``k (p1 - p2)``, scaled
-to the force. :class:`BoxValkyrieVisualizer` is a System that sets the scene up in its
-initialization event and draws every time step; :func:`save_pose_sequence` draws the poses
-at fixed time stamps like fig. 6.
+The scene is drawn in the x-z plane (Meshcat's y is the depth), seen along +y by a camera that
+frames the floor and the two walls: the body box around the CoM, one limb segment from the CoM
+to each limb's p2 with a sphere at p2 (p1 drawn as a smaller black sphere; the two coincide
+out of contact), and one arrow per limb in contact along its force ``k (p1 - p2)``, scaled to
+the force (:data:`FORCE_SCALE`). :class:`BoxValkyrieVisualizer` is a System that sets the scene
+up in its initialization event and draws every time step; :func:`save_pose_sequence` draws the
+poses at fixed time stamps like fig. 6.
 """
 
 import matplotlib.pyplot as plt
 import numpy as np
-from pydrake.geometry import Box, Cylinder, Rgba, Sphere
-from pydrake.math import RigidTransform, RotationMatrix
+from matplotlib.lines import Line2D
+from pydrake.geometry import Box, Rgba, Sphere
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
+
+from pwaqr_drake.meshcat_tools import (add_arrow, add_segment, draw_arrow, draw_segment,
+                                       frame_xz_view)
 
 from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, PlantState,
                      limb_points)
@@ -20,14 +25,23 @@ from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, 
 #: Body box (width, height) around the CoM, and the limb sphere radius (m).
 BODY_SIZE = (0.3, 0.5)
 LIMB_RADIUS = 0.03
+#: Radius of a limb segment (m).
+SEGMENT_RADIUS = 0.015
 #: Metres of arrow per newton of contact force.
 FORCE_SCALE = 0.5e-3
+#: Shaft radius and head length of a force arrow (m).
+ARROW_RADIUS, ARROW_HEAD = 0.012, 0.06
 _FLOOR_Z = 0.0
-_BODY = Rgba(0.85, 0.2, 0.2, 1.0)
-_LIMB = Rgba(0.2, 0.3, 0.9, 1.0)
+# The body is red and the limbs blue (segments and p2 spheres), colours found nowhere else in
+# the scene, so a screenshot can be searched for the robot.
+_BODY = Rgba(0.85, 0.1, 0.1, 1.0)
+_LIMB = Rgba(0.1, 0.2, 0.9, 1.0)
 _P1 = Rgba(0.1, 0.1, 0.1, 1.0)
 _SURFACE = Rgba(0.6, 0.6, 0.6, 1.0)
 _FORCE = Rgba(0.1, 0.7, 0.1, 1.0)
+# Depth (Meshcat y) of each part; the camera looks along +y, so smaller is in front. The
+# segments run inside the body box (depth 0.2, centred at 0) and show outside it.
+_SEGMENT_Y, _P2_Y, _P1_Y, _FORCE_Y = 0.0, -0.05, -0.1, -0.12
 
 
 def _xz(x, z, y=0.0):
@@ -35,7 +49,7 @@ def _xz(x, z, y=0.0):
 
 
 def add_static_scene(meshcat, params: BoxValkyrieParameters) -> None:
-    """Floor and walls (the box the robot stands in)."""
+    """Floor and walls (the box the robot stands in), and a camera that frames them."""
     height = params.com_height + 0.8
     meshcat.SetObject("/box_valkyrie/floor", Box(2 * params.wall_x + 0.2, 0.4, 0.02), _SURFACE)
     meshcat.SetTransform("/box_valkyrie/floor", RigidTransform(_xz(0.0, _FLOOR_Z - 0.01)))
@@ -43,6 +57,9 @@ def add_static_scene(meshcat, params: BoxValkyrieParameters) -> None:
         meshcat.SetObject(f"/box_valkyrie/{name}", Box(0.02, 0.4, height), _SURFACE)
         meshcat.SetTransform(f"/box_valkyrie/{name}", RigidTransform(
             _xz(side * (params.wall_x + 0.01), 0.5 * height)))
+    margin = 0.15
+    frame_xz_view(meshcat, -params.wall_x - margin, params.wall_x + margin,
+                  _FLOOR_Z - margin, height + margin)
 
 
 class BoxValkyrieVisualizer(LeafSystem):
@@ -76,10 +93,10 @@ class BoxValkyrieVisualizer(LeafSystem):
         add_static_scene(meshcat, self._params)
         meshcat.SetObject("/box_valkyrie/body", Box(BODY_SIZE[0], 0.2, BODY_SIZE[1]), _BODY)
         for limb in LIMBS:
+            add_segment(meshcat, f"/box_valkyrie/{limb}/segment", SEGMENT_RADIUS, _LIMB)
             meshcat.SetObject(f"/box_valkyrie/{limb}/p2", Sphere(LIMB_RADIUS), _LIMB)
             meshcat.SetObject(f"/box_valkyrie/{limb}/p1", Sphere(0.6 * LIMB_RADIUS), _P1)
-            # A unit-length cylinder along z, scaled to the force in draw().
-            meshcat.SetObject(f"/box_valkyrie/{limb}/force", Cylinder(0.01, 1.0), _FORCE)
+            add_arrow(meshcat, f"/box_valkyrie/{limb}/force", ARROW_RADIUS, ARROW_HEAD, _FORCE)
 
     def draw(self, x: np.ndarray, time: float | None = None) -> None:
         """Set every transform for the plant state ``x`` (at recording ``time``)."""
@@ -89,20 +106,15 @@ class BoxValkyrieVisualizer(LeafSystem):
         meshcat.SetTransform("/box_valkyrie/body", RigidTransform(_xz(state.com_x, state.com_z)),
                              **stamp)
         for limb, (p1, p2) in zip(LIMBS, limb_points(x)):
-            meshcat.SetTransform(f"/box_valkyrie/{limb}/p2", RigidTransform(_xz(*p2, -0.05)),
+            draw_segment(meshcat, f"/box_valkyrie/{limb}/segment",
+                         _xz(state.com_x, state.com_z, _SEGMENT_Y), _xz(*p2, _SEGMENT_Y), time)
+            meshcat.SetTransform(f"/box_valkyrie/{limb}/p2", RigidTransform(_xz(*p2, _P2_Y)),
                                  **stamp)
-            meshcat.SetTransform(f"/box_valkyrie/{limb}/p1", RigidTransform(_xz(*p1, -0.1)),
+            meshcat.SetTransform(f"/box_valkyrie/{limb}/p1", RigidTransform(_xz(*p1, _P1_Y)),
                                  **stamp)
-            force = k * (p1 - p2)
-            length = FORCE_SCALE * np.linalg.norm(force)
-            # The force arrow starts at p1 and points along the force on the body.
-            # Out of contact the force is zero; any direction does for a zero-length arrow.
-            direction = _xz(*force) / np.linalg.norm(force) if length > 0 else _xz(0.0, 1.0)
-            rotation = RotationMatrix.MakeFromOneVector(direction, 2)
-            pose = RigidTransform(rotation, _xz(*p1, -0.1) + 0.5 * length * direction)
-            meshcat.SetTransform(f"/box_valkyrie/{limb}/force", pose, **stamp)
-            meshcat.SetProperty(f"/box_valkyrie/{limb}/force", "scale",
-                                [1.0, 1.0, max(length, 1e-6)], **stamp)
+            # The force on the body, drawn from p1 (zero, hence hidden, out of contact).
+            draw_arrow(meshcat, f"/box_valkyrie/{limb}/force", _xz(*p1, _FORCE_Y),
+                       FORCE_SCALE * k * _xz(*(p1 - p2)), ARROW_HEAD, time)
 
     def _initialize(self, context):
         self.add_scene()
@@ -112,12 +124,31 @@ class BoxValkyrieVisualizer(LeafSystem):
         self.draw(self._x_port.Eval(context), context.get_time())
 
 
-def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path,
-                       stamps=(0, 5, 10, 15, 20, 25)):
-    """Draw the poses of the plant states ``states`` (T, 20) at the given steps side by side
-    (fig. 6) and save a PNG at ``path``; returns ``path``."""
-    fig, axes = plt.subplots(1, len(stamps), figsize=(2.2 * len(stamps), 3.2), sharey=True)
-    for ax, step in zip(np.atleast_1d(axes), stamps):
+def describe_push(x0: np.ndarray) -> str:
+    """The push of a run from its initial plant state ``x0`` (the CoM velocity right after
+    the push) in words: speed and direction, e.g. ``"0.60 m/s to the right"``."""
+    state = PlantState(np.asarray(x0, dtype=float))
+    vx, vz = float(state.com_vx), float(state.com_vz)
+    speed = float(np.hypot(vx, vz))
+    if speed == 0:
+        return "no push"
+    if vz == 0:
+        return f"{speed:.2f} m/s to the {'right' if vx > 0 else 'left'}"
+    return f"{speed:.2f} m/s at {np.degrees(np.arctan2(vz, vx)):.0f} deg from +x"
+
+
+def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
+                         stamps=(0, 5, 10, 15, 20, 25), controller: str | None = None):
+    """The poses of the plant states ``states`` (T, 20) at the given steps side by side
+    (fig. 6), as a matplotlib Figure.
+
+    The title names the push (read from ``states[0]``, the state right after it) and the
+    ``controller`` when given; the legend below the panels gives the force arrows' scale
+    (:data:`FORCE_SCALE`)."""
+    newtons_per_cm = 0.01 / FORCE_SCALE
+    fig, axes = plt.subplots(1, len(stamps), figsize=(2.2 * len(stamps), 3.9), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, step in zip(axes, stamps):
         x = states[min(step, len(states) - 1)]
         com = x[PLANT_COM]
         ax.axhline(_FLOOR_Z, color="0.5")
@@ -131,12 +162,34 @@ def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path,
             ax.plot(*p1, ".", color="k")
             force = FORCE_SCALE * params.stiffness * (p1 - p2)
             if np.linalg.norm(force) > 0:
-                ax.arrow(*p1, *force, color="tab:green", width=0.005)
-        ax.set_title(f"step {step}")
+                # The head is part of the length, so that the arrow is to scale.
+                ax.arrow(*p1, *force, color="tab:green", width=0.005,
+                         length_includes_head=True)
+        ax.set_title(f"t = {step * params.time_step:.2f} s (step {step})", fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlim(-params.wall_x - 0.1, params.wall_x + 0.1)
         ax.set_ylim(-0.1, params.com_height + 0.6)
-    fig.tight_layout()
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("z (m)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color="tab:red", alpha=0.6),
+               Line2D([], [], color="tab:blue", marker="o", lw=1),
+               Line2D([], [], color="k", marker=".", lw=0),
+               Line2D([], [], color="tab:green", lw=2), Line2D([], [], color="0.5")]
+    labels = ["body", "limb (to p2)", "p1 (on the surface)",
+              f"contact force on the body, 1 cm = {newtons_per_cm:.0f} N", "floor and walls"]
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8,
+               frameon=False)
+    by = "" if controller is None else f", controller {controller}"
+    fig.suptitle(f"Box Valkyrie: push {describe_push(states[0])}{by}")
+    # Room at the bottom for the legend, which then covers no panel.
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return fig
+
+
+def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path,
+                       stamps=(0, 5, 10, 15, 20, 25), controller: str | None = None):
+    """Save :func:`pose_sequence_figure` as a PNG at ``path``; returns ``path``."""
+    fig = pose_sequence_figure(params, states, stamps, controller)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

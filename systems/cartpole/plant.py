@@ -3,7 +3,8 @@
 The state is ``[x, theta, xdot, thetadot]`` with ``theta = pi`` upright; the input is the
 horizontal force on the cart. The continuous ``MultibodyPlant`` runs under a PWA control law
 through a zero-order hold (:func:`build_nonlinear_closed_loop`), optionally drawn by Drake's
-``MeshcatVisualizer`` and recorded to HTML (:func:`record_meshcat_html`).
+``MeshcatVisualizer`` and recorded to HTML (:func:`record_meshcat_html`) on the rail of
+:mod:`.meshcat`.
 """
 
 from pathlib import Path
@@ -20,6 +21,8 @@ from pwaqr_drake.drake_systems import (ClosedLoop, OperatingPoint, PiecewiseLine
                                        build_closed_loop)
 from pwaqr_drake.meshcat_tools import record_to_html
 
+from .meshcat import add_track_scene
+
 #: Drake's bundled cart-pole, with exactly the parameters of Table I.
 SDF_URL = "package://drake/examples/multibody/cart_pole/cart_pole.sdf"
 #: The zero-order-hold period of the paper (Table I).
@@ -31,9 +34,6 @@ UPRIGHT_INPUT = np.zeros(1)
 
 #: A pole beyond this angle from the upright has fallen (a simulation may stop there).
 FALLEN_ANGLE = np.pi / 2
-
-#: 2-D Meshcat view box ``(xmin, xmax, ymin, ymax)`` in metres.
-VIEW_BOX = (-2.5, 2.5, -1.0, 1.0)
 
 
 def make_plant() -> MultibodyPlant:
@@ -88,7 +88,8 @@ def has_fallen(x: np.ndarray) -> bool:
 
 def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path,
                         duration: float = 5.0, meshcat=None) -> Path:
-    """Simulate the nonlinear closed loop from ``x0`` in Meshcat (2-D) and save it as HTML.
+    """Simulate the nonlinear closed loop from ``x0`` in Meshcat, on its rail seen from the
+    side (:func:`~.meshcat.add_track_scene`), and save it as HTML.
 
     Parameters
     ----------
@@ -103,8 +104,7 @@ def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path,
         A new one (a local server) when omitted.
     """
     meshcat = Meshcat() if meshcat is None else meshcat
-    xmin, xmax, ymin, ymax = VIEW_BOX
-    meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
+    add_track_scene(meshcat)
     closed_loop = build_nonlinear_closed_loop(law, meshcat=meshcat)
     simulator = Simulator(closed_loop.diagram)
     closed_loop.set_initial_state(simulator.get_mutable_context(), x0)
