@@ -300,7 +300,7 @@ def run(out_dir, quick: bool = True,
     show = shown_push(sdp_runs, lqr_runs) or float(pushes[0])
     shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
-                               stamps=POSE_STAMPS)
+                               stamps=POSE_STAMPS, controller="SDP2*")
     html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params)
     outcome = BoxValkyrieResult(
         quick=bool(quick), num_plant_states=NUM_PLANT_STATES, num_states=NUM_STATES,
