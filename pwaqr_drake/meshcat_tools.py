@@ -18,6 +18,8 @@ import numpy as np
 from pydrake.geometry import Cylinder, Meshcat, MeshcatCone
 from pydrake.math import RigidTransform, RotationMatrix
 
+from .validation import as_array, real
+
 #: The vertical field of view (degrees) of :func:`frame_xz_view`'s camera: narrow, so that
 #: the perspective barely distorts a planar scene.
 VIEW_FOV = 20.0
@@ -72,7 +74,17 @@ def frame_xz_view(meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
         The rectangle to show (m).
     min_aspect : float
         The narrowest window (width / height) in which the whole width still shows.
+
+    Raises
+    ------
+    OptionError
+        A bound is not a finite number, ``xmax <= xmin``, ``zmax <= zmin`` or
+        ``min_aspect <= 0``.
     """
+    xmin, zmin = real(xmin, "xmin"), real(zmin, "zmin")
+    xmax = real(xmax, "xmax", lower=xmin, strict=True)
+    zmax = real(zmax, "zmax", lower=zmin, strict=True)
+    min_aspect = real(min_aspect, "min_aspect", lower=0.0, strict=True)
     height = max(zmax - zmin, (xmax - xmin) / min_aspect)
     distance = 0.5 * height / np.tan(np.radians(0.5 * VIEW_FOV))
     centre = np.array([0.5 * (xmin + xmax), 0.0, 0.5 * (zmin + zmax)])
@@ -86,23 +98,35 @@ def frame_xz_view(meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
 def segment_pose(start: np.ndarray, end: np.ndarray) -> tuple[RigidTransform, float]:
     """The pose and length that turn a unit cylinder along z, centred at its origin, into the
     segment from ``start`` to ``end`` (3-vectors): its z axis along the segment, its origin at
-    the midpoint. A zero-length segment gets the identity rotation."""
-    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    the midpoint. A zero-length segment gets the identity rotation.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``start`` or ``end`` is not a finite 3-vector.
+    """
+    start, end = as_array(start, (3,), "segment start"), as_array(end, (3,), "segment end")
     length = float(np.linalg.norm(end - start))
     rotation = (RotationMatrix.MakeFromOneVector((end - start) / length, 2) if length > 0
                 else RotationMatrix())
     return RigidTransform(rotation, 0.5 * (start + end)), length
 
 
+def _stamp(time):
+    # The keyword that puts a frame in Meshcat's recording at ``time`` (none: set now).
+    return {} if time is None else {"time_in_recording": real(time, "time", lower=0.0)}
+
+
 def add_segment(meshcat, path: str, radius: float, rgba) -> None:
-    """A unit-length cylinder at ``path`` for :func:`draw_segment` to pose."""
-    meshcat.SetObject(path, Cylinder(radius, 1.0), rgba)
+    """A unit-length cylinder of ``radius`` (> 0) at ``path`` for :func:`draw_segment` to
+    pose."""
+    meshcat.SetObject(path, Cylinder(real(radius, "radius", lower=0.0, strict=True), 1.0), rgba)
 
 
 def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> None:
     """Pose the unit cylinder of :func:`add_segment` from ``start`` to ``end`` (at recording
-    ``time``)."""
-    stamp = {} if time is None else {"time_in_recording": time}
+    ``time`` >= 0)."""
+    stamp = _stamp(time)
     pose, length = segment_pose(start, end)
     meshcat.SetTransform(path, pose, **stamp)
     # A zero scale makes a singular matrix in three.js; a micrometre stands for zero.
@@ -111,8 +135,9 @@ def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> N
 
 def add_arrow(meshcat, path: str, radius: float, head_length: float, rgba) -> None:
     """An arrow at ``path`` (a shaft and a cone head of ``head_length`` and twice the shaft's
-    ``radius``) for :func:`draw_arrow` to pose."""
+    ``radius``, both > 0) for :func:`draw_arrow` to pose."""
     add_segment(meshcat, f"{path}/shaft", radius, rgba)
+    head_length = real(head_length, "head_length", lower=0.0, strict=True)
     meshcat.SetObject(f"{path}/head", MeshcatCone(head_length, 2 * radius, 2 * radius), rgba)
 
 
@@ -123,8 +148,9 @@ def draw_arrow(meshcat, path: str, start, vector, head_length: float,
 
     ``head_length`` is the one given to :func:`add_arrow`: an arrow shorter than twice it
     gets a head scaled down to half its length."""
-    stamp = {} if time is None else {"time_in_recording": time}
-    start, vector = np.asarray(start, dtype=float), np.asarray(vector, dtype=float)
+    stamp = _stamp(time)
+    start, vector = as_array(start, (3,), "arrow start"), as_array(vector, (3,), "arrow vector")
+    head_length = real(head_length, "head_length", lower=0.0, strict=True)
     length = float(np.linalg.norm(vector))
     meshcat.SetProperty(path, "visible", length > 0, **stamp)
     if length == 0:

@@ -15,7 +15,8 @@ from pydrake.geometry import Meshcat
 
 from pwaqr_drake.experiments import cartpole as cartpole_experiment
 from pwaqr_drake.experiments.box_valkyrie import no_contact_lqr, record_push, simulate_push
-from pwaqr_drake.meshcat_tools import segment_pose
+from pwaqr_drake.errors import ModelError, OptionError, ShapeError
+from pwaqr_drake.meshcat_tools import draw_arrow, frame_xz_view, segment_pose
 from pwaqr_drake.systems import box_valkyrie as bv
 from pwaqr_drake.systems import cartpole
 from pwaqr_drake.systems.box_valkyrie.meshcat import (ARROW_HEAD, FORCE_SCALE,
@@ -191,3 +192,28 @@ def test_describe_push(velocity, words):
     x0, _ = bv.equilibrium(PARAMS)
     bv.PlantState(x0).com_vx, bv.PlantState(x0).com_vz = velocity
     assert bv.meshcat.describe_push(x0) == words
+
+
+@pytest.mark.parametrize("call, error, words", [
+    (lambda m: frame_xz_view(m, 1.0, 1.0, 0.0, 1.0), OptionError, "xmax"),
+    (lambda m: frame_xz_view(m, -1.0, 1.0, 0.0, float("nan")), OptionError, "zmax"),
+    (lambda m: frame_xz_view(m, -1.0, 1.0, 0.0, 1.0, min_aspect=0.0), OptionError,
+     "min_aspect"),
+    (lambda m: segment_pose([0.0, 0.0], [1.0, 0.0, 0.0]), ShapeError, "segment start"),
+    (lambda m: draw_arrow(m, "/a", np.zeros(3), [0, np.inf, 0], 0.1), ModelError,
+     "arrow vector"),
+    (lambda m: draw_arrow(m, "/a", np.zeros(3), np.ones(3), 0.1, time=-1.0), OptionError,
+     "time"),
+    (lambda m: pose_sequence_figure(PARAMS, np.zeros((3, 19))), ShapeError, "plant states"),
+    (lambda m: pose_sequence_figure(PARAMS, np.zeros((3, 20)), stamps=(0, -1)), OptionError,
+     "pose stamp"),
+    (lambda m: bv.meshcat.describe_push(np.zeros(12)), ShapeError, "x0"),
+])
+def test_bad_input_raises_a_typed_error_naming_the_argument(meshcat, call, error, words):
+    with pytest.raises(error, match=words):
+        call(meshcat)
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return Meshcat()

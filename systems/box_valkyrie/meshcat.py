@@ -16,8 +16,10 @@ from pydrake.geometry import Box, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
+from pwaqr_drake.errors import OptionError
 from pwaqr_drake.meshcat_tools import (add_arrow, add_segment, draw_arrow, draw_segment,
                                        frame_xz_view)
+from pwaqr_drake.validation import as_array, integer
 
 from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, PlantState,
                      limb_points)
@@ -126,8 +128,14 @@ class BoxValkyrieVisualizer(LeafSystem):
 
 def describe_push(x0: np.ndarray) -> str:
     """The push of a run from its initial plant state ``x0`` (the CoM velocity right after
-    the push) in words: speed and direction, e.g. ``"0.60 m/s to the right"``."""
-    state = PlantState(np.asarray(x0, dtype=float))
+    the push) in words: speed and direction, e.g. ``"0.60 m/s to the right"``.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``x0`` is not a finite plant state (20,).
+    """
+    state = PlantState(as_array(x0, (NUM_PLANT_STATES,), "initial plant state x0"))
     vx, vz = float(state.com_vx), float(state.com_vz)
     speed = float(np.hypot(vx, vz))
     if speed == 0:
@@ -144,7 +152,21 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
 
     The title names the push (read from ``states[0]``, the state right after it) and the
     ``controller`` when given; the legend below the panels gives the force arrows' scale
-    (:data:`FORCE_SCALE`)."""
+    (:data:`FORCE_SCALE`). A stamp past the last state shows the last state.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``states`` is not a finite (T, 20) array with T >= 1.
+    OptionError
+        A stamp is not an integer >= 0, there is none, or ``controller`` is not a string.
+    """
+    states = as_array(states, (max(len(states), 1), NUM_PLANT_STATES), "plant states")
+    stamps = [integer(step, "pose stamp", minimum=0) for step in stamps]
+    if not stamps:
+        raise OptionError("stamps must name at least one step; got none")
+    if controller is not None and not isinstance(controller, str):
+        raise OptionError(f"controller must be a name (str) or None; got {controller!r}")
     newtons_per_cm = 0.01 / FORCE_SCALE
     fig, axes = plt.subplots(1, len(stamps), figsize=(2.2 * len(stamps), 3.9), sharey=True)
     axes = np.atleast_1d(axes)
