@@ -68,8 +68,9 @@ class BoxValkyrieVisualizer(LeafSystem):
     """Draws the plant state on Meshcat at every time step (stamped with the time, so that
     a recording replays it).
 
-    The scene (walls, body, limb points, force arrows) is created in the initialization
-    event, so building a Diagram draws nothing until a Simulator initializes it.
+    The scene (walls, camera, body, limb segments and points, force arrows) is created in the
+    initialization event, so building a Diagram draws nothing until a Simulator initializes
+    it.
 
     Ports
     -----
