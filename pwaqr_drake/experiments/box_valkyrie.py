@@ -209,9 +209,9 @@ def shown_push(ours, baseline) -> float:
 def record_push(law: PiecewiseAffineControlLaw, push: float, path,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
                 meshcat=None) -> Path:
-    """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML."""
+    """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML (the
+    visualizer frames the camera on the walls)."""
     meshcat = Meshcat() if meshcat is None else meshcat
-    meshcat.Set2dRenderMode(xmin=-0.8, xmax=0.8, ymin=-0.2, ymax=2.0)
     loop, plant, _, _ = build_push_recovery(law, params, meshcat)
     simulator = Simulator(loop.diagram)
     plant.SetState(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
@@ -300,7 +300,7 @@ def run(out_dir, quick: bool = True,
     show = shown_push(sdp_runs, lqr_runs) or float(pushes[0])
     shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
-                               stamps=POSE_STAMPS)
+                               stamps=POSE_STAMPS, controller="SDP2*")
     html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params)
     outcome = BoxValkyrieResult(
         quick=bool(quick), num_plant_states=NUM_PLANT_STATES, num_states=NUM_STATES,
