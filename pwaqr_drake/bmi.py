@@ -37,6 +37,7 @@ from .certificate import (Certificate, CertificateOptions, _sample_cell, certifi
                           certify, lyapunov_matrix)
 from .control import PiecewiseAffineControlLaw
 from .errors import MethodError, OptionError, OutsideDomainError, ShapeError
+from .fingerprint import Fingerprint, check_result
 from .lmi import AffineBlockMatrix, MatrixVariable
 from .polyhedra import violated_rows
 from .pwa import PiecewiseAffineSystem
@@ -168,6 +169,8 @@ class PWASynthesisResult(CompactRepr):
     message : str
     law : PiecewiseAffineControlLaw or None
         The certified control law; None unless ``success``.
+    fingerprint : Fingerprint
+        The system and costs this result certifies (:mod:`pwaqr_drake.fingerprint`).
     """
 
     K: tuple
@@ -187,6 +190,7 @@ class PWASynthesisResult(CompactRepr):
     success: bool
     message: str
     law: PiecewiseAffineControlLaw | None
+    fingerprint: Fingerprint | None = None
 
     controller = renamed_attribute("controller", "law")
 
@@ -766,6 +770,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
     if getattr(start, "law", None) is None:
         raise MethodError("start must be a certified PLSynthesisResult "
                           f"({getattr(start, 'message', type(start).__name__)})")
+    check_result(start, pwa, what="start")
 
     s = pwa.num_modes
     K, b = list(start.law.K), [np.zeros(pwa.num_inputs)] * s
@@ -781,7 +786,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
                 transitions=transitions, slabs=slabs, facets=facets, sprocedure={},
                 objective_points=points, iterations=tuple(log), start=start,
                 solve_time=elapsed, certificate=None, success=False, message=message,
-                law=None)
+                law=None, fingerprint=Fingerprint.of(pwa, Q, R))
         law = PiecewiseAffineControlLaw(pwa, K, b)
         certificate = certify_pwa(pwa, Q, R, law, P, q, r, transitions, sprocedure, facets,
                                   checks, settings.certificate)
@@ -791,7 +796,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=Non
             slabs=slabs, facets=facets, sprocedure=sprocedure, objective_points=points,
             iterations=tuple(log), start=start, solve_time=elapsed, certificate=certificate,
             success=success, message=f"{message}; {certificate.summary()}",
-            law=law if success else None)
+            law=law if success else None, fingerprint=Fingerprint.of(pwa, Q, R))
 
     sprocedure = None
     # The gains the last successful V-step certified (restored if a later V-step fails).

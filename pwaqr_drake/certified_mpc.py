@@ -61,6 +61,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from .control import lqr
 from .errors import MethodError, ModelError, ShapeError
+from .fingerprint import check_result
 from .mpc import MPCSolveError, bounds_polyhedron, maximal_invariant_set
 from .polyhedra import contains
 from .records import CompactRepr
@@ -240,10 +241,13 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
     MethodError
         The result is not certified, or certifies no cost, or ``level`` exceeds the
         invariant level.
+    MismatchError
+        The result certifies another system (:mod:`pwaqr_drake.fingerprint`).
     """
     if not getattr(result, "success", False) or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
                           f"one with message {getattr(result, 'message', '?')!r}")
+    check_result(result, pwa, what="certified_terminal: the result")
     method = getattr(result, "method", "PWA (29)")
     if method in _UNCERTIFIED_COST:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
@@ -357,7 +361,9 @@ class CertifiedMPC:
     horizon : int
         ``N`` (1..3 is the intended use; the enumeration grows as ``s^N``).
     Q, R : array_like or sequence of array_like
-        Stage costs of (12), shared or per mode.
+        Stage costs of (12), shared or per mode: the ones every result certifies (its
+        decrease condition with this stage cost is what makes ``J_N`` decrease); other
+        costs raise ``MismatchError``.
     input_bounds : (lower, upper) or HPolyhedron, optional
         ``U``.
     level : "invariant", float or None
@@ -376,6 +382,9 @@ class CertifiedMPC:
         Bad horizon.
     MethodError
         The result is not certified (:func:`certified_terminal`), or too many sequences.
+    MismatchError
+        A result certifies another system, or other ``Q``, ``R``
+        (:mod:`pwaqr_drake.fingerprint`).
     """
 
     def __init__(self, pwa, result, horizon, Q, R, input_bounds=None, level="invariant",
@@ -385,6 +394,8 @@ class CertifiedMPC:
         self.pwa, self.horizon = pwa, int(horizon)
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         results = list(result) if isinstance(result, (list, tuple)) else [result]
+        for k, each in enumerate(results):
+            check_result(each, pwa, self.Q, self.R, what=f"CertifiedMPC: result {k}")
         self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
                                                   "invariant" if level is None else level)
                                for r in results)

@@ -54,6 +54,7 @@ def _simulate(args):
 
     system = load_system(args.system)
     saved = load_result(args.result)
+    saved.check(system.pwa, system.Q, system.R)  # the bound printed below is for these
     law = saved.control_law(system.pwa)
     trajectory = system.pwa.simulate(args.x0, law, args.steps, system.Q, system.R)
     print(f"cost over {args.steps} steps: {trajectory.cost:.6g}")

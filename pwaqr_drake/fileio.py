@@ -31,7 +31,10 @@ Result file
 -----------
 ``numpy.savez`` of ``K_i``, ``P_i``, ``W_i``, ``Y_i`` (per mode ``i``) and ``metadata``, a
 JSON text with the package, Drake and numpy versions, the method, the solver report, the
-certificate summary, the transition set, ``gamma``, and ``success``.
+certificate summary, the transition set, ``gamma``, ``success`` and the result's
+fingerprint (:mod:`pwaqr_drake.fingerprint`): the saved law and bound are handed out only
+for the system (and costs) it certifies. A file written before fingerprints were stored is
+refused for use (synthesize it again); its metadata still loads.
 """
 
 import json
@@ -45,6 +48,7 @@ from pydrake.geometry.optimization import HPolyhedron
 
 from .control import PiecewiseAffineControlLaw
 from .errors import PwaqrValueError
+from .fingerprint import Fingerprint
 from .polyhedra import box, cell_from_geq
 from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
@@ -251,6 +255,8 @@ class SavedResult(CompactRepr):
     K, P, W, Y : tuple of ndarray
     metadata : dict
         Versions, method, solver report, certificate summary, transitions, gamma, success.
+    fingerprint : Fingerprint or None
+        What the result certifies; None in a file written before fingerprints were stored.
     """
 
     K: tuple
@@ -258,17 +264,38 @@ class SavedResult(CompactRepr):
     W: tuple
     Y: tuple
     metadata: dict
+    fingerprint: Fingerprint | None = None
+
+    def check(self, pwa: PiecewiseAffineSystem, Q=None, R=None) -> None:
+        """Refuse ``pwa`` (and ``Q``, ``R`` when given) unless the saved result certifies them.
+
+        Raises
+        ------
+        MismatchError
+            Naming what differs (:meth:`~pwaqr_drake.fingerprint.Fingerprint.check`).
+        SystemFileError
+            The file records no fingerprint (written by an older version).
+        """
+        if self.fingerprint is None:
+            raise SystemFileError(
+                f"the saved result (pwaqr-drake {self.metadata.get('pwaqr_drake')}) records no "
+                "fingerprint of the system and costs it certifies; synthesize it again")
+        self.fingerprint.check(pwa, Q, R, what="the saved result")
 
     def control_law(self, pwa: PiecewiseAffineSystem) -> PiecewiseAffineControlLaw:
-        """The saved gains as a :class:`~pwaqr_drake.PiecewiseAffineControlLaw` on ``pwa``."""
+        """The saved gains as a :class:`~pwaqr_drake.PiecewiseAffineControlLaw` on ``pwa``,
+        which must be the system the result certifies (:meth:`check`)."""
         if not self.metadata.get("success"):
             raise SystemFileError(
                 f"the saved {self.metadata.get('method')} result is not certified: "
                 f"{self.metadata.get('message')}")
+        self.check(pwa)
         return PiecewiseAffineControlLaw(pwa, self.K)
 
     def cost_bound(self, pwa: PiecewiseAffineSystem, x0) -> float:
-        """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``."""
+        """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``, on the system the result
+        certifies (:meth:`check`); a bound on the cost (12) with the synthesis' ``Q``, ``R``."""
+        self.check(pwa)
         x0 = np.asarray(x0, dtype=float)
         return float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
 
@@ -287,6 +314,7 @@ def save_result(path, result) -> None:
             "worst_sample": result.certificate.worst_sample,
             "tolerance": result.certificate.tolerance,
             "failures": list(result.certificate.failures)},
+        "fingerprint": None if result.fingerprint is None else result.fingerprint.to_json(),
     }
     arrays = {f"{name}_{i}": value for name in ("K", "P", "W", "Y")
               for i, value in enumerate(getattr(result, name))}
@@ -310,4 +338,9 @@ def load_result(path) -> SavedResult:
                       for name in ("K", "P", "W", "Y")}
     except (OSError, KeyError, ValueError) as error:
         raise SystemFileError(f"{path}: not a pwaqr-drake result file ({error})") from None
-    return SavedResult(metadata=metadata, **arrays)
+    stored = metadata.get("fingerprint")
+    try:
+        fingerprint = None if stored is None else Fingerprint.from_json(stored)
+    except (AttributeError, TypeError, ValueError) as error:
+        raise SystemFileError(f"{path}: the result's fingerprint is malformed ({error})") from None
+    return SavedResult(metadata=metadata, fingerprint=fingerprint, **arrays)

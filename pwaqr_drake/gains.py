@@ -36,6 +36,7 @@ from .cells import automatic_slabs, reachable_transitions, validate_slabs
 from .certificate import DEFAULT_TOLERANCE, Certificate, certify
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
+from .fingerprint import Fingerprint
 from .lmi import AffineBlockMatrix, MatrixVariable
 from .records import CompactRepr
 from .solvers import SolveReport, make_options, make_solver, solver_status
@@ -68,6 +69,8 @@ class GainCertificateResult(CompactRepr):
     message : str
     law : PiecewiseAffineControlLaw or None
         The certified law; None unless ``success``.
+    fingerprint : Fingerprint
+        The system and costs this result certifies (:mod:`pwaqr_drake.fingerprint`).
     """
 
     K: tuple
@@ -83,6 +86,7 @@ class GainCertificateResult(CompactRepr):
     success: bool
     message: str
     law: PiecewiseAffineControlLaw | None
+    fingerprint: Fingerprint | None = None
 
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
@@ -120,6 +124,8 @@ class LocalSynthesisResult(CompactRepr):
     message : str
     law : PiecewiseAffineControlLaw or None
         The certified law; None unless ``success``.
+    fingerprint : Fingerprint
+        The system and costs this result certifies (:mod:`pwaqr_drake.fingerprint`).
     """
 
     method: str
@@ -141,6 +147,7 @@ class LocalSynthesisResult(CompactRepr):
     success: bool
     message: str
     law: PiecewiseAffineControlLaw | None
+    fingerprint: Fingerprint | None = None
 
     def cost_bound(self, x0):
         """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
@@ -373,14 +380,15 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         return GainCertificateResult(
             K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
-            message=_unsolved_message(report), law=None)
+            message=_unsolved_message(report), law=None,
+            fingerprint=Fingerprint.of(pwa, context.Q, context.R))
     certificate, success, message = context.judge(law, P, multipliers, report, tolerance,
                                                   samples_per_cell, seed)
     return GainCertificateResult(
         K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
         certificate=certificate, success=success, message=message,
-        law=law if success else None)
+        law=law if success else None, fingerprint=Fingerprint.of(pwa, context.Q, context.R))
 
 
 def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0):
@@ -615,7 +623,8 @@ def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions
             objective="trace" if x0 is None else "x0", bound=context.bound(P) if P else None,
             history=tuple(history), iterations=iterations, converged=converged,
             discounts=discounts, report=report, certificate=certificate, success=success,
-            message=message, law=law if success else None)
+            message=message, law=law if success else None,
+            fingerprint=Fingerprint.of(pwa, context.Q, context.R))
 
     if P is None:
         reason = _unsolved_message(report)

@@ -27,6 +27,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from .cells import _maximize, _region, bounding_box
 from .errors import MethodError, ModelError, OutsideDomainError, ShapeError
+from .fingerprint import check_result
 from .lmi import AffineBlockMatrix
 from .methods import Method
 from .records import CompactRepr
@@ -590,6 +591,9 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
         The result carries no certified controller.
     ShapeError, ModelError
         Bad constraints (:meth:`RegionConstraints.from_arguments`).
+    MismatchError
+        ``result`` certifies another system, or was synthesized with gaps that ``gaps``
+        lacks (:mod:`pwaqr_drake.fingerprint`).
     """
     if getattr(result, "law", None) is None:
         raise MethodError("the result carries no certified controller: "
@@ -599,6 +603,7 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
     gaps = check_gaps(pwa, gaps)
+    check_result(result, pwa, gaps=gaps, what="certified_region: the result")
     return region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
                              dataclasses.replace(constraints, gaps=gaps), gaps)
 

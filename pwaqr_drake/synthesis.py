@@ -60,6 +60,7 @@ from .certificate import DEFAULT_TOLERANCE, Certificate, certify
 from .conic import ConicResult
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
+from .fingerprint import Fingerprint
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
 from .pwa import PiecewiseAffineSystem
@@ -126,6 +127,9 @@ class PLSynthesisResult:
     region : CertifiedRegion or None
         With ``input_bounds``, ``state_constraints`` or ``must_contain``: the certified region
         of :mod:`pwaqr_drake.region` under those constraints, checked after the solve.
+    fingerprint : Fingerprint
+        The system, the costs (none for ``"stabilize"``) and the constraints and gaps this
+        result certifies (:mod:`pwaqr_drake.fingerprint`); consumers refuse other ones.
     """
 
     method: str
@@ -146,6 +150,7 @@ class PLSynthesisResult:
     message: str
     law: PiecewiseAffineControlLaw | None
     region: CertifiedRegion | None = None
+    fingerprint: Fingerprint | None = None
 
     def __repr__(self) -> str:
         return (f"PLSynthesisResult(method={self.method!r}, success={self.success}, "
@@ -796,7 +801,15 @@ class _Problem:
             method=self.method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
             transitions=self.transitions, slabs=self.slabs, multipliers={}, margin=None,
             report=report, certificate=None, recentred=False, gains_refined=False,
-            success=False, message=message, law=None)
+            success=False, message=message, law=None, fingerprint=self.fingerprint())
+
+    def fingerprint(self) -> Fingerprint:
+        """What a result of this problem certifies: the system, the costs where the method
+        certifies one, the constraints and the gaps."""
+        costs = (self.Q, self.R) if self.method.certifies_cost else (None, None)
+        c = self.constraints
+        return Fingerprint.of(self.pwa, *costs, input_bounds=(c.input_lower, c.input_upper),
+                              state_constraints=(c.G, c.g), gaps=self.gaps)
 
     def certified(self, solved, recentred, refine, tolerance, samples_per_cell, seed
                   ) -> PLSynthesisResult:
@@ -864,7 +877,7 @@ class _Problem:
             transitions=self.transitions, slabs=self.slabs, multipliers=multipliers,
             margin=solved.margin, report=report, certificate=certificate, recentred=recentred,
             gains_refined=gains_refined, success=success, message=message,
-            law=law if success else None, region=region)
+            law=law if success else None, region=region, fingerprint=self.fingerprint())
 
 
 @dataclass(frozen=True, eq=False)
