@@ -105,6 +105,17 @@ def test_other_results_and_objects_without_a_fingerprint(sdp2):
         certified_region(Bare(), pwa)
 
 
+def test_an_experiment_that_takes_the_system_apart_refuses_other_costs():
+    from pwaqr_drake.experiments.contact_walls import sample_record
+    from pwaqr_drake.systems import spring_wall
+
+    pwa = spring_wall.make_system()
+    other = synthesize_pl(pwa, 2 * spring_wall.Q, spring_wall.R, method="SDP2*")
+    assert other.success
+    with pytest.raises(MismatchError, match="Q of mode 0 differs; Q of mode 1 differs"):
+        sample_record(pwa, spring_wall, other, np.zeros((1, 2)))
+
+
 def test_fewer_gaps_than_the_synthesis_had_are_refused():
     # The synthesis of test_gap_rows_keep_successors_out_of_a_gap: certified with the gap.
     pwa, gap = gapped_line(0.9)

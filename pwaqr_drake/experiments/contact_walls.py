@@ -18,6 +18,7 @@ import numpy as np
 
 from pwaqr_drake.cells import automatic_slabs
 from pwaqr_drake.evaluation import ClosedLoopRuns, initial_states_in_domain, run_closed_loop
+from pwaqr_drake.fingerprint import check_result
 from pwaqr_drake.methods import get_method
 from pwaqr_drake.pwa import PiecewiseAffineSystem
 from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
@@ -169,7 +170,9 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
 
 def sample_record(pwa: PiecewiseAffineSystem, module: ModuleType, result: PLSynthesisResult,
                   states: np.ndarray) -> SampleRecord:
-    """SDP2* (``result``) from every state of ``states``."""
+    """SDP2* (``result``, which must certify ``pwa`` and ``module.Q``, ``module.R``) from
+    every state of ``states``."""
+    check_result(result, pwa, module.Q, module.R, what="sample_record: the result")
     runs = run_closed_loop(pwa, result.law, states, STEPS, module.Q, module.R)
     bounds = np.array([result.cost_bound(x0) for x0 in states])
     return SampleRecord(count=len(states), converged=int(runs.converged(CONVERGED).sum()),
