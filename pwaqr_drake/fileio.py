@@ -341,6 +341,6 @@ def load_result(path) -> SavedResult:
     stored = metadata.get("fingerprint")
     try:
         fingerprint = None if stored is None else Fingerprint.from_json(stored)
-    except (AttributeError, TypeError, ValueError) as error:
+    except ValueError as error:
         raise SystemFileError(f"{path}: the result's fingerprint is malformed ({error})") from None
     return SavedResult(metadata=metadata, fingerprint=fingerprint, **arrays)

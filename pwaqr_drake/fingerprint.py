@@ -15,7 +15,7 @@ JSON metadata (:mod:`pwaqr_drake.fileio`).
 """
 
 import hashlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -174,13 +174,31 @@ class Fingerprint:
 
         Raises
         ------
-        KeyError, TypeError, ValueError
+        ValueError
             ``data`` is not such a dict (the caller names the file).
         """
         def frozen(value):
             return tuple(frozen(v) for v in value) if isinstance(value, list) else value
 
-        return cls(**{key: frozen(value) for key, value in data.items()})
+        def digests(value, count=None):
+            return (isinstance(value, tuple) and all(isinstance(v, str) for v in value)
+                    and (count is None or len(value) == count))
+
+        names = [f.name for f in fields(cls)]
+        if not isinstance(data, dict) or sorted(data) != sorted(names):
+            raise ValueError(f"expected a mapping with the keys {', '.join(names)}")
+        read = cls(**{key: frozen(value) for key, value in data.items()})
+        sizes = (read.num_modes, read.num_states, read.num_inputs)
+        if not (all(isinstance(v, int) and not isinstance(v, bool) for v in sizes)
+                and isinstance(read.modes, tuple) and len(read.modes) == read.num_modes
+                and all(digests(mode, len(MODE_PARTS)) for mode in read.modes)
+                and digests(read.domain, 2)
+                and all(v is None or digests(v, read.num_modes) for v in (read.Q, read.R))
+                and all(v is None or isinstance(v, str)
+                        for v in (read.input_bounds, read.state_constraints))
+                and (read.gaps is None or digests(read.gaps))):
+            raise ValueError("its entries are not the digests of a fingerprint")
+        return read
 
     def __repr__(self) -> str:
         costs = "no cost" if self.Q is None else "Q, R"

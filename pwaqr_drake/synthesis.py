@@ -60,7 +60,7 @@ from .certificate import DEFAULT_TOLERANCE, Certificate, certify
 from .conic import ConicResult
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
-from .fingerprint import Fingerprint
+from .fingerprint import Fingerprint, check_result
 from .lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import METHODS, Method, get_method
 from .pwa import PiecewiseAffineSystem
@@ -650,7 +650,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         (:func:`pwaqr_drake.region.add_constraint_lmis`). Without them the cells are taken
         to cover the domain.
     multipliers_from : PLSynthesisResult, optional
-        A previous result on the same system (e.g. with a smaller state to contain) whose
+        A previous result on the same system (``MismatchError`` otherwise) (e.g. with a smaller state to contain) whose
         ``(W, Y)`` gives the cell multipliers of the *first* pass
         (:func:`pwaqr_drake.region.cell_multipliers`; without it the first pass imposes every
         constraint row on the whole ellipsoid of each piece). This is continuation: a
@@ -789,6 +789,7 @@ class _Problem:
                                  f"({m}, {n})")
             if not _is_positive_definite(w):
                 raise ModelError(f"multipliers_from: W of mode {i} is not positive definite")
+        check_result(result, self.pwa, what="multipliers_from")
         return cell_multipliers(self.pwa, self.constraints, W, Y, self.level)
 
     def formulation(self, T, constraints=None) -> _Formulation:

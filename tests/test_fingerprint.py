@@ -99,6 +99,12 @@ def test_other_results_and_objects_without_a_fingerprint(sdp2):
     with pytest.raises(MismatchError, match="mode 0: A differs"):
         synthesize_pwa(scaled(pwa, 1.2), bm.Q, bm.R, start=result, max_iterations=1)
 
+    seed = synthesize_pl(scaled(pwa, 0.9), bm.Q, bm.R, method="SDP4", x0=np.ones(2),
+                         input_bounds=bm.INPUT_BOUNDS)
+    assert seed.success
+    with pytest.raises(MismatchError, match="multipliers_from certifies other data: mode 0"):
+        bm.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=seed)
+
     class Bare:  # a law, P and transitions, but nothing that says for which system
         law, P, transitions, success, method = result.law, result.P, result.transitions, True, "x"
     with pytest.raises(MismatchError, match="records no fingerprint"):
@@ -148,7 +154,7 @@ def test_a_saved_result_refuses_another_system(tmp_path, sdp2):
     assert saved.cost_bound(bm.make_system(), [1.0, 1.0]) == result.cost_bound([1.0, 1.0])
 
 
-def test_a_result_file_without_a_fingerprint_is_refused(tmp_path, sdp2):
+def test_a_result_file_without_a_fingerprint_or_with_a_broken_one_is_refused(tmp_path, sdp2):
     pwa, result = sdp2
     save_result(tmp_path / "r.npz", result)
     with np.load(tmp_path / "r.npz") as data:
@@ -160,6 +166,11 @@ def test_a_result_file_without_a_fingerprint_is_refused(tmp_path, sdp2):
     assert old.metadata["method"] == "SDP2" and old.fingerprint is None
     with pytest.raises(SystemFileError, match="records no fingerprint"):
         old.control_law(pwa)
+    for broken in ({"num_modes": 2}, dict(result.fingerprint.to_json(), modes=[["x"]] * 2)):
+        metadata["fingerprint"] = broken
+        np.savez(tmp_path / "broken.npz", metadata=json.dumps(metadata), **arrays)
+        with pytest.raises(SystemFileError, match="fingerprint is malformed"):
+            load_result(tmp_path / "broken.npz")
 
 
 def test_the_same_system_reloaded_is_accepted(tmp_path):
