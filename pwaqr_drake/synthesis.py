@@ -650,8 +650,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         (:func:`pwaqr_drake.region.add_constraint_lmis`). Without them the cells are taken
         to cover the domain.
     multipliers_from : PLSynthesisResult, optional
-        A previous result on the same system (``MismatchError`` otherwise) (e.g. with a smaller state to contain) whose
-        ``(W, Y)`` gives the cell multipliers of the *first* pass
+        A previous result on the same system (``MismatchError`` otherwise; e.g. with a
+        smaller state to contain) whose ``(W, Y)`` gives the cell multipliers of the *first* pass
         (:func:`pwaqr_drake.region.cell_multipliers`; without it the first pass imposes every
         constraint row on the whole ellipsoid of each piece). This is continuation: a
         sequence of growing constraint sets, each seeded by the last certified solution,
