@@ -165,7 +165,8 @@ class Fingerprint:
             raise MismatchError(f"{what} certifies other data: {'; '.join(differences)}")
 
     def to_json(self) -> dict:
-        """A dict of JSON types (lists for tuples), read back by :meth:`from_json`."""
+        """A dict that ``json.dumps`` writes (tuples become lists), read back by
+        :meth:`from_json`."""
         return asdict(self)
 
     @classmethod
