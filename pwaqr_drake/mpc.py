@@ -27,11 +27,12 @@ Both need a *bounded* state set (``state_bounds``, or a bounded domain of the PW
 big-M needs it for the constants, the hull for ``delta_ki = 0`` to force ``xi_ki = 0``. The
 inputs need bounds only when they are split per mode (mode-dependent ``B_i`` or ``R_i``).
 
-Solvers are pluggable (:data:`SOLVERS`): Drake's ``MixedIntegerBranchAndBound`` (always
-available; it solves one QP relaxation per node with Clarabel or OSQP), SCIP through
-``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy`` (the pip wheel carries
-a size-limited licence; a full licence is picked up as usual), and MOSEK through Drake when
-licensed. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`,
+Solvers are pluggable (:data:`SOLVERS`): the branch and bound of
+:mod:`pwaqr_drake.mode_branch_and_bound` (always available; one Drake QP per node with Clarabel
+or OSQP), SCIP through ``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy``
+(the pip wheel carries a size-limited licence; a full licence is picked up as usual), and MOSEK
+through Drake when licensed. The default ``"auto"`` takes the first of :data:`AUTO_ORDER`
+that is installed and licensed for the model, and says which ran. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`,
 :data:`DEFAULT_GAP`); a solve stopped by a limit with a plan in hand returns it
 (``success=True``) with ``optimal=False`` and the proven gap. The reported ``cost`` is
 re-evaluated from the returned plan (inputs and modes, re-simulated from ``x_0``), not read
@@ -53,29 +54,31 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MixedIntegerBranchAndBound,
-                             MosekSolver, OsqpSolver, SolutionResult, SolverOptions)
+from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MosekSolver, OsqpSolver,
+                             SolverOptions)
 from pydrake.symbolic import Variable
 
 from .cells import bounding_box, support
-from .errors import CostError, MethodError, ModelError, OutsideDomainError, ShapeError
+from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
+                     ShapeError)
+from .mode_branch_and_bound import DEFAULT_MAX_NODES, ModeBranchAndBound
 from .polyhedra import contains
 from .records import CompactRepr
+from .validation import as_array, flag, integer, real
 
-#: The mixed-integer solvers :class:`HybridMPC` accepts.
-SOLVERS = ("bnb", "scip", "gurobi", "mosek")
+#: The mixed-integer solvers :class:`HybridMPC` accepts; ``"auto"`` takes the first of
+#: :data:`AUTO_ORDER` that is installed and licensed for the model.
+SOLVERS = ("auto", "bnb", "scip", "gurobi", "mosek")
+#: The order in which ``solver="auto"`` tries the back ends.
+AUTO_ORDER = ("gurobi", "scip", "bnb")
 #: The QP solvers that Drake's branch and bound may use for its relaxations.
 RELAXATION_SOLVERS = {"clarabel": ClarabelSolver, "osqp": OsqpSolver}
 #: The two mixed-integer formulations of the mode logic (module docstring).
 FORMULATIONS = ("big-M", "convex-hull")
-#: Seconds a solve may take (SCIP, Gurobi, MOSEK) before it returns its best plan.
+#: Seconds a solve may take before it returns its best plan.
 DEFAULT_TIME_LIMIT = 30.0
-#: Relative gap (upper - lower) / |upper| at which SCIP, Gurobi and MOSEK stop and report
-#: ``optimal``; Drake's branch and bound has its own, fixed at 1e-2 in its C++.
+#: Relative gap (upper - lower) / |upper| at which a back end stops and reports ``optimal``.
 DEFAULT_GAP = 1e-6
-#: Nodes Drake's branch and bound may explore (it has no time limit); at the limit its best
-#: plan is returned with ``optimal=False``.
-DEFAULT_MAX_NODES = 2000
 #: Gurobi's error code for a model beyond its size-limited (pip wheel) licence.
 _GUROBI_SIZE_LIMIT = 10010
 
@@ -114,6 +117,10 @@ class MPCSolution(CompactRepr):
         Wall-clock seconds of the whole online step (updating ``x0`` in the program and
         solving), i.e. what a controller would pay per control step.
     solver : str
+        The back end that ran (with ``solver="auto"``, the one picked).
+    solver_note : str
+        Why that back end ran when it is not the one asked for (``solver="auto"``: which were
+        skipped and why, e.g. Gurobi's size-limited licence); empty otherwise.
     """
 
     x0: np.ndarray
@@ -127,6 +134,7 @@ class MPCSolution(CompactRepr):
     gap: float
     solve_time: float
     solver: str
+    solver_note: str = ""
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -255,29 +263,37 @@ class HybridMPC:
         bounded, so this is required when the domain is unbounded.
     formulation : {"convex-hull", "big-M"}
         The hull is the default: its relaxation is at least as tight.
-    solver : {"bnb", "scip", "gurobi", "mosek"}
-        ``"bnb"`` is Drake's ``MixedIntegerBranchAndBound``; ``"scip"`` needs ``pyscipopt``,
-        ``"gurobi"`` needs ``gurobipy``.
+    solver : {"auto", "bnb", "scip", "gurobi", "mosek"}
+        ``"auto"`` (the default) takes the first of :data:`AUTO_ORDER` (Gurobi, SCIP, the
+        branch and bound) that is installed and licensed; when Gurobi's size-limited licence
+        refuses the model at the first solve, the next one takes over. The back end that ran
+        is :attr:`solver`, and each :class:`MPCSolution` names it (``solver``, and why in
+        ``solver_note``). ``"bnb"`` is the branch and bound of
+        :mod:`pwaqr_drake.mode_branch_and_bound` over Drake QPs (always available);
+        ``"scip"`` needs ``pyscipopt``, ``"gurobi"`` needs ``gurobipy``.
     relaxation_solver : {"clarabel", "osqp"}
-        The QP solver of the branch-and-bound relaxations (``solver="bnb"`` only).
+        The QP solver of the branch-and-bound relaxations (``"bnb"`` only).
     time_limit : float
-        Seconds per solve (SCIP, Gurobi, MOSEK); Drake's branch and bound is limited by
-        ``DEFAULT_MAX_NODES`` nodes instead.
+        Seconds per solve (every back end).
     gap : float
-        Relative optimality gap at which SCIP, Gurobi and MOSEK stop.
+        Relative optimality gap at which the back end stops.
     warm_start : bool
         In :meth:`control`, start SCIP and Gurobi from the shifted previous plan.
     solver_options : dict, optional
         SCIP parameters (e.g. ``{"limits/nodes": 100}``), Gurobi parameters, Drake options
-        for MOSEK, or fields of ``MixedIntegerBranchAndBound.Options``
-        (``max_explored_nodes``); they override the limits above.
+        for MOSEK, or the branch and bound's ``max_explored_nodes`` and
+        ``integrality_tolerance``; they override the limits above. They need an explicit
+        ``solver`` (their names are the back end's).
 
     Raises
     ------
     ShapeError
-        Bad horizon, bounds or terminal cost shape.
+        Bad bounds or terminal cost shape, or non-numeric bounds.
+    OptionError
+        ``horizon`` not a positive integer, ``time_limit`` not a positive number, ``gap`` not
+        in ``[0, 1)``, ``warm_start`` not a boolean.
     CostError
-        ``Q``, ``R`` or ``terminal_cost`` not symmetric PSD (``R`` PD).
+        ``Q``, ``R`` or ``terminal_cost`` not finite, symmetric PSD (``R`` PD).
     ModelError
         ``X`` is unbounded, or the inputs must be split per mode and ``U`` is missing or
         unbounded.
@@ -287,11 +303,10 @@ class HybridMPC:
     """
 
     def __init__(self, pwa, horizon, Q, R, terminal_cost=None, input_bounds=None,
-                 state_bounds=None, formulation="convex-hull", solver="bnb",
+                 state_bounds=None, formulation="convex-hull", solver="auto",
                  relaxation_solver="clarabel", solver_options=None, terminal_set=None,
                  time_limit=DEFAULT_TIME_LIMIT, gap=DEFAULT_GAP, warm_start=True):
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ShapeError(f"horizon must be a positive integer; got {horizon!r}")
+        horizon = integer(horizon, "horizon", minimum=1)
         if formulation not in FORMULATIONS:
             raise MethodError(f"unknown formulation {formulation!r}; choose one of "
                               f"{', '.join(FORMULATIONS)}")
@@ -302,7 +317,8 @@ class HybridMPC:
                               f"{', '.join(RELAXATION_SOLVERS)}")
         n, m = pwa.num_states, pwa.num_inputs
         self.pwa, self.horizon, self.formulation = pwa, int(horizon), formulation
-        self.solver, self.relaxation_solver = solver, relaxation_solver
+        self.requested_solver, self.solver = solver, solver
+        self.relaxation_solver = relaxation_solver
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         self.terminal_cost = (np.zeros((n, n)) if terminal_cost is None
                               else _psd(terminal_cost, (n, n), "terminal_cost"))
@@ -312,9 +328,14 @@ class HybridMPC:
             raise ShapeError(f"terminal_set must live in R^{n}; got dimension "
                              f"{terminal_set.ambient_dimension()}")
         self.terminal_set = terminal_set
-        if not (float(time_limit) > 0 and 0 <= float(gap) < 1):
-            raise MethodError(f"need time_limit > 0 and 0 <= gap < 1; got {time_limit}, {gap}")
-        self.time_limit, self.gap, self.warm_start = float(time_limit), float(gap), warm_start
+        self.time_limit = real(time_limit, "time_limit", lower=0.0, strict=True)
+        self.gap = real(gap, "gap", lower=0.0)
+        if self.gap >= 1.0:
+            raise OptionError(f"gap must be a real number >= 0 and < 1; got {gap!r}")
+        self.warm_start = flag(warm_start, "warm_start")
+        if solver == "auto" and solver_options:
+            raise MethodError(f"solver_options {sorted(solver_options)} are named by one back "
+                              f"end: give solver= (one of {', '.join(SOLVERS[1:])}) with them")
         self._previous = None
 
         domain = pwa.domain
@@ -362,7 +383,30 @@ class HybridMPC:
             self.cell_big_m.append(np.array(
                 [max(0.0, support(self.G, self.g, row) - hr) for row, hr in zip(H, h)]))
         self._build()
-        self._backend = _make_backend(self, solver, solver_options)
+        self._candidates = list(AUTO_ORDER if solver == "auto" else (solver,))
+        self._solver_options, self.solver_note = solver_options, ""
+        self._backend = self._next_backend()
+
+    def _next_backend(self, reason=None):
+        """The first back end of the remaining candidates that starts (``solver="auto"``);
+        ``reason`` says why the previous one was dropped. A single requested back end
+        raises its MethodError."""
+        notes = [self.solver_note] if self.solver_note else []
+        if reason:
+            notes.append(reason)
+        while self._candidates:
+            name = self._candidates.pop(0)
+            try:
+                backend = _make_backend(self, name, self._solver_options)
+            except MethodError as error:
+                if self.requested_solver != "auto":
+                    raise
+                notes.append(f"{name} skipped: {error}")
+                continue
+            self.solver = name
+            self.solver_note = "; ".join(notes)
+            return backend
+        raise MethodError("no MIQP back end could start: " + "; ".join(notes))
 
     @property
     def num_binaries(self):
@@ -507,21 +551,31 @@ class HybridMPC:
         first = (np.array(self.modes) == self.pwa.mode_of(x0)).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
         guess = None if initial_plan is None else self._plan_values(x0, *initial_plan)
-        status, optimal, gap, values = self._backend.solve(self, x0, guess)
+        while True:
+            try:
+                status, optimal, gap, values = self._backend.solve(self, x0, guess)
+                break
+            except MethodError as error:
+                # Gurobi's size-limited licence is only known at the first solve.
+                if self.requested_solver != "auto" or not self._candidates:
+                    raise
+                self._backend = self._next_backend(f"{self.solver} refused: {error}")
         seconds = time.perf_counter() - start
         N, n, m = self.horizon, self.pwa.num_states, self.pwa.num_inputs
         if values is None:
             return MPCSolution(x0=x0, inputs=np.full((N, m), np.nan),
                                states=np.full((N + 1, n), np.nan), modes=np.full(N, -1),
                                cost=np.nan, status=status, success=False, optimal=False,
-                               gap=np.nan, solve_time=seconds, solver=self.solver)
+                               gap=np.nan, solve_time=seconds, solver=self.solver,
+                               solver_note=self.solver_note)
         inputs = np.array([values(v) for v in self.u]).reshape(N, m)
         delta = np.array([values(d) for d in self.delta])
         modes = np.array(self.modes)[np.argmax(delta, axis=1)]
         states, cost = self.plan_cost(x0, inputs, modes)
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
                            status=status, success=True, optimal=optimal,
-                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver)
+                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver,
+                           solver_note=self.solver_note)
 
     def plan_cost(self, x0, inputs, modes):
         """The states of a plan re-simulated with its modes from ``x0``, and its cost.
@@ -608,38 +662,6 @@ def _add_inequality(prog, terms, rhs):
         return
     prog.AddLinearConstraint(np.hstack([M for M, _ in terms]), np.full(len(rhs), -np.inf), rhs,
                              np.concatenate([v for _, v in terms]))
-
-
-class _DrakeBranchAndBound:
-    """Drake's ``MixedIntegerBranchAndBound`` with a QP solver for the node relaxations."""
-
-    def __init__(self, mpc, options):
-        self.solver_id = RELAXATION_SOLVERS[mpc.relaxation_solver]().solver_id()
-        self.options = MixedIntegerBranchAndBound.Options()
-        self.options.max_explored_nodes = DEFAULT_MAX_NODES
-        for key, value in (options or {}).items():
-            if not hasattr(self.options, key):
-                raise MethodError(f"unknown MixedIntegerBranchAndBound option {key!r}")
-            setattr(self.options, key, value)
-
-    def solve(self, mpc, x0, guess):
-        # The tree copies the program, so it is built anew for every x0.
-        bnb = MixedIntegerBranchAndBound(mpc.program, self.solver_id, self.options)
-        try:
-            outcome = bnb.Solve()
-        except RuntimeError as error:
-            # Raised when a node's relaxation ends neither optimal, infeasible nor unbounded
-            # (e.g. a numerical error of the QP solver).
-            return f"error: {error}", False, np.nan, None
-        if outcome == SolutionResult.kSolutionFound:
-            return outcome.name, True, 0.0, bnb.GetSolution
-        # At the node limit the best plan found so far is still usable; Drake exposes no
-        # lower bound, so its gap is unknown. Without a plan GetOptimalCost raises.
-        try:
-            found = np.isfinite(bnb.GetOptimalCost())
-        except RuntimeError:
-            found = False
-        return outcome.name, False, np.nan, bnb.GetSolution if found else None
 
 
 class _Mosek:
@@ -897,8 +919,9 @@ class _Gurobi(_CopiedModel):
 
 
 def _make_backend(mpc, solver, options):
-    return {"bnb": _DrakeBranchAndBound, "scip": _Scip, "gurobi": _Gurobi,
-            "mosek": _Mosek}[solver](mpc, options)
+    if solver == "bnb":
+        return ModeBranchAndBound(mpc, RELAXATION_SOLVERS[mpc.relaxation_solver](), options)
+    return {"scip": _Scip, "gurobi": _Gurobi, "mosek": _Mosek}[solver](mpc, options)
 
 
 def brute_force(mpc, x0, max_sequences=100000):

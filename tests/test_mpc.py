@@ -8,7 +8,7 @@ from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from pwaqr_drake import (CostError, MethodError, ModelError, OutsideDomainError,
+from pwaqr_drake import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
 from pwaqr_drake import MPCController
 from pwaqr_drake.mpc import HybridMPC, brute_force, maximal_invariant_set
@@ -160,8 +160,8 @@ def test_split_inputs_need_input_bounds():
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
-    ({"horizon": 0}, ShapeError, "horizon"),
-    ({"horizon": 2.5}, ShapeError, "horizon"),
+    ({"horizon": 0}, OptionError, "horizon"),
+    ({"horizon": 2.5}, OptionError, "horizon"),
     ({"formulation": "sos1"}, MethodError, "formulation"),
     ({"solver": "cplex"}, MethodError, "solver"),
     ({"relaxation_solver": "scs"}, MethodError, "relaxation"),
@@ -171,8 +171,8 @@ def test_split_inputs_need_input_bounds():
     ({"state_bounds": ([1.0], [2.0])}, ShapeError, "state_bounds"),
     ({"input_bounds": "wide"}, ShapeError, "input_bounds"),
     ({"solver_options": {"gap": 0.0}}, MethodError, "gap"),
-    ({"time_limit": 0.0}, MethodError, "time_limit"),
-    ({"gap": 1.5}, MethodError, "gap"),
+    ({"time_limit": 0.0}, OptionError, "time_limit"),
+    ({"gap": 1.5}, OptionError, "gap"),
     ({"terminal_set": np.eye(2)}, ShapeError, "terminal_set"),
 ])
 def test_bad_arguments_raise_named_errors(kwargs, error, match):
