@@ -25,33 +25,28 @@ from .control import PiecewiseAffineControlLaw
 from .errors import ModelError, ShapeError
 from .pwa import PiecewiseAffineSystem, Trajectory
 from .records import CompactRepr, renamed_attribute
+from .validation import as_array, integer, real
 
 
 def _vector(value, size, what):
-    array = np.asarray(value, dtype=float).reshape(-1) if np.ndim(value) <= 1 else None
-    if array is None or array.shape != (size,):
-        raise ShapeError(f"{what} must be a vector of size {size}; got shape {np.shape(value)}")
-    if not np.all(np.isfinite(array)):
-        raise ModelError(f"{what} has non-finite entries")
-    return array
+    """A finite size-``size`` vector (a scalar when ``size`` is 1)."""
+    return as_array([value] if size == 1 and np.ndim(value) == 0 else value, (size,), what)
 
 
 def _limit(value, size, what):
     """An input limit: a scalar for every input, or a size-m vector; ``±inf`` allowed."""
-    array = np.asarray(value, dtype=float)
-    array = np.full(size, float(array)) if array.ndim == 0 else array
-    if array.shape != (size,):
-        raise ShapeError(f"{what} must be a scalar or a vector of size {size}; "
-                         f"got shape {array.shape}")
+    scalar = np.ndim(value) == 0 if not isinstance(value, (list, tuple)) else False
+    array = as_array(value, () if scalar else (size,),
+                     f"{what} (a scalar or a vector of size {size})", finite=False)
+    array = np.full(size, float(array)) if scalar else array
     if np.any(np.isnan(array)):
         raise ModelError(f"{what} must not be NaN")
     return array
 
 
 def _time_step(time_step):
-    if not (np.isscalar(time_step) and np.isfinite(time_step) and time_step > 0):
-        raise ModelError(f"time_step must be a positive finite number; got {time_step!r}")
-    return float(time_step)
+    """A positive finite period (the Drake event period; a bad one aborts in Drake)."""
+    return real(time_step, "time_step", lower=0.0, strict=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +115,9 @@ class PiecewiseAffinePlant(LeafSystem):
     Raises
     ------
     ModelError
-        ``pwa`` is not a :class:`PiecewiseAffineSystem`, or ``time_step`` is not positive.
+        ``pwa`` is not a :class:`PiecewiseAffineSystem`.
+    OptionError
+        ``time_step`` is not a positive finite number.
     ShapeError
         ``initial_state`` has the wrong size.
     """
@@ -402,9 +399,12 @@ class ClosedLoop(CompactRepr):
         ------
         ModelError
             The Diagram was built without loggers.
+        OptionError
+            ``steps`` is not an integer >= 0.
         """
         if self.state_logger is None:
             raise ModelError("this closed loop was built with log=False; nothing to read")
+        steps = integer(steps, "steps", minimum=0)
         simulator = Simulator(self.diagram) if simulator is None else simulator
         context = simulator.get_mutable_context()
         context.SetTime(0.0)
@@ -425,10 +425,10 @@ class ClosedLoop(CompactRepr):
 
             simulator.set_monitor(monitor)
         simulator.Initialize()
-        simulator.AdvanceTo(int(steps) * self.time_step)
+        simulator.AdvanceTo(steps * self.time_step)
         states, inputs, modes = (logger.FindLog(context).data().T for logger in loggers)
-        if stop_when is None and states.shape[0] != int(steps) + 1:
-            raise ModelError(f"expected {int(steps) + 1} logged samples, got {states.shape[0]}")
+        if stop_when is None and states.shape[0] != steps + 1:
+            raise ModelError(f"expected {steps + 1} logged samples, got {states.shape[0]}")
         count = states.shape[0]
         return Trajectory(states=states, inputs=inputs[:count - 1],
                           modes=modes[:count, 0].astype(int), stage_costs=None)
@@ -488,6 +488,8 @@ def build_closed_loop(plant: System, controller: "PiecewiseLinearController", ti
     ModelError
         ``meshcat`` without ``scene_graph``; a plant with several ports and none named;
         the plant's discrete period differs from ``time_step``.
+    OptionError
+        ``time_step`` is not a positive finite number.
     """
     time_step = _time_step(time_step)
     if not isinstance(controller, PiecewiseLinearController):

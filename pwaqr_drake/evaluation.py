@@ -9,6 +9,7 @@ from .errors import ModelError
 from .pwa import OUTSIDE, PiecewiseAffineSystem
 from .records import CompactRepr
 from .simulation import simulate_closed_loop
+from .validation import as_array, integer, real
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -41,16 +42,37 @@ class ClosedLoopRuns(CompactRepr):
 
 
 def initial_states_in_box(lower, upper, count: int, seed: int) -> np.ndarray:
-    """``count`` seeded uniform samples of the box ``[lower, upper]``."""
-    rng = np.random.default_rng(seed)
-    return rng.uniform(np.asarray(lower, float), np.asarray(upper, float),
-                       size=(count, len(lower)))
+    """``count`` seeded uniform samples of the box ``[lower, upper]``.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``lower``, ``upper`` not finite vectors of one size; ``lower > upper`` somewhere.
+    OptionError
+        ``count`` or ``seed`` not an integer >= 0.
+    """
+    lower = as_array(lower, (np.size(lower),), "lower")
+    upper = as_array(upper, lower.shape, "upper (the size of lower)")
+    if np.any(lower > upper):
+        raise ModelError(f"lower > upper somewhere: {lower} and {upper}")
+    count = integer(count, "count", minimum=0)
+    rng = np.random.default_rng(integer(seed, "seed", minimum=0))
+    return rng.uniform(lower, upper, size=(count, len(lower)))
 
 
 def initial_states_in_domain(pwa: PiecewiseAffineSystem, fraction: float, count: int,
                              seed: int) -> np.ndarray:
     """``count`` seeded uniform samples of the domain's bounding box shrunk by ``fraction``
-    about the origin (the box from one LP per coordinate and sign)."""
+    about the origin (the box from one LP per coordinate and sign).
+
+    Raises
+    ------
+    ModelError
+        The domain is unbounded.
+    OptionError
+        ``fraction`` not a number in ``(0, 1]``; bad ``count`` or ``seed``.
+    """
+    fraction = real(fraction, "fraction", lower=0.0, upper=1.0, strict=True)
     lower, upper = bounding_box(pwa.domain.A(), pwa.domain.b())
     if not np.all(np.isfinite(upper)) or not np.all(np.isfinite(lower)):
         raise ModelError("the domain is unbounded: give a box to initial_states_in_box")

@@ -62,7 +62,8 @@ from .cells import bounding_box, support
 from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                      ShapeError)
 from .mode_branch_and_bound import DEFAULT_MAX_NODES, ModeBranchAndBound
-from .polyhedra import contains
+from .polyhedra import contains, halfspaces
+from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
 from .validation import as_array, flag, integer, real
 
@@ -161,25 +162,55 @@ class BruteForceSolution(CompactRepr):
 
 
 def bounds_polyhedron(bounds, dimension, name):
-    """``bounds`` given as ``(lower, upper)`` or as an HPolyhedron, as an HPolyhedron."""
+    """``bounds`` given as ``(lower, upper)`` (infinite entries: no bound) or as an
+    HPolyhedron, as an HPolyhedron.
+
+    Raises
+    ------
+    ShapeError
+        Not a pair of size-``dimension`` vectors of numbers (or a polyhedron of another
+        dimension), or ``lower > upper`` somewhere.
+    ModelError
+        A NaN bound, ``lower = +inf`` or ``upper = -inf``, or a polyhedron with non-finite data.
+    """
     if isinstance(bounds, HPolyhedron):
-        if bounds.ambient_dimension() != dimension:
-            raise ShapeError(f"{name} must live in R^{dimension}; got dimension "
-                             f"{bounds.ambient_dimension()}")
-        return bounds
+        return checked_polyhedron(bounds, dimension, name)
     try:
-        lower, upper = (np.asarray(b, dtype=float) for b in bounds)
+        lower, upper = bounds
     except (TypeError, ValueError) as error:
         raise ShapeError(f"{name} must be (lower, upper) or an HPolyhedron") from error
-    if lower.shape != (dimension,) or upper.shape != (dimension,):
-        raise ShapeError(f"{name}: lower and upper must have shape ({dimension},); got "
-                         f"{lower.shape} and {upper.shape}")
-    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)) or np.any(lower > upper):
+    lower = as_array(lower, (dimension,), f"{name}: lower", finite=False)
+    upper = as_array(upper, (dimension,), f"{name}: upper", finite=False)
+    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        raise ModelError(f"{name}: bounds must not be NaN; got {lower} and {upper}")
+    if np.any(lower == np.inf) or np.any(upper == -np.inf):
+        raise ModelError(f"{name}: a lower bound of +inf or an upper bound of -inf leaves "
+                         f"nothing; got {lower} and {upper}")
+    if np.any(lower > upper):
         raise ShapeError(f"{name}: need lower <= upper elementwise; got {lower} and {upper}")
     finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
     eye = np.eye(dimension)
     return HPolyhedron(np.vstack([eye[finite_upper], -eye[finite_lower]]),
                        np.concatenate([upper[finite_upper], -lower[finite_lower]]))
+
+
+def checked_polyhedron(polyhedron, dimension, name):
+    """``polyhedron`` if it is an HPolyhedron in ``R^dimension`` with finite data.
+
+    Raises
+    ------
+    ShapeError
+        Not an HPolyhedron, or another dimension.
+    ModelError
+        Non-finite ``A`` or ``b``.
+    """
+    if not isinstance(polyhedron, HPolyhedron):
+        raise ShapeError(f"{name} must be an HPolyhedron; got {type(polyhedron).__name__}")
+    if polyhedron.ambient_dimension() != dimension:
+        raise ShapeError(f"{name} must live in R^{dimension}; got dimension "
+                         f"{polyhedron.ambient_dimension()}")
+    halfspaces(polyhedron.A(), polyhedron.b(), names=(f"{name}.A()", f"{name}.b()"))
+    return polyhedron
 
 
 def _psd(matrix, shape, name, strict=False):
@@ -213,14 +244,18 @@ def maximal_invariant_set(A, H, h, max_iterations=200, tolerance=1e-9):
 
     Raises
     ------
+    ShapeError
+        ``H`` is not an (r, n) matrix of numbers, ``h`` not (r,), ``A`` not (n, n).
     ModelError
-        ``A`` is not Schur stable, the set is empty, or no finite determination was found
-        within ``max_iterations`` steps.
+        A non-finite entry in ``A``, ``H`` or ``h``; ``A`` is not Schur stable, the set is
+        empty, or no finite determination was found within ``max_iterations`` steps.
+    OptionError
+        ``max_iterations`` not a positive integer or ``tolerance`` not a number in [0, 1).
     """
-    A, H, h = (np.asarray(v, dtype=float) for v in (A, H, h))
-    if A.ndim != 2 or A.shape[0] != A.shape[1] or H.ndim != 2 or H.shape[1] != A.shape[0] \
-            or h.shape != (H.shape[0],):
-        raise ShapeError(f"need A (n, n), H (r, n), h (r,); got {A.shape}, {H.shape}, {h.shape}")
+    H, h = halfspaces(H, h)
+    A = as_array(A, (H.shape[1], H.shape[1]), "A (n x n, n the columns of H)")
+    max_iterations = integer(max_iterations, "max_iterations", minimum=1)
+    tolerance = real(tolerance, "tolerance", lower=0.0, upper=1.0)
     radius = float(np.max(np.abs(np.linalg.eigvals(A))))
     if radius >= 1.0:
         raise ModelError(f"A must be Schur stable for a finite invariant set; its spectral "
@@ -306,6 +341,8 @@ class HybridMPC:
                  state_bounds=None, formulation="convex-hull", solver="auto",
                  relaxation_solver="clarabel", solver_options=None, terminal_set=None,
                  time_limit=DEFAULT_TIME_LIMIT, gap=DEFAULT_GAP, warm_start=True):
+        if not isinstance(pwa, PiecewiseAffineSystem):
+            raise ModelError(f"pwa must be a PiecewiseAffineSystem; got {type(pwa).__name__}")
         horizon = integer(horizon, "horizon", minimum=1)
         if formulation not in FORMULATIONS:
             raise MethodError(f"unknown formulation {formulation!r}; choose one of "
@@ -322,12 +359,8 @@ class HybridMPC:
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         self.terminal_cost = (np.zeros((n, n)) if terminal_cost is None
                               else _psd(terminal_cost, (n, n), "terminal_cost"))
-        if terminal_set is not None and not isinstance(terminal_set, HPolyhedron):
-            raise ShapeError(f"terminal_set must be an HPolyhedron; got {type(terminal_set)}")
-        if terminal_set is not None and terminal_set.ambient_dimension() != n:
-            raise ShapeError(f"terminal_set must live in R^{n}; got dimension "
-                             f"{terminal_set.ambient_dimension()}")
-        self.terminal_set = terminal_set
+        self.terminal_set = (None if terminal_set is None
+                             else checked_polyhedron(terminal_set, n, "terminal_set"))
         self.time_limit = real(time_limit, "time_limit", lower=0.0, strict=True)
         self.gap = real(gap, "gap", lower=0.0)
         if self.gap >= 1.0:
@@ -516,8 +549,8 @@ class HybridMPC:
             _add_inequality(prog, [(H, whole)], h)
 
     def _check_x0(self, x0):
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (self.pwa.num_states,) or not np.all(np.isfinite(x0)):
+        x0 = as_array(x0, (self.pwa.num_states,), "x0", finite=False)
+        if not np.all(np.isfinite(x0)):
             raise ShapeError(f"x0 must be a finite vector of shape ({self.pwa.num_states},); "
                              f"got {x0!r}")
         if not contains(self.G, self.g, x0):
@@ -539,7 +572,12 @@ class HybridMPC:
         Raises
         ------
         ShapeError
-            ``x0`` has the wrong shape or non-finite entries.
+            ``x0`` has the wrong shape or non-finite entries; ``initial_plan`` is not a pair
+            of ``(N, m)`` inputs and ``N`` modes.
+        ModelError
+            ``initial_plan`` has non-finite inputs.
+        OptionError
+            A mode of ``initial_plan`` is not an integer or cannot be active in ``X``.
         OutsideDomainError
             ``x0`` lies outside ``X``.
         MethodError
@@ -550,7 +588,8 @@ class HybridMPC:
         self.initial.evaluator().set_bounds(x0, x0)
         first = (np.array(self.modes) == self.pwa.mode_of(x0)).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
-        guess = None if initial_plan is None else self._plan_values(x0, *initial_plan)
+        guess = None if initial_plan is None else self._plan_values(
+            x0, *self._check_plan(initial_plan))
         while True:
             try:
                 status, optimal, gap, values = self._backend.solve(self, x0, guess)
@@ -595,14 +634,28 @@ class HybridMPC:
         cost += float(states[-1] @ self.terminal_cost @ states[-1])
         return np.array(states), cost
 
+    def _check_plan(self, plan):
+        """``plan = (inputs, modes)`` checked: ``(N, m)`` finite inputs, ``N`` modes that
+        have binaries here."""
+        try:
+            inputs, modes = plan
+            modes = list(modes)
+        except (TypeError, ValueError) as error:
+            raise ShapeError("initial_plan must be a pair (inputs, modes)") from error
+        N = self.horizon
+        inputs = as_array(inputs, (N, self.pwa.num_inputs), "initial_plan inputs")
+        if len(modes) != N:
+            raise ShapeError(f"initial_plan needs {N} modes; got {len(modes)}")
+        modes = [integer(i, "initial_plan mode") for i in modes]
+        if any(i not in self.modes for i in modes):
+            raise OptionError(f"initial_plan modes {modes}: only modes {self.modes} meet the "
+                              "MPC state set")
+        return inputs, modes
+
     def _plan_values(self, x0, inputs, modes):
         """``{variable id: value}`` of every decision variable for the plan ``(inputs,
-        modes)`` re-simulated from ``x0`` (None if a mode has no binaries here)."""
+        modes)`` (checked by :meth:`_check_plan`) re-simulated from ``x0``."""
         N = self.horizon
-        inputs, modes = np.asarray(inputs, dtype=float), list(modes)
-        if inputs.shape != (N, self.pwa.num_inputs) or len(modes) != N or any(
-                i not in self.modes for i in modes):
-            return None
         states, cost = self.plan_cost(x0, inputs, modes)
         values = {}
 
@@ -940,6 +993,7 @@ def brute_force(mpc, x0, max_sequences=100000):
     """
     pwa, N = mpc.pwa, mpc.horizon
     x0 = mpc._check_x0(x0)
+    max_sequences = integer(max_sequences, "max_sequences", minimum=1)
     count = len(mpc.modes) ** N
     if count > max_sequences:
         raise MethodError(f"brute force would enumerate {count} mode sequences "

@@ -16,6 +16,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import MathematicalProgram, Solve
 
 from .errors import ModelError, ShapeError
+from .validation import as_array, integer
 
 #: Relative slack of the membership test ``H x <= h + tol * (1 + |h|)`` (module docstring).
 MEMBERSHIP_TOLERANCE = 1e-9
@@ -26,6 +27,44 @@ BATCH_ROWS = 4096
 #: A polyhedron whose largest inscribed ball (radius capped at 1) has a radius at most this
 #: has no interior (:func:`inscribed_ball`).
 INTERIOR_TOLERANCE = 1e-7
+
+
+def _shape(value, what, ndim):
+    """The shape of ``value`` (array-like of ``ndim`` dimensions), before any conversion."""
+    try:
+        shape = np.shape(value)
+    except ValueError:                   # ragged nesting
+        shape = None
+    if shape is None or len(shape) != ndim:
+        raise ShapeError(f"{what} must be a {'matrix' if ndim == 2 else 'vector'} of numbers; "
+                         f"got {'ragged nesting' if shape is None else f'shape {shape}'}")
+    return shape
+
+
+def halfspaces(H, h, names=("H", "h"), dimension=None) -> tuple:
+    """``(H, h)`` of ``{x | H x <= h}`` as finite float arrays of shapes ``(k, n)``, ``(k,)``,
+    checked before they reach Drake (whose constructors abort the process on NaN or inf).
+
+    Parameters
+    ----------
+    H, h : array_like
+    names : (str, str)
+        How the error messages name ``H`` and ``h``.
+    dimension : int, optional
+        The required ``n``.
+
+    Raises
+    ------
+    ShapeError
+        Not numbers, not a matrix and a vector, mismatched rows, or ``n != dimension``.
+    ModelError
+        A non-finite entry.
+    """
+    rows, columns = _shape(H, names[0], 2)
+    if dimension is not None and columns != dimension:
+        raise ShapeError(f"{names[0]} must have {dimension} columns; got shape {(rows, columns)}")
+    return (as_array(H, (rows, columns), names[0]),
+            as_array(h, (rows,), names[1]))
 
 
 def cell_from_geq(E, e) -> HPolyhedron:
@@ -40,17 +79,32 @@ def cell_from_geq(E, e) -> HPolyhedron:
     -------
     HPolyhedron
         ``HPolyhedron(-E, -e)``.
+
+    Raises
+    ------
+    ShapeError
+        ``E`` is not a (k, n) matrix of numbers or ``e`` not a (k,) vector.
+    ModelError
+        A non-finite entry.
     """
-    E = np.asarray(E, dtype=float)
-    e = np.asarray(e, dtype=float)
-    if E.ndim != 2 or e.shape != (E.shape[0],):
-        raise ShapeError(
-            f"cell_from_geq: E must be (k, n) and e (k,); got E {E.shape} and e {e.shape}")
+    try:
+        E, e = halfspaces(E, e, names=("E", "e"))
+    except ShapeError as error:
+        raise ShapeError(f"cell_from_geq: E must be (k, n) and e (k,): {error}") from None
+    except ModelError as error:
+        raise ModelError(f"cell_from_geq: {error}") from None
     return HPolyhedron(-E, -e)
 
 
 def whole_space(num_states: int) -> HPolyhedron:
-    """Return ``R^n`` as an ``HPolyhedron`` with no inequalities."""
+    """Return ``R^n`` as an ``HPolyhedron`` with no inequalities.
+
+    Raises
+    ------
+    OptionError
+        ``num_states`` is not an integer >= 1.
+    """
+    num_states = integer(num_states, "num_states", minimum=1)
     return HPolyhedron(np.zeros((0, num_states)), np.zeros(0))
 
 
@@ -60,16 +114,17 @@ def box(lower, upper) -> HPolyhedron:
     Raises
     ------
     ShapeError
-        ``lower`` and ``upper`` are not vectors of the same size.
+        ``lower`` and ``upper`` are not vectors of numbers of the same size.
     ModelError
         A bound is not finite (Drake's ``MakeBox`` would abort the process; give an unbounded
         side as an ``HPolyhedron`` of the remaining rows), or ``lower > upper`` somewhere.
     """
-    lower = np.asarray(lower, dtype=float)
-    upper = np.asarray(upper, dtype=float)
-    if lower.ndim != 1 or lower.shape != upper.shape:
-        raise ShapeError(f"box: lower and upper must be vectors of one size; got shapes "
-                         f"{lower.shape} and {upper.shape}")
+    try:
+        shape = _shape(lower, "lower", 1)
+        lower = as_array(lower, shape, "lower", finite=False)
+        upper = as_array(upper, shape, "upper", finite=False)
+    except ShapeError as error:
+        raise ShapeError(f"box: lower and upper must be vectors of one size: {error}") from None
     for name, bound in (("lower", lower), ("upper", upper)):
         bad = np.flatnonzero(~np.isfinite(bound))
         if bad.size:
@@ -179,11 +234,12 @@ def inscribed_ball(H, h) -> tuple:
 
     Raises
     ------
+    ShapeError, ModelError
+        Bad ``H``, ``h`` (:func:`halfspaces`).
     ModelError
         The LP failed.
     """
-    H = np.asarray(H, dtype=float)
-    h = np.asarray(h, dtype=float)
+    H, h = halfspaces(H, h)
     norms = np.linalg.norm(H, axis=1)
     keep = norms > 0
     if np.any(h[~keep] < 0):      # a zero row 0 <= h_k < 0

@@ -26,7 +26,7 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
         rows = [r for r in online if r["system"] == name]
         assert [r["horizon"] for r in rows] == [None, 5]
         assert all(r["median_time"] > 0 for r in rows)
-        assert all(status == "kSolutionFound" for r in rows[1:] for status in r["statuses"])
+        assert all(status == "optimal" for r in rows[1:] for status in r["statuses"])
     for record in saved["cost"]:
         assert record["system"] in names
         assert len(record["costs"]) == len(record["initial_states"])

@@ -7,8 +7,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Integrator, Multiplexer
 
-from pwaqr_drake import (ModelError, PiecewiseAffineControlLaw, PiecewiseAffineSystem, ShapeError,
-                         cell_from_geq, synthesize_pl)
+from pwaqr_drake import (ModelError, OptionError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
+                         ShapeError, cell_from_geq, synthesize_pl)
 from pwaqr_drake.drake_systems import (OperatingPoint, PiecewiseAffinePlant,
                                        PiecewiseLinearController, build_closed_loop)
 from pwaqr_drake.experiments.cartpole import synthesize_lqr
@@ -177,7 +177,7 @@ def test_bad_input_raises_named_errors(four_cell_sdp2):
     pwa, result = four_cell_sdp2
     with pytest.raises(ModelError, match="PiecewiseAffineSystem"):
         PiecewiseAffinePlant("not a pwa", DT)
-    with pytest.raises(ModelError, match="time_step"):
+    with pytest.raises(OptionError, match="time_step"):
         PiecewiseAffinePlant(pwa, 0.0)
     with pytest.raises(ShapeError, match="initial_state"):
         PiecewiseAffinePlant(pwa, DT, initial_state=[1.0, 2.0, 3.0])

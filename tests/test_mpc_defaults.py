@@ -152,3 +152,128 @@ def test_branch_and_bound_options_are_checked(options, match):
 def test_options_without_a_solver_are_refused():
     with pytest.raises(MethodError, match="solver="):
         bemporad_morari_mpc(2, solver_options={"limits/nodes": 10})
+
+
+# Issue 18, item 6: nothing reaches Drake unchecked. Drake's constructors abort the process on
+# NaN or inf (a notebook loses its kernel), so the cases run in a subprocess: a regression
+# fails the test instead of ending pytest.
+PREAMBLE = """
+import json
+import numpy as np
+from pwaqr_drake.drake_systems import PiecewiseAffinePlant
+from pwaqr_drake.evaluation import initial_states_in_box
+from pwaqr_drake.mpc import HybridMPC, brute_force, maximal_invariant_set
+from pwaqr_drake.polyhedra import box, cell_from_geq, inscribed_ball, whole_space
+from pwaqr_drake.systems import bemporad_morari as bm
+from pwaqr_drake.systems.cartpole.model import angle_cell, make_taylor_system
+nan, inf = np.nan, np.inf
+A, H, h = 0.5 * np.eye(2), np.vstack([np.eye(2), -np.eye(2)]), np.ones(4)
+H_nan = H.copy(); H_nan[0, 0] = nan
+pwa = bm.make_system()
+def mpc(**kw):
+    return HybridMPC(pwa, kw.pop("horizon", 2), kw.pop("Q", bm.Q), kw.pop("R", bm.R),
+                     **{"input_bounds": bm.INPUT_BOUNDS, **kw})
+outcome = {}
+for name, code in CASES.items():
+    try:
+        exec(code)
+        outcome[name] = ["no error", ""]
+    except Exception as error:
+        outcome[name] = [type(error).__name__, str(error)]
+print(json.dumps(outcome))
+"""
+
+
+def run_isolated(cases):
+    """``{name: (error class name, message)}`` of each snippet, run in one subprocess."""
+    import json
+    import os
+    import subprocess
+    import sys
+    names = {name: code for name, (code, _, _) in cases.items()}
+    completed = subprocess.run([sys.executable, "-c", f"CASES = {names!r}\n" + PREAMBLE],
+                               capture_output=True, text=True, timeout=300, env=os.environ)
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    return json.loads(completed.stdout.strip().splitlines()[-1])
+
+
+def assert_refused(cases):
+    outcome = run_isolated(cases)
+    for name, (_, error, word) in cases.items():
+        kind, message = outcome[name]
+        assert kind == error and word in message, (name, kind, message)
+
+
+def test_maximal_invariant_set_refuses_bad_data_before_drake():
+    assert_refused({
+        "nan in h": ("maximal_invariant_set(A, H, [1, 1, nan, 1])", "ModelError", "h"),
+        "inf in h": ("maximal_invariant_set(A, H, [1, 1, inf, 1])", "ModelError", "h"),
+        "nan in H": ("maximal_invariant_set(A, H_nan, h)", "ModelError", "H"),
+        "nan in A": ("maximal_invariant_set([[nan, 0], [0, 0.5]], H, h)", "ModelError", "A"),
+        "strings": ("maximal_invariant_set('A', H, h)", "ShapeError", "A"),
+        "h shape": ("maximal_invariant_set(A, H, [1, 1])", "ShapeError", "h"),
+        "iterations": ("maximal_invariant_set(A, H, h, max_iterations='x')", "OptionError",
+                       "max_iterations"),
+        "tolerance": ("maximal_invariant_set(A, H, h, tolerance=nan)", "OptionError",
+                      "tolerance"),
+    })
+
+
+def test_polyhedra_constructors_refuse_bad_data_before_drake():
+    assert_refused({
+        "box nan": ("box([nan, 0], [1, 1])", "ModelError", "lower"),
+        "box inf": ("box([0, 0], [1, inf])", "ModelError", "upper"),
+        "box strings": ("box(['a', 0], [1, 1])", "ShapeError", "lower"),
+        "box matrix": ("box([[0, 0]], [[1, 1]])", "ShapeError", "lower"),
+        "box sizes": ("box([0, 0], [1, 1, 1])", "ShapeError", "upper"),
+        "cell nan": ("cell_from_geq([[nan, 0.0]], [0.0])", "ModelError", "E"),
+        "cell inf": ("cell_from_geq(np.eye(2), [inf, 0])", "ModelError", "e"),
+        "cell strings": ("cell_from_geq([['a', 'b']], [0.0])", "ShapeError", "E"),
+        "cell ragged": ("cell_from_geq([[1.0], [1.0, 2.0]], [0.0, 0.0])", "ShapeError", "E"),
+        "cell rows": ("cell_from_geq(np.eye(2), [0.0, 0.0, 0.0])", "ShapeError", "e"),
+        "cell vector": ("cell_from_geq([1.0, 2.0], [0.0])", "ShapeError", "E"),
+        "whole space": ("whole_space(-1)", "OptionError", "num_states"),
+        "ball nan": ("inscribed_ball([[nan, 1.0]], [1.0])", "ModelError", "H"),
+    })
+
+
+def test_hybrid_mpc_refuses_bad_data_before_drake():
+    assert_refused({
+        "Q nan": ("mpc(Q=np.array([[nan, 0], [0, 1]]))", "ModelError", "Q"),
+        "R nan": ("mpc(R=np.array([[nan]]))", "ModelError", "R"),
+        "input nan": ("mpc(input_bounds=([nan], [1.0]))", "ModelError", "input_bounds"),
+        "input +inf below": ("mpc(input_bounds=([inf], [inf]))", "ModelError", "input_bounds"),
+        "state strings": ("mpc(state_bounds=(['a', 0], [1, 1]))", "ShapeError", "state_bounds"),
+        "state nan": ("mpc(state_bounds=([nan, 0], [1, 1]))", "ModelError", "state_bounds"),
+        "horizon string": ("mpc(horizon='2')", "OptionError", "horizon"),
+        "horizon float": ("mpc(horizon=2.5)", "OptionError", "horizon"),
+        "time_limit string": ("mpc(time_limit='10')", "OptionError", "time_limit"),
+        "time_limit nan": ("mpc(time_limit=nan)", "OptionError", "time_limit"),
+        "gap None": ("mpc(gap=None)", "OptionError", "gap"),
+        "gap nan": ("mpc(gap=nan)", "OptionError", "gap"),
+        "warm_start string": ("mpc(warm_start='no')", "OptionError", "warm_start"),
+        "not a system": ("HybridMPC('pwa', 2, bm.Q, bm.R)", "ModelError", "pwa"),
+        "plan nan": ("mpc(solver='bnb').solve([1.0, 1.0], initial_plan=(np.full((2, 1), nan), "
+                     "[0, 0]))", "ModelError", "initial_plan"),
+        "plan shape": ("mpc(solver='bnb').solve([1.0, 1.0], initial_plan=(np.zeros((3, 1)), "
+                       "[0, 0]))", "ShapeError", "initial_plan"),
+        "x0 strings": ("mpc(solver='bnb').solve(['a', 'b'])", "ShapeError", "x0"),
+        "sequences": ("brute_force(mpc(solver='bnb'), [1.0, 1.0], max_sequences='x')",
+                      "OptionError", "max_sequences"),
+    })
+
+
+def test_drake_system_constructors_refuse_bad_data_before_drake():
+    assert_refused({
+        "time_step string": ("PiecewiseAffinePlant(pwa, '0.1')", "OptionError", "time_step"),
+        "time_step bool": ("PiecewiseAffinePlant(pwa, True)", "OptionError", "time_step"),
+        "time_step nan": ("PiecewiseAffinePlant(pwa, nan)", "OptionError", "time_step"),
+        "initial_state strings": ("PiecewiseAffinePlant(pwa, 0.1, initial_state=['a', 'b'])",
+                                  "ShapeError", "initial_state"),
+        "angle_cell nan": ("angle_cell(nan, 1.0)", "OptionError", "lower"),
+        "taylor spacing": ("make_taylor_system(spacing=nan)", "OptionError", "spacing"),
+        "sample count": ("initial_states_in_box([0.0], [1.0], 'x', seed=0)", "OptionError",
+                         "count"),
+        "sample bounds": ("initial_states_in_box([nan], [1.0], 3, seed=0)", "ModelError",
+                          "lower"),
+    })

@@ -12,8 +12,10 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.primitives import Linearize
 
 from pwaqr_drake.drake_systems import OperatingPoint
+from pwaqr_drake.errors import ModelError
 from pwaqr_drake.pwa import PiecewiseAffineSystem
 from pwaqr_drake.taylor import taylor_pwa
+from pwaqr_drake.validation import integer, real
 
 from .plant import (TIME_STEP, UPRIGHT_INPUT, UPRIGHT_STATE, make_plant,
                     upright_operating_point)
@@ -45,7 +47,13 @@ def linearize_upright(plant: MultibodyPlant | None = None, time_step: float = TI
 
     The coordinates are relative to :data:`~.plant.UPRIGHT_STATE` and
     :data:`~.plant.UPRIGHT_INPUT`.
+
+    Raises
+    ------
+    OptionError
+        ``time_step`` is not a positive finite number.
     """
+    time_step = real(time_step, "time_step", lower=0.0, strict=True)
     plant = make_plant() if plant is None else plant
     context = plant.CreateDefaultContext()
     plant.SetPositionsAndVelocities(context, UPRIGHT_STATE)
@@ -63,7 +71,18 @@ def make_system(time_step: float = TIME_STEP) -> PiecewiseAffineSystem:
 
 
 def angle_cell(lower: float, upper: float) -> HPolyhedron:
-    """The cell ``{lower <= theta - pi <= upper}`` (other coordinates free) as an HPolyhedron."""
+    """The cell ``{lower <= theta - pi <= upper}`` (other coordinates free) as an HPolyhedron.
+
+    Raises
+    ------
+    OptionError
+        A bound is not a finite number.
+    ModelError
+        ``lower > upper``.
+    """
+    lower, upper = real(lower, "lower"), real(upper, "upper")
+    if lower > upper:
+        raise ModelError(f"angle_cell: lower {lower} > upper {upper}: the cell is empty")
     row = np.array([[0.0, 1.0, 0.0, 0.0]])
     return HPolyhedron(np.vstack([row, -row]), np.array([upper, -lower]))
 
@@ -79,7 +98,16 @@ def make_taylor_system(spacing: float = TAYLOR_SPACING,
     cell ``|theta - pi - k * spacing| <= spacing / 2``; the domain is the union of the cells.
     Off the upright the modes have affine terms ``c_k != 0``. Coordinates are deviations from
     :func:`~.plant.upright_operating_point`.
+
+    Raises
+    ------
+    OptionError
+        ``spacing`` or ``time_step`` not a positive finite number, ``modes_per_side`` not an
+        integer >= 0.
     """
+    spacing = real(spacing, "spacing", lower=0.0, strict=True)
+    modes_per_side = integer(modes_per_side, "modes_per_side", minimum=0)
+    time_step = real(time_step, "time_step", lower=0.0, strict=True)
     plant = make_plant()
     centers = spacing * np.arange(-modes_per_side, modes_per_side + 1)
     points = [OperatingPoint(UPRIGHT_STATE + np.array([0.0, angle, 0.0, 0.0]), UPRIGHT_INPUT)
