@@ -18,9 +18,12 @@ in C++ at 1e-2 and it has no time limit. This search is small and states what it
   that fails costs the proof (the result is then not ``optimal``);
 * a relaxation whose binaries are integral within :data:`INTEGRALITY_TOLERANCE` is rounded
   and its mode sequence solved with every ``delta_k`` fixed, which is the incumbent's plan;
-* branching is on the step whose ``delta_k`` is the most fractional, one child per mode,
-  best bound first; the node and time limits stop the search with the incumbent, if any,
-  and the proven gap.
+* branching is on the earliest step whose ``delta_k`` is fractional, one child per mode,
+  best bound first: the early modes decide where the state goes, while near the origin,
+  where the cells meet, the hull relaxation stays fractional whatever is fixed (the 4-cell
+  system at N = 6 from [-4, -5]: 21 QPs, against 1365 when branching on the most fractional
+  step); the node and time limits stop the search with the incumbent, if any, and the
+  proven gap.
 """
 
 import heapq
@@ -196,12 +199,13 @@ class ModeBranchAndBound:
         return "relaxation failures", False, np.nan, self._values(result)
 
     def _branching_step(self, fixed, result):
-        """The unfixed step whose relaxed mode vector is the most fractional (a failed
-        relaxation gives no values: the first unfixed step)."""
+        """The earliest unfixed step whose relaxed mode vector is fractional (any unfixed
+        step after a failed relaxation, which gives no values)."""
         free = [k for k in range(len(self.steps)) if k not in fixed]
         if result.get_solution_result() != SolutionResult.kSolutionFound:
             return free[0]
-        return max(free, key=lambda k: 1.0 - float(np.max(result.GetSolution(self.delta[k]))))
+        return next((k for k in free if 1.0 - float(np.max(result.GetSolution(self.delta[k])))
+                     > self.tolerance), free[0])
 
     def _values(self, result):
         def values(variables):

@@ -99,6 +99,22 @@ def test_random_states_match_brute_force(case, solver):
         assert_matches_brute_force(mpc, x0)
 
 
+LONGER = {
+    "bemporad_morari_N4": (lambda solver: bemporad_morari_mpc(4, solver=solver), 10.0, 2),
+    "mpt3_line_N4": (lambda solver: line_mpc(4, solver=solver), 5.0, 1),
+    "four_cell_N3": (lambda solver: four_cell_mpc(3, solver=solver), 10.0, 2),
+}
+
+
+@pytest.mark.parametrize("solver", BACK_ENDS)
+@pytest.mark.parametrize("case", sorted(LONGER))
+def test_longer_horizons_match_brute_force(case, solver):
+    make, limit, n = LONGER[case]
+    mpc = make(solver)
+    for x0 in np.random.default_rng(7).uniform(-limit, limit, size=(25, n)):
+        assert_matches_brute_force(mpc, x0)
+
+
 def test_default_back_end_is_the_best_installed_and_is_recorded():
     mpc = bemporad_morari_mpc(2)
     expected = next(name for name in AUTO_ORDER
