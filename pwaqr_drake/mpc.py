@@ -32,13 +32,13 @@ Solvers are pluggable (:data:`SOLVERS`): the branch and bound of
 or OSQP), SCIP through ``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy``
 (the pip wheel carries a size-limited licence; a full licence is picked up as usual), and MOSEK
 through Drake when licensed. The default ``"auto"`` takes the first of :data:`AUTO_ORDER`
-that is installed and licensed for the model, and says which ran. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`,
-:data:`DEFAULT_GAP`); a solve stopped by a limit with a plan in hand returns it
-(``success=True``) with ``optimal=False`` and the proven gap. The reported ``cost`` is
-re-evaluated from the returned plan (inputs and modes, re-simulated from ``x_0``), not read
-from the solver's objective, which for SCIP is an epigraph variable accurate only to its
-feasibility tolerance. In receding horizon (:meth:`HybridMPC.control`) SCIP and Gurobi are
-warm started from the shifted previous plan.
+that is installed and licensed for the model, and says which ran. Every back end gets a time
+limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`, :data:`DEFAULT_GAP`); a solve stopped
+by a limit with a plan in hand returns it (``success=True``) with ``optimal=False`` and the
+proven gap. The reported ``cost`` is re-evaluated from the returned plan (inputs and modes,
+re-simulated from ``x_0``), not read from the solver's objective, which for SCIP is an
+epigraph variable accurate only to its feasibility tolerance. In receding horizon
+(:meth:`HybridMPC.control`) SCIP and Gurobi are warm started from the shifted previous plan.
 
 An optional terminal set ``x_N in X_N`` (an HPolyhedron) makes the terminal cost a
 certificate: with ``X_N`` invariant under a terminal controller whose cost-to-go is
@@ -61,7 +61,7 @@ from pydrake.symbolic import Variable
 from .cells import bounding_box, support
 from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                      ShapeError)
-from .mode_branch_and_bound import DEFAULT_MAX_NODES, ModeBranchAndBound
+from .mode_branch_and_bound import ModeBranchAndBound
 from .polyhedra import contains, halfspaces
 from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
