@@ -27,15 +27,9 @@ def four_cell_mpc(horizon, **kwargs):
 
 
 def assert_optimum(solution, reference, solver):
-    """SCIP proves optimality; Drake's branch and bound stops at a gap of 1e-2 (absolute or
-    relative, fixed in its C++ and not exposed to Python), so it may return a solution that
-    much above the optimum, never below it."""
+    """Every back end proves optimality to its gap (1e-6 by default)."""
     assert solution.success and solution.optimal and solution.gap <= 1e-6
-    if solver == "scip":
-        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
-    else:
-        assert reference.cost - 1e-6 <= solution.cost
-        assert solution.cost <= reference.cost + max(1e-2, 1e-2 * reference.cost)
+    assert solution.cost == pytest.approx(reference.cost, rel=1e-6), solver
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
