@@ -81,37 +81,25 @@ def test_mpt3_line_feasible_set_edges(solver):
         brute_force(mpc, [MPT3_LINE_EDGE + 1e-4])
 
 
+#: ``name: (make(solver), half width of the sampled box, n, number of states)``; the box is
+#: the domain, so a few samples are infeasible and the verdicts are compared too.
 CASES = {
-    "bemporad_morari_N2": (lambda solver: bemporad_morari_mpc(2, solver=solver), 10.0, 2),
-    "bemporad_morari_N3": (lambda solver: bemporad_morari_mpc(3, solver=solver), 10.0, 2),
-    "mpt3_line_N2": (lambda solver: line_mpc(2, solver=solver), 5.0, 1),
-    "four_cell_N2": (lambda solver: four_cell_mpc(2, solver=solver), 10.0, 2),
+    "bemporad_morari_N2": (lambda solver: bemporad_morari_mpc(2, solver=solver), 10.0, 2, 40),
+    "bemporad_morari_N3": (lambda solver: bemporad_morari_mpc(3, solver=solver), 10.0, 2, 40),
+    "bemporad_morari_N4": (lambda solver: bemporad_morari_mpc(4, solver=solver), 10.0, 2, 25),
+    "mpt3_line_N2": (lambda solver: line_mpc(2, solver=solver), 5.0, 1, 40),
+    "mpt3_line_N4": (lambda solver: line_mpc(4, solver=solver), 5.0, 1, 25),
+    "four_cell_N2": (lambda solver: four_cell_mpc(2, solver=solver), 10.0, 2, 40),
+    "four_cell_N3": (lambda solver: four_cell_mpc(3, solver=solver), 10.0, 2, 25),
 }
 
 
 @pytest.mark.parametrize("solver", BACK_ENDS)
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_random_states_match_brute_force(case, solver):
-    make, limit, n = CASES[case]
+    make, limit, n, count = CASES[case]
     mpc = make(solver)
-    rng = np.random.default_rng(18)
-    for x0 in rng.uniform(-limit, limit, size=(40, n)):
-        assert_matches_brute_force(mpc, x0)
-
-
-LONGER = {
-    "bemporad_morari_N4": (lambda solver: bemporad_morari_mpc(4, solver=solver), 10.0, 2),
-    "mpt3_line_N4": (lambda solver: line_mpc(4, solver=solver), 5.0, 1),
-    "four_cell_N3": (lambda solver: four_cell_mpc(3, solver=solver), 10.0, 2),
-}
-
-
-@pytest.mark.parametrize("solver", BACK_ENDS)
-@pytest.mark.parametrize("case", sorted(LONGER))
-def test_longer_horizons_match_brute_force(case, solver):
-    make, limit, n = LONGER[case]
-    mpc = make(solver)
-    for x0 in np.random.default_rng(7).uniform(-limit, limit, size=(25, n)):
+    for x0 in np.random.default_rng(18).uniform(-limit, limit, size=(count, n)):
         assert_matches_brute_force(mpc, x0)
 
 
