@@ -27,17 +27,18 @@ Both need a *bounded* state set (``state_bounds``, or a bounded domain of the PW
 big-M needs it for the constants, the hull for ``delta_ki = 0`` to force ``xi_ki = 0``. The
 inputs need bounds only when they are split per mode (mode-dependent ``B_i`` or ``R_i``).
 
-Solvers are pluggable (:data:`SOLVERS`): Drake's ``MixedIntegerBranchAndBound`` (always
-available; it solves one QP relaxation per node with Clarabel or OSQP), SCIP through
-``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy`` (the pip wheel carries
-a size-limited licence; a full licence is picked up as usual), and MOSEK through Drake when
-licensed. Every back end gets a time limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`,
-:data:`DEFAULT_GAP`); a solve stopped by a limit with a plan in hand returns it
-(``success=True``) with ``optimal=False`` and the proven gap. The reported ``cost`` is
-re-evaluated from the returned plan (inputs and modes, re-simulated from ``x_0``), not read
-from the solver's objective, which for SCIP is an epigraph variable accurate only to its
-feasibility tolerance. In receding horizon (:meth:`HybridMPC.control`) SCIP and Gurobi are
-warm started from the shifted previous plan.
+Solvers are pluggable (:data:`SOLVERS`): the branch and bound of
+:mod:`pwaqr_drake.mode_branch_and_bound` (always available; one Drake QP per node with Clarabel
+or OSQP), SCIP through ``pyscipopt`` (the optional ``mpc`` extra), Gurobi through ``gurobipy``
+(the pip wheel carries a size-limited licence; a full licence is picked up as usual), and MOSEK
+through Drake when licensed. The default ``"auto"`` takes the first of :data:`AUTO_ORDER`
+that is installed and licensed for the model, and says which ran. Every back end gets a time
+limit and a relative gap (:data:`DEFAULT_TIME_LIMIT`, :data:`DEFAULT_GAP`); a solve stopped
+by a limit with a plan in hand returns it (``success=True``) with ``optimal=False`` and the
+proven gap. The reported ``cost`` is re-evaluated from the returned plan (inputs and modes,
+re-simulated from ``x_0``), not read from the solver's objective, which for SCIP is an
+epigraph variable accurate only to its feasibility tolerance. In receding horizon
+(:meth:`HybridMPC.control`) SCIP and Gurobi are warm started from the shifted previous plan.
 
 An optional terminal set ``x_N in X_N`` (an HPolyhedron) makes the terminal cost a
 certificate: with ``X_N`` invariant under a terminal controller whose cost-to-go is
@@ -53,29 +54,32 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MixedIntegerBranchAndBound,
-                             MosekSolver, OsqpSolver, SolutionResult, SolverOptions)
+from pydrake.solvers import (ClarabelSolver, MathematicalProgram, MosekSolver, OsqpSolver,
+                             SolverOptions)
 from pydrake.symbolic import Variable
 
 from .cells import bounding_box, support
-from .errors import CostError, MethodError, ModelError, OutsideDomainError, ShapeError
-from .polyhedra import contains
+from .errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
+                     ShapeError)
+from .mode_branch_and_bound import ModeBranchAndBound
+from .polyhedra import contains, halfspaces
+from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
+from .validation import as_array, flag, integer, real
 
-#: The mixed-integer solvers :class:`HybridMPC` accepts.
-SOLVERS = ("bnb", "scip", "gurobi", "mosek")
+#: The mixed-integer solvers :class:`HybridMPC` accepts; ``"auto"`` takes the first of
+#: :data:`AUTO_ORDER` that is installed and licensed for the model.
+SOLVERS = ("auto", "bnb", "scip", "gurobi", "mosek")
+#: The order in which ``solver="auto"`` tries the back ends.
+AUTO_ORDER = ("gurobi", "scip", "bnb")
 #: The QP solvers that Drake's branch and bound may use for its relaxations.
 RELAXATION_SOLVERS = {"clarabel": ClarabelSolver, "osqp": OsqpSolver}
 #: The two mixed-integer formulations of the mode logic (module docstring).
 FORMULATIONS = ("big-M", "convex-hull")
-#: Seconds a solve may take (SCIP, Gurobi, MOSEK) before it returns its best plan.
+#: Seconds a solve may take before it returns its best plan.
 DEFAULT_TIME_LIMIT = 30.0
-#: Relative gap (upper - lower) / |upper| at which SCIP, Gurobi and MOSEK stop and report
-#: ``optimal``; Drake's branch and bound has its own, fixed at 1e-2 in its C++.
+#: Relative gap (upper - lower) / |upper| at which a back end stops and reports ``optimal``.
 DEFAULT_GAP = 1e-6
-#: Nodes Drake's branch and bound may explore (it has no time limit); at the limit its best
-#: plan is returned with ``optimal=False``.
-DEFAULT_MAX_NODES = 2000
 #: Gurobi's error code for a model beyond its size-limited (pip wheel) licence.
 _GUROBI_SIZE_LIMIT = 10010
 
@@ -114,6 +118,10 @@ class MPCSolution(CompactRepr):
         Wall-clock seconds of the whole online step (updating ``x0`` in the program and
         solving), i.e. what a controller would pay per control step.
     solver : str
+        The back end that ran (with ``solver="auto"``, the one picked).
+    solver_note : str
+        Why that back end ran when it is not the one asked for (``solver="auto"``: which were
+        skipped and why, e.g. Gurobi's size-limited licence); empty otherwise.
     """
 
     x0: np.ndarray
@@ -127,6 +135,7 @@ class MPCSolution(CompactRepr):
     gap: float
     solve_time: float
     solver: str
+    solver_note: str = ""
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -153,25 +162,55 @@ class BruteForceSolution(CompactRepr):
 
 
 def bounds_polyhedron(bounds, dimension, name):
-    """``bounds`` given as ``(lower, upper)`` or as an HPolyhedron, as an HPolyhedron."""
+    """``bounds`` given as ``(lower, upper)`` (infinite entries: no bound) or as an
+    HPolyhedron, as an HPolyhedron.
+
+    Raises
+    ------
+    ShapeError
+        Not a pair of size-``dimension`` vectors of numbers (or a polyhedron of another
+        dimension), or ``lower > upper`` somewhere.
+    ModelError
+        A NaN bound, ``lower = +inf`` or ``upper = -inf``, or a polyhedron with non-finite data.
+    """
     if isinstance(bounds, HPolyhedron):
-        if bounds.ambient_dimension() != dimension:
-            raise ShapeError(f"{name} must live in R^{dimension}; got dimension "
-                             f"{bounds.ambient_dimension()}")
-        return bounds
+        return checked_polyhedron(bounds, dimension, name)
     try:
-        lower, upper = (np.asarray(b, dtype=float) for b in bounds)
+        lower, upper = bounds
     except (TypeError, ValueError) as error:
         raise ShapeError(f"{name} must be (lower, upper) or an HPolyhedron") from error
-    if lower.shape != (dimension,) or upper.shape != (dimension,):
-        raise ShapeError(f"{name}: lower and upper must have shape ({dimension},); got "
-                         f"{lower.shape} and {upper.shape}")
-    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)) or np.any(lower > upper):
+    lower = as_array(lower, (dimension,), f"{name}: lower", finite=False)
+    upper = as_array(upper, (dimension,), f"{name}: upper", finite=False)
+    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        raise ModelError(f"{name}: bounds must not be NaN; got {lower} and {upper}")
+    if np.any(lower == np.inf) or np.any(upper == -np.inf):
+        raise ModelError(f"{name}: a lower bound of +inf or an upper bound of -inf leaves "
+                         f"nothing; got {lower} and {upper}")
+    if np.any(lower > upper):
         raise ShapeError(f"{name}: need lower <= upper elementwise; got {lower} and {upper}")
     finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
     eye = np.eye(dimension)
     return HPolyhedron(np.vstack([eye[finite_upper], -eye[finite_lower]]),
                        np.concatenate([upper[finite_upper], -lower[finite_lower]]))
+
+
+def checked_polyhedron(polyhedron, dimension, name):
+    """``polyhedron`` if it is an HPolyhedron in ``R^dimension`` with finite data.
+
+    Raises
+    ------
+    ShapeError
+        Not an HPolyhedron, or another dimension.
+    ModelError
+        Non-finite ``A`` or ``b``.
+    """
+    if not isinstance(polyhedron, HPolyhedron):
+        raise ShapeError(f"{name} must be an HPolyhedron; got {type(polyhedron).__name__}")
+    if polyhedron.ambient_dimension() != dimension:
+        raise ShapeError(f"{name} must live in R^{dimension}; got dimension "
+                         f"{polyhedron.ambient_dimension()}")
+    halfspaces(polyhedron.A(), polyhedron.b(), names=(f"{name}.A()", f"{name}.b()"))
+    return polyhedron
 
 
 def _psd(matrix, shape, name, strict=False):
@@ -205,14 +244,18 @@ def maximal_invariant_set(A, H, h, max_iterations=200, tolerance=1e-9):
 
     Raises
     ------
+    ShapeError
+        ``H`` is not an (r, n) matrix of numbers, ``h`` not (r,), ``A`` not (n, n).
     ModelError
-        ``A`` is not Schur stable, the set is empty, or no finite determination was found
-        within ``max_iterations`` steps.
+        A non-finite entry in ``A``, ``H`` or ``h``; ``A`` is not Schur stable, the set is
+        empty, or no finite determination was found within ``max_iterations`` steps.
+    OptionError
+        ``max_iterations`` not a positive integer or ``tolerance`` not a number in [0, 1).
     """
-    A, H, h = (np.asarray(v, dtype=float) for v in (A, H, h))
-    if A.ndim != 2 or A.shape[0] != A.shape[1] or H.ndim != 2 or H.shape[1] != A.shape[0] \
-            or h.shape != (H.shape[0],):
-        raise ShapeError(f"need A (n, n), H (r, n), h (r,); got {A.shape}, {H.shape}, {h.shape}")
+    H, h = halfspaces(H, h)
+    A = as_array(A, (H.shape[1], H.shape[1]), "A (n x n, n the columns of H)")
+    max_iterations = integer(max_iterations, "max_iterations", minimum=1)
+    tolerance = real(tolerance, "tolerance", lower=0.0, upper=1.0)
     radius = float(np.max(np.abs(np.linalg.eigvals(A))))
     if radius >= 1.0:
         raise ModelError(f"A must be Schur stable for a finite invariant set; its spectral "
@@ -255,29 +298,37 @@ class HybridMPC:
         bounded, so this is required when the domain is unbounded.
     formulation : {"convex-hull", "big-M"}
         The hull is the default: its relaxation is at least as tight.
-    solver : {"bnb", "scip", "gurobi", "mosek"}
-        ``"bnb"`` is Drake's ``MixedIntegerBranchAndBound``; ``"scip"`` needs ``pyscipopt``,
-        ``"gurobi"`` needs ``gurobipy``.
+    solver : {"auto", "bnb", "scip", "gurobi", "mosek"}
+        ``"auto"`` (the default) takes the first of :data:`AUTO_ORDER` (Gurobi, SCIP, the
+        branch and bound) that is installed and licensed; when Gurobi's size-limited licence
+        refuses the model at the first solve, the next one takes over. The back end that ran
+        is :attr:`solver`, and each :class:`MPCSolution` names it (``solver``, and why in
+        ``solver_note``). ``"bnb"`` is the branch and bound of
+        :mod:`pwaqr_drake.mode_branch_and_bound` over Drake QPs (always available);
+        ``"scip"`` needs ``pyscipopt``, ``"gurobi"`` needs ``gurobipy``.
     relaxation_solver : {"clarabel", "osqp"}
-        The QP solver of the branch-and-bound relaxations (``solver="bnb"`` only).
+        The QP solver of the branch-and-bound relaxations (``"bnb"`` only).
     time_limit : float
-        Seconds per solve (SCIP, Gurobi, MOSEK); Drake's branch and bound is limited by
-        ``DEFAULT_MAX_NODES`` nodes instead.
+        Seconds per solve (every back end).
     gap : float
-        Relative optimality gap at which SCIP, Gurobi and MOSEK stop.
+        Relative optimality gap at which the back end stops.
     warm_start : bool
         In :meth:`control`, start SCIP and Gurobi from the shifted previous plan.
     solver_options : dict, optional
         SCIP parameters (e.g. ``{"limits/nodes": 100}``), Gurobi parameters, Drake options
-        for MOSEK, or fields of ``MixedIntegerBranchAndBound.Options``
-        (``max_explored_nodes``); they override the limits above.
+        for MOSEK, or the branch and bound's ``max_explored_nodes`` and
+        ``integrality_tolerance``; they override the limits above. They need an explicit
+        ``solver`` (their names are the back end's).
 
     Raises
     ------
     ShapeError
-        Bad horizon, bounds or terminal cost shape.
+        Bad bounds or terminal cost shape, or non-numeric bounds.
+    OptionError
+        ``horizon`` not a positive integer, ``time_limit`` not a positive number, ``gap`` not
+        in ``[0, 1)``, ``warm_start`` not a boolean.
     CostError
-        ``Q``, ``R`` or ``terminal_cost`` not symmetric PSD (``R`` PD).
+        ``Q``, ``R`` or ``terminal_cost`` not finite, symmetric PSD (``R`` PD).
     ModelError
         ``X`` is unbounded, or the inputs must be split per mode and ``U`` is missing or
         unbounded.
@@ -287,11 +338,12 @@ class HybridMPC:
     """
 
     def __init__(self, pwa, horizon, Q, R, terminal_cost=None, input_bounds=None,
-                 state_bounds=None, formulation="convex-hull", solver="bnb",
+                 state_bounds=None, formulation="convex-hull", solver="auto",
                  relaxation_solver="clarabel", solver_options=None, terminal_set=None,
                  time_limit=DEFAULT_TIME_LIMIT, gap=DEFAULT_GAP, warm_start=True):
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ShapeError(f"horizon must be a positive integer; got {horizon!r}")
+        if not isinstance(pwa, PiecewiseAffineSystem):
+            raise ModelError(f"pwa must be a PiecewiseAffineSystem; got {type(pwa).__name__}")
+        horizon = integer(horizon, "horizon", minimum=1)
         if formulation not in FORMULATIONS:
             raise MethodError(f"unknown formulation {formulation!r}; choose one of "
                               f"{', '.join(FORMULATIONS)}")
@@ -302,19 +354,21 @@ class HybridMPC:
                               f"{', '.join(RELAXATION_SOLVERS)}")
         n, m = pwa.num_states, pwa.num_inputs
         self.pwa, self.horizon, self.formulation = pwa, int(horizon), formulation
-        self.solver, self.relaxation_solver = solver, relaxation_solver
+        self.requested_solver, self.solver = solver, solver
+        self.relaxation_solver = relaxation_solver
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         self.terminal_cost = (np.zeros((n, n)) if terminal_cost is None
                               else _psd(terminal_cost, (n, n), "terminal_cost"))
-        if terminal_set is not None and not isinstance(terminal_set, HPolyhedron):
-            raise ShapeError(f"terminal_set must be an HPolyhedron; got {type(terminal_set)}")
-        if terminal_set is not None and terminal_set.ambient_dimension() != n:
-            raise ShapeError(f"terminal_set must live in R^{n}; got dimension "
-                             f"{terminal_set.ambient_dimension()}")
-        self.terminal_set = terminal_set
-        if not (float(time_limit) > 0 and 0 <= float(gap) < 1):
-            raise MethodError(f"need time_limit > 0 and 0 <= gap < 1; got {time_limit}, {gap}")
-        self.time_limit, self.gap, self.warm_start = float(time_limit), float(gap), warm_start
+        self.terminal_set = (None if terminal_set is None
+                             else checked_polyhedron(terminal_set, n, "terminal_set"))
+        self.time_limit = real(time_limit, "time_limit", lower=0.0, strict=True)
+        self.gap = real(gap, "gap", lower=0.0)
+        if self.gap >= 1.0:
+            raise OptionError(f"gap must be a real number >= 0 and < 1; got {gap!r}")
+        self.warm_start = flag(warm_start, "warm_start")
+        if solver == "auto" and solver_options:
+            raise MethodError(f"solver_options {sorted(solver_options)} are named by one back "
+                              f"end: give solver= (one of {', '.join(SOLVERS[1:])}) with them")
         self._previous = None
 
         domain = pwa.domain
@@ -362,7 +416,30 @@ class HybridMPC:
             self.cell_big_m.append(np.array(
                 [max(0.0, support(self.G, self.g, row) - hr) for row, hr in zip(H, h)]))
         self._build()
-        self._backend = _make_backend(self, solver, solver_options)
+        self._candidates = list(AUTO_ORDER if solver == "auto" else (solver,))
+        self._solver_options, self.solver_note = solver_options, ""
+        self._backend = self._next_backend()
+
+    def _next_backend(self, reason=None):
+        """The first back end of the remaining candidates that starts (``solver="auto"``);
+        ``reason`` says why the previous one was dropped. A single requested back end
+        raises its MethodError."""
+        notes = [self.solver_note] if self.solver_note else []
+        if reason:
+            notes.append(reason)
+        while self._candidates:
+            name = self._candidates.pop(0)
+            try:
+                backend = _make_backend(self, name, self._solver_options)
+            except MethodError as error:
+                if self.requested_solver != "auto":
+                    raise
+                notes.append(f"{name} skipped: {error}")
+                continue
+            self.solver = name
+            self.solver_note = "; ".join(notes)
+            return backend
+        raise MethodError("no MIQP back end could start: " + "; ".join(notes))
 
     @property
     def num_binaries(self):
@@ -472,8 +549,8 @@ class HybridMPC:
             _add_inequality(prog, [(H, whole)], h)
 
     def _check_x0(self, x0):
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (self.pwa.num_states,) or not np.all(np.isfinite(x0)):
+        x0 = as_array(x0, (self.pwa.num_states,), "x0", finite=False)
+        if not np.all(np.isfinite(x0)):
             raise ShapeError(f"x0 must be a finite vector of shape ({self.pwa.num_states},); "
                              f"got {x0!r}")
         if not contains(self.G, self.g, x0):
@@ -495,7 +572,12 @@ class HybridMPC:
         Raises
         ------
         ShapeError
-            ``x0`` has the wrong shape or non-finite entries.
+            ``x0`` has the wrong shape or non-finite entries; ``initial_plan`` is not a pair
+            of ``(N, m)`` inputs and ``N`` modes.
+        ModelError
+            ``initial_plan`` has non-finite inputs.
+        OptionError
+            A mode of ``initial_plan`` is not an integer or cannot be active in ``X``.
         OutsideDomainError
             ``x0`` lies outside ``X``.
         MethodError
@@ -506,22 +588,33 @@ class HybridMPC:
         self.initial.evaluator().set_bounds(x0, x0)
         first = (np.array(self.modes) == self.pwa.mode_of(x0)).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
-        guess = None if initial_plan is None else self._plan_values(x0, *initial_plan)
-        status, optimal, gap, values = self._backend.solve(self, x0, guess)
+        guess = None if initial_plan is None else self._plan_values(
+            x0, *self._check_plan(initial_plan))
+        while True:
+            try:
+                status, optimal, gap, values = self._backend.solve(self, x0, guess)
+                break
+            except MethodError as error:
+                # Gurobi's size-limited licence is only known at the first solve.
+                if self.requested_solver != "auto" or not self._candidates:
+                    raise
+                self._backend = self._next_backend(f"{self.solver} refused: {error}")
         seconds = time.perf_counter() - start
         N, n, m = self.horizon, self.pwa.num_states, self.pwa.num_inputs
         if values is None:
             return MPCSolution(x0=x0, inputs=np.full((N, m), np.nan),
                                states=np.full((N + 1, n), np.nan), modes=np.full(N, -1),
                                cost=np.nan, status=status, success=False, optimal=False,
-                               gap=np.nan, solve_time=seconds, solver=self.solver)
+                               gap=np.nan, solve_time=seconds, solver=self.solver,
+                               solver_note=self.solver_note)
         inputs = np.array([values(v) for v in self.u]).reshape(N, m)
         delta = np.array([values(d) for d in self.delta])
         modes = np.array(self.modes)[np.argmax(delta, axis=1)]
         states, cost = self.plan_cost(x0, inputs, modes)
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
                            status=status, success=True, optimal=optimal,
-                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver)
+                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver,
+                           solver_note=self.solver_note)
 
     def plan_cost(self, x0, inputs, modes):
         """The states of a plan re-simulated with its modes from ``x0``, and its cost.
@@ -541,14 +634,28 @@ class HybridMPC:
         cost += float(states[-1] @ self.terminal_cost @ states[-1])
         return np.array(states), cost
 
+    def _check_plan(self, plan):
+        """``plan = (inputs, modes)`` checked: ``(N, m)`` finite inputs, ``N`` modes that
+        have binaries here."""
+        try:
+            inputs, modes = plan
+            modes = list(modes)
+        except (TypeError, ValueError) as error:
+            raise ShapeError("initial_plan must be a pair (inputs, modes)") from error
+        N = self.horizon
+        inputs = as_array(inputs, (N, self.pwa.num_inputs), "initial_plan inputs")
+        if len(modes) != N:
+            raise ShapeError(f"initial_plan needs {N} modes; got {len(modes)}")
+        modes = [integer(i, "initial_plan mode") for i in modes]
+        if any(i not in self.modes for i in modes):
+            raise OptionError(f"initial_plan modes {modes}: only modes {self.modes} meet the "
+                              "MPC state set")
+        return inputs, modes
+
     def _plan_values(self, x0, inputs, modes):
         """``{variable id: value}`` of every decision variable for the plan ``(inputs,
-        modes)`` re-simulated from ``x0`` (None if a mode has no binaries here)."""
+        modes)`` (checked by :meth:`_check_plan`) re-simulated from ``x0``."""
         N = self.horizon
-        inputs, modes = np.asarray(inputs, dtype=float), list(modes)
-        if inputs.shape != (N, self.pwa.num_inputs) or len(modes) != N or any(
-                i not in self.modes for i in modes):
-            return None
         states, cost = self.plan_cost(x0, inputs, modes)
         values = {}
 
@@ -608,38 +715,6 @@ def _add_inequality(prog, terms, rhs):
         return
     prog.AddLinearConstraint(np.hstack([M for M, _ in terms]), np.full(len(rhs), -np.inf), rhs,
                              np.concatenate([v for _, v in terms]))
-
-
-class _DrakeBranchAndBound:
-    """Drake's ``MixedIntegerBranchAndBound`` with a QP solver for the node relaxations."""
-
-    def __init__(self, mpc, options):
-        self.solver_id = RELAXATION_SOLVERS[mpc.relaxation_solver]().solver_id()
-        self.options = MixedIntegerBranchAndBound.Options()
-        self.options.max_explored_nodes = DEFAULT_MAX_NODES
-        for key, value in (options or {}).items():
-            if not hasattr(self.options, key):
-                raise MethodError(f"unknown MixedIntegerBranchAndBound option {key!r}")
-            setattr(self.options, key, value)
-
-    def solve(self, mpc, x0, guess):
-        # The tree copies the program, so it is built anew for every x0.
-        bnb = MixedIntegerBranchAndBound(mpc.program, self.solver_id, self.options)
-        try:
-            outcome = bnb.Solve()
-        except RuntimeError as error:
-            # Raised when a node's relaxation ends neither optimal, infeasible nor unbounded
-            # (e.g. a numerical error of the QP solver).
-            return f"error: {error}", False, np.nan, None
-        if outcome == SolutionResult.kSolutionFound:
-            return outcome.name, True, 0.0, bnb.GetSolution
-        # At the node limit the best plan found so far is still usable; Drake exposes no
-        # lower bound, so its gap is unknown. Without a plan GetOptimalCost raises.
-        try:
-            found = np.isfinite(bnb.GetOptimalCost())
-        except RuntimeError:
-            found = False
-        return outcome.name, False, np.nan, bnb.GetSolution if found else None
 
 
 class _Mosek:
@@ -897,8 +972,9 @@ class _Gurobi(_CopiedModel):
 
 
 def _make_backend(mpc, solver, options):
-    return {"bnb": _DrakeBranchAndBound, "scip": _Scip, "gurobi": _Gurobi,
-            "mosek": _Mosek}[solver](mpc, options)
+    if solver == "bnb":
+        return ModeBranchAndBound(mpc, RELAXATION_SOLVERS[mpc.relaxation_solver](), options)
+    return {"scip": _Scip, "gurobi": _Gurobi, "mosek": _Mosek}[solver](mpc, options)
 
 
 def brute_force(mpc, x0, max_sequences=100000):
@@ -917,6 +993,7 @@ def brute_force(mpc, x0, max_sequences=100000):
     """
     pwa, N = mpc.pwa, mpc.horizon
     x0 = mpc._check_x0(x0)
+    max_sequences = integer(max_sequences, "max_sequences", minimum=1)
     count = len(mpc.modes) ** N
     if count > max_sequences:
         raise MethodError(f"brute force would enumerate {count} mode sequences "

@@ -8,7 +8,7 @@ from pydrake.math import DiscreteAlgebraicRiccatiEquation
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from pwaqr_drake import (CostError, MethodError, ModelError, OutsideDomainError,
+from pwaqr_drake import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
 from pwaqr_drake import MPCController
 from pwaqr_drake.mpc import HybridMPC, brute_force, maximal_invariant_set
@@ -27,15 +27,9 @@ def four_cell_mpc(horizon, **kwargs):
 
 
 def assert_optimum(solution, reference, solver):
-    """SCIP proves optimality; Drake's branch and bound stops at a gap of 1e-2 (absolute or
-    relative, fixed in its C++ and not exposed to Python), so it may return a solution that
-    much above the optimum, never below it."""
+    """Every back end proves optimality to its gap (1e-6 by default)."""
     assert solution.success and solution.optimal and solution.gap <= 1e-6
-    if solver == "scip":
-        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
-    else:
-        assert reference.cost - 1e-6 <= solution.cost
-        assert solution.cost <= reference.cost + max(1e-2, 1e-2 * reference.cost)
+    assert solution.cost == pytest.approx(reference.cost, rel=1e-6), solver
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -160,8 +154,8 @@ def test_split_inputs_need_input_bounds():
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
-    ({"horizon": 0}, ShapeError, "horizon"),
-    ({"horizon": 2.5}, ShapeError, "horizon"),
+    ({"horizon": 0}, OptionError, "horizon"),
+    ({"horizon": 2.5}, OptionError, "horizon"),
     ({"formulation": "sos1"}, MethodError, "formulation"),
     ({"solver": "cplex"}, MethodError, "solver"),
     ({"relaxation_solver": "scs"}, MethodError, "relaxation"),
@@ -171,8 +165,8 @@ def test_split_inputs_need_input_bounds():
     ({"state_bounds": ([1.0], [2.0])}, ShapeError, "state_bounds"),
     ({"input_bounds": "wide"}, ShapeError, "input_bounds"),
     ({"solver_options": {"gap": 0.0}}, MethodError, "gap"),
-    ({"time_limit": 0.0}, MethodError, "time_limit"),
-    ({"gap": 1.5}, MethodError, "gap"),
+    ({"time_limit": 0.0}, OptionError, "time_limit"),
+    ({"gap": 1.5}, OptionError, "gap"),
     ({"terminal_set": np.eye(2)}, ShapeError, "terminal_set"),
 ])
 def test_bad_arguments_raise_named_errors(kwargs, error, match):
