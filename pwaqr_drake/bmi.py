@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.solvers import MathematicalProgram, Solve
+from pydrake.solvers import MathematicalProgram
 
 from .cells import automatic_slabs, validate_slabs
 from .certificate import (Certificate, CertificateOptions, _sample_cell, certificate_options,
@@ -40,6 +40,7 @@ from .errors import MethodError, OptionError, OutsideDomainError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable
 from .polyhedra import violated_rows
 from .pwa import PiecewiseAffineSystem
+from .quadratic import least_value
 from .records import CompactRepr, renamed_attribute
 from .simulation import simulate_closed_loop
 from .solvers import make_options, make_solver, solver_status
@@ -484,18 +485,6 @@ def _k_step(pwa, Q, R, P, q, r, transitions, slabs, facets, cell_bounds, affine,
     return status, (K, b, float(theta.value(result)[0, 0]))
 
 
-def _quadratic_minimum(P, q, r, H, h):
-    """``min x'P x + 2 q'x + r`` over ``{H x <= h}``: a convex QP, solved by Drake."""
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(P.shape[0], "x")
-    prog.AddQuadraticCost(2.0 * P, 2.0 * q, float(r), x, is_convex=True)
-    prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    result = Solve(prog)
-    if not result.is_success():
-        return -np.inf
-    return float(result.get_optimal_cost())
-
-
 def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P, q, r,
                 transitions, sprocedure: dict, facets: dict, check_states,
                 options: CertificateOptions | None = None, *, steps: int | None = None,
@@ -534,9 +523,13 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw
     cell_minima = {}
     for i in pwa.other_modes:
         H, h = facets[i]
-        cell_minima[i] = _quadratic_minimum(P[i], q[i], r[i], H, h)
+        # The scale-free QP of quadratic.py; a failed solve is a failure, never a minimum.
+        minimum = least_value(P[i], q[i], r[i], H, h)
+        cell_minima[i] = minimum.value
         scale = np.linalg.norm(lyapunov_matrix(P[i], q[i], r[i]), 2)
-        if not cell_minima[i] >= -tolerance * scale:
+        if minimum.status == "failed":
+            failures.append(f"the QP of min V on cell {i} failed: {minimum.reason}")
+        elif not cell_minima[i] >= -tolerance * scale:
             failures.append(f"V is negative on cell {i}: its minimum there is {cell_minima[i]:.3g}")
     # A different stream from the decrease samples of certify(), same seed discipline.
     generator = RandomGenerator(options.seed + 1)

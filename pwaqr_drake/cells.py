@@ -18,14 +18,17 @@ give no slab.
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import ClpSolver, MathematicalProgram, SolutionResult, Solve
+from pydrake.solvers import ClpSolver, MathematicalProgram, SolutionResult
 
-from .errors import ModelError, ShapeError
+from .errors import ModelError, ShapeError, SolverFailure
 from .polyhedra import MEMBERSHIP_TOLERANCE, contains
 from .pwa import PiecewiseAffineSystem
+from .validation import as_array
 
 #: A facet excludes the origin when ``h_k < -ORIGIN_MARGIN * |H_k|``.
 ORIGIN_MARGIN = 1e-9
+#: Relative feasibility tolerance of the auxiliary LPs, in units of the polyhedron's scale.
+FEASIBILITY_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,37 +53,127 @@ class Slab:
                         tolerance)
 
 
-def _maximize(H, h, direction):
-    """``max direction' x`` over ``{x : H x <= h}`` by an LP (CLP): a float, ``inf`` when
-    unbounded, None when the polyhedron is empty."""
+def normalized_rows(H, h):
+    """``{x : H x <= h}`` with unit rows: ``(H_n, h_n)``, or None when a zero row has
+    ``h_k < 0`` (the polyhedron is empty); the other zero rows are dropped.
+
+    Dividing each row by its norm makes ``h_n`` the signed distance of the facet from the
+    origin, so that tolerances and solver accuracies are in units of ``x`` whatever the
+    scale in which a row was written (``docs/math.md``, "Auxiliary LPs and QPs").
+    """
+    H = np.asarray(H, dtype=float)
+    h = np.asarray(h, dtype=float)
+    norms = np.linalg.norm(H, axis=1)
+    zero = norms == 0
+    if np.any(h[zero] < 0):
+        return None
+    return H[~zero] / norms[~zero, None], h[~zero] / norms[~zero]
+
+
+def polyhedron_scale(h_n) -> float:
+    """The length unit of a polyhedron with unit rows: the median nonzero facet distance
+    ``|h_n|`` (1 when every facet passes through the origin). The median, not the largest,
+    so that one far facet does not shrink the others below the solver's tolerance."""
+    distances = np.abs(h_n[h_n != 0])
+    return float(np.median(distances)) if len(distances) else 1.0
+
+
+def _clp(H, h, cost):
+    """``min cost' y`` over ``{H y <= h}`` by CLP: ``(SolutionResult, value, y)``."""
     prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(H.shape[1], "x")
-    if H.shape[0]:
-        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    prog.AddLinearCost(-np.asarray(direction, dtype=float), 0.0, x)
+    y = prog.NewContinuousVariables(H.shape[1], "y")
+    if len(h):
+        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, y)
+    prog.AddLinearCost(cost, 0.0, y)
     result = ClpSolver().Solve(prog)
     outcome = result.get_solution_result()
-    if outcome == SolutionResult.kInfeasibleOrUnbounded:
-        # Tell the two apart with the feasibility problem (the zero direction).
-        return None if _maximize(H, h, np.zeros(H.shape[1])) is None else np.inf
-    if outcome == SolutionResult.kUnbounded:
-        return np.inf
-    if outcome == SolutionResult.kInfeasibleConstraints:
+    if outcome != SolutionResult.kSolutionFound:
+        return outcome, None, None
+    return outcome, result.get_optimal_cost(), result.GetSolution(y)
+
+
+def _empty(H, h) -> bool:
+    """Whether ``{H y <= h}`` (unit rows, unit scale) is empty, by the phase-1 LP
+    ``min t`` s.t. ``H y <= h + t``, ``t >= 0``, which always has an optimum.
+
+    Raises
+    ------
+    SolverFailure
+        The phase-1 LP does not return its optimum.
+    """
+    n = H.shape[1]
+    lifted = np.vstack([np.hstack([H, -np.ones((len(h), 1))]), np.append(np.zeros(n), -1.0)])
+    outcome, t, _ = _clp(lifted, np.append(h, 0.0), np.append(np.zeros(n), 1.0))
+    if t is None:
+        raise SolverFailure(f"the phase-1 LP of a polyhedron's emptiness returned {outcome.name}")
+    return t > FEASIBILITY_TOLERANCE * max(1.0, float(np.max(np.abs(h), initial=0.0)))
+
+
+def maximize(H, h, direction):
+    """``max direction' x`` over ``{x : H x <= h}`` by a scale-free LP (CLP).
+
+    The rows are normalized (:func:`normalized_rows`), ``x`` is measured in the polyhedron's
+    own unit (:func:`polyhedron_scale`) and the direction has unit norm, so that a direction
+    of size ``1e-5`` is not rounded to zero by the solver's tolerances; the value is scaled
+    back. Infeasibility and unboundedness are confirmed by the phase-1 LP.
+
+    Returns
+    -------
+    float or None
+        The maximum (0 for the zero direction), ``inf`` when unbounded, None when the
+        polyhedron is empty.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``H``, ``h`` or ``direction`` has the wrong shape or is not finite (nothing
+        unchecked reaches the solver).
+    SolverFailure
+        The LP ends with any other status, or its infeasibility is not confirmed.
+    """
+    H = as_array(H, np.shape(H), "H")
+    if H.ndim != 2:
+        raise ShapeError(f"H must be a matrix; got shape {H.shape}")
+    h = as_array(h, (H.shape[0],), "h")
+    d = as_array(direction, (H.shape[1],), "direction")
+    rows = normalized_rows(H, h)
+    if rows is None:
         return None
-    if not result.is_success():
-        raise ModelError(f"a bounding LP failed: {outcome.name}")
-    return -result.get_optimal_cost()
+    H_n, h_n = rows
+    unit = polyhedron_scale(h_n)
+    h_n = h_n / unit
+    size = float(np.linalg.norm(d))
+    outcome, value, y = _clp(H_n, h_n, -d / size if size else d)
+    if outcome == SolutionResult.kSolutionFound:
+        worst = float(np.max(H_n @ y - h_n, initial=0.0))
+        # CLP's own primal tolerance is 1e-7; this only catches a point that is not a solution.
+        if worst <= 1e-6 * max(1.0, float(np.max(np.abs(h_n), initial=0.0))):
+            return -value * size * unit if size else 0.0
+        raise SolverFailure(f"a bounding LP returned a point that violates a row by {worst:.3g} "
+                            "(in the polyhedron's unit)")
+    if outcome in (SolutionResult.kInfeasibleConstraints, SolutionResult.kUnbounded,
+                   SolutionResult.kInfeasibleOrUnbounded):
+        if _empty(H_n, h_n):
+            return None
+        if outcome != SolutionResult.kInfeasibleConstraints:
+            return np.inf
+    raise SolverFailure(f"a bounding LP returned {outcome.name}"
+                        + (" but its polyhedron is not empty (phase-1 LP)"
+                           if outcome == SolutionResult.kInfeasibleConstraints else ""))
 
 
 def support(H, h, direction) -> float:
-    """``max direction' x`` over ``{x : H x <= h}`` by an LP; ``inf`` if unbounded.
+    """``max direction' x`` over ``{x : H x <= h}`` by an LP (:func:`maximize`); ``inf`` if
+    unbounded.
 
     Raises
     ------
     ModelError
         The polyhedron is empty.
+    SolverFailure
+        From :func:`maximize`.
     """
-    value = _maximize(H, h, direction)
+    value = maximize(H, h, direction)
     if value is None:
         raise ModelError("the polyhedron is empty")
     return value
@@ -89,17 +182,17 @@ def support(H, h, direction) -> float:
 def bounding_box(H, h) -> tuple | None:
     """Coordinatewise ``(lower, upper)`` of ``{x : H x <= h}`` (2 n LPs; entries may be
     infinite); None when the polyhedron is empty."""
-    n = H.shape[1]
+    n = np.shape(H)[1]
     upper, lower = np.empty(n), np.empty(n)
     for j, axis in enumerate(np.eye(n)):
-        top = _maximize(H, h, axis)
+        top = maximize(H, h, axis)
         if top is None:
             return None
-        upper[j], lower[j] = top, -_maximize(H, h, -axis)
+        upper[j], lower[j] = top, -maximize(H, h, -axis)
     return lower, upper
 
 
-def _region(pwa, i):
+def cell_region(pwa, i):
     """``(H, h)`` of cell ``i`` intersected with the domain."""
     cell, domain = pwa.cells[i], pwa.domain
     return np.vstack([cell.A(), domain.A()]), np.concatenate([cell.b(), domain.b()])
@@ -121,7 +214,7 @@ def automatic_slabs(pwa: PiecewiseAffineSystem) -> dict:
     """
     slabs = {}
     for i in pwa.other_modes:
-        H, h = _region(pwa, i)
+        H, h = cell_region(pwa, i)
         found = []
         for row, bound in zip(pwa.cells[i].A(), pwa.cells[i].b()):
             norm = np.linalg.norm(row)
@@ -131,7 +224,8 @@ def automatic_slabs(pwa: PiecewiseAffineSystem) -> dict:
             lowest = -support(H, h, -row)
             if not np.isfinite(lowest):
                 continue
-            lowest = min(lowest, bound - 1e-9)
+            # A cell flat along the facet still needs a slab of positive width.
+            lowest = min(lowest, bound - 1e-9 * abs(bound))
             center, half_width = 0.5 * (lowest + bound), 0.5 * (bound - lowest)
             found.append(Slab(mode=i, F=row / half_width, f=-center / half_width))
         if not found:
@@ -166,7 +260,7 @@ def validate_slabs(pwa: PiecewiseAffineSystem, slabs: dict) -> dict:
     for i in pwa.other_modes:
         if i not in slabs or not len(slabs[i]):
             raise ShapeError(f"mode {i} is in I1 but no slab is given for it")
-        H, h = _region(pwa, i)
+        H, h = cell_region(pwa, i)
         items = []
         for p, item in enumerate(slabs[i]):
             F, f = (item.F, item.f) if isinstance(item, Slab) else item
@@ -198,33 +292,47 @@ def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
     """The transition set ``S`` by one-step reachability: one LP per pair.
 
     ``(i, j)`` is kept when some ``x`` in cell ``i`` (within the domain) and some input
-    ``u`` within the optional bounds reach cell ``j`` (within the domain) in one step.
+    ``u`` within the optional bounds reach cell ``j`` (within the domain) in one step. A pair
+    is pruned only when the (scale-free) LP of :func:`maximize` confirms that no such
+    ``(x, u)`` exists; an LP that fails raises rather than prune.
 
     Returns
     -------
     tuple of (int, int)
         The reachable pairs, sorted; ``len(pwa.all_transitions()) - len(result)`` pairs
         were pruned.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        A bound has the wrong shape, is NaN, or ``lower > upper`` (``lower = +inf`` or
+        ``upper = -inf`` included); infinite entries on their own side mean "no bound".
+    SolverFailure
+        From :func:`maximize`.
     """
     n, m = pwa.num_states, pwa.num_inputs
-    lower = np.full(m, -np.inf) if input_lower is None else np.asarray(input_lower, dtype=float)
-    upper = np.full(m, np.inf) if input_upper is None else np.asarray(input_upper, dtype=float)
-    if lower.shape != (m,) or upper.shape != (m,):
-        raise ShapeError(f"input bounds must have shape ({m},); got {lower.shape} and {upper.shape}")
+    lower = np.full(m, -np.inf) if input_lower is None else as_array(
+        input_lower, (m,), "input bounds", finite=False)
+    upper = np.full(m, np.inf) if input_upper is None else as_array(
+        input_upper, (m,), "input bounds", finite=False)
+    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)) or np.any(lower > upper) or np.any(
+            lower == np.inf) or np.any(upper == -np.inf):
+        raise ModelError(f"input bounds must satisfy -inf <= lower <= upper <= inf with lower < "
+                         f"inf and upper > -inf; got {lower} and {upper}")
+    eye = np.eye(m)
+    has_upper, has_lower = np.isfinite(upper), np.isfinite(lower)
+    inputs = (np.hstack([np.zeros((has_upper.sum() + has_lower.sum(), n)),
+                         np.vstack([eye[has_upper], -eye[has_lower]])]),
+              np.concatenate([upper[has_upper], -lower[has_lower]]))
     pairs = []
     for i in range(pwa.num_modes):
-        H_i, h_i = _region(pwa, i)
+        H_i, h_i = cell_region(pwa, i)
         for j in range(pwa.num_modes):
-            H_j, h_j = _region(pwa, j)
-            prog = MathematicalProgram()
-            x = prog.NewContinuousVariables(n, "x")
-            u = prog.NewContinuousVariables(m, "u")
-            prog.AddLinearConstraint(H_i, np.full(len(h_i), -np.inf), h_i, x)
-            prog.AddBoundingBoxConstraint(lower, upper, u)
-            # H_j (A x + B u + c) <= h_j
-            prog.AddLinearConstraint(np.hstack([H_j @ pwa.A[i], H_j @ pwa.B[i]]),
-                                     np.full(len(h_j), -np.inf), h_j - H_j @ pwa.c[i],
-                                     np.concatenate([x, u]))
-            if Solve(prog).is_success():
+            H_j, h_j = cell_region(pwa, j)
+            # In (x, u): x in cell i, u within its bounds, H_j (A_i x + B_i u + c_i) <= h_j.
+            H = np.vstack([np.hstack([H_i, np.zeros((len(h_i), m))]), inputs[0],
+                           np.hstack([H_j @ pwa.A[i], H_j @ pwa.B[i]])])
+            h = np.concatenate([h_i, inputs[1], h_j - H_j @ pwa.c[i]])
+            if maximize(H, h, np.zeros(n + m)) is not None:
                 pairs.append((i, j))
     return tuple(pairs)

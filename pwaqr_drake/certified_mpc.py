@@ -56,14 +56,18 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.optimize
+from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-
+from .cells import cell_region
 from .control import lqr
-from .errors import MethodError, ModelError, ShapeError
+from .errors import MethodError, ModelError, OptionError, ShapeError, SolverFailure
 from .mpc import MPCSolveError, bounds_polyhedron, maximal_invariant_set
 from .polyhedra import contains
+from .quadratic import least_value
 from .records import CompactRepr
+from .region import input_bound_pair
+from .validation import integer, real
 
 #: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
 _UNCERTIFIED_COST = ("stabilize",)
@@ -145,36 +149,36 @@ def lqr_terminal(pwa, Q, R, input_bounds=None, mode=None):
     A, B = pwa.A[i], pwa.B[i]
     regulator = lqr(A, B, Qs[i], Rs[i])
     P, K = regulator.P, regulator.K
-    H, h = _cell_in_domain(pwa, i)
+    H, h = cell_region(pwa, i)
     if input_bounds is not None:
-        U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
+        U = _input_polyhedron(input_bounds, pwa.num_inputs)
         H, h = np.vstack([H, U.A() @ K]), np.concatenate([h, U.b()])
     return LocalTerminal(P=P, K=K, region=maximal_invariant_set(A + B @ K, H, h), mode=i)
 
 
-def _cell_in_domain(pwa, i):
-    cell, domain = pwa.cells[i], pwa.domain
-    return np.vstack([cell.A(), domain.A()]), np.concatenate([cell.b(), domain.b()])
+def _input_polyhedron(input_bounds, m):
+    """``U`` as an HPolyhedron; bounds ``(lower, upper)`` are checked first by
+    :func:`~pwaqr_drake.region.input_bound_pair` (``lower = +inf`` is no input, not "no
+    bound")."""
+    if not isinstance(input_bounds, HPolyhedron):
+        input_bounds = input_bound_pair(input_bounds, m)
+    return bounds_polyhedron(input_bounds, m, "input_bounds")
 
 
-def _minimize_quadratic(P, q, r, H, h, row=None, bound=None):
-    """``min x'P x + 2 q'x + r`` over ``{H x <= h}`` (and ``row x >= bound``) by Clarabel;
-    ``inf`` when the set is empty."""
-    n = P.shape[0]
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(n, "x")
-    if len(h):
-        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    if row is not None:
-        prog.AddLinearConstraint(row[None, :], [bound], [np.inf], x)
-    prog.AddQuadraticCost(2.0 * P, 2.0 * q, float(r), x, True)
-    result = ClarabelSolver().Solve(prog)
-    if not result.is_success():
-        name = result.get_solution_result().name
-        if "Infeasible" in name:
-            return np.inf
-        raise ModelError(f"a sublevel-set QP failed: {name}")
-    return float(result.get_optimal_cost())
+def _least_level(P, q, r, H, h, what):
+    """``min V`` over ``{H x <= h}`` (:func:`~pwaqr_drake.quadratic.least_value`): ``inf``
+    for a polyhedron that an LP confirms empty.
+
+    Raises
+    ------
+    SolverFailure
+        The QP has no confirmed answer (``what`` names the cell and row).
+    """
+    minimum = least_value(P, q, r, H, h)
+    if minimum.status in ("optimal", "infeasible"):
+        return minimum.value
+    raise SolverFailure(f"the sublevel-set QP of {what} is {minimum.status}"
+                        + (f": {minimum.reason}" if minimum.reason else ""))
 
 
 def invariant_level(pwa, P, q, r, K, b, input_bounds=None):
@@ -192,31 +196,42 @@ def invariant_level(pwa, P, q, r, K, b, input_bounds=None):
     Returns
     -------
     float
-        ``c``; ``inf`` when no inequality can be violated (e.g. the 4-cell system, whose
-        domain is the plane, without input bounds).
+        ``c``; ``inf`` only when an LP confirms, for every inequality, that no state of the
+        domain violates it (e.g. the 4-cell system, whose domain is the plane, without
+        input bounds).
+
+    Raises
+    ------
+    SolverFailure
+        A QP has no confirmed answer (a "PrimalInfeasible" that an LP refutes, a numerical
+        error): the level is not known, so it is not returned.
     """
     m = pwa.num_inputs
     G, g = pwa.domain.A(), pwa.domain.b()
     if input_bounds is None:
         Fu, fu = np.zeros((0, m)), np.zeros(0)
     else:
-        U = bounds_polyhedron(input_bounds, m, "input_bounds")
+        U = _input_polyhedron(input_bounds, m)
         Fu, fu = U.A(), U.b()
     level = np.inf
     for i in range(pwa.num_modes):
-        H, h = _cell_in_domain(pwa, i)
+        H, h = cell_region(pwa, i)
         closed = pwa.A[i] + pwa.B[i] @ K[i]
         offset = pwa.B[i] @ b[i] + pwa.c[i]
-        rows = [(row @ closed, g0 - row @ offset) for row, g0 in zip(G, g)]
-        rows += [(row @ K[i], f0 - row @ b[i]) for row, f0 in zip(Fu, fu)]
-        for row, bound in rows:
+        rows = [(f"cell {i}, successor row {k}", row @ closed, g0 - row @ offset)
+                for k, (row, g0) in enumerate(zip(G, g))]
+        rows += [(f"cell {i}, input row {k}", row @ K[i], f0 - row @ b[i])
+                 for k, (row, f0) in enumerate(zip(Fu, fu))]
+        for what, row, bound in rows:
             if not np.any(row):
                 # A constant inequality: violated by the whole cell, or by none of it.
                 if bound < 0:
-                    level = min(level, _minimize_quadratic(P[i], q[i], r[i], H, h))
+                    level = min(level, _least_level(P[i], q[i], r[i], H, h, what))
                 continue
-            # Points on the hyperplane itself are allowed: violating means row x > bound.
-            level = min(level, _minimize_quadratic(P[i], q[i], r[i], H, h, row, bound))
+            # Points on the hyperplane itself are allowed: violating means row x > bound
+            # (the QP includes the hyperplane, which can only lower c).
+            level = min(level, _least_level(P[i], q[i], r[i], np.vstack([H, -row[None, :]]),
+                                            np.append(h, -bound), what))
     return float(level)
 
 
@@ -232,15 +247,26 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
     input_bounds : (lower, upper) or HPolyhedron, optional
         ``U`` of the MPC, which ``kappa`` must respect on ``Omega_c``.
     level : "invariant" or float
-        ``c`` of ``Omega_c``: computed by :func:`invariant_level`, or given (it must not
-        exceed the invariant level, else the recursive-feasibility argument fails).
+        ``c`` of ``Omega_c``: computed by :func:`invariant_level`, or given as a finite
+        positive real (it must not exceed the invariant level, else the
+        recursive-feasibility argument fails).
 
     Raises
     ------
     MethodError
         The result is not certified, or certifies no cost, or ``level`` exceeds the
-        invariant level.
+        invariant level, or the invariant level is not positive (no sublevel set of ``V``
+        is kept in ``D`` and ``U``).
+    OptionError
+        ``level`` is neither "invariant" nor a finite positive real.
+    SolverFailure
+        From :func:`invariant_level`: a QP without a confirmed answer.
     """
+    if not (isinstance(level, str) and level == "invariant"):
+        if isinstance(level, str):
+            raise OptionError(f"level must be 'invariant' or a finite positive real; got "
+                              f"{level!r}")
+        level = real(level, "level", lower=0.0, strict=True)
     if not getattr(result, "success", False) or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
                           f"one with message {getattr(result, 'message', '?')!r}")
@@ -263,12 +289,13 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
             raise MethodError(f"mode {i}: P has eigenvalue {lowest:.3g} < 0, so the QPs with "
                               "this terminal cost are not convex")
     invariant = invariant_level(pwa, P, q, r, K, b, input_bounds)
+    if not invariant > 0:
+        raise MethodError(f"the invariant level is {invariant:.6g} <= 0: no sublevel set of V "
+                          "is kept in the domain with inputs in U by the certified law")
     if isinstance(level, str):
-        if level != "invariant":
-            raise MethodError(f"level must be 'invariant' or a number; got {level!r}")
         chosen = invariant
     else:
-        chosen = float(level)
+        chosen = level
         if not chosen <= invariant:
             raise MethodError(f"level {chosen:.6g} exceeds the invariant level {invariant:.6g}: "
                               "Omega_c would not be invariant under the certified law")
@@ -372,17 +399,17 @@ class CertifiedMPC:
 
     Raises
     ------
-    ShapeError
-        Bad horizon.
+    OptionError
+        ``horizon`` or ``max_sequences`` is not a positive integer; a bad ``level``
+        (:func:`certified_terminal`).
     MethodError
         The result is not certified (:func:`certified_terminal`), or too many sequences.
     """
 
     def __init__(self, pwa, result, horizon, Q, R, input_bounds=None, level="invariant",
                  local_terminal=None, max_sequences=4096):
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ShapeError(f"horizon must be a positive integer; got {horizon!r}")
-        self.pwa, self.horizon = pwa, int(horizon)
+        self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
+        max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.Q, self.R = pwa.per_mode_costs(Q, R)
         results = list(result) if isinstance(result, (list, tuple)) else [result]
         self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
@@ -392,9 +419,9 @@ class CertifiedMPC:
         if input_bounds is None:
             self.Fu, self.fu = np.zeros((0, m)), np.zeros(0)
         else:
-            U = bounds_polyhedron(input_bounds, m, "input_bounds")
+            U = _input_polyhedron(input_bounds, m)
             self.Fu, self.fu = U.A(), U.b()
-        self.regions = [_cell_in_domain(pwa, i) for i in range(pwa.num_modes)]
+        self.regions = [cell_region(pwa, i) for i in range(pwa.num_modes)]
         self.local = local_terminal
         s = pwa.num_modes
         # Terminal pieces (P, q, r, H, h, level): one per certified V and cell, and the
@@ -408,10 +435,17 @@ class CertifiedMPC:
             self.pieces.append((local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
                                 local_terminal.region.b(), None))
         pieces = len(self.pieces)
-        count = s ** (self.horizon - 1) * pieces
+        # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more digits
+        # than Python formats).
+        count = pieces
+        for _ in range(self.horizon - 1):
+            if count > max_sequences:
+                break
+            count *= s
         if count > max_sequences:
-            raise MethodError(f"certified MPC would enumerate {count} mode sequences "
-                              f"(> max_sequences={max_sequences}); use a shorter horizon")
+            raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x {pieces} "
+                              f"mode sequences (> max_sequences={max_sequences}); use a "
+                              "shorter horizon")
         self.groups = {}
         for first in range(s):
             sequences = [(first,) + middle + (j,)

@@ -39,3 +39,8 @@ class OptionError(PwaqrValueError):
 class MismatchError(PwaqrValueError):
     """A result is used with a system, costs or constraints other than the ones it
     certifies (the message names what differs)."""
+
+
+class SolverFailure(ModelError):
+    """An auxiliary LP or QP (a cell bound, a region or terminal level) ended with a status
+    from which no answer can be read: neither optimal nor a confirmed infeasibility."""

@@ -23,13 +23,16 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from .cells import _maximize, _region, bounding_box
-from .errors import MethodError, ModelError, OutsideDomainError, ShapeError
+from .cells import bounding_box, cell_region, maximize, normalized_rows, polyhedron_scale
+from .errors import (MethodError, ModelError, OptionError, OutsideDomainError, ShapeError,
+                     SolverFailure)
 from .lmi import AffineBlockMatrix
 from .methods import Method
+from .quadratic import least_value
 from .records import CompactRepr
+from .validation import as_array, integer, real
 
 #: Relative margin by which the synthesis tightens its constraint LMIs (bounds ``b`` become
 #: ``(1 - margin) b``, the contained states ``x0' W^-1 x0 <= 1 - margin``), so that the exact
@@ -103,7 +106,8 @@ class RegionConstraints(CompactRepr):
         ----------
         pwa : PiecewiseAffineSystem
         input_bounds : (array_like, array_like), optional
-            ``(u_min, u_max)``, each of shape ``(m,)``; entries may be infinite.
+            ``(u_min, u_max)``, each of shape ``(m,)``; ``u_min = -inf`` or ``u_max = inf``
+            leave that side of an input unbounded.
         state_constraints : (array_like, array_like), optional
             ``(G, g)`` with ``G`` of shape ``(k, n)`` and ``g`` of shape ``(k,)``.
         must_contain : array_like, optional
@@ -112,37 +116,23 @@ class RegionConstraints(CompactRepr):
         Raises
         ------
         ShapeError
-            A bound, ``G``, ``g`` or ``must_contain`` has the wrong shape or is not a pair.
+            A bound, ``G``, ``g`` or ``must_contain`` has the wrong shape, is not numeric or
+            is not a pair.
         ModelError
-            ``u_min > u_max``, non-finite ``G`` or ``g``, a NaN bound, or a state to contain
-            outside the domain.
+            ``u_min > u_max``, ``u_min = +inf`` or ``u_max = -inf`` (no input satisfies
+            it), a NaN bound, non-finite ``G`` or ``g``, or a state to contain outside the
+            domain.
         """
         n, m = pwa.num_states, pwa.num_inputs
         lower, upper = np.full(m, -np.inf), np.full(m, np.inf)
         if input_bounds is not None:
-            lower, upper = _pair(input_bounds, "input_bounds", "(u_min, u_max)")
-            lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-            for name, value in (("u_min", lower), ("u_max", upper)):
-                if value.shape != (m,):
-                    raise ShapeError(f"input_bounds: {name} must have shape ({m},); got "
-                                     f"{value.shape}")
-                if np.any(np.isnan(value)):
-                    raise ModelError(f"input_bounds: {name} has NaN entries")
-            bad = np.flatnonzero(lower > upper)
-            if bad.size:
-                raise ModelError(f"input_bounds: u_min > u_max for inputs {bad.tolist()}")
+            lower, upper = input_bound_pair(input_bounds, m)
         G, g = np.zeros((0, n)), np.zeros(0)
         if state_constraints is not None:
-            G, g = _pair(state_constraints, "state_constraints", "(G, g)")
-            G, g = np.asarray(G, dtype=float), np.asarray(g, dtype=float)
-            if G.ndim != 2 or G.shape[1] != n or g.shape != (G.shape[0],):
-                raise ShapeError(f"state_constraints: G must have shape (k, {n}) and g (k,); "
-                                 f"got G {G.shape} and g {g.shape}")
-            if not (np.all(np.isfinite(G)) and np.all(np.isfinite(g))):
-                raise ModelError("state_constraints: G and g must be finite")
+            G, g = _rows(state_constraints, "state_constraints", "(G, g)", n)
         points = np.zeros((0, n))
         if must_contain is not None:
-            points = np.asarray(must_contain, dtype=float)
+            points = _numeric(must_contain, "must_contain")
             if points.ndim != 2 or points.shape[1] != n:
                 raise ShapeError(f"must_contain must have shape (p, {n}) (one state per row); "
                                  f"got {points.shape}")
@@ -217,35 +207,90 @@ class RegionConstraints(CompactRepr):
 
 
 def check_gaps(pwa, gaps) -> tuple:
-    """``gaps`` as a tuple of float pairs ``(H, h)`` (``{x : H x <= h}``), shapes checked.
+    """``gaps`` as a tuple of float pairs ``(H, h)`` (``{x : H x <= h}``), shapes checked;
+    None means no gaps, like ``()``.
 
     Raises
     ------
     ShapeError
-        A gap is not a pair, or ``H`` is not ``(k, n)`` with ``h`` of shape ``(k,)``.
+        ``gaps`` is not a sequence, a gap is not a pair, or ``H`` is not ``(k, n)`` with
+        ``h`` of shape ``(k,)``.
     ModelError
         A gap has non-finite entries.
     """
-    checked = []
-    n = pwa.num_states
-    for k, gap in enumerate(gaps):
-        H, h = _pair(gap, f"gaps[{k}]", "(H, h)")
-        H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
-        if H.ndim != 2 or H.shape[1] != n or h.shape != (H.shape[0],):
-            raise ShapeError(f"gaps[{k}]: H must have shape (k, {n}) and h (k,); got H "
-                             f"{H.shape} and h {h.shape}")
-        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(h))):
-            raise ModelError(f"gaps[{k}]: H and h must be finite")
-        checked.append((H, h))
-    return tuple(checked)
+    if gaps is None:
+        return ()
+    if isinstance(gaps, (str, bytes, np.ndarray)) or not hasattr(gaps, "__iter__"):
+        raise ShapeError(f"gaps must be a sequence of pairs (H, h) or None; got {gaps!r}")
+    return tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
+                 for k, gap in enumerate(gaps))
+
+
+def input_bound_pair(bounds, m):
+    """``(u_min, u_max)`` checked: float arrays of shape ``(m,)``, no NaN, ``u_min <= u_max``,
+    ``u_min < inf`` and ``u_max > -inf`` (an infinite entry means "unbounded on that side").
+
+    Raises
+    ------
+    ShapeError
+        Not a pair of numeric arrays of shape ``(m,)``.
+    ModelError
+        A NaN, ``u_min > u_max``, ``u_min = +inf`` or ``u_max = -inf`` (no input satisfies
+        them).
+    """
+    lower, upper = _pair(bounds, "input_bounds", "(u_min, u_max)")
+    lower = as_array(lower, (m,), "input_bounds: u_min", finite=False)
+    upper = as_array(upper, (m,), "input_bounds: u_max", finite=False)
+    for name, value in (("u_min", lower), ("u_max", upper)):
+        if np.any(np.isnan(value)):
+            raise ModelError(f"input_bounds: {name} has NaN entries")
+    bad = np.flatnonzero(lower > upper)
+    if bad.size:
+        raise ModelError(f"input_bounds: u_min > u_max for inputs {bad.tolist()}")
+    empty = np.flatnonzero((lower == np.inf) | (upper == -np.inf))
+    if empty.size:
+        raise ModelError(f"input_bounds: u_min = +inf or u_max = -inf for inputs "
+                         f"{empty.tolist()}: no input satisfies that (use -inf / +inf for "
+                         "no bound)")
+    return lower, upper
 
 
 def _pair(value, name, form):
+    if isinstance(value, (str, bytes)):
+        raise ShapeError(f"{name} must be a pair {form}; got {value!r}")
     try:
         first, second = value
     except (TypeError, ValueError) as error:
         raise ShapeError(f"{name} must be a pair {form}") from error
     return first, second
+
+
+def _numeric(value, what):
+    """``value`` as a float array of its own shape; ShapeError for strings, objects or
+    ragged nesting (:func:`~pwaqr_drake.validation.as_array`)."""
+    return as_array(value, np.shape(np.asarray(value, dtype=object)), what, finite=False)
+
+
+def _rows(value, name, form, n):
+    """The pair ``value = (G, g)`` (names from ``form``) of ``G x <= g``: ``G`` of shape
+    ``(k, n)``, ``g`` of shape ``(k,)``, both finite.
+
+    Raises
+    ------
+    ShapeError
+        Not a pair, not numeric, or the wrong shapes.
+    ModelError
+        Non-finite entries.
+    """
+    G, g = _pair(value, name, form)
+    G_name, g_name = form.strip("()").split(", ")
+    G, g = _numeric(G, f"{name}: {G_name}"), _numeric(g, f"{name}: {g_name}")
+    if G.ndim != 2 or G.shape[1] != n or g.shape != (G.shape[0],):
+        raise ShapeError(f"{name}: {G_name} must have shape (k, {n}) and {g_name} (k,); got "
+                         f"{G_name} {G.shape} and {g_name} {g.shape}")
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(g))):
+        raise ModelError(f"{name}: {G_name} and {g_name} must be finite")
+    return G, g
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -286,6 +331,9 @@ class CertifiedRegion:
         Every finite per-cell, per-row level (sorted by level).
     pwa, law, P, q, r, constraints
         What the region was computed from.
+    unresolved : tuple of str
+        The rows whose LP or QP did not return a confirmed answer, with the reason; when
+        there are any, nothing is certified: ``L`` is empty (``rho = 0``, open).
     """
 
     rho: float
@@ -298,6 +346,7 @@ class CertifiedRegion:
     q: tuple
     r: tuple
     constraints: RegionConstraints
+    unresolved: tuple = ()
 
     def value(self, x):
         """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain)."""
@@ -326,17 +375,17 @@ class CertifiedRegion:
         ------
         ShapeError
             ``direction`` does not have shape ``(n,)`` or is zero.
+        ModelError
+            ``direction`` has non-finite entries.
         """
-        d = np.asarray(direction, dtype=float)
-        if d.shape != (self.pwa.num_states,):
-            raise ShapeError(f"direction must have shape ({self.pwa.num_states},); got {d.shape}")
+        d = as_array(direction, (self.pwa.num_states,), "direction")
         if not np.any(d):
             raise ShapeError("direction must be nonzero")
         if not self.contains(np.zeros_like(d)):
             return 0.0
         intervals = []
         for i in range(self.pwa.num_modes):
-            H, h = _region(self.pwa, i)
+            H, h = cell_region(self.pwa, i)
             lo, hi = _ray_interval(H @ d, h)
             a, b, c = d @ self.P[i] @ d, self.q[i] @ d, self.r[i] - self.rho
             if np.isinf(self.rho):
@@ -375,14 +424,33 @@ class CertifiedRegion:
         Returns
         -------
         matplotlib.axes.Axes
+
+        Raises
+        ------
+        OptionError
+            ``dims`` is not two distinct state indices, ``resolution`` not an integer >= 2,
+            or ``limits`` not increasing.
+        ShapeError, ModelError
+            ``point`` or ``limits`` has the wrong shape or non-finite entries.
         """
         import matplotlib.pyplot as plt
 
         n = self.pwa.num_states
-        base = np.zeros(n) if point is None else np.asarray(point, dtype=float)
-        if base.shape != (n,):
-            raise ShapeError(f"point must have shape ({n},); got {base.shape}")
-        if limits is None:
+        try:
+            dims = tuple(integer(k, "dims entry", minimum=0, maximum=n - 1) for k in dims)
+        except TypeError:
+            raise OptionError(f"dims must be two state indices; got {dims!r}") from None
+        if len(dims) != 2 or dims[0] == dims[1]:
+            raise OptionError(f"dims must be two distinct state indices in [0, {n - 1}]; got "
+                              f"{dims!r}")
+        resolution = integer(resolution, "resolution", minimum=2)
+        base = np.zeros(n) if point is None else as_array(point, (n,), "point")
+        if limits is not None:
+            limits = as_array(limits, (2, 2), "limits")
+            if not np.all(limits[:, 0] < limits[:, 1]):
+                raise OptionError(f"limits must be ((lo0, hi0), (lo1, hi1)) with lo < hi; got "
+                                  f"{limits.tolist()}")
+        else:
             box = bounding_box(self.pwa.domain.A(), self.pwa.domain.b())
             limits = [(box[0][k], box[1][k]) for k in dims]
             if not np.all(np.isfinite(limits)):
@@ -411,6 +479,9 @@ class CertifiedRegion:
         The LMIs promise ``rho >= level`` (1, or ``gamma`` for SDP4) and that every state of
         ``constraints.must_contain`` lies in ``L``; both are checked exactly.
         """
+        if self.unresolved:
+            return ("the region check could not be completed (no level is certified): "
+                    + "; ".join(self.unresolved))
         problems = []
         if not self.rho >= level:
             # The LMIs see a gap of the cell cover only through multipliers from a previous
@@ -430,6 +501,9 @@ class CertifiedRegion:
 
     def summary(self):
         """One line for reports."""
+        if self.unresolved:
+            return (f"certified region: none ({len(self.unresolved)} rows unresolved: "
+                    f"{self.unresolved[0]})")
         if self.binding is None:
             return "certified region: rho = inf (no constraint is violated in the domain)"
         return (f"certified region: rho = {self.rho:.6g} ({'closed' if self.closed else 'open'}), "
@@ -449,58 +523,80 @@ def _ray_interval(slopes, bounds):
     return lo, hi
 
 
-def _least_value(P, q, H, h):
-    """``argmin x'P x + 2 q'x`` over ``{H x <= h}`` (``P > 0``), or None when empty.
-
-    Clarabel solves the QP; its solution is then polished on the active set (the KKT
-    system solved exactly, primal feasibility and dual signs checked), which removes the
-    interior-point solver's ~1e-9 offset from the boundary.
-    """
-    n = P.shape[0]
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(n, "x")
-    prog.AddQuadraticCost(2.0 * P, 2.0 * q, x, is_convex=True)
-    prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    solver = ClarabelSolver()
-    options = SolverOptions()
-    for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
-        options.SetOption(solver.id(), name, 1e-10)
-    result = solver.Solve(prog, None, options)
-    if not result.is_success():
-        name = result.get_solution_result().name
-        if "Infeasible" in name:
-            return None
-        raise ModelError(f"the QP of a certified level failed: {name}")
-    x_star = result.GetSolution(x)
-    scale = 1.0 + np.abs(h)
-    for threshold in (1e-5, 1e-7, 1e-9):
-        active = h - H @ x_star <= threshold * scale
-        A = H[active]
-        kkt = np.block([[2.0 * P, A.T], [A, np.zeros((len(A), len(A)))]])
-        solution = np.linalg.lstsq(kkt, np.concatenate([-2.0 * q, h[active]]), rcond=None)[0]
-        y, duals = solution[:n], solution[n:]
-        dual_scale = 1.0 + np.linalg.norm(2.0 * P @ y + 2.0 * q)
-        if (np.all(H @ y <= h + 1e-12 * scale) and np.all(duals >= -1e-9 * dual_scale)
-                and np.allclose(kkt @ solution, np.concatenate([-2.0 * q, h[active]]),
-                                atol=1e-9 * dual_scale)):
-            return y
-    return x_star
-
-
-def _candidate(i, row, P, q, r, H, h, violating, strict):
+def _candidate(i, row, P, q, r, H, h, violating, strict, unit):
     """The :class:`LevelCandidate` of one row on one cell: the QP over ``{H x <= h}`` plus the
-    ``violating`` rows ``(C, e)`` (``C x <= e``), or None when that set is empty.
+    ``violating`` rows ``(C, e)`` (``C x <= e``), or None when an LP confirms that set empty.
 
     ``strict`` says whether the last violating row is the complement of a non-strict
-    constraint (then a minimizer strictly inside it is attained inside the violating set).
+    constraint (then a minimizer strictly inside it, by more than :data:`FACET_TOLERANCE`
+    of the cell's length ``unit``, is attained inside the violating set).
+
+    Raises
+    ------
+    SolverFailure
+        The QP fails (:func:`~pwaqr_drake.quadratic.least_value`): no level can be read.
     """
     C, e = violating
-    state = _least_value(P, q, np.vstack([H, C]), np.concatenate([h, e]))
-    if state is None:
+    minimum = least_value(P, q, r, np.vstack([H, C]), np.concatenate([h, e]))
+    if minimum.status == "infeasible":
         return None
-    level = float(state @ P @ state + 2.0 * q @ state + r)
-    inside = (not strict) or bool(C[-1] @ state < e[-1] - FACET_TOLERANCE * (1.0 + abs(e[-1])))
-    return LevelCandidate(mode=i, row=row, level=level, state=state, attained_inside=inside)
+    if minimum.status != "optimal":
+        raise SolverFailure(f"the level QP of cell {i}, {row} is {minimum.status}"
+                            + (f": {minimum.reason}" if minimum.reason else ""))
+    state = minimum.state
+    inside = True
+    if strict:
+        norm = float(np.linalg.norm(C[-1]))
+        slack = e[-1] - C[-1] @ state
+        inside = bool(slack > FACET_TOLERANCE * (norm * unit + abs(e[-1])))
+    return LevelCandidate(mode=i, row=row, level=minimum.value, state=state,
+                          attained_inside=inside)
+
+
+def _cell_levels(pwa, i, law, P, q, r, allowed, constraints, gaps, unresolved):
+    """The :class:`LevelCandidate` of every row of cell ``i`` (:func:`region_from_parts`);
+    a row whose LP or QP fails is appended to ``unresolved`` with the reason."""
+    H, h = cell_region(pwa, i)
+    try:
+        if maximize(H, h, np.zeros(pwa.num_states)) is None:
+            return []
+    except SolverFailure as error:
+        unresolved.append(f"cell {i}: {error}")
+        return []
+    unit = polyhedron_scale(normalized_rows(H, h)[1])
+    K, b = law.K[i], law.b[i]
+    closed_map = pwa.A[i] + pwa.B[i] @ K
+    offset = pwa.B[i] @ b + pwa.c[i]
+    checks = []
+    for row, a_x, a_u, bound in constraints.rows(pwa, i):
+        # The row in x: (a_x + K' a_u)' x <= bound - a_u' b.
+        a = a_x + K.T @ a_u
+        checks.append((row, a, bound - a_u @ b))
+    # A successor in a cell j with (i, j) not in S is not covered by the decrease.
+    checks += [(ConstraintRow("transition", j),) + cell_region(pwa, j)
+               for j in range(pwa.num_modes) if (i, j) not in allowed]
+    # A successor in a gap lies in no cell: no mode, no decrease (treated as open).
+    checks += [(ConstraintRow("gap", k), H_g, h_g) for k, (H_g, h_g) in enumerate(gaps)]
+    found = []
+    for row, G, g in checks:
+        try:
+            if row.kind in ("transition", "gap"):
+                candidate = _candidate(i, row, P[i], q[i], r[i], H, h,
+                                       (G @ closed_map, g - G @ offset), False, unit)
+            else:
+                # Relative to the row's size on the cell: a row that coincides with a facet
+                # (top = limit up to rounding) is never violated, whatever its units.
+                top = maximize(H, h, G)
+                if top <= g + FACET_TOLERANCE * (np.linalg.norm(G) * unit + abs(g)):
+                    continue
+                candidate = _candidate(i, row, P[i], q[i], r[i], H, h,
+                                       (-G[None, :], np.array([-g])), True, unit)
+        except SolverFailure as error:
+            unresolved.append(f"cell {i}, {row}: {error}")
+            continue
+        if candidate is not None:
+            found.append(candidate)
+    return found
 
 
 def region_from_parts(pwa, law, P, q, r, transitions, constraints, gaps=()):
@@ -508,49 +604,21 @@ def region_from_parts(pwa, law, P, q, r, transitions, constraints, gaps=()):
 
     The lower-level form of :func:`certified_region` (used by the synthesis' post-solve
     check before its result exists). The decrease of ``V`` is assumed certified. ``gaps``:
-    polyhedra ``(H, h)`` of the domain that no cell covers (:func:`certified_region`).
+    polyhedra ``(H, h)`` of the domain that no cell covers (:func:`certified_region`). Every
+    LP and QP is scale-free and a row is dropped only on a confirmed answer; when one fails,
+    the region is empty (``rho = 0``, open) and ``unresolved`` says which and why.
     """
-    candidates = []
+    candidates, unresolved = [], []
     allowed = set(transitions)
     for i in range(pwa.num_modes):
-        H, h = _region(pwa, i)
-        if _maximize(H, h, np.zeros(pwa.num_states)) is None:
-            continue
-        K, b = law.K[i], law.b[i]
-        for row, a_x, a_u, bound in constraints.rows(pwa, i):
-            # The row in x: (a_x + K' a_u)' x <= bound - a_u' b.
-            a = a_x + K.T @ a_u
-            limit = bound - a_u @ b
-            if _maximize(H, h, a) <= limit + FACET_TOLERANCE * (1.0 + abs(limit)):
-                continue
-            found = _candidate(i, row, P[i], q[i], r[i], H, h, (-a[None, :], np.array([-limit])),
-                               strict=True)
-            if found is not None:
-                candidates.append(found)
-        # A successor in a cell j with (i, j) not in S is not covered by the decrease.
-        closed_map = pwa.A[i] + pwa.B[i] @ K
-        offset = pwa.B[i] @ b + pwa.c[i]
-        for j in range(pwa.num_modes):
-            if (i, j) in allowed:
-                continue
-            H_j, h_j = _region(pwa, j)
-            found = _candidate(i, ConstraintRow("transition", j), P[i], q[i], r[i], H, h,
-                               (H_j @ closed_map, h_j - H_j @ offset), strict=False)
-            if found is not None:
-                candidates.append(found)
-        # A successor in a gap lies in no cell: no mode, no decrease (treated as open).
-        for k, (H_g, h_g) in enumerate(gaps):
-            found = _candidate(i, ConstraintRow("gap", k), P[i], q[i], r[i], H, h,
-                               (H_g @ closed_map, h_g - H_g @ offset), strict=False)
-            if found is not None:
-                candidates.append(found)
+        candidates += _cell_levels(pwa, i, law, P, q, r, allowed, constraints, gaps, unresolved)
     candidates.sort(key=lambda candidate: candidate.level)
-    binding = candidates[0] if candidates else None
-    rho = binding.level if binding else np.inf
-    closed = not any(c.attained_inside for c in candidates if c.level <= rho)
+    binding = candidates[0] if candidates and not unresolved else None
+    rho = binding.level if binding else (0.0 if unresolved else np.inf)
+    closed = not unresolved and not any(c.attained_inside for c in candidates if c.level <= rho)
     return CertifiedRegion(rho=rho, closed=closed, binding=binding, candidates=tuple(candidates),
                            pwa=pwa, law=law, P=tuple(P), q=tuple(q), r=tuple(r),
-                           constraints=constraints)
+                           constraints=constraints, unresolved=tuple(unresolved))
 
 
 def certified_region(result, pwa, input_bounds=None, state_constraints=None, gaps=()):
@@ -578,7 +646,8 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
         in no cell (e.g. a hand on a wall outside its friction cone, where a plant slides).
         The invariance argument needs every successor in a cell; when the cells do not cover
         the domain, each gap adds a row ``x+ in gap`` per cell (an open level, like a pair
-        not in ``S``). Without gaps the cells are assumed to cover the domain.
+        not in ``S``). Without gaps (``()`` or None) the cells are assumed to cover the
+        domain.
 
     Returns
     -------
@@ -589,7 +658,11 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     MethodError
         The result carries no certified controller.
     ShapeError, ModelError
-        Bad constraints (:meth:`RegionConstraints.from_arguments`).
+        Bad constraints (:meth:`RegionConstraints.from_arguments`) or gaps
+        (:func:`check_gaps`).
+    SolverFailure
+        An LP or QP of a row did not return a confirmed answer (the message names the cell,
+        the row and the solver's status): no level can be certified.
     """
     if getattr(result, "law", None) is None:
         raise MethodError("the result carries no certified controller: "
@@ -599,8 +672,11 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
     gaps = check_gaps(pwa, gaps)
-    return region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
-                             dataclasses.replace(constraints, gaps=gaps), gaps)
+    region = region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
+                               dataclasses.replace(constraints, gaps=gaps), gaps)
+    if region.unresolved:
+        raise SolverFailure(region.shortfall(np.inf))
+    return region
 
 
 def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constraints,
@@ -617,8 +693,9 @@ def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constrain
     ------
     MethodError
         Constraints given to ``"stabilize"`` (its normalization ``W_i <= I`` fixes the scale
-        the constraints need); ``region_level`` without constraints, with SDP4, or not
-        positive.
+        the constraints need); ``region_level`` without constraints or with SDP4.
+    OptionError
+        ``region_level`` is not a finite positive real.
     ShapeError, ModelError
         From :meth:`RegionConstraints.from_arguments`.
     """
@@ -631,9 +708,8 @@ def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constrain
     if region_level is not None and (scaled or not constraints.active):
         raise MethodError("region_level goes with input_bounds/state_constraints/must_contain "
                           "and a method with P = W^-1; SDP4 certifies the level gamma")
-    level = 1.0 if region_level is None else float(region_level)
-    if not level > 0:
-        raise MethodError(f"region_level must be positive; got {region_level!r}")
+    level = 1.0 if region_level is None else real(region_level, "region_level", lower=0.0,
+                                                       strict=True)
     if constraints.active and scaled:
         constraints = dataclasses.replace(
             constraints, must_contain=np.vstack([constraints.must_contain, x0]))
@@ -678,7 +754,7 @@ def _aggregate(nu, facets, a_x, a_u, bound, groups):
 
 def _cell_facets(pwa, i):
     """The facets ``(F_x, F_u, f)`` of cell ``i`` within the domain (no input part)."""
-    H, h = _region(pwa, i)
+    H, h = cell_region(pwa, i)
     return H, np.zeros((len(h), pwa.num_inputs)), h
 
 

@@ -9,8 +9,8 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from pwaqr_drake import (MethodError, PiecewiseAffinePlant, PiecewiseAffineSystem, ShapeError,
-                         synthesize_pl, synthesize_pwa)
+from pwaqr_drake import (MethodError, OptionError, PiecewiseAffinePlant, PiecewiseAffineSystem,
+                         ShapeError, synthesize_pl, synthesize_pwa)
 from pwaqr_drake.certified_mpc import (CertifiedMPC, certified_terminal, check_decrease,
                                        invariant_level, lqr_terminal)
 from pwaqr_drake import MPCController
@@ -197,7 +197,7 @@ def test_leaf_system_ports_and_closed_loop(four_cell_sdp2):
 
 def test_bad_arguments_raise_named_errors(four_cell_sdp2, pendulum):
     pwa, sdp2 = four_cell_sdp2
-    with pytest.raises(ShapeError, match="horizon"):
+    with pytest.raises(OptionError, match="horizon"):
         CertifiedMPC(pwa, sdp2, 0, four_cell.Q, four_cell.R)
     with pytest.raises(MethodError, match="max_sequences"):
         CertifiedMPC(pwa, sdp2, 3, four_cell.Q, four_cell.R, max_sequences=10)

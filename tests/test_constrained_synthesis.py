@@ -142,8 +142,6 @@ def test_spring_wall_sdp4_star_with_a_force_limit():
     ({"method": "SDP4", "x0": np.ones(2), "input_bounds": bemporad_morari.INPUT_BOUNDS,
       "region_level": 2.0}, "SDP4 certifies the level gamma"),
     ({"method": "SDP2", "region_level": 2.0}, "region_level goes with"),
-    ({"method": "SDP2", "input_bounds": bemporad_morari.INPUT_BOUNDS, "region_level": -1.0},
-     "region_level must be positive"),
     ({"method": "SDP2", "input_bounds": (np.array([0.5]), np.array([1.0]))},
      r"input 0 >= u_min has bound -0.5 <= 0 at the origin"),
 ])
@@ -176,7 +174,7 @@ def test_cell_multipliers_give_the_largest_row_value_on_the_piece():
     circle = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     for i in range(2):
         L = np.linalg.cholesky(result.W[i])
-        H, h = region_module._region(pwa, i)
+        H, h = region_module.cell_region(pwa, i)
         # The ellipse (filled) and the cell's edges: the maximum is on one of their boundaries.
         t = np.linspace(0.0, 1.0, 20001)[:, None]
         pieces = np.vstack([s * circle @ L.T for s in np.linspace(0.0, 1.0, 101)]
