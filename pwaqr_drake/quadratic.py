@@ -74,23 +74,39 @@ def _empty_or(status, H, h, reason):
     return _failed(reason)
 
 
-def _polish(P, q, H, h, x):
-    """The KKT point of ``min x'P x + 2 q'x`` on the active set of ``x`` (normalized data),
-    or ``x`` itself when no threshold gives a feasible point with nonnegative duals."""
+def _polish(P, q, H, h, x, unit):
+    """The KKT point of ``min x'P x + 2 q'x`` on the active set of ``x``, or ``x`` itself
+    when no threshold gives a feasible point with nonnegative duals.
+
+    ``H`` has unit rows, ``|P| = 1`` and ``unit`` is the polyhedron's length, so that every
+    threshold is relative (slacks to ``unit + |h|``, the KKT residual to the gradient)."""
     n = len(x)
-    scale = 1.0 + np.abs(h)
+    scale = unit + np.abs(h)
     for threshold in (1e-5, 1e-7, 1e-9):
-        active = h - H @ x <= threshold * scale
+        active = _independent(H, np.flatnonzero(h - H @ x <= threshold * scale))
         A = H[active]
         kkt = np.block([[2.0 * P, A.T], [A, np.zeros((len(A), len(A)))]])
         rhs = np.concatenate([-2.0 * q, h[active]])
-        solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+        try:
+            solution = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:  # P singular on the active face
+            solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
         y, duals = solution[:n], solution[n:]
-        dual_scale = 1.0 + np.linalg.norm(2.0 * P @ y + 2.0 * q)
+        dual_scale = unit + np.linalg.norm(2.0 * P @ y + 2.0 * q)
         if (np.all(H @ y <= h + 1e-12 * scale) and np.all(duals >= -1e-9 * dual_scale)
                 and np.allclose(kkt @ solution, rhs, atol=1e-9 * dual_scale)):
             return y
     return x
+
+
+def _independent(H, rows):
+    """The rows of ``rows`` whose unit rows ``H`` are linearly independent of the ones before
+    (a facet shared by a cell and a constraint appears twice; the KKT system needs it once)."""
+    kept = []
+    for k in rows:
+        if np.linalg.matrix_rank(H[kept + [k]], tol=1e-10) > len(kept):
+            kept.append(k)
+    return kept
 
 
 def least_value(P, q, r, H, h) -> QuadraticMinimum:
@@ -149,7 +165,8 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
             return _empty_or("unbounded", H, h, reason)
         return _failed(reason)
     # Polished in the units of x (unit rows), so that a minimizer on a facet is exact there.
-    x = _polish(P_n / unit ** 2, q_n / unit, H_n, h_x, unit * result.GetSolution(y))
+    x = _polish(P / (size or 1.0), q / (size or 1.0), H_n, h_x, unit * result.GetSolution(y),
+                unit)
     worst = float(np.max(H_n @ x - h_x, initial=0.0)) / unit
     if worst > FEASIBILITY_TOLERANCE * (1.0 + float(np.max(np.abs(h_n), initial=0.0))):
         return _failed(f"Clarabel's solution violates a row by {worst:.3g} (normalized)")

@@ -541,8 +541,8 @@ def _candidate(i, row, P, q, r, H, h, violating, strict, unit):
     if minimum.status == "infeasible":
         return None
     if minimum.status != "optimal":
-        raise SolverFailure(f"the level QP of cell {i}, {row} is {minimum.status}"
-                            + (f": {minimum.reason}" if minimum.reason else ""))
+        raise SolverFailure(f"its level QP {'failed' if minimum.reason else 'is unbounded'}"
+                            + (f" ({minimum.reason})" if minimum.reason else ""))
     state = minimum.state
     inside = True
     if strict:
