@@ -9,8 +9,9 @@ and within which constraints (``docs/math.md``, "Certified regions"):
   ``G x <= g``), the largest level ``rho*`` such that ``L = {x in domain : V(x) <= rho*}`` is
   forward invariant and every state of ``L`` satisfies the constraints. For each cell ``i``
   and each row, the least ``V_i`` over the states of the cell that violate the row is a
-  convex QP (``P_i > 0``); ``rho*`` is the least of them. Solved by Clarabel and polished on
-  its active set (KKT checked), so it is exact to rounding.
+  convex QP (``P_i > 0``); ``rho*`` is the least of them. The LPs
+  (:func:`~pwaqr_drake.cells.maximize`) and QPs (:func:`~pwaqr_drake.quadratic.least_value`)
+  are scale-free, exact to rounding, and a row is dropped only on a confirmed answer.
 * :func:`add_constraint_lmis` imposes sufficient conditions for ``rho* >= 1`` (``>= gamma``
   for SDP4) and for given states to lie in ``L`` as LMIs in the paper's ``(W_i, Y_i)``:
   ``[b^2, r(W_i, Y_i); *, W_i] >= 0`` for each row, on the whole ellipsoid
@@ -321,7 +322,8 @@ class CertifiedRegion:
     Attributes
     ----------
     rho : float
-        ``rho*``; ``inf`` when no row is violated anywhere in the domain.
+        ``rho*``; ``inf`` when no row is violated anywhere in the domain; 0 (with ``closed``
+        False, so ``L`` is empty) when a row is ``unresolved``.
     closed : bool
         False when the binding minimizer violates its row strictly (see
         :class:`LevelCandidate`); then ``L`` is the open sublevel set.
