@@ -78,6 +78,22 @@ def polyhedron_scale(h_n) -> float:
     return float(np.median(distances)) if len(distances) else 1.0
 
 
+def column_scale(H, sweeps=8) -> np.ndarray:
+    """Coordinate scales ``C`` with which ``H diag(C)`` has rows and columns of comparable
+    size (Ruiz's equilibration: ``sweeps`` passes dividing rows and columns by the square root
+    of their largest entry); ones for unconstrained coordinates. Writing ``x = C z`` undoes a
+    change of units per coordinate, which row normalization alone does not."""
+    magnitude = np.abs(H)
+    C = np.ones(H.shape[1])
+    for _ in range(sweeps if magnitude.size else 0):
+        rows = np.sqrt(np.max(magnitude, axis=1))
+        columns = np.sqrt(np.max(magnitude, axis=0))
+        rows[rows == 0], columns[columns == 0] = 1.0, 1.0
+        magnitude = magnitude / rows[:, None] / columns[None, :]
+        C = C / columns
+    return C
+
+
 def _clp(H, h, cost):
     """``min cost' y`` over ``{H y <= h}`` by CLP: ``(SolutionResult, value, y)``."""
     prog = MathematicalProgram()
@@ -112,10 +128,11 @@ def _empty(H, h) -> bool:
 def maximize(H, h, direction):
     """``max direction' x`` over ``{x : H x <= h}`` by a scale-free LP (CLP).
 
-    The rows are normalized (:func:`normalized_rows`), ``x`` is measured in the polyhedron's
-    own unit (:func:`polyhedron_scale`) and the direction has unit norm, so that a direction
-    of size ``1e-5`` is not rounded to zero by the solver's tolerances; the value is scaled
-    back. Infeasibility and unboundedness are confirmed by the phase-1 LP.
+    The coordinates are equilibrated (:func:`column_scale`), the rows normalized
+    (:func:`normalized_rows`), the state measured in the polyhedron's own unit
+    (:func:`polyhedron_scale`) and the direction has unit norm, so that a direction of size
+    ``1e-5`` or a state written in other units is not lost in the solver's tolerances; the
+    value is scaled back. Infeasibility and unboundedness are confirmed by the phase-1 LP.
 
     Returns
     -------
@@ -136,12 +153,15 @@ def maximize(H, h, direction):
         raise ShapeError(f"H must be a matrix; got shape {H.shape}")
     h = as_array(h, (H.shape[0],), "h")
     d = as_array(direction, (H.shape[1],), "direction")
-    rows = normalized_rows(H, h)
+    # x = C z (coordinates equilibrated), z = unit y; the direction in y has unit norm.
+    C = column_scale(H)
+    rows = normalized_rows(H * C[None, :], h)
     if rows is None:
         return None
     H_n, h_n = rows
     unit = polyhedron_scale(h_n)
     h_n = h_n / unit
+    d = C * d
     size = float(np.linalg.norm(d))
     outcome, value, y = _clp(H_n, h_n, -d / size if size else d)
     if outcome == SolutionResult.kSolutionFound:

@@ -6,9 +6,11 @@ all need ``min x'P x + 2 q'x + r`` over ``{x : H x <= h}`` with ``P >= 0``. Thei
 decide what is certified, so :func:`least_value` is written for that use
 (``docs/math.md``, "Auxiliary LPs and QPs"):
 
-* **scale-free**: the rows are normalized (:func:`~pwaqr_drake.cells.normalized_rows`),
-  ``x`` is measured in the polyhedron's own unit and the objective is divided by its size,
-  so that the solver sees data of order 1 whether ``P`` is ``1`` or ``5e12``;
+* **scale-free**: each coordinate is measured in the unit in which ``P`` has a unit diagonal,
+  the rows are normalized (:func:`~pwaqr_drake.cells.normalized_rows`), the state is
+  measured in the polyhedron's own unit and the objective is divided by its size, so that
+  the solver sees data of order 1 whether ``P`` is ``1`` or ``5e12`` and whatever the units
+  of each state;
 * **exact**: Clarabel's solution is polished on its active set (the KKT system solved,
   primal feasibility and dual signs checked), which removes the interior-point solver's
   ~1e-9 offset from the boundary;
@@ -99,6 +101,18 @@ def _polish(P, q, H, h, x, unit):
     return x
 
 
+def _coordinate_scale(P):
+    """``D = diag(P)^(-1/2)`` (the median of it where ``P_jj = 0``; ones for ``P = 0``)."""
+    diagonal = np.diag(P)
+    positive = diagonal > 0
+    if not np.any(positive):
+        return np.ones(len(diagonal))
+    inverse_roots = 1.0 / np.sqrt(diagonal[positive])
+    D = np.full(len(diagonal), float(np.median(inverse_roots)))
+    D[positive] = inverse_roots
+    return D
+
+
 def _independent(H, rows):
     """The rows of ``rows`` whose unit rows ``H`` are linearly independent of the ones before
     (a facet shared by a cell and a constraint appears twice; the KKT system needs it once)."""
@@ -136,14 +150,18 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     size = float(np.linalg.norm(P, 2))
     if size and float(np.min(np.linalg.eigvalsh(P))) < -1e-9 * size:
         return _failed("P is not positive semidefinite, so the QP is not convex")
-    rows = normalized_rows(H, h)
+    # z = x / D: coordinates in which P has a unit diagonal, so that a state written in other
+    # units per coordinate gives the same problem.
+    D = _coordinate_scale(P)
+    P_z, q_z = D[:, None] * P * D[None, :], D * q
+    rows = normalized_rows(H * D[None, :], h)
     if rows is None:
         return QuadraticMinimum("infeasible", np.inf)
-    H_n, h_x = rows
-    # x = unit * y; the objective over y divided by its size.
-    unit = polyhedron_scale(h_x)
-    h_n = h_x / unit
-    P_n, q_n = unit * unit * P, unit * q
+    H_n, h_z = rows
+    # z = unit * y; the objective over y divided by its size.
+    unit = polyhedron_scale(h_z)
+    h_n = h_z / unit
+    P_n, q_n = unit * unit * P_z, unit * q_z
     weight = max(float(np.linalg.norm(P_n, 2)), float(np.linalg.norm(q_n))) or 1.0
     P_n, q_n = P_n / weight, q_n / weight
     prog = MathematicalProgram()
@@ -164,10 +182,12 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
         if "Dual" in name or "Unbounded" in name:
             return _empty_or("unbounded", H, h, reason)
         return _failed(reason)
-    # Polished in the units of x (unit rows), so that a minimizer on a facet is exact there.
-    x = _polish(P / (size or 1.0), q / (size or 1.0), H_n, h_x, unit * result.GetSolution(y),
-                unit)
-    worst = float(np.max(H_n @ x - h_x, initial=0.0)) / unit
+    # Polished in z (unit rows, not divided by unit), so that a minimizer on a facet is exact
+    # there (z = x when P has a unit diagonal).
+    norm_z = float(np.linalg.norm(P_z, 2)) or 1.0
+    z = _polish(P_z / norm_z, q_z / norm_z, H_n, h_z, unit * result.GetSolution(y), unit)
+    worst = float(np.max(H_n @ z - h_z, initial=0.0)) / unit
     if worst > FEASIBILITY_TOLERANCE * (1.0 + float(np.max(np.abs(h_n), initial=0.0))):
         return _failed(f"Clarabel's solution violates a row by {worst:.3g} (normalized)")
+    x = D * z
     return QuadraticMinimum("optimal", float(x @ P @ x + 2.0 * q @ x + r), x)

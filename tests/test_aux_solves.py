@@ -4,12 +4,13 @@ matrices, solver failures never read as "safe", and bad levels and options refus
 
 import numpy as np
 import pytest
+from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import ClarabelSolver, SolutionResult
 from test_region import modes_of, step_and_check, values
 
 import pwaqr_drake.quadratic as quadratic
 from pwaqr_drake import (MethodError, ModelError, OptionError, PiecewiseAffineSystem, ShapeError,
-                         box, certified_region, synthesize_pl)
+                         certified_region, synthesize_pl)
 from pwaqr_drake.cells import maximize, reachable_transitions
 from pwaqr_drake.certified_mpc import CertifiedMPC, certified_terminal, invariant_level
 from pwaqr_drake.control import PiecewiseAffineControlLaw
@@ -21,13 +22,19 @@ from pwaqr_drake.systems import bemporad_morari
 TINY = 1e-5
 
 
-def scaled_bemporad_morari(scale):
-    """Bemporad-Morari with the input in other units: ``B scale``, so ``u' = u / scale``."""
-    cells = [box([0.0, -10.0], [10.0, 10.0]), box([-10.0, -10.0], [0.0, 10.0])]
+def scaled_bemporad_morari(scale, states=(1.0, 1.0)):
+    """Bemporad-Morari in other units: ``u' = u / scale`` (``B scale``) and ``x' = T x`` with
+    ``T = diag(states)``."""
+    T = np.diag(states)
+    T_inv = np.linalg.inv(T)
+
+    def in_units(polyhedron):
+        return HPolyhedron(polyhedron.A() @ T_inv, polyhedron.b())
+
+    original = bemporad_morari.make_system()
     return PiecewiseAffineSystem(
-        [bemporad_morari.rotation(bemporad_morari.ANGLE),
-         bemporad_morari.rotation(-bemporad_morari.ANGLE)], [bemporad_morari.B * scale] * 2,
-        cells=cells, domain=box([-10.0, -10.0], [10.0, 10.0]))
+        [T @ A @ T_inv for A in original.A], [T @ B * scale for B in original.B],
+        cells=[in_units(c) for c in original.cells], domain=in_units(original.domain))
 
 
 def assert_region_holds(result, pwa, steps=30, count=121):
@@ -70,7 +77,7 @@ def test_a_tiny_input_bound_holds_on_the_certified_region():
         assert result.region.binding.row.kind == "input"
 
 
-def test_the_region_does_not_depend_on_the_units_of_the_input():
+def test_the_region_does_not_depend_on_the_units_of_the_model():
     # B x 1e5 with |u'| <= 1e-5 and R x 1e10 is the same problem as |u| <= 1 (rho 4.26);
     # main certified rho 332 for it.
     pwa = bemporad_morari.make_system()
@@ -81,13 +88,21 @@ def test_the_region_does_not_depend_on_the_units_of_the_input():
                            method="SDP2", input_bounds=([-TINY], [TINY]))
     assert original.success and scaled.success, scaled.message
     assert scaled.region.rho == pytest.approx(original.region.rho, rel=1e-4)
-    # The same controller written in the other units has exactly the same region.
-    law = PiecewiseAffineControlLaw(scaled_pwa, [k / 1e5 for k in original.K])
-    same = region_from_parts(scaled_pwa, law, original.P, [np.zeros(2)] * 2, [0.0] * 2,
-                             original.transitions,
-                             RegionConstraints.from_arguments(scaled_pwa, ([-TINY], [TINY])))
-    assert same.rho == pytest.approx(original.region.rho, rel=1e-9)
     assert_region_holds(scaled, scaled_pwa, steps=10)
+    # The same controller written in other units, of the input and of each state, has the
+    # same region and the same terminal level.
+    zero_q, zero_r = [np.zeros(2)] * 2, [0.0] * 2
+    for states in ((1.0, 1.0), (1e-4, 1e3), (1e6, 1e6)):
+        T_inv = np.diag(1.0 / np.array(states))
+        other = scaled_bemporad_morari(1e5, states)
+        law = PiecewiseAffineControlLaw(other, [k @ T_inv / 1e5 for k in original.K])
+        P = [T_inv @ p @ T_inv for p in original.P]
+        same = region_from_parts(other, law, P, zero_q, zero_r, original.transitions,
+                                 RegionConstraints.from_arguments(other, ([-TINY], [TINY])))
+        assert same.rho == pytest.approx(original.region.rho, rel=1e-9), states
+        level = invariant_level(other, P, zero_q, zero_r, law.K, [np.zeros(1)] * 2,
+                                ([-TINY], [TINY]))
+        assert level == pytest.approx(original.region.rho, rel=1e-9), states
 
 
 def test_a_huge_lyapunov_matrix_gives_its_true_least_value():
