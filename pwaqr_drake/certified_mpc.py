@@ -137,11 +137,14 @@ def lqr_terminal(pwa, Q, R, input_bounds=None, mode=None):
 
     Raises
     ------
+    OptionError
+        ``mode`` is not the index of a mode.
     ModelError
         The mode has an affine term (the origin is not its equilibrium), or its LQR closed
         loop has no finitely determined invariant set.
     """
-    i = pwa.origin_modes[0] if mode is None else int(mode)
+    i = pwa.origin_modes[0] if mode is None else integer(mode, "mode", minimum=0,
+                                                         maximum=pwa.num_modes - 1)
     if np.any(pwa.c[i]):
         raise ModelError(f"mode {i} has an affine term c_{i} != 0; its LQR is not about the "
                          "origin")

@@ -137,6 +137,8 @@ class RegionConstraints(CompactRepr):
             if points.ndim != 2 or points.shape[1] != n:
                 raise ShapeError(f"must_contain must have shape (p, {n}) (one state per row); "
                                  f"got {points.shape}")
+            if not np.all(np.isfinite(points)):
+                raise ModelError("must_contain has non-finite entries")
             for k, x in enumerate(points):
                 try:
                     pwa.mode_of(x)

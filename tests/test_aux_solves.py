@@ -12,7 +12,8 @@ import pwaqr_drake.quadratic as quadratic
 from pwaqr_drake import (MethodError, ModelError, OptionError, PiecewiseAffineSystem, ShapeError,
                          certified_region, synthesize_pl)
 from pwaqr_drake.cells import maximize, reachable_transitions
-from pwaqr_drake.certified_mpc import CertifiedMPC, certified_terminal, invariant_level
+from pwaqr_drake.certified_mpc import (CertifiedMPC, certified_terminal, invariant_level,
+                                       lqr_terminal)
 from pwaqr_drake.control import PiecewiseAffineControlLaw
 from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.quadratic import least_value
@@ -262,3 +263,17 @@ def test_bad_terminal_levels_are_refused(level, bemporad_morari_sdp2):
     with pytest.raises(OptionError, match="level"):
         CertifiedMPC(pwa, result, 1, bemporad_morari.Q, bemporad_morari.R,
                      input_bounds=bemporad_morari.INPUT_BOUNDS, level=level)
+
+
+@pytest.mark.parametrize("mode", [2, -1, "0", 1.0])
+def test_bad_lqr_terminal_modes_are_refused(mode):
+    # On main: IndexError, ValueError, or a float taken as a mode.
+    with pytest.raises(OptionError, match="mode"):
+        lqr_terminal(bemporad_morari.make_system(), bemporad_morari.Q, bemporad_morari.R,
+                     mode=mode)
+
+
+def test_non_finite_states_to_contain_are_refused():
+    with pytest.raises(ModelError, match="must_contain has non-finite entries"):
+        RegionConstraints.from_arguments(bemporad_morari.make_system(),
+                                         must_contain=[[np.nan, 0.0]])
