@@ -23,7 +23,7 @@ from pydrake.solvers import ClpSolver, MathematicalProgram, SolutionResult
 from .errors import ModelError, ShapeError, SolverFailure
 from .polyhedra import MEMBERSHIP_TOLERANCE, contains
 from .pwa import PiecewiseAffineSystem
-from .validation import as_array
+from .validation import as_array, bound_pair
 
 #: A facet excludes the origin when ``h_k < -ORIGIN_MARGIN * |H_k|``.
 ORIGIN_MARGIN = 1e-9
@@ -331,14 +331,9 @@ def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
         From :func:`maximize`.
     """
     n, m = pwa.num_states, pwa.num_inputs
-    lower = np.full(m, -np.inf) if input_lower is None else as_array(
-        input_lower, (m,), "input bounds", finite=False)
-    upper = np.full(m, np.inf) if input_upper is None else as_array(
-        input_upper, (m,), "input bounds", finite=False)
-    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)) or np.any(lower > upper) or np.any(
-            lower == np.inf) or np.any(upper == -np.inf):
-        raise ModelError(f"input bounds must satisfy -inf <= lower <= upper <= inf with lower < "
-                         f"inf and upper > -inf; got {lower} and {upper}")
+    lower, upper = bound_pair((np.full(m, -np.inf) if input_lower is None else input_lower,
+                               np.full(m, np.inf) if input_upper is None else input_upper),
+                              m, "input bounds")
     eye = np.eye(m)
     has_upper, has_lower = np.isfinite(upper), np.isfinite(lower)
     inputs = (np.hstack([np.zeros((has_upper.sum() + has_lower.sum(), n)),

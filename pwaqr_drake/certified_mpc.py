@@ -56,7 +56,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.optimize
-from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from .cells import cell_region
@@ -67,7 +66,6 @@ from .mpc import MPCSolveError, bounds_polyhedron, maximal_invariant_set
 from .polyhedra import contains
 from .quadratic import least_value
 from .records import CompactRepr
-from .region import input_bound_pair
 from .validation import integer, real
 
 #: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
@@ -155,18 +153,9 @@ def lqr_terminal(pwa, Q, R, input_bounds=None, mode=None):
     P, K = regulator.P, regulator.K
     H, h = cell_region(pwa, i)
     if input_bounds is not None:
-        U = _input_polyhedron(input_bounds, pwa.num_inputs)
+        U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
         H, h = np.vstack([H, U.A() @ K]), np.concatenate([h, U.b()])
     return LocalTerminal(P=P, K=K, region=maximal_invariant_set(A + B @ K, H, h), mode=i)
-
-
-def _input_polyhedron(input_bounds, m):
-    """``U`` as an HPolyhedron; bounds ``(lower, upper)`` are checked first by
-    :func:`~pwaqr_drake.region.input_bound_pair` (``lower = +inf`` is no input, not "no
-    bound")."""
-    if not isinstance(input_bounds, HPolyhedron):
-        input_bounds = input_bound_pair(input_bounds, m)
-    return bounds_polyhedron(input_bounds, m, "input_bounds")
 
 
 def _least_level(P, q, r, H, h, what):
@@ -215,7 +204,7 @@ def invariant_level(pwa, P, q, r, K, b, input_bounds=None):
     if input_bounds is None:
         Fu, fu = np.zeros((0, m)), np.zeros(0)
     else:
-        U = _input_polyhedron(input_bounds, m)
+        U = bounds_polyhedron(input_bounds, m, "input_bounds")
         Fu, fu = U.A(), U.b()
     level = np.inf
     for i in range(pwa.num_modes):
@@ -433,7 +422,7 @@ class CertifiedMPC:
         if input_bounds is None:
             self.Fu, self.fu = np.zeros((0, m)), np.zeros(0)
         else:
-            U = _input_polyhedron(input_bounds, m)
+            U = bounds_polyhedron(input_bounds, m, "input_bounds")
             self.Fu, self.fu = U.A(), U.b()
         self.regions = [cell_region(pwa, i) for i in range(pwa.num_modes)]
         self.local = local_terminal

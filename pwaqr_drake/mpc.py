@@ -65,7 +65,7 @@ from .mode_branch_and_bound import ModeBranchAndBound
 from .polyhedra import contains, halfspaces
 from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
-from .validation import as_array, flag, integer, real
+from .validation import as_array, bound_pair, flag, integer, real
 
 #: The mixed-integer solvers :class:`HybridMPC` accepts; ``"auto"`` takes the first of
 #: :data:`AUTO_ORDER` that is installed and licensed for the model.
@@ -168,26 +168,15 @@ def bounds_polyhedron(bounds, dimension, name):
     Raises
     ------
     ShapeError
-        Not a pair of size-``dimension`` vectors of numbers (or a polyhedron of another
-        dimension), or ``lower > upper`` somewhere.
+        Not a pair of size-``dimension`` vectors of numbers, or a polyhedron of another
+        dimension.
     ModelError
-        A NaN bound, ``lower = +inf`` or ``upper = -inf``, or a polyhedron with non-finite data.
+        A NaN bound, ``lower > upper``, ``lower = +inf`` or ``upper = -inf``
+        (:func:`~pwaqr_drake.validation.bound_pair`), or a polyhedron with non-finite data.
     """
     if isinstance(bounds, HPolyhedron):
         return checked_polyhedron(bounds, dimension, name)
-    try:
-        lower, upper = bounds
-    except (TypeError, ValueError) as error:
-        raise ShapeError(f"{name} must be (lower, upper) or an HPolyhedron") from error
-    lower = as_array(lower, (dimension,), f"{name}: lower", finite=False)
-    upper = as_array(upper, (dimension,), f"{name}: upper", finite=False)
-    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
-        raise ModelError(f"{name}: bounds must not be NaN; got {lower} and {upper}")
-    if np.any(lower == np.inf) or np.any(upper == -np.inf):
-        raise ModelError(f"{name}: a lower bound of +inf or an upper bound of -inf leaves "
-                         f"nothing; got {lower} and {upper}")
-    if np.any(lower > upper):
-        raise ShapeError(f"{name}: need lower <= upper elementwise; got {lower} and {upper}")
+    lower, upper = bound_pair(bounds, dimension, name)
     finite_lower, finite_upper = np.isfinite(lower), np.isfinite(upper)
     eye = np.eye(dimension)
     return HPolyhedron(np.vstack([eye[finite_upper], -eye[finite_lower]]),

@@ -34,7 +34,7 @@ from .lmi import AffineBlockMatrix
 from .methods import Method
 from .quadratic import least_value
 from .records import CompactRepr
-from .validation import as_array, integer, real
+from .validation import as_array, bound_pair, integer, real
 
 #: Relative margin by which the synthesis tightens its constraint LMIs (bounds ``b`` become
 #: ``(1 - margin) b``, the contained states ``x0' W^-1 x0 <= 1 - margin``), so that the exact
@@ -128,7 +128,7 @@ class RegionConstraints(CompactRepr):
         n, m = pwa.num_states, pwa.num_inputs
         lower, upper = np.full(m, -np.inf), np.full(m, np.inf)
         if input_bounds is not None:
-            lower, upper = input_bound_pair(input_bounds, m)
+            lower, upper = bound_pair(input_bounds, m, "input_bounds", ("u_min", "u_max"))
         G, g = np.zeros((0, n)), np.zeros(0)
         if state_constraints is not None:
             G, g = _rows(state_constraints, "state_constraints", "(G, g)", n)
@@ -228,35 +228,6 @@ def check_gaps(pwa, gaps) -> tuple:
         raise ShapeError(f"gaps must be a sequence of pairs (H, h) or None; got {gaps!r}")
     return tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
                  for k, gap in enumerate(gaps))
-
-
-def input_bound_pair(bounds, m):
-    """``(u_min, u_max)`` checked: float arrays of shape ``(m,)``, no NaN, ``u_min <= u_max``,
-    ``u_min < inf`` and ``u_max > -inf`` (an infinite entry means "unbounded on that side").
-
-    Raises
-    ------
-    ShapeError
-        Not a pair of numeric arrays of shape ``(m,)``.
-    ModelError
-        A NaN, ``u_min > u_max``, ``u_min = +inf`` or ``u_max = -inf`` (no input satisfies
-        them).
-    """
-    lower, upper = _pair(bounds, "input_bounds", "(u_min, u_max)")
-    lower = as_array(lower, (m,), "input_bounds: u_min", finite=False)
-    upper = as_array(upper, (m,), "input_bounds: u_max", finite=False)
-    for name, value in (("u_min", lower), ("u_max", upper)):
-        if np.any(np.isnan(value)):
-            raise ModelError(f"input_bounds: {name} has NaN entries")
-    bad = np.flatnonzero(lower > upper)
-    if bad.size:
-        raise ModelError(f"input_bounds: u_min > u_max for inputs {bad.tolist()}")
-    empty = np.flatnonzero((lower == np.inf) | (upper == -np.inf))
-    if empty.size:
-        raise ModelError(f"input_bounds: u_min = +inf or u_max = -inf for inputs "
-                         f"{empty.tolist()}: no input satisfies that (use -inf / +inf for "
-                         "no bound)")
-    return lower, upper
 
 
 def _pair(value, name, form):

@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import ModelError, OptionError, ShapeError
 
-__all__ = ["as_array", "flag", "integer", "real"]
+__all__ = ["as_array", "bound_pair", "flag", "integer", "real"]
 
 
 def _is_number(value) -> bool:
@@ -99,3 +99,38 @@ def flag(value, what) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise OptionError(f"{what} must be True or False; got {value!r}")
     return bool(value)
+
+
+def bound_pair(bounds, size, name, sides=("lower", "upper")) -> tuple:
+    """``bounds = (lower, upper)`` as two float arrays of shape ``(size,)`` with
+    ``lower <= upper``; an infinite entry on its own side (``-inf`` below, ``+inf`` above)
+    means "unbounded on that side". ``sides`` names the two halves in messages.
+
+    Raises
+    ------
+    ShapeError
+        Not a pair, or a half that is not numbers of shape ``(size,)``.
+    ModelError
+        A NaN, ``lower > upper``, ``lower = +inf`` or ``upper = -inf`` (no value satisfies
+        those: ``+inf`` is not "no bound").
+    """
+    if isinstance(bounds, (str, bytes)):
+        raise ShapeError(f"{name} must be a pair ({sides[0]}, {sides[1]}); got {bounds!r}")
+    try:
+        lower, upper = bounds
+    except (TypeError, ValueError):
+        raise ShapeError(f"{name} must be a pair ({sides[0]}, {sides[1]})") from None
+    lower = as_array(lower, (size,), f"{name}: {sides[0]}", finite=False)
+    upper = as_array(upper, (size,), f"{name}: {sides[1]}", finite=False)
+    for side, value in zip(sides, (lower, upper)):
+        if np.any(np.isnan(value)):
+            raise ModelError(f"{name}: {side} has NaN entries")
+    bad = np.flatnonzero(lower > upper)
+    if bad.size:
+        raise ModelError(f"{name}: {sides[0]} > {sides[1]} at entries {bad.tolist()}")
+    empty = np.flatnonzero((lower == np.inf) | (upper == -np.inf))
+    if empty.size:
+        raise ModelError(f"{name}: {sides[0]} = +inf or {sides[1]} = -inf at entries "
+                         f"{empty.tolist()}: nothing satisfies that (use -inf / +inf for no "
+                         "bound)")
+    return lower, upper

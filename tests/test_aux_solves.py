@@ -228,7 +228,7 @@ def test_an_infinite_bound_is_no_bound_only_on_its_own_side(bemporad_morari_sdp2
     constraints = RegionConstraints.from_arguments(pwa, ([-np.inf], [1.0]))
     assert [str(row) for row, *_ in constraints.rows(pwa, 0)][0] == "input 0 <= u_max"
     assert len(reachable_transitions(pwa, [-np.inf], [1.0])) == 4
-    with pytest.raises(ModelError, match=r"u_min = \+inf or u_max = -inf for inputs \[0\]"):
+    with pytest.raises(ModelError, match=r"u_min = \+inf or u_max = -inf at entries \[0\]"):
         RegionConstraints.from_arguments(pwa, ([np.inf], [np.inf]))
 
 

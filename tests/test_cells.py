@@ -87,7 +87,7 @@ def test_reachability_prunes_pairs_like_brute_force():
 
 def test_reachable_transitions_validate_bounds_and_serve_synthesize():
     pwa = four_cell.make_system()
-    with pytest.raises(ShapeError, match=r"input bounds must have shape \(1,\)"):
+    with pytest.raises(ShapeError, match=r"input bounds: lower must have shape \(1,\)"):
         reachable_transitions(pwa, input_lower=[0.0, 0.0])
     result = synthesize_pl(pwa, four_cell.Q, four_cell.R, transitions="reachable")
     assert result.success and len(result.transitions) == 16

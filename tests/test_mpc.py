@@ -161,7 +161,7 @@ def test_split_inputs_need_input_bounds():
     ({"relaxation_solver": "scs"}, MethodError, "relaxation"),
     ({"terminal_cost": np.eye(3)}, ShapeError, "terminal_cost"),
     ({"terminal_cost": -np.eye(2)}, CostError, "terminal_cost"),
-    ({"state_bounds": ([1.0, 1.0], [-1.0, -1.0])}, ShapeError, "state_bounds"),
+    ({"state_bounds": ([1.0, 1.0], [-1.0, -1.0])}, ModelError, "state_bounds"),
     ({"state_bounds": ([1.0], [2.0])}, ShapeError, "state_bounds"),
     ({"input_bounds": "wide"}, ShapeError, "input_bounds"),
     ({"solver_options": {"gap": 0.0}}, MethodError, "gap"),

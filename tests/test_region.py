@@ -271,7 +271,7 @@ def test_bad_constraints_are_refused():
         certified_region(result, pwa, input_bounds=np.array([1.0]))
     with pytest.raises(ModelError, match="u_min has NaN entries"):
         certified_region(result, pwa, input_bounds=(np.array([np.nan]), np.array([1.0])))
-    with pytest.raises(ModelError, match="u_min > u_max for inputs"):
+    with pytest.raises(ModelError, match="u_min > u_max at entries"):
         certified_region(result, pwa, input_bounds=(np.array([1.0]), np.array([-1.0])))
     with pytest.raises(ShapeError, match=r"G must have shape \(k, 2\)"):
         certified_region(result, pwa, state_constraints=(np.ones((1, 3)), np.ones(1)))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pwaqr_drake.errors import ModelError, OptionError, ShapeError
-from pwaqr_drake.validation import as_array, flag, integer, real
+from pwaqr_drake.validation import as_array, bound_pair, flag, integer, real
 
 
 def test_as_array_accepts_numbers_of_the_shape():
@@ -53,3 +53,18 @@ def test_flag_refuses(value):
     with pytest.raises(OptionError, match="verbose must be True or False"):
         flag(value, "verbose")
     assert flag(np.bool_(True), "verbose") is True
+
+
+@pytest.mark.parametrize("bounds, error, message", [
+    ("wide", ShapeError, "must be a pair"), (([0.0], [1.0, 2.0]), ShapeError, "upper must have shape"),
+    (([np.nan], [1.0]), ModelError, "lower has NaN"), (([2.0], [1.0]), ModelError, "lower > upper at entries \\[0\\]"),
+    (([np.inf], [np.inf]), ModelError, r"lower = \+inf or upper = -inf at entries \[0\]")])
+def test_bound_pair_refuses(bounds, error, message):
+    with pytest.raises(error, match=message):
+        bound_pair(bounds, 1, "u")
+
+
+def test_bound_pair_reads_infinite_sides_as_unbounded():
+    lower, upper = bound_pair(([-np.inf, 0], [1, np.inf]), 2, "u")
+    np.testing.assert_array_equal(lower, [-np.inf, 0.0])
+    np.testing.assert_array_equal(upper, [1.0, np.inf])
