@@ -10,6 +10,7 @@ from pwaqr_drake.conic import UnsupportedProgramError, solve_conic, to_conic
 from pwaqr_drake.errors import MethodError
 from pwaqr_drake.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from pwaqr_drake.solvers import make_solver
+from pwaqr_drake.testing import dare_gain
 from pwaqr_drake.systems import cartpole, four_cell
 
 TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
@@ -147,4 +148,9 @@ def test_both_clarabel_routes_give_the_cartpole_lqr():
     ours = synthesize_pl(pwa, cartpole.Q, cartpole.R)
     drake = synthesize_pl(pwa, cartpole.Q, cartpole.R, solver="drake-clarabel")
     assert ours.success and drake.success
-    np.testing.assert_allclose(ours.K[0], drake.K[0], rtol=1e-7)
+    # Each route against the DARE (the reference), to the accuracy docs/math.md states for the
+    # cart-pole (7e-8 measured, 1e-6 the bound): the routes differ from each other by ~1e-7
+    # depending on Drake's bundled Clarabel, so their mutual agreement is not the reference.
+    K, _ = dare_gain(cartpole.PAPER_A, cartpole.PAPER_B, cartpole.Q, cartpole.R)
+    for route in (ours, drake):
+        np.testing.assert_allclose(route.K[0], K, rtol=1e-6)
