@@ -13,7 +13,12 @@ solve"). So every result is re-checked in P-space, at the returned values:
   scale free and a margin <= ``tolerance`` passes (``< 0`` when strict decrease is
   claimed);
 * sampled states of every cell satisfy ``V(x+) - V(x) + x'Q x + u'R u <= 0``, normalized the
-  same way, and every sampled transition ``(i, j)`` belongs to ``S``.
+  same way, and every sampled transition ``(i, j)`` belongs to ``S``;
+* the tolerance never certifies an unstable loop: a pair (or sample) that passes only
+  within the tolerance (normalized margin above :data:`EXACT_MARGIN`) must also have a strictly
+  negative pure decrease ``V_j(x+) - V_i(x)``, without the stage cost: at most
+  ``-STRICT_DECREASE`` in the same normalization, with no tolerance (``docs/math.md``,
+  "Strict decrease where no cost certifies it").
 
 ``V`` is ``x' P_i x`` (the PL methods) or, when ``q`` and ``r`` are given, the full form (27)
 ``x' P_i x + 2 q_i' x + r_i`` of the PWA controllers (:mod:`pwaqr_drake.bmi`), whose
@@ -36,6 +41,21 @@ from .records import CompactRepr
 
 #: Default relative tolerance of the certificate (see the module docstring).
 DEFAULT_TOLERANCE = 1e-6
+
+#: A normalized decrease margin at or below this is taken as exact: it is the accuracy
+#: the SDPs reach on well-posed problems (the random LQR problems of the test suite reach
+#: 1e-9, the P-only SDP 1e-11), and the LQR of a rank-deficient ``Q`` needs it, since its
+#: one-step decrease ``-(Q + K'R K)`` is singular and only detectability makes it stabilize.
+#: Between this and the tolerance the decrease must be strict (:data:`STRICT_DECREASE`).
+EXACT_MARGIN = 1e-8
+
+#: The strict-decrease margin: where the decrease condition holds only within the tolerance
+#: (normalized margin above :data:`EXACT_MARGIN`), the pure decrease ``V_j(x+) - V_i(x)``
+#: (stage cost left out) must be at most ``-STRICT_DECREASE`` in the same normalization,
+#: with no tolerance. It is checked at the returned ``P``, so it only needs to exceed the
+#: rounding of the check itself (``docs/math.md``, "Strict decrease where no cost
+#: certifies it").
+STRICT_DECREASE = 1e-9
 
 #: Half-width of the box ``[-r, r]^n`` that bounds the sampling of unbounded cells. The
 #: decrease condition of a linear mode is homogeneous, so the radius does not matter there.
@@ -201,13 +221,13 @@ def lyapunov_matrix(P, q=None, r=0.0) -> np.ndarray:
     return np.block([[P, q[:, None]], [q[None, :], np.array([[float(r)]])]])
 
 
-def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
-                    r_j=0.0) -> tuple:
-    """The matrix of (15), or of (28) for the full form, for one pair in ``[x; 1]`` coordinates.
+def decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
+                   r_j=0.0) -> tuple:
+    """The three terms of the decrease matrix of (15)/(28) in ``[x; 1]`` coordinates.
 
-    Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u`` for
-    ``u = K x + b`` and ``V = x' P x`` (``q``, ``r`` omitted) or ``V = x'P x + 2 q'x + r``, and
-    ``scale`` is the sum of the norms of its three terms (used to normalize eigenvalues).
+    Returns ``(next_value, value, stage)``: the matrices of ``V_j(x+)``, ``V_i(x)`` and
+    ``x'Q x + u'R u`` for ``u = K x + b`` and ``V = x' P x`` (``q``, ``r`` omitted) or
+    ``V = x'P x + 2 q'x + r``.
     """
     n = A.shape[0]
     step = np.vstack([np.hstack([A + B @ K, (B @ b + c)[:, None]]),
@@ -217,8 +237,32 @@ def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
     next_value = step.T @ lyapunov_matrix(P_j, q_j, r_j) @ step
     value = lyapunov_matrix(P_i, q_i, r_i)
     stage = lift.T @ Q @ lift + control.T @ R @ control
+    return next_value, value, stage
+
+
+def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
+                    r_j=0.0) -> tuple:
+    """The matrix of (15), or of (28) for the full form, for one pair in ``[x; 1]`` coordinates.
+
+    Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u``
+    (the terms of :func:`decrease_terms`) and ``scale`` is the sum of the norms of its three
+    terms (used to normalize eigenvalues).
+    """
+    next_value, value, stage = decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i, q_j, r_i, r_j)
+    return next_value - value + stage, _scale(next_value, value, stage)
+
+
+def _scale(next_value, value, stage):
     scale = np.linalg.norm(next_value, 2) + np.linalg.norm(value, 2) + np.linalg.norm(stage, 2)
-    return next_value - value + stage, max(scale, np.finfo(float).tiny)
+    return max(scale, np.finfo(float).tiny)
+
+
+def strict_margin(next_value, value, terms, scale) -> float:
+    """The normalized pure decrease of a pair: the largest eigenvalue of
+    ``next_value - value - T`` over the S-procedure terms ``T`` (as in :func:`certify`),
+    divided by ``scale + |T|``; the decrease is strict when it is ``<= -STRICT_DECREASE``."""
+    return max(float(np.max(np.linalg.eigvalsh(next_value - value - T)))
+               / (scale + np.linalg.norm(T, 2)) for T in terms)
 
 
 def _sample_cell(cell, domain, radius, count, generator):
@@ -288,22 +332,32 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
 
     pairs = []
     for i, j in transitions:
-        M, scale = decrease_matrix(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
-                                   P[i], P[j], Q[i], R[i], q[i], q[j], r[i], r[j])
+        parts = decrease_terms(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
+                               P[i], P[j], Q[i], R[i], q[i], q[j], r[i], r[j])
+        scale = _scale(*parts)
         terms = (sprocedure or {}).get((i, j))
         if terms is None:
-            terms = [np.zeros_like(M)]
+            terms = [np.zeros_like(parts[0])]
             if not (np.any(pwa.c[i]) or np.any(law.b[i]) or np.any(q[i]) or np.any(q[j])
                     or r[i] or r[j]):
                 # (16) for a linear pair: the row of the constant is zero, so the x-block
                 # alone decides (and a strict claim is not masked by that zero eigenvalue).
-                M, terms = M[:-1, :-1], [np.zeros_like(M[:-1, :-1])]
+                parts = tuple(term[:-1, :-1] for term in parts)
+                terms = [np.zeros_like(parts[0])]
+        next_value, value, stage = parts
+        M = next_value - value + stage
         margin = max(float(np.max(np.linalg.eigvalsh(M - T))) / (scale + np.linalg.norm(T, 2))
                      for T in terms)
         pairs.append(PairCheck(pair=(i, j), margin=margin))
         if not margin <= threshold:
             failures.append(f"decrease matrix of pair ({i}, {j}) has normalized eigenvalue "
                             f"{margin:.3g}" + (" (strict decrease required)" if strict else ""))
+        elif (margin > EXACT_MARGIN and not
+              (decrease := strict_margin(next_value, value, terms, scale)) <= -STRICT_DECREASE):
+            failures.append(f"pair ({i}, {j}): V_j(x+) - V_i(x) is not strictly negative "
+                            f"(normalized {decrease:.3g} > -{STRICT_DECREASE:g}): the decrease "
+                            "holds only within the tolerance, which does not prove stability "
+                            "(a singular Q?)")
 
     allowed = set(transitions)
     generator = RandomGenerator(options.seed)
@@ -311,7 +365,7 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
     for i, cell in enumerate(pwa.cells):
         samples = _sample_cell(cell, pwa.domain, options.sample_radius,
                                options.samples_per_cell, generator)
-        worst, outside, escaped = -np.inf, set(), 0
+        worst, outside, escaped, flat = -np.inf, set(), 0, 0
         inputs = samples @ law.K[i].T + law.b[i]
         successors = samples @ pwa.A[i].T + inputs @ pwa.B[i].T + pwa.c[i]
         targets = pwa.modes_of(successors).tolist()
@@ -326,13 +380,21 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
             after = successor @ P[j] @ successor + 2.0 * q[j] @ successor + r[j]
             stage = x @ Q[i] @ x + u @ R[i] @ u
             # |V| in the normalization: the full form may be negative off its own cell.
-            worst = max(worst, (after - now + stage)
-                        / max(abs(after) + abs(now) + stage, np.finfo(float).tiny))
+            norm = max(abs(after) + abs(now) + stage, np.finfo(float).tiny)
+            sampled = (after - now + stage) / norm
+            worst = max(worst, sampled)
+            # The strict decrease of strict_margin, at the sample.
+            if sampled > EXACT_MARGIN and not (after - now) / norm <= -STRICT_DECREASE:
+                flat += 1
         cells.append(CellSamples(mode=i, count=len(samples), worst=float(worst),
                                  outside_transitions=tuple(sorted(outside)), escaped=escaped))
         if worst > threshold:
             failures.append(f"sampled states of cell {i} violate the decrease condition "
                             f"(normalized {worst:.3g})")
+        if flat:
+            failures.append(f"{flat} sampled states of cell {i} decrease V only within the "
+                            f"tolerance and not strictly (normalized V(x+) - V(x) > "
+                            f"-{STRICT_DECREASE:g})")
         if outside:
             failures.append(f"sampled states of cell {i} make transitions {sorted(outside)} "
                             "that are not in S")
