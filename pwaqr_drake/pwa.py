@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
+from .cover import overlaps, uncovered_pieces
 from .errors import CostError, ModelError, OutsideDomainError, ShapeError
 from .polyhedra import (INTERIOR_TOLERANCE, MEMBERSHIP_TOLERANCE, PolyhedronStack, contains,
                         inscribed_ball, whole_space)
@@ -92,7 +93,9 @@ class PiecewiseAffineSystem:
         A matrix has the wrong shape, or the lists disagree in length.
     ModelError
         Non-finite data; a cell is empty or has no interior within the domain (one LP per
-        cell, :func:`pwaqr_drake.polyhedra.inscribed_ball`); the origin lies in no cell or
+        cell, :func:`pwaqr_drake.polyhedra.inscribed_ball`); two cells overlap, i.e. their
+        intersection has an interior (one LP per pair, :func:`pwaqr_drake.cover.overlaps`;
+        the message names a point in both); the origin lies in no cell or
         outside the domain; a cell that contains the origin has ``c_i != 0`` (the paper
         assumes ``a_i = 0`` on ``I0``).
     """
@@ -152,6 +155,12 @@ class PiecewiseAffineSystem:
                 # would hand them to it and no sample of it could check a certificate.
                 raise ModelError(f"mode {i}: the cell has no interior within the domain "
                                  f"(largest inscribed ball radius {radius:.3g})")
+        # Two dynamics at one state: refused here, where it is cheap (one LP per pair).
+        for i, j, point in overlaps(domain, cells)[:1]:
+            raise ModelError(f"cells {i} and {j} overlap: the state {point} lies inside both "
+                             "(the cells must partition the domain; only boundaries may be "
+                             "shared)")
+        self._uncovered = {}
         # Cells first, the domain last (see _locate).
         self._lookup = PolyhedronStack([*cells, domain])
         self._num_modes = len(cells)
@@ -232,6 +241,27 @@ class PiecewiseAffineSystem:
     def is_linear(self) -> bool:
         """True when every affine term is zero (every mode is linear)."""
         return all(not np.any(ci) for ci in self._c)
+
+    def uncovered_pieces(self, covered=()) -> tuple:
+        """The parts of the domain in no cell (and in none of ``covered``), as disjoint
+        polyhedra ``(H, h)`` (``{x : H x <= h}``, the domain's rows left out), computed once
+        by :func:`pwaqr_drake.cover.uncovered_pieces` and cached.
+
+        :func:`pwaqr_drake.certified_region` and :func:`pwaqr_drake.synthesize_pl` add them
+        to the ``gaps`` they are given (``covered``), so that a certified region never
+        steps into a part of the domain the cells leave out.
+
+        Raises
+        ------
+        ModelError
+            The cover needs more LPs than :data:`pwaqr_drake.cover.MAX_COVER_LPS`.
+        """
+        covered = tuple((np.asarray(H, dtype=float), np.asarray(h, dtype=float))
+                        for H, h in covered)
+        key = tuple((H.shape, H.tobytes(), h.tobytes()) for H, h in covered)
+        if key not in self._uncovered:
+            self._uncovered[key] = uncovered_pieces(self._domain, self._cells, covered)
+        return self._uncovered[key]
 
     def all_transitions(self) -> tuple:
         """The default transition set ``S = I x I`` as a tuple of pairs ``(i, j)``."""

@@ -237,7 +237,7 @@ def check_gaps(pwa, gaps) -> tuple:
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(h))):
             raise ModelError(f"gaps[{k}]: H and h must be finite")
         checked.append((H, h))
-    return tuple(checked)
+    return tuple(checked) + pwa.uncovered_pieces(checked)
 
 
 def _pair(value, name, form):

@@ -1,11 +1,14 @@
 """Soundness of the certificate: no tolerance certifies an unstable loop, the cell cover is
 checked, near misses are polished, and bad options are refused (issue 18, items 4, 5, 9, 10)."""
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import PiecewiseAffineSystem, certify_gains, synthesize_pl
+from pwaqr_drake import ModelError, PiecewiseAffineSystem, certify_gains, synthesize_pl
+from pwaqr_drake.cover import uncovered_pieces
 
 LINE = HPolyhedron.MakeBox([-1.0], [1.0])
 
@@ -44,3 +47,70 @@ def test_zero_state_cost_still_certifies_stabilizing_gains(A, B):
         x = np.random.default_rng(0).normal(size=(200, n))
         assert np.all(np.einsum("ki,ij,kj->k", x @ closed.T, P, x @ closed.T)
                       < np.einsum("ki,ij,kj->k", x, P, x))
+
+
+# --- item 5: the cell cover -------------------------------------------------------------
+
+SQUARE = HPolyhedron.MakeBox([-1.0, -1.0], [1.0, 1.0])
+DRIFT = np.array([[1.0, 0.2], [0.0, 1.0]])
+PUSH = np.array([[0.0], [0.2]])
+
+
+def halfplanes(*rows):
+    """Cells of SQUARE: each row (a, b) is the cell {a'x <= b} within the square."""
+    return [HPolyhedron(np.array([a], dtype=float), np.array([b], dtype=float)).Intersection(
+        SQUARE) for a, b in rows]
+
+
+def test_a_gap_in_the_cover_bounds_the_certified_region():
+    # The cells x_1 <= 0.3 and x_1 >= 0.5 leave the strip 0.3 < x_1 < 0.5 in no cell. On
+    # main the region ignored it (783 of 13054 grid states of the region stepped into it).
+    cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.5))
+    pwa = PiecewiseAffineSystem([DRIFT] * 2, [PUSH] * 2, cells=cells, domain=SQUARE)
+    (H, h), = pwa.uncovered_pieces()
+    assert np.all(H @ [0.4, 0.9] <= h) and not np.all(H @ [0.2, 0.0] <= h)
+    result = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP2",
+                           input_bounds=([-1.0], [1.0]))
+    assert result.success, result.message
+    grid = np.linspace(-1.0, 1.0, 121)
+    states = np.array([[a, b] for a in grid for b in grid])
+    inside = states[[result.region.contains(x) for x in states]]
+    assert len(inside) > 500
+    successors = np.array([pwa.step(x, result.law(x)) for x in inside])
+    assert not np.any((successors[:, 0] > 0.3 + 1e-9) & (successors[:, 0] < 0.5 - 1e-9))
+
+
+def test_overlapping_cells_are_refused_with_a_point_in_both():
+    cells = halfplanes(([1.0, 0.0], 0.5), ([-1.0, 0.0], -0.3))
+    with pytest.raises(ModelError, match="cells 0 and 1 overlap") as raised:
+        PiecewiseAffineSystem([DRIFT] * 2, [PUSH] * 2, cells=cells, domain=SQUARE)
+    point = np.array([float(v) for v in
+                      re.search(r"state \[([^\]]*)\]", str(raised.value)).group(1).split()])
+    for cell in cells:
+        assert np.all(cell.A() @ point < cell.b())
+
+
+def test_cells_sharing_a_boundary_neither_overlap_nor_leave_a_gap():
+    cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.3))
+    pwa = PiecewiseAffineSystem([DRIFT] * 2, [PUSH] * 2, cells=cells, domain=SQUARE)
+    assert pwa.uncovered_pieces() == ()
+
+
+def test_the_cover_of_the_box_valkyrie_is_its_cone_gaps():
+    # The pieces the cover check finds lie in the model's own cone gaps, and nothing of the
+    # domain is left once those are subtracted as well.
+    from pwaqr_drake.systems.box_valkyrie import BoxValkyrieParameters, cone_gaps, make_system
+    pwa = make_system()
+    gaps = cone_gaps(BoxValkyrieParameters())
+    pieces = pwa.uncovered_pieces()
+    assert pieces and pwa.uncovered_pieces(gaps) == ()
+    for H, h in pieces:
+        piece = HPolyhedron(np.vstack([H, pwa.domain.A()]), np.concatenate([h, pwa.domain.b()]))
+        assert uncovered_pieces(piece, [HPolyhedron(*gap) for gap in gaps]) == ()
+
+
+def test_the_cover_check_stops_at_its_lp_limit():
+    cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.5))
+    with pytest.raises(ModelError, match="more than 3 LPs"):
+        uncovered_pieces(SQUARE, cells, limit=3)
+

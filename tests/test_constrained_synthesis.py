@@ -204,16 +204,20 @@ def test_cell_multipliers_only_improve_the_constrained_optimum(monkeypatch):
     assert with_nu.gamma < without.gamma * (1 - 1e-3)
 
 
-def test_gaps_of_the_cell_cover_are_checked_after_the_solve():
+def test_gaps_of_the_cell_cover_are_checked_after_the_solve(monkeypatch):
     # x+ = 0.9 x + u on gapped_line: (0.2, 0.4) is in no cell.
-    # The LMIs do not see the gap; the post-solve check must, and refuse x0 = 0.9.
+    # The LMIs do not see the gap; the post-solve check must, and refuse x0 = 0.9, whether
+    # the gap is given or found by the cover check (pwa.uncovered_pieces).
     pwa, gap = gapped_line(0.9)
     arguments = dict(method="SDP4", x0=[0.9], input_bounds=([-10.0], [10.0]))
+    for gaps in ([gap], ()):
+        seeing = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), gaps=gaps, **arguments)
+        assert not seeing.success and seeing.law is None
+        assert "see gaps in the cell cover only through multipliers" in seeing.message
+    # Blind to the gap (the cover check switched off), the synthesis certifies rho = inf.
+    monkeypatch.setattr(pwa, "uncovered_pieces", lambda covered=(): ())
     blind = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), **arguments)
     assert blind.success and blind.region.rho == np.inf
-    seeing = synthesize_pl(pwa, np.eye(1), 100 * np.eye(1), gaps=[gap], **arguments)
-    assert not seeing.success and seeing.law is None
-    assert "see gaps in the cell cover only through multipliers" in seeing.message
     expected = certified_region(blind, pwa, input_bounds=([-10.0], [10.0]), gaps=[gap]).rho
     assert seeing.region is None or seeing.region.rho == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(0.7126, abs=1e-3) and expected < blind.gamma
@@ -272,19 +276,24 @@ def test_bad_multipliers_from_are_refused():
         bemporad_morari.synthesize(method="SDP4", x0=np.ones(2), multipliers_from=indefinite)
 
 
-def test_gap_rows_keep_successors_out_of_a_gap():
+def test_gap_rows_keep_successors_out_of_a_gap(monkeypatch):
     # The system of the test above with R = 3: blind to the gap, the controller's exact
     # region with the gap is far below its gamma; seeing it (recentred pass, the row
     # "x+ < 0.2" of the gap aggregated with "x+ <= 0.4" and the cell's facets) mode 1 jumps
-    # over the gap (x+ = (0.9 + K_1) x <= 0.2 on its piece) and x0 = 0.9 is certified.
+    # over the gap (x+ = (0.9 + K_1) x <= 0.2 on its piece) and x0 = 0.9 is certified. The
+    # gap is seen whether given or found by the cover check (pwa.uncovered_pieces).
     pwa, gap = gapped_line(0.9)
     limits = ([-10.0], [10.0])
     arguments = dict(method="SDP4", x0=[0.9], input_bounds=limits)
-    blind = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), **arguments)
-    blind_region = certified_region(blind, pwa, input_bounds=limits, gaps=[gap])
-    assert blind.success and blind_region.rho < 0.5 * blind.gamma
+    found = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), **arguments)
+    assert found.success and found.region.rho >= found.gamma
     seeing = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), gaps=[gap], **arguments)
     assert seeing.success, seeing.message
+    with monkeypatch.context() as patch:
+        patch.setattr(pwa, "uncovered_pieces", lambda covered=(): ())
+        blind = synthesize_pl(pwa, np.eye(1), 3 * np.eye(1), **arguments)
+        blind_region = certified_region(blind, pwa, input_bounds=limits, gaps=[gap])
+    assert blind.success and blind_region.rho < 0.5 * blind.gamma
     assert seeing.region.rho >= seeing.gamma and seeing.region.contains(np.array([0.9]))
     # Brute force: every grid state of the region steps outside the gap and stays inside.
     X = np.linspace(-1.0, 1.0, 4001)[:, None]
