@@ -43,6 +43,11 @@ minimizes ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>``, where
 ``H_ij = R_i + B_i' P_j B_i`` and ``K_ij = -H_ij^{-1} B_i' P_j A_i`` complete the square of
 the decrease matrix of pair ``(i, j)``. The refined gains are kept only when their
 certificate is at least as good as the unrefined ones.
+
+Polish. A result whose certificate fails only its decrease checks, by at most
+:data:`POLISH_WITHIN` tolerances, is solved once more, recentred at its own solution (also
+when the first pass was well scaled enough to skip the recentred pass), and certified
+again; a near miss that survives says what to try in its message.
 """
 
 from __future__ import annotations
@@ -706,21 +711,62 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     if (refine and not method.feasibility_only and all(_is_positive_definite(w) for w in solved.W)
             and (problem.constraints.active
                  or max(_condition(w) for w in solved.Wp) > RECENTRE_ABOVE)):
-        constraints = (cell_multipliers(pwa, problem.constraints, solved.W, solved.Y,
-                                        problem.level)
-                       if problem.constraints.active else None)
-        second = passes.solve("recentred",
-                              [np.linalg.cholesky(0.5 * (w + w.T)) for w in solved.W],
-                              constraints=constraints)
-        # A failed recentred pass leaves the first, still valid, solution in place; the
-        # report keeps that pass's status and lists both passes.
-        if second.report.solved:
-            solved, recentred = second, True
-        else:
-            solved = dataclasses.replace(solved, report=dataclasses.replace(
-                second.report, solution_result=solved.report.solution_result,
-                status=solved.report.status))
-    return problem.certified(solved, recentred, refine, tolerance, samples_per_cell, seed)
+        solved, recentred = _recentre(passes, problem, solved, "recentred")
+    result = problem.certified(solved, recentred, refine, tolerance, samples_per_cell, seed)
+    if not (refine and not method.feasibility_only and _near_miss(result, tolerance)):
+        return result
+    # A near miss: one more pass recentred at the solution, whose coordinates make the
+    # solver's absolute accuracy a relative one in P (module docstring, "Polish").
+    polished, again = _recentre(passes, problem, solved, "polish")
+    if again:
+        result = problem.certified(polished, True, refine, tolerance, samples_per_cell, seed)
+    if result.success:
+        return result
+    return dataclasses.replace(result, message=result.message + POLISH_ADVICE)
+
+
+#: A certificate that fails only its decrease checks, by at most this many times its
+#: tolerance, is a near miss that a recentred pass usually removes (the spring-wall SDP1*
+#: from x0 = (-0.617, 0.605) misses by 65 tolerances and passes, recentred, at 5e-11).
+POLISH_WITHIN = 100.0
+
+#: What the message of a near miss that the polish did not remove suggests.
+POLISH_ADVICE = ("; a polishing pass recentred at the solution did not remove this near "
+                 "miss: try precondition=False (or True), another solver (solver=), "
+                 "another method (SDP2 and the starred methods are better conditioned), or "
+                 "fewer transitions (transitions='reachable')")
+
+
+def _near_miss(result, tolerance) -> bool:
+    """Whether ``result`` failed only its certificate's decrease checks, by at most
+    :data:`POLISH_WITHIN` tolerances (and ``P_i > 0``)."""
+    certificate = result.certificate
+    if result.success or certificate is None or certificate.passed:
+        return False
+    worst = max(certificate.worst_pair_margin, np.nan_to_num(certificate.worst_sample,
+                                                              nan=-np.inf))
+    return (all(ratio > 0 for ratio in certificate.lyapunov)
+            and worst <= POLISH_WITHIN * max(tolerance, np.finfo(float).eps))
+
+
+def _recentre(passes, problem, solved, kind):
+    """A pass posed in the coordinates of ``solved`` (``T_i = chol(W_i)``), with the cell
+    multipliers of ``solved`` where there are constraints: ``(pass, True)`` when it is
+    solved, else ``(solved, False)`` with the new pass's record in the report."""
+    if not all(_is_positive_definite(w) for w in solved.W):
+        return solved, False
+    constraints = (cell_multipliers(problem.pwa, problem.constraints, solved.W, solved.Y,
+                                    problem.level)
+                   if problem.constraints.active else None)
+    second = passes.solve(kind, [np.linalg.cholesky(0.5 * (w + w.T)) for w in solved.W],
+                          constraints=constraints)
+    if second.report.solved:
+        return second, True
+    # A failed pass leaves the previous, still valid, solution in place; the report keeps
+    # that pass's status and lists all passes.
+    return dataclasses.replace(solved, report=dataclasses.replace(
+        second.report, solution_result=solved.report.solution_result,
+        status=solved.report.status)), False
 
 
 @dataclass(frozen=True, eq=False)

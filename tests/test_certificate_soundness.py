@@ -9,6 +9,7 @@ from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import ModelError, PiecewiseAffineSystem, certify_gains, synthesize_pl
 from pwaqr_drake.cover import uncovered_pieces
+from pwaqr_drake.systems import spring_wall
 
 LINE = HPolyhedron.MakeBox([-1.0], [1.0])
 
@@ -114,3 +115,44 @@ def test_the_cover_check_stops_at_its_lp_limit():
     with pytest.raises(ModelError, match="more than 3 LPs"):
         uncovered_pieces(SQUARE, cells, limit=3)
 
+
+# --- item 9: a near miss of the certificate is polished -------------------------------
+
+def test_a_near_miss_of_sdp1_star_is_polished_and_holds_by_sampling():
+    # Well scaled, the first pass is not recentred; Clarabel stops AlmostSolved and the
+    # certificate misses by 65 tolerances (worst pair margin 6.5e-5). On main: a failure.
+    pwa = spring_wall.make_system()
+    Q, R = spring_wall.Q, spring_wall.R
+    result = synthesize_pl(pwa, Q, R, method="SDP1*", x0=np.array([-0.6168, 0.6047]))
+    assert result.success, result.message
+    assert [p.kind for p in result.report.passes] == ["first", "polish"]
+    assert result.certificate.passed and result.certificate.worst_pair_margin <= 1e-6
+    # Independently: V(x+) - V(x) + x'Qx + u'Ru <= 1e-6 (|V(x+)| + V(x) + l) at states
+    # drawn in each cell, stepped with the system's own matrices.
+    rng = np.random.default_rng(3)
+    states = rng.uniform(-1.0, 1.0, size=(20000, 2)) * 2.0
+    modes = pwa.modes_of(states)
+    checked = 0
+    for x, i in zip(states, modes):
+        if i < 0:
+            continue
+        u = result.K[i] @ x
+        successor = pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i]
+        j = pwa.modes_of(successor[None])[0]
+        if j < 0:
+            continue
+        now, after = x @ result.P[i] @ x, successor @ result.P[j] @ successor
+        stage = x @ Q @ x + u @ R @ u
+        assert after - now + stage <= 1e-6 * (abs(after) + now + stage), (x, i, j)
+        checked += 1
+    assert checked > 1000
+
+
+def test_a_near_miss_that_survives_the_polish_says_what_to_try(monkeypatch):
+    import pwaqr_drake.synthesis as synthesis
+    # Make the polish ineffective (it returns its input unsolved): the message advises.
+    monkeypatch.setattr(synthesis, "_recentre", lambda passes, problem, solved, kind:
+                        (solved, False))
+    result = synthesize_pl(spring_wall.make_system(), spring_wall.Q, spring_wall.R,
+                           method="SDP1*", x0=np.array([-0.6168, 0.6047]))
+    assert not result.success and "try precondition=False" in result.message
