@@ -44,6 +44,7 @@ from .records import CompactRepr, renamed_attribute
 from .simulation import simulate_closed_loop
 from .solvers import make_options, make_solver, solver_status
 from .synthesis import PLSynthesisResult, _cost_factor, synthesize_pl
+from .validation import flag, integer, real
 
 
 @dataclass(frozen=True)
@@ -656,9 +657,12 @@ class PWASynthesisOptions(CompactRepr):
         if not isinstance(self.certificate, CertificateOptions):
             raise OptionError("certificate must be a CertificateOptions; got "
                               f"{type(self.certificate).__name__}")
-        if self.max_iterations < 0 or self.points_per_cell < 1 or not self.rtol >= 0:
-            raise OptionError(f"max_iterations must be >= 0, points_per_cell >= 1 and rtol >= 0; "
-                              f"got {self.max_iterations}, {self.points_per_cell}, {self.rtol}")
+        integer(self.max_iterations, "max_iterations", minimum=0)
+        integer(self.points_per_cell, "points_per_cell", minimum=1)
+        integer(self.seed, "seed", minimum=0)
+        real(self.rtol, "rtol", lower=0.0)
+        flag(self.cell_bounds, "cell_bounds")
+        flag(self.affine, "affine")
 
 
 def pwa_synthesis_options(options: PWASynthesisOptions | None = None,

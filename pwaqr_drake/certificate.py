@@ -27,7 +27,6 @@ added.
 """
 
 import dataclasses
-import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +37,7 @@ from .control import PiecewiseAffineControlLaw
 from .errors import OptionError
 from .pwa import PiecewiseAffineSystem
 from .records import CompactRepr
+from .validation import flag, integer, real
 
 #: Default relative tolerance of the certificate (see the module docstring).
 DEFAULT_TOLERANCE = 1e-6
@@ -88,7 +88,9 @@ class CertificateOptions:
     Raises
     ------
     OptionError
-        A negative tolerance or count, a radius or convergence tolerance that is not positive.
+        A tolerance that is negative, NaN or infinite, a count that is negative or not an
+        integer, ``strict`` not a bool, a radius or convergence tolerance that is not a
+        positive finite number.
     """
 
     tolerance: float = DEFAULT_TOLERANCE
@@ -100,15 +102,12 @@ class CertificateOptions:
     convergence_tolerance: float = 1e-6
 
     def __post_init__(self):
-        if not self.tolerance >= 0:
-            raise OptionError(f"tolerance must be non-negative; got {self.tolerance!r}")
+        real(self.tolerance, "tolerance", lower=0.0)
+        flag(self.strict, "strict")
         for name in ("samples_per_cell", "max_steps", "seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-                raise OptionError(f"{name} must be a non-negative integer; got {value!r}")
+            integer(getattr(self, name), name, minimum=0)
         for name in ("sample_radius", "convergence_tolerance"):
-            if not getattr(self, name) > 0:
-                raise OptionError(f"{name} must be positive; got {getattr(self, name)!r}")
+            real(getattr(self, name), name, lower=0.0, strict=True)
 
 
 def certificate_options(options: CertificateOptions | None = None,
@@ -321,6 +320,17 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
     q = [np.zeros(pwa.num_states)] * pwa.num_modes if q is None else [np.asarray(v, float) for v in q]
     r = [0.0] * pwa.num_modes if r is None else [float(v) for v in r]
     threshold = 0.0 if strict else tolerance
+    unusable = [i for i in range(pwa.num_modes)
+                if not (np.all(np.isfinite(P[i])) and np.all(np.isfinite(q[i]))
+                        and np.isfinite(r[i]) and np.all(np.isfinite(law.K[i]))
+                        and np.all(np.isfinite(law.b[i])))]
+    if unusable:
+        # Nothing can be checked with them (and the eigenvalue routines would raise).
+        return Certificate(tolerance=tolerance, lyapunov=(float("nan"),) * pwa.num_modes,
+                           pairs=tuple(PairCheck(pair=pair, margin=float("nan"))
+                                       for pair in transitions), cells=(),
+                           failures=(f"P, q, r, K or b of modes {unusable} have non-finite "
+                                     "entries",))
     failures = []
     lyapunov = []
     for i, P_i in enumerate(P):

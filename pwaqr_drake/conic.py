@@ -39,7 +39,8 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram, SolutionResult, SolverId
 
-from .errors import MethodError
+from .errors import MethodError, OptionError
+from .validation import integer, real
 
 
 class UnsupportedProgramError(MethodError):
@@ -387,6 +388,47 @@ def default_threads() -> int:
 BASE_SETTINGS = {"direct_solve_method": "faer", "verbose": False}
 
 
+def clarabel_settings(settings: dict):
+    """``clarabel.DefaultSettings`` with ``settings`` applied, each checked first.
+
+    A boolean setting takes a bool or 0/1 (Drake's ``SolverOptions`` stores booleans as
+    integers), an integer one a non-negative integer, a real one a non-negative real (``inf``
+    allowed, as for ``time_limit``), a string one a string; Clarabel itself checks the
+    values of its string settings when the solver is built.
+
+    Raises
+    ------
+    OptionError
+        An unknown setting name (the message lists the valid ones) or a value of the wrong
+        type or sign.
+    """
+    import clarabel
+
+    options = clarabel.DefaultSettings()
+    valid = sorted(name for name in dir(options) if not name.startswith("_") and
+                   not callable(getattr(options, name)))
+    for key, value in settings.items():
+        what = f"Clarabel setting {key!r}"
+        if key not in valid:
+            raise OptionError(f"unknown Clarabel setting {key!r}; valid settings: "
+                              f"{', '.join(valid)}")
+        current = getattr(options, key)
+        if isinstance(current, bool):
+            value = (bool(value) if isinstance(value, (bool, np.bool_))
+                     else bool(integer(value, what, minimum=0, maximum=1)))
+        elif isinstance(current, int):
+            value = integer(value, what, minimum=0)
+        elif isinstance(current, float):
+            value = real(value, what, lower=0.0, allow_inf=True)
+        elif isinstance(current, str) and not isinstance(value, str):
+            raise OptionError(f"{what} must be a string; got {value!r}")
+        try:
+            setattr(options, key, value)
+        except (TypeError, ValueError, OverflowError) as error:
+            raise OptionError(f"{what}: {error}") from None
+    return options
+
+
 def solve_conic(prog: MathematicalProgram, settings: dict | None = None,
                 progress=None) -> ConicResult:
     """Solve ``prog`` with the PyPI Clarabel.
@@ -404,25 +446,21 @@ def solve_conic(prog: MathematicalProgram, settings: dict | None = None,
     ------
     UnsupportedProgramError
         See :func:`to_conic`.
-    MethodError
-        An unknown setting name.
+    OptionError
+        A bad setting (:func:`clarabel_settings`).
     """
     import clarabel
 
     problem = to_conic(prog)
-    options = clarabel.DefaultSettings()
-    merged = dict(BASE_SETTINGS, max_threads=default_threads())
-    merged.update(settings or {})
-    for key, value in merged.items():
-        if not hasattr(options, key):
-            raise MethodError(f"unknown Clarabel setting {key!r}")
-        current = getattr(options, key)
-        # Drake's SolverOptions stores booleans as integers; Clarabel wants its own types.
-        if isinstance(current, (bool, int, float)) and not isinstance(value, str):
-            value = type(current)(value)
-        setattr(options, key, value)
-    solver = clarabel.DefaultSolver(problem.P, problem.q, problem.A, problem.b, problem.cones,
-                                    options)
+    options = clarabel_settings(dict(BASE_SETTINGS, max_threads=default_threads(),
+                                     **(settings or {})))
+    try:
+        solver = clarabel.DefaultSolver(problem.P, problem.q, problem.A, problem.b,
+                                        problem.cones, options)
+    except Exception as error:  # Clarabel's own check of its string settings
+        if "settings" not in str(error).lower():
+            raise
+        raise OptionError(f"Clarabel refused its settings: {error}") from None
     if progress is not None:
         start = time.perf_counter()
         count = [0]

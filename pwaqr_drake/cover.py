@@ -45,6 +45,14 @@ def _normalized(H, h):
     return H[keep] / norms[keep, None], h[keep] / norms[keep]
 
 
+def uncovered_point(domain, piece, scale=1.0) -> np.ndarray:
+    """A state of the domain in the uncovered ``piece`` ``(H, h)`` of
+    :func:`uncovered_pieces`: the centre of the largest ball in it (radius capped at
+    ``scale``)."""
+    H_dom, h_dom = _normalized(domain.A(), domain.b())
+    return _radius(np.vstack([piece[0], H_dom]), np.concatenate([piece[1], h_dom]), scale)[1]
+
+
 def cover_scale(domain, cells) -> float:
     """The length scale of the cover checks: the largest distance ``|h_k| / |H_k|`` of a
     facet of the domain or a cell from the origin (1 when there is none or it is 0)."""
@@ -59,8 +67,9 @@ def _radius(H, h, scale):
     return radius * scale, None if centre is None else centre * scale
 
 
-def overlaps(domain, cells, scale=None) -> tuple:
-    """The pairs of cells whose intersection within the domain has an interior.
+def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
+    """The pairs of cells whose intersection within the domain has an interior (a ball of
+    radius above ``tolerance * scale``; ``scale`` is :func:`cover_scale` when omitted).
 
     Returns
     -------
@@ -77,7 +86,7 @@ def overlaps(domain, cells, scale=None) -> tuple:
             H_j, h_j = normalized[j]
             radius, centre = _radius(np.vstack([H_i, H_j, H_dom]),
                                      np.concatenate([h_i, h_j, h_dom]), scale)
-            if radius > COVER_TOLERANCE * scale:
+            if radius > tolerance * scale:
                 found.append((i, j, centre))
     return tuple(found)
 
@@ -85,9 +94,9 @@ def overlaps(domain, cells, scale=None) -> tuple:
 class _Splitter:
     """The set difference of :func:`uncovered_pieces`, counting its LPs."""
 
-    def __init__(self, domain, scale, limit):
+    def __init__(self, domain, scale, limit, tolerance):
         self.H_dom, self.h_dom = _normalized(domain.A(), domain.b())
-        self.scale, self.limit, self.solved = scale, limit, 0
+        self.scale, self.limit, self.tolerance, self.solved = scale, limit, tolerance, 0
 
     def interior(self, H, h):
         """Whether ``{H x <= h} ∩ 𝕏`` is full-dimensional."""
@@ -96,9 +105,14 @@ class _Splitter:
             raise ModelError(f"the cell cover check needs more than {self.limit} LPs "
                              "(MAX_COVER_LPS): too many cells and facets for the exact set "
                              "difference")
-        radius, _ = _radius(np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom]),
-                            self.scale)
-        return radius > COVER_TOLERANCE * self.scale
+        return self.witness(H, h) is not None
+
+    def witness(self, H, h):
+        """The centre of the largest ball in ``{H x <= h} ∩ 𝕏`` when its radius exceeds the
+        tolerance, else None."""
+        radius, centre = _radius(np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom]),
+                                 self.scale)
+        return centre if radius > self.tolerance * self.scale else None
 
     def on_domain(self, H, h):
         """The rows of ``(H, h)`` that are not rows of the domain."""
@@ -160,12 +174,13 @@ class _Splitter:
         count = len(h)
         stacked = HPolyhedron(np.vstack([H, self.H_dom]),
                               np.concatenate([h, self.h_dom]) / self.scale)
-        redundant = {k for k in stacked.FindRedundant(COVER_TOLERANCE) if k < count}
+        redundant = {k for k in stacked.FindRedundant(self.tolerance) if k < count}
         keep = [k for k in range(count) if k not in redundant]
         return H[keep], h[keep]
 
 
-def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS) -> tuple:
+def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
+                     tolerance=COVER_TOLERANCE) -> tuple:
     """The full-dimensional parts of the domain in no cell (module docstring).
 
     Parameters
@@ -178,6 +193,9 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS)
         The length scale of the tolerance; :func:`cover_scale` when omitted.
     limit : int
         The most LPs to solve (:data:`MAX_COVER_LPS`).
+    tolerance : float
+        A part counts when its largest inscribed ball has a radius above ``tolerance *
+        scale``.
 
     Returns
     -------
@@ -191,7 +209,7 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS)
         More than ``limit`` LPs would be needed.
     """
     scale = cover_scale(domain, cells) if scale is None else scale
-    splitter = _Splitter(domain, scale, limit)
+    splitter = _Splitter(domain, scale, limit, tolerance)
     n = domain.ambient_dimension()
     pieces = [(np.zeros((0, n)), np.zeros(0))]
     if not splitter.interior(*pieces[0]):

@@ -33,12 +33,13 @@ import numpy as np
 from pydrake.solvers import MathematicalProgram
 
 from .cells import automatic_slabs, reachable_transitions, validate_slabs
-from .certificate import DEFAULT_TOLERANCE, Certificate, certify
+from .certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
 from .lmi import AffineBlockMatrix, MatrixVariable
 from .records import CompactRepr
 from .solvers import SolveReport, make_options, make_solver, solver_status
+from .validation import flag, integer, real
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -303,7 +304,10 @@ def _unsolved_message(report):
             "certifies them within S (the gains may not stabilize the switched closed loop)")
 
 
-def _prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options):
+def _prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options, certificate):
+    """The checked problem data; ``certificate`` (tolerance, samples_per_cell, seed) is
+    checked here, before any solve, by :class:`CertificateOptions`."""
+    CertificateOptions(**certificate)
     Q, R = pwa.per_mode_costs(Q, R)
     law = _law(pwa, K, b)
     x0 = _check_x0(pwa, x0)
@@ -363,9 +367,14 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         Non-finite gains; no slab bounds an ``I1`` cell that needs one.
     MethodError
         An offset on an ``I0`` cell; an unknown solver or transition keyword.
+    OptionError
+        ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
+        (:class:`~pwaqr_drake.certificate.CertificateOptions`), or a bad solver option.
     """
     context = _Context(pwa, *_prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                        solver_options))
+                                        solver_options, dict(tolerance=tolerance,
+                                                             samples_per_cell=samples_per_cell,
+                                                             seed=seed)))
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -588,11 +597,22 @@ def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions
     LocalSynthesisResult
         ``success=False`` when neither the initial gains nor the annealing give a
         certificate (give other ``initial_gains``), or the final certificate fails.
+
+    Raises
+    ------
+    OptionError
+        ``max_iterations`` not a non-negative integer, ``rtol`` negative or not finite,
+        ``anneal`` not a bool, or a bad certificate option; and as :func:`certify_gains`.
     """
+    max_iterations = integer(max_iterations, "max_iterations", minimum=0)
+    rtol = real(rtol, "rtol", lower=0.0)
+    anneal = flag(anneal, "anneal")
     if initial_gains is None:
         initial_gains = lqr_gains(pwa, Q, R)
     context = _Context(pwa, *_prepare(pwa, Q, R, initial_gains, b, transitions, slabs, x0,
-                                        solver, solver_options))
+                                        solver, solver_options,
+                                        dict(tolerance=tolerance, samples_per_cell=samples_per_cell,
+                                             seed=seed)))
     law = context.law
     P, multipliers, report = context.lyapunov_step(law)
     discounts = ()

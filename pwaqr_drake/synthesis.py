@@ -61,7 +61,7 @@ import numpy as np
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
 from .cells import automatic_slabs, reachable_transitions, validate_slabs
-from .certificate import DEFAULT_TOLERANCE, Certificate, certify
+from .certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
 from .conic import ConicResult
 from .control import PiecewiseAffineControlLaw, lqr
 from .errors import MethodError, ModelError, ShapeError
@@ -72,6 +72,7 @@ from .records import renamed_attribute
 from .region import (CertifiedRegion, RegionConstraints, add_constraint_lmis, cell_multipliers,
                      check_region, synthesis_constraints)
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
+from .validation import flag, real
 
 # METHODS stays importable from here, where it lived before pwaqr_drake.methods.
 __all__ = ["METHODS", "PLSynthesisResult", "decoupled_groups", "preconditioner", "synthesize_pl"]
@@ -676,13 +677,26 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
     ShapeError, ModelError
         Badly shaped or inconsistent constraints.
+    OptionError
+        ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
+        nor a non-negative number of seconds; ``region_level`` not a positive finite number;
+        a bad ``tolerance``, ``samples_per_cell`` or ``seed``
+        (:class:`~pwaqr_drake.certificate.CertificateOptions`); a bad solver option.
     """
     method = get_method(method)
+    refine, precondition, decouple = (flag(refine, "refine"), flag(precondition, "precondition"),
+                                      flag(decouple, "decouple"))
+    CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell, seed=seed)
+    if region_level is not None:
+        region_level = real(region_level, "region_level", lower=0.0, strict=True)
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, decouple,
                                input_bounds, state_constraints, must_contain, region_level, gaps)
     printer = None
-    if verbose is not False and verbose is not None:
-        printer = _ProgressPrinter(0.0 if verbose is True else float(verbose))
+    if isinstance(verbose, (bool, np.bool_)) or verbose is None:
+        if verbose:
+            printer = _ProgressPrinter(0.0)
+    else:
+        printer = _ProgressPrinter(real(verbose, "verbose (True, False or seconds)", lower=0.0))
     solver_name, solver_instance = make_solver(solver, progress=printer)
     passes = _Passes(problem, solver_name, solver_instance,
                      make_options(solver_name, solver_instance, solver_options), printer)

@@ -16,52 +16,32 @@ which is discretized at ``dt`` either by forward Euler (as in the paper's Sectio
 that no two overlap (their intersection has no interior).
 """
 
+import numbers
+
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 from pydrake.systems.analysis import DiscreteTimeApproximation
 from pydrake.systems.framework import OutputPortSelection, System
 from pydrake.systems.primitives import AffineSystem, FirstOrderTaylorApproximation
 
+from .cover import COVER_TOLERANCE, cover_scale, overlaps, uncovered_pieces, uncovered_point
 from .drake_systems import OperatingPoint
 from .errors import ModelError, ShapeError
-from .polyhedra import INTERIOR_TOLERANCE, contains, inscribed_ball, whole_space
+from .polyhedra import contains, whole_space
 from .pwa import PiecewiseAffineSystem
 
 #: Discretizations accepted by :func:`taylor_pwa`.
 DISCRETIZATIONS = ("euler", "zoh")
 
-def _first_uncovered_point(domain, cells, tolerance):
-    """A point of ``domain`` in no cell (a set-difference recursion of LPs), or None.
-
-    ``R \\ C`` for ``C = {a_l x <= b_l}`` is the union of the pieces
-    ``R ∩ {a_l x <= b_l, l < k} ∩ {a_k x >= b_k}``; each piece is reduced by the remaining
-    cells, and pieces without interior are dropped.
-    """
-    stack = [(domain.A(), domain.b(), 0)]
-    while stack:
-        H, h, k = stack.pop()
-        radius, point = inscribed_ball(H, h)
-        if radius <= tolerance:
-            continue
-        if k == len(cells):
-            return point
-        C, d = cells[k].A(), cells[k].b()
-        if inscribed_ball(np.vstack([H, C]), np.concatenate([h, d]))[0] <= tolerance:
-            stack.append((H, h, k + 1))
-            continue
-        for row in range(C.shape[0]):
-            stack.append((np.vstack([H, C[:row], -C[row:row + 1]]),
-                          np.concatenate([h, d[:row], -d[row:row + 1]]), k + 1))
-    return None
-
-
 def check_partition(cells, domain: HPolyhedron | None = None,
-                    tolerance: float = INTERIOR_TOLERANCE) -> None:
-    """Check by LPs that ``cells`` partition ``domain``: they cover it and do not overlap.
+                    tolerance: float = COVER_TOLERANCE) -> None:
+    """Check by LPs that ``cells`` partition ``domain``: they cover it and do not overlap
+    (:mod:`pwaqr_drake.cover`).
 
     Two cells overlap when their intersection with the domain contains a ball of radius
-    greater than ``tolerance`` (shared boundaries are allowed). The domain is covered when
-    no ball of that radius remains after removing every cell from it.
+    greater than ``tolerance`` times the data's scale (:func:`pwaqr_drake.cover.cover_scale`;
+    shared boundaries are allowed). The domain is covered when no ball of that radius
+    remains after removing every cell from it.
 
     Parameters
     ----------
@@ -92,18 +72,13 @@ def check_partition(cells, domain: HPolyhedron | None = None,
         if poly.ambient_dimension() != n:
             raise ShapeError(f"{name} has ambient dimension {poly.ambient_dimension()}, "
                              f"expected {n} (that of cell 0)")
-    for i in range(len(cells)):
-        for j in range(i + 1, len(cells)):
-            radius, point = inscribed_ball(
-                np.vstack([domain.A(), cells[i].A(), cells[j].A()]),
-                np.concatenate([domain.b(), cells[i].b(), cells[j].b()]))
-            if radius > tolerance:
-                raise ModelError(f"cells {i} and {j} overlap inside the domain, e.g. at "
-                                 f"x = {np.round(point, 6)} (inscribed radius {radius:.3g})")
-    point = _first_uncovered_point(domain, cells, tolerance)
-    if point is not None:
-        raise ModelError(f"the cells do not cover the domain: x = {np.round(point, 6)} "
-                         "lies in no cell")
+    scale = cover_scale(domain, cells)
+    for i, j, point in overlaps(domain, cells, scale, tolerance)[:1]:
+        raise ModelError(f"cells {i} and {j} overlap inside the domain, e.g. at "
+                         f"x = {np.round(point, 6)}")
+    for piece in uncovered_pieces(domain, cells, scale=scale, tolerance=tolerance)[:1]:
+        raise ModelError(f"the cells do not cover the domain: "
+                         f"x = {np.round(uncovered_point(domain, piece, scale), 6)} lies in no cell")
 
 
 def _affine_model(system, context, input_port, point):
@@ -167,7 +142,8 @@ def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, 
     if discretization not in DISCRETIZATIONS:
         raise ModelError(f"unknown discretization {discretization!r}; choose one of "
                          f"{', '.join(DISCRETIZATIONS)}")
-    if not (np.isscalar(time_step) and np.isfinite(time_step) and time_step > 0):
+    if (isinstance(time_step, (bool, np.bool_)) or not isinstance(time_step, numbers.Real)
+            or not (np.isfinite(time_step) and time_step > 0)):
         raise ModelError(f"time_step must be a positive finite number; got {time_step!r}")
     context = system.CreateDefaultContext()
     n = context.num_continuous_states()
@@ -203,6 +179,10 @@ def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, 
         if not contains(cell.A(), cell.b(), deviation):
             raise ModelError(f"operating point {i} (deviation {deviation}) lies outside cell {i}")
         J_x, J_u, f0 = _affine_model(system, context, input_port, point)
+        if not all(np.all(np.isfinite(v)) for v in (J_x, J_u, f0)):
+            # Caught here: a NaN Jacobian would reach the discretization's matrix exponential.
+            raise ModelError(f"operating point {i}: the system's Taylor expansion at x = "
+                             f"{point.state}, u = {point.input} has non-finite entries")
         # xdot = J_x x + J_u u + f0 in the plant's coordinates becomes, in deviations,
         # d(dx)/dt = J_x dx + J_u du + g with g = f0 + J_x x* + J_u u*.
         g = f0 + J_x @ origin.state + J_u @ origin.input

@@ -264,7 +264,7 @@ def test_options_and_the_former_keywords_are_the_same_settings():
     assert (given.certificate.samples_per_cell, given.certificate.max_steps) == (7, 9)
     with pytest.raises(TypeError):
         pwa_synthesis_options(no_such_option=1)
-    with pytest.raises(OptionError, match="max_iterations must be >= 0"):
+    with pytest.raises(OptionError, match="max_iterations must be an integer >= 0"):
         PWASynthesisOptions(max_iterations=-1)
     with pytest.raises(OptionError, match="options must be a PWASynthesisOptions"):
         synthesize_pwa(PiecewiseAffineSystem.from_linear(np.eye(1), np.eye(1)), np.eye(1),

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import ModelError, PiecewiseAffineSystem, certify_gains, synthesize_pl
+from pwaqr_drake import (CertificateOptions, ModelError, OptionError, PiecewiseAffineControlLaw,
+                         PiecewiseAffineSystem, PWASynthesisOptions, certify, certify_gains,
+                         synthesize_local, synthesize_pl)
 from pwaqr_drake.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
@@ -28,26 +30,29 @@ def test_no_stage_cost_does_not_certify_a_growing_loop(growth):
     assert "not strictly negative" in result.message
 
 
-@pytest.mark.parametrize("A, B", [
-    (np.array([[2.0]]), np.array([[1.0]])),
-    (np.array([[1.1, 1.0], [0.0, 0.9]]), np.array([[0.0], [1.0]])),
-])
-def test_zero_state_cost_still_certifies_stabilizing_gains(A, B):
+def test_zero_state_cost_certifies_stabilizing_gains_only():
     # Q = 0, R = 1: stabilizing gains still get a certificate, and the certified loop
     # contracts (independent check: the closed-loop spectral radius, and V decreasing
-    # strictly at random states).
-    n = A.shape[0]
-    pwa = PiecewiseAffineSystem.from_linear(A, B)
-    Q, R = np.zeros((n, n)), np.eye(1)
-    for result in (synthesize_pl(pwa, Q, R, method="SDP1", x0=np.ones(n)),
-                   synthesize_pl(pwa, Q, R, method="SDP3")):
-        assert result.success, result.message
-        closed = A + B @ result.K[0]
-        assert max(abs(np.linalg.eigvals(closed))) < 1.0
-        P = result.P[0]
-        x = np.random.default_rng(0).normal(size=(200, n))
-        assert np.all(np.einsum("ki,ij,kj->k", x @ closed.T, P, x @ closed.T)
-                      < np.einsum("ki,ij,kj->k", x, P, x))
+    # strictly at random states). The 1-D closed loop scaled to spectral radius 1 + 1e-7,
+    # with no control, is refused (on main it was certified).
+    systems = [(np.array([[2.0]]), np.array([[1.0]])),
+               (np.array([[1.1, 1.0], [0.0, 0.9]]), np.array([[0.0], [1.0]]))]
+    for A, B in systems:
+        n = A.shape[0]
+        pwa = PiecewiseAffineSystem.from_linear(A, B)
+        Q, R = np.zeros((n, n)), np.eye(1)
+        for result in (synthesize_pl(pwa, Q, R, method="SDP1", x0=np.ones(n)),
+                       synthesize_pl(pwa, Q, R, method="SDP3")):
+            assert result.success, result.message
+            closed = A + B @ result.K[0]
+            assert max(abs(np.linalg.eigvals(closed))) < 1.0
+            P = result.P[0]
+            x = np.random.default_rng(0).normal(size=(200, n))
+            assert np.all(np.einsum("ki,ij,kj->k", x @ closed.T, P, x @ closed.T)
+                          < np.einsum("ki,ij,kj->k", x, P, x))
+            if n == 1:
+                grown = line(float(closed[0, 0]) * (1 + 1e-7) / abs(closed[0, 0]))
+                assert not certify_gains(grown, [np.zeros((1, 1))], Q, R).success
 
 
 # --- item 5: the cell cover -------------------------------------------------------------
@@ -156,3 +161,89 @@ def test_a_near_miss_that_survives_the_polish_says_what_to_try(monkeypatch):
     result = synthesize_pl(spring_wall.make_system(), spring_wall.Q, spring_wall.R,
                            method="SDP1*", x0=np.array([-0.6168, 0.6047]))
     assert not result.success and "try precondition=False" in result.message
+
+
+# --- item 10: options are checked, nothing untyped escapes ----------------------------
+
+@pytest.mark.parametrize("options", [
+    dict(tolerance="1e-6"), dict(tolerance=np.inf),
+    dict(refine="no"),
+    dict(input_bounds=([-5.0], [5.0]), region_level="1"),
+    dict(input_bounds=([-5.0], [5.0]), region_level=np.inf),
+])
+def test_synthesize_pl_refuses_bad_options(options):
+    with pytest.raises(OptionError):
+        synthesize_pl(line(1.2), np.eye(1), np.eye(1), **options)
+
+
+def test_verbose_is_a_flag_or_a_number_of_seconds(capsys):
+    for verbose in (False, True, 0.5, 2):
+        assert synthesize_pl(line(1.2), np.eye(1), np.eye(1), verbose=verbose).success
+    for verbose in ("yes", -1.0, np.nan):
+        with pytest.raises(OptionError, match="verbose"):
+            synthesize_pl(line(1.2), np.eye(1), np.eye(1), verbose=verbose)
+
+
+@pytest.mark.parametrize("options", [
+    dict(max_iterations=-1), dict(max_iterations="3"), dict(max_iterations=2.0),
+    dict(rtol=np.nan), dict(rtol="1e-6"), dict(anneal="yes"), dict(tolerance=np.inf),
+])
+def test_synthesize_local_refuses_bad_options(options):
+    with pytest.raises(OptionError):
+        synthesize_local(line(1.2), np.eye(1), np.eye(1), **options)
+
+
+def test_certify_gains_checks_its_certificate_options_before_the_solve():
+    with pytest.raises(OptionError, match="tolerance"):
+        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1), tolerance=np.inf)
+
+
+@pytest.mark.parametrize("options", [
+    dict(max_iterations="3"), dict(max_iterations=True), dict(points_per_cell=2.0),
+    dict(seed=-1), dict(affine="no"), dict(rtol=np.inf),
+])
+def test_pwa_synthesis_options_refuse_bad_values(options):
+    with pytest.raises(OptionError):
+        PWASynthesisOptions(**options)
+
+
+@pytest.mark.parametrize("options", [
+    dict(tolerance="1e-6"), dict(tolerance=np.inf), dict(strict="no"),
+    dict(sample_radius=np.inf), dict(convergence_tolerance="1e-6"),
+])
+def test_certificate_options_refuse_bad_values(options):
+    with pytest.raises(OptionError):
+        CertificateOptions(**options)
+
+
+@pytest.mark.parametrize("settings, match", [
+    ({"bogus": 1}, "unknown Clarabel setting 'bogus'; valid settings: .*max_iter"),
+    ({"max_iter": "abc"}, "'max_iter' must be an integer"),
+    ({"max_iter": 3.5}, "'max_iter' must be an integer"),
+    ({"max_iter": -1}, "'max_iter' must be an integer >= 0"),
+    ({"tol_gap_abs": -1e-8}, "'tol_gap_abs' must be a real number >= 0"),
+    ({"verbose": "yes"}, "'verbose'"),
+    ({"direct_solve_method": "bogus"}, "Clarabel refused its settings"),
+])
+def test_bad_clarabel_settings_are_refused_by_name(settings, match):
+    with pytest.raises(OptionError, match=match):
+        synthesize_pl(line(1.2), np.eye(1), np.eye(1), solver_options=settings)
+
+
+def test_certify_with_non_finite_values_fails_instead_of_raising():
+    pwa = line(0.5)
+    law = PiecewiseAffineControlLaw(pwa, [np.zeros((1, 1))])
+    certificate = certify(pwa, (np.eye(1),), (np.eye(1),), law, [np.full((1, 1), np.nan)],
+                          pwa.all_transitions())
+    assert not certificate.passed and "non-finite" in certificate.summary()
+
+
+def test_taylor_pwa_refuses_a_time_step_that_is_not_a_number():
+    from pwaqr_drake import taylor_pwa
+    from pwaqr_drake.polyhedra import whole_space
+    from pwaqr_drake.systems import cartpole
+    plant = cartpole.make_plant()
+    origin = cartpole.upright_operating_point()
+    with pytest.raises(ModelError, match="time_step"):
+        taylor_pwa(plant, [origin], [whole_space(4)], origin, "0.01",
+                   input_port=plant.get_actuation_input_port())

@@ -7,7 +7,7 @@ from pydrake.solvers import (ClarabelSolver, MathematicalProgram, SolutionResult
 
 from pwaqr_drake import PiecewiseAffineSystem, synthesize_pl
 from pwaqr_drake.conic import UnsupportedProgramError, solve_conic, to_conic
-from pwaqr_drake.errors import MethodError
+from pwaqr_drake.errors import MethodError, OptionError
 from pwaqr_drake.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from pwaqr_drake.solvers import make_solver
 from pwaqr_drake.systems import cartpole, four_cell
@@ -110,7 +110,7 @@ def test_unsupported_programs_and_settings_raise_our_errors():
     assert issubclass(UnsupportedProgramError, ValueError)
     prog = MathematicalProgram()
     prog.NewContinuousVariables(1, "x")
-    with pytest.raises(MethodError, match="unknown Clarabel setting 'tolerance'"):
+    with pytest.raises(OptionError, match="unknown Clarabel setting .tolerance.; valid settings: "):
         solve_conic(prog, {"tolerance": 1e-3})
 
 
