@@ -214,8 +214,12 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
     pieces = [(np.zeros((0, n)), np.zeros(0))]
     if not splitter.interior(*pieces[0]):
         return ()
+    # A covered set with a row 0'x <= h < 0 is empty and covers nothing (_normalized would
+    # drop the row and so enlarge it).
+    covered = [(H, h) for H, h in covered
+               if not np.any((np.linalg.norm(H, axis=1) == 0) & (np.asarray(h) < 0))]
     parts = [splitter.on_domain(*_normalized(H, h))
-             for H, h in [(cell.A(), cell.b()) for cell in cells] + list(covered)]
+             for H, h in [(cell.A(), cell.b()) for cell in cells] + covered]
     for H_c, h_c in splitter.merge(parts):
         pieces = splitter.subtract(pieces, H_c, h_c)
         if not pieces:

@@ -247,3 +247,10 @@ def test_taylor_pwa_refuses_a_time_step_that_is_not_a_number():
     with pytest.raises(ModelError, match="time_step"):
         taylor_pwa(plant, [origin], [whole_space(4)], origin, "0.01",
                    input_port=plant.get_actuation_input_port())
+
+
+def test_an_empty_known_gap_covers_nothing():
+    # A known gap with the row 0'x <= -1 is empty: subtracting it must leave the real gap.
+    cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.5))
+    empty = (np.array([[0.0, 0.0]]), np.array([-1.0]))
+    assert len(uncovered_pieces(SQUARE, cells, covered=[empty])) == 1
