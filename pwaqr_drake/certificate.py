@@ -15,7 +15,8 @@ solve"). So every result is re-checked in P-space, at the returned values:
 * sampled states of every cell satisfy ``V(x+) - V(x) + x'Q x + u'R u <= 0``, normalized the
   same way, and every sampled transition ``(i, j)`` belongs to ``S``;
 * the tolerance never certifies an unstable loop: a pair (or sample) that passes only
-  within the tolerance (normalized margin above :data:`EXACT_MARGIN`) must also have a strictly
+  within the tolerance (normalized margin above :data:`EXACT_MARGIN`, or any margin where
+  the stage cost is below :data:`STAGE_SHARE` of the scale) must also have a strictly
   negative pure decrease ``V_j(x+) - V_i(x)``, without the stage cost: at most
   ``-STRICT_DECREASE`` in the same normalization, with no tolerance (``docs/math.md``,
   "Strict decrease where no cost certifies it").
@@ -47,7 +48,13 @@ DEFAULT_TOLERANCE = 1e-6
 #: 1e-9, the P-only SDP 1e-11), and the LQR of a rank-deficient ``Q`` needs it, since its
 #: one-step decrease ``-(Q + K'R K)`` is singular and only detectability makes it stabilize.
 #: Between this and the tolerance the decrease must be strict (:data:`STRICT_DECREASE`).
+#: The margin is excused only where the stage cost is at least :data:`STAGE_SHARE` of the
+#: scale, so that a loop with no (or a negligible) cost never passes by it.
 EXACT_MARGIN = 1e-8
+
+#: The smallest share ``|stage| / scale`` of the stage cost for which :data:`EXACT_MARGIN`
+#: is excused: a hundred times that margin.
+STAGE_SHARE = 100 * EXACT_MARGIN
 
 #: The strict-decrease margin: where the decrease condition holds only within the tolerance
 #: (normalized margin above :data:`EXACT_MARGIN`), the pure decrease ``V_j(x+) - V_i(x)``
@@ -362,7 +369,7 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
         if not margin <= threshold:
             failures.append(f"decrease matrix of pair ({i}, {j}) has normalized eigenvalue "
                             f"{margin:.3g}" + (" (strict decrease required)" if strict else ""))
-        elif (margin > EXACT_MARGIN and not
+        elif ((margin > EXACT_MARGIN or np.linalg.norm(stage, 2) < STAGE_SHARE * scale) and not
               (decrease := strict_margin(next_value, value, terms, scale)) <= -STRICT_DECREASE):
             failures.append(f"pair ({i}, {j}): V_j(x+) - V_i(x) is not strictly negative "
                             f"(normalized {decrease:.3g} > -{STRICT_DECREASE:g}): the decrease "
@@ -394,7 +401,8 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
             sampled = (after - now + stage) / norm
             worst = max(worst, sampled)
             # The strict decrease of strict_margin, at the sample.
-            if sampled > EXACT_MARGIN and not (after - now) / norm <= -STRICT_DECREASE:
+            excused = sampled <= EXACT_MARGIN and stage >= STAGE_SHARE * norm
+            if not excused and not (after - now) / norm <= -STRICT_DECREASE:
                 flat += 1
         cells.append(CellSamples(mode=i, count=len(samples), worst=float(worst),
                                  outside_transitions=tuple(sorted(outside)), escaped=escaped))

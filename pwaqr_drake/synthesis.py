@@ -679,7 +679,7 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         Badly shaped or inconsistent constraints.
     OptionError
         ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
-        nor a non-negative number of seconds; ``region_level`` not a positive finite number;
+        nor a non-negative number of seconds; ``region_level`` not a finite real number;
         a bad ``tolerance``, ``samples_per_cell`` or ``seed``
         (:class:`~pwaqr_drake.certificate.CertificateOptions`); a bad solver option.
     """
@@ -688,7 +688,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
                                       flag(decouple, "decouple"))
     CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell, seed=seed)
     if region_level is not None:
-        region_level = real(region_level, "region_level", lower=0.0, strict=True)
+        # Its sign is the constraints' check (synthesis_constraints: MethodError).
+        region_level = real(region_level, "region_level")
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, decouple,
                                input_bounds, state_constraints, must_contain, region_level, gaps)
     printer = None

@@ -250,8 +250,11 @@ def test_a_loop_that_does_not_converge_fails_the_cost_check():
     pwa, law, Q, R, P, q, r, states = one_mode_loop(1.0, 0.0)
     result = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, cell_facets(pwa), states,
                          CertificateOptions(max_steps=50))
-    assert result.failures == ("the run from [1.] is not converging: |x| = 1 after 25 steps "
-                               "and 1 after 50",)
+    assert ("the run from [1.] is not converging: |x| = 1 after 25 steps and 1 after 50"
+            in result.failures)
+    # With no stage cost the decrease check itself asks for strict decrease, and x+ = x
+    # has none.
+    assert any("not strictly negative" in failure for failure in result.failures)
 
 
 def test_options_and_the_former_keywords_are_the_same_settings():

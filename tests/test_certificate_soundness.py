@@ -21,7 +21,7 @@ def line(a):
                                  LINE)
 
 
-@pytest.mark.parametrize("growth", [1e-7, 1e-6, 5e-7])
+@pytest.mark.parametrize("growth", [1e-7, 1e-6, 5e-7, 1e-9, 1e-11])
 def test_no_stage_cost_does_not_certify_a_growing_loop(growth):
     # x+ = (1 + growth) x with Q = 0, K = 0: V = p x^2 grows by (2 growth) V, within the
     # relative tolerance 1e-6 of the decrease check; only the strict-decrease rule refuses it.
