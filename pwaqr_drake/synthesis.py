@@ -648,8 +648,9 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         then also bounds the region by them (:func:`pwaqr_drake.region.certified_region`),
         and the passes that have cell multipliers (the recentred one; the first with
         ``multipliers_from``) keep the successors of each piece out of them
-        (:func:`pwaqr_drake.region.add_constraint_lmis`). Without them the cells are taken
-        to cover the domain.
+        (:func:`pwaqr_drake.region.add_constraint_lmis`). The parts of the domain in no
+        cell that the cover check finds
+        (:meth:`pwaqr_drake.PiecewiseAffineSystem.uncovered_pieces`) are added to them.
     multipliers_from : PLSynthesisResult, optional
         A previous result on the same system (e.g. with a smaller state to contain) whose
         ``(W, Y)`` gives the cell multipliers of the *first* pass
