@@ -223,11 +223,12 @@ def check_gaps(pwa, gaps) -> tuple:
         A gap has non-finite entries.
     """
     if gaps is None:
-        return ()
+        gaps = ()
     if isinstance(gaps, (str, bytes, np.ndarray)) or not hasattr(gaps, "__iter__"):
         raise ShapeError(f"gaps must be a sequence of pairs (H, h) or None; got {gaps!r}")
-    return tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
-                 for k, gap in enumerate(gaps))
+    checked = tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
+                    for k, gap in enumerate(gaps))
+    return checked + pwa.uncovered_pieces(checked)
 
 
 def _pair(value, name, form):
