@@ -226,9 +226,16 @@ def check_gaps(pwa, gaps) -> tuple:
         gaps = ()
     if isinstance(gaps, (str, bytes, np.ndarray)) or not hasattr(gaps, "__iter__"):
         raise ShapeError(f"gaps must be a sequence of pairs (H, h) or None; got {gaps!r}")
-    checked = tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
-                    for k, gap in enumerate(gaps))
-    return checked + pwa.uncovered_pieces(checked)
+    return tuple(_rows(gap, f"gaps[{k}]", "(H, h)", pwa.num_states)
+                 for k, gap in enumerate(gaps))
+
+
+def all_gaps(pwa, gaps) -> tuple:
+    """The checked ``gaps`` (:func:`check_gaps`) and the parts of the domain in no cell that
+    they leave (:meth:`~pwaqr_drake.pwa.PiecewiseAffineSystem.uncovered_pieces`): every
+    polyhedron a certified region must not step into. Results record the given gaps only
+    (the rest follows from the system, which their fingerprint records)."""
+    return tuple(gaps) + pwa.uncovered_pieces(gaps)
 
 
 def _pair(value, name, form):
@@ -651,8 +658,9 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
     n, s = pwa.num_states, pwa.num_modes
     q = getattr(result, "q", None) or (np.zeros(n),) * s
     r = getattr(result, "r", None) or (0.0,) * s
-    gaps = check_gaps(pwa, gaps)
-    check_result(result, pwa, gaps=gaps, what="certified_region: the result")
+    given = check_gaps(pwa, gaps)
+    check_result(result, pwa, gaps=given, what="certified_region: the result")
+    gaps = all_gaps(pwa, given)
     region = region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
                                dataclasses.replace(constraints, gaps=gaps), gaps)
     if region.unresolved:
@@ -694,7 +702,7 @@ def synthesis_constraints(pwa, method: Method, x0, input_bounds, state_constrain
     if constraints.active and scaled:
         constraints = dataclasses.replace(
             constraints, must_contain=np.vstack([constraints.must_contain, x0]))
-    return dataclasses.replace(constraints, gaps=check_gaps(pwa, gaps)), level
+    return dataclasses.replace(constraints, gaps=all_gaps(pwa, check_gaps(pwa, gaps))), level
 
 
 def check_region(pwa, law, P, transitions, constraints, level, gaps=()):

@@ -71,7 +71,7 @@ from .methods import METHODS, Method, get_method
 from .pwa import PiecewiseAffineSystem
 from .records import renamed_attribute
 from .region import (CertifiedRegion, RegionConstraints, add_constraint_lmis, cell_multipliers,
-                     check_region, synthesis_constraints)
+                     check_gaps, check_region, synthesis_constraints)
 from .solvers import PassRecord, SolveReport, make_options, make_solver, solver_status
 from .validation import flag, real
 
@@ -806,6 +806,8 @@ class _Problem:
     groups: list
     constraints: RegionConstraints
     level: float
+    #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
+    #: the parts of the domain in no cell (:func:`~pwaqr_drake.region.all_gaps`).
     gaps: tuple
 
     @classmethod
@@ -829,7 +831,7 @@ class _Problem:
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
                   if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   constraints.gaps)
+                   check_gaps(pwa, gaps))
 
     def seeded_multipliers(self, result) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
@@ -931,7 +933,8 @@ class _Problem:
         region = None
         if self.constraints.active and success:
             region, shortfall = check_region(self.pwa, law, P, self.transitions,
-                                             self.constraints, self.level * scale, self.gaps)
+                                             self.constraints, self.level * scale,
+                                             self.constraints.gaps)
             success = not shortfall
             message = (f"{message}; {region.summary()}" if success else
                        f"{said} and the {certificate.summary()}, but {shortfall}")

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import (CertificateOptions, ModelError, OptionError, PiecewiseAffineControlLaw,
-                         PiecewiseAffineSystem, PWASynthesisOptions, certify, certify_gains,
-                         synthesize_local, synthesize_pl)
+from pwaqr_drake import (CertificateOptions, MismatchError, ModelError, OptionError,
+                         PiecewiseAffineControlLaw, PiecewiseAffineSystem, PWASynthesisOptions,
+                         certified_region, certify, certify_gains, synthesize_local,
+                         synthesize_pl)
 from pwaqr_drake.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
@@ -84,6 +85,33 @@ def test_a_gap_in_the_cover_bounds_the_certified_region():
     assert len(inside) > 500
     successors = np.array([pwa.step(x, result.law(x)) for x in inside])
     assert not np.any((successors[:, 0] > 0.3 + 1e-9) & (successors[:, 0] < 0.5 - 1e-9))
+
+
+def test_results_record_the_given_gaps_and_regions_add_the_uncovered_ones():
+    # The synthesis saw the strip 0.3 < x_1 < 0.5 through the cover check, not as a given gap:
+    # a region computed with the strip given (or not) is the same, and is bounded by it.
+    cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.5))
+    pwa = PiecewiseAffineSystem([DRIFT] * 2, [PUSH] * 2, cells=cells, domain=SQUARE)
+    bounds = ([-1.0], [1.0])
+    result = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP2", input_bounds=bounds)
+    assert result.success, result.message
+    wider = ((np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([-0.25, 0.55])),)
+    assert pwa.uncovered_pieces(wider) == ()
+    blind = certified_region(result, pwa, input_bounds=bounds)
+    given = certified_region(result, pwa, input_bounds=bounds, gaps=wider)
+    assert blind.rho == pytest.approx(result.region.rho, rel=1e-9)
+    assert 0.0 < given.rho <= blind.rho
+    grid = np.linspace(-1.0, 1.0, 81)
+    inside = [x for x in (np.array([a, b]) for a in grid for b in grid) if blind.contains(x)]
+    successors = np.array([pwa.step(x, result.law(x)) for x in inside])
+    assert len(inside) > 200
+    assert not np.any((successors[:, 0] > 0.3 + 1e-9) & (successors[:, 0] < 0.5 - 1e-9))
+    # A gap given to the synthesis must be given to the region too.
+    extra = ((np.array([[0.0, 1.0]]), np.array([-0.9])),)
+    seeing = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP2", input_bounds=bounds,
+                           gaps=extra)
+    with pytest.raises(MismatchError, match="gap 0 of the synthesis is not among the given"):
+        certified_region(seeing, pwa, input_bounds=bounds)
 
 
 def test_overlapping_cells_are_refused_with_a_point_in_both():
