@@ -1,7 +1,7 @@
 """Certified regions under input limits: unconstrained vs constrained synthesis.
 
 For each system, the unconstrained PL controller (SDP2 / SDP2*) and its certified region
-under the force limit (``pwaqr_drake.region.certified_region``), against the constrained
+under the force limit (``pwaqr_drake.analysis.region.certified_region``), against the constrained
 synthesis (SDP4 / SDP4* with ``input_bounds=`` and the state to recover in ``x0``):
 
 * ``bemporad_morari`` (``|u| <= 1``): the input from ``[9, 9]``, ``rho``, the fraction of a grid
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pwaqr_drake import synthesize_pl
-from pwaqr_drake.region import certified_region
+from pwaqr_drake import simulate_closed_loop, synthesize_pl
+from pwaqr_drake.analysis.region import certified_region
 from pwaqr_drake.experiments import cartpole as cartpole_experiment
 from pwaqr_drake.systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
 
@@ -59,7 +59,7 @@ def largest_input_in_region(pwa, region, law, points, steps):
     inside = [x for x in points if region.contains(x)]
     largest = 0.0
     for x in inside:
-        trajectory = pwa.simulate(x, law, steps)
+        trajectory = simulate_closed_loop(pwa, law, x, steps)
         largest = max(largest, float(np.max(np.abs(trajectory.inputs))))
     return len(inside) / len(points), largest
 

@@ -34,7 +34,7 @@ from matplotlib.figure import Figure
 from tqdm import tqdm
 
 from pwaqr_drake import PiecewiseAffineSystem, lqr, synthesize_pl
-from pwaqr_drake.solvers import make_solver, solver_names
+from pwaqr_drake.sdp.solvers import make_solver, solver_names
 from pwaqr_drake.testing import random_stabilizable_system
 
 RESULTS = Path(__file__).resolve().parent / "results"

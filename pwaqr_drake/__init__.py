@@ -4,23 +4,23 @@ Implements Han & Tedrake, *Feedback Design for Multi-contact Push Recovery via L
 Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 """
 
-from .bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
-from .certificate import Certificate, CertificateOptions, certify
-from .control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, lqr
-from .drake_systems import (ClosedLoop, MPCController, OperatingPoint, PiecewiseAffinePlant,
+from .analysis.certificate import Certificate, CertificateOptions, certify
+from .analysis.region import CertifiedRegion, certified_region
+from .drake.meshcat import record_to_html
+from .drake.systems import (ClosedLoop, MPCController, OperatingPoint, PiecewiseAffinePlant,
                             PiecewiseLinearController, build_closed_loop)
+from .drake.taylor import check_partition, taylor_pwa
 from .errors import (CostError, MethodError, MismatchError, ModelError, OptionError,
                      OutsideDomainError, PwaqrValueError, ShapeError)
-from .gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
-                    synthesize_local)
-from .meshcat_tools import record_to_html
-from .polyhedra import box, cell_from_geq, whole_space
-from .pwa import PiecewiseAffineSystem, Trajectory
-from .simulation import simulate_closed_loop
-from .region import CertifiedRegion, certified_region
-from .methods import METHODS, Method
-from .synthesis import PLSynthesisResult, synthesize_pl
-from .taylor import check_partition, taylor_pwa
+from .model.control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, lqr
+from .model.polyhedra import box, cell_from_geq, whole_space
+from .model.pwa import PiecewiseAffineSystem
+from .model.simulation import Trajectory, simulate_closed_loop
+from .synthesis.gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
+                              synthesize_local)
+from .synthesis.methods import METHODS, Method
+from .synthesis.pl import PLSynthesisResult, synthesize_pl
+from .synthesis.pwa_bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
 
 __version__ = "0.1.0"
 

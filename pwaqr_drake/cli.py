@@ -83,7 +83,7 @@ PROGRESS_AFTER = 3.0
 
 def _synthesize(args):
     from .fileio import load_system, save_result
-    from .synthesis import synthesize_pl
+    from .synthesis.pl import synthesize_pl
 
     system = load_system(args.system)
     print(f"{system.name}: {system.pwa}")
@@ -108,12 +108,13 @@ def _synthesize(args):
 
 def _simulate(args):
     from .fileio import load_result, load_system
+    from .model.simulation import simulate_closed_loop
 
     system = load_system(args.system)
     saved = load_result(args.result)
     saved.check(system.pwa, system.Q, system.R)  # the bound printed below is for these
     law = saved.control_law(system.pwa)
-    trajectory = system.pwa.simulate(args.x0, law, args.steps, system.Q, system.R)
+    trajectory = simulate_closed_loop(system.pwa, law, args.x0, args.steps, system.Q, system.R)
     print(f"cost over {args.steps} steps: {trajectory.cost:.6g}")
     if saved.metadata["method"] != "stabilize":
         print(f"certified bound x0' P x0: {saved.cost_bound(system.pwa, args.x0):.6g}")
@@ -165,7 +166,7 @@ def _wrapped(text):
 
 
 def _x0_help():
-    from .methods import METHODS
+    from .synthesis.methods import METHODS
 
     needs = [name for name, method in METHODS.items() if method.needs_x0]
     return (f"initial state, e.g. --x0 -4,-5 or --x0=-4,-5; required by {', '.join(needs)} "

@@ -34,7 +34,7 @@ Result file
 ``numpy.savez`` of ``K_i``, ``P_i``, ``W_i``, ``Y_i`` (per mode ``i``) and ``metadata``, a
 JSON text with the package, Drake and numpy versions, the method, the solver report, the
 certificate summary, the transition set, ``gamma``, ``success`` and the result's
-fingerprint (:mod:`pwaqr_drake.fingerprint`): the saved law and bound are handed out only
+fingerprint (:mod:`pwaqr_drake.model.fingerprint`): the saved law and bound are handed out only
 for the system (and costs) it certifies. A file written before fingerprints were stored is
 refused for use (synthesize it again); its metadata still loads.
 """
@@ -52,11 +52,11 @@ import numpy as np
 import yaml
 from pydrake.geometry.optimization import HPolyhedron
 
-from .control import PiecewiseAffineControlLaw
 from .errors import PwaqrValueError
-from .fingerprint import Fingerprint
-from .polyhedra import box, cell_from_geq
-from .pwa import PiecewiseAffineSystem
+from .model.control import PiecewiseAffineControlLaw
+from .model.fingerprint import Fingerprint
+from .model.polyhedra import box, cell_from_geq
+from .model.pwa import PiecewiseAffineSystem
 from .records import CompactRepr
 
 
@@ -431,7 +431,7 @@ class SavedResult(CompactRepr):
         Raises
         ------
         MismatchError
-            Naming what differs (:meth:`~pwaqr_drake.fingerprint.Fingerprint.check`).
+            Naming what differs (:meth:`~pwaqr_drake.model.fingerprint.Fingerprint.check`).
         SystemFileError
             The file records no fingerprint (written by an older version).
         """

@@ -7,7 +7,6 @@ declared ``@dataclass(frozen=True, eq=False, repr=False)`` (identity equality) a
 """
 
 import dataclasses
-import warnings
 
 import numpy as np
 
@@ -37,14 +36,3 @@ class CompactRepr:
                            for f in dataclasses.fields(self) if f.repr)
         return f"{type(self).__name__}({fields})"
 
-
-def renamed_attribute(old: str, new: str) -> property:
-    """A read-only property ``old`` that returns ``self.<new>`` with a ``DeprecationWarning``
-    (renamed public attributes keep working for one release)."""
-
-    def getter(self):
-        warnings.warn(f"{type(self).__name__}.{old} is deprecated; use .{new}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(self, new)
-
-    return property(getter, doc=f"Deprecated alias of :attr:`{new}`.")

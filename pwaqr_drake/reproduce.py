@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 
 from . import __version__
 from .errors import OptionError
-from .methods import get_method
+from .synthesis.methods import get_method
 
 
 @dataclass(frozen=True)
@@ -193,8 +193,8 @@ def pwa_controller(out_dir, quick):
 def mpc_baseline(out_dir, quick):
     """The paper's argument against hybrid MPC, measured: closed-loop cost and online seconds
     per step of the PL and PWA laws, certified short-horizon MPC and MIQP MPC, the MIQP back
-    ends' times, and the box Valkyrie's push recovery (:mod:`pwaqr_drake.mpc_comparison`)."""
-    from .mpc_comparison import reproduce_rows
+    ends' times, and the box Valkyrie's push recovery (:mod:`pwaqr_drake.experiments.comparison`)."""
+    from .experiments.comparison import reproduce_rows
 
     return [Row("mpc", f"{system}: {quantity}", ours, None, note)
             for system, quantity, ours, note in reproduce_rows(quick)]

@@ -9,8 +9,8 @@ distribution.
 
 import numpy as np
 
-from .control import lqr
 from .errors import ModelError
+from .model.control import lqr
 
 #: Draws allowed before :func:`random_stabilizable_system` gives up (a rejection is rare:
 #: none among the 50 systems of the test suite).
@@ -19,7 +19,7 @@ MAX_ATTEMPTS = 100
 
 def dare_gain(A, B, Q, R):
     """The DARE gain and solution in the paper's sign convention ``u = K x``: the pair
-    ``(K, P)`` of :func:`pwaqr_drake.control.lqr` (Drake's
+    ``(K, P)`` of :func:`pwaqr_drake.model.control.lqr` (Drake's
     ``DiscreteTimeLinearQuadraticRegulator``).
 
     Raises
@@ -92,8 +92,8 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
     -------
     PiecewiseAffineSystem
     """
-    from .polyhedra import box
-    from .pwa import PiecewiseAffineSystem
+    from .model.polyhedra import box
+    from .model.pwa import PiecewiseAffineSystem
 
     n, m = num_states, num_inputs
     rng = np.random.default_rng([seed, num_modes, n, m])
@@ -128,7 +128,7 @@ def change_coordinates(pwa, S, Q, R, slabs=None):
     ``z+ = S^{-1} A_i S z + S^{-1} B_i u + S^{-1} c_i`` on the cells ``H_i S z <= h_i``, with
     ``Q_i -> S' Q_i S`` and each slab ``|F x + f| <= 1`` as ``|F S z + f| <= 1``. A dense ``S``
     hides any sparsity structure of the model (e.g. the decoupled groups of
-    :func:`pwaqr_drake.synthesis.decoupled_groups`) while every LMI of the paper keeps an
+    :func:`pwaqr_drake.synthesis.pl.decoupled_groups`) while every LMI of the paper keeps an
     equivalent one (``W -> S^{-1} W S^{-T}``, ``Y -> Y S^{-T}``, ``K -> K S``); the SDP1/SDP4
     bounds from corresponding states are the same, SDP2's trace objective is not invariant.
 
@@ -139,7 +139,7 @@ def change_coordinates(pwa, S, Q, R, slabs=None):
     """
     from pydrake.geometry.optimization import HPolyhedron
 
-    from .pwa import PiecewiseAffineSystem
+    from .model.pwa import PiecewiseAffineSystem
 
     S = np.asarray(S, dtype=float)
     S_inv = np.linalg.inv(S)

@@ -3,8 +3,8 @@
 import numpy as np
 
 from pwaqr_drake import box
-from pwaqr_drake.drake_systems import OperatingPoint
-from pwaqr_drake.taylor import taylor_pwa
+from pwaqr_drake.drake.systems import OperatingPoint
+from pwaqr_drake.drake.taylor import taylor_pwa
 
 
 def two_cell_wall_pwa(continuous, wall, position_limit, rate_limit, time_step):

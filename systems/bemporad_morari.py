@@ -14,7 +14,7 @@ every method applies (SDP1-SDP4 included).
 
 The limit is the point of the example: the unconstrained SDP2 controller commands
 ``|u| ~ 7`` from ``[9, 9]``; :func:`synthesize` imposes ``|u| <= 1`` on its certified region
-(:mod:`pwaqr_drake.region`). Costs: ``Q = I``, ``R = 1`` (our choice).
+(:mod:`pwaqr_drake.analysis.region`). Costs: ``Q = I``, ``R = 1`` (our choice).
 """
 
 import numpy as np

@@ -8,16 +8,16 @@ from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import ClarabelSolver, SolutionResult
 from test_region import modes_of, step_and_check, values
 
-import pwaqr_drake.quadratic as quadratic
+import pwaqr_drake.model.quadratic as quadratic
 from pwaqr_drake import (MethodError, ModelError, OptionError, PiecewiseAffineSystem, ShapeError,
                          certified_region, synthesize_pl)
-from pwaqr_drake.cells import maximize, reachable_transitions
-from pwaqr_drake.certified_mpc import (CertifiedMPC, certified_terminal, invariant_level,
+from pwaqr_drake.model.cells import maximize, reachable_transitions
+from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, invariant_level,
                                        lqr_terminal)
-from pwaqr_drake.control import PiecewiseAffineControlLaw
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 from pwaqr_drake.errors import SolverFailure
-from pwaqr_drake.quadratic import least_value
-from pwaqr_drake.region import RegionConstraints, check_gaps, region_from_parts
+from pwaqr_drake.model.quadratic import least_value
+from pwaqr_drake.analysis.region import RegionConstraints, check_gaps, region_from_parts
 from pwaqr_drake.systems import bemporad_morari
 
 TINY = 1e-5

@@ -6,11 +6,11 @@ from conftest import dare_gain
 
 from pwaqr_drake import (CertificateOptions, MethodError, OptionError, PiecewiseAffineSystem,
                          PWASynthesisOptions, ShapeError, box, synthesize_pl)
-from pwaqr_drake.bmi import (cell_facets, certify_pwa, facet_choices, minimizer_facets,
+from pwaqr_drake.synthesis.pwa_bmi import (cell_facets, certify_pwa, facet_choices, minimizer_facets,
                              printed_29_block, pwa_synthesis_options, synthesize_pwa)
-from pwaqr_drake.certificate import decrease_matrix
-from pwaqr_drake.control import PiecewiseAffineControlLaw
-from pwaqr_drake.evaluation import initial_states_in_box, run_closed_loop
+from pwaqr_drake.analysis.certificate import decrease_matrix
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
+from pwaqr_drake.analysis.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.systems import pendulum_wall, spring_wall
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
@@ -257,16 +257,15 @@ def test_a_loop_that_does_not_converge_fails_the_cost_check():
     assert any("not strictly negative" in failure for failure in result.failures)
 
 
-def test_options_and_the_former_keywords_are_the_same_settings():
-    options = pwa_synthesis_options(steps=400, seed=2, affine=False, tolerance=1e-7)
-    assert (options.affine, options.seed) == (False, 2)
-    assert (options.certificate.max_steps, options.certificate.seed,
-            options.certificate.tolerance) == (400, 2, 1e-7)
+def test_options_take_keyword_overrides_of_their_fields():
+    options = pwa_synthesis_options(seed=2, affine=False,
+                                    certificate=CertificateOptions(samples_per_cell=7))
+    assert (options.affine, options.seed, options.certificate.samples_per_cell) == (False, 2, 7)
     assert pwa_synthesis_options(options) is options
-    given = pwa_synthesis_options(certificate=CertificateOptions(samples_per_cell=7), steps=9)
-    assert (given.certificate.samples_per_cell, given.certificate.max_steps) == (7, 9)
     with pytest.raises(TypeError):
         pwa_synthesis_options(no_such_option=1)
+    with pytest.raises(TypeError):
+        pwa_synthesis_options(tolerance=1e-7)
     with pytest.raises(OptionError, match="max_iterations must be an integer >= 0"):
         PWASynthesisOptions(max_iterations=-1)
     with pytest.raises(OptionError, match="options must be a PWASynthesisOptions"):

@@ -7,7 +7,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 
 from pwaqr_drake import ModelError
-from pwaqr_drake.synthesis import decoupled_groups
+from pwaqr_drake.synthesis.pl import decoupled_groups
 from pwaqr_drake.systems import box_valkyrie as bv
 
 PARAMS = bv.BoxValkyrieParameters()
@@ -206,26 +206,3 @@ def test_named_views_match_the_name_lists():
     assert limbs[bv.LIMBS.index("lhand"), 0, 1] == bv.plant_state_names().index("lhand_p1_z")
     np.testing.assert_array_equal(bv.plant_state(x[:2], x[2:4], limbs), x)
     assert bv.PwaState(np.arange(12.0)).rhand_dz == bv.state_names().index("rhand_dz")
-
-
-@pytest.mark.parametrize("name", ["simulate_push", "push_sweep", "no_contact_lqr",
-                                  "synthesize", "largest_recovered", "RECOVERY_STEPS"])
-def test_moved_experiment_names_warn_and_resolve(name):
-    from pwaqr_drake.experiments import box_valkyrie as experiment
-
-    with pytest.warns(DeprecationWarning, match=f"experiments.box_valkyrie.{name}"):
-        assert getattr(bv, name) is getattr(experiment, name)
-
-
-def test_old_meshcat_module_warns_and_resolves():
-    from pwaqr_drake.experiments.box_valkyrie import record_push
-    from pwaqr_drake.systems.box_valkyrie import meshcat
-
-    with pytest.warns(DeprecationWarning):
-        from pwaqr_drake.systems.box_valkyrie_meshcat import record_push as old
-    assert old is record_push
-    with pytest.warns(DeprecationWarning):
-        from pwaqr_drake.systems.box_valkyrie_meshcat import save_pose_sequence
-    assert save_pose_sequence is meshcat.save_pose_sequence
-    with pytest.raises(AttributeError):
-        bv.nonexistent_name

@@ -6,12 +6,12 @@ import re
 import numpy as np
 import pytest
 
-from pwaqr_drake import OutsideDomainError
-from pwaqr_drake.drake_systems import PiecewiseAffinePlant, PiecewiseLinearController
-from pwaqr_drake.drake_systems import build_closed_loop
+from pwaqr_drake import OutsideDomainError, simulate_closed_loop
+from pwaqr_drake.drake.systems import PiecewiseAffinePlant, PiecewiseLinearController
+from pwaqr_drake.drake.systems import build_closed_loop
 from pwaqr_drake.experiments import cartpole as experiment
 from pwaqr_drake.systems import cartpole
-from pwaqr_drake.taylor import check_partition
+from pwaqr_drake.drake.taylor import check_partition
 
 STEPS = int(round(experiment.RECOVERY_DURATION / cartpole.TIME_STEP))
 
@@ -46,7 +46,7 @@ def test_nonlinear_matches_zoh_linear_model_near_upright(lqr, nonlinear_loop):
     steps = 60
     nonlinear = nonlinear_loop.simulate(cartpole.UPRIGHT_STATE + deviation, steps)
     model = cartpole.make_taylor_system(modes_per_side=0, discretization="zoh")
-    linear = model.simulate(deviation, lqr.law, steps)
+    linear = simulate_closed_loop(model, lqr.law, deviation, steps)
     error = np.max(np.abs(nonlinear.states - cartpole.UPRIGHT_STATE - linear.states))
     assert error < 2e-3 * np.max(np.abs(linear.states))
     np.testing.assert_allclose(nonlinear.inputs[0], lqr.K[0] @ deviation, rtol=1e-12)
@@ -136,7 +136,7 @@ def test_multimode_sdp2_star_recovers_at_least_the_upright_region(nonlinear_loop
                                    cartpole.TIME_STEP)
     x0 = np.array([0.0, 0.5, 0.0, 0.0])
     np.testing.assert_array_equal(model_loop.simulate(x0, 50).states,
-                                  pwa.simulate(x0, result.law, 50).states)
+                                  simulate_closed_loop(pwa, result.law, x0, 50).states)
 
 
 def test_lqr_baseline_is_drakes_and_equals_sdp2(lqr):
@@ -148,9 +148,3 @@ def test_lqr_baseline_is_drakes_and_equals_sdp2(lqr):
     np.testing.assert_allclose(law.K[0], lqr.K[0], rtol=1e-6)
     np.testing.assert_allclose(law.K[0], cartpole.PAPER_K, atol=2e-3)
 
-
-@pytest.mark.parametrize("name", ["synthesize_lqr", "recovery_region", "RecoveryRegion",
-                                  "CONVERGENCE_STATES", "RECOVERY_DURATION"])
-def test_moved_experiment_names_warn_and_resolve(name):
-    with pytest.warns(DeprecationWarning, match=f"experiments.cartpole.{name}"):
-        assert getattr(cartpole, name) is getattr(experiment, name)

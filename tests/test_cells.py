@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pwaqr_drake import ModelError, PiecewiseAffineSystem, ShapeError, box, synthesize_pl
-from pwaqr_drake.cells import Slab, automatic_slabs, reachable_transitions, validate_slabs
+from pwaqr_drake.model.cells import Slab, automatic_slabs, reachable_transitions, validate_slabs
 from pwaqr_drake.systems import four_cell, spring_wall
 
 

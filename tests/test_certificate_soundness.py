@@ -10,7 +10,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from pwaqr_drake import (CertificateOptions, ModelError, OptionError, PiecewiseAffineControlLaw,
                          PiecewiseAffineSystem, PWASynthesisOptions, certify, certify_gains,
                          synthesize_local, synthesize_pl)
-from pwaqr_drake.cover import uncovered_pieces
+from pwaqr_drake.model.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
 LINE = HPolyhedron.MakeBox([-1.0], [1.0])
@@ -154,7 +154,7 @@ def test_a_near_miss_of_sdp1_star_is_polished_and_holds_by_sampling():
 
 
 def test_a_near_miss_that_survives_the_polish_says_what_to_try(monkeypatch):
-    import pwaqr_drake.synthesis as synthesis
+    import pwaqr_drake.synthesis.pl as synthesis
     # Make the polish ineffective (it returns its input unsolved): the message advises.
     monkeypatch.setattr(synthesis, "_recentre", lambda passes, problem, solved, kind:
                         (solved, False))
@@ -240,7 +240,7 @@ def test_certify_with_non_finite_values_fails_instead_of_raising():
 
 def test_taylor_pwa_refuses_a_time_step_that_is_not_a_number():
     from pwaqr_drake import taylor_pwa
-    from pwaqr_drake.polyhedra import whole_space
+    from pwaqr_drake.model.polyhedra import whole_space
     from pwaqr_drake.systems import cartpole
     plant = cartpole.make_plant()
     origin = cartpole.upright_operating_point()

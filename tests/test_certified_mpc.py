@@ -11,10 +11,10 @@ from pydrake.systems.framework import DiagramBuilder
 
 from pwaqr_drake import (MethodError, OptionError, PiecewiseAffinePlant, PiecewiseAffineSystem,
                          ShapeError, synthesize_pl, synthesize_pwa)
-from pwaqr_drake.certified_mpc import (CertifiedMPC, certified_terminal, check_decrease,
+from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, check_decrease,
                                        invariant_level, lqr_terminal)
-from pwaqr_drake import MPCController
-from pwaqr_drake.sweep import closed_loop_cost
+from pwaqr_drake import MPCController, simulate_closed_loop
+from pwaqr_drake.experiments.sweep import closed_loop_cost
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 PENDULUM_INPUTS = ([-30.0], [30.0])
@@ -191,7 +191,7 @@ def test_leaf_system_ports_and_closed_loop(four_cell_sdp2):
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(3.5)
     reached = plant.GetMyContextFromRoot(simulator.get_context()).get_discrete_state_vector()
-    expected = pwa.simulate(x0, mpc.control, 4).states[-1]
+    expected = simulate_closed_loop(pwa, mpc.control, x0, 4).states[-1]
     assert reached.CopyToVector() == pytest.approx(expected, abs=1e-9)
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from test_region import gapped_line, modes_of, polygon_edges, step_and_check, values
 
-import pwaqr_drake.region as region_module
+import pwaqr_drake.analysis.region as region_module
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
                          certified_region, synthesize_pl)
-from pwaqr_drake.synthesis import decoupled_groups
+from pwaqr_drake.synthesis.pl import decoupled_groups
 from pwaqr_drake.systems import bemporad_morari, spring_wall
 
 DOUBLE_INTEGRATOR = (np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]))
@@ -195,7 +195,7 @@ def test_cell_multipliers_give_the_largest_row_value_on_the_piece():
 
 def test_cell_multipliers_only_improve_the_constrained_optimum(monkeypatch):
     with_nu = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
-    monkeypatch.setattr("pwaqr_drake.synthesis.cell_multipliers",
+    monkeypatch.setattr("pwaqr_drake.synthesis.pl.cell_multipliers",
                         lambda pwa, constraints, W, Y, level: constraints)
     without = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
     assert with_nu.success and without.success

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from conftest import dare_gain
 
-from pwaqr_drake import MethodError, PiecewiseAffineControlLaw, synthesize_pl
-from pwaqr_drake.evaluation import initial_states_in_box, run_closed_loop
+from pwaqr_drake import (MethodError, PiecewiseAffineControlLaw, simulate_closed_loop,
+                         synthesize_pl)
+from pwaqr_drake.analysis.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.systems import four_cell, pendulum_wall, spring_wall
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
@@ -39,7 +40,7 @@ def test_every_cell_bounded_method_is_certified(system, method):
             result.cost_bound(np.ones(2))
     elif x0 is not None:
         assert result.cost_bound(x0) == pytest.approx(result.gamma, rel=1e-5)
-        cost = pwa.simulate(x0, result.law, 400, module.Q, module.R).cost
+        cost = simulate_closed_loop(pwa, result.law, x0, 400, module.Q, module.R).cost
         assert cost <= result.cost_bound(x0)
 
 
@@ -107,7 +108,7 @@ def test_unstarred_methods_refuse_the_affine_wall_mode(system):
 
 def test_initial_states_in_domain_match_the_box_and_refuse_unbounded_domains():
     from pwaqr_drake import ModelError
-    from pwaqr_drake.evaluation import initial_states_in_domain
+    from pwaqr_drake.analysis.evaluation import initial_states_in_domain
     pwa = spring_wall.make_system()
     lower, upper = box_of(pwa, 0.6)
     np.testing.assert_array_equal(initial_states_in_domain(pwa, 0.6, 5, seed=7),

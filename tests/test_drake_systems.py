@@ -8,8 +8,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Integrator, Multiplexer
 
 from pwaqr_drake import (ModelError, OptionError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
-                         ShapeError, cell_from_geq, synthesize_pl)
-from pwaqr_drake.drake_systems import (OperatingPoint, PiecewiseAffinePlant,
+                         ShapeError, cell_from_geq, simulate_closed_loop, synthesize_pl)
+from pwaqr_drake.drake.systems import (OperatingPoint, PiecewiseAffinePlant,
                                        PiecewiseLinearController, build_closed_loop)
 from pwaqr_drake.experiments.cartpole import synthesize_lqr
 from pwaqr_drake.systems import cartpole, four_cell
@@ -95,7 +95,7 @@ def test_diagram_trajectory_equals_pwa_simulate(four_cell_sdp2):
     assert closed_loop.zero_order_hold is None
     steps = 40
     x0 = np.array([4.0, 1.0])  # a run through all four cells
-    reference = pwa.simulate(x0, result.law, steps)
+    reference = simulate_closed_loop(pwa, result.law, x0, steps)
     trajectory = closed_loop.simulate(x0, steps)
     np.testing.assert_array_equal(trajectory.states, reference.states)
     np.testing.assert_array_equal(trajectory.inputs, reference.inputs)
@@ -115,7 +115,7 @@ def test_diagram_on_linear_cartpole_equals_pwa_simulate():
                                     PiecewiseLinearController(result.law),
                                     cartpole.TIME_STEP)
     x0 = np.array([0.3, 0.2, -0.1, 0.4])
-    reference = pwa.simulate(x0, result.law, 100)
+    reference = simulate_closed_loop(pwa, result.law, x0, 100)
     np.testing.assert_array_equal(closed_loop.simulate(x0, 100).states, reference.states)
 
 

@@ -5,7 +5,8 @@ import pytest
 from conftest import dare_gain, random_linear_systems
 
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError,
-                         cell_from_geq, certify_gains, lqr_gains, synthesize_local, synthesize_pl)
+                         cell_from_geq, certify_gains, lqr_gains, simulate_closed_loop,
+                         synthesize_local, synthesize_pl)
 from pwaqr_drake.systems import four_cell, spring_wall
 
 SPRING_X0 = np.array([2.0, 0.0])
@@ -50,7 +51,7 @@ def test_certify_gains_refuses_per_mode_stable_gains_that_switching_destabilizes
         [np.zeros((2, 1))] * 2,
         cells=[cell_from_geq(np.array([[1.0, 0.0]]), np.zeros(1)),
                cell_from_geq(np.array([[-1.0, 0.0]]), np.zeros(1))])
-    assert np.linalg.norm(pwa.simulate(np.array([0.0, -1.0]), lambda x: np.zeros(1), 10).states[-1]) > 1e3
+    assert np.linalg.norm(simulate_closed_loop(pwa, lambda x: np.zeros(1), np.array([0.0, -1.0]), 10).states[-1]) > 1e3
     result = certify_gains(pwa, [np.zeros((1, 2))] * 2, np.eye(2), np.eye(1))
     assert not result.success and result.report.solution_result == "kInfeasibleConstraints"
 
@@ -126,7 +127,7 @@ def test_local_bound_at_x0_is_certified_and_not_below_the_joint_optimum(joint, n
     assert result.cost_bound(x0) >= sdp1.gamma * (1 - 1e-8)
     assert result.cost_bound(x0) == pytest.approx(local, rel=1e-6)
     assert np.all(np.diff(result.history) <= 1e-9 * result.history[0])
-    cost = pwa.simulate(x0, result.law, 400, module.Q, module.R).cost
+    cost = simulate_closed_loop(pwa, result.law, x0, 400, module.Q, module.R).cost
     assert cost <= result.cost_bound(x0) * (1 + 1e-9)
 
 

@@ -7,8 +7,8 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from pwaqr_drake import (CertificateOptions, OptionError, PiecewiseAffineControlLaw,
                          PiecewiseAffineSystem, ShapeError, certify)
-from pwaqr_drake.certificate import decrease_matrix
-from pwaqr_drake.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
+from pwaqr_drake.analysis.certificate import decrease_matrix
+from pwaqr_drake.sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from pwaqr_drake.systems import cartpole, four_cell
 
 

@@ -10,8 +10,8 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from pwaqr_drake import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
-from pwaqr_drake import MPCController
-from pwaqr_drake.mpc import HybridMPC, brute_force, maximal_invariant_set
+from pwaqr_drake import MPCController, simulate_closed_loop
+from pwaqr_drake.mpc.hybrid import HybridMPC, brute_force, maximal_invariant_set
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 BOUNDS = {"state_bounds": ([-10.0, -10.0], [10.0, 10.0]), "input_bounds": ([-20.0], [20.0])}
@@ -136,7 +136,7 @@ def test_leaf_system_closes_the_receding_horizon_loop():
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(steps - 0.5)
     reached = plant.GetMyContextFromRoot(simulator.get_context()).get_discrete_state_vector()
-    expected = mpc.pwa.simulate(x0, mpc.control, steps).states[-1]
+    expected = simulate_closed_loop(mpc.pwa, mpc.control, x0, steps).states[-1]
     assert reached.CopyToVector() == pytest.approx(expected, abs=1e-9)
 
 
@@ -253,7 +253,7 @@ def test_maximal_invariant_set_is_invariant_and_maximal():
     invariant = maximal_invariant_set(closed, H, h)
     G, g = invariant.A(), invariant.b()
     # Invariance, by LPs: every facet holds at the successor of every point of the set.
-    from pwaqr_drake.cells import support
+    from pwaqr_drake.model.cells import support
     for row, bound in zip(G, g):
         assert support(G, g, closed.T @ row) <= bound + 1e-9
     # Inside the constraints, and maximal: sampled constraint-set points outside the set

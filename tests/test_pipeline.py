@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-import pwaqr_drake.synthesis as synthesis
-from pwaqr_drake import PiecewiseLinearController, synthesize_pl
-from pwaqr_drake.methods import METHODS, get_method
+import pwaqr_drake.synthesis.pl as synthesis
+from pwaqr_drake import synthesize_pl
+from pwaqr_drake.synthesis.methods import METHODS, get_method
 from pwaqr_drake.errors import MethodError
 from pwaqr_drake.testing import certifiable_family, change_coordinates
 from pwaqr_drake.systems import four_cell, spring_wall
@@ -71,14 +71,7 @@ def test_method_records_answer_what_the_code_asks():
         get_method("SDP5")
 
 
-def test_deprecated_result_names_warn_and_still_answer():
+def test_result_repr_names_fields_without_matrices():
     result = synthesize_pl(four_cell.make_system(), four_cell.Q, four_cell.R)
-    with pytest.warns(DeprecationWarning, match="use .law"):
-        assert result.controller is result.law
-    with pytest.warns(DeprecationWarning, match="use .recentred"):
-        assert result.refined == result.recentred
-    system = PiecewiseLinearController(result.law)
-    with pytest.warns(DeprecationWarning, match="PiecewiseLinearController.controller"):
-        assert system.controller is system.law is result.law
     assert "PLSynthesisResult(method='SDP2', success=True" in repr(result)
     assert "[[" not in repr(result)

@@ -6,9 +6,10 @@ from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import (CostError, ModelError, OptionError, OutsideDomainError,
                          PiecewiseAffineSystem, PwaqrValueError, ShapeError, box, cell_from_geq)
-from pwaqr_drake.cells import bounding_box
-from pwaqr_drake.polyhedra import contains
-from pwaqr_drake.pwa import OUTSIDE
+from pwaqr_drake.model.cells import bounding_box
+from pwaqr_drake.model.polyhedra import contains
+from pwaqr_drake.model.pwa import OUTSIDE
+from pwaqr_drake.model.simulation import simulate_closed_loop
 from pwaqr_drake.systems import box_valkyrie, four_cell
 
 
@@ -59,7 +60,7 @@ def test_step_applies_the_mode_of_the_state():
 def test_simulate_records_states_inputs_modes_and_cost():
     pwa = four_cell.make_system()
     K = np.array([[0.1, -0.2]])
-    trajectory = pwa.simulate([1.0, -1.0], lambda x: K @ x, 5, four_cell.Q, four_cell.R)
+    trajectory = simulate_closed_loop(pwa, lambda x: K @ x, [1.0, -1.0], 5, four_cell.Q, four_cell.R)
     assert trajectory.states.shape == (6, 2) and trajectory.inputs.shape == (5, 1)
     x, expected_cost = np.array([1.0, -1.0]), 0.0
     for k in range(5):
@@ -71,7 +72,7 @@ def test_simulate_records_states_inputs_modes_and_cost():
         np.testing.assert_allclose(trajectory.states[k + 1], x, rtol=0, atol=1e-15)
     assert trajectory.cost == pytest.approx(expected_cost, rel=1e-14)
     with pytest.raises(ValueError, match="without Q and R"):
-        _ = pwa.simulate([1.0, -1.0], lambda x: K @ x, 2).cost
+        _ = simulate_closed_loop(pwa, lambda x: K @ x, [1.0, -1.0], 2).cost
 
 
 def test_outside_every_cell_and_outside_the_domain_raise():
@@ -214,9 +215,9 @@ def test_mode_lookup_refuses_bad_states():
 
 def test_trajectory_repr_is_short_and_equality_does_not_raise():
     pwa = four_cell.make_system()
-    run = pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50, four_cell.Q, four_cell.R)
+    run = simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, -1.0], 50, four_cell.Q, four_cell.R)
     assert repr(run).startswith("Trajectory(states=array(51, 2), inputs=array(50, 1)")
-    assert run == run and run != pwa.simulate([1.0, -1.0], lambda x: np.zeros(1), 50)
+    assert run == run and run != simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, -1.0], 50)
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
@@ -238,7 +239,7 @@ def test_non_finite_states_are_refused_in_bounded_and_unbounded_domains(x):
 
 
 def test_batched_lookup_in_blocks_equals_one_block(monkeypatch):
-    import pwaqr_drake.polyhedra as polyhedra
+    import pwaqr_drake.model.polyhedra as polyhedra
 
     pwa = four_cell.make_system()
     states = np.random.default_rng(3).normal(size=(25, 2))

@@ -8,7 +8,7 @@ from pydrake.geometry.optimization import HPolyhedron, VPolytope
 
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
                          synthesize_pl, synthesize_pwa)
-from pwaqr_drake.region import ConstraintRow, RegionConstraints, certified_region
+from pwaqr_drake.analysis.region import ConstraintRow, RegionConstraints, certified_region
 from pwaqr_drake.systems import bemporad_morari, four_cell, spring_wall
 
 #: Slack of the brute-force constraint checks (rounding of ``u = K x`` and ``x+``).
@@ -355,8 +355,8 @@ def gapped_line(a):
 def test_gaps_of_the_domain_bound_the_region():
     # x+ = x / 2 on gapped_line: from [0.4, 0.8] the successor lands in the gap, so with it
     # rho = V(0.4) = 0.16.
-    from pwaqr_drake.control import PiecewiseAffineControlLaw
-    from pwaqr_drake.region import region_from_parts
+    from pwaqr_drake.model.control import PiecewiseAffineControlLaw
+    from pwaqr_drake.analysis.region import region_from_parts
 
     pwa, gap = gapped_line(0.5)
     law = PiecewiseAffineControlLaw(pwa, [np.zeros((1, 1))] * 2)
@@ -372,7 +372,7 @@ def test_gaps_of_the_domain_bound_the_region():
 
 def test_bad_gaps_are_refused():
     from pwaqr_drake import ModelError, ShapeError
-    from pwaqr_drake.region import check_gaps
+    from pwaqr_drake.analysis.region import check_gaps
     from pwaqr_drake.systems import bemporad_morari
 
     pwa = bemporad_morari.make_system()

@@ -1,14 +1,14 @@
 """The one closed-loop simulator: exit policies, stopping tolerance, step validation, and the
-former simulators as its wrappers."""
+closed-loop runners built on it as its wrappers."""
 
 import numpy as np
 import pytest
 
 from pwaqr_drake import OptionError, OutsideDomainError, PiecewiseAffineSystem, ShapeError, box
-from pwaqr_drake.evaluation import run_closed_loop
-from pwaqr_drake.pwa import OUTSIDE
-from pwaqr_drake.simulation import simulate_closed_loop
-from pwaqr_drake.sweep import closed_loop_cost
+from pwaqr_drake.analysis.evaluation import run_closed_loop
+from pwaqr_drake.model.pwa import OUTSIDE
+from pwaqr_drake.model.simulation import simulate_closed_loop
+from pwaqr_drake.experiments.sweep import closed_loop_cost
 from pwaqr_drake.systems import four_cell
 
 
@@ -54,8 +54,6 @@ def test_stop_tolerance_ends_the_run_at_convergence():
 def test_bad_step_counts_raise(steps):
     pwa = four_cell.make_system()
     with pytest.raises(OptionError, match="steps must be a non-negative integer"):
-        pwa.simulate([1.0, 1.0], lambda x: np.zeros(1), steps)
-    with pytest.raises(OptionError, match="steps must be a non-negative integer"):
         simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, 1.0], steps)
 
 
@@ -69,10 +67,10 @@ def test_bad_policy_tolerance_and_outputs_raise():
         simulate_closed_loop(pwa, lambda x: np.zeros(2), [1.0, 1.0], 3)
     with pytest.raises(ShapeError, match="give both Q and R"):
         simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, 1.0], 3, Q=np.eye(2))
-    assert pwa.simulate([1.0, 1.0], lambda x: np.zeros(1), 0).states.shape == (1, 2)
+    assert simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, 1.0], 0).states.shape == (1, 2)
 
 
-def test_the_former_simulators_are_its_policies():
+def test_the_closed_loop_runners_are_its_policies():
     pwa = doubling()
     halve = lambda x: -1.5 * x
     runs = run_closed_loop(pwa, zero, [[3.0], [0.0]], 4, np.eye(1), np.eye(1))

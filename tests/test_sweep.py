@@ -5,8 +5,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from pwaqr_drake import MethodError, ShapeError, synthesize_pl
-from pwaqr_drake.sweep import closed_loop_cost, run_tasks, sweep
+from pwaqr_drake import MethodError, ShapeError, simulate_closed_loop, synthesize_pl
+from pwaqr_drake.experiments.sweep import closed_loop_cost, run_tasks, sweep
 from pwaqr_drake.systems import four_cell
 
 STATES = np.array([[-4.0, -5.0], [3.0, 2.0]])
@@ -31,7 +31,7 @@ def test_sweep_reproduces_the_paper_costs_at_minus4_minus5(serial):
 def test_sweep_costs_equal_an_independent_simulation(serial):
     pwa = four_cell.make_system()
     law = synthesize_pl(pwa, four_cell.Q, four_cell.R, method="SDP4", x0=STATES[1]).law
-    reference = pwa.simulate(STATES[1], law, 200, four_cell.Q, four_cell.R).cost
+    reference = simulate_closed_loop(pwa, law, STATES[1], 200, four_cell.Q, four_cell.R).cost
     assert serial.costs[1, serial.methods.index("SDP4")] == pytest.approx(reference, rel=1e-9)
     assert np.all(serial.costs <= serial.bounds * (1 + 1e-6))  # Lemma 2: cost <= bound
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from conftest import dare_gain
 
-from pwaqr_drake import MethodError, PiecewiseAffineSystem, ShapeError, cell_from_geq, synthesize_pl
+from pwaqr_drake import (MethodError, PiecewiseAffineSystem, ShapeError, cell_from_geq,
+                         simulate_closed_loop, synthesize_pl)
 from pwaqr_drake.systems import cartpole, four_cell
 
 X0S = [np.array([sx * 4.0, sy * 5.0]) for sx in (1, -1) for sy in (1, -1)]
@@ -27,7 +28,7 @@ def test_four_cell_costs_reproduce_the_paper(four_cell_results, method):
     pwa, results = four_cell_results
     result = results[method]
     assert result.success, result.message
-    trajectory = pwa.simulate(four_cell.PAPER_X0, result.law, 300, four_cell.Q, four_cell.R)
+    trajectory = simulate_closed_loop(pwa, result.law, four_cell.PAPER_X0, 300, four_cell.Q, four_cell.R)
     assert trajectory.cost == pytest.approx(four_cell.PAPER_COSTS[method], abs=2e-3)
     assert np.linalg.norm(trajectory.states[-1]) < 1e-12
 
@@ -46,13 +47,13 @@ def test_every_trajectory_cost_is_within_its_certified_bound(four_cell_results, 
     result = results[method]
     assert result.success, result.message
     for x0 in X0S:
-        cost = pwa.simulate(x0, result.law, 300, four_cell.Q, four_cell.R).cost
+        cost = simulate_closed_loop(pwa, result.law, x0, 300, four_cell.Q, four_cell.R).cost
         assert cost <= result.cost_bound(x0) * (1 + 1e-9)
 
 
 def test_sdp3_is_a_feasible_point_whose_cost_is_solver_dependent(four_cell_results):
     pwa, results = four_cell_results
-    cost = pwa.simulate(four_cell.PAPER_X0, results["SDP3"].law, 300,
+    cost = simulate_closed_loop(pwa, results["SDP3"].law, four_cell.PAPER_X0, 300,
                         four_cell.Q, four_cell.R).cost
     # The paper's 144.4355 is one interior point among many; any certified point is at
     # least as costly as the best certified design at x0 and within the SDP3 bound.
@@ -147,7 +148,7 @@ def test_per_mode_costs_are_certified():
     result = synthesize_pl(pwa, Q, R)
     assert result.success, result.message
     for x0 in X0S:
-        trajectory = pwa.simulate(x0, result.law, 300, Q, R)
+        trajectory = simulate_closed_loop(pwa, result.law, x0, 300, Q, R)
         assert trajectory.cost <= result.cost_bound(x0) * (1 + 1e-9)
 
 

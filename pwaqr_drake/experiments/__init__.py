@@ -14,7 +14,7 @@
 
 Each module has ``run(out_dir, quick) -> <Result>``; :mod:`pwaqr_drake.reproduce` turns the
 results into its report table and the scripts of ``benchmarks/`` write them as JSON
-(:func:`to_json`). The MPC baseline lives in :mod:`pwaqr_drake.mpc` and
+(:func:`to_json`). The MPC baseline lives in :mod:`pwaqr_drake.mpc.hybrid` and
 ``benchmarks/mpc_vs_sdp.py``.
 """
 

@@ -1,15 +1,15 @@
 """The baseline the paper's controllers are compared with: the LQR that ignores contact."""
 
 import numpy as np
-from pwaqr_drake.control import PiecewiseAffineControlLaw, lqr
-from pwaqr_drake.pwa import PiecewiseAffineSystem
+from ..model.control import PiecewiseAffineControlLaw, lqr
+from ..model.pwa import PiecewiseAffineSystem
 
 
 def free_mode_lqr(pwa: PiecewiseAffineSystem, Q: np.ndarray, R: np.ndarray,
                   mode: int = 0) -> PiecewiseAffineControlLaw:
     """The LQR gain of one mode (by default the free mode 0) applied in every cell.
 
-    The gain is :func:`pwaqr_drake.control.lqr` (Drake's LQR) of ``(A_mode, B_mode, Q, R)``,
+    The gain is :func:`pwaqr_drake.model.control.lqr` (Drake's LQR) of ``(A_mode, B_mode, Q, R)``,
     in the paper's sign convention ``u = K x``. It is the
     controller that knows only the free dynamics: the no-contact baseline of Sections V-A
     and V-C.

@@ -16,19 +16,16 @@ import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
-from pwaqr_drake.control import PiecewiseAffineControlLaw
-from pwaqr_drake.errors import MethodError, OutsideDomainError
-from pwaqr_drake.meshcat_tools import record_to_html
-from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
-from pwaqr_drake.systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS,
-                                                     NUM_PLANT_STATES, NUM_STATES,
-                                                     UNCOVERED_EVENTS, BoxValkyrieParameters,
-                                                     PlantState, PwaState, equilibrium,
-                                                     state_map)
-from pwaqr_drake.systems.box_valkyrie.meshcat import save_pose_sequence
-from pwaqr_drake.systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
-from pwaqr_drake.systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
-
+from ..drake.meshcat import record_to_html
+from ..errors import MethodError, OutsideDomainError
+from ..model.control import PiecewiseAffineControlLaw
+from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
+                                           NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
+                                           PlantState, PwaState, equilibrium, state_map)
+from ..systems.box_valkyrie.meshcat import save_pose_sequence
+from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
+from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from .baselines import free_mode_lqr
 from .serialize import write_json
 

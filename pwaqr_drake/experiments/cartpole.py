@@ -12,15 +12,14 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from pwaqr_drake import control
-from pwaqr_drake.drake_systems import ClosedLoop
-from pwaqr_drake.errors import MethodError, OutsideDomainError
-from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
-from pwaqr_drake.systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R,
-                                          TIME_STEP, UPRIGHT_STATE, build_nonlinear_closed_loop,
-                                          has_fallen, linearize_upright, make_system,
-                                          make_taylor_system, record_meshcat_html)
-
+from ..drake.systems import ClosedLoop
+from ..errors import MethodError, OutsideDomainError
+from ..model import control
+from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
+                                UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
+                                linearize_upright, make_system, make_taylor_system,
+                                record_meshcat_html)
 from .serialize import write_json
 
 #: Recovery test (:func:`recovery_region`): simulate this long (s) from rest ...

@@ -16,14 +16,13 @@ from types import ModuleType
 
 import numpy as np
 
-from pwaqr_drake.cells import automatic_slabs
-from pwaqr_drake.evaluation import ClosedLoopRuns, initial_states_in_domain, run_closed_loop
-from pwaqr_drake.fingerprint import check_result
-from pwaqr_drake.methods import get_method
-from pwaqr_drake.pwa import PiecewiseAffineSystem
-from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
-from pwaqr_drake.systems import pendulum_wall, spring_wall
-
+from ..analysis.evaluation import ClosedLoopRuns, initial_states_in_domain, run_closed_loop
+from ..model.cells import automatic_slabs
+from ..model.fingerprint import check_result
+from ..model.pwa import PiecewiseAffineSystem
+from ..synthesis.methods import get_method
+from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}

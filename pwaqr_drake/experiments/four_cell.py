@@ -6,9 +6,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pwaqr_drake.methods import get_method
-from pwaqr_drake.synthesis import synthesize_pl
-from pwaqr_drake.systems import four_cell as system
+from ..model.simulation import simulate_closed_loop
+from ..synthesis.methods import get_method
+from ..synthesis.pl import synthesize_pl
+from ..systems import four_cell as system
 
 #: The methods of Section V-B.
 METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
@@ -60,7 +61,7 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
                            x0=x0 if get_method(method).needs_x0 else None)
     if not result.success:
         return MethodRun(method, False, result.message, None, None, result.gamma)
-    trajectory = pwa.simulate(x0, result.law, STEPS, system.Q, system.R)
+    trajectory = simulate_closed_loop(pwa, result.law, x0, STEPS, system.Q, system.R)
     return MethodRun(method, True, result.message, float(trajectory.cost),
                      float(result.cost_bound(x0)), result.gamma, trajectory.states)
 

@@ -22,7 +22,7 @@ directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both 
 
 The certified envelope of a controller in a direction is the largest speed ``v`` with the
 push state ``v d`` (CoM velocity along ``d``, everything else at equilibrium) in its
-certified region (:meth:`~pwaqr_drake.region.CertifiedRegion.largest_scaling`).
+certified region (:meth:`~pwaqr_drake.analysis.region.CertifiedRegion.largest_scaling`).
 """
 
 from dataclasses import dataclass, field, replace
@@ -31,17 +31,15 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from pwaqr_drake.control import PiecewiseAffineControlLaw
-from pwaqr_drake.errors import ModelError
-from pwaqr_drake.pwa import PiecewiseAffineSystem
-from pwaqr_drake.region import certified_region
-from pwaqr_drake.synthesis import PLSynthesisResult, synthesize_pl
-from pwaqr_drake.systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
-                                                     BoxValkyrieParameters, state_names)
-from pwaqr_drake.systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps,
-                                                    cost_matrices, make_system,
-                                                    penetration_slabs)
-
+from ..analysis.region import certified_region
+from ..errors import ModelError
+from ..model.control import PiecewiseAffineControlLaw
+from ..model.pwa import PiecewiseAffineSystem
+from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
+                                           BoxValkyrieParameters, state_names)
+from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices, make_system,
+                                          penetration_slabs)
 from .box_valkyrie import PushRun, largest_recovered, simulate_push, synthesize
 from .serialize import write_json
 
@@ -255,7 +253,7 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
 
 def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
     """Today's SDP2* (no constraints in its synthesis) and its certified envelope: the
-    region of :func:`~pwaqr_drake.region.certified_region` under the domain's rows."""
+    region of :func:`~pwaqr_drake.analysis.region.certified_region` under the domain's rows."""
     result = synthesize(params)
     if not result.success:
         return CertifiedEnvelope("SDP2*", "foot shear", 0.0, tuple(angles),

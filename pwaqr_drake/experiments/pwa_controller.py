@@ -4,7 +4,7 @@ On each contact-wall system three certified controllers are compared on the same
 initial states (uniform in 0.6 x the domain box):
 
 * ``SDP2*``: the PL controller of (23) on (19)/(20), the start of the alternation;
-* ``PL-BMI``: :func:`pwaqr_drake.bmi.synthesize_pwa` with ``affine=False``
+* ``PL-BMI``: :func:`pwaqr_drake.synthesis.pwa_bmi.synthesize_pwa` with ``affine=False``
   (``q = r = b = 0``): the same P-space cell terms and objective, a PL controller;
 * ``PWA``: the full alternation (``u = K_i x + b_i``, ``V = x'P x + 2 q'x + r``).
 
@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pwaqr_drake.bmi import IterationRecord, PWASynthesisResult, synthesize_pwa
-from pwaqr_drake.evaluation import initial_states_in_domain, run_closed_loop
-from pwaqr_drake.synthesis import synthesize_pl
-
+from ..analysis.evaluation import initial_states_in_domain, run_closed_loop
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.pwa_bmi import IterationRecord, PWASynthesisResult, synthesize_pwa
 from .contact_walls import SYSTEMS
 
 #: Initial states per system, their box (a fraction of the domain's) and seed.

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pwaqr_drake.experiments.serialize import write_json
-from pwaqr_drake.synthesis import synthesize_pl
-from pwaqr_drake.testing import certifiable_family
+from ..synthesis.pl import synthesize_pl
+from ..testing import certifiable_family
+from .serialize import write_json
 
 #: ``(modes, states, inputs)``: the cases of issue 11's table, then an ``n`` sweep.
 FULL_CASES = ((2, 8, 2), (4, 8, 2), (8, 8, 2), (2, 16, 4), (4, 12, 4), (4, 16, 4),

@@ -31,7 +31,6 @@ there are two such directions, which no single-slab S-procedure condition (20) c
 only through its penetration (x) and its tangential displacement ``dz`` (the friction force).
 """
 
-from .._deprecation import moved
 from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_INPUTS,
                      NUM_PLANT_STATES,
                      NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters, LimbVelocities,
@@ -55,10 +54,3 @@ __all__ = [
     "plant_state", "plant_state_names", "plant_step", "save_pose_sequence", "state_map",
     "state_names", "to_pwa_state",
 ]
-
-_EXPERIMENT = "pwaqr_drake.experiments.box_valkyrie"
-#: The push-recovery experiment moved to pwaqr_drake.experiments.box_valkyrie.
-__getattr__ = moved(__name__, {name: _EXPERIMENT for name in (
-    "RECOVERY_STEPS", "SETTLE_POSITION", "SETTLE_SPEED", "POSE_STAMPS", "synthesize",
-    "no_contact_lqr", "simulate_push", "push_sweep", "largest_recovered", "shown_push",
-    "reproduce", "record_push")} | {"reproduce": f"{_EXPERIMENT}:run"})

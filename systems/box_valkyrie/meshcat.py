@@ -17,7 +17,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from pwaqr_drake.errors import OptionError
-from pwaqr_drake.meshcat_tools import (add_arrow, add_segment, draw_arrow, draw_segment,
+from pwaqr_drake.drake.meshcat import (add_arrow, add_segment, draw_arrow, draw_segment,
                                        frame_xz_view)
 from pwaqr_drake.validation import as_array, integer
 

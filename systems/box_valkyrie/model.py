@@ -9,7 +9,7 @@ import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import PiecewiseAffineSystem
-from pwaqr_drake.cells import Slab, automatic_slabs
+from pwaqr_drake.model.cells import Slab, automatic_slabs
 
 from .layout import (COM, FEET, FOOT, HAND_X, HANDS, INPUT, MODE_CONTACTS, NUM_INPUTS,
                      NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters)
@@ -152,7 +152,7 @@ def cone_gaps(params: BoxValkyrieParameters) -> list[tuple[np.ndarray, np.ndarra
     """The parts of the domain in no cell: a hand at or past its wall outside its friction
     cone, ``penetration >= 0`` and ``dz >= mu penetration`` (or ``-dz >= ...``), four
     polyhedra ``(H, h)`` (``{H x <= h}``, domain rows not repeated). The plant slides there;
-    :func:`pwaqr_drake.region.certified_region` takes them as ``gaps``."""
+    :func:`pwaqr_drake.analysis.region.certified_region` takes them as ``gaps``."""
     gaps = []
     for hand in HANDS:
         a, b = _penetration_row(params, hand)
@@ -188,9 +188,9 @@ def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]
     facet of :func:`cell_inequalities` (for mode 3, the left hand's), bounded by the domain.
 
     One slab containing the cell is a valid bound by itself, and each further slab adds an
-    LMI per pair that must hold too (:mod:`pwaqr_drake.cells`). The penetration slab involves
+    LMI per pair that must hold too (:mod:`pwaqr_drake.model.cells`). The penetration slab involves
     only x-axis states, so the synthesis splits into an x and a z problem
-    (:func:`pwaqr_drake.synthesis.decoupled_groups`); the friction-facet slabs would couple
+    (:func:`pwaqr_drake.synthesis.pl.decoupled_groups`); the friction-facet slabs would couple
     them.
     """
     z_states = [COM[1], VEL[1], FOOT["lfoot"][1], FOOT["rfoot"][1], SHEAR["lhand"],

@@ -12,8 +12,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput, VectorLogSink
 
 from pwaqr_drake import ShapeError
-from pwaqr_drake.control import PiecewiseAffineControlLaw
-from pwaqr_drake.drake_systems import ClosedLoop, PiecewiseLinearController, build_closed_loop
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
+from pwaqr_drake.drake.systems import ClosedLoop, PiecewiseLinearController, build_closed_loop
 
 from .layout import (EVENT_NAMES, HANDS, INPUT, LIMBS, NUM_INPUTS, NUM_PLANT_STATES,
                      PLANT_COM, PLANT_VEL, POINTS, BoxValkyrieParameters, equilibrium,
@@ -187,7 +187,7 @@ def build_push_recovery(law: PiecewiseAffineControlLaw,
 
     The law acts on the PWA state, an affine function of the plant state
     (:func:`~.layout.state_map`), computed by an ``AffineSystem`` between the plant and the
-    :class:`~pwaqr_drake.drake_systems.PiecewiseLinearController`.
+    :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController`.
 
     Returns
     -------

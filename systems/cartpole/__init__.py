@@ -10,7 +10,6 @@
 The recovery-region experiment is :mod:`pwaqr_drake.experiments.cartpole`.
 """
 
-from .._deprecation import moved
 from .model import (CART_MASS, GRAVITY, PAPER_A, PAPER_B, PAPER_K, POLE_LENGTH, POLE_MASS, Q, R,
                     TAYLOR_MODES_PER_SIDE, TAYLOR_SPACING, angle_cell, linearize_upright,
                     make_system, make_taylor_system)
@@ -26,10 +25,3 @@ __all__ = [
     "build_nonlinear_closed_loop", "has_fallen", "linearize_upright", "make_plant",
     "make_system", "make_taylor_system", "record_meshcat_html", "upright_operating_point",
 ]
-
-_EXPERIMENT = "pwaqr_drake.experiments.cartpole"
-#: The recovery experiment moved to pwaqr_drake.experiments.cartpole.
-__getattr__ = moved(__name__, {name: _EXPERIMENT for name in (
-    "RECOVERY_DURATION", "RECOVERY_TOLERANCE", "CONVERGENCE_STATES", "MESHCAT_STATE",
-    "RecoveryRegion", "recovery_region", "recovery_grid", "synthesize_lqr",
-    "synthesize_taylor")} | {"reproduce": f"{_EXPERIMENT}:run"})

@@ -8,7 +8,7 @@ The cart (a 0.24 m box centred on the slider joint) runs along the rail at z = 0
 from pydrake.geometry import Box, Rgba
 from pydrake.math import RigidTransform
 
-from pwaqr_drake.meshcat_tools import frame_xz_view
+from pwaqr_drake.drake.meshcat import frame_xz_view
 
 #: The rail's extent along x and the framed heights ``(xmin, xmax, zmin, zmax)`` (m).
 VIEW_BOX = (-2.0, 2.0, -0.7, 0.7)

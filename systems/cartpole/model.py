@@ -11,10 +11,10 @@ from pydrake.geometry.optimization import HPolyhedron
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.primitives import Linearize
 
-from pwaqr_drake.drake_systems import OperatingPoint
+from pwaqr_drake.drake.systems import OperatingPoint
 from pwaqr_drake.errors import ModelError
-from pwaqr_drake.pwa import PiecewiseAffineSystem
-from pwaqr_drake.taylor import taylor_pwa
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+from pwaqr_drake.drake.taylor import taylor_pwa
 from pwaqr_drake.validation import integer, real
 
 from .plant import (TIME_STEP, UPRIGHT_INPUT, UPRIGHT_STATE, make_plant,

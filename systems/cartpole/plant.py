@@ -16,10 +16,10 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from pwaqr_drake.control import PiecewiseAffineControlLaw
-from pwaqr_drake.drake_systems import (ClosedLoop, OperatingPoint, PiecewiseLinearController,
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
+from pwaqr_drake.drake.systems import (ClosedLoop, OperatingPoint, PiecewiseLinearController,
                                        build_closed_loop)
-from pwaqr_drake.meshcat_tools import record_to_html
+from pwaqr_drake.drake.meshcat import record_to_html
 
 from .meshcat import add_track_scene
 
@@ -54,7 +54,7 @@ def add_plant(builder: DiagramBuilder):
 
 
 def upright_operating_point() -> OperatingPoint:
-    """The upright equilibrium as an :class:`~pwaqr_drake.drake_systems.OperatingPoint`."""
+    """The upright equilibrium as an :class:`~pwaqr_drake.drake.systems.OperatingPoint`."""
     return OperatingPoint(UPRIGHT_STATE, UPRIGHT_INPUT)
 
 
@@ -70,7 +70,7 @@ def build_nonlinear_closed_loop(law: PiecewiseAffineControlLaw,
     time_step : float
         Zero-order-hold period.
     input_limits : (lower, upper), optional
-        Force saturation (see :class:`~pwaqr_drake.drake_systems.PiecewiseLinearController`).
+        Force saturation (see :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController`).
     meshcat : Meshcat, optional
         Add a ``MeshcatVisualizer`` on it.
     """
@@ -97,7 +97,7 @@ def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path,
     x0 : array_like, shape (4,)
         Initial plant state (``theta = pi`` upright).
     path : str or Path
-        The standalone HTML file to write (:func:`~pwaqr_drake.meshcat_tools.record_to_html`).
+        The standalone HTML file to write (:func:`~pwaqr_drake.drake.meshcat.record_to_html`).
     duration : float
         Simulated seconds.
     meshcat : Meshcat, optional

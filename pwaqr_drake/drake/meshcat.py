@@ -1,0 +1,165 @@
+"""Meshcat helpers: recordings as standalone HTML, a camera that frames a planar scene, and
+segments and arrows that follow a state.
+
+Meshcat keeps a recording as a ``MeshcatAnimation`` of the transforms and properties set while
+recording. ``PublishRecording`` sends it to the viewer and ``StaticHtml`` serializes the whole
+scene, the animation included, into one self-contained HTML page (the viewer inlined), which
+plays offline in a browser.
+
+A recording holds transforms and properties only, not geometry: a shape that moves with the
+state is created once with unit size and then posed and scaled every frame. A segment is a
+unit cylinder along its z axis (:func:`segment_pose`); an arrow is a shaft cylinder and a
+cone head (:func:`add_arrow`, :func:`draw_arrow`).
+"""
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Cylinder, Meshcat, MeshcatCone
+from pydrake.math import RigidTransform, RotationMatrix
+
+from ..validation import as_array, real
+
+#: The vertical field of view (degrees) of :func:`frame_xz_view`'s camera: narrow, so that
+#: the perspective barely distorts a planar scene.
+VIEW_FOV = 20.0
+
+
+def record_to_html(meshcat, run, path, frames_per_second=64.0):
+    """Record what ``run()`` draws on ``meshcat`` and write the recording as standalone HTML.
+
+    Parameters
+    ----------
+    meshcat : pydrake.geometry.Meshcat
+    run : callable
+        Draws the scene with time stamps, e.g. advances a Simulator of a Diagram that holds a
+        ``MeshcatVisualizer`` of ``meshcat`` (the visualizer stamps its frames with the
+        simulation time while ``meshcat`` records).
+    path : str or Path
+        The HTML file to write; missing parent directories are created.
+    frames_per_second : float
+        Frame rate of the recording.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    meshcat.DeleteRecording()
+    meshcat.StartRecording(frames_per_second=frames_per_second,
+                           set_visualizations_while_recording=False)
+    run()
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
+    return path
+
+
+def frame_xz_view(meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
+                  min_aspect: float = 4.0 / 3.0) -> None:
+    """Point Meshcat's camera along +y at the rectangle ``[xmin, xmax] x [zmin, zmax]`` of the
+    x-z plane, centred in the view, and hide the background, grid and axes.
+
+    Meshcat's 2-D mode (``Set2dRenderMode``) is an orthographic camera whose left edge stays
+    put when the viewer's window is resized, so in a window wider than the box the scene sits
+    on the left. A perspective camera keeps its target in the centre for any window; with a
+    narrow field of view (:data:`VIEW_FOV`) it looks nearly orthographic.
+
+    Parameters
+    ----------
+    meshcat : pydrake.geometry.Meshcat
+    xmin, xmax, zmin, zmax : float
+        The rectangle to show (m).
+    min_aspect : float
+        The narrowest window (width / height) in which the whole width still shows.
+
+    Raises
+    ------
+    OptionError
+        A bound is not a finite number, ``xmax <= xmin``, ``zmax <= zmin`` or
+        ``min_aspect <= 0``.
+    """
+    xmin, zmin = real(xmin, "xmin"), real(zmin, "zmin")
+    xmax = real(xmax, "xmax", lower=xmin, strict=True)
+    zmax = real(zmax, "zmax", lower=zmin, strict=True)
+    min_aspect = real(min_aspect, "min_aspect", lower=0.0, strict=True)
+    height = max(zmax - zmin, (xmax - xmin) / min_aspect)
+    distance = 0.5 * height / np.tan(np.radians(0.5 * VIEW_FOV))
+    centre = np.array([0.5 * (xmin + xmax), 0.0, 0.5 * (zmin + zmax)])
+    meshcat.SetCamera(Meshcat.PerspectiveCamera(fov=VIEW_FOV, near=0.1 * distance,
+                                                far=10.0 * distance))
+    meshcat.SetCameraPose(centre - [0.0, distance, 0.0], centre)
+    for path in ("/Background", "/Grid", "/Axes"):
+        meshcat.SetProperty(path, "visible", False)
+
+
+def segment_pose(start: np.ndarray, end: np.ndarray) -> tuple[RigidTransform, float]:
+    """The pose and length that turn a unit cylinder along z, centred at its origin, into the
+    segment from ``start`` to ``end`` (3-vectors): its z axis along the segment, its origin at
+    the midpoint. A zero-length segment gets the identity rotation.
+
+    Raises
+    ------
+    ShapeError, ModelError
+        ``start`` or ``end`` is not a finite 3-vector.
+    """
+    start, end = as_array(start, (3,), "segment start"), as_array(end, (3,), "segment end")
+    length = float(np.linalg.norm(end - start))
+    rotation = (RotationMatrix.MakeFromOneVector((end - start) / length, 2) if length > 0
+                else RotationMatrix())
+    return RigidTransform(rotation, 0.5 * (start + end)), length
+
+
+def _stamp(time):
+    # The keyword that puts a frame in Meshcat's recording at ``time`` (none: set now).
+    return {} if time is None else {"time_in_recording": real(time, "time", lower=0.0)}
+
+
+def add_segment(meshcat, path: str, radius: float, rgba) -> None:
+    """A unit-length cylinder of ``radius`` (> 0) at ``path`` for :func:`draw_segment` to
+    pose."""
+    meshcat.SetObject(path, Cylinder(real(radius, "radius", lower=0.0, strict=True), 1.0), rgba)
+
+
+def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> None:
+    """Pose the unit cylinder of :func:`add_segment` from ``start`` to ``end`` (at recording
+    ``time`` >= 0)."""
+    stamp = _stamp(time)
+    pose, length = segment_pose(start, end)
+    meshcat.SetTransform(path, pose, **stamp)
+    # A zero scale makes a singular matrix in three.js; a micrometre stands for zero.
+    meshcat.SetProperty(path, "scale", [1.0, 1.0, max(length, 1e-6)], **stamp)
+
+
+def add_arrow(meshcat, path: str, radius: float, head_length: float, rgba) -> None:
+    """An arrow at ``path`` (a shaft and a cone head of ``head_length`` and twice the shaft's
+    ``radius``, both > 0) for :func:`draw_arrow` to pose."""
+    add_segment(meshcat, f"{path}/shaft", radius, rgba)
+    head_length = real(head_length, "head_length", lower=0.0, strict=True)
+    meshcat.SetObject(f"{path}/head", MeshcatCone(head_length, 2 * radius, 2 * radius), rgba)
+
+
+def draw_arrow(meshcat, path: str, start, vector, head_length: float,
+               time: float | None = None) -> None:
+    """Pose the arrow of :func:`add_arrow` from ``start`` along ``vector`` (3-vectors; the
+    arrow's length is ``|vector|``), at recording ``time``; a zero vector hides it.
+
+    ``head_length`` is the one given to :func:`add_arrow`: an arrow shorter than twice it
+    gets a head scaled down to half its length."""
+    stamp = _stamp(time)
+    start, vector = as_array(start, (3,), "arrow start"), as_array(vector, (3,), "arrow vector")
+    head_length = real(head_length, "head_length", lower=0.0, strict=True)
+    length = float(np.linalg.norm(vector))
+    meshcat.SetProperty(path, "visible", length > 0, **stamp)
+    if length == 0:
+        return
+    direction = vector / length
+    head = min(head_length, 0.5 * length)
+    tip = start + vector
+    draw_segment(meshcat, f"{path}/shaft", start, tip - head * direction, time)
+    # The cone's point is at its origin and it opens along +z: point +z back along the arrow.
+    meshcat.SetTransform(f"{path}/head", RigidTransform(
+        RotationMatrix.MakeFromOneVector(-direction, 2), tip), **stamp)
+    meshcat.SetProperty(f"{path}/head", "scale", [head / head_length] * 3, **stamp)

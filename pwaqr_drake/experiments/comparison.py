@@ -1,0 +1,541 @@
+"""Side by side: the PL and PWA laws, certified short-horizon MPC and MIQP MPC.
+
+For each :class:`ComparisonSystem`, :func:`compare` runs every controller in closed loop from
+each initial state and records the closed-loop cost (12) (summed until ``|x| <= tol |x0|``)
+and the online seconds per control step. The reference is MIQP MPC at
+:data:`REFERENCE_HORIZON`; each method's ``cost_ratio`` is the median over the states of its
+cost over the reference's. Used by ``benchmarks/mpc_vs_sdp.py`` and ``pwaqr-drake reproduce``.
+
+MIQP MPC gets the DARE cost of the origin's mode as terminal cost and, where the system has
+input bounds, the maximal invariant set of that LQR as terminal set (then its cost is a
+Lyapunov function too); on the 4-cell system, whose certified V holds on the whole plane,
+it keeps the state box of the paper's comparison and no terminal cost.
+
+:func:`box_valkyrie_push_recovery` runs the same controllers through the box Valkyrie's push
+experiment on its contact plant (``systems/box_valkyrie.py``), through
+:class:`MPCControlLaw`, an adapter that gives an MPC the interface of a control law.
+"""
+
+import importlib.util
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MethodError, OutsideDomainError
+from ..model.control import PiecewiseAffineControlLaw, lqr
+from ..mpc.certified import CertifiedMPC, check_decrease, lqr_terminal
+from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.pwa_bmi import synthesize_pwa
+
+#: The MIQP horizon whose closed-loop cost is the reference of the ratios.
+REFERENCE_HORIZON = 10
+
+
+@dataclass(frozen=True)
+class ComparisonSystem:
+    """One system of the comparison.
+
+    Attributes
+    ----------
+    name : str
+    make : callable
+        ``make() -> PiecewiseAffineSystem``.
+    Q, R : ndarray
+    input_bounds, state_bounds : (lower, upper) or None
+    pl_method : str
+        ``"SDP2"`` or ``"SDP2*"`` (affine modes).
+    states : ndarray, shape (k, n)
+        Initial states.
+    terminal : {"dare", "none"}
+        The MIQP terminal cost (module docstring).
+    """
+
+    name: str
+    make: object
+    Q: np.ndarray
+    R: np.ndarray
+    input_bounds: tuple | None
+    state_bounds: tuple | None
+    pl_method: str
+    states: np.ndarray
+    terminal: str = "dare"
+
+
+@dataclass(frozen=True)
+class MethodRecord:
+    """Closed-loop cost and online time of one controller on one system.
+
+    Attributes
+    ----------
+    system, method : str
+    horizon : int or None
+    costs : tuple of float
+        Per initial state; NaN where the loop failed (infeasible MPC, left the domain, not
+        converged).
+    median_step_time, max_step_time : float
+        Over all closed-loop steps of all states (seconds).
+    cost_ratio : float
+        Median over the states of cost / the reference MIQP's cost (NaN without pairs).
+    failures : int
+    proven_fraction : float or None
+        MIQP: the fraction of steps whose plan the solver proved optimal.
+    solver : str or None
+    """
+
+    system: str
+    method: str
+    horizon: int | None
+    costs: tuple
+    median_step_time: float
+    max_step_time: float
+    cost_ratio: float
+    failures: int
+    proven_fraction: float | None
+    solver: str | None
+
+
+def _dare(pwa, Q, R):
+    i = pwa.origin_modes[0]
+    return lqr(pwa.A[i], pwa.B[i], Q, R).P
+
+
+def miqp(system, horizon, solver):
+    """The :class:`HybridMPC` of ``system`` (module docstring for its terminal ingredients)."""
+    pwa = system.make()
+    terminal_cost = terminal_set = None
+    if system.terminal == "dare":
+        terminal_cost = _dare(pwa, system.Q, system.R)
+        if system.input_bounds is not None:
+            terminal_set = lqr_terminal(pwa, system.Q, system.R, system.input_bounds).region
+    return HybridMPC(pwa, horizon, system.Q, system.R, terminal_cost=terminal_cost,
+                     terminal_set=terminal_set, input_bounds=system.input_bounds,
+                     state_bounds=system.state_bounds, solver=solver)
+
+
+def best_solver(system, horizon):
+    """Gurobi when ``gurobipy`` is installed and its licence takes the model, else SCIP when
+    installed, else Drake's branch and bound."""
+    if importlib.util.find_spec("gurobipy"):
+        try:
+            mpc = miqp(system, horizon, "gurobi")
+            mpc.solve(system.states[0])
+            return "gurobi"
+        except (MethodError, OutsideDomainError):
+            pass
+    return "scip" if importlib.util.find_spec("pyscipopt") else "bnb"
+
+
+def timed_closed_loop(pwa, control, x0, Q, R, max_steps, tol):
+    """Run ``u = control(x)`` from ``x0``; return ``(cost or NaN, step seconds, proven)``.
+
+    ``control`` returns ``(u, proven)``. The run fails (NaN) when the controller raises
+    :class:`MPCSolveError`, the state leaves the domain, or ``max_steps`` pass first.
+    """
+    Qs, Rs = pwa.per_mode_costs(Q, R)
+    x = np.asarray(x0, dtype=float)
+    threshold = tol * max(1.0, float(np.linalg.norm(x)))
+    cost, times, proven = 0.0, [], []
+    for _ in range(max_steps):
+        if np.linalg.norm(x) <= threshold:
+            return cost, times, proven
+        try:
+            i = pwa.mode_of(x)
+            start = time.perf_counter()
+            u, optimal = control(x)
+            times.append(time.perf_counter() - start)
+        except (MPCSolveError, OutsideDomainError):
+            return np.nan, times, proven
+        proven.append(optimal)
+        cost += float(x @ Qs[i] @ x + u @ Rs[i] @ u)
+        x = pwa.step(x, u)
+    return np.nan, times, proven
+
+
+def _law(law):
+    return lambda x: (law(x), True)
+
+
+def _receding_solve(mpc):
+    """``x -> solution`` of one receding-horizon step; raises MPCSolveError without a plan."""
+    solve = mpc.solve_receding if isinstance(mpc, HybridMPC) else mpc.solve
+
+    def step(x):
+        solution = solve(x)
+        if not solution.success:
+            raise MPCSolveError(solution.status)
+        return solution
+    return step
+
+
+def _receding(mpc):
+    step = _receding_solve(mpc)
+
+    def control(x):
+        solution = step(x)
+        return solution.inputs[0], bool(getattr(solution, "optimal", True))
+    return control
+
+
+def controllers(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3)):
+    """``[(method, horizon, control, solver, certified MPC or None)]`` for :func:`compare`."""
+    pwa = system.make()
+    pl = synthesize_pl(pwa, system.Q, system.R, method=system.pl_method)
+    pwa_law = synthesize_pwa(pwa, system.Q, system.R)
+    entries = [(system.pl_method + " law", None, _law(pl.law) if pl.success else None,
+                None, None),
+               ("PWA law", None, _law(pwa_law.law) if pwa_law.success else None, None,
+                None)]
+    certified = [r for r in (pl, pwa_law) if r.success]
+    local = None
+    if system.input_bounds is not None and not np.any(pwa.c[pwa.origin_modes[0]]):
+        local = lqr_terminal(pwa, system.Q, system.R, system.input_bounds)
+    for horizon in certified_horizons:
+        mpc = CertifiedMPC(pwa, certified, horizon, system.Q, system.R,
+                           input_bounds=system.input_bounds, local_terminal=local)
+        entries.append(("certified MPC", horizon, _receding(mpc), None, mpc))
+    for horizon in miqp_horizons:
+        solver = best_solver(system, horizon)
+        entries.append(("MIQP MPC", horizon, None, solver, horizon))
+    return entries
+
+
+def compare(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3), max_steps=200,
+            tol=1e-3, progress=None):
+    """Closed-loop cost and online time of every controller (module docstring).
+
+    Returns
+    -------
+    records : tuple of MethodRecord
+    checks : dict
+        ``{horizon: DecreaseCheck}`` of certified MPC on the initial states and their
+        closed-loop successors.
+    """
+    pwa = system.make()
+    rows, checks = [], {}
+    for method, horizon, control, solver, extra in controllers(system, miqp_horizons,
+                                                               certified_horizons):
+        costs, times, proven = [], [], []
+        for x0 in system.states:
+            if method == "MIQP MPC":
+                control = _receding(miqp(system, horizon, solver))
+            if control is None:
+                costs.append(np.nan)
+                continue
+            cost, step_times, step_proven = timed_closed_loop(pwa, control, x0, system.Q,
+                                                              system.R, max_steps, tol)
+            costs.append(cost)
+            times += step_times
+            proven += step_proven
+            if progress:
+                progress(f"{system.name} {method} N={horizon} x0={np.round(x0, 3)}: {cost:.4g}")
+        if method == "certified MPC":
+            checks[horizon] = check_decrease(extra, system.states)
+        rows.append((method, horizon, costs, times, proven, solver))
+    reference = next((np.array(r[2]) for r in rows
+                      if r[0] == "MIQP MPC" and r[1] == REFERENCE_HORIZON), None)
+    records = []
+    for method, horizon, costs, times, proven, solver in rows:
+        costs = np.array(costs, dtype=float)
+        ratio = np.nan
+        if reference is not None:
+            pairs = costs / reference
+            pairs = pairs[np.isfinite(pairs)]
+            ratio = float(np.median(pairs)) if len(pairs) else np.nan
+        records.append(MethodRecord(
+            system=system.name, method=method, horizon=horizon, costs=tuple(costs.tolist()),
+            median_step_time=float(np.median(times)) if times else np.nan,
+            max_step_time=float(np.max(times)) if times else np.nan, cost_ratio=ratio,
+            failures=int(np.sum(~np.isfinite(costs))),
+            proven_fraction=float(np.mean(proven)) if method == "MIQP MPC" and proven else None,
+            solver=solver))
+    return tuple(records), checks
+
+
+def benchmark_systems(quick):
+    """The systems of the comparison: the 4-cell system (the paper's state box, its grid of
+    initial states) and the two wall systems (``|u| <= 30``, seeded states in 60 % of the
+    domain box); two initial states each when ``quick``."""
+    from ..analysis.evaluation import initial_states_in_domain
+    from ..systems import four_cell, pendulum_wall, spring_wall
+
+    axis = np.linspace(-5.0, 5.0, 4)
+    grid = np.array([[a, b] for a in axis for b in axis])
+    systems = [ComparisonSystem(
+        name="four_cell", make=four_cell.make_system, Q=four_cell.Q, R=four_cell.R,
+        input_bounds=([-20.0], [20.0]), state_bounds=([-10.0, -10.0], [10.0, 10.0]),
+        pl_method="SDP2", terminal="none",
+        states=np.array([[-4.0, -5.0], [3.0, 2.0]]) if quick else grid[::2])]
+    for name, module in (("pendulum_wall", pendulum_wall), ("spring_wall", spring_wall)):
+        systems.append(ComparisonSystem(
+            name=name, make=module.make_system, Q=module.Q, R=module.R,
+            input_bounds=([-30.0], [30.0]), state_bounds=None, pl_method="SDP2*",
+            states=initial_states_in_domain(module.make_system(), 0.6, 2 if quick else 6,
+                                            seed=7)))
+    return systems
+
+
+@dataclass(frozen=True)
+class BackendRecord:
+    """Single MIQP solves of one back end on one system's problem.
+
+    Attributes
+    ----------
+    system : str
+    horizon : int
+    solver : str
+    seconds, optimal, feasible, statuses, costs : tuple
+        Per initial state (cost NaN without a plan).
+    error : str
+        Why the back end refused the problem ("" if it did not).
+    """
+
+    system: str
+    horizon: int
+    solver: str
+    seconds: tuple
+    optimal: tuple
+    feasible: tuple
+    statuses: tuple
+    costs: tuple
+    error: str
+
+
+def backend_times(system, horizons, states):
+    """Time to proven optimality of every installed back end on the MIQP of ``system``
+    (:func:`miqp`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
+    set) from each of ``states``, one cold solve each."""
+    solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
+                                          ("bnb", None))
+               if package is None or importlib.util.find_spec(package)]
+    records = []
+    for horizon in horizons:
+        for solver in solvers:
+            try:
+                mpc = miqp(system, horizon, solver)
+                solutions = [mpc.solve(x) for x in states]
+            except MethodError as error:
+                records.append(BackendRecord(system.name, horizon, solver, (), (), (), (), (),
+                                             str(error)))
+                continue
+            records.append(BackendRecord(
+                system=system.name, horizon=horizon, solver=solver,
+                seconds=tuple(s.solve_time for s in solutions),
+                optimal=tuple(s.optimal for s in solutions),
+                feasible=tuple(s.success for s in solutions),
+                statuses=tuple(str(s.status) for s in solutions),
+                costs=tuple(float(s.cost) for s in solutions), error=""))
+    return tuple(records)
+
+
+class MPCControlLaw(PiecewiseAffineControlLaw):
+    """An MPC (:class:`HybridMPC` or :class:`CertifiedMPC`) where a
+    :class:`PiecewiseAffineControlLaw` is expected (e.g. by
+    :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController` in an experiment).
+
+    Calling it solves the MPC problem from ``x`` (in receding horizon) and records the
+    seconds of each solve in :attr:`step_times`, whether it was proven optimal in
+    :attr:`proven` and (certified MPC) whether its shifted plan is feasible in
+    :attr:`shift_feasible`. An infeasible or failed solve raises
+    :class:`OutsideDomainError`: like a state outside every cell for a PWA law, there is no
+    control there, and the experiments end the run as not recovered.
+    """
+
+    def __init__(self, mpc):
+        pwa = mpc.pwa
+        super().__init__(pwa, [np.zeros((pwa.num_inputs, pwa.num_states))] * pwa.num_modes)
+        self.mpc = mpc
+        self.step_times, self.proven, self.shift_feasible = [], [], []
+        self._step = _receding_solve(mpc)
+
+    def __call__(self, x):
+        start = time.perf_counter()
+        try:
+            solution = self._step(np.asarray(x, dtype=float))
+        except MPCSolveError as error:
+            raise OutsideDomainError(f"the MPC has no plan from x = {x}: {error}") from error
+        finally:
+            self.step_times.append(time.perf_counter() - start)
+        self.proven.append(bool(getattr(solution, "optimal", True)))
+        self.shift_feasible.append(bool(getattr(solution, "shift_feasible", True)))
+        return solution.inputs[0]
+
+
+@dataclass(frozen=True)
+class PushRecord:
+    """Push recovery of one controller on the box Valkyrie's contact plant.
+
+    Attributes
+    ----------
+    controller : str
+    horizon : int or None
+    pushes : tuple of float
+        Initial CoM x-velocities [m/s].
+    recovered : tuple of bool
+    costs : tuple of float
+        The cost (12) in PWA coordinates of each run (over the steps it lasted).
+    largest_recovered : float
+        The largest push below which every push was recovered.
+    median_step_time, max_step_time : float
+        Seconds per control step over all runs.
+    proven_fraction : float or None
+        MIQP: fraction of the steps proven optimal.
+    shift_feasible_fraction : float or None
+        Certified MPC: fraction of the steps whose shifted plan was feasible (where it is,
+        ``J_N`` decreases by the stage cost).
+    solver : str or None
+    """
+
+    controller: str
+    horizon: int | None
+    pushes: tuple
+    recovered: tuple
+    costs: tuple
+    largest_recovered: float
+    median_step_time: float
+    max_step_time: float
+    proven_fraction: float | None
+    shift_feasible_fraction: float | None
+    solver: str | None
+
+
+def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5,
+                               miqp_pushes=None, miqp_solver="bnb", steps=100,
+                               input_limit=5.0):
+    """SDP2*, certified MPC and MIQP MPC on the box Valkyrie's push-recovery experiment.
+
+    Certified MPC uses the SDP2* ``V`` as terminal cost *without* the sublevel constraint
+    (``level=None``): the invariant level of the 12-D domain (friction cones, reach) is
+    tiny (``c ~ 0.03`` against ``V ~ 200`` after a 1 m/s push), so the constraint would make
+    every push infeasible; each step still reports whether its shifted plan is feasible.
+    MIQP MPC gets the DARE terminal cost of the no-contact mode and the input bounds
+    ``|u| <= input_limit`` it needs (the modes' ``B_i`` differ; SDP2*'s inputs stay below
+    1.5 m/s at a 1 m/s push).
+
+    Parameters
+    ----------
+    pushes : sequence of float
+    certified_horizons : sequence of int
+    miqp_horizon : int or None
+        None skips MIQP MPC.
+    miqp_pushes : sequence of float, optional
+        The pushes MIQP MPC is run on (it is slow); all when omitted.
+    miqp_solver : str
+    steps : int
+        Control steps per push.
+    input_limit : float
+
+    Returns
+    -------
+    tuple of PushRecord
+    """
+    from . import box_valkyrie as experiment
+    from ..systems import box_valkyrie as robot
+
+    params = robot.BoxValkyrieParameters()
+    pwa = robot.make_system(params)
+    Q, R = robot.cost_matrices(params)
+    sdp = experiment.synthesize(params)
+    if not sdp.success:
+        raise MethodError(f"SDP2* on the box Valkyrie failed: {sdp.message}")
+    entries = [("SDP2* law", None, lambda: sdp.law, pushes, None)]
+    for horizon in certified_horizons:
+        mpc = CertifiedMPC(pwa, sdp, horizon, Q, R, level=None)
+        entries.append(("certified MPC", horizon, lambda mpc=mpc: MPCControlLaw(mpc), pushes,
+                        None))
+    if miqp_horizon is not None:
+        bounds = (-input_limit * np.ones(pwa.num_inputs), input_limit * np.ones(pwa.num_inputs))
+        terminal = _dare(pwa, Q, R)
+
+        def make_miqp():
+            return MPCControlLaw(HybridMPC(pwa, miqp_horizon, Q, R, terminal_cost=terminal,
+                                           input_bounds=bounds, solver=miqp_solver))
+        entries.append(("MIQP MPC", miqp_horizon, make_miqp,
+                        pushes if miqp_pushes is None else miqp_pushes, miqp_solver))
+    records = []
+    for name, horizon, make, chosen, solver in entries:
+        recovered, costs, times, proven, shifted = [], [], [], [], []
+        for push in chosen:
+            law = make()
+            run = experiment.simulate_push(law, push, params, steps=steps)
+            recovered.append(run.recovered)
+            costs.append(run.cost)
+            if isinstance(law, MPCControlLaw):
+                times += law.step_times
+                proven += law.proven
+                shifted += law.shift_feasible
+            else:
+                # The law is timed per call on the PWA states of the run.
+                T, t = robot.state_map(params)
+                times += _law_times(law, run.plant_states @ T.T + t)
+        best = 0.0
+        for push, ok in sorted(zip(chosen, recovered)):
+            if not ok:
+                break
+            best = push
+        records.append(PushRecord(
+            controller=name, horizon=horizon, pushes=tuple(float(p) for p in chosen),
+            recovered=tuple(bool(r) for r in recovered), costs=tuple(costs),
+            largest_recovered=float(best),
+            median_step_time=float(np.median(times)) if times else np.nan,
+            max_step_time=float(np.max(times)) if times else np.nan,
+            proven_fraction=float(np.mean(proven)) if solver and proven else None,
+            shift_feasible_fraction=(float(np.mean(shifted))
+                                     if name == "certified MPC" and shifted else None),
+            solver=solver))
+    return tuple(records)
+
+
+def _law_times(law, states):
+    """Seconds of one call of ``law`` at each of ``states`` that lies in a cell."""
+    times = []
+    for x in states:
+        try:
+            start = time.perf_counter()
+            law(x)
+            times.append(time.perf_counter() - start)
+        except OutsideDomainError:
+            continue
+    return times
+
+
+def reproduce_rows(quick):
+    """The ``mpc_baseline`` experiment of ``pwaqr-drake reproduce``: ``(system, quantity, ours,
+    note)`` rows of the side-by-side comparison, the back-end times on the pendulum-and-wall
+    MIQP and the box Valkyrie's push recovery (a short form of ``benchmarks/mpc_vs_sdp.py``)."""
+    rows = []
+    systems = benchmark_systems(quick)
+    for system in systems if not quick else systems[:2]:
+        records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
+                                  certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
+        for r in records:
+            label = r.method + (f" N={r.horizon}" if r.horizon else "")
+            rows.append((system.name, f"{label}: closed-loop cost / MIQP MPC(N={REFERENCE_HORIZON})"
+                         f", median over {len(system.states)} states", r.cost_ratio,
+                         f"{r.median_step_time:.3g} s per step (max {r.max_step_time:.3g})"
+                         + (f", {r.solver}" if r.solver else "")
+                         + (f", {r.failures} failed" if r.failures else "")))
+        for horizon, check in checks.items():
+            rows.append((system.name, f"certified MPC N={horizon}: sampled J_N decrease",
+                         "passed" if check.passed else "FAILED",
+                         f"worst {check.worst:.2e}, J_N / V <= {check.worst_bound_ratio:.3f}"))
+    pendulum = systems[1]
+    for r in backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states):
+        quantity = f"MIQP N={r.horizon} (DARE + terminal set), {r.solver}: max seconds"
+        if r.error:
+            rows.append((r.system, quantity, "refused", r.error[:120]))
+            continue
+        rows.append((r.system, quantity, float(np.max(r.seconds)),
+                     f"proven optimal {sum(r.optimal)}/{len(r.optimal)}, feasible "
+                     f"{sum(r.feasible)}"))
+    pushes, miqp_pushes = ([1.0], None) if quick else (np.round(np.arange(0.2, 2.01, 0.2), 3),
+                                                       [0.6, 1.2])
+    for r in box_valkyrie_push_recovery(pushes, certified_horizons=(1,) if quick else (1, 2),
+                                        miqp_horizon=2 if quick else 5, miqp_pushes=miqp_pushes,
+                                        steps=40 if quick else 100):
+        label = r.controller + (f" N={r.horizon}" if r.horizon else "")
+        rows.append(("box_valkyrie", f"{label}: pushes recovered (largest m/s), cost sum",
+                     f"{sum(r.recovered)}/{len(r.recovered)} ({r.largest_recovered:g}), "
+                     f"{np.sum(r.costs):.4g}", f"{r.median_step_time:.3g} s per step"))
+    return rows

@@ -1,0 +1,99 @@
+"""One record per synthesis method of :func:`pwaqr_drake.synthesize_pl`.
+
+The paper's SDPs differ along a few axes: which objective they optimize, whether that
+objective depends on the initial state, whether cells that exclude the origin are bounded
+by slabs (the S-procedure of (9)), whether the SDP is a pure feasibility problem (its answer
+is whatever interior point the solver returns, so it is solved once), and whether the
+Lyapunov matrices carry the factor ``gamma`` of SDP4 (``P_i = gamma W_i^{-1}``). Code asks
+the record, never the method's name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import MethodError
+
+
+@dataclass(frozen=True)
+class Method:
+    """What a synthesis method solves.
+
+    Attributes
+    ----------
+    name : str
+        ``"SDP1"`` ... ``"SDP4"``, ``"SDP1*"`` ... ``"SDP4*"`` or ``"stabilize"``.
+    equations : str
+        The paper's equation numbers.
+    objective : str
+        ``"bound"`` (minimize ``gamma`` with ``[gamma, x0'; x0, W] >= 0``, (18)),
+        ``"trace"`` (maximize ``sum_i trace W_i``, (23)), ``"feasibility"`` ((24)),
+        ``"scaled_bound"`` (minimize ``gamma`` with the blocks ``I`` as ``gamma I`` and
+        ``[1, x0'; x0, W] >= 0``, (22)/(25)) or ``"margin"`` (maximize the margin ``t`` of the
+        strict LMIs (10)/(11) under ``W_i <= I``).
+    cell_bounded : bool
+        Cells that exclude the origin are bounded by slabs ((19)/(20), or (10)).
+    """
+
+    name: str
+    equations: str
+    objective: str
+    cell_bounded: bool
+
+    @property
+    def needs_x0(self) -> bool:
+        """The objective depends on the initial state (SDP1, SDP4 and starred)."""
+        return self.objective in ("bound", "scaled_bound")
+
+    @property
+    def feasibility_only(self) -> bool:
+        """Any feasible point will do, so the SDP is solved once and not refined."""
+        return self.objective in ("feasibility", "margin")
+
+    @property
+    def gamma_scaling(self) -> bool:
+        """``P_i = gamma W_i^{-1}`` (SDP4, SDP4*)."""
+        return self.objective == "scaled_bound"
+
+    @property
+    def certifies_cost(self) -> bool:
+        """The certificate bounds the cost (12); ``"stabilize"`` certifies stability only."""
+        return self.objective != "margin"
+
+    @property
+    def unstarred(self) -> str:
+        """The name without the ``*`` of the cell-bounded variants."""
+        return self.name.rstrip("*")
+
+
+def _family(name, equations, starred_equations, objective):
+    return (Method(name, equations, objective, False),
+            Method(name + "*", starred_equations, objective, True))
+
+
+#: Every method by name, with the paper's equation numbers.
+METHODS: dict[str, Method] = {
+    method.name: method
+    for method in (
+        *_family("SDP1", "(18)", "(21)", "bound"),
+        *_family("SDP2", "(23)", "(23) on (19)/(20)", "trace"),
+        *_family("SDP3", "(24)", "(24) on (19)/(20)", "feasibility"),
+        *_family("SDP4", "(25)", "(25) on (19)/(20)", "scaled_bound"),
+        Method("stabilize", "(10)/(11)", "margin", True),
+    )
+}
+
+
+def get_method(method: str | Method) -> Method:
+    """The :class:`Method` record of a name (a record is returned as it is).
+
+    Raises
+    ------
+    MethodError
+        Unknown method name.
+    """
+    if isinstance(method, Method):
+        return method
+    if method not in METHODS:
+        raise MethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    return METHODS[method]

@@ -1,0 +1,194 @@
+"""The package's layout rules, read from the source with ``ast`` (nothing is imported).
+
+* no module imports a private (underscore) name of another module: a name another module
+  needs is public;
+* the modules of ``pwaqr_drake`` import each other without a cycle, counting function-level
+  imports (a cycle hidden in a function is still a cycle) but not ``if TYPE_CHECKING:`` ones,
+  and counting the package ``__init__`` files an import runs;
+* no module is over :data:`MAX_LINES` lines.
+
+The example systems (``systems/``) are installed as ``pwaqr_drake.systems`` and count as
+modules of the package. Importing ``pwaqr_drake.synthesis.methods`` from
+``pwaqr_drake.analysis.region`` first runs ``pwaqr_drake/synthesis/__init__.py``, which imports
+every module of that floor: the import graph has an edge to each package whose ``__init__`` an
+import runs, except the importer's own packages (those are already being initialized, and
+their modules import each other by module path). A cycle through an ``__init__`` fails at
+import time or not depending on which module is imported first.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+MAX_LINES = 500
+
+
+def _modules():
+    """``{module name: (path, is_package)}`` of ``pwaqr_drake`` and ``systems``."""
+    modules = {}
+    for base, package in ((ROOT / "pwaqr_drake", "pwaqr_drake"),
+                          (ROOT / "systems", "pwaqr_drake.systems")):
+        for path in sorted(base.rglob("*.py")):
+            parts = path.relative_to(base).with_suffix("").parts
+            if package == "pwaqr_drake" and parts[0] == "systems":
+                continue  # the development symlink to systems/
+            is_package = parts[-1] == "__init__"
+            if is_package:
+                parts = parts[:-1]
+            modules[".".join((package,) + parts)] = (path, is_package)
+    return modules
+
+
+MODULES = _modules()
+
+
+def _is_type_checking(test) -> bool:
+    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def _imports(tree):
+    """Every ``Import`` and ``ImportFrom`` node, at any depth, outside ``if TYPE_CHECKING:``."""
+    found = []
+
+    def visit(node):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child.test):
+                for grandchild in child.orelse:
+                    visit_node(grandchild)
+                continue
+            visit_node(child)
+
+    def visit_node(node):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            found.append(node)
+        visit(node)
+
+    visit(tree)
+    return found
+
+
+def _source_module(name, node):
+    """The absolute module a ``from ... import`` node reads from."""
+    if not node.level:
+        return node.module
+    path, is_package = MODULES[name]
+    package = name.split(".") if is_package else name.split(".")[:-1]
+    base = package[:len(package) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _edges(name):
+    """``[(imported module, imported name or None, line)]`` of the package's modules."""
+    path, _ = MODULES[name]
+    edges = []
+    for node in _imports(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            edges.extend((alias.name, None, node.lineno) for alias in node.names
+                         if alias.name in MODULES)
+            continue
+        source = _source_module(name, node)
+        for alias in node.names:
+            submodule = f"{source}.{alias.name}"
+            if submodule in MODULES:
+                edges.append((submodule, None, node.lineno))
+            elif source in MODULES:
+                edges.append((source, alias.name, node.lineno))
+    return edges
+
+
+GRAPH = {name: _edges(name) for name in MODULES}
+
+
+def _packages_run(importer, imported):
+    """The packages whose ``__init__`` importing ``imported`` from ``importer`` runs."""
+    parts = imported.split(".")
+    ancestors = {".".join(parts[:k]) for k in range(1, len(parts))}
+    own = {".".join(importer.split(".")[:k]) for k in range(1, len(importer.split(".")) + 1)}
+    return sorted(package for package in ancestors - own if package in MODULES)
+
+
+def _successors():
+    """The import graph: explicit imports and the package ``__init__`` files they run."""
+    return {name: sorted({target for source, _, _ in edges
+                          for target in [source] + _packages_run(name, source)})
+            for name, edges in GRAPH.items()}
+
+
+def _private_imports():
+    return sorted(f"{name}:{line} imports {imported} from {source}"
+                  for name, edges in GRAPH.items()
+                  for source, imported, line in edges
+                  if imported is not None and imported.startswith("_")
+                  and not (imported.startswith("__") and imported.endswith("__"))
+                  and source != name)
+
+
+def _cycles():
+    """One cycle per strongly connected component of more than one module (Tarjan)."""
+    successors = _successors()
+    index, low, stack, on_stack, components = {}, {}, [], set(), []
+
+    def connect(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in successors[v]:
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1 or v in successors[v]:
+                components.append(sorted(component))
+
+    for name in sorted(successors):
+        if name not in index:
+            connect(name)
+    return components
+
+
+def _long_modules():
+    return sorted(f"{name} ({count} lines)" for name, (path, _) in MODULES.items()
+                  if (count := len(path.read_text().splitlines())) > MAX_LINES)
+
+
+def test_the_scan_sees_the_package():
+    # The rules below are vacuous if the scan finds nothing: it sees the floors, the systems
+    # and the edges between them.
+    for name in ("pwaqr_drake.model.pwa", "pwaqr_drake.synthesis.pl", "pwaqr_drake.mpc.hybrid",
+                 "pwaqr_drake.systems.box_valkyrie.plant", "pwaqr_drake.experiments.comparison"):
+        assert name in MODULES
+    assert ("pwaqr_drake.model.pwa", "PiecewiseAffineSystem") in {
+        (source, imported) for source, imported, _ in GRAPH["pwaqr_drake.synthesis.pl"]}
+    # A function-level import is an edge too, and so is the floor's __init__ it runs.
+    assert any(source == "pwaqr_drake.synthesis.pl"
+               for source, _, _ in GRAPH["pwaqr_drake.cli"])
+    assert "pwaqr_drake.synthesis" in _successors()["pwaqr_drake.cli"]
+    assert "pwaqr_drake.synthesis" not in _successors()["pwaqr_drake.synthesis.pwa_bmi"]
+
+
+def test_no_private_name_is_imported_across_modules():
+    assert _private_imports() == []
+
+
+def test_no_import_cycle():
+    assert _cycles() == []
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "phase B of issue 19 splits these modules: analysis.region, experiments.comparison, "
+    "experiments.push_envelope, fileio, drake.systems, mpc.certified, mpc.hybrid, "
+    "synthesis.gains, synthesis.pl, synthesis.pwa_bmi"))
+def test_no_module_is_over_500_lines():
+    assert _long_modules() == []
