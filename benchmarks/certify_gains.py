@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from pwaqr_drake import certify_gains, lqr_gains, synthesize_local, synthesize_pl
+from pwaqr_drake.experiments import box_valkyrie as box_valkyrie_experiment
 from pwaqr_drake.systems import box_valkyrie, four_cell, spring_wall
 from pwaqr_drake.testing import certifiable_family
 
@@ -156,7 +157,7 @@ def run_robot():
     certify = Run(*seconds, certified.success, status(certified), certified.bound)
     local, seconds = timed(synthesize_local, pwa, Q, R, slabs=slabs)
     local_run = Run(*seconds, local.success, status(local), local.bound)
-    joint, seconds = timed(box_valkyrie.synthesize)
+    joint, seconds = timed(box_valkyrie_experiment.synthesize)
     sdp2 = Run(*seconds, joint.success, status(joint), traces(joint.P) if joint.P else None)
     ratio = (traces(local.P, inverse=True) / traces(joint.W)
              if local.success and joint.success else None)

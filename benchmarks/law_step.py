@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from pwaqr_drake import PiecewiseAffineControlLaw
-from pwaqr_drake.model.control import lqr
-from pwaqr_drake.errors import OutsideDomainError
 from pwaqr_drake.analysis.evaluation import initial_states_in_domain
+from pwaqr_drake.errors import OutsideDomainError
+from pwaqr_drake.model.control import lqr
 from pwaqr_drake.model.polyhedra import contains
 from pwaqr_drake.systems import box_valkyrie, four_cell
 

@@ -11,8 +11,8 @@ measures, for every entry of :data:`SYSTEMS` that takes part in a section:
   methods) and of receding-horizon MPC from each initial state; the ratio MPC / SDP;
 * ``fig4``: the Fig. 4 sweep (least-cost method of SDP1-SDP4 per initial state) of the 4-cell
   system, on the chosen executor;
-* ``side_by_side``: :func:`pwaqr_drake.experiments.comparison.compare` on the 4-cell and the two wall
-  systems: closed-loop cost and online seconds per step of the PL law, the PWA law,
+* ``side_by_side``: :func:`pwaqr_drake.experiments.comparison.compare` on the 4-cell and the
+  two wall systems: closed-loop cost and online seconds per step of the PL law, the PWA law,
   certified short-horizon MPC (N = 1..3) and MIQP MPC (N = 5, 10, 20, best back end), with
   the cost ratio to MIQP MPC(N = 10) and the sampled certificate of certified MPC;
 * ``backends``: time to proven optimality of every MIQP back end on the 4-cell problem (N = 5,
@@ -47,11 +47,12 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from pwaqr_drake import lqr, synthesize_pl
-from pwaqr_drake.mpc.hybrid import HybridMPC, MPCSolveError
 from pwaqr_drake.experiments.comparison import (backend_times, benchmark_systems,
-                                        box_valkyrie_push_recovery, compare)
-from pwaqr_drake.experiments.sweep import FIG4_METHODS, ClosedLoopCost, closed_loop_cost, plot_best, run_tasks
+                                                box_valkyrie_push_recovery, compare)
+from pwaqr_drake.experiments.sweep import (FIG4_METHODS, ClosedLoopCost, closed_loop_cost,
+                                           plot_best, run_tasks)
 from pwaqr_drake.experiments.sweep import sweep as sdp_sweep
+from pwaqr_drake.mpc.hybrid import HybridMPC, MPCSolveError
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 RESULTS = Path(__file__).resolve().parent / "results"

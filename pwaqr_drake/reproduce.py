@@ -193,7 +193,8 @@ def pwa_controller(out_dir, quick):
 def mpc_baseline(out_dir, quick):
     """The paper's argument against hybrid MPC, measured: closed-loop cost and online seconds
     per step of the PL and PWA laws, certified short-horizon MPC and MIQP MPC, the MIQP back
-    ends' times, and the box Valkyrie's push recovery (:mod:`pwaqr_drake.experiments.comparison`)."""
+    ends' times, and the box Valkyrie's push recovery
+    (:mod:`pwaqr_drake.experiments.comparison`)."""
     from .experiments.comparison import reproduce_rows
 
     return [Row("mpc", f"{system}: {quantity}", ours, None, note)

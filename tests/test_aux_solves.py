@@ -11,13 +11,13 @@ from test_region import modes_of, step_and_check, values
 import pwaqr_drake.model.quadratic as quadratic
 from pwaqr_drake import (MethodError, ModelError, OptionError, PiecewiseAffineSystem, ShapeError,
                          certified_region, synthesize_pl)
+from pwaqr_drake.analysis.region import RegionConstraints, check_gaps, region_from_parts
+from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
+from pwaqr_drake.model.quadratic import least_value
 from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, invariant_level,
                                        lqr_terminal)
-from pwaqr_drake.model.control import PiecewiseAffineControlLaw
-from pwaqr_drake.errors import SolverFailure
-from pwaqr_drake.model.quadratic import least_value
-from pwaqr_drake.analysis.region import RegionConstraints, check_gaps, region_from_parts
 from pwaqr_drake.systems import bemporad_morari
 
 TINY = 1e-5
@@ -108,7 +108,7 @@ def test_the_region_does_not_depend_on_the_units_of_the_model():
 
 def test_a_huge_lyapunov_matrix_gives_its_true_least_value():
     # P ~ 5e12: Clarabel called this feasible QP PrimalInfeasible on main, which the region
-    # read as "no state violates the row" and certified_mpc as an infinite level.
+    # read as "no state violates the row" and mpc.certified as an infinite level.
     P = 5e12 * np.array([[2.0, 0.3], [0.3, 1.0]])
     H = np.vstack([np.eye(2), -np.eye(2), [[-1.0, -1.0]]])
     h = np.array([10.0, 10.0, 10.0, 10.0, -0.5])

@@ -9,9 +9,9 @@ import pytest
 from pwaqr_drake import OutsideDomainError, simulate_closed_loop
 from pwaqr_drake.drake.systems import PiecewiseAffinePlant, PiecewiseLinearController
 from pwaqr_drake.drake.systems import build_closed_loop
+from pwaqr_drake.drake.taylor import check_partition
 from pwaqr_drake.experiments import cartpole as experiment
 from pwaqr_drake.systems import cartpole
-from pwaqr_drake.drake.taylor import check_partition
 
 STEPS = int(round(experiment.RECOVERY_DURATION / cartpole.TIME_STEP))
 

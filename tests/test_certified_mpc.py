@@ -11,10 +11,10 @@ from pydrake.systems.framework import DiagramBuilder
 
 from pwaqr_drake import (MethodError, OptionError, PiecewiseAffinePlant, PiecewiseAffineSystem,
                          ShapeError, synthesize_pl, synthesize_pwa)
-from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, check_decrease,
-                                       invariant_level, lqr_terminal)
 from pwaqr_drake import MPCController, simulate_closed_loop
 from pwaqr_drake.experiments.sweep import closed_loop_cost
+from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, check_decrease,
+                                       invariant_level, lqr_terminal)
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 PENDULUM_INPUTS = ([-30.0], [30.0])

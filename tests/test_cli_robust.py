@@ -18,8 +18,8 @@ from pwaqr_drake.cli import build_parser, main
 from pwaqr_drake.errors import MethodError, OptionError
 from pwaqr_drake.fileio import (FileAccessError, SystemFileError, check_writable,
                                 check_writable_folder, load_system)
-from pwaqr_drake.synthesis.methods import METHODS
 from pwaqr_drake.reproduce import EXPERIMENTS, reproduce
+from pwaqr_drake.synthesis.methods import METHODS
 from pwaqr_drake.systems import four_cell
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,12 +6,12 @@ from pydrake.solvers import (ClarabelSolver, MathematicalProgram, SolutionResult
                              SolverOptions)
 
 from pwaqr_drake import PiecewiseAffineSystem, synthesize_pl
-from pwaqr_drake.sdp.conic import UnsupportedProgramError, solve_conic, to_conic
 from pwaqr_drake.errors import MethodError, OptionError
+from pwaqr_drake.sdp.conic import UnsupportedProgramError, solve_conic, to_conic
 from pwaqr_drake.sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from pwaqr_drake.sdp.solvers import make_solver
-from pwaqr_drake.testing import dare_gain
 from pwaqr_drake.systems import cartpole, four_cell
+from pwaqr_drake.testing import dare_gain
 
 TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
 

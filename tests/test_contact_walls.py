@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 from conftest import dare_gain
 
-from pwaqr_drake import (MethodError, PiecewiseAffineControlLaw, simulate_closed_loop,
-                         synthesize_pl)
+from pwaqr_drake import MethodError, PiecewiseAffineControlLaw, simulate_closed_loop, synthesize_pl
 from pwaqr_drake.analysis.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.systems import four_cell, pendulum_wall, spring_wall
 

@@ -1,4 +1,4 @@
-"""The PWA plant and controller LeafSystems and the closed-loop Diagram (drake_systems)."""
+"""The PWA plant and controller LeafSystems and the closed-loop Diagram (drake.systems)."""
 
 import numpy as np
 import pytest

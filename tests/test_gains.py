@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from conftest import dare_gain, random_linear_systems
 
-from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError,
-                         cell_from_geq, certify_gains, lqr_gains, simulate_closed_loop,
-                         synthesize_local, synthesize_pl)
+from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, cell_from_geq,
+                         certify_gains, lqr_gains, simulate_closed_loop, synthesize_local,
+                         synthesize_pl)
 from pwaqr_drake.systems import four_cell, spring_wall
 
 SPRING_X0 = np.array([2.0, 0.0])
@@ -51,7 +51,8 @@ def test_certify_gains_refuses_per_mode_stable_gains_that_switching_destabilizes
         [np.zeros((2, 1))] * 2,
         cells=[cell_from_geq(np.array([[1.0, 0.0]]), np.zeros(1)),
                cell_from_geq(np.array([[-1.0, 0.0]]), np.zeros(1))])
-    assert np.linalg.norm(simulate_closed_loop(pwa, lambda x: np.zeros(1), np.array([0.0, -1.0]), 10).states[-1]) > 1e3
+    run = simulate_closed_loop(pwa, lambda x: np.zeros(1), np.array([0.0, -1.0]), 10)
+    assert np.linalg.norm(run.states[-1]) > 1e3
     result = certify_gains(pwa, [np.zeros((1, 2))] * 2, np.eye(2), np.eye(1))
     assert not result.success and result.report.solution_result == "kInfeasibleConstraints"
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from pwaqr_drake import OutsideDomainError, synthesize_pl
-from pwaqr_drake.mpc.certified import CertifiedMPC
-from pwaqr_drake.mpc.hybrid import HybridMPC
 from pwaqr_drake.experiments.comparison import MPCControlLaw, timed_closed_loop
 from pwaqr_drake.experiments.sweep import closed_loop_cost
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.hybrid import HybridMPC
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 

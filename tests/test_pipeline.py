@@ -5,10 +5,10 @@ import pytest
 
 import pwaqr_drake.synthesis.pl as synthesis
 from pwaqr_drake import synthesize_pl
-from pwaqr_drake.synthesis.methods import METHODS, get_method
 from pwaqr_drake.errors import MethodError
-from pwaqr_drake.testing import certifiable_family, change_coordinates
+from pwaqr_drake.synthesis.methods import METHODS, get_method
 from pwaqr_drake.systems import four_cell, spring_wall
+from pwaqr_drake.testing import certifiable_family, change_coordinates
 
 
 @pytest.mark.parametrize("method", ["SDP1", "SDP2", "SDP4"])

@@ -60,7 +60,8 @@ def test_step_applies_the_mode_of_the_state():
 def test_simulate_records_states_inputs_modes_and_cost():
     pwa = four_cell.make_system()
     K = np.array([[0.1, -0.2]])
-    trajectory = simulate_closed_loop(pwa, lambda x: K @ x, [1.0, -1.0], 5, four_cell.Q, four_cell.R)
+    trajectory = simulate_closed_loop(pwa, lambda x: K @ x, [1.0, -1.0], 5, four_cell.Q,
+                                      four_cell.R)
     assert trajectory.states.shape == (6, 2) and trajectory.inputs.shape == (5, 1)
     x, expected_cost = np.array([1.0, -1.0]), 0.0
     for k in range(5):
@@ -215,7 +216,8 @@ def test_mode_lookup_refuses_bad_states():
 
 def test_trajectory_repr_is_short_and_equality_does_not_raise():
     pwa = four_cell.make_system()
-    run = simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, -1.0], 50, four_cell.Q, four_cell.R)
+    run = simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, -1.0], 50, four_cell.Q,
+                               four_cell.R)
     assert repr(run).startswith("Trajectory(states=array(51, 2), inputs=array(50, 1)")
     assert run == run and run != simulate_closed_loop(pwa, lambda x: np.zeros(1), [1.0, -1.0], 50)
 

@@ -6,9 +6,9 @@ import pytest
 
 from pwaqr_drake import OptionError, OutsideDomainError, PiecewiseAffineSystem, ShapeError, box
 from pwaqr_drake.analysis.evaluation import run_closed_loop
+from pwaqr_drake.experiments.sweep import closed_loop_cost
 from pwaqr_drake.model.pwa import OUTSIDE
 from pwaqr_drake.model.simulation import simulate_closed_loop
-from pwaqr_drake.experiments.sweep import closed_loop_cost
 from pwaqr_drake.systems import four_cell
 
 

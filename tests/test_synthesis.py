@@ -28,7 +28,8 @@ def test_four_cell_costs_reproduce_the_paper(four_cell_results, method):
     pwa, results = four_cell_results
     result = results[method]
     assert result.success, result.message
-    trajectory = simulate_closed_loop(pwa, result.law, four_cell.PAPER_X0, 300, four_cell.Q, four_cell.R)
+    trajectory = simulate_closed_loop(pwa, result.law, four_cell.PAPER_X0, 300, four_cell.Q,
+                                      four_cell.R)
     assert trajectory.cost == pytest.approx(four_cell.PAPER_COSTS[method], abs=2e-3)
     assert np.linalg.norm(trajectory.states[-1]) < 1e-12
 

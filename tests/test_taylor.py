@@ -1,4 +1,5 @@
-"""PWA models by Taylor expansion of Drake systems, and the partition LPs (pwaqr_drake.drake.taylor)."""
+"""PWA models by Taylor expansion of Drake systems, and the partition LPs
+(pwaqr_drake.drake.taylor)."""
 
 import numpy as np
 import pytest
@@ -9,8 +10,8 @@ from pydrake.systems.primitives import Integrator
 
 from pwaqr_drake import ModelError, ShapeError, box, cell_from_geq, whole_space
 from pwaqr_drake.drake.systems import OperatingPoint
-from pwaqr_drake.systems import cartpole, four_cell
 from pwaqr_drake.drake.taylor import check_partition, taylor_pwa
+from pwaqr_drake.systems import cartpole, four_cell
 
 MC, MP, L, G, DT = (cartpole.CART_MASS, cartpole.POLE_MASS, cartpole.POLE_LENGTH,
                     cartpole.GRAVITY, cartpole.TIME_STEP)

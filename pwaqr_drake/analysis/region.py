@@ -10,8 +10,9 @@ and within which constraints (``docs/math.md``, "Certified regions"):
   forward invariant and every state of ``L`` satisfies the constraints. For each cell ``i``
   and each row, the least ``V_i`` over the states of the cell that violate the row is a
   convex QP (``P_i > 0``); ``rho*`` is the least of them. The LPs
-  (:func:`~pwaqr_drake.model.cells.maximize`) and QPs (:func:`~pwaqr_drake.model.quadratic.least_value`)
-  are scale-free, exact to rounding, and a row is dropped only on a confirmed answer.
+  (:func:`~pwaqr_drake.model.cells.maximize`) and QPs
+  (:func:`~pwaqr_drake.model.quadratic.least_value`) are scale-free, exact to rounding, and a
+  row is dropped only on a confirmed answer.
 * :func:`add_constraint_lmis` imposes sufficient conditions for ``rho* >= 1`` (``>= gamma``
   for SDP4) and for given states to lie in ``L`` as LMIs in the paper's ``(W_i, Y_i)``:
   ``[b^2, r(W_i, Y_i); *, W_i] >= 0`` for each row, on the whole ellipsoid

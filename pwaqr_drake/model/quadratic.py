@@ -1,9 +1,10 @@
 """The least value of a quadratic on a polyhedron: one scale-free convex QP for every check.
 
 The certified region (:mod:`pwaqr_drake.analysis.region`), the terminal level of certified MPC
-(:mod:`pwaqr_drake.mpc.certified`) and the sign of ``V`` on a cell (:mod:`pwaqr_drake.synthesis.pwa_bmi`)
-all need ``min x'P x + 2 q'x + r`` over ``{x : H x <= h}`` with ``P >= 0``. Their answers
-decide what is certified, so :func:`least_value` is written for that use
+(:mod:`pwaqr_drake.mpc.certified`) and the sign of ``V`` on a cell
+(:mod:`pwaqr_drake.synthesis.pwa_bmi`) all need ``min x'P x + 2 q'x + r`` over
+``{x : H x <= h}`` with ``P >= 0``. Their answers decide what is certified, so
+:func:`least_value` is written for that use
 (``docs/math.md``, "Auxiliary LPs and QPs"):
 
 * **scale-free**: each coordinate is measured in the unit in which ``P`` has a unit diagonal,

@@ -18,7 +18,8 @@ from .pwa_bmi import (IterationRecord, PWACertificate, PWASynthesisOptions, PWAS
 __all__ = [
     "METHODS", "GainCertificateResult", "IterationRecord", "LocalSynthesisResult", "Method",
     "PLSynthesisResult", "PWACertificate", "PWASynthesisOptions", "PWASynthesisResult",
-    "cell_facets", "certify_gains", "certify_pwa", "cost_factor", "decoupled_groups", "facet_choices",
-    "get_method", "lqr_gains", "minimizer_facets", "preconditioner", "printed_29_block",
-    "pwa_synthesis_options", "synthesize_local", "synthesize_pl", "synthesize_pwa",
+    "cell_facets", "certify_gains", "certify_pwa", "cost_factor", "decoupled_groups",
+    "facet_choices", "get_method", "lqr_gains", "minimizer_facets", "preconditioner",
+    "printed_29_block", "pwa_synthesis_options", "synthesize_local", "synthesize_pl",
+    "synthesize_pwa",
 ]

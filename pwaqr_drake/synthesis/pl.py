@@ -74,7 +74,8 @@ from ..sdp.solvers import PassRecord, SolveReport, make_options, make_solver, so
 from ..validation import flag, real
 from .methods import Method, get_method
 
-__all__ = ["PLSynthesisResult", "cost_factor", "decoupled_groups", "preconditioner", "synthesize_pl"]
+__all__ = ["PLSynthesisResult", "cost_factor", "decoupled_groups", "preconditioner",
+           "synthesize_pl"]
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
 #: solver reports a solution.
@@ -631,8 +632,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         ``(G, g)``: ``G x <= g`` to hold on the certified region.
     must_contain : array_like, optional
         States, shape ``(p, n)``, that must lie in the certified region. With any of these
-        three the constraint LMIs of :func:`pwaqr_drake.analysis.region.add_constraint_lmis` are added
-        (sufficient, not necessary: ``docs/math.md``), the recentred pass is always solved
+        three the constraint LMIs of :func:`pwaqr_drake.analysis.region.add_constraint_lmis` are
+        added (sufficient, not necessary: ``docs/math.md``), the recentred pass is always solved
         (it carries the cell multipliers of :func:`pwaqr_drake.analysis.region.cell_multipliers`),
         the gain refinement is skipped (its complementarity condition ignores them), and
         ``success`` also requires the exact region
@@ -655,8 +656,8 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
     multipliers_from : PLSynthesisResult, optional
         A previous result on the same system (``MismatchError`` otherwise; e.g. with a
         smaller state to contain) whose ``(W, Y)`` gives the cell multipliers of the *first* pass
-        (:func:`pwaqr_drake.analysis.region.cell_multipliers`; without it the first pass imposes every
-        constraint row on the whole ellipsoid of each piece). This is continuation: a
+        (:func:`pwaqr_drake.analysis.region.cell_multipliers`; without it the first pass imposes
+        every constraint row on the whole ellipsoid of each piece). This is continuation: a
         sequence of growing constraint sets, each seeded by the last certified solution,
         reaches problems whose first pass is infeasible without multipliers
         (``docs/math.md``, "Cell multipliers"). Seeded with its own solution the same

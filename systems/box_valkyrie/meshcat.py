@@ -16,9 +16,9 @@ from pydrake.geometry import Box, Rgba, Sphere
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from pwaqr_drake.errors import OptionError
 from pwaqr_drake.drake.meshcat import (add_arrow, add_segment, draw_arrow, draw_segment,
                                        frame_xz_view)
+from pwaqr_drake.errors import OptionError
 from pwaqr_drake.validation import as_array, integer
 
 from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, PlantState,

@@ -12,8 +12,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput, VectorLogSink
 
 from pwaqr_drake import ShapeError
-from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 from pwaqr_drake.drake.systems import ClosedLoop, PiecewiseLinearController, build_closed_loop
+from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 
 from .layout import (EVENT_NAMES, HANDS, INPUT, LIMBS, NUM_INPUTS, NUM_PLANT_STATES,
                      PLANT_COM, PLANT_VEL, POINTS, BoxValkyrieParameters, equilibrium,

@@ -12,9 +12,9 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.primitives import Linearize
 
 from pwaqr_drake.drake.systems import OperatingPoint
+from pwaqr_drake.drake.taylor import taylor_pwa
 from pwaqr_drake.errors import ModelError
 from pwaqr_drake.model.pwa import PiecewiseAffineSystem
-from pwaqr_drake.drake.taylor import taylor_pwa
 from pwaqr_drake.validation import integer, real
 
 from .plant import (TIME_STEP, UPRIGHT_INPUT, UPRIGHT_STATE, make_plant,
