@@ -11,11 +11,14 @@
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
 * :mod:`.synthesis_scaling` — offline SDP2 time against modes, states and inputs, per
   solver back end, on a certifiable family.
+* :mod:`.comparison` — the PL and PWA laws, certified MPC and MIQP MPC side by side
+  (:mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push experiment.
+* :mod:`.sweep` — the fig. 4 sweep: the SDP controller of least closed-loop cost from each
+  initial state of a grid, on any executor.
 
-Each module has ``run(out_dir, quick) -> <Result>``; :mod:`pwaqr_drake.reproduce` turns the
-results into its report table and the scripts of ``benchmarks/`` write them as JSON
-(:func:`to_json`). The MPC baseline lives in :mod:`pwaqr_drake.mpc.hybrid` and
-``benchmarks/mpc_vs_sdp.py``.
+The modules but :mod:`.comparison` and :mod:`.sweep` have ``run(...) -> <Result>``;
+:mod:`pwaqr_drake.reproduce` turns the results into its report table and the scripts of
+``benchmarks/`` write them as JSON (:func:`to_json`).
 """
 
 from .baselines import free_mode_lqr

@@ -12,7 +12,7 @@ Lyapunov function too); on the 4-cell system, whose certified V holds on the who
 it keeps the state box of the paper's comparison and no terminal cost.
 
 :func:`box_valkyrie_push_recovery` runs the same controllers through the box Valkyrie's push
-experiment on its contact plant (``systems/box_valkyrie.py``), through
+experiment on its contact plant (:mod:`pwaqr_drake.systems.box_valkyrie`), through
 :class:`MPCControlLaw`, an adapter that gives an MPC the interface of a control law.
 """
 
