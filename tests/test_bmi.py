@@ -241,7 +241,7 @@ def test_a_slowly_converging_loop_is_not_reported_as_divergent():
     assert full.passed and full.unconverged == 0
     (cost, bound), = full.cost_checks
     assert bound == pytest.approx(P[0][0, 0]) and cost == pytest.approx(bound, rel=1e-9)
-    short = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, facets, states, steps=400)
+    short = certify_pwa(pwa, Q, R, law, P, q, r, ((0, 0),), {}, facets, states, max_steps=400)
     assert short.passed and short.unconverged == 1 and not short.cost_checks
     assert "1 runs still decreasing at the step cap" in short.summary()
 

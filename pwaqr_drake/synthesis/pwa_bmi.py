@@ -491,7 +491,7 @@ def _k_step(pwa, Q, R, P, q, r, transitions, slabs, facets, cell_bounds, affine,
 
 def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P, q, r,
                 transitions, sprocedure: dict, facets: dict, check_states,
-                options: CertificateOptions | None = None, *, steps: int | None = None,
+                options: CertificateOptions | None = None,
                 **overrides) -> PWACertificate:
     """Check a full-form certificate (27)/(28) after the solve; see :class:`PWACertificate`.
 
@@ -511,12 +511,10 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw
     Parameters
     ----------
     options : CertificateOptions, optional
-    steps : int, optional
-        Former name of ``max_steps``.
     **overrides
         Fields of :class:`CertificateOptions` by keyword.
     """
-    options = certificate_options(options, max_steps=steps, **overrides)
+    options = certificate_options(options, **overrides)
     tolerance = options.tolerance
     failures = []
     decrease = certify(pwa, Q, R, law, P, transitions, sprocedure, options, q=q, r=r)
