@@ -238,7 +238,7 @@ def check_gaps(pwa, gaps) -> tuple:
 
 def all_gaps(pwa, gaps) -> tuple:
     """The checked ``gaps`` (:func:`check_gaps`) and the parts of the domain in no cell that
-    they leave (:meth:`~pwaqr_drake.pwa.PiecewiseAffineSystem.uncovered_pieces`): every
+    they leave (:meth:`~pwaqr_drake.model.pwa.PiecewiseAffineSystem.uncovered_pieces`): every
     polyhedron a certified region must not step into. Results record the given gaps only
     (the rest follows from the system, which their fingerprint records)."""
     return tuple(gaps) + pwa.uncovered_pieces(gaps)

@@ -805,7 +805,7 @@ class _Problem:
     constraints: RegionConstraints
     level: float
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
-    #: the parts of the domain in no cell (:func:`~pwaqr_drake.region.all_gaps`).
+    #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.region.all_gaps`).
     gaps: tuple
 
     @classmethod
