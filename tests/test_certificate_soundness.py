@@ -8,9 +8,9 @@ import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import (CertificateOptions, MismatchError, ModelError, OptionError,
-                         PiecewiseAffineControlLaw, PiecewiseAffineSystem, PWASynthesisOptions,
-                         certified_region, certify, certify_gains, synthesize_local,
-                         synthesize_pl)
+                         OutsideDomainError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
+                         PWASynthesisOptions, certified_region, certify, certify_gains,
+                         synthesize_local, synthesize_pl)
 from pwaqr_drake.model.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
@@ -282,3 +282,17 @@ def test_an_empty_known_gap_covers_nothing():
     cells = halfplanes(([1.0, 0.0], 0.3), ([-1.0, 0.0], -0.5))
     empty = (np.array([[0.0, 0.0]]), np.array([-1.0]))
     assert len(uncovered_pieces(SQUARE, cells, covered=[empty])) == 1
+
+
+def test_a_strip_thinner_than_the_overlap_tolerance_is_still_a_gap():
+    # Cells x_1 >= 1e-6 and x_1 <= 0 of a 20 x 20 square: mode_of finds no cell for
+    # x_1 = 4e-7, so the cover check must report the strip (with the overlap tolerance,
+    # 1e-7 of the scale 10, it did not, and a certified region stepped into it).
+    from pwaqr_drake import box
+    cells = [box([1e-6, -10.0], [10.0, 10.0]), box([-10.0, -10.0], [0.0, 10.0])]
+    pwa = PiecewiseAffineSystem([np.eye(2)] * 2, [np.ones((2, 1))] * 2, cells=cells,
+                                domain=box([-10.0, -10.0], [10.0, 10.0]))
+    (H, h), = pwa.uncovered_pieces()
+    assert np.all(H @ [4e-7, 3.0] <= h) and not np.all(H @ [2e-6, 3.0] <= h + 1e-12)
+    with pytest.raises(OutsideDomainError):
+        pwa.mode_of(np.array([4e-7, 3.0]))

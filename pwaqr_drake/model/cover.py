@@ -4,8 +4,9 @@ The paper's cells partition the domain (eq. (1)). A model whose cells overlap ha
 dynamics at the same state; one whose cells leave a gap has none there, and a successor in
 the gap "lies in no cell". Both are decided exactly, by LPs, up to a relative tolerance:
 only full-dimensional sets count, those whose largest inscribed ball has a radius above
-:data:`COVER_TOLERANCE` times the data's scale (:func:`cover_scale`), so cells that only
-share a boundary neither overlap nor leave a gap between them.
+:data:`COVER_TOLERANCE` (overlaps) or :data:`GAP_TOLERANCE` (gaps) times the data's scale
+(:func:`cover_scale`), so cells that only share a boundary neither overlap nor leave a gap
+between them.
 
 * :func:`overlaps`: for each pair of cells, the Chebyshev ball of ``X_i ∩ X_j ∩ 𝕏`` (one LP
   per pair); an overlap is reported with the ball's centre, a point inside both cells.
@@ -27,11 +28,18 @@ import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
 from ..errors import ModelError
-from .polyhedra import inscribed_ball
+from .polyhedra import MEMBERSHIP_TOLERANCE, inscribed_ball
 
-#: A set counts as full-dimensional when its largest inscribed ball has a radius above this
-#: times :func:`cover_scale`.
+#: Two cells overlap when their intersection holds a ball of a radius above this times
+#: :func:`cover_scale` (cells that agree only up to rounding do not).
 COVER_TOLERANCE = 1e-7
+
+#: A part of the domain counts as uncovered when it holds a ball of a radius above this times
+#: :func:`cover_scale`: the membership tolerance of :func:`~pwaqr_drake.model.polyhedra.contains`,
+#: since a thinner part is not "in no cell" for :meth:`PiecewiseAffineSystem.mode_of`, while a
+#: thicker one is (a looser tolerance let a 1e-6 strip of Bemporad-Morari's plane pass, and a
+#: certified region stepped into it).
+GAP_TOLERANCE = MEMBERSHIP_TOLERANCE
 
 #: The most LPs :func:`uncovered_pieces` solves before it gives up (module docstring).
 MAX_COVER_LPS = 20_000
@@ -180,7 +188,7 @@ class _Splitter:
 
 
 def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
-                     tolerance=COVER_TOLERANCE) -> tuple:
+                     tolerance=GAP_TOLERANCE) -> tuple:
     """The full-dimensional parts of the domain in no cell (module docstring).
 
     Parameters
