@@ -21,7 +21,7 @@ def _is_number(value) -> bool:
 
 
 def as_array(value, shape, what, *, finite=True) -> np.ndarray:
-    """``value`` as a float array of exactly ``shape``.
+    """``value`` as a float array of exactly ``shape`` (any shape when ``shape`` is None).
 
     Raises
     ------
@@ -30,15 +30,15 @@ def as_array(value, shape, what, *, finite=True) -> np.ndarray:
     ModelError
         ``finite`` and an entry is NaN or infinite.
     """
+    expected = "numbers" if shape is None else f"numbers in an array of shape {tuple(shape)}"
     try:
         array = np.asarray(value)
     except ValueError as error:  # ragged nesting
-        raise ShapeError(f"{what} must be numbers in an array of shape {shape}; {error}") from None
+        raise ShapeError(f"{what} must be {expected}; {error}") from None
     if array.dtype.kind not in "biuf":
-        raise ShapeError(f"{what} must be numbers in an array of shape {shape}; got entries of "
-                         f"type {array.dtype}")
+        raise ShapeError(f"{what} must be {expected}; got entries of type {array.dtype}")
     array = array.astype(float)
-    if array.shape != tuple(shape):
+    if shape is not None and array.shape != tuple(shape):
         raise ShapeError(f"{what} must have shape {tuple(shape)}; got {array.shape}")
     if finite and not np.all(np.isfinite(array)):
         raise ModelError(f"{what} has non-finite entries")

@@ -68,3 +68,13 @@ def test_bound_pair_reads_infinite_sides_as_unbounded():
     lower, upper = bound_pair(([-np.inf, 0], [1, np.inf]), 2, "u")
     np.testing.assert_array_equal(lower, [-np.inf, 0.0])
     np.testing.assert_array_equal(upper, [1.0, np.inf])
+
+
+def test_entry_points_refuse_strings_with_a_shape_error():
+    # Before, numpy's bare ValueError ("could not convert string to float") escaped.
+    from pwaqr_drake import PiecewiseAffineSystem, lqr
+    with pytest.raises(ShapeError, match="mode 0: A must be numbers; got entries of type"):
+        PiecewiseAffineSystem([[["a"]]], [np.eye(1)])
+    with pytest.raises(ShapeError, match="lqr: A must be numbers"):
+        lqr("A", np.eye(1), np.eye(1), np.eye(1))
+    assert as_array([[1, 2]], None, "M").shape == (1, 2)

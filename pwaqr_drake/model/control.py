@@ -13,6 +13,7 @@ from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 
 from ..errors import ModelError, ShapeError
 from ..records import CompactRepr
+from ..validation import as_array
 from .pwa import PiecewiseAffineSystem
 
 
@@ -110,15 +111,12 @@ def lqr(A, B, Q, R) -> LinearQuadraticRegulator:
         Non-finite data, or the Riccati equation has no stabilizing solution (``(A, B)`` not
         stabilizable, or ``(Q, A)`` with an unobservable mode on the unit circle).
     """
-    A, B, Q, R = (np.asarray(M, dtype=float) for M in (A, B, Q, R))
+    A, B, Q, R = (as_array(M, None, f"lqr: {name}") for name, M in zip("ABQR", (A, B, Q, R)))
     if A.ndim != 2 or A.shape[0] != A.shape[1] or B.ndim != 2 or B.shape[0] != A.shape[0]:
         raise ShapeError(f"lqr: A must be (n, n) and B (n, m); got A {A.shape} and B {B.shape}")
     n, m = B.shape
     if Q.shape != (n, n) or R.shape != (m, m):
         raise ShapeError(f"lqr: Q must be {(n, n)} and R {(m, m)}; got Q {Q.shape} and R {R.shape}")
-    for name, M in (("A", A), ("B", B), ("Q", Q), ("R", R)):
-        if not np.all(np.isfinite(M)):
-            raise ModelError(f"lqr: {name} has non-finite entries")
     try:
         K, P = DiscreteTimeLinearQuadraticRegulator(A, B, Q, R)
     # pydrake 1.51 reports a failed stabilizability or detectability precondition of the

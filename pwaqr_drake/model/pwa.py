@@ -60,8 +60,8 @@ class PiecewiseAffineSystem:
             raise ShapeError("A must list at least one mode")
         if len(B) != len(A):
             raise ShapeError(f"A lists {len(A)} modes but B lists {len(B)}")
-        first_a = np.asarray(A[0], dtype=float)
-        first_b = np.asarray(B[0], dtype=float)
+        first_a = as_array(A[0], None, "mode 0: A", finite=False)
+        first_b = as_array(B[0], None, "mode 0: B", finite=False)
         if first_a.ndim != 2 or first_a.shape[0] != first_a.shape[1]:
             raise ShapeError(f"mode 0: A must be square (n, n); got {first_a.shape}")
         if first_b.ndim != 2:
