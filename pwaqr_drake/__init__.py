@@ -6,9 +6,10 @@ Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 
 from .analysis.certificate import Certificate, CertificateOptions, certify
 from .analysis.region import CertifiedRegion, certified_region
+from .drake.closed_loop import ClosedLoop, build_closed_loop
 from .drake.meshcat import record_to_html
-from .drake.systems import (ClosedLoop, MPCController, OperatingPoint, PiecewiseAffinePlant,
-                            PiecewiseLinearController, build_closed_loop)
+from .drake.systems import (MPCController, OperatingPoint, PiecewiseAffinePlant,
+                            PiecewiseLinearController)
 from .drake.taylor import check_partition, taylor_pwa
 from .errors import (CostError, MethodError, MismatchError, ModelError, OptionError,
                      OutsideDomainError, PwaqrValueError, ShapeError)

@@ -8,7 +8,7 @@ import pytest
 
 from pwaqr_drake import OutsideDomainError, simulate_closed_loop
 from pwaqr_drake.drake.systems import PiecewiseAffinePlant, PiecewiseLinearController
-from pwaqr_drake.drake.systems import build_closed_loop
+from pwaqr_drake.drake.closed_loop import build_closed_loop
 from pwaqr_drake.drake.taylor import check_partition
 from pwaqr_drake.experiments import cartpole as experiment
 from pwaqr_drake.systems import cartpole

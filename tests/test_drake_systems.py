@@ -9,8 +9,8 @@ from pydrake.systems.primitives import ConstantVectorSource, Integrator, Multipl
 
 from pwaqr_drake import (ModelError, OptionError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
                          ShapeError, cell_from_geq, simulate_closed_loop, synthesize_pl)
-from pwaqr_drake.drake.systems import (OperatingPoint, PiecewiseAffinePlant,
-                                       PiecewiseLinearController, build_closed_loop)
+from pwaqr_drake.drake.closed_loop import build_closed_loop
+from pwaqr_drake.drake.systems import OperatingPoint, PiecewiseAffinePlant, PiecewiseLinearController
 from pwaqr_drake.experiments.cartpole import synthesize_lqr
 from pwaqr_drake.systems import cartpole, four_cell
 

@@ -1,36 +1,40 @@
-"""Drake ``LeafSystem`` wrappers of PWA plants and PWA control laws, and a closed-loop builder.
+"""Drake ``LeafSystem`` wrappers of PWA plants, PWA control laws and MPC.
 
 * :class:`PiecewiseAffinePlant` is the discrete-time PWA system (1) as a Drake System: its
   state is updated every ``time_step`` seconds by ``x+ = A_i x + B_i u + c_i``.
 * :class:`PiecewiseLinearController` evaluates a control law ``u = K_i x + b_i`` (the PL
   controller (2), or the PWA controller (26)), optionally about an :class:`OperatingPoint`
   ``(x*, u*)`` so that it can drive a nonlinear Drake plant, and optionally saturated.
-* :func:`build_closed_loop` wires a plant and a controller into a ``Diagram`` (through a
-  zero-order hold when the plant is continuous), with ``VectorLogSink`` loggers and an
-  optional ``MeshcatVisualizer``; :meth:`ClosedLoop.simulate` returns a
-  :class:`~pwaqr_drake.Trajectory` sampled at the controller's period.
+* :class:`MPCController` solves an MPC problem at every sample and applies its first input.
+
+The controllers share their ports (input ``x``, outputs ``u`` and ``mode``), so that
+:func:`~pwaqr_drake.drake.closed_loop.build_closed_loop` closes the loop with either.
 """
 
 from dataclasses import dataclass
 
+import time
+from collections.abc import Sequence
+
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer
-from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (Diagram, DiagramBuilder, EventStatus, InputPort,
-                                       LeafSystem, OutputPort, System)
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink, ZeroOrderHold
+from pydrake.systems.framework import BasicVector, Context, InputPort, LeafSystem, OutputPort
 
 from ..errors import ModelError, ShapeError
 from ..model.control import PiecewiseAffineControlLaw
-from ..model.pwa import PiecewiseAffineSystem
-from ..model.simulation import Trajectory
-from ..records import CompactRepr
-from ..validation import as_array, integer, real
+from ..model.pwa import OUTSIDE, PiecewiseAffineSystem
+from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
+from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
+from ..validation import as_array, real
 
 
-def _vector(value, size, what):
-    """A finite size-``size`` vector (a scalar when ``size`` is 1)."""
+def as_vector(value: object, size: int, what: str) -> np.ndarray:
+    """A finite size-``size`` vector (a scalar is accepted when ``size`` is 1).
+
+    Raises
+    ------
+    ShapeError, ModelError
+        From :func:`~pwaqr_drake.validation.as_array`, naming ``what``.
+    """
     return as_array([value] if size == 1 and np.ndim(value) == 0 else value, (size,), what)
 
 
@@ -45,8 +49,9 @@ def _limit(value, size, what):
     return array
 
 
-def _time_step(time_step):
-    """A positive finite period (the Drake event period; a bad one aborts in Drake)."""
+def as_period(time_step: float) -> float:
+    """``time_step`` checked as a positive finite period (a bad Drake event period aborts
+    in Drake, so it is refused here with an OptionError)."""
     return real(time_step, "time_step", lower=0.0, strict=True)
 
 
@@ -76,7 +81,7 @@ class OperatingPoint:
                 raise ModelError(f"operating point {name} has non-finite entries")
             object.__setattr__(self, name, value)
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return (isinstance(other, OperatingPoint) and np.array_equal(self.state, other.state)
                 and np.array_equal(self.input, other.input))
 
@@ -123,14 +128,15 @@ class PiecewiseAffinePlant(LeafSystem):
         ``initial_state`` has the wrong size.
     """
 
-    def __init__(self, pwa: PiecewiseAffineSystem, time_step: float, initial_state=None) -> None:
+    def __init__(self, pwa: PiecewiseAffineSystem, time_step: float,
+                 initial_state: np.ndarray | None = None) -> None:
         LeafSystem.__init__(self)
         if not isinstance(pwa, PiecewiseAffineSystem):
             raise ModelError(f"pwa must be a PiecewiseAffineSystem; got {type(pwa).__name__}")
         self._pwa = pwa
-        self._time_step = _time_step(time_step)
+        self._time_step = as_period(time_step)
         n, m = pwa.num_states, pwa.num_inputs
-        x0 = np.zeros(n) if initial_state is None else _vector(initial_state, n, "initial_state")
+        x0 = np.zeros(n) if initial_state is None else as_vector(initial_state, n, "initial_state")
         self._u_port = self.DeclareVectorInputPort(name="u", size=m)
         self._state_index = self.DeclareDiscreteState(x0)
         self._x_port = self.DeclareStateOutputPort("x", self._state_index)
@@ -164,9 +170,9 @@ class PiecewiseAffinePlant(LeafSystem):
         """The mode output port ``mode``."""
         return self._mode_port
 
-    def SetState(self, context, x) -> None:
+    def SetState(self, context: Context, x: np.ndarray) -> None:
         """Set the state of ``context`` (this System's own context) to ``x``."""
-        context.SetDiscreteState(self._state_index, _vector(x, self._pwa.num_states, "state x"))
+        context.SetDiscreteState(self._state_index, as_vector(x, self._pwa.num_states, "state x"))
 
     def _calc_mode(self, context, output):
         x = context.get_discrete_state(self._state_index).value()
@@ -220,7 +226,8 @@ class PiecewiseLinearController(LeafSystem):
     """
 
     def __init__(self, law: PiecewiseAffineControlLaw,
-                 operating_point: OperatingPoint | None = None, input_limits=None) -> None:
+                 operating_point: OperatingPoint | None = None,
+                 input_limits: tuple[object, object] | None = None) -> None:
         LeafSystem.__init__(self)
         if not isinstance(law, PiecewiseAffineControlLaw):
             raise ModelError(
@@ -261,14 +268,13 @@ class PiecewiseLinearController(LeafSystem):
         """The wrapped :class:`PiecewiseAffineControlLaw`."""
         return self._law
 
-
     @property
     def operating_point(self) -> OperatingPoint:
         """The :class:`OperatingPoint` ``(x*, u*)``."""
         return self._operating_point
 
     @property
-    def input_limits(self) -> tuple | None:
+    def input_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(lower, upper)`` arrays, or None without saturation."""
         return self._limits
 
@@ -284,7 +290,7 @@ class PiecewiseLinearController(LeafSystem):
         """The mode output port ``mode``."""
         return self._mode_port
 
-    def control(self, x) -> np.ndarray:
+    def control(self, x: np.ndarray) -> np.ndarray:
         """``u = u* + K_i (x - x*) + b_i``, clipped to the input limits, for a plant state ``x``."""
         u = self._operating_point.input + self._law(x - self._operating_point.state)
         return u if self._limits is None else np.clip(u, *self._limits)
@@ -298,22 +304,70 @@ class PiecewiseLinearController(LeafSystem):
 
 
 class MPCController(LeafSystem):
-    """The receding-horizon control of an MPC object as a System: ``u_k = MPC(x_k)``.
+    """The receding-horizon control of an MPC as a System: ``u_k`` is the first input of the
+    plan from ``x_k``.
 
-    Wraps a :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` or a
-    :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` (anything with ``pwa`` and
-    ``control(x)``). Input port ``x`` (size ``n``), output port ``u`` (size ``m``), the ports of
-    :class:`PiecewiseLinearController` (the former ``HybridMPCController`` had ``"state"`` and
-    ``"control"``). Direct feedthrough: wired to a discrete-time plant it closes the loop with
+    A :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` is solved by its
+    :meth:`~pwaqr_drake.mpc.hybrid.HybridMPC.solve_receding` (warm-started from the previous
+    plan where the MPC asks for it), a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` by
+    its ``solve``. Direct feedthrough: wired to a discrete-time plant it closes the loop with
     no delay; Drake caches the output, so one problem is solved per distinct state.
+
+    Every solve is kept, in order, in :attr:`solutions` (with its ``optimal`` or
+    ``shift_feasible`` flags) and :attr:`step_times` (seconds around the call, the online
+    cost of a control step). A solve without a plan raises
+    :class:`~pwaqr_drake.mpc.hybrid.MPCSolveError` (after being kept): the simulation stops
+    with the MPC's own error, which a caller tells apart from a PWA law's
+    :class:`~pwaqr_drake.errors.OutsideDomainError`.
+
+    Ports
+    -----
+    input ``x`` (size n)
+        The state of the MPC's PWA model.
+    output ``u`` (size m)
+        The first input of the plan.
+    output ``mode`` (size 1)
+        The cell of ``x`` (lowest index on shared boundaries; :data:`~pwaqr_drake.model.pwa.
+        OUTSIDE` outside the domain or in no cell), as a float: the ports of
+        :class:`PiecewiseLinearController`.
+
+    Parameters
+    ----------
+    mpc : HybridMPC or CertifiedMPC
+
+    Raises
+    ------
+    ModelError
+        ``mpc`` is neither.
     """
 
-    def __init__(self, mpc):
-        super().__init__()
-        self.mpc = mpc
+    def __init__(self, mpc: HybridMPC | CertifiedMPC) -> None:
+        LeafSystem.__init__(self)
+        if not isinstance(mpc, (HybridMPC, CertifiedMPC)):
+            raise ModelError(f"mpc must be a HybridMPC or a CertifiedMPC; got {type(mpc).__name__}")
+        self._mpc = mpc
+        self._solve = mpc.solve_receding if isinstance(mpc, HybridMPC) else mpc.solve
+        self._solutions: list[MPCSolution | CertifiedMPCSolution] = []
+        self._step_times: list[float] = []
         self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)
         self._u_port = self.DeclareVectorOutputPort(name="u", size=mpc.pwa.num_inputs,
                                                     calc=self._calc_u)
+        self._mode_port = self.DeclareVectorOutputPort(name="mode", size=1, calc=self._calc_mode)
+
+    @property
+    def mpc(self) -> HybridMPC | CertifiedMPC:
+        """The wrapped MPC."""
+        return self._mpc
+
+    @property
+    def solutions(self) -> Sequence[MPCSolution | CertifiedMPCSolution]:
+        """Every solve so far, in order (read-only view)."""
+        return tuple(self._solutions)
+
+    @property
+    def step_times(self) -> Sequence[float]:
+        """The seconds of each solve of :attr:`solutions`."""
+        return tuple(self._step_times)
 
     def get_input_port_x(self) -> InputPort:
         """The state input port ``x``."""
@@ -323,219 +377,31 @@ class MPCController(LeafSystem):
         """The control output port ``u``."""
         return self._u_port
 
-    def _calc_u(self, context, output):
-        output.SetFromVector(self.mpc.control(self._x_port.Eval(context)))
+    def get_output_port_mode(self) -> OutputPort:
+        """The mode output port ``mode``."""
+        return self._mode_port
 
-
-@dataclass(eq=False, repr=False)
-class ClosedLoop(CompactRepr):
-    """A closed-loop ``Diagram`` returned by :func:`build_closed_loop`, with its parts.
-
-    ``controller`` is the Drake System that evaluates the control law (the law itself is
-    ``closed_loop.controller.law``, a :class:`PiecewiseAffineControlLaw`).
-
-    Attributes
-    ----------
-    diagram : Diagram
-    plant : System
-    controller : PiecewiseLinearController
-    zero_order_hold : ZeroOrderHold or None
-        Present when the plant is continuous.
-    time_step : float
-        The controller's sampling period.
-    state_port : OutputPort
-        The plant port the controller reads.
-    state_logger, input_logger, mode_logger : VectorLogSink or None
-        Log the plant state, the controller output and its mode every ``time_step``.
-    visualizer : MeshcatVisualizer or None
-    """
-
-    diagram: Diagram
-    plant: System
-    controller: "PiecewiseLinearController"
-    zero_order_hold: ZeroOrderHold | None
-    time_step: float
-    state_port: OutputPort
-    state_logger: VectorLogSink | None
-    input_logger: VectorLogSink | None
-    mode_logger: VectorLogSink | None
-    visualizer: MeshcatVisualizer | None
-
-    def set_initial_state(self, context, x0) -> None:
-        """Write the plant state ``x0`` into the Diagram's ``context``."""
-        plant_context = self.plant.GetMyMutableContextFromRoot(context)
-        n = self.controller.get_input_port_x().size()
-        x0 = _vector(x0, n, "initial state x0")
-        if plant_context.num_continuous_states() == n:
-            plant_context.SetContinuousState(x0)
-        elif plant_context.num_discrete_state_groups() == 1:
-            plant_context.SetDiscreteState(x0)
-        else:
-            raise ModelError("cannot tell which state of the plant the controller's x is")
-
-    def simulate(self, x0, steps: int, simulator: Simulator | None = None,
-                 stop_when=None) -> Trajectory:
-        """Simulate ``steps`` periods from the plant state ``x0`` and read the loggers.
-
-        Parameters
-        ----------
-        x0 : array_like, shape (n,)
-        steps : int
-        simulator : Simulator, optional
-            A Simulator of :attr:`diagram` to reuse (its context is reset to the defaults
-            at time 0, which zeroes the hold, and the logs are cleared); new when omitted.
-        stop_when : callable, optional
-            ``stop_when(x) -> bool`` on the plant state, checked after every simulator
-            step; True ends the simulation early (e.g. once a pendulum has fallen).
-
-        Returns
-        -------
-        Trajectory
-            ``states[k]``, ``inputs[k]`` and ``modes[k]`` at ``t = k * time_step`` (the input
-            is the controller output sampled there); no stage costs. After an early stop
-            it ends at the last sample logged.
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """The first input of the plan from ``x``, kept in :attr:`solutions`.
 
         Raises
         ------
-        ModelError
-            The Diagram was built without loggers.
-        OptionError
-            ``steps`` is not an integer >= 0.
+        MPCSolveError
+            The MPC found no plan from ``x``.
         """
-        if self.state_logger is None:
-            raise ModelError("this closed loop was built with log=False; nothing to read")
-        steps = integer(steps, "steps", minimum=0)
-        simulator = Simulator(self.diagram) if simulator is None else simulator
-        context = simulator.get_mutable_context()
-        context.SetTime(0.0)
-        self.diagram.SetDefaultContext(context)
-        self.set_initial_state(context, x0)
-        loggers = (self.state_logger, self.input_logger, self.mode_logger)
-        for logger in loggers:
-            logger.FindMutableLog(context).Clear()
-        if stop_when is None:
-            simulator.clear_monitor()
-        else:
-            plant_context = self.plant.GetMyContextFromRoot(context)
+        start = time.perf_counter()
+        try:
+            solution = self._solve(np.asarray(x, dtype=float))
+        finally:
+            self._step_times.append(time.perf_counter() - start)
+        self._solutions.append(solution)
+        if not solution.success:
+            raise MPCSolveError(f"the MPC has no plan from x = {solution.x0}: {solution.status}")
+        return solution.inputs[0]
 
-            def monitor(root_context):
-                if stop_when(self.state_port.Eval(plant_context)):
-                    return EventStatus.ReachedTermination(self.diagram, "stop_when")
-                return EventStatus.Succeeded()
+    def _calc_u(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self.control(self._x_port.Eval(context)))
 
-            simulator.set_monitor(monitor)
-        simulator.Initialize()
-        simulator.AdvanceTo(steps * self.time_step)
-        states, inputs, modes = (logger.FindLog(context).data().T for logger in loggers)
-        if stop_when is None and states.shape[0] != steps + 1:
-            raise ModelError(f"expected {steps + 1} logged samples, got {states.shape[0]}")
-        count = states.shape[0]
-        return Trajectory(states=states, inputs=inputs[:count - 1],
-                          modes=modes[:count, 0].astype(int), stage_costs=None)
-
-
-def _default_ports(plant):
-    if isinstance(plant, PiecewiseAffinePlant):
-        return plant.get_input_port_u(), plant.get_output_port_x()
-    if isinstance(plant, MultibodyPlant):
-        return plant.get_actuation_input_port(), plant.get_state_output_port()
-    if plant.num_input_ports() != 1 or plant.num_output_ports() != 1:
-        raise ModelError(
-            f"plant {plant.get_name()!r} has {plant.num_input_ports()} input and "
-            f"{plant.num_output_ports()} output ports; name the input and state ports")
-    return plant.get_input_port(), plant.get_output_port()
-
-
-def build_closed_loop(plant: System, controller: "PiecewiseLinearController", time_step: float, *,
-                      builder: DiagramBuilder | None = None, input_port=None, state_port=None,
-                      log: bool = True, scene_graph=None, meshcat=None,
-                      visualizer_params=None) -> ClosedLoop:
-    """Wire ``plant`` and ``controller`` into a closed-loop ``Diagram``.
-
-    The controller reads the plant's state port and drives the plant's input port. A plant
-    with continuous state is driven through a ``ZeroOrderHold`` of period ``time_step``
-    (the controller's sampling period); a discrete plant (such as
-    :class:`PiecewiseAffinePlant` with the same period) samples the controller itself.
-
-    Parameters
-    ----------
-    plant : System
-        A :class:`PiecewiseAffinePlant`, a ``MultibodyPlant`` (actuation input, state
-        output), or any System; add it to ``builder`` first if it is already part of one.
-    controller : PiecewiseLinearController
-    time_step : float
-        Controller period: zero-order hold period and logging period.
-    builder : DiagramBuilder, optional
-        A builder that already holds ``plant`` (and ``scene_graph``); a new one when omitted.
-    input_port, state_port : InputPort, OutputPort, optional
-        The plant ports to use; see above for the defaults.
-    log : bool
-        Add ``VectorLogSink`` loggers of the plant state, the controller output and mode.
-    scene_graph : SceneGraph, optional
-        Required together with ``meshcat`` for visualization.
-    meshcat : Meshcat, optional
-        Add a ``MeshcatVisualizer`` of ``scene_graph`` on it.
-    visualizer_params : MeshcatVisualizerParams, optional
-
-    Returns
-    -------
-    ClosedLoop
-
-    Raises
-    ------
-    ShapeError
-        The port sizes do not match the controller's.
-    ModelError
-        ``meshcat`` without ``scene_graph``; a plant with several ports and none named;
-        the plant's discrete period differs from ``time_step``.
-    OptionError
-        ``time_step`` is not a positive finite number.
-    """
-    time_step = _time_step(time_step)
-    if not isinstance(controller, PiecewiseLinearController):
-        raise ModelError(
-            f"controller must be a PiecewiseLinearController; got {type(controller).__name__}")
-    if meshcat is not None and scene_graph is None:
-        raise ModelError("a Meshcat visualizer needs the plant's scene_graph")
-    if isinstance(plant, PiecewiseAffinePlant) and plant.time_step != time_step:
-        raise ModelError(
-            f"the PiecewiseAffinePlant updates every {plant.time_step} s but the controller "
-            f"period is {time_step} s")
-    builder = DiagramBuilder() if builder is None else builder
-    if plant not in builder.GetSystems():
-        builder.AddSystem(plant)
-    if input_port is None or state_port is None:
-        default_input, default_state = _default_ports(plant)
-        input_port = default_input if input_port is None else input_port
-        state_port = default_state if state_port is None else state_port
-    x_size = controller.get_input_port_x().size()
-    u_size = controller.get_output_port_u().size()
-    if state_port.size() != x_size:
-        raise ShapeError(f"plant port {state_port.get_name()!r} has size {state_port.size()}; "
-                         f"the controller expects x of size {x_size}")
-    if input_port.size() != u_size:
-        raise ShapeError(f"plant port {input_port.get_name()!r} has size {input_port.size()}; "
-                         f"the controller outputs u of size {u_size}")
-    builder.AddSystem(controller)
-    builder.Connect(state_port, controller.get_input_port_x())
-    hold = None
-    if plant.num_continuous_states() > 0:
-        hold = builder.AddSystem(ZeroOrderHold(period_sec=time_step, vector_size=u_size))
-        builder.Connect(controller.get_output_port_u(), hold.get_input_port())
-        builder.Connect(hold.get_output_port(), input_port)
-    else:
-        builder.Connect(controller.get_output_port_u(), input_port)
-    loggers = (None, None, None)
-    if log:
-        loggers = tuple(LogVectorOutput(port, builder, publish_period=time_step) for port in (
-            state_port, controller.get_output_port_u(), controller.get_output_port_mode()))
-    visualizer = None
-    if meshcat is not None:
-        visualizer = (MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-                      if visualizer_params is None else
-                      MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
-                                                     visualizer_params))
-    return ClosedLoop(diagram=builder.Build(), plant=plant, controller=controller,
-                      zero_order_hold=hold, time_step=time_step, state_port=state_port,
-                      state_logger=loggers[0],
-                      input_logger=loggers[1], mode_logger=loggers[2], visualizer=visualizer)
+    def _calc_mode(self, context: Context, output: BasicVector) -> None:
+        mode = self._mpc.pwa.locate(self._x_port.Eval(context))
+        output.SetAtIndex(0, float(mode if mode >= 0 else OUTSIDE))

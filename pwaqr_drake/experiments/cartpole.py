@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from ..drake.systems import ClosedLoop
+from ..drake.closed_loop import ClosedLoop
 from ..errors import MethodError, OutsideDomainError
 from ..model import control
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl

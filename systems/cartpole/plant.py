@@ -17,8 +17,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from pwaqr_drake.drake.meshcat import record_to_html
-from pwaqr_drake.drake.systems import (ClosedLoop, OperatingPoint, PiecewiseLinearController,
-                                       build_closed_loop)
+from pwaqr_drake.drake.closed_loop import ClosedLoop, build_closed_loop
+from pwaqr_drake.drake.systems import OperatingPoint, PiecewiseLinearController
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 
 from .meshcat import add_track_scene
