@@ -15,10 +15,12 @@ from types import MappingProxyType
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import System
 
 from ..drake.meshcat import record_to_html
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
+from ..mpc.hybrid import MPCSolveError
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl
 from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
@@ -83,8 +85,9 @@ class PushRun:
     cost : float
         The cost (12) in PWA coordinates, with the inputs implied by the logged states.
     left_domain : int or None
-        The step at which the state left the PWA domain, where a PWA control law is
-        undefined and the run stops; None if never.
+        The step at which the controller had no input and the run stopped: the state left
+        the PWA domain, where a PWA control law is undefined (OutsideDomainError), or an
+        MPC found no plan (MPCSolveError); None if never.
     plant_states : ndarray, shape (T, 20), or None
         The logged plant states (None in :func:`push_sweep`'s runs).
     vertical_push : float
@@ -113,22 +116,25 @@ def _initial_state(params, push, vertical=0.0):
     return x0
 
 
-def simulate_push(law: PiecewiseAffineControlLaw, push: float,
+def simulate_push(controller: System | PiecewiseAffineControlLaw, push: float,
                   params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                  steps: int = RECOVERY_STEPS, meshcat=None, vertical: float = 0.0) -> PushRun:
+                  steps: int = RECOVERY_STEPS, meshcat: Meshcat | None = None,
+                  vertical: float = 0.0) -> PushRun:
     """Push the body (initial CoM velocity ``(push, vertical)``, to the right for
-    ``push > 0``) and simulate ``law`` on the contact plant for ``steps`` steps; a run that
-    leaves the PWA domain stops there."""
-    loop, plant, plant_logger, _ = build_push_recovery(law, params, meshcat)
+    ``push > 0``) and simulate ``controller`` (a controller System or a law:
+    :func:`~pwaqr_drake.systems.box_valkyrie.plant.build_push_recovery`) on the contact plant
+    for ``steps`` steps; a run where the controller has no input stops there."""
+    loop, plant, plant_logger, _ = build_push_recovery(controller, params, meshcat)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     plant.SetState(plant.GetMyMutableContextFromRoot(context), _initial_state(params, push, vertical))
     left_domain = None
     try:
         simulator.AdvanceTo(steps * params.time_step)
-    except OutsideDomainError:
+    except (OutsideDomainError, MPCSolveError):
         # The law has no mode for the state (e.g. a bounce off the wall faster than
-        # max_speed): the push is not recovered; keep the states up to there.
+        # max_speed), or the MPC no plan: the push is not recovered; keep the states up to
+        # there.
         left_domain = len(plant_logger.FindLog(context).data().T)
     states = plant_logger.FindLog(context).data().T
     plant_context = plant.GetMyContextFromRoot(context)
@@ -203,13 +209,14 @@ def shown_push(ours, baseline) -> float:
     return largest_recovered(ours)
 
 
-def record_push(law: PiecewiseAffineControlLaw, push: float, path,
+def record_push(controller: System | PiecewiseAffineControlLaw, push: float, path: str | Path,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
-                meshcat=None) -> Path:
-    """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML (the
-    visualizer frames the camera on the walls)."""
+                meshcat: Meshcat | None = None) -> Path:
+    """Record a push-recovery run of ``controller`` (a System or a law, as in
+    :func:`simulate_push`) on Meshcat and write it as standalone HTML (the visualizer frames
+    the camera on the walls)."""
     meshcat = Meshcat() if meshcat is None else meshcat
-    loop, plant, _, _ = build_push_recovery(law, params, meshcat)
+    loop, plant, _, _ = build_push_recovery(controller, params, meshcat)
     simulator = Simulator(loop.diagram)
     plant.SetState(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
                    _initial_state(params, push))

@@ -12,8 +12,8 @@ Lyapunov function too); on the 4-cell system, whose certified V holds on the who
 it keeps the state box of the paper's comparison and no terminal cost.
 
 :func:`box_valkyrie_push_recovery` runs the same controllers through the box Valkyrie's push
-experiment on its contact plant (:mod:`pwaqr_drake.systems.box_valkyrie`), through
-:class:`MPCControlLaw`, an adapter that gives an MPC the interface of a control law.
+experiment on its contact plant (:mod:`pwaqr_drake.systems.box_valkyrie`), each MPC in an
+:class:`~pwaqr_drake.drake.systems.MPCController`.
 """
 
 import importlib.util
@@ -23,9 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import MethodError, OutsideDomainError
-from ..model.control import PiecewiseAffineControlLaw, lqr
-from ..mpc.certified import CertifiedMPC, check_decrease, lqr_terminal
-from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..drake.systems import MPCController
+from ..model.control import lqr
+from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution, check_decrease, lqr_terminal
+from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import synthesize_pwa
 
@@ -329,39 +330,6 @@ def backend_times(system, horizons, states):
     return tuple(records)
 
 
-class MPCControlLaw(PiecewiseAffineControlLaw):
-    """An MPC (:class:`HybridMPC` or :class:`CertifiedMPC`) where a
-    :class:`PiecewiseAffineControlLaw` is expected (e.g. by
-    :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController` in an experiment).
-
-    Calling it solves the MPC problem from ``x`` (in receding horizon) and records the
-    seconds of each solve in :attr:`step_times`, whether it was proven optimal in
-    :attr:`proven` and (certified MPC) whether its shifted plan is feasible in
-    :attr:`shift_feasible`. An infeasible or failed solve raises
-    :class:`OutsideDomainError`: like a state outside every cell for a PWA law, there is no
-    control there, and the experiments end the run as not recovered.
-    """
-
-    def __init__(self, mpc):
-        pwa = mpc.pwa
-        super().__init__(pwa, [np.zeros((pwa.num_inputs, pwa.num_states))] * pwa.num_modes)
-        self.mpc = mpc
-        self.step_times, self.proven, self.shift_feasible = [], [], []
-        self._step = _receding_solve(mpc)
-
-    def __call__(self, x):
-        start = time.perf_counter()
-        try:
-            solution = self._step(np.asarray(x, dtype=float))
-        except MPCSolveError as error:
-            raise OutsideDomainError(f"the MPC has no plan from x = {x}: {error}") from error
-        finally:
-            self.step_times.append(time.perf_counter() - start)
-        self.proven.append(bool(getattr(solution, "optimal", True)))
-        self.shift_feasible.append(bool(getattr(solution, "shift_feasible", True)))
-        return solution.inputs[0]
-
-
 @dataclass(frozen=True)
 class PushRecord:
     """Push recovery of one controller on the box Valkyrie's contact plant.
@@ -442,14 +410,14 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     entries = [("SDP2* law", None, lambda: sdp.law, pushes, None)]
     for horizon in certified_horizons:
         mpc = CertifiedMPC(pwa, sdp, horizon, Q, R, level=None)
-        entries.append(("certified MPC", horizon, lambda mpc=mpc: MPCControlLaw(mpc), pushes,
+        entries.append(("certified MPC", horizon, lambda mpc=mpc: MPCController(mpc), pushes,
                         None))
     if miqp_horizon is not None:
         bounds = (-input_limit * np.ones(pwa.num_inputs), input_limit * np.ones(pwa.num_inputs))
         terminal = _dare(pwa, Q, R)
 
         def make_miqp():
-            return MPCControlLaw(HybridMPC(pwa, miqp_horizon, Q, R, terminal_cost=terminal,
+            return MPCController(HybridMPC(pwa, miqp_horizon, Q, R, terminal_cost=terminal,
                                            input_bounds=bounds, solver=miqp_solver))
         entries.append(("MIQP MPC", miqp_horizon, make_miqp,
                         pushes if miqp_pushes is None else miqp_pushes, miqp_solver))
@@ -457,18 +425,20 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     for name, horizon, make, chosen, solver in entries:
         recovered, costs, times, proven, shifted = [], [], [], [], []
         for push in chosen:
-            law = make()
-            run = experiment.simulate_push(law, push, params, steps=steps)
+            controller = make()
+            run = experiment.simulate_push(controller, push, params, steps=steps)
             recovered.append(run.recovered)
             costs.append(run.cost)
-            if isinstance(law, MPCControlLaw):
-                times += law.step_times
-                proven += law.proven
-                shifted += law.shift_feasible
+            if isinstance(controller, MPCController):
+                times += controller.step_times
+                solved = [s for s in controller.solutions if s.success]
+                proven += [s.optimal for s in solved if isinstance(s, MPCSolution)]
+                shifted += [s.shift_feasible for s in solved
+                            if isinstance(s, CertifiedMPCSolution)]
             else:
                 # The law is timed per call on the PWA states of the run.
                 T, t = robot.state_map(params)
-                times += _law_times(law, run.plant_states @ T.T + t)
+                times += _law_times(controller, run.plant_states @ T.T + t)
         best = 0.0
         for push, ok in sorted(zip(chosen, recovered)):
             if not ok:

@@ -8,11 +8,14 @@ The plant counts the events the PWA model (:mod:`.model`) does not cover.
 """
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import (Context, DiagramBuilder, DiscreteValues, InputPort,
+                                       LeafSystem, OutputPort, System)
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput, VectorLogSink
 
-from pwaqr_drake import ShapeError
-from pwaqr_drake.drake.systems import ClosedLoop, PiecewiseLinearController, build_closed_loop
+from pwaqr_drake.drake.closed_loop import ClosedLoop, build_closed_loop
+from pwaqr_drake.drake.systems import PiecewiseLinearController
+from pwaqr_drake.errors import ShapeError
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 
 from .layout import (EVENT_NAMES, HANDS, INPUT, LIMBS, NUM_INPUTS, NUM_PLANT_STATES,
@@ -132,7 +135,7 @@ class BoxValkyriePlant(LeafSystem):
         assumes.
     """
 
-    def __init__(self, params: BoxValkyrieParameters = BoxValkyrieParameters()):
+    def __init__(self, params: BoxValkyrieParameters = BoxValkyrieParameters()) -> None:
         LeafSystem.__init__(self)
         self._params = params
         x_star, _ = equilibrium(params)
@@ -150,19 +153,19 @@ class BoxValkyriePlant(LeafSystem):
         """The :class:`~.layout.BoxValkyrieParameters`."""
         return self._params
 
-    def get_input_port_u(self):
+    def get_input_port_u(self) -> InputPort:
         """The input port ``u``."""
         return self._u_port
 
-    def get_output_port_x(self):
+    def get_output_port_x(self) -> OutputPort:
         """The state output port ``x``."""
         return self._x_port
 
-    def get_output_port_events(self):
+    def get_output_port_events(self) -> OutputPort:
         """The event-count output port ``events``."""
         return self._events_port
 
-    def SetState(self, context, x: np.ndarray) -> None:
+    def SetState(self, context: Context, x: np.ndarray) -> None:
         """Set the absolute state of ``context`` (this System's own) and zero the counts."""
         x = np.asarray(x, dtype=float)
         if x.shape != (NUM_PLANT_STATES,):
@@ -170,7 +173,7 @@ class BoxValkyriePlant(LeafSystem):
         context.SetDiscreteState(self._x_index, x)
         context.SetDiscreteState(self._events_index, np.zeros(len(EVENT_NAMES)))
 
-    def _update(self, context, discrete_state):
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = context.get_discrete_state(self._x_index).get_value()
         counts = context.get_discrete_state(self._events_index).get_value()
         x_next, events = plant_step(self._params, x, self._u_port.Eval(context))
@@ -178,23 +181,44 @@ class BoxValkyriePlant(LeafSystem):
         discrete_state.set_value(self._events_index, counts + events)
 
 
-def build_push_recovery(law: PiecewiseAffineControlLaw,
+def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
                         params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                        meshcat=None
+                        meshcat: Meshcat | None = None
                         ) -> tuple[ClosedLoop, BoxValkyriePlant, VectorLogSink,
                                    BoxValkyrieVisualizer | None]:
-    """The :class:`BoxValkyriePlant` in closed loop with a PWA control law.
+    """The :class:`BoxValkyriePlant` in closed loop with a controller of the PWA model.
 
-    The law acts on the PWA state, an affine function of the plant state
+    The controller acts on the PWA state, an affine function of the plant state
     (:func:`~.layout.state_map`), computed by an ``AffineSystem`` between the plant and the
-    :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController`.
+    controller.
+
+    Parameters
+    ----------
+    controller : System or PiecewiseAffineControlLaw
+        A controller System with input port ``x`` (the 12 PWA states) and output port ``u``
+        (the 8 limb velocities), such as a
+        :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController` or a
+        :class:`~pwaqr_drake.drake.systems.MPCController`
+        (:func:`~pwaqr_drake.drake.closed_loop.controller_ports`); or, for convenience, a
+        control law, which is wrapped in a ``PiecewiseLinearController``.
+    params : BoxValkyrieParameters
+    meshcat : Meshcat, optional
 
     Returns
     -------
     (ClosedLoop, BoxValkyriePlant, VectorLogSink, BoxValkyrieVisualizer or None)
         The loop, its plant, the logger of the plant state (one sample per step), and the
         visualizer on ``meshcat`` (None without one).
+
+    Raises
+    ------
+    ModelError
+        ``controller`` is neither a law nor a System with those ports.
+    ShapeError
+        Its ports do not have the sizes of the PWA model.
     """
+    if isinstance(controller, PiecewiseAffineControlLaw):
+        controller = PiecewiseLinearController(controller)
     T, t = state_map(params)
     builder = DiagramBuilder()
     plant = builder.AddSystem(BoxValkyriePlant(params))
@@ -206,7 +230,7 @@ def build_push_recovery(law: PiecewiseAffineControlLaw,
     if meshcat is not None:
         visualizer = builder.AddSystem(BoxValkyrieVisualizer(meshcat, params))
         builder.Connect(plant.get_output_port_x(), visualizer.get_input_port_x())
-    loop = build_closed_loop(plant, PiecewiseLinearController(law), params.time_step,
+    loop = build_closed_loop(plant, controller, params.time_step,
                              builder=builder, input_port=plant.get_input_port_u(),
                              state_port=to_pwa.get_output_port())
     return loop, plant, plant_logger, visualizer
