@@ -82,7 +82,8 @@ PROGRESS_AFTER = 3.0
 
 
 def _synthesize(args):
-    from .fileio import load_system, save_result
+    from .fileio import load_system
+    from .result_file import save_result
     from .synthesis.pl import synthesize_pl
 
     system = load_system(args.system)
@@ -107,7 +108,8 @@ def _synthesize(args):
 
 
 def _simulate(args):
-    from .fileio import load_result, load_system
+    from .fileio import load_system
+    from .result_file import load_result
     from .model.simulation import simulate_closed_loop
 
     system = load_system(args.system)

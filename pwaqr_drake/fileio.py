@@ -1,4 +1,5 @@
-"""System files (YAML or JSON) and saved synthesis results (npz + JSON metadata).
+"""System files (YAML or JSON): :func:`load_system`, :func:`save_system`, and the checks of
+file paths that the command line and :mod:`pwaqr_drake.result_file` share.
 
 System file
 -----------
@@ -29,23 +30,19 @@ key path (``modes[1].A``), and what was expected: a bad number by its row and co
 its entry in a vector), counted from 0 like the modes; an unknown key with the closest valid
 one. A file that cannot be read or written raises :class:`FileAccessError`.
 
-Result file
------------
-``numpy.savez`` of ``K_i``, ``P_i``, ``W_i``, ``Y_i`` (per mode ``i``) and ``metadata``, a
-JSON text with the package, Drake and numpy versions, the method, the solver report, the
-certificate summary, the transition set, ``gamma``, ``success`` and the result's
-fingerprint (:mod:`pwaqr_drake.model.fingerprint`): the saved law and bound are handed out only
-for the system (and costs) it certifies. A file written before fingerprints were stored is
-refused for use (synthesize it again); its metadata still loads.
+A polyhedron with no inequalities (the whole space, e.g. the 4-cell system's domain) is
+written ``H: []`` and ``h: []``: :func:`save_system` writes it so and :func:`load_system`
+reads it back as the whole space.
+
+Saved synthesis results (npz + JSON metadata) are :mod:`pwaqr_drake.result_file`.
 """
 
 import difflib
 import json
 import re
 import tempfile
-import zipfile
-from dataclasses import asdict, dataclass
-from importlib.metadata import version
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +50,7 @@ import yaml
 from pydrake.geometry.optimization import HPolyhedron
 
 from .errors import PwaqrValueError
-from .model.control import PiecewiseAffineControlLaw
-from .model.fingerprint import Fingerprint
-from .model.polyhedra import box, cell_from_geq
+from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
 from .records import CompactRepr
 
@@ -69,7 +64,7 @@ class FileAccessError(SystemFileError):
     line's exit status 3."""
 
 
-def check_readable(path, what="file") -> Path:
+def check_readable(path: str | Path, what: str = "file") -> Path:
     """``path`` as a :class:`~pathlib.Path` once it opens for reading.
 
     Raises
@@ -86,7 +81,7 @@ def check_readable(path, what="file") -> Path:
     return path
 
 
-def check_writable(path, what="file") -> Path:
+def check_writable(path: str | Path, what: str = "file") -> Path:
     """``path`` once a file can be written there; its folder must exist (it is not created,
     so that a mistyped folder is not silently made). Nothing is left behind.
 
@@ -111,7 +106,7 @@ def check_writable(path, what="file") -> Path:
     return path
 
 
-def check_writable_folder(path, what="folder") -> Path:
+def check_writable_folder(path: str | Path, what: str = "folder") -> Path:
     """``path`` once it is a folder where files can be written, created (with its parents)
     if missing.
 
@@ -169,13 +164,13 @@ class SystemFile(CompactRepr):
     """
 
     pwa: PiecewiseAffineSystem
-    Q: tuple
-    R: tuple
-    transitions: tuple | str
+    Q: tuple[np.ndarray, ...]
+    R: tuple[np.ndarray, ...]
+    transitions: tuple[tuple[int, int], ...] | str
     name: str
 
     @property
-    def synthesis_transitions(self) -> tuple | None:
+    def synthesis_transitions(self) -> tuple[tuple[int, int], ...] | None:
         """The ``transitions`` argument for :func:`~pwaqr_drake.synthesize_pl`."""
         return None if self.transitions == "all" else self.transitions
 
@@ -294,7 +289,9 @@ class _Reader:
 
     def rows(self, node, where, columns):
         if not isinstance(node, yaml.SequenceNode) or not node.value:
-            self.fail(node, where, f"expected a non-empty list of rows of length {columns}")
+            self.fail(node, where, f"expected a non-empty list of rows of length {columns} "
+                                   "(or an empty list with an empty right-hand side for the "
+                                   "whole space)")
         return self.array(node, where, (len(node.value), columns))
 
     def polyhedron(self, node, where, n):
@@ -308,13 +305,17 @@ class _Reader:
                 if first == "lower":
                     return box(self.array(items["lower"], f"{where}.lower", (n,)),
                                self.array(items["upper"], f"{where}.upper", (n,)))
+                if all(isinstance(items[key], yaml.SequenceNode) and not items[key].value
+                       for key in (first, second)):
+                    # No inequalities: the whole space, as save_system writes it.
+                    return whole_space(n)
                 M = self.rows(items[first], f"{where}.{first}", n)
                 v = self.array(items[second], f"{where}.{second}", (M.shape[0],))
                 return HPolyhedron(M, v) if first == "H" else cell_from_geq(M, v)
         self.fail(node, where, "give H/h, E/e or lower/upper")
 
 
-def load_system(path) -> SystemFile:
+def load_system(path: str | Path) -> SystemFile:
     """Read a system file (module docstring) and return a :class:`SystemFile`.
 
     Raises
@@ -386,9 +387,15 @@ def _polyhedron_dict(polyhedron):
     return {"H": polyhedron.A().tolist(), "h": polyhedron.b().tolist()}
 
 
-def save_system(path, pwa: PiecewiseAffineSystem, Q, R, transitions: tuple | str = "all",
+def save_system(path: str | Path, pwa: PiecewiseAffineSystem,
+                Q: np.ndarray | Sequence[np.ndarray], R: np.ndarray | Sequence[np.ndarray],
+                transitions: Sequence[tuple[int, int]] | str = "all",
                 name: str | None = None) -> None:
-    """Write ``pwa`` and its costs as a system file; YAML, or JSON for a ``.json`` path."""
+    """Write ``pwa`` and its costs as a system file; YAML, or JSON for a ``.json`` path.
+
+    ``Q`` and ``R`` are shared or per-mode (:meth:`PiecewiseAffineSystem.per_mode_costs`); a
+    cell or domain with no inequalities is written ``H: []``, ``h: []`` (the whole space),
+    which :func:`load_system` reads back."""
     Q, R = pwa.per_mode_costs(Q, R)
     modes = []
     for i in range(pwa.num_modes):
@@ -403,104 +410,3 @@ def save_system(path, pwa: PiecewiseAffineSystem, Q, R, transitions: tuple | str
     text = (json.dumps(document, indent=2) if path.suffix == ".json"
             else yaml.safe_dump(document, sort_keys=False))
     path.write_text(text)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class SavedResult(CompactRepr):
-    """A synthesis result read back by :func:`load_result`.
-
-    Attributes
-    ----------
-    K, P, W, Y : tuple of ndarray
-    metadata : dict
-        Versions, method, solver report, certificate summary, transitions, gamma, success.
-    fingerprint : Fingerprint or None
-        What the result certifies; None in a file written before fingerprints were stored.
-    """
-
-    K: tuple
-    P: tuple
-    W: tuple
-    Y: tuple
-    metadata: dict
-    fingerprint: Fingerprint | None = None
-
-    def check(self, pwa: PiecewiseAffineSystem, Q=None, R=None) -> None:
-        """Refuse ``pwa`` (and ``Q``, ``R`` when given) unless the saved result certifies them.
-
-        Raises
-        ------
-        MismatchError
-            Naming what differs (:meth:`~pwaqr_drake.model.fingerprint.Fingerprint.check`).
-        SystemFileError
-            The file records no fingerprint (written by an older version).
-        """
-        if self.fingerprint is None:
-            raise SystemFileError(
-                f"the saved result (pwaqr-drake {self.metadata.get('pwaqr_drake')}) records no "
-                "fingerprint of the system and costs it certifies; synthesize it again")
-        self.fingerprint.check(pwa, Q, R, what="the saved result")
-
-    def control_law(self, pwa: PiecewiseAffineSystem) -> PiecewiseAffineControlLaw:
-        """The saved gains as a :class:`~pwaqr_drake.PiecewiseAffineControlLaw` on ``pwa``,
-        which must be the system the result certifies (:meth:`check`)."""
-        if not self.metadata.get("success"):
-            raise SystemFileError(
-                f"the saved {self.metadata.get('method')} result is not certified: "
-                f"{self.metadata.get('message')}")
-        self.check(pwa)
-        return PiecewiseAffineControlLaw(pwa, self.K)
-
-    def cost_bound(self, pwa: PiecewiseAffineSystem, x0) -> float:
-        """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``, on the system the result
-        certifies (:meth:`check`); a bound on the cost (12) with the synthesis' ``Q``, ``R``."""
-        self.check(pwa)
-        x0 = np.asarray(x0, dtype=float)
-        return float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
-
-
-def save_result(path, result) -> None:
-    """Write a :class:`~pwaqr_drake.PLSynthesisResult` as npz + JSON metadata."""
-    metadata = {
-        "pwaqr_drake": version("pwaqr-drake"), "drake": version("drake"),
-        "numpy": np.__version__, "method": result.method, "success": result.success,
-        "message": result.message, "gamma": result.gamma, "margin": result.margin,
-        "transitions": [list(pair) for pair in result.transitions],
-        "report": asdict(result.report),
-        "certificate": None if result.certificate is None else {
-            "passed": result.certificate.passed,
-            "worst_pair_margin": result.certificate.worst_pair_margin,
-            "worst_sample": result.certificate.worst_sample,
-            "tolerance": result.certificate.tolerance,
-            "failures": list(result.certificate.failures)},
-        "fingerprint": None if result.fingerprint is None else result.fingerprint.to_json(),
-    }
-    arrays = {f"{name}_{i}": value for name in ("K", "P", "W", "Y")
-              for i, value in enumerate(getattr(result, name))}
-    with open(path, "wb") as handle:
-        np.savez(handle, metadata=json.dumps(metadata), **arrays)
-
-
-def load_result(path) -> SavedResult:
-    """Read a result written by :func:`save_result`.
-
-    Raises
-    ------
-    SystemFileError
-        The file is not such a result (:class:`FileAccessError`: it cannot be read).
-    """
-    path = check_readable(path, "result file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            metadata = json.loads(str(data["metadata"]))
-            count = sum(1 for key in data.files if key.startswith("K_"))
-            arrays = {name: tuple(data[f"{name}_{i}"] for i in range(count))
-                      for name in ("K", "P", "W", "Y")}
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as error:
-        raise SystemFileError(f"{path}: not a pwaqr-drake result file ({error})") from None
-    stored = metadata.get("fingerprint")
-    try:
-        fingerprint = None if stored is None else Fingerprint.from_json(stored)
-    except ValueError as error:
-        raise SystemFileError(f"{path}: the result's fingerprint is malformed ({error})") from None
-    return SavedResult(metadata=metadata, fingerprint=fingerprint, **arrays)

@@ -9,7 +9,8 @@ import pytest
 
 from pwaqr_drake import PiecewiseLinearController, synthesize_pl
 from pwaqr_drake.cli import main
-from pwaqr_drake.fileio import SystemFileError, load_result, load_system, save_result, save_system
+from pwaqr_drake.fileio import SystemFileError, load_system, save_system
+from pwaqr_drake.result_file import load_result, save_result
 from pwaqr_drake.systems import four_cell, spring_wall
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_cell.yaml"

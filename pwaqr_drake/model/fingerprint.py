@@ -11,7 +11,7 @@ The digests are SHA-256 of each array's shape and float64 bytes (``-0.0`` counte
 ``0.0``): exact, since a result is meant for the very model it was computed on, or that
 model rebuilt by the same code or reloaded from the same file (a YAML or JSON round trip
 of a float is exact). They are hex strings, so a fingerprint is stored in a result file's
-JSON metadata (:mod:`pwaqr_drake.fileio`).
+JSON metadata (:mod:`pwaqr_drake.result_file`).
 """
 
 import hashlib
