@@ -1,13 +1,16 @@
 """The two-cell PWA model shared by the one-degree-of-freedom wall systems."""
 
 import numpy as np
+from pydrake.systems.framework import System
 
-from pwaqr_drake import box
 from pwaqr_drake.drake.systems import OperatingPoint
-from pwaqr_drake.drake.taylor import taylor_pwa
+from pwaqr_drake.drake.taylor import Discretization, taylor_pwa
+from pwaqr_drake.model.polyhedra import box
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 
 
-def two_cell_wall_pwa(continuous, wall, position_limit, rate_limit, time_step):
+def two_cell_wall_pwa(continuous: System, wall: float, position_limit: float, rate_limit: float,
+                      time_step: float) -> PiecewiseAffineSystem:
     """PWA model of ``[position, rate]`` dynamics with a wall at ``position = wall``.
 
     Mode 0 is the free cell ``position <= wall`` (it contains the origin, an equilibrium),
@@ -21,5 +24,5 @@ def two_cell_wall_pwa(continuous, wall, position_limit, rate_limit, time_step):
     contact = box([wall, -rate_limit], [position_limit, rate_limit])
     points = [origin, OperatingPoint(np.array([0.5 * (wall + position_limit), 0.0]), np.zeros(1))]
     return taylor_pwa(continuous, points, [free, contact], origin, time_step,
-                      discretization="zoh",
+                      discretization=Discretization.ZOH,
                       domain=box([-position_limit, -rate_limit], [position_limit, rate_limit]))

@@ -19,7 +19,7 @@ The limit is the point of the example: the unconstrained SDP2 controller command
 
 import numpy as np
 
-from pwaqr_drake import PiecewiseAffineSystem, box, synthesize_pl
+from pwaqr_drake import PiecewiseAffineSystem, PLSynthesisResult, box, synthesize_pl
 
 DECAY = 0.8
 ANGLE = np.pi / 3
@@ -33,12 +33,12 @@ R = np.eye(1)
 INPUT_BOUNDS = (np.array([-INPUT_LIMIT]), np.array([INPUT_LIMIT]))
 
 
-def rotation(angle):
+def rotation(angle: float) -> np.ndarray:
     """``DECAY`` times the rotation by ``angle``: the state matrix of one mode."""
     return DECAY * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
 
 
-def make_system():
+def make_system() -> PiecewiseAffineSystem:
     """The 2-mode PWA system: mode 0 on ``x_1 >= 0``, mode 1 on ``x_1 <= 0``, within the box."""
     limit = STATE_LIMIT
     return PiecewiseAffineSystem(
@@ -47,7 +47,9 @@ def make_system():
         domain=box([-limit, -limit], [limit, limit]))
 
 
-def synthesize(method="SDP2", must_contain=None, input_bounds=INPUT_BOUNDS, **options):
+def synthesize(method: str = "SDP2", must_contain: np.ndarray | None = None,
+               input_bounds: tuple[np.ndarray, np.ndarray] | None = INPUT_BOUNDS,
+               **options: object) -> PLSynthesisResult:
     """``synthesize_pl`` on :func:`make_system` with ``|u| <= 1`` on the certified region.
 
     ``must_contain`` (states of shape ``(p, 2)``) must lie in the certified region;

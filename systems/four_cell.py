@@ -26,6 +26,6 @@ PAPER_GAMMA = 151.7155
 PAPER_X0 = np.array([-4.0, -5.0])
 
 
-def make_system():
+def make_system() -> PiecewiseAffineSystem:
     """The 4-cell system as a :class:`~pwaqr_drake.PiecewiseAffineSystem`."""
     return PiecewiseAffineSystem(A, [B] * 4, cells=[cell_from_geq(e, np.zeros(2)) for e in E])

@@ -20,6 +20,8 @@ import numpy as np
 from pydrake.symbolic import Variable, cos, max as symbolic_max, sin
 from pydrake.systems.primitives import SymbolicVectorSystem
 
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+
 from ._wall import two_cell_wall_pwa
 
 
@@ -41,7 +43,8 @@ Q = np.eye(2)
 R = np.eye(1)
 
 
-def make_continuous_system(params=PendulumWallParameters()):
+def make_continuous_system(params: PendulumWallParameters = PendulumWallParameters()
+                           ) -> SymbolicVectorSystem:
     """The continuous dynamics above as a Drake ``SymbolicVectorSystem``."""
     theta, omega, u = Variable("theta"), Variable("omega"), Variable("u")
     m, l, k = params.mass, params.length, params.stiffness
@@ -51,7 +54,8 @@ def make_continuous_system(params=PendulumWallParameters()):
                                 dynamics=[omega, torque / (m * l * l)])
 
 
-def make_system(params=PendulumWallParameters()):
+def make_system(params: PendulumWallParameters = PendulumWallParameters()
+                ) -> PiecewiseAffineSystem:
     """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 on the wall."""
     return two_cell_wall_pwa(make_continuous_system(params), params.wall_angle,
                              params.angle_limit, params.rate_limit, params.time_step)

@@ -15,6 +15,8 @@ import numpy as np
 from pydrake.symbolic import Variable, max as symbolic_max
 from pydrake.systems.primitives import SymbolicVectorSystem
 
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+
 from ._wall import two_cell_wall_pwa
 
 
@@ -34,14 +36,16 @@ Q = np.eye(2)
 R = np.eye(1)
 
 
-def make_continuous_system(params=SpringWallParameters()):
+def make_continuous_system(params: SpringWallParameters = SpringWallParameters()
+                           ) -> SymbolicVectorSystem:
     """The continuous hybrid dynamics as a Drake ``SymbolicVectorSystem``."""
     p, v, u = Variable("p"), Variable("v"), Variable("u")
     force = u - params.stiffness * symbolic_max(0.0, p - params.wall)
     return SymbolicVectorSystem(state=[p, v], input=[u], dynamics=[v, force / params.mass])
 
 
-def make_system(params=SpringWallParameters()):
+def make_system(params: SpringWallParameters = SpringWallParameters()
+                ) -> PiecewiseAffineSystem:
     """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 against the wall."""
     return two_cell_wall_pwa(make_continuous_system(params), params.wall, params.position_limit,
                              params.velocity_limit, params.time_step)

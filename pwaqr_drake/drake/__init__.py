@@ -12,10 +12,10 @@ from .meshcat import (add_arrow, add_segment, draw_arrow, draw_segment, frame_xz
                       record_to_html, segment_pose)
 from .systems import (MPCController, OperatingPoint, PiecewiseAffinePlant,
                       PiecewiseLinearController, as_period, as_vector)
-from .taylor import check_partition, taylor_pwa
+from .taylor import Discretization, check_partition, taylor_pwa
 
 __all__ = [
-    "ClosedLoop", "MPCController", "OperatingPoint", "PiecewiseAffinePlant",
+    "ClosedLoop", "Discretization", "MPCController", "OperatingPoint", "PiecewiseAffinePlant",
     "PiecewiseLinearController", "add_arrow", "add_segment", "as_period", "as_vector",
     "build_closed_loop", "check_partition", "controller_ports", "draw_arrow", "draw_segment",
     "frame_xz_view", "record_to_html", "segment_pose", "taylor_pwa",

@@ -12,10 +12,11 @@ unit cylinder along its z axis (:func:`segment_pose`); an arrow is a shaft cylin
 cone head (:func:`add_arrow`, :func:`draw_arrow`).
 """
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Cylinder, Meshcat, MeshcatCone
+from pydrake.geometry import Cylinder, Meshcat, MeshcatCone, Rgba
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ..validation import as_array, real
@@ -25,7 +26,8 @@ from ..validation import as_array, real
 VIEW_FOV = 20.0
 
 
-def record_to_html(meshcat, run, path, frames_per_second=64.0):
+def record_to_html(meshcat: Meshcat, run: Callable[[], object], path: str | Path,
+                   frames_per_second: float = 64.0) -> Path:
     """Record what ``run()`` draws on ``meshcat`` and write the recording as standalone HTML.
 
     Parameters
@@ -57,7 +59,7 @@ def record_to_html(meshcat, run, path, frames_per_second=64.0):
     return path
 
 
-def frame_xz_view(meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
+def frame_xz_view(meshcat: Meshcat, xmin: float, xmax: float, zmin: float, zmax: float,
                   min_aspect: float = 4.0 / 3.0) -> None:
     """Point Meshcat's camera along +y at the rectangle ``[xmin, xmax] x [zmin, zmax]`` of the
     x-z plane, centred in the view, and hide the background, grid and axes.
@@ -117,13 +119,14 @@ def _stamp(time):
     return {} if time is None else {"time_in_recording": real(time, "time", lower=0.0)}
 
 
-def add_segment(meshcat, path: str, radius: float, rgba) -> None:
+def add_segment(meshcat: Meshcat, path: str, radius: float, rgba: Rgba) -> None:
     """A unit-length cylinder of ``radius`` (> 0) at ``path`` for :func:`draw_segment` to
     pose."""
     meshcat.SetObject(path, Cylinder(real(radius, "radius", lower=0.0, strict=True), 1.0), rgba)
 
 
-def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> None:
+def draw_segment(meshcat: Meshcat, path: str, start: np.ndarray, end: np.ndarray,
+                 time: float | None = None) -> None:
     """Pose the unit cylinder of :func:`add_segment` from ``start`` to ``end`` (at recording
     ``time`` >= 0)."""
     stamp = _stamp(time)
@@ -133,7 +136,8 @@ def draw_segment(meshcat, path: str, start, end, time: float | None = None) -> N
     meshcat.SetProperty(path, "scale", [1.0, 1.0, max(length, 1e-6)], **stamp)
 
 
-def add_arrow(meshcat, path: str, radius: float, head_length: float, rgba) -> None:
+def add_arrow(meshcat: Meshcat, path: str, radius: float, head_length: float,
+              rgba: Rgba) -> None:
     """An arrow at ``path`` (a shaft and a cone head of ``head_length`` and twice the shaft's
     ``radius``, both > 0) for :func:`draw_arrow` to pose."""
     add_segment(meshcat, f"{path}/shaft", radius, rgba)
@@ -141,8 +145,8 @@ def add_arrow(meshcat, path: str, radius: float, head_length: float, rgba) -> No
     meshcat.SetObject(f"{path}/head", MeshcatCone(head_length, 2 * radius, 2 * radius), rgba)
 
 
-def draw_arrow(meshcat, path: str, start, vector, head_length: float,
-               time: float | None = None) -> None:
+def draw_arrow(meshcat: Meshcat, path: str, start: np.ndarray, vector: np.ndarray,
+               head_length: float, time: float | None = None) -> None:
     """Pose the arrow of :func:`add_arrow` from ``start`` along ``vector`` (3-vectors; the
     arrow's length is ``|vector|``), at recording ``time``; a zero vector hides it.
 

@@ -17,11 +17,13 @@ that no two overlap (their intersection has no interior).
 """
 
 import numbers
+from collections.abc import Sequence
+from enum import Enum
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 from pydrake.systems.analysis import DiscreteTimeApproximation
-from pydrake.systems.framework import OutputPortSelection, System
+from pydrake.systems.framework import InputPort, OutputPortSelection, System
 from pydrake.systems.primitives import AffineSystem, FirstOrderTaylorApproximation
 
 from ..errors import ModelError, ShapeError
@@ -30,10 +32,17 @@ from ..model.polyhedra import contains, whole_space
 from ..model.pwa import PiecewiseAffineSystem
 from .systems import OperatingPoint
 
-#: Discretizations accepted by :func:`taylor_pwa`.
-DISCRETIZATIONS = ("euler", "zoh")
 
-def check_partition(cells, domain: HPolyhedron | None = None,
+class Discretization(str, Enum):
+    """How :func:`taylor_pwa` discretizes each mode: forward Euler (the paper) or a
+    zero-order hold (``DiscreteTimeApproximation``, exact for the affine expansion). The
+    values are the strings accepted in their place."""
+
+    EULER = "euler"
+    ZOH = "zoh"
+
+
+def check_partition(cells: Sequence[HPolyhedron], domain: HPolyhedron | None = None,
                     tolerance: float = COVER_TOLERANCE) -> None:
     """Check by LPs that ``cells`` partition ``domain``: they cover it and do not overlap
     (:mod:`pwaqr_drake.model.cover`).
@@ -91,10 +100,11 @@ def _affine_model(system, context, input_port, point):
     return affine.A(), affine.B(), affine.f0()
 
 
-def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, time_step: float,
-               *, discretization: str = "euler", domain: HPolyhedron | None = None,
-               input_port=None, equilibrium_tolerance: float = 1e-9,
-               check: bool = True) -> PiecewiseAffineSystem:
+def taylor_pwa(system: System, operating_points: Sequence[OperatingPoint],
+               cells: Sequence[HPolyhedron], origin: OperatingPoint, time_step: float,
+               *, discretization: Discretization | str = Discretization.EULER,
+               domain: HPolyhedron | None = None, input_port: InputPort | None = None,
+               equilibrium_tolerance: float = 1e-9, check: bool = True) -> PiecewiseAffineSystem:
     """A PWA system (1) from Taylor expansions of a continuous-time Drake System.
 
     Mode ``i`` is the first-order Taylor expansion of ``xdot = f(x, u)`` at
@@ -113,7 +123,7 @@ def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, 
         ``(x*, u*)``, an equilibrium of ``f``: the cells that contain the deviation 0 must
         get ``c_i = 0`` (the paper's ``a_i = 0`` on ``I0``).
     time_step : float
-    discretization : {"euler", "zoh"}
+    discretization : Discretization or {"euler", "zoh"}
         Forward Euler (the paper) or a zero-order hold (``DiscreteTimeApproximation``).
     domain : HPolyhedron, optional
         ``R^n`` when omitted.
@@ -139,9 +149,11 @@ def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, 
         cell; the origin not an equilibrium of a mode whose cell contains it; the cells
         not a partition of the domain.
     """
-    if discretization not in DISCRETIZATIONS:
+    try:
+        discretization = Discretization(discretization)
+    except ValueError:
         raise ModelError(f"unknown discretization {discretization!r}; choose one of "
-                         f"{', '.join(DISCRETIZATIONS)}")
+                         f"{', '.join(d.value for d in Discretization)}") from None
     if (isinstance(time_step, (bool, np.bool_)) or not isinstance(time_step, numbers.Real)
             or not (np.isfinite(time_step) and time_step > 0)):
         raise ModelError(f"time_step must be a positive finite number; got {time_step!r}")
@@ -186,7 +198,7 @@ def taylor_pwa(system: System, operating_points, cells, origin: OperatingPoint, 
         # xdot = J_x x + J_u u + f0 in the plant's coordinates becomes, in deviations,
         # d(dx)/dt = J_x dx + J_u du + g with g = f0 + J_x x* + J_u u*.
         g = f0 + J_x @ origin.state + J_u @ origin.input
-        if discretization == "euler":
+        if discretization is Discretization.EULER:
             A.append(np.eye(n) + time_step * J_x)
             B.append(time_step * J_u)
             c.append(time_step * g)

@@ -235,7 +235,7 @@ def equilibrium(params: BoxValkyrieParameters = BoxValkyrieParameters()
 class Surface:
     """The plane ``p[axis] = level``; the penetration of p is ``sign * (level - p[axis])``."""
 
-    def __init__(self, axis: int, level: float, sign: float):
+    def __init__(self, axis: int, level: float, sign: float) -> None:
         self.axis, self.tangent, self.level, self.sign = axis, 1 - axis, level, sign
 
     def penetration(self, point: np.ndarray) -> float:

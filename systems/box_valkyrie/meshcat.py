@@ -9,12 +9,16 @@ up in its initialization event and draws every time step; :func:`save_pose_seque
 poses at fixed time stamps like fig. 6.
 """
 
+from collections.abc import Sequence
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from pydrake.geometry import Box, Rgba, Sphere
+from pydrake.geometry import Box, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import InputPort, LeafSystem
 
 from pwaqr_drake.drake.meshcat import (add_arrow, add_segment, draw_arrow, draw_segment,
                                        frame_xz_view)
@@ -50,7 +54,7 @@ def _xz(x, z, y=0.0):
     return np.array([x, y, z])
 
 
-def add_static_scene(meshcat, params: BoxValkyrieParameters) -> None:
+def add_static_scene(meshcat: Meshcat, params: BoxValkyrieParameters) -> None:
     """Floor and walls (the box the robot stands in), and a camera that frames them."""
     height = params.com_height + 0.8
     meshcat.SetObject("/box_valkyrie/floor", Box(2 * params.wall_x + 0.2, 0.4, 0.02), _SURFACE)
@@ -78,7 +82,8 @@ class BoxValkyrieVisualizer(LeafSystem):
         The :class:`~.plant.BoxValkyriePlant` state.
     """
 
-    def __init__(self, meshcat, params: BoxValkyrieParameters = BoxValkyrieParameters()):
+    def __init__(self, meshcat: Meshcat,
+                 params: BoxValkyrieParameters = BoxValkyrieParameters()) -> None:
         LeafSystem.__init__(self)
         self._meshcat, self._params = meshcat, params
         self._x_port = self.DeclareVectorInputPort(name="x", size=NUM_PLANT_STATES)
@@ -86,7 +91,7 @@ class BoxValkyrieVisualizer(LeafSystem):
         self.DeclarePeriodicPublishEvent(period_sec=params.time_step, offset_sec=0.0,
                                          publish=self._publish)
 
-    def get_input_port_x(self):
+    def get_input_port_x(self) -> InputPort:
         """The input port ``x``."""
         return self._x_port
 
@@ -147,7 +152,8 @@ def describe_push(x0: np.ndarray) -> str:
 
 
 def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
-                         stamps=(0, 5, 10, 15, 20, 25), controller: str | None = None):
+                         stamps: Sequence[int] = (0, 5, 10, 15, 20, 25),
+                         controller: str | None = None) -> Figure:
     """The poses of the plant states ``states`` (T, 20) at the given steps side by side
     (fig. 6), as a matplotlib Figure.
 
@@ -209,8 +215,9 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
     return fig
 
 
-def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path,
-                       stamps=(0, 5, 10, 15, 20, 25), controller: str | None = None):
+def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path: str | Path,
+                       stamps: Sequence[int] = (0, 5, 10, 15, 20, 25),
+                       controller: str | None = None) -> str | Path:
     """Save :func:`pose_sequence_figure` as a PNG at ``path``; returns ``path``."""
     fig = pose_sequence_figure(params, states, stamps, controller)
     fig.savefig(path, dpi=100)

@@ -5,7 +5,7 @@ The cart (a 0.24 m box centred on the slider joint) runs along the rail at z = 0
 (0.5 m) hangs below the rail when it falls, so the rail stands on posts above the ground.
 """
 
-from pydrake.geometry import Box, Rgba
+from pydrake.geometry import Box, Meshcat, Rgba
 from pydrake.math import RigidTransform
 
 from pwaqr_drake.drake.meshcat import frame_xz_view
@@ -20,7 +20,7 @@ _GROUND = Rgba(0.75, 0.7, 0.6, 1.0)
 _RAIL_SIZE = 0.025
 
 
-def add_track_scene(meshcat) -> None:
+def add_track_scene(meshcat: Meshcat) -> None:
     """Ground, rail and posts at ``/cartpole`` on ``meshcat``, and the camera framing
     :data:`VIEW_BOX`."""
     xmin, xmax, zmin, zmax = VIEW_BOX

@@ -12,7 +12,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.primitives import Linearize
 
 from pwaqr_drake.drake.systems import OperatingPoint
-from pwaqr_drake.drake.taylor import taylor_pwa
+from pwaqr_drake.drake.taylor import Discretization, taylor_pwa
 from pwaqr_drake.errors import ModelError
 from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 from pwaqr_drake.validation import integer, real
@@ -90,7 +90,8 @@ def angle_cell(lower: float, upper: float) -> HPolyhedron:
 def make_taylor_system(spacing: float = TAYLOR_SPACING,
                        modes_per_side: int = TAYLOR_MODES_PER_SIDE,
                        time_step: float = TIME_STEP,
-                       discretization: str = "euler") -> PiecewiseAffineSystem:
+                       discretization: Discretization | str = Discretization.EULER
+                       ) -> PiecewiseAffineSystem:
     """A multi-mode PWA of the cart-pole: Taylor expansions of Drake's plant at several angles.
 
     Mode ``k`` (``-modes_per_side <= k <= modes_per_side``, listed in increasing ``k``) is the

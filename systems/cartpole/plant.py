@@ -10,14 +10,14 @@ through a zero-order hold (:func:`build_nonlinear_closed_loop`), optionally draw
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, SceneGraph
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from pwaqr_drake.drake.meshcat import record_to_html
 from pwaqr_drake.drake.closed_loop import ClosedLoop, build_closed_loop
+from pwaqr_drake.drake.meshcat import record_to_html
 from pwaqr_drake.drake.systems import OperatingPoint, PiecewiseLinearController
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 
@@ -44,7 +44,7 @@ def make_plant() -> MultibodyPlant:
     return plant
 
 
-def add_plant(builder: DiagramBuilder):
+def add_plant(builder: DiagramBuilder) -> tuple[MultibodyPlant, SceneGraph]:
     """Add the continuous cart-pole ``MultibodyPlant`` and its ``SceneGraph`` to ``builder``;
     returns both."""
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
@@ -59,8 +59,9 @@ def upright_operating_point() -> OperatingPoint:
 
 
 def build_nonlinear_closed_loop(law: PiecewiseAffineControlLaw,
-                                time_step: float = TIME_STEP, input_limits=None,
-                                meshcat=None) -> ClosedLoop:
+                                time_step: float = TIME_STEP,
+                                input_limits: tuple[object, object] | None = None,
+                                meshcat: Meshcat | None = None) -> ClosedLoop:
     """Drake's continuous cart-pole driven by ``u = u* + K_i (x - x*)`` through a ZOH.
 
     Parameters
@@ -86,8 +87,8 @@ def has_fallen(x: np.ndarray) -> bool:
     return abs(x[1] - UPRIGHT_STATE[1]) > FALLEN_ANGLE
 
 
-def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path,
-                        duration: float = 5.0, meshcat=None) -> Path:
+def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path: str | Path,
+                        duration: float = 5.0, meshcat: Meshcat | None = None) -> Path:
     """Simulate the nonlinear closed loop from ``x0`` in Meshcat, on its rail seen from the
     side (:func:`~.meshcat.add_track_scene`), and save it as HTML.
 
