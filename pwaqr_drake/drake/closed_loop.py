@@ -52,7 +52,7 @@ def controller_ports(controller: System) -> tuple[InputPort, OutputPort, OutputP
     return ports
 
 
-@dataclass(eq=False, repr=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ClosedLoop(CompactRepr):
     """A closed-loop ``Diagram`` returned by :func:`build_closed_loop`, with its parts.
 

@@ -24,6 +24,7 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import OUTSIDE, PiecewiseAffineSystem
 from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
 from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
+from ..records import CompactRepr
 from ..validation import as_array, real
 
 
@@ -55,12 +56,13 @@ def as_period(time_step: float) -> float:
     return real(time_step, "time_step", lower=0.0, strict=True)
 
 
-@dataclass(frozen=True, eq=False)
-class OperatingPoint:
+@dataclass(frozen=True, eq=False, repr=False)
+class OperatingPoint(CompactRepr):
     """The point ``(x*, u*)`` about which a PWA model is expressed.
 
     The model's coordinates are the deviations ``x - x*`` and ``u - u*``; a controller on
-    this operating point applies ``u = u* + K_i (x - x*) + b_i`` to the plant.
+    this operating point applies ``u = u* + K_i (x - x*) + b_i`` to the plant. Two operating
+    points are equal when their arrays are (value equality, unlike the result classes).
 
     Attributes
     ----------
