@@ -188,13 +188,15 @@ def build_closed_loop(plant: System, controller: System, time_step: float, *,
     The controller reads the plant's state port and drives the plant's input port. A plant
     with continuous state is driven through a ``ZeroOrderHold`` of period ``time_step``
     (the controller's sampling period); a discrete plant (such as
-    :class:`PiecewiseAffinePlant` with the same period) samples the controller itself.
+    :class:`~pwaqr_drake.drake.systems.PiecewiseAffinePlant` with the same period) samples the
+    controller itself.
 
     Parameters
     ----------
     plant : System
-        A :class:`PiecewiseAffinePlant`, a ``MultibodyPlant`` (actuation input, state
-        output), or any System; add it to ``builder`` first if it is already part of one.
+        A :class:`~pwaqr_drake.drake.systems.PiecewiseAffinePlant`, a ``MultibodyPlant``
+        (actuation input, state output), or any System; add it to ``builder`` first if it is
+        already part of one.
     controller : System
         A :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController`, a
         :class:`~pwaqr_drake.drake.systems.MPCController`, or any System with a vector input
@@ -225,8 +227,8 @@ def build_closed_loop(plant: System, controller: System, time_step: float, *,
         The port sizes do not match the controller's.
     ModelError
         ``controller`` lacks the ports above; ``meshcat`` without ``scene_graph``; a plant
-        with several ports and none named;
-        the plant's discrete period differs from ``time_step``.
+        with several ports and none named; the plant's discrete period differs from
+        ``time_step``.
     OptionError
         ``time_step`` is not a positive finite number.
     """
