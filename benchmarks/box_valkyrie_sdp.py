@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pwaqr_drake import synthesize_pl
 from pwaqr_drake.experiments import write_json
-from pwaqr_drake.synthesis.pl import decoupled_groups
+from pwaqr_drake.synthesis.coordinates import decoupled_groups
 from pwaqr_drake.systems import box_valkyrie as bv
 from pwaqr_drake.testing import change_coordinates, hiding_transform
 

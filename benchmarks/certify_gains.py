@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pwaqr_drake import certify_gains, lqr_gains, synthesize_local, synthesize_pl
+from pwaqr_drake import (CertificateOptions, certify_gains, lqr_gains, synthesize_local,
+                         synthesize_pl)
 from pwaqr_drake.experiments import box_valkyrie as box_valkyrie_experiment
 from pwaqr_drake.systems import box_valkyrie, four_cell, spring_wall
 from pwaqr_drake.testing import certifiable_family
@@ -126,7 +127,8 @@ def run_synthetic(s, n, m, sdp2_max_states, max_iterations, anneal):
     local_run = Run(*seconds, local.success, status(local), local.bound)
     sdp2 = w_ratio = p_ratio = None
     if n <= sdp2_max_states:
-        joint, seconds = timed(synthesize_pl, pwa, Q, R, method="SDP2", samples_per_cell=SAMPLES)
+        joint, seconds = timed(synthesize_pl, pwa, Q, R, method="SDP2",
+                              certificate=CertificateOptions(samples_per_cell=SAMPLES))
         sdp2 = Run(*seconds, joint.success, status(joint), traces(joint.P) if joint.P else None)
         if joint.success and local.success:
             w_ratio = traces(local.P, inverse=True) / traces(joint.W)

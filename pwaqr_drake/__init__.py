@@ -16,19 +16,21 @@ from .model.control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, 
 from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
 from .model.simulation import Trajectory, simulate_closed_loop
-from .synthesis.gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
-                              synthesize_local)
+from .synthesis.gains import certify_gains, lqr_gains, synthesize_local
 from .synthesis.methods import METHODS, Method
-from .synthesis.pl import PLSynthesisResult, synthesize_pl
-from .synthesis.pwa_bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
+from .synthesis.options import PLSynthesisOptions, PWASynthesisOptions
+from .synthesis.pl import synthesize_pl
+from .synthesis.pwa_bmi import synthesize_pwa
+from .synthesis.results import (CertifiedController, GainCertificateResult, LocalSynthesisResult,
+                                PLSynthesisResult, PWASynthesisResult)
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
+    "Certificate", "CertificateOptions", "CertifiedController", "CertifiedRegion", "ClosedLoop", "CostError",
     "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisResult", "METHODS",
     "MPCController", "Method", "MethodError", "MismatchError", "ModelError", "OperatingPoint",
-    "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
+    "OptionError", "OutsideDomainError", "PLSynthesisOptions", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",
     "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
     "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",

@@ -10,8 +10,8 @@ from pwaqr_drake.analysis.certificate import decrease_matrix
 from pwaqr_drake.analysis.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 from pwaqr_drake.synthesis.pwa_bmi import (cell_facets, certify_pwa, facet_choices,
-                                           minimizer_facets, printed_29_block,
-                                           pwa_synthesis_options, synthesize_pwa)
+                                           minimizer_facets, printed_29_block, synthesize_pwa)
+from pwaqr_drake.synthesis.options import pwa_synthesis_options
 from pwaqr_drake.systems import pendulum_wall, spring_wall
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
@@ -263,9 +263,9 @@ def test_options_take_keyword_overrides_of_their_fields():
                                     certificate=CertificateOptions(samples_per_cell=7))
     assert (options.affine, options.seed, options.certificate.samples_per_cell) == (False, 2, 7)
     assert pwa_synthesis_options(options) is options
-    with pytest.raises(TypeError):
+    with pytest.raises(OptionError, match="unknown option.*'no_such_option'"):
         pwa_synthesis_options(no_such_option=1)
-    with pytest.raises(TypeError):
+    with pytest.raises(OptionError, match="unknown option.*'tolerance'"):
         pwa_synthesis_options(tolerance=1e-7)
     with pytest.raises(OptionError, match="max_iterations must be an integer >= 0"):
         PWASynthesisOptions(max_iterations=-1)

@@ -7,7 +7,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
 
 from pwaqr_drake import ModelError
-from pwaqr_drake.synthesis.pl import decoupled_groups
+from pwaqr_drake.synthesis.coordinates import decoupled_groups
 from pwaqr_drake.systems import box_valkyrie as bv
 
 PARAMS = bv.BoxValkyrieParameters()

@@ -9,7 +9,7 @@ from test_region import gapped_line, modes_of, polygon_edges, step_and_check, va
 import pwaqr_drake.analysis.region as region_module
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
                          certified_region, synthesize_pl)
-from pwaqr_drake.synthesis.pl import decoupled_groups
+from pwaqr_drake.synthesis.coordinates import decoupled_groups
 from pwaqr_drake.systems import bemporad_morari, spring_wall
 
 DOUBLE_INTEGRATOR = (np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]]))

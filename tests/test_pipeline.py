@@ -16,7 +16,7 @@ def test_moving_the_cost_rows_to_z_is_exact(monkeypatch, method):
     pwa = four_cell.make_system()
     x0 = four_cell.PAPER_X0 if get_method(method).needs_x0 else None
     split = synthesize_pl(pwa, four_cell.Q, four_cell.R, method=method, x0=x0)
-    monkeypatch.setattr(synthesis, "_SPLIT_FROM", 10 ** 6)   # the paper's blocks throughout
+    monkeypatch.setattr("pwaqr_drake.synthesis.formulation.SPLIT_FROM", 10 ** 6)   # the paper's blocks throughout
     inline = synthesize_pl(pwa, four_cell.Q, four_cell.R, method=method, x0=x0)
     assert split.success and inline.success
     # SDP2's trace objective is nearly flat along some directions of P, so solves agree

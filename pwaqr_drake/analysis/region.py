@@ -657,15 +657,12 @@ def certified_region(result, pwa, input_bounds=None, state_constraints=None, gap
         ``result`` certifies another system, or was synthesized with gaps that ``gaps``
         lacks (:mod:`pwaqr_drake.model.fingerprint`).
     """
-    if getattr(result, "law", None) is None:
-        raise MethodError("the result carries no certified controller: "
-                          f"{getattr(result, 'message', '')}")
+    if result.law is None:
+        raise MethodError(f"the result carries no certified controller: {result.message}")
     constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints)
-    n, s = pwa.num_states, pwa.num_modes
-    q = getattr(result, "q", None) or (np.zeros(n),) * s
-    r = getattr(result, "r", None) or (0.0,) * s
     given = check_gaps(pwa, gaps)
     check_result(result, pwa, gaps=given, what="certified_region: the result")
+    q, r = result.q, result.r
     gaps = all_gaps(pwa, given)
     region = region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
                                dataclasses.replace(constraints, gaps=gaps), gaps)

@@ -19,7 +19,8 @@ from pydrake.systems.analysis import Simulator
 from ..drake.meshcat import record_to_html
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
                                            PlantState, PwaState, equilibrium, state_map)

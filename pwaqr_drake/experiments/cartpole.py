@@ -15,7 +15,8 @@ from pydrake.systems.analysis import Simulator
 from ..drake.systems import ClosedLoop
 from ..errors import MethodError, OutsideDomainError
 from ..model import control
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,

@@ -21,7 +21,8 @@ from ..model.cells import automatic_slabs
 from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem
 from ..synthesis.methods import get_method
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
 

@@ -35,7 +35,8 @@ from ..analysis.region import certified_region
 from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
                                            BoxValkyrieParameters, state_names)
 from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices, make_system,

@@ -21,7 +21,8 @@ import numpy as np
 
 from ..analysis.evaluation import initial_states_in_domain, run_closed_loop
 from ..synthesis.pl import synthesize_pl
-from ..synthesis.pwa_bmi import IterationRecord, PWASynthesisResult, synthesize_pwa
+from ..synthesis.pwa_bmi import IterationRecord, synthesize_pwa
+from ..synthesis.results import PWASynthesisResult
 from .contact_walls import SYSTEMS
 
 #: Initial states per system, their box (a fraction of the domain's) and seed.

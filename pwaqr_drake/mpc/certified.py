@@ -262,11 +262,11 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
             raise OptionError(f"level must be 'invariant' or a finite positive real; got "
                               f"{level!r}")
         level = real(level, "level", lower=0.0, strict=True)
-    if not getattr(result, "success", False) or result.law is None:
+    if not result.success or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
-                          f"one with message {getattr(result, 'message', '?')!r}")
+                          f"one with message {result.message!r}")
     check_result(result, pwa, what="certified_terminal: the result")
-    method = getattr(result, "method", "PWA (29)")
+    method = result.method
     if method in _UNCERTIFIED_COST:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
                           "cannot serve as the terminal cost")
@@ -275,8 +275,8 @@ def certified_terminal(pwa, result, input_bounds=None, level="invariant"):
     if len(P) != s or any(p.shape != (n, n) for p in P):
         raise ShapeError(f"the result's P must be {s} matrices of shape ({n}, {n}); is it for "
                          "this system?")
-    q = tuple(np.asarray(v, dtype=float) for v in getattr(result, "q", [np.zeros(n)] * s))
-    r = tuple(float(v) for v in getattr(result, "r", [0.0] * s))
+    q = tuple(np.asarray(v, dtype=float) for v in result.q)
+    r = tuple(float(v) for v in result.r)
     K = tuple(np.asarray(k, dtype=float) for k in result.law.K)
     b = tuple(np.asarray(v, dtype=float) for v in result.law.b)
     for i, p in enumerate(P):

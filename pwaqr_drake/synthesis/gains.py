@@ -27,140 +27,19 @@ needs only ``n x n`` blocks (``(n + 1) x (n + 1)`` with the S-procedure term of 
 
 import dataclasses
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
-from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
+from ..analysis.certificate import DEFAULT_TOLERANCE, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.fingerprint import Fingerprint
-from ..records import CompactRepr
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
 from ..validation import flag, integer, real
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class GainCertificateResult(CompactRepr):
-    """The tightest PWQ certificate of given gains, from :func:`certify_gains`.
-
-    Attributes
-    ----------
-    K, b : tuple of ndarray
-        The given gains and offsets, ``u = K_i x + b_i`` on cell ``i``.
-    P : tuple of ndarray
-        Lyapunov matrices, ``V(x) = x' P_i x``; empty when the solver returned nothing usable.
-    objective : str
-        ``"trace"`` (minimize ``sum_i trace(P_i)``) or ``"x0"`` (minimize ``x0' P x0``).
-    bound : float or None
-        The objective's value at ``P`` (for ``"x0"``, the cost bound (14) from ``x0``).
-    transitions : tuple of (int, int)
-    slabs : dict
-        ``{mode: (Slab, ...)}`` of the modes certified with the S-procedure.
-    multipliers : dict
-        ``{(i, j, p): lambda}``: the S-procedure multiplier of pair ``(i, j)`` and slab ``p``.
-    report : SolveReport
-    certificate : Certificate or None
-        None only when the solver returned no solution.
-    success : bool
-        True only when the solver succeeded and the certificate passed.
-    message : str
-    law : PiecewiseAffineControlLaw or None
-        The certified law; None unless ``success``.
-    fingerprint : Fingerprint
-        The system and costs this result certifies (:mod:`pwaqr_drake.model.fingerprint`).
-    """
-
-    K: tuple
-    b: tuple
-    P: tuple
-    objective: str
-    bound: float | None
-    transitions: tuple
-    slabs: dict
-    multipliers: dict
-    report: SolveReport
-    certificate: Certificate | None
-    success: bool
-    message: str
-    law: PiecewiseAffineControlLaw | None
-    fingerprint: Fingerprint | None = None
-
-    def cost_bound(self, x0):
-        """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
-        return _cost_bound(self, x0, "the gains are not certified")
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class LocalSynthesisResult(CompactRepr):
-    """A PL/PWA law found by the local P/K alternation of :func:`synthesize_local`.
-
-    Attributes
-    ----------
-    method : str
-        ``"local P/K alternation"``.
-    local : bool
-        Always True: a local method; its bound is not claimed optimal.
-    K, b, P, multipliers, transitions, slabs, objective, bound
-        As in :class:`GainCertificateResult`, for the last certified iterate.
-    history : tuple of float
-        The P-step bound (discount 1) of every iterate, starting with the first gains that
-        certify (the initial ones, or those of the annealing); non-increasing up to the
-        solver's tolerance (an iterate whose bound rose is not kept).
-    iterations : int
-        Number of K-steps taken at discount 1.
-    converged : bool
-        The last iteration decreased the bound by less than ``rtol`` (relative).
-    discounts : tuple of float
-        The discounts whose P-steps the annealing tried, in order (empty when the initial
-        gains certified at once).
-    report : SolveReport
-        Of the kept P-step, with build and solve times summed over all SDPs (P and K steps).
-    certificate : Certificate or None
-    success : bool
-        True only when the final P-step solved and its certificate passed.
-    message : str
-    law : PiecewiseAffineControlLaw or None
-        The certified law; None unless ``success``.
-    fingerprint : Fingerprint
-        The system and costs this result certifies (:mod:`pwaqr_drake.model.fingerprint`).
-    """
-
-    method: str
-    local: bool
-    K: tuple
-    b: tuple
-    P: tuple
-    multipliers: dict
-    transitions: tuple
-    slabs: dict
-    objective: str
-    bound: float | None
-    history: tuple
-    iterations: int
-    converged: bool
-    discounts: tuple
-    report: SolveReport
-    certificate: Certificate | None
-    success: bool
-    message: str
-    law: PiecewiseAffineControlLaw | None
-    fingerprint: Fingerprint | None = None
-
-    def cost_bound(self, x0):
-        """``x0' P_{i(0)} x0``: the bound (14) on the cost (12) from ``x0``."""
-        return _cost_bound(self, x0, "the local synthesis returned no certified law")
-
-
-def _cost_bound(result, x0, failure):
-    """``x0' P_{i(0)} x0`` of a certified result; ``MethodError`` naming ``failure`` otherwise."""
-    if result.law is None:
-        raise MethodError(f"{failure}: {result.message}")
-    x0 = np.asarray(x0, dtype=float)
-    return float(x0 @ result.P[result.law.mode_of(x0)] @ x0)
+from .results import GainCertificateResult, LocalSynthesisResult
 
 
 def lqr_gains(pwa, Q, R):

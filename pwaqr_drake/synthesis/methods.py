@@ -10,9 +10,26 @@ the record, never the method's name.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from ..errors import MethodError
+
+
+class Objective(str, enum.Enum):
+    """What a method optimizes (:attr:`Method.objective`)."""
+
+    #: Minimize ``gamma`` with ``[gamma, x0'; x0, W] >= 0`` (18).
+    BOUND = "bound"
+    #: Maximize ``sum_i trace W_i`` (23).
+    TRACE = "trace"
+    #: Any feasible point (24).
+    FEASIBILITY = "feasibility"
+    #: Minimize ``gamma`` with the blocks ``I`` as ``gamma I`` and ``[1, x0'; x0, W] >= 0``
+    #: ((22)/(25)).
+    SCALED_BOUND = "scaled_bound"
+    #: Maximize the margin ``t`` of the strict LMIs (10)/(11) under ``W_i <= I``.
+    MARGIN = "margin"
 
 
 @dataclass(frozen=True)
@@ -25,40 +42,36 @@ class Method:
         ``"SDP1"`` ... ``"SDP4"``, ``"SDP1*"`` ... ``"SDP4*"`` or ``"stabilize"``.
     equations : str
         The paper's equation numbers.
-    objective : str
-        ``"bound"`` (minimize ``gamma`` with ``[gamma, x0'; x0, W] >= 0``, (18)),
-        ``"trace"`` (maximize ``sum_i trace W_i``, (23)), ``"feasibility"`` ((24)),
-        ``"scaled_bound"`` (minimize ``gamma`` with the blocks ``I`` as ``gamma I`` and
-        ``[1, x0'; x0, W] >= 0``, (22)/(25)) or ``"margin"`` (maximize the margin ``t`` of the
-        strict LMIs (10)/(11) under ``W_i <= I``).
+    objective : Objective
+        What the SDP optimizes.
     cell_bounded : bool
         Cells that exclude the origin are bounded by slabs ((19)/(20), or (10)).
     """
 
     name: str
     equations: str
-    objective: str
+    objective: Objective
     cell_bounded: bool
 
     @property
     def needs_x0(self) -> bool:
         """The objective depends on the initial state (SDP1, SDP4 and starred)."""
-        return self.objective in ("bound", "scaled_bound")
+        return self.objective in (Objective.BOUND, Objective.SCALED_BOUND)
 
     @property
     def feasibility_only(self) -> bool:
         """Any feasible point will do, so the SDP is solved once and not refined."""
-        return self.objective in ("feasibility", "margin")
+        return self.objective in (Objective.FEASIBILITY, Objective.MARGIN)
 
     @property
     def gamma_scaling(self) -> bool:
         """``P_i = gamma W_i^{-1}`` (SDP4, SDP4*)."""
-        return self.objective == "scaled_bound"
+        return self.objective is Objective.SCALED_BOUND
 
     @property
     def certifies_cost(self) -> bool:
         """The certificate bounds the cost (12); ``"stabilize"`` certifies stability only."""
-        return self.objective != "margin"
+        return self.objective is not Objective.MARGIN
 
     @property
     def unstarred(self) -> str:
@@ -66,7 +79,8 @@ class Method:
         return self.name.rstrip("*")
 
 
-def _family(name, equations, starred_equations, objective):
+def _family(name: str, equations: str, starred_equations: str,
+            objective: Objective) -> tuple[Method, Method]:
     return (Method(name, equations, objective, False),
             Method(name + "*", starred_equations, objective, True))
 
@@ -75,11 +89,11 @@ def _family(name, equations, starred_equations, objective):
 METHODS: dict[str, Method] = {
     method.name: method
     for method in (
-        *_family("SDP1", "(18)", "(21)", "bound"),
-        *_family("SDP2", "(23)", "(23) on (19)/(20)", "trace"),
-        *_family("SDP3", "(24)", "(24) on (19)/(20)", "feasibility"),
-        *_family("SDP4", "(25)", "(25) on (19)/(20)", "scaled_bound"),
-        Method("stabilize", "(10)/(11)", "margin", True),
+        *_family("SDP1", "(18)", "(21)", Objective.BOUND),
+        *_family("SDP2", "(23)", "(23) on (19)/(20)", Objective.TRACE),
+        *_family("SDP3", "(24)", "(24) on (19)/(20)", Objective.FEASIBILITY),
+        *_family("SDP4", "(25)", "(25) on (19)/(20)", Objective.SCALED_BOUND),
+        Method("stabilize", "(10)/(11)", Objective.MARGIN, True),
     )
 }
 

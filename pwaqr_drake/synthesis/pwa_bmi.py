@@ -23,10 +23,9 @@ the *V-step* fixes ``(K, b)`` and minimizes the sum of ``V`` over objective poin
 previous iterate, so the objective never increases; nothing more is claimed.
 """
 
-import dataclasses
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -34,7 +33,7 @@ from pydrake.solvers import MathematicalProgram
 
 from ..analysis.certificate import (Certificate, CertificateOptions, sample_cell,
                                     certificate_options, certify, lyapunov_matrix)
-from ..errors import MethodError, OptionError, OutsideDomainError, ShapeError
+from ..errors import MethodError, OutsideDomainError, ShapeError
 from ..model.cells import automatic_slabs, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
@@ -45,8 +44,10 @@ from ..model.simulation import simulate_closed_loop
 from ..records import CompactRepr
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import make_options, make_solver, solver_status
-from ..validation import flag, integer, real
-from .pl import PLSynthesisResult, cost_factor, synthesize_pl
+from .formulation import cost_factor
+from .options import PWASynthesisOptions, pwa_synthesis_options
+from .pl import synthesize_pl
+from .results import PLSynthesisResult, PWASynthesisResult
 
 
 @dataclass(frozen=True)
@@ -138,78 +139,6 @@ class PWACertificate(CompactRepr):
                 f"{self.decrease.worst_pair_margin:.3g}, min V on I1 cells "
                 f"{min(self.cell_minima.values(), default=float('nan')):.3g}, "
                 f"{len(self.cost_checks)} runs with cost <= V(x0){slow})")
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class PWASynthesisResult(CompactRepr):
-    """A synthesized PWA controller (26) with its full-form Lyapunov function (27).
-
-    Attributes
-    ----------
-    K, b : tuple of ndarray
-        ``u = K_i x + b_i`` on cell ``i`` (``b_i = 0`` on ``I0``: the origin must stay an
-        equilibrium).
-    P, q, r : tuple
-        ``V(x) = x'P_i x + 2 q_i'x + r_i`` (``q_i = 0``, ``r_i = 0`` on ``I0``).
-    transitions : tuple of (int, int)
-    slabs : dict
-        ``{mode: (Slab, ...)}`` of the slab S-procedure (empty with ``cell_bounds=False``).
-    facets : dict
-        ``{mode: (H, h)}``: the irredundant facets of each cell within the domain (used by
-        the half-space multipliers and, for ``I1``, by the positivity condition).
-    sprocedure : dict
-        ``{(i, j): [T, ...]}``: the P-space cell terms of each pair at the solution.
-    objective_points : ndarray
-    iterations : tuple of IterationRecord
-    start : PLSynthesisResult
-        The PL solution the alternation started from (SDP2 or SDP2*).
-    solve_time : float
-        Total wall time of the alternation (excluding the start and the certificate).
-    certificate : PWACertificate or None
-    success : bool
-        True only when every step solved and the certificate passed.
-    message : str
-    law : PiecewiseAffineControlLaw or None
-        The certified control law; None unless ``success``.
-    fingerprint : Fingerprint
-        The system and costs this result certifies (:mod:`pwaqr_drake.model.fingerprint`).
-    """
-
-    K: tuple
-    b: tuple
-    P: tuple
-    q: tuple
-    r: tuple
-    transitions: tuple
-    slabs: dict
-    facets: dict
-    sprocedure: dict
-    objective_points: np.ndarray
-    iterations: tuple
-    start: PLSynthesisResult
-    solve_time: float
-    certificate: PWACertificate | None
-    success: bool
-    message: str
-    law: PiecewiseAffineControlLaw | None
-    fingerprint: Fingerprint | None = None
-
-
-    def __repr__(self) -> str:
-        return (f"PWASynthesisResult(success={self.success}, num_modes={len(self.K)}, "
-                f"iterations={len(self.iterations)}, message={self.message!r})")
-
-    def value(self, x, mode: int | None = None) -> float:
-        """``V(x)`` of (27) on ``mode`` (the cell of ``x`` by the tie rule when omitted)."""
-        x = np.asarray(x, dtype=float)
-        i = self.start.law.mode_of(x) if mode is None else mode
-        return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
-
-    def cost_bound(self, x0) -> float:
-        """``V(x0)``: the bound on the cost (12) from ``x0`` (Lemma 1 with (28))."""
-        if self.law is None:
-            raise MethodError(f"synthesize_pwa returned no certified controller: {self.message}")
-        return self.value(x0)
 
 
 def printed_29_block(A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j, r_i, r_j, Q, R) -> np.ndarray:
@@ -588,87 +517,6 @@ def _default_points(pwa, count, seed):
 def _objective(pwa, points, P, q, r):
     return float(sum(x @ P[i] @ x + 2.0 * q[i] @ x + r[i]
                      for x, i in zip(points, pwa.modes_of(points))))
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class PWASynthesisOptions(CompactRepr):
-    """The settings of :func:`synthesize_pwa` (its problem data are ``pwa, Q, R``,
-    ``transitions``, ``slabs`` and ``start``).
-
-    Attributes
-    ----------
-    positivity_facets : dict or None
-        ``{mode: (h, ...)}``: the facets (rows of :func:`cell_facets`) on which ``V >= 0`` is
-        imposed for each ``I1`` cell, e.g. one assignment of :func:`facet_choices` (the
-        paper's ``h(i)``). All facets when None, which dominates every assignment.
-    objective_points : ndarray, shape (N, n), or None
-        States whose ``V`` is summed in the objective; ``points_per_cell`` seeded samples
-        of every cell when None.
-    check_states : ndarray, shape (N, n), or None
-        Initial states of the closed-loop cost check; the objective points when None.
-    cell_bounds : bool
-        Use the slab S-procedure and half-space multipliers in (28). ``False`` is the printed
-        (29): (28) on all of ``R^n``, infeasible for affine modes with self-loops (docs).
-    affine : bool
-        Search the full form (``q``, ``r``, ``b`` free on ``I1``). ``False`` fixes them at zero:
-        the same alternation then returns a PL controller with ``V = x'P_i x``, which
-        separates what the full form adds from what the P-space cell terms add.
-    max_iterations : int
-        K-steps at most.
-    rtol : float
-        Stop when the objective improves by less than this (relative).
-    points_per_cell : int
-    seed : int
-        Seed of the default objective points.
-    solver : str or None
-        A name of :func:`pwaqr_drake.sdp.solvers.solver_names` (Clarabel when None).
-    solver_options : dict or None
-        Drake solver options by name.
-    certificate : CertificateOptions
-        The after-the-solve checks (:func:`certify_pwa`).
-    """
-
-    positivity_facets: dict | None = None
-    objective_points: np.ndarray | None = None
-    check_states: np.ndarray | None = None
-    cell_bounds: bool = True
-    affine: bool = True
-    max_iterations: int = 15
-    rtol: float = 1e-4
-    points_per_cell: int = 10
-    seed: int = 0
-    solver: str | None = None
-    solver_options: dict | None = None
-    certificate: CertificateOptions = field(default_factory=CertificateOptions)
-
-    def __post_init__(self):
-        if not isinstance(self.certificate, CertificateOptions):
-            raise OptionError("certificate must be a CertificateOptions; got "
-                              f"{type(self.certificate).__name__}")
-        integer(self.max_iterations, "max_iterations", minimum=0)
-        integer(self.points_per_cell, "points_per_cell", minimum=1)
-        integer(self.seed, "seed", minimum=0)
-        real(self.rtol, "rtol", lower=0.0)
-        flag(self.cell_bounds, "cell_bounds")
-        flag(self.affine, "affine")
-
-
-def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
-                          **overrides) -> PWASynthesisOptions:
-    """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PWASynthesisOptions` (the certificate's settings are its ``certificate``).
-
-    Raises
-    ------
-    OptionError
-        ``options`` is not a :class:`PWASynthesisOptions`, or a value is invalid.
-    TypeError
-        An override names no option.
-    """
-    options = PWASynthesisOptions() if options is None else options
-    if not isinstance(options, PWASynthesisOptions):
-        raise OptionError(f"options must be a PWASynthesisOptions; got {type(options).__name__}")
-    return dataclasses.replace(options, **overrides) if overrides else options
 
 
 def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=None, *,

@@ -1,0 +1,195 @@
+"""The settings of the synthesis routes, apart from their problem data.
+
+:class:`PLSynthesisOptions` (for :func:`~pwaqr_drake.synthesis.pl.synthesize_pl`) and
+:class:`PWASynthesisOptions` (for :func:`~pwaqr_drake.synthesis.pwa_bmi.synthesize_pwa`) hold
+how a problem is solved and checked: the solver and its options, the passes, and the
+after-the-solve checks as one :class:`~pwaqr_drake.analysis.certificate.CertificateOptions`.
+The problem itself (method, ``x0``, transitions, slabs, constraints, ...) stays in the
+routes' keywords. Both routes also take the fields of their options as keyword overrides
+(:func:`with_overrides`), validated like the object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..analysis.certificate import CertificateOptions
+from ..errors import OptionError
+from ..records import CompactRepr
+from ..validation import flag, integer, real
+
+__all__ = ["PLSynthesisOptions", "PWASynthesisOptions", "pl_synthesis_options",
+           "pwa_synthesis_options", "with_overrides"]
+
+
+def _check_common(options) -> None:
+    """The fields both options share: ``certificate`` and ``solver_options``."""
+    if not isinstance(options.certificate, CertificateOptions):
+        raise OptionError("certificate must be a CertificateOptions; got "
+                          f"{type(options.certificate).__name__}")
+    if options.solver_options is not None and not isinstance(options.solver_options, dict):
+        raise OptionError("solver_options must be a dict of option names and values; got "
+                          f"{type(options.solver_options).__name__}")
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PLSynthesisOptions(CompactRepr):
+    """The settings of :func:`~pwaqr_drake.synthesis.pl.synthesize_pl`.
+
+    Attributes
+    ----------
+    solver : {"clarabel", "drake-clarabel", "scs", "csdp", "mosek"} or None
+        ``"clarabel"`` (the PyPI build with ``faer``) when None.
+    solver_options : dict or None
+        The chosen solver's option names and values, applied over
+        :data:`pwaqr_drake.sdp.solvers.DEFAULT_OPTIONS`.
+    refine : bool
+        Apply the recentred second solve where the first is not already well scaled, and
+        the gain refinement (:mod:`pwaqr_drake.synthesis.pl`). SDP3, SDP3* and
+        ``"stabilize"`` are solved once.
+    precondition : bool
+        Pose the first pass in the coordinates of
+        :func:`~pwaqr_drake.synthesis.coordinates.preconditioner` (each mode's DARE) instead
+        of the original ones.
+    decouple : bool
+        Impose each LMI per group of :func:`~pwaqr_drake.synthesis.coordinates.decoupled_groups`
+        (exact); False poses one block per pair over all states (for measurements).
+    verbose : bool or float
+        Print the solver's iterations to stderr: True from the start, a number of seconds to
+        start once a pass has run that long (the command line uses 3).
+    certificate : CertificateOptions
+        The after-the-solve check (its ``tolerance``, ``samples_per_cell``, ``seed``;
+        ``strict`` is set by the method: ``"stabilize"`` checks strict decrease).
+
+    Raises
+    ------
+    OptionError
+        ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
+        nor a non-negative number of seconds; ``certificate`` not a CertificateOptions;
+        ``solver_options`` not a dict.
+    """
+
+    solver: str | None = None
+    solver_options: dict | None = None
+    refine: bool = True
+    precondition: bool = True
+    decouple: bool = True
+    verbose: bool | float = False
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        flag(self.refine, "refine")
+        flag(self.precondition, "precondition")
+        flag(self.decouple, "decouple")
+        if not isinstance(self.verbose, (bool, np.bool_)):
+            real(self.verbose, "verbose (True, False or seconds)", lower=0.0)
+
+    @property
+    def progress_after(self) -> float | None:
+        """Seconds after which a pass prints its iterations; None: never."""
+        if isinstance(self.verbose, (bool, np.bool_)):
+            return 0.0 if self.verbose else None
+        return float(self.verbose)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PWASynthesisOptions(CompactRepr):
+    """The settings of :func:`~pwaqr_drake.synthesis.pwa_bmi.synthesize_pwa` (its problem
+    data are ``pwa, Q, R``, ``transitions``, ``slabs`` and ``start``).
+
+    Attributes
+    ----------
+    positivity_facets : dict or None
+        ``{mode: (h, ...)}``: the facets (rows of
+        :func:`~pwaqr_drake.synthesis.pwa_bmi.cell_facets`) on which ``V >= 0`` is imposed for
+        each ``I1`` cell, e.g. one assignment of
+        :func:`~pwaqr_drake.synthesis.pwa_bmi.facet_choices` (the paper's ``h(i)``). All
+        facets when None, which dominates every assignment.
+    objective_points : ndarray, shape (N, n), or None
+        States whose ``V`` is summed in the objective; ``points_per_cell`` seeded samples
+        of every cell when None.
+    check_states : ndarray, shape (N, n), or None
+        Initial states of the closed-loop cost check; the objective points when None.
+    cell_bounds : bool
+        Use the slab S-procedure and half-space multipliers in (28). ``False`` is the printed
+        (29): (28) on all of ``R^n``, infeasible for affine modes with self-loops (docs).
+    affine : bool
+        Search the full form (``q``, ``r``, ``b`` free on ``I1``). ``False`` fixes them at zero:
+        the same alternation then returns a PL controller with ``V = x'P_i x``, which
+        separates what the full form adds from what the P-space cell terms add.
+    max_iterations : int
+        K-steps at most.
+    rtol : float
+        Stop when the objective improves by less than this (relative).
+    points_per_cell : int
+    seed : int
+        Seed of the default objective points.
+    solver : str or None
+        A name of :func:`pwaqr_drake.sdp.solvers.solver_names` (Clarabel when None).
+    solver_options : dict or None
+        Drake solver options by name.
+    certificate : CertificateOptions
+        The after-the-solve checks (:func:`~pwaqr_drake.synthesis.pwa_bmi.certify_pwa`).
+    """
+
+    positivity_facets: dict | None = None
+    objective_points: np.ndarray | None = None
+    check_states: np.ndarray | None = None
+    cell_bounds: bool = True
+    affine: bool = True
+    max_iterations: int = 15
+    rtol: float = 1e-4
+    points_per_cell: int = 10
+    seed: int = 0
+    solver: str | None = None
+    solver_options: dict | None = None
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+        integer(self.max_iterations, "max_iterations", minimum=0)
+        integer(self.points_per_cell, "points_per_cell", minimum=1)
+        integer(self.seed, "seed", minimum=0)
+        real(self.rtol, "rtol", lower=0.0)
+        flag(self.cell_bounds, "cell_bounds")
+        flag(self.affine, "affine")
+
+
+def with_overrides(kind: type, options, overrides: dict):
+    """``options`` of class ``kind`` (its defaults when None) with the keyword ``overrides``
+    applied, validated by ``kind``.
+
+    Raises
+    ------
+    OptionError
+        ``options`` is not a ``kind``, an override names no field of ``kind`` (the message
+        names it and the fields), or a value is invalid.
+    """
+    options = kind() if options is None else options
+    if not isinstance(options, kind):
+        raise OptionError(f"options must be a {kind.__name__}; got {type(options).__name__}")
+    names = [f.name for f in dataclasses.fields(kind)]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise OptionError(f"unknown option(s) {', '.join(map(repr, unknown))} of "
+                          f"{kind.__name__}; its fields are {', '.join(names)} (the "
+                          "certificate's settings go in certificate=CertificateOptions(...))")
+    return dataclasses.replace(options, **overrides) if overrides else options
+
+
+def pl_synthesis_options(options: PLSynthesisOptions | None = None,
+                         **overrides) -> PLSynthesisOptions:
+    """``options`` (the defaults when None) with keyword ``overrides``, fields of
+    :class:`PLSynthesisOptions` (:func:`with_overrides`)."""
+    return with_overrides(PLSynthesisOptions, options, overrides)
+
+
+def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
+                          **overrides) -> PWASynthesisOptions:
+    """``options`` (the defaults when None) with keyword ``overrides``, fields of
+    :class:`PWASynthesisOptions` (:func:`with_overrides`)."""
+    return with_overrides(PWASynthesisOptions, options, overrides)
