@@ -8,6 +8,8 @@ and the P-space refinement of the gains from the solver's duals (:func:`refine_g
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
 
 from ..errors import ModelError
@@ -18,8 +20,9 @@ from .formulation import is_positive_definite
 __all__ = ["condition_number", "decoupled_groups", "preconditioner", "refine_gains"]
 
 
-def decoupled_groups(pwa: PiecewiseAffineSystem, Q, R, x0: np.ndarray | None = None,
-                     slabs: dict | None = None, coupled=()) -> list:
+def decoupled_groups(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.ndarray],
+                     x0: np.ndarray | None = None, slabs: dict | None = None,
+                     coupled: Iterable[Iterable[int]] = ()) -> list:
     """Partition the states and inputs into groups that no data of the SDP couples.
 
     Two states (or a state and an input) are coupled when an entry of some ``A_i``,
@@ -27,8 +30,9 @@ def decoupled_groups(pwa: PiecewiseAffineSystem, Q, R, x0: np.ndarray | None = N
     slab row ``F`` of the same mode (they share the constant row of (19)/(20)), or when
     both are nonzero in ``x0`` (the start block of (18)/(25)), or when both are in one set of
     ``coupled`` (the states a constraint row links: a row's LMI over several groups is one
-    condition on their sum, :meth:`~pwaqr_drake.analysis.region.RegionConstraints.coupled_states`).
-    The groups are the connected components. If every datum is block diagonal in them, the LMIs of every
+    condition on their sum,
+    :meth:`~pwaqr_drake.analysis.region.RegionConstraints.coupled_states`). The groups are the
+    connected components. If every datum is block diagonal in them, the LMIs of every
     method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
     restricted to the same blocks, and the restriction loses nothing: the principal
     submatrices of a feasible ``(W, Y)`` are feasible and carry the same objective
@@ -83,9 +87,12 @@ def decoupled_groups(pwa: PiecewiseAffineSystem, Q, R, x0: np.ndarray | None = N
     return groups
 
 
-def refine_gains(pwa: PiecewiseAffineSystem, R, K, P, transitions, weights: dict) -> list:
+def refine_gains(pwa: PiecewiseAffineSystem, R: Sequence[np.ndarray], K: Sequence[np.ndarray],
+                 P: Sequence[np.ndarray], transitions: Sequence[tuple[int, int]],
+                 weights: dict) -> list:
     """Minimize ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>`` for each mode all of whose
-    pairs have weights (module docstring); other modes keep their gains."""
+    pairs have weights (:mod:`pwaqr_drake.synthesis.pl`, "Numerics"); other modes keep
+    their gains."""
     refined = []
     for i, K_i in enumerate(K):
         pairs = [(a, j) for a, j in transitions if a == i]
@@ -116,7 +123,8 @@ def _dare_solution(A, B, Q, R):
     return P if is_positive_definite(P) else None
 
 
-def preconditioner(pwa: PiecewiseAffineSystem, Q, R, groups: list) -> list:
+def preconditioner(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.ndarray],
+                   groups: list) -> list:
     """Recentring factors ``T_i`` for the first pass, from each mode's DARE.
 
     For a linear system the SDP2 optimum is the DARE solution (Conjecture 1), and for a

@@ -12,19 +12,22 @@ from __future__ import annotations
 import enum
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram, MathematicalProgramResult, SolutionResult
+from pydrake.solvers import (MathematicalProgram, MathematicalProgramResult, SolutionResult,
+                             SolverOptions)
 
-from ..analysis.region import add_constraint_lmis
+from ..analysis.region import RegionConstraints, add_constraint_lmis
+from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.conic import ConicResult
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from ..sdp.solvers import PassRecord, SolveReport, solver_status
-from .methods import Objective
+from .methods import Method, Objective
 
-__all__ = ["BlockKind", "Formulation", "Passes", "ProgressPrinter", "SolvedPass", "INFEASIBLE", "SPLIT_FROM", "cost_factor",
-           "is_positive_definite", "lyapunov_and_gains"]
+__all__ = ["INFEASIBLE", "SPLIT_FROM", "BlockKind", "Formulation", "Passes", "ProgressPrinter",
+           "SolvedPass", "cost_factor", "is_positive_definite", "lyapunov_and_gains"]
 
 #: The cost rows of a mode move to its own block ``Z_i`` (:class:`Formulation`) where at least
 #: this many pairs leave it; with one pair there is nothing to share and the paper's block is
@@ -57,8 +60,8 @@ class Formulation:
     Recentring is a congruence of every block by ``diag(T_i^{-1}, T_j^{-1}, 1, I, I)``, so
     each block keeps the paper's form with the data ``T_j^{-1} A_i T_i``, ``T_j^{-1} B_i``,
     ``T_j^{-1} c_i``, ``F T_i`` and ``C_i T_i``. ``W_i`` and ``Y_i`` are block diagonal in the
-    :func:`~pwaqr_drake.synthesis.coordinates.decoupled_groups` (so is every ``T_i``), and every block of the paper is imposed
-    as one LMI per group.
+    :func:`~pwaqr_drake.synthesis.coordinates.decoupled_groups` (so is every ``T_i``), and
+    every block of the paper is imposed as one LMI per group.
 
     The cost rows of (17)/(19)/(20), ``C_i W_i`` and ``R_i^{1/2} Y_i``, depend on the mode
     ``i`` only, yet the paper repeats them in the block of every pair ``(i, j)``. By a Schur
@@ -74,8 +77,10 @@ class Formulation:
     the block size in Clarabel, gets several times cheaper.
     """
 
-    def __init__(self, pwa, Q, R, method, x0, transitions, slabs, T, groups, constraints,
-                 level) -> None:
+    def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
+                 R: Sequence[np.ndarray], method: Method, x0: np.ndarray | None,
+                 transitions: Sequence[tuple[int, int]], slabs: dict, T: Sequence[np.ndarray],
+                 groups: list, constraints: RegionConstraints, level: float) -> None:
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
         self.slab_modes = set(slabs)
         self.T_inv = [np.linalg.inv(t) for t in T]
@@ -235,7 +240,7 @@ class Formulation:
             full.append(value)
         return full
 
-    def values(self, result) -> tuple:
+    def values(self, result: MathematicalProgramResult | ConicResult) -> tuple:
         """Original-coordinate ``W``, ``Y``, recentred ``W'``, ``gamma`` and ``beta``."""
         n, m = self.pwa.num_states, self.pwa.num_inputs
         Wp = self._assemble(result, self.W, (n, n))
@@ -245,7 +250,8 @@ class Formulation:
         beta = {key: float(v.value(result)[0, 0]) for key, v in self.beta.items()}
         return W, Y, Wp, gamma, beta
 
-    def gain_weights(self, result, Wp) -> dict | None:
+    def gain_weights(self, result: MathematicalProgramResult | ConicResult,
+                     Wp: Sequence[np.ndarray]) -> dict | None:
         """P-space complementarity weights ``Omega_ij = W_i Z11_ij W_i`` of the (17)/(19)
         blocks, from the solver's duals; None when the solver gives no usable dual."""
         duals = {}
@@ -280,7 +286,8 @@ def is_positive_definite(W: np.ndarray) -> bool:
     return bool(eigenvalues[-1] > 0 and eigenvalues[0] > 1e-12 * eigenvalues[-1])
 
 
-def lyapunov_and_gains(scale: float, W, Y, Wp, T) -> tuple[list, list]:
+def lyapunov_and_gains(scale: float, W: Sequence[np.ndarray], Y: Sequence[np.ndarray],
+                       Wp: Sequence[np.ndarray], T: Sequence[np.ndarray]) -> tuple[list, list]:
     """``P_i = scale W_i^{-1}`` (from the recentred ``W'_i``, better conditioned) and
     ``K_i = Y_i W_i^{-1}``."""
     P, K = [], []
@@ -314,8 +321,8 @@ class ProgressPrinter:
 
 
 #: The statuses whose pass found the problem infeasible (primal or dual).
-INFEASIBLE = frozenset({SolutionResult.kInfeasibleConstraints, SolutionResult.kInfeasibleOrUnbounded,
-                        SolutionResult.kDualInfeasible})
+INFEASIBLE = frozenset({SolutionResult.kInfeasibleConstraints,
+                        SolutionResult.kInfeasibleOrUnbounded, SolutionResult.kDualInfeasible})
 
 
 @dataclass(frozen=True, eq=False)
@@ -345,13 +352,14 @@ class Passes:
     problem of :func:`~pwaqr_drake.synthesis.pl.synthesize_pl`).
     """
 
-    def __init__(self, problem, solver_name: str, solver, options,
-                 printer: ProgressPrinter | None) -> None:
+    def __init__(self, problem: object, solver_name: str, solver: object,
+                 options: SolverOptions, printer: ProgressPrinter | None) -> None:
         self.problem, self.solver_name, self.solver = problem, solver_name, solver
         self.options, self.printer = options, printer
         self.records = []
 
-    def solve(self, kind: str, T: list, scale: float = 1.0, constraints=None) -> SolvedPass:
+    def solve(self, kind: str, T: list, scale: float = 1.0,
+              constraints: RegionConstraints | None = None) -> SolvedPass:
         """Build and solve the pass ``kind`` in the coordinates ``T`` (with the cell
         multipliers of ``constraints`` when given)."""
         start = time.perf_counter()

@@ -159,7 +159,8 @@ class PWASynthesisOptions(CompactRepr):
         flag(self.affine, "affine")
 
 
-def with_overrides(kind: type, options, overrides: dict):
+def with_overrides(kind: type, options: PLSynthesisOptions | PWASynthesisOptions | None,
+                   overrides: dict) -> PLSynthesisOptions | PWASynthesisOptions:
     """``options`` of class ``kind`` (its defaults when None) with the keyword ``overrides``
     applied, validated by ``kind``.
 

@@ -57,7 +57,10 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..analysis.certificate import certify
 from ..analysis.region import (RegionConstraints, cell_multipliers, check_gaps, check_region,
@@ -67,7 +70,7 @@ from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem
-from ..sdp.solvers import make_options, make_solver
+from ..sdp.solvers import SolveReport, make_options, make_solver
 from ..validation import real
 from .coordinates import condition_number, decoupled_groups, preconditioner, refine_gains
 from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_positive_definite,
@@ -88,10 +91,13 @@ INITIAL_SCALES = (1.0, 10.0, 0.1, 100.0, 0.01)
 RECENTRE_ABOVE = 100.0
 
 
-def synthesize_pl(pwa: PiecewiseAffineSystem, Q, R, method: str | Method = "SDP2",
-                  x0=None, transitions=None, slabs: dict | None = None, *, input_bounds=None,
-                  state_constraints=None, must_contain=None, region_level: float | None = None,
-                  gaps=(), multipliers_from: PLSynthesisResult | None = None,
+def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
+                  method: str | Method = "SDP2", x0: ArrayLike | None = None,
+                  transitions: Sequence[tuple[int, int]] | str | None = None,
+                  slabs: dict | None = None, *, input_bounds: tuple | None = None,
+                  state_constraints: tuple | None = None, must_contain: ArrayLike | None = None,
+                  region_level: float | None = None, gaps: Sequence[tuple] = (),
+                  multipliers_from: PLSynthesisResult | None = None,
                   options: PLSynthesisOptions | None = None,
                   **overrides) -> PLSynthesisResult:
     """Synthesize a PL control law ``u = K_i x`` and PWQ Lyapunov function by SDP.
@@ -301,8 +307,11 @@ class _Problem:
     gaps: tuple
 
     @classmethod
-    def prepare(cls, pwa, Q, R, method, x0, transitions, slabs, decouple, input_bounds,
-                state_constraints, must_contain, region_level, gaps):
+    def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike, method: Method,
+                x0: ArrayLike | None, transitions: Sequence | str | None, slabs: dict | None,
+                decouple: bool, input_bounds: tuple | None, state_constraints: tuple | None,
+                must_contain: ArrayLike | None, region_level: float | None,
+                gaps: Sequence[tuple]) -> _Problem:
         x0 = _check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
                                                    state_constraints, must_contain, region_level,
@@ -323,7 +332,7 @@ class _Problem:
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
                    check_gaps(pwa, gaps))
 
-    def seeded_multipliers(self, result) -> RegionConstraints | None:
+    def seeded_multipliers(self, result: PLSynthesisResult | None) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
         or None without it."""
         if result is None:
@@ -346,12 +355,14 @@ class _Problem:
         check_result(result, self.pwa, what="multipliers_from")
         return cell_multipliers(self.pwa, self.constraints, W, Y, self.level)
 
-    def formulation(self, T, constraints=None) -> Formulation:
+    def formulation(self, T: Sequence[np.ndarray],
+                    constraints: RegionConstraints | None = None) -> Formulation:
         return Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
                             self.slabs, T, self.groups, constraints or self.constraints,
                             self.level)
 
-    def failure(self, report, message, W=(), Y=(), gamma=None) -> PLSynthesisResult:
+    def failure(self, report: SolveReport, message: str, W: Sequence = (), Y: Sequence = (),
+                gamma: float | None = None) -> PLSynthesisResult:
         return PLSynthesisResult(
             method=self.method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
             transitions=self.transitions, slabs=self.slabs, multipliers={}, margin=None,

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..analysis.certificate import Certificate
 from ..analysis.region import CertifiedRegion
@@ -88,7 +89,7 @@ class CertifiedController:
         """Whether ``V`` bounds the cost (12) (``"stabilize"`` certifies stability only)."""
         return True
 
-    def value(self, x, mode: int | None = None) -> float:
+    def value(self, x: ArrayLike, mode: int | None = None) -> float:
         """``V(x)`` of (27) on ``mode`` (the cell of ``x`` by the law's tie rule when omitted).
 
         Raises
@@ -102,7 +103,7 @@ class CertifiedController:
             mode = self.law.mode_of(x)
         return float(x @ self.P[mode] @ x + 2.0 * self.q[mode] @ x + self.r[mode])
 
-    def cost_bound(self, x0) -> float:
+    def cost_bound(self, x0: ArrayLike) -> float:
         """``V(x0)``: the bound (14) of Lemma 1/2 (with (27)/(28) for a PWA law) on the
         cost (12) from ``x0``.
 
@@ -172,7 +173,8 @@ class PLSynthesisResult(CertifiedController):
 
     @property
     def certifies_cost(self) -> bool:
-        """False for ``"stabilize"`` (:attr:`~pwaqr_drake.synthesis.methods.Method.certifies_cost`)."""
+        """False for ``"stabilize"``
+        (:attr:`~pwaqr_drake.synthesis.methods.Method.certifies_cost`)."""
         return get_method(self.method).certifies_cost
 
 
