@@ -59,14 +59,17 @@ def test_every_result_class_is_a_certified_controller(results):
         text = repr(result)
         assert text.startswith(kind.__name__ + "(") and len(text) < 300 and "\n" not in text
         assert "[[" not in text and "array(" not in text
-        assert len(result.P) == len(result.q) == len(result.r) == system.num_modes
+        assert (len(result.K) == len(result.b) == len(result.P) == len(result.q)
+                == len(result.r) == system.num_modes)
+        assert all(np.array_equal(k, law_k) for k, law_k in zip(result.K, result.law.K))
         assert result.transitions and result.fingerprint is not None
         methods.add(result.method)
     assert methods == {"SDP2", "certify_gains", "local P/K alternation", "PWA (29)"}
-    # The PL routes store V = x'P_i x as q = 0, r = 0.
+    # The PL routes store u = K_i x and V = x'P_i x as b = 0, q = 0, r = 0.
     for kind in (PLSynthesisResult, GainCertificateResult, LocalSynthesisResult):
         _, result = results[kind]
         assert all(not np.any(q) for q in result.q) and all(r == 0.0 for r in result.r)
+        assert all(v.shape == (1,) and not np.any(v) for v in result.b)
     # The PWA law's V has a nonzero affine part on the wall's cell: the base reads it.
     _, pwa = results[PWASynthesisResult]
     assert any(np.any(q) for q in pwa.q) and any(r != 0.0 for r in pwa.r)

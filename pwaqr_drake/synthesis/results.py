@@ -41,11 +41,16 @@ class CertifiedController:
         ``"certify_gains"``, ``"local P/K alternation"`` or ``"PWA (29)"``.
     law : PiecewiseAffineControlLaw or None
         The certified law; None unless ``success``.
+    K, b : tuple of ndarray
+        ``u = K_i x + b_i`` on cell ``i`` (kept when not certified, for inspection; ``b`` is
+        zeros when not given, the PL routes).
     P, q, r : tuple
         ``V(x) = x'P_i x + 2 q_i'x + r_i`` per mode; ``q`` and ``r`` are zeros when not given
         (the PL routes). ``P`` is empty when the solver returned nothing usable.
     transitions : tuple of (int, int)
         The transition set ``S`` certified.
+    slabs : dict
+        ``{mode: (Slab, ...)}`` of the ``I1`` cells bounded by the S-procedure (9).
     certificate : Certificate or PWACertificate or None
         The after-the-solve check; None only when the solver returned no usable solution.
     report : SolveReport or None
@@ -61,10 +66,13 @@ class CertifiedController:
 
     method: str
     law: PiecewiseAffineControlLaw | None
+    K: tuple
+    b: tuple | None = None
     P: tuple
     q: tuple | None = None
     r: tuple | None = None
     transitions: tuple
+    slabs: dict
     certificate: Certificate | None
     report: SolveReport | None = None
     success: bool
@@ -72,8 +80,10 @@ class CertifiedController:
     fingerprint: Fingerprint | None = None
 
     def __post_init__(self) -> None:
-        # The PL routes have V = x'P_i x: their q and r are zeros, stored so that consumers
-        # read one form.
+        # The PL routes have u = K_i x and V = x'P_i x: their b, q and r are zeros, stored so
+        # that consumers read one form.
+        if self.b is None:
+            object.__setattr__(self, "b", tuple(np.zeros(len(k)) for k in self.K))
         if self.q is None:
             object.__setattr__(self, "q", tuple(np.zeros(len(p)) for p in self.P))
         if self.r is None:
@@ -135,13 +145,11 @@ class PLSynthesisResult(CertifiedController):
         :class:`~pwaqr_drake.sdp.solvers.PassRecord` per pass; ``fingerprint`` includes the
         constraints and gaps (none of the costs for ``"stabilize"``). The controller *System*
         that runs ``law`` in a Diagram is :class:`pwaqr_drake.PiecewiseLinearController`.
-    K, W, Y : tuple of ndarray
-        Per mode: gains and the SDP variables (``P_i = W_i^{-1}``, or ``gamma W_i^{-1}`` for
+    W, Y : tuple of ndarray
+        Per mode: the SDP variables (``P_i = W_i^{-1}``, or ``gamma W_i^{-1}`` for
         SDP4/SDP4*; ``K_i = Y_i W_i^{-1}``).
     gamma : float or None
         The optimal ``gamma`` of SDP1/SDP4 (a bound on the cost from ``x0``), else None.
-    slabs : dict
-        ``{mode: (Slab, ...)}`` bounding the ``I1`` cells (cell-bounded methods only).
     multipliers : dict
         ``{(i, j, p): lambda}``: the P-space S-procedure multiplier of (9) for pair ``(i, j)``
         and slab ``p`` (``1 / beta``, or ``gamma / beta`` for SDP4*).
@@ -156,11 +164,9 @@ class PLSynthesisResult(CertifiedController):
         checked after the solve.
     """
 
-    K: tuple
     W: tuple
     Y: tuple
     gamma: float | None
-    slabs: dict
     multipliers: dict
     margin: float | None
     recentred: bool
@@ -185,24 +191,17 @@ class GainCertificateResult(CertifiedController):
 
     Attributes
     ----------
-    K, b : tuple of ndarray
-        The given gains and offsets, ``u = K_i x + b_i`` on cell ``i``.
     objective : str
         ``"trace"`` (minimize ``sum_i trace(P_i)``) or ``"x0"`` (minimize ``x0' P x0``).
     bound : float or None
         The objective's value at ``P`` (for ``"x0"``, the cost bound (14) from ``x0``).
-    slabs : dict
-        ``{mode: (Slab, ...)}`` of the modes certified with the S-procedure.
     multipliers : dict
         ``{(i, j, p): lambda}``: the S-procedure multiplier of pair ``(i, j)`` and slab ``p``.
     """
 
     method: str = "certify_gains"
-    K: tuple
-    b: tuple
     objective: str
     bound: float | None
-    slabs: dict
     multipliers: dict
 
 
@@ -243,10 +242,6 @@ class PWASynthesisResult(CertifiedController):
 
     Attributes
     ----------
-    K, b : tuple of ndarray
-        ``u = K_i x + b_i`` on cell ``i`` (``b_i = 0`` on ``I0``).
-    slabs : dict
-        ``{mode: (Slab, ...)}`` of the slab S-procedure (empty with ``cell_bounds=False``).
     facets : dict
         ``{mode: (H, h)}``: the irredundant facets of each cell within the domain.
     sprocedure : dict
@@ -260,9 +255,6 @@ class PWASynthesisResult(CertifiedController):
     """
 
     method: str = "PWA (29)"
-    K: tuple
-    b: tuple
-    slabs: dict
     facets: dict
     sprocedure: dict
     objective_points: np.ndarray
