@@ -8,8 +8,8 @@
 * no module is over :data:`MAX_LINES` lines.
 
 The example systems (``systems/``) are installed as ``pwaqr_drake.systems`` and count as
-modules of the package. Importing ``pwaqr_drake.synthesis.methods`` from
-``pwaqr_drake.analysis.region`` first runs ``pwaqr_drake/synthesis/__init__.py``, which imports
+modules of the package. Importing ``pwaqr_drake.synthesis.methods`` from a module of
+another floor first runs ``pwaqr_drake/synthesis/__init__.py``, which imports
 every module of that floor: the import graph has an edge to each package whose ``__init__`` an
 import runs, except the importer's own packages (those are already being initialized, and
 their modules import each other by module path). A cycle through an ``__init__`` fails at
@@ -187,7 +187,7 @@ def test_no_import_cycle():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "phase B of issue 19 splits these modules: analysis.region, experiments.comparison, "
+    "phase B of issue 19 splits these modules: experiments.comparison, "
     "experiments.push_envelope, fileio, drake.systems, mpc.certified, mpc.hybrid, "
     "synthesis.gains, synthesis.pl, synthesis.pwa_bmi"))
 def test_no_module_is_over_500_lines():

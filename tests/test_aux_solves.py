@@ -11,7 +11,8 @@ from test_region import modes_of, step_and_check, values
 import pwaqr_drake.model.quadratic as quadratic
 from pwaqr_drake import (MethodError, ModelError, OptionError, PiecewiseAffineSystem, ShapeError,
                          certified_region, synthesize_pl)
-from pwaqr_drake.analysis.region import RegionConstraints, check_gaps, region_from_parts
+from pwaqr_drake.analysis.constraints import RegionConstraints, check_gaps
+from pwaqr_drake.analysis.region import region_from_parts
 from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw

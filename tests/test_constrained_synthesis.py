@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from test_region import gapped_line, modes_of, polygon_edges, step_and_check, values
 
-import pwaqr_drake.analysis.region as region_module
+import pwaqr_drake.synthesis.constraint_lmis as lmis_module
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
                          certified_region, synthesize_pl)
+from pwaqr_drake.analysis.constraints import RegionConstraints
+from pwaqr_drake.model.cells import cell_region
 from pwaqr_drake.synthesis.pl import decoupled_groups
 from pwaqr_drake.systems import bemporad_morari, spring_wall
 
@@ -95,7 +97,7 @@ def test_single_linear_mode_constraint_is_exact():
 
 def test_post_solve_check_catches_constraint_lmis_that_promise_too_much(monkeypatch):
     # A negative margin loosens the LMIs by 1%: the exact region then falls short of gamma.
-    monkeypatch.setattr(region_module, "CONSTRAINT_MARGIN", -1e-2)
+    monkeypatch.setattr(lmis_module, "CONSTRAINT_MARGIN", -1e-2)
     pwa = PiecewiseAffineSystem.from_linear(*DOUBLE_INTEGRATOR)
     result = synthesize_pl(pwa, np.eye(2), np.eye(1), method="SDP4", x0=np.array([5.0, 0.0]),
                            input_bounds=(np.array([-2.0]), np.array([2.0])))
@@ -168,13 +170,13 @@ def test_cell_multipliers_give_the_largest_row_value_on_the_piece():
     # ellipsoid x' W^-1 x <= 1 within the cell; compared with a dense sampling of that piece.
     pwa = bemporad_morari.make_system()
     result = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]), input_bounds=None)
-    constraints = region_module.RegionConstraints.from_arguments(pwa, bemporad_morari.INPUT_BOUNDS)
-    with_nu = region_module.cell_multipliers(pwa, constraints, result.W, result.Y)
+    constraints = RegionConstraints.from_arguments(pwa, bemporad_morari.INPUT_BOUNDS)
+    with_nu = lmis_module.cell_multipliers(pwa, constraints, result.W, result.Y)
     angles = np.linspace(0.0, 2 * np.pi, 20001)
     circle = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     for i in range(2):
         L = np.linalg.cholesky(result.W[i])
-        H, h = region_module.cell_region(pwa, i)
+        H, h = cell_region(pwa, i)
         # The ellipse (filled) and the cell's edges: the maximum is on one of their boundaries.
         t = np.linspace(0.0, 1.0, 20001)[:, None]
         pieces = np.vstack([s * circle @ L.T for s in np.linspace(0.0, 1.0, 101)]

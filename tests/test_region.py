@@ -8,7 +8,8 @@ from pydrake.geometry.optimization import HPolyhedron, VPolytope
 
 from pwaqr_drake import (MethodError, ModelError, PiecewiseAffineSystem, ShapeError, box,
                          synthesize_pl, synthesize_pwa)
-from pwaqr_drake.analysis.region import ConstraintRow, RegionConstraints, certified_region
+from pwaqr_drake.analysis.constraints import ConstraintRow, RegionConstraints
+from pwaqr_drake.analysis.region import certified_region
 from pwaqr_drake.systems import bemporad_morari, four_cell, spring_wall
 
 #: Slack of the brute-force constraint checks (rounding of ``u = K x`` and ``x+``).
@@ -372,7 +373,7 @@ def test_gaps_of_the_domain_bound_the_region():
 
 def test_bad_gaps_are_refused():
     from pwaqr_drake import ModelError, ShapeError
-    from pwaqr_drake.analysis.region import check_gaps
+    from pwaqr_drake.analysis.constraints import check_gaps
     from pwaqr_drake.systems import bemporad_morari
 
     pwa = bemporad_morari.make_system()

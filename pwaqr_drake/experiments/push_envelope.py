@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..analysis.constraints import RowKind
 from ..analysis.region import certified_region
 from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw
@@ -282,9 +283,9 @@ def describe_binding(region) -> str:
     if binding is None:
         return "none"
     head = f"{binding.row} in cell {binding.mode}"
-    if binding.row.kind == "successor":
+    if binding.row.kind is RowKind.SUCCESSOR:
         a, b = region.pwa.domain.A()[binding.row.index], region.pwa.domain.b()[binding.row.index]
-    elif binding.row.kind == "state":
+    elif binding.row.kind is RowKind.STATE:
         a, b = region.constraints.G[binding.row.index], region.constraints.g[binding.row.index]
     else:
         return head
