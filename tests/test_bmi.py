@@ -9,9 +9,9 @@ from pwaqr_drake import (CertificateOptions, MethodError, OptionError, Piecewise
 from pwaqr_drake.analysis.certificate import decrease_matrix
 from pwaqr_drake.analysis.evaluation import initial_states_in_box, run_closed_loop
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
-from pwaqr_drake.synthesis.pwa_bmi import (cell_facets, certify_pwa, facet_choices,
-                                           minimizer_facets, printed_29_block,
-                                           pwa_synthesis_options, synthesize_pwa)
+from pwaqr_drake.synthesis.pwa_bmi import pwa_synthesis_options, synthesize_pwa
+from pwaqr_drake.synthesis.pwa_certificate import (cell_facets, certify_pwa, facet_choices,
+                                                   minimizer_facets, printed_29_block)
 from pwaqr_drake.systems import pendulum_wall, spring_wall
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}

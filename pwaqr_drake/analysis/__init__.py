@@ -3,8 +3,8 @@
 :mod:`.certificate` re-checks the decrease (16) and positivity of a PWQ ``V`` scale-free;
 :mod:`.constraints` holds the input bounds, state constraints and gaps as rows of each cell;
 :mod:`.region` turns a certified ``V`` into the certified region (a sublevel set inside the
-cells and within those rows); :mod:`.evaluation` runs closed loops from sampled initial states and summarizes
-their costs (12).
+cells and within those rows); :mod:`.evaluation` runs closed loops from sampled initial
+states and summarizes their costs (12).
 """
 
 from .certificate import (CellSamples, Certificate, CertificateOptions, PairCheck,

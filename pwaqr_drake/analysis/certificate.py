@@ -72,7 +72,7 @@ DEFAULT_SAMPLE_RADIUS = 1.0
 @dataclass(frozen=True)
 class CertificateOptions:
     """How a certificate is checked after the solve (:func:`certify`, and
-    :func:`pwaqr_drake.synthesis.pwa_bmi.certify_pwa`, which also runs closed loops).
+    :func:`pwaqr_drake.synthesis.pwa_certificate.certify_pwa`, which also runs closed loops).
 
     Attributes
     ----------

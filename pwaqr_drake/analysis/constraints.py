@@ -29,6 +29,9 @@ class RowKind(str, enum.Enum):
     TRANSITION = "transition"
     GAP = "gap"
 
+    def __str__(self) -> str:
+        return self.value
+
 
 @dataclass(frozen=True)
 class ConstraintRow:
@@ -65,7 +68,7 @@ class ConstraintRow:
             return f"successor in cell {self.index} (pair not in S)"
         if self.kind is RowKind.GAP:
             return f"successor in gap {self.index} (in no cell)"
-        return f"{self.kind.value} row {self.index}"
+        return f"{self.kind} row {self.index}"
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -21,7 +21,8 @@ import numpy as np
 
 from ..analysis.evaluation import initial_states_in_domain, run_closed_loop
 from ..synthesis.pl import synthesize_pl
-from ..synthesis.pwa_bmi import IterationRecord, PWASynthesisResult, synthesize_pwa
+from ..synthesis.pwa_bmi import (AlternationStep, IterationRecord, PWASynthesisResult,
+                                 synthesize_pwa)
 from .contact_walls import SYSTEMS
 
 #: Initial states per system, their box (a fraction of the domain's) and seed.
@@ -65,7 +66,7 @@ class ControllerRecord:
     @property
     def k_steps(self) -> int:
         """The alternation's K-steps."""
-        return sum(1 for step in self.iterations if step.step == "K")
+        return sum(1 for step in self.iterations if step.step is AlternationStep.K)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ the paper's cost is summed "until convergence", and what remains is below
 
 :func:`pwaqr_drake.analysis.evaluation.run_closed_loop`,
 :func:`pwaqr_drake.experiments.sweep.closed_loop_cost` and the cost check of
-:func:`pwaqr_drake.synthesis.pwa_bmi.certify_pwa` are this function with one policy each.
+:func:`pwaqr_drake.synthesis.pwa_certificate.certify_pwa` are this function with one policy each.
 """
 
 import numbers

@@ -14,12 +14,13 @@ from .gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, 
                     synthesize_local)
 from .methods import METHODS, Method, get_method
 from .pl import PLSynthesisResult, cost_factor, decoupled_groups, preconditioner, synthesize_pl
-from .pwa_bmi import (IterationRecord, PWACertificate, PWASynthesisOptions, PWASynthesisResult,
-                      cell_facets, certify_pwa, facet_choices, minimizer_facets, printed_29_block,
+from .pwa_bmi import (AlternationStep, IterationRecord, PWASynthesisOptions, PWASynthesisResult,
                       pwa_synthesis_options, synthesize_pwa)
+from .pwa_certificate import (PWACertificate, cell_facets, certify_pwa, facet_choices,
+                              minimizer_facets, printed_29_block)
 
 __all__ = [
-    "METHODS", "GainCertificateResult", "IterationRecord", "LocalSynthesisResult", "Method",
+    "METHODS", "AlternationStep", "GainCertificateResult", "IterationRecord", "LocalSynthesisResult", "Method",
     "PLSynthesisResult", "PWACertificate", "PWASynthesisOptions", "PWASynthesisResult",
     "add_constraint_lmis", "cell_facets", "cell_multipliers", "check_region", "certify_gains", "certify_pwa", "cost_factor", "decoupled_groups",
     "facet_choices", "get_method", "lqr_gains", "minimizer_facets", "preconditioner",

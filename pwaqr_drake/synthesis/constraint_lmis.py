@@ -82,10 +82,11 @@ def check_region(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw, P, 
                  gaps: tuple = ()) -> tuple[CertifiedRegion, str]:
     """The post-solve check of a constrained PL synthesis: ``(region, problem)``.
 
-    ``region`` is the exact :class:`~pwaqr_drake.analysis.region.CertifiedRegion` of ``V = x'P_i x`` and ``law`` (bounded
-    by the ``gaps`` of the cell cover, as in
+    ``region`` is the exact :class:`~pwaqr_drake.analysis.region.CertifiedRegion` of
+    ``V = x'P_i x`` and ``law`` (bounded by the ``gaps`` of the cell cover, as in
     :func:`~pwaqr_drake.analysis.region.certified_region`); ``problem`` is
-    :meth:`~pwaqr_drake.analysis.region.CertifiedRegion.shortfall` at ``level`` (``""`` when it passes).
+    :meth:`~pwaqr_drake.analysis.region.CertifiedRegion.shortfall` at ``level`` (``""`` when
+    it passes).
     """
     n, s = pwa.num_states, pwa.num_modes
     region = region_from_parts(pwa, law, P, (np.zeros(n),) * s, (0.0,) * s, transitions,

@@ -190,7 +190,7 @@ def decoupled_groups(pwa, Q, R, x0=None, slabs=None, coupled=()):
     slab row ``F`` of the same mode (they share the constant row of (19)/(20)), or when
     both are nonzero in ``x0`` (the start block of (18)/(25)), or when both are in one set of
     ``coupled`` (the states a constraint row links: a row's LMI over several groups is one
-    condition on their sum, :meth:`~pwaqr_drake.analysis.constraints.RegionConstraints.coupled_states`).
+    condition on their sum, :meth:`~pwaqr_drake.analysis.region.RegionConstraints.coupled_states`).
     The groups are the connected components. If every datum is block diagonal in them, the LMIs of every
     method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
     restricted to the same blocks, and the restriction loses nothing: the principal
@@ -634,9 +634,9 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         ``(G, g)``: ``G x <= g`` to hold on the certified region.
     must_contain : array_like, optional
         States, shape ``(p, n)``, that must lie in the certified region. With any of these
-        three the constraint LMIs of :func:`pwaqr_drake.synthesis.constraint_lmis.add_constraint_lmis` are
+        three the constraint LMIs of :func:`pwaqr_drake.analysis.region.add_constraint_lmis` are
         added (sufficient, not necessary: ``docs/math.md``), the recentred pass is always solved
-        (it carries the cell multipliers of :func:`pwaqr_drake.synthesis.constraint_lmis.cell_multipliers`),
+        (it carries the cell multipliers of :func:`pwaqr_drake.analysis.region.cell_multipliers`),
         the gain refinement is skipped (its complementarity condition ignores them), and
         ``success`` also requires the exact region
         (:func:`pwaqr_drake.analysis.region.certified_region`, in ``region``) to reach the level
@@ -652,13 +652,13 @@ def synthesize_pl(pwa, Q, R, method="SDP2", x0=None, transitions=None, slabs=Non
         then also bounds the region by them (:func:`pwaqr_drake.analysis.region.certified_region`),
         and the passes that have cell multipliers (the recentred one; the first with
         ``multipliers_from``) keep the successors of each piece out of them
-        (:func:`pwaqr_drake.synthesis.constraint_lmis.add_constraint_lmis`). The parts of the domain in no
+        (:func:`pwaqr_drake.analysis.region.add_constraint_lmis`). The parts of the domain in no
         cell that the cover check finds
         (:meth:`pwaqr_drake.PiecewiseAffineSystem.uncovered_pieces`) are added to them.
     multipliers_from : PLSynthesisResult, optional
         A previous result on the same system (``MismatchError`` otherwise; e.g. with a
         smaller state to contain) whose ``(W, Y)`` gives the cell multipliers of the *first* pass
-        (:func:`pwaqr_drake.synthesis.constraint_lmis.cell_multipliers`; without it the first pass imposes
+        (:func:`pwaqr_drake.analysis.region.cell_multipliers`; without it the first pass imposes
         every constraint row on the whole ellipsoid of each piece). This is continuation: a
         sequence of growing constraint sets, each seeded by the last certified solution,
         reaches problems whose first pass is infeasible without multipliers
@@ -806,7 +806,7 @@ class _Problem:
     constraints: RegionConstraints
     level: float
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
-    #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.constraints.all_gaps`).
+    #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.region.all_gaps`).
     gaps: tuple
 
     @classmethod
