@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pwaqr_drake import certify_gains, lqr_gains, synthesize_local, synthesize_pl
+from pwaqr_drake import (CertificateOptions, certify_gains, lqr_gains, synthesize_local,
+                         synthesize_pl)
 from pwaqr_drake.experiments import box_valkyrie as box_valkyrie_experiment
 from pwaqr_drake.systems import box_valkyrie, four_cell, spring_wall
 from pwaqr_drake.testing import certifiable_family
@@ -122,7 +123,7 @@ def run_synthetic(s, n, m, sdp2_max_states, max_iterations, anneal):
     certify = Run(*seconds, certified.success, status(certified), certified.bound)
     local, seconds = timed(synthesize_local, pwa, Q, R, initial_gains=gains,
                            max_iterations=max_iterations, anneal=anneal,
-                           samples_per_cell=SAMPLES)
+                           certificate=CertificateOptions(samples_per_cell=SAMPLES))
     local_run = Run(*seconds, local.success, status(local), local.bound)
     sdp2 = w_ratio = p_ratio = None
     if n <= sdp2_max_states:

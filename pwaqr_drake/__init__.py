@@ -16,8 +16,8 @@ from .model.control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, 
 from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
 from .model.simulation import Trajectory, simulate_closed_loop
-from .synthesis.gains import (GainCertificateResult, LocalSynthesisResult, certify_gains, lqr_gains,
-                              synthesize_local)
+from .synthesis.gains import GainCertificateResult, LocalSynthesisResult, certify_gains
+from .synthesis.local import LocalSynthesisOptions, lqr_gains, synthesize_local
 from .synthesis.methods import METHODS, Method
 from .synthesis.pl import PLSynthesisResult, synthesize_pl
 from .synthesis.pwa_bmi import PWASynthesisOptions, PWASynthesisResult, synthesize_pwa
@@ -26,7 +26,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedRegion", "ClosedLoop", "CostError",
-    "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisResult", "METHODS",
+    "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisOptions",
+    "LocalSynthesisResult", "METHODS",
     "MPCController", "Method", "MethodError", "MismatchError", "ModelError", "OperatingPoint",
     "OptionError", "OutsideDomainError", "PLSynthesisResult", "PWASynthesisOptions",
     "PWASynthesisResult", "PiecewiseAffineControlLaw",

@@ -189,6 +189,6 @@ def test_no_import_cycle():
 @pytest.mark.xfail(strict=True, reason=(
     "phase B of issue 19 splits these modules: experiments.comparison, "
     "experiments.push_envelope, fileio, drake.systems, mpc.certified, mpc.hybrid, "
-    "synthesis.gains, synthesis.pl"))
+    "synthesis.pl"))
 def test_no_module_is_over_500_lines():
     assert _long_modules() == []

@@ -214,7 +214,8 @@ def test_verbose_is_a_flag_or_a_number_of_seconds(capsys):
 
 @pytest.mark.parametrize("options", [
     dict(max_iterations=-1), dict(max_iterations="3"), dict(max_iterations=2.0),
-    dict(rtol=np.nan), dict(rtol="1e-6"), dict(anneal="yes"), dict(tolerance=np.inf),
+    dict(rtol=np.nan), dict(rtol="1e-6"), dict(anneal="yes"),
+    dict(certificate={"tolerance": np.inf}),
 ])
 def test_synthesize_local_refuses_bad_options(options):
     with pytest.raises(OptionError):

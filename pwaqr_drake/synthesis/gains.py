@@ -1,4 +1,4 @@
-"""Certifying given gains in P alone, and a local P/K alternation for large systems.
+"""Certifying given gains in P alone: an SDP with ``n x n`` blocks.
 
 The paper's SDPs (17)-(25) search gains and Lyapunov matrices jointly in ``W = P^{-1}``,
 ``Y = K W``, with blocks of size ``2n + rank(Q) + m`` per pair. When the gains ``K_i`` (and
@@ -13,19 +13,11 @@ needs only ``n x n`` blocks (``(n + 1) x (n + 1)`` with the S-procedure term of 
   objective is ``sum_i trace(P_i)`` or, given ``x0``, the bound ``x0' P_{i(x0)} x0`` (14).
   The optimum is the tightest PWQ bound for *these* gains; the result is always checked by
   :func:`pwaqr_drake.analysis.certificate.certify`.
-* :func:`synthesize_local` alternates that P-step with a K-step that, for the fixed ``P``,
-  minimizes ``trace(X_i)`` over ``X_i <= P_i`` and ``K_i`` subject to the Schur-complement
-  LMI of ``X_i >= Q_i + K_i' R_i K_i + A_cl,i' P_j A_cl,i`` for every ``j`` (docs/math.md,
-  (G4)). The current ``K_i`` is feasible with ``X_i = P_i`` and any feasible new ``K_i``
-  keeps the current ``P`` feasible in the next P-step, so the bound never increases. On a
-  single linear mode this is Hewer's policy iteration and converges to the DARE. It starts
-  from per-mode LQR gains (:func:`lqr_gains`), discounting the next-step terms when those
-  admit no certificate and annealing the discount to 1. It is a local method and claims
-  no optimality: its bound is at least the joint optimum of SDP1/SDP1* at ``x0``, and its
-  ``sum_i trace(P_i^{-1})`` at most SDP2's optimum.
+* :class:`GainProblem` holds the checked data of one such problem and its solver and
+  solves that P-step; :mod:`pwaqr_drake.synthesis.local` alternates it with a K-step
+  (:func:`~pwaqr_drake.synthesis.local.synthesize_local`).
 """
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -35,12 +27,12 @@ from pydrake.solvers import MathematicalProgram
 from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
-from ..model.control import PiecewiseAffineControlLaw, lqr
+from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
+from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
-from ..validation import flag, integer, real
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -163,37 +155,6 @@ def _cost_bound(result, x0, failure):
     return float(x0 @ result.P[result.law.mode_of(x0)] @ x0)
 
 
-def lqr_gains(pwa, Q, R):
-    """Per-mode discrete LQR gains in our sign convention ``u = K_i x``.
-
-    Each linear mode's ``(A_i, B_i, Q_i, R_i)`` goes to :func:`pwaqr_drake.model.control.lqr`
-    (Drake's LQR). An affine mode
-    (``c_i != 0``: its LQR would ignore the drift that moves its equilibrium off the origin)
-    and a mode whose Riccati equation has no stabilizing solution take the gain of the first
-    ``I0`` mode.
-
-    Raises
-    ------
-    ModelError
-        The first ``I0`` mode has no stabilizing LQR gain.
-    """
-    Q, R = pwa.per_mode_costs(Q, R)
-
-    def gain(i):
-        try:
-            return lqr(pwa.A[i], pwa.B[i], Q[i], R[i]).K
-        except ModelError:
-            return None
-
-    home = pwa.origin_modes[0]
-    fallback = gain(home)
-    if fallback is None:
-        raise ModelError(f"mode {home} (contains the origin) has no stabilizing LQR gain: "
-                         "(A, B) is not stabilizable or (A, Q^1/2) not detectable")
-    gains = [None if np.any(pwa.c[i]) else gain(i) for i in range(pwa.num_modes)]
-    return tuple(fallback if k is None else k for k in gains)
-
-
 def _transitions(pwa, transitions):
     if isinstance(transitions, str):
         if transitions != "reachable":
@@ -247,7 +208,8 @@ def _lifted_maps(pwa, i, K_i, b_i):
 
 class _LyapunovProgram:
     """The P-only SDP (G1)-(G3) of docs/math.md for fixed gains; ``discount < 1`` multiplies
-    the next-step terms ``P_j`` by it (the annealing of :func:`synthesize_local`)."""
+    the next-step terms ``P_j`` by it (the annealing of
+    :func:`~pwaqr_drake.synthesis.local.synthesize_local`)."""
 
     def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0):
         n = pwa.num_states
@@ -305,29 +267,17 @@ def _solve(prog, solver_name, solver, options, build_time):
     return result, report
 
 
-def _unsolved_message(report):
+def unsolved_message(report: SolveReport) -> str:
+    """Why a P-step that did not solve certifies nothing (for a result's ``message``)."""
     return (f"solver {report.solver} found no PWQ certificate for these gains: "
             f"{report.solution_result} ({report.status}); infeasibility means no V = x'P_i x "
             "certifies them within S (the gains may not stabilize the switched closed loop)")
 
 
-def _prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver, solver_options, certificate):
-    """The checked problem data; ``certificate`` (tolerance, samples_per_cell, seed) is
-    checked here, before any solve, by :class:`CertificateOptions`."""
-    CertificateOptions(**certificate)
-    Q, R = pwa.per_mode_costs(Q, R)
-    law = _law(pwa, K, b)
-    x0 = _check_x0(pwa, x0)
-    transitions = _transitions(pwa, transitions)
-    slabs = _slab_modes(pwa, law, slabs)
-    solver_name, solver_instance = make_solver(solver)
-    options = make_options(solver_name, solver_instance, solver_options)
-    return Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options)
-
-
-def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, solver=None,
-                  solver_options=None, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200,
-                  seed=0):
+def certify_gains(pwa: PiecewiseAffineSystem, K, Q, R, b=None, x0=None, transitions=None,
+                  slabs=None, solver: str | None = None, solver_options: dict | None = None,
+                  tolerance: float = DEFAULT_TOLERANCE, samples_per_cell: int = 200,
+                  seed: int = 0) -> GainCertificateResult:
     """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
 
     Solves (G1)-(G3) of docs/math.md: the decrease condition (16) for every pair of ``S``
@@ -378,10 +328,11 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
         (:class:`~pwaqr_drake.analysis.certificate.CertificateOptions`), or a bad solver option.
     """
-    context = _Context(pwa, *_prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                        solver_options, dict(tolerance=tolerance,
-                                                             samples_per_cell=samples_per_cell,
-                                                             seed=seed)))
+    # The certificate's settings are checked before any solve.
+    checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
+                                seed=seed)
+    context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
+                                  solver_options)
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -389,10 +340,9 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         return GainCertificateResult(
             K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
-            message=_unsolved_message(report), law=None,
+            message=unsolved_message(report), law=None,
             fingerprint=Fingerprint.of(pwa, context.Q, context.R))
-    certificate, success, message = context.judge(law, P, multipliers, report, tolerance,
-                                                  samples_per_cell, seed)
+    certificate, success, message = context.judge(law, P, multipliers, report, checks)
     return GainCertificateResult(
         K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
@@ -400,258 +350,66 @@ def certify_gains(pwa, K, Q, R, b=None, x0=None, transitions=None, slabs=None, s
         law=law if success else None, fingerprint=Fingerprint.of(pwa, context.Q, context.R))
 
 
-def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0):
-    """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``.
+class GainProblem:
+    """The checked data of one gain problem and its solver, and the P-step on them.
 
-    Completing the square in ``K`` turns each pair's condition into one LMI of size
-    ``n + m`` (``n + 1 + m`` with a slab): ``H_j = R_i + B_i' P_j B_i`` carries the whole
-    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed.
+    Build with :meth:`prepare`. Every solve's report is kept in ``spent`` (the local
+    alternation of :mod:`pwaqr_drake.synthesis.local` adds its K-steps there).
     """
-    n, m = pwa.num_states, pwa.num_inputs
-    prog = MathematicalProgram()
-    X = MatrixVariable(prog, n, n, symmetric=True, name="X")
-    K = MatrixVariable(prog, m, n, name="K")
-    bound = AffineBlockMatrix([n])
-    bound.add_constant(0, 0, P[i])
-    bound.add(0, 0, X, left=-np.eye(n))
-    bound.bind(prog)
-    lifted = i in slabs
-    size = n + 1 if lifted else n
-    # Maps of [x; 1] (or x): gain_map z = x, so K~ = K gain_map + b offset_map.
-    gain_map = np.eye(n, size)
-    offset = np.outer(b_i, np.eye(1, size, n)) if lifted else np.zeros((m, n))
-    drift = np.hstack([pwa.A[i], pwa.c[i][:, None]])[:, :size]
-    B = pwa.B[i]
-    for j in successors:
-        next_value = discount * P[j]
-        H = R[i] + B.T @ next_value @ B
-        G = B.T @ next_value @ drift
-        # (G4): [X~ + lambda S - N_j, *; H^1/2 (K~ - K*_j), I] >= 0
-        K_star = -np.linalg.solve(H, G)
-        N = gain_map.T @ Q[i] @ gain_map + drift.T @ next_value @ drift + G.T @ K_star
-        H_half = np.linalg.cholesky(H).T
-        for p, slab in enumerate(slabs.get(i, (None,))):
-            block = AffineBlockMatrix([size, m])
-            block.add(0, 0, X, left=gain_map.T, right=gain_map)
-            block.add_constant(0, 0, -N)
-            block.add(1, 0, K, left=H_half, right=gain_map)
-            block.add_constant(1, 0, H_half @ (offset - K_star))
-            block.add_constant(1, 1, np.eye(m))
-            if slab is not None:
-                multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{j}_{p}")
-                prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
-                block.add_scaled(0, 0, multiplier, slab.matrix())
-            block.bind(prog)
-    prog.AddLinearCost(X.coefficients(np.eye(n)), 0.0, X.variables)
-    return prog, K
 
-
-class _Context:
-    """The data of one problem and its solver, and the P-step and K-step on them; every
-    solve's report is kept in ``spent``."""
-
-    def __init__(self, pwa, Q, R, law, x0, transitions, slabs, solver):
+    def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
+                 law: PiecewiseAffineControlLaw, x0: np.ndarray | None, transitions: tuple,
+                 slabs: dict, solver: tuple):
         self.pwa, self.Q, self.R, self.law, self.x0 = pwa, Q, R, law, x0
         self.transitions, self.slabs = transitions, slabs
         self.solver_name, self.solver, self.options = solver
         self.spent = []
 
-    def _solve(self, prog, start):
+    @classmethod
+    def prepare(cls, pwa: PiecewiseAffineSystem, Q, R, K, b, transitions, slabs, x0,
+                solver: str | None, solver_options: dict | None) -> "GainProblem":
+        """The problem of :func:`certify_gains` with its arguments checked (the errors it
+        documents), the solver made and its options checked."""
+        Q, R = pwa.per_mode_costs(Q, R)
+        law = _law(pwa, K, b)
+        x0 = _check_x0(pwa, x0)
+        transitions = _transitions(pwa, transitions)
+        slabs = _slab_modes(pwa, law, slabs)
+        solver_name, solver_instance = make_solver(solver)
+        options = make_options(solver_name, solver_instance, solver_options)
+        return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options))
+
+    def solve(self, prog: MathematicalProgram, start: float):
+        """Solve ``prog`` (built since ``start``, a ``perf_counter`` time): ``(result,
+        report)``; the report is kept in ``spent``."""
         result, report = _solve(prog, self.solver_name, self.solver, self.options,
                                 time.perf_counter() - start)
         self.spent.append(report)
         return result, report
 
-    def lyapunov_step(self, law, discount=1.0):
+    def lyapunov_step(self, law: PiecewiseAffineControlLaw, discount: float = 1.0) -> tuple:
         """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
                                    self.x0, discount)
-        result, report = self._solve(program.prog, start)
+        result, report = self.solve(program.prog, start)
         if not report.solved:
             return None, {}, report
         return (*program.values(result), report)
 
-    def gain_step(self, law, P, discount=1.0):
-        """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain."""
-        gains = []
-        for i in range(self.pwa.num_modes):
-            start = time.perf_counter()
-            prog, K = _gain_program(self.pwa, self.Q, self.R, i, P,
-                                    [j for a, j in self.transitions if a == i], self.slabs,
-                                    law.b[i], discount)
-            result, report = self._solve(prog, start)
-            gains.append(K.value(result) if report.solved else law.K[i])
-        return PiecewiseAffineControlLaw(self.pwa, gains, law.b)
-
-    def bound(self, P):
+    def bound(self, P) -> float:
+        """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``."""
         return _bound(self.pwa, P, self.x0)
 
-    def judge(self, law, P, multipliers, report, tolerance, samples_per_cell, seed):
+    def judge(self, law: PiecewiseAffineControlLaw, P, multipliers: dict, report: SolveReport,
+              checks: CertificateOptions) -> tuple[Certificate, bool, str]:
         """Certificate, success and message of a solved P-step (always checked)."""
         said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
         sprocedure = {}
         for (i, j, p), value in multipliers.items():
             sprocedure.setdefault((i, j), []).append(value * self.slabs[i][p].matrix())
         certificate = certify(self.pwa, self.Q, self.R, law, P, self.transitions, sprocedure,
-                              tolerance=tolerance, samples_per_cell=samples_per_cell, seed=seed)
+                              checks)
         success = certificate.passed
         message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
         return certificate, success, message
-
-    def alternate(self, law, P, multipliers, report, discount, max_iterations, rtol, history):
-        """K-step/P-step pairs from a solved P-step until the bound improves by less than
-        ``rtol``; appends the bounds to ``history``. Returns the kept iterate and
-        ``(iterations, converged)``."""
-        iterations, converged = 0, False
-        while iterations < max_iterations and not converged:
-            candidate = self.gain_step(law, P, discount)
-            new_P, new_multipliers, new_report = self.lyapunov_step(candidate, discount)
-            iterations += 1
-            if new_P is None:
-                # The last P is feasible for the new gains, so this is a solver failure:
-                # keep the last solved iterate.
-                break
-            last, bound = self.bound(P), self.bound(new_P)
-            history.append(bound)
-            converged = last - bound <= rtol * abs(last)
-            # A bound above the last one is the solver's rounding; keep the better iterate.
-            if bound <= last:
-                law, P, multipliers, report = candidate, new_P, new_multipliers, new_report
-        return (law, P, multipliers, report), (iterations, converged)
-
-    def anneal(self, law):
-        """A discount schedule from a certifiable discounted problem up to 1 (module
-        docstring of :func:`synthesize_local`): the last iterate at discount 1 and the
-        discounts used, or None and the discounts tried."""
-        discounts = []
-        discount = 0.5
-        while True:
-            discounts.append(discount)
-            P, multipliers, report = self.lyapunov_step(law, discount)
-            if P is not None:
-                break
-            if discount < MIN_DISCOUNT:
-                return None, tuple(discounts)
-            discount /= 2.0
-        while discount < 1.0 and len(discounts) < MAX_DISCOUNTS:
-            (law, P, multipliers, report), _ = self.alternate(
-                law, P, multipliers, report, discount, ANNEAL_STEPS, ANNEAL_RTOL, [])
-            for candidate in (1.0, discount + 0.5 * (1.0 - discount),
-                              discount + 0.25 * (1.0 - discount)):
-                discounts.append(candidate)
-                found = self.lyapunov_step(law, candidate)
-                if found[0] is not None:
-                    P, multipliers, report = found
-                    discount = candidate
-                    break
-            else:
-                return None, tuple(discounts)
-        if discount < 1.0:
-            return None, tuple(discounts)
-        return (law, P, multipliers, report), tuple(discounts)
-
-
-#: Discounts of the annealing: it starts at 0.5 and halves down to MIN_DISCOUNT until the
-#: start certifies; each level takes up to ANNEAL_STEPS K-steps (to ANNEAL_RTOL) before the
-#: discount is raised, and at most MAX_DISCOUNTS P-steps are tried in all.
-MIN_DISCOUNT = 1e-3
-ANNEAL_STEPS = 5
-ANNEAL_RTOL = 1e-3
-MAX_DISCOUNTS = 40
-
-
-def synthesize_local(pwa, Q, R, x0=None, initial_gains=None, b=None, transitions=None,
-                     slabs=None, solver=None, solver_options=None, max_iterations=30, rtol=1e-6,
-                     anneal=True, tolerance=DEFAULT_TOLERANCE, samples_per_cell=200, seed=0):
-    """A PL (or PWA with fixed offsets) law by alternating P-steps and K-steps: local.
-
-    Each iteration solves, for the current ``P``, the K-step SDP (G4) of docs/math.md per
-    mode, then the P-only SDP (G1)-(G3) of :func:`certify_gains` for the new gains. The
-    bound is non-increasing; the method stops when an iteration improves it by less than
-    ``rtol`` (relative) or after ``max_iterations`` K-steps, and the last iterate is
-    certified by :func:`pwaqr_drake.analysis.certificate.certify`. It is a *local* method
-    (``local=True``): its bound is at least the joint optimum of SDP1/SDP1* from ``x0``, and
-    no optimality is claimed. Each step needs only blocks of size ``n`` (P-step) and
-    ``n + m`` (K-step, one small SDP per mode).
-
-    *Annealing.* When the initial gains admit no certificate (per-mode LQR gains often do
-    not survive the switching), the next-step terms are discounted by ``gamma < 1`` in both
-    steps (docs/math.md): the start is certified at ``gamma = 0.5`` (halved until it is),
-    the alternation runs a few K-steps at that discount, and ``gamma`` is raised (to 1, or
-    half or a quarter of the way) as soon as the current gains certify there, until
-    ``gamma = 1``. Only the certificate at ``gamma = 1`` counts.
-
-    Parameters
-    ----------
-    pwa : PiecewiseAffineSystem
-    Q, R : array_like or sequence of array_like
-    x0 : array_like, optional
-        Minimize the bound from ``x0`` (P-step objective) instead of ``sum_i trace(P_i)``.
-    initial_gains : sequence of (m, n) arrays, optional
-        Starting gains; :func:`lqr_gains` when omitted.
-    b : sequence of (m,) arrays, optional
-        Fixed offsets (zero on ``I0``), kept through the iteration.
-    transitions, slabs, solver, solver_options, tolerance, samples_per_cell, seed
-        As for :func:`certify_gains`.
-    max_iterations : int
-        K-steps at discount 1.
-    rtol : float
-    anneal : bool
-        Use the discount annealing when the initial gains do not certify.
-
-    Returns
-    -------
-    LocalSynthesisResult
-        ``success=False`` when neither the initial gains nor the annealing give a
-        certificate (give other ``initial_gains``), or the final certificate fails.
-
-    Raises
-    ------
-    OptionError
-        ``max_iterations`` not a non-negative integer, ``rtol`` negative or not finite,
-        ``anneal`` not a bool, or a bad certificate option; and as :func:`certify_gains`.
-    """
-    max_iterations = integer(max_iterations, "max_iterations", minimum=0)
-    rtol = real(rtol, "rtol", lower=0.0)
-    anneal = flag(anneal, "anneal")
-    if initial_gains is None:
-        initial_gains = lqr_gains(pwa, Q, R)
-    context = _Context(pwa, *_prepare(pwa, Q, R, initial_gains, b, transitions, slabs, x0,
-                                        solver, solver_options,
-                                        dict(tolerance=tolerance, samples_per_cell=samples_per_cell,
-                                             seed=seed)))
-    law = context.law
-    P, multipliers, report = context.lyapunov_step(law)
-    discounts = ()
-    if P is None and anneal:
-        found, discounts = context.anneal(law)
-        if found is not None:
-            law, P, multipliers, report = found
-    history, iterations, converged = [], 0, False
-    if P is not None:
-        history.append(context.bound(P))
-        (law, P, multipliers, report), (iterations, converged) = context.alternate(
-            law, P, multipliers, report, 1.0, max_iterations, rtol, history)
-    report = dataclasses.replace(report, build_time=sum(r.build_time for r in context.spent),
-                                 solve_time=sum(r.solve_time for r in context.spent))
-
-    def result(P, certificate, success, message):
-        return LocalSynthesisResult(
-            method="local P/K alternation", local=True, K=law.K, b=law.b, P=P,
-            multipliers=multipliers, transitions=context.transitions, slabs=context.slabs,
-            objective="trace" if x0 is None else "x0", bound=context.bound(P) if P else None,
-            history=tuple(history), iterations=iterations, converged=converged,
-            discounts=discounts, report=report, certificate=certificate, success=success,
-            message=message, law=law if success else None,
-            fingerprint=Fingerprint.of(pwa, context.Q, context.R))
-
-    if P is None:
-        reason = _unsolved_message(report)
-        if discounts:
-            reason += (f"; the discount annealing found no certifiable schedule (tried "
-                       f"{', '.join(f'{d:.4g}' for d in discounts)})")
-        return result((), None, False, "the initial gains: " + reason)
-    certificate, success, message = context.judge(law, P, multipliers, report, tolerance,
-                                                  samples_per_cell, seed)
-    return result(P, certificate, success, message)
