@@ -10,9 +10,11 @@ synthesis (:mod:`pwaqr_drake.synthesis.constraint_lmis`) read the same rows.
 
 import dataclasses
 import enum
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ModelError, OptionError, OutsideDomainError, ShapeError
 from ..model.pwa import PiecewiseAffineSystem
@@ -96,8 +98,10 @@ class RegionConstraints(CompactRepr):
     gaps: tuple = ()
 
     @classmethod
-    def from_arguments(cls, pwa: PiecewiseAffineSystem, input_bounds=None,
-                       state_constraints=None, must_contain=None) -> "RegionConstraints":
+    def from_arguments(cls, pwa: PiecewiseAffineSystem,
+                       input_bounds: tuple[ArrayLike, ArrayLike] | None = None,
+                       state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
+                       must_contain: ArrayLike | None = None) -> "RegionConstraints":
         """Check the keyword arguments of the certified region and of the PL synthesis.
 
         (:func:`~pwaqr_drake.analysis.region.certified_region`,
@@ -176,7 +180,7 @@ class RegionConstraints(CompactRepr):
                          float(d_r - D_r @ pwa.c[i])))
         return rows
 
-    def gap_rows(self, pwa: PiecewiseAffineSystem, i: int):
+    def gap_rows(self, pwa: PiecewiseAffineSystem, i: int) -> Iterator[tuple]:
         """The conditions of mode ``i`` that keep a successor out of each gap.
 
         Yields ``(k, r, row, facets)`` for gap ``k = {H y <= h}`` and each of its rows ``r``:
@@ -210,7 +214,7 @@ class RegionConstraints(CompactRepr):
         return [s for s in sets if len(s) > 1]
 
 
-def check_gaps(pwa: PiecewiseAffineSystem, gaps) -> tuple:
+def check_gaps(pwa: PiecewiseAffineSystem, gaps: Sequence | None) -> tuple:
     """``gaps`` as a tuple of float pairs ``(H, h)`` (``{x : H x <= h}``), shapes checked;
     None means no gaps, like ``()``.
 

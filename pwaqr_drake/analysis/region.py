@@ -17,9 +17,12 @@ here.
 """
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import MethodError, OptionError, OutsideDomainError, ShapeError, SolverFailure
 from ..model.cells import bounding_box, cell_region, maximize, normalized_rows, polyhedron_scale
@@ -30,6 +33,10 @@ from ..model.quadratic import least_value
 from ..records import CompactRepr
 from ..validation import as_array, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
+
+if TYPE_CHECKING:
+    # For the annotation only: matplotlib is imported where a slice is drawn.
+    from matplotlib.axes import Axes
 
 #: A row whose largest value on a cell is within this (relative) of its bound is never
 #: violated there; e.g. a state constraint that coincides with a facet of the cell.
@@ -92,13 +99,13 @@ class CertifiedRegion(CompactRepr):
     constraints: RegionConstraints
     unresolved: tuple = ()
 
-    def value(self, x) -> float:
+    def value(self, x: ArrayLike) -> float:
         """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain)."""
         x = np.asarray(x, dtype=float)
         i = self.pwa.mode_of(x)
         return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
 
-    def contains(self, x) -> bool:
+    def contains(self, x: ArrayLike) -> bool:
         """True when ``x`` lies in ``L``."""
         try:
             value = self.value(x)
@@ -106,7 +113,7 @@ class CertifiedRegion(CompactRepr):
             return False
         return value <= self.rho if self.closed else value < self.rho
 
-    def largest_scaling(self, direction) -> float:
+    def largest_scaling(self, direction: ArrayLike) -> float:
         """The supremum of ``t >= 0`` such that ``s d`` lies in ``L`` for every ``0 <= s < t``.
 
         Computed exactly along the ray: on each cell the ``t`` with ``t d`` in the cell form an
@@ -157,8 +164,9 @@ class CertifiedRegion(CompactRepr):
                 return float(t)
         return float(reach)
 
-    def plot_slice(self, ax=None, dims: tuple = (0, 1), point=None, limits=None,
-                   resolution: int = 200, **contour_options):
+    def plot_slice(self, ax: "Axes | None" = None, dims: tuple = (0, 1),
+                   point: ArrayLike | None = None, limits: ArrayLike | None = None,
+                   resolution: int = 200, **contour_options) -> "Axes":
         """Draw the 2-D slice of ``L`` through ``point`` in coordinates ``dims``.
 
         The slice is evaluated with :meth:`contains` on a ``resolution`` x ``resolution`` grid
@@ -343,8 +351,9 @@ def _cell_levels(pwa, i, law, P, q, r, allowed, constraints, gaps, unresolved):
     return found
 
 
-def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw, P, q, r,
-                      transitions, constraints: RegionConstraints,
+def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw,
+                      P: Sequence[np.ndarray], q: Sequence[np.ndarray], r: Sequence[float],
+                      transitions: Sequence[tuple[int, int]], constraints: RegionConstraints,
                       gaps: tuple = ()) -> "CertifiedRegion":
     """:class:`CertifiedRegion` of ``V = x'P_i x + 2 q_i'x + r_i`` and the law ``u = K_i x + b_i``.
 
@@ -367,8 +376,10 @@ def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw
                            constraints=constraints, unresolved=tuple(unresolved))
 
 
-def certified_region(result, pwa: PiecewiseAffineSystem, input_bounds=None,
-                     state_constraints=None, gaps=()) -> "CertifiedRegion":
+def certified_region(result: object, pwa: PiecewiseAffineSystem,
+                     input_bounds: tuple[ArrayLike, ArrayLike] | None = None,
+                     state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
+                     gaps: Sequence | None = ()) -> "CertifiedRegion":
     """The certified invariant region ``L`` of a synthesized controller.
 
     ``rho*`` is the largest level such that ``L = {x in domain : V(x) <= rho*}`` satisfies the

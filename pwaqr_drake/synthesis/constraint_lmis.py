@@ -16,8 +16,10 @@ in ``L`` (``docs/math.md``, "Certified regions"):
 """
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from ..analysis.constraints import (ConstraintRow, RegionConstraints, RowKind, all_gaps,
@@ -27,7 +29,7 @@ from ..errors import MethodError
 from ..model.cells import cell_region
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
-from ..sdp.lmi import AffineBlockMatrix
+from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..validation import real
 from .methods import Method
 
@@ -39,9 +41,11 @@ CONSTRAINT_MARGIN = 1e-6
 GAP_SLACK = 0.1
 
 
-def synthesis_constraints(pwa: PiecewiseAffineSystem, method: Method, x0, input_bounds,
-                          state_constraints, must_contain, region_level,
-                          gaps=()) -> tuple[RegionConstraints, float]:
+def synthesis_constraints(pwa: PiecewiseAffineSystem, method: Method, x0: np.ndarray | None,
+                          input_bounds: tuple[ArrayLike, ArrayLike] | None,
+                          state_constraints: tuple[ArrayLike, ArrayLike] | None,
+                          must_contain: ArrayLike | None, region_level: float | None,
+                          gaps: Sequence | None = ()) -> tuple[RegionConstraints, float]:
     """The constraints of :func:`~pwaqr_drake.synthesize_pl` and the level of their LMIs.
 
     Returns ``(constraints, level)``: ``level`` is the ``level`` argument of
@@ -77,7 +81,8 @@ def synthesis_constraints(pwa: PiecewiseAffineSystem, method: Method, x0, input_
     return dataclasses.replace(constraints, gaps=all_gaps(pwa, check_gaps(pwa, gaps))), level
 
 
-def check_region(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw, P, transitions,
+def check_region(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw,
+                 P: Sequence[np.ndarray], transitions: Sequence[tuple[int, int]],
                  constraints: RegionConstraints, level: float,
                  gaps: tuple = ()) -> tuple[CertifiedRegion, str]:
     """The post-solve check of a constrained PL synthesis: ``(region, problem)``.
@@ -150,7 +155,8 @@ def _least_bound(alpha, F, f, factor, cap=None):
     return float(result.get_optimal_cost()), np.maximum(result.GetSolution(nu), 0.0)
 
 
-def cell_multipliers(pwa: PiecewiseAffineSystem, constraints: RegionConstraints, W, Y,
+def cell_multipliers(pwa: PiecewiseAffineSystem, constraints: RegionConstraints,
+                     W: Sequence[np.ndarray], Y: Sequence[np.ndarray],
                      level: float = 1.0) -> RegionConstraints:
     """``constraints`` with the best cell multipliers for the solution ``(W, Y)``.
 
@@ -199,7 +205,9 @@ def cell_multipliers(pwa: PiecewiseAffineSystem, constraints: RegionConstraints,
 
 
 def add_constraint_lmis(prog: MathematicalProgram, pwa: PiecewiseAffineSystem,
-                        constraints: RegionConstraints, W, Y, T, groups,
+                        constraints: RegionConstraints, W: Sequence[Sequence[MatrixVariable]],
+                        Y: Sequence[Sequence[MatrixVariable]], T: Sequence[np.ndarray],
+                        groups: Sequence[tuple[np.ndarray, np.ndarray]],
                         level: float = 1.0) -> None:
     """Add the constraint LMIs of ``docs/math.md`` to a synthesis program.
 

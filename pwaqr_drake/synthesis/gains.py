@@ -19,10 +19,12 @@ needs only ``n x n`` blocks (``(n + 1) x (n + 1)`` with the S-procedure term of 
 """
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram
+from numpy.typing import ArrayLike
+from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
 from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
@@ -274,8 +276,11 @@ def unsolved_message(report: SolveReport) -> str:
             "certifies them within S (the gains may not stabilize the switched closed loop)")
 
 
-def certify_gains(pwa: PiecewiseAffineSystem, K, Q, R, b=None, x0=None, transitions=None,
-                  slabs=None, solver: str | None = None, solver_options: dict | None = None,
+def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
+                  Q: ArrayLike | Sequence[ArrayLike], R: ArrayLike | Sequence[ArrayLike],
+                  b: Sequence[ArrayLike] | None = None, x0: ArrayLike | None = None,
+                  transitions: Sequence | str | None = None, slabs: dict | None = None,
+                  solver: str | None = None, solver_options: dict | None = None,
                   tolerance: float = DEFAULT_TOLERANCE, samples_per_cell: int = 200,
                   seed: int = 0) -> GainCertificateResult:
     """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
@@ -366,8 +371,11 @@ class GainProblem:
         self.spent = []
 
     @classmethod
-    def prepare(cls, pwa: PiecewiseAffineSystem, Q, R, K, b, transitions, slabs, x0,
-                solver: str | None, solver_options: dict | None) -> "GainProblem":
+    def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
+                R: ArrayLike | Sequence[ArrayLike], K: Sequence[ArrayLike],
+                b: Sequence[ArrayLike] | None, transitions: Sequence | str | None,
+                slabs: dict | None, x0: ArrayLike | None, solver: str | None,
+                solver_options: dict | None) -> "GainProblem":
         """The problem of :func:`certify_gains` with its arguments checked (the errors it
         documents), the solver made and its options checked."""
         Q, R = pwa.per_mode_costs(Q, R)
@@ -379,7 +387,8 @@ class GainProblem:
         options = make_options(solver_name, solver_instance, solver_options)
         return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options))
 
-    def solve(self, prog: MathematicalProgram, start: float):
+    def solve(self, prog: MathematicalProgram,
+              start: float) -> tuple[MathematicalProgramResult, SolveReport]:
         """Solve ``prog`` (built since ``start``, a ``perf_counter`` time): ``(result,
         report)``; the report is kept in ``spent``."""
         result, report = _solve(prog, self.solver_name, self.solver, self.options,
@@ -397,11 +406,12 @@ class GainProblem:
             return None, {}, report
         return (*program.values(result), report)
 
-    def bound(self, P) -> float:
+    def bound(self, P: Sequence[np.ndarray]) -> float:
         """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``."""
         return _bound(self.pwa, P, self.x0)
 
-    def judge(self, law: PiecewiseAffineControlLaw, P, multipliers: dict, report: SolveReport,
+    def judge(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray], multipliers: dict,
+              report: SolveReport,
               checks: CertificateOptions) -> tuple[Certificate, bool, str]:
         """Certificate, success and message of a solved P-step (always checked)."""
         said = f"solver {report.solver} reported {report.solution_result} ({report.status})"

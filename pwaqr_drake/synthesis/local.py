@@ -15,9 +15,11 @@ most SDP2's optimum.
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.solvers import MathematicalProgram
 
 from ..analysis.certificate import CertificateOptions, certificate_options
@@ -27,6 +29,7 @@ from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
+from ..sdp.solvers import SolveReport
 from ..validation import flag, integer, real
 from .gains import GainProblem, LocalSynthesisResult, unsolved_message
 
@@ -72,7 +75,8 @@ class LocalSynthesisOptions(CompactRepr):
         flag(self.anneal, "anneal")
 
 
-def lqr_gains(pwa: PiecewiseAffineSystem, Q, R) -> tuple:
+def lqr_gains(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
+              R: ArrayLike | Sequence[ArrayLike]) -> tuple:
     """Per-mode discrete LQR gains in our sign convention ``u = K_i x``.
 
     Each linear mode's ``(A_i, B_i, Q_i, R_i)`` goes to :func:`pwaqr_drake.model.control.lqr`
@@ -153,7 +157,7 @@ class _Alternation(GainProblem):
     """A :class:`~pwaqr_drake.synthesis.gains.GainProblem` with the K-step (G4), the
     alternation of K-steps and P-steps, and the discount annealing."""
 
-    def gain_step(self, law: PiecewiseAffineControlLaw, P,
+    def gain_step(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray],
                   discount: float = 1.0) -> PiecewiseAffineControlLaw:
         """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain."""
         gains = []
@@ -166,7 +170,9 @@ class _Alternation(GainProblem):
             gains.append(K.value(result) if report.solved else law.K[i])
         return PiecewiseAffineControlLaw(self.pwa, gains, law.b)
 
-    def alternate(self, law, P, multipliers, report, discount, max_iterations, rtol, history):
+    def alternate(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray], multipliers: dict,
+                  report: SolveReport, discount: float, max_iterations: int, rtol: float,
+                  history: list) -> tuple[tuple, tuple[int, bool]]:
         """K-step/P-step pairs from a solved P-step until the bound improves by less than
         ``rtol``; appends the bounds to ``history``. Returns the kept iterate and
         ``(iterations, converged)``."""
@@ -187,7 +193,7 @@ class _Alternation(GainProblem):
                 law, P, multipliers, report = candidate, new_P, new_multipliers, new_report
         return (law, P, multipliers, report), (iterations, converged)
 
-    def anneal(self, law):
+    def anneal(self, law: PiecewiseAffineControlLaw) -> tuple[tuple | None, tuple]:
         """A discount schedule from a certifiable discounted problem up to 1 (module
         docstring of :func:`synthesize_local`): the last iterate at discount 1 and the
         discounts used, or None and the discounts tried."""
@@ -228,8 +234,11 @@ ANNEAL_RTOL = 1e-3
 MAX_DISCOUNTS = 40
 
 
-def synthesize_local(pwa: PiecewiseAffineSystem, Q, R, x0=None, initial_gains=None, b=None,
-                     transitions=None, slabs=None, *,
+def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
+                     R: ArrayLike | Sequence[ArrayLike], x0: ArrayLike | None = None,
+                     initial_gains: Sequence[ArrayLike] | None = None,
+                     b: Sequence[ArrayLike] | None = None,
+                     transitions: Sequence | str | None = None, slabs: dict | None = None, *,
                      options: LocalSynthesisOptions | None = None,
                      **overrides) -> LocalSynthesisResult:
     """A PL (or PWA with fixed offsets) law by alternating P-steps and K-steps: local.

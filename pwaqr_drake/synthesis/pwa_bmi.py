@@ -29,9 +29,11 @@ objective never increases; nothing more is claimed. The result is checked after 
 import dataclasses
 import enum
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.common import RandomGenerator
 
 from ..analysis.certificate import CertificateOptions, sample_cell
@@ -252,7 +254,10 @@ def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
     return dataclasses.replace(options, **overrides) if overrides else options
 
 
-def synthesize_pwa(pwa: PiecewiseAffineSystem, Q, R, transitions=None, slabs=None, *,
+def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
+                   R: ArrayLike | Sequence[ArrayLike],
+                   transitions: Sequence[tuple[int, int]] | None = None,
+                   slabs: dict | None = None, *,
                    start: PLSynthesisResult | None = None,
                    options: PWASynthesisOptions | None = None,
                    **overrides) -> PWASynthesisResult:

@@ -10,7 +10,7 @@ inequality.
 """
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,7 +90,10 @@ class PWACertificate(CompactRepr):
                 f"{len(self.cost_checks)} runs with cost <= V(x0){slow})")
 
 
-def printed_29_block(A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j, r_i, r_j, Q, R) -> np.ndarray:
+def printed_29_block(A: np.ndarray, B: np.ndarray, c: np.ndarray, W_i: np.ndarray,
+                     W_j: np.ndarray, Y_i: np.ndarray, b_i: np.ndarray, q_i: np.ndarray,
+                     q_j: np.ndarray, r_i: float, r_j: float, Q: np.ndarray,
+                     R: np.ndarray) -> np.ndarray:
     """The first matrix of (29) for one pair, as printed (``Q^{1/2}``, ``R^{1/2}`` factors).
 
     It is PSD exactly when (28) holds for all ``x in R^n`` with ``P = W^{-1}``,
@@ -170,8 +173,11 @@ def minimizer_facets(H: np.ndarray, h: np.ndarray, P: np.ndarray, q: np.ndarray)
     return tuple(int(k) for k in violated_rows(H, h, -np.linalg.solve(P, q)))
 
 
-def certify_pwa(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P, q, r,
-                transitions, sprocedure: dict, facets: dict, check_states,
+def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.ndarray],
+                law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray],
+                q: Sequence[np.ndarray], r: Sequence[float],
+                transitions: Sequence[tuple[int, int]], sprocedure: dict, facets: dict,
+                check_states: np.ndarray,
                 options: CertificateOptions | None = None,
                 **overrides) -> PWACertificate:
     """Check a full-form certificate (27)/(28) after the solve; see :class:`PWACertificate`.

@@ -9,13 +9,15 @@ fixes ``V`` and is an LMI in ``(K, b, multipliers, theta)``. Both work in the ``
 coordinates of the full form (27).
 """
 
+from collections.abc import Sequence
+
 import numpy as np
-from pydrake.solvers import MathematicalProgram
+from pydrake.solvers import MathematicalProgram, SolverInterface, SolverOptions
 
 from ..analysis.certificate import lyapunov_matrix
 from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
-from ..sdp.solvers import solver_status
+from ..sdp.solvers import PypiClarabelSolver, solver_status
 from .pl import cost_factor
 
 
@@ -77,9 +79,12 @@ def _cell_blocks(i, slabs, cell_bounds):
     return [None]
 
 
-def v_step(pwa: PiecewiseAffineSystem, Q, R, K, b, transitions, slabs: dict, facets: dict,
-           positivity: dict, points: np.ndarray, cell_bounds: bool, affine: bool, solver,
-           options) -> tuple[str, tuple | None]:
+def v_step(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.ndarray],
+           K: Sequence[np.ndarray], b: Sequence[np.ndarray],
+           transitions: Sequence[tuple[int, int]], slabs: dict, facets: dict, positivity: dict,
+           points: np.ndarray, cell_bounds: bool, affine: bool,
+           solver: SolverInterface | PypiClarabelSolver,
+           options: SolverOptions) -> tuple[str, tuple | None]:
     """The Lyapunov step: with ``(K, b)`` fixed, minimize ``sum V(points)``; an LMI in
     ``(P, q, r, multipliers)``. Returns ``(status, values)``; values None on failure."""
     n, s = pwa.num_states, pwa.num_modes
@@ -164,8 +169,11 @@ def _term_value(entry, result, n):
     return T
 
 
-def k_step(pwa: PiecewiseAffineSystem, Q, R, P, q, r, transitions, slabs: dict, facets: dict,
-           cell_bounds: bool, affine: bool, solver, options) -> tuple[str, tuple | None]:
+def k_step(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.ndarray],
+           P: Sequence[np.ndarray], q: Sequence[np.ndarray], r: Sequence[float],
+           transitions: Sequence[tuple[int, int]], slabs: dict, facets: dict, cell_bounds: bool,
+           affine: bool, solver: SolverInterface | PypiClarabelSolver,
+           options: SolverOptions) -> tuple[str, tuple | None]:
     """The controller step: with ``V`` fixed, minimize ``theta`` such that ``theta V``
     certifies ``(K, b)``; an LMI in ``(K, b, multipliers, theta)``.
 
