@@ -17,9 +17,10 @@ from .model.control import LinearQuadraticRegulator, PiecewiseAffineControlLaw, 
 from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
 from .model.simulation import Trajectory, simulate_closed_loop
-from .synthesis.gains import certify_gains, lqr_gains, synthesize_local
+from .synthesis.gains import certify_gains
+from .synthesis.local import lqr_gains, synthesize_local
 from .synthesis.methods import METHODS, Method
-from .synthesis.options import PLSynthesisOptions, PWASynthesisOptions
+from .synthesis.options import LocalSynthesisOptions, PLSynthesisOptions, PWASynthesisOptions
 from .synthesis.pl import synthesize_pl
 from .synthesis.pwa_bmi import synthesize_pwa
 from .synthesis.results import (CertifiedController, GainCertificateResult, LocalSynthesisResult,
@@ -28,14 +29,15 @@ from .synthesis.results import (CertifiedController, GainCertificateResult, Loca
 __version__ = "0.1.0"
 
 __all__ = [
-    "Certificate", "CertificateOptions", "CertifiedController", "CertifiedRegion", "ClosedLoop", "CostError",
-    "GainCertificateResult", "LinearQuadraticRegulator", "LocalSynthesisResult", "METHODS",
-    "MPCController", "Method", "MethodError", "MismatchError", "ModelError", "OperatingPoint",
-    "OptionError", "OutsideDomainError", "PLSynthesisOptions", "PLSynthesisResult", "PWASynthesisOptions",
-    "PWASynthesisResult", "PiecewiseAffineControlLaw",
-    "PiecewiseAffinePlant", "PiecewiseAffineSystem", "PiecewiseLinearController",
-    "PwaqrValueError", "ShapeError", "Trajectory", "box", "build_closed_loop", "cell_from_geq",
-    "certified_region", "certify", "certify_gains", "check_partition", "lqr", "lqr_gains",
-    "record_to_html", "simulate_closed_loop", "synthesize_local", "synthesize_pl",
-    "synthesize_pwa", "taylor_pwa", "whole_space",
+    "Certificate", "CertificateOptions", "CertifiedController", "CertifiedRegion",
+    "ClosedLoop", "CostError", "GainCertificateResult", "LinearQuadraticRegulator",
+    "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS", "MPCController", "Method",
+    "MethodError", "MismatchError", "ModelError", "OperatingPoint", "OptionError",
+    "OutsideDomainError", "PLSynthesisOptions", "PLSynthesisResult", "PWASynthesisOptions",
+    "PWASynthesisResult", "PiecewiseAffineControlLaw", "PiecewiseAffinePlant",
+    "PiecewiseAffineSystem", "PiecewiseLinearController", "PwaqrValueError", "ShapeError",
+    "Trajectory", "box", "build_closed_loop", "cell_from_geq", "certified_region", "certify",
+    "certify_gains", "check_partition", "lqr", "lqr_gains", "record_to_html",
+    "simulate_closed_loop", "synthesize_local", "synthesize_pl", "synthesize_pwa",
+    "taylor_pwa", "whole_space",
 ]

@@ -31,7 +31,7 @@ def decoupled_groups(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Seq
     both are nonzero in ``x0`` (the start block of (18)/(25)), or when both are in one set of
     ``coupled`` (the states a constraint row links: a row's LMI over several groups is one
     condition on their sum,
-    :meth:`~pwaqr_drake.analysis.region.RegionConstraints.coupled_states`). The groups are the
+    :meth:`~pwaqr_drake.analysis.constraints.RegionConstraints.coupled_states`). The groups are the
     connected components. If every datum is block diagonal in them, the LMIs of every
     method are permutation-similar to block-diagonal matrices once ``W_i`` and ``Y_i`` are
     restricted to the same blocks, and the restriction loses nothing: the principal

@@ -19,11 +19,12 @@ import numpy as np
 from pydrake.solvers import (MathematicalProgram, MathematicalProgramResult, SolutionResult,
                              SolverOptions)
 
-from ..analysis.region import RegionConstraints, add_constraint_lmis
+from ..analysis.constraints import RegionConstraints
 from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.conic import ConicResult
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from ..sdp.solvers import PassRecord, SolveReport, solver_status
+from .constraint_lmis import add_constraint_lmis
 from .methods import Method, Objective
 
 __all__ = ["INFEASIBLE", "SPLIT_FROM", "BlockKind", "Formulation", "Passes", "ProgressPrinter",

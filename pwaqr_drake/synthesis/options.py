@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.certificate import CertificateOptions
+from ..analysis.certificate import CertificateOptions, certificate_options
 from ..errors import OptionError
 from ..records import CompactRepr
 from ..validation import flag, integer, real
@@ -159,8 +159,48 @@ class PWASynthesisOptions(CompactRepr):
         flag(self.affine, "affine")
 
 
-def with_overrides(kind: type, options: PLSynthesisOptions | PWASynthesisOptions | None,
-                   overrides: dict) -> PLSynthesisOptions | PWASynthesisOptions:
+@dataclass(frozen=True, eq=False, repr=False)
+class LocalSynthesisOptions(CompactRepr):
+    """The settings of :func:`synthesize_local` (its problem data are ``pwa, Q, R``, ``x0``,
+    ``initial_gains``, ``b``, ``transitions`` and ``slabs``).
+
+    Attributes
+    ----------
+    solver : str or None
+        A name of :func:`pwaqr_drake.sdp.solvers.solver_names` (Clarabel when None).
+    solver_options : dict or None
+        Drake solver options by name.
+    max_iterations : int
+        K-steps at discount 1.
+    rtol : float
+        Stop when an iteration improves the bound by less than this (relative).
+    anneal : bool
+        Use the discount annealing when the initial gains do not certify.
+    certificate : CertificateOptions
+        The after-the-solve check (:func:`pwaqr_drake.analysis.certificate.certify`).
+
+    Raises
+    ------
+    OptionError
+        ``max_iterations`` not a non-negative integer, ``rtol`` negative or not finite,
+        ``anneal`` not a bool, or ``certificate`` not a :class:`CertificateOptions`.
+    """
+
+    solver: str | None = None
+    solver_options: dict | None = None
+    max_iterations: int = 30
+    rtol: float = 1e-6
+    anneal: bool = True
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self):
+        certificate_options(self.certificate)  # OptionError unless a CertificateOptions
+        integer(self.max_iterations, "max_iterations", minimum=0)
+        real(self.rtol, "rtol", lower=0.0)
+        flag(self.anneal, "anneal")
+
+
+def with_overrides(kind: type, options, overrides: dict):
     """``options`` of class ``kind`` (its defaults when None) with the keyword ``overrides``
     applied, validated by ``kind``.
 

@@ -63,8 +63,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..analysis.certificate import certify
-from ..analysis.region import (RegionConstraints, cell_multipliers, check_gaps, check_region,
-                               synthesis_constraints)
+from ..analysis.constraints import RegionConstraints, check_gaps
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
@@ -72,6 +71,7 @@ from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.solvers import SolveReport, make_options, make_solver
 from ..validation import real
+from .constraint_lmis import cell_multipliers, check_region, synthesis_constraints
 from .coordinates import condition_number, decoupled_groups, preconditioner, refine_gains
 from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_positive_definite,
                           lyapunov_and_gains)
@@ -127,9 +127,9 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         ``(G, g)``: ``G x <= g`` to hold on the certified region.
     must_contain : array_like, optional
         States, shape ``(p, n)``, that must lie in the certified region. With any of these
-        three the constraint LMIs of :func:`pwaqr_drake.analysis.region.add_constraint_lmis` are
+        three the constraint LMIs of :func:`pwaqr_drake.synthesis.constraint_lmis.add_constraint_lmis` are
         added (sufficient, not necessary: ``docs/math.md``), the recentred pass is always solved
-        (it carries the cell multipliers of :func:`pwaqr_drake.analysis.region.cell_multipliers`),
+        (it carries the cell multipliers of :func:`pwaqr_drake.synthesis.constraint_lmis.cell_multipliers`),
         the gain refinement is skipped (its complementarity condition ignores them), and
         ``success`` also requires the exact region
         (:func:`pwaqr_drake.analysis.region.certified_region`, in ``region``) to reach the level
@@ -145,13 +145,13 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         then also bounds the region by them (:func:`pwaqr_drake.analysis.region.certified_region`),
         and the passes that have cell multipliers (the recentred one; the first with
         ``multipliers_from``) keep the successors of each piece out of them
-        (:func:`pwaqr_drake.analysis.region.add_constraint_lmis`). The parts of the domain in no
+        (:func:`pwaqr_drake.synthesis.constraint_lmis.add_constraint_lmis`). The parts of the domain in no
         cell that the cover check finds
         (:meth:`pwaqr_drake.PiecewiseAffineSystem.uncovered_pieces`) are added to them.
     multipliers_from : PLSynthesisResult, optional
         A previous result on the same system (``MismatchError`` otherwise; e.g. with a
         smaller state to contain) whose ``(W, Y)`` gives the cell multipliers of the *first* pass
-        (:func:`pwaqr_drake.analysis.region.cell_multipliers`; without it the first pass imposes
+        (:func:`pwaqr_drake.synthesis.constraint_lmis.cell_multipliers`; without it the first pass imposes
         every constraint row on the whole ellipsoid of each piece). This is continuation: a
         sequence of growing constraint sets, each seeded by the last certified solution,
         reaches problems whose first pass is infeasible without multipliers
@@ -303,7 +303,7 @@ class _Problem:
     constraints: RegionConstraints
     level: float
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
-    #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.region.all_gaps`).
+    #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.constraints.all_gaps`).
     gaps: tuple
 
     @classmethod
