@@ -188,7 +188,7 @@ def test_no_import_cycle():
 
 @pytest.mark.xfail(strict=True, reason=(
     "phase B of issue 19 splits these modules: analysis.region, experiments.comparison, "
-    "experiments.push_envelope, fileio, drake.systems, mpc.certified, mpc.hybrid, "
+    "experiments.push_envelope, fileio, drake.systems, "
     "synthesis.gains, synthesis.pl, synthesis.pwa_bmi"))
 def test_no_module_is_over_500_lines():
     assert _long_modules() == []

@@ -16,8 +16,8 @@ from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 from pwaqr_drake.model.quadratic import least_value
-from pwaqr_drake.mpc.certified import (CertifiedMPC, certified_terminal, invariant_level,
-                                       lqr_terminal)
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.terminal import certified_terminal, invariant_level, lqr_terminal
 from pwaqr_drake.systems import bemporad_morari
 
 TINY = 1e-5

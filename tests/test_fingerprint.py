@@ -15,7 +15,8 @@ from pwaqr_drake.analysis.region import certified_region
 from pwaqr_drake.cli import main
 from pwaqr_drake.fileio import SystemFileError, load_result, load_system, save_result
 from pwaqr_drake.model.fingerprint import Fingerprint
-from pwaqr_drake.mpc.certified import CertifiedMPC, certified_terminal
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.terminal import certified_terminal
 from pwaqr_drake.systems import bemporad_morari as bm
 from pwaqr_drake.systems import four_cell
 

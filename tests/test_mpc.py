@@ -11,7 +11,9 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pwaqr_drake import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
                          PiecewiseAffineSystem, ShapeError, box)
 from pwaqr_drake import MPCController, simulate_closed_loop
-from pwaqr_drake.mpc.hybrid import HybridMPC, brute_force, maximal_invariant_set
+from pwaqr_drake.model.invariant import maximal_invariant_set
+from pwaqr_drake.mpc.brute_force import brute_force
+from pwaqr_drake.mpc.hybrid import HybridMPC
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 BOUNDS = {"state_bounds": ([-10.0, -10.0], [10.0, 10.0]), "input_bounds": ([-20.0], [20.0])}
@@ -80,7 +82,7 @@ def test_affine_modes_with_mode_dependent_costs_match_brute_force(formulation):
     R = [np.eye(1), 2.0 * np.eye(1)]
     mpc = HybridMPC(pwa, 4, Q, R, terminal_cost=np.eye(2), input_bounds=([-5.0], [5.0]),
                     formulation=formulation)
-    assert mpc.split_inputs and mpc.split_costs
+    assert mpc.miqp.split_inputs and mpc.miqp.split_costs
     for x0 in ([1.5, 0.0], [0.3, 1.0]):
         assert_optimum(mpc.solve(x0), brute_force(mpc, x0), "bnb")
 
@@ -219,7 +221,7 @@ def test_gurobi_hull_copy_with_split_inputs_matches_brute_force():
     terminal_set = maximal_invariant_set(pwa.A[0] + pwa.B[0] @ K, H, h)
     mpc = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
                     terminal_set=terminal_set, input_bounds=([-30.0], [30.0]), solver="gurobi")
-    assert mpc.split_inputs
+    assert mpc.miqp.split_inputs
     for x0 in ([0.2, -0.5], [0.3, 0.0]):
         solution, reference = mpc.solve(x0), brute_force(mpc, x0)
         assert solution.optimal

@@ -9,7 +9,9 @@ import pytest
 
 from pwaqr_drake import PiecewiseAffineSystem, box
 from pwaqr_drake.errors import MethodError
-from pwaqr_drake.mpc.hybrid import AUTO_ORDER, HybridMPC, brute_force
+from pwaqr_drake.mpc.backends import AUTO_ORDER
+from pwaqr_drake.mpc.brute_force import brute_force
+from pwaqr_drake.mpc.hybrid import HybridMPC
 from pwaqr_drake.systems import bemporad_morari, four_cell
 
 HAS_GUROBIPY = importlib.util.find_spec("gurobipy") is not None
@@ -166,7 +168,9 @@ import json
 import numpy as np
 from pwaqr_drake.drake.systems import PiecewiseAffinePlant
 from pwaqr_drake.analysis.evaluation import initial_states_in_box
-from pwaqr_drake.mpc.hybrid import HybridMPC, brute_force, maximal_invariant_set
+from pwaqr_drake.mpc.brute_force import brute_force
+from pwaqr_drake.mpc.hybrid import HybridMPC
+from pwaqr_drake.model.invariant import maximal_invariant_set
 from pwaqr_drake.model.polyhedra import box, cell_from_geq, inscribed_ball, whole_space
 from pwaqr_drake.systems import bemporad_morari as bm
 from pwaqr_drake.systems.cartpole.model import angle_cell, make_taylor_system

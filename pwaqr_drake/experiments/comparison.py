@@ -24,8 +24,9 @@ import numpy as np
 
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
-from ..mpc.certified import CertifiedMPC, check_decrease, lqr_terminal
+from ..mpc.certified import CertifiedMPC, check_decrease
 from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..mpc.terminal import lqr_terminal
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import synthesize_pwa
 

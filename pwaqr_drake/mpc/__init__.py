@@ -1,23 +1,28 @@
 """The MPC floor: the online baselines the paper's offline controllers are compared with.
 
-:mod:`.hybrid` is hybrid MPC by mixed-integer QP (big-M or convex-hull formulations, several
-solver back ends, the polytope tools of its terminal sets, a brute-force reference);
-:mod:`.branch_and_bound` a branch and bound over the mode sequence with QP relaxations;
-:mod:`.certified` a short-horizon MPC whose terminal cost is a certified ``V``, with its
+:mod:`.hybrid` is hybrid MPC by mixed-integer QP (:class:`HybridMPC`), its settings in
+:mod:`.options` (:class:`MPCOptions`, the formulation and back-end enumerations), its program
+in :mod:`.miqp` (big-M or convex-hull formulations), its solver back ends in :mod:`.backends`
+and :mod:`.branch_and_bound` (a branch and bound over the mode sequence with QP relaxations),
+and its reference optimum by enumeration in :mod:`.brute_force`; :mod:`.certified` is a
+short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`), with its
 decrease checked along closed loops.
 """
 
+from .backends import AUTO_ORDER
 from .branch_and_bound import ModeBranchAndBound
-from .certified import (CertifiedMPC, CertifiedMPCSolution, DecreaseCheck, LocalTerminal,
-                        PiecewiseQuadraticTerminal, certified_terminal, check_decrease,
-                        invariant_level, lqr_terminal)
-from .hybrid import (BruteForceSolution, HybridMPC, MPCSolution, MPCSolveError, bounds_polyhedron,
-                     brute_force, checked_polyhedron, maximal_invariant_set)
+from .brute_force import BruteForceSolution, brute_force
+from .certified import CertifiedMPC, CertifiedMPCSolution, DecreaseCheck, check_decrease
+from .hybrid import HybridMPC, MPCSolution, MPCSolveError
+from .miqp import ModeMIQP
+from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options
+from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, certified_terminal,
+                       invariant_level, lqr_terminal)
 
 __all__ = [
-    "BruteForceSolution", "CertifiedMPC", "CertifiedMPCSolution", "DecreaseCheck", "HybridMPC",
-    "LocalTerminal", "MPCSolution", "MPCSolveError", "ModeBranchAndBound",
-    "PiecewiseQuadraticTerminal", "bounds_polyhedron", "brute_force", "certified_terminal",
-    "check_decrease", "checked_polyhedron", "invariant_level", "lqr_terminal",
-    "maximal_invariant_set",
+    "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "CertifiedMPCSolution", "DecreaseCheck",
+    "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCOptions", "MPCSolution",
+    "MPCSolveError", "ModeBranchAndBound", "ModeMIQP", "PiecewiseQuadraticTerminal",
+    "RelaxationSolver", "brute_force", "certified_terminal", "check_decrease", "invariant_level",
+    "lqr_terminal", "mpc_options",
 ]

@@ -1,5 +1,5 @@
-"""Branch and bound over the mode sequence of a :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`, with one
-Drake QP (Clarabel or OSQP) per node: the ``"bnb"`` back end, available without any
+"""Branch and bound over the mode sequence of a :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`,
+with one Drake QP (Clarabel or OSQP) per node: the ``"bnb"`` back end, available without any
 mixed-integer solver.
 
 Why not Drake's ``MixedIntegerBranchAndBound``: from the 2-mode Bemporad-Morari system at
@@ -31,17 +31,23 @@ import itertools
 import time
 
 import numpy as np
-from pydrake.solvers import MathematicalProgram, SolutionResult
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolutionResult
 
 from ..errors import MethodError
 from ..validation import integer, real
+from .miqp import ModeMIQP
+from .options import MPCOptions, RelaxationSolver
 
-__all__ = ["ModeBranchAndBound", "INTEGRALITY_TOLERANCE", "DEFAULT_MAX_NODES"]
+__all__ = ["DEFAULT_MAX_NODES", "INTEGRALITY_TOLERANCE", "RELAXATION_SOLVERS",
+           "ModeBranchAndBound"]
 
 #: A relaxed ``delta_k`` within this of 0 or 1 counts as integral.
 INTEGRALITY_TOLERANCE = 1e-6
 #: QP solves (nodes) one search may take before it returns its best plan.
 DEFAULT_MAX_NODES = 2000
+#: The QP solvers of the relaxations.
+RELAXATION_SOLVERS = {RelaxationSolver.CLARABEL: ClarabelSolver,
+                      RelaxationSolver.OSQP: OsqpSolver}
 
 
 class ModeBranchAndBound:
@@ -49,13 +55,12 @@ class ModeBranchAndBound:
 
     Parameters
     ----------
-    mpc : HybridMPC
-        Its ``program``, ``delta``, ``time_limit``, ``gap`` and ``relaxation_solver``.
-    solver : SolverInterface
-        The QP solver of the relaxations.
-    options : dict, optional
-        ``max_explored_nodes`` (int >= 1, default :data:`DEFAULT_MAX_NODES`) and
-        ``integrality_tolerance`` (in ``(0, 0.5)``).
+    miqp : ModeMIQP
+        Its ``program`` and binaries ``delta``.
+    settings : MPCOptions
+        ``relaxation_solver`` (the QP solver of the relaxations, :data:`RELAXATION_SOLVERS`),
+        ``time_limit``, ``gap``, and as ``solver_options`` ``max_explored_nodes`` (int >= 1,
+        default :data:`DEFAULT_MAX_NODES`) and ``integrality_tolerance`` (in ``(0, 0.5)``).
 
     Raises
     ------
@@ -65,8 +70,9 @@ class ModeBranchAndBound:
         An option of the wrong type or range.
     """
 
-    def __init__(self, mpc, solver, options=None):
-        options = dict(options or {})
+    def __init__(self, miqp: ModeMIQP, settings: MPCOptions) -> None:
+        options = dict(settings.solver_options or {})
+        self.time_limit, self.gap = settings.time_limit, settings.gap
         unknown = set(options) - {"max_explored_nodes", "integrality_tolerance"}
         if unknown:
             raise MethodError(f"unknown branch-and-bound option(s) {sorted(unknown)}; the "
@@ -76,12 +82,12 @@ class ModeBranchAndBound:
         self.tolerance = real(options.get("integrality_tolerance", INTEGRALITY_TOLERANCE),
                               "solver_options['integrality_tolerance']", lower=0.0, upper=0.5,
                               strict=True)
-        self.solver = solver
-        self.relaxed, self.copy_of = self._relax(mpc.program)
+        self.solver = RELAXATION_SOLVERS[settings.relaxation_solver]()
+        self.relaxed, self.copy_of = self._relax(miqp.program)
         # One [0, 1] box per branched step; a node narrows it to fix the step's mode.
         self.steps = [self.relaxed.AddBoundingBoxConstraint(
-            np.zeros(len(d)), np.ones(len(d)), self.copied(d)) for d in mpc.delta[1:]]
-        self.delta = [self.copied(d) for d in mpc.delta[1:]]
+            np.zeros(len(d)), np.ones(len(d)), self.copied(d)) for d in miqp.delta[1:]]
+        self.delta = [self.copied(d) for d in miqp.delta[1:]]
 
     def _relax(self, program):
         """A copy of ``program`` with continuous variables for its binaries; the constraint
@@ -100,7 +106,7 @@ class ModeBranchAndBound:
             relaxed.AddCost(binding.evaluator(), mapped(binding))
         return relaxed, copy_of
 
-    def copied(self, variables):
+    def copied(self, variables) -> np.ndarray:
         """The relaxed program's copies of ``variables`` (an array of the MIQP's)."""
         return np.array([self.copy_of[v.get_id()] for v in np.ravel(variables)])
 
@@ -115,10 +121,12 @@ class ModeBranchAndBound:
                 box.evaluator().set_bounds(np.zeros(size), np.ones(size))
         return self.solver.Solve(self.relaxed, None, None)
 
-    def solve(self, mpc, x0, guess):
-        """``(status, optimal, gap, values)`` as the other back ends of ``mpc`` return them."""
+    def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
+        """``(status, optimal, gap, values)`` as the other back ends return them
+        (:mod:`pwaqr_drake.mpc.backends`; ``x0`` is fixed in the shared program, ``guess``
+        unused)."""
         start, steps = time.perf_counter(), len(self.steps)
-        gap_tolerance = mpc.gap
+        gap_tolerance = self.gap
         incumbent = None                         # (cost, result)
         unproven = False                         # a fully fixed node failed: no proof
         counter = itertools.count()
@@ -173,7 +181,7 @@ class ModeBranchAndBound:
             if nodes + 1 > self.max_nodes:
                 stopped = "node limit"
                 break
-            if time.perf_counter() - start > mpc.time_limit:
+            if time.perf_counter() - start > self.time_limit:
                 stopped = "time limit"
                 break
             heapq.heappop(open_nodes)

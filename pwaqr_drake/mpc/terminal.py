@@ -1,0 +1,260 @@
+"""The terminal ingredients of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`.
+
+A certified synthesis result (SDP1-SDP4, SDP1*-SDP4*, or the PWA law of (26)) gives a
+piecewise-quadratic ``V(x) = x'P_i x + 2 q_i'x + r_i`` on cell ``i`` that decreases by the
+stage cost under its law ``kappa(x) = K_i x + b_i`` ((13), or (28) for the full form).
+:func:`certified_terminal` reads it as a :class:`PiecewiseQuadraticTerminal`, with the level
+``c`` of the sublevel set ``Omega_c = {x in D : V(x) <= c}`` that ``kappa`` keeps in the
+domain ``D`` with inputs in ``U`` (:func:`invariant_level`); :func:`lqr_terminal` gives the
+second, local ingredient: the LQR of the origin's mode with its exact cost-to-go on its
+maximal invariant set (:class:`LocalTerminal`). Why these make the MPC cost a Lyapunov
+function is in :mod:`pwaqr_drake.mpc.certified` and ``docs/mpc_comparison.md``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry.optimization import HPolyhedron
+
+from ..errors import MethodError, ModelError, OptionError, ShapeError, SolverFailure
+from ..model.cells import cell_region
+from ..model.control import lqr
+from ..model.fingerprint import check_result
+from ..model.invariant import bounds_polyhedron, maximal_invariant_set
+from ..model.pwa import PiecewiseAffineSystem
+from ..model.quadratic import least_value
+from ..records import CompactRepr
+from ..validation import integer, real
+
+__all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
+           "invariant_level", "lqr_terminal"]
+
+#: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
+_UNCERTIFIED_COST = ("stabilize",)
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PiecewiseQuadraticTerminal(CompactRepr):
+    """The terminal ingredients of :class:`CertifiedMPC`: a certified ``V`` and its law.
+
+    Attributes
+    ----------
+    P, q, r : tuple
+        ``V_i(x) = x'P_i x + 2 q_i'x + r_i`` on cell ``i`` ((14), or the full form (27)).
+    K, b : tuple
+        The certified law ``kappa(x) = K_i x + b_i`` ((2), (26)).
+    level : float
+        ``c`` of the invariant sublevel set ``Omega_c = {x in D : V(x) <= c}``
+        (:func:`invariant_level`); ``inf`` when ``D`` and ``U`` impose nothing.
+    source : str
+        The synthesis method the function came from.
+    """
+
+    P: tuple
+    q: tuple
+    r: tuple
+    K: tuple
+    b: tuple
+    level: float
+    source: str
+
+    def value(self, x: np.ndarray, mode: int) -> float:
+        """``V_mode(x)``."""
+        return float(x @ self.P[mode] @ x + 2.0 * self.q[mode] @ x + self.r[mode])
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class LocalTerminal(CompactRepr):
+    """A second terminal ingredient: the LQR law ``u = K x`` of one mode, whose cost-to-go
+    ``x'P x`` (the DARE solution) is exact on an invariant polytope ``region`` of that cell.
+
+    With it the terminal cost is ``W(x) = min(V(x) on Omega_c, x'P x on region)``, which
+    decreases by the stage cost under the law achieving the minimum, so the argument of
+    the module docstring holds for ``W``; near the origin ``W`` is the exact cost-to-go
+    instead of the conservative ``V``.
+
+    Attributes
+    ----------
+    P, K : ndarray
+    region : HPolyhedron
+        Positively invariant under ``A + B K``, inside the cell and the domain, with
+        ``K x`` in ``U`` (:func:`~pwaqr_drake.model.invariant.maximal_invariant_set`).
+    mode : int
+    """
+
+    P: np.ndarray
+    K: np.ndarray
+    region: HPolyhedron
+    mode: int
+
+
+def lqr_terminal(pwa: PiecewiseAffineSystem, Q, R,
+                 input_bounds: tuple | HPolyhedron | None = None,
+                 mode: int | None = None) -> LocalTerminal:
+    """The :class:`LocalTerminal` of the LQR of ``mode`` (default: the first cell containing
+    the origin), with its maximal invariant set in that cell.
+
+    Raises
+    ------
+    OptionError
+        ``mode`` is not the index of a mode.
+    ModelError
+        The mode has an affine term (the origin is not its equilibrium), or its LQR closed
+        loop has no finitely determined invariant set.
+    """
+    i = pwa.origin_modes[0] if mode is None else integer(mode, "mode", minimum=0,
+                                                         maximum=pwa.num_modes - 1)
+    if np.any(pwa.c[i]):
+        raise ModelError(f"mode {i} has an affine term c_{i} != 0; its LQR is not about the "
+                         "origin")
+    Qs, Rs = pwa.per_mode_costs(Q, R)
+    A, B = pwa.A[i], pwa.B[i]
+    regulator = lqr(A, B, Qs[i], Rs[i])
+    P, K = regulator.P, regulator.K
+    H, h = cell_region(pwa, i)
+    if input_bounds is not None:
+        U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
+        H, h = np.vstack([H, U.A() @ K]), np.concatenate([h, U.b()])
+    return LocalTerminal(P=P, K=K, region=maximal_invariant_set(A + B @ K, H, h), mode=i)
+
+
+def _least_level(P, q, r, H, h, what):
+    """``min V`` over ``{H x <= h}`` (:func:`~pwaqr_drake.model.quadratic.least_value`): ``inf``
+    for a polyhedron that an LP confirms empty.
+
+    Raises
+    ------
+    SolverFailure
+        The QP has no confirmed answer (``what`` names the cell and row).
+    """
+    minimum = least_value(P, q, r, H, h)
+    if minimum.status in ("optimal", "infeasible"):
+        return minimum.value
+    raise SolverFailure(f"the sublevel-set QP of {what} is {minimum.status}"
+                        + (f": {minimum.reason}" if minimum.reason else ""))
+
+
+def invariant_level(pwa: PiecewiseAffineSystem, P, q, r, K, b,
+                    input_bounds: tuple | HPolyhedron | None = None) -> float:
+    """The largest ``c`` for which ``kappa`` keeps ``Omega_c = {x in D : V(x) <= c}`` in ``D``
+    with inputs in ``U``.
+
+    For each cell ``i`` and each inequality ``g'y <= g0`` of ``D`` (applied to the successor
+    ``y = (A_i + B_i K_i) x + B_i b_i + c_i``) and of ``U`` (applied to ``K_i x + b_i``),
+    ``c_{i,g}`` is the least ``V_i`` over the points of ``X_i ∩ D`` that violate it (one convex
+    QP); ``c`` is the least of them. Every ``x`` in ``Omega_c`` then has its successor in
+    ``D`` and, by the decrease condition, ``V(x^+) <= V(x) <= c``: ``Omega_c`` is positively
+    invariant, which makes the terminal constraint of :class:`CertifiedMPC` recursively
+    feasible.
+
+    Returns
+    -------
+    float
+        ``c``; ``inf`` only when an LP confirms, for every inequality, that no state of the
+        domain violates it (e.g. the 4-cell system, whose domain is the plane, without
+        input bounds).
+
+    Raises
+    ------
+    SolverFailure
+        A QP has no confirmed answer (a "PrimalInfeasible" that an LP refutes, a numerical
+        error): the level is not known, so it is not returned.
+    """
+    m = pwa.num_inputs
+    G, g = pwa.domain.A(), pwa.domain.b()
+    if input_bounds is None:
+        Fu, fu = np.zeros((0, m)), np.zeros(0)
+    else:
+        U = bounds_polyhedron(input_bounds, m, "input_bounds")
+        Fu, fu = U.A(), U.b()
+    level = np.inf
+    for i in range(pwa.num_modes):
+        H, h = cell_region(pwa, i)
+        closed = pwa.A[i] + pwa.B[i] @ K[i]
+        offset = pwa.B[i] @ b[i] + pwa.c[i]
+        rows = [(f"cell {i}, successor row {k}", row @ closed, g0 - row @ offset)
+                for k, (row, g0) in enumerate(zip(G, g))]
+        rows += [(f"cell {i}, input row {k}", row @ K[i], f0 - row @ b[i])
+                 for k, (row, f0) in enumerate(zip(Fu, fu))]
+        for what, row, bound in rows:
+            if not np.any(row):
+                # A constant inequality: violated by the whole cell, or by none of it.
+                if bound < 0:
+                    level = min(level, _least_level(P[i], q[i], r[i], H, h, what))
+                continue
+            # Points on the hyperplane itself are allowed: violating means row x > bound
+            # (the QP includes the hyperplane, which can only lower c).
+            level = min(level, _least_level(P[i], q[i], r[i], np.vstack([H, -row[None, :]]),
+                                            np.append(h, -bound), what))
+    return float(level)
+
+
+def certified_terminal(pwa: PiecewiseAffineSystem, result,
+                       input_bounds: tuple | HPolyhedron | None = None,
+                       level: str | float = "invariant") -> PiecewiseQuadraticTerminal:
+    """The :class:`PiecewiseQuadraticTerminal` of a certified synthesis result.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        The system the result was synthesized for.
+    result : PLSynthesisResult or PWASynthesisResult
+        Must be ``success`` (its certificate passed) and certify a cost (not "stabilize").
+    input_bounds : (lower, upper) or HPolyhedron, optional
+        ``U`` of the MPC, which ``kappa`` must respect on ``Omega_c``.
+    level : "invariant" or float
+        ``c`` of ``Omega_c``: computed by :func:`invariant_level`, or given as a finite
+        positive real (it must not exceed the invariant level, else the
+        recursive-feasibility argument fails).
+
+    Raises
+    ------
+    MethodError
+        The result is not certified, or certifies no cost, or ``level`` exceeds the
+        invariant level, or the invariant level is not positive (no sublevel set of ``V``
+        is kept in ``D`` and ``U``).
+    MismatchError
+        The result certifies another system (:mod:`pwaqr_drake.model.fingerprint`).
+    OptionError
+        ``level`` is neither "invariant" nor a finite positive real.
+    SolverFailure
+        From :func:`invariant_level`: a QP without a confirmed answer.
+    """
+    if not (isinstance(level, str) and level == "invariant"):
+        if isinstance(level, str):
+            raise OptionError(f"level must be 'invariant' or a finite positive real; got "
+                              f"{level!r}")
+        level = real(level, "level", lower=0.0, strict=True)
+    if not getattr(result, "success", False) or result.law is None:
+        raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
+                          f"one with message {getattr(result, 'message', '?')!r}")
+    check_result(result, pwa, what="certified_terminal: the result")
+    method = getattr(result, "method", "PWA (29)")
+    if method in _UNCERTIFIED_COST:
+        raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
+                          "cannot serve as the terminal cost")
+    n, s = pwa.num_states, pwa.num_modes
+    P = tuple(np.asarray(p, dtype=float) for p in result.P)
+    if len(P) != s or any(p.shape != (n, n) for p in P):
+        raise ShapeError(f"the result's P must be {s} matrices of shape ({n}, {n}); is it for "
+                         "this system?")
+    q = tuple(np.asarray(v, dtype=float) for v in getattr(result, "q", [np.zeros(n)] * s))
+    r = tuple(float(v) for v in getattr(result, "r", [0.0] * s))
+    K = tuple(np.asarray(k, dtype=float) for k in result.law.K)
+    b = tuple(np.asarray(v, dtype=float) for v in result.law.b)
+    for i, p in enumerate(P):
+        lowest = float(np.min(np.linalg.eigvalsh(0.5 * (p + p.T))))
+        if lowest < -1e-9 * max(1.0, float(np.max(np.abs(p)))):
+            raise MethodError(f"mode {i}: P has eigenvalue {lowest:.3g} < 0, so the QPs with "
+                              "this terminal cost are not convex")
+    invariant = invariant_level(pwa, P, q, r, K, b, input_bounds)
+    if not invariant > 0:
+        raise MethodError(f"the invariant level is {invariant:.6g} <= 0: no sublevel set of V "
+                          "is kept in the domain with inputs in U by the certified law")
+    if isinstance(level, str):
+        chosen = invariant
+    else:
+        chosen = level
+        if not chosen <= invariant:
+            raise MethodError(f"level {chosen:.6g} exceeds the invariant level {invariant:.6g}: "
+                              "Omega_c would not be invariant under the certified law")
+    return PiecewiseQuadraticTerminal(P=P, q=q, r=r, K=K, b=b, level=chosen, source=method)
