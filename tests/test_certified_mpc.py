@@ -13,7 +13,8 @@ from pwaqr_drake import (MethodError, OptionError, PiecewiseAffinePlant, Piecewi
                          ShapeError, synthesize_pl, synthesize_pwa)
 from pwaqr_drake import MPCController, simulate_closed_loop
 from pwaqr_drake.experiments.sweep import closed_loop_cost
-from pwaqr_drake.mpc.certified import CertifiedMPC, check_decrease
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.decrease import check_decrease
 from pwaqr_drake.mpc.terminal import certified_terminal, invariant_level, lqr_terminal
 from pwaqr_drake.systems import four_cell, pendulum_wall
 

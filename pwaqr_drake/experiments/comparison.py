@@ -24,7 +24,8 @@ import numpy as np
 
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
-from ..mpc.certified import CertifiedMPC, check_decrease
+from ..mpc.certified import CertifiedMPC
+from ..mpc.decrease import check_decrease
 from ..mpc.hybrid import HybridMPC, MPCSolveError
 from ..mpc.terminal import lqr_terminal
 from ..synthesis.pl import synthesize_pl

@@ -9,6 +9,7 @@ in a polytope (a terminal set whose LQR cost-to-go is exact).
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
 from ..errors import ModelError, ShapeError
@@ -60,7 +61,7 @@ def checked_polyhedron(polyhedron: HPolyhedron, dimension: int, name: str) -> HP
     return polyhedron
 
 
-def maximal_invariant_set(A, H, h, max_iterations: int = 200,
+def maximal_invariant_set(A: ArrayLike, H: ArrayLike, h: ArrayLike, max_iterations: int = 200,
                           tolerance: float = 1e-9) -> HPolyhedron:
     """The maximal positively invariant set of ``x+ = A x`` in ``{x : H x <= h}``.
 

@@ -6,13 +6,14 @@ in :mod:`.miqp` (big-M or convex-hull formulations), its solver back ends in :mo
 and :mod:`.branch_and_bound` (a branch and bound over the mode sequence with QP relaxations),
 and its reference optimum by enumeration in :mod:`.brute_force`; :mod:`.certified` is a
 short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`), with its
-decrease checked along closed loops.
+decrease checked on sampled steps of the plant in :mod:`.decrease`.
 """
 
 from .backends import AUTO_ORDER
 from .branch_and_bound import ModeBranchAndBound
 from .brute_force import BruteForceSolution, brute_force
-from .certified import CertifiedMPC, CertifiedMPCSolution, DecreaseCheck, check_decrease
+from .certified import CertifiedMPC, CertifiedMPCSolution
+from .decrease import DecreaseCheck, check_decrease
 from .hybrid import HybridMPC, MPCSolution, MPCSolveError
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options

@@ -22,6 +22,7 @@ decision variable by its id, and the plan's ``"cost"``) is used by SCIP and Guro
 """
 
 import itertools
+from typing import Protocol
 
 import numpy as np
 from pydrake.solvers import MosekSolver, SolverOptions
@@ -32,12 +33,19 @@ from .branch_and_bound import ModeBranchAndBound
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions
 
-__all__ = ["AUTO_ORDER", "make_backend", "start_backend"]
+__all__ = ["AUTO_ORDER", "Backend", "make_backend", "start_backend"]
 
 #: The order in which ``solver="auto"`` tries the back ends.
 AUTO_ORDER = (MIQPSolver.GUROBI, MIQPSolver.SCIP, MIQPSolver.BNB)
 #: Gurobi's error code for a model beyond its size-limited (pip wheel) licence.
 _GUROBI_SIZE_LIMIT = 10010
+
+
+class Backend(Protocol):
+    """What every back end provides (module docstring)."""
+
+    def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
+        """``(status, optimal, gap, values)`` of one solve from ``x0``."""
 
 
 class _Mosek:
@@ -294,7 +302,7 @@ class _Gurobi(_CopiedModel):
             self.values(flat)
 
 
-def make_backend(miqp: ModeMIQP, settings: MPCOptions, solver: MIQPSolver):
+def make_backend(miqp: ModeMIQP, settings: MPCOptions, solver: MIQPSolver) -> Backend:
     """The back end ``solver`` (not ``AUTO``) of ``miqp``, with the limits and
     ``solver_options`` of ``settings``.
 
@@ -324,7 +332,7 @@ def start_backend(miqp: ModeMIQP, settings: MPCOptions, candidates: list,
     Returns
     -------
     name : MIQPSolver
-    backend : object
+    backend : Backend
         With ``solve(miqp, x0, guess)`` (module docstring).
     note : str
         The notes joined: why this back end ran rather than an earlier one.

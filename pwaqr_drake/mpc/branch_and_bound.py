@@ -106,7 +106,7 @@ class ModeBranchAndBound:
             relaxed.AddCost(binding.evaluator(), mapped(binding))
         return relaxed, copy_of
 
-    def copied(self, variables) -> np.ndarray:
+    def copied(self, variables: np.ndarray) -> np.ndarray:
         """The relaxed program's copies of ``variables`` (an array of the MIQP's)."""
         return np.array([self.copy_of[v.get_id()] for v in np.ravel(variables)])
 

@@ -8,6 +8,7 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from ..errors import MethodError
@@ -42,7 +43,8 @@ class BruteForceSolution(CompactRepr):
     feasible: int
 
 
-def brute_force(mpc: HybridMPC, x0, max_sequences: int = 100000) -> BruteForceSolution:
+def brute_force(mpc: HybridMPC, x0: ArrayLike,
+                max_sequences: int = 100000) -> BruteForceSolution:
     """Solve the MPC problem of ``mpc`` from ``x0`` by enumerating all mode sequences.
 
     For each sequence ``i(0..N-1)`` whose first mode is the plant's (``mode_of(x0)``), one

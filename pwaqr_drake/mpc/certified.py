@@ -27,7 +27,8 @@ cost is ``J_N(x) - l(x, u_0*) - V(x_N*) + l(x_N*, kappa(x_N*)) + V(x_{N+1}) <= J
 l(x, u_0*)``. Hence ``J_N(x^+) <= J_N(x) - l(x, u_0*)``: ``J_N`` is a Lyapunov function, the
 closed-loop cost (12) from ``x_0`` is at most ``J_N(x_0)``, and for ``x_0`` in ``Omega_c``
 (where the rollout of ``kappa`` is a feasible plan) ``J_N(x_0) <= V(x_0)``, the bound (14) of
-the synthesized controller. :func:`check_decrease` checks the inequality on sampled steps.
+the synthesized controller. :func:`.decrease.check_decrease` checks the inequality on
+sampled steps.
 
 The problem is solved exactly by enumeration of the mode sequences ``(s_1..s_{N-1}, j)``
 (the "enumerate all mode switch sequences" approach of Section I, affordable for N = 1..3).
@@ -44,15 +45,17 @@ state misses ``Omega_c`` is the sequence re-solved with the quadratic terminal c
 Caveat (a measure-zero set): on a boundary shared by two cells the plan may use either
 mode, while the plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`). Where the
 PWA model is discontinuous there, the plant's successor may differ from the plan's; the
-first mode is always the plant's, and :func:`check_decrease` measures the inequality on the
-actual plant.
+first mode is always the plant's, and :func:`.decrease.check_decrease` measures the
+inequality on the actual plant.
 """
 
 import itertools
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 import scipy.linalg
 import scipy.optimize
 from pydrake.geometry.optimization import HPolyhedron
@@ -69,8 +72,11 @@ from ..validation import integer
 from .hybrid import MPCSolveError
 from .terminal import LocalTerminal, certified_terminal
 
-__all__ = ["CertifiedMPC", "CertifiedMPCSolution", "DecreaseCheck", "FEASIBILITY_TOLERANCE",
-           "check_decrease"]
+if TYPE_CHECKING:
+    from ..synthesis.pl import PLSynthesisResult
+    from ..synthesis.pwa_bmi import PWASynthesisResult
+
+__all__ = ["CertifiedMPC", "CertifiedMPCSolution", "FEASIBILITY_TOLERANCE"]
 
 #: Relative tolerance of the constraint checks of a QP solution.
 FEASIBILITY_TOLERANCE = 1e-7
@@ -185,7 +191,9 @@ class CertifiedMPC:
         (:mod:`pwaqr_drake.model.fingerprint`).
     """
 
-    def __init__(self, pwa: PiecewiseAffineSystem, result, horizon: int, Q, R,
+    def __init__(self, pwa: PiecewiseAffineSystem,
+                 result: "PLSynthesisResult | PWASynthesisResult | list", horizon: int,
+                 Q: ArrayLike, R: ArrayLike,
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096) -> None:
@@ -285,7 +293,7 @@ class CertifiedMPC:
         P, q, r, *_ = self.pieces[piece]
         return float(x @ P @ x + 2.0 * q @ x + r)
 
-    def bound(self, x) -> float:
+    def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
         if none): the cost bound (14) that ``J_N(x)`` never exceeds."""
         i = self.pwa.mode_of(x)
@@ -342,7 +350,7 @@ class CertifiedMPC:
         result = ClarabelSolver().Solve(prog)
         return result.GetSolution(U) if result.is_success() else None
 
-    def solve(self, x0) -> CertifiedMPCSolution:
+    def solve(self, x0: ArrayLike) -> CertifiedMPCSolution:
         """Solve the problem of the module docstring from ``x0`` (exactly, by enumeration).
 
         Raises
@@ -420,7 +428,7 @@ class CertifiedMPC:
                          FEASIBILITY_TOLERANCE)
                 and contains(self.Fu, self.fu, u, FEASIBILITY_TOLERANCE))
 
-    def control(self, x) -> np.ndarray:
+    def control(self, x: ArrayLike) -> np.ndarray:
         """The receding-horizon control ``u_0`` at ``x``.
 
         Raises
@@ -432,69 +440,3 @@ class CertifiedMPC:
         if not solution.success:
             raise MPCSolveError(f"certified MPC from x = {solution.x0} is infeasible")
         return solution.inputs[0]
-
-
-@dataclass(frozen=True)
-class DecreaseCheck:
-    """The sampled Lyapunov inequality ``J_N(x^+) - J_N(x) + l(x, u_0) <= 0`` of
-    :class:`CertifiedMPC`.
-
-    Attributes
-    ----------
-    count : int
-        Sampled steps (states whose problem was feasible).
-    worst : float
-        Largest ``(J_N(x^+) - J_N(x) + l(x, u_0)) / J_N(x)`` over the samples.
-    infeasible_successors : int
-        Steps whose successor's problem was infeasible (recursive feasibility says none).
-    worst_bound_ratio : float
-        Largest ``J_N(x) / V(x)`` over the samples in ``Omega_c`` (at most 1 by the argument).
-    tolerance : float
-    """
-
-    count: int
-    worst: float
-    infeasible_successors: int
-    worst_bound_ratio: float
-    tolerance: float
-
-    @property
-    def passed(self) -> bool:
-        """True when every sampled step decreased ``J_N`` by its stage cost (within tolerance)
-        and the bound ``J_N <= V`` held on ``Omega_c``."""
-        return (self.count > 0 and self.worst <= self.tolerance
-                and self.infeasible_successors == 0
-                and self.worst_bound_ratio <= 1.0 + self.tolerance)
-
-
-def check_decrease(mpc: CertifiedMPC, states, tolerance: float = 1e-6) -> DecreaseCheck:
-    """Check the certificate of :class:`CertifiedMPC` on sampled states.
-
-    For every ``x`` in ``states`` with a feasible problem: ``u_0`` is applied to the plant
-    (``pwa.step``), and ``J_N(x^+) <= J_N(x) - l(x, u_0)`` is checked (relative to
-    ``J_N(x)``), as is ``J_N(x) <= V(x)`` where ``x`` lies in ``Omega_c``.
-
-    Returns
-    -------
-    DecreaseCheck
-    """
-    pwa = mpc.pwa
-    worst, ratio, count, lost = -np.inf, -np.inf, 0, 0
-    for x in np.atleast_2d(states):
-        solution = mpc.solve(x)
-        if not solution.success:
-            continue
-        count += 1
-        i, u = pwa.mode_of(x), solution.inputs[0]
-        stage = float(x @ mpc.Q[i] @ x + u @ mpc.R[i] @ u)
-        successor = mpc.solve(pwa.step(x, u))
-        if not successor.success:
-            lost += 1
-            continue
-        scale = max(solution.cost, 1e-12)
-        worst = max(worst, (successor.cost - solution.cost + stage) / scale)
-        value = mpc.bound(x)
-        if np.isfinite(value) and value > 0:
-            ratio = max(ratio, solution.cost / value)
-    return DecreaseCheck(count=count, worst=float(worst), infeasible_successors=lost,
-                         worst_bound_ratio=float(ratio), tolerance=tolerance)

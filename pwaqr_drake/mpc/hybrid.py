@@ -32,9 +32,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import CostError, MethodError, ModelError, OptionError, OutsideDomainError, ShapeError
+from ..errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
+                      ShapeError)
 from ..model.invariant import bounds_polyhedron, checked_polyhedron
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem
@@ -173,7 +175,8 @@ class HybridMPC:
         (Gurobi's size-limited licence is reported when :meth:`solve` meets it).
     """
 
-    def __init__(self, pwa: PiecewiseAffineSystem, horizon: int, Q, R, terminal_cost=None,
+    def __init__(self, pwa: PiecewiseAffineSystem, horizon: int, Q: ArrayLike, R: ArrayLike,
+                 terminal_cost: ArrayLike | None = None,
                  input_bounds: tuple | HPolyhedron | None = None,
                  state_bounds: tuple | HPolyhedron | None = None, *,
                  terminal_set: HPolyhedron | None = None,
@@ -223,7 +226,7 @@ class HybridMPC:
         """Number of binary variables, ``N`` times the number of modes that meet ``X``."""
         return self.miqp.num_binaries
 
-    def check_x0(self, x0) -> np.ndarray:
+    def check_x0(self, x0: ArrayLike) -> np.ndarray:
         """``x0`` as a finite ``(n,)`` array in the MPC state set ``X``.
 
         Raises
@@ -242,7 +245,7 @@ class HybridMPC:
                                      "(domain ∩ state_bounds)")
         return x0
 
-    def solve(self, x0, initial_plan: tuple | None = None) -> MPCSolution:
+    def solve(self, x0: ArrayLike, initial_plan: tuple | None = None) -> MPCSolution:
         """Solve the MIQP from ``x0`` and return the :class:`MPCSolution`.
 
         Parameters
@@ -299,7 +302,8 @@ class HybridMPC:
                            gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver,
                            solver_note=self.solver_note)
 
-    def plan_cost(self, x0, inputs, modes) -> tuple[np.ndarray, float]:
+    def plan_cost(self, x0: ArrayLike, inputs: ArrayLike,
+                  modes: ArrayLike) -> tuple[np.ndarray, float]:
         """The states of a plan re-simulated with its modes from ``x0``, and its cost.
 
         Returns
@@ -335,7 +339,7 @@ class HybridMPC:
                               "MPC state set")
         return inputs, modes
 
-    def solve_receding(self, x) -> MPCSolution:
+    def solve_receding(self, x: ArrayLike) -> MPCSolution:
         """:meth:`solve` from ``x`` as one step of the receding horizon: with ``warm_start``,
         started from the previous plan shifted by one step (its last mode repeated with a
         zero input)."""
@@ -348,7 +352,7 @@ class HybridMPC:
         self._previous = (solution.inputs, solution.modes) if solution.success else None
         return solution
 
-    def control(self, x) -> np.ndarray:
+    def control(self, x: ArrayLike) -> np.ndarray:
         """The receding-horizon control ``u_0`` at ``x`` (a controller for ``pwa.simulate``),
         by :meth:`solve_receding`.
 

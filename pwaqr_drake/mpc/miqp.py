@@ -25,12 +25,19 @@ The program is built once; ``x_0`` and the first mode (the plant's) are variable
 bounding boxes that :meth:`ModeMIQP.fix_start` moves at every solve.
 """
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.solvers import MathematicalProgram
 
 from ..errors import ModelError
 from ..model.cells import bounding_box, support
 from .options import Formulation
+
+if TYPE_CHECKING:
+    from .hybrid import HybridMPC
 
 __all__ = ["ModeMIQP", "add_equality", "add_inequality"]
 
@@ -66,7 +73,7 @@ class ModeMIQP:
         set is empty or unbounded.
     """
 
-    def __init__(self, problem) -> None:
+    def __init__(self, problem: "HybridMPC") -> None:
         pwa, n = problem.pwa, problem.pwa.num_states
         self.pwa, self.horizon, self.formulation = pwa, problem.horizon, problem.formulation
         self.Q, self.R = problem.Q, problem.R
@@ -119,7 +126,7 @@ class ModeMIQP:
         first = (np.array(self.modes) == mode).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
 
-    def read_plan(self, values) -> tuple[np.ndarray, np.ndarray]:
+    def read_plan(self, values: Callable) -> tuple[np.ndarray, np.ndarray]:
         """``(inputs, modes)`` of a back end's solution ``values`` (a function from an array of
         decision variables to their values)."""
         inputs = np.array([values(v) for v in self.u]).reshape(self.horizon, self.pwa.num_inputs)
@@ -253,13 +260,13 @@ class ModeMIQP:
         return values
 
 
-def add_equality(prog: MathematicalProgram, terms: list, rhs) -> None:
+def add_equality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> None:
     """``sum_t M_t v_t = rhs`` for a list ``terms`` of ``(M_t, v_t)``."""
     prog.AddLinearEqualityConstraint(np.hstack([M for M, _ in terms]), rhs,
                                      np.concatenate([v for _, v in terms]))
 
 
-def add_inequality(prog: MathematicalProgram, terms: list, rhs) -> None:
+def add_inequality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> None:
     """``sum_t M_t v_t <= rhs`` for a list ``terms`` of ``(M_t, v_t)`` (nothing if no rows)."""
     if len(rhs) == 0:
         return

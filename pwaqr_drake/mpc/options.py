@@ -65,7 +65,7 @@ class RelaxationSolver(NamedEnum):
     OSQP = "osqp"
 
 
-def choice(kind: type[Enum], value, what: str) -> Enum:
+def choice(kind: type[Enum], value: Enum | str, what: str) -> Enum:
     """``value`` (a member of ``kind`` or its string value) as the member.
 
     Raises

@@ -12,8 +12,10 @@ function is in :mod:`pwaqr_drake.mpc.certified` and ``docs/mpc_comparison.md``.
 """
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
 from ..errors import MethodError, ModelError, OptionError, ShapeError, SolverFailure
@@ -25,6 +27,10 @@ from ..model.pwa import PiecewiseAffineSystem
 from ..model.quadratic import least_value
 from ..records import CompactRepr
 from ..validation import integer, real
+
+if TYPE_CHECKING:
+    from ..synthesis.pl import PLSynthesisResult
+    from ..synthesis.pwa_bmi import PWASynthesisResult
 
 __all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
            "invariant_level", "lqr_terminal"]
@@ -87,7 +93,7 @@ class LocalTerminal(CompactRepr):
     mode: int
 
 
-def lqr_terminal(pwa: PiecewiseAffineSystem, Q, R,
+def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
                  input_bounds: tuple | HPolyhedron | None = None,
                  mode: int | None = None) -> LocalTerminal:
     """The :class:`LocalTerminal` of the LQR of ``mode`` (default: the first cell containing
@@ -133,7 +139,8 @@ def _least_level(P, q, r, H, h, what):
                         + (f": {minimum.reason}" if minimum.reason else ""))
 
 
-def invariant_level(pwa: PiecewiseAffineSystem, P, q, r, K, b,
+def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: ArrayLike,
+                    K: ArrayLike, b: ArrayLike,
                     input_bounds: tuple | HPolyhedron | None = None) -> float:
     """The largest ``c`` for which ``kappa`` keeps ``Omega_c = {x in D : V(x) <= c}`` in ``D``
     with inputs in ``U``.
@@ -188,7 +195,8 @@ def invariant_level(pwa: PiecewiseAffineSystem, P, q, r, K, b,
     return float(level)
 
 
-def certified_terminal(pwa: PiecewiseAffineSystem, result,
+def certified_terminal(pwa: PiecewiseAffineSystem,
+                       result: "PLSynthesisResult | PWASynthesisResult",
                        input_bounds: tuple | HPolyhedron | None = None,
                        level: str | float = "invariant") -> PiecewiseQuadraticTerminal:
     """The :class:`PiecewiseQuadraticTerminal` of a certified synthesis result.
