@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from enum import Enum
 
 from ..errors import MethodError, OptionError
-from ..records import CompactRepr
 from ..validation import flag, real
 
 __all__ = ["DEFAULT_GAP", "DEFAULT_TIME_LIMIT", "Formulation", "MIQPSolver", "MPCOptions",
@@ -80,8 +79,10 @@ def choice(kind: type[Enum], value: Enum | str, what: str) -> Enum:
         raise MethodError(f"unknown {what} {value!r}; choose one of {names}") from None
 
 
-@dataclass(frozen=True, eq=False, repr=False)
-class MPCOptions(CompactRepr):
+# No arrays: the dataclass repr is short and names the members; identity equality as for
+# the package's other settings and results.
+@dataclass(frozen=True, eq=False)
+class MPCOptions:
     """How :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` solves its MIQP (its problem data are
     the system, horizon, costs, bounds, terminal set and formulation).
 
