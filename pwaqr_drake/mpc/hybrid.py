@@ -120,7 +120,8 @@ def _psd(matrix, shape, name, strict=False):
 class HybridMPC:
     """Receding-horizon hybrid MPC of a PWA system as a Drake ``MathematicalProgram`` MIQP.
 
-    The program (module docstring) is built once; each :meth:`solve` fixes ``x_0`` and solves.
+    The program (:class:`~pwaqr_drake.mpc.miqp.ModeMIQP`) is built once; each :meth:`solve`
+    fixes ``x_0`` and solves.
 
     Parameters
     ----------
@@ -132,7 +133,8 @@ class HybridMPC:
     terminal_cost : (n, n) array_like, optional
         ``P_N`` of the terminal cost ``x_N' P_N x_N``; zero when omitted.
     terminal_set : HPolyhedron, optional
-        ``X_N``: the constraint ``x_N in X_N`` (e.g. :func:`maximal_invariant_set`).
+        ``X_N``: the constraint ``x_N in X_N`` (e.g.
+        :func:`~pwaqr_drake.model.invariant.maximal_invariant_set`).
     input_bounds : (lower, upper) or HPolyhedron, optional
         The input set ``U``. Required when the modes' ``B_i`` or ``R_i`` differ.
     state_bounds : (lower, upper) or HPolyhedron, optional
@@ -151,6 +153,10 @@ class HybridMPC:
 
     Attributes
     ----------
+    options : MPCOptions
+        The settings in force (``options`` with the ``overrides``).
+    miqp : ModeMIQP
+        The mixed-integer program, its variables and the modes that meet ``X``.
     solver : MIQPSolver
         The back end that runs (with ``"auto"``, the one picked; it changes when Gurobi's
         size-limited licence refuses the model at the first solve); each
