@@ -26,6 +26,7 @@ from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.quadratic import least_value
 from ..records import CompactRepr
+from ..synthesis.methods import get_method
 from ..validation import integer, real
 
 if TYPE_CHECKING:
@@ -34,9 +35,6 @@ if TYPE_CHECKING:
 
 __all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
            "invariant_level", "lqr_terminal"]
-
-#: Synthesis methods whose ``V`` certifies no cost (only stability), refused as terminal cost.
-_UNCERTIFIED_COST = ("stabilize",)
 
 @dataclass(frozen=True, eq=False, repr=False)
 class PiecewiseQuadraticTerminal(CompactRepr):
@@ -236,8 +234,10 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
                           f"one with message {getattr(result, 'message', '?')!r}")
     check_result(result, pwa, what="certified_terminal: the result")
+    # A PL result names its SDP method, whose record says whether V bounds the cost; the PWA
+    # synthesis of (29) always certifies one.
     method = getattr(result, "method", "PWA (29)")
-    if method in _UNCERTIFIED_COST:
+    if hasattr(result, "method") and not get_method(method).certifies_cost:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
                           "cannot serve as the terminal cost")
     n, s = pwa.num_states, pwa.num_modes
