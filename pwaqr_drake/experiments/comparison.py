@@ -25,8 +25,10 @@ import numpy as np
 from ..errors import MethodError, OutsideDomainError
 from ..drake.systems import MPCController
 from ..model.control import lqr
-from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution, check_decrease, lqr_terminal
+from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
+from ..mpc.decrease import check_decrease
 from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
+from ..mpc.terminal import lqr_terminal
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import synthesize_pwa
 
