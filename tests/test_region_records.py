@@ -43,5 +43,5 @@ def test_local_synthesis_takes_an_options_object():
     assert result.P[0][0, 0] == pytest.approx(p, rel=1e-5)
     with pytest.raises(OptionError, match="LocalSynthesisOptions"):
         synthesize_local(pwa, np.eye(1), np.eye(1), options={"max_iterations": 3})
-    with pytest.raises(TypeError):
+    with pytest.raises(OptionError, match="unknown option\\(s\\) 'tolerance'"):
         synthesize_local(pwa, np.eye(1), np.eye(1), tolerance=1e-6)

@@ -26,7 +26,6 @@ from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.quadratic import least_value
 from ..records import CompactRepr
-from ..synthesis.methods import get_method
 from ..validation import integer, real
 
 if TYPE_CHECKING:
@@ -234,10 +233,8 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
                           f"one with message {result.message!r}")
     check_result(result, pwa, what="certified_terminal: the result")
-    # A PL result names its SDP method, whose record says whether V bounds the cost; the PWA
-    # synthesis of (29) always certifies one.
     method = result.method
-    if hasattr(result, "method") and not get_method(method).certifies_cost:
+    if not result.certifies_cost:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
                           "cannot serve as the terminal cost")
     n, s = pwa.num_states, pwa.num_modes
