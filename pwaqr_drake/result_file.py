@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .fileio import SystemFileError, check_readable
+from .fileio import SystemFileError, check_readable, check_writable
 from .model.control import PiecewiseAffineControlLaw
 from .model.fingerprint import Fingerprint
 from .model.pwa import PiecewiseAffineSystem
@@ -84,7 +84,14 @@ class SavedResult(CompactRepr):
 
 
 def save_result(path: str | Path, result: "PLSynthesisResult") -> None:
-    """Write a :class:`~pwaqr_drake.PLSynthesisResult` as npz + JSON metadata."""
+    """Write a :class:`~pwaqr_drake.PLSynthesisResult` as npz + JSON metadata.
+
+    Raises
+    ------
+    FileAccessError
+        ``path`` cannot be written (its folder is missing, or it is a folder).
+    """
+    check_writable(path, "result file")
     metadata = {
         "pwaqr_drake": version("pwaqr-drake"), "drake": version("drake"),
         "numpy": np.__version__, "method": result.method, "success": result.success,

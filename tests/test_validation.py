@@ -78,3 +78,27 @@ def test_entry_points_refuse_strings_with_a_shape_error():
     with pytest.raises(ShapeError, match="lqr: A must be numbers"):
         lqr("A", np.eye(1), np.eye(1), np.eye(1))
     assert as_array([[1, 2]], None, "M").shape == (1, 2)
+
+
+def test_entry_points_refuse_what_is_not_their_argument(tmp_path):
+    # Before: AttributeError ('str' object has no attribute 'c' / 'CreateDefaultContext'),
+    # numpy's ValueError, and FileNotFoundError escaped from these.
+    from pwaqr_drake import certified_region, synthesize_pl, taylor_pwa
+    from pwaqr_drake.mpc.certified import CertifiedMPC
+    from pwaqr_drake.fileio import FileAccessError
+    from pwaqr_drake.result_file import save_result
+    from pwaqr_drake.systems import bemporad_morari
+    pwa = bemporad_morari.make_system()
+    for call in (lambda: synthesize_pl("bm", bemporad_morari.Q, bemporad_morari.R),
+                 lambda: certified_region(None, "bm"),
+                 lambda: CertifiedMPC("bm", None, 1, np.eye(2), np.eye(1))):
+        with pytest.raises(ShapeError, match="pwa must be a PiecewiseAffineSystem; got str"):
+            call()
+    with pytest.raises(ShapeError, match="system must be a Drake System; got str"):
+        taylor_pwa("not a system", [], [], None, 0.1)
+    result = synthesize_pl(pwa, bemporad_morari.Q, bemporad_morari.R,
+                           input_bounds=bemporad_morari.INPUT_BOUNDS)
+    with pytest.raises(ShapeError, match="state x must be numbers"):
+        result.region.contains("ab")
+    with pytest.raises(FileAccessError, match="does not exist"):
+        save_result(tmp_path / "missing" / "r.npz", result)

@@ -28,7 +28,7 @@ from ..errors import MethodError, OptionError, OutsideDomainError, ShapeError, S
 from ..model.cells import bounding_box, cell_region, maximize, normalized_rows, polyhedron_scale
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import check_result
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
 from ..records import CompactRepr
 from ..validation import as_array, integer
@@ -100,8 +100,9 @@ class CertifiedRegion(CompactRepr):
     unresolved: tuple = ()
 
     def value(self, x: ArrayLike) -> float:
-        """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain)."""
-        x = np.asarray(x, dtype=float)
+        """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain,
+        ``ShapeError`` for anything but ``n`` numbers)."""
+        x = as_array(x, (self.pwa.num_states,), "state x")
         i = self.pwa.mode_of(x)
         return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
 
@@ -425,6 +426,7 @@ def certified_region(result: object, pwa: PiecewiseAffineSystem,
         ``result`` certifies another system, or was synthesized with gaps that ``gaps``
         lacks (:mod:`pwaqr_drake.model.fingerprint`).
     """
+    pwa = as_system(pwa)
     if result.law is None:
         raise MethodError(f"the result carries no certified controller: {result.message}")
     constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints)

@@ -157,6 +157,8 @@ def taylor_pwa(system: System, operating_points: Sequence[OperatingPoint],
     if (isinstance(time_step, (bool, np.bool_)) or not isinstance(time_step, numbers.Real)
             or not (np.isfinite(time_step) and time_step > 0)):
         raise ModelError(f"time_step must be a positive finite number; got {time_step!r}")
+    if not isinstance(system, System):
+        raise ShapeError(f"system must be a Drake System; got {type(system).__name__}")
     context = system.CreateDefaultContext()
     n = context.num_continuous_states()
     if n == 0 or context.num_discrete_state_groups() or context.num_abstract_states():

@@ -17,7 +17,7 @@ from .cover import overlaps, uncovered_pieces
 from .polyhedra import (INTERIOR_TOLERANCE, MEMBERSHIP_TOLERANCE, PolyhedronStack, contains,
                         inscribed_ball, whole_space)
 
-__all__ = ["MEMBERSHIP_TOLERANCE", "OUTSIDE", "PiecewiseAffineSystem"]
+__all__ = ["MEMBERSHIP_TOLERANCE", "OUTSIDE", "PiecewiseAffineSystem", "as_system"]
 
 #: The mode recorded for a state outside the domain (or in no cell): see
 #: :meth:`PiecewiseAffineSystem.modes_of` and
@@ -356,3 +356,17 @@ class PiecewiseAffineSystem:
     def __repr__(self) -> str:
         return (f"PiecewiseAffineSystem(num_modes={self.num_modes}, num_states={self.num_states}, "
                 f"num_inputs={self.num_inputs}, origin_modes={self.origin_modes})")
+
+
+def as_system(value, what: str = "pwa") -> PiecewiseAffineSystem:
+    """``value`` if it is a :class:`PiecewiseAffineSystem`.
+
+    Raises
+    ------
+    ShapeError
+        Anything else (a file name, a dict, a Drake System: build the model first).
+    """
+    if not isinstance(value, PiecewiseAffineSystem):
+        raise ShapeError(f"{what} must be a PiecewiseAffineSystem; got {type(value).__name__}")
+    return value
+

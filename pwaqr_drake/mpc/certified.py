@@ -66,7 +66,7 @@ from ..model.cells import cell_region
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron
 from ..model.polyhedra import contains
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..records import CompactRepr
 from ..validation import integer
 from .hybrid import MPCSolveError
@@ -197,6 +197,7 @@ class CertifiedMPC:
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096) -> None:
+        pwa = as_system(pwa)
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.Q, self.R = pwa.per_mode_costs(Q, R)

@@ -23,7 +23,7 @@ from ..model.cells import cell_region
 from ..model.control import lqr
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron, maximal_invariant_set
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
 from ..records import CompactRepr
 from ..validation import integer, real
@@ -224,6 +224,7 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
     SolverFailure
         From :func:`invariant_level`: a QP without a confirmed answer.
     """
+    pwa = as_system(pwa)
     if not (isinstance(level, str) and level == "invariant"):
         if isinstance(level, str):
             raise OptionError(f"level must be 'invariant' or a finite positive real; got "

@@ -30,7 +30,7 @@ from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
 from .results import GainCertificateResult
@@ -212,6 +212,7 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
         (:class:`~pwaqr_drake.analysis.certificate.CertificateOptions`), or a bad solver option.
     """
+    pwa = as_system(pwa)
     # The certificate's settings are checked before any solve.
     checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
                                 seed=seed)

@@ -24,7 +24,7 @@ from pydrake.solvers import MathematicalProgram
 from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.fingerprint import Fingerprint
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport
 from .gains import GainProblem, unsolved_message
@@ -248,6 +248,7 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
         (:class:`LocalSynthesisOptions`); and as
         :func:`~pwaqr_drake.synthesis.gains.certify_gains`.
     """
+    pwa = as_system(pwa)
     settings = with_overrides(LocalSynthesisOptions, options, overrides)
     if initial_gains is None:
         initial_gains = lqr_gains(pwa, Q, R)

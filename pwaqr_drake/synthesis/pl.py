@@ -68,7 +68,7 @@ from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.solvers import SolveReport, make_options, make_solver
 from ..validation import real
 from .constraint_lmis import cell_multipliers, check_region, synthesis_constraints
@@ -187,6 +187,7 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         (:class:`~pwaqr_drake.synthesis.options.PLSynthesisOptions`), ``region_level`` not a
         finite real number, a bad solver option.
     """
+    pwa = as_system(pwa)
     method = get_method(method)
     options = pl_synthesis_options(options, **overrides)
     if region_level is not None:

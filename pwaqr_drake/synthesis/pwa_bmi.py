@@ -40,7 +40,7 @@ from ..errors import MethodError, OutsideDomainError, ShapeError
 from ..model.cells import automatic_slabs, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
-from ..model.pwa import PiecewiseAffineSystem
+from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.solvers import make_options, make_solver
 from .options import PWASynthesisOptions, pwa_synthesis_options
 from .pl import synthesize_pl
@@ -150,6 +150,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike
     OptionError
         An invalid option.
     """
+    pwa = as_system(pwa)
     settings = pwa_synthesis_options(options, **overrides)
     cell_bounds, affine = settings.cell_bounds, settings.affine
     max_iterations, rtol, solver = settings.max_iterations, settings.rtol, settings.solver
