@@ -100,11 +100,21 @@ def _synthesize(args):
     print(result.message)
     for i, K in enumerate(result.K):
         print(f"K_{i} = {K.tolist()}")
-    if result.success and args.x0 is not None:
-        print(f"certified cost bound from x0: {result.cost_bound(args.x0):.6g}")
     save_result(args.out, result)
     print(f"wrote {args.out}")
+    if result.success and args.x0 is not None:
+        print(_bound_line("certified cost bound from x0", lambda: result.cost_bound(args.x0)))
     return 0 if result.success else 1
+
+
+def _bound_line(label, bound):
+    """``label: value``, or why there is no certified bound (x0 outside the certified region)."""
+    from .errors import OutsideDomainError
+
+    try:
+        return f"{label}: {bound():.6g}"
+    except OutsideDomainError as error:
+        return f"no certified cost bound: {error}"
 
 
 def _simulate(args):
@@ -119,7 +129,8 @@ def _simulate(args):
     trajectory = simulate_closed_loop(system.pwa, law, args.x0, args.steps, system.Q, system.R)
     print(f"cost over {args.steps} steps: {trajectory.cost:.6g}")
     if saved.metadata["method"] != "stabilize":
-        print(f"certified bound x0' P x0: {saved.cost_bound(system.pwa, args.x0):.6g}")
+        print(_bound_line("certified bound x0' P x0",
+                          lambda: saved.cost_bound(system.pwa, args.x0)))
     print(f"final state: {trajectory.states[-1].tolist()}")
     print(f"modes visited: {sorted(set(trajectory.modes.tolist()))}")
     if args.plot:

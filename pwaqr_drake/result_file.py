@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .errors import OutsideDomainError
 from .fileio import SystemFileError, check_readable, check_writable
 from .model.control import PiecewiseAffineControlLaw
 from .model.fingerprint import Fingerprint
@@ -77,10 +78,18 @@ class SavedResult(CompactRepr):
 
     def cost_bound(self, pwa: PiecewiseAffineSystem, x0: np.ndarray) -> float:
         """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``, on the system the result
-        certifies (:meth:`check`); a bound on the cost (12) with the synthesis' ``Q``, ``R``."""
+        certifies (:meth:`check`); a bound on the cost (12) with the synthesis' ``Q``, ``R``,
+        from the states of the saved certified region (``OutsideDomainError`` elsewhere)."""
         self.check(pwa)
         x0 = np.asarray(x0, dtype=float)
-        return float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
+        value = float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
+        region = self.metadata.get("region")
+        if region and region["rho"] is not None and not (
+                value <= region["rho"] if region["closed"] else value < region["rho"]):
+            raise OutsideDomainError(f"x0 = {x0.tolist()} lies outside the certified region "
+                                     f"(V(x0) = {value:.6g}, rho = {region['rho']:.6g}): the "
+                                     "cost bound holds only from its states")
+        return value
 
 
 def save_result(path: str | Path, result: "PLSynthesisResult") -> None:
@@ -105,6 +114,10 @@ def save_result(path: str | Path, result: "PLSynthesisResult") -> None:
             "tolerance": result.certificate.tolerance,
             "failures": list(result.certificate.failures)},
         "fingerprint": None if result.fingerprint is None else result.fingerprint.to_json(),
+        # The certified region {V < rho} (or <=): enough to refuse a bound from outside it.
+        "region": None if result.region is None else {
+            "rho": float(result.region.rho) if np.isfinite(result.region.rho) else None,
+            "closed": bool(result.region.closed)},
     }
     arrays = {f"{name}_{i}": value for name in ("K", "P", "W", "Y")
               for i, value in enumerate(getattr(result, name))}

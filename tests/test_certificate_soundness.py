@@ -10,7 +10,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from pwaqr_drake import (CertificateOptions, MismatchError, ModelError, OptionError,
                          OutsideDomainError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
                          PWASynthesisOptions, certified_region, certify, certify_gains,
-                         synthesize_local, synthesize_pl)
+                         box, synthesize_local, synthesize_pl)
 from pwaqr_drake.model.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
@@ -289,7 +289,7 @@ def test_a_strip_thinner_than_the_overlap_tolerance_is_still_a_gap():
     # Cells x_1 >= 1e-6 and x_1 <= 0 of a 20 x 20 square: mode_of finds no cell for
     # x_1 = 4e-7, so the cover check must report the strip (with the overlap tolerance,
     # 1e-7 of the scale 10, it did not, and a certified region stepped into it).
-    from pwaqr_drake import box
+
     cells = [box([1e-6, -10.0], [10.0, 10.0]), box([-10.0, -10.0], [0.0, 10.0])]
     pwa = PiecewiseAffineSystem([np.eye(2)] * 2, [np.ones((2, 1))] * 2, cells=cells,
                                 domain=box([-10.0, -10.0], [10.0, 10.0]))
@@ -297,3 +297,30 @@ def test_a_strip_thinner_than_the_overlap_tolerance_is_still_a_gap():
     assert np.all(H @ [4e-7, 3.0] <= h) and not np.all(H @ [2e-6, 3.0] <= h + 1e-12)
     with pytest.raises(OutsideDomainError):
         pwa.mode_of(np.array([4e-7, 3.0]))
+
+
+def test_an_unconstrained_result_on_a_cover_with_a_gap_is_certified_on_its_region(tmp_path):
+    # Cells [-5, -1] and [-0.5, 5] of [-5, 5]: (-1, -0.5) lies in no cell. Without
+    # constraints the result had no region, and x = -1.88 stepped into the gap.
+    pwa = PiecewiseAffineSystem([np.array([[1.1]]), np.array([[0.9]])], [np.eye(1)] * 2,
+                                cells=[box([-5.0], [-1.0]), box([-0.5], [5.0])],
+                                domain=box([-5.0], [5.0]))
+    result = synthesize_pl(pwa, np.eye(1), np.eye(1))
+    assert result.success and result.region is not None, result.message
+    states = [np.array([x]) for x in np.linspace(-5.0, 5.0, 4001)]
+    inside = [x for x in states if result.region.contains(x)]
+    assert 500 < len(inside) < len(states)
+    for x in inside:
+        successor = pwa.step(x, result.law(x))
+        assert not -1.0 < successor[0] < -0.5 and result.region.contains(successor)
+    outside = next(x for x in states if not result.region.contains(x) and not -1.0 < x[0] < -0.5)
+    with pytest.raises(OutsideDomainError, match="outside the certified region"):
+        result.cost_bound(outside)
+    # The saved result keeps the region, so a bound from outside it is refused after a load.
+    from pwaqr_drake.result_file import load_result, save_result
+    path = tmp_path / "gap.npz"
+    save_result(path, result)
+    saved = load_result(path)
+    assert saved.cost_bound(pwa, inside[0]) == pytest.approx(result.cost_bound(inside[0]))
+    with pytest.raises(OutsideDomainError, match="outside the certified region"):
+        saved.cost_bound(pwa, outside)

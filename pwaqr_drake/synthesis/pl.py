@@ -440,6 +440,19 @@ class _Problem:
             success = not shortfall
             message = (f"{message}; {region.summary()}" if success else
                        f"{said} and the {certificate.summary()}, but {shortfall}")
+        elif self.constraints.gaps and success:
+            # Parts of the domain lie in no cell (or gaps were given): V decreases only while
+            # the state stays in the cells, so what is certified is the sublevel set of V whose
+            # successors avoid every gap and stay in the domain.
+            region, shortfall = check_region(self.pwa, law, P, self.transitions,
+                                             self.constraints, 0.0, self.constraints.gaps)
+            if not shortfall and not region.rho > 0:
+                shortfall = ("every sublevel set of V has states whose successor lies in no cell "
+                             f"(binding: cell {region.binding.mode}, {region.binding.row})")
+            success = not shortfall
+            message = (f"{message}; the cells leave parts of the domain uncovered, "
+                       f"{region.summary()}" if success else
+                       f"{said} and the {certificate.summary()}, but {shortfall}")
         return PLSynthesisResult(
             method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
             transitions=self.transitions, slabs=self.slabs, multipliers=multipliers,

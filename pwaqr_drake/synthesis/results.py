@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 
 from ..analysis.certificate import Certificate
 from ..analysis.region import CertifiedRegion
-from ..errors import MethodError
+from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
 from ..sdp.solvers import SolveReport
@@ -160,8 +160,9 @@ class PLSynthesisResult(CertifiedController):
     gains_refined : bool
         Whether the dual-based gain refinement was applied to some mode and kept.
     region : CertifiedRegion or None
-        With constraints: the certified region of :mod:`pwaqr_drake.analysis.region`,
-        checked after the solve.
+        With constraints, or where the cells leave parts of the domain uncovered (or gaps
+        were given): the certified region of :mod:`pwaqr_drake.analysis.region`, checked
+        after the solve; the guarantee holds from its states.
     """
 
     W: tuple
@@ -182,6 +183,23 @@ class PLSynthesisResult(CertifiedController):
         """False for ``"stabilize"``
         (:attr:`~pwaqr_drake.synthesis.methods.Method.certifies_cost`)."""
         return get_method(self.method).certifies_cost
+
+    def cost_bound(self, x0: ArrayLike) -> float:
+        """``V(x0)``, the bound (14) on the cost (12) from ``x0``; with a certified
+        :attr:`region`, only for ``x0`` in it (outside it a trajectory may leave the cells).
+
+        Raises
+        ------
+        MethodError
+            No certified law, or a method that certifies stability only.
+        OutsideDomainError
+            ``x0`` lies outside the certified region.
+        """
+        if self.region is not None and self.law is not None and not self.region.contains(x0):
+            raise OutsideDomainError(f"x0 = {np.asarray(x0).tolist()} lies outside the certified "
+                                     f"region ({self.region.summary()}): the cost bound holds "
+                                     "only from its states")
+        return super().cost_bound(x0)
 
 
 @dataclass(frozen=True, eq=False, repr=False, kw_only=True)
