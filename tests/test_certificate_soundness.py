@@ -324,3 +324,17 @@ def test_an_unconstrained_result_on_a_cover_with_a_gap_is_certified_on_its_regio
     assert saved.cost_bound(pwa, inside[0]) == pytest.approx(result.cost_bound(inside[0]))
     with pytest.raises(OutsideDomainError, match="outside the certified region"):
         saved.cost_bound(pwa, outside)
+
+
+def test_inputs_in_other_units_certify_the_same_region():
+    # u' = 1e6 u: B / 1e6, R / 1e12, bounds x 1e6. Before, R = 1e-12 was refused as not
+    # positive definite (an absolute eigenvalue threshold).
+    from pwaqr_drake.systems import bemporad_morari as bm
+    pwa, t = bm.make_system(), 1e6
+    scaled = PiecewiseAffineSystem(list(pwa.A), [B / t for B in pwa.B], cells=pwa.cells,
+                                   domain=pwa.domain)
+    original = synthesize_pl(pwa, bm.Q, bm.R, input_bounds=bm.INPUT_BOUNDS)
+    other = synthesize_pl(scaled, bm.Q, bm.R / t**2,
+                          input_bounds=(bm.INPUT_BOUNDS[0] * t, bm.INPUT_BOUNDS[1] * t))
+    assert original.success and other.success, other.message
+    assert other.region.rho == pytest.approx(original.region.rho, rel=1e-4)

@@ -341,7 +341,8 @@ class PiecewiseAffineSystem:
             Qi = as_array(Qi, (n, n), f"mode {i}: Q")
             Ri = as_array(Ri, (m, m), f"mode {i}: R")
             for name, M, strict in (("Q", Qi, False), ("R", Ri, True)):
-                scale = max(1.0, float(np.max(np.abs(M))))
+                # Relative to the matrix itself: R = 1e-12 is a valid cost in other units.
+                scale = float(np.max(np.abs(M)))
                 if np.max(np.abs(M - M.T)) > 1e-12 * scale:
                     raise CostError(f"mode {i}: {name} is not symmetric")
                 lowest = float(np.min(np.linalg.eigvalsh(M)))
