@@ -187,8 +187,8 @@ def test_no_import_cycle():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "phase B of issue 19 splits these modules: analysis.region, experiments.comparison, "
-    "experiments.push_envelope, fileio, drake.systems, mpc.certified, mpc.hybrid, "
+    "phase B of issue 19 splits these modules: analysis.region, "
+    "fileio, drake.systems, mpc.certified, mpc.hybrid, "
     "synthesis.gains, synthesis.pl, synthesis.pwa_bmi"))
 def test_no_module_is_over_500_lines():
     assert _long_modules() == []

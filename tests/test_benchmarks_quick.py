@@ -4,6 +4,9 @@ import importlib.util
 import json
 from pathlib import Path
 
+from pwaqr_drake.experiments import mpc_vs_sdp
+from pwaqr_drake.experiments.registry import benchmark_systems
+
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -16,13 +19,13 @@ def load(name):
 
 
 def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
-    benchmark = load("mpc_vs_sdp")
-    document = benchmark.run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("mpc_vs_sdp").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "mpc_vs_sdp_quick.json").read_text())
     assert saved["quick"] and saved["mpc_solver"] == "bnb"
-    names = [s.name for s in benchmark.SYSTEMS]
+    systems = benchmark_systems(quick=True)
+    names = [s.name for s in systems]
     online = saved["online"]
-    for name in (s.name for s in benchmark.SYSTEMS if "online" in s.sections):
+    for name in (s.name for s in systems if "online" in s.sections):
         rows = [r for r in online if r["system"] == name]
         assert [r["horizon"] for r in rows] == [None, 5]
         assert all(r["median_time"] > 0 for r in rows)
@@ -40,14 +43,15 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
     for name in ("four_cell", "pendulum_wall", "spring_wall"):
         rows = {(r["method"], r["horizon"]): r for r in side if r["system"] == name}
         assert rows[("MIQP MPC", 10)]["cost_ratio"] == 1.0
-        assert {("certified MPC", h) for h in benchmark.QUICK_CERTIFIED_HORIZONS} <= set(rows)
+        assert {("certified MPC", h) for h in mpc_vs_sdp.QUICK_CERTIFIED_HORIZONS} <= set(rows)
         assert all(r["median_step_time"] > 0 for r in rows.values())
     assert all(check["passed"] for check in saved["certificate_checks"])
     assert {r["solver"] for r in saved["backends"]} >= {"bnb"}
     assert [r["controller"] for r in saved["box_valkyrie"]] == [
         "SDP2* law", "certified MPC", "MIQP MPC"]
-    assert all(Path(p).stat().st_size > 0 for p in document["plots"])
-    assert benchmark.summary(saved)
+    plots = sorted(tmp_path.glob("mpc_*_quick.png"))
+    assert len(plots) == 3 and all(p.stat().st_size > 0 for p in plots)
+    assert mpc_vs_sdp.summary(saved)
 
 
 def test_synthesis_scaling_quick_writes_its_json(tmp_path):

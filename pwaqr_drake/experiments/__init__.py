@@ -7,21 +7,29 @@
   the pendulum and wall, against the no-contact LQR.
 * :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
 * :mod:`.push_envelope` — the box Valkyrie's certified vs measured push envelopes: the
-  feet-only bound, the best no-contact controller, the contact controller, per layout.
+  feet-only bound, the best no-contact controller, the contact controller, per layout
+  (the search for them: :mod:`.push_search`).
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
 * :mod:`.synthesis_scaling` — offline SDP2 time against modes, states and inputs, per
   solver back end, on a certifiable family.
-* :mod:`.comparison` — the PL and PWA laws, certified MPC and MIQP MPC side by side
-  (:mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push experiment.
+* :mod:`.mpc_baseline` — the PL and PWA laws, certified MPC and MIQP MPC side by side
+  (:mod:`.comparison`, :mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push
+  experiment; :mod:`.mpc_vs_sdp` — the same and the online time, closed-loop cost and
+  fig. 4 sections in full (``benchmarks/mpc_vs_sdp.py``).
 * :mod:`.sweep` — the fig. 4 sweep: the SDP controller of least closed-loop cost from each
   initial state of a grid, on any executor.
 
-The modules but :mod:`.comparison` and :mod:`.sweep` have ``run(...) -> <Result>``;
-:mod:`pwaqr_drake.reproduce` turns the results into its report table and the scripts of
-``benchmarks/`` write them as JSON (:func:`to_json`).
+:mod:`.registry` holds the one table of benchmark systems (systems, costs, bounds, initial
+states). The experiments of ``pwaqr-drake reproduce`` have ``run(out_dir, quick) ->
+<Result>`` and ``rows(result) -> list of`` :class:`~.report.Row`;
+:mod:`pwaqr_drake.reproduce` iterates them, and the scripts of ``benchmarks/`` are command
+lines over these modules that write the results as JSON (:func:`to_json`).
 """
 
 from .baselines import free_mode_lqr
+from .registry import BenchmarkSystem, benchmark_systems
+from .report import Row
 from .serialize import to_json, write_json
 
-__all__ = ["free_mode_lqr", "to_json", "write_json"]
+__all__ = ["BenchmarkSystem", "Row", "benchmark_systems", "free_mode_lqr", "to_json",
+           "write_json"]

@@ -19,6 +19,7 @@ from pydrake.systems.analysis import Simulator
 from ..drake.meshcat import record_to_html
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
+from ..records import CompactRepr
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl
 from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
@@ -28,6 +29,7 @@ from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration
 from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from .baselines import free_mode_lqr
 from .serialize import write_json
+from .report import Row
 
 #: A push is recovered when, within this many steps, the CoM is back within
 #: SETTLE_POSITION of the origin with speed below SETTLE_SPEED and stays there, and no
@@ -57,8 +59,8 @@ def no_contact_lqr(params: BoxValkyrieParameters = BoxValkyrieParameters()
     return free_mode_lqr(make_system(params), *cost_matrices(params))
 
 
-@dataclass(frozen=True)
-class PushRun:
+@dataclass(frozen=True, eq=False, repr=False)
+class PushRun(CompactRepr):
     """One push-recovery run on the contact plant (:func:`simulate_push`).
 
     Attributes
@@ -221,8 +223,8 @@ def push_grid(quick: bool) -> np.ndarray:
     return np.round(np.arange(0.2, 1.61, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
 
 
-@dataclass(frozen=True)
-class BoxValkyrieResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class BoxValkyrieResult(CompactRepr):
     """What :func:`run` measured.
 
     Attributes
@@ -311,3 +313,23 @@ def run(out_dir, quick: bool = True,
         json=out_dir / "box_valkyrie.json")
     write_json(outcome.json, outcome)
     return outcome
+
+
+def rows(result: BoxValkyrieResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
+    recovery on the contact plant against the no-contact LQR, the Meshcat recording."""
+    return [
+        Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
+            f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
+            f"{result.num_inputs}/{result.num_modes}", "20/8/4", "see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
+            f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
+        Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
+            f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}"),
+        Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
+            result.shown_settle_steps, "about 30"),
+        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",
+            result.most_right_hand_contact_steps, "hand contacts the wall",
+            "a brief push (1-2 steps); see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "Meshcat recording", result.meshcat_html.name),
+    ]

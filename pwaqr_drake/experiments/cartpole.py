@@ -15,12 +15,14 @@ from pydrake.systems.analysis import Simulator
 from ..drake.systems import ClosedLoop
 from ..errors import MethodError, OutsideDomainError
 from ..model import control
+from ..records import CompactRepr
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl
 from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,
                                 record_meshcat_html)
 from .serialize import write_json
+from .report import Row
 
 #: Recovery test (:func:`recovery_region`): simulate this long (s) from rest ...
 RECOVERY_DURATION = 30.0
@@ -56,8 +58,8 @@ def synthesize_taylor(pwa=None, method: str = "SDP2*") -> PLSynthesisResult:
     return synthesize_pl(make_taylor_system() if pwa is None else pwa, Q, R, method=method)
 
 
-@dataclass(frozen=True)
-class RecoveryRegion:
+@dataclass(frozen=True, eq=False, repr=False)
+class RecoveryRegion(CompactRepr):
     """Which initial states ``x* + [offset, angle, 0, 0]`` a closed loop recovers from.
 
     Attributes
@@ -138,16 +140,16 @@ def recovery_grid(quick: bool) -> tuple[np.ndarray, np.ndarray]:
     return np.round(np.arange(-1.5, 1.5001, 0.02), 10), np.arange(-3.0, 3.0001, 0.5)
 
 
-@dataclass(frozen=True)
-class Convergence:
+@dataclass(frozen=True, eq=False, repr=False)
+class Convergence(CompactRepr):
     """The LQR's nonlinear closed loop from one of :data:`CONVERGENCE_STATES`."""
 
     x0_deviation: np.ndarray
     final_deviation: np.ndarray
 
 
-@dataclass(frozen=True)
-class CartpoleResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class CartpoleResult(CompactRepr):
     """What :func:`run` measured.
 
     Attributes
@@ -221,3 +223,33 @@ def run(out_dir, quick: bool = True) -> CartpoleResult:
         json=out_dir / "cartpole.json")
     write_json(result.json, result)
     return result
+
+
+def describe_region(region: RecoveryRegion) -> str:
+    """A recovery region as one report cell: the grid fraction and the centre row's interval."""
+    centre = int(np.argmin(np.abs(region.offsets)))
+    interval = region.interval(centre)
+    angles = "none" if interval is None else np.round(interval, 2).tolist()
+    return (f"{region.fraction_recovered:.1%} of the grid; angles {angles} rad at offset "
+            f"{region.offsets[centre]:g} m")
+
+
+def rows(result: CartpoleResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2 = LQR on the cart-pole
+    linearized from Drake's plant, its recovery region on the nonlinear plant beside a
+    multi-mode Taylor PWA's, and the Meshcat recording."""
+    multimode = (describe_region(result.multimode_recovery)
+                 if result.multimode_recovery is not None
+                 else f"not certified: {result.multimode_message}")
+    return [
+        Row("cartpole", "max abs(Taylor A - printed A)", result.taylor_vs_paper_A_max_abs,
+            None, "the paper prints A to 4 digits"),
+        Row("cartpole", "SDP2 gain K", np.array2string(result.sdp2_gain.ravel(), precision=4),
+            np.array2string(result.paper_gain.ravel(), precision=4)),
+        Row("cartpole", "SDP2 vs LQR (Drake): relative error of K",
+            result.sdp2_vs_lqr_relative_error, "exact", "Conjecture 1"),
+        Row("cartpole", "LQR recovery on the nonlinear plant",
+            describe_region(result.lqr_recovery)),
+        Row("cartpole", "multi-mode PWA SDP2* recovery", multimode),
+        Row("cartpole", "Meshcat recording", result.meshcat_html.name),
+    ]

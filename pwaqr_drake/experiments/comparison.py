@@ -1,10 +1,10 @@
 """Side by side: the PL and PWA laws, certified short-horizon MPC and MIQP MPC.
 
-For each :class:`ComparisonSystem`, :func:`compare` runs every controller in closed loop from
-each initial state and records the closed-loop cost (12) (summed until ``|x| <= tol |x0|``)
-and the online seconds per control step. The reference is MIQP MPC at
+For each :class:`~.registry.BenchmarkSystem`, :func:`compare` runs every controller in
+closed loop from each initial state and records the closed-loop cost (12) (summed until
+``|x| <= tol |x0|``) and the online seconds per control step. The reference is MIQP MPC at
 :data:`REFERENCE_HORIZON`; each method's ``cost_ratio`` is the median over the states of its
-cost over the reference's. Used by ``benchmarks/mpc_vs_sdp.py`` and ``pwaqr-drake reproduce``.
+cost over the reference's. Used by :mod:`.mpc_vs_sdp` and :mod:`.mpc_baseline`.
 
 MIQP MPC gets the DARE cost of the origin's mode as terminal cost and, where the system has
 input bounds, the maximal invariant set of that LQR as terminal set (then its cost is a
@@ -18,53 +18,27 @@ experiment on its contact plant (:mod:`pwaqr_drake.systems.box_valkyrie`), throu
 
 import importlib.util
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
+from ..model.pwa import PiecewiseAffineSystem
 from ..mpc.certified import CertifiedMPC, check_decrease, lqr_terminal
 from ..mpc.hybrid import HybridMPC, MPCSolveError
 from ..synthesis.pl import synthesize_pl
+from ..records import CompactRepr
 from ..synthesis.pwa_bmi import synthesize_pwa
+from .registry import BenchmarkSystem
 
 #: The MIQP horizon whose closed-loop cost is the reference of the ratios.
 REFERENCE_HORIZON = 10
 
 
-@dataclass(frozen=True)
-class ComparisonSystem:
-    """One system of the comparison.
-
-    Attributes
-    ----------
-    name : str
-    make : callable
-        ``make() -> PiecewiseAffineSystem``.
-    Q, R : ndarray
-    input_bounds, state_bounds : (lower, upper) or None
-    pl_method : str
-        ``"SDP2"`` or ``"SDP2*"`` (affine modes).
-    states : ndarray, shape (k, n)
-        Initial states.
-    terminal : {"dare", "none"}
-        The MIQP terminal cost (module docstring).
-    """
-
-    name: str
-    make: object
-    Q: np.ndarray
-    R: np.ndarray
-    input_bounds: tuple | None
-    state_bounds: tuple | None
-    pl_method: str
-    states: np.ndarray
-    terminal: str = "dare"
-
-
-@dataclass(frozen=True)
-class MethodRecord:
+@dataclass(frozen=True, eq=False, repr=False)
+class MethodRecord(CompactRepr):
     """Closed-loop cost and online time of one controller on one system.
 
     Attributes
@@ -101,7 +75,7 @@ def _dare(pwa, Q, R):
     return lqr(pwa.A[i], pwa.B[i], Q, R).P
 
 
-def miqp(system, horizon, solver):
+def miqp(system: BenchmarkSystem, horizon: int, solver: str) -> HybridMPC:
     """The :class:`HybridMPC` of ``system`` (module docstring for its terminal ingredients)."""
     pwa = system.make()
     terminal_cost = terminal_set = None
@@ -114,7 +88,7 @@ def miqp(system, horizon, solver):
                      state_bounds=system.state_bounds, solver=solver)
 
 
-def best_solver(system, horizon):
+def best_solver(system: BenchmarkSystem, horizon: int) -> str:
     """Gurobi when ``gurobipy`` is installed and its licence takes the model, else SCIP when
     installed, else Drake's branch and bound."""
     if importlib.util.find_spec("gurobipy"):
@@ -127,7 +101,8 @@ def best_solver(system, horizon):
     return "scip" if importlib.util.find_spec("pyscipopt") else "bnb"
 
 
-def timed_closed_loop(pwa, control, x0, Q, R, max_steps, tol):
+def timed_closed_loop(pwa: PiecewiseAffineSystem, control: Callable, x0, Q, R, max_steps: int,
+                      tol: float) -> tuple[float, list[float], list[bool]]:
     """Run ``u = control(x)`` from ``x0``; return ``(cost or NaN, step seconds, proven)``.
 
     ``control`` returns ``(u, proven)``. The run fails (NaN) when the controller raises
@@ -178,7 +153,8 @@ def _receding(mpc):
     return control
 
 
-def controllers(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3)):
+def controllers(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
+                certified_horizons: Sequence[int] = (1, 2, 3)) -> list[tuple]:
     """``[(method, horizon, control, solver, certified MPC or None)]`` for :func:`compare`."""
     pwa = system.make()
     pl = synthesize_pl(pwa, system.Q, system.R, method=system.pl_method)
@@ -201,8 +177,10 @@ def controllers(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3))
     return entries
 
 
-def compare(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3), max_steps=200,
-            tol=1e-3, progress=None):
+def compare(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
+            certified_horizons: Sequence[int] = (1, 2, 3), max_steps: int = 200,
+            tol: float = 1e-3, progress: Callable[[str], object] | None = None
+            ) -> tuple[tuple[MethodRecord, ...], dict]:
     """Closed-loop cost and online time of every controller (module docstring).
 
     Returns
@@ -253,31 +231,8 @@ def compare(system, miqp_horizons=(5, 10, 20), certified_horizons=(1, 2, 3), max
     return tuple(records), checks
 
 
-def benchmark_systems(quick):
-    """The systems of the comparison: the 4-cell system (the paper's state box, its grid of
-    initial states) and the two wall systems (``|u| <= 30``, seeded states in 60 % of the
-    domain box); two initial states each when ``quick``."""
-    from ..analysis.evaluation import initial_states_in_domain
-    from ..systems import four_cell, pendulum_wall, spring_wall
-
-    axis = np.linspace(-5.0, 5.0, 4)
-    grid = np.array([[a, b] for a in axis for b in axis])
-    systems = [ComparisonSystem(
-        name="four_cell", make=four_cell.make_system, Q=four_cell.Q, R=four_cell.R,
-        input_bounds=([-20.0], [20.0]), state_bounds=([-10.0, -10.0], [10.0, 10.0]),
-        pl_method="SDP2", terminal="none",
-        states=np.array([[-4.0, -5.0], [3.0, 2.0]]) if quick else grid[::2])]
-    for name, module in (("pendulum_wall", pendulum_wall), ("spring_wall", spring_wall)):
-        systems.append(ComparisonSystem(
-            name=name, make=module.make_system, Q=module.Q, R=module.R,
-            input_bounds=([-30.0], [30.0]), state_bounds=None, pl_method="SDP2*",
-            states=initial_states_in_domain(module.make_system(), 0.6, 2 if quick else 6,
-                                            seed=7)))
-    return systems
-
-
-@dataclass(frozen=True)
-class BackendRecord:
+@dataclass(frozen=True, eq=False, repr=False)
+class BackendRecord(CompactRepr):
     """Single MIQP solves of one back end on one system's problem.
 
     Attributes
@@ -302,7 +257,8 @@ class BackendRecord:
     error: str
 
 
-def backend_times(system, horizons, states):
+def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states
+                  ) -> tuple[BackendRecord, ...]:
     """Time to proven optimality of every installed back end on the MIQP of ``system``
     (:func:`miqp`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
     set) from each of ``states``, one cold solve each."""
@@ -362,8 +318,8 @@ class MPCControlLaw(PiecewiseAffineControlLaw):
         return solution.inputs[0]
 
 
-@dataclass(frozen=True)
-class PushRecord:
+@dataclass(frozen=True, eq=False, repr=False)
+class PushRecord(CompactRepr):
     """Push recovery of one controller on the box Valkyrie's contact plant.
 
     Attributes
@@ -498,44 +454,3 @@ def _law_times(law, states):
         except OutsideDomainError:
             continue
     return times
-
-
-def reproduce_rows(quick):
-    """The ``mpc_baseline`` experiment of ``pwaqr-drake reproduce``: ``(system, quantity, ours,
-    note)`` rows of the side-by-side comparison, the back-end times on the pendulum-and-wall
-    MIQP and the box Valkyrie's push recovery (a short form of ``benchmarks/mpc_vs_sdp.py``)."""
-    rows = []
-    systems = benchmark_systems(quick)
-    for system in systems if not quick else systems[:2]:
-        records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
-                                  certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
-        for r in records:
-            label = r.method + (f" N={r.horizon}" if r.horizon else "")
-            rows.append((system.name, f"{label}: closed-loop cost / MIQP MPC(N={REFERENCE_HORIZON})"
-                         f", median over {len(system.states)} states", r.cost_ratio,
-                         f"{r.median_step_time:.3g} s per step (max {r.max_step_time:.3g})"
-                         + (f", {r.solver}" if r.solver else "")
-                         + (f", {r.failures} failed" if r.failures else "")))
-        for horizon, check in checks.items():
-            rows.append((system.name, f"certified MPC N={horizon}: sampled J_N decrease",
-                         "passed" if check.passed else "FAILED",
-                         f"worst {check.worst:.2e}, J_N / V <= {check.worst_bound_ratio:.3f}"))
-    pendulum = systems[1]
-    for r in backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states):
-        quantity = f"MIQP N={r.horizon} (DARE + terminal set), {r.solver}: max seconds"
-        if r.error:
-            rows.append((r.system, quantity, "refused", r.error[:120]))
-            continue
-        rows.append((r.system, quantity, float(np.max(r.seconds)),
-                     f"proven optimal {sum(r.optimal)}/{len(r.optimal)}, feasible "
-                     f"{sum(r.feasible)}"))
-    pushes, miqp_pushes = ([1.0], None) if quick else (np.round(np.arange(0.2, 2.01, 0.2), 3),
-                                                       [0.6, 1.2])
-    for r in box_valkyrie_push_recovery(pushes, certified_horizons=(1,) if quick else (1, 2),
-                                        miqp_horizon=2 if quick else 5, miqp_pushes=miqp_pushes,
-                                        steps=40 if quick else 100):
-        label = r.controller + (f" N={r.horizon}" if r.horizon else "")
-        rows.append(("box_valkyrie", f"{label}: pushes recovered (largest m/s), cost sum",
-                     f"{sum(r.recovered)}/{len(r.recovered)} ({r.largest_recovered:g}), "
-                     f"{np.sum(r.costs):.4g}", f"{r.median_step_time:.3g} s per step"))
-    return rows

@@ -20,10 +20,12 @@ from ..analysis.evaluation import ClosedLoopRuns, initial_states_in_domain, run_
 from ..model.cells import automatic_slabs
 from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem
+from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl
 from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
+from .report import Row
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
 #: Fixed initial states; both lie in the wall cell (also those of tests/test_contact_walls.py).
@@ -98,8 +100,8 @@ class SampleRecord:
     cost_over_bound: Spread
 
 
-@dataclass(frozen=True)
-class LqrComparison:
+@dataclass(frozen=True, eq=False, repr=False)
+class LqrComparison(CompactRepr):
     """SDP2* (synthesized for the per-mode cost) against the mode-0 LQR on the same states.
 
     ``ratio_on_hits`` is the cost ratio SDP2* / LQR over the runs in which either controller
@@ -122,8 +124,8 @@ class LqrComparison:
     ratio_all_runs: Spread = Spread(None, None, None)
 
 
-@dataclass(frozen=True)
-class ContactWallResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class ContactWallResult(CompactRepr):
     """Everything measured on one wall system; ``slab`` is the wall cell's ``(F, f)``."""
 
     system: str
@@ -233,3 +235,31 @@ def run(out_dir=None, quick: bool = True) -> tuple[ContactWallResult, ...]:
     """:func:`run_system` on every system of :data:`SYSTEMS` (``out_dir`` is unused: this
     experiment writes no files)."""
     return tuple(run_system(name, quick) for name in SYSTEMS)
+
+
+def rows(results: tuple[ContactWallResult, ...]) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the spring wall and the
+    pendulum (affine contact modes, not in the paper)."""
+    rows = []
+    for result in results:
+        name, sdp2 = result.system, result.method("SDP2*")
+        rows.append(Row(name, "SDP2* certificate", "passed" if sdp2.success else "FAILED",
+                        None, sdp2.message))
+        if result.samples is None:
+            continue
+        samples = result.samples
+        F, f = result.slab
+        rows += [
+            Row(name, "slab of the wall cell (F, f)", f"{np.round(F, 4)}, {f:.4f}"),
+            Row(name, "worst normalized pair margin", sdp2.worst_pair_margin),
+            Row(name, f"runs converged / hit the wall (of {samples.count})",
+                f"{samples.converged} / {samples.hits_wall}"),
+            Row(name, "max cost / certified bound", samples.cost_over_bound.max),
+        ]
+        for comparison in result.lqr:
+            if comparison.success:
+                rows.append(Row(name, f"SDP2* / no-contact LQR median cost ratio on wall hits "
+                                      f"({comparison.cost})", comparison.ratio_on_hits.median,
+                                None, f"SDP2* cheaper in {comparison.sdp2_wins} of "
+                                      f"{comparison.hits_either}"))
+    return rows

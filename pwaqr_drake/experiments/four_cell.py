@@ -7,9 +7,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..model.simulation import simulate_closed_loop
+from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
 from ..systems import four_cell as system
+from .report import Row
 
 #: The methods of Section V-B.
 METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
@@ -17,8 +19,8 @@ METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
 STEPS = 300
 
 
-@dataclass(frozen=True)
-class MethodRun:
+@dataclass(frozen=True, eq=False, repr=False)
+class MethodRun(CompactRepr):
     """One method synthesized on the 4-cell system and simulated from ``PAPER_X0``.
 
     Attributes
@@ -45,8 +47,8 @@ class MethodRun:
                                       metadata={"json": False})
 
 
-@dataclass(frozen=True)
-class FourCellResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class FourCellResult(CompactRepr):
     """The runs of :data:`METHODS` from ``x0`` and the figure written."""
 
     x0: tuple[float, ...]
@@ -83,3 +85,23 @@ def run(out_dir, quick: bool = True) -> FourCellResult:
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=120)
     return FourCellResult(tuple(float(v) for v in system.PAPER_X0), runs, path)
+
+
+def rows(result: FourCellResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: costs from x0 = [-4, -5] of
+    SDP1-SDP4 and gamma, beside the paper's."""
+
+    rows = []
+    for run in result.runs:
+        if not run.success:
+            rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", "FAILED",
+                            system.PAPER_COSTS[run.method], run.message))
+            continue
+        note = ("feasibility SDP: solver dependent" if get_method(run.method).feasibility_only
+                else "")
+        rows.append(Row("four_cell", f"{run.method} cost from [-4, -5]", round(run.cost, 4),
+                        system.PAPER_COSTS[run.method], note))
+        rows.append(Row("four_cell", f"{run.method} certified bound from [-4, -5]",
+                        round(run.bound, 4),
+                        system.PAPER_GAMMA if get_method(run.method).needs_x0 else None))
+    return rows

@@ -1,295 +1,32 @@
 """Box Valkyrie: certified and measured push envelopes, with and without the walls.
 
-For a layout (:data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`) and a set of push
-directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both ways):
-
-* the **feet-only bound** (:func:`feet_only_bound`): the largest push that any controller
-  which does not touch the walls can recover without its feet slipping, lifting or leaving
-  their reach, from the impulse the floor's friction cones can give (``docs/box_valkyrie.md``,
-  "Push envelopes");
-* the **best no-contact controller**: constrained SDP4 (:func:`~pwaqr_drake.synthesize_pl`
-  with ``must_contain``) on the model restricted to the no-contact cell
-  (:func:`no_contact_system`), so that its certified region keeps the hands off the walls, the
-  friction cones, reach and force rows of the domain (the successor rows of the region) hold
-  along every run; the push speed is maximized by continuation (:func:`certified_envelope`),
-  for each cost of :func:`costs`;
-* the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
-  same constraints, the same costs;
-* today's SDP2* (:func:`~pwaqr_drake.experiments.box_valkyrie.synthesize`, no constraints
-  in the synthesis) with its certified region under the same rows;
-* all measured on the contact plant: the largest push of a grid each recovers per direction,
-  and every certified push (fractions of the certified envelope) simulated.
-
-The certified envelope of a controller in a direction is the largest speed ``v`` with the
-push state ``v d`` (CoM velocity along ``d``, everything else at equilibrium) in its
-certified region (:meth:`~pwaqr_drake.analysis.region.CertifiedRegion.largest_scaling`).
+The controllers of :mod:`.push_search` (the best certified no-contact controller, the
+contact controller and today's SDP2*, with the feet-only bound) measured on the contact
+plant: the largest push of a grid each recovers per direction, and every certified push
+(:data:`CERTIFIED_FRACTIONS` of the certified envelope) simulated; :func:`run` per layout
+with a figure and JSON, :func:`rows` for ``pwaqr-drake reproduce``.
 """
 
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..analysis.region import certified_region
-from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw
-from ..model.pwa import PiecewiseAffineSystem
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
-from ..systems.box_valkyrie.layout import (FEET, FOOT, LAYOUTS, NUM_STATES, VEL,
-                                           BoxValkyrieParameters, state_names)
-from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices, make_system,
-                                          penetration_slabs)
-from .box_valkyrie import PushRun, largest_recovered, simulate_push, synthesize
+from ..records import CompactRepr
+from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
+from ..systems.box_valkyrie.model import make_system
+from .box_valkyrie import PushRun, largest_recovered, simulate_push
+from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
+                          CertifiedEnvelope, certified_envelope, costs, feet_only_bound,
+                          push_direction, sdp2_star_envelope)
+from .report import Row
 from .serialize import write_json
 
-#: Push directions in degrees from +x (to the right), counter-clockwise: horizontal and 30
-#: degrees up and down, to the right and to the left.
-PUSH_ANGLES = (0.0, 30.0, -30.0, 180.0, 150.0, 210.0)
 #: Fractions of a controller's certified envelope simulated on the plant per direction.
 CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
-#: The push-speed search (:func:`certified_envelope`): rungs of the continuation (m/s), and
-#: the bisection steps after it, for the no-contact SDP4 (seconds per solve) and the contact
-#: SDP4* (half a minute to a minute and a half per solve).
-LADDER_STEP = 0.1
-BISECTION_STEPS = 5
-CONTACT_BISECTION_STEPS = 4
-
-
-def push_direction(angle: float) -> np.ndarray:
-    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x."""
-    radians = np.deg2rad(angle)
-    return np.array([np.cos(radians), np.sin(radians)])
-
-
-def push_state(angle: float, speed: float) -> np.ndarray:
-    """The PWA state (12,) of a push: CoM velocity ``speed`` along :func:`push_direction`,
-    every other state at the equilibrium."""
-    x = np.zeros(NUM_STATES)
-    x[VEL] = speed * push_direction(angle)
-    return x
-
-
-def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
-    """The largest push speed along ``angle`` that the feet alone can possibly recover.
-
-    Necessary for any controller, linear or not, that keeps the hands off the walls and the
-    feet in their friction cones, on the floor and in their reach (``docs/box_valkyrie.md``,
-    "Push envelopes"). With ``N_k`` the feet's total normal force and ``F_k`` their
-    horizontal force at step ``k``, the cones give ``|F_k| <= mu_foot N_k``, and the vertical
-    momentum ``m (vz_(k+1) - vz_k) = dt (N_k - m g)``; summing, against the push direction,
-    ``vx_k >= vx_0 - mu g k dt - mu (vz_k - vz_0)`` and, with ``com_x+ = com_x + dt vx+``,
-
-        com_x(N) >= (vx_0 + mu vz_0) N dt - mu g dt^2 N (N + 1) / 2 - mu (com_z(N) - com_z(0)).
-
-    The feet stay in their reach and cones only while ``com_x <= foot_reach_x + mu_foot
-    max_penetration`` (the foot's p2 at most ``mu_foot max_penetration`` past its fixed p1)
-    and ``com_z - com_height <= foot_reach_z + m g / 2k`` (the foot's p2 at or below the
-    floor), so the push must satisfy ``max_N (right side) <= x_max`` with the rise at its
-    largest. Returns the largest such speed (the right side grows with the speed); pushes
-    with ``vx_0 + mu vz_0 <= 0`` (straight down) have no horizontal bound (inf).
-    """
-    d = push_direction(angle)
-    mu, dt, g = params.foot_friction, params.time_step, params.gravity
-    along = abs(d[0]) + mu * d[1]
-    if along <= 0:
-        return float("inf")
-    rise = params.foot_reach[1] + params.foot_penetration
-    budget = params.foot_reach[0] + mu * params.max_penetration + mu * rise
-    # max over integer N of a N - b N (N + 1) / 2 with a = along v dt, b = mu g dt^2 is
-    # budget exactly when v solves it for the maximizing N; the maximum is increasing in v,
-    # so the largest v is the least over N of (budget + b N (N + 1) / 2) / (along dt N).
-    b = mu * g * dt * dt
-    steps = np.arange(1, 10_000)
-    return float(np.min((budget + b * steps * (steps + 1) / 2) / (along * dt * steps)))
-
-
-def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
-    """The box Valkyrie restricted to its no-contact cell: mode 0's dynamics, with that cell
-    (both hands short of their walls, inside the domain) as the one cell and the domain.
-
-    A certified region of this system keeps every successor in the cell, so its runs never
-    touch a wall; a controller for it is linear (``c_0 = 0``)."""
-    pwa = make_system(params)
-    cell = pwa.cells[0]
-    return PiecewiseAffineSystem([pwa.A[0]], [pwa.B[0]], [pwa.c[0]], cells=[cell], domain=cell)
-
-
-def costs(params: BoxValkyrieParameters) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The costs tried for both controllers: the experiment's :func:`cost_matrices`
-    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1."""
-    Q, R = cost_matrices(params)
-    cheap = Q.copy()
-    for foot in FEET:
-        cheap[FOOT[foot][0], FOOT[foot][0]] = 1.0
-    return {f"foot shear {FOOT_SHEAR_WEIGHT:.0e}": (Q, R), "foot shear 1": (cheap, R)}
-
-
-@dataclass(frozen=True)
-class CertifiedEnvelope:
-    """A push-maximizing constrained synthesis (:func:`certified_envelope`).
-
-    Attributes
-    ----------
-    controller : str
-        ``"no contact"`` (SDP4 on :func:`no_contact_system`), ``"contact"`` (SDP4* on the
-        4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no search).
-    cost : str
-        The key of :func:`costs`.
-    speed : float
-        The largest searched speed at which the synthesis, with every push of ``angles`` at
-        that speed in ``must_contain``, was certified (0 when none was).
-    angles : tuple of float
-    envelope : tuple of float
-        Per angle, the certified envelope of the controller found at ``speed``
-        (``largest_scaling`` of its region; at least ``speed``).
-    rho : float
-        Its region's level; None without a controller.
-    binding : str
-        Its region's binding row and cell.
-    solves : int
-    message : str
-        The message of the synthesis at ``speed`` (or of the last failure).
-    result : PLSynthesisResult or None
-        Not written to JSON.
-    """
-
-    controller: str
-    cost: str
-    speed: float
-    angles: tuple[float, ...]
-    envelope: tuple[float, ...]
-    rho: float | None
-    binding: str
-    solves: int
-    message: str
-    result: PLSynthesisResult | None = field(default=None, repr=False, compare=False,
-                                             metadata={"json": False})
-
-    @property
-    def law(self) -> PiecewiseAffineControlLaw | None:
-        """The certified control law (None when none was certified)."""
-        return None if self.result is None else self.result.law
-
-
-def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed):
-    pushes = [push_state(angle, speed) for angle in angles]
-    return synthesize_pl(pwa, Q, R, method=method, x0=pushes[0], must_contain=pushes,
-                         slabs=slabs, gaps=gaps, multipliers_from=seed)
-
-
-def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
-                       angles=PUSH_ANGLES, steps: int = BISECTION_STEPS,
-                       rung: float = LADDER_STEP) -> CertifiedEnvelope:
-    """The largest push speed for which the constrained synthesis is certified, by
-    continuation.
-
-    ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
-    on the 4-mode model with the :func:`penetration_slabs` and the hands' cone gaps
-    (``gaps=``, which the constraint LMIs then see). The pushes of ``angles`` at the
-    speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
-    reach, force, speed) hold on the region as its successor rows. The speed climbs by
-    ``rung`` from ``rung`` (at most to ``max_speed``) while the synthesis is certified, each
-    solve seeded with the cell multipliers of the last certified one (``multipliers_from``),
-    then ``steps`` bisection steps between the last certified and the first failed speed
-    (or ``max_speed``), seeded likewise (a first rung that fails is bisected from 0,
-    unseeded). A certified solve has its exact region, bounded by the gaps, containing every
-    push; the envelope is measured on that region. A failed solve (infeasible or a numerical
-    failure) counts as infeasible: the search assumes that feasibility is monotone in the
-    speed, which the LMIs with given multipliers are (a smaller push lies in the same
-    ellipsoid) but the multipliers and the solver's reports need not be.
-
-    Raises
-    ------
-    ModelError
-        An unknown ``controller``, or ``rung`` not positive.
-    """
-    if controller == "no contact":
-        pwa, method, slabs, gaps = no_contact_system(params), "SDP4", None, ()
-    elif controller == "contact":
-        pwa, method = make_system(params), "SDP4*"
-        slabs, gaps = penetration_slabs(pwa), cone_gaps(params)
-    else:
-        raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
-    Q, R = costs(params)[cost]
-    best, message, solves = None, "", 0
-
-    def attempt(speed):
-        nonlocal best, message, solves
-        result = _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps,
-                             None if best is None else best[1])
-        solves += 1
-        message = result.message
-        if not result.success:
-            return False
-        # Certified means the exact region, bounded by the gaps, contains every push.
-        best = (speed, result, result.region)
-        return True
-
-    if not rung > 0:
-        raise ModelError(f"rung must be positive; got {rung!r}")
-    rungs = int(np.floor(params.max_speed / rung + 1e-9))
-    low, high = 0.0, params.max_speed
-    for k in range(1, rungs + 1):
-        if not attempt(k * rung):
-            high = k * rung
-            break
-        low = k * rung
-    for _ in range(steps if high - low > 1e-6 else 0):
-        middle = 0.5 * (low + high)
-        if attempt(middle):
-            low = middle
-        else:
-            high = middle
-    if best is None:
-        return CertifiedEnvelope(controller, cost, 0.0, tuple(angles), (0.0,) * len(angles),
-                                 None, "", solves, message)
-    speed, result, region = best
-    envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
-    return CertifiedEnvelope(controller, cost, float(speed), tuple(angles), envelope,
-                             float(region.rho), describe_binding(region), solves,
-                             result.message, result)
-
-
-def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
-    """Today's SDP2* (no constraints in its synthesis) and its certified envelope: the
-    region of :func:`~pwaqr_drake.analysis.region.certified_region` under the domain's rows."""
-    result = synthesize(params)
-    if not result.success:
-        return CertifiedEnvelope("SDP2*", "foot shear", 0.0, tuple(angles),
-                                 (0.0,) * len(angles), None, "", 1, result.message)
-    region = gap_checked_region(params, make_system(params), result)
-    envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
-    return CertifiedEnvelope("SDP2*", f"foot shear {FOOT_SHEAR_WEIGHT:.0e}", 0.0, tuple(angles),
-                             envelope, float(region.rho), describe_binding(region), 1,
-                             result.message, result)
-
-
-def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem, result):
-    """The certified region of ``result`` with the hands' cone gaps
-    (:func:`~pwaqr_drake.systems.box_valkyrie.model.cone_gaps`): the 4-mode cells do not
-    cover the domain, and a successor in a gap slides on the plant. For a result synthesized
-    without ``gaps=`` (today's SDP2*) this can be smaller than a region that assumes covering
-    cells. The no-contact system's one cell is its domain (no gaps)."""
-    gaps = cone_gaps(params) if pwa.num_modes > 1 else ()
-    return certified_region(result, pwa, gaps=gaps)
-
-
-def describe_binding(region) -> str:
-    """The binding row of a certified region in state names, e.g. ``"successor in cell 0:
-    -1 rfoot_dx + 0.2 rfoot_dz <= 0.00638"`` (a state or successor row ``a'x <= b``)."""
-    binding = region.binding
-    if binding is None:
-        return "none"
-    head = f"{binding.row} in cell {binding.mode}"
-    if binding.row.kind == "successor":
-        a, b = region.pwa.domain.A()[binding.row.index], region.pwa.domain.b()[binding.row.index]
-    elif binding.row.kind == "state":
-        a, b = region.constraints.G[binding.row.index], region.constraints.g[binding.row.index]
-    else:
-        return head
-    terms = " + ".join(f"{c:.3g} {name}" for c, name in zip(a, state_names()) if c != 0)
-    return f"{head}: {terms} <= {b:.3g}"
 
 
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
@@ -309,8 +46,8 @@ def run_push(law, params: BoxValkyrieParameters, angle: float, speed: float) -> 
                    plant_states=None)
 
 
-@dataclass(frozen=True)
-class DirectionRuns:
+@dataclass(frozen=True, eq=False, repr=False)
+class DirectionRuns(CompactRepr):
     """The plant runs of one controller along one push direction.
 
     Attributes
@@ -359,8 +96,8 @@ def measure(params: BoxValkyrieParameters, envelope: CertifiedEnvelope, grid
     return tuple(rows)
 
 
-@dataclass(frozen=True)
-class ControllerEnvelope:
+@dataclass(frozen=True, eq=False, repr=False)
+class ControllerEnvelope(CompactRepr):
     """One controller of a layout: its synthesis and its plant runs."""
 
     synthesis: CertifiedEnvelope
@@ -382,8 +119,8 @@ class ControllerEnvelope:
         return all(d.all_certified_recovered for d in self.directions)
 
 
-@dataclass(frozen=True)
-class LayoutEnvelopes:
+@dataclass(frozen=True, eq=False, repr=False)
+class LayoutEnvelopes(CompactRepr):
     """The envelopes of one layout (:func:`layout_envelopes`).
 
     Attributes
@@ -491,8 +228,8 @@ def plot(layouts, path) -> Path:
     return path
 
 
-@dataclass(frozen=True)
-class PushEnvelopeResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class PushEnvelopeResult(CompactRepr):
     """What :func:`run` measured: one :class:`LayoutEnvelopes` per layout, and the files."""
 
     quick: bool
@@ -501,9 +238,12 @@ class PushEnvelopeResult:
     json: Path
 
 
-def run(out_dir, quick: bool = True, layouts=("slippery", "braced")) -> PushEnvelopeResult:
-    """The envelopes of every layout; writes ``out_dir/push_envelope.png`` and
-    ``out_dir/push_envelope.json``."""
+def run(out_dir, quick: bool = True, layouts: Sequence[str] | None = None
+        ) -> PushEnvelopeResult:
+    """The envelopes of every layout (default: ``"slippery"``, and ``"braced"`` unless
+    ``quick``); writes ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
+    if layouts is None:
+        layouts = ("slippery",) if quick else ("slippery", "braced")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results = tuple(layout_envelopes(name, quick) for name in layouts)
@@ -512,3 +252,21 @@ def run(out_dir, quick: bool = True, layouts=("slippery", "braced")) -> PushEnve
                                  json=out_dir / "push_envelope.json")
     write_json(outcome.json, outcome)
     return outcome
+
+
+def rows(result: PushEnvelopeResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: the feet-only bound, the best
+    certified no-contact controller, the certified contact controller and SDP2*, certified
+    and on the plant, per layout."""
+    rows = []
+    for layout in result.layouts:
+        name = f"push_envelope ({layout.layout})"
+        rows.append(Row(name, "feet-only bound, horizontal push [m/s]",
+                        layout.feet_only_bound[0], None, "any controller off the walls"))
+        for label, controller in layout.controllers.items():
+            rows.append(Row(name, f"{label}: least certified / measured envelope [m/s]",
+                            f"{controller.certified:.3f} / {controller.measured:.2f}", None,
+                            "every certified push recovered: "
+                            f"{controller.all_certified_recovered}"))
+    rows.append(Row("push_envelope", "figure", result.figure.name))
+    return rows

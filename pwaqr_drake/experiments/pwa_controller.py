@@ -20,9 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.evaluation import initial_states_in_domain, run_closed_loop
+from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import IterationRecord, PWASynthesisResult, synthesize_pwa
 from .contact_walls import SYSTEMS
+from .report import Row
 
 #: Initial states per system, their box (a fraction of the domain's) and seed.
 STATE_COUNT = {"quick": 50, "full": 400}
@@ -68,8 +70,8 @@ class ControllerRecord:
         return sum(1 for step in self.iterations if step.step == "K")
 
 
-@dataclass(frozen=True)
-class PwaControllerResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class PwaControllerResult(CompactRepr):
     """The three controllers on one system, and the printed (29)'s outcome.
 
     ``pwa_result`` is the full PWA synthesis (its ``q``, ``r``, ``b`` and the certificate's
@@ -139,3 +141,24 @@ def run_system(name: str, quick: bool = True) -> PwaControllerResult:
 def run(out_dir=None, quick: bool = True) -> tuple[PwaControllerResult, ...]:
     """:func:`run_system` on both wall systems (``out_dir`` is unused: no files)."""
     return tuple(run_system(name, quick) for name in SYSTEMS)
+
+
+def rows(results: tuple[PwaControllerResult, ...]) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: the PWA controller of the BMIs (29)
+    against SDP2* on the contact-wall systems (not evaluated in the paper)."""
+    rows = []
+    for result in results:
+        name, ours, start = result.system, result.pwa, result.sdp2_star
+        rows.append(Row(name, "PWA (29) certificate", "passed" if ours.success else "FAILED",
+                        None, ours.message))
+        if not (ours.success and start.success):
+            continue
+        count = ours.evaluation.runs
+        rows += [
+            Row(name, f"sum of bounds over {count} runs: PWA / SDP2*",
+                ours.evaluation.bound / start.evaluation.bound),
+            Row(name, f"sum of costs over {count} runs: PWA / SDP2*",
+                ours.evaluation.cost / start.evaluation.cost),
+            Row(name, "alternation steps, seconds", f"{len(ours.iterations)}, {ours.seconds:.2f}"),
+        ]
+    return rows

@@ -1,0 +1,90 @@
+"""The paper's argument against hybrid MPC, measured (the ``mpc_baseline`` experiment).
+
+Closed-loop cost and online seconds per step of the PL and PWA laws, certified short-horizon
+MPC and MIQP MPC side by side (:func:`.comparison.compare`), the MIQP back ends' times on
+the pendulum-and-wall problem, and the box Valkyrie's push recovery: a short form of
+:mod:`.mpc_vs_sdp`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..records import CompactRepr
+from .comparison import (REFERENCE_HORIZON, BackendRecord, MethodRecord, PushRecord,
+                         backend_times, box_valkyrie_push_recovery, compare)
+from .registry import BenchmarkSystem, benchmark_systems
+from .report import Row
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SystemComparison(CompactRepr):
+    """:func:`.comparison.compare` on one system: its records and certified-MPC checks."""
+
+    system: BenchmarkSystem
+    records: tuple[MethodRecord, ...]
+    checks: dict
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class MPCBaselineResult(CompactRepr):
+    """What :func:`run` measured."""
+
+    comparisons: tuple[SystemComparison, ...]
+    backends: tuple[BackendRecord, ...]
+    pushes: tuple[PushRecord, ...]
+
+
+def run(out_dir=None, quick: bool = True) -> MPCBaselineResult:
+    """The side-by-side comparison (quick: the 4-cell system and the pendulum), the back-end
+    times on the pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir``
+    is unused: the experiment writes no file)."""
+    systems = benchmark_systems(quick)
+    comparisons = []
+    for system in systems if not quick else systems[:2]:
+        records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
+                                  certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
+        comparisons.append(SystemComparison(system, records, checks))
+    pendulum = systems[1]
+    backends = backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states)
+    pushes, miqp_pushes = ([1.0], None) if quick else (np.round(np.arange(0.2, 2.01, 0.2), 3),
+                                                       [0.6, 1.2])
+    recovery = box_valkyrie_push_recovery(pushes, certified_horizons=(1,) if quick else (1, 2),
+                                          miqp_horizon=2 if quick else 5,
+                                          miqp_pushes=miqp_pushes, steps=40 if quick else 100)
+    return MPCBaselineResult(tuple(comparisons), backends, recovery)
+
+
+def rows(result: MPCBaselineResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce` (experiment ``mpc``)."""
+    rows = []
+    for comparison in result.comparisons:
+        name, count = comparison.system.name, len(comparison.system.states)
+        for r in comparison.records:
+            label = r.method + (f" N={r.horizon}" if r.horizon else "")
+            rows.append(Row("mpc", f"{name}: {label}: closed-loop cost / MIQP MPC"
+                                   f"(N={REFERENCE_HORIZON}), median over {count} states",
+                            r.cost_ratio,
+                            note=f"{r.median_step_time:.3g} s per step (max "
+                                 f"{r.max_step_time:.3g})" + (f", {r.solver}" if r.solver else "")
+                            + (f", {r.failures} failed" if r.failures else "")))
+        for horizon, check in comparison.checks.items():
+            rows.append(Row("mpc", f"{name}: certified MPC N={horizon}: sampled J_N decrease",
+                            "passed" if check.passed else "FAILED",
+                            note=f"worst {check.worst:.2e}, J_N / V <= "
+                                 f"{check.worst_bound_ratio:.3f}"))
+    for r in result.backends:
+        quantity = (f"{r.system}: MIQP N={r.horizon} (DARE + terminal set), {r.solver}: "
+                    "max seconds")
+        if r.error:
+            rows.append(Row("mpc", quantity, "refused", note=r.error[:120]))
+            continue
+        rows.append(Row("mpc", quantity, float(np.max(r.seconds)),
+                        note=f"proven optimal {sum(r.optimal)}/{len(r.optimal)}, feasible "
+                             f"{sum(r.feasible)}"))
+    for r in result.pushes:
+        label = r.controller + (f" N={r.horizon}" if r.horizon else "")
+        rows.append(Row("mpc", f"box_valkyrie: {label}: pushes recovered (largest m/s), cost sum",
+                        f"{sum(r.recovered)}/{len(r.recovered)} ({r.largest_recovered:g}), "
+                        f"{np.sum(r.costs):.4g}", note=f"{r.median_step_time:.3g} s per step"))
+    return rows

@@ -1,0 +1,24 @@
+"""One reported quantity of an experiment, beside the paper's value (``rows(result)``)."""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Row:
+    """One reported quantity.
+
+    Attributes
+    ----------
+    experiment : str
+    quantity : str
+    ours : float or str
+    paper : float, str or None
+        The paper's value, None where the paper gives none.
+    note : str
+    """
+
+    experiment: str
+    quantity: str
+    ours: object
+    paper: object = None
+    note: str = ""
