@@ -1,220 +1,34 @@
-"""Certified regions under input limits: unconstrained vs constrained synthesis.
-
-For each system, the unconstrained PL controller (SDP2 / SDP2*) and its certified region
-under the force limit (``pwaqr_drake.analysis.region.certified_region``), against the constrained
-synthesis (SDP4 / SDP4* with ``input_bounds=`` and the state to recover in ``x0``):
-
-* ``bemporad_morari`` (``|u| <= 1``): the input from ``[9, 9]``, ``rho``, the fraction of a grid
-  of the box in the region, the largest ``|u|`` on the grid points of the region and along
-  the runs from them;
-* ``spring_wall``, ``pendulum_wall`` (``|u| <= 4``): the largest certified velocity push from
-  rest (``largest_scaling([0, +-1])`` of the unconstrained region, bisection on ``x0 = [0, v]``
-  for the constrained one), and the input from the test state of ``tests/test_contact_walls.py``;
-* ``cartpole_linear``, ``cartpole_taylor`` (``|u| <= F``, F = 100 N; also 20 N in the full
-  run): the largest certified initial pole angle of the unconstrained controller (the LQR on
-  the upright linearization, SDP2* on the multi-mode Taylor PWA) under the limit and of the
-  constrained SDP4 / SDP4* (a scan of ``x0 = [0, theta, 0, 0]``), vs the largest angle from
-  which Drake's nonlinear cart-pole recovers with the saturated controllers (the criterion of
-  ``pwaqr_drake.experiments.cartpole.recovery_region``, cart offset 0, within
-  ``RECOVERY_DURATION``). A certified region is a
-  statement about the PWA model, not about the nonlinear plant.
+"""Certified regions under input limits: the command line of
+:mod:`pwaqr_drake.experiments.certified_regions` (its docstring lists the records).
 
 Usage::
 
     python3 benchmarks/certified_regions.py --quick
     python3 benchmarks/certified_regions.py
 
-Writes ``benchmarks/results/certified_regions[_quick].json`` (``--out``).
+Writes ``benchmarks/results/certified_regions[_quick].json`` (``--out``: a folder or a file).
 """
 
 import argparse
 import json
-import time
 from pathlib import Path
 
-import numpy as np
+from pwaqr_drake.experiments import certified_regions
 
-from pwaqr_drake import simulate_closed_loop, synthesize_pl
-from pwaqr_drake.analysis.region import certified_region
-from pwaqr_drake.experiments import cartpole as cartpole_experiment
-from pwaqr_drake.systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
-
-WALL_LIMIT = 4.0
-#: Seconds a cart-pole run may take to return within the recovery tolerance: the constrained
-#: controllers are slow (the cart comes back over about a minute), so the 30 s of
-#: ``benchmarks/cartpole_recovery.py`` would count their runs as failures.
-RECOVERY_DURATION = 100.0
-WALL_STATES = {"spring_wall": np.array([2.0, 0.0]), "pendulum_wall": np.array([0.2, 0.5])}
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def box_grid(pwa, count):
-    """A ``count`` x ``count`` grid of a 2-D box domain."""
-    upper, lower = pwa.domain.b()[:2], -pwa.domain.b()[2:]
-    axes = [np.linspace(lower[k], upper[k], count) for k in range(2)]
-    return np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
-
-
-def largest_input_in_region(pwa, region, law, points, steps):
-    """``(fraction of points in the region, largest |u| on them and along their runs)``."""
-    inside = [x for x in points if region.contains(x)]
-    largest = 0.0
-    for x in inside:
-        trajectory = simulate_closed_loop(pwa, law, x, steps)
-        largest = max(largest, float(np.max(np.abs(trajectory.inputs))))
-    return len(inside) / len(points), largest
-
-
-def bisect(feasible, low, high, iterations):
-    """The largest ``v`` in ``[low, high]`` with ``feasible(v)`` (assumed monotone), and the
-    result at that ``v``; ``(low, None)`` when none is feasible."""
-    best = None
-    result = feasible(high)
-    if result is not None:
-        return high, result
-    for _ in range(iterations):
-        middle = 0.5 * (low + high)
-        result = feasible(middle)
-        if result is not None:
-            low, best = middle, result
-        else:
-            high = middle
-    return low, best
-
-
-def bemporad_morari_record(quick):
-    pwa = bemporad_morari.make_system()
-    points = box_grid(pwa, 21 if quick else 61)
-    steps = 30 if quick else 60
-    start = time.perf_counter()
-    free = bemporad_morari.synthesize(method="SDP2", input_bounds=None)
-    free_region = certified_region(free, pwa, input_bounds=bemporad_morari.INPUT_BOUNDS)
-    constrained = bemporad_morari.synthesize(method="SDP4", x0=np.array([9.0, 9.0]))
-    record = {"system": "bemporad_morari", "input_limit": bemporad_morari.INPUT_LIMIT}
-    for name, result, region in (("SDP2", free, free_region),
-                                 ("SDP4_constrained", constrained, constrained.region)):
-        fraction, largest = largest_input_in_region(pwa, region, result.law, points, steps)
-        record[name] = {
-            "success": result.success, "gamma": result.gamma, "rho": region.rho,
-            "binding": str(region.binding.row), "binding_mode": region.binding.mode,
-            "u_at_9_9": float(result.law(np.array([9.0, 9.0]))[0]),
-            "contains_9_9": region.contains(np.array([9.0, 9.0])),
-            "largest_input_over_box": float(max(abs(result.law(x)[0]) for x in points)),
-            "fraction_of_box_grid_in_region": fraction,
-            "largest_input_in_region_and_runs": largest,
-            "scaling_along_1_1": region.largest_scaling(np.array([1.0, 1.0]))}
-    record["seconds"] = time.perf_counter() - start
-    return record
-
-
-def wall_record(name, module, quick):
-    pwa = module.make_system()
-    limits = (np.array([-WALL_LIMIT]), np.array([WALL_LIMIT]))
-    rate_limit = pwa.domain.b()[1]
-    start = time.perf_counter()
-    free = synthesize_pl(pwa, module.Q, module.R, method="SDP2*")
-    region = certified_region(free, pwa, input_bounds=limits)
-    record = {"system": name, "input_limit": WALL_LIMIT,
-              "SDP2*": {"success": free.success, "rho": region.rho,
-                        "binding": str(region.binding.row), "binding_mode": region.binding.mode,
-                        "u_at_test_state": float(free.law(WALL_STATES[name])[0]),
-                        "push_towards_wall": region.largest_scaling(np.array([0.0, 1.0])),
-                        "push_away_from_wall": region.largest_scaling(np.array([0.0, -1.0]))}}
-    x0 = WALL_STATES[name]
-    at_state = synthesize_pl(pwa, module.Q, module.R, method="SDP4*", x0=x0, input_bounds=limits)
-    record["SDP4*_constrained_at_test_state"] = {"success": at_state.success,
-                                                 "message": at_state.message}
-
-    def certified_push(sign):
-        def feasible(speed):
-            result = synthesize_pl(pwa, module.Q, module.R, method="SDP4*",
-                                   x0=np.array([0.0, sign * speed]), input_bounds=limits)
-            return result if result.success else None
-        return bisect(feasible, 0.0, rate_limit, 5 if quick else 10)
-
-    for key, sign in (("towards_wall", 1.0), ("away_from_wall", -1.0)):
-        speed, result = certified_push(sign)
-        record[f"SDP4*_constrained_push_{key}"] = {
-            "speed": speed, "rho": None if result is None else result.region.rho,
-            "gamma": None if result is None else result.gamma}
-    record["seconds"] = time.perf_counter() - start
-    return record
-
-
-CARTPOLE_MODELS = {
-    "linear": (cartpole.make_system, cartpole_experiment.synthesize_lqr, "SDP4"),
-    "taylor": (cartpole.make_taylor_system, lambda: cartpole_experiment.synthesize_taylor(), "SDP4*"),
-}
-
-
-def cartpole_record(quick, limit, model):
-    """The cart-pole on its upright linearization or on the multi-mode Taylor PWA."""
-    make, synthesize_free, method = CARTPOLE_MODELS[model]
-    pwa = make()
-    limits = (np.array([-limit]), np.array([limit]))
-    tilt = np.array([0.0, 1.0, 0.0, 0.0])
-    start = time.perf_counter()
-    free = synthesize_free()
-    region = certified_region(free, pwa, input_bounds=limits)
-
-    # A scan, not a bisection: near the edge the solver fails numerically before the
-    # problem becomes infeasible, so feasibility in the angle is not reliably monotone.
-    scan, constrained, attempts = 0.0, None, []
-    for angle in np.round(np.arange(0.1, 1.0001, 0.3 if quick else 0.1), 10):
-        result = synthesize_pl(pwa, cartpole.Q, cartpole.R, method=method, x0=angle * tilt,
-                               input_bounds=limits)
-        attempts.append({"angle": float(angle), "success": result.success,
-                         "status": result.report.status})
-        if not result.success:
-            break
-        scan, constrained = float(angle), result
-    angles = np.round(np.arange(0.0, 1.5001, 0.1 if quick else 0.02), 10)
-    record = {"system": f"cartpole_{model}", "input_limit": limit,
-              "recovery_duration": RECOVERY_DURATION,
-              "free": {"method": free.method, "rho": region.rho,
-                       "binding": str(region.binding.row),
-                       "certified_angle": region.largest_scaling(tilt)},
-              "constrained": {"method": method, "certified_angle": scan, "attempts": attempts,
-                              "gamma": None if constrained is None else constrained.gamma}}
-    for key, result in (("free", free), ("constrained", constrained)):
-        if result is None:
-            continue
-        loop = cartpole.build_nonlinear_closed_loop(result.law, input_limits=limits)
-        recovery = cartpole_experiment.recovery_region(loop, angles, np.zeros(1),
-                                            duration=RECOVERY_DURATION)
-        interval = recovery.interval(0)
-        record[key]["measured_recovery_angle"] = None if interval is None else interval[1]
-    record["seconds"] = time.perf_counter() - start
-    return record
-
-
-def run(quick=False, out=None):
-    """All records as a JSON-ready dict, written to ``out`` (a directory or a file)."""
-    records = [bemporad_morari_record(quick)]
-    records += [wall_record(name, module, quick)
-                for name, module in (("spring_wall", spring_wall),
-                                     ("pendulum_wall", pendulum_wall))]
-    records += [cartpole_record(quick, limit, model)
-                for limit in ((100.0,) if quick else (100.0, 20.0)) for model in CARTPOLE_MODELS]
-    document = {"quick": quick, "records": records}
-    name = "certified_regions_quick.json" if quick else "certified_regions.json"
-    out = Path(out) if out is not None else Path(__file__).parent / "results"
-    path = out / name if out.suffix != ".json" else out
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(document, indent=1, default=float))
-    document["json"] = str(path)
-    return document
-
-
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="coarse grids, short bisections")
-    parser.add_argument("--out", type=Path, default=None)
-    args = parser.parse_args()
-    document = run(args.quick, args.out)
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    document = certified_regions.run(args.out, quick=args.quick)
     for record in document["records"]:
         print(json.dumps(record, default=float))
     print(f"wrote {document['json']}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

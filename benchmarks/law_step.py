@@ -1,20 +1,5 @@
-"""The online step of a PWA control law: find the cell of ``x``, then ``u = K_i x + b_i``.
-
-For the box Valkyrie's PWA model (12 states, 4 modes, ``pwaqr_drake.systems.box_valkyrie``)
-and the 4-cell system, this times on the same seeded states of the domain
-
-* ``law_step``: one call of :class:`~pwaqr_drake.PiecewiseAffineControlLaw` (the cell lookup
-  through :meth:`~pwaqr_drake.PiecewiseAffineSystem.mode_of`, whose cell inequalities are
-  stacked once at construction, plus the gain);
-* ``mode_of``: the lookup alone;
-* ``modes_of_per_state``: the batched lookup of all states at once, per state;
-* ``baseline_mode_of``: the former lookup, which read every cell's ``A()``/``b()`` from its
-  ``HPolyhedron`` on each call (kept here only as the reference of the ratio).
-
-Each time is the best over many short repeats of a loop over the states, per call: on a
-shared machine the best repeat is the one that ran uninterrupted, and the ratio to the
-baseline is measured in the same run. The gains are the LQR gain of mode 0 in every mode
-(the lookup, not the gain, is what is measured).
+"""The online step of a PWA control law: the command line of
+:mod:`pwaqr_drake.experiments.law_step` (its docstring says what is timed and how).
 
 Usage::
 
@@ -25,129 +10,23 @@ Writes ``benchmarks/results/law_step.json`` (``--out`` for another folder) and p
 """
 
 import argparse
-import json
-import platform
-import timeit
-from importlib.metadata import version
 from pathlib import Path
 
-import numpy as np
-
-from pwaqr_drake import PiecewiseAffineControlLaw
-from pwaqr_drake.analysis.evaluation import initial_states_in_domain
-from pwaqr_drake.errors import OutsideDomainError
-from pwaqr_drake.model.control import lqr
-from pwaqr_drake.model.polyhedra import contains
-from pwaqr_drake.systems import box_valkyrie, four_cell
+from pwaqr_drake.experiments import law_step
 
 RESULTS = Path(__file__).resolve().parent / "results"
-#: (states, repeats) of the two modes.
-QUICK = (50, 20)
-FULL = (100, 400)
-#: The target of issue 12 for one law step on the box Valkyrie, in microseconds.
-TARGET_US = 5.0
 
 
-def baseline_mode_of(pwa, x):
-    """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew."""
-    if not contains(pwa.domain.A(), pwa.domain.b(), x):
-        raise OutsideDomainError(f"state {x} lies outside the domain")
-    for i, cell in enumerate(pwa.cells):
-        if contains(cell.A(), cell.b(), x):
-            return i
-    raise OutsideDomainError(f"state {x} lies in no cell")
-
-
-def systems():
-    """``{name: (pwa, law, states_box)}``: the box Valkyrie and the 4-cell system."""
-    valkyrie = box_valkyrie.make_system()
-    Q, R = box_valkyrie.cost_matrices()
-    four = four_cell.make_system()
-    found = {}
-    for name, pwa, Q, R in (("box_valkyrie", valkyrie, Q, R),
-                            ("four_cell", four, four_cell.Q, four_cell.R)):
-        K = lqr(pwa.A[0], pwa.B[0], Q, R).K
-        found[name] = (pwa, PiecewiseAffineControlLaw(pwa, [K] * pwa.num_modes))
-    return found
-
-
-def sample_states(pwa, count, seed=0):
-    """``count`` seeded states inside the domain (the four-cell domain is ``R^2``)."""
-    if pwa.domain.A().shape[0] == 0:
-        return np.random.default_rng(seed).uniform(-5.0, 5.0, size=(count, pwa.num_states))
-    # About a third of the half-size bounding box of the box Valkyrie's domain is inside it.
-    states = initial_states_in_domain(pwa, 0.5, 20 * count, seed)
-    inside = states[pwa.modes_of(states) >= 0][:count]
-    if len(inside) < count:
-        raise RuntimeError(f"only {len(inside)} of {20 * count} samples lie in the domain")
-    return inside
-
-
-def per_call(function, states, repeats):
-    """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us."""
-    def loop():
-        for x in states:
-            function(x)
-    return min(timeit.repeat(loop, number=1, repeat=repeats)) / len(states) * 1e6
-
-
-def measure(name, pwa, law, count, repeats):
-    states = list(sample_states(pwa, count))
-    modes = [pwa.mode_of(x) for x in states]
-    assert modes == [baseline_mode_of(pwa, x) for x in states]
-    assert np.array_equal(pwa.modes_of(np.array(states)), modes)
-    batch = np.array(states)
-    record = {
-        "system": name, "num_states": pwa.num_states, "num_modes": pwa.num_modes,
-        "inequalities": [int(cell.A().shape[0]) for cell in pwa.cells],
-        "states_timed": len(states), "modes_seen": sorted(set(modes)),
-        "law_step_us": per_call(law, states, repeats),
-        "mode_of_us": per_call(pwa.mode_of, states, repeats),
-        "baseline_mode_of_us": per_call(lambda x: baseline_mode_of(pwa, x), states, repeats),
-        "modes_of_per_state_us": min(timeit.repeat(lambda: pwa.modes_of(batch), number=1,
-                                                   repeat=repeats)) / len(states) * 1e6,
-    }
-    record["baseline_over_mode_of"] = record["baseline_mode_of_us"] / record["mode_of_us"]
-    return record
-
-
-def run(quick=False, out=RESULTS):
-    count, repeats = QUICK if quick else FULL
-    records = [measure(name, pwa, law, count, repeats)
-               for name, (pwa, law) in systems().items()]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    document = {
-        "quick": quick, "target_us": TARGET_US,
-        "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                    "drake": version("drake"), "processor": platform.processor()},
-        "records": records,
-    }
-    path = out / "law_step.json"
-    path.write_text(json.dumps(document, indent=2))
-    document["json"] = str(path)
-    return document
-
-
-def summary(document):
-    lines = ["| system | law step (us) | mode_of (us) | baseline mode_of (us) | ratio | "
-             "batched per state (us) |", "|---|---|---|---|---|---|"]
-    for r in document["records"]:
-        lines.append(f"| {r['system']} | {r['law_step_us']:.2f} | {r['mode_of_us']:.2f} | "
-                     f"{r['baseline_mode_of_us']:.2f} | {r['baseline_over_mode_of']:.1f} | "
-                     f"{r['modes_of_per_state_us']:.3f} |")
-    return "\n".join(lines)
-
-
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer states and repeats")
-    parser.add_argument("--out", default=RESULTS, help="output folder")
-    args = parser.parse_args()
-    document = run(quick=args.quick, out=args.out)
-    print(summary(document))
+    parser.add_argument("--out", type=Path, default=RESULTS, help="output folder")
+    args = parser.parse_args(argv)
+    document = law_step.run(args.out, quick=args.quick)
+    print(law_step.summary(document))
     print(f"wrote {document['json']}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

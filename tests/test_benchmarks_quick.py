@@ -69,8 +69,8 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
 
 
 def test_law_step_quick_writes_its_json(tmp_path):
-    document = load("law_step").run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("law_step").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "law_step.json").read_text())
     records = {r["system"]: r for r in saved["records"]}
     assert set(records) == {"box_valkyrie", "four_cell"}
     assert (records["box_valkyrie"]["num_states"], records["box_valkyrie"]["num_modes"]) == (12, 4)
@@ -102,8 +102,8 @@ def test_pwa_vs_pl_quick_writes_its_json(tmp_path):
 
 
 def test_certified_regions_quick_writes_its_json(tmp_path):
-    document = load("certified_regions").run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("certified_regions").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "certified_regions_quick.json").read_text())
     records = {r["system"]: r for r in saved["records"]}
     assert set(records) == {"bemporad_morari", "spring_wall", "pendulum_wall",
                             "cartpole_linear", "cartpole_taylor"}

@@ -1,0 +1,65 @@
+"""The experiments' one home: the table of benchmark systems, run() and rows() per experiment."""
+
+import importlib
+import inspect
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pwaqr_drake.experiments import four_cell
+from pwaqr_drake.experiments.registry import benchmark_systems
+from pwaqr_drake.reproduce import EXPERIMENTS
+from pwaqr_drake.systems import four_cell as four_cell_system
+
+
+def test_every_reproduce_experiment_is_a_module_with_run_and_rows():
+    for name, experiment in EXPERIMENTS.items():
+        module = importlib.import_module(f"pwaqr_drake.experiments.{experiment.module}")
+        assert list(inspect.signature(module.run).parameters)[:2] == ["out_dir", "quick"], name
+        assert list(inspect.signature(module.rows).parameters) in (["result"], ["results"]), name
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_the_benchmark_states_lie_in_each_domain_and_bounds(quick):
+    systems = benchmark_systems(quick)
+    assert [s.name for s in systems] == ["four_cell", "pendulum_wall", "spring_wall"]
+    for system in systems:
+        pwa = system.make()
+        assert system.Q.shape == (pwa.num_states,) * 2 and system.R.shape == (pwa.num_inputs,) * 2
+        for states in (system.states, system.grid_states):
+            if states is None:
+                assert not system.sections
+                continue
+            assert states.shape[1] == pwa.num_states
+            assert len(states) == 2 if quick else len(states) >= 6
+            # Every initial state lies in a cell (an independent membership test per cell).
+            for x in states:
+                assert any(np.all(cell.A() @ x <= cell.b() + 1e-9) for cell in pwa.cells), x
+            if system.state_bounds is not None:
+                lower, upper = map(np.asarray, system.state_bounds)
+                assert np.all((lower <= states) & (states <= upper))
+    four = systems[0]
+    # The comparison takes every other state of the sections' 4 x 4 grid (the full run).
+    if not quick:
+        assert len(four.grid_states) == 16 and np.array_equal(four.states, four.grid_states[::2])
+
+
+def test_benchmark_systems_compare_by_identity_and_print_short():
+    system = benchmark_systems(True)[0]
+    assert system != replace(system) and system == system
+    text = repr(system)
+    assert text.startswith("BenchmarkSystem(") and "-4." not in text and len(text) < 600
+
+
+def test_four_cell_rows_put_the_papers_numbers_beside_ours(tmp_path):
+    runs = (four_cell.MethodRun("SDP1", True, "", 145.4, 151.8, 151.8),
+            four_cell.MethodRun("SDP3", False, "infeasible", None, None, None))
+    rows = four_cell.rows(four_cell.FourCellResult(x0=(-4.0, -5.0), runs=runs,
+                                                   figure=Path(tmp_path / "f.png")))
+    assert [(r.quantity, r.ours, r.paper) for r in rows] == [
+        ("SDP1 cost from [-4, -5]", 145.4, four_cell_system.PAPER_COSTS["SDP1"]),
+        ("SDP1 certified bound from [-4, -5]", 151.8, four_cell_system.PAPER_GAMMA),
+        ("SDP3 cost from [-4, -5]", "FAILED", four_cell_system.PAPER_COSTS["SDP3"])]
+    assert rows[2].note == "infeasible"
