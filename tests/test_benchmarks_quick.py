@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 from pwaqr_drake.experiments import mpc_vs_sdp
 from pwaqr_drake.experiments.registry import benchmark_systems
 
@@ -126,3 +128,32 @@ def test_certify_gains_quick_writes_its_json(tmp_path):
         assert r["certify"]["cpu_seconds"] > 0 and r["sdp2"] is not None
         if r["trace_w_ratio"] is not None:
             assert r["trace_w_ratio"] <= 1 + 1e-8
+
+
+def test_box_valkyrie_sdp_quick_writes_its_json(tmp_path):
+    assert load("box_valkyrie_sdp").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "box_valkyrie_sdp_quick.json").read_text())
+    assert [(c["case"], c["solver"]) for c in saved["cases"]] == [
+        ("decoupled", "clarabel"), ("decoupled, one pass", "clarabel")]
+    assert all(c["success"] and c["total_time"] >= c["solve_time"] > 0 for c in saved["cases"])
+    # The x/z split: the 12 states in two groups of 6.
+    assert sorted(map(len, saved["groups"])) == [6, 6]
+
+
+def test_conjecture1_quick_writes_its_json(tmp_path):
+    out = tmp_path / "conjecture1.json"
+    assert load("conjecture1").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert saved["config"]["quick"] and saved["config"]["finished_n"] == 8
+    assert len(saved["records"]) == 7 * 5 == sum(s["systems"] for s in saved["summary"])
+    assert all(s["certified"] == s["systems"] for s in saved["summary"])
+
+
+@pytest.mark.slow
+def test_cartpole_recovery_quick_writes_its_json(tmp_path):
+    out = tmp_path / "cartpole_recovery.json"
+    assert load("cartpole_recovery").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [r["controller"] for r in saved["records"]] == ["lqr", "lqr_saturated_100",
+                                                           "multimode_SDP2*"]
+    assert all(0 < r["fraction_recovered"] <= 1 for r in saved["records"])

@@ -36,7 +36,8 @@ def test_results_are_frozen_and_their_arrays_stay_out_of_repr(four_cell_result):
         run.cost = 0.0
     assert run.states.shape == (four_cell.STEPS + 1, 2)
     assert "states" not in repr(run)
-    assert run == dataclasses.replace(run, states=None)   # arrays are not compared
+    # Results compare by identity (eq=False): no array is ever compared.
+    assert run == run and run != dataclasses.replace(run, states=None)
 
 
 def test_to_json_drops_logs_and_non_finite_numbers(tmp_path):

@@ -7,7 +7,7 @@ BoxValkyriePlant`) against the no-contact LQR, and a run is recorded on Meshcat 
 fig. 6-like stills.
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
@@ -28,8 +28,8 @@ from ..systems.box_valkyrie.meshcat import save_pose_sequence
 from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from .baselines import free_mode_lqr
-from .serialize import write_json
 from .report import Row
+from .serialize import write_json
 
 #: A push is recovered when, within this many steps, the CoM is back within
 #: SETTLE_POSITION of the origin with speed below SETTLE_SPEED and stays there, and no
@@ -117,14 +117,16 @@ def _initial_state(params, push, vertical=0.0):
 
 def simulate_push(law: PiecewiseAffineControlLaw, push: float,
                   params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                  steps: int = RECOVERY_STEPS, meshcat=None, vertical: float = 0.0) -> PushRun:
+                  steps: int = RECOVERY_STEPS, meshcat: Meshcat | None = None,
+                  vertical: float = 0.0) -> PushRun:
     """Push the body (initial CoM velocity ``(push, vertical)``, to the right for
     ``push > 0``) and simulate ``law`` on the contact plant for ``steps`` steps; a run that
     leaves the PWA domain stops there."""
     loop, plant, plant_logger, _ = build_push_recovery(law, params, meshcat)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    plant.SetState(plant.GetMyMutableContextFromRoot(context), _initial_state(params, push, vertical))
+    plant.SetState(plant.GetMyMutableContextFromRoot(context),
+                   _initial_state(params, push, vertical))
     left_domain = None
     try:
         simulator.AdvanceTo(steps * params.time_step)
@@ -178,7 +180,7 @@ def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np
         vertical_push=float(vertical))
 
 
-def push_sweep(law: PiecewiseAffineControlLaw, pushes,
+def push_sweep(law: PiecewiseAffineControlLaw, pushes: Sequence[float],
                params: BoxValkyrieParameters = BoxValkyrieParameters(),
                steps: int = RECOVERY_STEPS) -> tuple[PushRun, ...]:
     """:func:`simulate_push` for every push, without the state logs."""
@@ -186,7 +188,7 @@ def push_sweep(law: PiecewiseAffineControlLaw, pushes,
                  for push in pushes)
 
 
-def largest_recovered(runs) -> float:
+def largest_recovered(runs: Sequence[PushRun]) -> float:
     """The largest push of a sweep below which every push was recovered (0 if none)."""
     best = 0.0
     for run in sorted(runs, key=lambda r: r.push):
@@ -196,7 +198,7 @@ def largest_recovered(runs) -> float:
     return best
 
 
-def shown_push(ours, baseline) -> float:
+def shown_push(ours: Sequence[PushRun], baseline: Sequence[PushRun]) -> float:
     """The push of fig. 6: the smallest one of the sweep that ``ours`` recovers and the
     ``baseline`` does not (the largest recovered by ``ours`` if there is none; 0 if none)."""
     for a, b in sorted(zip(ours, baseline), key=lambda pair: pair[0].push):
@@ -205,9 +207,9 @@ def shown_push(ours, baseline) -> float:
     return largest_recovered(ours)
 
 
-def record_push(law: PiecewiseAffineControlLaw, push: float, path,
+def record_push(law: PiecewiseAffineControlLaw, push: float, path: Path | str,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
-                meshcat=None) -> Path:
+                meshcat: Meshcat | None = None) -> Path:
     """Record a push-recovery run of ``law`` on Meshcat and write it as standalone HTML (the
     visualizer frames the camera on the walls)."""
     meshcat = Meshcat() if meshcat is None else meshcat
@@ -274,7 +276,7 @@ class BoxValkyrieResult(CompactRepr):
         return max(run.right_hand_contact_steps for run in self.sdp2_star_runs)
 
 
-def run(out_dir, quick: bool = True,
+def run(out_dir: Path | str, quick: bool = True,
         params: BoxValkyrieParameters = BoxValkyrieParameters()) -> BoxValkyrieResult:
     """Section V-C: SDP2*, push recovery of SDP2* vs. the no-contact LQR, the Meshcat
     recording and the fig. 6-like stills.

@@ -39,7 +39,8 @@ def case(label: str, problem: tuple, solver: str, refine: bool = True, decouple:
             "message": result.message}
 
 
-def run(out_dir, quick: bool = False, full: bool = False, progress: bool = True) -> dict:
+def run(out_dir: Path | str, quick: bool = False, full: bool = False, progress: bool = True
+        ) -> dict:
     """Every case per solver; writes ``out_dir/box_valkyrie_sdp[_quick].json`` (or the file
     ``out_dir`` if it ends in ``.json``) and returns the document with ``"json"``."""
     params = bv.BoxValkyrieParameters()

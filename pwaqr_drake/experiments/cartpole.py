@@ -10,19 +10,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.systems.analysis import Simulator
 
 from ..drake.systems import ClosedLoop
 from ..errors import MethodError, OutsideDomainError
 from ..model import control
+from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 from ..synthesis.pl import PLSynthesisResult, synthesize_pl
 from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,
                                 record_meshcat_html)
-from .serialize import write_json
 from .report import Row
+from .serialize import write_json
 
 #: Recovery test (:func:`recovery_region`): simulate this long (s) from rest ...
 RECOVERY_DURATION = 30.0
@@ -52,7 +54,8 @@ def synthesize_lqr(time_step: float = TIME_STEP) -> PLSynthesisResult:
     return result
 
 
-def synthesize_taylor(pwa=None, method: str = "SDP2*") -> PLSynthesisResult:
+def synthesize_taylor(pwa: PiecewiseAffineSystem | None = None, method: str = "SDP2*"
+                      ) -> PLSynthesisResult:
     """A cell-bounded PL controller (e.g. SDP2*, eqs. (19)/(20)) for the multi-mode Taylor
     PWA (:func:`~pwaqr_drake.systems.cartpole.make_taylor_system`); check its ``success``."""
     return synthesize_pl(make_taylor_system() if pwa is None else pwa, Q, R, method=method)
@@ -107,7 +110,7 @@ class RecoveryRegion(CompactRepr):
         return {"intervals": rows, "fraction_recovered": self.fraction_recovered}
 
 
-def recovery_region(closed_loop: ClosedLoop, angles, offsets,
+def recovery_region(closed_loop: ClosedLoop, angles: ArrayLike, offsets: ArrayLike,
                     duration: float = RECOVERY_DURATION) -> RecoveryRegion:
     """Simulate ``closed_loop`` from rest at every ``(offset, angle)`` and tell which recover.
 
@@ -190,7 +193,7 @@ class CartpoleResult(CompactRepr):
     json: Path
 
 
-def run(out_dir, quick: bool = True) -> CartpoleResult:
+def run(out_dir: Path | str, quick: bool = True) -> CartpoleResult:
     """The cart-pole numbers of Section V-A and of the nonlinear-plant study, and the Meshcat
     recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``."""
     out_dir = Path(out_dir)

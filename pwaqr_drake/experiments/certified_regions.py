@@ -27,10 +27,12 @@ import json
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-from ..analysis.region import certified_region
+from ..analysis.region import CertifiedRegion, certified_region
+from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.simulation import simulate_closed_loop
 from ..synthesis.pl import synthesize_pl
@@ -52,7 +54,8 @@ def box_grid(pwa: PiecewiseAffineSystem, count: int) -> np.ndarray:
     return np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
 
 
-def largest_input_in_region(pwa: PiecewiseAffineSystem, region, law, points, steps: int
+def largest_input_in_region(pwa: PiecewiseAffineSystem, region: CertifiedRegion,
+                            law: PiecewiseAffineControlLaw, points: np.ndarray, steps: int
                             ) -> float:
     """``(fraction of points in the region, largest |u| on them and along their runs)``."""
     inside = [x for x in points if region.contains(x)]
@@ -106,7 +109,7 @@ def bemporad_morari_record(quick: bool) -> dict:
     return record
 
 
-def wall_record(name: str, module, quick: bool) -> dict:
+def wall_record(name: str, module: ModuleType, quick: bool) -> dict:
     pwa = module.make_system()
     limits = (np.array([-WALL_LIMIT]), np.array([WALL_LIMIT]))
     rate_limit = pwa.domain.b()[1]
@@ -142,7 +145,8 @@ def wall_record(name: str, module, quick: bool) -> dict:
 
 CARTPOLE_MODELS = {
     "linear": (cartpole.make_system, cartpole_experiment.synthesize_lqr, "SDP4"),
-    "taylor": (cartpole.make_taylor_system, lambda: cartpole_experiment.synthesize_taylor(), "SDP4*"),
+    "taylor": (cartpole.make_taylor_system, lambda: cartpole_experiment.synthesize_taylor(),
+               "SDP4*"),
 }
 
 
@@ -187,7 +191,7 @@ def cartpole_record(quick: bool, limit: float, model: str) -> dict:
     return record
 
 
-def run(out_dir, quick: bool = False) -> dict:
+def run(out_dir: Path | str, quick: bool = False) -> dict:
     """All records as a JSON-ready dict, written to ``out_dir`` (a directory or a file);
     with ``"json"``, the path written."""
     records = [bemporad_morari_record(quick)]

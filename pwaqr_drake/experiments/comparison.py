@@ -22,14 +22,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.pwa import PiecewiseAffineSystem
 from ..mpc.certified import CertifiedMPC, check_decrease, lqr_terminal
 from ..mpc.hybrid import HybridMPC, MPCSolveError
-from ..synthesis.pl import synthesize_pl
 from ..records import CompactRepr
+from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import synthesize_pwa
 from .registry import BenchmarkSystem
 
@@ -101,8 +102,9 @@ def best_solver(system: BenchmarkSystem, horizon: int) -> str:
     return "scip" if importlib.util.find_spec("pyscipopt") else "bnb"
 
 
-def timed_closed_loop(pwa: PiecewiseAffineSystem, control: Callable, x0, Q, R, max_steps: int,
-                      tol: float) -> tuple[float, list[float], list[bool]]:
+def timed_closed_loop(pwa: PiecewiseAffineSystem, control: Callable, x0: ArrayLike, Q: ArrayLike,
+                      R: ArrayLike, max_steps: int, tol: float
+                      ) -> tuple[float, list[float], list[bool]]:
     """Run ``u = control(x)`` from ``x0``; return ``(cost or NaN, step seconds, proven)``.
 
     ``control`` returns ``(u, proven)``. The run fails (NaN) when the controller raises
@@ -257,7 +259,7 @@ class BackendRecord(CompactRepr):
     error: str
 
 
-def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states
+def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states: ArrayLike
                   ) -> tuple[BackendRecord, ...]:
     """Time to proven optimality of every installed back end on the MIQP of ``system``
     (:func:`miqp`: on the wall systems the DARE terminal cost and the LQR-invariant terminal

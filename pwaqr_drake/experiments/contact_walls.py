@@ -12,6 +12,7 @@ For the spring wall and the pendulum and wall (:mod:`pwaqr_drake.systems`):
 """
 
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -181,7 +182,7 @@ def sample_record(pwa: PiecewiseAffineSystem, module: ModuleType, result: PLSynt
                         cost_over_bound=Spread.of(costs_with_failures(runs) / bounds))
 
 
-def lqr_comparison(pwa: PiecewiseAffineSystem, module: ModuleType, label: str, Q,
+def lqr_comparison(pwa: PiecewiseAffineSystem, module: ModuleType, label: str, Q: np.ndarray,
                    states: np.ndarray) -> LqrComparison:
     """SDP2* for the (per-mode) cost ``Q`` against the mode-0 LQR from every state."""
     Q = pwa.per_mode_costs(Q, module.R)[0]
@@ -231,7 +232,7 @@ def run_system(name: str, quick: bool = True) -> ContactWallResult:
              lqr_comparison(pwa, module, f"Q_wall = {CONTACT_WEIGHT:g} Q", wall_cost, states)))
 
 
-def run(out_dir=None, quick: bool = True) -> tuple[ContactWallResult, ...]:
+def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[ContactWallResult, ...]:
     """:func:`run_system` on every system of :data:`SYSTEMS` (``out_dir`` is unused: this
     experiment writes no files)."""
     return tuple(run_system(name, quick) for name in SYSTEMS)

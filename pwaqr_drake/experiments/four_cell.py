@@ -68,7 +68,7 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
                      float(result.cost_bound(x0)), result.gamma, trajectory.states)
 
 
-def run(out_dir, quick: bool = True) -> FourCellResult:
+def run(out_dir: Path | str, quick: bool = True) -> FourCellResult:
     """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5 written to
     ``out_dir/four_cell_trajectories.png`` (``quick`` changes nothing here)."""
     runs = tuple(run_method(method) for method in METHODS)

@@ -23,8 +23,8 @@ command line (``--quick``: fewer repeats).
 import json
 import platform
 import timeit
+from collections.abc import Callable, Sequence
 from importlib.metadata import version
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +43,7 @@ FULL = (100, 400)
 TARGET_US = 5.0
 
 
-def baseline_mode_of(pwa: PiecewiseAffineSystem, x) -> int:
+def baseline_mode_of(pwa: PiecewiseAffineSystem, x: np.ndarray) -> int:
     """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew."""
     if not contains(pwa.domain.A(), pwa.domain.b(), x):
         raise OutsideDomainError(f"state {x} lies outside the domain")
@@ -78,7 +78,7 @@ def sample_states(pwa: PiecewiseAffineSystem, count: int, seed: int = 0) -> np.n
     return inside
 
 
-def per_call(function: Callable, states, repeats: int) -> float:
+def per_call(function: Callable, states: Sequence[np.ndarray], repeats: int) -> float:
     """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us."""
     def loop():
         for x in states:
@@ -110,7 +110,7 @@ def measure(name: str, pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLa
     return record
 
 
-def run(out_dir, quick: bool = False) -> dict:
+def run(out_dir: Path | str, quick: bool = False) -> dict:
     """Time every system's law step; write ``out_dir/law_step.json`` and return it as a
     dict (with ``"json"``, its path)."""
     count, repeats = QUICK if quick else FULL

@@ -8,6 +8,7 @@ the pendulum-and-wall problem, and the box Valkyrie's push recovery: a short for
 
 from dataclasses import dataclass
 
+from pathlib import Path
 import numpy as np
 
 from ..records import CompactRepr
@@ -35,7 +36,7 @@ class MPCBaselineResult(CompactRepr):
     pushes: tuple[PushRecord, ...]
 
 
-def run(out_dir=None, quick: bool = True) -> MPCBaselineResult:
+def run(out_dir: Path | str | None = None, quick: bool = True) -> MPCBaselineResult:
     """The side-by-side comparison (quick: the 4-cell system and the pendulum), the back-end
     times on the pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir``
     is unused: the experiment writes no file)."""

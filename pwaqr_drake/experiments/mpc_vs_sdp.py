@@ -30,14 +30,15 @@ import importlib.util
 import json
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 from ..errors import OptionError
 from ..model.control import lqr
@@ -45,8 +46,8 @@ from ..mpc.hybrid import HybridMPC, MPCSolveError
 from ..synthesis.pl import synthesize_pl
 from .comparison import MethodRecord, backend_times, box_valkyrie_push_recovery, compare
 from .registry import BenchmarkSystem, benchmark_systems, grid
-from .sweep import FIG4_METHODS, ClosedLoopCost, closed_loop_cost, plot_best, run_tasks
-from .sweep import sweep as sdp_sweep
+from .sweep import (FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, plot_best,
+                    run_tasks, sweep as sdp_sweep)
 
 #: The sections of :func:`run`, in order.
 SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
@@ -125,7 +126,7 @@ def default_solver(quick: bool) -> str:
     return "scip" if not quick and importlib.util.find_spec("pyscipopt") else "bnb"
 
 
-def time_law(law: Callable, states, repeats: int) -> tuple[float, float]:
+def time_law(law: Callable, states: ArrayLike, repeats: int) -> tuple[float, float]:
     """Median and max over states of the mean seconds of one ``law(x)`` call."""
     times = []
     for x in states:
@@ -159,7 +160,7 @@ def online_section(system: BenchmarkSystem, horizons: Sequence[int],
 
 
 def mpc_closed_loop(system: BenchmarkSystem, horizon: int, formulation: str, solver: str,
-                    x0) -> ClosedLoopCost:
+                    x0: ArrayLike) -> ClosedLoopCost:
     """Closed-loop cost of receding-horizon MPC from ``x0`` (a picklable task)."""
     mpc = hybrid_mpc(system, horizon, formulation, solver)
     try:
@@ -170,7 +171,7 @@ def mpc_closed_loop(system: BenchmarkSystem, horizon: int, formulation: str, sol
 
 
 def cost_section(system: BenchmarkSystem, horizon: int, solver: str, quick: bool,
-                 executor) -> CostRecord:
+                 executor: Executor | None) -> CostRecord:
     """Closed-loop costs of the SDP controllers and of receding-horizon MPC per state."""
     states = system.grid_states
     pwa = system.make()
@@ -195,8 +196,8 @@ def cost_section(system: BenchmarkSystem, horizon: int, solver: str, quick: bool
                       mpc_horizon=horizon, mpc_terminal=system.terminal, mpc_over_sdp=ratios)
 
 
-def fig4_section(system: BenchmarkSystem, points: int, executor, executor_name: str
-                 ) -> tuple[Fig4Record, object]:
+def fig4_section(system: BenchmarkSystem, points: int, executor: Executor | None,
+                 executor_name: str) -> tuple[Fig4Record, SweepResult]:
     """The Fig. 4 sweep on a ``points x points`` grid: its record and the sweep result."""
     pwa = system.make()
     states = grid([-5, -5], [5, 5], points)
@@ -307,8 +308,8 @@ def plot_side_by_side(records: Sequence[MethodRecord], out: Path, suffix: str) -
     return path
 
 
-def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord], fig4_result, out: Path,
-         suffix: str) -> list[Path]:
+def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
+         fig4_result: SweepResult | None, out: Path, suffix: str) -> list[Path]:
     """Write the online-time, cost-ratio and Fig. 4 plots; return their paths."""
     paths = []
     figure = Figure(figsize=(6.5, 4))
@@ -355,8 +356,9 @@ def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord], fig4_resul
     return paths
 
 
-def run(out_dir, quick: bool = False, solver: str | None = None, executor_name: str = "serial",
-        workers: int = 2, systems: Sequence[BenchmarkSystem] | None = None,
+def run(out_dir: Path | str, quick: bool = False, solver: str | None = None,
+        executor_name: str = "serial", workers: int = 2,
+        systems: Sequence[BenchmarkSystem] | None = None,
         sections: Sequence[str] = SECTIONS) -> dict:
     """Run the sections and write the JSON and plots into ``out_dir``; return the JSON
     document as a dict (with ``"json"``, its path, and ``"plots"``).

@@ -19,9 +19,9 @@ from ..records import CompactRepr
 from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ..systems.box_valkyrie.model import make_system
 from .box_valkyrie import PushRun, largest_recovered, simulate_push
-from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
-                          CertifiedEnvelope, certified_envelope, costs, feet_only_bound,
-                          push_direction, sdp2_star_envelope)
+from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES, CertifiedEnvelope,
+                          certified_envelope, costs, feet_only_bound, push_direction,
+                          sdp2_star_envelope)
 from .report import Row
 from .serialize import write_json
 
@@ -39,7 +39,8 @@ def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
     return PiecewiseAffineControlLaw(pwa, [envelope.law.K[0]] * pwa.num_modes)
 
 
-def run_push(law, params: BoxValkyrieParameters, angle: float, speed: float) -> PushRun:
+def run_push(law: PiecewiseAffineControlLaw, params: BoxValkyrieParameters, angle: float,
+             speed: float) -> PushRun:
     """:func:`simulate_push` of a push along ``angle`` at ``speed``, without the state log."""
     vx, vz = speed * push_direction(angle)
     return replace(simulate_push(law, float(vx), params, vertical=float(vz)),
@@ -76,7 +77,7 @@ class DirectionRuns(CompactRepr):
     measured: float
 
 
-def measure(params: BoxValkyrieParameters, envelope: CertifiedEnvelope, grid
+def measure(params: BoxValkyrieParameters, envelope: CertifiedEnvelope, grid: Sequence[float]
             ) -> tuple[DirectionRuns, ...]:
     """Simulate the controller of ``envelope`` on the contact plant: every certified push
     (:data:`CERTIFIED_FRACTIONS` of its envelope) and the pushes of ``grid`` per angle."""
@@ -201,7 +202,7 @@ def layout_envelopes(layout: str, quick: bool = True) -> LayoutEnvelopes:
                            contact=measured["contact"], sdp2_star=measured["SDP2*"])
 
 
-def plot(layouts, path) -> Path:
+def plot(layouts: Sequence[LayoutEnvelopes], path: Path | str) -> Path:
     """Certified (bars) and measured (black markers) envelopes per controller, direction
     and layout, with the feet-only bound (red)."""
     figure = Figure(figsize=(5.5 * len(layouts), 3.8), layout="constrained")
@@ -238,7 +239,7 @@ class PushEnvelopeResult(CompactRepr):
     json: Path
 
 
-def run(out_dir, quick: bool = True, layouts: Sequence[str] | None = None
+def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None = None
         ) -> PushEnvelopeResult:
     """The envelopes of every layout (default: ``"slippery"``, and ``"braced"`` unless
     ``quick``); writes ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""

@@ -24,11 +24,12 @@ certified region (:meth:`~pwaqr_drake.analysis.region.CertifiedRegion.largest_sc
 :mod:`.push_envelope` measures the controllers found here on the contact plant.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.region import certified_region
+from ..analysis.region import CertifiedRegion, certified_region
 from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
@@ -174,7 +175,7 @@ def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed):
 
 
 def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
-                       angles=PUSH_ANGLES, steps: int = BISECTION_STEPS,
+                       angles: Sequence[float] = PUSH_ANGLES, steps: int = BISECTION_STEPS,
                        rung: float = LADDER_STEP) -> CertifiedEnvelope:
     """The largest push speed for which the constrained synthesis is certified, by
     continuation.
@@ -246,7 +247,8 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
                              result.message, result)
 
 
-def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> CertifiedEnvelope:
+def sdp2_star_envelope(params: BoxValkyrieParameters, angles: Sequence[float] = PUSH_ANGLES
+                       ) -> CertifiedEnvelope:
     """Today's SDP2* (no constraints in its synthesis) and its certified envelope: the
     region of :func:`~pwaqr_drake.analysis.region.certified_region` under the domain's rows."""
     result = synthesize(params)
@@ -260,7 +262,8 @@ def sdp2_star_envelope(params: BoxValkyrieParameters, angles=PUSH_ANGLES) -> Cer
                              result.message, result)
 
 
-def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem, result):
+def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem,
+                       result: PLSynthesisResult) -> CertifiedRegion:
     """The certified region of ``result`` with the hands' cone gaps
     (:func:`~pwaqr_drake.systems.box_valkyrie.model.cone_gaps`): the 4-mode cells do not
     cover the domain, and a successor in a gap slides on the plant. For a result synthesized
@@ -270,7 +273,7 @@ def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem
     return certified_region(result, pwa, gaps=gaps)
 
 
-def describe_binding(region) -> str:
+def describe_binding(region: CertifiedRegion) -> str:
     """The binding row of a certified region in state names, e.g. ``"successor in cell 0:
     -1 rfoot_dx + 0.2 rfoot_dz <= 0.00638"`` (a state or successor row ``a'x <= b``)."""
     binding = region.binding

@@ -16,6 +16,7 @@ wall (visit mode 1), whether every run converged and stayed within its bound. Th
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -138,7 +139,7 @@ def run_system(name: str, quick: bool = True) -> PwaControllerResult:
         pwa_result=full)
 
 
-def run(out_dir=None, quick: bool = True) -> tuple[PwaControllerResult, ...]:
+def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[PwaControllerResult, ...]:
     """:func:`run_system` on both wall systems (``out_dir`` is unused: no files)."""
     return tuple(run_system(name, quick) for name in SYSTEMS)
 

@@ -9,12 +9,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 
 
-def grid(lower, upper, points: int, skip_origin: bool = True) -> np.ndarray:
+def grid(lower: ArrayLike, upper: ArrayLike, points: int, skip_origin: bool = True) -> np.ndarray:
     """A ``points x points`` grid of 2-D initial states on the box ``[lower, upper]``."""
     axes = [np.linspace(lo, hi, points) for lo, hi in zip(lower, upper)]
     states = np.array([[a, b] for a in axes[0] for b in axes[1]])
