@@ -1,12 +1,12 @@
 """Hybrid MPC (MIQP) against the offline SDP controllers: online time and closed-loop cost.
 
 The paper claims that MIQP hybrid MPC "scales badly with the number of time steps and is too
-slow for online computation" while the SDP controllers are computed offline. This script
+slow for online computation" while the SDP controllers are computed offline. This module
 measures, for every system of :func:`~.registry.benchmark_systems` that takes part in a section:
 
 * ``online``: seconds per control step of the PL controller (mode lookup + gain, the SDP2 or
-  SDP2* law) and of one MIQP solve of :class:`pwaqr_drake.mpc.hybrid.HybridMPC` at each horizon, in
-  both formulations, from each initial state; the ratio of the medians;
+  SDP2* law) and of one MIQP solve of :class:`pwaqr_drake.mpc.hybrid.HybridMPC` at each
+  horizon, in both formulations, from each initial state; the ratio of the medians;
 * ``cost``: closed-loop cost (12), summed until convergence, of SDP1/2/4 (or the starred
   methods) and of receding-horizon MPC from each initial state; the ratio MPC / SDP;
 * ``fig4``: the Fig. 4 sweep (least-cost method of SDP1-SDP4 per initial state) of the 4-cell
