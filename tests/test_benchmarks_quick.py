@@ -157,3 +157,13 @@ def test_cartpole_recovery_quick_writes_its_json(tmp_path):
     assert [r["controller"] for r in saved["records"]] == ["lqr", "lqr_saturated_100",
                                                            "multimode_SDP2*"]
     assert all(0 < r["fraction_recovered"] <= 1 for r in saved["records"])
+
+
+@pytest.mark.slow
+def test_push_envelope_quick_writes_its_json(tmp_path):
+    # Minutes even in quick form (the contact SDP4* solves): one layout.
+    assert load("push_envelope").main(["--quick", "--layouts", "slippery",
+                                       "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "push_envelope.json").read_text())
+    assert saved["quick"] and [layout["layout"] for layout in saved["layouts"]] == ["slippery"]
+    assert (tmp_path / "push_envelope.png").stat().st_size > 0
