@@ -63,3 +63,30 @@ def test_four_cell_rows_put_the_papers_numbers_beside_ours(tmp_path):
         ("SDP1 certified bound from [-4, -5]", 151.8, four_cell_system.PAPER_GAMMA),
         ("SDP3 cost from [-4, -5]", "FAILED", four_cell_system.PAPER_COSTS["SDP3"])]
     assert rows[2].note == "infeasible"
+
+
+def test_mpc_baseline_rows_name_each_system_and_controller():
+    from types import SimpleNamespace
+
+    from pwaqr_drake.experiments import mpc_baseline
+    from pwaqr_drake.experiments.comparison import BackendRecord, MethodRecord, PushRecord
+
+    four = benchmark_systems(True)[0]
+    record = MethodRecord("four_cell", "MIQP MPC", 10, (1.0, 2.0), 0.01, 0.02, 1.0, 0, 1.0,
+                          "bnb")
+    check = SimpleNamespace(passed=True, worst=-1e-3, worst_bound_ratio=0.5)
+    backend = BackendRecord("pendulum_wall", 10, "bnb", (0.5, 1.5), (True, False),
+                            (True, True), ("optimal", "limit"), (1.0, 2.0), "")
+    push = PushRecord("SDP2* law", None, (1.0,), (True,), (3.0,), 1.0, 1e-5, 2e-5, None, None,
+                      None)
+    result = mpc_baseline.MPCBaselineResult(
+        (mpc_baseline.SystemComparison(four, (record,), {1: check}),), (backend,), (push,))
+    rows = mpc_baseline.rows(result)
+    assert {r.experiment for r in rows} == {"mpc"}
+    assert [(r.quantity, r.ours) for r in rows] == [
+        ("four_cell: MIQP MPC N=10: closed-loop cost / MIQP MPC(N=10), median over 2 states",
+         1.0),
+        ("four_cell: certified MPC N=1: sampled J_N decrease", "passed"),
+        ("pendulum_wall: MIQP N=10 (DARE + terminal set), bnb: max seconds", 1.5),
+        ("box_valkyrie: SDP2* law: pushes recovered (largest m/s), cost sum", "1/1 (1), 3")]
+    assert rows[2].note == "proven optimal 1/2, feasible 2"
