@@ -18,7 +18,8 @@ is the command line.
 import time
 from pathlib import Path
 
-from ..synthesis.pl import decoupled_groups, synthesize_pl
+from ..synthesis.coordinates import decoupled_groups
+from ..synthesis.pl import synthesize_pl
 from ..systems import box_valkyrie as bv
 from ..testing import change_coordinates, hiding_transform
 from .serialize import write_json

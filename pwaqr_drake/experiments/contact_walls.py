@@ -23,7 +23,8 @@ from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 from ..synthesis.methods import get_method
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
 from .report import Row

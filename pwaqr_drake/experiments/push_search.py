@@ -29,12 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..analysis.constraints import RowKind
 from ..analysis.region import CertifiedRegion, certified_region
 from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
-from ..synthesis.pl import PLSynthesisResult, synthesize_pl
+from ..synthesis.pl import synthesize_pl
+from ..synthesis.results import PLSynthesisResult
 from ..systems.box_valkyrie.layout import (FEET, FOOT, NUM_STATES, VEL, BoxValkyrieParameters,
                                            state_names)
 from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices, make_system,
@@ -280,9 +282,9 @@ def describe_binding(region: CertifiedRegion) -> str:
     if binding is None:
         return "none"
     head = f"{binding.row} in cell {binding.mode}"
-    if binding.row.kind == "successor":
+    if binding.row.kind is RowKind.SUCCESSOR:
         a, b = region.pwa.domain.A()[binding.row.index], region.pwa.domain.b()[binding.row.index]
-    elif binding.row.kind == "state":
+    elif binding.row.kind is RowKind.STATE:
         a, b = region.constraints.G[binding.row.index], region.constraints.g[binding.row.index]
     else:
         return head
