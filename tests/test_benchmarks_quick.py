@@ -149,7 +149,6 @@ def test_conjecture1_quick_writes_its_json(tmp_path):
     assert all(s["certified"] == s["systems"] for s in saved["summary"])
 
 
-@pytest.mark.slow
 def test_cartpole_recovery_quick_writes_its_json(tmp_path):
     out = tmp_path / "cartpole_recovery.json"
     assert load("cartpole_recovery").main(["--quick", "--out", str(out)]) == 0
