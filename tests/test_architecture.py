@@ -19,8 +19,6 @@ import time or not depending on which module is imported first.
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 MAX_LINES = 500
 
@@ -186,8 +184,5 @@ def test_no_import_cycle():
     assert _cycles() == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "phase B of issue 19 splits these modules: experiments.comparison, "
-    "experiments.push_envelope"))
 def test_no_module_is_over_500_lines():
     assert _long_modules() == []

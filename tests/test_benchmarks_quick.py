@@ -4,6 +4,11 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
+from pwaqr_drake.experiments import mpc_vs_sdp
+from pwaqr_drake.experiments.registry import benchmark_systems
+
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
@@ -16,13 +21,13 @@ def load(name):
 
 
 def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
-    benchmark = load("mpc_vs_sdp")
-    document = benchmark.run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("mpc_vs_sdp").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "mpc_vs_sdp_quick.json").read_text())
     assert saved["quick"] and saved["mpc_solver"] == "bnb"
-    names = [s.name for s in benchmark.SYSTEMS]
+    systems = benchmark_systems(quick=True)
+    names = [s.name for s in systems]
     online = saved["online"]
-    for name in (s.name for s in benchmark.SYSTEMS if "online" in s.sections):
+    for name in (s.name for s in systems if "online" in s.sections):
         rows = [r for r in online if r["system"] == name]
         assert [r["horizon"] for r in rows] == [None, 5]
         assert all(r["median_time"] > 0 for r in rows)
@@ -40,14 +45,15 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
     for name in ("four_cell", "pendulum_wall", "spring_wall"):
         rows = {(r["method"], r["horizon"]): r for r in side if r["system"] == name}
         assert rows[("MIQP MPC", 10)]["cost_ratio"] == 1.0
-        assert {("certified MPC", h) for h in benchmark.QUICK_CERTIFIED_HORIZONS} <= set(rows)
+        assert {("certified MPC", h) for h in mpc_vs_sdp.QUICK_CERTIFIED_HORIZONS} <= set(rows)
         assert all(r["median_step_time"] > 0 for r in rows.values())
     assert all(check["passed"] for check in saved["certificate_checks"])
     assert {r["solver"] for r in saved["backends"]} >= {"bnb"}
     assert [r["controller"] for r in saved["box_valkyrie"]] == [
         "SDP2* law", "certified MPC", "MIQP MPC"]
-    assert all(Path(p).stat().st_size > 0 for p in document["plots"])
-    assert benchmark.summary(saved)
+    plots = sorted(tmp_path.glob("mpc_*_quick.png"))
+    assert len(plots) == 3 and all(p.stat().st_size > 0 for p in plots)
+    assert mpc_vs_sdp.summary(saved)
 
 
 def test_synthesis_scaling_quick_writes_its_json(tmp_path):
@@ -65,8 +71,8 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
 
 
 def test_law_step_quick_writes_its_json(tmp_path):
-    document = load("law_step").run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("law_step").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "law_step.json").read_text())
     records = {r["system"]: r for r in saved["records"]}
     assert set(records) == {"box_valkyrie", "four_cell"}
     assert (records["box_valkyrie"]["num_states"], records["box_valkyrie"]["num_modes"]) == (12, 4)
@@ -98,8 +104,8 @@ def test_pwa_vs_pl_quick_writes_its_json(tmp_path):
 
 
 def test_certified_regions_quick_writes_its_json(tmp_path):
-    document = load("certified_regions").run(quick=True, out=tmp_path)
-    saved = json.loads(Path(document["json"]).read_text())
+    assert load("certified_regions").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "certified_regions_quick.json").read_text())
     records = {r["system"]: r for r in saved["records"]}
     assert set(records) == {"bemporad_morari", "spring_wall", "pendulum_wall",
                             "cartpole_linear", "cartpole_taylor"}
@@ -122,3 +128,41 @@ def test_certify_gains_quick_writes_its_json(tmp_path):
         assert r["certify"]["cpu_seconds"] > 0 and r["sdp2"] is not None
         if r["trace_w_ratio"] is not None:
             assert r["trace_w_ratio"] <= 1 + 1e-8
+
+
+def test_box_valkyrie_sdp_quick_writes_its_json(tmp_path):
+    assert load("box_valkyrie_sdp").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "box_valkyrie_sdp_quick.json").read_text())
+    assert [(c["case"], c["solver"]) for c in saved["cases"]] == [
+        ("decoupled", "clarabel"), ("decoupled, one pass", "clarabel")]
+    assert all(c["success"] and c["total_time"] >= c["solve_time"] > 0 for c in saved["cases"])
+    # The x/z split: the 12 states in two groups of 6.
+    assert sorted(map(len, saved["groups"])) == [6, 6]
+
+
+def test_conjecture1_quick_writes_its_json(tmp_path):
+    out = tmp_path / "conjecture1.json"
+    assert load("conjecture1").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert saved["config"]["quick"] and saved["config"]["finished_n"] == 8
+    assert len(saved["records"]) == 7 * 5 == sum(s["systems"] for s in saved["summary"])
+    assert all(s["certified"] == s["systems"] for s in saved["summary"])
+
+
+def test_cartpole_recovery_quick_writes_its_json(tmp_path):
+    out = tmp_path / "cartpole_recovery.json"
+    assert load("cartpole_recovery").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [r["controller"] for r in saved["records"]] == ["lqr", "lqr_saturated_100",
+                                                           "multimode_SDP2*"]
+    assert all(0 < r["fraction_recovered"] <= 1 for r in saved["records"])
+
+
+@pytest.mark.slow
+def test_push_envelope_quick_writes_its_json(tmp_path):
+    # Minutes even in quick form (the contact SDP4* solves): one layout.
+    assert load("push_envelope").main(["--quick", "--layouts", "slippery",
+                                       "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "push_envelope.json").read_text())
+    assert saved["quick"] and [layout["layout"] for layout in saved["layouts"]] == ["slippery"]
+    assert (tmp_path / "push_envelope.png").stat().st_size > 0

@@ -7,7 +7,7 @@ BoxValkyriePlant`) against the no-contact LQR, and a run is recorded on Meshcat 
 fig. 6-like stills.
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
@@ -21,6 +21,7 @@ from ..drake.meshcat import record_to_html
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
 from ..mpc.hybrid import MPCSolveError
+from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
 from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
@@ -30,6 +31,7 @@ from ..systems.box_valkyrie.meshcat import save_pose_sequence
 from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from .baselines import free_mode_lqr
+from .report import Row
 from .serialize import write_json
 
 #: A push is recovered when, within this many steps, the CoM is back within
@@ -60,8 +62,8 @@ def no_contact_lqr(params: BoxValkyrieParameters = BoxValkyrieParameters()
     return free_mode_lqr(make_system(params), *cost_matrices(params))
 
 
-@dataclass(frozen=True)
-class PushRun:
+@dataclass(frozen=True, eq=False, repr=False)
+class PushRun(CompactRepr):
     """One push-recovery run on the contact plant (:func:`simulate_push`).
 
     Attributes
@@ -128,7 +130,8 @@ def simulate_push(controller: System | PiecewiseAffineControlLaw, push: float,
     loop, plant, plant_logger, _ = build_push_recovery(controller, params, meshcat)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
-    plant.SetState(plant.GetMyMutableContextFromRoot(context), _initial_state(params, push, vertical))
+    plant.SetState(plant.GetMyMutableContextFromRoot(context),
+                   _initial_state(params, push, vertical))
     left_domain = None
     try:
         simulator.AdvanceTo(steps * params.time_step)
@@ -183,7 +186,7 @@ def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np
         vertical_push=float(vertical))
 
 
-def push_sweep(law: PiecewiseAffineControlLaw, pushes,
+def push_sweep(law: PiecewiseAffineControlLaw, pushes: Sequence[float],
                params: BoxValkyrieParameters = BoxValkyrieParameters(),
                steps: int = RECOVERY_STEPS) -> tuple[PushRun, ...]:
     """:func:`simulate_push` for every push, without the state logs."""
@@ -191,7 +194,7 @@ def push_sweep(law: PiecewiseAffineControlLaw, pushes,
                  for push in pushes)
 
 
-def largest_recovered(runs) -> float:
+def largest_recovered(runs: Sequence[PushRun]) -> float:
     """The largest push of a sweep below which every push was recovered (0 if none)."""
     best = 0.0
     for run in sorted(runs, key=lambda r: r.push):
@@ -201,7 +204,7 @@ def largest_recovered(runs) -> float:
     return best
 
 
-def shown_push(ours, baseline) -> float:
+def shown_push(ours: Sequence[PushRun], baseline: Sequence[PushRun]) -> float:
     """The push of fig. 6: the smallest one of the sweep that ``ours`` recovers and the
     ``baseline`` does not (the largest recovered by ``ours`` if there is none; 0 if none)."""
     for a, b in sorted(zip(ours, baseline), key=lambda pair: pair[0].push):
@@ -229,8 +232,8 @@ def push_grid(quick: bool) -> np.ndarray:
     return np.round(np.arange(0.2, 1.61, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
 
 
-@dataclass(frozen=True)
-class BoxValkyrieResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class BoxValkyrieResult(CompactRepr):
     """What :func:`run` measured.
 
     Attributes
@@ -280,7 +283,7 @@ class BoxValkyrieResult:
         return max(run.right_hand_contact_steps for run in self.sdp2_star_runs)
 
 
-def run(out_dir, quick: bool = True,
+def run(out_dir: Path | str, quick: bool = True,
         params: BoxValkyrieParameters = BoxValkyrieParameters()) -> BoxValkyrieResult:
     """Section V-C: SDP2*, push recovery of SDP2* vs. the no-contact LQR, the Meshcat
     recording and the fig. 6-like stills.
@@ -319,3 +322,23 @@ def run(out_dir, quick: bool = True,
         json=out_dir / "box_valkyrie.json")
     write_json(outcome.json, outcome)
     return outcome
+
+
+def rows(result: BoxValkyrieResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
+    recovery on the contact plant against the no-contact LQR, the Meshcat recording."""
+    return [
+        Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
+            f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
+            f"{result.num_inputs}/{result.num_modes}", "20/8/4", "see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
+            f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
+        Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
+            f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}"),
+        Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
+            result.shown_settle_steps, "about 30"),
+        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",
+            result.most_right_hand_contact_steps, "hand contacts the wall",
+            "a brief push (1-2 steps); see docs/box_valkyrie.md"),
+        Row("box_valkyrie", "Meshcat recording", result.meshcat_html.name),
+    ]

@@ -10,17 +10,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.systems.analysis import Simulator
 
 from ..drake.closed_loop import ClosedLoop
 from ..errors import MethodError, OutsideDomainError
 from ..model import control
+from ..model.pwa import PiecewiseAffineSystem
+from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
 from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,
                                 record_meshcat_html)
+from .report import Row
 from .serialize import write_json
 
 #: Recovery test (:func:`recovery_region`): simulate this long (s) from rest ...
@@ -51,14 +55,15 @@ def synthesize_lqr(time_step: float = TIME_STEP) -> PLSynthesisResult:
     return result
 
 
-def synthesize_taylor(pwa=None, method: str = "SDP2*") -> PLSynthesisResult:
+def synthesize_taylor(pwa: PiecewiseAffineSystem | None = None, method: str = "SDP2*"
+                      ) -> PLSynthesisResult:
     """A cell-bounded PL controller (e.g. SDP2*, eqs. (19)/(20)) for the multi-mode Taylor
     PWA (:func:`~pwaqr_drake.systems.cartpole.make_taylor_system`); check its ``success``."""
     return synthesize_pl(make_taylor_system() if pwa is None else pwa, Q, R, method=method)
 
 
-@dataclass(frozen=True)
-class RecoveryRegion:
+@dataclass(frozen=True, eq=False, repr=False)
+class RecoveryRegion(CompactRepr):
     """Which initial states ``x* + [offset, angle, 0, 0]`` a closed loop recovers from.
 
     Attributes
@@ -106,7 +111,7 @@ class RecoveryRegion:
         return {"intervals": rows, "fraction_recovered": self.fraction_recovered}
 
 
-def recovery_region(closed_loop: ClosedLoop, angles, offsets,
+def recovery_region(closed_loop: ClosedLoop, angles: ArrayLike, offsets: ArrayLike,
                     duration: float = RECOVERY_DURATION) -> RecoveryRegion:
     """Simulate ``closed_loop`` from rest at every ``(offset, angle)`` and tell which recover.
 
@@ -139,16 +144,16 @@ def recovery_grid(quick: bool) -> tuple[np.ndarray, np.ndarray]:
     return np.round(np.arange(-1.5, 1.5001, 0.02), 10), np.arange(-3.0, 3.0001, 0.5)
 
 
-@dataclass(frozen=True)
-class Convergence:
+@dataclass(frozen=True, eq=False, repr=False)
+class Convergence(CompactRepr):
     """The LQR's nonlinear closed loop from one of :data:`CONVERGENCE_STATES`."""
 
     x0_deviation: np.ndarray
     final_deviation: np.ndarray
 
 
-@dataclass(frozen=True)
-class CartpoleResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class CartpoleResult(CompactRepr):
     """What :func:`run` measured.
 
     Attributes
@@ -189,7 +194,7 @@ class CartpoleResult:
     json: Path
 
 
-def run(out_dir, quick: bool = True) -> CartpoleResult:
+def run(out_dir: Path | str, quick: bool = True) -> CartpoleResult:
     """The cart-pole numbers of Section V-A and of the nonlinear-plant study, and the Meshcat
     recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``."""
     out_dir = Path(out_dir)
@@ -222,3 +227,33 @@ def run(out_dir, quick: bool = True) -> CartpoleResult:
         json=out_dir / "cartpole.json")
     write_json(result.json, result)
     return result
+
+
+def describe_region(region: RecoveryRegion) -> str:
+    """A recovery region as one report cell: the grid fraction and the centre row's interval."""
+    centre = int(np.argmin(np.abs(region.offsets)))
+    interval = region.interval(centre)
+    angles = "none" if interval is None else np.round(interval, 2).tolist()
+    return (f"{region.fraction_recovered:.1%} of the grid; angles {angles} rad at offset "
+            f"{region.offsets[centre]:g} m")
+
+
+def rows(result: CartpoleResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2 = LQR on the cart-pole
+    linearized from Drake's plant, its recovery region on the nonlinear plant beside a
+    multi-mode Taylor PWA's, and the Meshcat recording."""
+    multimode = (describe_region(result.multimode_recovery)
+                 if result.multimode_recovery is not None
+                 else f"not certified: {result.multimode_message}")
+    return [
+        Row("cartpole", "max abs(Taylor A - printed A)", result.taylor_vs_paper_A_max_abs,
+            None, "the paper prints A to 4 digits"),
+        Row("cartpole", "SDP2 gain K", np.array2string(result.sdp2_gain.ravel(), precision=4),
+            np.array2string(result.paper_gain.ravel(), precision=4)),
+        Row("cartpole", "SDP2 vs LQR (Drake): relative error of K",
+            result.sdp2_vs_lqr_relative_error, "exact", "Conjecture 1"),
+        Row("cartpole", "LQR recovery on the nonlinear plant",
+            describe_region(result.lqr_recovery)),
+        Row("cartpole", "multi-mode PWA SDP2* recovery", multimode),
+        Row("cartpole", "Meshcat recording", result.meshcat_html.name),
+    ]
