@@ -6,13 +6,14 @@ and what came. Nothing is silently reshaped or converted: a string is never read
 number, a boolean never as a count, a float never as an integer.
 """
 
+import dataclasses
 import numbers
 
 import numpy as np
 
 from .errors import ModelError, OptionError, ShapeError
 
-__all__ = ["as_array", "bound_pair", "flag", "integer", "real"]
+__all__ = ["as_array", "bound_pair", "flag", "integer", "real", "with_overrides"]
 
 
 def _is_number(value) -> bool:
@@ -134,3 +135,26 @@ def bound_pair(bounds, size, name, sides=("lower", "upper")) -> tuple:
                          f"{empty.tolist()}: nothing satisfies that (use -inf / +inf for no "
                          "bound)")
     return lower, upper
+
+
+def with_overrides(kind: type, options, overrides: dict, hint: str = ""):
+    """``options``, an instance of the options dataclass ``kind`` (its defaults when None),
+    with the keyword ``overrides`` applied and validated by ``kind``; ``hint`` is added to the
+    message of an unknown keyword.
+
+    Raises
+    ------
+    OptionError
+        ``options`` is not a ``kind``, an override names no field of ``kind`` (the message
+        names it and the fields), or a value is invalid.
+    """
+    options = kind() if options is None else options
+    if not isinstance(options, kind):
+        raise OptionError(f"options must be a {kind.__name__}; got {type(options).__name__}")
+    names = [f.name for f in dataclasses.fields(kind)]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise OptionError(f"unknown option(s) {', '.join(map(repr, unknown))} of "
+                          f"{kind.__name__}; its fields are {', '.join(names)}"
+                          + (f" ({hint})" if hint else ""))
+    return dataclasses.replace(options, **overrides) if overrides else options

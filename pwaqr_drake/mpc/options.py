@@ -6,12 +6,11 @@ The enumerations have string values, so the names users write (``formulation="bi
 :class:`~pwaqr_drake.errors.MethodError` listing the choices.
 """
 
-import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 
 from ..errors import MethodError, OptionError
-from ..validation import flag, real
+from ..validation import flag, real, with_overrides
 
 __all__ = ["DEFAULT_GAP", "DEFAULT_TIME_LIMIT", "Formulation", "MIQPSolver", "MPCOptions",
            "NamedEnum", "RelaxationSolver", "choice", "mpc_options"]
@@ -163,12 +162,4 @@ def mpc_options(options: MPCOptions | None = None, **overrides) -> MPCOptions:
     MethodError
         From :class:`MPCOptions`: an unknown solver name.
     """
-    options = MPCOptions() if options is None else options
-    if not isinstance(options, MPCOptions):
-        raise OptionError(f"options must be an MPCOptions; got {type(options).__name__}")
-    fields = {field.name for field in dataclasses.fields(MPCOptions)}
-    unknown = sorted(set(overrides) - fields)
-    if unknown:
-        raise OptionError(f"unknown MPC option(s) {unknown}; the options are "
-                          f"{', '.join(sorted(fields))}")
-    return dataclasses.replace(options, **overrides) if overrides else options
+    return with_overrides(MPCOptions, options, overrides)

@@ -27,8 +27,9 @@ from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport
+from ..validation import with_overrides
 from .gains import GainProblem, unsolved_message
-from .options import LocalSynthesisOptions, with_overrides
+from .options import CERTIFICATE_HINT, LocalSynthesisOptions
 from .results import LocalSynthesisResult
 
 
@@ -249,7 +250,7 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
         :func:`~pwaqr_drake.synthesis.gains.certify_gains`.
     """
     pwa = as_system(pwa)
-    settings = with_overrides(LocalSynthesisOptions, options, overrides)
+    settings = with_overrides(LocalSynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)
     if initial_gains is None:
         initial_gains = lqr_gains(pwa, Q, R)
     context = _Alternation.prepare(pwa, Q, R, initial_gains, b, transitions, slabs, x0,

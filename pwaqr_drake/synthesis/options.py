@@ -6,12 +6,11 @@ how a problem is solved and checked: the solver and its options, the passes, and
 after-the-solve checks as one :class:`~pwaqr_drake.analysis.certificate.CertificateOptions`.
 The problem itself (method, ``x0``, transitions, slabs, constraints, ...) stays in the
 routes' keywords. Both routes also take the fields of their options as keyword overrides
-(:func:`with_overrides`), validated like the object.
+(:func:`~pwaqr_drake.validation.with_overrides`), validated like the object.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,10 +18,13 @@ import numpy as np
 from ..analysis.certificate import CertificateOptions, certificate_options
 from ..errors import OptionError
 from ..records import CompactRepr
-from ..validation import flag, integer, real
+from ..validation import flag, integer, real, with_overrides
+
+#: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
+CERTIFICATE_HINT = "the certificate's settings go in certificate=CertificateOptions(...)"
 
 __all__ = ["PLSynthesisOptions", "PWASynthesisOptions", "pl_synthesis_options",
-           "pwa_synthesis_options", "with_overrides"]
+           "pwa_synthesis_options"]
 
 
 def _check_common(options) -> None:
@@ -200,37 +202,15 @@ class LocalSynthesisOptions(CompactRepr):
         flag(self.anneal, "anneal")
 
 
-def with_overrides(kind: type, options, overrides: dict):
-    """``options`` of class ``kind`` (its defaults when None) with the keyword ``overrides``
-    applied, validated by ``kind``.
-
-    Raises
-    ------
-    OptionError
-        ``options`` is not a ``kind``, an override names no field of ``kind`` (the message
-        names it and the fields), or a value is invalid.
-    """
-    options = kind() if options is None else options
-    if not isinstance(options, kind):
-        raise OptionError(f"options must be a {kind.__name__}; got {type(options).__name__}")
-    names = [f.name for f in dataclasses.fields(kind)]
-    unknown = sorted(set(overrides) - set(names))
-    if unknown:
-        raise OptionError(f"unknown option(s) {', '.join(map(repr, unknown))} of "
-                          f"{kind.__name__}; its fields are {', '.join(names)} (the "
-                          "certificate's settings go in certificate=CertificateOptions(...))")
-    return dataclasses.replace(options, **overrides) if overrides else options
-
-
 def pl_synthesis_options(options: PLSynthesisOptions | None = None,
                          **overrides) -> PLSynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PLSynthesisOptions` (:func:`with_overrides`)."""
-    return with_overrides(PLSynthesisOptions, options, overrides)
+    :class:`PLSynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    return with_overrides(PLSynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)
 
 
 def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
                           **overrides) -> PWASynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PWASynthesisOptions` (:func:`with_overrides`)."""
-    return with_overrides(PWASynthesisOptions, options, overrides)
+    :class:`PWASynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    return with_overrides(PWASynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)
