@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_readme_example_runs_and_prints_what_it_says(capsys):
     readme = (ROOT / "README.md").read_text()
-    code = re.findall(r"```python\n(.*?)```", readme, re.S)[0]
+    code = next(block for block in re.findall(r"```python\n(.*?)```", readme, re.S)
+                if "cell_from_geq" in block)                 # "A first controller"
     exec(compile(code, "README.md", "exec"), {})
     printed = capsys.readouterr().out.split()
     assert float(printed[0]) == pytest.approx(143.5464, abs=1e-4)
