@@ -150,3 +150,35 @@ def test_architecture_lists_every_module_of_every_subpackage_once():
         missing, stale = set(modules) - set(listed), set(listed) - set(modules)
         assert not missing and not stale, (
             f"docs/architecture.md, {name}/: add {sorted(missing)}, remove {sorted(stale)}")
+
+
+def test_readme_command_lines_run_and_agree_with_the_python_example(tmp_path, monkeypatch, capsys):
+    import shlex
+    import shutil
+
+    from pwaqr_drake.cli import main
+
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    monkeypatch.chdir(tmp_path)
+    commands = [line for line in block("text", "pwaqr-drake synthesize").splitlines() if line]
+    assert len(commands) == 4
+    outputs = []
+    for command in commands:
+        words = shlex.split(command)
+        assert words[0] == "pwaqr-drake"
+        assert main(words[1:]) == 0, command
+        outputs.append(capsys.readouterr().out)
+    # The wall system's run: the cost of the NumPy loop and the bound of the Python example.
+    from pwaqr_drake import load_system, synthesize_pl
+    system = load_system(ROOT / "examples" / "wall_contact.yaml")
+    result = synthesize_pl(system.pwa, system.Q, system.R, method="SDP2*")
+    spec = yaml.safe_load((ROOT / "examples" / "wall_contact.yaml").read_text())
+    cost, _ = numpy_run(spec, result.K, [np.zeros(1)] * 2, [2.5, 0.0], 200)
+    assert float(re.search(r"cost over 200 steps: ([\d.]+)", outputs[1]).group(1)) == \
+        pytest.approx(cost, abs=1e-3)
+    assert float(re.search(r"certified bound x0' P x0: ([\d.]+)", outputs[1]).group(1)) == \
+        pytest.approx(result.cost_bound([2.5, 0.0]), abs=0.01)
+    # The 4-cell system's SDP1 bound from [-4, -5], as the paper's table (151.7 there).
+    assert float(re.search(r"certified bound x0' P x0: ([\d.]+)", outputs[3]).group(1)) == \
+        pytest.approx(151.715, abs=1e-3)
+    assert (tmp_path / "wall.png").stat().st_size > 10_000 and (tmp_path / "run.png").exists()
