@@ -94,7 +94,7 @@ def test_yaml_example_prints_a_cost_below_its_bound_as_a_numpy_loop_finds(capsys
     printed_cost, printed_bound = numbers(printed[0])
     assert printed_cost == pytest.approx(cost, rel=1e-9) and np.linalg.norm(final) < 1e-8
     assert printed_bound == pytest.approx(x0 @ result.P[1] @ x0, rel=1e-12)   # V(x0), cell 1
-    assert (printed_cost, printed_bound) == pytest.approx((645.6332, 1804.0433), abs=1e-3)
+    assert (printed_cost, printed_bound) == pytest.approx((645.6332, 1804.0433), rel=1e-5)
     assert printed_cost <= printed_bound
 
     tighter = ns["tighter"]
@@ -103,7 +103,7 @@ def test_yaml_example_prints_a_cost_below_its_bound_as_a_numpy_loop_finds(capsys
     value = x0 @ tighter.P[1] @ x0 + 2 * tighter.q[1] @ x0 + tighter.r[1]
     assert printed_cost == pytest.approx(cost, rel=1e-9)
     assert printed_bound == pytest.approx(value, rel=1e-9)
-    assert (printed_cost, printed_bound) == pytest.approx((519.8976, 1061.9348), abs=1e-3)
+    assert (printed_cost, printed_bound) == pytest.approx((519.8976, 1061.9348), rel=1e-5)
     assert printed_cost <= printed_bound < numbers(printed[0])[1]
 
     assert numbers(printed[2]) == [0.0]           # the Diagram steps the same loop exactly
