@@ -17,7 +17,8 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Context, InputPort, LeafSystem, OutputPort
+from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputPort, LeafSystem,
+                                       OutputPort)
 
 from ..errors import ModelError, ShapeError
 from ..model.control import PiecewiseAffineControlLaw
@@ -312,7 +313,9 @@ class MPCController(LeafSystem):
     A :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` is solved by its
     :meth:`~pwaqr_drake.mpc.hybrid.HybridMPC.solve_receding` (warm-started from the previous
     plan where the MPC asks for it), a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` by
-    its ``solve``. Direct feedthrough: wired to a discrete-time plant it closes the loop with
+    its :meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.solve_receding` (the shift of its
+    stored plan as the first candidate); the certified MPC's stored plan is forgotten at
+    every initialization of a simulation, so a Diagram simulated twice starts afresh. Direct feedthrough: wired to a discrete-time plant it closes the loop with
     no delay; Drake caches the output, so one problem is solved per distinct state.
 
     Every solve is kept, in order, in :attr:`solutions` (with its ``optimal`` or
@@ -348,7 +351,9 @@ class MPCController(LeafSystem):
         if not isinstance(mpc, (HybridMPC, CertifiedMPC)):
             raise ModelError(f"mpc must be a HybridMPC or a CertifiedMPC; got {type(mpc).__name__}")
         self._mpc = mpc
-        self._solve = mpc.solve_receding if isinstance(mpc, HybridMPC) else mpc.solve
+        self._solve = mpc.solve_receding
+        if isinstance(mpc, CertifiedMPC):
+            self.DeclareInitializationPublishEvent(self._initialize)
         self._solutions: list[MPCSolution | CertifiedMPCSolution] = []
         self._step_times: list[float] = []
         self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)
@@ -400,6 +405,10 @@ class MPCController(LeafSystem):
         if not solution.success:
             raise MPCSolveError(f"the MPC has no plan from x = {solution.x0}: {solution.status}")
         return solution.inputs[0]
+
+    def _initialize(self, context: Context) -> EventStatus:
+        self._mpc.reset()
+        return EventStatus.Succeeded()
 
     def _calc_u(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.control(self._x_port.Eval(context)))

@@ -5,7 +5,7 @@ constructors; :mod:`.cover` the exact cover and overlap checks of a partition; :
 the LPs on cells (bounding boxes, slabs (9), one-step reachability); :mod:`.quadratic` the
 least value of a quadratic on a cell; :mod:`.control` the PWA control laws and the DARE LQR;
 :mod:`.invariant` constraint sets as polytopes and the maximal invariant set of a linear loop;
-:mod:`.fingerprint` the digest that ties a result to its problem data; :mod:`.simulation`
+:mod:`.tighten` the planning margins; :mod:`.fingerprint` the digest that ties a result to its problem data; :mod:`.simulation`
 the closed-loop simulator. Nothing here solves an SDP.
 """
 
@@ -21,14 +21,16 @@ from .polyhedra import (PolyhedronStack, box, cell_from_geq, contains, halfspace
 from .pwa import OUTSIDE, PiecewiseAffineSystem
 from .quadratic import QuadraticMinimum, least_value
 from .simulation import Trajectory, check_steps, simulate_closed_loop
+from .tighten import implicit_equalities, planning_cells, tighten
 
 __all__ = [
     "OUTSIDE", "Fingerprint", "LinearQuadraticRegulator", "PiecewiseAffineControlLaw",
     "PiecewiseAffineSystem", "PolyhedronStack", "QuadraticMinimum", "Slab", "Trajectory",
     "automatic_slabs", "bounding_box", "bounds_polyhedron", "box", "cell_from_geq", "cell_region",
     "check_result", "check_steps", "checked_polyhedron", "column_scale", "contains", "cover_scale",
-    "digest", "halfspaces", "inscribed_ball", "least_value", "lqr", "maximal_invariant_set",
-    "maximize", "membership_bound", "normalized_rows", "overlaps", "polyhedron_scale",
-    "reachable_transitions", "simulate_closed_loop", "support", "uncovered_pieces",
+    "digest", "halfspaces", "implicit_equalities", "inscribed_ball", "least_value", "lqr", "maximal_invariant_set",
+    "maximize", "membership_bound", "normalized_rows", "overlaps", "planning_cells",
+    "polyhedron_scale",
+    "reachable_transitions", "simulate_closed_loop", "support", "tighten", "uncovered_pieces",
     "uncovered_point", "validate_slabs", "violated_rows", "whole_space",
 ]

@@ -5,7 +5,8 @@
 in :mod:`.miqp` (big-M or convex-hull formulations), its solver back ends in :mod:`.backends`
 and :mod:`.branch_and_bound` (a branch and bound over the mode sequence with QP relaxations),
 and its reference optimum by enumeration in :mod:`.brute_force`; :mod:`.certified` is a
-short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`), with its
+short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`; its
+per-sequence QPs in :mod:`.condense` and :mod:`.qp`), with its
 decrease checked on sampled steps of the plant in :mod:`.decrease`.
 """
 
@@ -17,13 +18,13 @@ from .decrease import DecreaseCheck, check_decrease
 from .hybrid import HybridMPC, MPCSolution, MPCSolveError
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options
-from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, certified_terminal,
-                       invariant_level, lqr_terminal)
+from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, TerminalPiece,
+                       certified_terminal, invariant_level, lqr_terminal, subsystem_terminal)
 
 __all__ = [
     "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "CertifiedMPCSolution", "DecreaseCheck",
     "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCOptions", "MPCSolution",
     "MPCSolveError", "ModeBranchAndBound", "ModeMIQP", "PiecewiseQuadraticTerminal",
-    "RelaxationSolver", "brute_force", "certified_terminal", "check_decrease", "invariant_level",
-    "lqr_terminal", "mpc_options",
+    "RelaxationSolver", "TerminalPiece", "brute_force", "certified_terminal", "check_decrease",
+    "invariant_level", "lqr_terminal", "mpc_options", "subsystem_terminal",
 ]

@@ -56,30 +56,25 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
-import scipy.linalg
-import scipy.optimize
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from ..errors import MethodError, ShapeError
-from ..model.cells import cell_region
 from ..model.fingerprint import check_result
-from ..model.invariant import bounds_polyhedron
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.tighten import planning_cells
 from ..records import CompactRepr
-from ..validation import integer
+from ..validation import as_array, integer, real
+from .condense import SequenceGroup, condense, plan_cost
 from .hybrid import MPCSolveError
-from .terminal import LocalTerminal, certified_terminal
+from .qp import FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, feasible, solve_cone, solve_qp
+from .terminal import LocalTerminal, TerminalPiece, certified_terminal, input_rows
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
 __all__ = ["CertifiedMPC", "CertifiedMPCSolution", "FEASIBILITY_TOLERANCE"]
-
-#: Relative tolerance of the constraint checks of a QP solution.
-FEASIBILITY_TOLERANCE = 1e-7
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -95,25 +90,32 @@ class CertifiedMPCSolution(CompactRepr):
     modes : ndarray of int, shape (N,)
         ``s_0 .. s_{N-1}`` (``s_0`` the plant's mode of ``x0``).
     terminal_piece : int
-        The terminal piece of ``x_N`` (index into :attr:`CertifiedMPC.pieces`: cell ``j``
-        of the ``t``-th certified ``V`` is ``t * num_modes + j``, the local LQR piece last).
+        The terminal piece of ``x_N`` (index into :attr:`CertifiedMPC.pieces`).
     cost : float
-        ``J_N(x0)``, evaluated from the plan (stage costs plus ``V_j(x_N)``).
+        ``J_N(x0)`` of the plan (stage costs plus the piece's ``V(x_N)``).
     success : bool
-        A feasible plan was found (it is then the exact optimum over all sequences).
+        A feasible plan was found.
     shift_feasible : bool
-        The terminal law's step from ``x_N`` stays in ``D`` with its input in ``U``, so the
-        shifted plan is feasible at the next step and ``J_N`` will decrease by at least
-        this step's stage cost (always True with the invariant terminal constraint; checked
-        per step where ``level=None`` drops it).
+        The terminal law's step from ``x_N`` stays in its piece's polytope with the input in
+        ``U``, so the shifted plan is a candidate at the next step.
     status : str
+        ``"optimal"`` (every sequence decided: the plan is the exact optimum),
+        ``"suboptimal"`` (a sequence's QP stayed unresolved; the plan costs at most the
+        shift where there was one), ``"infeasible"``.
     sequences : int
         Mode sequences whose first mode is the plant's.
     qps : int
-        Constrained QPs solved (the other visited sequences had a feasible unconstrained
-        minimizer, or were pruned by their bound).
+        Constrained QPs solved.
     solve_time : float
         Wall-clock seconds of the whole online step.
+    used_shift : bool
+        The plan is the shift of the stored plan (:meth:`CertifiedMPC.solve_receding`).
+    shift_cost : float
+        The shift's cost at ``x0`` (NaN without a feasible shift).
+    cones : int
+        Clarabel solves (terminal ellipsoid, or a QP DAQP did not decide).
+    unresolved : int
+        Sequences whose solves gave no confirmed answer (skipped).
     """
 
     x0: np.ndarray
@@ -128,171 +130,139 @@ class CertifiedMPCSolution(CompactRepr):
     sequences: int
     qps: int
     solve_time: float
-
-
-class _Sequences:
-    """The condensed QPs of every mode sequence that starts in one mode, with the data of
-    the batched unconstrained step stacked (constraint rows padded with the trivial 0 <= 1)."""
-
-    def __init__(self, sequences, data):
-        self.sequences, self.raw = sequences, data
-        rows = max(len(d["b"]) for d in data)
-        for key in ("Hinv", "F", "f", "Y", "y", "w"):
-            setattr(self, key, np.array([d[key] for d in data]))
-        pad = [rows - len(d["b"]) for d in data]
-        self.A = np.array([np.vstack([d["A"], np.zeros((p, d["A"].shape[1]))])
-                           for d, p in zip(data, pad)])
-        self.E = np.array([np.vstack([d["E"], np.zeros((p, d["E"].shape[1]))])
-                           for d, p in zip(data, pad)])
-        self.b = np.array([np.concatenate([d["b"], np.ones(p)]) for d, p in zip(data, pad)])
+    used_shift: bool = False
+    shift_cost: float = np.nan
+    cones: int = 0
+    unresolved: int = 0
 
 
 class CertifiedMPC:
-    """Short-horizon MPC with a certified PWQ terminal cost, solved by enumeration.
+    """Short-horizon MPC with a certified terminal set and cost, solved by enumeration.
 
     The problem and the proof that the closed loop inherits the certificate are in the
-    module docstring (and ``docs/mpc_comparison.md``).
+    module docstring (and ``docs/math.md``, ``docs/mpc_comparison.md``).
 
     Parameters
     ----------
     pwa : PiecewiseAffineSystem
-    result : PLSynthesisResult or PWASynthesisResult, or a sequence of them
-        Certified controllers of ``pwa`` for the same ``Q``, ``R``; their ``V`` is the
-        terminal cost (the least of them where several are given: each decreases under its
-        own law, so their minimum does under the law achieving it) and their law the
-        certificate of the shifted plan.
+    result : synthesis result, TerminalPiece, or a sequence of them
+        Certified controllers of ``pwa`` for the same ``Q``, ``R``: each gives one piece per
+        cell (its ``V`` on the cell's planning polytope, its invariant level); and
+        :class:`~pwaqr_drake.mpc.terminal.TerminalPiece` s (e.g. from
+        :func:`~pwaqr_drake.mpc.terminal.subsystem_terminal`), whose certificate must be for
+        these ``Q``, ``R`` and this margin (they are used as given).
     horizon : int
-        ``N`` (1..3 is the intended use; the enumeration grows as ``s^N``).
+        ``N`` (the enumeration grows as ``s^(N-1)`` times the pieces).
     Q, R : array_like or sequence of array_like
-        Stage costs of (12), shared or per mode: the ones every result certifies (its
-        decrease condition with this stage cost is what makes ``J_N`` decrease); other
-        costs raise ``MismatchError``.
+        Stage costs of (12), shared or per mode: the ones every result certifies.
     input_bounds : (lower, upper) or HPolyhedron, optional
         ``U``.
     level : "invariant", float or None
-        ``c`` of the terminal constraint ``x_N in Omega_c`` (:func:`certified_terminal`).
-        ``None`` drops the constraint: the solution is then certified only when its
-        ``x_N`` happens to lie in the invariant ``Omega_c``.
+        ``c`` of the results' terminal sublevel sets (:func:`certified_terminal`); ``None``
+        drops that constraint (the solution is then certified only when ``x_N`` happens to
+        lie in the invariant set).
     local_terminal : LocalTerminal, optional
-        A second terminal piece (:func:`lqr_terminal`): the terminal cost becomes the least
-        of the certified ``V`` and the exact LQR cost-to-go where the latter is certified.
+        The LQR piece (:func:`lqr_terminal`), with no sublevel constraint.
     max_sequences : int
         Refuse horizons whose enumeration exceeds this many sequences.
+    margin : float
+        ``>= 0``: the planning margin. The stage constraints of ``x_1 .. x_{N-1}`` are the
+        planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
+        pieces use them as polytopes.
 
     Raises
     ------
     OptionError
-        ``horizon`` or ``max_sequences`` is not a positive integer; a bad ``level``
-        (:func:`certified_terminal`).
+        ``horizon``, ``max_sequences`` or ``margin`` out of range; a bad ``level``.
     MethodError
-        The result is not certified (:func:`certified_terminal`), or too many sequences.
+        A result is not certified, or too many sequences.
     MismatchError
-        A result certifies another system, or other ``Q``, ``R``
-        (:mod:`pwaqr_drake.model.fingerprint`).
+        A result certifies another system, or other ``Q``, ``R``.
+    ShapeError
+        A TerminalPiece of other dimensions.
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem,
-                 result: "PLSynthesisResult | PWASynthesisResult | list", horizon: int,
-                 Q: ArrayLike, R: ArrayLike,
+                 result: "PLSynthesisResult | PWASynthesisResult | TerminalPiece | list",
+                 horizon: int, Q: ArrayLike, R: ArrayLike,
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
-                 local_terminal: LocalTerminal | None = None, max_sequences: int = 4096) -> None:
+                 local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
+                 margin: float = 0.0) -> None:
         pwa = as_system(pwa)
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
+        self.margin = real(margin, "margin", lower=0.0)
         self.Q, self.R = pwa.per_mode_costs(Q, R)
-        results = list(result) if isinstance(result, (list, tuple)) else [result]
+        items = ([result] if isinstance(result, TerminalPiece) or not isinstance(
+            result, (list, tuple)) else list(result))
+        results = [each for each in items if not isinstance(each, TerminalPiece)]
         for k, each in enumerate(results):
             check_result(each, pwa, self.Q, self.R, what=f"CertifiedMPC: result {k}")
         self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
                                                   "invariant" if level is None else level)
                                for r in results)
-        n, m = pwa.num_states, pwa.num_inputs
-        if input_bounds is None:
-            self.Fu, self.fu = np.zeros((0, m)), np.zeros(0)
-        else:
-            U = bounds_polyhedron(input_bounds, m, "input_bounds")
-            self.Fu, self.fu = U.A(), U.b()
-        self.regions = [cell_region(pwa, i) for i in range(pwa.num_modes)]
+        n, m, s = pwa.num_states, pwa.num_inputs, pwa.num_modes
+        self.Fu, self.fu = input_rows(input_bounds, m)
+        self.stage_cells = planning_cells(pwa, self.margin)
         self.local = local_terminal
-        s = pwa.num_modes
-        # Terminal pieces (P, q, r, H, h, level): one per certified V and cell, and the
-        # local LQR piece, with no sublevel constraint (level None) where none is needed.
         self.pieces = []
         for T in self.terminals:
             bound = T.level if level is not None and np.isfinite(T.level) else None
-            self.pieces += [(T.P[j], T.q[j], T.r[j]) + self.regions[j] + (bound,)
-                            for j in range(s)]
+            self.pieces += [TerminalPiece(T.P[j], T.q[j], T.r[j], *self.stage_cells[j], bound,
+                                          T.K[j], T.b[j], j, T.source) for j in range(s)]
         if local_terminal is not None:
-            self.pieces.append((local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
-                                local_terminal.region.b(), None))
-        pieces = len(self.pieces)
+            self.pieces.append(TerminalPiece(
+                local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
+                local_terminal.region.b(), None, local_terminal.K, np.zeros(m),
+                local_terminal.mode, "lqr"))
+        self.pieces += [self._checked_piece(k, each) for k, each in enumerate(items)
+                        if isinstance(each, TerminalPiece)]
+        if not self.pieces:
+            raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
+        count = len(self.pieces)
         # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more digits
         # than Python formats).
-        count = pieces
         for _ in range(self.horizon - 1):
             if count > max_sequences:
                 break
             count *= s
         if count > max_sequences:
-            raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x {pieces} "
-                              f"mode sequences (> max_sequences={max_sequences}); use a "
-                              "shorter horizon")
+            raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x "
+                              f"{len(self.pieces)} mode sequences (> max_sequences="
+                              f"{max_sequences}); use a shorter horizon")
         self.groups = {}
         for first in range(s):
             sequences = [(first,) + middle + (j,)
                          for middle in itertools.product(range(s), repeat=self.horizon - 1)
-                         for j in range(pieces)]
-            self.groups[first] = _Sequences(sequences, [self._condense(q) for q in sequences])
+                         for j in range(len(self.pieces))]
+            self.groups[first] = SequenceGroup(sequences, [
+                condense(pwa, self.Q, self.R, q, self.stage_cells, self.pieces[q[-1]],
+                         self.Fu, self.fu) for q in sequences])
+        self._plan = None
 
-    def _condense(self, sequence):
-        """The QP of one sequence ``(s_0 .. s_{N-1}, j)`` in the stacked inputs ``U``."""
-        pwa, N = self.pwa, self.horizon
-        n, m = pwa.num_states, pwa.num_inputs
-        *modes, j = sequence
-        Phi, Gam, phi = np.eye(n), np.zeros((n, N * m)), np.zeros(n)
-        H = np.zeros((N * m, N * m))
-        F, f = np.zeros((N * m, n)), np.zeros(N * m)
-        Y, y, w = np.zeros((n, n)), np.zeros(n), 0.0
-        A_rows, b_rows, E_rows = [], [], []
-        for k, i in enumerate(modes):
-            Qi, Ri = self.Q[i], self.R[i]
-            H += Gam.T @ Qi @ Gam
-            H[k * m:(k + 1) * m, k * m:(k + 1) * m] += Ri
-            F += Gam.T @ Qi @ Phi
-            f += Gam.T @ Qi @ phi
-            Y += Phi.T @ Qi @ Phi
-            y += Phi.T @ Qi @ phi
-            w += phi @ Qi @ phi
-            if k > 0:
-                Hc, hc = self.regions[i]
-                A_rows.append(Hc @ Gam), b_rows.append(hc - Hc @ phi), E_rows.append(-Hc @ Phi)
-            select = np.zeros((m, N * m))
-            select[:, k * m:(k + 1) * m] = np.eye(m)
-            A_rows.append(self.Fu @ select), b_rows.append(self.fu)
-            E_rows.append(np.zeros((len(self.fu), n)))
-            Phi, Gam, phi = (pwa.A[i] @ Phi, pwa.A[i] @ Gam + pwa.B[i] @ select,
-                             pwa.A[i] @ phi + pwa.c[i])
-        P, q, r, Hc, hc, _ = self.pieces[j]
-        A_rows.append(Hc @ Gam), b_rows.append(hc - Hc @ phi), E_rows.append(-Hc @ Phi)
-        H += Gam.T @ P @ Gam
-        F += Gam.T @ P @ Phi
-        f += Gam.T @ (P @ phi + q)
-        Y += Phi.T @ P @ Phi
-        y += Phi.T @ (P @ phi + q)
-        w += phi @ P @ phi + 2.0 * q @ phi + r
-        H = 0.5 * (H + H.T)
-        L = np.linalg.cholesky(H)
-        Linv_T = scipy.linalg.solve_triangular(L, np.eye(N * m), lower=True).T
-        A = np.vstack(A_rows)
-        return {"H": H, "Hinv": Linv_T @ Linv_T.T, "F": F, "f": f, "Y": Y, "y": y,
-                "w": np.array(w), "A": A, "b": np.concatenate(b_rows), "E": np.vstack(E_rows),
-                "M": A @ Linv_T, "Linv_T": Linv_T, "Phi": Phi, "Gam": Gam, "phi": phi}
+    def _checked_piece(self, k, piece):
+        n, m = self.pwa.num_states, self.pwa.num_inputs
+        what = f"CertifiedMPC: terminal piece {k}"
+        rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
+        mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=self.pwa.num_modes - 1)
+        level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
+                                                       strict=True)
+        return TerminalPiece(
+            as_array(piece.P, (n, n), f"{what}: P"), as_array(piece.q, (n,), f"{what}: q"),
+            real(piece.r, f"{what}: r"), as_array(piece.H, (rows, n), f"{what}: H"),
+            as_array(piece.h, (rows,), f"{what}: h"), level,
+            as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
+            mode, str(piece.source))
+
+    def sequences(self, first: int) -> list[tuple]:
+        """The enumerated sequences ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first``."""
+        first = integer(first, "first", minimum=0, maximum=self.pwa.num_modes - 1)
+        return list(self.groups[first].sequences)
 
     def terminal_value(self, x: np.ndarray, piece: int) -> float:
         """The terminal cost of piece ``piece`` at ``x``."""
-        P, q, r, *_ = self.pieces[piece]
-        return float(x @ P @ x + 2.0 * q @ x + r)
+        return self.pieces[piece].value(x)
 
     def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
@@ -301,58 +271,19 @@ class CertifiedMPC:
         values = [T.value(x, i) for T in self.terminals]
         return min((v for v, T in zip(values, self.terminals) if v <= T.level), default=np.inf)
 
-    def _terminal_ok(self, sequence, x_N):
-        level = self.pieces[sequence[-1]][-1]
-        if level is None:
-            return True
-        return self.terminal_value(x_N, sequence[-1]) <= level * (
-            1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE
+    def reset(self) -> None:
+        """Forget the stored plan (the next :meth:`solve_receding` has no shift)."""
+        self._plan = None
 
-    def _solve_ldp(self, data, g, rhs):
-        """``min U'H U + 2 g'U`` s.t. ``A U <= rhs`` by Lawson and Hanson's LDP via NNLS.
-
-        With ``z = L'U + L^{-1} g`` the problem is ``min |z|^2`` s.t. ``M z <= rhs - A U_free``
-        (``M = A L^{-T}``, ``U_free = -H^{-1} g``); its solution is ``z = -r_{1..p} / r_{p+1}``
-        with ``r`` the residual of ``nnls([-M, -(rhs - A U_free)]', e_{p+1})``. Returns ``U``
-        or None when infeasible (or when the NNLS answer fails the constraint check).
-        """
-        free = -data["Hinv"] @ g
-        d = rhs - data["A"] @ free
-        dim = data["M"].shape[1]
-        E = np.vstack([-data["M"].T, -d[None, :]])
-        target = np.zeros(dim + 1)
-        target[-1] = 1.0
-        weights, _ = scipy.optimize.nnls(E, target, maxiter=50 * (len(d) + dim + 1))
-        residual = E @ weights - target
-        if abs(residual[-1]) < 1e-12:
-            return None
-        U = data["Linv_T"] @ (-residual[:-1] / residual[-1]) + free
-        violation = data["A"] @ U - rhs
-        if np.max(violation, initial=-np.inf) > FEASIBILITY_TOLERANCE * (
-                1.0 + np.max(np.abs(rhs), initial=0.0)):
-            return None
-        return U
-
-    def _solve_with_level(self, sequence, data, g, rhs, x0):
-        """The sequence's QP with the terminal constraint ``V_j(x_N) <= c`` (Clarabel)."""
-        dim = len(g)
-        P, q, r, _, _, level = self.pieces[sequence[-1]]
-        prog = MathematicalProgram()
-        U = prog.NewContinuousVariables(dim, "U")
-        prog.AddQuadraticCost(2.0 * data["H"], 2.0 * g, U, True)
-        prog.AddLinearConstraint(data["A"], np.full(len(rhs), -np.inf), rhs, U)
-        # x_N = Gam U + (Phi x0 + phi); V_j(x_N) <= c as (c - r - 2q'x_N) * 1 >= |C x_N|^2.
-        eigenvalues, vectors = np.linalg.eigh(P)
-        C = (vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))).T
-        base = data["Phi"] @ x0 + data["phi"]
-        A_cone = np.vstack([-2.0 * q @ data["Gam"], np.zeros(dim), C @ data["Gam"]])
-        b_cone = np.concatenate([[level - r - 2.0 * q @ base], [1.0], C @ base])
-        prog.AddRotatedLorentzConeConstraint(A_cone, b_cone, U)
-        result = ClarabelSolver().Solve(prog)
-        return result.GetSolution(U) if result.is_success() else None
+    def _checked_state(self, x0):
+        n = self.pwa.num_states
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (n,) or not np.all(np.isfinite(x0)):
+            raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
+        return x0
 
     def solve(self, x0: ArrayLike) -> CertifiedMPCSolution:
-        """Solve the problem of the module docstring from ``x0`` (exactly, by enumeration).
+        """The exact optimum from ``x0`` by enumeration (no stored plan is used or changed).
 
         Raises
         ------
@@ -361,11 +292,59 @@ class CertifiedMPC:
         OutsideDomainError
             ``x0`` lies outside the domain.
         """
+        return self._search(self._checked_state(x0), None)
+
+    def shift(self, x: ArrayLike) -> tuple | None:
+        """The shift of the stored plan rebuilt at the measured ``x``: ``(sequence, U)``, or
+        None without a stored plan or when the shift is not feasible at ``x``.
+
+        The stored inputs ``u_1 .. u_{N-1}`` are re-simulated from ``x`` in the stored modes
+        ``s_1 .. s_{N-1}``, and the terminal law of the stored piece ``j`` is appended at the
+        resulting ``x_N``; the sequence is ``(s_1, .., s_{N-1}, mode_j, j)``. It is accepted
+        only if ``s_1`` is the plant's mode of ``x`` and the whole plan satisfies every
+        (tightened) row and the terminal level of ``j`` at ``x``. When ``x`` is the planned
+        ``x_1`` this always holds (Claim 1 of ``docs/math.md``) for a piece that is invariant
+        in its polytope; on a plant, ``x`` differs slightly and the check decides.
+        """
+        if self._plan is None:
+            return None
+        x = self._checked_state(x)
+        sequence, U = self._plan
+        m = self.pwa.num_inputs
+        *modes, j = sequence
+        piece = self.pieces[j]
+        group = self.groups[self.pwa.mode_of(x)]
+        # u_1 .. u_{N-1} re-simulated from x in s_1 .. s_{N-1}, then the law of piece j.
+        inputs = np.concatenate([U[m:], np.zeros(m)])
+        state = x
+        for k, i in enumerate(modes[1:]):
+            state = (self.pwa.A[i] @ state + self.pwa.B[i] @ inputs[k * m:(k + 1) * m]
+                     + self.pwa.c[i])
+        inputs[-m:] = piece.K @ state + piece.b
+        # x_{N+1} in piece j itself where the piece is invariant; another piece (the same V
+        # on a neighbouring cell) otherwise.
+        for other in [j] + [k for k in range(len(self.pieces)) if k != j]:
+            shifted = tuple(modes[1:]) + (piece.mode, other)
+            index = group.index.get(shifted)
+            if index is not None and feasible(group.raw[index], inputs, x, self.pieces[other]):
+                return shifted, inputs
+        return None
+
+    def solve_receding(self, x: ArrayLike) -> CertifiedMPCSolution:
+        """One receding-horizon step from the measured ``x``: the shift of the stored plan
+        (:meth:`shift`) is the first candidate, and the returned plan costs at most it; the
+        plan is stored for the next step (a failed step forgets it)."""
+        x = self._checked_state(x)
+        solution = self._search(x, self.shift(x))
+        self._plan = ((tuple(solution.modes) + (solution.terminal_piece,)),
+                      solution.inputs.reshape(-1)) if solution.success else None
+        return solution
+
+    def _search(self, x0, shift):
+        """Enumerate the sequences from ``x0`` in the order of their bounds, starting from
+        the incumbent ``shift`` (or none)."""
         pwa, N = self.pwa, self.horizon
         n, m = pwa.num_states, pwa.num_inputs
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (n,) or not np.all(np.isfinite(x0)):
-            raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
         start = time.perf_counter()
         group = self.groups[pwa.mode_of(x0)]
         g_all = group.F @ x0 + group.f
@@ -373,36 +352,43 @@ class CertifiedMPC:
         bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
                   + group.w + np.einsum("si,si->s", g_all, free))
         rhs_all = group.b + group.E @ x0
-        feasible = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
-                          + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
-        best_cost, best_plan, qps = np.inf, None, 0
+        inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
+                        + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
+        best_cost, best_plan, used_shift, shift_cost = np.inf, None, False, np.nan
+        if shift is not None:
+            shift_cost = plan_cost(group.raw[group.index[shift[0]]], shift[1], x0)
+            best_cost, best_plan, used_shift = shift_cost, shift, True
+        qps = cones = unresolved = 0
         for index in np.argsort(bounds):
             if bounds[index] >= best_cost:
                 break
             sequence, data = group.sequences[index], group.raw[index]
+            piece = self.pieces[sequence[-1]]
             rhs = rhs_all[index][:len(data["b"])]
-            x_N = data["Phi"] @ x0 + data["Gam"] @ free[index] + data["phi"]
-            if feasible[index] and self._terminal_ok(sequence, x_N):
-                best_cost, best_plan = bounds[index], (sequence, free[index])
+            if inside[index] and feasible(data, free[index], x0, piece):
+                best_cost, best_plan, used_shift = bounds[index], (sequence, free[index]), False
                 continue
             qps += 1
-            U = self._solve_ldp(data, g_all[index], rhs)
-            if U is not None and not self._terminal_ok(
-                    sequence, data["Phi"] @ x0 + data["Gam"] @ U + data["phi"]):
-                U = self._solve_with_level(sequence, data, g_all[index], rhs, x0)
-            if U is None:
-                continue
-            cost = (U @ data["H"] @ U + 2.0 * U @ g_all[index] + x0 @ data["Y"] @ x0
-                    + 2.0 * data["y"] @ x0 + float(data["w"]))
+            status, U = solve_qp(data, g_all[index], rhs)
+            if status != OPTIMAL or not feasible(data, U, x0, piece):
+                # The ellipsoid, or a QP DAQP did not solve: Clarabel decides; a sequence is
+                # dropped only when its infeasibility is certified.
+                cones += 1
+                status, U = solve_cone(data, g_all[index], rhs, x0, piece)
+                if status != OPTIMAL:
+                    unresolved += status != INFEASIBLE
+                    continue
+            cost = plan_cost(data, U, x0)
             if cost < best_cost:
-                best_cost, best_plan = cost, (sequence, U)
+                best_cost, best_plan, used_shift = cost, (sequence, U), False
         seconds = time.perf_counter() - start
+        record = dict(sequences=len(group.sequences), qps=qps, solve_time=seconds,
+                      shift_cost=shift_cost, cones=cones, unresolved=unresolved)
         if best_plan is None:
             return CertifiedMPCSolution(
                 x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
                 modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                shift_feasible=False, status="infeasible", sequences=len(group.sequences), qps=qps,
-                solve_time=seconds)
+                shift_feasible=False, status="infeasible", **record)
         sequence, U = best_plan
         inputs = U.reshape(N, m)
         states = [x0]
@@ -414,30 +400,33 @@ class CertifiedMPC:
         return CertifiedMPCSolution(
             x0=x0, inputs=inputs, states=np.array(states), modes=np.array(sequence[:-1]),
             terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
-            shift_feasible=self._shift_feasible(states[-1], sequence[-1]), status="optimal",
-            sequences=len(group.sequences), qps=qps, solve_time=seconds)
+            shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
+            status="suboptimal" if unresolved else "optimal", used_shift=used_shift, **record)
 
-    def _shift_feasible(self, x_N, piece):
-        """Whether the terminal law of ``piece`` maps ``x_N`` into ``D`` with input in ``U``."""
-        s = self.pwa.num_modes
-        if piece >= len(self.terminals) * s:
-            return True  # the local LQR piece: its region is invariant by construction
-        T, j = self.terminals[piece // s], piece % s
-        u = T.K[j] @ x_N + T.b[j]
-        successor = self.pwa.A[j] @ x_N + self.pwa.B[j] @ u + self.pwa.c[j]
-        return (contains(self.pwa.domain.A(), self.pwa.domain.b(), successor,
-                         FEASIBILITY_TOLERANCE)
+    def _shift_feasible(self, x_N, index):
+        """Whether the terminal law of piece ``index`` maps ``x_N`` into the piece's polytope
+        (and, for a results' piece, the domain) with its input in ``U``."""
+        piece = self.pieces[index]
+        u = piece.K @ x_N + piece.b
+        successor = self.pwa.A[piece.mode] @ x_N + self.pwa.B[piece.mode] @ u + \
+            self.pwa.c[piece.mode]
+        if index < len(self.terminals) * self.pwa.num_modes:
+            # A results' piece: its successor may lie in another cell's piece of the same V.
+            region = (self.pwa.domain.A(), self.pwa.domain.b())
+        else:
+            region = (piece.H, piece.h)
+        return (contains(*region, successor, FEASIBILITY_TOLERANCE)
                 and contains(self.Fu, self.fu, u, FEASIBILITY_TOLERANCE))
 
     def control(self, x: ArrayLike) -> np.ndarray:
-        """The receding-horizon control ``u_0`` at ``x``.
+        """The receding-horizon control ``u_0`` at ``x`` (:meth:`solve_receding`).
 
         Raises
         ------
         MPCSolveError
             No mode sequence is feasible from ``x``.
         """
-        solution = self.solve(x)
+        solution = self.solve_receding(x)
         if not solution.success:
             raise MPCSolveError(f"certified MPC from x = {solution.x0} is infeasible")
         return solution.inputs[0]

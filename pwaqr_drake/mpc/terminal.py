@@ -12,19 +12,20 @@ function is in :mod:`pwaqr_drake.mpc.certified` and ``docs/mpc_comparison.md``.
 """
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MethodError, ModelError, OptionError, ShapeError, SolverFailure
-from ..model.cells import cell_region
+from ..errors import MethodError, MismatchError, ModelError, OptionError, ShapeError, SolverFailure
+from ..model.cells import cell_region, maximize
 from ..model.control import lqr
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
+from ..model.tighten import planning_cells
 from ..records import CompactRepr
 from ..validation import integer, real
 
@@ -32,8 +33,50 @@ if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
-__all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
-           "invariant_level", "lqr_terminal"]
+__all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "TerminalPiece", "certified_terminal",
+           "invariant_level", "lqr_terminal", "subsystem_terminal"]
+
+#: Relative slack of the containment LPs of :func:`subsystem_terminal` (the LP's accuracy).
+CONTAINMENT_TOLERANCE = 1e-7
+
+
+class TerminalPiece(NamedTuple):
+    """One piece of the terminal set and cost of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`:
+    ``V(x) = x'P x + 2 q'x + r`` on ``{x : H x <= h, V(x) <= level}`` with the law
+    ``u = K x + b`` of mode ``mode``, which keeps the piece invariant and decreases ``V`` by
+    the stage cost there.
+
+    Attributes
+    ----------
+    P : ndarray, shape (n, n)
+    q : ndarray, shape (n,)
+    r : float
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    level : float or None
+        The sublevel bound; None when the polytope alone is invariant (the LQR piece).
+    K : ndarray, shape (m, n)
+    b : ndarray, shape (m,)
+    mode : int
+        The mode whose dynamics the law is certified for.
+    source : str
+        Where the piece comes from (the synthesis method, "lqr").
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    r: float
+    H: np.ndarray
+    h: np.ndarray
+    level: float | None
+    K: np.ndarray
+    b: np.ndarray
+    mode: int
+    source: str
+
+    def value(self, x: np.ndarray) -> float:
+        """``V(x)``."""
+        return float(x @ self.P @ x + 2.0 * self.q @ x + self.r)
 
 @dataclass(frozen=True, eq=False, repr=False)
 class PiecewiseQuadraticTerminal(CompactRepr):
@@ -164,31 +207,71 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
         error): the level is not known, so it is not returned.
     """
     m = pwa.num_inputs
-    G, g = pwa.domain.A(), pwa.domain.b()
-    if input_bounds is None:
-        Fu, fu = np.zeros((0, m)), np.zeros(0)
-    else:
-        U = bounds_polyhedron(input_bounds, m, "input_bounds")
-        Fu, fu = U.A(), U.b()
+    Fu, fu = input_rows(input_bounds, m)
     level = np.inf
     for i in range(pwa.num_modes):
-        H, h = cell_region(pwa, i)
-        closed = pwa.A[i] + pwa.B[i] @ K[i]
-        offset = pwa.B[i] @ b[i] + pwa.c[i]
-        rows = [(f"cell {i}, successor row {k}", row @ closed, g0 - row @ offset)
-                for k, (row, g0) in enumerate(zip(G, g))]
-        rows += [(f"cell {i}, input row {k}", row @ K[i], f0 - row @ b[i])
-                 for k, (row, f0) in enumerate(zip(Fu, fu))]
-        for what, row, bound in rows:
-            if not np.any(row):
-                # A constant inequality: violated by the whole cell, or by none of it.
-                if bound < 0:
-                    level = min(level, _least_level(P[i], q[i], r[i], H, h, what))
-                continue
-            # Points on the hyperplane itself are allowed: violating means row x > bound
-            # (the QP includes the hyperplane, which can only lower c).
-            level = min(level, _least_level(P[i], q[i], r[i], np.vstack([H, -row[None, :]]),
-                                            np.append(h, -bound), what))
+        law = (K[i], b[i])
+        level = min(level, leaving_level((P[i], q[i], r[i]), cell_region(pwa, i),
+                                         (pwa.A[i], pwa.B[i], pwa.c[i]), law,
+                                         (pwa.domain.A(), pwa.domain.b()), (Fu, fu),
+                                         f"cell {i}"))
+    return float(level)
+
+
+def input_rows(input_bounds, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(Fu, fu)`` of ``U = {u : Fu u <= fu}`` (shape ``(0, m)`` without bounds)."""
+    if input_bounds is None:
+        return np.zeros((0, m)), np.zeros(0)
+    U = bounds_polyhedron(input_bounds, m, "input_bounds")
+    return U.A(), U.b()
+
+
+def leaving_level(quadratic, region, dynamics, law, target, inputs, what: str) -> float:
+    """The least ``V`` over the states of ``region`` whose successor under the law leaves
+    ``target`` or whose input leaves ``U``: below it, the sublevel set stays in ``target``.
+
+    For each row ``g'y <= g0`` of ``target = (G, g)`` applied to the successor
+    ``y = (A + B K) x + B b + c``, and each row of ``U = (Fu, fu)`` applied to ``K x + b``,
+    the least ``V`` over ``region ∩ {row x >= bound}`` is one convex QP
+    (:func:`~pwaqr_drake.model.quadratic.least_value`); the answer is the least of them
+    (``inf`` when no state of ``region`` violates any row).
+
+    Parameters
+    ----------
+    quadratic : (P, q, r)
+    region : (H, h)
+    dynamics : (A, B, c)
+    law : (K, b)
+    target : (G, g)
+    inputs : (Fu, fu)
+    what : str
+        Names the region in a failure.
+
+    Raises
+    ------
+    SolverFailure
+        A QP has no confirmed answer.
+    """
+    P, q, r = quadratic
+    H, h = region
+    A, B, c = dynamics
+    K, b = law
+    closed, offset = A + B @ K, B @ b + c
+    rows = [(f"{what}, successor row {k}", row @ closed, g0 - row @ offset)
+            for k, (row, g0) in enumerate(zip(*target))]
+    rows += [(f"{what}, input row {k}", row @ K, f0 - row @ b)
+             for k, (row, f0) in enumerate(zip(*inputs))]
+    level = np.inf
+    for name, row, bound in rows:
+        if not np.any(row):
+            # A constant inequality: violated by the whole region, or by none of it.
+            if bound < 0:
+                level = min(level, _least_level(P, q, r, H, h, name))
+            continue
+        # Points on the hyperplane itself are allowed: violating means row x > bound
+        # (the QP includes the hyperplane, which can only lower the level).
+        level = min(level, _least_level(P, q, r, np.vstack([H, -row[None, :]]),
+                                        np.append(h, -bound), name))
     return float(level)
 
 
@@ -230,10 +313,39 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
             raise OptionError(f"level must be 'invariant' or a finite positive real; got "
                               f"{level!r}")
         level = real(level, "level", lower=0.0, strict=True)
-    if not result.success or result.law is None:
+    P, q, r, K, b = certified_parts(pwa, result, "certified_terminal: the result")
+    invariant = invariant_level(pwa, P, q, r, K, b, input_bounds)
+    if not invariant > 0:
+        raise MethodError(f"the invariant level is {invariant:.6g} <= 0: no sublevel set of V "
+                          "is kept in the domain with inputs in U by the certified law")
+    if isinstance(level, str):
+        chosen = invariant
+    else:
+        chosen = level
+        if not chosen <= invariant:
+            raise MethodError(f"level {chosen:.6g} exceeds the invariant level {invariant:.6g}: "
+                              "Omega_c would not be invariant under the certified law")
+    return PiecewiseQuadraticTerminal(P=P, q=q, r=r, K=K, b=b, level=chosen,
+                                      source=result.method)
+
+
+def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
+    """``(P, q, r, K, b)`` of a certified result of ``pwa``, per mode, as float arrays.
+
+    Raises
+    ------
+    MethodError
+        The result is not certified, certifies no cost, or has a ``P`` that is not positive
+        semidefinite (the QPs would not be convex).
+    MismatchError
+        The result certifies another system (:mod:`pwaqr_drake.model.fingerprint`).
+    ShapeError
+        Its ``P`` does not fit ``pwa``.
+    """
+    if not getattr(result, "success", False) or getattr(result, "law", None) is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
-                          f"one with message {result.message!r}")
-    check_result(result, pwa, what="certified_terminal: the result")
+                          f"one with message {getattr(result, 'message', None)!r}")
+    check_result(result, pwa, what=what)
     method = result.method
     if not result.certifies_cost:
         raise MethodError(f"method {method!r} certifies stability only, not a cost: its V "
@@ -252,15 +364,85 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
         if lowest < -1e-9 * max(1.0, float(np.max(np.abs(p)))):
             raise MethodError(f"mode {i}: P has eigenvalue {lowest:.3g} < 0, so the QPs with "
                               "this terminal cost are not convex")
-    invariant = invariant_level(pwa, P, q, r, K, b, input_bounds)
-    if not invariant > 0:
-        raise MethodError(f"the invariant level is {invariant:.6g} <= 0: no sublevel set of V "
-                          "is kept in the domain with inputs in U by the certified law")
-    if isinstance(level, str):
-        chosen = invariant
-    else:
-        chosen = level
-        if not chosen <= invariant:
-            raise MethodError(f"level {chosen:.6g} exceeds the invariant level {invariant:.6g}: "
-                              "Omega_c would not be invariant under the certified law")
-    return PiecewiseQuadraticTerminal(P=P, q=q, r=r, K=K, b=b, level=chosen, source=method)
+    return P, q, r, K, b
+
+
+def subsystem_terminal(pwa: PiecewiseAffineSystem, result, subsystem: PiecewiseAffineSystem,
+                       mode: int = 0, margin: float = 0.0,
+                       input_bounds: tuple | HPolyhedron | None = None) -> TerminalPiece:
+    """The :class:`TerminalPiece` of a controller certified on a one-mode restriction of
+    ``pwa`` (e.g. the box Valkyrie's no-contact cell), on the tightened cell of ``mode``.
+
+    ``T = {x in C : V(x) <= level}`` with ``C`` the planning cell of ``mode``
+    (:func:`~pwaqr_drake.model.tighten.planning_cells`: ``X_mode ∩ D`` tightened by
+    ``margin``) and ``level`` the least ``V`` over the states of ``C`` whose successor under
+    the law leaves ``C`` or whose input leaves ``U`` (:func:`leaving_level`). Because the
+    subsystem's dynamics are those of ``mode`` and its domain contains ``C``, the
+    certificate (13) holds on ``C``: every ``x`` in ``T`` has its successor in ``C`` with
+    ``V(x+) <= V(x) - l(x, u) <= level``, so ``T`` is invariant and the law's inputs lie
+    in ``U`` on it.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        The system of the MPC.
+    result : PLSynthesisResult or PWASynthesisResult
+        Certified (``success``) for ``subsystem``, with a cost.
+    subsystem : PiecewiseAffineSystem
+        One mode, with ``pwa``'s ``A``, ``B``, ``c`` of ``mode``.
+    mode : int
+    margin : float
+        ``>= 0``, the planning margin of the MPC.
+    input_bounds : (lower, upper) or HPolyhedron, optional
+        ``U`` of the MPC.
+
+    Raises
+    ------
+    MismatchError
+        The result certifies another system than ``subsystem``, or the subsystem's dynamics
+        differ from mode ``mode`` of ``pwa`` (naming which of ``A``, ``B``, ``c``).
+    ModelError
+        The subsystem has more than one mode or other dimensions, or its domain (cell ∩
+        domain) misses part of the planning cell (naming the row).
+    MethodError
+        The result is not certified, or the level is not positive.
+    OptionError
+        Bad ``mode`` or ``margin``.
+    SolverFailure
+        An LP or QP without a confirmed answer.
+    """
+    pwa, subsystem = as_system(pwa), as_system(subsystem)
+    mode = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
+    margin = real(margin, "margin", lower=0.0)
+    if subsystem.num_modes != 1 or (subsystem.num_states, subsystem.num_inputs) != (
+            pwa.num_states, pwa.num_inputs):
+        raise ModelError(f"subsystem must have one mode and {pwa.num_states} states, "
+                         f"{pwa.num_inputs} inputs; got {subsystem.num_modes} modes, "
+                         f"{subsystem.num_states} states, {subsystem.num_inputs} inputs")
+    P, q, r, K, b = certified_parts(subsystem, result, "subsystem_terminal: the result")
+    differs = [name for name, ours, theirs in (("A", subsystem.A[0], pwa.A[mode]),
+                                               ("B", subsystem.B[0], pwa.B[mode]),
+                                               ("c", subsystem.c[0], pwa.c[mode]))
+               if not np.array_equal(ours, theirs)]
+    if differs:
+        raise MismatchError(f"subsystem_terminal: the subsystem's {', '.join(differs)} "
+                            f"differ{'s' if len(differs) == 1 else ''} from mode {mode} of the "
+                            "system")
+    H, h = planning_cells(pwa, margin)[mode]
+    G, g = cell_region(subsystem, 0)
+    for k, (row, bound) in enumerate(zip(G, g)):
+        top = maximize(H, h, row)
+        if top is not None and top > bound + CONTAINMENT_TOLERANCE * (
+                float(np.linalg.norm(row)) + abs(bound) + 1.0):
+            raise ModelError(f"subsystem_terminal: the subsystem's domain misses part of the "
+                             f"planning cell of mode {mode}: its row {k} reaches {top:.6g} > "
+                             f"{bound:.6g} there")
+    Fu, fu = input_rows(input_bounds, pwa.num_inputs)
+    level = leaving_level((P[0], q[0], r[0]), (H, h), (pwa.A[mode], pwa.B[mode], pwa.c[mode]),
+                          (K[0], b[0]), (H, h), (Fu, fu), f"the planning cell of mode {mode}")
+    if not level > 0:
+        raise MethodError(f"subsystem_terminal: the level is {level:.6g} <= 0: no sublevel set "
+                          "of V is kept in the planning cell by the certified law")
+    return TerminalPiece(P=P[0], q=q[0], r=r[0], H=H, h=h,
+                         level=None if not np.isfinite(level) else level, K=K[0], b=b[0],
+                         mode=mode, source=f"{result.method} of a subsystem")
