@@ -321,14 +321,18 @@ class CertifiedMPC:
             state = (self.pwa.A[i] @ state + self.pwa.B[i] @ inputs[k * m:(k + 1) * m]
                      + self.pwa.c[i])
         inputs[-m:] = piece.K @ state + piece.b
-        # x_{N+1} in piece j itself where the piece is invariant; another piece (the same V
-        # on a neighbouring cell) otherwise.
-        for other in [j] + [k for k in range(len(self.pieces)) if k != j]:
+        # x_{N+1} in any piece: the cheapest feasible one (for piece j's own V, the
+        # certificate bounds the cost; another piece can only cost less).
+        best, best_cost = None, np.inf
+        for other in range(len(self.pieces)):
             shifted = tuple(modes[1:]) + (piece.mode, other)
             index = group.index.get(shifted)
-            if index is not None and feasible(group.raw[index], inputs, x, self.pieces[other]):
-                return shifted, inputs
-        return None
+            if index is None or not feasible(group.raw[index], inputs, x, self.pieces[other]):
+                continue
+            cost = plan_cost(group.raw[index], inputs, x)
+            if cost < best_cost:
+                best, best_cost = (shifted, inputs), cost
+        return best
 
     def solve_receding(self, x: ArrayLike) -> CertifiedMPCSolution:
         """One receding-horizon step from the measured ``x``: the shift of the stored plan
