@@ -291,3 +291,22 @@ def test_box_valkyrie_no_contact_piece_level():
     tight = subsystem_terminal(pwa, envelope.result, sub, 0, 1e-4)
     assert loose.level == pytest.approx(envelope.rho, rel=1e-6)
     assert tight.level == pytest.approx(4992.42, rel=1e-4)
+
+
+def test_infeasibility_is_confirmed_by_the_least_terminal_value(free_piece):
+    pwa, _, _, piece = free_piece
+    mpc = mpc_of(free_piece, 2)
+    x = np.array([0.1, 1.0])
+    plan = mpc.solve(x)
+    sequence = tuple(plan.modes) + (plan.terminal_piece,)
+    data = mpc.groups[pwa.mode_of(x)].raw[mpc.groups[pwa.mode_of(x)].index[sequence]]
+    g, rhs = data["F"] @ x + data["f"], data["b"] + data["E"] @ x
+    # Feasible: not confirmed infeasible, whatever a solver would claim.
+    assert not qp.confirmed_infeasible(data, rhs, x, piece)
+    # Two steps with |u| <= 30 cannot bring x_N within a millionth of the plan's terminal
+    # value (the plan's cost is dominated by the stage costs of a hard brake): Clarabel reports
+    # the level infeasible and the least-value QP confirms it.
+    least = piece.value(plan.states[-1])
+    tiny = piece._replace(level=1e-6 * least)
+    status, _ = qp.solve_cone(data, g, rhs, x, tiny)
+    assert status == qp.INFEASIBLE and qp.confirmed_infeasible(data, rhs, x, tiny)

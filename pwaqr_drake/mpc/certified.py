@@ -1,52 +1,47 @@
-"""Certified short-horizon MPC: a certified PWQ Lyapunov function as the terminal cost.
+"""Certified short-horizon MPC: certified terminal pieces, planning margins, the plan's shift.
 
-A certified controller ``kappa(x) = K_i x + b_i`` comes with a piecewise-quadratic ``V``
-(:mod:`pwaqr_drake.mpc.terminal`) whose certificate is the decrease condition (13) with
-cost, (28) for the full form:
-
-    V(f(x, kappa(x))) - V(x) + l(x, kappa(x)) <= 0     for x in the domain D,
-
-with ``l(x, u) = x'Q_i x + u'R_i u`` the stage cost of (12). :class:`CertifiedMPC` solves,
-from the measured ``x_0``,
+A terminal piece (:class:`~.terminal.TerminalPiece`) is ``T_j = {x : H_j x <= h_j,
+V_j(x) <= c_j}`` with a law ``kappa_j(x) = K_j x + b_j`` of mode ``m_j`` under which ``T_j`` is
+invariant, inputs stay in ``U`` and ``V_j`` decreases by the stage cost
+``l(x, u) = x'Q_i x + u'R_i u`` of (12) (the certificate (13), (28) of a synthesis result; a
+result gives one piece per cell, :func:`~.terminal.subsystem_terminal` one piece from a
+controller certified on a one-mode restriction). :class:`CertifiedMPC` solves, from the
+measured ``x_0``,
 
     J_N(x_0) = min  sum_{k<N} l(x_k, u_k) + V_j(x_N)
-               over u_0..u_{N-1}, the modes s_1..s_{N-1} and the terminal cell j,
-               s.t. x_{k+1} = A_{s_k} x_k + B_{s_k} u_k + c_{s_k}, x_k in X_{s_k} ∩ D,
-                    x_N in X_j ∩ D, u_k in U, and x_N in Omega_c,
+               over u_0..u_{N-1}, the modes s_1..s_{N-1} and the piece j,
+               s.t. x_{k+1} = A_{s_k} x_k + B_{s_k} u_k + c_{s_k}, s_0 = mode_of(x_0),
+                    x_k in X_{s_k}^eps (1 <= k <= N-1), u_k in U, x_N in T_j,
 
-with ``s_0`` the plant's mode of ``x_0`` and ``Omega_c = {x in D : V(x) <= c}`` a sublevel set
-that ``kappa`` keeps in ``D`` with inputs in ``U`` (:func:`.terminal.invariant_level`); ``u_0`` is
-applied (receding horizon).
+with ``X_i^eps`` the planning cell: ``X_i ∩ D`` with every row moved inward by the margin
+``eps`` (:func:`~pwaqr_drake.model.tighten.planning_cells`); ``u_0`` is applied. The
+certificate is stated for these tightened sets.
 
-Why the closed loop inherits the certificate (``docs/mpc_comparison.md`` has the full
-argument): let ``(u_0*, .., u_{N-1}*)`` be optimal from ``x`` and ``x^+ = x_1*``. The shifted
-plan ``(u_1*, .., u_{N-1}*, kappa(x_N*))`` is feasible from ``x^+``: ``x_N*`` lies in
-``Omega_c``, so ``x_{N+1} = f(x_N*, kappa(x_N*))`` lies in ``D`` with
-``V(x_{N+1}) <= V(x_N*) - l(x_N*, kappa(x_N*)) <= c``, and ``kappa(x_N*)`` lies in ``U``. Its
-cost is ``J_N(x) - l(x, u_0*) - V(x_N*) + l(x_N*, kappa(x_N*)) + V(x_{N+1}) <= J_N(x) -
-l(x, u_0*)``. Hence ``J_N(x^+) <= J_N(x) - l(x, u_0*)``: ``J_N`` is a Lyapunov function, the
-closed-loop cost (12) from ``x_0`` is at most ``J_N(x_0)``, and for ``x_0`` in ``Omega_c``
-(where the rollout of ``kappa`` is a feasible plan) ``J_N(x_0) <= V(x_0)``, the bound (14) of
-the synthesized controller. :func:`.decrease.check_decrease` checks the inequality on
-sampled steps.
+Why the closed loop inherits the certificate (``docs/math.md``, "Certified MPC with margins and
+the shift", and ``docs/mpc_comparison.md``): for a feasible plan from ``x`` with states
+``x_1..x_N``, the shift ``(u_1..u_{N-1}, kappa_j(x_N))`` is feasible from ``x_1`` (with
+``eps > 0`` the planning cells are disjoint, so ``x_1``'s plant mode is ``s_1``; ``x_N`` lies
+in ``T_j ⊆ X_{m_j}^eps`` and ``T_j`` is invariant) and costs at most ``J - l(x, u_0)``. Any
+plan that costs at most the shift keeps that decrease (suboptimal MPC), so
+:meth:`CertifiedMPC.solve_receding` stores the applied plan and starts the next step from its
+shift, rebuilt at the measured state and accepted only if it is feasible there; a sequence
+whose QP has no confirmed answer is skipped, and the shift is the fallback.
+:func:`.decrease.check_decrease` checks both inequalities on sampled steps.
 
-The problem is solved exactly by enumeration of the mode sequences ``(s_1..s_{N-1}, j)``
-(the "enumerate all mode switch sequences" approach of Section I, affordable for N = 1..3).
-Each sequence is a strictly convex QP in the stacked inputs ``U``, condensed offline to
-``U'H U + 2 U'(F x_0 + f) + const`` with the constraints ``A U <= b + E x_0``. Online, the
-unconstrained minimizers of every sequence (lower bounds on their QPs) are one batched
-linear map of ``x_0``; the sequences are visited in the order of their bounds and stop once
-the bound reaches the best feasible cost, so most steps solve no or few QPs. A constrained
-QP is solved as a least-distance program by non-negative least squares (Lawson and Hanson's
-LDP; ``scipy.optimize.nnls``), exact for these small dense problems; only when its terminal
-state misses ``Omega_c`` is the sequence re-solved with the quadratic terminal constraint
-(Clarabel, a second-order cone program).
+The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1}, j)`` (the
+"enumerate all mode switch sequences" approach of Section I). Each is a strictly convex QP in
+the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
+of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
+sequences are visited in the order of their bounds, from the shift's cost or none, and stop
+once the bound reaches the best feasible cost. A constrained QP is solved by DAQP, and a
+sequence whose terminal state misses the level, or that DAQP does not solve, by Clarabel with
+the level as a cone (:mod:`.qp`); a sequence is dropped as infeasible only when the least
+terminal value over its rows (a separate QP) confirms it.
 
-Caveat (a measure-zero set): on a boundary shared by two cells the plan may use either
-mode, while the plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`). Where the
-PWA model is discontinuous there, the plant's successor may differ from the plan's; the
-first mode is always the plant's, and :func:`.decrease.check_decrease` measures the
-inequality on the actual plant.
+Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
+plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`); the shift may then be
+refused at the next step (the exact solve decides), and where the PWA model is discontinuous
+there the plant's successor may differ from the plan's. A margin ``> 0`` removes both.
 """
 
 import itertools

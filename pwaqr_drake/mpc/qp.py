@@ -10,8 +10,9 @@ where its terminal piece has a level, the ellipsoid ``V_j(x_N) <= c``:
 * :func:`solve_cone` solves the sequence with the ellipsoid as a second-order cone, by
   Clarabel called directly (no ``MathematicalProgram``: a few hundred microseconds instead of
   milliseconds). It also decides every QP that DAQP does not solve: a sequence is dropped as
-  infeasible only when Clarabel reports it infeasible **and** its Farkas certificate checks
-  (:func:`farkas_certificate`); any other outcome is "unresolved", never "infeasible".
+  infeasible only when Clarabel reports it infeasible **and** the least terminal value over
+  the sequence's rows exceeds the level (:func:`confirmed_infeasible`, a scale-free QP with
+  an LP behind its own "infeasible"); any other outcome is "unresolved", never "infeasible".
 """
 
 from ctypes import c_int
@@ -19,16 +20,15 @@ from ctypes import c_int
 import numpy as np
 import scipy.sparse
 
-__all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "farkas_certificate",
+from ..model.quadratic import least_value
+
+__all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "confirmed_infeasible",
            "feasible", "solve_cone", "solve_qp"]
 
 #: Relative tolerance of the constraint checks of a solution.
 FEASIBILITY_TOLERANCE = 1e-7
 #: DAQP's primal feasibility tolerance.
 PRIMAL_TOLERANCE = 1e-9
-#: A Farkas certificate ``z`` confirms infeasibility when ``|A'z|_inf <= this * |b'z|``:
-#: a feasible plan would need inputs of 1-norm above ``1 / this``.
-CERTIFICATE_TOLERANCE = 1e-8
 #: Clarabel's gap and feasibility tolerances.
 CONE_TOLERANCE = 1e-9
 #: Statuses of a sequence's solve.
@@ -67,22 +67,27 @@ def solve_qp(data: dict, g: np.ndarray, rhs: np.ndarray) -> tuple[str, np.ndarra
     return UNRESOLVED, None
 
 
-def farkas_certificate(A, b, nonnegative: int, z) -> bool:
-    """Whether ``z`` proves ``{U : b - A U in K}`` empty, ``K`` the nonnegative orthant of the
-    first ``nonnegative`` rows times one second-order cone of the rest (if any).
+def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> bool:
+    """Whether the sequence is certainly infeasible: the least ``V_j(x_N)`` over the inputs
+    that satisfy its rows exceeds the level (or no input satisfies them).
 
-    ``z`` is first projected on the dual cone ``K* = K``; it proves infeasibility when
-    ``b'z < 0`` and ``A'z = 0`` up to :data:`CERTIFICATE_TOLERANCE` ``* |b'z|`` (for any
-    ``U`` in the set, ``0 <= z'(b - A U) = b'z - (A'z)'U``).
+    ``x_N = Gam U + base`` makes ``V_j(x_N)`` a convex quadratic in ``U``; its least value on
+    ``{U : A U <= rhs}`` is the scale-free, status-disciplined QP of
+    :func:`~pwaqr_drake.model.quadratic.least_value` ("infeasible" only when an LP confirms
+    the rows empty). Without a level the rows alone decide (a zero quadratic).
     """
-    z = np.array(z, dtype=float)
-    z[:nonnegative] = np.maximum(z[:nonnegative], 0.0)
-    if len(z) > nonnegative:
-        head, tail = z[nonnegative], z[nonnegative + 1:]
-        z[nonnegative] = max(head, float(np.linalg.norm(tail)))
-    gap = float(b @ z)
-    return gap < 0.0 and float(np.max(np.abs(A.T @ z), initial=0.0)) <= (
-        CERTIFICATE_TOLERANCE * abs(gap))
+    Gam = data["Gam"]
+    if piece.level is None:
+        quadratic = (np.zeros((Gam.shape[1],) * 2), np.zeros(Gam.shape[1]), 0.0)
+    else:
+        base = data["Phi"] @ x0 + data["phi"]
+        quadratic = (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q),
+                     piece.value(base))
+    least = least_value(*quadratic, data["A"], rhs)
+    if least.status == "infeasible":
+        return True
+    return (least.status == "optimal" and piece.level is not None
+            and least.value > piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE)
 
 
 def solve_cone(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
@@ -125,6 +130,6 @@ def solve_cone(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
         if feasible(data, U, x0, piece):
             return OPTIMAL, U
         return UNRESOLVED, None
-    if status == "PrimalInfeasible" and farkas_certificate(A, b, len(rhs), solution.z):
+    if status == "PrimalInfeasible" and confirmed_infeasible(data, rhs, x0, piece):
         return INFEASIBLE, None
     return UNRESOLVED, None
