@@ -8,8 +8,8 @@ where its terminal piece has a level, the ellipsoid ``V_j(x_N) <= c``:
   scipy's NNLS least-distance routine (the former back end) reported infeasible, and solved
   the others faster with the same cost (``docs/mpc_comparison.md`` has the numbers);
 * :func:`solve_cone` solves the sequence with the ellipsoid as a second-order cone, by
-  Clarabel called directly (no ``MathematicalProgram``: a few hundred microseconds instead of
-  milliseconds). It also decides every QP that DAQP does not solve: a sequence is dropped as
+  Clarabel called directly (no ``MathematicalProgram`` to build per solve; on the box
+  Valkyrie at N = 3 both take about 2 ms, the interior-point iterations dominate). It also decides every QP that DAQP does not solve: a sequence is dropped as
   infeasible only when Clarabel reports it infeasible **and** the least terminal value over
   the sequence's rows exceeds the level (:func:`confirmed_infeasible`, a scale-free QP with
   an LP behind its own "infeasible"); any other outcome is "unresolved", never "infeasible".
@@ -29,8 +29,9 @@ __all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "conf
 FEASIBILITY_TOLERANCE = 1e-7
 #: DAQP's primal feasibility tolerance.
 PRIMAL_TOLERANCE = 1e-9
-#: Clarabel's gap and feasibility tolerances.
-CONE_TOLERANCE = 1e-9
+#: Clarabel's gap and feasibility tolerances (its defaults; the solution is re-checked at
+#: :data:`FEASIBILITY_TOLERANCE`).
+CONE_TOLERANCE = 1e-8
 #: Statuses of a sequence's solve.
 OPTIMAL, INFEASIBLE, UNRESOLVED = "optimal", "infeasible", "unresolved"
 
