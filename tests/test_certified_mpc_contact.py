@@ -310,3 +310,24 @@ def test_infeasibility_is_confirmed_by_the_least_terminal_value(free_piece):
     tiny = piece._replace(level=1e-6 * least)
     status, _ = qp.solve_cone(data, g, rhs, x, tiny)
     assert status == qp.INFEASIBLE and qp.confirmed_infeasible(data, rhs, x, tiny)
+
+
+def test_bad_margins_and_pieces_raise_named_errors(free_piece):
+    from pwaqr_drake import MethodError, OptionError, ShapeError
+
+    pwa, sub, result, piece = free_piece
+    Q, R = pendulum_wall.Q, pendulum_wall.R
+    with pytest.raises(OptionError, match="margin"):
+        CertifiedMPC(pwa, piece, 2, Q, R, margin=-1e-3)
+    with pytest.raises(OptionError, match="margin"):
+        tighten(np.eye(2), np.ones(2), float("nan"))
+    with pytest.raises(OptionError, match="margin"):
+        subsystem_terminal(pwa, result, sub, 0, margin="1e-3")
+    with pytest.raises(ModelError, match="empty"):
+        planning_cells(pwa, 1.0)
+    with pytest.raises(ShapeError, match="terminal piece 0: P"):
+        CertifiedMPC(pwa, piece._replace(P=np.eye(3)), 2, Q, R)
+    with pytest.raises(MethodError, match="not convex"):
+        CertifiedMPC(pwa, piece._replace(P=-np.eye(2)), 2, Q, R)
+    with pytest.raises(OptionError, match="mode"):
+        CertifiedMPC(pwa, piece._replace(mode=2), 2, Q, R)

@@ -170,7 +170,8 @@ class CertifiedMPC:
     OptionError
         ``horizon``, ``max_sequences`` or ``margin`` out of range; a bad ``level``.
     MethodError
-        A result is not certified, or too many sequences.
+        A result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
+        too many sequences.
     MismatchError
         A result certifies another system, or other ``Q``, ``R``.
     ShapeError
@@ -243,8 +244,14 @@ class CertifiedMPC:
         mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=self.pwa.num_modes - 1)
         level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
                                                        strict=True)
+        P = as_array(piece.P, (n, n), f"{what}: P")
+        P = 0.5 * (P + P.T)
+        lowest = float(np.min(np.linalg.eigvalsh(P)))
+        if lowest < -1e-9 * max(1.0, float(np.max(np.abs(P)))):
+            raise MethodError(f"{what}: P has eigenvalue {lowest:.3g} < 0, so the QPs with this "
+                              "terminal cost are not convex")
         return TerminalPiece(
-            as_array(piece.P, (n, n), f"{what}: P"), as_array(piece.q, (n,), f"{what}: q"),
+            P, as_array(piece.q, (n,), f"{what}: q"),
             real(piece.r, f"{what}: r"), as_array(piece.H, (rows, n), f"{what}: H"),
             as_array(piece.h, (rows,), f"{what}: h"), level,
             as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
