@@ -259,15 +259,20 @@ def test_mpc_controller_forgets_the_plan_when_a_diagram_is_simulated_again(free_
     builder.Connect(plant.get_output_port(0), controller.get_input_port_x())
     builder.Connect(controller.get_output_port_u(), plant.get_input_port(0))
     diagram = builder.Build()
-    for _ in range(2):
+    start = x0
+    for run in range(2):
         simulator = Simulator(diagram)
         context = simulator.get_mutable_context()
-        plant.GetMyMutableContextFromRoot(context).SetDiscreteState(x0)
-        start = len(controller.solutions)
+        plant.GetMyMutableContextFromRoot(context).SetDiscreteState(start)
+        count = len(controller.solutions)
         simulator.AdvanceTo(5 * 0.05)
-        first = controller.solutions[start]
-        assert not first.used_shift and np.isnan(first.shift_cost)
-        assert any(s.used_shift or np.isfinite(s.shift_cost) for s in controller.solutions[start:])
+        solutions = controller.solutions[count:]
+        # A fresh run has no stored plan, even though the second starts exactly at the planned
+        # x_1 of the first run's last plan (where that plan's shift would be feasible).
+        assert not solutions[0].used_shift and np.isnan(solutions[0].shift_cost)
+        assert any(np.isfinite(s.shift_cost) for s in solutions[1:])
+        start = solutions[-1].states[1]
+        assert controller.mpc.shift(start) is not None
 
 
 CACHE = Path("/tmp/c20/nc_sdp4.pkl")
