@@ -336,3 +336,55 @@ def test_bad_margins_and_pieces_raise_named_errors(free_piece):
         CertifiedMPC(pwa, piece._replace(P=-np.eye(2)), 2, Q, R)
     with pytest.raises(OptionError, match="mode"):
         CertifiedMPC(pwa, piece._replace(mode=2), 2, Q, R)
+
+
+def reference_with_margin(pwa, piece, horizon, x0):
+    """The tightened problem by one Drake Clarabel solve per mode sequence, the cells tightened
+    by hand (the pendulum's cells have interiors: every row moves by MARGIN |a|)."""
+    n, m = pwa.num_states, pwa.num_inputs
+    best = np.inf
+    first = pwa.mode_of(x0)
+    for middle in np.ndindex(*(pwa.num_modes,) * (horizon - 1)):
+        modes = (first,) + tuple(middle)
+        prog = MathematicalProgram()
+        x = prog.NewContinuousVariables(horizon + 1, n, "x")
+        u = prog.NewContinuousVariables(horizon, m, "u")
+        prog.AddBoundingBoxConstraint(x0, x0, x[0])
+        for k, i in enumerate(modes):
+            prog.AddLinearEqualityConstraint(
+                np.hstack([np.eye(n), -pwa.A[i], -pwa.B[i]]), pwa.c[i],
+                np.concatenate([x[k + 1], x[k], u[k]]))
+            prog.AddBoundingBoxConstraint(INPUTS[0], INPUTS[1], u[k])
+            prog.AddQuadraticCost(2 * pendulum_wall.Q, np.zeros(n), x[k], True)
+            prog.AddQuadraticCost(2 * pendulum_wall.R, np.zeros(m), u[k], True)
+            if k > 0:
+                H, h = cell_region(pwa, i)
+                prog.AddLinearConstraint(H, np.full(len(h), -np.inf),
+                                         h - MARGIN * np.linalg.norm(H, axis=1), x[k])
+        H, h = cell_region(pwa, piece.mode)
+        prog.AddLinearConstraint(H, np.full(len(h), -np.inf),
+                                 h - MARGIN * np.linalg.norm(H, axis=1), x[horizon])
+        prog.AddQuadraticCost(2 * piece.P, np.zeros(n), x[horizon], True)
+        root = np.linalg.cholesky(piece.P).T
+        prog.AddLorentzConeConstraint(np.vstack([np.zeros((1, n)), root]),
+                                      np.concatenate([[np.sqrt(piece.level)], np.zeros(n)]),
+                                      x[horizon])
+        result = ClarabelSolver().Solve(prog)
+        if result.is_success():
+            best = min(best, result.get_optimal_cost())
+    return best
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_tightened_problem_matches_a_clarabel_enumeration(free_piece, horizon):
+    pwa, piece = free_piece[0], free_piece[3]
+    mpc = mpc_of(free_piece, horizon)
+    rng = np.random.default_rng(10 + horizon)
+    matched = 0
+    for x0 in rng.uniform([-0.3, -2.0], [0.3, 2.0], size=(12, 2)):
+        solution, reference = mpc.solve(x0), reference_with_margin(pwa, piece, horizon, x0)
+        assert solution.success == np.isfinite(reference)
+        if solution.success:
+            matched += 1
+            assert solution.cost == pytest.approx(reference, rel=1e-5)
+    assert matched >= 3
