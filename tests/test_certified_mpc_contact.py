@@ -1,9 +1,6 @@
 """Certified MPC with planning margins, a terminal piece certified on a one-mode subsystem, the
 stored plan's shift as a fallback, and the DAQP/Clarabel per-sequence solves (issue 20)."""
 
-import pickle
-from pathlib import Path
-
 import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
@@ -275,9 +272,6 @@ def test_mpc_controller_forgets_the_plan_when_a_diagram_is_simulated_again(free_
         assert controller.mpc.shift(start) is not None
 
 
-CACHE = Path("/tmp/c20/nc_sdp4.pkl")
-
-
 @pytest.mark.slow
 def test_box_valkyrie_no_contact_piece_level():
     """The best no-contact SDP4 of the slippery floor as the terminal piece: rho_eps 4992.4 at
@@ -287,10 +281,7 @@ def test_box_valkyrie_no_contact_piece_level():
     from pwaqr_drake.systems.box_valkyrie.model import make_system
 
     params = LAYOUTS["slippery"]
-    if CACHE.exists():
-        envelope = pickle.loads(CACHE.read_bytes())
-    else:
-        envelope = certified_envelope(params, "no contact", "foot shear 1e+05")
+    envelope = certified_envelope(params, "no contact", "foot shear 1e+05")  # about 75 s
     pwa, sub = make_system(params), no_contact_system(params)
     loose = subsystem_terminal(pwa, envelope.result, sub, 0, 0.0)
     tight = subsystem_terminal(pwa, envelope.result, sub, 0, 1e-4)
