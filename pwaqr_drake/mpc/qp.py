@@ -1,0 +1,136 @@
+"""The per-sequence solves of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`.
+
+Each mode sequence is a strictly convex QP in the stacked inputs (:mod:`.condense`), plus,
+where its terminal piece has a level, the ellipsoid ``V_j(x_N) <= c``:
+
+* :func:`solve_qp` solves the QP without the ellipsoid by DAQP (a dual active-set solver
+  written for MPC; ``primal_tol=1e-9``). On the box Valkyrie at N = 3 it solved QPs that
+  scipy's NNLS least-distance routine (the former back end) reported infeasible, and solved
+  the others faster with the same cost (``docs/mpc_comparison.md`` has the numbers);
+* :func:`solve_cone` solves the sequence with the ellipsoid as a second-order cone, by
+  Clarabel called directly (no ``MathematicalProgram`` to build per solve; on the box
+  Valkyrie at N = 3 both take about 2 ms, the interior-point iterations dominate). It also decides every QP that DAQP does not solve: a sequence is dropped as
+  infeasible only when Clarabel reports it infeasible **and** the least terminal value over
+  the sequence's rows exceeds the level (:func:`confirmed_infeasible`, a scale-free QP with
+  an LP behind its own "infeasible"); any other outcome is "unresolved", never "infeasible".
+"""
+
+from ctypes import c_int
+
+import numpy as np
+import scipy.sparse
+
+from ..model.quadratic import least_value
+
+__all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "confirmed_infeasible",
+           "feasible", "solve_cone", "solve_qp"]
+
+#: Relative tolerance of the constraint checks of a solution.
+FEASIBILITY_TOLERANCE = 1e-7
+#: DAQP's primal feasibility tolerance.
+PRIMAL_TOLERANCE = 1e-9
+#: Clarabel's gap and feasibility tolerances (its defaults; the solution is re-checked at
+#: :data:`FEASIBILITY_TOLERANCE`).
+CONE_TOLERANCE = 1e-8
+#: Statuses of a sequence's solve.
+OPTIMAL, INFEASIBLE, UNRESOLVED = "optimal", "infeasible", "unresolved"
+
+
+def feasible(data: dict, U: np.ndarray, x0: np.ndarray, piece) -> bool:
+    """Whether the inputs ``U`` satisfy the rows ``A U <= b + E x0`` and the terminal level
+    of ``piece`` (relative tolerance :data:`FEASIBILITY_TOLERANCE`)."""
+    rhs = data["b"] + data["E"] @ x0
+    if not np.all(data["A"] @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
+        return False
+    if piece.level is None:
+        return True
+    x_N = data["Phi"] @ x0 + data["Gam"] @ U + data["phi"]
+    return piece.value(x_N) <= piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE
+
+
+def solve_qp(data: dict, g: np.ndarray, rhs: np.ndarray) -> tuple[str, np.ndarray | None]:
+    """``min U'H U + 2 g'U`` s.t. ``A U <= rhs`` by DAQP: ``(status, U)``.
+
+    ``status`` is :data:`OPTIMAL` (``U`` checked against the rows), :data:`INFEASIBLE`
+    (DAQP's claim, to be confirmed by :func:`solve_cone` before a sequence is dropped) or
+    :data:`UNRESOLVED`.
+    """
+    import daqp
+
+    A = data["A"]
+    U, _, flag, _ = daqp.solve(2.0 * data["H"], 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
+                               np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE)
+    if flag == -1:
+        return INFEASIBLE, None
+    if flag in (1, 2) and np.all(np.isfinite(U)) and np.all(
+            A @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
+        return OPTIMAL, np.asarray(U, dtype=float)
+    return UNRESOLVED, None
+
+
+def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> bool:
+    """Whether the sequence is certainly infeasible: the least ``V_j(x_N)`` over the inputs
+    that satisfy its rows exceeds the level (or no input satisfies them).
+
+    ``x_N = Gam U + base`` makes ``V_j(x_N)`` a convex quadratic in ``U``; its least value on
+    ``{U : A U <= rhs}`` is the scale-free, status-disciplined QP of
+    :func:`~pwaqr_drake.model.quadratic.least_value` ("infeasible" only when an LP confirms
+    the rows empty). Without a level the rows alone decide (a zero quadratic).
+    """
+    Gam = data["Gam"]
+    if piece.level is None:
+        quadratic = (np.zeros((Gam.shape[1],) * 2), np.zeros(Gam.shape[1]), 0.0)
+    else:
+        base = data["Phi"] @ x0 + data["phi"]
+        quadratic = (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q),
+                     piece.value(base))
+    least = least_value(*quadratic, data["A"], rhs)
+    if least.status == "infeasible":
+        return True
+    return (least.status == "optimal" and piece.level is not None
+            and least.value > piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE)
+
+
+def solve_cone(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
+               piece) -> tuple[str, np.ndarray | None]:
+    """The sequence's QP with the terminal level of ``piece`` (if any) by Clarabel:
+    ``(status, U)``, :data:`INFEASIBLE` only with a checked Farkas certificate.
+
+    ``V(x_N) <= c`` is scaled to ``V / c <= 1`` and written as the rotated cone
+    ``2 t s >= |C x_N|^2`` with ``t = 1 - (2 q'x_N + r) / c``, ``s = 1/2``, ``C'C = P / c``, a
+    second-order cone in ``((t + s) / sqrt 2, (t - s) / sqrt 2, C x_N)``.
+    """
+    import clarabel
+
+    A_lin = data["A"]
+    blocks, rhs_blocks = [A_lin], [rhs]
+    cones = [clarabel.NonnegativeConeT(len(rhs))]
+    if piece.level is not None:
+        scale = piece.level
+        eigenvalues, vectors = np.linalg.eigh(piece.P / scale)
+        C = (vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))).T
+        base = data["Phi"] @ x0 + data["phi"]
+        Gam = data["Gam"]
+        t0 = 1.0 - (2.0 * piece.q @ base + piece.r) / scale
+        t_row = 2.0 * (piece.q @ Gam) / scale
+        root = np.sqrt(0.5)
+        blocks.append(np.vstack([root * t_row, root * t_row, -C @ Gam]))
+        rhs_blocks.append(np.concatenate([[root * (t0 + 0.5), root * (t0 - 0.5)], C @ base]))
+        cones.append(clarabel.SecondOrderConeT(2 + len(C)))
+    A = np.vstack(blocks)
+    b = np.concatenate(rhs_blocks)
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = CONE_TOLERANCE
+    solver = clarabel.DefaultSolver(scipy.sparse.csc_matrix(np.triu(2.0 * data["H"])), 2.0 * g,
+                                    scipy.sparse.csc_matrix(A), b, cones, settings)
+    solution = solver.solve()
+    status = str(solution.status)
+    if status == "Solved":
+        U = np.asarray(solution.x, dtype=float)
+        if feasible(data, U, x0, piece):
+            return OPTIMAL, U
+        return UNRESOLVED, None
+    if status == "PrimalInfeasible" and confirmed_infeasible(data, rhs, x0, piece):
+        return INFEASIBLE, None
+    return UNRESOLVED, None
