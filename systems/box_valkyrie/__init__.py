@@ -12,8 +12,8 @@ The package (derivation in ``docs/box_valkyrie.md``):
 * :mod:`.layout` — :class:`BoxValkyrieParameters`, the state names, the named views
   :data:`PlantState`, :data:`PwaState`, :data:`LimbVelocities`, the equilibrium and the maps
   between the plant's 20 absolute states and the PWA model's 12 relative ones;
-* :mod:`.model` — :func:`make_system`, the 4-mode PWA model (1) for synthesis, its cost and
-  its slabs;
+* :mod:`.model` — :func:`make_system`, the 4-mode PWA model (1) for synthesis, its cost,
+  its slabs and the limb speed limit as input bounds (:func:`input_bounds`);
 * :mod:`.plant` — :class:`BoxValkyriePlant`, the contact rules as a Drake ``LeafSystem``
   (:func:`plant_step`), and :func:`build_push_recovery`, the closed-loop Diagram;
 * :mod:`.meshcat` — :class:`BoxValkyrieVisualizer` and the fig. 6-like stills.
@@ -39,18 +39,21 @@ from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_I
                      to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
 from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
-                    domain_inequalities,
+                    domain_inequalities, input_bounds,
                     make_system, mode_dynamics, penetration_slabs)
-from .plant import BoxValkyriePlant, build_push_recovery, implied_inputs, plant_step
+from .plant import (LIMB_SPEED_TOLERANCE, BoxValkyriePlant, build_push_recovery,
+                    implied_inputs, plant_step)
 
 __all__ = [
     "BoxValkyrieParameters", "BoxValkyriePlant", "BoxValkyrieVisualizer", "EVENT_NAMES",
-    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LimbVelocities", "MODE_NAMES",
+    "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LIMB_SPEED_TOLERANCE",
+    "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
     "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
     "cone_gaps",
     "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",
-    "input_names", "limb_points", "make_system", "mode_dynamics", "penetration_slabs",
+    "input_bounds", "input_names", "limb_points", "make_system", "mode_dynamics",
+    "penetration_slabs",
     "plant_state", "plant_state_names", "plant_step", "save_pose_sequence", "state_map",
     "state_names", "to_pwa_state",
 ]

@@ -19,6 +19,7 @@ import numpy as np
 from pydrake.common.containers import namedview
 
 from pwaqr_drake import ModelError, ShapeError
+from pwaqr_drake.validation import real
 
 #: Limb order of every limb-indexed array.
 LIMBS = ("lfoot", "rfoot", "lhand", "rhand")
@@ -36,10 +37,11 @@ MODE_NAMES = ("no_hand_contact", "left_hand_contact", "right_hand_contact", "bot
 MODE_CONTACTS = ((False, False), (True, False), (False, True), (True, True))
 
 #: Events counted by the plant. The first two are transitions inside the PWA model; the
-#: others (:data:`UNCOVERED_EVENTS`) leave its assumptions.
+#: others (:data:`UNCOVERED_EVENTS`) leave its assumptions. ``limb_speed`` is a commanded
+#: limb velocity above :attr:`BoxValkyrieParameters.max_limb_speed` (never, without one).
 EVENT_NAMES = ("hand_contact_made", "hand_contact_broken", "foot_lift", "sliding", "reach",
-               "overload", "speed")
-UNCOVERED_EVENTS = ("foot_lift", "sliding", "reach", "overload", "speed")
+               "overload", "speed", "limb_speed")
+UNCOVERED_EVENTS = ("foot_lift", "sliding", "reach", "overload", "speed", "limb_speed")
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,14 @@ class BoxValkyrieParameters:
     max_speed : float
         Bound on each CoM velocity component: the range in which the PWA model is claimed
         valid (it bounds the domain).
+    max_limb_speed : float or None
+        Bound on each component of each commanded limb velocity (every input of the model,
+        :func:`input_names`), or None for no bound. The PWA model is unchanged by it: it is
+        the input bound ``|u_i| <= max_limb_speed`` (:func:`~.model.input_bounds`) that the
+        controllers impose, and the plant flags a larger command (``"limb_speed"``). No
+        Valkyrie actuator specification is used here: the 2 m/s of the ``"slippery_limbs"``
+        layout is a design choice, the same number as the CoM speed range of the default
+        layout.
     """
 
     mass: float = 130.0
@@ -100,6 +110,7 @@ class BoxValkyrieParameters:
     hand_reach: tuple[float, float] = (0.25, 0.25)
     max_normal_force: float = 2500.0
     max_speed: float = 2.0
+    max_limb_speed: float | None = None
 
     def __post_init__(self):
         positive = ("mass", "gravity", "stiffness", "friction", "foot_friction", "time_step",
@@ -114,6 +125,9 @@ class BoxValkyrieParameters:
             raise ShapeError("foot_reach and hand_reach are (x, z) half-widths")
         if self.foot_penetration >= self.max_penetration:
             raise ModelError("max_normal_force must exceed the foot preload m g / 2")
+        if self.max_limb_speed is not None:
+            real(self.max_limb_speed, "max_limb_speed (m/s, or None for no bound)", lower=0.0,
+                 strict=True)
 
     @property
     def foot_preload(self) -> float:
@@ -141,9 +155,14 @@ class BoxValkyrieParameters:
 #: every push the 2 m/s speed range admits); ``"slippery"`` is the same body on a wet or
 #: polished floor (foot friction 0.2, the range of wet tiles), where they provably cannot
 #: (``pwaqr_drake.experiments.push_envelope.feet_only_bound``: 1.14 m/s for a horizontal
-#: push).
+#: push). ``"slippery_limbs"`` adds the limb speed limit of 2 m/s per limb axis
+#: (:attr:`BoxValkyrieParameters.max_limb_speed`, a design choice); ``"slippery_fast"`` is
+#: the slippery floor with the model's speed range raised to 4 m/s (``max_speed``), where the
+#: model limit of a push is no longer the speed range itself.
 LAYOUTS = {"braced": BoxValkyrieParameters(),
-           "slippery": BoxValkyrieParameters(foot_friction=0.2)}
+           "slippery": BoxValkyrieParameters(foot_friction=0.2),
+           "slippery_limbs": BoxValkyrieParameters(foot_friction=0.2, max_limb_speed=2.0),
+           "slippery_fast": BoxValkyrieParameters(foot_friction=0.2, max_speed=4.0)}
 
 
 def state_names() -> list[str]:

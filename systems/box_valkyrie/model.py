@@ -163,6 +163,22 @@ def cone_gaps(params: BoxValkyrieParameters) -> list[tuple[np.ndarray, np.ndarra
     return gaps
 
 
+def input_bounds(params: BoxValkyrieParameters) -> tuple[np.ndarray, np.ndarray] | None:
+    """The limb speed limit as input bounds ``(lower, upper)``, each of shape (8,), or None.
+
+    Every input is one component of a limb's commanded velocity (:func:`~.layout.input_names`),
+    so the bound is ``|u_i| <= params.max_limb_speed`` for all eight; None when the parameters
+    set no limit. It is the form the controllers take (``input_bounds=`` of
+    :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`, :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`
+    and the constrained syntheses), and the plant flags a command beyond it
+    (:func:`~.plant.plant_step`, event ``"limb_speed"``).
+    """
+    if params.max_limb_speed is None:
+        return None
+    upper = np.full(NUM_INPUTS, params.max_limb_speed)
+    return -upper, upper
+
+
 def make_system(params: BoxValkyrieParameters = BoxValkyrieParameters()
                 ) -> PiecewiseAffineSystem:
     """The 4-mode PWA model (1) of the box Valkyrie, generated from ``params``.

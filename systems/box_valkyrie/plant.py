@@ -25,6 +25,12 @@ from .meshcat import BoxValkyrieVisualizer
 
 _P2 = POINTS.index("p2")
 
+#: Relative tolerance of the ``"limb_speed"`` event: a command is flagged when
+#: ``|u_i| > max_limb_speed * (1 + LIMB_SPEED_TOLERANCE)``. A controller that imposes the
+#: bound returns inputs on it up to its solver's tolerance (1e-9 .. 1e-8 for the QP and LP
+#: solvers used here); 1e-6 of 2 m/s is 2 um/s, far below any physical meaning.
+LIMB_SPEED_TOLERANCE = 1e-6
+
 
 def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -51,7 +57,10 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
     reaches its surface splits, p1 being the projection of p2 (the projection, not the
     crossing point, keeps the first contact step affine); a limb whose p2 leaves the surface
     recombines (p1 = p2; for a foot a ``foot_lift``); a limb in contact whose p2 leaves the
-    reflected cone slides: p1 is dragged along the surface until p2 is on the cone.
+    reflected cone slides: p1 is dragged along the surface until p2 is on the cone. A
+    command with a component above ``params.max_limb_speed`` (beyond the rounding tolerance
+    :data:`LIMB_SPEED_TOLERANCE`) is a ``limb_speed`` event; the plant still moves the limb
+    as commanded, so the event marks a run outside the limits, not a saturated one.
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -100,6 +109,9 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
         limbs[index] = (p1, p2)
     if np.any(np.abs(vel_next) > params.max_speed):
         events["speed"] = True
+    if params.max_limb_speed is not None and np.any(
+            np.abs(u) > params.max_limb_speed * (1.0 + LIMB_SPEED_TOLERANCE)):
+        events["limb_speed"] = True
     return (plant_state(com_next, vel_next, limbs),
             np.array([float(events[name]) for name in EVENT_NAMES]))
 
