@@ -47,6 +47,9 @@ def test_largest_push_known_by_hand():
     # only from t + u_0 - 0.5 = 0, t <= 1.5.
     assert ml.largest_push(pwa, [1.0], (1, 0), input_bounds=UNIT).value == pytest.approx(2.5)
     assert ml.largest_push(pwa, [1.0], (1,), input_bounds=UNIT).value == pytest.approx(1.5)
+    # A margin moves every row inward: x_0 >= 1.1, x_1 <= 0.9, so t <= 2.4.
+    tight = ml.largest_push(pwa, [1.0], (1, 0, 0), margin=0.1, input_bounds=UNIT)
+    assert tight.value == pytest.approx(2.4, abs=1e-9) and tight.margin == 0.1
     # The push range is an upper bound of every sequence: the domain's 10.
     assert ml.push_range(pwa, [1.0]) == pytest.approx(10.0)
     assert ml.push_range(pwa, [1.0], (0,)) == pytest.approx(1.0)
@@ -104,6 +107,11 @@ def test_box_valkyrie_without_contact_is_below_the_feet_only_bound():
     limit = ml.model_limit(SLIPPERY, 0.0, contact=False)
     assert limit.num_lps == 1 and limit.exact
     assert 0.9 < limit.value <= feet_only_bound(SLIPPERY, 0.0)
+    # The margin costs a little; the layout's limb limit is imposed and costs nothing here.
+    limited = ml.model_limit(bv.LAYOUTS["slippery_limbs"], 0.0, False, margin=1e-4)
+    assert limited.value < limit.value and limited.max_limb_speed == 2.0
+    assert limited.best.max_input <= 2.0 + 1e-9
+    assert limited.value == pytest.approx(ml.model_limit(SLIPPERY, 0.0, False, 1e-4).value)
     # The plan replayed on the PWA model stays in mode 0 and the domain and ends at rest.
     pwa = bv.make_system(SLIPPERY)
     x = push_state(0.0, limit.value)
@@ -117,12 +125,14 @@ def test_box_valkyrie_without_contact_is_below_the_feet_only_bound():
 
 
 def test_box_valkyrie_contact_reaches_the_speed_range():
-    limit = ml.model_limit(SLIPPERY, 0.0, contact=True)
+    margin = 1e-4
+    limit = ml.model_limit(SLIPPERY, 0.0, contact=True, margin=margin)
     assert limit.num_lps == 56 and limit.failed == ()
-    assert limit.value == pytest.approx(SLIPPERY.max_speed, abs=1e-7)
-    assert limit.exact and limit.push_range == pytest.approx(SLIPPERY.max_speed)
-    assert [b.text for b in limit.best.binding] == ["+1*com_vx <= 2"]
-    assert limit.best.binding[0].step == 0
-    # Later contact is worth less (the prototype's 1.769 / 1.494 / 1.302 / 1.167).
+    # The speed row com_vx <= 2 (unit norm) of the push state itself binds, less the margin.
+    assert limit.value == pytest.approx(SLIPPERY.max_speed - margin, abs=1e-7)
+    assert limit.exact and limit.push_range == pytest.approx(SLIPPERY.max_speed - margin)
+    assert [(b.step, b.text) for b in limit.best.binding] == [(0, "+1*com_vx <= 1.9999")]
+    # The hand is on the right wall, from step 1 or 2; later contact is worth less.
+    assert set(limit.best.modes) == {0, 2} and limit.best.modes.index(2) in (1, 2)
     starts = [limit.by_contact_start[a] for a in (3, 4, 5, 6)]
-    np.testing.assert_allclose(starts, [1.7694, 1.4940, 1.3017, 1.1665], atol=1e-4)
+    np.testing.assert_allclose(starts, [1.7654, 1.4896, 1.2975, 1.1617], atol=1e-4)

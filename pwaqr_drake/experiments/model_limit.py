@@ -26,8 +26,8 @@ import scipy.sparse as sparse
 from scipy.optimize import linprog
 
 from ..errors import ModelError, ShapeError
-from ..model.cells import cell_region
 from ..model.pwa import as_system
+from ..model.tighten import planning_cells
 from ..records import CompactRepr
 from ..systems.box_valkyrie.layout import (MODE_CONTACTS, BoxValkyrieParameters, input_names,
                                            state_names)
@@ -120,15 +120,17 @@ class PushLimit(CompactRepr):
 
 
 def stage_polytopes(pwa, margin: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per mode ``(H, h)`` of its cell ∩ domain, rows that repeat a domain row dropped, each
-    row ``a'x <= b`` tightened to ``a'x <= b - margin |a|``."""
-    pwa = as_system(pwa)
-    margin = real(margin, "margin", lower=0.0)
-    if margin > 0:
-        raise NotImplementedError("planning margins come with pwaqr_drake.model.tighten")
+    """Per mode ``(H, h)`` of its cell ∩ domain tightened by ``margin``
+    (:func:`~pwaqr_drake.model.tighten.planning_cells`), each row once: a cell that repeats
+    a domain row would split that row's dual between the copies.
+
+    Raises
+    ------
+    OptionError, ModelError
+        A bad margin; a margin that empties a cell.
+    """
     out = []
-    for mode in range(pwa.num_modes):
-        H, h = cell_region(pwa, mode)
+    for H, h in planning_cells(as_system(pwa), margin):
         _, first = np.unique(np.column_stack([H, h]), axis=0, return_index=True)
         keep = np.sort(first)
         out.append((H[keep], h[keep]))
