@@ -8,9 +8,12 @@ u_0 .. u_{K-1})``::
                             x_k in (cell s_k ∩ domain), tightened by ``margin``,  k < K,
                             x_K = 0 (``at_rest``),  lower <= u_k <= upper (``input_bounds``).
 
-Any admissible plan of the model, open loop and with full knowledge of the push, is feasible
-for the LP of its mode sequence, so the value bounds every controller that keeps the model's
-assumptions along that sequence. Without a sequence given the model limit is the largest of
+Any admissible plan of the model (open loop, with full knowledge of the push) that follows
+the sequence and is at rest after ``K`` steps is feasible for the LP, so the value bounds
+every controller that does so; without ``at_rest`` it bounds every controller that merely
+keeps the model's assumptions for ``K`` steps along the sequence (for the box Valkyrie
+without contact both give the same value: the feet's friction cones bind in the first
+steps, not the return to rest). Without a sequence given the model limit is the largest of
 these values over all ``num_modes^K`` sequences; the box Valkyrie's :func:`model_limit`
 takes the one no-contact sequence (exact: it is the only one) and a structured family of
 contact sequences (a lower bound; exact where it reaches the push range of the push state's
