@@ -1,0 +1,524 @@
+"""The exact certified region of a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`: its
+feasible set ``X_N``.
+
+The closed loop of a certified MPC is certified from every state that has an admissible plan
+(``docs/certified_regions.md``, "The feasible set of certified MPC"): once one plan exists, its
+shift is admissible at the next state and the cost decreases. For a mode sequence
+``sigma = (s_0, .., s_{N-1}, j)`` of :meth:`CertifiedMPC.sequences`, ``X_N(sigma)`` is the set
+of ``x_0`` with inputs ``u_0 .. u_{N-1}`` such that, with
+``x_{k+1} = A_{s_k} x_k + B_{s_k} u_k + c_{s_k}``,
+
+* ``x_0`` lies in cell ``s_0`` of the plant, intersected with the domain (not tightened: ``x_0``
+  is measured, not planned);
+* ``x_k`` lies in the planning cell ``mpc.stage_cells[s_k]`` for ``1 <= k < N``;
+* every ``u_k`` lies in ``U = {Fu u <= fu}``;
+* ``x_N`` lies in the polytope of terminal piece ``j`` and, where the piece has a level, in
+  its sublevel set ``V_j(x_N) <= c_j``.
+
+``X_N(sigma)`` is the projection of a convex set (linear rows and one second-order cone), so it
+is convex; ``X_N`` is the union over the sequences whose ``s_0`` is the plant's mode of
+``x_0``. Every question below is one convex program per sequence, solved by Clarabel called
+directly (not the online QP's solver, so that the answers are an independent check of it),
+on rows normalized to unit length; each answer is re-checked on the plan re-simulated from
+its inputs before it is believed.
+"""
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike
+
+from ..errors import OptionError, OutsideDomainError, ShapeError, SolverFailure
+from ..model.cells import cell_region, normalized_rows
+from ..records import CompactRepr
+from ..validation import as_array, integer
+from .qp import FEASIBILITY_TOLERANCE
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from .certified import CertifiedMPC
+
+__all__ = ["CERTIFICATION_SLACK", "MPCFeasibleSet", "SequenceInterval"]
+
+#: Extra tightening of every planned row (in the unit of its normalized row), and relative
+#: tightening ``10 x`` this of every terminal level, in the programs that certify a ray: a
+#: push certified by :meth:`MPCFeasibleSet.largest_scaling` has a plan with this much room
+#: in every row, more than the online solver's residuals.
+CERTIFICATION_SLACK = 1e-7
+
+#: Two intervals of a ray are joined when the later one starts within this (relative to the
+#: reach) of the end of the earlier one: the solver's accuracy where a ray crosses a cell
+#: boundary (each such junction is then checked by :meth:`MPCFeasibleSet.contains`).
+JOIN_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SequenceInterval(CompactRepr):
+    """``{t >= 0 : origin + t d in X_N(sigma)}`` for one mode sequence, ``[low, high]``.
+
+    Both ends are certified points (their plans re-checked with room
+    :data:`CERTIFICATION_SLACK` / 2 in every row), so the whole interval is (convexity).
+    ``high`` is ``inf`` when the ray never leaves ``X_N(sigma)``.
+    """
+
+    sequence: tuple
+    low: float
+    high: float
+
+
+def _solver_settings():
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-9
+    return settings
+
+
+#: Statuses whose solution is worth re-checking; "AlmostSolved" solutions count only when the
+#: re-simulated plan passes the check (it is then a proof of feasibility on its own).
+_ANSWERED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+
+
+class _SequenceData:
+    """The rows of one sequence's program in ``v = (x_0 .. x_N, u_0 .. u_{N-1})``: dynamics
+    (equalities), planned rows ``G v <= g`` (unit rows), the rows ``H0 x_0 <= h0`` of the
+    plant's cell, and the terminal sublevel set as ``V(x_N) / c <= 1`` (``C``, ``q``, ``r``
+    scaled by the level), or None."""
+
+    def __init__(self, mpc, sequence):
+        pwa, N = mpc.pwa, mpc.horizon
+        n, m = pwa.num_states, pwa.num_inputs
+        *modes, j = sequence
+        self.sequence, self.modes, self.n, self.m, self.N = tuple(sequence), modes, n, m, N
+        self.size = n * (N + 1) + m * N
+        x = lambda k: slice(k * n, (k + 1) * n)
+        u = lambda k: slice(n * (N + 1) + k * m, n * (N + 1) + (k + 1) * m)
+        self.x, self.u = x, u
+        equalities = np.zeros((n * N, self.size))
+        self.beq = np.zeros(n * N)
+        rows, bounds = [], []
+
+        def add(H, h, where):
+            block = np.zeros((len(h), self.size))
+            block[:, where] = H
+            rows.append(block)
+            bounds.append(h)
+
+        for k, i in enumerate(modes):
+            equalities[k * n:(k + 1) * n, x(k + 1)] = np.eye(n)
+            equalities[k * n:(k + 1) * n, x(k)] = -pwa.A[i]
+            equalities[k * n:(k + 1) * n, u(k)] = -pwa.B[i]
+            self.beq[k * n:(k + 1) * n] = pwa.c[i]
+            if k > 0:
+                add(*mpc.stage_cells[i], x(k))
+            add(mpc.Fu, mpc.fu, u(k))
+        piece = mpc.pieces[j]
+        add(piece.H, piece.h, x(N))
+        self.Aeq = equalities
+        unit = normalized_rows(np.vstack(rows), np.concatenate(bounds))
+        self.empty = unit is None
+        self.G, self.g = unit if unit is not None else (np.zeros((0, self.size)), np.zeros(0))
+        unit = normalized_rows(*cell_region(pwa, modes[0]))
+        self.empty = self.empty or unit is None
+        self.H0, self.h0 = unit if unit is not None else (np.zeros((0, n)), np.zeros(0))
+        self.cone = None
+        if piece.level is not None:
+            level = float(piece.level)
+            scale = level if level > 0 else 1.0
+            w, vectors = np.linalg.eigh(np.asarray(piece.P, dtype=float) / scale)
+            C = (vectors * np.sqrt(np.clip(w, 0.0, None))).T
+            self.cone = (C, np.asarray(piece.q, dtype=float) / scale,
+                         float(piece.r) / scale, level / scale)
+
+    def value(self, x_N):
+        """``V(x_N) / c`` and the scaled level (1 for a positive level)."""
+        C, q, r, level = self.cone
+        return float(np.sum((C @ x_N) ** 2) + 2.0 * q @ x_N + r), level
+
+    def simulate(self, x0, v):
+        """The plan of ``v``'s inputs re-simulated from ``x0`` (the plan's own states are not
+        trusted), as a vector in the layout of ``v``."""
+        plan = v.copy()
+        plan[self.x(0)] = x0
+        for k in range(self.N):
+            A = -self.Aeq[k * self.n:(k + 1) * self.n, self.x(k)]
+            B = -self.Aeq[k * self.n:(k + 1) * self.n, self.u(k)]
+            plan[self.x(k + 1)] = A @ plan[self.x(k)] + B @ plan[self.u(k)] + self.beq[
+                k * self.n:(k + 1) * self.n]
+        return plan
+
+    def room(self, plan):
+        """The least room ``g - G v`` of the planned rows, and ``level - V(x_N)/c`` (inf
+        without a level), on a re-simulated plan."""
+        rows = np.min(self.g - self.G @ plan, initial=np.inf)
+        if self.cone is None:
+            return rows, np.inf
+        value, level = self.value(plan[self.x(self.N)])
+        return rows, level - value
+
+    def solve(self, origin, D, lower, cost, slack, elastic):
+        """Clarabel on ``x_0 = origin + D tau`` (``tau`` of size ``p = D.shape[1]``,
+        ``tau >= lower`` entrywise when ``lower`` is not None) with the plant's cell rows on
+        ``x_0`` when ``p > 0``, the planned rows tightened by ``slack`` and the level by
+        ``10 slack``; ``elastic`` adds a variable ``e >= -1`` that relaxes every planned row
+        by ``e`` and the level by ``e`` (the phase-1 program, minimized). ``cost`` is the
+        linear cost on ``tau`` (ignored with ``elastic``). Returns ``(status, v, tau, e)``."""
+        n, size = self.n, self.size
+        p = D.shape[1]
+        total = size + p + (1 if elastic else 0)
+        e = size + p  # column of the elastic variable
+        blocks, rhs, cones = [], [], []
+        # x_0 - D tau = origin, then the dynamics.
+        first = np.zeros((n, total))
+        first[:, self.x(0)] = np.eye(n)
+        first[:, size:size + p] = -D
+        blocks += [first, np.hstack([self.Aeq, np.zeros((len(self.beq), total - size))])]
+        rhs += [origin, self.beq]
+        cones.append(clarabel.ZeroConeT(n + len(self.beq)))
+        inequalities = [np.hstack([self.G, np.zeros((len(self.g), total - size))])]
+        bounds = [self.g - slack]
+        if elastic:
+            inequalities[0][:, e] = -1.0
+            floor = np.zeros((1, total))
+            floor[0, e] = -1.0
+            inequalities.append(floor)
+            bounds.append(np.ones(1))
+        if p:
+            rows = np.zeros((len(self.h0), total))
+            rows[:, self.x(0)] = self.H0
+            inequalities.append(rows)
+            bounds.append(self.h0)
+        if lower is not None:
+            rows = np.zeros((p, total))
+            rows[:, size:size + p] = -np.eye(p)
+            inequalities.append(rows)
+            bounds.append(-np.asarray(lower, dtype=float))
+        count = sum(len(b) for b in bounds)
+        blocks += inequalities
+        rhs += bounds
+        cones.append(clarabel.NonnegativeConeT(count))
+        if self.cone is not None:
+            # V/c <= level: (level - r - 2 q'x_N) * 1 >= |C x_N|^2, as the SOC
+            # |(2 C x_N, a - 1)| <= a + 1 with a = level (1 - 10 slack) [+ e] - r - 2 q'x_N.
+            C, q, r, level = self.cone
+            a_row = np.zeros(total)
+            a_row[self.x(self.N)] = -2.0 * q
+            if elastic:
+                a_row[e] = 1.0
+            a0 = level * (1.0 - 10.0 * slack) - r
+            soc = np.zeros((2 + len(C), total))
+            soc[0], soc[1] = -a_row, -a_row
+            soc[2:, self.x(self.N)] = -2.0 * C
+            blocks.append(soc)
+            rhs.append(np.concatenate([[a0 + 1.0, a0 - 1.0], np.zeros(len(C))]))
+            cones.append(clarabel.SecondOrderConeT(2 + len(C)))
+        c = np.zeros(total)
+        if elastic:
+            c[e] = 1.0
+        elif cost is not None:
+            c[size:size + p] = cost
+        A = sp.csc_matrix(np.vstack(blocks))
+        P = sp.csc_matrix((total, total))
+        solution = clarabel.DefaultSolver(P, c, A, np.concatenate(rhs), cones,
+                                          _solver_settings()).solve()
+        status = solution.status
+        values = np.asarray(solution.x, dtype=float)
+        return (status, values[:size], values[size:size + p],
+                float(values[e]) if elastic else None)
+
+
+class MPCFeasibleSet:
+    """The feasible set ``X_N`` of a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`: its
+    exact certified region (module docstring), in the form of
+    :class:`~pwaqr_drake.analysis.region.CertifiedRegion`.
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC
+        Read for ``pwa``, ``horizon``, ``stage_cells``, ``pieces``, ``Fu``, ``fu`` and
+        ``sequences(first_mode)``.
+    slack : float
+        :data:`CERTIFICATION_SLACK` by default: the extra tightening of the programs that
+        certify a ray (:meth:`ray_intervals`).
+    """
+
+    def __init__(self, mpc: "CertifiedMPC", slack: float = CERTIFICATION_SLACK) -> None:
+        from ..validation import real
+
+        self.mpc, self.pwa = mpc, mpc.pwa
+        self.slack = real(slack, "slack", lower=0.0)
+        self.data = {first: [_SequenceData(mpc, q) for q in mpc.sequences(first)]
+                     for first in range(self.pwa.num_modes)}
+
+    # --- membership -------------------------------------------------------------------
+
+    def contains(self, x: ArrayLike) -> bool:
+        """True when ``x`` has an admissible plan: some sequence whose ``s_0`` is the plant's
+        mode of ``x`` is feasible (False outside the domain).
+
+        Each sequence is decided by its phase-1 program: the least ``e`` by which every
+        planned row (and the scaled level) must be relaxed for a plan to exist. ``e <=``
+        :data:`~pwaqr_drake.mpc.certified.FEASIBILITY_TOLERANCE` (the online solver's own
+        acceptance) with the re-simulated plan inside the rows to that tolerance is
+        feasible; ``e`` above it is infeasible. The phase-1 program is always feasible, so
+        anything but Clarabel's "Solved" is a failure, never a verdict.
+
+        Raises
+        ------
+        ShapeError, ModelError
+            ``x`` is not ``n`` finite numbers.
+        SolverFailure
+            A phase-1 program did not solve, or its plan fails the re-check.
+        """
+        x = as_array(x, (self.pwa.num_states,), "state x")
+        try:
+            first = self.pwa.mode_of(x)
+        except OutsideDomainError:
+            return False
+        empty = np.zeros((len(x), 0))
+        for data in self.data[first]:
+            if data.empty:
+                continue
+            status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
+            if status in _ANSWERED:
+                rows, level = data.room(data.simulate(x, v))
+                # The re-simulated plan is the proof; the status only says it is worth checking.
+                if min(rows, level) >= -FEASIBILITY_TOLERANCE * (
+                        1.0 + np.max(np.abs(data.g), initial=0.0)):
+                    return True
+                if e > FEASIBILITY_TOLERANCE and (
+                        status == clarabel.SolverStatus.Solved
+                        or data.solve(x, empty, None, None, 0.0, elastic=False)[0]
+                        == clarabel.SolverStatus.PrimalInfeasible):
+                    # Infeasible: the phase-1 optimum is positive, and when that optimum is
+                    # only "almost" solved, the program itself is certified infeasible.
+                    continue
+            raise SolverFailure(f"MPCFeasibleSet.contains: the phase-1 program of sequence "
+                                f"{data.sequence} at x = {x} ended with status {status} and no "
+                                "verdict (its plan fails the re-check, or e is within the "
+                                "tolerance)")
+        return False
+
+    # --- rays ---------------------------------------------------------------------------
+
+    def _ray(self, direction, origin):
+        n = self.pwa.num_states
+        d = as_array(direction, (n,), "direction")
+        if not np.any(d):
+            raise ShapeError("direction must be nonzero")
+        o = np.zeros(n) if origin is None else as_array(origin, (n,), "origin")
+        try:
+            self.pwa.mode_of(o)
+        except OutsideDomainError:
+            raise OutsideDomainError(f"origin {o} lies outside the domain or in no cell") from None
+        return d, o
+
+    def _endpoint(self, data, o, d, sense):
+        """``min`` (sense +1) or ``max`` (-1) ``t`` over the sequence's certified program:
+        the value, ``inf`` when unbounded, or None when infeasible."""
+        status, v, tau, _ = data.solve(o, d[:, None], [0.0], [float(sense)], self.slack,
+                                       elastic=False)
+        if status == clarabel.SolverStatus.PrimalInfeasible:
+            return None
+        if status == clarabel.SolverStatus.DualInfeasible and sense < 0:
+            return np.inf
+        if status not in _ANSWERED:
+            raise SolverFailure(f"MPCFeasibleSet: the {'min' if sense > 0 else 'max'}-t "
+                                f"program of sequence {data.sequence} ended with status {status}")
+        t = max(float(tau[0]), 0.0)
+        rows, level = data.room(data.simulate(o + t * d, v))
+        # The certified end must leave the online problem strict room in every row (an
+        # inaccurate but checked end only shortens the interval).
+        if min(rows, level) < 0.5 * self.slack:
+            raise SolverFailure(f"MPCFeasibleSet: the plan at t = {t:.9g} of sequence "
+                                f"{data.sequence} fails the re-check (room {rows:.3g}, level "
+                                f"room {level:.3g} < {0.5 * self.slack:.3g}; status {status})")
+        return t
+
+    def ray_intervals(self, direction: ArrayLike, origin: ArrayLike | None = None) -> tuple:
+        """Per sequence (every first mode), ``{t >= 0 : origin + t d in X_N(sigma)}``, the
+        sequences whose interval is empty left out.
+
+        Two programs per sequence in ``(t, x, u)``: min ``t`` and max ``t``. They are solved
+        on the set tightened by :attr:`slack` (every planned row by ``slack``, the level by
+        ``10 slack``), and both ends are re-checked on the re-simulated plan with room
+        ``slack / 2``: every point of an interval has a plan with that much room in every
+        row. A sequence reported infeasible by Clarabel is left out (that can only shrink
+        the union, never certify a state).
+
+        Returns
+        -------
+        tuple of SequenceInterval
+            Sorted by ``low``.
+
+        Raises
+        ------
+        ShapeError, ModelError
+            ``direction`` or ``origin`` is not ``n`` finite numbers, or ``direction`` is zero.
+        OutsideDomainError
+            ``origin`` lies outside the domain.
+        SolverFailure
+            A program ended with another status, or a plan failed its re-check.
+        """
+        d, o = self._ray(direction, origin)
+        return self._intervals(d, o)
+
+    def _intervals(self, d, o):
+        intervals = []
+        for group in self.data.values():
+            for data in group:
+                if data.empty:
+                    continue
+                high = self._endpoint(data, o, d, -1)
+                if high is None:
+                    continue
+                low = self._endpoint(data, o, d, +1)
+                if low is None:
+                    raise SolverFailure(f"MPCFeasibleSet: sequence {data.sequence} has a "
+                                        "feasible max-t program but an infeasible min-t one")
+                intervals.append(SequenceInterval(data.sequence, low, max(low, high)))
+        return tuple(sorted(intervals, key=lambda iv: iv.low))
+
+    def _cover(self, intervals, d, o):
+        """The sweep: the chain of intervals that covers ``[0, reach]`` and the reach.
+
+        At each junction the next interval is the one that starts by the reach (up to
+        :data:`JOIN_TOLERANCE`) and reaches farthest. An interval is used only where the
+        plant's mode at its midpoint is its first mode (so that a ray along a face shared
+        with a lower-index cell, where the tie rule picks the other mode, is not credited to
+        it), and every junction is checked with :meth:`contains`."""
+        usable = []
+        for iv in intervals:
+            end = iv.high if np.isfinite(iv.high) else iv.low + 1.0
+            middle = o + 0.5 * (iv.low + end) * d
+            if self.pwa.mode_of(middle) == iv.sequence[0]:
+                usable.append(iv)
+        chain, reach = [], 0.0
+        while np.isfinite(reach):
+            join = JOIN_TOLERANCE * max(1.0, reach)
+            candidates = [iv for iv in usable if iv.low <= reach + join and iv.high > reach]
+            if not chain:
+                candidates = [iv for iv in candidates if iv.low <= join]
+            if not candidates:
+                break
+            best = max(candidates, key=lambda iv: iv.high)
+            if chain and not self.contains(o + reach * d):
+                break
+            chain.append(best)
+            reach = best.high
+        if not chain:
+            return [], 0.0
+        return chain, float(reach)
+
+    def largest_scaling(self, direction: ArrayLike, origin: ArrayLike | None = None) -> float:
+        """``sup {t : origin + s d in X_N for every 0 <= s <= t}``, certified with room.
+
+        The intervals of :meth:`ray_intervals` are swept from ``t = 0``: the reach grows
+        while some interval starts by it. Every push ``origin + s d`` with ``0 <= s <=`` the
+        returned value (an interval's certified end) has a plan with room
+        :data:`CERTIFICATION_SLACK` / 2 in every planned row and relative room in the
+        terminal level, so the online solver has strict room at every push up to it; the
+        exception is the junctions where the ray crosses into another cell, each of which is
+        checked by :meth:`contains`. The value is a certified lower bound of the exact
+        supremum, short of it by about ``slack`` (divided by the rows' rate along ``d``).
+        0 when the origin has no certified plan; ``inf`` when the ray never leaves ``X_N``.
+
+        Raises
+        ------
+        As :meth:`ray_intervals`.
+        """
+        d, o = self._ray(direction, origin)
+        return self._cover(self._intervals(d, o), d, o)[1]
+
+    def covering_sequences(self, direction: ArrayLike,
+                           origin: ArrayLike | None = None) -> tuple:
+        """The chain of :class:`SequenceInterval` that the sweep of :meth:`largest_scaling`
+        uses to cover ``[0, largest_scaling(direction)]`` (greedy: at each junction the
+        interval that reaches farthest), e.g. an offline library of plans for the pushes
+        along ``d``. Raises as :meth:`ray_intervals`."""
+        d, o = self._ray(direction, origin)
+        return tuple(self._cover(self._intervals(d, o), d, o)[0])
+
+    # --- pictures and reports -----------------------------------------------------------
+
+    def plot_slice(self, dims: tuple = (0, 1), point: ArrayLike | None = None,
+                   ax: "Axes | None" = None, directions: int = 48, names=None,
+                   **fill_options) -> "Axes":
+        """Draw the 2-D slice of ``X_N`` through ``point`` (the origin by default) in the
+        coordinates ``dims``, as the union of one polygon per sequence.
+
+        Each sequence's slice is convex: it is drawn as the convex hull of its support points
+        in ``directions`` evenly spaced directions of the plane (one program each, the
+        exact set, no slack), which is inside the true slice and touches its boundary at
+        every support point. The plant's tie rule on cell boundaries is not drawn.
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            The state names for the axis labels; ``pwa.state_names`` when the system has
+            them, else ``x[k]``.
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+
+        Raises
+        ------
+        OptionError
+            ``dims`` is not two distinct state indices, or ``directions`` not an integer
+            >= 3.
+        ShapeError, ModelError
+            ``point`` is not ``n`` finite numbers.
+        SolverFailure
+            A support program ended with a status other than solved or infeasible.
+        """
+        import matplotlib.pyplot as plt
+
+        n = self.pwa.num_states
+        try:
+            dims = tuple(integer(k, "dims entry", minimum=0, maximum=n - 1) for k in dims)
+        except TypeError:
+            raise OptionError(f"dims must be two state indices; got {dims!r}") from None
+        if len(dims) != 2 or dims[0] == dims[1]:
+            raise OptionError(f"dims must be two distinct state indices in [0, {n - 1}]; "
+                              f"got {dims!r}")
+        directions = integer(directions, "directions", minimum=3)
+        base = np.zeros(n) if point is None else as_array(point, (n,), "point")
+        D = np.zeros((n, 2))
+        D[dims[0], 0] = D[dims[1], 1] = 1.0
+        ax = plt.gca() if ax is None else ax
+        angles = np.linspace(0.0, 2.0 * np.pi, directions, endpoint=False)
+        options = {"alpha": 0.3, "color": "tab:blue"} | fill_options
+        for group in self.data.values():
+            for data in group:
+                if data.empty:
+                    continue
+                corners = []
+                for angle in angles:
+                    status, _, tau, _ = data.solve(base, D, None,
+                                                   [-np.cos(angle), -np.sin(angle)], 0.0,
+                                                   elastic=False)
+                    if status == clarabel.SolverStatus.PrimalInfeasible:
+                        break
+                    if status != clarabel.SolverStatus.Solved:
+                        raise SolverFailure(f"MPCFeasibleSet.plot_slice: a support program of "
+                                            f"sequence {data.sequence} ended with {status}")
+                    corners.append(base[list(dims)] + tau)
+                if corners:
+                    corners = np.array(corners)
+                    ax.fill(corners[:, 0], corners[:, 1], **options)
+        names = names if names is not None else getattr(self.pwa, "state_names", None)
+        labels = [names[k] if names is not None else f"x[{k}]" for k in dims]
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        return ax
+
+    def summary(self) -> str:
+        """One line for reports."""
+        counts = [len(group) for group in self.data.values()]
+        return (f"MPC feasible set X_{self.mpc.horizon}: {sum(counts)} mode sequences "
+                f"({', '.join(str(c) for c in counts)} per first mode), "
+                f"{len(self.mpc.pieces)} terminal pieces, certification slack {self.slack:g}")
