@@ -50,14 +50,15 @@ def pendulum():
 def test_intervals_and_the_sweep_stop_at_the_hole(hole):
     intervals = hole.ray_intervals([1.0])
     assert [iv.sequence for iv in intervals] == [(0, 0), (1, 0)]
-    # The certified intervals are the analytic ones, shrunk by the certification slack.
-    expected = [(0.0, 0.7), (1.3, 2.7)]
-    for iv, (lo, hi) in zip(intervals, expected):
-        assert lo - 1e-8 <= iv.low <= lo + 10 * CERTIFICATION_SLACK
-        assert hi - 10 * CERTIFICATION_SLACK <= iv.high < hi
+    # The certified intervals are the analytic ones, shrunk by the certification slack: |u|
+    # by 1e-7 and the level 0.04 by 1e-6 (relative), so |x_N| <= 0.2 - 1e-7.
+    shrink = 2 * CERTIFICATION_SLACK
+    low, high = zip(*((iv.low, iv.high) for iv in intervals))
+    np.testing.assert_allclose(low, [0.0, 1.3 + shrink], atol=2e-9)
+    np.testing.assert_allclose(high, [0.7 - shrink, 2.7 - shrink], atol=2e-9)
     # [0, t] is covered only up to the hole, not to the far end of the union.
     scaling = hole.largest_scaling([1.0])
-    assert 0.7 - 10 * CERTIFICATION_SLACK < scaling < 0.7
+    assert scaling == pytest.approx(0.7 - shrink, abs=2e-9)
     assert [iv.sequence for iv in hole.covering_sequences([1.0])] == [(0, 0)]
     assert hole.largest_scaling([-2.0]) == pytest.approx(0.35, abs=1e-6)
     # From inside the far piece the sweep runs to its end.

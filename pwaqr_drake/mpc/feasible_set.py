@@ -33,8 +33,9 @@ from numpy.typing import ArrayLike
 
 from ..errors import OptionError, OutsideDomainError, ShapeError, SolverFailure
 from ..model.cells import cell_region, normalized_rows
+from ..model.polyhedra import MEMBERSHIP_TOLERANCE
 from ..records import CompactRepr
-from ..validation import as_array, integer
+from ..validation import as_array, integer, real
 from .qp import FEASIBILITY_TOLERANCE
 
 if TYPE_CHECKING:
@@ -246,8 +247,6 @@ class MPCFeasibleSet:
     """
 
     def __init__(self, mpc: "CertifiedMPC", slack: float = CERTIFICATION_SLACK) -> None:
-        from ..validation import real
-
         self.mpc, self.pwa = mpc, mpc.pwa
         self.slack = real(slack, "slack", lower=0.0)
         self.data = {first: [_SequenceData(mpc, q) for q in mpc.sequences(first)]
@@ -366,11 +365,23 @@ class MPCFeasibleSet:
         d, o = self._ray(direction, origin)
         return self._intervals(d, o)
 
+    def _meets(self, data, d, o):
+        """Whether the ray meets the plant's cell of the sequence's first mode (an exact test
+        on its rows; a sequence is skipped only when the ray clearly misses the cell)."""
+        slopes, room = data.H0 @ d, data.h0 - data.H0 @ o
+        tolerance = MEMBERSHIP_TOLERANCE * (1.0 + np.abs(data.h0))
+        if np.any((slopes == 0) & (room < -tolerance)):
+            return False
+        with np.errstate(divide="ignore", invalid="ignore"):
+            steps = (room + tolerance) / slopes
+        high = np.min(steps[slopes > 0], initial=np.inf)
+        return high >= max(0.0, np.max(steps[slopes < 0], initial=0.0))
+
     def _intervals(self, d, o):
         intervals = []
         for group in self.data.values():
             for data in group:
-                if data.empty:
+                if data.empty or not self._meets(data, d, o):
                     continue
                 high = self._endpoint(data, o, d, -1)
                 if high is None:
