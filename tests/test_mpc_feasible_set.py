@@ -18,25 +18,31 @@ from pwaqr_drake.systems import pendulum_wall
 INPUTS = ([-6.0], [6.0])
 
 
+def stub_mpc(pwa, piece, Fu, fu):
+    """The attributes MPCFeasibleSet reads, for N = 1 with one terminal piece."""
+    return types.SimpleNamespace(
+        pwa=pwa, horizon=1, stage_cells=[cell_region(pwa, i) for i in range(pwa.num_modes)],
+        pieces=[piece], Fu=Fu, fu=fu, sequences=lambda first: [(first, 0)])
+
+
+def box(lo, hi):
+    n = len(lo)
+    return HPolyhedron(np.vstack([np.eye(n), -np.eye(n)]), np.concatenate([hi, np.negative(lo)]))
+
+
 @pytest.fixture(scope="module")
 def hole():
-    """A 1-D system whose X_1 has a hole, built directly in the interface MPCFeasibleSet reads:
-    x+ = x + u in x <= 1, x+ = x + u - 2 in x >= 1, |u| <= 0.5, x_N in {|x| <= 0.2} (a level
-    set of V = x^2), domain [-3, 3]. By hand: X_1 = [-0.7, 0.7] (mode 0) and [1.3, 2.7]
-    (mode 1)."""
-    interval = lambda lo, hi: HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
+    """A 1-D system whose X_1 has a hole: x+ = x + u in x <= 1, x+ = x + u - 2 in x >= 1,
+    |u| <= 0.5, x_N in {|x| <= 0.2} (a level set of V = x^2), domain [-3, 3]. By hand:
+    X_1 = [-0.7, 0.7] (mode 0) and [1.3, 2.7] (mode 1)."""
     pwa = PiecewiseAffineSystem(
         A=[np.eye(1), np.eye(1)], B=[np.eye(1), np.eye(1)], c=[np.zeros(1), np.array([-2.0])],
         cells=[HPolyhedron(np.array([[1.0]]), np.array([1.0])),
                HPolyhedron(np.array([[-1.0]]), np.array([-1.0]))],
-        domain=interval(-3.0, 3.0))
+        domain=box([-3.0], [3.0]))
     piece = TerminalPiece(P=np.eye(1), q=np.zeros(1), r=0.0, H=pwa.domain.A(), h=pwa.domain.b(),
                           level=0.04, K=np.zeros((1, 1)), b=np.zeros(1), mode=0, source="test")
-    mpc = types.SimpleNamespace(
-        pwa=pwa, horizon=1, stage_cells=[cell_region(pwa, i) for i in range(2)], pieces=[piece],
-        Fu=np.array([[1.0], [-1.0]]), fu=np.array([0.5, 0.5]),
-        sequences=lambda first: [(first, 0)])
-    return MPCFeasibleSet(mpc)
+    return MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +71,26 @@ def test_intervals_and_the_sweep_stop_at_the_hole(hole):
     assert hole.largest_scaling([1.0], origin=[1.5]) == pytest.approx(1.2, abs=1e-6)
     # Outside X_N at the origin: nothing is covered.
     assert hole.largest_scaling([1.0], origin=[1.0]) == 0.0
+
+
+def test_a_ray_along_a_face_counts_only_the_plants_mode():
+    # Cells y <= 0 (mode 0: x+ = x + u) and y >= 0 (mode 1: x+ = x / 2 + u), y+ = 0, |u| <= 0.5,
+    # x_N in the box |x|, |y| <= 0.2. On the face y = 0 the plant's mode is 0 (the tie rule),
+    # so X_1 reaches x = 0.7 there, although mode 1's sequence alone would reach 1.4.
+    A = [np.diag([1.0, 0.0]), np.diag([0.5, 0.0])]
+    pwa = PiecewiseAffineSystem(A=A, B=[np.array([[1.0], [0.0]])] * 2,
+                                cells=[HPolyhedron(np.array([[0.0, 1.0]]), np.zeros(1)),
+                                       HPolyhedron(np.array([[0.0, -1.0]]), np.zeros(1))],
+                                domain=box([-3.0, -3.0], [3.0, 3.0]))
+    terminal = box([-0.2, -0.2], [0.2, 0.2])
+    piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
+                          level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=0, source="test")
+    face = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
+    assert face.largest_scaling([1.0, 0.0]) == pytest.approx(0.7 - 2 * CERTIFICATION_SLACK, abs=1e-8)
+    assert face.largest_scaling([1.0, 1e-3]) == pytest.approx(1.4 - 4 * CERTIFICATION_SLACK,
+                                                              abs=1e-6)
+    assert face.contains([0.69, 0.0]) and not face.contains([1.0, 0.0])
+    assert face.contains([1.0, 1e-3])
 
 
 @pytest.mark.parametrize("x, inside", [(0.0, True), (0.69, True), (0.71, False), (1.0, False),
