@@ -86,9 +86,9 @@ def test_a_ray_along_a_face_counts_only_the_plants_mode():
     piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
                           level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=0, source="test")
     face = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
-    assert face.largest_scaling([1.0, 0.0]) == pytest.approx(0.7 - 2 * CERTIFICATION_SLACK, abs=1e-8)
-    assert face.largest_scaling([1.0, 1e-3]) == pytest.approx(1.4 - 4 * CERTIFICATION_SLACK,
-                                                              abs=1e-6)
+    shrink = 2 * CERTIFICATION_SLACK  # the input rows and the terminal rows
+    assert face.largest_scaling([1.0, 0.0]) == pytest.approx(0.7 - shrink, abs=1e-8)
+    assert face.largest_scaling([1.0, 1e-3]) == pytest.approx(1.4 - 2 * shrink, abs=1e-8)
     assert face.contains([0.69, 0.0]) and not face.contains([1.0, 0.0])
     assert face.contains([1.0, 1e-3])
 

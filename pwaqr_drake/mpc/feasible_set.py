@@ -28,15 +28,14 @@ from typing import TYPE_CHECKING
 
 import clarabel
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from ..errors import OptionError, OutsideDomainError, ShapeError, SolverFailure
-from ..model.cells import cell_region, normalized_rows
 from ..model.polyhedra import MEMBERSHIP_TOLERANCE
 from ..records import CompactRepr
 from ..validation import as_array, integer, real
 from .qp import FEASIBILITY_TOLERANCE
+from .sequence_program import ANSWERED, SequenceProgram
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -71,166 +70,6 @@ class SequenceInterval(CompactRepr):
     high: float
 
 
-def _solver_settings():
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-9
-    return settings
-
-
-#: Statuses whose solution is worth re-checking; "AlmostSolved" solutions count only when the
-#: re-simulated plan passes the check (it is then a proof of feasibility on its own).
-_ANSWERED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
-
-
-class _SequenceData:
-    """The rows of one sequence's program in ``v = (x_0 .. x_N, u_0 .. u_{N-1})``: dynamics
-    (equalities), planned rows ``G v <= g`` (unit rows), the rows ``H0 x_0 <= h0`` of the
-    plant's cell, and the terminal sublevel set as ``V(x_N) / c <= 1`` (``C``, ``q``, ``r``
-    scaled by the level), or None."""
-
-    def __init__(self, mpc, sequence):
-        pwa, N = mpc.pwa, mpc.horizon
-        n, m = pwa.num_states, pwa.num_inputs
-        *modes, j = sequence
-        self.sequence, self.modes, self.n, self.m, self.N = tuple(sequence), modes, n, m, N
-        self.size = n * (N + 1) + m * N
-        x = lambda k: slice(k * n, (k + 1) * n)
-        u = lambda k: slice(n * (N + 1) + k * m, n * (N + 1) + (k + 1) * m)
-        self.x, self.u = x, u
-        equalities = np.zeros((n * N, self.size))
-        self.beq = np.zeros(n * N)
-        rows, bounds = [], []
-
-        def add(H, h, where):
-            block = np.zeros((len(h), self.size))
-            block[:, where] = H
-            rows.append(block)
-            bounds.append(h)
-
-        for k, i in enumerate(modes):
-            equalities[k * n:(k + 1) * n, x(k + 1)] = np.eye(n)
-            equalities[k * n:(k + 1) * n, x(k)] = -pwa.A[i]
-            equalities[k * n:(k + 1) * n, u(k)] = -pwa.B[i]
-            self.beq[k * n:(k + 1) * n] = pwa.c[i]
-            if k > 0:
-                add(*mpc.stage_cells[i], x(k))
-            add(mpc.Fu, mpc.fu, u(k))
-        piece = mpc.pieces[j]
-        add(piece.H, piece.h, x(N))
-        self.Aeq = equalities
-        unit = normalized_rows(np.vstack(rows), np.concatenate(bounds))
-        self.empty = unit is None
-        self.G, self.g = unit if unit is not None else (np.zeros((0, self.size)), np.zeros(0))
-        unit = normalized_rows(*cell_region(pwa, modes[0]))
-        self.empty = self.empty or unit is None
-        self.H0, self.h0 = unit if unit is not None else (np.zeros((0, n)), np.zeros(0))
-        self.cone = None
-        if piece.level is not None:
-            level = float(piece.level)
-            scale = level if level > 0 else 1.0
-            w, vectors = np.linalg.eigh(np.asarray(piece.P, dtype=float) / scale)
-            C = (vectors * np.sqrt(np.clip(w, 0.0, None))).T
-            self.cone = (C, np.asarray(piece.q, dtype=float) / scale,
-                         float(piece.r) / scale, level / scale)
-
-    def value(self, x_N):
-        """``V(x_N) / c`` and the scaled level (1 for a positive level)."""
-        C, q, r, level = self.cone
-        return float(np.sum((C @ x_N) ** 2) + 2.0 * q @ x_N + r), level
-
-    def simulate(self, x0, v):
-        """The plan of ``v``'s inputs re-simulated from ``x0`` (the plan's own states are not
-        trusted), as a vector in the layout of ``v``."""
-        plan = v.copy()
-        plan[self.x(0)] = x0
-        for k in range(self.N):
-            A = -self.Aeq[k * self.n:(k + 1) * self.n, self.x(k)]
-            B = -self.Aeq[k * self.n:(k + 1) * self.n, self.u(k)]
-            plan[self.x(k + 1)] = A @ plan[self.x(k)] + B @ plan[self.u(k)] + self.beq[
-                k * self.n:(k + 1) * self.n]
-        return plan
-
-    def room(self, plan):
-        """The least room ``g - G v`` of the planned rows, and ``level - V(x_N)/c`` (inf
-        without a level), on a re-simulated plan."""
-        rows = np.min(self.g - self.G @ plan, initial=np.inf)
-        if self.cone is None:
-            return rows, np.inf
-        value, level = self.value(plan[self.x(self.N)])
-        return rows, level - value
-
-    def solve(self, origin, D, lower, cost, slack, elastic):
-        """Clarabel on ``x_0 = origin + D tau`` (``tau`` of size ``p = D.shape[1]``,
-        ``tau >= lower`` entrywise when ``lower`` is not None) with the plant's cell rows on
-        ``x_0`` when ``p > 0``, the planned rows tightened by ``slack`` and the level by
-        ``10 slack``; ``elastic`` adds a variable ``e >= -1`` that relaxes every planned row
-        by ``e`` and the level by ``e`` (the phase-1 program, minimized). ``cost`` is the
-        linear cost on ``tau`` (ignored with ``elastic``). Returns ``(status, v, tau, e)``."""
-        n, size = self.n, self.size
-        p = D.shape[1]
-        total = size + p + (1 if elastic else 0)
-        e = size + p  # column of the elastic variable
-        blocks, rhs, cones = [], [], []
-        # x_0 - D tau = origin, then the dynamics.
-        first = np.zeros((n, total))
-        first[:, self.x(0)] = np.eye(n)
-        first[:, size:size + p] = -D
-        blocks += [first, np.hstack([self.Aeq, np.zeros((len(self.beq), total - size))])]
-        rhs += [origin, self.beq]
-        cones.append(clarabel.ZeroConeT(n + len(self.beq)))
-        inequalities = [np.hstack([self.G, np.zeros((len(self.g), total - size))])]
-        bounds = [self.g - slack]
-        if elastic:
-            inequalities[0][:, e] = -1.0
-            floor = np.zeros((1, total))
-            floor[0, e] = -1.0
-            inequalities.append(floor)
-            bounds.append(np.ones(1))
-        if p:
-            rows = np.zeros((len(self.h0), total))
-            rows[:, self.x(0)] = self.H0
-            inequalities.append(rows)
-            bounds.append(self.h0)
-        if lower is not None:
-            rows = np.zeros((p, total))
-            rows[:, size:size + p] = -np.eye(p)
-            inequalities.append(rows)
-            bounds.append(-np.asarray(lower, dtype=float))
-        count = sum(len(b) for b in bounds)
-        blocks += inequalities
-        rhs += bounds
-        cones.append(clarabel.NonnegativeConeT(count))
-        if self.cone is not None:
-            # V/c <= level: (level - r - 2 q'x_N) * 1 >= |C x_N|^2, as the SOC
-            # |(2 C x_N, a - 1)| <= a + 1 with a = level (1 - 10 slack) [+ e] - r - 2 q'x_N.
-            C, q, r, level = self.cone
-            a_row = np.zeros(total)
-            a_row[self.x(self.N)] = -2.0 * q
-            if elastic:
-                a_row[e] = 1.0
-            a0 = level * (1.0 - 10.0 * slack) - r
-            soc = np.zeros((2 + len(C), total))
-            soc[0], soc[1] = -a_row, -a_row
-            soc[2:, self.x(self.N)] = -2.0 * C
-            blocks.append(soc)
-            rhs.append(np.concatenate([[a0 + 1.0, a0 - 1.0], np.zeros(len(C))]))
-            cones.append(clarabel.SecondOrderConeT(2 + len(C)))
-        c = np.zeros(total)
-        if elastic:
-            c[e] = 1.0
-        elif cost is not None:
-            c[size:size + p] = cost
-        A = sp.csc_matrix(np.vstack(blocks))
-        P = sp.csc_matrix((total, total))
-        solution = clarabel.DefaultSolver(P, c, A, np.concatenate(rhs), cones,
-                                          _solver_settings()).solve()
-        status = solution.status
-        values = np.asarray(solution.x, dtype=float)
-        return (status, values[:size], values[size:size + p],
-                float(values[e]) if elastic else None)
-
-
 class MPCFeasibleSet:
     """The feasible set ``X_N`` of a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`: its
     exact certified region (module docstring), in the form of
@@ -249,7 +88,7 @@ class MPCFeasibleSet:
     def __init__(self, mpc: "CertifiedMPC", slack: float = CERTIFICATION_SLACK) -> None:
         self.mpc, self.pwa = mpc, mpc.pwa
         self.slack = real(slack, "slack", lower=0.0)
-        self.data = {first: [_SequenceData(mpc, q) for q in mpc.sequences(first)]
+        self.data = {first: [SequenceProgram(mpc, q) for q in mpc.sequences(first)]
                      for first in range(self.pwa.num_modes)}
 
     # --- membership -------------------------------------------------------------------
@@ -282,7 +121,7 @@ class MPCFeasibleSet:
             if data.empty:
                 continue
             status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
-            if status in _ANSWERED:
+            if status in ANSWERED:
                 rows, level = data.room(data.simulate(x, v))
                 # The re-simulated plan is the proof; the status only says it is worth checking.
                 if min(rows, level) >= -FEASIBILITY_TOLERANCE * (
@@ -324,7 +163,7 @@ class MPCFeasibleSet:
             return None
         if status == clarabel.SolverStatus.DualInfeasible and sense < 0:
             return np.inf
-        if status not in _ANSWERED:
+        if status not in ANSWERED:
             raise SolverFailure(f"MPCFeasibleSet: the {'min' if sense > 0 else 'max'}-t "
                                 f"program of sequence {data.sequence} ended with status {status}")
         t = max(float(tau[0]), 0.0)
