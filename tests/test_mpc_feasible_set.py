@@ -148,6 +148,8 @@ def test_plot_slice_draws_the_union_of_polygons(pendulum):
     plt.close(fig)
     with pytest.raises(OptionError):
         feasible.plot_slice(dims=(0, 0))
+    with pytest.raises(ShapeError, match="names"):
+        feasible.plot_slice(names=["theta"])
 
 
 def test_bad_arguments_raise_named_errors(pendulum):

@@ -98,18 +98,20 @@ class MPCFeasibleSet:
         mode of ``x`` is feasible (False outside the domain).
 
         Each sequence is decided by its phase-1 program: the least ``e`` by which every
-        planned row (and the scaled level) must be relaxed for a plan to exist. ``e <=``
-        :data:`~pwaqr_drake.mpc.certified.FEASIBILITY_TOLERANCE` (the online solver's own
-        acceptance) with the re-simulated plan inside the rows to that tolerance is
-        feasible; ``e`` above it is infeasible. The phase-1 program is always feasible, so
-        anything but Clarabel's "Solved" is a failure, never a verdict.
+        planned row (and the scaled level) must be relaxed for a plan to exist; it is always
+        feasible. A plan whose re-simulation meets every row to within
+        :data:`~pwaqr_drake.mpc.qp.FEASIBILITY_TOLERANCE` (the online solver's own
+        acceptance) proves the sequence feasible. It is infeasible only when the phase-1
+        optimum exceeds that tolerance and Clarabel reports it solved, or reports it almost
+        solved and certifies the unrelaxed program infeasible. Anything else is a failure,
+        never a verdict.
 
         Raises
         ------
         ShapeError, ModelError
             ``x`` is not ``n`` finite numbers.
         SolverFailure
-            A phase-1 program did not solve, or its plan fails the re-check.
+            A sequence could not be decided.
         """
         x = as_array(x, (self.pwa.num_states,), "state x")
         try:
@@ -288,7 +290,17 @@ class MPCFeasibleSet:
         """The chain of :class:`SequenceInterval` that the sweep of :meth:`largest_scaling`
         uses to cover ``[0, largest_scaling(direction)]`` (greedy: at each junction the
         interval that reaches farthest), e.g. an offline library of plans for the pushes
-        along ``d``. Raises as :meth:`ray_intervals`."""
+        along ``d``.
+
+        Returns
+        -------
+        tuple of SequenceInterval
+            Empty when the origin has no certified plan.
+
+        Raises
+        ------
+        As :meth:`ray_intervals`.
+        """
         d, o = self._ray(direction, origin)
         return tuple(self._cover(self._intervals(d, o), d, o)[0])
 
@@ -307,9 +319,20 @@ class MPCFeasibleSet:
 
         Parameters
         ----------
+        dims : (int, int)
+            The two state coordinates of the plane.
+        point : array_like, optional
+            The state the plane passes through (its other coordinates).
+        ax : matplotlib.axes.Axes, optional
+            Where to draw (the current axes by default).
+        directions : int
+            Support directions per sequence.
         names : sequence of str, optional
-            The state names for the axis labels; ``pwa.state_names`` when the system has
-            them, else ``x[k]``.
+            The ``n`` state names for the axis labels; ``pwa.state_names`` when the system
+            has them, else ``x[k]``.
+        **fill_options
+            Passed to ``Axes.fill`` (an opaque light blue without edges by default, so that
+            overlapping polygons draw their union evenly).
 
         Returns
         -------
@@ -321,9 +344,10 @@ class MPCFeasibleSet:
             ``dims`` is not two distinct state indices, or ``directions`` not an integer
             >= 3.
         ShapeError, ModelError
-            ``point`` is not ``n`` finite numbers.
+            ``point`` is not ``n`` finite numbers, or ``names`` not ``n`` names.
         SolverFailure
-            A support program ended with a status other than solved or infeasible.
+            A support program ended with a status other than (almost) solved or
+            infeasible (e.g. an unbounded slice).
         """
         import matplotlib.pyplot as plt
 
@@ -337,11 +361,15 @@ class MPCFeasibleSet:
                               f"got {dims!r}")
         directions = integer(directions, "directions", minimum=3)
         base = np.zeros(n) if point is None else as_array(point, (n,), "point")
+        names = names if names is not None else getattr(self.pwa, "state_names", None)
+        if names is not None and len(names) != n:
+            raise ShapeError(f"names must list the {n} state names; got {len(names)}")
+        labels = [names[k] if names is not None else f"x[{k}]" for k in dims]
         D = np.zeros((n, 2))
         D[dims[0], 0] = D[dims[1], 1] = 1.0
         ax = plt.gca() if ax is None else ax
         angles = np.linspace(0.0, 2.0 * np.pi, directions, endpoint=False)
-        options = {"alpha": 0.3, "color": "tab:blue"} | fill_options
+        options = {"color": "lightsteelblue", "linewidth": 0} | fill_options
         for group in self.data.values():
             for data in group:
                 if data.empty:
@@ -353,15 +381,13 @@ class MPCFeasibleSet:
                                                    elastic=False)
                     if status == clarabel.SolverStatus.PrimalInfeasible:
                         break
-                    if status != clarabel.SolverStatus.Solved:
+                    if status not in ANSWERED:
                         raise SolverFailure(f"MPCFeasibleSet.plot_slice: a support program of "
                                             f"sequence {data.sequence} ended with {status}")
                     corners.append(base[list(dims)] + tau)
                 if corners:
                     corners = np.array(corners)
                     ax.fill(corners[:, 0], corners[:, 1], **options)
-        names = names if names is not None else getattr(self.pwa, "state_names", None)
-        labels = [names[k] if names is not None else f"x[{k}]" for k in dims]
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
         return ax
