@@ -1,6 +1,7 @@
 """MPCFeasibleSet: the feasible set X_N of a certified MPC against analytic values, the online
 solver and brute force along rays."""
 
+import os
 import types
 
 import numpy as np
@@ -165,3 +166,35 @@ def test_bad_arguments_raise_named_errors(pendulum):
     with pytest.raises(ShapeError, match="state x"):
         feasible.contains([0.0])
     assert "X_2" in feasible.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("PWAQR_FULL"),
+                    reason="the no-contact SDP4 synthesis takes minutes (PWAQR_FULL=1 runs it)")
+def test_box_valkyrie_certified_push_envelope():
+    """Slippery floor, margin 1e-4, the best no-contact SDP4 as the terminal piece (its
+    synthesis takes minutes). N = 2 along 0°: reaching the terminal set in two steps binds at
+    1.7168 m/s, inside the domain; N = 3: the planned x_1 meets the speed range, 2 - 1e-4."""
+    from pwaqr_drake.experiments.push_search import (certified_envelope, no_contact_system,
+                                                     push_state)
+    from pwaqr_drake.mpc.terminal import subsystem_terminal
+    from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
+    from pwaqr_drake.systems.box_valkyrie.model import cost_matrices, make_system
+
+    params = LAYOUTS["slippery"]
+    result = certified_envelope(params, "no contact", "foot shear 1e+05").result
+    pwa = make_system(params)
+    Q, R = cost_matrices(params)
+    piece = subsystem_terminal(pwa, result, no_contact_system(params), 0, 1e-4)
+    d = push_state(0.0, 1.0)
+    mpc = CertifiedMPC(pwa, piece, 2, Q, R, margin=1e-4)
+    feasible = MPCFeasibleSet(mpc)
+    scaling = feasible.largest_scaling(d)
+    assert scaling == pytest.approx(1.7168, abs=1e-3)
+    for t in np.linspace(0.0, scaling, 10):
+        assert feasible.contains(t * d) and mpc.solve(t * d).success, t
+    beyond = (scaling + 1e-3) * d
+    assert mpc.pwa.domain.PointInSet(beyond)
+    assert not feasible.contains(beyond) and not mpc.solve(beyond).success
+    longer = MPCFeasibleSet(CertifiedMPC(pwa, piece, 3, Q, R, margin=1e-4))
+    assert longer.largest_scaling(d) == pytest.approx(2.0 - 1e-4, abs=1e-6)
