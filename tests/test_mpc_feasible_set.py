@@ -94,6 +94,31 @@ def test_a_ray_along_a_face_counts_only_the_plants_mode():
     assert face.contains([1.0, 1e-3])
 
 
+def test_a_junction_in_a_third_cell_is_checked_with_the_tie_rule():
+    # Cell 0 is the cone y >= |x - 0.5| (apex on the ray y = 0), cells 1 and 2 the rest left
+    # and right of x = 0.5. Everywhere x+ = x + u, |u| <= 0.5, x_N in |x|, |y| <= 0.6, but
+    # mode 0 adds c = (-5, 0): no plan from it. Along the x axis the sequences of modes 1 and
+    # 2 cover [0, 0.5] and [0.5, 1.1]; at x = 0.5 the plant's mode is 0, so X_1 has a hole
+    # there and the sweep stops at 0.5.
+    A, B = np.diag([1.0, 0.0]), np.array([[1.0], [0.0]])
+    pwa = PiecewiseAffineSystem(
+        A=[A] * 3, B=[B] * 3, c=[np.array([-5.0, 0.0]), np.zeros(2), np.zeros(2)],
+        cells=[HPolyhedron(np.array([[1.0, -1.0], [-1.0, -1.0]]), np.array([0.5, -0.5])),
+               HPolyhedron(np.array([[1.0, 0.0], [1.0, 1.0]]), np.array([0.5, 0.5])),
+               HPolyhedron(np.array([[-1.0, 0.0], [-1.0, 1.0]]), np.array([-0.5, -0.5]))],
+        domain=box([-3.0, -3.0], [3.0, 3.0]))
+    terminal = box([-0.6, -0.6], [0.6, 0.6])
+    piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
+                          level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=1, source="test")
+    feasible = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]),
+                                       np.array([0.5, 0.5])))
+    ends = {iv.sequence: (iv.low, iv.high) for iv in feasible.ray_intervals([1.0, 0.0])}
+    np.testing.assert_allclose(ends[(1, 0)], [0.0, 0.5], atol=1e-8)
+    np.testing.assert_allclose(ends[(2, 0)], [0.5, 1.1 - 2 * CERTIFICATION_SLACK], atol=1e-8)
+    assert not feasible.contains([0.5, 0.0])
+    assert feasible.largest_scaling([1.0, 0.0]) == pytest.approx(0.5, abs=1e-8)
+
+
 @pytest.mark.parametrize("x, inside", [(0.0, True), (0.69, True), (0.71, False), (1.0, False),
                                        (1.29, False), (1.31, True), (2.69, True), (2.71, False),
                                        (-0.69, True), (-0.71, False), (3.5, False)])
