@@ -223,3 +223,20 @@ def test_box_valkyrie_certified_push_envelope():
     assert not feasible.contains(beyond) and not mpc.solve(beyond).success
     longer = MPCFeasibleSet(CertifiedMPC(pwa, piece, 3, Q, R, margin=1e-4))
     assert longer.largest_scaling(d) == pytest.approx(2.0 - 1e-4, abs=1e-6)
+
+
+def test_an_unsolved_program_is_a_failure_never_a_verdict(hole, monkeypatch):
+    import clarabel
+
+    from pwaqr_drake import SolverFailure
+    from pwaqr_drake.mpc.sequence_program import SequenceProgram
+
+    def stalled(self, origin, D, *args, **kwargs):
+        return (clarabel.SolverStatus.MaxIterations, np.zeros(self.size), np.zeros(D.shape[1]),
+                1.0)
+
+    monkeypatch.setattr(SequenceProgram, "solve", stalled)
+    with pytest.raises(SolverFailure, match="MaxIterations"):
+        hole.contains([2.0])
+    with pytest.raises(SolverFailure, match="MaxIterations"):
+        hole.largest_scaling([1.0])
