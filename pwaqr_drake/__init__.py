@@ -24,7 +24,8 @@ from .mpc.certified import CertifiedMPC
 from .mpc.decrease import check_decrease
 from .mpc.hybrid import HybridMPC, MPCSolveError
 from .mpc.options import MPCOptions
-from .mpc.terminal import certified_terminal, lqr_terminal
+from .mpc.feasible_set import MPCFeasibleSet
+from .mpc.terminal import TerminalPiece, certified_terminal, lqr_terminal, subsystem_terminal
 from .result_file import load_result, save_result
 from .synthesis.gains import certify_gains
 from .synthesis.local import lqr_gains, synthesize_local
@@ -41,15 +42,15 @@ __all__ = [
     "Certificate", "CertificateOptions", "CertifiedController", "CertifiedMPC",
     "CertifiedRegion", "ClosedLoop", "CostError", "GainCertificateResult", "HybridMPC",
     "LinearQuadraticRegulator", "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS",
-    "MPCController", "MPCOptions", "MPCSolveError", "Method", "MethodError", "MismatchError",
+    "MPCController", "MPCFeasibleSet", "MPCOptions", "MPCSolveError", "Method", "MethodError", "MismatchError",
     "ModelError", "OperatingPoint", "OptionError", "OutsideDomainError", "PLSynthesisOptions",
     "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",
     "PiecewiseAffineControlLaw", "PiecewiseAffinePlant", "PiecewiseAffineSystem",
-    "PiecewiseLinearController", "PwaqrValueError", "ShapeError", "SolverFailure",
+    "PiecewiseLinearController", "PwaqrValueError", "ShapeError", "SolverFailure", "TerminalPiece",
     "Trajectory", "box", "brute_force", "build_closed_loop", "cell_from_geq",
     "certified_region", "certified_terminal", "certify", "certify_gains", "check_decrease",
     "check_partition", "load_result", "load_system", "lqr", "lqr_gains", "lqr_terminal",
     "maximal_invariant_set", "record_to_html", "save_result", "save_system",
-    "simulate_closed_loop", "synthesize_local", "synthesize_pl", "synthesize_pwa",
+    "simulate_closed_loop", "subsystem_terminal", "synthesize_local", "synthesize_pl", "synthesize_pwa",
     "taylor_pwa", "whole_space",
 ]

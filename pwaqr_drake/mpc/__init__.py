@@ -6,7 +6,8 @@ in :mod:`.miqp` (big-M or convex-hull formulations), its solver back ends in :mo
 and :mod:`.branch_and_bound` (a branch and bound over the mode sequence with QP relaxations),
 and its reference optimum by enumeration in :mod:`.brute_force`; :mod:`.certified` is a
 short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`; its
-per-sequence QPs in :mod:`.condense` and :mod:`.qp`), with its
+per-sequence QPs in :mod:`.condense` and :mod:`.qp`; its certified region, the feasible set,
+in :mod:`.feasible_set` and :mod:`.sequence_program`), with its
 decrease checked on sampled steps of the plant in :mod:`.decrease`.
 """
 
@@ -15,6 +16,7 @@ from .branch_and_bound import ModeBranchAndBound
 from .brute_force import BruteForceSolution, brute_force
 from .certified import CertifiedMPC, CertifiedMPCSolution
 from .decrease import DecreaseCheck, check_decrease
+from .feasible_set import MPCFeasibleSet
 from .hybrid import HybridMPC, MPCSolution, MPCSolveError
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options
@@ -23,7 +25,7 @@ from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, TerminalPiece,
 
 __all__ = [
     "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "CertifiedMPCSolution", "DecreaseCheck",
-    "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCOptions", "MPCSolution",
+    "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCFeasibleSet", "MPCOptions", "MPCSolution",
     "MPCSolveError", "ModeBranchAndBound", "ModeMIQP", "PiecewiseQuadraticTerminal",
     "RelaxationSolver", "TerminalPiece", "brute_force", "certified_terminal", "check_decrease",
     "invariant_level", "lqr_terminal", "mpc_options", "subsystem_terminal",

@@ -61,6 +61,7 @@ from ..model.tighten import planning_cells
 from ..records import CompactRepr
 from ..validation import as_array, integer, real
 from .condense import SequenceGroup, condense, plan_cost
+from .feasible_set import MPCFeasibleSet
 from .hybrid import MPCSolveError
 from .qp import FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, feasible, solve_cone, solve_qp
 from .terminal import LocalTerminal, TerminalPiece, certified_terminal, input_rows
@@ -261,6 +262,11 @@ class CertifiedMPC:
         """The enumerated sequences ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first``."""
         first = integer(first, "first", minimum=0, maximum=self.pwa.num_modes - 1)
         return list(self.groups[first].sequences)
+
+    def feasible_set(self) -> MPCFeasibleSet:
+        """The certified region of this MPC: its feasible set ``X_N``
+        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`)."""
+        return MPCFeasibleSet(self)
 
     def terminal_value(self, x: np.ndarray, piece: int) -> float:
         """The terminal cost of piece ``piece`` at ``x``."""
