@@ -134,14 +134,11 @@ def _simulate(args):
     print(f"final state: {trajectory.states[-1].tolist()}")
     print(f"modes visited: {sorted(set(trajectory.modes.tolist()))}")
     if args.plot:
-        from matplotlib.figure import Figure
+        from .plotting import trajectory_figure
 
-        figure = Figure(figsize=(7, 5))
-        states, modes = figure.add_subplot(2, 1, 1), figure.add_subplot(2, 1, 2)
-        states.plot(trajectory.states, marker=".")
-        states.set(ylabel="x", title=f"{system.name}: {saved.metadata['method']} from {args.x0}")
-        modes.step(range(len(trajectory.modes)), trajectory.modes, where="post")
-        modes.set(xlabel="step", ylabel="mode")
+        figure = trajectory_figure(trajectory, system.pwa.num_modes,
+                                   f"{system.name}: {saved.metadata['method']} closed loop "
+                                   f"from x0 = {args.x0}")
         figure.savefig(args.plot, dpi=120)
         print(f"wrote {args.plot}")
     return 0

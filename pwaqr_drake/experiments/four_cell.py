@@ -1,5 +1,6 @@
 """Section V-B: SDP1-SDP4 on the 4-cell system, costs and bounds from x0 = [-4, -5], fig. 5."""
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -7,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..model.simulation import simulate_closed_loop
+from ..plotting import legend_outside
 from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
@@ -68,22 +70,56 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
                      float(result.cost_bound(x0)), result.gamma, trajectory.states)
 
 
+#: Line style per method in :func:`trajectories_figure`, in drawing order. SDP1 and SDP4
+#: nearly coincide (as the paper notes), so each line is narrower than the ones drawn before
+#: it and has its own dash and marker: every curve shows beside the ones on top of it.
+METHOD_STYLES = {
+    "SDP1": dict(color="tab:blue", linestyle="-", linewidth=5.0, alpha=0.45, marker=None),
+    "SDP2": dict(color="tab:orange", linestyle="-", linewidth=2.2, marker="o", ms=4),
+    "SDP3": dict(color="tab:green", linestyle="-.", linewidth=1.6, marker="s", ms=3),
+    "SDP4": dict(color="tab:red", linestyle="--", linewidth=1.1, marker="x", ms=5),
+}
+
+
+def trajectories_figure(runs: Sequence[MethodRun], x0: np.ndarray = system.PAPER_X0
+                        ) -> Figure:
+    """Fig. 5: the closed-loop trajectories of ``runs`` from ``x0`` in the state plane
+    (left) and their distance to the origin per step down to 1e-6 of the first (right, log
+    scale), styled by
+    :data:`METHOD_STYLES`; the legend is outside the axes."""
+    figure = Figure(figsize=(11, 4.8), layout="constrained")
+    plane, norms = figure.subplots(1, 2, width_ratios=(1.1, 1))
+    order = list(METHOD_STYLES)
+    for method_run in sorted((r for r in runs if r.success), key=lambda r: order.index(r.method)):
+        style = METHOD_STYLES[method_run.method]
+        plane.plot(*method_run.states.T, label=f"{method_run.method}: cost {method_run.cost:.2f}",
+                   **style)
+        distance = np.linalg.norm(method_run.states, axis=1)
+        # Down to 1e-6 of |x0|: below it the runs only decay on, the way they already do.
+        shown = distance >= 1e-6 * distance[0]
+        norms.semilogy(np.flatnonzero(shown), distance[shown], **style)
+    plane.plot(*x0, "ks", ms=7, label=f"$x_0$ = {np.asarray(x0).tolist()}")
+    plane.axhline(0, color="gray", lw=0.5)
+    plane.axvline(0, color="gray", lw=0.5)
+    plane.set(xlabel="$x_1$ (dimensionless)", ylabel="$x_2$ (dimensionless)",
+              title="state plane")
+    norms.set(xlabel="step k", ylabel="$|x_k|$ (dimensionless, log scale)",
+              title="distance to the origin")
+    legend_outside(norms, title="controller (cost (12))", fontsize="small",
+                   handles=plane.get_legend_handles_labels()[0])
+    figure.suptitle(f"4-cell PWA system (fig. 5): SDP1-SDP4 closed loops from x0 = "
+                    f"{np.asarray(x0).tolist()}")
+    return figure
+
+
 def run(out_dir: Path | str, quick: bool = True) -> FourCellResult:
-    """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5 written to
-    ``out_dir/four_cell_trajectories.png`` (``quick`` changes nothing here)."""
+    """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5
+    (:func:`trajectories_figure`) written to ``out_dir/four_cell_trajectories.png``
+    (``quick`` changes nothing here)."""
     runs = tuple(run_method(method) for method in METHODS)
-    figure = Figure(figsize=(6, 5))
-    axes = figure.add_subplot()
-    for method_run in runs:
-        if method_run.success:
-            axes.plot(*method_run.states.T, marker=".", label=method_run.method)
-    axes.axhline(0, color="gray", lw=0.5)
-    axes.axvline(0, color="gray", lw=0.5)
-    axes.set(xlabel="x1", ylabel="x2", title="4-cell system from x0 = [-4, -5] (fig. 5)")
-    axes.legend()
     path = Path(out_dir) / "four_cell_trajectories.png"
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
+    trajectories_figure(runs).savefig(path, dpi=120)
     return FourCellResult(tuple(float(v) for v in system.PAPER_X0), runs, path)
 
 

@@ -1,0 +1,110 @@
+"""The figures a user gets say what they show: the 4-cell trajectories of ``reproduce``
+(fig. 5) and the ``simulate --plot`` figure, opened through their Axes.
+
+Each figure is caught where the package saves it (``Figure.savefig`` is wrapped), so the
+test sees exactly what the user's PNG shows.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from pwaqr_drake.cli import main
+from pwaqr_drake.experiments import four_cell
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_cell.yaml"
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every Figure saved while the test runs, in order (the PNG is still written)."""
+    figures, save = [], Figure.savefig
+
+    def record(figure, *args, **kwargs):
+        figures.append(figure)
+        return save(figure, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return figures
+
+
+def overlaps(a, b) -> bool:
+    """Whether two display-space boxes share an area."""
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def assert_legends_beside_the_data(figure):
+    """No legend overlaps the data area of any axes of ``figure`` (so none covers a curve)."""
+    canvas = FigureCanvasAgg(figure)   # a Figure made without pyplot has no renderer
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    legends = [ax.get_legend() for ax in figure.axes if ax.get_legend()] + figure.legends
+    assert legends, "the figure has no legend"
+    for legend in legends:
+        box = legend.get_window_extent(renderer)
+        for ax in figure.axes:
+            assert not overlaps(box, ax.get_window_extent(renderer)), (
+                f"a legend covers the axes titled {ax.get_title()!r}")
+
+
+def test_four_cell_trajectories_show_every_controller(tmp_path, saved_figures):
+    result = four_cell.run(tmp_path)
+    (figure,) = saved_figures
+    assert result.figure.exists()
+    plane = figure.axes[0]
+    lines = {line.get_label().split(":")[0]: line for line in plane.get_lines()
+             if line.get_label().startswith("SDP")}
+    assert sorted(lines) == list(four_cell.METHODS)
+    # The premise: SDP1 and SDP4 nearly coincide (so one would hide the other).
+    runs = {run.method: run for run in result.runs}
+    assert np.max(np.abs(runs["SDP1"].states - runs["SDP4"].states)) < 0.05
+    # Every line drawn on top is narrower than each drawn before it, with its own dash or
+    # marker: the lines below show at its sides.
+    drawn = [line for line in plane.get_lines() if line in lines.values()]
+    widths = [line.get_linewidth() for line in drawn]
+    assert widths == sorted(widths, reverse=True) and len(set(widths)) == len(widths)
+    styles = {(line.get_linestyle(), line.get_marker()) for line in drawn}
+    assert len(styles) == len(drawn)
+    assert lines["SDP1"].get_linewidth() >= lines["SDP4"].get_linewidth() + 2
+    for ax in figure.axes:
+        assert "(dimensionless" in ax.get_ylabel() or "step" in ax.get_xlabel()
+        assert ax.get_xlabel() and ax.get_ylabel()
+    assert "(dimensionless)" in plane.get_xlabel()
+    title = figure.get_suptitle()
+    assert "4-cell" in title and "SDP1-SDP4" in title and "[-4.0, -5.0]" in title
+    assert_legends_beside_the_data(figure)
+
+
+@pytest.fixture
+def four_cell_result(tmp_path):
+    system, result = EXAMPLE, tmp_path / "result.npz"
+    assert main(["synthesize", str(system), "--method", "SDP2", "--out", str(result)]) == 0
+    return system, result
+
+
+@pytest.mark.parametrize("x0, modes", [("-4,-5", {2}), ("3,4", None)])
+def test_simulate_plot_names_states_and_ticks_modes(four_cell_result, tmp_path, saved_figures,
+                                                    capsys, x0, modes):
+    system, result = four_cell_result
+    saved_figures.clear()
+    plot = tmp_path / "run.png"
+    assert main(["simulate", str(system), str(result), "--x0", x0, "--steps", "40",
+                 "--plot", str(plot)]) == 0
+    assert plot.exists()
+    (figure,) = saved_figures
+    states, mode_axes = figure.axes
+    legend = states.get_legend()
+    assert legend is not None
+    assert [t.get_text() for t in legend.get_texts()] == ["$x_{1}$", "$x_{2}$"]
+    assert "state" in states.get_ylabel() and "step" in mode_axes.get_xlabel()
+    assert "SDP2" in states.get_title() and "four_cell" in states.get_title()
+    # Integer mode ticks: one per mode of the system (four), labelled by its index.
+    ticks = mode_axes.get_yticks()
+    assert np.array_equal(ticks, np.arange(4))
+    assert [t.get_text() for t in mode_axes.get_yticklabels()] == ["0", "1", "2", "3"]
+    visited = set(np.unique(mode_axes.get_lines()[0].get_ydata()).astype(int).tolist())
+    assert visited <= {0, 1, 2, 3} and (modes is None or visited == modes)
+    assert_legends_beside_the_data(figure)
