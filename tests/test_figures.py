@@ -13,7 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from pwaqr_drake.cli import main
-from pwaqr_drake.experiments import four_cell
+from pwaqr_drake.experiments import four_cell, mpc_vs_sdp
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_cell.yaml"
 
@@ -108,3 +108,24 @@ def test_simulate_plot_names_states_and_ticks_modes(four_cell_result, tmp_path, 
     visited = set(np.unique(mode_axes.get_lines()[0].get_ydata()).astype(int).tolist())
     assert visited <= {0, 1, 2, 3} and (modes is None or visited == modes)
     assert_legends_beside_the_data(figure)
+
+
+def test_mpc_vs_sdp_plots_title_their_axes_and_keep_legends_beside(tmp_path, saved_figures):
+    # Records of the shape the benchmark writes (numbers made up: only the drawing is tested).
+    online = [mpc_vs_sdp.OnlineRecord("four_cell", "SDP2", None, None, None, 1e-5, 2e-5, (), 1.0)]
+    online += [mpc_vs_sdp.OnlineRecord("four_cell", "MPC", n, "convex-hull", 4 * n, 1e-3 * n,
+                                       2e-3 * n, (), 100.0 * n) for n in (5, 10, 20)]
+    costs = [mpc_vs_sdp.CostRecord("four_cell", [[1, 2], [3, 4]], ("SDP1", "SDP2", "MPC"),
+                                   [[10.0, 11.0, 9.5], [20.0, 21.0, 19.0]], [[30] * 3] * 2, 5,
+                                   "SDP2")]
+    paths = mpc_vs_sdp.plot(online, costs, None, tmp_path, "_test")
+    assert [p.name for p in paths] == ["mpc_online_time_test.png", "mpc_cost_ratio_test.png"]
+    for figure in saved_figures:
+        (ax,) = figure.axes
+        assert ax.get_title() and ax.get_xlabel() + ax.get_ylabel()
+        assert_legends_beside_the_data(figure)
+    online_axes = saved_figures[0].axes[0]
+    assert online_axes.get_ylabel() == "online time per control step, median (s)"
+    # Without cost records there is no cost figure (and no empty legend).
+    saved_figures.clear()
+    assert len(mpc_vs_sdp.plot(online, [], None, tmp_path, "_online")) == 1

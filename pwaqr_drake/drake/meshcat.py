@@ -10,8 +10,13 @@ A recording holds transforms and properties only, not geometry: a shape that mov
 state is created once with unit size and then posed and scaled every frame. A segment is a
 unit cylinder along its z axis (:func:`segment_pose`); an arrow is a shaft cylinder and a
 cone head (:func:`add_arrow`, :func:`draw_arrow`).
+
+In a notebook, :func:`offline_meshcat` and :func:`inline_html` show a recording inline, with
+no server to connect to and no file left behind.
 """
 
+import html
+import logging
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,7 +24,8 @@ import numpy as np
 from pydrake.geometry import Cylinder, Meshcat, MeshcatCone, Rgba
 from pydrake.math import RigidTransform, RotationMatrix
 
-from ..validation import as_array, real
+from ..errors import OptionError
+from ..validation import as_array, integer, real
 
 #: The vertical field of view (degrees) of :func:`frame_xz_view`'s camera: narrow, so that
 #: the perspective barely distorts a planar scene.
@@ -57,6 +63,31 @@ def record_to_html(meshcat: Meshcat, run: Callable[[], object], path: str | Path
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml(), encoding="utf-8")
     return path
+
+
+def offline_meshcat() -> Meshcat:
+    """A Meshcat whose recordings are shown offline (:func:`record_to_html`,
+    :func:`inline_html`): Drake's "listening for connections at http://localhost:..." line is
+    not logged, since that live viewer is not what the reader is meant to open."""
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        return Meshcat()
+    finally:
+        logger.setLevel(level)
+
+
+def inline_html(page: str, height: int = 420) -> str:
+    """HTML that shows the standalone page ``page`` (e.g. ``Meshcat.StaticHtml()`` or a file
+    of :func:`record_to_html`) inline, for ``IPython.display.HTML``: the page is the iframe's
+    ``srcdoc``, so it needs no server and no file; the iframe sits in a ``div`` (IPython warns
+    about a bare iframe, meant for a URL)."""
+    if not isinstance(page, str):
+        raise OptionError(f"page must be the HTML text (str); got {type(page).__name__}")
+    height = integer(height, "height", minimum=1)
+    return (f'<div><iframe srcdoc="{html.escape(page, quote=True)}" width="100%" '
+            f'height="{height}" style="border: none"></iframe></div>')
 
 
 def frame_xz_view(meshcat: Meshcat, xmin: float, xmax: float, zmin: float, zmax: float,

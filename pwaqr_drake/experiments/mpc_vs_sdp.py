@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike
 from ..errors import OptionError
 from ..model.control import lqr
 from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..plotting import legend_outside
 from ..synthesis.pl import synthesize_pl
 from .comparison import MethodRecord, backend_times, box_valkyrie_push_recovery, compare
 from .registry import BenchmarkSystem, benchmark_systems, grid
@@ -284,7 +285,7 @@ def box_valkyrie_section(quick: bool) -> list[dict]:
 
 def plot_side_by_side(records: Sequence[MethodRecord], out: Path, suffix: str) -> Path:
     """Cost ratio to MIQP MPC(N = 10) against the median online seconds per step."""
-    figure = Figure(figsize=(7, 4.5))
+    figure = Figure(figsize=(8.5, 4.5), layout="constrained")
     ax = figure.subplots()
     markers = {"four_cell": "o", "pendulum_wall": "s", "spring_wall": "^"}
     methods = sorted({(r.method, r.horizon or 0) for r in records}, key=str)
@@ -298,11 +299,10 @@ def plot_side_by_side(records: Sequence[MethodRecord], out: Path, suffix: str) -
                        if row is rows[0] else None)
     ax.set_xscale("log")
     ax.axhline(1.0, color="k", linewidth=0.8)
-    ax.set_xlabel("median online seconds per step")
+    ax.set_xlabel("online time per step, median (s)")
     ax.set_ylabel("closed-loop cost / MIQP MPC(N=10)")
-    ax.set_title("o: 4-cell, s: pendulum wall, ^: spring wall")
-    ax.legend(fontsize="x-small")
-    figure.tight_layout()
+    ax.set_title("Cost against online time (o: 4-cell, s: pendulum wall, ^: spring wall)")
+    legend_outside(ax, fontsize="x-small")
     path = out / f"mpc_cost_vs_time{suffix}.png"
     figure.savefig(path, dpi=120)
     return path
@@ -312,7 +312,7 @@ def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
          fig4_result: SweepResult | None, out: Path, suffix: str) -> list[Path]:
     """Write the online-time, cost-ratio and Fig. 4 plots; return their paths."""
     paths = []
-    figure = Figure(figsize=(6.5, 4))
+    figure = Figure(figsize=(8.5, 4), layout="constrained")
     ax = figure.subplots()
     for index, name in enumerate(sorted({r.system for r in online})):
         sdp = [r for r in online if r.system == name and r.horizon is None][0]
@@ -324,14 +324,27 @@ def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
                 ax.plot([r.horizon for r in rows], [r.median_time for r in rows],
                         marker=marker, color=f"C{index}", label=f"{name}: MPC {formulation}")
     ax.set_yscale("log")
-    ax.set_xlabel("MPC horizon N")
-    ax.set_ylabel("seconds per control step (median)")
-    ax.legend(fontsize="x-small")
-    figure.tight_layout()
+    ax.set_xlabel("MPC horizon N (steps)")
+    ax.set_ylabel("online time per control step, median (s)")
+    ax.set_title("SDP laws (dotted) vs hybrid MPC: online time")
+    legend_outside(ax, fontsize="x-small")
     paths.append(out / f"mpc_online_time{suffix}.png")
     figure.savefig(paths[-1], dpi=120)
 
-    figure = Figure(figsize=(6.5, 4))
+    if costs:
+        paths.append(plot_cost_ratios(costs, out / f"mpc_cost_ratio{suffix}.png"))
+    if fig4_result is not None:
+        figure = Figure(figsize=(5, 5))
+        plot_best(fig4_result, figure.subplots())
+        figure.tight_layout()
+        paths.append(out / f"fig4{suffix}.png")
+        figure.savefig(paths[-1], dpi=120)
+    return paths
+
+
+def plot_cost_ratios(costs: Sequence[CostRecord], path: Path) -> Path:
+    """Closed-loop cost of MPC over each SDP controller's, per initial state and system."""
+    figure = Figure(figsize=(7.5, 4), layout="constrained")
     ax = figure.subplots()
     for offset, record in enumerate(costs):
         values = np.array(record.costs, dtype=float)
@@ -341,19 +354,11 @@ def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
     ax.axhline(1.0, color="k", linewidth=0.8)
     ax.set_xticks([offset * 4 + 1 for offset in range(len(costs))],
                   [record.system for record in costs])
-    ax.set_ylabel("closed-loop cost MPC / SDP")
-    ax.legend(fontsize="x-small")
-    figure.tight_layout()
-    paths.append(out / f"mpc_cost_ratio{suffix}.png")
-    figure.savefig(paths[-1], dpi=120)
-
-    if fig4_result is not None:
-        figure = Figure(figsize=(5, 5))
-        plot_best(fig4_result, figure.subplots())
-        figure.tight_layout()
-        paths.append(out / f"fig4{suffix}.png")
-        figure.savefig(paths[-1], dpi=120)
-    return paths
+    ax.set_ylabel("closed-loop cost MPC / SDP (one dot per initial state)")
+    ax.set_title(f"Hybrid MPC (N = {costs[0].mpc_horizon}) against the SDP controllers")
+    legend_outside(ax, title="SDP controller", fontsize="x-small")
+    figure.savefig(path, dpi=120)
+    return path
 
 
 def run(out_dir: Path | str, quick: bool = False, solver: str | None = None,
