@@ -13,7 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from pwaqr_drake.cli import main
-from pwaqr_drake.experiments import four_cell, mpc_vs_sdp
+from pwaqr_drake.experiments import four_cell, mpc_vs_sdp, synthesis_scaling
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "four_cell.yaml"
 
@@ -129,3 +129,19 @@ def test_mpc_vs_sdp_plots_title_their_axes_and_keep_legends_beside(tmp_path, sav
     # Without cost records there is no cost figure (and no empty legend).
     saved_figures.clear()
     assert len(mpc_vs_sdp.plot(online, [], None, tmp_path, "_online")) == 1
+
+
+def test_synthesis_scaling_plot_says_what_it_times(tmp_path, saved_figures):
+    records = tuple(synthesis_scaling.ScalingRecord(
+        solver="clarabel", pipeline=pipeline, num_modes=m, num_states=2 * m, num_inputs=1,
+        num_transitions=m * m, build_time=0.01 * m, solve_time=0.1 * m, total_time=0.11 * m,
+        passes=1, iterations=10, success=True, status="optimal", skipped=False)
+        for pipeline in synthesis_scaling.PIPELINES for m in (2, 4, 8))
+    result = synthesis_scaling.ScalingResult(quick=True, solvers=("clarabel",),
+                                             max_seconds=60.0, wall_time=1.0, records=records)
+    assert synthesis_scaling.plot(result, tmp_path / "scaling.png").exists()
+    (figure,) = saved_figures
+    assert "SDP2 synthesis time" in figure.get_suptitle()
+    assert figure.axes[0].get_ylabel().endswith("(s)")
+    assert [ax.get_xlabel() for ax in figure.axes] == ["|S| (mode pairs)", "n (states)"]
+    assert_legends_beside_the_data(figure)

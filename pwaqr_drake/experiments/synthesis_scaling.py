@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..plotting import legend_outside
 from ..synthesis.pl import synthesize_pl
 from ..testing import certifiable_family
 from .serialize import write_json
@@ -115,7 +116,7 @@ def plot(result: ScalingResult, path: Path) -> Path:
     """Total seconds against ``|S|`` and against ``n``, one marker per back end and pipeline."""
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(10, 4))
+    figure = Figure(figsize=(11, 4), layout="constrained")
     axes = figure.subplots(1, 2, sharey=True)
     series = sorted({(r.solver, r.pipeline) for r in result.records})
     for index, (solver, pipeline) in enumerate(series):
@@ -125,13 +126,13 @@ def plot(result: ScalingResult, path: Path) -> Path:
                      color=f"C{index}", label=f"{solver}, {pipeline}")
         axes[0].plot([r.num_transitions for r in rows], [r.total_time for r in rows], **style)
         axes[1].plot([r.num_states for r in rows], [r.total_time for r in rows], **style)
-    for ax, label in zip(axes, ("|S| (pairs)", "n (states)")):
+    for ax, label in zip(axes, ("|S| (mode pairs)", "n (states)")):
         ax.set_xlabel(label)
         ax.set_yscale("log")
     axes[0].set_xscale("log")
-    axes[0].set_ylabel("seconds (SDP2, whole call)")
-    axes[1].legend(fontsize="x-small")
-    figure.tight_layout()
+    axes[0].set_ylabel("SDP2 synthesis time, whole call (s)")
+    legend_outside(axes[1], title="solver, pipeline", fontsize="x-small")
+    figure.suptitle("SDP2 synthesis time on the certifiable family")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=120)
