@@ -16,10 +16,23 @@ from pathlib import Path
 def _reproduce(args):
     from .reproduce import markdown_table, reproduce
 
-    rows = reproduce(args.out, quick=args.quick, experiments=args.only)
+    executor, close = _executor(args.dask)
+    try:
+        rows = reproduce(args.out, full=args.full, experiments=args.only, executor=executor)
+    finally:
+        close()
     print(markdown_table(rows))
     print(f"\nwrote {args.out}/report.md, {args.out}/results.json and the figures")
     return 0
+
+
+def _executor(scheduler):
+    """``(client or None, close)`` for ``--dask``: None runs serially."""
+    if scheduler is None:
+        return None, lambda: None
+    from .experiments.sweep import dask_client
+
+    return dask_client(scheduler)
 
 
 def _vector(text):
@@ -76,6 +89,10 @@ def _experiment(name):
     except OptionError as error:
         raise argparse.ArgumentTypeError(str(error))
 
+
+#: The measured wall time of ``reproduce`` at each size (README, ``--help``).
+DEFAULT_TIME = "not measured"
+FULL_TIME = "not measured"
 
 #: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
 PROGRESS_AFTER = 3.0
@@ -164,13 +181,17 @@ _EPILOG = "exit status:\n" + "\n".join(f"  {code:<3} {what}" for what, code in E
 def _experiments_epilog():
     from .reproduce import EXPERIMENTS
 
-    # Each experiment's summary paragraph, from the registry itself.
-    lines = [textwrap.fill(re.sub(r":\w+:`([^`]*)`", r"\1", " ".join(
-                               (function.__doc__ or "").split("\n\n")[0].split())),
-                           width=_WIDTH, initial_indent=f"  {name:<15} ",
-                           subsequent_indent=" " * 18)
-             for name, function in EXPERIMENTS.items()]
-    return "experiments (in the order they run):\n" + "\n".join(lines) + "\n\n" + _EPILOG
+    def item(text, indent):
+        return textwrap.fill(text, width=_WIDTH, initial_indent=indent,
+                             subsequent_indent=" " * 22)
+
+    lines = []
+    for name, experiment in EXPERIMENTS.items():
+        lines += [item(experiment.summary, f"  {name:<15} "),
+                  item(f"default: {experiment.default}", " " * 18 + "- "),
+                  item(f"--full: {experiment.full} ({experiment.full_time})", " " * 18 + "- ")]
+    return ("experiments (in the order they run), at each size:\n" + "\n".join(lines)
+            + "\n\n" + _EPILOG)
 
 
 def _wrapped(text):
@@ -206,13 +227,23 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=formatter, epilog=_experiments_epilog(),
         description=_wrapped("Run every experiment the package has; write report.md, "
                              "results.json, figures and Meshcat recordings to --out; print the "
-                             "table. Ctrl-C writes the report of the experiments that finished."))
+                             f"table. The default size takes {DEFAULT_TIME}; every experiment "
+                             "prints its stage at least every 15 s. Ctrl-C writes the report "
+                             "of the experiments that finished."))
     reproduce.add_argument("--out", default="results",
                            help="output folder, created if missing (default: results)")
-    reproduce.add_argument("--quick", action="store_true",
-                           help="shorter sweeps (minutes instead of tens of minutes)")
+    sizes = reproduce.add_mutually_exclusive_group()
+    sizes.add_argument("--full", action="store_true",
+                       help=f"the long sweeps instead of the default size ({FULL_TIME})")
+    sizes.add_argument("--quick", action="store_true",
+                       help="the default size (the option of earlier versions)")
     reproduce.add_argument("--only", nargs="+", metavar="NAME", type=_experiment,
                            help=f"run only these experiments: {', '.join(EXPERIMENTS)}")
+    reproduce.add_argument("--dask", metavar="SCHEDULER",
+                           help="run the independent parts (controllers, pushes, sampled "
+                                "states, systems) on a Dask cluster: a scheduler address "
+                                "such as tcp://host:8786, or 'local' for a cluster of this "
+                                "machine's cores (needs pip install '.[dask]')")
     reproduce.set_defaults(run=_reproduce, output_files=(), output_folders=("out",))
 
     synthesize = commands.add_parser(

@@ -3,53 +3,112 @@
 The experiments live in :mod:`pwaqr_drake.experiments`, one module each with
 ``run(out_dir, quick)`` returning a frozen result and ``rows(result)`` putting its numbers
 beside the paper's (:class:`~pwaqr_drake.experiments.report.Row`); :data:`EXPERIMENTS` lists
-them.
-:func:`reproduce` runs them all, writes ``report.md`` and ``results.json`` into the output
-folder, and returns the rows. The command line's ``pwaqr-drake reproduce`` calls it.
+them with what each runs at its two sizes: the default (``quick=True``: the whole job in
+minutes, large enough to show the paper's point) and ``full`` (the long sweeps).
+:func:`reproduce` runs them, each inside a progress heartbeat
+(:mod:`pwaqr_drake.experiments.progress`), writes ``report.md`` and ``results.json`` into
+the output folder, and returns the rows. The command line's ``pwaqr-drake reproduce`` calls
+it.
 """
 
 import difflib
 import importlib
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from tqdm.auto import tqdm
 
 from . import __version__
 from .errors import OptionError
+from .experiments.progress import Heartbeat, SolverMessages
 from .experiments.report import Row
 
+#: The two sizes of an experiment, as the report labels them.
+SIZES = ("default", "full")
 
+
+@dataclass(frozen=True)
 class Experiment:
-    """One experiment of :func:`reproduce`: ``experiment(out_dir, quick)`` imports
-    ``pwaqr_drake.experiments.<module>`` (only when run: the modules load Drake) and returns
-    ``module.rows(module.run(out_dir, quick))``.
+    """One experiment of :func:`reproduce`.
 
-    Parameters
+    ``experiment(out_dir, full, executor)`` imports ``pwaqr_drake.experiments.<module>``
+    (only when run: the modules load Drake) and returns
+    ``module.rows(module.run(out_dir, quick=not full))``, each row labelled with its size.
+
+    Attributes
     ----------
     module : str
         The module's name in :mod:`pwaqr_drake.experiments`.
+    summary : str
+        What it measures, one sentence (``--help`` and the report).
+    default, full : str
+        What it runs at each size.
+    full_time : str
+        The measured wall time of the full size (or "not measured").
+    parallel : bool
+        Whether ``run`` takes ``executor=`` (its independent parts go to a Dask client or a
+        ``concurrent.futures`` executor).
     """
 
-    def __init__(self, module: str):
-        self.module = module
+    module: str
+    summary: str
+    default: str
+    full: str
+    full_time: str = "not measured"
+    parallel: bool = False
 
-    def __call__(self, out_dir, quick: bool) -> list[Row]:
+    def __call__(self, out_dir, full: bool = False, executor=None) -> list[Row]:
         experiment = importlib.import_module(f"pwaqr_drake.experiments.{self.module}")
-        return experiment.rows(experiment.run(out_dir, quick))
+        options = {"executor": executor} if self.parallel and executor is not None else {}
+        size = SIZES[bool(full)]
+        return [replace(row, size=size)
+                for row in experiment.rows(experiment.run(out_dir, quick=not full, **options))]
+
+    def size(self, full: bool) -> str:
+        """``"default: <what it runs>"`` or ``"full: ..."``."""
+        return f"{SIZES[bool(full)]}: {self.full if full else self.default}"
 
 
-#: The experiments run by :func:`reproduce`, in order: name -> ``(out_dir, quick) -> rows``.
+#: The experiments run by :func:`reproduce`, in order.
 EXPERIMENTS = {
-    "cartpole": Experiment("cartpole"),
-    "four_cell": Experiment("four_cell"),
-    "contact_walls": Experiment("contact_walls"),
-    "box_valkyrie": Experiment("box_valkyrie"),
-    "push_envelope": Experiment("push_envelope"),
-    "pwa_controller": Experiment("pwa_controller"),
-    "mpc_baseline": Experiment("mpc_baseline"),
+    "cartpole": Experiment(
+        "cartpole", "Section V-A: SDP2 = LQR on Drake's cart-pole, recovery regions on the "
+        "nonlinear plant, a Meshcat recording.",
+        default="recovery grid of 0.1 rad x 3 cart offsets (93 runs per controller)",
+        full="recovery grid of 0.02 rad x 13 cart offsets (1963 runs per controller)",
+        parallel=True),
+    "four_cell": Experiment(
+        "four_cell", "Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5] "
+        "(costs, bounds, fig. 5).", default="the same at both sizes",
+        full="the same at both sizes"),
+    "contact_walls": Experiment(
+        "contact_walls", "Affine contact modes (not in the paper): SDP2* and the other "
+        "cell-bounded methods on the spring wall and the pendulum and wall.",
+        default="20 sampled initial states per system", full="100 sampled initial states",
+        parallel=True),
+    "box_valkyrie": Experiment(
+        "box_valkyrie", "Section V-C: SDP2* push recovery of the box Valkyrie on its contact "
+        "plant against the no-contact LQR, a Meshcat recording and stills.",
+        default="pushes 0.2 to 1.6 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
+        parallel=True),
+    "push_envelope": Experiment(
+        "push_envelope", "The box Valkyrie's certified against measured push envelopes, with "
+        "and without the walls.",
+        default="the quick form of the experiment (see its module): fewer push directions "
+        "and coarser searches, so its envelopes are lower bounds of the full ones",
+        full="every push direction and layout at full resolution"),
+    "pwa_controller": Experiment(
+        "pwa_controller", "Section IV: the PWA controller of the BMIs (29) against SDP2* on "
+        "the wall systems.", default="50 sampled initial states per system",
+        full="400 sampled initial states", parallel=True),
+    "mpc_baseline": Experiment(
+        "mpc_baseline", "The PL and PWA laws, certified MPC and MIQP MPC side by side "
+        "(closed-loop cost, online time), also on the box Valkyrie's pushes.",
+        default="the 4-cell and pendulum systems, 2 initial states each, MIQP N = 10, "
+        "certified MPC N = 1-3; one box Valkyrie push", full="the 4-cell, pendulum and spring "
+        "systems (8, 6, 6 initial states), MIQP N = 5 and 10, certified MPC N = 1-5; ten pushes", parallel=True),
 }
 
 
@@ -62,10 +121,10 @@ def _format(value):
 
 
 def markdown_table(rows):
-    """The rows as a Markdown table."""
-    lines = ["| experiment | quantity | ours | paper | note |", "|---|---|---|---|---|"]
-    lines += [f"| {r.experiment} | {r.quantity} | {_format(r.ours)} | {_format(r.paper)} | "
-              f"{r.note} |" for r in rows]
+    """The rows as a Markdown table (``size``: which size of the experiment produced them)."""
+    lines = ["| experiment | size | quantity | ours | paper | note |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r.experiment} | {r.size or '—'} | {r.quantity} | {_format(r.ours)} | "
+              f"{_format(r.paper)} | {r.note} |" for r in rows]
     return "\n".join(lines)
 
 
@@ -102,17 +161,24 @@ class ReproductionInterrupted(KeyboardInterrupt):
         self.experiment, self.finished, self.out_dir = experiment, tuple(finished), out_dir
 
 
-def reproduce(out_dir, quick=False, experiments=None):
+def reproduce(out_dir, full=False, experiments=None, executor=None, heartbeat=None):
     """Run the experiments, write ``report.md`` and ``results.json``, return the rows.
 
     Parameters
     ----------
     out_dir : path-like
         Created if missing; figures and recordings go there too.
-    quick : bool
-        Shorter sweeps (for tests and CI).
+    full : bool
+        The long sweeps (:attr:`Experiment.full`) instead of the default size.
     experiments : sequence of str, optional
         Names from :data:`EXPERIMENTS`; all when omitted.
+    executor : optional
+        A ``dask.distributed.Client`` or ``concurrent.futures`` executor for the independent
+        parts of the experiments that have any (:attr:`Experiment.parallel`); serial when
+        omitted.
+    heartbeat : float, optional
+        Seconds between progress lines while an experiment runs (default
+        :data:`~pwaqr_drake.experiments.progress.HEARTBEAT_SECONDS`).
 
     Raises
     ------
@@ -126,35 +192,49 @@ def reproduce(out_dir, quick=False, experiments=None):
                                                             for name in experiments]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    beat = {} if heartbeat is None else {"interval": heartbeat}
     rows, timings = [], {}
     # The bar is closed before an interruption leaves, so that nothing prints after it.
-    with tqdm(names, desc="experiments", unit="exp") as bar:
+    with SolverMessages() as messages, tqdm(names, desc="experiments", unit="exp") as bar:
         for name in bar:
+            bar.set_postfix_str(name)
             start = time.perf_counter()
             try:
-                rows += EXPERIMENTS[name](out_dir, quick)
+                with Heartbeat(name, **beat):
+                    rows += EXPERIMENTS[name](out_dir, full, executor)
             except KeyboardInterrupt:
-                _write_report(out_dir, quick, rows, timings, interrupted=name)
+                _write_report(out_dir, full, names, rows, timings, messages, interrupted=name)
                 raise ReproductionInterrupted(name, timings, out_dir) from None
             timings[name] = time.perf_counter() - start
-    _write_report(out_dir, quick, rows, timings)
+    _write_report(out_dir, full, names, rows, timings, messages)
     return rows
 
 
-def _write_report(out_dir, quick, rows, timings, interrupted=None):
+def _write_report(out_dir, full, names, rows, timings, messages, interrupted=None):
     """``report.md`` and ``results.json``; with ``interrupted`` (the experiment stopped by
     Ctrl-C) both say that they hold only the experiments in ``timings``."""
     partial = (None if interrupted is None else
                f"Partial report: interrupted during {interrupted}; finished: "
                f"{', '.join(timings) or 'none'}.")
-    table = markdown_table(rows)
+    sizes = {name: EXPERIMENTS[name].size(full) if name in EXPERIMENTS else SIZES[bool(full)]
+             for name in names}
+    lines = [f"- **{name}** ({_seconds(timings, name)}): {sizes[name]}" for name in names]
+    dropped = messages.summary()
     (out_dir / "report.md").write_text(
         f"# pwaqr-drake {__version__}: reproduction report\n\n"
         + ("" if partial is None else f"**{partial}**\n\n")
-        + f"Mode: {'quick' if quick else 'full'}. Seconds per experiment: "
-        + ", ".join(f"{k} {v:.1f}" for k, v in timings.items()) + "\n\n" + table + "\n")
+        + f"Size: {SIZES[bool(full)]} ({'pwaqr-drake reproduce --full' if full else 'without --full'})."
+        " Each row's size column says which size produced it.\n\n"
+        + "\n".join(lines) + "\n\n"
+        + (f"Drake's log lines left out: {dropped}.\n\n" if dropped else "")
+        + markdown_table(rows) + "\n")
     (out_dir / "results.json").write_text(json.dumps(
-        {"version": __version__, "quick": quick, "partial": interrupted is not None,
-         "interrupted": interrupted, "note": partial, "seconds": timings,
+        {"version": __version__, "size": SIZES[bool(full)], "sizes": sizes,
+         "partial": interrupted is not None, "interrupted": interrupted, "note": partial,
+         "seconds": timings, "solver_messages_left_out": dict(messages.counts),
          "rows": [{k: (v if isinstance(v, (int, float, str)) or v is None else str(v))
                    for k, v in asdict(row).items()} for row in rows]}, indent=2))
+
+
+def _seconds(timings, name):
+    return f"{timings[name]:.0f} s" if name in timings else "not finished"

@@ -123,8 +123,10 @@ def test_unknown_experiments_are_refused_with_a_suggestion(tmp_path, capsys):
     assert not (tmp_path / "report.md").exists()
     help_text = help_of(capsys, "reproduce")
     assert f"run only these experiments: {', '.join(EXPERIMENTS)}" in help_text
-    for name, function in EXPERIMENTS.items():     # and what each one runs
-        assert f"{name} {function.__doc__.split()[0]}" in help_text
+    for name, experiment in EXPERIMENTS.items():     # and what each one runs, at each size
+        assert f"{name} {experiment.summary}" in help_text
+        assert f"default: {experiment.default}" in help_text
+        assert f"--full: {experiment.full} ({experiment.full_time})" in help_text
 
 
 INTERRUPTED_RUN = textwrap.dedent("""
@@ -133,14 +135,14 @@ INTERRUPTED_RUN = textwrap.dedent("""
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from pwaqr_drake import cli, reproduce
 
-    def slow(out_dir, quick):
-        (out_dir / "slow_started").write_text("")
-        time.sleep(60)
-        return []
+    class Slow(reproduce.Experiment):
+        def __call__(self, out_dir, full=False, executor=None):
+            (out_dir / "slow_started").write_text("")
+            time.sleep(60)
+            return []
 
-    reproduce.EXPERIMENTS["slow"] = slow
-    sys.exit(cli.main(["reproduce", "--quick", "--out", sys.argv[1], "--only", "four_cell",
-                       "slow"]))
+    reproduce.EXPERIMENTS["slow"] = Slow("slow", "Sleeps.", "a minute", "a minute")
+    sys.exit(cli.main(["reproduce", "--out", sys.argv[1], "--only", "four_cell", "slow"]))
 """)
 
 

@@ -31,8 +31,10 @@ from ..systems.box_valkyrie.meshcat import save_pose_sequence
 from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from .baselines import free_mode_lqr
+from .progress import stage
 from .report import Row
 from .serialize import write_json
+from .sweep import run_tasks
 
 #: A push is recovered when, within this many steps, the CoM is back within
 #: SETTLE_POSITION of the origin with speed below SETTLE_SPEED and stays there, and no
@@ -188,10 +190,17 @@ def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np
 
 def push_sweep(law: PiecewiseAffineControlLaw, pushes: Sequence[float],
                params: BoxValkyrieParameters = BoxValkyrieParameters(),
-               steps: int = RECOVERY_STEPS) -> tuple[PushRun, ...]:
-    """:func:`simulate_push` for every push, without the state logs."""
-    return tuple(replace(simulate_push(law, push, params, steps), plant_states=None)
-                 for push in pushes)
+               steps: int = RECOVERY_STEPS, executor=None,
+               description: str = "push sweep") -> tuple[PushRun, ...]:
+    """:func:`simulate_push` for every push, without the state logs; one task per push on
+    ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar."""
+    return tuple(run_tasks(_sweep_run, [(law, float(push), params, steps) for push in pushes],
+                           executor, description=description))
+
+
+def _sweep_run(law, push, params, steps):
+    """One task of :func:`push_sweep`."""
+    return replace(simulate_push(law, push, params, steps), plant_states=None)
 
 
 def largest_recovered(runs: Sequence[PushRun]) -> float:
@@ -228,8 +237,10 @@ def record_push(controller: System | PiecewiseAffineControlLaw, push: float, pat
 
 
 def push_grid(quick: bool) -> np.ndarray:
-    """The pushes of the sweep (m/s): 0.2 to 1.6 by 0.2, or 0.1 to 2.0 by 0.05."""
-    return np.round(np.arange(0.2, 1.61, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
+    """The pushes of the sweep (m/s): 0.2 to 2.0 by 0.2, or 0.1 to 2.0 by 0.05 (the same
+    range, so that the quick sweep's largest recovered push is the full one's, rounded down
+    to the coarser grid)."""
+    return np.round(np.arange(0.2, 2.01, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -284,9 +295,11 @@ class BoxValkyrieResult(CompactRepr):
 
 
 def run(out_dir: Path | str, quick: bool = True,
-        params: BoxValkyrieParameters = BoxValkyrieParameters()) -> BoxValkyrieResult:
+        params: BoxValkyrieParameters = BoxValkyrieParameters(),
+        executor=None) -> BoxValkyrieResult:
     """Section V-C: SDP2*, push recovery of SDP2* vs. the no-contact LQR, the Meshcat
-    recording and the fig. 6-like stills.
+    recording and the fig. 6-like stills; ``executor`` runs the pushes of the sweeps
+    (:func:`push_sweep`).
 
     Writes ``out_dir/box_valkyrie_meshcat.html``, ``out_dir/box_valkyrie_poses.png`` and
     ``out_dir/box_valkyrie.json``.
@@ -298,14 +311,18 @@ def run(out_dir: Path | str, quick: bool = True,
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    stage("SDP2* on 16 mode pairs")
     result = synthesize(params)
     if not result.success:
         raise MethodError(f"SDP2* on the box Valkyrie failed: {result.message}")
     lqr = no_contact_lqr(params)
     pushes = push_grid(quick)
-    sdp_runs = push_sweep(result.law, pushes, params)
-    lqr_runs = push_sweep(lqr, pushes, params)
+    sdp_runs = push_sweep(result.law, pushes, params, executor=executor,
+                          description="SDP2* pushes")
+    lqr_runs = push_sweep(lqr, pushes, params, executor=executor,
+                          description="no-contact LQR pushes")
     show = shown_push(sdp_runs, lqr_runs) or float(pushes[0])
+    stage("the shown push: stills and Meshcat recording")
     shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
                                stamps=POSE_STAMPS, controller="SDP2*")
@@ -324,6 +341,10 @@ def run(out_dir: Path | str, quick: bool = True,
     return outcome
 
 
+def _grid_step(pushes):
+    return float(np.round(np.min(np.diff(pushes)), 6)) if len(pushes) > 1 else 0.0
+
+
 def rows(result: BoxValkyrieResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
     recovery on the contact plant against the no-contact LQR, the Meshcat recording."""
@@ -334,7 +355,9 @@ def rows(result: BoxValkyrieResult) -> list[Row]:
         Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
             f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
         Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
-            f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}"),
+            f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}",
+            note=f"on a grid of {_grid_step(result.pushes):g} m/s up to "
+                 f"{max(result.pushes):g} m/s"),
         Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
             result.shown_settle_steps, "about 30"),
         Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",

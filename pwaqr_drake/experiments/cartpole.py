@@ -24,8 +24,10 @@ from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, T
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,
                                 record_meshcat_html)
+from .progress import stage
 from .report import Row
 from .serialize import write_json
+from .sweep import run_tasks
 
 #: Recovery test (:func:`recovery_region`): simulate this long (s) from rest ...
 RECOVERY_DURATION = 30.0
@@ -137,6 +139,25 @@ def recovery_region(closed_loop: ClosedLoop, angles: ArrayLike, offsets: ArrayLi
     return RecoveryRegion(angles=angles, offsets=offsets, recovered=recovered)
 
 
+def _recovered_row(law, angles, offset, duration):
+    """One task of :func:`law_recovery_region`: the recovered flags at ``offset``."""
+    return recovery_region(build_nonlinear_closed_loop(law), angles, [offset],
+                           duration).recovered[0]
+
+
+def law_recovery_region(law, angles: ArrayLike, offsets: ArrayLike,
+                        duration: float = RECOVERY_DURATION, executor=None,
+                        description: str = "recovery region") -> RecoveryRegion:
+    """:func:`recovery_region` of ``law``'s nonlinear closed loop
+    (:func:`~pwaqr_drake.systems.cartpole.build_nonlinear_closed_loop`), one task per cart
+    offset on ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar."""
+    angles, offsets = np.asarray(angles, float), np.asarray(offsets, float)
+    rows = run_tasks(_recovered_row, [(law, angles, offset, duration) for offset in offsets],
+                     executor, description=description)
+    return RecoveryRegion(angles=angles, offsets=offsets,
+                          recovered=np.array(rows, dtype=bool).reshape(offsets.size, angles.size))
+
+
 def recovery_grid(quick: bool) -> tuple[np.ndarray, np.ndarray]:
     """``(angles, offsets)`` of the recovery sweep: 0.1 rad / 1 m steps, or 0.02 rad / 0.5 m."""
     if quick:
@@ -194,11 +215,13 @@ class CartpoleResult(CompactRepr):
     json: Path
 
 
-def run(out_dir: Path | str, quick: bool = True) -> CartpoleResult:
+def run(out_dir: Path | str, quick: bool = True, executor=None) -> CartpoleResult:
     """The cart-pole numbers of Section V-A and of the nonlinear-plant study, and the Meshcat
-    recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``."""
+    recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``.
+    ``executor`` runs the recovery regions' rows (:func:`law_recovery_region`)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    stage("SDP2 on the upright model, LQR, convergence runs")
     A, B = linearize_upright()
     lqr = synthesize_lqr()
     K_lqr = control.lqr(A, B, Q, R).K
@@ -209,7 +232,9 @@ def run(out_dir: Path | str, quick: bool = True) -> CartpoleResult:
         Convergence(x0, closed_loop.simulate(UPRIGHT_STATE + x0, steps).states[-1]
                     - UPRIGHT_STATE) for x0 in CONVERGENCE_STATES)
     angles, offsets = recovery_grid(quick)
+    stage("SDP2* on the multi-mode Taylor PWA")
     multi = synthesize_taylor()
+    stage("Meshcat recording")
     html = record_meshcat_html(lqr.law, MESHCAT_STATE, out_dir / "cartpole_meshcat.html",
                                duration=10.0)
     result = CartpoleResult(
@@ -220,9 +245,11 @@ def run(out_dir: Path | str, quick: bool = True) -> CartpoleResult:
         taylor_vs_paper_B_max_abs=float(np.max(np.abs(upright.B[0] - PAPER_B))),
         convergence=convergence, recovery_duration=RECOVERY_DURATION,
         recovery_tolerance=RECOVERY_TOLERANCE, fallen_angle=FALLEN_ANGLE,
-        lqr_recovery=recovery_region(closed_loop, angles, offsets),
-        multimode_recovery=(recovery_region(build_nonlinear_closed_loop(multi.law),
-                                            angles, offsets) if multi.success else None),
+        lqr_recovery=law_recovery_region(lqr.law, angles, offsets, executor=executor,
+                                         description="LQR recovery region"),
+        multimode_recovery=(law_recovery_region(multi.law, angles, offsets, executor=executor,
+                                                description="SDP2* recovery region")
+                            if multi.success else None),
         multimode_message=multi.message, meshcat_html=Path(html),
         json=out_dir / "cartpole.json")
     write_json(result.json, result)

@@ -35,6 +35,7 @@ from ..mpc.terminal import lqr_terminal
 from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import synthesize_pwa
+from .progress import stage
 from .registry import BenchmarkSystem
 
 #: The MIQP horizon whose closed-loop cost is the reference of the ratios.
@@ -197,8 +198,10 @@ def compare(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
     """
     pwa = system.make()
     rows, checks = [], {}
+    stage(f"{system.name}: synthesis of the laws")
     for method, horizon, control, solver, extra in controllers(system, miqp_horizons,
                                                                certified_horizons):
+        stage(f"{system.name}: {method}" + (f" N={horizon}" if horizon else ""))
         costs, times, proven = [], [], []
         for x0 in system.states:
             if method == "MIQP MPC":
@@ -385,6 +388,8 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     for name, horizon, make, chosen, solver in entries:
         recovered, costs, times, proven, shifted = [], [], [], [], []
         for push in chosen:
+            stage(f"box_valkyrie: {name}" + (f" N={horizon}" if horizon else "")
+                  + f", push {push:g} m/s")
             controller = make()
             run = experiment.simulate_push(controller, push, params, steps=steps)
             recovered.append(run.recovered)

@@ -27,7 +27,9 @@ from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
 from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
+from .progress import stage
 from .report import Row
+from .sweep import run_tasks
 
 SYSTEMS = {"spring_wall": spring_wall, "pendulum_wall": pendulum_wall}
 #: Fixed initial states; both lie in the wall cell (also those of tests/test_contact_walls.py).
@@ -217,6 +219,7 @@ def run_system(name: str, quick: bool = True) -> ContactWallResult:
     pwa = module.make_system()
     methods, results = [], {}
     for method in METHODS:
+        stage(f"{name}: {method}")
         record, results[method] = method_record(pwa, module, method, X0[name])
         methods.append(record)
     states = initial_states_in_domain(pwa, SAMPLE_FRACTION,
@@ -233,10 +236,12 @@ def run_system(name: str, quick: bool = True) -> ContactWallResult:
              lqr_comparison(pwa, module, f"Q_wall = {CONTACT_WEIGHT:g} Q", wall_cost, states)))
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[ContactWallResult, ...]:
-    """:func:`run_system` on every system of :data:`SYSTEMS` (``out_dir`` is unused: this
-    experiment writes no files)."""
-    return tuple(run_system(name, quick) for name in SYSTEMS)
+def run(out_dir: Path | str | None = None, quick: bool = True,
+        executor=None) -> tuple[ContactWallResult, ...]:
+    """:func:`run_system` on every system of :data:`SYSTEMS`, one task each on ``executor``
+    (:func:`.sweep.run_tasks`; ``out_dir`` is unused: this experiment writes no files)."""
+    return tuple(run_tasks(run_system, [(name, quick) for name in SYSTEMS], executor,
+                           description="wall systems"))
 
 
 def rows(results: tuple[ContactWallResult, ...]) -> list[Row]:

@@ -11,6 +11,7 @@ from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
 from ..systems import four_cell as system
+from . import progress
 from .report import Row
 
 #: The methods of Section V-B.
@@ -71,7 +72,7 @@ def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
 def run(out_dir: Path | str, quick: bool = True) -> FourCellResult:
     """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5 written to
     ``out_dir/four_cell_trajectories.png`` (``quick`` changes nothing here)."""
-    runs = tuple(run_method(method) for method in METHODS)
+    runs = tuple(run_method(method) for method in progress.bar(METHODS, "SDP1-SDP4"))
     figure = Figure(figsize=(6, 5))
     axes = figure.add_subplot()
     for method_run in runs:

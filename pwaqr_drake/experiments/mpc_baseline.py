@@ -7,15 +7,17 @@ the pendulum-and-wall problem, and the box Valkyrie's push recovery: a short for
 """
 
 from dataclasses import dataclass
-
 from pathlib import Path
+
 import numpy as np
 
 from ..records import CompactRepr
 from .comparison import (REFERENCE_HORIZON, BackendRecord, MethodRecord, PushRecord,
                          backend_times, box_valkyrie_push_recovery, compare)
+from .progress import stage
 from .registry import BenchmarkSystem, benchmark_systems
 from .report import Row
+from .sweep import run_tasks
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -36,16 +38,24 @@ class MPCBaselineResult(CompactRepr):
     pushes: tuple[PushRecord, ...]
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True) -> MPCBaselineResult:
-    """The side-by-side comparison (quick: the 4-cell system and the pendulum), the back-end
-    times on the pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir``
-    is unused: the experiment writes no file)."""
+def compare_system(system: BenchmarkSystem, quick: bool) -> SystemComparison:
+    """:func:`.comparison.compare` on ``system`` at the experiment's horizons."""
+    records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
+                              certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
+    return SystemComparison(system, records, checks)
+
+
+def run(out_dir: Path | str | None = None, quick: bool = True,
+        executor=None) -> MPCBaselineResult:
+    """The side-by-side comparison (quick: the 4-cell system and the pendulum; one task per
+    system on ``executor``, :func:`.sweep.run_tasks`), the back-end times on the
+    pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir`` is unused: the
+    experiment writes no file)."""
     systems = benchmark_systems(quick)
-    comparisons = []
-    for system in systems if not quick else systems[:2]:
-        records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
-                                  certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
-        comparisons.append(SystemComparison(system, records, checks))
+    comparisons = run_tasks(compare_system, [(system, quick) for system in
+                                             (systems[:2] if quick else systems)],
+                            executor, description="side-by-side comparisons")
+    stage("MIQP back ends on the pendulum and wall")
     pendulum = systems[1]
     backends = backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states)
     pushes, miqp_pushes = ([1.0], None) if quick else (np.round(np.arange(0.2, 2.01, 0.2), 3),
@@ -63,9 +73,11 @@ def rows(result: MPCBaselineResult) -> list[Row]:
         name, count = comparison.system.name, len(comparison.system.states)
         for r in comparison.records:
             label = r.method + (f" N={r.horizon}" if r.horizon else "")
+            # Without a reference cost (the reference MIQP failed from every state) there is
+            # no ratio: say so rather than print nan.
             rows.append(Row("mpc", f"{name}: {label}: closed-loop cost / MIQP MPC"
                                    f"(N={REFERENCE_HORIZON}), median over {count} states",
-                            r.cost_ratio,
+                            r.cost_ratio if np.isfinite(r.cost_ratio) else "no reference",
                             note=f"{r.median_step_time:.3g} s per step (max "
                                  f"{r.max_step_time:.3g})" + (f", {r.solver}" if r.solver else "")
                             + (f", {r.failures} failed" if r.failures else "")))

@@ -46,7 +46,7 @@ from ..mpc.hybrid import HybridMPC, MPCSolveError
 from ..synthesis.pl import synthesize_pl
 from .comparison import MethodRecord, backend_times, box_valkyrie_push_recovery, compare
 from .registry import BenchmarkSystem, benchmark_systems, grid
-from .sweep import (FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, plot_best,
+from .sweep import (dask_client, FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, plot_best,
                     run_tasks, sweep as sdp_sweep)
 
 #: The sections of :func:`run`, in order.
@@ -233,17 +233,7 @@ def make_executor(name: str, workers: int) -> tuple[object, Callable[[], object]
     if name == "process":
         executor = ProcessPoolExecutor(workers)
         return executor, executor.shutdown
-    from distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
-    client = Client(cluster)
-
-    def close():
-        client.close()
-        cluster.close()
-
-    return client, close
+    return dask_client("local", workers)
 
 
 def side_by_side_section(quick: bool) -> tuple[list[MethodRecord], list[dict]]:

@@ -26,7 +26,9 @@ from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import AlternationStep, IterationRecord, synthesize_pwa
 from ..synthesis.results import PWASynthesisResult
 from .contact_walls import SYSTEMS
+from .progress import stage
 from .report import Row
+from .sweep import run_tasks
 
 #: Initial states per system, their box (a fraction of the domain's) and seed.
 STATE_COUNT = {"quick": 50, "full": 400}
@@ -122,15 +124,20 @@ def run_system(name: str, quick: bool = True) -> PwaControllerResult:
     pwa = module.make_system()
     states = initial_states_in_domain(pwa, SAMPLE_FRACTION,
                                       STATE_COUNT["quick" if quick else "full"], SAMPLE_SEED)
+    stage(f"{name}: SDP2*")
     began = time.perf_counter()
     start = synthesize_pl(pwa, module.Q, module.R, method="SDP2*")
     start_time = time.perf_counter() - began
     if not start.success:
         failed = _record("SDP2*", start, start_time, (), pwa, module, states)
         return PwaControllerResult(name, failed, failed, failed, False, start.message)
+    stage(f"{name}: the PWA alternation")
     full = synthesize_pwa(pwa, module.Q, module.R, start=start)
+    stage(f"{name}: the PL-BMI alternation")
     plain = synthesize_pwa(pwa, module.Q, module.R, start=start, affine=False)
+    stage(f"{name}: the printed (29)")
     printed = synthesize_pwa(pwa, module.Q, module.R, start=start, cell_bounds=False)
+    stage(f"{name}: closed loops from {len(states)} states")
     return PwaControllerResult(
         system=name,
         sdp2_star=_record("SDP2*", start, start_time, (), pwa, module, states),
@@ -140,9 +147,12 @@ def run_system(name: str, quick: bool = True) -> PwaControllerResult:
         pwa_result=full)
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[PwaControllerResult, ...]:
-    """:func:`run_system` on both wall systems (``out_dir`` is unused: no files)."""
-    return tuple(run_system(name, quick) for name in SYSTEMS)
+def run(out_dir: Path | str | None = None, quick: bool = True,
+        executor=None) -> tuple[PwaControllerResult, ...]:
+    """:func:`run_system` on both wall systems, one task each on ``executor``
+    (:func:`.sweep.run_tasks`; ``out_dir`` is unused: no files)."""
+    return tuple(run_tasks(run_system, [(name, quick) for name in SYSTEMS], executor,
+                           description="wall systems"))
 
 
 def rows(results: tuple[PwaControllerResult, ...]) -> list[Row]:

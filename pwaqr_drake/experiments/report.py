@@ -15,6 +15,9 @@ class Row:
     paper : float, str or None
         The paper's value, None where the paper gives none.
     note : str
+    size : str
+        Which size of the experiment produced ``ours`` (``"default"`` or ``"full"``; set by
+        :func:`pwaqr_drake.reproduce.reproduce`, empty elsewhere).
     """
 
     experiment: str
@@ -22,3 +25,4 @@ class Row:
     ours: object
     paper: object = None
     note: str = ""
+    size: str = ""

@@ -8,17 +8,19 @@ futures with ``.result()`` -- a ``concurrent.futures`` executor, or a
 ``dask.distributed.Client`` -- and a tqdm progress bar.
 """
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..errors import ShapeError
+from ..errors import OptionError, ShapeError
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.simulation import simulate_closed_loop
 from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
+from .progress import stage
 
 #: The controllers compared in Fig. 4.
 FIG4_METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
@@ -101,7 +103,9 @@ def run_tasks(function, arguments, executor=None, progress: bool = True,
     must pickle.) Results are collected in submission order, with a tqdm bar.
     """
     arguments = list(arguments)
-    bar = tqdm(total=len(arguments), desc=description, disable=not progress)
+    if description:
+        stage(description)
+    bar = tqdm(total=len(arguments), desc=description, disable=not progress, leave=False)
     results = []
     try:
         if executor is None:
@@ -116,6 +120,35 @@ def run_tasks(function, arguments, executor=None, progress: bool = True,
     finally:
         bar.close()
     return results
+
+
+def dask_client(scheduler: str, workers: int | None = None):
+    """``(client, close)``: a ``dask.distributed.Client`` of the scheduler at ``scheduler``
+    (e.g. ``"tcp://host:8786"``), or of a new ``LocalCluster`` for ``"local"`` (``workers``
+    single-threaded processes, by default one per core); ``close()`` shuts down what was
+    opened.
+
+    Raises
+    ------
+    OptionError
+        ``distributed`` is not installed (``pip install '.[dask]'``).
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise OptionError("--dask needs the distributed package: pip install '.[dask]'") from None
+    if scheduler != "local":
+        client = Client(scheduler)
+        return client, client.close
+    cluster = LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
+                           processes=True, dashboard_address=None)
+    client = Client(cluster)
+
+    def close():
+        client.close()
+        cluster.close()
+
+    return client, close
 
 
 def _synthesize_and_simulate(pwa, Q, R, method, x0, max_steps, tol, options):
