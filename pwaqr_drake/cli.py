@@ -181,15 +181,16 @@ _EPILOG = "exit status:\n" + "\n".join(f"  {code:<3} {what}" for what, code in E
 def _experiments_epilog():
     from .reproduce import EXPERIMENTS
 
-    def item(text, indent):
+    def item(text, indent, more):
         return textwrap.fill(text, width=_WIDTH, initial_indent=indent,
-                             subsequent_indent=" " * 22)
+                             subsequent_indent=" " * more)
 
     lines = []
     for name, experiment in EXPERIMENTS.items():
-        lines += [item(experiment.summary, f"  {name:<15} "),
-                  item(f"default: {experiment.default}", " " * 18 + "- "),
-                  item(f"--full: {experiment.full} ({experiment.full_time})", " " * 18 + "- ")]
+        lines += [item(experiment.summary, f"  {name:<15} ", 18),
+                  item(f"default: {experiment.default}", " " * 18 + "- ", 20),
+                  item(f"--full: {experiment.full} ({experiment.full_time})", " " * 18 + "- ",
+                       20)]
     return ("experiments (in the order they run), at each size:\n" + "\n".join(lines)
             + "\n\n" + _EPILOG)
 
@@ -227,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=formatter, epilog=_experiments_epilog(),
         description=_wrapped("Run every experiment the package has; write report.md, "
                              "results.json, figures and Meshcat recordings to --out; print the "
-                             f"table. The default size takes {DEFAULT_TIME}; every experiment "
+                             f"table. The default size takes {DEFAULT_TIME}, --full {FULL_TIME}; every experiment "
                              "prints its stage at least every 15 s. Ctrl-C writes the report "
                              "of the experiments that finished."))
     reproduce.add_argument("--out", default="results",

@@ -91,7 +91,7 @@ EXPERIMENTS = {
     "box_valkyrie": Experiment(
         "box_valkyrie", "Section V-C: SDP2* push recovery of the box Valkyrie on its contact "
         "plant against the no-contact LQR, a Meshcat recording and stills.",
-        default="pushes 0.2 to 1.6 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
+        default="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
         parallel=True),
     "push_envelope": Experiment(
         "push_envelope", "The box Valkyrie's certified against measured push envelopes, with "

@@ -1,8 +1,9 @@
 """The README's two set-up commands, on a clean virtual environment (slow: ~2 minutes).
 
-The install halves of both commands run as written; the main job runs in its quick form
-(``reproduce --quick``; the full form is the README's, minutes longer), and the test
-command runs one test module (running the whole suite from inside itself would recurse).
+The install halves of both commands run as written; the main job runs two of its
+experiments (``reproduce --only four_cell contact_walls``, at the README's default size),
+and the test command runs one test module (running the whole suite from inside itself would
+recurse).
 """
 
 import os
@@ -52,8 +53,8 @@ def test_readme_commands_work_in_a_clean_virtual_environment(tmp_path):
     location = run(f"{python} -c 'import pwaqr_drake, pwaqr_drake.systems.four_cell as m; "
                    "print(m.__file__)'", work)
     assert str(environment_dir) in location           # installed, not the source tree
-    printed = run("pwaqr-drake reproduce --out results --quick --only four_cell contact_walls", work)
-    assert "| four_cell | SDP2 cost from [-4, -5] | 143.546" in printed
+    printed = run("pwaqr-drake reproduce --out results --only four_cell contact_walls", work)
+    assert "| four_cell | default | SDP2 cost from [-4, -5] | 143.546" in printed
     assert (work / "results" / "report.md").exists()
 
     test_install, _ = test_command.split(" && ")
