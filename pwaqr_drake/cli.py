@@ -90,9 +90,10 @@ def _experiment(name):
         raise argparse.ArgumentTypeError(str(error))
 
 
-#: The measured wall time of ``reproduce`` at each size (README, ``--help``).
-DEFAULT_TIME = "not measured"
-FULL_TIME = "not measured"
+#: The measured wall time of ``reproduce`` at each size (``--help``), on a 2-core machine
+#: shared with other jobs; the full one is the sum of the experiments' full times.
+DEFAULT_TIME = "about 5 min (4 min 51 s measured)"
+FULL_TIME = "about 35 min plus push_envelope's full form, which was not measured"
 
 #: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
 PROGRESS_AFTER = 3.0
@@ -228,9 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=formatter, epilog=_experiments_epilog(),
         description=_wrapped("Run every experiment the package has; write report.md, "
                              "results.json, figures and Meshcat recordings to --out; print the "
-                             f"table. The default size takes {DEFAULT_TIME}, --full {FULL_TIME}; every experiment "
-                             "prints its stage at least every 15 s. Ctrl-C writes the report "
-                             "of the experiments that finished."))
+                             f"table. The default size takes {DEFAULT_TIME}, --full "
+                             f"{FULL_TIME}; every experiment prints its stage at least every "
+                             "15 s. Ctrl-C writes the report of the experiments that "
+                             "finished."))
     reproduce.add_argument("--out", default="results",
                            help="output folder, created if missing (default: results)")
     sizes = reproduce.add_mutually_exclusive_group()
@@ -241,8 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--only", nargs="+", metavar="NAME", type=_experiment,
                            help=f"run only these experiments: {', '.join(EXPERIMENTS)}")
     reproduce.add_argument("--dask", metavar="SCHEDULER",
-                           help="run the independent parts (controllers, pushes, sampled "
-                                "states, systems) on a Dask cluster: a scheduler address "
+                           help="run the independent parts (cart-pole recovery rows, box "
+                                "Valkyrie pushes, wall systems, MPC comparisons) on a Dask "
+                                "cluster: a scheduler address "
                                 "such as tcp://host:8786, or 'local' for a cluster of this "
                                 "machine's cores (needs pip install '.[dask]')")
     reproduce.set_defaults(run=_reproduce, output_files=(), output_folders=("out",))

@@ -71,28 +71,29 @@ class Experiment:
         return f"{SIZES[bool(full)]}: {self.full if full else self.default}"
 
 
-#: The experiments run by :func:`reproduce`, in order.
+#: The experiments run by :func:`reproduce`, in order. The full times were measured on a
+#: 2-core machine shared with other jobs (wall clock; a quiet machine is faster).
 EXPERIMENTS = {
     "cartpole": Experiment(
         "cartpole", "Section V-A: SDP2 = LQR on Drake's cart-pole, recovery regions on the "
         "nonlinear plant, a Meshcat recording.",
         default="recovery grid of 0.1 rad x 3 cart offsets (93 runs per controller)",
         full="recovery grid of 0.02 rad x 13 cart offsets (1963 runs per controller)",
-        parallel=True),
+        full_time="13 min 16 s measured with --dask local, 2 workers", parallel=True),
     "four_cell": Experiment(
         "four_cell", "Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5] "
         "(costs, bounds, fig. 5).", default="the same at both sizes",
-        full="the same at both sizes"),
+        full="the same at both sizes", full_time="5 s measured"),
     "contact_walls": Experiment(
         "contact_walls", "Affine contact modes (not in the paper): SDP2* and the other "
         "cell-bounded methods on the spring wall and the pendulum and wall.",
         default="20 sampled initial states per system", full="100 sampled initial states",
-        parallel=True),
+        full_time="53 s measured", parallel=True),
     "box_valkyrie": Experiment(
         "box_valkyrie", "Section V-C: SDP2* push recovery of the box Valkyrie on its contact "
         "plant against the no-contact LQR, a Meshcat recording and stills.",
         default="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
-        parallel=True),
+        full_time="20 s measured", parallel=True),
     "push_envelope": Experiment(
         "push_envelope", "The box Valkyrie's certified against measured push envelopes, with "
         "and without the walls.",
@@ -102,13 +103,14 @@ EXPERIMENTS = {
     "pwa_controller": Experiment(
         "pwa_controller", "Section IV: the PWA controller of the BMIs (29) against SDP2* on "
         "the wall systems.", default="50 sampled initial states per system",
-        full="400 sampled initial states", parallel=True),
+        full="400 sampled initial states", full_time="1 min 52 s measured", parallel=True),
     "mpc_baseline": Experiment(
         "mpc_baseline", "The PL and PWA laws, certified MPC and MIQP MPC side by side "
         "(closed-loop cost, online time), also on the box Valkyrie's pushes.",
         default="the 4-cell and pendulum systems, 2 initial states each, MIQP N = 10, "
         "certified MPC N = 1-3; one box Valkyrie push", full="the 4-cell, pendulum and spring "
-        "systems (8, 6, 6 initial states), MIQP N = 5 and 10, certified MPC N = 1-5; ten pushes", parallel=True),
+        "systems (8, 6, 6 initial states), MIQP N = 5 and 10, certified MPC N = 1-5; ten pushes",
+        full_time="19 min 12 s measured", parallel=True),
 }
 
 

@@ -3,9 +3,12 @@ and the independent parts on an executor (a Dask LocalCluster)."""
 
 import json
 import logging
+import os
+import subprocess
 import sys
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +18,8 @@ from pwaqr_drake.experiments import progress
 from pwaqr_drake.experiments.progress import Heartbeat, SolverMessages, elapsed_text, stage
 from pwaqr_drake.experiments.report import Row
 from pwaqr_drake.reproduce import EXPERIMENTS, Experiment, reproduce
+
+ROOT = str(Path(__file__).resolve().parents[1])
 
 
 class TimedLines:
@@ -45,6 +50,28 @@ def test_a_slow_step_prints_its_stage_within_the_interval():
     time.sleep(0.25)
     assert len(out.lines) == count     # it stops with the block
     assert stage("outside any heartbeat") is None
+
+
+HELD_LOCK = """
+import ctypes, sys, time
+from pwaqr_drake.experiments.progress import Heartbeat, stage
+with Heartbeat("solver", interval=0.4):
+    stage("one long call")
+    start = time.monotonic()
+    ctypes.PyDLL(None).sleep(2)    # C's sleep through PyDLL keeps the interpreter lock
+    print(f"held {time.monotonic() - start:.1f}", file=sys.stderr, flush=True)
+"""
+
+
+def test_a_call_holding_the_interpreter_lock_is_not_silent():
+    completed = subprocess.run([sys.executable, "-c", HELD_LOCK], capture_output=True,
+                               text=True, timeout=60, env={**os.environ, "PYTHONPATH": ROOT})
+    lines = completed.stderr.splitlines()
+    held = lines.index("held 2.0")
+    # No Python thread ran for those 2 s; the watchdog process printed the stage.
+    during = [line for line in lines[:held] if "still in one call" in line]
+    assert len(during) >= 3, completed.stderr
+    assert during[0].startswith("solver: one long call, 0 s elapsed; still in one call")
 
 
 def test_the_heartbeat_names_the_innermost_plain_tqdm_bar():

@@ -265,6 +265,15 @@ def describe_region(region: RecoveryRegion) -> str:
             f"{region.offsets[centre]:g} m")
 
 
+def describe_grid(region: RecoveryRegion) -> str:
+    """The grid of a recovery region (the fraction recovered depends on it; the interval at
+    offset 0 only on its angle step)."""
+    step = float(np.round(np.min(np.diff(region.angles)), 6)) if region.angles.size > 1 else 0
+    return (f"grid: angles {region.angles.min():g} to {region.angles.max():g} rad by {step:g}, "
+            f"{region.offsets.size} cart offsets {region.offsets.min():g} to "
+            f"{region.offsets.max():g} m")
+
+
 def rows(result: CartpoleResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2 = LQR on the cart-pole
     linearized from Drake's plant, its recovery region on the nonlinear plant beside a
@@ -280,7 +289,8 @@ def rows(result: CartpoleResult) -> list[Row]:
         Row("cartpole", "SDP2 vs LQR (Drake): relative error of K",
             result.sdp2_vs_lqr_relative_error, "exact", "Conjecture 1"),
         Row("cartpole", "LQR recovery on the nonlinear plant",
-            describe_region(result.lqr_recovery)),
-        Row("cartpole", "multi-mode PWA SDP2* recovery", multimode),
+            describe_region(result.lqr_recovery), note=describe_grid(result.lqr_recovery)),
+        Row("cartpole", "multi-mode PWA SDP2* recovery", multimode,
+            note=describe_grid(result.lqr_recovery)),
         Row("cartpole", "Meshcat recording", result.meshcat_html.name),
     ]

@@ -9,6 +9,13 @@ innermost bar opened inside the block and its count, also of a bar the experimen
 with plain ``tqdm``. The lines go through ``tqdm.write``, so they do not break a bar being
 drawn.
 
+A solver called from Python may hold the interpreter lock for its whole solve (measured:
+32 s without a line during the MIQP back ends of ``mpc_baseline --full``), and then no
+Python thread runs. So the heartbeat also starts a small watchdog process that the thread
+tells, several times per interval, what it would print; when the thread has printed nothing
+for an interval and the watchdog has not heard from it for half of one, the watchdog prints
+the last line itself, with the seconds since.
+
 :class:`SolverMessages` is the logging filter that keeps Drake's per-solve INFO lines (e.g.
 ``Clarabel returns NumericalError``) off the terminal and counts them instead. Such a solve
 is not lost silently: the code that asked for it reads its status, and a solve that is not
@@ -18,6 +25,7 @@ after the solve, and a failed auxiliary solve is never read as "safe").
 
 import logging
 import re
+import subprocess
 import sys
 import threading
 import time
@@ -69,7 +77,7 @@ class Heartbeat:
         self.file = file
         self.stage = "running"
         self._stop = threading.Event()
-        self._thread = None
+        self._thread = self._watchdog = None
         self._start = None
         self._opened = None
 
@@ -87,11 +95,39 @@ class Heartbeat:
         return f"{self.name}: {where}, {elapsed_text(self.elapsed)} elapsed"
 
     def _beat(self):
-        while not self._stop.wait(self.interval):
-            tqdm.write(self.line(), file=self.file or sys.stderr)
+        printed = time.perf_counter()
+        while not self._stop.wait(self.interval / _TICKS):
+            line, now = self.line(), time.perf_counter()
+            if now - printed >= self.interval * (1 - 0.5 / _TICKS):
+                tqdm.write(line, file=self.file or sys.stderr)
+                printed = now
+            self._tell_watchdog(line, printed == now)
+
+    def _tell_watchdog(self, line, printed):
+        if self._watchdog is None:
+            return
+        try:
+            self._watchdog.stdin.write(f"{int(printed)}\t{line}\n".encode())
+            self._watchdog.stdin.flush()
+        except OSError:     # it is gone: the thread still prints
+            self._watchdog = None
+
+    def _start_watchdog(self):
+        """The watchdog process, writing to the same file descriptor (none for a file
+        without one)."""
+        try:
+            descriptor = (self.file or sys.stderr).fileno()
+        except (AttributeError, OSError, ValueError):
+            return None
+        # Its own session: a Ctrl-C at the terminal reaches this process only.
+        return subprocess.Popen([sys.executable, "-c", _WATCHDOG, str(self.interval)],
+                                stdin=subprocess.PIPE, stdout=descriptor,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
 
     def __enter__(self):
         self._start, self._opened = time.perf_counter(), time.time()
+        self._watchdog = self._start_watchdog()
+        self._tell_watchdog(self.line(), True)
         self._thread = threading.Thread(target=self._beat, name=f"heartbeat {self.name}",
                                         daemon=True)
         _active.append(self)
@@ -102,7 +138,40 @@ class Heartbeat:
         self._stop.set()
         _active.remove(self)
         self._thread.join()
+        if self._watchdog is not None:
+            self._watchdog.stdin.close()     # it exits at the end of its input
+            self._watchdog.wait()
         return False
+
+
+#: The heartbeat thread tells the watchdog this many times per interval.
+_TICKS = 4
+
+#: The watchdog process (``python -c _WATCHDOG interval``): reads ``printed<TAB>line``
+#: messages; prints the last line when no line was printed for an interval and no message
+#: came for half of one; exits at the end of its input.
+_WATCHDOG = """
+import os, select, sys, time
+interval = float(sys.argv[1])
+line, heard = "", time.monotonic()
+printed, pending = heard, b""
+while True:
+    ready = select.select([0], [], [], interval / 8)[0]
+    now = time.monotonic()
+    if ready:
+        data = os.read(0, 65536)
+        if not data:
+            break
+        *messages, pending = (pending + data).split(b"\\n")
+        for message in messages:
+            flag, _, line = message.decode(errors="replace").partition("\\t")
+            heard = now
+            if flag == "1":
+                printed = now
+    elif line and now - printed >= interval and now - heard >= interval / 2:
+        os.write(1, f"{line}; still in one call {now - heard:.0f} s later\\n".encode())
+        printed = now
+"""
 
 
 def innermost_bar(since: float | None = None) -> str | None:
@@ -122,7 +191,10 @@ def innermost_bar(since: float | None = None) -> str | None:
 def stage(text: str) -> None:
     """Name the stage now running for the innermost :class:`Heartbeat` (none: no-op)."""
     if _active:
-        _active[-1].stage = str(text)
+        beat = _active[-1]
+        beat.stage = str(text)
+        # At once: the stage may be a call that keeps the heartbeat thread from running.
+        beat._tell_watchdog(beat.line(), False)
 
 
 def bar(iterable, description: str, total: int | None = None, **options):
