@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 
 from . import __version__
 from .errors import OptionError
-from .experiments.progress import Heartbeat, SolverMessages
+from .experiments.progress import Heartbeat, SolverNotes
 from .experiments.report import Row
 
 #: The two sizes of an experiment, as the report labels them.
@@ -197,7 +197,7 @@ def reproduce(out_dir, full=False, experiments=None, executor=None, heartbeat=No
     beat = {} if heartbeat is None else {"interval": heartbeat}
     rows, timings = [], {}
     # The bar is closed before an interruption leaves, so that nothing prints after it.
-    with SolverMessages() as messages, tqdm(names, desc="experiments", unit="exp") as bar:
+    with SolverNotes() as messages, tqdm(names, desc="experiments", unit="exp") as bar:
         for name in bar:
             bar.set_postfix_str(name)
             start = time.perf_counter()

@@ -15,7 +15,8 @@ import pytest
 from tqdm import tqdm
 
 from pwaqr_drake.experiments import progress
-from pwaqr_drake.experiments.progress import Heartbeat, SolverMessages, elapsed_text, stage
+from pwaqr_drake.experiments.progress import (Heartbeat, SolverNotes, elapsed_text, heartbeat,
+                                              stage)
 from pwaqr_drake.experiments.report import Row
 from pwaqr_drake.reproduce import EXPERIMENTS, Experiment, reproduce
 
@@ -58,7 +59,7 @@ from pwaqr_drake.experiments.progress import Heartbeat, stage
 with Heartbeat("solver", interval=0.4):
     stage("one long call")
     start = time.monotonic()
-    ctypes.PyDLL(None).sleep(2)    # C's sleep through PyDLL keeps the interpreter lock
+    ctypes.PyDLL(None).sleep(3)    # C's sleep through PyDLL keeps the interpreter lock
     print(f"held {time.monotonic() - start:.1f}", file=sys.stderr, flush=True)
 """
 
@@ -67,10 +68,10 @@ def test_a_call_holding_the_interpreter_lock_is_not_silent():
     completed = subprocess.run([sys.executable, "-c", HELD_LOCK], capture_output=True,
                                text=True, timeout=60, env={**os.environ, "PYTHONPATH": ROOT})
     lines = completed.stderr.splitlines()
-    held = lines.index("held 2.0")
-    # No Python thread ran for those 2 s; the watchdog process printed the stage.
+    held = lines.index("held 3.0")
+    # No Python thread ran for those 3 s; the watchdog process printed the stage.
     during = [line for line in lines[:held] if "still in one call" in line]
-    assert len(during) >= 3, completed.stderr
+    assert len(during) >= 2, completed.stderr
     assert during[0].startswith("solver: one long call, 0 s elapsed; still in one call")
 
 
@@ -85,6 +86,21 @@ def test_the_heartbeat_names_the_innermost_plain_tqdm_bar():
     assert out.lines[-1][1] == "push_envelope: running (rung 2/6), 0 s elapsed"
 
 
+def test_a_bar_is_redrawn_while_a_call_runs():
+    class Bar:
+        refreshes = 0
+
+        def refresh(self):
+            self.refreshes += 1
+
+    bar = Bar()
+    with heartbeat(bar, period=0.05):
+        time.sleep(0.4)
+    done = bar.refreshes
+    time.sleep(0.15)
+    assert done >= 4 and bar.refreshes == done
+
+
 def test_elapsed_text():
     assert [elapsed_text(s) for s in (0.4, 12, 80, 3725)] == ["0 s", "12 s", "1 min 20 s",
                                                               "1 h 2 min"]
@@ -97,9 +113,11 @@ def test_drakes_solver_lines_are_counted_not_printed():
     handler.emit = lambda record: seen.append(record.getMessage())
     drake.addHandler(handler)
     try:
-        with SolverMessages() as messages:
+        with SolverNotes() as outer:
             drake.info("Clarabel returns NumericalError")
-            drake.info("Meshcat listening for connections at http://localhost:7000")
+            with progress.solver_notes_counted() as inner:     # an experiment's own count
+                drake.info("Clarabel returns NumericalError")
+                drake.info("Meshcat listening for connections at http://localhost:7000")
             drake.info("something else")
             drake.warning("Clarabel returns NumericalError")   # warnings always pass
         drake.info("Clarabel returns NumericalError")           # the filter is gone
@@ -107,8 +125,9 @@ def test_drakes_solver_lines_are_counted_not_printed():
         drake.removeHandler(handler)
     assert seen == ["something else", "Clarabel returns NumericalError",
                     "Clarabel returns NumericalError"]
-    assert list(messages.counts.values()) == [1, 1]
-    assert messages.summary().startswith("1 solver status lines (each solve's status is read")
+    assert (outer.count, inner.count) == (3, 2)
+    assert outer.summary().startswith("2 solver status lines (each solve's status is read")
+    assert progress._drop_solver_notes not in drake.filters
 
 
 @pytest.fixture

@@ -14,10 +14,11 @@ A solver called from Python may hold the interpreter lock for its whole solve (m
 Python thread runs. So the heartbeat also starts a small watchdog process that the thread
 tells, several times per interval, what it would print; when the thread has printed nothing
 for an interval and the watchdog has not heard from it for half of one, the watchdog prints
-the last line itself, with the seconds since.
+the last line itself, with the seconds since. :func:`heartbeat` redraws one tqdm bar during a
+long call (its elapsed time), for an experiment that shows one bar.
 
-:class:`SolverMessages` is the logging filter that keeps Drake's per-solve INFO lines (e.g.
-``Clarabel returns NumericalError``) off the terminal and counts them instead. Such a solve
+:class:`SolverNotes` keeps Drake's per-solve INFO lines (e.g. ``Clarabel returns
+NumericalError``) off the terminal and counts them instead. Such a solve
 is not lost silently: the code that asked for it reads its status, and a solve that is not
 "optimal" never certifies anything (the project's rule: every certificate is re-checked
 after the solve, and a failed auxiliary solve is never read as "safe").
@@ -30,6 +31,8 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from tqdm.auto import tqdm
 from tqdm.std import tqdm as tqdm_base
@@ -185,7 +188,9 @@ def innermost_bar(since: float | None = None) -> str | None:
     if not bars:
         return None
     latest = max(bars, key=lambda b: b.start_t)
-    return f"{latest.desc or 'loop'} {latest.n}" + (f"/{latest.total}" if latest.total else "")
+    postfix = f": {latest.postfix}" if getattr(latest, "postfix", None) else ""
+    return (f"{latest.desc or 'loop'} {latest.n}" + (f"/{latest.total}" if latest.total else "")
+            + postfix)
 
 
 def stage(text: str) -> None:
@@ -204,50 +209,99 @@ def bar(iterable, description: str, total: int | None = None, **options):
     return tqdm(iterable, desc=description, total=total, leave=False, **options)
 
 
-class SolverMessages(logging.Filter):
-    """A filter for the ``"drake"`` logger that drops its INFO lines matching ``patterns``
-    and counts them per pattern (:attr:`counts`); warnings and errors always pass.
+class SolverNotes:
+    """Counts, per kind, the INFO lines of the ``"drake"`` logger matching ``patterns``,
+    which are dropped while any :class:`SolverNotes` block is open (warnings and errors
+    always pass).
 
-    The default patterns are Drake's per-solve lines (``"<Solver> returns <status>"``) and
-    the Meshcat server's address (dead once the run ends: the recordings are standalone
-    HTML files). :meth:`summary` says what was dropped.
-
-    Use it as a context manager: it is attached to ``logging.getLogger("drake")`` inside the
-    ``with`` block.
+    The default patterns are Drake's per-solve lines (``"<Solver> returns <status>"``, e.g.
+    ``Clarabel returns NumericalError``) and the Meshcat server's address (dead once the run
+    ends: the recordings are standalone HTML files). Blocks nest: one filter on the logger
+    counts a dropped line in every open block (an experiment's own count inside
+    ``reproduce``'s). :meth:`summary` says what was dropped.
     """
 
     #: ``(pattern, what it means)`` of the lines dropped by default.
     PATTERNS = (
-        (r"^\w+ returns \w+", "solver status lines (each solve's status is read by the code "
-                              "that asked for it; a solve that is not optimal certifies "
-                              "nothing)"),
+        (r"^\w+ returns \w+", "solver status lines (each solve's status is read by the "
+                              "code that asked for it; a solve that is not optimal "
+                              "certifies nothing)"),
         (r"^Meshcat listening for connections", "Meshcat server addresses (the recordings "
                                                 "are written as HTML files)"),
     )
 
     def __init__(self, patterns=PATTERNS):
-        super().__init__("drake")
         self.patterns = tuple((re.compile(pattern), meaning) for pattern, meaning in patterns)
         self.counts = Counter()
 
-    def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno > logging.INFO:
-            return True
-        message = record.getMessage()
-        for pattern, meaning in self.patterns:
-            if pattern.search(message):
-                self.counts[meaning] += 1
-                return False
-        return True
+    @property
+    def count(self) -> int:
+        """The lines dropped in this block."""
+        return sum(self.counts.values())
+
+    def meaning(self, message: str) -> str | None:
+        """What a matching ``message`` means, None if it does not match."""
+        return next((meaning for pattern, meaning in self.patterns if pattern.search(message)),
+                    None)
 
     def summary(self) -> str:
         """``"12 solver status lines (...)"`` per kind dropped, ``""`` if none."""
         return "; ".join(f"{count} {meaning}" for meaning, count in self.counts.items())
 
     def __enter__(self):
-        logging.getLogger("drake").addFilter(self)
+        if not _notes:
+            logging.getLogger("drake").addFilter(_drop_solver_notes)
+        _notes.append(self)
         return self
 
     def __exit__(self, *exc):
-        logging.getLogger("drake").removeFilter(self)
+        _notes.remove(self)
+        if not _notes:
+            logging.getLogger("drake").removeFilter(_drop_solver_notes)
         return False
+
+
+_notes: list[SolverNotes] = []
+
+
+def _drop_solver_notes(record: logging.LogRecord) -> bool:
+    """The one filter of the open :class:`SolverNotes` blocks."""
+    if record.levelno > logging.INFO:
+        return True
+    message, dropped = record.getMessage(), False
+    for notes in _notes:
+        meaning = notes.meaning(message)
+        if meaning is not None:
+            notes.counts[meaning] += 1
+            dropped = True
+    return not dropped
+
+
+@contextmanager
+def solver_notes_counted() -> Iterator[SolverNotes]:
+    """A :class:`SolverNotes` block with the default patterns; yields it."""
+    with SolverNotes() as notes:
+        yield notes
+
+
+#: Seconds between redraws of a bar by :func:`heartbeat`.
+HEARTBEAT_PERIOD = 5.0
+
+
+@contextmanager
+def heartbeat(bar, period: float = HEARTBEAT_PERIOD) -> Iterator[None]:
+    """Redraw ``bar`` (a tqdm bar: its elapsed time) every ``period`` seconds while the block
+    runs, so that a bar does not sit still during a long call."""
+    stop = threading.Event()
+
+    def beat():
+        while not stop.wait(period):
+            bar.refresh()
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
