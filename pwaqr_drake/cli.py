@@ -92,7 +92,7 @@ def _experiment(name):
 
 #: The measured wall time of ``reproduce`` at each size (``--help``), on a 2-core machine
 #: shared with other jobs; the full one is the sum of the experiments' full times.
-DEFAULT_TIME = "about 5 min (4 min 51 s measured)"
+DEFAULT_TIME = "about 6 min (4 min 51 s and 5 min 45 s measured)"
 FULL_TIME = "about 35 min plus push_envelope's full form, which was not measured"
 
 #: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
@@ -216,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     (``output_files``: the folder must exist) and folders it writes into (``output_folders``:
     created if missing); :func:`main` checks them before any work.
     """
+    from .experiments.progress import HEARTBEAT_SECONDS
     from .reproduce import EXPERIMENTS
 
     formatter = argparse.RawDescriptionHelpFormatter
@@ -231,8 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "results.json, figures and Meshcat recordings to --out; print the "
                              f"table. The default size takes {DEFAULT_TIME}, --full "
                              f"{FULL_TIME}; every experiment prints its stage at least every "
-                             "15 s. Ctrl-C writes the report of the experiments that "
-                             "finished."))
+                             f"{HEARTBEAT_SECONDS:g} s. Ctrl-C writes the report of the "
+                             "experiments that finished."))
     reproduce.add_argument("--out", default="results",
                            help="output folder, created if missing (default: results)")
     sizes = reproduce.add_mutually_exclusive_group()
