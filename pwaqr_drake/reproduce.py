@@ -218,8 +218,7 @@ def _write_report(out_dir, full, names, rows, timings, messages, interrupted=Non
     partial = (None if interrupted is None else
                f"Partial report: interrupted during {interrupted}; finished: "
                f"{', '.join(timings) or 'none'}.")
-    sizes = {name: EXPERIMENTS[name].size(full) if name in EXPERIMENTS else SIZES[bool(full)]
-             for name in names}
+    sizes = {name: EXPERIMENTS[name].size(full) for name in names}
     lines = [f"- **{name}** ({_seconds(timings, name)}): {sizes[name]}" for name in names]
     dropped = messages.summary()
     (out_dir / "report.md").write_text(
