@@ -13,6 +13,7 @@ from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
 from ..systems import four_cell as system
+from . import progress
 from .report import Row
 
 #: The methods of Section V-B.
@@ -116,7 +117,7 @@ def run(out_dir: Path | str, quick: bool = True) -> FourCellResult:
     """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5
     (:func:`trajectories_figure`) written to ``out_dir/four_cell_trajectories.png``
     (``quick`` changes nothing here)."""
-    runs = tuple(run_method(method) for method in METHODS)
+    runs = tuple(run_method(method) for method in progress.bar(METHODS, "SDP1-SDP4"))
     path = Path(out_dir) / "four_cell_trajectories.png"
     path.parent.mkdir(parents=True, exist_ok=True)
     trajectories_figure(runs).savefig(path, dpi=120)
