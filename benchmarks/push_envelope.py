@@ -1,11 +1,12 @@
-"""Box Valkyrie: certified vs measured push envelopes, best no-contact vs contact controller.
+"""Box Valkyrie: certified vs measured push envelopes, PL controllers and certified MPC.
 
-Run ``python3 benchmarks/push_envelope.py [--quick] [--out DIR]``. For each layout of
-``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` (``slippery`` first, then today's ``braced``),
-``pwaqr_drake.experiments.push_envelope.run``: the feet-only bound per push direction, the
-push-maximizing constrained SDP4 on the no-contact cell (each cost; the best kept) and SDP4*
-on the 4-mode model, today's SDP2*, their certified envelopes, every certified push and
-a grid of pushes on the contact plant. ``--quick``: horizontal pushes, one cost, a coarse grid.
+Run ``python3 benchmarks/push_envelope.py [--quick] [--out DIR] [--layouts ...]``:
+``pwaqr_drake.experiments.push_envelope.run`` per layout of
+``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` (full size: ``slippery``, ``braced``,
+``slippery_fast``, ``slippery_limbs``; ``--quick``: ``slippery``): the feet-only bound and
+the model limit per push direction, the certified and measured envelopes of the PL
+controllers (best no-contact SDP4, contact SDP4* (full only), SDP2*) and of the contact-aware
+certified MPC, its time per step, the margin regression and (full) the MIQP baseline.
 Writes ``DIR/push_envelope.json`` and ``DIR/push_envelope.png`` (``DIR`` =
 ``benchmarks/results/push_envelope[_quick]``), and prints the summary.
 """
@@ -18,32 +19,31 @@ from pwaqr_drake.experiments import push_envelope
 
 
 def summary(result) -> list[str]:
-    """One line per layout and controller: least certified and measured envelopes."""
+    """One line per layout and controller: certified/measured envelope per direction."""
     lines = []
     for layout in result.layouts:
-        lines.append(f"{layout.layout}: feet-only bound "
+        lines.append(f"{layout.layout} ({layout.size}, {layout.seconds:.0f} s): feet-only bound "
                      + ", ".join(f"{b:.3f}" for b in layout.feet_only_bound) + " m/s")
         for name, c in layout.controllers.items():
-            per = ", ".join(f"{d.angle:g}: {d.certified:.3f}/{d.measured:.2f}"
+            per = ", ".join(f"{d.angle:g}: {d.certified:.4f}/{d.measured:.2f}"
                             for d in c.directions)
-            lines.append(f"  {name} ({c.synthesis.cost}): certified/measured [m/s] {per}; "
-                         f"every certified push recovered: {c.all_certified_recovered}")
-        lines.append(f"  ratios contact/no contact: certified {layout.certified_ratio:.2f}, "
-                     f"measured {layout.measured_ratio:.2f}")
+            lines.append(f"  {name}: certified/measured [m/s] {per}; every certified push "
+                         f"recovered: {c.all_certified_recovered}")
     return lines
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="horizontal pushes, one cost")
+    parser.add_argument("--quick", action="store_true",
+                        help="the slippery floor, one cost, no contact SDP4*, MPC N = 3")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
-    parser.add_argument("--layouts", nargs="+", default=["slippery", "braced"],
-                        help="keys of LAYOUTS (default: slippery braced)")
+    parser.add_argument("--layouts", nargs="+", default=None,
+                        help="keys of LAYOUTS (default: those of the size)")
     args = parser.parse_args(argv)
     out = args.out or (Path(__file__).parent / "results"
                        / ("push_envelope_quick" if args.quick else "push_envelope"))
     start = time.perf_counter()
-    result = push_envelope.run(out, quick=args.quick, layouts=tuple(args.layouts))
+    result = push_envelope.run(out, quick=args.quick, layouts=args.layouts)
     print("\n".join(summary(result)))
     print(f"{time.perf_counter() - start:.0f} s; wrote {result.json} and {result.figure}")
     return 0

@@ -1,32 +1,128 @@
 """Box Valkyrie: certified and measured push envelopes, with and without the walls.
 
-The controllers of :mod:`.push_search` (the best certified no-contact controller, the
-contact controller and today's SDP2*, with the feet-only bound) measured on the contact
-plant: the largest push of a grid each recovers per direction, and every certified push
-(:data:`CERTIFIED_FRACTIONS` of the certified envelope) simulated; :func:`run` per layout
-with a figure and JSON, :func:`rows` for ``pwaqr-drake reproduce``.
+Per layout (:data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`) and push direction
+(:data:`~.push_search.PUSH_ANGLES`), per controller, the certified envelope and the one
+measured on the 20-state contact plant (:mod:`.push_runs`):
+
+* the PL controllers of :mod:`.push_search`: the best certified no-contact SDP4, the contact
+  SDP4* and today's SDP2*, with the feet-only bound;
+* the contact-aware certified MPC (:mod:`.push_mpc`) at each horizon of the size, its time
+  per control step, and (one horizon) the same pushes planned without the margin;
+* the model limit (:func:`~.model_limit.model_limit`: the largest push with any admissible
+  plan back to rest, with and without contact, and what binds);
+* the MIQP baseline on a few pushes, with a time cap per step.
+
+:func:`run` writes the figure (:func:`.push_report.plot`) and JSON; :func:`rows` reports the
+numbers for ``pwaqr-drake reproduce``, naming the size that produced them. Progress: one tqdm
+bar per layout, advanced per controller and direction and redrawn every few seconds during a
+long solve (:func:`.progress.heartbeat`); Drake's solver notes are counted, not printed
+(:func:`.progress.solver_notes_counted`).
 """
 
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-from matplotlib.figure import Figure
+from tqdm.auto import tqdm
 
+from ..errors import OptionError
 from ..model.control import PiecewiseAffineControlLaw
 from ..records import CompactRepr
 from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ..systems.box_valkyrie.model import make_system
-from .box_valkyrie import PushRun, largest_recovered, simulate_push
-from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES, CertifiedEnvelope,
-                          certified_envelope, costs, feet_only_bound, push_direction,
-                          sdp2_star_envelope)
-from .report import Row
+from .model_limit import ModelLimit, model_limit
+from .progress import heartbeat, solver_notes_counted
+from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
+                       miqp_baseline, mpc_envelope)
+from .push_report import plot, rows
+from .push_runs import DirectionRuns, EnvelopeSummary, measure
+from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
+                          CertifiedEnvelope, certified_envelope, costs, feet_only_bound,
+                          sdp2_star_envelope, speed_limit)
 from .serialize import write_json
 
-#: Fractions of a controller's certified envelope simulated on the plant per direction.
-CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+__all__ = ["SIZES", "ControllerEnvelope", "LayoutEnvelopes", "ModelLimits", "PushEnvelopeResult",
+           "Size", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
+
+
+@dataclass(frozen=True)
+class Size:
+    """How much :func:`run` does.
+
+    Attributes
+    ----------
+    name : str
+        ``"quick"`` or ``"full"``.
+    layouts : tuple of str
+        The default layouts.
+    costs : int
+        How many costs of :func:`.push_search.costs` the no-contact search tries.
+    no_contact_search, contact_search : tuple or None
+        ``(bisection steps, rung)`` of :func:`.push_search.certified_envelope` (None: the
+        contact SDP4* is not run).
+    grid_step : float
+        The measurement grid of the plant runs (m/s).
+    horizons : tuple of int
+        The certified MPC's horizons.
+    regression : bool
+        Plan the certified pushes without the margin (the last horizon).
+    miqp : (tuple of int, tuple of (float, float)) or None
+        The MIQP baseline's horizons and pushes (slippery layout only).
+    """
+
+    name: str
+    layouts: tuple[str, ...]
+    costs: int
+    no_contact_search: tuple
+    contact_search: tuple | None
+    grid_step: float
+    horizons: tuple[int, ...]
+    regression: bool
+    miqp: tuple | None
+
+
+#: The MIQP baseline's pushes (angle, speed): beyond the no-contact model limit.
+MIQP_PUSHES = ((0.0, 1.2), (0.0, 1.6))
+#: The sizes: ``quick`` for the main job (the slippery floor, all six directions, one cost,
+#: no contact SDP4* (its search takes minutes), the certified MPC at N = 3, the model limit),
+#: ``full`` for every layout, controller and horizon.
+SIZES = {
+    "quick": Size("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
+                  ((2,), MIQP_PUSHES[:1])),
+    "full": Size("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
+                 (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
+                 ((2, 4), MIQP_PUSHES)),
+}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ModelLimits(CompactRepr):
+    """:func:`~.model_limit.model_limit` per push direction, without and with contact
+    (the planning margin of the certified MPC, the layout's limb limit).
+
+    Attributes
+    ----------
+    margin : float
+    no_contact, contact : tuple of ModelLimit
+    """
+
+    margin: float
+    no_contact: tuple[ModelLimit, ...]
+    contact: tuple[ModelLimit, ...]
+
+
+def model_limits(params: BoxValkyrieParameters, angles: Sequence[float],
+                 margin: float = MARGIN, progress: Callable[[], None] = lambda: None
+                 ) -> ModelLimits:
+    """The model limit along every angle, without and with contact (``progress()`` after
+    each angle)."""
+    limits = []
+    for angle in angles:
+        limits.append(tuple(model_limit(params, angle, contact, margin)
+                            for contact in (False, True)))
+        progress()
+    return ModelLimits(float(margin), *(tuple(pair) for pair in zip(*limits)))
 
 
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
@@ -39,85 +135,12 @@ def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
     return PiecewiseAffineControlLaw(pwa, [envelope.law.K[0]] * pwa.num_modes)
 
 
-def run_push(law: PiecewiseAffineControlLaw, params: BoxValkyrieParameters, angle: float,
-             speed: float) -> PushRun:
-    """:func:`simulate_push` of a push along ``angle`` at ``speed``, without the state log."""
-    vx, vz = speed * push_direction(angle)
-    return replace(simulate_push(law, float(vx), params, vertical=float(vz)),
-                   plant_states=None)
-
-
 @dataclass(frozen=True, eq=False, repr=False)
-class DirectionRuns(CompactRepr):
-    """The plant runs of one controller along one push direction.
-
-    Attributes
-    ----------
-    angle : float
-    feet_only_bound : float
-        :func:`feet_only_bound` along the angle.
-    certified : float
-        The certified envelope along the angle.
-    certified_runs : tuple of PushRun
-        The pushes at :data:`CERTIFIED_FRACTIONS` of ``certified``.
-    all_certified_recovered : bool
-        Every one of them recovered without an uncovered event.
-    grid_runs : tuple of PushRun
-        The pushes of the measurement grid.
-    measured : float
-        The largest push of the grid below which every push recovered.
-    """
-
-    angle: float
-    feet_only_bound: float
-    certified: float
-    certified_runs: tuple[PushRun, ...]
-    all_certified_recovered: bool
-    grid_runs: tuple[PushRun, ...]
-    measured: float
-
-
-def measure(params: BoxValkyrieParameters, envelope: CertifiedEnvelope, grid: Sequence[float]
-            ) -> tuple[DirectionRuns, ...]:
-    """Simulate the controller of ``envelope`` on the contact plant: every certified push
-    (:data:`CERTIFIED_FRACTIONS` of its envelope) and the pushes of ``grid`` per angle."""
-    law = plant_law(params, envelope)
-    rows = []
-    for angle, certified in zip(envelope.angles, envelope.envelope):
-        certified_runs = tuple(run_push(law, params, angle, fraction * certified)
-                               for fraction in CERTIFIED_FRACTIONS if certified > 0)
-        grid_runs = tuple(run_push(law, params, angle, speed) for speed in grid)
-        measured = largest_recovered([replace(r, push=float(speed))
-                                      for r, speed in zip(grid_runs, grid)])
-        rows.append(DirectionRuns(
-            angle=float(angle), feet_only_bound=feet_only_bound(params, angle),
-            certified=float(certified), certified_runs=certified_runs,
-            all_certified_recovered=all(r.recovered for r in certified_runs),
-            grid_runs=grid_runs, measured=float(measured)))
-    return tuple(rows)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class ControllerEnvelope(CompactRepr):
-    """One controller of a layout: its synthesis and its plant runs."""
+class ControllerEnvelope(EnvelopeSummary, CompactRepr):
+    """One PL controller of a layout: its synthesis and its plant runs."""
 
     synthesis: CertifiedEnvelope
     directions: tuple[DirectionRuns, ...]
-
-    @property
-    def certified(self) -> float:
-        """The least certified envelope over the directions."""
-        return min(d.certified for d in self.directions)
-
-    @property
-    def measured(self) -> float:
-        """The least measured envelope over the directions."""
-        return min(d.measured for d in self.directions)
-
-    @property
-    def all_certified_recovered(self) -> bool:
-        """Every certified push of every direction recovered on the plant."""
-        return all(d.all_certified_recovered for d in self.directions)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -128,105 +151,127 @@ class LayoutEnvelopes(CompactRepr):
     ----------
     layout : str
         The key of :data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`.
+    size : str
+        The :data:`SIZES` key that produced the numbers.
     params : BoxValkyrieParameters
-    feet_only_bound : tuple of float
-        Per angle of :data:`PUSH_ANGLES` (or the quick subset).
+    angles, feet_only_bound, speed_limit : tuple of float
+        The push directions, and per direction the feet-only bound and the domain's speed
+        limit.
     attempts : tuple of CertifiedEnvelope
         Every push-maximizing synthesis tried (each controller with each cost).
-    no_contact, contact, sdp2_star : ControllerEnvelope
-        The best certified no-contact and contact controllers (largest least envelope) and
-        today's SDP2*, measured.
+    pl : dict of str to ControllerEnvelope
+        The best certified no-contact SDP4 (``"no contact"``), the contact SDP4*
+        (``"contact"``, full size) and SDP2* (``"SDP2*"``; none of the last two where the
+        layout limits the limb speed, which they cannot impose).
+    mpc : tuple of MPCEnvelope
+        The certified MPC per horizon.
+    model_limit : ModelLimits
+    regression : MarginRegression or None
+    miqp : tuple of MIQPBaseline
+        Per horizon (the slippery layout only).
+    solver_notes : int
+        Drake's INFO notes of solves without a solution (counted, not printed).
+    seconds : float
     """
 
     layout: str
+    size: str
     params: BoxValkyrieParameters
+    angles: tuple[float, ...]
     feet_only_bound: tuple[float, ...]
+    speed_limit: tuple[float, ...]
     attempts: tuple[CertifiedEnvelope, ...]
-    no_contact: ControllerEnvelope
-    contact: ControllerEnvelope
-    sdp2_star: ControllerEnvelope
+    pl: dict
+    mpc: tuple[MPCEnvelope, ...]
+    model_limit: ModelLimits
+    regression: MarginRegression | None
+    miqp: tuple[MIQPBaseline, ...]
+    solver_notes: int
+    seconds: float
 
     @property
-    def certified_ratio(self) -> float:
-        """Contact over no-contact least certified envelope (inf if the latter is 0)."""
-        return _ratio(self.contact.certified, self.no_contact.certified)
-
-    @property
-    def measured_ratio(self) -> float:
-        """Contact over no-contact least measured envelope."""
-        return _ratio(self.contact.measured, self.no_contact.measured)
-
-    @property
-    def controllers(self) -> dict[str, ControllerEnvelope]:
-        """The three controllers by name."""
-        return {"no contact": self.no_contact, "contact": self.contact,
-                "SDP2*": self.sdp2_star}
+    def controllers(self) -> dict[str, EnvelopeSummary]:
+        """Every measured controller by name: the PL ones, then the MPCs."""
+        return {**{name: c for name, c in self.pl.items()},
+                **{m.name: m for m in self.mpc}}
 
 
-def _ratio(a, b):
-    return float(a / b) if b > 0 else float("inf")
+def layout_envelopes(layout: str, size: Size | str = "quick",
+                     angles: Sequence[float] = PUSH_ANGLES) -> LayoutEnvelopes:
+    """Every controller of the size in one layout, certified and on the plant.
 
-
-def measurement_grid(params: BoxValkyrieParameters, quick: bool) -> np.ndarray:
-    """The push speeds of the plant measurement: 0.1 to ``max_speed`` by 0.1 (quick: 0.2)."""
-    step = 0.2 if quick else 0.1
-    return np.round(np.arange(step, params.max_speed + 1e-9, step), 3)
-
-
-def layout_envelopes(layout: str, quick: bool = True) -> LayoutEnvelopes:
-    """Certified and measured envelopes of the best no-contact controller, the contact
-    controller and today's SDP2* in one layout.
-
-    The no-contact search (seconds per solve) tries every cost of :func:`costs` with
-    :data:`BISECTION_STEPS` steps after the ladder; the contact one (SDP4* over 16 pairs)
-    the experiment's cost with :data:`CONTACT_BISECTION_STEPS`. Quick: the horizontal
-    pushes only (angles 0 and 180), the experiment's cost, rungs of 0.25 m/s and 2 steps
-    (no contact) and of 0.5 m/s and none (contact), and a coarser grid.
+    Raises
+    ------
+    OptionError
+        An unknown layout or size.
     """
-    params = LAYOUTS[layout]
-    angles = (0.0, 180.0) if quick else PUSH_ANGLES
-    names = list(costs(params))
-    no_contact = tuple(certified_envelope(params, "no contact", cost, angles,
-                                          *((2, 0.25) if quick else (BISECTION_STEPS,)))
-                       for cost in (names[:1] if quick else names))
-    contact = (certified_envelope(params, "contact", names[0], angles,
-                                  *((0, 0.5) if quick else (CONTACT_BISECTION_STEPS,))),)
-    grid = measurement_grid(params, quick)
-    chosen = {"no contact": max(no_contact, key=lambda a: (min(a.envelope), a.speed)),
-              "contact": contact[0], "SDP2*": sdp2_star_envelope(params, angles)}
-    measured = {name: ControllerEnvelope(envelope, measure(params, envelope, grid))
-                for name, envelope in chosen.items()}
-    return LayoutEnvelopes(layout=layout, params=params,
-                           feet_only_bound=tuple(feet_only_bound(params, a) for a in angles),
-                           attempts=no_contact + contact, no_contact=measured["no contact"],
-                           contact=measured["contact"], sdp2_star=measured["SDP2*"])
+    if layout not in LAYOUTS:
+        raise OptionError(f"layout must be one of {', '.join(LAYOUTS)}; got {layout!r}")
+    size = SIZES[size] if isinstance(size, str) and size in SIZES else size
+    if not isinstance(size, Size):
+        raise OptionError(f"size must be one of {', '.join(SIZES)}; got {size!r}")
+    params, angles = LAYOUTS[layout], tuple(float(a) for a in angles)
+    limbs = params.max_limb_speed is not None
+    names = list(costs(params))[:size.costs]
+    contact = size.contact_search is not None and not limbs
+    steps = (len(names) + contact + (not limbs) + len(angles) + len(size.horizons) * (1 + len(angles))
+             + (1 + len(angles)) * (1 + contact + (not limbs)) + size.regression
+             + (len(size.miqp[0]) * len(size.miqp[1]) if size.miqp and layout == "slippery"
+                else 0))
+    start = time.perf_counter()
+    with (tqdm(total=steps, desc=f"push_envelope {layout} ({size.name})", unit="step") as bar,
+          heartbeat(bar), solver_notes_counted() as notes):
+        def stage(text):
+            bar.set_postfix_str(text, refresh=True)
 
-
-def plot(layouts: Sequence[LayoutEnvelopes], path: Path | str) -> Path:
-    """Certified (bars) and measured (black markers) envelopes per controller, direction
-    and layout, with the feet-only bound (red)."""
-    figure = Figure(figsize=(5.5 * len(layouts), 3.8), layout="constrained")
-    axes = figure.subplots(1, len(layouts), squeeze=False)[0]
-    markers = {"no contact": "x", "contact": "_", "SDP2*": "1"}
-    for ax, result in zip(axes, layouts):
-        angles = [d.angle for d in result.contact.directions]
-        x = np.arange(len(angles))
-        for offset, (label, controller) in zip((-0.27, 0.0, 0.27), result.controllers.items()):
-            ax.bar(x + offset, [d.certified for d in controller.directions], width=0.25,
-                   label=f"{label}: certified", alpha=0.7)
-            ax.plot(x + offset, [d.measured for d in controller.directions],
-                    "k" + markers[label], markersize=12, linestyle="none",
-                    label=f"{label}: measured")
-        bound = np.minimum(result.feet_only_bound, result.params.max_speed)
-        ax.plot(x, bound, "r.--", label="feet-only bound (capped at the speed range)")
-        ax.set_xticks(x, [f"{a:g}°" for a in angles])
-        ax.set_ylabel("push speed [m/s]")
-        ax.set_title(f"'{result.layout}': floor friction {result.params.foot_friction}")
-        ax.set_ylim(0, result.params.max_speed * 1.05)
-    axes[0].legend(fontsize=6, loc="upper left")
-    path = Path(path)
-    figure.savefig(path, dpi=120)
-    return path
+        attempts = []
+        for cost in names:
+            stage(f"no-contact SDP4, {cost}")
+            attempts.append(certified_envelope(params, "no contact", cost, angles,
+                                               *size.no_contact_search, limbs=limbs))
+            bar.update()
+        chosen = {"no contact": max(attempts, key=lambda a: (min(a.envelope), a.speed))}
+        if contact:
+            stage("contact SDP4*")
+            attempts.append(certified_envelope(params, "contact", names[0], angles,
+                                               *size.contact_search))
+            chosen["contact"] = attempts[-1]
+            bar.update()
+        if not limbs:
+            stage("SDP2*")
+            chosen["SDP2*"] = sdp2_star_envelope(params, angles)
+            bar.update()
+        pl = {}
+        for name, envelope in chosen.items():
+            stage(f"{name} on the plant")
+            directions, _ = measure(params, lambda law=plant_law(params, envelope): law,
+                                    angles, envelope.envelope, size.grid_step, bar.update)
+            pl[name] = ControllerEnvelope(envelope, directions)
+            bar.update()
+        terminal = chosen["no contact"]
+        mpcs = []
+        for horizon in size.horizons:
+            stage(f"certified MPC N={horizon}")
+            mpcs.append(mpc_envelope(params, terminal, horizon, angles, size.grid_step,
+                                     bar.update))
+            bar.update()
+        regression = None
+        if size.regression:
+            stage(f"certified MPC N={mpcs[-1].horizon} without the margin")
+            regression = margin_regression(params, terminal, mpcs[-1])
+            bar.update()
+        stage("model limit")
+        limit = model_limits(params, angles, progress=bar.update)
+        miqp = []
+        for horizon in size.miqp[0] if size.miqp and layout == "slippery" else ():
+            stage(f"MIQP N={horizon}")
+            miqp.append(miqp_baseline(params, terminal, horizon, size.miqp[1], bar.update))
+    return LayoutEnvelopes(
+        layout=layout, size=size.name, params=params, angles=angles,
+        feet_only_bound=tuple(feet_only_bound(params, a) for a in angles),
+        speed_limit=tuple(speed_limit(params, a) for a in angles), attempts=tuple(attempts),
+        pl=pl, mpc=tuple(mpcs), model_limit=limit, regression=regression, miqp=tuple(miqp),
+        solver_notes=notes.count, seconds=time.perf_counter() - start)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -234,40 +279,26 @@ class PushEnvelopeResult(CompactRepr):
     """What :func:`run` measured: one :class:`LayoutEnvelopes` per layout, and the files."""
 
     quick: bool
+    size: str
     layouts: tuple[LayoutEnvelopes, ...]
     figure: Path
     json: Path
+    seconds: float
 
 
 def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None = None
         ) -> PushEnvelopeResult:
-    """The envelopes of every layout (default: ``"slippery"``, and ``"braced"`` unless
-    ``quick``); writes ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
-    if layouts is None:
-        layouts = ("slippery",) if quick else ("slippery", "braced")
+    """The envelopes of every layout of the size (:data:`SIZES`: ``"quick"`` when
+    ``quick``, else ``"full"``; ``layouts`` overrides its layouts); writes
+    ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
+    size = SIZES["quick" if quick else "full"]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = tuple(layout_envelopes(name, quick) for name in layouts)
+    start = time.perf_counter()
+    results = tuple(layout_envelopes(name, size) for name in (layouts or size.layouts))
     figure = plot(results, out_dir / "push_envelope.png")
-    outcome = PushEnvelopeResult(quick=bool(quick), layouts=results, figure=figure,
-                                 json=out_dir / "push_envelope.json")
+    outcome = PushEnvelopeResult(quick=bool(quick), size=size.name, layouts=results,
+                                 figure=figure, json=out_dir / "push_envelope.json",
+                                 seconds=time.perf_counter() - start)
     write_json(outcome.json, outcome)
     return outcome
-
-
-def rows(result: PushEnvelopeResult) -> list[Row]:
-    """The report rows of :mod:`pwaqr_drake.reproduce`: the feet-only bound, the best
-    certified no-contact controller, the certified contact controller and SDP2*, certified
-    and on the plant, per layout."""
-    rows = []
-    for layout in result.layouts:
-        name = f"push_envelope ({layout.layout})"
-        rows.append(Row(name, "feet-only bound, horizontal push [m/s]",
-                        layout.feet_only_bound[0], None, "any controller off the walls"))
-        for label, controller in layout.controllers.items():
-            rows.append(Row(name, f"{label}: least certified / measured envelope [m/s]",
-                            f"{controller.certified:.3f} / {controller.measured:.2f}", None,
-                            "every certified push recovered: "
-                            f"{controller.all_certified_recovered}"))
-    rows.append(Row("push_envelope", "figure", result.figure.name))
-    return rows

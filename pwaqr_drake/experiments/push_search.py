@@ -39,8 +39,8 @@ from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
 from ..systems.box_valkyrie.layout import (FEET, FOOT, NUM_STATES, VEL, BoxValkyrieParameters,
                                            state_names)
-from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices, make_system,
-                                          penetration_slabs)
+from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices,
+                                          input_bounds, make_system, penetration_slabs)
 from .box_valkyrie import synthesize
 
 #: Push directions in degrees from +x (to the right), counter-clockwise: horizontal and 30
@@ -66,6 +66,15 @@ def push_state(angle: float, speed: float) -> np.ndarray:
     x = np.zeros(NUM_STATES)
     x[VEL] = speed * push_direction(angle)
     return x
+
+
+def speed_limit(params: BoxValkyrieParameters, angle: float) -> float:
+    """The largest push speed along ``angle`` whose push state lies in the model's domain
+    (the speed range ``max_speed`` per axis: ``2 / cos 30 = 2.309`` m/s at 30 degrees on a
+    2 m/s range); no push beyond it is certified or measured."""
+    domain = make_system(params).domain
+    rate = domain.A() @ push_state(angle, 1.0)
+    return float(np.min(domain.b()[rate > 0] / rate[rate > 0]))
 
 
 def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
@@ -150,6 +159,8 @@ class CertifiedEnvelope(CompactRepr):
         The message of the synthesis at ``speed`` (or of the last failure).
     result : PLSynthesisResult or None
         Not written to JSON.
+    limbs : bool
+        The synthesis imposed the layout's limb speed limit.
     """
 
     controller: str
@@ -163,6 +174,7 @@ class CertifiedEnvelope(CompactRepr):
     message: str
     result: PLSynthesisResult | None = field(default=None, repr=False, compare=False,
                                              metadata={"json": False})
+    limbs: bool = False
 
     @property
     def law(self) -> PiecewiseAffineControlLaw | None:
@@ -170,15 +182,16 @@ class CertifiedEnvelope(CompactRepr):
         return None if self.result is None else self.result.law
 
 
-def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed):
+def _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps, seed, input_bounds):
     pushes = [push_state(angle, speed) for angle in angles]
     return synthesize_pl(pwa, Q, R, method=method, x0=pushes[0], must_contain=pushes,
-                         slabs=slabs, gaps=gaps, multipliers_from=seed)
+                         slabs=slabs, gaps=gaps, multipliers_from=seed,
+                         input_bounds=input_bounds)
 
 
 def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str,
                        angles: Sequence[float] = PUSH_ANGLES, steps: int = BISECTION_STEPS,
-                       rung: float = LADDER_STEP) -> CertifiedEnvelope:
+                       rung: float = LADDER_STEP, limbs: bool = False) -> CertifiedEnvelope:
     """The largest push speed for which the constrained synthesis is certified, by
     continuation.
 
@@ -210,12 +223,13 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     else:
         raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
     Q, R = costs(params)[cost]
+    bounds = input_bounds(params) if limbs else None
     best, message, solves = None, "", 0
 
     def attempt(speed):
         nonlocal best, message, solves
         result = _synthesize(pwa, Q, R, method, angles, speed, slabs, gaps,
-                             None if best is None else best[1])
+                             None if best is None else best[1], bounds)
         solves += 1
         message = result.message
         if not result.success:
@@ -241,12 +255,12 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
             high = middle
     if best is None:
         return CertifiedEnvelope(controller, cost, 0.0, tuple(angles), (0.0,) * len(angles),
-                                 None, "", solves, message)
+                                 None, "", solves, message, limbs=bounds is not None)
     speed, result, region = best
     envelope = tuple(region.largest_scaling(push_state(angle, 1.0)) for angle in angles)
     return CertifiedEnvelope(controller, cost, float(speed), tuple(angles), envelope,
                              float(region.rho), describe_binding(region), solves,
-                             result.message, result)
+                             result.message, result, limbs=bounds is not None)
 
 
 def sdp2_star_envelope(params: BoxValkyrieParameters, angles: Sequence[float] = PUSH_ANGLES
