@@ -8,6 +8,7 @@ import pytest
 
 from pwaqr_drake import ModelError
 from pwaqr_drake.experiments import push_envelope as pe
+from pwaqr_drake.experiments import push_runs as pr
 from pwaqr_drake.experiments import push_search as ps
 from pwaqr_drake.systems import box_valkyrie as bv
 
@@ -102,16 +103,20 @@ def test_no_contact_envelope_is_certified_below_the_feet_only_bound(no_contact):
 
 
 def test_every_certified_no_contact_push_recovers_on_the_plant(no_contact):
-    grid = np.array([0.4, 0.8, 1.2])
-    rows = pe.measure(SLIPPERY, no_contact, grid)
+    law = pe.plant_law(SLIPPERY, no_contact)
+    rows, times = pr.measure(SLIPPERY, lambda: law, no_contact.angles, no_contact.envelope, 0.4)
+    assert times == []   # a law has no step times
+    # The grid runs to the domain's speed limit along each direction (2 / cos 30 at 150).
+    assert [len(r.grid_runs) for r in rows] == [5, 5]
     for row in rows:
         assert row.all_certified_recovered
         for run in row.certified_runs:
             assert run.recovered and run.first_uncovered is None and run.left_domain is None
             # The region lies in the no-contact cell: the hands never reach a wall.
             assert run.left_hand_contact_steps == run.right_hand_contact_steps == 0
-        # Certified <= measured (to the grid); nothing beyond the feet-only bound.
-        assert row.certified <= row.measured + 0.4
+        # The measured envelope counts the certified pushes too, so it is at least the
+        # certified one; nothing beyond the feet-only bound.
+        assert row.certified <= row.measured
         assert row.measured <= row.feet_only_bound
     assert rows[1].certified_runs[-1].vertical_push == pytest.approx(
         0.5 * rows[1].certified)
@@ -123,7 +128,7 @@ def test_sdp2_star_certified_envelope_is_tiny_but_it_recovers_more():
     # The unconstrained controller's region is bound by a foot cone at the successor.
     assert envelope.envelope[0] == pytest.approx(0.0123, abs=1e-3)
     assert "successor" in envelope.binding
-    run = pe.run_push(pe.plant_law(BRACED, envelope), BRACED, 0.0, 1.0)
+    run = pr.run_push(pe.plant_law(BRACED, envelope), BRACED, 0.0, 1.0)
     assert run.recovered
 
 
@@ -132,9 +137,17 @@ def test_quick_run_writes_figure_and_json(tmp_path):
     result = pe.run(tmp_path, quick=True, layouts=("slippery",))
     layout = result.layouts[0]
     assert result.figure.stat().st_size > 0 and result.json.stat().st_size > 0
+    assert layout.size == "quick" and set(layout.pl) == {"no contact", "SDP2*"}
     for controller in layout.controllers.values():
         assert controller.all_certified_recovered
-    assert layout.no_contact.certified <= min(layout.feet_only_bound)
+    assert layout.pl["no contact"].certified <= min(layout.feet_only_bound)
+    # The certified MPC uses the walls: at N = 3 it certifies the speed range (less the
+    # margin) in every direction, above the model's no-contact limit.
+    mpc = layout.mpc[0]
+    assert mpc.horizon == 3
+    assert mpc.certified > max(m.value for m in layout.model_limit.no_contact)
+    assert any(r.right_hand_contact_steps + r.left_hand_contact_steps > 0
+               for d in mpc.directions for r in d.certified_runs)
 
 
 def test_cone_gaps_are_the_states_of_the_domain_in_no_cell():
