@@ -1,6 +1,7 @@
 """MPCFeasibleSet: the feasible set X_N of a certified MPC against analytic values, the online
 solver and brute force along rays."""
 
+import os
 import types
 
 import numpy as np
@@ -18,25 +19,31 @@ from pwaqr_drake.systems import pendulum_wall
 INPUTS = ([-6.0], [6.0])
 
 
+def stub_mpc(pwa, piece, Fu, fu):
+    """The attributes MPCFeasibleSet reads, for N = 1 with one terminal piece."""
+    return types.SimpleNamespace(
+        pwa=pwa, horizon=1, stage_cells=[cell_region(pwa, i) for i in range(pwa.num_modes)],
+        pieces=[piece], Fu=Fu, fu=fu, sequences=lambda first: [(first, 0)])
+
+
+def box(lo, hi):
+    n = len(lo)
+    return HPolyhedron(np.vstack([np.eye(n), -np.eye(n)]), np.concatenate([hi, np.negative(lo)]))
+
+
 @pytest.fixture(scope="module")
 def hole():
-    """A 1-D system whose X_1 has a hole, built directly in the interface MPCFeasibleSet reads:
-    x+ = x + u in x <= 1, x+ = x + u - 2 in x >= 1, |u| <= 0.5, x_N in {|x| <= 0.2} (a level
-    set of V = x^2), domain [-3, 3]. By hand: X_1 = [-0.7, 0.7] (mode 0) and [1.3, 2.7]
-    (mode 1)."""
-    interval = lambda lo, hi: HPolyhedron(np.array([[1.0], [-1.0]]), np.array([hi, -lo]))
+    """A 1-D system whose X_1 has a hole: x+ = x + u in x <= 1, x+ = x + u - 2 in x >= 1,
+    |u| <= 0.5, x_N in {|x| <= 0.2} (a level set of V = x^2), domain [-3, 3]. By hand:
+    X_1 = [-0.7, 0.7] (mode 0) and [1.3, 2.7] (mode 1)."""
     pwa = PiecewiseAffineSystem(
         A=[np.eye(1), np.eye(1)], B=[np.eye(1), np.eye(1)], c=[np.zeros(1), np.array([-2.0])],
         cells=[HPolyhedron(np.array([[1.0]]), np.array([1.0])),
                HPolyhedron(np.array([[-1.0]]), np.array([-1.0]))],
-        domain=interval(-3.0, 3.0))
+        domain=box([-3.0], [3.0]))
     piece = TerminalPiece(P=np.eye(1), q=np.zeros(1), r=0.0, H=pwa.domain.A(), h=pwa.domain.b(),
                           level=0.04, K=np.zeros((1, 1)), b=np.zeros(1), mode=0, source="test")
-    mpc = types.SimpleNamespace(
-        pwa=pwa, horizon=1, stage_cells=[cell_region(pwa, i) for i in range(2)], pieces=[piece],
-        Fu=np.array([[1.0], [-1.0]]), fu=np.array([0.5, 0.5]),
-        sequences=lambda first: [(first, 0)])
-    return MPCFeasibleSet(mpc)
+    return MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +72,26 @@ def test_intervals_and_the_sweep_stop_at_the_hole(hole):
     assert hole.largest_scaling([1.0], origin=[1.5]) == pytest.approx(1.2, abs=1e-6)
     # Outside X_N at the origin: nothing is covered.
     assert hole.largest_scaling([1.0], origin=[1.0]) == 0.0
+
+
+def test_a_ray_along_a_face_counts_only_the_plants_mode():
+    # Cells y <= 0 (mode 0: x+ = x + u) and y >= 0 (mode 1: x+ = x / 2 + u), y+ = 0, |u| <= 0.5,
+    # x_N in the box |x|, |y| <= 0.2. On the face y = 0 the plant's mode is 0 (the tie rule),
+    # so X_1 reaches x = 0.7 there, although mode 1's sequence alone would reach 1.4.
+    A = [np.diag([1.0, 0.0]), np.diag([0.5, 0.0])]
+    pwa = PiecewiseAffineSystem(A=A, B=[np.array([[1.0], [0.0]])] * 2,
+                                cells=[HPolyhedron(np.array([[0.0, 1.0]]), np.zeros(1)),
+                                       HPolyhedron(np.array([[0.0, -1.0]]), np.zeros(1))],
+                                domain=box([-3.0, -3.0], [3.0, 3.0]))
+    terminal = box([-0.2, -0.2], [0.2, 0.2])
+    piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
+                          level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=0, source="test")
+    face = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
+    shrink = 2 * CERTIFICATION_SLACK  # the input rows and the terminal rows
+    assert face.largest_scaling([1.0, 0.0]) == pytest.approx(0.7 - shrink, abs=1e-8)
+    assert face.largest_scaling([1.0, 1e-3]) == pytest.approx(1.4 - 2 * shrink, abs=1e-8)
+    assert face.contains([0.69, 0.0]) and not face.contains([1.0, 0.0])
+    assert face.contains([1.0, 1e-3])
 
 
 @pytest.mark.parametrize("x, inside", [(0.0, True), (0.69, True), (0.71, False), (1.0, False),
@@ -122,6 +149,8 @@ def test_plot_slice_draws_the_union_of_polygons(pendulum):
     plt.close(fig)
     with pytest.raises(OptionError):
         feasible.plot_slice(dims=(0, 0))
+    with pytest.raises(ShapeError, match="names"):
+        feasible.plot_slice(names=["theta"])
 
 
 def test_bad_arguments_raise_named_errors(pendulum):
@@ -137,3 +166,35 @@ def test_bad_arguments_raise_named_errors(pendulum):
     with pytest.raises(ShapeError, match="state x"):
         feasible.contains([0.0])
     assert "X_2" in feasible.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("PWAQR_FULL"),
+                    reason="the no-contact SDP4 synthesis takes minutes (PWAQR_FULL=1 runs it)")
+def test_box_valkyrie_certified_push_envelope():
+    """Slippery floor, margin 1e-4, the best no-contact SDP4 as the terminal piece (its
+    synthesis takes minutes). N = 2 along 0°: reaching the terminal set in two steps binds at
+    1.7168 m/s, inside the domain; N = 3: the planned x_1 meets the speed range, 2 - 1e-4."""
+    from pwaqr_drake.experiments.push_search import (certified_envelope, no_contact_system,
+                                                     push_state)
+    from pwaqr_drake.mpc.terminal import subsystem_terminal
+    from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
+    from pwaqr_drake.systems.box_valkyrie.model import cost_matrices, make_system
+
+    params = LAYOUTS["slippery"]
+    result = certified_envelope(params, "no contact", "foot shear 1e+05").result
+    pwa = make_system(params)
+    Q, R = cost_matrices(params)
+    piece = subsystem_terminal(pwa, result, no_contact_system(params), 0, 1e-4)
+    d = push_state(0.0, 1.0)
+    mpc = CertifiedMPC(pwa, piece, 2, Q, R, margin=1e-4)
+    feasible = MPCFeasibleSet(mpc)
+    scaling = feasible.largest_scaling(d)
+    assert scaling == pytest.approx(1.7168, abs=1e-3)
+    for t in np.linspace(0.0, scaling, 10):
+        assert feasible.contains(t * d) and mpc.solve(t * d).success, t
+    beyond = (scaling + 1e-3) * d
+    assert mpc.pwa.domain.PointInSet(beyond)
+    assert not feasible.contains(beyond) and not mpc.solve(beyond).success
+    longer = MPCFeasibleSet(CertifiedMPC(pwa, piece, 3, Q, R, margin=1e-4))
+    assert longer.largest_scaling(d) == pytest.approx(2.0 - 1e-4, abs=1e-6)
