@@ -1,9 +1,6 @@
 """Certified MPC with planning margins, a terminal piece certified on a one-mode subsystem, the
 stored plan's shift as a fallback, and the DAQP/Clarabel per-sequence solves (issue 20)."""
 
-import pickle
-from pathlib import Path
-
 import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
@@ -259,18 +256,20 @@ def test_mpc_controller_forgets_the_plan_when_a_diagram_is_simulated_again(free_
     builder.Connect(plant.get_output_port(0), controller.get_input_port_x())
     builder.Connect(controller.get_output_port_u(), plant.get_input_port(0))
     diagram = builder.Build()
-    for _ in range(2):
+    start = x0
+    for run in range(2):
         simulator = Simulator(diagram)
         context = simulator.get_mutable_context()
-        plant.GetMyMutableContextFromRoot(context).SetDiscreteState(x0)
-        start = len(controller.solutions)
+        plant.GetMyMutableContextFromRoot(context).SetDiscreteState(start)
+        count = len(controller.solutions)
         simulator.AdvanceTo(5 * 0.05)
-        first = controller.solutions[start]
-        assert not first.used_shift and np.isnan(first.shift_cost)
-        assert any(s.used_shift or np.isfinite(s.shift_cost) for s in controller.solutions[start:])
-
-
-CACHE = Path("/tmp/c20/nc_sdp4.pkl")
+        solutions = controller.solutions[count:]
+        # A fresh run has no stored plan, even though the second starts exactly at the planned
+        # x_1 of the first run's last plan (where that plan's shift would be feasible).
+        assert not solutions[0].used_shift and np.isnan(solutions[0].shift_cost)
+        assert any(np.isfinite(s.shift_cost) for s in solutions[1:])
+        start = solutions[-1].states[1]
+        assert controller.mpc.shift(start) is not None
 
 
 @pytest.mark.slow
@@ -282,10 +281,7 @@ def test_box_valkyrie_no_contact_piece_level():
     from pwaqr_drake.systems.box_valkyrie.model import make_system
 
     params = LAYOUTS["slippery"]
-    if CACHE.exists():
-        envelope = pickle.loads(CACHE.read_bytes())
-    else:
-        envelope = certified_envelope(params, "no contact", "foot shear 1e+05")
+    envelope = certified_envelope(params, "no contact", "foot shear 1e+05")  # about 75 s
     pwa, sub = make_system(params), no_contact_system(params)
     loose = subsystem_terminal(pwa, envelope.result, sub, 0, 0.0)
     tight = subsystem_terminal(pwa, envelope.result, sub, 0, 1e-4)
@@ -331,3 +327,55 @@ def test_bad_margins_and_pieces_raise_named_errors(free_piece):
         CertifiedMPC(pwa, piece._replace(P=-np.eye(2)), 2, Q, R)
     with pytest.raises(OptionError, match="mode"):
         CertifiedMPC(pwa, piece._replace(mode=2), 2, Q, R)
+
+
+def reference_with_margin(pwa, piece, horizon, x0):
+    """The tightened problem by one Drake Clarabel solve per mode sequence, the cells tightened
+    by hand (the pendulum's cells have interiors: every row moves by MARGIN |a|)."""
+    n, m = pwa.num_states, pwa.num_inputs
+    best = np.inf
+    first = pwa.mode_of(x0)
+    for middle in np.ndindex(*(pwa.num_modes,) * (horizon - 1)):
+        modes = (first,) + tuple(middle)
+        prog = MathematicalProgram()
+        x = prog.NewContinuousVariables(horizon + 1, n, "x")
+        u = prog.NewContinuousVariables(horizon, m, "u")
+        prog.AddBoundingBoxConstraint(x0, x0, x[0])
+        for k, i in enumerate(modes):
+            prog.AddLinearEqualityConstraint(
+                np.hstack([np.eye(n), -pwa.A[i], -pwa.B[i]]), pwa.c[i],
+                np.concatenate([x[k + 1], x[k], u[k]]))
+            prog.AddBoundingBoxConstraint(INPUTS[0], INPUTS[1], u[k])
+            prog.AddQuadraticCost(2 * pendulum_wall.Q, np.zeros(n), x[k], True)
+            prog.AddQuadraticCost(2 * pendulum_wall.R, np.zeros(m), u[k], True)
+            if k > 0:
+                H, h = cell_region(pwa, i)
+                prog.AddLinearConstraint(H, np.full(len(h), -np.inf),
+                                         h - MARGIN * np.linalg.norm(H, axis=1), x[k])
+        H, h = cell_region(pwa, piece.mode)
+        prog.AddLinearConstraint(H, np.full(len(h), -np.inf),
+                                 h - MARGIN * np.linalg.norm(H, axis=1), x[horizon])
+        prog.AddQuadraticCost(2 * piece.P, np.zeros(n), x[horizon], True)
+        root = np.linalg.cholesky(piece.P).T
+        prog.AddLorentzConeConstraint(np.vstack([np.zeros((1, n)), root]),
+                                      np.concatenate([[np.sqrt(piece.level)], np.zeros(n)]),
+                                      x[horizon])
+        result = ClarabelSolver().Solve(prog)
+        if result.is_success():
+            best = min(best, result.get_optimal_cost())
+    return best
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3])
+def test_tightened_problem_matches_a_clarabel_enumeration(free_piece, horizon):
+    pwa, piece = free_piece[0], free_piece[3]
+    mpc = mpc_of(free_piece, horizon)
+    rng = np.random.default_rng(10 + horizon)
+    matched = 0
+    for x0 in rng.uniform([-0.3, -2.0], [0.3, 2.0], size=(12, 2)):
+        solution, reference = mpc.solve(x0), reference_with_margin(pwa, piece, horizon, x0)
+        assert solution.success == np.isfinite(reference)
+        if solution.success:
+            matched += 1
+            assert solution.cost == pytest.approx(reference, rel=1e-5)
+    assert matched >= 3
