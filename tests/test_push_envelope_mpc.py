@@ -123,7 +123,8 @@ def _fake_result(tmp_path):
         model_limit=SimpleNamespace(margin=1e-4, no_contact=(SimpleNamespace(
             value=0.9847, best=None, num_lps=1, exact=True),) * 6, contact=(limit,) * 6),
         mpc=(), regression=pm.MarginRegression(3, 24, 3, ((0.0, 1.5, "sliding at step 0"),)),
-        miqp=(), seconds=90.0, solver_notes=2)
+        miqp=(), failures=("certified MPC N=2: the QP failed",), seconds=90.0,
+        solver_notes=2)
     return SimpleNamespace(layouts=(layout,), figure=tmp_path / "push_envelope.png")
 
 
@@ -161,6 +162,7 @@ def test_rows_name_the_size_and_the_numbers(tmp_path):
     assert limit.ours == "2.0000 / 2.0000"
     regression = by["certified MPC N=3 planned without the margin: certified pushes recovered"]
     assert regression.ours == "3/24" and "sliding at step 0" in regression.note
+    assert by["not built (no confirmed solver answer)"].ours == "certified MPC N=2: the QP failed"
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from ..errors import OptionError
+from ..errors import OptionError, SolverFailure
 from ..model.control import PiecewiseAffineControlLaw
 from ..records import CompactRepr
 from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
@@ -169,6 +169,9 @@ class LayoutEnvelopes(CompactRepr):
     regression : MarginRegression or None
     miqp : tuple of MIQPBaseline
         Per horizon (the slippery layout only).
+    failures : tuple of str
+        The certified MPCs that could not be built (a solver without a confirmed answer in
+        their terminal level or envelope: :class:`~pwaqr_drake.errors.SolverFailure`).
     solver_notes : int
         Drake's INFO notes of solves without a solution (counted, not printed).
     seconds : float
@@ -186,6 +189,7 @@ class LayoutEnvelopes(CompactRepr):
     model_limit: ModelLimits
     regression: MarginRegression | None
     miqp: tuple[MIQPBaseline, ...]
+    failures: tuple[str, ...]
     solver_notes: int
     seconds: float
 
@@ -249,14 +253,20 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
             pl[name] = ControllerEnvelope(envelope, directions)
             bar.update()
         terminal = chosen["no contact"]
-        mpcs = []
+        mpcs, failures = [], []
         for horizon in size.horizons:
             stage(f"certified MPC N={horizon}")
-            mpcs.append(mpc_envelope(params, terminal, horizon, angles, size.grid_step,
-                                     bar.update))
+            try:
+                mpcs.append(mpc_envelope(params, terminal, horizon, angles, size.grid_step,
+                                         bar.update))
+            except SolverFailure as error:
+                # No terminal level or envelope without a confirmed solver answer: the MPC
+                # is reported as not built, never with a number.
+                failures.append(f"certified MPC N={horizon}: {error}")
+                bar.update(len(angles))
             bar.update()
         regression = None
-        if size.regression:
+        if size.regression and mpcs:
             stage(f"certified MPC N={mpcs[-1].horizon} without the margin")
             regression = margin_regression(params, terminal, mpcs[-1])
             bar.update()
@@ -271,7 +281,7 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
         feet_only_bound=tuple(feet_only_bound(params, a) for a in angles),
         speed_limit=tuple(speed_limit(params, a) for a in angles), attempts=tuple(attempts),
         pl=pl, mpc=tuple(mpcs), model_limit=limit, regression=regression, miqp=tuple(miqp),
-        solver_notes=notes.count, seconds=time.perf_counter() - start)
+        failures=tuple(failures), solver_notes=notes.count, seconds=time.perf_counter() - start)
 
 
 @dataclass(frozen=True, eq=False, repr=False)

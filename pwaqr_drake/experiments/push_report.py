@@ -23,10 +23,17 @@ def direction_label(angle: float) -> str:
 
 
 def plot(layouts: Sequence, path: Path | str) -> Path:
+    """Save :func:`draw` of the layouts to ``path``; returns it."""
+    path = Path(path)
+    draw(layouts).savefig(path, dpi=120)
+    return path
+
+
+def draw(layouts: Sequence) -> Figure:
     """Per layout (one panel each) and direction: every controller's certified envelope
     (bar) and measured envelope (marker of the bar's colour, each controller its own
-    shape), the feet-only bound and the model limit with and without contact (where
-    computed), against the domain's speed limit. The legend sits beside the panels."""
+    shape), the feet-only bound and the model limit with and without contact. The legend
+    sits beside the panels."""
     figure = Figure(figsize=(6.5 * len(layouts) + 3.5, 4.6), layout="constrained")
     axes = figure.subplots(1, len(layouts), squeeze=False)[0]
     colors = [f"C{k}" for k in range(10)]
@@ -62,9 +69,7 @@ def plot(layouts: Sequence, path: Path | str) -> Path:
                      "push envelopes", fontsize=9)
     figure.legend(list(handles.values()), list(handles), loc="outside right upper",
                   fontsize=7)
-    path = Path(path)
-    figure.savefig(path, dpi=120)
-    return path
+    return figure
 
 
 def limit_values(limits, key: str) -> np.ndarray:
@@ -108,6 +113,8 @@ def rows(result) -> list[Row]:
                                f"{t.median:.2f} / {t.p95:.2f} ({t.first_median:.1f} / "
                                f"{t.first_max:.1f})", None,
                                f"{t.steps} steps of {t.runs} plant runs; margin {mpc.margin:g}"))
+        for text in layout.failures:
+            out.append(Row(name, "not built (no confirmed solver answer)", text[:200]))
         if layout.regression is not None:
             r = layout.regression
             out.append(Row(name, f"certified MPC N={r.horizon} planned without the margin: "
