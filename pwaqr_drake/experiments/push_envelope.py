@@ -196,8 +196,7 @@ class LayoutEnvelopes(CompactRepr):
     @property
     def controllers(self) -> dict[str, EnvelopeSummary]:
         """Every measured controller by name: the PL ones, then the MPCs."""
-        return {**{name: c for name, c in self.pl.items()},
-                **{m.name: m for m in self.mpc}}
+        return {**self.pl, **{m.name: m for m in self.mpc}}
 
 
 def layout_envelopes(layout: str, size: Size | str = "quick",
