@@ -188,6 +188,45 @@ def test_shift_is_used_when_every_solve_fails(free_piece, monkeypatch):
     assert used >= 3
 
 
+def test_a_first_step_whose_solves_stay_unresolved_gets_a_feasible_plan(free_piece,
+                                                                        monkeypatch):
+    # Without a stored plan, every QP and cone solve "unresolved": the phase-1 program of the
+    # feasible set gives a plan; without it the step had no plan ("unresolved"), never a
+    # verdict of infeasibility.
+    pwa = free_piece[0]
+    mpc = mpc_of(free_piece, 2)
+    region = mpc.feasible_set()
+    checked = rescued = 0
+    for x in np.random.default_rng(11).uniform([-0.4, -3.0], [0.4, 3.0], size=(30, 2)):
+        exact = mpc.solve(x)
+        with monkeypatch.context() as patch:
+            patch.setattr(certified, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(certified, "solve_cone", lambda *args: (qp.UNRESOLVED, None))
+            fallback = mpc.solve(x)
+            patch.setattr(certified.CertifiedMPC, "_phase_one_plan", lambda *args: None)
+            none = mpc.solve(x)
+        if fallback.success:
+            checked += 1
+            assert fallback.status == ("suboptimal" if fallback.unresolved else "optimal")
+            assert fallback.cost >= exact.cost * (1 - 1e-9)
+            # Independent re-simulation: every planned state in its tightened cell, x_N in T.
+            state = x
+            for k, mode in enumerate(fallback.modes):
+                if k > 0:
+                    H, h = mpc.stage_cells[mode]
+                    assert np.all(H @ state <= h + 1e-7 * (1 + np.abs(h)))
+                state = pwa.A[mode] @ state + pwa.B[mode] @ fallback.inputs[k] + pwa.c[mode]
+            piece = mpc.pieces[fallback.terminal_piece]
+            assert np.all(piece.H @ state <= piece.h + 1e-7 * (1 + np.abs(piece.h)))
+            assert piece.value(state) <= piece.level * (1 + 1e-7) + 1e-7
+        # Both agree with the feasible set, and no undecided step calls itself infeasible.
+        assert fallback.success == exact.success == region.contains(x)
+        if not none.success:
+            assert none.status == "unresolved"
+            rescued += fallback.success
+    assert checked >= 10 and rescued >= 3
+
+
 def test_an_unconfirmed_infeasible_qp_does_not_drop_its_sequence(free_piece, monkeypatch):
     mpc = mpc_of(free_piece, 2)
     x = np.array([0.12, 0.5])

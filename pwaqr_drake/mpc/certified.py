@@ -63,7 +63,9 @@ from ..validation import as_array, integer, real
 from .condense import SequenceGroup, condense, plan_cost
 from .feasible_set import MPCFeasibleSet
 from .hybrid import MPCSolveError
-from .qp import FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, feasible, solve_cone, solve_qp
+from .qp import (FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone,
+                 solve_qp)
+from .sequence_program import ANSWERED, SequenceProgram
 from .terminal import LocalTerminal, TerminalPiece, certified_terminal, input_rows
 
 if TYPE_CHECKING:
@@ -97,7 +99,9 @@ class CertifiedMPCSolution(CompactRepr):
     status : str
         ``"optimal"`` (every sequence decided: the plan is the exact optimum),
         ``"suboptimal"`` (a sequence's QP stayed unresolved; the plan costs at most the
-        shift where there was one), ``"infeasible"``.
+        shift where there was one, else it may be that sequence's phase-1 plan, feasible but
+        not optimal), ``"infeasible"`` (every sequence certified infeasible) or
+        ``"unresolved"`` (no plan, and some sequence undecided: not a verdict).
     sequences : int
         Mode sequences whose first mode is the plant's.
     qps : int
@@ -389,7 +393,13 @@ class CertifiedMPC:
                 status, U = solve_cone(data, g_all[index], rhs, x0, piece)
                 if status != OPTIMAL:
                     unresolved += status != INFEASIBLE
-                    continue
+                    # No plan yet (the first step of a run): the certified region's own
+                    # phase-1 program may still give a feasible plan, which is admissible
+                    # (the sequence's optimum stays unresolved: the step is "suboptimal").
+                    U = (self._phase_one_plan(sequence, x0, data, piece)
+                         if status == UNRESOLVED and best_plan is None else None)
+                    if U is None:
+                        continue
             cost = plan_cost(data, U, x0)
             if cost < best_cost:
                 best_cost, best_plan, used_shift = cost, (sequence, U), False
@@ -397,10 +407,12 @@ class CertifiedMPC:
         record = dict(sequences=len(group.sequences), qps=qps, solve_time=seconds,
                       shift_cost=shift_cost, cones=cones, unresolved=unresolved)
         if best_plan is None:
+            # "infeasible" only when every sequence was; an unresolved one is not a verdict.
             return CertifiedMPCSolution(
                 x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
                 modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                shift_feasible=False, status="infeasible", **record)
+                shift_feasible=False, status="unresolved" if unresolved else "infeasible",
+                **record)
         sequence, U = best_plan
         inputs = U.reshape(N, m)
         states = [x0]
@@ -414,6 +426,23 @@ class CertifiedMPC:
             terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
             shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
             status="suboptimal" if unresolved else "optimal", used_shift=used_shift, **record)
+
+    def _phase_one_plan(self, sequence, x0, data, piece):
+        """The inputs of the phase-1 plan of ``sequence`` at ``x0``
+        (:class:`~pwaqr_drake.mpc.sequence_program.SequenceProgram`, the program that decides
+        the certified region), or None. The plan sits as deep inside the rows and the level
+        as the sequence allows, so it passes the online acceptance check (:func:`.qp.feasible`)
+        where the cost-optimal plan, on the boundary, left Clarabel unresolved; it is
+        feasible, not optimal, which is all the decrease argument asks of a first plan."""
+        program = SequenceProgram(self, sequence)
+        if program.empty:
+            return None
+        status, v, _, _ = program.solve(x0, np.zeros((len(x0), 0)), None, None, 0.0,
+                                        elastic=True)
+        if status not in ANSWERED:
+            return None
+        U = np.concatenate([v[program.u(k)] for k in range(self.horizon)])
+        return U if feasible(data, U, x0, piece) else None
 
     def _shift_feasible(self, x_N, index):
         """Whether the terminal law of piece ``index`` maps ``x_N`` into the piece's polytope
@@ -440,5 +469,6 @@ class CertifiedMPC:
         """
         solution = self.solve_receding(x)
         if not solution.success:
-            raise MPCSolveError(f"certified MPC from x = {solution.x0} is infeasible")
+            raise MPCSolveError(f"certified MPC from x = {solution.x0} has no plan: "
+                                f"{solution.status}")
         return solution.inputs[0]
