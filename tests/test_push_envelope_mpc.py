@@ -212,16 +212,13 @@ def test_mpc_envelope_at_n1_against_its_online_solve(small_terminal, n1_envelope
     d = ps.push_state(0.0, 1.0)
     mpc.reset()
     assert mpc.solve(0.999 * certified * d).success
+    # At the envelope itself the cost-optimal plans sit on the boundary; the phase-1 plan of
+    # the feasible set's own program still gives a plan.
+    mpc.reset()
+    assert mpc.solve(certified * d).success
     mpc.reset()
     assert not mpc.solve(1.01 * certified * d).success
-    # Each certified push from a fresh controller; those inside the envelope recover.
+    # Each certified push from a fresh controller, the envelope itself included, recovers.
     runs = n1_envelope.directions[0].certified_runs
     assert len(runs) == 4 and n1_envelope.step_times.runs == 4
-    assert all(run.recovered for run in runs[:3])
-
-
-@pytest.mark.xfail(strict=True, reason="CertifiedMPC.solve finds no plan at the certified "
-                   "envelope itself (its cone solve is unresolved there, 5e-8 relative inside "
-                   "largest_scaling's end); to be fixed in mpc.certified / mpc.qp")
-def test_mpc_push_at_the_n1_envelope_itself_recovers(n1_envelope):
-    assert n1_envelope.directions[0].certified_runs[-1].recovered
+    assert all(run.recovered for run in runs)
