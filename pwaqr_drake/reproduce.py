@@ -95,11 +95,15 @@ EXPERIMENTS = {
         default="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
         full_time="20 s measured", parallel=True),
     "push_envelope": Experiment(
-        "push_envelope", "The box Valkyrie's certified against measured push envelopes, with "
-        "and without the walls.",
-        default="the quick form of the experiment (see its module): fewer push directions "
-        "and coarser searches, so its envelopes are lower bounds of the full ones",
-        full="every push direction and layout at full resolution"),
+        "push_envelope", "The box Valkyrie on a slippery floor: certified against measured push "
+        "envelopes of the PL laws and of the contact-aware certified MPC, beside the model "
+        "limit with and without the walls and the MIQP baseline.",
+        default="the slippery floor, six directions, certified MPC N = 3 with its 24 certified "
+        "pushes, the no-contact SDP4 with one cost and coarse rungs (a lower bound of the full "
+        "one), no contact SDP4*, a 0.25 m/s grid, MIQP N = 2 on one push",
+        full="four layouts (slippery, braced, slippery_limbs, slippery_fast), both costs, the "
+        "contact SDP4*, certified MPC N = 2 and 3, a 0.1 m/s grid, MIQP N = 2 and 4",
+        full_time="about 78 min measured (four layouts, one process each, under load)"),
     "pwa_controller": Experiment(
         "pwa_controller", "Section IV: the PWA controller of the BMIs (29) against SDP2* on "
         "the wall systems.", default="50 sampled initial states per system",

@@ -418,3 +418,37 @@ def test_tightened_problem_matches_a_clarabel_enumeration(free_piece, horizon):
             matched += 1
             assert solution.cost == pytest.approx(reference, rel=1e-5)
     assert matched >= 3
+
+
+def test_a_row_no_state_can_violate_needs_no_level_qp(monkeypatch):
+    # An input row of a gain that is zero up to rounding on the region ({1e-14 x_1 >= 2} is
+    # empty): the level comes from the other rows, and that row's QP, whose emptiness its own
+    # check may fail to confirm (as on the box Valkyrie's limb-limited SDP4), is never asked.
+    from pwaqr_drake.model.quadratic import QuadraticMinimum
+    from pwaqr_drake.mpc import terminal
+    asked = []
+    real_least = terminal.least_value
+
+    def least(P, q, r, H, h):
+        asked.append(H[-1].copy())
+        if np.max(np.abs(H[-1])) < 1e-10:
+            return QuadraticMinimum("failed", np.nan, None, "too thin to confirm")
+        return real_least(P, q, r, H, h)
+
+    monkeypatch.setattr(terminal, "least_value", least)
+    P = np.diag([1.0, 4.0])
+    region = (np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))
+    dynamics = (0.5 * np.eye(2), np.eye(2), np.zeros(2))
+    law = (np.array([[1e-14, 0.0], [0.0, 1.0]]), np.zeros(2))
+    target = (np.array([[1.0, 0.0]]), np.array([0.25]))   # the successor's x_1 <= 0.25
+    inputs = (np.vstack([np.eye(2), -np.eye(2)]), np.array([2.0, 0.5, 2.0, 0.5]))
+    level = terminal.leaving_level((P, np.zeros(2), 0.0), region, dynamics, law, target,
+                                   inputs, "test")
+    # Successor row: 0.5 x_1 > 0.25 from x_1 = 0.5 on (V = 0.25); input rows 1 and 3:
+    # |x_2| > 0.5 (V = 4 * 0.25 = 1); the thin input rows 0 and 2 are skipped.
+    assert level == pytest.approx(0.25, rel=1e-6)
+    assert all(np.max(np.abs(row)) > 1e-10 for row in asked) and len(asked) == 3
+    # A sample check of the level: every state of the region with V < level keeps both.
+    x = np.random.default_rng(2).uniform(-1, 1, size=(20000, 2))
+    x = x[np.einsum("si,ij,sj->s", x, P, x) < level]
+    assert np.all(0.5 * x[:, 0] <= 0.25) and np.all(np.abs(x[:, 1]) <= 0.5)

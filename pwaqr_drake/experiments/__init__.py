@@ -7,8 +7,12 @@
   the pendulum and wall, against the no-contact LQR.
 * :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
 * :mod:`.push_envelope` — the box Valkyrie's certified vs measured push envelopes: the
-  feet-only bound, the best no-contact controller, the contact controller, per layout
-  (the search for them: :mod:`.push_search`).
+  feet-only bound, the model limit (:mod:`.model_limit`), the best no-contact controller, the
+  contact controller and the contact-aware certified MPC (:mod:`.push_mpc`), per layout (the
+  searches: :mod:`.push_search`; the plant runs: :mod:`.push_runs`; rows and figure:
+  :mod:`.push_report`).
+* :mod:`.progress` — the heartbeat and progress bars of the long runs, Drake's log lines
+  counted.
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
 * :mod:`.synthesis_scaling` — offline SDP2 time against modes, states and inputs, per
   solver back end, on a certifiable family.

@@ -226,6 +226,11 @@ def input_rows(input_bounds, m: int) -> tuple[np.ndarray, np.ndarray]:
     return U.A(), U.b()
 
 
+#: How far (relative) below a row's bound the LP maximum over the region must lie for
+#: :func:`leaving_level` to skip the row's QP.
+RELATIVE_CLEARANCE = 1e-7
+
+
 def leaving_level(quadratic, region, dynamics, law, target, inputs, what: str) -> float:
     """The least ``V`` over the states of ``region`` whose successor under the law leaves
     ``target`` or whose input leaves ``U``: below it, the sublevel set stays in ``target``.
@@ -267,6 +272,13 @@ def leaving_level(quadratic, region, dynamics, law, target, inputs, what: str) -
             # A constant inequality: violated by the whole region, or by none of it.
             if bound < 0:
                 level = min(level, _least_level(P, q, r, H, h, name))
+            continue
+        # A row no state of the region can violate needs no QP: e.g. a gain row that is zero
+        # up to rounding on the region, whose violating set is empty but too thin for the
+        # QP's own emptiness check to confirm. The LP's maximum must clear the bound by a
+        # relative 1e-7; a closer call is left to the QP.
+        highest = maximize(H, h, row)
+        if highest is None or highest < bound - RELATIVE_CLEARANCE * (abs(bound) + abs(highest)):
             continue
         # Points on the hyperplane itself are allowed: violating means row x > bound
         # (the QP includes the hyperplane, which can only lower the level).
