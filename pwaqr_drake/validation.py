@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import ModelError, OptionError, ShapeError
 
-__all__ = ["as_array", "bound_pair", "flag", "integer", "real", "with_overrides"]
+__all__ = ["as_array", "bound_pair", "flag", "index_pair", "integer", "real", "with_overrides"]
 
 
 def _is_number(value) -> bool:
@@ -100,6 +100,24 @@ def flag(value, what) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise OptionError(f"{what} must be True or False; got {value!r}")
     return bool(value)
+
+
+def index_pair(dims, size, what="dims") -> tuple[int, int]:
+    """Two distinct indices in ``[0, size)`` (e.g. the state coordinates of a 2-D slice).
+
+    Raises
+    ------
+    OptionError
+        ``dims`` is not two distinct integers in range (naming ``what``).
+    """
+    try:
+        pair = tuple(integer(k, f"{what} entry", minimum=0, maximum=size - 1) for k in dims)
+    except TypeError:
+        raise OptionError(f"{what} must be two state indices; got {dims!r}") from None
+    if len(pair) != 2 or pair[0] == pair[1]:
+        raise OptionError(f"{what} must be two distinct state indices in [0, {size - 1}]; got "
+                          f"{dims!r}")
+    return pair
 
 
 def bound_pair(bounds, size, name, sides=("lower", "upper")) -> tuple:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pwaqr_drake.errors import ModelError, OptionError, ShapeError
-from pwaqr_drake.validation import as_array, bound_pair, flag, integer, real
+from pwaqr_drake.validation import as_array, bound_pair, flag, index_pair, integer, real
 
 
 def test_as_array_accepts_numbers_of_the_shape():
@@ -102,3 +102,14 @@ def test_entry_points_refuse_what_is_not_their_argument(tmp_path):
         result.region.contains("ab")
     with pytest.raises(FileAccessError, match="does not exist"):
         save_result(tmp_path / "missing" / "r.npz", result)
+
+
+@pytest.mark.parametrize("dims", [(0, 0), (0,), (0, 1, 2), (0, 3), (-1, 1), ("a", 1), 5,
+                                  (0.5, 1), (True, 1)])
+def test_index_pair_refuses_what_is_not_two_distinct_indices(dims):
+    with pytest.raises(OptionError, match="dims"):
+        index_pair(dims, 3)
+
+
+def test_index_pair_returns_the_indices():
+    assert index_pair((2, 0), 3) == (2, 0) and index_pair([1, 2], 3) == (1, 2)

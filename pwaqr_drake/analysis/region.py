@@ -31,7 +31,7 @@ from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
 from ..records import CompactRepr
-from ..validation import as_array, integer
+from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
 
 if TYPE_CHECKING:
@@ -189,13 +189,7 @@ class CertifiedRegion(CompactRepr):
         import matplotlib.pyplot as plt
 
         n = self.pwa.num_states
-        try:
-            dims = tuple(integer(k, "dims entry", minimum=0, maximum=n - 1) for k in dims)
-        except TypeError:
-            raise OptionError(f"dims must be two state indices; got {dims!r}") from None
-        if len(dims) != 2 or dims[0] == dims[1]:
-            raise OptionError(f"dims must be two distinct state indices in [0, {n - 1}]; got "
-                              f"{dims!r}")
+        dims = index_pair(dims, n)
         resolution = integer(resolution, "resolution", minimum=2)
         base = np.zeros(n) if point is None else as_array(point, (n,), "point")
         if limits is not None:

@@ -30,10 +30,10 @@ import clarabel
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import OptionError, OutsideDomainError, ShapeError, SolverFailure
+from ..errors import OutsideDomainError, ShapeError, SolverFailure
 from ..model.polyhedra import MEMBERSHIP_TOLERANCE
 from ..records import CompactRepr
-from ..validation import as_array, integer, real
+from ..validation import as_array, index_pair, integer, real
 from .qp import FEASIBILITY_TOLERANCE
 from .sequence_program import ANSWERED, SequenceProgram
 
@@ -352,13 +352,7 @@ class MPCFeasibleSet:
         import matplotlib.pyplot as plt
 
         n = self.pwa.num_states
-        try:
-            dims = tuple(integer(k, "dims entry", minimum=0, maximum=n - 1) for k in dims)
-        except TypeError:
-            raise OptionError(f"dims must be two state indices; got {dims!r}") from None
-        if len(dims) != 2 or dims[0] == dims[1]:
-            raise OptionError(f"dims must be two distinct state indices in [0, {n - 1}]; "
-                              f"got {dims!r}")
+        dims = index_pair(dims, n)
         directions = integer(directions, "directions", minimum=3)
         base = np.zeros(n) if point is None else as_array(point, (n,), "point")
         names = names if names is not None else getattr(self.pwa, "state_names", None)
