@@ -240,3 +240,35 @@ def test_an_unsolved_program_is_a_failure_never_a_verdict(hole, monkeypatch):
         hole.contains([2.0])
     with pytest.raises(SolverFailure, match="MaxIterations"):
         hole.largest_scaling([1.0])
+
+
+def test_the_feasible_set_does_not_depend_on_the_units(pendulum):
+    # The same MPC in the coordinates z with x = S z (an angle in milliradians, a rate in
+    # hundreds of rad/s): its pieces moved along (P -> S'P S, H -> H S, K -> K S). The
+    # certified envelope along a ray and the membership of states agree with the original
+    # units; every certified scaling has a plan in both.
+    from pwaqr_drake.testing import change_coordinates
+    mpc, feasible = pendulum
+    S = np.diag([1e-3, 1e2])
+    pwa_z, Q_z, R_z = change_coordinates(mpc.pwa, S, pendulum_wall.Q, pendulum_wall.R)
+    pieces = [piece._replace(P=S.T @ piece.P @ S, q=S.T @ piece.q, H=piece.H @ S,
+                             K=piece.K @ S) for piece in mpc.pieces]
+    mpc_z = CertifiedMPC(pwa_z, pieces, mpc.horizon, Q_z, R_z, input_bounds=INPUTS)
+    feasible_z = MPCFeasibleSet(mpc_z)
+    S_inv = np.linalg.inv(S)
+    for direction in ([1.0, 0.0], [-1.0, 0.5], [0.3, -1.0]):
+        d = np.array(direction)
+        t, t_z = feasible.largest_scaling(d), feasible_z.largest_scaling(S_inv @ d)
+        assert t_z == pytest.approx(t, rel=1e-5)
+        for scale, x_mpc, z_mpc in ((t, mpc, mpc_z), (t_z, mpc, mpc_z)):
+            x_mpc.reset(), z_mpc.reset()
+            assert x_mpc.solve(scale * d).success and z_mpc.solve(scale * S_inv @ d).success
+    states = np.random.default_rng(4).uniform([-0.4, -3.0], [0.4, 3.0], size=(40, 2))
+    inside = [feasible.contains(x) for x in states]
+    assert inside == [feasible_z.contains(S_inv @ x) for x in states]
+    assert 5 <= sum(inside) <= 35   # both answers occur
+    # The online optimum is the same plan in other units: the same cost and first input.
+    for x in states[np.array(inside)][:8]:
+        exact, exact_z = mpc.solve(x), mpc_z.solve(S_inv @ x)
+        assert exact_z.cost == pytest.approx(exact.cost, rel=1e-6)
+        assert np.allclose(exact_z.inputs, exact.inputs, rtol=1e-5, atol=1e-7)
