@@ -92,8 +92,10 @@ def _experiment(name):
 
 #: The measured wall time of ``reproduce`` at each size (``--help``), on a 2-core machine
 #: shared with other jobs; the full one is the sum of the experiments' full times.
-DEFAULT_TIME = "about 6 min (4 min 51 s and 5 min 45 s measured)"
-FULL_TIME = "about 35 min plus push_envelope's full form, which was not measured"
+DEFAULT_TIME = ("95 s on an idle machine (4 min 51 s and 5 min 45 s measured under a load "
+                "average of 8)")
+FULL_TIME = ("about 1 h 55 min: about 35 min for the others plus about 78 min for "
+             "push_envelope's four layouts")
 
 #: ``synthesize`` prints the solver's iterations once a pass has run this many seconds.
 PROGRESS_AFTER = 3.0
@@ -180,8 +182,9 @@ def _experiments_epilog():
     from .reproduce import EXPERIMENTS
 
     def item(text, indent, more):
+        # Not at hyphens: a name such as "contact-aware" stays one word.
         return textwrap.fill(text, width=_WIDTH, initial_indent=indent,
-                             subsequent_indent=" " * more)
+                             subsequent_indent=" " * more, break_on_hyphens=False)
 
     lines = []
     for name, experiment in EXPERIMENTS.items():
