@@ -335,3 +335,31 @@ def test_scip_time_limit_default_and_warm_started_receding_horizon():
     # A start from the optimal plan itself is accepted and changes nothing.
     again = mpc.solve(x0, initial_plan=(cold.solve(x0).inputs, cold.solve(x0).modes))
     assert again.cost == pytest.approx(cold.solve(x0).cost, rel=1e-9)
+
+
+def test_mpc_controller_starts_a_hybrid_mpc_cold_in_every_simulation(monkeypatch):
+    # The warm start of a second simulation of the same Diagram is not the first one's last
+    # plan: MPCController resets the MPC at its initialization event.
+    from pwaqr_drake import PiecewiseAffinePlant
+    mpc = four_cell_mpc(2, solver="bnb", warm_start=True)
+    guesses = []
+    solve = HybridMPC.solve
+
+    def recording(self, x0, initial_plan=None):
+        guesses.append(initial_plan)
+        return solve(self, x0, initial_plan)
+
+    monkeypatch.setattr(HybridMPC, "solve", recording)
+    builder = DiagramBuilder()
+    x0 = np.array([-4.0, -5.0])
+    plant = builder.AddSystem(PiecewiseAffinePlant(four_cell.make_system(), time_step=1.0,
+                                                   initial_state=x0))
+    controller = builder.AddSystem(MPCController(mpc))
+    builder.Connect(plant.get_output_port(0), controller.get_input_port_x())
+    builder.Connect(controller.get_output_port_u(), plant.get_input_port(0))
+    diagram = builder.Build()
+    for run in range(2):
+        first = len(guesses)
+        Simulator(diagram).AdvanceTo(3.0)
+        assert guesses[first] is None and all(g is not None for g in guesses[first + 1:])
+        assert len(guesses) - first >= 3

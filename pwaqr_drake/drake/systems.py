@@ -352,8 +352,9 @@ class MPCController(LeafSystem):
             raise ModelError(f"mpc must be a HybridMPC or a CertifiedMPC; got {type(mpc).__name__}")
         self._mpc = mpc
         self._solve = mpc.solve_receding
-        if isinstance(mpc, CertifiedMPC):
-            self.DeclareInitializationPublishEvent(self._initialize)
+        # Each simulation starts without the previous one's plan (the certified MPC's shift,
+        # the hybrid MPC's warm start).
+        self.DeclareInitializationPublishEvent(self._initialize)
         self._solutions: list[MPCSolution | CertifiedMPCSolution] = []
         self._step_times: list[float] = []
         self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)

@@ -345,6 +345,10 @@ class HybridMPC:
                               "MPC state set")
         return inputs, modes
 
+    def reset(self) -> None:
+        """Forget the previous plan (the next :meth:`solve_receding` starts cold)."""
+        self._previous = None
+
     def solve_receding(self, x: ArrayLike) -> MPCSolution:
         """:meth:`solve` from ``x`` as one step of the receding horizon: with ``warm_start``,
         started from the previous plan shifted by one step (its last mode repeated with a
