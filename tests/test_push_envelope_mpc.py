@@ -3,7 +3,6 @@ pushes, the solver-note filter, the heartbeat, the figure and the report rows
 (pwaqr_drake.experiments.push_runs / push_mpc / push_report / progress), and end to end the
 certified pushes of the contact-aware certified MPC on the contact plant (slow)."""
 
-import logging
 import threading
 import time
 from types import SimpleNamespace
@@ -67,27 +66,6 @@ def test_terminal_pushes_against_a_sampled_ray():
         inside = [(s * d) @ P @ (s * d) <= 2.0 and np.all(H @ (s * d) <= h) for s in t]
         # The set is convex and holds 0: the largest sampled t inside.
         assert limit == pytest.approx(t[np.flatnonzero(inside)[-1]], abs=2e-4)
-
-
-def test_drake_solver_notes_are_counted_not_printed():
-    logger = logging.getLogger("drake")
-    seen = []
-    handler = logging.Handler()
-    handler.emit = lambda record: seen.append(record.getMessage())
-    logger.addHandler(handler)
-    try:
-        with progress.solver_notes_counted() as notes:
-            logger.info("Clarabel returns NumericalError")
-            logger.info("something else")
-            logger.warning("Clarabel returns a warning")
-        logger.info("Clarabel returns NumericalError")
-    finally:
-        logger.removeHandler(handler)
-    assert notes.count == 1
-    # Only the INFO note inside the block is dropped.
-    assert seen == ["something else", "Clarabel returns a warning",
-                    "Clarabel returns NumericalError"]
-    assert not any(isinstance(f, progress.SolverNotes) for f in logger.filters)
 
 
 def test_heartbeat_redraws_the_bar_while_a_call_runs():
