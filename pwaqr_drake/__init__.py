@@ -22,10 +22,12 @@ from .model.simulation import Trajectory, simulate_closed_loop
 from .mpc.brute_force import brute_force
 from .mpc.certified import CertifiedMPC
 from .mpc.decrease import check_decrease
-from .mpc.hybrid import HybridMPC, MPCSolveError
+from .mpc.hybrid import HybridMPC
 from .mpc.options import MPCOptions
 from .mpc.feasible_set import MPCFeasibleSet
-from .mpc.terminal import TerminalPiece, certified_terminal, lqr_terminal, subsystem_terminal
+from .mpc.problem import TerminalPiece
+from .mpc.solution import MPCSolveError
+from .mpc.terminal import certified_terminal, lqr_terminal, subsystem_terminal
 from .result_file import load_result, save_result
 from .synthesis.gains import certify_gains
 from .synthesis.local import lqr_gains, synthesize_local

@@ -17,6 +17,7 @@ from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 from pwaqr_drake.model.quadratic import least_value
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.terminal import certified_terminal, invariant_level, lqr_terminal
 from pwaqr_drake.systems import bemporad_morari
@@ -117,9 +118,10 @@ def test_a_huge_lyapunov_matrix_gives_its_true_least_value():
     exact = 0.5 ** 2 / (a @ np.linalg.solve(P, a))   # min x'P x over a'x >= 0.5
     for scale in (1e-12, 1.0):
         found = least_value(scale * P, np.zeros(2), 0.0, 1e-7 * H, 1e-7 * h)
-        assert found.status == "optimal"
+        assert found.status is SolveStatus.OPTIMAL
         assert found.value == pytest.approx(scale * exact, rel=1e-12)
-    assert least_value(P, np.zeros(2), 0.0, H, np.append(h[:4], -30.0)).status == "infeasible"
+    empty = least_value(P, np.zeros(2), 0.0, H, np.append(h[:4], -30.0))
+    assert empty.status is SolveStatus.INFEASIBLE
 
 
 def test_a_huge_region_level_is_certified_only_where_it_holds():

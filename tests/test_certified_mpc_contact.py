@@ -1,6 +1,8 @@
 """Certified MPC with planning margins, a terminal piece certified on a one-mode subsystem, the
 stored plan's shift as a fallback, and the DAQP/Clarabel per-sequence solves (issue 20)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
@@ -11,11 +13,13 @@ from pydrake.systems.framework import DiagramBuilder
 from pwaqr_drake import (MismatchError, ModelError, MPCController, PiecewiseAffinePlant,
                          PiecewiseAffineSystem, synthesize_pl)
 from pwaqr_drake.model.cells import cell_region
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.model.tighten import planning_cells, tighten
 from pwaqr_drake.mpc import certified, qp
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.decrease import check_decrease
 from pwaqr_drake.mpc.terminal import subsystem_terminal
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import pendulum_wall
 
 MARGIN = 1e-3
@@ -139,7 +143,7 @@ def test_recursive_feasibility_and_decrease_by_the_shift(free_piece, horizon):
         assert shift is not None
         sequence, U = shift
         # Independent re-simulation of the shift: modes, tightened cells, terminal piece.
-        piece = mpc.pieces[sequence[-1]]
+        piece = mpc.problem.pieces[sequence[-1]]
         assert sequence[0] == pwa.mode_of(x1)
         state, cost = x1, 0.0
         for k, mode in enumerate(sequence[:-1]):
@@ -173,8 +177,8 @@ def test_shift_is_used_when_every_solve_fails(free_piece, monkeypatch):
         x1 = pwa.step(x, first.inputs[0])
         shift = mpc.shift(x1)
         with monkeypatch.context() as patch:
-            patch.setattr(certified, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
-            patch.setattr(certified, "solve_cone", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(certified, "solve_qp", lambda *args: (SolveStatus.UNRESOLVED, None))
+            patch.setattr(certified, "solve_cone", lambda *args: (SolveStatus.UNRESOLVED, None))
             second = mpc.solve_receding(x1)
         # Every QP failed: the plan is the shift or an unconstrained minimizer cheaper than it.
         assert second.success and second.cost <= second.shift_cost * (1 + 1e-12)
@@ -182,7 +186,7 @@ def test_shift_is_used_when_every_solve_fails(free_piece, monkeypatch):
         assert second.cost <= first.cost - stage + 1e-9 * first.cost
         if second.used_shift and second.unresolved:
             used += 1
-            assert second.status == "suboptimal"
+            assert second.status is SolveStatus.SUBOPTIMAL
             assert np.allclose(second.inputs.reshape(-1), shift[1])
             assert np.allclose(second.inputs[0], first.inputs[1])
     assert used >= 3
@@ -200,29 +204,30 @@ def test_a_first_step_whose_solves_stay_unresolved_gets_a_feasible_plan(free_pie
     for x in np.random.default_rng(11).uniform([-0.4, -3.0], [0.4, 3.0], size=(30, 2)):
         exact = mpc.solve(x)
         with monkeypatch.context() as patch:
-            patch.setattr(certified, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
-            patch.setattr(certified, "solve_cone", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(certified, "solve_qp", lambda *args: (SolveStatus.UNRESOLVED, None))
+            patch.setattr(certified, "solve_cone", lambda *args: (SolveStatus.UNRESOLVED, None))
             fallback = mpc.solve(x)
             patch.setattr(certified.CertifiedMPC, "_phase_one_plan", lambda *args: None)
             none = mpc.solve(x)
         if fallback.success:
             checked += 1
-            assert fallback.status == ("suboptimal" if fallback.unresolved else "optimal")
+            assert fallback.status is (SolveStatus.SUBOPTIMAL if fallback.unresolved
+                                       else SolveStatus.OPTIMAL)
             assert fallback.cost >= exact.cost * (1 - 1e-9)
             # Independent re-simulation: every planned state in its tightened cell, x_N in T.
             state = x
             for k, mode in enumerate(fallback.modes):
                 if k > 0:
-                    H, h = mpc.stage_cells[mode]
+                    H, h = mpc.problem.stage_cells[mode]
                     assert np.all(H @ state <= h + 1e-7 * (1 + np.abs(h)))
                 state = pwa.A[mode] @ state + pwa.B[mode] @ fallback.inputs[k] + pwa.c[mode]
-            piece = mpc.pieces[fallback.terminal_piece]
+            piece = mpc.problem.pieces[fallback.terminal_piece]
             assert np.all(piece.H @ state <= piece.h + 1e-7 * (1 + np.abs(piece.h)))
             assert piece.value(state) <= piece.level * (1 + 1e-7) + 1e-7
         # Both agree with the feasible set, and no undecided step calls itself infeasible.
         assert fallback.success == exact.success == region.contains(x)
         if not none.success:
-            assert none.status == "unresolved"
+            assert none.status is SolveStatus.UNRESOLVED
             rescued += fallback.success
     assert checked >= 10 and rescued >= 3
 
@@ -231,7 +236,7 @@ def test_an_unconfirmed_infeasible_qp_does_not_drop_its_sequence(free_piece, mon
     mpc = mpc_of(free_piece, 2)
     x = np.array([0.12, 0.5])
     exact = mpc.solve(x)
-    monkeypatch.setattr(certified, "solve_qp", lambda *args: (qp.INFEASIBLE, None))
+    monkeypatch.setattr(certified, "solve_qp", lambda *args: (SolveStatus.INFEASIBLE, None))
     claimed = mpc.solve(x)
     assert claimed.success and claimed.cones >= 1
     assert claimed.cost == pytest.approx(exact.cost, rel=1e-6)
@@ -241,8 +246,8 @@ def reference_qp(data, g, rhs):
     """The sequence's QP (no ellipsoid) by Drake's Clarabel, from the condensed data."""
     prog = MathematicalProgram()
     U = prog.NewContinuousVariables(len(g), "U")
-    prog.AddQuadraticCost(2.0 * data["H"], 2.0 * g, U, True)
-    prog.AddLinearConstraint(data["A"], np.full(len(rhs), -np.inf), rhs, U)
+    prog.AddQuadraticCost(2.0 * data.H, 2.0 * g, U, True)
+    prog.AddLinearConstraint(data.A, np.full(len(rhs), -np.inf), rhs, U)
     result = ClarabelSolver().Solve(prog)
     return result.GetSolution(U) if result.is_success() else None
 
@@ -250,25 +255,26 @@ def reference_qp(data, g, rhs):
 def test_daqp_and_clarabel_match_a_reference_on_random_sequences(free_piece):
     pwa = free_piece[0]
     mpc = mpc_of(free_piece, 3)
-    free = free_piece[3]._replace(level=None)
+    free = replace(free_piece[3], level=None)
     rng = np.random.default_rng(7)
     compared = 0
     for x in rng.uniform([-0.4, -3.0], [0.4, 3.0], size=(30, 2)):
         group = mpc.groups[pwa.mode_of(x)]
         for index in rng.choice(len(group.sequences), size=3, replace=False):
             data = group.raw[index]
-            g, rhs = data["F"] @ x + data["f"], data["b"] + data["E"] @ x
+            g, rhs = data.F @ x + data.f, data.b + data.E @ x
             reference = reference_qp(data, g, rhs)
             status, U = qp.solve_qp(data, g, rhs)
             cone_status, V = qp.solve_cone(data, g, rhs, x, free)
             if reference is None:
-                assert status != qp.OPTIMAL and cone_status != qp.OPTIMAL
+                assert status is not SolveStatus.OPTIMAL
+                assert cone_status is not SolveStatus.OPTIMAL
                 continue
             compared += 1
-            cost = certified.plan_cost(data, reference, x)
-            assert status == qp.OPTIMAL and cone_status == qp.OPTIMAL
-            assert certified.plan_cost(data, U, x) == pytest.approx(cost, rel=1e-6, abs=1e-9)
-            assert certified.plan_cost(data, V, x) == pytest.approx(cost, rel=1e-6, abs=1e-9)
+            cost = data.cost(reference, x)
+            assert status is SolveStatus.OPTIMAL and cone_status is SolveStatus.OPTIMAL
+            assert data.cost(U, x) == pytest.approx(cost, rel=1e-6, abs=1e-9)
+            assert data.cost(V, x) == pytest.approx(cost, rel=1e-6, abs=1e-9)
     assert compared >= 20
 
 
@@ -276,7 +282,7 @@ def test_margin_zero_reproduces_the_untightened_problem(free_piece):
     pwa, _, _, piece = free_piece
     mpc = CertifiedMPC(pwa, piece, 2, pendulum_wall.Q, pendulum_wall.R, input_bounds=INPUTS)
     assert mpc.margin == 0.0
-    for (H, h), i in zip(mpc.stage_cells, range(pwa.num_modes)):
+    for (H, h), i in zip(mpc.problem.stage_cells, range(pwa.num_modes)):
         reference = cell_region(pwa, i)
         assert np.array_equal(H, reference[0]) and np.array_equal(h, reference[1])
     tight = mpc_of(free_piece, 2)
@@ -335,16 +341,16 @@ def test_infeasibility_is_confirmed_by_the_least_terminal_value(free_piece):
     plan = mpc.solve(x)
     sequence = tuple(plan.modes) + (plan.terminal_piece,)
     data = mpc.groups[pwa.mode_of(x)].raw[mpc.groups[pwa.mode_of(x)].index[sequence]]
-    g, rhs = data["F"] @ x + data["f"], data["b"] + data["E"] @ x
+    g, rhs = data.F @ x + data.f, data.b + data.E @ x
     # Feasible: not confirmed infeasible, whatever a solver would claim.
     assert not qp.confirmed_infeasible(data, rhs, x, piece)
     # Two steps with |u| <= 30 cannot bring x_N within a millionth of the plan's terminal
     # value (the plan's cost is dominated by the stage costs of a hard brake): Clarabel reports
     # the level infeasible and the least-value QP confirms it.
     least = piece.value(plan.states[-1])
-    tiny = piece._replace(level=1e-6 * least)
+    tiny = replace(piece, level=1e-6 * least)
     status, _ = qp.solve_cone(data, g, rhs, x, tiny)
-    assert status == qp.INFEASIBLE and qp.confirmed_infeasible(data, rhs, x, tiny)
+    assert status is SolveStatus.INFEASIBLE and qp.confirmed_infeasible(data, rhs, x, tiny)
 
 
 def test_bad_margins_and_pieces_raise_named_errors(free_piece):
@@ -361,11 +367,11 @@ def test_bad_margins_and_pieces_raise_named_errors(free_piece):
     with pytest.raises(ModelError, match="empty"):
         planning_cells(pwa, 1.0)
     with pytest.raises(ShapeError, match="terminal piece 0: P"):
-        CertifiedMPC(pwa, piece._replace(P=np.eye(3)), 2, Q, R)
+        CertifiedMPC(pwa, replace(piece, V=PiecewiseQuadratic.of(np.eye(3))), 2, Q, R)
     with pytest.raises(MethodError, match="not convex"):
-        CertifiedMPC(pwa, piece._replace(P=-np.eye(2)), 2, Q, R)
+        CertifiedMPC(pwa, replace(piece, V=PiecewiseQuadratic.of(-np.eye(2))), 2, Q, R)
     with pytest.raises(OptionError, match="mode"):
-        CertifiedMPC(pwa, piece._replace(mode=2), 2, Q, R)
+        CertifiedMPC(pwa, replace(piece, mode=2), 2, Q, R)
 
 
 def reference_with_margin(pwa, piece, horizon, x0):

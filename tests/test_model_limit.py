@@ -9,6 +9,8 @@ from pydrake.geometry.optimization import HPolyhedron
 from pwaqr_drake import ModelError, OptionError, PiecewiseAffineSystem, ShapeError
 from pwaqr_drake.experiments import model_limit as ml
 from pwaqr_drake.experiments.push_search import feet_only_bound, push_state
+from pwaqr_drake.mpc import push_limit
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import box_valkyrie as bv
 
 SLIPPERY = bv.LAYOUTS["slippery"]
@@ -30,7 +32,7 @@ def test_largest_push_known_by_hand():
     pwa = two_cells()
     # Mode 0 at step 0: the push itself must satisfy x <= 1.
     stay = ml.largest_push(pwa, [1.0], (0, 0, 0), input_bounds=UNIT)
-    assert stay.status == "optimal" and stay.value == pytest.approx(1.0, abs=1e-9)
+    assert stay.status is SolveStatus.OPTIMAL and stay.value == pytest.approx(1.0, abs=1e-9)
     assert [(b.step, b.text) for b in stay.binding] == [(0, "+1*x0 <= 1")]
     # Mode 1 first: x_1 = t + u_0 - 0.5 <= 1 with u_0 >= -1 gives t <= 2.5, and from x_1 = 1
     # two unit steps reach rest.
@@ -60,21 +62,23 @@ def test_non_optimal_lp_is_never_a_number(monkeypatch):
     # Infeasible: a push in mode 1's cell (t >= 1) cannot reach rest in one step with
     # |u| <= 0.1 (t = 0.5 - u_0 <= 0.6).
     infeasible = ml.largest_push(pwa, [1.0], (1,), input_bounds=(-0.1 * UNIT[1], 0.1 * UNIT[1]))
-    assert (infeasible.value, infeasible.status, infeasible.binding) == (None, "infeasible", ())
+    assert (infeasible.value, infeasible.status, infeasible.binding) == (
+        None, SolveStatus.INFEASIBLE, ())
     # Unbounded: no domain, no input bound, no rest condition.
     line = PiecewiseAffineSystem.from_linear(np.eye(1), np.eye(1))
     unbounded = ml.largest_push(line, [1.0], (0, 0), at_rest=False)
-    assert (unbounded.value, unbounded.status) == (None, "unbounded")
+    assert (unbounded.value, unbounded.status) == (None, SolveStatus.UNBOUNDED)
     # A solver that says "optimal" with a plan off the dynamics is caught by the re-check.
-    real_linprog = ml.linprog
+    real_linprog = push_limit.linprog
 
     def corrupt(*args, **kwargs):
         res = real_linprog(*args, **kwargs)
         res.x[-1] += 1e-3
         return res
-    monkeypatch.setattr(ml, "linprog", corrupt)
+    monkeypatch.setattr(push_limit, "linprog", corrupt)
     corrupted = ml.largest_push(pwa, [1.0], (1, 0, 0), input_bounds=UNIT)
-    assert (corrupted.value, corrupted.status) == (None, "inaccurate")
+    assert (corrupted.value, corrupted.status, corrupted.reason) == (
+        None, SolveStatus.UNRESOLVED, "inaccurate")
 
 
 def test_bad_arguments_raise_typed_errors():

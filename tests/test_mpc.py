@@ -40,7 +40,7 @@ def assert_optimum(solution, reference, solver):
 def test_four_cell_matches_brute_force(x0, formulation, solver):
     mpc = four_cell_mpc(3, formulation=formulation, solver=solver)
     solution = mpc.solve(x0)
-    reference = brute_force(mpc, x0)
+    reference = brute_force(mpc.problem, x0)
     assert reference.sequences == 4 ** 3
     assert_optimum(solution, reference, solver)
     # The predicted trajectory obeys the PWA dynamics in the predicted modes, and each
@@ -59,7 +59,7 @@ def test_four_cell_matches_brute_force(x0, formulation, solver):
 def test_scip_finds_the_brute_force_mode_sequence_with_active_bounds():
     # Tight input bounds make the constraints active: the MIQP must still match enumeration.
     mpc = four_cell_mpc(4, solver="scip", input_bounds=([-0.3], [0.3]))
-    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc, [-4.0, -5.0])
+    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc.problem, [-4.0, -5.0])
     assert np.max(np.abs(reference.inputs)) == pytest.approx(0.3, abs=1e-6)
     assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
     assert np.array_equal(solution.modes, reference.modes)
@@ -84,7 +84,7 @@ def test_affine_modes_with_mode_dependent_costs_match_brute_force(formulation):
                     formulation=formulation)
     assert mpc.miqp.split_inputs and mpc.miqp.split_costs
     for x0 in ([1.5, 0.0], [0.3, 1.0]):
-        assert_optimum(mpc.solve(x0), brute_force(mpc, x0), "bnb")
+        assert_optimum(mpc.solve(x0), brute_force(mpc.problem, x0), "bnb")
 
 
 def test_long_horizon_first_move_approaches_lqr():
@@ -194,7 +194,7 @@ def test_gurobi_without_gurobipy_names_the_package():
 def test_gurobi_matches_brute_force_on_a_small_problem(formulation):
     # N = 3 on the 4-cell system is ~40 variables: within the pip wheel's size-limited licence.
     mpc = four_cell_mpc(3, solver="gurobi", formulation=formulation)
-    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc, [-4.0, -5.0])
+    solution, reference = mpc.solve([-4.0, -5.0]), brute_force(mpc.problem, [-4.0, -5.0])
     assert solution.success and solution.optimal
     assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
     assert np.array_equal(solution.modes, reference.modes)
@@ -223,7 +223,7 @@ def test_gurobi_hull_copy_with_split_inputs_matches_brute_force():
                     terminal_set=terminal_set, input_bounds=([-30.0], [30.0]), solver="gurobi")
     assert mpc.miqp.split_inputs
     for x0 in ([0.2, -0.5], [0.3, 0.0]):
-        solution, reference = mpc.solve(x0), brute_force(mpc, x0)
+        solution, reference = mpc.solve(x0), brute_force(mpc.problem, x0)
         assert solution.optimal
         assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
         assert np.array_equal(solution.modes, reference.modes)
@@ -236,7 +236,7 @@ def test_bad_initial_states_raise_named_errors():
     with pytest.raises(ShapeError, match="x0"):
         mpc.solve([1.0, 2.0, 3.0])
     with pytest.raises(MethodError, match="max_sequences"):
-        brute_force(mpc, [1.0, 1.0], max_sequences=10)
+        brute_force(mpc.problem, [1.0, 1.0], max_sequences=10)
 
 
 def pendulum_terminal_ingredients():
@@ -288,7 +288,7 @@ def test_terminal_set_is_imposed_and_matches_brute_force(solver):
     mpc = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
                     terminal_set=terminal_set, input_bounds=([-30.0], [30.0]), solver=solver)
     x0 = np.array([0.2, -0.5])
-    solution, reference = mpc.solve(x0), brute_force(mpc, x0)
+    solution, reference = mpc.solve(x0), brute_force(mpc.problem, x0)
     assert_optimum(solution, reference, solver)
     assert terminal_set.PointInSet(solution.states[-1], 1e-6)
     free = HybridMPC(pwa, 4, pendulum_wall.Q, pendulum_wall.R, terminal_cost=P,
@@ -301,7 +301,7 @@ def test_a_solve_stopped_by_a_limit_returns_its_plan_with_the_gap(solver):
     options = {"max_explored_nodes": 1} if solver == "bnb" else {"limits/nodes": 1}
     mpc = four_cell_mpc(6, solver=solver, formulation="big-M", solver_options=options)
     solution = mpc.solve([-4.0, -5.0])
-    reference = brute_force(mpc, [-4.0, -5.0])
+    reference = brute_force(mpc.problem, [-4.0, -5.0])
     if solution.success:
         assert not solution.optimal or solution.cost <= reference.cost * (1 + 1e-2)
         assert solution.cost >= reference.cost - 1e-6

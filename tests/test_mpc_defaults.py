@@ -12,6 +12,7 @@ from pwaqr_drake.errors import MethodError
 from pwaqr_drake.mpc.backends import AUTO_ORDER
 from pwaqr_drake.mpc.brute_force import brute_force
 from pwaqr_drake.mpc.hybrid import HybridMPC
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import bemporad_morari, four_cell
 
 HAS_GUROBIPY = importlib.util.find_spec("gurobipy") is not None
@@ -54,7 +55,7 @@ def assert_matches_brute_force(mpc, x0):
     """Same feasibility verdict as brute force and, when feasible, the same optimal cost."""
     solution = mpc.solve(x0)
     try:
-        reference = brute_force(mpc, x0)
+        reference = brute_force(mpc.problem, x0)
     except MethodError:
         assert not solution.success, (x0, solution.cost, mpc.solver)
         return
@@ -76,11 +77,12 @@ def test_mpt3_line_feasible_set_edges(solver):
     for x0 in (-5.0, MPT3_LINE_EDGE - 1e-6, 0.0, 2.0):
         solution = mpc.solve([x0])
         assert solution.success and solution.optimal, (x0, solution.status)
-        assert solution.cost == pytest.approx(brute_force(mpc, [x0]).cost, rel=1e-6, abs=1e-6)
+        assert solution.cost == pytest.approx(brute_force(mpc.problem, [x0]).cost, rel=1e-6,
+                                              abs=1e-6)
     # Just beyond the edge no plan exists (x_2 would leave |x| <= 5).
     assert not mpc.solve([MPT3_LINE_EDGE + 1e-4]).success
     with pytest.raises(MethodError):
-        brute_force(mpc, [MPT3_LINE_EDGE + 1e-4])
+        brute_force(mpc.problem, [MPT3_LINE_EDGE + 1e-4])
 
 
 #: ``name: (make(solver), half width of the sampled box, n, number of states)``; the box is
@@ -124,7 +126,7 @@ def test_default_falls_back_when_gurobi_refuses_the_size_and_says_so():
     mpc = HybridMPC(line, 250, np.eye(1), np.eye(1), input_bounds=([-1.0], [1.0]))
     solution = mpc.solve([2.0])
     assert solution.success and solution.optimal
-    assert solution.cost == pytest.approx(brute_force(mpc, [2.0]).cost, rel=1e-4)
+    assert solution.cost == pytest.approx(brute_force(mpc.problem, [2.0]).cost, rel=1e-4)
     if solution.solver != "gurobi":
         assert "gurobi refused" in solution.solver_note and "licence" in solution.solver_note
         assert mpc.solver == solution.solver in AUTO_ORDER
@@ -136,8 +138,10 @@ def test_branch_and_bound_node_limit_returns_the_plan_with_its_gap():
     mpc = four_cell_mpc(4, solver="bnb", formulation="big-M",
                         solver_options={"max_explored_nodes": 3})
     solution = mpc.solve([-4.0, -5.0])
-    reference = brute_force(mpc, [-4.0, -5.0])
-    assert solution.status == "node limit" and not solution.optimal
+    reference = brute_force(mpc.problem, [-4.0, -5.0])
+    assert solution.solver_status == "node limit" and not solution.optimal
+    assert solution.status is (SolveStatus.SUBOPTIMAL if solution.success
+                               else SolveStatus.UNRESOLVED)
     if solution.success:
         assert solution.cost >= reference.cost * (1 - 1e-6) and solution.gap >= 0
     exact = four_cell_mpc(4, solver="bnb", formulation="big-M").solve([-4.0, -5.0])
@@ -266,7 +270,7 @@ def test_hybrid_mpc_refuses_bad_data_before_drake():
         "plan shape": ("mpc(solver='bnb').solve([1.0, 1.0], initial_plan=(np.zeros((3, 1)), "
                        "[0, 0]))", "ShapeError", "initial_plan"),
         "x0 strings": ("mpc(solver='bnb').solve(['a', 'b'])", "ShapeError", "x0"),
-        "sequences": ("brute_force(mpc(solver='bnb'), [1.0, 1.0], max_sequences='x')",
+        "sequences": ("brute_force(mpc(solver='bnb').problem, [1.0, 1.0], max_sequences='x')",
                       "OptionError", "max_sequences"),
     })
 

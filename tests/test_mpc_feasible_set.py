@@ -2,7 +2,7 @@
 solver and brute force along rays."""
 
 import os
-import types
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,17 +13,21 @@ from pwaqr_drake import ShapeError, synthesize_pl
 from pwaqr_drake.model.cells import cell_region
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.feasible_set import CERTIFICATION_SLACK, MPCFeasibleSet
-from pwaqr_drake.mpc.terminal import TerminalPiece
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
+from pwaqr_drake.mpc.problem import MPCProblem, TerminalKind, TerminalPiece
 from pwaqr_drake.systems import pendulum_wall
 
 INPUTS = ([-6.0], [6.0])
 
 
 def stub_mpc(pwa, piece, Fu, fu):
-    """The attributes MPCFeasibleSet reads, for N = 1 with one terminal piece."""
-    return types.SimpleNamespace(
-        pwa=pwa, horizon=1, stage_cells=[cell_region(pwa, i) for i in range(pwa.num_modes)],
-        pieces=[piece], Fu=Fu, fu=fu, sequences=lambda first: [(first, 0)])
+    """The problem MPCFeasibleSet reads, for N = 1 with one terminal piece."""
+    cells = tuple(cell_region(pwa, i) for i in range(pwa.num_modes))
+    s, n, m = pwa.num_modes, pwa.num_states, pwa.num_inputs
+    return MPCProblem(system=pwa, horizon=1, Q=(np.eye(n),) * s, R=(np.eye(m),) * s, margin=0.0,
+                      modes=tuple(range(s)), start_cells=cells, stage_cells=cells,
+                      inputs=(Fu, fu), state_set=(pwa.domain.A(), pwa.domain.b()),
+                      pieces=(piece,))
 
 
 def box(lo, hi):
@@ -41,7 +45,7 @@ def hole():
         cells=[HPolyhedron(np.array([[1.0]]), np.array([1.0])),
                HPolyhedron(np.array([[-1.0]]), np.array([-1.0]))],
         domain=box([-3.0], [3.0]))
-    piece = TerminalPiece(P=np.eye(1), q=np.zeros(1), r=0.0, H=pwa.domain.A(), h=pwa.domain.b(),
+    piece = TerminalPiece(V=PiecewiseQuadratic.of(np.eye(1)), H=pwa.domain.A(), h=pwa.domain.b(),
                           level=0.04, K=np.zeros((1, 1)), b=np.zeros(1), mode=0, source="test")
     return MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
 
@@ -51,7 +55,7 @@ def pendulum():
     pwa = pendulum_wall.make_system()
     sdp2 = synthesize_pl(pwa, pendulum_wall.Q, pendulum_wall.R, method="SDP2*")
     mpc = CertifiedMPC(pwa, sdp2, 2, pendulum_wall.Q, pendulum_wall.R, input_bounds=INPUTS)
-    return mpc, MPCFeasibleSet(mpc)
+    return mpc, MPCFeasibleSet(mpc.problem)
 
 
 def test_intervals_and_the_sweep_stop_at_the_hole(hole):
@@ -84,7 +88,7 @@ def test_a_ray_along_a_face_counts_only_the_plants_mode():
                                        HPolyhedron(np.array([[0.0, -1.0]]), np.zeros(1))],
                                 domain=box([-3.0, -3.0], [3.0, 3.0]))
     terminal = box([-0.2, -0.2], [0.2, 0.2])
-    piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
+    piece = TerminalPiece(V=PiecewiseQuadratic.of(np.eye(2)), H=terminal.A(), h=terminal.b(),
                           level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=0, source="test")
     face = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
     shrink = 2 * CERTIFICATION_SLACK  # the input rows and the terminal rows
@@ -108,7 +112,7 @@ def test_a_junction_in_a_third_cell_is_checked_with_the_tie_rule():
                HPolyhedron(np.array([[-1.0, 0.0], [-1.0, 1.0]]), np.array([-0.5, -0.5]))],
         domain=box([-3.0, -3.0], [3.0, 3.0]))
     terminal = box([-0.6, -0.6], [0.6, 0.6])
-    piece = TerminalPiece(P=np.eye(2), q=np.zeros(2), r=0.0, H=terminal.A(), h=terminal.b(),
+    piece = TerminalPiece(V=PiecewiseQuadratic.of(np.eye(2)), H=terminal.A(), h=terminal.b(),
                           level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=1, source="test")
     feasible = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]),
                                        np.array([0.5, 0.5])))
@@ -213,7 +217,7 @@ def test_box_valkyrie_certified_push_envelope():
     piece = subsystem_terminal(pwa, result, no_contact_system(params), 0, 1e-4)
     d = push_state(0.0, 1.0)
     mpc = CertifiedMPC(pwa, piece, 2, Q, R, margin=1e-4)
-    feasible = MPCFeasibleSet(mpc)
+    feasible = MPCFeasibleSet(mpc.problem)
     scaling = feasible.largest_scaling(d)
     assert scaling == pytest.approx(1.7168, abs=1e-3)
     for t in np.linspace(0.0, scaling, 10):
@@ -221,7 +225,7 @@ def test_box_valkyrie_certified_push_envelope():
     beyond = (scaling + 1e-3) * d
     assert mpc.pwa.domain.PointInSet(beyond)
     assert not feasible.contains(beyond) and not mpc.solve(beyond).success
-    longer = MPCFeasibleSet(CertifiedMPC(pwa, piece, 3, Q, R, margin=1e-4))
+    longer = CertifiedMPC(pwa, piece, 3, Q, R, margin=1e-4).feasible_set()
     assert longer.largest_scaling(d) == pytest.approx(2.0 - 1e-4, abs=1e-6)
 
 
@@ -251,10 +255,12 @@ def test_the_feasible_set_does_not_depend_on_the_units(pendulum):
     mpc, feasible = pendulum
     S = np.diag([1e-3, 1e2])
     pwa_z, Q_z, R_z = change_coordinates(mpc.pwa, S, pendulum_wall.Q, pendulum_wall.R)
-    pieces = [piece._replace(P=S.T @ piece.P @ S, q=S.T @ piece.q, H=piece.H @ S,
-                             K=piece.K @ S) for piece in mpc.pieces]
+    # Given by hand, each piece is imposed on its own polytope (kind INVARIANT).
+    pieces = [replace(piece, V=PiecewiseQuadratic.of(S.T @ piece.P @ S, S.T @ piece.q, piece.r),
+                      H=piece.H @ S, K=piece.K @ S, kind=TerminalKind.INVARIANT)
+              for piece in mpc.problem.pieces]
     mpc_z = CertifiedMPC(pwa_z, pieces, mpc.horizon, Q_z, R_z, input_bounds=INPUTS)
-    feasible_z = MPCFeasibleSet(mpc_z)
+    feasible_z = MPCFeasibleSet(mpc_z.problem)
     S_inv = np.linalg.inv(S)
     for direction in ([1.0, 0.0], [-1.0, 0.5], [0.3, -1.0]):
         d = np.array(direction)

@@ -9,12 +9,14 @@ import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake.errors import MethodError, OptionError
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.mpc.brute_force import BruteForceSolution, brute_force
-from pwaqr_drake.mpc.certified import CertifiedMPCSolution
-from pwaqr_drake.mpc.hybrid import HybridMPC, MPCSolution
+from pwaqr_drake.mpc.hybrid import HybridMPC
 from pwaqr_drake.mpc.options import (Formulation, MIQPSolver, MPCOptions, RelaxationSolver,
                                      mpc_options)
+from pwaqr_drake.mpc.solution import MPCSolution
 from pwaqr_drake.mpc.terminal import LocalTerminal, PiecewiseQuadraticTerminal
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import bemporad_morari
 
 
@@ -25,7 +27,7 @@ def bemporad_morari_mpc(**kwargs):
 
 def test_an_options_object_and_keywords_solve_the_same_problem():
     x0 = np.array([3.0, -2.0])
-    reference = brute_force(bemporad_morari_mpc(solver="bnb"), x0).cost
+    reference = brute_force(bemporad_morari_mpc(solver="bnb").problem, x0).cost
     settings = MPCOptions(solver="bnb", relaxation_solver="osqp", time_limit=5.0)
     by_object = bemporad_morari_mpc(options=settings)
     by_keywords = bemporad_morari_mpc(solver="bnb", relaxation_solver="osqp", time_limit=5.0)
@@ -74,7 +76,7 @@ def test_formulation_names_convert_to_the_enum_and_both_reach_the_optimum():
         mpc = bemporad_morari_mpc(solver="bnb", formulation=given)
         assert mpc.formulation is Formulation(given)
         costs.append(mpc.solve(x0).cost)
-    reference = brute_force(bemporad_morari_mpc(solver="bnb"), x0).cost
+    reference = brute_force(bemporad_morari_mpc(solver="bnb").problem, x0).cost
     assert costs == pytest.approx([reference] * 4, rel=1e-5)
     with pytest.raises(MethodError, match="big-M, convex-hull"):
         bemporad_morari_mpc(formulation="sos1")
@@ -92,7 +94,8 @@ def test_enum_members_are_their_names():
 
 def test_result_classes_compare_by_identity_and_have_a_short_repr():
     def terminal():
-        return PiecewiseQuadraticTerminal(P=(np.eye(2),), q=(np.zeros(2),), r=(0.0,),
+        return PiecewiseQuadraticTerminal(V=PiecewiseQuadratic((np.eye(2),), (np.zeros(2),),
+                                                               (0.0,)),
                                           K=(np.array([[0.5, 0.25]]),), b=(np.zeros(1),),
                                           level=1.0, source="SDP2")
 
@@ -106,12 +109,11 @@ def test_result_classes_compare_by_identity_and_have_a_short_repr():
     results = [
         first,
         LocalTerminal(P=np.eye(2), K=np.array([[0.5, 0.25]]), region=region, mode=0),
-        MPCSolution(x0=np.ones(n), **plan, status="optimal", success=True, optimal=True,
-                    gap=0.0, solve_time=0.01, solver=MIQPSolver.BNB),
+        MPCSolution(x0=np.ones(n), **plan, status=SolveStatus.OPTIMAL, gap=0.0,
+                    solve_time=0.01, solver=MIQPSolver.BNB),
         BruteForceSolution(**plan, sequences=4, feasible=2),
-        CertifiedMPCSolution(x0=np.ones(n), **plan, terminal_piece=0, success=True,
-                             shift_feasible=True, status="optimal", sequences=4, qps=1,
-                             solve_time=0.01),
+        MPCSolution(x0=np.ones(n), **plan, terminal_piece=0, shift_feasible=True,
+                    status=SolveStatus.OPTIMAL, sequences=4, qps=1, solve_time=0.01),
         MPCOptions(solver="bnb", solver_options={"max_explored_nodes": 3}),
     ]
     for result in results:

@@ -16,7 +16,8 @@ from pwaqr_drake.experiments import push_mpc as pm
 from pwaqr_drake.experiments import push_report as rep
 from pwaqr_drake.experiments import push_runs as pr
 from pwaqr_drake.experiments import push_search as ps
-from pwaqr_drake.mpc.terminal import TerminalPiece
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
+from pwaqr_drake.mpc.problem import TerminalPiece
 from pwaqr_drake.synthesis.pl import synthesize_pl
 from pwaqr_drake.systems import box_valkyrie as bv
 
@@ -55,9 +56,9 @@ def test_terminal_pushes_against_a_sampled_ray():
     P = M @ M.T + np.eye(n)
     H = np.vstack([np.eye(n), -np.eye(n)])
     h = np.full(2 * n, 0.3)
-    piece = TerminalPiece(P, np.zeros(n), 0.0, H, h, 2.0, np.zeros((8, n)), np.zeros(8), 0,
+    piece = TerminalPiece(PiecewiseQuadratic.of(P), H, h, 2.0, np.zeros((8, n)), np.zeros(8), 0,
                           "test")
-    mpc = SimpleNamespace(pieces=[piece])
+    mpc = SimpleNamespace(problem=SimpleNamespace(pieces=[piece]))
     angles = (0.0, 30.0, 150.0)
     limits = pm.terminal_pushes(mpc, angles)
     for angle, limit in zip(angles, limits):

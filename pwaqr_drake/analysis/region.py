@@ -30,7 +30,7 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
-from ..records import CompactRepr
+from ..records import CompactRepr, SolveStatus
 from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
 
@@ -285,9 +285,9 @@ def _candidate(i, row, P, q, r, H, h, violating, strict, unit):
     """
     C, e = violating
     minimum = least_value(P, q, r, np.vstack([H, C]), np.concatenate([h, e]))
-    if minimum.status == "infeasible":
+    if minimum.status is SolveStatus.INFEASIBLE:
         return None
-    if minimum.status != "optimal":
+    if minimum.status is not SolveStatus.OPTIMAL:
         raise SolverFailure(f"its level QP {'failed' if minimum.reason else 'is unbounded'}"
                             + (f" ({minimum.reason})" if minimum.reason else ""))
     state = minimum.state

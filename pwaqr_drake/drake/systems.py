@@ -23,8 +23,7 @@ from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputP
 from ..errors import ModelError, ShapeError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import OUTSIDE, PiecewiseAffineSystem
-from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
-from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
+from ..mpc.solution import MPCSolution, MPCSolveError, RecedingHorizon
 from ..records import CompactRepr
 from ..validation import as_array, real
 
@@ -310,16 +309,18 @@ class MPCController(LeafSystem):
     """The receding-horizon control of an MPC as a System: ``u_k`` is the first input of the
     plan from ``x_k``.
 
-    A :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` is solved by its
-    :meth:`~pwaqr_drake.mpc.hybrid.HybridMPC.solve_receding` (warm-started from the previous
-    plan where the MPC asks for it), a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` by
-    its :meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.solve_receding` (the shift of its
-    stored plan as the first candidate); the certified MPC's stored plan is forgotten at
-    every initialization of a simulation, so a Diagram simulated twice starts afresh. Direct feedthrough: wired to a discrete-time plant it closes the loop with
-    no delay; Drake caches the output, so one problem is solved per distinct state.
+    Any MPC of the receding-horizon protocol (:class:`~pwaqr_drake.mpc.solution.
+    RecedingHorizon`: :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`, warm-started from the
+    previous plan where it asks for it; :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`, the
+    shift of its stored plan as the first candidate) is solved by its ``solve_receding``; its
+    stored plan is forgotten (``reset``) at every initialization of a simulation, so a Diagram
+    simulated twice starts afresh. Direct feedthrough: wired to a discrete-time plant it
+    closes the loop with no delay; Drake caches the output, so one problem is solved per
+    distinct state.
 
-    Every solve is kept, in order, in :attr:`solutions` (with its ``optimal`` or
-    ``shift_feasible`` flags) and :attr:`step_times` (seconds around the call, the online
+    Every solve is kept, in order, in :attr:`solutions` (each an
+    :class:`~pwaqr_drake.mpc.solution.MPCSolution`, with its ``status`` and
+    ``shift_feasible`` flag) and :attr:`step_times` (seconds around the call, the online
     cost of a control step). A solve without a plan raises
     :class:`~pwaqr_drake.mpc.hybrid.MPCSolveError` (after being kept): the simulation stops
     with the MPC's own error, which a caller tells apart from a PWA law's
@@ -338,24 +339,27 @@ class MPCController(LeafSystem):
 
     Parameters
     ----------
-    mpc : HybridMPC or CertifiedMPC
+    mpc : RecedingHorizon
+        E.g. a HybridMPC or a CertifiedMPC.
 
     Raises
     ------
     ModelError
-        ``mpc`` is neither.
+        ``mpc`` does not meet the receding-horizon protocol.
     """
 
-    def __init__(self, mpc: HybridMPC | CertifiedMPC) -> None:
+    def __init__(self, mpc: RecedingHorizon) -> None:
         LeafSystem.__init__(self)
-        if not isinstance(mpc, (HybridMPC, CertifiedMPC)):
-            raise ModelError(f"mpc must be a HybridMPC or a CertifiedMPC; got {type(mpc).__name__}")
+        if not isinstance(mpc, RecedingHorizon):
+            raise ModelError("mpc must meet the receding-horizon protocol (solve, "
+                             "solve_receding, control, reset; e.g. a HybridMPC or a "
+                             f"CertifiedMPC); got {type(mpc).__name__}")
         self._mpc = mpc
         self._solve = mpc.solve_receding
         # Each simulation starts without the previous one's plan (the certified MPC's shift,
         # the hybrid MPC's warm start).
         self.DeclareInitializationPublishEvent(self._initialize)
-        self._solutions: list[MPCSolution | CertifiedMPCSolution] = []
+        self._solutions: list[MPCSolution] = []
         self._step_times: list[float] = []
         self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)
         self._u_port = self.DeclareVectorOutputPort(name="u", size=mpc.pwa.num_inputs,
@@ -363,12 +367,12 @@ class MPCController(LeafSystem):
         self._mode_port = self.DeclareVectorOutputPort(name="mode", size=1, calc=self._calc_mode)
 
     @property
-    def mpc(self) -> HybridMPC | CertifiedMPC:
+    def mpc(self) -> RecedingHorizon:
         """The wrapped MPC."""
         return self._mpc
 
     @property
-    def solutions(self) -> Sequence[MPCSolution | CertifiedMPCSolution]:
+    def solutions(self) -> Sequence[MPCSolution]:
         """Every solve so far, in order (read-only view)."""
         return tuple(self._solutions)
 

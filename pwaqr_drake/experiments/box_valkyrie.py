@@ -20,7 +20,7 @@ from pydrake.systems.framework import System
 from ..drake.meshcat import record_to_html
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
-from ..mpc.hybrid import MPCSolveError
+from ..mpc.solution import MPCSolveError
 from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult

@@ -28,9 +28,10 @@ from ..errors import MethodError, OutsideDomainError
 from ..drake.systems import MPCController
 from ..model.control import lqr
 from ..model.pwa import PiecewiseAffineSystem
-from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
+from ..mpc.certified import CertifiedMPC
 from ..mpc.decrease import check_decrease
-from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
+from ..mpc.hybrid import HybridMPC
+from ..mpc.solution import MPCSolution, MPCSolveError
 from ..mpc.terminal import lqr_terminal
 from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
@@ -138,24 +139,14 @@ def _law(law):
     return lambda x: (law(x), True)
 
 
-def _receding_solve(mpc):
-    """``x -> solution`` of one receding-horizon step; raises MPCSolveError without a plan."""
-    solve = mpc.solve_receding if isinstance(mpc, HybridMPC) else mpc.solve
-
-    def step(x):
+def _receding(solve: Callable[[np.ndarray], MPCSolution]) -> Callable:
+    """``x -> (u_0, proven optimal)`` of ``solve`` (an MPC's ``solve_receding``, or its
+    ``solve`` for the exact optimum at every step); raises MPCSolveError without a plan."""
+    def control(x):
         solution = solve(x)
         if not solution.success:
-            raise MPCSolveError(solution.status)
-        return solution
-    return step
-
-
-def _receding(mpc):
-    step = _receding_solve(mpc)
-
-    def control(x):
-        solution = step(x)
-        return solution.inputs[0], bool(getattr(solution, "optimal", True))
+            raise MPCSolveError(str(solution.status))
+        return solution.inputs[0], solution.optimal
     return control
 
 
@@ -176,7 +167,7 @@ def controllers(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 
     for horizon in certified_horizons:
         mpc = CertifiedMPC(pwa, certified, horizon, system.Q, system.R,
                            input_bounds=system.input_bounds, local_terminal=local)
-        entries.append(("certified MPC", horizon, _receding(mpc), None, mpc))
+        entries.append(("certified MPC", horizon, _receding(mpc.solve), None, mpc))
     for horizon in miqp_horizons:
         solver = best_solver(system, horizon)
         entries.append(("MIQP MPC", horizon, None, solver, horizon))
@@ -205,7 +196,7 @@ def compare(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
         costs, times, proven = [], [], []
         for x0 in system.states:
             if method == "MIQP MPC":
-                control = _receding(miqp(system, horizon, solver))
+                control = _receding(miqp(system, horizon, solver).solve_receding)
             if control is None:
                 costs.append(np.nan)
                 continue
@@ -397,9 +388,9 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
             if isinstance(controller, MPCController):
                 times += controller.step_times
                 solved = [s for s in controller.solutions if s.success]
-                proven += [s.optimal for s in solved if isinstance(s, MPCSolution)]
-                shifted += [s.shift_feasible for s in solved
-                            if isinstance(s, CertifiedMPCSolution)]
+                # Reported only where they apply: proofs for the MIQP, shifts for certified MPC.
+                proven += [s.optimal for s in solved]
+                shifted += [s.shift_feasible for s in solved]
             else:
                 # The law is timed per call on the PWA states of the run.
                 T, t = robot.state_map(params)

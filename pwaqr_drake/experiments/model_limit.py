@@ -1,7 +1,8 @@
 """What the model allows: the largest push that a PWA model can bring back to rest.
 
 For a push ``x_0 = t d`` along a state direction ``d`` and a fixed mode sequence
-``s_0 .. s_{K-1}``, :func:`largest_push` solves one linear program in ``(t, x_1 .. x_K,
+``s_0 .. s_{K-1}``, :func:`~pwaqr_drake.mpc.push_limit.largest_push` (the program, on the
+MPC floor, re-exported here) solves one linear program in ``(t, x_1 .. x_K,
 u_0 .. u_{K-1})``::
 
     maximize t  subject to  x_0 = t d,  x_{k+1} = A_{s_k} x_k + B_{s_k} u_k + c_{s_k},
@@ -25,120 +26,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sparse
-from scipy.optimize import linprog
 
-from ..errors import ModelError, ShapeError
+from ..errors import ModelError
 from ..model.pwa import as_system
-from ..model.tighten import planning_cells
-from ..records import CompactRepr
+from ..mpc.push_limit import (BindingRow, PushLimit, checked_direction, largest_push,
+                              stage_polytopes)
+from ..records import CompactRepr, SolveStatus
 from ..systems.box_valkyrie.layout import (MODE_CONTACTS, BoxValkyrieParameters, input_names,
                                            state_names)
 from ..systems.box_valkyrie.model import input_bounds as limb_bounds
 from ..systems.box_valkyrie.model import make_system
-from ..validation import as_array, bound_pair, flag, integer, real
+from ..validation import flag, integer, real
 from .push_search import push_state
 
 __all__ = ["BindingRow", "ModelLimit", "PushLimit", "largest_push", "model_limit",
-           "push_range"]
-
-#: Relative feasibility tolerance of HiGHS (primal and dual) for the plan LPs.
-LP_TOLERANCE = 1e-9
-#: Relative slack with which the returned plan is re-checked against every row and the
-#: dynamics (``|residual| <= PLAN_TOLERANCE * (1 + |rhs|)``); above HiGHS's own tolerance,
-#: which it reaches on the LP's scaled rows.
-PLAN_TOLERANCE = 1e-7
-#: A row binds when its dual (the increase of ``t`` per unit relaxation of the row) exceeds this.
-DUAL_TOLERANCE = 1e-9
-#: HiGHS's status codes (``scipy.optimize.linprog``) by name.
-_STATUS = {0: "optimal", 1: "iteration limit", 2: "infeasible", 3: "unbounded",
-           4: "numerical difficulties"}
-
-
-@dataclass(frozen=True)
-class BindingRow:
-    """One constraint of the plan LP with a positive dual.
-
-    Attributes
-    ----------
-    step : int
-        The stage ``k`` of the row.
-    mode : int
-        The mode ``s_k`` whose stage polytope (cell ∩ domain) holds the row; -1 for an input
-        bound.
-    row : int
-        The row's index in that polytope (as :func:`stage_polytopes` returns it), or the
-        input's index for an input bound.
-    text : str
-        The row in state (or input) names, e.g. ``"+1*com_vx <= 2"``.
-    dual : float
-        ``dt / d(rhs)``: how much the largest push grows per unit relaxation of the row.
-    """
-
-    step: int
-    mode: int
-    row: int
-    text: str
-    dual: float
-
-    def __str__(self) -> str:
-        return f"step {self.step}: {self.text} (dual {self.dual:.3g})"
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class PushLimit(CompactRepr):
-    """The plan LP of one mode sequence (:func:`largest_push`).
-
-    Attributes
-    ----------
-    value : float or None
-        The largest push ``t``; None unless ``status`` is ``"optimal"``: a non-optimal LP is
-        never read as a number.
-    status : str
-        ``"optimal"`` (and the plan passed its re-check), ``"infeasible"``, ``"unbounded"``,
-        ``"iteration limit"``, ``"numerical difficulties"`` or ``"inaccurate"`` (HiGHS said
-        optimal but the plan violates a row or the dynamics by more than
-        :data:`PLAN_TOLERANCE`).
-    modes : tuple of int
-        The mode sequence ``s_0 .. s_{K-1}``.
-    margin : float
-    binding : tuple of BindingRow
-        The rows with a positive dual, largest first (empty unless optimal).
-    states, inputs : ndarray or None
-        The plan: ``x_0 .. x_K`` (K + 1, n) and ``u_0 .. u_{K-1}`` (K, m).
-    """
-
-    value: float | None
-    status: str
-    modes: tuple
-    margin: float
-    binding: tuple = ()
-    states: np.ndarray | None = None
-    inputs: np.ndarray | None = None
-
-    @property
-    def max_input(self) -> float | None:
-        """The plan's largest ``|u_i|`` (None without a plan)."""
-        return None if self.inputs is None else float(np.max(np.abs(self.inputs)))
-
-
-def stage_polytopes(pwa, margin: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per mode ``(H, h)`` of its cell ∩ domain tightened by ``margin``
-    (:func:`~pwaqr_drake.model.tighten.planning_cells`), each row once: a cell that repeats
-    a domain row would split that row's dual between the copies.
-
-    Raises
-    ------
-    OptionError, ModelError
-        A bad margin; a margin that empties a cell.
-    """
-    out = []
-    for H, h in planning_cells(as_system(pwa), margin):
-        _, first = np.unique(np.column_stack([H, h]), axis=0, return_index=True)
-        keep = np.sort(first)
-        out.append((H[keep], h[keep]))
-    return out
-
+           "push_range", "stage_polytopes"]
 
 def push_range(pwa, x_direction, modes: Sequence[int] | None = None,
                margin: float = 0.0) -> float:
@@ -147,7 +49,7 @@ def push_range(pwa, x_direction, modes: Sequence[int] | None = None,
     :func:`largest_push` for every sequence starting in those modes (``x_0 = t d`` must lie
     in the first stage). The model limit equals it where a sequence reaches it."""
     pwa = as_system(pwa)
-    d = _direction(pwa, x_direction)
+    d = checked_direction(pwa, x_direction)
     best = -np.inf
     stages = stage_polytopes(pwa, margin)
     for mode in range(pwa.num_modes) if modes is None else sorted(set(modes)):
@@ -159,150 +61,6 @@ def push_range(pwa, x_direction, modes: Sequence[int] | None = None,
         if np.all(h[slope == 0] >= 0) and low <= high:
             best = max(best, high)
     return float(best)
-
-
-def _direction(pwa, x_direction) -> np.ndarray:
-    d = as_array(x_direction, (pwa.num_states,), "x_direction")
-    if not np.any(d):
-        raise ModelError("x_direction must be a nonzero state direction")
-    return d
-
-
-def _names(names, size, prefix, what):
-    if names is None:
-        return [f"{prefix}{i}" for i in range(size)]
-    names = list(names)
-    if len(names) != size or not all(isinstance(n, str) for n in names):
-        raise ShapeError(f"{what} must be {size} strings; got {names!r}")
-    return names
-
-
-def _row_text(a, b, names) -> str:
-    terms = " ".join(f"{a[j]:+.4g}*{names[j]}" for j in np.flatnonzero(a))
-    return f"{terms} <= {b:.6g}"
-
-
-def largest_push(pwa, x_direction, modes: Sequence[int], *, margin: float = 0.0,
-                 input_bounds=None, at_rest: bool = True, state_names: Sequence[str] | None = None,
-                 input_names: Sequence[str] | None = None) -> PushLimit:
-    """The largest push ``x_0 = t d`` that the mode sequence ``modes`` brings back to rest:
-    one LP (module docstring), solved by HiGHS.
-
-    Parameters
-    ----------
-    pwa : PiecewiseAffineSystem
-    x_direction : array_like, shape (n,)
-        The push direction ``d`` (nonzero).
-    modes : sequence of int
-        ``s_0 .. s_{K-1}``, ``K >= 1``: the mode of each stage; state ``x_k`` must lie in
-        cell ``s_k`` ∩ domain.
-    margin : float
-        Every stage row ``a'x <= b`` becomes ``a'x <= b - margin |a|`` (:func:`stage_polytopes`).
-    input_bounds : (lower, upper), optional
-        Bounds of every ``u_k`` (shape (m,) each; ``-inf`` / ``inf`` for none).
-    at_rest : bool
-        Require ``x_K = 0``; otherwise the plan only has to stay admissible for ``K`` steps.
-    state_names, input_names : sequence of str, optional
-        Names for :attr:`PushLimit.binding` (``x0, x1, ...`` and ``u0, ...`` when omitted).
-
-    Returns
-    -------
-    PushLimit
-
-    Raises
-    ------
-    ShapeError, ModelError, OptionError
-        A bad argument (named in the message).
-    """
-    pwa = as_system(pwa)
-    n, m = pwa.num_states, pwa.num_inputs
-    d = _direction(pwa, x_direction)
-    if isinstance(modes, (str, bytes)) or not isinstance(modes, Sequence) or not modes:
-        raise ShapeError(f"modes must be a nonempty sequence of mode indices; got {modes!r}")
-    modes = tuple(integer(s, "modes[k]", minimum=0, maximum=pwa.num_modes - 1) for s in modes)
-    margin = real(margin, "margin", lower=0.0)
-    at_rest = flag(at_rest, "at_rest")
-    lower, upper = ((np.full(m, -np.inf), np.full(m, np.inf)) if input_bounds is None
-                    else bound_pair(input_bounds, m, "input_bounds"))
-    x_names = _names(state_names, n, "x", "state_names")
-    u_names = _names(input_names, m, "u", "input_names")
-    stages = stage_polytopes(pwa, margin)
-    K = len(modes)
-
-    # Variables z = (t, x_0 .. x_K, u_0 .. u_{K-1}).
-    ix, iu = 1, 1 + n * (K + 1)
-    size = iu + m * K
-    eye = sparse.identity(n, format="csr")
-    A_blocks = sparse.block_diag([pwa.A[s] for s in modes], format="csr")
-    B_blocks = sparse.block_diag([pwa.B[s] for s in modes], format="csr")
-    # x_{k+1} - A x_k - B u_k = c for every k: columns of x_0..x_K then u.
-    shift = sparse.hstack([sparse.csr_matrix((n * K, n)), sparse.identity(n * K)])
-    keep_x = sparse.hstack([sparse.identity(n * K), sparse.csr_matrix((n * K, n))])
-    dynamics = sparse.hstack([sparse.csr_matrix((n * K, 1)), shift - A_blocks @ keep_x,
-                              -B_blocks])
-    start = sparse.hstack([sparse.csr_matrix(-d.reshape(n, 1)), eye,
-                           sparse.csr_matrix((n, size - ix - n))])
-    rows = [start, dynamics]
-    rhs = [np.zeros(n), np.concatenate([pwa.c[s] for s in modes])]
-    if at_rest:
-        rows.append(sparse.hstack([sparse.csr_matrix((n, iu - n)), eye,
-                                   sparse.csr_matrix((n, m * K))]))
-        rhs.append(np.zeros(n))
-    A_eq, b_eq = sparse.vstack(rows, format="csr"), np.concatenate(rhs)
-    H_all = sparse.block_diag([stages[s][0] for s in modes], format="csr")
-    A_ub = sparse.hstack([sparse.csr_matrix((H_all.shape[0], 1)), H_all,
-                          sparse.csr_matrix((H_all.shape[0], n + m * K))], format="csr")
-    b_ub = np.concatenate([stages[s][1] for s in modes])
-    bounds = np.zeros((size, 2))
-    bounds[:, 0], bounds[:, 1] = -np.inf, np.inf
-    bounds[0, 0] = 0.0
-    bounds[iu:, 0], bounds[iu:, 1] = np.tile(lower, K), np.tile(upper, K)
-    cost = np.zeros(size)
-    cost[0] = -1.0
-    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds,
-                  method="highs", options={"primal_feasibility_tolerance": LP_TOLERANCE,
-                                           "dual_feasibility_tolerance": LP_TOLERANCE})
-    status = _STATUS.get(res.status, f"status {res.status}")
-    if status != "optimal":
-        return PushLimit(None, status, modes, margin)
-    z = res.x
-    x, u = z[ix:iu].reshape(K + 1, n), z[iu:].reshape(K, m)
-    if not _plan_holds(pwa, modes, stages, d, z[0], x, u, lower, upper, at_rest):
-        return PushLimit(None, "inaccurate", modes, margin)
-    binding = []
-    duals = -res.ineqlin.marginals   # d(-t)/d(b_ub) <= 0 for a minimization
-    offsets = np.cumsum([0] + [len(stages[s][1]) for s in modes])
-    for index in np.flatnonzero(duals > DUAL_TOLERANCE):
-        k = int(np.searchsorted(offsets, index, side="right") - 1)
-        row = int(index - offsets[k])
-        H, h = stages[modes[k]]
-        binding.append(BindingRow(k, modes[k], row, _row_text(H[row], h[row], x_names),
-                                  float(duals[index])))
-    for side, marginals, sign in (("<=", res.upper.marginals, -1.0),
-                                  (">=", res.lower.marginals, 1.0)):
-        per_input = sign * marginals[iu:]
-        for index in np.flatnonzero(per_input > DUAL_TOLERANCE):
-            k, i = divmod(int(index), m)
-            bound = upper[i] if side == "<=" else lower[i]
-            binding.append(BindingRow(k, -1, i, f"{u_names[i]} {side} {bound:.6g}",
-                                      float(per_input[index])))
-    binding.sort(key=lambda b: -b.dual)
-    return PushLimit(float(z[0]), status, modes, margin, tuple(binding), x, u)
-
-
-def _plan_holds(pwa, modes, stages, d, t, x, u, lower, upper, at_rest) -> bool:
-    """The plan re-checked, scale-free (:data:`PLAN_TOLERANCE`): start, dynamics, every stage
-    row, the input bounds and the rest condition."""
-    def close(value, target):
-        return np.all(np.abs(value - target) <= PLAN_TOLERANCE * (1.0 + np.abs(target)))
-    ok = close(x[0], t * d) and (not at_rest or close(x[-1], 0.0))
-    for k, s in enumerate(modes):
-        H, h = stages[s]
-        ok = ok and close(x[k + 1], pwa.A[s] @ x[k] + pwa.B[s] @ u[k] + pwa.c[s])
-        ok = ok and np.all(H @ x[k] <= h + PLAN_TOLERANCE * (1.0 + np.abs(h)))
-    ok = ok and np.all(u <= upper + PLAN_TOLERANCE * (1.0 + np.abs(upper)))
-    ok = ok and np.all(u >= lower - PLAN_TOLERANCE * (1.0 + np.abs(lower)))
-    return bool(ok)
 
 
 #: The contact family of :func:`model_limit`: the pushed side's hand on its wall from step
@@ -443,7 +201,8 @@ def model_limit(params: BoxValkyrieParameters, angle: float, contact: bool,
     bound = push_range(pwa, d, (free,), margin)
     value = None if best is None else best.value
     exact = value is not None and (not contact or value >= bound - EXACT_TOLERANCE * (1 + bound))
-    failed = tuple(lp.modes for lp in limits if lp.status not in ("optimal", "infeasible"))
+    failed = tuple(lp.modes for lp in limits
+                   if lp.status not in (SolveStatus.OPTIMAL, SolveStatus.INFEASIBLE))
     return ModelLimit(value, angle, contact, margin, params.max_limb_speed, best, bound, exact,
                       by_start, len(limits), failed)
 

@@ -42,7 +42,8 @@ from numpy.typing import ArrayLike
 
 from ..errors import OptionError
 from ..model.control import lqr
-from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..mpc.hybrid import HybridMPC
+from ..mpc.solution import MPCSolveError
 from ..plotting import legend_outside
 from ..synthesis.pl import synthesize_pl
 from .comparison import MethodRecord, backend_times, box_valkyrie_push_recovery, compare
@@ -156,7 +157,7 @@ def online_section(system: BenchmarkSystem, horizons: Sequence[int],
             records.append(OnlineRecord(
                 system.name, f"MPC-{solver}", horizon, formulation, mpc.num_binaries,
                 float(np.median(times)), float(np.max(times)),
-                tuple(s.status for s in solutions), float(np.median(times)) / median))
+                tuple(str(s.status) for s in solutions), float(np.median(times)) / median))
     return records
 
 

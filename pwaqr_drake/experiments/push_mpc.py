@@ -25,7 +25,6 @@ import numpy as np
 
 from ..drake.systems import MPCController
 from ..mpc.certified import CertifiedMPC
-from ..mpc.feasible_set import MPCFeasibleSet
 from ..mpc.hybrid import HybridMPC
 from ..mpc.terminal import subsystem_terminal
 from ..records import CompactRepr
@@ -112,8 +111,8 @@ class MPCEnvelope(EnvelopeSummary, CompactRepr):
 
 def terminal_pushes(mpc: CertifiedMPC, angles: Sequence[float]) -> tuple[float, ...]:
     """Per angle, the largest ``t`` with the push ``t d`` in the terminal set of
-    ``mpc.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits)."""
-    piece = mpc.pieces[0]
+    ``mpc.problem.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits)."""
+    piece = mpc.problem.pieces[0]
     limits = []
     for angle in angles:
         d = push_state(angle, 1.0)
@@ -133,7 +132,7 @@ def mpc_envelope(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, hor
     start = time.perf_counter()
     mpc = certified_mpc(params, terminal, horizon, margin)
     built = time.perf_counter()
-    region = MPCFeasibleSet(mpc)
+    region = mpc.feasible_set()
     certified, covering = [], []
     for angle in angles:
         certified.append(float(region.largest_scaling(push_state(angle, 1.0))))
@@ -144,7 +143,8 @@ def mpc_envelope(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, hor
                                 progress)
     return MPCEnvelope(
         name=f"certified MPC N={horizon}", horizon=int(horizon), margin=float(margin),
-        limbs=input_bounds(params) is not None, terminal_level=float(mpc.pieces[0].level),
+        limbs=input_bounds(params) is not None,
+        terminal_level=float(mpc.problem.pieces[0].level),
         terminal_pushes=terminal_pushes(mpc, angles), covering=tuple(covering),
         directions=directions,
         step_times=StepTimes.of(times), build_seconds=built - start,

@@ -1,6 +1,7 @@
-"""Experiment results as JSON: frozen dataclasses, arrays and paths to plain values."""
+"""Experiment results as JSON: frozen dataclasses, arrays, enums and paths to plain values."""
 
 import dataclasses
+import enum
 import json
 import math
 from collections.abc import Mapping
@@ -10,7 +11,8 @@ import numpy as np
 
 
 def to_json(value):
-    """``value`` with every dataclass, array, path, tuple and mapping made JSON-ready.
+    """``value`` with every dataclass, array, enum (its value), path, tuple and mapping made
+    JSON-ready.
 
     Non-finite floats become None (JSON has no inf or nan); dataclass fields marked
     ``metadata={"json": False}`` (large logs, solver objects) are left out.
@@ -28,6 +30,8 @@ def to_json(value):
         return to_json(value.item())
     if isinstance(value, Path):
         return str(value)
+    if isinstance(value, enum.Enum):
+        return to_json(value.value)
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

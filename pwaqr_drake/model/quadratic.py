@@ -15,25 +15,37 @@ The certified region (:mod:`pwaqr_drake.analysis.region`), the terminal level of
 * **exact**: Clarabel's solution is polished on its active set (the KKT system solved,
   primal feasibility and dual signs checked), which removes the interior-point solver's
   ~1e-9 offset from the boundary;
-* **status discipline**: the answer is :class:`QuadraticMinimum` with ``status``
-  ``"optimal"``, ``"infeasible"`` (only when the LP of :func:`~pwaqr_drake.model.cells.maximize`
-  confirms that the polyhedron is empty), ``"unbounded"`` (``P`` singular along a ray of a
-  nonempty polyhedron) or ``"failed"`` with the reason. A "PrimalInfeasible" on a
-  nonempty polyhedron is a failure, never "no state is there".
+* **status discipline**: the answer is :class:`QuadraticMinimum` with a
+  :class:`~pwaqr_drake.records.SolveStatus`: ``OPTIMAL``, ``INFEASIBLE`` (only when the LP of
+  :func:`~pwaqr_drake.model.cells.maximize` confirms that the polyhedron is empty),
+  ``UNBOUNDED`` (``P`` singular along a ray of a nonempty polyhedron) or ``UNRESOLVED`` with
+  the reason. A "PrimalInfeasible" on a nonempty polyhedron is a failure, never "no state is
+  there".
+
+:class:`PiecewiseQuadratic` is the type of such a ``V`` with one piece per cell: its value,
+gradient, convexity check and least value on a polyhedron are written here once.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
+from numpy.typing import ArrayLike
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolutionResult, SolverOptions
 
-from ..errors import SolverFailure
+from ..errors import MethodError, ShapeError, SolverFailure
+from ..records import CompactRepr, SolveStatus
+from ..validation import as_array
 from .cells import maximize, normalized_rows, polyhedron_scale
+
+__all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "least_value"]
 
 #: Clarabel's gap and feasibility tolerances on the normalized problem.
 SOLVER_TOLERANCE = 1e-10
 #: A solution may violate a normalized row by this much (relative to the polyhedron's unit).
 FEASIBILITY_TOLERANCE = 1e-7
+#: ``P`` counts as positive semidefinite when its least eigenvalue is at least
+#: ``-PSD_TOLERANCE`` times ``max(1, max |P_ij|)`` (the rounding of a solver's ``P``).
+PSD_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -42,38 +54,197 @@ class QuadraticMinimum:
 
     Attributes
     ----------
-    status : str
-        ``"optimal"``, ``"infeasible"`` (the polyhedron is empty, confirmed by an LP),
-        ``"unbounded"`` or ``"failed"``.
+    status : SolveStatus
+        ``OPTIMAL``, ``INFEASIBLE`` (the polyhedron is empty, confirmed by an LP),
+        ``UNBOUNDED`` or ``UNRESOLVED`` (a failure, with the reason).
     value : float
-        The minimum; ``inf`` when infeasible, ``-inf`` when unbounded, NaN when failed.
+        The minimum; ``inf`` when infeasible, ``-inf`` when unbounded, NaN when unresolved.
     state : ndarray or None
         The minimizer (when optimal).
     reason : str
         Why it failed (``""`` otherwise).
     """
 
-    status: str
+    status: SolveStatus
     value: float
     state: np.ndarray | None = None
     reason: str = ""
 
 
+@dataclass(frozen=True, eq=False, repr=False)
+class PiecewiseQuadratic(CompactRepr):
+    """``V(x) = x'P_i x + 2 q_i'x + r_i`` on piece ``i``: the value function of a certified
+    controller ((14), or the full form (27)), of a certified region and of a terminal piece.
+
+    The one place where such a ``V`` is evaluated, differentiated, checked convex and
+    minimized over a polyhedron. Build it with :meth:`of` (checked shapes, ``P``
+    symmetrized) or directly from float arrays.
+
+    Attributes
+    ----------
+    P : tuple of ndarray, shape (n, n) each
+    q : tuple of ndarray, shape (n,) each
+    r : tuple of float
+    """
+
+    P: tuple
+    q: tuple
+    r: tuple
+
+    @classmethod
+    def of(cls, P: ArrayLike, q: ArrayLike | None = None, r: ArrayLike | None = None,
+           what: str = "V") -> "PiecewiseQuadratic":
+        """The function of per-piece ``P``, ``q``, ``r`` (one piece when ``P`` is a matrix).
+
+        Parameters
+        ----------
+        P : (n, n) array_like or sequence of them
+            Symmetrized (``(P + P')/2``).
+        q : (n,) array_like or sequence of them, optional
+            Zero when omitted.
+        r : float or sequence of float, optional
+            Zero when omitted.
+        what : str
+            Names the function in an error.
+
+        Raises
+        ------
+        ShapeError, ModelError
+            Pieces of different sizes or non-numeric, non-finite entries.
+        """
+        single = np.ndim(P) == 2
+        Ps = [P] if single else list(P)
+        if not Ps:
+            raise ShapeError(f"{what} needs at least one piece")
+        n = np.shape(Ps[0])[0] if np.ndim(Ps[0]) == 2 else -1
+        if n < 0:
+            raise ShapeError(f"{what}: P must be (n, n) matrices; got shape {np.shape(Ps[0])}")
+        Ps = [as_array(p, (n, n), f"{what}: P[{i}]") for i, p in enumerate(Ps)]
+        s = len(Ps)
+        qs = ([np.zeros(n)] * s if q is None else [q] if single else list(q))
+        rs = ([0.0] * s if r is None else [r] if single else list(r))
+        if len(qs) != s or len(rs) != s:
+            raise ShapeError(f"{what}: {s} pieces of P but {len(qs)} of q and {len(rs)} of r")
+        return cls(tuple(0.5 * (p + p.T) for p in Ps),
+                   tuple(as_array(v, (n,), f"{what}: q[{i}]") for i, v in enumerate(qs)),
+                   tuple(float(as_array(v, (), f"{what}: r[{i}]")) for i, v in enumerate(rs)))
+
+    @property
+    def num_pieces(self) -> int:
+        """The number of pieces."""
+        return len(self.P)
+
+    @property
+    def num_states(self) -> int:
+        """``n``."""
+        return self.P[0].shape[0]
+
+    def piece(self, i: int) -> "PiecewiseQuadratic":
+        """Piece ``i`` alone, as a one-piece function.
+
+        Parameters
+        ----------
+        i : int
+            The piece.
+        """
+        return PiecewiseQuadratic((self.P[i],), (self.q[i],), (self.r[i],))
+
+    def value(self, x: ArrayLike, i: int = 0) -> float:
+        """``V_i(x) = x'P_i x + 2 q_i'x + r_i``.
+
+        Parameters
+        ----------
+        x : (n,) array_like
+        i : int
+            The piece.
+        """
+        x = np.asarray(x, dtype=float)
+        return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
+
+    def gradient(self, x: ArrayLike, i: int = 0) -> np.ndarray:
+        """``grad V_i(x) = 2 P_i x + 2 q_i``.
+
+        Parameters
+        ----------
+        x : (n,) array_like
+        i : int
+            The piece.
+        """
+        return 2.0 * (self.P[i] @ np.asarray(x, dtype=float) + self.q[i])
+
+    def lowest_eigenvalue(self, i: int) -> float:
+        """The least eigenvalue of ``P_i``.
+
+        Parameters
+        ----------
+        i : int
+            The piece.
+        """
+        return float(np.min(np.linalg.eigvalsh(self.P[i])))
+
+    def is_convex(self, i: int, tolerance: float = PSD_TOLERANCE) -> bool:
+        """Whether ``P_i`` is positive semidefinite, relative to its size.
+
+        Parameters
+        ----------
+        i : int
+            The piece.
+        tolerance : float
+            The least eigenvalue may be ``-tolerance * max(1, max |P_ij|)``.
+        """
+        P = self.P[i]
+        return self.lowest_eigenvalue(i) >= -tolerance * max(1.0, float(np.max(np.abs(P))))
+
+    def check_convex(self, what: str, tolerance: float = PSD_TOLERANCE) -> None:
+        """Raise unless every ``P_i`` is positive semidefinite (:meth:`is_convex`).
+
+        Parameters
+        ----------
+        what : str
+            Names the function in the error.
+        tolerance : float
+            As for :meth:`is_convex`.
+
+        Raises
+        ------
+        MethodError
+            A piece's ``P`` has a negative eigenvalue: the QPs with this ``V`` are not convex.
+        """
+        for i in range(self.num_pieces):
+            if not self.is_convex(i, tolerance):
+                label = f"mode {i}: P" if self.num_pieces > 1 else "P"
+                raise MethodError(f"{what}: {label} has eigenvalue {self.lowest_eigenvalue(i):.3g}"
+                                  " < 0, so the QPs with this V are not convex")
+
+    def least_value(self, H: ArrayLike, h: ArrayLike, i: int = 0) -> QuadraticMinimum:
+        """``min V_i`` over ``{x : H x <= h}`` (:func:`least_value`).
+
+        Parameters
+        ----------
+        H : (k, n) array_like
+        h : (k,) array_like
+        i : int
+            The piece.
+        """
+        return least_value(self.P[i], self.q[i], self.r[i], H, h)
+
+
 def _failed(reason):
-    return QuadraticMinimum("failed", np.nan, None, reason)
+    return QuadraticMinimum(SolveStatus.UNRESOLVED, np.nan, None, reason)
 
 
 def _empty_or(status, H, h, reason):
-    """``"infeasible"`` when an LP confirms that ``{H x <= h}`` is empty, else ``status``
-    (a failure with ``reason`` for a claimed infeasibility the LP refutes)."""
+    """``INFEASIBLE`` when an LP confirms that ``{H x <= h}`` is empty, else ``status``
+    (``UNBOUNDED``, or ``None``: a failure with ``reason`` for a claimed infeasibility the LP
+    refutes)."""
     try:
         empty = maximize(H, h, np.zeros(H.shape[1])) is None
     except SolverFailure as error:
         return _failed(f"{reason}, and the LP that would confirm it failed: {error}")
     if empty:
-        return QuadraticMinimum("infeasible", np.inf)
-    if status == "unbounded":
-        return QuadraticMinimum("unbounded", -np.inf)
+        return QuadraticMinimum(SolveStatus.INFEASIBLE, np.inf)
+    if status is SolveStatus.UNBOUNDED:
+        return QuadraticMinimum(SolveStatus.UNBOUNDED, -np.inf)
     return _failed(reason)
 
 
@@ -140,7 +311,7 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     -------
     QuadraticMinimum
         Never raises for a solver's outcome: a status other than a confirmed answer is
-        ``"failed"`` with the reason, for the caller to report.
+        ``UNRESOLVED`` with the reason, for the caller to report.
     """
     P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
     q, r = np.asarray(q, dtype=float), float(r)
@@ -149,7 +320,7 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     if not all(np.all(np.isfinite(part)) for part in data):
         return _failed("the quadratic or the polyhedron has non-finite entries")
     size = float(np.linalg.norm(P, 2))
-    if size and float(np.min(np.linalg.eigvalsh(P))) < -1e-9 * size:
+    if size and float(np.min(np.linalg.eigvalsh(P))) < -PSD_TOLERANCE * size:
         return _failed("P is not positive semidefinite, so the QP is not convex")
     # z = x / D: coordinates in which P has a unit diagonal, so that a state written in other
     # units per coordinate gives the same problem.
@@ -157,7 +328,7 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     P_z, q_z = D[:, None] * P * D[None, :], D * q
     rows = normalized_rows(H * D[None, :], h)
     if rows is None:
-        return QuadraticMinimum("infeasible", np.inf)
+        return QuadraticMinimum(SolveStatus.INFEASIBLE, np.inf)
     H_n, h_z = rows
     # z = unit * y; the objective over y divided by its size.
     unit = polyhedron_scale(h_z)
@@ -175,13 +346,14 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
         options.SetOption(solver.id(), name, SOLVER_TOLERANCE)
     result = solver.Solve(prog, None, options)
-    name = result.get_solution_result().name
+    outcome = result.get_solution_result()
     if not result.is_success():
-        reason = f"Clarabel returned {name}"
-        if "Infeasible" in name and "Dual" not in name:
-            return _empty_or("failed", H, h, f"{reason} but an LP finds the polyhedron nonempty")
-        if "Dual" in name or "Unbounded" in name:
-            return _empty_or("unbounded", H, h, reason)
+        reason = f"Clarabel returned {outcome.name}"
+        if outcome in (SolutionResult.kInfeasibleConstraints,
+                       SolutionResult.kInfeasibleOrUnbounded):
+            return _empty_or(None, H, h, f"{reason} but an LP finds the polyhedron nonempty")
+        if outcome in (SolutionResult.kDualInfeasible, SolutionResult.kUnbounded):
+            return _empty_or(SolveStatus.UNBOUNDED, H, h, reason)
         return _failed(reason)
     # Polished in z (unit rows, not divided by unit), so that a minimizer on a facet is exact
     # there (z = x when P has a unit diagonal).
@@ -191,4 +363,4 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     if worst > FEASIBILITY_TOLERANCE * (1.0 + float(np.max(np.abs(h_n), initial=0.0))):
         return _failed(f"Clarabel's solution violates a row by {worst:.3g} (normalized)")
     x = D * z
-    return QuadraticMinimum("optimal", float(x @ P @ x + 2.0 * q @ x + r), x)
+    return QuadraticMinimum(SolveStatus.OPTIMAL, PiecewiseQuadratic((P,), (q,), (r,)).value(x), x)

@@ -9,14 +9,16 @@ through Drake when licensed. ``"auto"`` takes the first of :data:`AUTO_ORDER` th
 installed and licensed for the model (:func:`start_backend`), and the MPC says which ran.
 Every back end gets the time limit and relative gap of the MPC's
 :class:`~pwaqr_drake.mpc.options.MPCOptions`; a solve stopped by a limit with a plan in hand
-returns it with ``optimal=False`` and the proven gap.
+returns it as ``SUBOPTIMAL`` with the proven gap.
 
 Each back end is built as ``Backend(miqp, settings)`` from the
 :class:`~pwaqr_drake.mpc.miqp.ModeMIQP` and the :class:`~pwaqr_drake.mpc.options.MPCOptions`
-and has ``solve(miqp, x0, guess) -> (status, optimal, gap, values)``: the solver's
-status name, whether it proved the plan optimal, the proven relative gap, and ``values``, a
-function from an array of the MIQP's decision variables to their values in the plan (None
-without a plan). ``guess`` (None, or the warm start that
+and has ``solve(miqp, x0, guess) -> (status, note, gap, values)``: the
+:class:`~pwaqr_drake.records.SolveStatus` (``OPTIMAL`` when the solver proved the plan
+optimal, ``SUBOPTIMAL`` for a plan stopped by a limit, ``INFEASIBLE`` only when the solver
+proved it, else ``UNRESOLVED``), the solver's own status text (a note for the reader), the
+proven relative gap, and ``values``, a function from an array of the MIQP's decision
+variables to their values in the plan (None without a plan). ``guess`` (None, or the warm start that
 :meth:`~pwaqr_drake.mpc.hybrid.HybridMPC.solve` builds from ``initial_plan``: a value for every
 decision variable by its id, and the plan's ``"cost"``) is used by SCIP and Gurobi.
 """
@@ -25,10 +27,11 @@ import itertools
 from typing import Protocol
 
 import numpy as np
-from pydrake.solvers import MosekSolver, SolverOptions
+from pydrake.solvers import MosekSolver, SolutionResult, SolverOptions
 from pydrake.symbolic import Variable
 
 from ..errors import MethodError
+from ..records import SolveStatus
 from .branch_and_bound import ModeBranchAndBound
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions
@@ -37,6 +40,10 @@ __all__ = ["AUTO_ORDER", "Backend", "make_backend", "start_backend"]
 
 #: The order in which ``solver="auto"`` tries the back ends.
 AUTO_ORDER = (MIQPSolver.GUROBI, MIQPSolver.SCIP, MIQPSolver.BNB)
+#: SCIP's status names (``Model.getStatus``) that are a verdict; "gaplimit" is the requested
+#: proof (optimal to within limits/gap). Any other name is a limit or a failure.
+_SCIP_STATUS = {"optimal": SolveStatus.OPTIMAL, "gaplimit": SolveStatus.OPTIMAL,
+                "infeasible": SolveStatus.INFEASIBLE}
 #: Gurobi's error code for a model beyond its size-limited (pip wheel) licence.
 _GUROBI_SIZE_LIMIT = 10010
 
@@ -45,7 +52,7 @@ class Backend(Protocol):
     """What every back end provides (module docstring)."""
 
     def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
-        """``(status, optimal, gap, values)`` of one solve from ``x0``."""
+        """``(status, note, gap, values)`` of one solve from ``x0``."""
 
 
 class _Mosek:
@@ -65,8 +72,9 @@ class _Mosek:
         result = self.instance.Solve(miqp.program, None, self.solver_options)
         outcome = result.get_solution_result()
         if not result.is_success():
-            return outcome.name, False, np.nan, None
-        return outcome.name, True, 0.0, result.GetSolution
+            return (SolveStatus.INFEASIBLE if outcome == SolutionResult.kInfeasibleConstraints
+                    else SolveStatus.UNRESOLVED), outcome.name, np.nan, None
+        return SolveStatus.OPTIMAL, outcome.name, 0.0, result.GetSolution
 
 
 def _flat_rows(prog):
@@ -184,15 +192,16 @@ class _Scip(_CopiedModel):
             except Exception as again:
                 if "LP solver" not in str(again):
                     raise
-                return "lperror", False, np.nan, None
-        status = model.getStatus()
+                return SolveStatus.UNRESOLVED, "lperror", np.nan, None
+        note = model.getStatus()
+        status = _SCIP_STATUS.get(note)
         if model.getNSols() == 0:
-            return status, False, np.nan, None
+            return (SolveStatus.INFEASIBLE if status is SolveStatus.INFEASIBLE
+                    else SolveStatus.UNRESOLVED), note, np.nan, None
         best = model.getBestSol()
         flat = np.array([best[c] for c in self.columns])
-        # "gaplimit" is the requested proof: optimal to within limits/gap.
-        return (status, status in ("optimal", "gaplimit"), float(model.getGap()),
-                self.values(flat))
+        return (SolveStatus.OPTIMAL if status is SolveStatus.OPTIMAL else SolveStatus.SUBOPTIMAL,
+                note, float(model.getGap()), self.values(flat))
 
 
 class _Gurobi(_CopiedModel):
@@ -293,13 +302,14 @@ class _Gurobi(_CopiedModel):
         names = {getattr(GRB, name): name for name in ("OPTIMAL", "TIME_LIMIT", "INFEASIBLE",
                                                        "INF_OR_UNBD", "NODE_LIMIT",
                                                        "SUBOPTIMAL", "INTERRUPTED", "NUMERIC")}
-        status = names.get(self.model.Status, str(self.model.Status)).lower()
+        note = names.get(self.model.Status, str(self.model.Status)).lower()
         if self.model.SolCount == 0:
-            return status, False, np.nan, None
+            return (SolveStatus.INFEASIBLE if self.model.Status == GRB.INFEASIBLE
+                    else SolveStatus.UNRESOLVED), note, np.nan, None
         flat = np.array([column.X if isinstance(column, self.gurobipy.Var) else column.getValue()
                          for column in self.columns])
-        return status, self.model.Status == GRB.OPTIMAL, float(self.model.MIPGap), \
-            self.values(flat)
+        return (SolveStatus.OPTIMAL if self.model.Status == GRB.OPTIMAL
+                else SolveStatus.SUBOPTIMAL), note, float(self.model.MIPGap), self.values(flat)
 
 
 def make_backend(miqp: ModeMIQP, settings: MPCOptions, solver: MIQPSolver) -> Backend:

@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolutionResult
 
 from ..errors import MethodError
+from ..records import SolveStatus
 from ..validation import integer, real
 from .miqp import ModeMIQP
 from .options import MPCOptions, RelaxationSolver
@@ -122,7 +123,7 @@ class ModeBranchAndBound:
         return self.solver.Solve(self.relaxed, None, None)
 
     def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
-        """``(status, optimal, gap, values)`` as the other back ends return them
+        """``(status, note, gap, values)`` as the other back ends return them
         (:mod:`pwaqr_drake.mpc.backends`; ``x0`` is fixed in the shared program, ``guess``
         unused)."""
         start, steps = time.perf_counter(), len(self.steps)
@@ -193,18 +194,19 @@ class ModeBranchAndBound:
                                                 {**fixed, step: mode}, child[1]))
         if incumbent is None:
             if stopped:
-                return stopped, False, np.nan, None
+                return SolveStatus.UNRESOLVED, stopped, np.nan, None
             if unproven:
-                return "relaxation failures", False, np.nan, None
-            return "infeasible", False, np.nan, None
+                return SolveStatus.UNRESOLVED, "relaxation failures", np.nan, None
+            return SolveStatus.INFEASIBLE, "infeasible", np.nan, None
         cost, result = incumbent
         optimal = not open_nodes and not unproven
         if optimal:
-            return "optimal", True, 0.0, self._values(result)
+            return SolveStatus.OPTIMAL, "optimal", 0.0, self._values(result)
         if open_nodes:
             lowest = min(node[0] for node in open_nodes)
-            return stopped, False, (cost - lowest) / max(abs(cost), 1e-300), self._values(result)
-        return "relaxation failures", False, np.nan, self._values(result)
+            return (SolveStatus.SUBOPTIMAL, stopped, (cost - lowest) / max(abs(cost), 1e-300),
+                    self._values(result))
+        return SolveStatus.SUBOPTIMAL, "relaxation failures", np.nan, self._values(result)
 
     def _branching_step(self, fixed, result):
         """The earliest unfixed step whose relaxed mode vector is fractional (any unfixed

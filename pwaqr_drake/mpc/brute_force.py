@@ -1,7 +1,7 @@
-"""The reference optimum of a :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` problem: every mode
+"""The reference optimum of a hybrid MPC problem (``HybridMPC.problem``): every mode
 sequence enumerated, one convex QP each (the "enumerate all mode switch sequences" approach
-of Section I). It reads only the problem data of the MPC (system, costs, bounds, terminal
-cost and set), not its mixed-integer program, so it checks the MIQP independently.
+of Section I). It reads only the rows of each sequence (:meth:`~pwaqr_drake.mpc.problem.
+MPCProblem.rows`), not the mixed-integer program, so it checks the MIQP independently.
 """
 
 import itertools
@@ -14,8 +14,8 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from ..errors import MethodError
 from ..records import CompactRepr
 from ..validation import integer
-from .hybrid import HybridMPC
 from .miqp import add_equality, add_inequality
+from .problem import MPCProblem
 
 __all__ = ["BruteForceSolution", "brute_force"]
 
@@ -27,7 +27,7 @@ class BruteForceSolution(CompactRepr):
     Attributes
     ----------
     inputs, states, modes, cost
-        As in :class:`~pwaqr_drake.mpc.hybrid.MPCSolution`, for the best sequence.
+        As in :class:`~pwaqr_drake.mpc.solution.MPCSolution`, for the best sequence.
     sequences : int
         Mode sequences enumerated (those whose first mode is not the plant's, ``mode_of(x0)``,
         are skipped without a QP).
@@ -43,15 +43,24 @@ class BruteForceSolution(CompactRepr):
     feasible: int
 
 
-def brute_force(mpc: HybridMPC, x0: ArrayLike,
+def brute_force(problem: MPCProblem, x0: ArrayLike,
                 max_sequences: int = 100000) -> BruteForceSolution:
-    """Solve the MPC problem of ``mpc`` from ``x0`` by enumerating all mode sequences.
+    """Solve an MPC problem from ``x0`` by enumerating all mode sequences.
 
-    For each sequence ``i(0..N-1)`` whose first mode is the plant's (``mode_of(x0)``), one
-    convex QP with the dynamics and cells of that sequence is solved (Clarabel); the best is
-    returned (with the terminal set, when given, imposed on ``x_N``). This uses
-    only the problem data of ``mpc`` (system, costs, bounds), not its mixed-integer program,
-    so it is an independent reference for :meth:`HybridMPC.solve`.
+    For each sequence ``i(0..N-1)`` of the problem's modes whose first mode is the plant's
+    (``mode_of(x0)``), one convex QP with the rows of that sequence
+    (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows`: dynamics, cells, inputs, the terminal
+    piece's rows and cost) is solved (Clarabel); the best is returned. This reads only the
+    problem, not the mixed-integer program of :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`, so
+    it is an independent reference for :meth:`HybridMPC.solve`.
+
+    Parameters
+    ----------
+    problem : MPCProblem
+        A problem with one terminal piece (``HybridMPC.problem``).
+    x0 : (n,) array_like
+    max_sequences : int
+        Refuse to enumerate more sequences than this.
 
     Raises
     ------
@@ -62,41 +71,38 @@ def brute_force(mpc: HybridMPC, x0: ArrayLike,
     MethodError
         More than ``max_sequences`` sequences (``s^N``) would be enumerated, or none is feasible.
     """
-    pwa, N = mpc.pwa, mpc.horizon
-    x0 = mpc.check_x0(x0)
+    pwa, N = problem.system, problem.horizon
+    x0 = problem.check_state(x0)
     max_sequences = integer(max_sequences, "max_sequences", minimum=1)
-    count = len(mpc.miqp.modes) ** N
+    count = len(problem.modes) ** N
     if count > max_sequences:
         raise MethodError(f"brute force would enumerate {count} mode sequences "
                           f"(> max_sequences={max_sequences})")
     n, m = pwa.num_states, pwa.num_inputs
     solver = ClarabelSolver()
     best, enumerated, feasible = None, 0, 0
-    for sequence in itertools.product(mpc.miqp.modes, repeat=N):
+    for sequence in itertools.product(problem.modes, repeat=N):
         enumerated += 1
         if sequence[0] != pwa.mode_of(x0):
             continue
+        rows = problem.rows(sequence + (0,))
         prog = MathematicalProgram()
         x = [x0] + [prog.NewContinuousVariables(n) for _ in range(N)]
         u = [prog.NewContinuousVariables(m) for _ in range(N)]
-        constant = float(x0 @ mpc.Q[sequence[0]] @ x0)
-        for k, i in enumerate(sequence):
+        constant = float(x0 @ rows.costs[0][0] @ x0)
+        for k, ((A, B, c), (Q, R)) in enumerate(zip(rows.dynamics, rows.costs)):
             if k == 0:
-                add_equality(prog, [(np.eye(n), x[1]), (-pwa.B[i], u[0])],
-                              pwa.A[i] @ x0 + pwa.c[i])
+                add_equality(prog, [(np.eye(n), x[1]), (-B, u[0])], A @ x0 + c)
             else:
-                add_equality(prog, [(np.eye(n), x[k + 1]), (-pwa.A[i], x[k]),
-                                     (-pwa.B[i], u[k])], pwa.c[i])
-            if k > 0:
-                add_inequality(prog, [(pwa.cells[i].A(), x[k])], pwa.cells[i].b())
-                prog.AddQuadraticCost(2 * mpc.Q[i], np.zeros(n), x[k], True)
-            add_inequality(prog, [(mpc.F, u[k])], mpc.f)
-            prog.AddQuadraticCost(2 * mpc.R[i], np.zeros(m), u[k], True)
-        for k in range(1, N + 1):
-            add_inequality(prog, [(mpc.G, x[k])], mpc.g)
-        prog.AddQuadraticCost(2 * mpc.terminal_cost, np.zeros(n), x[N], True)
-        if mpc.terminal_set is not None:
-            add_inequality(prog, [(mpc.terminal_set.A(), x[N])], mpc.terminal_set.b())
+                add_equality(prog, [(np.eye(n), x[k + 1]), (-A, x[k]), (-B, u[k])], c)
+                add_inequality(prog, [(rows.stages[k - 1][0], x[k])], rows.stages[k - 1][1])
+                prog.AddQuadraticCost(2 * Q, np.zeros(n), x[k], True)
+            add_inequality(prog, [(rows.inputs[0], u[k])], rows.inputs[1])
+            prog.AddQuadraticCost(2 * R, np.zeros(m), u[k], True)
+        add_inequality(prog, [(rows.terminal[0], x[N])], rows.terminal[1])
+        V = rows.piece.V
+        prog.AddQuadraticCost(2 * V.P[0], 2 * V.q[0], x[N], True)
+        constant += V.r[0]
         result = solver.Solve(prog)
         if not result.is_success():
             continue
@@ -110,4 +116,3 @@ def brute_force(mpc: HybridMPC, x0: ArrayLike,
         raise MethodError(f"no mode sequence is feasible from x0 = {x0}")
     return BruteForceSolution(inputs=best[2], states=best[1], modes=best[3], cost=best[0],
                               sequences=enumerated, feasible=feasible)
-

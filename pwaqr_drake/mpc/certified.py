@@ -42,98 +42,40 @@ Caveat (margin 0): on a boundary shared by two cells the plan may use either mod
 plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`); the shift may then be
 refused at the next step (the exact solve decides), and where the PWA model is discontinuous
 there the plant's successor may differ from the plan's. A margin ``> 0`` removes both.
+
+:class:`CertifiedMPC` is a thin online shell (it meets :class:`~.solution.RecedingHorizon`):
+the problem is an :class:`~.problem.MPCProblem` (:func:`~.problem.certified_problem`), whose
+rows every form reads: the condensed QPs here, the feasible set (:meth:`CertifiedMPC.
+feasible_set`) and the phase-1 program.
 """
 
-import itertools
 import time
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MethodError, ShapeError
+from ..errors import ShapeError
 from ..model.fingerprint import check_result
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.tighten import planning_cells
-from ..records import CompactRepr
-from ..validation import as_array, integer, real
-from .condense import SequenceGroup, condense, plan_cost
+from ..records import SolveStatus
+from ..validation import integer, real
+from .condense import SequenceGroup, condense
 from .feasible_set import MPCFeasibleSet
-from .hybrid import MPCSolveError
-from .qp import (FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone,
-                 solve_qp)
+from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
+from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone, solve_qp
 from .sequence_program import ANSWERED, SequenceProgram
-from .terminal import LocalTerminal, TerminalPiece, certified_terminal, input_rows
+from .solution import MPCSolution, MPCSolveError, no_plan
+from .terminal import LocalTerminal, certified_terminal
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
-__all__ = ["CertifiedMPC", "CertifiedMPCSolution", "FEASIBILITY_TOLERANCE"]
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class CertifiedMPCSolution(CompactRepr):
-    """One solve of :class:`CertifiedMPC` from ``x0``.
-
-    Attributes
-    ----------
-    x0 : ndarray, shape (n,)
-    inputs : ndarray, shape (N, m)
-    states : ndarray, shape (N + 1, n)
-        The plan, re-simulated with the plan's modes from ``x0``.
-    modes : ndarray of int, shape (N,)
-        ``s_0 .. s_{N-1}`` (``s_0`` the plant's mode of ``x0``).
-    terminal_piece : int
-        The terminal piece of ``x_N`` (index into :attr:`CertifiedMPC.pieces`).
-    cost : float
-        ``J_N(x0)`` of the plan (stage costs plus the piece's ``V(x_N)``).
-    success : bool
-        A feasible plan was found.
-    shift_feasible : bool
-        The terminal law's step from ``x_N`` stays in its piece's polytope with the input in
-        ``U``, so the shifted plan is a candidate at the next step.
-    status : str
-        ``"optimal"`` (every sequence decided: the plan is the exact optimum),
-        ``"suboptimal"`` (a sequence's QP stayed unresolved; the plan costs at most the
-        shift where there was one, else it may be that sequence's phase-1 plan, feasible but
-        not optimal), ``"infeasible"`` (every sequence certified infeasible) or
-        ``"unresolved"`` (no plan, and some sequence undecided: not a verdict).
-    sequences : int
-        Mode sequences whose first mode is the plant's.
-    qps : int
-        Constrained QPs solved.
-    solve_time : float
-        Wall-clock seconds of the whole online step.
-    used_shift : bool
-        The plan is the shift of the stored plan (:meth:`CertifiedMPC.solve_receding`).
-    shift_cost : float
-        The shift's cost at ``x0`` (NaN without a feasible shift).
-    cones : int
-        Clarabel solves (terminal ellipsoid, or a QP DAQP did not decide).
-    unresolved : int
-        Sequences whose solves gave no confirmed answer (skipped).
-    """
-
-    x0: np.ndarray
-    inputs: np.ndarray
-    states: np.ndarray
-    modes: np.ndarray
-    terminal_piece: int
-    cost: float
-    success: bool
-    shift_feasible: bool
-    status: str
-    sequences: int
-    qps: int
-    solve_time: float
-    used_shift: bool = False
-    shift_cost: float = np.nan
-    cones: int = 0
-    unresolved: int = 0
+__all__ = ["CertifiedMPC", "FEASIBILITY_TOLERANCE"]
 
 
 class CertifiedMPC:
@@ -146,9 +88,9 @@ class CertifiedMPC:
     ----------
     pwa : PiecewiseAffineSystem
     result : synthesis result, TerminalPiece, or a sequence of them
-        Certified controllers of ``pwa`` for the same ``Q``, ``R``: each gives one piece per
-        cell (its ``V`` on the cell's planning polytope, its invariant level); and
-        :class:`~pwaqr_drake.mpc.terminal.TerminalPiece` s (e.g. from
+        Certified controllers of ``pwa`` for the same ``Q``, ``R``: each gives one ``CELL``
+        piece per cell (its ``V`` on the cell's planning polytope, its invariant level); and
+        :class:`~pwaqr_drake.mpc.problem.TerminalPiece` s of kind ``INVARIANT`` (e.g. from
         :func:`~pwaqr_drake.mpc.terminal.subsystem_terminal`), whose certificate must be for
         these ``Q``, ``R`` and this margin (they are used as given).
     horizon : int
@@ -169,6 +111,15 @@ class CertifiedMPC:
         ``>= 0``: the planning margin. The stage constraints of ``x_1 .. x_{N-1}`` are the
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
         pieces use them as polytopes.
+
+    Attributes
+    ----------
+    problem : MPCProblem
+        The problem (:func:`~pwaqr_drake.mpc.problem.certified_problem`).
+    terminals : tuple of PiecewiseQuadraticTerminal
+        The results' certified ``V`` with their levels (the bound (14), :meth:`bound`).
+    groups : dict
+        First mode -> the :class:`~pwaqr_drake.mpc.condense.SequenceGroup` of its sequences.
 
     Raises
     ------
@@ -194,91 +145,43 @@ class CertifiedMPC:
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.margin = real(margin, "margin", lower=0.0)
-        self.Q, self.R = pwa.per_mode_costs(Q, R)
+        Q, R = pwa.per_mode_costs(Q, R)
         items = ([result] if isinstance(result, TerminalPiece) or not isinstance(
             result, (list, tuple)) else list(result))
         results = [each for each in items if not isinstance(each, TerminalPiece)]
         for k, each in enumerate(results):
-            check_result(each, pwa, self.Q, self.R, what=f"CertifiedMPC: result {k}")
+            check_result(each, pwa, Q, R, what=f"CertifiedMPC: result {k}")
         self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
                                                   "invariant" if level is None else level)
                                for r in results)
-        n, m, s = pwa.num_states, pwa.num_inputs, pwa.num_modes
-        self.Fu, self.fu = input_rows(input_bounds, m)
-        self.stage_cells = planning_cells(pwa, self.margin)
-        self.local = local_terminal
-        self.pieces = []
-        for T in self.terminals:
-            bound = T.level if level is not None and np.isfinite(T.level) else None
-            self.pieces += [TerminalPiece(T.P[j], T.q[j], T.r[j], *self.stage_cells[j], bound,
-                                          T.K[j], T.b[j], j, T.source) for j in range(s)]
+        inputs = input_rows(input_bounds, pwa.num_inputs)
+        stage_cells = planning_cells(pwa, self.margin)
+        pieces = [piece for T in self.terminals for piece in T.pieces(stage_cells,
+                                                                      level is not None)]
         if local_terminal is not None:
-            self.pieces.append(TerminalPiece(
-                local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
-                local_terminal.region.b(), None, local_terminal.K, np.zeros(m),
-                local_terminal.mode, "lqr"))
-        self.pieces += [self._checked_piece(k, each) for k, each in enumerate(items)
-                        if isinstance(each, TerminalPiece)]
-        if not self.pieces:
-            raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
-        count = len(self.pieces)
-        # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more digits
-        # than Python formats).
-        for _ in range(self.horizon - 1):
-            if count > max_sequences:
-                break
-            count *= s
-        if count > max_sequences:
-            raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x "
-                              f"{len(self.pieces)} mode sequences (> max_sequences="
-                              f"{max_sequences}); use a shorter horizon")
-        self.groups = {}
-        for first in range(s):
-            sequences = [(first,) + middle + (j,)
-                         for middle in itertools.product(range(s), repeat=self.horizon - 1)
-                         for j in range(len(self.pieces))]
-            self.groups[first] = SequenceGroup(sequences, [
-                condense(pwa, self.Q, self.R, q, self.stage_cells, self.pieces[q[-1]],
-                         self.Fu, self.fu) for q in sequences])
+            pieces.append(local_terminal.piece())
+        pieces += [check_piece(pwa, k, each) for k, each in enumerate(items)
+                   if isinstance(each, TerminalPiece)]
+        self.problem = certified_problem(pwa, self.horizon, Q, R, self.margin, stage_cells,
+                                         inputs, pieces, max_sequences)
+        self.groups = {first: SequenceGroup([condense(self.problem.rows(sequence))
+                                             for sequence in self.problem.sequences(first)])
+                       for first in range(pwa.num_modes)}
         self._plan = None
-
-    def _checked_piece(self, k, piece):
-        n, m = self.pwa.num_states, self.pwa.num_inputs
-        what = f"CertifiedMPC: terminal piece {k}"
-        rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
-        mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=self.pwa.num_modes - 1)
-        level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
-                                                       strict=True)
-        P = as_array(piece.P, (n, n), f"{what}: P")
-        P = 0.5 * (P + P.T)
-        lowest = float(np.min(np.linalg.eigvalsh(P)))
-        if lowest < -1e-9 * max(1.0, float(np.max(np.abs(P)))):
-            raise MethodError(f"{what}: P has eigenvalue {lowest:.3g} < 0, so the QPs with this "
-                              "terminal cost are not convex")
-        return TerminalPiece(
-            P, as_array(piece.q, (n,), f"{what}: q"),
-            real(piece.r, f"{what}: r"), as_array(piece.H, (rows, n), f"{what}: H"),
-            as_array(piece.h, (rows,), f"{what}: h"), level,
-            as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
-            mode, str(piece.source))
-
-    def sequences(self, first: int) -> list[tuple]:
-        """The enumerated sequences ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first``."""
-        first = integer(first, "first", minimum=0, maximum=self.pwa.num_modes - 1)
-        return list(self.groups[first].sequences)
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
         (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`)."""
-        return MPCFeasibleSet(self)
-
-    def terminal_value(self, x: np.ndarray, piece: int) -> float:
-        """The terminal cost of piece ``piece`` at ``x``."""
-        return self.pieces[piece].value(x)
+        return MPCFeasibleSet(self.problem)
 
     def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
-        if none): the cost bound (14) that ``J_N(x)`` never exceeds."""
+        if none): the cost bound (14) that ``J_N(x)`` never exceeds.
+
+        Parameters
+        ----------
+        x : (n,) ndarray
+        """
         i = self.pwa.mode_of(x)
         values = [T.value(x, i) for T in self.terminals]
         return min((v for v, T in zip(values, self.terminals) if v <= T.level), default=np.inf)
@@ -294,8 +197,12 @@ class CertifiedMPC:
             raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
         return x0
 
-    def solve(self, x0: ArrayLike) -> CertifiedMPCSolution:
+    def solve(self, x0: ArrayLike) -> MPCSolution:
         """The exact optimum from ``x0`` by enumeration (no stored plan is used or changed).
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
 
         Raises
         ------
@@ -317,6 +224,11 @@ class CertifiedMPC:
         (tightened) row and the terminal level of ``j`` at ``x``. When ``x`` is the planned
         ``x_1`` this always holds (Claim 1 of ``docs/math.md``) for a piece that is invariant
         in its polytope; on a plant, ``x`` differs slightly and the check decides.
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
         """
         if self._plan is None:
             return None
@@ -324,7 +236,7 @@ class CertifiedMPC:
         sequence, U = self._plan
         m = self.pwa.num_inputs
         *modes, j = sequence
-        piece = self.pieces[j]
+        piece = self.problem.pieces[j]
         group = self.groups[self.pwa.mode_of(x)]
         # u_1 .. u_{N-1} re-simulated from x in s_1 .. s_{N-1}, then the law of piece j.
         inputs = np.concatenate([U[m:], np.zeros(m)])
@@ -336,20 +248,26 @@ class CertifiedMPC:
         # x_{N+1} in any piece: the cheapest feasible one (for piece j's own V, the
         # certificate bounds the cost; another piece can only cost less).
         best, best_cost = None, np.inf
-        for other in range(len(self.pieces)):
+        for other, candidate in enumerate(self.problem.pieces):
             shifted = tuple(modes[1:]) + (piece.mode, other)
             index = group.index.get(shifted)
-            if index is None or not feasible(group.raw[index], inputs, x, self.pieces[other]):
+            if index is None or not feasible(group.raw[index], inputs, x, candidate):
                 continue
-            cost = plan_cost(group.raw[index], inputs, x)
+            cost = group.raw[index].cost(inputs, x)
             if cost < best_cost:
                 best, best_cost = (shifted, inputs), cost
         return best
 
-    def solve_receding(self, x: ArrayLike) -> CertifiedMPCSolution:
+    def solve_receding(self, x: ArrayLike) -> MPCSolution:
         """One receding-horizon step from the measured ``x``: the shift of the stored plan
         (:meth:`shift`) is the first candidate, and the returned plan costs at most it; the
-        plan is stored for the next step (a failed step forgets it)."""
+        plan is stored for the next step (a failed step forgets it).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
+        """
         x = self._checked_state(x)
         solution = self._search(x, self.shift(x))
         self._plan = ((tuple(solution.modes) + (solution.terminal_piece,)),
@@ -359,8 +277,7 @@ class CertifiedMPC:
     def _search(self, x0, shift):
         """Enumerate the sequences from ``x0`` in the order of their bounds, starting from
         the incumbent ``shift`` (or none)."""
-        pwa, N = self.pwa, self.horizon
-        n, m = pwa.num_states, pwa.num_inputs
+        pwa, problem, N = self.pwa, self.problem, self.horizon
         start = time.perf_counter()
         group = self.groups[pwa.mode_of(x0)]
         g_all = group.F @ x0 + group.f
@@ -372,69 +289,68 @@ class CertifiedMPC:
                         + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
         best_cost, best_plan, used_shift, shift_cost = np.inf, None, False, np.nan
         if shift is not None:
-            shift_cost = plan_cost(group.raw[group.index[shift[0]]], shift[1], x0)
+            shift_cost = group.raw[group.index[shift[0]]].cost(shift[1], x0)
             best_cost, best_plan, used_shift = shift_cost, shift, True
         qps = cones = unresolved = 0
         for index in np.argsort(bounds):
             if bounds[index] >= best_cost:
                 break
             sequence, data = group.sequences[index], group.raw[index]
-            piece = self.pieces[sequence[-1]]
-            rhs = rhs_all[index][:len(data["b"])]
+            piece = data.rows.piece
+            rhs = rhs_all[index][:len(data.b)]
             if inside[index] and feasible(data, free[index], x0, piece):
                 best_cost, best_plan, used_shift = bounds[index], (sequence, free[index]), False
                 continue
             qps += 1
             status, U = solve_qp(data, g_all[index], rhs)
-            if status != OPTIMAL or not feasible(data, U, x0, piece):
+            if status is not SolveStatus.OPTIMAL or not feasible(data, U, x0, piece):
                 # The ellipsoid, or a QP DAQP did not solve: Clarabel decides; a sequence is
                 # dropped only when its infeasibility is certified.
                 cones += 1
                 status, U = solve_cone(data, g_all[index], rhs, x0, piece)
-                if status != OPTIMAL:
-                    unresolved += status != INFEASIBLE
+                if status is not SolveStatus.OPTIMAL:
+                    unresolved += status is not SolveStatus.INFEASIBLE
                     # No plan yet (the first step of a run): the certified region's own
                     # phase-1 program may still give a feasible plan, which is admissible
                     # (the sequence's optimum stays unresolved: the step is "suboptimal").
-                    U = (self._phase_one_plan(sequence, x0, data, piece)
-                         if status == UNRESOLVED and best_plan is None else None)
+                    U = (self._phase_one_plan(x0, data)
+                         if status is SolveStatus.UNRESOLVED and best_plan is None else None)
                     if U is None:
                         continue
-            cost = plan_cost(data, U, x0)
+            cost = data.cost(U, x0)
             if cost < best_cost:
                 best_cost, best_plan, used_shift = cost, (sequence, U), False
         seconds = time.perf_counter() - start
-        record = dict(sequences=len(group.sequences), qps=qps, solve_time=seconds,
-                      shift_cost=shift_cost, cones=cones, unresolved=unresolved)
+        record = dict(sequences=len(group.sequences), qps=qps, shift_cost=shift_cost,
+                      cones=cones, unresolved=unresolved)
         if best_plan is None:
-            # "infeasible" only when every sequence was; an unresolved one is not a verdict.
-            return CertifiedMPCSolution(
-                x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
-                modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                shift_feasible=False, status="unresolved" if unresolved else "infeasible",
-                **record)
+            # INFEASIBLE only when every sequence was; an unresolved one is not a verdict.
+            return no_plan(x0, N, pwa.num_inputs, SolveStatus.UNRESOLVED if unresolved
+                           else SolveStatus.INFEASIBLE, seconds, **record)
         sequence, U = best_plan
-        inputs = U.reshape(N, m)
+        inputs = U.reshape(N, pwa.num_inputs)
         states = [x0]
         cost = 0.0
         for k, i in enumerate(sequence[:-1]):
-            cost += states[k] @ self.Q[i] @ states[k] + inputs[k] @ self.R[i] @ inputs[k]
+            cost += states[k] @ problem.Q[i] @ states[k] + inputs[k] @ problem.R[i] @ inputs[k]
             states.append(pwa.A[i] @ states[k] + pwa.B[i] @ inputs[k] + pwa.c[i])
-        cost += self.terminal_value(states[-1], sequence[-1])
-        return CertifiedMPCSolution(
+        cost += problem.pieces[sequence[-1]].value(states[-1])
+        return MPCSolution(
             x0=x0, inputs=inputs, states=np.array(states), modes=np.array(sequence[:-1]),
-            terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
-            shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
-            status="suboptimal" if unresolved else "optimal", used_shift=used_shift, **record)
+            cost=float(cost), status=SolveStatus.SUBOPTIMAL if unresolved
+            else SolveStatus.OPTIMAL, solve_time=seconds, terminal_piece=int(sequence[-1]),
+            gap=np.nan if unresolved else 0.0,
+            shift_feasible=self._shift_feasible(states[-1], problem.pieces[sequence[-1]]),
+            used_shift=used_shift, **record)
 
-    def _phase_one_plan(self, sequence, x0, data, piece):
-        """The inputs of the phase-1 plan of ``sequence`` at ``x0``
+    def _phase_one_plan(self, x0, data):
+        """The inputs of the phase-1 plan of the sequence of ``data`` at ``x0``
         (:class:`~pwaqr_drake.mpc.sequence_program.SequenceProgram`, the program that decides
         the certified region), or None. The plan sits as deep inside the rows and the level
         as the sequence allows, so it passes the online acceptance check (:func:`.qp.feasible`)
         where the cost-optimal plan, on the boundary, left Clarabel unresolved; it is
         feasible, not optimal, which is all the decrease argument asks of a first plan."""
-        program = SequenceProgram(self, sequence)
+        program = SequenceProgram(data.rows)
         if program.empty:
             return None
         status, v, _, _ = program.solve(x0, np.zeros((len(x0), 0)), None, None, 0.0,
@@ -442,25 +358,27 @@ class CertifiedMPC:
         if status not in ANSWERED:
             return None
         U = np.concatenate([v[program.u(k)] for k in range(self.horizon)])
-        return U if feasible(data, U, x0, piece) else None
+        return U if feasible(data, U, x0, data.rows.piece) else None
 
-    def _shift_feasible(self, x_N, index):
-        """Whether the terminal law of piece ``index`` maps ``x_N`` into the piece's polytope
-        (and, for a results' piece, the domain) with its input in ``U``."""
-        piece = self.pieces[index]
+    def _shift_feasible(self, x_N, piece):
+        """Whether the terminal law of ``piece`` maps ``x_N`` into the set its kind keeps
+        invariant (a ``CELL`` piece: the domain, where the successor lies in another cell's
+        piece of the same ``V``; an ``INVARIANT`` piece: its own polytope) with its input in
+        ``U``."""
         u = piece.K @ x_N + piece.b
-        successor = self.pwa.A[piece.mode] @ x_N + self.pwa.B[piece.mode] @ u + \
-            self.pwa.c[piece.mode]
-        if index < len(self.terminals) * self.pwa.num_modes:
-            # A results' piece: its successor may lie in another cell's piece of the same V.
-            region = (self.pwa.domain.A(), self.pwa.domain.b())
-        else:
-            region = (piece.H, piece.h)
-        return (contains(*region, successor, FEASIBILITY_TOLERANCE)
-                and contains(self.Fu, self.fu, u, FEASIBILITY_TOLERANCE))
+        A, B, c = self.pwa.A[piece.mode], self.pwa.B[piece.mode], self.pwa.c[piece.mode]
+        region = (self.problem.state_set if piece.kind is TerminalKind.CELL
+                  else (piece.H, piece.h))
+        return (contains(*region, A @ x_N + B @ u + c, FEASIBILITY_TOLERANCE)
+                and contains(*self.problem.inputs, u, FEASIBILITY_TOLERANCE))
 
     def control(self, x: ArrayLike) -> np.ndarray:
         """The receding-horizon control ``u_0`` at ``x`` (:meth:`solve_receding`).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
 
         Raises
         ------

@@ -90,7 +90,7 @@ def check_decrease(mpc: CertifiedMPC, states: ArrayLike,
             continue
         count += 1
         i, u = pwa.mode_of(x), solution.inputs[0]
-        stage = float(x @ mpc.Q[i] @ x + u @ mpc.R[i] @ u)
+        stage = float(x @ mpc.problem.Q[i] @ x + u @ mpc.problem.R[i] @ u)
         x_next = pwa.step(x, u)
         scale = max(solution.cost, 1e-12)
         receding = mpc.solve_receding(x_next)

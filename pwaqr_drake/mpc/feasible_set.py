@@ -1,16 +1,16 @@
-"""The exact certified region of a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`: its
-feasible set ``X_N``.
+"""The exact certified region of a certified MPC problem (an :class:`~pwaqr_drake.mpc.problem.
+MPCProblem`, ``CertifiedMPC.problem``): its feasible set ``X_N``.
 
 The closed loop of a certified MPC is certified from every state that has an admissible plan
 (``docs/certified_regions.md``, "The feasible set of certified MPC"): once one plan exists, its
 shift is admissible at the next state and the cost decreases. For a mode sequence
-``sigma = (s_0, .., s_{N-1}, j)`` of :meth:`CertifiedMPC.sequences`, ``X_N(sigma)`` is the set
+``sigma = (s_0, .., s_{N-1}, j)`` of :meth:`MPCProblem.sequences`, ``X_N(sigma)`` is the set
 of ``x_0`` with inputs ``u_0 .. u_{N-1}`` such that, with
 ``x_{k+1} = A_{s_k} x_k + B_{s_k} u_k + c_{s_k}``,
 
 * ``x_0`` lies in cell ``s_0`` of the plant, intersected with the domain (not tightened: ``x_0``
   is measured, not planned);
-* ``x_k`` lies in the planning cell ``mpc.stage_cells[s_k]`` for ``1 <= k < N``;
+* ``x_k`` lies in the planning cell ``problem.stage_cells[s_k]`` for ``1 <= k < N``;
 * every ``u_k`` lies in ``U = {Fu u <= fu}``;
 * ``x_N`` lies in the polytope of terminal piece ``j`` and, where the piece has a level, in
   its sublevel set ``V_j(x_N) <= c_j``.
@@ -34,13 +34,12 @@ from ..errors import OutsideDomainError, ShapeError, SolverFailure
 from ..model.polyhedra import MEMBERSHIP_TOLERANCE
 from ..records import CompactRepr
 from ..validation import as_array, index_pair, integer, real
+from .problem import MPCProblem
 from .qp import FEASIBILITY_TOLERANCE
 from .sequence_program import ANSWERED, SequenceProgram
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
-
-    from .certified import CertifiedMPC
 
 __all__ = ["CERTIFICATION_SLACK", "MPCFeasibleSet", "SequenceInterval"]
 
@@ -71,24 +70,23 @@ class SequenceInterval(CompactRepr):
 
 
 class MPCFeasibleSet:
-    """The feasible set ``X_N`` of a :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`: its
-    exact certified region (module docstring), in the form of
-    :class:`~pwaqr_drake.analysis.region.CertifiedRegion`.
+    """The feasible set ``X_N`` of a certified MPC problem: its exact certified region
+    (module docstring), in the form of :class:`~pwaqr_drake.analysis.region.CertifiedRegion`.
 
     Parameters
     ----------
-    mpc : CertifiedMPC
-        Read for ``pwa``, ``horizon``, ``stage_cells``, ``pieces``, ``Fu``, ``fu`` and
-        ``sequences(first_mode)``.
+    problem : MPCProblem
+        ``CertifiedMPC.problem``: every sequence of :meth:`MPCProblem.sequences` is read by
+        its rows (:meth:`MPCProblem.rows`).
     slack : float
         :data:`CERTIFICATION_SLACK` by default: the extra tightening of the programs that
         certify a ray (:meth:`ray_intervals`).
     """
 
-    def __init__(self, mpc: "CertifiedMPC", slack: float = CERTIFICATION_SLACK) -> None:
-        self.mpc, self.pwa = mpc, mpc.pwa
+    def __init__(self, problem: MPCProblem, slack: float = CERTIFICATION_SLACK) -> None:
+        self.problem, self.pwa = problem, problem.system
         self.slack = real(slack, "slack", lower=0.0)
-        self.data = {first: [SequenceProgram(mpc, q) for q in mpc.sequences(first)]
+        self.data = {first: [SequenceProgram(problem.rows(q)) for q in problem.sequences(first)]
                      for first in range(self.pwa.num_modes)}
 
     # --- membership -------------------------------------------------------------------
@@ -389,6 +387,6 @@ class MPCFeasibleSet:
     def summary(self) -> str:
         """One line for reports."""
         counts = [len(group) for group in self.data.values()]
-        return (f"MPC feasible set X_{self.mpc.horizon}: {sum(counts)} mode sequences "
+        return (f"MPC feasible set X_{self.problem.horizon}: {sum(counts)} mode sequences "
                 f"({', '.join(str(c) for c in counts)} per first mode), "
-                f"{len(self.mpc.pieces)} terminal pieces, certification slack {self.slack:g}")
+                f"{len(self.problem.pieces)} terminal pieces, certification slack {self.slack:g}")

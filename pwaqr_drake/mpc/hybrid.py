@@ -26,96 +26,30 @@ certificate: with ``X_N`` invariant under a terminal controller whose cost-to-go
 loop of the origin's mode, with ``P_N`` its DARE solution), the MPC cost is a Lyapunov
 function (``docs/mpc_comparison.md``). :func:`pwaqr_drake.mpc.brute_force.brute_force` is the
 reference.
+
+:class:`HybridMPC` is a thin online shell (it meets :class:`~pwaqr_drake.mpc.solution.
+RecedingHorizon`): its problem is an :class:`~pwaqr_drake.mpc.problem.MPCProblem`
+(:func:`~pwaqr_drake.mpc.problem.hybrid_problem`), which the MIQP and the brute force read.
 """
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import (CostError, MethodError, ModelError, OptionError, OutsideDomainError,
-                      ShapeError)
-from ..model.invariant import bounds_polyhedron, checked_polyhedron
-from ..model.polyhedra import contains
+from ..errors import MethodError, ModelError, OptionError, ShapeError
 from ..model.pwa import PiecewiseAffineSystem
-from ..records import CompactRepr
+from ..records import SolveStatus
 from ..validation import as_array, integer
 from .backends import AUTO_ORDER, start_backend
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, choice, mpc_options
+from .problem import hybrid_problem
+from .solution import MPCSolution, MPCSolveError, no_plan
 
-__all__ = ["HybridMPC", "MPCSolution", "MPCSolveError"]
+__all__ = ["HybridMPC"]
 
-
-class MPCSolveError(RuntimeError):
-    """The MIQP of a control step returned no solution (infeasible, or a solver limit hit)."""
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class MPCSolution(CompactRepr):
-    """One solve of the hybrid MPC problem from ``x0``.
-
-    Attributes
-    ----------
-    x0 : ndarray, shape (n,)
-    inputs : ndarray, shape (N, m)
-        The optimal input sequence; ``inputs[0]`` is the receding-horizon control.
-    states : ndarray, shape (N + 1, n)
-        The predicted states, ``states[0] = x0``.
-    modes : ndarray of int, shape (N,)
-        The predicted mode of ``x_0 .. x_{N-1}`` (on a shared boundary the solver may pick
-        any adjacent cell, not the lowest index of :meth:`PiecewiseAffineSystem.mode_of`).
-    cost : float
-        The cost of the returned plan (the truncated cost (12) plus the terminal cost),
-        re-evaluated from ``inputs`` and ``modes``; NaN without a plan.
-    status : str
-        The solver's status (Drake's ``SolutionResult`` name, SCIP's or Gurobi's status).
-    success : bool
-        True when the solver returned a feasible plan (possibly stopped by a limit).
-    optimal : bool
-        True when the solver proved the plan optimal (to its gap tolerance).
-    gap : float
-        The proven relative gap ``(cost - lower bound) / |cost|`` (0 when optimal, NaN when
-        the back end reports no bound: Drake's branch and bound at its node limit).
-    solve_time : float
-        Wall-clock seconds of the whole online step (updating ``x0`` in the program and
-        solving), i.e. what a controller would pay per control step.
-    solver : MIQPSolver
-        The back end that ran (with ``solver="auto"``, the one picked).
-    solver_note : str
-        Why that back end ran when it is not the one asked for (``solver="auto"``: which were
-        skipped and why, e.g. Gurobi's size-limited licence); empty otherwise.
-    """
-
-    x0: np.ndarray
-    inputs: np.ndarray
-    states: np.ndarray
-    modes: np.ndarray
-    cost: float
-    status: str
-    success: bool
-    optimal: bool
-    gap: float
-    solve_time: float
-    solver: MIQPSolver
-    solver_note: str = ""
-
-
-
-def _psd(matrix, shape, name, strict=False):
-    M = np.asarray(matrix, dtype=float)
-    if M.shape != shape:
-        raise ShapeError(f"{name} must have shape {shape}; got {M.shape}")
-    if not np.all(np.isfinite(M)) or np.max(np.abs(M - M.T), initial=0.0) > 1e-12 * max(
-            1.0, np.max(np.abs(M), initial=0.0)):
-        raise CostError(f"{name} must be finite and symmetric")
-    lowest = float(np.min(np.linalg.eigvalsh(M)))
-    if lowest < -1e-12 * max(1.0, float(np.max(np.abs(M)))):
-        raise CostError(f"{name} must be positive semidefinite; its smallest eigenvalue is "
-                        f"{lowest:.3g}")
-    return 0.5 * (M + M.T)
 
 class HybridMPC:
     """Receding-horizon hybrid MPC of a PWA system as a Drake ``MathematicalProgram`` MIQP.
@@ -153,6 +87,9 @@ class HybridMPC:
 
     Attributes
     ----------
+    problem : MPCProblem
+        The problem (:func:`~pwaqr_drake.mpc.problem.hybrid_problem`): what the MIQP and
+        :func:`~pwaqr_drake.mpc.brute_force.brute_force` read.
     options : MPCOptions
         The settings in force (``options`` with the ``overrides``).
     miqp : ModeMIQP
@@ -193,26 +130,12 @@ class HybridMPC:
         horizon = integer(horizon, "horizon", minimum=1)
         self.formulation = choice(Formulation, formulation, "formulation")
         self.options = mpc_options(options, **overrides)
-        n, m = pwa.num_states, pwa.num_inputs
         self.pwa, self.horizon = pwa, int(horizon)
         self.requested_solver = self.options.solver
-        self.Q, self.R = pwa.per_mode_costs(Q, R)
-        self.terminal_cost = (np.zeros((n, n)) if terminal_cost is None
-                              else _psd(terminal_cost, (n, n), "terminal_cost"))
-        self.terminal_set = (None if terminal_set is None
-                             else checked_polyhedron(terminal_set, n, "terminal_set"))
+        self.problem = hybrid_problem(pwa, self.horizon, *pwa.per_mode_costs(Q, R),
+                                      terminal_cost, input_bounds, state_bounds, terminal_set)
         self._previous = None
-
-        domain = pwa.domain
-        if state_bounds is not None:
-            domain = domain.Intersection(bounds_polyhedron(state_bounds, n, "state_bounds"))
-        self.G, self.g = domain.A(), domain.b()
-        if input_bounds is None:
-            self.F, self.f = np.zeros((0, m)), np.zeros(0)
-        else:
-            U = bounds_polyhedron(input_bounds, m, "input_bounds")
-            self.F, self.f = U.A(), U.b()
-        self.miqp = ModeMIQP(self)
+        self.miqp = ModeMIQP(self.problem, self.formulation)
         self._candidates = list(AUTO_ORDER if self.requested_solver is MIQPSolver.AUTO
                                 else (self.requested_solver,))
         self.solver_note = ""
@@ -233,7 +156,12 @@ class HybridMPC:
         return self.miqp.num_binaries
 
     def check_x0(self, x0: ArrayLike) -> np.ndarray:
-        """``x0`` as a finite ``(n,)`` array in the MPC state set ``X``.
+        """``x0`` as a finite ``(n,)`` array in the MPC state set ``X``
+        (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.check_state`).
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
 
         Raises
         ------
@@ -242,17 +170,11 @@ class HybridMPC:
         OutsideDomainError
             ``x0`` lies outside ``X`` (the domain ∩ ``state_bounds``).
         """
-        x0 = as_array(x0, (self.pwa.num_states,), "x0", finite=False)
-        if not np.all(np.isfinite(x0)):
-            raise ShapeError(f"x0 must be a finite vector of shape ({self.pwa.num_states},); "
-                             f"got {x0!r}")
-        if not contains(self.G, self.g, x0):
-            raise OutsideDomainError(f"x0 = {x0} lies outside the MPC state set "
-                                     "(domain ∩ state_bounds)")
-        return x0
+        return self.problem.check_state(x0)
 
     def solve(self, x0: ArrayLike, initial_plan: tuple | None = None) -> MPCSolution:
-        """Solve the MIQP from ``x0`` and return the :class:`MPCSolution`.
+        """Solve the MIQP from ``x0`` and return the :class:`~pwaqr_drake.mpc.solution.
+        MPCSolution`.
 
         Parameters
         ----------
@@ -286,7 +208,7 @@ class HybridMPC:
             guess = self.miqp.assignment(states, inputs, modes, cost)
         while True:
             try:
-                status, optimal, gap, values = self._backend.solve(self.miqp, x0, guess)
+                status, note, gap, values = self._backend.solve(self.miqp, x0, guess)
                 break
             except MethodError as error:
                 # Gurobi's size-limited licence is only known at the first solve.
@@ -294,23 +216,24 @@ class HybridMPC:
                     raise
                 self._next_backend(f"{self.solver} refused: {error}")
         seconds = time.perf_counter() - start
-        N, n, m = self.horizon, self.pwa.num_states, self.pwa.num_inputs
+        record = dict(solver=self.solver, solver_note=self.solver_note, solver_status=note)
         if values is None:
-            return MPCSolution(x0=x0, inputs=np.full((N, m), np.nan),
-                               states=np.full((N + 1, n), np.nan), modes=np.full(N, -1),
-                               cost=np.nan, status=status, success=False, optimal=False,
-                               gap=np.nan, solve_time=seconds, solver=self.solver,
-                               solver_note=self.solver_note)
+            return no_plan(x0, self.horizon, self.pwa.num_inputs, status, seconds, **record)
         inputs, modes = self.miqp.read_plan(values)
         states, cost = self.plan_cost(x0, inputs, modes)
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
-                           status=status, success=True, optimal=optimal,
-                           gap=0.0 if optimal else gap, solve_time=seconds, solver=self.solver,
-                           solver_note=self.solver_note)
+                           status=status, solve_time=seconds, terminal_piece=0,
+                           gap=0.0 if status is SolveStatus.OPTIMAL else gap, **record)
 
     def plan_cost(self, x0: ArrayLike, inputs: ArrayLike,
                   modes: ArrayLike) -> tuple[np.ndarray, float]:
         """The states of a plan re-simulated with its modes from ``x0``, and its cost.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+        inputs : (N, m) array_like
+        modes : (N,) array_like of int
 
         Returns
         -------
@@ -318,13 +241,13 @@ class HybridMPC:
         cost : float
             ``sum_k x_k'Q_{i(k)} x_k + u_k'R_{i(k)} u_k + x_N'P_N x_N``.
         """
-        pwa = self.pwa
+        pwa, problem = self.pwa, self.problem
         states, cost = [np.asarray(x0, dtype=float)], 0.0
         for u, i in zip(inputs, modes):
             x = states[-1]
-            cost += float(x @ self.Q[i] @ x + u @ self.R[i] @ u)
+            cost += float(x @ problem.Q[i] @ x + u @ problem.R[i] @ u)
             states.append(pwa.A[i] @ x + pwa.B[i] @ u + pwa.c[i])
-        cost += float(states[-1] @ self.terminal_cost @ states[-1])
+        cost += problem.pieces[0].value(states[-1])
         return np.array(states), cost
 
     def _check_plan(self, plan: tuple) -> tuple[np.ndarray, list]:
@@ -352,7 +275,13 @@ class HybridMPC:
     def solve_receding(self, x: ArrayLike) -> MPCSolution:
         """:meth:`solve` from ``x`` as one step of the receding horizon: with ``warm_start``,
         started from the previous plan shifted by one step (its last mode repeated with a
-        zero input)."""
+        zero input).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
+        """
         guess = None
         if self.options.warm_start and self._previous is not None:
             inputs, modes = self._previous
@@ -365,6 +294,11 @@ class HybridMPC:
     def control(self, x: ArrayLike) -> np.ndarray:
         """The receding-horizon control ``u_0`` at ``x`` (a controller for ``pwa.simulate``),
         by :meth:`solve_receding`.
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
 
         Raises
         ------

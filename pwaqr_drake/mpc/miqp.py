@@ -1,4 +1,5 @@
-"""The mixed-integer program of a hybrid MPC problem (:class:`~pwaqr_drake.mpc.hybrid.HybridMPC`).
+"""The mixed-integer program of a hybrid MPC problem (an :class:`~pwaqr_drake.mpc.problem.
+MPCProblem` built by :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`).
 
 The mode of step ``k`` is a binary vector
 ``delta_k in {0, 1}^s`` with ``sum_i delta_ki = 1``; the state (and, when the modes' ``B_i``
@@ -26,7 +27,6 @@ bounding boxes that :meth:`ModeMIQP.fix_start` moves at every solve.
 """
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -35,9 +35,7 @@ from pydrake.solvers import MathematicalProgram
 from ..errors import ModelError
 from ..model.cells import bounding_box, support
 from .options import Formulation
-
-if TYPE_CHECKING:
-    from .hybrid import HybridMPC
+from .problem import MPCProblem
 
 __all__ = ["ModeMIQP", "add_equality", "add_inequality"]
 
@@ -47,10 +45,13 @@ class ModeMIQP:
 
     Parameters
     ----------
-    problem : HybridMPC
-        The problem data: ``pwa``, ``horizon``, per-mode ``Q`` and ``R``, ``terminal_cost``,
-        ``terminal_set`` (or None), the state set ``G x <= g`` (domain ∩ state bounds), the
-        input set ``F u <= f`` and the ``formulation``, all checked.
+    problem : MPCProblem
+        The problem (:func:`~pwaqr_drake.mpc.problem.hybrid_problem`): ``system``,
+        ``horizon``, per-mode ``Q`` and ``R``, the modes that meet the state set
+        ``X = {G x <= g}`` with their cells ∩ ``X`` (``stage_cells``), the input set
+        ``F u <= f`` and one ``COST`` terminal piece (``x_N'P_N x_N`` on ``X ∩ X_N``).
+    formulation : Formulation
+        How the copies are linked to the binaries.
 
     Attributes
     ----------
@@ -61,7 +62,8 @@ class ModeMIQP:
         The per-mode copies of the states and (when split) of the inputs; ``upsilon`` is None
         when the inputs are not split.
     modes : list of int
-        The modes whose cell meets the state set (the others get no binaries).
+        The modes whose cell meets the state set (``problem.modes``; the others get no
+        binaries).
     split_inputs, split_costs : bool
         Whether the inputs (mode-dependent ``B_i`` or ``R_i``) and the state costs
         (mode-dependent ``Q_i``) act on per-mode copies.
@@ -73,12 +75,13 @@ class ModeMIQP:
         set is empty or unbounded.
     """
 
-    def __init__(self, problem: "HybridMPC") -> None:
-        pwa, n = problem.pwa, problem.pwa.num_states
-        self.pwa, self.horizon, self.formulation = pwa, problem.horizon, problem.formulation
+    def __init__(self, problem: MPCProblem, formulation: Formulation) -> None:
+        pwa, n = problem.system, problem.system.num_states
+        self.pwa, self.horizon, self.formulation = pwa, problem.horizon, formulation
         self.Q, self.R = problem.Q, problem.R
-        self.terminal_cost, self.terminal_set = problem.terminal_cost, problem.terminal_set
-        self.G, self.g, self.F, self.f = problem.G, problem.g, problem.F, problem.f
+        (self.terminal,) = problem.pieces
+        self.cells = problem.stage_cells
+        (self.G, self.g), (self.F, self.f) = problem.state_set, problem.inputs
         box = bounding_box(self.G, self.g)
         if box is None:
             raise ModelError("the state set (domain ∩ state_bounds) is empty")
@@ -103,14 +106,10 @@ class ModeMIQP:
                 "bounded inputs: give input_bounds=(lower, upper)")
 
         # Cells that miss X can never be active; they get no binaries.
-        self.modes, self.mode_boxes, self.cell_big_m = [], [], []
-        for i, cell in enumerate(pwa.cells):
-            H, h = cell.A(), cell.b()
-            cell_box = bounding_box(np.vstack([H, self.G]), np.concatenate([h, self.g]))
-            if cell_box is None:
-                continue
-            self.modes.append(i)
-            self.mode_boxes.append(cell_box)
+        self.modes, self.mode_boxes, self.cell_big_m = list(problem.modes), [], []
+        for i in self.modes:
+            H, h = pwa.cells[i].A(), pwa.cells[i].b()
+            self.mode_boxes.append(bounding_box(*self.cells[i]))
             self.cell_big_m.append(np.array(
                 [max(0.0, support(self.G, self.g, row) - hr) for row, hr in zip(H, h)]))
         self._build()
@@ -191,13 +190,13 @@ class ModeMIQP:
                     prog.AddQuadraticCost(2 * self.R[i], np.zeros(m), self.upsilon[k][a], True)
             else:
                 prog.AddQuadraticCost(2 * self.R[0], np.zeros(m), self.u[k], True)
-        for k in range(1, N + 1):
-            if self.formulation is Formulation.BIG_M or k == N:
+        if self.formulation is Formulation.BIG_M:
+            for k in range(1, N):
                 add_inequality(prog, [(self.G, self.x[k])], self.g)
-        if np.any(self.terminal_cost):
-            prog.AddQuadraticCost(2 * self.terminal_cost, np.zeros(n), self.x[N], True)
-        if self.terminal_set is not None:
-            add_inequality(prog, [(self.terminal_set.A(), self.x[N])], self.terminal_set.b())
+        # x_N in X ∩ X_N, the terminal piece's rows, with its cost x_N'P_N x_N.
+        add_inequality(prog, [(self.terminal.H, self.x[N])], self.terminal.h)
+        if np.any(self.terminal.P):
+            prog.AddQuadraticCost(2 * self.terminal.P, np.zeros(n), self.x[N], True)
 
     def _add_mode_link(self, k, a, i, copy, whole, copy_box, whole_box, cell):
         """Constrain ``copy`` to equal ``whole`` when mode ``i`` is active at step ``k``, else 0.
@@ -207,8 +206,7 @@ class ModeMIQP:
         """
         prog, delta = self.program, self.delta[k][a:a + 1]
         if cell:
-            H = np.vstack([self.pwa.cells[i].A(), self.G])
-            h = np.concatenate([self.pwa.cells[i].b(), self.g])
+            H, h = self.cells[i]
         else:
             H, h = self.F, self.f
         dim = len(copy)

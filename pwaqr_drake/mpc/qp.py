@@ -12,7 +12,11 @@ where its terminal piece has a level, the ellipsoid ``V_j(x_N) <= c``:
   Valkyrie at N = 3 both take about 2 ms, the interior-point iterations dominate). It also decides every QP that DAQP does not solve: a sequence is dropped as
   infeasible only when Clarabel reports it infeasible **and** the least terminal value over
   the sequence's rows exceeds the level (:func:`confirmed_infeasible`, a scale-free QP with
-  an LP behind its own "infeasible"); any other outcome is "unresolved", never "infeasible".
+  an LP behind its own "infeasible"); any other outcome is ``UNRESOLVED``, never
+  ``INFEASIBLE``.
+
+Each takes the sequence's :class:`~pwaqr_drake.mpc.condense.CondensedSequence` and returns a
+:class:`~pwaqr_drake.records.SolveStatus` with the inputs.
 """
 
 from ctypes import c_int
@@ -21,9 +25,11 @@ import numpy as np
 import scipy.sparse
 
 from ..model.quadratic import least_value
+from ..records import SolveStatus
+from ..sdp.conic import clarabel_settings
+from .condense import CondensedSequence
 
-__all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "confirmed_infeasible",
-           "feasible", "solve_cone", "solve_qp"]
+__all__ = ["FEASIBILITY_TOLERANCE", "confirmed_infeasible", "feasible", "solve_cone", "solve_qp"]
 
 #: Relative tolerance of the constraint checks of a solution.
 FEASIBILITY_TOLERANCE = 1e-7
@@ -32,43 +38,62 @@ PRIMAL_TOLERANCE = 1e-9
 #: Clarabel's gap and feasibility tolerances (its defaults; the solution is re-checked at
 #: :data:`FEASIBILITY_TOLERANCE`).
 CONE_TOLERANCE = 1e-8
-#: Statuses of a sequence's solve.
-OPTIMAL, INFEASIBLE, UNRESOLVED = "optimal", "infeasible", "unresolved"
+#: DAQP's exit flags: a solution (optimal, or optimal to its soft tolerance), infeasible.
+DAQP_SOLVED, DAQP_INFEASIBLE = (1, 2), -1
 
 
-def feasible(data: dict, U: np.ndarray, x0: np.ndarray, piece) -> bool:
+def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> bool:
     """Whether the inputs ``U`` satisfy the rows ``A U <= b + E x0`` and the terminal level
-    of ``piece`` (relative tolerance :data:`FEASIBILITY_TOLERANCE`)."""
-    rhs = data["b"] + data["E"] @ x0
-    if not np.all(data["A"] @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
+    of ``piece`` (relative tolerance :data:`FEASIBILITY_TOLERANCE`).
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    U : (N m,) ndarray
+    x0 : (n,) ndarray
+    piece : TerminalPiece
+        Its level (if any) bounds ``V(x_N)``.
+    """
+    rhs = data.b + data.E @ x0
+    if not np.all(data.A @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
         return False
     if piece.level is None:
         return True
-    x_N = data["Phi"] @ x0 + data["Gam"] @ U + data["phi"]
+    x_N = data.terminal_state(U, x0)
     return piece.value(x_N) <= piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE
 
 
-def solve_qp(data: dict, g: np.ndarray, rhs: np.ndarray) -> tuple[str, np.ndarray | None]:
+def solve_qp(data: CondensedSequence, g: np.ndarray,
+             rhs: np.ndarray) -> tuple[SolveStatus, np.ndarray | None]:
     """``min U'H U + 2 g'U`` s.t. ``A U <= rhs`` by DAQP: ``(status, U)``.
 
-    ``status`` is :data:`OPTIMAL` (``U`` checked against the rows), :data:`INFEASIBLE`
-    (DAQP's claim, to be confirmed by :func:`solve_cone` before a sequence is dropped) or
-    :data:`UNRESOLVED`.
+    ``status`` is ``OPTIMAL`` (``U`` checked against the rows), ``INFEASIBLE`` (DAQP's
+    claim, to be confirmed by :func:`solve_cone` before a sequence is dropped) or
+    ``UNRESOLVED``.
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    g : (N m,) ndarray
+        The linear term at ``x_0``.
+    rhs : ndarray
+        ``b + E x_0``.
     """
     import daqp
 
-    A = data["A"]
-    U, _, flag, _ = daqp.solve(2.0 * data["H"], 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
+    A = data.A
+    U, _, flag, _ = daqp.solve(2.0 * data.H, 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
                                np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE)
-    if flag == -1:
-        return INFEASIBLE, None
-    if flag in (1, 2) and np.all(np.isfinite(U)) and np.all(
+    if flag == DAQP_INFEASIBLE:
+        return SolveStatus.INFEASIBLE, None
+    if flag in DAQP_SOLVED and np.all(np.isfinite(U)) and np.all(
             A @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
-        return OPTIMAL, np.asarray(U, dtype=float)
-    return UNRESOLVED, None
+        return SolveStatus.OPTIMAL, np.asarray(U, dtype=float)
+    return SolveStatus.UNRESOLVED, None
 
 
-def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> bool:
+def confirmed_infeasible(data: CondensedSequence, rhs: np.ndarray, x0: np.ndarray,
+                         piece) -> bool:
     """Whether the sequence is certainly infeasible: the least ``V_j(x_N)`` over the inputs
     that satisfy its rows exceeds the level (or no input satisfies them).
 
@@ -76,41 +101,59 @@ def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> 
     ``{U : A U <= rhs}`` is the scale-free, status-disciplined QP of
     :func:`~pwaqr_drake.model.quadratic.least_value` ("infeasible" only when an LP confirms
     the rows empty). Without a level the rows alone decide (a zero quadratic).
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    rhs : ndarray
+        ``b + E x_0``.
+    x0 : (n,) ndarray
+    piece : TerminalPiece
     """
-    Gam = data["Gam"]
+    Gam = data.Gam
     if piece.level is None:
         quadratic = (np.zeros((Gam.shape[1],) * 2), np.zeros(Gam.shape[1]), 0.0)
     else:
-        base = data["Phi"] @ x0 + data["phi"]
+        base = data.terminal_state(np.zeros(Gam.shape[1]), x0)
         quadratic = (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q),
                      piece.value(base))
-    least = least_value(*quadratic, data["A"], rhs)
-    if least.status == "infeasible":
+    least = least_value(*quadratic, data.A, rhs)
+    if least.status is SolveStatus.INFEASIBLE:
         return True
-    return (least.status == "optimal" and piece.level is not None
+    return (least.status is SolveStatus.OPTIMAL and piece.level is not None
             and least.value > piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE)
 
 
-def solve_cone(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
-               piece) -> tuple[str, np.ndarray | None]:
+def solve_cone(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
+               piece) -> tuple[SolveStatus, np.ndarray | None]:
     """The sequence's QP with the terminal level of ``piece`` (if any) by Clarabel:
-    ``(status, U)``, :data:`INFEASIBLE` only with a checked Farkas certificate.
+    ``(status, U)``, ``INFEASIBLE`` only with a checked Farkas certificate.
 
     ``V(x_N) <= c`` is scaled to ``V / c <= 1`` and written as the rotated cone
     ``2 t s >= |C x_N|^2`` with ``t = 1 - (2 q'x_N + r) / c``, ``s = 1/2``, ``C'C = P / c``, a
     second-order cone in ``((t + s) / sqrt 2, (t - s) / sqrt 2, C x_N)``.
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    g : (N m,) ndarray
+        The linear term at ``x_0``.
+    rhs : ndarray
+        ``b + E x_0``.
+    x0 : (n,) ndarray
+    piece : TerminalPiece
     """
     import clarabel
 
-    A_lin = data["A"]
+    A_lin = data.A
     blocks, rhs_blocks = [A_lin], [rhs]
     cones = [clarabel.NonnegativeConeT(len(rhs))]
     if piece.level is not None:
         scale = piece.level
         eigenvalues, vectors = np.linalg.eigh(piece.P / scale)
         C = (vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))).T
-        base = data["Phi"] @ x0 + data["phi"]
-        Gam = data["Gam"]
+        Gam = data.Gam
+        base = data.terminal_state(np.zeros(Gam.shape[1]), x0)
         t0 = 1.0 - (2.0 * piece.q @ base + piece.r) / scale
         t_row = 2.0 * (piece.q @ Gam) / scale
         root = np.sqrt(0.5)
@@ -119,18 +162,17 @@ def solve_cone(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
         cones.append(clarabel.SecondOrderConeT(2 + len(C)))
     A = np.vstack(blocks)
     b = np.concatenate(rhs_blocks)
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = CONE_TOLERANCE
-    solver = clarabel.DefaultSolver(scipy.sparse.csc_matrix(np.triu(2.0 * data["H"])), 2.0 * g,
+    settings = clarabel_settings({"verbose": False, "tol_gap_abs": CONE_TOLERANCE,
+                                  "tol_gap_rel": CONE_TOLERANCE, "tol_feas": CONE_TOLERANCE})
+    solver = clarabel.DefaultSolver(scipy.sparse.csc_matrix(np.triu(2.0 * data.H)), 2.0 * g,
                                     scipy.sparse.csc_matrix(A), b, cones, settings)
     solution = solver.solve()
-    status = str(solution.status)
-    if status == "Solved":
+    if solution.status == clarabel.SolverStatus.Solved:
         U = np.asarray(solution.x, dtype=float)
         if feasible(data, U, x0, piece):
-            return OPTIMAL, U
-        return UNRESOLVED, None
-    if status == "PrimalInfeasible" and confirmed_infeasible(data, rhs, x0, piece):
-        return INFEASIBLE, None
-    return UNRESOLVED, None
+            return SolveStatus.OPTIMAL, U
+        return SolveStatus.UNRESOLVED, None
+    if (solution.status == clarabel.SolverStatus.PrimalInfeasible
+            and confirmed_infeasible(data, rhs, x0, piece)):
+        return SolveStatus.INFEASIBLE, None
+    return SolveStatus.UNRESOLVED, None

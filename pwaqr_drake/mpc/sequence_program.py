@@ -1,5 +1,6 @@
 """The convex program of one mode sequence of a certified MPC, for the questions of
-:mod:`pwaqr_drake.mpc.feasible_set`.
+:mod:`pwaqr_drake.mpc.feasible_set`: the sparse form of the sequence's rows
+(:meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows`).
 
 For ``sigma = (s_0, .., s_{N-1}, j)`` the variables are ``v = (x_0 .. x_N, u_0 .. u_{N-1})``,
 with ``x_0 = origin + D tau`` for a few free coordinates ``tau`` (none to test one state, the
@@ -15,7 +16,10 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from ..model.cells import cell_region, normalized_rows
+from ..model.cells import normalized_rows
+from ..model.quadratic import PiecewiseQuadratic
+from ..sdp.conic import clarabel_settings
+from .problem import SequenceRows
 
 __all__ = ["ANSWERED", "SequenceProgram"]
 
@@ -24,10 +28,8 @@ SOLVER_TOLERANCE = 1e-9
 
 
 def _solver_settings():
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = SOLVER_TOLERANCE
-    return settings
+    return clarabel_settings({"verbose": False, "tol_gap_abs": SOLVER_TOLERANCE,
+                              "tol_gap_rel": SOLVER_TOLERANCE, "tol_feas": SOLVER_TOLERANCE})
 
 
 #: Statuses whose solution is worth re-checking; "AlmostSolved" solutions count only when the
@@ -39,40 +41,44 @@ class SequenceProgram:
     """The rows of one sequence's program in ``v = (x_0 .. x_N, u_0 .. u_{N-1})``: dynamics
     (equalities), planned rows ``G v <= g`` (unit rows), the rows ``H0 x_0 <= h0`` of the
     plant's cell, and the terminal sublevel set as ``V(x_N) / c <= 1`` (``C``, ``q``, ``r``
-    scaled by the level), or None."""
+    scaled by the level), or None.
 
-    def __init__(self, mpc, sequence):
-        pwa, N = mpc.pwa, mpc.horizon
-        n, m = pwa.num_states, pwa.num_inputs
-        *modes, j = sequence
-        self.sequence, self.n, self.m, self.N = tuple(sequence), n, m, N
+    Parameters
+    ----------
+    rows : SequenceRows
+        The sequence's rows (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows`).
+    """
+
+    def __init__(self, rows: SequenceRows) -> None:
+        N, n, m = rows.horizon, rows.num_states, rows.num_inputs
+        self.sequence, self.n, self.m, self.N = rows.sequence, n, m, N
         self.size = n * (N + 1) + m * N
-        self.dynamics = [(pwa.A[i], pwa.B[i], pwa.c[i]) for i in modes]
+        self.dynamics = list(rows.dynamics)
         x, u = self.x, self.u
         self.Aeq = np.zeros((n * N, self.size))
         self.beq = np.concatenate([c for _, _, c in self.dynamics])
-        rows, bounds = [], []
+        blocks, bounds = [], []
 
         def add(H, h, where):
             block = np.zeros((len(h), self.size))
             block[:, where] = H
-            rows.append(block)
+            blocks.append(block)
             bounds.append(h)
 
-        for k, (i, (A, B, _)) in enumerate(zip(modes, self.dynamics)):
+        for k, (A, B, _) in enumerate(self.dynamics):
             step = slice(k * n, (k + 1) * n)
             self.Aeq[step, x(k + 1)] = np.eye(n)
             self.Aeq[step, x(k)] = -A
             self.Aeq[step, u(k)] = -B
             if k > 0:
-                add(*mpc.stage_cells[i], x(k))
-            add(mpc.Fu, mpc.fu, u(k))
-        piece = mpc.pieces[j]
-        add(piece.H, piece.h, x(N))
-        unit = normalized_rows(np.vstack(rows), np.concatenate(bounds))
+                add(*rows.stages[k - 1], x(k))
+            add(*rows.inputs, u(k))
+        piece = rows.piece
+        add(*rows.terminal, x(N))
+        unit = normalized_rows(np.vstack(blocks), np.concatenate(bounds))
         self.empty = unit is None
         self.G, self.g = unit if unit is not None else (np.zeros((0, self.size)), np.zeros(0))
-        unit = normalized_rows(*cell_region(pwa, modes[0]))
+        unit = normalized_rows(*rows.start)
         self.empty = self.empty or unit is None
         self.H0, self.h0 = unit if unit is not None else (np.zeros((0, n)), np.zeros(0))
         self.cone = None
@@ -80,12 +86,12 @@ class SequenceProgram:
             # V / c <= 1 keeps the cone's data of order 1 whatever the size of V.
             level = float(piece.level)
             scale = level if level > 0 else 1.0
-            P = np.asarray(piece.P, dtype=float) / scale
+            P = piece.P / scale
             w, vectors = np.linalg.eigh(P)
             C = (vectors * np.sqrt(np.clip(w, 0.0, None))).T
-            self.cone = (C, np.asarray(piece.q, dtype=float) / scale,
-                         float(piece.r) / scale, level / scale)
-            self.P = P
+            self.cone = (C, piece.q / scale, piece.r / scale, level / scale)
+            # V / c, evaluated from P / c itself (not the cone's factor).
+            self.scaled = PiecewiseQuadratic((P,), (self.cone[1],), (self.cone[2],))
 
     def x(self, k):
         """The columns of ``x_k`` in ``v``."""
@@ -97,9 +103,8 @@ class SequenceProgram:
         return slice(start, start + self.m)
 
     def value(self, x_N):
-        """``V(x_N) / c`` (from ``P`` itself, not the cone's factor) and the scaled level."""
-        _, q, r, level = self.cone
-        return float(x_N @ self.P @ x_N + 2.0 * q @ x_N + r), level
+        """``V(x_N) / c`` (from ``V`` itself, not the cone's factor) and the scaled level."""
+        return self.scaled.value(x_N), self.cone[3]
 
     def simulate(self, x0, v):
         """The plan of ``v``'s inputs re-simulated from ``x0`` with the modes' dynamics (the

@@ -12,7 +12,7 @@ function is in :mod:`pwaqr_drake.mpc.certified` and ``docs/mpc_comparison.md``.
 """
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -24,59 +24,22 @@ from ..model.control import lqr
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem, as_system
-from ..model.quadratic import least_value
+from ..model.quadratic import PiecewiseQuadratic, least_value
 from ..model.tighten import planning_cells
-from ..records import CompactRepr
+from ..records import CompactRepr, SolveStatus
 from ..validation import integer, real
+from .problem import TerminalKind, TerminalPiece, input_rows
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
-__all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "TerminalPiece", "certified_terminal",
+__all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
            "invariant_level", "lqr_terminal", "subsystem_terminal"]
 
 #: Relative slack of the containment LPs of :func:`subsystem_terminal` (the LP's accuracy).
 CONTAINMENT_TOLERANCE = 1e-7
 
-
-class TerminalPiece(NamedTuple):
-    """One piece of the terminal set and cost of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`:
-    ``V(x) = x'P x + 2 q'x + r`` on ``{x : H x <= h, V(x) <= level}`` with the law
-    ``u = K x + b`` of mode ``mode``, which keeps the piece invariant and decreases ``V`` by
-    the stage cost there.
-
-    Attributes
-    ----------
-    P : ndarray, shape (n, n)
-    q : ndarray, shape (n,)
-    r : float
-    H : ndarray, shape (k, n)
-    h : ndarray, shape (k,)
-    level : float or None
-        The sublevel bound; None when the polytope alone is invariant (the LQR piece).
-    K : ndarray, shape (m, n)
-    b : ndarray, shape (m,)
-    mode : int
-        The mode whose dynamics the law is certified for.
-    source : str
-        Where the piece comes from (the synthesis method, "lqr").
-    """
-
-    P: np.ndarray
-    q: np.ndarray
-    r: float
-    H: np.ndarray
-    h: np.ndarray
-    level: float | None
-    K: np.ndarray
-    b: np.ndarray
-    mode: int
-    source: str
-
-    def value(self, x: np.ndarray) -> float:
-        """``V(x)``."""
-        return float(x @ self.P @ x + 2.0 * self.q @ x + self.r)
 
 @dataclass(frozen=True, eq=False, repr=False)
 class PiecewiseQuadraticTerminal(CompactRepr):
@@ -84,7 +47,7 @@ class PiecewiseQuadraticTerminal(CompactRepr):
 
     Attributes
     ----------
-    P, q, r : tuple
+    V : PiecewiseQuadratic
         ``V_i(x) = x'P_i x + 2 q_i'x + r_i`` on cell ``i`` ((14), or the full form (27)).
     K, b : tuple
         The certified law ``kappa(x) = K_i x + b_i`` ((2), (26)).
@@ -95,17 +58,51 @@ class PiecewiseQuadraticTerminal(CompactRepr):
         The synthesis method the function came from.
     """
 
-    P: tuple
-    q: tuple
-    r: tuple
+    V: PiecewiseQuadratic
     K: tuple
     b: tuple
     level: float
     source: str
 
+    @property
+    def P(self) -> tuple:
+        """``P_i`` of :attr:`V`, per cell."""
+        return self.V.P
+
+    @property
+    def q(self) -> tuple:
+        """``q_i`` of :attr:`V`, per cell."""
+        return self.V.q
+
+    @property
+    def r(self) -> tuple:
+        """``r_i`` of :attr:`V`, per cell."""
+        return self.V.r
+
     def value(self, x: np.ndarray, mode: int) -> float:
-        """``V_mode(x)``."""
-        return float(x @ self.P[mode] @ x + 2.0 * self.q[mode] @ x + self.r[mode])
+        """``V_mode(x)``.
+
+        Parameters
+        ----------
+        x : (n,) ndarray
+        mode : int
+            The cell whose piece is evaluated.
+        """
+        return self.V.value(x, mode)
+
+    def pieces(self, cells: list, bounded: bool) -> list[TerminalPiece]:
+        """One ``CELL`` piece per cell: ``V_i`` on ``cells[i]`` with the law of cell ``i``.
+
+        Parameters
+        ----------
+        cells : list of (H, h)
+            The polytope of each cell's piece (the planning cells).
+        bounded : bool
+            Impose the level ``V <= c`` (when it is finite).
+        """
+        level = self.level if bounded and np.isfinite(self.level) else None
+        return [TerminalPiece(self.V.piece(j), *cells[j], level, self.K[j], self.b[j], j,
+                              self.source, TerminalKind.CELL) for j in range(len(cells))]
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -131,6 +128,13 @@ class LocalTerminal(CompactRepr):
     K: np.ndarray
     region: HPolyhedron
     mode: int
+
+    def piece(self) -> TerminalPiece:
+        """The ``INVARIANT`` piece: ``x'P x`` on :attr:`region` with no level."""
+        n, m = self.K.shape[1], self.K.shape[0]
+        return TerminalPiece(PiecewiseQuadratic((self.P,), (np.zeros(n),), (0.0,)),
+                             self.region.A(), self.region.b(), None, self.K, np.zeros(m),
+                             self.mode, "lqr", TerminalKind.INVARIANT)
 
 
 def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
@@ -173,7 +177,7 @@ def _least_level(P, q, r, H, h, what):
         The QP has no confirmed answer (``what`` names the cell and row).
     """
     minimum = least_value(P, q, r, H, h)
-    if minimum.status in ("optimal", "infeasible"):
+    if minimum.status in (SolveStatus.OPTIMAL, SolveStatus.INFEASIBLE):
         return minimum.value
     raise SolverFailure(f"the sublevel-set QP of {what} is {minimum.status}"
                         + (f": {minimum.reason}" if minimum.reason else ""))
@@ -216,14 +220,6 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
                                          (pwa.domain.A(), pwa.domain.b()), (Fu, fu),
                                          f"cell {i}"))
     return float(level)
-
-
-def input_rows(input_bounds, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(Fu, fu)`` of ``U = {u : Fu u <= fu}`` (shape ``(0, m)`` without bounds)."""
-    if input_bounds is None:
-        return np.zeros((0, m)), np.zeros(0)
-    U = bounds_polyhedron(input_bounds, m, "input_bounds")
-    return U.A(), U.b()
 
 
 #: How far (relative) below a row's bound the LP maximum over the region must lie for
@@ -337,7 +333,7 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
         if not chosen <= invariant:
             raise MethodError(f"level {chosen:.6g} exceeds the invariant level {invariant:.6g}: "
                               "Omega_c would not be invariant under the certified law")
-    return PiecewiseQuadraticTerminal(P=P, q=q, r=r, K=K, b=b, level=chosen,
+    return PiecewiseQuadraticTerminal(V=PiecewiseQuadratic(P, q, r), K=K, b=b, level=chosen,
                                       source=result.method)
 
 
@@ -371,11 +367,7 @@ def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
     r = tuple(float(v) for v in result.r)
     K = tuple(np.asarray(k, dtype=float) for k in result.law.K)
     b = tuple(np.asarray(v, dtype=float) for v in result.law.b)
-    for i, p in enumerate(P):
-        lowest = float(np.min(np.linalg.eigvalsh(0.5 * (p + p.T))))
-        if lowest < -1e-9 * max(1.0, float(np.max(np.abs(p)))):
-            raise MethodError(f"mode {i}: P has eigenvalue {lowest:.3g} < 0, so the QPs with "
-                              "this terminal cost are not convex")
+    PiecewiseQuadratic(tuple(0.5 * (p + p.T) for p in P), q, r).check_convex(what)
     return P, q, r, K, b
 
 
@@ -455,6 +447,7 @@ def subsystem_terminal(pwa: PiecewiseAffineSystem, result, subsystem: PiecewiseA
     if not level > 0:
         raise MethodError(f"subsystem_terminal: the level is {level:.6g} <= 0: no sublevel set "
                           "of V is kept in the planning cell by the certified law")
-    return TerminalPiece(P=P[0], q=q[0], r=r[0], H=H, h=h,
+    return TerminalPiece(V=PiecewiseQuadratic(P[:1], q[:1], r[:1]), H=H, h=h,
                          level=None if not np.isfinite(level) else level, K=K[0], b=b[0],
-                         mode=mode, source=f"{result.method} of a subsystem")
+                         mode=mode, source=f"{result.method} of a subsystem",
+                         kind=TerminalKind.INVARIANT)

@@ -23,7 +23,7 @@ from ..model.polyhedra import violated_rows
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.quadratic import least_value
 from ..model.simulation import simulate_closed_loop
-from ..records import CompactRepr
+from ..records import CompactRepr, SolveStatus
 from .formulation import cost_factor
 
 
@@ -216,7 +216,7 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence
         minimum = least_value(P[i], q[i], r[i], H, h)
         cell_minima[i] = minimum.value
         scale = np.linalg.norm(lyapunov_matrix(P[i], q[i], r[i]), 2)
-        if minimum.status == "failed":
+        if minimum.status is SolveStatus.UNRESOLVED:
             failures.append(f"the QP of min V on cell {i} failed: {minimum.reason}")
         elif not cell_minima[i] >= -tolerance * scale:
             failures.append(f"V is negative on cell {i}: its minimum there is {cell_minima[i]:.3g}")

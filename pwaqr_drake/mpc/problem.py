@@ -1,0 +1,470 @@
+"""One MPC problem, many solver forms: :class:`MPCProblem` and the rows of a mode sequence.
+
+An MPC problem of a PWA system (1) over ``N`` steps is: the stage costs ``Q_i``, ``R_i`` of
+(12) per mode, the rows ``x_0`` must meet in its (the plant's) mode ``s_0``
+(:attr:`MPCProblem.start_cells`), the rows the planned ``x_k`` meet in mode ``s_k`` for
+``1 <= k <= N-1`` (:attr:`MPCProblem.stage_cells`: the planning cells, tightened by the
+margin), the input set ``U = {F u <= f}`` and the terminal pieces: each a set
+``{H x <= h, V(x) <= level}`` for ``x_N`` with its cost ``V`` and a
+:class:`TerminalKind` that says what makes it invariant. A *mode sequence* is
+``(s_0, .., s_{N-1}, j)``, the modes and then the terminal piece ``j``.
+
+:meth:`MPCProblem.rows` is the one writer of a sequence's rows (:class:`SequenceRows`:
+dynamics, costs, start, stage, input and terminal rows); every solver form reads them: the
+condensed QP of certified MPC (:mod:`.condense`), its sparse program (:mod:`.sequence_program`)
+and feasible set (:mod:`.feasible_set`), the enumeration of hybrid MPC (:mod:`.brute_force`)
+and the model-limit LP (:mod:`.push_limit`). The MIQP (:mod:`.miqp`) reads the problem's
+per-mode rows directly (it switches modes with binaries instead of fixing a sequence).
+
+The problem is built by the two MPC constructors, :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`
+(:func:`hybrid_problem`) and :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`
+(:func:`certified_problem`), and by :func:`~pwaqr_drake.mpc.push_limit.push_problem`.
+"""
+
+import enum
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from pydrake.geometry.optimization import HPolyhedron
+
+from ..errors import CostError, MethodError, OptionError, OutsideDomainError, ShapeError
+from ..model.cells import bounding_box, cell_region
+from ..model.invariant import bounds_polyhedron, checked_polyhedron
+from ..model.polyhedra import contains
+from ..model.pwa import PiecewiseAffineSystem
+from ..model.quadratic import PiecewiseQuadratic
+from ..records import CompactRepr
+from ..validation import as_array, integer, real
+
+__all__ = ["MPCProblem", "SequenceRows", "TerminalKind", "TerminalPiece", "certified_problem",
+           "check_piece", "hybrid_problem", "input_rows"]
+
+
+class TerminalKind(enum.Enum):
+    """What makes a terminal piece invariant, which decides where its law's successor must
+    lie for the plan's shift (:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.shift`).
+
+    Members
+    -------
+    CELL
+        A cell's piece of a certified piecewise-quadratic ``V`` (:func:`certified_terminal`):
+        the sublevel set ``Omega_c`` over the whole domain is invariant, so the successor lies
+        in the domain, in the piece of whichever cell it reaches.
+    INVARIANT
+        The piece's own set ``{H x <= h, V(x) <= level}`` is invariant (the LQR piece,
+        :func:`subsystem_terminal`, a piece given by hand): the successor lies in it.
+    COST
+        A terminal cost on a terminal set without a law (:class:`~pwaqr_drake.mpc.hybrid.
+        HybridMPC`'s ``x_N'P_N x_N`` on ``X ∩ X_N``): nothing to shift.
+    REST
+        ``x_N = 0`` (the model-limit program, :mod:`pwaqr_drake.mpc.push_limit`).
+    FREE
+        No constraint on ``x_N`` and no cost.
+    """
+
+    CELL = "cell"
+    INVARIANT = "invariant"
+    COST = "cost"
+    REST = "rest"
+    FREE = "free"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class TerminalPiece(CompactRepr):
+    """One piece of the terminal set and cost of an MPC problem
+    (:class:`~pwaqr_drake.mpc.problem.MPCProblem`): ``V(x) = x'P x + 2 q'x + r`` on
+    ``{x : H x <= h, V(x) <= level}``, with (for ``CELL`` and ``INVARIANT`` pieces) the law
+    ``u = K x + b`` of mode ``mode``, which keeps the piece invariant and decreases ``V`` by
+    the stage cost there.
+
+    Attributes
+    ----------
+    V : PiecewiseQuadratic
+        One piece: the terminal cost.
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    level : float or None
+        The sublevel bound; None when the polytope alone is imposed (the LQR piece).
+    K : ndarray, shape (m, n), or None
+    b : ndarray, shape (m,), or None
+        The law (None for a ``COST``, ``REST`` or ``FREE`` piece).
+    mode : int or None
+        The mode whose dynamics the law is certified for.
+    source : str
+        Where the piece comes from (the synthesis method, "lqr").
+    kind : TerminalKind
+        What makes it invariant (``INVARIANT`` by default, the kind of a piece given by hand).
+    """
+
+    V: PiecewiseQuadratic
+    H: np.ndarray
+    h: np.ndarray
+    level: float | None
+    K: np.ndarray | None
+    b: np.ndarray | None
+    mode: int | None
+    source: str
+    kind: TerminalKind = TerminalKind.INVARIANT
+
+    @property
+    def P(self) -> np.ndarray:
+        """``P`` of :attr:`V`."""
+        return self.V.P[0]
+
+    @property
+    def q(self) -> np.ndarray:
+        """``q`` of :attr:`V`."""
+        return self.V.q[0]
+
+    @property
+    def r(self) -> float:
+        """``r`` of :attr:`V`."""
+        return self.V.r[0]
+
+    def value(self, x: np.ndarray) -> float:
+        """``V(x)``.
+
+        Parameters
+        ----------
+        x : (n,) ndarray
+        """
+        return self.V.value(x)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SequenceRows(CompactRepr):
+    """The rows of one mode sequence ``(s_0, .., s_{N-1}, j)`` of an :class:`MPCProblem`.
+
+    Attributes
+    ----------
+    sequence : tuple of int
+    modes : tuple of int
+        ``s_0 .. s_{N-1}``.
+    piece : TerminalPiece
+        Piece ``j``: its ``V`` is the terminal cost, its ``level`` (if any) bounds ``V(x_N)``.
+    dynamics : tuple of (A, B, c)
+        ``x_{k+1} = A x_k + B u_k + c`` of mode ``s_k``, per step.
+    costs : tuple of (Q, R)
+        The stage cost ``x_k'Q x_k + u_k'R u_k`` of mode ``s_k``, per step.
+    start : (H, h)
+        The rows of ``x_0`` (the plant's cell of ``s_0``).
+    stages : tuple of (H, h)
+        The rows of ``x_1 .. x_{N-1}`` (``N - 1`` of them).
+    inputs : (F, f)
+        The rows of every ``u_k``.
+    terminal : (H, h)
+        The rows of ``x_N`` (the piece's polytope).
+    """
+
+    sequence: tuple
+    modes: tuple
+    piece: TerminalPiece
+    dynamics: tuple
+    costs: tuple
+    start: tuple
+    stages: tuple
+    inputs: tuple
+    terminal: tuple
+
+    @property
+    def horizon(self) -> int:
+        """``N``."""
+        return len(self.modes)
+
+    @property
+    def num_states(self) -> int:
+        """``n``."""
+        return self.dynamics[0][0].shape[0]
+
+    @property
+    def num_inputs(self) -> int:
+        """``m``."""
+        return self.dynamics[0][1].shape[1]
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class MPCProblem(CompactRepr):
+    """The data of an MPC problem (module docstring), read by every solver form.
+
+    Attributes
+    ----------
+    system : PiecewiseAffineSystem
+    horizon : int
+        ``N``.
+    Q, R : tuple of ndarray
+        Per-mode stage costs of (12).
+    margin : float
+        The planning margin of :attr:`stage_cells` (0 for hybrid MPC).
+    modes : tuple of int
+        The modes a plan may use (hybrid MPC: those whose cell meets ``X``).
+    start_cells : tuple of (H, h)
+        Per mode, the rows of ``x_0`` in that mode.
+    stage_cells : tuple of (H, h)
+        Per mode, the rows of a planned ``x_k``, ``1 <= k <= N-1``.
+    inputs : (F, f)
+        ``U = {u : F u <= f}`` (``(0, m)`` rows without bounds).
+    state_set : (G, g)
+        ``X``: the domain (certified MPC), or the domain ∩ state bounds (hybrid MPC).
+    pieces : tuple of TerminalPiece
+    """
+
+    system: PiecewiseAffineSystem
+    horizon: int
+    Q: tuple
+    R: tuple
+    margin: float
+    modes: tuple
+    start_cells: tuple
+    stage_cells: tuple
+    inputs: tuple
+    state_set: tuple
+    pieces: tuple
+
+    def check_state(self, x0: ArrayLike) -> np.ndarray:
+        """``x0`` as a finite ``(n,)`` array in the state set ``X``.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+
+        Raises
+        ------
+        ShapeError
+            Not a finite vector of shape ``(n,)``.
+        OutsideDomainError
+            ``x0`` lies outside ``X`` (the domain ∩ ``state_bounds``).
+        """
+        n = self.system.num_states
+        x0 = as_array(x0, (n,), "x0", finite=False)
+        if not np.all(np.isfinite(x0)):
+            raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
+        if not contains(*self.state_set, x0):
+            raise OutsideDomainError(f"x0 = {x0} lies outside the MPC state set "
+                                     "(domain ∩ state_bounds)")
+        return x0
+
+    def num_sequences(self, cap: int) -> int:
+        """The number of mode sequences from one first mode, counted only up to just past
+        ``cap`` (a long horizon's count has more digits than Python formats).
+
+        Parameters
+        ----------
+        cap : int
+            Stop counting once the count exceeds it.
+        """
+        count = len(self.pieces)
+        for _ in range(self.horizon - 1):
+            if count > cap:
+                break
+            count *= len(self.modes)
+        return count
+
+    def sequences(self, first: int) -> list[tuple]:
+        """The sequences ``(s_0, .., s_{N-1}, j)`` with ``s_0 = first``, every later mode in
+        :attr:`modes` and every piece ``j``.
+
+        Parameters
+        ----------
+        first : int
+            The plant's mode of ``x_0``.
+
+        Raises
+        ------
+        OptionError
+            ``first`` is not a mode.
+        """
+        first = integer(first, "first", minimum=0, maximum=self.system.num_modes - 1)
+        return [(first,) + middle + (j,)
+                for middle in itertools.product(self.modes, repeat=self.horizon - 1)
+                for j in range(len(self.pieces))]
+
+    def rows(self, sequence: tuple) -> SequenceRows:
+        """The rows of ``sequence`` (:class:`SequenceRows`): the one place they are written.
+
+        Parameters
+        ----------
+        sequence : tuple of int
+            ``(s_0, .., s_{N-1}, j)``.
+
+        Raises
+        ------
+        OptionError
+            Not ``N`` modes of the problem and a piece index.
+        """
+        sequence = tuple(sequence)
+        *modes, j = sequence if sequence else (None,)
+        if (len(modes) != self.horizon or not all(i in self.modes for i in modes)
+                or j not in range(len(self.pieces))):
+            raise OptionError(f"sequence must be {self.horizon} modes of {self.modes} and a "
+                              f"terminal piece below {len(self.pieces)}; got {sequence!r}")
+        pwa, piece = self.system, self.pieces[j]
+        return SequenceRows(
+            sequence=sequence, modes=tuple(modes), piece=piece,
+            dynamics=tuple((pwa.A[i], pwa.B[i], pwa.c[i]) for i in modes),
+            costs=tuple((self.Q[i], self.R[i]) for i in modes),
+            start=self.start_cells[modes[0]],
+            stages=tuple(self.stage_cells[i] for i in modes[1:]),
+            inputs=self.inputs, terminal=(piece.H, piece.h))
+
+
+def input_rows(input_bounds: tuple | HPolyhedron | None, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, f)`` of ``U = {u : F u <= f}`` (shape ``(0, m)`` without bounds).
+
+    Parameters
+    ----------
+    input_bounds : (lower, upper) or HPolyhedron or None
+    m : int
+        The number of inputs.
+    """
+    if input_bounds is None:
+        return np.zeros((0, m)), np.zeros(0)
+    U = bounds_polyhedron(input_bounds, m, "input_bounds")
+    return U.A(), U.b()
+
+
+def check_piece(pwa: PiecewiseAffineSystem, k: int, piece: TerminalPiece) -> TerminalPiece:
+    """A terminal piece given by hand, checked against ``pwa`` (float arrays, a convex
+    ``V`` of one piece, a mode of ``pwa``, a positive level or None, kind ``INVARIANT``).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    k : int
+        Its position among the given pieces (for the messages).
+    piece : TerminalPiece
+
+    Raises
+    ------
+    ShapeError
+        Wrong dimensions, or not a TerminalPiece.
+    OptionError
+        A bad mode, level or kind.
+    MethodError
+        ``P`` is not positive semidefinite.
+    """
+    n, m = pwa.num_states, pwa.num_inputs
+    what = f"CertifiedMPC: terminal piece {k}"
+    if not isinstance(piece, TerminalPiece) or not isinstance(piece.V, PiecewiseQuadratic):
+        raise ShapeError(f"{what} must be a TerminalPiece with a PiecewiseQuadratic V")
+    if piece.kind is not TerminalKind.INVARIANT:
+        raise OptionError(f"{what}: a piece given by hand must be of kind INVARIANT (its own "
+                          f"set invariant under its law); got {piece.kind}")
+    if piece.V.num_pieces != 1:
+        raise ShapeError(f"{what}: V must have one piece; got {piece.V.num_pieces}")
+    rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
+    mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=pwa.num_modes - 1)
+    level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
+                                                   strict=True)
+    V = PiecewiseQuadratic.of(as_array(piece.P, (n, n), f"{what}: P"),
+                              as_array(piece.q, (n,), f"{what}: q"), real(piece.r, f"{what}: r"),
+                              what=what)
+    V.check_convex(what)
+    return TerminalPiece(
+        V, as_array(piece.H, (rows, n), f"{what}: H"), as_array(piece.h, (rows,), f"{what}: h"),
+        level, as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
+        mode, str(piece.source), TerminalKind.INVARIANT)
+
+
+def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tuple,
+                      margin: float, stage_cells: list, inputs: tuple, pieces: list,
+                      max_sequences: int) -> MPCProblem:
+    """The problem of a certified MPC: ``x_0`` in its plant cell ∩ domain, the planned
+    states in the planning cells ``stage_cells``, the given terminal pieces.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    horizon : int
+    Q, R : tuple of ndarray
+        Per-mode costs (checked).
+    margin : float
+        The margin of ``stage_cells``.
+    stage_cells : list of (H, h)
+        :func:`~pwaqr_drake.model.tighten.planning_cells`.
+    inputs : (F, f)
+    pieces : list of TerminalPiece
+        Checked.
+    max_sequences : int
+        Refuse more sequences per first mode than this.
+
+    Raises
+    ------
+    MethodError
+        No piece, or more than ``max_sequences`` sequences.
+    """
+    s = pwa.num_modes
+    if not pieces:
+        raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
+    problem = MPCProblem(
+        system=pwa, horizon=horizon, Q=tuple(Q), R=tuple(R), margin=margin,
+        modes=tuple(range(s)), start_cells=tuple(cell_region(pwa, i) for i in range(s)),
+        stage_cells=tuple(stage_cells), inputs=inputs,
+        state_set=(pwa.domain.A(), pwa.domain.b()), pieces=tuple(pieces))
+    if problem.num_sequences(max_sequences) > max_sequences:
+        raise MethodError(f"certified MPC would enumerate {s}^{horizon - 1} x "
+                          f"{len(pieces)} mode sequences (> max_sequences="
+                          f"{max_sequences}); use a shorter horizon")
+    return problem
+
+
+def hybrid_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tuple,
+                   terminal_cost: ArrayLike | None, input_bounds: tuple | HPolyhedron | None,
+                   state_bounds: tuple | HPolyhedron | None,
+                   terminal_set: HPolyhedron | None) -> MPCProblem:
+    """The problem of a hybrid MPC: every planned state in its cell ∩ ``X`` (``X`` the
+    domain ∩ ``state_bounds``), ``x_N`` in ``X ∩ X_N`` with the cost ``x_N'P_N x_N`` (one
+    ``COST`` piece), the modes whose cell meets ``X``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    horizon : int
+    Q, R : tuple of ndarray
+        Per-mode costs (checked).
+    terminal_cost : (n, n) array_like or None
+        ``P_N``; zero when None.
+    input_bounds, state_bounds : (lower, upper) or HPolyhedron or None
+    terminal_set : HPolyhedron or None
+
+    Raises
+    ------
+    ShapeError
+        Bad shapes of the bounds or the terminal cost.
+    CostError
+        ``terminal_cost`` not finite, symmetric PSD.
+    """
+    n, m = pwa.num_states, pwa.num_inputs
+    P = np.zeros((n, n)) if terminal_cost is None else _terminal_cost(terminal_cost, n)
+    domain = pwa.domain
+    if state_bounds is not None:
+        domain = domain.Intersection(bounds_polyhedron(state_bounds, n, "state_bounds"))
+    G, g = domain.A(), domain.b()
+    H, h = G, g
+    if terminal_set is not None:
+        X_N = checked_polyhedron(terminal_set, n, "terminal_set")
+        H, h = np.vstack([G, X_N.A()]), np.concatenate([g, X_N.b()])
+    cells = tuple((np.vstack([cell.A(), G]), np.concatenate([cell.b(), g])) for cell in pwa.cells)
+    # Cells that miss X can never be active: no plan uses them.
+    modes = tuple(i for i, (Hc, hc) in enumerate(cells) if bounding_box(Hc, hc) is not None)
+    piece = TerminalPiece(PiecewiseQuadratic((P,), (np.zeros(n),), (0.0,)), H, h, None, None,
+                          None, None, "terminal cost", TerminalKind.COST)
+    return MPCProblem(system=pwa, horizon=horizon, Q=tuple(Q), R=tuple(R), margin=0.0,
+                      modes=modes, start_cells=cells, stage_cells=cells,
+                      inputs=input_rows(input_bounds, m), state_set=(G, g), pieces=(piece,))
+
+
+def _terminal_cost(matrix, n):
+    """``P_N`` checked: shape ``(n, n)``, finite, symmetric, PSD (relative ``1e-12``)."""
+    M = np.asarray(matrix, dtype=float)
+    if M.shape != (n, n):
+        raise ShapeError(f"terminal_cost must have shape {(n, n)}; got {M.shape}")
+    if not np.all(np.isfinite(M)) or np.max(np.abs(M - M.T), initial=0.0) > 1e-12 * max(
+            1.0, np.max(np.abs(M), initial=0.0)):
+        raise CostError("terminal_cost must be finite and symmetric")
+    V = PiecewiseQuadratic.of(M, what="terminal_cost")
+    if not V.is_convex(0, tolerance=1e-12):
+        raise CostError(f"terminal_cost must be positive semidefinite; its smallest eigenvalue "
+                        f"is {V.lowest_eigenvalue(0):.3g}")
+    return V.P[0]
