@@ -23,6 +23,7 @@ from .fileio import SystemFileError, check_readable, check_writable
 from .model.control import PiecewiseAffineControlLaw
 from .model.fingerprint import Fingerprint
 from .model.pwa import PiecewiseAffineSystem
+from .model.quadratic import PiecewiseQuadratic
 from .records import CompactRepr
 
 if TYPE_CHECKING:
@@ -82,7 +83,7 @@ class SavedResult(CompactRepr):
         from the states of the saved certified region (``OutsideDomainError`` elsewhere)."""
         self.check(pwa)
         x0 = np.asarray(x0, dtype=float)
-        value = float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
+        value = PiecewiseQuadratic.lyapunov(self.P).value(x0, pwa.mode_of(x0))
         region = self.metadata.get("region")
         if region and region["rho"] is not None and not (
                 value <= region["rho"] if region["closed"] else value < region["rho"]):

@@ -16,7 +16,7 @@ from pwaqr_drake.analysis.region import region_from_parts
 from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
-from pwaqr_drake.model.quadratic import least_value
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic, least_value
 from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.terminal import certified_terminal, invariant_level, lqr_terminal
@@ -100,7 +100,8 @@ def test_the_region_does_not_depend_on_the_units_of_the_model():
         other = scaled_bemporad_morari(1e5, states)
         law = PiecewiseAffineControlLaw(other, [k @ T_inv / 1e5 for k in original.K])
         P = [T_inv @ p @ T_inv for p in original.P]
-        same = region_from_parts(other, law, P, zero_q, zero_r, original.transitions,
+        same = region_from_parts(other, law, PiecewiseQuadratic.lyapunov(P, zero_q, zero_r),
+                                 original.transitions,
                                  RegionConstraints.from_arguments(other, ([-TINY], [TINY])))
         assert same.rho == pytest.approx(original.region.rho, rel=1e-9), states
         level = invariant_level(other, P, zero_q, zero_r, law.K, [np.zeros(1)] * 2,

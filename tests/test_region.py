@@ -358,10 +358,11 @@ def test_gaps_of_the_domain_bound_the_region():
     # rho = V(0.4) = 0.16.
     from pwaqr_drake.model.control import PiecewiseAffineControlLaw
     from pwaqr_drake.analysis.region import region_from_parts
+    from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 
     pwa, gap = gapped_line(0.5)
     law = PiecewiseAffineControlLaw(pwa, [np.zeros((1, 1))] * 2)
-    parts = (pwa, law, [np.eye(1)] * 2, [np.zeros(1)] * 2, [0.0] * 2, pwa.all_transitions(),
+    parts = (pwa, law, PiecewiseQuadratic.of([np.eye(1)] * 2), pwa.all_transitions(),
              RegionConstraints.from_arguments(pwa))
     assert region_from_parts(*parts).rho == np.inf
     region = region_from_parts(*parts, gaps=[gap])

@@ -37,6 +37,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from ..errors import OptionError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
+from ..model.quadratic import PiecewiseQuadratic
 from ..records import CompactRepr
 from ..validation import flag, integer, real
 
@@ -382,6 +383,7 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
                             "(a singular Q?)")
 
     allowed = set(transitions)
+    V = PiecewiseQuadratic(tuple(P), tuple(q), tuple(r))
     generator = RandomGenerator(options.seed)
     cells = []
     for i, cell in enumerate(pwa.cells):
@@ -398,8 +400,7 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
             if (i, j) not in allowed:
                 outside.add((i, j))
                 continue
-            now = x @ P[i] @ x + 2.0 * q[i] @ x + r[i]
-            after = successor @ P[j] @ successor + 2.0 * q[j] @ successor + r[j]
+            now, after = V.value(x, i), V.value(successor, j)
             stage = x @ Q[i] @ x + u @ R[i] @ u
             # |V| in the normalization: the full form may be negative off its own cell.
             norm = max(abs(after) + abs(now) + stage, np.finfo(float).tiny)

@@ -19,7 +19,7 @@ here.
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,9 +27,9 @@ from numpy.typing import ArrayLike
 from ..errors import MethodError, OptionError, OutsideDomainError, ShapeError, SolverFailure
 from ..model.cells import bounding_box, cell_region, maximize, normalized_rows, polyhedron_scale
 from ..model.control import PiecewiseAffineControlLaw
-from ..model.fingerprint import check_result
+from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
-from ..model.quadratic import least_value
+from ..model.quadratic import PiecewiseQuadratic, least_value
 from ..records import CompactRepr, SolveStatus
 from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
@@ -80,8 +80,10 @@ class CertifiedRegion(CompactRepr):
         The cell and row that attain ``rho``; None when ``rho`` is infinite.
     candidates : tuple of LevelCandidate
         Every finite per-cell, per-row level (sorted by level).
-    pwa, law, P, q, r, constraints
-        What the region was computed from.
+    pwa, law, V, constraints
+        What the region was computed from (``V`` a
+        :class:`~pwaqr_drake.model.quadratic.PiecewiseQuadratic`; :attr:`P`, :attr:`q`,
+        :attr:`r` are its parts).
     unresolved : tuple of str
         The rows whose LP or QP did not return a confirmed answer, with the reason; when
         there are any, nothing is certified: ``L`` is empty (``rho = 0``, open).
@@ -91,20 +93,37 @@ class CertifiedRegion(CompactRepr):
     closed: bool
     binding: LevelCandidate | None
     candidates: tuple
-    pwa: object
-    law: object
-    P: tuple
-    q: tuple
-    r: tuple
+    pwa: PiecewiseAffineSystem
+    law: PiecewiseAffineControlLaw
+    V: PiecewiseQuadratic
     constraints: RegionConstraints
     unresolved: tuple = ()
 
+    @property
+    def P(self) -> tuple:
+        """``P_i`` of :attr:`V`."""
+        return self.V.P
+
+    @property
+    def q(self) -> tuple:
+        """``q_i`` of :attr:`V`."""
+        return self.V.q
+
+    @property
+    def r(self) -> tuple:
+        """``r_i`` of :attr:`V`."""
+        return self.V.r
+
     def value(self, x: ArrayLike) -> float:
         """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain,
-        ``ShapeError`` for anything but ``n`` numbers)."""
+        ``ShapeError`` for anything but ``n`` numbers).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+        """
         x = as_array(x, (self.pwa.num_states,), "state x")
-        i = self.pwa.mode_of(x)
-        return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
+        return self.V.value(x, self.pwa.mode_of(x))
 
     def contains(self, x: ArrayLike) -> bool:
         """True when ``x`` lies in ``L``."""
@@ -347,17 +366,29 @@ def _cell_levels(pwa, i, law, P, q, r, allowed, constraints, gaps, unresolved):
 
 
 def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw,
-                      P: Sequence[np.ndarray], q: Sequence[np.ndarray], r: Sequence[float],
-                      transitions: Sequence[tuple[int, int]], constraints: RegionConstraints,
-                      gaps: tuple = ()) -> "CertifiedRegion":
+                      V: PiecewiseQuadratic, transitions: Sequence[tuple[int, int]],
+                      constraints: RegionConstraints, gaps: tuple = ()) -> "CertifiedRegion":
     """:class:`CertifiedRegion` of ``V = x'P_i x + 2 q_i'x + r_i`` and the law ``u = K_i x + b_i``.
 
-    The lower-level form of :func:`certified_region` (used by the synthesis' post-solve
-    check before its result exists). The decrease of ``V`` is assumed certified. ``gaps``:
-    polyhedra ``(H, h)`` of the domain that no cell covers (:func:`certified_region`). Every
-    LP and QP is scale-free and a row is dropped only on a confirmed answer; when one fails,
-    the region is empty (``rho = 0``, open) and ``unresolved`` says which and why.
+    The form of :func:`certified_region` on the law and ``V`` themselves (used by the
+    synthesis' post-solve check before its result exists). The decrease of ``V`` is assumed
+    certified. Every LP and QP is scale-free and a row is dropped only on a confirmed answer;
+    when one fails, the region is empty (``rho = 0``, open) and ``unresolved`` says which and
+    why.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    V : PiecewiseQuadratic
+        One piece per mode.
+    transitions : sequence of (int, int)
+        The transition set ``S`` whose decrease is certified.
+    constraints : RegionConstraints
+    gaps : tuple of (H, h)
+        Polyhedra of the domain that no cell covers (:func:`certified_region`).
     """
+    P, q, r = V.P, V.q, V.r
     candidates, unresolved = [], []
     allowed = set(transitions)
     for i in range(pwa.num_modes):
@@ -367,11 +398,23 @@ def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw
     rho = binding.level if binding else (0.0 if unresolved else np.inf)
     closed = not unresolved and not any(c.attained_inside for c in candidates if c.level <= rho)
     return CertifiedRegion(rho=rho, closed=closed, binding=binding, candidates=tuple(candidates),
-                           pwa=pwa, law=law, P=tuple(P), q=tuple(q), r=tuple(r),
-                           constraints=constraints, unresolved=tuple(unresolved))
+                           pwa=pwa, law=law, V=V, constraints=constraints,
+                           unresolved=tuple(unresolved))
 
 
-def certified_region(result: object, pwa: PiecewiseAffineSystem,
+class CertifiedLaw(Protocol):
+    """What :func:`certified_region` reads of a certified controller (a synthesis result
+    meets it): the law, its ``V``, the transition set whose decrease is certified, the
+    fingerprint of what it certifies and its message."""
+
+    law: PiecewiseAffineControlLaw | None
+    V: PiecewiseQuadratic
+    transitions: tuple
+    fingerprint: Fingerprint | None
+    message: str
+
+
+def certified_region(result: CertifiedLaw, pwa: PiecewiseAffineSystem,
                      input_bounds: tuple[ArrayLike, ArrayLike] | None = None,
                      state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
                      gaps: Sequence | None = ()) -> "CertifiedRegion":
@@ -386,8 +429,10 @@ def certified_region(result: object, pwa: PiecewiseAffineSystem,
 
     Parameters
     ----------
-    result : PLSynthesisResult or PWASynthesisResult
-        A certified result (``success``); ``V = x'P_i x`` (PL) or ``x'P_i x + 2 q_i'x + r_i``.
+    result : CertifiedLaw
+        A certified controller (e.g. a synthesis result with ``success``): its law and ``V``
+        (``x'P_i x`` for PL, ``x'P_i x + 2 q_i'x + r_i`` for PWA), read through the
+        :class:`CertifiedLaw` protocol.
     pwa : PiecewiseAffineSystem
         The system the result was synthesized for.
     input_bounds : (array_like, array_like), optional
@@ -426,9 +471,8 @@ def certified_region(result: object, pwa: PiecewiseAffineSystem,
     constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints)
     given = check_gaps(pwa, gaps)
     check_result(result, pwa, gaps=given, what="certified_region: the result")
-    q, r = result.q, result.r
     gaps = all_gaps(pwa, given)
-    region = region_from_parts(pwa, result.law, result.P, q, r, result.transitions,
+    region = region_from_parts(pwa, result.law, result.V, result.transitions,
                                dataclasses.replace(constraints, gaps=gaps), gaps)
     if region.unresolved:
         raise SolverFailure(region.shortfall(np.inf))

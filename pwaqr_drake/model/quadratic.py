@@ -112,7 +112,10 @@ class PiecewiseQuadratic(CompactRepr):
         ShapeError, ModelError
             Pieces of different sizes or non-numeric, non-finite entries.
         """
-        single = np.ndim(P) == 2
+        try:
+            single = np.ndim(P) == 2
+        except ValueError:  # pieces of different sizes: checked one by one below
+            single = False
         Ps = [P] if single else list(P)
         if not Ps:
             raise ShapeError(f"{what} needs at least one piece")
@@ -128,6 +131,24 @@ class PiecewiseQuadratic(CompactRepr):
         return cls(tuple(0.5 * (p + p.T) for p in Ps),
                    tuple(as_array(v, (n,), f"{what}: q[{i}]") for i, v in enumerate(qs)),
                    tuple(float(as_array(v, (), f"{what}: r[{i}]")) for i, v in enumerate(rs)))
+
+    @classmethod
+    def lyapunov(cls, P, q=None, r=None) -> "PiecewiseQuadratic":
+        """A synthesis's ``V`` as it came: ``P`` per piece as given (not symmetrized, so that
+        the certified numbers are the solver's), ``q`` and ``r`` zeros when omitted (the PL
+        routes, ``V = x'P_i x``).
+
+        Parameters
+        ----------
+        P : sequence of ndarray
+            Empty when the solver returned nothing usable.
+        q : sequence of ndarray, optional
+        r : sequence of float, optional
+        """
+        P = tuple(P)
+        q = tuple(np.zeros(len(p)) for p in P) if q is None else tuple(q)
+        r = tuple(0.0 for _ in P) if r is None else tuple(r)
+        return cls(P, q, r)
 
     @property
     def num_pieces(self) -> int:

@@ -29,6 +29,7 @@ from ..errors import MethodError
 from ..model.cells import cell_region
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..validation import real
 from .methods import Method
@@ -93,8 +94,7 @@ def check_region(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw,
     :meth:`~pwaqr_drake.analysis.region.CertifiedRegion.shortfall` at ``level`` (``""`` when
     it passes).
     """
-    n, s = pwa.num_states, pwa.num_modes
-    region = region_from_parts(pwa, law, P, (np.zeros(n),) * s, (0.0,) * s, transitions,
+    region = region_from_parts(pwa, law, PiecewiseQuadratic.lyapunov(P), transitions,
                                constraints, gaps)
     return region, region.shortfall(level)
 

@@ -31,6 +31,7 @@ from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
 from .results import GainCertificateResult
@@ -223,13 +224,15 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
     objective = "trace" if x0 is None else "x0"
     if P is None:
         return GainCertificateResult(
-            K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
+            K=law.K, b=law.b, V=PiecewiseQuadratic.lyapunov(()), objective=objective,
+            bound=None, transitions=transitions,
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
             message=unsolved_message(report), law=None,
             fingerprint=Fingerprint.of(pwa, context.Q, context.R))
     certificate, success, message = context.judge(law, P, multipliers, report, checks)
     return GainCertificateResult(
-        K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
+        K=law.K, b=law.b, V=PiecewiseQuadratic.lyapunov(P), objective=objective,
+        bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
         certificate=certificate, success=success, message=message,
         law=law if success else None, fingerprint=Fingerprint.of(pwa, context.Q, context.R))

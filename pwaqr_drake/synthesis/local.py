@@ -25,6 +25,7 @@ from ..errors import ModelError
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport
 from ..validation import with_overrides
@@ -272,7 +273,8 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
 
     def result(P, certificate, success, message):
         return LocalSynthesisResult(
-            method="local P/K alternation", local=True, K=law.K, b=law.b, P=P,
+            method="local P/K alternation", local=True, K=law.K, b=law.b,
+            V=PiecewiseQuadratic.lyapunov(P),
             multipliers=multipliers, transitions=context.transitions, slabs=context.slabs,
             objective="trace" if x0 is None else "x0", bound=context.bound(P) if P else None,
             history=tuple(history), iterations=iterations, converged=converged,

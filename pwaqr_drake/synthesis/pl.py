@@ -69,6 +69,7 @@ from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.solvers import SolveReport, make_options, make_solver
 from ..validation import real
 from .constraint_lmis import cell_multipliers, check_region, synthesis_constraints
@@ -365,7 +366,8 @@ class _Problem:
     def failure(self, report: SolveReport, message: str, W: Sequence = (), Y: Sequence = (),
                 gamma: float | None = None) -> PLSynthesisResult:
         return PLSynthesisResult(
-            method=self.method.name, K=(), P=(), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            method=self.method.name, K=(), V=PiecewiseQuadratic.lyapunov(()), W=tuple(W),
+            Y=tuple(Y), gamma=gamma,
             transitions=self.transitions, slabs=self.slabs, multipliers={}, margin=None,
             report=report, certificate=None, recentred=False, gains_refined=False,
             success=False, message=message, law=None, fingerprint=self.fingerprint())
@@ -454,7 +456,8 @@ class _Problem:
                        f"{region.summary()}" if success else
                        f"{said} and the {certificate.summary()}, but {shortfall}")
         return PLSynthesisResult(
-            method=method.name, K=tuple(K), P=tuple(P), W=tuple(W), Y=tuple(Y), gamma=gamma,
+            method=method.name, K=tuple(K), V=PiecewiseQuadratic.lyapunov(P), W=tuple(W),
+            Y=tuple(Y), gamma=gamma,
             transitions=self.transitions, slabs=self.slabs, multipliers=multipliers,
             margin=solved.margin, report=report, certificate=certificate, recentred=recentred,
             gains_refined=gains_refined, success=success, message=message,

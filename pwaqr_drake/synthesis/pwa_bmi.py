@@ -41,6 +41,7 @@ from ..model.cells import automatic_slabs, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.solvers import make_options, make_solver
 from .options import PWASynthesisOptions, pwa_synthesis_options
 from .pl import synthesize_pl
@@ -96,8 +97,8 @@ def _default_points(pwa, count, seed):
 
 
 def _objective(pwa, points, P, q, r):
-    return float(sum(x @ P[i] @ x + 2.0 * q[i] @ x + r[i]
-                     for x, i in zip(points, pwa.modes_of(points))))
+    V = PiecewiseQuadratic.lyapunov(P, q, r)
+    return float(sum(V.value(x, i) for x, i in zip(points, pwa.modes_of(points))))
 
 
 def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
@@ -195,7 +196,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike
         elapsed = time.perf_counter() - clock
         if not success_possible:
             return PWASynthesisResult(
-                K=tuple(K), b=tuple(b), P=tuple(P), q=tuple(q), r=tuple(r),
+                K=tuple(K), b=tuple(b), V=PiecewiseQuadratic.lyapunov(P, q, r),
                 transitions=transitions, slabs=slabs, facets=facets, sprocedure={},
                 objective_points=points, iterations=tuple(log), start=start,
                 solve_time=elapsed, certificate=None, success=False, message=message,
@@ -205,7 +206,7 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike
                                   checks, settings.certificate)
         success = certificate.passed
         return PWASynthesisResult(
-            K=tuple(K), b=tuple(b), P=tuple(P), q=tuple(q), r=tuple(r), transitions=transitions,
+            K=tuple(K), b=tuple(b), V=PiecewiseQuadratic.lyapunov(P, q, r), transitions=transitions,
             slabs=slabs, facets=facets, sprocedure=sprocedure, objective_points=points,
             iterations=tuple(log), start=start, solve_time=elapsed, certificate=certificate,
             success=success, message=f"{message}; {certificate.summary()}",

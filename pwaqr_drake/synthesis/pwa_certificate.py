@@ -21,7 +21,7 @@ from ..analysis.certificate import (Certificate, CertificateOptions, certificate
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.polyhedra import violated_rows
 from ..model.pwa import PiecewiseAffineSystem
-from ..model.quadratic import least_value
+from ..model.quadratic import PiecewiseQuadratic, least_value
 from ..model.simulation import simulate_closed_loop
 from ..records import CompactRepr, SolveStatus
 from .formulation import cost_factor
@@ -205,6 +205,7 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence
     tolerance = options.tolerance
     failures = []
     decrease = certify(pwa, Q, R, law, P, transitions, sprocedure, options, q=q, r=r)
+    V = PiecewiseQuadratic.lyapunov(P, q, r)
     failures.extend(decrease.failures)
     for i in pwa.origin_modes:
         if np.any(q[i]) or r[i] or np.any(law.b[i]):
@@ -226,7 +227,7 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence
     for i, cell in enumerate(pwa.cells):
         for x in sample_cell(cell, pwa.domain, 1.0, options.samples_per_cell, generator):
             if np.linalg.norm(x) > 1e-9:
-                sampled = min(sampled, float(x @ P[i] @ x + 2.0 * q[i] @ x + r[i]))
+                sampled = min(sampled, V.value(x, i))
     if not sampled > 0:
         failures.append(f"V is not positive on sampled states (minimum {sampled:.3g})")
     costs, escaped, unconverged = [], 0, 0
@@ -237,7 +238,7 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence
             escaped += 1
             continue
         i = pwa.mode_of(x0)
-        bound = float(x0 @ P[i] @ x0 + 2.0 * q[i] @ x0 + r[i])
+        bound = V.value(x0, i)
         if run.cost > bound * (1.0 + tolerance) + tolerance:
             failures.append(f"the run from {x0} costs {run.cost:.6g} > V(x0) = {bound:.6g}"
                             + ("" if run.converged else f" within {run.steps} steps"))

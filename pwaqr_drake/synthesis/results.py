@@ -21,6 +21,7 @@ from ..analysis.region import CertifiedRegion
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
+from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.solvers import SolveReport
 from .methods import get_method
 
@@ -44,9 +45,10 @@ class CertifiedController:
     K, b : tuple of ndarray
         ``u = K_i x + b_i`` on cell ``i`` (kept when not certified, for inspection; ``b`` is
         zeros when not given, the PL routes).
-    P, q, r : tuple
-        ``V(x) = x'P_i x + 2 q_i'x + r_i`` per mode; ``q`` and ``r`` are zeros when not given
-        (the PL routes). ``P`` is empty when the solver returned nothing usable.
+    V : PiecewiseQuadratic
+        ``V(x) = x'P_i x + 2 q_i'x + r_i`` per mode (``q`` and ``r`` zeros for the PL routes,
+        :meth:`~pwaqr_drake.model.quadratic.PiecewiseQuadratic.lyapunov`); no pieces when the
+        solver returned nothing usable. :attr:`P`, :attr:`q`, :attr:`r` are its parts.
     transitions : tuple of (int, int)
         The transition set ``S`` certified.
     slabs : dict
@@ -68,9 +70,7 @@ class CertifiedController:
     law: PiecewiseAffineControlLaw | None
     K: tuple
     b: tuple | None = None
-    P: tuple
-    q: tuple | None = None
-    r: tuple | None = None
+    V: PiecewiseQuadratic
     transitions: tuple
     slabs: dict
     certificate: Certificate | None
@@ -80,14 +80,25 @@ class CertifiedController:
     fingerprint: Fingerprint | None = None
 
     def __post_init__(self) -> None:
-        # The PL routes have u = K_i x and V = x'P_i x: their b, q and r are zeros, stored so
-        # that consumers read one form.
+        # The PL routes have u = K_i x: their b is zeros, stored so that consumers read one
+        # form.
         if self.b is None:
             object.__setattr__(self, "b", tuple(np.zeros(len(k)) for k in self.K))
-        if self.q is None:
-            object.__setattr__(self, "q", tuple(np.zeros(len(p)) for p in self.P))
-        if self.r is None:
-            object.__setattr__(self, "r", tuple(0.0 for _ in self.P))
+
+    @property
+    def P(self) -> tuple:
+        """``P_i`` of :attr:`V`, per mode."""
+        return self.V.P
+
+    @property
+    def q(self) -> tuple:
+        """``q_i`` of :attr:`V`, per mode."""
+        return self.V.q
+
+    @property
+    def r(self) -> tuple:
+        """``r_i`` of :attr:`V`, per mode."""
+        return self.V.r
 
     def __repr__(self) -> str:
         message = self.message if len(self.message) <= 80 else self.message[:77] + "..."
@@ -102,6 +113,11 @@ class CertifiedController:
     def value(self, x: ArrayLike, mode: int | None = None) -> float:
         """``V(x)`` of (27) on ``mode`` (the cell of ``x`` by the law's tie rule when omitted).
 
+        Parameters
+        ----------
+        x : (n,) array_like
+        mode : int, optional
+
         Raises
         ------
         MethodError
@@ -111,7 +127,7 @@ class CertifiedController:
         if mode is None:
             self._require_law()
             mode = self.law.mode_of(x)
-        return float(x @ self.P[mode] @ x + 2.0 * self.q[mode] @ x + self.r[mode])
+        return self.V.value(x, mode)
 
     def cost_bound(self, x0: ArrayLike) -> float:
         """``V(x0)``: the bound (14) of Lemma 1/2 (with (27)/(28) for a PWA law) on the
@@ -140,8 +156,8 @@ class PLSynthesisResult(CertifiedController):
 
     Attributes
     ----------
-    method, law, P, q, r, transitions, certificate, report, success, message, fingerprint
-        As in :class:`CertifiedController` (``q``, ``r`` zeros). ``report`` has one
+    method, law, V, transitions, certificate, report, success, message, fingerprint
+        As in :class:`CertifiedController` (``V = x'P_i x``). ``report`` has one
         :class:`~pwaqr_drake.sdp.solvers.PassRecord` per pass; ``fingerprint`` includes the
         constraints and gaps (none of the costs for ``"stabilize"``). The controller *System*
         that runs ``law`` in a Diagram is :class:`pwaqr_drake.PiecewiseLinearController`.
