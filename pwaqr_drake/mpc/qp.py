@@ -19,6 +19,7 @@ Each takes the sequence's :class:`~pwaqr_drake.mpc.condense.CondensedSequence` a
 :class:`~pwaqr_drake.records.SolveStatus` with the inputs.
 """
 
+import functools
 from ctypes import c_int
 
 import numpy as np
@@ -40,6 +41,14 @@ PRIMAL_TOLERANCE = 1e-9
 CONE_TOLERANCE = 1e-8
 #: DAQP's exit flags: a solution (optimal, or optimal to its soft tolerance), infeasible.
 DAQP_SOLVED, DAQP_INFEASIBLE = (1, 2), -1
+
+
+@functools.cache
+def _cone_settings():
+    """Clarabel's settings of :func:`solve_cone`, built (and checked) once: the solver copies
+    them, and checking them per solve would cost a tenth of the solve."""
+    return clarabel_settings({"verbose": False, "tol_gap_abs": CONE_TOLERANCE,
+                              "tol_gap_rel": CONE_TOLERANCE, "tol_feas": CONE_TOLERANCE})
 
 
 def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> bool:
@@ -162,10 +171,8 @@ def solve_cone(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.n
         cones.append(clarabel.SecondOrderConeT(2 + len(C)))
     A = np.vstack(blocks)
     b = np.concatenate(rhs_blocks)
-    settings = clarabel_settings({"verbose": False, "tol_gap_abs": CONE_TOLERANCE,
-                                  "tol_gap_rel": CONE_TOLERANCE, "tol_feas": CONE_TOLERANCE})
     solver = clarabel.DefaultSolver(scipy.sparse.csc_matrix(np.triu(2.0 * data.H)), 2.0 * g,
-                                    scipy.sparse.csc_matrix(A), b, cones, settings)
+                                    scipy.sparse.csc_matrix(A), b, cones, _cone_settings())
     solution = solver.solve()
     if solution.status == clarabel.SolverStatus.Solved:
         U = np.asarray(solution.x, dtype=float)

@@ -12,6 +12,8 @@ it; a solution is only a candidate until :meth:`SequenceProgram.room` of its re-
 plan confirms it.
 """
 
+import functools
+
 import clarabel
 import numpy as np
 import scipy.sparse as sp
@@ -27,7 +29,9 @@ __all__ = ["ANSWERED", "SequenceProgram"]
 SOLVER_TOLERANCE = 1e-9
 
 
+@functools.cache
 def _solver_settings():
+    """Clarabel's settings, built (and checked) once: the solver copies them."""
     return clarabel_settings({"verbose": False, "tol_gap_abs": SOLVER_TOLERANCE,
                               "tol_gap_rel": SOLVER_TOLERANCE, "tol_feas": SOLVER_TOLERANCE})
 
