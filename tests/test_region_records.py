@@ -29,7 +29,8 @@ def test_certified_region_has_identity_equality_and_a_short_repr():
     # The default == compared arrays (ValueError); the region is compared by identity.
     assert region.rho == again.rho and region != again and region == region
     assert region.binding.row.kind is RowKind.INPUT
-    assert "[[" not in repr(region) and "P=(2 arrays of shape (2, 2))" in repr(region)
+    assert "[[" not in repr(region) and "V=PiecewiseQuadratic(...)" in repr(region)
+    assert "[[" not in repr(region.V) and "P=(2 arrays of shape (2, 2))" in repr(region.V)
 
 
 def test_local_synthesis_takes_an_options_object():

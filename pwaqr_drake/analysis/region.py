@@ -29,7 +29,7 @@ from ..model.cells import bounding_box, cell_region, maximize, normalized_rows, 
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
-from ..model.quadratic import PiecewiseQuadratic, least_value
+from ..model.quadratic import PiecewiseQuadratic, QuadraticParts, least_value
 from ..records import CompactRepr, SolveStatus
 from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
@@ -60,7 +60,7 @@ class LevelCandidate(CompactRepr):
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class CertifiedRegion(CompactRepr):
+class CertifiedRegion(QuadraticParts, CompactRepr):
     """The certified invariant region ``L`` of a result (:func:`certified_region`).
 
     ``L = {x in domain : V(x) <= rho}`` (``< rho`` when ``closed`` is False), with
@@ -98,21 +98,6 @@ class CertifiedRegion(CompactRepr):
     V: PiecewiseQuadratic
     constraints: RegionConstraints
     unresolved: tuple = ()
-
-    @property
-    def P(self) -> tuple:
-        """``P_i`` of :attr:`V`."""
-        return self.V.P
-
-    @property
-    def q(self) -> tuple:
-        """``q_i`` of :attr:`V`."""
-        return self.V.q
-
-    @property
-    def r(self) -> tuple:
-        """``r_i`` of :attr:`V`."""
-        return self.V.r
 
     def value(self, x: ArrayLike) -> float:
         """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain,

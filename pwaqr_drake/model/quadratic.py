@@ -37,7 +37,8 @@ from ..records import CompactRepr, SolveStatus
 from ..validation import as_array
 from .cells import maximize, normalized_rows, polyhedron_scale
 
-__all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "least_value"]
+__all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "QuadraticParts",
+           "least_value"]
 
 #: Clarabel's gap and feasibility tolerances on the normalized problem.
 SOLVER_TOLERANCE = 1e-10
@@ -248,6 +249,26 @@ class PiecewiseQuadratic(CompactRepr):
             The piece.
         """
         return least_value(self.P[i], self.q[i], self.r[i], H, h)
+
+
+class QuadraticParts:
+    """Mixin: ``P``, ``q``, ``r`` as views of the ``V`` (a :class:`PiecewiseQuadratic`) of a
+    result, region or terminal ingredient, for the readers of its parts."""
+
+    @property
+    def P(self) -> tuple:
+        """``P_i`` of ``V``, per piece."""
+        return self.V.P
+
+    @property
+    def q(self) -> tuple:
+        """``q_i`` of ``V``, per piece."""
+        return self.V.q
+
+    @property
+    def r(self) -> tuple:
+        """``r_i`` of ``V``, per piece."""
+        return self.V.r
 
 
 def _failed(reason):

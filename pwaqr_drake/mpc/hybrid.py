@@ -155,23 +155,6 @@ class HybridMPC:
         """Number of binary variables, ``N`` times the number of modes that meet ``X``."""
         return self.miqp.num_binaries
 
-    def check_x0(self, x0: ArrayLike) -> np.ndarray:
-        """``x0`` as a finite ``(n,)`` array in the MPC state set ``X``
-        (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.check_state`).
-
-        Parameters
-        ----------
-        x0 : (n,) array_like
-
-        Raises
-        ------
-        ShapeError
-            Not a finite vector of shape ``(n,)``.
-        OutsideDomainError
-            ``x0`` lies outside ``X`` (the domain ∩ ``state_bounds``).
-        """
-        return self.problem.check_state(x0)
-
     def solve(self, x0: ArrayLike, initial_plan: tuple | None = None) -> MPCSolution:
         """Solve the MIQP from ``x0`` and return the :class:`~pwaqr_drake.mpc.solution.
         MPCSolution`.
@@ -198,7 +181,7 @@ class HybridMPC:
         MethodError
             Gurobi refused the model (its licence).
         """
-        x0 = self.check_x0(x0)
+        x0 = self.problem.check_state(x0)
         start = time.perf_counter()
         self.miqp.fix_start(x0, self.pwa.mode_of(x0))
         guess = None

@@ -24,7 +24,7 @@ from ..model.control import lqr
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem, as_system
-from ..model.quadratic import PiecewiseQuadratic, least_value
+from ..model.quadratic import PiecewiseQuadratic, QuadraticParts, least_value
 from ..model.tighten import planning_cells
 from ..records import CompactRepr, SolveStatus
 from ..validation import integer, real
@@ -42,7 +42,7 @@ CONTAINMENT_TOLERANCE = 1e-7
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class PiecewiseQuadraticTerminal(CompactRepr):
+class PiecewiseQuadraticTerminal(QuadraticParts, CompactRepr):
     """The terminal ingredients of :class:`CertifiedMPC`: a certified ``V`` and its law.
 
     Attributes
@@ -63,21 +63,6 @@ class PiecewiseQuadraticTerminal(CompactRepr):
     b: tuple
     level: float
     source: str
-
-    @property
-    def P(self) -> tuple:
-        """``P_i`` of :attr:`V`, per cell."""
-        return self.V.P
-
-    @property
-    def q(self) -> tuple:
-        """``q_i`` of :attr:`V`, per cell."""
-        return self.V.q
-
-    @property
-    def r(self) -> tuple:
-        """``r_i`` of :attr:`V`, per cell."""
-        return self.V.r
 
     def value(self, x: np.ndarray, mode: int) -> float:
         """``V_mode(x)``.

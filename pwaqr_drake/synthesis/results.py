@@ -21,7 +21,7 @@ from ..analysis.region import CertifiedRegion
 from ..errors import MethodError, OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
-from ..model.quadratic import PiecewiseQuadratic
+from ..model.quadratic import PiecewiseQuadratic, QuadraticParts
 from ..sdp.solvers import SolveReport
 from .methods import get_method
 
@@ -30,7 +30,7 @@ __all__ = ["CertifiedController", "GainCertificateResult", "LocalSynthesisResult
 
 
 @dataclass(frozen=True, eq=False, repr=False, kw_only=True)
-class CertifiedController:
+class CertifiedController(QuadraticParts):
     """A control law certified by a piecewise-quadratic Lyapunov function (27).
 
     Identity equality (``eq=False``: the fields hold arrays) and a short ``repr``.
@@ -84,21 +84,6 @@ class CertifiedController:
         # form.
         if self.b is None:
             object.__setattr__(self, "b", tuple(np.zeros(len(k)) for k in self.K))
-
-    @property
-    def P(self) -> tuple:
-        """``P_i`` of :attr:`V`, per mode."""
-        return self.V.P
-
-    @property
-    def q(self) -> tuple:
-        """``q_i`` of :attr:`V`, per mode."""
-        return self.V.q
-
-    @property
-    def r(self) -> tuple:
-        """``r_i`` of :attr:`V`, per mode."""
-        return self.V.r
 
     def __repr__(self) -> str:
         message = self.message if len(self.message) <= 80 else self.message[:77] + "..."
