@@ -33,6 +33,7 @@ from .problem import TerminalKind, TerminalPiece, input_rows
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
+    from ..synthesis.results import CertifiedController
 
 __all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
            "invariant_level", "lqr_terminal", "subsystem_terminal"]
@@ -322,8 +323,18 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
                                       source=result.method)
 
 
-def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
-    """``(P, q, r, K, b)`` of a certified result of ``pwa``, per mode, as float arrays.
+def certified_parts(pwa: PiecewiseAffineSystem, result: "CertifiedController",
+                    what: str) -> tuple:
+    """``(P, q, r, K, b)`` of a certified result of ``pwa``, per mode, as float arrays (the
+    parts of its ``V`` and its law).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    result : CertifiedController
+        A synthesis result.
+    what : str
+        Names the result in the messages.
 
     Raises
     ------
@@ -335,9 +346,9 @@ def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
     ShapeError
         Its ``P`` does not fit ``pwa``.
     """
-    if not getattr(result, "success", False) or getattr(result, "law", None) is None:
+    if not result.success or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
-                          f"one with message {getattr(result, 'message', None)!r}")
+                          f"one with message {result.message!r}")
     check_result(result, pwa, what=what)
     method = result.method
     if not result.certifies_cost:
