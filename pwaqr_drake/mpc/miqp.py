@@ -46,7 +46,7 @@ class ModeMIQP:
     Parameters
     ----------
     problem : MPCProblem
-        The problem (:func:`~pwaqr_drake.mpc.problem.hybrid_problem`): ``system``,
+        The problem (:func:`~pwaqr_drake.mpc.hybrid.hybrid_problem`): ``system``,
         ``horizon``, per-mode ``Q`` and ``R``, the modes that meet the state set
         ``X = {G x <= g}`` with their cells ∩ ``X`` (``stage_cells``), the input set
         ``F u <= f`` and one ``COST`` terminal piece (``x_N'P_N x_N`` on ``X ∩ X_N``).

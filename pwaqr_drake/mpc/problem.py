@@ -17,7 +17,8 @@ and the model-limit LP (:mod:`.push_limit`). The MIQP (:mod:`.miqp`) reads the p
 per-mode rows directly (it switches modes with binaries instead of fixing a sequence).
 
 The problem is built by the two MPC constructors, :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`
-(:func:`hybrid_problem`) and :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`
+(:func:`~pwaqr_drake.mpc.hybrid.hybrid_problem`) and
+:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`
 (:func:`certified_problem`), and by :func:`~pwaqr_drake.mpc.push_limit.push_problem`.
 """
 
@@ -29,9 +30,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import CostError, MethodError, OptionError, OutsideDomainError, ShapeError
-from ..model.cells import bounding_box, cell_region
-from ..model.invariant import bounds_polyhedron, checked_polyhedron
+from ..errors import MethodError, OptionError, OutsideDomainError, ShapeError
+from ..model.cells import cell_region
+from ..model.invariant import bounds_polyhedron
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.quadratic import PiecewiseQuadratic
@@ -39,7 +40,7 @@ from ..records import CompactRepr
 from ..validation import as_array, integer, real
 
 __all__ = ["MPCProblem", "SequenceRows", "TerminalKind", "TerminalPiece", "certified_problem",
-           "check_piece", "hybrid_problem", "input_rows"]
+           "check_piece", "input_rows"]
 
 
 class TerminalKind(enum.Enum):
@@ -407,64 +408,3 @@ def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tup
                           f"{len(pieces)} mode sequences (> max_sequences="
                           f"{max_sequences}); use a shorter horizon")
     return problem
-
-
-def hybrid_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tuple,
-                   terminal_cost: ArrayLike | None, input_bounds: tuple | HPolyhedron | None,
-                   state_bounds: tuple | HPolyhedron | None,
-                   terminal_set: HPolyhedron | None) -> MPCProblem:
-    """The problem of a hybrid MPC: every planned state in its cell ∩ ``X`` (``X`` the
-    domain ∩ ``state_bounds``), ``x_N`` in ``X ∩ X_N`` with the cost ``x_N'P_N x_N`` (one
-    ``COST`` piece), the modes whose cell meets ``X``.
-
-    Parameters
-    ----------
-    pwa : PiecewiseAffineSystem
-    horizon : int
-    Q, R : tuple of ndarray
-        Per-mode costs (checked).
-    terminal_cost : (n, n) array_like or None
-        ``P_N``; zero when None.
-    input_bounds, state_bounds : (lower, upper) or HPolyhedron or None
-    terminal_set : HPolyhedron or None
-
-    Raises
-    ------
-    ShapeError
-        Bad shapes of the bounds or the terminal cost.
-    CostError
-        ``terminal_cost`` not finite, symmetric PSD.
-    """
-    n, m = pwa.num_states, pwa.num_inputs
-    P = np.zeros((n, n)) if terminal_cost is None else _terminal_cost(terminal_cost, n)
-    domain = pwa.domain
-    if state_bounds is not None:
-        domain = domain.Intersection(bounds_polyhedron(state_bounds, n, "state_bounds"))
-    G, g = domain.A(), domain.b()
-    H, h = G, g
-    if terminal_set is not None:
-        X_N = checked_polyhedron(terminal_set, n, "terminal_set")
-        H, h = np.vstack([G, X_N.A()]), np.concatenate([g, X_N.b()])
-    cells = tuple((np.vstack([cell.A(), G]), np.concatenate([cell.b(), g])) for cell in pwa.cells)
-    # Cells that miss X can never be active: no plan uses them.
-    modes = tuple(i for i, (Hc, hc) in enumerate(cells) if bounding_box(Hc, hc) is not None)
-    piece = TerminalPiece(PiecewiseQuadratic((P,), (np.zeros(n),), (0.0,)), H, h, None, None,
-                          None, None, "terminal cost", TerminalKind.COST)
-    return MPCProblem(system=pwa, horizon=horizon, Q=tuple(Q), R=tuple(R), margin=0.0,
-                      modes=modes, start_cells=cells, stage_cells=cells,
-                      inputs=input_rows(input_bounds, m), state_set=(G, g), pieces=(piece,))
-
-
-def _terminal_cost(matrix, n):
-    """``P_N`` checked: shape ``(n, n)``, finite, symmetric, PSD (relative ``1e-12``)."""
-    M = np.asarray(matrix, dtype=float)
-    if M.shape != (n, n):
-        raise ShapeError(f"terminal_cost must have shape {(n, n)}; got {M.shape}")
-    if not np.all(np.isfinite(M)) or np.max(np.abs(M - M.T), initial=0.0) > 1e-12 * max(
-            1.0, np.max(np.abs(M), initial=0.0)):
-        raise CostError("terminal_cost must be finite and symmetric")
-    V = PiecewiseQuadratic.of(M, what="terminal_cost")
-    if not V.is_convex(0, tolerance=1e-12):
-        raise CostError(f"terminal_cost must be positive semidefinite; its smallest eigenvalue "
-                        f"is {V.lowest_eigenvalue(0):.3g}")
-    return V.P[0]
