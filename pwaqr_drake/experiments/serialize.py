@@ -16,6 +16,11 @@ def to_json(value):
 
     Non-finite floats become None (JSON has no inf or nan); dataclass fields marked
     ``metadata={"json": False}`` (large logs, solver objects) are left out.
+
+    Parameters
+    ----------
+    value : object
+        A result, or any value inside one.
     """
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: to_json(getattr(value, f.name)) for f in dataclasses.fields(value)

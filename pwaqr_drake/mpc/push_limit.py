@@ -125,6 +125,12 @@ def stage_polytopes(pwa, margin: float = 0.0) -> list[tuple[np.ndarray, np.ndarr
     (:func:`~pwaqr_drake.model.tighten.planning_cells`), each row once: a cell that repeats
     a domain row would split that row's dual between the copies.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    margin : float
+        ``>= 0``: every row ``a'x <= b`` becomes ``a'x <= b - margin |a|``.
+
     Raises
     ------
     OptionError, ModelError
