@@ -40,7 +40,7 @@ import numpy as np
 
 from pwaqr_drake import (CertificateOptions, certify_gains, lqr_gains, synthesize_local,
                          synthesize_pl)
-from pwaqr_drake.experiments import box_valkyrie as box_valkyrie_experiment
+from pwaqr_drake.experiments.box_valkyrie import recovery as box_valkyrie_experiment
 from pwaqr_drake.systems import box_valkyrie, four_cell, spring_wall
 from pwaqr_drake.testing import certifiable_family
 

@@ -15,7 +15,7 @@ import argparse
 import time
 from pathlib import Path
 
-from pwaqr_drake.experiments import push_envelope
+from pwaqr_drake.experiments.box_valkyrie import push_envelope
 
 
 def summary(result) -> list[str]:

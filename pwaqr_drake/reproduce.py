@@ -40,7 +40,7 @@ class Experiment:
     Attributes
     ----------
     module : str
-        The module's name in :mod:`pwaqr_drake.experiments`.
+        The module's path in :mod:`pwaqr_drake.experiments` (``"box_valkyrie.recovery"``).
     summary : str
         What it measures, one sentence (``--help`` and the report).
     default, full : str
@@ -90,14 +90,14 @@ EXPERIMENTS = {
         default="20 sampled initial states per system", full="100 sampled initial states",
         full_time="53 s measured", parallel=True),
     "box_valkyrie": Experiment(
-        "box_valkyrie", "Section V-C: SDP2* push recovery of the box Valkyrie on its contact "
-        "plant against the no-contact LQR, a Meshcat recording and stills.",
+        "box_valkyrie.recovery", "Section V-C: SDP2* push recovery of the box Valkyrie on its "
+        "contact plant against the no-contact LQR, a Meshcat recording and stills.",
         default="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
         full_time="20 s measured", parallel=True),
     "push_envelope": Experiment(
-        "push_envelope", "The box Valkyrie on a slippery floor: certified against measured push "
-        "envelopes of the PL laws and of the contact-aware certified MPC, beside the model "
-        "limit with and without the walls and the MIQP baseline.",
+        "box_valkyrie.push_envelope", "The box Valkyrie on a slippery floor: certified "
+        "against measured push envelopes of the PL laws and of the contact-aware certified "
+        "MPC, beside the model limit with and without the walls and the MIQP baseline.",
         default="the slippery floor, six directions, certified MPC N = 3 with its 24 certified "
         "pushes, the no-contact SDP4 with one cost and coarse rungs (a lower bound of the full "
         "one), no contact SDP4*, a 0.25 m/s grid, MIQP N = 2 on one push",

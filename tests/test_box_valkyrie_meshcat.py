@@ -16,7 +16,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
 from pwaqr_drake.drake.meshcat import record_to_html
-from pwaqr_drake.experiments.box_valkyrie import no_contact_lqr, record_push, simulate_push
+from pwaqr_drake.experiments.box_valkyrie.recovery import no_contact_lqr, record_push, simulate_push
 from pwaqr_drake.systems import box_valkyrie as bv
 from pwaqr_drake.systems.box_valkyrie.meshcat import add_static_scene, save_pose_sequence
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pwaqr_drake.experiments import box_valkyrie as experiment
+from pwaqr_drake.experiments.box_valkyrie import recovery as experiment
 from pwaqr_drake.systems import box_valkyrie as bv
 
 PARAMS = bv.BoxValkyrieParameters()

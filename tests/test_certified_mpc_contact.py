@@ -315,9 +315,9 @@ def test_mpc_controller_forgets_the_plan_when_a_diagram_is_simulated_again(free_
 def test_box_valkyrie_no_contact_piece_level():
     """The best no-contact SDP4 of the slippery floor as the terminal piece: rho_eps 4992.4 at
     the margin 1e-4 (5154.8, the certified region's level, untightened)."""
-    from pwaqr_drake.experiments.push_search import certified_envelope, no_contact_system
+    from pwaqr_drake.experiments.box_valkyrie.push_search import certified_envelope
     from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
-    from pwaqr_drake.systems.box_valkyrie.model import make_system
+    from pwaqr_drake.systems.box_valkyrie.model import make_system, no_contact_system
 
     params = LAYOUTS["slippery"]
     envelope = certified_envelope(params, "no contact", "foot shear 1e+05")  # about 75 s

@@ -10,7 +10,7 @@ from pydrake.systems.framework import LeafSystem
 from pwaqr_drake import ModelError, OutsideDomainError, simulate_closed_loop, synthesize_pl
 from pwaqr_drake.drake.closed_loop import build_closed_loop
 from pwaqr_drake.drake.systems import MPCController, PiecewiseAffinePlant, PiecewiseLinearController
-from pwaqr_drake.experiments import box_valkyrie as experiment
+from pwaqr_drake.experiments.box_valkyrie import recovery as experiment
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.hybrid import HybridMPC, MPCSolveError
 from pwaqr_drake.systems import box_valkyrie as bv

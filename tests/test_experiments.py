@@ -8,7 +8,7 @@ import pytest
 import scipy.linalg
 
 from pwaqr_drake.experiments import four_cell, free_mode_lqr, to_json, write_json
-from pwaqr_drake.experiments.box_valkyrie import PushRun
+from pwaqr_drake.experiments.box_valkyrie.recovery import PushRun
 from pwaqr_drake.systems import four_cell as system
 from pwaqr_drake.systems import spring_wall
 

@@ -16,7 +16,7 @@ from pydrake.geometry import Meshcat
 from pwaqr_drake.drake.meshcat import draw_arrow, frame_xz_view, segment_pose
 from pwaqr_drake.errors import ModelError, OptionError, ShapeError
 from pwaqr_drake.experiments import cartpole as cartpole_experiment
-from pwaqr_drake.experiments.box_valkyrie import no_contact_lqr, record_push, simulate_push
+from pwaqr_drake.experiments.box_valkyrie.recovery import no_contact_lqr, record_push, simulate_push
 from pwaqr_drake.systems import box_valkyrie as bv
 from pwaqr_drake.systems import cartpole
 from pwaqr_drake.systems.box_valkyrie.meshcat import ARROW_HEAD, FORCE_SCALE, pose_sequence_figure

@@ -8,7 +8,8 @@ from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import ModelError, OptionError, PiecewiseAffineSystem, ShapeError
 from pwaqr_drake.experiments import model_limit as ml
-from pwaqr_drake.experiments.push_search import feet_only_bound, push_state
+from pwaqr_drake.systems.box_valkyrie.layout import push_state
+from pwaqr_drake.systems.box_valkyrie.model import feet_only_bound
 from pwaqr_drake.systems import box_valkyrie as bv
 
 SLIPPERY = bv.LAYOUTS["slippery"]

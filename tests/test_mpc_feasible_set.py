@@ -200,11 +200,10 @@ def test_box_valkyrie_certified_push_envelope():
     """Slippery floor, margin 1e-4, the best no-contact SDP4 as the terminal piece (its
     synthesis takes minutes). N = 2 along 0°: reaching the terminal set in two steps binds at
     1.7168 m/s, inside the domain; N = 3: the planned x_1 meets the speed range, 2 - 1e-4."""
-    from pwaqr_drake.experiments.push_search import (certified_envelope, no_contact_system,
-                                                     push_state)
+    from pwaqr_drake.experiments.box_valkyrie.push_search import certified_envelope
     from pwaqr_drake.mpc.terminal import subsystem_terminal
-    from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
-    from pwaqr_drake.systems.box_valkyrie.model import cost_matrices, make_system
+    from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS, push_state
+    from pwaqr_drake.systems.box_valkyrie.model import cost_matrices, make_system, no_contact_system
 
     params = LAYOUTS["slippery"]
     result = certified_envelope(params, "no contact", "foot shear 1e+05").result

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from pwaqr_drake import ModelError
-from pwaqr_drake.experiments import push_envelope as pe
-from pwaqr_drake.experiments import push_runs as pr
-from pwaqr_drake.experiments import push_search as ps
+from pwaqr_drake.experiments.box_valkyrie import push_envelope as pe
+from pwaqr_drake.experiments.box_valkyrie import push_runs as pr
+from pwaqr_drake.experiments.box_valkyrie import push_search as ps
 from pwaqr_drake.systems import box_valkyrie as bv
 
 SLIPPERY = bv.LAYOUTS["slippery"]
@@ -35,7 +35,7 @@ def test_layouts_keep_today_as_the_default():
 
 def test_feet_only_bound_against_a_simulated_braking():
     for params in (SLIPPERY, BRACED):
-        bound = ps.feet_only_bound(params, 0.0)
+        bound = bv.feet_only_bound(params, 0.0)
         # The bound: com_x(N) >= braking(N) - mu * rise must stay within the reach budget, so
         # the braking at mu g peaks exactly at reach + mu * rise at the bound ...
         rise = params.foot_reach[1] + params.foot_penetration
@@ -48,31 +48,31 @@ def test_feet_only_bound_against_a_simulated_braking():
     fine = dataclasses.replace(SLIPPERY, time_step=1e-4)
     rise = fine.foot_reach[1] + fine.foot_penetration
     budget = fine.foot_reach[0] + 0.2 * fine.max_penetration + 0.2 * rise
-    assert ps.feet_only_bound(fine) == pytest.approx(np.sqrt(2 * 0.2 * fine.gravity * budget),
+    assert bv.feet_only_bound(fine) == pytest.approx(np.sqrt(2 * 0.2 * fine.gravity * budget),
                                                      rel=1e-3)
 
 
 def test_feet_only_bound_per_layout_and_direction():
     # Today's floor: above the 2 m/s speed range; the slippery floor: well below it.
-    assert ps.feet_only_bound(BRACED, 0.0) == pytest.approx(2.601, abs=1e-3)
-    assert ps.feet_only_bound(SLIPPERY, 0.0) == pytest.approx(1.137, abs=1e-3)
+    assert bv.feet_only_bound(BRACED, 0.0) == pytest.approx(2.601, abs=1e-3)
+    assert bv.feet_only_bound(SLIPPERY, 0.0) == pytest.approx(1.137, abs=1e-3)
     # Mirror symmetric; an upward push is harder for the feet, a downward one easier.
-    assert ps.feet_only_bound(SLIPPERY, 180.0) == pytest.approx(ps.feet_only_bound(SLIPPERY))
-    assert ps.feet_only_bound(SLIPPERY, 30.0) < ps.feet_only_bound(SLIPPERY, -30.0)
+    assert bv.feet_only_bound(SLIPPERY, 180.0) == pytest.approx(bv.feet_only_bound(SLIPPERY))
+    assert bv.feet_only_bound(SLIPPERY, 30.0) < bv.feet_only_bound(SLIPPERY, -30.0)
     # Only vx_0 + mu vz_0 matters.
     c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
     for angle, along in ((30.0, c + 0.2 * s), (-30.0, c - 0.2 * s)):
-        assert ps.feet_only_bound(SLIPPERY, angle) * along == pytest.approx(
-            ps.feet_only_bound(SLIPPERY))
-    assert ps.feet_only_bound(SLIPPERY, -90.0) == np.inf
+        assert bv.feet_only_bound(SLIPPERY, angle) * along == pytest.approx(
+            bv.feet_only_bound(SLIPPERY))
+    assert bv.feet_only_bound(SLIPPERY, -90.0) == np.inf
 
 
 def test_push_state_and_no_contact_system():
-    x = ps.push_state(30.0, 2.0)
+    x = bv.push_state(30.0, 2.0)
     view = bv.PwaState(x)
     assert (view.com_vx, view.com_vz) == pytest.approx((np.sqrt(3.0), 1.0))
     assert np.count_nonzero(x) == 2
-    free = ps.no_contact_system(SLIPPERY)
+    free = bv.no_contact_system(SLIPPERY)
     full = bv.make_system(SLIPPERY)
     assert free.num_modes == 1
     assert np.array_equal(free.A[0], full.A[0]) and np.array_equal(free.B[0], full.B[0])
@@ -98,8 +98,8 @@ def test_no_contact_envelope_is_certified_below_the_feet_only_bound(no_contact):
     assert no_contact.binding.startswith("successor row")
     assert "foot_dz" in no_contact.binding
     for angle, envelope in zip(no_contact.angles, no_contact.envelope):
-        assert no_contact.speed - 1e-6 <= envelope <= ps.feet_only_bound(SLIPPERY, angle)
-        assert no_contact.result.region.contains(ps.push_state(angle, 0.999 * envelope))
+        assert no_contact.speed - 1e-6 <= envelope <= bv.feet_only_bound(SLIPPERY, angle)
+        assert no_contact.result.region.contains(bv.push_state(angle, 0.999 * envelope))
 
 
 def test_every_certified_no_contact_push_recovers_on_the_plant(no_contact):

@@ -12,10 +12,10 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from pwaqr_drake.experiments import progress
-from pwaqr_drake.experiments import push_mpc as pm
-from pwaqr_drake.experiments import push_report as rep
-from pwaqr_drake.experiments import push_runs as pr
-from pwaqr_drake.experiments import push_search as ps
+from pwaqr_drake.experiments.box_valkyrie import push_mpc as pm
+from pwaqr_drake.experiments.box_valkyrie import push_report as rep
+from pwaqr_drake.experiments.box_valkyrie import push_runs as pr
+from pwaqr_drake.experiments.box_valkyrie import push_search as ps
 from pwaqr_drake.mpc.terminal import TerminalPiece
 from pwaqr_drake.synthesis.pl import synthesize_pl
 from pwaqr_drake.systems import box_valkyrie as bv
@@ -38,12 +38,12 @@ def test_step_times_leave_each_runs_first_step_apart():
 def test_speed_limit_and_grid_follow_the_domain():
     # |vx| <= max_speed binds along +-30 degrees: max_speed / cos 30.
     for params, top in ((SLIPPERY, 2.0), (bv.LAYOUTS["slippery_fast"], 4.0)):
-        assert ps.speed_limit(params, 0.0) == pytest.approx(top)
-        assert ps.speed_limit(params, 30.0) == pytest.approx(top / np.cos(np.pi / 6))
+        assert bv.speed_limit(params, 0.0) == pytest.approx(top)
+        assert bv.speed_limit(params, 30.0) == pytest.approx(top / np.cos(np.pi / 6))
         pwa = bv.make_system(params)
-        limit = ps.speed_limit(params, 210.0)
-        assert pwa.domain.PointInSet(ps.push_state(210.0, limit), 1e-9)
-        assert not pwa.domain.PointInSet(ps.push_state(210.0, limit * (1 + 1e-6)), 1e-9)
+        limit = bv.speed_limit(params, 210.0)
+        assert pwa.domain.PointInSet(bv.push_state(210.0, limit), 1e-9)
+        assert not pwa.domain.PointInSet(bv.push_state(210.0, limit * (1 + 1e-6)), 1e-9)
     grid = pr.measurement_grid(SLIPPERY, 30.0, 0.25)
     assert grid[0] == 0.25 and grid[-1] == 2.25 and np.allclose(np.diff(grid), 0.25)
 
@@ -61,7 +61,7 @@ def test_terminal_pushes_against_a_sampled_ray():
     angles = (0.0, 30.0, 150.0)
     limits = pm.terminal_pushes(mpc, angles)
     for angle, limit in zip(angles, limits):
-        d = ps.push_state(angle, 1.0)
+        d = bv.push_state(angle, 1.0)
         t = np.linspace(0.0, 3.0, 30001)
         inside = [(s * d) @ P @ (s * d) <= 2.0 and np.all(H @ (s * d) <= h) for s in t]
         # The set is convex and holds 0: the largest sampled t inside.
@@ -152,7 +152,7 @@ def test_certified_pushes_of_the_certified_mpc_recover_at_n2():
     direction = envelope.directions[0]
     # Beyond the feet-only bound: a hand on the wall is needed (the no-contact model limit
     # is 0.985 m/s) ...
-    assert direction.certified > ps.feet_only_bound(SLIPPERY, 0.0)
+    assert direction.certified > bv.feet_only_bound(SLIPPERY, 0.0)
     assert envelope.terminal_pushes[0] < 0.81
     # ... and every certified push recovers on the plant without an uncovered event.
     assert len(direction.certified_runs) == 4 and direction.all_certified_recovered
@@ -166,8 +166,8 @@ def test_certified_pushes_of_the_certified_mpc_recover_at_n2():
 def small_terminal():
     """A no-contact SDP4 certified for a horizontal push at 0.5 m/s (one solve)."""
     cost = "foot shear 1e+05"
-    push = ps.push_state(0.0, 0.5)
-    result = synthesize_pl(ps.no_contact_system(SLIPPERY), *ps.costs(SLIPPERY)[cost],
+    push = bv.push_state(0.0, 0.5)
+    result = synthesize_pl(bv.no_contact_system(SLIPPERY), *bv.push_costs(SLIPPERY)[cost],
                            method="SDP4", x0=push, must_contain=[push])
     assert result.success, result.message
     return ps.CertifiedEnvelope("no contact", cost, 0.5, (0.0,), (0.5,), None, "", 1,
@@ -187,7 +187,7 @@ def test_mpc_envelope_at_n1_against_its_online_solve(small_terminal, n1_envelope
     # The online solve (DAQP, then Clarabel on the ellipsoid: not the SOCPs of the feasible
     # set) finds a plan just inside the envelope and none a little beyond it.
     mpc = pm.certified_mpc(SLIPPERY, small_terminal, 1)
-    d = ps.push_state(0.0, 1.0)
+    d = bv.push_state(0.0, 1.0)
     mpc.reset()
     assert mpc.solve(0.999 * certified * d).success
     # At the envelope itself the cost-optimal plans sit on the boundary; the phase-1 plan of

@@ -177,7 +177,7 @@ def test_an_experiment_without_executor_support_runs_serially(tmp_path, fake_exp
 
 def test_box_valkyrie_pushes_on_a_dask_local_cluster_equal_the_serial_ones():
     pytest.importorskip("distributed")
-    from pwaqr_drake.experiments import box_valkyrie as experiment
+    from pwaqr_drake.experiments.box_valkyrie import recovery as experiment
     from pwaqr_drake.experiments.sweep import dask_client
 
     law, pushes = experiment.no_contact_lqr(), [0.4, 0.9]

@@ -5,12 +5,10 @@
 * :mod:`.four_cell` — Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5].
 * :mod:`.contact_walls` — SDP2* and the other cell-bounded methods on the spring wall and
   the pendulum and wall, against the no-contact LQR.
-* :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
-* :mod:`.push_envelope` — the box Valkyrie's certified vs measured push envelopes: the
-  feet-only bound, the model limit (:mod:`.model_limit`), the best no-contact controller, the
-  contact controller and the contact-aware certified MPC (:mod:`.push_mpc`), per layout (the
-  searches: :mod:`.push_search`; the plant runs: :mod:`.push_runs`; rows and figure:
-  :mod:`.push_report`).
+* :mod:`.box_valkyrie` — the box Valkyrie's experiments: Section V-C push recovery on the
+  contact plant (:mod:`.box_valkyrie.recovery`), its SDP2* time per solver, and the
+  certified vs measured push envelopes (:mod:`.box_valkyrie.push_envelope`, with the model
+  limit of :mod:`.model_limit`).
 * :mod:`.progress` — the heartbeat and progress bars of the long runs, Drake's log lines
   counted.
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.

@@ -361,7 +361,7 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     -------
     tuple of PushRecord
     """
-    from . import box_valkyrie as experiment
+    from .box_valkyrie import recovery as experiment
     from ..systems import box_valkyrie as robot
 
     params = robot.BoxValkyrieParameters()

@@ -33,11 +33,10 @@ from ..model.pwa import as_system
 from ..model.tighten import planning_cells
 from ..records import CompactRepr
 from ..systems.box_valkyrie.layout import (MODE_CONTACTS, BoxValkyrieParameters, input_names,
-                                           state_names)
+                                           push_state, state_names)
 from ..systems.box_valkyrie.model import input_bounds as limb_bounds
 from ..systems.box_valkyrie.model import make_system
 from ..validation import as_array, bound_pair, flag, integer, real
-from .push_search import push_state
 
 __all__ = ["BindingRow", "ModelLimit", "PushLimit", "largest_push", "model_limit",
            "push_range"]
@@ -327,7 +326,7 @@ class ModelLimit(CompactRepr):
     value : float or None
         The largest push speed over the family's sequences (None when no LP is optimal).
     angle : float
-        Push direction (degrees from +x, :func:`~.push_search.push_direction`).
+        Push direction (degrees from +x, :func:`~pwaqr_drake.systems.box_valkyrie.layout.push_direction`).
     contact : bool
         False: the one no-contact sequence (exact). True: the contact family (a lower bound on
         the model limit with contact, exact where ``exact``).

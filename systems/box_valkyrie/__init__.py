@@ -13,12 +13,14 @@ The package (derivation in ``docs/box_valkyrie.md``):
   :data:`PlantState`, :data:`PwaState`, :data:`LimbVelocities`, the equilibrium and the maps
   between the plant's 20 absolute states and the PWA model's 12 relative ones;
 * :mod:`.model` — :func:`make_system`, the 4-mode PWA model (1) for synthesis, its cost,
-  its slabs and the limb speed limit as input bounds (:func:`input_bounds`);
+  its slabs and the limb speed limit as input bounds (:func:`input_bounds`), and what it
+  says of a push (:func:`feet_only_bound`, :func:`speed_limit`, :func:`no_contact_system`,
+  the costs the push envelopes try: :func:`push_costs`);
 * :mod:`.plant` — :class:`BoxValkyriePlant`, the contact rules as a Drake ``LeafSystem``
   (:func:`plant_step`), and :func:`build_push_recovery`, the closed-loop Diagram;
 * :mod:`.meshcat` — :class:`BoxValkyrieVisualizer` and the fig. 6-like stills.
 
-The push-recovery experiment is :mod:`pwaqr_drake.experiments.box_valkyrie`.
+Its experiments are :mod:`pwaqr_drake.experiments.box_valkyrie`.
 
 Why 12 PWA states and not 20 (``docs/box_valkyrie.md``, "Why 12 PWA states, not 20"). A sticking
 contact point p1 is conserved: as a state it is a unit row of ``A`` with a zero row of ``B``,
@@ -35,12 +37,12 @@ from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_I
                      NUM_PLANT_STATES,
                      NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters, LimbVelocities,
                      PlantState, PwaState, equilibrium, from_pwa_state, input_names,
-                     limb_points, plant_state, plant_state_names, state_map, state_names,
-                     to_pwa_state)
+                     limb_points, plant_state, plant_state_names, push_direction, push_state,
+                     state_map, state_names, to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
 from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
-                    domain_inequalities, input_bounds,
-                    make_system, mode_dynamics, penetration_slabs)
+                    domain_inequalities, feet_only_bound, input_bounds, make_system,
+                    mode_dynamics, no_contact_system, penetration_slabs, push_costs, speed_limit)
 from .plant import (LIMB_SPEED_TOLERANCE, BoxValkyriePlant, build_push_recovery,
                     implied_inputs, plant_step)
 
@@ -51,9 +53,9 @@ __all__ = [
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
     "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
     "cone_gaps",
-    "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",
-    "input_bounds", "input_names", "limb_points", "make_system", "mode_dynamics",
-    "penetration_slabs",
-    "plant_state", "plant_state_names", "plant_step", "save_pose_sequence", "state_map",
-    "state_names", "to_pwa_state",
+    "cost_matrices", "domain_inequalities", "equilibrium", "feet_only_bound", "from_pwa_state",
+    "implied_inputs", "input_bounds", "input_names", "limb_points", "make_system",
+    "mode_dynamics", "no_contact_system", "penetration_slabs", "plant_state",
+    "plant_state_names", "plant_step", "push_costs", "push_direction", "push_state",
+    "save_pose_sequence", "speed_limit", "state_map", "state_names", "to_pwa_state",
 ]

@@ -154,7 +154,7 @@ class BoxValkyrieParameters:
 #: default :class:`BoxValkyrieParameters` (floor friction 0.7: the feet alone can stop nearly
 #: every push the 2 m/s speed range admits); ``"slippery"`` is the same body on a wet or
 #: polished floor (foot friction 0.2, the range of wet tiles), where they provably cannot
-#: (``pwaqr_drake.experiments.push_envelope.feet_only_bound``: 1.14 m/s for a horizontal
+#: (``pwaqr_drake.systems.box_valkyrie.model.feet_only_bound``: 1.14 m/s for a horizontal
 #: push). ``"slippery_limbs"`` adds the limb speed limit of 2 m/s per limb axis
 #: (:attr:`BoxValkyrieParameters.max_limb_speed`, a design choice); ``"slippery_fast"`` is
 #: the slippery floor with the model's speed range raised to 4 m/s (``max_speed``), where the
@@ -341,3 +341,17 @@ def state_map(params: BoxValkyrieParameters = BoxValkyrieParameters()
     t = to_pwa_state(params, np.zeros(NUM_PLANT_STATES))
     T = np.column_stack([to_pwa_state(params, e) - t for e in np.eye(NUM_PLANT_STATES)])
     return T, t
+
+
+def push_direction(angle: float) -> np.ndarray:
+    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x."""
+    radians = np.deg2rad(angle)
+    return np.array([np.cos(radians), np.sin(radians)])
+
+
+def push_state(angle: float, speed: float) -> np.ndarray:
+    """The PWA state (12,) of a push: CoM velocity ``speed`` along :func:`push_direction`,
+    every other state at the equilibrium."""
+    x = np.zeros(NUM_STATES)
+    x[VEL] = speed * push_direction(angle)
+    return x

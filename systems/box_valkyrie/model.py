@@ -8,11 +8,12 @@ flags; the derivation is in ``docs/box_valkyrie.md``.
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import PiecewiseAffineSystem
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 from pwaqr_drake.model.cells import Slab, automatic_slabs
 
 from .layout import (COM, FEET, FOOT, HAND_X, HANDS, INPUT, MODE_CONTACTS, NUM_INPUTS,
-                     NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters)
+                     NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters, push_direction,
+                     push_state)
 
 #: Weight of each foot's horizontal displacement dx in Q (per m^2). The foot friction force
 #: is ``k dx``, so this is 1e5 / k^2 = 2.5e-4 per N^2 of foot shear at k = 2e4: the floor
@@ -215,3 +216,67 @@ def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]
     for mode, found in automatic_slabs(pwa).items():
         slabs[mode] = tuple(s for s in found if not np.any(s.F[z_states]))[:1]
     return slabs
+
+
+def speed_limit(params: BoxValkyrieParameters, angle: float) -> float:
+    """The largest push speed along ``angle`` whose push state lies in the model's domain
+    (the speed range ``max_speed`` per axis: ``2 / cos 30 = 2.309`` m/s at 30 degrees on a
+    2 m/s range); no push beyond it is certified or measured."""
+    domain = make_system(params).domain
+    rate = domain.A() @ push_state(angle, 1.0)
+    return float(np.min(domain.b()[rate > 0] / rate[rate > 0]))
+
+
+def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
+    """The largest push speed along ``angle`` that the feet alone can possibly recover.
+
+    Necessary for any controller, linear or not, that keeps the hands off the walls and the
+    feet in their friction cones, on the floor and in their reach (``docs/box_valkyrie.md``,
+    "Push envelopes"). With ``N_k`` the feet's total normal force and ``F_k`` their
+    horizontal force at step ``k``, the cones give ``|F_k| <= mu_foot N_k``, and the vertical
+    momentum ``m (vz_(k+1) - vz_k) = dt (N_k - m g)``; summing, against the push direction,
+    ``vx_k >= vx_0 - mu g k dt - mu (vz_k - vz_0)`` and, with ``com_x+ = com_x + dt vx+``,
+
+        com_x(N) >= (vx_0 + mu vz_0) N dt - mu g dt^2 N (N + 1) / 2 - mu (com_z(N) - com_z(0)).
+
+    The feet stay in their reach and cones only while ``com_x <= foot_reach_x + mu_foot
+    max_penetration`` (the foot's p2 at most ``mu_foot max_penetration`` past its fixed p1)
+    and ``com_z - com_height <= foot_reach_z + m g / 2k`` (the foot's p2 at or below the
+    floor), so the push must satisfy ``max_N (right side) <= x_max`` with the rise at its
+    largest. Returns the largest such speed (the right side grows with the speed); pushes
+    with ``vx_0 + mu vz_0 <= 0`` (straight down) have no horizontal bound (inf).
+    """
+    d = push_direction(angle)
+    mu, dt, g = params.foot_friction, params.time_step, params.gravity
+    along = abs(d[0]) + mu * d[1]
+    if along <= 0:
+        return float("inf")
+    rise = params.foot_reach[1] + params.foot_penetration
+    budget = params.foot_reach[0] + mu * params.max_penetration + mu * rise
+    # max over integer N of a N - b N (N + 1) / 2 with a = along v dt, b = mu g dt^2 is
+    # budget exactly when v solves it for the maximizing N; the maximum is increasing in v,
+    # so the largest v is the least over N of (budget + b N (N + 1) / 2) / (along dt N).
+    b = mu * g * dt * dt
+    steps = np.arange(1, 10_000)
+    return float(np.min((budget + b * steps * (steps + 1) / 2) / (along * dt * steps)))
+
+
+def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
+    """The box Valkyrie restricted to its no-contact cell: mode 0's dynamics, with that cell
+    (both hands short of their walls, inside the domain) as the one cell and the domain.
+
+    A certified region of this system keeps every successor in the cell, so its runs never
+    touch a wall; a controller for it is linear (``c_0 = 0``)."""
+    pwa = make_system(params)
+    cell = pwa.cells[0]
+    return PiecewiseAffineSystem([pwa.A[0]], [pwa.B[0]], [pwa.c[0]], cells=[cell], domain=cell)
+
+
+def push_costs(params: BoxValkyrieParameters) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The costs the push envelopes try for each controller: :func:`cost_matrices`
+    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1."""
+    Q, R = cost_matrices(params)
+    cheap = Q.copy()
+    for foot in FEET:
+        cheap[FOOT[foot][0], FOOT[foot][0]] = 1.0
+    return {f"foot shear {FOOT_SHEAR_WEIGHT:.0e}": (Q, R), "foot shear 1": (cheap, R)}

@@ -4,8 +4,8 @@ The certified MPC (:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`) plans on th
 model with every constraint row tightened by :data:`MARGIN` (``docs/math.md``), over all mode
 sequences of its horizon, into a terminal set made from the best certified no-contact SDP4
 (:func:`~pwaqr_drake.mpc.terminal.subsystem_terminal`: that controller is certified on
-:func:`~.push_search.no_contact_system`, its sublevel set is cut by the tightened no-contact
-cell). Its certified region is its feasible set
+:func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`, its sublevel set is cut by
+the tightened no-contact cell). Its certified region is its feasible set
 (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`); the certified envelope along a push
 direction is ``largest_scaling`` of the push. On the plant it runs as an
 :class:`~pwaqr_drake.drake.systems.MPCController` in the Diagram of
@@ -23,18 +23,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..drake.systems import MPCController
-from ..mpc.certified import CertifiedMPC
-from ..mpc.feasible_set import MPCFeasibleSet
-from ..mpc.hybrid import HybridMPC
-from ..mpc.terminal import subsystem_terminal
-from ..records import CompactRepr
-from ..systems.box_valkyrie.layout import BoxValkyrieParameters
-from ..systems.box_valkyrie.model import input_bounds, make_system
-from .box_valkyrie import PushRun
+from ...drake.systems import MPCController
+from ...mpc.certified import CertifiedMPC
+from ...mpc.feasible_set import MPCFeasibleSet
+from ...mpc.hybrid import HybridMPC
+from ...mpc.terminal import subsystem_terminal
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_state
+from ...systems.box_valkyrie.model import (input_bounds, make_system, no_contact_system,
+                                          push_costs)
+from .recovery import PushRun
 from .push_runs import (CERTIFIED_FRACTIONS, DirectionRuns, EnvelopeSummary, StepTimes, measure,
                         run_push)
-from .push_search import CertifiedEnvelope, costs, no_contact_system, push_state
+from .push_search import CertifiedEnvelope
 
 #: The planning margin of the certified MPC (every constraint row tightened by it).
 MARGIN = 1e-4
@@ -57,7 +58,7 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     limit (:func:`~pwaqr_drake.systems.box_valkyrie.model.input_bounds`) as input bounds, and
     every row tightened by ``margin``."""
     pwa = make_system(params)
-    Q, R = costs(params)[terminal.cost]
+    Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
     piece = subsystem_terminal(pwa, terminal.result, no_contact_system(params), mode=0,
                                margin=margin, input_bounds=bounds)
@@ -136,9 +137,10 @@ def mpc_envelope(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, hor
     region = MPCFeasibleSet(mpc)
     certified, covering = [], []
     for angle in angles:
-        certified.append(float(region.largest_scaling(push_state(angle, 1.0))))
+        push = push_state(angle, 1.0)
+        certified.append(float(region.largest_scaling(push)))
         covering.append(tuple(interval.sequence for interval in
-                              region.covering_sequences(push_state(angle, 1.0))))
+                              region.covering_sequences(push)))
     enveloped = time.perf_counter()
     directions, times = measure(params, controller_of(mpc), angles, certified, grid_step,
                                 progress)
@@ -236,7 +238,7 @@ def miqp_baseline(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     polyhedral one), the layout's limb limit or :data:`MIQP_INPUT_LIMIT`, at most
     :data:`MIQP_TIME_CAP` seconds per step, on ``pushes`` (angle, speed)."""
     pwa = make_system(params)
-    Q, R = costs(params)[terminal.cost]
+    Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
     limit = MIQP_INPUT_LIMIT if bounds is None else float(bounds[1][0])
     mpc = HybridMPC(pwa, horizon, Q, R, terminal_cost=terminal.result.P[0],

@@ -17,24 +17,24 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import System
 
-from ..drake.meshcat import record_to_html
-from ..errors import MethodError, OutsideDomainError
-from ..model.control import PiecewiseAffineControlLaw
-from ..mpc.hybrid import MPCSolveError
-from ..records import CompactRepr
-from ..synthesis.pl import synthesize_pl
-from ..synthesis.results import PLSynthesisResult
-from ..systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
+from ...drake.meshcat import record_to_html
+from ...errors import MethodError, OutsideDomainError
+from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.hybrid import MPCSolveError
+from ...records import CompactRepr
+from ...synthesis.pl import synthesize_pl
+from ...synthesis.results import PLSynthesisResult
+from ...systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
                                            PlantState, PwaState, equilibrium, state_map)
-from ..systems.box_valkyrie.meshcat import save_pose_sequence
-from ..systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
-from ..systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
-from .baselines import free_mode_lqr
-from .progress import stage
-from .report import Row
-from .serialize import write_json
-from .sweep import run_tasks
+from ...systems.box_valkyrie.meshcat import save_pose_sequence
+from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
+from ...systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
+from ..baselines import free_mode_lqr
+from ..progress import stage
+from ..report import Row
+from ..serialize import write_json
+from ..sweep import run_tasks
 
 #: A push is recovered when, within this many steps, the CoM is back within
 #: SETTLE_POSITION of the origin with speed below SETTLE_SPEED and stays there, and no

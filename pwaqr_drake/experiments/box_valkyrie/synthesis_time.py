@@ -2,7 +2,7 @@
 
 SDP2* on (19)/(20) with the penetration slabs, three ways:
 
-* ``decoupled``: as :func:`pwaqr_drake.experiments.box_valkyrie.synthesize` does it, with the
+* ``decoupled``: as :func:`~.recovery.synthesize` does it, with the
   exact split into an x and a z problem (:func:`~pwaqr_drake.synthesis.pl.decoupled_groups`);
 * ``whole``: the same SDP with one block per pair over all states (``decouple=False``);
 * ``hidden``: the model in dense random coordinates ``x = S z``
@@ -18,11 +18,11 @@ is the command line.
 import time
 from pathlib import Path
 
-from ..synthesis.coordinates import decoupled_groups
-from ..synthesis.pl import synthesize_pl
-from ..systems import box_valkyrie as bv
-from ..testing import change_coordinates, hiding_transform
-from .serialize import write_json
+from ...synthesis.coordinates import decoupled_groups
+from ...synthesis.pl import synthesize_pl
+from ...systems import box_valkyrie as bv
+from ...testing import change_coordinates, hiding_transform
+from ..serialize import write_json
 
 
 def case(label: str, problem: tuple, solver: str, refine: bool = True, decouple: bool = True

@@ -26,21 +26,20 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from ..errors import OptionError, SolverFailure
-from ..model.control import PiecewiseAffineControlLaw
-from ..records import CompactRepr
-from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
-from ..systems.box_valkyrie.model import make_system
-from .model_limit import ModelLimit, model_limit
-from .progress import heartbeat, solver_notes_counted
+from ...errors import OptionError, SolverFailure
+from ...model.control import PiecewiseAffineControlLaw
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
+from ...systems.box_valkyrie.model import feet_only_bound, make_system, push_costs, speed_limit
+from ..model_limit import ModelLimit, model_limit
+from ..progress import heartbeat, solver_notes_counted
+from ..serialize import write_json
 from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
                        miqp_baseline, mpc_envelope)
 from .push_report import plot, rows
 from .push_runs import DirectionRuns, EnvelopeSummary, measure
 from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
-                          CertifiedEnvelope, certified_envelope, costs, feet_only_bound,
-                          sdp2_star_envelope, speed_limit)
-from .serialize import write_json
+                          CertifiedEnvelope, certified_envelope, sdp2_star_envelope)
 
 __all__ = ["SIZES", "ControllerEnvelope", "LayoutEnvelopes", "ModelLimits", "PushEnvelopeResult",
            "Size", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
@@ -57,7 +56,8 @@ class Size:
     layouts : tuple of str
         The default layouts.
     costs : int
-        How many costs of :func:`.push_search.costs` the no-contact search tries.
+        How many costs of
+        :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs` the no-contact search tries.
     no_contact_search, contact_search : tuple or None
         ``(bisection steps, rung)`` of :func:`.push_search.certified_envelope` (None: the
         contact SDP4* is not run).
@@ -215,7 +215,7 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
         raise OptionError(f"size must be one of {', '.join(SIZES)}; got {size!r}")
     params, angles = LAYOUTS[layout], tuple(float(a) for a in angles)
     limbs = params.max_limb_speed is not None
-    names = list(costs(params))[:size.costs]
+    names = list(push_costs(params))[:size.costs]
     contact = size.contact_search is not None and not limbs
     steps = (len(names) + contact + (not limbs) + len(angles) + len(size.horizons) * (1 + len(angles))
              + (1 + len(angles)) * (1 + contact + (not limbs)) + size.regression

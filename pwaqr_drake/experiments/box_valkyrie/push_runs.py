@@ -17,11 +17,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.systems.framework import System
 
-from ..model.control import PiecewiseAffineControlLaw
-from ..records import CompactRepr
-from ..systems.box_valkyrie.layout import BoxValkyrieParameters
-from .box_valkyrie import RECOVERY_STEPS, PushRun, largest_recovered, simulate_push
-from .push_search import feet_only_bound, push_direction, speed_limit
+from ...model.control import PiecewiseAffineControlLaw
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_direction
+from ...systems.box_valkyrie.model import feet_only_bound, speed_limit
+from .recovery import RECOVERY_STEPS, PushRun, largest_recovered, simulate_push
 
 #: Fractions of a controller's certified envelope simulated on the plant per direction.
 CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
@@ -37,7 +37,7 @@ def run_push(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrie
 
 def measurement_grid(params: BoxValkyrieParameters, angle: float, step: float) -> np.ndarray:
     """The pushes of the plant measurement along ``angle``: ``step`` to the domain's
-    :func:`~.push_search.speed_limit` by ``step`` (m/s)."""
+    :func:`~pwaqr_drake.systems.box_valkyrie.model.speed_limit` by ``step`` (m/s)."""
     return np.round(np.arange(step, speed_limit(params, angle) + 1e-9, step), 3)
 
 
@@ -49,7 +49,7 @@ class DirectionRuns(CompactRepr):
     ----------
     angle : float
     feet_only_bound : float
-        :func:`~.push_search.feet_only_bound` along the angle.
+        :func:`~pwaqr_drake.systems.box_valkyrie.model.feet_only_bound` along the angle.
     certified : float
         The certified envelope along the angle.
     certified_runs : tuple of PushRun

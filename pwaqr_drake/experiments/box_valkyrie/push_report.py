@@ -7,7 +7,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .push_mpc import failure
-from .report import Row
+from ..report import Row
 
 #: How :func:`plot` names the push directions (degrees from +x, counter-clockwise).
 DIRECTION_NAMES = {0.0: "right", 30.0: "right, up", -30.0: "right, down", 180.0: "left",

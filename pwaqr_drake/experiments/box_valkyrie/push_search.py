@@ -1,22 +1,22 @@
 """Box Valkyrie push envelopes, the search: the certified envelope of a controller.
 
 For a layout (:data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`) and a set of push
-directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both ways):
+directions (:data:`PUSH_ANGLES`, horizontal and with a vertical component, both ways), with
+the model's facts of a push from :mod:`pwaqr_drake.systems.box_valkyrie.model`:
 
-* the **feet-only bound** (:func:`feet_only_bound`): the largest push that any controller
-  which does not touch the walls can recover without its feet slipping, lifting or leaving
-  their reach, from the impulse the floor's friction cones can give (``docs/box_valkyrie.md``,
-  "Push envelopes");
+* the **feet-only bound** (:func:`~pwaqr_drake.systems.box_valkyrie.model.feet_only_bound`):
+  the largest push that any controller which does not touch the walls can recover without
+  its feet slipping, lifting or leaving their reach, from the impulse the floor's friction
+  cones can give (``docs/box_valkyrie.md``, "Push envelopes");
 * the **best no-contact controller**: constrained SDP4 (:func:`~pwaqr_drake.synthesize_pl`
   with ``must_contain``) on the model restricted to the no-contact cell
-  (:func:`no_contact_system`), so that its certified region keeps the hands off the walls, the
-  friction cones, reach and force rows of the domain (the successor rows of the region) hold
+  (:func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`), so that its certified
+  region keeps the hands off the walls, the friction cones, reach and force rows of the domain (the successor rows of the region) hold
   along every run; the push speed is maximized by continuation (:func:`certified_envelope`),
-  for each cost of :func:`costs`;
+  for each cost of :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs`;
 * the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
   same constraints, the same costs;
-* today's SDP2* (:func:`~pwaqr_drake.experiments.box_valkyrie.synthesize`, no constraints
-  in the synthesis) with its certified region under the same rows (:func:`sdp2_star_envelope`).
+* today's SDP2* (:func:`~.recovery.synthesize`, no constraints in the synthesis) with its certified region under the same rows (:func:`sdp2_star_envelope`).
 
 The certified envelope of a controller in a direction is the largest speed ``v`` with the
 push state ``v d`` (CoM velocity along ``d``, everything else at equilibrium) in its
@@ -29,19 +29,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.constraints import RowKind
-from ..analysis.region import CertifiedRegion, certified_region
-from ..errors import ModelError
-from ..model.control import PiecewiseAffineControlLaw
-from ..model.pwa import PiecewiseAffineSystem
-from ..records import CompactRepr
-from ..synthesis.pl import synthesize_pl
-from ..synthesis.results import PLSynthesisResult
-from ..systems.box_valkyrie.layout import (FEET, FOOT, NUM_STATES, VEL, BoxValkyrieParameters,
-                                           state_names)
-from ..systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, cost_matrices,
-                                          input_bounds, make_system, penetration_slabs)
-from .box_valkyrie import synthesize
+from ...analysis.constraints import RowKind
+from ...analysis.region import CertifiedRegion, certified_region
+from ...errors import ModelError
+from ...model.control import PiecewiseAffineControlLaw
+from ...model.pwa import PiecewiseAffineSystem
+from ...records import CompactRepr
+from ...synthesis.pl import synthesize_pl
+from ...synthesis.results import PLSynthesisResult
+from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_state, state_names
+from ...systems.box_valkyrie.model import (FOOT_SHEAR_WEIGHT, cone_gaps, input_bounds, make_system,
+                                          no_contact_system, penetration_slabs, push_costs)
+from .recovery import synthesize
 
 #: Push directions in degrees from +x (to the right), counter-clockwise: horizontal and 30
 #: degrees up and down, to the right and to the left.
@@ -54,84 +53,6 @@ BISECTION_STEPS = 5
 CONTACT_BISECTION_STEPS = 4
 
 
-def push_direction(angle: float) -> np.ndarray:
-    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x."""
-    radians = np.deg2rad(angle)
-    return np.array([np.cos(radians), np.sin(radians)])
-
-
-def push_state(angle: float, speed: float) -> np.ndarray:
-    """The PWA state (12,) of a push: CoM velocity ``speed`` along :func:`push_direction`,
-    every other state at the equilibrium."""
-    x = np.zeros(NUM_STATES)
-    x[VEL] = speed * push_direction(angle)
-    return x
-
-
-def speed_limit(params: BoxValkyrieParameters, angle: float) -> float:
-    """The largest push speed along ``angle`` whose push state lies in the model's domain
-    (the speed range ``max_speed`` per axis: ``2 / cos 30 = 2.309`` m/s at 30 degrees on a
-    2 m/s range); no push beyond it is certified or measured."""
-    domain = make_system(params).domain
-    rate = domain.A() @ push_state(angle, 1.0)
-    return float(np.min(domain.b()[rate > 0] / rate[rate > 0]))
-
-
-def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
-    """The largest push speed along ``angle`` that the feet alone can possibly recover.
-
-    Necessary for any controller, linear or not, that keeps the hands off the walls and the
-    feet in their friction cones, on the floor and in their reach (``docs/box_valkyrie.md``,
-    "Push envelopes"). With ``N_k`` the feet's total normal force and ``F_k`` their
-    horizontal force at step ``k``, the cones give ``|F_k| <= mu_foot N_k``, and the vertical
-    momentum ``m (vz_(k+1) - vz_k) = dt (N_k - m g)``; summing, against the push direction,
-    ``vx_k >= vx_0 - mu g k dt - mu (vz_k - vz_0)`` and, with ``com_x+ = com_x + dt vx+``,
-
-        com_x(N) >= (vx_0 + mu vz_0) N dt - mu g dt^2 N (N + 1) / 2 - mu (com_z(N) - com_z(0)).
-
-    The feet stay in their reach and cones only while ``com_x <= foot_reach_x + mu_foot
-    max_penetration`` (the foot's p2 at most ``mu_foot max_penetration`` past its fixed p1)
-    and ``com_z - com_height <= foot_reach_z + m g / 2k`` (the foot's p2 at or below the
-    floor), so the push must satisfy ``max_N (right side) <= x_max`` with the rise at its
-    largest. Returns the largest such speed (the right side grows with the speed); pushes
-    with ``vx_0 + mu vz_0 <= 0`` (straight down) have no horizontal bound (inf).
-    """
-    d = push_direction(angle)
-    mu, dt, g = params.foot_friction, params.time_step, params.gravity
-    along = abs(d[0]) + mu * d[1]
-    if along <= 0:
-        return float("inf")
-    rise = params.foot_reach[1] + params.foot_penetration
-    budget = params.foot_reach[0] + mu * params.max_penetration + mu * rise
-    # max over integer N of a N - b N (N + 1) / 2 with a = along v dt, b = mu g dt^2 is
-    # budget exactly when v solves it for the maximizing N; the maximum is increasing in v,
-    # so the largest v is the least over N of (budget + b N (N + 1) / 2) / (along dt N).
-    b = mu * g * dt * dt
-    steps = np.arange(1, 10_000)
-    return float(np.min((budget + b * steps * (steps + 1) / 2) / (along * dt * steps)))
-
-
-def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
-    """The box Valkyrie restricted to its no-contact cell: mode 0's dynamics, with that cell
-    (both hands short of their walls, inside the domain) as the one cell and the domain.
-
-    A certified region of this system keeps every successor in the cell, so its runs never
-    touch a wall; a controller for it is linear (``c_0 = 0``)."""
-    pwa = make_system(params)
-    cell = pwa.cells[0]
-    return PiecewiseAffineSystem([pwa.A[0]], [pwa.B[0]], [pwa.c[0]], cells=[cell], domain=cell)
-
-
-def costs(params: BoxValkyrieParameters) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The costs tried for both controllers: the experiment's :func:`cost_matrices`
-    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1."""
-    Q, R = cost_matrices(params)
-    cheap = Q.copy()
-    for foot in FEET:
-        cheap[FOOT[foot][0], FOOT[foot][0]] = 1.0
-    return {f"foot shear {FOOT_SHEAR_WEIGHT:.0e}": (Q, R), "foot shear 1": (cheap, R)}
-
-
 @dataclass(frozen=True, eq=False, repr=False)
 class CertifiedEnvelope(CompactRepr):
     """A push-maximizing constrained synthesis (:func:`certified_envelope`).
@@ -139,10 +60,11 @@ class CertifiedEnvelope(CompactRepr):
     Attributes
     ----------
     controller : str
-        ``"no contact"`` (SDP4 on :func:`no_contact_system`), ``"contact"`` (SDP4* on the
-        4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no search).
+        ``"no contact"`` (SDP4 on
+        :func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`), ``"contact"``
+        (SDP4* on the 4-mode model) or ``"SDP2*"`` (today's controller, unconstrained: no search).
     cost : str
-        The key of :func:`costs`.
+        The key of :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs`.
     speed : float
         The largest searched speed at which the synthesis, with every push of ``angles`` at
         that speed in ``must_contain``, was certified (0 when none was).
@@ -195,7 +117,8 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     """The largest push speed for which the constrained synthesis is certified, by
     continuation.
 
-    ``controller`` ``"no contact"``: SDP4 on :func:`no_contact_system`; ``"contact"``: SDP4*
+    ``controller`` ``"no contact"``: SDP4 on
+    :func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`; ``"contact"``: SDP4*
     on the 4-mode model with the :func:`penetration_slabs` and the hands' cone gaps
     (``gaps=``, which the constraint LMIs then see). The pushes of ``angles`` at the
     speed are ``must_contain`` (the first also ``x0``); the domain's rows (friction cones,
@@ -222,7 +145,7 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
         slabs, gaps = penetration_slabs(pwa), cone_gaps(params)
     else:
         raise ModelError(f"controller must be 'no contact' or 'contact'; got {controller!r}")
-    Q, R = costs(params)[cost]
+    Q, R = push_costs(params)[cost]
     bounds = input_bounds(params) if limbs else None
     best, message, solves = None, "", 0
 
