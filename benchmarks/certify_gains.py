@@ -119,7 +119,8 @@ def run_synthetic(s, n, m, sdp2_max_states, max_iterations, anneal):
     pwa = certifiable_family(s, n, m)
     Q, R = np.eye(n), np.eye(m)
     gains, (lqr_seconds, _) = timed(lqr_gains, pwa, Q, R)
-    certified, seconds = timed(certify_gains, pwa, gains, Q, R, samples_per_cell=SAMPLES)
+    certified, seconds = timed(certify_gains, pwa, gains, Q, R,
+                                 certificate=CertificateOptions(samples_per_cell=SAMPLES))
     certify = Run(*seconds, certified.success, status(certified), certified.bound)
     local, seconds = timed(synthesize_local, pwa, Q, R, initial_gains=gains,
                            max_iterations=max_iterations, anneal=anneal,

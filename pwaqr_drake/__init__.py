@@ -30,7 +30,8 @@ from .result_file import load_result, save_result
 from .synthesis.gains import certify_gains
 from .synthesis.local import lqr_gains, synthesize_local
 from .synthesis.methods import METHODS, Method
-from .synthesis.options import LocalSynthesisOptions, PLSynthesisOptions, PWASynthesisOptions
+from .synthesis.options import (GainCertificateOptions, LocalSynthesisOptions, PLSynthesisOptions,
+                                PWASynthesisOptions)
 from .synthesis.pl import synthesize_pl
 from .synthesis.pwa_bmi import synthesize_pwa
 from .synthesis.results import (CertifiedController, GainCertificateResult, LocalSynthesisResult,
@@ -41,7 +42,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedController", "CertifiedMPC",
     "CertifiedRegion", "ClosedLoop", "CostError", "GainCertificateResult", "HybridMPC",
-    "LinearQuadraticRegulator", "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS",
+    "GainCertificateOptions", "LinearQuadraticRegulator", "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS",
     "MPCController", "MPCFeasibleSet", "MPCOptions", "MPCSolveError", "Method", "MethodError", "MismatchError",
     "ModelError", "OperatingPoint", "OptionError", "OutsideDomainError", "PLSynthesisOptions",
     "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import (CertificateOptions, MismatchError, ModelError, OptionError,
-                         OutsideDomainError, PiecewiseAffineControlLaw, PiecewiseAffineSystem,
-                         PWASynthesisOptions, certified_region, certify, certify_gains,
-                         box, synthesize_local, synthesize_pl)
+from pwaqr_drake import (CertificateOptions, GainCertificateOptions, MismatchError, ModelError,
+                         OptionError, OutsideDomainError, PiecewiseAffineControlLaw,
+                         PiecewiseAffineSystem, PWASynthesisOptions, box, certified_region,
+                         certify, certify_gains, synthesize_local, synthesize_pl)
 from pwaqr_drake.model.cover import uncovered_pieces
 from pwaqr_drake.systems import spring_wall
 
@@ -224,7 +224,30 @@ def test_synthesize_local_refuses_bad_options(options):
 
 def test_certify_gains_checks_its_certificate_options_before_the_solve():
     with pytest.raises(OptionError, match="tolerance"):
-        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1), tolerance=np.inf)
+        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1),
+                      certificate=CertificateOptions(tolerance=np.inf))
+
+
+@pytest.mark.parametrize("flat", [dict(tolerance=1e-6), dict(samples_per_cell=10), dict(seed=1)])
+def test_certify_gains_refuses_the_old_flat_certificate_keywords(flat):
+    # The certificate's settings live in certify_gains's options, as in the other syntheses;
+    # the error names the keyword and where it goes.
+    name = next(iter(flat))
+    with pytest.raises(OptionError, match=rf"unknown option\(s\) '{name}'.*certificate="):
+        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1), **flat)
+
+
+def test_certify_gains_reads_its_settings_from_options_and_overrides():
+    # A stable line, u = 0: the certificate is P = 1 / (1 - a^2) (the Lyapunov equation).
+    options = GainCertificateOptions(certificate=CertificateOptions(samples_per_cell=7, seed=3))
+    result = certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1), options=options)
+    assert result.success and result.P[0][0, 0] == pytest.approx(1 / 0.75, rel=1e-5)
+    with pytest.raises(OptionError, match="options must be a GainCertificateOptions"):
+        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1),
+                      options=CertificateOptions())
+    with pytest.raises(OptionError, match="solver_options must be a dict"):
+        certify_gains(line(0.5), [np.zeros((1, 1))], np.eye(1), np.eye(1), options=options,
+                      solver_options=[1])
 
 
 @pytest.mark.parametrize("options", [

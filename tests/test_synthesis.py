@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are
 from conftest import dare_gain
 
 from pwaqr_drake import (MethodError, PiecewiseAffineSystem, ShapeError, cell_from_geq,
@@ -169,3 +170,19 @@ def test_method_errors_name_the_problem():
                                    c=[np.zeros(1), np.array([0.3])], cells=[left, right])
     with pytest.raises(MethodError, match=r"mode 1 has an affine term .*cell-bounded method .SDP2\*."):
         synthesize_pl(affine, np.eye(1), np.eye(1))
+
+
+@pytest.mark.parametrize("method", ["SDP1", "SDP4", "SDP1*"])
+def test_a_zero_x0_is_refused_before_any_solve(method):
+    # On a decoupled system (two groups, x0 in neither) this was a bare StopIteration; on a
+    # coupled one a "certified" bound of 0 that binds nothing.
+    decoupled = PiecewiseAffineSystem([np.diag([1.1, 0.9])], [np.eye(2)], [np.zeros(2)])
+    for pwa, Q, R in ((decoupled, np.eye(2), np.eye(2)),
+                      (four_cell.make_system(), four_cell.Q, four_cell.R)):
+        with pytest.raises(MethodError, match=f"{method[:4]}.* x0 = 0 bounds nothing"):
+            synthesize_pl(pwa, Q, R, method, x0=[0, 0])
+    # A nonzero x0 in one group only is the group of the start block (18).
+    result = synthesize_pl(decoupled, np.eye(2), np.eye(2), "SDP1", x0=[0.0, 1.0])
+    assert result.success
+    dare = solve_discrete_are(np.diag([1.1, 0.9]), np.eye(2), np.eye(2), np.eye(2))
+    assert result.gamma == pytest.approx(dare[1, 1], rel=1e-5)

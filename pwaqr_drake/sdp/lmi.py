@@ -4,8 +4,8 @@ An LMI ``F0 + sum_k z_k F_k >= 0`` is handed to Drake through
 ``MathematicalProgram.AddLinearMatrixInequalityConstraint(F, z)`` with numeric
 ``F_k``. Building the ``F_k`` with numpy from a basis of each matrix variable is far
 cheaper than forming symbolic expression matrices and lets Drake pass the cone to
-the solver without slack variables or equality constraints (NOTES.md measured the
-expression-matrix PSD form 7x slower in Clarabel).
+the solver without slack variables or equality constraints (``docs/math.md``, "How the LMIs
+reach the solver": the expression-matrix PSD form measured 7x slower in Clarabel).
 
 This module knows nothing of PWA systems; :mod:`pwaqr_drake.synthesis.pl` assembles the
 paper's LMIs from it.

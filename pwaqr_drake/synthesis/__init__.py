@@ -21,7 +21,7 @@ from .formulation import BlockKind, cost_factor
 from .gains import GainProblem, certify_gains
 from .local import lqr_gains, synthesize_local
 from .methods import METHODS, Method, Objective, get_method
-from .options import (LocalSynthesisOptions, PLSynthesisOptions, PWASynthesisOptions,
+from .options import (GainCertificateOptions, LocalSynthesisOptions, PLSynthesisOptions, PWASynthesisOptions,
                       pl_synthesis_options, pwa_synthesis_options)
 from .pl import synthesize_pl
 from .pwa_bmi import AlternationStep, IterationRecord, synthesize_pwa
@@ -32,7 +32,8 @@ from .results import (CertifiedController, GainCertificateResult, LocalSynthesis
                       PLSynthesisResult, PWASynthesisResult)
 
 __all__ = [
-    "METHODS", "AlternationStep", "BlockKind", "CertifiedController", "GainCertificateResult",
+    "METHODS", "AlternationStep", "BlockKind", "CertifiedController", "GainCertificateOptions",
+    "GainCertificateResult",
     "GainProblem", "IterationRecord", "LocalSynthesisOptions", "LocalSynthesisResult", "Method",
     "Objective", "PLSynthesisOptions", "PLSynthesisResult", "PWACertificate",
     "PWASynthesisOptions", "PWASynthesisResult", "add_constraint_lmis", "cell_facets",

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
-from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
+from ..analysis.certificate import Certificate, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
@@ -33,6 +33,8 @@ from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
+from ..validation import with_overrides
+from .options import CERTIFICATE_HINT, GainCertificateOptions
 from .results import GainCertificateResult
 
 
@@ -158,10 +160,9 @@ def unsolved_message(report: SolveReport) -> str:
 def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
                   Q: ArrayLike | Sequence[ArrayLike], R: ArrayLike | Sequence[ArrayLike],
                   b: Sequence[ArrayLike] | None = None, x0: ArrayLike | None = None,
-                  transitions: Sequence | str | None = None, slabs: dict | None = None,
-                  solver: str | None = None, solver_options: dict | None = None,
-                  tolerance: float = DEFAULT_TOLERANCE, samples_per_cell: int = 200,
-                  seed: int = 0) -> GainCertificateResult:
+                  transitions: Sequence | str | None = None, slabs: dict | None = None, *,
+                  options: GainCertificateOptions | None = None,
+                  **overrides) -> GainCertificateResult:
     """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
 
     Solves (G1)-(G3) of docs/math.md: the decrease condition (16) for every pair of ``S``
@@ -189,10 +190,13 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         omitted, the S-procedure is used only where (16) cannot hold, on the ``I1`` modes
         with an affine term ``c_i`` or offset ``b_i``, with
         :func:`pwaqr_drake.model.cells.automatic_slabs`.
-    solver, solver_options
-        As for :func:`pwaqr_drake.synthesize_pl` (through :mod:`pwaqr_drake.sdp.solvers`).
-    tolerance, samples_per_cell, seed
-        Of the certificate (:func:`pwaqr_drake.analysis.certificate.certify`).
+    options : GainCertificateOptions, optional
+        The settings (solver, its options, the certificate); the defaults when omitted.
+    **overrides
+        Fields of :class:`~pwaqr_drake.synthesis.options.GainCertificateOptions` by keyword
+        (``solver=``, ``solver_options=``, ``certificate=CertificateOptions(...)``). The
+        certificate's own settings (``tolerance``, ``samples_per_cell``, ``seed``) go in
+        ``certificate=``: a flat ``tolerance=`` is an unknown option.
 
     Returns
     -------
@@ -209,15 +213,16 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
     MethodError
         An offset on an ``I0`` cell; an unknown solver or transition keyword.
     OptionError
-        ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
-        (:class:`~pwaqr_drake.analysis.certificate.CertificateOptions`), or a bad solver option.
+        ``options`` is not a :class:`~pwaqr_drake.synthesis.options.GainCertificateOptions`,
+        an override names none of its fields (a flat ``tolerance=``, ``samples_per_cell=`` or
+        ``seed=`` included: the message says where they go), a value is invalid, or a bad
+        solver option.
     """
     pwa = as_system(pwa)
-    # The certificate's settings are checked before any solve.
-    checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
-                                seed=seed)
-    context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                  solver_options)
+    # The settings, the certificate's included, are checked before any solve.
+    settings = with_overrides(GainCertificateOptions, options, overrides, hint=CERTIFICATE_HINT)
+    context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, settings.solver,
+                                  settings.solver_options)
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -227,7 +232,8 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
             message=unsolved_message(report), law=None,
             fingerprint=Fingerprint.of(pwa, context.Q, context.R))
-    certificate, success, message = context.judge(law, P, multipliers, report, checks)
+    certificate, success, message = context.judge(law, P, multipliers, report,
+                                                  settings.certificate)
     return GainCertificateResult(
         K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,

@@ -23,8 +23,8 @@ from ..validation import flag, integer, real, with_overrides
 #: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
 CERTIFICATE_HINT = "the certificate's settings go in certificate=CertificateOptions(...)"
 
-__all__ = ["PLSynthesisOptions", "PWASynthesisOptions", "pl_synthesis_options",
-           "pwa_synthesis_options"]
+__all__ = ["GainCertificateOptions", "LocalSynthesisOptions", "PLSynthesisOptions",
+           "PWASynthesisOptions", "pl_synthesis_options", "pwa_synthesis_options"]
 
 
 def _check_common(options) -> None:
@@ -159,6 +159,34 @@ class PWASynthesisOptions(CompactRepr):
         real(self.rtol, "rtol", lower=0.0)
         flag(self.cell_bounds, "cell_bounds")
         flag(self.affine, "affine")
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class GainCertificateOptions(CompactRepr):
+    """The settings of :func:`~pwaqr_drake.synthesis.gains.certify_gains` (its problem data are
+    ``pwa``, the gains, ``Q, R``, ``b``, ``x0``, ``transitions`` and ``slabs``).
+
+    Attributes
+    ----------
+    solver : str or None
+        A name of :func:`pwaqr_drake.sdp.solvers.solver_names` (Clarabel when None).
+    solver_options : dict or None
+        Drake solver options by name.
+    certificate : CertificateOptions
+        The after-the-solve check (:func:`pwaqr_drake.analysis.certificate.certify`).
+
+    Raises
+    ------
+    OptionError
+        ``certificate`` not a :class:`CertificateOptions`, or ``solver_options`` not a dict.
+    """
+
+    solver: str | None = None
+    solver_options: dict | None = None
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self) -> None:
+        _check_common(self)
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -177,7 +177,7 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     Raises
     ------
     MethodError
-        Unknown method, an affine mode given to an unstarred method, ``x0`` missing or
+        Unknown method, an affine mode given to an unstarred method, ``x0`` missing, zero or
         superfluous, slabs given to an unstarred method, solver unavailable, constraints
         given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
     ShapeError, ModelError
@@ -480,6 +480,11 @@ def _check_arguments(pwa: PiecewiseAffineSystem, method: Method, x0, slabs) -> n
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (pwa.num_states,):
             raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
+        if not np.any(x0):
+            # The start block (18)/(22) is [gamma, 0; 0, W] >= 0: it binds nothing, and the
+            # bound it gives is 0 whatever the controller.
+            raise MethodError(f"{method.name} bounds the cost from x0, and x0 = 0 bounds "
+                              "nothing: give a nonzero x0 (or SDP2, which takes none)")
         return x0
     if x0 is not None:
         raise MethodError(f"{method.name} does not depend on the initial state; do not give x0")
