@@ -9,6 +9,7 @@ import argparse
 from pathlib import Path
 
 from pwaqr_drake.experiments.box_valkyrie import synthesis_time
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -19,9 +20,10 @@ def main(argv=None):
     parser.add_argument("--full", action="store_true", help="also Drake's Clarabel (minutes)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="folder or JSON file")
     args = parser.parse_args(argv)
-    document = synthesis_time.run(args.out, quick=args.quick, full=args.full)
-    print("state groups:", document["groups"])
-    print(f"wrote {document['json']}")
+    solvers = ("clarabel", "drake-clarabel") if args.full else ("clarabel",)
+    result = synthesis_time.run(args.out, Size.QUICK if args.quick else Size.FULL, solvers)
+    print("state groups:", result.document["groups"])
+    print(f"wrote {result.json}")
     return 0
 
 

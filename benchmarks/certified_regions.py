@@ -14,6 +14,8 @@ import json
 from pathlib import Path
 
 from pwaqr_drake.experiments import certified_regions
+from pwaqr_drake.experiments.contract import Size
+from pwaqr_drake.experiments.serialize import to_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -23,10 +25,10 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="coarse grids, short bisections")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
-    document = certified_regions.run(args.out, quick=args.quick)
-    for record in document["records"]:
-        print(json.dumps(record, default=float))
-    print(f"wrote {document['json']}")
+    result = certified_regions.run(args.out, Size.QUICK if args.quick else Size.FULL)
+    for record in result.document["records"]:
+        print(json.dumps(to_json(record), default=float))
+    print(f"wrote {result.json}")
     return 0
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from pwaqr_drake.experiments import contact_walls as experiment
 from pwaqr_drake.experiments import write_json
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -82,7 +83,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     out = args.out or RESULTS / ("contact_walls_quick.json" if args.quick else "contact_walls.json")
     start = time.perf_counter()
-    results = experiment.run(quick=args.quick)
+    results = experiment.run(None, Size.QUICK if args.quick else Size.FULL).systems
     wall_time = time.perf_counter() - start
     config = {"quick": args.quick, "steps": experiment.STEPS, "converged": experiment.CONVERGED,
               "sample_fraction": experiment.SAMPLE_FRACTION,

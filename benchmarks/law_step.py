@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from pwaqr_drake.experiments import law_step
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -22,9 +23,9 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="fewer states and repeats")
     parser.add_argument("--out", type=Path, default=RESULTS, help="output folder")
     args = parser.parse_args(argv)
-    document = law_step.run(args.out, quick=args.quick)
-    print(law_step.summary(document))
-    print(f"wrote {document['json']}")
+    result = law_step.run(args.out, Size.QUICK if args.quick else Size.FULL)
+    print(law_step.summary(result.document))
+    print(f"wrote {result.json}")
     return 0
 
 

@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from pwaqr_drake.experiments import mpc_vs_sdp
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -30,11 +31,11 @@ def main(argv=None):
     parser.add_argument("--sections", nargs="+", choices=mpc_vs_sdp.SECTIONS,
                         default=list(mpc_vs_sdp.SECTIONS))
     args = parser.parse_args(argv)
-    document = mpc_vs_sdp.run(args.out, quick=args.quick, solver=args.mpc_solver,
-                              executor_name=args.executor, workers=args.workers,
-                              sections=tuple(args.sections))
-    print("\n".join(mpc_vs_sdp.summary(document)))
-    print(f"wrote {document['json']} and {', '.join(document['plots'])}")
+    result = mpc_vs_sdp.run(args.out, Size.QUICK if args.quick else Size.FULL,
+                            solver=args.mpc_solver, executor_name=args.executor,
+                            workers=args.workers, sections=tuple(args.sections))
+    print("\n".join(mpc_vs_sdp.summary(result.document)))
+    print(f"wrote {result.json} and {', '.join(result.document['plots'])}")
     return 0
 
 

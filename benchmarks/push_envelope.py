@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from pwaqr_drake.experiments.box_valkyrie import push_envelope
+from pwaqr_drake.experiments.contract import Size
 
 
 def summary(result) -> list[str]:
@@ -43,7 +44,8 @@ def main(argv=None) -> int:
     out = args.out or (Path(__file__).parent / "results"
                        / ("push_envelope_quick" if args.quick else "push_envelope"))
     start = time.perf_counter()
-    result = push_envelope.run(out, quick=args.quick, layouts=args.layouts)
+    result = push_envelope.run(out, Size.QUICK if args.quick else Size.FULL,
+                               layouts=args.layouts)
     print("\n".join(summary(result)))
     print(f"{time.perf_counter() - start:.0f} s; wrote {result.json} and {result.figure}")
     return 0

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from pwaqr_drake.experiments import pwa_controller as experiment
 from pwaqr_drake.experiments import to_json, write_json
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -37,7 +38,7 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=None, help="JSON file to write")
     args = parser.parse_args(argv)
     quick = args.quick or os.environ.get("PWAQR_QUICK") == "1"
-    results = experiment.run(quick=quick)
+    results = experiment.run(None, Size.QUICK if quick else Size.FULL).systems
     out = args.out or RESULTS / ("pwa_vs_pl_quick.json" if quick else "pwa_vs_pl.json")
     write_json(out, {
         "config": {"states": experiment.STATE_COUNT["quick" if quick else "full"],

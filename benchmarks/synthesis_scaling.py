@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from pwaqr_drake.experiments import synthesis_scaling
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -26,10 +27,9 @@ def main(argv=None):
     parser.add_argument("--max-seconds", type=float, default=300.0,
                         help="a series skips its remaining cases after one this slow")
     args = parser.parse_args(argv)
-    result = synthesis_scaling.run(quick=args.quick, solvers=args.solvers,
-                                   max_seconds=args.max_seconds)
-    json_path, plot_path = synthesis_scaling.write(result, args.out)
-    print(f"wrote {json_path} and {plot_path}")
+    result = synthesis_scaling.run(args.out, Size.QUICK if args.quick else Size.FULL,
+                                   solvers=args.solvers, max_seconds=args.max_seconds)
+    print(f"wrote {result.json} and {result.figure}")
     return 0
 
 

@@ -189,7 +189,7 @@ def _experiments_epilog():
     lines = []
     for name, experiment in EXPERIMENTS.items():
         lines += [item(experiment.summary, f"  {name:<15} ", 18),
-                  item(f"default: {experiment.default}", " " * 18 + "- ", 20),
+                  item(f"quick (the default): {experiment.quick}", " " * 18 + "- ", 20),
                   item(f"--full: {experiment.full} ({experiment.full_time})", " " * 18 + "- ",
                        20)]
     return ("experiments (in the order they run), at each size:\n" + "\n".join(lines)
@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=formatter, epilog=_experiments_epilog(),
         description=_wrapped("Run every experiment the package has; write report.md, "
                              "results.json, figures and Meshcat recordings to --out; print the "
-                             f"table. The default size takes {DEFAULT_TIME}, --full "
+                             f"table. The quick size (the default) takes {DEFAULT_TIME}, --full "
                              f"{FULL_TIME}; every experiment prints its stage at least every "
                              f"{HEARTBEAT_SECONDS:g} s. Ctrl-C writes the report of the "
                              "experiments that finished."))
@@ -238,9 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="output folder, created if missing (default: results)")
     sizes = reproduce.add_mutually_exclusive_group()
     sizes.add_argument("--full", action="store_true",
-                       help=f"the long sweeps instead of the default size ({FULL_TIME})")
+                       help=f"the long sweeps instead of the quick size ({FULL_TIME})")
     sizes.add_argument("--quick", action="store_true",
-                       help="the default size (the option of earlier versions)")
+                       help="the quick size, the default")
     reproduce.add_argument("--only", nargs="+", metavar="NAME", type=_experiment,
                            help=f"run only these experiments: {', '.join(EXPERIMENTS)}")
     reproduce.add_argument("--dask", metavar="SCHEDULER",

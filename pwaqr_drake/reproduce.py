@@ -1,10 +1,11 @@
 """Reproduce the paper's experiments: our numbers beside the paper's, figures and JSON.
 
 The experiments live in :mod:`pwaqr_drake.experiments`, one module each with
-``run(out_dir, quick)`` returning a frozen result and ``rows(result)`` putting its numbers
-beside the paper's (:class:`~pwaqr_drake.experiments.report.Row`); :data:`EXPERIMENTS` lists
-them with what each runs at its two sizes: the default (``quick=True``: the whole job in
-minutes, large enough to show the paper's point) and ``full`` (the long sweeps).
+``run(out_dir, size)`` returning a frozen result and ``rows(result)`` putting its numbers
+beside the paper's (:mod:`pwaqr_drake.experiments.contract`); :data:`EXPERIMENTS` lists
+them with what each runs at its two sizes (:class:`~pwaqr_drake.experiments.contract.Size`):
+``quick``, the default (the whole job in minutes, large enough to show the paper's point),
+and ``full`` (the long sweeps).
 :func:`reproduce` runs them, each inside a progress heartbeat
 (:mod:`pwaqr_drake.experiments.progress`), writes ``report.md`` and ``results.json`` into
 the output folder, and returns the rows. The command line's ``pwaqr-drake reproduce`` calls
@@ -22,11 +23,19 @@ from tqdm.auto import tqdm
 
 from . import __version__
 from .errors import OptionError
+from .experiments.contract import Size
 from .experiments.progress import Heartbeat, SolverNotes
 from .experiments.report import Row
 
-#: The two sizes of an experiment, as the report labels them.
-SIZES = ("default", "full")
+
+def size_of(full: bool) -> Size:
+    """:attr:`Size.FULL` when ``full``, else the default :attr:`Size.QUICK`.
+
+    Parameters
+    ----------
+    full : bool
+    """
+    return Size.FULL if full else Size.QUICK
 
 
 @dataclass(frozen=True)
@@ -35,7 +44,7 @@ class Experiment:
 
     ``experiment(out_dir, full, executor)`` imports ``pwaqr_drake.experiments.<module>``
     (only when run: the modules load Drake) and returns
-    ``module.rows(module.run(out_dir, quick=not full))``, each row labelled with its size.
+    ``module.rows(module.run(out_dir, size))``, each row labelled with its size.
 
     Attributes
     ----------
@@ -43,7 +52,7 @@ class Experiment:
         The module's path in :mod:`pwaqr_drake.experiments` (``"box_valkyrie.recovery"``).
     summary : str
         What it measures, one sentence (``--help`` and the report).
-    default, full : str
+    quick, full : str
         What it runs at each size.
     full_time : str
         The measured wall time of the full size (or "not measured").
@@ -54,21 +63,36 @@ class Experiment:
 
     module: str
     summary: str
-    default: str
+    quick: str
     full: str
     full_time: str = "not measured"
     parallel: bool = False
 
     def __call__(self, out_dir, full: bool = False, executor=None) -> list[Row]:
+        """The rows of one run at the size ``full`` names.
+
+        Parameters
+        ----------
+        out_dir : path-like
+        full : bool
+            :attr:`Size.FULL` instead of the default :attr:`Size.QUICK`.
+        executor : optional
+            Passed to ``run`` when the experiment is :attr:`parallel`.
+        """
         experiment = importlib.import_module(f"pwaqr_drake.experiments.{self.module}")
         options = {"executor": executor} if self.parallel and executor is not None else {}
-        size = SIZES[bool(full)]
-        return [replace(row, size=size)
-                for row in experiment.rows(experiment.run(out_dir, quick=not full, **options))]
+        size = size_of(full)
+        return [replace(row, size=size.value)
+                for row in experiment.rows(experiment.run(out_dir, size, **options))]
 
     def size(self, full: bool) -> str:
-        """``"default: <what it runs>"`` or ``"full: ..."``."""
-        return f"{SIZES[bool(full)]}: {self.full if full else self.default}"
+        """``"quick: <what it runs>"`` or ``"full: ..."``.
+
+        Parameters
+        ----------
+        full : bool
+        """
+        return f"{size_of(full).value}: {self.full if full else self.quick}"
 
 
 #: The experiments run by :func:`reproduce`, in order. The full times were measured on a
@@ -77,28 +101,28 @@ EXPERIMENTS = {
     "cartpole": Experiment(
         "cartpole", "Section V-A: SDP2 = LQR on Drake's cart-pole, recovery regions on the "
         "nonlinear plant, a Meshcat recording.",
-        default="recovery grid of 0.1 rad x 3 cart offsets (93 runs per controller)",
+        quick="recovery grid of 0.1 rad x 3 cart offsets (93 runs per controller)",
         full="recovery grid of 0.02 rad x 13 cart offsets (1963 runs per controller)",
         full_time="13 min 16 s measured with --dask local, 2 workers", parallel=True),
     "four_cell": Experiment(
         "four_cell", "Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5] "
-        "(costs, bounds, fig. 5).", default="the same at both sizes",
+        "(costs, bounds, fig. 5).", quick="the same at both sizes",
         full="the same at both sizes", full_time="5 s measured"),
     "contact_walls": Experiment(
         "contact_walls", "Affine contact modes (not in the paper): SDP2* and the other "
         "cell-bounded methods on the spring wall and the pendulum and wall.",
-        default="20 sampled initial states per system", full="100 sampled initial states",
+        quick="20 sampled initial states per system", full="100 sampled initial states",
         full_time="53 s measured", parallel=True),
     "box_valkyrie": Experiment(
         "box_valkyrie.recovery", "Section V-C: SDP2* push recovery of the box Valkyrie on its "
         "contact plant against the no-contact LQR, a Meshcat recording and stills.",
-        default="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
+        quick="pushes 0.2 to 2.0 m/s by 0.2", full="pushes 0.1 to 2.0 m/s by 0.05",
         full_time="20 s measured", parallel=True),
     "push_envelope": Experiment(
         "box_valkyrie.push_envelope", "The box Valkyrie on a slippery floor: certified "
         "against measured push envelopes of the PL laws and of the contact-aware certified "
         "MPC, beside the model limit with and without the walls and the MIQP baseline.",
-        default="the slippery floor, six directions, certified MPC N = 3 with its 24 certified "
+        quick="the slippery floor, six directions, certified MPC N = 3 with its 24 certified "
         "pushes, the no-contact SDP4 with one cost and coarse rungs (a lower bound of the full "
         "one), no contact SDP4*, a 0.25 m/s grid, MIQP N = 2 on one push",
         full="four layouts (slippery, braced, slippery_limbs, slippery_fast), both costs, the "
@@ -106,12 +130,12 @@ EXPERIMENTS = {
         full_time="about 78 min measured (four layouts, one process each, under load)"),
     "pwa_controller": Experiment(
         "pwa_controller", "Section IV: the PWA controller of the BMIs (29) against SDP2* on "
-        "the wall systems.", default="50 sampled initial states per system",
+        "the wall systems.", quick="50 sampled initial states per system",
         full="400 sampled initial states", full_time="1 min 52 s measured", parallel=True),
     "mpc_baseline": Experiment(
         "mpc_baseline", "The PL and PWA laws, certified MPC and MIQP MPC side by side "
         "(closed-loop cost, online time), also on the box Valkyrie's pushes.",
-        default="the 4-cell and pendulum systems, 2 initial states each, MIQP N = 10, "
+        quick="the 4-cell and pendulum systems, 2 initial states each, MIQP N = 10, "
         "certified MPC N = 1-3; one box Valkyrie push", full="the 4-cell, pendulum and spring "
         "systems (8, 6, 6 initial states), MIQP N = 5 and 10, certified MPC N = 1-5; ten pushes",
         full_time="19 min 12 s measured", parallel=True),
@@ -228,13 +252,14 @@ def _write_report(out_dir, full, names, rows, timings, messages, interrupted=Non
     (out_dir / "report.md").write_text(
         f"# pwaqr-drake {__version__}: reproduction report\n\n"
         + ("" if partial is None else f"**{partial}**\n\n")
-        + f"Size: {SIZES[bool(full)]} ({'pwaqr-drake reproduce --full' if full else 'without --full'})."
+        + f"Size: {size_of(full).value} "
+        f"({'pwaqr-drake reproduce --full' if full else 'without --full'})."
         " Each row's size column says which size produced it.\n\n"
         + "\n".join(lines) + "\n\n"
         + (f"Drake's log lines left out: {dropped}.\n\n" if dropped else "")
         + markdown_table(rows) + "\n")
     (out_dir / "results.json").write_text(json.dumps(
-        {"version": __version__, "size": SIZES[bool(full)], "sizes": sizes,
+        {"version": __version__, "size": size_of(full).value, "sizes": sizes,
          "partial": interrupted is not None, "interrupted": interrupted, "note": partial,
          "seconds": timings, "solver_messages_left_out": dict(messages.counts),
          "rows": [{k: (v if isinstance(v, (int, float, str)) or v is None else str(v))

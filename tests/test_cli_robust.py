@@ -125,7 +125,7 @@ def test_unknown_experiments_are_refused_with_a_suggestion(tmp_path, capsys):
     assert f"run only these experiments: {', '.join(EXPERIMENTS)}" in help_text
     for name, experiment in EXPERIMENTS.items():     # and what each one runs, at each size
         assert f"{name} {experiment.summary}" in help_text
-        assert f"default: {experiment.default}" in help_text
+        assert f"quick (the default): {experiment.quick}" in help_text
         assert f"--full: {experiment.full} ({experiment.full_time})" in help_text
 
 

@@ -1,24 +1,75 @@
 """The experiments' one home: the table of benchmark systems, run() and rows() per experiment."""
 
+import ast
+import dataclasses
 import importlib
 import inspect
+import typing
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pwaqr_drake.errors import OptionError
 from pwaqr_drake.experiments import four_cell
+from pwaqr_drake.experiments.contract import (DEFAULT_SIZE, MODULES, Measurement, Size,
+                                              experiment_size)
+from pwaqr_drake.experiments.report import Row
 from pwaqr_drake.experiments.registry import benchmark_systems
 from pwaqr_drake.reproduce import EXPERIMENTS
 from pwaqr_drake.systems import four_cell as four_cell_system
 
 
-def test_every_reproduce_experiment_is_a_module_with_run_and_rows():
-    for name, experiment in EXPERIMENTS.items():
-        module = importlib.import_module(f"pwaqr_drake.experiments.{experiment.module}")
-        assert list(inspect.signature(module.run).parameters)[:2] == ["out_dir", "quick"], name
-        assert list(inspect.signature(module.rows).parameters) in (["result"], ["results"]), name
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "pwaqr_drake" / "experiments"
+
+
+def _modules_with_run():
+    """The modules of ``experiments/`` that define a top-level ``run`` (read with ast)."""
+    found = set()
+    for path in EXPERIMENTS_DIR.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        if any(isinstance(node, ast.FunctionDef) and node.name == "run" for node in tree.body):
+            found.add(".".join(path.relative_to(EXPERIMENTS_DIR).with_suffix("").parts))
+    return found
+
+
+def test_every_experiment_is_registered_and_reproduce_runs_registered_ones():
+    assert _modules_with_run() == set(MODULES)
+    assert {experiment.module for experiment in EXPERIMENTS.values()} <= set(MODULES)
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_every_experiment_meets_the_contract(name, tmp_path):
+    # run(out_dir, size=DEFAULT_SIZE, <own keywords with defaults>) -> a frozen result
+    # (frozen=True, eq=False) and rows(that result) -> list of Row.
+    module = importlib.import_module(f"pwaqr_drake.experiments.{name}")
+    parameters = list(inspect.signature(module.run).parameters.values())
+    assert [p.name for p in parameters[:2]] == ["out_dir", "size"], name
+    assert parameters[1].default is DEFAULT_SIZE is Size.QUICK
+    assert all(p.default is not p.empty for p in parameters[1:]), name
+    result = typing.get_type_hints(module.run)["return"]
+    assert dataclasses.is_dataclass(result), name
+    assert result.__dataclass_params__.frozen and not result.__dataclass_params__.eq, name
+    (parameter,) = inspect.signature(module.rows).parameters
+    hints = typing.get_type_hints(module.rows)
+    assert hints[parameter] is result and hints["return"] == list[Row], name
+    # One size vocabulary: an unknown size is refused before any work.
+    with pytest.raises(OptionError, match="size must be one of quick, full"):
+        module.run(tmp_path, "default")
+
+
+def test_a_measurement_is_read_only_all_the_way_down(tmp_path):
+    document = {"records": [{"x": 1.0}], "note": "n"}
+    result = Measurement.of("law_step", Size.QUICK, document, tmp_path / "m.json")
+    with pytest.raises(TypeError):
+        result.document["records"][0]["x"] = 2.0
+    with pytest.raises(TypeError):
+        result.document["note"] = "changed"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        result.size = Size.FULL
+    assert result.document["records"][0]["x"] == 1.0 and document["records"][0]["x"] == 1.0
+    assert experiment_size("full") is Size.FULL and experiment_size(Size.QUICK) is Size.QUICK
 
 
 @pytest.mark.parametrize("quick", [True, False])

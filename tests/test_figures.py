@@ -137,9 +137,7 @@ def test_synthesis_scaling_plot_says_what_it_times(tmp_path, saved_figures):
         num_transitions=m * m, build_time=0.01 * m, solve_time=0.1 * m, total_time=0.11 * m,
         passes=1, iterations=10, success=True, status="optimal", skipped=False)
         for pipeline in synthesis_scaling.PIPELINES for m in (2, 4, 8))
-    result = synthesis_scaling.ScalingResult(quick=True, solvers=("clarabel",),
-                                             max_seconds=60.0, wall_time=1.0, records=records)
-    assert synthesis_scaling.plot(result, tmp_path / "scaling.png").exists()
+    assert synthesis_scaling.plot(records, tmp_path / "scaling.png").exists()
     (figure,) = saved_figures
     assert "SDP2 synthesis time" in figure.get_suptitle()
     assert figure.axes[0].get_ylabel().endswith("(s)")

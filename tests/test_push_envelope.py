@@ -134,7 +134,7 @@ def test_sdp2_star_certified_envelope_is_tiny_but_it_recovers_more():
 
 @pytest.mark.slow
 def test_quick_run_writes_figure_and_json(tmp_path):
-    result = pe.run(tmp_path, quick=True, layouts=("slippery",))
+    result = pe.run(tmp_path, "quick", layouts=("slippery",))
     layout = result.layouts[0]
     assert result.figure.stat().st_size > 0 and result.json.stat().st_size > 0
     assert layout.size == "quick" and set(layout.pl) == {"no contact", "SDP2*"}

@@ -15,6 +15,7 @@ import pytest
 from tqdm import tqdm
 
 from pwaqr_drake.experiments import progress
+from pwaqr_drake.experiments.contract import Size
 from pwaqr_drake.experiments.progress import (Heartbeat, SolverNotes, elapsed_text, heartbeat,
                                               stage)
 from pwaqr_drake.experiments.report import Row
@@ -136,27 +137,27 @@ def fake_experiment(monkeypatch):
     calls = []
     module = types.ModuleType("pwaqr_drake.experiments.fake_for_tests")
 
-    def run(out_dir, quick=True, executor=None):
-        calls.append((quick, executor))
+    def run(out_dir, size=Size.QUICK, executor=None):
+        calls.append((size, executor))
         stage("sleeping")
         time.sleep(0.3)
-        return 2.0 if quick else 3.0
+        return 2.0 if size is Size.QUICK else 3.0
 
     module.run = run
     module.rows = lambda result: [Row("fake", "value", result)]
     monkeypatch.setitem(sys.modules, module.__name__, module)
     monkeypatch.setitem(EXPERIMENTS, "fake", Experiment(
-        "fake_for_tests", "A fake.", default="two", full="three", parallel=True))
+        "fake_for_tests", "A fake.", quick="two", full="three", parallel=True))
     return calls
 
 
-@pytest.mark.parametrize("full, size, value", [(False, "default", 2.0), (True, "full", 3.0)])
+@pytest.mark.parametrize("full, size, value", [(False, "quick", 2.0), (True, "full", 3.0)])
 def test_every_row_says_which_size_produced_it(tmp_path, fake_experiment, capsys, full, size,
                                                value):
     executor = object()
     rows = reproduce(tmp_path, full=full, experiments=["fake"], executor=executor,
                      heartbeat=0.1)
-    assert fake_experiment == [(not full, executor)]
+    assert fake_experiment == [(Size(size), executor)]
     assert [(r.size, r.ours) for r in rows] == [(size, value)]
     report = (tmp_path / "report.md").read_text()
     assert "| experiment | size | quantity | ours | paper | note |" in report
@@ -172,7 +173,7 @@ def test_an_experiment_without_executor_support_runs_serially(tmp_path, fake_exp
     monkeypatch.setitem(EXPERIMENTS, "fake", Experiment("fake_for_tests", "A fake.", "two",
                                                         "three", parallel=False))
     reproduce(tmp_path, experiments=["fake"], executor=object())
-    assert fake_experiment == [(True, None)]
+    assert fake_experiment == [(Size.QUICK, None)]
 
 
 def test_box_valkyrie_pushes_on_a_dask_local_cluster_equal_the_serial_ones():

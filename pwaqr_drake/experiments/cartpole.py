@@ -24,6 +24,7 @@ from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, T
                                 UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
                                 linearize_upright, make_system, make_taylor_system,
                                 record_meshcat_html)
+from .contract import DEFAULT_SIZE, Size, experiment_size
 from .progress import stage
 from .report import Row
 from .serialize import write_json
@@ -215,10 +216,11 @@ class CartpoleResult(CompactRepr):
     json: Path
 
 
-def run(out_dir: Path | str, quick: bool = True, executor=None) -> CartpoleResult:
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None) -> CartpoleResult:
     """The cart-pole numbers of Section V-A and of the nonlinear-plant study, and the Meshcat
     recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``.
     ``executor`` runs the recovery regions' rows (:func:`law_recovery_region`)."""
+    quick = experiment_size(size) is Size.QUICK
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stage("SDP2 on the upright model, LQR, convergence runs")

@@ -25,7 +25,7 @@ is its command line.
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import ModuleType
 
@@ -38,6 +38,8 @@ from ..model.simulation import simulate_closed_loop
 from ..synthesis.pl import synthesize_pl
 from ..systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
 from . import cartpole as cartpole_experiment
+from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
+from .report import Row
 
 WALL_LIMIT = 4.0
 #: Seconds a cart-pole run may take to return within the recovery tolerance: the constrained
@@ -191,9 +193,17 @@ def cartpole_record(quick: bool, limit: float, model: str) -> dict:
     return record
 
 
-def run(out_dir: Path | str, quick: bool = False) -> dict:
-    """All records as a JSON-ready dict, written to ``out_dir`` (a directory or a file);
-    with ``"json"``, the path written."""
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> Measurement:
+    """All records, written as JSON to ``out_dir`` (a directory or a file).
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        Quick: coarser grids and bisections, one cart-pole input limit.
+    """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
     records = [bemporad_morari_record(quick)]
     records += [wall_record(name, module, quick)
                 for name, module in (("spring_wall", spring_wall),
@@ -206,5 +216,21 @@ def run(out_dir: Path | str, quick: bool = False) -> dict:
     path = out / name if out.suffix != ".json" else out
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(document, indent=1, default=float))
-    document["json"] = str(path)
-    return document
+    return Measurement.of("certified_regions", size, document, path)
+
+
+def rows(result: Measurement) -> list[Row]:
+    """Per system and controller: certified or not, with the region's level where it has one.
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    found = []
+    for record in result.document["records"]:
+        for key, entry in record.items():
+            if isinstance(entry, Mapping) and "success" in entry:
+                found.append(Row("certified_regions", f"{record['system']}: {key}",
+                                 "certified" if entry["success"] else "not certified", None,
+                                 f"rho {entry['rho']:.4g}" if entry.get("rho") else ""))
+    return found

@@ -24,10 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import MethodError, OutsideDomainError
 from ..drake.systems import MPCController
+from ..errors import MethodError, OutsideDomainError
 from ..model.control import lqr
 from ..model.pwa import PiecewiseAffineSystem
+from ..model.simulation import simulate_closed_loop
 from ..mpc.certified import CertifiedMPC, CertifiedMPCSolution
 from ..mpc.decrease import check_decrease
 from ..mpc.hybrid import HybridMPC, MPCSolution, MPCSolveError
@@ -75,22 +76,46 @@ class MethodRecord(CompactRepr):
     solver: str | None
 
 
+#: Per-solve limits of every MIQP MPC of the comparisons, so that a hard instance is reported
+#: (its status) instead of hanging.
+MPC_LIMITS = {"scip": {"limits/time": 60.0}, "bnb": {"max_explored_nodes": 5000},
+              "gurobi": {"TimeLimit": 60.0}, "mosek": {}}
+
+
 def _dare(pwa, Q, R):
     i = pwa.origin_modes[0]
     return lqr(pwa.A[i], pwa.B[i], Q, R).P
 
 
-def miqp(system: BenchmarkSystem, horizon: int, solver: str) -> HybridMPC:
-    """The :class:`HybridMPC` of ``system`` (module docstring for its terminal ingredients)."""
+def hybrid_mpc(system: BenchmarkSystem, horizon: int, solver: str,
+               formulation: str = "convex-hull", invariant_terminal: bool = True) -> HybridMPC:
+    """The MIQP MPC of ``system``: the one builder of the comparisons.
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+        Its bounds; the DARE terminal cost of the origin's mode if ``system.terminal ==
+        "dare"``.
+    horizon : int
+    solver : str
+        The MIQP back end, with its :data:`MPC_LIMITS`.
+    formulation : str
+        ``"convex-hull"`` or ``"big-M"``.
+    invariant_terminal : bool
+        With the DARE terminal cost and input bounds, the maximal invariant set of that LQR
+        as terminal set (module docstring); the online and cost sections of
+        :mod:`.mpc_vs_sdp` go without.
+    """
     pwa = system.make()
     terminal_cost = terminal_set = None
     if system.terminal == "dare":
         terminal_cost = _dare(pwa, system.Q, system.R)
-        if system.input_bounds is not None:
+        if invariant_terminal and system.input_bounds is not None:
             terminal_set = lqr_terminal(pwa, system.Q, system.R, system.input_bounds).region
     return HybridMPC(pwa, horizon, system.Q, system.R, terminal_cost=terminal_cost,
                      terminal_set=terminal_set, input_bounds=system.input_bounds,
-                     state_bounds=system.state_bounds, solver=solver)
+                     state_bounds=system.state_bounds, formulation=formulation, solver=solver,
+                     solver_options=MPC_LIMITS[solver])
 
 
 def best_solver(system: BenchmarkSystem, horizon: int) -> str:
@@ -98,7 +123,7 @@ def best_solver(system: BenchmarkSystem, horizon: int) -> str:
     installed, else Drake's branch and bound."""
     if importlib.util.find_spec("gurobipy"):
         try:
-            mpc = miqp(system, horizon, "gurobi")
+            mpc = hybrid_mpc(system, horizon, "gurobi")
             mpc.solve(system.states[0])
             return "gurobi"
         except (MethodError, OutsideDomainError):
@@ -111,27 +136,38 @@ def timed_closed_loop(pwa: PiecewiseAffineSystem, control: Callable, x0: ArrayLi
                       ) -> tuple[float, list[float], list[bool]]:
     """Run ``u = control(x)`` from ``x0``; return ``(cost or NaN, step seconds, proven)``.
 
-    ``control`` returns ``(u, proven)``. The run fails (NaN) when the controller raises
-    :class:`MPCSolveError`, the state leaves the domain, or ``max_steps`` pass first.
+    The closed loop of :func:`~pwaqr_drake.model.simulation.simulate_closed_loop`
+    (``on_exit="stop"``, stopped once ``|x| <= tol max(1, |x0|)``), each call of ``control``
+    timed. The run fails (NaN) when the controller raises :class:`MPCSolveError`, the state
+    leaves the domain, or ``max_steps`` pass first.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    control : callable
+        ``control(x) -> (u, proven)``: the input and whether the solver proved its plan
+        optimal.
+    x0 : array_like, shape (n,)
+    Q, R : array_like
+        The cost matrices of (12), shared or per mode.
+    max_steps : int
+    tol : float
     """
-    Qs, Rs = pwa.per_mode_costs(Q, R)
-    x = np.asarray(x0, dtype=float)
-    threshold = tol * max(1.0, float(np.linalg.norm(x)))
-    cost, times, proven = 0.0, [], []
-    for _ in range(max_steps):
-        if np.linalg.norm(x) <= threshold:
-            return cost, times, proven
-        try:
-            i = pwa.mode_of(x)
-            start = time.perf_counter()
-            u, optimal = control(x)
-            times.append(time.perf_counter() - start)
-        except (MPCSolveError, OutsideDomainError):
-            return np.nan, times, proven
+    times, proven = [], []
+
+    def policy(x):
+        start = time.perf_counter()
+        u, optimal = control(x)
+        times.append(time.perf_counter() - start)
         proven.append(optimal)
-        cost += float(x @ Qs[i] @ x + u @ Rs[i] @ u)
-        x = pwa.step(x, u)
-    return np.nan, times, proven
+        return u
+
+    try:
+        run = simulate_closed_loop(pwa, policy, x0, max_steps, Q, R, on_exit="stop",
+                                   stop_tolerance=tol)
+    except MPCSolveError:
+        return np.nan, times, proven
+    return (float(run.cost) if run.converged else np.nan), times, proven
 
 
 def _law(law):
@@ -205,7 +241,7 @@ def compare(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
         costs, times, proven = [], [], []
         for x0 in system.states:
             if method == "MIQP MPC":
-                control = _receding(miqp(system, horizon, solver))
+                control = _receding(hybrid_mpc(system, horizon, solver))
             if control is None:
                 costs.append(np.nan)
                 continue
@@ -268,7 +304,7 @@ class BackendRecord(CompactRepr):
 def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states: ArrayLike
                   ) -> tuple[BackendRecord, ...]:
     """Time to proven optimality of every installed back end on the MIQP of ``system``
-    (:func:`miqp`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
+    (:func:`hybrid_mpc`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
     set) from each of ``states``, one cold solve each."""
     solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
                                           ("bnb", None))
@@ -277,7 +313,7 @@ def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states: Arra
     for horizon in horizons:
         for solver in solvers:
             try:
-                mpc = miqp(system, horizon, solver)
+                mpc = hybrid_mpc(system, horizon, solver)
                 solutions = [mpc.solve(x) for x in states]
             except MethodError as error:
                 records.append(BackendRecord(system.name, horizon, solver, (), (), (), (), (),

@@ -27,6 +27,7 @@ from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
 from ..systems import pendulum_wall, spring_wall
 from .baselines import free_mode_lqr
+from .contract import DEFAULT_SIZE, Size, experiment_size
 from .progress import stage
 from .report import Row
 from .sweep import run_tasks
@@ -236,19 +237,50 @@ def run_system(name: str, quick: bool = True) -> ContactWallResult:
              lqr_comparison(pwa, module, f"Q_wall = {CONTACT_WEIGHT:g} Q", wall_cost, states)))
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True,
-        executor=None) -> tuple[ContactWallResult, ...]:
+@dataclass(frozen=True, eq=False, repr=False)
+class ContactWallsResult(CompactRepr):
+    """:func:`run`: one :class:`ContactWallResult` per system of :data:`SYSTEMS`.
+
+    Attributes
+    ----------
+    size : Size
+    systems : tuple of ContactWallResult
+    """
+
+    size: Size
+    systems: tuple[ContactWallResult, ...]
+
+
+def run(out_dir: Path | str | None = None, size: Size | str = DEFAULT_SIZE,
+        executor=None) -> ContactWallsResult:
     """:func:`run_system` on every system of :data:`SYSTEMS`, one task each on ``executor``
-    (:func:`.sweep.run_tasks`; ``out_dir`` is unused: this experiment writes no files)."""
-    return tuple(run_tasks(run_system, [(name, quick) for name in SYSTEMS], executor,
-                           description="wall systems"))
+    (:func:`.sweep.run_tasks`).
+
+    Parameters
+    ----------
+    out_dir : path-like or None
+        Unused: this experiment writes no files.
+    size : Size or str
+        The number of sampled initial states (:data:`SAMPLE_COUNT`).
+    executor : optional
+        A Dask client or ``concurrent.futures`` executor; serial when None.
+    """
+    size = experiment_size(size)
+    return ContactWallsResult(size, tuple(run_tasks(
+        run_system, [(name, size is Size.QUICK) for name in SYSTEMS], executor,
+        description="wall systems")))
 
 
-def rows(results: tuple[ContactWallResult, ...]) -> list[Row]:
+def rows(results: ContactWallsResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the spring wall and the
-    pendulum (affine contact modes, not in the paper)."""
+    pendulum (affine contact modes, not in the paper).
+
+    Parameters
+    ----------
+    results : ContactWallsResult
+    """
     rows = []
-    for result in results:
+    for result in results.systems:
         name, sdp2 = result.system, result.method("SDP2*")
         rows.append(Row(name, "SDP2* certificate", "passed" if sdp2.success else "FAILED",
                         None, sdp2.message))

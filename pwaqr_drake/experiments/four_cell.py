@@ -14,6 +14,7 @@ from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
 from ..systems import four_cell as system
 from . import progress
+from .contract import DEFAULT_SIZE, Size, experiment_size
 from .report import Row
 
 #: The methods of Section V-B.
@@ -113,10 +114,17 @@ def trajectories_figure(runs: Sequence[MethodRun], x0: np.ndarray = system.PAPER
     return figure
 
 
-def run(out_dir: Path | str, quick: bool = True) -> FourCellResult:
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> FourCellResult:
     """Every method of :data:`METHODS` from ``PAPER_X0``, and fig. 5
     (:func:`trajectories_figure`) written to ``out_dir/four_cell_trajectories.png``
-    (``quick`` changes nothing here)."""
+    (both sizes run the same).
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+    """
+    experiment_size(size)
     runs = tuple(run_method(method) for method in progress.bar(METHODS, "SDP1-SDP4"))
     path = Path(out_dir) / "four_cell_trajectories.png"
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,7 @@ command line (``--quick``: fewer repeats).
 import json
 import platform
 import timeit
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib.metadata import version
 from pathlib import Path
 
@@ -35,6 +35,8 @@ from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem
 from ..systems import box_valkyrie, four_cell
+from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
+from .report import Row
 
 #: (states, repeats) of the two modes.
 QUICK = (50, 20)
@@ -110,9 +112,17 @@ def measure(name: str, pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLa
     return record
 
 
-def run(out_dir: Path | str, quick: bool = False) -> dict:
-    """Time every system's law step; write ``out_dir/law_step.json`` and return it as a
-    dict (with ``"json"``, its path)."""
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> Measurement:
+    """Time every system's law step; write ``out_dir/law_step.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        :data:`QUICK` or :data:`FULL` states and repeats.
+    """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
     count, repeats = QUICK if quick else FULL
     records = [measure(name, pwa, law, count, repeats)
                for name, (pwa, law) in systems().items()]
@@ -126,12 +136,31 @@ def run(out_dir: Path | str, quick: bool = False) -> dict:
     }
     path = out / "law_step.json"
     path.write_text(json.dumps(document, indent=2))
-    document["json"] = str(path)
-    return document
+    return Measurement.of("law_step", size, document, path)
 
 
-def summary(document: dict) -> str:
-    """The records as a Markdown table."""
+def rows(result: Measurement) -> list[Row]:
+    """Per system, the law's step and the mode lookup against the baseline (microseconds).
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    return [Row("law_step", f"{r['system']}: law step / mode_of / baseline mode_of [us]",
+                f"{r['law_step_us']:.2f} / {r['mode_of_us']:.2f} / "
+                f"{r['baseline_mode_of_us']:.2f}", None,
+                f"{r['states_timed']} states, target {result.document['target_us']} us")
+            for r in result.document["records"]]
+
+
+def summary(document: Mapping) -> str:
+    """The records as a Markdown table.
+
+    Parameters
+    ----------
+    document : mapping
+        :attr:`Measurement.document` of :func:`run`.
+    """
     lines = ["| system | law step (us) | mode_of (us) | baseline mode_of (us) | ratio | "
              "batched per state (us) |", "|---|---|---|---|---|---|"]
     for r in document["records"]:

@@ -14,6 +14,7 @@ import numpy as np
 from ..records import CompactRepr
 from .comparison import (REFERENCE_HORIZON, BackendRecord, MethodRecord, PushRecord,
                          backend_times, box_valkyrie_push_recovery, compare)
+from .contract import DEFAULT_SIZE, Size, experiment_size
 from .progress import stage
 from .registry import BenchmarkSystem, benchmark_systems
 from .report import Row
@@ -45,12 +46,13 @@ def compare_system(system: BenchmarkSystem, quick: bool) -> SystemComparison:
     return SystemComparison(system, records, checks)
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True,
+def run(out_dir: Path | str | None = None, size: Size | str = DEFAULT_SIZE,
         executor=None) -> MPCBaselineResult:
     """The side-by-side comparison (quick: the 4-cell system and the pendulum; one task per
     system on ``executor``, :func:`.sweep.run_tasks`), the back-end times on the
     pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir`` is unused: the
     experiment writes no file)."""
+    quick = experiment_size(size) is Size.QUICK
     systems = benchmark_systems(quick)
     comparisons = run_tasks(compare_system, [(system, quick) for system in
                                              (systems[:2] if quick else systems)],

@@ -30,7 +30,7 @@ import importlib.util
 import json
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,14 +41,17 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
 from ..errors import OptionError
-from ..model.control import lqr
-from ..mpc.hybrid import HybridMPC, MPCSolveError
+from ..mpc.hybrid import MPCSolveError
 from ..plotting import legend_outside
 from ..synthesis.pl import synthesize_pl
-from .comparison import MethodRecord, backend_times, box_valkyrie_push_recovery, compare
+from .comparison import (MethodRecord, backend_times, box_valkyrie_push_recovery, compare,
+                         hybrid_mpc)
+from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from .registry import BenchmarkSystem, benchmark_systems, grid
-from .sweep import (dask_client, FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, plot_best,
-                    run_tasks, sweep as sdp_sweep)
+from .report import Row
+from .sweep import (FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, dask_client,
+                    plot_best, run_tasks)
+from .sweep import sweep as sdp_sweep
 
 #: The sections of :func:`run`, in order.
 SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
@@ -56,25 +59,6 @@ SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie"
 #: see where the wall systems' cost gap closes).
 CERTIFIED_HORIZONS = (1, 2, 3, 4, 5)
 QUICK_CERTIFIED_HORIZONS = (1, 2, 3)
-
-
-#: Per-solve limits, so that a hard instance is reported (status) instead of hanging.
-MPC_LIMITS = {"scip": {"limits/time": 60.0}, "bnb": {"max_explored_nodes": 5000},
-              "gurobi": {"TimeLimit": 60.0}, "mosek": {}}
-
-
-def hybrid_mpc(system: BenchmarkSystem, horizon: int, formulation: str, solver: str
-               ) -> HybridMPC:
-    """The :class:`HybridMPC` of the online and cost sections: the system's bounds, the DARE
-    terminal cost if ``system.terminal == "dare"``, no terminal set, :data:`MPC_LIMITS`."""
-    pwa = system.make()
-    terminal = None
-    if system.terminal == "dare":
-        i = pwa.origin_modes[0]
-        terminal = lqr(pwa.A[i], pwa.B[i], system.Q, system.R).P
-    return HybridMPC(pwa, horizon, system.Q, system.R, terminal_cost=terminal,
-                     input_bounds=system.input_bounds, state_bounds=system.state_bounds,
-                     formulation=formulation, solver=solver, solver_options=MPC_LIMITS[solver])
 
 
 @dataclass(frozen=True)
@@ -150,7 +134,7 @@ def online_section(system: BenchmarkSystem, horizons: Sequence[int],
                             (), 1.0)]
     for horizon in horizons:
         for formulation in formulations:
-            mpc = hybrid_mpc(system, horizon, formulation, solver)
+            mpc = hybrid_mpc(system, horizon, solver, formulation, invariant_terminal=False)
             solutions = [mpc.solve(x) for x in states]
             times = [s.solve_time for s in solutions]
             records.append(OnlineRecord(
@@ -163,7 +147,7 @@ def online_section(system: BenchmarkSystem, horizons: Sequence[int],
 def mpc_closed_loop(system: BenchmarkSystem, horizon: int, formulation: str, solver: str,
                     x0: ArrayLike) -> ClosedLoopCost:
     """Closed-loop cost of receding-horizon MPC from ``x0`` (a picklable task)."""
-    mpc = hybrid_mpc(system, horizon, formulation, solver)
+    mpc = hybrid_mpc(system, horizon, solver, formulation, invariant_terminal=False)
     try:
         return closed_loop_cost(mpc.pwa, mpc.control, x0, system.Q, system.R,
                                 max_steps=system.max_steps, tol=system.tol)
@@ -351,18 +335,35 @@ def plot_cost_ratios(costs: Sequence[CostRecord], path: Path) -> Path:
     return path
 
 
-def run(out_dir: Path | str, quick: bool = False, solver: str | None = None,
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, solver: str | None = None,
         executor_name: str = "serial", workers: int = 2,
         systems: Sequence[BenchmarkSystem] | None = None,
-        sections: Sequence[str] = SECTIONS) -> dict:
-    """Run the sections and write the JSON and plots into ``out_dir``; return the JSON
-    document as a dict (with ``"json"``, its path, and ``"plots"``).
+        sections: Sequence[str] = SECTIONS) -> Measurement:
+    """Run the sections and write the JSON and plots into ``out_dir``; the result's document
+    is the JSON's, with ``"plots"``, the paths of the plots.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+    solver : str, optional
+        The MIQP back end (:func:`default_solver` when omitted).
+    executor_name : {"serial", "process", "dask"}
+        Where the sweeps' tasks run (:func:`make_executor`).
+    workers : int
+        Processes or Dask workers.
+    systems : sequence of BenchmarkSystem, optional
+        :func:`~.registry.benchmark_systems` of the size when omitted.
+    sections : sequence of str
+        Which of :data:`SECTIONS` run.
 
     Raises
     ------
     OptionError
         An unknown section.
     """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
     solver = solver or default_solver(quick)
     systems = benchmark_systems(quick) if systems is None else systems
     horizons = (5,) if quick else (5, 10, 20)
@@ -405,8 +406,25 @@ def run(out_dir: Path | str, quick: bool = False, solver: str | None = None,
                                                     out, suffix)] if online else [])
     if side:
         document["plots"].append(str(plot_side_by_side(side, out, suffix)))
-    document["json"] = str(path)
-    return document
+    return Measurement.of("mpc_vs_sdp", size, document, path)
+
+
+def rows(result: Measurement) -> list[Row]:
+    """The side-by-side costs (over MIQP MPC at N = 10) and online times, one row each.
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    found = [Row("mpc_vs_sdp", f"{r['system']}: {r['controller']} online step"
+                 + (f" (N = {r['horizon']}, {r['formulation']})" if r["horizon"] else ""),
+                 f"{r['median_time']:.2e} s", None, f"x{r['ratio_to_sdp']:.3g} the law's")
+             for r in result.document["online"]]
+    found += [Row("mpc_vs_sdp", f"{r['system']}: {r['method']}"
+                  + (f" N = {r['horizon']}" if r["horizon"] else "") + " cost / MIQP(N = 10)",
+                  r["cost_ratio"], None, f"{r['failures']} failures")
+              for r in result.document["side_by_side"]]
+    return found
 
 
 def _f(value, spec):
@@ -415,8 +433,14 @@ def _f(value, spec):
         else format(value, spec)
 
 
-def summary(document: dict) -> list[str]:
-    """Human-readable lines of the ratios."""
+def summary(document: Mapping) -> list[str]:
+    """Human-readable lines of the ratios.
+
+    Parameters
+    ----------
+    document : mapping
+        The document of :func:`run`'s result (or its JSON, read back).
+    """
     lines = []
     for r in document["online"]:
         label = r["controller"] if r["horizon"] is None else (

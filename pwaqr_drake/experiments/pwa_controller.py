@@ -26,6 +26,7 @@ from ..synthesis.pl import synthesize_pl
 from ..synthesis.pwa_bmi import AlternationStep, IterationRecord, synthesize_pwa
 from ..synthesis.results import PWASynthesisResult
 from .contact_walls import SYSTEMS
+from .contract import DEFAULT_SIZE, Size, experiment_size
 from .progress import stage
 from .report import Row
 from .sweep import run_tasks
@@ -147,19 +148,50 @@ def run_system(name: str, quick: bool = True) -> PwaControllerResult:
         pwa_result=full)
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True,
-        executor=None) -> tuple[PwaControllerResult, ...]:
+@dataclass(frozen=True, eq=False, repr=False)
+class PwaControllerResults(CompactRepr):
+    """:func:`run`: one :class:`PwaControllerResult` per wall system.
+
+    Attributes
+    ----------
+    size : Size
+    systems : tuple of PwaControllerResult
+    """
+
+    size: Size
+    systems: tuple[PwaControllerResult, ...]
+
+
+def run(out_dir: Path | str | None = None, size: Size | str = DEFAULT_SIZE,
+        executor=None) -> PwaControllerResults:
     """:func:`run_system` on both wall systems, one task each on ``executor``
-    (:func:`.sweep.run_tasks`; ``out_dir`` is unused: no files)."""
-    return tuple(run_tasks(run_system, [(name, quick) for name in SYSTEMS], executor,
-                           description="wall systems"))
+    (:func:`.sweep.run_tasks`).
+
+    Parameters
+    ----------
+    out_dir : path-like or None
+        Unused: this experiment writes no files.
+    size : Size or str
+        The number of sampled initial states.
+    executor : optional
+        A Dask client or ``concurrent.futures`` executor; serial when None.
+    """
+    size = experiment_size(size)
+    return PwaControllerResults(size, tuple(run_tasks(
+        run_system, [(name, size is Size.QUICK) for name in SYSTEMS], executor,
+        description="wall systems")))
 
 
-def rows(results: tuple[PwaControllerResult, ...]) -> list[Row]:
+def rows(results: PwaControllerResults) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: the PWA controller of the BMIs (29)
-    against SDP2* on the contact-wall systems (not evaluated in the paper)."""
+    against SDP2* on the contact-wall systems (not evaluated in the paper).
+
+    Parameters
+    ----------
+    results : PwaControllerResults
+    """
     rows = []
-    for result in results:
+    for result in results.systems:
         name, ours, start = result.system, result.pwa, result.sdp2_star
         rows.append(Row(name, "PWA (29) certificate", "passed" if ours.success else "FAILED",
                         None, ours.message))

@@ -16,7 +16,7 @@ class Row:
         The paper's value, None where the paper gives none.
     note : str
     size : str
-        Which size of the experiment produced ``ours`` (``"default"`` or ``"full"``; set by
+        Which size of the experiment produced ``ours`` (``"quick"`` or ``"full"``; set by
         :func:`pwaqr_drake.reproduce.reproduce`, empty elsewhere).
     """
 

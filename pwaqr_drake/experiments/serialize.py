@@ -4,13 +4,14 @@ import dataclasses
 import json
 import math
 from collections.abc import Mapping
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
 
 
 def to_json(value):
-    """``value`` with every dataclass, array, path, tuple and mapping made JSON-ready.
+    """``value`` with every dataclass, array, path, enum, tuple and mapping made JSON-ready.
 
     Non-finite floats become None (JSON has no inf or nan); dataclass fields marked
     ``metadata={"json": False}`` (large logs, solver objects) are left out.
@@ -28,6 +29,8 @@ def to_json(value):
         return to_json(value.item())
     if isinstance(value, Path):
         return str(value)
+    if isinstance(value, Enum):
+        return value.value
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

@@ -13,14 +13,18 @@ cases once one exceeds ``max_seconds``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..plotting import legend_outside
+from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..testing import certifiable_family
+from .contract import DEFAULT_SIZE, Size, experiment_size
+from .report import Row
 from .serialize import write_json
 
 #: ``(modes, states, inputs)``: the cases of issue 11's table, then an ``n`` sweep.
@@ -56,15 +60,27 @@ class ScalingRecord:
     skipped: bool
 
 
-@dataclass(frozen=True)
-class ScalingResult:
-    """Every record of a run, with the settings."""
+@dataclass(frozen=True, eq=False, repr=False)
+class ScalingResult(CompactRepr):
+    """Every record of a run, with the settings and the files written.
 
-    quick: bool
+    Attributes
+    ----------
+    size : Size
+    solvers : tuple of str
+    max_seconds : float
+    wall_time : float
+    records : tuple of ScalingRecord
+    json, figure : Path
+    """
+
+    size: Size
     solvers: tuple
     max_seconds: float
     wall_time: float
     records: tuple
+    json: Path
+    figure: Path
 
 
 def time_case(solver: str, pipeline: str, case: tuple) -> ScalingRecord:
@@ -85,10 +101,26 @@ def time_case(solver: str, pipeline: str, case: tuple) -> ScalingRecord:
         success=result.success, status=result.report.status, skipped=False)
 
 
-def run(quick: bool = True, solvers=("clarabel", "drake-clarabel"), max_seconds: float = 300.0,
-        progress=print) -> ScalingResult:
-    """Time every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (module docstring)."""
-    cases = QUICK_CASES if quick else FULL_CASES
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
+        solvers: Sequence[str] = ("clarabel", "drake-clarabel"), max_seconds: float = 300.0,
+        progress: Callable[[str], object] | None = print) -> ScalingResult:
+    """Time every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (module docstring);
+    write ``synthesis_scaling[_quick].json`` and ``.png`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        Quick: :data:`QUICK_CASES`; full: :data:`FULL_CASES`.
+    solvers : sequence of str
+        The back ends timed.
+    max_seconds : float
+        A series skips its remaining cases after one this slow.
+    progress : callable or None
+        Called with one line per case (None: silent).
+    """
+    size = experiment_size(size)
+    cases = QUICK_CASES if size is Size.QUICK else FULL_CASES
     records = []
     start = time.perf_counter()
     for solver in solvers:
@@ -108,19 +140,53 @@ def run(quick: bool = True, solvers=("clarabel", "drake-clarabel"), max_seconds:
                              f"({record.passes} passes, {record.iterations} iterations) "
                              f"certified={record.success}")
                 too_slow = record.total_time > max_seconds
-    return ScalingResult(quick=quick, solvers=tuple(solvers), max_seconds=max_seconds,
-                         wall_time=time.perf_counter() - start, records=tuple(records))
+    out_dir = Path(out_dir)
+    suffix = "_quick" if size is Size.QUICK else ""
+    result = ScalingResult(size=size, solvers=tuple(solvers), max_seconds=max_seconds,
+                           wall_time=time.perf_counter() - start, records=tuple(records),
+                           json=out_dir / f"synthesis_scaling{suffix}.json",
+                           figure=plot(records, out_dir / f"synthesis_scaling{suffix}.png"))
+    write_json(result.json, result)
+    return result
 
 
-def plot(result: ScalingResult, path: Path) -> Path:
-    """Total seconds against ``|S|`` and against ``n``, one marker per back end and pipeline."""
+def rows(result: ScalingResult) -> list[Row]:
+    """Per back end and pipeline, the largest case timed and its seconds.
+
+    Parameters
+    ----------
+    result : ScalingResult
+    """
+    found = []
+    for solver in result.solvers:
+        for pipeline in PIPELINES:
+            timed = [r for r in result.records if (r.solver, r.pipeline) == (solver, pipeline)
+                     and not r.skipped]
+            if timed:
+                last = max(timed, key=lambda r: r.total_time)
+                found.append(Row("synthesis_scaling", f"SDP2 {solver}, {pipeline}: slowest case "
+                                 f"(s, n, m) = ({last.num_modes}, {last.num_states}, "
+                                 f"{last.num_inputs})", f"{last.total_time:.2f} s", None,
+                                 f"certified {last.success}"))
+    return found
+
+
+def plot(records: Sequence[ScalingRecord], path: Path) -> Path:
+    """Total seconds against ``|S|`` and against ``n``, one marker per back end and pipeline.
+
+    Parameters
+    ----------
+    records : sequence of ScalingRecord
+    path : path-like
+        The PNG written.
+    """
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(11, 4), layout="constrained")
     axes = figure.subplots(1, 2, sharey=True)
-    series = sorted({(r.solver, r.pipeline) for r in result.records})
+    series = sorted({(r.solver, r.pipeline) for r in records})
     for index, (solver, pipeline) in enumerate(series):
-        rows = [r for r in result.records
+        rows = [r for r in records
                 if (r.solver, r.pipeline) == (solver, pipeline) and not r.skipped]
         style = dict(marker="o" if pipeline == "full" else "s", linestyle="none",
                      color=f"C{index}", label=f"{solver}, {pipeline}")
@@ -137,12 +203,3 @@ def plot(result: ScalingResult, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=120)
     return path
-
-
-def write(result: ScalingResult, out_dir: Path) -> tuple[Path, Path]:
-    """``synthesis_scaling[_quick].json`` and ``.png`` in ``out_dir``."""
-    out_dir = Path(out_dir)
-    suffix = "_quick" if result.quick else ""
-    json_path = out_dir / f"synthesis_scaling{suffix}.json"
-    write_json(json_path, result)
-    return json_path, plot(result, out_dir / f"synthesis_scaling{suffix}.png")

@@ -31,28 +31,31 @@ from ...model.control import PiecewiseAffineControlLaw
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ...systems.box_valkyrie.model import feet_only_bound, make_system, push_costs, speed_limit
+from ..contract import DEFAULT_SIZE, Size, experiment_size
 from ..model_limit import ModelLimit, model_limit
 from ..progress import heartbeat, solver_notes_counted
+from ..report import Row
 from ..serialize import write_json
 from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
                        miqp_baseline, mpc_envelope)
-from .push_report import plot, rows
+from .push_report import plot
+from .push_report import rows as report_rows
 from .push_runs import DirectionRuns, EnvelopeSummary, measure
 from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
                           CertifiedEnvelope, certified_envelope, sdp2_star_envelope)
 
-__all__ = ["SIZES", "ControllerEnvelope", "LayoutEnvelopes", "ModelLimits", "PushEnvelopeResult",
-           "Size", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
+__all__ = ["SIZES", "ControllerEnvelope", "EnvelopeSize", "LayoutEnvelopes", "ModelLimits",
+           "PushEnvelopeResult", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
 
 
 @dataclass(frozen=True)
-class Size:
-    """How much :func:`run` does.
+class EnvelopeSize:
+    """How much :func:`run` does at one :class:`~pwaqr_drake.experiments.contract.Size`.
 
     Attributes
     ----------
     name : str
-        ``"quick"`` or ``"full"``.
+        The value of its :class:`~pwaqr_drake.experiments.contract.Size`.
     layouts : tuple of str
         The default layouts.
     costs : int
@@ -88,11 +91,11 @@ MIQP_PUSHES = ((0.0, 1.2), (0.0, 1.6))
 #: no contact SDP4* (its search takes minutes), the certified MPC at N = 3, the model limit),
 #: ``full`` for every layout, controller and horizon.
 SIZES = {
-    "quick": Size("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
-                  ((2,), MIQP_PUSHES[:1])),
-    "full": Size("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
-                 (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
-                 ((2, 4), MIQP_PUSHES)),
+    Size.QUICK: EnvelopeSize("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
+                             ((2,), MIQP_PUSHES[:1])),
+    Size.FULL: EnvelopeSize("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
+                            (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
+                            ((2, 4), MIQP_PUSHES)),
 }
 
 
@@ -199,7 +202,7 @@ class LayoutEnvelopes(CompactRepr):
         return {**self.pl, **{m.name: m for m in self.mpc}}
 
 
-def layout_envelopes(layout: str, size: Size | str = "quick",
+def layout_envelopes(layout: str, size: EnvelopeSize | Size | str = DEFAULT_SIZE,
                      angles: Sequence[float] = PUSH_ANGLES) -> LayoutEnvelopes:
     """Every controller of the size in one layout, certified and on the plant.
 
@@ -210,9 +213,8 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
     """
     if layout not in LAYOUTS:
         raise OptionError(f"layout must be one of {', '.join(LAYOUTS)}; got {layout!r}")
-    size = SIZES[size] if isinstance(size, str) and size in SIZES else size
-    if not isinstance(size, Size):
-        raise OptionError(f"size must be one of {', '.join(SIZES)}; got {size!r}")
+    if not isinstance(size, EnvelopeSize):
+        size = SIZES[experiment_size(size)]
     params, angles = LAYOUTS[layout], tuple(float(a) for a in angles)
     limbs = params.max_limb_speed is not None
     names = list(push_costs(params))[:size.costs]
@@ -295,12 +297,22 @@ class PushEnvelopeResult(CompactRepr):
     seconds: float
 
 
-def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None = None
-        ) -> PushEnvelopeResult:
-    """The envelopes of every layout of the size (:data:`SIZES`: ``"quick"`` when
-    ``quick``, else ``"full"``; ``layouts`` overrides its layouts); writes
-    ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
-    size = SIZES["quick" if quick else "full"]
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
+        layouts: Sequence[str] | None = None) -> PushEnvelopeResult:
+    """The envelopes of every layout of the size; writes ``out_dir/push_envelope.png`` and
+    ``out_dir/push_envelope.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        What :data:`SIZES` runs at it.
+    layouts : sequence of str, optional
+        Keys of :data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`; the size's when
+        omitted.
+    """
+    quick = experiment_size(size) is Size.QUICK
+    size = SIZES[experiment_size(size)]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -311,3 +323,13 @@ def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None =
                                  seconds=time.perf_counter() - start)
     write_json(outcome.json, outcome)
     return outcome
+
+
+def rows(result: PushEnvelopeResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce` (:func:`.push_report.rows`).
+
+    Parameters
+    ----------
+    result : PushEnvelopeResult
+    """
+    return report_rows(result)

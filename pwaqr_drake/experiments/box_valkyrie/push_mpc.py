@@ -32,10 +32,10 @@ from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_state
 from ...systems.box_valkyrie.model import (input_bounds, make_system, no_contact_system,
                                           push_costs)
-from .recovery import PushRun
 from .push_runs import (CERTIFIED_FRACTIONS, DirectionRuns, EnvelopeSummary, StepTimes, measure,
                         run_push)
 from .push_search import CertifiedEnvelope
+from .recovery import PushRun
 
 #: The planning margin of the certified MPC (every constraint row tightened by it).
 MARGIN = 1e-4

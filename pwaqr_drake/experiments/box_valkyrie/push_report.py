@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .push_mpc import failure
 from ..report import Row
+from .push_mpc import failure
 
 #: How :func:`plot` names the push directions (degrees from +x, counter-clockwise).
 DIRECTION_NAMES = {0.0: "right", 30.0: "right, up", -30.0: "right, down", 180.0: "left",

@@ -31,6 +31,7 @@ from ...systems.box_valkyrie.meshcat import save_pose_sequence
 from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ...systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from ..baselines import free_mode_lqr
+from ..contract import DEFAULT_SIZE, Size, experiment_size
 from ..progress import stage
 from ..report import Row
 from ..serialize import write_json
@@ -294,7 +295,7 @@ class BoxValkyrieResult(CompactRepr):
         return max(run.right_hand_contact_steps for run in self.sdp2_star_runs)
 
 
-def run(out_dir: Path | str, quick: bool = True,
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
         params: BoxValkyrieParameters = BoxValkyrieParameters(),
         executor=None) -> BoxValkyrieResult:
     """Section V-C: SDP2*, push recovery of SDP2* vs. the no-contact LQR, the Meshcat
@@ -309,6 +310,7 @@ def run(out_dir: Path | str, quick: bool = True,
     MethodError
         SDP2* did not return a certified controller.
     """
+    quick = experiment_size(size) is Size.QUICK
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stage("SDP2* on 16 mode pairs")
