@@ -36,8 +36,8 @@ from .synthesis.pl import synthesize_pl
 from .synthesis.pwa_bmi import synthesize_pwa
 from .synthesis.results import (CertifiedController, GainCertificateResult, LocalSynthesisResult,
                                 PLSynthesisResult, PWASynthesisResult)
+from .version import __version__
 
-__version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedController", "CertifiedMPC",

@@ -21,11 +21,11 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from . import __version__
 from .errors import OptionError
 from .experiments.contract import Size
 from .experiments.progress import Heartbeat, SolverNotes
 from .experiments.report import Row
+from .version import __version__
 
 
 def size_of(full: bool) -> Size:

@@ -19,7 +19,10 @@ The limit is the point of the example: the unconstrained SDP2 controller command
 
 import numpy as np
 
-from pwaqr_drake import PiecewiseAffineSystem, PLSynthesisResult, box, synthesize_pl
+from pwaqr_drake.model.polyhedra import box
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+from pwaqr_drake.synthesis.pl import synthesize_pl
+from pwaqr_drake.synthesis.results import PLSynthesisResult
 
 DECAY = 0.8
 ANGLE = np.pi / 3

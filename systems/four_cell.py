@@ -7,7 +7,8 @@ order of the paper (``E_1 = I``: first quadrant; ``E_2 = diag(1, -1)``: fourth;
 
 import numpy as np
 
-from pwaqr_drake import PiecewiseAffineSystem, cell_from_geq
+from pwaqr_drake.model.polyhedra import cell_from_geq
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 
 A = (
     np.array([[-0.04, -0.461], [-0.139, 0.341]]),

@@ -5,7 +5,12 @@
 * the modules of ``pwaqr_drake`` import each other without a cycle, counting function-level
   imports (a cycle hidden in a function is still a cycle) but not ``if TYPE_CHECKING:`` ones,
   and counting the package ``__init__`` files an import runs;
-* no module is over :data:`MAX_LINES` lines.
+* no module is over :data:`MAX_LINES` lines;
+* no module imports from a higher floor of ``docs/architecture.md`` (:data:`FLOORS`), type-only
+  (``if TYPE_CHECKING:``) imports included;
+* a module imports modules, or names of modules, never names or subpackages through another
+  package's ``__init__`` (the front doors are for users: the package itself imports by
+  module path).
 
 The example systems (``systems/``) are installed as ``pwaqr_drake.systems`` and count as
 modules of the package. Importing ``pwaqr_drake.synthesis.methods`` from a module of
@@ -47,13 +52,14 @@ def _is_type_checking(test) -> bool:
             or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
 
 
-def _imports(tree):
-    """Every ``Import`` and ``ImportFrom`` node, at any depth, outside ``if TYPE_CHECKING:``."""
+def _imports(tree, type_only: bool = False):
+    """Every ``Import`` and ``ImportFrom`` node, at any depth, outside ``if TYPE_CHECKING:``
+    (inside too when ``type_only``)."""
     found = []
 
     def visit(node):
         for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child.test):
+            if isinstance(child, ast.If) and _is_type_checking(child.test) and not type_only:
                 for grandchild in child.orelse:
                     visit_node(grandchild)
                 continue
@@ -78,11 +84,12 @@ def _source_module(name, node):
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def _edges(name):
-    """``[(imported module, imported name or None, line)]`` of the package's modules."""
+def _edges(name, type_only: bool = False):
+    """``[(imported module, imported name or None, line)]`` of the package's modules (with
+    the type-only imports when ``type_only``)."""
     path, _ = MODULES[name]
     edges = []
-    for node in _imports(ast.parse(path.read_text(), str(path))):
+    for node in _imports(ast.parse(path.read_text(), str(path)), type_only):
         if isinstance(node, ast.Import):
             edges.extend((alias.name, None, node.lineno) for alias in node.names
                          if alias.name in MODULES)
@@ -98,6 +105,50 @@ def _edges(name):
 
 
 GRAPH = {name: _edges(name) for name in MODULES}
+#: The same with the type-only imports: a type-only import is a dependency too.
+TYPED_GRAPH = {name: _edges(name, type_only=True) for name in MODULES}
+
+#: The floors of ``docs/architecture.md``, lowest first, by the first part of a module's name
+#: after ``pwaqr_drake``. The base is ``errors``, ``validation``, ``records`` and
+#: ``version``; ``fileio``, ``plotting`` and ``testing`` use the model alone and sit on its
+#: floor; ``result_file`` saves synthesis results; the example systems sit above the Drake
+#: floor (the cart-pole's plant is a Diagram) and below the experiments; the front door
+#: (``pwaqr_drake/__init__.py``), ``reproduce`` and ``cli`` are the top.
+FLOORS = (("errors", "validation", "records", "version"),
+          ("model", "fileio", "plotting", "testing"), ("sdp",), ("analysis",),
+          ("synthesis", "result_file"), ("mpc",), ("drake",), ("systems",), ("experiments",),
+          ("", "reproduce", "cli"))
+
+
+def floor(name: str) -> int:
+    """The floor of the module or package ``name`` (an index of :data:`FLOORS`)."""
+    part = name.split(".")[1] if "." in name else ""
+    (found,) = [k for k, parts in enumerate(FLOORS) if part in parts]
+    return found
+
+
+def _upward_imports():
+    return sorted(f"{name}:{line} imports {target} (floor {floor(target)} above {floor(name)})"
+                  for name, edges in TYPED_GRAPH.items()
+                  for source, _, line in edges
+                  for target in [source] + _packages_run(name, source)
+                  if floor(target) > floor(name))
+
+
+def _through_front_doors():
+    """Imports of a name, or of a subpackage, from a package that is not the importer's own
+    (``from ..systems.cartpole import Q``, ``from ..systems import cartpole``)."""
+    found = []
+    for name, edges in TYPED_GRAPH.items():
+        own = {".".join(name.split(".")[:k]) for k in range(1, name.count(".") + 1)}
+        if MODULES[name][1]:
+            own.add(name)
+        for source, imported, line in edges:
+            package = MODULES[source][1] and source not in own
+            if package and (imported is not None or source != name):
+                found.append(f"{name}:{line} imports {imported or source} through "
+                             f"{source}/__init__.py")
+    return sorted(found)
 
 
 def _packages_run(importer, imported):
@@ -182,6 +233,25 @@ def test_no_private_name_is_imported_across_modules():
 
 def test_no_import_cycle():
     assert _cycles() == []
+
+
+def test_every_module_is_on_a_floor_and_the_scan_sees_type_only_imports():
+    assert {floor(name) for name in MODULES} == set(range(len(FLOORS)))
+    assert floor("pwaqr_drake.systems.box_valkyrie.plant") == floor("pwaqr_drake.drake") + 1
+    assert floor("pwaqr_drake.experiments.box_valkyrie.push_mpc") == floor("pwaqr_drake.cli") - 1
+    # result_file imports the synthesis result for its annotation only.
+    assert "pwaqr_drake.synthesis.pl" in {source for source, _, _
+                                          in TYPED_GRAPH["pwaqr_drake.result_file"]}
+    assert "pwaqr_drake.synthesis.pl" not in {source for source, _, _
+                                              in GRAPH["pwaqr_drake.result_file"]}
+
+
+def test_no_module_imports_from_a_higher_floor():
+    assert _upward_imports() == []
+
+
+def test_the_package_imports_by_module_path_not_through_front_doors():
+    assert _through_front_doors() == []
 
 
 def test_no_module_is_over_500_lines():

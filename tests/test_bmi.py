@@ -219,6 +219,9 @@ def test_bad_inputs_raise_our_errors():
         stiffness=1e4)), Q, R, method="SDP2*")
     with pytest.raises(MethodError, match="certified PLSynthesisResult"):
         synthesize_pwa(pwa, Q, R, start=failed)
+    # Not a synthesis result at all: named, not guessed at by attribute.
+    with pytest.raises(MethodError, match="start must be a PLSynthesisResult; got dict"):
+        synthesize_pwa(pwa, Q, R, start={"law": failed.law})
     result = synthesize_pwa(pwa, Q, R, cell_bounds=False)
     with pytest.raises(MethodError, match="no certified controller"):
         result.cost_bound(np.zeros(2))

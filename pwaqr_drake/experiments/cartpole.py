@@ -20,10 +20,11 @@ from ..model.pwa import PiecewiseAffineSystem
 from ..records import CompactRepr
 from ..synthesis.pl import synthesize_pl
 from ..synthesis.results import PLSynthesisResult
-from ..systems.cartpole import (FALLEN_ANGLE, PAPER_A, PAPER_B, PAPER_K, Q, R, TIME_STEP,
-                                UPRIGHT_STATE, build_nonlinear_closed_loop, has_fallen,
-                                linearize_upright, make_system, make_taylor_system,
-                                record_meshcat_html)
+from ..systems.cartpole.model import (PAPER_A, PAPER_B, PAPER_K, Q, R, linearize_upright,
+                                      make_system, make_taylor_system)
+from ..systems.cartpole.plant import (FALLEN_ANGLE, TIME_STEP, UPRIGHT_STATE,
+                                      build_nonlinear_closed_loop, has_fallen,
+                                      record_meshcat_html)
 from .contract import DEFAULT_SIZE, Size, experiment_size
 from .progress import stage
 from .report import Row

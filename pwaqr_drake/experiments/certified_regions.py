@@ -36,7 +36,9 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.simulation import simulate_closed_loop
 from ..synthesis.pl import synthesize_pl
-from ..systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
+from ..systems import bemporad_morari, pendulum_wall, spring_wall
+from ..systems.cartpole import model as cartpole
+from ..systems.cartpole.plant import build_nonlinear_closed_loop
 from . import cartpole as cartpole_experiment
 from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from .report import Row
@@ -184,7 +186,7 @@ def cartpole_record(quick: bool, limit: float, model: str) -> dict:
     for key, result in (("free", free), ("constrained", constrained)):
         if result is None:
             continue
-        loop = cartpole.build_nonlinear_closed_loop(result.law, input_limits=limits)
+        loop = build_nonlinear_closed_loop(result.law, input_limits=limits)
         recovery = cartpole_experiment.recovery_region(loop, angles, np.zeros(1),
                                             duration=RECOVERY_DURATION)
         interval = recovery.interval(0)

@@ -397,12 +397,12 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
     -------
     tuple of PushRecord
     """
+    from ..systems.box_valkyrie import layout, model
     from .box_valkyrie import recovery as experiment
-    from ..systems import box_valkyrie as robot
 
-    params = robot.BoxValkyrieParameters()
-    pwa = robot.make_system(params)
-    Q, R = robot.cost_matrices(params)
+    params = layout.BoxValkyrieParameters()
+    pwa = model.make_system(params)
+    Q, R = model.cost_matrices(params)
     sdp = experiment.synthesize(params)
     if not sdp.success:
         raise MethodError(f"SDP2* on the box Valkyrie failed: {sdp.message}")
@@ -438,7 +438,7 @@ def box_valkyrie_push_recovery(pushes, certified_horizons=(1, 2), miqp_horizon=5
                             if isinstance(s, CertifiedMPCSolution)]
             else:
                 # The law is timed per call on the PWA states of the run.
-                T, t = robot.state_map(params)
+                T, t = layout.state_map(params)
                 times += _law_times(controller, run.plant_states @ T.T + t)
         best = 0.0
         for push, ok in sorted(zip(chosen, recovered)):

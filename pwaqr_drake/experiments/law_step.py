@@ -34,7 +34,8 @@ from ..errors import OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem
-from ..systems import box_valkyrie, four_cell
+from ..systems import four_cell
+from ..systems.box_valkyrie import model as box_valkyrie
 from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from .report import Row
 

@@ -179,9 +179,10 @@ def synthesize_pwa(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike
     if start is None:
         start = synthesize_pl(pwa, Q, R, method="SDP2" if pwa.is_linear else "SDP2*",
                               transitions=transitions, solver=solver)
-    if getattr(start, "law", None) is None:
-        raise MethodError("start must be a certified PLSynthesisResult "
-                          f"({getattr(start, 'message', type(start).__name__)})")
+    if not isinstance(start, PLSynthesisResult):
+        raise MethodError(f"start must be a PLSynthesisResult; got {type(start).__name__}")
+    if start.law is None:
+        raise MethodError(f"start must be a certified PLSynthesisResult ({start.message})")
     check_result(start, pwa, what="start")
 
     s = pwa.num_modes

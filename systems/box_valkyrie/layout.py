@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.common.containers import namedview
 
-from pwaqr_drake import ModelError, ShapeError
+from pwaqr_drake.errors import ModelError, ShapeError
 from pwaqr_drake.validation import real
 
 #: Limb order of every limb-indexed array.

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.systems.framework import System
 
+from ...drake.systems import MPCController
 from ...model.control import PiecewiseAffineControlLaw
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_direction
@@ -140,15 +141,15 @@ def measure(params: BoxValkyrieParameters, make: Callable[[], object],
 
     ``make()`` returns a fresh controller (a law, or a System such as an
     :class:`~pwaqr_drake.drake.systems.MPCController`) for every run; ``progress()`` is called
-    after each direction. Returns the directions and, for controllers with ``step_times``,
-    the seconds of every run's steps.
+    after each direction. Returns the directions and, for an ``MPCController``, the seconds
+    of every run's steps (its ``step_times``).
     """
     directions, times = [], []
 
     def one(angle, speed):
         controller = make()
         run = run_push(controller, params, angle, speed)
-        if hasattr(controller, "step_times"):
+        if isinstance(controller, MPCController):
             times.append(list(controller.step_times))
         return run
 

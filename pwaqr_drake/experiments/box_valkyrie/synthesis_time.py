@@ -21,7 +21,8 @@ from pathlib import Path
 
 from ...synthesis.coordinates import decoupled_groups
 from ...synthesis.pl import synthesize_pl
-from ...systems import box_valkyrie as bv
+from ...systems.box_valkyrie.layout import BoxValkyrieParameters, state_names
+from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ...testing import change_coordinates, hiding_transform
 from ..contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from ..report import Row
@@ -71,11 +72,11 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
     """
     size = experiment_size(size)
     quick = size is Size.QUICK
-    params = bv.BoxValkyrieParameters()
-    pwa = bv.make_system(params)
-    Q, R = pwa.per_mode_costs(*bv.cost_matrices(params))
-    slabs = bv.penetration_slabs(pwa)
-    names = bv.state_names()
+    params = BoxValkyrieParameters()
+    pwa = make_system(params)
+    Q, R = pwa.per_mode_costs(*cost_matrices(params))
+    slabs = penetration_slabs(pwa)
+    names = state_names()
     groups = [[names[i] for i in states] for states, _ in decoupled_groups(pwa, Q, R, None, slabs)]
     original = (pwa, Q, R, slabs)
     rows = []
