@@ -301,7 +301,12 @@ def _fail(status, message):
 
 def main(argv=None) -> int:
     """Entry point of the console script; returns or exits with a status of
-    :data:`EXIT_STATUS`, a user error as one line on stderr."""
+    :data:`EXIT_STATUS`, a user error as one line on stderr.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+    """
     from .errors import PwaqrValueError
     from .fileio import FileAccessError
     from .reproduce import ReproductionInterrupted

@@ -67,6 +67,11 @@ class FileAccessError(SystemFileError):
 def check_readable(path: str | Path, what: str = "file") -> Path:
     """``path`` as a :class:`~pathlib.Path` once it opens for reading.
 
+    Parameters
+    ----------
+    path : str or Path
+    what : str, default 'file'
+
     Raises
     ------
     FileAccessError
@@ -84,6 +89,11 @@ def check_readable(path: str | Path, what: str = "file") -> Path:
 def check_writable(path: str | Path, what: str = "file") -> Path:
     """``path`` once a file can be written there; its folder must exist (it is not created,
     so that a mistyped folder is not silently made). Nothing is left behind.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str, default 'file'
 
     Raises
     ------
@@ -109,6 +119,11 @@ def check_writable(path: str | Path, what: str = "file") -> Path:
 def check_writable_folder(path: str | Path, what: str = "folder") -> Path:
     """``path`` once it is a folder where files can be written, created (with its parents)
     if missing.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str, default 'folder'
 
     Raises
     ------
@@ -318,6 +333,10 @@ class _Reader:
 def load_system(path: str | Path) -> SystemFile:
     """Read a system file (module docstring) and return a :class:`SystemFile`.
 
+    Parameters
+    ----------
+    path : str or Path
+
     Raises
     ------
     SystemFileError
@@ -395,7 +414,16 @@ def save_system(path: str | Path, pwa: PiecewiseAffineSystem,
 
     ``Q`` and ``R`` are shared or per-mode (:meth:`PiecewiseAffineSystem.per_mode_costs`); a
     cell or domain with no inequalities is written ``H: []``, ``h: []`` (the whole space),
-    which :func:`load_system` reads back."""
+    which :func:`load_system` reads back.
+
+    Parameters
+    ----------
+    path : str or Path
+    pwa : PiecewiseAffineSystem
+    Q, R : ndarray or Sequence[ndarray]
+    transitions : Sequence[tuple[int, int]] or str, default 'all'
+    name : str, optional
+    """
     Q, R = pwa.per_mode_costs(Q, R)
     modes = []
     for i in range(pwa.num_modes):

@@ -22,7 +22,13 @@ MAX_LABELLED_MODES = 12
 
 def legend_outside(ax: Axes, **options) -> Legend:
     """The legend of ``ax`` to the right of it, outside the data area (its top aligned with
-    the axes' top). ``options`` go to :meth:`~matplotlib.axes.Axes.legend`."""
+    the axes' top). ``options`` go to :meth:`~matplotlib.axes.Axes.legend`.
+
+    Parameters
+    ----------
+    ax : Axes
+    **options
+    """
     return ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
                      **options)
 

@@ -151,7 +151,12 @@ def _format(value):
 
 
 def markdown_table(rows):
-    """The rows as a Markdown table (``size``: which size of the experiment produced them)."""
+    """The rows as a Markdown table (``size``: which size of the experiment produced them).
+
+    Parameters
+    ----------
+    rows
+    """
     lines = ["| experiment | size | quantity | ours | paper | note |", "|---|---|---|---|---|---|"]
     lines += [f"| {r.experiment} | {r.size or '—'} | {r.quantity} | {_format(r.ours)} | "
               f"{_format(r.paper)} | {r.note} |" for r in rows]
@@ -160,6 +165,10 @@ def markdown_table(rows):
 
 def experiment_name(name) -> str:
     """``name`` once it is a key of :data:`EXPERIMENTS`.
+
+    Parameters
+    ----------
+    name : str
 
     Raises
     ------
@@ -176,6 +185,12 @@ def experiment_name(name) -> str:
 class ReproductionInterrupted(KeyboardInterrupt):
     """Ctrl-C during :func:`reproduce`, after the report of the finished experiments was
     written (a :class:`KeyboardInterrupt`, so that it still stops a script).
+
+    Parameters
+    ----------
+    experiment
+    finished
+    out_dir
 
     Attributes
     ----------

@@ -53,6 +53,11 @@ class SavedResult(CompactRepr):
               R: np.ndarray | Sequence[np.ndarray] | None = None) -> None:
         """Refuse ``pwa`` (and ``Q``, ``R`` when given) unless the saved result certifies them.
 
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        Q, R : ndarray or Sequence[ndarray], optional
+
         Raises
         ------
         MismatchError
@@ -68,7 +73,12 @@ class SavedResult(CompactRepr):
 
     def control_law(self, pwa: PiecewiseAffineSystem) -> PiecewiseAffineControlLaw:
         """The saved gains as a :class:`~pwaqr_drake.PiecewiseAffineControlLaw` on ``pwa``,
-        which must be the system the result certifies (:meth:`check`)."""
+        which must be the system the result certifies (:meth:`check`).
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        """
         if not self.metadata.get("success"):
             raise SystemFileError(
                 f"the saved {self.metadata.get('method')} result is not certified: "
@@ -79,7 +89,13 @@ class SavedResult(CompactRepr):
     def cost_bound(self, pwa: PiecewiseAffineSystem, x0: np.ndarray) -> float:
         """``x0' P_{i(0)} x0`` (Lemma 1/2) with the saved ``P``, on the system the result
         certifies (:meth:`check`); a bound on the cost (12) with the synthesis' ``Q``, ``R``,
-        from the states of the saved certified region (``OutsideDomainError`` elsewhere)."""
+        from the states of the saved certified region (``OutsideDomainError`` elsewhere).
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        x0 : ndarray
+        """
         self.check(pwa)
         x0 = np.asarray(x0, dtype=float)
         value = float(x0 @ self.P[pwa.mode_of(x0)] @ x0)
@@ -94,6 +110,11 @@ class SavedResult(CompactRepr):
 
 def save_result(path: str | Path, result: "PLSynthesisResult") -> None:
     """Write a :class:`~pwaqr_drake.PLSynthesisResult` as npz + JSON metadata.
+
+    Parameters
+    ----------
+    path : str or Path
+    result : PLSynthesisResult
 
     Raises
     ------
@@ -127,6 +148,10 @@ def save_result(path: str | Path, result: "PLSynthesisResult") -> None:
 
 def load_result(path: str | Path) -> SavedResult:
     """Read a result written by :func:`save_result`.
+
+    Parameters
+    ----------
+    path : str or Path
 
     Raises
     ------

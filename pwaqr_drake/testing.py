@@ -22,6 +22,11 @@ def dare_gain(A, B, Q, R):
     ``(K, P)`` of :func:`pwaqr_drake.model.control.lqr` (Drake's
     ``DiscreteTimeLinearQuadraticRegulator``).
 
+    Parameters
+    ----------
+    A, B : array_like
+    Q, R : array_like or sequence of array_like
+
     Raises
     ------
     ModelError
@@ -88,6 +93,14 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
     (hence the certificate) has a moderate condition number. The cells are ``s`` slabs along
     ``x_1`` (breakpoints evenly spaced in ``[-1, 1]``), every mode linear (``c_i = 0``).
 
+    Parameters
+    ----------
+    num_modes
+    num_states : int
+    num_inputs
+    seed : int, default 0
+    spread : float, default 0.3
+
     Returns
     -------
     PiecewiseAffineSystem
@@ -132,6 +145,13 @@ def change_coordinates(pwa, S, Q, R, slabs=None):
     equivalent one (``W -> S^{-1} W S^{-T}``, ``Y -> Y S^{-T}``, ``K -> K S``); the SDP1/SDP4
     bounds from corresponding states are the same, SDP2's trace objective is not invariant.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    S
+    Q, R : array_like or sequence of array_like
+    slabs : dict, optional
+
     Returns
     -------
     pwa, Q, R
@@ -158,7 +178,13 @@ def change_coordinates(pwa, S, Q, R, slabs=None):
 
 def hiding_transform(num_states, seed=0):
     """A seeded dense, well-conditioned ``S`` (a random rotation times a diagonal scaling in
-    ``[0.5, 2]``) for :func:`change_coordinates`."""
+    ``[0.5, 2]``) for :func:`change_coordinates`.
+
+    Parameters
+    ----------
+    num_states : int
+    seed : int, default 0
+    """
     rng = np.random.default_rng([seed, num_states])
     rotation = np.linalg.qr(rng.standard_normal((num_states, num_states)))[0]
     return rotation @ np.diag(rng.uniform(0.5, 2.0, num_states))

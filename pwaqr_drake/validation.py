@@ -24,6 +24,13 @@ def _is_number(value) -> bool:
 def as_array(value, shape, what, *, finite=True) -> np.ndarray:
     """``value`` as a float array of exactly ``shape`` (any shape when ``shape`` is None).
 
+    Parameters
+    ----------
+    value : object
+    shape
+    what : str
+    finite : bool, default True
+
     Raises
     ------
     ShapeError
@@ -50,6 +57,13 @@ def real(value, what, *, lower=None, upper=None, strict=False, allow_inf=False) 
     """``value`` as a float, not NaN, finite unless ``allow_inf``, within ``[lower, upper]``
     (``(lower, upper]`` when ``strict``).
 
+    Parameters
+    ----------
+    value : object
+    what : str
+    lower, upper : array_like, default None
+    strict, allow_inf : bool, default False
+
     Raises
     ------
     OptionError
@@ -74,6 +88,12 @@ def real(value, what, *, lower=None, upper=None, strict=False, allow_inf=False) 
 def integer(value, what, *, minimum=None, maximum=None) -> int:
     """``value`` as an int within ``[minimum, maximum]`` (integral numpy types accepted).
 
+    Parameters
+    ----------
+    value : object
+    what : str
+    minimum, maximum : optional
+
     Raises
     ------
     OptionError
@@ -92,6 +112,11 @@ def integer(value, what, *, minimum=None, maximum=None) -> int:
 def flag(value, what) -> bool:
     """``value`` as a bool (Python or numpy booleans only).
 
+    Parameters
+    ----------
+    value : object
+    what : str
+
     Raises
     ------
     OptionError
@@ -104,6 +129,12 @@ def flag(value, what) -> bool:
 
 def index_pair(dims, size, what="dims") -> tuple[int, int]:
     """Two distinct indices in ``[0, size)`` (e.g. the state coordinates of a 2-D slice).
+
+    Parameters
+    ----------
+    dims
+    size : Size or str
+    what : str, default 'dims'
 
     Raises
     ------
@@ -124,6 +155,13 @@ def bound_pair(bounds, size, name, sides=("lower", "upper")) -> tuple:
     """``bounds = (lower, upper)`` as two float arrays of shape ``(size,)`` with
     ``lower <= upper``; an infinite entry on its own side (``-inf`` below, ``+inf`` above)
     means "unbounded on that side". ``sides`` names the two halves in messages.
+
+    Parameters
+    ----------
+    bounds
+    size : Size or str
+    name : str
+    sides : default ('lower', 'upper')
 
     Raises
     ------
@@ -159,6 +197,13 @@ def with_overrides(kind: type, options, overrides: dict, hint: str = ""):
     """``options``, an instance of the options dataclass ``kind`` (its defaults when None),
     with the keyword ``overrides`` applied and validated by ``kind``; ``hint`` is added to the
     message of an unknown keyword.
+
+    Parameters
+    ----------
+    kind : type
+    options : dict, optional
+    overrides : dict
+    hint : str, default ''
 
     Raises
     ------

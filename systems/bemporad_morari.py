@@ -37,7 +37,12 @@ INPUT_BOUNDS = (np.array([-INPUT_LIMIT]), np.array([INPUT_LIMIT]))
 
 
 def rotation(angle: float) -> np.ndarray:
-    """``DECAY`` times the rotation by ``angle``: the state matrix of one mode."""
+    """``DECAY`` times the rotation by ``angle``: the state matrix of one mode.
+
+    Parameters
+    ----------
+    angle : float
+    """
     return DECAY * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
 
 
@@ -58,6 +63,13 @@ def synthesize(method: str = "SDP2", must_contain: np.ndarray | None = None,
     ``must_contain`` (states of shape ``(p, 2)``) must lie in the certified region;
     ``input_bounds=None`` gives the unconstrained controller. Returns the
     :class:`~pwaqr_drake.PLSynthesisResult` (check its ``success``).
+
+    Parameters
+    ----------
+    method : str, default 'SDP2'
+    must_contain : ndarray, optional
+    input_bounds : tuple[ndarray, ndarray], optional
+    **options
     """
     return synthesize_pl(make_system(), Q, R, method=method, input_bounds=input_bounds,
                          must_contain=must_contain, **options)

@@ -45,7 +45,12 @@ R = np.eye(1)
 
 def make_continuous_system(params: PendulumWallParameters = PendulumWallParameters()
                            ) -> SymbolicVectorSystem:
-    """The continuous dynamics above as a Drake ``SymbolicVectorSystem``."""
+    """The continuous dynamics above as a Drake ``SymbolicVectorSystem``.
+
+    Parameters
+    ----------
+    params : PendulumWallParameters, default PendulumWallParameters()
+    """
     theta, omega, u = Variable("theta"), Variable("omega"), Variable("u")
     m, l, k = params.mass, params.length, params.stiffness
     penetration = symbolic_max(0.0, l * sin(theta) - l * np.sin(params.wall_angle))
@@ -56,6 +61,11 @@ def make_continuous_system(params: PendulumWallParameters = PendulumWallParamete
 
 def make_system(params: PendulumWallParameters = PendulumWallParameters()
                 ) -> PiecewiseAffineSystem:
-    """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 on the wall."""
+    """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 on the wall.
+
+    Parameters
+    ----------
+    params : PendulumWallParameters, default PendulumWallParameters()
+    """
     return two_cell_wall_pwa(make_continuous_system(params), params.wall_angle,
                              params.angle_limit, params.rate_limit, params.time_step)

@@ -38,7 +38,12 @@ R = np.eye(1)
 
 def make_continuous_system(params: SpringWallParameters = SpringWallParameters()
                            ) -> SymbolicVectorSystem:
-    """The continuous hybrid dynamics as a Drake ``SymbolicVectorSystem``."""
+    """The continuous hybrid dynamics as a Drake ``SymbolicVectorSystem``.
+
+    Parameters
+    ----------
+    params : SpringWallParameters, default SpringWallParameters()
+    """
     p, v, u = Variable("p"), Variable("v"), Variable("u")
     force = u - params.stiffness * symbolic_max(0.0, p - params.wall)
     return SymbolicVectorSystem(state=[p, v], input=[u], dynamics=[v, force / params.mass])
@@ -46,6 +51,11 @@ def make_continuous_system(params: SpringWallParameters = SpringWallParameters()
 
 def make_system(params: SpringWallParameters = SpringWallParameters()
                 ) -> PiecewiseAffineSystem:
-    """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 against the wall."""
+    """The 2-mode PWA model: mode 0 free (contains the origin), mode 1 against the wall.
+
+    Parameters
+    ----------
+    params : SpringWallParameters, default SpringWallParameters()
+    """
     return two_cell_wall_pwa(make_continuous_system(params), params.wall, params.position_limit,
                              params.velocity_limit, params.time_step)

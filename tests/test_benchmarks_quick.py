@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pwaqr_drake.experiments import mpc_vs_sdp
+from pwaqr_drake.experiments import mpc_sections, mpc_vs_sdp
 from pwaqr_drake.experiments.registry import benchmark_systems
 
 
@@ -45,7 +45,7 @@ def test_mpc_vs_sdp_quick_writes_its_json(tmp_path):
     for name in ("four_cell", "pendulum_wall", "spring_wall"):
         rows = {(r["method"], r["horizon"]): r for r in side if r["system"] == name}
         assert rows[("MIQP MPC", 10)]["cost_ratio"] == 1.0
-        assert {("certified MPC", h) for h in mpc_vs_sdp.QUICK_CERTIFIED_HORIZONS} <= set(rows)
+        assert {("certified MPC", h) for h in mpc_sections.QUICK_CERTIFIED_HORIZONS} <= set(rows)
         assert all(r["median_step_time"] > 0 for r in rows.values())
     assert all(check["passed"] for check in saved["certificate_checks"])
     assert {r["solver"] for r in saved["backends"]} >= {"bnb"}

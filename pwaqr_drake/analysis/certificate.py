@@ -121,6 +121,11 @@ def certificate_options(options: CertificateOptions | None = None,
                         **overrides) -> CertificateOptions:
     """``options`` (the defaults when None) with the keyword ``overrides`` applied.
 
+    Parameters
+    ----------
+    options : CertificateOptions, optional
+    **overrides
+
     Raises
     ------
     OptionError
@@ -221,7 +226,14 @@ class Certificate(CompactRepr):
 
 
 def lyapunov_matrix(P, q=None, r=0.0) -> np.ndarray:
-    """``[P, q; q', r]``: the full-form ``V(x) = x'P x + 2 q'x + r`` (27) in ``[x; 1]``."""
+    """``[P, q; q', r]``: the full-form ``V(x) = x'P x + 2 q'x + r`` (27) in ``[x; 1]``.
+
+    Parameters
+    ----------
+    P : sequence of ndarray
+    q : sequence of ndarray, default None
+    r : sequence of float, default 0.0
+    """
     n = P.shape[0]
     q = np.zeros(n) if q is None else np.asarray(q, dtype=float)
     return np.block([[P, q[:, None]], [q[None, :], np.array([[float(r)]])]])
@@ -234,6 +246,15 @@ def decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
     Returns ``(next_value, value, stage)``: the matrices of ``V_j(x+)``, ``V_i(x)`` and
     ``x'Q x + u'R u`` for ``u = K x + b`` and ``V = x' P x`` (``q``, ``r`` omitted) or
     ``V = x'P x + 2 q'x + r``.
+
+    Parameters
+    ----------
+    A, B, c : array_like
+    K, b : sequence of ndarray
+    P_i, P_j : ndarray
+    Q, R : array_like or sequence of array_like
+    q_i, q_j : ndarray, default None
+    r_i, r_j : float, default 0.0
     """
     n = A.shape[0]
     step = np.vstack([np.hstack([A + B @ K, (B @ b + c)[:, None]]),
@@ -253,6 +274,15 @@ def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
     Returns ``(M, scale)`` where ``[x; 1]' M [x; 1] = V_j(x+) - V_i(x) + x'Q x + u'R u``
     (the terms of :func:`decrease_terms`) and ``scale`` is the sum of the norms of its three
     terms (used to normalize eigenvalues).
+
+    Parameters
+    ----------
+    A, B, c : array_like
+    K, b : sequence of ndarray
+    P_i, P_j : ndarray
+    Q, R : array_like or sequence of array_like
+    q_i, q_j : ndarray, default None
+    r_i, r_j : float, default 0.0
     """
     next_value, value, stage = decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i, q_j, r_i, r_j)
     return next_value - value + stage, _scale(next_value, value, stage)
@@ -266,7 +296,15 @@ def _scale(next_value, value, stage):
 def strict_margin(next_value, value, terms, scale) -> float:
     """The normalized pure decrease of a pair: the largest eigenvalue of
     ``next_value - value - T`` over the S-procedure terms ``T`` (as in :func:`certify`),
-    divided by ``scale + |T|``; the decrease is strict when it is ``<= -STRICT_DECREASE``."""
+    divided by ``scale + |T|``; the decrease is strict when it is ``<= -STRICT_DECREASE``.
+
+    Parameters
+    ----------
+    next_value
+    value : object
+    terms
+    scale : float
+    """
     return max(float(np.max(np.linalg.eigvalsh(next_value - value - T)))
                / (scale + np.linalg.norm(T, 2)) for T in terms)
 
@@ -276,6 +314,13 @@ def sample_cell(cell, domain, radius, count, generator):
     ``domain``, shape (count, n); an unbounded region is cut to the box ``|x_j| <= radius``.
 
     No samples (shape (0, n)) when the region is empty or has no interior.
+
+    Parameters
+    ----------
+    cell, domain : HPolyhedron
+    radius : float
+    count : int
+    generator
     """
     n = cell.ambient_dimension()
     region = cell.Intersection(domain)

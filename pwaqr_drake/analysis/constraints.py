@@ -162,6 +162,11 @@ class RegionConstraints(CompactRepr):
 
         The successor rows ``D_r (A_i x + B_i u + c_i) <= d_r`` come from the domain facets
         and keep ``L`` inside the domain after a step (``docs/math.md``).
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        i : int
         """
         n, m = pwa.num_states, pwa.num_inputs
         rows = [(ConstraintRow(RowKind.STATE, r), G_r, np.zeros(m), float(g_r))
@@ -190,6 +195,11 @@ class RegionConstraints(CompactRepr):
         :func:`~pwaqr_drake.synthesis.constraint_lmis.add_constraint_lmis`); it needs to hold
         only where the gap's other rows hold at ``x+``, the ``facets = (F_x, F_u, f)``
         (``F_x x + F_u u <= f``) with which it is aggregated (``docs/math.md``).
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        i : int
         """
         for k, (H, h) in enumerate(self.gaps):
             S_x, S_u, bound = H @ pwa.A[i], H @ pwa.B[i], h - H @ pwa.c[i]
@@ -204,6 +214,10 @@ class RegionConstraints(CompactRepr):
         The synthesis treats each set as coupled in
         :func:`pwaqr_drake.synthesis.pl.decoupled_groups`, so that every constraint LMI lives in
         one group (a row ``[b^2, r; r', W]`` over several groups is their sum, not separate).
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
         """
         sets = [np.flatnonzero(G_r) for G_r in self.G]
         if self.active:
@@ -217,6 +231,11 @@ class RegionConstraints(CompactRepr):
 def check_gaps(pwa: PiecewiseAffineSystem, gaps: Sequence | None) -> tuple:
     """``gaps`` as a tuple of float pairs ``(H, h)`` (``{x : H x <= h}``), shapes checked;
     None means no gaps, like ``()``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    gaps : Sequence
 
     Raises
     ------
@@ -238,7 +257,13 @@ def all_gaps(pwa: PiecewiseAffineSystem, gaps: tuple) -> tuple:
     """The checked ``gaps`` (:func:`check_gaps`) and the parts of the domain in no cell that
     they leave (:meth:`~pwaqr_drake.model.pwa.PiecewiseAffineSystem.uncovered_pieces`): every
     polyhedron a certified region must not step into. Results record the given gaps only
-    (the rest follows from the system, which their fingerprint records)."""
+    (the rest follows from the system, which their fingerprint records).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    gaps : tuple
+    """
     return tuple(gaps) + pwa.uncovered_pieces(gaps)
 
 

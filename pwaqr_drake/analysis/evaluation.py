@@ -33,16 +33,31 @@ class ClosedLoopRuns(CompactRepr):
     visited: tuple
 
     def converged(self, tolerance: float = 1e-6) -> np.ndarray:
-        """Runs that stayed in the domain and ended within ``tolerance`` of the origin."""
+        """Runs that stayed in the domain and ended within ``tolerance`` of the origin.
+
+        Parameters
+        ----------
+        tolerance : float, default 1e-06
+        """
         return self.final_norms <= tolerance
 
     def visiting(self, mode: int) -> np.ndarray:
-        """Runs that visited ``mode`` at least once."""
+        """Runs that visited ``mode`` at least once.
+
+        Parameters
+        ----------
+        mode : int
+        """
         return np.array([mode in modes for modes in self.visited])
 
 
 def initial_states_in_box(lower, upper, count: int, seed: int) -> np.ndarray:
     """``count`` seeded uniform samples of the box ``[lower, upper]``.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+    count, seed : int
 
     Raises
     ------
@@ -65,6 +80,12 @@ def initial_states_in_domain(pwa: PiecewiseAffineSystem, fraction: float, count:
     """``count`` seeded uniform samples of the domain's bounding box shrunk by ``fraction``
     about the origin (the box from one LP per coordinate and sign).
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    fraction : float
+    count, seed : int
+
     Raises
     ------
     ModelError
@@ -85,6 +106,14 @@ def run_closed_loop(pwa: PiecewiseAffineSystem, law, initial_states, steps: int,
 
     :func:`~pwaqr_drake.model.simulation.simulate_closed_loop` with ``on_exit="inf"``: a run that
     leaves the domain gets an infinite cost and final norm.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    initial_states : array_like, shape (N, n)
+    steps : int
+    Q, R : array_like or sequence of array_like
     """
     costs, norms, visited = [], [], []
     for x0 in initial_states:

@@ -101,13 +101,23 @@ class CertifiedRegion(CompactRepr):
 
     def value(self, x: ArrayLike) -> float:
         """``V(x)`` on the cell of ``x`` (raises ``OutsideDomainError`` outside the domain,
-        ``ShapeError`` for anything but ``n`` numbers)."""
+        ``ShapeError`` for anything but ``n`` numbers).
+
+        Parameters
+        ----------
+        x : array_like
+        """
         x = as_array(x, (self.pwa.num_states,), "state x")
         i = self.pwa.mode_of(x)
         return float(x @ self.P[i] @ x + 2.0 * self.q[i] @ x + self.r[i])
 
     def contains(self, x: ArrayLike) -> bool:
-        """True when ``x`` lies in ``L``."""
+        """True when ``x`` lies in ``L``.
+
+        Parameters
+        ----------
+        x : array_like
+        """
         try:
             value = self.value(x)
         except OutsideDomainError:
@@ -122,6 +132,10 @@ class CertifiedRegion(CompactRepr):
         origin is followed through their union, and each point where it changes cell is
         checked with the tie rule. 0 when the origin is not in ``L``; ``inf`` when the ray
         never leaves ``L``.
+
+        Parameters
+        ----------
+        direction : array_like
 
         Raises
         ------
@@ -174,6 +188,14 @@ class CertifiedRegion(CompactRepr):
         over ``limits = ((lo0, hi0), (lo1, hi1))`` (the domain's bounding box when omitted);
         the binding state is marked when it lies in the slice's plane.
 
+        Parameters
+        ----------
+        ax : Axes or None, optional
+        dims : tuple, default (0, 1)
+        point, limits : array_like, optional
+        resolution : int, default 200
+        **contour_options
+
         Returns
         -------
         matplotlib.axes.Axes
@@ -225,6 +247,10 @@ class CertifiedRegion(CompactRepr):
 
         The LMIs promise ``rho >= level`` (1, or ``gamma`` for SDP4) and that every state of
         ``constraints.must_contain`` lies in ``L``; both are checked exactly.
+
+        Parameters
+        ----------
+        level : float
         """
         if self.unresolved:
             return ("the region check could not be completed (no level is certified): "
@@ -357,6 +383,16 @@ def region_from_parts(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw
     polyhedra ``(H, h)`` of the domain that no cell covers (:func:`certified_region`). Every
     LP and QP is scale-free and a row is dropped only on a confirmed answer; when one fails,
     the region is empty (``rho = 0``, open) and ``unresolved`` says which and why.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    P, q : Sequence[ndarray]
+    r : Sequence[float]
+    transitions : Sequence[tuple[int, int]]
+    constraints : RegionConstraints
+    gaps : tuple, default ()
     """
     candidates, unresolved = [], []
     allowed = set(transitions)

@@ -31,6 +31,10 @@ def controller_ports(controller: System) -> tuple[InputPort, OutputPort, OutputP
     output ``mode`` (the ports of :class:`~pwaqr_drake.drake.systems.PiecewiseLinearController`
     and :class:`~pwaqr_drake.drake.systems.MPCController`).
 
+    Parameters
+    ----------
+    controller : System
+
     Raises
     ------
     ModelError
@@ -90,7 +94,13 @@ class ClosedLoop(CompactRepr):
     visualizer: MeshcatVisualizer | None
 
     def set_initial_state(self, context: Context, x0: np.ndarray) -> None:
-        """Write the plant state ``x0`` into the Diagram's ``context``."""
+        """Write the plant state ``x0`` into the Diagram's ``context``.
+
+        Parameters
+        ----------
+        context : Context
+        x0 : ndarray
+        """
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         n = self.state_port.size()
         x0 = as_vector(x0, n, "initial state x0")

@@ -82,7 +82,13 @@ def inline_html(page: str, height: int = 420) -> str:
     """HTML that shows the standalone page ``page`` (e.g. ``Meshcat.StaticHtml()`` or a file
     of :func:`record_to_html`) inline, for ``IPython.display.HTML``: the page is the iframe's
     ``srcdoc``, so it needs no server and no file; the iframe sits in a ``div`` (IPython warns
-    about a bare iframe, meant for a URL)."""
+    about a bare iframe, meant for a URL).
+
+    Parameters
+    ----------
+    page : str
+    height : int, default 420
+    """
     if not isinstance(page, str):
         raise OptionError(f"page must be the HTML text (str); got {type(page).__name__}")
     height = integer(height, "height", minimum=1)
@@ -133,6 +139,10 @@ def segment_pose(start: np.ndarray, end: np.ndarray) -> tuple[RigidTransform, fl
     segment from ``start`` to ``end`` (3-vectors): its z axis along the segment, its origin at
     the midpoint. A zero-length segment gets the identity rotation.
 
+    Parameters
+    ----------
+    start, end : ndarray
+
     Raises
     ------
     ShapeError, ModelError
@@ -152,14 +162,30 @@ def _stamp(time):
 
 def add_segment(meshcat: Meshcat, path: str, radius: float, rgba: Rgba) -> None:
     """A unit-length cylinder of ``radius`` (> 0) at ``path`` for :func:`draw_segment` to
-    pose."""
+    pose.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    path : str
+    radius : float
+    rgba : Rgba
+    """
     meshcat.SetObject(path, Cylinder(real(radius, "radius", lower=0.0, strict=True), 1.0), rgba)
 
 
 def draw_segment(meshcat: Meshcat, path: str, start: np.ndarray, end: np.ndarray,
                  time: float | None = None) -> None:
     """Pose the unit cylinder of :func:`add_segment` from ``start`` to ``end`` (at recording
-    ``time`` >= 0)."""
+    ``time`` >= 0).
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    path : str
+    start, end : ndarray
+    time : float, optional
+    """
     stamp = _stamp(time)
     pose, length = segment_pose(start, end)
     meshcat.SetTransform(path, pose, **stamp)
@@ -170,7 +196,15 @@ def draw_segment(meshcat: Meshcat, path: str, start: np.ndarray, end: np.ndarray
 def add_arrow(meshcat: Meshcat, path: str, radius: float, head_length: float,
               rgba: Rgba) -> None:
     """An arrow at ``path`` (a shaft and a cone head of ``head_length`` and twice the shaft's
-    ``radius``, both > 0) for :func:`draw_arrow` to pose."""
+    ``radius``, both > 0) for :func:`draw_arrow` to pose.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    path : str
+    radius, head_length : float
+    rgba : Rgba
+    """
     add_segment(meshcat, f"{path}/shaft", radius, rgba)
     head_length = real(head_length, "head_length", lower=0.0, strict=True)
     meshcat.SetObject(f"{path}/head", MeshcatCone(head_length, 2 * radius, 2 * radius), rgba)
@@ -182,7 +216,16 @@ def draw_arrow(meshcat: Meshcat, path: str, start: np.ndarray, vector: np.ndarra
     arrow's length is ``|vector|``), at recording ``time``; a zero vector hides it.
 
     ``head_length`` is the one given to :func:`add_arrow`: an arrow shorter than twice it
-    gets a head scaled down to half its length."""
+    gets a head scaled down to half its length.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    path : str
+    start, vector : ndarray
+    head_length : float
+    time : float, optional
+    """
     stamp = _stamp(time)
     start, vector = as_array(start, (3,), "arrow start"), as_array(vector, (3,), "arrow vector")
     head_length = real(head_length, "head_length", lower=0.0, strict=True)

@@ -32,6 +32,12 @@ from ..validation import as_array, real
 def as_vector(value: object, size: int, what: str) -> np.ndarray:
     """A finite size-``size`` vector (a scalar is accepted when ``size`` is 1).
 
+    Parameters
+    ----------
+    value : object
+    size : int
+    what : str
+
     Raises
     ------
     ShapeError, ModelError
@@ -53,7 +59,12 @@ def _limit(value, size, what):
 
 def as_period(time_step: float) -> float:
     """``time_step`` checked as a positive finite period (a bad Drake event period aborts
-    in Drake, so it is refused here with an OptionError)."""
+    in Drake, so it is refused here with an OptionError).
+
+    Parameters
+    ----------
+    time_step : float
+    """
     return real(time_step, "time_step", lower=0.0, strict=True)
 
 
@@ -92,7 +103,12 @@ class OperatingPoint(CompactRepr):
 
     @classmethod
     def zero(cls, num_states: int, num_inputs: int) -> "OperatingPoint":
-        """The origin ``(0, 0)``: model coordinates are the plant's own."""
+        """The origin ``(0, 0)``: model coordinates are the plant's own.
+
+        Parameters
+        ----------
+        num_states, num_inputs : int
+        """
         return cls(np.zeros(num_states), np.zeros(num_inputs))
 
 
@@ -174,7 +190,13 @@ class PiecewiseAffinePlant(LeafSystem):
         return self._mode_port
 
     def SetState(self, context: Context, x: np.ndarray) -> None:
-        """Set the state of ``context`` (this System's own context) to ``x``."""
+        """Set the state of ``context`` (this System's own context) to ``x``.
+
+        Parameters
+        ----------
+        context : Context
+        x : ndarray
+        """
         context.SetDiscreteState(self._state_index, as_vector(x, self._pwa.num_states, "state x"))
 
     def _calc_mode(self, context, output):
@@ -294,7 +316,12 @@ class PiecewiseLinearController(LeafSystem):
         return self._mode_port
 
     def control(self, x: np.ndarray) -> np.ndarray:
-        """``u = u* + K_i (x - x*) + b_i``, clipped to the input limits, for a plant state ``x``."""
+        """``u = u* + K_i (x - x*) + b_i``, clipped to the input limits, for a plant state ``x``.
+
+        Parameters
+        ----------
+        x : ndarray
+        """
         u = self._operating_point.input + self._law(x - self._operating_point.state)
         return u if self._limits is None else np.clip(u, *self._limits)
 
@@ -391,6 +418,10 @@ class MPCController(LeafSystem):
 
     def control(self, x: np.ndarray) -> np.ndarray:
         """The first input of the plan from ``x``, kept in :attr:`solutions`.
+
+        Parameters
+        ----------
+        x : ndarray
 
         Raises
         ------

@@ -13,6 +13,12 @@ def free_mode_lqr(pwa: PiecewiseAffineSystem, Q: np.ndarray, R: np.ndarray,
     in the paper's sign convention ``u = K x``. It is the
     controller that knows only the free dynamics: the no-contact baseline of Sections V-A
     and V-C.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : ndarray
+    mode : int, default 0
     """
     K = lqr(pwa.A[mode], pwa.B[mode], Q, R).K
     return PiecewiseAffineControlLaw(pwa, [K] * pwa.num_modes)

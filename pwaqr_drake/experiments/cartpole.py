@@ -48,6 +48,10 @@ MESHCAT_STATE = UPRIGHT_STATE + np.array([1.0, 0.25, 0.0, 0.0])
 def synthesize_lqr(time_step: float = TIME_STEP) -> PLSynthesisResult:
     """SDP2 (23) on the linearized cart-pole (Q = I4, R = 1): the LQR gain (Conjecture 1).
 
+    Parameters
+    ----------
+    time_step : float, default TIME_STEP
+
     Raises
     ------
     MethodError
@@ -62,7 +66,13 @@ def synthesize_lqr(time_step: float = TIME_STEP) -> PLSynthesisResult:
 def synthesize_taylor(pwa: PiecewiseAffineSystem | None = None, method: str = "SDP2*"
                       ) -> PLSynthesisResult:
     """A cell-bounded PL controller (e.g. SDP2*, eqs. (19)/(20)) for the multi-mode Taylor
-    PWA (:func:`~pwaqr_drake.systems.cartpole.make_taylor_system`); check its ``success``."""
+    PWA (:func:`~pwaqr_drake.systems.cartpole.make_taylor_system`); check its ``success``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem, optional
+    method : str, default 'SDP2*'
+    """
     return synthesize_pl(make_taylor_system() if pwa is None else pwa, Q, R, method=method)
 
 
@@ -87,7 +97,12 @@ class RecoveryRegion(CompactRepr):
 
     def interval(self, row: int) -> tuple[float, float] | None:
         """``(lo, hi)``: the widest grid interval of angles around 0 recovered from at
-        ``offsets[row]`` (every grid angle in it recovered); None if 0 is not."""
+        ``offsets[row]`` (every grid angle in it recovered); None if 0 is not.
+
+        Parameters
+        ----------
+        row : int
+        """
         zero = int(np.argmin(np.abs(self.angles)))
         ok = self.recovered[row]
         if not ok[zero]:
@@ -122,6 +137,12 @@ def recovery_region(closed_loop: ClosedLoop, angles: ArrayLike, offsets: ArrayLi
     A run stops early once the pole has fallen
     (:func:`~pwaqr_drake.systems.cartpole.has_fallen`); a run whose state leaves the
     controller's PWA domain counts as not recovered.
+
+    Parameters
+    ----------
+    closed_loop : ClosedLoop
+    angles, offsets : array_like
+    duration : float, default RECOVERY_DURATION
     """
     angles, offsets = np.asarray(angles, float), np.asarray(offsets, float)
     simulator = Simulator(closed_loop.diagram)
@@ -152,7 +173,16 @@ def law_recovery_region(law, angles: ArrayLike, offsets: ArrayLike,
                         description: str = "recovery region") -> RecoveryRegion:
     """:func:`recovery_region` of ``law``'s nonlinear closed loop
     (:func:`~pwaqr_drake.systems.cartpole.build_nonlinear_closed_loop`), one task per cart
-    offset on ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar."""
+    offset on ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar.
+
+    Parameters
+    ----------
+    law : PiecewiseAffineControlLaw
+    angles, offsets : array_like
+    duration : float, default RECOVERY_DURATION
+    executor : Executor or dask Client, optional
+    description : str, default 'recovery region'
+    """
     angles, offsets = np.asarray(angles, float), np.asarray(offsets, float)
     rows = run_tasks(_recovered_row, [(law, angles, offset, duration) for offset in offsets],
                      executor, description=description)
@@ -161,7 +191,12 @@ def law_recovery_region(law, angles: ArrayLike, offsets: ArrayLike,
 
 
 def recovery_grid(quick: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``(angles, offsets)`` of the recovery sweep: 0.1 rad / 1 m steps, or 0.02 rad / 0.5 m."""
+    """``(angles, offsets)`` of the recovery sweep: 0.1 rad / 1 m steps, or 0.02 rad / 0.5 m.
+
+    Parameters
+    ----------
+    quick : bool
+    """
     if quick:
         return np.round(np.arange(-1.5, 1.5001, 0.1), 10), np.array([-1.0, 0.0, 1.0])
     return np.round(np.arange(-1.5, 1.5001, 0.02), 10), np.arange(-3.0, 3.0001, 0.5)
@@ -220,7 +255,14 @@ class CartpoleResult(CompactRepr):
 def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None) -> CartpoleResult:
     """The cart-pole numbers of Section V-A and of the nonlinear-plant study, and the Meshcat
     recording; writes ``out_dir/cartpole_meshcat.html`` and ``out_dir/cartpole.json``.
-    ``executor`` runs the recovery regions' rows (:func:`law_recovery_region`)."""
+    ``executor`` runs the recovery regions' rows (:func:`law_recovery_region`).
+
+    Parameters
+    ----------
+    out_dir : Path or str
+    size : Size or str, default DEFAULT_SIZE
+    executor : Executor or dask Client, optional
+    """
     quick = experiment_size(size) is Size.QUICK
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -260,7 +302,12 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None) -> 
 
 
 def describe_region(region: RecoveryRegion) -> str:
-    """A recovery region as one report cell: the grid fraction and the centre row's interval."""
+    """A recovery region as one report cell: the grid fraction and the centre row's interval.
+
+    Parameters
+    ----------
+    region : RecoveryRegion
+    """
     centre = int(np.argmin(np.abs(region.offsets)))
     interval = region.interval(centre)
     angles = "none" if interval is None else np.round(interval, 2).tolist()
@@ -270,7 +317,12 @@ def describe_region(region: RecoveryRegion) -> str:
 
 def describe_grid(region: RecoveryRegion) -> str:
     """The grid of a recovery region (the fraction recovered depends on it; the interval at
-    offset 0 only on its angle step)."""
+    offset 0 only on its angle step).
+
+    Parameters
+    ----------
+    region : RecoveryRegion
+    """
     step = float(np.round(np.min(np.diff(region.angles)), 6)) if region.angles.size > 1 else 0
     return (f"grid: angles {region.angles.min():g} to {region.angles.max():g} rad by {step:g}, "
             f"{region.offsets.size} cart offsets {region.offsets.min():g} to "
@@ -280,7 +332,12 @@ def describe_grid(region: RecoveryRegion) -> str:
 def rows(result: CartpoleResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2 = LQR on the cart-pole
     linearized from Drake's plant, its recovery region on the nonlinear plant beside a
-    multi-mode Taylor PWA's, and the Meshcat recording."""
+    multi-mode Taylor PWA's, and the Meshcat recording.
+
+    Parameters
+    ----------
+    result : CartpoleResult
+    """
     multimode = (describe_region(result.multimode_recovery)
                  if result.multimode_recovery is not None
                  else f"not certified: {result.multimode_message}")

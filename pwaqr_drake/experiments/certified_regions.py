@@ -52,7 +52,13 @@ WALL_STATES = {"spring_wall": np.array([2.0, 0.0]), "pendulum_wall": np.array([0
 
 
 def box_grid(pwa: PiecewiseAffineSystem, count: int) -> np.ndarray:
-    """A ``count`` x ``count`` grid of a 2-D box domain."""
+    """A ``count`` x ``count`` grid of a 2-D box domain.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    count : int
+    """
     upper, lower = pwa.domain.b()[:2], -pwa.domain.b()[2:]
     axes = [np.linspace(lower[k], upper[k], count) for k in range(2)]
     return np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
@@ -61,7 +67,16 @@ def box_grid(pwa: PiecewiseAffineSystem, count: int) -> np.ndarray:
 def largest_input_in_region(pwa: PiecewiseAffineSystem, region: CertifiedRegion,
                             law: PiecewiseAffineControlLaw, points: np.ndarray, steps: int
                             ) -> float:
-    """``(fraction of points in the region, largest |u| on them and along their runs)``."""
+    """``(fraction of points in the region, largest |u| on them and along their runs)``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    region : CertifiedRegion
+    law : PiecewiseAffineControlLaw
+    points : ndarray
+    steps : int
+    """
     inside = [x for x in points if region.contains(x)]
     largest = 0.0
     for x in inside:
@@ -73,7 +88,14 @@ def largest_input_in_region(pwa: PiecewiseAffineSystem, region: CertifiedRegion,
 def bisect(feasible: Callable[[float], bool], low: float, high: float, iterations: int
            ) -> float:
     """The largest ``v`` in ``[low, high]`` with ``feasible(v)`` (assumed monotone), and the
-    result at that ``v``; ``(low, None)`` when none is feasible."""
+    result at that ``v``; ``(low, None)`` when none is feasible.
+
+    Parameters
+    ----------
+    feasible : Callable[[float], bool]
+    low, high : float
+    iterations : int
+    """
     best = None
     result = feasible(high)
     if result is not None:
@@ -89,6 +111,14 @@ def bisect(feasible: Callable[[float], bool], low: float, high: float, iteration
 
 
 def bemporad_morari_record(quick: bool) -> dict:
+    """The Bemporad-Morari system under its input limit: unconstrained and constrained
+    syntheses, their certified regions on a grid of the state box and their closed loops.
+
+    Parameters
+    ----------
+    quick : bool
+        A 21 x 21 grid and 30 steps (61 x 61 and 60 otherwise).
+    """
     pwa = bemporad_morari.make_system()
     points = box_grid(pwa, 21 if quick else 61)
     steps = 30 if quick else 60
@@ -114,6 +144,18 @@ def bemporad_morari_record(quick: bool) -> dict:
 
 
 def wall_record(name: str, module: ModuleType, quick: bool) -> dict:
+    """A wall system under the input limit :data:`WALL_LIMIT`: SDP2*'s certified region, the
+    constrained SDP4* at a test state and the largest certified push each way (bisection).
+
+    Parameters
+    ----------
+    name : str
+        The record's ``"system"``.
+    module : module
+        The system's module (:mod:`pwaqr_drake.systems.spring_wall` or ``pendulum_wall``).
+    quick : bool
+        Five bisection steps (ten otherwise).
+    """
     pwa = module.make_system()
     limits = (np.array([-WALL_LIMIT]), np.array([WALL_LIMIT]))
     rate_limit = pwa.domain.b()[1]
@@ -155,7 +197,14 @@ CARTPOLE_MODELS = {
 
 
 def cartpole_record(quick: bool, limit: float, model: str) -> dict:
-    """The cart-pole on its upright linearization or on the multi-mode Taylor PWA."""
+    """The cart-pole on its upright linearization or on the multi-mode Taylor PWA.
+
+    Parameters
+    ----------
+    quick : bool
+    limit : float
+    model : str
+    """
     make, synthesize_free, method = CARTPOLE_MODELS[model]
     pwa = make()
     limits = (np.array([-limit]), np.array([limit]))

@@ -120,7 +120,13 @@ def hybrid_mpc(system: BenchmarkSystem, horizon: int, solver: str,
 
 def best_solver(system: BenchmarkSystem, horizon: int) -> str:
     """Gurobi when ``gurobipy`` is installed and its licence takes the model, else SCIP when
-    installed, else Drake's branch and bound."""
+    installed, else Drake's branch and bound.
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+    horizon : int
+    """
     if importlib.util.find_spec("gurobipy"):
         try:
             mpc = hybrid_mpc(system, horizon, "gurobi")
@@ -197,7 +203,14 @@ def _receding(mpc):
 
 def controllers(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
                 certified_horizons: Sequence[int] = (1, 2, 3)) -> list[tuple]:
-    """``[(method, horizon, control, solver, certified MPC or None)]`` for :func:`compare`."""
+    """``[(method, horizon, control, solver, certified MPC or None)]`` for :func:`compare`.
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+    miqp_horizons : Sequence[int], default (5, 10, 20)
+    certified_horizons : Sequence[int], default (1, 2, 3)
+    """
     pwa = system.make()
     pl = synthesize_pl(pwa, system.Q, system.R, method=system.pl_method)
     pwa_law = synthesize_pwa(pwa, system.Q, system.R)
@@ -224,6 +237,15 @@ def compare(system: BenchmarkSystem, miqp_horizons: Sequence[int] = (5, 10, 20),
             tol: float = 1e-3, progress: Callable[[str], object] | None = None
             ) -> tuple[tuple[MethodRecord, ...], dict]:
     """Closed-loop cost and online time of every controller (module docstring).
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+    miqp_horizons : Sequence[int], default (5, 10, 20)
+    certified_horizons : Sequence[int], default (1, 2, 3)
+    max_steps : int, default 200
+    tol : float, default 0.001
+    progress : Callable[[str], object], optional
 
     Returns
     -------
@@ -305,7 +327,14 @@ def backend_times(system: BenchmarkSystem, horizons: Sequence[int], states: Arra
                   ) -> tuple[BackendRecord, ...]:
     """Time to proven optimality of every installed back end on the MIQP of ``system``
     (:func:`hybrid_mpc`: on the wall systems the DARE terminal cost and the LQR-invariant terminal
-    set) from each of ``states``, one cold solve each."""
+    set) from each of ``states``, one cold solve each.
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+    horizons : Sequence[int]
+    states : array_like
+    """
     solvers = [name for name, package in (("gurobi", "gurobipy"), ("scip", "pyscipopt"),
                                           ("bnb", None))
                if package is None or importlib.util.find_spec(package)]

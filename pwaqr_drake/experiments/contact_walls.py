@@ -58,6 +58,12 @@ class Spread:
 
     @classmethod
     def of(cls, values) -> "Spread":
+        """The least, median and largest of ``values`` (None for an empty or non-finite one).
+
+        Parameters
+        ----------
+        values : array_like
+        """
         values = np.asarray(values, dtype=float)
         if not values.size:
             return cls(None, None, None)
@@ -140,18 +146,36 @@ class ContactWallResult(CompactRepr):
     lqr: tuple[LqrComparison, ...]
 
     def method(self, name: str) -> MethodRecord:
-        """The record of method ``name``."""
+        """The record of method ``name``.
+
+        Parameters
+        ----------
+        name : str
+        """
         return next(record for record in self.methods if record.method == name)
 
 
 def costs_with_failures(runs: ClosedLoopRuns) -> np.ndarray:
-    """The runs' costs with ``inf`` for every run that left the domain or did not converge."""
+    """The runs' costs with ``inf`` for every run that left the domain or did not converge.
+
+    Parameters
+    ----------
+    runs : ClosedLoopRuns
+    """
     return np.where(runs.converged(CONVERGED), runs.costs, np.inf)
 
 
 def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
                   x0: np.ndarray) -> tuple[MethodRecord, PLSynthesisResult]:
-    """Synthesize one method and evaluate it from ``x0``."""
+    """Synthesize one method and evaluate it from ``x0``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    module : ModuleType
+    method : str
+    x0 : ndarray
+    """
     result = synthesize_pl(pwa, module.Q, module.R, method=method,
                            x0=x0 if get_method(method).needs_x0 else None)
     certificate = result.certificate
@@ -177,7 +201,15 @@ def method_record(pwa: PiecewiseAffineSystem, module: ModuleType, method: str,
 def sample_record(pwa: PiecewiseAffineSystem, module: ModuleType, result: PLSynthesisResult,
                   states: np.ndarray) -> SampleRecord:
     """SDP2* (``result``, which must certify ``pwa`` and ``module.Q``, ``module.R``) from
-    every state of ``states``."""
+    every state of ``states``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    module : ModuleType
+    result : PLSynthesisResult
+    states : ndarray
+    """
     check_result(result, pwa, module.Q, module.R, what="sample_record: the result")
     runs = run_closed_loop(pwa, result.law, states, STEPS, module.Q, module.R)
     bounds = np.array([result.cost_bound(x0) for x0 in states])
@@ -188,7 +220,15 @@ def sample_record(pwa: PiecewiseAffineSystem, module: ModuleType, result: PLSynt
 
 def lqr_comparison(pwa: PiecewiseAffineSystem, module: ModuleType, label: str, Q: np.ndarray,
                    states: np.ndarray) -> LqrComparison:
-    """SDP2* for the (per-mode) cost ``Q`` against the mode-0 LQR from every state."""
+    """SDP2* for the (per-mode) cost ``Q`` against the mode-0 LQR from every state.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    module : ModuleType
+    label : str
+    Q, states : ndarray
+    """
     Q = pwa.per_mode_costs(Q, module.R)[0]
     result = synthesize_pl(pwa, Q, module.R, method="SDP2*")
     if not result.success:
@@ -215,7 +255,13 @@ def lqr_comparison(pwa: PiecewiseAffineSystem, module: ModuleType, label: str, Q
 
 
 def run_system(name: str, quick: bool = True) -> ContactWallResult:
-    """Every measurement of the module docstring on system ``name`` of :data:`SYSTEMS`."""
+    """Every measurement of the module docstring on system ``name`` of :data:`SYSTEMS`.
+
+    Parameters
+    ----------
+    name : str
+    quick : bool, default True
+    """
     module = SYSTEMS[name]
     pwa = module.make_system()
     methods, results = [], {}

@@ -61,7 +61,13 @@ class FourCellResult(CompactRepr):
 
 
 def run_method(method: str, x0: np.ndarray = system.PAPER_X0) -> MethodRun:
-    """Synthesize ``method`` (for ``x0`` where it needs one) and simulate it from ``x0``."""
+    """Synthesize ``method`` (for ``x0`` where it needs one) and simulate it from ``x0``.
+
+    Parameters
+    ----------
+    method : str
+    x0 : ndarray, default system.PAPER_X0
+    """
     pwa = system.make_system()
     result = synthesize_pl(pwa, system.Q, system.R, method=method,
                            x0=x0 if get_method(method).needs_x0 else None)
@@ -88,7 +94,13 @@ def trajectories_figure(runs: Sequence[MethodRun], x0: np.ndarray = system.PAPER
     """Fig. 5: the closed-loop trajectories of ``runs`` from ``x0`` in the state plane
     (left) and their distance to the origin per step down to 1e-6 of the first (right, log
     scale), styled by
-    :data:`METHOD_STYLES`; the legend is outside the axes."""
+    :data:`METHOD_STYLES`; the legend is outside the axes.
+
+    Parameters
+    ----------
+    runs : Sequence[MethodRun]
+    x0 : ndarray, default system.PAPER_X0
+    """
     figure = Figure(figsize=(11, 4.8), layout="constrained")
     plane, norms = figure.subplots(1, 2, width_ratios=(1.1, 1))
     order = list(METHOD_STYLES)
@@ -134,7 +146,12 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> FourCellResult:
 
 def rows(result: FourCellResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: costs from x0 = [-4, -5] of
-    SDP1-SDP4 and gamma, beside the paper's."""
+    SDP1-SDP4 and gamma, beside the paper's.
+
+    Parameters
+    ----------
+    result : FourCellResult
+    """
 
     rows = []
     for run in result.runs:

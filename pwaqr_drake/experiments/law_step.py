@@ -47,7 +47,13 @@ TARGET_US = 5.0
 
 
 def baseline_mode_of(pwa: PiecewiseAffineSystem, x: np.ndarray) -> int:
-    """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew."""
+    """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    x : ndarray
+    """
     if not contains(pwa.domain.A(), pwa.domain.b(), x):
         raise OutsideDomainError(f"state {x} lies outside the domain")
     for i, cell in enumerate(pwa.cells):
@@ -70,7 +76,14 @@ def systems() -> dict[str, tuple[PiecewiseAffineSystem, PiecewiseAffineControlLa
 
 
 def sample_states(pwa: PiecewiseAffineSystem, count: int, seed: int = 0) -> np.ndarray:
-    """``count`` seeded states inside the domain (the four-cell domain is ``R^2``)."""
+    """``count`` seeded states inside the domain (the four-cell domain is ``R^2``).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    count : int
+    seed : int, default 0
+    """
     if pwa.domain.A().shape[0] == 0:
         return np.random.default_rng(seed).uniform(-5.0, 5.0, size=(count, pwa.num_states))
     # About a third of the half-size bounding box of the box Valkyrie's domain is inside it.
@@ -82,7 +95,14 @@ def sample_states(pwa: PiecewiseAffineSystem, count: int, seed: int = 0) -> np.n
 
 
 def per_call(function: Callable, states: Sequence[np.ndarray], repeats: int) -> float:
-    """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us."""
+    """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us.
+
+    Parameters
+    ----------
+    function : Callable
+    states : Sequence[ndarray]
+    repeats : int
+    """
     def loop():
         for x in states:
             function(x)
@@ -91,7 +111,15 @@ def per_call(function: Callable, states: Sequence[np.ndarray], repeats: int) -> 
 
 def measure(name: str, pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw, count: int,
             repeats: int) -> dict:
-    """The record of one system: the times of the law step and of each lookup (us)."""
+    """The record of one system: the times of the law step and of each lookup (us).
+
+    Parameters
+    ----------
+    name : str
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    count, repeats : int
+    """
     states = list(sample_states(pwa, count))
     modes = [pwa.mode_of(x) for x in states]
     # The three lookups timed must agree, or the ratio compares different work.

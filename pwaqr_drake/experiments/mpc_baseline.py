@@ -40,7 +40,13 @@ class MPCBaselineResult(CompactRepr):
 
 
 def compare_system(system: BenchmarkSystem, quick: bool) -> SystemComparison:
-    """:func:`.comparison.compare` on ``system`` at the experiment's horizons."""
+    """:func:`.comparison.compare` on ``system`` at the experiment's horizons.
+
+    Parameters
+    ----------
+    system : BenchmarkSystem
+    quick : bool
+    """
     records, checks = compare(system, miqp_horizons=(10,) if quick else (5, 10),
                               certified_horizons=(1, 2, 3) if quick else (1, 2, 3, 4, 5))
     return SystemComparison(system, records, checks)
@@ -51,7 +57,14 @@ def run(out_dir: Path | str | None = None, size: Size | str = DEFAULT_SIZE,
     """The side-by-side comparison (quick: the 4-cell system and the pendulum; one task per
     system on ``executor``, :func:`.sweep.run_tasks`), the back-end times on the
     pendulum-and-wall MIQP and the box Valkyrie's push recovery (``out_dir`` is unused: the
-    experiment writes no file)."""
+    experiment writes no file).
+
+    Parameters
+    ----------
+    out_dir : Path or str, optional
+    size : Size or str, default DEFAULT_SIZE
+    executor : Executor or dask Client, optional
+    """
     quick = experiment_size(size) is Size.QUICK
     systems = benchmark_systems(quick)
     comparisons = run_tasks(compare_system, [(system, quick) for system in
@@ -69,7 +82,12 @@ def run(out_dir: Path | str | None = None, size: Size | str = DEFAULT_SIZE,
 
 
 def rows(result: MPCBaselineResult) -> list[Row]:
-    """The report rows of :mod:`pwaqr_drake.reproduce` (experiment ``mpc``)."""
+    """The report rows of :mod:`pwaqr_drake.reproduce` (experiment ``mpc``).
+
+    Parameters
+    ----------
+    result : MPCBaselineResult
+    """
     rows = []
     for comparison in result.comparisons:
         name, count = comparison.system.name, len(comparison.system.states)

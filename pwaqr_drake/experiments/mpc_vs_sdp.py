@@ -26,178 +26,31 @@ a subset of the sections) and PNG plots to its folder; ``benchmarks/mpc_vs_sdp.p
 command line. A system is one :class:`~.registry.BenchmarkSystem` of the registry.
 """
 
-import importlib.util
 import json
 import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
-from numpy.typing import ArrayLike
 
 from ..errors import OptionError
-from ..mpc.hybrid import MPCSolveError
 from ..plotting import legend_outside
-from ..synthesis.pl import synthesize_pl
-from .comparison import (MethodRecord, backend_times, box_valkyrie_push_recovery, compare,
-                         hybrid_mpc)
+from .comparison import MethodRecord
 from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
-from .registry import BenchmarkSystem, benchmark_systems, grid
+from .mpc_sections import (CostRecord, OnlineRecord, backends_section, box_valkyrie_section,
+                           cost_section, default_solver, fig4_section, online_section,
+                           side_by_side_section)
+from .registry import BenchmarkSystem, benchmark_systems
 from .report import Row
-from .sweep import (FIG4_METHODS, ClosedLoopCost, SweepResult, closed_loop_cost, dask_client,
-                    plot_best, run_tasks)
-from .sweep import sweep as sdp_sweep
+from .sweep import SweepResult, dask_client, plot_best
 
 #: The sections of :func:`run`, in order.
 SECTIONS = ("online", "cost", "fig4", "side_by_side", "backends", "box_valkyrie")
-#: Certified MPC horizons of the side-by-side section (N = 1..3, and 4, 5 in the full run to
-#: see where the wall systems' cost gap closes).
-CERTIFIED_HORIZONS = (1, 2, 3, 4, 5)
-QUICK_CERTIFIED_HORIZONS = (1, 2, 3)
-
-
-@dataclass(frozen=True)
-class OnlineRecord:
-    """Per-step time of one controller on one system (seconds)."""
-
-    system: str
-    controller: str
-    horizon: int | None
-    formulation: str | None
-    num_binaries: int | None
-    median_time: float
-    max_time: float
-    statuses: tuple
-    ratio_to_sdp: float
-
-
-@dataclass(frozen=True)
-class CostRecord:
-    """Closed-loop costs from each initial state of one system."""
-
-    system: str
-    initial_states: list
-    controllers: tuple
-    costs: list
-    steps: list
-    mpc_horizon: int
-    mpc_terminal: str
-    #: Per SDP controller: mean, min and max over the states of cost(MPC) / cost(SDP).
-    mpc_over_sdp: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Fig4Record:
-    """The least-cost SDP controller per initial state of the Fig. 4 grid."""
-
-    system: str
-    initial_states: list
-    methods: tuple
-    costs: list
-    best: tuple
-    wall_time: float
-    executor: str
-
-
-def default_solver(quick: bool) -> str:
-    """The full run uses SCIP when pyscipopt is installed (exact optimum); the quick run, and
-    the full run without pyscipopt, Drake's branch and bound (1% gap, always available, and
-    faster than SCIP at N = 5)."""
-    return "scip" if not quick and importlib.util.find_spec("pyscipopt") else "bnb"
-
-
-def time_law(law: Callable, states: ArrayLike, repeats: int) -> tuple[float, float]:
-    """Median and max over states of the mean seconds of one ``law(x)`` call."""
-    times = []
-    for x in states:
-        start = time.perf_counter()
-        for _ in range(repeats):
-            law(x)
-        times.append((time.perf_counter() - start) / repeats)
-    return float(np.median(times)), float(np.max(times))
-
-
-def online_section(system: BenchmarkSystem, horizons: Sequence[int],
-                   formulations: Sequence[str], solver: str, quick: bool) -> list[OnlineRecord]:
-    """Seconds per step of the PL law and of one MIQP solve per horizon and formulation."""
-    # Every third state of the full grid: the per-step times vary little across states.
-    states = system.grid_states[::1 if quick else 3]
-    pwa = system.make()
-    law = synthesize_pl(pwa, system.Q, system.R, method=system.pl_method).law
-    median, worst = time_law(law, states, repeats=200 if quick else 2000)
-    records = [OnlineRecord(system.name, system.pl_method, None, None, None, median, worst,
-                            (), 1.0)]
-    for horizon in horizons:
-        for formulation in formulations:
-            mpc = hybrid_mpc(system, horizon, solver, formulation, invariant_terminal=False)
-            solutions = [mpc.solve(x) for x in states]
-            times = [s.solve_time for s in solutions]
-            records.append(OnlineRecord(
-                system.name, f"MPC-{solver}", horizon, formulation, mpc.num_binaries,
-                float(np.median(times)), float(np.max(times)),
-                tuple(s.status for s in solutions), float(np.median(times)) / median))
-    return records
-
-
-def mpc_closed_loop(system: BenchmarkSystem, horizon: int, formulation: str, solver: str,
-                    x0: ArrayLike) -> ClosedLoopCost:
-    """Closed-loop cost of receding-horizon MPC from ``x0`` (a picklable task)."""
-    mpc = hybrid_mpc(system, horizon, solver, formulation, invariant_terminal=False)
-    try:
-        return closed_loop_cost(mpc.pwa, mpc.control, x0, system.Q, system.R,
-                                max_steps=system.max_steps, tol=system.tol)
-    except MPCSolveError:
-        return ClosedLoopCost(cost=np.nan, steps=0, converged=False)
-
-
-def cost_section(system: BenchmarkSystem, horizon: int, solver: str, quick: bool,
-                 executor: Executor | None) -> CostRecord:
-    """Closed-loop costs of the SDP controllers and of receding-horizon MPC per state."""
-    states = system.grid_states
-    pwa = system.make()
-    sdp = sdp_sweep(pwa, system.Q, system.R, states, methods=system.sdp_methods,
-                    max_steps=system.max_steps, tol=system.tol, executor=executor,
-                    progress=False)
-    runs = run_tasks(mpc_closed_loop, [(system, horizon, "convex-hull", solver, x)
-                                       for x in states], executor, progress=True,
-                     description=f"MPC closed loop ({system.name})")
-    mpc_costs = np.array([r.cost if r.converged else np.nan for r in runs])
-    ratios = {}
-    for j, method in enumerate(system.sdp_methods):
-        ratio = mpc_costs / sdp.costs[:, j]
-        ratio = ratio[np.isfinite(ratio)]
-        ratios[method] = ({"mean": float(np.mean(ratio)), "min": float(np.min(ratio)),
-                           "max": float(np.max(ratio)), "count": int(len(ratio))}
-                          if len(ratio) else None)
-    costs = np.column_stack([sdp.costs, mpc_costs])
-    return CostRecord(system=system.name, initial_states=states.tolist(),
-                      controllers=tuple(system.sdp_methods) + (f"MPC-{solver}-N{horizon}",),
-                      costs=_nan_to_none(costs), steps=[r.steps for r in runs],
-                      mpc_horizon=horizon, mpc_terminal=system.terminal, mpc_over_sdp=ratios)
-
-
-def fig4_section(system: BenchmarkSystem, points: int, executor: Executor | None,
-                 executor_name: str) -> tuple[Fig4Record, SweepResult]:
-    """The Fig. 4 sweep on a ``points x points`` grid: its record and the sweep result."""
-    pwa = system.make()
-    states = grid([-5, -5], [5, 5], points)
-    start = time.perf_counter()
-    result = sdp_sweep(pwa, system.Q, system.R, states, methods=FIG4_METHODS,
-                       max_steps=system.max_steps, tol=system.tol, executor=executor,
-                       progress=True)
-    return Fig4Record(system=system.name, initial_states=states.tolist(), methods=FIG4_METHODS,
-                      costs=_nan_to_none(result.costs), best=result.best_methods(),
-                      wall_time=time.perf_counter() - start, executor=executor_name), result
-
-
-def _nan_to_none(array):
-    """A nested list with NaN as None (JSON has no NaN)."""
-    return [[None if np.isnan(v) else float(v) for v in row] for row in np.atleast_2d(array)]
 
 
 def _json_safe(value):
@@ -212,7 +65,13 @@ def _json_safe(value):
 
 
 def make_executor(name: str, workers: int) -> tuple[object, Callable[[], object]]:
-    """``(executor or None, closer)`` for ``"serial"``, ``"process"`` or ``"dask"``."""
+    """``(executor or None, closer)`` for ``"serial"``, ``"process"`` or ``"dask"``.
+
+    Parameters
+    ----------
+    name : str
+    workers : int
+    """
     if name == "serial":
         return None, lambda: None
     if name == "process":
@@ -221,44 +80,15 @@ def make_executor(name: str, workers: int) -> tuple[object, Callable[[], object]
     return dask_client("local", workers)
 
 
-def side_by_side_section(quick: bool) -> tuple[list[MethodRecord], list[dict]]:
-    """:func:`compare` on every :func:`benchmark_systems` entry."""
-    records, checks = [], []
-    for system in benchmark_systems(quick):
-        rows, decrease = compare(system, miqp_horizons=(10,) if quick else (5, 10, 20),
-                                 certified_horizons=(QUICK_CERTIFIED_HORIZONS if quick
-                                                     else CERTIFIED_HORIZONS),
-                                 max_steps=200, tol=1e-3,
-                                 progress=None if quick else print)
-        records += rows
-        checks += [{"system": system.name, "horizon": h, **asdict(c), "passed": c.passed}
-                   for h, c in decrease.items()]
-    return records, checks
-
-
-def backends_section(quick: bool) -> list[dict]:
-    """:func:`backend_times` on the 4-cell system (N = 5, 10, 20; quick: 5) and the
-    pendulum-and-wall problem (N = 10, 20; quick: 10), from the benchmark's initial states."""
-    four, pendulum = benchmark_systems(quick)[:2]
-    records = backend_times(four, (5,) if quick else (5, 10, 20), four.states)
-    records += backend_times(pendulum, (10,) if quick else (10, 20), pendulum.states)
-    return [asdict(r) for r in records]
-
-
-def box_valkyrie_section(quick: bool) -> list[dict]:
-    """:func:`box_valkyrie_push_recovery` (MIQP MPC on a few pushes only: it is slow)."""
-    if quick:
-        records = box_valkyrie_push_recovery([1.0], certified_horizons=(1,), miqp_horizon=2,
-                                             steps=40)
-    else:
-        records = box_valkyrie_push_recovery(np.round(np.arange(0.2, 2.01, 0.2), 3),
-                                             certified_horizons=(1, 2, 3), miqp_horizon=5,
-                                             miqp_pushes=[0.6, 1.2], steps=100)
-    return [asdict(r) for r in records]
-
-
 def plot_side_by_side(records: Sequence[MethodRecord], out: Path, suffix: str) -> Path:
-    """Cost ratio to MIQP MPC(N = 10) against the median online seconds per step."""
+    """Cost ratio to MIQP MPC(N = 10) against the median online seconds per step.
+
+    Parameters
+    ----------
+    records : Sequence[MethodRecord]
+    out : Path
+    suffix : str
+    """
     figure = Figure(figsize=(8.5, 4.5), layout="constrained")
     ax = figure.subplots()
     markers = {"four_cell": "o", "pendulum_wall": "s", "spring_wall": "^"}
@@ -284,7 +114,16 @@ def plot_side_by_side(records: Sequence[MethodRecord], out: Path, suffix: str) -
 
 def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
          fig4_result: SweepResult | None, out: Path, suffix: str) -> list[Path]:
-    """Write the online-time, cost-ratio and Fig. 4 plots; return their paths."""
+    """Write the online-time, cost-ratio and Fig. 4 plots; return their paths.
+
+    Parameters
+    ----------
+    online : Sequence[OnlineRecord]
+    costs : Sequence[CostRecord]
+    fig4_result : SweepResult
+    out : Path
+    suffix : str
+    """
     paths = []
     figure = Figure(figsize=(8.5, 4), layout="constrained")
     ax = figure.subplots()
@@ -317,7 +156,13 @@ def plot(online: Sequence[OnlineRecord], costs: Sequence[CostRecord],
 
 
 def plot_cost_ratios(costs: Sequence[CostRecord], path: Path) -> Path:
-    """Closed-loop cost of MPC over each SDP controller's, per initial state and system."""
+    """Closed-loop cost of MPC over each SDP controller's, per initial state and system.
+
+    Parameters
+    ----------
+    costs : Sequence[CostRecord]
+    path : Path
+    """
     figure = Figure(figsize=(7.5, 4), layout="constrained")
     ax = figure.subplots()
     for offset, record in enumerate(costs):

@@ -46,7 +46,12 @@ _active: list["Heartbeat"] = []
 
 
 def elapsed_text(seconds: float) -> str:
-    """``seconds`` as ``"12 s"``, ``"1 min 20 s"`` or ``"1 h 2 min"``."""
+    """``seconds`` as ``"12 s"``, ``"1 min 20 s"`` or ``"1 h 2 min"``.
+
+    Parameters
+    ----------
+    seconds : float
+    """
     seconds = int(round(seconds))
     if seconds < 60:
         return f"{seconds} s"
@@ -179,7 +184,12 @@ while True:
 
 def innermost_bar(since: float | None = None) -> str | None:
     """``"description n/total"`` of the open tqdm bar started last (at or after ``since``, a
-    ``time.time()``), or None."""
+    ``time.time()``), or None.
+
+    Parameters
+    ----------
+    since : float, optional
+    """
     try:    # tqdm's register of open bars; another thread may be changing it
         bars = [b for b in list(tqdm_base._instances) if not b.disable
                 and (since is None or b.start_t >= since)]
@@ -194,7 +204,12 @@ def innermost_bar(since: float | None = None) -> str | None:
 
 
 def stage(text: str) -> None:
-    """Name the stage now running for the innermost :class:`Heartbeat` (none: no-op)."""
+    """Name the stage now running for the innermost :class:`Heartbeat` (none: no-op).
+
+    Parameters
+    ----------
+    text : str
+    """
     if _active:
         beat = _active[-1]
         beat.stage = str(text)
@@ -204,7 +219,15 @@ def stage(text: str) -> None:
 
 def bar(iterable, description: str, total: int | None = None, **options):
     """``tqdm(iterable)`` that also names the stage (``description``) for the heartbeat;
-    closed when the loop ends or leaves."""
+    closed when the loop ends or leaves.
+
+    Parameters
+    ----------
+    iterable
+    description : str
+    total : int, optional
+    **options
+    """
     stage(description)
     return tqdm(iterable, desc=description, total=total, leave=False, **options)
 
@@ -219,6 +242,10 @@ class SolverNotes:
     ends: the recordings are standalone HTML files). Blocks nest: one filter on the logger
     counts a dropped line in every open block (an experiment's own count inside
     ``reproduce``'s). :meth:`summary` says what was dropped.
+
+    Parameters
+    ----------
+    patterns : default PATTERNS
     """
 
     #: ``(pattern, what it means)`` of the lines dropped by default.
@@ -240,7 +267,12 @@ class SolverNotes:
         return sum(self.counts.values())
 
     def meaning(self, message: str) -> str | None:
-        """What a matching ``message`` means, None if it does not match."""
+        """What a matching ``message`` means, None if it does not match.
+
+        Parameters
+        ----------
+        message : str
+        """
         return next((meaning for pattern, meaning in self.patterns if pattern.search(message)),
                     None)
 
@@ -291,7 +323,13 @@ HEARTBEAT_PERIOD = 5.0
 @contextmanager
 def heartbeat(bar, period: float = HEARTBEAT_PERIOD) -> Iterator[None]:
     """Redraw ``bar`` (a tqdm bar: its elapsed time) every ``period`` seconds while the block
-    runs, so that a bar does not sit still during a long call."""
+    runs, so that a bar does not sit still during a long call.
+
+    Parameters
+    ----------
+    bar
+    period : float, default HEARTBEAT_PERIOD
+    """
     stop = threading.Event()
 
     def beat():

@@ -98,7 +98,16 @@ class PwaControllerResult(CompactRepr):
 
 
 def evaluate(pwa, module, law, bound, states) -> Evaluation:
-    """Simulate ``law`` from every state; sums of cost (12) and bound ``bound(x0)``."""
+    """Simulate ``law`` from every state; sums of cost (12) and bound ``bound(x0)``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    module : module
+    law : PiecewiseAffineControlLaw
+    bound : float
+    states : array_like, shape (N, n)
+    """
     runs = run_closed_loop(pwa, law, states, STEPS, module.Q, module.R)
     bounds = np.array([bound(x0) for x0 in states])
     stayed = np.isfinite(runs.costs)
@@ -120,7 +129,13 @@ def _record(name, result, seconds, iterations, pwa, module, states):
 
 def run_system(name: str, quick: bool = True) -> PwaControllerResult:
     """SDP2*, PL-BMI, PWA and the printed (29) on system ``name`` of
-    :data:`~.contact_walls.SYSTEMS`."""
+    :data:`~.contact_walls.SYSTEMS`.
+
+    Parameters
+    ----------
+    name : str
+    quick : bool, default True
+    """
     module = SYSTEMS[name]
     pwa = module.make_system()
     states = initial_states_in_domain(pwa, SAMPLE_FRACTION,

@@ -16,7 +16,14 @@ from ..records import CompactRepr
 
 
 def grid(lower: ArrayLike, upper: ArrayLike, points: int, skip_origin: bool = True) -> np.ndarray:
-    """A ``points x points`` grid of 2-D initial states on the box ``[lower, upper]``."""
+    """A ``points x points`` grid of 2-D initial states on the box ``[lower, upper]``.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+    points : int
+    skip_origin : bool, default True
+    """
     axes = [np.linspace(lo, hi, points) for lo, hi in zip(lower, upper)]
     states = np.array([[a, b] for a in axes[0] for b in axes[1]])
     return states[np.linalg.norm(states, axis=1) > 0] if skip_origin else states
@@ -80,7 +87,12 @@ class BenchmarkSystem(CompactRepr):
 def benchmark_systems(quick: bool) -> tuple[BenchmarkSystem, ...]:
     """The 4-cell system (the paper's state box and grid of initial states) and the two wall
     systems (``|u| <= 30``; comparison states seeded in 60 % of the domain box); two initial
-    states each when ``quick``."""
+    states each when ``quick``.
+
+    Parameters
+    ----------
+    quick : bool
+    """
     from ..analysis.evaluation import initial_states_in_domain
     from ..systems import four_cell, pendulum_wall, spring_wall
 

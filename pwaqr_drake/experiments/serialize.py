@@ -15,6 +15,10 @@ def to_json(value):
 
     Non-finite floats become None (JSON has no inf or nan); dataclass fields marked
     ``metadata={"json": False}`` (large logs, solver objects) are left out.
+
+    Parameters
+    ----------
+    value : object
     """
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: to_json(getattr(value, f.name)) for f in dataclasses.fields(value)
@@ -37,7 +41,13 @@ def to_json(value):
 
 
 def write_json(path, value) -> Path:
-    """Write :func:`to_json` of ``value`` to ``path`` (parents created); returns the path."""
+    """Write :func:`to_json` of ``value`` to ``path`` (parents created); returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+    value : object
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(to_json(value), indent=1))

@@ -54,6 +54,15 @@ def closed_loop_cost(pwa: PiecewiseAffineSystem, controller, x0, Q, R, max_steps
     :func:`~pwaqr_drake.model.simulation.simulate_closed_loop` with ``on_exit="stop"`` and
     ``stop_tolerance=tol``.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    controller : System or PiecewiseAffineControlLaw
+    x0 : array_like, shape (n,)
+    Q, R : array_like or sequence of array_like
+    max_steps : int, default 200
+    tol : float, default 1e-08
+
     Returns
     -------
     ClosedLoopCost
@@ -101,6 +110,14 @@ def run_tasks(function, arguments, executor=None, progress: bool = True,
     ``.result()``: ``concurrent.futures.ThreadPoolExecutor``/``ProcessPoolExecutor`` or a
     ``dask.distributed.Client``. (For a process pool or Dask, ``function`` and its arguments
     must pickle.) Results are collected in submission order, with a tqdm bar.
+
+    Parameters
+    ----------
+    function
+    arguments
+    executor : Executor or dask Client, optional
+    progress : bool, default True
+    description : str, optional
     """
     arguments = list(arguments)
     if description:
@@ -127,6 +144,11 @@ def dask_client(scheduler: str, workers: int | None = None):
     (e.g. ``"tcp://host:8786"``), or of a new ``LocalCluster`` for ``"local"`` (``workers``
     single-threaded processes, by default one per core); ``close()`` shuts down what was
     opened.
+
+    Parameters
+    ----------
+    scheduler : str
+    workers : int, optional
 
     Raises
     ------
@@ -235,6 +257,11 @@ def plot_best(result: SweepResult, ax=None):
     """Scatter the initial states of a 2-D sweep coloured by their least-cost method (Fig. 4).
 
     Returns the matplotlib axes.
+
+    Parameters
+    ----------
+    result : SweepResult
+    ax : matplotlib Axes, default None
     """
     import matplotlib.pyplot as plt
 

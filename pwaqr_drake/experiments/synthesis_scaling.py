@@ -84,7 +84,13 @@ class ScalingResult(CompactRepr):
 
 
 def time_case(solver: str, pipeline: str, case: tuple) -> ScalingRecord:
-    """Synthesize SDP2 for one family member with one back end and pipeline."""
+    """Synthesize SDP2 for one family member with one back end and pipeline.
+
+    Parameters
+    ----------
+    solver, pipeline : str
+    case : tuple
+    """
     s, n, m = case
     pwa = certifiable_family(s, n, m)
     start = time.perf_counter()

@@ -48,7 +48,13 @@ class Slab:
 
     def contains(self, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> bool:
         """True when ``-1 <= F x + f <= 1`` by the membership rule of
-        :func:`pwaqr_drake.model.polyhedra.contains`."""
+        :func:`pwaqr_drake.model.polyhedra.contains`.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        tolerance : float, default MEMBERSHIP_TOLERANCE
+        """
         return contains(np.vstack([self.F, -self.F]), np.array([1.0 - self.f, 1.0 + self.f]), x,
                         tolerance)
 
@@ -60,6 +66,11 @@ def normalized_rows(H, h):
     Dividing each row by its norm makes ``h_n`` the signed distance of the facet from the
     origin, so that tolerances and solver accuracies are in units of ``x`` whatever the
     scale in which a row was written (``docs/math.md``, "Auxiliary LPs and QPs").
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
     """
     H = np.asarray(H, dtype=float)
     h = np.asarray(h, dtype=float)
@@ -73,7 +84,12 @@ def normalized_rows(H, h):
 def polyhedron_scale(h_n) -> float:
     """The length unit of a polyhedron with unit rows: the median nonzero facet distance
     ``|h_n|`` (1 when every facet passes through the origin). The median, not the largest,
-    so that one far facet does not shrink the others below the solver's tolerance."""
+    so that one far facet does not shrink the others below the solver's tolerance.
+
+    Parameters
+    ----------
+    h_n
+    """
     distances = np.abs(h_n[h_n != 0])
     return float(np.median(distances)) if len(distances) else 1.0
 
@@ -82,7 +98,13 @@ def column_scale(H, sweeps=8) -> np.ndarray:
     """Coordinate scales ``C`` with which ``H diag(C)`` has rows and columns of comparable
     size (Ruiz's equilibration: ``sweeps`` passes dividing rows and columns by the square root
     of their largest entry); ones for unconstrained coordinates. Writing ``x = C z`` undoes a
-    change of units per coordinate, which row normalization alone does not."""
+    change of units per coordinate, which row normalization alone does not.
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    sweeps : int, default 8
+    """
     magnitude = np.abs(H)
     C = np.ones(H.shape[1])
     for _ in range(sweeps if magnitude.size else 0):
@@ -133,6 +155,12 @@ def maximize(H, h, direction):
     (:func:`polyhedron_scale`) and the direction has unit norm, so that a direction of size
     ``1e-5`` or a state written in other units is not lost in the solver's tolerances; the
     value is scaled back. Infeasibility and unboundedness are confirmed by the phase-1 LP.
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    direction : array_like, shape (n,)
 
     Returns
     -------
@@ -186,6 +214,12 @@ def support(H, h, direction) -> float:
     """``max direction' x`` over ``{x : H x <= h}`` by an LP (:func:`maximize`); ``inf`` if
     unbounded.
 
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    direction : array_like, shape (n,)
+
     Raises
     ------
     ModelError
@@ -201,7 +235,13 @@ def support(H, h, direction) -> float:
 
 def bounding_box(H, h) -> tuple | None:
     """Coordinatewise ``(lower, upper)`` of ``{x : H x <= h}`` (2 n LPs; entries may be
-    infinite); None when the polyhedron is empty."""
+    infinite); None when the polyhedron is empty.
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    """
     n = np.shape(H)[1]
     upper, lower = np.empty(n), np.empty(n)
     for j, axis in enumerate(np.eye(n)):
@@ -213,13 +253,23 @@ def bounding_box(H, h) -> tuple | None:
 
 
 def cell_region(pwa, i):
-    """``(H, h)`` of cell ``i`` intersected with the domain."""
+    """``(H, h)`` of cell ``i`` intersected with the domain.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    i : int
+    """
     cell, domain = pwa.cells[i], pwa.domain
     return np.vstack([cell.A(), domain.A()]), np.concatenate([cell.b(), domain.b()])
 
 
 def automatic_slabs(pwa: PiecewiseAffineSystem) -> dict:
     """Slabs for every ``I1`` cell, one per facet that excludes the origin (module docstring).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
 
     Returns
     -------
@@ -262,6 +312,11 @@ def validate_slabs(pwa: PiecewiseAffineSystem, slabs: dict) -> dict:
     ``slabs`` maps each ``I1`` mode to a list of ``(F, f)`` pairs (or :class:`Slab`). A
     one-row ``F`` of length ``n`` with ``|f| > 1`` is required, and the slab must contain
     the cell within the domain (checked by two LPs).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    slabs : dict
 
     Raises
     ------
@@ -315,6 +370,11 @@ def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
     ``u`` within the optional bounds reach cell ``j`` (within the domain) in one step. A pair
     is pruned only when the (scale-free) LP of :func:`maximize` confirms that no such
     ``(x, u)`` exists; an LP that fails raises rather than prune.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    input_lower, input_upper : array_like, default None
 
     Returns
     -------

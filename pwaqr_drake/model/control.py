@@ -51,11 +51,21 @@ class PiecewiseAffineControlLaw:
         self._affine = any(np.any(v) for v in self.b)
 
     def mode_of(self, x) -> int:
-        """The cell whose gain applies at ``x``."""
+        """The cell whose gain applies at ``x``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         return self.pwa.mode_of(x)
 
     def __call__(self, x) -> np.ndarray:
-        """``u = K_i x + b_i`` with ``i = mode_of(x)``."""
+        """``u = K_i x + b_i`` with ``i = mode_of(x)``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         x = np.asarray(x, dtype=float)
         i = self.pwa.mode_of(x)
         return self.K[i] @ x + self.b[i] if self._affine else self.K[i] @ x

@@ -56,14 +56,27 @@ def _normalized(H, h):
 def uncovered_point(domain, piece, scale=1.0) -> np.ndarray:
     """A state of the domain in the uncovered ``piece`` ``(H, h)`` of
     :func:`uncovered_pieces`: the centre of the largest ball in it (radius capped at
-    ``scale``)."""
+    ``scale``).
+
+    Parameters
+    ----------
+    domain : HPolyhedron
+    piece
+    scale : float, default 1.0
+    """
     H_dom, h_dom = _normalized(domain.A(), domain.b())
     return _radius(np.vstack([piece[0], H_dom]), np.concatenate([piece[1], h_dom]), scale)[1]
 
 
 def cover_scale(domain, cells) -> float:
     """The length scale of the cover checks: the largest distance ``|h_k| / |H_k|`` of a
-    facet of the domain or a cell from the origin (1 when there is none or it is 0)."""
+    facet of the domain or a cell from the origin (1 when there is none or it is 0).
+
+    Parameters
+    ----------
+    domain : HPolyhedron
+    cells : sequence of HPolyhedron
+    """
     distances = [np.abs(_normalized(p.A(), p.b())[1]) for p in (domain, *cells)]
     largest = max((float(np.max(d)) for d in distances if d.size), default=0.0)
     return largest if largest > 0 else 1.0
@@ -78,6 +91,13 @@ def _radius(H, h, scale):
 def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
     """The pairs of cells whose intersection within the domain has an interior (a ball of
     radius above ``tolerance * scale``; ``scale`` is :func:`cover_scale` when omitted).
+
+    Parameters
+    ----------
+    domain : HPolyhedron
+    cells : sequence of HPolyhedron
+    scale : float, default None
+    tolerance : float, default COVER_TOLERANCE
 
     Returns
     -------

@@ -28,7 +28,12 @@ MODE_PARTS = ("A", "B", "c", "cell H", "cell h")
 
 
 def digest(*arrays) -> str:
-    """The SHA-256 hex digest of the shapes and float64 bytes of ``arrays``, in order."""
+    """The SHA-256 hex digest of the shapes and float64 bytes of ``arrays``, in order.
+
+    Parameters
+    ----------
+    *arrays
+    """
     hashed = hashlib.sha256()
     for array in arrays:
         # Adding 0.0 turns -0.0 into 0.0: the two are the same model.
@@ -96,7 +101,15 @@ class Fingerprint:
            gaps=None) -> "Fingerprint":
         """The fingerprint of ``pwa`` with the costs ``Q``, ``R`` (shared or per mode, as for
         ``per_mode_costs``; both or neither) and the validated constraints ``(u_min, u_max)``,
-        ``(G, g)`` and gaps ``((H, h), ...)`` where the method has them."""
+        ``(G, g)`` and gaps ``((H, h), ...)`` where the method has them.
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        Q, R : array_like or sequence of array_like, default None
+        input_bounds, state_constraints : optional
+        gaps : sequence of (H, h), default None
+        """
         modes = tuple(
             (digest(a), digest(b), digest(c), digest(cell.A()), digest(cell.b()))
             for a, b, c, cell in zip(pwa.A, pwa.B, pwa.c, pwa.cells))
@@ -173,6 +186,10 @@ class Fingerprint:
     def from_json(cls, data: dict) -> "Fingerprint":
         """The fingerprint written by :meth:`to_json`.
 
+        Parameters
+        ----------
+        data : dict
+
         Raises
         ------
         ValueError
@@ -210,6 +227,14 @@ class Fingerprint:
 def check_result(result, pwa, Q=None, R=None, *, what="the result", **constraints) -> None:
     """Refuse ``result`` unless its :attr:`fingerprint` certifies ``pwa`` (and ``Q``, ``R``
     and the constraints given, as :meth:`Fingerprint.check`).
+
+    Parameters
+    ----------
+    result
+    pwa : PiecewiseAffineSystem
+    Q, R : array_like or sequence of array_like, default None
+    what : str, default 'the result'
+    **constraints
 
     Raises
     ------

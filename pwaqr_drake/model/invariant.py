@@ -24,6 +24,12 @@ def bounds_polyhedron(bounds: tuple | HPolyhedron, dimension: int, name: str) ->
     """``bounds`` given as ``(lower, upper)`` (infinite entries: no bound) or as an
     HPolyhedron, as an HPolyhedron.
 
+    Parameters
+    ----------
+    bounds : tuple or HPolyhedron
+    dimension : int
+    name : str
+
     Raises
     ------
     ShapeError
@@ -44,6 +50,12 @@ def bounds_polyhedron(bounds: tuple | HPolyhedron, dimension: int, name: str) ->
 
 def checked_polyhedron(polyhedron: HPolyhedron, dimension: int, name: str) -> HPolyhedron:
     """``polyhedron`` if it is an HPolyhedron in ``R^dimension`` with finite data.
+
+    Parameters
+    ----------
+    polyhedron : HPolyhedron
+    dimension : int
+    name : str
 
     Raises
     ------
@@ -72,6 +84,12 @@ def maximal_invariant_set(A: ArrayLike, H: ArrayLike, h: ArrayLike, max_iteratio
     ``{x : x in X_i ∩ X, K x in U}`` for a terminal set of
     :class:`~pwaqr_drake.mpc.hybrid.HybridMPC` whose DARE terminal cost is then the exact
     cost-to-go of the terminal controller.
+
+    Parameters
+    ----------
+    A, H, h : array_like
+    max_iterations : int, default 200
+    tolerance : float, default 1e-09
 
     Returns
     -------

@@ -99,6 +99,10 @@ def cell_from_geq(E, e) -> HPolyhedron:
 def whole_space(num_states: int) -> HPolyhedron:
     """Return ``R^n`` as an ``HPolyhedron`` with no inequalities.
 
+    Parameters
+    ----------
+    num_states : int
+
     Raises
     ------
     OptionError
@@ -110,6 +114,10 @@ def whole_space(num_states: int) -> HPolyhedron:
 
 def box(lower, upper) -> HPolyhedron:
     """Return the axis-aligned box ``{x | lower <= x <= upper}``.
+
+    Parameters
+    ----------
+    lower, upper : array_like
 
     Raises
     ------
@@ -138,7 +146,13 @@ def box(lower, upper) -> HPolyhedron:
 
 
 def membership_bound(h, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
-    """``h + tolerance * (1 + |h|)``: ``x`` is in ``{H x <= h}`` when ``H x`` is at most this."""
+    """``h + tolerance * (1 + |h|)``: ``x`` is in ``{H x <= h}`` when ``H x`` is at most this.
+
+    Parameters
+    ----------
+    h : ndarray, shape (k,)
+    tolerance : float, default MEMBERSHIP_TOLERANCE
+    """
     h = np.asarray(h, dtype=float)
     return h + tolerance * (1.0 + np.abs(h))
 
@@ -147,13 +161,28 @@ def violated_rows(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarra
     """The rows ``k`` of ``{H x <= h}`` that ``x`` violates beyond the membership slack.
 
     A NaN in ``H x`` counts as a violation.
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    x : array_like, shape (n,)
+    tolerance : float, default MEMBERSHIP_TOLERANCE
     """
     return np.flatnonzero(~(np.asarray(H) @ np.asarray(x, dtype=float)
                             <= membership_bound(h, tolerance)))
 
 
 def contains(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> bool:
-    """True when ``x`` lies in ``{H x <= h}`` (module docstring: the membership rule)."""
+    """True when ``x`` lies in ``{H x <= h}`` (module docstring: the membership rule).
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+    x : array_like, shape (n,)
+    tolerance : float, default MEMBERSHIP_TOLERANCE
+    """
     return not violated_rows(H, h, x, tolerance).size
 
 
@@ -204,11 +233,21 @@ class PolyhedronStack:
 
     def excess(self, x) -> np.ndarray:
         """``(size,)``: the summed excess of ``x`` (shape (n,)) over each polyhedron's
-        membership bounds; 0 exactly where the polyhedron contains ``x``, NaN for NaN ``x``."""
+        membership bounds; 0 exactly where the polyhedron contains ``x``, NaN for NaN ``x``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         return self._owner @ np.maximum(self._H @ x - self._bound, 0.0)
 
     def contains(self, x) -> np.ndarray:
-        """``(size,)`` booleans: which polyhedra contain the state ``x`` (shape (n,))."""
+        """``(size,)`` booleans: which polyhedra contain the state ``x`` (shape (n,)).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         return self.excess(x) == 0.0
 
     def contains_many(self, states) -> np.ndarray:
@@ -216,6 +255,10 @@ class PolyhedronStack:
 
         The rows are taken :data:`BATCH_ROWS` at a time, which bounds the memory of the
         intermediate ``(rows, stacked inequalities)`` array.
+
+        Parameters
+        ----------
+        states : array_like, shape (N, n)
         """
         inside = np.empty((len(states), self.size), dtype=bool)
         for start in range(0, len(states), BATCH_ROWS):
@@ -231,6 +274,11 @@ def inscribed_ball(H, h) -> tuple:
     The cap keeps the LP bounded for unbounded sets. The LP is always feasible (``r`` may be
     negative): ``r < 0`` means the set is empty, ``r = 0`` that it has no interior. A zero row
     with ``h_k < 0`` gives ``(-inf, None)``.
+
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
 
     Raises
     ------

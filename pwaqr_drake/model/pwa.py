@@ -137,7 +137,12 @@ class PiecewiseAffineSystem:
 
     @classmethod
     def from_linear(cls, A, B) -> "PiecewiseAffineSystem":
-        """The one-mode PWA system ``x+ = A x + B u`` on the whole space."""
+        """The one-mode PWA system ``x+ = A x + B u`` on the whole space.
+
+        Parameters
+        ----------
+        A, B : array_like
+        """
         return cls([A], [B])
 
     @property
@@ -204,6 +209,10 @@ class PiecewiseAffineSystem:
         to the ``gaps`` they are given (``covered``), so that a certified region never
         steps into a part of the domain the cells leave out.
 
+        Parameters
+        ----------
+        covered : default ()
+
         Raises
         ------
         ModelError
@@ -223,6 +232,10 @@ class PiecewiseAffineSystem:
 
     def check_transitions(self, transitions) -> tuple:
         """Validate a user-given transition set ``S`` and return it as a sorted tuple.
+
+        Parameters
+        ----------
+        transitions : sequence of (int, int) or str, optional
 
         Raises
         ------
@@ -250,7 +263,12 @@ class PiecewiseAffineSystem:
         (or for NaN), ``-2`` inside the domain but in no cell.
 
         Unchecked, for the simulator's inner loop: ``x`` must already be a float vector of
-        shape (n,); :meth:`mode_of` is the checked form that raises instead."""
+        shape (n,); :meth:`mode_of` is the checked form that raises instead.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         excess = self._lookup.excess(x)
         if excess[-1] != 0.0:
             return -1
@@ -265,6 +283,10 @@ class PiecewiseAffineSystem:
         A point on a boundary shared by several cells belongs to all of them (within
         :data:`MEMBERSHIP_TOLERANCE`); the lowest index is returned. The cells' inequalities
         are stacked once at construction, so this is one matrix-vector product.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
 
         Raises
         ------
@@ -291,6 +313,10 @@ class PiecewiseAffineSystem:
         """The cell of every row of ``states`` (shape (N, n)), :data:`OUTSIDE` for a row
         outside the domain or in no cell; the tie rule of :meth:`mode_of`.
 
+        Parameters
+        ----------
+        states : array_like, shape (N, n)
+
         Raises
         ------
         ShapeError
@@ -309,7 +335,13 @@ class PiecewiseAffineSystem:
         return np.where(found, modes, OUTSIDE)
 
     def step(self, x, u) -> np.ndarray:
-        """Return ``A_i x + B_i u + c_i`` with ``i = mode_of(x)``."""
+        """Return ``A_i x + B_i u + c_i`` with ``i = mode_of(x)``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        u : array_like, shape (m,)
+        """
         i = self.mode_of(x)
         x = np.asarray(x, dtype=float)
         u = as_array(u, (self.num_inputs,), "input u")
@@ -320,6 +352,10 @@ class PiecewiseAffineSystem:
 
         ``Q`` and ``R`` are either one matrix shared by all modes or a sequence with one
         matrix per mode. ``Q_i`` must be symmetric PSD and ``R_i`` symmetric PD.
+
+        Parameters
+        ----------
+        Q, R : array_like or sequence of array_like
         """
         n, m, s = self.num_states, self.num_inputs, self.num_modes
 
@@ -361,6 +397,11 @@ class PiecewiseAffineSystem:
 
 def as_system(value, what: str = "pwa") -> PiecewiseAffineSystem:
     """``value`` if it is a :class:`PiecewiseAffineSystem`.
+
+    Parameters
+    ----------
+    value : object
+    what : str, default 'pwa'
 
     Raises
     ------

@@ -86,7 +86,13 @@ EXIT_POLICIES = ("raise", "stop", "inf")
 
 def check_steps(steps, name: str = "steps") -> int:
     """``steps`` as an int; an :class:`~pwaqr_drake.errors.OptionError` unless it is a
-    non-negative integer (``bool`` and non-integral floats are refused)."""
+    non-negative integer (``bool`` and non-integral floats are refused).
+
+    Parameters
+    ----------
+    steps : int
+    name : str, default 'steps'
+    """
     if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 0:
         raise OptionError(f"{name} must be a non-negative integer; got {steps!r}")
     return int(steps)

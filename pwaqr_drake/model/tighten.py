@@ -31,6 +31,11 @@ EQUALITY_TOLERANCE = 1e-7
 def implicit_equalities(H, h) -> np.ndarray:
     """The rows ``k`` of ``{x : H x <= h}`` that hold with equality on the whole polyhedron.
 
+    Parameters
+    ----------
+    H : ndarray, shape (k, n)
+    h : ndarray, shape (k,)
+
     Returns
     -------
     ndarray of int
@@ -104,6 +109,11 @@ def planning_cells(pwa, margin: float) -> list[tuple[np.ndarray, np.ndarray]]:
     other wherever their common boundary is a row of both (a boundary ``a'x = b`` is the row
     ``a'x <= b`` of one cell and ``-a'x <= -b`` of the other), so a planned state lies in one
     cell only and the plant's tie rule never matters for it.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    margin : float
 
     Raises
     ------

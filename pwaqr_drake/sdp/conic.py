@@ -166,6 +166,10 @@ def _refuse_others(every, supported, what):
 def to_conic(prog: MathematicalProgram) -> ConicProblem:
     """The conic standard form of ``prog`` (module docstring).
 
+    Parameters
+    ----------
+    prog : MathematicalProgram
+
     Raises
     ------
     UnsupportedProgramError
@@ -301,7 +305,14 @@ class ConicSolverDetails:
 
 
 class ConicResult:
-    """A solve of :func:`solve_conic`, read as a Drake ``MathematicalProgramResult``."""
+    """A solve of :func:`solve_conic`, read as a Drake ``MathematicalProgramResult``.
+
+    Parameters
+    ----------
+    problem
+    solution
+    solver_id
+    """
 
     def __init__(self, problem, solution, solver_id):
         self._index = problem.index
@@ -337,7 +348,12 @@ class ConicResult:
         return self._x.copy()
 
     def GetSolution(self, variables=None):
-        """Values of a variable or an array of variables (all of them when omitted)."""
+        """Values of a variable or an array of variables (all of them when omitted).
+
+        Parameters
+        ----------
+        variables : optional
+        """
         if variables is None:
             return self._x.copy()
         if hasattr(variables, "get_id"):
@@ -351,7 +367,12 @@ class ConicResult:
         constraint the lower triangle of the (PSD) dual matrix column by column; for
         ``lower <= A x <= upper`` one value per row, positive when the lower bound binds
         and negative when the upper bound does (the derivative of the optimal cost with
-        respect to the bound)."""
+        respect to the bound).
+
+        Parameters
+        ----------
+        binding
+        """
         if binding not in self._problem.rows:
             raise ValueError("the binding is not a constraint of this program")
         parts = self._problem.rows[binding]
@@ -395,6 +416,10 @@ def clarabel_settings(settings: dict):
     integers), an integer one a non-negative integer, a real one a non-negative real (``inf``
     allowed, as for ``time_limit``), a string one a string; Clarabel itself checks the
     values of its string settings when the solver is built.
+
+    Parameters
+    ----------
+    settings : dict
 
     Raises
     ------

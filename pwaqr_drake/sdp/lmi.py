@@ -47,11 +47,21 @@ class MatrixVariable:
         self.variables = prog.NewContinuousVariables(len(self.basis), name)
 
     def value(self, result):
-        """The variable's value in a ``MathematicalResult``."""
+        """The variable's value in a ``MathematicalResult``.
+
+        Parameters
+        ----------
+        result
+        """
         return np.tensordot(result.GetSolution(self.variables), self.basis, axes=1)
 
     def coefficients(self, matrix):
-        """The objective coefficients ``c`` with ``<matrix, X> = c' z``."""
+        """The objective coefficients ``c`` with ``<matrix, X> = c' z``.
+
+        Parameters
+        ----------
+        matrix : array_like
+        """
         return np.einsum("kab,ab->k", self.basis, matrix)
 
 
@@ -89,11 +99,25 @@ class AffineBlockMatrix:
             target[..., cols, rows] += np.swapaxes(block, -1, -2)
 
     def add_constant(self, r, c, matrix):
-        """Add a numeric matrix to block ``(r, c)``."""
+        """Add a numeric matrix to block ``(r, c)``.
+
+        Parameters
+        ----------
+        r : sequence of float
+        c, matrix : array_like
+        """
         self._place(self.constant, r, c, np.asarray(matrix, dtype=float))
 
     def add(self, r, c, variable, left=None, right=None):
-        """Add ``left @ X @ right`` to block ``(r, c)`` for a :class:`MatrixVariable` ``X``."""
+        """Add ``left @ X @ right`` to block ``(r, c)`` for a :class:`MatrixVariable` ``X``.
+
+        Parameters
+        ----------
+        r : sequence of float
+        c : array_like
+        variable
+        left, right : optional
+        """
         block = variable.basis
         if left is not None:
             block = np.einsum("ab,kbc->kac", left, block)
@@ -105,7 +129,15 @@ class AffineBlockMatrix:
         self._place(self._terms[key][1], r, c, block)
 
     def add_scaled(self, r, c, scalar, matrix):
-        """Add ``z * matrix`` to block ``(r, c)`` for a 1x1 :class:`MatrixVariable` ``z``."""
+        """Add ``z * matrix`` to block ``(r, c)`` for a 1x1 :class:`MatrixVariable` ``z``.
+
+        Parameters
+        ----------
+        r : sequence of float
+        c : array_like
+        scalar
+        matrix : array_like
+        """
         matrix = np.asarray(matrix, dtype=float)
         key = id(scalar)
         if key not in self._terms:
@@ -113,14 +145,24 @@ class AffineBlockMatrix:
         self._place(self._terms[key][1], r, c, matrix[None])
 
     def bind(self, prog):
-        """Add ``self >= 0`` to ``prog`` as one LMI and return the binding."""
+        """Add ``self >= 0`` to ``prog`` as one LMI and return the binding.
+
+        Parameters
+        ----------
+        prog : MathematicalProgram
+        """
         variables = [v.variables for v, _ in self._terms.values()]
         coefficients = [self.constant] + [F for _, tensor in self._terms.values() for F in tensor]
         return prog.AddLinearMatrixInequalityConstraint(
             coefficients, np.concatenate(variables))
 
     def evaluate(self, result):
-        """The numeric value of the block matrix at a solution."""
+        """The numeric value of the block matrix at a solution.
+
+        Parameters
+        ----------
+        result
+        """
         value = self.constant.copy()
         for variable, tensor in self._terms.values():
             value += np.tensordot(result.GetSolution(variable.variables), tensor, axes=1)
@@ -132,6 +174,12 @@ def dual_matrix(result, binding, size):
 
     Drake returns the dual of an LMI as the lower triangle stacked column by column
     (checked for Clarabel: the returned ``Z`` satisfies ``M Z = 0`` at the optimum).
+
+    Parameters
+    ----------
+    result
+    binding
+    size : Size or str
     """
     try:
         vector = np.asarray(result.GetDualSolution(binding), dtype=float)

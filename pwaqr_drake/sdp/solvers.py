@@ -26,6 +26,10 @@ class PypiClarabelSolver:
 
     The initial guess is ignored (Clarabel starts from its own interior point); options are
     Clarabel's setting names, read from ``SolverOptions`` under :meth:`id`.
+
+    Parameters
+    ----------
+    progress : optional
     """
 
     _ID = SolverId("clarabel-pypi")
@@ -48,6 +52,17 @@ class PypiClarabelSolver:
         self.progress = progress
 
     def Solve(self, prog, initial_guess=None, options=None):
+        """Drake's ``SolverInterface.Solve``: ``prog`` in Clarabel's conic form
+        (:func:`~pwaqr_drake.sdp.conic.solve_conic`).
+
+        Parameters
+        ----------
+        prog : MathematicalProgram
+        initial_guess : ignored
+            Clarabel's interior point method takes no initial guess.
+        options : SolverOptions, optional
+            Clarabel's settings are read under this solver's id.
+        """
         from .conic import solve_conic
 
         settings = options.options.get(self._ID.name(), {}) if options is not None else {}
@@ -86,6 +101,11 @@ def make_solver(name=None, progress=None):
     ``progress``, a callable taking ``(iteration, seconds)``, is called after every
     iteration by the ``"clarabel"`` back end (Drake's solvers report nothing while they run).
 
+    Parameters
+    ----------
+    name : str, default None
+    progress : optional
+
     Raises
     ------
     MethodError
@@ -105,7 +125,14 @@ def make_solver(name=None, progress=None):
 
 
 def make_options(name, solver, overrides=None):
-    """``SolverOptions`` holding :data:`DEFAULT_OPTIONS` for ``name`` updated by ``overrides``."""
+    """``SolverOptions`` holding :data:`DEFAULT_OPTIONS` for ``name`` updated by ``overrides``.
+
+    Parameters
+    ----------
+    name : str
+    solver
+    overrides : optional
+    """
     options = SolverOptions()
     merged = dict(DEFAULT_OPTIONS[name])
     merged.update(overrides or {})
@@ -173,7 +200,12 @@ class SolveReport:
 
 
 def solver_status(result):
-    """The solver-specific status of a ``MathematicalProgramResult`` as text."""
+    """The solver-specific status of a ``MathematicalProgramResult`` as text.
+
+    Parameters
+    ----------
+    result
+    """
     details = result.get_solver_details()
     for attribute in ("status", "scs_status", "solution_status", "return_code"):
         if hasattr(details, attribute):

@@ -54,6 +54,16 @@ def synthesis_constraints(pwa: PiecewiseAffineSystem, method: Method, x0: np.nda
     ``must_contain``: its region is ``{V <= gamma}``, which (22) makes contain ``x0``. The
     ``gaps`` (:func:`check_gaps`) join the constraints, for :func:`cell_multipliers`.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    method : Method
+    x0 : ndarray
+    input_bounds, state_constraints : tuple[array_like, array_like]
+    must_contain : array_like
+    region_level : float
+    gaps : Sequence, optional
+
     Raises
     ------
     MethodError
@@ -92,6 +102,16 @@ def check_region(pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw,
     :func:`~pwaqr_drake.analysis.region.certified_region`); ``problem`` is
     :meth:`~pwaqr_drake.analysis.region.CertifiedRegion.shortfall` at ``level`` (``""`` when
     it passes).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    P : Sequence[ndarray]
+    transitions : Sequence[tuple[int, int]]
+    constraints : RegionConstraints
+    level : float
+    gaps : tuple, default ()
     """
     n, s = pwa.num_states, pwa.num_modes
     region = region_from_parts(pwa, law, P, (np.zeros(n),) * s, (0.0,) * s, transitions,
@@ -177,6 +197,13 @@ def cell_multipliers(pwa: PiecewiseAffineSystem, constraints: RegionConstraints,
     none of whose rows admits such multipliers, or whose bound the dropping of facets of
     other groups makes non-positive (:func:`add_constraint_lmis`), is left to the post-solve
     check.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    constraints : RegionConstraints
+    W, Y : Sequence[ndarray]
+    level : float, default 1.0
     """
     multipliers = {}
     for i in range(pwa.num_modes):
@@ -225,6 +252,16 @@ def add_constraint_lmis(prog: MathematicalProgram, pwa: PiecewiseAffineSystem,
     of ``constraints.gaps`` enter only with multipliers (a successor row of a gap excludes the
     origin): per mode and gap, its chosen row aggregated with the cell's facets and the gap's
     other rows (:meth:`RegionConstraints.gap_rows`).
+
+    Parameters
+    ----------
+    prog : MathematicalProgram
+    pwa : PiecewiseAffineSystem
+    constraints : RegionConstraints
+    W, Y : Sequence[Sequence[MatrixVariable]]
+    T : Sequence[ndarray]
+    groups : Sequence[tuple[ndarray, ndarray]]
+    level : float, default 1.0
 
     Raises
     ------

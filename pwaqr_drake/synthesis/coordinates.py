@@ -40,6 +40,14 @@ def decoupled_groups(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Seq
     small ones, and an interior-point solver's work per iteration (cubic in the block
     size) drops accordingly.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : Sequence[ndarray]
+    x0 : ndarray, optional
+    slabs : dict, optional
+    coupled : Iterable[Iterable[int]], default ()
+
     Returns
     -------
     list of (ndarray, ndarray)
@@ -92,7 +100,15 @@ def refine_gains(pwa: PiecewiseAffineSystem, R: Sequence[np.ndarray], K: Sequenc
                  weights: dict) -> list:
     """Minimize ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>`` for each mode all of whose
     pairs have weights (:mod:`pwaqr_drake.synthesis.pl`, "Numerics"); other modes keep
-    their gains."""
+    their gains.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    R, K, P : Sequence[ndarray]
+    transitions : Sequence[tuple[int, int]]
+    weights : dict
+    """
     refined = []
     for i, K_i in enumerate(K):
         pairs = [(a, j) for a, j in transitions if a == i]
@@ -136,6 +152,12 @@ def preconditioner(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Seque
     stabilizing Riccati solution borrows another mode's factor for that group, or ``I``.
     The optimum does not depend on ``T`` (a change of variables); only the conditioning does.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : Sequence[ndarray]
+    groups : list
+
     Returns
     -------
     list of ndarray
@@ -163,7 +185,12 @@ def preconditioner(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Seque
 
 
 def condition_number(W: np.ndarray) -> float:
-    """The condition number of the symmetric part of ``W`` (inf unless it is positive)."""
+    """The condition number of the symmetric part of ``W`` (inf unless it is positive).
+
+    Parameters
+    ----------
+    W : ndarray
+    """
     eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
     return float(eigenvalues[-1] / eigenvalues[0]) if eigenvalues[0] > 0 else np.inf
 

@@ -48,7 +48,12 @@ class BlockKind(enum.Enum):
 
 
 def cost_factor(Q: np.ndarray) -> np.ndarray:
-    """``C`` with ``C' C = Q`` and ``rank(Q)`` rows (an eigen-factor of a PSD matrix)."""
+    """``C`` with ``C' C = Q`` and ``rank(Q)`` rows (an eigen-factor of a PSD matrix).
+
+    Parameters
+    ----------
+    Q : ndarray
+    """
     eigenvalues, vectors = np.linalg.eigh(Q)
     keep = eigenvalues > 1e-12 * max(1.0, float(np.max(np.abs(eigenvalues))))
     return (vectors[:, keep] * np.sqrt(eigenvalues[keep])).T
@@ -76,6 +81,19 @@ class Formulation:
     ``diag(Z_i - N_i' N_i, 0) >= 0``. The pair blocks shrink from ``2n + rank(Q_i) + m`` to
     ``2n`` rows, and an interior-point iteration, whose cost grows with the sixth power of
     the block size in Clarabel, gets several times cheaper.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : Sequence[ndarray]
+    method : Method
+    x0 : ndarray
+    transitions : Sequence[tuple[int, int]]
+    slabs : dict
+    T : Sequence[ndarray]
+    groups : list
+    constraints : RegionConstraints
+    level : float
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
@@ -242,7 +260,12 @@ class Formulation:
         return full
 
     def values(self, result: MathematicalProgramResult | ConicResult) -> tuple:
-        """Original-coordinate ``W``, ``Y``, recentred ``W'``, ``gamma`` and ``beta``."""
+        """Original-coordinate ``W``, ``Y``, recentred ``W'``, ``gamma`` and ``beta``.
+
+        Parameters
+        ----------
+        result : MathematicalProgramResult or ConicResult
+        """
         n, m = self.pwa.num_states, self.pwa.num_inputs
         Wp = self._assemble(result, self.W, (n, n))
         W = [t @ w @ t.T for t, w in zip(self.T, Wp)]
@@ -254,7 +277,13 @@ class Formulation:
     def gain_weights(self, result: MathematicalProgramResult | ConicResult,
                      Wp: Sequence[np.ndarray]) -> dict | None:
         """P-space complementarity weights ``Omega_ij = W_i Z11_ij W_i`` of the (17)/(19)
-        blocks, from the solver's duals; None when the solver gives no usable dual."""
+        blocks, from the solver's duals; None when the solver gives no usable dual.
+
+        Parameters
+        ----------
+        result : MathematicalProgramResult or ConicResult
+        Wp : Sequence[ndarray]
+        """
         duals = {}
         n = self.pwa.num_states
         for key, (kind, block, binding) in self.blocks.items():
@@ -282,7 +311,12 @@ class Formulation:
 
 
 def is_positive_definite(W: np.ndarray) -> bool:
-    """``W > 0`` with a condition number a double can invert (below 1e12)."""
+    """``W > 0`` with a condition number a double can invert (below 1e12).
+
+    Parameters
+    ----------
+    W : ndarray
+    """
     eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
     return bool(eigenvalues[-1] > 0 and eigenvalues[0] > 1e-12 * eigenvalues[-1])
 
@@ -290,7 +324,13 @@ def is_positive_definite(W: np.ndarray) -> bool:
 def lyapunov_and_gains(scale: float, W: Sequence[np.ndarray], Y: Sequence[np.ndarray],
                        Wp: Sequence[np.ndarray], T: Sequence[np.ndarray]) -> tuple[list, list]:
     """``P_i = scale W_i^{-1}`` (from the recentred ``W'_i``, better conditioned) and
-    ``K_i = Y_i W_i^{-1}``."""
+    ``K_i = Y_i W_i^{-1}``.
+
+    Parameters
+    ----------
+    scale : float
+    W, Y, Wp, T : Sequence[ndarray]
+    """
     P, K = [], []
     for w, y, wp, t in zip(W, Y, Wp, T):
         t_inv = np.linalg.inv(t)
@@ -302,7 +342,12 @@ def lyapunov_and_gains(scale: float, W: Sequence[np.ndarray], Y: Sequence[np.nda
 
 class ProgressPrinter:
     """Prints ``label: iteration k, t s`` to stderr, in place, once a pass runs longer than
-    ``after`` seconds (at once when ``after`` is 0)."""
+    ``after`` seconds (at once when ``after`` is 0).
+
+    Parameters
+    ----------
+    after : float
+    """
 
     def __init__(self, after: float) -> None:
         self.after = after
@@ -310,6 +355,14 @@ class ProgressPrinter:
         self.shown = False
 
     def __call__(self, iteration: int, seconds: float) -> None:
+        """Print the iteration once the pass has run ``after`` seconds.
+
+        Parameters
+        ----------
+        iteration : int
+        seconds : float
+            Since the pass started.
+        """
         if seconds >= self.after:
             self.shown = True
             print(f"\r  {self.label}: iteration {iteration}, {seconds:.1f} s", end="",
@@ -351,6 +404,14 @@ class Passes:
 
     ``problem`` poses a pass: it has ``method`` and ``formulation(T, constraints)`` (the
     problem of :func:`~pwaqr_drake.synthesis.pl.synthesize_pl`).
+
+    Parameters
+    ----------
+    problem : object
+    solver_name : str
+    solver : object
+    options : SolverOptions
+    printer : ProgressPrinter
     """
 
     def __init__(self, problem: object, solver_name: str, solver: object,
@@ -362,7 +423,15 @@ class Passes:
     def solve(self, kind: str, T: list, scale: float = 1.0,
               constraints: RegionConstraints | None = None) -> SolvedPass:
         """Build and solve the pass ``kind`` in the coordinates ``T`` (with the cell
-        multipliers of ``constraints`` when given)."""
+        multipliers of ``constraints`` when given).
+
+        Parameters
+        ----------
+        kind : str
+        T : list
+        scale : float, default 1.0
+        constraints : RegionConstraints, optional
+        """
         start = time.perf_counter()
         formulation = self.problem.formulation(T, constraints)
         build = time.perf_counter() - start

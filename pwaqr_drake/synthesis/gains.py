@@ -151,7 +151,12 @@ def _solve(prog, solver_name, solver, options, build_time):
 
 
 def unsolved_message(report: SolveReport) -> str:
-    """Why a P-step that did not solve certifies nothing (for a result's ``message``)."""
+    """Why a P-step that did not solve certifies nothing (for a result's ``message``).
+
+    Parameters
+    ----------
+    report : SolveReport
+    """
     return (f"solver {report.solver} found no PWQ certificate for these gains: "
             f"{report.solution_result} ({report.status}); infeasibility means no V = x'P_i x "
             "certifies them within S (the gains may not stabilize the switched closed loop)")
@@ -246,6 +251,16 @@ class GainProblem:
 
     Build with :meth:`prepare`. Every solve's report is kept in ``spent`` (the local
     alternation of :mod:`pwaqr_drake.synthesis.local` adds its K-steps there).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : tuple
+    law : PiecewiseAffineControlLaw
+    x0 : ndarray
+    transitions : tuple
+    slabs : dict
+    solver : tuple
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
@@ -263,7 +278,19 @@ class GainProblem:
                 slabs: dict | None, x0: ArrayLike | None, solver: str | None,
                 solver_options: dict | None) -> "GainProblem":
         """The problem of :func:`certify_gains` with its arguments checked (the errors it
-        documents), the solver made and its options checked."""
+        documents), the solver made and its options checked.
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        Q, R : array_like or Sequence[array_like]
+        K, b : Sequence[array_like]
+        transitions : Sequence or str
+        slabs : dict
+        x0 : array_like
+        solver : str
+        solver_options : dict
+        """
         Q, R = pwa.per_mode_costs(Q, R)
         law = _law(pwa, K, b)
         x0 = _check_x0(pwa, x0)
@@ -276,14 +303,26 @@ class GainProblem:
     def solve(self, prog: MathematicalProgram,
               start: float) -> tuple[MathematicalProgramResult, SolveReport]:
         """Solve ``prog`` (built since ``start``, a ``perf_counter`` time): ``(result,
-        report)``; the report is kept in ``spent``."""
+        report)``; the report is kept in ``spent``.
+
+        Parameters
+        ----------
+        prog : MathematicalProgram
+        start : float
+        """
         result, report = _solve(prog, self.solver_name, self.solver, self.options,
                                 time.perf_counter() - start)
         self.spent.append(report)
         return result, report
 
     def lyapunov_step(self, law: PiecewiseAffineControlLaw, discount: float = 1.0) -> tuple:
-        """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
+        """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved.
+
+        Parameters
+        ----------
+        law : PiecewiseAffineControlLaw
+        discount : float, default 1.0
+        """
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
                                    self.x0, discount)
@@ -293,13 +332,27 @@ class GainProblem:
         return (*program.values(result), report)
 
     def bound(self, P: Sequence[np.ndarray]) -> float:
-        """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``."""
+        """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``.
+
+        Parameters
+        ----------
+        P : Sequence[ndarray]
+        """
         return _bound(self.pwa, P, self.x0)
 
     def judge(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray], multipliers: dict,
               report: SolveReport,
               checks: CertificateOptions) -> tuple[Certificate, bool, str]:
-        """Certificate, success and message of a solved P-step (always checked)."""
+        """Certificate, success and message of a solved P-step (always checked).
+
+        Parameters
+        ----------
+        law : PiecewiseAffineControlLaw
+        P : Sequence[ndarray]
+        multipliers : dict
+        report : SolveReport
+        checks : CertificateOptions
+        """
         said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
         sprocedure = {}
         for (i, j, p), value in multipliers.items():

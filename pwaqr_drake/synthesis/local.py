@@ -43,6 +43,11 @@ def lqr_gains(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
     and a mode whose Riccati equation has no stabilizing solution take the gain of the first
     ``I0`` mode.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : array_like or Sequence[array_like]
+
     Raises
     ------
     ModelError

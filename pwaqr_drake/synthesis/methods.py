@@ -101,6 +101,10 @@ METHODS: dict[str, Method] = {
 def get_method(method: str | Method) -> Method:
     """The :class:`Method` record of a name (a record is returned as it is).
 
+    Parameters
+    ----------
+    method : str or Method
+
     Raises
     ------
     MethodError

@@ -233,12 +233,24 @@ class LocalSynthesisOptions(CompactRepr):
 def pl_synthesis_options(options: PLSynthesisOptions | None = None,
                          **overrides) -> PLSynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PLSynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    :class:`PLSynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`).
+
+    Parameters
+    ----------
+    options : PLSynthesisOptions, optional
+    **overrides
+    """
     return with_overrides(PLSynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)
 
 
 def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
                           **overrides) -> PWASynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PWASynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    :class:`PWASynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`).
+
+    Parameters
+    ----------
+    options : PWASynthesisOptions, optional
+    **overrides
+    """
     return with_overrides(PWASynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)

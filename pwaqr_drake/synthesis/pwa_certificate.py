@@ -98,6 +98,12 @@ def printed_29_block(A: np.ndarray, B: np.ndarray, c: np.ndarray, W_i: np.ndarra
 
     It is PSD exactly when (28) holds for all ``x in R^n`` with ``P = W^{-1}``,
     ``K_i = Y_i W_i^{-1}`` (docs: Schur complement, then congruence by ``diag(W_i, 1)``).
+
+    Parameters
+    ----------
+    A, B, c, W_i, W_j, Y_i, b_i, q_i, q_j : ndarray
+    r_i, r_j : float
+    Q, R : ndarray
     """
     n, m = B.shape
     closed = A @ W_i + B @ Y_i
@@ -133,6 +139,10 @@ def cell_facets(pwa: PiecewiseAffineSystem) -> dict:
     of ``V_i`` violates some facet of ``X_i`` iff it violates an irredundant one, so this
     pruning of the ``h(i)`` candidates loses nothing.
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+
     Returns
     -------
     dict
@@ -157,6 +167,11 @@ def facet_choices(pwa: PiecewiseAffineSystem, facets: dict | None = None) -> Ite
     default ``positivity_facets=None`` imposes all facets at once with nonnegative
     multipliers; its feasible set contains that of every assignment (set the other
     multipliers to zero), so one convex condition replaces the whole enumeration.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    facets : dict, optional
     """
     facets = cell_facets(pwa) if facets is None else facets
     modes = pwa.other_modes
@@ -169,6 +184,10 @@ def minimizer_facets(H: np.ndarray, h: np.ndarray, P: np.ndarray, q: np.ndarray)
 
     In the paper's form ``X = {E x >= e}`` (``E = -H``, ``e = -h``) these are the ``k`` with
     ``(E W q + e)_k > 0``, the third inequality of (29).
+
+    Parameters
+    ----------
+    H, h, P, q : ndarray
     """
     return tuple(int(k) for k in violated_rows(H, h, -np.linalg.solve(P, q)))
 
@@ -200,6 +219,14 @@ def certify_pwa(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence
     options : CertificateOptions, optional
     **overrides
         Fields of :class:`CertificateOptions` by keyword.
+    pwa : PiecewiseAffineSystem
+    Q, R : Sequence[ndarray]
+    law : PiecewiseAffineControlLaw
+    P, q : Sequence[ndarray]
+    r : Sequence[float]
+    transitions : Sequence[tuple[int, int]]
+    sprocedure, facets : dict
+    check_states : ndarray
     """
     options = certificate_options(options, **overrides)
     tolerance = options.tolerance

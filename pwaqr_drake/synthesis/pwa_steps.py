@@ -86,7 +86,19 @@ def v_step(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.n
            solver: SolverInterface | PypiClarabelSolver,
            options: SolverOptions) -> tuple[str, tuple | None]:
     """The Lyapunov step: with ``(K, b)`` fixed, minimize ``sum V(points)``; an LMI in
-    ``(P, q, r, multipliers)``. Returns ``(status, values)``; values None on failure."""
+    ``(P, q, r, multipliers)``. Returns ``(status, values)``; values None on failure.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R, K, b : Sequence[ndarray]
+    transitions : Sequence[tuple[int, int]]
+    slabs, facets, positivity : dict
+    points : ndarray
+    cell_bounds, affine : bool
+    solver : SolverInterface or PypiClarabelSolver
+    options : SolverOptions
+    """
     n, s = pwa.num_states, pwa.num_modes
     program = _Program()
     P = [program.matrix(n, n, symmetric=True, name=f"P{i}") for i in range(s)]
@@ -180,7 +192,19 @@ def k_step(pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray], R: Sequence[np.n
     Dividing (28) for ``theta V`` by ``theta`` gives ``V_i - V_j(x+) - l(x) / theta >= 0``;
     the Schur complement of ``P_j`` (generalized, so ``P_j >= 0`` suffices), of
     ``theta R^{-1}`` and of ``theta I`` makes it linear in ``(K, b, theta)`` because ``q_j``
-    and ``P_j`` are data here. Returns ``(status, values)``; values None on failure."""
+    and ``P_j`` are data here. Returns ``(status, values)``; values None on failure.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R, P, q : Sequence[ndarray]
+    r : Sequence[float]
+    transitions : Sequence[tuple[int, int]]
+    slabs, facets : dict
+    cell_bounds, affine : bool
+    solver : SolverInterface or PypiClarabelSolver
+    options : SolverOptions
+    """
     n, m, s = pwa.num_states, pwa.num_inputs, pwa.num_modes
     program = _Program()
     gains = [program.matrix(m, n + 1, name=f"Kb{i}") for i in range(s)]

@@ -225,12 +225,22 @@ SIDE = {"lhand": -1.0, "rhand": 1.0}
 
 def limb_points(x_plant: np.ndarray) -> np.ndarray:
     """The limb points of plant state(s) ``x_plant`` (..., 20) as (..., limb, point, axis)
-    = (..., 4, 2, 2), in :data:`LIMBS` and :data:`POINTS` order (a copy)."""
+    = (..., 4, 2, 2), in :data:`LIMBS` and :data:`POINTS` order (a copy).
+
+    Parameters
+    ----------
+    x_plant : ndarray
+    """
     return np.asarray(x_plant, dtype=float)[..., LIMB_POINTS]
 
 
 def plant_state(com: np.ndarray, velocity: np.ndarray, limbs: np.ndarray) -> np.ndarray:
-    """The plant state (20,) of a CoM position and velocity (2,) and limb points (4, 2, 2)."""
+    """The plant state (20,) of a CoM position and velocity (2,) and limb points (4, 2, 2).
+
+    Parameters
+    ----------
+    com, velocity, limbs : ndarray
+    """
     x = np.zeros(NUM_PLANT_STATES)
     x[PLANT_COM], x[PLANT_VEL], x[LIMB_POINTS] = com, velocity, limbs
     return x
@@ -240,7 +250,12 @@ def equilibrium(params: BoxValkyrieParameters = BoxValkyrieParameters()
                 ) -> tuple[np.ndarray, np.ndarray]:
     """``(x*, u*)`` in plant coordinates: the CoM at rest at (0, com_height), the feet with p1
     on the floor at x = -+foot_x and p2 pressed ``m g / 2k`` into it, the hands as single
-    points at (-+hand_x, hand_z), zero limb velocities."""
+    points at (-+hand_x, hand_z), zero limb velocities.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    """
     delta = params.foot_penetration
     p2 = {"lfoot": (-params.foot_x, -delta), "rfoot": (params.foot_x, -delta),
           "lhand": (-params.hand_x, params.hand_z), "rhand": (params.hand_x, params.hand_z)}
@@ -252,17 +267,33 @@ def equilibrium(params: BoxValkyrieParameters = BoxValkyrieParameters()
 
 
 class Surface:
-    """The plane ``p[axis] = level``; the penetration of p is ``sign * (level - p[axis])``."""
+    """The plane ``p[axis] = level``; the penetration of p is ``sign * (level - p[axis])``.
+
+    Parameters
+    ----------
+    axis : int
+    level, sign : float
+    """
 
     def __init__(self, axis: int, level: float, sign: float) -> None:
         self.axis, self.tangent, self.level, self.sign = axis, 1 - axis, level, sign
 
     def penetration(self, point: np.ndarray) -> float:
-        """Depth of ``point`` behind the surface (negative in front of it)."""
+        """Depth of ``point`` behind the surface (negative in front of it).
+
+        Parameters
+        ----------
+        point : ndarray
+        """
         return self.sign * (self.level - point[self.axis])
 
     def project(self, point: np.ndarray) -> np.ndarray:
-        """``point`` moved along the surface normal onto the surface."""
+        """``point`` moved along the surface normal onto the surface.
+
+        Parameters
+        ----------
+        point : ndarray
+        """
         projected = np.array(point, dtype=float)
         projected[self.axis] = self.level
         return projected
@@ -270,13 +301,23 @@ class Surface:
 
 def surfaces(params: BoxValkyrieParameters) -> tuple[Surface, ...]:
     """The surface each limb touches, in :data:`LIMBS` order: floor, floor, left wall, right
-    wall."""
+    wall.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     return (Surface(1, 0.0, 1.0), Surface(1, 0.0, 1.0),
             Surface(0, -params.wall_x, 1.0), Surface(0, params.wall_x, -1.0))
 
 
 def nominal_offsets(params: BoxValkyrieParameters) -> np.ndarray:
-    """Each limb's nominal p2 relative to the nominal CoM, shape (4, 2)."""
+    """Each limb's nominal p2 relative to the nominal CoM, shape (4, 2).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     x_star, _ = equilibrium(params)
     return limb_points(x_star)[:, POINTS.index("p2")] - x_star[PLANT_COM]
 
@@ -286,6 +327,11 @@ def to_pwa_state(params: BoxValkyrieParameters, x_plant: np.ndarray) -> np.ndarr
 
     It uses the feet's actual p1, so after a foot slid it still gives the foot forces, but
     the PWA model (feet anchored at their equilibrium points) no longer applies.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    x_plant : ndarray
     """
     x_plant = np.asarray(x_plant, dtype=float)
     x_star, _ = equilibrium(params)
@@ -312,6 +358,12 @@ def from_pwa_state(params: BoxValkyrieParameters, x_pwa: np.ndarray,
     are ``hand_heights`` (the world z of the left and right p2) or, when omitted, the nominal
     height relative to the CoM. A hand at or past its wall gets p1 on the wall at
     ``p2_z - hand_dz``; a hand out of contact is one point (its ``hand_dz`` is ignored).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    x_pwa : ndarray
+    hand_heights : ndarray, optional
     """
     x_pwa = np.asarray(x_pwa, dtype=float)
     if x_pwa.shape != (NUM_STATES,):
@@ -337,21 +389,36 @@ def from_pwa_state(params: BoxValkyrieParameters, x_pwa: np.ndarray,
 
 def state_map(params: BoxValkyrieParameters = BoxValkyrieParameters()
               ) -> tuple[np.ndarray, np.ndarray]:
-    """``(T, t)`` with ``to_pwa_state(x) = T x + t``, shapes (12, 20) and (12,)."""
+    """``(T, t)`` with ``to_pwa_state(x) = T x + t``, shapes (12, 20) and (12,).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    """
     t = to_pwa_state(params, np.zeros(NUM_PLANT_STATES))
     T = np.column_stack([to_pwa_state(params, e) - t for e in np.eye(NUM_PLANT_STATES)])
     return T, t
 
 
 def push_direction(angle: float) -> np.ndarray:
-    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x."""
+    """The unit CoM velocity ``(vx, vz)`` of a push ``angle`` degrees from +x.
+
+    Parameters
+    ----------
+    angle : float
+    """
     radians = np.deg2rad(angle)
     return np.array([np.cos(radians), np.sin(radians)])
 
 
 def push_state(angle: float, speed: float) -> np.ndarray:
     """The PWA state (12,) of a push: CoM velocity ``speed`` along :func:`push_direction`,
-    every other state at the equilibrium."""
+    every other state at the equilibrium.
+
+    Parameters
+    ----------
+    angle, speed : float
+    """
     x = np.zeros(NUM_STATES)
     x[VEL] = speed * push_direction(angle)
     return x

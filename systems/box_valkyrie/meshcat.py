@@ -55,7 +55,13 @@ def _xz(x, z, y=0.0):
 
 
 def add_static_scene(meshcat: Meshcat, params: BoxValkyrieParameters) -> None:
-    """Floor and walls (the box the robot stands in), and a camera that frames them."""
+    """Floor and walls (the box the robot stands in), and a camera that frames them.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    params : BoxValkyrieParameters
+    """
     height = params.com_height + 0.8
     meshcat.SetObject("/box_valkyrie/floor", Box(2 * params.wall_x + 0.2, 0.4, 0.02), _SURFACE)
     meshcat.SetTransform("/box_valkyrie/floor", RigidTransform(_xz(0.0, _FLOOR_Z - 0.01)))
@@ -75,6 +81,11 @@ class BoxValkyrieVisualizer(LeafSystem):
     The scene (walls, camera, body, limb segments and points, force arrows) is created in the
     initialization event, so building a Diagram draws nothing until a Simulator initializes
     it.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
 
     Ports
     -----
@@ -107,7 +118,13 @@ class BoxValkyrieVisualizer(LeafSystem):
             add_arrow(meshcat, f"/box_valkyrie/{limb}/force", ARROW_RADIUS, ARROW_HEAD, _FORCE)
 
     def draw(self, x: np.ndarray, time: float | None = None) -> None:
-        """Set every transform for the plant state ``x`` (at recording ``time``)."""
+        """Set every transform for the plant state ``x`` (at recording ``time``).
+
+        Parameters
+        ----------
+        x : ndarray
+        time : float, optional
+        """
         meshcat, k = self._meshcat, self._params.stiffness
         stamp = {} if time is None else {"time_in_recording": time}
         state = PlantState(x)
@@ -136,6 +153,10 @@ def describe_push(x0: np.ndarray) -> str:
     """The push of a run from its initial plant state ``x0`` (the CoM velocity right after
     the push) in words: speed and direction, e.g. ``"0.60 m/s to the right"``.
 
+    Parameters
+    ----------
+    x0 : ndarray
+
     Raises
     ------
     ShapeError, ModelError
@@ -160,6 +181,13 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
     The title names the push (read from ``states[0]``, the state right after it) and the
     ``controller`` when given; the legend below the panels gives the force arrows' scale
     (:data:`FORCE_SCALE`). A stamp past the last state shows the last state.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    states : ndarray
+    stamps : Sequence[int], default (0, 5, 10, 15, 20, 25)
+    controller : str, optional
 
     Raises
     ------
@@ -218,7 +246,16 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
 def save_pose_sequence(params: BoxValkyrieParameters, states: np.ndarray, path: str | Path,
                        stamps: Sequence[int] = (0, 5, 10, 15, 20, 25),
                        controller: str | None = None) -> str | Path:
-    """Save :func:`pose_sequence_figure` as a PNG at ``path``; returns ``path``."""
+    """Save :func:`pose_sequence_figure` as a PNG at ``path``; returns ``path``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    states : ndarray
+    path : str or Path
+    stamps : Sequence[int], default (0, 5, 10, 15, 20, 25)
+    controller : str, optional
+    """
     fig = pose_sequence_figure(params, states, stamps, controller)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -31,6 +31,10 @@ def cost_matrices(params: BoxValkyrieParameters = BoxValkyrieParameters()
     displacements (:data:`FOOT_SHEAR_WEIGHT`, their friction force is ``k dx``), their
     vertical displacements (1), the hand offsets (1) and the wall displacements (1); ``R``
     weights every limb speed by 0.1 (s/m)^2, so the limbs may move fast to shape the forces.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
     """
     q = np.ones(NUM_STATES)
     q[COM] = 100.0
@@ -61,6 +65,11 @@ def mode_dynamics(params: BoxValkyrieParameters, left_contact: bool, right_conta
     ``v+ = v + dt F / m``, ``com+ = com + dt v+``, ``d+ = d + dt u_foot``,
     ``hand_x+ = hand_x + dt (u_hand_x - v_x+)`` (measured from the moving CoM), and
     ``dz+ = dz + dt u_hand_z`` in contact, 0 out of contact (the hand recombines).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    left_contact, right_contact : bool
     """
     dt, m, k = params.time_step, params.mass, params.stiffness
     contacts = dict(zip(HANDS, (left_contact, right_contact)))
@@ -103,6 +112,10 @@ def domain_inequalities(params: BoxValkyrieParameters) -> tuple[np.ndarray, np.n
     on the floor) and its force bound; each foot's reach box relative to the CoM; each
     hand's x reach, penetration bound and ``|dz| <= mu * max_penetration``; the CoM speed
     range. The hands' friction cones hold only in contact, so they belong to the cells.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
     """
     mu, delta = params.foot_friction, params.foot_penetration
     rows, rhs = [], []
@@ -134,6 +147,11 @@ def cell_inequalities(params: BoxValkyrieParameters, left_contact: bool, right_c
     A hand is in contact where its p2 is at or past its wall with ``|dz| <= mu *
     penetration``, and out of contact where p2 is at or short of the wall. The cells cover
     the domain except where a hand in contact is outside its cone: the plant slides there.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    left_contact, right_contact : bool
     """
     rows, rhs = [], []
     mu = params.friction
@@ -153,7 +171,12 @@ def cone_gaps(params: BoxValkyrieParameters) -> list[tuple[np.ndarray, np.ndarra
     """The parts of the domain in no cell: a hand at or past its wall outside its friction
     cone, ``penetration >= 0`` and ``dz >= mu penetration`` (or ``-dz >= ...``), four
     polyhedra ``(H, h)`` (``{H x <= h}``, domain rows not repeated). The plant slides there;
-    :func:`pwaqr_drake.analysis.region.certified_region` takes them as ``gaps``."""
+    :func:`pwaqr_drake.analysis.region.certified_region` takes them as ``gaps``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     gaps = []
     for hand in HANDS:
         a, b = _penetration_row(params, hand)
@@ -173,6 +196,10 @@ def input_bounds(params: BoxValkyrieParameters) -> tuple[np.ndarray, np.ndarray]
     :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`, :class:`~pwaqr_drake.mpc.hybrid.HybridMPC`
     and the constrained syntheses), and the plant flags a command beyond it
     (:func:`~.plant.plant_step`, event ``"limb_speed"``).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
     """
     if params.max_limb_speed is None:
         return None
@@ -187,6 +214,10 @@ def make_system(params: BoxValkyrieParameters = BoxValkyrieParameters()
     Modes :data:`~.layout.MODE_NAMES`; mode 0 contains the origin and has ``c_0 = 0``; the
     hand-contact modes have affine terms from the walls (both cancel in mode 3 at the
     symmetric nominal pose, whose cell still excludes the origin).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
     """
     H_dom, h_dom = domain_inequalities(params)
     A, B, c, cells = [], [], [], []
@@ -209,6 +240,10 @@ def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]
     only x-axis states, so the synthesis splits into an x and a z problem
     (:func:`pwaqr_drake.synthesis.pl.decoupled_groups`); the friction-facet slabs would couple
     them.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
     """
     z_states = [COM[1], VEL[1], FOOT["lfoot"][1], FOOT["rfoot"][1], SHEAR["lhand"],
                 SHEAR["rhand"]]
@@ -221,7 +256,13 @@ def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]
 def speed_limit(params: BoxValkyrieParameters, angle: float) -> float:
     """The largest push speed along ``angle`` whose push state lies in the model's domain
     (the speed range ``max_speed`` per axis: ``2 / cos 30 = 2.309`` m/s at 30 degrees on a
-    2 m/s range); no push beyond it is certified or measured."""
+    2 m/s range); no push beyond it is certified or measured.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angle : float
+    """
     domain = make_system(params).domain
     rate = domain.A() @ push_state(angle, 1.0)
     return float(np.min(domain.b()[rate > 0] / rate[rate > 0]))
@@ -245,6 +286,11 @@ def feet_only_bound(params: BoxValkyrieParameters, angle: float = 0.0) -> float:
     floor), so the push must satisfy ``max_N (right side) <= x_max`` with the rise at its
     largest. Returns the largest such speed (the right side grows with the speed); pushes
     with ``vx_0 + mu vz_0 <= 0`` (straight down) have no horizontal bound (inf).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angle : float, default 0.0
     """
     d = push_direction(angle)
     mu, dt, g = params.foot_friction, params.time_step, params.gravity
@@ -266,7 +312,12 @@ def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
     (both hands short of their walls, inside the domain) as the one cell and the domain.
 
     A certified region of this system keeps every successor in the cell, so its runs never
-    touch a wall; a controller for it is linear (``c_0 = 0``)."""
+    touch a wall; a controller for it is linear (``c_0 = 0``).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     pwa = make_system(params)
     cell = pwa.cells[0]
     return PiecewiseAffineSystem([pwa.A[0]], [pwa.B[0]], [pwa.c[0]], cells=[cell], domain=cell)
@@ -274,7 +325,12 @@ def no_contact_system(params: BoxValkyrieParameters) -> PiecewiseAffineSystem:
 
 def push_costs(params: BoxValkyrieParameters) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The costs the push envelopes try for each controller: :func:`cost_matrices`
-    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1."""
+    (foot shear weight :data:`FOOT_SHEAR_WEIGHT`) and the same with foot shear weight 1.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     Q, R = cost_matrices(params)
     cheap = Q.copy()
     for foot in FEET:

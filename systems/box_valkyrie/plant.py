@@ -118,7 +118,13 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
 
 def implied_inputs(params: BoxValkyrieParameters, states: np.ndarray) -> np.ndarray:
     """The limb velocities, shape (T - 1, 8), that moved every p2 between consecutive plant
-    states of ``states`` (T, 20): the inverse of the plant's limb motion."""
+    states of ``states`` (T, 20): the inverse of the plant's limb motion.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    states : ndarray
+    """
     p2 = limb_points(states)[:, :, _P2]
     moved = np.diff(p2, axis=0) / params.time_step
     inputs = np.zeros((len(states) - 1, NUM_INPUTS))
@@ -178,7 +184,13 @@ class BoxValkyriePlant(LeafSystem):
         return self._events_port
 
     def SetState(self, context: Context, x: np.ndarray) -> None:
-        """Set the absolute state of ``context`` (this System's own) and zero the counts."""
+        """Set the absolute state of ``context`` (this System's own) and zero the counts.
+
+        Parameters
+        ----------
+        context : Context
+        x : ndarray
+        """
         x = np.asarray(x, dtype=float)
         if x.shape != (NUM_PLANT_STATES,):
             raise ShapeError(f"x must have shape ({NUM_PLANT_STATES},); got {x.shape}")

@@ -22,7 +22,12 @@ _RAIL_SIZE = 0.025
 
 def add_track_scene(meshcat: Meshcat) -> None:
     """Ground, rail and posts at ``/cartpole`` on ``meshcat``, and the camera framing
-    :data:`VIEW_BOX`."""
+    :data:`VIEW_BOX`.
+
+    Parameters
+    ----------
+    meshcat : Meshcat
+    """
     xmin, xmax, zmin, zmax = VIEW_BOX
     width = xmax - xmin
     centre = 0.5 * (xmin + xmax)

@@ -48,6 +48,11 @@ def linearize_upright(plant: MultibodyPlant | None = None, time_step: float = TI
     The coordinates are relative to :data:`~.plant.UPRIGHT_STATE` and
     :data:`~.plant.UPRIGHT_INPUT`.
 
+    Parameters
+    ----------
+    plant : MultibodyPlant, optional
+    time_step : float, default TIME_STEP
+
     Raises
     ------
     OptionError
@@ -66,12 +71,21 @@ def linearize_upright(plant: MultibodyPlant | None = None, time_step: float = TI
 
 
 def make_system(time_step: float = TIME_STEP) -> PiecewiseAffineSystem:
-    """The linearized cart-pole as a one-mode :class:`~pwaqr_drake.PiecewiseAffineSystem`."""
+    """The linearized cart-pole as a one-mode :class:`~pwaqr_drake.PiecewiseAffineSystem`.
+
+    Parameters
+    ----------
+    time_step : float, default TIME_STEP
+    """
     return PiecewiseAffineSystem.from_linear(*linearize_upright(time_step=time_step))
 
 
 def angle_cell(lower: float, upper: float) -> HPolyhedron:
     """The cell ``{lower <= theta - pi <= upper}`` (other coordinates free) as an HPolyhedron.
+
+    Parameters
+    ----------
+    lower, upper : float
 
     Raises
     ------
@@ -99,6 +113,13 @@ def make_taylor_system(spacing: float = TAYLOR_SPACING,
     cell ``|theta - pi - k * spacing| <= spacing / 2``; the domain is the union of the cells.
     Off the upright the modes have affine terms ``c_k != 0``. Coordinates are deviations from
     :func:`~.plant.upright_operating_point`.
+
+    Parameters
+    ----------
+    spacing : float, default TAYLOR_SPACING
+    modes_per_side : int, default TAYLOR_MODES_PER_SIDE
+    time_step : float, default TIME_STEP
+    discretization : Discretization or str, default Discretization.EULER
 
     Raises
     ------

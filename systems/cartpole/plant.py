@@ -46,7 +46,12 @@ def make_plant() -> MultibodyPlant:
 
 def add_plant(builder: DiagramBuilder) -> tuple[MultibodyPlant, SceneGraph]:
     """Add the continuous cart-pole ``MultibodyPlant`` and its ``SceneGraph`` to ``builder``;
-    returns both."""
+    returns both.
+
+    Parameters
+    ----------
+    builder : DiagramBuilder
+    """
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     Parser(plant).AddModelsFromUrl(SDF_URL)
     plant.Finalize()
@@ -83,7 +88,12 @@ def build_nonlinear_closed_loop(law: PiecewiseAffineControlLaw,
 
 
 def has_fallen(x: np.ndarray) -> bool:
-    """True when the pole is more than :data:`FALLEN_ANGLE` from the upright."""
+    """True when the pole is more than :data:`FALLEN_ANGLE` from the upright.
+
+    Parameters
+    ----------
+    x : ndarray
+    """
     return abs(x[1] - UPRIGHT_STATE[1]) > FALLEN_ANGLE
 
 

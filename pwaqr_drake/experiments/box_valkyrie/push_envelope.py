@@ -119,7 +119,15 @@ def model_limits(params: BoxValkyrieParameters, angles: Sequence[float],
                  margin: float = MARGIN, progress: Callable[[], None] = lambda: None
                  ) -> ModelLimits:
     """The model limit along every angle, without and with contact (``progress()`` after
-    each angle)."""
+    each angle).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angles : Sequence[float]
+    margin : float, default MARGIN
+    progress : Callable[[], None], default lambda: None
+    """
     limits = []
     for angle in angles:
         limits.append(tuple(model_limit(params, angle, contact, margin)
@@ -131,7 +139,13 @@ def model_limits(params: BoxValkyrieParameters, angles: Sequence[float],
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
               ) -> PiecewiseAffineControlLaw:
     """The law run on the contact plant: the contact controller as synthesized, the
-    no-contact gain in every cell of the 4-mode model (like the no-contact LQR)."""
+    no-contact gain in every cell of the 4-mode model (like the no-contact LQR).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    envelope : CertifiedEnvelope
+    """
     pwa = make_system(params)
     if envelope.controller != "no contact":
         return envelope.law
@@ -205,6 +219,12 @@ class LayoutEnvelopes(CompactRepr):
 def layout_envelopes(layout: str, size: EnvelopeSize | Size | str = DEFAULT_SIZE,
                      angles: Sequence[float] = PUSH_ANGLES) -> LayoutEnvelopes:
     """Every controller of the size in one layout, certified and on the plant.
+
+    Parameters
+    ----------
+    layout : str
+    size : EnvelopeSize or Size or str, default DEFAULT_SIZE
+    angles : Sequence[float], default PUSH_ANGLES
 
     Raises
     ------

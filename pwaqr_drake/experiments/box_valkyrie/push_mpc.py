@@ -56,7 +56,15 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     the cost that ``terminal`` (a certified no-contact SDP4 of :func:`.push_search.
     certified_envelope`) certifies, its sublevel set as the terminal set, the layout's limb
     limit (:func:`~pwaqr_drake.systems.box_valkyrie.model.input_bounds`) as input bounds, and
-    every row tightened by ``margin``."""
+    every row tightened by ``margin``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    margin : float, default MARGIN
+    """
     pwa = make_system(params)
     Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
@@ -68,7 +76,12 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
 def controller_of(mpc: CertifiedMPC | HybridMPC) -> Callable[[], MPCController]:
     """``make()`` for :func:`.push_runs.measure`: a new controller System for ``mpc`` (it
     resets a certified MPC's stored plan when the simulation initializes, so every push
-    starts without one)."""
+    starts without one).
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC or HybridMPC
+    """
     return lambda: MPCController(mpc)
 
 
@@ -113,7 +126,13 @@ class MPCEnvelope(EnvelopeSummary, CompactRepr):
 
 def terminal_pushes(mpc: CertifiedMPC, angles: Sequence[float]) -> tuple[float, ...]:
     """Per angle, the largest ``t`` with the push ``t d`` in the terminal set of
-    ``mpc.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits)."""
+    ``mpc.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits).
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC
+    angles : Sequence[float]
+    """
     piece = mpc.pieces[0]
     limits = []
     for angle in angles:
@@ -130,7 +149,18 @@ def mpc_envelope(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, hor
                  progress: Callable[[], None] = lambda: None,
                  margin: float = MARGIN) -> MPCEnvelope:
     """Build the certified MPC, its certified envelope per angle (``largest_scaling`` of
-    its feasible set) and its plant runs (:func:`.push_runs.measure`)."""
+    its feasible set) and its plant runs (:func:`.push_runs.measure`).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    angles : Sequence[float]
+    grid_step : float
+    progress : Callable[[], None], default lambda: None
+    margin : float, default MARGIN
+    """
     start = time.perf_counter()
     mpc = certified_mpc(params, terminal, horizon, margin)
     built = time.perf_counter()
@@ -176,7 +206,14 @@ class MarginRegression(CompactRepr):
 def margin_regression(params: BoxValkyrieParameters, terminal: CertifiedEnvelope,
                       envelope: MPCEnvelope) -> MarginRegression:
     """The certified pushes of ``envelope`` (planned with its margin) run by the same MPC
-    planned on the untightened model (``margin=0``, the terminal level at 0 too)."""
+    planned on the untightened model (``margin=0``, the terminal level at 0 too).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    envelope : MPCEnvelope
+    """
     mpc = certified_mpc(params, terminal, envelope.horizon, margin=0.0)
     angles = [d.angle for d in envelope.directions]
     directions, _ = measure(params, controller_of(mpc), angles,
@@ -191,7 +228,12 @@ def margin_regression(params: BoxValkyrieParameters, terminal: CertifiedEnvelope
 
 
 def failure(run: PushRun) -> str:
-    """Why a run did not recover, in words."""
+    """Why a run did not recover, in words.
+
+    Parameters
+    ----------
+    run : PushRun
+    """
     if run.first_uncovered is not None:
         step, names = run.first_uncovered
         return f"{', '.join(names)} at step {step}"
@@ -236,7 +278,16 @@ def miqp_baseline(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     """:class:`~pwaqr_drake.mpc.hybrid.HybridMPC` at ``horizon`` with the terminal cost
     ``V`` of ``terminal`` (the no-contact SDP4, without its terminal set: the MIQP takes a
     polyhedral one), the layout's limb limit or :data:`MIQP_INPUT_LIMIT`, at most
-    :data:`MIQP_TIME_CAP` seconds per step, on ``pushes`` (angle, speed)."""
+    :data:`MIQP_TIME_CAP` seconds per step, on ``pushes`` (angle, speed).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    pushes : Sequence[tuple[float, float]]
+    progress : Callable[[], None], default lambda: None
+    """
     pwa = make_system(params)
     Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)

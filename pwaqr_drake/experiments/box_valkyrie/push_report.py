@@ -17,13 +17,24 @@ MARKERS = ("o", "s", "D", "^", "v", "P", "X")
 
 
 def direction_label(angle: float) -> str:
-    """``"30°\\nright, up"``: the tick label of a push direction."""
+    """``"30°\\nright, up"``: the tick label of a push direction.
+
+    Parameters
+    ----------
+    angle : float
+    """
     name = DIRECTION_NAMES.get(float(angle))
     return f"{angle:g}°" + ("" if name is None else f"\n{name}")
 
 
 def plot(layouts: Sequence, path: Path | str) -> Path:
-    """Save :func:`draw` of the layouts to ``path``; returns it."""
+    """Save :func:`draw` of the layouts to ``path``; returns it.
+
+    Parameters
+    ----------
+    layouts : Sequence
+    path : Path or str
+    """
     path = Path(path)
     draw(layouts).savefig(path, dpi=120)
     return path
@@ -33,7 +44,12 @@ def draw(layouts: Sequence) -> Figure:
     """Per layout (one panel each) and direction: every controller's certified envelope
     (bar) and measured envelope (marker of the bar's colour, each controller its own
     shape), the feet-only bound and the model limit with and without contact. The legend
-    sits beside the panels."""
+    sits beside the panels.
+
+    Parameters
+    ----------
+    layouts : Sequence
+    """
     figure = Figure(figsize=(6.5 * len(layouts) + 3.5, 4.6), layout="constrained")
     axes = figure.subplots(1, len(layouts), squeeze=False)[0]
     colors = [f"C{k}" for k in range(10)]
@@ -74,7 +90,13 @@ def draw(layouts: Sequence) -> Figure:
 
 def limit_values(limits, key: str) -> np.ndarray:
     """The model limit per angle of a :class:`.push_envelope.ModelLimits`, with
-    (``"contact"``) or without (``"no_contact"``) contact; NaN where no LP was optimal."""
+    (``"contact"``) or without (``"no_contact"``) contact; NaN where no LP was optimal.
+
+    Parameters
+    ----------
+    limits : (lower, upper)
+    key : str
+    """
     return np.array([np.nan if m.value is None else m.value for m in getattr(limits, key)])
 
 
@@ -82,7 +104,12 @@ def rows(result) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`, per layout: the feet-only bound,
     the model limit, every controller's least certified and measured envelope (and the
     horizontal ones), the certified MPC's time per step, the margin regression and the
-    MIQP baseline; each names the size that produced it."""
+    MIQP baseline; each names the size that produced it.
+
+    Parameters
+    ----------
+    result
+    """
     out = []
     for layout in result.layouts:
         name = f"push_envelope ({layout.layout}, {layout.size})"
@@ -139,7 +166,12 @@ def rows(result) -> list[Row]:
 
 
 def binding_note(limit) -> str:
-    """What binds a :class:`~.model_limit.ModelLimit` (its best LP's largest duals)."""
+    """What binds a :class:`~.model_limit.ModelLimit` (its best LP's largest duals).
+
+    Parameters
+    ----------
+    limit : float
+    """
     if limit.best is None:
         return f"no LP optimal ({limit.num_lps} solved)"
     rows = "; ".join(str(row) for row in limit.best.binding[:2])

@@ -30,7 +30,15 @@ CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 
 def run_push(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrieParameters,
              angle: float, speed: float, steps: int = RECOVERY_STEPS) -> PushRun:
-    """:func:`simulate_push` of a push along ``angle`` at ``speed``, without the state log."""
+    """:func:`simulate_push` of a push along ``angle`` at ``speed``, without the state log.
+
+    Parameters
+    ----------
+    controller : System or PiecewiseAffineControlLaw
+    params : BoxValkyrieParameters
+    angle, speed : float
+    steps : int, default RECOVERY_STEPS
+    """
     vx, vz = speed * push_direction(angle)
     return replace(simulate_push(controller, float(vx), params, steps, vertical=float(vz)),
                    plant_states=None)
@@ -38,7 +46,13 @@ def run_push(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrie
 
 def measurement_grid(params: BoxValkyrieParameters, angle: float, step: float) -> np.ndarray:
     """The pushes of the plant measurement along ``angle``: ``step`` to the domain's
-    :func:`~pwaqr_drake.systems.box_valkyrie.model.speed_limit` by ``step`` (m/s)."""
+    :func:`~pwaqr_drake.systems.box_valkyrie.model.speed_limit` by ``step`` (m/s).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angle, step : float
+    """
     return np.round(np.arange(step, speed_limit(params, angle) + 1e-9, step), 3)
 
 
@@ -118,7 +132,12 @@ class StepTimes(CompactRepr):
 
     @classmethod
     def of(cls, runs: Sequence[Sequence[float]]) -> "StepTimes | None":
-        """The statistics of per-run lists of step seconds (None without a step)."""
+        """The statistics of per-run lists of step seconds (None without a step).
+
+        Parameters
+        ----------
+        runs : Sequence[Sequence[float]]
+        """
         runs = [np.asarray(r, dtype=float) * 1e3 for r in runs if len(r)]
         if not runs:
             return None
@@ -143,6 +162,14 @@ def measure(params: BoxValkyrieParameters, make: Callable[[], object],
     :class:`~pwaqr_drake.drake.systems.MPCController`) for every run; ``progress()`` is called
     after each direction. Returns the directions and, for an ``MPCController``, the seconds
     of every run's steps (its ``step_times``).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    make : Callable[[], object]
+    angles, certified : Sequence[float]
+    grid_step : float
+    progress : Callable[[], None], default lambda: None
     """
     directions, times = [], []
 

@@ -133,6 +133,15 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
     speed, which the LMIs with given multipliers are (a smaller push lies in the same
     ellipsoid) but the multipliers and the solver's reports need not be.
 
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    controller, cost : str
+    angles : Sequence[float], default PUSH_ANGLES
+    steps : int, default BISECTION_STEPS
+    rung : float, default LADDER_STEP
+    limbs : bool, default False
+
     Raises
     ------
     ModelError
@@ -189,7 +198,13 @@ def certified_envelope(params: BoxValkyrieParameters, controller: str, cost: str
 def sdp2_star_envelope(params: BoxValkyrieParameters, angles: Sequence[float] = PUSH_ANGLES
                        ) -> CertifiedEnvelope:
     """Today's SDP2* (no constraints in its synthesis) and its certified envelope: the
-    region of :func:`~pwaqr_drake.analysis.region.certified_region` under the domain's rows."""
+    region of :func:`~pwaqr_drake.analysis.region.certified_region` under the domain's rows.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angles : Sequence[float], default PUSH_ANGLES
+    """
     result = synthesize(params)
     if not result.success:
         return CertifiedEnvelope("SDP2*", "foot shear", 0.0, tuple(angles),
@@ -207,14 +222,26 @@ def gap_checked_region(params: BoxValkyrieParameters, pwa: PiecewiseAffineSystem
     (:func:`~pwaqr_drake.systems.box_valkyrie.model.cone_gaps`): the 4-mode cells do not
     cover the domain, and a successor in a gap slides on the plant. For a result synthesized
     without ``gaps=`` (today's SDP2*) this can be smaller than a region that assumes covering
-    cells. The no-contact system's one cell is its domain (no gaps)."""
+    cells. The no-contact system's one cell is its domain (no gaps).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    pwa : PiecewiseAffineSystem
+    result : PLSynthesisResult
+    """
     gaps = cone_gaps(params) if pwa.num_modes > 1 else ()
     return certified_region(result, pwa, gaps=gaps)
 
 
 def describe_binding(region: CertifiedRegion) -> str:
     """The binding row of a certified region in state names, e.g. ``"successor in cell 0:
-    -1 rfoot_dx + 0.2 rfoot_dz <= 0.00638"`` (a state or successor row ``a'x <= b``)."""
+    -1 rfoot_dx + 0.2 rfoot_dz <= 0.00638"`` (a state or successor row ``a'x <= b``).
+
+    Parameters
+    ----------
+    region : CertifiedRegion
+    """
     binding = region.binding
     if binding is None:
         return "none"

@@ -52,7 +52,15 @@ def synthesize(params: BoxValkyrieParameters = BoxValkyrieParameters(), method: 
                solver: str | None = None, refine: bool = True) -> PLSynthesisResult:
     """SDP2* (23) on (19)/(20) for the PWA model with all 16 pairs, the
     :func:`~pwaqr_drake.systems.box_valkyrie.model.penetration_slabs` and
-    :func:`~pwaqr_drake.systems.box_valkyrie.model.cost_matrices`."""
+    :func:`~pwaqr_drake.systems.box_valkyrie.model.cost_matrices`.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    method : str, default 'SDP2*'
+    solver : str, optional
+    refine : bool, default True
+    """
     pwa = make_system(params)
     Q, R = cost_matrices(params)
     return synthesize_pl(pwa, Q, R, method=method, slabs=penetration_slabs(pwa),
@@ -61,7 +69,12 @@ def synthesize(params: BoxValkyrieParameters = BoxValkyrieParameters(), method: 
 
 def no_contact_lqr(params: BoxValkyrieParameters = BoxValkyrieParameters()
                    ) -> PiecewiseAffineControlLaw:
-    """The baseline: the LQR gain of mode 0 (no hand contact) applied in every cell."""
+    """The baseline: the LQR gain of mode 0 (no hand contact) applied in every cell.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    """
     return free_mode_lqr(make_system(params), *cost_matrices(params))
 
 
@@ -129,7 +142,17 @@ def simulate_push(controller: System | PiecewiseAffineControlLaw, push: float,
     """Push the body (initial CoM velocity ``(push, vertical)``, to the right for
     ``push > 0``) and simulate ``controller`` (a controller System or a law:
     :func:`~pwaqr_drake.systems.box_valkyrie.plant.build_push_recovery`) on the contact plant
-    for ``steps`` steps; a run where the controller has no input stops there."""
+    for ``steps`` steps; a run where the controller has no input stops there.
+
+    Parameters
+    ----------
+    controller : System or PiecewiseAffineControlLaw
+    push : float
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    steps : int, default RECOVERY_STEPS
+    meshcat : Meshcat, optional
+    vertical : float, default 0.0
+    """
     loop, plant, plant_logger, _ = build_push_recovery(controller, params, meshcat)
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
@@ -154,7 +177,16 @@ def simulate_push(controller: System | PiecewiseAffineControlLaw, push: float,
 def summarize_push(params: BoxValkyrieParameters, states: np.ndarray, events: np.ndarray,
                    push: float, left_domain: int | None = None,
                    vertical: float = 0.0) -> PushRun:
-    """The :class:`PushRun` of logged plant states (T, 20) and event counts."""
+    """The :class:`PushRun` of logged plant states (T, 20) and event counts.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    states, events : ndarray
+    push : float
+    left_domain : int, optional
+    vertical : float, default 0.0
+    """
     Q, R = cost_matrices(params)
     T, t = state_map(params)
     pwa_states = states @ T.T + t
@@ -194,7 +226,17 @@ def push_sweep(law: PiecewiseAffineControlLaw, pushes: Sequence[float],
                steps: int = RECOVERY_STEPS, executor=None,
                description: str = "push sweep") -> tuple[PushRun, ...]:
     """:func:`simulate_push` for every push, without the state logs; one task per push on
-    ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar."""
+    ``executor`` (:func:`.sweep.run_tasks`: serial when omitted), with a bar.
+
+    Parameters
+    ----------
+    law : PiecewiseAffineControlLaw
+    pushes : Sequence[float]
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    steps : int, default RECOVERY_STEPS
+    executor : Executor or dask Client, optional
+    description : str, default 'push sweep'
+    """
     return tuple(run_tasks(_sweep_run, [(law, float(push), params, steps) for push in pushes],
                            executor, description=description))
 
@@ -205,7 +247,12 @@ def _sweep_run(law, push, params, steps):
 
 
 def largest_recovered(runs: Sequence[PushRun]) -> float:
-    """The largest push of a sweep below which every push was recovered (0 if none)."""
+    """The largest push of a sweep below which every push was recovered (0 if none).
+
+    Parameters
+    ----------
+    runs : Sequence[PushRun]
+    """
     best = 0.0
     for run in sorted(runs, key=lambda r: r.push):
         if not run.recovered:
@@ -216,7 +263,12 @@ def largest_recovered(runs: Sequence[PushRun]) -> float:
 
 def shown_push(ours: Sequence[PushRun], baseline: Sequence[PushRun]) -> float:
     """The push of fig. 6: the smallest one of the sweep that ``ours`` recovers and the
-    ``baseline`` does not (the largest recovered by ``ours`` if there is none; 0 if none)."""
+    ``baseline`` does not (the largest recovered by ``ours`` if there is none; 0 if none).
+
+    Parameters
+    ----------
+    ours, baseline : Sequence[PushRun]
+    """
     for a, b in sorted(zip(ours, baseline), key=lambda pair: pair[0].push):
         if a.recovered and not b.recovered:
             return a.push
@@ -228,7 +280,17 @@ def record_push(controller: System | PiecewiseAffineControlLaw, push: float, pat
                 meshcat: Meshcat | None = None) -> Path:
     """Record a push-recovery run of ``controller`` (a System or a law, as in
     :func:`simulate_push`) on Meshcat and write it as standalone HTML (the visualizer frames
-    the camera on the walls)."""
+    the camera on the walls).
+
+    Parameters
+    ----------
+    controller : System or PiecewiseAffineControlLaw
+    push : float
+    path : str or Path
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    steps : int, default 60
+    meshcat : Meshcat, optional
+    """
     meshcat = Meshcat() if meshcat is None else meshcat
     loop, plant, _, _ = build_push_recovery(controller, params, meshcat)
     simulator = Simulator(loop.diagram)
@@ -240,7 +302,12 @@ def record_push(controller: System | PiecewiseAffineControlLaw, push: float, pat
 def push_grid(quick: bool) -> np.ndarray:
     """The pushes of the sweep (m/s): 0.2 to 2.0 by 0.2, or 0.1 to 2.0 by 0.05 (the same
     range, so that the quick sweep's largest recovered push is the full one's, rounded down
-    to the coarser grid)."""
+    to the coarser grid).
+
+    Parameters
+    ----------
+    quick : bool
+    """
     return np.round(np.arange(0.2, 2.01, 0.2) if quick else np.arange(0.1, 2.01, 0.05), 3)
 
 
@@ -305,6 +372,13 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
     Writes ``out_dir/box_valkyrie_meshcat.html``, ``out_dir/box_valkyrie_poses.png`` and
     ``out_dir/box_valkyrie.json``.
 
+    Parameters
+    ----------
+    out_dir : Path or str
+    size : Size or str, default DEFAULT_SIZE
+    params : BoxValkyrieParameters, default BoxValkyrieParameters()
+    executor : Executor or dask Client, optional
+
     Raises
     ------
     MethodError
@@ -349,7 +423,12 @@ def _grid_step(pushes):
 
 def rows(result: BoxValkyrieResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
-    recovery on the contact plant against the no-contact LQR, the Meshcat recording."""
+    recovery on the contact plant against the no-contact LQR, the Meshcat recording.
+
+    Parameters
+    ----------
+    result : BoxValkyrieResult
+    """
     return [
         Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
             f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
