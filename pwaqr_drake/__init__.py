@@ -41,8 +41,9 @@ from .version import __version__
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedController", "CertifiedMPC",
-    "CertifiedRegion", "ClosedLoop", "CostError", "GainCertificateResult", "HybridMPC",
-    "GainCertificateOptions", "LinearQuadraticRegulator", "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS",
+    "CertifiedRegion", "ClosedLoop", "CostError", "GainCertificateOptions",
+    "GainCertificateResult", "HybridMPC", "LinearQuadraticRegulator", "LocalSynthesisOptions",
+    "LocalSynthesisResult", "METHODS",
     "MPCController", "MPCFeasibleSet", "MPCOptions", "MPCSolveError", "Method", "MethodError", "MismatchError",
     "ModelError", "OperatingPoint", "OptionError", "OutsideDomainError", "PLSynthesisOptions",
     "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",

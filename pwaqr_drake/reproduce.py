@@ -155,7 +155,7 @@ def markdown_table(rows):
 
     Parameters
     ----------
-    rows
+    rows : sequence of Row
     """
     lines = ["| experiment | size | quantity | ours | paper | note |", "|---|---|---|---|---|---|"]
     lines += [f"| {r.experiment} | {r.size or '—'} | {r.quantity} | {_format(r.ours)} | "

@@ -61,7 +61,7 @@ def real(value, what, *, lower=None, upper=None, strict=False, allow_inf=False) 
     ----------
     value : object
     what : str
-    lower, upper : array_like, default None
+    lower, upper : array_like, optional
     strict, allow_inf : bool, default False
 
     Raises
@@ -132,8 +132,9 @@ def index_pair(dims, size, what="dims") -> tuple[int, int]:
 
     Parameters
     ----------
-    dims
-    size : Size or str
+    dims : sequence of int
+    size : int
+        The number of coordinates.
     what : str, default 'dims'
 
     Raises
@@ -158,8 +159,9 @@ def bound_pair(bounds, size, name, sides=("lower", "upper")) -> tuple:
 
     Parameters
     ----------
-    bounds
-    size : Size or str
+    bounds : (lower, upper)
+    size : int
+        The length of each half.
     name : str
     sides : default ('lower', 'upper')
 
@@ -201,8 +203,11 @@ def with_overrides(kind: type, options, overrides: dict, hint: str = ""):
     Parameters
     ----------
     kind : type
-    options : dict, optional
+        An options dataclass.
+    options : kind or None
+        Its defaults when None.
     overrides : dict
+        Field names and values.
     hint : str, default ''
 
     Raises

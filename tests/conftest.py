@@ -23,3 +23,13 @@ def random_linear_systems(count, seed):
 @pytest.fixture(scope="session")
 def linear_systems():
     return random_linear_systems(50, seed=2017)
+
+
+@pytest.fixture(scope="session")
+def quick_push_envelope(tmp_path_factory):
+    """One quick push-envelope run (the slippery floor), shared by the tests that read it: it
+    takes about a minute."""
+    from pwaqr_drake.experiments.box_valkyrie import push_envelope
+
+    return push_envelope.run(tmp_path_factory.mktemp("push_envelope"), "quick",
+                             layouts=("slippery",))

@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 
 from pwaqr_drake.experiments import mpc_sections, mpc_vs_sdp
+from pwaqr_drake.experiments.box_valkyrie import push_envelope
+from pwaqr_drake.experiments.contract import Size
 from pwaqr_drake.experiments.registry import benchmark_systems
 
 
@@ -159,10 +161,21 @@ def test_cartpole_recovery_quick_writes_its_json(tmp_path):
 
 
 @pytest.mark.slow
-def test_push_envelope_quick_writes_its_json(tmp_path):
-    # Minutes even in quick form (the contact SDP4* solves): one layout.
+def test_push_envelope_quick_writes_its_json(tmp_path, monkeypatch, capsys, quick_push_envelope):
+    # The run is the session's one quick push envelope (a minute): the command line asks
+    # for it with the size and layouts of its flags, prints its summary and its files.
+    calls = []
+
+    def run(out, size, layouts=None):
+        calls.append((out, size, layouts))
+        return quick_push_envelope
+
+    monkeypatch.setattr(push_envelope, "run", run)
     assert load("push_envelope").main(["--quick", "--layouts", "slippery",
                                        "--out", str(tmp_path)]) == 0
-    saved = json.loads((tmp_path / "push_envelope.json").read_text())
+    assert calls == [(tmp_path, Size.QUICK, ["slippery"])]
+    printed = capsys.readouterr().out
+    assert "slippery (quick" in printed and str(quick_push_envelope.json) in printed
+    saved = json.loads(quick_push_envelope.json.read_text())
     assert saved["quick"] and [layout["layout"] for layout in saved["layouts"]] == ["slippery"]
-    assert (tmp_path / "push_envelope.png").stat().st_size > 0
+    assert quick_push_envelope.figure.stat().st_size > 0

@@ -133,8 +133,8 @@ def test_sdp2_star_certified_envelope_is_tiny_but_it_recovers_more():
 
 
 @pytest.mark.slow
-def test_quick_run_writes_figure_and_json(tmp_path):
-    result = pe.run(tmp_path, "quick", layouts=("slippery",))
+def test_quick_run_writes_figure_and_json(quick_push_envelope):
+    result = quick_push_envelope
     layout = result.layouts[0]
     assert result.figure.stat().st_size > 0 and result.json.stat().st_size > 0
     assert layout.size == "quick" and set(layout.pl) == {"no contact", "SDP2*"}

@@ -231,7 +231,7 @@ def lyapunov_matrix(P, q=None, r=0.0) -> np.ndarray:
     Parameters
     ----------
     P : sequence of ndarray
-    q : sequence of ndarray, default None
+    q : sequence of ndarray, optional
     r : sequence of float, default 0.0
     """
     n = P.shape[0]
@@ -253,7 +253,7 @@ def decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
     K, b : sequence of ndarray
     P_i, P_j : ndarray
     Q, R : array_like or sequence of array_like
-    q_i, q_j : ndarray, default None
+    q_i, q_j : ndarray, optional
     r_i, r_j : float, default 0.0
     """
     n = A.shape[0]
@@ -281,7 +281,7 @@ def decrease_matrix(A, B, c, K, b, P_i, P_j, Q, R, q_i=None, q_j=None, r_i=0.0,
     K, b : sequence of ndarray
     P_i, P_j : ndarray
     Q, R : array_like or sequence of array_like
-    q_i, q_j : ndarray, default None
+    q_i, q_j : ndarray, optional
     r_i, r_j : float, default 0.0
     """
     next_value, value, stage = decrease_terms(A, B, c, K, b, P_i, P_j, Q, R, q_i, q_j, r_i, r_j)
@@ -300,9 +300,10 @@ def strict_margin(next_value, value, terms, scale) -> float:
 
     Parameters
     ----------
-    next_value
-    value : object
-    terms
+    next_value, value : ndarray
+        The quadratic forms of ``V`` at the successor and at the state.
+    terms : sequence of ndarray
+        The cost (and multiplier) terms of the decrease condition.
     scale : float
     """
     return max(float(np.max(np.linalg.eigvalsh(next_value - value - T)))
@@ -320,7 +321,7 @@ def sample_cell(cell, domain, radius, count, generator):
     cell, domain : HPolyhedron
     radius : float
     count : int
-    generator
+    generator : RandomGenerator
     """
     n = cell.ambient_dimension()
     region = cell.Intersection(domain)

@@ -326,7 +326,8 @@ class ModelLimit(CompactRepr):
     value : float or None
         The largest push speed over the family's sequences (None when no LP is optimal).
     angle : float
-        Push direction (degrees from +x, :func:`~pwaqr_drake.systems.box_valkyrie.layout.push_direction`).
+        Push direction (degrees from +x,
+        :func:`~pwaqr_drake.systems.box_valkyrie.layout.push_direction`).
     contact : bool
         False: the one no-contact sequence (exact). True: the contact family (a lower bound on
         the model limit with contact, exact where ``exact``).

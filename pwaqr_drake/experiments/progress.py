@@ -223,10 +223,11 @@ def bar(iterable, description: str, total: int | None = None, **options):
 
     Parameters
     ----------
-    iterable
+    iterable : iterable
     description : str
     total : int, optional
     **options
+        Passed to ``tqdm``.
     """
     stage(description)
     return tqdm(iterable, desc=description, total=total, leave=False, **options)
@@ -327,7 +328,7 @@ def heartbeat(bar, period: float = HEARTBEAT_PERIOD) -> Iterator[None]:
 
     Parameters
     ----------
-    bar
+    bar : tqdm
     period : float, default HEARTBEAT_PERIOD
     """
     stop = threading.Event()

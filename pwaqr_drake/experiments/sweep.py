@@ -113,8 +113,9 @@ def run_tasks(function, arguments, executor=None, progress: bool = True,
 
     Parameters
     ----------
-    function
-    arguments
+    function : callable
+    arguments : sequence of tuple
+        One tuple of positional arguments per task.
     executor : Executor or dask Client, optional
     progress : bool, default True
     description : str, optional
@@ -261,7 +262,7 @@ def plot_best(result: SweepResult, ax=None):
     Parameters
     ----------
     result : SweepResult
-    ax : matplotlib Axes, default None
+    ax : matplotlib Axes, optional
     """
     import matplotlib.pyplot as plt
 

@@ -374,7 +374,7 @@ def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
     Parameters
     ----------
     pwa : PiecewiseAffineSystem
-    input_lower, input_upper : array_like, default None
+    input_lower, input_upper : array_like, optional
 
     Returns
     -------

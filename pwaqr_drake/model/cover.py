@@ -61,7 +61,7 @@ def uncovered_point(domain, piece, scale=1.0) -> np.ndarray:
     Parameters
     ----------
     domain : HPolyhedron
-    piece
+    piece : (H, h)
     scale : float, default 1.0
     """
     H_dom, h_dom = _normalized(domain.A(), domain.b())
@@ -96,7 +96,7 @@ def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
     ----------
     domain : HPolyhedron
     cells : sequence of HPolyhedron
-    scale : float, default None
+    scale : float, optional
     tolerance : float, default COVER_TOLERANCE
 
     Returns

@@ -32,7 +32,7 @@ def digest(*arrays) -> str:
 
     Parameters
     ----------
-    *arrays
+    *arrays : array_like
     """
     hashed = hashlib.sha256()
     for array in arrays:
@@ -106,9 +106,9 @@ class Fingerprint:
         Parameters
         ----------
         pwa : PiecewiseAffineSystem
-        Q, R : array_like or sequence of array_like, default None
+        Q, R : array_like or sequence of array_like, optional
         input_bounds, state_constraints : optional
-        gaps : sequence of (H, h), default None
+        gaps : sequence of (H, h), optional
         """
         modes = tuple(
             (digest(a), digest(b), digest(c), digest(cell.A()), digest(cell.b()))
@@ -230,11 +230,14 @@ def check_result(result, pwa, Q=None, R=None, *, what="the result", **constraint
 
     Parameters
     ----------
-    result
+    result : CertifiedController
+        A result of the package (one recording a fingerprint).
     pwa : PiecewiseAffineSystem
-    Q, R : array_like or sequence of array_like, default None
+    Q, R : array_like or sequence of array_like, optional
     what : str, default 'the result'
+        How messages name ``result``.
     **constraints
+        As :meth:`Fingerprint.check` takes them.
 
     Raises
     ------

@@ -310,8 +310,9 @@ class ConicResult:
     Parameters
     ----------
     problem
-    solution
-    solver_id
+        The conic form of the program (rows, cones, variable map).
+    solution : clarabel.DefaultSolution
+    solver_id : SolverId
     """
 
     def __init__(self, problem, solution, solver_id):
@@ -371,7 +372,8 @@ class ConicResult:
 
         Parameters
         ----------
-        binding
+        binding : Binding
+            A linear constraint of the program.
         """
         if binding not in self._problem.rows:
             raise ValueError("the binding is not a constraint of this program")

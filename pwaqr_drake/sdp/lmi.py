@@ -51,7 +51,7 @@ class MatrixVariable:
 
         Parameters
         ----------
-        result
+        result : MathematicalProgramResult
         """
         return np.tensordot(result.GetSolution(self.variables), self.basis, axes=1)
 
@@ -103,8 +103,9 @@ class AffineBlockMatrix:
 
         Parameters
         ----------
-        r : sequence of float
-        c, matrix : array_like
+        r, c : int
+            The block row and column.
+        matrix : array_like
         """
         self._place(self.constant, r, c, np.asarray(matrix, dtype=float))
 
@@ -113,9 +114,9 @@ class AffineBlockMatrix:
 
         Parameters
         ----------
-        r : sequence of float
-        c : array_like
-        variable
+        r, c : int
+            The block row and column.
+        variable : MatrixVariable
         left, right : optional
         """
         block = variable.basis
@@ -133,9 +134,10 @@ class AffineBlockMatrix:
 
         Parameters
         ----------
-        r : sequence of float
-        c : array_like
-        scalar
+        r, c : int
+            The block row and column.
+        scalar : MatrixVariable
+            A 1 x 1 variable.
         matrix : array_like
         """
         matrix = np.asarray(matrix, dtype=float)
@@ -161,7 +163,7 @@ class AffineBlockMatrix:
 
         Parameters
         ----------
-        result
+        result : MathematicalProgramResult
         """
         value = self.constant.copy()
         for variable, tensor in self._terms.values():
@@ -177,9 +179,11 @@ def dual_matrix(result, binding, size):
 
     Parameters
     ----------
-    result
-    binding
-    size : Size or str
+    result : MathematicalProgramResult
+    binding : Binding
+        The LMI's constraint binding.
+    size : int
+        The matrix's order.
     """
     try:
         vector = np.asarray(result.GetDualSolution(binding), dtype=float)

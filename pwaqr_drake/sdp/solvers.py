@@ -103,7 +103,7 @@ def make_solver(name=None, progress=None):
 
     Parameters
     ----------
-    name : str, default None
+    name : str, optional
     progress : optional
 
     Raises
@@ -130,8 +130,8 @@ def make_options(name, solver, overrides=None):
     Parameters
     ----------
     name : str
-    solver
-    overrides : optional
+    solver : SolverInterface
+    overrides : dict, optional
     """
     options = SolverOptions()
     merged = dict(DEFAULT_OPTIONS[name])
@@ -204,7 +204,7 @@ def solver_status(result):
 
     Parameters
     ----------
-    result
+    result : MathematicalProgramResult
     """
     details = result.get_solver_details()
     for attribute in ("status", "scs_status", "solution_status", "return_code"):

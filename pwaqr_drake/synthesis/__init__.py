@@ -21,8 +21,8 @@ from .formulation import BlockKind, cost_factor
 from .gains import GainProblem, certify_gains
 from .local import lqr_gains, synthesize_local
 from .methods import METHODS, Method, Objective, get_method
-from .options import (GainCertificateOptions, LocalSynthesisOptions, PLSynthesisOptions, PWASynthesisOptions,
-                      pl_synthesis_options, pwa_synthesis_options)
+from .options import (GainCertificateOptions, LocalSynthesisOptions, PLSynthesisOptions,
+                      PWASynthesisOptions, pl_synthesis_options, pwa_synthesis_options)
 from .pl import synthesize_pl
 from .pwa_bmi import AlternationStep, IterationRecord, synthesize_pwa
 from .pwa_certificate import (PWACertificate, cell_facets, certify_pwa, facet_choices,

@@ -45,7 +45,8 @@ from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
                           CertifiedEnvelope, certified_envelope, sdp2_star_envelope)
 
 __all__ = ["SIZES", "ControllerEnvelope", "EnvelopeSize", "LayoutEnvelopes", "ModelLimits",
-           "PushEnvelopeResult", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
+           "PushEnvelopeResult", "layout_envelopes", "model_limits", "plant_law", "plot", "rows",
+           "run"]
 
 
 @dataclass(frozen=True)

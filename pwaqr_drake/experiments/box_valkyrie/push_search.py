@@ -11,12 +11,14 @@ the model's facts of a push from :mod:`pwaqr_drake.systems.box_valkyrie.model`:
 * the **best no-contact controller**: constrained SDP4 (:func:`~pwaqr_drake.synthesize_pl`
   with ``must_contain``) on the model restricted to the no-contact cell
   (:func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`), so that its certified
-  region keeps the hands off the walls, the friction cones, reach and force rows of the domain (the successor rows of the region) hold
-  along every run; the push speed is maximized by continuation (:func:`certified_envelope`),
+  region keeps the hands off the walls, the friction cones, reach and force rows of the
+  domain (the successor rows of the region) hold along every run; the push speed is
+  maximized by continuation (:func:`certified_envelope`),
   for each cost of :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs`;
 * the **contact controller**: constrained SDP4* on the 4-mode model, the same pushes, the
   same constraints, the same costs;
-* today's SDP2* (:func:`~.recovery.synthesize`, no constraints in the synthesis) with its certified region under the same rows (:func:`sdp2_star_envelope`).
+* today's SDP2* (:func:`~.recovery.synthesize`, no constraints in the synthesis) with its
+  certified region under the same rows (:func:`sdp2_star_envelope`).
 
 The certified envelope of a controller in a direction is the largest speed ``v`` with the
 push state ``v d`` (CoM velocity along ``d``, everything else at equilibrium) in its
