@@ -309,8 +309,7 @@ class ConicResult:
 
     Parameters
     ----------
-    problem
-        The conic form of the program (rows, cones, variable map).
+    problem : ConicProblem
     solution : clarabel.DefaultSolution
     solver_id : SolverId
     """
@@ -353,7 +352,7 @@ class ConicResult:
 
         Parameters
         ----------
-        variables : optional
+        variables : Variable or array of Variable, optional
         """
         if variables is None:
             return self._x.copy()
@@ -373,7 +372,6 @@ class ConicResult:
         Parameters
         ----------
         binding : Binding
-            A linear constraint of the program.
         """
         if binding not in self._problem.rows:
             raise ValueError("the binding is not a constraint of this program")
