@@ -17,15 +17,15 @@
 * :mod:`.mpc_baseline` — the PL and PWA laws, certified MPC and MIQP MPC side by side
   (:mod:`.comparison`, :mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push
   experiment; :mod:`.mpc_vs_sdp` — the same and the online time, closed-loop cost and
-  fig. 4 sections in full (``benchmarks/mpc_vs_sdp.py``).
+  fig. 4 sections in full (:mod:`.mpc_sections`; ``benchmarks/mpc_vs_sdp.py``).
 * :mod:`.sweep` — the fig. 4 sweep: the SDP controller of least closed-loop cost from each
   initial state of a grid, on any executor.
 
 :mod:`.registry` holds the one table of benchmark systems (systems, costs, bounds, initial
-states). The experiments of ``pwaqr-drake reproduce`` have ``run(out_dir, quick) ->
-<Result>`` and ``rows(result) -> list of`` :class:`~.report.Row`;
-:mod:`pwaqr_drake.reproduce` iterates them, and the scripts of ``benchmarks/`` are command
-lines over these modules that write the results as JSON (:func:`to_json`).
+states). Every experiment (:data:`.contract.MODULES`) has ``run(out_dir, size) -> <frozen
+result>`` and ``rows(result) -> list of`` :class:`~.report.Row` (:mod:`.contract`);
+:mod:`pwaqr_drake.reproduce` iterates some of them, and the scripts of ``benchmarks/`` are
+command lines over these modules that write the results as JSON (:func:`to_json`).
 """
 
 from .baselines import free_mode_lqr
