@@ -111,7 +111,12 @@ class CertifiedRegion(QuadraticParts, CompactRepr):
         return self.V.value(x, self.pwa.mode_of(x))
 
     def contains(self, x: ArrayLike) -> bool:
-        """True when ``x`` lies in ``L``."""
+        """True when ``x`` lies in ``L``.
+
+        Parameters
+        ----------
+        x : array_like
+        """
         try:
             value = self.value(x)
         except OutsideDomainError:
@@ -126,6 +131,10 @@ class CertifiedRegion(QuadraticParts, CompactRepr):
         origin is followed through their union, and each point where it changes cell is
         checked with the tie rule. 0 when the origin is not in ``L``; ``inf`` when the ray
         never leaves ``L``.
+
+        Parameters
+        ----------
+        direction : array_like
 
         Raises
         ------
@@ -178,6 +187,14 @@ class CertifiedRegion(QuadraticParts, CompactRepr):
         over ``limits = ((lo0, hi0), (lo1, hi1))`` (the domain's bounding box when omitted);
         the binding state is marked when it lies in the slice's plane.
 
+        Parameters
+        ----------
+        ax : Axes or None, optional
+        dims : tuple, default (0, 1)
+        point, limits : array_like, optional
+        resolution : int, default 200
+        **contour_options
+
         Returns
         -------
         matplotlib.axes.Axes
@@ -229,6 +246,10 @@ class CertifiedRegion(QuadraticParts, CompactRepr):
 
         The LMIs promise ``rho >= level`` (1, or ``gamma`` for SDP4) and that every state of
         ``constraints.must_contain`` lies in ``L``; both are checked exactly.
+
+        Parameters
+        ----------
+        level : float
         """
         if self.unresolved:
             return ("the region check could not be completed (no level is certified): "

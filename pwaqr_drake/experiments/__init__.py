@@ -5,12 +5,10 @@
 * :mod:`.four_cell` — Section V-B: SDP1-SDP4 on the 4-cell system from x0 = [-4, -5].
 * :mod:`.contact_walls` — SDP2* and the other cell-bounded methods on the spring wall and
   the pendulum and wall, against the no-contact LQR.
-* :mod:`.box_valkyrie` — Section V-C: push recovery on the contact plant.
-* :mod:`.push_envelope` — the box Valkyrie's certified vs measured push envelopes: the
-  feet-only bound, the model limit (:mod:`.model_limit`), the best no-contact controller, the
-  contact controller and the contact-aware certified MPC (:mod:`.push_mpc`), per layout (the
-  searches: :mod:`.push_search`; the plant runs: :mod:`.push_runs`; rows and figure:
-  :mod:`.push_report`).
+* :mod:`.box_valkyrie` — the box Valkyrie's experiments: Section V-C push recovery on the
+  contact plant (:mod:`.box_valkyrie.recovery`), its SDP2* time per solver, and the
+  certified vs measured push envelopes (:mod:`.box_valkyrie.push_envelope`, with the model
+  limit of :mod:`.model_limit`).
 * :mod:`.progress` — the heartbeat and progress bars of the long runs, Drake's log lines
   counted.
 * :mod:`.pwa_controller` — Section IV: the PWA controller of the BMIs (29) against SDP2*.
@@ -19,15 +17,15 @@
 * :mod:`.mpc_baseline` — the PL and PWA laws, certified MPC and MIQP MPC side by side
   (:mod:`.comparison`, :mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push
   experiment; :mod:`.mpc_vs_sdp` — the same and the online time, closed-loop cost and
-  fig. 4 sections in full (``benchmarks/mpc_vs_sdp.py``).
+  fig. 4 sections in full (:mod:`.mpc_sections`; ``benchmarks/mpc_vs_sdp.py``).
 * :mod:`.sweep` — the fig. 4 sweep: the SDP controller of least closed-loop cost from each
   initial state of a grid, on any executor.
 
 :mod:`.registry` holds the one table of benchmark systems (systems, costs, bounds, initial
-states). The experiments of ``pwaqr-drake reproduce`` have ``run(out_dir, quick) ->
-<Result>`` and ``rows(result) -> list of`` :class:`~.report.Row`;
-:mod:`pwaqr_drake.reproduce` iterates them, and the scripts of ``benchmarks/`` are command
-lines over these modules that write the results as JSON (:func:`to_json`).
+states). Every experiment (:data:`.contract.MODULES`) has ``run(out_dir, size) -> <frozen
+result>`` and ``rows(result) -> list of`` :class:`~.report.Row` (:mod:`.contract`);
+:mod:`pwaqr_drake.reproduce` iterates some of them, and the scripts of ``benchmarks/`` are
+command lines over these modules that write the results as JSON (:func:`to_json`).
 """
 
 from .baselines import free_mode_lqr

@@ -25,7 +25,7 @@ is its command line.
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import ModuleType
 
@@ -36,8 +36,12 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.simulation import simulate_closed_loop
 from ..synthesis.pl import synthesize_pl
-from ..systems import bemporad_morari, cartpole, pendulum_wall, spring_wall
+from ..systems import bemporad_morari, pendulum_wall, spring_wall
+from ..systems.cartpole import model as cartpole
+from ..systems.cartpole.plant import build_nonlinear_closed_loop
 from . import cartpole as cartpole_experiment
+from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
+from .report import Row
 
 WALL_LIMIT = 4.0
 #: Seconds a cart-pole run may take to return within the recovery tolerance: the constrained
@@ -48,7 +52,13 @@ WALL_STATES = {"spring_wall": np.array([2.0, 0.0]), "pendulum_wall": np.array([0
 
 
 def box_grid(pwa: PiecewiseAffineSystem, count: int) -> np.ndarray:
-    """A ``count`` x ``count`` grid of a 2-D box domain."""
+    """A ``count`` x ``count`` grid of a 2-D box domain.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    count : int
+    """
     upper, lower = pwa.domain.b()[:2], -pwa.domain.b()[2:]
     axes = [np.linspace(lower[k], upper[k], count) for k in range(2)]
     return np.stack(np.meshgrid(*axes), axis=-1).reshape(-1, 2)
@@ -57,7 +67,16 @@ def box_grid(pwa: PiecewiseAffineSystem, count: int) -> np.ndarray:
 def largest_input_in_region(pwa: PiecewiseAffineSystem, region: CertifiedRegion,
                             law: PiecewiseAffineControlLaw, points: np.ndarray, steps: int
                             ) -> float:
-    """``(fraction of points in the region, largest |u| on them and along their runs)``."""
+    """``(fraction of points in the region, largest |u| on them and along their runs)``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    region : CertifiedRegion
+    law : PiecewiseAffineControlLaw
+    points : ndarray
+    steps : int
+    """
     inside = [x for x in points if region.contains(x)]
     largest = 0.0
     for x in inside:
@@ -69,7 +88,14 @@ def largest_input_in_region(pwa: PiecewiseAffineSystem, region: CertifiedRegion,
 def bisect(feasible: Callable[[float], bool], low: float, high: float, iterations: int
            ) -> float:
     """The largest ``v`` in ``[low, high]`` with ``feasible(v)`` (assumed monotone), and the
-    result at that ``v``; ``(low, None)`` when none is feasible."""
+    result at that ``v``; ``(low, None)`` when none is feasible.
+
+    Parameters
+    ----------
+    feasible : Callable[[float], bool]
+    low, high : float
+    iterations : int
+    """
     best = None
     result = feasible(high)
     if result is not None:
@@ -85,6 +111,14 @@ def bisect(feasible: Callable[[float], bool], low: float, high: float, iteration
 
 
 def bemporad_morari_record(quick: bool) -> dict:
+    """The Bemporad-Morari system under its input limit: unconstrained and constrained
+    syntheses, their certified regions on a grid of the state box and their closed loops.
+
+    Parameters
+    ----------
+    quick : bool
+        A 21 x 21 grid and 30 steps (61 x 61 and 60 otherwise).
+    """
     pwa = bemporad_morari.make_system()
     points = box_grid(pwa, 21 if quick else 61)
     steps = 30 if quick else 60
@@ -110,6 +144,18 @@ def bemporad_morari_record(quick: bool) -> dict:
 
 
 def wall_record(name: str, module: ModuleType, quick: bool) -> dict:
+    """A wall system under the input limit :data:`WALL_LIMIT`: SDP2*'s certified region, the
+    constrained SDP4* at a test state and the largest certified push each way (bisection).
+
+    Parameters
+    ----------
+    name : str
+        The record's ``"system"``.
+    module : module
+        The system's module (:mod:`pwaqr_drake.systems.spring_wall` or ``pendulum_wall``).
+    quick : bool
+        Five bisection steps (ten otherwise).
+    """
     pwa = module.make_system()
     limits = (np.array([-WALL_LIMIT]), np.array([WALL_LIMIT]))
     rate_limit = pwa.domain.b()[1]
@@ -151,7 +197,14 @@ CARTPOLE_MODELS = {
 
 
 def cartpole_record(quick: bool, limit: float, model: str) -> dict:
-    """The cart-pole on its upright linearization or on the multi-mode Taylor PWA."""
+    """The cart-pole on its upright linearization or on the multi-mode Taylor PWA.
+
+    Parameters
+    ----------
+    quick : bool
+    limit : float
+    model : str
+    """
     make, synthesize_free, method = CARTPOLE_MODELS[model]
     pwa = make()
     limits = (np.array([-limit]), np.array([limit]))
@@ -182,7 +235,7 @@ def cartpole_record(quick: bool, limit: float, model: str) -> dict:
     for key, result in (("free", free), ("constrained", constrained)):
         if result is None:
             continue
-        loop = cartpole.build_nonlinear_closed_loop(result.law, input_limits=limits)
+        loop = build_nonlinear_closed_loop(result.law, input_limits=limits)
         recovery = cartpole_experiment.recovery_region(loop, angles, np.zeros(1),
                                             duration=RECOVERY_DURATION)
         interval = recovery.interval(0)
@@ -191,9 +244,17 @@ def cartpole_record(quick: bool, limit: float, model: str) -> dict:
     return record
 
 
-def run(out_dir: Path | str, quick: bool = False) -> dict:
-    """All records as a JSON-ready dict, written to ``out_dir`` (a directory or a file);
-    with ``"json"``, the path written."""
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> Measurement:
+    """All records, written as JSON to ``out_dir`` (a directory or a file).
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        Quick: coarser grids and bisections, one cart-pole input limit.
+    """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
     records = [bemporad_morari_record(quick)]
     records += [wall_record(name, module, quick)
                 for name, module in (("spring_wall", spring_wall),
@@ -206,5 +267,21 @@ def run(out_dir: Path | str, quick: bool = False) -> dict:
     path = out / name if out.suffix != ".json" else out
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(document, indent=1, default=float))
-    document["json"] = str(path)
-    return document
+    return Measurement.of("certified_regions", size, document, path)
+
+
+def rows(result: Measurement) -> list[Row]:
+    """Per system and controller: certified or not, with the region's level where it has one.
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    found = []
+    for record in result.document["records"]:
+        for key, entry in record.items():
+            if isinstance(entry, Mapping) and "success" in entry:
+                found.append(Row("certified_regions", f"{record['system']}: {key}",
+                                 "certified" if entry["success"] else "not certified", None,
+                                 f"rho {entry['rho']:.4g}" if entry.get("rho") else ""))
+    return found

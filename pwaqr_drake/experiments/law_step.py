@@ -23,7 +23,7 @@ command line (``--quick``: fewer repeats).
 import json
 import platform
 import timeit
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib.metadata import version
 from pathlib import Path
 
@@ -34,7 +34,10 @@ from ..errors import OutsideDomainError
 from ..model.control import PiecewiseAffineControlLaw, lqr
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem
-from ..systems import box_valkyrie, four_cell
+from ..systems import four_cell
+from ..systems.box_valkyrie import model as box_valkyrie
+from .contract import DEFAULT_SIZE, Measurement, Size, experiment_size
+from .report import Row
 
 #: (states, repeats) of the two modes.
 QUICK = (50, 20)
@@ -44,7 +47,13 @@ TARGET_US = 5.0
 
 
 def baseline_mode_of(pwa: PiecewiseAffineSystem, x: np.ndarray) -> int:
-    """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew."""
+    """The lookup as it was: the domain, then every cell, each ``A()``/``b()`` copied anew.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    x : ndarray
+    """
     if not contains(pwa.domain.A(), pwa.domain.b(), x):
         raise OutsideDomainError(f"state {x} lies outside the domain")
     for i, cell in enumerate(pwa.cells):
@@ -67,7 +76,14 @@ def systems() -> dict[str, tuple[PiecewiseAffineSystem, PiecewiseAffineControlLa
 
 
 def sample_states(pwa: PiecewiseAffineSystem, count: int, seed: int = 0) -> np.ndarray:
-    """``count`` seeded states inside the domain (the four-cell domain is ``R^2``)."""
+    """``count`` seeded states inside the domain (the four-cell domain is ``R^2``).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    count : int
+    seed : int, default 0
+    """
     if pwa.domain.A().shape[0] == 0:
         return np.random.default_rng(seed).uniform(-5.0, 5.0, size=(count, pwa.num_states))
     # About a third of the half-size bounding box of the box Valkyrie's domain is inside it.
@@ -79,7 +95,14 @@ def sample_states(pwa: PiecewiseAffineSystem, count: int, seed: int = 0) -> np.n
 
 
 def per_call(function: Callable, states: Sequence[np.ndarray], repeats: int) -> float:
-    """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us."""
+    """Best over ``repeats`` of the mean time of ``function(x)`` over ``states``, in us.
+
+    Parameters
+    ----------
+    function : Callable
+    states : Sequence[ndarray]
+    repeats : int
+    """
     def loop():
         for x in states:
             function(x)
@@ -88,7 +111,15 @@ def per_call(function: Callable, states: Sequence[np.ndarray], repeats: int) -> 
 
 def measure(name: str, pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLaw, count: int,
             repeats: int) -> dict:
-    """The record of one system: the times of the law step and of each lookup (us)."""
+    """The record of one system: the times of the law step and of each lookup (us).
+
+    Parameters
+    ----------
+    name : str
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    count, repeats : int
+    """
     states = list(sample_states(pwa, count))
     modes = [pwa.mode_of(x) for x in states]
     # The three lookups timed must agree, or the ratio compares different work.
@@ -110,9 +141,17 @@ def measure(name: str, pwa: PiecewiseAffineSystem, law: PiecewiseAffineControlLa
     return record
 
 
-def run(out_dir: Path | str, quick: bool = False) -> dict:
-    """Time every system's law step; write ``out_dir/law_step.json`` and return it as a
-    dict (with ``"json"``, its path)."""
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> Measurement:
+    """Time every system's law step; write ``out_dir/law_step.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        :data:`QUICK` or :data:`FULL` states and repeats.
+    """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
     count, repeats = QUICK if quick else FULL
     records = [measure(name, pwa, law, count, repeats)
                for name, (pwa, law) in systems().items()]
@@ -126,12 +165,31 @@ def run(out_dir: Path | str, quick: bool = False) -> dict:
     }
     path = out / "law_step.json"
     path.write_text(json.dumps(document, indent=2))
-    document["json"] = str(path)
-    return document
+    return Measurement.of("law_step", size, document, path)
 
 
-def summary(document: dict) -> str:
-    """The records as a Markdown table."""
+def rows(result: Measurement) -> list[Row]:
+    """Per system, the law's step and the mode lookup against the baseline (microseconds).
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    return [Row("law_step", f"{r['system']}: law step / mode_of / baseline mode_of [us]",
+                f"{r['law_step_us']:.2f} / {r['mode_of_us']:.2f} / "
+                f"{r['baseline_mode_of_us']:.2f}", None,
+                f"{r['states_timed']} states, target {result.document['target_us']} us")
+            for r in result.document["records"]]
+
+
+def summary(document: Mapping) -> str:
+    """The records as a Markdown table.
+
+    Parameters
+    ----------
+    document : mapping
+        :attr:`Measurement.document` of :func:`run`.
+    """
     lines = ["| system | law step (us) | mode_of (us) | baseline mode_of (us) | ratio | "
              "batched per state (us) |", "|---|---|---|---|---|---|"]
     for r in document["records"]:

@@ -43,7 +43,13 @@ def to_json(value):
 
 
 def write_json(path, value) -> Path:
-    """Write :func:`to_json` of ``value`` to ``path`` (parents created); returns the path."""
+    """Write :func:`to_json` of ``value`` to ``path`` (parents created); returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+    value : object
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(to_json(value), indent=1))

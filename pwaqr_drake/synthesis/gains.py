@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
-from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
+from ..analysis.certificate import Certificate, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
@@ -34,6 +34,8 @@ from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
+from ..validation import with_overrides
+from .options import CERTIFICATE_HINT, GainCertificateOptions
 from .results import GainCertificateResult
 
 
@@ -150,7 +152,12 @@ def _solve(prog, solver_name, solver, options, build_time):
 
 
 def unsolved_message(report: SolveReport) -> str:
-    """Why a P-step that did not solve certifies nothing (for a result's ``message``)."""
+    """Why a P-step that did not solve certifies nothing (for a result's ``message``).
+
+    Parameters
+    ----------
+    report : SolveReport
+    """
     return (f"solver {report.solver} found no PWQ certificate for these gains: "
             f"{report.solution_result} ({report.status}); infeasibility means no V = x'P_i x "
             "certifies them within S (the gains may not stabilize the switched closed loop)")
@@ -159,10 +166,9 @@ def unsolved_message(report: SolveReport) -> str:
 def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
                   Q: ArrayLike | Sequence[ArrayLike], R: ArrayLike | Sequence[ArrayLike],
                   b: Sequence[ArrayLike] | None = None, x0: ArrayLike | None = None,
-                  transitions: Sequence | str | None = None, slabs: dict | None = None,
-                  solver: str | None = None, solver_options: dict | None = None,
-                  tolerance: float = DEFAULT_TOLERANCE, samples_per_cell: int = 200,
-                  seed: int = 0) -> GainCertificateResult:
+                  transitions: Sequence | str | None = None, slabs: dict | None = None, *,
+                  options: GainCertificateOptions | None = None,
+                  **overrides) -> GainCertificateResult:
     """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
 
     Solves (G1)-(G3) of docs/math.md: the decrease condition (16) for every pair of ``S``
@@ -190,10 +196,13 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         omitted, the S-procedure is used only where (16) cannot hold, on the ``I1`` modes
         with an affine term ``c_i`` or offset ``b_i``, with
         :func:`pwaqr_drake.model.cells.automatic_slabs`.
-    solver, solver_options
-        As for :func:`pwaqr_drake.synthesize_pl` (through :mod:`pwaqr_drake.sdp.solvers`).
-    tolerance, samples_per_cell, seed
-        Of the certificate (:func:`pwaqr_drake.analysis.certificate.certify`).
+    options : GainCertificateOptions, optional
+        The settings (solver, its options, the certificate); the defaults when omitted.
+    **overrides
+        Fields of :class:`~pwaqr_drake.synthesis.options.GainCertificateOptions` by keyword
+        (``solver=``, ``solver_options=``, ``certificate=CertificateOptions(...)``). The
+        certificate's own settings (``tolerance``, ``samples_per_cell``, ``seed``) go in
+        ``certificate=``: a flat ``tolerance=`` is an unknown option.
 
     Returns
     -------
@@ -210,15 +219,16 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
     MethodError
         An offset on an ``I0`` cell; an unknown solver or transition keyword.
     OptionError
-        ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
-        (:class:`~pwaqr_drake.analysis.certificate.CertificateOptions`), or a bad solver option.
+        ``options`` is not a :class:`~pwaqr_drake.synthesis.options.GainCertificateOptions`,
+        an override names none of its fields (a flat ``tolerance=``, ``samples_per_cell=`` or
+        ``seed=`` included: the message says where they go), a value is invalid, or a bad
+        solver option.
     """
     pwa = as_system(pwa)
-    # The certificate's settings are checked before any solve.
-    checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
-                                seed=seed)
-    context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                  solver_options)
+    # The settings, the certificate's included, are checked before any solve.
+    settings = with_overrides(GainCertificateOptions, options, overrides, hint=CERTIFICATE_HINT)
+    context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, settings.solver,
+                                  settings.solver_options)
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -229,7 +239,8 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
             message=unsolved_message(report), law=None,
             fingerprint=Fingerprint.of(pwa, context.Q, context.R))
-    certificate, success, message = context.judge(law, P, multipliers, report, checks)
+    certificate, success, message = context.judge(law, P, multipliers, report,
+                                                  settings.certificate)
     return GainCertificateResult(
         K=law.K, b=law.b, V=PiecewiseQuadratic.lyapunov(P), objective=objective,
         bound=_bound(pwa, P, x0),
@@ -243,6 +254,16 @@ class GainProblem:
 
     Build with :meth:`prepare`. Every solve's report is kept in ``spent`` (the local
     alternation of :mod:`pwaqr_drake.synthesis.local` adds its K-steps there).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : tuple
+    law : PiecewiseAffineControlLaw
+    x0 : ndarray
+    transitions : tuple
+    slabs : dict
+    solver : tuple
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
@@ -260,7 +281,19 @@ class GainProblem:
                 slabs: dict | None, x0: ArrayLike | None, solver: str | None,
                 solver_options: dict | None) -> "GainProblem":
         """The problem of :func:`certify_gains` with its arguments checked (the errors it
-        documents), the solver made and its options checked."""
+        documents), the solver made and its options checked.
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        Q, R : array_like or Sequence[array_like]
+        K, b : Sequence[array_like]
+        transitions : Sequence or str
+        slabs : dict
+        x0 : array_like
+        solver : str
+        solver_options : dict
+        """
         Q, R = pwa.per_mode_costs(Q, R)
         law = _law(pwa, K, b)
         x0 = _check_x0(pwa, x0)
@@ -273,14 +306,26 @@ class GainProblem:
     def solve(self, prog: MathematicalProgram,
               start: float) -> tuple[MathematicalProgramResult, SolveReport]:
         """Solve ``prog`` (built since ``start``, a ``perf_counter`` time): ``(result,
-        report)``; the report is kept in ``spent``."""
+        report)``; the report is kept in ``spent``.
+
+        Parameters
+        ----------
+        prog : MathematicalProgram
+        start : float
+        """
         result, report = _solve(prog, self.solver_name, self.solver, self.options,
                                 time.perf_counter() - start)
         self.spent.append(report)
         return result, report
 
     def lyapunov_step(self, law: PiecewiseAffineControlLaw, discount: float = 1.0) -> tuple:
-        """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
+        """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved.
+
+        Parameters
+        ----------
+        law : PiecewiseAffineControlLaw
+        discount : float, default 1.0
+        """
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
                                    self.x0, discount)
@@ -290,13 +335,27 @@ class GainProblem:
         return (*program.values(result), report)
 
     def bound(self, P: Sequence[np.ndarray]) -> float:
-        """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``."""
+        """The objective of the P-step at ``P``: ``x0' P_i x0``, or ``sum_i trace(P_i)``.
+
+        Parameters
+        ----------
+        P : Sequence[ndarray]
+        """
         return _bound(self.pwa, P, self.x0)
 
     def judge(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray], multipliers: dict,
               report: SolveReport,
               checks: CertificateOptions) -> tuple[Certificate, bool, str]:
-        """Certificate, success and message of a solved P-step (always checked)."""
+        """Certificate, success and message of a solved P-step (always checked).
+
+        Parameters
+        ----------
+        law : PiecewiseAffineControlLaw
+        P : Sequence[ndarray]
+        multipliers : dict
+        report : SolveReport
+        checks : CertificateOptions
+        """
         said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
         sprocedure = {}
         for (i, j, p), value in multipliers.items():

@@ -23,8 +23,8 @@ from ..validation import flag, integer, real, with_overrides
 #: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
 CERTIFICATE_HINT = "the certificate's settings go in certificate=CertificateOptions(...)"
 
-__all__ = ["PLSynthesisOptions", "PWASynthesisOptions", "pl_synthesis_options",
-           "pwa_synthesis_options"]
+__all__ = ["GainCertificateOptions", "LocalSynthesisOptions", "PLSynthesisOptions",
+           "PWASynthesisOptions", "pl_synthesis_options", "pwa_synthesis_options"]
 
 
 def _check_common(options) -> None:
@@ -162,6 +162,34 @@ class PWASynthesisOptions(CompactRepr):
 
 
 @dataclass(frozen=True, eq=False, repr=False)
+class GainCertificateOptions(CompactRepr):
+    """The settings of :func:`~pwaqr_drake.synthesis.gains.certify_gains` (its problem data are
+    ``pwa``, the gains, ``Q, R``, ``b``, ``x0``, ``transitions`` and ``slabs``).
+
+    Attributes
+    ----------
+    solver : str or None
+        A name of :func:`pwaqr_drake.sdp.solvers.solver_names` (Clarabel when None).
+    solver_options : dict or None
+        Drake solver options by name.
+    certificate : CertificateOptions
+        The after-the-solve check (:func:`pwaqr_drake.analysis.certificate.certify`).
+
+    Raises
+    ------
+    OptionError
+        ``certificate`` not a :class:`CertificateOptions`, or ``solver_options`` not a dict.
+    """
+
+    solver: str | None = None
+    solver_options: dict | None = None
+    certificate: CertificateOptions = field(default_factory=CertificateOptions)
+
+    def __post_init__(self) -> None:
+        _check_common(self)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
 class LocalSynthesisOptions(CompactRepr):
     """The settings of :func:`synthesize_local` (its problem data are ``pwa, Q, R``, ``x0``,
     ``initial_gains``, ``b``, ``transitions`` and ``slabs``).
@@ -205,12 +233,24 @@ class LocalSynthesisOptions(CompactRepr):
 def pl_synthesis_options(options: PLSynthesisOptions | None = None,
                          **overrides) -> PLSynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PLSynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    :class:`PLSynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`).
+
+    Parameters
+    ----------
+    options : PLSynthesisOptions, optional
+    **overrides
+    """
     return with_overrides(PLSynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)
 
 
 def pwa_synthesis_options(options: PWASynthesisOptions | None = None,
                           **overrides) -> PWASynthesisOptions:
     """``options`` (the defaults when None) with keyword ``overrides``, fields of
-    :class:`PWASynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`)."""
+    :class:`PWASynthesisOptions` (:func:`~pwaqr_drake.validation.with_overrides`).
+
+    Parameters
+    ----------
+    options : PWASynthesisOptions, optional
+    **overrides
+    """
     return with_overrides(PWASynthesisOptions, options, overrides, hint=CERTIFICATE_HINT)

@@ -26,38 +26,42 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from ..errors import OptionError, SolverFailure
-from ..model.control import PiecewiseAffineControlLaw
-from ..records import CompactRepr
-from ..systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
-from ..systems.box_valkyrie.model import make_system
-from .model_limit import ModelLimit, model_limit
-from .progress import heartbeat, solver_notes_counted
+from ...errors import OptionError, SolverFailure
+from ...model.control import PiecewiseAffineControlLaw
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
+from ...systems.box_valkyrie.model import feet_only_bound, make_system, push_costs, speed_limit
+from ..contract import DEFAULT_SIZE, Size, experiment_size
+from ..model_limit import ModelLimit, model_limit
+from ..progress import heartbeat, solver_notes_counted
+from ..report import Row
+from ..serialize import write_json
 from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
                        miqp_baseline, mpc_envelope)
-from .push_report import plot, rows
+from .push_report import plot
+from .push_report import rows as report_rows
 from .push_runs import DirectionRuns, EnvelopeSummary, measure
 from .push_search import (BISECTION_STEPS, CONTACT_BISECTION_STEPS, PUSH_ANGLES,
-                          CertifiedEnvelope, certified_envelope, costs, feet_only_bound,
-                          sdp2_star_envelope, speed_limit)
-from .serialize import write_json
+                          CertifiedEnvelope, certified_envelope, sdp2_star_envelope)
 
-__all__ = ["SIZES", "ControllerEnvelope", "LayoutEnvelopes", "ModelLimits", "PushEnvelopeResult",
-           "Size", "layout_envelopes", "model_limits", "plant_law", "plot", "rows", "run"]
+__all__ = ["SIZES", "ControllerEnvelope", "EnvelopeSize", "LayoutEnvelopes", "ModelLimits",
+           "PushEnvelopeResult", "layout_envelopes", "model_limits", "plant_law", "plot", "rows",
+           "run"]
 
 
 @dataclass(frozen=True)
-class Size:
-    """How much :func:`run` does.
+class EnvelopeSize:
+    """How much :func:`run` does at one :class:`~pwaqr_drake.experiments.contract.Size`.
 
     Attributes
     ----------
     name : str
-        ``"quick"`` or ``"full"``.
+        The value of its :class:`~pwaqr_drake.experiments.contract.Size`.
     layouts : tuple of str
         The default layouts.
     costs : int
-        How many costs of :func:`.push_search.costs` the no-contact search tries.
+        How many costs of
+        :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs` the no-contact search tries.
     no_contact_search, contact_search : tuple or None
         ``(bisection steps, rung)`` of :func:`.push_search.certified_envelope` (None: the
         contact SDP4* is not run).
@@ -88,11 +92,11 @@ MIQP_PUSHES = ((0.0, 1.2), (0.0, 1.6))
 #: no contact SDP4* (its search takes minutes), the certified MPC at N = 3, the model limit),
 #: ``full`` for every layout, controller and horizon.
 SIZES = {
-    "quick": Size("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
-                  ((2,), MIQP_PUSHES[:1])),
-    "full": Size("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
-                 (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
-                 ((2, 4), MIQP_PUSHES)),
+    Size.QUICK: EnvelopeSize("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
+                             ((2,), MIQP_PUSHES[:1])),
+    Size.FULL: EnvelopeSize("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
+                            (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
+                            ((2, 4), MIQP_PUSHES)),
 }
 
 
@@ -116,7 +120,15 @@ def model_limits(params: BoxValkyrieParameters, angles: Sequence[float],
                  margin: float = MARGIN, progress: Callable[[], None] = lambda: None
                  ) -> ModelLimits:
     """The model limit along every angle, without and with contact (``progress()`` after
-    each angle)."""
+    each angle).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angles : Sequence[float]
+    margin : float, default MARGIN
+    progress : Callable[[], None], default lambda: None
+    """
     limits = []
     for angle in angles:
         limits.append(tuple(model_limit(params, angle, contact, margin)
@@ -128,7 +140,13 @@ def model_limits(params: BoxValkyrieParameters, angles: Sequence[float],
 def plant_law(params: BoxValkyrieParameters, envelope: CertifiedEnvelope
               ) -> PiecewiseAffineControlLaw:
     """The law run on the contact plant: the contact controller as synthesized, the
-    no-contact gain in every cell of the 4-mode model (like the no-contact LQR)."""
+    no-contact gain in every cell of the 4-mode model (like the no-contact LQR).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    envelope : CertifiedEnvelope
+    """
     pwa = make_system(params)
     if envelope.controller != "no contact":
         return envelope.law
@@ -199,9 +217,15 @@ class LayoutEnvelopes(CompactRepr):
         return {**self.pl, **{m.name: m for m in self.mpc}}
 
 
-def layout_envelopes(layout: str, size: Size | str = "quick",
+def layout_envelopes(layout: str, size: EnvelopeSize | Size | str = DEFAULT_SIZE,
                      angles: Sequence[float] = PUSH_ANGLES) -> LayoutEnvelopes:
     """Every controller of the size in one layout, certified and on the plant.
+
+    Parameters
+    ----------
+    layout : str
+    size : EnvelopeSize or Size or str, default DEFAULT_SIZE
+    angles : Sequence[float], default PUSH_ANGLES
 
     Raises
     ------
@@ -210,12 +234,11 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
     """
     if layout not in LAYOUTS:
         raise OptionError(f"layout must be one of {', '.join(LAYOUTS)}; got {layout!r}")
-    size = SIZES[size] if isinstance(size, str) and size in SIZES else size
-    if not isinstance(size, Size):
-        raise OptionError(f"size must be one of {', '.join(SIZES)}; got {size!r}")
+    if not isinstance(size, EnvelopeSize):
+        size = SIZES[experiment_size(size)]
     params, angles = LAYOUTS[layout], tuple(float(a) for a in angles)
     limbs = params.max_limb_speed is not None
-    names = list(costs(params))[:size.costs]
+    names = list(push_costs(params))[:size.costs]
     contact = size.contact_search is not None and not limbs
     steps = (len(names) + contact + (not limbs) + len(angles) + len(size.horizons) * (1 + len(angles))
              + (1 + len(angles)) * (1 + contact + (not limbs)) + size.regression
@@ -295,12 +318,22 @@ class PushEnvelopeResult(CompactRepr):
     seconds: float
 
 
-def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None = None
-        ) -> PushEnvelopeResult:
-    """The envelopes of every layout of the size (:data:`SIZES`: ``"quick"`` when
-    ``quick``, else ``"full"``; ``layouts`` overrides its layouts); writes
-    ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
-    size = SIZES["quick" if quick else "full"]
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
+        layouts: Sequence[str] | None = None) -> PushEnvelopeResult:
+    """The envelopes of every layout of the size; writes ``out_dir/push_envelope.png`` and
+    ``out_dir/push_envelope.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        What :data:`SIZES` runs at it.
+    layouts : sequence of str, optional
+        Keys of :data:`~pwaqr_drake.systems.box_valkyrie.layout.LAYOUTS`; the size's when
+        omitted.
+    """
+    quick = experiment_size(size) is Size.QUICK
+    size = SIZES[experiment_size(size)]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -311,3 +344,13 @@ def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None =
                                  seconds=time.perf_counter() - start)
     write_json(outcome.json, outcome)
     return outcome
+
+
+def rows(result: PushEnvelopeResult) -> list[Row]:
+    """The report rows of :mod:`pwaqr_drake.reproduce` (:func:`.push_report.rows`).
+
+    Parameters
+    ----------
+    result : PushEnvelopeResult
+    """
+    return report_rows(result)

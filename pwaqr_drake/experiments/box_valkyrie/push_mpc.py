@@ -4,8 +4,8 @@ The certified MPC (:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`) plans on th
 model with every constraint row tightened by :data:`MARGIN` (``docs/math.md``), over all mode
 sequences of its horizon, into a terminal set made from the best certified no-contact SDP4
 (:func:`~pwaqr_drake.mpc.terminal.subsystem_terminal`: that controller is certified on
-:func:`~.push_search.no_contact_system`, its sublevel set is cut by the tightened no-contact
-cell). Its certified region is its feasible set
+:func:`~pwaqr_drake.systems.box_valkyrie.model.no_contact_system`, its sublevel set is cut by
+the tightened no-contact cell). Its certified region is its feasible set
 (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`); the certified envelope along a push
 direction is ``largest_scaling`` of the push. On the plant it runs as an
 :class:`~pwaqr_drake.drake.systems.MPCController` in the Diagram of
@@ -23,17 +23,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..drake.systems import MPCController
-from ..mpc.certified import CertifiedMPC
-from ..mpc.hybrid import HybridMPC
-from ..mpc.terminal import subsystem_terminal
-from ..records import CompactRepr
-from ..systems.box_valkyrie.layout import BoxValkyrieParameters
-from ..systems.box_valkyrie.model import input_bounds, make_system
-from .box_valkyrie import PushRun
+from ...drake.systems import MPCController
+from ...mpc.certified import CertifiedMPC
+from ...mpc.hybrid import HybridMPC
+from ...mpc.terminal import subsystem_terminal
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_state
+from ...systems.box_valkyrie.model import (input_bounds, make_system, no_contact_system,
+                                          push_costs)
 from .push_runs import (CERTIFIED_FRACTIONS, DirectionRuns, EnvelopeSummary, StepTimes, measure,
                         run_push)
-from .push_search import CertifiedEnvelope, costs, no_contact_system, push_state
+from .push_search import CertifiedEnvelope
+from .recovery import PushRun
 
 #: The planning margin of the certified MPC (every constraint row tightened by it).
 MARGIN = 1e-4
@@ -54,9 +55,17 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     the cost that ``terminal`` (a certified no-contact SDP4 of :func:`.push_search.
     certified_envelope`) certifies, its sublevel set as the terminal set, the layout's limb
     limit (:func:`~pwaqr_drake.systems.box_valkyrie.model.input_bounds`) as input bounds, and
-    every row tightened by ``margin``."""
+    every row tightened by ``margin``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    margin : float, default MARGIN
+    """
     pwa = make_system(params)
-    Q, R = costs(params)[terminal.cost]
+    Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
     piece = subsystem_terminal(pwa, terminal.result, no_contact_system(params), mode=0,
                                margin=margin, input_bounds=bounds)
@@ -66,7 +75,12 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
 def controller_of(mpc: CertifiedMPC | HybridMPC) -> Callable[[], MPCController]:
     """``make()`` for :func:`.push_runs.measure`: a new controller System for ``mpc`` (it
     resets a certified MPC's stored plan when the simulation initializes, so every push
-    starts without one)."""
+    starts without one).
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC or HybridMPC
+    """
     return lambda: MPCController(mpc)
 
 
@@ -111,7 +125,13 @@ class MPCEnvelope(EnvelopeSummary, CompactRepr):
 
 def terminal_pushes(mpc: CertifiedMPC, angles: Sequence[float]) -> tuple[float, ...]:
     """Per angle, the largest ``t`` with the push ``t d`` in the terminal set of
-    ``mpc.problem.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits)."""
+    ``mpc.problem.pieces[0]`` (a convex set containing 0: the ellipsoid's and the rows' limits).
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC
+    angles : Sequence[float]
+    """
     piece = mpc.problem.pieces[0]
     limits = []
     for angle in angles:
@@ -128,16 +148,28 @@ def mpc_envelope(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, hor
                  progress: Callable[[], None] = lambda: None,
                  margin: float = MARGIN) -> MPCEnvelope:
     """Build the certified MPC, its certified envelope per angle (``largest_scaling`` of
-    its feasible set) and its plant runs (:func:`.push_runs.measure`)."""
+    its feasible set) and its plant runs (:func:`.push_runs.measure`).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    angles : Sequence[float]
+    grid_step : float
+    progress : Callable[[], None], default lambda: None
+    margin : float, default MARGIN
+    """
     start = time.perf_counter()
     mpc = certified_mpc(params, terminal, horizon, margin)
     built = time.perf_counter()
     region = mpc.feasible_set()
     certified, covering = [], []
     for angle in angles:
-        certified.append(float(region.largest_scaling(push_state(angle, 1.0))))
+        push = push_state(angle, 1.0)
+        certified.append(float(region.largest_scaling(push)))
         covering.append(tuple(interval.sequence for interval in
-                              region.covering_sequences(push_state(angle, 1.0))))
+                              region.covering_sequences(push)))
     enveloped = time.perf_counter()
     directions, times = measure(params, controller_of(mpc), angles, certified, grid_step,
                                 progress)
@@ -174,7 +206,14 @@ class MarginRegression(CompactRepr):
 def margin_regression(params: BoxValkyrieParameters, terminal: CertifiedEnvelope,
                       envelope: MPCEnvelope) -> MarginRegression:
     """The certified pushes of ``envelope`` (planned with its margin) run by the same MPC
-    planned on the untightened model (``margin=0``, the terminal level at 0 too)."""
+    planned on the untightened model (``margin=0``, the terminal level at 0 too).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    envelope : MPCEnvelope
+    """
     mpc = certified_mpc(params, terminal, envelope.horizon, margin=0.0)
     angles = [d.angle for d in envelope.directions]
     directions, _ = measure(params, controller_of(mpc), angles,
@@ -189,7 +228,12 @@ def margin_regression(params: BoxValkyrieParameters, terminal: CertifiedEnvelope
 
 
 def failure(run: PushRun) -> str:
-    """Why a run did not recover, in words."""
+    """Why a run did not recover, in words.
+
+    Parameters
+    ----------
+    run : PushRun
+    """
     if run.first_uncovered is not None:
         step, names = run.first_uncovered
         return f"{', '.join(names)} at step {step}"
@@ -234,9 +278,18 @@ def miqp_baseline(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     """:class:`~pwaqr_drake.mpc.hybrid.HybridMPC` at ``horizon`` with the terminal cost
     ``V`` of ``terminal`` (the no-contact SDP4, without its terminal set: the MIQP takes a
     polyhedral one), the layout's limb limit or :data:`MIQP_INPUT_LIMIT`, at most
-    :data:`MIQP_TIME_CAP` seconds per step, on ``pushes`` (angle, speed)."""
+    :data:`MIQP_TIME_CAP` seconds per step, on ``pushes`` (angle, speed).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    terminal : CertifiedEnvelope
+    horizon : int
+    pushes : Sequence[tuple[float, float]]
+    progress : Callable[[], None], default lambda: None
+    """
     pwa = make_system(params)
-    Q, R = costs(params)[terminal.cost]
+    Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
     limit = MIQP_INPUT_LIMIT if bounds is None else float(bounds[1][0])
     mpc = HybridMPC(pwa, horizon, Q, R, terminal_cost=terminal.result.P[0],
