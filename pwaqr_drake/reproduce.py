@@ -18,11 +18,9 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
 from . import __version__
 from .errors import OptionError
-from .experiments.progress import Heartbeat, SolverNotes
+from .experiments.progress import Heartbeat, SolverNotes, progress_bar
 from .experiments.report import Row
 
 #: The two sizes of an experiment, as the report labels them.
@@ -201,7 +199,7 @@ def reproduce(out_dir, full=False, experiments=None, executor=None, heartbeat=No
     beat = {} if heartbeat is None else {"interval": heartbeat}
     rows, timings = [], {}
     # The bar is closed before an interruption leaves, so that nothing prints after it.
-    with SolverNotes() as messages, tqdm(names, desc="experiments", unit="exp") as bar:
+    with SolverNotes() as messages, progress_bar(names, desc="experiments", unit="exp") as bar:
         for name in bar:
             bar.set_postfix_str(name)
             start = time.perf_counter()

@@ -1,6 +1,7 @@
 """The main job's progress and report: the heartbeat, Drake's solver lines, the size labels,
 and the independent parts on an executor (a Dask LocalCluster)."""
 
+import io
 import json
 import logging
 import os
@@ -202,3 +203,47 @@ def test_progress_module_holds_one_heartbeat_register():
             stage("deep")
         stage("shallow")
     assert (a.stage, b.stage) == ("shallow", "deep") and not progress._active
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bars_draw_nothing_into_a_pipe_but_still_count_for_the_heartbeat():
+    piped = io.StringIO()
+    with Heartbeat("push_envelope", interval=10, file=io.StringIO()) as beat:
+        with progress.progress_bar(total=4, desc="push sweep", file=piped) as outer:
+            outer.update(3)
+            assert beat.line().startswith("push_envelope: running (push sweep 3/4)")
+    assert piped.getvalue() == ""       # no "\r", no cursor codes in a log
+
+
+def test_progress_bars_draw_on_a_terminal():
+    screen = _Terminal()
+    with progress.progress_bar(total=2, desc="rung", file=screen, mininterval=0) as rung:
+        rung.update(2)
+    assert "rung" in screen.getvalue() and "2/2" in screen.getvalue()
+
+
+def test_progress_bars_in_jupyter_without_widgets_draw_only_the_outermost(monkeypatch):
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    monkeypatch.setattr(progress, "widgets_available", lambda: False)
+    outer_out, inner_out = io.StringIO(), io.StringIO()
+    with progress.progress_bar(total=2, desc="experiments", file=outer_out) as outer:
+        for _ in range(3):      # nested bars: in Jupyter each update would be a new line
+            with progress.progress_bar(total=1, desc="push sweep", file=inner_out) as inner:
+                inner.update(1)
+        outer.update(2)
+    assert "experiments" in outer_out.getvalue() and inner_out.getvalue() == ""
+    assert "\x1b[" not in outer_out.getvalue()
+
+
+def test_progress_bars_in_jupyter_with_widgets_are_widgets(monkeypatch):
+    pytest.importorskip("ipywidgets")
+    from tqdm.notebook import tqdm as widget_bar
+
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    bar = progress.progress_bar(total=1, desc="sweep", disable=True)
+    assert isinstance(bar, widget_bar)
+    bar.close()

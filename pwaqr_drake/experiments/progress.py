@@ -9,6 +9,13 @@ innermost bar opened inside the block and its count, also of a bar the experimen
 with plain ``tqdm``. The lines go through ``tqdm.write``, so they do not break a bar being
 drawn.
 
+:func:`progress_bar` is the one place that chooses how a bar is drawn: as a widget in
+Jupyter when ipywidgets is installed (the ``notebooks`` extra); on a terminal as tqdm's
+line, redrawn in place; in Jupyter without ipywidgets, only the outermost bar, on one line
+(Jupyter cannot move the cursor up, so nested bars would print a line per update); into a
+pipe or a file, nothing (no carriage returns or cursor codes in a log: the heartbeat's
+lines say there what runs, with the bars' counts).
+
 A solver called from Python may hold the interpreter lock for its whole solve (measured:
 32 s without a line during the MIQP back ends of ``mpc_baseline --full``), and then no
 Python thread runs. So the heartbeat also starts a small watchdog process that the thread
@@ -34,7 +41,6 @@ from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from tqdm.auto import tqdm
 from tqdm.std import tqdm as tqdm_base
 
 from ..validation import real
@@ -102,7 +108,9 @@ class Heartbeat:
         while not self._stop.wait(self.interval / _TICKS):
             line, now = self.line(), time.perf_counter()
             if now - printed >= self.interval * (1 - 0.5 / _TICKS):
-                tqdm.write(line, file=self.file or sys.stderr)
+                # The line with its newline in one write: another thread's output cannot land
+                # between them.
+                tqdm_base.write(line + "\n", file=self.file or sys.stderr, end="")
                 printed = now
             self._tell_watchdog(line, printed == now)
 
@@ -203,10 +211,60 @@ def stage(text: str) -> None:
 
 
 def bar(iterable, description: str, total: int | None = None, **options):
-    """``tqdm(iterable)`` that also names the stage (``description``) for the heartbeat;
-    closed when the loop ends or leaves."""
+    """:func:`progress_bar` over ``iterable`` that also names the stage (``description``) for
+    the heartbeat; closed when the loop ends or leaves."""
     stage(description)
-    return tqdm(iterable, desc=description, total=total, leave=False, **options)
+    return progress_bar(iterable, desc=description, total=total, leave=False, **options)
+
+
+def in_notebook() -> bool:
+    """Whether this interpreter is a Jupyter kernel (an IPython shell with a kernel)."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return getattr(shell, "kernel", None) is not None
+
+
+def widgets_available() -> bool:
+    """Whether ipywidgets imports (tqdm's widget bars need it)."""
+    try:
+        import ipywidgets  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _Discard:
+    """A file that drops what a bar draws (the bar still counts, for the heartbeat)."""
+
+    def write(self, text):
+        return len(text)
+
+    def flush(self):
+        pass
+
+
+def progress_bar(iterable=None, **options) -> tqdm_base:
+    """A tqdm bar (arguments as :class:`tqdm.tqdm`) drawn where it can be read: a widget in
+    Jupyter with ipywidgets; tqdm's line on a terminal; only the outermost bar in Jupyter
+    without ipywidgets; nothing into a pipe or file (module docstring).
+
+    The bar counts in every case, so the heartbeat line names it (:func:`innermost_bar`).
+    """
+    notebook = in_notebook()
+    if notebook and widgets_available():
+        from tqdm.notebook import tqdm as widget_bar
+
+        return widget_bar(iterable, **options)
+    target = options.get("file") or sys.stderr
+    try:
+        terminal = target.isatty()
+    except (AttributeError, ValueError):
+        terminal = False
+    drawing = [b for b in list(tqdm_base._instances) if not b.disable
+               and not isinstance(b.fp, _Discard)]
+    if not terminal and not (notebook and not drawing):
+        options["file"] = _Discard()
+    return tqdm_base(iterable, **options)
 
 
 class SolverNotes:
