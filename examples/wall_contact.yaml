@@ -4,6 +4,8 @@
 #   contact      v+ = v + 0.1 (u - 10 (p - 1)) = -p + v + 0.1 u + 1   (the offset c = [0, 1])
 # The two cells split the domain |p| <= 3, |v| <= 6 at the wall, so together they cover it.
 name: wall_contact
+states: [p, v]                     # position (m) and velocity (m/s) of the mass; names for figures
+inputs: [u]                        # the force (N)
 modes:
   - A: [[1, 0.1], [0, 1]]          # free: contains the origin, so no offset
     B: [[0], [0.1]]

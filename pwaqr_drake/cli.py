@@ -158,7 +158,9 @@ def _simulate(args):
 
         figure = trajectory_figure(trajectory, system.pwa.num_modes,
                                    f"{system.name}: {saved.metadata['method']} closed loop "
-                                   f"from x0 = {args.x0}")
+                                   f"from x0 = {args.x0}",
+                                   state_names=system.state_names,
+                                   input_names=system.input_names)
         figure.savefig(args.plot, dpi=120)
         print(f"wrote {args.plot}")
     return 0
@@ -277,8 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument(VECTOR_OPTIONS[0], type=_vector, required=True,
                           help="initial state, e.g. --x0 -4,-5 or --x0=-4,-5")
     simulate.add_argument("--steps", type=int, default=200, help="steps (default: 200)")
-    simulate.add_argument("--plot", type=_image_path, help="write a PNG of the states and modes; its folder must "
-                                         "exist")
+    simulate.add_argument("--plot", type=_image_path, help="write a PNG of the states, inputs and modes (until the "
+                          "motion settles); its folder must exist")
     simulate.set_defaults(run=_simulate, output_files=("plot",), output_folders=())
     return parser
 

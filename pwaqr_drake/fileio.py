@@ -24,6 +24,8 @@ errors)::
       R: [[...]]
     transitions: all            # optional: all (default), reachable, or [[i, j], ...]
     name: my system             # optional
+    states: [p, v]              # optional names of the n states (figures), default x1..xn
+    inputs: [u]                 # optional names of the m inputs, default u1..um
 
 Every problem is reported as a :class:`SystemFileError` naming the file, the line and the
 key path (``modes[1].A``), and what was expected: a bad number by its row and column (or
@@ -161,6 +163,8 @@ class SystemFile(CompactRepr):
     transitions : tuple of (int, int) or str
         Pairs, or ``"all"`` / ``"reachable"``.
     name : str
+    state_names, input_names : tuple of str
+        The file's ``states`` and ``inputs`` (``x1..xn`` and ``u1..um`` when omitted).
     """
 
     pwa: PiecewiseAffineSystem
@@ -168,6 +172,8 @@ class SystemFile(CompactRepr):
     R: tuple[np.ndarray, ...]
     transitions: tuple[tuple[int, int], ...] | str
     name: str
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
 
     @property
     def synthesis_transitions(self) -> tuple[tuple[int, int], ...] | None:
@@ -211,6 +217,18 @@ class _Reader:
             if key not in items:
                 self.fail(node, where or "top level", f"missing key '{key}'")
         return items
+
+    def names(self, top, key, count, prefix):
+        """The list of ``count`` distinct names at ``top[key]``, or ``prefix1..prefixN``."""
+        if key not in top:
+            return tuple(f"{prefix}{i + 1}" for i in range(count))
+        node = top[key]
+        value = yaml.safe_load(yaml.serialize(node))
+        if (not isinstance(value, list) or len(value) != count
+                or not all(isinstance(v, str) and v for v in value) or len(set(value)) != count):
+            self.fail(node, key, f"expected a list of {count} distinct names (one per "
+                                 f"{'state' if prefix == 'x' else 'input'}), got {value!r}")
+        return tuple(value)
 
     def array(self, node, where, shape):
         """The array at ``node``: first its nesting against ``shape`` (None: any positive
@@ -325,8 +343,8 @@ def load_system(path: str | Path) -> SystemFile:
         :class:`~pwaqr_drake.PiecewiseAffineSystem` are re-raised with the file name.
     """
     reader = _Reader(path)
-    top = reader.mapping(reader.root, "", ("name", "modes", "domain", "costs", "transitions"),
-                         required=("modes",))
+    top = reader.mapping(reader.root, "", ("name", "modes", "domain", "costs", "transitions",
+                                           "states", "inputs"), required=("modes",))
     modes_node = top["modes"]
     if not isinstance(modes_node, yaml.SequenceNode) or not modes_node.value:
         reader.fail(modes_node, "modes", "expected a non-empty list of modes")
@@ -380,7 +398,9 @@ def load_system(path: str | Path) -> SystemFile:
     except PwaqrValueError as error:
         raise SystemFileError(f"{reader.path}: {error}") from None
     name = str(yaml.safe_load(yaml.serialize(top["name"]))) if "name" in top else reader.path.stem
-    return SystemFile(pwa=pwa, Q=Q, R=R, transitions=transitions, name=name)
+    return SystemFile(pwa=pwa, Q=Q, R=R, transitions=transitions, name=name,
+                      state_names=reader.names(top, "states", n, "x"),
+                      input_names=reader.names(top, "inputs", m, "u"))
 
 
 def _polyhedron_dict(polyhedron):

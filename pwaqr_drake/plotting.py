@@ -27,9 +27,38 @@ def legend_outside(ax: Axes, **options) -> Legend:
                      **options)
 
 
+#: The time axis ends once the motion has settled: every later state (and input) below this
+#: fraction of its largest magnitude in the run.
+SETTLED_FRACTION = 1e-3
+#: States below this fraction of the run's largest are at the origin up to rounding; their
+#: cell (which the tie rule picks among the cells meeting there) is not drawn as a mode.
+ROUNDING_FRACTION = 1e-9
+
+
+def settled_step(trajectory: Trajectory, fraction: float = SETTLED_FRACTION) -> int:
+    """The first step ``k`` from which every state and input is below ``fraction`` of its
+    largest magnitude in the run (past the last step when the motion never settles)."""
+    def relative(values):
+        size = np.abs(values).max(axis=1) if values.size else np.zeros(len(values))
+        return size / size.max() if size.size and size.max() > 0 else size
+
+    size, steps = relative(trajectory.states), len(trajectory.inputs)
+    size[:steps] = np.maximum(size[:steps], relative(trajectory.inputs))
+    moving = np.flatnonzero(size >= fraction)
+    return int(moving[-1]) + 1 if len(moving) else 0
+
+
 def trajectory_figure(trajectory: Trajectory, num_modes: int, title: str,
-                      state_unit: str = "units of the system") -> Figure:
-    """The states (top) and the mode (bottom) of ``trajectory`` against the step ``k``.
+                      state_unit: str = "units of the system",
+                      state_names: tuple[str, ...] | None = None,
+                      input_names: tuple[str, ...] | None = None) -> Figure:
+    """The states (top), the inputs (middle) and the mode (bottom) of ``trajectory`` against
+    the step ``k``, up to where the motion settles.
+
+    The time axis ends a little after :func:`settled_step` (the label says how many steps
+    are left out and why); a state at the origin up to rounding
+    (:data:`ROUNDING_FRACTION`) gets no mode, as its cell there is the tie rule's pick, not
+    a switch of the dynamics.
 
     Parameters
     ----------
@@ -41,25 +70,44 @@ def trajectory_figure(trajectory: Trajectory, num_modes: int, title: str,
         What was run, e.g. ``"four_cell: SDP2 closed loop from x0 = [-4, -5]"``.
     state_unit : str
         The unit in the state axis label.
+    state_names, input_names : tuple of str, optional
+        The legend's names (a system file's ``states`` and ``inputs``); ``x1..``, ``u1..``
+        when omitted.
 
     Returns
     -------
     matplotlib.figure.Figure
         Not attached to pyplot (nothing is shown; call ``savefig``).
     """
-    figure = Figure(figsize=(8, 5.5), layout="constrained")
-    states, modes = figure.subplots(2, 1, sharex=True, height_ratios=(2, 1))
+    n, m = trajectory.states.shape[1], trajectory.inputs.shape[1]
+    state_names = state_names or tuple(f"x{i + 1}" for i in range(n))
+    input_names = input_names or tuple(f"u{i + 1}" for i in range(m))
+    figure = Figure(figsize=(8, 7), layout="constrained")
+    states, inputs, modes = figure.subplots(3, 1, sharex=True, height_ratios=(2, 1.3, 1))
+    total = len(trajectory.states) - 1
+    shown = min(total, max(10, int(np.ceil(1.2 * settled_step(trajectory)))))
     steps = np.arange(len(trajectory.states))
-    for i, series in enumerate(trajectory.states.T):
-        states.plot(steps, series, marker=".", ms=3, label=f"$x_{{{i + 1}}}$")
+    for name, series in zip(state_names, trajectory.states.T):
+        states.plot(steps, series, marker=".", ms=3, label=name)
     states.axhline(0.0, color="0.6", lw=0.6)
     states.set(ylabel=f"state ({state_unit})", title=title)
     legend_outside(states, title="state", fontsize="small")
-    modes.step(steps, trajectory.modes, where="post", color="k")
-    shown = sorted(set(range(num_modes)) | set(int(m) for m in trajectory.modes))
-    if len(shown) <= MAX_LABELLED_MODES:
-        modes.set_yticks(shown, ["outside" if m == OUTSIDE else str(m) for m in shown])
+    for name, series in zip(input_names, trajectory.inputs.T):
+        inputs.step(steps[:-1], series, where="post", label=name)
+    inputs.axhline(0.0, color="0.6", lw=0.6)
+    inputs.set(ylabel="input u(k)")
+    legend_outside(inputs, title="input", fontsize="small")
+    size = np.abs(trajectory.states).max(axis=1)
+    drawn = np.where(size >= ROUNDING_FRACTION * max(size.max(), 1e-300),
+                     trajectory.modes.astype(float), np.nan)
+    modes.step(steps, drawn, where="post", color="k")
+    labelled = sorted(set(range(num_modes)) | set(int(m) for m in trajectory.modes))
+    if len(labelled) <= MAX_LABELLED_MODES:
+        modes.set_yticks(labelled, ["outside" if m == OUTSIDE else str(m) for m in labelled])
     else:
         modes.yaxis.set_major_locator(MaxNLocator(integer=True))
-    modes.set(xlabel="step k", ylabel="mode i(k)", ylim=(min(shown) - 0.5, max(shown) + 0.5))
+    left_out = (f" (steps {shown + 1}-{total} not shown: the motion has settled, below "
+                f"{SETTLED_FRACTION:g} of its largest)" if shown < total else "")
+    modes.set(xlabel=f"step k{left_out}", ylabel="mode i(k)", xlim=(-0.5, shown + 0.5),
+              ylim=(min(labelled) - 0.5, max(labelled) + 0.5))
     return figure

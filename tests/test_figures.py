@@ -95,18 +95,54 @@ def test_simulate_plot_names_states_and_ticks_modes(four_cell_result, tmp_path, 
                  "--plot", str(plot)]) == 0
     assert plot.exists()
     (figure,) = saved_figures
-    states, mode_axes = figure.axes
+    states, inputs, mode_axes = figure.axes
     legend = states.get_legend()
     assert legend is not None
-    assert [t.get_text() for t in legend.get_texts()] == ["$x_{1}$", "$x_{2}$"]
+    assert [t.get_text() for t in legend.get_texts()] == ["x1", "x2"]   # the file has none
+    assert [t.get_text() for t in inputs.get_legend().get_texts()] == ["u1"]
     assert "state" in states.get_ylabel() and "step" in mode_axes.get_xlabel()
     assert "SDP2" in states.get_title() and "four_cell" in states.get_title()
     # Integer mode ticks: one per mode of the system (four), labelled by its index.
     ticks = mode_axes.get_yticks()
     assert np.array_equal(ticks, np.arange(4))
     assert [t.get_text() for t in mode_axes.get_yticklabels()] == ["0", "1", "2", "3"]
-    visited = set(np.unique(mode_axes.get_lines()[0].get_ydata()).astype(int).tolist())
+    ydata = mode_axes.get_lines()[0].get_ydata()
+    visited = set(np.unique(ydata[np.isfinite(ydata)]).astype(int).tolist())
     assert visited <= {0, 1, 2, 3} and (modes is None or visited == modes)
+    assert_legends_beside_the_data(figure)
+
+
+def test_simulate_plot_shows_the_motion_with_the_files_names(tmp_path, saved_figures):
+    """300 steps of the wall system settle in about 60: the time axis ends there, the input
+    has its panel, the names are the file's, and the steps at the origin up to rounding
+    (|x| ~ 1e-15, where the tie rule picks a cell) draw no mode switch."""
+    from pwaqr_drake.fileio import load_system
+    from pwaqr_drake.model.simulation import simulate_closed_loop
+    from pwaqr_drake.result_file import load_result
+
+    system_file = EXAMPLE.with_name("wall_contact.yaml")
+    result, plot = tmp_path / "wall.npz", tmp_path / "wall.png"
+    assert main(["synthesize", str(system_file), "--method", "SDP2*", "--out", str(result)]) == 0
+    saved_figures.clear()
+    assert main(["simulate", str(system_file), str(result), "--x0", "2.5,0", "--steps", "300",
+                 "--plot", str(plot)]) == 0
+    (figure,) = saved_figures
+    states, inputs, mode_axes = figure.axes
+    assert [t.get_text() for t in states.get_legend().get_texts()] == ["p", "v"]
+    assert [t.get_text() for t in inputs.get_legend().get_texts()] == ["u"]
+    (u_line,) = [line for line in inputs.get_lines() if line.get_label() == "u"]
+    system = load_system(system_file)
+    run = simulate_closed_loop(system.pwa, load_result(result).control_law(system.pwa),
+                               [2.5, 0.0], 300, system.Q, system.R)
+    np.testing.assert_allclose(u_line.get_ydata(), run.inputs[:, 0])
+    # The axis ends where every later state and input is below 1e-3 of its largest.
+    size = np.abs(run.states).max(axis=1) / np.abs(run.states).max()
+    settled = np.flatnonzero(size >= 1e-3)[-1] + 1
+    left, right = mode_axes.get_xlim()
+    assert settled <= right < 0.5 * 300 and "not shown" in mode_axes.get_xlabel()
+    ydata = mode_axes.get_lines()[0].get_ydata()
+    tiny = size < 1e-9
+    assert tiny.any() and np.isnan(ydata[tiny]).all() and np.isfinite(ydata[~tiny]).all()
     assert_legends_beside_the_data(figure)
 
 

@@ -156,3 +156,24 @@ def test_cli_synthesize_exits_1_when_not_certified(tmp_path):
     save_system(path, spring_wall.make_system(spring_wall.SpringWallParameters(stiffness=1e4)),
                 spring_wall.Q, spring_wall.R)
     assert main(["synthesize", str(path), "--method", "SDP2*", "--out", str(tmp_path / "r.npz")]) == 1
+
+
+ONE_MODE = """
+modes:
+  - A: [[1, 0.1], [0, 1]]
+    B: [[0], [0.1]]
+costs: {Q: [[1, 0], [0, 1]], R: [[1]]}
+"""
+
+
+def test_state_and_input_names_come_from_the_file_or_default(tmp_path):
+    named = load_system(write(tmp_path, ONE_MODE + "states: [p, v]\ninputs: [force]\n"))
+    assert named.state_names == ("p", "v") and named.input_names == ("force",)
+    plain = load_system(write(tmp_path, ONE_MODE, "plain.yaml"))
+    assert plain.state_names == ("x1", "x2") and plain.input_names == ("u1",)
+
+
+@pytest.mark.parametrize("names", ["[p]", "[p, p]", "p", "[p, 3]"])
+def test_bad_state_names_are_refused_with_their_line(tmp_path, names):
+    with pytest.raises(SystemFileError, match=r":6: states: expected a list of 2 distinct names"):
+        load_system(write(tmp_path, ONE_MODE + f"states: {names}\n"))
