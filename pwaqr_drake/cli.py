@@ -18,11 +18,13 @@ def _reproduce(args):
 
     executor, close = _executor(args.dask)
     try:
+        where = _where_it_ran(executor, args.dask)
         rows = reproduce(args.out, full=args.full, experiments=args.only, executor=executor)
     finally:
         close()
     print(markdown_table(rows))
     print(f"\nwrote {args.out}/report.md, {args.out}/results.json and the figures")
+    print(where)
     return 0
 
 
@@ -33,6 +35,18 @@ def _executor(scheduler):
     from .experiments.sweep import dask_client
 
     return dask_client(scheduler)
+
+
+def _where_it_ran(client, scheduler):
+    """The line saying where the independent parts ran: in this process, or on which Dask
+    scheduler with how many workers."""
+    if client is None:
+        return "ran serially in this process (--dask runs the independent parts on Dask)"
+    workers = len(client.scheduler_info().get("workers", {}))
+    cluster = ("a local Dask cluster of this machine" if scheduler == "local"
+               else "the Dask cluster")
+    return (f"ran the independent parts on {cluster}: scheduler {client.scheduler.address}, "
+            f"{workers} worker process(es)")
 
 
 def _vector(text):
@@ -120,11 +134,15 @@ def _synthesize(args):
     print(result.message)
     for i, K in enumerate(result.K):
         print(f"K_{i} = {K.tolist()}")
+    if not result.success:
+        # An uncertified law must not be picked up later as a controller.
+        print(f"not certified: {args.out} not written")
+        return 1
     save_result(args.out, result)
     print(f"wrote {args.out}")
-    if result.success and args.x0 is not None:
+    if args.x0 is not None:
         print(_bound_line("certified cost bound from x0", lambda: result.cost_bound(args.x0)))
-    return 0 if result.success else 1
+    return 0
 
 
 def _bound_line(label, bound):
@@ -228,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "systems (Han & Tedrake, Humanoids 2017), on Drake."))
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     reproduce = commands.add_parser(
-        "reproduce", help="run every experiment of the paper and print our numbers beside its",
+        "reproduce", help="run every experiment and print our numbers beside the paper's",
         formatter_class=formatter, epilog=_experiments_epilog(),
         description=_wrapped("Run every experiment the package has; write report.md, "
                              "results.json, figures and Meshcat recordings to --out; print the "
@@ -258,7 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=formatter, epilog=_EPILOG,
         description=_wrapped("Read a PWA system from a YAML/JSON file (see pwaqr_drake.fileio), "
                              "synthesize a PL controller, check its certificate, and write the "
-                             "result (also when it is not certified, with exit status 1)."))
+                             "result if it is certified (otherwise write nothing and exit "
+                             "with status 1)."))
     synthesize.add_argument("system", help="system file (.yaml, .yml or .json)")
     synthesize.add_argument("--method", default="SDP2", help="SDP1..SDP4, SDP1*..SDP4* or "
                             "stabilize (default: SDP2)")

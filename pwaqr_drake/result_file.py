@@ -134,6 +134,11 @@ def load_result(path: str | Path) -> SavedResult:
         The file is not such a result (:class:`FileAccessError`: it cannot be read).
     """
     path = check_readable(path, "result file")
+    if not zipfile.is_zipfile(path):
+        # Before numpy reads it: numpy would take it for a pickle and advise allow_pickle.
+        raise SystemFileError(f"{path}: not a pwaqr-drake result file (expected the .npz "
+                              "archive that 'pwaqr-drake synthesize --out' writes; this file "
+                              "is not an npz archive)")
     try:
         with np.load(path, allow_pickle=False) as data:
             metadata = json.loads(str(data["metadata"]))

@@ -177,3 +177,24 @@ def test_state_and_input_names_come_from_the_file_or_default(tmp_path):
 def test_bad_state_names_are_refused_with_their_line(tmp_path, names):
     with pytest.raises(SystemFileError, match=r":6: states: expected a list of 2 distinct names"):
         load_system(write(tmp_path, ONE_MODE + f"states: {names}\n"))
+
+
+def test_a_picture_given_as_the_result_file_gets_a_clear_error(tmp_path, capsys):
+    picture = tmp_path / "run.png"
+    picture.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["simulate", str(EXAMPLE), str(picture), "--x0", "1,1"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "run.png: not a pwaqr-drake result file" in err
+    assert "npz archive that 'pwaqr-drake synthesize --out' writes" in err
+    assert "pickle" not in err
+
+
+def test_an_uncertified_synthesis_writes_no_result_file(tmp_path, capsys):
+    """SCS stops at "solved inaccurate" on the wall system; the check fails, exit status 1,
+    and no file that a later simulate could take for a controller."""
+    out = tmp_path / "wall.npz"
+    assert main(["synthesize", str(EXAMPLE.with_name("wall_contact.yaml")), "--method", "SDP2*",
+                 "--solver", "scs", "--out", str(out)]) == 1
+    assert not out.exists()
+    assert f"not certified: {out} not written" in capsys.readouterr().out

@@ -63,3 +63,33 @@ def test_synthesize_shows_solver_progress_and_every_pass(tmp_path, capsys, monke
     assert iterations and int(iterations[-1]) >= 5
     assert re.search(r"first pass: status=Solved, \d+ iterations, [\d.]+ s", captured.out)
     assert out.exists()
+
+
+def test_top_level_help_gives_each_commands_summary_whole():
+    help_text = " ".join(build_parser().format_help().split())
+    assert "reproduce run every experiment and print our numbers beside the paper's" in help_text
+    for action in build_parser()._subparsers._group_actions[0]._choices_actions:
+        assert not re.search(r"\b(its|the|a|of|beside|and)$", action.help), action.help
+
+
+def test_reproduce_says_where_the_work_ran(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    import pwaqr_drake.reproduce as reproduce_module
+
+    used = []
+
+    def fake_reproduce(out_dir, full, experiments, executor):
+        if executor is not None:     # the work goes to the cluster
+            used.append(executor.submit(sum, [1, 2]).result())
+        return []
+
+    monkeypatch.setattr(reproduce_module, "reproduce", fake_reproduce)
+    monkeypatch.setattr(reproduce_module, "markdown_table", lambda rows: "")
+    monkeypatch.setattr("os.cpu_count", lambda: 1)
+    assert main(["reproduce", "--out", str(tmp_path), "--dask", "local"]) == 0
+    out = capsys.readouterr().out
+    assert used == [3]
+    assert re.search(r"ran the independent parts on a local Dask cluster of this machine: "
+                     r"scheduler tcp://127\.0\.0\.1:\d+, 1 worker process\(es\)", out), out
+    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    assert "ran serially in this process" in capsys.readouterr().out
