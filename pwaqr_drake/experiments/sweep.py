@@ -12,7 +12,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from ..errors import OptionError, ShapeError
 from ..model.pwa import PiecewiseAffineSystem
@@ -20,7 +19,7 @@ from ..model.simulation import simulate_closed_loop
 from ..records import CompactRepr
 from ..synthesis.methods import get_method
 from ..synthesis.pl import synthesize_pl
-from .progress import stage
+from .progress import progress_bar, stage
 
 #: The controllers compared in Fig. 4.
 FIG4_METHODS = ("SDP1", "SDP2", "SDP3", "SDP4")
@@ -105,7 +104,7 @@ def run_tasks(function, arguments, executor=None, progress: bool = True,
     arguments = list(arguments)
     if description:
         stage(description)
-    bar = tqdm(total=len(arguments), desc=description, disable=not progress, leave=False)
+    bar = progress_bar(total=len(arguments), desc=description, disable=not progress, leave=False)
     results = []
     try:
         if executor is None:

@@ -24,15 +24,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
 from ...errors import OptionError, SolverFailure
 from ...model.control import PiecewiseAffineControlLaw
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ...systems.box_valkyrie.model import feet_only_bound, make_system, push_costs, speed_limit
 from ..model_limit import ModelLimit, model_limit
-from ..progress import heartbeat, solver_notes_counted
+from ..progress import heartbeat, progress_bar, solver_notes_counted
 from ..serialize import write_json
 from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
                        miqp_baseline, mpc_envelope)
@@ -222,7 +220,7 @@ def layout_envelopes(layout: str, size: Size | str = "quick",
              + (len(size.miqp[0]) * len(size.miqp[1]) if size.miqp and layout == "slippery"
                 else 0))
     start = time.perf_counter()
-    with (tqdm(total=steps, desc=f"push_envelope {layout} ({size.name})", unit="step") as bar,
+    with (progress_bar(total=steps, desc=f"push_envelope {layout} ({size.name})", unit="step") as bar,
           heartbeat(bar), solver_notes_counted() as notes):
         def stage(text):
             bar.set_postfix_str(text, refresh=True)
