@@ -1,5 +1,6 @@
 """The box Valkyrie Meshcat recording renders in a real browser (headless Chromium): the
-robot in the middle of the view, its limbs drawn as segments.
+robot in the middle of the view, its limbs drawn as segments, the caption (push, controller,
+floor) above the simulated time.
 
 The browser tests are skipped when ``chromium`` is not on PATH (CI: ``apt-get install -y
 chromium``).
@@ -10,7 +11,7 @@ import re
 
 import numpy as np
 import pytest
-from browser_screenshot import CHROMIUM, screenshot
+from browser_screenshot import CHROMIUM, rendered_dom, screenshot
 from PIL import Image
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
@@ -67,7 +68,7 @@ def screenshots(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("chromium")
     meshcat = Meshcat()
     html = record_push(no_contact_lqr(PARAMS), PUSH, tmp_path / "push.html", PARAMS,
-                       steps=20, meshcat=meshcat)
+                       steps=20, meshcat=meshcat, name="no-contact LQR")
     robot = screenshot(html, tmp_path / "robot.png", tmp_path)
     # A relative path (the default "") would delete only /drake: name the scene's root.
     meshcat.Delete("/box_valkyrie")
@@ -116,3 +117,19 @@ def test_recording_shows_the_robot_centred_with_limb_segments(screenshots):
                                                                     right + 5:cols.max() - margin]
     assert legs[:, :centre].sum() > 500 and legs[:, centre:].sum() > 500
     assert arms[0].sum() > 300 and arms[1].sum() > 300
+
+
+@needs_chromium
+def test_recording_shows_its_caption_and_the_simulated_time(screenshots, tmp_path):
+    html, robot, empty = screenshots
+    # Dark caption text in the top-left corner, over the scene's white background (the
+    # recording of the scene alone has no caption).
+    corner = (slice(5, 50), slice(10, 500))
+    text = robot[corner].max(axis=2) < 90
+    assert text.mean() > 0.02 and not (empty[corner].max(axis=2) < 90).any()
+    # The clock read the animation's time: at its end, the simulated 1 s (20 steps of
+    # 50 ms), although the recording is longer (the contact plays slowly).
+    dom = rendered_dom(html, tmp_path)
+    caption = re.search(r'id="pwaqr-caption"[^>]*>(.*?)</div>', dom, re.S).group(1)
+    assert "push 0.80 m/s to the right; controller no-contact LQR; braced floor" in caption
+    assert re.search(r'id="pwaqr-clock">t = 1\.00 s', caption), caption

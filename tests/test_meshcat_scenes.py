@@ -216,3 +216,54 @@ def test_bad_input_raises_a_typed_error_naming_the_argument(meshcat, call, error
 @pytest.fixture(scope="module")
 def meshcat():
     return Meshcat()
+
+
+def test_slow_motion_stretches_the_seconds_around_each_event():
+    from pwaqr_drake.drake.meshcat import SlowMotion
+
+    clock = SlowMotion([1.0, 1.2, 3.0], factor=4.0, window=0.15)
+    assert np.allclose(clock.spans, [(0.85, 1.35), (2.85, 3.15)])       # the first two merge
+    assert clock(0.5) == 0.5 and clock(1.35) == pytest.approx(0.85 + 4 * 0.5)
+    assert clock(5.0) == pytest.approx(5.0 + 3 * (0.5 + 0.3))
+    # The caption's clock inverts it between the knots.
+    for tau, t, slowed in clock.knots():
+        assert clock(t) == pytest.approx(tau) and slowed in (0, 1)
+    with pytest.raises(OptionError, match="factor"):
+        SlowMotion([], factor=0.5)
+
+
+def test_box_valkyrie_recording_has_a_caption_and_plays_contact_slowly(tmp_path):
+    from pwaqr_drake.systems.box_valkyrie.meshcat import contact_events
+
+    html = record_push(no_contact_lqr(PARAMS), PUSH, tmp_path / "push.html", PARAMS,
+                       steps=STEPS, meshcat=Meshcat(), name="no-contact LQR").read_text()
+    assert ("push 0.80 m/s to the right; controller no-contact LQR; braced floor "
+            "(foot friction 0.7)") in html
+    assert 'id="pwaqr-clock"' in html and "viewer.animator.time" in html
+    run = simulate_push(no_contact_lqr(PARAMS), PUSH, PARAMS, steps=STEPS)
+    events = contact_events(run.plant_states, PARAMS.time_step)
+    assert events, "the push reaches the right wall: a hand contact event"
+    animation = next(p for p in payloads(html) if p["type"] == "set_animation")
+    fps = animation["animations"][0]["clip"]["fps"]
+    last = max(track["keys"][-1]["time"] for clip in animation["animations"]
+               for track in clip["clip"]["tracks"])
+    # Longer than the simulated 1 s by 3 x (the slowed seconds around the events).
+    duration = STEPS * PARAMS.time_step
+    grid = np.linspace(0.0, duration, 100_001)       # the seconds within 0.15 s of an event
+    slowed = duration * np.mean(np.abs(grid[:, None] - np.array(events)).min(axis=1) <= 0.15)
+    assert last / fps == pytest.approx(STEPS * PARAMS.time_step + 3 * slowed, abs=0.05)
+
+
+def test_cartpole_recording_runs_until_the_cart_has_settled(tmp_path):
+    law = cartpole_experiment.synthesize_lqr().law
+    settled = cartpole.settling_time(law, cartpole_experiment.MESHCAT_STATE, 60.0)
+    assert settled is not None and settled > 10.0      # the old 10 s recording ended before
+    html = cartpole.record_meshcat_html(law, cartpole_experiment.MESHCAT_STATE,
+                                        tmp_path / "cartpole.html", meshcat=Meshcat(),
+                                        name="SDP2 (= LQR)").read_text()
+    assert (f"controller SDP2 (= LQR); settled (within 0.01 of upright) at {settled:.1f} s"
+            in html)
+    animation = next(p for p in payloads(html) if p["type"] == "set_animation")
+    last = max(track["keys"][-1]["time"] for clip in animation["animations"]
+               for track in clip["clip"]["tracks"])
+    assert last / 64 == pytest.approx(settled + cartpole.SETTLED_HOLD, abs=0.1)

@@ -11,13 +11,19 @@ state is created once with unit size and then posed and scaled every frame. A se
 unit cylinder along its z axis (:func:`segment_pose`); an arrow is a shaft cylinder and a
 cone head (:func:`add_arrow`, :func:`draw_arrow`).
 
+A recording can carry a caption (what runs) above a clock that reads the simulated time as
+the recording plays (:func:`record_to_html`), and play the moments around contact events in
+slow motion (:class:`SlowMotion`: the frames keep their simulated time on the clock, their
+time in the recording is stretched).
+
 In a notebook, :func:`offline_meshcat` and :func:`inline_html` show a recording inline, with
 no server to connect to and no file left behind.
 """
 
 import html
+import json
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +38,86 @@ from ..validation import as_array, integer, real
 VIEW_FOV = 20.0
 
 
+class SlowMotion:
+    """The recording's clock: simulated seconds within ``window`` of an event play
+    ``factor`` times slower, the others at normal speed.
+
+    Parameters
+    ----------
+    events : sequence of float
+        Simulated times (s) of the events (e.g. a hand touching a wall).
+    factor : float
+        The slowdown near an event (>= 1).
+    window : float
+        Seconds either side of an event that are slowed (> 0).
+    """
+
+    def __init__(self, events: Sequence[float] = (), factor: float = 4.0,
+                 window: float = 0.15) -> None:
+        self.factor = real(factor, "factor", lower=1.0)
+        self.window = real(window, "window", lower=0.0, strict=True)
+        # The slowed intervals, merged where they overlap.
+        spans = []
+        for t in sorted(real(e, "event time") for e in events):
+            low, high = max(t - self.window, 0.0), t + self.window
+            if spans and low <= spans[-1][1]:
+                spans[-1][1] = high
+            else:
+                spans.append([low, high])
+        self.spans = [tuple(span) for span in spans]
+
+    def __call__(self, t: float) -> float:
+        """The recording time (s) of the simulated time ``t`` (>= 0)."""
+        extra = sum(max(0.0, min(t, high) - low) for low, high in self.spans)
+        return t + (self.factor - 1.0) * extra
+
+    def knots(self) -> list[list[float]]:
+        """``[recording time, simulated time, slowed]`` at each end of a slowed interval
+        (the clock of the caption interpolates between them)."""
+        points = [[0.0, 0.0, 0]]
+        for low, high in self.spans:
+            points += [[self(low), low, 1], [self(high), high, 0]]
+        return points
+
+
+def caption_html(caption: str, clock: SlowMotion | None = None) -> str:
+    """A caption in the top-left corner of a standalone Meshcat page, with a line below it
+    that shows the simulated time while the recording plays (and "slow motion" where
+    ``clock`` slows it), read from the viewer's animation time."""
+    knots = (clock or SlowMotion()).knots()
+    factor = 1.0 if clock is None else clock.factor
+    return f"""
+<div id="pwaqr-caption" style="position: fixed; left: 10px; top: 10px; z-index: 10;
+     font: 15px sans-serif; color: #111; background: rgba(255, 255, 255, 0.85);
+     padding: 4px 8px; pointer-events: none">{html.escape(caption)}<br>
+<span id="pwaqr-clock">t = 0.00 s</span></div>
+<script>
+(function () {{
+  var knots = {json.dumps(knots)}, factor = {factor};
+  var clock = document.getElementById("pwaqr-clock");
+  function simulated(tau) {{  // the inverse of the recording's clock
+    var k = knots.length - 1;
+    while (k > 0 && knots[k][0] > tau) k--;
+    var rate = knots[k][2] ? factor : 1.0;
+    return [knots[k][1] + (tau - knots[k][0]) / rate, knots[k][2]];
+  }}
+  function tick() {{
+    if (typeof viewer !== "undefined" && viewer.animator) {{
+      var t = simulated(viewer.animator.time);
+      clock.textContent = "t = " + t[0].toFixed(2) + " s" +
+          (t[1] ? "  (slow motion, " + factor + "x slower: contact)" : "");
+    }}
+    requestAnimationFrame(tick);
+  }}
+  tick();
+}})();
+</script>
+"""
+
+
 def record_to_html(meshcat: Meshcat, run: Callable[[], object], path: str | Path,
-                   frames_per_second: float = 64.0) -> Path:
+                   frames_per_second: float = 64.0, caption: str | None = None,
+                   clock: SlowMotion | None = None) -> Path:
     """Record what ``run()`` draws on ``meshcat`` and write the recording as standalone HTML.
 
     Parameters
@@ -47,6 +131,12 @@ def record_to_html(meshcat: Meshcat, run: Callable[[], object], path: str | Path
         The HTML file to write; missing parent directories are created.
     frames_per_second : float
         Frame rate of the recording.
+    caption : str, optional
+        What the recording shows (e.g. the push, the controller, the floor), written in
+        the page's corner above the simulated time (:func:`caption_html`).
+    clock : SlowMotion, optional
+        The clock ``run`` stamped its frames with, so that the caption's time reads the
+        simulated seconds.
 
     Returns
     -------
@@ -61,7 +151,10 @@ def record_to_html(meshcat: Meshcat, run: Callable[[], object], path: str | Path
     meshcat.PublishRecording()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml(), encoding="utf-8")
+    page = meshcat.StaticHtml()
+    if caption is not None:
+        page = page.replace("</body>", caption_html(caption, clock) + "</body>", 1)
+    path.write_text(page, encoding="utf-8")
     return path
 
 

@@ -236,7 +236,7 @@ def run(out_dir: Path | str, quick: bool = True, executor=None) -> CartpoleResul
     multi = synthesize_taylor()
     stage("Meshcat recording")
     html = record_meshcat_html(lqr.law, MESHCAT_STATE, out_dir / "cartpole_meshcat.html",
-                               duration=10.0)
+                               name="SDP2 (= LQR)")
     result = CartpoleResult(
         quick=bool(quick), sdp2_gain=lqr.K[0], lqr_gain=K_lqr, paper_gain=PAPER_K,
         sdp2_vs_lqr_relative_error=float(np.linalg.norm(lqr.K[0] - K_lqr)

@@ -25,8 +25,8 @@ from pwaqr_drake.drake.meshcat import (add_arrow, add_segment, draw_arrow, draw_
 from pwaqr_drake.errors import OptionError
 from pwaqr_drake.validation import as_array, integer
 
-from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, PlantState,
-                     limb_points)
+from .layout import (LAYOUTS, LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters,
+                     PlantState, limb_points)
 
 #: Body box (width, height) around the CoM, and the limb sphere radius (m).
 BODY_SIZE = (0.3, 0.5)
@@ -149,6 +149,22 @@ def describe_push(x0: np.ndarray) -> str:
     if vz == 0:
         return f"{speed:.2f} m/s to the {'right' if vx > 0 else 'left'}"
     return f"{speed:.2f} m/s at {np.degrees(np.arctan2(vz, vx)):.0f} deg from +x"
+
+
+def describe_floor(params: BoxValkyrieParameters) -> str:
+    """The layout in words: its name in ``LAYOUTS`` and the foot friction, e.g.
+    ``"slippery floor (foot friction 0.2)"``."""
+    name = next((name for name, layout in LAYOUTS.items() if layout == params), None)
+    return f"{name or 'custom'} floor (foot friction {params.foot_friction:g})"
+
+
+def contact_events(states: np.ndarray, time_step: float) -> list[float]:
+    """The times (s) at which a limb touches or leaves a surface in the plant states
+    ``states`` (T, 20), one every ``time_step``: where the set of limbs in contact (``p1 !=
+    p2``, a spring force) changes."""
+    touching = [tuple(bool(np.linalg.norm(p1 - p2) > 1e-9) for p1, p2 in limb_points(x))
+                for x in states]
+    return [k * time_step for k in range(1, len(touching)) if touching[k] != touching[k - 1]]
 
 
 def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,

@@ -14,14 +14,16 @@ from .model import (CART_MASS, GRAVITY, PAPER_A, PAPER_B, PAPER_K, POLE_LENGTH, 
                     TAYLOR_MODES_PER_SIDE, TAYLOR_SPACING, angle_cell, linearize_upright,
                     make_system, make_taylor_system)
 from .meshcat import VIEW_BOX, add_track_scene
-from .plant import (FALLEN_ANGLE, SDF_URL, TIME_STEP, UPRIGHT_INPUT, UPRIGHT_STATE, add_plant,
-                    build_nonlinear_closed_loop, has_fallen, make_plant, record_meshcat_html,
+from .plant import (FALLEN_ANGLE, SDF_URL, SETTLE_TOLERANCE, SETTLED_HOLD, TIME_STEP,
+                    UPRIGHT_INPUT, UPRIGHT_STATE, add_plant, build_nonlinear_closed_loop,
+                    has_fallen, make_plant, record_meshcat_html, settling_time,
                     upright_operating_point)
 
 __all__ = [
     "CART_MASS", "FALLEN_ANGLE", "GRAVITY", "PAPER_A", "PAPER_B", "PAPER_K", "POLE_LENGTH",
-    "POLE_MASS", "Q", "R", "SDF_URL", "TAYLOR_MODES_PER_SIDE", "TAYLOR_SPACING", "TIME_STEP",
+    "POLE_MASS", "Q", "R", "SDF_URL", "SETTLED_HOLD", "SETTLE_TOLERANCE", "TAYLOR_MODES_PER_SIDE", "TAYLOR_SPACING", "TIME_STEP",
     "UPRIGHT_INPUT", "UPRIGHT_STATE", "VIEW_BOX", "add_plant", "add_track_scene", "angle_cell",
     "build_nonlinear_closed_loop", "has_fallen", "linearize_upright", "make_plant",
-    "make_system", "make_taylor_system", "record_meshcat_html", "upright_operating_point",
+    "make_system", "make_taylor_system", "record_meshcat_html", "settling_time",
+    "upright_operating_point",
 ]

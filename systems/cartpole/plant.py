@@ -87,10 +87,30 @@ def has_fallen(x: np.ndarray) -> bool:
     return abs(x[1] - UPRIGHT_STATE[1]) > FALLEN_ANGLE
 
 
+#: A run has settled once every later state is within this of the upright (m, rad, m/s,
+#: rad/s); the recording runs until then and :data:`SETTLED_HOLD` seconds more.
+SETTLE_TOLERANCE = 0.01
+SETTLED_HOLD = 1.0
+
+
+def settling_time(law: PiecewiseAffineControlLaw, x0: np.ndarray, max_duration: float,
+                  tolerance: float = SETTLE_TOLERANCE) -> float | None:
+    """The first time (s) after which the nonlinear closed loop from ``x0`` stays within
+    ``tolerance`` of the upright until ``max_duration``; None if it has not by then."""
+    steps = int(np.ceil(max_duration / TIME_STEP))
+    states = build_nonlinear_closed_loop(law).simulate(x0, steps).states
+    away = np.flatnonzero(np.abs(states - UPRIGHT_STATE).max(axis=1) > tolerance)
+    if len(away) and away[-1] == len(states) - 1:
+        return None
+    return 0.0 if not len(away) else float((away[-1] + 1) * TIME_STEP)
+
+
 def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path: str | Path,
-                        duration: float = 5.0, meshcat: Meshcat | None = None) -> Path:
+                        duration: float | None = None, meshcat: Meshcat | None = None,
+                        name: str = "PL law", max_duration: float = 60.0) -> Path:
     """Simulate the nonlinear closed loop from ``x0`` in Meshcat, on its rail seen from the
-    side (:func:`~.meshcat.add_track_scene`), and save it as HTML.
+    side (:func:`~.meshcat.add_track_scene`), and save it as HTML with a caption (the start,
+    the controller ``name``, the simulated time).
 
     Parameters
     ----------
@@ -99,11 +119,22 @@ def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path: st
         Initial plant state (``theta = pi`` upright).
     path : str or Path
         The standalone HTML file to write (:func:`~pwaqr_drake.drake.meshcat.record_to_html`).
-    duration : float
-        Simulated seconds.
+    duration : float, optional
+        Simulated seconds; by default until the cart and pole have settled
+        (:func:`settling_time`) and :data:`SETTLED_HOLD` more, at most ``max_duration``.
     meshcat : Meshcat, optional
         A new one (a local server) when omitted.
+    name : str
+        The controller, for the caption.
+    max_duration : float
+        The longest recording when ``duration`` is omitted (s).
     """
+    x0 = np.asarray(x0, dtype=float)
+    settled = None
+    if duration is None:
+        settled = settling_time(law, x0, max_duration)
+        duration = max_duration if settled is None else min(settled + SETTLED_HOLD,
+                                                            max_duration)
     meshcat = Meshcat() if meshcat is None else meshcat
     add_track_scene(meshcat)
     closed_loop = build_nonlinear_closed_loop(law, meshcat=meshcat)
@@ -114,4 +145,9 @@ def record_meshcat_html(law: PiecewiseAffineControlLaw, x0: np.ndarray, path: st
         simulator.Initialize()
         simulator.AdvanceTo(duration)
 
-    return record_to_html(meshcat, run, path)
+    offset = x0 - UPRIGHT_STATE
+    end = ("" if settled is None else
+           f"; settled (within {SETTLE_TOLERANCE:g} of upright) at {settled:.1f} s")
+    caption = (f"cart-pole: cart {offset[0]:+.2f} m from the centre, pole {offset[1]:+.2f} rad "
+               f"from upright; controller {name}{end}")
+    return record_to_html(meshcat, run, path, caption=caption)

@@ -17,7 +17,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import System
 
-from ...drake.meshcat import record_to_html
+from ...drake.meshcat import SlowMotion, record_to_html
 from ...errors import MethodError, OutsideDomainError
 from ...model.control import PiecewiseAffineControlLaw
 from ...mpc.hybrid import MPCSolveError
@@ -27,7 +27,8 @@ from ...synthesis.results import PLSynthesisResult
 from ...systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
                                            PlantState, PwaState, equilibrium, state_map)
-from ...systems.box_valkyrie.meshcat import save_pose_sequence
+from ...systems.box_valkyrie.meshcat import (BoxValkyrieVisualizer, contact_events,
+                                              describe_floor, describe_push, save_pose_sequence)
 from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ...systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from ..baselines import free_mode_lqr
@@ -224,16 +225,32 @@ def shown_push(ours: Sequence[PushRun], baseline: Sequence[PushRun]) -> float:
 
 def record_push(controller: System | PiecewiseAffineControlLaw, push: float, path: str | Path,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
-                meshcat: Meshcat | None = None) -> Path:
+                meshcat: Meshcat | None = None, name: str | None = None) -> Path:
     """Record a push-recovery run of ``controller`` (a System or a law, as in
     :func:`simulate_push`) on Meshcat and write it as standalone HTML (the visualizer frames
-    the camera on the walls)."""
+    the camera on the walls).
+
+    The run is simulated first and then drawn state by state, so that the moments within
+    0.15 s of a contact event (a limb touching or leaving a surface) play 4 times slower
+    (:class:`~pwaqr_drake.drake.meshcat.SlowMotion`). The caption names the push, the
+    controller (``name``; a System's own name or "PL law" when omitted) and the floor, above
+    the simulated time.
+    """
     meshcat = Meshcat() if meshcat is None else meshcat
-    loop, plant, _, _ = build_push_recovery(controller, params, meshcat)
-    simulator = Simulator(loop.diagram)
-    plant.SetState(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
-                   _initial_state(params, push))
-    return record_to_html(meshcat, lambda: simulator.AdvanceTo(steps * params.time_step), path)
+    if name is None:
+        name = controller.get_name() if isinstance(controller, System) else "PL law"
+    states = simulate_push(controller, push, params, steps).plant_states
+    clock = SlowMotion(contact_events(states, params.time_step))
+    visualizer = BoxValkyrieVisualizer(meshcat, params)
+
+    def draw():
+        visualizer.add_scene()
+        for k, x in enumerate(states):
+            visualizer.draw(x, clock(k * params.time_step))
+
+    caption = (f"push {describe_push(states[0])}; controller {name}; "
+               f"{describe_floor(params)}")
+    return record_to_html(meshcat, draw, path, caption=caption, clock=clock)
 
 
 def push_grid(quick: bool) -> np.ndarray:
@@ -326,7 +343,8 @@ def run(out_dir: Path | str, quick: bool = True,
     shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
                                stamps=POSE_STAMPS, controller="SDP2*")
-    html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params)
+    html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params,
+                       name="SDP2*")
     outcome = BoxValkyrieResult(
         quick=bool(quick), num_plant_states=NUM_PLANT_STATES, num_states=NUM_STATES,
         num_inputs=NUM_INPUTS, num_modes=len(MODE_NAMES), success=result.success,
