@@ -93,3 +93,19 @@ def test_reproduce_says_where_the_work_ran(tmp_path, capsys, monkeypatch):
                      r"scheduler tcp://127\.0\.0\.1:\d+, 1 worker process\(es\)", out), out
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
     assert "ran serially in this process" in capsys.readouterr().out
+
+
+def test_readme_box_valkyrie_section_states_the_limits_of_plant_and_headline():
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Box Valkyrie"):readme.index("## Run times")]
+    assert "it is **not** an independent physics check" in section
+    assert "next\nstate to 1e-12" in section or "next state to 1e-12" in " ".join(section.split())
+    # The 4 m/s numbers are those of docs/box_valkyrie.md's slippery_fast table.
+    docs = (ROOT / "docs" / "box_valkyrie.md").read_text()
+    fast = docs[docs.index("**4 m/s speed range**"):]
+    limit = re.search(r"\| model limit, contact \| ([\d.]+)", fast).group(1)
+    mpc = re.search(r"\| certified MPC N = 3 \| ([\d.]+)", fast).group(1)
+    flat = " ".join(section.split())
+    assert f"allows {float(limit):.2f} m/s" in flat and f"certifies {float(mpc):.2f} m/s" in flat
+    for choice in ("2 cm gap", "R = 0.1 I", "1e5 on each foot's shear"):
+        assert choice in flat
