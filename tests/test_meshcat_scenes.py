@@ -19,7 +19,8 @@ from pwaqr_drake.experiments import cartpole as cartpole_experiment
 from pwaqr_drake.experiments.box_valkyrie.recovery import no_contact_lqr, record_push, simulate_push
 from pwaqr_drake.systems import box_valkyrie as bv
 from pwaqr_drake.systems import cartpole
-from pwaqr_drake.systems.box_valkyrie.meshcat import ARROW_HEAD, FORCE_SCALE, pose_sequence_figure
+from pwaqr_drake.systems.box_valkyrie.meshcat import (ARROW_HEAD, force_arrow, force_of_arrow,
+                                                      pose_sequence_figure)
 
 PARAMS = bv.BoxValkyrieParameters()
 #: Onto the right wall within 20 steps under the no-contact LQR (hand forces in the recording).
@@ -100,12 +101,12 @@ def test_force_arrows_show_the_contact_force_to_scale(box_valkyrie_recording):
         head = tracks(animation, f"/box_valkyrie/{limb}/force/head")
         # Keys are set in the frames in contact only, in order.
         for key, step in enumerate(np.flatnonzero(in_contact)):
-            length = FORCE_SCALE * np.linalg.norm(force[step])
+            length = np.linalg.norm(force_arrow(force[step]))
             drawn = shaft[".scale"][key][2] + ARROW_HEAD * head[".scale"][key][0]
             assert drawn == pytest.approx(length)
             # The head's point (the cone's origin) is at p1 + the scaled force.
             np.testing.assert_allclose(head[".position"][key][[0, 2]],
-                                       p1[step] + FORCE_SCALE * force[step], atol=1e-9)
+                                       p1[step] + force_arrow(force[step]), atol=1e-9)
         hand_contacts += int(in_contact.sum()) if limb in bv.HANDS else 0
     assert hand_contacts > 0
 
@@ -155,27 +156,48 @@ def test_cartpole_rail_and_ground_render_centred_in_chromium(cartpole_recording,
     assert ground_rows.size > 0 and ground_rows.min() > row + 20
 
 
-def test_stills_label_axes_push_controller_and_force_scale():
+def test_force_arrows_are_logarithmic_in_the_force():
+    # 50 N: 0.15 log10(2) = 4.5 cm; 2500 N (the force limit): 25.6 cm, inside the 1 m
+    # between the walls (on a linear 1 cm = 20 N scale it was 1.25 m, across the panels).
+    for newtons, metres in ((50.0, 0.15 * np.log10(2.0)), (2500.0, 0.15 * np.log10(51.0))):
+        arrow = force_arrow(np.array([-newtons, 0.0]))
+        np.testing.assert_allclose(arrow, [-metres, 0.0], rtol=1e-12)
+        assert force_of_arrow(metres) == pytest.approx(newtons)
+    assert np.linalg.norm(force_arrow([2500.0, 0.0])) < 0.3
+    assert not force_arrow(np.zeros(3)).any()
+
+
+def test_stills_label_axes_push_controller_force_scale_and_the_motion():
     run = simulate_push(no_contact_lqr(PARAMS), PUSH, PARAMS, steps=30)
     stamps = (0, 5, 10)
     fig = pose_sequence_figure(PARAMS, run.plant_states, stamps, controller="no-contact LQR")
     fig.canvas.draw()
     assert fig._suptitle.get_text() == ("Box Valkyrie: push 0.80 m/s to the right, "
                                         "controller no-contact LQR")
-    axes = fig.axes
+    *axes, strip = fig.axes
     assert [ax.get_xlabel() for ax in axes] == ["x (m)"] * len(stamps)
     assert axes[0].get_ylabel() == "z (m)"
     (legend,) = fig.legends
-    assert f"contact force on the body, 1 cm = {0.01 / FORCE_SCALE:.0f} N" in [
-        t.get_text() for t in legend.get_texts()]
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert (f"contact force on the body (log length: 5 cm = {force_of_arrow(0.05):.0f} N, "
+            f"10 cm = {force_of_arrow(0.1):.0f} N, 20 cm = {force_of_arrow(0.2):.0f} N)") in texts
     # The legend sits below every panel (tick labels and axis labels included).
     renderer = fig.canvas.get_renderer()
-    assert legend.get_window_extent().y1 <= min(ax.get_tightbbox(renderer).y0 for ax in axes)
-    # Every arrow is to the legend's scale: its tip lies at p1 + FORCE_SCALE k (p1 - p2).
+    assert legend.get_window_extent().y1 <= min(ax.get_tightbbox(renderer).y0
+                                                for ax in fig.axes)
+    # The motion, a few cm, is named in each panel and drawn in the strip below.
+    com_x = bv.PlantState(run.plant_states.T).com_x
+    for ax, step in zip(axes, stamps):
+        assert ax.get_title().endswith(f"CoM {100 * (com_x[step] - com_x[0]):+.1f} cm")
+    (x_line,) = [line for line in strip.get_lines() if line.get_label() == "CoM x"]
+    np.testing.assert_allclose(x_line.get_ydata(), 100 * (com_x - com_x[0]))
+    assert max(abs(x_line.get_ydata())) > 3.0 and "cm" in strip.get_ylabel()
+    assert strip.get_xlim()[1] == pytest.approx(1.15 * stamps[-1] * PARAMS.time_step)
+    # Every arrow is to the legend's scale: its tip lies at p1 + force_arrow(k (p1 - p2)).
     for ax, step in zip(axes, stamps):
         arrows = [p for p in ax.patches if isinstance(p, FancyArrow)]
         points = bv.limb_points(run.plant_states[step])
-        forces = [(p1, FORCE_SCALE * PARAMS.stiffness * (p1 - p2)) for p1, p2 in points
+        forces = [(p1, force_arrow(PARAMS.stiffness * (p1 - p2))) for p1, p2 in points
                   if np.any(p1 != p2)]
         assert len(arrows) == len(forces) > 0
         for arrow, (p1, force) in zip(arrows, forces):

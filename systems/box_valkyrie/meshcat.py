@@ -3,8 +3,9 @@
 The scene is drawn in the x-z plane (Meshcat's y is the depth), seen along +y by a camera that
 frames the floor and the two walls: the body box around the CoM, one limb segment from the CoM
 to each limb's p2 with a sphere at p2 (p1 drawn as a smaller black sphere; the two coincide
-out of contact), and one arrow per limb in contact along its force ``k (p1 - p2)``, scaled to
-the force (:data:`FORCE_SCALE`). :class:`BoxValkyrieVisualizer` is a System that sets the scene
+out of contact), and one arrow per limb in contact along its force ``k (p1 - p2)``, its length
+logarithmic in the force (:func:`force_arrow`), so that a 2500 N wall push stays inside the
+walls and a 50 N touch still shows. :class:`BoxValkyrieVisualizer` is a System that sets the scene
 up in its initialization event and draws every time step; :func:`save_pose_sequence` draws the
 poses at fixed time stamps like fig. 6.
 """
@@ -33,8 +34,9 @@ BODY_SIZE = (0.3, 0.5)
 LIMB_RADIUS = 0.03
 #: Radius of a limb segment (m).
 SEGMENT_RADIUS = 0.015
-#: Metres of arrow per newton of contact force.
-FORCE_SCALE = 0.5e-3
+#: A force arrow is ``FORCE_DECADE * log10(1 + |F| / FORCE_REFERENCE)`` long: metres per
+#: decade of force, and the force (N) below which the length is nearly linear.
+FORCE_DECADE, FORCE_REFERENCE = 0.15, 50.0
 #: Shaft radius and head length of a force arrow (m).
 ARROW_RADIUS, ARROW_HEAD = 0.012, 0.06
 _FLOOR_Z = 0.0
@@ -48,6 +50,28 @@ _FORCE = Rgba(0.1, 0.7, 0.1, 1.0)
 # Depth (Meshcat y) of each part; the camera looks along +y, so smaller is in front. The
 # segments run inside the body box (depth 0.2, centred at 0) and show outside it.
 _SEGMENT_Y, _P2_Y, _P1_Y, _FORCE_Y = 0.0, -0.05, -0.1, -0.12
+
+
+def force_arrow(force: np.ndarray) -> np.ndarray:
+    """The arrow drawn for the contact force ``force`` (N, any length of vector): along it,
+    ``FORCE_DECADE * log10(1 + |force| / FORCE_REFERENCE)`` metres long (zero for no force)."""
+    force = np.asarray(force, dtype=float)
+    magnitude = float(np.linalg.norm(force))
+    if magnitude == 0:
+        return np.zeros_like(force)
+    return force / magnitude * FORCE_DECADE * np.log10(1.0 + magnitude / FORCE_REFERENCE)
+
+
+def force_of_arrow(length: float) -> float:
+    """The force (N) whose arrow is ``length`` metres long (the inverse of
+    :func:`force_arrow`, for the legends)."""
+    return FORCE_REFERENCE * (10.0 ** (length / FORCE_DECADE) - 1.0)
+
+
+def force_scale_text() -> str:
+    """The arrows' scale in words, e.g. ``"log length: 5 cm = 58 N, 10 cm = 182 N, ..."``."""
+    marks = ", ".join(f"{cm} cm = {force_of_arrow(cm / 100):.0f} N" for cm in (5, 10, 20))
+    return f"contact force on the body (log length: {marks})"
 
 
 def _xz(x, z, y=0.0):
@@ -122,7 +146,7 @@ class BoxValkyrieVisualizer(LeafSystem):
                                  **stamp)
             # The force on the body, drawn from p1 (zero, hence hidden, out of contact).
             draw_arrow(meshcat, f"/box_valkyrie/{limb}/force", _xz(*p1, _FORCE_Y),
-                       FORCE_SCALE * k * _xz(*(p1 - p2)), ARROW_HEAD, time)
+                       force_arrow(k * _xz(*(p1 - p2))), ARROW_HEAD, time)
 
     def _initialize(self, context):
         self.add_scene()
@@ -171,11 +195,15 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
                          stamps: Sequence[int] = (0, 5, 10, 15, 20, 25),
                          controller: str | None = None) -> Figure:
     """The poses of the plant states ``states`` (T, 20) at the given steps side by side
-    (fig. 6), as a matplotlib Figure.
+    (fig. 6), above a strip of the CoM's motion against time, as a matplotlib Figure.
 
-    The title names the push (read from ``states[0]``, the state right after it) and the
-    ``controller`` when given; the legend below the panels gives the force arrows' scale
-    (:data:`FORCE_SCALE`). A stamp past the last state shows the last state.
+    The motion of a recovered push is a few centimetres, too small to tell one pose from the
+    next at the scale of the walls: each panel marks the CoM's starting x (dashed) and names
+    its displacement, and the strip below draws the CoM's displacement (cm) over the whole
+    run with the panels' times marked. The title names the push (read from ``states[0]``,
+    the state right after it) and the ``controller`` when given; the legend below gives the
+    force arrows' logarithmic scale (:func:`force_arrow`). A stamp past the last state shows
+    the last state.
 
     Raises
     ------
@@ -190,44 +218,64 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
         raise OptionError("stamps must name at least one step; got none")
     if controller is not None and not isinstance(controller, str):
         raise OptionError(f"controller must be a name (str) or None; got {controller!r}")
-    newtons_per_cm = 0.01 / FORCE_SCALE
-    fig, axes = plt.subplots(1, len(stamps), figsize=(2.2 * len(stamps), 3.9), sharey=True)
-    axes = np.atleast_1d(axes)
+    fig = plt.figure(figsize=(2.2 * len(stamps), 6.4), layout="constrained")
+    grid = fig.add_gridspec(2, len(stamps), height_ratios=(3.9, 1.4))
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[0, i], sharey=axes[0]) for i in range(1, len(stamps))]
+    start = states[0, PLANT_COM]
     for ax, step in zip(axes, stamps):
         x = states[min(step, len(states) - 1)]
         com = x[PLANT_COM]
         ax.axhline(_FLOOR_Z, color="0.5")
         for side in (-1, 1):
             ax.axvline(side * params.wall_x, color="0.5")
+        ax.axvline(start[0], color="tab:red", ls="--", lw=0.8)
         ax.add_patch(plt.Rectangle((com[0] - BODY_SIZE[0] / 2, com[1] - BODY_SIZE[1] / 2),
                                    *BODY_SIZE, color="tab:red", alpha=0.6))
         for p1, p2 in limb_points(x):
             ax.plot(*zip(com, p2), color="tab:blue", lw=1)
             ax.plot(*p2, "o", color="tab:blue")
             ax.plot(*p1, ".", color="k")
-            force = FORCE_SCALE * params.stiffness * (p1 - p2)
-            if np.linalg.norm(force) > 0:
+            arrow = force_arrow(params.stiffness * (p1 - p2))
+            if np.linalg.norm(arrow) > 0:
                 # The head is part of the length, so that the arrow is to scale.
-                ax.arrow(*p1, *force, color="tab:green", width=0.005,
+                ax.arrow(*p1, *arrow, color="tab:green", width=0.005,
                          length_includes_head=True)
-        ax.set_title(f"t = {step * params.time_step:.2f} s (step {step})", fontsize=9)
+        ax.set_title(f"t = {step * params.time_step:.2f} s (step {step})\n"
+                     f"CoM {100 * (com[0] - start[0]):+.1f} cm", fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlim(-params.wall_x - 0.1, params.wall_x + 0.1)
         ax.set_ylim(-0.1, params.com_height + 0.6)
         ax.set_xlabel("x (m)")
+    for ax in axes[1:]:
+        ax.tick_params(labelleft=False)
     axes[0].set_ylabel("z (m)")
+    strip = fig.add_subplot(grid[1, :])
+    times = params.time_step * np.arange(len(states))
+    strip.plot(times, 100 * (states[:, PLANT_COM[0]] - start[0]), color="tab:red",
+               label="CoM x")
+    strip.plot(times, 100 * (states[:, PLANT_COM[1]] - start[1]), color="tab:red", ls=":",
+               label="CoM z")
+    for step in stamps:
+        strip.axvline(step * params.time_step, color="0.6", lw=0.8)
+    strip.axhline(0.0, color="0.8", lw=0.6)
+    # Up to a little after the last panel: the motion of interest is there.
+    shown = 1.15 * params.time_step * max(max(stamps), 1)
+    strip.set(xlabel="t (s); grey lines: the times of the panels above",
+              ylabel="CoM from start (cm)", xlim=(-0.02 * shown, shown))
+    strip.legend(loc="upper right", fontsize=8)
     handles = [plt.Rectangle((0, 0), 1, 1, color="tab:red", alpha=0.6),
+               Line2D([], [], color="tab:red", ls="--", lw=0.8),
                Line2D([], [], color="tab:blue", marker="o", lw=1),
                Line2D([], [], color="k", marker=".", lw=0),
                Line2D([], [], color="tab:green", lw=2), Line2D([], [], color="0.5")]
-    labels = ["body", "limb (to p2)", "p1 (on the surface)",
-              f"contact force on the body, 1 cm = {newtons_per_cm:.0f} N", "floor and walls"]
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8,
+    labels = ["body", "CoM at the start", "limb (to p2)", "p1 (on the surface)",
+              force_scale_text(), "floor and walls"]
+    # Below the panels, outside them: the constrained layout makes room for it.
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8,
                frameon=False)
     by = "" if controller is None else f", controller {controller}"
     fig.suptitle(f"Box Valkyrie: push {describe_push(states[0])}{by}")
-    # Room at the bottom for the legend, which then covers no panel.
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
     return fig
 
 
