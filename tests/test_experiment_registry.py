@@ -88,5 +88,6 @@ def test_mpc_baseline_rows_name_each_system_and_controller():
          1.0),
         ("four_cell: certified MPC N=1: sampled J_N decrease", "passed"),
         ("pendulum_wall: MIQP N=10 (DARE + terminal set), bnb: max seconds", 1.5),
-        ("box_valkyrie: SDP2* law: pushes recovered (largest m/s), cost sum", "1/1 (1), 3")]
+        ("box_valkyrie (braced floor): SDP2* law: pushes recovered (largest m/s), cost sum",
+         "1/1 (1), 3")]
     assert rows[2].note == "proven optimal 1/2, feasible 2"

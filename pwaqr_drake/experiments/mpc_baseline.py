@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..records import CompactRepr
+from ..systems.box_valkyrie.layout import BoxValkyrieParameters, layout_name
 from .comparison import (REFERENCE_HORIZON, BackendRecord, MethodRecord, PushRecord,
                          backend_times, box_valkyrie_push_recovery, compare)
 from .progress import stage
@@ -97,7 +98,10 @@ def rows(result: MPCBaselineResult) -> list[Row]:
                              f"{sum(r.feasible)}"))
     for r in result.pushes:
         label = r.controller + (f" N={r.horizon}" if r.horizon else "")
-        rows.append(Row("mpc", f"box_valkyrie: {label}: pushes recovered (largest m/s), cost sum",
+        # The pushes run on the default layout (box_valkyrie_push_recovery).
+        floor = layout_name(BoxValkyrieParameters())
+        rows.append(Row("mpc", f"box_valkyrie ({floor} floor): {label}: pushes recovered "
+                               "(largest m/s), cost sum",
                         f"{sum(r.recovered)}/{len(r.recovered)} ({r.largest_recovered:g}), "
                         f"{np.sum(r.costs):.4g}", note=f"{r.median_step_time:.3g} s per step"))
     return rows

@@ -355,3 +355,9 @@ def push_state(angle: float, speed: float) -> np.ndarray:
     x = np.zeros(NUM_STATES)
     x[VEL] = speed * push_direction(angle)
     return x
+
+
+def layout_name(params: BoxValkyrieParameters) -> str:
+    """The name of ``params`` in :data:`LAYOUTS` (``"braced"``, ``"slippery"``, ...), or
+    ``"custom"``."""
+    return next((name for name, layout in LAYOUTS.items() if layout == params), "custom")

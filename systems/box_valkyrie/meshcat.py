@@ -26,8 +26,8 @@ from pwaqr_drake.drake.meshcat import (add_arrow, add_segment, draw_arrow, draw_
 from pwaqr_drake.errors import OptionError
 from pwaqr_drake.validation import as_array, integer
 
-from .layout import (LAYOUTS, LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters,
-                     PlantState, limb_points)
+from .layout import (LIMBS, NUM_PLANT_STATES, PLANT_COM, BoxValkyrieParameters, PlantState,
+                     layout_name, limb_points)
 
 #: Body box (width, height) around the CoM, and the limb sphere radius (m).
 BODY_SIZE = (0.3, 0.5)
@@ -178,8 +178,7 @@ def describe_push(x0: np.ndarray) -> str:
 def describe_floor(params: BoxValkyrieParameters) -> str:
     """The layout in words: its name in ``LAYOUTS`` and the foot friction, e.g.
     ``"slippery floor (foot friction 0.2)"``."""
-    name = next((name for name, layout in LAYOUTS.items() if layout == params), None)
-    return f"{name or 'custom'} floor (foot friction {params.foot_friction:g})"
+    return f"{layout_name(params)} floor (foot friction {params.foot_friction:g})"
 
 
 def contact_events(states: np.ndarray, time_step: float) -> list[float]:

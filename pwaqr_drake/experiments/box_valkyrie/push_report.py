@@ -85,7 +85,8 @@ def rows(result) -> list[Row]:
     MIQP baseline; each names the size that produced it."""
     out = []
     for layout in result.layouts:
-        name = f"push_envelope ({layout.layout}, {layout.size})"
+        # The size has its own column; the floor belongs to the name.
+        name = f"push_envelope ({layout.layout} floor)"
         horizontal = layout.angles.index(0.0) if 0.0 in layout.angles else 0
         out.append(Row(name, "feet-only bound, horizontal push [m/s]",
                        layout.feet_only_bound[horizontal], None, "any controller off the walls"))
@@ -127,11 +128,12 @@ def rows(result) -> list[Row]:
             out.append(Row(name, f"MIQP MPC N={m.horizon} (branch and bound, cap {m.time_cap:g}"
                                  " s per step): pushes recovered",
                            f"{sum(r.recovered for r in m.runs)}/{len(m.runs)}", None,
-                           f"pushes {', '.join(f'{s:g}' for _, s in m.pushes)} m/s, "
-                           f"{m.steps} steps; s per step median {t.median / 1e3:.3g}, max "
-                           f"{np.nanmax([t.worst, t.first_max]) / 1e3:.3g}; proven optimal "
-                           f"{m.proven:.0%} of steps; "
-                           + "; ".join(failure(r) for r in m.runs if not r.recovered)))
+                           "; ".join([f"pushes {', '.join(f'{s:g}' for _, s in m.pushes)} m/s, "
+                                      f"{m.steps} steps",
+                                      f"s per step median {t.median / 1e3:.3g}, max "
+                                      f"{np.nanmax([t.worst, t.first_max]) / 1e3:.3g}",
+                                      f"proven optimal {m.proven:.0%} of steps"]
+                                     + [failure(r) for r in m.runs if not r.recovered])))
         out.append(Row(name, "seconds; Drake solver notes counted (not printed)",
                        f"{layout.seconds:.0f}; {layout.solver_notes}"))
     out.append(Row("push_envelope", "figure", result.figure.name))

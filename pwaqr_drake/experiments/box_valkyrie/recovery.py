@@ -26,7 +26,8 @@ from ...synthesis.pl import synthesize_pl
 from ...synthesis.results import PLSynthesisResult
 from ...systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
-                                           PlantState, PwaState, equilibrium, state_map)
+                                           PlantState, PwaState, equilibrium, layout_name,
+                                           state_map)
 from ...systems.box_valkyrie.meshcat import (BoxValkyrieVisualizer, contact_events,
                                               describe_floor, describe_push, save_pose_sequence)
 from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
@@ -282,6 +283,8 @@ class BoxValkyrieResult(CompactRepr):
     shown_settle_steps : int or None
     meshcat_html, poses_png, json : Path
         The files written.
+    layout : str
+        The floor's name in ``LAYOUTS`` (``"braced"`` by default).
     """
 
     quick: bool
@@ -304,6 +307,7 @@ class BoxValkyrieResult(CompactRepr):
     meshcat_html: Path
     poses_png: Path
     json: Path
+    layout: str = "braced"
 
     @property
     def most_right_hand_contact_steps(self) -> int:
@@ -354,7 +358,7 @@ def run(out_dir: Path | str, quick: bool = True,
         largest_recovered_sdp2_star=largest_recovered(sdp_runs),
         largest_recovered_lqr=largest_recovered(lqr_runs), shown_push=float(show),
         shown_settle_steps=shown.settle_steps, meshcat_html=Path(html), poses_png=Path(poses),
-        json=out_dir / "box_valkyrie.json")
+        json=out_dir / "box_valkyrie.json", layout=layout_name(params))
     write_json(outcome.json, outcome)
     return outcome
 
@@ -365,21 +369,24 @@ def _grid_step(pushes):
 
 def rows(result: BoxValkyrieResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
-    recovery on the contact plant against the no-contact LQR, the Meshcat recording."""
+    recovery on the contact plant against the no-contact LQR, the Meshcat recording and the
+    stills; the experiment's name says the floor."""
+    name = f"box_valkyrie ({result.layout} floor)"
     return [
-        Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
+        Row(name, "states / inputs / modes of the plant and the PWA model",
             f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
             f"{result.num_inputs}/{result.num_modes}", "20/8/4", "see docs/box_valkyrie.md"),
-        Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
+        Row(name, "SDP2* (16 pairs) build / solve seconds",
             f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
-        Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
+        Row(name, "largest push recovered [m/s]: SDP2* / no-contact LQR",
             f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}",
             note=f"on a grid of {_grid_step(result.pushes):g} m/s up to "
                  f"{max(result.pushes):g} m/s"),
-        Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
+        Row(name, "steps to settle (1 cm, 1 cm/s) at the shown push",
             result.shown_settle_steps, "about 30"),
-        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",
+        Row(name, "most steps with the right hand on the wall (SDP2* sweep)",
             result.most_right_hand_contact_steps, "hand contacts the wall",
             "a brief push (1-2 steps); see docs/box_valkyrie.md"),
-        Row("box_valkyrie", "Meshcat recording", result.meshcat_html.name),
+        Row(name, "Meshcat recording", result.meshcat_html.name),
+        Row(name, "figure", result.poses_png.name),
     ]
