@@ -137,7 +137,7 @@ def test_quick_run_writes_figure_and_json(tmp_path):
     result = pe.run(tmp_path, quick=True, layouts=("slippery",))
     layout = result.layouts[0]
     assert result.figure.stat().st_size > 0 and result.json.stat().st_size > 0
-    assert layout.size == "quick" and set(layout.pl) == {"no contact", "SDP2*"}
+    assert layout.size == "default" and set(layout.pl) == {"no contact", "SDP2*"}
     for controller in layout.controllers.values():
         assert controller.all_certified_recovered
     assert layout.pl["no contact"].certified <= min(layout.feet_only_bound)

@@ -93,7 +93,7 @@ def _fake_result(tmp_path):
     angles = ps.PUSH_ANGLES
     limit = SimpleNamespace(value=2.0, best=None, num_lps=56, exact=True)
     layout = SimpleNamespace(
-        layout="slippery", size="quick", params=SLIPPERY, angles=angles,
+        layout="slippery", size="default", params=SLIPPERY, angles=angles,
         feet_only_bound=(1.137,) * 6, speed_limit=(2.0, 2.309, 2.309, 2.0, 2.309, 2.309),
         controllers={"no contact": _Controller([_direction(a, 0.8125, 0.9) for a in angles]),
                      "certified MPC N=3": _Controller([_direction(a, 1.9999, 2.0)
@@ -128,9 +128,10 @@ def test_figure_labels_its_axes_and_keeps_the_legend_off_the_data(tmp_path):
     assert len(markers) == 2
 
 
-def test_rows_name_the_size_and_the_numbers(tmp_path):
+def test_rows_name_the_floor_and_the_numbers(tmp_path):
     rows = rep.rows(_fake_result(tmp_path))
-    assert all("quick" in r.experiment for r in rows[:-1])
+    # The floor in the name; the size only in its own column (set by reproduce).
+    assert all(r.experiment == "push_envelope (slippery floor)" for r in rows[:-1])
     by = {r.quantity: r for r in rows}
     mpc = by["certified MPC N=3: certified / measured envelope [m/s], horizontal (least over "
              "directions)"]

@@ -50,7 +50,7 @@ class Size:
     Attributes
     ----------
     name : str
-        ``"quick"`` or ``"full"``.
+        ``"default"`` or ``"full"``.
     layouts : tuple of str
         The default layouts.
     costs : int
@@ -82,12 +82,12 @@ class Size:
 
 #: The MIQP baseline's pushes (angle, speed): beyond the no-contact model limit.
 MIQP_PUSHES = ((0.0, 1.2), (0.0, 1.6))
-#: The sizes: ``quick`` for the main job (the slippery floor, all six directions, one cost,
+#: The sizes, named as the report names them: ``default`` for the main job (the slippery floor, all six directions, one cost,
 #: no contact SDP4* (its search takes minutes), the certified MPC at N = 3, the model limit),
 #: ``full`` for every layout, controller and horizon.
 SIZES = {
-    "quick": Size("quick", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
-                  ((2,), MIQP_PUSHES[:1])),
+    "default": Size("default", ("slippery",), 1, (2, 0.25), None, 0.25, (3,), True,
+                    ((2,), MIQP_PUSHES[:1])),
     "full": Size("full", ("slippery", "braced", "slippery_fast", "slippery_limbs"), 2,
                  (BISECTION_STEPS,), (CONTACT_BISECTION_STEPS,), 0.1, (2, 3), True,
                  ((2, 4), MIQP_PUSHES)),
@@ -298,7 +298,7 @@ def run(out_dir: Path | str, quick: bool = True, layouts: Sequence[str] | None =
     """The envelopes of every layout of the size (:data:`SIZES`: ``"quick"`` when
     ``quick``, else ``"full"``; ``layouts`` overrides its layouts); writes
     ``out_dir/push_envelope.png`` and ``out_dir/push_envelope.json``."""
-    size = SIZES["quick" if quick else "full"]
+    size = SIZES["default" if quick else "full"]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
