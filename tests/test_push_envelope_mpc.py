@@ -3,6 +3,7 @@ pushes, the solver-note filter, the heartbeat, the figure and the report rows
 (pwaqr_drake.experiments.push_runs / push_mpc / push_report / progress), and end to end the
 certified pushes of the contact-aware certified MPC on the contact plant (slow)."""
 
+import re
 import threading
 import time
 from types import SimpleNamespace
@@ -96,6 +97,7 @@ def _fake_result(tmp_path):
         layout="slippery", size="default", params=SLIPPERY, angles=angles,
         feet_only_bound=(1.137,) * 6, speed_limit=(2.0, 2.309, 2.309, 2.0, 2.309, 2.309),
         controllers={"no contact": _Controller([_direction(a, 0.8125, 0.9) for a in angles]),
+                     "SDP2*": _Controller([_direction(a, 0.0123, 0.25) for a in angles]),
                      "certified MPC N=3": _Controller([_direction(a, 1.9999, 2.0)
                                                        for a in angles])},
         model_limit=SimpleNamespace(margin=1e-4, no_contact=(SimpleNamespace(
@@ -125,7 +127,19 @@ def test_figure_labels_its_axes_and_keeps_the_legend_off_the_data(tmp_path):
     assert "certified MPC N=3: measured on the plant" in texts
     # Overlapping measured markers are told apart by shape.
     markers = {line.get_marker() for line in ax.lines if line.get_linestyle() == "None"}
-    assert len(markers) == 2
+    assert len(markers) == 3
+    # Every certified bar carries its value, inside the axes: SDP2*'s 0.0123 m/s is a
+    # sliver of 0.5 % of the axis, its label reads.
+    values = [t for t in ax.texts if t.get_text()]
+    assert sorted(t.get_text() for t in values) == sorted(["0.812"] * 6 + ["0.0123"] * 6
+                                                         + ["2"] * 6)
+    box = ax.get_window_extent(renderer)
+    for text in values:
+        extent = text.get_window_extent(renderer)
+        assert box.y0 <= extent.y0 and extent.y1 <= box.y1
+    # No legend title citing an equation number ("cost (12)").
+    title = figure.legends[0].get_title().get_text()
+    assert not re.search(r"\(\d+\)", title)
 
 
 def test_rows_name_the_floor_and_the_numbers(tmp_path):

@@ -32,25 +32,36 @@ def plot(layouts: Sequence, path: Path | str) -> Path:
 def draw(layouts: Sequence) -> Figure:
     """Per layout (one panel each) and direction: every controller's certified envelope
     (bar) and measured envelope (marker of the bar's colour, each controller its own
-    shape), the feet-only bound and the model limit with and without contact. The legend
-    sits beside the panels."""
+    shape), the feet-only bound and the model limit with and without contact. Each bar is
+    labelled with its value at its foot, so that a certificate too small to see as a bar still reads.
+    The legend sits beside the panels."""
     figure = Figure(figsize=(6.5 * len(layouts) + 3.5, 4.6), layout="constrained")
     axes = figure.subplots(1, len(layouts), squeeze=False)[0]
     colors = [f"C{k}" for k in range(10)]
     handles = {}
     for ax, result in zip(axes, layouts):
         x = np.arange(len(result.angles))
+        top = max(result.speed_limit) * 1.05
         controllers = result.controllers
         width = 0.8 / max(len(controllers), 1)
         for k, (label, controller) in enumerate(controllers.items()):
             offset = (k - (len(controllers) - 1) / 2) * width
             certified = [d.certified for d in controller.directions]
             measured = [d.measured for d in controller.directions]
-            handles[f"{label}: certified"] = ax.bar(x + offset, certified, width=width * 0.9,
-                                                    color=colors[k], alpha=0.45)
+            bars = ax.bar(x + offset, certified, width=width * 0.9, color=colors[k],
+                          alpha=0.45)
+            handles[f"{label}: certified"] = bars
+            # The value at the foot of each bar, over a white box: a certificate of
+            # 0.012 m/s is a sliver at this scale, and a marker or line may sit at the top.
+            for position, value in zip(x + offset, certified):
+                ax.text(position, 0.012 * top, f"{value:.3g}", rotation=90, ha="center",
+                        va="bottom", fontsize=6, zorder=5,
+                        bbox={"boxstyle": "square,pad=0.15", "facecolor": "white",
+                              "edgecolor": colors[k], "linewidth": 0.6, "alpha": 0.85})
             handles[f"{label}: measured on the plant"] = ax.plot(
                 x + offset, measured, linestyle="none", marker=MARKERS[k % len(MARKERS)],
-                markersize=7, markerfacecolor=colors[k], markeredgecolor="black")[0]
+                markersize=7, markerfacecolor=colors[k], markeredgecolor="black",
+                zorder=6)[0]
         span = np.stack([x - 0.45, x + 0.45])
         bound = np.minimum(result.feet_only_bound, result.speed_limit)
         handles["feet-only bound"] = ax.plot(span, np.stack([bound, bound]), "r-",
@@ -63,10 +74,10 @@ def draw(layouts: Sequence) -> Figure:
         ax.set_xticks(x, [direction_label(a) for a in result.angles], fontsize=8)
         ax.set_xlabel("push direction (degrees from +x)")
         ax.set_ylabel("push speed (m/s)")
-        ax.set_ylim(0, max(result.speed_limit) * 1.05)
-        ax.set_title(f"'{result.layout}' (foot friction {result.params.foot_friction}, "
-                     f"{result.size} size):\ncertified (bars) and measured (markers) "
-                     "push envelopes", fontsize=9)
+        ax.set_ylim(0, top)
+        ax.set_title(f"{result.layout} floor (foot friction {result.params.foot_friction:g}, "
+                     f"{result.size} size):\ncertified (bars, value at the foot) and measured "
+                     "(markers) push envelopes", fontsize=9)
     figure.legend(list(handles.values()), list(handles), loc="outside right upper",
                   fontsize=7)
     return figure
