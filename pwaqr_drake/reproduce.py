@@ -22,6 +22,7 @@ from . import __version__
 from .errors import OptionError
 from .experiments.progress import Heartbeat, SolverNotes, progress_bar
 from .experiments.report import Row
+from .report_summary import figures, summary
 
 #: The two sizes of an experiment, as the report labels them.
 SIZES = ("default", "full")
@@ -223,13 +224,21 @@ def _write_report(out_dir, full, names, rows, timings, messages, interrupted=Non
     sizes = {name: EXPERIMENTS[name].size(full) for name in names}
     lines = [f"- **{name}** ({_seconds(timings, name)}): {sizes[name]}" for name in names]
     dropped = messages.summary()
+    command = "pwaqr-drake reproduce --full" if full else "pwaqr-drake reproduce"
     (out_dir / "report.md").write_text(
         f"# pwaqr-drake {__version__}: reproduction report\n\n"
         + ("" if partial is None else f"**{partial}**\n\n")
-        + f"Size: {SIZES[bool(full)]} ({'pwaqr-drake reproduce --full' if full else 'without --full'})."
-        " Each row's size column says which size produced it.\n\n"
-        + "\n".join(lines) + "\n\n"
+        + f"Written by `{command}` at the {SIZES[bool(full)]} size. Han & Tedrake (Humanoids "
+        "2017) certify piecewise-linear controllers of piecewise-affine (contact) systems by "
+        "semidefinite programming; this report puts our numbers beside theirs and says what "
+        "goes beyond them.\n\n"
+        + summary(rows) + "\n"
+        + figures(out_dir) + "\n"
+        + "## What ran\n\n" + "\n".join(lines) + "\n\n"
         + (f"Drake's log lines left out: {dropped}.\n\n" if dropped else "")
+        + "## All numbers\n\n"
+        "The size column says which size produced a row; a dash in the paper column: the "
+        "paper gives no number for it (most rows measure what the paper does not).\n\n"
         + markdown_table(rows) + "\n")
     (out_dir / "results.json").write_text(json.dumps(
         {"version": __version__, "size": SIZES[bool(full)], "sizes": sizes,

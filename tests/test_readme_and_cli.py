@@ -39,7 +39,16 @@ def test_reproduce_writes_the_report(tmp_path, capsys):
     rows = {(r["experiment"], r["quantity"]): r for r in results["rows"]}
     assert rows[("four_cell", "SDP4 certified bound from [-4, -5]")]["ours"] == pytest.approx(151.7155, abs=2e-3)
     assert rows[("pendulum_wall", "SDP2* certificate")]["ours"] == "passed"
-    assert (tmp_path / "report.md").read_text().startswith("# pwaqr-drake")
+    report = (tmp_path / "report.md").read_text()
+    assert report.startswith("# pwaqr-drake")
+    # The opening: the summary with this run's numbers, the figures, then the table.
+    headings = re.findall(r"^## (.*)$", report, re.M)
+    assert headings == ["Summary", "Figures and recordings", "What ran", "All numbers"]
+    sdp1 = rows[("four_cell", "SDP1 cost from [-4, -5]")]
+    assert f"SDP1 {sdp1['ours']:.4f} (paper {sdp1['paper']:.4f})" in report
+    assert "**Contact modes with offsets**" in report          # contact_walls ran
+    assert "box Valkyrie" not in report.split("## Figures")[0]  # it did not
+    assert "- [four_cell_trajectories.png](four_cell_trajectories.png): the 4-cell" in report
     assert (tmp_path / "four_cell_trajectories.png").stat().st_size > 10_000
 
 
