@@ -165,6 +165,17 @@ def test_plot_slice_draws_the_union_of_polygons(pendulum):
     assert returned is ax
     assert len(ax.patches) > 0
     assert ax.get_xlabel() == "theta" and ax.get_ylabel() == "omega"
+    # One colour and one legend entry per group of sequences (by first mode), beside the
+    # axes: the pendulum's sequences start in either mode.
+    colours = {tuple(patch.get_facecolor()) for patch in ax.patches}
+    entries = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len(colours) == len(entries) == 2
+    assert entries == ["first mode 0", "first mode 1"]
+    named = feasible.plot_slice(dims=(0, 1), ax=plt.subplots()[1], directions=3,
+                                mode_names=["free", "on the wall"])
+    assert [t.get_text() for t in named.get_legend().get_texts()] == [
+        "first mode 0 (free)", "first mode 1 (on the wall)"]
+    assert ax.get_legend().get_title().get_text() == "mode sequences"
     # Each polygon lies in the set: its vertices, pulled 0.1 % towards its centroid (off the
     # cell boundaries, where the tie rule may pick the other mode), are contained.
     for patch in ax.patches:

@@ -308,9 +308,10 @@ class MPCFeasibleSet:
 
     def plot_slice(self, dims: tuple = (0, 1), point: ArrayLike | None = None,
                    ax: "Axes | None" = None, directions: int = 48, names=None,
-                   **fill_options) -> "Axes":
+                   mode_names=None, **fill_options) -> "Axes":
         """Draw the 2-D slice of ``X_N`` through ``point`` (the origin by default) in the
-        coordinates ``dims``, as the union of one polygon per sequence.
+        coordinates ``dims``, as the union of one polygon per sequence, one colour (and one
+        legend entry) per group of sequences with the same first mode.
 
         Each sequence's slice is convex: it is drawn as the convex hull of its support points
         in ``directions`` evenly spaced directions of the plane (one program each, the
@@ -330,9 +331,11 @@ class MPCFeasibleSet:
         names : sequence of str, optional
             The ``n`` state names for the axis labels; ``pwa.state_names`` when the system
             has them, else ``x[k]``.
+        mode_names : sequence of str, optional
+            The modes' names for the legend (beside the mode's number).
         **fill_options
-            Passed to ``Axes.fill`` (an opaque light blue without edges by default, so that
-            overlapping polygons draw their union evenly).
+            Passed to ``Axes.fill`` (by default the group's colour, half transparent, so that
+            where groups overlap both show, without edges).
 
         Returns
         -------
@@ -351,6 +354,8 @@ class MPCFeasibleSet:
         """
         import matplotlib.pyplot as plt
 
+        from ..plotting import legend_outside
+
         n = self.pwa.num_states
         dims = index_pair(dims, n)
         directions = integer(directions, "directions", minimum=3)
@@ -363,8 +368,11 @@ class MPCFeasibleSet:
         D[dims[0], 0] = D[dims[1], 1] = 1.0
         ax = plt.gca() if ax is None else ax
         angles = np.linspace(0.0, 2.0 * np.pi, directions, endpoint=False)
-        options = {"color": "lightsteelblue", "linewidth": 0} | fill_options
-        for group in self.data.values():
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for k, (first, group) in enumerate(self.data.items()):
+            name = "" if mode_names is None else f" ({mode_names[first]})"
+            options = {"color": colours[k % len(colours)], "alpha": 0.45, "linewidth": 0,
+                       "label": f"first mode {first}{name}"} | fill_options
             for data in group:
                 if data.empty:
                     continue
@@ -382,8 +390,10 @@ class MPCFeasibleSet:
                 if corners:
                     corners = np.array(corners)
                     ax.fill(corners[:, 0], corners[:, 1], **options)
+                    options["label"] = "_nolegend_"     # one entry per group
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
+        legend_outside(ax, title="mode sequences", fontsize="small")
         return ax
 
     def summary(self) -> str:
