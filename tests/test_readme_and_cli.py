@@ -118,3 +118,15 @@ def test_readme_box_valkyrie_section_states_the_limits_of_plant_and_headline():
     assert f"allows {float(limit):.2f} m/s" in flat and f"certifies {float(mpc):.2f} m/s" in flat
     for choice in ("2 cm gap", "R = 0.1 I", "1e5 on each foot's shear"):
         assert choice in flat
+
+
+def test_readme_says_how_to_open_the_notebooks_with_the_extra_that_installs_jupyter():
+    import tomllib
+
+    readme = (ROOT / "README.md").read_text()
+    assert 'python3 -m pip install ".[notebooks]" && jupyter lab notebooks/' in readme
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    names = {re.match(r"[\w-]+", spec).group(0) for spec in extras["notebooks"]}
+    assert names == {"jupyterlab", "nbconvert", "ipywidgets"}
+    assert 'python3 -m pip install ".[dask]"' in readme and "--dask local" in readme
