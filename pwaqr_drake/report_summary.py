@@ -81,8 +81,11 @@ def _different(rows):
                      "which one comes back depends on the solver.")
     layout = _find(rows, "box_valkyrie (", "states / inputs / modes")
     if layout:
-        lines.append(f"- The box Valkyrie ({layout.ours}; paper {layout.paper}): the PWA "
-                     "model leaves out the contact points that do not move, which as states "
+        plant, model = str(layout.ours).split(", ")
+        lines.append(f"- The box Valkyrie's PWA model has fewer states (states / inputs / "
+                     f"modes: {model.replace('PWA ', '')}; the paper's {layout.paper}; the "
+                     f"contact plant {plant.replace('plant ', '')}): it leaves out the "
+                     "contact points that do not move, which as states "
                      "make the model impossible to stabilize; the 20-state contact plant runs "
                      "every controller (docs/box_valkyrie.md, \"Why 12 PWA states\"). The "
                      "plant is the model's own family (it matches the model to 1e-12 inside "
@@ -122,17 +125,22 @@ def _new(rows):
                      f"planning margin), against {_first(free.ours)} for the best controller "
                      f"without the walls; {recovered}{timing}. The paper's method has no "
                      "online part; this one plans over the contact modes and keeps a "
-                     "certificate.")
+                     "certificate. What caps it is the model's 2 m/s speed range: with the "
+                     "range raised to 4 m/s (reproduce --full) the horizon-3 MPC certifies "
+                     "2.54 m/s against a model limit of 2.94 (README, \"What caps the "
+                     "headline\").")
     pwa = [_find(rows, name, "sum of bounds over") for name in ("spring_wall", "pendulum_wall")]
     if all(pwa):
-        lines.append(f"- **The PWA controller** (the paper's Section IV, not run there): "
-                     f"certified bounds {pwa[0].ours:.2f} (spring wall) and {pwa[1].ours:.2f} "
-                     "(pendulum and wall) of SDP2*'s, summed over the sampled runs.")
+        lines.append(f"- **The PWA controller** (u = K_i x + b_i, proposed in the paper's "
+                     f"Section IV without numbers): its certified cost bounds are "
+                     f"{pwa[0].ours:.2f} (spring wall) and {pwa[1].ours:.2f} (pendulum and "
+                     "wall) times SDP2*'s, summed over the sampled initial states.")
     ratio = _find(rows, "mpc", "four_cell: certified MPC N=3: closed-loop cost")
     if ratio:
-        lines.append(f"- **Certified MPC against MIQP hybrid MPC**: on the 4-cell system, "
-                     f"horizon 3 costs {ratio.ours:.4f} times the horizon-10 MIQP MPC's, with "
-                     "a certificate and no integer program (rows \"mpc\").")
+        lines.append(f"- **Certified MPC against MIQP hybrid MPC** (the baseline the paper "
+                     f"argues against): on the 4-cell system the closed-loop cost of certified "
+                     f"MPC with horizon 3 is {ratio.ours:.4f} times that of MIQP MPC with "
+                     "horizon 10, with a certificate and no integer program (rows \"mpc\").")
     recovery = _find(rows, "cartpole", "LQR recovery on the nonlinear plant")
     if recovery:
         lines.append(f"- **Recovery on Drake's nonlinear cart-pole** (where nothing is "
@@ -146,12 +154,22 @@ def _new(rows):
     return lines
 
 
+#: What the summary's names mean, said before them.
+GLOSSARY = ("SDP1-SDP4 are the paper's four synthesis programs (SDP2: one controller for "
+            "every initial state; SDP1 and SDP4: the best bound from one initial state; SDP3: "
+            "any certified controller); a star (SDP2*) marks the version for contact modes "
+            "with offsets. A certified bound is an upper bound on the closed-loop cost, "
+            "checked after the solve.")
+
+
 def summary(rows: Sequence[Row]) -> str:
     """The report's opening, in Markdown, from ``rows`` (:func:`reproduce`'s)."""
     parts = [("What matches the paper", _reproduced(rows)),
              ("What differs, and why", _different(rows)),
              ("What is new beyond the paper", _new(rows))]
     text = ["## Summary", ""]
+    if any(lines for _, lines in parts):
+        text += [GLOSSARY, ""]
     for title, lines in parts:
         if lines:
             text += [f"**{title}.**", "", *lines, ""]

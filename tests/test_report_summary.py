@@ -40,7 +40,8 @@ def test_summary_says_what_differs_between_the_two_floors_with_the_rows_numbers(
             "all the model allows with the walls (2.0000") in text
     assert "against 0.8125 for the best controller without the walls" in text
     assert "SDP2* stops the shown push in 26 steps (paper: about 30)" in text
-    assert "(plant 20/8, PWA 12/8/4; paper 20/8/4)" in text
+    assert ("(states / inputs / modes: 12/8/4; the paper's 20/8/4; the contact plant 20/8)"
+            in text)
     # In order: matches, differs, new.
     assert (text.index("What matches the paper") < text.index("What differs, and why")
             < text.index("What is new beyond the paper"))
