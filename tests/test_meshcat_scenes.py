@@ -188,7 +188,8 @@ def test_stills_label_axes_push_controller_force_scale_and_the_motion():
     # The motion, a few cm, is named in each panel and drawn in the strip below.
     com_x = bv.PlantState(run.plant_states.T).com_x
     for ax, step in zip(axes, stamps):
-        assert ax.get_title().endswith(f"CoM {100 * (com_x[step] - com_x[0]):+.1f} cm")
+        shift = round(100 * (com_x[step] - com_x[0]), 1) + 0.0
+        assert ax.get_title().endswith(f"CoM {shift:+.1f} cm")
     (x_line,) = [line for line in strip.get_lines() if line.get_label() == "CoM x"]
     np.testing.assert_allclose(x_line.get_ydata(), 100 * (com_x - com_x[0]))
     assert max(abs(x_line.get_ydata())) > 3.0 and "cm" in strip.get_ylabel()

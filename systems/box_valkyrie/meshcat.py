@@ -240,8 +240,10 @@ def pose_sequence_figure(params: BoxValkyrieParameters, states: np.ndarray,
                 # The head is part of the length, so that the arrow is to scale.
                 ax.arrow(*p1, *arrow, color="tab:green", width=0.005,
                          length_includes_head=True)
-        ax.set_title(f"t = {step * params.time_step:.2f} s (step {step})\n"
-                     f"CoM {100 * (com[0] - start[0]):+.1f} cm", fontsize=9)
+        # Rounded first, + 0.0: a displacement of -0.04 cm reads "+0.0", not "-0.0".
+        shift = round(100 * (com[0] - start[0]), 1) + 0.0
+        ax.set_title(f"t = {step * params.time_step:.2f} s (step {step})\nCoM {shift:+.1f} cm",
+                     fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlim(-params.wall_x - 0.1, params.wall_x + 0.1)
         ax.set_ylim(-0.1, params.com_height + 0.6)
