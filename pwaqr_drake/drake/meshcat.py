@@ -89,7 +89,7 @@ def caption_html(caption: str, clock: SlowMotion | None = None) -> str:
     return f"""
 <div id="pwaqr-caption" style="position: fixed; left: 10px; top: 10px; z-index: 10;
      font: 15px sans-serif; color: #111; background: rgba(255, 255, 255, 0.85);
-     padding: 4px 8px; pointer-events: none">{html.escape(caption)}<br>
+     padding: 4px 8px; max-width: 65%; pointer-events: none">{html.escape(caption)}<br>
 <span id="pwaqr-clock">t = 0.00 s</span></div>
 <script>
 (function () {{
