@@ -24,8 +24,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
 from ...errors import OptionError, SolverFailure
 from ...model.control import PiecewiseAffineControlLaw
 from ...records import CompactRepr
@@ -33,7 +31,7 @@ from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ...systems.box_valkyrie.model import feet_only_bound, make_system, push_costs, speed_limit
 from ..contract import DEFAULT_SIZE, Size, experiment_size
 from ..model_limit import ModelLimit, model_limit
-from ..progress import heartbeat, solver_notes_counted
+from ..progress import heartbeat, progress_bar, solver_notes_counted
 from ..report import Row
 from ..serialize import write_json
 from .push_mpc import (MARGIN, MIQPBaseline, MPCEnvelope, MarginRegression, margin_regression,
@@ -88,7 +86,7 @@ class EnvelopeSize:
 
 #: The MIQP baseline's pushes (angle, speed): beyond the no-contact model limit.
 MIQP_PUSHES = ((0.0, 1.2), (0.0, 1.6))
-#: The sizes: ``quick`` for the main job (the slippery floor, all six directions, one cost,
+#: The sizes, named as the report names them: ``default`` for the main job (the slippery floor, all six directions, one cost,
 #: no contact SDP4* (its search takes minutes), the certified MPC at N = 3, the model limit),
 #: ``full`` for every layout, controller and horizon.
 SIZES = {
@@ -245,7 +243,7 @@ def layout_envelopes(layout: str, size: EnvelopeSize | Size | str = DEFAULT_SIZE
              + (len(size.miqp[0]) * len(size.miqp[1]) if size.miqp and layout == "slippery"
                 else 0))
     start = time.perf_counter()
-    with (tqdm(total=steps, desc=f"push_envelope {layout} ({size.name})", unit="step") as bar,
+    with (progress_bar(total=steps, desc=f"push_envelope {layout} ({size.name})", unit="step") as bar,
           heartbeat(bar), solver_notes_counted() as notes):
         def stage(text):
             bar.set_postfix_str(text, refresh=True)

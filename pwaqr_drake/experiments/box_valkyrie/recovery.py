@@ -17,7 +17,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import System
 
-from ...drake.meshcat import record_to_html
+from ...drake.meshcat import SlowMotion, record_to_html
 from ...errors import MethodError, OutsideDomainError
 from ...model.control import PiecewiseAffineControlLaw
 from ...mpc.solution import MPCSolveError
@@ -26,8 +26,10 @@ from ...synthesis.pl import synthesize_pl
 from ...synthesis.results import PLSynthesisResult
 from ...systems.box_valkyrie.layout import (EVENT_NAMES, MODE_NAMES, NUM_INPUTS, NUM_PLANT_STATES,
                                            NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters,
-                                           PlantState, PwaState, equilibrium, state_map)
-from ...systems.box_valkyrie.meshcat import save_pose_sequence
+                                           PlantState, PwaState, equilibrium, layout_name,
+                                           state_map)
+from ...systems.box_valkyrie.meshcat import (BoxValkyrieVisualizer, contact_events,
+                                              describe_floor, describe_push, save_pose_sequence)
 from ...systems.box_valkyrie.model import cost_matrices, make_system, penetration_slabs
 from ...systems.box_valkyrie.plant import build_push_recovery, implied_inputs, plant_step
 from ..baselines import free_mode_lqr
@@ -277,10 +279,15 @@ def shown_push(ours: Sequence[PushRun], baseline: Sequence[PushRun]) -> float:
 
 def record_push(controller: System | PiecewiseAffineControlLaw, push: float, path: str | Path,
                 params: BoxValkyrieParameters = BoxValkyrieParameters(), steps: int = 60,
-                meshcat: Meshcat | None = None) -> Path:
+                meshcat: Meshcat | None = None, name: str | None = None) -> Path:
     """Record a push-recovery run of ``controller`` (a System or a law, as in
     :func:`simulate_push`) on Meshcat and write it as standalone HTML (the visualizer frames
     the camera on the walls).
+
+    The run is simulated first and then drawn state by state, so that the moments within
+    0.15 s of a contact event (a limb touching or leaving a surface) play 4 times slower
+    (:class:`~pwaqr_drake.drake.meshcat.SlowMotion`). The caption names the push, the
+    controller (``name``) and the floor, above the simulated time.
 
     Parameters
     ----------
@@ -290,13 +297,24 @@ def record_push(controller: System | PiecewiseAffineControlLaw, push: float, pat
     params : BoxValkyrieParameters, default BoxValkyrieParameters()
     steps : int, default 60
     meshcat : Meshcat, optional
+    name : str, optional
+        The controller's name in the caption; a System's own name, or "PL law", when omitted.
     """
     meshcat = Meshcat() if meshcat is None else meshcat
-    loop, plant, _, _ = build_push_recovery(controller, params, meshcat)
-    simulator = Simulator(loop.diagram)
-    plant.SetState(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
-                   _initial_state(params, push))
-    return record_to_html(meshcat, lambda: simulator.AdvanceTo(steps * params.time_step), path)
+    if name is None:
+        name = controller.get_name() if isinstance(controller, System) else "PL law"
+    states = simulate_push(controller, push, params, steps).plant_states
+    clock = SlowMotion(contact_events(states, params.time_step))
+    visualizer = BoxValkyrieVisualizer(meshcat, params)
+
+    def draw():
+        visualizer.add_scene()
+        for k, x in enumerate(states):
+            visualizer.draw(x, clock(k * params.time_step))
+
+    caption = (f"push {describe_push(states[0])}; controller {name}; "
+               f"{describe_floor(params)}")
+    return record_to_html(meshcat, draw, path, caption=caption, clock=clock)
 
 
 def push_grid(quick: bool) -> np.ndarray:
@@ -333,6 +351,8 @@ class BoxValkyrieResult(CompactRepr):
     shown_settle_steps : int or None
     meshcat_html, poses_png, json : Path
         The files written.
+    layout : str
+        The floor's name in ``LAYOUTS`` (``"braced"`` by default).
     """
 
     quick: bool
@@ -355,6 +375,7 @@ class BoxValkyrieResult(CompactRepr):
     meshcat_html: Path
     poses_png: Path
     json: Path
+    layout: str = "braced"
 
     @property
     def most_right_hand_contact_steps(self) -> int:
@@ -402,7 +423,8 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
     shown = simulate_push(result.law, show, params)
     poses = save_pose_sequence(params, shown.plant_states, out_dir / "box_valkyrie_poses.png",
                                stamps=POSE_STAMPS, controller="SDP2*")
-    html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params)
+    html = record_push(result.law, show, out_dir / "box_valkyrie_meshcat.html", params,
+                       name="SDP2*")
     outcome = BoxValkyrieResult(
         quick=bool(quick), num_plant_states=NUM_PLANT_STATES, num_states=NUM_STATES,
         num_inputs=NUM_INPUTS, num_modes=len(MODE_NAMES), success=result.success,
@@ -412,7 +434,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE,
         largest_recovered_sdp2_star=largest_recovered(sdp_runs),
         largest_recovered_lqr=largest_recovered(lqr_runs), shown_push=float(show),
         shown_settle_steps=shown.settle_steps, meshcat_html=Path(html), poses_png=Path(poses),
-        json=out_dir / "box_valkyrie.json")
+        json=out_dir / "box_valkyrie.json", layout=layout_name(params))
     write_json(outcome.json, outcome)
     return outcome
 
@@ -423,26 +445,29 @@ def _grid_step(pushes):
 
 def rows(result: BoxValkyrieResult) -> list[Row]:
     """The report rows of :mod:`pwaqr_drake.reproduce`: SDP2* on the box Valkyrie, push
-    recovery on the contact plant against the no-contact LQR, the Meshcat recording.
+    recovery on the contact plant against the no-contact LQR, the Meshcat recording and the
+    stills; the experiment's name says the floor.
 
     Parameters
     ----------
     result : BoxValkyrieResult
     """
+    name = f"box_valkyrie ({result.layout} floor)"
     return [
-        Row("box_valkyrie", "states / inputs / modes of the plant and the PWA model",
+        Row(name, "states / inputs / modes of the plant and the PWA model",
             f"plant {result.num_plant_states}/{result.num_inputs}, PWA {result.num_states}/"
             f"{result.num_inputs}/{result.num_modes}", "20/8/4", "see docs/box_valkyrie.md"),
-        Row("box_valkyrie", "SDP2* (16 pairs) build / solve seconds",
+        Row(name, "SDP2* (16 pairs) build / solve seconds",
             f"{result.build_time:.2f} / {result.solve_time:.1f}", None, result.solver),
-        Row("box_valkyrie", "largest push recovered [m/s]: SDP2* / no-contact LQR",
+        Row(name, "largest push recovered [m/s]: SDP2* / no-contact LQR",
             f"{result.largest_recovered_sdp2_star:g} / {result.largest_recovered_lqr:g}",
             note=f"on a grid of {_grid_step(result.pushes):g} m/s up to "
                  f"{max(result.pushes):g} m/s"),
-        Row("box_valkyrie", "steps to settle (1 cm, 1 cm/s) at the shown push",
+        Row(name, "steps to settle (1 cm, 1 cm/s) at the shown push",
             result.shown_settle_steps, "about 30"),
-        Row("box_valkyrie", "most steps with the right hand on the wall (SDP2* sweep)",
+        Row(name, "most steps with the right hand on the wall (SDP2* sweep)",
             result.most_right_hand_contact_steps, "hand contacts the wall",
             "a brief push (1-2 steps); see docs/box_valkyrie.md"),
-        Row("box_valkyrie", "Meshcat recording", result.meshcat_html.name),
+        Row(name, "Meshcat recording", result.meshcat_html.name),
+        Row(name, "figure", result.poses_png.name),
     ]
