@@ -113,11 +113,11 @@ TYPED_GRAPH = {name: _edges(name, type_only=True) for name in MODULES}
 #: ``version``; ``fileio``, ``plotting`` and ``testing`` use the model alone and sit on its
 #: floor; ``result_file`` saves synthesis results; the example systems sit above the Drake
 #: floor (the cart-pole's plant is a Diagram) and below the experiments; the front door
-#: (``pwaqr_drake/__init__.py``), ``reproduce`` and ``cli`` are the top.
+#: (``pwaqr_drake/__init__.py``), ``reproduce`` with ``report_summary``, and ``cli`` are the top.
 FLOORS = (("errors", "validation", "records", "version"),
           ("model", "fileio", "plotting", "testing"), ("sdp",), ("analysis",),
           ("synthesis", "result_file"), ("mpc",), ("drake",), ("systems",), ("experiments",),
-          ("", "reproduce", "cli"))
+          ("", "reproduce", "report_summary", "cli"))
 
 
 def floor(name: str) -> int:
