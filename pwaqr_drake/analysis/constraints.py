@@ -87,6 +87,10 @@ class RegionConstraints(CompactRepr):
     ``(mode, ("gap", k))`` to ``(r, nu)``: the row ``r`` of gap ``k`` that the successor
     violates, with the multipliers of the cell's facets and of the gap's other rows.
     ``gaps`` (synthesis only, :func:`check_gaps`) are the polyhedra of the domain in no cell.
+    ``successor_margin`` (robust only, shape ``(s, rows of the domain)``) tightens each
+    successor row of each mode by the largest additive term along it
+    (:meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.additive_support`), so that the
+    disturbed successor stays in the domain; None for none.
     """
 
     input_lower: np.ndarray
@@ -96,6 +100,7 @@ class RegionConstraints(CompactRepr):
     must_contain: np.ndarray
     multipliers: dict = dataclasses.field(default_factory=dict)
     gaps: tuple = ()
+    successor_margin: np.ndarray | None = None
 
     @classmethod
     def from_arguments(cls, pwa: PiecewiseAffineSystem,
@@ -175,9 +180,11 @@ class RegionConstraints(CompactRepr):
                 rows.append((ConstraintRow(RowKind.INPUT, k, "lower"), np.zeros(n), -e,
                              -float(self.input_lower[k])))
         D, d = pwa.domain.A(), pwa.domain.b()
+        margin = (np.zeros(len(d)) if self.successor_margin is None
+                  else self.successor_margin[i])
         for r, (D_r, d_r) in enumerate(zip(D, d)):
             rows.append((ConstraintRow(RowKind.SUCCESSOR, r), pwa.A[i].T @ D_r, pwa.B[i].T @ D_r,
-                         float(d_r - D_r @ pwa.c[i])))
+                         float(d_r - D_r @ pwa.c[i] - margin[r])))
         return rows
 
     def gap_rows(self, pwa: PiecewiseAffineSystem, i: int) -> Iterator[tuple]:

@@ -55,6 +55,14 @@ def _pair_digest(pair):
     return None if pair is None else digest(*pair)
 
 
+def _split(system):
+    """``(nominal system, digest of its uncertainty set or None)`` of a
+    :class:`~pwaqr_drake.PiecewiseAffineSystem` or an
+    :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` (which imports this module)."""
+    nominal = getattr(system, "nominal", None)
+    return (system, None) if nominal is None else (nominal, system.digest())
+
+
 @dataclass(frozen=True)
 class Fingerprint:
     """What a result certifies: its system, its costs and (where the method has them) its
@@ -78,6 +86,11 @@ class Fingerprint:
     gaps : tuple of str or None
         The digest of each gap ``(H, h)`` of the cell cover the synthesis was given; None
         for a method that takes none (it assumes the cells cover the domain).
+    uncertainty : str or None
+        The digest of the uncertainty set (:class:`~pwaqr_drake.model.uncertainty.UncertainPWA`)
+        a robust result certifies; None for a nominal-only result. It is always compared: a
+        robust result is refused with the nominal system alone or with another set, and a
+        nominal result with any set.
     """
 
     num_modes: int
@@ -90,13 +103,16 @@ class Fingerprint:
     input_bounds: str | None = None
     state_constraints: str | None = None
     gaps: tuple | None = None
+    uncertainty: str | None = None
 
     @classmethod
     def of(cls, pwa, Q=None, R=None, *, input_bounds=None, state_constraints=None,
            gaps=None) -> "Fingerprint":
         """The fingerprint of ``pwa`` with the costs ``Q``, ``R`` (shared or per mode, as for
         ``per_mode_costs``; both or neither) and the validated constraints ``(u_min, u_max)``,
-        ``(G, g)`` and gaps ``((H, h), ...)`` where the method has them."""
+        ``(G, g)`` and gaps ``((H, h), ...)`` where the method has them. ``pwa`` may be an
+        :class:`~pwaqr_drake.model.uncertainty.UncertainPWA`: its nominal system and set."""
+        pwa, uncertainty = _split(pwa)
         modes = tuple(
             (digest(a), digest(b), digest(c), digest(cell.A()), digest(cell.b()))
             for a, b, c, cell in zip(pwa.A, pwa.B, pwa.c, pwa.cells))
@@ -105,7 +121,8 @@ class Fingerprint:
                    num_inputs=pwa.num_inputs, modes=modes,
                    domain=(digest(pwa.domain.A()), digest(pwa.domain.b())), Q=Qs, R=Rs,
                    input_bounds=_pair_digest(input_bounds),
-                   state_constraints=_pair_digest(state_constraints), gaps=_gap_digests(gaps))
+                   state_constraints=_pair_digest(state_constraints), gaps=_gap_digests(gaps),
+                   uncertainty=uncertainty)
 
     def check(self, pwa, Q=None, R=None, *, input_bounds=None, state_constraints=None,
               gaps=None, what="the result") -> None:
@@ -114,7 +131,8 @@ class Fingerprint:
 
         Parameters
         ----------
-        pwa : PiecewiseAffineSystem
+        pwa : PiecewiseAffineSystem or UncertainPWA
+            With an uncertainty set for a robust result (:attr:`uncertainty`).
         Q, R : optional
             Costs of (12), shared or per mode (both or neither); not compared for a result
             that certifies no cost.
@@ -133,6 +151,9 @@ class Fingerprint:
             differs"``, ``"input bounds differ"``), or the sizes (``"the system has 3 modes,
             the result certifies 2"``).
         """
+        other = Fingerprint.of(pwa, Q, R, input_bounds=input_bounds,
+                               state_constraints=state_constraints, gaps=gaps)
+        pwa = _split(pwa)[0]
         sizes = [f"the system has {theirs} {name}, the result certifies {ours}"
                  for name, theirs, ours in (("modes", pwa.num_modes, self.num_modes),
                                             ("states", pwa.num_states, self.num_states),
@@ -140,8 +161,6 @@ class Fingerprint:
                  if theirs != ours]
         if sizes:
             raise MismatchError(f"{what} is for another system: {'; '.join(sizes)}")
-        other = Fingerprint.of(pwa, Q, R, input_bounds=input_bounds,
-                               state_constraints=state_constraints, gaps=gaps)
         differences = [f"mode {i}: {part} differs"
                        for i, (ours, theirs) in enumerate(zip(self.modes, other.modes))
                        for part, a, b in zip(MODE_PARTS, ours, theirs) if a != b]
@@ -161,6 +180,12 @@ class Fingerprint:
         if other.gaps is not None and self.gaps is not None:
             differences += [f"gap {k} of the synthesis is not among the given gaps"
                             for k, gap in enumerate(self.gaps) if gap not in other.gaps]
+        if self.uncertainty != other.uncertainty:
+            differences.append(
+                "the result is nominal-only, the system carries an uncertainty set"
+                if self.uncertainty is None else
+                "the result is robust to an uncertainty set, the system given is nominal-only"
+                if other.uncertainty is None else "the uncertainty sets differ")
         if differences:
             raise MismatchError(f"{what} certifies other data: {'; '.join(differences)}")
 
@@ -186,6 +211,8 @@ class Fingerprint:
                     and (count is None or len(value) == count))
 
         names = [f.name for f in fields(cls)]
+        if isinstance(data, dict) and "uncertainty" not in data:
+            data = {**data, "uncertainty": None}   # written before robust results existed
         if not isinstance(data, dict) or sorted(data) != sorted(names):
             raise ValueError(f"expected a mapping with the keys {', '.join(names)}")
         read = cls(**{key: frozen(value) for key, value in data.items()})
@@ -196,7 +223,8 @@ class Fingerprint:
                 and digests(read.domain, 2)
                 and all(v is None or digests(v, read.num_modes) for v in (read.Q, read.R))
                 and all(v is None or isinstance(v, str)
-                        for v in (read.input_bounds, read.state_constraints))
+                        for v in (read.input_bounds, read.state_constraints,
+                                  read.uncertainty))
                 and (read.gaps is None or digests(read.gaps))):
             raise ValueError("its entries are not the digests of a fingerprint")
         return read

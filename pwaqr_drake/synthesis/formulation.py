@@ -81,8 +81,12 @@ class Formulation:
     def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
                  R: Sequence[np.ndarray], method: Method, x0: np.ndarray | None,
                  transitions: Sequence[tuple[int, int]], slabs: dict, T: Sequence[np.ndarray],
-                 groups: list, constraints: RegionConstraints, level: float) -> None:
+                 groups: list, constraints: RegionConstraints, level: float,
+                 models: Sequence[PiecewiseAffineSystem] = ()) -> None:
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
+        # The systems whose pair blocks are imposed: the vertex models of a robust synthesis
+        # (pwaqr_drake.synthesis.robust), else the system itself.
+        self.models = tuple(models) or (pwa,)
         self.slab_modes = set(slabs)
         self.T_inv = [np.linalg.inv(t) for t in T]
         self.prog = MathematicalProgram()
@@ -99,7 +103,9 @@ class Formulation:
         elif method.objective is Objective.MARGIN:
             self._add_margin_objective()
         if constraints.active:
-            add_constraint_lmis(self.prog, pwa, constraints, self.W, self.Y, T, groups, level)
+            for model in self.models:
+                add_constraint_lmis(self.prog, model, constraints, self.W, self.Y, T, groups,
+                                    level)
 
     def _add_variables(self) -> None:
         """``W_i``, ``Y_i`` per mode and group; ``gamma`` or the margin ``t`` by the method."""
@@ -135,22 +141,28 @@ class Formulation:
                 block.bind(self.prog)
 
     def _add_pair(self, i, j, slabs) -> None:
-        """The blocks of pair ``(i, j)`` per group: one per slab where the group meets the
-        slabs of an ``I1`` cell ((20)), else one ((17)/(19))."""
+        """The blocks of pair ``(i, j)`` per group and model: one per slab where the group
+        meets the slabs of an ``I1`` cell ((20)), else one ((17)/(19)). The models share
+        each slab's multiplier ``beta`` (``docs/math.md``, "Robust certificates"); the key
+        of a block of model ``v > 0`` ends in ``v``."""
         T, T_inv = self.T, self.T_inv
-        A = T_inv[j] @ self.pwa.A[i] @ T[i]
-        B = T_inv[j] @ self.pwa.B[i]
-        c = T_inv[j] @ self.pwa.c[i]
-        for g, (x, u) in enumerate(self.groups):
-            args = (i, j, g, A[np.ix_(x, x)], B[np.ix_(x, u)])
-            if i in slabs and np.any(slabs[i][0].F[x]):
-                for p, slab in enumerate(slabs[i]):
-                    beta = MatrixVariable(self.prog, 1, 1, name=f"beta{i}_{j}_{p}")
-                    self.beta[(i, j, p)] = beta
-                    self._add_block((i, j, p, g), BlockKind.SLAB, *args,
-                                    slab=((slab.F @ T[i])[x], slab.f, c[x], beta))
-            else:
-                self._add_block((i, j, g), BlockKind.PAIR, *args)
+        for v, model in enumerate(self.models):
+            A = T_inv[j] @ model.A[i] @ T[i]
+            B = T_inv[j] @ model.B[i]
+            c = T_inv[j] @ model.c[i]
+            tail = (v,) if v else ()
+            for g, (x, u) in enumerate(self.groups):
+                args = (i, j, g, A[np.ix_(x, x)], B[np.ix_(x, u)])
+                if i in slabs and np.any(slabs[i][0].F[x]):
+                    for p, slab in enumerate(slabs[i]):
+                        beta = self.beta.get((i, j, p))
+                        if beta is None:
+                            beta = MatrixVariable(self.prog, 1, 1, name=f"beta{i}_{j}_{p}")
+                            self.beta[(i, j, p)] = beta
+                        self._add_block((i, j, p, g) + tail, BlockKind.SLAB, *args,
+                                        slab=((slab.F @ T[i])[x], slab.f, c[x], beta))
+                else:
+                    self._add_block((i, j, g) + tail, BlockKind.PAIR, *args)
 
     def _add_start_block(self, x0) -> None:
         """``[gamma, x0'; x0, W_{i(0)}] >= 0`` ((18); ``[1, x0'; ...]`` for SDP4, (22)), on

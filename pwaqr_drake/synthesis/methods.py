@@ -13,7 +13,10 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from ..errors import MethodError
+import numpy as np
+
+from ..errors import MethodError, ShapeError
+from ..model.pwa import PiecewiseAffineSystem
 
 
 class Objective(str, enum.Enum):
@@ -111,3 +114,36 @@ def get_method(method: str | Method) -> Method:
     if method not in METHODS:
         raise MethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     return METHODS[method]
+
+
+def check_arguments(pwa: PiecewiseAffineSystem, method: Method, x0,
+                    slabs) -> np.ndarray | None:
+    """The checked ``x0`` of :func:`~pwaqr_drake.synthesis.pl.synthesize_pl` (None for a
+    method without one), after refusing what ``method`` cannot certify: an affine mode for
+    an unstarred method, slabs without cell bounds, ``x0`` missing or superfluous.
+
+    Raises
+    ------
+    MethodError, ShapeError
+    """
+    if not method.cell_bounded:
+        for i, c in enumerate(pwa.c):
+            if np.any(c):
+                raise MethodError(
+                    f"mode {i} has an affine term c = {c}; (17) has a zero diagonal entry in the "
+                    f"row of a_i and is infeasible for such a mode, so {method.name} cannot "
+                    f"certify it. Use the cell-bounded method '{method.name}*' (eqs. (19)/(20)) "
+                    "or the PWA controller (29).")
+        if slabs is not None:
+            raise MethodError(f"{method.name} does not use cell bounds; slabs go with the "
+                              "starred methods and 'stabilize'")
+    if method.needs_x0:
+        if x0 is None:
+            raise MethodError(f"{method.name} depends on the initial state: give x0")
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (pwa.num_states,):
+            raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
+        return x0
+    if x0 is not None:
+        raise MethodError(f"{method.name} does not depend on the initial state; do not give x0")
+    return None

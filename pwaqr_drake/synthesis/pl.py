@@ -50,7 +50,8 @@ when the first pass was well scaled enough to skip the recentred pass), and cert
 again; a near miss that survives says what to try in its message.
 
 The SDP of a pass is :class:`~pwaqr_drake.synthesis.formulation.Formulation`; the groups,
-the preconditioner and the gain refinement are in :mod:`pwaqr_drake.synthesis.coordinates`.
+the preconditioner and the gain refinement are in :mod:`pwaqr_drake.synthesis.coordinates`;
+the robust synthesis on an uncertainty set in :mod:`pwaqr_drake.synthesis.robust`.
 """
 from __future__ import annotations
 
@@ -62,22 +63,24 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..analysis.certificate import certify
 from ..analysis.constraints import RegionConstraints, check_gaps
+from ..analysis.robust import robust_constraints
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint, check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.uncertainty import UncertainPWA
 from ..sdp.solvers import SolveReport, make_options, make_solver
 from ..validation import real
-from .constraint_lmis import cell_multipliers, check_region, synthesis_constraints
+from .constraint_lmis import cell_multipliers, synthesis_constraints
 from .coordinates import condition_number, decoupled_groups, preconditioner, refine_gains
 from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_positive_definite,
                           lyapunov_and_gains)
-from .methods import Method, get_method
+from .methods import Method, check_arguments, get_method
 from .options import PLSynthesisOptions, pl_synthesis_options
 from .results import PLSynthesisResult
+from .robust import certify_law, check_region, robust_models
 
 __all__ = ["synthesize_pl"]
 
@@ -104,8 +107,11 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
 
     Parameters
     ----------
-    pwa : PiecewiseAffineSystem
-        For the unstarred methods every mode must have ``c_i = 0`` (module docstring).
+    pwa : PiecewiseAffineSystem or UncertainPWA
+        For the unstarred methods every mode must have ``c_i = 0`` (module docstring). An
+        :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` makes the synthesis robust
+        (:mod:`pwaqr_drake.synthesis.robust`): no gain refinement, ``transitions`` pairs or
+        None, the certificate checked on the whole set, the region the robust one.
     Q, R : array_like or sequence of array_like
         Cost matrices of (12), shared or one per mode (ignored by ``"stabilize"`` beyond
         their validation).
@@ -187,14 +193,19 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         (:class:`~pwaqr_drake.synthesis.options.PLSynthesisOptions`), ``region_level`` not a
         finite real number, a bad solver option.
     """
-    pwa = as_system(pwa)
+    uncertain = pwa if isinstance(pwa, UncertainPWA) else None
+    pwa = as_system(pwa if uncertain is None else uncertain.nominal)
     method = get_method(method)
     options = pl_synthesis_options(options, **overrides)
+    if uncertain is not None:
+        # The refinement completes the square of the nominal model's decrease matrices.
+        options = dataclasses.replace(options, refine=False)
     if region_level is not None:
         # Its sign is the constraints' check (synthesis_constraints: MethodError).
         region_level = real(region_level, "region_level")
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options.decouple,
-                               input_bounds, state_constraints, must_contain, region_level, gaps)
+                               input_bounds, state_constraints, must_contain, region_level, gaps,
+                               uncertain)
     after = options.progress_after
     printer = None if after is None else ProgressPrinter(after)
     solver_name, solver_instance = make_solver(options.solver, progress=printer)
@@ -306,18 +317,23 @@ class _Problem:
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
     #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.constraints.all_gaps`).
     gaps: tuple
+    #: The uncertainty set of a robust synthesis and its vertex systems (else None, ()).
+    uncertain: UncertainPWA | None = None
+    models: tuple = ()
 
     @classmethod
     def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike, method: Method,
                 x0: ArrayLike | None, transitions: Sequence | str | None, slabs: dict | None,
                 decouple: bool, input_bounds: tuple | None, state_constraints: tuple | None,
                 must_contain: ArrayLike | None, region_level: float | None,
-                gaps: Sequence[tuple]) -> _Problem:
-        x0 = _check_arguments(pwa, method, x0, slabs)
+                gaps: Sequence[tuple], uncertain: UncertainPWA | None = None) -> _Problem:
+        x0 = check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
                                                    state_constraints, must_contain, region_level,
                                                    gaps)
         Q, R = pwa.per_mode_costs(Q, R)
+        if uncertain is not None and isinstance(transitions, str):
+            robust_models(uncertain, transitions, [])      # refuses "reachable"
         if isinstance(transitions, str):
             if transitions != "reachable":
                 raise MethodError(f"transitions must be pairs or 'reachable'; got {transitions!r}")
@@ -330,8 +346,11 @@ class _Problem:
             slabs = {}
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
                   if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
+        models = ()
+        if uncertain is not None:
+            models, groups = robust_models(uncertain, None, groups)
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   check_gaps(pwa, gaps))
+                   check_gaps(pwa, gaps), uncertain, models)
 
     def seeded_multipliers(self, result: PLSynthesisResult | None) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
@@ -358,9 +377,11 @@ class _Problem:
 
     def formulation(self, T: Sequence[np.ndarray],
                     constraints: RegionConstraints | None = None) -> Formulation:
+        constraints = constraints or self.constraints
+        if self.uncertain is not None:
+            constraints = robust_constraints(self.uncertain, constraints)
         return Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
-                            self.slabs, T, self.groups, constraints or self.constraints,
-                            self.level)
+                            self.slabs, T, self.groups, constraints, self.level, self.models)
 
     def failure(self, report: SolveReport, message: str, W: Sequence = (), Y: Sequence = (),
                 gamma: float | None = None) -> PLSynthesisResult:
@@ -375,7 +396,7 @@ class _Problem:
         certifies one, the constraints and the gaps."""
         costs = (self.Q, self.R) if self.method.certifies_cost else (None, None)
         c = self.constraints
-        return Fingerprint.of(self.pwa, *costs, input_bounds=(c.input_lower, c.input_upper),
+        return Fingerprint.of(self.uncertain or self.pwa, *costs, input_bounds=(c.input_lower, c.input_upper),
                               state_constraints=(c.G, c.g), gaps=self.gaps)
 
     def certified(self, solved: SolvedPass, recentred: bool,
@@ -413,8 +434,9 @@ class _Problem:
 
         def check(gains):
             law = PiecewiseAffineControlLaw(self.pwa, gains)
-            return law, certify(self.pwa, check_Q, check_R, law, P, self.transitions, sprocedure,
-                                options.certificate, strict=not method.certifies_cost)
+            return law, certify_law(self.uncertain or self.pwa, check_Q, check_R, law, P,
+                                    self.transitions, sprocedure, options.certificate,
+                                    strict=not method.certifies_cost)
 
         law, certificate = check(K)
         gains_refined = False
@@ -434,9 +456,7 @@ class _Problem:
         message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
         region = None
         if self.constraints.active and success:
-            region, shortfall = check_region(self.pwa, law, P, self.transitions,
-                                             self.constraints, self.level * scale,
-                                             self.constraints.gaps)
+            region, shortfall = self.region(law, P, self.level * scale)
             success = not shortfall
             message = (f"{message}; {region.summary()}" if success else
                        f"{said} and the {certificate.summary()}, but {shortfall}")
@@ -444,8 +464,7 @@ class _Problem:
             # Parts of the domain lie in no cell (or gaps were given): V decreases only while
             # the state stays in the cells, so what is certified is the sublevel set of V whose
             # successors avoid every gap and stay in the domain.
-            region, shortfall = check_region(self.pwa, law, P, self.transitions,
-                                             self.constraints, 0.0, self.constraints.gaps)
+            region, shortfall = self.region(law, P, 0.0)
             if not shortfall and not region.rho > 0:
                 shortfall = ("every sublevel set of V has states whose successor lies in no cell "
                              f"(binding: cell {region.binding.mode}, {region.binding.row})")
@@ -460,27 +479,7 @@ class _Problem:
             gains_refined=gains_refined, success=success, message=message,
             law=law if success else None, region=region, fingerprint=self.fingerprint())
 
-
-
-def _check_arguments(pwa: PiecewiseAffineSystem, method: Method, x0, slabs) -> np.ndarray | None:
-    if not method.cell_bounded:
-        for i, c in enumerate(pwa.c):
-            if np.any(c):
-                raise MethodError(
-                    f"mode {i} has an affine term c = {c}; (17) has a zero diagonal entry in the "
-                    f"row of a_i and is infeasible for such a mode, so {method.name} cannot "
-                    f"certify it. Use the cell-bounded method '{method.name}*' (eqs. (19)/(20)) "
-                    "or the PWA controller (29).")
-        if slabs is not None:
-            raise MethodError(f"{method.name} does not use cell bounds; slabs go with the "
-                              "starred methods and 'stabilize'")
-    if method.needs_x0:
-        if x0 is None:
-            raise MethodError(f"{method.name} depends on the initial state: give x0")
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (pwa.num_states,):
-            raise ShapeError(f"x0 must have shape ({pwa.num_states},); got {x0.shape}")
-        return x0
-    if x0 is not None:
-        raise MethodError(f"{method.name} does not depend on the initial state; do not give x0")
-    return None
+    def region(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray], level: float):
+        """``(region, shortfall at level)``: the exact region, robust on an uncertainty set."""
+        return check_region(self.uncertain or self.pwa, law, P, self.transitions,
+                            self.constraints, level, self.constraints.gaps)

@@ -1,0 +1,262 @@
+"""Robust certificates and regions: the checks of a PL result on an uncertainty set.
+
+For an :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` (``docs/math.md``, "Robust
+certificates"):
+
+* :func:`robust_certify` checks the decrease certificate (:func:`~.certificate.certify`) at
+  every vertex model of every mode and at sampled models inside the polytope (random
+  convex combinations), with sampled states; the certificate it returns is the worst of
+  all (a failure names its model).
+* :func:`robust_region` is the robust invariant sublevel set ``L = {V <= rho}``: every
+  state of ``L`` satisfies the constraints, and its successor under every model of the set
+  and every disturbance lies in the domain, out of every gap, and in ``L``. It needs a
+  linear law and linear (certificate part of the) modes, ``c_i^v = 0`` outside the offsets.
+"""
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import MethodError, ModelError
+from ..model.control import PiecewiseAffineControlLaw
+from ..model.fingerprint import check_result
+from ..model.uncertainty import UncertainPWA
+from ..records import CompactRepr
+from .certificate import Certificate, CellSamples, CertificateOptions, PairCheck, certify
+from .constraints import RegionConstraints, all_gaps, check_gaps
+from .region import CertifiedRegion, region_from_parts
+
+__all__ = ["INTERIOR_MODELS", "RobustRegion", "robust_certified_region", "robust_certify",
+           "robust_constraints", "robust_region"]
+
+#: Sampled models inside the polytope at which :func:`robust_certify` checks the
+#: certificate besides the vertices (the vertices suffice by ``docs/math.md``; the samples
+#: check that claim and the code behind it).
+INTERIOR_MODELS = 8
+
+
+def robust_certify(uncertain: UncertainPWA, Q, R, K: Sequence[np.ndarray],
+                   b: Sequence[np.ndarray], P, transitions, sprocedure: dict | None,
+                   options: CertificateOptions, *, strict: bool = False) -> Certificate:
+    """:func:`~.certificate.certify` of the law ``u = K_i x + b_i`` and ``V = x'P_i x`` at
+    every vertex model (:meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.vertex_systems`)
+    and at :data:`INTERIOR_MODELS` sampled models (seeded by ``options.seed``), merged: per
+    pair the largest margin, per cell the worst sample, every failure with its model."""
+    generator = np.random.default_rng(options.seed)
+    models = [("vertex model", k, system) for k, system in enumerate(uncertain.vertex_systems())]
+    models += [("sampled model", k, system) for k, system in
+               enumerate(uncertain.interior_systems(generator, INTERIOR_MODELS))]
+    pairs, cells, failures, lyapunov = {}, {}, [], None
+    for name, k, system in models:
+        law = PiecewiseAffineControlLaw(system, K, b)
+        checked = certify(system, Q, R, law, P, transitions, sprocedure, options, strict=strict)
+        lyapunov = checked.lyapunov
+        failures += [f"{name} {k}: {failure}" for failure in checked.failures]
+        for pair in checked.pairs:
+            old = pairs.get(pair.pair)
+            pairs[pair.pair] = pair if old is None or not pair.margin <= old.margin else old
+        for cell in checked.cells:
+            old = cells.get(cell.mode)
+            cells[cell.mode] = cell if old is None else CellSamples(
+                mode=cell.mode, count=old.count + cell.count,
+                worst=float(np.nanmax([old.worst, cell.worst])),
+                outside_transitions=tuple(sorted(set(old.outside_transitions)
+                                                 | set(cell.outside_transitions))),
+                escaped=old.escaped + cell.escaped)
+    return Certificate(tolerance=options.tolerance, lyapunov=lyapunov,
+                       pairs=tuple(pairs[pair] for pair in transitions),
+                       cells=tuple(cells[i] for i in sorted(cells)), failures=tuple(failures))
+
+
+def robust_constraints(uncertain: UncertainPWA,
+                       constraints: RegionConstraints) -> RegionConstraints:
+    """``constraints`` with each mode's successor rows tightened by the largest additive
+    term of the mode along them (offsets and ``E w``,
+    :meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.additive_support`), and the gaps
+    grown by it (each row ``H_r y <= h_r`` of a gap by the largest ``-H_r d``): a successor
+    whose undisturbed part avoids the grown gaps avoids the gaps for every disturbance."""
+    pwa = uncertain.nominal
+    D = pwa.domain.A()
+    margin = np.array([uncertain.additive_support(i, D) for i in range(pwa.num_modes)])
+    grown = tuple((H, h + np.max([uncertain.additive_support(i, -H)
+                                  for i in range(pwa.num_modes)], axis=0))
+                  for H, h in constraints.gaps)
+    return dataclasses.replace(constraints, gaps=grown, successor_margin=np.maximum(margin, 0.0))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class RobustRegion(CompactRepr):
+    """The robust invariant region ``L = {x in domain : V(x) <= rho}`` (:func:`robust_region`).
+
+    Attributes
+    ----------
+    rho : float
+        ``rho_max`` when ``rho_min <= rho_max``, else 0 (``L`` empty: no robust level).
+    rho_max : float
+        The largest level whose set satisfies the constraints and whose successors (every
+        model, every disturbance) stay in the domain and out of the gaps: the least level
+        over the vertex models (:func:`~.region.region_from_parts` with the tightened rows
+        of :func:`robust_constraints`).
+    rho_min : float
+        The least level that every successor of the set keeps: ``(e / (1 - c))^2`` with
+        ``c`` the :attr:`contraction` and ``e`` the :attr:`additive` size; every state of
+        ``L`` converges into ``{V <= rho_min}`` (``docs/math.md``).
+    contraction : float
+        ``c = max sqrt(lambda_max(P_i^-1/2 A_cl' P_j A_cl P_i^-1/2))`` over the pairs and
+        vertex models: ``sqrt V_j(A_cl x) <= c sqrt V_i(x)``. ``inf`` when some is >= 1.
+    additive : float
+        ``e = max sqrt(V_j(d))`` over the pairs and the additive vertices ``d``.
+    region : CertifiedRegion
+        The binding vertex model's region at level ``rho`` (membership, rays, slices).
+    binding_model : int
+        The vertex model whose rows attain ``rho_max``.
+    ultimate_bounds : ndarray
+        Per state, the largest ``|x_k|`` on ``{V <= rho_min}`` (``sqrt(rho_min (P_i^-1)_kk)``,
+        the largest over the modes): the size of the set the state converges to.
+    """
+
+    rho: float
+    rho_max: float
+    rho_min: float
+    contraction: float
+    additive: float
+    region: CertifiedRegion
+    binding_model: int
+    ultimate_bounds: np.ndarray
+
+    @property
+    def binding(self):
+        """The binding :class:`~.region.LevelCandidate` of :attr:`region` (of ``rho_max``)."""
+        return self.region.binding
+
+    @property
+    def exists(self) -> bool:
+        """True when a robust level exists (``rho_min <= rho_max``, ``c < 1``)."""
+        return bool(self.rho > 0)
+
+    def contains(self, x: ArrayLike) -> bool:
+        """True when ``x`` lies in ``L``."""
+        return self.region.contains(x)
+
+    def largest_scaling(self, direction: ArrayLike) -> float:
+        """The supremum of ``t`` with ``s d`` in ``L`` for ``0 <= s < t``
+        (:meth:`~.region.CertifiedRegion.largest_scaling`)."""
+        return self.region.largest_scaling(direction)
+
+    def plot_slice(self, *args, **kwargs):
+        """:meth:`~.region.CertifiedRegion.plot_slice` of ``L``."""
+        return self.region.plot_slice(*args, **kwargs)
+
+    def shortfall(self, level: float) -> str:
+        """Why ``L`` falls short of ``level`` and the states to contain, or ``""``."""
+        if not self.exists:
+            return (f"no robust invariant level: the successors keep only V <= rho_min = "
+                    f"{self.rho_min:.6g} (contraction {self.contraction:.6g}, additive "
+                    f"{self.additive:.3g}), the constraints allow up to rho_max = "
+                    f"{self.rho_max:.6g}")
+        return self.region.shortfall(level)
+
+    def summary(self) -> str:
+        """One line for reports."""
+        if not self.exists:
+            return "robust region: none (" + self.shortfall(0.0) + ")"
+        return (f"robust region: rho = {self.rho:.6g} (rho_min = {self.rho_min:.3g}, "
+                f"contraction {self.contraction:.4f}), binding: vertex model "
+                f"{self.binding_model}, {self.region.binding.row if self.region.binding else 'none'}")
+
+
+def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[np.ndarray],
+                  transitions: Sequence[tuple[int, int]], constraints: RegionConstraints,
+                  gaps: tuple = ()) -> RobustRegion:
+    """The :class:`RobustRegion` of ``V = x'P_i x`` and the law ``u = K_i x`` on
+    ``uncertain`` (its decrease is assumed certified by :func:`robust_certify`).
+
+    ``constraints`` are the nominal ones with the gaps of the cover (``gaps``); they are
+    tightened here (:func:`robust_constraints`). ``transitions`` must be every pair: a
+    disturbance can carry a successor into any cell.
+
+    Raises
+    ------
+    MethodError
+        A pair is missing from ``transitions``, or a vertex model has an affine term outside
+        the ``I0`` cells (the contraction argument needs linear modes).
+    ModelError
+        A ``P_i`` is not positive definite.
+    """
+    pwa = uncertain.nominal
+    s, n = pwa.num_modes, pwa.num_states
+    if set(transitions) != set(pwa.all_transitions()):
+        raise MethodError("a robust region needs every pair (i, j) in the transitions: a "
+                          "disturbance can carry a successor into any cell")
+    systems = uncertain.vertex_systems()
+    if any(np.any(c) for system in systems for c in system.c):
+        raise MethodError("the robust region needs linear modes (affine terms only as "
+                          "offsets of I0 cells); a contact mode's wall term is not covered")
+    roots = []
+    for i, p in enumerate(P):
+        eigenvalues, vectors = np.linalg.eigh(0.5 * (p + p.T))
+        if not eigenvalues[0] > 0:
+            raise ModelError(f"P_{i} is not positive definite")
+        roots.append(vectors / np.sqrt(eigenvalues) @ vectors.T)    # P_i^(-1/2)
+    contraction, additive = 0.0, 0.0
+    for i, j in transitions:
+        for system in systems:
+            closed = roots[i] @ (system.A[i] + system.B[i] @ K[i]).T
+            contraction = max(contraction, float(np.linalg.norm(
+                closed @ P[j] @ closed.T, 2)) ** 0.5)
+        d = uncertain.additive_vertices(i)
+        additive = max(additive, float(np.max(np.einsum("ki,ij,kj->k", d, P[j], d))) ** 0.5)
+    rho_min = (additive / (1.0 - contraction)) ** 2 if contraction < 1.0 else np.inf
+    tightened = robust_constraints(uncertain, constraints)
+    regions = []
+    for system in systems:
+        law = PiecewiseAffineControlLaw(system, K)
+        regions.append(region_from_parts(system, law, P, (np.zeros(n),) * s, (0.0,) * s,
+                                         transitions, tightened, tightened.gaps))
+    binding = int(np.argmin([region.rho for region in regions]))
+    rho_max = float(regions[binding].rho)
+    rho = rho_max if rho_min <= rho_max and not regions[binding].unresolved else 0.0
+    region = regions[binding]
+    if rho != region.rho:
+        region = CertifiedRegion(rho=rho, closed=False, binding=region.binding,
+                                 candidates=region.candidates, pwa=region.pwa, law=region.law,
+                                 P=region.P, q=region.q, r=region.r,
+                                 constraints=region.constraints, unresolved=region.unresolved)
+    bounds = np.max([np.sqrt(rho_min * np.diag(np.linalg.inv(p))) for p in P], axis=0)
+    return RobustRegion(rho=float(rho), rho_max=rho_max, rho_min=float(rho_min),
+                        contraction=contraction, additive=additive, region=region,
+                        binding_model=binding, ultimate_bounds=bounds)
+
+
+def robust_certified_region(result: object, uncertain: UncertainPWA,
+                            input_bounds: tuple[ArrayLike, ArrayLike] | None = None,
+                            state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
+                            gaps: Sequence | None = ()) -> RobustRegion:
+    """The :class:`RobustRegion` of a robust PL result (:func:`~pwaqr_drake.synthesize_pl`
+    given an ``UncertainPWA``) under the constraints (as
+    :func:`~.region.certified_region`, which calls this for an ``UncertainPWA``).
+
+    Raises
+    ------
+    MethodError
+        The result carries no certified controller, or the set is outside
+        :func:`robust_region`'s reach.
+    MismatchError
+        The result certifies another system or set, or is nominal-only.
+    """
+    if not isinstance(uncertain, UncertainPWA):
+        raise MethodError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
+    pwa = uncertain.nominal
+    if result.law is None:
+        raise MethodError(f"the result carries no certified controller: {result.message}")
+    if any(np.any(b) for b in result.law.b):
+        raise MethodError("the robust region needs a linear law (b_i = 0)")
+    constraints = RegionConstraints.from_arguments(pwa, input_bounds, state_constraints)
+    given = check_gaps(pwa, gaps)
+    check_result(result, uncertain, gaps=given, what="certified_region: the result")
+    gaps = all_gaps(pwa, given)
+    return robust_region(uncertain, result.K, result.P, result.transitions,
+                         dataclasses.replace(constraints, gaps=gaps), gaps)
