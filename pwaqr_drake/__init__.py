@@ -6,6 +6,7 @@ Approximation of the Piecewise-Affine Quadratic Regulator* (Humanoids 2017).
 
 from .analysis.certificate import Certificate, CertificateOptions, certify
 from .analysis.region import CertifiedRegion, certified_region
+from .analysis.robust import RobustRegion, robust_certified_region
 from .drake.closed_loop import ClosedLoop, build_closed_loop
 from .drake.meshcat import record_to_html
 from .drake.systems import (MPCController, OperatingPoint, PiecewiseAffinePlant,
@@ -19,6 +20,7 @@ from .model.invariant import maximal_invariant_set
 from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
 from .model.simulation import Trajectory, simulate_closed_loop
+from .model.uncertainty import DisturbanceSet, UncertainPWA
 from .mpc.brute_force import brute_force
 from .mpc.certified import CertifiedMPC
 from .mpc.decrease import check_decrease
@@ -40,17 +42,17 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Certificate", "CertificateOptions", "CertifiedController", "CertifiedMPC",
-    "CertifiedRegion", "ClosedLoop", "CostError", "GainCertificateResult", "HybridMPC",
+    "CertifiedRegion", "ClosedLoop", "CostError", "DisturbanceSet", "GainCertificateResult", "HybridMPC",
     "LinearQuadraticRegulator", "LocalSynthesisOptions", "LocalSynthesisResult", "METHODS",
     "MPCController", "MPCFeasibleSet", "MPCOptions", "MPCSolveError", "Method", "MethodError", "MismatchError",
     "ModelError", "OperatingPoint", "OptionError", "OutsideDomainError", "PLSynthesisOptions",
     "PLSynthesisResult", "PWASynthesisOptions", "PWASynthesisResult",
     "PiecewiseAffineControlLaw", "PiecewiseAffinePlant", "PiecewiseAffineSystem",
-    "PiecewiseLinearController", "PwaqrValueError", "ShapeError", "SolverFailure", "TerminalPiece",
-    "Trajectory", "box", "brute_force", "build_closed_loop", "cell_from_geq",
+    "PiecewiseLinearController", "PwaqrValueError", "RobustRegion", "ShapeError", "SolverFailure",
+    "TerminalPiece", "Trajectory", "UncertainPWA", "box", "brute_force", "build_closed_loop", "cell_from_geq",
     "certified_region", "certified_terminal", "certify", "certify_gains", "check_decrease",
     "check_partition", "load_result", "load_system", "lqr", "lqr_gains", "lqr_terminal",
-    "maximal_invariant_set", "record_to_html", "save_result", "save_system",
+    "maximal_invariant_set", "record_to_html", "robust_certified_region", "save_result", "save_system",
     "simulate_closed_loop", "subsystem_terminal", "synthesize_local", "synthesize_pl", "synthesize_pwa",
     "taylor_pwa", "whole_space",
 ]

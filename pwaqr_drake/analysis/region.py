@@ -30,7 +30,6 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
-from ..model.uncertainty import UncertainPWA
 from ..records import CompactRepr
 from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
@@ -420,14 +419,7 @@ def certified_region(result: object, pwa: PiecewiseAffineSystem,
     MismatchError
         ``result`` certifies another system, or was synthesized with gaps that ``gaps``
         lacks (:mod:`pwaqr_drake.model.fingerprint`).
-
-    For ``pwa`` an :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` it returns the robust
-    region of a robust result (:func:`~pwaqr_drake.analysis.robust.robust_certified_region`).
     """
-    if isinstance(pwa, UncertainPWA):
-        # Imported here: the robust module builds on this one.
-        from .robust import robust_certified_region
-        return robust_certified_region(result, pwa, input_bounds, state_constraints, gaps)
     pwa = as_system(pwa)
     if result.law is None:
         raise MethodError(f"the result carries no certified controller: {result.message}")

@@ -87,6 +87,71 @@ def robust_constraints(uncertain: UncertainPWA,
     return dataclasses.replace(constraints, gaps=grown, successor_margin=np.maximum(margin, 0.0))
 
 
+#: Bisection steps of :func:`least_invariant_level` (on ``log rho``).
+LEVEL_STEPS = 60
+
+
+def largest_square(M: np.ndarray, g: np.ndarray) -> float:
+    """An upper bound, tight to rounding, of ``max ||M y + g||^2`` over ``||y|| <= 1``.
+
+    The maximum of a convex quadratic on the ball is bounded, for every
+    ``mu > lambda_max(M'M)``, by the Lagrangian dual function
+    ``mu + |g|^2 + b'(mu I - M'M)^-1 b`` with ``b = M'g`` (the unconstrained maximum of the
+    concave ``|My + g|^2 - mu (|y|^2 - 1)``); the bound is least at the root of
+    ``|(mu I - M'M)^-1 b| = 1`` (the trust-region secular equation), found by bisection.
+    Any ``mu`` gives a valid bound, so the answer never understates the maximum.
+    """
+    s, V = np.linalg.eigh(M.T @ M)
+    beta = V.T @ (M.T @ g)
+    top = float(s[-1])
+    scale = max(top, float(beta @ beta) ** 0.5, np.finfo(float).tiny)
+
+    def bound(mu):
+        return mu + float(g @ g) + float(np.sum(beta ** 2 / (mu - s)))
+
+    low, high = top, top + scale + float(np.linalg.norm(beta))
+    # |(mu - s)^-1 beta| <= 1 at high (mu - s >= |beta| there).
+    for _ in range(100):
+        middle = 0.5 * (low + high)
+        if middle <= low or middle >= high:
+            break
+        if float(np.sum(beta ** 2 / (middle - s) ** 2)) > 1.0:
+            low = middle
+        else:
+            high = middle
+    return min(bound(high), bound(top + scale) if top + scale > top else np.inf)
+
+
+def _keeps(level, maps, additive, roots, P):
+    """Whether every successor of ``{V <= level}`` keeps ``V <= level``: for each pair and
+    model, ``max V_j(A_cl x + d) <= level`` over ``V_i(x) <= level`` and the additive vertices
+    ``d`` of the model (:func:`largest_square` on ``y = P_i^(1/2) x / sqrt(level)``)."""
+    for (i, j, closed), ds in zip(maps, additive):
+        half = np.linalg.cholesky(0.5 * (P[j] + P[j].T)).T          # P_j = half' half
+        M = np.sqrt(level) * half @ closed @ roots[i]
+        if any(largest_square(M, half @ d) > level for d in ds):
+            return False
+    return True
+
+
+def least_invariant_level(maps, additive, roots, P, upper: float) -> float:
+    """The least level ``rho <= upper`` whose set every successor keeps (bisection on
+    ``log rho``; the set of such levels is an interval ``[rho_min, inf)``, ``docs/math.md``),
+    rounded up; ``inf`` when ``upper`` itself is not kept."""
+    if not np.isfinite(upper) or not _keeps(upper, maps, additive, roots, P):
+        return np.inf
+    low, high = np.log(upper) - 60.0, np.log(upper)
+    if _keeps(np.exp(low), maps, additive, roots, P):
+        return float(np.exp(low))
+    for _ in range(LEVEL_STEPS):
+        middle = 0.5 * (low + high)
+        if _keeps(np.exp(middle), maps, additive, roots, P):
+            high = middle
+        else:
+            low = middle
+    return float(np.exp(high))
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class RobustRegion(CompactRepr):
     """The robust invariant region ``L = {x in domain : V(x) <= rho}`` (:func:`robust_region`).
@@ -101,14 +166,17 @@ class RobustRegion(CompactRepr):
         over the vertex models (:func:`~.region.region_from_parts` with the tightened rows
         of :func:`robust_constraints`).
     rho_min : float
-        The least level that every successor of the set keeps: ``(e / (1 - c))^2`` with
-        ``c`` the :attr:`contraction` and ``e`` the :attr:`additive` size; every state of
-        ``L`` converges into ``{V <= rho_min}`` (``docs/math.md``).
+        The least level (up to the bisection, rounded up) whose set every successor keeps,
+        for every model and additive term (:func:`least_invariant_level`); every state of
+        ``L`` converges to ``{V <= rho_min}`` (``docs/math.md``). ``inf`` when ``rho_max``
+        itself is not kept.
     contraction : float
         ``c = max sqrt(lambda_max(P_i^-1/2 A_cl' P_j A_cl P_i^-1/2))`` over the pairs and
-        vertex models: ``sqrt V_j(A_cl x) <= c sqrt V_i(x)``. ``inf`` when some is >= 1.
+        vertex models: ``sqrt V_j(A_cl x) <= c sqrt V_i(x)``, the rate of the undisturbed
+        decrease.
     additive : float
-        ``e = max sqrt(V_j(d))`` over the pairs and the additive vertices ``d``.
+        ``e = max sqrt(V_j(d))`` over the pairs, models and their additive vertices ``d``
+        (with ``c < 1``, ``(e / (1 - c))^2`` is a cruder level every successor keeps).
     region : CertifiedRegion
         The binding vertex model's region at level ``rho`` (membership, rays, slices).
     binding_model : int
@@ -201,15 +269,19 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
         if not eigenvalues[0] > 0:
             raise ModelError(f"P_{i} is not positive definite")
         roots.append(vectors / np.sqrt(eigenvalues) @ vectors.T)    # P_i^(-1/2)
-    contraction, additive = 0.0, 0.0
+    maps, additive_sets = [], []
+    w = (np.zeros((1, n)) if uncertain.disturbance is None
+         else uncertain.disturbance.state_vertices())
     for i, j in transitions:
-        for system in systems:
-            closed = roots[i] @ (system.A[i] + system.B[i] @ K[i]).T
-            contraction = max(contraction, float(np.linalg.norm(
-                closed @ P[j] @ closed.T, 2)) ** 0.5)
-        d = uncertain.additive_vertices(i)
-        additive = max(additive, float(np.max(np.einsum("ki,ij,kj->k", d, P[j], d))) ** 0.5)
-    rho_min = (additive / (1.0 - contraction)) ** 2 if contraction < 1.0 else np.inf
+        for (A, B, _), offset in zip(uncertain.vertices[i], uncertain.offsets(i)):
+            # The model and its own offset: x+ is affine in (model, w) jointly, so the
+            # extreme successors pair each vertex model with its offset.
+            maps.append((i, j, A + B @ K[i]))
+            additive_sets.append(offset + w)
+    contraction = max(float(np.linalg.norm(roots[i] @ closed.T @ P[j] @ closed @ roots[i], 2))
+                      ** 0.5 for i, j, closed in maps)
+    additive = max(float(np.max(np.einsum("ki,ij,kj->k", ds, P[j], ds))) ** 0.5
+                   for (_, j, _), ds in zip(maps, additive_sets))
     tightened = robust_constraints(uncertain, constraints)
     regions = []
     for system in systems:
@@ -218,6 +290,7 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
                                          transitions, tightened, tightened.gaps))
     binding = int(np.argmin([region.rho for region in regions]))
     rho_max = float(regions[binding].rho)
+    rho_min = least_invariant_level(maps, additive_sets, roots, P, rho_max)
     rho = rho_max if rho_min <= rho_max and not regions[binding].unresolved else 0.0
     region = regions[binding]
     if rho != region.rho:
@@ -226,6 +299,9 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
                                  P=region.P, q=region.q, r=region.r,
                                  constraints=region.constraints, unresolved=region.unresolved)
     bounds = np.max([np.sqrt(rho_min * np.diag(np.linalg.inv(p))) for p in P], axis=0)
+    if not np.isfinite(rho_min):
+        # The rate bound gives the level the crude way (e / (1 - c))^2, if any.
+        rho_min = (additive / (1.0 - contraction)) ** 2 if contraction < 1.0 else np.inf
     return RobustRegion(rho=float(rho), rho_max=rho_max, rho_min=float(rho_min),
                         contraction=contraction, additive=additive, region=region,
                         binding_model=binding, ultimate_bounds=bounds)
@@ -236,8 +312,8 @@ def robust_certified_region(result: object, uncertain: UncertainPWA,
                             state_constraints: tuple[ArrayLike, ArrayLike] | None = None,
                             gaps: Sequence | None = ()) -> RobustRegion:
     """The :class:`RobustRegion` of a robust PL result (:func:`~pwaqr_drake.synthesize_pl`
-    given an ``UncertainPWA``) under the constraints (as
-    :func:`~.region.certified_region`, which calls this for an ``UncertainPWA``).
+    given an ``UncertainPWA``) under the constraints: the robust counterpart of
+    :func:`~.region.certified_region`, with the same arguments.
 
     Raises
     ------

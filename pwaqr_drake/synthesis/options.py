@@ -65,13 +65,19 @@ class PLSynthesisOptions(CompactRepr):
     certificate : CertificateOptions
         The after-the-solve check (its ``tolerance``, ``samples_per_cell``, ``seed``;
         ``strict`` is set by the method: ``"stabilize"`` checks strict decrease).
+    robust_rate : float or None
+        For a robust synthesis (an ``UncertainPWA``): the rate ``0 < lambda < 1`` of its
+        robust invariance LMIs
+        (:func:`~pwaqr_drake.synthesis.robust.add_invariance_lmis`), which make the level
+        set of ``V`` absorb the additive terms; None imposes none (the robust region is
+        then only checked after the solve).
 
     Raises
     ------
     OptionError
         ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
         nor a non-negative number of seconds; ``certificate`` not a CertificateOptions;
-        ``solver_options`` not a dict.
+        ``solver_options`` not a dict; ``robust_rate`` not in (0, 1).
     """
 
     solver: str | None = None
@@ -81,9 +87,14 @@ class PLSynthesisOptions(CompactRepr):
     decouple: bool = True
     verbose: bool | float = False
     certificate: CertificateOptions = field(default_factory=CertificateOptions)
+    robust_rate: float | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
+        if self.robust_rate is not None and not real(
+                self.robust_rate, "robust_rate", lower=0.0, upper=1.0, strict=True) < 1.0:
+            raise OptionError("robust_rate must be below 1 (a rate of 1 leaves the level no "
+                              "room for the additive terms)")
         flag(self.refine, "refine")
         flag(self.precondition, "precondition")
         flag(self.decouple, "decouple")

@@ -80,7 +80,7 @@ from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_p
 from .methods import Method, check_arguments, get_method
 from .options import PLSynthesisOptions, pl_synthesis_options
 from .results import PLSynthesisResult
-from .robust import certify_law, check_region, robust_models
+from .robust import add_invariance_lmis, certify_law, check_region, robust_models
 
 __all__ = ["synthesize_pl"]
 
@@ -205,7 +205,7 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         region_level = real(region_level, "region_level")
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options.decouple,
                                input_bounds, state_constraints, must_contain, region_level, gaps,
-                               uncertain)
+                               uncertain, options.robust_rate)
     after = options.progress_after
     printer = None if after is None else ProgressPrinter(after)
     solver_name, solver_instance = make_solver(options.solver, progress=printer)
@@ -320,13 +320,15 @@ class _Problem:
     #: The uncertainty set of a robust synthesis and its vertex systems (else None, ()).
     uncertain: UncertainPWA | None = None
     models: tuple = ()
+    rate: float | None = None
 
     @classmethod
     def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike, method: Method,
                 x0: ArrayLike | None, transitions: Sequence | str | None, slabs: dict | None,
                 decouple: bool, input_bounds: tuple | None, state_constraints: tuple | None,
                 must_contain: ArrayLike | None, region_level: float | None,
-                gaps: Sequence[tuple], uncertain: UncertainPWA | None = None) -> _Problem:
+                gaps: Sequence[tuple], uncertain: UncertainPWA | None = None,
+                rate: float | None = None) -> _Problem:
         x0 = check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
                                                    state_constraints, must_contain, region_level,
@@ -350,7 +352,7 @@ class _Problem:
         if uncertain is not None:
             models, groups = robust_models(uncertain, None, groups)
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   check_gaps(pwa, gaps), uncertain, models)
+                   check_gaps(pwa, gaps), uncertain, models, rate)
 
     def seeded_multipliers(self, result: PLSynthesisResult | None) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
@@ -380,8 +382,13 @@ class _Problem:
         constraints = constraints or self.constraints
         if self.uncertain is not None:
             constraints = robust_constraints(self.uncertain, constraints)
-        return Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
-                            self.slabs, T, self.groups, constraints, self.level, self.models)
+        formulation = Formulation(self.pwa, self.Q, self.R, self.method, self.x0,
+                                  self.transitions, self.slabs, T, self.groups, constraints,
+                                  self.level, self.models)
+        if self.uncertain is not None and self.rate is not None:
+            add_invariance_lmis(formulation, self.uncertain, self.transitions, self.rate,
+                                self.level)
+        return formulation
 
     def failure(self, report: SolveReport, message: str, W: Sequence = (), Y: Sequence = (),
                 gamma: float | None = None) -> PLSynthesisResult:

@@ -21,12 +21,13 @@ from ..analysis.constraints import RegionConstraints
 from ..analysis.region import CertifiedRegion
 from ..analysis.robust import RobustRegion, robust_certify, robust_region
 from ..errors import MethodError
+from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.pwa import PiecewiseAffineSystem
 from ..model.uncertainty import UncertainPWA
 from . import constraint_lmis
 
-__all__ = ["certify_law", "check_region", "robust_models"]
+__all__ = ["add_invariance_lmis", "certify_law", "check_region", "robust_models"]
 
 
 def certify_law(system: PiecewiseAffineSystem | UncertainPWA, Q, R,
@@ -85,3 +86,40 @@ def robust_models(uncertain: UncertainPWA, transitions: Sequence | str | None,
         n, m = uncertain.nominal.num_states, uncertain.nominal.num_inputs
         groups = [(np.arange(n), np.arange(m))]
     return models, groups
+
+
+def add_invariance_lmis(formulation, uncertain: UncertainPWA,
+                        transitions: Sequence[tuple[int, int]], rate: float,
+                        level: float) -> None:
+    """Impose, in the program of ``formulation``, that the ellipsoids ``x' W_i^-1 x <= level``
+    are robustly invariant: for every pair ``(i, j)``, vertex model ``(A, B, c)`` of mode
+    ``i`` and additive vertex ``d = c + E w``,
+    ``(A_cl x + d)' W_j^-1 (A_cl x + d) <= rate x' W_i^-1 x + (1 - rate) level`` (the
+    S-procedure of ``docs/math.md``, "Robust invariance", for fixed ``rate``), per group ``g``
+    with its share ``sigma_g`` of the level (``sum_g sigma_g <= 1``):
+    ``[rate W'_i, 0, *; 0, (1 - rate) sigma_g, *; A~ W'_i + B~ Y'_i, d~, W'_j] >= 0`` in the
+    recentred variables (``A~ = T_j^-1 A T_i``, ``B~ = T_j^-1 B``,
+    ``d~ = T_j^-1 d / sqrt(level)``). With ``P_i = W_i^-1`` (or SDP4's ``gamma W_i^-1`` and
+    level 1) the ellipsoid is the sublevel set of ``V`` the region check reads.
+    """
+    prog, T, T_inv, groups = formulation.prog, formulation.T, formulation.T_inv, formulation.groups
+    pwa = uncertain.nominal
+    w = (np.zeros((1, pwa.num_states)) if uncertain.disturbance is None
+         else uncertain.disturbance.state_vertices())
+    for i, j in transitions:
+        shares = [MatrixVariable(prog, 1, 1, name=f"sigma{i}_{j}_{g}") for g in range(len(groups))]
+        prog.AddLinearConstraint(np.ones((1, len(shares))), -np.inf, 1.0,
+                                 np.concatenate([share.variables for share in shares]))
+        for A, B, c in uncertain.vertices[i]:
+            A_t, B_t = T_inv[j] @ A @ T[i], T_inv[j] @ B
+            ds = (c + w) @ T_inv[j].T / np.sqrt(level)
+            for g, (x, u) in enumerate(groups):
+                for d in np.unique(ds[:, x], axis=0):
+                    block = AffineBlockMatrix([len(x), 1, len(x)])
+                    block.add(0, 0, formulation.W[i][g], left=rate * np.eye(len(x)))
+                    block.add_scaled(1, 1, shares[g], np.array([[1.0 - rate]]))
+                    block.add(2, 0, formulation.W[i][g], left=A_t[np.ix_(x, x)])
+                    block.add(2, 0, formulation.Y[i][g], left=B_t[np.ix_(x, u)])
+                    block.add_constant(2, 1, d[:, None])
+                    block.add(2, 2, formulation.W[j][g])
+                    block.bind(prog)

@@ -5,14 +5,16 @@ Euler for the CoM, explicit Euler for the limb points) inside the assumptions th
 flags; the derivation is in ``docs/box_valkyrie.md``.
 """
 
+from dataclasses import replace
+
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
-from pwaqr_drake import PiecewiseAffineSystem
+from pwaqr_drake import DisturbanceSet, PiecewiseAffineSystem, UncertainPWA
 from pwaqr_drake.model.cells import Slab, automatic_slabs
 
 from .layout import (COM, FEET, FOOT, HAND_X, HANDS, INPUT, MODE_CONTACTS, NUM_INPUTS,
-                     NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters)
+                     NUM_STATES, SHEAR, SIDE, VEL, BoxValkyrieParameters, UncertaintyIntervals)
 
 #: Weight of each foot's horizontal displacement dx in Q (per m^2). The foot friction force
 #: is ``k dx``, so this is 1e5 / k^2 = 2.5e-4 per N^2 of foot shear at k = 2e4: the floor
@@ -48,9 +50,16 @@ def _penetration_row(params, hand):
     return SIDE[hand] * (_unit(COM[0]) + _unit(HAND_X[hand])), -params.hand_gap
 
 
-def mode_dynamics(params: BoxValkyrieParameters, left_contact: bool, right_contact: bool
+def mode_dynamics(params: BoxValkyrieParameters, left_contact: bool, right_contact: bool,
+                  body: BoxValkyrieParameters | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, c)`` of one mode of (1), from the time stepping of the plant.
+
+    With ``body``, the dynamics of that body (its mass and stiffness) in the coordinates of
+    ``params`` (the states relative to the equilibrium of ``params``): each foot then gives
+    ``(0, k_body delta) - k_body d`` with ``delta = m g / 2k`` of ``params``, so that
+    ``c != 0`` in mode 0 when ``k_body / m_body != k / m`` (the body's equilibrium is
+    elsewhere). Only the ratio ``k_body / m_body`` enters, affinely.
 
     The net force on the CoM is affine in x, ``F = G x + g``: each foot gives
     ``(0, m g / 2) - k d`` (the preload is written ``m g / 2`` so that it cancels gravity
@@ -62,12 +71,18 @@ def mode_dynamics(params: BoxValkyrieParameters, left_contact: bool, right_conta
     ``dz+ = dz + dt u_hand_z`` in contact, 0 out of contact (the hand recombines).
     """
     dt, m, k = params.time_step, params.mass, params.stiffness
+    # The preload is written m g / 2 for the model's own body, so that it cancels gravity
+    # exactly (k (m g / 2k) need not round to m g / 2).
+    preload = params.foot_preload
+    if body is not None:
+        m, k = body.mass, body.stiffness
+        preload = k * params.foot_penetration
     contacts = dict(zip(HANDS, (left_contact, right_contact)))
     G = np.zeros((2, NUM_STATES))
     g = np.array([0.0, -m * params.gravity])
     for foot in FEET:
         G -= k * _unit(FOOT[foot])
-        g[1] += params.foot_preload
+        g[1] += preload
     for hand in HANDS:
         if contacts[hand]:
             a, b = _penetration_row(params, hand)
@@ -215,3 +230,71 @@ def penetration_slabs(pwa: PiecewiseAffineSystem) -> dict[int, tuple[Slab, ...]]
     for mode, found in automatic_slabs(pwa).items():
         slabs[mode] = tuple(s for s in found if not np.any(s.F[z_states]))[:1]
     return slabs
+
+
+def planning_parameters(params: BoxValkyrieParameters,
+                        intervals: UncertaintyIntervals) -> BoxValkyrieParameters:
+    """The parameters whose model's cones and force bounds hold for every body of
+    ``intervals``: the least foot and hand friction, and the largest normal force scaled by
+    ``k / k_max`` (a penetration of ``F / k_max`` carries at most ``F`` for every stiffness).
+
+    A friction cone ``|shear| <= mu_min * penetration`` holds for every ``mu >= mu_min``,
+    since the penetration is non-negative where it applies; the penetration and the shear
+    are geometric (``p1``, ``p2``), so the rows do not depend on the stiffness or the mass.
+    """
+    return replace(params, foot_friction=intervals.foot_friction[0],
+                   friction=intervals.friction[0],
+                   max_normal_force=params.max_normal_force * params.stiffness
+                   / intervals.stiffness[1])
+
+
+def robust_cone_rows(params: BoxValkyrieParameters, intervals: UncertaintyIntervals
+                     ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per limb, the rows ``(H, h)`` (``H x <= h`` in the PWA state) of its friction cone at
+    the least friction of ``intervals`` (:func:`planning_parameters`): a state that
+    satisfies them is inside the limb's cone for every friction of the interval. The feet's
+    rows are those of the domain, the hands' those of the contact cells (they apply where the
+    hand is on its wall)."""
+    planned = planning_parameters(params, intervals)
+    mu_foot, mu_hand, delta = planned.foot_friction, planned.friction, planned.foot_penetration
+    rows = {}
+    for foot in FEET:
+        dx, dz = _unit(FOOT[foot][0]), _unit(FOOT[foot][1])
+        rows[foot] = (np.array([dx + mu_foot * dz, -dx + mu_foot * dz]),
+                      np.array([mu_foot * delta, mu_foot * delta]))
+    for hand in HANDS:
+        a, b = _penetration_row(planned, hand)
+        shear = _unit(SHEAR[hand])
+        rows[hand] = (np.array([shear - mu_hand * a, -shear - mu_hand * a]),
+                      np.array([mu_hand * b, mu_hand * b]))
+    return rows
+
+
+def disturbance_set(intervals: UncertaintyIntervals) -> DisturbanceSet | None:
+    """The box ``|w_i| <= intervals.disturbance`` on the CoM velocity (x, z), entering the PWA
+    state through its velocity rows; None for no disturbance."""
+    if not intervals.disturbance > 0:
+        return None
+    E = np.zeros((NUM_STATES, 2))
+    E[VEL, [0, 1]] = 1.0
+    bound = intervals.disturbance * np.ones(2)
+    return DisturbanceSet.box(-bound, bound, E)
+
+
+def uncertain_system(params: BoxValkyrieParameters,
+                     intervals: UncertaintyIntervals) -> UncertainPWA:
+    """The box Valkyrie with the uncertainty of ``intervals``.
+
+    The nominal system is :func:`make_system` of :func:`planning_parameters` (cones at the
+    least friction, force bounds at the largest stiffness). The dynamics depend on the body
+    through ``k / m`` only, affinely (:func:`mode_dynamics`), so the models of every mode are
+    exactly the segment between the bodies of the least and the largest ratio: two vertex
+    models per mode. The disturbance is :func:`disturbance_set`.
+    """
+    planned = planning_parameters(params, intervals)
+    (k_low, k_high), (m_low, m_high) = intervals.stiffness, intervals.mass
+    bodies = (replace(params, stiffness=k_low, mass=m_high),
+              replace(params, stiffness=k_high, mass=m_low))
+    vertices = tuple(tuple(mode_dynamics(planned, *contacts, body=body) for body in bodies)
+                     for contacts in MODE_CONTACTS)
+    return UncertainPWA(make_system(planned), vertices, disturbance_set(intervals))

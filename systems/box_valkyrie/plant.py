@@ -32,7 +32,8 @@ _P2 = POINTS.index("p2")
 LIMB_SPEED_TOLERANCE = 1e-6
 
 
-def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
+def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray,
+               disturbance: np.ndarray | None = None, body: BoxValkyrieParameters | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
     """One step of the physical box Valkyrie with its contact rules.
 
@@ -43,6 +44,13 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
         Absolute state (:func:`~.layout.plant_state_names`).
     u : array_like, shape (8,)
         Commanded velocity of each limb's p2.
+    disturbance : array_like, shape (2,), optional
+        Added to the CoM velocity (x, z) at the end of the step (m/s): an outside impulse
+        (:func:`~.model.disturbance_set`); zero when omitted.
+    body : BoxValkyrieParameters, optional
+        The body that moves: its mass, stiffness, frictions and force limit replace those of
+        ``params`` (the geometry and the other limits stay those of ``params``); ``params``
+        itself when omitted.
 
     Returns
     -------
@@ -67,12 +75,13 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
     if x.shape != (NUM_PLANT_STATES,) or u.shape != (NUM_INPUTS,):
         raise ShapeError(f"plant_step needs x of shape ({NUM_PLANT_STATES},) and u of shape "
                          f"({NUM_INPUTS},); got {x.shape} and {u.shape}")
-    k, m, dt = params.stiffness, params.mass, params.time_step
+    body = params if body is None else body
+    k, m, dt = body.stiffness, body.mass, params.time_step
     walls = surfaces(params)
     com, vel = x[PLANT_COM], x[PLANT_VEL]
     limbs = limb_points(x)
     in_contact = [s.penetration(p2) >= 0.0 for s, (_, p2) in zip(walls, limbs)]
-    force = np.array([0.0, -m * params.gravity])
+    force = np.array([0.0, -m * body.gravity])
     for (p1, p2), contact in zip(limbs, in_contact):
         if contact:
             force += k * (p1 - p2)
@@ -84,7 +93,7 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
     for index, (limb, surface) in enumerate(zip(LIMBS, walls)):
         is_hand = limb in HANDS
         reach = params.hand_reach if is_hand else params.foot_reach
-        friction = params.friction if is_hand else params.foot_friction
+        friction = body.friction if is_hand else body.foot_friction
         p1 = limbs[index, 0]
         p2 = limbs[index, 1] + dt * u[INPUT[limb]]
         penetration = surface.penetration(p2)
@@ -102,11 +111,17 @@ def plant_step(params: BoxValkyrieParameters, x: np.ndarray, u: np.ndarray
                 p1 = p1.copy()
                 p1[surface.tangent] = p2[surface.tangent] - np.sign(shear) * limit
                 events["sliding"] = True
-        if penetration > params.max_penetration:
+        if penetration > body.max_penetration:
             events["overload"] = True
         if np.any(np.abs(p2 - com_next - offsets[index]) > np.asarray(reach)):
             events["reach"] = True
         limbs[index] = (p1, p2)
+    if disturbance is not None:
+        w = np.asarray(disturbance, dtype=float)
+        if w.shape != (2,):
+            raise ShapeError(f"disturbance must have shape (2,) (CoM velocity x, z); got "
+                             f"{w.shape}")
+        vel_next = vel_next + w
     if np.any(np.abs(vel_next) > params.max_speed):
         events["speed"] = True
     if params.max_limb_speed is not None and np.any(
@@ -135,6 +150,10 @@ class BoxValkyriePlant(LeafSystem):
     -----
     input ``u`` (8)
         Commanded velocity of each limb's p2 (:func:`~.layout.input_names`).
+    input ``disturbance`` (2)
+        Added to the CoM velocity (x, z) at the end of each step (:func:`plant_step`); zero
+        when unconnected (e.g. fed by a
+        :class:`~pwaqr_drake.drake.disturbance.DisturbanceSource`).
     output ``x`` (20)
         The absolute state (:func:`~.layout.plant_state_names`); no direct feedthrough.
     output ``events`` (len(EVENT_NAMES))
@@ -144,14 +163,23 @@ class BoxValkyriePlant(LeafSystem):
     ----------
     params : BoxValkyrieParameters
         The update period is ``params.time_step``, the one :func:`~.model.make_system`
-        assumes.
+        assumes; the initial state is its equilibrium.
+    body : BoxValkyrieParameters, optional
+        The body that moves (:func:`plant_step`), e.g. one drawn from an uncertainty set
+        (:meth:`~.layout.UncertaintyIntervals.sample`); ``params`` when omitted.
     """
 
-    def __init__(self, params: BoxValkyrieParameters = BoxValkyrieParameters()) -> None:
+    def __init__(self, params: BoxValkyrieParameters = BoxValkyrieParameters(),
+                 body: BoxValkyrieParameters | None = None) -> None:
         LeafSystem.__init__(self)
         self._params = params
+        self._body = params if body is None else body
+        if not isinstance(self._body, BoxValkyrieParameters):
+            raise ShapeError(f"body must be BoxValkyrieParameters or None; got "
+                             f"{type(body).__name__}")
         x_star, _ = equilibrium(params)
         self._u_port = self.DeclareVectorInputPort(name="u", size=NUM_INPUTS)
+        self._w_port = self.DeclareVectorInputPort(name="disturbance", size=2)
         self._x_index = self.DeclareDiscreteState(x_star)
         self._events_index = self.DeclareDiscreteState(len(EVENT_NAMES))
         self._x_port = self.DeclareStateOutputPort(name="x", state_index=self._x_index)
@@ -165,9 +193,18 @@ class BoxValkyriePlant(LeafSystem):
         """The :class:`~.layout.BoxValkyrieParameters`."""
         return self._params
 
+    @property
+    def body(self) -> BoxValkyrieParameters:
+        """The body that moves (``params`` unless another was given)."""
+        return self._body
+
     def get_input_port_u(self) -> InputPort:
         """The input port ``u``."""
         return self._u_port
+
+    def get_disturbance_input_port(self) -> InputPort:
+        """The input port ``disturbance`` (optional: zero when unconnected)."""
+        return self._w_port
 
     def get_output_port_x(self) -> OutputPort:
         """The state output port ``x``."""
@@ -188,14 +225,18 @@ class BoxValkyriePlant(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = context.get_discrete_state(self._x_index).get_value()
         counts = context.get_discrete_state(self._events_index).get_value()
-        x_next, events = plant_step(self._params, x, self._u_port.Eval(context))
+        w = self._w_port.Eval(context) if self._w_port.HasValue(context) else None
+        x_next, events = plant_step(self._params, x, self._u_port.Eval(context), w,
+                                    self._body)
         discrete_state.set_value(self._x_index, x_next)
         discrete_state.set_value(self._events_index, counts + events)
 
 
 def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
                         params: BoxValkyrieParameters = BoxValkyrieParameters(),
-                        meshcat: Meshcat | None = None
+                        meshcat: Meshcat | None = None, *,
+                        body: BoxValkyrieParameters | None = None,
+                        disturbance: System | None = None
                         ) -> tuple[ClosedLoop, BoxValkyriePlant, VectorLogSink,
                                    BoxValkyrieVisualizer | None]:
     """The :class:`BoxValkyriePlant` in closed loop with a controller of the PWA model.
@@ -214,7 +255,13 @@ def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
         (:func:`~pwaqr_drake.drake.closed_loop.controller_ports`); or, for convenience, a
         control law, which is wrapped in a ``PiecewiseLinearController``.
     params : BoxValkyrieParameters
+        The model's parameters: the controller's state map and the plant's initial state.
     meshcat : Meshcat, optional
+    body : BoxValkyrieParameters, optional
+        The plant's body (:class:`BoxValkyriePlant`); ``params`` when omitted.
+    disturbance : System, optional
+        A System whose output port 0 (size 2) feeds the plant's disturbance port, e.g. a
+        :class:`~pwaqr_drake.drake.disturbance.DisturbanceSource`; none when omitted.
 
     Returns
     -------
@@ -233,7 +280,10 @@ def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
         controller = PiecewiseLinearController(controller)
     T, t = state_map(params)
     builder = DiagramBuilder()
-    plant = builder.AddSystem(BoxValkyriePlant(params))
+    plant = builder.AddSystem(BoxValkyriePlant(params, body))
+    if disturbance is not None:
+        builder.AddSystem(disturbance)
+        builder.Connect(disturbance.get_output_port(0), plant.get_disturbance_input_port())
     to_pwa = builder.AddSystem(AffineSystem(D=T, y0=t))
     builder.Connect(plant.get_output_port_x(), to_pwa.get_input_port())
     plant_logger = LogVectorOutput(plant.get_output_port_x(), builder,
