@@ -24,6 +24,13 @@ errors)::
       R: [[...]]
     transitions: all            # optional: all (default), reachable, or [[i, j], ...]
     name: my system             # optional
+    uncertainty:                # optional: the models and disturbances of a robust design
+      modes:                    # per mode, its vertex models (A, B, c as above)
+        - - {A: [[...]], B: [[...]], c: [...]}
+          - {A: [[...]], B: [[...]]}
+      disturbance:              # optional: E w with w in a polytope
+        E: [[...]]              # n x q
+        vertices: [[...]]       # N x q ... or lower: / upper: (q each, a box)
 
 Every problem is reported as a :class:`SystemFileError` naming the file, the line and the
 key path (``modes[1].A``), and what was expected: a bad number by its row and column (or
@@ -49,9 +56,10 @@ import numpy as np
 import yaml
 from pydrake.geometry.optimization import HPolyhedron
 
-from .errors import PwaqrValueError
+from .errors import MismatchError, PwaqrValueError
 from .model.polyhedra import box, cell_from_geq, whole_space
 from .model.pwa import PiecewiseAffineSystem
+from .model.uncertainty import DisturbanceSet, UncertainPWA
 from .records import CompactRepr
 
 
@@ -161,6 +169,9 @@ class SystemFile(CompactRepr):
     transitions : tuple of (int, int) or str
         Pairs, or ``"all"`` / ``"reachable"``.
     name : str
+    uncertain : UncertainPWA or None
+        ``pwa`` with the file's uncertainty set (the argument of a robust synthesis); None
+        when the file has none.
     """
 
     pwa: PiecewiseAffineSystem
@@ -168,6 +179,7 @@ class SystemFile(CompactRepr):
     R: tuple[np.ndarray, ...]
     transitions: tuple[tuple[int, int], ...] | str
     name: str
+    uncertain: UncertainPWA | None = None
 
     @property
     def synthesis_transitions(self) -> tuple[tuple[int, int], ...] | None:
@@ -325,8 +337,8 @@ def load_system(path: str | Path) -> SystemFile:
         :class:`~pwaqr_drake.PiecewiseAffineSystem` are re-raised with the file name.
     """
     reader = _Reader(path)
-    top = reader.mapping(reader.root, "", ("name", "modes", "domain", "costs", "transitions"),
-                         required=("modes",))
+    top = reader.mapping(reader.root, "", ("name", "modes", "domain", "costs", "transitions",
+                                           "uncertainty"), required=("modes",))
     modes_node = top["modes"]
     if not isinstance(modes_node, yaml.SequenceNode) or not modes_node.value:
         reader.fail(modes_node, "modes", "expected a non-empty list of modes")
@@ -380,7 +392,56 @@ def load_system(path: str | Path) -> SystemFile:
     except PwaqrValueError as error:
         raise SystemFileError(f"{reader.path}: {error}") from None
     name = str(yaml.safe_load(yaml.serialize(top["name"]))) if "name" in top else reader.path.stem
-    return SystemFile(pwa=pwa, Q=Q, R=R, transitions=transitions, name=name)
+    uncertain = (_uncertainty(reader, top["uncertainty"], pwa) if "uncertainty" in top
+                 else None)
+    return SystemFile(pwa=pwa, Q=Q, R=R, transitions=transitions, name=name,
+                      uncertain=uncertain)
+
+
+def _uncertainty(reader: _Reader, node, pwa: PiecewiseAffineSystem) -> UncertainPWA:
+    """The ``uncertainty`` section (module docstring) of a file whose system is ``pwa``."""
+    n, m = pwa.num_states, pwa.num_inputs
+    items = reader.mapping(node, "uncertainty", ("modes", "disturbance"), required=("modes",))
+    modes = items["modes"]
+    if not isinstance(modes, yaml.SequenceNode) or len(modes.value) != pwa.num_modes:
+        reader.fail(modes, "uncertainty.modes", f"expected a list of the vertex models of each "
+                                                f"of the {pwa.num_modes} modes")
+    vertices = []
+    for i, mode in enumerate(modes.value):
+        where = f"uncertainty.modes[{i}]"
+        if not isinstance(mode, yaml.SequenceNode) or not mode.value:
+            reader.fail(mode, where, "expected a non-empty list of models {A, B, c}")
+        models = []
+        for v, model in enumerate(mode.value):
+            at = f"{where}[{v}]"
+            parts = reader.mapping(model, at, ("A", "B", "c"), required=("A", "B"))
+            models.append((reader.array(parts["A"], f"{at}.A", (n, n)),
+                           reader.array(parts["B"], f"{at}.B", (n, m)),
+                           reader.array(parts["c"], f"{at}.c", (n,)) if "c" in parts
+                           else np.zeros(n)))
+        vertices.append(models)
+    disturbance = None
+    if "disturbance" in items:
+        where = "uncertainty.disturbance"
+        parts = reader.mapping(items["disturbance"], where, ("E", "vertices", "lower", "upper"),
+                               required=("E",))
+        E = reader.array(parts["E"], f"{where}.E", (n, None))
+        q = E.shape[1]
+        if ("vertices" in parts) == ("lower" in parts or "upper" in parts):
+            reader.fail(items["disturbance"], where, "give vertices, or lower and upper")
+        if "vertices" in parts:
+            corners = reader.array(parts["vertices"], f"{where}.vertices", (None, q))
+        else:
+            if "lower" not in parts or "upper" not in parts:
+                reader.fail(items["disturbance"], where, "give both 'lower' and 'upper'")
+            lower = reader.array(parts["lower"], f"{where}.lower", (q,))
+            upper = reader.array(parts["upper"], f"{where}.upper", (q,))
+        try:
+            disturbance = (DisturbanceSet(corners, E) if "vertices" in parts
+                           else DisturbanceSet.box(lower, upper, E))
+        except PwaqrValueError as error:
+            reader.fail(items["disturbance"], where, str(error))
+    return UncertainPWA(pwa, tuple(vertices), disturbance)
 
 
 def _polyhedron_dict(polyhedron):
@@ -390,8 +451,12 @@ def _polyhedron_dict(polyhedron):
 def save_system(path: str | Path, pwa: PiecewiseAffineSystem,
                 Q: np.ndarray | Sequence[np.ndarray], R: np.ndarray | Sequence[np.ndarray],
                 transitions: Sequence[tuple[int, int]] | str = "all",
-                name: str | None = None) -> None:
+                name: str | None = None, uncertain: UncertainPWA | None = None) -> None:
     """Write ``pwa`` and its costs as a system file; YAML, or JSON for a ``.json`` path.
+
+    With ``uncertain`` (whose nominal system is ``pwa``) its vertex models and disturbance
+    are written as the ``uncertainty`` section, which :func:`load_system` reads back into
+    :attr:`SystemFile.uncertain`.
 
     ``Q`` and ``R`` are shared or per-mode (:meth:`PiecewiseAffineSystem.per_mode_costs`); a
     cell or domain with no inequalities is written ``H: []``, ``h: []`` (the whole space),
@@ -406,6 +471,16 @@ def save_system(path: str | Path, pwa: PiecewiseAffineSystem,
                 "domain": _polyhedron_dict(pwa.domain),
                 "transitions": transitions if isinstance(transitions, str)
                 else [list(pair) for pair in transitions]}
+    if uncertain is not None:
+        if uncertain.nominal is not pwa:
+            raise MismatchError("uncertain must be the uncertainty set of pwa (its nominal "
+                                "system)")
+        section = {"modes": [[{"A": A.tolist(), "B": B.tolist(), "c": c.tolist()}
+                              for A, B, c in mode] for mode in uncertain.vertices]}
+        if uncertain.disturbance is not None:
+            section["disturbance"] = {"E": uncertain.disturbance.matrix.tolist(),
+                                      "vertices": uncertain.disturbance.vertices.tolist()}
+        document["uncertainty"] = section
     path = Path(path)
     text = (json.dumps(document, indent=2) if path.suffix == ".json"
             else yaml.safe_dump(document, sort_keys=False))

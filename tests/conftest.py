@@ -3,6 +3,9 @@
 import numpy as np
 import pytest
 
+from pydrake.geometry.optimization import HPolyhedron
+
+from pwaqr_drake import PiecewiseAffineSystem, box
 from pwaqr_drake.testing import dare_gain, random_stabilizable_system
 
 __all__ = ["dare_gain", "random_linear_systems"]
@@ -23,3 +26,15 @@ def random_linear_systems(count, seed):
 @pytest.fixture(scope="session")
 def linear_systems():
     return random_linear_systems(50, seed=2017)
+
+
+@pytest.fixture
+def two_cell_pwa():
+    """A double integrator (time step 0.1) on the box |x_i| <= 1 split at x_0 = 0.5; the
+    right cell's model has the affine term (0, -0.01)."""
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([[0.005], [0.1]])
+    left = HPolyhedron(np.array([[1.0, 0.0]]), np.array([0.5]))
+    right = HPolyhedron(np.array([[-1.0, 0.0]]), np.array([-0.5]))
+    return PiecewiseAffineSystem([A, A], [B, B], [np.zeros(2), np.array([0.0, -0.01])],
+                                 cells=[left, right], domain=box([-1.0, -1.0], [1.0, 1.0]))
