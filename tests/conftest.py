@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import PiecewiseAffineSystem, box

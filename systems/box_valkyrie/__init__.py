@@ -13,7 +13,9 @@ The package (derivation in ``docs/box_valkyrie.md``):
   :data:`PlantState`, :data:`PwaState`, :data:`LimbVelocities`, the equilibrium and the maps
   between the plant's 20 absolute states and the PWA model's 12 relative ones;
 * :mod:`.model` — :func:`make_system`, the 4-mode PWA model (1) for synthesis, its cost,
-  its slabs and the limb speed limit as input bounds (:func:`input_bounds`);
+  its slabs and the limb speed limit as input bounds (:func:`input_bounds`); with
+  :class:`UncertaintyIntervals`, the robust model :func:`uncertain_system` and its cones
+  (:func:`robust_cone_rows`);
 * :mod:`.plant` — :class:`BoxValkyriePlant`, the contact rules as a Drake ``LeafSystem``
   (:func:`plant_step`), and :func:`build_push_recovery`, the closed-loop Diagram;
 * :mod:`.meshcat` — :class:`BoxValkyrieVisualizer` and the fig. 6-like stills.
@@ -33,14 +35,16 @@ only through its penetration (x) and its tangential displacement ``dz`` (the fri
 
 from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_INPUTS,
                      NUM_PLANT_STATES,
-                     NUM_STATES, UNCOVERED_EVENTS, BoxValkyrieParameters, LimbVelocities,
+                     NUM_STATES, SLIPPERY_UNCERTAINTY, UNCOVERED_EVENTS, BoxValkyrieParameters,
+                     LimbVelocities, UncertaintyIntervals,
                      PlantState, PwaState, equilibrium, from_pwa_state, input_names,
                      limb_points, plant_state, plant_state_names, state_map, state_names,
                      to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
 from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
-                    domain_inequalities, input_bounds,
-                    make_system, mode_dynamics, penetration_slabs)
+                    disturbance_set, domain_inequalities, input_bounds, make_system,
+                    mode_dynamics, penetration_slabs, planning_parameters, robust_cone_rows,
+                    uncertain_system)
 from .plant import (LIMB_SPEED_TOLERANCE, BoxValkyriePlant, build_push_recovery,
                     implied_inputs, plant_step)
 
@@ -49,7 +53,8 @@ __all__ = [
     "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LIMB_SPEED_TOLERANCE",
     "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
-    "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
+    "SLIPPERY_UNCERTAINTY", "UNCOVERED_EVENTS", "UncertaintyIntervals", "disturbance_set",
+    "planning_parameters", "robust_cone_rows", "uncertain_system", "add_static_scene", "build_push_recovery", "cell_inequalities",
     "cone_gaps",
     "cost_matrices", "domain_inequalities", "equilibrium", "from_pwa_state", "implied_inputs",
     "input_bounds", "input_names", "limb_points", "make_system", "mode_dynamics",

@@ -167,15 +167,21 @@ LAYOUTS = {"braced": BoxValkyrieParameters(),
 
 
 def _interval(value, name):
-    """``value`` as a checked interval ``(low, high)`` with ``0 < low <= high``."""
-    try:
-        low, high = (real(v, f"{name} (an interval (low, high))", lower=0.0, strict=True)
-                     for v in value)
-    except (TypeError, ValueError) as error:
-        if isinstance(error, ModelError):
-            raise
-        raise ShapeError(f"{name} must be an interval (low, high) of positive numbers; got "
-                         f"{value!r}") from None
+    """``value`` as a checked interval ``(low, high)`` with ``0 < low <= high``.
+
+    Raises
+    ------
+    ShapeError
+        Not a pair.
+    OptionError
+        An end that is not a positive finite number.
+    ModelError
+        ``low > high``.
+    """
+    if isinstance(value, (str, bytes)) or np.shape(np.asarray(value, dtype=object)) != (2,):
+        raise ShapeError(f"{name} must be an interval (low, high); got {value!r}")
+    low, high = (real(v, f"{name} (an interval (low, high))", lower=0.0, strict=True)
+                 for v in value)
     if not low <= high:
         raise ModelError(f"{name}: low = {low} exceeds high = {high}")
     return low, high
