@@ -5,7 +5,7 @@ model and disturbance sequences."""
 import numpy as np
 import pytest
 
-from pwaqr_drake import (DisturbanceSet, MethodError, MismatchError, OptionError,
+from pwaqr_drake import (DisturbanceSet, MethodError, MismatchError, OptionError, certify_gains,
                          PiecewiseAffineSystem, UncertainPWA, box, certified_region,
                          robust_certified_region, synthesize_pl)
 from pwaqr_drake.analysis.robust import largest_square, robust_certify
@@ -162,3 +162,28 @@ def test_bad_robust_arguments():
         synthesize_pl(u, Q, R, "SDP2", robust_rate=1.0)
     with pytest.raises(OptionError, match="robust_rate"):
         synthesize_pl(u, Q, R, "SDP2", robust_rate=-0.5)
+
+
+def test_certify_gains_on_the_set(robust):
+    """The P-only certificate of the robust gains on the set: feasible, no cheaper than the
+    nominal-only one for the same gains (more conditions), and the decrease holds at sampled
+    interior models (brute force)."""
+    u, result = robust
+    on_set = certify_gains(u, result.K, Q, R)
+    nominal = certify_gains(u.nominal, result.K, Q, R)
+    assert on_set.success and nominal.success, on_set.message
+    assert on_set.bound >= nominal.bound * (1 - 1e-6)
+    assert on_set.fingerprint.uncertainty == u.digest() and nominal.fingerprint.uncertainty is None
+    P, K = on_set.P[0], on_set.K[0]
+    generator = np.random.default_rng(8)
+    for _ in range(500):
+        A_m, B_m, _ = random_model(u, generator)
+        closed = A_m + B_m @ K
+        decrease = closed.T @ P @ closed - P + Q + K.T @ R @ K
+        assert np.max(np.linalg.eigvalsh(decrease)) <= 1e-7 * np.linalg.norm(P, 2)
+    # Gains that only the nominal model admits: the set's LMIs are infeasible.
+    wide = double_integrator(spread=0.9)
+    aggressive = synthesize_pl(wide.nominal, 1e3 * Q, 1e-3 * R, "SDP2")
+    assert not certify_gains(wide, aggressive.K, Q, R).success
+    with pytest.raises(MethodError, match="reachable"):
+        certify_gains(u, result.K, Q, R, transitions="reachable")

@@ -231,9 +231,10 @@ class RobustRegion(CompactRepr):
         """One line for reports."""
         if not self.exists:
             return "robust region: none (" + self.shortfall(0.0) + ")"
+        row = self.binding.row if self.binding is not None else "none"
         return (f"robust region: rho = {self.rho:.6g} (rho_min = {self.rho_min:.3g}, "
                 f"contraction {self.contraction:.4f}), binding: vertex model "
-                f"{self.binding_model}, {self.region.binding.row if self.region.binding else 'none'}")
+                f"{self.binding_model}, {row}")
 
 
 def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[np.ndarray],

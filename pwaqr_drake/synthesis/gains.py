@@ -25,15 +25,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
-from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
+from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions
 from ..errors import MethodError, ModelError, ShapeError
 from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
+from ..model.uncertainty import UncertainPWA
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
 from .results import GainCertificateResult
+from .robust import certify_law, robust_models
 
 
 def _transitions(pwa, transitions):
@@ -92,7 +94,9 @@ class _LyapunovProgram:
     the next-step terms ``P_j`` by it (the annealing of
     :func:`~pwaqr_drake.synthesis.local.synthesize_local`)."""
 
-    def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0):
+    def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0, models=()):
+        # models: the vertex systems of a robust certificate (their decrease conditions
+        # share P and each slab's multiplier, docs/math.md "Robust certificates").
         n = pwa.num_states
         prog = MathematicalProgram()
         self.prog = prog
@@ -103,8 +107,9 @@ class _LyapunovProgram:
             positive = AffineBlockMatrix([n])
             positive.add(0, 0, P_i)
             positive.bind(prog)
-        for i, j in transitions:
-            step, lift, control = _lifted_maps(pwa, i, law.K[i], law.b[i])
+        for (i, j), model in ((pair, model) for pair in transitions
+                              for model in (tuple(models) or (pwa,))):
+            step, lift, control = _lifted_maps(model, i, law.K[i], law.b[i])
             stage = lift.T @ Q[i] @ lift + control.T @ R[i] @ control
             if i not in slabs:
                 # (16): linear pair, so the row of the constant is zero; x block only.
@@ -115,10 +120,12 @@ class _LyapunovProgram:
                 block.add(0, 0, self.P[j], left=-discount * step.T, right=step)
                 block.add(0, 0, self.P[i], left=lift.T, right=lift)
                 if slab is not None:
-                    multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{i}_{j}_{p}")
-                    prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                    multiplier = self.multipliers.get((i, j, p))
+                    if multiplier is None:
+                        multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{i}_{j}_{p}")
+                        prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                        self.multipliers[(i, j, p)] = multiplier
                     block.add_scaled(0, 0, multiplier, slab.matrix())
-                    self.multipliers[(i, j, p)] = multiplier
                 block.bind(prog)
         if x0 is None:
             for P_i in self.P:
@@ -172,7 +179,11 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
 
     Parameters
     ----------
-    pwa : PiecewiseAffineSystem
+    pwa : PiecewiseAffineSystem or UncertainPWA
+        An :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` asks for a certificate of
+        every model of the set: the conditions at every vertex model, sharing ``P`` and the
+        multipliers, checked at the vertices and at sampled models
+        (:func:`~pwaqr_drake.analysis.robust.robust_certify`); ``transitions`` pairs or None.
     K : sequence of (m, n) arrays
         One gain per mode, ``u = K_i x + b_i`` (the paper's sign).
     Q, R : array_like or sequence of array_like
@@ -212,12 +223,14 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         ``tolerance``, ``samples_per_cell`` or ``seed`` invalid
         (:class:`~pwaqr_drake.analysis.certificate.CertificateOptions`), or a bad solver option.
     """
-    pwa = as_system(pwa)
+    uncertain = pwa if isinstance(pwa, UncertainPWA) else None
+    pwa = as_system(pwa if uncertain is None else uncertain.nominal)
     # The certificate's settings are checked before any solve.
     checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
                                 seed=seed)
     context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                  solver_options)
+                                  solver_options, uncertain)
+    fingerprint = Fingerprint.of(uncertain or pwa, context.Q, context.R)
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -225,14 +238,13 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         return GainCertificateResult(
             K=law.K, b=law.b, P=(), objective=objective, bound=None, transitions=transitions,
             slabs=slabs, multipliers={}, report=report, certificate=None, success=False,
-            message=unsolved_message(report), law=None,
-            fingerprint=Fingerprint.of(pwa, context.Q, context.R))
+            message=unsolved_message(report), law=None, fingerprint=fingerprint)
     certificate, success, message = context.judge(law, P, multipliers, report, checks)
     return GainCertificateResult(
         K=law.K, b=law.b, P=P, objective=objective, bound=_bound(pwa, P, x0),
         transitions=transitions, slabs=slabs, multipliers=multipliers, report=report,
         certificate=certificate, success=success, message=message,
-        law=law if success else None, fingerprint=Fingerprint.of(pwa, context.Q, context.R))
+        law=law if success else None, fingerprint=fingerprint)
 
 
 class GainProblem:
@@ -244,9 +256,11 @@ class GainProblem:
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
                  law: PiecewiseAffineControlLaw, x0: np.ndarray | None, transitions: tuple,
-                 slabs: dict, solver: tuple):
+                 slabs: dict, solver: tuple, uncertain: UncertainPWA | None = None):
         self.pwa, self.Q, self.R, self.law, self.x0 = pwa, Q, R, law, x0
         self.transitions, self.slabs = transitions, slabs
+        self.uncertain = uncertain
+        self.models = () if uncertain is None else robust_models(uncertain, None, [])[0]
         self.solver_name, self.solver, self.options = solver
         self.spent = []
 
@@ -255,9 +269,12 @@ class GainProblem:
                 R: ArrayLike | Sequence[ArrayLike], K: Sequence[ArrayLike],
                 b: Sequence[ArrayLike] | None, transitions: Sequence | str | None,
                 slabs: dict | None, x0: ArrayLike | None, solver: str | None,
-                solver_options: dict | None) -> "GainProblem":
+                solver_options: dict | None,
+                uncertain: UncertainPWA | None = None) -> "GainProblem":
         """The problem of :func:`certify_gains` with its arguments checked (the errors it
-        documents), the solver made and its options checked."""
+        documents), the solver made and its options checked; robust on ``uncertain``."""
+        if uncertain is not None:
+            robust_models(uncertain, transitions, [])          # refuses "reachable"
         Q, R = pwa.per_mode_costs(Q, R)
         law = _law(pwa, K, b)
         x0 = _check_x0(pwa, x0)
@@ -265,7 +282,8 @@ class GainProblem:
         slabs = _slab_modes(pwa, law, slabs)
         solver_name, solver_instance = make_solver(solver)
         options = make_options(solver_name, solver_instance, solver_options)
-        return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options))
+        return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options),
+                   uncertain)
 
     def solve(self, prog: MathematicalProgram,
               start: float) -> tuple[MathematicalProgramResult, SolveReport]:
@@ -280,7 +298,7 @@ class GainProblem:
         """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
-                                   self.x0, discount)
+                                   self.x0, discount, self.models)
         result, report = self.solve(program.prog, start)
         if not report.solved:
             return None, {}, report
@@ -298,8 +316,8 @@ class GainProblem:
         sprocedure = {}
         for (i, j, p), value in multipliers.items():
             sprocedure.setdefault((i, j), []).append(value * self.slabs[i][p].matrix())
-        certificate = certify(self.pwa, self.Q, self.R, law, P, self.transitions, sprocedure,
-                              checks)
+        certificate = certify_law(self.uncertain or self.pwa, self.Q, self.R, law, P,
+                                  self.transitions, sprocedure, checks, strict=checks.strict)
         success = certificate.passed
         message = certificate.summary() if success else f"{said} but the {certificate.summary()}"
         return certificate, success, message
