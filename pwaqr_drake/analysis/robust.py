@@ -159,7 +159,8 @@ class RobustRegion(CompactRepr):
     Attributes
     ----------
     rho : float
-        ``rho_max`` when ``rho_min <= rho_max``, else 0 (``L`` empty: no robust level).
+        ``rho_max`` when ``rho_min <= rho_max`` and the :attr:`contraction` is below 1, else
+        0 (``L`` empty: no robust level).
     rho_max : float
         The largest level whose set satisfies the constraints and whose successors (every
         model, every disturbance) stay in the domain and out of the gaps: the least level
@@ -292,7 +293,9 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
     binding = int(np.argmin([region.rho for region in regions]))
     rho_max = float(regions[binding].rho)
     rho_min = least_invariant_level(maps, additive_sets, roots, P, rho_max)
-    rho = rho_max if rho_min <= rho_max and not regions[binding].unresolved else 0.0
+    # Convergence needs c < 1 (docs/math.md); a kept level with c = 1 certifies no more.
+    rho = (rho_max if rho_min <= rho_max and contraction < 1.0 and not regions[binding].unresolved
+           else 0.0)
     region = regions[binding]
     if rho != region.rho:
         region = CertifiedRegion(rho=rho, closed=False, binding=region.binding,

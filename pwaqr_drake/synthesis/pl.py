@@ -374,7 +374,7 @@ class _Problem:
                                  f"({m}, {n})")
             if not is_positive_definite(w):
                 raise ModelError(f"multipliers_from: W of mode {i} is not positive definite")
-        check_result(result, self.pwa, what="multipliers_from")
+        check_result(result, self.uncertain or self.pwa, what="multipliers_from")
         return cell_multipliers(self.pwa, self.constraints, W, Y, self.level)
 
     def formulation(self, T: Sequence[np.ndarray],
