@@ -37,8 +37,9 @@ from .push_search import PUSH_ANGLES, costs, describe_binding, no_contact_system
 __all__ = ["RATES", "RobustEnvelope", "RobustRuns", "measure", "parts", "robust_envelope",
            "robust_no_contact_system"]
 
-#: The rates of the robust invariance LMIs tried; the best envelope is kept.
-RATES = (0.9, 0.95)
+#: The rates of the robust invariance LMIs tried (None: none imposed, the best when there is
+#: no additive term); the best envelope is kept.
+RATES = (None, 0.9, 0.95)
 #: Bisection steps on the common push speed in ``[0, max_speed]``.
 SPEED_STEPS = 7
 
@@ -60,7 +61,8 @@ class RobustEnvelope(CompactRepr):
     ----------
     intervals : UncertaintyIntervals
     rate : float or None
-        The invariance rate of the best certificate (None when none was certified).
+        The invariance rate of the best certificate (None: without invariance LMIs, or none
+        certified, then ``speed`` is 0).
     speed : float
         The largest searched common speed whose pushes the robust region contains.
     angles, envelope : tuple of float
