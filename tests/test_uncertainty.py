@@ -44,6 +44,7 @@ def test_disturbance_box_vertices_support_and_samples():
     (lambda: DisturbanceSet(np.zeros((2, 2)), np.eye(3)), ShapeError, "disturbance matrix E"),
     (lambda: DisturbanceSet([[np.nan]], [[1.0]]), ModelError, "vertices"),
     (lambda: DisturbanceSet.box([1.0], [0.0], [[1.0]]), ModelError, "lower <= upper"),
+    (lambda: DisturbanceSet.box(1.0, 2.0, [[1.0]]), ShapeError, "disturbance lower"),
     (lambda: DisturbanceSet.from_polyhedron(HPolyhedron(np.array([[1.0]]), np.array([1.0])),
                                             [[1.0]]), ModelError, "bounded"),
 ])
@@ -56,6 +57,12 @@ def test_uncertain_system_validates_its_models(pwa):
     good = (A, B, np.zeros(2))
     with pytest.raises(ShapeError, match="each of the 2 modes"):
         UncertainPWA(pwa, ((good,),))
+    with pytest.raises(ShapeError, match="each of the 2 modes"):
+        UncertainPWA(pwa, 3)
+    with pytest.raises(ShapeError, match=r"vertices\[mode 0\]\[0\] must be a triple"):
+        UncertainPWA(pwa, ((A,), (good,)))
+    with pytest.raises(ShapeError, match="nominal must be a PiecewiseAffineSystem"):
+        UncertainPWA("system.yaml", ((good,), (good,)))
     with pytest.raises(ShapeError, match="mode 1.*no model"):
         UncertainPWA(pwa, ((good,), ()))
     with pytest.raises(ShapeError, match=r"vertices\[mode 1\]\[0\]\.B"):

@@ -60,10 +60,12 @@ class DisturbanceSet:
     def box(cls, lower, upper, matrix) -> "DisturbanceSet":
         """``W = {lower <= w <= upper}`` (its ``2^q`` corners) entering as ``E w``."""
         lower = as_array(lower, None, "disturbance lower")
-        upper = as_array(upper, np.shape(lower), "disturbance upper")
-        if lower.ndim != 1 or not np.all(lower <= upper):
-            raise ModelError(f"disturbance box: lower must be a vector with lower <= upper; got "
-                             f"{lower} and {upper}")
+        if lower.ndim != 1:
+            raise ShapeError(f"disturbance lower must be a vector (q,); got shape {lower.shape}")
+        upper = as_array(upper, lower.shape, "disturbance upper")
+        if not np.all(lower <= upper):
+            raise ModelError(f"disturbance box: lower <= upper is required; got {lower} and "
+                             f"{upper}")
         corners = np.array(np.meshgrid(*zip(lower, upper), indexing="ij")).reshape(len(lower), -1)
         return cls(np.unique(corners.T, axis=0), matrix)
 
@@ -131,19 +133,25 @@ class UncertainPWA:
     def __post_init__(self):
         pwa = as_system(self.nominal, "nominal")
         n, m = pwa.num_states, pwa.num_inputs
-        vertices = list(self.vertices) if not isinstance(self.vertices, (str, bytes)) else None
+        try:
+            vertices = None if isinstance(self.vertices, (str, bytes)) else list(self.vertices)
+        except TypeError:
+            vertices = None
         if vertices is None or len(vertices) != pwa.num_modes:
             raise ShapeError(f"vertices must list the vertex models of each of the "
                              f"{pwa.num_modes} modes")
         checked = []
         for i, models in enumerate(vertices):
-            models = list(models)
+            try:
+                models = list(models)
+            except TypeError:
+                raise ShapeError(f"vertices[mode {i}] must list models (A, B, c)") from None
             if not models:
                 raise ShapeError(f"vertices[mode {i}] lists no model")
             mode = []
             for v, model in enumerate(models):
                 where = f"vertices[mode {i}][{v}]"
-                if len(model) != 3:
+                if not isinstance(model, (tuple, list)) or len(model) != 3:
                     raise ShapeError(f"{where} must be a triple (A, B, c)")
                 A, B, c = model
                 mode.append((as_array(A, (n, n), f"{where}.A"), as_array(B, (n, m), f"{where}.B"),
