@@ -42,6 +42,8 @@ __all__ = ["RATES", "RobustEnvelope", "RobustRuns", "measure", "parts", "robust_
 RATES = (None, 0.9, 0.95)
 #: Bisection steps on the common push speed in ``[0, max_speed]``.
 SPEED_STEPS = 7
+#: The share of a push's speed that :func:`measure` runs: just inside the envelope.
+INSIDE = 1.0 - 1e-9
 
 
 def robust_no_contact_system(params: BoxValkyrieParameters,
@@ -181,7 +183,10 @@ def measure(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     """Run ``result``'s law from the pushes ``fraction * speed`` of each angle on perturbed
     plants: the 16 corner bodies and ``random_bodies`` drawn from ``intervals``, each with a
     random disturbance and each constant vertex disturbance, ``steps`` steps; ``region`` (with
-    ``contains``, ``rho`` and, when robust, ``rho_min``) is checked at every step."""
+    ``contains``, ``rho`` and, when robust, ``rho_min``) is checked at every step.
+
+    An envelope is a supremum (``largest_scaling``): the push at the envelope itself may lie
+    outside the region by rounding, so each push is :data:`INSIDE` times its speed."""
     generator = np.random.default_rng(seed)
     bodies = intervals.corners(params) + [intervals.sample(params, generator)
                                           for _ in range(random_bodies)]
@@ -194,7 +199,7 @@ def measure(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     worst = settled = 0.0
     for angle, speed in zip(angles, speeds):
         for fraction in fractions:
-            start = from_pwa_state(params, push_state(angle, fraction * speed))
+            start = from_pwa_state(params, push_state(angle, INSIDE * fraction * speed))
             for body in bodies:
                 for source in sources:
                     x, seen, outside = start.copy(), np.zeros(len(EVENT_NAMES)), False
