@@ -162,6 +162,8 @@ def test_bad_robust_arguments():
         synthesize_pl(u, Q, R, "SDP2", robust_rate=1.0)
     with pytest.raises(OptionError, match="robust_rate"):
         synthesize_pl(u, Q, R, "SDP2", robust_rate=-0.5)
+    with pytest.raises(MethodError, match="robust_rate goes with an uncertainty set"):
+        synthesize_pl(u.nominal, Q, R, "SDP2", robust_rate=0.9)
 
 
 def test_certify_gains_on_the_set(robust):

@@ -200,6 +200,8 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     if uncertain is not None:
         # The refinement completes the square of the nominal model's decrease matrices.
         options = dataclasses.replace(options, refine=False)
+    elif options.robust_rate is not None:
+        raise MethodError("robust_rate goes with an uncertainty set: give an UncertainPWA")
     if region_level is not None:
         # Its sign is the constraints' check (synthesis_constraints: MethodError).
         region_level = real(region_level, "region_level")
