@@ -15,7 +15,8 @@ The package (derivation in ``docs/box_valkyrie.md``):
 * :mod:`.model` — :func:`make_system`, the 4-mode PWA model (1) for synthesis, its cost,
   its slabs and the limb speed limit as input bounds (:func:`input_bounds`), and what it
   says of a push (:func:`feet_only_bound`, :func:`speed_limit`, :func:`no_contact_system`,
-  the costs the push envelopes try: :func:`push_costs`);
+  the costs the push envelopes try: :func:`push_costs`); with :class:`UncertaintyIntervals`,
+  the robust model :func:`uncertain_system` and its cones (:func:`robust_cone_rows`);
 * :mod:`.plant` — :class:`BoxValkyriePlant`, the contact rules as a Drake ``LeafSystem``
   (:func:`plant_step`), and :func:`build_push_recovery`, the closed-loop Diagram;
 * :mod:`.meshcat` — :class:`BoxValkyrieVisualizer` and the fig. 6-like stills.
@@ -41,17 +42,22 @@ from .layout import (EVENT_NAMES, FEET, HANDS, LAYOUTS, LIMBS, MODE_NAMES, NUM_I
                      state_map, state_names, to_pwa_state)
 from .meshcat import BoxValkyrieVisualizer, add_static_scene, save_pose_sequence
 from .model import (FOOT_SHEAR_WEIGHT, cell_inequalities, cone_gaps, cost_matrices,
-                    domain_inequalities, feet_only_bound, input_bounds, make_system,
-                    mode_dynamics, no_contact_system, penetration_slabs, push_costs, speed_limit)
+                    disturbance_set, domain_inequalities, feet_only_bound, input_bounds,
+                    make_system, mode_dynamics, no_contact_system, penetration_slabs,
+                    planning_parameters, push_costs, robust_cone_rows, speed_limit,
+                    uncertain_system)
 from .plant import (LIMB_SPEED_TOLERANCE, BoxValkyriePlant, build_push_recovery,
                     implied_inputs, plant_step)
+from .uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
 
 __all__ = [
     "BoxValkyrieParameters", "BoxValkyriePlant", "BoxValkyrieVisualizer", "EVENT_NAMES",
     "FEET", "FOOT_SHEAR_WEIGHT", "HANDS", "LAYOUTS", "LIMBS", "LIMB_SPEED_TOLERANCE",
     "LimbVelocities", "MODE_NAMES",
     "NUM_INPUTS", "NUM_PLANT_STATES", "NUM_STATES", "PlantState", "PwaState",
-    "UNCOVERED_EVENTS", "add_static_scene", "build_push_recovery", "cell_inequalities",
+    "SLIPPERY_UNCERTAINTY", "UNCOVERED_EVENTS", "UncertaintyIntervals", "disturbance_set",
+    "planning_parameters", "robust_cone_rows", "uncertain_system", "add_static_scene",
+    "build_push_recovery", "cell_inequalities",
     "cone_gaps",
     "cost_matrices", "domain_inequalities", "equilibrium", "feet_only_bound", "from_pwa_state",
     "implied_inputs", "input_bounds", "input_names", "limb_points", "make_system",

@@ -13,7 +13,8 @@ of a logged trajectory they give each state as a time series
 looked up by name here, so the ordering is written down once.
 """
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.containers import namedview
