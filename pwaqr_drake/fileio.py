@@ -25,6 +25,9 @@ errors)::
     transitions: all            # optional: all (default), reachable, or [[i, j], ...]
     name: my system             # optional
 
+A file with the key ``lcs`` instead of ``modes`` is a linear complementarity system, read by
+:mod:`pwaqr_drake.lcs_file` (its docstring gives the form).
+
 Every problem is reported as a :class:`SystemFileError` naming the file, the line and the
 key path (``modes[1].A``), and what was expected: a bad number by its row and column (or
 its entry in a vector), counted from 0 like the modes; an unknown key with the closest valid
@@ -37,48 +40,22 @@ reads it back as the whole space.
 Saved synthesis results (npz + JSON metadata) are :mod:`pwaqr_drake.result_file`.
 """
 
-import difflib
 import json
-import re
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
-from pydrake.geometry.optimization import HPolyhedron
 
 from .errors import PwaqrValueError
-from .model.polyhedra import box, cell_from_geq, whole_space
+from .file_reader import (FileAccessError, SystemFile, SystemFileError, SystemReader,
+                          check_readable)
+from .lcs_file import read_lcs
 from .model.pwa import PiecewiseAffineSystem
-from .records import CompactRepr
 
-
-class SystemFileError(PwaqrValueError):
-    """A system or result file is malformed; the message names the file, line and key."""
-
-
-class FileAccessError(SystemFileError):
-    """A file cannot be read or written (missing, a folder, no permission); the command
-    line's exit status 3."""
-
-
-def check_readable(path: str | Path, what: str = "file") -> Path:
-    """``path`` as a :class:`~pathlib.Path` once it opens for reading.
-
-    Raises
-    ------
-    FileAccessError
-        Missing, a folder, or not readable.
-    """
-    path = Path(path)
-    try:
-        with open(path, "rb"):
-            pass
-    except OSError as error:
-        raise FileAccessError(f"{path}: cannot read the {what}: {error.strerror}") from None
-    return path
+__all__ = ["FileAccessError", "SystemFile", "SystemFileError", "check_readable",
+           "check_writable", "check_writable_folder", "load_system", "save_system"]
 
 
 def check_writable(path: str | Path, what: str = "file") -> Path:
@@ -125,196 +102,6 @@ def check_writable_folder(path: str | Path, what: str = "folder") -> Path:
     return path
 
 
-def _shape_text(shape):
-    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + \
-        ("," if len(shape) == 1 else "") + ")"
-
-
-def _nested_shape(node):
-    """The shape of a rectangular nest of YAML sequences (``()`` for a scalar), or None."""
-    if not isinstance(node, yaml.SequenceNode):
-        return ()
-    shapes = {_nested_shape(child) for child in node.value}
-    if len(shapes) > 1 or None in shapes:
-        return None
-    return (len(node.value),) + (shapes.pop() if shapes else ())
-
-
-def _entry(index):
-    """Words for where an entry sits: ``entry 2`` of a vector, ``row 1, column 0`` of a matrix."""
-    return f"entry {index[0]}" if len(index) == 1 else f"row {index[0]}, column {index[1]}"
-
-
-#: A number written with a decimal comma (``0,9``).
-_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class SystemFile(CompactRepr):
-    """What a system file describes.
-
-    Attributes
-    ----------
-    pwa : PiecewiseAffineSystem
-    Q, R : tuple of ndarray
-        Per-mode cost matrices (validated by ``pwa.per_mode_costs``).
-    transitions : tuple of (int, int) or str
-        Pairs, or ``"all"`` / ``"reachable"``.
-    name : str
-    """
-
-    pwa: PiecewiseAffineSystem
-    Q: tuple[np.ndarray, ...]
-    R: tuple[np.ndarray, ...]
-    transitions: tuple[tuple[int, int], ...] | str
-    name: str
-
-    @property
-    def synthesis_transitions(self) -> tuple[tuple[int, int], ...] | None:
-        """The ``transitions`` argument for :func:`~pwaqr_drake.synthesize_pl`."""
-        return None if self.transitions == "all" else self.transitions
-
-
-class _Reader:
-    """Walks a composed YAML node tree, reporting errors with file, line and key path."""
-
-    def __init__(self, path):
-        self.path = check_readable(path, "system file")
-        self.constructor = yaml.constructor.SafeConstructor()   # YAML's own scalar types
-        try:
-            self.root = yaml.compose(self.path.read_text())
-        except UnicodeDecodeError:
-            raise SystemFileError(f"{self.path}: not a text (YAML/JSON) file") from None
-        except yaml.YAMLError as error:
-            mark = getattr(error, "problem_mark", None)
-            line = f":{mark.line + 1}" if mark is not None else ""
-            raise SystemFileError(f"{self.path}{line}: not valid YAML/JSON: "
-                                  f"{getattr(error, 'problem', error)}") from None
-        if self.root is None:
-            raise SystemFileError(f"{self.path}: the file is empty")
-
-    def fail(self, node, where, message):
-        raise SystemFileError(f"{self.path}:{node.start_mark.line + 1}: {where}: {message}")
-
-    def mapping(self, node, where, allowed, required=()):
-        if not isinstance(node, yaml.MappingNode):
-            self.fail(node, where, "expected a mapping")
-        items = {}
-        for key, value in node.value:
-            if key.value not in allowed:
-                guess = difflib.get_close_matches(str(key.value), allowed, n=1)
-                hint = f"did you mean '{guess[0]}'? " if guess else ""
-                self.fail(key, f"{where}.{key.value}" if where else key.value,
-                          f"unknown key; {hint}allowed: {', '.join(allowed)}")
-            items[key.value] = value
-        for key in required:
-            if key not in items:
-                self.fail(node, where or "top level", f"missing key '{key}'")
-        return items
-
-    def array(self, node, where, shape):
-        """The array at ``node``: first its nesting against ``shape`` (None: any positive
-        length), naming the row that is too short or long, then each entry, naming its row
-        and column and the line it is on."""
-        actual = _nested_shape(node)
-        if actual is None:
-            self._ragged(node, where, shape)
-        if len(actual) != len(shape) or any(e is not None and e != a or a == 0
-                                            for e, a in zip(shape, actual)):
-            if isinstance(node, yaml.ScalarNode):
-                got = repr(node.value)
-            elif isinstance(node, yaml.MappingNode):
-                got = "a mapping"
-            elif len(actual) == 1 and len(shape) == 2:
-                got = f"a flat list of {actual[0]} entries; write each row as a list"
-                width = shape[1] or 1
-                if actual[0] % width == 0:
-                    texts = [child.value for child in node.value]
-                    got += ", e.g. [" + ", ".join(
-                        "[" + ", ".join(texts[k:k + width]) + "]"
-                        for k in range(0, len(texts), width)) + "]"
-            else:
-                got = _shape_text(actual)
-            self.fail(node, where, f"expected shape {_shape_text(shape)}, got {got}")
-        array = np.empty(actual)
-        for index in np.ndindex(*actual):
-            entry = node
-            for k in index:
-                entry = entry.value[k]
-            array[index] = self._number(entry, where, index)
-        return array
-
-    def _ragged(self, node, where, shape):
-        """Fail at the first row whose length differs from the expected one (or the first
-        row's); a row that is too long may hold a decimal comma, ``0,9`` reads as 0 and 9."""
-        if len(shape) == 1:
-            i = next(i for i, child in enumerate(node.value) if _nested_shape(child) != ())
-            self.fail(node.value[i], where, f"entry {i}: expected a number, got a list")
-        width = shape[1] if len(shape) == 2 and shape[1] is not None else None
-        for i, row in enumerate(node.value):
-            if not isinstance(row, yaml.SequenceNode):
-                self.fail(row, where, f"row {i} is not a list (expected shape "
-                                      f"{_shape_text(shape)})")
-            width = len(row.value) if width is None else width
-            if len(row.value) != width:
-                count = len(row.value)
-                hint = (" (a decimal comma, if any, splits a number in two: write 0.9, "
-                        "not 0,9)" if count > width else "")
-                self.fail(row, where, f"row {i} has {count} entr{'y' if count == 1 else 'ies'}"
-                                      f", expected {width}{hint}")
-        self.fail(node, where, f"expected shape {_shape_text(shape)}: rows of numbers")
-
-    def _number(self, node, where, index):
-        """A finite float from one scalar entry."""
-        value = (self.constructor.construct_object(node) if isinstance(node, yaml.ScalarNode)
-                 else None)
-        if isinstance(value, str):
-            try:
-                # YAML 1.1 reads 1e-3 (no point) as text; Python's float reads it as a number.
-                value = float(value)
-            except ValueError:
-                pass
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            text = node.value if isinstance(node, yaml.ScalarNode) else "a nested list or mapping"
-            hint = (" (decimals are written with a point: 0.9)"
-                    if isinstance(value, str) and _DECIMAL_COMMA.fullmatch(value) else "")
-            self.fail(node, where, f"{_entry(index)}: {text!r} is not a number{hint}")
-        try:
-            number = float(value)
-        except OverflowError:   # an integer beyond the floats
-            number = np.inf
-        if not np.isfinite(number):
-            self.fail(node, where, f"{_entry(index)}: {node.value!r}: entries must be finite")
-        return number
-
-    def rows(self, node, where, columns):
-        if not isinstance(node, yaml.SequenceNode) or not node.value:
-            self.fail(node, where, f"expected a non-empty list of rows of length {columns} "
-                                   "(or an empty list with an empty right-hand side for the "
-                                   "whole space)")
-        return self.array(node, where, (len(node.value), columns))
-
-    def polyhedron(self, node, where, n):
-        items = self.mapping(node, where, ("H", "h", "E", "e", "lower", "upper"))
-        for first, second in (("H", "h"), ("E", "e"), ("lower", "upper")):
-            if first in items or second in items:
-                if first not in items or second not in items:
-                    self.fail(node, where, f"give both '{first}' and '{second}'")
-                if len(items) != 2:
-                    self.fail(node, where, "give exactly one of H/h, E/e or lower/upper")
-                if first == "lower":
-                    return box(self.array(items["lower"], f"{where}.lower", (n,)),
-                               self.array(items["upper"], f"{where}.upper", (n,)))
-                if all(isinstance(items[key], yaml.SequenceNode) and not items[key].value
-                       for key in (first, second)):
-                    # No inequalities: the whole space, as save_system writes it.
-                    return whole_space(n)
-                M = self.rows(items[first], f"{where}.{first}", n)
-                v = self.array(items[second], f"{where}.{second}", (M.shape[0],))
-                return HPolyhedron(M, v) if first == "H" else cell_from_geq(M, v)
-        self.fail(node, where, "give H/h, E/e or lower/upper")
-
-
 def load_system(path: str | Path) -> SystemFile:
     """Read a system file (module docstring) and return a :class:`SystemFile`.
 
@@ -324,7 +111,10 @@ def load_system(path: str | Path) -> SystemFile:
         Naming the file, line and key of the first problem; model errors of
         :class:`~pwaqr_drake.PiecewiseAffineSystem` are re-raised with the file name.
     """
-    reader = _Reader(path)
+    reader = SystemReader(path)
+    if isinstance(reader.root, yaml.MappingNode) and any(key.value == "lcs"
+                                                         for key, _ in reader.root.value):
+        return read_lcs(reader)
     top = reader.mapping(reader.root, "", ("name", "modes", "domain", "costs", "transitions"),
                          required=("modes",))
     modes_node = top["modes"]
@@ -354,33 +144,16 @@ def load_system(path: str | Path) -> SystemFile:
         if "costs" not in top:
             reader.fail(reader.root, "costs", "missing: give costs.Q and costs.R, or Q and R in "
                                               "every mode")
-        costs = reader.mapping(top["costs"], "costs", ("Q", "R"), required=("Q", "R"))
-        shared_Q = reader.array(costs["Q"], "costs.Q", (n, n))
-        shared_R = reader.array(costs["R"], "costs.R", (m, m))
+        shared_Q, shared_R = reader.costs(top["costs"], n, m)
         Q = [shared_Q if q is None else q for q in Q]
         R = [shared_R if r is None else r for r in R]
     domain = reader.polyhedron(top["domain"], "domain", n) if "domain" in top else None
-    transitions = "all"
-    if "transitions" in top:
-        node = top["transitions"]
-        value = yaml.safe_load(yaml.serialize(node))
-        if value in ("all", "reachable"):
-            transitions = value
-        elif isinstance(value, list) and all(
-                isinstance(p, list) and len(p) == 2 and all(isinstance(k, int) for k in p)
-                for p in value):
-            transitions = tuple((int(i), int(j)) for i, j in value)
-        else:
-            reader.fail(node, "transitions", "expected 'all', 'reachable' or a list of [i, j]")
+    transitions = reader.transitions(top)
     try:
         pwa = PiecewiseAffineSystem(A, B, c, cells=cells or None, domain=domain)
-        Q, R = pwa.per_mode_costs(Q, R)
-        if isinstance(transitions, tuple):
-            transitions = pwa.check_transitions(transitions)
     except PwaqrValueError as error:
         raise SystemFileError(f"{reader.path}: {error}") from None
-    name = str(yaml.safe_load(yaml.serialize(top["name"]))) if "name" in top else reader.path.stem
-    return SystemFile(pwa=pwa, Q=Q, R=R, transitions=transitions, name=name)
+    return reader.system_file(top, pwa, Q, R, transitions)
 
 
 def _polyhedron_dict(polyhedron):

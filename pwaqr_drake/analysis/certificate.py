@@ -360,12 +360,13 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
         terms = (sprocedure or {}).get((i, j))
         if terms is None:
             terms = [np.zeros_like(parts[0])]
-            if not (np.any(pwa.c[i]) or np.any(law.b[i]) or np.any(q[i]) or np.any(q[j])
-                    or r[i] or r[j]):
-                # (16) for a linear pair: the row of the constant is zero, so the x-block
-                # alone decides (and a strict claim is not masked by that zero eigenvalue).
-                parts = tuple(term[:-1, :-1] for term in parts)
-                terms = [np.zeros_like(parts[0])]
+        if (not (np.any(pwa.c[i]) or np.any(law.b[i]) or np.any(q[i]) or np.any(q[j])
+                 or r[i] or r[j]) and not any(np.any(T[-1]) or np.any(T[:, -1]) for T in terms)):
+            # (16) for a linear pair (with homogeneous S-procedure terms, such as a cone's):
+            # the row of the constant is zero, so the x-block alone decides (and a strict
+            # claim is not masked by that zero eigenvalue).
+            parts = tuple(term[:-1, :-1] for term in parts)
+            terms = [T[:-1, :-1] for T in terms]
         next_value, value, stage = parts
         M = next_value - value + stage
         margin = max(float(np.max(np.linalg.eigvalsh(M - T))) / (scale + np.linalg.norm(T, 2))

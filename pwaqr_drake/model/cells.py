@@ -307,6 +307,22 @@ def validate_slabs(pwa: PiecewiseAffineSystem, slabs: dict) -> dict:
     return checked
 
 
+def cone_rows(pwa: PiecewiseAffineSystem, modes) -> dict:
+    """``{i: G_i}``: the facets of cell ``i`` through the origin (``h_k = 0`` after
+    :func:`normalized_rows`), unit rows with ``G_i x <= 0`` on the cell, for each of ``modes``
+    that has any. Cell ``i`` lies in the cone ``{G_i x <= 0}``."""
+    found = {}
+    for i in modes:
+        rows = normalized_rows(pwa.cells[i].A(), pwa.cells[i].b())
+        if rows is None:
+            continue
+        H, h = rows
+        through = np.abs(h) <= ORIGIN_MARGIN
+        if np.any(through):
+            found[i] = H[through]
+    return found
+
+
 def reachable_transitions(pwa: PiecewiseAffineSystem, input_lower=None,
                           input_upper=None) -> tuple:
     """The transition set ``S`` by one-step reachability: one LP per pair.

@@ -14,6 +14,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from ..errors import CostError, ModelError, OutsideDomainError, ShapeError
 from ..validation import as_array
 from .cover import overlaps, uncovered_pieces
+from .lcs import LCSModes, lcs_modes
 from .polyhedra import (INTERIOR_TOLERANCE, MEMBERSHIP_TOLERANCE, PolyhedronStack, contains,
                         inscribed_ball, whole_space)
 
@@ -39,6 +40,10 @@ class PiecewiseAffineSystem:
         paper's ``E_i x >= e_i``. May be omitted only for a single mode (whole space).
     domain : HPolyhedron, optional
         The state set ``𝕏`` that the cells partition; ``R^n`` when omitted.
+    partition : bool, optional
+        True only when the caller has proved that the cells partition the domain (as
+        :meth:`from_lcs` has for a P-matrix LCP): the pairwise overlap LPs are skipped and no
+        part of the domain is taken to be in no cell. Default False: both are checked.
 
     Raises
     ------
@@ -53,7 +58,7 @@ class PiecewiseAffineSystem:
         assumes ``a_i = 0`` on ``I0``).
     """
 
-    def __init__(self, A, B, c=None, cells=None, domain=None) -> None:
+    def __init__(self, A, B, c=None, cells=None, domain=None, *, partition: bool = False) -> None:
         A = list(A)
         B = list(B)
         if not A:
@@ -109,11 +114,12 @@ class PiecewiseAffineSystem:
                 raise ModelError(f"mode {i}: the cell has no interior within the domain "
                                  f"(largest inscribed ball radius {radius:.3g})")
         # Two dynamics at one state: refused here, where it is cheap (one LP per pair).
-        for i, j, point in overlaps(domain, cells)[:1]:
+        for i, j, point in ([] if partition else overlaps(domain, cells)[:1]):
             raise ModelError(f"cells {i} and {j} overlap: the state {point} lies inside both "
                              "(the cells must partition the domain; only boundaries may be "
                              "shared)")
-        self._uncovered = {}
+        self._uncovered = {(): ()} if partition else {}
+        self._lcs = None
         # Cells first, the domain last (see locate).
         self._lookup = PolyhedronStack([*cells, domain])
         self._num_modes = len(cells)
@@ -139,6 +145,33 @@ class PiecewiseAffineSystem:
     def from_linear(cls, A, B) -> "PiecewiseAffineSystem":
         """The one-mode PWA system ``x+ = A x + B u`` on the whole space."""
         return cls([A], [B])
+
+    @classmethod
+    def from_lcs(cls, A, B, D, E, F, c=None, d=None, H=None, *, domain, time_step=None,
+                 discretization="zoh") -> "PiecewiseAffineSystem":
+        """The PWA model of a linear complementarity system, one mode per non-empty set of
+        active contacts (:func:`pwaqr_drake.model.lcs.lcs_modes`, same arguments and
+        errors); its :attr:`lcs` gives the contact forces of each mode.
+
+        Raises
+        ------
+        ModelError
+            Also when the origin's mode has a nonzero affine term (the origin must be an
+            equilibrium: ``D lam(0) + d = 0``).
+        """
+        modes = lcs_modes(A, B, D, E, F, c, d, H, domain=domain, time_step=time_step,
+                          discretization=discretization)
+        # A P-matrix LCP's cells have disjoint interiors and cover R^n: the pairwise overlap
+        # LPs (s^2 / 2 of them) are not needed.
+        system = cls(modes.A, modes.B, modes.c, cells=modes.cells, domain=modes.domain,
+                     partition=True)
+        system._lcs = modes
+        return system
+
+    @property
+    def lcs(self) -> LCSModes | None:
+        """The complementarity modes of a system made by :meth:`from_lcs` (None otherwise)."""
+        return self._lcs
 
     @property
     def num_modes(self) -> int:

@@ -27,7 +27,7 @@ from pydrake.solvers import MathematicalProgram, MathematicalProgramResult
 
 from ..analysis.certificate import DEFAULT_TOLERANCE, Certificate, CertificateOptions, certify
 from ..errors import MethodError, ModelError, ShapeError
-from ..model.cells import automatic_slabs, reachable_transitions, validate_slabs
+from ..model.cells import automatic_slabs, cone_rows, reachable_transitions, validate_slabs
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import Fingerprint
 from ..model.pwa import PiecewiseAffineSystem, as_system
@@ -92,17 +92,23 @@ class _LyapunovProgram:
     the next-step terms ``P_j`` by it (the annealing of
     :func:`~pwaqr_drake.synthesis.local.synthesize_local`)."""
 
-    def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0):
+    def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0, cones=None,
+                 common=False):
         n = pwa.num_states
         prog = MathematicalProgram()
         self.prog = prog
-        self.P = [MatrixVariable(prog, n, n, symmetric=True, name=f"P{i}")
+        shared = MatrixVariable(prog, n, n, symmetric=True, name="P") if common else None
+        self.P = [shared or MatrixVariable(prog, n, n, symmetric=True, name=f"P{i}")
                   for i in range(pwa.num_modes)]
         self.multipliers = {}
-        for i, P_i in enumerate(self.P):
+        for i, P_i in enumerate(self.P[:1] if common else self.P):
             positive = AffineBlockMatrix([n])
             positive.add(0, 0, P_i)
             positive.bind(prog)
+        cones = cones or {}
+        if common:
+            # One V: pair (i, j)'s LMI is pair (i, i)'s (the cone of the successor aside).
+            transitions = [(i, i) for i in range(pwa.num_modes)]
         for i, j in transitions:
             step, lift, control = _lifted_maps(pwa, i, law.K[i], law.b[i])
             stage = lift.T @ Q[i] @ lift + control.T @ R[i] @ control
@@ -119,6 +125,13 @@ class _LyapunovProgram:
                     prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
                     block.add_scaled(0, 0, multiplier, slab.matrix())
                     self.multipliers[(i, j, p)] = multiplier
+                elif i in cones:
+                    rows = cone_pair_rows(cones, i, j, step[:, :n], successor=not common)
+                    multiplier = MatrixVariable(prog, len(rows), len(rows), symmetric=True,
+                                                name=f"cone{i}_{j}")
+                    prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                    block.add(0, 0, multiplier, left=-rows.T, right=rows)
+                    self.multipliers[(i, j, "cone")] = multiplier
                 block.bind(prog)
         if x0 is None:
             for P_i in self.P:
@@ -129,8 +142,39 @@ class _LyapunovProgram:
 
     def values(self, result):
         P = tuple(0.5 * (v + v.T) for v in (P_i.value(result) for P_i in self.P))
-        multipliers = {key: float(v.value(result)[0, 0]) for key, v in self.multipliers.items()}
+        multipliers = {key: (v.value(result) if key[2] == "cone" else float(v.value(result)[0, 0]))
+                       for key, v in self.multipliers.items()}
         return P, multipliers
+
+
+def cone_pair_rows(cones, i, j, closed_loop, successor=True):
+    """The rows ``G`` with ``G x <= 0`` for every ``x`` of cell ``i`` whose successor
+    ``closed_loop @ x`` lies in cell ``j``: the cone rows of cell ``i``, and (``successor``)
+    those of cell ``j`` at the successor. Then ``x' G' Lambda G x >= 0`` for any ``Lambda``
+    with non-negative entries, the S-procedure term of a cone (docs/lcs.md)."""
+    own = cones[i]
+    if not successor or j not in cones:
+        return own
+    return np.vstack([own, cones[j] @ closed_loop])
+
+
+def cone_terms(pwa, law, multipliers, cones, transitions, common):
+    """The S-procedure terms ``T = -[G' Lambda G, 0; 0, 0]`` of :func:`certify` for the pairs
+    certified with a cone multiplier (``[x; 1]' T [x; 1] <= 0`` where the pair applies)."""
+    n = pwa.num_states
+    terms, made = {}, {}
+    for i, j in transitions:
+        key = (i, i, "cone") if common else (i, j, "cone")
+        if key not in multipliers:
+            continue
+        if key not in made:     # with one V, one term serves every pair leaving mode i
+            step = pwa.A[i] + pwa.B[i] @ law.K[i]
+            rows = cone_pair_rows(cones, i, j, step, successor=not common)
+            T = np.zeros((n + 1, n + 1))
+            T[:n, :n] = -rows.T @ multipliers[key] @ rows
+            made[key] = [T]
+        terms[(i, j)] = made[key]
+    return terms
 
 
 def _bound(pwa, P, x0):
@@ -161,7 +205,8 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
                   transitions: Sequence | str | None = None, slabs: dict | None = None,
                   solver: str | None = None, solver_options: dict | None = None,
                   tolerance: float = DEFAULT_TOLERANCE, samples_per_cell: int = 200,
-                  seed: int = 0) -> GainCertificateResult:
+                  seed: int = 0, *, cones: bool = False,
+                  common: bool = False) -> GainCertificateResult:
     """The tightest PWQ certificate ``V = x' P_i x`` of given gains, by an SDP in ``P`` alone.
 
     Solves (G1)-(G3) of docs/math.md: the decrease condition (16) for every pair of ``S``
@@ -193,6 +238,15 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
         As for :func:`pwaqr_drake.synthesize_pl` (through :mod:`pwaqr_drake.sdp.solvers`).
     tolerance, samples_per_cell, seed
         Of the certificate (:func:`pwaqr_drake.analysis.certificate.certify`).
+    cones : bool, optional
+        Give every linear mode whose cell has facets through the origin (an ``I0`` cone, e.g.
+        the modes of a complementarity system with ``c = 0``) the cone S-procedure of
+        docs/lcs.md: pair ``(i, j)`` need hold only for ``x`` in cone ``i`` whose successor is
+        in cone ``j``. Without it such a pair must hold on all of ``R^n``.
+    common : bool, optional
+        One ``P`` for every mode (a common quadratic V): pair ``(i, j)``'s LMI is then pair
+        ``(i, i)``'s, so the SDP has one block per mode however many pairs ``S`` has (the
+        successor's cone is not used); the certificate still checks every pair of ``S``.
 
     Returns
     -------
@@ -217,7 +271,7 @@ def certify_gains(pwa: PiecewiseAffineSystem, K: Sequence[ArrayLike],
     checks = CertificateOptions(tolerance=tolerance, samples_per_cell=samples_per_cell,
                                 seed=seed)
     context = GainProblem.prepare(pwa, Q, R, K, b, transitions, slabs, x0, solver,
-                                  solver_options)
+                                  solver_options, cones=cones, common=common)
     law, x0, transitions, slabs = context.law, context.x0, context.transitions, context.slabs
     P, multipliers, report = context.lyapunov_step(law)
     objective = "trace" if x0 is None else "x0"
@@ -244,9 +298,10 @@ class GainProblem:
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
                  law: PiecewiseAffineControlLaw, x0: np.ndarray | None, transitions: tuple,
-                 slabs: dict, solver: tuple):
+                 slabs: dict, solver: tuple, cones: dict | None = None, common: bool = False):
         self.pwa, self.Q, self.R, self.law, self.x0 = pwa, Q, R, law, x0
         self.transitions, self.slabs = transitions, slabs
+        self.cones, self.common = cones or {}, common
         self.solver_name, self.solver, self.options = solver
         self.spent = []
 
@@ -255,7 +310,8 @@ class GainProblem:
                 R: ArrayLike | Sequence[ArrayLike], K: Sequence[ArrayLike],
                 b: Sequence[ArrayLike] | None, transitions: Sequence | str | None,
                 slabs: dict | None, x0: ArrayLike | None, solver: str | None,
-                solver_options: dict | None) -> "GainProblem":
+                solver_options: dict | None, *, cones: bool = False,
+                common: bool = False) -> "GainProblem":
         """The problem of :func:`certify_gains` with its arguments checked (the errors it
         documents), the solver made and its options checked."""
         Q, R = pwa.per_mode_costs(Q, R)
@@ -265,7 +321,11 @@ class GainProblem:
         slabs = _slab_modes(pwa, law, slabs)
         solver_name, solver_instance = make_solver(solver)
         options = make_options(solver_name, solver_instance, solver_options)
-        return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options))
+        linear = [i for i in pwa.origin_modes
+                  if i not in slabs and not np.any(pwa.c[i]) and not np.any(law.b[i])]
+        found = cone_rows(pwa, linear) if cones else {}
+        return cls(pwa, Q, R, law, x0, transitions, slabs, (solver_name, solver_instance, options),
+                   found, bool(common))
 
     def solve(self, prog: MathematicalProgram,
               start: float) -> tuple[MathematicalProgramResult, SolveReport]:
@@ -280,7 +340,7 @@ class GainProblem:
         """The P-only SDP: ``(P, multipliers, report)``, ``P`` None when unsolved."""
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
-                                   self.x0, discount)
+                                   self.x0, discount, self.cones, self.common)
         result, report = self.solve(program.prog, start)
         if not report.solved:
             return None, {}, report
@@ -295,9 +355,13 @@ class GainProblem:
               checks: CertificateOptions) -> tuple[Certificate, bool, str]:
         """Certificate, success and message of a solved P-step (always checked)."""
         said = f"solver {report.solver} reported {report.solution_result} ({report.status})"
-        sprocedure = {}
+        sprocedure = cone_terms(self.pwa, law, multipliers, self.cones, self.transitions,
+                                self.common)
         for (i, j, p), value in multipliers.items():
-            sprocedure.setdefault((i, j), []).append(value * self.slabs[i][p].matrix())
+            if p != "cone":
+                for pair in ([(i, j)] if not self.common else
+                             [pair for pair in self.transitions if pair[0] == i]):
+                    sprocedure.setdefault(pair, []).append(value * self.slabs[i][p].matrix())
         certificate = certify(self.pwa, self.Q, self.R, law, P, self.transitions, sprocedure,
                               checks)
         success = certificate.passed
