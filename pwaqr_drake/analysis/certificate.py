@@ -353,11 +353,23 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
             failures.append(f"P_{i} is not positive definite (lambda_min/lambda_max = {ratio:.3g})")
 
     pairs = []
+    # Pairs (i, j) and (i, j') with the same V_j, q_j, r_j and S-procedure terms have the same
+    # decrease matrix (with a common V, every pair leaving i): it is checked once.
+    checked = {}
     for i, j in transitions:
+        given = (sprocedure or {}).get((i, j))
+        key = (i, P[j].tobytes(), q[j].tobytes(), r[j], id(given) if given is not None else None)
+        if key in checked:
+            margin, failure = checked[key]
+            pairs.append(PairCheck(pair=(i, j), margin=margin))
+            if failure:
+                failures.append(failure.replace("(i, j)", f"({i}, {j})", 1))
+            continue
+        before = len(failures)
         parts = decrease_terms(pwa.A[i], pwa.B[i], pwa.c[i], law.K[i], law.b[i],
                                P[i], P[j], Q[i], R[i], q[i], q[j], r[i], r[j])
         scale = _scale(*parts)
-        terms = (sprocedure or {}).get((i, j))
+        terms = given
         if terms is None:
             terms = [np.zeros_like(parts[0])]
         if (not (np.any(pwa.c[i]) or np.any(law.b[i]) or np.any(q[i]) or np.any(q[j])
@@ -381,6 +393,8 @@ def certify(pwa: PiecewiseAffineSystem, Q, R, law: PiecewiseAffineControlLaw, P,
                             f"(normalized {decrease:.3g} > -{STRICT_DECREASE:g}): the decrease "
                             "holds only within the tolerance, which does not prove stability "
                             "(a singular Q?)")
+        checked[key] = (margin, failures[before].replace(f"({i}, {j})", "(i, j)", 1)
+                        if len(failures) > before else None)
 
     allowed = set(transitions)
     generator = RandomGenerator(options.seed)

@@ -163,7 +163,7 @@ class PolyhedronStack:
     The membership of a point in all of them is two matrix-vector products, which is what
     the online step of a PWA control law needs (find the cell, then apply its gain): the
     excess ``max(H x - bound, 0)`` of every row over its membership bound
-    (:func:`membership_bound`), summed per polyhedron by a 0/1 matrix, is zero exactly for
+    (:func:`membership_bound`), summed per polyhedron, is zero exactly for
     the polyhedra that contain ``x``. Polyhedra with fewer rows are padded with
     ``0 x <= inf``.
 
@@ -193,19 +193,20 @@ class PolyhedronStack:
         self._H = H.reshape(-1, n)
         self._HT = np.ascontiguousarray(self._H.T)
         self._bound = bound.reshape(-1)
-        # owner[k, l] = 1 when stacked row l belongs to polyhedron k.
-        self._owner = np.kron(np.eye(len(polyhedra)), np.ones(rows))
-        self._owner_T = np.ascontiguousarray(self._owner.T)
+        # Every polyhedron has `rows` consecutive stacked rows: the per-polyhedron sums are
+        # a reshape, linear in the number of polyhedra (a 0/1 matrix product would be
+        # quadratic: minutes for the certificate samples of a 576-cell model).
+        self._shape = (len(polyhedra), rows)
 
     @property
     def size(self) -> int:
         """The number of polyhedra."""
-        return self._owner.shape[0]
+        return self._shape[0]
 
     def excess(self, x) -> np.ndarray:
         """``(size,)``: the summed excess of ``x`` (shape (n,)) over each polyhedron's
         membership bounds; 0 exactly where the polyhedron contains ``x``, NaN for NaN ``x``."""
-        return self._owner @ np.maximum(self._H @ x - self._bound, 0.0)
+        return np.maximum(self._H @ x - self._bound, 0.0).reshape(self._shape).sum(axis=1)
 
     def contains(self, x) -> np.ndarray:
         """``(size,)`` booleans: which polyhedra contain the state ``x`` (shape (n,))."""
@@ -221,7 +222,8 @@ class PolyhedronStack:
         for start in range(0, len(states), BATCH_ROWS):
             block = states[start:start + BATCH_ROWS]
             excess = np.maximum(block @ self._HT - self._bound, 0.0)
-            inside[start:start + BATCH_ROWS] = excess @ self._owner_T == 0.0
+            inside[start:start + BATCH_ROWS] = (
+                excess.reshape(len(block), *self._shape).sum(axis=2) == 0.0)
         return inside
 
 
