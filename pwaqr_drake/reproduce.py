@@ -115,6 +115,13 @@ EXPERIMENTS = {
         "certified MPC N = 1-3; one box Valkyrie push", full="the 4-cell, pendulum and spring "
         "systems (8, 6, 6 initial states), MIQP N = 5 and 10, certified MPC N = 1-5; ten pushes",
         full_time="19 min 12 s measured", parallel=True),
+    "lcs_benchmarks": Experiment(
+        "lcs_benchmarks", "Linear complementarity systems (not in the paper): the published "
+        "cdesign benchmarks as PWA models, our SDP2/SDP2* beside the peer's contact-aware law "
+        "certified with the cone S-procedure.",
+        default="the cart-pole with soft walls and the partial-feedback example",
+        full="also the high-dimensional example (576 modes, one common V, no region)",
+        full_time="not measured"),
 }
 
 

@@ -18,6 +18,8 @@
   (:mod:`.comparison`, :mod:`pwaqr_drake.mpc`), also through the box Valkyrie's push
   experiment; :mod:`.mpc_vs_sdp` — the same and the online time, closed-loop cost and
   fig. 4 sections in full (``benchmarks/mpc_vs_sdp.py``).
+* :mod:`.lcs_benchmarks` — the complementarity benchmarks of the ``cdesign`` repository:
+  our PL laws beside the published contact-aware laws, certified side by side.
 * :mod:`.sweep` — the fig. 4 sweep: the SDP controller of least closed-loop cost from each
   initial state of a grid, on any executor.
 

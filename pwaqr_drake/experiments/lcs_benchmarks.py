@@ -1,0 +1,170 @@
+"""The complementarity benchmarks of Aydinoglu, Preciado & Posa (T-RO 2021), side by side.
+
+For each transcribed ``cdesign`` system (:mod:`pwaqr_drake.systems.cdesign`, docs/lcs.md):
+the PWA model of its LCS (modes found, LPs spent), our PL controller (SDP2* where a mode is
+affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`) and the published contact-aware law
+``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
+certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
+common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
+certified law: the worst cost bound ``V(x0)`` over 20 initial states drawn as the peer's
+simulations draw them (uniform in ``|x_k| <= 0.1``, seeded) and how many lie in the certified
+region, the region's half-width along each state axis (:meth:`CertifiedRegion.largest_scaling`,
+the smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it needs.
+The default size runs the cart-pole and the partial-feedback example (about a minute); the
+full size adds the high-dimensional example (minutes).
+"""
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.region import certified_region
+from ..synthesis.gains import certify_gains
+from ..synthesis.pl import synthesize_pl
+from ..systems import cdesign
+from .report import Row
+
+__all__ = ["LawRecord", "BenchmarkRecord", "run", "rows"]
+
+#: Initial states: as many as this, uniform in the box ``|x_k| <= START_RANGE``, seeded.
+START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
+
+#: Above this many modes the published law is certified with one common V (module docstring).
+COMMON_ABOVE = 64
+
+#: Clarabel solves every SDP here; the peer's BMI synthesis needs PenBMI.
+OUR_LICENCE = "Clarabel (Apache-2.0)"
+PEER_LICENCE = "PenBMI (commercial) for the synthesis; certified here with Clarabel"
+
+
+@dataclass(frozen=True, eq=False)
+class LawRecord:
+    """One law on one benchmark: certified or not, and what the certificate gives."""
+
+    law: str
+    method: str
+    success: bool
+    message: str
+    seconds: float
+    worst_bound: float | None
+    starts_in_region: int | None
+    half_widths: tuple | None
+    licence: str
+
+
+@dataclass(frozen=True, eq=False)
+class BenchmarkRecord:
+    """The model of one benchmark and its two laws."""
+
+    name: str
+    states: int
+    contacts: int
+    modes: int
+    lps: int
+    time_step: float
+    model_seconds: float
+    laws: tuple
+    load_average: tuple
+
+
+def starts(n: int) -> np.ndarray:
+    """The initial states of the comparison (module docstring)."""
+    return np.random.default_rng(START_SEED).uniform(-START_RANGE, START_RANGE, (START_COUNT, n))
+
+
+def law_record(law, method, result, pwa, seconds, licence, region=True) -> LawRecord:
+    """The record of a result; bound and region only for a certified one."""
+    if not result.success:
+        return LawRecord(law, method, False, result.message, seconds, None, None, None, licence)
+    x0 = starts(pwa.num_states)
+    bounds = [x @ result.P[pwa.mode_of(x)] @ x for x in x0]
+    inside, widths = None, None
+    if region:
+        found = certified_region(result, pwa)
+        inside = sum(found.contains(x) for x in x0)
+        eye = np.eye(pwa.num_states)
+        widths = tuple(min(found.largest_scaling(e), found.largest_scaling(-e)) for e in eye)
+    return LawRecord(law, method, True, result.message, seconds, float(max(bounds)), inside,
+                     widths, licence)
+
+
+def unstabilizable_origin_mode(pwa) -> str | None:
+    """Why no PL certificate can exist, or None: a mode containing the origin with an
+    eigenvalue ``|z| >= 1`` that the input cannot move (the PBH test ``rank [A - z I, B] < n``).
+    Such a cell's decrease must hold on all of ``R^n`` (no S-procedure on ``I0`` cells), and
+    along that eigenvector no input makes ``V`` decrease: the SDPs are infeasible, so they are
+    not run (on the partial-feedback example the solver took 55 s to say so)."""
+    n = pwa.num_states
+    for i in pwa.origin_modes:
+        for z in np.linalg.eigvals(pwa.A[i]):
+            if abs(z) >= 1 - 1e-9 and np.linalg.matrix_rank(
+                    np.hstack([pwa.A[i] - z * np.eye(n), pwa.B[i]]), tol=1e-9) < n:
+                return (f"mode {i} (active contacts {list(pwa.lcs.active_sets[i])}) contains the "
+                        f"origin and its eigenvalue {z:.6g} is not stabilizable: with no "
+                        "S-procedure on such cells no PL certificate exists (not solved)")
+    return None
+
+
+def run_benchmark(name: str, region: bool = True) -> BenchmarkRecord:
+    """Model, our controller and the published law of benchmark ``name``."""
+    start = time.perf_counter()
+    system = cdesign.load(name)
+    model_seconds = time.perf_counter() - start
+    pwa, modes = system.pwa, system.pwa.lcs
+    affine = any(np.any(c) for c in pwa.c)
+    method = "SDP2*" if affine else "SDP2"
+    start = time.perf_counter()
+    why = unstabilizable_origin_mode(pwa)
+    if why is None:
+        ours = synthesize_pl(pwa, system.Q, system.R, method=method)
+        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE,
+                          region)
+    else:
+        ours = LawRecord("ours", method, False, why, time.perf_counter() - start, None, None,
+                         None, OUR_LICENCE)
+    K, b = modes.contact_aware_law(*system.contact_law)
+    common = pwa.num_modes > COMMON_ABOVE
+    start = time.perf_counter()
+    peer = certify_gains(pwa, K, system.Q, system.R, b=b, cones=True, common=common)
+    peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
+                      pwa, time.perf_counter() - start, PEER_LICENCE, region)
+    return BenchmarkRecord(name=name, states=pwa.num_states,
+                           contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
+                           lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
+                           laws=(ours, peer), load_average=tuple(os.getloadavg()))
+
+
+def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[BenchmarkRecord, ...]:
+    """:func:`run_benchmark` on the default or full set (``out_dir`` is unused: no files)."""
+    names = cdesign.NAMES[:2] if quick else cdesign.NAMES
+    # The 576-mode region is 9,000 QPs: its certificate is reported, its region is not.
+    return tuple(run_benchmark(name, region=cdesign.NAMES.index(name) < 2) for name in names)
+
+
+def _fmt(value, digits=3):
+    return "-" if value is None else f"{value:.{digits}g}"
+
+
+def rows(results: tuple[BenchmarkRecord, ...]) -> list[Row]:
+    """The report rows: per benchmark the model, then each law (the paper gives none)."""
+    found = []
+    for record in results:
+        found.append(Row("lcs_benchmarks", f"{record.name}: modes / LPs (2^m = "
+                                           f"{2 ** record.contacts})",
+                         f"{record.modes} / {record.lps}", None,
+                         f"h = {record.time_step:g} s, model in {record.model_seconds:.1f} s"))
+        for law in record.laws:
+            widths = ("-" if law.half_widths is None
+                      else "[" + ", ".join(_fmt(w, 2) for w in law.half_widths) + "]")
+            found.append(Row(
+                "lcs_benchmarks", f"{record.name}: {law.law} ({law.method})",
+                "certified" if law.success else "not certified", None,
+                f"worst bound {_fmt(law.worst_bound)}, starts in region "
+                f"{'-' if law.starts_in_region is None else law.starts_in_region}/{START_COUNT},"
+                f" half-widths {widths}, {law.seconds:.1f} s (load "
+                f"{record.load_average[0]:.1f}), {law.licence}"
+                + ("" if law.success else f": {law.message[:160]}")))
+    return found

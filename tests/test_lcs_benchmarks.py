@@ -1,0 +1,34 @@
+"""The lcs_benchmarks experiment at its default size: the numbers of the README's table."""
+
+import numpy as np
+
+from pwaqr_drake import PiecewiseAffineSystem, box
+from pwaqr_drake.experiments import lcs_benchmarks
+from pwaqr_drake.reproduce import EXPERIMENTS
+
+
+def test_the_default_size_certifies_one_law_per_benchmark():
+    assert EXPERIMENTS["lcs_benchmarks"].module == "lcs_benchmarks"
+    results = {record.name: record for record in lcs_benchmarks.run(quick=True)}
+    assert set(results) == {"cartpole", "partial_feedback"}
+    cartpole, partial = results["cartpole"], results["partial_feedback"]
+    assert (cartpole.modes, partial.modes) == (3, 4)
+    ours, peer = cartpole.laws
+    assert ours.success and not peer.success
+    assert ours.worst_bound > 0 and all(w > 0 for w in ours.half_widths)
+    ours, peer = partial.laws
+    assert not ours.success and "not stabilizable" in ours.message
+    assert peer.success and 0 < peer.starts_in_region <= lcs_benchmarks.START_COUNT
+    rows = lcs_benchmarks.rows(tuple(results.values()))
+    assert len(rows) == 6 and rows[2].ours == "not certified"
+
+
+def test_the_stabilizability_screen_passes_a_stabilizable_model():
+    pwa = PiecewiseAffineSystem.from_lcs([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[0.0], [1.0]],
+                                         [[1.0, 0.0]], [[0.1]], [0.2],
+                                         domain=box(-np.ones(2), np.ones(2)), time_step=0.1)
+    assert lcs_benchmarks.unstabilizable_origin_mode(pwa) is None
+    unactuated = PiecewiseAffineSystem.from_lcs(np.zeros((2, 2)), [[0.0], [1.0]], [[1.0], [0.0]],
+                                                [[1.0, 0.0]], [[1.0]],
+                                                domain=box(-np.ones(2), np.ones(2)), time_step=0.1)
+    assert "not stabilizable" in lcs_benchmarks.unstabilizable_origin_mode(unactuated)
