@@ -166,3 +166,12 @@ def test_push_envelope_quick_writes_its_json(tmp_path):
     saved = json.loads((tmp_path / "push_envelope.json").read_text())
     assert saved["quick"] and [layout["layout"] for layout in saved["layouts"]] == ["slippery"]
     assert (tmp_path / "push_envelope.png").stat().st_size > 0
+
+
+def test_lcs_benchmarks_quick_writes_its_json(tmp_path):
+    out = tmp_path / "lcs_benchmarks.json"
+    assert load("lcs_benchmarks").main(["--quick", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [s["name"] for s in saved["systems"]] == ["cartpole", "partial_feedback"]
+    assert [[law["success"] for law in s["laws"]] for s in saved["systems"]] == [[True, False],
+                                                                                [False, True]]
