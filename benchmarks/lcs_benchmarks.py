@@ -40,7 +40,8 @@ def main(argv=None):
     environment = {"python": platform.python_version(), "platform": platform.platform(),
                    "drake": version("drake"), "numpy": np.__version__}
     write_json(out, {"config": {"quick": args.quick, "wall_time": wall_time},
-                     "environment": environment, "systems": results})
+                     "environment": environment, "systems": results.benchmarks,
+                     "judge": results.judge})
     for row in experiment.rows(results):
         print(f"| {row.quantity} | {row.ours} | {row.note} |")
     print(f"\n{wall_time:.1f} s; wrote {out}")

@@ -9,7 +9,8 @@ from pwaqr_drake.reproduce import EXPERIMENTS
 
 def test_the_default_size_certifies_one_law_per_benchmark():
     assert EXPERIMENTS["lcs_benchmarks"].module == "lcs_benchmarks"
-    results = {record.name: record for record in lcs_benchmarks.run(quick=True)}
+    result = lcs_benchmarks.run(quick=True)
+    results = {record.name: record for record in result.benchmarks}
     assert set(results) == {"cartpole", "partial_feedback"}
     cartpole, partial = results["cartpole"], results["partial_feedback"]
     assert (cartpole.modes, partial.modes) == (3, 4)
@@ -19,8 +20,13 @@ def test_the_default_size_certifies_one_law_per_benchmark():
     ours, peer = partial.laws
     assert not ours.success and "not stabilizable" in ours.message
     assert peer.success and 0 < peer.starts_in_region <= lcs_benchmarks.START_COUNT
-    rows = lcs_benchmarks.rows(tuple(results.values()))
-    assert len(rows) == 6 and rows[2].ours == "not certified"
+    # The judge: every certified grid state recovers on Drake's plant, which recovers from more.
+    judge = result.judge
+    assert judge.success and judge.certified_half_widths[1] > 0
+    certified, both, recovered, size = lcs_benchmarks.judge_summary(judge)
+    assert certified >= 1 and both == certified and recovered > certified
+    rows = lcs_benchmarks.rows(result)
+    assert len(rows) == 8 and rows[2].ours == "not certified"
 
 
 def test_the_stabilizability_screen_passes_a_stabilizable_model():

@@ -10,8 +10,10 @@ certified law: the worst cost bound ``V(x0)`` over 20 initial states drawn as th
 simulations draw them (uniform in ``|x_k| <= 0.1``, seeded) and how many lie in the certified
 region, the region's half-width along each state axis (:meth:`CertifiedRegion.largest_scaling`,
 the smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it needs.
-The default size runs the cart-pole and the partial-feedback example (about a minute); the
-full size adds the high-dimensional example (minutes).
+The default size runs the cart-pole and the partial-feedback example (seconds); the full
+size adds the high-dimensional example (minutes). Both add the judge of
+:mod:`.walled_cartpole`: SDP2* on the LCS read off Drake's cart-pole between soft walls, its
+certified region against the recovery measured on the plant.
 """
 
 import os
@@ -26,8 +28,9 @@ from ..synthesis.gains import certify_gains
 from ..synthesis.pl import synthesize_pl
 from ..systems import cdesign
 from .report import Row
+from .walled_cartpole import JudgeRecord, judge, judge_summary
 
-__all__ = ["LawRecord", "BenchmarkRecord", "run", "rows"]
+__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "run", "rows"]
 
 #: Initial states: as many as this, uniform in the box ``|x_k| <= START_RANGE``, seeded.
 START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
@@ -137,21 +140,34 @@ def run_benchmark(name: str, region: bool = True) -> BenchmarkRecord:
                            laws=(ours, peer), load_average=tuple(os.getloadavg()))
 
 
-def run(out_dir: Path | str | None = None, quick: bool = True) -> tuple[BenchmarkRecord, ...]:
-    """:func:`run_benchmark` on the default or full set (``out_dir`` is unused: no files)."""
+@dataclass(frozen=True, eq=False)
+class LCSBenchmarksResult:
+    """The benchmarks and the plant judge."""
+
+    benchmarks: tuple
+    judge: JudgeRecord
+
+
+def run(out_dir: Path | str | None = None, quick: bool = True) -> LCSBenchmarksResult:
+    """:func:`run_benchmark` on the default or full set, and the judge of
+    :mod:`.walled_cartpole` (``out_dir`` is unused: no files)."""
     names = cdesign.NAMES[:2] if quick else cdesign.NAMES
     # The 576-mode region is 9,000 QPs: its certificate is reported, its region is not.
-    return tuple(run_benchmark(name, region=cdesign.NAMES.index(name) < 2) for name in names)
+    return LCSBenchmarksResult(
+        benchmarks=tuple(run_benchmark(name, region=cdesign.NAMES.index(name) < 2)
+                         for name in names),
+        judge=judge(quick))
 
 
 def _fmt(value, digits=3):
     return "-" if value is None else f"{value:.{digits}g}"
 
 
-def rows(results: tuple[BenchmarkRecord, ...]) -> list[Row]:
-    """The report rows: per benchmark the model, then each law (the paper gives none)."""
+def rows(result: LCSBenchmarksResult) -> list[Row]:
+    """The report rows: per benchmark the model, then each law; then the judge (the paper
+    gives none of these)."""
     found = []
-    for record in results:
+    for record in result.benchmarks:
         found.append(Row("lcs_benchmarks", f"{record.name}: modes / LPs (2^m = "
                                            f"{2 ** record.contacts})",
                          f"{record.modes} / {record.lps}", None,
@@ -167,4 +183,21 @@ def rows(results: tuple[BenchmarkRecord, ...]) -> list[Row]:
                 f" half-widths {widths}, {law.seconds:.1f} s (load "
                 f"{record.load_average[0]:.1f}), {law.licence}"
                 + ("" if law.success else f": {law.message[:160]}")))
+    record = result.judge
+    if not record.success:
+        found.append(Row("lcs_benchmarks", "Drake walled cart-pole: SDP2*", "not certified",
+                         None, record.message[:160]))
+        return found
+    certified, both, recovered, size = judge_summary(record)
+    interval = record.recovered_interval
+    found += [
+        Row("lcs_benchmarks", "Drake walled cart-pole: SDP2* certified angle half-width (rad)",
+            record.certified_half_widths[1], None,
+            "half-widths [" + ", ".join(_fmt(w, 2) for w in record.certified_half_widths)
+            + "] (x, theta, xdot, thetadot)"),
+        Row("lcs_benchmarks", "Drake walled cart-pole: recovered angles at zero offset (rad)",
+            "-" if interval is None else f"[{interval[0]:g}, {interval[1]:g}]", None,
+            f"{recovered} of {size} grid states recovered on the MultibodyPlant; "
+            f"{both} of the {certified} certified ones"),
+    ]
     return found
