@@ -42,6 +42,11 @@ _KEYS = ("A", "B", "D", "E", "F", "c", "d", "H", "time_step", "discretization")
 
 def _scalar(reader, node, where, kinds, expected):
     value = yaml.safe_load(yaml.serialize(node))
+    if kinds == (int, float) and isinstance(value, str):
+        try:
+            value = float(value)    # YAML 1.1 reads 1e-3 (no point) as text
+        except ValueError:
+            pass
     if isinstance(value, bool) or not isinstance(value, kinds):
         reader.fail(node, where, f"expected {expected}, got {node.value!r}" if
                     isinstance(node, yaml.ScalarNode) else f"expected {expected}")

@@ -159,6 +159,8 @@ LCS_FILE = """\
 
 
 def test_the_file_form_reads_an_lcs(tmp_path):
+    assert load_system(write(tmp_path, LCS_FILE.replace("0.1\n    domain", "1e-1\n    domain"))
+                       ).pwa.lcs.time_step == 0.1
     system = load_system(write(tmp_path, LCS_FILE))
     assert system.pwa.lcs.active_sets == ((), (0,))
     np.testing.assert_array_equal(system.contact_law[1], [[0.5]])
