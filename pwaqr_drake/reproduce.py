@@ -118,10 +118,12 @@ EXPERIMENTS = {
     "lcs_benchmarks": Experiment(
         "lcs_benchmarks", "Linear complementarity systems (not in the paper): the published "
         "cdesign benchmarks as PWA models, our SDP2/SDP2* beside the peer's contact-aware law "
-        "certified with the cone S-procedure.",
-        default="the cart-pole with soft walls and the partial-feedback example",
-        full="also the high-dimensional example (576 modes, one common V, no region)",
-        full_time="not measured"),
+        "certified with the cone S-procedure; SDP2* on Drake's walled cart-pole, certified "
+        "against measured recovery.",
+        default="the cart-pole with soft walls and the partial-feedback example; the "
+        "walled cart-pole on Drake's plant from 63 states",
+        full="also the high-dimensional example (576 modes, one common V, no region) and a "
+        "finer plant grid", full_time="6 min 44 s measured (load average 14)"),
 }
 
 
