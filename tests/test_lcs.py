@@ -174,7 +174,8 @@ def test_the_file_form_reads_an_lcs(tmp_path):
 @pytest.mark.parametrize("change, message", [
     (("      F: [[0.1]]\n", "      F: [[-0.1]]\n"), "not a P-matrix"),
     (("      time_step: 0.1\n", "      time_step: 0.1\n      H: [[1.0]]\n"), "H != 0"),
-    (("      E: [[1.0, 0.0]]\n", "      E: [[1.0, 0.0, 3.0]]\n"), r":5: lcs.E: expected shape \(1, 2\), got \(1, 3\)"),
+    (("      E: [[1.0, 0.0]]\n", "      E: [[1.0, 0.0, 3.0]]\n"),
+     r":5: lcs.E: expected shape \(1, 2\), got \(1, 3\)"),
     (("      time_step: 0.1\n", "      time_step: fast\n"), r":8: lcs.time_step: expected a "),
     (("      c: [0.2]\n", "      cc: [0.2]\n"), r"lcs.cc: unknown key; did you mean 'c'"),
     (("    law: {K: [[-1.0, -1.0]], L: [[0.5]]}\n", "    law: {K: [[-1.0]], L: [[0.5]]}\n"),

@@ -16,10 +16,13 @@ def test_the_default_size_certifies_one_law_per_benchmark():
     assert (cartpole.modes, partial.modes) == (3, 4)
     ours, peer = cartpole.laws
     assert ours.success and not peer.success
-    assert ours.worst_bound > 0 and all(w > 0 for w in ours.half_widths)
+    # None of the peer's starts lies in SDP2*'s small region, so no cost is bounded there.
+    assert ours.starts_in_region == 0 and ours.worst_bound is None
+    assert all(w > 0 for w in ours.half_widths)
     ours, peer = partial.laws
     assert not ours.success and "not stabilizable" in ours.message
     assert peer.success and 0 < peer.starts_in_region <= lcs_benchmarks.START_COUNT
+    assert peer.worst_bound > 0
     # The judge: every certified grid state recovers on Drake's plant, which recovers from more.
     judge = result.judge
     assert judge.success and judge.certified_half_widths[1] > 0

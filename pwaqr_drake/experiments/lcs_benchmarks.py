@@ -6,10 +6,11 @@ affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`) and the published contact
 ``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
 certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
 common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
-certified law: the worst cost bound ``V(x0)`` over 20 initial states drawn as the peer's
-simulations draw them (uniform in ``|x_k| <= 0.1``, seeded) and how many lie in the certified
-region, the region's half-width along each state axis (:meth:`CertifiedRegion.largest_scaling`,
-the smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it needs.
+certified law: how many of 20 initial states drawn as the peer's simulations draw them
+(uniform in ``|x_k| <= 0.1``, seeded) lie in the certified region and the worst cost bound
+``V(x0)`` over those (a bound only there: outside, a run may leave the domain), the
+region's half-width along each state axis (:meth:`CertifiedRegion.largest_scaling`, the
+smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it needs.
 The default size runs the cart-pole and the partial-feedback example (seconds); the full
 size adds the high-dimensional example (minutes). Both add the judge of
 :mod:`.walled_cartpole`: SDP2* on the LCS read off Drake's cart-pole between soft walls, its
@@ -82,16 +83,15 @@ def law_record(law, method, result, pwa, seconds, licence, region=True) -> LawRe
     """The record of a result; bound and region only for a certified one."""
     if not result.success:
         return LawRecord(law, method, False, result.message, seconds, None, None, None, licence)
-    x0 = starts(pwa.num_states)
-    bounds = [x @ result.P[pwa.mode_of(x)] @ x for x in x0]
-    inside, widths = None, None
-    if region:
-        found = certified_region(result, pwa)
-        inside = sum(found.contains(x) for x in x0)
-        eye = np.eye(pwa.num_states)
-        widths = tuple(min(found.largest_scaling(e), found.largest_scaling(-e)) for e in eye)
-    return LawRecord(law, method, True, result.message, seconds, float(max(bounds)), inside,
-                     widths, licence)
+    if not region:
+        return LawRecord(law, method, True, result.message, seconds, None, None, None, licence)
+    # V(x0) bounds the cost only from the certified region, where the run stays in the domain.
+    found = certified_region(result, pwa)
+    x0 = [x for x in starts(pwa.num_states) if found.contains(x)]
+    bound = max((float(x @ result.P[pwa.mode_of(x)] @ x) for x in x0), default=None)
+    eye = np.eye(pwa.num_states)
+    widths = tuple(min(found.largest_scaling(e), found.largest_scaling(-e)) for e in eye)
+    return LawRecord(law, method, True, result.message, seconds, bound, len(x0), widths, licence)
 
 
 def unstabilizable_origin_mode(pwa) -> str | None:
@@ -178,8 +178,9 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
             found.append(Row(
                 "lcs_benchmarks", f"{record.name}: {law.law} ({law.method})",
                 "certified" if law.success else "not certified", None,
-                f"worst bound {_fmt(law.worst_bound)}, starts in region "
-                f"{'-' if law.starts_in_region is None else law.starts_in_region}/{START_COUNT},"
+                f"starts in region "
+                f"{'-' if law.starts_in_region is None else law.starts_in_region}/{START_COUNT}, "
+                f"worst bound over them {_fmt(law.worst_bound)},"
                 f" half-widths {widths}, {law.seconds:.1f} s (load "
                 f"{record.load_average[0]:.1f}), {law.licence}"
                 + ("" if law.success else f": {law.message[:160]}")))

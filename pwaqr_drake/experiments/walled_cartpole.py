@@ -1,6 +1,7 @@
 """Drake's cart-pole between soft walls as the judge: certified region against recovery.
 
-The LCS is read off the ``MultibodyPlant`` (:func:`~pwaqr_drake.systems.cartpole.walls.lcs_from_plant`),
+The LCS is read off the ``MultibodyPlant``
+(:func:`~pwaqr_drake.systems.cartpole.walls.lcs_from_plant`),
 turned into a PWA model (zero-order hold, :data:`TIME_STEP`), and SDP2* is synthesized on it
 with its certified region. The law then runs on the plant itself (Drake's compliant point
 contact, a zero-order hold of the same period) from rest at a grid of pole angles and cart

@@ -137,7 +137,8 @@ def is_p_matrix(F) -> tuple:
         for rows in combinations(range(m), size):
             minor = float(np.linalg.det(F[np.ix_(rows, rows)] / scale))
             if not minor > 1e-12:
-                return False, f"the principal minor of rows {list(rows)} is {minor * scale ** size:.3g}"
+                return False, (f"the principal minor of rows {list(rows)} is "
+                               f"{minor * scale ** size:.3g}")
     return True, None
 
 
