@@ -79,12 +79,10 @@ def starts(n: int) -> np.ndarray:
     return np.random.default_rng(START_SEED).uniform(-START_RANGE, START_RANGE, (START_COUNT, n))
 
 
-def law_record(law, method, result, pwa, seconds, licence, region=True) -> LawRecord:
+def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
     """The record of a result; bound and region only for a certified one."""
     if not result.success:
         return LawRecord(law, method, False, result.message, seconds, None, None, None, licence)
-    if not region:
-        return LawRecord(law, method, True, result.message, seconds, None, None, None, licence)
     # V(x0) bounds the cost only from the certified region, where the run stays in the domain.
     found = certified_region(result, pwa)
     x0 = [x for x in starts(pwa.num_states) if found.contains(x)]
@@ -111,7 +109,7 @@ def unstabilizable_origin_mode(pwa) -> str | None:
     return None
 
 
-def run_benchmark(name: str, region: bool = True) -> BenchmarkRecord:
+def run_benchmark(name: str) -> BenchmarkRecord:
     """Model, our controller and the published law of benchmark ``name``."""
     start = time.perf_counter()
     system = cdesign.load(name)
@@ -123,8 +121,7 @@ def run_benchmark(name: str, region: bool = True) -> BenchmarkRecord:
     why = unstabilizable_origin_mode(pwa)
     if why is None:
         ours = synthesize_pl(pwa, system.Q, system.R, method=method)
-        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE,
-                          region)
+        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE)
     else:
         ours = LawRecord("ours", method, False, why, time.perf_counter() - start, None, None,
                          None, OUR_LICENCE)
@@ -133,7 +130,7 @@ def run_benchmark(name: str, region: bool = True) -> BenchmarkRecord:
     start = time.perf_counter()
     peer = certify_gains(pwa, K, system.Q, system.R, b=b, cones=True, common=common)
     peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
-                      pwa, time.perf_counter() - start, PEER_LICENCE, region)
+                      pwa, time.perf_counter() - start, PEER_LICENCE)
     return BenchmarkRecord(name=name, states=pwa.num_states,
                            contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
                            lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
@@ -152,11 +149,8 @@ def run(out_dir: Path | str | None = None, quick: bool = True) -> LCSBenchmarksR
     """:func:`run_benchmark` on the default or full set, and the judge of
     :mod:`.walled_cartpole` (``out_dir`` is unused: no files)."""
     names = cdesign.NAMES[:2] if quick else cdesign.NAMES
-    # The 576-mode region is 9,000 QPs: its certificate is reported, its region is not.
-    return LCSBenchmarksResult(
-        benchmarks=tuple(run_benchmark(name, region=cdesign.NAMES.index(name) < 2)
-                         for name in names),
-        judge=judge(quick))
+    return LCSBenchmarksResult(benchmarks=tuple(run_benchmark(name) for name in names),
+                               judge=judge(quick))
 
 
 def _fmt(value, digits=3):
