@@ -123,7 +123,7 @@ EXPERIMENTS = {
         default="the cart-pole with soft walls and the partial-feedback example; the "
         "walled cart-pole on Drake's plant from 63 states",
         full="also the high-dimensional example (576 modes, one common V) and a "
-        "finer plant grid", full_time="about 7 min measured (load average 14)"),
+        "finer plant grid", full_time="3 min 0 s to 6 min 44 s measured (load average 8 to 14)"),
 }
 
 
