@@ -1,0 +1,214 @@
+"""The complementarity benchmarks of Aydinoglu, Preciado & Posa (T-RO 2021), side by side.
+
+For each transcribed ``cdesign`` system (:mod:`pwaqr_drake.systems.cdesign`, docs/lcs.md):
+the PWA model of its LCS (modes found, LPs spent), our PL controller (SDP2* where a mode is
+affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`) and the published contact-aware law
+``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
+certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
+common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
+certified law: how many of 20 initial states drawn as the peer's simulations draw them
+(uniform in ``|x_k| <= 0.1``, seeded) lie in the certified region and the worst cost bound
+``V(x0)`` over those (a bound only there: outside, a run may leave the domain), the
+region's half-width along each state axis (:meth:`CertifiedRegion.largest_scaling`, the
+smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it needs.
+The default size runs the cart-pole and the partial-feedback example (seconds); the full
+size adds the high-dimensional example (minutes). Both add the judge of
+:mod:`.walled_cartpole`: SDP2* on the LCS read off Drake's cart-pole between soft walls, its
+certified region against the recovery measured on the plant.
+"""
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.region import certified_region
+from ..synthesis.gains import certify_gains
+from ..synthesis.pl import synthesize_pl
+from ..systems import cdesign
+from .report import Row
+from .contract import DEFAULT_SIZE, Size, experiment_size
+from .walled_cartpole import JudgeRecord, judge, judge_summary
+
+__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "run", "rows"]
+
+#: Initial states: as many as this, uniform in the box ``|x_k| <= START_RANGE``, seeded.
+START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
+
+#: Above this many modes the published law is certified with one common V (module docstring).
+COMMON_ABOVE = 64
+
+#: Clarabel solves every SDP here; the peer's BMI synthesis needs PenBMI.
+OUR_LICENCE = "Clarabel (Apache-2.0)"
+PEER_LICENCE = "PenBMI (commercial) for the synthesis; certified here with Clarabel"
+
+
+@dataclass(frozen=True, eq=False)
+class LawRecord:
+    """One law on one benchmark: certified or not, and what the certificate gives."""
+
+    law: str
+    method: str
+    success: bool
+    message: str
+    seconds: float
+    worst_bound: float | None
+    starts_in_region: int | None
+    half_widths: tuple | None
+    licence: str
+
+
+@dataclass(frozen=True, eq=False)
+class BenchmarkRecord:
+    """The model of one benchmark and its two laws."""
+
+    name: str
+    states: int
+    contacts: int
+    modes: int
+    lps: int
+    time_step: float
+    model_seconds: float
+    laws: tuple
+    load_average: tuple
+
+
+def starts(n: int) -> np.ndarray:
+    """The initial states of the comparison (module docstring)."""
+    return np.random.default_rng(START_SEED).uniform(-START_RANGE, START_RANGE, (START_COUNT, n))
+
+
+def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
+    """The record of a result; bound and region only for a certified one."""
+    if not result.success:
+        return LawRecord(law, method, False, result.message, seconds, None, None, None, licence)
+    # V(x0) bounds the cost only from the certified region, where the run stays in the domain.
+    found = certified_region(result, pwa)
+    x0 = [x for x in starts(pwa.num_states) if found.contains(x)]
+    bound = max((float(x @ result.P[pwa.mode_of(x)] @ x) for x in x0), default=None)
+    eye = np.eye(pwa.num_states)
+    widths = tuple(min(found.largest_scaling(e), found.largest_scaling(-e)) for e in eye)
+    return LawRecord(law, method, True, result.message, seconds, bound, len(x0), widths, licence)
+
+
+def unstabilizable_origin_mode(pwa) -> str | None:
+    """Why no PL certificate can exist, or None: a mode containing the origin with an
+    eigenvalue ``|z| >= 1`` that the input cannot move (the PBH test ``rank [A - z I, B] < n``).
+    Such a cell's decrease must hold on all of ``R^n`` (no S-procedure on ``I0`` cells), and
+    along that eigenvector no input makes ``V`` decrease: the SDPs are infeasible, so they are
+    not run (on the partial-feedback example the solver took 55 s to say so)."""
+    n = pwa.num_states
+    for i in pwa.origin_modes:
+        for z in np.linalg.eigvals(pwa.A[i]):
+            if abs(z) >= 1 - 1e-9 and np.linalg.matrix_rank(
+                    np.hstack([pwa.A[i] - z * np.eye(n), pwa.B[i]]), tol=1e-9) < n:
+                return (f"mode {i} (active contacts {list(pwa.lcs.active_sets[i])}) contains the "
+                        f"origin and its eigenvalue {z:.6g} is not stabilizable: with no "
+                        "S-procedure on such cells no PL certificate exists (not solved)")
+    return None
+
+
+def run_benchmark(name: str) -> BenchmarkRecord:
+    """Model, our controller and the published law of benchmark ``name``."""
+    start = time.perf_counter()
+    system = cdesign.load(name)
+    model_seconds = time.perf_counter() - start
+    pwa, modes = system.pwa, system.pwa.lcs
+    affine = any(np.any(c) for c in pwa.c)
+    method = "SDP2*" if affine else "SDP2"
+    start = time.perf_counter()
+    why = unstabilizable_origin_mode(pwa)
+    if why is None:
+        ours = synthesize_pl(pwa, system.Q, system.R, method=method)
+        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE)
+    else:
+        ours = LawRecord("ours", method, False, why, time.perf_counter() - start, None, None,
+                         None, OUR_LICENCE)
+    K, b = modes.contact_aware_law(*system.contact_law)
+    common = pwa.num_modes > COMMON_ABOVE
+    start = time.perf_counter()
+    peer = certify_gains(pwa, K, system.Q, system.R, b=b, cones=True, common=common)
+    peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
+                      pwa, time.perf_counter() - start, PEER_LICENCE)
+    return BenchmarkRecord(name=name, states=pwa.num_states,
+                           contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
+                           lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
+                           laws=(ours, peer), load_average=tuple(os.getloadavg()))
+
+
+@dataclass(frozen=True, eq=False)
+class LCSBenchmarksResult:
+    """The benchmarks and the plant judge."""
+
+    benchmarks: tuple
+    judge: JudgeRecord
+
+
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> LCSBenchmarksResult:
+    """:func:`run_benchmark` on the quick or full set, and the judge of
+    :mod:`.walled_cartpole`.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Unused: the experiment writes no files (its numbers are its rows).
+    size : Size or str
+        ``quick``: the cart-pole with soft walls and the partial-feedback example; ``full``:
+        also the high-dimensional example and a finer plant grid.
+    """
+    quick = experiment_size(size) is Size.QUICK
+    names = cdesign.NAMES[:2] if quick else cdesign.NAMES
+    return LCSBenchmarksResult(benchmarks=tuple(run_benchmark(name) for name in names),
+                               judge=judge(quick))
+
+
+def _fmt(value, digits=3):
+    return "-" if value is None else f"{value:.{digits}g}"
+
+
+def rows(result: LCSBenchmarksResult) -> list[Row]:
+    """The report rows: per benchmark the model, then each law; then the judge (the paper
+    gives none of these).
+
+    Parameters
+    ----------
+    result : LCSBenchmarksResult
+    """
+    found = []
+    for record in result.benchmarks:
+        found.append(Row("lcs_benchmarks", f"{record.name}: modes / LPs (2^m = "
+                                           f"{2 ** record.contacts})",
+                         f"{record.modes} / {record.lps}", None,
+                         f"h = {record.time_step:g} s, model in {record.model_seconds:.1f} s"))
+        for law in record.laws:
+            widths = ("-" if law.half_widths is None
+                      else "[" + ", ".join(_fmt(w, 2) for w in law.half_widths) + "]")
+            found.append(Row(
+                "lcs_benchmarks", f"{record.name}: {law.law} ({law.method})",
+                "certified" if law.success else "not certified", None,
+                f"starts in region "
+                f"{'-' if law.starts_in_region is None else law.starts_in_region}/{START_COUNT}, "
+                f"worst bound over them {_fmt(law.worst_bound)},"
+                f" half-widths {widths}, {law.seconds:.1f} s (load "
+                f"{record.load_average[0]:.1f}), {law.licence}"
+                + ("" if law.success else f": {law.message[:160]}")))
+    record = result.judge
+    if not record.success:
+        found.append(Row("lcs_benchmarks", "Drake walled cart-pole: SDP2*", "not certified",
+                         None, record.message[:160]))
+        return found
+    certified, both, recovered, size = judge_summary(record)
+    interval = record.recovered_interval
+    found += [
+        Row("lcs_benchmarks", "Drake walled cart-pole: SDP2* certified angle half-width (rad)",
+            record.certified_half_widths[1], None,
+            "half-widths [" + ", ".join(_fmt(w, 2) for w in record.certified_half_widths)
+            + "] (x, theta, xdot, thetadot)"),
+        Row("lcs_benchmarks", "Drake walled cart-pole: recovered angles at zero offset (rad)",
+            "-" if interval is None else f"[{interval[0]:g}, {interval[1]:g}]", None,
+            f"{recovered} of {size} grid states recovered on the MultibodyPlant; "
+            f"{both} of the {certified} certified ones"),
+    ]
+    return found

@@ -1,0 +1,43 @@
+"""The lcs_benchmarks experiment at its default size: the numbers of the README's table."""
+
+import numpy as np
+
+from pwaqr_drake import PiecewiseAffineSystem, box
+from pwaqr_drake.experiments import lcs_benchmarks
+from pwaqr_drake.reproduce import EXPERIMENTS
+
+
+def test_the_default_size_certifies_one_law_per_benchmark(tmp_path):
+    assert EXPERIMENTS["lcs_benchmarks"].module == "lcs_benchmarks"
+    result = lcs_benchmarks.run(tmp_path)
+    results = {record.name: record for record in result.benchmarks}
+    assert set(results) == {"cartpole", "partial_feedback"}
+    cartpole, partial = results["cartpole"], results["partial_feedback"]
+    assert (cartpole.modes, partial.modes) == (3, 4)
+    ours, peer = cartpole.laws
+    assert ours.success and not peer.success
+    # None of the peer's starts lies in SDP2*'s small region, so no cost is bounded there.
+    assert ours.starts_in_region == 0 and ours.worst_bound is None
+    assert all(w > 0 for w in ours.half_widths)
+    ours, peer = partial.laws
+    assert not ours.success and "not stabilizable" in ours.message
+    assert peer.success and 0 < peer.starts_in_region <= lcs_benchmarks.START_COUNT
+    assert peer.worst_bound > 0
+    # The judge: every certified grid state recovers on Drake's plant, which recovers from more.
+    judge = result.judge
+    assert judge.success and judge.certified_half_widths[1] > 0
+    certified, both, recovered, size = lcs_benchmarks.judge_summary(judge)
+    assert certified >= 1 and both == certified and recovered > certified
+    rows = lcs_benchmarks.rows(result)
+    assert len(rows) == 8 and rows[2].ours == "not certified"
+
+
+def test_the_stabilizability_screen_passes_a_stabilizable_model():
+    pwa = PiecewiseAffineSystem.from_lcs([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[0.0], [1.0]],
+                                         [[1.0, 0.0]], [[0.1]], [0.2],
+                                         domain=box(-np.ones(2), np.ones(2)), time_step=0.1)
+    assert lcs_benchmarks.unstabilizable_origin_mode(pwa) is None
+    unactuated = PiecewiseAffineSystem.from_lcs(np.zeros((2, 2)), [[0.0], [1.0]], [[1.0], [0.0]],
+                                                [[1.0, 0.0]], [[1.0]],
+                                                domain=box(-np.ones(2), np.ones(2)), time_step=0.1)
+    assert "not stabilizable" in lcs_benchmarks.unstabilizable_origin_mode(unactuated)
