@@ -124,7 +124,13 @@ class SystemFile(CompactRepr):
 class SystemReader:
     """Walks a composed YAML node tree, reporting errors with file, line and key path
     (:class:`SystemFileError`); shared by :func:`load_system` and
-    :mod:`pwaqr_drake.lcs_file`."""
+    :mod:`pwaqr_drake.lcs_file`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The system file (YAML or JSON) to read.
+    """
 
     def __init__(self, path):
         self.path = check_readable(path, "system file")
@@ -142,9 +148,33 @@ class SystemReader:
             raise SystemFileError(f"{self.path}: the file is empty")
 
     def fail(self, node, where, message):
+        """Raise :class:`SystemFileError` naming the file, the line of ``node``, ``where`` and
+        ``message``.
+
+        Parameters
+        ----------
+        node : yaml.Node
+            The node whose line is reported.
+        where : str
+            The key path of the node (e.g. ``"costs.Q"``).
+        message : str
+        """
         raise SystemFileError(f"{self.path}:{node.start_mark.line + 1}: {where}: {message}")
 
     def mapping(self, node, where, allowed, required=()):
+        """The ``{key: node}`` items of the mapping at ``node``, refusing unknown and missing
+        keys.
+
+        Parameters
+        ----------
+        node : yaml.Node
+        where : str
+            The key path of the node (``""`` at the top level).
+        allowed : sequence of str
+            The keys the mapping may have.
+        required : sequence of str, default ()
+            The keys it must have.
+        """
         if not isinstance(node, yaml.MappingNode):
             self.fail(node, where, "expected a mapping")
         items = {}
@@ -185,7 +215,15 @@ class SystemReader:
     def array(self, node, where, shape):
         """The array at ``node``: first its nesting against ``shape`` (None: any positive
         length), naming the row that is too short or long, then each entry, naming its row
-        and column and the line it is on."""
+        and column and the line it is on.
+
+        Parameters
+        ----------
+        node : yaml.Node
+        where : str
+            The key path of the node.
+        shape : tuple of int or None
+        """
         actual = _nested_shape(node)
         if actual is None:
             self._ragged(node, where, shape)
@@ -258,6 +296,16 @@ class SystemReader:
         return number
 
     def rows(self, node, where, columns):
+        """The non-empty list of rows of length ``columns`` at ``node``, as an array.
+
+        Parameters
+        ----------
+        node : yaml.Node
+        where : str
+            The key path of the node.
+        columns : int
+            The length of each row.
+        """
         if not isinstance(node, yaml.SequenceNode) or not node.value:
             self.fail(node, where, f"expected a non-empty list of rows of length {columns} "
                                    "(or an empty list with an empty right-hand side for the "
@@ -265,6 +313,17 @@ class SystemReader:
         return self.array(node, where, (len(node.value), columns))
 
     def polyhedron(self, node, where, n):
+        """The ``HPolyhedron`` in ``R^n`` given at ``node``.
+
+        Parameters
+        ----------
+        node : yaml.Node
+            A mapping with ``H``/``h``, ``E``/``e`` (``E x >= e``) or ``lower``/``upper``.
+        where : str
+            The key path of the node.
+        n : int
+            The dimension of the space.
+        """
         items = self.mapping(node, where, ("H", "h", "E", "e", "lower", "upper"))
         for first, second in (("H", "h"), ("E", "e"), ("lower", "upper")):
             if first in items or second in items:
@@ -286,13 +345,26 @@ class SystemReader:
 
 
     def costs(self, node, n, m):
-        """The shared ``(Q, R)`` of a ``costs`` mapping."""
+        """The shared ``(Q, R)`` of a ``costs`` mapping.
+
+        Parameters
+        ----------
+        node : yaml.Node
+        n, m : int
+            The numbers of states and inputs.
+        """
         costs = self.mapping(node, "costs", ("Q", "R"), required=("Q", "R"))
         return (self.array(costs["Q"], "costs.Q", (n, n)),
                 self.array(costs["R"], "costs.R", (m, m)))
 
     def transitions(self, top):
-        """The ``transitions`` entry: ``"all"`` (also when omitted), ``"reachable"`` or pairs."""
+        """The ``transitions`` entry: ``"all"`` (also when omitted), ``"reachable"`` or pairs.
+
+        Parameters
+        ----------
+        top : dict
+            The top-level ``{key: node}`` items (:meth:`mapping`).
+        """
         if "transitions" not in top:
             return "all"
         node = top["transitions"]
@@ -307,7 +379,20 @@ class SystemReader:
 
     def system_file(self, top, pwa, Q, R, transitions, **extra):
         """The :class:`SystemFile` of a built model, its costs and transitions checked
-        against it (errors re-raised with the file name)."""
+        against it (errors re-raised with the file name).
+
+        Parameters
+        ----------
+        top : dict
+            The top-level ``{key: node}`` items (:meth:`mapping`); its ``name`` is read.
+        pwa : PiecewiseAffineSystem
+        Q, R : ndarray or Sequence[ndarray]
+            Shared or per-mode (:meth:`PiecewiseAffineSystem.per_mode_costs`).
+        transitions : str or tuple of (i, j)
+            As from :meth:`transitions`.
+        **extra
+            Further fields of :class:`SystemFile`.
+        """
         try:
             Q, R = pwa.per_mode_costs(Q, R)
             if isinstance(transitions, tuple):

@@ -257,6 +257,8 @@ def save_system(path: str | Path, pwa: PiecewiseAffineSystem,
     Q, R : ndarray or Sequence[ndarray]
     transitions : Sequence[tuple[int, int]] or str, default 'all'
     name : str, optional
+    uncertain : UncertainPWA, optional
+        An uncertainty set whose nominal system is ``pwa``.
     """
     Q, R = pwa.per_mode_costs(Q, R)
     modes = []

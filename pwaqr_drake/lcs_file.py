@@ -56,6 +56,10 @@ def _scalar(reader, node, where, kinds, expected):
 def read_lcs(reader: SystemReader) -> SystemFile:
     """The :class:`SystemFile` of the LCS file read by ``reader`` (module docstring).
 
+    Parameters
+    ----------
+    reader : SystemReader
+
     Raises
     ------
     SystemFileError

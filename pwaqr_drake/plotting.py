@@ -43,7 +43,13 @@ ROUNDING_FRACTION = 1e-9
 
 def settled_step(trajectory: Trajectory, fraction: float = SETTLED_FRACTION) -> int:
     """The first step ``k`` from which every state and input is below ``fraction`` of its
-    largest magnitude in the run (past the last step when the motion never settles)."""
+    largest magnitude in the run (past the last step when the motion never settles).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+    fraction : float, default SETTLED_FRACTION
+    """
     def relative(values):
         size = np.abs(values).max(axis=1) if values.size else np.zeros(len(values))
         return size / size.max() if size.size and size.max() > 0 else size

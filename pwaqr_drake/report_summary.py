@@ -163,7 +163,12 @@ GLOSSARY = ("SDP1-SDP4 are the paper's four synthesis programs (SDP2: one contro
 
 
 def summary(rows: Sequence[Row]) -> str:
-    """The report's opening, in Markdown, from ``rows`` (:func:`reproduce`'s)."""
+    """The report's opening, in Markdown, from ``rows`` (:func:`reproduce`'s).
+
+    Parameters
+    ----------
+    rows : Sequence[Row]
+    """
     parts = [("What matches the paper", _reproduced(rows)),
              ("What differs, and why", _different(rows)),
              ("What is new beyond the paper", _new(rows))]
@@ -178,7 +183,12 @@ def summary(rows: Sequence[Row]) -> str:
 
 def figures(out_dir: Path | str) -> str:
     """The figures and recordings in ``out_dir``, in Markdown: each a link with one line on
-    what it shows; the PNGs embedded."""
+    what it shows; the PNGs embedded.
+
+    Parameters
+    ----------
+    out_dir : Path or str
+    """
     out_dir = Path(out_dir)
     present = sorted(p.name for p in out_dir.iterdir() if p.suffix in (".png", ".html"))
     if not present:

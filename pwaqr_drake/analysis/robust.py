@@ -44,7 +44,27 @@ def robust_certify(uncertain: UncertainPWA, Q, R, K: Sequence[np.ndarray],
     """:func:`~.certificate.certify` of the law ``u = K_i x + b_i`` and ``V = x'P_i x`` at
     every vertex model (:meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.vertex_systems`)
     and at :data:`INTERIOR_MODELS` sampled models (seeded by ``options.seed``), merged: per
-    pair the largest margin, per cell the worst sample, every failure with its model."""
+    pair the largest margin, per cell the worst sample, every failure with its model.
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+        The uncertainty set: its vertex models and its sampled interior models are checked.
+    Q, R : tuples of per-mode cost matrices (as from ``pwa.per_mode_costs``)
+    K : sequence of (m, n) arrays
+        The gains ``K_i`` of the law, one per mode.
+    b : sequence of (m,) arrays
+        The offsets ``b_i`` of the law, one per mode.
+    P : sequence of (n, n) arrays
+        ``V(x) = x' P_i x`` on cell ``i``.
+    transitions : tuple of (i, j)
+    sprocedure : dict or None
+        The S-procedure terms of each pair, as :func:`~.certificate.certify` takes them.
+    options : CertificateOptions
+        Tolerance and sampling; ``options.seed`` also seeds the sampled models.
+    strict : bool, default False
+        Overrides ``options.strict`` (passed to :func:`~.certificate.certify` as ``strict=``).
+    """
     generator = np.random.default_rng(options.seed)
     models = [("vertex model", k, system) for k, system in enumerate(uncertain.vertex_systems())]
     models += [("sampled model", k, system) for k, system in
@@ -77,7 +97,14 @@ def robust_constraints(uncertain: UncertainPWA,
     term of the mode along them (offsets and ``E w``,
     :meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.additive_support`), and the gaps
     grown by it (each row ``H_r y <= h_r`` of a gap by the largest ``-H_r d``): a successor
-    whose undisturbed part avoids the grown gaps avoids the gaps for every disturbance."""
+    whose undisturbed part avoids the grown gaps avoids the gaps for every disturbance.
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+    constraints : RegionConstraints
+        The nominal constraints, with the gaps of the cover.
+    """
     pwa = uncertain.nominal
     D = pwa.domain.A()
     margin = np.array([uncertain.additive_support(i, D) for i in range(pwa.num_modes)])
@@ -100,6 +127,11 @@ def largest_square(M: np.ndarray, g: np.ndarray) -> float:
     concave ``|My + g|^2 - mu (|y|^2 - 1)``); the bound is least at the root of
     ``|(mu I - M'M)^-1 b| = 1`` (the trust-region secular equation), found by bisection.
     Any ``mu`` gives a valid bound, so the answer never understates the maximum.
+
+    Parameters
+    ----------
+    M : ndarray, shape (p, r)
+    g : ndarray, shape (p,)
     """
     s, V = np.linalg.eigh(M.T @ M)
     beta = V.T @ (M.T @ g)
@@ -137,7 +169,21 @@ def _keeps(level, maps, additive, roots, P):
 def least_invariant_level(maps, additive, roots, P, upper: float) -> float:
     """The least level ``rho <= upper`` whose set every successor keeps (bisection on
     ``log rho``; the set of such levels is an interval ``[rho_min, inf)``, ``docs/math.md``),
-    rounded up; ``inf`` when ``upper`` itself is not kept."""
+    rounded up; ``inf`` when ``upper`` itself is not kept.
+
+    Parameters
+    ----------
+    maps : sequence of (int, int, ndarray)
+        ``(i, j, A_cl)`` per pair and vertex model, ``A_cl = A + B K_i`` of shape (n, n).
+    additive : sequence of ndarray
+        Per entry of ``maps``, the additive vertices ``d`` of its model as rows, shape (N, n).
+    roots : sequence of (n, n) arrays
+        ``P_i^(-1/2)`` per mode.
+    P : sequence of (n, n) arrays
+        ``V(x) = x' P_i x`` on cell ``i``.
+    upper : float
+        The largest level considered (``rho_max``).
+    """
     if not np.isfinite(upper) or not _keeps(upper, maps, additive, roots, P):
         return np.inf
     low, high = np.log(upper) - 60.0, np.log(upper)
@@ -207,20 +253,43 @@ class RobustRegion(CompactRepr):
         return bool(self.rho > 0)
 
     def contains(self, x: ArrayLike) -> bool:
-        """True when ``x`` lies in ``L``."""
+        """True when ``x`` lies in ``L``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+        """
         return self.region.contains(x)
 
     def largest_scaling(self, direction: ArrayLike) -> float:
         """The supremum of ``t`` with ``s d`` in ``L`` for ``0 <= s < t``
-        (:meth:`~.region.CertifiedRegion.largest_scaling`)."""
+        (:meth:`~.region.CertifiedRegion.largest_scaling`).
+
+        Parameters
+        ----------
+        direction : array_like, shape (n,)
+            The direction ``d``.
+        """
         return self.region.largest_scaling(direction)
 
     def plot_slice(self, *args, **kwargs):
-        """:meth:`~.region.CertifiedRegion.plot_slice` of ``L``."""
+        """:meth:`~.region.CertifiedRegion.plot_slice` of ``L``.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            Passed on to :meth:`~.region.CertifiedRegion.plot_slice`.
+        """
         return self.region.plot_slice(*args, **kwargs)
 
     def shortfall(self, level: float) -> str:
-        """Why ``L`` falls short of ``level`` and the states to contain, or ``""``."""
+        """Why ``L`` falls short of ``level`` and the states to contain, or ``""``.
+
+        Parameters
+        ----------
+        level : float
+            The level of ``V`` that ``L`` should reach.
+        """
         if not self.exists:
             return (f"no robust invariant level: the successors keep only V <= rho_min = "
                     f"{self.rho_min:.6g} (contraction {self.contraction:.6g}, additive "
@@ -247,6 +316,20 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
     ``constraints`` are the nominal ones with the gaps of the cover (``gaps``); they are
     tightened here (:func:`robust_constraints`). ``transitions`` must be every pair: a
     disturbance can carry a successor into any cell.
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+    K : sequence of (m, n) arrays
+        The gains ``K_i`` of the law, one per mode.
+    P : sequence of (n, n) arrays
+        ``V(x) = x' P_i x`` on cell ``i``.
+    transitions : sequence of (i, j)
+        Every pair ``(i, j)``.
+    constraints : RegionConstraints
+        The nominal constraints with the gaps of the cover.
+    gaps : tuple of (ndarray, ndarray), default ()
+        The gaps ``(H, h)`` of the cover (``{x : H x <= h}``).
 
     Raises
     ------
@@ -318,6 +401,20 @@ def robust_certified_region(result: object, uncertain: UncertainPWA,
     """The :class:`RobustRegion` of a robust PL result (:func:`~pwaqr_drake.synthesize_pl`
     given an ``UncertainPWA``) under the constraints: the robust counterpart of
     :func:`~.region.certified_region`, with the same arguments.
+
+    Parameters
+    ----------
+    result : object
+        A robust PL result (certified on ``uncertain``): its ``law``, ``K``, ``P`` and
+        ``transitions`` are read.
+    uncertain : UncertainPWA
+        The set the result certifies.
+    input_bounds : (array_like, array_like), optional
+        ``(u_min, u_max)``, as in :func:`~.region.certified_region`.
+    state_constraints : (array_like, array_like), optional
+        ``(G, g)``: ``G x <= g`` must hold on ``L``, as in :func:`~.region.certified_region`.
+    gaps : sequence of (array_like, array_like), optional
+        The gaps of the cover, as in :func:`~.region.certified_region`.
 
     Raises
     ------

@@ -56,7 +56,16 @@ class DisturbanceSource(LeafSystem):
     def random(cls, disturbance: DisturbanceSet, time_step: float,
                seed: int = 0) -> "DisturbanceSource":
         """``w_k`` random in ``W`` (:meth:`~pwaqr_drake.model.uncertainty.DisturbanceSet.
-        sample` with the generator seeded by ``(seed, k)``)."""
+        sample` with the generator seeded by ``(seed, k)``).
+
+        Parameters
+        ----------
+        disturbance : DisturbanceSet
+        time_step : float
+            The period (s) of the steps.
+        seed : int, default 0
+            Non-negative; step ``k`` draws with the generator seeded by ``(seed, k)``.
+        """
         seed = integer(seed, "seed", minimum=0)
         return cls(disturbance, time_step,
                    lambda k: disturbance.sample(np.random.default_rng([seed, k]), 1)[0])
@@ -65,7 +74,16 @@ class DisturbanceSource(LeafSystem):
     def worst_vertex(cls, disturbance: DisturbanceSet, time_step: float,
                      functional: np.ndarray) -> "DisturbanceSource":
         """``w_k`` the vertex of ``W`` with the largest ``a' w`` (``a = functional``, shape
-        (q,)) at every step."""
+        (q,)) at every step.
+
+        Parameters
+        ----------
+        disturbance : DisturbanceSet
+        time_step : float
+            The period (s) of the steps.
+        functional : ndarray, shape (q,)
+            ``a``.
+        """
         a = as_array(functional, (disturbance.vertices.shape[1],), "functional")
         vertex = disturbance.vertices[int(np.argmax(disturbance.vertices @ a))].copy()
         return cls(disturbance, time_step, lambda k: vertex)
@@ -75,7 +93,13 @@ class DisturbanceSource(LeafSystem):
         return self._port
 
     def step_value(self, k: int) -> np.ndarray:
-        """``w_k``, checked to have the port's size."""
+        """``w_k``, checked to have the port's size.
+
+        Parameters
+        ----------
+        k : int
+            The step (>= 0).
+        """
         return as_array(self._policy(k), (self._set.vertices.shape[1],),
                         f"the disturbance policy's value at step {k}")
 

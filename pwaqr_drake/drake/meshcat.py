@@ -67,7 +67,13 @@ class SlowMotion:
         self.spans = [tuple(span) for span in spans]
 
     def __call__(self, t: float) -> float:
-        """The recording time (s) of the simulated time ``t`` (>= 0)."""
+        """The recording time (s) of the simulated time ``t`` (>= 0).
+
+        Parameters
+        ----------
+        t : float
+            Simulated time (s).
+        """
         extra = sum(max(0.0, min(t, high) - low) for low, high in self.spans)
         return t + (self.factor - 1.0) * extra
 
@@ -83,7 +89,15 @@ class SlowMotion:
 def caption_html(caption: str, clock: SlowMotion | None = None) -> str:
     """A caption in the top-left corner of a standalone Meshcat page, with a line below it
     that shows the simulated time while the recording plays (and "slow motion" where
-    ``clock`` slows it), read from the viewer's animation time."""
+    ``clock`` slows it), read from the viewer's animation time.
+
+    Parameters
+    ----------
+    caption : str
+        The caption text (HTML-escaped here).
+    clock : SlowMotion, optional
+        The recording's clock; None: no slow motion.
+    """
     knots = (clock or SlowMotion()).knots()
     factor = 1.0 if clock is None else clock.factor
     return f"""

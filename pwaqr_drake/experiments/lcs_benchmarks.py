@@ -76,12 +76,33 @@ class BenchmarkRecord:
 
 
 def starts(n: int) -> np.ndarray:
-    """The initial states of the comparison (module docstring)."""
+    """The initial states of the comparison (module docstring).
+
+    Parameters
+    ----------
+    n : int
+        The number of states.
+    """
     return np.random.default_rng(START_SEED).uniform(-START_RANGE, START_RANGE, (START_COUNT, n))
 
 
 def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
-    """The record of a result; bound and region only for a certified one."""
+    """The record of a result; bound and region only for a certified one.
+
+    Parameters
+    ----------
+    law : str
+        ``"ours"`` or ``"peer"``.
+    method : str
+        How the law was found (e.g. ``"SDP2"``).
+    result : object
+        The result of :func:`~pwaqr_drake.synthesize_pl` or :func:`~pwaqr_drake.certify_gains`.
+    pwa : PiecewiseAffineSystem
+    seconds : float
+        The wall time of the synthesis or certificate.
+    licence : str
+        The licence of the solvers behind the law.
+    """
     if not result.success:
         return LawRecord(law, method, False, result.message, seconds, None, None, None, licence)
     # V(x0) bounds the cost only from the certified region, where the run stays in the domain.
@@ -98,7 +119,13 @@ def unstabilizable_origin_mode(pwa) -> str | None:
     eigenvalue ``|z| >= 1`` that the input cannot move (the PBH test ``rank [A - z I, B] < n``).
     Such a cell's decrease must hold on all of ``R^n`` (no S-procedure on ``I0`` cells), and
     along that eigenvector no input makes ``V`` decrease: the SDPs are infeasible, so they are
-    not run (on the partial-feedback example the solver took 55 s to say so)."""
+    not run (on the partial-feedback example the solver took 55 s to say so).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        A model built with :meth:`~pwaqr_drake.PiecewiseAffineSystem.from_lcs`.
+    """
     n = pwa.num_states
     for i in pwa.origin_modes:
         for z in np.linalg.eigvals(pwa.A[i]):
@@ -111,7 +138,13 @@ def unstabilizable_origin_mode(pwa) -> str | None:
 
 
 def run_benchmark(name: str) -> BenchmarkRecord:
-    """Model, our controller and the published law of benchmark ``name``."""
+    """Model, our controller and the published law of benchmark ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`pwaqr_drake.systems.cdesign.NAMES`.
+    """
     start = time.perf_counter()
     system = cdesign.load(name)
     model_seconds = time.perf_counter() - start

@@ -273,6 +273,12 @@ def progress_bar(iterable=None, **options) -> tqdm_base:
     without ipywidgets; nothing into a pipe or file (module docstring).
 
     The bar counts in every case, so the heartbeat line names it (:func:`innermost_bar`).
+
+    Parameters
+    ----------
+    iterable : iterable, optional
+    **options
+        Keyword arguments of :class:`tqdm.tqdm`.
     """
     notebook = in_notebook()
     if notebook and widgets_available():

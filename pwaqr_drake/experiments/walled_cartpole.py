@@ -51,7 +51,13 @@ class JudgeRecord:
 
 def judge(quick: bool = True) -> JudgeRecord:
     """The comparison of the module docstring; a grid of 0.01 rad in ``|theta| <= 0.1`` x 3
-    cart offsets (quick) or 0.005 rad in ``|theta| <= 0.2`` x 5 offsets."""
+    cart offsets (quick) or 0.005 rad in ``|theta| <= 0.2`` x 5 offsets.
+
+    Parameters
+    ----------
+    quick : bool, default True
+        The small grid.
+    """
     lcs = lcs_from_plant()
     pwa = PiecewiseAffineSystem.from_lcs(**lcs, domain=box(-DOMAIN, DOMAIN), time_step=TIME_STEP)
     result = synthesize_pl(pwa, Q, R, method="SDP2*")
@@ -74,7 +80,12 @@ def judge(quick: bool = True) -> JudgeRecord:
 
 
 def judge_summary(record: JudgeRecord) -> tuple:
-    """``(certified states, of which recovered, recovered states, grid size)``."""
+    """``(certified states, of which recovered, recovered states, grid size)``.
+
+    Parameters
+    ----------
+    record : JudgeRecord
+    """
     recovered, certified = np.array(record.recovered), np.array(record.certified)
     return (int(certified.sum()), int((certified & recovered).sum()), int(recovered.sum()),
             recovered.size)

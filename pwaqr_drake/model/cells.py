@@ -365,7 +365,13 @@ def validate_slabs(pwa: PiecewiseAffineSystem, slabs: dict) -> dict:
 def cone_rows(pwa: PiecewiseAffineSystem, modes) -> dict:
     """``{i: G_i}``: the facets of cell ``i`` through the origin (``h_k = 0`` after
     :func:`normalized_rows`), unit rows with ``G_i x <= 0`` on the cell, for each of ``modes``
-    that has any. Cell ``i`` lies in the cone ``{G_i x <= 0}``."""
+    that has any. Cell ``i`` lies in the cone ``{G_i x <= 0}``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    modes : iterable of int
+    """
     found = {}
     for i in modes:
         rows = normalized_rows(pwa.cells[i].A(), pwa.cells[i].b())

@@ -101,11 +101,22 @@ class LCSModes:
     lps: int
 
     def forces(self, mode: int, x) -> np.ndarray:
-        """``lam(x)`` for ``x`` in cell ``mode``."""
+        """``lam(x)`` for ``x`` in cell ``mode``.
+
+        Parameters
+        ----------
+        mode : int
+        x : array_like, shape (n,)
+        """
         return self.force_gain[mode] @ np.asarray(x, dtype=float) + self.force_offset[mode]
 
     def contact_aware_law(self, K, L) -> tuple:
         """The law ``u = K x + L lam`` as per-mode gains: ``(K + L M_S, L m_S)`` for each mode.
+
+        Parameters
+        ----------
+        K : array_like, shape (k, n)
+        L : array_like, shape (k, m)
 
         Returns
         -------
@@ -124,7 +135,12 @@ def is_p_matrix(F) -> tuple:
     """``(True, None)`` when ``F`` is a P-matrix, else ``(False, why)``.
 
     Exact (all principal minors positive) for ``m <= MINOR_LIMIT``; beyond, True only under the
-    sufficient condition that ``F + F'`` is positive definite."""
+    sufficient condition that ``F + F'`` is positive definite.
+
+    Parameters
+    ----------
+    F : ndarray, shape (m, m)
+    """
     m = F.shape[0]
     if m > MINOR_LIMIT:
         lowest = float(np.linalg.eigvalsh(F + F.T).min())

@@ -158,6 +158,13 @@ class PiecewiseAffineSystem:
         active contacts (:func:`pwaqr_drake.model.lcs.lcs_modes`, same arguments and
         errors); its :attr:`lcs` gives the contact forces of each mode.
 
+        Parameters
+        ----------
+        A, B, D, E, F, c, d, H : array_like
+            The LCS, shapes (n, n), (n, k), (n, m), (m, n), (m, m), (m,), (n,), (m, k).
+        domain, time_step, discretization
+            All as in :func:`~pwaqr_drake.model.lcs.lcs_modes` (``c``, ``d``, ``H`` optional).
+
         Raises
         ------
         ModelError

@@ -58,7 +58,14 @@ class DisturbanceSet:
 
     @classmethod
     def box(cls, lower, upper, matrix) -> "DisturbanceSet":
-        """``W = {lower <= w <= upper}`` (its ``2^q`` corners) entering as ``E w``."""
+        """``W = {lower <= w <= upper}`` (its ``2^q`` corners) entering as ``E w``.
+
+        Parameters
+        ----------
+        lower, upper : array_like, shape (q,)
+        matrix : array_like, shape (n, q)
+            ``E``.
+        """
         lower = as_array(lower, None, "disturbance lower")
         if lower.ndim != 1:
             raise ShapeError(f"disturbance lower must be a vector (q,); got shape {lower.shape}")
@@ -71,7 +78,15 @@ class DisturbanceSet:
 
     @classmethod
     def from_polyhedron(cls, polyhedron: HPolyhedron, matrix) -> "DisturbanceSet":
-        """``W`` given as a bounded ``HPolyhedron`` (its vertices by Drake's ``VPolytope``)."""
+        """``W`` given as a bounded ``HPolyhedron`` (its vertices by Drake's ``VPolytope``).
+
+        Parameters
+        ----------
+        polyhedron : HPolyhedron
+            ``W``, in ``R^q``.
+        matrix : array_like, shape (n, q)
+            ``E``.
+        """
         if not isinstance(polyhedron, HPolyhedron):
             raise ShapeError(f"the disturbance polyhedron must be an HPolyhedron; got "
                              f"{type(polyhedron).__name__}")
@@ -89,11 +104,22 @@ class DisturbanceSet:
         return self.vertices @ self.matrix.T
 
     def support(self, directions: np.ndarray) -> np.ndarray:
-        """``max_{w in W} a' E w`` for each row ``a`` of ``directions`` (k, n), shape (k,)."""
+        """``max_{w in W} a' E w`` for each row ``a`` of ``directions`` (k, n), shape (k,).
+
+        Parameters
+        ----------
+        directions : ndarray, shape (k, n)
+        """
         return np.max(np.atleast_2d(directions) @ self.state_vertices().T, axis=1)
 
     def sample(self, generator: np.random.Generator, count: int) -> np.ndarray:
-        """``count`` random points of ``W`` (Dirichlet weights on its vertices), (count, q)."""
+        """``count`` random points of ``W`` (Dirichlet weights on its vertices), (count, q).
+
+        Parameters
+        ----------
+        generator : numpy.random.Generator
+        count : int
+        """
         weights = generator.dirichlet(np.ones(len(self.vertices)), size=count)
         return weights @ self.vertices
 
@@ -169,7 +195,14 @@ class UncertainPWA:
     @classmethod
     def from_nominal(cls, pwa: PiecewiseAffineSystem,
                      disturbance: DisturbanceSet | None = None) -> "UncertainPWA":
-        """The nominal model as the only model of each mode, with ``disturbance``."""
+        """The nominal model as the only model of each mode, with ``disturbance``.
+
+        Parameters
+        ----------
+        pwa : PiecewiseAffineSystem
+        disturbance : DisturbanceSet, optional
+            None: no disturbance.
+        """
         pwa = as_system(pwa, "nominal")
         return cls(pwa, tuple(((a, b, c),) for a, b, c in zip(pwa.A, pwa.B, pwa.c)), disturbance)
 
@@ -180,13 +213,25 @@ class UncertainPWA:
 
     def offsets(self, i: int) -> np.ndarray:
         """The additive offsets of mode ``i``'s vertex models, shape (V, n): their affine
-        terms on an ``I0`` cell (module docstring), zeros elsewhere."""
+        terms on an ``I0`` cell (module docstring), zeros elsewhere.
+
+        Parameters
+        ----------
+        i : int
+            The mode.
+        """
         n = self.nominal.num_states
         return np.array([c if i in self.nominal.origin_modes else np.zeros(n)
                          for _, _, c in self.vertices[i]])
 
     def additive_vertices(self, i: int) -> np.ndarray:
-        """The vertices of the additive term of mode ``i``, offset plus ``E w``, (k, n)."""
+        """The vertices of the additive term of mode ``i``, offset plus ``E w``, (k, n).
+
+        Parameters
+        ----------
+        i : int
+            The mode.
+        """
         offsets = self.offsets(i)
         if self.disturbance is None:
             return offsets
@@ -195,12 +240,25 @@ class UncertainPWA:
 
     def additive_support(self, i: int, directions: np.ndarray) -> np.ndarray:
         """``max`` of ``a' d`` over the additive terms ``d`` of mode ``i``
-        (:meth:`additive_vertices`), for each row ``a`` of ``directions`` (k, n)."""
+        (:meth:`additive_vertices`), for each row ``a`` of ``directions`` (k, n).
+
+        Parameters
+        ----------
+        i : int
+            The mode.
+        directions : ndarray, shape (k, n)
+        """
         return np.max(np.atleast_2d(directions) @ self.additive_vertices(i).T, axis=1)
 
     def system(self, models) -> PiecewiseAffineSystem:
         """The PWA system with mode ``i``'s model ``models[i]`` ``(A, B, c)``, its offset (if
-        any) removed: the model the certificate checks (module docstring)."""
+        any) removed: the model the certificate checks (module docstring).
+
+        Parameters
+        ----------
+        models : sequence of (ndarray, ndarray, ndarray)
+            ``(A, B, c)`` per mode.
+        """
         return PiecewiseAffineSystem(
             [a for a, _, _ in models], [b for _, b, _ in models],
             [np.zeros_like(c) if i in self.nominal.origin_modes else c
@@ -218,7 +276,13 @@ class UncertainPWA:
     def interior_systems(self, generator: np.random.Generator,
                          count: int) -> list[PiecewiseAffineSystem]:
         """``count`` systems whose mode models are random convex combinations (Dirichlet
-        weights) of the mode's vertex models."""
+        weights) of the mode's vertex models.
+
+        Parameters
+        ----------
+        generator : numpy.random.Generator
+        count : int
+        """
         systems = []
         for _ in range(count):
             models = []

@@ -34,7 +34,22 @@ def certify_law(system: PiecewiseAffineSystem | UncertainPWA, Q, R,
                 law: PiecewiseAffineControlLaw, P, transitions, sprocedure: dict | None,
                 options: CertificateOptions, *, strict: bool) -> Certificate:
     """The post-solve certificate of the synthesis: :func:`~pwaqr_drake.analysis.certificate.
-    certify` on a system, :func:`~pwaqr_drake.analysis.robust.robust_certify` on a set."""
+    certify` on a system, :func:`~pwaqr_drake.analysis.robust.robust_certify` on a set.
+
+    Parameters
+    ----------
+    system : PiecewiseAffineSystem or UncertainPWA
+    Q, R : tuples of per-mode cost matrices (as from ``pwa.per_mode_costs``)
+    law : PiecewiseAffineControlLaw
+    P : sequence of (n, n) arrays
+        ``V(x) = x' P_i x`` on cell ``i``.
+    transitions : tuple of (i, j)
+    sprocedure : dict or None
+        The S-procedure terms of each pair (:func:`~pwaqr_drake.analysis.certificate.certify`).
+    options : CertificateOptions
+    strict : bool
+        Overrides ``options.strict``.
+    """
     if isinstance(system, UncertainPWA):
         return robust_certify(system, Q, R, law.K, law.b, P, transitions, sprocedure, options,
                               strict=strict)
@@ -47,7 +62,21 @@ def check_region(system: PiecewiseAffineSystem | UncertainPWA, law: PiecewiseAff
                  gaps: tuple = ()) -> tuple[CertifiedRegion | RobustRegion, str]:
     """``(region, shortfall at level)`` of the synthesis: the exact region
     (:func:`~pwaqr_drake.synthesis.constraint_lmis.check_region`) on a system, the robust
-    one (:func:`~pwaqr_drake.analysis.robust.robust_region`) on a set."""
+    one (:func:`~pwaqr_drake.analysis.robust.robust_region`) on a set.
+
+    Parameters
+    ----------
+    system : PiecewiseAffineSystem or UncertainPWA
+    law : PiecewiseAffineControlLaw
+    P : Sequence[ndarray]
+        ``V(x) = x' P_i x`` on cell ``i``.
+    transitions : Sequence[tuple[int, int]]
+    constraints : RegionConstraints
+    level : float
+        The level the region must reach (the shortfall is measured at it).
+    gaps : tuple, default ()
+        The gaps ``(H, h)`` of the cell cover.
+    """
     if not isinstance(system, UncertainPWA):
         return constraint_lmis.check_region(system, law, P, transitions, constraints, level,
                                             gaps)
@@ -71,6 +100,14 @@ def robust_models(uncertain: UncertainPWA, transitions: Sequence | str | None,
                   groups: list) -> tuple[tuple[PiecewiseAffineSystem, ...], list]:
     """The vertex systems a robust synthesis imposes its LMIs on, and the groups: those
     decoupled on the nominal system if no vertex model links them, else one group.
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+    transitions : Sequence or str or None
+        The pairs of the synthesis (None: all of them); ``"reachable"`` is refused.
+    groups : list of (ndarray, ndarray)
+        The decoupled groups of the nominal system, ``(state indices, input indices)`` each.
 
     Raises
     ------
@@ -101,6 +138,18 @@ def add_invariance_lmis(formulation, uncertain: UncertainPWA,
     recentred variables (``A~ = T_j^-1 A T_i``, ``B~ = T_j^-1 B``,
     ``d~ = T_j^-1 d / sqrt(level)``). With ``P_i = W_i^-1`` (or SDP4's ``gamma W_i^-1`` and
     level 1) the ellipsoid is the sublevel set of ``V`` the region check reads.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The synthesis program: its ``prog``, recentring ``T``, ``T_inv``, ``groups`` and
+        variables ``W``, ``Y``.
+    uncertain : UncertainPWA
+    transitions : Sequence[tuple[int, int]]
+    rate : float
+        The fixed S-procedure rate, in ``(0, 1)`` (``robust_rate`` of the options).
+    level : float
+        The level of the invariant ellipsoids.
     """
     prog, T, T_inv, groups = formulation.prog, formulation.T, formulation.T_inv, formulation.groups
     pwa = uncertain.nominal

@@ -54,7 +54,12 @@ _SEGMENT_Y, _P2_Y, _P1_Y, _FORCE_Y = 0.0, -0.05, -0.1, -0.12
 
 def force_arrow(force: np.ndarray) -> np.ndarray:
     """The arrow drawn for the contact force ``force`` (N, any length of vector): along it,
-    ``FORCE_DECADE * log10(1 + |force| / FORCE_REFERENCE)`` metres long (zero for no force)."""
+    ``FORCE_DECADE * log10(1 + |force| / FORCE_REFERENCE)`` metres long (zero for no force).
+
+    Parameters
+    ----------
+    force : ndarray
+    """
     force = np.asarray(force, dtype=float)
     magnitude = float(np.linalg.norm(force))
     if magnitude == 0:
@@ -64,7 +69,12 @@ def force_arrow(force: np.ndarray) -> np.ndarray:
 
 def force_of_arrow(length: float) -> float:
     """The force (N) whose arrow is ``length`` metres long (the inverse of
-    :func:`force_arrow`, for the legends)."""
+    :func:`force_arrow`, for the legends).
+
+    Parameters
+    ----------
+    length : float
+    """
     return FORCE_REFERENCE * (10.0 ** (length / FORCE_DECADE) - 1.0)
 
 
@@ -198,14 +208,25 @@ def describe_push(x0: np.ndarray) -> str:
 
 def describe_floor(params: BoxValkyrieParameters) -> str:
     """The layout in words: its name in ``LAYOUTS`` and the foot friction, e.g.
-    ``"slippery floor (foot friction 0.2)"``."""
+    ``"slippery floor (foot friction 0.2)"``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     return f"{layout_name(params)} floor (foot friction {params.foot_friction:g})"
 
 
 def contact_events(states: np.ndarray, time_step: float) -> list[float]:
     """The times (s) at which a limb touches or leaves a surface in the plant states
     ``states`` (T, 20), one every ``time_step``: where the set of limbs in contact (``p1 !=
-    p2``, a spring force) changes."""
+    p2``, a spring force) changes.
+
+    Parameters
+    ----------
+    states : ndarray, shape (T, 20)
+    time_step : float
+    """
     touching = [tuple(bool(np.linalg.norm(p1 - p2) > 1e-9) for p1, p2 in limb_points(x))
                 for x in states]
     return [k * time_step for k in range(1, len(touching)) if touching[k] != touching[k - 1]]

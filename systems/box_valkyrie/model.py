@@ -364,6 +364,12 @@ def planning_parameters(params: BoxValkyrieParameters,
     A friction cone ``|shear| <= mu_min * penetration`` holds for every ``mu >= mu_min``,
     since the penetration is non-negative where it applies; the penetration and the shear
     are geometric (``p1``, ``p2``), so the rows do not depend on the stiffness or the mass.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
     """
     return replace(params, foot_friction=intervals.foot_friction[0],
                    friction=intervals.friction[0],
@@ -377,7 +383,14 @@ def robust_cone_rows(params: BoxValkyrieParameters, intervals: UncertaintyInterv
     the least friction of ``intervals`` (:func:`planning_parameters`): a state that
     satisfies them is inside the limb's cone for every friction of the interval. The feet's
     rows are those of the domain, the hands' those of the contact cells (they apply where the
-    hand is on its wall)."""
+    hand is on its wall).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+    """
     planned = planning_parameters(params, intervals)
     mu_foot, mu_hand, delta = planned.foot_friction, planned.friction, planned.foot_penetration
     rows = {}
@@ -395,7 +408,12 @@ def robust_cone_rows(params: BoxValkyrieParameters, intervals: UncertaintyInterv
 
 def disturbance_set(intervals: UncertaintyIntervals) -> DisturbanceSet | None:
     """The box ``|w_i| <= intervals.disturbance`` on the CoM velocity (x, z), entering the PWA
-    state through its velocity rows; None for no disturbance."""
+    state through its velocity rows; None for no disturbance.
+
+    Parameters
+    ----------
+    intervals : UncertaintyIntervals
+    """
     if not intervals.disturbance > 0:
         return None
     E = np.zeros((NUM_STATES, 2))
@@ -413,6 +431,12 @@ def uncertain_system(params: BoxValkyrieParameters,
     through ``k / m`` only, affinely (:func:`mode_dynamics`), so the models of every mode are
     exactly the segment between the bodies of the least and the largest ratio: two vertex
     models per mode. The disturbance is :func:`disturbance_set`.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
     """
     planned = planning_parameters(params, intervals)
     (k_low, k_high), (m_low, m_high) = intervals.stiffness, intervals.mass

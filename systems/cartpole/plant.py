@@ -106,7 +106,18 @@ SETTLED_HOLD = 1.0
 def settling_time(law: PiecewiseAffineControlLaw, x0: np.ndarray, max_duration: float,
                   tolerance: float = SETTLE_TOLERANCE) -> float | None:
     """The first time (s) after which the nonlinear closed loop from ``x0`` stays within
-    ``tolerance`` of the upright until ``max_duration``; None if it has not by then."""
+    ``tolerance`` of the upright until ``max_duration``; None if it has not by then.
+
+    Parameters
+    ----------
+    law : PiecewiseAffineControlLaw
+    x0 : ndarray
+        The initial plant state ``[x, theta, xdot, thetadot]``.
+    max_duration : float
+        Seconds simulated.
+    tolerance : float, default SETTLE_TOLERANCE
+        On the largest ``|x - x*|`` entry.
+    """
     steps = int(np.ceil(max_duration / TIME_STEP))
     states = build_nonlinear_closed_loop(law).simulate(x0, steps).states
     away = np.flatnonzero(np.abs(states - UPRIGHT_STATE).max(axis=1) > tolerance)

@@ -53,7 +53,12 @@ def _properties(stiffness):
 
 def add_walled_plant(builder: DiagramBuilder) -> tuple[MultibodyPlant, SceneGraph]:
     """Add the continuous cart-pole with its tip sphere and two walls (point contact) to
-    ``builder``; returns the finalized plant and its SceneGraph."""
+    ``builder``; returns the finalized plant and its SceneGraph.
+
+    Parameters
+    ----------
+    builder : DiagramBuilder
+    """
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     Parser(plant).AddModelsFromUrl(SDF_URL)
     pole = plant.GetBodyByName("Pole")
@@ -137,7 +142,16 @@ def lcs_from_plant() -> dict:
 def build_walled_closed_loop(law: PiecewiseAffineControlLaw, time_step: float,
                              meshcat: Meshcat | None = None) -> ClosedLoop:
     """The walled cart-pole driven by ``u = K_i (x - x*) + b_i`` through a zero-order hold of
-    period ``time_step``; ``law`` is on the model of :func:`lcs_from_plant`."""
+    period ``time_step``; ``law`` is on the model of :func:`lcs_from_plant`.
+
+    Parameters
+    ----------
+    law : PiecewiseAffineControlLaw
+    time_step : float
+        The hold period (s).
+    meshcat : Meshcat, optional
+        Visualizes the run; None: no visualization.
+    """
     builder = DiagramBuilder()
     plant, scene_graph = add_walled_plant(builder)
     controller = PiecewiseLinearController(law, upright_operating_point())

@@ -14,12 +14,23 @@ NAMES = ("cartpole", "partial_feedback", "high_dimensional")
 
 
 def path(name: str) -> Path:
-    """The system file of benchmark ``name`` (one of :data:`NAMES`)."""
+    """The system file of benchmark ``name`` (one of :data:`NAMES`).
+
+    Parameters
+    ----------
+    name : str
+    """
     if name not in NAMES:
         raise OptionError(f"unknown cdesign benchmark {name!r}; expected one of {NAMES}")
     return Path(__file__).with_name(f"{name}.yaml")
 
 
 def load(name: str):
-    """:func:`pwaqr_drake.load_system` of benchmark ``name``."""
+    """:func:`pwaqr_drake.load_system` of benchmark ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`NAMES`.
+    """
     return load_system(path(name))

@@ -50,7 +50,14 @@ INSIDE = 1.0 - 1e-9
 def robust_no_contact_system(params: BoxValkyrieParameters,
                              intervals: UncertaintyIntervals) -> UncertainPWA:
     """The no-contact subsystem of :func:`~pwaqr_drake.systems.box_valkyrie.model.
-    uncertain_system`: the cell of :func:`planning_parameters` and mode 0's vertex models."""
+    uncertain_system`: the cell of :func:`planning_parameters` and mode 0's vertex models.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+    """
     full = uncertain_system(params, intervals)
     return UncertainPWA(no_contact_system(planning_parameters(params, intervals)),
                         (full.vertices[0],), full.disturbance)
@@ -103,7 +110,20 @@ def robust_envelope(params: BoxValkyrieParameters, intervals: UncertaintyInterva
     """The largest common push speed (bisection, ``steps`` steps in ``[0, max_speed]``, per
     rate of ``rates``) whose pushes of ``angles`` are all in the robust region of a robust
     SDP4 certificate on :func:`robust_no_contact_system`; each solve is seeded with the cell
-    multipliers of the last certified one of its rate."""
+    multipliers of the last certified one of its rate.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+    angles : Sequence[float], default PUSH_ANGLES
+        The push directions.
+    rates : Sequence[float], default RATES
+        The robust invariance rates tried (``robust_rate`` of the synthesis).
+    steps : int, default SPEED_STEPS
+        Bisection steps per rate.
+    """
     uncertain = robust_no_contact_system(params, intervals)
     Q, R = next(iter(push_costs(params).values()))
     best, solves, message = None, 0, ""
@@ -168,7 +188,16 @@ class RobustRuns(CompactRepr):
 def disturbance_policies(intervals: UncertaintyIntervals, time_step: float,
                          seed: int) -> list[DisturbanceSource]:
     """A random source and one constant source per vertex of the disturbance box (one zero
-    source without a disturbance)."""
+    source without a disturbance).
+
+    Parameters
+    ----------
+    intervals : UncertaintyIntervals
+    time_step : float
+        The period (s) of the steps.
+    seed : int
+        The seed of the random source.
+    """
     W = disturbance_set(intervals)
     if W is None:
         return [DisturbanceSource(DisturbanceSet(np.zeros((1, 2)), np.eye(2)), time_step,
@@ -187,7 +216,27 @@ def measure(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     ``contains``, ``rho`` and, when robust, ``rho_min``) is checked at every step.
 
     An envelope is a supremum (``largest_scaling``): the push at the envelope itself may lie
-    outside the region by rounding, so each push is :data:`INSIDE` times its speed."""
+    outside the region by rounding, so each push is :data:`INSIDE` times its speed.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+        The set the perturbed bodies and disturbances are drawn from.
+    result : PLSynthesisResult
+        A certified result on the no-contact system (its ``K[0]`` and ``P[0]`` are used).
+    region : CertifiedRegion or RobustRegion
+    speeds : Sequence[float]
+        The envelope speed of each angle.
+    angles : Sequence[float], default PUSH_ANGLES
+    fractions : Sequence[float], default (1.0, 0.5)
+        The fractions of each speed pushed.
+    random_bodies : int, default 8
+    steps : int, default 60
+    seed : int, default 0
+        Seeds the random bodies and the random disturbance.
+    """
     generator = np.random.default_rng(seed)
     bodies = intervals.corners(params) + [intervals.sample(params, generator)
                                           for _ in range(random_bodies)]
@@ -224,7 +273,14 @@ def measure(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
 def parts(params: BoxValkyrieParameters,
           intervals: UncertaintyIntervals) -> dict[str, UncertaintyIntervals]:
     """The set split into its parts, each alone around the nominal ``params``: friction
-    (foot and hand), stiffness, mass and disturbance, and the whole set."""
+    (foot and hand), stiffness, mass and disturbance, and the whole set.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+    """
     nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
                                    (params.stiffness,) * 2, (params.mass,) * 2)
     return {"friction": dataclasses.replace(nominal, foot_friction=intervals.foot_friction,
