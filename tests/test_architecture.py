@@ -110,12 +110,14 @@ TYPED_GRAPH = {name: _edges(name, type_only=True) for name in MODULES}
 
 #: The floors of ``docs/architecture.md``, lowest first, by the first part of a module's name
 #: after ``pwaqr_drake``. The base is ``errors``, ``validation``, ``records`` and
-#: ``version``; ``fileio``, ``plotting`` and ``testing`` use the model alone and sit on its
+#: ``version``; ``fileio`` (with ``file_reader`` and ``lcs_file``), ``plotting`` and ``testing``
+#: use the model alone and sit on its
 #: floor; ``result_file`` saves synthesis results; the example systems sit above the Drake
 #: floor (the cart-pole's plant is a Diagram) and below the experiments; the front door
 #: (``pwaqr_drake/__init__.py``), ``reproduce`` with ``report_summary``, and ``cli`` are the top.
 FLOORS = (("errors", "validation", "records", "version"),
-          ("model", "fileio", "plotting", "testing"), ("sdp",), ("analysis",),
+          ("model", "fileio", "file_reader", "lcs_file", "plotting", "testing"), ("sdp",),
+          ("analysis",),
           ("synthesis", "result_file"), ("mpc",), ("drake",), ("systems",), ("experiments",),
           ("", "reproduce", "report_summary", "cli"))
 

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 from ..errors import MethodError, ModelError
 from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import check_result
+from ..model.quadratic import PiecewiseQuadratic
 from ..model.uncertainty import UncertainPWA
 from ..records import CompactRepr
 from .certificate import Certificate, CellSamples, CertificateOptions, PairCheck, certify
@@ -371,7 +372,7 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
     regions = []
     for system in systems:
         law = PiecewiseAffineControlLaw(system, K)
-        regions.append(region_from_parts(system, law, P, (np.zeros(n),) * s, (0.0,) * s,
+        regions.append(region_from_parts(system, law, PiecewiseQuadratic.lyapunov(P),
                                          transitions, tightened, tightened.gaps))
     binding = int(np.argmin([region.rho for region in regions]))
     rho_max = float(regions[binding].rho)
@@ -381,10 +382,7 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
            else 0.0)
     region = regions[binding]
     if rho != region.rho:
-        region = CertifiedRegion(rho=rho, closed=False, binding=region.binding,
-                                 candidates=region.candidates, pwa=region.pwa, law=region.law,
-                                 P=region.P, q=region.q, r=region.r,
-                                 constraints=region.constraints, unresolved=region.unresolved)
+        region = dataclasses.replace(region, rho=rho, closed=False)
     bounds = np.max([np.sqrt(rho_min * np.diag(np.linalg.inv(p))) for p in P], axis=0)
     if not np.isfinite(rho_min):
         # The rate bound gives the level the crude way (e / (1 - c))^2, if any.

@@ -27,7 +27,7 @@ import numpy as np
 from ..analysis.region import certified_region
 from ..synthesis.gains import certify_gains
 from ..synthesis.pl import synthesize_pl
-from ..systems import cdesign
+from ..systems.cdesign import benchmarks as cdesign
 from .report import Row
 from .contract import DEFAULT_SIZE, Size, experiment_size
 from .walled_cartpole import JudgeRecord, judge, judge_summary
