@@ -33,10 +33,12 @@ The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1
 the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
 of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
 sequences are visited in the order of their bounds, from the shift's cost or none, and stop
-once the bound reaches the best feasible cost. A constrained QP is solved by DAQP, and a
-sequence whose terminal state misses the level, or that DAQP does not solve, by Clarabel with
-the level as a cone (:mod:`.qp`); a sequence is dropped as infeasible only when the least
-terminal value over its rows (a separate QP) confirms it.
+once the bound reaches the best feasible cost. A constrained QP is solved by DAQP; a sequence
+whose terminal state misses the level by DAQP QPs over a multiplier of the level, pruned by a
+dual bound (:mod:`.first_step`, the bounded first step); what that leaves, or DAQP does not
+solve, after every other sequence, unless a dual bound prunes it, by Clarabel with the level
+as a cone (:mod:`.qp`), which drops a sequence as infeasible only when the least terminal
+value over its rows (a separate QP) confirms it.
 
 Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
 plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`); the shift may then be
@@ -59,14 +61,17 @@ from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.tighten import planning_cells
 from ..records import CompactRepr
-from ..validation import as_array, integer, real
+from ..validation import integer, real
 from .condense import SequenceGroup, condense, plan_cost
 from .feasible_set import MPCFeasibleSet
+from .first_step import FirstStep, LevelOutcome, level_search, row_bound
 from .hybrid import MPCSolveError
+from .options import choice
 from .qp import (FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone,
                  solve_qp)
 from .sequence_program import ANSWERED, SequenceProgram
-from .terminal import LocalTerminal, TerminalPiece, certified_terminal, input_rows
+from .terminal import (LocalTerminal, TerminalPiece, certified_terminal, checked_piece,
+                       input_rows)
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
@@ -165,6 +170,11 @@ class CertifiedMPC:
         The LQR piece (:func:`lqr_terminal`), with no sublevel constraint.
     max_sequences : int
         Refuse horizons whose enumeration exceeds this many sequences.
+    first_step : FirstStep or str
+        How a sequence's QP that ends outside its terminal level is decided
+        (:class:`~.first_step.FirstStep`: ``"bounded"`` by DAQP QPs and a dual bound first,
+        ``"exact"`` by the cone re-solve at once); the same plans and decisions, to
+        :data:`~.first_step.GAP`.
     margin : float
         ``>= 0``: the planning margin. The stage constraints of ``x_1 .. x_{N-1}`` are the
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
@@ -174,6 +184,8 @@ class CertifiedMPC:
     ------
     OptionError
         ``horizon``, ``max_sequences`` or ``margin`` out of range; a bad ``level``.
+    MethodError
+        An unknown ``first_step``.
     MethodError
         A result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
         too many sequences.
@@ -189,8 +201,9 @@ class CertifiedMPC:
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
-                 margin: float = 0.0) -> None:
+                 margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED) -> None:
         pwa = as_system(pwa)
+        self.first_step = choice(FirstStep, first_step, "first_step")
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.margin = real(margin, "margin", lower=0.0)
@@ -217,8 +230,8 @@ class CertifiedMPC:
                 local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
                 local_terminal.region.b(), None, local_terminal.K, np.zeros(m),
                 local_terminal.mode, "lqr"))
-        self.pieces += [self._checked_piece(k, each) for k, each in enumerate(items)
-                        if isinstance(each, TerminalPiece)]
+        self.pieces += [checked_piece(pwa, each, f"CertifiedMPC: terminal piece {k}")
+                        for k, each in enumerate(items) if isinstance(each, TerminalPiece)]
         if not self.pieces:
             raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
         count = len(self.pieces)
@@ -241,26 +254,6 @@ class CertifiedMPC:
                 condense(pwa, self.Q, self.R, q, self.stage_cells, self.pieces[q[-1]],
                          self.Fu, self.fu) for q in sequences])
         self._plan = None
-
-    def _checked_piece(self, k, piece):
-        n, m = self.pwa.num_states, self.pwa.num_inputs
-        what = f"CertifiedMPC: terminal piece {k}"
-        rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
-        mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=self.pwa.num_modes - 1)
-        level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
-                                                       strict=True)
-        P = as_array(piece.P, (n, n), f"{what}: P")
-        P = 0.5 * (P + P.T)
-        lowest = float(np.min(np.linalg.eigvalsh(P)))
-        if lowest < -1e-9 * max(1.0, float(np.max(np.abs(P)))):
-            raise MethodError(f"{what}: P has eigenvalue {lowest:.3g} < 0, so the QPs with this "
-                              "terminal cost are not convex")
-        return TerminalPiece(
-            P, as_array(piece.q, (n,), f"{what}: q"),
-            real(piece.r, f"{what}: r"), as_array(piece.H, (rows, n), f"{what}: H"),
-            as_array(piece.h, (rows,), f"{what}: h"), level,
-            as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
-            mode, str(piece.source))
 
     def sequences(self, first: int) -> list[tuple]:
         """The enumerated sequences ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first``."""
@@ -375,6 +368,8 @@ class CertifiedMPC:
             shift_cost = plan_cost(group.raw[group.index[shift[0]]], shift[1], x0)
             best_cost, best_plan, used_shift = shift_cost, shift, True
         qps = cones = unresolved = 0
+        bounded = self.first_step is FirstStep.BOUNDED
+        deferred = []                        # (bound, index): left to the cone re-solve
         for index in np.argsort(bounds):
             if bounds[index] >= best_cost:
                 break
@@ -386,23 +381,40 @@ class CertifiedMPC:
                 continue
             qps += 1
             status, U = solve_qp(data, g_all[index], rhs)
+            if status == OPTIMAL and not feasible(data, U, x0, piece) and bounded:
+                # The level, by DAQP QPs with a dual bound (.first_step).
+                outcome, U, lower = level_search(data, g_all[index], rhs, x0, piece, best_cost)
+                if outcome is LevelOutcome.PRUNED:
+                    continue
+                if outcome is LevelOutcome.UNRESOLVED:
+                    deferred.append((max(lower, bounds[index]), index, False))
+                    continue
+            elif status != OPTIMAL and bounded:
+                deferred.append((bounds[index], index, status == INFEASIBLE))
+                continue
             if status != OPTIMAL or not feasible(data, U, x0, piece):
-                # The ellipsoid, or a QP DAQP did not solve: Clarabel decides; a sequence is
-                # dropped only when its infeasibility is certified.
                 cones += 1
-                status, U = solve_cone(data, g_all[index], rhs, x0, piece)
-                if status != OPTIMAL:
-                    unresolved += status != INFEASIBLE
-                    # No plan yet (the first step of a run): the certified region's own
-                    # phase-1 program may still give a feasible plan, which is admissible
-                    # (the sequence's optimum stays unresolved: the step is "suboptimal").
-                    U = (self._phase_one_plan(sequence, x0, data, piece)
-                         if status == UNRESOLVED and best_plan is None else None)
-                    if U is None:
-                        continue
+                U, lost = self._cone_step(sequence, data, g_all[index], rhs, x0, piece,
+                                          best_plan)
+                unresolved += lost
+                if U is None:
+                    continue
             cost = plan_cost(data, U, x0)
             if cost < best_cost:
                 best_cost, best_plan, used_shift = cost, (sequence, U), False
+        # The deferred sequences, decided as without the search unless a bound prunes them.
+        for lower, index, empty in sorted(deferred):
+            sequence, data = group.sequences[index], group.raw[index]
+            rhs = rhs_all[index][:len(data["b"])]
+            if lower >= best_cost or (empty and np.isfinite(best_cost) and row_bound(
+                    data, g_all[index], rhs, x0) >= best_cost):
+                continue
+            piece = self.pieces[sequence[-1]]
+            cones += 1
+            U, lost = self._cone_step(sequence, data, g_all[index], rhs, x0, piece, best_plan)
+            unresolved += lost
+            if U is not None and plan_cost(data, U, x0) < best_cost:
+                best_cost, best_plan, used_shift = plan_cost(data, U, x0), (sequence, U), False
         seconds = time.perf_counter() - start
         record = dict(sequences=len(group.sequences), qps=qps, solve_time=seconds,
                       shift_cost=shift_cost, cones=cones, unresolved=unresolved)
@@ -426,6 +438,19 @@ class CertifiedMPC:
             terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
             shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
             status="suboptimal" if unresolved else "optimal", used_shift=used_shift, **record)
+
+    def _cone_step(self, sequence, data, g, rhs, x0, piece, best_plan):
+        """The sequence with the level as a cone (Clarabel): ``(U or None, unresolved)``; a
+        sequence is dropped only when its infeasibility is certified."""
+        status, U = solve_cone(data, g, rhs, x0, piece)
+        if status == OPTIMAL:
+            return U, False
+        # No plan yet (the first step of a run): the certified region's own phase-1 program
+        # may still give a feasible plan, which is admissible (the sequence's optimum stays
+        # unresolved: the step is "suboptimal").
+        U = (self._phase_one_plan(sequence, x0, data, piece)
+             if status == UNRESOLVED and best_plan is None else None)
+        return U, status != INFEASIBLE
 
     def _phase_one_plan(self, sequence, x0, data, piece):
         """The inputs of the phase-1 plan of ``sequence`` at ``x0``

@@ -23,7 +23,7 @@ import scipy.sparse
 from ..model.quadratic import least_value
 
 __all__ = ["FEASIBILITY_TOLERANCE", "OPTIMAL", "INFEASIBLE", "UNRESOLVED", "confirmed_infeasible",
-           "feasible", "solve_cone", "solve_qp"]
+           "feasible", "plan_quadratic", "solve_cone", "solve_qp"]
 
 #: Relative tolerance of the constraint checks of a solution.
 FEASIBILITY_TOLERANCE = 1e-7
@@ -68,6 +68,14 @@ def solve_qp(data: dict, g: np.ndarray, rhs: np.ndarray) -> tuple[str, np.ndarra
     return UNRESOLVED, None
 
 
+def plan_quadratic(data: dict, x0: np.ndarray, piece) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(G, h, v0)`` with ``V_piece(x_N) = U'G U + 2 h'U + v0`` for ``x_N = Gam U + base``
+    (``base = Phi x0 + phi``): the terminal value as a convex quadratic in the inputs."""
+    Gam = data["Gam"]
+    base = data["Phi"] @ x0 + data["phi"]
+    return (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q), float(piece.value(base)))
+
+
 def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> bool:
     """Whether the sequence is certainly infeasible: the least ``V_j(x_N)`` over the inputs
     that satisfy its rows exceeds the level (or no input satisfies them).
@@ -81,9 +89,7 @@ def confirmed_infeasible(data: dict, rhs: np.ndarray, x0: np.ndarray, piece) -> 
     if piece.level is None:
         quadratic = (np.zeros((Gam.shape[1],) * 2), np.zeros(Gam.shape[1]), 0.0)
     else:
-        base = data["Phi"] @ x0 + data["phi"]
-        quadratic = (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q),
-                     piece.value(base))
+        quadratic = plan_quadratic(data, x0, piece)
     least = least_value(*quadratic, data["A"], rhs)
     if least.status == "infeasible":
         return True

@@ -27,14 +27,14 @@ from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
 from ..model.tighten import planning_cells
 from ..records import CompactRepr
-from ..validation import integer, real
+from ..validation import as_array, integer, real
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
 __all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "TerminalPiece", "certified_terminal",
-           "invariant_level", "lqr_terminal", "subsystem_terminal"]
+           "checked_piece", "invariant_level", "lqr_terminal", "subsystem_terminal"]
 
 #: Relative slack of the containment LPs of :func:`subsystem_terminal` (the LP's accuracy).
 CONTAINMENT_TOLERANCE = 1e-7
@@ -216,6 +216,37 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
                                          (pwa.domain.A(), pwa.domain.b()), (Fu, fu),
                                          f"cell {i}"))
     return float(level)
+
+
+def checked_piece(pwa: PiecewiseAffineSystem, piece: TerminalPiece, what: str) -> TerminalPiece:
+    """``piece`` with every field checked against ``pwa``'s dimensions (``P`` symmetrized).
+
+    Raises
+    ------
+    ShapeError
+        A field of other dimensions.
+    MethodError
+        ``P`` is not positive semidefinite (the QPs with this terminal cost are not convex).
+    OptionError
+        A bad mode or level.
+    """
+    n, m = pwa.num_states, pwa.num_inputs
+    rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
+    mode = integer(piece.mode, f"{what}: mode", minimum=0, maximum=pwa.num_modes - 1)
+    level = None if piece.level is None else real(piece.level, f"{what}: level", lower=0.0,
+                                                   strict=True)
+    P = as_array(piece.P, (n, n), f"{what}: P")
+    P = 0.5 * (P + P.T)
+    lowest = float(np.min(np.linalg.eigvalsh(P)))
+    if lowest < -1e-9 * max(1.0, float(np.max(np.abs(P)))):
+        raise MethodError(f"{what}: P has eigenvalue {lowest:.3g} < 0, so the QPs with this "
+                          "terminal cost are not convex")
+    return TerminalPiece(
+        P, as_array(piece.q, (n,), f"{what}: q"),
+        real(piece.r, f"{what}: r"), as_array(piece.H, (rows, n), f"{what}: H"),
+        as_array(piece.h, (rows,), f"{what}: h"), level,
+        as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
+        mode, str(piece.source))
 
 
 def input_rows(input_bounds, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -158,11 +158,14 @@ class BoxValkyrieParameters:
 #: push). ``"slippery_limbs"`` adds the limb speed limit of 2 m/s per limb axis
 #: (:attr:`BoxValkyrieParameters.max_limb_speed`, a design choice); ``"slippery_fast"`` is
 #: the slippery floor with the model's speed range raised to 4 m/s (``max_speed``), where the
-#: model limit of a push is no longer the speed range itself.
+#: model limit of a push is no longer the speed range itself. ``"corridor"`` is the slippery
+#: floor with the palms 20 cm from the walls (``hand_x`` 0.30): a plan must reach out over
+#: several steps before a wall force helps.
 LAYOUTS = {"braced": BoxValkyrieParameters(),
            "slippery": BoxValkyrieParameters(foot_friction=0.2),
            "slippery_limbs": BoxValkyrieParameters(foot_friction=0.2, max_limb_speed=2.0),
-           "slippery_fast": BoxValkyrieParameters(foot_friction=0.2, max_speed=4.0)}
+           "slippery_fast": BoxValkyrieParameters(foot_friction=0.2, max_speed=4.0),
+           "corridor": BoxValkyrieParameters(foot_friction=0.2, hand_x=0.3)}
 
 
 def state_names() -> list[str]:

@@ -1,0 +1,143 @@
+"""Box Valkyrie: the certified MPC's time per control step in the worst case, first steps apart.
+
+Run ``python3 benchmarks/mpc_realtime.py [--quick] [--out DIR] [--cases layout:N ...]
+[--first-step exact bounded]``. Per case (layout of
+``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` and horizon ``N``): the no-contact SDP4 of the
+push-envelope experiment as the terminal set (``push_search.certified_envelope`` at the quick
+size), the contact-aware certified MPC (``push_mpc.certified_mpc``), its certified envelope per
+push direction, and every certified push of the envelope on the contact plant
+(``push_runs.measure``: 25/50/75/100 % of the envelope, 40 steps each), once per first-step
+method, in the same run. Reported per method: median, p99 and max of every step, the first
+steps of the pushes separately (no stored plan to shift), the count of QPs and cone solves of
+the first steps, and each time in units of the PL law's step on the same machine in the same
+run (``experiments.law_step``: the machine-independent unit). ``uptime`` is recorded with
+the timings: the machine is shared.
+
+Writes ``DIR/mpc_realtime.json`` (``DIR`` = ``benchmarks/results/mpc_realtime[_quick]``) and
+prints a Markdown table.
+"""
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pwaqr_drake.experiments import law_step
+from pwaqr_drake.experiments.push_mpc import certified_mpc, controller_of
+from pwaqr_drake.experiments.push_runs import measure
+from pwaqr_drake.experiments.push_search import PUSH_ANGLES, certified_envelope, costs, push_state
+from pwaqr_drake.mpc.feasible_set import MPCFeasibleSet
+from pwaqr_drake.mpc.first_step import FirstStep
+from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
+
+#: The control period of the box Valkyrie (s).
+PERIOD = 0.05
+DEFAULT_CASES = ("slippery:3", "slippery_fast:5", "corridor:3")
+QUICK_CASES = ("slippery:3",)
+
+
+def law_unit() -> float:
+    """The PL law's step on the box Valkyrie in seconds (``law_step.measure``, this run)."""
+    pwa, law = law_step.systems()["box_valkyrie"]
+    return law_step.measure("box_valkyrie", pwa, law, *law_step.QUICK)["law_step_us"] * 1e-6
+
+
+def statistics(seconds, unit) -> dict:
+    """Median, p99 and max of ``seconds`` in ms and in law steps."""
+    ms = np.asarray(seconds, dtype=float) * 1e3
+    stats = {"count": int(ms.size), "median_ms": float(np.median(ms)),
+             "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(np.max(ms))}
+    stats.update({key.replace("_ms", "_law_steps"): value * 1e-3 / unit
+                  for key, value in list(stats.items()) if key.endswith("_ms")})
+    return stats
+
+
+def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
+    """The timings of one layout and horizon, per first-step method."""
+    params = LAYOUTS[layout]
+    start = time.perf_counter()
+    terminal = certified_envelope(params, "no contact", next(iter(costs(params))), PUSH_ANGLES,
+                                  2, 0.25)
+    synthesized = time.perf_counter()
+    mpc = certified_mpc(params, terminal, horizon)
+    built = time.perf_counter()
+    region = MPCFeasibleSet(mpc)
+    envelope = [float(region.largest_scaling(push_state(a, 1.0))) for a in PUSH_ANGLES]
+    record = {"layout": layout, "horizon": horizon, "angles": list(PUSH_ANGLES),
+              "terminal_seconds": synthesized - start, "build_seconds": built - synthesized,
+              "envelope_seconds": time.perf_counter() - built, "certified": envelope,
+              "methods": {}}
+    for method in methods:
+        mpc.first_step = FirstStep(method)
+        solutions = []
+
+        def make():
+            controller = controller_of(mpc)()
+            solutions.append(controller)
+            return controller
+
+        directions, times = measure(params, make, PUSH_ANGLES, envelope, None)
+        firsts = [run[0] for run in times if run]
+        later = [t for run in times for t in run[1:]]
+        every = [t for run in times for t in run]
+        first_solutions = [c.solutions[0] for c in solutions if c.solutions]
+        record["methods"][method] = {
+            "uptime": os.getloadavg(),
+            "all": statistics(every, unit), "first": statistics(firsts, unit),
+            "later": statistics(later, unit),
+            "first_qps_max": max(s.qps for s in first_solutions),
+            "first_cones_max": max(s.cones for s in first_solutions),
+            "all_certified_recovered": all(d.all_certified_recovered for d in directions),
+            "failed_steps": sum(not s.success for c in solutions for s in c.solutions)}
+    return record
+
+
+def table(document: dict) -> str:
+    """The runs as a Markdown table (ms; law steps in brackets)."""
+    unit = document["law_step_us"]
+    lines = [f"PL law step {unit:.2f} us; load average {document['uptime']}",
+             "| layout | N | first step | steps | median ms | p99 ms | max ms | first median "
+             "ms | first max ms | max QPs / cones (first) | max / period |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for case in document["cases"]:
+        for method, m in case["methods"].items():
+            a, f = m["all"], m["first"]
+            lines.append(
+                f"| {case['layout']} | {case['horizon']} | {method} | {a['count']} | "
+                f"{a['median_ms']:.2f} ({a['median_law_steps']:.0f}) | {a['p99_ms']:.2f} | "
+                f"{a['max_ms']:.1f} ({a['max_law_steps']:.0f}) | {f['median_ms']:.2f} | "
+                f"{f['max_ms']:.1f} | {m['first_qps_max']} / {m['first_cones_max']} | "
+                f"{a['max_ms'] * 1e-3 / PERIOD:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the slippery floor at N = 3")
+    parser.add_argument("--out", type=Path, default=None, help="output directory")
+    parser.add_argument("--cases", nargs="+", default=None, help="layout:horizon pairs")
+    parser.add_argument("--first-step", nargs="+", default=["exact", "bounded"],
+                        help="first-step methods of CertifiedMPC to compare")
+    args = parser.parse_args(argv)
+    out = args.out or (Path(__file__).parent / "results"
+                       / ("mpc_realtime_quick" if args.quick else "mpc_realtime"))
+    cases = args.cases or (QUICK_CASES if args.quick else DEFAULT_CASES)
+    unit = law_unit()
+    document = {"law_step_us": unit * 1e6, "uptime": os.getloadavg(), "period_ms": PERIOD * 1e3,
+                "cases": []}
+    for case in cases:
+        layout, horizon = case.split(":")
+        document["cases"].append(run_case(layout, int(horizon), args.first_step, unit))
+        print(table(document), flush=True)
+    document["law_step_us_after"] = law_unit() * 1e6
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mpc_realtime.json").write_text(json.dumps(document, indent=2))
+    print(f"wrote {out / 'mpc_realtime.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,202 @@
+"""The terminal level by DAQP alone: a one-dimensional multiplier search with a dual bound.
+
+A sequence of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` whose terminal piece has a
+level is the convex problem
+
+    min J(U) = U'H U + 2 g'U + j_0   s.t.  A U <= rhs,   V(x_N(U)) <= c,
+
+with ``x_N = Gam U + base`` and ``V(x_N(U)) = U'G U + 2 h'U + v_0`` (``G = Gam'P Gam``,
+``h = Gam'(P base + q)``, ``v_0 = V(base)``). When the QP without the level (the multiplier
+``mu = 0``) ends outside the level, the level is active at the optimum, and the optimum is that
+of the QP ``QP(mu) = min J + mu (V - c)`` over the rows at the ``mu* > 0`` where its minimizer
+``U(mu)`` meets the level (``V(U(mu))`` does not increase with ``mu``). :func:`level_search`
+finds ``mu*`` by bracketing and the Illinois method, one DAQP solve per ``mu``.
+
+What it claims, and why it is exact (the certificate of the MPC is untouched):
+
+* **plans**: a returned ``U`` is checked against the rows and the level by
+  :func:`.qp.feasible`, as every plan is;
+* **bounds**: for any ``mu >= 0`` and row multipliers ``lam >= 0`` (DAQP's, clipped at 0), the
+  Lagrangian's minimum over ``U`` (closed form, ``H + mu G`` is positive definite),
+
+      d(lam, mu) = j_0 + mu (v_0 - c) - lam'rhs - w'(H + mu G)^{-1} w,   w = g + mu h + A'lam / 2,
+
+  is a lower bound on the sequence's optimal cost (weak duality), whatever DAQP's accuracy;
+* a returned plan is **optimal to** :data:`GAP` (relative): its cost less the best bound found;
+* the sequence is **pruned** (never read as infeasible) when a bound reaches the incumbent's
+  cost: it cannot improve on a plan already held;
+* anything else (DAQP without a checked answer, no bracket, the budget spent) is
+  "unresolved": the caller decides that sequence by the cone re-solve as before.
+
+On the box Valkyrie this replaces most cone solves of a step without a stored plan (the first
+step of a push); the caller defers the sequences left unresolved until every other sequence
+was visited, so that an incumbent usually prunes them by their bound
+(``docs/mpc_comparison.md``, "The bounded first step").
+"""
+
+from ctypes import c_int
+from enum import Enum
+
+import numpy as np
+
+from .options import NamedEnum
+from .qp import FEASIBILITY_TOLERANCE, PRIMAL_TOLERANCE, feasible, plan_quadratic
+
+__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "LevelOutcome", "dual_bound", "level_search", "row_bound"]
+
+#: Relative gap between a plan's cost and the best bound at which the search stops.
+GAP = 1e-7
+#: DAQP solves one sequence's search may take.
+MAX_SOLVES = 40
+#: Decades of ``mu`` searched for a bracket above the first guess.
+MAX_DECADES = 12
+
+
+class FirstStep(NamedEnum):
+    """How :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` handles the terminal level.
+
+    ``EXACT``: a sequence whose QP ends outside the level is re-solved with the level as a
+    cone (Clarabel), at once. ``BOUNDED``: :func:`level_search` first; the sequences it leaves
+    unresolved are re-solved as before after every other sequence, unless a bound prunes them.
+    """
+
+    EXACT = "exact"
+    BOUNDED = "bounded"
+
+
+class LevelOutcome(Enum):
+    """What :func:`level_search` established about one sequence."""
+
+    OPTIMAL = "optimal"
+    PRUNED = "pruned"
+    UNRESOLVED = "unresolved"
+
+
+def _solve(H, g, A, rhs):
+    """DAQP on ``min U'H U + 2 g'U`` s.t. ``A U <= rhs``: ``(U, lam)`` or None."""
+    import daqp
+
+    U, _, flag, info = daqp.solve(2.0 * H, 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
+                                  np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE)
+    if flag not in (1, 2) or not np.all(np.isfinite(U)):
+        return None
+    return np.asarray(U, dtype=float), np.clip(np.asarray(info["lam"], dtype=float), 0.0, None)
+
+
+def dual_bound(H, g, j0, G, h, v0, level, A, rhs, lam, mu) -> float:
+    """``d(lam, mu)`` of the module docstring: a lower bound on ``min J`` over the rows and
+    the level for any ``lam >= 0``, ``mu >= 0`` (``-inf`` if ``H + mu G`` is not positive
+    definite in floating point)."""
+    w = g + mu * h + 0.5 * (A.T @ lam)
+    try:
+        L = np.linalg.cholesky(H + mu * G)
+    except np.linalg.LinAlgError:
+        return -np.inf
+    z = np.linalg.solve(L, w)
+    return float(j0 + mu * (v0 - level) - lam @ rhs - z @ z)
+
+
+def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray) -> float:
+    """A lower bound on the sequence's cost from a near-Farkas vector of its rows, or
+    ``-inf``: for rows that DAQP calls infeasible.
+
+    The elastic QP ``min eps |U|^2 + |s|^2`` s.t. ``A U - s <= rhs`` has multipliers
+    ``y = 2 s >= 0`` with ``A'y = -2 eps U`` (small) and ``rhs'y < 0`` when the rows are empty.
+    Along the ray ``lam = t y`` the dual function ``d(t y, 0)`` of the QP without the level is
+    a concave quadratic in ``t``; its maximum over ``t >= 0`` is a valid bound (weak duality,
+    whatever ``y`` is), and it is large when ``A'y`` is small, so it prunes the sequence
+    against any incumbent without claiming infeasibility.
+    """
+    H, A = data["H"], data["A"]
+    rows, size = A.shape
+    scale = max(float(np.max(np.abs(A))), 1e-300)
+    eps = 1e-8 * scale ** 2
+    hessian = np.diag(np.concatenate([np.full(size, eps), np.ones(rows)]))
+    answer = _solve(hessian, np.zeros(size + rows), np.hstack([A, -np.eye(rows)]), rhs)
+    if answer is None:
+        return -np.inf
+    y = 2.0 * np.clip(answer[0][size:], 0.0, None)
+    j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
+    L = np.linalg.cholesky(H)
+    z0, z1 = np.linalg.solve(L, g), np.linalg.solve(L, 0.5 * (A.T @ y))
+    # d(t y) = j0 - t rhs'y - |z0 + t z1|^2, maximized over t >= 0.
+    t = max(0.0, -(rhs @ y + 2.0 * z0 @ z1) / max(2.0 * z1 @ z1, 1e-300))
+    return float(j0 - t * (rhs @ y) - np.sum((z0 + t * z1) ** 2))
+
+
+def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, piece,
+                 incumbent: float, start: tuple | None = None
+                 ) -> tuple[LevelOutcome, np.ndarray | None, float]:
+    """The sequence's optimum with the level of ``piece`` by DAQP QPs (module docstring):
+    ``(outcome, U, bound)``, ``U`` the plan when :attr:`LevelOutcome.OPTIMAL`, ``bound`` the
+    best lower bound on the sequence's cost found (``-inf`` if none).
+
+    ``start`` is ``(U, lam)`` of the QP without the level, if already solved; ``incumbent``
+    the cost of the best plan held (``inf`` if none).
+    """
+    H, A = data["H"], data["A"]
+    G, h, v0 = plan_quadratic(data, x0, piece)
+    j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
+    c = piece.level
+    best = -np.inf
+    solves = 0
+
+    def at(mu):
+        nonlocal best, solves
+        solves += 1
+        answer = _solve(H + mu * G, g + mu * h, A, rhs)
+        if answer is None:
+            return None
+        U, lam = answer
+        best = max(best, dual_bound(H, g, j0, G, h, v0, c, A, rhs, lam, mu))
+        return U, float(U @ G @ U + 2.0 * h @ U + v0) - c
+
+    low = (0.0, None) if start is None else (0.0, start[0])
+    if low[1] is None:
+        answer = at(0.0)
+        if answer is None:
+            return LevelOutcome.UNRESOLVED, None, best
+        low = (0.0, answer[0])
+    excess_low = float(low[1] @ G @ low[1] + 2.0 * h @ low[1] + v0) - c
+    if excess_low <= 0.0:
+        return LevelOutcome.UNRESOLVED, None, best   # the caller's own QP decides
+    # The first guess balances the cost's and the level's curvature.
+    mu = float(np.trace(H) / max(np.trace(G), 1e-300))
+    high = None
+    for _ in range(MAX_DECADES):
+        answer = at(mu)
+        if answer is None or best >= incumbent:
+            break
+        if answer[1] <= 0.0:
+            high = (mu, answer[0], answer[1])
+            break
+        low, excess_low = (mu, answer[0]), answer[1]
+        mu *= 10.0
+    if best >= incumbent:
+        return LevelOutcome.PRUNED, None, best
+    if high is None:
+        return LevelOutcome.UNRESOLVED, None, best
+    f_low, f_high, kept = excess_low, high[2], None
+    while True:
+        U = high[1]
+        cost = float(U @ H @ U + 2.0 * g @ U + j0)
+        if cost - best <= GAP * (1.0 + abs(cost)) and feasible(data, U, x0, piece):
+            return LevelOutcome.OPTIMAL, U, best
+        if best >= incumbent:
+            return LevelOutcome.PRUNED, None, best
+        if solves >= MAX_SOLVES:
+            return LevelOutcome.UNRESOLVED, None, best
+        # Illinois: regula falsi on the excess V(U(mu)) - c, the value at an end kept twice
+        # halved (the excess is monotone but not linear in mu).
+        mu = (low[0] * f_high - high[0] * f_low) / (f_high - f_low)
+        if not low[0] < mu < high[0]:
+            mu = 0.5 * (low[0] + high[0])
+        answer = at(mu)
+        if answer is None:
+            return LevelOutcome.UNRESOLVED, None, best
+        if answer[1] <= 0.0:
+            high, f_high = (mu, answer[0], answer[1]), answer[1]
+            f_low, kept = (0.5 * f_low if kept == "low" else f_low), "low"
+        else:
+            low, f_low = (mu, answer[0]), answer[1]
+            f_high, kept = (0.5 * f_high if kept == "high" else f_high), "high"
