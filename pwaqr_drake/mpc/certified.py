@@ -64,11 +64,11 @@ from ..records import CompactRepr
 from ..validation import integer, real
 from .condense import SequenceGroup, condense, plan_cost
 from .feasible_set import MPCFeasibleSet
-from .first_step import FirstStep, LevelOutcome, level_search, row_bound
+from .first_step import FirstStep, SequenceDecisions
+from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
 from .hybrid import MPCSolveError
 from .options import choice
-from .qp import (FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone,
-                 solve_qp)
+from .qp import FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone
 from .sequence_program import ANSWERED, SequenceProgram
 from .terminal import (LocalTerminal, TerminalPiece, certified_terminal, checked_piece,
                        input_rows)
@@ -175,6 +175,10 @@ class CertifiedMPC:
         (:class:`~.first_step.FirstStep`: ``"bounded"`` by DAQP QPs and a dual bound first,
         ``"exact"`` by the cone re-solve at once); the same plans and decisions, to
         :data:`~.first_step.GAP`.
+    search : SequenceSearch or str
+        ``"enumerate"`` (every sequence condensed offline, at most ``max_sequences``) or
+        ``"branch-and-bound"`` (:mod:`.sequence_search`: prefixes pruned by valid bounds,
+        sequences condensed when first visited; any horizon).
     margin : float
         ``>= 0``: the planning margin. The stage constraints of ``x_1 .. x_{N-1}`` are the
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
@@ -201,7 +205,8 @@ class CertifiedMPC:
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
-                 margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED) -> None:
+                 margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED,
+                 search: "SequenceSearch | str" = "enumerate") -> None:
         pwa = as_system(pwa)
         self.first_step = choice(FirstStep, first_step, "first_step")
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
@@ -234,31 +239,42 @@ class CertifiedMPC:
                         for k, each in enumerate(items) if isinstance(each, TerminalPiece)]
         if not self.pieces:
             raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
-        count = len(self.pieces)
-        # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more digits
-        # than Python formats).
-        for _ in range(self.horizon - 1):
+        self.search = choice(SequenceSearch, search, "search")
+        self._condensed = {}
+        self.groups = None
+        self.prefixes = (PrefixBounds(self) if self.search is SequenceSearch.BRANCH_AND_BOUND
+                         else None)
+        if self.search is SequenceSearch.ENUMERATE:
+            count = len(self.pieces)
+            # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more
+            # digits than Python formats).
+            for _ in range(self.horizon - 1):
+                if count > max_sequences:
+                    break
+                count *= s
             if count > max_sequences:
-                break
-            count *= s
-        if count > max_sequences:
-            raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x "
-                              f"{len(self.pieces)} mode sequences (> max_sequences="
-                              f"{max_sequences}); use a shorter horizon")
-        self.groups = {}
-        for first in range(s):
-            sequences = [(first,) + middle + (j,)
-                         for middle in itertools.product(range(s), repeat=self.horizon - 1)
-                         for j in range(len(self.pieces))]
-            self.groups[first] = SequenceGroup(sequences, [
-                condense(pwa, self.Q, self.R, q, self.stage_cells, self.pieces[q[-1]],
-                         self.Fu, self.fu) for q in sequences])
+                raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x "
+                                  f"{len(self.pieces)} mode sequences (> max_sequences="
+                                  f"{max_sequences}); use a shorter horizon or "
+                                  "search='branch-and-bound'")
+            self.groups = {first: SequenceGroup(self.sequences(first), [
+                self.condensed(q) for q in self.sequences(first)]) for first in range(s)}
         self._plan = None
 
     def sequences(self, first: int) -> list[tuple]:
-        """The enumerated sequences ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first``."""
+        """Every sequence ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first`` (enumerated)."""
         first = integer(first, "first", minimum=0, maximum=self.pwa.num_modes - 1)
-        return list(self.groups[first].sequences)
+        return [(first,) + middle + (j,)
+                for middle in itertools.product(range(self.pwa.num_modes), repeat=self.horizon - 1)
+                for j in range(len(self.pieces))]
+
+    def condensed(self, sequence: tuple) -> dict:
+        """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once)."""
+        if sequence not in self._condensed:
+            self._condensed[sequence] = condense(self.pwa, self.Q, self.R, sequence,
+                                                 self.stage_cells, self.pieces[sequence[-1]],
+                                                 self.Fu, self.fu)
+        return self._condensed[sequence]
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
@@ -318,7 +334,8 @@ class CertifiedMPC:
         m = self.pwa.num_inputs
         *modes, j = sequence
         piece = self.pieces[j]
-        group = self.groups[self.pwa.mode_of(x)]
+        if (modes[1] if len(modes) > 1 else piece.mode) != self.pwa.mode_of(x):
+            return None                  # the shift's first mode is not the plant's
         # u_1 .. u_{N-1} re-simulated from x in s_1 .. s_{N-1}, then the law of piece j.
         inputs = np.concatenate([U[m:], np.zeros(m)])
         state = x
@@ -331,10 +348,10 @@ class CertifiedMPC:
         best, best_cost = None, np.inf
         for other in range(len(self.pieces)):
             shifted = tuple(modes[1:]) + (piece.mode, other)
-            index = group.index.get(shifted)
-            if index is None or not feasible(group.raw[index], inputs, x, self.pieces[other]):
+            data = self.condensed(shifted)
+            if not feasible(data, inputs, x, self.pieces[other]):
                 continue
-            cost = plan_cost(group.raw[index], inputs, x)
+            cost = plan_cost(data, inputs, x)
             if cost < best_cost:
                 best, best_cost = (shifted, inputs), cost
         return best
@@ -350,82 +367,49 @@ class CertifiedMPC:
         return solution
 
     def _search(self, x0, shift):
-        """Enumerate the sequences from ``x0`` in the order of their bounds, starting from
-        the incumbent ``shift`` (or none)."""
+        """The sequences from ``x0`` (enumerated in the order of their bounds, or by the
+        branch and bound of :mod:`.sequence_search`), starting from the incumbent ``shift``
+        (or none)."""
         pwa, N = self.pwa, self.horizon
         n, m = pwa.num_states, pwa.num_inputs
         start = time.perf_counter()
-        group = self.groups[pwa.mode_of(x0)]
-        g_all = group.F @ x0 + group.f
-        free = -np.einsum("sij,sj->si", group.Hinv, g_all)
-        bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
-                  + group.w + np.einsum("si,si->s", g_all, free))
-        rhs_all = group.b + group.E @ x0
-        inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
-                        + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
-        best_cost, best_plan, used_shift, shift_cost = np.inf, None, False, np.nan
-        if shift is not None:
-            shift_cost = plan_cost(group.raw[group.index[shift[0]]], shift[1], x0)
-            best_cost, best_plan, used_shift = shift_cost, shift, True
-        qps = cones = unresolved = 0
-        bounded = self.first_step is FirstStep.BOUNDED
-        deferred = []                        # (bound, index): left to the cone re-solve
-        for index in np.argsort(bounds):
-            if bounds[index] >= best_cost:
-                break
-            sequence, data = group.sequences[index], group.raw[index]
-            piece = self.pieces[sequence[-1]]
-            rhs = rhs_all[index][:len(data["b"])]
-            if inside[index] and feasible(data, free[index], x0, piece):
-                best_cost, best_plan, used_shift = bounds[index], (sequence, free[index]), False
-                continue
-            qps += 1
-            status, U = solve_qp(data, g_all[index], rhs)
-            if status == OPTIMAL and not feasible(data, U, x0, piece) and bounded:
-                # The level, by DAQP QPs with a dual bound (.first_step).
-                outcome, U, lower = level_search(data, g_all[index], rhs, x0, piece, best_cost)
-                if outcome is LevelOutcome.PRUNED:
-                    continue
-                if outcome is LevelOutcome.UNRESOLVED:
-                    deferred.append((max(lower, bounds[index]), index, False))
-                    continue
-            elif status != OPTIMAL and bounded:
-                deferred.append((bounds[index], index, status == INFEASIBLE))
-                continue
-            if status != OPTIMAL or not feasible(data, U, x0, piece):
-                cones += 1
-                U, lost = self._cone_step(sequence, data, g_all[index], rhs, x0, piece,
-                                          best_plan)
-                unresolved += lost
-                if U is None:
-                    continue
-            cost = plan_cost(data, U, x0)
-            if cost < best_cost:
-                best_cost, best_plan, used_shift = cost, (sequence, U), False
-        # The deferred sequences, decided as without the search unless a bound prunes them.
-        for lower, index, empty in sorted(deferred):
-            sequence, data = group.sequences[index], group.raw[index]
-            rhs = rhs_all[index][:len(data["b"])]
-            if lower >= best_cost or (empty and np.isfinite(best_cost) and row_bound(
-                    data, g_all[index], rhs, x0) >= best_cost):
-                continue
-            piece = self.pieces[sequence[-1]]
-            cones += 1
-            U, lost = self._cone_step(sequence, data, g_all[index], rhs, x0, piece, best_plan)
-            unresolved += lost
-            if U is not None and plan_cost(data, U, x0) < best_cost:
-                best_cost, best_plan, used_shift = plan_cost(data, U, x0), (sequence, U), False
-        seconds = time.perf_counter() - start
-        record = dict(sequences=len(group.sequences), qps=qps, solve_time=seconds,
-                      shift_cost=shift_cost, cones=cones, unresolved=unresolved)
-        if best_plan is None:
+        shift_cost = np.nan if shift is None else plan_cost(self.condensed(shift[0]), shift[1],
+                                                            x0)
+        decisions = SequenceDecisions(x0, self.pieces, self.first_step is FirstStep.BOUNDED,
+                                      self._cone_step, shift, shift_cost)
+        if self.search is SequenceSearch.BRANCH_AND_BOUND:
+            visited = branch_and_bound(self.prefixes, x0, decisions)
+        else:
+            group = self.groups[pwa.mode_of(x0)]
+            g_all = group.F @ x0 + group.f
+            free = -np.einsum("sij,sj->si", group.Hinv, g_all)
+            bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
+                      + group.w + np.einsum("si,si->s", g_all, free))
+            rhs_all = group.b + group.E @ x0
+            inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
+                            + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
+            for index in np.argsort(bounds):
+                if bounds[index] >= decisions.best_cost:
+                    break
+                sequence, data = group.sequences[index], group.raw[index]
+                rhs = rhs_all[index][:len(data["b"])]
+                if inside[index] and feasible(data, free[index], x0, self.pieces[sequence[-1]]):
+                    decisions.offer(sequence, free[index], bounds[index])
+                else:
+                    decisions.visit(sequence, data, g_all[index], rhs, bounds[index])
+            decisions.settle()
+            visited = len(group.sequences)
+        record = dict(sequences=visited, qps=decisions.qps, solve_time=time.perf_counter() - start,
+                      shift_cost=shift_cost, cones=decisions.cones,
+                      unresolved=decisions.unresolved)
+        if decisions.best_plan is None:
             # "infeasible" only when every sequence was; an unresolved one is not a verdict.
             return CertifiedMPCSolution(
                 x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
                 modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                shift_feasible=False, status="unresolved" if unresolved else "infeasible",
-                **record)
-        sequence, U = best_plan
+                shift_feasible=False,
+                status="unresolved" if decisions.unresolved else "infeasible", **record)
+        sequence, U = decisions.best_plan
         inputs = U.reshape(N, m)
         states = [x0]
         cost = 0.0
@@ -437,7 +421,8 @@ class CertifiedMPC:
             x0=x0, inputs=inputs, states=np.array(states), modes=np.array(sequence[:-1]),
             terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
             shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
-            status="suboptimal" if unresolved else "optimal", used_shift=used_shift, **record)
+            status="suboptimal" if decisions.unresolved else "optimal",
+            used_shift=decisions.used_shift, **record)
 
     def _cone_step(self, sequence, data, g, rhs, x0, piece, best_plan):
         """The sequence with the level as a cone (Clarabel): ``(U or None, unresolved)``; a

@@ -40,9 +40,11 @@ from enum import Enum
 import numpy as np
 
 from .options import NamedEnum
-from .qp import FEASIBILITY_TOLERANCE, PRIMAL_TOLERANCE, feasible, plan_quadratic
+from .condense import plan_cost
+from .qp import INFEASIBLE, OPTIMAL, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
 
-__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "LevelOutcome", "dual_bound", "level_search", "row_bound"]
+__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "LevelOutcome", "SequenceDecisions", "daqp_solve",
+           "dual_bound", "level_search", "row_bound"]
 
 #: Relative gap between a plan's cost and the best bound at which the search stops.
 GAP = 1e-7
@@ -72,7 +74,7 @@ class LevelOutcome(Enum):
     UNRESOLVED = "unresolved"
 
 
-def _solve(H, g, A, rhs):
+def daqp_solve(H: np.ndarray, g: np.ndarray, A: np.ndarray, rhs: np.ndarray) -> tuple | None:
     """DAQP on ``min U'H U + 2 g'U`` s.t. ``A U <= rhs``: ``(U, lam)`` or None."""
     import daqp
 
@@ -112,7 +114,7 @@ def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray) -> flo
     scale = max(float(np.max(np.abs(A))), 1e-300)
     eps = 1e-8 * scale ** 2
     hessian = np.diag(np.concatenate([np.full(size, eps), np.ones(rows)]))
-    answer = _solve(hessian, np.zeros(size + rows), np.hstack([A, -np.eye(rows)]), rhs)
+    answer = daqp_solve(hessian, np.zeros(size + rows), np.hstack([A, -np.eye(rows)]), rhs)
     if answer is None:
         return -np.inf
     y = 2.0 * np.clip(answer[0][size:], 0.0, None)
@@ -144,7 +146,7 @@ def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, pie
     def at(mu):
         nonlocal best, solves
         solves += 1
-        answer = _solve(H + mu * G, g + mu * h, A, rhs)
+        answer = daqp_solve(H + mu * G, g + mu * h, A, rhs)
         if answer is None:
             return None
         U, lam = answer
@@ -200,3 +202,75 @@ def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, pie
         else:
             low, f_low = (mu, answer[0]), answer[1]
             f_high, kept = (0.5 * f_high if kept == "high" else f_high), "high"
+
+
+class SequenceDecisions:
+    """The incumbent of one online step and the decision of each visited sequence.
+
+    Shared by the enumeration of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` and the
+    branch and bound of :mod:`.sequence_search`: a sequence's QP is solved by DAQP; one that
+    ends outside its level goes to :func:`level_search` (``bounded``) or to the cone re-solve
+    at once; what is left is deferred to :meth:`settle`, which re-solves it by the cone unless
+    a bound (its own, or :func:`row_bound` for rows DAQP calls empty) reaches the incumbent.
+
+    Parameters
+    ----------
+    x0 : ndarray
+    pieces : sequence of TerminalPiece
+    bounded : bool
+    cone_step : callable
+        ``cone_step(sequence, data, g, rhs, x0, piece, best_plan) -> (U or None, unresolved)``.
+    shift : (sequence, U) or None
+        The incumbent to start from, with its cost ``shift_cost``.
+    """
+
+    def __init__(self, x0, pieces, bounded: bool, cone_step, shift=None,
+                 shift_cost: float = np.inf) -> None:
+        self.x0, self.pieces, self.bounded, self.cone_step = x0, pieces, bounded, cone_step
+        self.best_cost, self.best_plan = (np.inf, None) if shift is None else (shift_cost, shift)
+        self.used_shift = shift is not None
+        self.qps = self.cones = self.unresolved = 0
+        self.deferred = []
+
+    def offer(self, sequence: tuple, U: np.ndarray, cost: float) -> None:
+        """A checked plan of ``sequence`` at ``cost``: the incumbent if it is cheaper."""
+        if cost < self.best_cost:
+            self.best_cost, self.best_plan, self.used_shift = cost, (sequence, U), False
+
+    def visit(self, sequence: tuple, data: dict, g: np.ndarray, rhs: np.ndarray,
+              bound: float) -> None:
+        """Decide one sequence (``bound``: a valid lower bound on its cost)."""
+        x0, piece = self.x0, self.pieces[sequence[-1]]
+        self.qps += 1
+        status, U = solve_qp(data, g, rhs)
+        if status == OPTIMAL and feasible(data, U, x0, piece):
+            self.offer(sequence, U, plan_cost(data, U, x0))
+        elif not self.bounded:
+            self._cone(sequence, data, g, rhs)
+        elif status == OPTIMAL:
+            outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost)
+            if outcome is LevelOutcome.OPTIMAL:
+                self.offer(sequence, U, plan_cost(data, U, x0))
+            elif outcome is LevelOutcome.UNRESOLVED:
+                self.deferred.append((max(lower, bound), len(self.deferred), sequence, data, g,
+                                      rhs, False))
+        else:
+            self.deferred.append((bound, len(self.deferred), sequence, data, g, rhs,
+                                  status == INFEASIBLE))
+
+    def settle(self) -> None:
+        """The deferred sequences, cheapest bound first: pruned by a bound, else the cone."""
+        for lower, _, sequence, data, g, rhs, empty in sorted(self.deferred, key=lambda d: d[:2]):
+            if lower >= self.best_cost or (empty and np.isfinite(self.best_cost) and row_bound(
+                    data, g, rhs, self.x0) >= self.best_cost):
+                continue
+            self._cone(sequence, data, g, rhs)
+        self.deferred = []
+
+    def _cone(self, sequence, data, g, rhs):
+        self.cones += 1
+        U, lost = self.cone_step(sequence, data, g, rhs, self.x0, self.pieces[sequence[-1]],
+                                 self.best_plan)
+        self.unresolved += lost
+        if U is not None:
+            self.offer(sequence, U, plan_cost(data, U, self.x0))
