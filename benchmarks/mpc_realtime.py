@@ -1,15 +1,15 @@
 """Box Valkyrie: the certified MPC's time per control step in the worst case, first steps apart.
 
 Run ``python3 benchmarks/mpc_realtime.py [--quick] [--out DIR] [--cases layout:N ...]
-[--first-step exact bounded]``. Per case (layout of
+[--methods exact bounded bounded/branch-and-bound]``. Per case (layout of
 ``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` and horizon ``N``): the no-contact SDP4 of the
 push-envelope experiment as the terminal set (``push_search.certified_envelope`` at the quick
 size), the contact-aware certified MPC (``push_mpc.certified_mpc``), its certified envelope per
 push direction, and every certified push of the envelope on the contact plant
-(``push_runs.measure``: 25/50/75/100 % of the envelope, 40 steps each), once per first-step
-method, in the same run. Reported per method: median, p99 and max of every step, the first
+(``push_runs.measure``: 25/50/75/100 % of the envelope), once per method (``first_step`` and
+``search`` options of ``CertifiedMPC``), in the same run. Reported per method: median, p99 and max of every step, the first
 steps of the pushes separately (no stored plan to shift), the count of QPs and cone solves of
-the first steps, and each time in units of the PL law's step on the same machine in the same
+the first steps, the mode sequences visited, and each time in units of the PL law's step on the same machine in the same
 run (``experiments.law_step``: the machine-independent unit). ``uptime`` is recorded with
 the timings: the machine is shared.
 
@@ -30,13 +30,15 @@ from pwaqr_drake.experiments.push_mpc import certified_mpc, controller_of
 from pwaqr_drake.experiments.push_runs import measure
 from pwaqr_drake.experiments.push_search import PUSH_ANGLES, certified_envelope, costs, push_state
 from pwaqr_drake.mpc.feasible_set import MPCFeasibleSet
-from pwaqr_drake.mpc.first_step import FirstStep
 from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
 
 #: The control period of the box Valkyrie (s).
 PERIOD = 0.05
 DEFAULT_CASES = ("slippery:3", "slippery_fast:5", "corridor:3")
 QUICK_CASES = ("slippery:3",)
+#: The CertifiedMPC options compared: today's cone re-solves, the bounded first step, and the
+#: bounded first step with the branch and bound over mode sequences.
+METHODS = ("exact", "bounded", "bounded/branch-and-bound")
 
 
 def law_unit() -> float:
@@ -71,11 +73,14 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
               "envelope_seconds": time.perf_counter() - built, "certified": envelope,
               "methods": {}}
     for method in methods:
-        mpc.first_step = FirstStep(method)
+        # "first_step" or "first_step/search" (CertifiedMPC's options).
+        first_step, _, search = method.partition("/")
+        online = certified_mpc(params, terminal, horizon, first_step=first_step,
+                               search=search or "enumerate")
         solutions = []
 
-        def make():
-            controller = controller_of(mpc)()
+        def make(online=online):
+            controller = controller_of(online)()
             solutions.append(controller)
             return controller
 
@@ -89,6 +94,8 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
             "all": statistics(every, unit), "first": statistics(firsts, unit),
             "later": statistics(later, unit),
             "first_qps_max": max(s.qps for s in first_solutions),
+            "sequences_median": float(np.median([s.sequences for c in solutions
+                                                 for s in c.solutions])),
             "first_cones_max": max(s.cones for s in first_solutions),
             "all_certified_recovered": all(d.all_certified_recovered for d in directions),
             "failed_steps": sum(not s.success for c in solutions for s in c.solutions)}
@@ -99,14 +106,15 @@ def table(document: dict) -> str:
     """The runs as a Markdown table (ms; law steps in brackets)."""
     unit = document["law_step_us"]
     lines = [f"PL law step {unit:.2f} us; load average {document['uptime']}",
-             "| layout | N | first step | steps | median ms | p99 ms | max ms | first median "
-             "ms | first max ms | max QPs / cones (first) | max / period |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| layout | N | method | steps | sequences visited (median) | median ms | p99 ms | "
+             "max ms | first median ms | first max ms | max QPs / cones (first) | "
+             "max / period |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for case in document["cases"]:
         for method, m in case["methods"].items():
             a, f = m["all"], m["first"]
             lines.append(
                 f"| {case['layout']} | {case['horizon']} | {method} | {a['count']} | "
+                f"{m['sequences_median']:.0f} | "
                 f"{a['median_ms']:.2f} ({a['median_law_steps']:.0f}) | {a['p99_ms']:.2f} | "
                 f"{a['max_ms']:.1f} ({a['max_law_steps']:.0f}) | {f['median_ms']:.2f} | "
                 f"{f['max_ms']:.1f} | {m['first_qps_max']} / {m['first_cones_max']} | "
@@ -119,8 +127,8 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="the slippery floor at N = 3")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
     parser.add_argument("--cases", nargs="+", default=None, help="layout:horizon pairs")
-    parser.add_argument("--first-step", nargs="+", default=["exact", "bounded"],
-                        help="first-step methods of CertifiedMPC to compare")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS),
+                        help="first_step[/search] options of CertifiedMPC to compare")
     args = parser.parse_args(argv)
     out = args.out or (Path(__file__).parent / "results"
                        / ("mpc_realtime_quick" if args.quick else "mpc_realtime"))
@@ -130,7 +138,7 @@ def main(argv=None) -> int:
                 "cases": []}
     for case in cases:
         layout, horizon = case.split(":")
-        document["cases"].append(run_case(layout, int(horizon), args.first_step, unit))
+        document["cases"].append(run_case(layout, int(horizon), args.methods, unit))
         print(table(document), flush=True)
     document["law_step_us_after"] = law_unit() * 1e6
     out.mkdir(parents=True, exist_ok=True)

@@ -104,10 +104,10 @@ def test_row_bound_is_a_valid_bound_and_prunes_empty_rows():
     x0 = np.zeros(1)
     # u <= -1 and -u <= -1: empty; min u^2 + 2 (0) u would be +inf.
     data, rhs = _data([[1.0], [-1.0]], [-1.0, -1.0])
-    assert row_bound(data, np.zeros(1), rhs, x0) > 1e6
+    assert row_bound(data, np.zeros(1), rhs, x0, 1e6) >= 1e6
     # u <= -1 alone: the optimum of u^2 is 1, any bound is below it.
     data, rhs = _data([[1.0]], [-1.0])
-    assert row_bound(data, np.zeros(1), rhs, x0) <= 1.0 + 1e-9
+    assert row_bound(data, np.zeros(1), rhs, x0, np.inf) <= 1.0 + 1e-9
 
 
 def test_dual_bound_is_exact_at_the_optimal_multipliers():

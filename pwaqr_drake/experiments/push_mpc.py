@@ -50,18 +50,20 @@ MIQP_STEPS = 60
 
 
 def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, horizon: int,
-                  margin: float = MARGIN) -> CertifiedMPC:
+                  margin: float = MARGIN, **options) -> CertifiedMPC:
     """The contact-aware certified MPC of a layout: the 4-mode model, horizon ``horizon``,
     the cost that ``terminal`` (a certified no-contact SDP4 of :func:`.push_search.
     certified_envelope`) certifies, its sublevel set as the terminal set, the layout's limb
     limit (:func:`~pwaqr_drake.systems.box_valkyrie.model.input_bounds`) as input bounds, and
-    every row tightened by ``margin``."""
+    every row tightened by ``margin``; ``options`` go to :class:`CertifiedMPC` (``first_step``,
+    ``search``)."""
     pwa = make_system(params)
     Q, R = costs(params)[terminal.cost]
     bounds = input_bounds(params)
     piece = subsystem_terminal(pwa, terminal.result, no_contact_system(params), mode=0,
                                margin=margin, input_bounds=bounds)
-    return CertifiedMPC(pwa, [piece], horizon, Q, R, input_bounds=bounds, margin=margin)
+    return CertifiedMPC(pwa, [piece], horizon, Q, R, input_bounds=bounds, margin=margin,
+                        **options)
 
 
 def controller_of(mpc: CertifiedMPC | HybridMPC) -> Callable[[], MPCController]:

@@ -108,7 +108,8 @@ class CertifiedMPCSolution(CompactRepr):
         not optimal), ``"infeasible"`` (every sequence certified infeasible) or
         ``"unresolved"`` (no plan, and some sequence undecided: not a verdict).
     sequences : int
-        Mode sequences whose first mode is the plant's.
+        Mode sequences whose first mode is the plant's (enumeration), or the full sequences
+        the branch and bound visited.
     qps : int
         Constrained QPs solved.
     solve_time : float

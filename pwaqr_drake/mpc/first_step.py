@@ -41,7 +41,7 @@ import numpy as np
 
 from .options import NamedEnum
 from .condense import plan_cost
-from .qp import INFEASIBLE, OPTIMAL, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
+from .qp import OPTIMAL, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
 
 __all__ = ["GAP", "MAX_SOLVES", "FirstStep", "LevelOutcome", "SequenceDecisions", "daqp_solve",
            "dual_bound", "level_search", "row_bound"]
@@ -98,32 +98,36 @@ def dual_bound(H, g, j0, G, h, v0, level, A, rhs, lam, mu) -> float:
     return float(j0 + mu * (v0 - level) - lam @ rhs - z @ z)
 
 
-def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray) -> float:
-    """A lower bound on the sequence's cost from a near-Farkas vector of its rows, or
-    ``-inf``: for rows that DAQP calls infeasible.
+def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
+              incumbent: float) -> float:
+    """A lower bound on the cost of a sequence whose QP DAQP did not solve (rows it calls
+    empty), or ``-inf``: the best found before it reaches ``incumbent``.
 
-    The elastic QP ``min eps |U|^2 + |s|^2`` s.t. ``A U - s <= rhs`` has multipliers
-    ``y = 2 s >= 0`` with ``A'y = -2 eps U`` (small) and ``rhs'y < 0`` when the rows are empty.
-    Along the ray ``lam = t y`` the dual function ``d(t y, 0)`` of the QP without the level is
-    a concave quadratic in ``t``; its maximum over ``t >= 0`` is a valid bound (weak duality,
-    whatever ``y`` is), and it is large when ``A'y`` is small, so it prunes the sequence
-    against any incumbent without claiming infeasibility.
+    The elastic QP ``min J(U) + rho t^2`` s.t. ``A U - t 1 <= rhs`` (one slack ``t`` for every
+    row) is solvable for every ``rho > 0``; its row multipliers ``lam >= 0`` are read through
+    the dual function ``d(lam, 0)`` of the QP without the level (:func:`dual_bound`: valid
+    whatever ``lam`` is), which is at least the elastic optimum plus ``(1'lam)^2 / (4 rho)``,
+    so it grows with ``rho`` when the rows are empty. ``rho`` climbs by three decades at a time
+    until the bound reaches ``incumbent``; the bound never claims infeasibility (it prunes
+    against a plan already held).
     """
     H, A = data["H"], data["A"]
     rows, size = A.shape
-    scale = max(float(np.max(np.abs(A))), 1e-300)
-    eps = 1e-8 * scale ** 2
-    hessian = np.diag(np.concatenate([np.full(size, eps), np.ones(rows)]))
-    answer = daqp_solve(hessian, np.zeros(size + rows), np.hstack([A, -np.eye(rows)]), rhs)
-    if answer is None:
-        return -np.inf
-    y = 2.0 * np.clip(answer[0][size:], 0.0, None)
     j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
-    L = np.linalg.cholesky(H)
-    z0, z1 = np.linalg.solve(L, g), np.linalg.solve(L, 0.5 * (A.T @ y))
-    # d(t y) = j0 - t rhs'y - |z0 + t z1|^2, maximized over t >= 0.
-    t = max(0.0, -(rhs @ y + 2.0 * z0 @ z1) / max(2.0 * z1 @ z1, 1e-300))
-    return float(j0 - t * (rhs @ y) - np.sum((z0 + t * z1) ** 2))
+    scale = float(np.trace(H)) / size / max(float(np.max(np.abs(A))), 1e-300) ** 2
+    hessian = np.zeros((size + 1, size + 1))
+    hessian[:size, :size] = H
+    rows_t = np.hstack([A, -np.ones((rows, 1))])
+    best = -np.inf
+    for decade in range(3, 16, 3):
+        hessian[size, size] = scale * 10.0 ** decade
+        answer = daqp_solve(hessian, np.append(g, 0.0), rows_t, rhs)
+        if answer is not None:
+            best = max(best, dual_bound(H, g, j0, np.zeros_like(H), np.zeros(size), 0.0, 0.0,
+                                        A, rhs, answer[1], 0.0))
+            if best >= incumbent:
+                break
+    return best
 
 
 def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, piece,
@@ -211,7 +215,7 @@ class SequenceDecisions:
     branch and bound of :mod:`.sequence_search`: a sequence's QP is solved by DAQP; one that
     ends outside its level goes to :func:`level_search` (``bounded``) or to the cone re-solve
     at once; what is left is deferred to :meth:`settle`, which re-solves it by the cone unless
-    a bound (its own, or :func:`row_bound` for rows DAQP calls empty) reaches the incumbent.
+    a bound (its own, or :func:`row_bound` where DAQP gave no answer) reaches the incumbent.
 
     Parameters
     ----------
@@ -255,14 +259,14 @@ class SequenceDecisions:
                 self.deferred.append((max(lower, bound), len(self.deferred), sequence, data, g,
                                       rhs, False))
         else:
-            self.deferred.append((bound, len(self.deferred), sequence, data, g, rhs,
-                                  status == INFEASIBLE))
+            # DAQP without an answer (rows it calls empty, or a failure): row_bound later.
+            self.deferred.append((bound, len(self.deferred), sequence, data, g, rhs, True))
 
     def settle(self) -> None:
         """The deferred sequences, cheapest bound first: pruned by a bound, else the cone."""
         for lower, _, sequence, data, g, rhs, empty in sorted(self.deferred, key=lambda d: d[:2]):
             if lower >= self.best_cost or (empty and np.isfinite(self.best_cost) and row_bound(
-                    data, g, rhs, self.x0) >= self.best_cost):
+                    data, g, rhs, self.x0, self.best_cost) >= self.best_cost):
                 continue
             self._cone(sequence, data, g, rhs)
         self.deferred = []

@@ -17,7 +17,7 @@ costs are ``>= 0`` (``Q``, ``R`` positive semidefinite) and its terminal cost is
 least value of any piece's ``V`` over the whole space (:attr:`PrefixBounds.tail`). The prefix's QP is solved by
 DAQP and read only through the dual bound of :func:`.first_step.dual_bound` (weak duality with
 DAQP's multipliers: valid whatever its accuracy); rows DAQP calls empty give the
-:func:`.first_step.row_bound` (large, never a claim of infeasibility), anything else the
+:func:`.first_step.row_bound` (an elastic QP's multipliers, never a claim of infeasibility), anything else the
 unconstrained minimum. Nodes are expanded cheapest bound first; a node is pruned when its bound
 reaches the incumbent (the shift of the stored plan to start with: the search is warm-started
 by it). A prefix of all ``N`` modes is closed by its terminal pieces: each full sequence is
@@ -84,8 +84,9 @@ class PrefixBounds:
                                           mpc.stage_cells, tail, mpc.Fu, mpc.fu)
         return self.cache[prefix]
 
-    def bound(self, prefix: tuple, x0: np.ndarray) -> float:
-        """``LB(prefix)`` at ``x0`` (module docstring)."""
+    def bound(self, prefix: tuple, x0: np.ndarray, incumbent: float = np.inf) -> float:
+        """``LB(prefix)`` at ``x0`` (module docstring; rows DAQP does not solve are bounded
+        until the bound reaches ``incumbent``)."""
         data = self.data(prefix)
         g = data["F"] @ x0 + data["f"]
         j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
@@ -96,7 +97,7 @@ class PrefixBounds:
         rhs = data["b"] + data["E"] @ x0
         answer = daqp_solve(data["H"], g, A, rhs)
         if answer is None:
-            best = max(unconstrained, row_bound(data, g, rhs, x0))
+            best = max(unconstrained, row_bound(data, g, rhs, x0, incumbent - self.tail))
         else:
             zero = np.zeros_like(data["H"])
             best = max(unconstrained, dual_bound(data["H"], g, j0, zero, np.zeros(len(g)), 0.0,
@@ -152,7 +153,7 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
         for child in ([node] if len(node) == N else [node + (mode,) for mode in modes]):
             if len(child) < N:
                 nodes += 1
-                pushed.append((max(lower, bounds.bound(child, x0)), child))
+                pushed.append((max(lower, bounds.bound(child, x0, decisions.best_cost)), child))
             else:
                 pushed += [(max(lower, leaf_bound(mpc.condensed(child + (j,)), x0)), child + (j,))
                            for j in range(len(mpc.pieces))]
