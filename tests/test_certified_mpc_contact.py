@@ -12,7 +12,7 @@ from pwaqr_drake import (MismatchError, ModelError, MPCController, PiecewiseAffi
                          PiecewiseAffineSystem, synthesize_pl)
 from pwaqr_drake.model.cells import cell_region
 from pwaqr_drake.model.tighten import planning_cells, tighten
-from pwaqr_drake.mpc import certified, qp
+from pwaqr_drake.mpc import certified, first_step, qp
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.decrease import check_decrease
 from pwaqr_drake.mpc.terminal import subsystem_terminal
@@ -173,7 +173,8 @@ def test_shift_is_used_when_every_solve_fails(free_piece, monkeypatch):
         x1 = pwa.step(x, first.inputs[0])
         shift = mpc.shift(x1)
         with monkeypatch.context() as patch:
-            patch.setattr(certified, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(first_step, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(first_step, "daqp_solve", lambda *args: None)
             patch.setattr(certified, "solve_cone", lambda *args: (qp.UNRESOLVED, None))
             second = mpc.solve_receding(x1)
         # Every QP failed: the plan is the shift or an unconstrained minimizer cheaper than it.
@@ -200,7 +201,8 @@ def test_a_first_step_whose_solves_stay_unresolved_gets_a_feasible_plan(free_pie
     for x in np.random.default_rng(11).uniform([-0.4, -3.0], [0.4, 3.0], size=(30, 2)):
         exact = mpc.solve(x)
         with monkeypatch.context() as patch:
-            patch.setattr(certified, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(first_step, "solve_qp", lambda *args: (qp.UNRESOLVED, None))
+            patch.setattr(first_step, "daqp_solve", lambda *args: None)
             patch.setattr(certified, "solve_cone", lambda *args: (qp.UNRESOLVED, None))
             fallback = mpc.solve(x)
             patch.setattr(certified.CertifiedMPC, "_phase_one_plan", lambda *args: None)
@@ -231,7 +233,7 @@ def test_an_unconfirmed_infeasible_qp_does_not_drop_its_sequence(free_piece, mon
     mpc = mpc_of(free_piece, 2)
     x = np.array([0.12, 0.5])
     exact = mpc.solve(x)
-    monkeypatch.setattr(certified, "solve_qp", lambda *args: (qp.INFEASIBLE, None))
+    monkeypatch.setattr(first_step, "solve_qp", lambda *args: (qp.INFEASIBLE, None))
     claimed = mpc.solve(x)
     assert claimed.success and claimed.cones >= 1
     assert claimed.cost == pytest.approx(exact.cost, rel=1e-6)
