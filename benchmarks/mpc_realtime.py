@@ -29,7 +29,6 @@ from pwaqr_drake.experiments import law_step
 from pwaqr_drake.experiments.push_mpc import certified_mpc, controller_of
 from pwaqr_drake.experiments.push_runs import measure
 from pwaqr_drake.experiments.push_search import PUSH_ANGLES, certified_envelope, costs, push_state
-from pwaqr_drake.mpc.feasible_set import MPCFeasibleSet
 from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
 
 #: The control period of the box Valkyrie (s).
@@ -66,7 +65,7 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
     synthesized = time.perf_counter()
     mpc = certified_mpc(params, terminal, horizon)
     built = time.perf_counter()
-    region = MPCFeasibleSet(mpc)
+    region = mpc.feasible_set()
     envelope = [float(region.largest_scaling(push_state(a, 1.0))) for a in PUSH_ANGLES]
     record = {"layout": layout, "horizon": horizon, "angles": list(PUSH_ANGLES),
               "terminal_seconds": synthesized - start, "build_seconds": built - synthesized,

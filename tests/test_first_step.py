@@ -1,13 +1,15 @@
 """The bounded first step (mpc/first_step.py) against the cone re-solve and the exact MPC."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from pwaqr_drake import MethodError, synthesize_pl, synthesize_pwa
 from pwaqr_drake.mpc.certified import CertifiedMPC
-from pwaqr_drake.mpc.condense import plan_cost
-from pwaqr_drake.mpc.first_step import LevelOutcome, dual_bound, level_search, row_bound
-from pwaqr_drake.mpc.qp import OPTIMAL, feasible, plan_quadratic, solve_cone, solve_qp
+from pwaqr_drake.mpc.first_step import dual_bound, level_search, row_bound
+from pwaqr_drake.mpc.qp import feasible, plan_quadratic, solve_cone, solve_qp
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import pendulum_wall
 
 INPUTS = ([-30.0], [30.0])
@@ -46,29 +48,28 @@ def test_level_search_matches_the_cone_re_solve_sequence_by_sequence(pendulum):
     for x0 in states(pwa, 40):
         group = mpc.groups[pwa.mode_of(x0)]
         for sequence, data in zip(group.sequences, group.raw):
-            piece = mpc.pieces[sequence[-1]]
-            g = data["F"] @ x0 + data["f"]
-            rhs = data["b"] + data["E"] @ x0
+            piece = data.rows.piece
+            g = data.F @ x0 + data.f
+            rhs = data.b + data.E @ x0
             status, U = solve_qp(data, g, rhs)
-            if piece.level is None or status != OPTIMAL or feasible(data, U, x0, piece):
+            if piece.level is None or status is not SolveStatus.OPTIMAL or feasible(data, U, x0, piece):
                 continue
             outcome, plan, bound = level_search(data, g, rhs, x0, piece, np.inf)
             cone, reference = solve_cone(data, g, rhs, x0, piece)
-            assert outcome is not LevelOutcome.PRUNED          # no incumbent to prune by
-            if cone == OPTIMAL:
-                exact = plan_cost(data, reference, x0)
+            if cone is SolveStatus.OPTIMAL:
+                exact = data.cost(reference, x0)
                 assert bound <= exact + 1e-6 * (1 + abs(exact))      # weak duality
-                if outcome is LevelOutcome.OPTIMAL:
+                if outcome is SolveStatus.OPTIMAL:
                     found += 1
-                    assert plan_cost(data, plan, x0) == pytest.approx(exact, rel=1e-6, abs=1e-9)
+                    assert data.cost(plan, x0) == pytest.approx(exact, rel=1e-6, abs=1e-9)
                     xs = replayed(pwa, mpc, sequence, plan, x0)
                     for k, i in enumerate(sequence[1:-1], start=1):
-                        H, h = mpc.stage_cells[i]
+                        H, h = mpc.problem.stage_cells[i]
                         assert np.all(H @ xs[k] <= h + 1e-7)
                     assert np.all(piece.H @ xs[-1] <= piece.h + 1e-7)
                     assert piece.value(xs[-1]) <= piece.level * (1 + 1e-7) + 1e-7
             else:
-                assert outcome is not LevelOutcome.OPTIMAL
+                assert outcome is not SolveStatus.OPTIMAL
     # The search must have answered some sequences itself, or the test checks nothing.
     assert found >= 5
 
@@ -78,7 +79,7 @@ def test_bounded_and_exact_mpc_make_the_same_decisions_and_costs(pendulum):
     decided = 0
     for x0 in states(pwa, 25, seed=1):
         exact, bounded = mpcs["exact"].solve(x0), mpcs["bounded"].solve(x0)
-        assert bounded.success == exact.success and bounded.status == exact.status
+        assert bounded.success == exact.success and bounded.status is exact.status
         if exact.success:
             decided += 1
             assert bounded.cost == pytest.approx(exact.cost, rel=1e-6, abs=1e-9)
@@ -86,7 +87,7 @@ def test_bounded_and_exact_mpc_make_the_same_decisions_and_costs(pendulum):
             xs = replayed(pwa, mpcs["bounded"], tuple(bounded.modes) + (bounded.terminal_piece,),
                           bounded.inputs.reshape(-1), x0)
             assert np.allclose(xs, bounded.states, atol=1e-9)
-            piece = mpcs["bounded"].pieces[bounded.terminal_piece]
+            piece = mpcs["bounded"].problem.pieces[bounded.terminal_piece]
             assert np.all(piece.H @ xs[-1] <= piece.h + 1e-7)
             if piece.level is not None:
                 assert piece.value(xs[-1]) <= piece.level * (1 + 1e-7) + 1e-7
@@ -94,10 +95,11 @@ def test_bounded_and_exact_mpc_make_the_same_decisions_and_costs(pendulum):
 
 
 def _data(A, rhs):
+    """A one-input sequence ``min u^2`` s.t. ``A u <= rhs`` (only the fields the bound reads)."""
     A = np.atleast_2d(np.asarray(A, dtype=float))
     n = A.shape[1]
-    return {"H": np.eye(n), "A": A, "Y": np.zeros((1, 1)), "y": np.zeros(1),
-            "w": np.array(0.0)}, np.asarray(rhs, dtype=float)
+    return SimpleNamespace(H=np.eye(n), A=A, Y=np.zeros((1, 1)), y=np.zeros(1),
+                           w=np.array(0.0)), np.asarray(rhs, dtype=float)
 
 
 def test_row_bound_is_a_valid_bound_and_prunes_empty_rows():
@@ -124,10 +126,10 @@ def test_plan_quadratic_is_the_terminal_value(pendulum):
     mpc = mpcs["bounded"]
     x0 = states(pwa, 1, seed=3)[0]
     data = mpc.groups[pwa.mode_of(x0)].raw[0]
-    piece = mpc.pieces[mpc.groups[pwa.mode_of(x0)].sequences[0][-1]]
-    U = np.random.default_rng(0).normal(size=data["H"].shape[0])
+    piece = data.rows.piece
+    U = np.random.default_rng(0).normal(size=data.H.shape[0])
     G, h, v0 = plan_quadratic(data, x0, piece)
-    x_N = data["Phi"] @ x0 + data["Gam"] @ U + data["phi"]
+    x_N = data.terminal_state(U, x0)
     assert U @ G @ U + 2 * h @ U + v0 == pytest.approx(piece.value(x_N), rel=1e-10)
 
 

@@ -7,6 +7,7 @@ import pytest
 from pwaqr_drake import MethodError, synthesize_pl, synthesize_pwa
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.sequence_search import global_minimum
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 
@@ -25,7 +26,7 @@ def pendulum():
 
 def agree(enumerated, searched, x0):
     a, b = enumerated.solve(x0), searched.solve(x0)
-    assert a.success == b.success and a.status == b.status
+    assert a.success == b.success and a.status is b.status
     if a.success:
         assert b.cost == pytest.approx(a.cost, rel=1e-6, abs=1e-9)
         if abs(b.cost - a.cost) > 1e-9 * (1 + abs(a.cost)):
@@ -83,7 +84,7 @@ def test_long_horizon_builds_without_enumeration(four):
         CertifiedMPC(pwa, sdp2, 8, four_cell.Q, four_cell.R)
     searched = CertifiedMPC(pwa, sdp2, 8, four_cell.Q, four_cell.R, search="branch-and-bound")
     solution = searched.solve([-4.0, -5.0])
-    assert solution.success and solution.status == "optimal"
+    assert solution.success and solution.status is SolveStatus.OPTIMAL
     assert solution.sequences < 4 ** 7 * 4 / 100
 
 

@@ -33,113 +33,53 @@ The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1
 the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
 of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
 sequences are visited in the order of their bounds, from the shift's cost or none, and stop
-once the bound reaches the best feasible cost. A constrained QP is solved by DAQP; a sequence
-whose terminal state misses the level by DAQP QPs over a multiplier of the level, pruned by a
-dual bound (:mod:`.first_step`, the bounded first step); what that leaves, or DAQP does not
-solve, after every other sequence, unless a dual bound prunes it, by Clarabel with the level
-as a cone (:mod:`.qp`), which drops a sequence as infeasible only when the least terminal
-value over its rows (a separate QP) confirms it.
+once the bound reaches the best feasible cost. A constrained QP is solved by DAQP, and a
+sequence whose terminal state misses the level, or that DAQP does not solve, by Clarabel with
+the level as a cone (:mod:`.qp`); a sequence is dropped as infeasible only when the least
+terminal value over its rows (a separate QP) confirms it.
 
 Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
 plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`); the shift may then be
 refused at the next step (the exact solve decides), and where the PWA model is discontinuous
 there the plant's successor may differ from the plan's. A margin ``> 0`` removes both.
+
+:class:`CertifiedMPC` is a thin online shell (it meets :class:`~.solution.RecedingHorizon`):
+the problem is an :class:`~.problem.MPCProblem` (:func:`~.problem.certified_problem`), whose
+rows every form reads: the condensed QPs here, the feasible set (:meth:`CertifiedMPC.
+feasible_set`) and the phase-1 program.
 """
 
-import itertools
+import sys
 import time
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MethodError, ShapeError
+from ..errors import ShapeError
 from ..model.fingerprint import check_result
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.tighten import planning_cells
-from ..records import CompactRepr
+from ..records import SolveStatus
 from ..validation import integer, real
-from .condense import SequenceGroup, condense, plan_cost
+from .condense import CondensedSequence, SequenceGroup, condense
 from .feasible_set import MPCFeasibleSet
 from .first_step import FirstStep, SequenceDecisions
-from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
-from .hybrid import MPCSolveError
 from .options import choice
-from .qp import FEASIBILITY_TOLERANCE, INFEASIBLE, OPTIMAL, UNRESOLVED, feasible, solve_cone
+from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
+from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone
 from .sequence_program import ANSWERED, SequenceProgram
-from .terminal import (LocalTerminal, TerminalPiece, certified_terminal, checked_piece,
-                       input_rows)
+from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
+from .solution import MPCSolution, MPCSolveError, no_plan
+from .terminal import LocalTerminal, certified_terminal
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
 
-__all__ = ["CertifiedMPC", "CertifiedMPCSolution", "FEASIBILITY_TOLERANCE"]
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class CertifiedMPCSolution(CompactRepr):
-    """One solve of :class:`CertifiedMPC` from ``x0``.
-
-    Attributes
-    ----------
-    x0 : ndarray, shape (n,)
-    inputs : ndarray, shape (N, m)
-    states : ndarray, shape (N + 1, n)
-        The plan, re-simulated with the plan's modes from ``x0``.
-    modes : ndarray of int, shape (N,)
-        ``s_0 .. s_{N-1}`` (``s_0`` the plant's mode of ``x0``).
-    terminal_piece : int
-        The terminal piece of ``x_N`` (index into :attr:`CertifiedMPC.pieces`).
-    cost : float
-        ``J_N(x0)`` of the plan (stage costs plus the piece's ``V(x_N)``).
-    success : bool
-        A feasible plan was found.
-    shift_feasible : bool
-        The terminal law's step from ``x_N`` stays in its piece's polytope with the input in
-        ``U``, so the shifted plan is a candidate at the next step.
-    status : str
-        ``"optimal"`` (every sequence decided: the plan is the exact optimum),
-        ``"suboptimal"`` (a sequence's QP stayed unresolved; the plan costs at most the
-        shift where there was one, else it may be that sequence's phase-1 plan, feasible but
-        not optimal), ``"infeasible"`` (every sequence certified infeasible) or
-        ``"unresolved"`` (no plan, and some sequence undecided: not a verdict).
-    sequences : int
-        Mode sequences whose first mode is the plant's (enumeration), or the full sequences
-        the branch and bound visited.
-    qps : int
-        Constrained QPs solved.
-    solve_time : float
-        Wall-clock seconds of the whole online step.
-    used_shift : bool
-        The plan is the shift of the stored plan (:meth:`CertifiedMPC.solve_receding`).
-    shift_cost : float
-        The shift's cost at ``x0`` (NaN without a feasible shift).
-    cones : int
-        Clarabel solves (terminal ellipsoid, or a QP DAQP did not decide).
-    unresolved : int
-        Sequences whose solves gave no confirmed answer (skipped).
-    """
-
-    x0: np.ndarray
-    inputs: np.ndarray
-    states: np.ndarray
-    modes: np.ndarray
-    terminal_piece: int
-    cost: float
-    success: bool
-    shift_feasible: bool
-    status: str
-    sequences: int
-    qps: int
-    solve_time: float
-    used_shift: bool = False
-    shift_cost: float = np.nan
-    cones: int = 0
-    unresolved: int = 0
+__all__ = ["CertifiedMPC", "FEASIBILITY_TOLERANCE"]
 
 
 class CertifiedMPC:
@@ -152,9 +92,9 @@ class CertifiedMPC:
     ----------
     pwa : PiecewiseAffineSystem
     result : synthesis result, TerminalPiece, or a sequence of them
-        Certified controllers of ``pwa`` for the same ``Q``, ``R``: each gives one piece per
-        cell (its ``V`` on the cell's planning polytope, its invariant level); and
-        :class:`~pwaqr_drake.mpc.terminal.TerminalPiece` s (e.g. from
+        Certified controllers of ``pwa`` for the same ``Q``, ``R``: each gives one ``CELL``
+        piece per cell (its ``V`` on the cell's planning polytope, its invariant level); and
+        :class:`~pwaqr_drake.mpc.problem.TerminalPiece` s of kind ``INVARIANT`` (e.g. from
         :func:`~pwaqr_drake.mpc.terminal.subsystem_terminal`), whose certificate must be for
         these ``Q``, ``R`` and this margin (they are used as given).
     horizon : int
@@ -185,14 +125,22 @@ class CertifiedMPC:
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
         pieces use them as polytopes.
 
+    Attributes
+    ----------
+    problem : MPCProblem
+        The problem (:func:`~pwaqr_drake.mpc.problem.certified_problem`).
+    terminals : tuple of PiecewiseQuadraticTerminal
+        The results' certified ``V`` with their levels (the bound (14), :meth:`bound`).
+    groups : dict or None
+        First mode -> the :class:`~pwaqr_drake.mpc.condense.SequenceGroup` of its sequences
+        (enumeration only).
+
     Raises
     ------
     OptionError
         ``horizon``, ``max_sequences`` or ``margin`` out of range; a bad ``level``.
     MethodError
-        An unknown ``first_step``.
-    MethodError
-        A result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
+        An unknown ``first_step`` or ``search``; a result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
         too many sequences.
     MismatchError
         A result certifies another system, or other ``Q``, ``R``.
@@ -207,88 +155,66 @@ class CertifiedMPC:
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
                  margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED,
-                 search: "SequenceSearch | str" = "enumerate") -> None:
+                 search: SequenceSearch | str = SequenceSearch.ENUMERATE) -> None:
         pwa = as_system(pwa)
         self.first_step = choice(FirstStep, first_step, "first_step")
+        self.search = choice(SequenceSearch, search, "search")
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.margin = real(margin, "margin", lower=0.0)
-        self.Q, self.R = pwa.per_mode_costs(Q, R)
+        Q, R = pwa.per_mode_costs(Q, R)
         items = ([result] if isinstance(result, TerminalPiece) or not isinstance(
             result, (list, tuple)) else list(result))
         results = [each for each in items if not isinstance(each, TerminalPiece)]
         for k, each in enumerate(results):
-            check_result(each, pwa, self.Q, self.R, what=f"CertifiedMPC: result {k}")
+            check_result(each, pwa, Q, R, what=f"CertifiedMPC: result {k}")
         self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
                                                   "invariant" if level is None else level)
                                for r in results)
-        n, m, s = pwa.num_states, pwa.num_inputs, pwa.num_modes
-        self.Fu, self.fu = input_rows(input_bounds, m)
-        self.stage_cells = planning_cells(pwa, self.margin)
-        self.local = local_terminal
-        self.pieces = []
-        for T in self.terminals:
-            bound = T.level if level is not None and np.isfinite(T.level) else None
-            self.pieces += [TerminalPiece(T.P[j], T.q[j], T.r[j], *self.stage_cells[j], bound,
-                                          T.K[j], T.b[j], j, T.source) for j in range(s)]
+        inputs = input_rows(input_bounds, pwa.num_inputs)
+        stage_cells = planning_cells(pwa, self.margin)
+        pieces = [piece for T in self.terminals for piece in T.pieces(stage_cells,
+                                                                      level is not None)]
         if local_terminal is not None:
-            self.pieces.append(TerminalPiece(
-                local_terminal.P, np.zeros(n), 0.0, local_terminal.region.A(),
-                local_terminal.region.b(), None, local_terminal.K, np.zeros(m),
-                local_terminal.mode, "lqr"))
-        self.pieces += [checked_piece(pwa, each, f"CertifiedMPC: terminal piece {k}")
-                        for k, each in enumerate(items) if isinstance(each, TerminalPiece)]
-        if not self.pieces:
-            raise MethodError("CertifiedMPC needs at least one certified result or terminal piece")
-        self.search = choice(SequenceSearch, search, "search")
+            pieces.append(local_terminal.piece())
+        pieces += [check_piece(pwa, k, each) for k, each in enumerate(items)
+                   if isinstance(each, TerminalPiece)]
+        enumerate_all = self.search is SequenceSearch.ENUMERATE
+        self.problem = certified_problem(pwa, self.horizon, Q, R, self.margin, stage_cells,
+                                         inputs, pieces,
+                                         max_sequences if enumerate_all else sys.maxsize)
         self._condensed = {}
-        self.groups = None
-        self.prefixes = (PrefixBounds(self) if self.search is SequenceSearch.BRANCH_AND_BOUND
-                         else None)
-        if self.search is SequenceSearch.ENUMERATE:
-            count = len(self.pieces)
-            # s^(N-1) pieces, counted only up to the cap (a long horizon's count has more
-            # digits than Python formats).
-            for _ in range(self.horizon - 1):
-                if count > max_sequences:
-                    break
-                count *= s
-            if count > max_sequences:
-                raise MethodError(f"certified MPC would enumerate {s}^{self.horizon - 1} x "
-                                  f"{len(self.pieces)} mode sequences (> max_sequences="
-                                  f"{max_sequences}); use a shorter horizon or "
-                                  "search='branch-and-bound'")
-            self.groups = {first: SequenceGroup(self.sequences(first), [
-                self.condensed(q) for q in self.sequences(first)]) for first in range(s)}
+        self.groups = {first: SequenceGroup([self.condensed(sequence) for sequence in
+                                             self.problem.sequences(first)])
+                       for first in range(pwa.num_modes)} if enumerate_all else None
+        self.prefixes = None if enumerate_all else PrefixBounds(self)
         self._plan = None
 
-    def sequences(self, first: int) -> list[tuple]:
-        """Every sequence ``(s_0, .., s_{N-1}, piece)`` with ``s_0 = first`` (enumerated)."""
-        first = integer(first, "first", minimum=0, maximum=self.pwa.num_modes - 1)
-        return [(first,) + middle + (j,)
-                for middle in itertools.product(range(self.pwa.num_modes), repeat=self.horizon - 1)
-                for j in range(len(self.pieces))]
+    def condensed(self, sequence: tuple) -> CondensedSequence:
+        """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once).
 
-    def condensed(self, sequence: tuple) -> dict:
-        """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once)."""
+        Parameters
+        ----------
+        sequence : tuple of int
+            ``(s_0, .., s_{N-1}, j)``.
+        """
         if sequence not in self._condensed:
-            self._condensed[sequence] = condense(self.pwa, self.Q, self.R, sequence,
-                                                 self.stage_cells, self.pieces[sequence[-1]],
-                                                 self.Fu, self.fu)
+            self._condensed[sequence] = condense(self.problem.rows(sequence))
         return self._condensed[sequence]
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
         (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`)."""
-        return MPCFeasibleSet(self)
-
-    def terminal_value(self, x: np.ndarray, piece: int) -> float:
-        """The terminal cost of piece ``piece`` at ``x``."""
-        return self.pieces[piece].value(x)
+        return MPCFeasibleSet(self.problem)
 
     def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
-        if none): the cost bound (14) that ``J_N(x)`` never exceeds."""
+        if none): the cost bound (14) that ``J_N(x)`` never exceeds.
+
+        Parameters
+        ----------
+        x : (n,) ndarray
+        """
         i = self.pwa.mode_of(x)
         values = [T.value(x, i) for T in self.terminals]
         return min((v for v, T in zip(values, self.terminals) if v <= T.level), default=np.inf)
@@ -304,8 +230,12 @@ class CertifiedMPC:
             raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
         return x0
 
-    def solve(self, x0: ArrayLike) -> CertifiedMPCSolution:
+    def solve(self, x0: ArrayLike) -> MPCSolution:
         """The exact optimum from ``x0`` by enumeration (no stored plan is used or changed).
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
 
         Raises
         ------
@@ -327,6 +257,11 @@ class CertifiedMPC:
         (tightened) row and the terminal level of ``j`` at ``x``. When ``x`` is the planned
         ``x_1`` this always holds (Claim 1 of ``docs/math.md``) for a piece that is invariant
         in its polytope; on a plant, ``x`` differs slightly and the check decides.
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
         """
         if self._plan is None:
             return None
@@ -334,7 +269,7 @@ class CertifiedMPC:
         sequence, U = self._plan
         m = self.pwa.num_inputs
         *modes, j = sequence
-        piece = self.pieces[j]
+        piece = self.problem.pieces[j]
         if (modes[1] if len(modes) > 1 else piece.mode) != self.pwa.mode_of(x):
             return None                  # the shift's first mode is not the plant's
         # u_1 .. u_{N-1} re-simulated from x in s_1 .. s_{N-1}, then the law of piece j.
@@ -347,20 +282,26 @@ class CertifiedMPC:
         # x_{N+1} in any piece: the cheapest feasible one (for piece j's own V, the
         # certificate bounds the cost; another piece can only cost less).
         best, best_cost = None, np.inf
-        for other in range(len(self.pieces)):
+        for other, candidate in enumerate(self.problem.pieces):
             shifted = tuple(modes[1:]) + (piece.mode, other)
             data = self.condensed(shifted)
-            if not feasible(data, inputs, x, self.pieces[other]):
+            if not feasible(data, inputs, x, candidate):
                 continue
-            cost = plan_cost(data, inputs, x)
+            cost = data.cost(inputs, x)
             if cost < best_cost:
                 best, best_cost = (shifted, inputs), cost
         return best
 
-    def solve_receding(self, x: ArrayLike) -> CertifiedMPCSolution:
+    def solve_receding(self, x: ArrayLike) -> MPCSolution:
         """One receding-horizon step from the measured ``x``: the shift of the stored plan
         (:meth:`shift`) is the first candidate, and the returned plan costs at most it; the
-        plan is stored for the next step (a failed step forgets it)."""
+        plan is stored for the next step (a failed step forgets it).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
+        """
         x = self._checked_state(x)
         solution = self._search(x, self.shift(x))
         self._plan = ((tuple(solution.modes) + (solution.terminal_piece,)),
@@ -371,14 +312,12 @@ class CertifiedMPC:
         """The sequences from ``x0`` (enumerated in the order of their bounds, or by the
         branch and bound of :mod:`.sequence_search`), starting from the incumbent ``shift``
         (or none)."""
-        pwa, N = self.pwa, self.horizon
-        n, m = pwa.num_states, pwa.num_inputs
+        pwa, problem, N = self.pwa, self.problem, self.horizon
         start = time.perf_counter()
-        shift_cost = np.nan if shift is None else plan_cost(self.condensed(shift[0]), shift[1],
-                                                            x0)
-        decisions = SequenceDecisions(x0, self.pieces, self.first_step is FirstStep.BOUNDED,
+        shift_cost = np.nan if shift is None else self.condensed(shift[0]).cost(shift[1], x0)
+        decisions = SequenceDecisions(x0, self.first_step is FirstStep.BOUNDED,
                                       self._cone_step, shift, shift_cost)
-        if self.search is SequenceSearch.BRANCH_AND_BOUND:
+        if self.prefixes is not None:
             visited = branch_and_bound(self.prefixes, x0, decisions)
         else:
             group = self.groups[pwa.mode_of(x0)]
@@ -393,59 +332,58 @@ class CertifiedMPC:
                 if bounds[index] >= decisions.best_cost:
                     break
                 sequence, data = group.sequences[index], group.raw[index]
-                rhs = rhs_all[index][:len(data["b"])]
-                if inside[index] and feasible(data, free[index], x0, self.pieces[sequence[-1]]):
+                if inside[index] and feasible(data, free[index], x0, data.rows.piece):
                     decisions.offer(sequence, free[index], bounds[index])
                 else:
-                    decisions.visit(sequence, data, g_all[index], rhs, bounds[index])
+                    decisions.visit(sequence, data, g_all[index],
+                                    rhs_all[index][:len(data.b)], bounds[index])
             decisions.settle()
             visited = len(group.sequences)
-        record = dict(sequences=visited, qps=decisions.qps, solve_time=time.perf_counter() - start,
-                      shift_cost=shift_cost, cones=decisions.cones,
-                      unresolved=decisions.unresolved)
-        if decisions.best_plan is None:
-            # "infeasible" only when every sequence was; an unresolved one is not a verdict.
-            return CertifiedMPCSolution(
-                x0=x0, inputs=np.full((N, m), np.nan), states=np.full((N + 1, n), np.nan),
-                modes=np.full(N, -1), terminal_piece=-1, cost=np.nan, success=False,
-                shift_feasible=False,
-                status="unresolved" if decisions.unresolved else "infeasible", **record)
-        sequence, U = decisions.best_plan
-        inputs = U.reshape(N, m)
+        seconds = time.perf_counter() - start
+        unresolved, best_plan = decisions.unresolved, decisions.best_plan
+        record = dict(sequences=visited, qps=decisions.qps, shift_cost=shift_cost,
+                      cones=decisions.cones, unresolved=unresolved)
+        if best_plan is None:
+            # INFEASIBLE only when every sequence was; an unresolved one is not a verdict.
+            return no_plan(x0, N, pwa.num_inputs, SolveStatus.UNRESOLVED if unresolved
+                           else SolveStatus.INFEASIBLE, seconds, **record)
+        sequence, U = best_plan
+        inputs = U.reshape(N, pwa.num_inputs)
         states = [x0]
         cost = 0.0
         for k, i in enumerate(sequence[:-1]):
-            cost += states[k] @ self.Q[i] @ states[k] + inputs[k] @ self.R[i] @ inputs[k]
+            cost += states[k] @ problem.Q[i] @ states[k] + inputs[k] @ problem.R[i] @ inputs[k]
             states.append(pwa.A[i] @ states[k] + pwa.B[i] @ inputs[k] + pwa.c[i])
-        cost += self.terminal_value(states[-1], sequence[-1])
-        return CertifiedMPCSolution(
+        cost += problem.pieces[sequence[-1]].value(states[-1])
+        return MPCSolution(
             x0=x0, inputs=inputs, states=np.array(states), modes=np.array(sequence[:-1]),
-            terminal_piece=int(sequence[-1]), cost=float(cost), success=True,
-            shift_feasible=self._shift_feasible(states[-1], sequence[-1]),
-            status="suboptimal" if decisions.unresolved else "optimal",
+            cost=float(cost), status=SolveStatus.SUBOPTIMAL if unresolved
+            else SolveStatus.OPTIMAL, solve_time=seconds, terminal_piece=int(sequence[-1]),
+            gap=np.nan if unresolved else 0.0,
+            shift_feasible=self._shift_feasible(states[-1], problem.pieces[sequence[-1]]),
             used_shift=decisions.used_shift, **record)
 
-    def _cone_step(self, sequence, data, g, rhs, x0, piece, best_plan):
+    def _cone_step(self, data, g, rhs, x0, best_plan):
         """The sequence with the level as a cone (Clarabel): ``(U or None, unresolved)``; a
         sequence is dropped only when its infeasibility is certified."""
-        status, U = solve_cone(data, g, rhs, x0, piece)
-        if status == OPTIMAL:
+        status, U = solve_cone(data, g, rhs, x0, data.rows.piece)
+        if status is SolveStatus.OPTIMAL:
             return U, False
         # No plan yet (the first step of a run): the certified region's own phase-1 program
         # may still give a feasible plan, which is admissible (the sequence's optimum stays
         # unresolved: the step is "suboptimal").
-        U = (self._phase_one_plan(sequence, x0, data, piece)
-             if status == UNRESOLVED and best_plan is None else None)
-        return U, status != INFEASIBLE
+        U = (self._phase_one_plan(x0, data)
+             if status is SolveStatus.UNRESOLVED and best_plan is None else None)
+        return U, status is not SolveStatus.INFEASIBLE
 
-    def _phase_one_plan(self, sequence, x0, data, piece):
-        """The inputs of the phase-1 plan of ``sequence`` at ``x0``
+    def _phase_one_plan(self, x0, data):
+        """The inputs of the phase-1 plan of the sequence of ``data`` at ``x0``
         (:class:`~pwaqr_drake.mpc.sequence_program.SequenceProgram`, the program that decides
         the certified region), or None. The plan sits as deep inside the rows and the level
         as the sequence allows, so it passes the online acceptance check (:func:`.qp.feasible`)
         where the cost-optimal plan, on the boundary, left Clarabel unresolved; it is
         feasible, not optimal, which is all the decrease argument asks of a first plan."""
-        program = SequenceProgram(self, sequence)
+        program = SequenceProgram(data.rows)
         if program.empty:
             return None
         status, v, _, _ = program.solve(x0, np.zeros((len(x0), 0)), None, None, 0.0,
@@ -453,25 +391,27 @@ class CertifiedMPC:
         if status not in ANSWERED:
             return None
         U = np.concatenate([v[program.u(k)] for k in range(self.horizon)])
-        return U if feasible(data, U, x0, piece) else None
+        return U if feasible(data, U, x0, data.rows.piece) else None
 
-    def _shift_feasible(self, x_N, index):
-        """Whether the terminal law of piece ``index`` maps ``x_N`` into the piece's polytope
-        (and, for a results' piece, the domain) with its input in ``U``."""
-        piece = self.pieces[index]
+    def _shift_feasible(self, x_N, piece):
+        """Whether the terminal law of ``piece`` maps ``x_N`` into the set its kind keeps
+        invariant (a ``CELL`` piece: the domain, where the successor lies in another cell's
+        piece of the same ``V``; an ``INVARIANT`` piece: its own polytope) with its input in
+        ``U``."""
         u = piece.K @ x_N + piece.b
-        successor = self.pwa.A[piece.mode] @ x_N + self.pwa.B[piece.mode] @ u + \
-            self.pwa.c[piece.mode]
-        if index < len(self.terminals) * self.pwa.num_modes:
-            # A results' piece: its successor may lie in another cell's piece of the same V.
-            region = (self.pwa.domain.A(), self.pwa.domain.b())
-        else:
-            region = (piece.H, piece.h)
-        return (contains(*region, successor, FEASIBILITY_TOLERANCE)
-                and contains(self.Fu, self.fu, u, FEASIBILITY_TOLERANCE))
+        A, B, c = self.pwa.A[piece.mode], self.pwa.B[piece.mode], self.pwa.c[piece.mode]
+        region = (self.problem.state_set if piece.kind is TerminalKind.CELL
+                  else (piece.H, piece.h))
+        return (contains(*region, A @ x_N + B @ u + c, FEASIBILITY_TOLERANCE)
+                and contains(*self.problem.inputs, u, FEASIBILITY_TOLERANCE))
 
     def control(self, x: ArrayLike) -> np.ndarray:
         """The receding-horizon control ``u_0`` at ``x`` (:meth:`solve_receding`).
+
+        Parameters
+        ----------
+        x : (n,) array_like
+            The measured state.
 
         Raises
         ------

@@ -35,15 +35,15 @@ was visited, so that an incumbent usually prunes them by their bound
 """
 
 from ctypes import c_int
-from enum import Enum
 
 import numpy as np
 
+from ..records import SolveStatus
+from .condense import CondensedSequence
 from .options import NamedEnum
-from .condense import plan_cost
-from .qp import OPTIMAL, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
+from .qp import DAQP_SOLVED, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
 
-__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "LevelOutcome", "SequenceDecisions", "daqp_solve",
+__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "SequenceDecisions", "daqp_solve",
            "dual_bound", "level_search", "row_bound"]
 
 #: Relative gap between a plan's cost and the best bound at which the search stops.
@@ -66,21 +66,13 @@ class FirstStep(NamedEnum):
     BOUNDED = "bounded"
 
 
-class LevelOutcome(Enum):
-    """What :func:`level_search` established about one sequence."""
-
-    OPTIMAL = "optimal"
-    PRUNED = "pruned"
-    UNRESOLVED = "unresolved"
-
-
 def daqp_solve(H: np.ndarray, g: np.ndarray, A: np.ndarray, rhs: np.ndarray) -> tuple | None:
     """DAQP on ``min U'H U + 2 g'U`` s.t. ``A U <= rhs``: ``(U, lam)`` or None."""
     import daqp
 
     U, _, flag, info = daqp.solve(2.0 * H, 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
                                   np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE)
-    if flag not in (1, 2) or not np.all(np.isfinite(U)):
+    if flag not in DAQP_SOLVED or not np.all(np.isfinite(U)):
         return None
     return np.asarray(U, dtype=float), np.clip(np.asarray(info["lam"], dtype=float), 0.0, None)
 
@@ -98,7 +90,7 @@ def dual_bound(H, g, j0, G, h, v0, level, A, rhs, lam, mu) -> float:
     return float(j0 + mu * (v0 - level) - lam @ rhs - z @ z)
 
 
-def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
+def row_bound(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
               incumbent: float) -> float:
     """A lower bound on the cost of a sequence whose QP DAQP did not solve (rows it calls
     empty), or ``-inf``: the best found before it reaches ``incumbent``.
@@ -111,9 +103,9 @@ def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
     until the bound reaches ``incumbent``; the bound never claims infeasibility (it prunes
     against a plan already held).
     """
-    H, A = data["H"], data["A"]
+    H, A = data.H, data.A
     rows, size = A.shape
-    j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
+    j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
     scale = float(np.trace(H)) / size / max(float(np.max(np.abs(A))), 1e-300) ** 2
     hessian = np.zeros((size + 1, size + 1))
     hessian[:size, :size] = H
@@ -130,19 +122,32 @@ def row_bound(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
     return best
 
 
-def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, piece,
-                 incumbent: float, start: tuple | None = None
-                 ) -> tuple[LevelOutcome, np.ndarray | None, float]:
+def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
+                 piece, incumbent: float) -> tuple[SolveStatus, np.ndarray | None, float]:
     """The sequence's optimum with the level of ``piece`` by DAQP QPs (module docstring):
-    ``(outcome, U, bound)``, ``U`` the plan when :attr:`LevelOutcome.OPTIMAL`, ``bound`` the
-    best lower bound on the sequence's cost found (``-inf`` if none).
+    ``(status, U, bound)``.
 
-    ``start`` is ``(U, lam)`` of the QP without the level, if already solved; ``incumbent``
-    the cost of the best plan held (``inf`` if none).
+    ``status`` is ``OPTIMAL`` (``U`` the checked plan, optimal to :data:`GAP`) or
+    ``UNRESOLVED`` (no plan; the sequence is pruned when ``bound >= incumbent``); ``bound`` is
+    the best lower bound on the sequence's cost found (``-inf`` if none).
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    g : (N m,) ndarray
+        The linear term at ``x0``.
+    rhs : ndarray
+        ``b + E x0``.
+    x0 : (n,) ndarray
+    piece : TerminalPiece
+        With a level.
+    incumbent : float
+        The cost of the best plan held (``inf`` if none): the search stops once a bound
+        reaches it.
     """
-    H, A = data["H"], data["A"]
+    H, A = data.H, data.A
     G, h, v0 = plan_quadratic(data, x0, piece)
-    j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
+    j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
     c = piece.level
     best = -np.inf
     solves = 0
@@ -157,15 +162,10 @@ def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, pie
         best = max(best, dual_bound(H, g, j0, G, h, v0, c, A, rhs, lam, mu))
         return U, float(U @ G @ U + 2.0 * h @ U + v0) - c
 
-    low = (0.0, None) if start is None else (0.0, start[0])
-    if low[1] is None:
-        answer = at(0.0)
-        if answer is None:
-            return LevelOutcome.UNRESOLVED, None, best
-        low = (0.0, answer[0])
-    excess_low = float(low[1] @ G @ low[1] + 2.0 * h @ low[1] + v0) - c
-    if excess_low <= 0.0:
-        return LevelOutcome.UNRESOLVED, None, best   # the caller's own QP decides
+    answer = at(0.0)
+    if answer is None or answer[1] <= 0.0:
+        return SolveStatus.UNRESOLVED, None, best   # the caller's own QP decides
+    low, excess_low = (0.0, answer[0]), answer[1]
     # The first guess balances the cost's and the level's curvature.
     mu = float(np.trace(H) / max(np.trace(G), 1e-300))
     high = None
@@ -178,20 +178,16 @@ def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, pie
             break
         low, excess_low = (mu, answer[0]), answer[1]
         mu *= 10.0
-    if best >= incumbent:
-        return LevelOutcome.PRUNED, None, best
-    if high is None:
-        return LevelOutcome.UNRESOLVED, None, best
+    if best >= incumbent or high is None:
+        return SolveStatus.UNRESOLVED, None, best
     f_low, f_high, kept = excess_low, high[2], None
     while True:
         U = high[1]
         cost = float(U @ H @ U + 2.0 * g @ U + j0)
         if cost - best <= GAP * (1.0 + abs(cost)) and feasible(data, U, x0, piece):
-            return LevelOutcome.OPTIMAL, U, best
-        if best >= incumbent:
-            return LevelOutcome.PRUNED, None, best
-        if solves >= MAX_SOLVES:
-            return LevelOutcome.UNRESOLVED, None, best
+            return SolveStatus.OPTIMAL, U, best
+        if best >= incumbent or solves >= MAX_SOLVES:
+            return SolveStatus.UNRESOLVED, None, best
         # Illinois: regula falsi on the excess V(U(mu)) - c, the value at an end kept twice
         # halved (the excess is monotone but not linear in mu).
         mu = (low[0] * f_high - high[0] * f_low) / (f_high - f_low)
@@ -199,7 +195,7 @@ def level_search(data: dict, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray, pie
             mu = 0.5 * (low[0] + high[0])
         answer = at(mu)
         if answer is None:
-            return LevelOutcome.UNRESOLVED, None, best
+            return SolveStatus.UNRESOLVED, None, best
         if answer[1] <= 0.0:
             high, f_high = (mu, answer[0], answer[1]), answer[1]
             f_low, kept = (0.5 * f_low if kept == "low" else f_low), "low"
@@ -220,17 +216,16 @@ class SequenceDecisions:
     Parameters
     ----------
     x0 : ndarray
-    pieces : sequence of TerminalPiece
     bounded : bool
     cone_step : callable
-        ``cone_step(sequence, data, g, rhs, x0, piece, best_plan) -> (U or None, unresolved)``.
+        ``cone_step(data, g, rhs, x0, best_plan) -> (U or None, unresolved)``.
     shift : (sequence, U) or None
         The incumbent to start from, with its cost ``shift_cost``.
     """
 
-    def __init__(self, x0, pieces, bounded: bool, cone_step, shift=None,
+    def __init__(self, x0, bounded: bool, cone_step, shift=None,
                  shift_cost: float = np.inf) -> None:
-        self.x0, self.pieces, self.bounded, self.cone_step = x0, pieces, bounded, cone_step
+        self.x0, self.bounded, self.cone_step = x0, bounded, cone_step
         self.best_cost, self.best_plan = (np.inf, None) if shift is None else (shift_cost, shift)
         self.used_shift = shift is not None
         self.qps = self.cones = self.unresolved = 0
@@ -241,21 +236,21 @@ class SequenceDecisions:
         if cost < self.best_cost:
             self.best_cost, self.best_plan, self.used_shift = cost, (sequence, U), False
 
-    def visit(self, sequence: tuple, data: dict, g: np.ndarray, rhs: np.ndarray,
+    def visit(self, sequence: tuple, data: CondensedSequence, g: np.ndarray, rhs: np.ndarray,
               bound: float) -> None:
         """Decide one sequence (``bound``: a valid lower bound on its cost)."""
-        x0, piece = self.x0, self.pieces[sequence[-1]]
+        x0, piece = self.x0, data.rows.piece
         self.qps += 1
         status, U = solve_qp(data, g, rhs)
-        if status == OPTIMAL and feasible(data, U, x0, piece):
-            self.offer(sequence, U, plan_cost(data, U, x0))
+        if status is SolveStatus.OPTIMAL and feasible(data, U, x0, piece):
+            self.offer(sequence, U, data.cost(U, x0))
         elif not self.bounded:
             self._cone(sequence, data, g, rhs)
-        elif status == OPTIMAL:
+        elif status is SolveStatus.OPTIMAL:
             outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost)
-            if outcome is LevelOutcome.OPTIMAL:
-                self.offer(sequence, U, plan_cost(data, U, x0))
-            elif outcome is LevelOutcome.UNRESOLVED:
+            if outcome is SolveStatus.OPTIMAL:
+                self.offer(sequence, U, data.cost(U, x0))
+            elif lower < self.best_cost:          # else pruned by its bound
                 self.deferred.append((max(lower, bound), len(self.deferred), sequence, data, g,
                                       rhs, False))
         else:
@@ -273,8 +268,7 @@ class SequenceDecisions:
 
     def _cone(self, sequence, data, g, rhs):
         self.cones += 1
-        U, lost = self.cone_step(sequence, data, g, rhs, self.x0, self.pieces[sequence[-1]],
-                                 self.best_plan)
+        U, lost = self.cone_step(data, g, rhs, self.x0, self.best_plan)
         self.unresolved += lost
         if U is not None:
-            self.offer(sequence, U, plan_cost(data, U, self.x0))
+            self.offer(sequence, U, data.cost(U, self.x0))

@@ -30,14 +30,16 @@ never "optimal".
 
 import heapq
 import itertools
+from dataclasses import replace
 
 import numpy as np
 
-from .condense import condense, plan_cost
+from ..model.quadratic import PiecewiseQuadratic
+from .condense import CondensedSequence, condense
 from .first_step import daqp_solve, dual_bound, row_bound
 from .options import NamedEnum
+from .problem import TerminalKind, TerminalPiece
 from .qp import feasible
-from .terminal import TerminalPiece
 
 __all__ = ["MAX_NODES", "PrefixBounds", "SequenceSearch", "branch_and_bound",
            "global_minimum"]
@@ -56,51 +58,64 @@ class SequenceSearch(NamedEnum):
 class PrefixBounds:
     """The prefix QPs of an MPC (condensed when first needed) and the tail bound.
 
+    A prefix of ``k + 1`` modes is a sequence of the problem with horizon ``k + 1`` and one
+    terminal piece: the cost ``x'Q_low x`` (``k + 1 < N``) or none, no rows, so that its rows
+    come from :meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows` like every other sequence's.
+
     Parameters
     ----------
     mpc : CertifiedMPC
-        Its ``pwa``, ``Q``, ``R``, ``stage_cells``, ``Fu``, ``fu`` and ``pieces``.
+        Its ``problem`` and :meth:`condensed` sequences.
     """
 
     def __init__(self, mpc) -> None:
-        self.mpc = mpc
-        n, m = mpc.pwa.num_states, mpc.pwa.num_inputs
+        self.mpc, problem = mpc, mpc.problem
+        n = problem.system.num_states
         # x_{k+1}'Q_low x_{k+1} <= the next stage cost, whatever its mode (Q_low <= every Q_i).
-        same = all(np.array_equal(Q, mpc.Q[0]) for Q in mpc.Q)
-        low = mpc.Q[0] if same else max(0.0, min(float(np.min(np.linalg.eigvalsh(Q)))
-                                                  for Q in mpc.Q)) * np.eye(n)
-        self.tails = {name: TerminalPiece(P, np.zeros(n), 0.0, np.zeros((0, n)), np.zeros(0),
-                                          None, np.zeros((m, n)), np.zeros(m), 0, "prefix")
-                      for name, P in (("stage", low), ("terminal", np.zeros((n, n))))}
-        self.tail = min(global_minimum(p.P, p.q, p.r) for p in mpc.pieces)
+        same = all(np.array_equal(Q, problem.Q[0]) for Q in problem.Q)
+        low = problem.Q[0] if same else max(0.0, min(float(np.min(np.linalg.eigvalsh(Q)))
+                                                      for Q in problem.Q)) * np.eye(n)
+        self.problems = {}
+        for length in range(1, problem.horizon + 1):
+            P = low if length < problem.horizon else np.zeros((n, n))
+            tail = TerminalPiece(PiecewiseQuadratic((P,), (np.zeros(n),), (0.0,)),
+                                 np.zeros((0, n)), np.zeros(0), None, None, None, None,
+                                 "prefix tail", TerminalKind.COST)
+            self.problems[length] = replace(problem, horizon=length, pieces=(tail,))
+        self.tail = min(global_minimum(p.P, p.q, p.r) for p in problem.pieces)
         self.cache = {}
 
-    def data(self, prefix: tuple) -> dict:
+    def data(self, prefix: tuple) -> CondensedSequence:
         """The condensed QP of the prefix's steps, ``x_{k+1}`` free."""
         if prefix not in self.cache:
-            mpc = self.mpc
-            tail = self.tails["stage" if len(prefix) < mpc.horizon else "terminal"]
-            self.cache[prefix] = condense(mpc.pwa, mpc.Q, mpc.R, prefix + (-1,),
-                                          mpc.stage_cells, tail, mpc.Fu, mpc.fu)
+            self.cache[prefix] = condense(self.problems[len(prefix)].rows(prefix + (0,)))
         return self.cache[prefix]
 
     def bound(self, prefix: tuple, x0: np.ndarray, incumbent: float = np.inf) -> float:
         """``LB(prefix)`` at ``x0`` (module docstring; rows DAQP does not solve are bounded
-        until the bound reaches ``incumbent``)."""
+        until the bound reaches ``incumbent``).
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            ``s_0 .. s_k``.
+        x0 : (n,) ndarray
+        incumbent : float
+        """
         data = self.data(prefix)
-        g = data["F"] @ x0 + data["f"]
-        j0 = float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"])
-        unconstrained = j0 - float(g @ data["Hinv"] @ g)
-        A = data["A"]
+        g = data.F @ x0 + data.f
+        j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
+        unconstrained = j0 - float(g @ data.Hinv @ g)
+        A = data.A
         if not len(A):
             return unconstrained + self.tail
-        rhs = data["b"] + data["E"] @ x0
-        answer = daqp_solve(data["H"], g, A, rhs)
+        rhs = data.b + data.E @ x0
+        answer = daqp_solve(data.H, g, A, rhs)
         if answer is None:
             best = max(unconstrained, row_bound(data, g, rhs, x0, incumbent - self.tail))
         else:
-            zero = np.zeros_like(data["H"])
-            best = max(unconstrained, dual_bound(data["H"], g, j0, zero, np.zeros(len(g)), 0.0,
+            zero = np.zeros_like(data.H)
+            best = max(unconstrained, dual_bound(data.H, g, j0, zero, np.zeros(len(g)), 0.0,
                                                  0.0, A, rhs, answer[1], 0.0))
         return best + self.tail
 
@@ -125,10 +140,10 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
     The heap holds prefixes of fewer than ``N`` modes, bounded by their QPs, and full
     sequences, bounded by their unconstrained minimum (and their parent's bound); a full
     sequence is decided when it is popped."""
-    mpc = bounds.mpc
-    N, modes = mpc.horizon, range(mpc.pwa.num_modes)
+    mpc, problem = bounds.mpc, bounds.mpc.problem
+    N, modes = problem.horizon, problem.modes
     counter = itertools.count()
-    root = (mpc.pwa.mode_of(x0),)
+    root = (problem.system.mode_of(x0),)
     heap = [(bounds.bound(root, x0) if N > 1 else -np.inf, next(counter), root)]
     nodes, visited = 1, 0
     while heap:
@@ -141,11 +156,11 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
         if len(node) == N + 1:
             visited += 1
             data = mpc.condensed(node)
-            g = data["F"] @ x0 + data["f"]
-            free = -data["Hinv"] @ g
-            rhs = data["b"] + data["E"] @ x0
-            if feasible(data, free, x0, mpc.pieces[node[-1]]):
-                decisions.offer(node, free, plan_cost(data, free, x0))
+            g = data.F @ x0 + data.f
+            free = -data.Hinv @ g
+            rhs = data.b + data.E @ x0
+            if feasible(data, free, x0, data.rows.piece):
+                decisions.offer(node, free, data.cost(free, x0))
             else:
                 decisions.visit(node, data, g, rhs, lower)
             continue
@@ -156,7 +171,7 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
                 pushed.append((max(lower, bounds.bound(child, x0, decisions.best_cost)), child))
             else:
                 pushed += [(max(lower, leaf_bound(mpc.condensed(child + (j,)), x0)), child + (j,))
-                           for j in range(len(mpc.pieces))]
+                           for j in range(len(problem.pieces))]
         for bound, item in pushed:
             if bound < decisions.best_cost:
                 heapq.heappush(heap, (bound, next(counter), item))
@@ -165,7 +180,13 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
     return visited
 
 
-def leaf_bound(data: dict, x0: np.ndarray) -> float:
-    """The unconstrained minimum of a condensed sequence's cost at ``x0`` (a lower bound)."""
-    g = data["F"] @ x0 + data["f"]
-    return float(x0 @ data["Y"] @ x0 + 2.0 * data["y"] @ x0 + data["w"] - g @ data["Hinv"] @ g)
+def leaf_bound(data: CondensedSequence, x0: np.ndarray) -> float:
+    """The unconstrained minimum of a condensed sequence's cost at ``x0`` (a lower bound).
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    x0 : (n,) ndarray
+    """
+    g = data.F @ x0 + data.f
+    return float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w - g @ data.Hinv @ g)
