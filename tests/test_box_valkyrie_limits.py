@@ -2,6 +2,7 @@
 controllers and the plant's ``limb_speed`` event."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -61,3 +62,9 @@ def test_plant_flags_a_limb_command_above_the_limit(limb):
         u[index] = speed
         assert limb_speed_flagged(limited, u) == flagged, (limb, speed)
         assert not limb_speed_flagged(SLIPPERY, u)  # no limit, no event
+
+
+def test_corridor_is_the_slippery_floor_with_the_palms_20_cm_from_the_walls():
+    corridor = bv.LAYOUTS["corridor"]
+    assert corridor.hand_gap == pytest.approx(0.2)
+    assert replace(corridor, hand_x=SLIPPERY.hand_x) == SLIPPERY
