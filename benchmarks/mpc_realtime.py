@@ -9,7 +9,9 @@ push direction, and every certified push of the envelope on the contact plant
 (``push_runs.measure``: 25/50/75/100 % of the envelope), once per method (``first_step`` and
 ``search`` options of ``CertifiedMPC``), in the same run. Reported per method: median, p99 and max of every step, the first
 steps of the pushes separately (no stored plan to shift), the count of QPs and cone solves of
-the first steps, the mode sequences visited, and each time in units of the PL law's step on the same machine in the same
+the first steps, the mode sequences visited, the CPU time of the solving thread beside the
+wall clock (the machine is shared: the CPU time does not count other processes' turns), and
+each time in units of the PL law's step on the same machine in the same
 run (``experiments.law_step``: the machine-independent unit). ``uptime`` is recorded with
 the timings: the machine is shared.
 
@@ -56,6 +58,31 @@ def statistics(seconds, unit) -> dict:
     return stats
 
 
+class CPUTimed:
+    """An MPC of the receding-horizon protocol whose steps are also timed in the CPU time of
+    the calling thread (``time.thread_time``): unlike the wall-clock ``step_times`` of the
+    controller, it does not count the time the shared machine gives to other processes."""
+
+    def __init__(self, mpc) -> None:
+        self.mpc, self.pwa, self.runs = mpc, mpc.pwa, [[]]
+
+    def solve(self, x0):
+        return self.mpc.solve(x0)
+
+    def solve_receding(self, x):
+        start = time.thread_time()
+        solution = self.mpc.solve_receding(x)
+        self.runs[-1].append(time.thread_time() - start)
+        return solution
+
+    def control(self, x):
+        return self.solve_receding(x).inputs[0]
+
+    def reset(self) -> None:
+        self.mpc.reset()
+        self.runs.append([])
+
+
 def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
     """The timings of one layout and horizon, per first-step method."""
     params = LAYOUTS[layout]
@@ -74,8 +101,8 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
     for method in methods:
         # "first_step" or "first_step/search" (CertifiedMPC's options).
         first_step, _, search = method.partition("/")
-        online = certified_mpc(params, terminal, horizon, first_step=first_step,
-                               search=search or "enumerate")
+        online = CPUTimed(certified_mpc(params, terminal, horizon, first_step=first_step,
+                                        search=search or "enumerate"))
         solutions = []
 
         def make(online=online):
@@ -88,10 +115,13 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
         later = [t for run in times for t in run[1:]]
         every = [t for run in times for t in run]
         first_solutions = [c.solutions[0] for c in solutions if c.solutions]
+        cpu = [run for run in online.runs if run]
         record["methods"][method] = {
             "uptime": os.getloadavg(),
             "all": statistics(every, unit), "first": statistics(firsts, unit),
             "later": statistics(later, unit),
+            "cpu_all": statistics([t for run in cpu for t in run], unit),
+            "cpu_first": statistics([run[0] for run in cpu], unit),
             "first_qps_max": max(s.qps for s in first_solutions),
             "sequences_median": float(np.median([s.sequences for c in solutions
                                                  for s in c.solutions])),
@@ -106,17 +136,20 @@ def table(document: dict) -> str:
     unit = document["law_step_us"]
     lines = [f"PL law step {unit:.2f} us; load average {document['uptime']}",
              "| layout | N | method | steps | sequences visited (median) | median ms | p99 ms | "
-             "max ms | first median ms | first max ms | max QPs / cones (first) | "
-             "max / period |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "max ms | first median ms | first max ms | CPU median / p99 / max ms | CPU first "
+             "max ms | max QPs / cones (first) | max / period |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for case in document["cases"]:
         for method, m in case["methods"].items():
-            a, f = m["all"], m["first"]
+            a, f, c = m["all"], m["first"], m["cpu_all"]
             lines.append(
                 f"| {case['layout']} | {case['horizon']} | {method} | {a['count']} | "
                 f"{m['sequences_median']:.0f} | "
                 f"{a['median_ms']:.2f} ({a['median_law_steps']:.0f}) | {a['p99_ms']:.2f} | "
                 f"{a['max_ms']:.1f} ({a['max_law_steps']:.0f}) | {f['median_ms']:.2f} | "
-                f"{f['max_ms']:.1f} | {m['first_qps_max']} / {m['first_cones_max']} | "
+                f"{f['max_ms']:.1f} | {c['median_ms']:.2f} / {c['p99_ms']:.2f} / "
+                f"{c['max_ms']:.1f} | {m['cpu_first']['max_ms']:.1f} | "
+                f"{m['first_qps_max']} / {m['first_cones_max']} | "
                 f"{a['max_ms'] * 1e-3 / PERIOD:.2f} |")
     return "\n".join(lines)
 

@@ -33,9 +33,12 @@ The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1
 the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
 of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
 sequences are visited in the order of their bounds, from the shift's cost or none, and stop
-once the bound reaches the best feasible cost. A constrained QP is solved by DAQP, and a
-sequence whose terminal state misses the level, or that DAQP does not solve, by Clarabel with
-the level as a cone (:mod:`.qp`); a sequence is dropped as infeasible only when the least
+once the bound reaches the best feasible cost (``search="branch-and-bound"``: best first over
+mode-sequence prefixes instead, :mod:`.sequence_search`). A constrained QP is solved by DAQP;
+a sequence whose terminal state misses the level by DAQP QPs over a multiplier of the level,
+pruned by a dual bound (:mod:`.first_step`, the bounded first step); what that leaves, or DAQP
+does not solve, after every other sequence, unless a dual bound prunes it, by Clarabel with
+the level as a cone (:mod:`.qp`), which drops a sequence as infeasible only when the least
 terminal value over its rows (a separate QP) confirms it.
 
 Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
@@ -83,7 +86,8 @@ __all__ = ["CertifiedMPC", "FEASIBILITY_TOLERANCE"]
 
 
 class CertifiedMPC:
-    """Short-horizon MPC with a certified terminal set and cost, solved by enumeration.
+    """Short-horizon MPC with a certified terminal set and cost, solved exactly over the mode
+    sequences (enumeration, or branch and bound).
 
     The problem and the proof that the closed loop inherits the certificate are in the
     module docstring (and ``docs/math.md``, ``docs/mpc_comparison.md``).

@@ -63,7 +63,8 @@ class MPCSolution(CompactRepr):
         The terminal law's step from ``x_N`` stays in its piece (so the shifted plan is a
         candidate at the next step); False for a piece without a law.
     sequences : int
-        Mode sequences whose first mode is the plant's (certified MPC).
+        Mode sequences whose first mode is the plant's (certified MPC by enumeration), or the
+        full sequences visited (by branch and bound).
     qps : int
         Constrained QPs solved (certified MPC).
     used_shift : bool
