@@ -10,7 +10,9 @@ and :mod:`.branch_and_bound` (a branch and bound over the mode sequence with QP 
 and its reference optimum by enumeration in :mod:`.brute_force`; :mod:`.certified` is a
 short-horizon MPC whose terminal cost is a certified ``V`` (:mod:`.terminal`; its
 per-sequence QPs in :mod:`.condense` and :mod:`.qp`; its certified region, the feasible set,
-in :mod:`.feasible_set` and :mod:`.sequence_program`), with its
+in :mod:`.feasible_set` and :mod:`.sequence_program`; the terminal level by DAQP QPs and
+dual bounds, the bounded first step, in :mod:`.first_step`; the branch and bound over
+mode-sequence prefixes for longer horizons in :mod:`.sequence_search`), with its
 decrease checked on sampled steps of the plant in :mod:`.decrease`. Both MPCs return an
 :class:`MPCSolution` with a :class:`~pwaqr_drake.records.SolveStatus` and meet the
 receding-horizon protocol :class:`RecedingHorizon` (:mod:`.solution`). :mod:`.push_limit` is
@@ -23,19 +25,21 @@ from .brute_force import BruteForceSolution, brute_force
 from .certified import CertifiedMPC
 from .decrease import DecreaseCheck, check_decrease
 from .feasible_set import MPCFeasibleSet
+from .first_step import FirstStep
 from .hybrid import HybridMPC
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options
 from .problem import MPCProblem, SequenceRows, TerminalKind, TerminalPiece
+from .sequence_search import SequenceSearch
 from .solution import MPCSolution, MPCSolveError, RecedingHorizon
 from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, certified_terminal,
                        invariant_level, lqr_terminal, subsystem_terminal)
 
 __all__ = [
-    "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "DecreaseCheck", "Formulation",
-    "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCFeasibleSet", "MPCOptions", "MPCProblem",
-    "MPCSolution", "MPCSolveError", "ModeBranchAndBound", "ModeMIQP",
+    "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "DecreaseCheck", "FirstStep",
+    "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCFeasibleSet", "MPCOptions",
+    "MPCProblem", "MPCSolution", "MPCSolveError", "ModeBranchAndBound", "ModeMIQP",
     "PiecewiseQuadraticTerminal", "RecedingHorizon", "RelaxationSolver", "SequenceRows",
-    "TerminalKind", "TerminalPiece", "brute_force", "certified_terminal", "check_decrease",
-    "invariant_level", "lqr_terminal", "mpc_options", "subsystem_terminal",
+    "SequenceSearch", "TerminalKind", "TerminalPiece", "brute_force", "certified_terminal",
+    "check_decrease", "invariant_level", "lqr_terminal", "mpc_options", "subsystem_terminal",
 ]
