@@ -21,19 +21,6 @@ from pwaqr_drake.systems import four_cell, pendulum_wall
 PENDULUM_INPUTS = ([-30.0], [30.0])
 
 
-@pytest.fixture(scope="module")
-def four_cell_sdp2():
-    pwa = four_cell.make_system()
-    return pwa, synthesize_pl(pwa, four_cell.Q, four_cell.R)
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    pwa = pendulum_wall.make_system()
-    pl = synthesize_pl(pwa, pendulum_wall.Q, pendulum_wall.R, method="SDP2*")
-    return pwa, pl, synthesize_pwa(pwa, pendulum_wall.Q, pendulum_wall.R)
-
-
 def enumerate_with_clarabel(pwa, results, horizon, Q, R, x0, input_bounds=None, local=None):
     """The certified-MPC problem by one Clarabel solve per sequence, written directly from
     the problem statement (the quadratic terminal constraint included): the reference."""

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pwaqr_drake import MethodError, synthesize_pl, synthesize_pwa
+from pwaqr_drake import MethodError
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.first_step import dual_bound, level_search, row_bound
 from pwaqr_drake.mpc.qp import feasible, plan_quadratic, solve_cone, solve_qp
@@ -16,10 +16,8 @@ INPUTS = ([-30.0], [30.0])
 
 
 @pytest.fixture(scope="module")
-def pendulum():
-    pwa = pendulum_wall.make_system()
-    pl = synthesize_pl(pwa, pendulum_wall.Q, pendulum_wall.R, method="SDP2*")
-    results = [pl, synthesize_pwa(pwa, pendulum_wall.Q, pendulum_wall.R)]
+def pendulum_mpcs(pendulum):
+    pwa, *results = pendulum
     return pwa, {method: CertifiedMPC(pwa, results, 3, pendulum_wall.Q, pendulum_wall.R,
                                       input_bounds=INPUTS, first_step=method)
                  for method in ("exact", "bounded")}
@@ -41,8 +39,8 @@ def replayed(pwa, mpc, sequence, U, x0):
     return xs
 
 
-def test_level_search_matches_the_cone_re_solve_sequence_by_sequence(pendulum):
-    pwa, mpcs = pendulum
+def test_level_search_matches_the_cone_re_solve_sequence_by_sequence(pendulum_mpcs):
+    pwa, mpcs = pendulum_mpcs
     mpc = mpcs["exact"]
     found = 0
     for x0 in states(pwa, 40):
@@ -74,8 +72,8 @@ def test_level_search_matches_the_cone_re_solve_sequence_by_sequence(pendulum):
     assert found >= 5
 
 
-def test_bounded_and_exact_mpc_make_the_same_decisions_and_costs(pendulum):
-    pwa, mpcs = pendulum
+def test_bounded_and_exact_mpc_make_the_same_decisions_and_costs(pendulum_mpcs):
+    pwa, mpcs = pendulum_mpcs
     decided = 0
     for x0 in states(pwa, 25, seed=1):
         exact, bounded = mpcs["exact"].solve(x0), mpcs["bounded"].solve(x0)
@@ -121,8 +119,8 @@ def test_dual_bound_is_exact_at_the_optimal_multipliers():
     assert dual_bound(*args, np.array([1.0]), 0.5) < 1.0
 
 
-def test_plan_quadratic_is_the_terminal_value(pendulum):
-    pwa, mpcs = pendulum
+def test_plan_quadratic_is_the_terminal_value(pendulum_mpcs):
+    pwa, mpcs = pendulum_mpcs
     mpc = mpcs["bounded"]
     x0 = states(pwa, 1, seed=3)[0]
     data = mpc.groups[pwa.mode_of(x0)].raw[0]
@@ -133,7 +131,7 @@ def test_plan_quadratic_is_the_terminal_value(pendulum):
     assert U @ G @ U + 2 * h @ U + v0 == pytest.approx(piece.value(x_N), rel=1e-10)
 
 
-def test_unknown_first_step_is_refused(pendulum):
-    pwa, mpcs = pendulum
+def test_unknown_first_step_is_refused(pendulum_mpcs):
+    pwa, mpcs = pendulum_mpcs
     with pytest.raises(MethodError, match="first_step"):
         CertifiedMPC(pwa, [], 1, pendulum_wall.Q, pendulum_wall.R, first_step="fast")

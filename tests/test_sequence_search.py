@@ -4,24 +4,11 @@ enumeration of every sequence (brute force)."""
 import numpy as np
 import pytest
 
-from pwaqr_drake import MethodError, synthesize_pl, synthesize_pwa
+from pwaqr_drake import MethodError
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.sequence_search import global_minimum
 from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.systems import four_cell, pendulum_wall
-
-
-@pytest.fixture(scope="module")
-def four():
-    pwa = four_cell.make_system()
-    return pwa, synthesize_pl(pwa, four_cell.Q, four_cell.R)
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    pwa = pendulum_wall.make_system()
-    pl = synthesize_pl(pwa, pendulum_wall.Q, pendulum_wall.R, method="SDP2*")
-    return pwa, [pl, synthesize_pwa(pwa, pendulum_wall.Q, pendulum_wall.R)]
 
 
 def agree(enumerated, searched, x0):
@@ -37,8 +24,8 @@ def agree(enumerated, searched, x0):
 
 
 @pytest.mark.parametrize("horizon", [2, 3])
-def test_four_cell_same_optimum_and_sequence_as_enumeration(four, horizon):
-    pwa, sdp2 = four
+def test_four_cell_same_optimum_and_sequence_as_enumeration(four_cell_sdp2, horizon):
+    pwa, sdp2 = four_cell_sdp2
     args = (pwa, sdp2, horizon, four_cell.Q, four_cell.R)
     enumerated = CertifiedMPC(*args)
     searched = CertifiedMPC(*args, search="branch-and-bound")
@@ -51,7 +38,7 @@ def test_four_cell_same_optimum_and_sequence_as_enumeration(four, horizon):
 
 @pytest.mark.parametrize("horizon", [1, 3])
 def test_pendulum_same_optimum_as_enumeration(pendulum, horizon):
-    pwa, results = pendulum
+    pwa, *results = pendulum
     args = (pwa, results, horizon, pendulum_wall.Q, pendulum_wall.R)
     kwargs = dict(input_bounds=([-30.0], [30.0]))
     enumerated = CertifiedMPC(*args, **kwargs)
@@ -65,8 +52,8 @@ def test_pendulum_same_optimum_as_enumeration(pendulum, horizon):
     assert solved >= 5
 
 
-def test_receding_horizon_with_the_shift_matches_enumeration(four):
-    pwa, sdp2 = four
+def test_receding_horizon_with_the_shift_matches_enumeration(four_cell_sdp2):
+    pwa, sdp2 = four_cell_sdp2
     args = (pwa, sdp2, 3, four_cell.Q, four_cell.R)
     enumerated, searched = CertifiedMPC(*args), CertifiedMPC(*args, search="branch-and-bound")
     x = np.array([-4.0, -5.0])
@@ -78,8 +65,8 @@ def test_receding_horizon_with_the_shift_matches_enumeration(four):
         x = pwa.A[i] @ x + pwa.B[i] @ b.inputs[0] + pwa.c[i]
 
 
-def test_long_horizon_builds_without_enumeration(four):
-    pwa, sdp2 = four
+def test_long_horizon_builds_without_enumeration(four_cell_sdp2):
+    pwa, sdp2 = four_cell_sdp2
     with pytest.raises(MethodError, match="branch-and-bound"):
         CertifiedMPC(pwa, sdp2, 8, four_cell.Q, four_cell.R)
     searched = CertifiedMPC(pwa, sdp2, 8, four_cell.Q, four_cell.R, search="branch-and-bound")
