@@ -43,13 +43,16 @@ from .condense import CondensedSequence
 from .options import NamedEnum
 from .qp import DAQP_SOLVED, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
 
-__all__ = ["GAP", "MAX_SOLVES", "FirstStep", "SequenceDecisions", "daqp_solve",
+__all__ = ["GAP", "ITERATIONS", "MAX_SOLVES", "FirstStep", "SequenceDecisions", "daqp_solve",
            "dual_bound", "level_search", "row_bound"]
 
 #: Relative gap between a plan's cost and the best bound at which the search stops.
 GAP = 1e-7
 #: DAQP solves one sequence's search may take.
 MAX_SOLVES = 40
+#: DAQP's iteration limit here (its default 10000 took 70 ms on an ill-conditioned elastic QP
+#: of the box Valkyrie before failing): a solve that reaches it gives no bound, which is safe.
+ITERATIONS = 500
 #: Decades of ``mu`` searched for a bracket above the first guess.
 MAX_DECADES = 12
 
@@ -71,7 +74,8 @@ def daqp_solve(H: np.ndarray, g: np.ndarray, A: np.ndarray, rhs: np.ndarray) -> 
     import daqp
 
     U, _, flag, info = daqp.solve(2.0 * H, 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
-                                  np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE)
+                                  np.zeros(len(rhs), dtype=c_int), primal_tol=PRIMAL_TOLERANCE,
+                                  iter_limit=ITERATIONS)
     if flag not in DAQP_SOLVED or not np.all(np.isfinite(U)):
         return None
     return np.asarray(U, dtype=float), np.clip(np.asarray(info["lam"], dtype=float), 0.0, None)
@@ -114,11 +118,12 @@ def row_bound(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.nd
     for decade in range(3, 16, 3):
         hessian[size, size] = scale * 10.0 ** decade
         answer = daqp_solve(hessian, np.append(g, 0.0), rows_t, rhs)
-        if answer is not None:
-            best = max(best, dual_bound(H, g, j0, np.zeros_like(H), np.zeros(size), 0.0, 0.0,
-                                        A, rhs, answer[1], 0.0))
-            if best >= incumbent:
-                break
+        if answer is None:
+            break                      # a larger rho is worse conditioned still
+        best = max(best, dual_bound(H, g, j0, np.zeros_like(H), np.zeros(size), 0.0, 0.0,
+                                    A, rhs, answer[1], 0.0))
+        if best >= incumbent:
+            break
     return best
 
 
