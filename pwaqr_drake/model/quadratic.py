@@ -37,7 +37,8 @@ from ..records import CompactRepr, SolveStatus
 from ..validation import as_array
 from .cells import maximize, normalized_rows, polyhedron_scale
 
-__all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "least_value"]
+__all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "QuadraticParts",
+           "least_value"]
 
 #: Clarabel's gap and feasibility tolerances on the normalized problem.
 SOLVER_TOLERANCE = 1e-10
@@ -112,7 +113,10 @@ class PiecewiseQuadratic(CompactRepr):
         ShapeError, ModelError
             Pieces of different sizes or non-numeric, non-finite entries.
         """
-        single = np.ndim(P) == 2
+        try:
+            single = np.ndim(P) == 2
+        except ValueError:  # pieces of different sizes: checked one by one below
+            single = False
         Ps = [P] if single else list(P)
         if not Ps:
             raise ShapeError(f"{what} needs at least one piece")
@@ -128,6 +132,24 @@ class PiecewiseQuadratic(CompactRepr):
         return cls(tuple(0.5 * (p + p.T) for p in Ps),
                    tuple(as_array(v, (n,), f"{what}: q[{i}]") for i, v in enumerate(qs)),
                    tuple(float(as_array(v, (), f"{what}: r[{i}]")) for i, v in enumerate(rs)))
+
+    @classmethod
+    def lyapunov(cls, P, q=None, r=None) -> "PiecewiseQuadratic":
+        """A synthesis's ``V`` as it came: ``P`` per piece as given (not symmetrized, so that
+        the certified numbers are the solver's), ``q`` and ``r`` zeros when omitted (the PL
+        routes, ``V = x'P_i x``).
+
+        Parameters
+        ----------
+        P : sequence of ndarray
+            Empty when the solver returned nothing usable.
+        q : sequence of ndarray, optional
+        r : sequence of float, optional
+        """
+        P = tuple(P)
+        q = tuple(np.zeros(len(p)) for p in P) if q is None else tuple(q)
+        r = tuple(0.0 for _ in P) if r is None else tuple(r)
+        return cls(P, q, r)
 
     @property
     def num_pieces(self) -> int:
@@ -227,6 +249,26 @@ class PiecewiseQuadratic(CompactRepr):
             The piece.
         """
         return least_value(self.P[i], self.q[i], self.r[i], H, h)
+
+
+class QuadraticParts:
+    """Mixin: ``P``, ``q``, ``r`` as views of the ``V`` (a :class:`PiecewiseQuadratic`) of a
+    result, region or terminal ingredient, for the readers of its parts."""
+
+    @property
+    def P(self) -> tuple:
+        """``P_i`` of ``V``, per piece."""
+        return self.V.P
+
+    @property
+    def q(self) -> tuple:
+        """``q_i`` of ``V``, per piece."""
+        return self.V.q
+
+    @property
+    def r(self) -> tuple:
+        """``r_i`` of ``V``, per piece."""
+        return self.V.r
 
 
 def _failed(reason):

@@ -24,7 +24,7 @@ from ..model.control import lqr
 from ..model.fingerprint import check_result
 from ..model.invariant import bounds_polyhedron, maximal_invariant_set
 from ..model.pwa import PiecewiseAffineSystem, as_system
-from ..model.quadratic import PiecewiseQuadratic, least_value
+from ..model.quadratic import PiecewiseQuadratic, QuadraticParts, least_value
 from ..model.tighten import planning_cells
 from ..records import CompactRepr, SolveStatus
 from ..validation import integer, real
@@ -33,6 +33,7 @@ from .problem import TerminalKind, TerminalPiece, input_rows
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
     from ..synthesis.pwa_bmi import PWASynthesisResult
+    from ..synthesis.results import CertifiedController
 
 __all__ = ["LocalTerminal", "PiecewiseQuadraticTerminal", "certified_terminal",
            "invariant_level", "lqr_terminal", "subsystem_terminal"]
@@ -42,7 +43,7 @@ CONTAINMENT_TOLERANCE = 1e-7
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class PiecewiseQuadraticTerminal(CompactRepr):
+class PiecewiseQuadraticTerminal(QuadraticParts, CompactRepr):
     """The terminal ingredients of :class:`CertifiedMPC`: a certified ``V`` and its law.
 
     Attributes
@@ -63,21 +64,6 @@ class PiecewiseQuadraticTerminal(CompactRepr):
     b: tuple
     level: float
     source: str
-
-    @property
-    def P(self) -> tuple:
-        """``P_i`` of :attr:`V`, per cell."""
-        return self.V.P
-
-    @property
-    def q(self) -> tuple:
-        """``q_i`` of :attr:`V`, per cell."""
-        return self.V.q
-
-    @property
-    def r(self) -> tuple:
-        """``r_i`` of :attr:`V`, per cell."""
-        return self.V.r
 
     def value(self, x: np.ndarray, mode: int) -> float:
         """``V_mode(x)``.
@@ -337,8 +323,18 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
                                       source=result.method)
 
 
-def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
-    """``(P, q, r, K, b)`` of a certified result of ``pwa``, per mode, as float arrays.
+def certified_parts(pwa: PiecewiseAffineSystem, result: "CertifiedController",
+                    what: str) -> tuple:
+    """``(P, q, r, K, b)`` of a certified result of ``pwa``, per mode, as float arrays (the
+    parts of its ``V`` and its law).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    result : CertifiedController
+        A synthesis result.
+    what : str
+        Names the result in the messages.
 
     Raises
     ------
@@ -350,9 +346,9 @@ def certified_parts(pwa: PiecewiseAffineSystem, result, what: str) -> tuple:
     ShapeError
         Its ``P`` does not fit ``pwa``.
     """
-    if not getattr(result, "success", False) or getattr(result, "law", None) is None:
+    if not result.success or result.law is None:
         raise MethodError("certified MPC needs a certified synthesis result (success=True); got "
-                          f"one with message {getattr(result, 'message', None)!r}")
+                          f"one with message {result.message!r}")
     check_result(result, pwa, what=what)
     method = result.method
     if not result.certifies_cost:
