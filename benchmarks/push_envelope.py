@@ -1,7 +1,7 @@
 """Box Valkyrie: certified vs measured push envelopes, PL controllers and certified MPC.
 
 Run ``python3 benchmarks/push_envelope.py [--quick] [--out DIR] [--layouts ...]``:
-``pwaqr_drake.experiments.push_envelope.run`` per layout of
+``pwaqr_drake.experiments.box_valkyrie.push_envelope.run`` per layout of
 ``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` (full size: ``slippery``, ``braced``,
 ``slippery_fast``, ``slippery_limbs``; ``--quick``: ``slippery``): the feet-only bound and
 the model limit per push direction, the certified and measured envelopes of the PL

@@ -14,7 +14,7 @@ each part of it alone (:func:`~pwaqr_drake.experiments.box_valkyrie.robust_basel
   of its envelope (:func:`~pwaqr_drake.experiments.box_valkyrie.robust_baseline.measure`): runs, failures,
   events, the largest ``V / rho`` and the settled ``V / rho_min``;
 * ``nominal``: today's nominal no-contact envelope
-  (:func:`~pwaqr_drake.experiments.push_search.certified_envelope`) and its law run on the
+  (:func:`~pwaqr_drake.experiments.box_valkyrie.push_search.certified_envelope`) and its law run on the
   same perturbed plants at its own envelope.
 
 Usage::
@@ -30,9 +30,10 @@ import time
 from pathlib import Path
 
 from pwaqr_drake.experiments.box_valkyrie import robust_baseline as rb
-from pwaqr_drake.experiments.push_search import certified_envelope, costs
+from pwaqr_drake.experiments.box_valkyrie.push_search import certified_envelope
 from pwaqr_drake.experiments.serialize import to_json
 from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
+from pwaqr_drake.systems.box_valkyrie.model import push_costs
 from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY
 
 HERE = Path(__file__).resolve().parent
@@ -67,7 +68,7 @@ def run(quick=False, out=RESULTS):
             document["runs"] = to_json(runs) | {"cpu_seconds": time.process_time() - start}
             print(f"  runs: {runs.runs}, failures {runs.failures}")
     start = time.process_time()
-    nominal = certified_envelope(params, "no contact", next(iter(costs(params))),
+    nominal = certified_envelope(params, "no contact", next(iter(push_costs(params))),
                                  steps=size["steps"])
     runs = rb.measure(params, SLIPPERY_UNCERTAINTY, nominal.result, nominal.result.region,
                       nominal.envelope, fractions=size["fractions"],

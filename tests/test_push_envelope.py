@@ -1,5 +1,5 @@
 """Push envelopes of the box Valkyrie: the feet-only bound, the certified no-contact
-controller and its plant runs (pwaqr_drake.experiments.push_envelope)."""
+controller and its plant runs (pwaqr_drake.experiments.box_valkyrie.push_envelope)."""
 
 import dataclasses
 

@@ -1,6 +1,6 @@
 """The push-envelope experiment rebuilt on the certified MPC: step times, grids, the terminal
 pushes, the solver-note filter, the heartbeat, the figure and the report rows
-(pwaqr_drake.experiments.push_runs / push_mpc / push_report / progress), and end to end the
+(pwaqr_drake.experiments.box_valkyrie.push_runs / push_mpc / push_report / progress), and end to end the
 certified pushes of the contact-aware certified MPC on the contact plant (slow)."""
 
 import re

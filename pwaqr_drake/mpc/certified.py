@@ -33,9 +33,12 @@ The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1
 the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
 of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
 sequences are visited in the order of their bounds, from the shift's cost or none, and stop
-once the bound reaches the best feasible cost. A constrained QP is solved by DAQP, and a
-sequence whose terminal state misses the level, or that DAQP does not solve, by Clarabel with
-the level as a cone (:mod:`.qp`); a sequence is dropped as infeasible only when the least
+once the bound reaches the best feasible cost (``search="branch-and-bound"``: best first over
+mode-sequence prefixes instead, :mod:`.sequence_search`). A constrained QP is solved by DAQP;
+a sequence whose terminal state misses the level by DAQP QPs over a multiplier of the level,
+pruned by a dual bound (:mod:`.first_step`, the bounded first step); what that leaves, or DAQP
+does not solve, after every other sequence, unless a dual bound prunes it, by Clarabel with
+the level as a cone (:mod:`.qp`), which drops a sequence as infeasible only when the least
 terminal value over its rows (a separate QP) confirms it.
 
 Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
@@ -49,6 +52,7 @@ rows every form reads: the condensed QPs here, the feasible set (:meth:`Certifie
 feasible_set`) and the phase-1 program.
 """
 
+import sys
 import time
 from typing import TYPE_CHECKING
 
@@ -63,11 +67,14 @@ from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.tighten import planning_cells
 from ..records import SolveStatus
 from ..validation import integer, real
-from .condense import SequenceGroup, condense
+from .condense import CondensedSequence, SequenceGroup, condense
 from .feasible_set import MPCFeasibleSet
+from .first_step import FirstStep, SequenceDecisions
+from .options import choice
 from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
-from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone, solve_qp
+from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone
 from .sequence_program import ANSWERED, SequenceProgram
+from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
 from .solution import MPCSolution, MPCSolveError, no_plan
 from .terminal import LocalTerminal, certified_terminal
 
@@ -79,7 +86,8 @@ __all__ = ["CertifiedMPC", "FEASIBILITY_TOLERANCE"]
 
 
 class CertifiedMPC:
-    """Short-horizon MPC with a certified terminal set and cost, solved by enumeration.
+    """Short-horizon MPC with a certified terminal set and cost, solved exactly over the mode
+    sequences (enumeration, or branch and bound).
 
     The problem and the proof that the closed loop inherits the certificate are in the
     module docstring (and ``docs/math.md``, ``docs/mpc_comparison.md``).
@@ -107,6 +115,15 @@ class CertifiedMPC:
         The LQR piece (:func:`lqr_terminal`), with no sublevel constraint.
     max_sequences : int
         Refuse horizons whose enumeration exceeds this many sequences.
+    first_step : FirstStep or str
+        How a sequence's QP that ends outside its terminal level is decided
+        (:class:`~.first_step.FirstStep`: ``"bounded"`` by DAQP QPs and a dual bound first,
+        ``"exact"`` by the cone re-solve at once); the same plans and decisions, to
+        :data:`~.first_step.GAP`.
+    search : SequenceSearch or str
+        ``"enumerate"`` (every sequence condensed offline, at most ``max_sequences``) or
+        ``"branch-and-bound"`` (:mod:`.sequence_search`: prefixes pruned by valid bounds,
+        sequences condensed when first visited; any horizon).
     margin : float
         ``>= 0``: the planning margin. The stage constraints of ``x_1 .. x_{N-1}`` are the
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
@@ -118,15 +135,16 @@ class CertifiedMPC:
         The problem (:func:`~pwaqr_drake.mpc.problem.certified_problem`).
     terminals : tuple of PiecewiseQuadraticTerminal
         The results' certified ``V`` with their levels (the bound (14), :meth:`bound`).
-    groups : dict
-        First mode -> the :class:`~pwaqr_drake.mpc.condense.SequenceGroup` of its sequences.
+    groups : dict or None
+        First mode -> the :class:`~pwaqr_drake.mpc.condense.SequenceGroup` of its sequences
+        (enumeration only).
 
     Raises
     ------
     OptionError
         ``horizon``, ``max_sequences`` or ``margin`` out of range; a bad ``level``.
     MethodError
-        A result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
+        An unknown ``first_step`` or ``search``; a result is not certified, a TerminalPiece's ``P`` is not positive semidefinite, or
         too many sequences.
     MismatchError
         A result certifies another system, or other ``Q``, ``R``.
@@ -140,8 +158,11 @@ class CertifiedMPC:
                  input_bounds: tuple | HPolyhedron | None = None,
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
-                 margin: float = 0.0) -> None:
+                 margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED,
+                 search: SequenceSearch | str = SequenceSearch.ENUMERATE) -> None:
         pwa = as_system(pwa)
+        self.first_step = choice(FirstStep, first_step, "first_step")
+        self.search = choice(SequenceSearch, search, "search")
         self.pwa, self.horizon = pwa, integer(horizon, "horizon", minimum=1)
         max_sequences = integer(max_sequences, "max_sequences", minimum=1)
         self.margin = real(margin, "margin", lower=0.0)
@@ -162,12 +183,28 @@ class CertifiedMPC:
             pieces.append(local_terminal.piece())
         pieces += [check_piece(pwa, k, each) for k, each in enumerate(items)
                    if isinstance(each, TerminalPiece)]
+        enumerate_all = self.search is SequenceSearch.ENUMERATE
         self.problem = certified_problem(pwa, self.horizon, Q, R, self.margin, stage_cells,
-                                         inputs, pieces, max_sequences)
-        self.groups = {first: SequenceGroup([condense(self.problem.rows(sequence))
-                                             for sequence in self.problem.sequences(first)])
-                       for first in range(pwa.num_modes)}
+                                         inputs, pieces,
+                                         max_sequences if enumerate_all else sys.maxsize)
+        self._condensed = {}
+        self.groups = {first: SequenceGroup([self.condensed(sequence) for sequence in
+                                             self.problem.sequences(first)])
+                       for first in range(pwa.num_modes)} if enumerate_all else None
+        self.prefixes = None if enumerate_all else PrefixBounds(self)
         self._plan = None
+
+    def condensed(self, sequence: tuple) -> CondensedSequence:
+        """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once).
+
+        Parameters
+        ----------
+        sequence : tuple of int
+            ``(s_0, .., s_{N-1}, j)``.
+        """
+        if sequence not in self._condensed:
+            self._condensed[sequence] = condense(self.problem.rows(sequence))
+        return self._condensed[sequence]
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
@@ -237,7 +274,8 @@ class CertifiedMPC:
         m = self.pwa.num_inputs
         *modes, j = sequence
         piece = self.problem.pieces[j]
-        group = self.groups[self.pwa.mode_of(x)]
+        if (modes[1] if len(modes) > 1 else piece.mode) != self.pwa.mode_of(x):
+            return None                  # the shift's first mode is not the plant's
         # u_1 .. u_{N-1} re-simulated from x in s_1 .. s_{N-1}, then the law of piece j.
         inputs = np.concatenate([U[m:], np.zeros(m)])
         state = x
@@ -250,10 +288,10 @@ class CertifiedMPC:
         best, best_cost = None, np.inf
         for other, candidate in enumerate(self.problem.pieces):
             shifted = tuple(modes[1:]) + (piece.mode, other)
-            index = group.index.get(shifted)
-            if index is None or not feasible(group.raw[index], inputs, x, candidate):
+            data = self.condensed(shifted)
+            if not feasible(data, inputs, x, candidate):
                 continue
-            cost = group.raw[index].cost(inputs, x)
+            cost = data.cost(inputs, x)
             if cost < best_cost:
                 best, best_cost = (shifted, inputs), cost
         return best
@@ -275,54 +313,40 @@ class CertifiedMPC:
         return solution
 
     def _search(self, x0, shift):
-        """Enumerate the sequences from ``x0`` in the order of their bounds, starting from
-        the incumbent ``shift`` (or none)."""
+        """The sequences from ``x0`` (enumerated in the order of their bounds, or by the
+        branch and bound of :mod:`.sequence_search`), starting from the incumbent ``shift``
+        (or none)."""
         pwa, problem, N = self.pwa, self.problem, self.horizon
         start = time.perf_counter()
-        group = self.groups[pwa.mode_of(x0)]
-        g_all = group.F @ x0 + group.f
-        free = -np.einsum("sij,sj->si", group.Hinv, g_all)
-        bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
-                  + group.w + np.einsum("si,si->s", g_all, free))
-        rhs_all = group.b + group.E @ x0
-        inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
-                        + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
-        best_cost, best_plan, used_shift, shift_cost = np.inf, None, False, np.nan
-        if shift is not None:
-            shift_cost = group.raw[group.index[shift[0]]].cost(shift[1], x0)
-            best_cost, best_plan, used_shift = shift_cost, shift, True
-        qps = cones = unresolved = 0
-        for index in np.argsort(bounds):
-            if bounds[index] >= best_cost:
-                break
-            sequence, data = group.sequences[index], group.raw[index]
-            piece = data.rows.piece
-            rhs = rhs_all[index][:len(data.b)]
-            if inside[index] and feasible(data, free[index], x0, piece):
-                best_cost, best_plan, used_shift = bounds[index], (sequence, free[index]), False
-                continue
-            qps += 1
-            status, U = solve_qp(data, g_all[index], rhs)
-            if status is not SolveStatus.OPTIMAL or not feasible(data, U, x0, piece):
-                # The ellipsoid, or a QP DAQP did not solve: Clarabel decides; a sequence is
-                # dropped only when its infeasibility is certified.
-                cones += 1
-                status, U = solve_cone(data, g_all[index], rhs, x0, piece)
-                if status is not SolveStatus.OPTIMAL:
-                    unresolved += status is not SolveStatus.INFEASIBLE
-                    # No plan yet (the first step of a run): the certified region's own
-                    # phase-1 program may still give a feasible plan, which is admissible
-                    # (the sequence's optimum stays unresolved: the step is "suboptimal").
-                    U = (self._phase_one_plan(x0, data)
-                         if status is SolveStatus.UNRESOLVED and best_plan is None else None)
-                    if U is None:
-                        continue
-            cost = data.cost(U, x0)
-            if cost < best_cost:
-                best_cost, best_plan, used_shift = cost, (sequence, U), False
+        shift_cost = np.nan if shift is None else self.condensed(shift[0]).cost(shift[1], x0)
+        decisions = SequenceDecisions(x0, self.first_step is FirstStep.BOUNDED,
+                                      self._cone_step, shift, shift_cost)
+        if self.prefixes is not None:
+            visited = branch_and_bound(self.prefixes, x0, decisions)
+        else:
+            group = self.groups[pwa.mode_of(x0)]
+            g_all = group.F @ x0 + group.f
+            free = -np.einsum("sij,sj->si", group.Hinv, g_all)
+            bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
+                      + group.w + np.einsum("si,si->s", g_all, free))
+            rhs_all = group.b + group.E @ x0
+            inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
+                            + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
+            for index in np.argsort(bounds):
+                if bounds[index] >= decisions.best_cost:
+                    break
+                sequence, data = group.sequences[index], group.raw[index]
+                if inside[index] and feasible(data, free[index], x0, data.rows.piece):
+                    decisions.offer(sequence, free[index], bounds[index])
+                else:
+                    decisions.visit(sequence, data, g_all[index],
+                                    rhs_all[index][:len(data.b)], bounds[index])
+            decisions.settle()
+            visited = len(group.sequences)
         seconds = time.perf_counter() - start
-        record = dict(sequences=len(group.sequences), qps=qps, shift_cost=shift_cost,
-                      cones=cones, unresolved=unresolved)
+        unresolved, best_plan = decisions.unresolved, decisions.best_plan
+        record = dict(sequences=visited, qps=decisions.qps, shift_cost=shift_cost,
+                      cones=decisions.cones, unresolved=unresolved)
         if best_plan is None:
             # INFEASIBLE only when every sequence was; an unresolved one is not a verdict.
             return no_plan(x0, N, pwa.num_inputs, SolveStatus.UNRESOLVED if unresolved
@@ -341,7 +365,20 @@ class CertifiedMPC:
             else SolveStatus.OPTIMAL, solve_time=seconds, terminal_piece=int(sequence[-1]),
             gap=np.nan if unresolved else 0.0,
             shift_feasible=self._shift_feasible(states[-1], problem.pieces[sequence[-1]]),
-            used_shift=used_shift, **record)
+            used_shift=decisions.used_shift, **record)
+
+    def _cone_step(self, data, g, rhs, x0, best_plan):
+        """The sequence with the level as a cone (Clarabel): ``(U or None, unresolved)``; a
+        sequence is dropped only when its infeasibility is certified."""
+        status, U = solve_cone(data, g, rhs, x0, data.rows.piece)
+        if status is SolveStatus.OPTIMAL:
+            return U, False
+        # No plan yet (the first step of a run): the certified region's own phase-1 program
+        # may still give a feasible plan, which is admissible (the sequence's optimum stays
+        # unresolved: the step is "suboptimal").
+        U = (self._phase_one_plan(x0, data)
+             if status is SolveStatus.UNRESOLVED and best_plan is None else None)
+        return U, status is not SolveStatus.INFEASIBLE
 
     def _phase_one_plan(self, x0, data):
         """The inputs of the phase-1 plan of the sequence of ``data`` at ``x0``

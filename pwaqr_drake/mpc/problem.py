@@ -406,5 +406,6 @@ def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tup
     if problem.num_sequences(max_sequences) > max_sequences:
         raise MethodError(f"certified MPC would enumerate {s}^{horizon - 1} x "
                           f"{len(pieces)} mode sequences (> max_sequences="
-                          f"{max_sequences}); use a shorter horizon")
+                          f"{max_sequences}); use a shorter horizon or "
+                          "search='branch-and-bound'")
     return problem

@@ -30,7 +30,8 @@ from ..records import SolveStatus
 from ..sdp.conic import clarabel_settings
 from .condense import CondensedSequence
 
-__all__ = ["FEASIBILITY_TOLERANCE", "confirmed_infeasible", "feasible", "solve_cone", "solve_qp"]
+__all__ = ["FEASIBILITY_TOLERANCE", "confirmed_infeasible", "feasible", "plan_quadratic",
+           "solve_cone", "solve_qp"]
 
 #: Relative tolerance of the constraint checks of a solution.
 FEASIBILITY_TOLERANCE = 1e-7
@@ -101,6 +102,22 @@ def solve_qp(data: CondensedSequence, g: np.ndarray,
     return SolveStatus.UNRESOLVED, None
 
 
+def plan_quadratic(data: CondensedSequence, x0: np.ndarray,
+                   piece) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(G, h, v0)`` with ``V_piece(x_N) = U'G U + 2 h'U + v0`` for ``x_N = Gam U + base``
+    (``base`` the terminal state of ``U = 0``): the terminal value as a quadratic in ``U``.
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    x0 : (n,) ndarray
+    piece : TerminalPiece
+    """
+    Gam = data.Gam
+    base = data.terminal_state(np.zeros(Gam.shape[1]), x0)
+    return (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q), float(piece.value(base)))
+
+
 def confirmed_infeasible(data: CondensedSequence, rhs: np.ndarray, x0: np.ndarray,
                          piece) -> bool:
     """Whether the sequence is certainly infeasible: the least ``V_j(x_N)`` over the inputs
@@ -123,9 +140,7 @@ def confirmed_infeasible(data: CondensedSequence, rhs: np.ndarray, x0: np.ndarra
     if piece.level is None:
         quadratic = (np.zeros((Gam.shape[1],) * 2), np.zeros(Gam.shape[1]), 0.0)
     else:
-        base = data.terminal_state(np.zeros(Gam.shape[1]), x0)
-        quadratic = (Gam.T @ piece.P @ Gam, Gam.T @ (piece.P @ base + piece.q),
-                     piece.value(base))
+        quadratic = plan_quadratic(data, x0, piece)
     least = least_value(*quadratic, data.A, rhs)
     if least.status is SolveStatus.INFEASIBLE:
         return True

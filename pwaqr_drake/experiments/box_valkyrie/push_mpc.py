@@ -50,7 +50,7 @@ MIQP_STEPS = 60
 
 
 def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, horizon: int,
-                  margin: float = MARGIN) -> CertifiedMPC:
+                  margin: float = MARGIN, **options) -> CertifiedMPC:
     """The contact-aware certified MPC of a layout: the 4-mode model, horizon ``horizon``,
     the cost that ``terminal`` (a certified no-contact SDP4 of :func:`.push_search.
     certified_envelope`) certifies, its sublevel set as the terminal set, the layout's limb
@@ -63,13 +63,16 @@ def certified_mpc(params: BoxValkyrieParameters, terminal: CertifiedEnvelope, ho
     terminal : CertifiedEnvelope
     horizon : int
     margin : float, default MARGIN
+    **options
+        Passed to :class:`CertifiedMPC` (``first_step``, ``search``).
     """
     pwa = make_system(params)
     Q, R = push_costs(params)[terminal.cost]
     bounds = input_bounds(params)
     piece = subsystem_terminal(pwa, terminal.result, no_contact_system(params), mode=0,
                                margin=margin, input_bounds=bounds)
-    return CertifiedMPC(pwa, [piece], horizon, Q, R, input_bounds=bounds, margin=margin)
+    return CertifiedMPC(pwa, [piece], horizon, Q, R, input_bounds=bounds, margin=margin,
+                        **options)
 
 
 def controller_of(mpc: CertifiedMPC | HybridMPC) -> Callable[[], MPCController]:
