@@ -30,6 +30,7 @@ from ..model.control import PiecewiseAffineControlLaw
 from ..model.fingerprint import check_result
 from ..model.pwa import PiecewiseAffineSystem, as_system
 from ..model.quadratic import least_value
+from ..model.rays import first_exit, quadratic_breakpoints, ray_pieces, row_breakpoints
 from ..records import CompactRepr
 from ..validation import as_array, index_pair, integer
 from .constraints import ConstraintRow, RegionConstraints, RowKind, all_gaps, check_gaps
@@ -117,11 +118,13 @@ class CertifiedRegion(CompactRepr):
     def largest_scaling(self, direction: ArrayLike) -> float:
         """The supremum of ``t >= 0`` such that ``s d`` lies in ``L`` for every ``0 <= s < t``.
 
-        Computed exactly along the ray: on each cell the ``t`` with ``t d`` in the cell form an
-        interval, and ``V_i(t d) <= rho`` another (a quadratic in ``t``); the segment from the
-        origin is followed through their union, and each point where it changes cell is
-        checked with the tie rule. 0 when the origin is not in ``L``; ``inf`` when the ray
-        never leaves ``L``.
+        Exact along the ray (:mod:`pwaqr_drake.model.rays`): the ray is cut wherever a row of
+        a cell or of the domain changes its verdict under the membership rule, or a
+        ``V_i(t d)`` crosses ``rho``; between two cuts the cell of the point (the tie rule
+        of :meth:`~pwaqr_drake.PiecewiseAffineSystem.mode_of`, lowest index on a shared
+        face) and its value's side of ``rho`` are constant, so :meth:`contains` at every cut
+        and at one point between each pair decides the whole ray. 0 when the origin is not
+        in ``L``; ``inf`` when the ray never leaves ``L``.
 
         Raises
         ------
@@ -133,37 +136,10 @@ class CertifiedRegion(CompactRepr):
         d = as_array(direction, (self.pwa.num_states,), "direction")
         if not np.any(d):
             raise ShapeError("direction must be nonzero")
-        if not self.contains(np.zeros_like(d)):
-            return 0.0
-        intervals = []
-        for i in range(self.pwa.num_modes):
-            H, h = cell_region(self.pwa, i)
-            lo, hi = _ray_interval(H @ d, h)
-            a, b, c = d @ self.P[i] @ d, self.q[i] @ d, self.r[i] - self.rho
-            if np.isinf(self.rho):
-                low, high = -np.inf, np.inf
-            else:
-                discriminant = b * b - a * c
-                if discriminant < 0 or a <= 0:
-                    continue
-                root = np.sqrt(discriminant)
-                low, high = (-b - root) / a, (-b + root) / a
-            lo, hi = max(lo, low), min(hi, high)
-            if lo <= hi:
-                intervals.append((lo, hi))
-        reach, breaks = 0.0, []
-        extended = True
-        while extended and np.isfinite(reach):
-            extended = False
-            for lo, hi in intervals:
-                if lo <= reach < hi:
-                    if reach > 0:
-                        breaks.append(reach)
-                    reach, extended = hi, True
-        for t in sorted(breaks):
-            if not self.contains(t * d):
-                return float(t)
-        return float(reach)
+        cuts = [quadratic_breakpoints(self.P[i], self.q[i], self.r[i], self.rho, d)
+                for i in range(self.pwa.num_modes)]
+        cuts += [row_breakpoints(*cell_region(self.pwa, i), d) for i in range(self.pwa.num_modes)]
+        return first_exit(ray_pieces(np.concatenate(cuts)), lambda t: self.contains(t * d))
 
     def plot_slice(self, ax: "Axes | None" = None, dims: tuple = (0, 1),
                    point: ArrayLike | None = None, limits: ArrayLike | None = None,
@@ -255,19 +231,6 @@ class CertifiedRegion(CompactRepr):
             return "certified region: rho = inf (no constraint is violated in the domain)"
         return (f"certified region: rho = {self.rho:.6g} ({'closed' if self.closed else 'open'}), "
                 f"binding: cell {self.binding.mode}, {self.binding.row}")
-
-
-def _ray_interval(slopes, bounds):
-    """``{t >= 0 : t * slopes <= bounds}`` as ``(lo, hi)`` (``lo > hi`` when empty)."""
-    lo, hi = 0.0, np.inf
-    for a, b in zip(slopes, bounds):
-        if a > 0:
-            hi = min(hi, b / a)
-        elif a < 0:
-            lo = max(lo, b / a)
-        elif b < 0:
-            return 1.0, 0.0
-    return lo, hi
 
 
 def _candidate(i, row, P, q, r, H, h, violating, strict, unit):

@@ -17,7 +17,7 @@ from .cover import cover_scale, overlaps, uncovered_pieces, uncovered_point
 from .fingerprint import Fingerprint, check_result, digest
 from .invariant import bounds_polyhedron, checked_polyhedron, maximal_invariant_set
 from .polyhedra import (PolyhedronStack, box, cell_from_geq, contains, halfspaces, inscribed_ball,
-                        membership_bound, violated_rows, whole_space)
+                        membership_slack, violated_rows, whole_space)
 from .pwa import OUTSIDE, PiecewiseAffineSystem
 from .quadratic import QuadraticMinimum, least_value
 from .simulation import Trajectory, check_steps, simulate_closed_loop
@@ -29,7 +29,7 @@ __all__ = [
     "automatic_slabs", "bounding_box", "bounds_polyhedron", "box", "cell_from_geq", "cell_region",
     "check_result", "check_steps", "checked_polyhedron", "column_scale", "contains", "cover_scale",
     "digest", "halfspaces", "implicit_equalities", "inscribed_ball", "least_value", "lqr", "maximal_invariant_set",
-    "maximize", "membership_bound", "normalized_rows", "overlaps", "planning_cells",
+    "maximize", "membership_slack", "normalized_rows", "overlaps", "planning_cells",
     "polyhedron_scale",
     "reachable_transitions", "simulate_closed_loop", "support", "tighten", "uncovered_pieces",
     "uncovered_point", "validate_slabs", "violated_rows", "whole_space",

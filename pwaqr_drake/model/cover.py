@@ -6,7 +6,15 @@ the gap "lies in no cell". Both are decided exactly, by LPs, up to a relative to
 only full-dimensional sets count, those whose largest inscribed ball has a radius above
 :data:`COVER_TOLERANCE` (overlaps) or :data:`GAP_TOLERANCE` (gaps) times the data's scale
 (:func:`cover_scale`), so cells that only share a boundary neither overlap nor leave a gap
-between them.
+between them. A part of the domain thinner than that still counts as a gap when it is
+thicker than the membership slack where it lies: the slack of
+:func:`~pwaqr_drake.model.polyhedra.contains` at a state ``x`` is
+:data:`~pwaqr_drake.model.polyhedra.MEMBERSHIP_TOLERANCE` times ``|x|`` (plus the facet's
+distance), so a part at distance ``D`` from the origin counts when its inscribed radius
+exceeds :data:`GAP_TOLERANCE` times ``D`` (measured in the max-norm, which is at most the
+Euclidean one: the test never drops a part the rule would not cover), down to
+:data:`ROUNDING_FLOOR` times the scale (a shared face written twice, up to rounding, leaves
+no gap). A domain of ``+-1e3`` therefore does not hide a strip ``4e-7`` wide at the origin.
 
 * :func:`overlaps`: for each pair of cells, the Chebyshev ball of ``X_i ∩ X_j ∩ 𝕏`` (one LP
   per pair); an overlap is reported with the ball's centre, a point inside both cells.
@@ -26,6 +34,7 @@ rows made redundant by the domain or the other rows removed (``HPolyhedron.FindR
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
+from pydrake.solvers import MathematicalProgram, Solve
 
 from ..errors import ModelError
 from .polyhedra import MEMBERSHIP_TOLERANCE, inscribed_ball
@@ -40,6 +49,9 @@ COVER_TOLERANCE = 1e-7
 #: thicker one is (a looser tolerance let a 1e-6 strip of Bemporad-Morari's plane pass, and a
 #: certified region stepped into it).
 GAP_TOLERANCE = MEMBERSHIP_TOLERANCE
+
+#: Below this times :func:`cover_scale` an inscribed radius is rounding (module docstring).
+ROUNDING_FLOOR = 1e-12
 
 #: The most LPs :func:`uncovered_pieces` solves before it gives up (module docstring).
 MAX_COVER_LPS = 20_000
@@ -99,6 +111,25 @@ def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
     return tuple(found)
 
 
+def _distance_from_origin(H, h) -> float:
+    """The least max-norm ``|x|_inf`` over ``{H x <= h}`` (an LP); 0 when the LP fails, which
+    only makes a part more likely to count as a gap."""
+    n = H.shape[1]
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(n, "x")
+    s = prog.NewContinuousVariables(1, "s")
+    if len(h):
+        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
+    ones = np.ones((n, 1))
+    prog.AddLinearConstraint(np.hstack([np.eye(n), -ones]), np.full(n, -np.inf), np.zeros(n),
+                             np.concatenate([x, s]))
+    prog.AddLinearConstraint(np.hstack([-np.eye(n), -ones]), np.full(n, -np.inf), np.zeros(n),
+                             np.concatenate([x, s]))
+    prog.AddLinearCost(s[0])
+    result = Solve(prog)
+    return max(0.0, float(result.GetSolution(s)[0])) if result.is_success() else 0.0
+
+
 class _Splitter:
     """The set difference of :func:`uncovered_pieces`, counting its LPs."""
 
@@ -118,9 +149,15 @@ class _Splitter:
     def witness(self, H, h):
         """The centre of the largest ball in ``{H x <= h} ∩ 𝕏`` when its radius exceeds the
         tolerance, else None."""
-        radius, centre = _radius(np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom]),
-                                 self.scale)
-        return centre if radius > self.tolerance * self.scale else None
+        H, h = np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom])
+        radius, centre = _radius(H, h, self.scale)
+        if radius > self.tolerance * self.scale:
+            return centre
+        if radius <= ROUNDING_FLOOR * self.scale:
+            return None
+        # Thin at the data's scale, but perhaps not where it lies (module docstring).
+        near = _distance_from_origin(H, h)
+        return centre if radius > self.tolerance * near else None
 
     def on_domain(self, H, h):
         """The rows of ``(H, h)`` that are not rows of the domain."""

@@ -3,12 +3,18 @@
 The paper writes cells as ``X_i = {x | E_i x >= e_i}``; Drake's ``HPolyhedron`` is
 ``{x | A x <= b}``. :func:`cell_from_geq` converts the former into the latter.
 
-**Membership.** A point ``x`` belongs to ``{H x <= h}`` when
-``H x <= h + tol * (1 + |h|)`` row by row, ``tol =`` :data:`MEMBERSHIP_TOLERANCE`. Points on
-a boundary shared by several cells therefore belong to all of them (the tie rule of
+**Membership.** A point ``x`` belongs to ``{H x <= h}`` when, row by row,
+``H_k x - h_k <= tol * (|h_k| + |H_k| |x|)``, ``tol =`` :data:`MEMBERSHIP_TOLERANCE`: on the
+normalized row ``a = H_k / |H_k|``, ``b = h_k / |H_k|``, the state may pass the facet by
+``tol`` times the facet's distance from the origin plus the state's norm, which bounds the
+rounding of ``a x - b``. The slack is scale-free (the same for ``x = S z`` in any unit
+``S``, and for a row written ``1e-8 x_0 <= 0`` as for ``x_0 <= 0``), and a row's slack does
+not depend on any other row (a far domain facet does not loosen the others). Points on a
+boundary shared by several cells belong to all of them (the tie rule of
 :meth:`pwaqr_drake.PiecewiseAffineSystem.mode_of` then picks the lowest index). Every
-membership test of the package goes through :func:`membership_bound` (one point:
-:func:`contains`; many polyhedra at once: :class:`PolyhedronStack`).
+membership test of the package goes through :func:`violated_rows` (one point:
+:func:`contains`; many polyhedra at once: :class:`PolyhedronStack`); the ray routines of
+:mod:`pwaqr_drake.model.rays` decide a ray by the same rule.
 """
 
 import numpy as np
@@ -18,7 +24,8 @@ from pydrake.solvers import MathematicalProgram, Solve
 from ..errors import ModelError, ShapeError
 from ..validation import as_array, integer
 
-#: Relative slack of the membership test ``H x <= h + tol * (1 + |h|)`` (module docstring).
+#: Relative slack of the membership test ``H x - h <= tol * (|h| + |H_k| |x|)`` (module
+#: docstring).
 MEMBERSHIP_TOLERANCE = 1e-9
 
 #: States per block in :meth:`PolyhedronStack.contains_many`.
@@ -137,19 +144,29 @@ def box(lower, upper) -> HPolyhedron:
     return HPolyhedron.MakeBox(lower, upper)
 
 
-def membership_bound(h, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
-    """``h + tolerance * (1 + |h|)``: ``x`` is in ``{H x <= h}`` when ``H x`` is at most this."""
-    h = np.asarray(h, dtype=float)
-    return h + tolerance * (1.0 + np.abs(h))
+def state_norm(states) -> np.ndarray:
+    """The Euclidean norm of ``states`` along the last axis, without overflow for entries
+    near the largest float (``|(1e308, 1e308)|`` is finite)."""
+    states = np.asarray(states, dtype=float)
+    largest = np.max(np.abs(states), axis=-1, initial=0.0)
+    safe = np.where(largest > 0, largest, 1.0)
+    return largest * np.linalg.norm(states / np.expand_dims(safe, -1), axis=-1)
+
+
+def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
+    """``(k,)``: how far ``H x`` may exceed ``h`` row by row (the membership rule):
+    ``tolerance * (|h_k| + |H_k| |x|)``."""
+    H = np.asarray(H, dtype=float)
+    return tolerance * (np.abs(np.asarray(h, dtype=float))
+                        + np.linalg.norm(H, axis=1) * float(state_norm(x)))
 
 
 def violated_rows(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
-    """The rows ``k`` of ``{H x <= h}`` that ``x`` violates beyond the membership slack.
-
-    A NaN in ``H x`` counts as a violation.
-    """
-    return np.flatnonzero(~(np.asarray(H) @ np.asarray(x, dtype=float)
-                            <= membership_bound(h, tolerance)))
+    """The rows ``k`` of ``{H x <= h}`` that ``x`` violates beyond the membership slack
+    (:func:`membership_slack`). A NaN in ``H x`` counts as a violation."""
+    x = np.asarray(x, dtype=float)
+    excess = np.asarray(H) @ x - np.asarray(h, dtype=float)
+    return np.flatnonzero(~(excess <= membership_slack(H, h, x, tolerance)))
 
 
 def contains(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> bool:
@@ -162,8 +179,8 @@ class PolyhedronStack:
 
     The membership of a point in all of them is two matrix-vector products, which is what
     the online step of a PWA control law needs (find the cell, then apply its gain): the
-    excess ``max(H x - bound, 0)`` of every row over its membership bound
-    (:func:`membership_bound`), summed per polyhedron by a 0/1 matrix, is zero exactly for
+    excess ``max(H x - h - slack, 0)`` of every row over its membership slack
+    (:func:`membership_slack`), summed per polyhedron by a 0/1 matrix, is zero exactly for
     the polyhedra that contain ``x``. Polyhedra with fewer rows are padded with
     ``0 x <= inf``.
 
@@ -172,7 +189,7 @@ class PolyhedronStack:
     polyhedra : sequence of HPolyhedron
         All of one ambient dimension.
     tolerance : float
-        Membership slack (:func:`membership_bound`).
+        Relative membership slack (:func:`membership_slack`).
     """
 
     def __init__(self, polyhedra, tolerance: float = MEMBERSHIP_TOLERANCE):
@@ -183,16 +200,20 @@ class PolyhedronStack:
         rows = max(1, max(p.A().shape[0] for p in polyhedra))
         H = np.zeros((len(polyhedra), rows, n))
         bound = np.full((len(polyhedra), rows), np.inf)
+        norms = np.zeros((len(polyhedra), rows))
         for k, polyhedron in enumerate(polyhedra):
             if polyhedron.ambient_dimension() != n:
                 raise ShapeError(f"polyhedron {k} has ambient dimension "
                                  f"{polyhedron.ambient_dimension()}, expected {n}")
             count = polyhedron.A().shape[0]
             H[k, :count] = polyhedron.A()
-            bound[k, :count] = membership_bound(polyhedron.b(), tolerance)
+            bound[k, :count] = polyhedron.b() + tolerance * np.abs(polyhedron.b())
+            norms[k, :count] = tolerance * np.linalg.norm(polyhedron.A(), axis=1)
         self._H = H.reshape(-1, n)
         self._HT = np.ascontiguousarray(self._H.T)
         self._bound = bound.reshape(-1)
+        # The part of the slack that grows with |x| (membership_slack).
+        self._norm_slack = norms.reshape(-1)
         # owner[k, l] = 1 when stacked row l belongs to polyhedron k.
         self._owner = np.kron(np.eye(len(polyhedra)), np.ones(rows))
         self._owner_T = np.ascontiguousarray(self._owner.T)
@@ -205,7 +226,8 @@ class PolyhedronStack:
     def excess(self, x) -> np.ndarray:
         """``(size,)``: the summed excess of ``x`` (shape (n,)) over each polyhedron's
         membership bounds; 0 exactly where the polyhedron contains ``x``, NaN for NaN ``x``."""
-        return self._owner @ np.maximum(self._H @ x - self._bound, 0.0)
+        size = float(state_norm(x))
+        return self._owner @ np.maximum(self._H @ x - self._bound - self._norm_slack * size, 0.0)
 
     def contains(self, x) -> np.ndarray:
         """``(size,)`` booleans: which polyhedra contain the state ``x`` (shape (n,))."""
@@ -220,7 +242,8 @@ class PolyhedronStack:
         inside = np.empty((len(states), self.size), dtype=bool)
         for start in range(0, len(states), BATCH_ROWS):
             block = states[start:start + BATCH_ROWS]
-            excess = np.maximum(block @ self._HT - self._bound, 0.0)
+            sizes = state_norm(block)[:, None]
+            excess = np.maximum(block @ self._HT - self._bound - sizes * self._norm_slack, 0.0)
             inside[start:start + BATCH_ROWS] = excess @ self._owner_T == 0.0
         return inside
 

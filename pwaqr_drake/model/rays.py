@@ -1,0 +1,134 @@
+"""Rays through polyhedra and covers, decided by the package's one membership rule.
+
+A point ``o + t d`` of a ray lies in ``{H x <= h}`` when every row passes the membership
+rule of :func:`~pwaqr_drake.model.polyhedra.contains`:
+``f_k(t) = H_k (o + t d) - h_k - tol (|h_k| + |H_k| |o + t d|) <= 0``. Each ``f_k`` is a
+linear function minus a convex one, so it changes sign only at a root of the quadratic
+``(H_k (o + t d) - h_k - tol |h_k|)^2 = (tol |H_k|)^2 |o + t d|^2``
+(:func:`row_breakpoints`). Between two consecutive roots of all the rows of all the
+polyhedra involved, which polyhedra hold the point is constant; so the membership of the
+whole ray is known from the rule itself evaluated at the roots and at one point between
+each pair (:func:`ray_pieces`). That is exact (up to the rounding of a root), and it
+decides a cover the way the plant does: on a ray that runs along a face shared by two
+cells, both hold every point and :meth:`~pwaqr_drake.PiecewiseAffineSystem.mode_of` picks
+the lower index, which is what a caller reads off the pieces (not an interval per cell).
+
+* :func:`ray_interval`: the closed intervals of ``t`` where the ray lies in one polyhedron.
+* :func:`ray_pieces`: the ray cut at every breakpoint, as points and open pieces with a
+  sample ``t`` each, in order; :func:`first_exit` follows them from ``t = t0`` and returns
+  the supremum of ``t`` such that a caller's predicate holds on all of ``[t0, t)``.
+"""
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .polyhedra import MEMBERSHIP_TOLERANCE, contains
+
+__all__ = ["first_exit", "quadratic_breakpoints", "ray_interval", "ray_pieces", "row_breakpoints"]
+
+
+def _real_roots(a: float, b: float, c: float) -> list:
+    """The real roots of ``a t^2 + b t + c`` (every ``t`` a root when all are 0: none listed)."""
+    scale = max(abs(a), abs(b), abs(c))
+    if scale == 0.0:
+        return []
+    a, b, c = a / scale, b / scale, c / scale
+    if abs(a) <= 1e-15 * max(abs(b), abs(c)):
+        return [-c / b] if b != 0.0 else []
+    discriminant = b * b - 4.0 * a * c
+    if discriminant < 0.0:
+        return [-b / (2.0 * a)] if discriminant > -1e-14 * b * b else []
+    root = np.sqrt(discriminant)
+    # The stable pair of formulas (no cancellation between b and the root).
+    q = -0.5 * (b + np.copysign(root, b))
+    return [q / a] + ([c / q] if q != 0.0 else [])
+
+
+def row_breakpoints(H, h, direction, origin=None,
+                    tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
+    """The ``t`` where a row of ``{H x <= h}`` can change its verdict on ``o + t d``
+    (module docstring), unsorted, possibly repeated."""
+    H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
+    d = np.asarray(direction, dtype=float)
+    o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
+    found = []
+    dd, od, oo = d @ d, o @ d, o @ o
+    for row, bound in zip(H, h):
+        k = tolerance * float(np.linalg.norm(row))
+        c = row @ o - bound - tolerance * abs(bound)
+        beta = float(row @ d)
+        found += _real_roots(beta * beta - k * k * dd, 2.0 * (c * beta - k * k * od),
+                             c * c - k * k * oo)
+    return np.array(found, dtype=float)
+
+
+def quadratic_breakpoints(P, q, r, level, direction, origin=None) -> np.ndarray:
+    """The ``t`` where ``V(o + t d) = x'P x + 2 q'x + r`` crosses ``level``."""
+    d = np.asarray(direction, dtype=float)
+    o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
+    if not np.isfinite(level):
+        return np.zeros(0)
+    a = d @ P @ d
+    b = 2.0 * (o @ P @ d + q @ d)
+    c = o @ P @ o + 2.0 * q @ o + r - level
+    return np.array(_real_roots(a, b, c), dtype=float)
+
+
+def ray_pieces(breakpoints, start: float = 0.0, stop: float = np.inf) -> list:
+    """``[(t, lo, hi)]``: ``[start, stop]`` cut at the ``breakpoints`` inside it, in order.
+
+    A point piece has ``lo == hi == t``; an open piece ``(lo, hi)`` has a sample ``t``
+    strictly inside (for an unbounded last piece, a point beyond its start). Everything a
+    caller decides by the rule is constant on each open piece when the breakpoints are
+    those of every row and level involved.
+    """
+    cuts = np.asarray(breakpoints, dtype=float)
+    cuts = np.unique(cuts[np.isfinite(cuts) & (cuts > start) & (cuts < stop)])
+    points = [start, *cuts.tolist()] + ([stop] if np.isfinite(stop) else [])
+    pieces = []
+    for k, t in enumerate(points):
+        pieces.append((t, t, t))
+        following = points[k + 1] if k + 1 < len(points) else np.inf
+        if k + 1 == len(points) and np.isfinite(stop):
+            break
+        sample = 0.5 * (t + following) if np.isfinite(following) else t + max(1.0, abs(t))
+        if sample > t and (sample < following):
+            pieces.append((sample, t, following))
+    return pieces
+
+
+def first_exit(pieces: Sequence, holds: Callable[[float], bool]) -> float:
+    """The supremum of ``t`` such that ``holds`` is True on ``[pieces[0][1], t)``.
+
+    ``pieces`` from :func:`ray_pieces`; ``holds(t)`` is evaluated at each piece's sample. The
+    answer is the start of the first piece that fails (``inf`` when none does).
+    """
+    for sample, lo, _hi in pieces:
+        if not holds(sample):
+            return float(lo)
+    return float(pieces[-1][2]) if pieces else 0.0
+
+
+def ray_interval(H, h, direction, origin=None, start: float = 0.0,
+                 stop: float = np.inf) -> tuple:
+    """The ``t`` in ``[start, stop]`` with ``o + t d`` in ``{H x <= h}`` by the membership rule.
+
+    Returns
+    -------
+    tuple of (float, float)
+        Disjoint closed intervals ``(lo, hi)`` in increasing order (``hi`` may be ``inf``);
+        empty when the ray misses the polyhedron. One interval except at the rule's
+        tolerance scale (a ray parallel to a facet, just outside it).
+    """
+    d = np.asarray(direction, dtype=float)
+    o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
+    intervals = []
+    for sample, lo, hi in ray_pieces(row_breakpoints(H, h, d, o), start, stop):
+        if not contains(H, h, o + sample * d):
+            continue
+        if intervals and intervals[-1][1] >= lo:
+            intervals[-1][1] = hi
+        else:
+            intervals.append([lo, hi])
+    return tuple((float(lo), float(hi)) for lo, hi in intervals)
