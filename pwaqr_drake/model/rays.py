@@ -128,7 +128,27 @@ def ray_interval(H, h, direction, origin=None, start: float = 0.0,
         if not contains(H, h, o + sample * d):
             continue
         if intervals and intervals[-1][1] >= lo:
-            intervals[-1][1] = hi
+            intervals[-1][1:] = [hi, sample]
         else:
-            intervals.append([lo, hi])
-    return tuple((float(lo), float(hi)) for lo, hi in intervals)
+            intervals.append([lo, hi, sample])
+    # A computed root may miss the rule's boundary by a rounding: each end moves toward the
+    # interval's inside until the rule holds there.
+    return tuple((_inward(H, h, o, d, lo, inside), _inward(H, h, o, d, hi, inside))
+                 for lo, hi, inside in intervals)
+
+
+def _inward(H, h, o, d, end, inside):
+    """``end`` if ``o + end d`` passes the rule, else the nearest point toward ``inside``
+    that does (bisection; ``inside`` passes)."""
+    if not np.isfinite(end) or contains(H, h, o + end * d):
+        return float(end)
+    good, bad = inside, end
+    for _ in range(200):
+        middle = 0.5 * (good + bad)
+        if middle in (good, bad):
+            break
+        if contains(H, h, o + middle * d):
+            good = middle
+        else:
+            bad = middle
+    return float(good)
