@@ -16,7 +16,8 @@ from pwaqr_drake.analysis.region import region_from_parts
 from pwaqr_drake.errors import SolverFailure
 from pwaqr_drake.model.cells import maximize, reachable_transitions
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
-from pwaqr_drake.model.quadratic import least_value
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic, least_value
+from pwaqr_drake.records import SolveStatus
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.terminal import certified_terminal, invariant_level, lqr_terminal
 from pwaqr_drake.systems import bemporad_morari
@@ -99,7 +100,8 @@ def test_the_region_does_not_depend_on_the_units_of_the_model():
         other = scaled_bemporad_morari(1e5, states)
         law = PiecewiseAffineControlLaw(other, [k @ T_inv / 1e5 for k in original.K])
         P = [T_inv @ p @ T_inv for p in original.P]
-        same = region_from_parts(other, law, P, zero_q, zero_r, original.transitions,
+        same = region_from_parts(other, law, PiecewiseQuadratic.lyapunov(P, zero_q, zero_r),
+                                 original.transitions,
                                  RegionConstraints.from_arguments(other, ([-TINY], [TINY])))
         assert same.rho == pytest.approx(original.region.rho, rel=1e-9), states
         level = invariant_level(other, P, zero_q, zero_r, law.K, [np.zeros(1)] * 2,
@@ -117,9 +119,10 @@ def test_a_huge_lyapunov_matrix_gives_its_true_least_value():
     exact = 0.5 ** 2 / (a @ np.linalg.solve(P, a))   # min x'P x over a'x >= 0.5
     for scale in (1e-12, 1.0):
         found = least_value(scale * P, np.zeros(2), 0.0, 1e-7 * H, 1e-7 * h)
-        assert found.status == "optimal"
+        assert found.status is SolveStatus.OPTIMAL
         assert found.value == pytest.approx(scale * exact, rel=1e-12)
-    assert least_value(P, np.zeros(2), 0.0, H, np.append(h[:4], -30.0)).status == "infeasible"
+    empty = least_value(P, np.zeros(2), 0.0, H, np.append(h[:4], -30.0))
+    assert empty.status is SolveStatus.INFEASIBLE
 
 
 def test_a_huge_region_level_is_certified_only_where_it_holds():

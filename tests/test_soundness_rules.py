@@ -11,6 +11,7 @@ from pydrake.geometry.optimization import HPolyhedron
 from pwaqr_drake import PiecewiseAffineSystem
 from pwaqr_drake.analysis.region import CertifiedRegion
 from pwaqr_drake.model.cover import uncovered_pieces
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.model.polyhedra import PolyhedronStack, box, contains
 from pwaqr_drake.model.rays import first_exit, ray_interval, ray_pieces, row_breakpoints
 from systems import four_cell
@@ -18,10 +19,8 @@ from systems import four_cell
 
 def _region(pwa, P, rho):
     """A :class:`CertifiedRegion` of ``V_i = x'P_i x`` at level ``rho`` (no synthesis)."""
-    n = pwa.num_states
     return CertifiedRegion(rho=rho, closed=True, binding=None, candidates=(), pwa=pwa, law=None,
-                           P=tuple(P), q=tuple(np.zeros(n) for _ in P), r=tuple(0.0 for _ in P),
-                           constraints=None)
+                           V=PiecewiseQuadratic.of(list(P)), constraints=None)
 
 
 def _bisected(region, d, top=10.0):

@@ -18,6 +18,7 @@ from pwaqr_drake import PiecewiseAffineSystem
 from pwaqr_drake.analysis.region import CertifiedRegion
 from pwaqr_drake.errors import OutsideDomainError
 from pwaqr_drake.model.cover import ROUNDING_FLOOR, uncovered_pieces
+from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.model.polyhedra import contains
 from pwaqr_drake.model.rays import ray_interval
 
@@ -86,8 +87,7 @@ def system(cells, domain):
 
 def region(pwa, P, rho):
     return CertifiedRegion(rho=rho, closed=True, binding=None, candidates=(), pwa=pwa, law=None,
-                           P=tuple(P), q=tuple(np.zeros(2) for _ in P), r=(0.0,) * len(P),
-                           constraints=None)
+                           V=PiecewiseQuadratic.of(list(P)), constraints=None)
 
 
 def in_region(cells, domain, P, rho, states):
