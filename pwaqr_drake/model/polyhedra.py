@@ -153,25 +153,29 @@ def state_norm(states) -> np.ndarray:
     return largest * np.linalg.norm(states / np.expand_dims(safe, -1), axis=-1)
 
 
-def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
+def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
+                     size: float | None = None) -> np.ndarray:
     """``(k,)``: how far ``H x`` may exceed ``h`` row by row (the membership rule):
-    ``tolerance * (|h_k| + |H_k| |x|)``."""
+    ``tolerance * (|h_k| + |H_k| size)``, ``size = |x|`` unless given (a plan's check gives
+    the norm of its largest state, the scale of its rounding)."""
     H = np.asarray(H, dtype=float)
-    return tolerance * (np.abs(np.asarray(h, dtype=float))
-                        + np.linalg.norm(H, axis=1) * float(state_norm(x)))
+    size = float(state_norm(x)) if size is None else float(size)
+    return tolerance * (np.abs(np.asarray(h, dtype=float)) + np.linalg.norm(H, axis=1) * size)
 
 
-def violated_rows(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
+def violated_rows(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
+                  size: float | None = None) -> np.ndarray:
     """The rows ``k`` of ``{H x <= h}`` that ``x`` violates beyond the membership slack
     (:func:`membership_slack`). A NaN in ``H x`` counts as a violation."""
     x = np.asarray(x, dtype=float)
     excess = np.asarray(H) @ x - np.asarray(h, dtype=float)
-    return np.flatnonzero(~(excess <= membership_slack(H, h, x, tolerance)))
+    return np.flatnonzero(~(excess <= membership_slack(H, h, x, tolerance, size)))
 
 
-def contains(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE) -> bool:
-    """True when ``x`` lies in ``{H x <= h}`` (module docstring: the membership rule)."""
-    return not violated_rows(H, h, x, tolerance).size
+def contains(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE, size: float | None = None) -> bool:
+    """True when ``x`` lies in ``{H x <= h}`` (module docstring: the membership rule;
+    ``size`` as in :func:`membership_slack`)."""
+    return not violated_rows(H, h, x, tolerance, size).size
 
 
 class PolyhedronStack:

@@ -42,9 +42,10 @@ from ..errors import MethodError, ModelError, OptionError, ShapeError
 from ..model.pwa import PiecewiseAffineSystem
 from ..records import SolveStatus
 from ..validation import as_array, integer
-from .backends import AUTO_ORDER, start_backend
+from .backends import AUTO_ORDER, make_backend, start_backend
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, choice, mpc_options
+from .plan_check import plan_violations
 from .problem import hybrid_problem
 from .solution import MPCSolution, MPCSolveError, no_plan
 
@@ -139,6 +140,7 @@ class HybridMPC:
         self._candidates = list(AUTO_ORDER if self.requested_solver is MIQPSolver.AUTO
                                 else (self.requested_solver,))
         self.solver_note = ""
+        self._fallback = None
         self._next_backend()
 
     def _next_backend(self, reason: str | None = None) -> None:
@@ -215,11 +217,29 @@ class HybridMPC:
                 if self.requested_solver is not MIQPSolver.AUTO or not self._candidates:
                     raise
                 self._next_backend(f"{self.solver} refused: {error}")
+        solver, solver_note = self.solver, self.solver_note
+        plan = None if values is None else self.miqp.read_plan(values)
+        refused = [] if plan is None else plan_violations(self.problem, x0, *plan)
+        if refused and self.solver is not MIQPSolver.BNB:
+            # A back end's plan is a candidate only (mpc/plan_check.py): one that fails the
+            # re-check is replaced by the built-in branch and bound's.
+            if self._fallback is None:
+                self._fallback = make_backend(self.miqp, self.options, MIQPSolver.BNB)
+            status, note, gap, values = self._fallback.solve(self.miqp, x0, None)
+            solver = MIQPSolver.BNB
+            solver_note = (f"{self.solver}'s plan failed the re-check ({refused[0]}); the "
+                           "branch and bound's plan is used")
+            plan = None if values is None else self.miqp.read_plan(values)
+            refused = [] if plan is None else plan_violations(self.problem, x0, *plan)
         seconds = time.perf_counter() - start
-        record = dict(solver=self.solver, solver_note=self.solver_note, solver_status=note)
-        if values is None:
+        record = dict(solver=solver, solver_note=solver_note, solver_status=note)
+        if refused:
+            record["solver_note"] = f"{solver_note}; the plan fails the re-check: {refused[0]}"
+            return no_plan(x0, self.horizon, self.pwa.num_inputs, SolveStatus.UNRESOLVED,
+                           seconds, **record)
+        if plan is None:
             return no_plan(x0, self.horizon, self.pwa.num_inputs, status, seconds, **record)
-        inputs, modes = self.miqp.read_plan(values)
+        inputs, modes = plan
         states, cost = self.plan_cost(x0, inputs, modes)
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
                            status=status, solve_time=seconds, terminal_piece=0,

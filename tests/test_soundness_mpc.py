@@ -1,0 +1,157 @@
+"""A back end's plan is re-checked before it is called feasible (issue 26, class 5).
+
+Every plan of :class:`HybridMPC` is re-simulated with the system's own matrices and checked
+against its cells, inputs and terminal set at a relative tolerance
+(:mod:`pwaqr_drake.mpc.plan_check`); a plan that fails falls back to the built-in branch
+and bound. The checks here step the plans themselves with the system's matrices.
+"""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from pwaqr_drake import PiecewiseAffineSystem, cell_from_geq
+from pwaqr_drake.mpc import HybridMPC
+from pwaqr_drake.mpc.brute_force import brute_force
+from pwaqr_drake.mpc.options import MIQPSolver
+from pwaqr_drake.mpc.plan_check import plan_violations
+from pwaqr_drake.records import SolveStatus
+from systems import four_cell
+
+HAS_GUROBIPY = importlib.util.find_spec("gurobipy") is not None
+HAS_SCIP = importlib.util.find_spec("pyscipopt") is not None
+
+
+def scaled_four_cell(unit):
+    """The 4-cell system in the unit ``x = unit * z`` (same dynamics, cells through the
+    origin), with state bounds ``+-10 unit`` and input bounds ``+-20 unit``."""
+    pwa = four_cell.make_system()
+    return PiecewiseAffineSystem(pwa.A, pwa.B, cells=[cell_from_geq(e / unit, np.zeros(2))
+                                                      for e in four_cell.E]), {
+        "state_bounds": ([-10.0 * unit] * 2, [10.0 * unit] * 2),
+        "input_bounds": ([-20.0 * unit], [20.0 * unit])}
+
+
+def own_check(pwa, x0, solution, unit, tolerance=1e-6):
+    """The plan stepped with the system's matrices; each state in its mode's cell (to a
+    relative ``tolerance`` of the plan's scale) and within the bounds."""
+    x = np.asarray(x0, float)
+    scale = max(np.abs(x).max(), 1e-300)
+    for u, i in zip(solution.inputs, solution.modes):
+        E = four_cell.E[i]
+        assert np.all(E @ x / np.linalg.norm(E, axis=1) >= -tolerance * scale), (x, i)
+        assert np.all(np.abs(u) <= 20.0 * unit * (1 + tolerance))
+        x = pwa.A[i] @ x + pwa.B[i] @ u
+        assert np.all(np.abs(x) <= 10.0 * unit * (1 + tolerance))
+
+
+class WrongPlan:
+    """A back end that answers OPTIMAL with the branch and bound's plan, its inputs moved so
+    that a planned state leaves its cell (what Gurobi did in micro-units)."""
+
+    def __init__(self, backend, shift):
+        self.backend, self.shift = backend, shift
+
+    def solve(self, miqp, x0, guess):
+        status, note, gap, values = self.backend.solve(miqp, x0, guess)
+        inputs = {id(v) for v in miqp.u}
+
+        def moved(variable):
+            base = np.asarray(values(variable), dtype=float)
+            return base + self.shift if id(variable) in inputs else base
+
+        return SolveStatus.OPTIMAL, "fake", 0.0, moved
+
+
+@pytest.mark.parametrize("unit", [1e-6, 1.0, 1e3])
+def test_a_wrong_plan_from_a_back_end_falls_back_to_the_branch_and_bound(unit):
+    pwa, bounds = scaled_four_cell(unit)
+    mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **bounds)
+    x0 = unit * np.array([-4.0, -5.0])
+    reference = brute_force(mpc.problem, x0)
+    # The optimal inputs shifted by 3 units: a planned state leaves its cell.
+    optimum = mpc.solve(x0)
+    assert plan_violations(mpc.problem, x0, optimum.inputs + 3.0 * unit, optimum.modes)
+    mpc._backend = WrongPlan(mpc._backend, 3.0 * unit)
+    mpc.solver = MIQPSolver.GUROBI          # posing as another back end
+    solution = mpc.solve(x0)
+    assert solution.success
+    assert solution.solver is MIQPSolver.BNB and "failed the re-check" in solution.solver_note
+    own_check(pwa, x0, solution, unit)
+    # The branch and bound's optimum itself is right only in units near 1 (its QPs have
+    # absolute tolerances: docs/limitations.md).
+    if unit >= 1e-3:
+        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+
+
+def test_a_wrong_plan_of_the_branch_and_bound_itself_is_not_called_feasible():
+    pwa, bounds = scaled_four_cell(1.0)
+    mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **bounds)
+    mpc._backend = WrongPlan(mpc._backend, 3.0)
+    solution = mpc.solve(np.array([-4.0, -5.0]))
+    assert solution.status is SolveStatus.UNRESOLVED and not solution.success
+    assert "fails the re-check" in solution.solver_note
+
+
+def test_plan_violations_reads_the_rows_in_their_own_unit():
+    for unit in (1e-6, 1.0, 1e3):
+        pwa, bounds = scaled_four_cell(unit)
+        mpc = HybridMPC(pwa, 2, four_cell.Q, four_cell.R, solver="bnb", **bounds)
+        x0 = unit * np.array([1.0, 2.0])
+        solution = mpc.solve(x0)
+        assert plan_violations(mpc.problem, x0, solution.inputs, solution.modes) == []
+        # The second state moved off its quadrant by 1e-4 of the unit (a relative 1e-5 of
+        # the plan's scale): refused in every unit.
+        A, B = pwa.A[solution.modes[0]], pwa.B[solution.modes[0]]
+        x1 = A @ x0 + B @ solution.inputs[0]
+        E = four_cell.E[solution.modes[1]]
+        # The input that puts x_1 1e-4 * unit beyond the face of its first coordinate.
+        target = x1[0] - np.sign(E[0, 0]) * (abs(x1[0]) + 1e-4 * unit)
+        wrong = solution.inputs.copy()
+        wrong[0, 0] += target - x1[0]
+        found = plan_violations(mpc.problem, x0, wrong, solution.modes)
+        assert found and found[0].startswith("x_1"), (unit, found)
+
+
+#: The optima of the 4-cell MPC (N = 3) in unit 1, by brute force (the reference of every
+#: unit: the cost scales with unit^2).
+STARTS = ([-4.0, -5.0], [3.0, 2.0], [1.0, -3.0])
+
+
+@pytest.fixture(scope="module")
+def unit_optima():
+    pwa, bounds = scaled_four_cell(1.0)
+    mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **bounds)
+    return [brute_force(mpc.problem, np.array(z)).cost for z in STARTS]
+
+
+@pytest.mark.skipif(not (HAS_GUROBIPY or HAS_SCIP), reason="no Gurobi or SCIP")
+@pytest.mark.parametrize("unit", [1e-6, 1e6])
+def test_auto_back_end_plans_are_checked_in_small_and_large_units(unit, unit_optima):
+    # Gurobi's plans in micro-units miss their cells by up to 7e-2 of the plan's scale; each
+    # such plan is replaced by the branch and bound's. Every plan returned is feasible.
+    pwa, bounds = scaled_four_cell(unit)
+    mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="auto", **bounds)
+    for z0, optimum in zip(STARTS, unit_optima):
+        x0 = unit * np.array(z0)
+        solution = mpc.solve(x0)
+        assert solution.success
+        assert plan_violations(mpc.problem, x0, solution.inputs, solution.modes) == []
+        own_check(pwa, x0, solution, unit)
+        assert solution.cost >= optimum * unit ** 2 * (1 - 1e-6)
+        if unit > 1:
+            assert solution.cost == pytest.approx(optimum * unit ** 2, rel=1e-6)
+
+
+@pytest.mark.skipif(not HAS_GUROBIPY, reason="no Gurobi")
+@pytest.mark.xfail(strict=True, reason="known: in micro-units the back ends' absolute "
+                   "tolerances make a feasible plan 'optimal' above the optimum "
+                   "(docs/limitations.md)")
+def test_optimality_in_micro_units(unit_optima):
+    pwa, bounds = scaled_four_cell(1e-6)
+    mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="auto", **bounds)
+    for z0, optimum in zip(STARTS, unit_optima):
+        solution = mpc.solve(1e-6 * np.array(z0))
+        if solution.optimal:
+            assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
