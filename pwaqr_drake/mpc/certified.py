@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import ShapeError
+from ..errors import MethodError, ShapeError
 from ..model.fingerprint import check_result
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
@@ -66,6 +66,7 @@ from ..validation import integer, real
 from .condense import SequenceGroup, condense
 from .feasible_set import MPCFeasibleSet
 from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
+from .terminal_level import check_local_terminal
 from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone, solve_qp
 from .sequence_program import ANSWERED, SequenceProgram
 from .solution import MPCSolution, MPCSolveError, no_plan
@@ -151,11 +152,18 @@ class CertifiedMPC:
         results = [each for each in items if not isinstance(each, TerminalPiece)]
         for k, each in enumerate(results):
             check_result(each, pwa, Q, R, what=f"CertifiedMPC: result {k}")
-        self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
-                                                  "invariant" if level is None else level)
-                               for r in results)
         inputs = input_rows(input_bounds, pwa.num_inputs)
         stage_cells = planning_cells(pwa, self.margin)
+        # The level is certified on the pieces' own cells (the tightened ones with a margin).
+        self.terminals = tuple(certified_terminal(pwa, r, input_bounds,
+                                                  "invariant" if level is None else level,
+                                                  stage_cells)
+                               for r in results)
+        #: False when the terminal constraint is dropped (level=None): the feasible set is
+        #: then not a certified region.
+        self.certified = level is not None or not results
+        if local_terminal is not None:
+            check_local_terminal(local_terminal, stage_cells)
         pieces = [piece for T in self.terminals for piece in T.pieces(stage_cells,
                                                                       level is not None)]
         if local_terminal is not None:
@@ -171,7 +179,18 @@ class CertifiedMPC:
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
-        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`)."""
+        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`).
+
+        Raises
+        ------
+        MethodError
+            The MPC was built with ``level=None`` (no terminal level): recursive
+            feasibility is not certified, so its feasible set is no certified region.
+        """
+        if not self.certified:
+            raise MethodError("CertifiedMPC(level=None) imposes no terminal level: its "
+                              "feasible set is not certified invariant (build it with "
+                              "level='invariant')")
         return MPCFeasibleSet(self.problem)
 
     def bound(self, x: np.ndarray) -> float:

@@ -29,6 +29,7 @@ from ..model.tighten import planning_cells
 from ..records import CompactRepr, SolveStatus
 from ..validation import integer, real
 from .problem import TerminalKind, TerminalPiece, input_rows
+from .terminal_level import entering_level, forbidden_sets
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
@@ -139,9 +140,12 @@ class LocalTerminal(CompactRepr):
 
 def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
                  input_bounds: tuple | HPolyhedron | None = None,
-                 mode: int | None = None) -> LocalTerminal:
+                 mode: int | None = None, margin: float = 0.0) -> LocalTerminal:
     """The :class:`LocalTerminal` of the LQR of ``mode`` (default: the first cell containing
     the origin), with its maximal invariant set in that cell.
+
+    ``margin`` (the MPC's planning margin, default 0) puts the invariant set inside the
+    tightened cell (:func:`~pwaqr_drake.model.tighten.planning_cells`).
 
     Raises
     ------
@@ -160,7 +164,8 @@ def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     A, B = pwa.A[i], pwa.B[i]
     regulator = lqr(A, B, Qs[i], Rs[i])
     P, K = regulator.P, regulator.K
-    H, h = cell_region(pwa, i)
+    # Inside the planning cell of a margin, so that the region holds in the MPC's cells.
+    H, h = planning_cells(pwa, real(margin, "margin", lower=0.0))[i]
     if input_bounds is not None:
         U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
         H, h = np.vstack([H, U.A() @ K]), np.concatenate([h, U.b()])
@@ -185,7 +190,8 @@ def _least_level(P, q, r, H, h, what):
 
 def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: ArrayLike,
                     K: ArrayLike, b: ArrayLike,
-                    input_bounds: tuple | HPolyhedron | None = None) -> float:
+                    input_bounds: tuple | HPolyhedron | None = None, cells: list | None = None,
+                    transitions: tuple | None = None) -> float:
     """The largest ``c`` for which ``kappa`` keeps ``Omega_c = {x in D : V(x) <= c}`` in ``D``
     with inputs in ``U``.
 
@@ -195,7 +201,12 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
     QP); ``c`` is the least of them. Every ``x`` in ``Omega_c`` then has its successor in
     ``D`` and, by the decrease condition, ``V(x^+) <= V(x) <= c``: ``Omega_c`` is positively
     invariant, which makes the terminal constraint of :class:`CertifiedMPC` recursively
-    feasible.
+    feasible. The level also keeps every successor out of the sets of
+    :func:`~pwaqr_drake.mpc.terminal_level.forbidden_sets` (the cover's gaps, the strips
+    of a margin's ``cells``, the cells of transitions outside ``transitions``).
+
+    ``cells`` (default: the plant's cells ∩ ``D``) are the pieces' cells: with a planning
+    margin, the tightened cells, so that the level is certified on them.
 
     Returns
     -------
@@ -212,13 +223,16 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
     """
     m = pwa.num_inputs
     Fu, fu = input_rows(input_bounds, m)
+    cells = [cell_region(pwa, i) for i in range(pwa.num_modes)] if cells is None else cells
+    forbidden = forbidden_sets(pwa, cells, transitions)
     level = np.inf
     for i in range(pwa.num_modes):
-        law = (K[i], b[i])
-        level = min(level, leaving_level((P[i], q[i], r[i]), cell_region(pwa, i),
-                                         (pwa.A[i], pwa.B[i], pwa.c[i]), law,
+        law, dynamics = (K[i], b[i]), (pwa.A[i], pwa.B[i], pwa.c[i])
+        level = min(level, leaving_level((P[i], q[i], r[i]), cells[i], dynamics, law,
                                          (pwa.domain.A(), pwa.domain.b()), (Fu, fu),
-                                         f"cell {i}"))
+                                         f"cell {i}"),
+                    entering_level((P[i], q[i], r[i]), cells[i], dynamics, law, forbidden[i],
+                                   f"cell {i}"))
     return float(level)
 
 
@@ -286,7 +300,8 @@ def leaving_level(quadratic, region, dynamics, law, target, inputs, what: str) -
 def certified_terminal(pwa: PiecewiseAffineSystem,
                        result: "PLSynthesisResult | PWASynthesisResult",
                        input_bounds: tuple | HPolyhedron | None = None,
-                       level: str | float = "invariant") -> PiecewiseQuadraticTerminal:
+                       level: str | float = "invariant",
+                       cells: list | None = None) -> PiecewiseQuadraticTerminal:
     """The :class:`PiecewiseQuadraticTerminal` of a certified synthesis result.
 
     Parameters
@@ -301,6 +316,8 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
         ``c`` of ``Omega_c``: computed by :func:`invariant_level`, or given as a finite
         positive real (it must not exceed the invariant level, else the
         recursive-feasibility argument fails).
+    cells : list of (H, h), optional
+        The pieces' cells (:func:`invariant_level`): the planning cells of a margin.
 
     Raises
     ------
@@ -322,7 +339,7 @@ def certified_terminal(pwa: PiecewiseAffineSystem,
                               f"{level!r}")
         level = real(level, "level", lower=0.0, strict=True)
     P, q, r, K, b = certified_parts(pwa, result, "certified_terminal: the result")
-    invariant = invariant_level(pwa, P, q, r, K, b, input_bounds)
+    invariant = invariant_level(pwa, P, q, r, K, b, input_bounds, cells, result.transitions)
     if not invariant > 0:
         raise MethodError(f"the invariant level is {invariant:.6g} <= 0: no sublevel set of V "
                           "is kept in the domain with inputs in U by the certified law")
