@@ -155,3 +155,90 @@ def test_optimality_in_micro_units(unit_optima):
         solution = mpc.solve(1e-6 * np.array(z0))
         if solution.optimal:
             assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
+
+
+# --- terminal levels and certified combinations (issue 26, classes 3 and 4) ------------------
+
+
+def _gap_system():
+    """``x+ = 0.5 x`` on cells ``x_0 <= 1`` and ``x_0 >= 1.2`` of the box ``+-4``: the strip
+    ``1 < x_0 < 1.2`` lies in no cell, and the states with ``2 < x_0 < 2.4`` step into it."""
+    from pydrake.geometry.optimization import HPolyhedron
+
+    from pwaqr_drake.model.polyhedra import box
+    cells = [HPolyhedron(np.array([[1.0, 0.0]]), np.array([1.0])),
+             HPolyhedron(np.array([[-1.0, 0.0]]), np.array([-1.2]))]
+    return PiecewiseAffineSystem([0.5 * np.eye(2)] * 2, [np.zeros((2, 1))] * 2, cells=cells,
+                                 domain=box([-4.0, -4.0], [4.0, 4.0]))
+
+
+def test_the_terminal_level_keeps_successors_out_of_the_cover_gaps():
+    from pwaqr_drake.mpc.terminal import invariant_level
+    pwa = _gap_system()
+    P, zero = [np.eye(2)] * 2, [np.zeros(2)] * 2
+    level = invariant_level(pwa, P, zero, [0.0] * 2, [np.zeros((1, 2))] * 2, [np.zeros(1)] * 2)
+    # The least |x|^2 over the states whose successor is in the strip: x_0 = 2.
+    assert level == pytest.approx(4.0, rel=1e-6) and level < 4.0
+    rng = np.random.default_rng(0)
+    states = rng.uniform(-4, 4, size=(20000, 2))
+    inside = states[(np.sum(states ** 2, axis=1) <= level)
+                    & ((states[:, 0] <= 1.0) | (states[:, 0] >= 1.2))]
+    successors = 0.5 * inside
+    assert not np.any((successors[:, 0] > 1.0) & (successors[:, 0] < 1.2))
+
+
+@pytest.fixture(scope="module")
+def four_cell_result():
+    from pwaqr_drake import synthesize_pl
+    result = synthesize_pl(four_cell.make_system(), four_cell.Q, four_cell.R, method="SDP2")
+    assert result.success
+    return result
+
+
+def test_a_margin_with_pieces_not_invariant_in_the_tightened_cells_is_refused(four_cell_result):
+    from pwaqr_drake.errors import MethodError
+    from pwaqr_drake.mpc import CertifiedMPC
+    from pwaqr_drake.mpc.terminal import lqr_terminal
+    pwa = four_cell.make_system()
+    from pwaqr_drake.model.tighten import planning_cells
+    # The four cells meet at the origin: tightened, they leave a cross of strips around it
+    # into which terminal states step; the level is recomputed on the tightened cells.
+    margin = 1e-3
+    mpc = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R, margin=margin)
+    plain = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R)
+    level = mpc.terminals[0].level
+    assert 0 < level < 1e-3 * plain.terminals[0].level
+    cells = planning_cells(pwa, margin)
+    rng = np.random.default_rng(1)
+    result = four_cell_result
+    for i, (H, h) in enumerate(cells):
+        states = rng.uniform(-0.05, 0.05, size=(20000, 2))
+        states = states[np.all(states @ H.T <= h, axis=1)]
+        values = np.einsum("ki,ij,kj->k", states, result.P[i], states)
+        kept = states[values <= level]
+        for x in kept:
+            y = (pwa.A[i] + pwa.B[i] @ result.K[i]) @ x
+            # The successor is in a tightened cell (a terminal piece), by an independent test.
+            assert any(np.all(Hc @ y <= hc + 1e-12) for Hc, hc in cells), (i, x, y)
+    # The LQR region is invariant in the plant's cell, not in the tightened one.
+    local = lqr_terminal(pwa, four_cell.Q, four_cell.R, input_bounds=([-20.0], [20.0]))
+    with pytest.raises(MethodError, match="planning cell"):
+        CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R, local_terminal=local,
+                     margin=1e-3, level=None)
+    # Tightened, the cell no longer holds the origin: no LQR region, a named error.
+    from pwaqr_drake.errors import ModelError
+    with pytest.raises(ModelError, match="origin is not in the planning cell"):
+        lqr_terminal(pwa, four_cell.Q, four_cell.R, margin=1e-3)
+
+
+def test_level_none_is_not_offered_as_a_certified_region(four_cell_result):
+    from pwaqr_drake.errors import MethodError
+    from pwaqr_drake.mpc import CertifiedMPC
+    mpc = CertifiedMPC(four_cell.make_system(), four_cell_result, 2, four_cell.Q, four_cell.R,
+                       level=None)
+    assert not mpc.certified
+    with pytest.raises(MethodError, match="level=None"):
+        mpc.feasible_set()
+    certified = CertifiedMPC(four_cell.make_system(), four_cell_result, 2, four_cell.Q,
+                             four_cell.R)
+    assert certified.certified and certified.feasible_set().contains(np.array([0.5, -0.3]))

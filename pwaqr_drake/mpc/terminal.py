@@ -152,8 +152,9 @@ def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     OptionError
         ``mode`` is not the index of a mode.
     ModelError
-        The mode has an affine term (the origin is not its equilibrium), or its LQR closed
-        loop has no finitely determined invariant set.
+        The mode has an affine term (the origin is not its equilibrium), the origin is not
+        in its tightened cell, or its LQR closed loop has no finitely determined invariant
+        set.
     """
     i = pwa.origin_modes[0] if mode is None else integer(mode, "mode", minimum=0,
                                                          maximum=pwa.num_modes - 1)
@@ -166,6 +167,9 @@ def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     P, K = regulator.P, regulator.K
     # Inside the planning cell of a margin, so that the region holds in the MPC's cells.
     H, h = planning_cells(pwa, real(margin, "margin", lower=0.0))[i]
+    if not np.all(h >= 0):
+        raise ModelError(f"the origin is not in the planning cell of mode {i} tightened by "
+                         f"margin={margin:g}: the LQR has no invariant set there")
     if input_bounds is not None:
         U = bounds_polyhedron(input_bounds, pwa.num_inputs, "input_bounds")
         H, h = np.vstack([H, U.A() @ K]), np.concatenate([h, U.b()])
