@@ -63,13 +63,16 @@ def test_intervals_and_the_sweep_stop_at_the_hole(hole):
     assert [iv.sequence for iv in intervals] == [(0, 0), (1, 0)]
     # The certified intervals are the analytic ones, shrunk by the certification slack: |u|
     # by 1e-7 and the level 0.04 by 1e-6 (relative), so |x_N| <= 0.2 - 1e-7.
+    # The room is relative (slack (|g| + |x_0|) per unit row), so the shrink is a few slacks.
     shrink = 2 * CERTIFICATION_SLACK
     low, high = zip(*((iv.low, iv.high) for iv in intervals))
-    np.testing.assert_allclose(low, [0.0, 1.3 + shrink], atol=2e-9)
-    np.testing.assert_allclose(high, [0.7 - shrink, 2.7 - shrink], atol=2e-9)
+    np.testing.assert_allclose(low, [0.0, 1.3 + shrink], atol=10 * CERTIFICATION_SLACK)
+    np.testing.assert_allclose(high, [0.7 - shrink, 2.7 - shrink], atol=10 * CERTIFICATION_SLACK)
+    assert all(lo <= 1.3 + 20 * CERTIFICATION_SLACK for lo in low[1:])
+    assert high[0] < 0.7 and low[1] > 1.3
     # [0, t] is covered only up to the hole, not to the far end of the union.
     scaling = hole.largest_scaling([1.0])
-    assert scaling == pytest.approx(0.7 - shrink, abs=2e-9)
+    assert scaling == pytest.approx(high[0], abs=1e-12) and scaling < 0.7
     assert [iv.sequence for iv in hole.covering_sequences([1.0])] == [(0, 0)]
     assert hole.largest_scaling([-2.0]) == pytest.approx(0.35, abs=1e-6)
     # From inside the far piece the sweep runs to its end.
@@ -91,9 +94,10 @@ def test_a_ray_along_a_face_counts_only_the_plants_mode():
     piece = TerminalPiece(V=PiecewiseQuadratic.of(np.eye(2)), H=terminal.A(), h=terminal.b(),
                           level=None, K=np.zeros((1, 2)), b=np.zeros(1), mode=0, source="test")
     face = MPCFeasibleSet(stub_mpc(pwa, piece, np.array([[1.0], [-1.0]]), np.array([0.5, 0.5])))
-    shrink = 2 * CERTIFICATION_SLACK  # the input rows and the terminal rows
-    assert face.largest_scaling([1.0, 0.0]) == pytest.approx(0.7 - shrink, abs=1e-8)
-    assert face.largest_scaling([1.0, 1e-3]) == pytest.approx(1.4 - 2 * shrink, abs=1e-8)
+    # Short of the exact ends by the certification's relative room (a few slacks).
+    along, off = face.largest_scaling([1.0, 0.0]), face.largest_scaling([1.0, 1e-3])
+    assert 0.7 - 10 * CERTIFICATION_SLACK < along < 0.7
+    assert 1.4 - 20 * CERTIFICATION_SLACK < off < 1.4
     assert face.contains([0.69, 0.0]) and not face.contains([1.0, 0.0])
     assert face.contains([1.0, 1e-3])
 
@@ -118,7 +122,8 @@ def test_a_junction_in_a_third_cell_is_checked_with_the_tie_rule():
                                        np.array([0.5, 0.5])))
     ends = {iv.sequence: (iv.low, iv.high) for iv in feasible.ray_intervals([1.0, 0.0])}
     np.testing.assert_allclose(ends[(1, 0)], [0.0, 0.5], atol=1e-8)
-    np.testing.assert_allclose(ends[(2, 0)], [0.5, 1.1 - 2 * CERTIFICATION_SLACK], atol=1e-8)
+    np.testing.assert_allclose(ends[(2, 0)], [0.5, 1.1], atol=10 * CERTIFICATION_SLACK)
+    assert ends[(2, 0)][1] < 1.1
     assert not feasible.contains([0.5, 0.0])
     assert feasible.largest_scaling([1.0, 0.0]) == pytest.approx(0.5, abs=1e-8)
 

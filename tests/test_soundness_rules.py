@@ -129,6 +129,6 @@ def test_ray_interval_agrees_with_contains():
 
 def test_first_exit_reads_each_piece_once():
     pieces = ray_pieces(row_breakpoints(np.array([[1.0]]), np.array([2.0]), np.array([1.0])))
-    assert first_exit(pieces, lambda t: t <= 2.0 + 1e-8) == pytest.approx(2.0)
-    assert first_exit(pieces, lambda t: True) == np.inf
-    assert first_exit(pieces, lambda t: t > 0) == 0.0
+    assert first_exit(pieces, lambda t, *_: t <= 2.0 + 1e-8) == pytest.approx(2.0)
+    assert first_exit(pieces, lambda t, *_: True) == np.inf
+    assert first_exit(pieces, lambda t, *_: t > 0) == 0.0

@@ -158,7 +158,7 @@ class CertifiedRegion(CompactRepr):
         cuts = [quadratic_breakpoints(self.P[i], self.q[i], self.r[i], self.rho, d)
                 for i in range(self.pwa.num_modes)]
         cuts += [row_breakpoints(*cell_region(self.pwa, i), d) for i in range(self.pwa.num_modes)]
-        return first_exit(ray_pieces(np.concatenate(cuts)), lambda t: self.contains(t * d))
+        return first_exit(ray_pieces(np.concatenate(cuts)), lambda t, *_: self.contains(t * d))
 
     def plot_slice(self, ax: "Axes | None" = None, dims: tuple = (0, 1),
                    point: ArrayLike | None = None, limits: ArrayLike | None = None,

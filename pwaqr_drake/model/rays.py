@@ -98,14 +98,15 @@ def ray_pieces(breakpoints, start: float = 0.0, stop: float = np.inf) -> list:
     return pieces
 
 
-def first_exit(pieces: Sequence, holds: Callable[[float], bool]) -> float:
+def first_exit(pieces: Sequence, holds: Callable[[float, float, float], bool]) -> float:
     """The supremum of ``t`` such that ``holds`` is True on ``[pieces[0][1], t)``.
 
-    ``pieces`` from :func:`ray_pieces`; ``holds(t)`` is evaluated at each piece's sample. The
-    answer is the start of the first piece that fails (``inf`` when none does).
+    ``pieces`` from :func:`ray_pieces`; ``holds(t, lo, hi)`` decides each piece from its
+    sample ``t`` (and its ends, for a caller whose verdict needs them). The answer is the
+    start of the first piece that fails (``inf`` when none does).
     """
-    for sample, lo, _hi in pieces:
-        if not holds(sample):
+    for sample, lo, hi in pieces:
+        if not holds(sample, lo, hi):
             return float(lo)
     return float(pieces[-1][2]) if pieces else 0.0
 

@@ -31,7 +31,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import OutsideDomainError, ShapeError, SolverFailure
-from ..model.polyhedra import MEMBERSHIP_TOLERANCE
+from ..model.cells import cell_region
+from ..model.polyhedra import contains
+from ..model.rays import first_exit, ray_interval, ray_pieces, row_breakpoints
 from ..records import CompactRepr
 from ..validation import as_array, index_pair, integer, real
 from .problem import MPCProblem
@@ -48,11 +50,6 @@ __all__ = ["CERTIFICATION_SLACK", "MPCFeasibleSet", "SequenceInterval"]
 #: push certified by :meth:`MPCFeasibleSet.largest_scaling` has a plan with this much room
 #: in every row, more than the online solver's residuals.
 CERTIFICATION_SLACK = 1e-7
-
-#: Two intervals of a ray are joined when the later one starts within this (relative to the
-#: reach) of the end of the earlier one: the solver's accuracy where a ray crosses a cell
-#: boundary (each such junction is then checked by :meth:`MPCFeasibleSet.contains`).
-JOIN_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -86,6 +83,8 @@ class MPCFeasibleSet:
     def __init__(self, problem: MPCProblem, slack: float = CERTIFICATION_SLACK) -> None:
         self.problem, self.pwa = problem, problem.system
         self.slack = real(slack, "slack", lower=0.0)
+        #: The sequences the last ray left out, with the reason (:meth:`ray_intervals`).
+        self.left_out = []
         self.data = {first: [SequenceProgram(problem.rows(q)) for q in problem.sequences(first)]
                      for first in range(self.pwa.num_modes)}
 
@@ -116,29 +115,34 @@ class MPCFeasibleSet:
             first = self.pwa.mode_of(x)
         except OutsideDomainError:
             return False
+        return any(self._decides(data, x) for data in self.data[first] if not data.empty)
+
+    def _decides(self, data, x):
+        """Whether sequence ``data`` has a plan from ``x`` (the rule of :meth:`contains`).
+
+        Raises
+        ------
+        SolverFailure
+            The sequence could not be decided.
+        """
         empty = np.zeros((len(x), 0))
-        for data in self.data[first]:
-            if data.empty:
-                continue
-            status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
-            if status in ANSWERED:
-                rows, level = data.room(data.simulate(x, v))
-                # The re-simulated plan is the proof; the status only says it is worth checking.
-                if min(rows, level) >= -FEASIBILITY_TOLERANCE * (
-                        1.0 + np.max(np.abs(data.g), initial=0.0)):
-                    return True
-                if e > FEASIBILITY_TOLERANCE and (
-                        status == clarabel.SolverStatus.Solved
-                        or data.solve(x, empty, None, None, 0.0, elastic=False)[0]
-                        == clarabel.SolverStatus.PrimalInfeasible):
-                    # Infeasible: the phase-1 optimum is positive, and when that optimum is
-                    # only "almost" solved, the program itself is certified infeasible.
-                    continue
-            raise SolverFailure(f"MPCFeasibleSet.contains: the phase-1 program of sequence "
-                                f"{data.sequence} at x = {x} ended with status {status} and no "
-                                "verdict (its plan fails the re-check, or e is within the "
-                                "tolerance)")
-        return False
+        status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
+        if status in ANSWERED:
+            rows, level = data.room(data.simulate(x, v))
+            # The re-simulated plan is the proof; the status only says it is worth checking.
+            if min(rows, level) >= -FEASIBILITY_TOLERANCE:
+                return True
+            if e > FEASIBILITY_TOLERANCE and (
+                    status == clarabel.SolverStatus.Solved
+                    or data.solve(x, empty, None, None, 0.0, elastic=False)[0]
+                    == clarabel.SolverStatus.PrimalInfeasible):
+                # Infeasible: the phase-1 optimum is positive, and when that optimum is
+                # only "almost" solved, the program itself is certified infeasible.
+                return False
+        raise SolverFailure(f"MPCFeasibleSet.contains: the phase-1 program of sequence "
+                            f"{data.sequence} at x = {x} ended with status {status} and no "
+                            "verdict (its plan fails the re-check, or e is within the "
+                            "tolerance)")
 
     # --- rays ---------------------------------------------------------------------------
 
@@ -167,6 +171,8 @@ class MPCFeasibleSet:
             raise SolverFailure(f"MPCFeasibleSet: the {'min' if sense > 0 else 'max'}-t "
                                 f"program of sequence {data.sequence} ended with status {status}")
         t = max(float(tau[0]), 0.0)
+        if sense > 0 and t > 0 and self._starts_at_origin(data, o):
+            return 0.0
         rows, level = data.room(data.simulate(o + t * d, v))
         # The certified end must leave the online problem strict room in every row (an
         # inaccurate but checked end only shortens the interval).
@@ -176,6 +182,18 @@ class MPCFeasibleSet:
                                 f"room {level:.3g} < {0.5 * self.slack:.3g}; status {status})")
         return t
 
+    def _starts_at_origin(self, data, o):
+        """Whether the ray's own origin has a plan of the sequence, exactly (the phase-1 rule
+        of :meth:`contains`): then the interval starts at 0, although the min-``t`` program
+        returns a ``t`` of the solver's accuracy. At a vertex where cells meet, the relative
+        room of the other points vanishes there, so only the exact plan can certify it."""
+        if not contains(data.H0, data.h0, o):
+            return False
+        status, v, _, _ = data.solve(o, np.zeros((len(o), 0)), None, None, 0.0, elastic=False)
+        if status not in ANSWERED:
+            return False
+        return min(data.room(data.simulate(o, v))) >= -FEASIBILITY_TOLERANCE
+
     def ray_intervals(self, direction: ArrayLike, origin: ArrayLike | None = None) -> tuple:
         """Per sequence (every first mode), ``{t >= 0 : origin + t d in X_N(sigma)}``, the
         sequences whose interval is empty left out.
@@ -184,8 +202,9 @@ class MPCFeasibleSet:
         on the set tightened by :attr:`slack` (every planned row by ``slack``, the level by
         ``10 slack``), and both ends are re-checked on the re-simulated plan with room
         ``slack / 2``: every point of an interval has a plan with that much room in every
-        row. A sequence reported infeasible by Clarabel is left out (that can only shrink
-        the union, never certify a state).
+        row. A sequence reported infeasible by Clarabel, or whose programs end without a
+        confirmed answer, is left out (that can only shrink the union, never certify a
+        state); :attr:`left_out` says which and why.
 
         Returns
         -------
@@ -198,83 +217,97 @@ class MPCFeasibleSet:
             ``direction`` or ``origin`` is not ``n`` finite numbers, or ``direction`` is zero.
         OutsideDomainError
             ``origin`` lies outside the domain.
-        SolverFailure
-            A program ended with another status, or a plan failed its re-check.
         """
         d, o = self._ray(direction, origin)
         return self._intervals(d, o)
 
     def _meets(self, data, d, o):
-        """Whether the ray meets the plant's cell of the sequence's first mode (an exact test
-        on its rows; a sequence is skipped only when the ray clearly misses the cell)."""
-        slopes, room = data.H0 @ d, data.h0 - data.H0 @ o
-        tolerance = MEMBERSHIP_TOLERANCE * (1.0 + np.abs(data.h0))
-        if np.any((slopes == 0) & (room < -tolerance)):
-            return False
-        with np.errstate(divide="ignore", invalid="ignore"):
-            steps = (room + tolerance) / slopes
-        high = np.min(steps[slopes > 0], initial=np.inf)
-        return high >= max(0.0, np.max(steps[slopes < 0], initial=0.0))
+        """Whether the ray meets the plant's cell of the sequence's first mode, by the
+        membership rule (:func:`~pwaqr_drake.model.rays.ray_interval`)."""
+        return bool(ray_interval(data.H0, data.h0, d, o))
 
     def _intervals(self, d, o):
-        intervals = []
+        """The certified interval of every sequence the ray meets; a sequence whose programs
+        end without a confirmed answer (or whose plan fails its re-check) is left out, which
+        can only shrink the union, never certify a state (:attr:`left_out` counts them)."""
+        intervals, self.left_out = [], []
         for group in self.data.values():
             for data in group:
                 if data.empty or not self._meets(data, d, o):
                     continue
-                high = self._endpoint(data, o, d, -1)
+                try:
+                    high = self._endpoint(data, o, d, -1)
+                    low = None if high is None else self._endpoint(data, o, d, +1)
+                except SolverFailure as error:
+                    high = None
+                    self.left_out.append(f"{data.sequence}: {error}")
                 if high is None:
+                    # The programs with room see nothing, but the origin itself may have an
+                    # exact plan (a ray that only touches the cell there).
+                    if self._starts_at_origin(data, o):
+                        intervals.append(SequenceInterval(data.sequence, 0.0, 0.0))
                     continue
-                low = self._endpoint(data, o, d, +1)
                 if low is None:
-                    raise SolverFailure(f"MPCFeasibleSet: sequence {data.sequence} has a "
-                                        "feasible max-t program but an infeasible min-t one")
+                    self.left_out.append(f"{data.sequence}: a feasible max-t program but an "
+                                         "infeasible min-t one")
+                    continue
                 intervals.append(SequenceInterval(data.sequence, low, max(low, high)))
         return tuple(sorted(intervals, key=lambda iv: iv.low))
 
     def _cover(self, intervals, d, o):
-        """The sweep: the chain of intervals that covers ``[0, reach]`` and the reach.
+        """The sweep of :meth:`largest_scaling`: the chain of intervals used and the reach.
 
-        At each junction the next interval is the one that starts by the reach (up to
-        :data:`JOIN_TOLERANCE`) and reaches farthest. An interval is used only where the
-        plant's mode at its midpoint is its first mode (so that a ray along a face shared
-        with a lower-index cell, where the tie rule picks the other mode, is not credited to
-        it), and every junction is checked with :meth:`contains`."""
-        usable = []
-        for iv in intervals:
-            end = iv.high if np.isfinite(iv.high) else iv.low + 1.0
-            middle = o + 0.5 * (iv.low + end) * d
-            if self.pwa.mode_of(middle) == iv.sequence[0]:
-                usable.append(iv)
-        chain, reach = [], 0.0
-        while np.isfinite(reach):
-            join = JOIN_TOLERANCE * max(1.0, reach)
-            candidates = [iv for iv in usable if iv.low <= reach + join and iv.high > reach]
-            if not chain:
-                candidates = [iv for iv in candidates if iv.low <= join]
-            if not candidates:
-                break
-            best = max(candidates, key=lambda iv: iv.high)
-            if chain and not self.contains(o + reach * d):
-                break
-            chain.append(best)
-            reach = best.high
-        if not chain:
-            return [], 0.0
+        The ray is cut wherever a row of a plant cell changes its verdict under the
+        membership rule and at every interval's end (:mod:`pwaqr_drake.model.rays`); between
+        two cuts the plant's mode (lowest index on a shared face, as
+        :meth:`~pwaqr_drake.PiecewiseAffineSystem.mode_of`) and the intervals that hold the
+        point are constant, so one point of each piece decides it: a point is certified when
+        an interval of a sequence whose first mode is the plant's mode there holds it."""
+        cuts = [row_breakpoints(*cell_region(self.pwa, i), d, o)
+                for i in range(self.pwa.num_modes)]
+        cuts.append(np.array([t for iv in intervals for t in (iv.low, iv.high)]))
+        chain = []
+
+        def holds(t, lo, hi):
+            try:
+                mode = self.pwa.mode_of(o + t * d)
+            except OutsideDomainError:
+                return False
+            found = [iv for iv in intervals if iv.sequence[0] == mode and iv.low <= t <= iv.high]
+            if found:
+                best = max(found, key=lambda iv: iv.high)
+                if not chain or chain[-1] is not best:
+                    chain.append(best)
+                return True
+            return self._segment_holds(mode, o + lo * d, o + hi * d)
+
+        reach = first_exit(ray_pieces(np.concatenate(cuts)), holds)
         return chain, float(reach)
 
-    def largest_scaling(self, direction: ArrayLike, origin: ArrayLike | None = None) -> float:
-        """``sup {t : origin + s d in X_N for every 0 <= s <= t}``, certified with room.
+    def _segment_holds(self, mode, a, b):
+        """Whether every point of the segment ``[a, b]`` (in the plant's cell ``mode``) has a
+        plan: some sequence of first mode ``mode`` has exact plans (:meth:`_decides`) at both
+        ends, both in its cell, so at every point between (``X_N(sigma)`` is convex). Decides
+        the short pieces that the certified intervals leave at a junction of cells, where
+        their room shrinks them."""
+        for data in self.data[mode]:
+            if data.empty or not (contains(data.H0, data.h0, a) and contains(data.H0, data.h0, b)):
+                continue
+            if self._decides(data, a) and (np.array_equal(a, b) or self._decides(data, b)):
+                return True
+        return False
 
-        The intervals of :meth:`ray_intervals` are swept from ``t = 0``: the reach grows
-        while some interval starts by it. Every push ``origin + s d`` with ``0 <= s <=`` the
-        returned value (an interval's certified end) has a plan with room
+    def largest_scaling(self, direction: ArrayLike, origin: ArrayLike | None = None) -> float:
+        """``sup {t : origin + s d in X_N for every 0 <= s < t}``, certified with room.
+
+        The intervals of :meth:`ray_intervals` are swept from ``t = 0`` by the plant's tie
+        rule (:meth:`_cover`: a ray along a face shared with a lower-index cell is read in
+        that cell). Every push ``origin + s d`` before the returned value has a plan of a
+        sequence whose first mode is the plant's mode there, with room
         :data:`CERTIFICATION_SLACK` / 2 in every planned row and relative room in the
-        terminal level, so the online solver has strict room at every push up to it; the
-        exception is the junctions where the ray crosses into another cell, each of which is
-        checked by :meth:`contains`. The value is a certified lower bound of the exact
-        supremum, short of it by about ``slack`` (divided by the rows' rate along ``d``).
-        0 when the origin has no certified plan; ``inf`` when the ray never leaves ``X_N``.
+        terminal level. The value is a certified lower bound of the exact supremum, short
+        of it by about ``slack`` (divided by the rows' rate along ``d``). 0 when the origin
+        has no certified plan; ``inf`` when the ray never leaves ``X_N``.
 
         Raises
         ------

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..model.cells import normalized_rows
+from ..model.polyhedra import state_norm
 from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.conic import clarabel_settings
 from .problem import SequenceRows
@@ -116,9 +117,18 @@ class SequenceProgram:
         return plan
 
     def room(self, plan):
-        """The least room ``g - G v`` of the planned rows, and ``level - V(x_N)/c`` (inf
-        without a level), on a re-simulated plan."""
-        rows = np.min(self.g - self.G @ plan, initial=np.inf)
+        """The least relative room ``(g - G v) / (|g| + |x_0|)`` of the planned rows (unit
+        rows: the membership rule's unit, scale-free), and ``level - V(x_N)/c`` (inf without
+        a level), on a re-simulated plan."""
+        size = float(state_norm(plan[self.x(0)]))
+        if size == 0.0:
+            # From x_0 = 0 the rounding's scale is the plan's own (its largest entry).
+            size = float(np.max(np.abs(plan), initial=0.0))
+        scale = np.abs(self.g) + size
+        excess = self.g - self.G @ plan
+        with np.errstate(divide="ignore", invalid="ignore"):
+            relative = np.where(scale > 0, excess / scale, np.where(excess >= 0, np.inf, -np.inf))
+        rows = np.min(relative, initial=np.inf)
         if self.cone is None:
             return rows, np.inf
         value, level = self.value(plan[self.x(self.N)])
@@ -127,7 +137,8 @@ class SequenceProgram:
     def solve(self, origin, D, lower, cost, slack, elastic):
         """Clarabel on ``x_0 = origin + D tau`` (``tau`` of size ``p = D.shape[1]``,
         ``tau >= lower`` entrywise when ``lower`` is not None) with the plant's cell rows on
-        ``x_0`` when ``p > 0``, the planned rows tightened by ``slack`` and the level by
+        ``x_0`` when ``p > 0``, the planned rows tightened by ``slack`` relative (:meth:`room`)
+        and the level by
         ``10 slack``; ``elastic`` adds a variable ``e >= -1`` that relaxes every planned row
         by ``e`` and the level by ``e`` (the phase-1 program, minimized). ``cost`` is the
         linear cost on ``tau`` (ignored with ``elastic``). Returns ``(status, v, tau, e)``."""
@@ -144,7 +155,11 @@ class SequenceProgram:
         rhs += [origin, self.beq]
         cones.append(clarabel.ZeroConeT(n + len(self.beq)))
         inequalities = [np.hstack([self.G, np.zeros((len(self.g), total - size))])]
-        bounds = [self.g - slack]
+        # Relative room (room()): slack (|g| + |x_0|), with |x_0| <= |origin| + |D| tau for
+        # tau >= 0 (the rays), linear in tau.
+        bounds = [self.g - slack * (np.abs(self.g) + float(np.linalg.norm(origin)))]
+        if slack and lower is not None:
+            inequalities[0][:, size:size + p] = slack * np.linalg.norm(D, axis=0)[None, :]
         if elastic:
             inequalities[0][:, e] = -1.0
             floor = np.zeros((1, total))

@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 
 from ..errors import MethodError, SolverFailure
-from ..model.cells import cell_region, maximize
+from ..model.cells import cell_region, maximize, normalized_rows, polyhedron_scale
 from ..model.cover import uncovered_pieces, uncovered_point
 from ..model.polyhedra import contains
 from ..model.quadratic import least_value
@@ -94,8 +94,9 @@ def entering_level(quadratic, region, dynamics, law, targets, what: str) -> floa
     return float(level)
 
 
-#: Relative slack of the containment LPs of :func:`check_local_terminal` (the LPs' accuracy).
-CONTAINMENT_SLACK = 1e-9
+#: Relative slack of the containment LPs of :func:`check_local_terminal` (the LPs' accuracy,
+#: in the region's own unit).
+CONTAINMENT_SLACK = 1e-7
 
 
 def check_local_terminal(local, cells) -> None:
@@ -110,10 +111,12 @@ def check_local_terminal(local, cells) -> None:
         ``lqr_terminal(..., margin=margin)``).
     """
     H, h = local.region.A(), local.region.b()
+    rows = normalized_rows(H, h)
+    unit = polyhedron_scale(rows[1]) if rows is not None else 1.0
     for k, (row, bound) in enumerate(zip(*cells[local.mode])):
         top = maximize(H, h, row)
         norm = float(np.linalg.norm(row))
-        if top is not None and top > bound + CONTAINMENT_SLACK * (abs(bound) + norm * abs(top)):
+        if top is not None and top > bound + CONTAINMENT_SLACK * (abs(bound) + norm * unit):
             raise MethodError(f"the local terminal's region leaves the planning cell of mode "
                               f"{local.mode} (row {k} reaches {top:.6g} > {bound:.6g}): its "
                               "invariance does not hold in the tightened cells; build it with "
