@@ -242,3 +242,54 @@ def test_level_none_is_not_offered_as_a_certified_region(four_cell_result):
     certified = CertifiedMPC(four_cell.make_system(), four_cell_result, 2, four_cell.Q,
                              four_cell.R)
     assert certified.certified and certified.feasible_set().contains(np.array([0.5, -0.3]))
+
+
+# --- the feasible set along rays from the vertex where the cells meet (class 1) -------------
+
+
+def _independent_plan_exists(pwa, result, level, x0, R_u=20.0):
+    """A plan of the N = 2 certified MPC from ``x0`` by scipy alone: for every sequence
+    (mode of x0 by the lowest-index rule, any middle mode, any terminal cell j), minimize
+    ``V_j(x_2)`` over the inputs with x_1 in its cell and x_2 in cell j (SLSQP), feasible when
+    the least value is within the level."""
+    from scipy.optimize import minimize
+    E = four_cell.E
+    first = next(i for i in range(4) if np.all(E[i] @ x0 >= -1e-12 * max(1, np.abs(x0).max())))
+    B = pwa.B[0][:, 0]
+    for middle in range(4):
+        for j in range(4):
+            def states(u):
+                x1 = pwa.A[first] @ x0 + B * u[0]
+                return x1, pwa.A[middle] @ x1 + B * u[1]
+            cons = [{"type": "ineq", "fun": lambda u: E[middle] @ states(u)[0]},
+                    {"type": "ineq", "fun": lambda u: E[j] @ states(u)[1]}]
+            best = None
+            for start in ([0.0, 0.0], [R_u / 2, -R_u / 2]):
+                out = minimize(lambda u: states(u)[1] @ result.P[j] @ states(u)[1], start,
+                               bounds=[(-R_u, R_u)] * 2, constraints=cons, method="SLSQP",
+                               options={"ftol": 1e-12, "maxiter": 200})
+                feasible = all(np.all(c["fun"](out.x) >= -1e-9) for c in cons)
+                if feasible and (best is None or out.fun < best):
+                    best = out.fun
+            if best is not None and best <= level * (1 + 1e-6):
+                return True
+    return False
+
+
+def test_rays_of_the_feasible_set_from_the_vertex_of_the_four_cells(four_cell_result):
+    from pwaqr_drake.mpc import CertifiedMPC
+    pwa = four_cell.make_system()
+    mpc = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R,
+                       input_bounds=([-20.0], [20.0]))
+    feasible = mpc.feasible_set()
+    level = mpc.terminals[0].level
+    # Along each face (lowest-index rule) and inside each quadrant.
+    for d in ([1.0, 0.0], [0.0, -1.0], [-1.0, 2.0], [-2.0, -1.0]):
+        d = np.array(d) / np.linalg.norm(d)
+        t = feasible.largest_scaling(d)
+        assert 0 < t < np.inf, d
+        # Certified: plans found by scipy at points before t ...
+        for s in (0.5 * t, 0.999 * t):
+            assert _independent_plan_exists(pwa, four_cell_result, level, s * d), (d, s)
+        # ... and near-tight: none a little beyond.
+        assert not _independent_plan_exists(pwa, four_cell_result, level, 1.01 * t * d), (d, t)

@@ -279,7 +279,8 @@ class MPCFeasibleSet:
                 if not chain or chain[-1] is not best:
                     chain.append(best)
                 return True
-            return self._segment_holds(mode, o + lo * d, o + hi * d)
+            # An unbounded piece is not decided by its ends (a conservative stop).
+            return np.isfinite(hi) and self._segment_holds(mode, o + lo * d, o + hi * d)
 
         reach = first_exit(ray_pieces(np.concatenate(cuts)), holds)
         return chain, float(reach)
