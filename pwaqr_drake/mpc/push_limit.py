@@ -32,6 +32,7 @@ from ..model.quadratic import PiecewiseQuadratic
 from ..model.tighten import planning_cells
 from ..records import CompactRepr, SolveStatus
 from ..validation import as_array, flag, integer, real
+from .plan_check import plan_violations
 from .problem import MPCProblem, TerminalKind, TerminalPiece, input_rows
 
 __all__ = ["BindingRow", "PushLimit", "checked_direction", "largest_push", "push_problem",
@@ -39,10 +40,6 @@ __all__ = ["BindingRow", "PushLimit", "checked_direction", "largest_push", "push
 
 #: Relative feasibility tolerance of HiGHS (primal and dual) for the plan LPs.
 LP_TOLERANCE = 1e-9
-#: Relative slack with which the returned plan is re-checked against every row and the
-#: dynamics (``|residual| <= PLAN_TOLERANCE * (1 + |rhs|)``); above HiGHS's own tolerance,
-#: which it reaches on the LP's scaled rows.
-PLAN_TOLERANCE = 1e-7
 #: A row binds when its dual (the increase of ``t`` per unit relaxation of the row) exceeds this.
 DUAL_TOLERANCE = 1e-9
 #: HiGHS's status codes (``scipy.optimize.linprog``): the verdicts, and the names of the others.
@@ -101,8 +98,9 @@ class PushLimit(CompactRepr):
         The plan: ``x_0 .. x_K`` (K + 1, n) and ``u_0 .. u_{K-1}`` (K, m).
     reason : str
         Why it is ``UNRESOLVED``: ``"iteration limit"``, ``"numerical difficulties"`` or
-        ``"inaccurate"`` (HiGHS said optimal but the plan violates a row or the dynamics by
-        more than :data:`PLAN_TOLERANCE`); empty otherwise.
+        ``"inaccurate"`` (HiGHS said optimal but the plan, re-simulated from ``t d`` with the
+        modes' matrices, violates a row: :func:`~pwaqr_drake.mpc.plan_check.plan_violations`,
+        relative :data:`~pwaqr_drake.mpc.plan_check.PLAN_TOLERANCE`); empty otherwise.
     """
 
     value: float | None
@@ -249,7 +247,8 @@ def largest_push(pwa, x_direction, modes: Sequence[int], *, margin: float = 0.0,
     modes = tuple(integer(s, "modes[k]", minimum=0, maximum=pwa.num_modes - 1) for s in modes)
     margin = real(margin, "margin", lower=0.0)
     at_rest = flag(at_rest, "at_rest")
-    rows = push_problem(pwa, len(modes), margin, input_bounds, at_rest).rows(modes + (0,))
+    problem = push_problem(pwa, len(modes), margin, input_bounds, at_rest)
+    rows = problem.rows(modes + (0,))
     x_names = _names(state_names, n, "x", "state_names")
     u_names = _names(input_names, m, "u", "input_names")
     K = len(modes)
@@ -294,7 +293,7 @@ def largest_push(pwa, x_direction, modes: Sequence[int], *, margin: float = 0.0,
                          SolveStatus.UNRESOLVED else "")
     z = res.x
     x, u = z[ix:iu].reshape(K + 1, n), z[iu:].reshape(K, m)
-    if not _plan_holds(rows, stages, d, z[0], x, u):
+    if plan_violations(problem, z[0] * d, u, modes):
         return PushLimit(None, SolveStatus.UNRESOLVED, modes, margin, reason="inaccurate")
     binding = []
     duals = -res.ineqlin.marginals   # d(-t)/d(b_ub) <= 0 for a minimization
@@ -323,18 +322,3 @@ def _input_row(row, bound, r, names) -> tuple[int, str]:
         side, value = ("<=", bound) if row[i] > 0 else (">=", -bound)
         return i, f"{names[i]} {side} {value:.6g}"
     return r, _row_text(row, bound, names)
-
-
-def _plan_holds(rows, stages, d, t, x, u) -> bool:
-    """The plan re-checked, scale-free (:data:`PLAN_TOLERANCE`): start, dynamics, every stage
-    row, the input rows and the terminal rows (the rest condition)."""
-    def close(value, target):
-        return np.all(np.abs(value - target) <= PLAN_TOLERANCE * (1.0 + np.abs(target)))
-
-    def inside(H, h, v):
-        return np.all(H @ v <= h + PLAN_TOLERANCE * (1.0 + np.abs(h)))
-    ok = close(x[0], t * d) and inside(*rows.terminal, x[-1])
-    for k, ((A, B, c), (H, h)) in enumerate(zip(rows.dynamics, stages)):
-        ok = ok and close(x[k + 1], A @ x[k] + B @ u[k] + c) and inside(H, h, x[k])
-        ok = ok and inside(*rows.inputs, u[k])
-    return bool(ok)
