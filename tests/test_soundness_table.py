@@ -21,6 +21,7 @@ from pwaqr_drake.model.cover import ROUNDING_FLOOR, uncovered_pieces
 from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.model.polyhedra import contains
 from pwaqr_drake.model.rays import ray_interval
+from pwaqr_drake.records import SolveStatus
 
 FULL = os.environ.get("PWAQR_FULL") == "1"
 CASES = 200 if FULL else 20
@@ -214,3 +215,98 @@ def test_ray_interval_is_the_rule_along_the_ray(seed):
                       for lo, hi in intervals)
         if not covered:
             assert not member(H, h, o + s * d), (seed, s)
+
+
+def scipy_plan_exists(cells, domain, A, B, x0, u_max):
+    """Whether some N = 2 plan from ``x0`` (first mode by the tie rule, any second mode)
+    keeps ``x_1`` in its cell and the domain, ``x_2`` in the domain and ``|u| <= u_max``, with
+    room ``1e-6`` of the data's scale in every row (scipy's HiGHS, one LP per second mode)."""
+    first = owner(cells, domain, x0)[0]
+    if first < 0:
+        return False
+    scale = max(np.abs(x0).max(), u_max)
+    Hd = domain[0] / np.linalg.norm(domain[0], axis=1, keepdims=True)
+    hd = domain[1] / np.linalg.norm(domain[0], axis=1)
+    for middle in range(len(cells)):
+        Hc = cells[middle][0] / np.linalg.norm(cells[middle][0], axis=1, keepdims=True)
+        hc = cells[middle][1] / np.linalg.norm(cells[middle][0], axis=1)
+        x1_0, Bf = A[first] @ x0, B[first]
+        # x_1 = x1_0 + Bf u0; x_2 = A_m x_1 + B_m u1.
+        rows, bounds = [], []
+        for H, h in ((Hc, hc), (Hd, hd)):
+            rows.append(np.hstack([H @ Bf, np.zeros((len(h), 1))]))
+            bounds.append(h - H @ x1_0 - 1e-6 * scale)
+        Am, Bm = A[middle], B[middle]
+        rows.append(np.hstack([Hd @ Am @ Bf, Hd @ Bm]))
+        bounds.append(hd - Hd @ Am @ x1_0 - 1e-6 * scale)
+        res = linprog(np.zeros(2), A_ub=np.vstack(rows), b_ub=np.concatenate(bounds),
+                      bounds=[(-u_max, u_max)] * 2, method="highs")
+        if res.status == 0:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("seed", range(CASES // 2))
+def test_hybrid_mpc_plans_in_rescaled_units(seed):
+    """Random 2- to 4-cell fans in units 1e-6..1e6 (rows scaled 1e-8..1e8), random stable
+    and unstable modes, HybridMPC (branch and bound) N = 2: every plan called feasible is
+    stepped here with the system's own matrices and each state checked against its mode's
+    cell by the independent rule (at the plans' relative 1e-7) and the bounds."""
+    from pwaqr_drake.mpc import HybridMPC
+    rng = np.random.default_rng(4000 + seed)
+    unit = SCALES[seed % len(SCALES)]
+    cells, domain, _ = fan(rng, int(rng.integers(2, 5)), unit)
+    s = len(cells)
+    A = [np.eye(2) + 0.3 * rng.normal(size=(2, 2)) for _ in range(s)]
+    B = [rng.normal(size=(2, 1)) for _ in range(s)]
+    pwa = PiecewiseAffineSystem(A, B, cells=[HPolyhedron(H, h) for H, h in cells],
+                                domain=HPolyhedron(*domain))
+    mpc = HybridMPC(pwa, 2, np.eye(2), np.eye(1), solver="bnb",
+                    input_bounds=([-5.0 * unit], [5.0 * unit]))
+    for _ in range(3):
+        x0 = rng.uniform(-3, 3, size=2) * unit
+        solution = mpc.solve(x0)
+        if solution.status is SolveStatus.INFEASIBLE and unit < 1e6:
+            # A verdict too: scipy's LPs find no plan with 1e-6 (relative) room either. (In
+            # units of 1e6 the branch and bound's verdicts are wrong: the xfail below.)
+            assert not scipy_plan_exists(cells, domain, A, B, x0, 5.0 * unit), (seed, x0)
+        if not solution.success:
+            continue
+        x = x0.copy()
+        scale = np.max(np.abs(np.vstack([x0, solution.states])))
+        for k, (u, i) in enumerate(zip(solution.inputs, solution.modes)):
+            if k == 0:
+                assert owner(cells, domain, x)[0] == i or member(*cells[i], x, 1e-7)
+            else:
+                # The independent rule at the plans' tolerance, with the plan's scale.
+                a = cells[i][0] / np.linalg.norm(cells[i][0], axis=1, keepdims=True)
+                assert np.all(a @ x <= 1e-7 * scale), (seed, k, x, i)
+            assert np.all(np.abs(u) <= 5.0 * unit * (1 + 1e-7))
+            x = A[i] @ x + B[i] @ u
+        assert np.all(np.abs(x) <= 10.0 * unit * (1 + 1e-7))
+        # The reported cost is the cost of the plan stepped here.
+        cost, y = 0.0, x0.copy()
+        for u, i in zip(solution.inputs, solution.modes):
+            cost += y @ y + u @ u
+            y = A[i] @ y + B[i] @ u
+        assert solution.cost == pytest.approx(cost, rel=1e-9, abs=1e-300)
+
+
+@pytest.mark.xfail(strict=True, reason="known: in units of 1e6 the branch and bound's QP "
+                   "relaxations report feasible problems infeasible (docs/limitations.md)")
+def test_infeasible_verdicts_in_large_units():
+    from pwaqr_drake.mpc import HybridMPC
+    rng = np.random.default_rng(4004)
+    unit = 1e6
+    cells, domain, _ = fan(rng, int(rng.integers(2, 5)), unit)
+    s = len(cells)
+    A = [np.eye(2) + 0.3 * rng.normal(size=(2, 2)) for _ in range(s)]
+    B = [rng.normal(size=(2, 1)) for _ in range(s)]
+    pwa = PiecewiseAffineSystem(A, B, cells=[HPolyhedron(H, h) for H, h in cells],
+                                domain=HPolyhedron(*domain))
+    mpc = HybridMPC(pwa, 2, np.eye(2), np.eye(1), solver="bnb",
+                    input_bounds=([-5.0 * unit], [5.0 * unit]))
+    for _ in range(3):
+        x0 = rng.uniform(-3, 3, size=2) * unit
+        if mpc.solve(x0).status is SolveStatus.INFEASIBLE:
+            assert not scipy_plan_exists(cells, domain, A, B, x0, 5.0 * unit), x0
