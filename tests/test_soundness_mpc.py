@@ -293,3 +293,4 @@ def test_rays_of_the_feasible_set_from_the_vertex_of_the_four_cells(four_cell_re
             assert _independent_plan_exists(pwa, four_cell_result, level, s * d), (d, s)
         # ... and near-tight: none a little beyond.
         assert not _independent_plan_exists(pwa, four_cell_result, level, 1.01 * t * d), (d, t)
+
