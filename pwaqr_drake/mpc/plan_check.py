@@ -6,17 +6,20 @@ sequence (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows`: the start cell, the 
 cells, the inputs, the terminal polytope and level) is checked by the package's one
 membership rule (:func:`~pwaqr_drake.model.polyhedra.contains`) at the solvers' relative
 tolerance :data:`PLAN_TOLERANCE`, with the plan's largest state (or input) as the size of
-its rounding. So a plan that meets its cells only to a solver's absolute ``1e-6`` in a
+its rounding (at least the problem's own unit, the median facet distance of its state set
+and input set, so that a plan converging to the origin is judged in the problem's unit). So a
+plan that meets its cells only to a solver's absolute ``1e-6`` in a
 system written in micro-units (``x = 1e-6 z``) is refused, as is one in any unit that
 misses a row by more than a relative ``1e-7``.
 """
 
 import numpy as np
 
+from ..model.cells import normalized_rows
 from ..model.polyhedra import contains, state_norm
 from .problem import MPCProblem
 
-__all__ = ["PLAN_TOLERANCE", "plan_violations"]
+__all__ = ["PLAN_TOLERANCE", "input_unit", "plan_violations", "problem_unit"]
 
 #: The relative slack of a plan's rows (the accuracy the back ends are asked for).
 PLAN_TOLERANCE = 1e-7
@@ -41,8 +44,12 @@ def plan_violations(problem: MPCProblem, x0: np.ndarray, inputs: np.ndarray, mod
     states = [np.asarray(x0, dtype=float)]
     for (A, B, c), u in zip(rows.dynamics, inputs):
         states.append(A @ states[-1] + B @ u + c)
-    size = float(np.max(state_norm(np.array(states))))
+    # The rounding's size: the plan's largest state, and at least the problem's own unit
+    # (the median facet distance of its state set): a plan converging to the origin is
+    # judged in the problem's unit, not in its own vanishing one.
+    size = max(float(np.max(state_norm(np.array(states)))), problem_unit(problem))
     size_u = float(np.max(state_norm(np.asarray(inputs, dtype=float)), initial=0.0))
+    size_u = max(size_u, input_unit(problem))
     problems = []
     if not np.all(np.isfinite(states)):
         return ["the re-simulated plan is not finite"]
@@ -61,3 +68,21 @@ def plan_violations(problem: MPCProblem, x0: np.ndarray, inputs: np.ndarray, mod
         if not value <= level + tolerance * abs(level):
             problems.append(f"V(x_N) = {value:.9g} exceeds the terminal level {level:.9g}")
     return problems
+
+
+def _unit(H, h) -> float:
+    """The median nonzero facet distance of ``{H x <= h}`` (0 when every facet passes
+    through the origin, or there is none)."""
+    rows = normalized_rows(H, h)
+    distances = np.abs(rows[1][rows[1] != 0]) if rows is not None else np.zeros(0)
+    return float(np.median(distances)) if len(distances) else 0.0
+
+
+def problem_unit(problem: MPCProblem) -> float:
+    """The length unit of a problem's states: that of its state set ``X`` (0 without one)."""
+    return _unit(*problem.state_set)
+
+
+def input_unit(problem: MPCProblem) -> float:
+    """The unit of its inputs: that of ``U`` (0 without bounds)."""
+    return _unit(*problem.inputs)
