@@ -34,7 +34,7 @@ def test_reproduce_writes_the_report(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path),
                  "--only", "four_cell", "contact_walls"]) == 0
     table = capsys.readouterr().out
-    assert "| four_cell | default | SDP2 cost from [-4, -5] | 143.546" in table
+    assert "| four_cell | quick | SDP2 cost from [-4, -5] | 143.546" in table
     results = json.loads((tmp_path / "results.json").read_text())
     rows = {(r["experiment"], r["quantity"]): r for r in results["rows"]}
     assert rows[("four_cell", "SDP4 certified bound from [-4, -5]")]["ours"] == pytest.approx(151.7155, abs=2e-3)

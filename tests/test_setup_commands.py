@@ -54,7 +54,7 @@ def test_readme_commands_work_in_a_clean_virtual_environment(tmp_path):
                    "print(m.__file__)'", work)
     assert str(environment_dir) in location           # installed, not the source tree
     printed = run("pwaqr-drake reproduce --out results --only four_cell contact_walls", work)
-    assert "| four_cell | default | SDP2 cost from [-4, -5] | 143.546" in printed
+    assert "| four_cell | quick | SDP2 cost from [-4, -5] | 143.546" in printed
     assert (work / "results" / "report.md").exists()
 
     test_install, _ = test_command.split(" && ")
