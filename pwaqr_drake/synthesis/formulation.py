@@ -22,10 +22,11 @@ from pydrake.solvers import (MathematicalProgram, MathematicalProgramResult, Sol
 from ..analysis.constraints import RegionConstraints
 from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.conic import ConicResult
-from ..sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
+from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import PassRecord, SolveReport, solver_status
 from .constraint_lmis import add_constraint_lmis
 from .methods import Method, Objective
+from .successor import SuccessorBounds, checked_dual
 
 __all__ = ["INFEASIBLE", "SPLIT_FROM", "BlockKind", "Formulation", "Passes", "ProgressPrinter",
            "SolvedPass", "cost_factor", "is_positive_definite", "lyapunov_and_gains"]
@@ -81,9 +82,10 @@ class Formulation:
     def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
                  R: Sequence[np.ndarray], method: Method, x0: np.ndarray | None,
                  transitions: Sequence[tuple[int, int]], slabs: dict, T: Sequence[np.ndarray],
-                 groups: list, constraints: RegionConstraints, level: float) -> None:
+                 groups: list, constraints: RegionConstraints, level: float,
+                 shared: frozenset = frozenset()) -> None:
         self.pwa, self.method, self.T, self.groups = pwa, method, T, groups
-        self.slab_modes = set(slabs)
+        self.slab_modes, self.shared = set(slabs), shared
         self.T_inv = [np.linalg.inv(t) for t in T]
         self.prog = MathematicalProgram()
         self.beta, self.blocks = {}, {}
@@ -91,7 +93,9 @@ class Formulation:
         self.costs = self._cost_factors(Q, R) if method.certifies_cost else {}
         self._add_cost_blocks(transitions)
         for i, j in transitions:
-            self._add_pair(i, j, slabs)
+            if i not in shared:
+                self._add_pair(i, j, slabs)
+        self.successors = SuccessorBounds(self, [(i, j) for i, j in transitions if i in shared])
         if method.needs_x0:
             self._add_start_block(x0)
         elif method.objective is Objective.TRACE:
@@ -124,14 +128,14 @@ class Formulation:
         leaving = [sum(1 for a, _ in transitions if a == i) for i in range(self.pwa.num_modes)]
         self.Z = {}
         for i in self.costs:
-            if leaving[i] < SPLIT_FROM:
+            if leaving[i] < SPLIT_FROM or i in self.shared:
                 continue
             self.Z[i] = [MatrixVariable(self.prog, len(x), len(x), symmetric=True,
                                         name=f"Z{i}_{g}") for g, (x, _) in enumerate(self.groups)]
             for g, (C, R_half) in enumerate(self.costs[i]):
                 block = AffineBlockMatrix([C.shape[1], C.shape[0], R_half.shape[0]])
                 block.add(0, 0, self.Z[i][g])
-                self._add_cost_rows(block, 1, i, g, C, R_half)
+                self.add_cost_rows(block, 1, i, g, C, R_half)
                 block.bind(self.prog)
 
     def _add_pair(self, i, j, slabs) -> None:
@@ -188,7 +192,7 @@ class Formulation:
                 bound.bind(self.prog)
         self.prog.AddLinearCost(-np.ones(1), 0.0, self.margin.variables)
 
-    def _add_cost_rows(self, block, first, i, g, C, R_half) -> None:
+    def add_cost_rows(self, block, first, i, g, C, R_half) -> None:
         """Rows ``C_i W_i`` and ``R_i^{1/2} Y_i`` with their identity (``gamma I`` for SDP4)
         diagonal blocks at block rows ``first``, ``first + 1`` of ``block``."""
         block.add(first, 0, self.W[i][g], left=C)
@@ -222,7 +226,7 @@ class Formulation:
             block.add_scaled(2, 1, beta, f * c[None, :])
             block.add_scaled(2, 2, beta, np.array([[f * f - 1.0]]))
         if inline:
-            self._add_cost_rows(block, len(sizes) - 2, i, g, C, R_half)
+            self.add_cost_rows(block, len(sizes) - 2, i, g, C, R_half)
         elif i in self.Z:
             block.add(0, 0, self.Z[i][g], left=-np.eye(n))
         else:
@@ -260,16 +264,18 @@ class Formulation:
         for key, (kind, block, binding) in self.blocks.items():
             if kind is BlockKind.SLAB:
                 continue
-            dual = dual_matrix(result, binding, block.size)
+            dual = checked_dual(result, block, binding)
             if dual is None:
-                return None
-            value = block.evaluate(result)
-            # A dual that does not annihilate the LMI (wrong convention, no dual) is unusable.
-            if np.linalg.norm(value @ dual) > 1e-3 * np.linalg.norm(value) * np.linalg.norm(dual):
                 return None
             x = self.groups[key[2]][0]
             full = duals.setdefault(key[:2], np.zeros((n, n)))
             full[np.ix_(x, x)] = dual[:len(x), :len(x)]
+        shared = self.successors.pair_duals(result)
+        if shared is None:
+            return None
+        for (i, j, g), corner in shared.items():
+            x = self.groups[g][0]
+            duals.setdefault((i, j), np.zeros((n, n)))[np.ix_(x, x)] = corner
         weights = {}
         for (i, j), dual in duals.items():
             # Pairs of slab modes have (20) blocks, which the refinement does not use.

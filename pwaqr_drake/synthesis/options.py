@@ -19,6 +19,7 @@ from ..analysis.certificate import CertificateOptions, certificate_options
 from ..errors import OptionError
 from ..records import CompactRepr
 from ..validation import flag, integer, real, with_overrides
+from .successor import pair_form
 
 #: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
 CERTIFICATE_HINT = "the certificate's settings go in certificate=CertificateOptions(...)"
@@ -65,13 +66,19 @@ class PLSynthesisOptions(CompactRepr):
     certificate : CertificateOptions
         The after-the-solve check (its ``tolerance``, ``samples_per_cell``, ``seed``;
         ``strict`` is set by the method: ``"stabilize"`` checks strict decrease).
+    pair_form : {"auto", "shared", "pair"}
+        How the pair blocks of the cost methods are posed
+        (:class:`~pwaqr_drake.synthesis.successor.PairForm`): ``"pair"`` one block per pair,
+        ``"shared"`` one successor bound per mode (exact, smaller:
+        :mod:`~pwaqr_drake.synthesis.successor`), ``"auto"`` shared where a mode has at least
+        :data:`~pwaqr_drake.synthesis.successor.SHARE_FROM` successors.
 
     Raises
     ------
     OptionError
         ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
         nor a non-negative number of seconds; ``certificate`` not a CertificateOptions;
-        ``solver_options`` not a dict.
+        ``solver_options`` not a dict; ``pair_form`` not one of its values.
     """
 
     solver: str | None = None
@@ -81,9 +88,11 @@ class PLSynthesisOptions(CompactRepr):
     decouple: bool = True
     verbose: bool | float = False
     certificate: CertificateOptions = field(default_factory=CertificateOptions)
+    pair_form: str = "auto"
 
     def __post_init__(self) -> None:
         _check_common(self)
+        pair_form(self.pair_form)
         flag(self.refine, "refine")
         flag(self.precondition, "precondition")
         flag(self.decouple, "decouple")

@@ -77,6 +77,7 @@ from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_p
                           lyapunov_and_gains)
 from .methods import Method, get_method
 from .options import PLSynthesisOptions, pl_synthesis_options
+from .successor import pair_form, shared_modes
 from .results import PLSynthesisResult
 
 __all__ = ["synthesize_pl"]
@@ -193,7 +194,7 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     if region_level is not None:
         # Its sign is the constraints' check (synthesis_constraints: MethodError).
         region_level = real(region_level, "region_level")
-    problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options.decouple,
+    problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options,
                                input_bounds, state_constraints, must_contain, region_level, gaps)
     after = options.progress_after
     printer = None if after is None else ProgressPrinter(after)
@@ -306,11 +307,14 @@ class _Problem:
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
     #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.constraints.all_gaps`).
     gaps: tuple
+    #: The modes whose pairs share a successor bound (:mod:`~pwaqr_drake.synthesis.successor`).
+    shared: frozenset
 
     @classmethod
     def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike, method: Method,
                 x0: ArrayLike | None, transitions: Sequence | str | None, slabs: dict | None,
-                decouple: bool, input_bounds: tuple | None, state_constraints: tuple | None,
+                options: PLSynthesisOptions, input_bounds: tuple | None,
+                state_constraints: tuple | None,
                 must_contain: ArrayLike | None, region_level: float | None,
                 gaps: Sequence[tuple]) -> _Problem:
         x0 = _check_arguments(pwa, method, x0, slabs)
@@ -329,9 +333,11 @@ class _Problem:
         else:
             slabs = {}
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
-                  if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
+                  if options.decouple else [(np.arange(pwa.num_states),
+                                             np.arange(pwa.num_inputs))])
+        shared = shared_modes(pwa, method, transitions, slabs, pair_form(options.pair_form))
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   check_gaps(pwa, gaps))
+                   check_gaps(pwa, gaps), shared)
 
     def seeded_multipliers(self, result: PLSynthesisResult | None) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
@@ -360,7 +366,7 @@ class _Problem:
                     constraints: RegionConstraints | None = None) -> Formulation:
         return Formulation(self.pwa, self.Q, self.R, self.method, self.x0, self.transitions,
                             self.slabs, T, self.groups, constraints or self.constraints,
-                            self.level)
+                            self.level, self.shared)
 
     def failure(self, report: SolveReport, message: str, W: Sequence = (), Y: Sequence = (),
                 gamma: float | None = None) -> PLSynthesisResult:
