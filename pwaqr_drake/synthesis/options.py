@@ -19,6 +19,7 @@ from ..analysis.certificate import CertificateOptions, certificate_options
 from ..errors import OptionError
 from ..records import CompactRepr
 from ..validation import flag, integer, real, with_overrides
+from .size import memory_limit
 from .successor import pair_form
 
 #: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
@@ -72,13 +73,17 @@ class PLSynthesisOptions(CompactRepr):
         ``"shared"`` one successor bound per mode (exact, smaller:
         :mod:`~pwaqr_drake.synthesis.successor`), ``"auto"`` shared where a mode has at least
         :data:`~pwaqr_drake.synthesis.successor.SHARE_FROM` successors.
+    memory_limit : float or None
+        Refuse a problem whose estimated memory (:mod:`~pwaqr_drake.synthesis.size`) is above
+        this many GB (``inf``: never); None: 75 % of the machine's physical memory.
 
     Raises
     ------
     OptionError
         ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
         nor a non-negative number of seconds; ``certificate`` not a CertificateOptions;
-        ``solver_options`` not a dict; ``pair_form`` not one of its values.
+        ``solver_options`` not a dict; ``pair_form`` not one of its values;
+        ``memory_limit`` not a positive number.
     """
 
     solver: str | None = None
@@ -89,10 +94,12 @@ class PLSynthesisOptions(CompactRepr):
     verbose: bool | float = False
     certificate: CertificateOptions = field(default_factory=CertificateOptions)
     pair_form: str = "auto"
+    memory_limit: float | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
         pair_form(self.pair_form)
+        memory_limit(self.memory_limit)
         flag(self.refine, "refine")
         flag(self.precondition, "precondition")
         flag(self.decouple, "decouple")

@@ -77,6 +77,7 @@ from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_p
                           lyapunov_and_gains)
 from .methods import Method, get_method
 from .options import PLSynthesisOptions, pl_synthesis_options
+from .size import check_memory, estimate_memory
 from .successor import pair_form, shared_modes
 from .results import PLSynthesisResult
 
@@ -183,6 +184,9 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
     ShapeError, ModelError
         Badly shaped or inconsistent constraints.
+    ProblemTooLargeError
+        The estimated memory (:mod:`~pwaqr_drake.synthesis.size`) is above
+        ``memory_limit``: refused before anything is built.
     OptionError
         An invalid or unknown option
         (:class:`~pwaqr_drake.synthesis.options.PLSynthesisOptions`), ``region_level`` not a
@@ -196,6 +200,9 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         region_level = real(region_level, "region_level")
     problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options,
                                input_bounds, state_constraints, must_contain, region_level, gaps)
+    check_memory(estimate_memory(pwa, method, problem.transitions, problem.slabs, problem.groups,
+                                 problem.shared), options.memory_limit,
+                 f"{method.name} on {len(problem.transitions)} transitions")
     after = options.progress_after
     printer = None if after is None else ProgressPrinter(after)
     solver_name, solver_instance = make_solver(options.solver, progress=printer)
@@ -241,7 +248,6 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     return dataclasses.replace(result, message=result.message + POLISH_ADVICE)
 
 
-
 #: A certificate that fails only its decrease checks, by at most this many times its
 #: tolerance, is a near miss that a recentred pass usually removes (the spring-wall SDP1*
 #: from x0 = (-0.617, 0.605) misses by 65 tolerances and passes, recentred, at 5e-11).
@@ -285,7 +291,6 @@ def _recentre(passes: Passes, problem: _Problem, solved: SolvedPass,
     return dataclasses.replace(solved, report=dataclasses.replace(
         second.report, solution_result=solved.report.solution_result,
         status=solved.report.status)), False
-
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,138 @@
+"""The memory a synthesis would take, estimated from the problem's sizes before anything is built.
+
+One pass of :func:`~pwaqr_drake.synthesize_pl` holds, for every block of
+:class:`~pwaqr_drake.synthesis.formulation.Formulation` of ``b`` rows in ``k`` scalar
+unknowns, the dense coefficients ``(k + 1) b^2`` (kept by the block, by Drake's LMI and by the
+conic form: three copies), and Clarabel holds the block's dense scaling (``e^2`` for its
+``e = b (b + 1) / 2`` entries), the factor's panel of the block (``e k``) and the reduced
+system in all ``V`` unknowns, dense where every mode pair is coupled (``V^2 / 2``). The
+factorization fills in more than these counts (its ordering does not eliminate the blocks
+first), by :data:`FILL`. Measured peaks on the certifiable family against the estimate
+(``pair_form``): (4 modes, 12 states, 4 inputs) 0.42 GB for 0.58 (pair), (4, 20, 8) 2.0 for 2.5
+(pair) and 0.81 for 1.9 (shared), (16, 12, 4) 1.0 for 1.4 (shared); where the fill is worst
+the estimate errs low: the pair form of (16, 20, 8) asked Clarabel for 47 GB against an
+estimate of 28 GB (still refused on a 24 GB machine).
+
+The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
+the start, objective and constraint blocks, which grow with the modes only, are left out.
+A problem whose estimate exceeds the limit (:func:`memory_limit`) is refused with
+:class:`ProblemTooLargeError` before it is built, rather than crashing the machine.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from ..errors import PwaqrValueError
+from ..validation import real
+from .formulation import SPLIT_FROM
+
+__all__ = ["FILL", "MemoryEstimate", "ProblemTooLargeError", "check_memory",
+           "estimate_memory", "memory_limit"]
+
+#: The factorization's peak over the solver's counts (module docstring).
+FILL = 6.0
+
+#: What the interpreter, Drake and the model take before any block (measured: 0.2-0.3 GB).
+BASE_BYTES = 0.3e9
+
+#: The default limit: this fraction of the machine's physical memory.
+MEMORY_FRACTION = 0.75
+
+
+class ProblemTooLargeError(PwaqrValueError):
+    """A synthesis would need more memory than its limit allows (refused before building)."""
+
+
+@dataclass(frozen=True, eq=False)
+class MemoryEstimate:
+    """The estimated peak memory of one pass, in bytes, and its parts.
+
+    Attributes
+    ----------
+    coefficients : float
+        The dense LMI coefficients, three copies.
+    solver : float
+        Clarabel's scaling blocks, factor panels and dense reduced system, times :data:`FILL`.
+    blocks, variables : int
+        The counted blocks and the scalar unknowns.
+    """
+
+    coefficients: float
+    solver: float
+    blocks: int
+    variables: int
+
+    @property
+    def total(self) -> float:
+        return BASE_BYTES + self.coefficients + self.solver
+
+
+def _entries(rows: int) -> int:
+    return rows * (rows + 1) // 2
+
+
+def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> MemoryEstimate:
+    """The :class:`MemoryEstimate` of a pass of ``method`` on ``pwa`` with the transition
+    set ``transitions``, the slabs, the decoupled ``groups`` and the ``shared`` modes of
+    :mod:`~pwaqr_drake.synthesis.successor` (the fields of ``synthesize_pl``'s problem).
+    The rank of ``Q_i`` is bounded by the group's states."""
+    s = pwa.num_modes
+    costs = method.certifies_cost
+    leaving = [sum(1 for a, _ in transitions if a == i) for i in range(s)]
+    split = {i for i in range(s) if costs and leaving[i] >= SPLIT_FROM and i not in shared}
+    blocks, variables = [], 0
+    for x, u in groups:
+        n, m = len(x), len(u)
+        w, y = _entries(n), m * n
+        cost_rows = n + m if costs else 0
+        variables += s * (w + y) + w * (len(split) + len(shared))
+        blocks += [(n + cost_rows, 2 * w + y)] * len(split)
+        blocks += [(2 * n + cost_rows, 2 * w + y)] * len(shared)
+        for i, j in transitions:
+            if i in shared:
+                blocks.append((n, 2 * w))
+                continue
+            inline = 0 if i in split else cost_rows
+            unknowns = 2 * w + y + (w if i in split else 0)
+            if i in slabs:
+                blocks += [(2 * n + 1 + inline, unknowns + 1)] * len(slabs[i])
+            else:
+                blocks.append((2 * n + inline, unknowns))
+    coefficients = 3.0 * 8 * sum((k + 1) * b * b for b, k in blocks)
+    counts = sum(_entries(b) * (_entries(b) + k) for b, k in blocks) + variables ** 2 / 2
+    return MemoryEstimate(coefficients=coefficients, solver=FILL * 8 * counts,
+                          blocks=len(blocks), variables=variables)
+
+
+def memory_limit(limit: float | None) -> float:
+    """The limit in bytes: ``limit`` GB (1e9 bytes; ``inf`` never refuses), or
+    :data:`MEMORY_FRACTION` of the physical memory when None.
+
+    Raises
+    ------
+    OptionError
+        ``limit`` not a positive real number.
+    """
+    if limit is None:
+        return MEMORY_FRACTION * os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return 1e9 * real(limit, "memory_limit (GB)", lower=0.0, allow_inf=True, strict=True)
+
+
+def check_memory(estimate: MemoryEstimate, limit: float | None, what: str) -> None:
+    """Refuse ``what`` when ``estimate`` exceeds the limit (:func:`memory_limit`).
+
+    Raises
+    ------
+    ProblemTooLargeError
+        Naming the estimate, its parts, the limit and what to change.
+    """
+    bound = memory_limit(limit)
+    if estimate.total > bound:
+        raise ProblemTooLargeError(
+            f"{what} would need about {estimate.total / 1e9:.1f} GB ({estimate.blocks} LMI "
+            f"blocks in {estimate.variables} unknowns: {estimate.coefficients / 1e9:.1f} GB of "
+            f"coefficients, {estimate.solver / 1e9:.1f} GB in the solver), above the limit of "
+            f"{bound / 1e9:.1f} GB; fewer transitions (transitions='reachable'), "
+            "pair_form='shared', or a higher memory_limit (GB; inf never refuses) may help")

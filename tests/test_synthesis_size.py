@@ -1,0 +1,71 @@
+"""Synthesis one size up: the shared successor bounds give the certificate of the pair blocks,
+and a problem too large for the memory limit is refused before anything is built."""
+
+import time
+
+import numpy as np
+import pytest
+
+from pwaqr_drake import synthesize_pl
+from pwaqr_drake.errors import OptionError, PwaqrValueError
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+from pwaqr_drake.synthesis import formulation
+from pwaqr_drake.synthesis.size import ProblemTooLargeError, memory_limit
+from pwaqr_drake.synthesis.successor import PairForm, pair_form
+from pwaqr_drake.testing import certifiable_family, dare_gain, random_stabilizable_system
+
+
+def test_shared_successor_bounds_give_the_pair_blocks_certificate():
+    pwa = certifiable_family(3, 8, 2)
+    Q, R = np.eye(8), np.eye(2)
+    pair = synthesize_pl(pwa, Q, R, pair_form="pair")
+    shared = synthesize_pl(pwa, Q, R, pair_form="shared")
+    assert pair.success and shared.success
+    # The same optimum of (23): the objective and the Lyapunov matrices to solver accuracy.
+    assert sum(np.trace(w) for w in shared.W) == pytest.approx(
+        sum(np.trace(w) for w in pair.W), rel=1e-8)
+    for a, b in zip(shared.P, pair.P):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * np.abs(b).max())
+    for a, b in zip(shared.K, pair.K):
+        np.testing.assert_allclose(a, b, atol=1e-5)
+    assert shared.gains_refined      # the duals of the shared blocks weigh the refinement
+    # "auto" shares on systems of 8 states and more: the same problem as "shared".
+    auto = synthesize_pl(pwa, Q, R)
+    np.testing.assert_allclose(auto.P[0], shared.P[0], rtol=1e-9)
+
+
+def test_shared_form_on_a_linear_system_returns_the_dare_solution():
+    A, B, Q, R = random_stabilizable_system(np.random.default_rng(3), 6, 2)
+    K_dare, P_dare = dare_gain(A, B, Q, R)
+    result = synthesize_pl(PiecewiseAffineSystem([A], [B]), Q, R, pair_form="shared")
+    assert result.success
+    np.testing.assert_allclose(result.P[0], P_dare, rtol=1e-6)
+    np.testing.assert_allclose(result.K[0], K_dare, atol=1e-6)
+
+
+def test_a_problem_too_large_is_refused_before_it_is_built(monkeypatch):
+    small = synthesize_pl(certifiable_family(2, 3, 1), np.eye(3), np.eye(1), memory_limit=1.0)
+    assert small.success      # the same limit lets a small problem through
+
+    def never(*args, **kwargs):
+        raise AssertionError("the formulation was built")
+
+    monkeypatch.setattr(formulation.Formulation, "__init__", never)
+    # One mode, 40 states, 10 inputs: one block of 130 rows in 2040 unknowns, about 5 GB.
+    A, B, _, _ = random_stabilizable_system(np.random.default_rng(0), 40, 10)
+    start = time.perf_counter()
+    with pytest.raises(ProblemTooLargeError,
+                       match=r"about [0-9.]+ GB \(1 LMI blocks.*above the limit of 1\.0 GB"):
+        synthesize_pl(PiecewiseAffineSystem([A], [B]), np.eye(40), np.eye(10), memory_limit=1.0)
+    assert time.perf_counter() - start < 5.0
+    assert issubclass(ProblemTooLargeError, PwaqrValueError)
+    assert memory_limit(None) > 0 and memory_limit(np.inf) == np.inf
+
+
+def test_bad_pair_form_and_memory_limit_are_refused():
+    assert pair_form("shared") is PairForm.SHARED
+    with pytest.raises(OptionError, match="pair_form must be one of"):
+        synthesize_pl(certifiable_family(2, 2, 1), np.eye(2), np.eye(1), pair_form="both")
+    for bad in (0.0, -1.0, float("nan"), "8"):
+        with pytest.raises(OptionError, match="memory_limit"):
+            synthesize_pl(certifiable_family(2, 2, 1), np.eye(2), np.eye(1), memory_limit=bad)
