@@ -77,7 +77,7 @@ def random_stabilizable_system(rng, n, m, diagonal_q=False):
     raise RuntimeError(f"no stabilizable system with n={n}, m={m} in {MAX_ATTEMPTS} draws")
 
 
-def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
+def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3, bounded=False):
     """A well-conditioned PWA family with a common quadratic certificate by construction.
 
     ``A_0 = I + 0.1 G_0 / sqrt(n)``, ``B`` standard normal (``n x m``), ``K_0, P_0`` the DARE
@@ -87,6 +87,10 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
     ``u = K_0 x`` in every mode, so SDP2 on any transition set is feasible, and ``P_0``
     (hence the certificate) has a moderate condition number. The cells are ``s`` slabs along
     ``x_1`` (breakpoints evenly spaced in ``[-1, 1]``), every mode linear (``c_i = 0``).
+    The cells tile the box ``|x_k| <= 1000``; with ``bounded`` that box is the domain, else
+    the domain is the whole space and the cells leave its outside uncovered (the cover check
+    of 64 cells of 12 states then needs more LPs than
+    :data:`pwaqr_drake.model.cover.MAX_COVER_LPS`).
 
     Returns
     -------
@@ -119,7 +123,8 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3):
         lower[0] = -big if i == 0 else edges[i]
         upper[0] = big if i == num_modes - 1 else edges[i + 1]
         cells.append(box(lower, upper))
-    return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells)
+    domain = box(np.full(n, -big), np.full(n, big)) if bounded else None
+    return PiecewiseAffineSystem(A, [B] * num_modes, cells=cells, domain=domain)
 
 
 def change_coordinates(pwa, S, Q, R, slabs=None):

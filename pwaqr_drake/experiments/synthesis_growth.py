@@ -1,0 +1,144 @@
+"""SDP2 synthesis time and peak memory against modes and states, pair form against shared form.
+
+The family is :func:`pwaqr_drake.testing.certifiable_family` with its box as the domain
+(``bounded=True``: the cells tile it, so the cover check is cheap at 64 cells), ``S`` all
+``s^2`` pairs, ``Q = I``, ``R = I``, the whole :func:`pwaqr_drake.synthesize_pl` as a user
+calls it. Each case runs in a fresh process (its peak resident memory is that process's
+``ru_maxrss``) once per ``pair_form``: ``"pair"`` (one block per pair, the baseline) and
+``"shared"`` (:mod:`pwaqr_drake.synthesis.successor`), in the same run, with the ratios
+shared / pair. A case the memory estimate refuses (:mod:`pwaqr_drake.synthesis.size`) is
+recorded as refused, with the estimate. The machine's load average is recorded with each
+time: on a shared machine the wall time grows with it, the CPU time much less.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from .serialize import write_json
+
+#: ``(modes, states, inputs)``: modes at 12 states and 4 inputs, states at 4 modes and 4
+#: inputs, then the sizes of issue 28.
+FULL_CASES = ((2, 12, 4), (4, 12, 4), (8, 12, 4), (16, 12, 4), (4, 8, 4), (4, 16, 4),
+              (4, 20, 4), (4, 20, 8), (16, 20, 8), (64, 12, 4))
+QUICK_CASES = ((2, 6, 2), (4, 6, 2), (2, 8, 2), (4, 8, 2))
+FORMS = ("pair", "shared")
+
+
+@dataclass(frozen=True)
+class GrowthRecord:
+    """One synthesis: ``status`` is ``"certified"``, ``"failed"`` or ``"refused"`` (by the
+    memory estimate, before building); times in seconds, memory in bytes."""
+
+    pair_form: str
+    num_modes: int
+    num_states: int
+    num_inputs: int
+    num_transitions: int
+    wall_time: float | None
+    cpu_time: float | None
+    peak_memory: float | None
+    estimated_memory: float
+    load_average: float
+    passes: int
+    iterations: int | None
+    status: str
+    message: str
+
+
+@dataclass(frozen=True)
+class GrowthResult:
+    """Every record of a run; ``ratios`` maps ``"s,n,m"`` to the shared form's wall time,
+    CPU time and peak memory over the pair form's (where both were certified)."""
+
+    quick: bool
+    memory_limit: float | None
+    records: tuple
+    ratios: dict
+    wall_time: float
+
+
+def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord:
+    """Synthesize SDP2 on one family member in this process (the child of :func:`run`)."""
+    from ..synthesis.pl import synthesize_pl
+    from ..synthesis.size import ProblemTooLargeError, estimate_memory
+    from ..synthesis.methods import get_method
+    from ..synthesis.successor import pair_form, shared_modes
+    from ..testing import certifiable_family
+
+    s, n, m = case
+    pwa = certifiable_family(s, n, m, bounded=True)
+    transitions = pwa.all_transitions()
+    groups = [(np.arange(n), np.arange(m))]
+    method = get_method("SDP2")
+    estimate = estimate_memory(pwa, method, transitions, {}, groups,
+                               shared_modes(pwa, method, transitions, {}, pair_form(form))).total
+    load = os.getloadavg()[0]
+    common = dict(pair_form=form, num_modes=s, num_states=n, num_inputs=m,
+                  num_transitions=len(transitions), estimated_memory=estimate, load_average=load)
+    start, cpu = time.perf_counter(), time.process_time()
+    try:
+        result = synthesize_pl(pwa, np.eye(n), np.eye(m), pair_form=form,
+                               memory_limit=memory_limit)
+    except ProblemTooLargeError as error:
+        return GrowthRecord(**common, wall_time=None, cpu_time=None, peak_memory=None, passes=0,
+                            iterations=None, status="refused", message=str(error))
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    iterations = [p.iterations for p in result.report.passes]
+    return GrowthRecord(
+        **common, wall_time=wall, cpu_time=cpu,
+        peak_memory=1e3 * resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        passes=len(iterations),
+        iterations=sum(iterations) if iterations and None not in iterations else None,
+        status="certified" if result.success else "failed", message=result.message)
+
+
+def run(quick: bool = True, cases=None, forms=FORMS, memory_limit: float | None = None,
+        progress=print) -> GrowthResult:
+    """Every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (or ``cases``) per form."""
+    cases = tuple(cases) if cases is not None else (QUICK_CASES if quick else FULL_CASES)
+    records, start = [], time.perf_counter()
+    for case in cases:
+        for form in forms:
+            with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
+                record = pool.submit(run_case, case, form, memory_limit).result()
+            records.append(record)
+            if progress is not None:
+                progress(f"{form:6s} s={case[0]:2d} n={case[1]:2d} m={case[2]} "
+                         f"|S|={record.num_transitions:4d}  {record.status:9s} "
+                         f"wall {record.wall_time or 0:7.1f} s cpu {record.cpu_time or 0:7.1f} s "
+                         f"peak {(record.peak_memory or 0) / 1e9:5.2f} GB "
+                         f"(estimate {record.estimated_memory / 1e9:5.2f}) "
+                         f"load {record.load_average:.1f}")
+    return GrowthResult(quick=quick, memory_limit=memory_limit, records=tuple(records),
+                        ratios=ratios(records), wall_time=time.perf_counter() - start)
+
+
+def ratios(records) -> dict:
+    """``{"s,n,m": {"wall", "cpu", "memory"}}``: shared over pair, where both certified."""
+    by_case = {}
+    for r in records:
+        if r.status == "certified":
+            by_case.setdefault((r.num_modes, r.num_states, r.num_inputs), {})[r.pair_form] = r
+    out = {}
+    for (s, n, m), forms in by_case.items():
+        if {"pair", "shared"} <= set(forms):
+            pair, shared = forms["pair"], forms["shared"]
+            out[f"{s},{n},{m}"] = {"wall": shared.wall_time / pair.wall_time,
+                                   "cpu": shared.cpu_time / pair.cpu_time,
+                                   "memory": shared.peak_memory / pair.peak_memory}
+    return out
+
+
+def write(result: GrowthResult, out_dir: Path) -> Path:
+    """``synthesis_growth[_quick].json`` in ``out_dir``."""
+    suffix = "_quick" if result.quick else ""
+    return write_json(Path(out_dir) / f"synthesis_growth{suffix}.json", result)
