@@ -70,6 +70,21 @@ def test_synthesis_scaling_quick_writes_its_json(tmp_path):
     assert (tmp_path / "synthesis_scaling_quick.png").stat().st_size > 0
 
 
+def test_synthesis_growth_writes_its_json_with_the_ratios(tmp_path):
+    # One small case (two fresh processes) keeps this fast; --quick runs four.
+    assert load("synthesis_growth").main(["--quick", "--cases", "2,6,2", "--out",
+                                          str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "synthesis_growth_quick.json").read_text())
+    records = saved["records"]
+    assert [r["pair_form"] for r in records] == ["pair", "shared"]
+    for r in records:
+        assert r["status"] == "certified", r
+        assert r["num_transitions"] == 4 and 0 < r["cpu_time"] and r["wall_time"] > 0
+        assert r["peak_memory"] > 0 and r["estimated_memory"] > 0 and r["load_average"] >= 0
+    ratio = saved["ratios"]["2,6,2"]
+    assert ratio["wall"] == records[1]["wall_time"] / records[0]["wall_time"]
+
+
 def test_law_step_quick_writes_its_json(tmp_path):
     assert load("law_step").main(["--quick", "--out", str(tmp_path)]) == 0
     saved = json.loads((tmp_path / "law_step.json").read_text())

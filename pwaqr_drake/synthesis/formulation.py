@@ -77,6 +77,10 @@ class Formulation:
     ``diag(Z_i - N_i' N_i, 0) >= 0``. The pair blocks shrink from ``2n + rank(Q_i) + m`` to
     ``2n`` rows, and an interior-point iteration, whose cost grows with the sixth power of
     the block size in Clarabel, gets several times cheaper.
+
+    The pairs leaving the modes in ``shared`` get no block of their own: their mode's
+    successor bound (:class:`~pwaqr_drake.synthesis.successor.SuccessorBounds`, exact) holds
+    the cost rows, and no ``Z_i`` is made for it.
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
