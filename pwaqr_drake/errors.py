@@ -36,6 +36,11 @@ class OptionError(PwaqrValueError):
     policy name, a tolerance that is not positive, ...)."""
 
 
+class ProblemTooLargeError(PwaqrValueError):
+    """A problem would need more memory than its limit allows; refused before anything is
+    built (:mod:`pwaqr_drake.synthesis.size`)."""
+
+
 class MismatchError(PwaqrValueError):
     """A result is used with a system, costs or constraints other than the ones it
     certifies (the message names what differs)."""

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from pwaqr_drake import synthesize_pl
-from pwaqr_drake.errors import OptionError, PwaqrValueError
+from pwaqr_drake.errors import OptionError, ProblemTooLargeError, PwaqrValueError
 from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 from pwaqr_drake.synthesis import formulation
-from pwaqr_drake.synthesis.size import ProblemTooLargeError, memory_limit
+from pwaqr_drake.synthesis.size import memory_limit
 from pwaqr_drake.synthesis.successor import PairForm, pair_form
 from pwaqr_drake.testing import certifiable_family, dare_gain, random_stabilizable_system
 

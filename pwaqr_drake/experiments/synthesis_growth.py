@@ -69,7 +69,8 @@ class GrowthResult:
 def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord:
     """Synthesize SDP2 on one family member in this process (the child of :func:`run`)."""
     from ..synthesis.pl import synthesize_pl
-    from ..synthesis.size import ProblemTooLargeError, estimate_memory
+    from ..errors import ProblemTooLargeError
+    from ..synthesis.size import estimate_memory
     from ..synthesis.methods import get_method
     from ..synthesis.successor import pair_form, shared_modes
     from ..testing import certifiable_family

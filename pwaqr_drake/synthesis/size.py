@@ -16,7 +16,7 @@ estimate of 28 GB (still refused on a 24 GB machine).
 The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
 the start, objective and constraint blocks, which grow with the modes only, are left out.
 A problem whose estimate exceeds the limit (:func:`memory_limit`) is refused with
-:class:`ProblemTooLargeError` before it is built, rather than crashing the machine.
+:class:`~pwaqr_drake.errors.ProblemTooLargeError` before it is built, rather than crashing the machine.
 """
 
 from __future__ import annotations
@@ -24,12 +24,11 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from ..errors import PwaqrValueError
+from ..errors import ProblemTooLargeError
 from ..validation import real
 from .formulation import SPLIT_FROM
 
-__all__ = ["FILL", "MemoryEstimate", "ProblemTooLargeError", "check_memory",
-           "estimate_memory", "memory_limit"]
+__all__ = ["FILL", "MemoryEstimate", "check_memory", "estimate_memory", "memory_limit"]
 
 #: The factorization's peak over the solver's counts (module docstring).
 FILL = 6.0
@@ -39,10 +38,6 @@ BASE_BYTES = 0.3e9
 
 #: The default limit: this fraction of the machine's physical memory.
 MEMORY_FRACTION = 0.75
-
-
-class ProblemTooLargeError(PwaqrValueError):
-    """A synthesis would need more memory than its limit allows (refused before building)."""
 
 
 @dataclass(frozen=True, eq=False)
