@@ -69,3 +69,16 @@ def test_bad_pair_form_and_memory_limit_are_refused():
     for bad in (0.0, -1.0, float("nan"), "8"):
         with pytest.raises(OptionError, match="memory_limit"):
             synthesize_pl(certifiable_family(2, 2, 1), np.eye(2), np.eye(1), memory_limit=bad)
+
+
+@pytest.mark.parametrize("method", ["SDP1", "SDP4"])
+def test_shared_form_gives_the_same_bound_from_x0(method):
+    # SDP1's cost rows have I, SDP4's gamma I: both in the shared block.
+    pwa = certifiable_family(3, 8, 2)
+    x0 = np.full(8, 0.3)
+    x0[0] = 0.5
+    pair, shared = (synthesize_pl(pwa, np.eye(8), np.eye(2), method=method, x0=x0, pair_form=f)
+                    for f in ("pair", "shared"))
+    assert pair.success and shared.success
+    assert shared.gamma == pytest.approx(pair.gamma, rel=1e-7)
+    assert shared.cost_bound(x0) == pytest.approx(pair.cost_bound(x0), rel=1e-7)
