@@ -62,6 +62,16 @@ def test_a_problem_too_large_is_refused_before_it_is_built(monkeypatch):
     assert memory_limit(None) > 0 and memory_limit(np.inf) == np.inf
 
 
+@pytest.mark.parametrize("case, form", [((16, 20, 8), "pair"), ((64, 12, 4), "shared")])
+def test_the_problems_that_crashed_a_24_gb_machine_are_refused(monkeypatch, case, form):
+    # Clarabel asked for 47 GB (pair form of (16, 20, 8)) and 26 GB (shared (64, 12, 4)).
+    monkeypatch.setattr(formulation.Formulation, "__init__", lambda *a, **k: pytest.fail("built"))
+    s, n, m = case
+    with pytest.raises(ProblemTooLargeError, match="above the limit of 24.0 GB"):
+        synthesize_pl(certifiable_family(s, n, m, bounded=True), np.eye(n), np.eye(m),
+                      pair_form=form, memory_limit=24.0)
+
+
 def test_bad_pair_form_and_memory_limit_are_refused():
     assert pair_form("shared") is PairForm.SHARED
     with pytest.raises(OptionError, match="pair_form must be one of"):

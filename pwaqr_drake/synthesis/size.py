@@ -7,16 +7,19 @@ conic form: three copies), and Clarabel holds the block's dense scaling (``e^2``
 ``e = b (b + 1) / 2`` entries), the factor's panel of the block (``e k``) and the reduced
 system in all ``V`` unknowns, dense where every mode pair is coupled (``V^2 / 2``). The
 factorization fills in more than these counts (its ordering does not eliminate the blocks
-first), by :data:`FILL`. Measured peaks on the certifiable family against the estimate
-(``pair_form``): (4 modes, 12 states, 4 inputs) 0.42 GB for 0.58 (pair), (4, 20, 8) 2.0 for 2.5
-(pair) and 0.81 for 1.9 (shared), (16, 12, 4) 1.0 for 1.4 (shared); where the fill is worst
-the estimate errs low: the pair form of (16, 20, 8) asked Clarabel for 47 GB against an
-estimate of 28 GB (still refused on a 24 GB machine).
+first), by a factor that grows with the problem: measured on the certifiable family (peak
+resident memory against the estimate with :data:`FILL`), (4 modes, 12 states, 4 inputs)
+0.42 GB for 0.91 (pair form), (4, 20, 8) 2.0 for 5.0 (pair) and 0.81 for 4.8 (shared),
+(16, 12, 4) 1.0 for 3.6 (shared); the two largest crashed before this check, Clarabel asking
+for 47 GB on the pair form of (16, 20, 8) (estimate 62 GB) and for 26 GB on the shared form
+of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above both, so the
+estimate errs high, up to about six times on small problems.
 
 The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
 the start, objective and constraint blocks, which grow with the modes only, are left out.
 A problem whose estimate exceeds the limit (:func:`memory_limit`) is refused with
-:class:`~pwaqr_drake.errors.ProblemTooLargeError` before it is built, rather than crashing the machine.
+:class:`~pwaqr_drake.errors.ProblemTooLargeError` before it is built, rather than crashing the
+machine.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from .formulation import SPLIT_FROM
 __all__ = ["FILL", "MemoryEstimate", "check_memory", "estimate_memory", "memory_limit"]
 
 #: The factorization's peak over the solver's counts (module docstring).
-FILL = 6.0
+FILL = 16.0
 
 #: What the interpreter, Drake and the model take before any block (measured: 0.2-0.3 GB).
 BASE_BYTES = 0.3e9

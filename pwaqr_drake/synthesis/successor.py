@@ -47,7 +47,8 @@ from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import Method, Objective
 
-__all__ = ["SHARE_FROM", "SHARE_STATES", "PairForm", "SuccessorBounds", "checked_dual", "pair_form", "shared_modes"]
+__all__ = ["SHARE_FROM", "SHARE_STATES", "PairForm", "SuccessorBounds", "checked_dual", "pair_form",
+           "shared_modes"]
 
 #: In the ``"auto"`` form a mode shares its successor bound from this many successors on:
 #: with two the shared form is already smaller (one ``2n + rank(Q) + m`` block and two of ``n``
