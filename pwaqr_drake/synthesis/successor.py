@@ -18,8 +18,9 @@ of every method is therefore unchanged; what changes is the size of the SDP: a m
 successors has one block of ``2n + rank(Q_i) + m`` rows and ``d`` blocks of ``n`` rows
 instead of ``d`` blocks of ``2n`` rows (and one cost block ``Z_i``,
 :class:`~pwaqr_drake.synthesis.formulation.Formulation`). An interior-point iteration pays
-about the square of a block's ``n(n+1)/2`` entries for each block, so the pair part gets
-about 16 times cheaper.
+about the square of a block's ``n(n+1)/2`` entries for each block, so the dense scaling
+blocks of the pairs get about 16 times smaller (measured on whole syntheses: 3.5 to 5.6 times
+less CPU time, :mod:`pwaqr_drake.experiments.synthesis_growth`).
 
 In the recentred variables of a pass (``W_i = T_i W'_i T_i'``, and ``L_i = T_i L'_i T_i'``)
 the first block is the congruence by ``diag(T_i^{-1}, T_i^{-1}, I)``, i.e. the pair block of
