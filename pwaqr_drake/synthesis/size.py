@@ -10,10 +10,13 @@ factorization fills in more than these counts (its ordering does not eliminate t
 first), by a factor that grows with the problem: measured on the certifiable family (peak
 resident memory against the estimate with :data:`FILL`), (4 modes, 12 states, 4 inputs)
 0.42 GB for 0.91 (pair form), (4, 20, 8) 2.0 for 5.0 (pair) and 0.81 for 4.8 (shared),
-(16, 12, 4) 1.0 for 3.6 (shared); the two largest crashed before this check, Clarabel asking
+(16, 12, 4) 1.0 for 3.6 (shared), (16, 20, 8) 6.8 for 26 (shared: refused by the default
+limit on a 24 GB machine although it fits; ``memory_limit`` overrides); the two that crashed
+before this check, Clarabel asking
 for 47 GB on the pair form of (16, 20, 8) (estimate 62 GB) and for 26 GB on the shared form
 of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above both, so the
-estimate errs high, up to about six times on small problems.
+estimate errs high, up to about six times on the others: a constant factor cannot follow a fill
+that grows with the number of blocks.
 
 The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
 the start, objective and constraint blocks, which grow with the modes only, are left out.
