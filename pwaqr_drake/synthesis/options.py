@@ -19,6 +19,8 @@ from ..analysis.certificate import CertificateOptions, certificate_options
 from ..errors import OptionError
 from ..records import CompactRepr
 from ..validation import flag, integer, real, with_overrides
+from .size import memory_limit
+from .successor import pair_form
 
 #: Where a flat certificate keyword (``tolerance=``, ...) belongs, for the unknown-option error.
 CERTIFICATE_HINT = "the certificate's settings go in certificate=CertificateOptions(...)"
@@ -71,13 +73,24 @@ class PLSynthesisOptions(CompactRepr):
         (:func:`~pwaqr_drake.synthesis.robust.add_invariance_lmis`), which make the level
         set of ``V`` absorb the additive terms; None imposes none (the robust region is
         then only checked after the solve).
+    pair_form : {"auto", "shared", "pair"}
+        How the pair blocks of the cost methods are posed
+        (:class:`~pwaqr_drake.synthesis.successor.PairForm`): ``"pair"`` one block per pair,
+        ``"shared"`` one successor bound per mode (exact, smaller:
+        :mod:`~pwaqr_drake.synthesis.successor`), ``"auto"`` shared where a mode has at least
+        :data:`~pwaqr_drake.synthesis.successor.SHARE_FROM` successors. A robust synthesis
+        poses one block per pair.
+    memory_limit : float or None
+        Refuse a problem whose estimated memory (:mod:`~pwaqr_drake.synthesis.size`) is above
+        this many GB (``inf``: never); None: 75 % of the machine's physical memory.
 
     Raises
     ------
     OptionError
         ``refine``, ``precondition`` or ``decouple`` not a bool; ``verbose`` neither a bool
         nor a non-negative number of seconds; ``certificate`` not a CertificateOptions;
-        ``solver_options`` not a dict; ``robust_rate`` not in (0, 1).
+        ``solver_options`` not a dict; ``robust_rate`` not in (0, 1); ``pair_form`` not one
+        of its values; ``memory_limit`` not a positive number.
     """
 
     solver: str | None = None
@@ -88,6 +101,8 @@ class PLSynthesisOptions(CompactRepr):
     verbose: bool | float = False
     certificate: CertificateOptions = field(default_factory=CertificateOptions)
     robust_rate: float | None = None
+    pair_form: str = "auto"
+    memory_limit: float | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -95,6 +110,8 @@ class PLSynthesisOptions(CompactRepr):
                 self.robust_rate, "robust_rate", lower=0.0, upper=1.0, strict=True) < 1.0:
             raise OptionError("robust_rate must be below 1 (a rate of 1 leaves the level no "
                               "room for the additive terms)")
+        pair_form(self.pair_form)
+        memory_limit(self.memory_limit)
         flag(self.refine, "refine")
         flag(self.precondition, "precondition")
         flag(self.decouple, "decouple")

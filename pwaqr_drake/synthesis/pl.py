@@ -29,25 +29,15 @@ its own multiplier ``beta_ijp`` (the paper writes ``beta_ip``, shared over ``j``
 multipliers are equally valid and less conservative). For SDP4* the multiplier in P-space
 is ``gamma / beta``.
 
-Numerics. Interior-point solvers stop at a relative accuracy of about their tolerance,
-which in ``W`` is absolute: for an ill-conditioned ``W`` (the cart-pole's DARE solution
-has condition number ~6e4) that is a large relative error in ``P = W^{-1}``. After a first
-solve we change variables to ``W_i = T_i W'_i T_i'``, ``Y_i = Y'_i T_i'`` with ``T_i`` the
-Cholesky factor of the first ``W_i`` and solve again; this is a bijection of the feasible
-set that maps the objective to an equivalent linear one, so the optimum is unchanged, but
-the new solution ``W' ~ I`` is well conditioned. ``K`` is determined by the LMIs only to
-the square root of the solver's accuracy (the feasible ``Y`` around the optimum is a thin
-ellipsoid), so finally each ``K_i`` is refined in P-space from the complementarity
-condition: with the solver's dual ``Z_ij`` mapped to P-space as ``Omega_ij``, ``K_i``
-minimizes ``sum_j <(K - K_ij)' H_ij (K - K_ij), Omega_ij>``, where
-``H_ij = R_i + B_i' P_j B_i`` and ``K_ij = -H_ij^{-1} B_i' P_j A_i`` complete the square of
-the decrease matrix of pair ``(i, j)``. The refined gains are kept only when their
-certificate is at least as good as the unrefined ones.
-
-Polish. A result whose certificate fails only its decrease checks, by at most
-:data:`POLISH_WITHIN` tolerances, is solved once more, recentred at its own solution (also
-when the first pass was well scaled enough to skip the recentred pass), and certified
-again; a near miss that survives says what to try in its message.
+Numerics (docs/math.md, "Numerics: how SDP2 reaches the DARE to 1e-8"). The solver's
+accuracy is absolute in ``W``, so after a first solve the variables are recentred,
+``W_i = T_i W'_i T_i'`` with ``T_i`` the Cholesky factor of the first ``W_i`` (a bijection of
+the feasible set: the optimum is unchanged, the new ``W' ~ I`` well conditioned), and each
+``K_i`` is refined in P-space from the complementarity condition with the solver's duals,
+kept only when its certificate is at least as good. A result whose certificate fails only
+its decrease checks, by at most :data:`POLISH_WITHIN` tolerances, is solved once more,
+recentred at its own solution, and certified again; a near miss that survives says what to
+try in its message.
 
 The SDP of a pass is :class:`~pwaqr_drake.synthesis.formulation.Formulation`; the groups,
 the preconditioner and the gain refinement are in :mod:`pwaqr_drake.synthesis.coordinates`;
@@ -80,6 +70,8 @@ from .formulation import (Formulation, Passes, ProgressPrinter, SolvedPass, is_p
                           lyapunov_and_gains)
 from .methods import Method, check_arguments, get_method
 from .options import PLSynthesisOptions, pl_synthesis_options
+from .size import check_memory, estimate_memory
+from .successor import pair_form, shared_modes
 from .results import PLSynthesisResult
 from .robust import add_invariance_lmis, certify_law, check_region, robust_models
 
@@ -189,6 +181,9 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
         given to ``"stabilize"`` or with a bound the origin does not satisfy strictly.
     ShapeError, ModelError
         Badly shaped or inconsistent constraints.
+    ProblemTooLargeError
+        The estimated memory (:mod:`~pwaqr_drake.synthesis.size`) is above
+        ``memory_limit``: refused before anything is built.
     OptionError
         An invalid or unknown option
         (:class:`~pwaqr_drake.synthesis.options.PLSynthesisOptions`), ``region_level`` not a
@@ -206,9 +201,12 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     if region_level is not None:
         # Its sign is the constraints' check (synthesis_constraints: MethodError).
         region_level = real(region_level, "region_level")
-    problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options.decouple,
+    problem = _Problem.prepare(pwa, Q, R, method, x0, transitions, slabs, options,
                                input_bounds, state_constraints, must_contain, region_level, gaps,
-                               uncertain, options.robust_rate)
+                               uncertain)
+    check_memory(estimate_memory(pwa, method, problem.transitions, problem.slabs, problem.groups,
+                                 problem.shared), options.memory_limit,
+                 f"{method.name} on {len(problem.transitions)} transitions")
     after = options.progress_after
     printer = None if after is None else ProgressPrinter(after)
     solver_name, solver_instance = make_solver(options.solver, progress=printer)
@@ -252,7 +250,6 @@ def synthesize_pl(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     if result.success:
         return result
     return dataclasses.replace(result, message=result.message + POLISH_ADVICE)
-
 
 
 #: A certificate that fails only its decrease checks, by at most this many times its
@@ -300,7 +297,6 @@ def _recentre(passes: Passes, problem: _Problem, solved: SolvedPass,
         status=solved.report.status)), False
 
 
-
 @dataclass(frozen=True, eq=False)
 class _Problem:
     """What :func:`synthesize_pl` solves, validated once: the system, per-mode costs, the
@@ -320,6 +316,8 @@ class _Problem:
     #: The gaps the user gave (checked): what the result records; ``constraints.gaps`` adds
     #: the parts of the domain in no cell (:func:`~pwaqr_drake.analysis.constraints.all_gaps`).
     gaps: tuple
+    #: The modes whose pairs share a successor bound (:mod:`~pwaqr_drake.synthesis.successor`).
+    shared: frozenset
     #: The uncertainty set of a robust synthesis and its vertex systems (else None, ()).
     uncertain: UncertainPWA | None = None
     models: tuple = ()
@@ -328,10 +326,10 @@ class _Problem:
     @classmethod
     def prepare(cls, pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike, method: Method,
                 x0: ArrayLike | None, transitions: Sequence | str | None, slabs: dict | None,
-                decouple: bool, input_bounds: tuple | None, state_constraints: tuple | None,
+                options: PLSynthesisOptions, input_bounds: tuple | None,
+                state_constraints: tuple | None,
                 must_contain: ArrayLike | None, region_level: float | None,
-                gaps: Sequence[tuple], uncertain: UncertainPWA | None = None,
-                rate: float | None = None) -> _Problem:
+                gaps: Sequence[tuple], uncertain: UncertainPWA | None = None) -> _Problem:
         x0 = check_arguments(pwa, method, x0, slabs)
         constraints, level = synthesis_constraints(pwa, method, x0, input_bounds,
                                                    state_constraints, must_contain, region_level,
@@ -350,12 +348,16 @@ class _Problem:
         else:
             slabs = {}
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
-                  if decouple else [(np.arange(pwa.num_states), np.arange(pwa.num_inputs))])
-        models = ()
+                  if options.decouple else [(np.arange(pwa.num_states),
+                                             np.arange(pwa.num_inputs))])
+        models, shared = (), frozenset()
         if uncertain is not None:
+            # The shared successor bound is written for one model per mode.
             models, groups = robust_models(uncertain, None, groups)
+        else:
+            shared = shared_modes(pwa, method, transitions, slabs, pair_form(options.pair_form))
         return cls(pwa, Q, R, method, x0, transitions, slabs, groups, constraints, level,
-                   check_gaps(pwa, gaps), uncertain, models, rate)
+                   check_gaps(pwa, gaps), shared, uncertain, models, options.robust_rate)
 
     def seeded_multipliers(self, result: PLSynthesisResult | None) -> RegionConstraints | None:
         """The constraints with the cell multipliers of ``result`` (``multipliers_from``),
@@ -387,7 +389,7 @@ class _Problem:
             constraints = robust_constraints(self.uncertain, constraints)
         formulation = Formulation(self.pwa, self.Q, self.R, self.method, self.x0,
                                   self.transitions, self.slabs, T, self.groups, constraints,
-                                  self.level, self.models)
+                                  self.level, self.models, self.shared)
         if self.uncertain is not None and self.rate is not None:
             add_invariance_lmis(formulation, self.uncertain, self.transitions, self.rate,
                                 self.level)
