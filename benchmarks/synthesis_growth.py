@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from pwaqr_drake.experiments import synthesis_growth
+from pwaqr_drake.experiments.contract import Size
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -31,9 +32,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     cases = (None if args.cases is None
              else [tuple(int(v) for v in case.split(",")) for case in args.cases])
-    result = synthesis_growth.run(quick=args.quick, cases=cases, forms=args.forms,
+    result = synthesis_growth.run(args.out, Size.QUICK if args.quick else Size.FULL,
+                                  cases=cases, forms=args.forms,
                                   memory_limit=args.memory_limit)
-    print(f"wrote {synthesis_growth.write(result, args.out)}")
+    print(f"wrote {result.json}")
     return 0
 
 

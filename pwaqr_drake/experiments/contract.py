@@ -42,6 +42,7 @@ DEFAULT_SIZE = Size.QUICK
 #: Every experiment module, by its path in :mod:`pwaqr_drake.experiments`.
 MODULES = ("cartpole", "four_cell", "contact_walls", "certified_regions", "pwa_controller",
            "mpc_baseline", "mpc_vs_sdp", "law_step", "synthesis_scaling", "lcs_benchmarks",
+           "synthesis_growth",
            "box_valkyrie.recovery", "box_valkyrie.synthesis_time", "box_valkyrie.push_envelope")
 
 

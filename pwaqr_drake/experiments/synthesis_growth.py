@@ -13,6 +13,7 @@ time: on a shared machine the wall time grows with it, the CPU time much less.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import resource
 import time
@@ -23,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .contract import DEFAULT_SIZE, Size, experiment_size
+from .report import Row
 from .serialize import write_json
 
 #: ``(modes, states, inputs)``: modes at 12 states and 4 inputs, states at 4 modes and 4
@@ -54,20 +57,32 @@ class GrowthRecord:
     message: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GrowthResult:
     """Every record of a run; ``ratios`` maps ``"s,n,m"`` to the shared form's wall time,
-    CPU time and peak memory over the pair form's (where both were certified)."""
+    CPU time and peak memory over the pair form's (where both were certified); ``json`` the
+    file it was written to."""
 
     quick: bool
     memory_limit: float | None
     records: tuple
     ratios: dict
     wall_time: float
+    json: Path | None = None
 
 
 def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord:
-    """Synthesize SDP2 on one family member in this process (the child of :func:`run`)."""
+    """Synthesize SDP2 on one family member in this process (the child of :func:`run`).
+
+    Parameters
+    ----------
+    case : (int, int, int)
+        ``(modes, states, inputs)``.
+    form : str
+        The ``pair_form``.
+    memory_limit : float or None
+        As for :func:`run`.
+    """
     from ..synthesis.pl import synthesize_pl
     from ..errors import ProblemTooLargeError
     from ..synthesis.size import estimate_memory
@@ -102,9 +117,26 @@ def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord
         status="certified" if result.success else "failed", message=result.message)
 
 
-def run(quick: bool = True, cases=None, forms=FORMS, memory_limit: float | None = None,
-        progress=print) -> GrowthResult:
-    """Every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (or ``cases``) per form."""
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, cases=None, forms=FORMS,
+        memory_limit: float | None = None, progress=print) -> GrowthResult:
+    """Every case of :data:`QUICK_CASES` or :data:`FULL_CASES` (or ``cases``) per form; writes
+    ``out_dir/synthesis_growth[_quick].json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        ``quick``: :data:`QUICK_CASES`; ``full``: :data:`FULL_CASES`.
+    cases : sequence of (int, int, int), optional
+        ``(modes, states, inputs)`` instead of the size's cases.
+    forms : sequence of str
+        The ``pair_form`` values to run each case with.
+    memory_limit : float, optional
+        GB above which a case is refused (``PLSynthesisOptions.memory_limit``).
+    progress : callable or None
+        Called with one line per case.
+    """
+    quick = experiment_size(size) is Size.QUICK
     cases = tuple(cases) if cases is not None else (QUICK_CASES if quick else FULL_CASES)
     records, start = [], time.perf_counter()
     for case in cases:
@@ -119,12 +151,34 @@ def run(quick: bool = True, cases=None, forms=FORMS, memory_limit: float | None 
                          f"peak {(record.peak_memory or 0) / 1e9:5.2f} GB "
                          f"(estimate {record.estimated_memory / 1e9:5.2f}) "
                          f"load {record.load_average:.1f}")
-    return GrowthResult(quick=quick, memory_limit=memory_limit, records=tuple(records),
-                        ratios=ratios(records), wall_time=time.perf_counter() - start)
+    result = GrowthResult(quick=quick, memory_limit=memory_limit, records=tuple(records),
+                          ratios=ratios(records), wall_time=time.perf_counter() - start)
+    path = write(result, out_dir)
+    return dataclasses.replace(result, json=path)
+
+
+def rows(result: GrowthResult) -> list[Row]:
+    """One row per case and form: the status, wall and CPU seconds and the peak memory.
+
+    Parameters
+    ----------
+    result : GrowthResult
+    """
+    return [Row("synthesis_growth", f"SDP2 (s, n, m) = ({r.num_modes}, {r.num_states}, "
+                f"{r.num_inputs}), {r.pair_form} form", r.status, None,
+                f"wall {r.wall_time or 0:.1f} s, CPU {r.cpu_time or 0:.1f} s, peak "
+                f"{(r.peak_memory or 0) / 1e9:.2f} GB (estimate "
+                f"{r.estimated_memory / 1e9:.2f} GB), load {r.load_average:.1f}")
+            for r in result.records]
 
 
 def ratios(records) -> dict:
-    """``{"s,n,m": {"wall", "cpu", "memory"}}``: shared over pair, where both certified."""
+    """``{"s,n,m": {"wall", "cpu", "memory"}}``: shared over pair, where both certified.
+
+    Parameters
+    ----------
+    records : sequence of GrowthRecord
+    """
     by_case = {}
     for r in records:
         if r.status == "certified":
@@ -140,6 +194,12 @@ def ratios(records) -> dict:
 
 
 def write(result: GrowthResult, out_dir: Path) -> Path:
-    """``synthesis_growth[_quick].json`` in ``out_dir``."""
+    """``synthesis_growth[_quick].json`` in ``out_dir``.
+
+    Parameters
+    ----------
+    result : GrowthResult
+    out_dir : Path
+    """
     suffix = "_quick" if result.quick else ""
     return write_json(Path(out_dir) / f"synthesis_growth{suffix}.json", result)
