@@ -19,6 +19,7 @@ import resource
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from enum import Enum
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -36,9 +37,18 @@ QUICK_CASES = ((2, 6, 2), (4, 6, 2), (2, 8, 2), (4, 8, 2))
 FORMS = ("pair", "shared")
 
 
+class CaseStatus(Enum):
+    """How one synthesis of the benchmark ended."""
+
+    CERTIFIED = "certified"
+    FAILED = "failed"
+    #: By the memory estimate, before anything was built.
+    REFUSED = "refused"
+
+
 @dataclass(frozen=True)
 class GrowthRecord:
-    """One synthesis: ``status`` is ``"certified"``, ``"failed"`` or ``"refused"`` (by the
+    """One synthesis: ``status`` is a :class:`CaseStatus` (``REFUSED``: by the
     memory estimate, before building); times in seconds, memory in bytes."""
 
     pair_form: str
@@ -53,7 +63,7 @@ class GrowthRecord:
     load_average: float
     passes: int
     iterations: int | None
-    status: str
+    status: CaseStatus
     message: str
 
 
@@ -106,7 +116,7 @@ def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord
                                memory_limit=memory_limit)
     except ProblemTooLargeError as error:
         return GrowthRecord(**common, wall_time=None, cpu_time=None, peak_memory=None, passes=0,
-                            iterations=None, status="refused", message=str(error))
+                            iterations=None, status=CaseStatus.REFUSED, message=str(error))
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     iterations = [p.iterations for p in result.report.passes]
     return GrowthRecord(
@@ -114,7 +124,8 @@ def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord
         peak_memory=1e3 * resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
         passes=len(iterations),
         iterations=sum(iterations) if iterations and None not in iterations else None,
-        status="certified" if result.success else "failed", message=result.message)
+        status=CaseStatus.CERTIFIED if result.success else CaseStatus.FAILED,
+        message=result.message)
 
 
 def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, cases=None, forms=FORMS,
@@ -146,7 +157,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, cases=None, forms=
             records.append(record)
             if progress is not None:
                 progress(f"{form:6s} s={case[0]:2d} n={case[1]:2d} m={case[2]} "
-                         f"|S|={record.num_transitions:4d}  {record.status:9s} "
+                         f"|S|={record.num_transitions:4d}  {record.status.value:9s} "
                          f"wall {record.wall_time or 0:7.1f} s cpu {record.cpu_time or 0:7.1f} s "
                          f"peak {(record.peak_memory or 0) / 1e9:5.2f} GB "
                          f"(estimate {record.estimated_memory / 1e9:5.2f}) "
@@ -165,7 +176,7 @@ def rows(result: GrowthResult) -> list[Row]:
     result : GrowthResult
     """
     return [Row("synthesis_growth", f"SDP2 (s, n, m) = ({r.num_modes}, {r.num_states}, "
-                f"{r.num_inputs}), {r.pair_form} form", r.status, None,
+                f"{r.num_inputs}), {r.pair_form} form", r.status.value, None,
                 f"wall {r.wall_time or 0:.1f} s, CPU {r.cpu_time or 0:.1f} s, peak "
                 f"{(r.peak_memory or 0) / 1e9:.2f} GB (estimate "
                 f"{r.estimated_memory / 1e9:.2f} GB), load {r.load_average:.1f}")
@@ -181,7 +192,7 @@ def ratios(records) -> dict:
     """
     by_case = {}
     for r in records:
-        if r.status == "certified":
+        if r.status is CaseStatus.CERTIFIED:
             by_case.setdefault((r.num_modes, r.num_states, r.num_inputs), {})[r.pair_form] = r
     out = {}
     for (s, n, m), forms in by_case.items():

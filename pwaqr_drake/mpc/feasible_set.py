@@ -361,8 +361,7 @@ class MPCFeasibleSet:
         directions : int
             Support directions per sequence.
         names : sequence of str, optional
-            The ``n`` state names for the axis labels; ``pwa.state_names`` when the system
-            has them, else ``x[k]``.
+            The ``n`` state names for the axis labels; ``x[k]`` when omitted.
         mode_names : sequence of str, optional
             The modes' names for the legend (beside the mode's number).
         **fill_options
@@ -392,7 +391,6 @@ class MPCFeasibleSet:
         dims = index_pair(dims, n)
         directions = integer(directions, "directions", minimum=3)
         base = np.zeros(n) if point is None else as_array(point, (n,), "point")
-        names = names if names is not None else getattr(self.pwa, "state_names", None)
         if names is not None and len(names) != n:
             raise ShapeError(f"names must list the {n} state names; got {len(names)}")
         labels = [names[k] if names is not None else f"x[{k}]" for k in dims]

@@ -32,6 +32,7 @@ RecedingHorizon`): its problem is an :class:`~pwaqr_drake.mpc.problem.MPCProblem
 (:func:`hybrid_problem`), which the MIQP and the brute force read.
 """
 
+import dataclasses
 import time
 
 import numpy as np
@@ -210,7 +211,10 @@ class HybridMPC:
             # A back end's plan is a candidate only (mpc/plan_check.py): one that fails the
             # re-check is replaced by the built-in branch and bound's.
             if self._fallback is None:
-                self._fallback = make_backend(self.miqp, self.options, MIQPSolver.BNB)
+                # The back end's own options (a Gurobi TimeLimit) mean nothing to it.
+                self._fallback = make_backend(
+                    self.miqp, dataclasses.replace(self.options, solver_options=None),
+                    MIQPSolver.BNB)
             status, note, gap, values = self._fallback.solve(self.miqp, x0, None)
             solver = MIQPSolver.BNB
             solver_note = (f"{self.solver}'s plan failed the re-check ({refused[0]}); the "
