@@ -104,6 +104,8 @@ def certifiable_family(num_modes, num_states, num_inputs, seed=0, spread=0.3, bo
     num_inputs
     seed : int, default 0
     spread : float, default 0.3
+    bounded : bool, default False
+        Whether the domain is the box ``|x_k| <= 1000`` (else the whole space).
 
     Returns
     -------

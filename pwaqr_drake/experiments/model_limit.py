@@ -46,7 +46,18 @@ def push_range(pwa, x_direction, modes: Sequence[int] | None = None,
     """The largest ``t >= 0`` with ``t d`` in the stage polytope of one of ``modes`` (all
     modes when None), or -inf when none holds any ``t d``, ``t >= 0``: an upper bound of
     :func:`largest_push` for every sequence starting in those modes (``x_0 = t d`` must lie
-    in the first stage). The model limit equals it where a sequence reaches it."""
+    in the first stage). The model limit equals it where a sequence reaches it.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    x_direction : array_like, shape (n,)
+        The push direction ``d`` in the state space.
+    modes : sequence of int, optional
+        The first modes considered; None: all.
+    margin : float, default 0
+        The planning margin that tightens the stage polytopes.
+    """
     pwa = as_system(pwa)
     d = checked_direction(pwa, x_direction)
     best = -np.inf
@@ -153,6 +164,20 @@ def model_limit(params: BoxValkyrieParameters, angle: float, contact: bool,
     The layout's limb speed limit is imposed (``input_bounds`` of
     :func:`~pwaqr_drake.systems.box_valkyrie.model.input_bounds`); to compare, replace
     ``max_limb_speed`` in ``params``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angle : float
+        The push direction in the plane (radians).
+    contact : bool
+        Whether hand contact sequences are tried.
+    margin : float, default 0
+        The planning margin that tightens the cells.
+    steps : int, default 60
+        The horizon ``K`` (at least 2).
+    rebound : bool, default False
+        Also try the other hand after the best contact sequence.
 
     Raises
     ------

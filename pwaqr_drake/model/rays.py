@@ -48,7 +48,19 @@ def _real_roots(a: float, b: float, c: float) -> list:
 def row_breakpoints(H, h, direction, origin=None,
                     tolerance: float = MEMBERSHIP_TOLERANCE) -> np.ndarray:
     """The ``t`` where a row of ``{H x <= h}`` can change its verdict on ``o + t d``
-    (module docstring), unsorted, possibly repeated."""
+    (module docstring), unsorted, possibly repeated.
+
+    Parameters
+    ----------
+    H : array_like, shape (r, n)
+    h : array_like, shape (r,)
+    direction : array_like, shape (n,)
+        The ray's direction ``d``.
+    origin : array_like, shape (n,), optional
+        The ray's origin ``o``; None: the zero state.
+    tolerance : float, default MEMBERSHIP_TOLERANCE
+        The membership rule's relative tolerance ``tol``.
+    """
     H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
     d = np.asarray(direction, dtype=float)
     o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
@@ -64,7 +76,20 @@ def row_breakpoints(H, h, direction, origin=None,
 
 
 def quadratic_breakpoints(P, q, r, level, direction, origin=None) -> np.ndarray:
-    """The ``t`` where ``V(o + t d) = x'P x + 2 q'x + r`` crosses ``level``."""
+    """The ``t`` where ``V(o + t d) = x'P x + 2 q'x + r`` crosses ``level``.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+    q : ndarray, shape (n,)
+    r : float
+    level : float
+        The level; none listed when it is not finite.
+    direction : array_like, shape (n,)
+        The ray's direction ``d``.
+    origin : array_like, shape (n,), optional
+        The ray's origin ``o``; None: the zero state.
+    """
     d = np.asarray(direction, dtype=float)
     o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
     if not np.isfinite(level):
@@ -82,6 +107,13 @@ def ray_pieces(breakpoints, start: float = 0.0, stop: float = np.inf) -> list:
     strictly inside (for an unbounded last piece, a point beyond its start). Everything a
     caller decides by the rule is constant on each open piece when the breakpoints are
     those of every row and level involved.
+
+    Parameters
+    ----------
+    breakpoints : array_like of float
+        Cuts; those outside ``(start, stop)`` or not finite are ignored.
+    start : float, default 0
+    stop : float, default inf
     """
     cuts = np.asarray(breakpoints, dtype=float)
     cuts = np.unique(cuts[np.isfinite(cuts) & (cuts > start) & (cuts < stop)])
@@ -104,6 +136,13 @@ def first_exit(pieces: Sequence, holds: Callable[[float, float, float], bool]) -
     ``pieces`` from :func:`ray_pieces`; ``holds(t, lo, hi)`` decides each piece from its
     sample ``t`` (and its ends, for a caller whose verdict needs them). The answer is the
     start of the first piece that fails (``inf`` when none does).
+
+    Parameters
+    ----------
+    pieces : sequence of (float, float, float)
+        The ``(t, lo, hi)`` of :func:`ray_pieces`, in order.
+    holds : callable
+        ``holds(t, lo, hi) -> bool``, the caller's verdict on one piece.
     """
     for sample, lo, hi in pieces:
         if not holds(sample, lo, hi):
@@ -114,6 +153,13 @@ def first_exit(pieces: Sequence, holds: Callable[[float, float, float], bool]) -
 def ray_interval(H, h, direction, origin=None, start: float = 0.0,
                  stop: float = np.inf) -> tuple:
     """The ``t`` in ``[start, stop]`` with ``o + t d`` in ``{H x <= h}`` by the membership rule.
+
+    Parameters
+    ----------
+    H, h, direction, origin
+        As for :func:`row_breakpoints`.
+    start : float, default 0
+    stop : float, default inf
 
     Returns
     -------

@@ -52,7 +52,16 @@ class Backend(Protocol):
     """What every back end provides (module docstring)."""
 
     def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
-        """``(status, note, gap, values)`` of one solve from ``x0``."""
+        """``(status, note, gap, values)`` of one solve from ``x0``.
+
+        Parameters
+        ----------
+        miqp : ModeMIQP
+        x0 : (n,) ndarray
+            The initial state.
+        guess : dict or None
+            The warm start (module docstring); None: none.
+        """
 
 
 class _Mosek:
@@ -315,6 +324,12 @@ class _Gurobi(_CopiedModel):
 def make_backend(miqp: ModeMIQP, settings: MPCOptions, solver: MIQPSolver) -> Backend:
     """The back end ``solver`` (not ``AUTO``) of ``miqp``, with the limits and
     ``solver_options`` of ``settings``.
+
+    Parameters
+    ----------
+    miqp : ModeMIQP
+    settings : MPCOptions
+    solver : MIQPSolver
 
     Raises
     ------

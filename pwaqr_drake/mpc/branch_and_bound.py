@@ -108,7 +108,12 @@ class ModeBranchAndBound:
         return relaxed, copy_of
 
     def copied(self, variables: np.ndarray) -> np.ndarray:
-        """The relaxed program's copies of ``variables`` (an array of the MIQP's)."""
+        """The relaxed program's copies of ``variables`` (an array of the MIQP's).
+
+        Parameters
+        ----------
+        variables : ndarray of Variable
+        """
         return np.array([self.copy_of[v.get_id()] for v in np.ravel(variables)])
 
     def _solve_node(self, fixed):
@@ -125,7 +130,13 @@ class ModeBranchAndBound:
     def solve(self, miqp: ModeMIQP, x0: np.ndarray, guess: dict | None) -> tuple:
         """``(status, note, gap, values)`` as the other back ends return them
         (:mod:`pwaqr_drake.mpc.backends`; ``x0`` is fixed in the shared program, ``guess``
-        unused)."""
+        unused).
+
+        Parameters
+        ----------
+        miqp, x0, guess
+            As for :meth:`~pwaqr_drake.mpc.backends.Backend.solve` (``guess`` unused).
+        """
         start, steps = time.perf_counter(), len(self.steps)
         gap_tolerance = self.gap
         incumbent = None                         # (cost, result)

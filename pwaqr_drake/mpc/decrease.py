@@ -76,6 +76,14 @@ def check_decrease(mpc: CertifiedMPC, states: ArrayLike,
     cost of the plan it applies, checked against the shift's. The MPC's stored plan is
     forgotten (:meth:`~CertifiedMPC.reset`) before and after.
 
+    Parameters
+    ----------
+    mpc : CertifiedMPC
+    states : (k, n) array_like
+        The sampled states (one state: ``(n,)``).
+    tolerance : float, default 1e-6
+        The relative tolerance of the checked inequalities.
+
     Returns
     -------
     DecreaseCheck

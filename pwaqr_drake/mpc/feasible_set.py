@@ -103,6 +103,10 @@ class MPCFeasibleSet:
         solved and certifies the unrelaxed program infeasible. Anything else is a failure,
         never a verdict.
 
+        Parameters
+        ----------
+        x : (n,) array_like
+
         Raises
         ------
         ShapeError, ModelError
@@ -205,6 +209,12 @@ class MPCFeasibleSet:
         row. A sequence reported infeasible by Clarabel, or whose programs end without a
         confirmed answer, is left out (that can only shrink the union, never certify a
         state); :attr:`left_out` says which and why.
+
+        Parameters
+        ----------
+        direction : (n,) array_like
+        origin : (n,) array_like, optional
+            None: the zero state.
 
         Returns
         -------
@@ -310,6 +320,11 @@ class MPCFeasibleSet:
         of it by about ``slack`` (divided by the rows' rate along ``d``). 0 when the origin
         has no certified plan; ``inf`` when the ray never leaves ``X_N``.
 
+        Parameters
+        ----------
+        direction, origin : (n,) array_like
+            As :meth:`ray_intervals`.
+
         Raises
         ------
         As :meth:`ray_intervals`.
@@ -323,6 +338,11 @@ class MPCFeasibleSet:
         uses to cover ``[0, largest_scaling(direction)]`` (greedy: at each junction the
         interval that reaches farthest), e.g. an offline library of plans for the pushes
         along ``d``.
+
+        Parameters
+        ----------
+        direction, origin : (n,) array_like
+            As :meth:`ray_intervals`.
 
         Returns
         -------

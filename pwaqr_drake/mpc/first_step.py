@@ -70,7 +70,15 @@ class FirstStep(NamedEnum):
 
 
 def daqp_solve(H: np.ndarray, g: np.ndarray, A: np.ndarray, rhs: np.ndarray) -> tuple | None:
-    """DAQP on ``min U'H U + 2 g'U`` s.t. ``A U <= rhs``: ``(U, lam)`` or None."""
+    """DAQP on ``min U'H U + 2 g'U`` s.t. ``A U <= rhs``: ``(U, lam)`` or None.
+
+    Parameters
+    ----------
+    H : (k, k) ndarray
+    g : (k,) ndarray
+    A : (r, k) ndarray
+    rhs : (r,) ndarray
+    """
     import daqp
 
     U, _, flag, info = daqp.solve(2.0 * H, 2.0 * g, A, rhs, np.full(len(rhs), -1e30),
@@ -84,7 +92,25 @@ def daqp_solve(H: np.ndarray, g: np.ndarray, A: np.ndarray, rhs: np.ndarray) -> 
 def dual_bound(H, g, j0, G, h, v0, level, A, rhs, lam, mu) -> float:
     """``d(lam, mu)`` of the module docstring: a lower bound on ``min J`` over the rows and
     the level for any ``lam >= 0``, ``mu >= 0`` (``-inf`` if ``H + mu G`` is not positive
-    definite in floating point)."""
+    definite in floating point).
+
+    Parameters
+    ----------
+    H, G : ndarray
+        The quadratic terms of ``J`` and of ``V(x_N(U))`` (module docstring).
+    g, h : ndarray
+        Their linear terms.
+    j0, v0 : float
+        Their constants.
+    level : float
+        The level ``c``.
+    A, rhs : ndarray
+        The rows ``A U <= rhs``.
+    lam : (r,) ndarray
+        Row multipliers, ``>= 0``.
+    mu : float
+        The level's multiplier, ``>= 0``.
+    """
     w = g + mu * h + 0.5 * (A.T @ lam)
     try:
         L = np.linalg.cholesky(H + mu * G)
@@ -106,6 +132,11 @@ def row_bound(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.nd
     so it grows with ``rho`` when the rows are empty. ``rho`` climbs by three decades at a time
     until the bound reaches ``incumbent``; the bound never claims infeasibility (it prunes
     against a plan already held).
+
+    Parameters
+    ----------
+    data, g, rhs, x0, incumbent
+        As for :func:`level_search`.
     """
     H, A = data.H, data.A
     rows, size = A.shape
@@ -226,6 +257,7 @@ class SequenceDecisions:
         ``cone_step(data, g, rhs, x0, best_plan) -> (U or None, unresolved)``.
     shift : (sequence, U) or None
         The incumbent to start from, with its cost ``shift_cost``.
+    shift_cost : float, default inf
     """
 
     def __init__(self, x0, bounded: bool, cone_step, shift=None,
@@ -237,13 +269,32 @@ class SequenceDecisions:
         self.deferred = []
 
     def offer(self, sequence: tuple, U: np.ndarray, cost: float) -> None:
-        """A checked plan of ``sequence`` at ``cost``: the incumbent if it is cheaper."""
+        """A checked plan of ``sequence`` at ``cost``: the incumbent if it is cheaper.
+
+        Parameters
+        ----------
+        sequence : tuple of int
+        U : ndarray
+            The stacked inputs of the plan.
+        cost : float
+        """
         if cost < self.best_cost:
             self.best_cost, self.best_plan, self.used_shift = cost, (sequence, U), False
 
     def visit(self, sequence: tuple, data: CondensedSequence, g: np.ndarray, rhs: np.ndarray,
               bound: float) -> None:
-        """Decide one sequence (``bound``: a valid lower bound on its cost)."""
+        """Decide one sequence (``bound``: a valid lower bound on its cost).
+
+        Parameters
+        ----------
+        sequence : tuple of int
+        data : CondensedSequence
+        g : (N m,) ndarray
+            The linear term at ``x0``.
+        rhs : ndarray
+            ``b + E x0``.
+        bound : float
+        """
         x0, piece = self.x0, data.rows.piece
         self.qps += 1
         status, U = solve_qp(data, g, rhs)

@@ -120,14 +120,25 @@ class ModeMIQP:
         return self.horizon * len(self.modes)
 
     def fix_start(self, x0: np.ndarray, mode: int) -> None:
-        """Fix ``x_0`` and the first mode (the plant's, ``mode``) by their bounding boxes."""
+        """Fix ``x_0`` and the first mode (the plant's, ``mode``) by their bounding boxes.
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        mode : int
+        """
         self.initial.evaluator().set_bounds(x0, x0)
         first = (np.array(self.modes) == mode).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
 
     def read_plan(self, values: Callable) -> tuple[np.ndarray, np.ndarray]:
         """``(inputs, modes)`` of a back end's solution ``values`` (a function from an array of
-        decision variables to their values)."""
+        decision variables to their values).
+
+        Parameters
+        ----------
+        values : callable
+        """
         inputs = np.array([values(v) for v in self.u]).reshape(self.horizon, self.pwa.num_inputs)
         delta = np.array([values(d) for d in self.delta])
         return inputs, np.array(self.modes)[np.argmax(delta, axis=1)]
@@ -237,7 +248,16 @@ class ModeMIQP:
                    cost: float) -> dict:
         """``{variable id: value}`` of every decision variable for the plan ``(inputs,
         modes)`` with its ``states`` (``N + 1`` of them), and ``"cost"``: a back end's warm
-        start."""
+        start.
+
+        Parameters
+        ----------
+        states : (N + 1, n) ndarray
+        inputs : (N, m) ndarray
+        modes : list of int
+            The plan's mode per step.
+        cost : float
+        """
         N = self.horizon
         values = {}
 
@@ -259,13 +279,27 @@ class ModeMIQP:
 
 
 def add_equality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> None:
-    """``sum_t M_t v_t = rhs`` for a list ``terms`` of ``(M_t, v_t)``."""
+    """``sum_t M_t v_t = rhs`` for a list ``terms`` of ``(M_t, v_t)``.
+
+    Parameters
+    ----------
+    prog : MathematicalProgram
+    terms : list of (ndarray, ndarray of Variable)
+    rhs : array_like
+    """
     prog.AddLinearEqualityConstraint(np.hstack([M for M, _ in terms]), rhs,
                                      np.concatenate([v for _, v in terms]))
 
 
 def add_inequality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> None:
-    """``sum_t M_t v_t <= rhs`` for a list ``terms`` of ``(M_t, v_t)`` (nothing if no rows)."""
+    """``sum_t M_t v_t <= rhs`` for a list ``terms`` of ``(M_t, v_t)`` (nothing if no rows).
+
+    Parameters
+    ----------
+    prog : MathematicalProgram
+    terms : list of (ndarray, ndarray of Variable)
+    rhs : array_like
+    """
     if len(rhs) == 0:
         return
     prog.AddLinearConstraint(np.hstack([M for M, _ in terms]), np.full(len(rhs), -np.inf), rhs,

@@ -66,6 +66,13 @@ class RelaxationSolver(NamedEnum):
 def choice(kind: type[Enum], value: Enum | str, what: str) -> Enum:
     """``value`` (a member of ``kind`` or its string value) as the member.
 
+    Parameters
+    ----------
+    kind : type of Enum
+    value : Enum or str
+    what : str
+        What is chosen, for the message.
+
     Raises
     ------
     MethodError
@@ -153,6 +160,12 @@ class MPCOptions:
 def mpc_options(options: MPCOptions | None = None, **overrides) -> MPCOptions:
     """``options`` (the defaults when None) with the keyword ``overrides``, fields of
     :class:`MPCOptions`.
+
+    Parameters
+    ----------
+    options : MPCOptions, optional
+    **overrides
+        Field values of :class:`MPCOptions`.
 
     Raises
     ------

@@ -79,10 +79,20 @@ def _unit(H, h) -> float:
 
 
 def problem_unit(problem: MPCProblem) -> float:
-    """The length unit of a problem's states: that of its state set ``X`` (0 without one)."""
+    """The length unit of a problem's states: that of its state set ``X`` (0 without one).
+
+    Parameters
+    ----------
+    problem : MPCProblem
+    """
     return _unit(*problem.state_set)
 
 
 def input_unit(problem: MPCProblem) -> float:
-    """The unit of its inputs: that of ``U`` (0 without bounds)."""
+    """The unit of its inputs: that of ``U`` (0 without bounds).
+
+    Parameters
+    ----------
+    problem : MPCProblem
+    """
     return _unit(*problem.inputs)

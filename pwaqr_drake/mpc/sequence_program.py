@@ -99,21 +99,45 @@ class SequenceProgram:
             self.scaled = PiecewiseQuadratic((P,), (self.cone[1],), (self.cone[2],))
 
     def x(self, k):
-        """The columns of ``x_k`` in ``v``."""
+        """The columns of ``x_k`` in ``v``.
+
+        Parameters
+        ----------
+        k : int
+            The step, ``0 <= k <= N``.
+        """
         return slice(k * self.n, (k + 1) * self.n)
 
     def u(self, k):
-        """The columns of ``u_k`` in ``v``."""
+        """The columns of ``u_k`` in ``v``.
+
+        Parameters
+        ----------
+        k : int
+            The step, ``0 <= k < N``.
+        """
         start = self.n * (self.N + 1) + k * self.m
         return slice(start, start + self.m)
 
     def value(self, x_N):
-        """``V(x_N) / c`` (from ``V`` itself, not the cone's factor) and the scaled level."""
+        """``V(x_N) / c`` (from ``V`` itself, not the cone's factor) and the scaled level.
+
+        Parameters
+        ----------
+        x_N : (n,) ndarray
+        """
         return self.scaled.value(x_N), self.cone[3]
 
     def simulate(self, x0, v):
         """The plan of ``v``'s inputs re-simulated from ``x0`` with the modes' dynamics (the
-        plan's own states are not trusted), in the layout of ``v``."""
+        plan's own states are not trusted), in the layout of ``v``.
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        v : ndarray
+            A plan in the program's layout (its inputs are read).
+        """
         plan = v.copy()
         plan[self.x(0)] = x0
         for k, (A, B, c) in enumerate(self.dynamics):
@@ -123,7 +147,13 @@ class SequenceProgram:
     def room(self, plan):
         """The least relative room ``(g - G v) / (|g| + |x_0|)`` of the planned rows (unit
         rows: the membership rule's unit, scale-free), and ``level - V(x_N)/c`` (inf without
-        a level), on a re-simulated plan."""
+        a level), on a re-simulated plan.
+
+        Parameters
+        ----------
+        plan : ndarray
+            A re-simulated plan in the layout of ``v``.
+        """
         size = float(state_norm(plan[self.x(0)]))
         if size == 0.0:
             # From x_0 = 0 the rounding's scale is the plan's own (its largest entry).
@@ -145,7 +175,17 @@ class SequenceProgram:
         and the level by
         ``10 slack``; ``elastic`` adds a variable ``e >= -1`` that relaxes every planned row
         by ``e`` and the level by ``e`` (the phase-1 program, minimized). ``cost`` is the
-        linear cost on ``tau`` (ignored with ``elastic``). Returns ``(status, v, tau, e)``."""
+        linear cost on ``tau`` (ignored with ``elastic``). Returns ``(status, v, tau, e)``.
+
+        Parameters
+        ----------
+        origin : (n,) ndarray
+        D : (n, p) ndarray
+        lower : (p,) ndarray or None
+        cost : (p,) ndarray or None
+        slack : float
+        elastic : bool
+        """
         n, size = self.n, self.size
         p = D.shape[1]
         total = size + p + (1 if elastic else 0)

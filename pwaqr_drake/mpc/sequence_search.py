@@ -86,7 +86,13 @@ class PrefixBounds:
         self.cache = {}
 
     def data(self, prefix: tuple) -> CondensedSequence:
-        """The condensed QP of the prefix's steps, ``x_{k+1}`` free."""
+        """The condensed QP of the prefix's steps, ``x_{k+1}`` free.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            The modes of the first steps.
+        """
         if prefix not in self.cache:
             self.cache[prefix] = condense(self.problems[len(prefix)].rows(prefix + (0,)))
         return self.cache[prefix]
@@ -122,7 +128,14 @@ class PrefixBounds:
 
 def global_minimum(P: np.ndarray, q: np.ndarray, r: float) -> float:
     """``min_x x'P x + 2 q'x + r`` over the whole space for ``P >= 0``: ``r - q'P^+ q`` when
-    ``q`` lies in the range of ``P`` (to rounding), else ``-inf``."""
+    ``q`` lies in the range of ``P`` (to rounding), else ``-inf``.
+
+    Parameters
+    ----------
+    P : (n, n) ndarray
+    q : (n,) ndarray
+    r : float
+    """
     eigenvalues, vectors = np.linalg.eigh(0.5 * (P + P.T))
     tolerance = 1e-12 * max(float(np.max(np.abs(eigenvalues))), 1e-300)
     components = vectors.T @ q
@@ -139,7 +152,14 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
 
     The heap holds prefixes of fewer than ``N`` modes, bounded by their QPs, and full
     sequences, bounded by their unconstrained minimum (and their parent's bound); a full
-    sequence is decided when it is popped."""
+    sequence is decided when it is popped.
+
+    Parameters
+    ----------
+    bounds : PrefixBounds
+    x0 : (n,) ndarray
+    decisions : SequenceDecisions
+    """
     mpc, problem = bounds.mpc, bounds.mpc.problem
     N, modes = problem.horizon, problem.modes
     counter = itertools.count()

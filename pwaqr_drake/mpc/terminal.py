@@ -133,6 +133,16 @@ def lqr_terminal(pwa: PiecewiseAffineSystem, Q: ArrayLike, R: ArrayLike,
     ``margin`` (the MPC's planning margin, default 0) puts the invariant set inside the
     tightened cell (:func:`~pwaqr_drake.model.tighten.planning_cells`).
 
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    Q, R : array_like
+        The state and input weights (shared or per mode).
+    input_bounds : tuple or HPolyhedron, optional
+        ``U``; None: unbounded inputs.
+    mode : int, optional
+    margin : float, default 0
+
     Raises
     ------
     OptionError
@@ -197,6 +207,19 @@ def invariant_level(pwa: PiecewiseAffineSystem, P: ArrayLike, q: ArrayLike, r: A
 
     ``cells`` (default: the plant's cells ∩ ``D``) are the pieces' cells: with a planning
     margin, the tightened cells, so that the level is certified on them.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    P, q, r : sequence
+        ``V_i(x) = x'P_i x + 2 q_i'x + r_i`` per mode.
+    K, b : sequence
+        The law ``kappa(x) = K_i x + b_i`` per mode.
+    input_bounds : tuple or HPolyhedron, optional
+        ``U``; None: unbounded inputs.
+    cells : list of (H, h), optional
+    transitions : sequence of (int, int), optional
+        The pairs the certificate covers; None: all.
 
     Returns
     -------

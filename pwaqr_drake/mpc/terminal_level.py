@@ -104,6 +104,12 @@ def check_local_terminal(local, cells) -> None:
     inside the piece's planning cell ``cells[local.mode]`` (one LP per row): with a margin, a
     region invariant in the plant's cell has terminal states outside the tightened cell.
 
+    Parameters
+    ----------
+    local : LocalTerminal
+    cells : sequence of (H, h)
+        The planning cells, per mode.
+
     Raises
     ------
     MethodError

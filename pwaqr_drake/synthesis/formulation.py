@@ -232,7 +232,15 @@ class Formulation:
 
     def add_cost_rows(self, block, first, i, g, C, R_half) -> None:
         """Rows ``C_i W_i`` and ``R_i^{1/2} Y_i`` with their identity (``gamma I`` for SDP4)
-        diagonal blocks at block rows ``first``, ``first + 1`` of ``block``."""
+        diagonal blocks at block rows ``first``, ``first + 1`` of ``block``.
+
+        Parameters
+        ----------
+        block : AffineBlockMatrix
+        first, i, g : int
+            The block row, the mode and the group.
+        C, R_half : ndarray
+        """
         block.add(first, 0, self.W[i][g], left=C)
         block.add(first + 1, 0, self.Y[i][g], left=R_half)
         for k, size in ((first, C.shape[0]), (first + 1, R_half.shape[0])):

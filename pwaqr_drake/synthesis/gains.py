@@ -161,7 +161,18 @@ def cone_pair_rows(cones, i, j, closed_loop, successor=True):
     """The rows ``G`` with ``G x <= 0`` for every ``x`` of cell ``i`` whose successor
     ``closed_loop @ x`` lies in cell ``j``: the cone rows of cell ``i``, and (``successor``)
     those of cell ``j`` at the successor. Then ``x' G' Lambda G x >= 0`` for any ``Lambda``
-    with non-negative entries, the S-procedure term of a cone (docs/lcs.md)."""
+    with non-negative entries, the S-procedure term of a cone (docs/lcs.md).
+
+    Parameters
+    ----------
+    cones : dict
+        ``{i: G_i}`` of :func:`~pwaqr_drake.model.cells.cone_rows`.
+    i, j : int
+        The pair's modes.
+    closed_loop : (n, n) ndarray
+        The closed loop of mode ``i``.
+    successor : bool, default True
+    """
     own = cones[i]
     if not successor or j not in cones:
         return own
@@ -170,7 +181,20 @@ def cone_pair_rows(cones, i, j, closed_loop, successor=True):
 
 def cone_terms(pwa, law, multipliers, cones, transitions, common):
     """The S-procedure terms ``T = -[G' Lambda G, 0; 0, 0]`` of :func:`certify` for the pairs
-    certified with a cone multiplier (``[x; 1]' T [x; 1] <= 0`` where the pair applies)."""
+    certified with a cone multiplier (``[x; 1]' T [x; 1] <= 0`` where the pair applies).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    law : PiecewiseAffineControlLaw
+    multipliers : dict
+        ``{(i, j, "cone"): Lambda}``, the cone multipliers of the P-step.
+    cones : dict
+        ``{i: G_i}`` of :func:`~pwaqr_drake.model.cells.cone_rows`.
+    transitions : sequence of (int, int)
+    common : bool
+        One ``V`` for every mode (the multipliers keyed ``(i, i, "cone")``).
+    """
     n = pwa.num_states
     terms, made = {}, {}
     for i, j in transitions:
@@ -332,6 +356,10 @@ class GainProblem:
     transitions : tuple
     slabs : dict
     solver : tuple
+    uncertain : UncertainPWA, optional
+    cones : dict, optional
+        ``{i: G_i}`` of :func:`~pwaqr_drake.model.cells.cone_rows`.
+    common : bool, default False
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,

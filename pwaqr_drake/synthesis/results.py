@@ -118,6 +118,10 @@ class CertifiedController(QuadraticParts):
         """``V(x0)``: the bound (14) of Lemma 1/2 (with (27)/(28) for a PWA law) on the
         cost (12) from ``x0``.
 
+        Parameters
+        ----------
+        x0 : (n,) array_like
+
         Raises
         ------
         MethodError
@@ -188,6 +192,10 @@ class PLSynthesisResult(CertifiedController):
     def cost_bound(self, x0: ArrayLike) -> float:
         """``V(x0)``, the bound (14) on the cost (12) from ``x0``; with a certified
         :attr:`region`, only for ``x0`` in it (outside it a trajectory may leave the cells).
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
 
         Raises
         ------

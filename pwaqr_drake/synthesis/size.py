@@ -78,7 +78,17 @@ def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> Me
     """The :class:`MemoryEstimate` of a pass of ``method`` on ``pwa`` with the transition
     set ``transitions``, the slabs, the decoupled ``groups`` and the ``shared`` modes of
     :mod:`~pwaqr_drake.synthesis.successor` (the fields of ``synthesize_pl``'s problem).
-    The rank of ``Q_i`` is bounded by the group's states."""
+    The rank of ``Q_i`` is bounded by the group's states.
+
+    Parameters
+    ----------
+    pwa, method, transitions, slabs
+        As for :func:`~pwaqr_drake.synthesis.successor.shared_modes`.
+    groups : list of (sequence of int, sequence of int)
+        The decoupled groups, each its state and input indices.
+    shared : frozenset of int
+        The modes whose pairs share a successor bound (:func:`shared_modes`).
+    """
     s = pwa.num_modes
     costs = method.certifies_cost
     leaving = [sum(1 for a, _ in transitions if a == i) for i in range(s)]
@@ -111,6 +121,11 @@ def memory_limit(limit: float | None) -> float:
     """The limit in bytes: ``limit`` GB (1e9 bytes; ``inf`` never refuses), or
     :data:`MEMORY_FRACTION` of the physical memory when None.
 
+    Parameters
+    ----------
+    limit : float or None
+        In GB; ``inf`` never refuses; None: a fraction of the physical memory.
+
     Raises
     ------
     OptionError
@@ -123,6 +138,14 @@ def memory_limit(limit: float | None) -> float:
 
 def check_memory(estimate: MemoryEstimate, limit: float | None, what: str) -> None:
     """Refuse ``what`` when ``estimate`` exceeds the limit (:func:`memory_limit`).
+
+    Parameters
+    ----------
+    estimate : MemoryEstimate
+    limit : float or None
+        In GB, as :func:`memory_limit` reads it.
+    what : str
+        What is refused, for the message.
 
     Raises
     ------

@@ -79,6 +79,10 @@ class PairForm(enum.Enum):
 def pair_form(value: str | PairForm) -> PairForm:
     """``value`` as a :class:`PairForm`.
 
+    Parameters
+    ----------
+    value : str or PairForm
+
     Raises
     ------
     OptionError
@@ -98,7 +102,17 @@ def shared_modes(pwa: PiecewiseAffineSystem, method: Method, transitions, slabs:
     """The modes whose pairs get a successor bound: those of a cost method (the bound holds
     the cost rows) whose pairs have the block (17)/(19), not the slab blocks (20) of an
     ``I1`` cell, and, in the ``"auto"`` form, with at least :data:`SHARE_FROM` successors on a
-    system of at least :data:`SHARE_STATES` states."""
+    system of at least :data:`SHARE_STATES` states.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    method : Method
+    transitions : sequence of (int, int)
+    slabs : dict
+        The slabs per ``I1`` cell (mode -> its slabs); those modes are never shared.
+    form : PairForm
+    """
     if (form is PairForm.PAIR or not method.certifies_cost or method.objective is Objective.MARGIN
             or (form is PairForm.AUTO and pwa.num_states < SHARE_STATES)):
         return frozenset()
@@ -161,7 +175,13 @@ class SuccessorBounds:
 
     def pair_duals(self, result) -> dict | None:
         """``{(i, j, g): E' S' Gamma_ij S E}``, the ``W'_i`` corner of a dual of each pair
-        block (module docstring); None when the solver gives no usable dual."""
+        block (module docstring); None when the solver gives no usable dual.
+
+        Parameters
+        ----------
+        result : MathematicalProgramResult
+            The solve of the formulation's program.
+        """
         duals = {}
         for (i, g), (block, binding) in self.first.items():
             Xi = checked_dual(result, block, binding)
@@ -182,7 +202,15 @@ class SuccessorBounds:
 
 def checked_dual(result, block: AffineBlockMatrix, binding) -> np.ndarray | None:
     """The dual matrix of ``block`` when it annihilates the block's value (a dual that does
-    not, of a wrong convention or none at all, is unusable), else None."""
+    not, of a wrong convention or none at all, is unusable), else None.
+
+    Parameters
+    ----------
+    result : MathematicalProgramResult
+    block : AffineBlockMatrix
+    binding : Binding
+        The LMI's constraint binding.
+    """
     dual = dual_matrix(result, binding, block.size)
     if dual is None:
         return None

@@ -430,5 +430,10 @@ def push_state(angle: float, speed: float) -> np.ndarray:
 
 def layout_name(params: BoxValkyrieParameters) -> str:
     """The name of ``params`` in :data:`LAYOUTS` (``"braced"``, ``"slippery"``, ...), or
-    ``"custom"``."""
+    ``"custom"``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    """
     return next((name for name, layout in LAYOUTS.items() if layout == params), "custom")
