@@ -1,7 +1,7 @@
 """Box Valkyrie: the certified MPC's time per control step in the worst case, first steps apart.
 
 Run ``python3 benchmarks/mpc_realtime.py [--quick] [--out DIR] [--cases layout:N ...]
-[--methods exact bounded bounded/branch-and-bound]``. Per case (layout of
+[--methods exact bounded bounded/branch-and-bound] [--angles DEG ...]``. Per case (layout of
 ``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` and horizon ``N``): the no-contact SDP4 of the
 push-envelope experiment as the terminal set (``push_search.certified_envelope`` at the quick
 size), the contact-aware certified MPC (``push_mpc.certified_mpc``), its certified envelope per
@@ -13,7 +13,9 @@ the first steps, the mode sequences visited, the CPU time of the solving thread 
 wall clock (the machine is shared: the CPU time does not count other processes' turns), and
 each time in units of the PL law's step on the same machine in the same
 run (``experiments.law_step``: the machine-independent unit). ``uptime`` is recorded with
-the timings: the machine is shared.
+the timings: the machine is shared. ``--angles`` replaces the push directions
+(``push_search.PUSH_ANGLES``, degrees) of the terminal set, the envelope and the runs: fewer
+directions make a smaller problem (the test of the script runs one).
 
 Writes ``DIR/mpc_realtime.json`` (``DIR`` = ``benchmarks/results/mpc_realtime[_quick]``) and
 prints a Markdown table.
@@ -84,19 +86,19 @@ class CPUTimed:
         self.runs.append([])
 
 
-def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
-    """The timings of one layout and horizon, per first-step method."""
+def run_case(layout: str, horizon: int, methods, unit: float, angles=PUSH_ANGLES) -> dict:
+    """The timings of one layout and horizon, per first-step method, over the pushes of
+    ``angles`` (degrees)."""
     params = LAYOUTS[layout]
     start = time.perf_counter()
     terminal = certified_envelope(params, "no contact", next(iter(push_costs(params))),
-                                  PUSH_ANGLES,
-                                  2, 0.25)
+                                  angles, 2, 0.25)
     synthesized = time.perf_counter()
     mpc = certified_mpc(params, terminal, horizon)
     built = time.perf_counter()
     region = mpc.feasible_set()
-    envelope = [float(region.largest_scaling(push_state(a, 1.0))) for a in PUSH_ANGLES]
-    record = {"layout": layout, "horizon": horizon, "angles": list(PUSH_ANGLES),
+    envelope = [float(region.largest_scaling(push_state(a, 1.0))) for a in angles]
+    record = {"layout": layout, "horizon": horizon, "angles": list(angles),
               "terminal_seconds": synthesized - start, "build_seconds": built - synthesized,
               "envelope_seconds": time.perf_counter() - built, "certified": envelope,
               "methods": {}}
@@ -112,7 +114,7 @@ def run_case(layout: str, horizon: int, methods, unit: float) -> dict:
             solutions.append(controller)
             return controller
 
-        directions, times = measure(params, make, PUSH_ANGLES, envelope, None)
+        directions, times = measure(params, make, angles, envelope, None)
         firsts = [run[0] for run in times if run]
         later = [t for run in times for t in run[1:]]
         every = [t for run in times for t in run]
@@ -163,6 +165,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cases", nargs="+", default=None, help="layout:horizon pairs")
     parser.add_argument("--methods", nargs="+", default=list(METHODS),
                         help="first_step[/search] options of CertifiedMPC to compare")
+    parser.add_argument("--angles", nargs="+", type=float, default=list(PUSH_ANGLES),
+                        help="push directions in degrees (default push_search.PUSH_ANGLES)")
     args = parser.parse_args(argv)
     out = args.out or (Path(__file__).parent / "results"
                        / ("mpc_realtime_quick" if args.quick else "mpc_realtime"))
@@ -172,7 +176,8 @@ def main(argv=None) -> int:
                 "cases": []}
     for case in cases:
         layout, horizon = case.split(":")
-        document["cases"].append(run_case(layout, int(horizon), args.methods, unit))
+        document["cases"].append(run_case(layout, int(horizon), args.methods, unit,
+                                           tuple(args.angles)))
         print(table(document), flush=True)
     document["law_step_us_after"] = law_unit() * 1e6
     out.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,12 @@ Usage::
 
     python3 benchmarks/robust_baseline.py --quick   # the whole set only, coarse search (~2 min)
     python3 benchmarks/robust_baseline.py           # every part, finer search (~15 min)
+    python3 benchmarks/robust_baseline.py --quick --angles 0 --steps 3   # a smaller problem (~25 s)
+
+``--angles`` replaces the push directions (degrees; default
+:data:`~pwaqr_drake.experiments.box_valkyrie.push_search.PUSH_ANGLES`) of every envelope and
+run, ``--steps`` the bisection steps of the size (the test of the script runs one direction
+and three steps: two try only 1.0 and 0.5 m/s, where the whole set certifies no push).
 """
 
 import argparse
@@ -30,7 +36,7 @@ import time
 from pathlib import Path
 
 from pwaqr_drake.experiments.box_valkyrie import robust_baseline as rb
-from pwaqr_drake.experiments.box_valkyrie.push_search import certified_envelope
+from pwaqr_drake.experiments.box_valkyrie.push_search import PUSH_ANGLES, certified_envelope
 from pwaqr_drake.experiments.serialize import to_json
 from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
 from pwaqr_drake.systems.box_valkyrie.model import push_costs
@@ -46,16 +52,17 @@ SIZES = {True: dict(rates=(0.9,), steps=4, parts=("all",), fractions=(1.0,), bod
                      fractions=(1.0, 0.5), bodies=8)}
 
 
-def run(quick=False, out=RESULTS):
-    """Compute every section, write the JSON and return it as a dict."""
-    size = SIZES[quick]
+def run(quick=False, out=RESULTS, angles=PUSH_ANGLES, steps=None):
+    """Compute every section over the pushes of ``angles`` (degrees), with ``steps``
+    bisection steps (None: the size's), write the JSON and return it as a dict."""
+    size = SIZES[quick] | ({} if steps is None else {"steps": steps})
     params = LAYOUTS["slippery"]
     split = rb.parts(params, SLIPPERY_UNCERTAINTY)
     document = {"quick": quick, "machine": platform.platform(), "layout": "slippery",
                 "uncertainty": to_json(SLIPPERY_UNCERTAINTY), "envelopes": {}}
     for name in size["parts"]:
         start = time.process_time()
-        envelope = rb.robust_envelope(params, split[name], rates=size["rates"],
+        envelope = rb.robust_envelope(params, split[name], angles, rates=size["rates"],
                                       steps=size["steps"])
         document["envelopes"][name] = to_json(envelope) | {
             "cpu_seconds": time.process_time() - start}
@@ -63,15 +70,15 @@ def run(quick=False, out=RESULTS):
         if name == "all" and envelope.result is not None:
             start = time.process_time()
             runs = rb.measure(params, SLIPPERY_UNCERTAINTY, envelope.result,
-                              envelope.result.region, envelope.envelope,
+                              envelope.result.region, envelope.envelope, angles,
                               fractions=size["fractions"], random_bodies=size["bodies"])
             document["runs"] = to_json(runs) | {"cpu_seconds": time.process_time() - start}
             print(f"  runs: {runs.runs}, failures {runs.failures}")
     start = time.process_time()
     nominal = certified_envelope(params, "no contact", next(iter(push_costs(params))),
-                                 steps=size["steps"])
+                                 angles, steps=size["steps"])
     runs = rb.measure(params, SLIPPERY_UNCERTAINTY, nominal.result, nominal.result.region,
-                      nominal.envelope, fractions=size["fractions"],
+                      nominal.envelope, angles, fractions=size["fractions"],
                       random_bodies=size["bodies"])
     document["nominal"] = {"envelope": to_json(nominal), "runs": to_json(runs),
                            "cpu_seconds": time.process_time() - start}
@@ -88,8 +95,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the whole set only, coarse")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--angles", nargs="+", type=float, default=list(PUSH_ANGLES),
+                        help="push directions in degrees (default push_search.PUSH_ANGLES)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="bisection steps of the envelopes (default: the size's)")
     args = parser.parse_args(argv)
-    print(f"wrote {run(quick=args.quick, out=args.out)['json']}")
+    document = run(quick=args.quick, out=args.out, angles=tuple(args.angles), steps=args.steps)
+    print(f"wrote {document['json']}")
     return 0
 
 

@@ -8,8 +8,12 @@ import pytest
 
 from pwaqr_drake.experiments import mpc_sections, mpc_vs_sdp
 from pwaqr_drake.experiments.box_valkyrie import push_envelope
+from pwaqr_drake.experiments.box_valkyrie import robust_baseline as rb
+from pwaqr_drake.experiments.box_valkyrie.push_runs import CERTIFIED_FRACTIONS
 from pwaqr_drake.experiments.contract import Size
 from pwaqr_drake.experiments.registry import benchmark_systems
+from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS
+from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY
 
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -203,3 +207,66 @@ def test_lcs_benchmarks_quick_writes_its_json(tmp_path):
     assert [s["name"] for s in saved["systems"]] == ["cartpole", "partial_feedback"]
     assert [[law["success"] for law in s["laws"]] for s in saved["systems"]] == [[True, False],
                                                                                 [False, True]]
+
+
+def test_mpc_realtime_writes_its_json_with_the_law_step_ratios(tmp_path):
+    # One push direction at N = 1 keeps this fast; --quick runs the six at N = 3.
+    assert load("mpc_realtime").main(["--quick", "--cases", "slippery:1", "--methods", "bounded",
+                                      "exact", "--angles", "0", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "mpc_realtime.json").read_text())
+    unit = saved["law_step_us"] * 1e-3                   # ms
+    assert unit > 0 and saved["law_step_us_after"] > 0 and saved["period_ms"] == 50.0
+    [case] = saved["cases"]
+    assert (case["layout"], case["horizon"], case["angles"]) == ("slippery", 1, [0.0])
+    assert len(case["certified"]) == 1 and case["certified"][0] > 0
+    assert case["terminal_seconds"] > 0 and case["build_seconds"] > 0
+    assert list(case["methods"]) == ["bounded", "exact"]
+    for m in case["methods"].values():
+        # Every certified push (the four fractions of the one envelope) recovered, no failed
+        # step; one first step per run.
+        assert m["all_certified_recovered"] and m["failed_steps"] == 0
+        assert m["first"]["count"] == m["cpu_first"]["count"] == len(CERTIFIED_FRACTIONS)
+        assert m["all"]["count"] == m["first"]["count"] + m["later"]["count"]
+        assert m["cpu_all"]["count"] == m["all"]["count"]
+        assert m["first_qps_max"] >= 1 and m["first_cones_max"] >= 0
+        assert m["sequences_median"] >= 1
+        for key in ("all", "first", "later", "cpu_all", "cpu_first"):
+            stats = m[key]
+            assert 0 < stats["median_ms"] <= stats["p99_ms"] <= stats["max_ms"]
+            for name in ("median", "p99", "max"):     # in units of this run's law step
+                assert stats[f"{name}_law_steps"] == pytest.approx(stats[f"{name}_ms"] / unit)
+
+
+def test_robust_baseline_writes_its_json_and_the_runs_on_perturbed_plants(tmp_path):
+    # One push direction and three bisection steps keep this fast (about 25 s); --quick
+    # searches the six directions in four steps.
+    assert load("robust_baseline").main(["--quick", "--angles", "0", "--steps", "3",
+                                         "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "robust_baseline_quick.json").read_text())
+    assert saved["quick"] and saved["layout"] == "slippery" and list(saved["envelopes"]) == ["all"]
+    params = LAYOUTS["slippery"]
+    size = load("robust_baseline").SIZES[True]
+    # Per push fraction: every corner body and random body, with every disturbance source.
+    plants = (len(SLIPPERY_UNCERTAINTY.corners(params)) + size["bodies"]) * len(
+        rb.disturbance_policies(SLIPPERY_UNCERTAINTY, params.time_step, 0))
+    envelope = saved["envelopes"]["all"]
+    assert envelope["angles"] == [0.0] and envelope["solves"] == 3 and envelope["rate"] == 0.9
+    # Bisection in [0, max_speed]: three steps end on a multiple of max_speed / 8.
+    assert 0 < envelope["speed"] < params.max_speed
+    assert (envelope["speed"] * 8 / params.max_speed) == pytest.approx(
+        round(envelope["speed"] * 8 / params.max_speed))
+    assert envelope["envelope"][0] >= envelope["speed"] * (1 - 1e-9)
+    assert 0 < envelope["rho_min"] <= envelope["rho"] and 0 < envelope["contraction"] < 1
+    assert envelope["cpu_seconds"] > 0
+    runs = saved["runs"]
+    # The law certified on the whole set holds on the plants of the set: no failure, the
+    # state in the region at every step.
+    assert runs["runs"] == len(size["fractions"]) * plants
+    assert runs["failures"] == runs["left_region"] == 0
+    assert not any(runs["events"].values())
+    assert runs["worst_level"] <= 1 + 1e-6 and 0 <= runs["settled_level"] <= 1
+    nominal = saved["nominal"]
+    assert nominal["envelope"]["angles"] == [0.0] and nominal["envelope"]["speed"] > 0
+    assert nominal["runs"]["runs"] == runs["runs"]
+    assert 0 <= nominal["runs"]["left_region"] <= nominal["runs"]["failures"] <= runs["runs"]
+    assert nominal["cpu_seconds"] > 0
