@@ -106,8 +106,8 @@ def _experiment(name):
 
 #: The measured wall time of ``reproduce`` at each size (``--help``), on a 2-core machine
 #: shared with other jobs; the full one is the sum of the experiments' full times.
-DEFAULT_TIME = ("95 s on an idle machine (4 min 51 s and 5 min 45 s measured under a load "
-                "average of 8)")
+DEFAULT_TIME = ("55 s measured beside one other job (4 min 51 s and 5 min 45 s under a load "
+                "average of 8, before the complementarity benchmarks joined)")
 FULL_TIME = ("about 1 h 55 min: about 35 min for the others plus about 78 min for "
              "push_envelope's four layouts")
 
