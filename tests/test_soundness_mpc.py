@@ -56,10 +56,12 @@ class WrongPlan:
     def solve(self, miqp, x0, guess):
         status, note, gap, values = self.backend.solve(miqp, x0, guess)
         inputs = {id(v) for v in miqp.u}
+        # The program's inputs are in its normalized unit (mpc/miqp.py).
+        shift = self.shift / miqp.input_scale
 
         def moved(variable):
             base = np.asarray(values(variable), dtype=float)
-            return base + self.shift if id(variable) in inputs else base
+            return base + shift if id(variable) in inputs else base
 
         return SolveStatus.OPTIMAL, "fake", 0.0, moved
 
@@ -69,7 +71,6 @@ def test_a_wrong_plan_from_a_back_end_falls_back_to_the_branch_and_bound(unit):
     pwa, bounds = scaled_four_cell(unit)
     mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **bounds)
     x0 = unit * np.array([-4.0, -5.0])
-    reference = brute_force(mpc.problem, x0)
     # The optimal inputs shifted by 3 units: a planned state leaves its cell.
     optimum = mpc.solve(x0)
     assert plan_violations(mpc.problem, x0, optimum.inputs + 3.0 * unit, optimum.modes)
@@ -79,10 +80,12 @@ def test_a_wrong_plan_from_a_back_end_falls_back_to_the_branch_and_bound(unit):
     assert solution.success
     assert solution.solver is MIQPSolver.BNB and "failed the re-check" in solution.solver_note
     own_check(pwa, x0, solution, unit)
-    # The branch and bound's optimum itself is right only in units near 1 (its QPs have
-    # absolute tolerances: docs/limitations.md).
-    if unit >= 1e-3:
-        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+    # The optimum in the problem's own unit (the brute force's condensed QPs are right only
+    # in units near 1, so the reference is the unit problem's, rescaled).
+    unit_pwa, unit_bounds = scaled_four_cell(1.0)
+    unit_mpc = HybridMPC(unit_pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **unit_bounds)
+    unit_reference = brute_force(unit_mpc.problem, np.array([-4.0, -5.0]))
+    assert solution.cost == pytest.approx(unit_reference.cost * unit ** 2, rel=1e-6)
 
 
 def test_a_wrong_plan_of_the_branch_and_bound_itself_is_not_called_feasible():
@@ -145,16 +148,13 @@ def test_auto_back_end_plans_are_checked_in_small_and_large_units(unit, unit_opt
 
 
 @pytest.mark.skipif(not HAS_GUROBIPY, reason="no Gurobi")
-@pytest.mark.xfail(strict=True, reason="known: in micro-units the back ends' absolute "
-                   "tolerances make a feasible plan 'optimal' above the optimum "
-                   "(docs/limitations.md)")
 def test_optimality_in_micro_units(unit_optima):
     pwa, bounds = scaled_four_cell(1e-6)
     mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="auto", **bounds)
     for z0, optimum in zip(STARTS, unit_optima):
         solution = mpc.solve(1e-6 * np.array(z0))
-        if solution.optimal:
-            assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
+        assert solution.optimal
+        assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
 
 
 # --- terminal levels and certified combinations (issue 26, classes 3 and 4) ------------------

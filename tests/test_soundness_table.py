@@ -272,9 +272,8 @@ def test_hybrid_mpc_plans_in_rescaled_units(seed):
     for _ in range(3):
         x0 = rng.uniform(-3, 3, size=2) * unit
         solution = mpc.solve(x0)
-        if solution.status is SolveStatus.INFEASIBLE and unit < 1e6:
-            # A verdict too: scipy's LPs find no plan with 1e-6 (relative) room either. (In
-            # units of 1e6 the branch and bound's verdicts are wrong: the xfail below.)
+        if solution.status is SolveStatus.INFEASIBLE:
+            # A verdict too: scipy's LPs find no plan with 1e-6 (relative) room either.
             assert not scipy_plan_exists(cells, domain, A, B, x0, 5.0 * unit), (seed, x0)
         if not solution.success:
             continue
@@ -298,8 +297,6 @@ def test_hybrid_mpc_plans_in_rescaled_units(seed):
         assert solution.cost == pytest.approx(cost, rel=1e-9, abs=1e-300)
 
 
-@pytest.mark.xfail(strict=True, reason="known: in units of 1e6 the branch and bound's QP "
-                   "relaxations report feasible problems infeasible (docs/limitations.md)")
 def test_infeasible_verdicts_in_large_units():
     from pwaqr_drake.mpc import HybridMPC
     rng = np.random.default_rng(4004)

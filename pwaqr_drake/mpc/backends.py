@@ -175,8 +175,9 @@ class _Scip(_CopiedModel):
     def solve(self, miqp, x0, guess):
         model = self.model
         model.freeTransform()
-        first = miqp.first_mode.evaluator().lower_bound()
-        for column, value in zip(self.initial + self.first, np.concatenate([x0, first])):
+        # x_0 as fixed in the program: in its normalized units (mpc/miqp.py).
+        fixed = [b.evaluator().lower_bound() for b in (miqp.initial, miqp.first_mode)]
+        for column, value in zip(self.initial + self.first, np.concatenate(fixed)):
             model.chgVarLb(column, value)
             model.chgVarUb(column, value)
         if guess is not None:
@@ -290,8 +291,9 @@ class _Gurobi(_CopiedModel):
 
     def solve(self, miqp, x0, guess):
         GRB = self.gurobipy.GRB
-        first = miqp.first_mode.evaluator().lower_bound()
-        for column, value in zip(self.initial + self.first, np.concatenate([x0, first])):
+        # x_0 as fixed in the program: in its normalized units (mpc/miqp.py).
+        fixed = [b.evaluator().lower_bound() for b in (miqp.initial, miqp.first_mode)]
+        for column, value in zip(self.initial + self.first, np.concatenate(fixed)):
             column.LB = column.UB = value
         for column in self.variables_only:
             column.Start = GRB.UNDEFINED

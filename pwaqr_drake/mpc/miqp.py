@@ -24,6 +24,21 @@ inputs need bounds only when they are split per mode (mode-dependent ``B_i`` or 
 
 The program is built once; ``x_0`` and the first mode (the plant's) are variables fixed by
 bounding boxes that :meth:`ModeMIQP.fix_start` moves at every solve.
+
+It is posed in normalized units, because every back end (Gurobi, SCIP, the branch and
+bound's QPs) has absolute tolerances (``1e-6`` to ``1e-9``): in a system written in
+micro-units those are as large as the problem, in units of ``1e6`` they are far below the
+rounding of its numbers. The variables are ``z = x / s_x`` and ``v = u / s_u``, with ``s_x``
+and ``s_u`` the powers of ten (:func:`decade`) of the problem's own units (the median facet
+distances of ``X`` and ``U``, :func:`~pwaqr_drake.mpc.plan_check.problem_unit` and
+:func:`~pwaqr_drake.mpc.plan_check.input_unit`; without input bounds, the input that moves a
+state by its unit through the largest entry of ``B_i``); the dynamics become
+``z+ = A_i z + (s_u / s_x) B_i v + c_i / s_x``, every row ``H x <= h`` becomes the unit row
+of ``H z <= h / s_x`` (:func:`unit_rows`), and the cost is divided by its own unit, one stage
+at the unit state and input. Powers of ten keep a unit-scale problem as written (scale 1
+within a factor ``10^1.5`` of 1). :meth:`ModeMIQP.fix_start`, :meth:`ModeMIQP.read_plan` and
+:meth:`ModeMIQP.assignment` map between the units; the plan is re-checked and its cost
+re-evaluated in the original units (:mod:`pwaqr_drake.mpc.plan_check`).
 """
 
 from collections.abc import Callable
@@ -34,10 +49,12 @@ from pydrake.solvers import MathematicalProgram
 
 from ..errors import ModelError
 from ..model.cells import bounding_box, support
+from ..model.cells import normalized_rows
 from .options import Formulation
+from .plan_check import input_unit, problem_unit
 from .problem import MPCProblem
 
-__all__ = ["ModeMIQP", "add_equality", "add_inequality"]
+__all__ = ["ModeMIQP", "add_equality", "add_inequality", "decade", "unit_rows"]
 
 
 class ModeMIQP:
@@ -67,6 +84,9 @@ class ModeMIQP:
     split_inputs, split_costs : bool
         Whether the inputs (mode-dependent ``B_i`` or ``R_i``) and the state costs
         (mode-dependent ``Q_i``) act on per-mode copies.
+    state_scale, input_scale, cost_scale : float
+        ``s_x``, ``s_u`` and the cost's unit (module docstring): the program's variables are
+        ``x / s_x`` and ``u / s_u``, its objective the cost over ``cost_scale``.
 
     Raises
     ------
@@ -78,10 +98,27 @@ class ModeMIQP:
     def __init__(self, problem: MPCProblem, formulation: Formulation) -> None:
         pwa, n = problem.system, problem.system.num_states
         self.pwa, self.horizon, self.formulation = pwa, problem.horizon, formulation
-        self.Q, self.R = problem.Q, problem.R
-        (self.terminal,) = problem.pieces
-        self.cells = problem.stage_cells
-        (self.G, self.g), (self.F, self.f) = problem.state_set, problem.inputs
+        # The program is posed in normalized units (module docstring): x = s_x z, u = s_u v,
+        # the cost divided by its own scale, every row of unit norm.
+        # Without input bounds the inputs' unit is the one that moves a state by its unit.
+        unit_u = input_unit(problem) or problem_unit(problem) / max(
+            max(np.max(np.abs(b), initial=0.0) for b in pwa.B), 1e-300)
+        s_x, s_u = decade(problem_unit(problem)), decade(unit_u)
+        self.state_scale, self.input_scale = s_x, s_u
+        self.dynamics = [(pwa.A[i], pwa.B[i] * (s_u / s_x), pwa.c[i] / s_x)
+                         for i in range(pwa.num_modes)]
+        (piece,) = problem.pieces
+        # The cost's unit: one stage at the unit state and input (not the terminal cost, a
+        # cost-to-go that sums many stages).
+        self.cost_scale = decade(max(max(np.max(np.abs(q)) for q in problem.Q) * s_x ** 2,
+                                     max(np.max(np.abs(r)) for r in problem.R) * s_u ** 2))
+        self.Q = tuple(q * (s_x ** 2 / self.cost_scale) for q in problem.Q)
+        self.R = tuple(r * (s_u ** 2 / self.cost_scale) for r in problem.R)
+        self.terminal_cost = piece.P * (s_x ** 2 / self.cost_scale)
+        self.terminal = unit_rows(piece.H, piece.h, s_x)
+        self.cells = tuple(unit_rows(H, h, s_x) for H, h in problem.stage_cells)
+        self.G, self.g = unit_rows(*problem.state_set, s_x)
+        self.F, self.f = unit_rows(*problem.inputs, s_u)
         box = bounding_box(self.G, self.g)
         if box is None:
             raise ModelError("the state set (domain ∩ state_bounds) is empty")
@@ -107,8 +144,10 @@ class ModeMIQP:
 
         # Cells that miss X can never be active; they get no binaries.
         self.modes, self.mode_boxes, self.cell_big_m = list(problem.modes), [], []
+        self.own_cells = []
         for i in self.modes:
-            H, h = pwa.cells[i].A(), pwa.cells[i].b()
+            H, h = unit_rows(pwa.cells[i].A(), pwa.cells[i].b(), s_x)
+            self.own_cells.append((H, h))
             self.mode_boxes.append(bounding_box(*self.cells[i]))
             self.cell_big_m.append(np.array(
                 [max(0.0, support(self.G, self.g, row) - hr) for row, hr in zip(H, h)]))
@@ -127,7 +166,8 @@ class ModeMIQP:
         x0 : (n,) ndarray
         mode : int
         """
-        self.initial.evaluator().set_bounds(x0, x0)
+        z0 = np.asarray(x0, dtype=float) / self.state_scale
+        self.initial.evaluator().set_bounds(z0, z0)
         first = (np.array(self.modes) == mode).astype(float)
         self.first_mode.evaluator().set_bounds(first, first)
 
@@ -140,6 +180,7 @@ class ModeMIQP:
         values : callable
         """
         inputs = np.array([values(v) for v in self.u]).reshape(self.horizon, self.pwa.num_inputs)
+        inputs = inputs * self.input_scale
         delta = np.array([values(d) for d in self.delta])
         return inputs, np.array(self.modes)[np.argmax(delta, axis=1)]
 
@@ -171,12 +212,12 @@ class ModeMIQP:
                 add_inequality(prog, [(self.F, self.u[k])], self.f)
             # Dynamics: x_{k+1} - sum_i (A_i xi_ki + c_i delta_ki + B_i upsilon_ki) [- B u_k] = 0.
             terms = [(eye_n, self.x[k + 1])]
-            terms += [(-pwa.A[i], self.xi[k][a]) for a, i in enumerate(modes)]
-            terms.append((-np.column_stack([pwa.c[i] for i in modes]), delta))
+            terms += [(-self.dynamics[i][0], self.xi[k][a]) for a, i in enumerate(modes)]
+            terms.append((-np.column_stack([self.dynamics[i][2] for i in modes]), delta))
             if self.split_inputs:
-                terms += [(-pwa.B[i], self.upsilon[k][a]) for a, i in enumerate(modes)]
+                terms += [(-self.dynamics[i][1], self.upsilon[k][a]) for a, i in enumerate(modes)]
             else:
-                terms.append((-pwa.B[0], self.u[k]))
+                terms.append((-self.dynamics[0][1], self.u[k]))
             add_equality(prog, terms, np.zeros(n))
             for a, i in enumerate(modes):
                 self._add_mode_link(k, a, i, self.xi[k][a], self.x[k], self.mode_boxes[a],
@@ -205,9 +246,9 @@ class ModeMIQP:
             for k in range(1, N):
                 add_inequality(prog, [(self.G, self.x[k])], self.g)
         # x_N in X ∩ X_N, the terminal piece's rows, with its cost x_N'P_N x_N.
-        add_inequality(prog, [(self.terminal.H, self.x[N])], self.terminal.h)
-        if np.any(self.terminal.P):
-            prog.AddQuadraticCost(2 * self.terminal.P, np.zeros(n), self.x[N], True)
+        add_inequality(prog, [(self.terminal[0], self.x[N])], self.terminal[1])
+        if np.any(self.terminal_cost):
+            prog.AddQuadraticCost(2 * self.terminal_cost, np.zeros(n), self.x[N], True)
 
     def _add_mode_link(self, k, a, i, copy, whole, copy_box, whole_box, cell):
         """Constrain ``copy`` to equal ``whole`` when mode ``i`` is active at step ``k``, else 0.
@@ -239,7 +280,7 @@ class ModeMIQP:
         if cell:
             # H_i x_k <= h_i + M_i (1 - delta_ki), M_i from LPs over X.
             M = self.cell_big_m[a]
-            Hi, hi = self.pwa.cells[i].A(), self.pwa.cells[i].b()
+            Hi, hi = self.own_cells[a]
             add_inequality(prog, [(Hi, whole), (M[:, None], delta)], hi + M)
         else:
             add_inequality(prog, [(H, whole)], h)
@@ -264,6 +305,8 @@ class ModeMIQP:
         def put(variables, numbers):
             values.update((v.get_id(), float(a)) for v, a in zip(variables, numbers))
 
+        states = np.asarray(states, dtype=float) / self.state_scale
+        inputs = np.asarray(inputs, dtype=float) / self.input_scale
         for k in range(N + 1):
             put(self.x[k], states[k])
         for k, i in enumerate(modes):
@@ -274,7 +317,7 @@ class ModeMIQP:
                 put(self.xi[k][a], states[k] * (a == active))
                 if self.split_inputs:
                     put(self.upsilon[k][a], inputs[k] * (a == active))
-        values["cost"] = cost
+        values["cost"] = cost / self.cost_scale
         return values
 
 
@@ -304,3 +347,36 @@ def add_inequality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> No
         return
     prog.AddLinearConstraint(np.hstack([M for M, _ in terms]), np.full(len(rhs), -np.inf), rhs,
                              np.concatenate([v for _, v in terms]))
+
+
+def decade(size: float) -> float:
+    """The unit of a normalized variable or cost of typical size ``size``: a power of ten
+    ``10^k`` with ``k`` the nearest decade of ``size`` moved one decade toward 0, so that data
+    within a factor ``10^1.5`` of 1 keep the unit 1 (unit-scale problems are solved as
+    written) and any other size is brought to within that factor of 1. 1 for a zero or
+    non-finite size.
+
+    Parameters
+    ----------
+    size : float
+    """
+    if not (np.isfinite(size) and size > 0):
+        return 1.0
+    k = float(np.round(np.log10(size)))
+    return float(10.0 ** (k - np.sign(k)))
+
+
+def unit_rows(H: np.ndarray, h: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """``{z : H (scale z) <= h}`` with unit rows (:func:`~pwaqr_drake.model.cells.
+    normalized_rows`); an empty set's rows (a zero row with ``h < 0``) are kept as written.
+
+    Parameters
+    ----------
+    H : (k, n) ndarray
+    h : (k,) ndarray
+    scale : float
+        The unit of ``z``.
+    """
+    H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float) / scale
+    rows = normalized_rows(H, h)
+    return (H, h) if rows is None else rows
