@@ -32,13 +32,14 @@ rounding of its numbers. The variables are ``z = x / s_x`` and ``v = u / s_u``, 
 and ``s_u`` the powers of ten (:func:`decade`) of the problem's own units (the median facet
 distances of ``X`` and ``U``, :func:`~pwaqr_drake.mpc.plan_check.problem_unit` and
 :func:`~pwaqr_drake.mpc.plan_check.input_unit`; without input bounds, the input that moves a
-state by its unit through the largest entry of ``B_i``); the dynamics become
-``z+ = A_i z + (s_u / s_x) B_i v + c_i / s_x``, every row ``H x <= h`` becomes the unit row
-of ``H z <= h / s_x`` (:func:`unit_rows`), and the cost is divided by its own unit, one stage
-at the unit state and input. Powers of ten keep a unit-scale problem as written (scale 1
-within a factor ``10^1.5`` of 1). :meth:`ModeMIQP.fix_start`, :meth:`ModeMIQP.read_plan` and
-:meth:`ModeMIQP.assignment` map between the units; the plan is re-checked and its cost
-re-evaluated in the original units (:mod:`pwaqr_drake.mpc.plan_check`).
+state by its unit through the largest entry of ``B_i``); the dynamics become ``z+ = A_i z +
+(s_u / s_x) B_i v + c_i / s_x``, every row ``H x <= h`` becomes the unit row of ``H z <= h /
+s_x`` (:func:`unit_rows`), and the cost is divided by its own unit, one stage at the unit
+state and input. The units are powers of ten, and 1 within a factor ``10^1.5`` of 1: a
+unit-scale problem is solved as written. :meth:`ModeMIQP.fix_start`,
+:meth:`ModeMIQP.read_plan` and :meth:`ModeMIQP.assignment` map between the units; the plan
+is re-checked and its cost re-evaluated in the original units
+(:mod:`pwaqr_drake.mpc.plan_check`).
 """
 
 from collections.abc import Callable
@@ -350,20 +351,17 @@ def add_inequality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> No
 
 
 def decade(size: float) -> float:
-    """The unit of a normalized variable or cost of typical size ``size``: a power of ten
-    ``10^k`` with ``k`` the nearest decade of ``size`` moved one decade toward 0, so that data
-    within a factor ``10^1.5`` of 1 keep the unit 1 (unit-scale problems are solved as
-    written) and any other size is brought to within that factor of 1. 1 for a zero or
-    non-finite size.
+    """The unit of a normalized variable or cost of typical size ``size``: 1 when ``size`` is
+    within a factor ``10^1.5`` of 1 (a unit-scale problem is solved as written), else the
+    power of ten nearest to it (in ratio). 1 for a zero or non-finite size.
 
     Parameters
     ----------
     size : float
     """
-    if not (np.isfinite(size) and size > 0):
+    if not (np.isfinite(size) and size > 0) or abs(np.log10(size)) < 1.5:
         return 1.0
-    k = float(np.round(np.log10(size)))
-    return float(10.0 ** (k - np.sign(k)))
+    return float(10.0 ** np.round(np.log10(size)))
 
 
 def unit_rows(H: np.ndarray, h: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
