@@ -294,3 +294,27 @@ def test_rays_of_the_feasible_set_from_the_vertex_of_the_four_cells(four_cell_re
         # ... and near-tight: none a little beyond.
         assert not _independent_plan_exists(pwa, four_cell_result, level, 1.01 * t * d), (d, t)
 
+
+
+@pytest.mark.parametrize("solver", ["bnb", pytest.param("gurobi", marks=pytest.mark.skipif(
+    not HAS_GUROBIPY, reason="no Gurobi"))])
+@pytest.mark.parametrize("state, inp, cost", [(1e-6, 1e3, 1.0), (1e5, 1e-4, 1e-3),
+                                              (1e-9, 1e-9, 1e6), (1.0, 1.0, 1.0)])
+def test_the_optimum_in_any_units(state, inp, cost, solver, unit_optima):
+    # x = state z, u = inp v, the cost times `cost`: the MIQP is posed in normalized units
+    # (mpc/miqp.py), so the plan is the unit problem's, rescaled.
+    base = four_cell.make_system()
+    pwa = PiecewiseAffineSystem(base.A, [B * (state / inp) for B in base.B],
+                                cells=[cell_from_geq(e / state, np.zeros(2)) for e in four_cell.E])
+    mpc = HybridMPC(pwa, 3, four_cell.Q * (cost / state ** 2), four_cell.R * (cost / inp ** 2),
+                    state_bounds=([-10.0 * state] * 2, [10.0 * state] * 2),
+                    input_bounds=([-20.0 * inp], [20.0 * inp]), solver=solver)
+    if state == inp == cost == 1.0:
+        # A unit-scale problem is solved as written.
+        assert (mpc.miqp.state_scale, mpc.miqp.input_scale, mpc.miqp.cost_scale) == (1, 1, 1)
+    for z0, optimum in zip(STARTS, unit_optima):
+        x0 = state * np.array(z0)
+        solution = mpc.solve(x0)
+        assert solution.optimal and solution.solver.value == solver
+        assert plan_violations(mpc.problem, x0, solution.inputs, solution.modes) == []
+        assert solution.cost == pytest.approx(optimum * cost, rel=1e-6)
