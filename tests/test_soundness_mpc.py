@@ -56,10 +56,12 @@ class WrongPlan:
     def solve(self, miqp, x0, guess):
         status, note, gap, values = self.backend.solve(miqp, x0, guess)
         inputs = {id(v) for v in miqp.u}
+        # The program's inputs are in its normalized unit (mpc/miqp.py).
+        shift = self.shift / miqp.input_scale
 
         def moved(variable):
             base = np.asarray(values(variable), dtype=float)
-            return base + self.shift if id(variable) in inputs else base
+            return base + shift if id(variable) in inputs else base
 
         return SolveStatus.OPTIMAL, "fake", 0.0, moved
 
@@ -69,7 +71,6 @@ def test_a_wrong_plan_from_a_back_end_falls_back_to_the_branch_and_bound(unit):
     pwa, bounds = scaled_four_cell(unit)
     mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **bounds)
     x0 = unit * np.array([-4.0, -5.0])
-    reference = brute_force(mpc.problem, x0)
     # The optimal inputs shifted by 3 units: a planned state leaves its cell.
     optimum = mpc.solve(x0)
     assert plan_violations(mpc.problem, x0, optimum.inputs + 3.0 * unit, optimum.modes)
@@ -79,10 +80,12 @@ def test_a_wrong_plan_from_a_back_end_falls_back_to_the_branch_and_bound(unit):
     assert solution.success
     assert solution.solver is MIQPSolver.BNB and "failed the re-check" in solution.solver_note
     own_check(pwa, x0, solution, unit)
-    # The branch and bound's optimum itself is right only in units near 1 (its QPs have
-    # absolute tolerances: docs/limitations.md).
-    if unit >= 1e-3:
-        assert solution.cost == pytest.approx(reference.cost, rel=1e-6)
+    # The optimum in the problem's own unit (the brute force's condensed QPs are right only
+    # in units near 1, so the reference is the unit problem's, rescaled).
+    unit_pwa, unit_bounds = scaled_four_cell(1.0)
+    unit_mpc = HybridMPC(unit_pwa, 3, four_cell.Q, four_cell.R, solver="bnb", **unit_bounds)
+    unit_reference = brute_force(unit_mpc.problem, np.array([-4.0, -5.0]))
+    assert solution.cost == pytest.approx(unit_reference.cost * unit ** 2, rel=1e-6)
 
 
 def test_a_wrong_plan_of_the_branch_and_bound_itself_is_not_called_feasible():
@@ -145,16 +148,13 @@ def test_auto_back_end_plans_are_checked_in_small_and_large_units(unit, unit_opt
 
 
 @pytest.mark.skipif(not HAS_GUROBIPY, reason="no Gurobi")
-@pytest.mark.xfail(strict=True, reason="known: in micro-units the back ends' absolute "
-                   "tolerances make a feasible plan 'optimal' above the optimum "
-                   "(docs/limitations.md)")
 def test_optimality_in_micro_units(unit_optima):
     pwa, bounds = scaled_four_cell(1e-6)
     mpc = HybridMPC(pwa, 3, four_cell.Q, four_cell.R, solver="auto", **bounds)
     for z0, optimum in zip(STARTS, unit_optima):
         solution = mpc.solve(1e-6 * np.array(z0))
-        if solution.optimal:
-            assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
+        assert solution.optimal
+        assert solution.cost == pytest.approx(optimum * 1e-12, rel=1e-5)
 
 
 # --- terminal levels and certified combinations (issue 26, classes 3 and 4) ------------------
@@ -294,3 +294,27 @@ def test_rays_of_the_feasible_set_from_the_vertex_of_the_four_cells(four_cell_re
         # ... and near-tight: none a little beyond.
         assert not _independent_plan_exists(pwa, four_cell_result, level, 1.01 * t * d), (d, t)
 
+
+
+@pytest.mark.parametrize("solver", ["bnb", pytest.param("gurobi", marks=pytest.mark.skipif(
+    not HAS_GUROBIPY, reason="no Gurobi"))])
+@pytest.mark.parametrize("state, inp, cost", [(1e-6, 1e3, 1.0), (1e5, 1e-4, 1e-3),
+                                              (1e-9, 1e-9, 1e6), (1.0, 1.0, 1.0)])
+def test_the_optimum_in_any_units(state, inp, cost, solver, unit_optima):
+    # x = state z, u = inp v, the cost times `cost`: the MIQP is posed in normalized units
+    # (mpc/miqp.py), so the plan is the unit problem's, rescaled.
+    base = four_cell.make_system()
+    pwa = PiecewiseAffineSystem(base.A, [B * (state / inp) for B in base.B],
+                                cells=[cell_from_geq(e / state, np.zeros(2)) for e in four_cell.E])
+    mpc = HybridMPC(pwa, 3, four_cell.Q * (cost / state ** 2), four_cell.R * (cost / inp ** 2),
+                    state_bounds=([-10.0 * state] * 2, [10.0 * state] * 2),
+                    input_bounds=([-20.0 * inp], [20.0 * inp]), solver=solver)
+    if state == inp == cost == 1.0:
+        # A unit-scale problem is solved as written.
+        assert (mpc.miqp.state_scale, mpc.miqp.input_scale, mpc.miqp.cost_scale) == (1, 1, 1)
+    for z0, optimum in zip(STARTS, unit_optima):
+        x0 = state * np.array(z0)
+        solution = mpc.solve(x0)
+        assert solution.optimal and solution.solver.value == solver
+        assert plan_violations(mpc.problem, x0, solution.inputs, solution.modes) == []
+        assert solution.cost == pytest.approx(optimum * cost, rel=1e-6)
