@@ -26,7 +26,7 @@ from ..model.fingerprint import check_result
 from ..model.quadratic import PiecewiseQuadratic
 from ..model.uncertainty import UncertainPWA
 from ..records import CompactRepr
-from .certificate import Certificate, CellSamples, CertificateOptions, PairCheck, certify
+from .certificate import Certificate, CellSamples, CertificateOptions, certify
 from .constraints import RegionConstraints, all_gaps, check_gaps
 from .region import CertifiedRegion, region_from_parts
 
@@ -341,7 +341,7 @@ def robust_region(uncertain: UncertainPWA, K: Sequence[np.ndarray], P: Sequence[
         A ``P_i`` is not positive definite.
     """
     pwa = uncertain.nominal
-    s, n = pwa.num_modes, pwa.num_states
+    n = pwa.num_states
     if set(transitions) != set(pwa.all_transitions()):
         raise MethodError("a robust region needs every pair (i, j) in the transitions: a "
                           "disturbance can carry a successor into any cell")

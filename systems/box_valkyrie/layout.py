@@ -13,8 +13,7 @@ of a logged trajectory they give each state as a time series
 looked up by name here, so the ordering is written down once.
 """
 
-import itertools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.containers import namedview
