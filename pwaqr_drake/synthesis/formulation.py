@@ -102,7 +102,7 @@ class Formulation:
     models : Sequence[PiecewiseAffineSystem], optional
         The vertex systems of a robust synthesis; the system itself when empty.
     shared : frozenset of int, optional
-        The modes whose pairs share a successor bound.
+        The modes whose pairs share a successor bound (a ``SharedModes``: maybe via a hub).
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem, Q: Sequence[np.ndarray],
@@ -341,7 +341,6 @@ class Formulation:
             embed = self.T[i] @ Wp[i]
             weights[(i, j)] = embed @ dual @ embed.T
         return weights
-
 
 
 def is_positive_definite(W: np.ndarray) -> bool:

@@ -35,6 +35,26 @@ blocks consistent with the duals ``Xi_i`` (first block) and ``Gamma_ij`` (bounds
 of ``Xi_22``, as at a complementary solution: then the duals of the pairs sum to ``Xi_i``). Its
 ``W_i`` corner ``E' S' Gamma_ij S E`` is the weight; the refined gains are kept only when their
 certificate is at least as good, as always.
+
+A common bound (the ``"hub"`` form). The bounds ``W_j - L_i >= 0`` still couple every
+shared mode with each of its successors: on all ``s^2`` pairs the solver's reduced system in
+the unknowns is dense, and its factorization, cubic in ``s``, is what binds from 8 modes
+on (measured: (16, 20, 8) 506 s, (64, 12, 4) beyond the memory). With one new symmetric ``U``
+the bounds
+
+    L_i <= U  for each shared mode i,    U <= W_j  for each successor j of a shared mode
+
+imply ``L_i <= U <= W_j`` for every pair, so they are *sufficient* for the pair blocks
+(not necessary: the Loewner order has no least upper bound, and a feasible point of the
+shared form need not have a ``U`` between every ``L_i`` and every ``W_j``). The feasible set
+shrinks, so the optimum of (23) can only be lower (a larger cost bound) and a method may turn
+infeasible where the shared form is not; every result is checked after the solve as always.
+What it buys: ``2 s`` blocks of ``n`` rows instead of ``|S|``, and each mode's unknowns are
+coupled to the others only through ``U`` (an arrow-shaped reduced system, linear in ``s``).
+``U`` is posed as ``T_u U' T_u'`` in the coordinates ``T_u`` of the lowest shared mode, so
+the bounds read ``U' - R L'_i R' >= 0`` with ``R = T_u^{-1} T_i`` and
+``W'_j - S U' S' >= 0`` with ``S = T_j^{-1} T_u``. The hub form gives no pair duals
+(:meth:`SuccessorBounds.pair_duals` is None), so the gains are not refined in it.
 """
 
 from __future__ import annotations
@@ -48,8 +68,8 @@ from ..model.pwa import PiecewiseAffineSystem
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable, dual_matrix
 from .methods import Method, Objective
 
-__all__ = ["SHARE_FROM", "SHARE_STATES", "PairForm", "SuccessorBounds", "checked_dual", "pair_form",
-           "shared_modes"]
+__all__ = ["HUB_FROM", "SHARE_FROM", "SHARE_STATES", "PairForm", "SharedModes", "SuccessorBounds",
+           "checked_dual", "pair_form", "shared_modes"]
 
 #: In the ``"auto"`` form a mode shares its successor bound from this many successors on:
 #: with two the shared form is already smaller (one ``2n + rank(Q) + m`` block and two of ``n``
@@ -63,6 +83,11 @@ SHARE_FROM = 2
 #: synthesis is 3.4 times faster shared, (4, 20, 8) 4.3 times.
 SHARE_STATES = 8
 
+#: ... and, in the ``"auto"`` form, through the common bound ``U`` (the ``"hub"`` form) when
+#: the shared pairs are all the pairs between their modes and their successors (so ``U``
+#: imposes no bound that is not a pair's) and number at least this many.
+HUB_FROM = 64
+
 
 class PairForm(enum.Enum):
     """How :func:`~pwaqr_drake.synthesize_pl` poses the pair blocks of the cost methods."""
@@ -71,9 +96,31 @@ class PairForm(enum.Enum):
     PAIR = "pair"
     #: A successor bound per mode (module docstring) wherever the mode is eligible.
     SHARED = "shared"
+    #: A successor bound per eligible mode, all bounded through one common ``U`` (module
+    #: docstring, "A common bound"): sufficient, not equivalent.
+    HUB = "hub"
     #: Shared for the eligible modes with at least :data:`SHARE_FROM` successors on systems of
-    #: at least :data:`SHARE_STATES` states.
+    #: at least :data:`SHARE_STATES` states, through a common ``U`` where :data:`HUB_FROM` says.
     AUTO = "auto"
+
+
+class SharedModes(frozenset):
+    """The modes whose pairs share a successor bound (a frozenset of ints), and ``hub``:
+    whether their bounds go through one common ``U`` (module docstring).
+
+    Parameters
+    ----------
+    modes : iterable of int
+    hub : bool, default False
+    """
+
+    def __new__(cls, modes=(), hub: bool = False):
+        self = super().__new__(cls, modes)
+        self.hub = bool(hub) and bool(self)
+        return self
+
+    def __reduce__(self):
+        return (SharedModes, (frozenset(self), self.hub))
 
 
 def pair_form(value: str | PairForm) -> PairForm:
@@ -86,7 +133,7 @@ def pair_form(value: str | PairForm) -> PairForm:
     Raises
     ------
     OptionError
-        Not one of ``"pair"``, ``"shared"``, ``"auto"``.
+        Not one of ``"pair"``, ``"shared"``, ``"hub"``, ``"auto"``.
     """
     if isinstance(value, PairForm):
         return value
@@ -98,11 +145,13 @@ def pair_form(value: str | PairForm) -> PairForm:
 
 
 def shared_modes(pwa: PiecewiseAffineSystem, method: Method, transitions, slabs: dict,
-                 form: PairForm) -> frozenset:
+                 form: PairForm) -> SharedModes:
     """The modes whose pairs get a successor bound: those of a cost method (the bound holds
     the cost rows) whose pairs have the block (17)/(19), not the slab blocks (20) of an
     ``I1`` cell, and, in the ``"auto"`` form, with at least :data:`SHARE_FROM` successors on a
-    system of at least :data:`SHARE_STATES` states.
+    system of at least :data:`SHARE_STATES` states; with ``hub`` in the ``"hub"`` form, and in
+    the ``"auto"`` form where the shared pairs are all pairs from their modes to their
+    successors and at least :data:`HUB_FROM`.
 
     Parameters
     ----------
@@ -115,10 +164,14 @@ def shared_modes(pwa: PiecewiseAffineSystem, method: Method, transitions, slabs:
     """
     if (form is PairForm.PAIR or not method.certifies_cost or method.objective is Objective.MARGIN
             or (form is PairForm.AUTO and pwa.num_states < SHARE_STATES)):
-        return frozenset()
+        return SharedModes()
     least = SHARE_FROM if form is PairForm.AUTO else 1
     leaving = [sum(1 for a, _ in transitions if a == i) for i in range(pwa.num_modes)]
-    return frozenset(i for i in range(pwa.num_modes) if i not in slabs and leaving[i] >= least)
+    modes = frozenset(i for i in range(pwa.num_modes) if i not in slabs and leaving[i] >= least)
+    pairs = {(i, j) for i, j in transitions if i in modes}
+    complete = len(pairs) == len(modes) * len({j for _, j in pairs})
+    return SharedModes(modes, hub=form is PairForm.HUB or (
+        form is PairForm.AUTO and complete and len(pairs) >= HUB_FROM))
 
 
 class SuccessorBounds:
@@ -131,15 +184,22 @@ class SuccessorBounds:
         Its program, variables ``W``, ``Y``, coordinates ``T`` and groups; its
         ``add_cost_rows`` places the cost rows.
     pairs : sequence of (int, int)
-        The pairs leaving the shared modes.
+        The pairs leaving the shared modes; they are bounded through one common ``U``
+        (module docstring, "A common bound") when the formulation's ``shared`` is a
+        :class:`SharedModes` with ``hub``.
     """
 
     def __init__(self, formulation, pairs) -> None:
         self.formulation = formulation
         self.pairs = tuple(pairs)
+        self.hub = getattr(formulation.shared, "hub", False) and bool(self.pairs)
         self.L, self.first, self.bounds = {}, {}, {}
-        for i in sorted({i for i, _ in self.pairs}):
+        sources = sorted({i for i, _ in self.pairs})
+        for i in sources:
             self._add_first(i)
+        if self.hub:
+            self._add_hub(sources, sorted({j for _, j in self.pairs}))
+            return
         for i, j in self.pairs:
             self._add_bounds(i, j)
 
@@ -173,6 +233,27 @@ class SuccessorBounds:
             block.add(0, 0, self.L[i][g], left=-S_g, right=S_g.T)
             self.bounds[(i, j, g)] = (block, block.bind(f.prog), S_g)
 
+    def _add_hub(self, sources, targets) -> None:
+        """``U' - R L'_i R' >= 0`` per source and ``W'_j - S U' S' >= 0`` per target, per
+        group, with ``U = T_u U' T_u'`` in the coordinates of the lowest source."""
+        f = self.formulation
+        T_u = f.T[sources[0]]
+        for g, (x, _) in enumerate(f.groups):
+            n = len(x)
+            U = MatrixVariable(f.prog, n, n, symmetric=True, name=f"U_{g}")
+            for i in sources:
+                R = (np.linalg.inv(T_u) @ f.T[i])[np.ix_(x, x)]
+                block = AffineBlockMatrix([n])
+                block.add(0, 0, U)
+                block.add(0, 0, self.L[i][g], left=-R, right=R.T)
+                block.bind(f.prog)
+            for j in targets:
+                S = (f.T_inv[j] @ T_u)[np.ix_(x, x)]
+                block = AffineBlockMatrix([n])
+                block.add(0, 0, f.W[j][g])
+                block.add(0, 0, U, left=-S, right=S.T)
+                block.bind(f.prog)
+
     def pair_duals(self, result) -> dict | None:
         """``{(i, j, g): E' S' Gamma_ij S E}``, the ``W'_i`` corner of a dual of each pair
         block (module docstring); None when the solver gives no usable dual.
@@ -182,6 +263,8 @@ class SuccessorBounds:
         result : MathematicalProgramResult
             The solve of the formulation's program.
         """
+        if self.hub:
+            return None
         duals = {}
         for (i, g), (block, binding) in self.first.items():
             Xi = checked_dual(result, block, binding)
