@@ -1,11 +1,11 @@
-"""SDP2 synthesis time and peak memory against modes and states, pair form against shared form.
+"""SDP2 synthesis time and peak memory against modes and states, in the pair, shared and hub forms.
 
 A thin script over :mod:`pwaqr_drake.experiments.synthesis_growth` (the family, the cases, what
 is measured and the ratios are described there)::
 
     python3 benchmarks/synthesis_growth.py --quick                 # 4 small cases (a minute)
-    python3 benchmarks/synthesis_growth.py                         # the cases of issue 28
-    python3 benchmarks/synthesis_growth.py --cases 16,20,8 64,12,4 --forms shared
+    python3 benchmarks/synthesis_growth.py                         # the growth and issue 28
+    python3 benchmarks/synthesis_growth.py --cases 4,20,8 16,20,8 64,12,4 --forms shared hub
 
 Writes ``synthesis_growth[_quick].json`` to ``--out``.
 """

@@ -82,13 +82,17 @@ def test_synthesis_growth_writes_its_json_with_the_ratios(tmp_path):
                                           str(tmp_path)]) == 0
     saved = json.loads((tmp_path / "synthesis_growth_quick.json").read_text())
     records = saved["records"]
-    assert [r["pair_form"] for r in records] == ["pair", "shared"]
+    assert [r["pair_form"] for r in records] == ["pair", "shared", "hub"]
     for r in records:
         assert r["status"] == "certified", r
         assert r["num_transitions"] == 4 and 0 < r["cpu_time"] and r["wall_time"] > 0
         assert r["peak_memory"] > 0 and r["estimated_memory"] > 0 and r["load_average"] >= 0
+        # The estimate is an upper bound of the measured peak (synthesis.size).
+        assert r["peak_memory"] <= r["estimated_memory"], r
     ratio = saved["ratios"]["2,6,2"]
-    assert ratio["wall"] == records[1]["wall_time"] / records[0]["wall_time"]
+    assert ratio["pair"]["wall"] == records[0]["wall_time"] / records[1]["wall_time"]
+    # The hub form is a restriction of the shared one: its optimum of (23) is no higher.
+    assert ratio["hub"]["trace"] == records[2]["trace"] / records[1]["trace"] <= 1 + 1e-7
 
 
 def test_law_step_quick_writes_its_json(tmp_path):

@@ -10,8 +10,9 @@ from pwaqr_drake import synthesize_pl
 from pwaqr_drake.errors import OptionError, ProblemTooLargeError, PwaqrValueError
 from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 from pwaqr_drake.synthesis import formulation
-from pwaqr_drake.synthesis.size import memory_limit
-from pwaqr_drake.synthesis.successor import PairForm, pair_form
+from pwaqr_drake.synthesis.methods import get_method
+from pwaqr_drake.synthesis.size import estimate_memory, memory_limit
+from pwaqr_drake.synthesis.successor import HUB_FROM, PairForm, pair_form, shared_modes
 from pwaqr_drake.testing import certifiable_family, dare_gain, random_stabilizable_system
 
 
@@ -92,3 +93,76 @@ def test_shared_form_gives_the_same_bound_from_x0(method):
     assert pair.success and shared.success
     assert shared.gamma == pytest.approx(pair.gamma, rel=1e-7)
     assert shared.cost_bound(x0) == pytest.approx(pair.cost_bound(x0), rel=1e-7)
+
+
+def _sampled_decrease(result, pwa, Q, R, count=400, seed=1):
+    """The largest ``V(x+) - V(x) + x'Qx + u'Ru`` over random states of the cells, relative
+    to ``V(x)``: an independent re-check of the certificate by simulation of one step."""
+    rng = np.random.default_rng(seed)
+    worst = -np.inf
+    for _ in range(count):
+        x = rng.uniform(-1.5, 1.5, pwa.num_states)
+        i = pwa.mode_of(x)
+        u = result.K[i] @ x
+        after = pwa.A[i] @ x + pwa.B[i] @ u
+        j = pwa.mode_of(after)
+        change = after @ result.P[j] @ after - x @ result.P[i] @ x + x @ Q @ x + u @ R @ u
+        worst = max(worst, change / (x @ result.P[i] @ x))
+    return worst
+
+
+def test_hub_form_certifies_within_the_shared_optimum():
+    # The hub form is a restriction of the shared one (docs/math.md, "A common bound"): its
+    # optimum of (23) is at most the shared one; on this family it is within 1e-5 relative
+    # (measured 4e-6), and its law decreases V by the cost at sampled states.
+    pwa = certifiable_family(4, 8, 2, bounded=True)
+    Q, R = np.eye(8), np.eye(2)
+    shared = synthesize_pl(pwa, Q, R, pair_form="shared")
+    hub = synthesize_pl(pwa, Q, R, pair_form="hub")
+    assert shared.success and hub.success, hub.message
+    trace_shared = sum(np.trace(w) for w in shared.W)
+    trace_hub = sum(np.trace(w) for w in hub.W)
+    assert trace_hub <= trace_shared * (1 + 1e-8)
+    assert trace_hub >= trace_shared * (1 - 1e-5)
+    assert not hub.gains_refined          # no pair duals in the hub form
+    assert _sampled_decrease(hub, pwa, Q, R) <= 1e-6
+
+
+def test_hub_form_on_a_linear_system_returns_the_dare_solution():
+    # One pair: L_0 <= U <= W_0 is the same as L_0 <= W_0, so the hub form is exact here.
+    A, B, Q, R = random_stabilizable_system(np.random.default_rng(3), 6, 2)
+    K_dare, P_dare = dare_gain(A, B, Q, R)
+    result = synthesize_pl(PiecewiseAffineSystem([A], [B]), Q, R, pair_form="hub")
+    assert result.success
+    np.testing.assert_allclose(result.P[0], P_dare, rtol=1e-6)
+    np.testing.assert_allclose(result.K[0], K_dare, atol=1e-6)
+
+
+def test_auto_form_takes_the_hub_on_complete_pair_sets_of_hub_from_pairs():
+    method = get_method("SDP2")
+    big, small = certifiable_family(8, 8, 2), certifiable_family(4, 8, 2)
+    every = big.all_transitions()
+    assert len(every) == HUB_FROM
+    assert shared_modes(big, method, every, {}, PairForm.AUTO).hub
+    # One pair fewer: mode 0 no longer reaches mode 7 while the others do, so U would bound
+    # W_7 by L_0, which no pair asks; the exact shared form is kept.
+    assert not shared_modes(big, method, every[1:], {}, PairForm.AUTO).hub
+    assert shared_modes(big, method, every[1:], {}, PairForm.HUB).hub
+    assert not shared_modes(small, method, small.all_transitions(), {}, PairForm.AUTO).hub
+    assert pair_form("hub") is PairForm.HUB
+
+
+def test_hub_estimate_and_refusal_before_anything_is_built(monkeypatch):
+    method = get_method("SDP2")
+    pwa = certifiable_family(64, 12, 4, bounded=True)
+    every = pwa.all_transitions()
+    groups = [(np.arange(12), np.arange(4))]
+    hub, shared = (estimate_memory(pwa, method, every, {}, groups,
+                                   shared_modes(pwa, method, every, {}, form))
+                   for form in (PairForm.HUB, PairForm.SHARED))
+    # 128 bound blocks instead of 4096; measured peak 1.29 GB (hub) below the 1.8 GB estimate.
+    assert hub.blocks == 64 + 128 and shared.blocks == 64 + 4096
+    assert 1.29e9 < hub.total < 2.5e9 < 26e9 < shared.total
+    monkeypatch.setattr(formulation.Formulation, "__init__", lambda *a, **k: pytest.fail("built"))
+    with pytest.raises(ProblemTooLargeError, match="above the limit of 1.0 GB"):
+        synthesize_pl(pwa, np.eye(12), np.eye(4), pair_form="hub", memory_limit=1.0)

@@ -1,12 +1,17 @@
-"""SDP2 synthesis time and peak memory against modes and states, pair form against shared form.
+"""SDP2 synthesis time and peak memory against modes and states, in the pair, shared and hub forms.
 
 The family is :func:`pwaqr_drake.testing.certifiable_family` with its box as the domain
 (``bounded=True``: the cells tile it, so the cover check is cheap at 64 cells), ``S`` all
 ``s^2`` pairs, ``Q = I``, ``R = I``, the whole :func:`pwaqr_drake.synthesize_pl` as a user
 calls it. Each case runs in a fresh process (its peak resident memory is that process's
-``ru_maxrss``) once per ``pair_form``: ``"pair"`` (one block per pair, the baseline) and
-``"shared"`` (:mod:`pwaqr_drake.synthesis.successor`), in the same run, with the ratios
-shared / pair. A case the memory estimate refuses (:mod:`pwaqr_drake.synthesis.size`) is
+``ru_maxrss``) once per ``pair_form``: ``"pair"`` (one block per pair), ``"shared"`` (a
+successor bound per mode, exact) and ``"hub"`` (the bounds through one common ``U``,
+sufficient; :mod:`pwaqr_drake.synthesis.successor`), in the same run, with the ratios of each
+form over the shared one (the exact form the hub replaces). Each certified result is
+re-checked after the solve as every synthesis is (by the pair checks and by sampling,
+:func:`~pwaqr_drake.certify_law`); the record keeps the worst sampled decrease and the sum of
+``trace W_i`` (the objective (23), to compare the forms' optima). A case the memory estimate
+refuses (:mod:`pwaqr_drake.synthesis.size`) is
 recorded as refused, with the estimate. The machine's load average is recorded with each
 time: on a shared machine the wall time grows with it, the CPU time much less.
 """
@@ -34,7 +39,7 @@ from .serialize import write_json
 FULL_CASES = ((2, 12, 4), (4, 12, 4), (8, 12, 4), (16, 12, 4), (4, 8, 4), (4, 16, 4),
               (4, 20, 4), (4, 20, 8), (16, 20, 8), (64, 12, 4))
 QUICK_CASES = ((2, 6, 2), (4, 6, 2), (2, 8, 2), (4, 8, 2))
-FORMS = ("pair", "shared")
+FORMS = ("pair", "shared", "hub")
 
 
 class CaseStatus(Enum):
@@ -65,13 +70,17 @@ class GrowthRecord:
     iterations: int | None
     status: CaseStatus
     message: str
+    #: The objective (23), ``sum_i trace W_i``, and the certificate's worst sampled decrease
+    #: (None when refused or failed).
+    trace: float | None = None
+    worst_sample: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class GrowthResult:
-    """Every record of a run; ``ratios`` maps ``"s,n,m"`` to the shared form's wall time,
-    CPU time and peak memory over the pair form's (where both were certified); ``json`` the
-    file it was written to."""
+    """Every record of a run; ``ratios`` maps ``"s,n,m"`` to ``{form: {"wall", "cpu",
+    "memory", "trace"}}``, each form's over the shared form's (where both were certified);
+    ``json`` the file it was written to."""
 
     quick: bool
     memory_limit: float | None
@@ -125,7 +134,9 @@ def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord
         passes=len(iterations),
         iterations=sum(iterations) if iterations and None not in iterations else None,
         status=CaseStatus.CERTIFIED if result.success else CaseStatus.FAILED,
-        message=result.message)
+        message=result.message,
+        trace=float(sum(np.trace(w) for w in result.W)) if result.success else None,
+        worst_sample=(float(result.certificate.worst_sample) if result.success else None))
 
 
 def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, cases=None, forms=FORMS,
@@ -161,7 +172,8 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, cases=None, forms=
                          f"wall {record.wall_time or 0:7.1f} s cpu {record.cpu_time or 0:7.1f} s "
                          f"peak {(record.peak_memory or 0) / 1e9:5.2f} GB "
                          f"(estimate {record.estimated_memory / 1e9:5.2f}) "
-                         f"load {record.load_average:.1f}")
+                         f"load {record.load_average:.1f}"
+                         + (f" trace {record.trace:.6g}" if record.trace else ""))
     result = GrowthResult(quick=quick, memory_limit=memory_limit, records=tuple(records),
                           ratios=ratios(records), wall_time=time.perf_counter() - start)
     path = write(result, out_dir)
@@ -184,7 +196,8 @@ def rows(result: GrowthResult) -> list[Row]:
 
 
 def ratios(records) -> dict:
-    """``{"s,n,m": {"wall", "cpu", "memory"}}``: shared over pair, where both certified.
+    """``{"s,n,m": {form: {"wall", "cpu", "memory", "trace"}}}``: each other form over the
+    shared form, where both certified.
 
     Parameters
     ----------
@@ -196,11 +209,13 @@ def ratios(records) -> dict:
             by_case.setdefault((r.num_modes, r.num_states, r.num_inputs), {})[r.pair_form] = r
     out = {}
     for (s, n, m), forms in by_case.items():
-        if {"pair", "shared"} <= set(forms):
-            pair, shared = forms["pair"], forms["shared"]
-            out[f"{s},{n},{m}"] = {"wall": shared.wall_time / pair.wall_time,
-                                   "cpu": shared.cpu_time / pair.cpu_time,
-                                   "memory": shared.peak_memory / pair.peak_memory}
+        base = forms.get("shared")
+        if base is None:
+            continue
+        out[f"{s},{n},{m}"] = {
+            form: {"wall": r.wall_time / base.wall_time, "cpu": r.cpu_time / base.cpu_time,
+                   "memory": r.peak_memory / base.peak_memory, "trace": r.trace / base.trace}
+            for form, r in forms.items() if form != "shared"}
     return out
 
 

@@ -73,13 +73,16 @@ class PLSynthesisOptions(CompactRepr):
         (:func:`~pwaqr_drake.synthesis.robust.add_invariance_lmis`), which make the level
         set of ``V`` absorb the additive terms; None imposes none (the robust region is
         then only checked after the solve).
-    pair_form : {"auto", "shared", "pair"}
+    pair_form : {"auto", "shared", "hub", "pair"}
         How the pair blocks of the cost methods are posed
         (:class:`~pwaqr_drake.synthesis.successor.PairForm`): ``"pair"`` one block per pair,
         ``"shared"`` one successor bound per mode (exact, smaller:
-        :mod:`~pwaqr_drake.synthesis.successor`), ``"auto"`` shared where a mode has at least
-        :data:`~pwaqr_drake.synthesis.successor.SHARE_FROM` successors. A robust synthesis
-        poses one block per pair.
+        :mod:`~pwaqr_drake.synthesis.successor`), ``"hub"`` those bounds through one common
+        ``U`` (sufficient, not exact; much smaller on many pairs), ``"auto"`` shared where a
+        mode has at least :data:`~pwaqr_drake.synthesis.successor.SHARE_FROM` successors,
+        through the hub on complete pair sets of at least
+        :data:`~pwaqr_drake.synthesis.successor.HUB_FROM` pairs. A robust synthesis poses one
+        block per pair.
     memory_limit : float or None
         Refuse a problem whose estimated memory (:mod:`~pwaqr_drake.synthesis.size`) is above
         this many GB (``inf``: never); None: 75 % of the machine's physical memory.

@@ -18,6 +18,16 @@ of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above
 estimate errs high, up to about six times on the others: a constant factor cannot follow a fill
 that grows with the number of blocks.
 
+That fill comes from the coupling: in the pair and shared forms every mode's unknowns meet
+every other's (through the pair blocks or the bounds ``W_j - L_i``). The hub form of
+:mod:`~pwaqr_drake.synthesis.successor` couples the modes through ``U`` alone, the reduced
+system is arrow-shaped (each mode's ``W_i, Y_i, L_i`` dense with themselves and with ``U``),
+and the factorization's peak stays at the counts: measured (peak resident memory over base,
+coefficients and the solver's counts with a factor 1) 0.7 at (8, 20, 8), 0.9 at (16, 20, 8)
+and 0.9 at (64, 12, 4). There the counts are multiplied by :data:`ARROW_FILL` instead, a
+factor 2 above the largest measured: the estimates 1.8, 3.4 and 1.8 GB for measured peaks
+1.2, 2.3 and 1.3 GB.
+
 The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
 the start, objective and constraint blocks, which grow with the modes only, are left out.
 A problem whose estimate exceeds the limit (:func:`memory_limit`) is refused with
@@ -34,10 +44,14 @@ from ..errors import ProblemTooLargeError
 from ..validation import real
 from .formulation import SPLIT_FROM
 
-__all__ = ["FILL", "MemoryEstimate", "check_memory", "estimate_memory", "memory_limit"]
+__all__ = ["ARROW_FILL", "FILL", "MemoryEstimate", "check_memory", "estimate_memory",
+           "memory_limit"]
 
 #: The factorization's peak over the solver's counts (module docstring).
 FILL = 16.0
+
+#: The same for the arrow-shaped reduced system of the hub form (module docstring).
+ARROW_FILL = 2.0
 
 #: What the interpreter, Drake and the model take before any block (measured: 0.2-0.3 GB).
 BASE_BYTES = 0.3e9
@@ -55,7 +69,8 @@ class MemoryEstimate:
     coefficients : float
         The dense LMI coefficients, three copies.
     solver : float
-        Clarabel's scaling blocks, factor panels and dense reduced system, times :data:`FILL`.
+        Clarabel's scaling blocks, factor panels and reduced system, times :data:`FILL`
+        (:data:`ARROW_FILL` for the hub form).
     blocks, variables : int
         The counted blocks and the scalar unknowns.
     """
@@ -87,23 +102,33 @@ def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> Me
     groups : list of (sequence of int, sequence of int)
         The decoupled groups, each its state and input indices.
     shared : frozenset of int
-        The modes whose pairs share a successor bound (:func:`shared_modes`).
+        The modes whose pairs share a successor bound (:func:`shared_modes`; a
+        :class:`~pwaqr_drake.synthesis.successor.SharedModes` with ``hub`` for the hub form).
     """
     s = pwa.num_modes
     costs = method.certifies_cost
     leaving = [sum(1 for a, _ in transitions if a == i) for i in range(s)]
     split = {i for i in range(s) if costs and leaving[i] >= SPLIT_FROM and i not in shared}
-    blocks, variables = [], 0
+    hub = getattr(shared, "hub", False)
+    # The hub couples the modes through U alone when every mode with pairs is shared.
+    arrow = hub and all(i in shared for i, _ in transitions)
+    blocks, variables, reduced = [], 0, 0.0
     for x, u in groups:
         n, m = len(x), len(u)
         w, y = _entries(n), m * n
         cost_rows = n + m if costs else 0
-        variables += s * (w + y) + w * (len(split) + len(shared))
+        variables += s * (w + y) + w * (len(split) + len(shared) + hub)
         blocks += [(n + cost_rows, 2 * w + y)] * len(split)
         blocks += [(2 * n + cost_rows, 2 * w + y)] * len(shared)
+        if hub:
+            targets = {j for i, j in transitions if i in shared}
+            blocks += [(n, 2 * w)] * (len(shared) + len(targets))
+        # Arrow-shaped: each mode's W, Y, L dense with themselves and with U (module docstring).
+        reduced += s * ((2 * w + y) ** 2 / 2 + (2 * w + y) * w) + w * w / 2
         for i, j in transitions:
             if i in shared:
-                blocks.append((n, 2 * w))
+                if not hub:
+                    blocks.append((n, 2 * w))
                 continue
             inline = 0 if i in split else cost_rows
             unknowns = 2 * w + y + (w if i in split else 0)
@@ -112,8 +137,10 @@ def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> Me
             else:
                 blocks.append((2 * n + inline, unknowns))
     coefficients = 3.0 * 8 * sum((k + 1) * b * b for b, k in blocks)
-    counts = sum(_entries(b) * (_entries(b) + k) for b, k in blocks) + variables ** 2 / 2
-    return MemoryEstimate(coefficients=coefficients, solver=FILL * 8 * counts,
+    counts = (sum(_entries(b) * (_entries(b) + k) for b, k in blocks)
+              + (reduced if arrow else variables ** 2 / 2))
+    fill = ARROW_FILL if arrow else FILL
+    return MemoryEstimate(coefficients=coefficients, solver=fill * 8 * counts,
                           blocks=len(blocks), variables=variables)
 
 
@@ -159,4 +186,5 @@ def check_memory(estimate: MemoryEstimate, limit: float | None, what: str) -> No
             f"blocks in {estimate.variables} unknowns: {estimate.coefficients / 1e9:.1f} GB of "
             f"coefficients, {estimate.solver / 1e9:.1f} GB in the solver), above the limit of "
             f"{bound / 1e9:.1f} GB; fewer transitions (transitions='reachable'), "
-            "pair_form='shared', or a higher memory_limit (GB; inf never refuses) may help")
+            "pair_form='hub' (sufficient, not exact), or a higher memory_limit (GB; inf "
+            "never refuses) may help")

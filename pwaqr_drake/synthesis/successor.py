@@ -119,9 +119,6 @@ class SharedModes(frozenset):
         self.hub = bool(hub) and bool(self)
         return self
 
-    def __reduce__(self):
-        return (SharedModes, (frozenset(self), self.hub))
-
 
 def pair_form(value: str | PairForm) -> PairForm:
     """``value`` as a :class:`PairForm`.
