@@ -166,3 +166,16 @@ def test_hub_estimate_and_refusal_before_anything_is_built(monkeypatch):
     monkeypatch.setattr(formulation.Formulation, "__init__", lambda *a, **k: pytest.fail("built"))
     with pytest.raises(ProblemTooLargeError, match="above the limit of 1.0 GB"):
         synthesize_pl(pwa, np.eye(12), np.eye(4), pair_form="hub", memory_limit=1.0)
+
+
+def test_hub_bound_from_x0_is_no_lower_than_the_shared_one():
+    # SDP1 minimizes gamma >= V(x0) over a smaller feasible set in the hub form.
+    pwa = certifiable_family(3, 8, 2)
+    x0 = np.full(8, 0.3)
+    x0[0] = 0.5
+    shared, hub = (synthesize_pl(pwa, np.eye(8), np.eye(2), method="SDP1", x0=x0, pair_form=f)
+                   for f in ("shared", "hub"))
+    assert shared.success and hub.success
+    assert hub.gamma >= shared.gamma * (1 - 1e-7)
+    assert hub.gamma <= shared.gamma * (1 + 1e-3)      # measured: 7.1e-5 relative above
+    assert hub.cost_bound(x0) <= hub.gamma * (1 + 1e-6)      # the start block (18)

@@ -47,8 +47,9 @@ the bounds
 imply ``L_i <= U <= W_j`` for every pair, so they are *sufficient* for the pair blocks
 (not necessary: the Loewner order has no least upper bound, and a feasible point of the
 shared form need not have a ``U`` between every ``L_i`` and every ``W_j``). The feasible set
-shrinks, so the optimum of (23) can only be lower (a larger cost bound) and a method may turn
-infeasible where the shared form is not; every result is checked after the solve as always.
+shrinks, so the optimum of (23) can only be lower (and the bound ``gamma`` of SDP1/SDP4 only
+higher), and a method may turn infeasible where the shared form is not; every result is
+checked after the solve as always.
 What it buys: ``2 s`` blocks of ``n`` rows instead of ``|S|``, and each mode's unknowns are
 coupled to the others only through ``U`` (an arrow-shaped reduced system, linear in ``s``).
 ``U`` is posed as ``T_u U' T_u'`` in the coordinates ``T_u`` of the lowest shared mode, so
