@@ -11,10 +11,9 @@ first), by a factor that grows with the problem: measured on the certifiable fam
 resident memory against the estimate with :data:`FILL`), (4 modes, 12 states, 4 inputs)
 0.42 GB for 0.91 (pair form), (4, 20, 8) 2.0 for 5.0 (pair) and 0.81 for 4.8 (shared),
 (16, 12, 4) 1.0 for 3.6 (shared), (16, 20, 8) 6.8 for 26 (shared: refused by the default
-limit on a 24 GB machine although it fits; ``memory_limit`` overrides); the two that crashed
-before this check, Clarabel asking
-for 47 GB on the pair form of (16, 20, 8) (estimate 62 GB) and for 26 GB on the shared form
-of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above both, so the
+limit on a 24 GB machine although it fits, until the shared form's own factor below); the two
+that crashed before this check, Clarabel asking for 47 GB on the pair form of (16, 20, 8)
+(estimate 62 GB) and for 26 GB on the shared form of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above both, so the
 estimate errs high, up to about six times on the others: a constant factor cannot follow a fill
 that grows with the number of blocks.
 
@@ -27,6 +26,16 @@ coefficients and the solver's counts with a factor 1) 0.7 at (8, 20, 8), 0.9 at 
 and 0.9 at (64, 12, 4). There the counts are multiplied by :data:`ARROW_FILL` instead, a
 factor 2 above the largest measured: the estimates 1.8, 3.4 and 1.8 GB for measured peaks
 1.2, 2.3 and 1.3 GB.
+
+In the shared form alone (every mode with pairs shared, no hub) the fill over the counts
+grows like the square root of the number of pairs ``|S|``: measured (the same ratio) 0.73 at
+(4, 20, 8, 16 pairs), 0.98 at (8, 12, 4, 64), 1.93 at (8, 20, 8, 64), 2.80 at (16, 12, 4,
+256), 2.97 at (16, 20, 8, 256) and 13.4 at (64, 12, 4, 4096, Clarabel's failed request),
+at most ``0.24 sqrt(|S|)``. There the counts are multiplied by ``SHARED_FILL sqrt(|S|)``
+(at least :data:`ARROW_FILL`), twice the largest measured: the estimates 1.1, 3.4 and 14 GB
+for peaks 0.81, 2.2 and 6.8 GB at (4, 20, 8), (8, 20, 8), (16, 20, 8), and 58 GB where
+26 GB were asked. The pair form keeps :data:`FILL` (its fill is larger and measured at fewer
+sizes).
 
 The estimate counts the pair, slab, cost and successor blocks (all that grows with ``S``);
 the start, objective and constraint blocks, which grow with the modes only, are left out.
@@ -44,14 +53,18 @@ from ..errors import ProblemTooLargeError
 from ..validation import real
 from .formulation import SPLIT_FROM
 
-__all__ = ["ARROW_FILL", "FILL", "MemoryEstimate", "check_memory", "estimate_memory",
-           "memory_limit"]
+__all__ = ["ARROW_FILL", "FILL", "SHARED_FILL", "MemoryEstimate", "check_memory",
+           "estimate_memory", "memory_limit"]
 
 #: The factorization's peak over the solver's counts (module docstring).
 FILL = 16.0
 
 #: The same for the arrow-shaped reduced system of the hub form (module docstring).
 ARROW_FILL = 2.0
+
+#: In the shared form alone, the fill per square root of the number of pairs (module
+#: docstring).
+SHARED_FILL = 0.5
 
 #: What the interpreter, Drake and the model take before any block (measured: 0.2-0.3 GB).
 BASE_BYTES = 0.3e9
@@ -70,7 +83,8 @@ class MemoryEstimate:
         The dense LMI coefficients, three copies.
     solver : float
         Clarabel's scaling blocks, factor panels and reduced system, times :data:`FILL`
-        (:data:`ARROW_FILL` for the hub form).
+        (:data:`ARROW_FILL` for the hub form, a multiple of :data:`SHARED_FILL` for the
+        shared form).
     blocks, variables : int
         The counted blocks and the scalar unknowns.
     """
@@ -111,7 +125,8 @@ def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> Me
     split = {i for i in range(s) if costs and leaving[i] >= SPLIT_FROM and i not in shared}
     hub = getattr(shared, "hub", False)
     # The hub couples the modes through U alone when every mode with pairs is shared.
-    arrow = hub and all(i in shared for i, _ in transitions)
+    only_shared = bool(transitions) and all(i in shared for i, _ in transitions)
+    arrow = hub and only_shared
     blocks, variables, reduced = [], 0, 0.0
     for x, u in groups:
         n, m = len(x), len(u)
@@ -139,7 +154,12 @@ def estimate_memory(pwa, method, transitions, slabs: dict, groups, shared) -> Me
     coefficients = 3.0 * 8 * sum((k + 1) * b * b for b, k in blocks)
     counts = (sum(_entries(b) * (_entries(b) + k) for b, k in blocks)
               + (reduced if arrow else variables ** 2 / 2))
-    fill = ARROW_FILL if arrow else FILL
+    if arrow:
+        fill = ARROW_FILL
+    elif only_shared:
+        fill = max(ARROW_FILL, SHARED_FILL * len(transitions) ** 0.5)
+    else:
+        fill = FILL
     return MemoryEstimate(coefficients=coefficients, solver=fill * 8 * counts,
                           blocks=len(blocks), variables=variables)
 
