@@ -1,13 +1,18 @@
 """Synthesis one size up: the shared successor bounds give the certificate of the pair blocks,
-and a problem too large for the memory limit is refused before anything is built."""
+the hub form a certificate within the shared optimum (a restriction), the memory estimate
+bounds a measured peak, and a problem too large for the memory limit is refused before
+anything is built."""
 
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 
 import numpy as np
 import pytest
 
 from pwaqr_drake import synthesize_pl
 from pwaqr_drake.errors import OptionError, ProblemTooLargeError, PwaqrValueError
+from pwaqr_drake.experiments import synthesis_growth
 from pwaqr_drake.model.pwa import PiecewiseAffineSystem
 from pwaqr_drake.synthesis import formulation
 from pwaqr_drake.synthesis.methods import get_method
@@ -179,3 +184,13 @@ def test_hub_bound_from_x0_is_no_lower_than_the_shared_one():
     assert hub.gamma >= shared.gamma * (1 - 1e-7)
     assert hub.gamma <= shared.gamma * (1 + 1e-3)      # measured: 7.1e-5 relative above
     assert hub.cost_bound(x0) <= hub.gamma * (1 + 1e-6)      # the start block (18)
+
+
+def test_estimate_bounds_the_measured_peak_of_a_hub_synthesis():
+    # A fresh process (its ru_maxrss is this synthesis's peak): measured 0.31 GB for an
+    # estimate of 0.49 GB at (8, 12, 4), 64 pairs, the hub form "auto" takes there.
+    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
+        record = pool.submit(synthesis_growth.run_case, (8, 12, 4), "auto", None).result()
+    assert record.status is synthesis_growth.CaseStatus.CERTIFIED, record.message
+    assert record.peak_memory <= record.estimated_memory <= 2.5 * record.peak_memory
+    assert record.worst_sample <= 1e-6
