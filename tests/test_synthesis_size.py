@@ -40,10 +40,12 @@ def test_shared_successor_bounds_give_the_pair_blocks_certificate():
     np.testing.assert_allclose(auto.P[0], shared.P[0], rtol=1e-9)
 
 
-def test_shared_form_on_a_linear_system_returns_the_dare_solution():
+@pytest.mark.parametrize("form", ["shared", "hub"])
+def test_shared_and_hub_forms_on_a_linear_system_return_the_dare_solution(form):
+    # One pair: the hub's L_0 <= U <= W_0 is the same as L_0 <= W_0, so it is exact here.
     A, B, Q, R = random_stabilizable_system(np.random.default_rng(3), 6, 2)
     K_dare, P_dare = dare_gain(A, B, Q, R)
-    result = synthesize_pl(PiecewiseAffineSystem([A], [B]), Q, R, pair_form="shared")
+    result = synthesize_pl(PiecewiseAffineSystem([A], [B]), Q, R, pair_form=form)
     assert result.success
     np.testing.assert_allclose(result.P[0], P_dare, rtol=1e-6)
     np.testing.assert_allclose(result.K[0], K_dare, atol=1e-6)
@@ -131,16 +133,6 @@ def test_hub_form_certifies_within_the_shared_optimum():
     assert trace_hub >= trace_shared * (1 - 1e-5)
     assert not hub.gains_refined          # no pair duals in the hub form
     assert _sampled_decrease(hub, pwa, Q, R) <= 1e-6
-
-
-def test_hub_form_on_a_linear_system_returns_the_dare_solution():
-    # One pair: L_0 <= U <= W_0 is the same as L_0 <= W_0, so the hub form is exact here.
-    A, B, Q, R = random_stabilizable_system(np.random.default_rng(3), 6, 2)
-    K_dare, P_dare = dare_gain(A, B, Q, R)
-    result = synthesize_pl(PiecewiseAffineSystem([A], [B]), Q, R, pair_form="hub")
-    assert result.success
-    np.testing.assert_allclose(result.P[0], P_dare, rtol=1e-6)
-    np.testing.assert_allclose(result.K[0], K_dare, atol=1e-6)
 
 
 def test_auto_form_takes_the_hub_on_complete_pair_sets_of_hub_from_pairs():
