@@ -13,9 +13,10 @@ resident memory against the estimate with :data:`FILL`), (4 modes, 12 states, 4 
 (16, 12, 4) 1.0 for 3.6 (shared), (16, 20, 8) 6.8 for 26 (shared: refused by the default
 limit on a 24 GB machine although it fits, until the shared form's own factor below); the two
 that crashed before this check, Clarabel asking for 47 GB on the pair form of (16, 20, 8)
-(estimate 62 GB) and for 26 GB on the shared form of (64, 12, 4) (estimate 30 GB). :data:`FILL` is the smallest round factor above both, so the
-estimate errs high, up to about six times on the others: a constant factor cannot follow a fill
-that grows with the number of blocks.
+(estimate 62 GB) and for 26 GB on the shared form of (64, 12, 4) (estimate 30 GB).
+:data:`FILL` is the smallest round factor above both, so the estimate errs high, up to about
+six times on the others: a constant factor cannot follow a fill that grows with the number of
+blocks.
 
 That fill comes from the coupling: in the pair and shared forms every mode's unknowns meet
 every other's (through the pair blocks or the bounds ``W_j - L_i``). The hub form of
