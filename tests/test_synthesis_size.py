@@ -186,3 +186,23 @@ def test_estimate_bounds_the_measured_peak_of_a_hub_synthesis():
     assert record.status is synthesis_growth.CaseStatus.CERTIFIED, record.message
     assert record.peak_memory <= record.estimated_memory <= 2.5 * record.peak_memory
     assert record.worst_sample <= 1e-6
+
+
+def test_hub_form_with_input_bounds_recentres_and_certifies_the_shared_region():
+    # The constraint LMIs and the recentred pass (T_i = chol W_i, U in the coordinates of
+    # mode 0) in the hub form: measured rho 7.48918 against 7.48925 for the shared form.
+    pwa = certifiable_family(3, 8, 2, bounded=True)
+    limits = (-np.ones(2), np.ones(2))
+    shared, hub = (synthesize_pl(pwa, np.eye(8), np.eye(2), pair_form=f, input_bounds=limits)
+                   for f in ("shared", "hub"))
+    assert shared.success and hub.success, hub.message
+    assert [p.kind for p in hub.report.passes] == ["first", "recentred"]
+    assert hub.region.rho == pytest.approx(shared.region.rho, rel=1e-4)
+    # The region's input bound, re-checked at sampled states of its boundary.
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        x = rng.standard_normal(8)
+        i = pwa.mode_of(x)
+        x *= np.sqrt(hub.region.rho / (x @ hub.P[i] @ x))
+        if pwa.mode_of(x) == i:
+            assert np.all(np.abs(hub.K[i] @ x) <= 1 + 1e-6)
