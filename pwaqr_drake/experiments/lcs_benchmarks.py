@@ -26,6 +26,7 @@ import numpy as np
 
 from ..analysis.region import certified_region
 from ..synthesis.gains import certify_gains
+from ..synthesis.local import synthesize_local
 from ..synthesis.pl import synthesize_pl
 from ..systems.cdesign import benchmarks as cdesign
 from .report import Row
@@ -132,8 +133,9 @@ def unstabilizable_origin_mode(pwa) -> str | None:
             if abs(z) >= 1 - 1e-9 and np.linalg.matrix_rank(
                     np.hstack([pwa.A[i] - z * np.eye(n), pwa.B[i]]), tol=1e-9) < n:
                 return (f"mode {i} (active contacts {list(pwa.lcs.active_sets[i])}) contains the "
-                        f"origin and its eigenvalue {z:.6g} is not stabilizable: with no "
-                        "S-procedure on such cells no PL certificate exists (not solved)")
+                        f"origin and its eigenvalue {z:.6g} is not stabilizable: without an "
+                        "S-procedure on its cone no PL certificate exists (not solved; the "
+                        "cone S-procedure is bilinear in SDP2's W, Y: the cone alternation)")
     return None
 
 
@@ -165,10 +167,18 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     peer = certify_gains(pwa, K, system.Q, system.R, b=b, cones=True, common=common)
     peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
                       pwa, time.perf_counter() - start, PEER_LICENCE)
+    laws = (ours, peer)
+    if why is not None and not affine and not common and peer.success:
+        # The cone alternation from the published gains (docs/math.md, "Cone synthesis by
+        # alternation"); on the 576-mode system one P-step alone takes minutes, so not there.
+        start = time.perf_counter()
+        found = synthesize_local(pwa, system.Q, system.R, initial_gains=K, b=b, cones=True)
+        laws += (law_record("ours", "cone alternation from the peer's K, L", found, pwa,
+                            time.perf_counter() - start, OUR_LICENCE),)
     return BenchmarkRecord(name=name, states=pwa.num_states,
                            contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
                            lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
-                           laws=(ours, peer), load_average=tuple(os.getloadavg()))
+                           laws=laws, load_average=tuple(os.getloadavg()))
 
 
 @dataclass(frozen=True, eq=False)

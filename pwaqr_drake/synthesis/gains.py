@@ -38,6 +38,7 @@ from ..sdp.solvers import SolveReport, make_options, make_solver, solver_status
 from ..validation import with_overrides
 from .options import CERTIFICATE_HINT, GainCertificateOptions
 from .results import GainCertificateResult
+from .cones import cone_pair_rows, cone_terms
 from .robust import certify_law, robust_models
 
 
@@ -98,7 +99,7 @@ class _LyapunovProgram:
     :func:`~pwaqr_drake.synthesis.local.synthesize_local`)."""
 
     def __init__(self, pwa, Q, R, law, transitions, slabs, x0, discount=1.0, models=(),
-                 cones=None, common=False):
+                 cones=None, common=False, successor_products=True):
         # models: the vertex systems of a robust certificate (their decrease conditions
         # share P and each slab's multiplier, docs/math.md "Robust certificates").
         n = pwa.num_states
@@ -140,6 +141,11 @@ class _LyapunovProgram:
                     multiplier = MatrixVariable(prog, len(rows), len(rows), symmetric=True,
                                                 name=f"cone{i}_{j}")
                     prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                    if not successor_products:
+                        own = len(cones[i])
+                        products = [k for k, entry in enumerate(multiplier.basis)
+                                    if not np.any(entry[:own])]
+                        prog.AddBoundingBoxConstraint(0.0, 0.0, multiplier.variables[products])
                     block.add(0, 0, multiplier, left=-rows.T, right=rows)
                     self.multipliers[(i, j, "cone")] = multiplier
                 block.bind(prog)
@@ -155,60 +161,6 @@ class _LyapunovProgram:
         multipliers = {key: (v.value(result) if key[2] == "cone" else float(v.value(result)[0, 0]))
                        for key, v in self.multipliers.items()}
         return P, multipliers
-
-
-def cone_pair_rows(cones, i, j, closed_loop, successor=True):
-    """The rows ``G`` with ``G x <= 0`` for every ``x`` of cell ``i`` whose successor
-    ``closed_loop @ x`` lies in cell ``j``: the cone rows of cell ``i``, and (``successor``)
-    those of cell ``j`` at the successor. Then ``x' G' Lambda G x >= 0`` for any ``Lambda``
-    with non-negative entries, the S-procedure term of a cone (docs/lcs.md).
-
-    Parameters
-    ----------
-    cones : dict
-        ``{i: G_i}`` of :func:`~pwaqr_drake.model.cells.cone_rows`.
-    i, j : int
-        The pair's modes.
-    closed_loop : (n, n) ndarray
-        The closed loop of mode ``i``.
-    successor : bool, default True
-    """
-    own = cones[i]
-    if not successor or j not in cones:
-        return own
-    return np.vstack([own, cones[j] @ closed_loop])
-
-
-def cone_terms(pwa, law, multipliers, cones, transitions, common):
-    """The S-procedure terms ``T = -[G' Lambda G, 0; 0, 0]`` of :func:`certify` for the pairs
-    certified with a cone multiplier (``[x; 1]' T [x; 1] <= 0`` where the pair applies).
-
-    Parameters
-    ----------
-    pwa : PiecewiseAffineSystem
-    law : PiecewiseAffineControlLaw
-    multipliers : dict
-        ``{(i, j, "cone"): Lambda}``, the cone multipliers of the P-step.
-    cones : dict
-        ``{i: G_i}`` of :func:`~pwaqr_drake.model.cells.cone_rows`.
-    transitions : sequence of (int, int)
-    common : bool
-        One ``V`` for every mode (the multipliers keyed ``(i, i, "cone")``).
-    """
-    n = pwa.num_states
-    terms, made = {}, {}
-    for i, j in transitions:
-        key = (i, i, "cone") if common else (i, j, "cone")
-        if key not in multipliers:
-            continue
-        if key not in made:     # with one V, one term serves every pair leaving mode i
-            step = pwa.A[i] + pwa.B[i] @ law.K[i]
-            rows = cone_pair_rows(cones, i, j, step, successor=not common)
-            T = np.zeros((n + 1, n + 1))
-            T[:n, :n] = -rows.T @ multipliers[key] @ rows
-            made[key] = [T]
-        terms[(i, j)] = made[key]
-    return terms
 
 
 def _bound(pwa, P, x0):
@@ -362,6 +314,11 @@ class GainProblem:
     common : bool, default False
     """
 
+    #: Whether a cone multiplier may pair successor rows with successor rows
+    #: (:func:`cone_pair_rows`); the cone alternation of :mod:`~pwaqr_drake.synthesis.local`
+    #: leaves those products out, whose K-step terms would be quadratic in ``K``.
+    successor_products = True
+
     def __init__(self, pwa: PiecewiseAffineSystem, Q: tuple, R: tuple,
                  law: PiecewiseAffineControlLaw, x0: np.ndarray | None, transitions: tuple,
                  slabs: dict, solver: tuple, uncertain: UncertainPWA | None = None,
@@ -442,7 +399,8 @@ class GainProblem:
         """
         start = time.perf_counter()
         program = _LyapunovProgram(self.pwa, self.Q, self.R, law, self.transitions, self.slabs,
-                                   self.x0, discount, self.models, self.cones, self.common)
+                                   self.x0, discount, self.models, self.cones, self.common,
+                                   self.successor_products)
         result, report = self.solve(program.prog, start)
         if not report.solved:
             return None, {}, report

@@ -29,6 +29,7 @@ from ..model.quadratic import PiecewiseQuadratic
 from ..sdp.lmi import AffineBlockMatrix, MatrixVariable
 from ..sdp.solvers import SolveReport
 from ..validation import with_overrides
+from .cones import cross_terms
 from .gains import GainProblem, unsolved_message
 from .options import CERTIFICATE_HINT, LocalSynthesisOptions
 from .results import LocalSynthesisResult
@@ -71,12 +72,16 @@ def lqr_gains(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLike],
     return tuple(fallback if k is None else k for k in gains)
 
 
-def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0):
+def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0, cone=None):
     """The K-step SDP (G4) of docs/math.md for mode ``i``: ``(prog, K)``.
 
     Completing the square in ``K`` turns each pair's condition into one LMI of size
     ``n + m`` (``n + 1 + m`` with a slab): ``H_j = R_i + B_i' P_j B_i`` carries the whole
-    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed.
+    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed. ``cone = (G_i, {j: C_j})`` adds the
+    cone S-procedure of docs/math.md ("Cone synthesis by alternation"): a new entrywise
+    non-negative ``Lambda_j`` on the own cone's rows ``G_i`` and the cross term
+    ``C_j (A_i + B_i K) + (.)'`` held at the P-step's multipliers
+    (:func:`~pwaqr_drake.synthesis.cones.cross_terms`), linear in ``K``.
     """
     n, m = pwa.num_states, pwa.num_inputs
     prog = MathematicalProgram()
@@ -112,6 +117,17 @@ def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0):
                 multiplier = MatrixVariable(prog, 1, 1, name=f"lambda{j}_{p}")
                 prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
                 block.add_scaled(0, 0, multiplier, slab.matrix())
+            elif cone is not None:
+                rows, cross = cone
+                multiplier = MatrixVariable(prog, len(rows), len(rows), symmetric=True,
+                                            name=f"cone{j}")
+                prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
+                block.add(0, 0, multiplier, left=-rows.T, right=rows)
+                if j in cross:
+                    # The held cross term sym(C_j (A_i + B_i K)), C_j = G_i' Lambda_os G_j:
+                    # a diagonal block is symmetrized with a factor 1/2, hence the 2.
+                    block.add_constant(0, 0, -2.0 * cross[j] @ pwa.A[i])
+                    block.add(0, 0, K, left=-2.0 * cross[j] @ B)
             block.bind(prog)
     prog.AddLinearCost(X.coefficients(np.eye(n)), 0.0, X.variables)
     return prog, K
@@ -121,15 +137,20 @@ class _Alternation(GainProblem):
     """A :class:`~pwaqr_drake.synthesis.gains.GainProblem` with the K-step (G4), the
     alternation of K-steps and P-steps, and the discount annealing."""
 
+    successor_products = False
+
     def gain_step(self, law: PiecewiseAffineControlLaw, P: Sequence[np.ndarray],
-                  discount: float = 1.0) -> PiecewiseAffineControlLaw:
+                  discount: float = 1.0, multipliers: dict | None = None,
+                  ) -> PiecewiseAffineControlLaw:
         """New gains by (G4) for every mode; a mode whose SDP fails keeps its gain."""
         gains = []
         for i in range(self.pwa.num_modes):
             start = time.perf_counter()
+            cone = (None if i not in self.cones else
+                    (self.cones[i], cross_terms(self.cones, i, multipliers or {})))
             prog, K = _gain_program(self.pwa, self.Q, self.R, i, P,
                                     [j for a, j in self.transitions if a == i], self.slabs,
-                                    law.b[i], discount)
+                                    law.b[i], discount, cone)
             result, report = self.solve(prog, start)
             gains.append(K.value(result) if report.solved else law.K[i])
         return PiecewiseAffineControlLaw(self.pwa, gains, law.b)
@@ -142,7 +163,7 @@ class _Alternation(GainProblem):
         ``(iterations, converged)``."""
         iterations, converged = 0, False
         while iterations < max_iterations and not converged:
-            candidate = self.gain_step(law, P, discount)
+            candidate = self.gain_step(law, P, discount, multipliers)
             new_P, new_multipliers, new_report = self.lyapunov_step(candidate, discount)
             iterations += 1
             if new_P is None:
@@ -203,7 +224,7 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
                      initial_gains: Sequence[ArrayLike] | None = None,
                      b: Sequence[ArrayLike] | None = None,
                      transitions: Sequence | str | None = None, slabs: dict | None = None, *,
-                     options: LocalSynthesisOptions | None = None,
+                     cones: bool = False, options: LocalSynthesisOptions | None = None,
                      **overrides) -> LocalSynthesisResult:
     """A PL (or PWA with fixed offsets) law by alternating P-steps and K-steps: local.
 
@@ -236,6 +257,14 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
         Fixed offsets (zero on ``I0``), kept through the iteration.
     transitions, slabs
         As for :func:`~pwaqr_drake.synthesis.gains.certify_gains`.
+    cones : bool, optional
+        The cone S-procedure of :func:`~pwaqr_drake.synthesis.gains.certify_gains` on every
+        linear mode whose cell has facets through the origin (the modes of a complementarity
+        system with ``c = 0``): the P-step pairs the own cone's rows with themselves and with
+        the successor's, and the K-step holds the cross part fixed (docs/math.md, "Cone
+        synthesis by alternation"), so the bound still never increases. This is the convex
+        route to such laws: in the joint variables ``(W_i, Y_i)`` of
+        :func:`~pwaqr_drake.synthesize_pl` the cone term ``W_i G' Lambda G W_i`` is bilinear.
     options : LocalSynthesisOptions, optional
         The settings (solver, iterations, annealing, certificate); the defaults when omitted.
     **overrides
@@ -260,7 +289,7 @@ def synthesize_local(pwa: PiecewiseAffineSystem, Q: ArrayLike | Sequence[ArrayLi
     if initial_gains is None:
         initial_gains = lqr_gains(pwa, Q, R)
     context = _Alternation.prepare(pwa, Q, R, initial_gains, b, transitions, slabs, x0,
-                                   settings.solver, settings.solver_options)
+                                   settings.solver, settings.solver_options, cones=cones)
     law = context.law
     P, multipliers, report = context.lyapunov_step(law)
     discounts = ()
