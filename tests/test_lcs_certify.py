@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from pwaqr_drake import PiecewiseAffineSystem, box, certify_gains
+from pwaqr_drake.synthesis.local import synthesize_local
 from pwaqr_drake.systems import cdesign
 
 
@@ -99,3 +100,56 @@ def test_cone_terms_are_nonpositive_where_their_pairs_apply(common):
             values = np.concatenate([values, below @ successor])
         # The rows are unit-normalized inside; the sign is what matters.
         assert np.all(values <= 1e-9)
+
+
+@pytest.fixture(scope="module")
+def alternation():
+    system = cdesign.load("partial_feedback")
+    K, b = system.pwa.lcs.contact_aware_law(*system.contact_law)
+    return system, synthesize_local(system.pwa, system.Q, system.R, initial_gains=K, b=b,
+                                    cones=True)
+
+
+def test_the_cone_alternation_improves_the_published_law_checked_on_each_cone(alternation):
+    system, result = alternation
+    pwa = system.pwa
+    assert result.success, result.message
+    # The bound never increases, and from the published law it falls several times
+    # (measured: 36,570 to 3,850 in 23 iterations).
+    assert all(b <= a * (1 + 1e-6) for a, b in zip(result.history, result.history[1:]))
+    assert result.bound < 0.2 * result.history[0]
+    Q, R = pwa.per_mode_costs(system.Q, system.R)
+    rng = np.random.default_rng(3)
+    worst, seen = {}, {}
+    for x in rng.uniform(-0.5, 0.5, size=(3000, 8)):
+        i = pwa.locate(x)
+        u = result.K[i] @ x + result.b[i]
+        successor = pwa.step(x, u)
+        j = pwa.locate(successor)
+        if i < 0 or j < 0:
+            continue
+        stage = x @ Q[i] @ x + u @ R[i] @ u
+        now, after = x @ result.P[i] @ x, successor @ result.P[j] @ successor
+        worst[i] = max(worst.get(i, -np.inf), (after - now + stage) / (after + now + stage))
+        seen[i] = seen.get(i, 0) + 1
+    # Every cone cell is sampled and V decreases by the stage cost on each (the reference
+    # the certificate must agree with), and along closed-loop runs.
+    assert sorted(seen) == [0, 1, 2, 3] and min(seen.values()) >= 100
+    assert max(worst.values()) <= 1e-6
+    assert decrease_along_runs(pwa, result.K, result.b, result.P, Q, R,
+                               rng.uniform(-0.3, 0.3, size=(20, 8)), 300) <= 1e-6
+
+
+def test_no_pl_law_is_certified_on_all_of_r_n_where_a_mode_is_unactuated(alternation):
+    system, result = alternation
+    pwa = system.pwa
+    # Mode 0 (no contact): the middle cart's velocity has eigenvalue 1 and no input reaches
+    # it (a left eigenvector w with w' B = 0), so w' x is constant for every law and no V
+    # decreases on R^n: the certified law is refused without the cone S-procedure.
+    assert pwa.lcs.active_sets[0] == ()
+    values, vectors = np.linalg.eig(pwa.A[0].T)
+    w = np.real(vectors[:, np.argmin(np.abs(values - 1))])
+    assert abs(values[np.argmin(np.abs(values - 1))] - 1) < 1e-12
+    assert np.abs(w @ pwa.B[0]).max() < 1e-12
+    refused = certify_gains(pwa, result.K, system.Q, system.R, b=result.b)
+    assert not refused.success and "no PWQ certificate" in refused.message
