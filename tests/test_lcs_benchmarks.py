@@ -19,17 +19,25 @@ def test_the_default_size_certifies_one_law_per_benchmark(tmp_path):
     # None of the peer's starts lies in SDP2*'s small region, so no cost is bounded there.
     assert ours.starts_in_region == 0 and ours.worst_bound is None
     assert all(w > 0 for w in ours.half_widths)
-    ours, peer = partial.laws
+    ours, peer, alternated = partial.laws
     assert not ours.success and "not stabilizable" in ours.message
     assert peer.success and 0 < peer.starts_in_region <= lcs_benchmarks.START_COUNT
     assert peer.worst_bound > 0
+    # The cone alternation from the published law certifies a larger region on every axis
+    # (measured: 7 of the 20 starts in it against 1).
+    assert alternated.success and alternated.starts_in_region > peer.starts_in_region
+    assert all(a > p for a, p in zip(alternated.half_widths, peer.half_widths))
     # The judge: every certified grid state recovers on Drake's plant, which recovers from more.
     judge = result.judge
     assert judge.success and judge.certified_half_widths[1] > 0
     certified, both, recovered, size = lcs_benchmarks.judge_summary(judge)
     assert certified >= 1 and both == certified and recovered > certified
+    # The Meshcat recording of the plant's run is a standalone page written by the experiment.
+    page = (tmp_path / "walled_cartpole.html").read_text()
+    assert judge.recording == str(tmp_path / "walled_cartpole.html") and "<html" in page.lower()
+    assert "soft walls" in page
     rows = lcs_benchmarks.rows(result)
-    assert len(rows) == 8 and rows[2].ours == "not certified"
+    assert len(rows) == 10 and rows[2].ours == "not certified"
 
 
 def test_the_stabilizability_screen_passes_a_stabilizable_model():

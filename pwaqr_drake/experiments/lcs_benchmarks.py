@@ -196,7 +196,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> LCSBenchmarksRe
     Parameters
     ----------
     out_dir : path-like
-        Unused: the experiment writes no files (its numbers are its rows).
+        Where the judge writes its Meshcat recording, ``walled_cartpole.html``.
     size : Size or str
         ``quick``: the cart-pole with soft walls and the partial-feedback example; ``full``:
         also the high-dimensional example and a finer plant grid.
@@ -204,7 +204,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> LCSBenchmarksRe
     quick = experiment_size(size) is Size.QUICK
     names = cdesign.NAMES[:2] if quick else cdesign.NAMES
     return LCSBenchmarksResult(benchmarks=tuple(run_benchmark(name) for name in names),
-                               judge=judge(quick))
+                               judge=judge(quick, out_dir))
 
 
 def _fmt(value, digits=3):
@@ -253,5 +253,7 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
             "-" if interval is None else f"[{interval[0]:g}, {interval[1]:g}]", None,
             f"{recovered} of {size} grid states recovered on the MultibodyPlant; "
             f"{both} of the {certified} certified ones"),
+        Row("lcs_benchmarks", "Drake walled cart-pole: Meshcat recording", record.recording
+            or "-", None, "the run from the widest recovered angle at zero offset"),
     ]
     return found

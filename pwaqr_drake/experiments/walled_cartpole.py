@@ -12,6 +12,7 @@ certified region recovered.
 """
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from ..analysis.region import certified_region
 from ..model.polyhedra import box
 from ..model.pwa import PiecewiseAffineSystem
 from ..synthesis.pl import synthesize_pl
-from ..systems.cartpole.walls import build_walled_closed_loop, lcs_from_plant
+from ..systems.cartpole.walls import build_walled_closed_loop, lcs_from_plant, record_walled_html
 from .cartpole import recovery_region
 
 __all__ = ["JudgeRecord", "judge", "judge_summary"]
@@ -47,9 +48,11 @@ class JudgeRecord:
     recovered: tuple
     certified: tuple
     recovered_interval: tuple | None
+    #: The Meshcat recording (HTML) of the run from the widest recovered angle at zero offset.
+    recording: str | None = None
 
 
-def judge(quick: bool = True) -> JudgeRecord:
+def judge(quick: bool = True, out_dir: Path | str | None = None) -> JudgeRecord:
     """The comparison of the module docstring; a grid of 0.01 rad in ``|theta| <= 0.1`` x 3
     cart offsets (quick) or 0.005 rad in ``|theta| <= 0.2`` x 5 offsets.
 
@@ -57,6 +60,9 @@ def judge(quick: bool = True) -> JudgeRecord:
     ----------
     quick : bool, default True
         The small grid.
+    out_dir : path-like, optional
+        Where to write ``walled_cartpole.html``, the Meshcat recording of the certified law on
+        the plant from the widest recovered angle at zero offset; none when omitted.
     """
     lcs = lcs_from_plant()
     pwa = PiecewiseAffineSystem.from_lcs(**lcs, domain=box(-DOMAIN, DOMAIN), time_step=TIME_STEP)
@@ -74,9 +80,15 @@ def judge(quick: bool = True) -> JudgeRecord:
     certified = np.array([[region.contains(np.array([o, a, 0.0, 0.0])) for a in angles]
                           for o in offsets])
     centre = int(np.argmin(np.abs(offsets)))
+    interval = measured.interval(centre)
+    recording = None
+    if out_dir is not None and interval is not None:
+        angle = max(interval, key=abs)
+        recording = str(record_walled_html(result.law, TIME_STEP, angle,
+                                           Path(out_dir) / "walled_cartpole.html", DURATION))
     return JudgeRecord(True, result.message, tuple(np.asarray(K) for K in result.K), widths,
                        tuple(angles), tuple(offsets), tuple(map(tuple, measured.recovered)),
-                       tuple(map(tuple, certified)), measured.interval(centre))
+                       tuple(map(tuple, certified)), interval, recording)
 
 
 def judge_summary(record: JudgeRecord) -> tuple:

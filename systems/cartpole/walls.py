@@ -13,6 +13,8 @@ the upright, the contact force ``lam_k >= 0`` is complementary to
 enters as ``D = [0; M^-1 J']``.
 """
 
+from pathlib import Path
+
 import numpy as np
 from pydrake.geometry import (AddContactMaterial, Box, Meshcat, ProximityProperties,
                               SceneGraph, Sphere)
@@ -21,17 +23,20 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
                                      MultibodyPlant)
 from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Linearize
 
 from pwaqr_drake.drake.closed_loop import ClosedLoop, build_closed_loop
+from pwaqr_drake.drake.meshcat import offline_meshcat, record_to_html
 from pwaqr_drake.drake.systems import PiecewiseLinearController
 from pwaqr_drake.model.control import PiecewiseAffineControlLaw
 
+from .meshcat import add_track_scene
 from .plant import SDF_URL, UPRIGHT_INPUT, UPRIGHT_STATE, make_plant, upright_operating_point
 
 __all__ = ["TIP_RADIUS", "TIP_STIFFNESS", "WALL_GAP", "WALL_STIFFNESS", "add_walled_plant",
-           "build_walled_closed_loop", "lcs_from_plant"]
+           "build_walled_closed_loop", "lcs_from_plant", "record_walled_html"]
 
 #: The collision sphere at the pole's point mass (the radius of its visual sphere).
 TIP_RADIUS = 0.05
@@ -157,3 +162,38 @@ def build_walled_closed_loop(law: PiecewiseAffineControlLaw, time_step: float,
     controller = PiecewiseLinearController(law, upright_operating_point())
     return build_closed_loop(plant, controller, time_step, builder=builder,
                              scene_graph=scene_graph, meshcat=meshcat)
+
+
+def record_walled_html(law: PiecewiseAffineControlLaw, time_step: float, angle: float,
+                       path: str | Path, duration: float = 4.0) -> Path:
+    """Run ``law`` on the walled plant from rest at pole angle ``angle`` (rad from upright) in
+    Meshcat and write the recording as standalone HTML
+    (:func:`~pwaqr_drake.drake.meshcat.record_to_html`).
+
+    Parameters
+    ----------
+    law : PiecewiseAffineControlLaw
+        A law on the model of :func:`lcs_from_plant`.
+    time_step : float
+        The hold period (s).
+    angle : float
+        The initial pole angle from the upright (rad); the cart starts centred.
+    path : str or Path
+        The HTML file to write.
+    duration : float, default 4.0
+        Simulated seconds.
+    """
+    meshcat = offline_meshcat()
+    add_track_scene(meshcat)
+    closed_loop = build_walled_closed_loop(law, time_step, meshcat=meshcat)
+    simulator = Simulator(closed_loop.diagram)
+    closed_loop.set_initial_state(simulator.get_mutable_context(),
+                                  UPRIGHT_STATE + np.array([0.0, angle, 0.0, 0.0]))
+
+    def run():
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+
+    caption = (f"cart-pole between soft walls (Drake compliant contact): pole {angle:+.3f} rad "
+               f"from upright, the certified SDP2* law through a {time_step * 1e3:g} ms hold")
+    return record_to_html(meshcat, run, path, caption=caption)
