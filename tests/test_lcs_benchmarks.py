@@ -27,6 +27,14 @@ def test_the_default_size_certifies_one_law_per_benchmark(tmp_path):
     # (measured: 7 of the 20 starts in it against 1).
     assert alternated.success and alternated.starts_in_region > peer.starts_in_region
     assert all(a > p for a, p in zip(alternated.half_widths, peer.half_widths))
+    # Certified MPC (N = 2) with the alternation's terminal: every start in the certified
+    # region has a plan (the law's own plan), the closed loop never exceeds the first plan's
+    # cost J_N(x0) and never loses its plan (recursive feasibility).
+    mpc = partial.mpc
+    assert mpc.terminal.startswith("cone alternation") and mpc.horizon == 2
+    assert alternated.starts_in_region <= mpc.feasible <= lcs_benchmarks.START_COUNT
+    assert mpc.failed_steps == 0 and 0 < mpc.worst_ratio <= 1 + 1e-9
+    assert cartpole.mpc.failed_steps == 0 and cartpole.mpc.terminal == "SDP2*"
     # The judge: every certified grid state recovers on Drake's plant, which recovers from more.
     judge = result.judge
     assert judge.success and judge.certified_half_widths[1] > 0
@@ -37,7 +45,7 @@ def test_the_default_size_certifies_one_law_per_benchmark(tmp_path):
     assert judge.recording == str(tmp_path / "walled_cartpole.html") and "<html" in page.lower()
     assert "soft walls" in page
     rows = lcs_benchmarks.rows(result)
-    assert len(rows) == 10 and rows[2].ours == "not certified"
+    assert len(rows) == 12 and rows[2].ours == "not certified"
 
 
 def test_the_stabilizability_screen_passes_a_stabilizable_model():

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.region import certified_region
+from ..mpc.certified import CertifiedMPC
 from ..synthesis.gains import certify_gains
 from ..synthesis.local import synthesize_local
 from ..synthesis.pl import synthesize_pl
@@ -33,10 +34,13 @@ from .report import Row
 from .contract import DEFAULT_SIZE, Size, experiment_size
 from .walled_cartpole import JudgeRecord, judge, judge_summary
 
-__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "run", "rows"]
+__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "MPCRecord", "run", "rows"]
 
 #: Initial states: as many as this, uniform in the box ``|x_k| <= START_RANGE``, seeded.
 START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
+
+#: Closed-loop steps of the certified MPC from each initial state (3 s at h = 10 ms).
+MPC_STEPS = 300
 
 #: Above this many modes the published law is certified with one common V (module docstring).
 COMMON_ABOVE = 64
@@ -62,8 +66,25 @@ class LawRecord:
 
 
 @dataclass(frozen=True, eq=False)
+class MPCRecord:
+    """Certified MPC (:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`) with the terminal of
+    one of our certified laws, from the peer's initial states: how many have a plan, the
+    worst first-plan cost ``J_N(x0)`` (a certified bound on the closed-loop cost), the worst
+    closed-loop cost over :data:`MPC_STEPS` steps relative to it (at most 1), failed steps."""
+
+    terminal: str
+    horizon: int
+    feasible: int
+    worst_bound: float | None
+    worst_ratio: float | None
+    failed_steps: int
+    seconds: float
+    cpu_seconds: float
+
+
+@dataclass(frozen=True, eq=False)
 class BenchmarkRecord:
-    """The model of one benchmark and its two laws."""
+    """The model of one benchmark, its laws and the certified MPC on the last of ours."""
 
     name: str
     states: int
@@ -74,6 +95,7 @@ class BenchmarkRecord:
     model_seconds: float
     laws: tuple
     load_average: tuple
+    mpc: MPCRecord | None = None
 
 
 def starts(n: int) -> np.ndarray:
@@ -113,6 +135,46 @@ def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
     eye = np.eye(pwa.num_states)
     widths = tuple(min(found.largest_scaling(e), found.largest_scaling(-e)) for e in eye)
     return LawRecord(law, method, True, result.message, seconds, bound, len(x0), widths, licence)
+
+
+def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCRecord:
+    """:class:`MPCRecord` of certified MPC of ``horizon`` with ``result``'s terminal, run in
+    closed loop on the PWA model from the peer's initial states (:func:`starts`).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    result : object
+        A certified synthesis result of ``pwa`` for ``Q``, ``R``.
+    Q, R : array_like
+    terminal : str
+        Which law gives the terminal (for the report).
+    horizon : int, default 2
+    """
+    start, cpu = time.perf_counter(), time.process_time()
+    mpc = CertifiedMPC(pwa, result, horizon, Q, R)
+    Q, R = pwa.per_mode_costs(Q, R)
+    bounds, ratios, failed = [], [], 0
+    for x in starts(pwa.num_states):
+        mpc.reset()
+        solution = mpc.solve_receding(x)
+        if not solution.success:
+            continue
+        bounds.append(solution.cost)
+        cost = 0.0
+        for step in range(MPC_STEPS):
+            if step:
+                solution = mpc.solve_receding(x)
+                if not solution.success:
+                    failed += 1
+                    break
+            u, i = solution.inputs[0], pwa.mode_of(x)
+            cost += float(x @ Q[i] @ x + u @ R[i] @ u)
+            x = pwa.step(x, u)
+        ratios.append(cost / bounds[-1])
+    return MPCRecord(terminal, horizon, len(bounds), max(bounds, default=None),
+                     max(ratios, default=None), failed, time.perf_counter() - start,
+                     time.process_time() - cpu)
 
 
 def unstabilizable_origin_mode(pwa) -> str | None:
@@ -155,9 +217,12 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     method = "SDP2*" if affine else "SDP2"
     start = time.perf_counter()
     why = unstabilizable_origin_mode(pwa)
+    # (record, result) of our certified laws: the certified MPC takes the last one's terminal.
+    certified = []
     if why is None:
-        ours = synthesize_pl(pwa, system.Q, system.R, method=method)
-        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE)
+        result = synthesize_pl(pwa, system.Q, system.R, method=method)
+        ours = law_record("ours", method, result, pwa, time.perf_counter() - start, OUR_LICENCE)
+        certified += [(ours, result)] if ours.success else []
     else:
         ours = LawRecord("ours", method, False, why, time.perf_counter() - start, None, None,
                          None, OUR_LICENCE)
@@ -172,13 +237,16 @@ def run_benchmark(name: str) -> BenchmarkRecord:
         # The cone alternation from the published gains (docs/math.md, "Cone synthesis by
         # alternation"); on the 576-mode system one P-step alone takes minutes, so not there.
         start = time.perf_counter()
-        found = synthesize_local(pwa, system.Q, system.R, initial_gains=K, b=b, cones=True)
-        laws += (law_record("ours", "cone alternation from the peer's K, L", found, pwa,
+        result = synthesize_local(pwa, system.Q, system.R, initial_gains=K, b=b, cones=True)
+        laws += (law_record("ours", "cone alternation from the peer's K, L", result, pwa,
                             time.perf_counter() - start, OUR_LICENCE),)
+        certified += [(laws[-1], result)] if laws[-1].success else []
+    mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method)
+           if certified else None)
     return BenchmarkRecord(name=name, states=pwa.num_states,
                            contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
                            lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
-                           laws=laws, load_average=tuple(os.getloadavg()))
+                           laws=laws, load_average=tuple(os.getloadavg()), mpc=mpc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,6 +305,16 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
                 f" half-widths {widths}, {law.seconds:.1f} s (load "
                 f"{record.load_average[0]:.1f}), {law.licence}"
                 + ("" if law.success else f": {law.message[:160]}")))
+        mpc = record.mpc
+        if mpc is not None:
+            found.append(Row(
+                "lcs_benchmarks", f"{record.name}: certified MPC N = {mpc.horizon} "
+                                  f"(terminal: {mpc.terminal})",
+                f"{mpc.feasible}/{START_COUNT} starts", None,
+                f"worst J_N(x0) {_fmt(mpc.worst_bound)}, closed-loop cost / J_N(x0) at most "
+                f"{_fmt(mpc.worst_ratio)} over {MPC_STEPS} steps, {mpc.failed_steps} failed "
+                f"steps, {mpc.seconds:.1f} s wall / {mpc.cpu_seconds:.1f} s CPU, "
+                f"{OUR_LICENCE} + DAQP (MIT)"))
     record = result.judge
     if not record.success:
         found.append(Row("lcs_benchmarks", "Drake walled cart-pole: SDP2*", "not certified",
