@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.region import certified_region
+from ..model.control import lqr
 from ..mpc.certified import CertifiedMPC
 from ..synthesis.gains import certify_gains
 from ..synthesis.local import synthesize_local
@@ -41,6 +42,9 @@ START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
 
 #: Closed-loop steps of the certified MPC from each initial state (3 s at h = 10 ms).
 MPC_STEPS = 300
+
+#: The input-cost divisors tried for the seed of the cone alternation (:func:`contact_lqr_seed`).
+SEED_SCALES = (1.0, 10.0, 100.0, 1000.0)
 
 #: Above this many modes the published law is certified with one common V (module docstring).
 COMMON_ABOVE = 64
@@ -177,6 +181,30 @@ def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCReco
                      time.process_time() - cpu)
 
 
+def contact_lqr_seed(pwa, Q, R) -> tuple:
+    """``(gains, s)``: the LQR gain of the mode with the most active contacts for ``Q`` and
+    ``R / s``, used in every mode, for the first ``s`` of :data:`SEED_SCALES` that the cone
+    P-step certifies; ``(None, None)`` if none does. With the contacts active the carts are
+    coupled, so that mode is stabilizable where the contact-free one is not; a cheaper input
+    (larger ``s``) makes the gain stiff enough to hold in the cones of every mode.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        A model built with :meth:`~pwaqr_drake.PiecewiseAffineSystem.from_lcs`.
+    Q, R : array_like
+    """
+    Q, R = pwa.per_mode_costs(Q, R)
+    sets = pwa.lcs.active_sets
+    i = max(range(pwa.num_modes), key=lambda k: len(sets[k]))
+    for scale in SEED_SCALES:
+        gains = [lqr(pwa.A[i], pwa.B[i], Q[i], R[i] / scale).K] * pwa.num_modes
+        if synthesize_local(pwa, Q, R, initial_gains=gains, cones=True, max_iterations=0,
+                            anneal=False).success:
+            return gains, scale
+    return None, None
+
+
 def unstabilizable_origin_mode(pwa) -> str | None:
     """Why no PL certificate can exist, or None: a mode containing the origin with an
     eigenvalue ``|z| >= 1`` that the input cannot move (the PBH test ``rank [A - z I, B] < n``).
@@ -233,14 +261,20 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
                       pwa, time.perf_counter() - start, PEER_LICENCE)
     laws = (ours, peer)
-    if why is not None and not affine and not common and peer.success:
-        # The cone alternation from the published gains (docs/math.md, "Cone synthesis by
-        # alternation"); on the 576-mode system one P-step alone takes minutes, so not there.
+    if why is not None and not affine and not common:
+        # The cone alternation from our seed (docs/math.md, "Cone synthesis by alternation");
+        # on the 576-mode system one P-step alone takes minutes, so not there.
         start = time.perf_counter()
-        result = synthesize_local(pwa, system.Q, system.R, initial_gains=K, b=b, cones=True)
-        laws += (law_record("ours", "cone alternation from the peer's K, L", result, pwa,
-                            time.perf_counter() - start, OUR_LICENCE),)
-        certified += [(laws[-1], result)] if laws[-1].success else []
+        gains, scale = contact_lqr_seed(pwa, system.Q, system.R)
+        method = f"cone alternation from the all-contact LQR gain (R / {scale:g})"
+        if gains is None:
+            laws += (LawRecord("ours", method, False, "no seed of SEED_SCALES certifies",
+                               time.perf_counter() - start, None, None, None, OUR_LICENCE),)
+        else:
+            result = synthesize_local(pwa, system.Q, system.R, initial_gains=gains, cones=True)
+            laws += (law_record("ours", method, result, pwa, time.perf_counter() - start,
+                                OUR_LICENCE),)
+            certified += [(laws[-1], result)] if laws[-1].success else []
     mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method)
            if certified else None)
     return BenchmarkRecord(name=name, states=pwa.num_states,
