@@ -31,7 +31,7 @@ def test_the_default_size_certifies_one_law_per_benchmark(tmp_path):
     # region has a plan (the law's own plan), the closed loop never exceeds the first plan's
     # cost J_N(x0) and never loses its plan (recursive feasibility).
     mpc = partial.mpc
-    assert mpc.terminal.startswith("cone alternation") and mpc.horizon == 2
+    assert "cone alternation" in mpc.terminal and mpc.horizon == 2
     assert alternated.starts_in_region <= mpc.feasible <= lcs_benchmarks.START_COUNT
     assert mpc.failed_steps == 0 and 0 < mpc.worst_ratio <= 1 + 1e-9
     assert cartpole.mpc.failed_steps == 0 and cartpole.mpc.terminal == "SDP2*"

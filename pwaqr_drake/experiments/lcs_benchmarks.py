@@ -181,10 +181,11 @@ def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCReco
                      time.process_time() - cpu)
 
 
-def contact_lqr_seed(pwa, Q, R) -> tuple:
-    """``(gains, s)``: the LQR gain of the mode with the most active contacts for ``Q`` and
-    ``R / s``, used in every mode, for the first ``s`` of :data:`SEED_SCALES` that the cone
-    P-step certifies; ``(None, None)`` if none does. With the contacts active the carts are
+def contact_lqr_seed(pwa, Q, R, common: bool = False) -> tuple:
+    """``(gains, s, result)``: the LQR gain of the mode with the most active contacts for
+    ``Q`` and ``R / s``, used in every mode, for the first ``s`` of :data:`SEED_SCALES` whose
+    cone certificate (:func:`~pwaqr_drake.certify_gains`, ``cones=True``) passes, with that
+    result; ``(None, None, None)`` if none does. With the contacts active the bodies are
     coupled, so that mode is stabilizable where the contact-free one is not; a cheaper input
     (larger ``s``) makes the gain stiff enough to hold in the cones of every mode.
 
@@ -193,16 +194,18 @@ def contact_lqr_seed(pwa, Q, R) -> tuple:
     pwa : PiecewiseAffineSystem
         A model built with :meth:`~pwaqr_drake.PiecewiseAffineSystem.from_lcs`.
     Q, R : array_like
+    common : bool, default False
+        Certify with one common ``V`` (:func:`~pwaqr_drake.certify_gains`).
     """
     Q, R = pwa.per_mode_costs(Q, R)
     sets = pwa.lcs.active_sets
     i = max(range(pwa.num_modes), key=lambda k: len(sets[k]))
     for scale in SEED_SCALES:
         gains = [lqr(pwa.A[i], pwa.B[i], Q[i], R[i] / scale).K] * pwa.num_modes
-        if synthesize_local(pwa, Q, R, initial_gains=gains, cones=True, max_iterations=0,
-                            anneal=False).success:
-            return gains, scale
-    return None, None
+        result = certify_gains(pwa, gains, Q, R, cones=True, common=common)
+        if result.success:
+            return gains, scale, result
+    return None, None, None
 
 
 def unstabilizable_origin_mode(pwa) -> str | None:
@@ -261,20 +264,24 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
                       pwa, time.perf_counter() - start, PEER_LICENCE)
     laws = (ours, peer)
-    if why is not None and not affine and not common:
-        # The cone alternation from our seed (docs/math.md, "Cone synthesis by alternation");
-        # on the 576-mode system one P-step alone takes minutes, so not there.
+    if why is not None and not affine:
+        # Our seed, then (per-mode V) the cone alternation from it (docs/math.md, "Cone
+        # synthesis by alternation"); on the 576-mode system one P-step alone takes minutes,
+        # so there the seed's common-V certificate is the law.
         start = time.perf_counter()
-        gains, scale = contact_lqr_seed(pwa, system.Q, system.R)
-        method = f"cone alternation from the all-contact LQR gain (R / {scale:g})"
-        if gains is None:
-            laws += (LawRecord("ours", method, False, "no seed of SEED_SCALES certifies",
+        gains, scale, result = contact_lqr_seed(pwa, system.Q, system.R, common)
+        method = (f"all-contact LQR gain (R / {scale:g})" if gains is not None else
+                  "all-contact LQR gain") + (", cones, common V" if common else
+                                             ", cone alternation")
+        if gains is not None and not common:
+            result = synthesize_local(pwa, system.Q, system.R, initial_gains=gains, cones=True)
+        if result is None:
+            laws += (LawRecord("ours", method, False, f"no seed of R / {SEED_SCALES} certifies",
                                time.perf_counter() - start, None, None, None, OUR_LICENCE),)
         else:
-            result = synthesize_local(pwa, system.Q, system.R, initial_gains=gains, cones=True)
             laws += (law_record("ours", method, result, pwa, time.perf_counter() - start,
                                 OUR_LICENCE),)
-            certified += [(laws[-1], result)] if laws[-1].success else []
+            certified += [(laws[-1], result)] if laws[-1].success and not common else []
     mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method)
            if certified else None)
     return BenchmarkRecord(name=name, states=pwa.num_states,
