@@ -140,9 +140,10 @@ EXPERIMENTS = {
         full_time="19 min 12 s measured", parallel=True),
     "lcs_benchmarks": Experiment(
         "lcs_benchmarks", "Linear complementarity systems (not in the paper): the published "
-        "cdesign benchmarks as PWA models, our SDP2/SDP2* beside the peer's contact-aware law "
-        "certified with the cone S-procedure; SDP2* on Drake's walled cart-pole, certified "
-        "against measured recovery.",
+        "cdesign benchmarks as PWA models, our SDP2* or cone alternation (and certified MPC "
+        "with its terminal) beside the peer's contact-aware law certified with the cone "
+        "S-procedure; SDP2* on Drake's walled cart-pole, certified against measured recovery, "
+        "with a Meshcat recording.",
         quick="the cart-pole with soft walls and the partial-feedback example; the "
         "walled cart-pole on Drake's plant from 63 states",
         full="also the high-dimensional example (576 modes, one common V) and a "

@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from pwaqr_drake import PiecewiseAffineSystem, box, certify_gains
+from pwaqr_drake import CertifiedMPC, PiecewiseAffineSystem, box, certify_gains
 from pwaqr_drake.model.control import lqr
 from pwaqr_drake.synthesis.local import synthesize_local
 from pwaqr_drake.systems import cdesign
@@ -112,15 +112,17 @@ def alternation():
     assert pwa.lcs.active_sets[3] == (0, 1)
     Q, R = pwa.per_mode_costs(system.Q, system.R)
     seed = [lqr(pwa.A[3], pwa.B[3], Q[3], R[3] / 100).K] * 4
-    return system, synthesize_local(pwa, system.Q, system.R, initial_gains=seed, cones=True)
+    # Five K-steps keep the test quick (the full run converges after 24).
+    return system, synthesize_local(pwa, system.Q, system.R, initial_gains=seed, cones=True,
+                                    max_iterations=5)
 
 
 def test_the_cone_alternation_certifies_from_our_seed_checked_on_each_cone(alternation):
     system, result = alternation
     pwa = system.pwa
     assert result.success, result.message
-    # The bound never increases, and it falls several times (measured: 14,276 to 3,850 in
-    # 24 iterations; from the published law 36,570 to 3,850).
+    # The bound never increases, and it falls several times (measured: 14,276 to 3,885 in
+    # five K-steps, 3,850 at convergence; from the published law 36,570 to 3,850).
     # (to the solver's rounding: the last step of the measured run rose by 2e-6 relative)
     assert all(b <= a * (1 + 1e-5) for a, b in zip(result.history, result.history[1:]))
     assert result.bound < 0.5 * result.history[0]
@@ -159,3 +161,32 @@ def test_no_pl_law_is_certified_on_all_of_r_n_where_a_mode_is_unactuated(alterna
     assert np.abs(w @ pwa.B[0]).max() < 1e-12
     refused = certify_gains(pwa, result.K, system.Q, system.R, b=result.b)
     assert not refused.success and "no PWQ certificate" in refused.message
+
+
+def test_certified_mpc_with_the_cone_terminal_keeps_its_bound_in_closed_loop(alternation):
+    system, result = alternation
+    pwa = system.pwa
+    mpc = CertifiedMPC(pwa, result, 2, system.Q, system.R)
+    Q, R = pwa.per_mode_costs(system.Q, system.R)
+    rng = np.random.default_rng(4)
+    checked = 0
+    for x in rng.uniform(-0.1, 0.1, size=(40, 8)):
+        bound = mpc.bound(x)            # V(x0) where x0 lies in the terminal set, else inf
+        if not np.isfinite(bound) or checked == 4:
+            continue
+        checked += 1
+        mpc.reset()
+        first = mpc.solve_receding(x)
+        # J_N(x0) <= V(x0): the law's own plan is feasible and costs at most V(x0).
+        assert first.success and first.cost <= bound * (1 + 1e-6)
+        cost, solution = 0.0, first
+        for step in range(200):
+            if step:
+                solution = mpc.solve_receding(x)
+                assert solution.success            # recursive feasibility
+            u, i = solution.inputs[0], pwa.mode_of(x)
+            cost += x @ Q[i] @ x + u @ R[i] @ u
+            x = pwa.step(x, u)
+        # The closed-loop cost (a partial sum) never exceeds the first plan's cost.
+        assert cost <= first.cost * (1 + 1e-6)
+    assert checked == 4
