@@ -1,8 +1,10 @@
 """The cdesign complementarity benchmarks side by side, the 576-mode example included.
 
 A thin script over :mod:`pwaqr_drake.experiments.lcs_benchmarks` (see its docstring for what
-is measured): the PWA model of each LCS, our SDP2/SDP2* and the published contact-aware law
-certified with the cone S-procedure (one common V above 64 modes), with the load average.
+is measured): the PWA model of each LCS, our SDP2/SDP2* or cone law (the cone alternation
+from our seed; the seed alone with one common V above 64 modes), the published contact-aware
+law certified with the cone S-procedure (one common V above 64 modes), certified MPC with our
+terminal, with the load average.
 
 Usage::
 

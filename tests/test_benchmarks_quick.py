@@ -205,8 +205,9 @@ def test_lcs_benchmarks_quick_writes_its_json(tmp_path):
     assert load("lcs_benchmarks").main(["--quick", "--out", str(out)]) == 0
     saved = json.loads(out.read_text())
     assert [s["name"] for s in saved["systems"]] == ["cartpole", "partial_feedback"]
-    assert [[law["success"] for law in s["laws"]] for s in saved["systems"]] == [[True, False],
-                                                                                [False, True]]
+    assert [[law["success"] for law in s["laws"]] for s in saved["systems"]] == [
+        [True, False], [False, True, True]]
+    assert [s["mpc"]["failed_steps"] for s in saved["systems"]] == [0, 0]
 
 
 def test_mpc_realtime_writes_its_json_with_the_law_step_ratios(tmp_path):
