@@ -190,3 +190,28 @@ def test_certified_mpc_with_the_cone_terminal_keeps_its_bound_in_closed_loop(alt
         # The closed-loop cost (a partial sum) never exceeds the first plan's cost.
         assert cost <= first.cost * (1 + 1e-6)
     assert checked == 4
+
+
+def test_the_cone_alternation_on_a_planar_cone_system_beats_the_r_n_one():
+    pwa = cone_system()
+    Q, R = 0.1 * np.eye(2), np.eye(1)
+    K, b = pwa.lcs.contact_aware_law([[0.1, -0.2]], [[0.3, 0.1]])
+    plain = synthesize_local(pwa, Q, R, initial_gains=K, b=b)
+    coned = synthesize_local(pwa, Q, R, initial_gains=K, b=b, cones=True)
+    assert plain.success and coned.success
+    # Lambda = 0 is feasible, so the first cone P-step bounds at most the plain one (measured
+    # 3.73 against 5.81); at convergence 3.54 against 3.90.
+    assert coned.history[0] <= plain.history[0] * (1 + 1e-6)
+    assert coned.bound < plain.bound
+    worst = -np.inf
+    for x in np.random.default_rng(5).uniform(-1, 1, size=(2000, 2)):
+        i = pwa.mode_of(x)
+        u = coned.K[i] @ x + coned.b[i]
+        successor = pwa.step(x, u)
+        j = pwa.locate(successor)
+        if j < 0 or np.linalg.norm(x) < 1e-4:
+            continue
+        stage = 0.1 * x @ x + u @ u
+        now, after = x @ coned.P[i] @ x, successor @ coned.P[j] @ successor
+        worst = max(worst, (after - now + stage) / (after + now + stage))
+    assert worst <= 1e-6

@@ -141,8 +141,8 @@ class _LyapunovProgram:
                     multiplier = MatrixVariable(prog, len(rows), len(rows), symmetric=True,
                                                 name=f"cone{i}_{j}")
                     prog.AddBoundingBoxConstraint(0.0, np.inf, multiplier.variables)
-                    if not successor_products:
-                        own = len(cones[i])
+                    own = len(cones[i])
+                    if not successor_products and len(rows) > own:
                         products = [k for k, entry in enumerate(multiplier.basis)
                                     if not np.any(entry[:own])]
                         prog.AddBoundingBoxConstraint(0.0, 0.0, multiplier.variables[products])

@@ -77,10 +77,11 @@ def _gain_program(pwa, Q, R, i, P, successors, slabs, b_i, discount=1.0, cone=No
 
     Completing the square in ``K`` turns each pair's condition into one LMI of size
     ``n + m`` (``n + 1 + m`` with a slab): ``H_j = R_i + B_i' P_j B_i`` carries the whole
-    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed. ``cone = (G_i, {j: C_j})`` adds the
-    cone S-procedure of docs/math.md ("Cone synthesis by alternation"): a new entrywise
-    non-negative ``Lambda_j`` on the own cone's rows ``G_i`` and the cross term
-    ``C_j (A_i + B_i K) + (.)'`` held at the P-step's multipliers
+    dependence on ``K``, so no ``n``-sized block for ``P_j`` is needed.
+
+    ``cone = (G_i, {j: C_j})`` adds the cone S-procedure of docs/math.md ("Cone synthesis
+    by alternation"): a new entrywise non-negative ``Lambda_j`` on the own cone's rows
+    ``G_i`` and the cross term ``C_j (A_i + B_i K) + (.)'`` held at the P-step's multipliers
     (:func:`~pwaqr_drake.synthesis.cones.cross_terms`), linear in ``K``.
     """
     n, m = pwa.num_states, pwa.num_inputs
