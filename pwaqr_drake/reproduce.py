@@ -147,7 +147,8 @@ EXPERIMENTS = {
         quick="the cart-pole with soft walls and the partial-feedback example; the "
         "walled cart-pole on Drake's plant from 63 states",
         full="also the high-dimensional example (576 modes, one common V) and a "
-        "finer plant grid", full_time="3 min 0 s to 6 min 44 s measured (load average 8 to 14)"),
+        "finer plant grid", full_time="4 min 23 s measured with the cone laws and the MPC (load "
+        "average 6 to 11; 3 min 0 s to 6 min 44 s before them at 8 to 14)"),
 }
 
 
