@@ -372,7 +372,8 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
             "-" if interval is None else f"[{interval[0]:g}, {interval[1]:g}]", None,
             f"{recovered} of {size} grid states recovered on the MultibodyPlant; "
             f"{both} of the {certified} certified ones"),
-        Row("lcs_benchmarks", "Drake walled cart-pole: Meshcat recording", record.recording
-            or "-", None, "the run from the widest recovered angle at zero offset"),
+        Row("lcs_benchmarks", "Drake walled cart-pole: Meshcat recording",
+            Path(record.recording).name if record.recording else "-", None,
+            "in the output folder: the run from the widest recovered angle at zero offset"),
     ]
     return found
