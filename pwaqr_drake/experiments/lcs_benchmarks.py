@@ -2,7 +2,11 @@
 
 For each transcribed ``cdesign`` system (:mod:`pwaqr_drake.systems.cdesign`, docs/lcs.md):
 the PWA model of its LCS (modes found, LPs spent), our PL controller (SDP2* where a mode is
-affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`) and the published contact-aware law
+affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`; where SDP2 cannot certify a cone system,
+the cone alternation :func:`~pwaqr_drake.synthesize_local` with ``cones=True`` from
+:func:`contact_lqr_seed`, or on the 576-mode system that seed's common-V certificate), the
+certified MPC of :func:`certified_mpc` with the terminal of our last certified law (not on
+the 576-mode system, docs/lcs.md), and the published contact-aware law
 ``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
 certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
 common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
@@ -14,7 +18,7 @@ smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it ne
 The default size runs the cart-pole and the partial-feedback example (seconds); the full
 size adds the high-dimensional example (minutes). Both add the judge of
 :mod:`.walled_cartpole`: SDP2* on the LCS read off Drake's cart-pole between soft walls, its
-certified region against the recovery measured on the plant.
+certified region against the recovery measured on the plant, and its Meshcat recording.
 """
 
 import os
