@@ -2,7 +2,11 @@
 
 For each transcribed ``cdesign`` system (:mod:`pwaqr_drake.systems.cdesign`, docs/lcs.md):
 the PWA model of its LCS (modes found, LPs spent), our PL controller (SDP2* where a mode is
-affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`) and the published contact-aware law
+affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`; where SDP2 cannot certify a cone system,
+the cone alternation :func:`~pwaqr_drake.synthesize_local` with ``cones=True`` from
+:func:`contact_lqr_seed`, or on the 576-mode system that seed's common-V certificate), the
+certified MPC of :func:`certified_mpc` with the terminal of our last certified law (not on
+the 576-mode system, docs/lcs.md), and the published contact-aware law
 ``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
 certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
 common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
@@ -14,7 +18,7 @@ smaller of ``+e_k`` and ``-e_k``), the time, and the licence of the solver it ne
 The default size runs the cart-pole and the partial-feedback example (seconds); the full
 size adds the high-dimensional example (minutes). Both add the judge of
 :mod:`.walled_cartpole`: SDP2* on the LCS read off Drake's cart-pole between soft walls, its
-certified region against the recovery measured on the plant.
+certified region against the recovery measured on the plant, and its Meshcat recording.
 """
 
 import os
@@ -25,17 +29,26 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.region import certified_region
+from ..model.control import lqr
+from ..mpc.certified import CertifiedMPC
 from ..synthesis.gains import certify_gains
+from ..synthesis.local import synthesize_local
 from ..synthesis.pl import synthesize_pl
 from ..systems.cdesign import benchmarks as cdesign
 from .report import Row
 from .contract import DEFAULT_SIZE, Size, experiment_size
 from .walled_cartpole import JudgeRecord, judge, judge_summary
 
-__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "run", "rows"]
+__all__ = ["BenchmarkRecord", "LCSBenchmarksResult", "LawRecord", "MPCRecord", "run", "rows"]
 
 #: Initial states: as many as this, uniform in the box ``|x_k| <= START_RANGE``, seeded.
 START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
+
+#: Closed-loop steps of the certified MPC from each initial state (3 s at h = 10 ms).
+MPC_STEPS = 300
+
+#: The input-cost divisors tried for the seed of the cone alternation (:func:`contact_lqr_seed`).
+SEED_SCALES = (1.0, 10.0, 100.0, 1000.0)
 
 #: Above this many modes the published law is certified with one common V (module docstring).
 COMMON_ABOVE = 64
@@ -61,8 +74,25 @@ class LawRecord:
 
 
 @dataclass(frozen=True, eq=False)
+class MPCRecord:
+    """Certified MPC (:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`) with the terminal of
+    one of our certified laws, from the peer's initial states: how many have a plan, the
+    worst first-plan cost ``J_N(x0)`` (a certified bound on the closed-loop cost), the worst
+    closed-loop cost over :data:`MPC_STEPS` steps relative to it (at most 1), failed steps."""
+
+    terminal: str
+    horizon: int
+    feasible: int
+    worst_bound: float | None
+    worst_ratio: float | None
+    failed_steps: int
+    seconds: float
+    cpu_seconds: float
+
+
+@dataclass(frozen=True, eq=False)
 class BenchmarkRecord:
-    """The model of one benchmark and its two laws."""
+    """The model of one benchmark, its laws and the certified MPC on the last of ours."""
 
     name: str
     states: int
@@ -73,6 +103,7 @@ class BenchmarkRecord:
     model_seconds: float
     laws: tuple
     load_average: tuple
+    mpc: MPCRecord | None = None
 
 
 def starts(n: int) -> np.ndarray:
@@ -114,6 +145,73 @@ def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
     return LawRecord(law, method, True, result.message, seconds, bound, len(x0), widths, licence)
 
 
+def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCRecord:
+    """:class:`MPCRecord` of certified MPC of ``horizon`` with ``result``'s terminal, run in
+    closed loop on the PWA model from the peer's initial states (:func:`starts`).
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+    result : object
+        A certified synthesis result of ``pwa`` for ``Q``, ``R``.
+    Q, R : array_like
+    terminal : str
+        Which law gives the terminal (for the report).
+    horizon : int, default 2
+    """
+    start, cpu = time.perf_counter(), time.process_time()
+    mpc = CertifiedMPC(pwa, result, horizon, Q, R)
+    Q, R = pwa.per_mode_costs(Q, R)
+    bounds, ratios, failed = [], [], 0
+    for x in starts(pwa.num_states):
+        mpc.reset()
+        solution = mpc.solve_receding(x)
+        if not solution.success:
+            continue
+        bounds.append(solution.cost)
+        cost = 0.0
+        for step in range(MPC_STEPS):
+            if step:
+                solution = mpc.solve_receding(x)
+                if not solution.success:
+                    failed += 1
+                    break
+            u, i = solution.inputs[0], pwa.mode_of(x)
+            cost += float(x @ Q[i] @ x + u @ R[i] @ u)
+            x = pwa.step(x, u)
+        ratios.append(cost / bounds[-1])
+    return MPCRecord(terminal, horizon, len(bounds), max(bounds, default=None),
+                     max(ratios, default=None), failed, time.perf_counter() - start,
+                     time.process_time() - cpu)
+
+
+def contact_lqr_seed(pwa, Q, R, common: bool = False) -> tuple:
+    """``(gains, s, result)``: the LQR gain of the mode with the most active contacts for
+    ``Q`` and ``R / s``, used in every mode, for the first ``s`` of :data:`SEED_SCALES` whose
+    cone certificate (:func:`~pwaqr_drake.certify_gains`, ``cones=True``) passes, with that
+    result; ``(None, None, None)`` if none does. With the contacts active the bodies are
+    coupled, so that mode is stabilizable where the contact-free one is not; a cheaper input
+    (larger ``s``) makes the gain stiff enough to hold in the cones of every mode.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        A model built with :meth:`~pwaqr_drake.PiecewiseAffineSystem.from_lcs`.
+    Q, R : array_like
+    common : bool, default False
+        Certify with one common ``V`` (:func:`~pwaqr_drake.certify_gains`).
+    """
+    Q, R = pwa.per_mode_costs(Q, R)
+    sets = pwa.lcs.active_sets
+    i = max(range(pwa.num_modes), key=lambda k: len(sets[k]))
+    for scale in SEED_SCALES:
+        gains = [lqr(pwa.A[i], pwa.B[i], Q[i], R[i] / scale).K] * pwa.num_modes
+        result = certify_gains(pwa, gains, Q, R, cones=True, common=common)
+        if result.success:
+            return gains, scale, result
+    return None, None, None
+
+
 def unstabilizable_origin_mode(pwa) -> str | None:
     """Why no PL certificate can exist, or None: a mode containing the origin with an
     eigenvalue ``|z| >= 1`` that the input cannot move (the PBH test ``rank [A - z I, B] < n``).
@@ -132,8 +230,9 @@ def unstabilizable_origin_mode(pwa) -> str | None:
             if abs(z) >= 1 - 1e-9 and np.linalg.matrix_rank(
                     np.hstack([pwa.A[i] - z * np.eye(n), pwa.B[i]]), tol=1e-9) < n:
                 return (f"mode {i} (active contacts {list(pwa.lcs.active_sets[i])}) contains the "
-                        f"origin and its eigenvalue {z:.6g} is not stabilizable: with no "
-                        "S-procedure on such cells no PL certificate exists (not solved)")
+                        f"origin and its eigenvalue {z:.6g} is not stabilizable: without an "
+                        "S-procedure on its cone no PL certificate exists (not solved; the "
+                        "cone S-procedure is bilinear in SDP2's W, Y: the cone alternation)")
     return None
 
 
@@ -153,9 +252,12 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     method = "SDP2*" if affine else "SDP2"
     start = time.perf_counter()
     why = unstabilizable_origin_mode(pwa)
+    # (record, result) of our certified laws: the certified MPC takes the last one's terminal.
+    certified = []
     if why is None:
-        ours = synthesize_pl(pwa, system.Q, system.R, method=method)
-        ours = law_record("ours", method, ours, pwa, time.perf_counter() - start, OUR_LICENCE)
+        result = synthesize_pl(pwa, system.Q, system.R, method=method)
+        ours = law_record("ours", method, result, pwa, time.perf_counter() - start, OUR_LICENCE)
+        certified += [(ours, result)] if ours.success else []
     else:
         ours = LawRecord("ours", method, False, why, time.perf_counter() - start, None, None,
                          None, OUR_LICENCE)
@@ -165,10 +267,31 @@ def run_benchmark(name: str) -> BenchmarkRecord:
     peer = certify_gains(pwa, K, system.Q, system.R, b=b, cones=True, common=common)
     peer = law_record("peer", "certify_gains, cones" + (", common V" if common else ""), peer,
                       pwa, time.perf_counter() - start, PEER_LICENCE)
+    laws = (ours, peer)
+    if why is not None and not affine:
+        # Our seed, then (per-mode V) the cone alternation from it (docs/math.md, "Cone
+        # synthesis by alternation"); on the 576-mode system one P-step alone takes minutes,
+        # so there the seed's common-V certificate is the law.
+        start = time.perf_counter()
+        gains, scale, result = contact_lqr_seed(pwa, system.Q, system.R, common)
+        method = (f"all-contact LQR gain (R / {scale:g})" if gains is not None else
+                  "all-contact LQR gain") + (", cones, common V" if common else
+                                             ", cone alternation")
+        if gains is not None and not common:
+            result = synthesize_local(pwa, system.Q, system.R, initial_gains=gains, cones=True)
+        if result is None:
+            laws += (LawRecord("ours", method, False, f"no seed of R / {SEED_SCALES} certifies",
+                               time.perf_counter() - start, None, None, None, OUR_LICENCE),)
+        else:
+            laws += (law_record("ours", method, result, pwa, time.perf_counter() - start,
+                                OUR_LICENCE),)
+            certified += [(laws[-1], result)] if laws[-1].success and not common else []
+    mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method)
+           if certified else None)
     return BenchmarkRecord(name=name, states=pwa.num_states,
                            contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
                            lps=modes.lps, time_step=modes.time_step, model_seconds=model_seconds,
-                           laws=(ours, peer), load_average=tuple(os.getloadavg()))
+                           laws=laws, load_average=tuple(os.getloadavg()), mpc=mpc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +309,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> LCSBenchmarksRe
     Parameters
     ----------
     out_dir : path-like
-        Unused: the experiment writes no files (its numbers are its rows).
+        Where the judge writes its Meshcat recording, ``walled_cartpole.html``.
     size : Size or str
         ``quick``: the cart-pole with soft walls and the partial-feedback example; ``full``:
         also the high-dimensional example and a finer plant grid.
@@ -194,7 +317,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE) -> LCSBenchmarksRe
     quick = experiment_size(size) is Size.QUICK
     names = cdesign.NAMES[:2] if quick else cdesign.NAMES
     return LCSBenchmarksResult(benchmarks=tuple(run_benchmark(name) for name in names),
-                               judge=judge(quick))
+                               judge=judge(quick, out_dir))
 
 
 def _fmt(value, digits=3):
@@ -227,6 +350,16 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
                 f" half-widths {widths}, {law.seconds:.1f} s (load "
                 f"{record.load_average[0]:.1f}), {law.licence}"
                 + ("" if law.success else f": {law.message[:160]}")))
+        mpc = record.mpc
+        if mpc is not None:
+            found.append(Row(
+                "lcs_benchmarks", f"{record.name}: certified MPC N = {mpc.horizon} "
+                                  f"(terminal: {mpc.terminal})",
+                f"{mpc.feasible}/{START_COUNT} starts", None,
+                f"worst J_N(x0) {_fmt(mpc.worst_bound)}, closed-loop cost / J_N(x0) at most "
+                f"{_fmt(mpc.worst_ratio)} over {MPC_STEPS} steps, {mpc.failed_steps} failed "
+                f"steps, {mpc.seconds:.1f} s wall / {mpc.cpu_seconds:.1f} s CPU, "
+                f"{OUR_LICENCE} + DAQP (MIT)"))
     record = result.judge
     if not record.success:
         found.append(Row("lcs_benchmarks", "Drake walled cart-pole: SDP2*", "not certified",
@@ -243,5 +376,8 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
             "-" if interval is None else f"[{interval[0]:g}, {interval[1]:g}]", None,
             f"{recovered} of {size} grid states recovered on the MultibodyPlant; "
             f"{both} of the {certified} certified ones"),
+        Row("lcs_benchmarks", "Drake walled cart-pole: Meshcat recording",
+            Path(record.recording).name if record.recording else "-", None,
+            "in the output folder: the run from the widest recovered angle at zero offset"),
     ]
     return found
