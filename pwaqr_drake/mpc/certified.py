@@ -130,6 +130,8 @@ class CertifiedMPC:
         planning cells (:func:`~pwaqr_drake.model.tighten.planning_cells`) and the results'
         pieces use them as polytopes.
 
+    tightening : TubeTightening, optional
+        Rows moved in by an error tube (:mod:`.tube`; built by :mod:`.robust`).
     Attributes
     ----------
     problem : MPCProblem
@@ -160,7 +162,8 @@ class CertifiedMPC:
                  level: str | float | None = "invariant",
                  local_terminal: LocalTerminal | None = None, max_sequences: int = 4096,
                  margin: float = 0.0, first_step: FirstStep | str = FirstStep.BOUNDED,
-                 search: SequenceSearch | str = SequenceSearch.ENUMERATE) -> None:
+                 search: SequenceSearch | str = SequenceSearch.ENUMERATE,
+                 tightening=None) -> None:
         pwa = as_system(pwa)
         self.first_step = choice(FirstStep, first_step, "first_step")
         self.search = choice(SequenceSearch, search, "search")
@@ -194,7 +197,8 @@ class CertifiedMPC:
         enumerate_all = self.search is SequenceSearch.ENUMERATE
         self.problem = certified_problem(pwa, self.horizon, Q, R, self.margin, stage_cells,
                                          inputs, pieces,
-                                         max_sequences if enumerate_all else sys.maxsize)
+                                         max_sequences if enumerate_all else sys.maxsize,
+                                         tightening)
         self._condensed = {}
         self.groups = {first: SequenceGroup([self.condensed(sequence) for sequence in
                                              self.problem.sequences(first)])

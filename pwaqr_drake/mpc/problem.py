@@ -209,6 +209,10 @@ class MPCProblem(CompactRepr):
     state_set : (G, g)
         ``X``: the domain (certified MPC), or the domain ∩ state bounds (hybrid MPC).
     pieces : tuple of TerminalPiece
+    tightening : TubeTightening or None
+        Robust MPC (:mod:`.tube`): the rows of each planned state ``x_k``, ``1 <= k <= N-1``,
+        moved in by the error set of the modes before it (the terminal pieces of robust MPC
+        are moved in already, :mod:`.tube_terminal`); None for the nominal problem.
     """
 
     system: PiecewiseAffineSystem
@@ -222,6 +226,7 @@ class MPCProblem(CompactRepr):
     inputs: tuple
     state_set: tuple
     pieces: tuple
+    tightening: object = None
 
     def check_state(self, x0: ArrayLike) -> np.ndarray:
         """``x0`` as a finite ``(n,)`` array in the state set ``X``.
@@ -300,13 +305,17 @@ class MPCProblem(CompactRepr):
                 or j not in range(len(self.pieces))):
             raise OptionError(f"sequence must be {self.horizon} modes of {self.modes} and a "
                               f"terminal piece below {len(self.pieces)}; got {sequence!r}")
-        pwa, piece = self.system, self.pieces[j]
+        pwa, piece, tube = self.system, self.pieces[j], self.tightening
+        stages = tuple(self.stage_cells[i] for i in modes[1:])
+        if tube is not None:
+            # x_k after the modes s_0 .. s_{k-1} keeps the support of their error set E_k.
+            stages = tuple(tube.rows(modes[:k], i, *cell)
+                           for k, (i, cell) in enumerate(zip(modes[1:], stages), start=1))
         return SequenceRows(
             sequence=sequence, modes=tuple(modes), piece=piece,
             dynamics=tuple((pwa.A[i], pwa.B[i], pwa.c[i]) for i in modes),
             costs=tuple((self.Q[i], self.R[i]) for i in modes),
-            start=self.start_cells[modes[0]],
-            stages=tuple(self.stage_cells[i] for i in modes[1:]),
+            start=self.start_cells[modes[0]], stages=stages,
             inputs=self.inputs, terminal=(piece.H, piece.h))
 
 
@@ -370,7 +379,7 @@ def check_piece(pwa: PiecewiseAffineSystem, k: int, piece: TerminalPiece) -> Ter
 
 def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tuple,
                       margin: float, stage_cells: list, inputs: tuple, pieces: list,
-                      max_sequences: int) -> MPCProblem:
+                      max_sequences: int, tightening=None) -> MPCProblem:
     """The problem of a certified MPC: ``x_0`` in its plant cell ∩ domain, the planned
     states in the planning cells ``stage_cells``, the given terminal pieces.
 
@@ -389,6 +398,8 @@ def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tup
         Checked.
     max_sequences : int
         Refuse more sequences per first mode than this.
+    tightening : TubeTightening, optional
+        The error tube of robust MPC (:attr:`MPCProblem.tightening`).
 
     Raises
     ------
@@ -402,7 +413,7 @@ def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tup
         system=pwa, horizon=horizon, Q=tuple(Q), R=tuple(R), margin=margin,
         modes=tuple(range(s)), start_cells=tuple(cell_region(pwa, i) for i in range(s)),
         stage_cells=tuple(stage_cells), inputs=inputs,
-        state_set=(pwa.domain.A(), pwa.domain.b()), pieces=tuple(pieces))
+        state_set=(pwa.domain.A(), pwa.domain.b()), pieces=tuple(pieces), tightening=tightening)
     if problem.num_sequences(max_sequences) > max_sequences:
         raise MethodError(f"certified MPC would enumerate {s}^{horizon - 1} x "
                           f"{len(pieces)} mode sequences (> max_sequences="

@@ -1,0 +1,138 @@
+"""Robust certified MPC: every constraint holds for every model of an uncertainty set.
+
+The plan is made on the nominal model of an :class:`~pwaqr_drake.model.uncertainty.
+UncertainPWA` with every row of a planned state moved in by the reachable error set of the
+modes before it (:mod:`.tube`), and the terminal set is the largest polytope in which the
+shift of a plan stays feasible whatever the plant did in between
+(:func:`~.tube_terminal.robust_terminal`). The problem is the one :class:`~.problem.MPCProblem`
+with its ``tightening``, so :class:`RobustCertifiedMPC` is a :class:`~.certified.
+CertifiedMPC` (the same search, bounded first step, branch and bound, shift and feasible set);
+the proofs are in ``docs/math.md``, "Robust certified MPC: tubes".
+"""
+
+import numpy as np
+from numpy.typing import ArrayLike
+from pydrake.geometry.optimization import HPolyhedron
+
+from ..errors import MethodError, MismatchError, ShapeError
+from ..model.tighten import planning_cells
+from ..model.uncertainty import UncertainPWA
+from ..validation import integer
+from .certified import CertifiedMPC
+from .first_step import FirstStep
+from .problem import input_rows
+from .sequence_search import SequenceSearch
+from .tube import ErrorTube, TubeTightening
+from .tube_terminal import robust_terminal
+
+__all__ = ["RobustCertifiedMPC"]
+
+
+class RobustCertifiedMPC(CertifiedMPC):
+    """Certified MPC whose plans keep every row for every model and disturbance of an
+    :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` (module docstring).
+
+    Online it is a :class:`~.certified.CertifiedMPC` on the tightened problem: the plan
+    starts at the measured state, its first input is applied (the tube's inputs are the plan's,
+    so ``u = v``), and the shift of the stored plan is its certified fallback.
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+        The plant's set; its nominal system is the planning model.
+    K : array_like, shape (m, n)
+        The terminal law ``u = K x`` of ``terminal_mode`` (e.g. the LQR of its nominal model).
+    P : array_like, shape (n, n)
+        The terminal cost ``x'P x``, decreasing by the stage cost under ``K`` (re-checked).
+    horizon : int
+    Q, R : array_like or sequence of array_like
+    input_bounds : (lower, upper) or HPolyhedron, optional
+    margin : float
+        The planning margin (``> 0`` keeps the planned cells disjoint).
+    first_step, search, max_sequences
+        As :class:`~.certified.CertifiedMPC`.
+    terminal_mode : int, default 0
+        The mode of the terminal law (with ``c = 0``).
+
+    Attributes
+    ----------
+    uncertain : UncertainPWA
+    tube : ErrorTube
+    terminal : RobustTerminal
+        The robust terminal polytope and how it was found.
+    uncertainty : str
+        The digest of the set (:meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.digest`).
+
+    Raises
+    ------
+    ShapeError
+        ``uncertain`` of the wrong type, ``K`` or ``P`` of the wrong shape.
+    MethodError
+        No robust terminal polytope (:func:`~.tube_terminal.robust_terminal`), or as
+        :class:`~.certified.CertifiedMPC`.
+    """
+
+    def __init__(self, uncertain: UncertainPWA, K: ArrayLike, P: ArrayLike, horizon: int,
+                 Q: ArrayLike, R: ArrayLike, input_bounds: tuple | HPolyhedron | None = None,
+                 margin: float = 1e-4, first_step: FirstStep | str = FirstStep.BOUNDED,
+                 search: SequenceSearch | str = SequenceSearch.ENUMERATE,
+                 max_sequences: int = 4096, terminal_mode: int = 0) -> None:
+        if not isinstance(uncertain, UncertainPWA):
+            raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
+        pwa = uncertain.nominal
+        inputs = input_rows(input_bounds, pwa.num_inputs)
+        mode = integer(terminal_mode, "terminal_mode", minimum=0, maximum=pwa.num_modes - 1)
+        Qs, Rs = pwa.per_mode_costs(Q, R)
+        self.uncertain, self.tube = uncertain, ErrorTube(uncertain, inputs)
+        self.terminal = robust_terminal(self.tube, K, P, mode, integer(horizon, "horizon",
+                                                                       minimum=1),
+                                        planning_cells(pwa, margin)[mode], inputs, Qs[mode],
+                                        Rs[mode])
+        self.uncertainty = uncertain.digest()
+        super().__init__(pwa, [self.terminal.piece], horizon, Q, R, input_bounds=input_bounds,
+                         margin=margin, first_step=first_step, search=search,
+                         max_sequences=max_sequences, tightening=TubeTightening(self.tube))
+
+    def check_uncertainty(self, uncertain: UncertainPWA) -> None:
+        """Refuse a set other than the one this MPC is robust for.
+
+        Parameters
+        ----------
+        uncertain : UncertainPWA
+
+        Raises
+        ------
+        MismatchError
+            Another set (vertex models, disturbance) or another nominal system.
+        """
+        if not isinstance(uncertain, UncertainPWA):
+            raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
+        if uncertain.digest() != self.uncertainty:
+            raise MismatchError("RobustCertifiedMPC: this MPC is robust for another uncertainty "
+                                "set (vertex models or disturbance differ)")
+        nominal = uncertain.nominal
+        if not all(np.array_equal(x, y) for ours, theirs in
+                   ((self.pwa.A, nominal.A), (self.pwa.B, nominal.B), (self.pwa.c, nominal.c))
+                   for x, y in zip(ours, theirs)):
+            raise MismatchError("RobustCertifiedMPC: the set's nominal system is not the "
+                                "planning model of this MPC")
+
+    def binding_rows(self, solution, tolerance: float = 1e-6) -> list[tuple[int, int, float]]:
+        """The rows of a plan within ``tolerance`` (relative) of their tightened bound:
+        ``(step, row, slack)`` for the stage rows of ``x_1 .. x_{N-1}`` and the terminal rows
+        (step ``N``).
+
+        Parameters
+        ----------
+        solution : MPCSolution
+            A successful plan of this MPC.
+        tolerance : float, default 1e-6
+        """
+        rows = self.problem.rows(tuple(solution.modes) + (solution.terminal_piece,))
+        found = []
+        for k, (H, h) in enumerate(rows.stages + (rows.terminal,), start=1):
+            slack = h - H @ solution.states[k]
+            scale = np.linalg.norm(H, axis=1) + np.abs(h) + 1.0
+            found += [(k, int(i), float(slack[i])) for i in np.flatnonzero(slack <= tolerance
+                                                                           * scale)]
+        return found

@@ -1,0 +1,232 @@
+"""The error tube of robust certified MPC: the reachable sets of the plant's error from its plan.
+
+The plant is any model of an :class:`~pwaqr_drake.model.uncertainty.UncertainPWA` with any
+disturbance, ``x+ = A^t x + B^t u + c^t + E w`` on the cell of mode ``s``; the plan is made on
+the nominal model ``z+ = A_s z + B_s v + c_s`` from ``z_0 = x_0`` (the measured state), and the
+plan's inputs are applied as they are (``u_k = v_k``: the re-planning at every step is the
+feedback). The error ``e_k = x_k - z_k`` then obeys
+
+    e_{k+1} = A_{s_k} e_k + d_k,   d_k = (A^t - A_s) x_k + (B^t - B_s) u_k + (c^t - c_s) + E w_k,
+
+and ``d_k`` lies in the additive set ``D_s``, the hull of those terms over the vertex models,
+the plant's cell ``x_k in X_s`` (with the domain), ``u_k in U`` and ``w_k in W``. The reachable
+error set after the modes ``s_0 .. s_{k-1}`` is the Minkowski sum
+``E_k = sum_{j<k} Phi_{k,j} D_{s_j}`` with ``Phi_{k,j} = A_{s_{k-1}} .. A_{s_{j+1}}``, and its
+support in a direction ``a`` is the sum of the supports of the ``D_{s_j}`` in the directions
+``Phi_{k,j}' a``; each is an LP over the cell and the input set per vertex model
+(:func:`~pwaqr_drake.model.cells.maximize`). Rows of the plan tightened by these supports hold
+for the plant (``docs/math.md``, "Robust certified MPC: tubes").
+
+:class:`ErrorTube` computes and caches those supports; :class:`TubeTightening` is the hook of
+:class:`~.problem.MPCProblem` that moves each planned row in by them.
+"""
+
+import itertools
+
+import numpy as np
+
+from ..errors import MethodError, ModelError, ShapeError
+from ..model.cells import cell_region, maximize
+from ..model.uncertainty import UncertainPWA
+
+__all__ = ["ErrorTube", "TubeTightening"]
+
+#: Entries of a direction or a model difference below this (relative to its largest entry)
+#: are taken as zero: a row the error cannot reach is not tightened by rounding.
+ZERO = 1e-12
+
+
+class ErrorTube:
+    """The additive sets ``D_s`` of an uncertain PWA system and the supports of the reachable
+    error sets ``E_k`` along a mode sequence (module docstring).
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+        Its nominal system is the planning model; its vertex models (with their affine terms
+        as they are) and its disturbance are the plant's.
+    inputs : (F, f)
+        The input set ``U = {u : F u <= f}``; it must be bounded where a vertex model's ``B``
+        differs from the nominal one.
+
+    Raises
+    ------
+    ShapeError
+        ``uncertain`` is not an UncertainPWA, or ``inputs`` has the wrong shape.
+    MethodError
+        A vertex model's ``B`` differs from the nominal one and ``U`` is unbounded, or a cell
+        is unbounded in a direction the model error grows along.
+    """
+
+    def __init__(self, uncertain: UncertainPWA, inputs: tuple) -> None:
+        if not isinstance(uncertain, UncertainPWA):
+            raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
+        self.uncertain = uncertain
+        pwa = uncertain.nominal
+        n, m = pwa.num_states, pwa.num_inputs
+        F, f = (np.asarray(part, dtype=float) for part in inputs)
+        if F.ndim != 2 or F.shape[1] != m or f.shape != (F.shape[0],):
+            raise ShapeError(f"inputs must be (F, f) with F of shape (k, {m}); got {F.shape}")
+        self.inputs = (F, f)
+        #: Per mode, the differences (A^v - A, B^v - B, c^v - c) of its vertex models.
+        self.differences = tuple(
+            tuple((a - pwa.A[i], b - pwa.B[i], c - pwa.c[i]) for a, b, c in models)
+            for i, models in enumerate(uncertain.vertices))
+        self._joint = []
+        for i in range(pwa.num_modes):
+            H, h = cell_region(pwa, i)
+            uses_inputs = any(np.any(dB) for _, dB, _ in self.differences[i])
+            if uses_inputs and F.shape[0] == 0:
+                raise MethodError(f"mode {i}: a vertex model's B differs from the nominal one, "
+                                  "so the model error depends on u: input_bounds are needed")
+            if uses_inputs:
+                H = np.block([[H, np.zeros((len(h), m))], [np.zeros((len(f), n)), F]])
+                h = np.concatenate([h, f])
+            self._joint.append((H, h, uses_inputs))
+        self._additive = {}
+
+    @property
+    def num_states(self) -> int:
+        """``n``."""
+        return self.uncertain.nominal.num_states
+
+    def additive_support(self, mode: int, direction: np.ndarray) -> float:
+        """``max_{d in D_s} a' d`` for the direction ``a`` and the mode ``s``: the largest model
+        error plus disturbance along ``a`` over the cell, the input set and the vertex models.
+
+        Parameters
+        ----------
+        mode : int
+        direction : ndarray, shape (n,)
+
+        Raises
+        ------
+        MethodError
+            The cell (or ``U``) is unbounded along a direction the error grows in.
+        """
+        a = np.asarray(direction, dtype=float)
+        scale = float(np.max(np.abs(a), initial=0.0))
+        if scale == 0.0:
+            return 0.0
+        # A support is positively homogeneous: cache it for the direction of unit max-norm.
+        a = a / scale
+        key = (mode, np.round(a, 12).tobytes())
+        if key not in self._additive:
+            H, h, uses_inputs = self._joint[mode]
+            best = -np.inf
+            for dA, dB, dc in self.differences[mode]:
+                g = dA.T @ a
+                if uses_inputs:
+                    g = np.concatenate([g, dB.T @ a])
+                g[np.abs(g) <= ZERO * max(1.0, float(np.max(np.abs(g))))] = 0.0
+                value = 0.0 if not np.any(g) else maximize(H, h, g)
+                if value is None:
+                    raise ModelError(f"mode {mode}: its cell is empty")
+                if not np.isfinite(value):
+                    raise MethodError(f"mode {mode}: the model error is unbounded on its cell "
+                                      "(bound the cell, or give input_bounds)")
+                best = max(best, value + float(a @ dc))
+            W = self.uncertain.disturbance
+            self._additive[key] = best + (0.0 if W is None else float(W.support(a[None, :])[0]))
+        return scale * self._additive[key]
+
+    def error_subspace(self) -> np.ndarray:
+        """An orthonormal basis ``U`` (n, r) of the smallest subspace that holds every additive
+        term (the model differences' columns and affine terms, ``E``) and is invariant under every
+        nominal ``A_s``: every error set lies in it, and a row ``a`` with ``U'a = 0`` is never
+        tightened (e.g. the box Valkyrie's contact rows, which its error never reaches)."""
+        pwa = self.uncertain.nominal
+        W = self.uncertain.disturbance
+        columns = [np.column_stack([dA, dB, dc]) for mode in self.differences
+                   for dA, dB, dc in mode]
+        if W is not None:
+            columns.append(W.matrix)
+        basis = np.zeros((self.num_states, 0))
+        spanned = np.column_stack(columns)
+        while True:
+            U, sigma, _ = np.linalg.svd(np.column_stack([basis, spanned]), full_matrices=False)
+            rank = int(np.sum(sigma > ZERO * max(1.0, float(np.max(sigma, initial=0.0)))))
+            if rank == basis.shape[1]:
+                return basis
+            basis = U[:, :rank]
+            spanned = np.column_stack([A @ basis for A in pwa.A])
+
+    def support(self, prefix: tuple, H: np.ndarray) -> np.ndarray:
+        """``max_{e in E_k} a' e`` for each row ``a`` of ``H``, with ``E_k`` the error set after
+        the modes ``prefix = (s_0, .., s_{k-1})`` (zero for the empty prefix: ``x_0`` is measured).
+
+        Parameters
+        ----------
+        prefix : tuple of int
+        H : ndarray, shape (r, n)
+        """
+        pwa = self.uncertain.nominal
+        H = np.asarray(H, dtype=float)
+        total = np.zeros(H.shape[0])
+        directions = H.copy()             # Phi_{k,j}' a, from j = k - 1 down to 0
+        for j in range(len(prefix) - 1, -1, -1):
+            s = prefix[j]
+            total += [self.additive_support(s, a) for a in directions]
+            directions = directions @ pwa.A[s]
+        return total
+
+    def propagated_support(self, horizon: int, direction: np.ndarray) -> float:
+        """``max`` of ``a' Phi d`` over every sequence ``(s_0, .., s_{N-1})`` and
+        ``d in D_{s_0}``, ``Phi = A_{s_{N-1}} .. A_{s_1}``: the support of the one-step error
+        propagated to the end of the horizon (the shift of a plan carries it there).
+
+        Parameters
+        ----------
+        horizon : int
+            ``N >= 1``.
+        direction : ndarray, shape (n,)
+        """
+        pwa = self.uncertain.nominal
+        best = -np.inf
+        for later in itertools.product(range(pwa.num_modes), repeat=horizon - 1):
+            a = np.asarray(direction, dtype=float)
+            for s in reversed(later):
+                a = a @ pwa.A[s]
+            best = max(best, max(self.additive_support(s0, a) for s0 in range(pwa.num_modes)))
+        return best
+
+
+class TubeTightening:
+    """The rows of a plan moved in by the error tube: the hook of
+    :meth:`~.problem.MPCProblem.rows` (its ``tightening``).
+
+    The rows of ``x_k`` after the modes ``(s_0, .., s_{k-1})`` lose the support of ``E_k``
+    (:meth:`ErrorTube.support`); the inputs are not tightened (they are applied as planned).
+    Each (prefix, row set) is computed once.
+
+    Parameters
+    ----------
+    tube : ErrorTube
+    """
+
+    def __init__(self, tube: ErrorTube) -> None:
+        if not isinstance(tube, ErrorTube):
+            raise ShapeError(f"tube must be an ErrorTube; got {type(tube).__name__}")
+        self.tube = tube
+        self._rows = {}
+
+    def rows(self, prefix: tuple, key, H: np.ndarray, h: np.ndarray) -> tuple:
+        """``(H, h - support)`` of the rows ``(H, h)`` of a state after ``prefix``.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            The modes before the state.
+        key : hashable
+            Names the row set (the mode of a stage cell) for the cache.
+        H : ndarray, shape (r, n)
+        h : ndarray, shape (r,)
+        """
+        cache = (tuple(prefix), key)
+        if cache not in self._rows:
+            self._rows[cache] = h - self.tube.support(tuple(prefix), H)
+        return H, self._rows[cache]
+
+    def digest(self) -> str:
+        """The digest of the uncertainty set the tube is computed for."""
+        return self.tube.uncertain.digest()

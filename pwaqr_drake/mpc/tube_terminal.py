@@ -1,0 +1,173 @@
+"""The terminal set of robust certified MPC: a polytope robustly invariant under the shift.
+
+With the error tube of :mod:`.tube`, the shift of a plan made at ``x_0`` is re-made at the
+measured ``x_1 = z_1 + e_1``: its states are the old plan's plus the one-step error propagated
+along the modes, so its state before the terminal law is ``z_N + delta`` with ``delta`` in
+``Delta = {Phi d : d in D_{s_0}}`` (``Phi = A_{s_{N-1}} .. A_{s_1}``, every sequence). The
+terminal polytope ``O`` must therefore satisfy, with the law ``u = K x`` of mode ``s``,
+``A_T = A_s + B_s K``:
+
+    O ⊆ C ⊖ E_N (every sequence's error set),   K (O ⊕ Delta) ⊆ U,   A_T (O ⊕ Delta) ⊆ O,
+
+``C`` the planning cell of ``s``. :func:`robust_terminal` computes the largest such ``O``
+from ``O_0`` (the first two conditions) by the pre-image recursion ``O_{k+1} = O_k ∩ {z :
+A_T z ∈ O_k ⊖ A_T Delta}`` until no new row cuts (the maximal robust positively invariant
+set of ``z+ = A_T z + A_T delta`` in ``O_0``), with ``Delta`` outer-bounded by a box in an
+orthonormal basis ``U`` of the error subspace (:meth:`~.tube.ErrorTube.error_subspace`), its
+sides the exact supports of ``Delta`` along ``+-U``: a row the error never reaches keeps its
+bound exactly. The cost ``V = x'P x`` must decrease by the stage cost under the law
+on the nominal model (re-checked), which gives the cost statement of ``docs/math.md``,
+"Robust certified MPC: tubes".
+"""
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MethodError, ShapeError
+from ..model.cells import maximize, normalized_rows
+from ..model.quadratic import PiecewiseQuadratic
+from ..records import CompactRepr
+from ..validation import as_array, integer
+from .problem import TerminalKind, TerminalPiece
+from .tube import ErrorTube
+
+__all__ = ["RobustTerminal", "robust_terminal"]
+
+#: The relative slack of the certified decrease ``A_T'P A_T - P + Q + K'RK <= 0`` (in units of
+#: ``||P||``) accepted when the terminal cost is re-checked.
+DECREASE_TOLERANCE = 1e-7
+#: A pre-image row is kept when it cuts the polytope by more than this (relative to its
+#: bound's size); the recursion stops when no row cuts.
+CUT_TOLERANCE = 1e-9
+#: Pre-image steps before the recursion gives up (the law contracts too slowly for the error).
+MAX_STEPS = 400
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class RobustTerminal(CompactRepr):
+    """The robust terminal piece (:func:`robust_terminal`) and how it was found.
+
+    Attributes
+    ----------
+    piece : TerminalPiece
+        ``V = x'P x`` on the polytope ``O`` (no level), with the law ``u = K x`` of its mode.
+    basis : ndarray, shape (n, r)
+        ``U``: the error subspace.
+    lower, upper : ndarray, shape (r,)
+        The box of ``Delta`` (the one-step error propagated to step ``N``) in the
+        coordinates ``U'd``.
+    steps : int
+        Pre-image steps until no row cut.
+    rows : int
+        The rows of ``O``.
+    """
+
+    piece: TerminalPiece
+    basis: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    steps: int
+    rows: int
+
+
+def _box_support(box, directions):
+    """``max`` of ``a'd`` over ``d = U y``, ``lower <= y <= upper`` per row ``a``."""
+    basis, lower, upper = box
+    coordinates = np.atleast_2d(directions) @ basis
+    return np.maximum(coordinates * lower, coordinates * upper).sum(axis=1)
+
+
+def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, horizon: int,
+                    cell: tuple, inputs: tuple, Q: np.ndarray, R: np.ndarray,
+                    source: str = "robust terminal") -> RobustTerminal:
+    """The largest polytope ``O`` of the module docstring for the law ``u = K x`` of ``mode``
+    and the terminal cost ``V = x'P x``.
+
+    Parameters
+    ----------
+    tube : ErrorTube
+    K : ndarray, shape (m, n)
+    P : ndarray, shape (n, n)
+        Positive semidefinite, with ``A_T'P A_T - P + Q + K'R K <= 0`` (e.g. the LQR's).
+    mode : int
+        A mode with ``c = 0``.
+    horizon : int
+        ``N``.
+    cell : (H, h)
+        The planning cell of ``mode`` (with the MPC's margin).
+    inputs : (F, f)
+    Q, R : ndarray
+        The stage cost of ``mode``.
+    source : str, default "robust terminal"
+
+    Raises
+    ------
+    MethodError
+        ``mode`` has ``c != 0``, ``V`` does not decrease, ``O`` is empty or the recursion does
+        not stop within :data:`MAX_STEPS` (the message names which).
+    """
+    if not isinstance(tube, ErrorTube):
+        raise ShapeError(f"tube must be an ErrorTube; got {type(tube).__name__}")
+    pwa = tube.uncertain.nominal
+    n, m = pwa.num_states, pwa.num_inputs
+    s = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
+    N = integer(horizon, "horizon", minimum=1)
+    K, P = as_array(K, (m, n), "K"), as_array(P, (n, n), "P")
+    if np.any(pwa.c[s]):
+        raise MethodError(f"robust_terminal: mode {s} has c != 0 (the origin is not its fixed "
+                          "point under u = K x)")
+    A_T = pwa.A[s] + pwa.B[s] @ K
+    decrease = A_T.T @ P @ A_T - P + Q + K.T @ R @ K
+    worst = float(np.max(np.linalg.eigvalsh(0.5 * (decrease + decrease.T))))
+    if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
+        raise MethodError(f"robust_terminal: V does not decrease by the stage cost under the "
+                          f"law (largest eigenvalue {worst:.3g})")
+    basis = tube.error_subspace()
+    box = (basis, -np.array([tube.propagated_support(N, -e) for e in basis.T]),
+           np.array([tube.propagated_support(N, e) for e in basis.T]))
+    H, h = (np.asarray(part, dtype=float) for part in cell)
+    worst_error = np.max([tube.support(prefix, H) for prefix in
+                          itertools.product(range(pwa.num_modes), repeat=N)], axis=0)
+    F, f = (np.asarray(part, dtype=float) for part in inputs)
+    G = np.vstack([H, F @ K])
+    g = np.concatenate([h - worst_error, f - _box_support(box, F @ K)])
+    rows = normalized_rows(G, g)
+    if rows is None or maximize(*rows, np.zeros(n)) is None:
+        raise MethodError("robust_terminal: the planning cell moved in by the error sets "
+                          "(and the law's inputs) is empty")
+    G, g = rows
+    newest = (G, g)
+    for step in range(1, MAX_STEPS + 1):
+        # A_T (z + delta) in {G x <= g} for every delta: G A_T z <= g - max_delta G A_T delta.
+        moved = newest[0] @ A_T
+        bound = newest[1] - _box_support(box, moved)
+        added_G, added_g = [], []
+        for row, b in zip(moved, bound):
+            size = float(np.linalg.norm(row))
+            if size == 0.0:
+                if b < 0:
+                    raise MethodError("robust_terminal: no polytope is robustly invariant "
+                                      "(a row of the error's image exceeds its bound)")
+                continue
+            top = maximize(G, g, row)
+            if top is None:
+                raise MethodError(f"robust_terminal: the invariant polytope is empty at pre-image "
+                                  f"step {step}")
+            if top > b + CUT_TOLERANCE * (abs(b) + size):
+                added_G.append(row / size)
+                added_g.append(b / size)
+        if not added_G:
+            break
+        newest = (np.array(added_G), np.array(added_g))
+        G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
+        if maximize(G, g, np.zeros(n)) is None:
+            raise MethodError(f"robust_terminal: the invariant polytope is empty at pre-image "
+                              f"step {step}")
+    else:
+        raise MethodError(f"robust_terminal: the pre-image recursion still cuts after "
+                          f"{MAX_STEPS} steps (the law contracts too slowly for the error)")
+    piece = TerminalPiece(V=PiecewiseQuadratic.of(P), H=G, h=g, level=None, K=K,
+                          b=np.zeros(m), mode=s, source=source, kind=TerminalKind.INVARIANT)
+    return RobustTerminal(piece, *box, step, len(g))
