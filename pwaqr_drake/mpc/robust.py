@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MethodError, MismatchError, ShapeError
+from ..errors import MismatchError, ShapeError
 from ..model.tighten import planning_cells
 from ..model.uncertainty import UncertainPWA
 from ..validation import integer

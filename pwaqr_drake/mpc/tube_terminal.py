@@ -33,7 +33,7 @@ from ..validation import as_array, integer
 from .problem import TerminalKind, TerminalPiece
 from .tube import ErrorTube
 
-__all__ = ["RobustTerminal", "robust_terminal"]
+__all__ = ["RobustTerminal", "robust_terminal", "terminal_demand"]
 
 #: The relative slack of the certified decrease ``A_T'P A_T - P + Q + K'RK <= 0`` (in units of
 #: ``||P||``) accepted when the terminal cost is re-checked.
@@ -77,6 +77,59 @@ def _box_support(box, directions):
     basis, lower, upper = box
     coordinates = np.atleast_2d(directions) @ basis
     return np.maximum(coordinates * lower, coordinates * upper).sum(axis=1)
+
+
+def _first_polytope(tube, K, N, cell, inputs):
+    """The box of ``Delta`` and ``O_0``: the cell's rows moved in by the strictest ``E_N``,
+    the law's input rows by ``K Delta``; with the moves of the cell's rows."""
+    pwa = tube.uncertain.nominal
+    basis = tube.error_subspace()
+    box = (basis, -np.array([tube.propagated_support(N, -e) for e in basis.T]),
+           np.array([tube.propagated_support(N, e) for e in basis.T]))
+    H, h = (np.asarray(part, dtype=float) for part in cell)
+    worst_error = np.max([tube.support(prefix, H) for prefix in
+                          itertools.product(range(pwa.num_modes), repeat=N)], axis=0)
+    F, f = (np.asarray(part, dtype=float) for part in inputs)
+    G = np.vstack([H, F @ K])
+    g = np.concatenate([h - worst_error, f - _box_support(box, F @ K)])
+    return box, G, g, np.concatenate([worst_error, np.zeros(len(f))])
+
+
+def terminal_demand(tube: ErrorTube, K: np.ndarray, mode: int, horizon: int, cell: tuple,
+                    inputs: tuple, steps: int = MAX_STEPS) -> list[tuple]:
+    """Why a robust terminal polytope is small or empty: per row of ``O_0``, its bound after
+    the tube, the tube's move, and the least room the error needs under the law,
+    ``sum_{k=1..steps} max_{delta in box} a' A_T^k delta`` (the support of the minimal robust
+    invariant set's outer bound), sorted by need over bound (the worst first).
+
+    Parameters
+    ----------
+    tube : ErrorTube
+    K : ndarray, shape (m, n)
+    mode : int
+    horizon : int
+    cell : (H, h)
+    inputs : (F, f)
+    steps : int, default MAX_STEPS
+
+    Returns
+    -------
+    list of (row, bound, tube, need)
+        ``row`` an ndarray; the rest floats.
+    """
+    pwa = tube.uncertain.nominal
+    s = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
+    N = integer(horizon, "horizon", minimum=1)
+    K = as_array(K, (pwa.num_inputs, pwa.num_states), "K")
+    box, G, g, moved = _first_polytope(tube, K, N, cell, inputs)
+    A_T = pwa.A[s] + pwa.B[s] @ K
+    need, power = np.zeros(len(g)), A_T.copy()
+    for _ in range(steps):
+        need += _box_support(box, G @ power)
+        power = A_T @ power
+    ratio = need / np.maximum(np.abs(g), 1e-300) * np.sign(g + (g == 0))
+    order = np.argsort(-np.where(g > 0, ratio, np.inf))
+    return [(G[i], float(g[i]), float(moved[i]), float(need[i])) for i in order]
 
 
 def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, horizon: int,
@@ -124,15 +177,7 @@ def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, ho
     if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
         raise MethodError(f"robust_terminal: V does not decrease by the stage cost under the "
                           f"law (largest eigenvalue {worst:.3g})")
-    basis = tube.error_subspace()
-    box = (basis, -np.array([tube.propagated_support(N, -e) for e in basis.T]),
-           np.array([tube.propagated_support(N, e) for e in basis.T]))
-    H, h = (np.asarray(part, dtype=float) for part in cell)
-    worst_error = np.max([tube.support(prefix, H) for prefix in
-                          itertools.product(range(pwa.num_modes), repeat=N)], axis=0)
-    F, f = (np.asarray(part, dtype=float) for part in inputs)
-    G = np.vstack([H, F @ K])
-    g = np.concatenate([h - worst_error, f - _box_support(box, F @ K)])
+    box, G, g, _ = _first_polytope(tube, K, N, cell, inputs)
     rows = normalized_rows(G, g)
     if rows is None or maximize(*rows, np.zeros(n)) is None:
         raise MethodError("robust_terminal: the planning cell moved in by the error sets "

@@ -1,0 +1,276 @@
+"""Box Valkyrie: the robust certified MPC (tube MPC) on an uncertainty set, its robust envelopes.
+
+:func:`robust_mpc` builds a :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` for a layout
+and an :class:`~pwaqr_drake.systems.box_valkyrie.uncertainty.UncertaintyIntervals`: the plan
+is made on the model of :func:`~pwaqr_drake.systems.box_valkyrie.model.planning_parameters`
+(the cones at the least friction, the force bounds at the largest stiffness), its rows are
+moved in by the error tube of the set's vertex models and disturbance
+(:mod:`pwaqr_drake.mpc.tube`), and the terminal set is the robust invariant polytope of the
+no-contact LQR of :func:`terminal_law` (:mod:`pwaqr_drake.mpc.tube_terminal`). The robust
+envelope along a push direction is ``largest_scaling`` of its feasible set.
+
+:func:`run` reports, per part of the set (:func:`~.robust_baseline.parts`: friction,
+stiffness, mass, disturbance, friction with the disturbance, all), the robust envelope per
+push direction or, where no robust terminal set exists, the rows that the error makes
+impossible (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`); beside it the same
+construction without uncertainty (the nominal MPC) and the robust no-contact envelope
+(:func:`~.robust_baseline.robust_envelope`), and the step times of closed loops on the
+vertex models with the set's disturbances.
+"""
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import MethodError
+from ...model.control import lqr
+from ...model.tighten import planning_cells
+from ...mpc.problem import input_rows
+from ...mpc.robust import RobustCertifiedMPC
+from ...mpc.tube import ErrorTube
+from ...mpc.tube_terminal import terminal_demand
+from ...systems.box_valkyrie.layout import (COM, HAND_X, BoxValkyrieParameters, LAYOUTS,
+                                            push_state, state_names)
+from ...systems.box_valkyrie.model import (input_bounds, make_system, planning_parameters,
+                                           push_costs, uncertain_system)
+from ...systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
+from ..contract import DEFAULT_SIZE, Measurement, Size, experiment_size
+from ..report import Row
+from ..serialize import write_json
+from .push_search import PUSH_ANGLES
+from .robust_baseline import parts, robust_envelope
+
+__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "part_row",
+           "robust_mpc", "run", "rows", "terminal_law"]
+
+#: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
+HORIZON = 3
+#: The cost key of :func:`~pwaqr_drake.systems.box_valkyrie.model.push_costs`.
+COST = "foot shear 1e+05"
+#: The weight (per m^2) of each hand's penetration ``com_x + hand_x`` added to ``Q`` in the
+#: terminal LQR: with ``Q`` alone the LQR keeps the hands' offsets from the moving CoM, so a
+#: CoM error walks the hands into their walls; with it the hands hold still in the world, where
+#: the CoM error does not reach the contact rows.
+PENETRATION_WEIGHT = 1e3
+#: Closed-loop steps per push of :func:`closed_loop_times`.
+STEPS = 40
+
+
+def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, P)``: the LQR of the no-contact mode of ``params``'s model for ``Q`` plus
+    :data:`PENETRATION_WEIGHT` on each hand's penetration. ``P`` solves the Riccati equation of
+    the larger cost, so ``A_T'P A_T - P + Q + K'R K <= 0``: it is a terminal cost for ``Q``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The planning parameters.
+    Q, R : ndarray
+    """
+    pwa = make_system(params)
+    weighted = np.array(Q, dtype=float)
+    for hand in HAND_X.values():
+        a = np.zeros(pwa.num_states)
+        a[COM[0]], a[hand] = 1.0, 1.0
+        weighted += PENETRATION_WEIGHT * np.outer(a, a)
+    law = lqr(pwa.A[0], pwa.B[0], weighted, R)
+    return law.K, law.P
+
+
+def robust_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+               horizon: int = HORIZON, **options) -> RobustCertifiedMPC:
+    """The robust certified MPC of a layout on ``intervals`` (module docstring).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+        The nominal parameters (e.g. ``LAYOUTS["slippery"]``).
+    intervals : UncertaintyIntervals
+    horizon : int, default HORIZON
+    **options
+        Passed to :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` (``margin``,
+        ``first_step``, ``search``).
+    """
+    planned = planning_parameters(params, intervals)
+    Q, R = push_costs(planned)[COST]
+    K, P = terminal_law(planned, Q, R)
+    return RobustCertifiedMPC(uncertain_system(params, intervals), K, P, horizon, Q, R,
+                              input_bounds=input_bounds(planned), **options)
+
+
+def envelope(mpc: RobustCertifiedMPC, angles: Sequence[float] = PUSH_ANGLES) -> tuple:
+    """Per angle, the largest push speed in the feasible set of ``mpc`` (m/s).
+
+    Parameters
+    ----------
+    mpc : RobustCertifiedMPC
+    angles : Sequence[float], default PUSH_ANGLES
+    """
+    region = mpc.feasible_set()
+    return tuple(float(region.largest_scaling(push_state(angle, 1.0))) for angle in angles)
+
+
+def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
+                      angles: Sequence[float] = PUSH_ANGLES, fractions=(0.999, 0.5),
+                      steps: int = STEPS, seed: int = 0) -> dict:
+    """Closed loops of ``mpc`` on its set: from ``fraction * speed`` along each angle, each step
+    on a random convex combination of the vertex models of the plant's mode with a random
+    disturbance of the set; every step must have a plan and keep the domain.
+
+    Returns the runs, the steps without a plan or outside the domain, and the wall and CPU
+    time per step (ms: median, max), with the load average.
+
+    Parameters
+    ----------
+    mpc : RobustCertifiedMPC
+    speeds : Sequence[float]
+        Per angle, the robust envelope.
+    angles : Sequence[float], default PUSH_ANGLES
+    fractions : tuple, default (0.999, 0.5)
+    steps : int, default STEPS
+    seed : int, default 0
+    """
+    uncertain, rng = mpc.uncertain, np.random.default_rng(seed)
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    wall, cpu, failures, runs = [], [], 0, 0
+    for angle, speed in zip(angles, speeds):
+        for fraction in fractions:
+            x = push_state(angle, fraction * speed)
+            mpc.reset()
+            runs += 1
+            for _ in range(steps):
+                start, clock = time.perf_counter(), time.process_time()
+                solution = mpc.solve_receding(x)
+                wall.append(time.perf_counter() - start)
+                cpu.append(time.process_time() - clock)
+                if not solution.success:
+                    failures += 1
+                    break
+                models = uncertain.vertices[pwa.mode_of(x)]
+                weights = rng.dirichlet(np.ones(len(models)))
+                A, B, c = (sum(w * part for w, part in zip(weights, matrices))
+                           for matrices in zip(*models))
+                x = A @ x + B @ solution.inputs[0] + c
+                if W is not None:
+                    x = x + W.matrix @ W.sample(rng, 1)[0]
+                if not pwa.domain.PointInSet(x, 1e-9):
+                    failures += 1
+                    break
+    load = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else []
+    return {"runs": runs, "failures": failures, "steps": len(wall),
+            "wall_ms": [1e3 * float(np.median(wall)), 1e3 * float(np.max(wall))],
+            "cpu_ms": [1e3 * float(np.median(cpu)), 1e3 * float(np.max(cpu))], "load": load}
+
+
+def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
+             angles: Sequence[float]) -> dict:
+    """The robust MPC on one set: its envelope per angle and build time, or what binds.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    horizon : int
+    angles : Sequence[float]
+    """
+    start = time.perf_counter()
+    try:
+        mpc = robust_mpc(params, intervals, horizon)
+    except MethodError as error:
+        planned = planning_parameters(params, intervals)
+        Q, R = push_costs(planned)[COST]
+        K, _ = terminal_law(planned, Q, R)
+        uncertain = uncertain_system(params, intervals)
+        inputs = input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
+        demand = terminal_demand(ErrorTube(uncertain, inputs), K, 0, horizon,
+                                 planning_cells(uncertain.nominal, 1e-4)[0], inputs)
+        names = state_names()
+        return {"certified": False, "message": str(error),
+                "binding": [{"row": {names[j]: float(row[j]) for j in np.flatnonzero(row)},
+                             "bound": bound, "tube": tube, "invariant": need}
+                            for row, bound, tube, need in demand[:3]]}
+    built = time.perf_counter() - start
+    return {"certified": True, "envelope": list(envelope(mpc, angles)), "build_s": built,
+            "terminal_rows": mpc.terminal.rows, "mpc": mpc}
+
+
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "slippery",
+        intervals: UncertaintyIntervals = SLIPPERY_UNCERTAINTY,
+        angles: Sequence[float] = PUSH_ANGLES) -> Measurement:
+    """The robust envelopes per part of ``intervals`` (module docstring); writes
+    ``out_dir/box_valkyrie_robust_mpc[_quick].json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+        Quick: horizon 3 only, the robust no-contact envelope with 5 bisection steps and one
+        rate; full: horizons 2 and 3, its default search.
+    layout : str, default "slippery"
+    intervals : UncertaintyIntervals, default SLIPPERY_UNCERTAINTY
+    angles : Sequence[float], default PUSH_ANGLES
+    """
+    size = experiment_size(size)
+    quick = size is Size.QUICK
+    params = LAYOUTS[layout]
+    sets = parts(params, intervals)
+    sets["friction and disturbance"] = dataclasses.replace(
+        sets["friction"], disturbance=intervals.disturbance)
+    sets["nominal"] = dataclasses.replace(sets["friction"], foot_friction=(params.foot_friction,)
+                                          * 2, friction=(params.friction,) * 2)
+    horizons = (HORIZON,) if quick else (2, HORIZON)
+    document = {"layout": layout, "quick": quick, "angles": list(angles), "parts": {}}
+    for horizon in horizons:
+        for name, part in sets.items():
+            row = part_row(params, part, horizon, angles)
+            mpc = row.pop("mpc", None)
+            if mpc is not None and name in ("all", "friction and disturbance"):
+                row["closed_loop"] = closed_loop_times(mpc, row["envelope"], angles)
+            document["parts"][f"N={horizon} {name}"] = row
+    start = time.perf_counter()
+    baseline = (robust_envelope(params, intervals, angles, rates=(None,), steps=5) if quick
+                else robust_envelope(params, intervals, angles))
+    document["no_contact"] = {"envelope": list(baseline.envelope), "speed": baseline.speed,
+                              "seconds": time.perf_counter() - start}
+    out = Path(out_dir)
+    path = out if out.suffix == ".json" else out / (
+        f"box_valkyrie_robust_mpc{'_quick' if quick else ''}.json")
+    write_json(path, document)
+    return Measurement.of("box_valkyrie.robust_mpc", size, document, path)
+
+
+def rows(result: Measurement) -> list[Row]:
+    """Per part and horizon, the robust envelope horizontally (0 and 180 degrees) or what binds;
+    the robust no-contact envelope; the closed-loop step times.
+
+    Parameters
+    ----------
+    result : Measurement
+    """
+    doc, out = result.document, []
+    angles = list(doc["angles"])
+    for name, part in doc["parts"].items():
+        if part["certified"]:
+            values = dict(zip(angles, part["envelope"]))
+            ours = f"{min(values.get(0.0, np.inf), values.get(180.0, np.inf)):.3f} m/s"
+            note = "per direction " + ", ".join(f"{a:g}: {v:.3f}" for a, v in values.items())
+        else:
+            ours, note = "none", part["message"]
+        out.append(Row("box_valkyrie.robust_mpc", f"robust envelope, {name}", ours, None, note))
+        if "closed_loop" in part:
+            loop = part["closed_loop"]
+            out.append(Row("box_valkyrie.robust_mpc", f"step time, {name}",
+                           f"{loop['wall_ms'][0]:.2f} ms", None,
+                           f"max {loop['wall_ms'][1]:.1f} ms wall, CPU median "
+                           f"{loop['cpu_ms'][0]:.2f} ms, {loop['failures']} of {loop['runs']} "
+                           f"runs failed, load {' '.join(loop['load'])}"))
+    baseline = doc["no_contact"]
+    out.append(Row("box_valkyrie.robust_mpc", "robust no-contact envelope",
+                   f"{min(baseline['envelope']):.3f} m/s", None,
+                   ", ".join(f"{a:g}: {v:.3f}" for a, v in zip(angles, baseline["envelope"]))))
+    return out
+
