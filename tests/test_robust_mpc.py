@@ -1,0 +1,221 @@
+"""Robust certified MPC (pwaqr_drake.mpc.tube, tube_terminal, robust): the error tube against a
+hand computation and against sampled plants, robust recursive feasibility in closed loop on
+random vertex models and disturbances, and the refusals."""
+
+import itertools
+
+import numpy as np
+import pytest
+from pydrake.geometry.optimization import HPolyhedron
+
+from pwaqr_drake.errors import MethodError, MismatchError, ShapeError
+from pwaqr_drake.model.control import lqr
+from pwaqr_drake.model.polyhedra import box
+from pwaqr_drake.model.pwa import PiecewiseAffineSystem
+from pwaqr_drake.model.uncertainty import DisturbanceSet, UncertainPWA
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.problem import TerminalPiece, input_rows
+from pwaqr_drake.mpc.robust import RobustCertifiedMPC
+from pwaqr_drake.mpc.tube import ErrorTube, TubeTightening
+from pwaqr_drake.mpc.tube_terminal import robust_terminal, terminal_demand
+from pwaqr_drake.model.tighten import planning_cells
+
+Q, R = np.diag([1.0, 0.5]), np.array([[0.2]])
+U_BOUND = 1.5
+
+
+def two_mode(spread=0.05, w=0.005):
+    """A double integrator with a spring beyond x1 = 1 (mode 1, affine), and its set: the
+    coupling terms of A and the gain of B within +-spread, a box disturbance +-w."""
+    dt = 0.1
+    A0 = np.array([[1.0, dt], [0.0, 1.0]])
+    A1 = np.array([[1.0, dt], [-0.5 * dt, 1.0]])
+    B = np.array([[0.0], [dt]])
+    c1 = np.array([0.0, 0.5 * dt])              # the spring's rest point at x1 = 1
+    cells = [HPolyhedron(np.array([[1.0, 0.0]]), np.array([1.0])),
+             HPolyhedron(np.array([[-1.0, 0.0]]), np.array([-1.0]))]
+    domain = box([-1.5, -2.0], [3.0, 2.0])
+    pwa = PiecewiseAffineSystem([A0, A1], [B, B], [np.zeros(2), c1], cells=cells, domain=domain)
+    vertices = []
+    for A, c in ((A0, np.zeros(2)), (A1, c1)):
+        models = []
+        for s_a, s_b in itertools.product((-1.0, 1.0), repeat=2):
+            Av = A.copy()
+            Av[1, 0] += s_a * spread * dt
+            models.append((Av, B * (1.0 + s_b * spread), c))
+        vertices.append(models)
+    W = DisturbanceSet.box([-w, -w], [w, w], np.eye(2))
+    return UncertainPWA(pwa, vertices, W)
+
+
+def robust_two_mode(horizon=3, **kw):
+    uncertain = two_mode(**kw)
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    return RobustCertifiedMPC(uncertain, law.K, law.P, horizon, Q, R, input_bounds=bounds)
+
+
+def test_tube_support_against_a_hand_computation():
+    # x+ = a x + u + w, a in [0.9, 1.1] (nominal 1), |x| <= 2, |w| <= 0.1: D has support
+    # max_v |a_v - 1| * 2 + 0.1 = 0.3 either way; E_2 = A D + D with A = 1: 0.6, E_3: 0.9.
+    pwa = PiecewiseAffineSystem([np.eye(1)], [np.eye(1)], [np.zeros(1)],
+                                domain=box([-2.0], [2.0]))
+    uncertain = UncertainPWA(pwa, [[(0.9 * np.eye(1), np.eye(1), np.zeros(1)),
+                                    (1.1 * np.eye(1), np.eye(1), np.zeros(1))]],
+                             DisturbanceSet.box([-0.1], [0.1], np.eye(1)))
+    tube = ErrorTube(uncertain, input_rows(None, 1))
+    H = np.array([[1.0], [-2.0]])
+    for k, expected in ((0, 0.0), (1, 0.3), (2, 0.6), (3, 0.9)):
+        assert tube.support((0,) * k, H) == pytest.approx([expected, 2 * expected], abs=1e-9)
+    # The offsets enter with their sign: a model c = 0.05 shifts the set, it does not grow it.
+    shifted = UncertainPWA(pwa, [[(np.eye(1), np.eye(1), 0.05 * np.ones(1))]])
+    assert ErrorTube(shifted, input_rows(None, 1)).support((0,), H) == pytest.approx([0.05, -0.1])
+
+
+def test_sampled_plants_stay_inside_the_tube():
+    uncertain = two_mode(spread=0.1, w=0.01)
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    tube = ErrorTube(uncertain, input_rows(bounds, 1))
+    rng = np.random.default_rng(4)
+    directions = rng.normal(size=(6, 2))
+    reached = np.full((4, len(directions)), -np.inf)
+    support = {}
+    kept = 0
+    for _ in range(600):
+        x = np.array([rng.uniform(-1.5, 3.0), rng.uniform(-2.0, 2.0)])
+        z = x.copy()
+        modes = []
+        for k in range(3):
+            i = pwa.mode_of(x)
+            modes.append(i)
+            # Half of the plants at the set's vertices (models, inputs, disturbances), where
+            # the supports are reached; the others inside.
+            extreme = rng.random() < 0.5
+            u = (U_BOUND * rng.choice([-1.0, 1.0], size=1) if extreme
+                 else rng.uniform(-U_BOUND, U_BOUND, size=1))
+            weights = np.eye(4)[rng.integers(4)] if extreme else rng.dirichlet(np.ones(4))
+            A, B, c = (sum(w * part for w, part in zip(weights, parts))
+                       for parts in zip(*uncertain.vertices[i]))
+            w = W.vertices[rng.integers(4)] if extreme else W.sample(rng, 1)[0]
+            x = A @ x + B @ u + c + w
+            z = pwa.A[i] @ z + pwa.B[i] @ u + pwa.c[i]
+            if not pwa.domain.PointInSet(x, 1e-12):
+                break
+            key = tuple(modes)
+            if key not in support:
+                support[key] = tube.support(key, directions)
+            slack = support[key] - directions @ (x - z)
+            assert np.all(slack >= -1e-9), (key, slack)
+            reached[k + 1] = np.maximum(reached[k + 1], directions @ (x - z) / support[key])
+            kept += 1
+    assert kept > 1000
+    # The tube is not vacuous: sampled errors come close to its support.
+    assert np.all(reached[1] > 0.9) and np.all(reached[2:] > 0.5)
+    # One step: the support is the largest error over the vertices of the cell, the input
+    # set, the vertex models and the disturbance (brute force).
+    corners = [np.array(p) for p in itertools.product((-1.5, 1.0), (-2.0, 2.0))]
+    errors = [(A - pwa.A[0]) @ x + (B - pwa.B[0]) @ u + (c - pwa.c[0]) + w
+              for x in corners for u in (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+              for A, B, c in uncertain.vertices[0] for w in W.vertices]
+    assert tube.support((0,), directions) == pytest.approx(
+        np.max(directions @ np.array(errors).T, axis=1), rel=1e-7)
+
+
+@pytest.fixture(scope="module")
+def robust():
+    return robust_two_mode()
+
+
+def test_robust_closed_loop_keeps_every_row_on_random_plants(robust):
+    uncertain = robust.uncertain
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    region = robust.feasible_set()
+    rng = np.random.default_rng(7)
+    direction = np.array([1.0, -1.0])
+    far = region.largest_scaling(direction)
+    assert far > 1.0                     # the plans reach into the spring's cell (mode 1)
+    up = np.array([0.0, 1.0])
+    starts = [0.99 * far * direction, 0.99 * region.largest_scaling(-direction) * -direction,
+              0.99 * region.largest_scaling(up) * up]
+    used_contact = False
+    for start, vertex_only in itertools.product(starts, (False, True)):
+        assert region.contains(start)
+        x = start
+        robust.reset()
+        for _ in range(40):
+            solution = robust.solve_receding(x)
+            assert solution.success, (start, x)
+            assert pwa.domain.PointInSet(x, 1e-12)
+            i = pwa.mode_of(x)
+            used_contact |= i == 1
+            models = uncertain.vertices[i]
+            weights = (np.eye(4)[rng.integers(4)] if vertex_only
+                       else rng.dirichlet(np.ones(4)))
+            A, B, c = (sum(w * part for w, part in zip(weights, parts))
+                       for parts in zip(*models))
+            w = (W.vertices[rng.integers(len(W.vertices))] if vertex_only
+                 else W.sample(rng, 1)[0])
+            u = solution.inputs[0]
+            assert abs(u[0]) <= U_BOUND + 1e-9
+            # The plant's successor lies in the planned mode's cell (the tightened rows).
+            x = A @ x + B @ u + c + W.matrix @ w
+            assert pwa.mode_of(x) == solution.modes[1]
+        assert np.linalg.norm(x) < 0.1
+    assert used_contact
+
+
+def test_nominal_set_gives_the_nominal_rows_and_the_tube_moves_them(robust):
+    pwa = robust.pwa
+    nominal = UncertainPWA.from_nominal(pwa)
+    law = lqr(pwa.A[0], pwa.B[0], Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    plain = RobustCertifiedMPC(nominal, law.K, law.P, 3, Q, R, input_bounds=bounds)
+    reference = CertifiedMPC(pwa, [plain.terminal.piece], 3, Q, R, input_bounds=bounds,
+                             margin=1e-4)
+    for sequence in reference.problem.sequences(1)[:4]:
+        ours, theirs = plain.problem.rows(sequence), reference.problem.rows(sequence)
+        for (H, h), (G, g) in zip(ours.stages, theirs.stages):
+            assert np.array_equal(H, G) and np.allclose(h, g, atol=1e-12)
+        tightened = robust.problem.rows(sequence)
+        assert all(np.all(h <= g + 1e-12) and np.any(h < g - 1e-6)
+                   for (_, h), (_, g) in zip(tightened.stages, theirs.stages))
+    # The error needs room: the robust feasible set reaches less far than the nominal one.
+    assert (robust.feasible_set().largest_scaling(np.array([1.0, 0.0]))
+            < plain.feasible_set().largest_scaling(np.array([1.0, 0.0])))
+
+
+def test_refusals(robust):
+    with pytest.raises(ShapeError, match="UncertainPWA"):
+        ErrorTube(robust.pwa, input_rows(None, 1))
+    with pytest.raises(ShapeError, match="TubeTightening|ErrorTube"):
+        TubeTightening("tube")
+    with pytest.raises(MismatchError, match="another uncertainty set"):
+        robust.check_uncertainty(two_mode(spread=0.06))
+    robust.check_uncertainty(two_mode())
+    with pytest.raises(ShapeError, match="UncertainPWA"):
+        robust.check_uncertainty(robust.pwa)
+    uncertain = two_mode()
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    # B differs between the vertex models: the error depends on u, which must be bounded.
+    with pytest.raises(MethodError, match="input_bounds"):
+        RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    with pytest.raises(ShapeError, match="K"):
+        RobustCertifiedMPC(uncertain, law.K.T, law.P, 3, Q, R, input_bounds=bounds)
+    # The terminal law's mode must fix the origin; a cost that does not decrease is refused.
+    tube = ErrorTube(uncertain, input_rows(bounds, 1))
+    cell = planning_cells(uncertain.nominal, 1e-4)
+    with pytest.raises(MethodError, match="c != 0"):
+        robust_terminal(tube, law.K, law.P, 1, 3, cell[1], input_rows(bounds, 1), Q, R)
+    with pytest.raises(MethodError, match="does not decrease"):
+        robust_terminal(tube, law.K, 0.5 * law.P, 0, 3, cell[0], input_rows(bounds, 1), Q, R)
+    # A disturbance the law cannot absorb: no robust terminal set, and what binds is named.
+    large = two_mode(w=0.3)
+    with pytest.raises(MethodError, match="robust_terminal"):
+        RobustCertifiedMPC(large, law.K, law.P, 3, Q, R, input_bounds=bounds)
+    demand = terminal_demand(ErrorTube(large, input_rows(bounds, 1)), law.K, 0, 3, cell[0],
+                             input_rows(bounds, 1))
+    row, bound, moved, need = demand[0]
+    assert need > bound or bound < 0
+    assert isinstance(robust.terminal.piece, TerminalPiece) and robust.terminal.rows > 0
