@@ -138,14 +138,23 @@ def test_robust_closed_loop_keeps_every_row_on_random_plants(robust):
     up = np.array([0.0, 1.0])
     starts = [0.99 * far * direction, 0.99 * region.largest_scaling(-direction) * -direction,
               0.99 * region.largest_scaling(up) * up]
+    gamma = robust.cost_increment()
+    assert 0.0 < gamma < 0.1
     used_contact = False
     for start, vertex_only in itertools.product(starts, (False, True)):
         assert region.contains(start)
         x = start
         robust.reset()
+        previous = None
         for _ in range(40):
             solution = robust.solve_receding(x)
             assert solution.success, (start, x)
+            if previous is not None:
+                # The cost statement that survives (docs/math.md): J_{t+1} <= J_t - l_t +
+                # 2 gamma sqrt(J_t) + gamma^2.
+                J, stage = previous
+                assert solution.cost <= J - stage + 2 * gamma * np.sqrt(J) + gamma ** 2 + 1e-9
+            previous = (solution.cost, x @ Q @ x + solution.inputs[0] @ R @ solution.inputs[0])
             assert pwa.domain.PointInSet(x, 1e-12)
             i = pwa.mode_of(x)
             used_contact |= i == 1
@@ -171,6 +180,7 @@ def test_nominal_set_gives_the_nominal_rows_and_the_tube_moves_them(robust):
     law = lqr(pwa.A[0], pwa.B[0], Q, R)
     bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
     plain = RobustCertifiedMPC(nominal, law.K, law.P, 3, Q, R, input_bounds=bounds)
+    assert plain.cost_increment() == 0.0
     reference = CertifiedMPC(pwa, [plain.terminal.piece], 3, Q, R, input_bounds=bounds,
                              margin=1e-4)
     for sequence in reference.problem.sequences(1)[:4]:

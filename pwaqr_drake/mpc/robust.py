@@ -10,6 +10,8 @@ CertifiedMPC` (the same search, bounded first step, branch and bound, shift and 
 the proofs are in ``docs/math.md``, "Robust certified MPC: tubes".
 """
 
+import itertools
+
 import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
@@ -26,6 +28,12 @@ from .tube import ErrorTube, TubeTightening
 from .tube_terminal import robust_terminal
 
 __all__ = ["RobustCertifiedMPC"]
+
+
+def _psd_root(M):
+    """``S`` with ``S S' = M`` for a symmetric positive semidefinite ``M``."""
+    w, U = np.linalg.eigh(0.5 * (M + M.T))
+    return U * np.sqrt(np.clip(w, 0.0, None))
 
 
 class RobustCertifiedMPC(CertifiedMPC):
@@ -116,6 +124,37 @@ class RobustCertifiedMPC(CertifiedMPC):
                    for x, y in zip(ours, theirs)):
             raise MismatchError("RobustCertifiedMPC: the set's nominal system is not the "
                                 "planning model of this MPC")
+
+    def cost_increment(self) -> float:
+        """``gamma`` of ``docs/math.md`` ("Cost and convergence"): an upper bound, over every
+        first mode, sequence and one-step error ``e_1 in D_{s_0}``, of the norm of the shift's
+        cost change in the cost's metric, so that ``J_{t+1} <= J_t - l(x_t, u_t) +
+        2 gamma sqrt(J_t) + gamma^2``. ``D_{s_0}`` is outer-bounded by the box of its exact
+        supports in the error subspace's basis, and the norm is maximized at the box's corners.
+        """
+        pwa, N, piece = self.pwa, self.horizon, self.terminal.piece
+        basis = self.tube.error_subspace()
+        if basis.shape[1] == 0:
+            return 0.0
+        corners = np.array(list(itertools.product((0, 1), repeat=basis.shape[1])))
+        roots = [_psd_root(M) for M in self.problem.Q]
+        s_T, K = piece.mode, piece.K
+        A_T = pwa.A[s_T] + pwa.B[s_T] @ K
+        tail = np.vstack([roots[s_T].T, _psd_root(self.problem.R[s_T]).T @ K,
+                          _psd_root(piece.P).T @ A_T])
+        gamma = 0.0
+        for first in range(pwa.num_modes):
+            lower = -np.array([self.tube.additive_support(first, -e) for e in basis.T])
+            upper = np.array([self.tube.additive_support(first, e) for e in basis.T])
+            errors = basis @ np.where(corners == 1, upper, lower).T       # (n, corners)
+            for later in itertools.product(self.problem.modes, repeat=N - 1):
+                blocks, delta = [], errors
+                for s in later:
+                    blocks.append(roots[s].T @ delta)
+                    delta = pwa.A[s] @ delta
+                blocks.append(tail @ delta)
+                gamma = max(gamma, float(np.max(np.linalg.norm(np.vstack(blocks), axis=0))))
+        return gamma
 
     def binding_rows(self, solution, tolerance: float = 1e-6) -> list[tuple[int, int, float]]:
         """The rows of a plan within ``tolerance`` (relative) of their tightened bound:

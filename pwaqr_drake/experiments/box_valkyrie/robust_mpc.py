@@ -43,8 +43,8 @@ from ..serialize import write_json
 from .push_search import PUSH_ANGLES
 from .robust_baseline import parts, robust_envelope
 
-__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "part_row",
-           "robust_mpc", "run", "rows", "terminal_law"]
+__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
+           "part_row", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
 HORIZON = 3
@@ -57,6 +57,8 @@ COST = "foot shear 1e+05"
 PENETRATION_WEIGHT = 1e3
 #: Closed-loop steps per push of :func:`closed_loop_times`.
 STEPS = 40
+#: Bisection steps of :func:`largest_fraction`.
+FRACTION_STEPS = 6
 
 
 def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
@@ -198,6 +200,52 @@ def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, hor
             "terminal_rows": mpc.terminal.rows, "mpc": mpc}
 
 
+def scaled(nominal: UncertaintyIntervals, part: UncertaintyIntervals,
+           fraction: float) -> UncertaintyIntervals:
+    """``part`` shrunk toward ``nominal`` (a set of points): every interval end and the
+    disturbance bound moved to ``nominal + fraction (part - nominal)``.
+
+    Parameters
+    ----------
+    nominal, part : UncertaintyIntervals
+    fraction : float
+        In ``[0, 1]``.
+    """
+    def toward(a, b):
+        return tuple(x + fraction * (y - x) for x, y in zip(a, b))
+    return UncertaintyIntervals(
+        toward(nominal.foot_friction, part.foot_friction), toward(nominal.friction, part.friction),
+        toward(nominal.stiffness, part.stiffness), toward(nominal.mass, part.mass),
+        nominal.disturbance + fraction * (part.disturbance - nominal.disturbance))
+
+
+def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, horizon: int,
+                     angles: Sequence[float], steps: int = FRACTION_STEPS) -> dict:
+    """The largest fraction of ``part`` (:func:`scaled` toward the nominal body) whose robust
+    MPC exists, by bisection, with its envelope: how far each part of the set can go.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    part : UncertaintyIntervals
+    horizon : int
+    angles : Sequence[float]
+    steps : int, default FRACTION_STEPS
+    """
+    nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
+                                   (params.stiffness,) * 2, (params.mass,) * 2)
+    low, high, best = 0.0, 1.0, None
+    for _ in range(steps):
+        fraction = 0.5 * (low + high)
+        row = part_row(params, scaled(nominal, part, fraction), horizon, angles)
+        if row["certified"]:
+            low, best = fraction, row
+        else:
+            high = fraction
+    return {"fraction": low,
+            "envelope": None if best is None else best["envelope"]}
+
+
 def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "slippery",
         intervals: UncertaintyIntervals = SLIPPERY_UNCERTAINTY,
         angles: Sequence[float] = PUSH_ANGLES) -> Measurement:
@@ -208,8 +256,9 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
     ----------
     out_dir : path-like
     size : Size or str
-        Quick: horizon 3 only, the robust no-contact envelope with 5 bisection steps and one
-        rate; full: horizons 2 and 3, its default search.
+        Quick: horizon 3 only, the robust no-contact envelopes (of the whole set and of friction
+        with the disturbance) with 5 bisection steps at rate 0.9; full: horizons 2 and 3,
+        their default search.
     layout : str, default "slippery"
     intervals : UncertaintyIntervals, default SLIPPERY_UNCERTAINTY
     angles : Sequence[float], default PUSH_ANGLES
@@ -230,12 +279,17 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
             mpc = row.pop("mpc", None)
             if mpc is not None and name in ("all", "friction and disturbance"):
                 row["closed_loop"] = closed_loop_times(mpc, row["envelope"], angles)
+            if mpc is None:
+                row["largest"] = largest_fraction(params, part, horizon, angles)
             document["parts"][f"N={horizon} {name}"] = row
-    start = time.perf_counter()
-    baseline = (robust_envelope(params, intervals, angles, rates=(None,), steps=5) if quick
-                else robust_envelope(params, intervals, angles))
-    document["no_contact"] = {"envelope": list(baseline.envelope), "speed": baseline.speed,
-                              "seconds": time.perf_counter() - start}
+    document["no_contact"] = {}
+    for name in ("all", "friction and disturbance"):
+        start = time.perf_counter()
+        baseline = (robust_envelope(params, sets[name], angles, rates=(0.9,), steps=5) if quick
+                    else robust_envelope(params, sets[name], angles))
+        document["no_contact"][name] = {"envelope": list(baseline.envelope),
+                                        "speed": baseline.speed, "rate": baseline.rate,
+                                        "seconds": time.perf_counter() - start}
     out = Path(out_dir)
     path = out if out.suffix == ".json" else out / (
         f"box_valkyrie_robust_mpc{'_quick' if quick else ''}.json")
@@ -259,7 +313,11 @@ def rows(result: Measurement) -> list[Row]:
             ours = f"{min(values.get(0.0, np.inf), values.get(180.0, np.inf)):.3f} m/s"
             note = "per direction " + ", ".join(f"{a:g}: {v:.3f}" for a, v in values.items())
         else:
-            ours, note = "none", part["message"]
+            largest = part["largest"]
+            ours = "none"
+            note = (f"{part['message']}; certified up to {100 * largest['fraction']:.1f} % of "
+                    "this part" + ("" if largest["envelope"] is None else
+                                   f" (envelope {min(largest['envelope']):.3f} m/s)"))
         out.append(Row("box_valkyrie.robust_mpc", f"robust envelope, {name}", ours, None, note))
         if "closed_loop" in part:
             loop = part["closed_loop"]
@@ -268,9 +326,9 @@ def rows(result: Measurement) -> list[Row]:
                            f"max {loop['wall_ms'][1]:.1f} ms wall, CPU median "
                            f"{loop['cpu_ms'][0]:.2f} ms, {loop['failures']} of {loop['runs']} "
                            f"runs failed, load {' '.join(loop['load'])}"))
-    baseline = doc["no_contact"]
-    out.append(Row("box_valkyrie.robust_mpc", "robust no-contact envelope",
-                   f"{min(baseline['envelope']):.3f} m/s", None,
-                   ", ".join(f"{a:g}: {v:.3f}" for a, v in zip(angles, baseline["envelope"]))))
+    for name, baseline in doc["no_contact"].items():
+        out.append(Row("box_valkyrie.robust_mpc", f"robust no-contact envelope, {name}",
+                       f"{min(baseline['envelope']):.3f} m/s", None,
+                       ", ".join(f"{a:g}: {v:.3f}" for a, v in zip(angles, baseline["envelope"]))))
     return out
 
