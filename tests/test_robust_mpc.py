@@ -229,3 +229,41 @@ def test_refusals(robust):
     row, bound, moved, need = demand[0]
     assert need > bound or bound < 0
     assert isinstance(robust.terminal.piece, TerminalPiece) and robust.terminal.rows > 0
+
+
+def test_box_valkyrie_friction_and_disturbance_and_what_binds_beyond():
+    import dataclasses
+
+    from pwaqr_drake.experiments.box_valkyrie import robust_mpc as rm
+    from pwaqr_drake.systems.box_valkyrie.layout import (FEET, HANDS, LAYOUTS, push_state)
+    from pwaqr_drake.systems.box_valkyrie.model import robust_cone_rows
+    from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY
+
+    params = LAYOUTS["slippery"]
+    nominal_body = dict(stiffness=(params.stiffness,) * 2, mass=(params.mass,) * 2)
+    intervals = dataclasses.replace(SLIPPERY_UNCERTAINTY, **nominal_body)
+    mpc = rm.robust_mpc(params, intervals)
+    # The error never reaches the limbs' rows: the cones at the least friction (and the
+    # penetrations) keep their bounds after every prefix; the speed rows lose the disturbance.
+    cones = robust_cone_rows(params, intervals)
+    for limb in FEET + HANDS:
+        H, _ = cones[limb]
+        for prefix in ((0,), (2, 0), (3, 1)):
+            assert np.allclose(mpc.tube.support(prefix, H), 0.0, atol=1e-12)
+    speed = np.zeros((1, 12))
+    speed[0, 2] = 1.0                                   # com_vx
+    assert mpc.tube.support((0, 0), speed)[0] == pytest.approx(0.02, rel=1e-9)
+    region = mpc.feasible_set()
+    d = push_state(0.0, 1.0)
+    envelope = region.largest_scaling(d)
+    assert 1.98 < envelope < 2.0
+    mpc.reset()
+    assert mpc.solve(0.99 * envelope * d).success
+    # With the stiffness interval no robust terminal polytope exists: the foot reach rows
+    # (com_z - foot_dz) lose most of their 0.1 m to the vertical error.
+    stiff = dataclasses.replace(intervals, stiffness=SLIPPERY_UNCERTAINTY.stiffness)
+    row = rm.part_row(params, stiff, rm.HORIZON, (0.0,))
+    assert not row["certified"] and "robust_terminal" in row["message"]
+    worst = row["binding"][0]
+    assert set(worst["row"]) <= {"com_z", "lfoot_dz", "rfoot_dz"}
+    assert worst["tube"] > 0.05 and worst["invariant"] > worst["bound"]
