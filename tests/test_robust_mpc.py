@@ -200,9 +200,15 @@ def test_refusals(robust):
         ErrorTube(robust.pwa, input_rows(None, 1))
     with pytest.raises(ShapeError, match="TubeTightening|ErrorTube"):
         TubeTightening("tube")
-    with pytest.raises(MismatchError, match="another uncertainty set"):
+    with pytest.raises(MismatchError, match="uncertainty sets differ"):
         robust.check_uncertainty(two_mode(spread=0.06))
     robust.check_uncertainty(two_mode())
+    other = two_mode()
+    shifted = PiecewiseAffineSystem([2 * a for a in other.nominal.A], other.nominal.B,
+                                    other.nominal.c, cells=other.nominal.cells,
+                                    domain=other.nominal.domain)
+    with pytest.raises(MismatchError, match="A differs"):
+        robust.check_uncertainty(UncertainPWA(shifted, other.vertices, other.disturbance))
     with pytest.raises(ShapeError, match="UncertainPWA"):
         robust.check_uncertainty(robust.pwa)
     uncertain = two_mode()

@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MismatchError, ShapeError
+from ..errors import ShapeError
+from ..model.fingerprint import Fingerprint
 from ..model.tighten import planning_cells
 from ..model.uncertainty import UncertainPWA
 from ..validation import integer
@@ -70,6 +71,8 @@ class RobustCertifiedMPC(CertifiedMPC):
         The robust terminal polytope and how it was found.
     uncertainty : str
         The digest of the set (:meth:`~pwaqr_drake.model.uncertainty.UncertainPWA.digest`).
+    fingerprint : Fingerprint
+        Of the nominal system, the costs and the set (:mod:`~pwaqr_drake.model.fingerprint`).
 
     Raises
     ------
@@ -97,6 +100,7 @@ class RobustCertifiedMPC(CertifiedMPC):
                                         planning_cells(pwa, margin)[mode], inputs, Qs[mode],
                                         Rs[mode])
         self.uncertainty = uncertain.digest()
+        self.fingerprint = Fingerprint.of(uncertain, Qs, Rs)
         super().__init__(pwa, [self.terminal.piece], horizon, Q, R, input_bounds=input_bounds,
                          margin=margin, first_step=first_step, search=search,
                          max_sequences=max_sequences, tightening=TubeTightening(self.tube))
@@ -111,19 +115,12 @@ class RobustCertifiedMPC(CertifiedMPC):
         Raises
         ------
         MismatchError
-            Another set (vertex models, disturbance) or another nominal system.
+            Another set (vertex models, disturbance), another nominal system (naming what
+            differs, :meth:`~pwaqr_drake.model.fingerprint.Fingerprint.check`).
         """
         if not isinstance(uncertain, UncertainPWA):
             raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
-        if uncertain.digest() != self.uncertainty:
-            raise MismatchError("RobustCertifiedMPC: this MPC is robust for another uncertainty "
-                                "set (vertex models or disturbance differ)")
-        nominal = uncertain.nominal
-        if not all(np.array_equal(x, y) for ours, theirs in
-                   ((self.pwa.A, nominal.A), (self.pwa.B, nominal.B), (self.pwa.c, nominal.c))
-                   for x, y in zip(ours, theirs)):
-            raise MismatchError("RobustCertifiedMPC: the set's nominal system is not the "
-                                "planning model of this MPC")
+        self.fingerprint.check(uncertain, what="RobustCertifiedMPC")
 
     def cost_increment(self) -> float:
         """``gamma`` of ``docs/math.md`` ("Cost and convergence"): an upper bound, over every
