@@ -273,3 +273,18 @@ def test_box_valkyrie_friction_and_disturbance_and_what_binds_beyond():
     worst = row["binding"][0]
     assert set(worst["row"]) <= {"com_z", "lfoot_dz", "rfoot_dz"}
     assert worst["tube"] > 0.05 and worst["invariant"] > worst["bound"]
+
+
+def test_branch_and_bound_and_exact_first_step_give_the_enumerations_plans(robust):
+    uncertain = robust.uncertain
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    searched = RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=bounds,
+                                  search="branch-and-bound", first_step="exact")
+    region = robust.feasible_set()
+    for direction in (np.array([1.0, -1.0]), np.array([-1.0, 0.4]), np.array([0.2, 1.0])):
+        x = 0.95 * region.largest_scaling(direction) * direction
+        ours, theirs = searched.solve(x), robust.solve(x)
+        assert ours.success and theirs.success
+        assert ours.cost == pytest.approx(theirs.cost, rel=1e-6, abs=1e-9)
+        assert tuple(ours.modes) == tuple(theirs.modes)
