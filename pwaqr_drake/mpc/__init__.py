@@ -17,6 +17,9 @@ decrease checked on sampled steps of the plant in :mod:`.decrease`. Both MPCs re
 :class:`MPCSolution` with a :class:`~pwaqr_drake.records.SolveStatus` and meet the
 receding-horizon protocol :class:`RecedingHorizon` (:mod:`.solution`). :mod:`.push_limit` is
 the model-limit program: the largest push a mode sequence brings back to rest.
+:mod:`.robust` is certified MPC robust to an uncertainty set (:class:`RobustCertifiedMPC`): the
+problem's rows moved in by the error tube of :mod:`.tube`, its terminal polytope from
+:mod:`.tube_terminal`.
 """
 
 from .backends import AUTO_ORDER
@@ -30,16 +33,21 @@ from .hybrid import HybridMPC
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions, RelaxationSolver, mpc_options
 from .problem import MPCProblem, SequenceRows, TerminalKind, TerminalPiece
+from .robust import RobustCertifiedMPC
 from .sequence_search import SequenceSearch
 from .solution import MPCSolution, MPCSolveError, RecedingHorizon
 from .terminal import (LocalTerminal, PiecewiseQuadraticTerminal, certified_terminal,
                        invariant_level, lqr_terminal, subsystem_terminal)
+from .tube import ErrorTube, TubeTightening
+from .tube_terminal import RobustTerminal, robust_terminal, terminal_demand
 
 __all__ = [
-    "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "DecreaseCheck", "FirstStep",
-    "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCFeasibleSet", "MPCOptions",
+    "AUTO_ORDER", "BruteForceSolution", "CertifiedMPC", "DecreaseCheck", "ErrorTube",
+    "FirstStep", "Formulation", "HybridMPC", "LocalTerminal", "MIQPSolver", "MPCFeasibleSet", "MPCOptions",
     "MPCProblem", "MPCSolution", "MPCSolveError", "ModeBranchAndBound", "ModeMIQP",
-    "PiecewiseQuadraticTerminal", "RecedingHorizon", "RelaxationSolver", "SequenceRows",
-    "SequenceSearch", "TerminalKind", "TerminalPiece", "brute_force", "certified_terminal",
-    "check_decrease", "invariant_level", "lqr_terminal", "mpc_options", "subsystem_terminal",
+    "PiecewiseQuadraticTerminal", "RecedingHorizon", "RelaxationSolver",
+    "RobustCertifiedMPC", "RobustTerminal", "SequenceRows", "SequenceSearch", "TerminalKind",
+    "TerminalPiece", "TubeTightening", "brute_force", "certified_terminal", "check_decrease",
+    "invariant_level", "lqr_terminal", "mpc_options", "robust_terminal", "subsystem_terminal",
+    "terminal_demand",
 ]

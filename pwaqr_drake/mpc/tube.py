@@ -226,7 +226,3 @@ class TubeTightening:
         if cache not in self._rows:
             self._rows[cache] = h - self.tube.support(tuple(prefix), H)
         return H, self._rows[cache]
-
-    def digest(self) -> str:
-        """The digest of the uncertainty set the tube is computed for."""
-        return self.tube.uncertain.digest()
