@@ -124,7 +124,8 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
     disturbance of the set; every step must have a plan and keep the domain.
 
     Returns the runs, the steps without a plan or outside the domain, and the wall and CPU
-    time per step (ms: median, max), with the load average.
+    time per step after the first of each run and the wall time of the first steps (ms:
+    median, 95th percentile, max), with the load average.
 
     Parameters
     ----------
@@ -138,17 +139,19 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
     """
     uncertain, rng = mpc.uncertain, np.random.default_rng(seed)
     pwa, W = uncertain.nominal, uncertain.disturbance
-    wall, cpu, failures, runs = [], [], 0, 0
+    wall, cpu, first, failures, runs = [], [], [], 0, 0
     for angle, speed in zip(angles, speeds):
         for fraction in fractions:
             x = push_state(angle, fraction * speed)
             mpc.reset()
             runs += 1
-            for _ in range(steps):
+            for k in range(steps):
                 start, clock = time.perf_counter(), time.process_time()
                 solution = mpc.solve_receding(x)
-                wall.append(time.perf_counter() - start)
-                cpu.append(time.process_time() - clock)
+                # The first step of a run has no stored plan to start from: apart.
+                (first if k == 0 else wall).append(time.perf_counter() - start)
+                if k > 0:
+                    cpu.append(time.process_time() - clock)
                 if not solution.success:
                     failures += 1
                     break
@@ -163,9 +166,11 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
                     failures += 1
                     break
     load = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else []
-    return {"runs": runs, "failures": failures, "steps": len(wall),
-            "wall_ms": [1e3 * float(np.median(wall)), 1e3 * float(np.max(wall))],
-            "cpu_ms": [1e3 * float(np.median(cpu)), 1e3 * float(np.max(cpu))], "load": load}
+    def ms(values):
+        return [1e3 * float(np.median(values)), 1e3 * float(np.percentile(values, 95)),
+                1e3 * float(np.max(values))]
+    return {"runs": runs, "failures": failures, "steps": len(wall) + len(first),
+            "wall_ms": ms(wall), "cpu_ms": ms(cpu), "first_ms": ms(first), "load": load}
 
 
 def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
@@ -323,9 +328,11 @@ def rows(result: Measurement) -> list[Row]:
             loop = part["closed_loop"]
             out.append(Row("box_valkyrie.robust_mpc", f"step time, {name}",
                            f"{loop['wall_ms'][0]:.2f} ms", None,
-                           f"max {loop['wall_ms'][1]:.1f} ms wall, CPU median "
-                           f"{loop['cpu_ms'][0]:.2f} ms, {loop['failures']} of {loop['runs']} "
-                           f"runs failed, load {' '.join(loop['load'])}"))
+                           f"p95 {loop['wall_ms'][1]:.2f} ms, max {loop['wall_ms'][2]:.1f} ms "
+                           f"wall, CPU median {loop['cpu_ms'][0]:.2f} ms; first steps median "
+                           f"{loop['first_ms'][0]:.1f} ms, max {loop['first_ms'][2]:.1f} ms; "
+                           f"{loop['failures']} of {loop['runs']} runs failed, load "
+                           f"{' '.join(loop['load'])}"))
     for name, baseline in doc["no_contact"].items():
         out.append(Row("box_valkyrie.robust_mpc", f"robust no-contact envelope, {name}",
                        f"{min(baseline['envelope']):.3f} m/s", None,
