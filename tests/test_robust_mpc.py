@@ -288,3 +288,22 @@ def test_branch_and_bound_and_exact_first_step_give_the_enumerations_plans(robus
         assert ours.success and theirs.success
         assert ours.cost == pytest.approx(theirs.cost, rel=1e-6, abs=1e-9)
         assert tuple(ours.modes) == tuple(theirs.modes)
+
+
+def test_robust_feasible_set_slice_reaches_its_largest_scalings(robust):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    region = robust.feasible_set()
+    figure, ax = plt.subplots()
+    region.plot_slice(ax=ax, directions=16)
+    corners = np.vstack([patch.get_xy() for patch in ax.patches])
+    plt.close(figure)
+    # The slice holds each ray's segment up to its largest scaling (16 directions include
+    # +-x1 and +-x2), and it is drawn in both modes' cells.
+    for axis in range(2):
+        for sign in (1.0, -1.0):
+            d = sign * np.eye(2)[axis]
+            assert np.max(corners @ d) >= region.largest_scaling(d) * (1.0 - 1e-6)
+    assert np.min(corners[:, 0]) < 0.0 and np.max(corners[:, 0]) > 1.0
