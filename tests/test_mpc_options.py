@@ -35,7 +35,10 @@ def test_an_options_object_and_keywords_solve_the_same_problem():
     overridden = bemporad_morari_mpc(options=settings, relaxation_solver="clarabel")
     for mpc in (by_object, by_keywords, overridden):
         solution = mpc.solve(x0)
-        assert solution.optimal and solution.cost == pytest.approx(reference, rel=1e-5)
+        assert solution.success and solution.cost == pytest.approx(reference, rel=1e-5)
+        # OSQP's relaxation objectives are 3e-4 (relative) below the plan's checked cost, so
+        # its "optimal" is not proven to the gap (1e-6) and is reported as feasible.
+        assert solution.optimal is (mpc.options.relaxation_solver == "clarabel")
         assert mpc.solver is MIQPSolver.BNB and solution.solver == "bnb"
     assert by_object.options is settings
     assert by_keywords.options.relaxation_solver is RelaxationSolver.OSQP

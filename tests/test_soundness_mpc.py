@@ -311,7 +311,8 @@ def test_the_optimum_in_any_units(state, inp, cost, solver, unit_optima):
                     input_bounds=([-20.0 * inp], [20.0 * inp]), solver=solver)
     if state == inp == cost == 1.0:
         # A unit-scale problem is solved as written.
-        assert (mpc.miqp.state_scale, mpc.miqp.input_scale, mpc.miqp.cost_scale) == (1, 1, 1)
+        assert np.all(mpc.miqp.state_scale == 1) and np.all(mpc.miqp.input_scale == 1)
+        assert mpc.miqp.cost_scale == 1
     for z0, optimum in zip(STARTS, unit_optima):
         x0 = state * np.array(z0)
         solution = mpc.solve(x0)

@@ -17,7 +17,9 @@ and has ``solve(miqp, x0, guess) -> (status, note, gap, values)``: the
 :class:`~pwaqr_drake.records.SolveStatus` (``OPTIMAL`` when the solver proved the plan
 optimal, ``SUBOPTIMAL`` for a plan stopped by a limit, ``INFEASIBLE`` only when the solver
 proved it, else ``UNRESOLVED``), the solver's own status text (a note for the reader), the
-proven relative gap, and ``values``, a function from an array of the MIQP's decision
+proven relative gap of the plan's objective in the program
+(:meth:`~pwaqr_drake.mpc.miqp.ModeMIQP.objective`, NaN when no bound is known; SCIP's and
+Gurobi's from their proven dual bounds), and ``values``, a function from an array of the MIQP's decision
 variables to their values in the plan (None without a plan). ``guess`` (None, or the warm start that
 :meth:`~pwaqr_drake.mpc.hybrid.HybridMPC.solve` builds from ``initial_plan``: a value for every
 decision variable by its id, and the plan's ``"cost"``) is used by SCIP and Gurobi.
@@ -36,7 +38,7 @@ from .branch_and_bound import ModeBranchAndBound
 from .miqp import ModeMIQP
 from .options import Formulation, MIQPSolver, MPCOptions
 
-__all__ = ["AUTO_ORDER", "Backend", "make_backend", "start_backend"]
+__all__ = ["AUTO_ORDER", "Backend", "make_backend", "proven_gap", "start_backend"]
 
 #: The order in which ``solver="auto"`` tries the back ends.
 AUTO_ORDER = (MIQPSolver.GUROBI, MIQPSolver.SCIP, MIQPSolver.BNB)
@@ -210,8 +212,11 @@ class _Scip(_CopiedModel):
                     else SolveStatus.UNRESOLVED), note, np.nan, None
         best = model.getBestSol()
         flat = np.array([best[c] for c in self.columns])
+        values = self.values(flat)
+        # The gap against the program's objective at the plan (not SCIP's epigraph variable,
+        # which meets its row only to SCIP's absolute feasibility tolerance).
         return (SolveStatus.OPTIMAL if status is SolveStatus.OPTIMAL else SolveStatus.SUBOPTIMAL,
-                note, float(model.getGap()), self.values(flat))
+                note, proven_gap(miqp.objective(values), model.getDualbound()), values)
 
 
 class _Gurobi(_CopiedModel):
@@ -319,8 +324,26 @@ class _Gurobi(_CopiedModel):
                     else SolveStatus.UNRESOLVED), note, np.nan, None
         flat = np.array([column.X if isinstance(column, self.gurobipy.Var) else column.getValue()
                          for column in self.columns])
+        values = self.values(flat)
         return (SolveStatus.OPTIMAL if self.model.Status == GRB.OPTIMAL
-                else SolveStatus.SUBOPTIMAL), note, float(self.model.MIPGap), self.values(flat)
+                else SolveStatus.SUBOPTIMAL), note, proven_gap(
+                    miqp.objective(values), float(self.model.ObjBound)), values
+
+
+def proven_gap(objective: float, bound: float) -> float:
+    """The relative gap ``(objective - bound) / |objective|`` of a back end's plan whose
+    program objective is ``objective`` (:meth:`~pwaqr_drake.mpc.miqp.ModeMIQP.objective`)
+    and whose proven lower bound is ``bound`` (0 when the bound is not below the objective;
+    NaN when the bound is not finite).
+
+    Parameters
+    ----------
+    objective : float
+    bound : float
+    """
+    if not (np.isfinite(objective) and np.isfinite(bound)):
+        return np.nan
+    return max(0.0, objective - bound) / max(abs(objective), 1e-300)
 
 
 def make_backend(miqp: ModeMIQP, settings: MPCOptions, solver: MIQPSolver) -> Backend:

@@ -231,9 +231,30 @@ class HybridMPC:
             return no_plan(x0, self.horizon, self.pwa.num_inputs, status, seconds, **record)
         inputs, modes = plan
         states, cost = self.plan_cost(x0, inputs, modes)
+        gap = self._verified_gap(cost, values, gap)
+        if status is SolveStatus.OPTIMAL and not gap <= self.options.gap:
+            # "Optimal" is the back end's word in its units; it stands only when its proven
+            # bound, in the original units, is within the stated gap of the checked cost.
+            status = SolveStatus.SUBOPTIMAL
+            record["solver_note"] = "; ".join(filter(None, [record["solver_note"], (
+                f"{solver} called the plan optimal, but its proven bound is {gap:.3g} "
+                f"(relative) below the re-evaluated cost (> gap {self.options.gap:g})")]))
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
-                           status=status, solve_time=seconds, terminal_piece=0,
-                           gap=0.0 if status is SolveStatus.OPTIMAL else gap, **record)
+                           status=status, solve_time=seconds, terminal_piece=0, gap=gap,
+                           **record)
+
+    def _verified_gap(self, cost: float, values, gap: float) -> float:
+        """The proven relative gap of a checked plan of cost ``cost`` (original units): the
+        back end's lower bound (its ``gap`` below its own objective at ``values``, in the
+        program's normalized units) mapped to the original units, against ``cost``. NaN
+        without a bound; 0 for a plan of cost 0 (the costs are nonnegative)."""
+        if cost == 0.0:
+            return 0.0
+        objective = self.miqp.objective(values)
+        bound = (objective - gap * abs(objective)) * self.miqp.cost_scale
+        if not np.isfinite(bound):
+            return np.nan
+        return max(0.0, cost - bound) / abs(cost)
 
     def plan_cost(self, x0: ArrayLike, inputs: ArrayLike,
                   modes: ArrayLike) -> tuple[np.ndarray, float]:

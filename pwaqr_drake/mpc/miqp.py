@@ -25,21 +25,16 @@ inputs need bounds only when they are split per mode (mode-dependent ``B_i`` or 
 The program is built once; ``x_0`` and the first mode (the plant's) are variables fixed by
 bounding boxes that :meth:`ModeMIQP.fix_start` moves at every solve.
 
-It is posed in normalized units, because every back end (Gurobi, SCIP, the branch and
-bound's QPs) has absolute tolerances (``1e-6`` to ``1e-9``): in a system written in
-micro-units those are as large as the problem, in units of ``1e6`` they are far below the
-rounding of its numbers. The variables are ``z = x / s_x`` and ``v = u / s_u``, with ``s_x``
-and ``s_u`` the powers of ten (:func:`decade`) of the problem's own units (the median facet
-distances of ``X`` and ``U``, :func:`~pwaqr_drake.mpc.plan_check.problem_unit` and
-:func:`~pwaqr_drake.mpc.plan_check.input_unit`; without input bounds, the input that moves a
-state by its unit through the largest entry of ``B_i``); the dynamics become ``z+ = A_i z +
-(s_u / s_x) B_i v + c_i / s_x``, every row ``H x <= h`` becomes the unit row of ``H z <= h /
-s_x`` (:func:`unit_rows`), and the cost is divided by its own unit, one stage at the unit
-state and input. The units are powers of ten, and 1 within a factor ``10^1.5`` of 1: a
-unit-scale problem is solved as written. :meth:`ModeMIQP.fix_start`,
+It is posed in the normalized units of :mod:`pwaqr_drake.mpc.units` (one power of ten per
+state and input coordinate and one for the cost, shared with the enumeration reference
+:func:`~pwaqr_drake.mpc.brute_force.brute_force` and the plan check), because every back end
+(Gurobi, SCIP, the branch and bound's QPs) has absolute tolerances (``1e-6`` to ``1e-9``): in
+a system written in micro-units those are as large as the problem, in units of ``1e6`` they
+are far below the rounding of its numbers. :meth:`ModeMIQP.fix_start`,
 :meth:`ModeMIQP.read_plan` and :meth:`ModeMIQP.assignment` map between the units; the plan
 is re-checked and its cost re-evaluated in the original units
-(:mod:`pwaqr_drake.mpc.plan_check`).
+(:mod:`pwaqr_drake.mpc.plan_check`), and :meth:`ModeMIQP.objective` gives a back end's
+objective, from which its proven bound is mapped back to the original units.
 """
 
 from collections.abc import Callable
@@ -50,12 +45,11 @@ from pydrake.solvers import MathematicalProgram
 
 from ..errors import ModelError
 from ..model.cells import bounding_box, support
-from ..model.cells import normalized_rows
 from .options import Formulation
-from .plan_check import input_unit, problem_unit
 from .problem import MPCProblem
+from .units import problem_units
 
-__all__ = ["ModeMIQP", "add_equality", "add_inequality", "decade", "unit_rows"]
+__all__ = ["ModeMIQP", "add_equality", "add_inequality"]
 
 
 class ModeMIQP:
@@ -85,9 +79,13 @@ class ModeMIQP:
     split_inputs, split_costs : bool
         Whether the inputs (mode-dependent ``B_i`` or ``R_i``) and the state costs
         (mode-dependent ``Q_i``) act on per-mode copies.
-    state_scale, input_scale, cost_scale : float
-        ``s_x``, ``s_u`` and the cost's unit (module docstring): the program's variables are
-        ``x / s_x`` and ``u / s_u``, its objective the cost over ``cost_scale``.
+    units : ProblemUnits
+        The normalization (:func:`~pwaqr_drake.mpc.units.problem_units`).
+    state_scale, input_scale : ndarray
+        ``diag(S_x)``, ``diag(S_u)``: the program's variables are ``x / state_scale`` and
+        ``u / input_scale``.
+    cost_scale : float
+        The cost's unit: the program's objective is the cost over it.
 
     Raises
     ------
@@ -99,27 +97,21 @@ class ModeMIQP:
     def __init__(self, problem: MPCProblem, formulation: Formulation) -> None:
         pwa, n = problem.system, problem.system.num_states
         self.pwa, self.horizon, self.formulation = pwa, problem.horizon, formulation
-        # The program is posed in normalized units (module docstring): x = s_x z, u = s_u v,
-        # the cost divided by its own scale, every row of unit norm.
-        # Without input bounds the inputs' unit is the one that moves a state by its unit.
-        unit_u = input_unit(problem) or problem_unit(problem) / max(
-            max(np.max(np.abs(b), initial=0.0) for b in pwa.B), 1e-300)
-        s_x, s_u = decade(problem_unit(problem)), decade(unit_u)
-        self.state_scale, self.input_scale = s_x, s_u
-        self.dynamics = [(pwa.A[i], pwa.B[i] * (s_u / s_x), pwa.c[i] / s_x)
+        # The program is posed in normalized units (mpc/units.py): x = S_x z, u = S_u v
+        # (diagonal powers of ten), the cost over its own unit, every row of unit norm.
+        units = problem_units(problem)
+        self.units = units
+        self.state_scale, self.input_scale, self.cost_scale = units.state, units.input, units.cost
+        self.dynamics = [units.dynamics(pwa.A[i], pwa.B[i], pwa.c[i])
                          for i in range(pwa.num_modes)]
         (piece,) = problem.pieces
-        # The cost's unit: one stage at the unit state and input (not the terminal cost, a
-        # cost-to-go that sums many stages).
-        self.cost_scale = decade(max(max(np.max(np.abs(q)) for q in problem.Q) * s_x ** 2,
-                                     max(np.max(np.abs(r)) for r in problem.R) * s_u ** 2))
-        self.Q = tuple(q * (s_x ** 2 / self.cost_scale) for q in problem.Q)
-        self.R = tuple(r * (s_u ** 2 / self.cost_scale) for r in problem.R)
-        self.terminal_cost = piece.P * (s_x ** 2 / self.cost_scale)
-        self.terminal = unit_rows(piece.H, piece.h, s_x)
-        self.cells = tuple(unit_rows(H, h, s_x) for H, h in problem.stage_cells)
-        self.G, self.g = unit_rows(*problem.state_set, s_x)
-        self.F, self.f = unit_rows(*problem.inputs, s_u)
+        self.Q = tuple(units.state_cost(q) for q in problem.Q)
+        self.R = tuple(units.input_cost(r) for r in problem.R)
+        self.terminal_cost = units.state_cost(piece.P)
+        self.terminal = units.state_rows(piece.H, piece.h)
+        self.cells = tuple(units.state_rows(H, h) for H, h in problem.stage_cells)
+        self.G, self.g = units.state_rows(*problem.state_set)
+        self.F, self.f = units.input_rows(*problem.inputs)
         box = bounding_box(self.G, self.g)
         if box is None:
             raise ModelError("the state set (domain ∩ state_bounds) is empty")
@@ -147,7 +139,7 @@ class ModeMIQP:
         self.modes, self.mode_boxes, self.cell_big_m = list(problem.modes), [], []
         self.own_cells = []
         for i in self.modes:
-            H, h = unit_rows(pwa.cells[i].A(), pwa.cells[i].b(), s_x)
+            H, h = units.state_rows(pwa.cells[i].A(), pwa.cells[i].b())
             self.own_cells.append((H, h))
             self.mode_boxes.append(bounding_box(*self.cells[i]))
             self.cell_big_m.append(np.array(
@@ -184,6 +176,21 @@ class ModeMIQP:
         inputs = inputs * self.input_scale
         delta = np.array([values(d) for d in self.delta])
         return inputs, np.array(self.modes)[np.argmax(delta, axis=1)]
+
+    def objective(self, values: Callable) -> float:
+        """The program's objective (normalized units: the cost over :attr:`cost_scale`) at a
+        back end's solution ``values``, from the back end's own variable values.
+
+        Parameters
+        ----------
+        values : callable
+            As for :meth:`read_plan`.
+        """
+        total = 0.0
+        for binding in self.program.quadratic_costs():
+            evaluator, v = binding.evaluator(), np.asarray(values(binding.variables()), float)
+            total += float(0.5 * v @ evaluator.Q() @ v + evaluator.b() @ v + evaluator.c())
+        return total
 
     def _build(self):
         """Build the MIQP (module docstring) with ``x_0`` as variables fixed by a bounding box."""
@@ -349,32 +356,3 @@ def add_inequality(prog: MathematicalProgram, terms: list, rhs: ArrayLike) -> No
     prog.AddLinearConstraint(np.hstack([M for M, _ in terms]), np.full(len(rhs), -np.inf), rhs,
                              np.concatenate([v for _, v in terms]))
 
-
-def decade(size: float) -> float:
-    """The unit of a normalized variable or cost of typical size ``size``: 1 when ``size`` is
-    within a factor ``10^1.5`` of 1 (a unit-scale problem is solved as written), else the
-    power of ten nearest to it (in ratio). 1 for a zero or non-finite size.
-
-    Parameters
-    ----------
-    size : float
-    """
-    if not (np.isfinite(size) and size > 0) or abs(np.log10(size)) < 1.5:
-        return 1.0
-    return float(10.0 ** np.round(np.log10(size)))
-
-
-def unit_rows(H: np.ndarray, h: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """``{z : H (scale z) <= h}`` with unit rows (:func:`~pwaqr_drake.model.cells.
-    normalized_rows`); an empty set's rows (a zero row with ``h < 0``) are kept as written.
-
-    Parameters
-    ----------
-    H : (k, n) ndarray
-    h : (k,) ndarray
-    scale : float
-        The unit of ``z``.
-    """
-    H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float) / scale
-    rows = normalized_rows(H, h)
-    return (H, h) if rows is None else rows

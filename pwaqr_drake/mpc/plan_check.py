@@ -5,21 +5,25 @@ inputs are re-simulated from ``x_0`` with the modes' ``A, B, c`` and every row o
 sequence (:meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows`: the start cell, the stage
 cells, the inputs, the terminal polytope and level) is checked by the package's one
 membership rule (:func:`~pwaqr_drake.model.polyhedra.contains`) at the solvers' relative
-tolerance :data:`PLAN_TOLERANCE`, with the plan's largest state (or input) as the size of
-its rounding (at least the problem's own unit, the median facet distance of its state set
-and input set, so that a plan converging to the origin is judged in the problem's unit). So a
-plan that meets its cells only to a solver's absolute ``1e-6`` in a
-system written in micro-units (``x = 1e-6 z``) is refused, as is one in any unit that
-misses a row by more than a relative ``1e-7``.
+tolerance :data:`PLAN_TOLERANCE`, on the rows in the problem's normalized units
+(:mod:`pwaqr_drake.mpc.units`: one power of ten per coordinate), with the plan's largest
+normalized state (or input) as the size of its rounding, and at least the normalized state
+set's (input set's) median facet distance, so that a plan converging to the origin is judged
+in the problem's unit. The re-simulation and the cost stay in the original units; only the
+rows are read per coordinate, so that in a state vector mixing micro-units and units of
+``1e3`` a row of the small coordinate is judged in that coordinate's unit, not the large
+one's. So a plan that meets its cells only to a solver's absolute ``1e-6`` in a system written
+in micro-units (``x = 1e-6 z``) is refused, as is one in any unit that misses a row by more
+than a relative ``1e-7``.
 """
 
 import numpy as np
 
-from ..model.cells import normalized_rows
 from ..model.polyhedra import contains, state_norm
 from .problem import MPCProblem
+from .units import median_facet_distance, problem_units
 
-__all__ = ["PLAN_TOLERANCE", "input_unit", "plan_violations", "problem_unit"]
+__all__ = ["PLAN_TOLERANCE", "plan_violations"]
 
 #: The relative slack of a plan's rows (the accuracy the back ends are asked for).
 PLAN_TOLERANCE = 1e-7
@@ -44,24 +48,31 @@ def plan_violations(problem: MPCProblem, x0: np.ndarray, inputs: np.ndarray, mod
     states = [np.asarray(x0, dtype=float)]
     for (A, B, c), u in zip(rows.dynamics, inputs):
         states.append(A @ states[-1] + B @ u + c)
-    # The rounding's size: the plan's largest state, and at least the problem's own unit
-    # (the median facet distance of its state set): a plan converging to the origin is
-    # judged in the problem's unit, not in its own vanishing one.
-    size = max(float(np.max(state_norm(np.array(states)))), problem_unit(problem))
-    size_u = float(np.max(state_norm(np.asarray(inputs, dtype=float)), initial=0.0))
-    size_u = max(size_u, input_unit(problem))
-    problems = []
     if not np.all(np.isfinite(states)):
         return ["the re-simulated plan is not finite"]
-    checks = [("x_0", states[0], rows.start, size)]
-    checks += [(f"x_{k + 1}", states[k + 1], cell, size) for k, cell in enumerate(rows.stages)]
-    checks += [(f"u_{k}", u, rows.inputs, size_u) for k, u in enumerate(inputs)]
-    checks.append((f"x_{rows.horizon}", states[-1], rows.terminal, size))
-    for name, value, (H, h), scale in checks:
+    # The rows in normalized units (mpc/units.py); the rounding's size is the plan's largest
+    # normalized state, and at least the normalized state set's unit: a plan converging to
+    # the origin is judged in the problem's unit, not in its own vanishing one.
+    units = problem_units(problem)
+    z = np.array(states) / units.state
+    v = np.asarray(inputs, dtype=float).reshape(len(rows.modes), -1) / units.input
+    size = max(float(np.max(state_norm(z))),
+               median_facet_distance(*units.state_rows(*problem.state_set)))
+    size_v = max(float(np.max(state_norm(v), initial=0.0)),
+                 median_facet_distance(*units.input_rows(*problem.inputs)))
+    problems = []
+    checks = [("x_0", z[0], rows.start, units.state_rows, size)]
+    checks += [(f"x_{k + 1}", z[k + 1], cell, units.state_rows, size)
+               for k, cell in enumerate(rows.stages)]
+    checks += [(f"u_{k}", value, rows.inputs, units.input_rows, size_v)
+               for k, value in enumerate(v)]
+    checks.append((f"x_{rows.horizon}", z[-1], rows.terminal, units.state_rows, size))
+    for name, value, (H, h), normalize, scale in checks:
+        H, h = normalize(H, h)
         if len(h) and not contains(H, h, value, tolerance, scale):
             worst = float(np.max((H @ value - h) / np.maximum(np.linalg.norm(H, axis=1), 1e-300)))
-            problems.append(f"{name} misses its rows by {worst:.3g} (normalized; the plan's "
-                            f"scale is {scale:.3g})")
+            problems.append(f"{name} misses its rows by {worst:.3g} (normalized units; the "
+                            f"plan's scale is {scale:.3g})")
     level = rows.piece.level
     if level is not None:
         value = rows.piece.value(states[-1])
@@ -69,30 +80,3 @@ def plan_violations(problem: MPCProblem, x0: np.ndarray, inputs: np.ndarray, mod
             problems.append(f"V(x_N) = {value:.9g} exceeds the terminal level {level:.9g}")
     return problems
 
-
-def _unit(H, h) -> float:
-    """The median nonzero facet distance of ``{H x <= h}`` (0 when every facet passes
-    through the origin, or there is none)."""
-    rows = normalized_rows(H, h)
-    distances = np.abs(rows[1][rows[1] != 0]) if rows is not None else np.zeros(0)
-    return float(np.median(distances)) if len(distances) else 0.0
-
-
-def problem_unit(problem: MPCProblem) -> float:
-    """The length unit of a problem's states: that of its state set ``X`` (0 without one).
-
-    Parameters
-    ----------
-    problem : MPCProblem
-    """
-    return _unit(*problem.state_set)
-
-
-def input_unit(problem: MPCProblem) -> float:
-    """The unit of its inputs: that of ``U`` (0 without bounds).
-
-    Parameters
-    ----------
-    problem : MPCProblem
-    """
-    return _unit(*problem.inputs)

@@ -51,7 +51,9 @@ class MPCSolution(CompactRepr):
     terminal_piece : int
         The terminal piece of ``x_N`` (index into the problem's pieces; -1 without a plan).
     gap : float
-        The proven relative gap ``(cost - lower bound) / |cost|`` (0 when optimal, NaN when
+        The proven relative gap ``(cost - lower bound) / |cost|`` (hybrid MPC: the back
+        end's proven bound mapped to the original units against the re-evaluated cost, at
+        most the MIQP's gap when optimal; certified MPC: 0 when optimal; NaN when
         no bound is known).
     solver : MIQPSolver or None
         The MIQP back end that ran (None for the enumeration of certified MPC).
