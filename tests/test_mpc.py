@@ -329,7 +329,10 @@ def test_scip_time_limit_default_and_warm_started_receding_horizon():
     x = x0
     for _ in range(12):
         warm = mpc.solve_receding(x)
-        assert warm.optimal
+        # Near the origin SCIP's absolute tolerances are large against the cost (1e-4 of a
+        # stage): its "optimal" is then not proven to the gap in the original units and the
+        # plan is reported feasible, with the proven gap.
+        assert warm.success and (warm.optimal or warm.gap > mpc.options.gap)
         assert warm.cost == pytest.approx(cold.solve(x).cost, rel=1e-6)
         x = mpc.pwa.step(x, warm.inputs[0])
     # A start from the optimal plan itself is accepted and changes nothing.

@@ -6,15 +6,14 @@ the gap "lies in no cell". Both are decided exactly, by LPs, up to a relative to
 only full-dimensional sets count, those whose largest inscribed ball has a radius above
 :data:`COVER_TOLERANCE` (overlaps) or :data:`GAP_TOLERANCE` (gaps) times the data's scale
 (:func:`cover_scale`), so cells that only share a boundary neither overlap nor leave a gap
-between them. A part of the domain thinner than that still counts as a gap when it is
-thicker than the membership slack where it lies: the slack of
-:func:`~pwaqr_drake.model.polyhedra.contains` at a state ``x`` is
-:data:`~pwaqr_drake.model.polyhedra.MEMBERSHIP_TOLERANCE` times ``|x|`` (plus the facet's
-distance), so a part at distance ``D`` from the origin counts when its inscribed radius
-exceeds :data:`GAP_TOLERANCE` times ``D`` (measured in the max-norm, which is at most the
-Euclidean one: the test never drops a part the rule would not cover), down to
+between them. A part of the domain thinner than that still counts as a gap down to
 :data:`ROUNDING_FLOOR` times the scale (a shared face written twice, up to rounding, leaves
-no gap). A domain of ``+-1e3`` therefore does not hide a strip ``4e-7`` wide at the origin.
+no gap): the membership slack of :func:`~pwaqr_drake.model.polyhedra.contains` is per
+coordinate, ``tol (|b| + sum_j |a_j| |x_j|)`` on a unit row, which has no lower bound in
+``|x|`` (a row ``x_0 <= 0`` at ``x = (0, 1e3)`` has slack 0), so a thin part can hold states
+in no cell wherever it lies, and only the LPs' own resolution is a reason to drop it. A
+domain of ``+-1e3`` therefore does not hide a strip ``4e-7`` wide at the origin, nor one
+``1e-7`` wide along ``x_0 = 0`` at ``x_1 = 1e3``.
 
 * :func:`overlaps`: for each pair of cells, the Chebyshev ball of ``X_i ∩ X_j ∩ 𝕏`` (one LP
   per pair); an overlap is reported with the ball's centre, a point inside both cells.
@@ -34,7 +33,7 @@ rows made redundant by the domain or the other rows removed (``HPolyhedron.FindR
 
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
-from pydrake.solvers import MathematicalProgram, Solve
+from pydrake.solvers import MathematicalProgram, SolutionResult, Solve
 
 from ..errors import ModelError
 from .polyhedra import MEMBERSHIP_TOLERANCE, inscribed_ball
@@ -131,25 +130,6 @@ def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
     return tuple(found)
 
 
-def _distance_from_origin(H, h) -> float:
-    """The least max-norm ``|x|_inf`` over ``{H x <= h}`` (an LP); 0 when the LP fails, which
-    only makes a part more likely to count as a gap."""
-    n = H.shape[1]
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(n, "x")
-    s = prog.NewContinuousVariables(1, "s")
-    if len(h):
-        prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
-    ones = np.ones((n, 1))
-    prog.AddLinearConstraint(np.hstack([np.eye(n), -ones]), np.full(n, -np.inf), np.zeros(n),
-                             np.concatenate([x, s]))
-    prog.AddLinearConstraint(np.hstack([-np.eye(n), -ones]), np.full(n, -np.inf), np.zeros(n),
-                             np.concatenate([x, s]))
-    prog.AddLinearCost(s[0])
-    result = Solve(prog)
-    return max(0.0, float(result.GetSolution(s)[0])) if result.is_success() else 0.0
-
-
 class _Splitter:
     """The set difference of :func:`uncovered_pieces`, counting its LPs."""
 
@@ -171,13 +151,11 @@ class _Splitter:
         tolerance, else None."""
         H, h = np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom])
         radius, centre = _radius(H, h, self.scale)
-        if radius > self.tolerance * self.scale:
-            return centre
-        if radius <= ROUNDING_FLOOR * self.scale:
-            return None
-        # Thin at the data's scale, but perhaps not where it lies (module docstring).
-        near = _distance_from_origin(H, h)
-        return centre if radius > self.tolerance * near else None
+        # A part thin at the data's scale is still a gap for the per-coordinate membership
+        # rule wherever it lies, down to the LPs' resolution (module docstring); a caller's
+        # coarser tolerance ignores the parts below it.
+        floor = ROUNDING_FLOOR if self.tolerance <= GAP_TOLERANCE else self.tolerance
+        return centre if radius > floor * self.scale else None
 
     def on_domain(self, H, h):
         """The rows of ``(H, h)`` that are not rows of the domain."""
@@ -260,7 +238,8 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
         The most LPs to solve (:data:`MAX_COVER_LPS`).
     tolerance : float
         A part counts when its largest inscribed ball has a radius above ``tolerance *
-        scale``.
+        scale``, and at :data:`GAP_TOLERANCE` or below down to :data:`ROUNDING_FLOOR` times
+        the scale (module docstring).
 
     Returns
     -------
@@ -273,6 +252,13 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
     ModelError
         More than ``limit`` LPs would be needed.
     """
+    # The set difference runs in per-coordinate units z = x / D (D from the domain's
+    # extents): in a state vector mixing micro-units and units of 1e3 a strip along the small
+    # coordinate is as thick for the LPs as it is in its own unit.
+    D = coordinate_units(domain)
+    domain = HPolyhedron(domain.A() * D, domain.b())
+    cells = [HPolyhedron(cell.A() * D, cell.b()) for cell in cells]
+    covered = [(np.asarray(H, dtype=float) * D, h) for H, h in covered]
     scale = cover_scale(domain, cells) if scale is None else scale
     splitter = _Splitter(domain, scale, limit, tolerance)
     n = domain.ambient_dimension()
@@ -289,4 +275,43 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
         pieces = splitter.subtract(pieces, H_c, h_c)
         if not pieces:
             return ()
-    return tuple(splitter.reduced(H, h) for H, h in pieces)
+    return tuple(_normalized(*_in_x(*splitter.reduced(H, h), D)) for H, h in pieces)
+
+
+def _in_x(H, h, D):
+    """``{z : H z <= h}`` with ``z = x / D`` written in ``x``."""
+    return H / D, h
+
+
+def coordinate_units(domain) -> np.ndarray:
+    """``(n,)``: per coordinate, the largest ``|x_j|`` over the domain relative to the
+    largest over all coordinates (2 n LPs; 1 where the domain is unbounded or flat, or an LP
+    fails).
+
+    Parameters
+    ----------
+    domain : HPolyhedron
+    """
+    H, h = _normalized(domain.A(), domain.b())
+    n = domain.ambient_dimension()
+    extents = np.ones(n)
+    if not len(h):
+        return extents
+    for j in range(n):
+        reach = 0.0
+        for sign in (1.0, -1.0):
+            prog = MathematicalProgram()
+            x = prog.NewContinuousVariables(n, "x")
+            prog.AddLinearConstraint(H, np.full(len(h), -np.inf), h, x)
+            prog.AddLinearCost(-sign * x[j])
+            result = Solve(prog)
+            if result.get_solution_result() != SolutionResult.kSolutionFound:
+                reach = np.inf
+                break
+            reach = max(reach, abs(float(result.GetSolution(x)[j])))
+        extents[j] = reach
+    finite = np.isfinite(extents) & (extents > 0)
+    if not np.any(finite):
+        return np.ones(n)
+    largest = float(np.max(extents[finite]))
+    return np.where(finite, extents / largest, 1.0)

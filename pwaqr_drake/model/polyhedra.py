@@ -4,12 +4,15 @@ The paper writes cells as ``X_i = {x | E_i x >= e_i}``; Drake's ``HPolyhedron`` 
 ``{x | A x <= b}``. :func:`cell_from_geq` converts the former into the latter.
 
 **Membership.** A point ``x`` belongs to ``{H x <= h}`` when, row by row,
-``H_k x - h_k <= tol * (|h_k| + |H_k| |x|)``, ``tol =`` :data:`MEMBERSHIP_TOLERANCE`: on the
-normalized row ``a = H_k / |H_k|``, ``b = h_k / |H_k|``, the state may pass the facet by
-``tol`` times the facet's distance from the origin plus the state's norm, which bounds the
-rounding of ``a x - b``. The slack is scale-free (the same for ``x = S z`` in any unit
-``S``, and for a row written ``1e-8 x_0 <= 0`` as for ``x_0 <= 0``), and a row's slack does
-not depend on any other row (a far domain facet does not loosen the others). Points on a
+``H_k x - h_k <= tol * (|h_k| + sum_j |H_kj| |x_j|)``, ``tol =`` :data:`MEMBERSHIP_TOLERANCE`:
+the state may pass the facet by ``tol`` times the size of the terms of ``H_k x - h_k``, which
+bounds its rounding. On the normalized row ``a = H_k / |H_k|``, ``b = h_k / |H_k|`` that is
+``tol (|b| + sum_j |a_j| |x_j|)``, at most ``tol (|b| + |x|)``. The slack is scale-free per
+coordinate (the same for ``x = S z`` with any diagonal ``S``, so a state vector mixing
+micro-units and units of ``1e3`` has each row judged in the units of the coordinates it
+reads: a row ``x_0 >= 0`` does not take a slack from a large ``x_1``), the same for a row
+written ``1e-8 x_0 <= 0`` as for ``x_0 <= 0``, and a row's slack does not depend on any other
+row (a far domain facet does not loosen the others). Points on a
 boundary shared by several cells belong to all of them (the tie rule of
 :meth:`pwaqr_drake.PiecewiseAffineSystem.mode_of` then picks the lowest index). Every
 membership test of the package goes through :func:`violated_rows` (one point:
@@ -24,8 +27,8 @@ from pydrake.solvers import MathematicalProgram, Solve
 from ..errors import ModelError, ShapeError
 from ..validation import as_array, integer
 
-#: Relative slack of the membership test ``H x - h <= tol * (|h| + |H_k| |x|)`` (module
-#: docstring).
+#: Relative slack of the membership test ``H x - h <= tol * (|h| + |H_k| |x|)`` (per
+#: coordinate ``|H_k| |x| = sum_j |H_kj| |x_j|``; module docstring).
 MEMBERSHIP_TOLERANCE = 1e-9
 
 #: States per block in :meth:`PolyhedronStack.contains_many`.
@@ -169,8 +172,9 @@ def state_norm(states) -> np.ndarray:
 def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
                      size: float | None = None) -> np.ndarray:
     """``(k,)``: how far ``H x`` may exceed ``h`` row by row (the membership rule):
-    ``tolerance * (|h_k| + |H_k| size)``, ``size = |x|`` unless given (a plan's check gives
-    the norm of its largest state, the scale of its rounding).
+    ``tolerance * (|h_k| + sum_j |H_kj| |x_j|)``, or ``tolerance * (|h_k| + |H_k| size)`` when
+    ``size`` is given (a plan's check, in normalized units, gives the norm of its largest
+    state, the scale of its rounding).
 
     Parameters
     ----------
@@ -182,8 +186,11 @@ def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
         The scale of ``x`` the slack grows with; ``|x|`` when omitted.
     """
     H = np.asarray(H, dtype=float)
-    size = float(state_norm(x)) if size is None else float(size)
-    return tolerance * (np.abs(np.asarray(h, dtype=float)) + np.linalg.norm(H, axis=1) * size)
+    if size is None:
+        terms = np.abs(H) @ np.abs(np.asarray(x, dtype=float))
+    else:
+        terms = np.linalg.norm(H, axis=1) * float(size)
+    return tolerance * (np.abs(np.asarray(h, dtype=float)) + terms)
 
 
 def violated_rows(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
@@ -246,7 +253,7 @@ class PolyhedronStack:
         rows = max(1, max(p.A().shape[0] for p in polyhedra))
         H = np.zeros((len(polyhedra), rows, n))
         bound = np.full((len(polyhedra), rows), np.inf)
-        norms = np.zeros((len(polyhedra), rows))
+        magnitudes = np.zeros((len(polyhedra), rows, n))
         for k, polyhedron in enumerate(polyhedra):
             if polyhedron.ambient_dimension() != n:
                 raise ShapeError(f"polyhedron {k} has ambient dimension "
@@ -254,12 +261,12 @@ class PolyhedronStack:
             count = polyhedron.A().shape[0]
             H[k, :count] = polyhedron.A()
             bound[k, :count] = polyhedron.b() + tolerance * np.abs(polyhedron.b())
-            norms[k, :count] = tolerance * np.linalg.norm(polyhedron.A(), axis=1)
+            magnitudes[k, :count] = tolerance * np.abs(polyhedron.A())
         self._H = H.reshape(-1, n)
         self._HT = np.ascontiguousarray(self._H.T)
         self._bound = bound.reshape(-1)
-        # The part of the slack that grows with |x| (membership_slack).
-        self._norm_slack = norms.reshape(-1)
+        # The part of the slack that grows with |x_j| (membership_slack): tol |H_kj|.
+        self._magnitudes_T = np.ascontiguousarray(magnitudes.reshape(-1, n).T)
         # Every polyhedron has `rows` consecutive stacked rows: the per-polyhedron sums are
         # a reshape, linear in the number of polyhedra (a 0/1 matrix product would be
         # quadratic: minutes for the certificate samples of a 576-cell model).
@@ -278,8 +285,8 @@ class PolyhedronStack:
         ----------
         x : array_like, shape (n,)
         """
-        size = float(state_norm(x))
-        excess = np.maximum(self._H @ x - self._bound - self._norm_slack * size, 0.0)
+        x = np.asarray(x, dtype=float)
+        excess = np.maximum(self._H @ x - self._bound - np.abs(x) @ self._magnitudes_T, 0.0)
         return excess.reshape(self._shape).sum(axis=1)
 
     def contains(self, x) -> np.ndarray:
@@ -304,8 +311,8 @@ class PolyhedronStack:
         inside = np.empty((len(states), self.size), dtype=bool)
         for start in range(0, len(states), BATCH_ROWS):
             block = states[start:start + BATCH_ROWS]
-            sizes = state_norm(block)[:, None]
-            excess = np.maximum(block @ self._HT - self._bound - sizes * self._norm_slack, 0.0)
+            excess = np.maximum(block @ self._HT - self._bound
+                                - np.abs(block) @ self._magnitudes_T, 0.0)
             inside[start:start + BATCH_ROWS] = (
                 excess.reshape(len(block), *self._shape).sum(axis=2) == 0.0)
         return inside

@@ -337,7 +337,11 @@ class PiecewiseAffineSystem:
         OutsideDomainError
             ``x`` lies outside the domain or in no cell.
         """
-        x = np.asarray(x, dtype=float)
+        try:
+            x = np.asarray(x, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ShapeError(f"state x must be a vector of {self.num_states} numbers; got "
+                             f"{x!r}") from error
         if x.shape != self._state_shape:
             raise ShapeError(f"state x must have shape ({self.num_states},); got {x.shape}")
         i = self.locate(x)

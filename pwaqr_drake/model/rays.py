@@ -2,9 +2,9 @@
 
 A point ``o + t d`` of a ray lies in ``{H x <= h}`` when every row passes the membership
 rule of :func:`~pwaqr_drake.model.polyhedra.contains`:
-``f_k(t) = H_k (o + t d) - h_k - tol (|h_k| + |H_k| |o + t d|) <= 0``. Each ``f_k`` is a
-linear function minus a convex one, so it changes sign only at a root of the quadratic
-``(H_k (o + t d) - h_k - tol |h_k|)^2 = (tol |H_k|)^2 |o + t d|^2``
+``f_k(t) = H_k (o + t d) - h_k - tol (|h_k| + sum_j |H_kj| |o_j + t d_j|) <= 0``. Each ``f_k``
+is piecewise linear, with kinks where a coordinate ``o_j + t d_j`` changes sign, so it changes
+sign only at those kinks or at the one root of each linear piece
 (:func:`row_breakpoints`). Between two consecutive roots of all the rows of all the
 polyhedra involved, which polyhedra hold the point is constant; so the membership of the
 whole ray is known from the rule itself evaluated at the roots and at one point between
@@ -64,15 +64,32 @@ def row_breakpoints(H, h, direction, origin=None,
     H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
     d = np.asarray(direction, dtype=float)
     o = np.zeros_like(d) if origin is None else np.asarray(origin, dtype=float)
-    found = []
-    dd, od, oo = d @ d, o @ d, o @ o
-    for row, bound in zip(H, h):
-        k = tolerance * float(np.linalg.norm(row))
-        c = row @ o - bound - tolerance * abs(bound)
-        beta = float(row @ d)
-        found += _real_roots(beta * beta - k * k * dd, 2.0 * (c * beta - k * k * od),
-                             c * c - k * k * oo)
-    return np.array(found, dtype=float)
+    moving = d != 0
+    # The kinks: where a coordinate of o + t d changes sign.
+    kinks = np.unique(-o[moving] / d[moving])
+    if not len(h):
+        return kinks
+    ends = np.concatenate([[-np.inf], kinks, [np.inf]])
+    magnitudes = tolerance * np.abs(H)
+    base = H @ o - h - tolerance * np.abs(h)
+    slope = H @ d
+    found = [kinks]
+    for lo, hi in zip(ends[:-1], ends[1:]):
+        # One linear piece: the signs of the coordinates at a point inside it.
+        if np.isfinite(lo) and np.isfinite(hi):
+            inside = 0.5 * (lo + hi)
+        elif np.isfinite(lo):
+            inside = lo + max(1.0, abs(lo))
+        elif np.isfinite(hi):
+            inside = hi - max(1.0, abs(hi))
+        else:
+            inside = 0.0
+        signs = np.sign(o + inside * d)
+        c = base - magnitudes @ (signs * o)
+        beta = slope - magnitudes @ (signs * d)
+        nonzero = beta != 0
+        found.append(-c[nonzero] / beta[nonzero])
+    return np.concatenate(found)
 
 
 def quadratic_breakpoints(P, q, r, level, direction, origin=None) -> np.ndarray:

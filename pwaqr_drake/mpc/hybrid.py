@@ -53,7 +53,11 @@ from .plan_check import plan_violations
 from .problem import MPCProblem, TerminalKind, TerminalPiece, input_rows
 from .solution import MPCSolution, MPCSolveError, no_plan
 
-__all__ = ["HybridMPC", "hybrid_problem"]
+__all__ = ["BACKEND_GAP_SHARE", "HybridMPC", "hybrid_problem"]
+
+#: The share of the stated gap a back end is asked to prove: "optimal" is reported only when
+#: its bound, in the original units, is within the stated gap of the re-evaluated cost.
+BACKEND_GAP_SHARE = 0.5
 
 
 class HybridMPC:
@@ -154,7 +158,14 @@ class HybridMPC:
         if reason:
             notes.append(reason)
         self.solver, self._backend, self.solver_note = start_backend(
-            self.miqp, self.options, self._candidates, notes)
+            self.miqp, self._backend_options(self.options), self._candidates, notes)
+
+    @staticmethod
+    def _backend_options(options: MPCOptions) -> MPCOptions:
+        """The options a back end gets: the stated gap times :data:`BACKEND_GAP_SHARE`, so
+        that its proof leaves room for the re-evaluation of the plan's cost in the original
+        units (its objective is accurate only to its own tolerances)."""
+        return dataclasses.replace(options, gap=options.gap * BACKEND_GAP_SHARE)
 
     @property
     def num_binaries(self) -> int:
@@ -213,7 +224,8 @@ class HybridMPC:
             if self._fallback is None:
                 # The back end's own options (a Gurobi TimeLimit) mean nothing to it.
                 self._fallback = make_backend(
-                    self.miqp, dataclasses.replace(self.options, solver_options=None),
+                    self.miqp, self._backend_options(
+                        dataclasses.replace(self.options, solver_options=None)),
                     MIQPSolver.BNB)
             status, note, gap, values = self._fallback.solve(self.miqp, x0, None)
             solver = MIQPSolver.BNB
