@@ -25,6 +25,10 @@ re-implemented, scipy's LPs and QPs, and sampling:
 * ``hybrid``: ``HybridMPC`` (every installed back end) and ``brute_force`` at N = 2: plans
   stepped with the system's matrices and read in ``z``; "optimal" costs against scipy's
   SLSQP per mode sequence in ``z``; "infeasible" against scipy's LPs with room.
+* ``feasible_set``: ``CertifiedMPC.feasible_set().largest_scaling`` on the 4-cell system
+  (margins 0 and 1e-3) from the vertex where the cells meet: points before the answer hold
+  ``contains`` and a plan found by scipy alone, short closed loops from inside stay planned
+  (by scipy again), ``level=None`` is refused; 0 where ``contains(1e-3 d)`` is conservative.
 * ``hostile``: entry points with hostile input (NaN, inf, wrong shapes, empty sets, strings):
   anything but a ``PwaqrValueError`` is an untyped error.
 """
@@ -290,6 +294,101 @@ def hybrid_probes(rng, case, tally):
                     tally["wrong"] += 1
 
 
+def independent_plan(problem, x0):
+    """A plan of the certified MPC's problem from ``x0`` by scipy alone (N = 2): for every
+    middle mode and terminal piece, the least ``V_j(x_2)`` over the inputs with ``x_1`` in its
+    planning cell, ``x_2`` in the piece's polytope and the inputs in ``U`` (SLSQP); a plan when
+    that is within the level. The first mode is the lowest-index start cell by the rule."""
+    pwa = problem.system
+    first = next((i for i, (H, h) in enumerate(problem.start_cells)
+                  if i in problem.modes and member(H, h, x0)), None)
+    if first is None:
+        return False
+    F, f = problem.inputs
+    m = pwa.num_inputs
+    for middle in problem.modes:
+        Hs, hs = problem.stage_cells[middle]
+        for piece in problem.pieces:
+            def states(u):
+                x1 = pwa.A[first] @ x0 + pwa.B[first] @ u[:m] + pwa.c[first]
+                return x1, pwa.A[middle] @ x1 + pwa.B[middle] @ u[m:] + pwa.c[middle]
+            cons = [{"type": "ineq", "fun": lambda u: hs - Hs @ states(u)[0]},
+                    {"type": "ineq", "fun": lambda u: piece.h - piece.H @ states(u)[1]},
+                    {"type": "ineq", "fun": lambda u: np.concatenate([f - F @ u[:m],
+                                                                      f - F @ u[m:]])}]
+            for start in (np.zeros(2 * m), np.full(2 * m, 1.0), np.full(2 * m, -1.0)):
+                out = minimize(lambda u: piece.value(states(u)[1]), start, method="SLSQP",
+                               constraints=cons, options={"ftol": 1e-14, "maxiter": 300})
+                if (all(np.all(c["fun"](out.x) >= -1e-9) for c in cons)
+                        and (piece.level is None or out.fun <= piece.level * (1 + 1e-6))):
+                    return True
+    return False
+
+
+_FOUR_CELL = {}
+
+
+def feasible_set_probes(rng, case, tally):
+    """The certified MPC's feasible set (4-cell system, SDP2 pieces, N = 2, |u| <= 20, margin
+    0 or 1e-3) along rays from the vertex where the four cells meet, along their faces and at
+    random: every point before the answer holds ``contains`` and a plan by scipy, a short
+    closed loop from inside stays planned; ``level=None`` is never offered as certified."""
+    from pwaqr_drake import synthesize_pl
+    from pwaqr_drake.errors import MethodError
+    from pwaqr_drake.mpc import CertifiedMPC
+    from systems import four_cell
+    pwa = four_cell.make_system()
+    if "result" not in _FOUR_CELL:
+        _FOUR_CELL["result"] = synthesize_pl(pwa, four_cell.Q, four_cell.R, method="SDP2")
+    result = _FOUR_CELL["result"]
+    margin = (0.0, 1e-3)[case % 2]
+    mpc = CertifiedMPC(pwa, result, 2, four_cell.Q, four_cell.R, input_bounds=([-20.0], [20.0]),
+                       margin=margin)
+    feasible = mpc.feasible_set()
+    directions = [np.array(d, float) for d in ([1, 0], [0, -1], [-1, 0], [0, 1])][case % 4:][:1]
+    directions += [d / np.linalg.norm(d) for d in rng.normal(size=(2, 2))]
+    for d in directions:
+        tally["probes"] += 1
+        t = feasible.largest_scaling(d)
+        if not (np.isfinite(t) and t >= 0):
+            tally["wrong"] += 1
+            continue
+        if t == 0:
+            if feasible.contains(1e-3 * d):
+                tally["conservative"] += 1
+            continue
+        for s in (0.5 * t, 0.99 * t):
+            if not (feasible.contains(s * d) and independent_plan(mpc.problem, s * d)):
+                tally["wrong"] += 1
+                break
+        else:
+            x = 0.9 * t * d
+            for _ in range(4):
+                solution = mpc.solve_receding(x)
+                if not solution.success:
+                    tally["wrong"] += 1
+                    break
+                i = pwa.mode_of(x)
+                x = pwa.A[i] @ x + pwa.B[i] @ solution.inputs[0] + pwa.c[i]
+                if not independent_plan(mpc.problem, x):
+                    tally["wrong"] += 1
+                    break
+            mpc.reset()
+    tally["probes"] += 1
+    try:
+        CertifiedMPC(pwa, result, 2, four_cell.Q, four_cell.R, level=None).feasible_set()
+        tally["wrong"] += 1
+    except MethodError:
+        pass
+
+
+def brute_force_of(pwa, max_sequences):
+    """``brute_force`` of a small hybrid problem with ``max_sequences``."""
+    from pwaqr_drake.mpc import HybridMPC, brute_force
+    return brute_force(HybridMPC(pwa, 2, np.eye(2), np.eye(1)).problem, [0.1, 0.1],
+                       max_sequences=max_sequences)
+
+
 def hostile_probes(rng, case, tally):
     """Entry points with hostile input: only PwaqrValueError may come out."""
     from pwaqr_drake.mpc import HybridMPC
@@ -320,6 +419,33 @@ def hostile_probes(rng, case, tally):
         lambda: CertifiedRegion(rho=1.0, closed=True, binding=None, candidates=(), pwa=pwa,
                                 law=None, V=PiecewiseQuadratic.of([np.eye(2)] * 2),
                                 constraints=None).largest_scaling([0.0, 0.0]),
+        # Degenerate and overlapping cells, an empty cell, NaN dynamics.
+        lambda: PiecewiseAffineSystem([np.eye(2)] * 2, [np.ones((2, 1))] * 2,
+                                      cells=[box([0.0, -1.0], [0.0, 1.0]),
+                                             box([-1.0, -1.0], [1.0, 1.0])]),
+        lambda: PiecewiseAffineSystem([np.eye(2)] * 2, [np.ones((2, 1))] * 2,
+                                      cells=[box([-1.0, -1.0], [0.5, 1.0]),
+                                             box([-0.5, -1.0], [1.0, 1.0])],
+                                      domain=box([-1.0, -1.0], [1.0, 1.0])),
+        lambda: PiecewiseAffineSystem([np.eye(2)], [np.ones((2, 1))],
+                                      cells=[HPolyhedron(np.array([[1.0, 0.0], [-1.0, 0.0]]),
+                                                         [-1.0, -1.0])]),
+        lambda: PiecewiseAffineSystem([np.full((2, 2), np.nan)], [np.ones((2, 1))]),
+        lambda: PiecewiseAffineSystem([np.eye(2)], [np.ones((3, 1))]),
+        lambda: HybridMPC(pwa, 2, np.eye(2), np.eye(1), state_bounds=([1.0, 1.0], [-1.0, -1.0])),
+        lambda: HybridMPC(pwa, 2, np.eye(2), np.eye(1)).solve(
+            [0.1, 0.1], (np.zeros((2, 1)), [0, 7])),
+        lambda: HybridMPC(pwa, 2, np.eye(2), np.eye(1)).solve(
+            [0.1, 0.1], (np.full((2, 1), np.nan), [0, 1])),
+        lambda: HybridMPC(pwa, 2, np.eye(2), np.eye(1), gap=2.0),
+        lambda: HybridMPC(pwa, 2, np.eye(2), np.eye(1), time_limit=-1.0),
+        lambda: brute_force_of(pwa, max_sequences=0),
+        lambda: CertifiedRegion(rho=1.0, closed=True, binding=None, candidates=(), pwa=pwa,
+                                law=None, V=PiecewiseQuadratic.of([np.eye(2)] * 2),
+                                constraints=None).largest_scaling([np.inf, 0.0]),
+        lambda: CertifiedRegion(rho=1.0, closed=True, binding=None, candidates=(), pwa=pwa,
+                                law=None, V=PiecewiseQuadratic.of([np.eye(2)] * 2),
+                                constraints=None).largest_scaling([1.0, 0.0, 0.0]),
     ]
     for call in calls:
         tally["probes"] += 1
@@ -333,9 +459,11 @@ def hostile_probes(rng, case, tally):
 
 
 CLASSES = {"ray": ray_probes, "membership": membership_probes, "cover": cover_probes,
-           "hybrid": hybrid_probes, "hostile": hostile_probes}
+           "hybrid": hybrid_probes, "feasible_set": feasible_set_probes,
+           "hostile": hostile_probes}
 #: Cases per class in the suite's (quick) size; the record runs ten times as many.
-QUICK_CASES = {"ray": 6, "membership": 8, "cover": 8, "hybrid": 3, "hostile": 1}
+QUICK_CASES = {"ray": 6, "membership": 8, "cover": 8, "hybrid": 3, "feasible_set": 2,
+               "hostile": 1}
 
 
 def run(quick: bool = True, seed: int = 0) -> dict:

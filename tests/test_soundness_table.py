@@ -26,8 +26,8 @@ from pwaqr_drake.records import SolveStatus
 FULL = os.environ.get("PWAQR_FULL") == "1"
 CASES = 200 if FULL else 20
 SCALES = (1e-6, 1e-3, 1.0, 1e3, 1e6)
-#: The rule of docs/math.md, "Membership", re-implemented: slack 1e-9 (|b| + |x|) per
-#: normalized row.
+#: The rule of docs/math.md, "Membership", re-implemented: slack 1e-9 (|b| + sum_j |a_j| |x_j|)
+#: per normalized row.
 RULE = 1e-9
 
 
@@ -39,9 +39,7 @@ def member(H, h, x, rule=RULE):
     if np.any(h[norms == 0] < 0):
         return np.zeros(len(x), dtype=bool) if x.shape[0] > 1 else False
     a, b = H[norms > 0] / norms[norms > 0, None], h[norms > 0] / norms[norms > 0]
-    big = np.max(np.abs(x), axis=1, keepdims=True)
-    size = big[:, 0] * np.linalg.norm(x / np.where(big > 0, big, 1.0), axis=1)
-    ok = np.all(x @ a.T - b <= rule * (np.abs(b)[None, :] + size[:, None]), axis=1)
+    ok = np.all(x @ a.T - b <= rule * (np.abs(b)[None, :] + np.abs(x) @ np.abs(a).T), axis=1)
     return ok if len(ok) > 1 else bool(ok[0])
 
 

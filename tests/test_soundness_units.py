@@ -160,3 +160,69 @@ def test_scip_optimal_claims_are_verified(unit, unit_optima):
         assert solution.cost - solution.gap * solution.cost <= truth * (1 + 1e-9)
         if solution.optimal:
             assert solution.cost <= truth * (1 + mpc.options.gap + 1e-9)
+
+
+# --- the membership rule per coordinate (class 2 in mixed units) -----------------------------
+
+
+def test_a_large_coordinate_does_not_loosen_a_small_coordinate_row():
+    # In units (1e-6, 1e3) the cell x_0 >= 0 "contained" (-4e-6, -5e3) when the slack grew
+    # with |x| (5e-6): the state is 4 units of x_0 outside. Per coordinate it is not.
+    from pydrake.geometry.optimization import HPolyhedron
+
+    from pwaqr_drake.model.polyhedra import PolyhedronStack, contains
+    from pwaqr_drake.model.rays import ray_interval
+    H, h = np.array([[-1e6, 0.0]]), np.zeros(1)
+    x = np.array([-4e-6, -5e3])
+    assert not contains(H, h, x)
+    assert not PolyhedronStack([HPolyhedron(H, h)]).contains(x)[0]
+    assert not PolyhedronStack([HPolyhedron(H, h)]).contains_many(x[None, :])[0, 0]
+    assert contains(H, h, np.array([0.0, -5e3])) and contains(H, h, np.array([1e-12, -5e3]))
+    # A ray parallel to the face, 4e-6 outside it, meets the cell nowhere.
+    assert ray_interval(H, h, np.array([0.0, 1.0]), np.array([-4e-6, 0.0])) == ()
+    S, T = np.diag([1e-6, 1e3]), 1e-4
+    pwa, _ = rescaled(S, T)
+    z = np.array([-4.0, -5.0])
+    assert pwa.mode_of(S @ z) == four_cell.make_system().mode_of(z)
+
+
+def test_a_strip_along_a_small_coordinate_is_a_gap():
+    # Cells x_0 <= 0 and x_0 >= 1e-8 in a domain (1e-5, 1e3): the strip is 1e-3 of x_0's unit
+    # wide, 1e-11 of the domain's scale (below the cover's resolution in raw units).
+    from pydrake.geometry.optimization import HPolyhedron
+
+    from pwaqr_drake.model.cover import uncovered_pieces
+    from pwaqr_drake.model.polyhedra import box, contains
+    cells = [HPolyhedron(np.array([[1.0, 0.0]]), [0.0]),
+             HPolyhedron(np.array([[-1e6, 0.0]]), [-1e-2])]
+    domain = box([-1e-5, -1e3], [1e-5, 1e3])
+    pieces = uncovered_pieces(domain, cells)
+    for x in (np.array([5e-9, 0.0]), np.array([5e-9, 900.0])):
+        assert not any(contains(c.A(), c.b(), x) for c in cells)
+        assert any(contains(H, h, x) for H, h in pieces)
+
+
+def test_certified_mpc_plans_pass_the_relative_rule_in_micro_units():
+    # The certified MPC's acceptance (qp.feasible) was 1e-7 (1 + |rhs|) in raw row units: a
+    # state bound of 1e-5 could be passed by 5e-8 (0.5% of its unit). Now the rows are read
+    # relative to normalized rows and the sequence's unit.
+    from pwaqr_drake.mpc.condense import condense
+    from pwaqr_drake.mpc.qp import feasible
+    S = 1e-6 * np.eye(2)
+    pwa, mpc = rescaled(S, 1e-6)
+    x0 = S @ np.array([-4.0, -5.0])
+    solution = mpc.solve(x0)
+    rows = mpc.problem.rows(tuple(int(i) for i in solution.modes) + (0,))
+    data = condense(rows)
+    U = solution.inputs.ravel()
+    assert feasible(data, U, x0, rows.piece)
+    B = rows.dynamics[0][1][:, 0]
+    H, h = rows.stages[0]
+    norms = np.linalg.norm(H, axis=1)
+    k = int(np.argmax(np.abs(H @ B) / norms))
+    x1 = solution.states[1]
+    moved = U.copy()
+    moved[0] += ((h[k] - H[k] @ x1) + 5e-8 * norms[k]) / (H[k] @ B)
+    x1_moved = x1 + B * (moved[0] - U[0])
+    assert (H[k] @ x1_moved - h[k]) / norms[k] == pytest.approx(5e-8, rel=1e-3)
+    assert not feasible(data, moved, x0, rows.piece)

@@ -36,6 +36,7 @@ from ..errors import MethodError, ShapeError, SolverFailure
 from ..records import CompactRepr, SolveStatus
 from ..validation import as_array
 from .cells import maximize, normalized_rows, polyhedron_scale
+from .polyhedra import inscribed_ball
 
 __all__ = ["PSD_TOLERANCE", "PiecewiseQuadratic", "QuadraticMinimum", "QuadraticParts",
            "least_value"]
@@ -337,6 +338,36 @@ def _independent(H, rows):
     return kept
 
 
+def _solve_scaled(P_z, q_z, H_n, h_z, unit):
+    """``(y, "")`` with ``z = unit * y`` Clarabel's minimizer of ``z'P_z z + 2 q_z'z`` on the
+    unit rows ``H_n z <= h_z``, the objective over ``y`` divided by its size; ``(None,
+    reason)`` when Clarabel gives no solution (``reason`` ends in "nonempty" for a claimed
+    infeasibility, "unbounded" for a claimed unboundedness, for the LP to confirm)."""
+    h_n = h_z / unit
+    P_n, q_n = unit * unit * P_z, unit * q_z
+    weight = max(float(np.linalg.norm(P_n, 2)), float(np.linalg.norm(q_n))) or 1.0
+    P_n, q_n = P_n / weight, q_n / weight
+    prog = MathematicalProgram()
+    y = prog.NewContinuousVariables(P_z.shape[0], "y")
+    prog.AddQuadraticCost(2.0 * P_n, 2.0 * q_n, y, is_convex=True)
+    if len(h_n):
+        prog.AddLinearConstraint(H_n, np.full(len(h_n), -np.inf), h_n, y)
+    solver = ClarabelSolver()
+    options = SolverOptions()
+    for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
+        options.SetOption(solver.id(), name, SOLVER_TOLERANCE)
+    result = solver.Solve(prog, None, options)
+    outcome = result.get_solution_result()
+    if result.is_success():
+        return result.GetSolution(y), ""
+    reason = f"Clarabel returned {outcome.name}"
+    if outcome in (SolutionResult.kInfeasibleConstraints, SolutionResult.kInfeasibleOrUnbounded):
+        return None, f"{reason} but an LP finds the polyhedron nonempty"
+    if outcome in (SolutionResult.kDualInfeasible, SolutionResult.kUnbounded):
+        return None, f"{reason}: unbounded"
+    return None, reason
+
+
 def least_value(P, q, r, H, h) -> QuadraticMinimum:
     """``min x'P x + 2 q'x + r`` over ``{x : H x <= h}`` for ``P >= 0`` (module docstring).
 
@@ -372,37 +403,30 @@ def least_value(P, q, r, H, h) -> QuadraticMinimum:
     if rows is None:
         return QuadraticMinimum(SolveStatus.INFEASIBLE, np.inf)
     H_n, h_z = rows
-    # z = unit * y; the objective over y divided by its size.
+    # z = unit * y; the objective over y divided by its size. The unit is the polyhedron's
+    # median facet distance; when Clarabel then claims "infeasible" for a set an LP finds
+    # nonempty (a minimizer far beyond that unit: margin rows of 1e-3 and an input row at
+    # distance 49), the QP is posed again in the unit of a point of the set, the centre of
+    # its largest ball (radius capped at the first unit).
     unit = polyhedron_scale(h_z)
-    h_n = h_z / unit
-    P_n, q_n = unit * unit * P_z, unit * q_z
-    weight = max(float(np.linalg.norm(P_n, 2)), float(np.linalg.norm(q_n))) or 1.0
-    P_n, q_n = P_n / weight, q_n / weight
-    prog = MathematicalProgram()
-    y = prog.NewContinuousVariables(P.shape[0], "y")
-    prog.AddQuadraticCost(2.0 * P_n, 2.0 * q_n, y, is_convex=True)
-    if len(h_n):
-        prog.AddLinearConstraint(H_n, np.full(len(h_n), -np.inf), h_n, y)
-    solver = ClarabelSolver()
-    options = SolverOptions()
-    for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
-        options.SetOption(solver.id(), name, SOLVER_TOLERANCE)
-    result = solver.Solve(prog, None, options)
-    outcome = result.get_solution_result()
-    if not result.is_success():
-        reason = f"Clarabel returned {outcome.name}"
-        if outcome in (SolutionResult.kInfeasibleConstraints,
-                       SolutionResult.kInfeasibleOrUnbounded):
-            return _empty_or(None, H, h, f"{reason} but an LP finds the polyhedron nonempty")
-        if outcome in (SolutionResult.kDualInfeasible, SolutionResult.kUnbounded):
+    result, reason = _solve_scaled(P_z, q_z, H_n, h_z, unit)
+    if result is None and reason.endswith("nonempty"):
+        radius, centre = inscribed_ball(H_n, h_z / unit)
+        if radius >= 0 and float(np.linalg.norm(centre)) > 1.0:
+            unit = unit * float(np.linalg.norm(centre))
+            result, reason = _solve_scaled(P_z, q_z, H_n, h_z, unit)
+    if result is None:
+        if reason.endswith("nonempty"):
+            return _empty_or(None, H, h, reason)
+        if reason.endswith("unbounded"):
             return _empty_or(SolveStatus.UNBOUNDED, H, h, reason)
         return _failed(reason)
     # Polished in z (unit rows, not divided by unit), so that a minimizer on a facet is exact
     # there (z = x when P has a unit diagonal).
     norm_z = float(np.linalg.norm(P_z, 2)) or 1.0
-    z = _polish(P_z / norm_z, q_z / norm_z, H_n, h_z, unit * result.GetSolution(y), unit)
+    z = _polish(P_z / norm_z, q_z / norm_z, H_n, h_z, unit * result, unit)
     worst = float(np.max(H_n @ z - h_z, initial=0.0)) / unit
-    if worst > FEASIBILITY_TOLERANCE * (1.0 + float(np.max(np.abs(h_n), initial=0.0))):
+    if worst > FEASIBILITY_TOLERANCE * (1.0 + float(np.max(np.abs(h_z / unit), initial=0.0))):
         return _failed(f"Clarabel's solution violates a row by {worst:.3g} (normalized)")
     x = D * z
     return QuadraticMinimum(SolveStatus.OPTIMAL, PiecewiseQuadratic((P,), (q,), (r,)).value(x), x)

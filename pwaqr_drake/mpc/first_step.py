@@ -300,7 +300,9 @@ class SequenceDecisions:
         status, U = solve_qp(data, g, rhs)
         if status is SolveStatus.OPTIMAL and feasible(data, U, x0, piece):
             self.offer(sequence, U, data.cost(U, x0))
-        elif not self.bounded:
+        elif not self.bounded or (status is SolveStatus.OPTIMAL and piece.level is None):
+            # Without a level there is no level to search (DAQP's plan failed the relative
+            # acceptance rule of qp.feasible): Clarabel decides it.
             self._cone(sequence, data, g, rhs)
         elif status is SolveStatus.OPTIMAL:
             outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost)

@@ -20,15 +20,18 @@ Each takes the sequence's :class:`~pwaqr_drake.mpc.condense.CondensedSequence` a
 """
 
 import functools
+import weakref
 from ctypes import c_int
 
 import numpy as np
 import scipy.sparse
 
+from ..model.polyhedra import contains, state_norm
 from ..model.quadratic import least_value
 from ..records import SolveStatus
 from ..sdp.conic import clarabel_settings
 from .condense import CondensedSequence
+from .units import median_facet_distance
 
 __all__ = ["FEASIBILITY_TOLERANCE", "confirmed_infeasible", "feasible", "plan_quadratic",
            "solve_cone", "solve_qp"]
@@ -53,8 +56,15 @@ def _cone_settings():
 
 
 def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> bool:
-    """Whether the inputs ``U`` satisfy the rows ``A U <= b + E x0`` and the terminal level
-    of ``piece`` (relative tolerance :data:`FEASIBILITY_TOLERANCE`).
+    """Whether the inputs ``U`` from ``x0`` make a plan of the sequence: re-simulated with its
+    modes' ``A, B, c``, every planned state, input and the terminal state in its rows by the
+    package's membership rule (:func:`~pwaqr_drake.model.polyhedra.contains`) at the relative
+    :data:`FEASIBILITY_TOLERANCE` of normalized rows, with the plan's largest state (input)
+    as the size of its rounding and at least the sequence's own unit (:func:`_units`: the
+    median facet distance of its rows or the radius of its terminal sublevel set, so that a
+    plan converging to the origin is judged in the problem's unit), and ``V(x_N)`` within a relative :data:`FEASIBILITY_TOLERANCE` of the level. The
+    one acceptance rule of every plan of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`
+    (the hybrid MPC's plans pass the same rule in :mod:`pwaqr_drake.mpc.plan_check`).
 
     Parameters
     ----------
@@ -64,13 +74,46 @@ def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> b
     piece : TerminalPiece
         Its level (if any) bounds ``V(x_N)``.
     """
-    rhs = data.b + data.E @ x0
-    if not np.all(data.A @ U <= rhs + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs))):
+    rows = data.rows
+    inputs = np.asarray(U, dtype=float).reshape(rows.horizon, rows.num_inputs)
+    states = [np.asarray(x0, dtype=float)]
+    for (A, B, c), u in zip(rows.dynamics, inputs):
+        states.append(A @ states[-1] + B @ u + c)
+    if not (np.all(np.isfinite(states)) and np.all(np.isfinite(inputs))):
+        return False
+    state_unit, input_unit = _units(data)
+    size = max(float(np.max(state_norm(np.array(states)))), state_unit)
+    size_u = max(float(np.max(state_norm(inputs), initial=0.0)), input_unit)
+    checks = [(x, cell, size) for x, cell in zip(states[1:-1], rows.stages)]
+    checks += [(u, rows.inputs, size_u) for u in inputs]
+    checks.append((states[-1], rows.terminal, size))
+    if not all(contains(H, h, value, FEASIBILITY_TOLERANCE, scale)
+               for value, (H, h), scale in checks if len(h)):
         return False
     if piece.level is None:
         return True
-    x_N = data.terminal_state(U, x0)
-    return piece.value(x_N) <= piece.level * (1.0 + FEASIBILITY_TOLERANCE) + FEASIBILITY_TOLERANCE
+    return piece.value(states[-1]) <= piece.level * (1.0 + FEASIBILITY_TOLERANCE)
+
+
+#: Per condensed sequence, its units (:func:`_units`).
+_UNITS = weakref.WeakKeyDictionary()
+
+
+def _units(data):
+    """``(state unit, input unit)`` of a sequence: the median nonzero facet distance of its
+    state rows (start, stages, terminal), and at least the radius ``sqrt(c / |P|)`` of its
+    terminal sublevel set; the median facet distance of its input rows. A unit the rows do not
+    give (every row through the origin, no level) is 1."""
+    if data not in _UNITS:
+        rows, piece = data.rows, data.rows.piece
+        state = [rows.start, *rows.stages, rows.terminal]
+        unit = median_facet_distance(np.vstack([H for H, _ in state]),
+                                     np.concatenate([h for _, h in state]))
+        size = float(np.linalg.norm(piece.P, 2))
+        if piece.level is not None and piece.level > 0 and size > 0:
+            unit = max(unit, float(np.sqrt(piece.level / size)))
+        _UNITS[data] = (unit or 1.0, median_facet_distance(*rows.inputs) or 1.0)
+    return _UNITS[data]
 
 
 def solve_qp(data: CondensedSequence, g: np.ndarray,

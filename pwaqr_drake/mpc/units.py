@@ -30,7 +30,7 @@ from ..model.cells import bounding_box, normalized_rows
 from ..records import CompactRepr
 from .problem import MPCProblem
 
-__all__ = ["ProblemUnits", "decade", "problem_units", "unit_rows"]
+__all__ = ["ProblemUnits", "decade", "median_facet_distance", "problem_units", "unit_rows"]
 
 #: One normalization per problem (its bounding box costs ``2 n`` LPs).
 _UNITS = weakref.WeakKeyDictionary()
