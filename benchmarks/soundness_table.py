@@ -26,7 +26,8 @@ re-implemented, scipy's LPs and QPs, and sampling:
   stepped with the system's matrices and read in ``z``; "optimal" costs against scipy's
   SLSQP per mode sequence in ``z``; "infeasible" against scipy's LPs with room.
 * ``feasible_set``: ``CertifiedMPC.feasible_set().largest_scaling`` on the 4-cell system
-  (margins 0 and 1e-3) from the vertex where the cells meet: points before the answer hold
+  (with a margin, whose certified terminal set is empty, the answer must be a refusal) from
+  the vertex where the cells meet: points before the answer hold
   ``contains`` and a plan found by scipy alone, short closed loops from inside stay planned
   (by scipy again), ``level=None`` is refused; 0 where ``contains(1e-3 d)`` is conservative.
 * ``hostile``: entry points with hostile input (NaN, inf, wrong shapes, empty sets, strings):
@@ -329,8 +330,8 @@ _FOUR_CELL = {}
 
 
 def feasible_set_probes(rng, case, tally):
-    """The certified MPC's feasible set (4-cell system, SDP2 pieces, N = 2, |u| <= 20, margin
-    0 or 1e-3) along rays from the vertex where the four cells meet, along their faces and at
+    """The certified MPC's feasible set (4-cell system, SDP2 pieces, N = 2, |u| <= 20; with a
+    margin, a refusal) along rays from the vertex where the four cells meet, along their faces and at
     random: every point before the answer holds ``contains`` and a plan by scipy, a short
     closed loop from inside stays planned; ``level=None`` is never offered as certified."""
     from pwaqr_drake import synthesize_pl
@@ -341,9 +342,19 @@ def feasible_set_probes(rng, case, tally):
     if "result" not in _FOUR_CELL:
         _FOUR_CELL["result"] = synthesize_pl(pwa, four_cell.Q, four_cell.R, method="SDP2")
     result = _FOUR_CELL["result"]
-    margin = (0.0, 1e-3)[case % 2]
-    mpc = CertifiedMPC(pwa, result, 2, four_cell.Q, four_cell.R, input_bounds=([-20.0], [20.0]),
-                       margin=margin)
+    if case % 2:
+        # With a margin the four tightened cells leave strips around the origin that the
+        # successors of their corners enter: the certified terminal set is empty, and the
+        # answer must be a refusal (a ModelError), not a feasible set.
+        tally["probes"] += 1
+        try:
+            CertifiedMPC(pwa, result, 2, four_cell.Q, four_cell.R,
+                         input_bounds=([-20.0], [20.0]), margin=10.0 ** rng.uniform(-6, -2))
+            tally["wrong"] += 1
+        except ModelError:
+            pass
+        return
+    mpc = CertifiedMPC(pwa, result, 2, four_cell.Q, four_cell.R, input_bounds=([-20.0], [20.0]))
     feasible = mpc.feasible_set()
     directions = [np.array(d, float) for d in ([1, 0], [0, -1], [-1, 0], [0, 1])][case % 4:][:1]
     directions += [d / np.linalg.norm(d) for d in rng.normal(size=(2, 2))]
@@ -462,7 +473,7 @@ CLASSES = {"ray": ray_probes, "membership": membership_probes, "cover": cover_pr
            "hybrid": hybrid_probes, "feasible_set": feasible_set_probes,
            "hostile": hostile_probes}
 #: Cases per class in the suite's (quick) size; the record runs ten times as many.
-QUICK_CASES = {"ray": 6, "membership": 8, "cover": 8, "hybrid": 3, "feasible_set": 2,
+QUICK_CASES = {"ray": 6, "membership": 8, "cover": 8, "hybrid": 3, "feasible_set": 3,
                "hostile": 1}
 
 

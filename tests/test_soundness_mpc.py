@@ -178,7 +178,8 @@ def test_the_terminal_level_keeps_successors_out_of_the_cover_gaps():
     P, zero = [np.eye(2)] * 2, [np.zeros(2)] * 2
     level = invariant_level(pwa, P, zero, [0.0] * 2, [np.zeros((1, 2))] * 2, [np.zeros(1)] * 2)
     # The least |x|^2 over the states whose successor is in the strip: x_0 = 2.
-    assert level == pytest.approx(4.0, rel=1e-6) and level < 4.0
+    # Lowered by the relative OPEN_MARGIN (1e-6): the states at the level are excluded.
+    assert level == pytest.approx(4.0, rel=2e-6) and level < 4.0
     rng = np.random.default_rng(0)
     states = rng.uniform(-4, 4, size=(20000, 2))
     inside = states[(np.sum(states ** 2, axis=1) <= level)
@@ -203,12 +204,18 @@ def test_a_margin_with_pieces_not_invariant_in_the_tightened_cells_is_refused(fo
     from pwaqr_drake.model.tighten import planning_cells
     # The four cells meet at the origin: tightened, they leave a cross of strips around it
     # into which terminal states step; the level is recomputed on the tightened cells.
+    from pwaqr_drake.errors import ModelError
+    from pwaqr_drake.mpc.terminal import certified_terminal
     margin = 1e-3
-    mpc = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R, margin=margin)
-    plain = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R)
-    level = mpc.terminals[0].level
-    assert 0 < level < 1e-3 * plain.terminals[0].level
     cells = planning_cells(pwa, margin)
+    plain = CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R)
+    level = certified_terminal(pwa, four_cell_result, None, "invariant", cells).level
+    assert 0 < level < 1e-3 * plain.terminals[0].level
+    # The least V of each tightened cell is at its corner nearest the origin, whose successor
+    # enters the strips: every piece is empty (or a point within the acceptance slack, which
+    # `contains` once accepted), and the certified MPC says so.
+    with pytest.raises(ModelError, match="no terminal piece holds a state below its level"):
+        CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R, margin=margin)
     rng = np.random.default_rng(1)
     result = four_cell_result
     for i, (H, h) in enumerate(cells):
@@ -226,7 +233,6 @@ def test_a_margin_with_pieces_not_invariant_in_the_tightened_cells_is_refused(fo
         CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R, local_terminal=local,
                      margin=1e-3, level=None)
     # Tightened, the cell no longer holds the origin: no LQR region, a named error.
-    from pwaqr_drake.errors import ModelError
     with pytest.raises(ModelError, match="origin is not in the planning cell"):
         lqr_terminal(pwa, four_cell.Q, four_cell.R, margin=1e-3)
 
@@ -319,3 +325,30 @@ def test_the_optimum_in_any_units(state, inp, cost, solver, unit_optima):
         assert solution.optimal and solution.solver.value == solver
         assert plan_violations(mpc.problem, x0, solution.inputs, solution.modes) == []
         assert solution.cost == pytest.approx(optimum * cost, rel=1e-6)
+
+
+def test_a_margin_with_input_bounds_on_the_four_cells(four_cell_result):
+    # The level's QP of cell 1 beyond the input bound (margin rows at 1e-3, the input row at
+    # distance 49) was called infeasible by Clarabel in the median facet distance's unit: a
+    # SolverFailure. Posed again in the unit of a point of the set it has its answer: a level
+    # below every piece's least V (checked here by sampling each tightened cell), so the
+    # certified terminal set is empty and CertifiedMPC refuses, where before `contains` said
+    # True along d = (0.69, -0.72) (plans ending at a corner within the acceptance slack).
+    from pwaqr_drake.errors import ModelError
+    from pwaqr_drake.model.tighten import planning_cells
+    from pwaqr_drake.mpc import CertifiedMPC
+    from pwaqr_drake.mpc.terminal import certified_terminal
+    pwa = four_cell.make_system()
+    cells = planning_cells(pwa, 1e-3)
+    level = certified_terminal(pwa, four_cell_result, ([-20.0], [20.0]), "invariant",
+                               cells).level
+    assert 0 < level < np.inf
+    rng = np.random.default_rng(3)
+    for i, (H, h) in enumerate(cells):
+        states = rng.uniform(-0.01, 0.01, size=(20000, 2))
+        states = states[np.all(states @ H.T <= h, axis=1)]
+        values = np.einsum("ki,ij,kj->k", states, four_cell_result.P[i], states)
+        assert np.all(values > level), i
+    with pytest.raises(ModelError, match="no terminal piece"):
+        CertifiedMPC(pwa, four_cell_result, 2, four_cell.Q, four_cell.R,
+                     input_bounds=([-20.0], [20.0]), margin=1e-3)

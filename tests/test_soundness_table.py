@@ -7,7 +7,9 @@ re-implemented from its documented formula on normalized rows, scipy's LPs, and 
 The table's size is small in the suite; ``PWAQR_FULL=1`` runs ten times as many cases.
 """
 
+import importlib.util
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +24,11 @@ from pwaqr_drake.model.quadratic import PiecewiseQuadratic
 from pwaqr_drake.model.polyhedra import contains
 from pwaqr_drake.model.rays import ray_interval
 from pwaqr_drake.records import SolveStatus
+
+_SPEC = importlib.util.spec_from_file_location(
+    "soundness_table", Path(__file__).resolve().parents[1] / "benchmarks" / "soundness_table.py")
+TABLE = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(TABLE)
 
 FULL = os.environ.get("PWAQR_FULL") == "1"
 CASES = 200 if FULL else 20
@@ -55,27 +62,15 @@ def owner(cells, domain, x):
 
 
 def fan(rng, n_cells, unit):
-    """``n_cells`` planar cones meeting at the origin (random angles), each row scaled by a
-    random factor in 1e-8..1e8 (the rule must not care), in the unit ``x = unit * z``."""
-    if n_cells == 2:
-        # Two half-planes.
-        angles = rng.uniform(0, np.pi) + np.array([0.0, np.pi])
-    else:
-        angles = np.sort(rng.uniform(0, 2 * np.pi, n_cells))
-        # Keep every sector below pi so that each cell is a convex cone.
-        while np.any(np.diff(np.append(angles, angles[0] + 2 * np.pi)) >= np.pi):
-            angles = np.sort(rng.uniform(0, 2 * np.pi, n_cells))
-    bounds = np.append(angles, angles[0] + 2 * np.pi)
-    cells = []
-    for k in range(n_cells):
-        lo, hi = bounds[k], bounds[k + 1]
-        # x in the sector: the outward normals of its two boundary rays.
-        rows = np.array([[np.sin(lo), -np.cos(lo)], [-np.sin(hi), np.cos(hi)]])
-        rows = rows * 10.0 ** rng.uniform(-8, 8, size=(2, 1))
-        cells.append((rows / unit, np.zeros(2)))
+    """``n_cells`` planar cones meeting at the origin (random angles: the sectors of
+    ``benchmarks/soundness_table.py``), each row scaled by a random factor in 1e-8..1e8 (the
+    rule must not care), in the unit ``x = unit * z``."""
+    rows_z, angles = TABLE.fan(rng, n_cells)
+    cells = [(rows * 10.0 ** rng.uniform(-8, 8, size=(2, 1)) / unit, np.zeros(2))
+             for rows in rows_z]
     side = 10.0 * unit
     domain = (np.vstack([np.eye(2), -np.eye(2)]), np.full(4, side))
-    return cells, domain, bounds[:-1]
+    return cells, domain, angles
 
 
 def system(cells, domain):

@@ -60,7 +60,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.geometry.optimization import HPolyhedron
 
-from ..errors import MethodError, ShapeError
+from ..errors import MethodError, ModelError, ShapeError
 from ..model.fingerprint import check_result
 from ..model.polyhedra import contains
 from ..model.pwa import PiecewiseAffineSystem, as_system
@@ -77,7 +77,7 @@ from .sequence_program import ANSWERED, SequenceProgram
 from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
 from .solution import MPCSolution, MPCSolveError, no_plan
 from .terminal import LocalTerminal, certified_terminal
-from .terminal_level import check_local_terminal
+from .terminal_level import check_local_terminal, has_room
 
 if TYPE_CHECKING:
     from ..synthesis.pl import PLSynthesisResult
@@ -151,6 +151,8 @@ class CertifiedMPC:
         A result certifies another system, or other ``Q``, ``R``.
     ShapeError
         A TerminalPiece of other dimensions.
+    ModelError
+        No terminal piece holds a state below its level (the terminal set is empty).
     """
 
     def __init__(self, pwa: PiecewiseAffineSystem,
@@ -191,6 +193,13 @@ class CertifiedMPC:
             pieces.append(local_terminal.piece())
         pieces += [check_piece(pwa, k, each) for k, each in enumerate(items)
                    if isinstance(each, TerminalPiece)]
+        # A piece without room below its level holds no plan but those its acceptance slack
+        # lets through (mpc/terminal_level.py): dropped, and none left is a named error.
+        pieces = [piece for piece in pieces if has_room(piece)]
+        if not pieces:
+            raise ModelError(f"no terminal piece holds a state below its level (margin "
+                             f"{self.margin:g}): the certified terminal set is empty, so no "
+                             "plan exists; use a smaller margin or other terminal pieces")
         enumerate_all = self.search is SequenceSearch.ENUMERATE
         self.problem = certified_problem(pwa, self.horizon, Q, R, self.margin, stage_cells,
                                          inputs, pieces,

@@ -16,7 +16,8 @@ ingredients"):
 :func:`~pwaqr_drake.model.cover.uncovered_pieces` of the domain minus the pieces' cells);
 :func:`entering_level` is the least ``V_i`` over the states of a cell whose successor lies in
 one of them (one convex QP each). The sets are taken closed, so a level attained on one is
-lowered by the relative :data:`OPEN_MARGIN`: the states at the level itself are excluded.
+lowered by the relative :data:`OPEN_MARGIN`: the states at the level itself, and those a plan's
+acceptance slack lets through, are excluded.
 """
 
 import numpy as np
@@ -28,11 +29,17 @@ from ..model.cover import uncovered_pieces, uncovered_point
 from ..model.polyhedra import contains
 from ..model.quadratic import least_value
 from ..records import SolveStatus
+from .qp import FEASIBILITY_TOLERANCE
 
-__all__ = ["OPEN_MARGIN", "check_local_terminal", "entering_level", "forbidden_sets"]
+__all__ = ["OPEN_MARGIN", "check_local_terminal", "entering_level", "forbidden_sets",
+           "has_room"]
 
-#: The relative amount by which a level attained on a closed forbidden set is lowered.
-OPEN_MARGIN = 1e-7
+#: The relative amount by which a level attained on a closed forbidden set is lowered: ten
+#: times the slack with which a plan's terminal value is accepted (``qp.feasible``, relative
+#: ``1e-7``), so that no accepted terminal state reaches the forbidden set's least ``V``
+#: (with a margin equal to that slack, the 4-cell system's pieces at margin ``1e-3`` were
+#: single corners, reached only within the slack, and ``contains`` said True for an empty set).
+OPEN_MARGIN = 10 * FEASIBILITY_TOLERANCE
 
 
 def forbidden_sets(pwa, cells, transitions) -> list:
@@ -92,6 +99,29 @@ def entering_level(quadratic, region, dynamics, law, targets, what: str) -> floa
             raise SolverFailure(f"the QP of {what}, forbidden set {k}, is {minimum.status}")
         level = min(level, minimum.value - OPEN_MARGIN * abs(minimum.value))
     return float(level)
+
+
+def has_room(piece) -> bool:
+    """Whether a terminal piece holds a state below its level by more than a plan's
+    acceptance slack: the least ``V`` over its polytope (a confirmed QP) at most
+    ``level (1 - OPEN_MARGIN)``; a piece without a level, whether its polytope is nonempty.
+
+    A piece without room is empty or a point at the slack's scale (the 4-cell system with any
+    margin: the least ``V`` of each tightened cell is at its corner nearest the origin, whose
+    successor enters the strips around the origin, so the level is below it): plans accepted
+    within the slack would end near it and certify states from which no plan exists. A QP
+    without a confirmed answer counts as no room (the piece is dropped, which only removes
+    plans).
+
+    Parameters
+    ----------
+    piece : TerminalPiece
+    """
+    if piece.level is None:
+        return maximize(piece.H, piece.h, np.zeros(piece.H.shape[1])) is not None
+    minimum = least_value(piece.P, piece.q, piece.r, piece.H, piece.h)
+    return (minimum.status is SolveStatus.OPTIMAL
+            and minimum.value <= piece.level - OPEN_MARGIN * abs(piece.level))
 
 
 #: Relative slack of the containment LPs of :func:`check_local_terminal` (the LPs' accuracy,
