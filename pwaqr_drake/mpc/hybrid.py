@@ -53,7 +53,11 @@ from .plan_check import plan_violations
 from .problem import MPCProblem, TerminalKind, TerminalPiece, input_rows
 from .solution import MPCSolution, MPCSolveError, no_plan
 
-__all__ = ["HybridMPC", "hybrid_problem"]
+__all__ = ["BACKEND_GAP_SHARE", "HybridMPC", "hybrid_problem"]
+
+#: The share of the stated gap a back end is asked to prove: "optimal" is reported only when
+#: its bound, in the original units, is within the stated gap of the re-evaluated cost.
+BACKEND_GAP_SHARE = 0.5
 
 
 class HybridMPC:
@@ -154,7 +158,14 @@ class HybridMPC:
         if reason:
             notes.append(reason)
         self.solver, self._backend, self.solver_note = start_backend(
-            self.miqp, self.options, self._candidates, notes)
+            self.miqp, self._backend_options(self.options), self._candidates, notes)
+
+    @staticmethod
+    def _backend_options(options: MPCOptions) -> MPCOptions:
+        """The options a back end gets: the stated gap times :data:`BACKEND_GAP_SHARE`, so
+        that its proof leaves room for the re-evaluation of the plan's cost in the original
+        units (its objective is accurate only to its own tolerances)."""
+        return dataclasses.replace(options, gap=options.gap * BACKEND_GAP_SHARE)
 
     @property
     def num_binaries(self) -> int:
@@ -213,7 +224,8 @@ class HybridMPC:
             if self._fallback is None:
                 # The back end's own options (a Gurobi TimeLimit) mean nothing to it.
                 self._fallback = make_backend(
-                    self.miqp, dataclasses.replace(self.options, solver_options=None),
+                    self.miqp, self._backend_options(
+                        dataclasses.replace(self.options, solver_options=None)),
                     MIQPSolver.BNB)
             status, note, gap, values = self._fallback.solve(self.miqp, x0, None)
             solver = MIQPSolver.BNB
@@ -231,9 +243,30 @@ class HybridMPC:
             return no_plan(x0, self.horizon, self.pwa.num_inputs, status, seconds, **record)
         inputs, modes = plan
         states, cost = self.plan_cost(x0, inputs, modes)
+        gap = self._verified_gap(cost, values, gap)
+        if status is SolveStatus.OPTIMAL and not gap <= self.options.gap:
+            # "Optimal" is the back end's word in its units; it stands only when its proven
+            # bound, in the original units, is within the stated gap of the checked cost.
+            status = SolveStatus.SUBOPTIMAL
+            record["solver_note"] = "; ".join(filter(None, [record["solver_note"], (
+                f"{solver} called the plan optimal, but its proven bound is {gap:.3g} "
+                f"(relative) below the re-evaluated cost (> gap {self.options.gap:g})")]))
         return MPCSolution(x0=x0, inputs=inputs, states=states, modes=modes, cost=cost,
-                           status=status, solve_time=seconds, terminal_piece=0,
-                           gap=0.0 if status is SolveStatus.OPTIMAL else gap, **record)
+                           status=status, solve_time=seconds, terminal_piece=0, gap=gap,
+                           **record)
+
+    def _verified_gap(self, cost: float, values, gap: float) -> float:
+        """The proven relative gap of a checked plan of cost ``cost`` (original units): the
+        back end's lower bound (its ``gap`` below its own objective at ``values``, in the
+        program's normalized units) mapped to the original units, against ``cost``. NaN
+        without a bound; 0 for a plan of cost 0 (the costs are nonnegative)."""
+        if cost == 0.0:
+            return 0.0
+        objective = self.miqp.objective(values)
+        bound = (objective - gap * abs(objective)) * self.miqp.cost_scale
+        if not np.isfinite(bound):
+            return np.nan
+        return max(0.0, cost - bound) / abs(cost)
 
     def plan_cost(self, x0: ArrayLike, inputs: ArrayLike,
                   modes: ArrayLike) -> tuple[np.ndarray, float]:
