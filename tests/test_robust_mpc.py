@@ -133,8 +133,12 @@ def test_robust_closed_loop_keeps_every_row_on_random_plants(robust):
     region = robust.feasible_set()
     rng = np.random.default_rng(7)
     direction = np.array([1.0, -1.0])
-    far = region.largest_scaling(direction)
-    assert far > 1.0                     # the plans reach into the spring's cell (mode 1)
+    # The plans reach into the spring's cell (mode 1) along the ray; the ray's contiguous
+    # reach stops at the boundary x1 = 1, where the plant's tie rule reads the face's
+    # slack band in mode 0 and mode 0's plans have no room for the error set.
+    far = max(iv.high for iv in region.ray_intervals(direction) if iv.sequence[0] == 1)
+    assert far > 1.1
+    assert region.largest_scaling(direction) == pytest.approx(1.0, abs=1e-6)
     up = np.array([0.0, 1.0])
     starts = [0.99 * far * direction, 0.99 * region.largest_scaling(-direction) * -direction,
               0.99 * region.largest_scaling(up) * up]
