@@ -11,7 +11,7 @@ import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import (Context, DiagramBuilder, DiscreteValues, InputPort,
                                        LeafSystem, OutputPort, System)
-from pydrake.systems.primitives import AffineSystem, LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput, PassThrough, VectorLogSink
 
 from pwaqr_drake.drake.closed_loop import ClosedLoop, build_closed_loop
 from pwaqr_drake.drake.systems import PiecewiseLinearController
@@ -273,7 +273,9 @@ def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
         The plant's body (:class:`BoxValkyriePlant`); ``params`` when omitted.
     disturbance : System, optional
         A System whose output port 0 (size 2) feeds the plant's disturbance port, e.g. a
-        :class:`~pwaqr_drake.drake.disturbance.DisturbanceSource`; none when omitted.
+        :class:`~pwaqr_drake.drake.disturbance.DisturbanceSource`; none when omitted. Its
+        input ports named ``x`` and ``u``, if any, are fed the PWA state and the controller's
+        input (an :class:`~pwaqr_drake.drake.disturbance.AdversarialDisturbance`).
 
     Returns
     -------
@@ -293,11 +295,21 @@ def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
     T, t = state_map(params)
     builder = DiagramBuilder()
     plant = builder.AddSystem(BoxValkyriePlant(params, body))
+    to_pwa = builder.AddSystem(AffineSystem(D=T, y0=t))
+    builder.Connect(plant.get_output_port_x(), to_pwa.get_input_port())
+    input_port = plant.get_input_port_u()
     if disturbance is not None:
         builder.AddSystem(disturbance)
         builder.Connect(disturbance.get_output_port(0), plant.get_disturbance_input_port())
-    to_pwa = builder.AddSystem(AffineSystem(D=T, y0=t))
-    builder.Connect(plant.get_output_port_x(), to_pwa.get_input_port())
+        # An adversary of the plan reads the PWA state and the controller's input (routed
+        # through a pass-through, which the loop's controller drives).
+        if disturbance.HasInputPort("x"):
+            builder.Connect(to_pwa.get_output_port(), disturbance.GetInputPort("x"))
+        if disturbance.HasInputPort("u"):
+            split = builder.AddSystem(PassThrough(NUM_INPUTS))
+            builder.Connect(split.get_output_port(), plant.get_input_port_u())
+            builder.Connect(split.get_output_port(), disturbance.GetInputPort("u"))
+            input_port = split.get_input_port()
     plant_logger = LogVectorOutput(plant.get_output_port_x(), builder,
                                    publish_period=params.time_step)
     visualizer = None
@@ -305,6 +317,6 @@ def build_push_recovery(controller: System | PiecewiseAffineControlLaw,
         visualizer = builder.AddSystem(BoxValkyrieVisualizer(meshcat, params))
         builder.Connect(plant.get_output_port_x(), visualizer.get_input_port_x())
     loop = build_closed_loop(plant, controller, params.time_step,
-                             builder=builder, input_port=plant.get_input_port_u(),
+                             builder=builder, input_port=input_port,
                              state_port=to_pwa.get_output_port())
     return loop, plant, plant_logger, visualizer

@@ -8,21 +8,28 @@ its certified envelope) and the pushes of a grid, recovery judged by
 :func:`~.box_valkyrie.summarize_push` (settled, no uncovered event, never out of the
 domain). A controller is made afresh for every run (:func:`measure`'s ``make``), so that an
 MPC starts each push without a stored plan; an MPC's seconds per control step are kept
-(:class:`StepTimes`).
+(:class:`StepTimes`). :func:`perturbed_run` is one push on a perturbed plant (a body drawn
+from an uncertainty set, a disturbance source), judged by the plant's own event counts.
 """
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import System
 
 from ...drake.systems import MPCController
+from ...errors import OutsideDomainError
 from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.solution import MPCSolveError
 from ...records import CompactRepr
-from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_direction
+from ...systems.box_valkyrie.layout import (EVENT_NAMES, UNCOVERED_EVENTS, BoxValkyrieParameters,
+                                            PwaState, from_pwa_state, push_direction,
+                                            push_state, state_map)
 from ...systems.box_valkyrie.model import feet_only_bound, speed_limit
-from .recovery import RECOVERY_STEPS, PushRun, largest_recovered, simulate_push
+from ...systems.box_valkyrie.plant import build_push_recovery
+from .recovery import RECOVERY_STEPS, SETTLE_SPEED, PushRun, largest_recovered, simulate_push
 
 #: Fractions of a controller's certified envelope simulated on the plant per direction.
 CERTIFIED_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
@@ -196,3 +203,87 @@ def measure(params: BoxValkyrieParameters, make: Callable[[], object],
             grid_runs=grid_runs, measured=float(measured)))
         progress()
     return tuple(directions), times
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PlantRun(CompactRepr):
+    """One push on a perturbed plant (:func:`perturbed_run`).
+
+    Attributes
+    ----------
+    angle, speed : float
+        The push (degrees, m/s).
+    uncovered : tuple of str
+        The events of :data:`~pwaqr_drake.systems.box_valkyrie.layout.UNCOVERED_EVENTS` that
+        happened (a foot slides or lifts, a hand slips, a reach, force, speed or limb-speed
+        limit exceeded), counted by the plant itself with its body and disturbance.
+    no_plan : int or None
+        The step at which the controller had no input and the run stopped (an MPC without a
+        plan, a law outside its domain); None if never.
+    settled : bool
+        At the end the CoM speed is within ``settle_speed`` (a perturbed body rests at its own
+        equilibrium, off the model's: the position is not judged, it is ``offset``).
+    offset : float
+        The largest CoM position component at the end (m, the model's coordinates).
+    recovered : bool
+        Settled, no uncovered event, a plan at every step.
+    step_times : tuple of float
+        The seconds of each control step of an MPC (empty for a law).
+    """
+
+    angle: float
+    speed: float
+    uncovered: tuple[str, ...]
+    no_plan: int | None
+    settled: bool
+    offset: float
+    recovered: bool
+    step_times: tuple[float, ...] = ()
+
+
+def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrieParameters,
+                  angle: float, speed: float, body: BoxValkyrieParameters,
+                  disturbance: System | None, steps: int, settle_speed: float = SETTLE_SPEED
+                  ) -> PlantRun:
+    """Push along ``angle`` at ``speed`` and simulate ``controller`` for ``steps`` steps on the
+    plant with ``body`` and ``disturbance`` (the Diagram of
+    :func:`~pwaqr_drake.systems.box_valkyrie.plant.build_push_recovery`); a run where the
+    controller has no input stops there.
+
+    Parameters
+    ----------
+    controller : System or PiecewiseAffineControlLaw
+        Fresh for the run (an MPC's stored plan and step times are its own).
+    params : BoxValkyrieParameters
+        The model's parameters (state map, initial equilibrium, limits).
+    angle, speed : float
+    body : BoxValkyrieParameters
+        The body that moves.
+    disturbance : System or None
+        Feeds the plant's disturbance port (``build_push_recovery``'s ``disturbance``).
+    steps : int
+    settle_speed : float, default SETTLE_SPEED
+        The largest CoM speed (m/s) at the end of a settled run; under a disturbance add its
+        bound (the last step's ``w`` is in the end state).
+    """
+    loop, plant, logger, _ = build_push_recovery(controller, params, body=body,
+                                                 disturbance=disturbance)
+    simulator = Simulator(loop.diagram)
+    context = simulator.get_mutable_context()
+    plant.SetState(plant.GetMyMutableContextFromRoot(context),
+                   from_pwa_state(params, push_state(angle, speed)))
+    no_plan = None
+    try:
+        simulator.AdvanceTo(steps * params.time_step)
+    except (OutsideDomainError, MPCSolveError):
+        no_plan = len(logger.FindLog(context).data().T)
+    counts = plant.get_output_port_events().Eval(plant.GetMyContextFromRoot(context))
+    uncovered = tuple(name for name, count in zip(EVENT_NAMES, counts)
+                      if count > 0 and name in UNCOVERED_EVENTS)
+    T, t = state_map(params)
+    end = PwaState(T @ plant.get_output_port_x().Eval(plant.GetMyContextFromRoot(context)) + t)
+    settled = bool(np.hypot(end.com_vx, end.com_vz) <= settle_speed)
+    times = tuple(loop.controller.step_times) if isinstance(loop.controller, MPCController) else ()
+    return PlantRun(float(angle), float(speed), uncovered, no_plan, settled,
+                    float(max(abs(end.com_x), abs(end.com_z))),
+                    bool(settled and not uncovered and no_plan is None), times)

@@ -1,0 +1,474 @@
+"""Box Valkyrie: robustly certified pushes on perturbed plants, a Monte Carlo experiment.
+
+Issue 27's measurement: the pushes a robustly certified controller certifies (fractions
+:data:`~.push_runs.CERTIFIED_FRACTIONS` of its envelope in each direction of
+:data:`~.push_search.PUSH_ANGLES`) run on the 20-state contact plant with bodies of the stated
+set (:data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`: at its 16
+corners and drawn from it) and disturbances of its box, random (seeded per run) or
+adversarial (:class:`~pwaqr_drake.drake.disturbance.AdversarialDisturbance`: at every step
+the vertex of the box that drives the tightest row of the planning model at the predicted
+next state). The nominal certified MPC (:mod:`.push_mpc`, certified on the nominal model only)
+runs the same pushes on the same plants beside it: its failures are counted, not assumed.
+
+A controller enters as a :class:`Contender`: its name, the controller (a law, or an MPC of the
+receding-horizon protocol, given a fresh :class:`~pwaqr_drake.drake.systems.MPCController`
+per run), its certified envelope per direction and what it certifies. :func:`robust_law` is
+the robust no-contact PL law of :mod:`.robust_baseline` (certified on the whole set);
+:func:`nominal_mpc` the nominal certified MPC. A run (:func:`~.push_runs.perturbed_run`)
+recovers when no uncovered plant event happens (a foot slides or lifts, a hand slips, a
+reach, force, speed or limb-speed limit exceeded), the controller has an input at every step
+and the CoM comes to rest; the runs go in batches (one per direction and fraction) to an
+executor (:func:`~pwaqr_drake.experiments.sweep.run_tasks`: Dask at the full size).
+"""
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...drake.disturbance import AdversarialDisturbance, DisturbanceSource
+from ...drake.systems import MPCController
+from ...errors import OptionError
+from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.solution import RecedingHorizon
+from ...records import CompactRepr
+from ...systems.box_valkyrie.layout import (LAYOUTS, UNCOVERED_EVENTS, BoxValkyrieParameters,
+                                            push_state)
+from ...systems.box_valkyrie.model import (disturbance_set, make_system, planning_parameters,
+                                           push_costs)
+from ...systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
+from ..contract import DEFAULT_SIZE, Size, experiment_size
+from ..report import Row
+from ..serialize import write_json
+from ..sweep import run_tasks
+from .push_mpc import certified_mpc
+from .push_runs import CERTIFIED_FRACTIONS, PlantRun, StepTimes, perturbed_run
+from .push_search import PUSH_ANGLES, certified_envelope
+from .recovery import SETTLE_SPEED
+from .robust_baseline import INSIDE, RATES, SPEED_STEPS, robust_envelope
+
+__all__ = ["DISTURBANCES", "SIZES", "Contender", "ContenderRuns", "MonteCarloResult",
+           "MonteCarloSize", "nominal_mpc", "plant_runs", "robust_law", "rows", "run",
+           "run_bodies"]
+
+#: The disturbance policies of the runs.
+DISTURBANCES = ("random", "adversarial")
+#: The nominal certified MPC's horizon.
+NOMINAL_HORIZON = 3
+
+
+@dataclass(frozen=True)
+class MonteCarloSize:
+    """How much :func:`run` does at one size.
+
+    Attributes
+    ----------
+    name : str
+    fractions : tuple of float
+        Of each direction's certified envelope.
+    angles : tuple of float
+    corners : tuple of int or None
+        Indices into :meth:`~pwaqr_drake.systems.box_valkyrie.uncertainty.
+        UncertaintyIntervals.corners` (None: all 16).
+    random_bodies : int
+        Bodies drawn from the set.
+    steps : int
+        Plant steps per run.
+    envelope_steps : int
+        Bisection steps of the robust envelope.
+    rates : tuple
+        Robust invariance rates tried.
+    terminal_search : tuple
+        ``(steps, rung)`` of the nominal MPC's terminal no-contact SDP4
+        (:func:`~.push_search.certified_envelope`).
+    """
+
+    name: str
+    fractions: tuple
+    angles: tuple
+    corners: tuple | None
+    random_bodies: int
+    steps: int
+    envelope_steps: int
+    rates: tuple
+    terminal_search: tuple
+
+
+#: The sizes: ``full`` is 4 fractions x 6 directions x 42 bodies (16 corners, 26 drawn) x 2
+#: disturbance policies = 2016 runs per controller; ``quick`` a subset in a minute (the two
+#: corners of the least and largest ``k / m`` at the least friction, one drawn body).
+SIZES = {
+    Size.QUICK: MonteCarloSize("quick", (0.5, 1.0), (0.0, 30.0, 180.0), (1, 2), 1, 100, 4,
+                               (0.9,), (2, 0.25)),
+    Size.FULL: MonteCarloSize("full", CERTIFIED_FRACTIONS, PUSH_ANGLES, None, 26, 100,
+                              SPEED_STEPS, RATES, (2, 0.25)),
+}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Contender(CompactRepr):
+    """A certified controller whose pushes are run.
+
+    Attributes
+    ----------
+    name : str
+    controller : PiecewiseAffineControlLaw or RecedingHorizon
+        A law, or an MPC (each run gets a fresh ``MPCController`` of it).
+    angles, envelope : tuple of float
+        Its certified envelope per push direction (m/s).
+    certifies : str
+        On which model or set the envelope is certified.
+    seconds : float
+        Building it and its envelope.
+    """
+
+    name: str
+    controller: object
+    angles: tuple
+    envelope: tuple
+    certifies: str
+    seconds: float
+
+    def fresh(self):
+        """A controller for one run: the law, or a new ``MPCController`` of the MPC."""
+        if isinstance(self.controller, RecedingHorizon):
+            return MPCController(self.controller)
+        return self.controller
+
+
+def robust_law(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+               angles: Sequence[float] = PUSH_ANGLES, steps: int = SPEED_STEPS,
+               rates: Sequence = RATES) -> Contender:
+    """The robust no-contact PL law (:func:`~.robust_baseline.robust_envelope`: certified on
+    every model and disturbance of ``intervals``), its gain in every cell of the 4-mode model.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    angles : Sequence[float], default PUSH_ANGLES
+    steps : int, default SPEED_STEPS
+    rates : Sequence, default RATES
+    """
+    start = time.perf_counter()
+    envelope = robust_envelope(params, intervals, angles, rates, steps)
+    if envelope.result is None:
+        raise OptionError(f"the robust no-contact synthesis certifies no push: "
+                          f"{envelope.message}")
+    pwa = make_system(params)
+    law = PiecewiseAffineControlLaw(pwa, [envelope.result.K[0]] * pwa.num_modes)
+    return Contender("robust no-contact PL", law, tuple(angles), envelope.envelope,
+                     "every model and disturbance of the set", time.perf_counter() - start)
+
+
+def nominal_mpc(params: BoxValkyrieParameters, angles: Sequence[float] = PUSH_ANGLES,
+                horizon: int = NOMINAL_HORIZON, terminal_search: tuple = (2, 0.25)) -> Contender:
+    """The nominal contact-aware certified MPC (:func:`~.push_mpc.certified_mpc`), certified on
+    the nominal model only; its envelope is ``largest_scaling`` of its feasible set.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    angles : Sequence[float], default PUSH_ANGLES
+    horizon : int, default NOMINAL_HORIZON
+    terminal_search : tuple, default (2, 0.25)
+        ``(steps, rung)`` of the terminal no-contact SDP4's search.
+    """
+    start = time.perf_counter()
+    terminal = certified_envelope(params, "no contact", next(iter(push_costs(params))),
+                                  angles, *terminal_search)
+    mpc = certified_mpc(params, terminal, horizon)
+    region = mpc.feasible_set()
+    envelope = tuple(float(region.largest_scaling(push_state(a, 1.0))) for a in angles)
+    return Contender(f"nominal certified MPC N={horizon}", mpc, tuple(angles), envelope,
+                     "the nominal model only", time.perf_counter() - start)
+
+
+def run_bodies(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+               corners: Sequence[int] | None, random_bodies: int, seed: int = 0
+               ) -> list[tuple[str, BoxValkyrieParameters]]:
+    """The labelled bodies of the runs: the chosen corners of the set, then bodies drawn from
+    it (seeded).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    corners : Sequence[int] or None
+        Indices of :meth:`~UncertaintyIntervals.corners` (None: all).
+    random_bodies : int
+    seed : int, default 0
+    """
+    all_corners = intervals.corners(params)
+    chosen = range(len(all_corners)) if corners is None else corners
+    generator = np.random.default_rng(seed)
+    return ([(f"corner {i}", all_corners[i]) for i in chosen]
+            + [(f"random {i}", intervals.sample(params, generator))
+               for i in range(random_bodies)])
+
+
+def run_batch(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+              contenders: Sequence[Contender], pushes: Sequence[tuple],
+              bodies: Sequence[tuple], steps: int, seed: int) -> list[list[PlantRun]]:
+    """Per contender, the runs of one batch: every push (per contender ``(angle, speed)``),
+    body and policy of :data:`DISTURBANCES`; the random source of run ``r`` is seeded
+    ``(seed, r)``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    contenders : Sequence[Contender]
+    pushes : Sequence[tuple]
+        One ``(angle, speed)`` per contender.
+    bodies : Sequence[tuple]
+        ``(label, body)`` of :func:`run_bodies`.
+    steps : int
+    seed : int
+    """
+    W = disturbance_set(intervals)
+    planning = make_system(planning_parameters(params, intervals))
+    # The last step's disturbance is in the end state.
+    settle = SETTLE_SPEED + np.sqrt(2.0) * intervals.disturbance
+    out = []
+    for contender, (angle, speed) in zip(contenders, pushes):
+        runs = []
+        for index, (_, body) in enumerate(bodies):
+            for kind in DISTURBANCES if W is not None else ("none",):
+                source = (None if W is None else
+                          DisturbanceSource.random(W, params.time_step, seed * 10_000 + index)
+                          if kind == "random" else AdversarialDisturbance(W, planning))
+                runs.append(perturbed_run(contender.fresh(), params, angle, speed, body,
+                                          source, steps, settle))
+        out.append(runs)
+    return out
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class ContenderRuns(CompactRepr):
+    """What one contender did on the runs (:func:`plant_runs`).
+
+    Attributes
+    ----------
+    name, certifies : str
+    envelope : tuple of float
+        Per direction (m/s).
+    runs, recovered : int
+    uncovered : dict
+        Per event of ``UNCOVERED_EVENTS``, the runs in which it happened.
+    uncovered_runs : int
+        Runs with any uncovered event.
+    no_plan_runs : int
+        Runs stopped without an input.
+    steps_without_plan : int
+        The steps those runs lost (from the stop to the end).
+    not_settled : int
+        Runs without an event or a stop that did not come to rest.
+    largest_offset : float
+        The largest CoM position component at the end of a recovered run (m).
+    failures : tuple of str
+        The first few failed runs, in words.
+    step_times : StepTimes or None
+        Of an MPC, over every run.
+    seconds : float
+    """
+
+    name: str
+    certifies: str
+    envelope: tuple
+    runs: int
+    recovered: int
+    uncovered: dict
+    uncovered_runs: int
+    no_plan_runs: int
+    steps_without_plan: int
+    not_settled: int
+    largest_offset: float
+    failures: tuple
+    step_times: StepTimes | None
+    seconds: float
+
+
+def summarize(contender: Contender, runs: Sequence[tuple[str, str, PlantRun]], steps: int,
+              seconds: float) -> ContenderRuns:
+    """The counts of one contender's runs (each with its body label and policy).
+
+    Parameters
+    ----------
+    contender : Contender
+    runs : Sequence[tuple[str, str, PlantRun]]
+    steps : int
+        Plant steps per run.
+    seconds : float
+        Its share of the run time.
+    """
+    plain = [run for _, _, run in runs]
+    stopped = [r for r in plain if r.no_plan is not None]
+    failures = tuple(
+        f"{r.angle:g}° {r.speed:.3f} m/s, {label}, {kind}: "
+        + (", ".join(r.uncovered) if r.uncovered else
+           f"no plan at step {r.no_plan}" if r.no_plan is not None else "not at rest")
+        for label, kind, r in runs if not r.recovered)
+    return ContenderRuns(
+        name=contender.name, certifies=contender.certifies, envelope=contender.envelope,
+        runs=len(plain), recovered=sum(r.recovered for r in plain),
+        uncovered={name: sum(name in r.uncovered for r in plain) for name in UNCOVERED_EVENTS},
+        uncovered_runs=sum(bool(r.uncovered) for r in plain), no_plan_runs=len(stopped),
+        steps_without_plan=sum(steps - r.no_plan for r in stopped),
+        not_settled=sum(not r.settled and not r.uncovered and r.no_plan is None for r in plain),
+        largest_offset=max((r.offset for r in plain if r.recovered), default=float("nan")),
+        failures=failures[:10], step_times=StepTimes.of([r.step_times for r in plain]),
+        seconds=seconds)
+
+
+def plant_runs(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+               robust: Contender, others: Sequence[Contender], size: MonteCarloSize,
+               executor=None, seed: int = 0) -> tuple[ContenderRuns, ...]:
+    """Run the certified pushes of ``robust`` (:data:`~.robust_baseline.INSIDE` times each
+    fraction of its envelope: an envelope is a supremum) with ``robust`` and each of
+    ``others`` on the bodies of :func:`run_bodies` and the policies of :data:`DISTURBANCES`;
+    one batch per direction and fraction on ``executor``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    robust : Contender
+        Whose certified pushes are run; its angles are the size's.
+    others : Sequence[Contender]
+        Run on the same pushes.
+    size : MonteCarloSize
+    executor : Executor or dask Client, optional
+    seed : int, default 0
+    """
+    contenders = (robust, *others)
+    bodies = run_bodies(params, intervals, size.corners, size.random_bodies, seed)
+    tasks = []
+    for angle, envelope in zip(robust.angles, robust.envelope):
+        for fraction in size.fractions:
+            speed = INSIDE * fraction * envelope
+            tasks.append((params, intervals, contenders, [(angle, speed)] * len(contenders),
+                          bodies, size.steps, seed + len(tasks)))
+    start = time.perf_counter()
+    batches = run_tasks(run_batch, tasks, executor, description="robust_runs plant runs")
+    seconds = time.perf_counter() - start
+    kinds = DISTURBANCES if disturbance_set(intervals) is not None else ("none",)
+    labels = [(label, kind) for label, _ in bodies for kind in kinds]
+    return tuple(summarize(contender, [(*labels[i % len(labels)], run) for i, run in
+                                       enumerate(r for batch in batches for r in batch[c])],
+                           size.steps, seconds / len(contenders))
+                 for c, contender in enumerate(contenders))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class MonteCarloResult(CompactRepr):
+    """What :func:`run` measured.
+
+    Attributes
+    ----------
+    size : str
+    layout : str
+    intervals : UncertaintyIntervals
+    bodies : int
+        Bodies per push (corners and drawn).
+    steps : int
+    contenders : tuple of ContenderRuns
+        The robust one first.
+    build_seconds : tuple of float
+        Building each contender.
+    seconds, cpu_seconds : float
+    load : str
+        ``/proc/loadavg``'s 1, 5 and 15 minute averages at the end.
+    json : Path
+    """
+
+    size: str
+    layout: str
+    intervals: UncertaintyIntervals
+    bodies: int
+    steps: int
+    contenders: tuple
+    build_seconds: tuple
+    seconds: float
+    cpu_seconds: float
+    load: str
+    json: Path
+
+
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages (``os.getloadavg``)."""
+    return " ".join(f"{value:.2f}" for value in os.getloadavg())
+
+
+def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None,
+        robust: Contender | None = None) -> MonteCarloResult:
+    """The Monte Carlo experiment on the slippery floor with
+    :data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`; writes
+    ``out_dir/robust_runs.json``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    size : Size or str
+    executor : Executor or dask Client, optional
+        Runs the batches (one per direction and fraction).
+    robust : Contender, optional
+        The robustly certified controller; :func:`robust_law` at the size when omitted.
+    """
+    spec = SIZES[experiment_size(size)]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start, cpu = time.perf_counter(), time.process_time()
+    params, intervals = LAYOUTS["slippery"], SLIPPERY_UNCERTAINTY
+    if robust is None:
+        robust = robust_law(params, intervals, spec.angles, spec.envelope_steps, spec.rates)
+    elif tuple(robust.angles) != tuple(spec.angles):
+        raise OptionError(f"robust must be certified on the size's directions {spec.angles}; "
+                          f"got {robust.angles}")
+    nominal = nominal_mpc(params, spec.angles, terminal_search=spec.terminal_search)
+    measured = plant_runs(params, intervals, robust, [nominal], spec, executor)
+    result = MonteCarloResult(
+        size=spec.name, layout="slippery", intervals=intervals,
+        bodies=len(run_bodies(params, intervals, spec.corners, spec.random_bodies)),
+        steps=spec.steps, contenders=measured,
+        build_seconds=(robust.seconds, nominal.seconds), seconds=time.perf_counter() - start,
+        cpu_seconds=time.process_time() - cpu, load=load_average(),
+        json=out_dir / "robust_runs.json")
+    write_json(result.json, result)
+    return result
+
+
+def rows(result: MonteCarloResult) -> list[Row]:
+    """The report rows: per contender its envelope, recoveries, uncovered events, runs
+    without a plan and time per step; the run's time and load.
+
+    Parameters
+    ----------
+    result : MonteCarloResult
+    """
+    name = f"robust_runs ({result.layout}, {result.size})"
+    out = []
+    for c in result.contenders:
+        events = ", ".join(f"{k} {v}" for k, v in c.uncovered.items() if v) or "none"
+        out.append(Row(name, f"{c.name}: certified envelope per direction (m/s)",
+                       " / ".join(f"{v:.3f}" for v in c.envelope), None,
+                       f"certified on {c.certifies}"))
+        out.append(Row(name, f"{c.name}: runs recovered on perturbed plants",
+                       f"{c.recovered}/{c.runs}", None,
+                       f"uncovered events in {c.uncovered_runs} runs ({events}); "
+                       f"{c.no_plan_runs} runs without a plan ({c.steps_without_plan} steps); "
+                       f"{c.not_settled} not at rest; largest end offset "
+                       f"{c.largest_offset * 1e3:.1f} mm"
+                       + ("; first: " + c.failures[0] if c.failures else "")))
+        if c.step_times is not None:
+            t = c.step_times
+            out.append(Row(name, f"{c.name}: ms per control step, median / worst",
+                           f"{t.median:.2f} / {max(t.worst, t.first_max):.2f}", None,
+                           f"{t.steps + t.runs} steps of {t.runs} runs (wall clock)"))
+    out.append(Row(name, "runs per controller; bodies; steps; seconds (CPU); load",
+                   f"{result.contenders[0].runs}; {result.bodies}; {result.steps}; "
+                   f"{result.seconds:.0f} ({result.cpu_seconds:.0f}); {result.load}"))
+    return out
