@@ -403,7 +403,7 @@ def load_average() -> str:
     return " ".join(f"{value:.2f}" for value in os.getloadavg())
 
 
-def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None,
+def run(out_dir: Path | str, size: Size | str | MonteCarloSize = DEFAULT_SIZE, executor=None,
         robust: Contender | None = None) -> MonteCarloResult:
     """The Monte Carlo experiment on the slippery floor with
     :data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`; writes
@@ -412,13 +412,14 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None,
     Parameters
     ----------
     out_dir : path-like
-    size : Size or str
+    size : Size or str or MonteCarloSize
+        A size of :data:`SIZES`, or one of the caller's.
     executor : Executor or dask Client, optional
         Runs the batches (one per direction and fraction).
     robust : Contender, optional
         The robustly certified controller; :func:`robust_law` at the size when omitted.
     """
-    spec = SIZES[experiment_size(size)]
+    spec = size if isinstance(size, MonteCarloSize) else SIZES[experiment_size(size)]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start, cpu = time.perf_counter(), time.process_time()
