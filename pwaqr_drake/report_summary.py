@@ -23,6 +23,10 @@ FIGURES = {
     "push_envelope.png": "the box Valkyrie on the slippery floor: per push direction, the "
                          "certified (bars) and measured (markers) push envelopes of each "
                          "controller beside the feet-only bound and the model limits",
+    "robust_price.png": "the price of robustness on the slippery floor: the robust certified "
+                        "envelope for horizontal pushes against each part of the uncertainty "
+                        "(friction, stiffness, mass, disturbance), the whole stated set "
+                        "dashed",
     "box_valkyrie_meshcat.html": "the push of box_valkyrie_poses.png as a Meshcat recording "
                                  "(open it in a browser; the contact moments play 4 times "
                                  "slower, the caption gives the time)",
@@ -129,6 +133,17 @@ def _new(rows):
                      "range raised to 4 m/s (reproduce --full) the horizon-3 MPC certifies "
                      "2.54 m/s against a model limit of 2.94 (README, \"What caps the "
                      "headline\").")
+    runs = [r for r in rows if r.experiment.startswith("robust_runs (")
+            and r.quantity.endswith("runs recovered on perturbed plants")]
+    if len(runs) >= 2:
+        robust, nominal = (r.quantity.split(":")[0] for r in runs[:2])
+        lines.append(f"- **Certified under model error**: on plants whose friction, contact "
+                     f"stiffness and mass are drawn from a stated set (and at its corners), "
+                     f"with random and adversarial disturbances, the {robust} (certified on "
+                     f"the whole set) recovers {runs[0].ours} of its certified pushes; the "
+                     f"{nominal}, certified on the nominal model only, {runs[1].ours} of the "
+                     "same runs (rows \"robust_runs\"; the price of robustness in rows "
+                     "\"robust_price\").")
     pwa = [_find(rows, name, "sum of bounds over") for name in ("spring_wall", "pendulum_wall")]
     if all(pwa):
         lines.append(f"- **The PWA controller** (u = K_i x + b_i, proposed in the paper's "

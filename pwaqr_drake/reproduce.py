@@ -127,6 +127,22 @@ EXPERIMENTS = {
         full="four layouts (slippery, braced, slippery_limbs, slippery_fast), both costs, the "
         "contact SDP4*, certified MPC N = 2 and 3, a 0.1 m/s grid, MIQP N = 2 and 4",
         full_time="about 78 min measured (four layouts, one process each, under load)"),
+    "robust_runs": Experiment(
+        "box_valkyrie.robust_runs", "The box Valkyrie under model error: robustly certified "
+        "pushes on perturbed contact plants (bodies at the corners of the stated set and drawn "
+        "from it, random and adversarial disturbances), the nominal certified MPC on the same "
+        "runs.", quick="three directions, pushes at 50 and 100 % of the robust envelope, "
+        "two corner bodies and one drawn, random and adversarial disturbances (36 runs per "
+        "controller)", full="six directions, 25/50/75/100 % of the envelope, the 16 corners "
+        "and 26 drawn bodies, random and adversarial disturbances (2016 runs per controller)",
+        parallel=True),
+    "robust_price": Experiment(
+        "box_valkyrie.robust_price", "The price of robustness: the robust certified envelope "
+        "against each part of the uncertainty (friction, stiffness, mass, disturbance) and "
+        "the whole stated set.", quick="the nominal model, 10 % friction error and the whole "
+        "set, two directions, a coarse search (3 bisection steps)", full="friction 0/5/10/20 "
+        "%, stiffness +-10/20 %, mass +-5/10 %, disturbance 0/0.01/0.02 m/s per step and the "
+        "whole set, six directions, 7 bisection steps", parallel=True),
     "pwa_controller": Experiment(
         "pwa_controller", "Section IV: the PWA controller of the BMIs (29) against SDP2* on "
         "the wall systems.", quick="50 sampled initial states per system",

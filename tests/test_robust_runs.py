@@ -165,17 +165,16 @@ def test_price_sets_and_bad_levels():
         rp.price_sets(PARAMS, {"mass": (1.5,)})
 
 
-def test_price_curve_on_one_set(tmp_path, monkeypatch):
+def test_price_curve_on_one_set(tmp_path):
     """The curve's machinery with a stub envelope (the robust solve is tested above): rows per
     set, the horizontal envelope the least of 0 and 180 degrees, the figure written."""
     spec = rp.PriceSize("tiny", {"mass": (0.05,)}, False, (0.0, 30.0, 180.0), 1, (0.9,))
-    monkeypatch.setitem(rp.SIZES, rp.Size.QUICK, spec)
 
     def stub(params, intervals, angles, size):
         spread = intervals.mass[1] - intervals.mass[0]
         return [1.0 - spread / 100, 0.5, 0.9 - spread / 100]
 
-    result = rp.run(tmp_path, "quick", envelopes={"stub": stub})
+    result = rp.run(tmp_path, spec, envelopes={"stub": stub})
     assert [p.part for p in result.points] == ["none", "mass"]
     assert result.points[0].horizontal == pytest.approx(0.9)
     assert result.points[1].horizontal == pytest.approx(0.9 - 0.1 * PARAMS.mass / 100)

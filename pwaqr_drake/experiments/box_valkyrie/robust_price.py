@@ -226,7 +226,7 @@ def plot(points: Sequence[PricePoint], path: Path) -> Path:
     return path
 
 
-def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None,
+def run(out_dir: Path | str, size: Size | str | PriceSize = DEFAULT_SIZE, executor=None,
         envelopes: Mapping[str, Callable] | None = None) -> PriceCurve:
     """The curve on the slippery floor; writes ``out_dir/robust_price.png`` and
     ``out_dir/robust_price.json``.
@@ -234,14 +234,15 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, executor=None,
     Parameters
     ----------
     out_dir : path-like
-    size : Size or str
+    size : Size or str or PriceSize
+        A size of :data:`SIZES`, or one of the caller's.
     executor : Executor or dask Client, optional
         One task per set and controller.
     envelopes : Mapping[str, Callable], optional
         Controller name -> ``envelope_of(params, intervals, angles, size)``;
         :data:`ENVELOPES` when omitted.
     """
-    spec = SIZES[experiment_size(size)]
+    spec = size if isinstance(size, PriceSize) else SIZES[experiment_size(size)]
     envelopes = ENVELOPES if envelopes is None else envelopes
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
