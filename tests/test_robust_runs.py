@@ -11,6 +11,7 @@ from pydrake.systems.analysis import Simulator
 
 from pwaqr_drake.drake.disturbance import AdversarialDisturbance, binding_disturbance
 from pwaqr_drake.errors import OptionError, PwaqrValueError, ShapeError
+from pwaqr_drake.experiments.box_valkyrie import robust_contenders as rc
 from pwaqr_drake.experiments.box_valkyrie import robust_price as rp
 from pwaqr_drake.experiments.box_valkyrie import robust_runs as rr
 from pwaqr_drake.experiments.box_valkyrie.recovery import no_contact_lqr
@@ -129,10 +130,11 @@ def test_monte_carlo_end_to_end_on_a_tiny_subset(tmp_path):
     """A robust law certified at 0.3 m/s (one bisection step on a 0.6 m/s range) and the
     nominal certified MPC on 2 bodies x 2 policies: the robust law recovers every run; the
     nominal MPC's runs are counted, each failure with a reason."""
-    robust = rr.robust_law(dataclasses.replace(PARAMS, max_speed=0.6), SET, (0.0,), 1, (0.9,))
+    robust = rc.robust_law(dataclasses.replace(PARAMS, max_speed=0.6), SET, (0.0,), 1, (0.9,))
     assert robust.envelope[0] >= 0.3 * (1 - 1e-6)
-    result = rr.run(tmp_path, TINY, robust=robust)
-    mine, nominal = result.contenders
+    result = rr.run(tmp_path, TINY, robust=[(robust, SET, "")])
+    (block,) = result.blocks
+    mine, nominal = block.contenders
     assert mine.runs == nominal.runs == 4 and result.bodies == 2
     assert mine.recovered == 4 and mine.uncovered_runs == 0 and mine.no_plan_runs == 0
     assert nominal.runs - nominal.recovered == len(nominal.failures)
@@ -140,13 +142,13 @@ def test_monte_carlo_end_to_end_on_a_tiny_subset(tmp_path):
                                          for f in nominal.failures)
     assert mine.step_times is None and nominal.step_times.runs == 4
     document = json.loads(result.json.read_text())
-    assert document["contenders"][0]["recovered"] == 4
+    assert document["blocks"][0]["contenders"][0]["recovered"] == 4
     table = {row.quantity: row for row in rr.rows(result)}
     assert table["robust no-contact PL: runs recovered on perturbed plants"].ours == "4/4"
     assert f"{nominal.recovered}/4" == table[
         "nominal certified MPC N=3: runs recovered on perturbed plants"].ours
     with pytest.raises(OptionError, match="directions"):
-        rr.run(tmp_path, rr.SIZES[rr.Size.QUICK], robust=robust)
+        rr.run(tmp_path, rr.SIZES[rr.Size.QUICK], robust=[(robust, SET, "")])
 
 
 def test_price_sets_and_bad_levels():
@@ -180,3 +182,27 @@ def test_price_curve_on_one_set(tmp_path):
     assert result.points[1].horizontal == pytest.approx(0.9 - 0.1 * PARAMS.mass / 100)
     assert result.figure.exists() and result.json.exists()
     assert len(rp.rows(result)) == 3
+
+
+def test_the_report_summary_says_what_the_runs_measured():
+    from pwaqr_drake.experiments.report import Row
+    from pwaqr_drake.report_summary import summary
+    name = "robust_runs (slippery, quick)"
+    text = " ".join(summary([
+        Row(name, "robust no-contact PL: runs recovered on perturbed plants", "36/36"),
+        Row(name, "nominal certified MPC N=3: runs recovered on perturbed plants", "0/36"),
+    ]).split())
+    assert ("the robust no-contact PL (certified on the whole set) recovers 36/36 of its "
+            "certified pushes; the nominal certified MPC N=3, certified on the nominal model "
+            "only, 0/36 of the same runs") in text
+
+
+def test_the_certified_part_and_the_set_in_words():
+    part = rc.certified_part(PARAMS, SET)
+    assert part.foot_friction == SET.foot_friction and part.friction == SET.friction
+    assert part.disturbance == SET.disturbance
+    assert part.stiffness == (PARAMS.stiffness,) * 2 and part.mass == (PARAMS.mass,) * 2
+    assert rc.describe_set(SET) == ("foot friction 0.18-0.2, hand friction 0.63-0.7, stiffness "
+                                    "18-22 kN/m, mass 123.5-136.5 kg, disturbance 0.01 m/s per "
+                                    "step")
+    assert "stiffness 20 kN/m, mass 130 kg" in rc.describe_set(part)

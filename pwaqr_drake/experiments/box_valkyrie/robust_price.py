@@ -8,9 +8,10 @@ SLIPPERY_UNCERTAINTY`): per set, the robust certified envelope per push directio
 horizontal one (the least over the 0 and 180 degree pushes), as rows and a figure.
 
 The envelope of a set is a function ``(params, intervals, angles, size) -> envelope per
-angle``, one per controller of :data:`ENVELOPES`: the robust no-contact PL certificate of
-:func:`~.robust_baseline.robust_envelope` (the baseline of the comparison), and a robust
-certified MPC's where one is given (:func:`run`'s ``envelopes``).
+angle``, one per controller of :data:`ENVELOPES`: the robust certified MPC's
+(:func:`mpc_envelope`, 0 where it is not certified) and the robust no-contact PL
+certificate's (:func:`baseline_envelope`, the baseline of the comparison); a caller gives
+others through :func:`run`'s ``envelopes``.
 """
 
 import dataclasses
@@ -21,7 +22,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from ...errors import OptionError
+from ...errors import MethodError, OptionError
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import LAYOUTS, BoxValkyrieParameters
 from ...systems.box_valkyrie.uncertainty import (SLIPPERY_UNCERTAINTY,
@@ -32,10 +33,11 @@ from ..serialize import write_json
 from ..sweep import run_tasks
 from .push_search import PUSH_ANGLES
 from .robust_baseline import RATES, SPEED_STEPS, robust_envelope
+from .robust_contenders import robust_certified_mpc
 from .robust_runs import load_average
 
 __all__ = ["ENVELOPES", "LEVELS", "SIZES", "PriceCurve", "PricePoint", "PriceSize",
-           "baseline_envelope", "price_sets", "rows", "run"]
+           "baseline_envelope", "mpc_envelope", "price_sets", "rows", "run"]
 
 #: Per part of the set, the levels of the curve (relative for friction, stiffness and
 #: mass, m/s per step for the disturbance); level 0 is the nominal model of every part.
@@ -132,8 +134,29 @@ def baseline_envelope(params: BoxValkyrieParameters, intervals: UncertaintyInter
     return robust_envelope(params, intervals, angles, size.rates, size.steps).envelope
 
 
+def mpc_envelope(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+                 angles: Sequence[float], size: PriceSize) -> tuple[float, ...]:
+    """The robust certified MPC's envelope per angle
+    (:func:`~.robust_contenders.robust_certified_mpc`); 0 in every direction where it is not
+    certified on ``intervals`` (``MethodError``: no robust terminal set, or an empty cell once
+    the error sets are taken off).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    angles : Sequence[float]
+    size : PriceSize
+        Unused: the MPC's envelope is exact, not searched.
+    """
+    try:
+        return robust_certified_mpc(params, intervals, angles).envelope
+    except MethodError:
+        return (0.0,) * len(angles)
+
+
 #: The envelope function of each controller the curve shows by default.
-ENVELOPES = {"robust no-contact PL": baseline_envelope}
+ENVELOPES = {"robust certified MPC N=3": mpc_envelope, "robust no-contact PL": baseline_envelope}
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -2,23 +2,22 @@
 
 Issue 27's measurement: the pushes a robustly certified controller certifies (fractions
 :data:`~.push_runs.CERTIFIED_FRACTIONS` of its envelope in each direction of
-:data:`~.push_search.PUSH_ANGLES`) run on the 20-state contact plant with bodies of the stated
-set (:data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`: at its 16
-corners and drawn from it) and disturbances of its box, random (seeded per run) or
-adversarial (:class:`~pwaqr_drake.drake.disturbance.AdversarialDisturbance`: at every step
-the vertex of the box that drives the tightest row of the planning model at the predicted
-next state). The nominal certified MPC (:mod:`.push_mpc`, certified on the nominal model only)
-runs the same pushes on the same plants beside it: its failures are counted, not assumed.
+:data:`~.push_search.PUSH_ANGLES`) run on the 20-state contact plant with bodies of the set it
+is certified on (at its 16 corners and drawn from it) and disturbances of its box, random
+(seeded per run) or adversarial (:class:`~pwaqr_drake.drake.disturbance.AdversarialDisturbance`:
+at every step the vertex of the box that drives the tightest row of the planning model at the
+predicted next state). The nominal certified MPC (certified on the nominal model only) runs
+the same pushes on the same plants beside it: its failures are counted, not assumed.
 
-A controller enters as a :class:`Contender`: its name, the controller (a law, or an MPC of the
-receding-horizon protocol, given a fresh :class:`~pwaqr_drake.drake.systems.MPCController`
-per run), its certified envelope per direction and what it certifies. :func:`robust_law` is
-the robust no-contact PL law of :mod:`.robust_baseline` (certified on the whole set);
-:func:`nominal_mpc` the nominal certified MPC. A run (:func:`~.push_runs.perturbed_run`)
-recovers when no uncovered plant event happens (a foot slides or lifts, a hand slips, a
-reach, force, speed or limb-speed limit exceeded), the controller has an input at every step
-and the CoM comes to rest; the runs go in batches (one per direction and fraction) to an
-executor (:func:`~pwaqr_drake.experiments.sweep.run_tasks`: Dask at the full size).
+The controllers are :class:`~.robust_contenders.Contender` s; by default
+(:func:`default_blocks`) the robust certified MPC (tube MPC, :mod:`.robust_mpc`) on the stated
+set :data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`, or on the part
+of it that it certifies, and the robust no-contact PL law on the whole set. A run
+(:func:`~.push_runs.perturbed_run`) recovers when no uncovered plant event happens (a foot
+slides or lifts, a hand slips, a reach, force, speed or limb-speed limit exceeded), the
+controller has an input at every step and the CoM comes to rest; the runs go in batches (one
+per direction and fraction) to an executor (:func:`~pwaqr_drake.experiments.sweep.run_tasks`:
+Dask at the full size).
 """
 
 import os
@@ -30,34 +29,27 @@ from pathlib import Path
 import numpy as np
 
 from ...drake.disturbance import AdversarialDisturbance, DisturbanceSource
-from ...drake.systems import MPCController
-from ...errors import OptionError
-from ...model.control import PiecewiseAffineControlLaw
-from ...mpc.solution import RecedingHorizon
+from ...errors import MethodError, OptionError
 from ...records import CompactRepr
-from ...systems.box_valkyrie.layout import (LAYOUTS, UNCOVERED_EVENTS, BoxValkyrieParameters,
-                                            push_state)
-from ...systems.box_valkyrie.model import (disturbance_set, make_system, planning_parameters,
-                                           push_costs)
+from ...systems.box_valkyrie.layout import LAYOUTS, UNCOVERED_EVENTS, BoxValkyrieParameters
+from ...systems.box_valkyrie.model import disturbance_set, make_system, planning_parameters
 from ...systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
 from ..contract import DEFAULT_SIZE, Size, experiment_size
 from ..report import Row
 from ..serialize import write_json
 from ..sweep import run_tasks
-from .push_mpc import certified_mpc
 from .push_runs import CERTIFIED_FRACTIONS, PlantRun, StepTimes, perturbed_run
-from .push_search import PUSH_ANGLES, certified_envelope
+from .push_search import PUSH_ANGLES
 from .recovery import SETTLE_SPEED
-from .robust_baseline import INSIDE, RATES, SPEED_STEPS, robust_envelope
+from .robust_baseline import INSIDE, RATES, SPEED_STEPS
+from .robust_contenders import (Contender, certified_part, describe_set, nominal_mpc,
+                                robust_certified_mpc, robust_law)
 
-__all__ = ["DISTURBANCES", "SIZES", "Contender", "ContenderRuns", "MonteCarloResult",
-           "MonteCarloSize", "nominal_mpc", "plant_runs", "robust_law", "rows", "run",
-           "run_bodies"]
+__all__ = ["DISTURBANCES", "SIZES", "ContenderRuns", "MonteCarloResult", "MonteCarloSize",
+           "RunsBlock", "default_blocks", "plant_runs", "rows", "run", "run_bodies"]
 
 #: The disturbance policies of the runs.
 DISTURBANCES = ("random", "adversarial")
-#: The nominal certified MPC's horizon.
-NOMINAL_HORIZON = 3
 
 
 @dataclass(frozen=True)
@@ -106,85 +98,6 @@ SIZES = {
     Size.FULL: MonteCarloSize("full", CERTIFIED_FRACTIONS, PUSH_ANGLES, None, 26, 100,
                               SPEED_STEPS, RATES, (2, 0.25)),
 }
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class Contender(CompactRepr):
-    """A certified controller whose pushes are run.
-
-    Attributes
-    ----------
-    name : str
-    controller : PiecewiseAffineControlLaw or RecedingHorizon
-        A law, or an MPC (each run gets a fresh ``MPCController`` of it).
-    angles, envelope : tuple of float
-        Its certified envelope per push direction (m/s).
-    certifies : str
-        On which model or set the envelope is certified.
-    seconds : float
-        Building it and its envelope.
-    """
-
-    name: str
-    controller: object
-    angles: tuple
-    envelope: tuple
-    certifies: str
-    seconds: float
-
-    def fresh(self):
-        """A controller for one run: the law, or a new ``MPCController`` of the MPC."""
-        if isinstance(self.controller, RecedingHorizon):
-            return MPCController(self.controller)
-        return self.controller
-
-
-def robust_law(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
-               angles: Sequence[float] = PUSH_ANGLES, steps: int = SPEED_STEPS,
-               rates: Sequence = RATES) -> Contender:
-    """The robust no-contact PL law (:func:`~.robust_baseline.robust_envelope`: certified on
-    every model and disturbance of ``intervals``), its gain in every cell of the 4-mode model.
-
-    Parameters
-    ----------
-    params : BoxValkyrieParameters
-    intervals : UncertaintyIntervals
-    angles : Sequence[float], default PUSH_ANGLES
-    steps : int, default SPEED_STEPS
-    rates : Sequence, default RATES
-    """
-    start = time.perf_counter()
-    envelope = robust_envelope(params, intervals, angles, rates, steps)
-    if envelope.result is None:
-        raise OptionError(f"the robust no-contact synthesis certifies no push: "
-                          f"{envelope.message}")
-    pwa = make_system(params)
-    law = PiecewiseAffineControlLaw(pwa, [envelope.result.K[0]] * pwa.num_modes)
-    return Contender("robust no-contact PL", law, tuple(angles), envelope.envelope,
-                     "every model and disturbance of the set", time.perf_counter() - start)
-
-
-def nominal_mpc(params: BoxValkyrieParameters, angles: Sequence[float] = PUSH_ANGLES,
-                horizon: int = NOMINAL_HORIZON, terminal_search: tuple = (2, 0.25)) -> Contender:
-    """The nominal contact-aware certified MPC (:func:`~.push_mpc.certified_mpc`), certified on
-    the nominal model only; its envelope is ``largest_scaling`` of its feasible set.
-
-    Parameters
-    ----------
-    params : BoxValkyrieParameters
-    angles : Sequence[float], default PUSH_ANGLES
-    horizon : int, default NOMINAL_HORIZON
-    terminal_search : tuple, default (2, 0.25)
-        ``(steps, rung)`` of the terminal no-contact SDP4's search.
-    """
-    start = time.perf_counter()
-    terminal = certified_envelope(params, "no contact", next(iter(push_costs(params))),
-                                  angles, *terminal_search)
-    mpc = certified_mpc(params, terminal, horizon)
-    region = mpc.feasible_set()
-    envelope = tuple(float(region.largest_scaling(push_state(a, 1.0))) for a in angles)
-    return Contender(f"nominal certified MPC N={horizon}", mpc, tuple(angles), envelope,
-                     "the nominal model only", time.perf_counter() - start)
 
 
 def run_bodies(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
@@ -364,6 +277,29 @@ def plant_runs(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
 
 
 @dataclass(frozen=True, eq=False, repr=False)
+class RunsBlock(CompactRepr):
+    """One robust controller's certified pushes on the plants of the set it is certified on,
+    with the nominal certified MPC on the same runs.
+
+    Attributes
+    ----------
+    set : str
+        The set in words (:func:`~.robust_contenders.describe_set`).
+    intervals : UncertaintyIntervals
+        What the bodies and disturbances are drawn from.
+    note : str
+        Why the set is not the whole stated one, if it is not.
+    contenders : tuple of ContenderRuns
+        The robust one first.
+    """
+
+    set: str
+    intervals: UncertaintyIntervals
+    note: str
+    contenders: tuple
+
+
+@dataclass(frozen=True, eq=False, repr=False)
 class MonteCarloResult(CompactRepr):
     """What :func:`run` measured.
 
@@ -371,15 +307,15 @@ class MonteCarloResult(CompactRepr):
     ----------
     size : str
     layout : str
-    intervals : UncertaintyIntervals
+    stated : UncertaintyIntervals
+        The stated set (:data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.
+        SLIPPERY_UNCERTAINTY`).
     bodies : int
         Bodies per push (corners and drawn).
     steps : int
-    contenders : tuple of ContenderRuns
-        The robust one first.
-    build_seconds : tuple of float
-        Building each contender.
+    blocks : tuple of RunsBlock
     seconds, cpu_seconds : float
+        The whole run (CPU time of this process: batches on Dask workers are not in it).
     load : str
         ``/proc/loadavg``'s 1, 5 and 15 minute averages at the end.
     json : Path
@@ -387,11 +323,10 @@ class MonteCarloResult(CompactRepr):
 
     size: str
     layout: str
-    intervals: UncertaintyIntervals
+    stated: UncertaintyIntervals
     bodies: int
     steps: int
-    contenders: tuple
-    build_seconds: tuple
+    blocks: tuple
     seconds: float
     cpu_seconds: float
     load: str
@@ -403,8 +338,32 @@ def load_average() -> str:
     return " ".join(f"{value:.2f}" for value in os.getloadavg())
 
 
+def default_blocks(params: BoxValkyrieParameters, stated: UncertaintyIntervals,
+                   size: MonteCarloSize) -> list[tuple[Contender, UncertaintyIntervals, str]]:
+    """The robust controllers and the sets they run on: the robust certified MPC on
+    ``stated``, or, where it refuses it (``MethodError``), on its friction and disturbance
+    part (:func:`~.robust_contenders.certified_part`), the reason kept; the robust
+    no-contact PL law on ``stated``.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    stated : UncertaintyIntervals
+    size : MonteCarloSize
+    """
+    try:
+        mpc = (robust_certified_mpc(params, stated, size.angles), stated, "")
+    except MethodError as error:
+        part = certified_part(params, stated)
+        mpc = (robust_certified_mpc(params, part, size.angles), part,
+               f"the robust MPC refuses the whole set ({error}); run on its friction and "
+               "disturbance part")
+    law = robust_law(params, stated, size.angles, size.envelope_steps, size.rates)
+    return [mpc, (law, stated, "")]
+
+
 def run(out_dir: Path | str, size: Size | str | MonteCarloSize = DEFAULT_SIZE, executor=None,
-        robust: Contender | None = None) -> MonteCarloResult:
+        robust: Sequence[tuple] | None = None) -> MonteCarloResult:
     """The Monte Carlo experiment on the slippery floor with
     :data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`; writes
     ``out_dir/robust_runs.json``.
@@ -416,26 +375,28 @@ def run(out_dir: Path | str, size: Size | str | MonteCarloSize = DEFAULT_SIZE, e
         A size of :data:`SIZES`, or one of the caller's.
     executor : Executor or dask Client, optional
         Runs the batches (one per direction and fraction).
-    robust : Contender, optional
-        The robustly certified controller; :func:`robust_law` at the size when omitted.
+    robust : sequence of (Contender, UncertaintyIntervals, str), optional
+        The robust controllers, each with the set its runs are drawn from and a note;
+        :func:`default_blocks` when omitted.
     """
     spec = size if isinstance(size, MonteCarloSize) else SIZES[experiment_size(size)]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     start, cpu = time.perf_counter(), time.process_time()
-    params, intervals = LAYOUTS["slippery"], SLIPPERY_UNCERTAINTY
-    if robust is None:
-        robust = robust_law(params, intervals, spec.angles, spec.envelope_steps, spec.rates)
-    elif tuple(robust.angles) != tuple(spec.angles):
-        raise OptionError(f"robust must be certified on the size's directions {spec.angles}; "
-                          f"got {robust.angles}")
+    params, stated = LAYOUTS["slippery"], SLIPPERY_UNCERTAINTY
+    robust = default_blocks(params, stated, spec) if robust is None else list(robust)
+    for contender, _, _ in robust:
+        if tuple(contender.angles) != tuple(spec.angles):
+            raise OptionError(f"robust controllers must be certified on the size's directions "
+                              f"{spec.angles}; got {contender.angles}")
     nominal = nominal_mpc(params, spec.angles, terminal_search=spec.terminal_search)
-    measured = plant_runs(params, intervals, robust, [nominal], spec, executor)
+    blocks = tuple(RunsBlock(describe_set(intervals), intervals, note,
+                             plant_runs(params, intervals, contender, [nominal], spec, executor))
+                   for contender, intervals, note in robust)
     result = MonteCarloResult(
-        size=spec.name, layout="slippery", intervals=intervals,
-        bodies=len(run_bodies(params, intervals, spec.corners, spec.random_bodies)),
-        steps=spec.steps, contenders=measured,
-        build_seconds=(robust.seconds, nominal.seconds), seconds=time.perf_counter() - start,
+        size=spec.name, layout="slippery", stated=stated,
+        bodies=len(run_bodies(params, stated, spec.corners, spec.random_bodies)),
+        steps=spec.steps, blocks=blocks, seconds=time.perf_counter() - start,
         cpu_seconds=time.process_time() - cpu, load=load_average(),
         json=out_dir / "robust_runs.json")
     write_json(result.json, result)
@@ -443,8 +404,8 @@ def run(out_dir: Path | str, size: Size | str | MonteCarloSize = DEFAULT_SIZE, e
 
 
 def rows(result: MonteCarloResult) -> list[Row]:
-    """The report rows: per contender its envelope, recoveries, uncovered events, runs
-    without a plan and time per step; the run's time and load.
+    """The report rows: per block and contender its envelope, recoveries, uncovered events,
+    runs without a plan and time per step; the run's time and load.
 
     Parameters
     ----------
@@ -452,24 +413,29 @@ def rows(result: MonteCarloResult) -> list[Row]:
     """
     name = f"robust_runs ({result.layout}, {result.size})"
     out = []
-    for c in result.contenders:
-        events = ", ".join(f"{k} {v}" for k, v in c.uncovered.items() if v) or "none"
-        out.append(Row(name, f"{c.name}: certified envelope per direction (m/s)",
-                       " / ".join(f"{v:.3f}" for v in c.envelope), None,
-                       f"certified on {c.certifies}"))
-        out.append(Row(name, f"{c.name}: runs recovered on perturbed plants",
-                       f"{c.recovered}/{c.runs}", None,
-                       f"uncovered events in {c.uncovered_runs} runs ({events}); "
-                       f"{c.no_plan_runs} runs without a plan ({c.steps_without_plan} steps); "
-                       f"{c.not_settled} not at rest; largest end offset "
-                       f"{c.largest_offset * 1e3:.1f} mm"
-                       + ("; first: " + c.failures[0] if c.failures else "")))
-        if c.step_times is not None:
-            t = c.step_times
-            out.append(Row(name, f"{c.name}: ms per control step, median / worst",
-                           f"{t.median:.2f} / {max(t.worst, t.first_max):.2f}", None,
-                           f"{t.steps + t.runs} steps of {t.runs} runs (wall clock)"))
-    out.append(Row(name, "runs per controller; bodies; steps; seconds (CPU); load",
-                   f"{result.contenders[0].runs}; {result.bodies}; {result.steps}; "
+    for block in result.blocks:
+        where = f"plants of {block.set}" + (f"; {block.note}" if block.note else "")
+        for c in block.contenders:
+            events = ", ".join(f"{k} {v}" for k, v in c.uncovered.items() if v) or "none"
+            out.append(Row(name, f"{c.name}: certified envelope per direction (m/s)",
+                           " / ".join(f"{v:.3f}" for v in c.envelope), None,
+                           f"certified on {c.certifies}"))
+            out.append(Row(name, f"{c.name}: runs recovered on perturbed plants",
+                           f"{c.recovered}/{c.runs}", None,
+                           f"{where}; uncovered events in {c.uncovered_runs} runs ({events}); "
+                           f"{c.no_plan_runs} runs without a plan ({c.steps_without_plan} "
+                           f"steps); {c.not_settled} not at rest; largest end offset "
+                           f"{c.largest_offset * 1e3:.1f} mm"
+                           + ("; first: " + c.failures[0] if c.failures else "")))
+            if c.step_times is not None:
+                t = c.step_times
+                out.append(Row(name, f"{c.name}: ms per control step, median / worst",
+                               f"{t.median:.2f} / {max(t.worst, t.first_max):.2f}", None,
+                               f"{t.steps + t.runs} steps of {t.runs} runs, wall clock; later "
+                               f"steps p95 {t.p95:.2f}, worst {t.worst:.2f}; first step of a "
+                               f"push (no plan to shift) median {t.first_median:.2f}, worst "
+                               f"{t.first_max:.2f}"))
+    out.append(Row(name, "runs per controller and block; bodies; steps; seconds (CPU); load",
+                   f"{result.blocks[0].contenders[0].runs}; {result.bodies}; {result.steps}; "
                    f"{result.seconds:.0f} ({result.cpu_seconds:.0f}); {result.load}"))
     return out
