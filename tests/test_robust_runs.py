@@ -107,7 +107,7 @@ def test_bad_adversary_inputs():
 
 
 def test_run_bodies_lie_in_the_set():
-    bodies = rr.run_bodies(PARAMS, SET, None, 20, seed=4)
+    bodies = rr.run_bodies(PARAMS, SET, None, 36, seed=4)
     assert len(bodies) == 36 and bodies[0][0] == "corner 0" and bodies[-1][0] == "random 19"
     for name in ("foot_friction", "friction", "stiffness", "mass"):
         low, high = getattr(SET, name)
@@ -123,7 +123,7 @@ def test_run_bodies_lie_in_the_set():
     assert bodies[16][1].time_step == PARAMS.time_step and bodies[16][1].wall_x == PARAMS.wall_x
 
 
-TINY = rr.MonteCarloSize("tiny", (1.0,), (0.0,), (1,), 1, 40, 1, (0.9,), (1, 0.5))
+TINY = rr.MonteCarloSize("tiny", (1.0,), (0.0,), (1,), 2, 40, 1, (0.9,), (1, 0.5))
 
 
 def test_monte_carlo_end_to_end_on_a_tiny_subset(tmp_path):
@@ -206,3 +206,7 @@ def test_the_certified_part_and_the_set_in_words():
                                     "18-22 kN/m, mass 123.5-136.5 kg, disturbance 0.01 m/s per "
                                     "step")
     assert "stiffness 20 kN/m, mass 130 kg" in rc.describe_set(part)
+    # The part has 4 distinct corners (the frictions'): each once, then drawn bodies.
+    bodies = rr.run_bodies(PARAMS, part, None, 6)
+    assert [label for label, _ in bodies] == ["corner 0", "corner 4", "corner 8", "corner 12",
+                                             "random 0", "random 1"]

@@ -65,8 +65,9 @@ class MonteCarloSize:
     corners : tuple of int or None
         Indices into :meth:`~pwaqr_drake.systems.box_valkyrie.uncertainty.
         UncertaintyIntervals.corners` (None: all 16).
-    random_bodies : int
-        Bodies drawn from the set.
+    bodies : int
+        Bodies per push in all: the distinct chosen corners, then bodies drawn from the set
+        up to this count (a set with fixed parameters has fewer distinct corners).
     steps : int
         Plant steps per run.
     envelope_steps : int
@@ -82,29 +83,30 @@ class MonteCarloSize:
     fractions: tuple
     angles: tuple
     corners: tuple | None
-    random_bodies: int
+    bodies: int
     steps: int
     envelope_steps: int
     rates: tuple
     terminal_search: tuple
 
 
-#: The sizes: ``full`` is 4 fractions x 6 directions x 42 bodies (16 corners, 26 drawn) x 2
-#: disturbance policies = 2016 runs per controller; ``quick`` a subset in a minute (the two
-#: corners of the least and largest ``k / m`` at the least friction, one drawn body).
+#: The sizes: ``full`` is 4 fractions x 6 directions x 42 bodies (the distinct corners, 16 on
+#: the whole set, and bodies drawn up to 42) x 2 disturbance policies = 2016 runs per
+#: controller; ``quick`` a subset in a minute (the corners of the least and largest ``k / m``
+#: at the least friction, a drawn body: 3 bodies).
 SIZES = {
-    Size.QUICK: MonteCarloSize("quick", (0.5, 1.0), (0.0, 30.0, 180.0), (1, 2), 1, 100, 4,
+    Size.QUICK: MonteCarloSize("quick", (0.5, 1.0), (0.0, 30.0, 180.0), (1, 2), 3, 100, 4,
                                (0.9,), (2, 0.25)),
-    Size.FULL: MonteCarloSize("full", CERTIFIED_FRACTIONS, PUSH_ANGLES, None, 26, 100,
+    Size.FULL: MonteCarloSize("full", CERTIFIED_FRACTIONS, PUSH_ANGLES, None, 42, 100,
                               SPEED_STEPS, RATES, (2, 0.25)),
 }
 
 
 def run_bodies(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
-               corners: Sequence[int] | None, random_bodies: int, seed: int = 0
+               corners: Sequence[int] | None, count: int, seed: int = 0
                ) -> list[tuple[str, BoxValkyrieParameters]]:
-    """The labelled bodies of the runs: the chosen corners of the set, then bodies drawn from
-    it (seeded).
+    """The labelled bodies of the runs: the distinct chosen corners of the set (the first of
+    equal ones), then bodies drawn from it (seeded) up to ``count`` in all.
 
     Parameters
     ----------
@@ -112,15 +114,17 @@ def run_bodies(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     intervals : UncertaintyIntervals
     corners : Sequence[int] or None
         Indices of :meth:`~UncertaintyIntervals.corners` (None: all).
-    random_bodies : int
+    count : int
     seed : int, default 0
     """
     all_corners = intervals.corners(params)
-    chosen = range(len(all_corners)) if corners is None else corners
+    chosen = {}
+    for i in range(len(all_corners)) if corners is None else corners:
+        chosen.setdefault(all_corners[i], i)
     generator = np.random.default_rng(seed)
-    return ([(f"corner {i}", all_corners[i]) for i in chosen]
+    return ([(f"corner {i}", body) for body, i in chosen.items()]
             + [(f"random {i}", intervals.sample(params, generator))
-               for i in range(random_bodies)])
+               for i in range(max(0, count - len(chosen)))])
 
 
 def run_batch(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
@@ -258,7 +262,7 @@ def plant_runs(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     seed : int, default 0
     """
     contenders = (robust, *others)
-    bodies = run_bodies(params, intervals, size.corners, size.random_bodies, seed)
+    bodies = run_bodies(params, intervals, size.corners, size.bodies, seed)
     tasks = []
     for angle, envelope in zip(robust.angles, robust.envelope):
         for fraction in size.fractions:
@@ -395,7 +399,7 @@ def run(out_dir: Path | str, size: Size | str | MonteCarloSize = DEFAULT_SIZE, e
                    for contender, intervals, note in robust)
     result = MonteCarloResult(
         size=spec.name, layout="slippery", stated=stated,
-        bodies=len(run_bodies(params, stated, spec.corners, spec.random_bodies)),
+        bodies=spec.bodies,
         steps=spec.steps, blocks=blocks, seconds=time.perf_counter() - start,
         cpu_seconds=time.process_time() - cpu, load=load_average(),
         json=out_dir / "robust_runs.json")
