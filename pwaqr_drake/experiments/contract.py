@@ -44,7 +44,7 @@ MODULES = ("cartpole", "four_cell", "contact_walls", "certified_regions", "pwa_c
            "mpc_baseline", "mpc_vs_sdp", "law_step", "synthesis_scaling", "lcs_benchmarks",
            "synthesis_growth",
            "box_valkyrie.recovery", "box_valkyrie.synthesis_time", "box_valkyrie.push_envelope",
-           "box_valkyrie.robust_runs", "box_valkyrie.robust_price")
+           "box_valkyrie.robust_mpc", "box_valkyrie.robust_runs", "box_valkyrie.robust_price")
 
 
 def experiment_size(size: Size | str) -> Size:
