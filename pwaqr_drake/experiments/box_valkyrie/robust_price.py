@@ -243,6 +243,7 @@ def plot(points: Sequence[PricePoint], path: Path) -> Path:
         ax.set_xlabel(f"{part} ({unit})")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("robust envelope, horizontal (m/s)")
+    axes[0].set_ylim(bottom=0.0)   # 0: not certified
     axes[0].legend(fontsize=7)
     fig.suptitle("Box Valkyrie, slippery floor: the price of robustness")
     fig.savefig(path, dpi=110)
