@@ -135,7 +135,7 @@ EXPERIMENTS = {
         "two corner bodies and one drawn, random and adversarial disturbances (36 runs per "
         "controller)", full="six directions, 25/50/75/100 % of the envelope, the 16 corners "
         "and 26 drawn bodies, random and adversarial disturbances (2016 runs per controller)",
-        parallel=True),
+        full_time="26 min measured (one Dask worker, load average 5 to 10)", parallel=True),
     "robust_price": Experiment(
         "box_valkyrie.robust_price", "The price of robustness: the robust certified envelope "
         "against each part of the uncertainty (friction, stiffness, mass, disturbance) and "
