@@ -138,14 +138,23 @@ def test_robust_closed_loop_keeps_every_row_on_random_plants(robust):
     up = np.array([0.0, 1.0])
     starts = [0.99 * far * direction, 0.99 * region.largest_scaling(-direction) * -direction,
               0.99 * region.largest_scaling(up) * up]
+    gamma = robust.cost_increment()
+    assert 0.0 < gamma < 0.1
     used_contact = False
     for start, vertex_only in itertools.product(starts, (False, True)):
         assert region.contains(start)
         x = start
         robust.reset()
+        previous = None
         for _ in range(40):
             solution = robust.solve_receding(x)
             assert solution.success, (start, x)
+            if previous is not None:
+                # The cost statement that survives (docs/math.md): J_{t+1} <= J_t - l_t +
+                # 2 gamma sqrt(J_t) + gamma^2.
+                J, stage = previous
+                assert solution.cost <= J - stage + 2 * gamma * np.sqrt(J) + gamma ** 2 + 1e-9
+            previous = (solution.cost, x @ Q @ x + solution.inputs[0] @ R @ solution.inputs[0])
             assert pwa.domain.PointInSet(x, 1e-12)
             i = pwa.mode_of(x)
             used_contact |= i == 1
@@ -171,6 +180,7 @@ def test_nominal_set_gives_the_nominal_rows_and_the_tube_moves_them(robust):
     law = lqr(pwa.A[0], pwa.B[0], Q, R)
     bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
     plain = RobustCertifiedMPC(nominal, law.K, law.P, 3, Q, R, input_bounds=bounds)
+    assert plain.cost_increment() == 0.0
     reference = CertifiedMPC(pwa, [plain.terminal.piece], 3, Q, R, input_bounds=bounds,
                              margin=1e-4)
     for sequence in reference.problem.sequences(1)[:4]:
@@ -190,9 +200,15 @@ def test_refusals(robust):
         ErrorTube(robust.pwa, input_rows(None, 1))
     with pytest.raises(ShapeError, match="TubeTightening|ErrorTube"):
         TubeTightening("tube")
-    with pytest.raises(MismatchError, match="another uncertainty set"):
+    with pytest.raises(MismatchError, match="uncertainty sets differ"):
         robust.check_uncertainty(two_mode(spread=0.06))
     robust.check_uncertainty(two_mode())
+    other = two_mode()
+    shifted = PiecewiseAffineSystem([2 * a for a in other.nominal.A], other.nominal.B,
+                                    other.nominal.c, cells=other.nominal.cells,
+                                    domain=other.nominal.domain)
+    with pytest.raises(MismatchError, match="A differs"):
+        robust.check_uncertainty(UncertainPWA(shifted, other.vertices, other.disturbance))
     with pytest.raises(ShapeError, match="UncertainPWA"):
         robust.check_uncertainty(robust.pwa)
     uncertain = two_mode()
@@ -219,3 +235,75 @@ def test_refusals(robust):
     row, bound, moved, need = demand[0]
     assert need > bound or bound < 0
     assert isinstance(robust.terminal.piece, TerminalPiece) and robust.terminal.rows > 0
+
+
+def test_box_valkyrie_friction_and_disturbance_and_what_binds_beyond():
+    import dataclasses
+
+    from pwaqr_drake.experiments.box_valkyrie import robust_mpc as rm
+    from pwaqr_drake.systems.box_valkyrie.layout import (FEET, HANDS, LAYOUTS, push_state)
+    from pwaqr_drake.systems.box_valkyrie.model import robust_cone_rows
+    from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY
+
+    params = LAYOUTS["slippery"]
+    nominal_body = dict(stiffness=(params.stiffness,) * 2, mass=(params.mass,) * 2)
+    intervals = dataclasses.replace(SLIPPERY_UNCERTAINTY, **nominal_body)
+    mpc = rm.robust_mpc(params, intervals)
+    # The error never reaches the limbs' rows: the cones at the least friction (and the
+    # penetrations) keep their bounds after every prefix; the speed rows lose the disturbance.
+    cones = robust_cone_rows(params, intervals)
+    for limb in FEET + HANDS:
+        H, _ = cones[limb]
+        for prefix in ((0,), (2, 0), (3, 1)):
+            assert np.allclose(mpc.tube.support(prefix, H), 0.0, atol=1e-12)
+    speed = np.zeros((1, 12))
+    speed[0, 2] = 1.0                                   # com_vx
+    assert mpc.tube.support((0, 0), speed)[0] == pytest.approx(0.02, rel=1e-9)
+    region = mpc.feasible_set()
+    d = push_state(0.0, 1.0)
+    envelope = region.largest_scaling(d)
+    assert 1.98 < envelope < 2.0
+    mpc.reset()
+    assert mpc.solve(0.99 * envelope * d).success
+    # With the stiffness interval no robust terminal polytope exists: the foot reach rows
+    # (com_z - foot_dz) lose most of their 0.1 m to the vertical error.
+    stiff = dataclasses.replace(intervals, stiffness=SLIPPERY_UNCERTAINTY.stiffness)
+    row = rm.part_row(params, stiff, rm.HORIZON, (0.0,))
+    assert not row["certified"] and "robust_terminal" in row["message"]
+    worst = row["binding"][0]
+    assert set(worst["row"]) <= {"com_z", "lfoot_dz", "rfoot_dz"}
+    assert worst["tube"] > 0.05 and worst["invariant"] > worst["bound"]
+
+
+def test_branch_and_bound_and_exact_first_step_give_the_enumerations_plans(robust):
+    uncertain = robust.uncertain
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    searched = RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=bounds,
+                                  search="branch-and-bound", first_step="exact")
+    region = robust.feasible_set()
+    for direction in (np.array([1.0, -1.0]), np.array([-1.0, 0.4]), np.array([0.2, 1.0])):
+        x = 0.95 * region.largest_scaling(direction) * direction
+        ours, theirs = searched.solve(x), robust.solve(x)
+        assert ours.success and theirs.success
+        assert ours.cost == pytest.approx(theirs.cost, rel=1e-6, abs=1e-9)
+        assert tuple(ours.modes) == tuple(theirs.modes)
+
+
+def test_robust_feasible_set_slice_reaches_its_largest_scalings(robust):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    region = robust.feasible_set()
+    figure, ax = plt.subplots()
+    region.plot_slice(ax=ax, directions=16)
+    corners = np.vstack([patch.get_xy() for patch in ax.patches])
+    plt.close(figure)
+    # The slice holds each ray's segment up to its largest scaling (16 directions include
+    # +-x1 and +-x2), and it is drawn in both modes' cells.
+    for axis in range(2):
+        for sign in (1.0, -1.0):
+            d = sign * np.eye(2)[axis]
+            assert np.max(corners @ d) >= region.largest_scaling(d) * (1.0 - 1e-6)
+    assert np.min(corners[:, 0]) < 0.0 and np.max(corners[:, 0]) > 1.0

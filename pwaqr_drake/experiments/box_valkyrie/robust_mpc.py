@@ -43,8 +43,8 @@ from ..serialize import write_json
 from .push_search import PUSH_ANGLES
 from .robust_baseline import parts, robust_envelope
 
-__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "part_row",
-           "robust_mpc", "run", "rows", "terminal_law"]
+__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
+           "part_row", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
 HORIZON = 3
@@ -57,6 +57,8 @@ COST = "foot shear 1e+05"
 PENETRATION_WEIGHT = 1e3
 #: Closed-loop steps per push of :func:`closed_loop_times`.
 STEPS = 40
+#: Bisection steps of :func:`largest_fraction`.
+FRACTION_STEPS = 6
 
 
 def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
@@ -122,7 +124,8 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
     disturbance of the set; every step must have a plan and keep the domain.
 
     Returns the runs, the steps without a plan or outside the domain, and the wall and CPU
-    time per step (ms: median, max), with the load average.
+    time per step after the first of each run and the wall time of the first steps (ms:
+    median, 95th percentile, max), with the load average.
 
     Parameters
     ----------
@@ -136,17 +139,19 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
     """
     uncertain, rng = mpc.uncertain, np.random.default_rng(seed)
     pwa, W = uncertain.nominal, uncertain.disturbance
-    wall, cpu, failures, runs = [], [], 0, 0
+    wall, cpu, first, failures, runs = [], [], [], 0, 0
     for angle, speed in zip(angles, speeds):
         for fraction in fractions:
             x = push_state(angle, fraction * speed)
             mpc.reset()
             runs += 1
-            for _ in range(steps):
+            for k in range(steps):
                 start, clock = time.perf_counter(), time.process_time()
                 solution = mpc.solve_receding(x)
-                wall.append(time.perf_counter() - start)
-                cpu.append(time.process_time() - clock)
+                # The first step of a run has no stored plan to start from: apart.
+                (first if k == 0 else wall).append(time.perf_counter() - start)
+                if k > 0:
+                    cpu.append(time.process_time() - clock)
                 if not solution.success:
                     failures += 1
                     break
@@ -161,9 +166,11 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
                     failures += 1
                     break
     load = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else []
-    return {"runs": runs, "failures": failures, "steps": len(wall),
-            "wall_ms": [1e3 * float(np.median(wall)), 1e3 * float(np.max(wall))],
-            "cpu_ms": [1e3 * float(np.median(cpu)), 1e3 * float(np.max(cpu))], "load": load}
+    def ms(values):
+        return [1e3 * float(np.median(values)), 1e3 * float(np.percentile(values, 95)),
+                1e3 * float(np.max(values))]
+    return {"runs": runs, "failures": failures, "steps": len(wall) + len(first),
+            "wall_ms": ms(wall), "cpu_ms": ms(cpu), "first_ms": ms(first), "load": load}
 
 
 def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
@@ -198,6 +205,52 @@ def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, hor
             "terminal_rows": mpc.terminal.rows, "mpc": mpc}
 
 
+def scaled(nominal: UncertaintyIntervals, part: UncertaintyIntervals,
+           fraction: float) -> UncertaintyIntervals:
+    """``part`` shrunk toward ``nominal`` (a set of points): every interval end and the
+    disturbance bound moved to ``nominal + fraction (part - nominal)``.
+
+    Parameters
+    ----------
+    nominal, part : UncertaintyIntervals
+    fraction : float
+        In ``[0, 1]``.
+    """
+    def toward(a, b):
+        return tuple(x + fraction * (y - x) for x, y in zip(a, b))
+    return UncertaintyIntervals(
+        toward(nominal.foot_friction, part.foot_friction), toward(nominal.friction, part.friction),
+        toward(nominal.stiffness, part.stiffness), toward(nominal.mass, part.mass),
+        nominal.disturbance + fraction * (part.disturbance - nominal.disturbance))
+
+
+def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, horizon: int,
+                     angles: Sequence[float], steps: int = FRACTION_STEPS) -> dict:
+    """The largest fraction of ``part`` (:func:`scaled` toward the nominal body) whose robust
+    MPC exists, by bisection, with its envelope: how far each part of the set can go.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    part : UncertaintyIntervals
+    horizon : int
+    angles : Sequence[float]
+    steps : int, default FRACTION_STEPS
+    """
+    nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
+                                   (params.stiffness,) * 2, (params.mass,) * 2)
+    low, high, best = 0.0, 1.0, None
+    for _ in range(steps):
+        fraction = 0.5 * (low + high)
+        row = part_row(params, scaled(nominal, part, fraction), horizon, angles)
+        if row["certified"]:
+            low, best = fraction, row
+        else:
+            high = fraction
+    return {"fraction": low,
+            "envelope": None if best is None else best["envelope"]}
+
+
 def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "slippery",
         intervals: UncertaintyIntervals = SLIPPERY_UNCERTAINTY,
         angles: Sequence[float] = PUSH_ANGLES) -> Measurement:
@@ -208,8 +261,9 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
     ----------
     out_dir : path-like
     size : Size or str
-        Quick: horizon 3 only, the robust no-contact envelope with 5 bisection steps and one
-        rate; full: horizons 2 and 3, its default search.
+        Quick: horizon 3 only, the robust no-contact envelopes (of the whole set and of friction
+        with the disturbance) with 5 bisection steps at rate 0.9; full: horizons 2 and 3,
+        their default search.
     layout : str, default "slippery"
     intervals : UncertaintyIntervals, default SLIPPERY_UNCERTAINTY
     angles : Sequence[float], default PUSH_ANGLES
@@ -230,12 +284,17 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
             mpc = row.pop("mpc", None)
             if mpc is not None and name in ("all", "friction and disturbance"):
                 row["closed_loop"] = closed_loop_times(mpc, row["envelope"], angles)
+            if mpc is None:
+                row["largest"] = largest_fraction(params, part, horizon, angles)
             document["parts"][f"N={horizon} {name}"] = row
-    start = time.perf_counter()
-    baseline = (robust_envelope(params, intervals, angles, rates=(None,), steps=5) if quick
-                else robust_envelope(params, intervals, angles))
-    document["no_contact"] = {"envelope": list(baseline.envelope), "speed": baseline.speed,
-                              "seconds": time.perf_counter() - start}
+    document["no_contact"] = {}
+    for name in ("all", "friction and disturbance"):
+        start = time.perf_counter()
+        baseline = (robust_envelope(params, sets[name], angles, rates=(0.9,), steps=5) if quick
+                    else robust_envelope(params, sets[name], angles))
+        document["no_contact"][name] = {"envelope": list(baseline.envelope),
+                                        "speed": baseline.speed, "rate": baseline.rate,
+                                        "seconds": time.perf_counter() - start}
     out = Path(out_dir)
     path = out if out.suffix == ".json" else out / (
         f"box_valkyrie_robust_mpc{'_quick' if quick else ''}.json")
@@ -259,18 +318,24 @@ def rows(result: Measurement) -> list[Row]:
             ours = f"{min(values.get(0.0, np.inf), values.get(180.0, np.inf)):.3f} m/s"
             note = "per direction " + ", ".join(f"{a:g}: {v:.3f}" for a, v in values.items())
         else:
-            ours, note = "none", part["message"]
+            largest = part["largest"]
+            ours = "none"
+            note = (f"{part['message']}; certified up to {100 * largest['fraction']:.1f} % of "
+                    "this part" + ("" if largest["envelope"] is None else
+                                   f" (envelope {min(largest['envelope']):.3f} m/s)"))
         out.append(Row("box_valkyrie.robust_mpc", f"robust envelope, {name}", ours, None, note))
         if "closed_loop" in part:
             loop = part["closed_loop"]
             out.append(Row("box_valkyrie.robust_mpc", f"step time, {name}",
                            f"{loop['wall_ms'][0]:.2f} ms", None,
-                           f"max {loop['wall_ms'][1]:.1f} ms wall, CPU median "
-                           f"{loop['cpu_ms'][0]:.2f} ms, {loop['failures']} of {loop['runs']} "
-                           f"runs failed, load {' '.join(loop['load'])}"))
-    baseline = doc["no_contact"]
-    out.append(Row("box_valkyrie.robust_mpc", "robust no-contact envelope",
-                   f"{min(baseline['envelope']):.3f} m/s", None,
-                   ", ".join(f"{a:g}: {v:.3f}" for a, v in zip(angles, baseline["envelope"]))))
+                           f"p95 {loop['wall_ms'][1]:.2f} ms, max {loop['wall_ms'][2]:.1f} ms "
+                           f"wall, CPU median {loop['cpu_ms'][0]:.2f} ms; first steps median "
+                           f"{loop['first_ms'][0]:.1f} ms, max {loop['first_ms'][2]:.1f} ms; "
+                           f"{loop['failures']} of {loop['runs']} runs failed, load "
+                           f"{' '.join(loop['load'])}"))
+    for name, baseline in doc["no_contact"].items():
+        out.append(Row("box_valkyrie.robust_mpc", f"robust no-contact envelope, {name}",
+                       f"{min(baseline['envelope']):.3f} m/s", None,
+                       ", ".join(f"{a:g}: {v:.3f}" for a, v in zip(angles, baseline["envelope"]))))
     return out
 
