@@ -129,12 +129,15 @@ EXPERIMENTS = {
         full_time="about 78 min measured (four layouts, one process each, under load)"),
     "robust_runs": Experiment(
         "box_valkyrie.robust_runs", "The box Valkyrie under model error: robustly certified "
-        "pushes on perturbed contact plants (bodies at the corners of the stated set and drawn "
-        "from it, random and adversarial disturbances), the nominal certified MPC on the same "
-        "runs.", quick="three directions, pushes at 50 and 100 % of the robust envelope, "
-        "two corner bodies and one drawn, random and adversarial disturbances (36 runs per "
-        "controller)", full="six directions, 25/50/75/100 % of the envelope, the 16 corners "
-        "and 26 drawn bodies, random and adversarial disturbances (2016 runs per controller)",
+        "pushes (the robust certified MPC on the part of the stated set it certifies, the "
+        "robust no-contact law on the whole set) on perturbed contact plants (bodies at the "
+        "corners of the set and drawn from it, random and adversarial disturbances), the "
+        "nominal certified MPC on the same runs.", quick="three directions, pushes at 50 and "
+        "100 % of the robust envelope, 3 bodies (the distinct corners of the least and largest "
+        "k / m at the least friction, then drawn ones), random and adversarial disturbances "
+        "(36 runs per controller and robust controller)", full="six directions, 25/50/75/100 % of the "
+        "envelope, 42 bodies (the distinct corners of the set, then drawn ones), random and "
+        "adversarial disturbances (2016 runs per controller and robust controller)",
         full_time="26 min measured (one Dask worker, load average 5 to 10)", parallel=True),
     "robust_price": Experiment(
         "box_valkyrie.robust_price", "The price of robustness: the robust certified envelope "
