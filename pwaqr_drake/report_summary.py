@@ -135,15 +135,16 @@ def _new(rows):
                      "headline\").")
     runs = [r for r in rows if r.experiment.startswith("robust_runs (")
             and r.quantity.endswith("runs recovered on perturbed plants")]
-    if len(runs) >= 2:
-        robust, nominal = (r.quantity.split(":")[0] for r in runs[:2])
-        lines.append(f"- **Certified under model error**: on plants whose friction, contact "
-                     f"stiffness and mass are drawn from a stated set (and at its corners), "
-                     f"with random and adversarial disturbances, the {robust} (certified on "
-                     f"the whole set) recovers {runs[0].ours} of its certified pushes; the "
-                     f"{nominal}, certified on the nominal model only, {runs[1].ours} of the "
-                     "same runs (rows \"robust_runs\"; the price of robustness in rows "
-                     "\"robust_price\").")
+    # Rows come in pairs per block: the robust controller, then the nominal MPC on its runs.
+    for robust, nominal in zip(runs[::2], runs[1::2]):
+        plants = robust.note.split(";")[0]
+        lines.append(f"- **Certified under model error**: on {plants} (bodies at the corners "
+                     f"of that set and drawn from it, random and adversarial disturbances), "
+                     f"the {robust.quantity.split(':')[0]}, certified on that set, recovers "
+                     f"{robust.ours} of its certified pushes; the "
+                     f"{nominal.quantity.split(':')[0]}, certified on the nominal model only, "
+                     f"{nominal.ours} of the same runs (rows \"robust_runs\"; the price of "
+                     "robustness in rows \"robust_price\").")
     pwa = [_find(rows, name, "sum of bounds over") for name in ("spring_wall", "pendulum_wall")]
     if all(pwa):
         lines.append(f"- **The PWA controller** (u = K_i x + b_i, proposed in the paper's "

@@ -188,13 +188,24 @@ def test_the_report_summary_says_what_the_runs_measured():
     from pwaqr_drake.experiments.report import Row
     from pwaqr_drake.report_summary import summary
     name = "robust_runs (slippery, quick)"
+    part = "plants of foot friction 0.18-0.2, disturbance 0.01 m/s per step; the robust MPC ..."
     text = " ".join(summary([
-        Row(name, "robust no-contact PL: runs recovered on perturbed plants", "36/36"),
+        Row(name, "robust certified MPC N=3: runs recovered on perturbed plants", "36/36", None,
+            part),
+        Row(name, "nominal certified MPC N=3: runs recovered on perturbed plants", "12/36", None,
+            part),
+        Row(name, "robust no-contact PL: runs recovered on perturbed plants", "36/36", None,
+            "plants of the whole set; uncovered events in 0 runs"),
         Row(name, "nominal certified MPC N=3: runs recovered on perturbed plants", "0/36"),
     ]).split())
-    assert ("the robust no-contact PL (certified on the whole set) recovers 36/36 of its "
-            "certified pushes; the nominal certified MPC N=3, certified on the nominal model "
-            "only, 0/36 of the same runs") in text
+    assert ("on plants of foot friction 0.18-0.2, disturbance 0.01 m/s per step (bodies at the "
+            "corners of that set and drawn from it, random and adversarial disturbances), the "
+            "robust certified MPC N=3, certified on that set, recovers 36/36 of its certified "
+            "pushes; the nominal certified MPC N=3, certified on the nominal model only, 12/36 "
+            "of the same runs") in text
+    assert ("on plants of the whole set (bodies at the corners of that set and drawn from it, "
+            "random and adversarial disturbances), the robust no-contact PL, certified on that "
+            "set, recovers 36/36") in text
 
 
 def test_the_certified_part_and_the_set_in_words():
