@@ -22,6 +22,13 @@ the domain), so the LPs number at most the non-empty cells times ``m`` and at mo
 (:attr:`LCSModes.lps` records the count), and a model with few reachable contact sets never
 touches the others.
 
+**The cover.** The growth reaches every non-empty cell when no cell is degenerate: no two of
+its rows define the same half-space and no row is identically zero (then each facet is the
+switch of exactly one contact; docs/math.md, "The cells of an LCS cover its domain"). A model
+with a degenerate cell is completed by testing every one of the ``2^m`` sets when
+``2^m <= EXHAUSTIVE_LIMIT``; otherwise the cover is not proven and :attr:`LCSModes.partition`
+is False, so that the PWA model checks it by LPs.
+
 **Uniqueness.** ``F`` is a P-matrix iff all its principal minors are positive (checked for
 ``m <= MINOR_LIMIT``); beyond that the sufficient condition ``F + F'`` positive definite is
 required. A ``F`` that fails raises :class:`NonUniqueContactError`.
@@ -44,12 +51,21 @@ from ..errors import ModelError, OptionError, PwaqrValueError, ShapeError
 from ..validation import as_array, real
 from .polyhedra import INTERIOR_TOLERANCE, inscribed_ball
 
-__all__ = ["Discretization", "InputInComplementarityError", "LCSModes",
-           "NonUniqueContactError", "MINOR_LIMIT", "is_p_matrix", "lcs_modes"]
+__all__ = ["Discretization", "EXHAUSTIVE_LIMIT", "InputInComplementarityError", "LCSModes",
+           "NonUniqueContactError", "MINOR_LIMIT", "ROW_TOLERANCE", "degeneracy", "is_p_matrix",
+           "lcs_modes"]
 
 #: Up to this many contacts the P-matrix property is decided exactly by the ``2^m - 1``
 #: principal minors; beyond, the sufficient condition ``F + F' > 0`` is used.
 MINOR_LIMIT = 16
+
+#: A model with a degenerate cell is completed by testing all ``2^m`` contact sets up to this
+#: many (one LP each).
+EXHAUSTIVE_LIMIT = 1024
+
+#: Two normalized rows ``(H_r, h_r) / |H_r|`` closer than this define the same half-space; a
+#: row with ``|(H_r, h_r)|`` below this (relative to the cell's largest row) is zero.
+ROW_TOLERANCE = 1e-9
 
 
 class NonUniqueContactError(PwaqrValueError):
@@ -86,6 +102,10 @@ class LCSModes:
     discretization : Discretization or None
     lps : int
         LPs solved to find the modes (at most ``2^m``).
+    partition : bool
+        The cells are proven to have disjoint interiors and to cover the domain (``F`` is a
+        P-matrix, and every cell is non-degenerate or all ``2^m`` sets were tested; module
+        docstring): the PWA model skips its overlap and cover LPs.
     """
 
     active_sets: tuple
@@ -99,6 +119,7 @@ class LCSModes:
     time_step: float | None
     discretization: Discretization | None
     lps: int
+    partition: bool
 
     def forces(self, mode: int, x) -> np.ndarray:
         """``lam(x)`` for ``x`` in cell ``mode``.
@@ -156,6 +177,29 @@ def is_p_matrix(F) -> tuple:
                 return False, (f"the principal minor of rows {list(rows)} is "
                                f"{minor * scale ** size:.3g}")
     return True, None
+
+
+def degeneracy(H, h) -> str | None:
+    """Why ``{x : H x <= h}`` is degenerate, or None: a row is zero (``lam_k`` or ``w_k``
+    vanishes on the whole cell, whose interior then is another set's too) or two rows define the
+    same half-space (a facet may switch several contacts at once; module docstring).
+
+    Parameters
+    ----------
+    H : ndarray, shape (r, n)
+    h : ndarray, shape (r,)
+    """
+    rows = np.hstack([H, h[:, None]])
+    size = np.linalg.norm(rows, axis=1)
+    if np.any(size <= ROW_TOLERANCE * max(float(size.max(initial=0.0)), 1e-300)):
+        return "zero row"
+    norms = np.linalg.norm(H, axis=1)
+    # A constant row 0 <= h_r with h_r > 0 holds everywhere: no facet, no switch.
+    keep = norms > ROW_TOLERANCE * size
+    unit = rows[keep] / norms[keep, None]
+    gaps = np.linalg.norm(unit[:, None, :] - unit[None, :, :], axis=2)
+    return "same half-space" if np.any(gaps[np.triu_indices(len(unit), 1)] <= ROW_TOLERANCE) \
+        else None
 
 
 def _cell(E, F, c, active, domain):
@@ -277,7 +321,17 @@ def lcs_modes(A, B, D, E, F, c=None, d=None, H=None, *, domain: HPolyhedron,
             if tested[active]:
                 found.append(active)
             frontier.extend(active ^ {j} for j in range(m) if active ^ {j} not in tested)
+    def reasons():
+        return {degeneracy(*_cell(E, F, c, tuple(sorted(s)), domain)[:2]) for s in found} - {None}
+
+    if reasons() and 2 ** m <= EXHAUSTIVE_LIMIT:
+        for size in range(m + 1):
+            for active in map(frozenset, combinations(range(m), size)):
+                if active not in tested:
+                    tested[active] = ball(tuple(sorted(active)))[0] > INTERIOR_TOLERANCE
+                    found += [active] if tested[active] else []
     found.sort(key=lambda s: (len(s), sorted(s)))
+    why = reasons()
 
     A_d, B_d, c_d, cells, gains, offsets = [], [], [], [], [], []
     for active in found:
@@ -293,4 +347,5 @@ def lcs_modes(A, B, D, E, F, c=None, d=None, H=None, *, domain: HPolyhedron,
                     B=tuple(B_d), c=tuple(c_d), cells=tuple(cells), domain=domain,
                     force_gain=tuple(gains), force_offset=tuple(offsets), time_step=time_step,
                     discretization=None if time_step is None else discretization,
-                    lps=len(tested))
+                    lps=len(tested), 
+                    partition=not why or (len(tested) == 2 ** m and "zero row" not in why))

@@ -42,8 +42,9 @@ class PiecewiseAffineSystem:
         The state set ``𝕏`` that the cells partition; ``R^n`` when omitted.
     partition : bool, optional
         True only when the caller has proved that the cells partition the domain (as
-        :meth:`from_lcs` has for a P-matrix LCP): the pairwise overlap LPs are skipped and no
-        part of the domain is taken to be in no cell. Default False: both are checked.
+        :meth:`from_lcs` does where :attr:`~pwaqr_drake.model.lcs.LCSModes.partition` holds):
+        the pairwise overlap LPs are skipped and no part of the domain is taken to be in no
+        cell (:meth:`uncovered_pieces`, :attr:`partition`). Default False: both are checked.
 
     Raises
     ------
@@ -118,6 +119,7 @@ class PiecewiseAffineSystem:
             raise ModelError(f"cells {i} and {j} overlap: the state {point} lies inside both "
                              "(the cells must partition the domain; only boundaries may be "
                              "shared)")
+        self._partition = bool(partition)
         self._uncovered = {(): ()} if partition else {}
         self._lcs = None
         # Cells first, the domain last (see locate).
@@ -173,12 +175,18 @@ class PiecewiseAffineSystem:
         """
         modes = lcs_modes(A, B, D, E, F, c, d, H, domain=domain, time_step=time_step,
                           discretization=discretization)
-        # A P-matrix LCP's cells have disjoint interiors and cover R^n: the pairwise overlap
-        # LPs (s^2 / 2 of them) are not needed.
+        # Where lcs_modes proves that the cells partition the domain (docs/math.md, "The cells
+        # of an LCS cover its domain"), the overlap LPs (s^2 / 2) and the cover LPs are skipped.
         system = cls(modes.A, modes.B, modes.c, cells=modes.cells, domain=modes.domain,
-                     partition=True)
+                     partition=modes.partition)
         system._lcs = modes
         return system
+
+    @property
+    def partition(self) -> bool:
+        """True when the cells were proven at construction to partition the domain (the
+        ``partition`` argument): :meth:`uncovered_pieces` then solves no LP."""
+        return self._partition
 
     @property
     def lcs(self) -> LCSModes | None:

@@ -47,10 +47,15 @@ def forbidden_sets(pwa, cells, transitions) -> list:
     transitions : sequence of (int, int) or None
         The pairs ``(i, j)`` the certificate covers; None: all.
     """
-    polytopes = [HPolyhedron(H, h) for H, h in cells]
+    own = [cell_region(pwa, i) for i in range(pwa.num_modes)]
+    # The plant's own cells, proven at construction to cover the domain (docs/math.md, "The
+    # cells of an LCS cover its domain"), leave no gap: no set difference, no LP.
+    proven = pwa.partition and len(cells) == len(own) and all(
+        np.array_equal(H, G) and np.array_equal(h, g) for (H, h), (G, g) in zip(cells, own))
+    polytopes = [] if proven else [HPolyhedron(H, h) for H, h in cells]
     # A piece whose most interior point lies in a cell by the membership rule is no gap: the
     # set difference's LPs can return a piece of zero width in anisotropic units.
-    gaps = [piece for piece in uncovered_pieces(pwa.domain, polytopes)
+    gaps = [piece for piece in (uncovered_pieces(pwa.domain, polytopes) if polytopes else ())
             if not any(contains(H, h, uncovered_point(pwa.domain, piece)) for H, h in cells)]
     allowed = None if transitions is None else {tuple(pair) for pair in transitions}
     return [gaps + [cell_region(pwa, j) for j in range(pwa.num_modes)
