@@ -1,7 +1,7 @@
-"""The retry of the hub form (``pair_form="auto"``) in the exact shared form: a system whose
-two modes have a switched Lyapunov function but no common quadratic one, where the hub's
-common bound ``U`` (a common ``V``: docs/math.md, "A common bound") is infeasible and the
-shared form certifies; the retried result checked by sampling the decrease of every pair."""
+"""The retry of the hub form (``pair_form="auto"``) in the exact shared form: a system of two
+stable autonomous modes where the hub (a common quadratic ``V``: docs/math.md, "A common
+bound") fails, its solution's ``W`` singular, and the shared (switched ``V``) form certifies;
+the retried result checked by sampling the decrease of every pair."""
 
 import dataclasses
 

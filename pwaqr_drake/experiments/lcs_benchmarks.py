@@ -5,8 +5,9 @@ the PWA model of its LCS (modes found, LPs spent), our PL controller (SDP2* wher
 affine, else SDP2, :func:`~pwaqr_drake.synthesize_pl`; where SDP2 cannot certify a cone system,
 the cone alternation :func:`~pwaqr_drake.synthesize_local` with ``cones=True`` from
 :func:`contact_lqr_seed`, or on the 576-mode system that seed's common-V certificate), the
-certified MPC of :func:`certified_mpc` with the terminal of our last certified law (not on
-the 576-mode system, docs/lcs.md), and the published contact-aware law
+certified MPC of :func:`certified_mpc` with the terminal of our last certified law (on the
+576-mode system N = 1 by branch and bound, whose terminal needs no cover LPs: the cells of a
+P-matrix LCS are proven to cover the domain, docs/math.md), and the published contact-aware law
 ``u = K x + L lam`` as a PL law (:meth:`~pwaqr_drake.model.lcs.LCSModes.contact_aware_law`)
 certified or refuted by :func:`~pwaqr_drake.certify_gains` with the cone S-procedure (and one
 common ``V`` on the 576-mode system, where all ``(i, j)`` pairs would be 331,776 blocks). For each
@@ -47,6 +48,10 @@ START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
 #: Closed-loop steps of the certified MPC from each initial state (3 s at h = 10 ms).
 MPC_STEPS = 300
 
+#: The MPC horizon; on the common-V systems (above :data:`COMMON_ABOVE` modes) N = 1, by
+#: branch and bound: one N = 2 plan there took more than 8 minutes (docs/lcs.md).
+MPC_HORIZON, COMMON_MPC_HORIZON = 2, 1
+
 #: The input-cost divisors tried for the seed of the cone alternation (:func:`contact_lqr_seed`).
 SEED_SCALES = (1.0, 10.0, 100.0, 1000.0)
 
@@ -82,6 +87,7 @@ class MPCRecord:
 
     terminal: str
     horizon: int
+    search: str
     feasible: int
     worst_bound: float | None
     worst_ratio: float | None
@@ -145,7 +151,8 @@ def law_record(law, method, result, pwa, seconds, licence) -> LawRecord:
     return LawRecord(law, method, True, result.message, seconds, bound, len(x0), widths, licence)
 
 
-def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCRecord:
+def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = MPC_HORIZON,
+                  search: str = "enumerate") -> MPCRecord:
     """:class:`MPCRecord` of certified MPC of ``horizon`` with ``result``'s terminal, run in
     closed loop on the PWA model from the peer's initial states (:func:`starts`).
 
@@ -157,10 +164,12 @@ def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCReco
     Q, R : array_like
     terminal : str
         Which law gives the terminal (for the report).
-    horizon : int, default 2
+    horizon : int, default MPC_HORIZON
+    search : str, default "enumerate"
+        As :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` takes it.
     """
     start, cpu = time.perf_counter(), time.process_time()
-    mpc = CertifiedMPC(pwa, result, horizon, Q, R)
+    mpc = CertifiedMPC(pwa, result, horizon, Q, R, search=search)
     Q, R = pwa.per_mode_costs(Q, R)
     bounds, ratios, failed = [], [], 0
     for x in starts(pwa.num_states):
@@ -180,7 +189,7 @@ def certified_mpc(pwa, result, Q, R, terminal: str, horizon: int = 2) -> MPCReco
             cost += float(x @ Q[i] @ x + u @ R[i] @ u)
             x = pwa.step(x, u)
         ratios.append(cost / bounds[-1])
-    return MPCRecord(terminal, horizon, len(bounds), max(bounds, default=None),
+    return MPCRecord(terminal, horizon, search, len(bounds), max(bounds, default=None),
                      max(ratios, default=None), failed, time.perf_counter() - start,
                      time.process_time() - cpu)
 
@@ -285,8 +294,9 @@ def run_benchmark(name: str) -> BenchmarkRecord:
         else:
             laws += (law_record("ours", method, result, pwa, time.perf_counter() - start,
                                 OUR_LICENCE),)
-            certified += [(laws[-1], result)] if laws[-1].success and not common else []
-    mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method)
+            certified += [(laws[-1], result)] if laws[-1].success else []
+    mpc = (certified_mpc(pwa, certified[-1][1], system.Q, system.R, certified[-1][0].method,
+                         *((COMMON_MPC_HORIZON, "branch-and-bound") if common else ()))
            if certified else None)
     return BenchmarkRecord(name=name, states=pwa.num_states,
                            contacts=modes.force_gain[0].shape[0], modes=pwa.num_modes,
@@ -353,8 +363,8 @@ def rows(result: LCSBenchmarksResult) -> list[Row]:
         mpc = record.mpc
         if mpc is not None:
             found.append(Row(
-                "lcs_benchmarks", f"{record.name}: certified MPC N = {mpc.horizon} "
-                                  f"(terminal: {mpc.terminal})",
+                "lcs_benchmarks", f"{record.name}: certified MPC N = {mpc.horizon}, "
+                                  f"{mpc.search} (terminal: {mpc.terminal})",
                 f"{mpc.feasible}/{START_COUNT} starts", None,
                 f"worst J_N(x0) {_fmt(mpc.worst_bound)}, closed-loop cost / J_N(x0) at most "
                 f"{_fmt(mpc.worst_ratio)} over {MPC_STEPS} steps, {mpc.failed_steps} failed "
