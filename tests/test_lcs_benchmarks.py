@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from pwaqr_drake import PiecewiseAffineSystem, box
+from pwaqr_drake import PiecewiseAffineSystem, box, synthesize_pl
 from pwaqr_drake.experiments import lcs_benchmarks
+from pwaqr_drake.systems.cdesign import benchmarks
 from pwaqr_drake.reproduce import EXPERIMENTS
 
 
@@ -57,3 +58,19 @@ def test_the_stabilizability_screen_passes_a_stabilizable_model():
                                                 [[1.0, 0.0]], [[1.0]],
                                                 domain=box(-np.ones(2), np.ones(2)), time_step=0.1)
     assert "not stabilizable" in lcs_benchmarks.unstabilizable_origin_mode(unactuated)
+
+
+def test_certified_mpc_by_branch_and_bound_stays_below_its_bound():
+    # The search the 576-mode system takes (branch and bound), on the cart-pole (at N = 2: at
+    # N = 1 none of the 20 starts has a plan there): the closed-loop cost never exceeds the
+    # first plan's certified J_N(x0), and the plans are those of the enumeration.
+    system = benchmarks.load("cartpole")
+    pwa = system.pwa
+    assert pwa.partition
+    result = synthesize_pl(pwa, system.Q, system.R, method="SDP2*")
+    searched, enumerated = (lcs_benchmarks.certified_mpc(pwa, result, system.Q, system.R,
+                                                         "SDP2*", 2, search)
+                            for search in ("branch-and-bound", "enumerate"))
+    assert searched.search == "branch-and-bound" and searched.feasible == enumerated.feasible >= 1
+    assert searched.failed_steps == 0 and 0 < searched.worst_ratio <= 1 + 1e-9
+    assert abs(searched.worst_bound - enumerated.worst_bound) <= 1e-6 * enumerated.worst_bound
