@@ -73,7 +73,7 @@ from .size import check_memory, estimate_memory
 from .successor import PairForm, SharedModes, pair_form
 from .results import PLSynthesisResult
 
-__all__ = ["synthesize_pl"]
+__all__ = ["solve_problem", "synthesize_pl"]
 
 #: Scales ``s`` tried in turn for the first pass, in the variables ``W' = s W``, until the
 #: solver reports a solution.
