@@ -11,6 +11,8 @@ from pydrake.geometry.optimization import HPolyhedron
 from pwaqr_drake import PiecewiseAffineSystem, synthesize_pl
 from pwaqr_drake.synthesis import pl, successor
 
+from test_robust_synthesis import double_integrator
+
 #: Two stable modes (found by a seeded search: 3 of 28 random pairs behave so), no input.
 A0 = [[-0.46219102096517006, -1.739560630305912], [0.2876088885407918, -0.0553182218201095]]
 A1 = [[-0.5255430313973574, 0.45887349016254564], [0.4862625000368436, -0.38073512063941245]]
@@ -67,3 +69,12 @@ def test_no_retry_when_the_shared_form_is_too_large(monkeypatch):
 def test_an_explicit_hub_is_not_retried():
     hub = synthesize_pl(system(), Q, R, pair_form="hub")
     assert not hub.success and "retried" not in hub.message
+
+
+def test_a_failed_robust_synthesis_has_no_hub_to_retry():
+    # The robust synthesis poses no shared modes; its failure comes back as it is.
+    uncertain = double_integrator(spread=0.95, disturbance=0.5)
+    result = synthesize_pl(uncertain, np.eye(2), np.eye(1), "SDP2",
+                           input_bounds=([-0.01], [0.01]), robust_rate=0.5)
+    assert not result.success and "PrimalInfeasible" in result.message
+    assert "retried" not in result.message

@@ -29,7 +29,7 @@ from .coordinates import decoupled_groups, refine_gains
 from .formulation import Formulation, SolvedPass, is_positive_definite, lyapunov_and_gains
 from .methods import Method, check_arguments
 from .options import PLSynthesisOptions
-from .successor import pair_form, shared_modes
+from .successor import SharedModes, pair_form, shared_modes
 from .results import PLSynthesisResult
 from .robust import add_invariance_lmis, certify_law, check_region, robust_models
 
@@ -103,7 +103,7 @@ class PLProblem:
         groups = (decoupled_groups(pwa, Q, R, x0, slabs, constraints.coupled_states(pwa))
                   if options.decouple else [(np.arange(pwa.num_states),
                                              np.arange(pwa.num_inputs))])
-        models, shared = (), frozenset()
+        models, shared = (), SharedModes()
         if uncertain is not None:
             # The shared successor bound is written for one model per mode.
             models, groups = robust_models(uncertain, None, groups)
