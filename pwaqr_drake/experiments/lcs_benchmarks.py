@@ -49,7 +49,7 @@ START_COUNT, START_RANGE, START_SEED = 20, 0.1, 0
 MPC_STEPS = 300
 
 #: The MPC horizon; on the common-V systems (above :data:`COMMON_ABOVE` modes) N = 1, by
-#: branch and bound: one N = 2 plan there took more than 7 minutes (docs/lcs.md).
+#: branch and bound: one N = 2 plan there took 155 s wall at load 4 (docs/lcs.md).
 MPC_HORIZON, COMMON_MPC_HORIZON = 2, 1
 
 #: The input-cost divisors tried for the seed of the cone alternation (:func:`contact_lqr_seed`).
