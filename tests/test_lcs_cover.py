@@ -5,6 +5,7 @@ then the LP check finds the gap; the terminal level uses it without the set diff
 
 import numpy as np
 import pytest
+from scipy.optimize import linprog
 from pydrake.geometry.optimization import HPolyhedron
 
 from pwaqr_drake import PiecewiseAffineSystem, box
@@ -29,8 +30,24 @@ def test_a_proven_cover_agrees_with_the_lp_checks(seed):
     assert pwa.partition and pwa.lcs.partition
     assert 1 < pwa.num_modes and pwa.lcs.lps < 2 ** 5     # grown by adjacency, not brute force
     assert pwa.uncovered_pieces() == ()
-    assert len(cover.uncovered_pieces(pwa.domain, pwa.cells)) == 0
+    # The LP set difference may keep a face the cells share, written twice up to rounding (its
+    # own LPs' resolution is above the cover's floor): each piece it reports must then have
+    # no interior, by an LP of our own with the domain's rows.
+    scale = cover.cover_scale(pwa.domain, pwa.cells)
+    for H, h in cover.uncovered_pieces(pwa.domain, pwa.cells):
+        assert inscribed_radius(np.vstack([H, pwa.domain.A()]),
+                                np.concatenate([h, pwa.domain.b()])) < 1e-9 * scale
     assert cover.overlaps(pwa.domain, pwa.cells) == ()
+
+
+def inscribed_radius(H, h):
+    """The largest ball in ``{H x <= h}`` (scipy's HiGHS, not the code under test)."""
+    norms = np.linalg.norm(H, axis=1)
+    n = H.shape[1]
+    result = linprog(np.r_[np.zeros(n), -1.0], A_ub=np.c_[H, norms], b_ub=h,
+                     bounds=[(None, None)] * n + [(0, None)], method="highs")
+    assert result.status == 0
+    return result.x[-1]
 
 
 def test_a_degenerate_cell_is_completed_by_brute_force():
