@@ -68,6 +68,7 @@ from ..model.tighten import planning_cells
 from ..records import SolveStatus
 from ..validation import integer, real
 from .condense import CondensedSequence, SequenceGroup, condense
+from .farkas_cuts import FarkasCuts
 from .feasible_set import MPCFeasibleSet
 from .first_step import FirstStep, SequenceDecisions
 from .options import choice
@@ -199,6 +200,9 @@ class CertifiedMPC:
         self.groups = {first: SequenceGroup([self.condensed(sequence) for sequence in
                                              self.problem.sequences(first)])
                        for first in range(pwa.num_modes)} if enumerate_all else None
+        #: First mode -> its Farkas cuts (:mod:`.farkas_cuts`, found by :meth:`prepare`).
+        self.cuts = ({first: FarkasCuts(group) for first, group in self.groups.items()}
+                     if enumerate_all else None)
         self.prefixes = None if enumerate_all else PrefixBounds(self)
         self._plan = None
 
@@ -213,6 +217,31 @@ class CertifiedMPC:
         if sequence not in self._condensed:
             self._condensed[sequence] = condense(self.problem.rows(sequence))
         return self._condensed[sequence]
+
+    def prepare(self, states: ArrayLike) -> int:
+        """Find the Farkas cuts (:mod:`.farkas_cuts`) of the sequences at ``states``
+        (offline): lower bounds that see a sequence's rows, valid at every state, which let
+        the enumeration skip the sequences whose rows are empty; returns the cuts added. The
+        plans and the optimum are those without them (the bounds are weak-duality bounds).
+
+        Parameters
+        ----------
+        states : (k, n) array_like
+            States like those the MPC will start from (e.g. pushes of the envelope).
+
+        Raises
+        ------
+        MethodError
+            The MPC searches by branch and bound (its prefixes have no cuts).
+        ShapeError
+            A state of the wrong shape.
+        """
+        if self.cuts is None:
+            raise MethodError("CertifiedMPC.prepare: Farkas cuts serve the enumeration; this "
+                              "MPC was built with search='branch-and-bound'")
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        return sum(self.cuts[self.pwa.mode_of(x)].learn(x)
+                   for x in map(self._checked_state, states))
 
     def feasible_set(self) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
@@ -344,22 +373,17 @@ class CertifiedMPC:
             visited = branch_and_bound(self.prefixes, x0, decisions)
         else:
             group = self.groups[pwa.mode_of(x0)]
-            g_all = group.F @ x0 + group.f
-            free = -np.einsum("sij,sj->si", group.Hinv, g_all)
-            bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
-                      + group.w + np.einsum("si,si->s", g_all, free))
-            rhs_all = group.b + group.E @ x0
-            inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
-                            + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
+            bounds = self.cuts[pwa.mode_of(x0)].bounds(x0, group.minima(x0))
             for index in np.argsort(bounds):
                 if bounds[index] >= decisions.best_cost:
                     break
                 sequence, data = group.sequences[index], group.raw[index]
-                if inside[index] and feasible(data, free[index], x0, data.rows.piece):
-                    decisions.offer(sequence, free[index], bounds[index])
+                free = group.minimizer(index, x0)
+                if feasible(data, free, x0, data.rows.piece):
+                    decisions.offer(sequence, free, data.cost(free, x0))
                 else:
-                    decisions.visit(sequence, data, g_all[index],
-                                    rhs_all[index][:len(data.b)], bounds[index])
+                    decisions.visit(sequence, data, data.F @ x0 + data.f,
+                                    data.b + data.E @ x0, bounds[index])
             decisions.settle()
             visited = len(group.sequences)
         seconds = time.perf_counter() - start

@@ -165,3 +165,32 @@ class SequenceGroup:
         self.E = np.array([np.vstack([d.E, np.zeros((p, d.E.shape[1]))])
                            for d, p in zip(data, pad)])
         self.b = np.array([np.concatenate([d.b, np.ones(p)]) for d, p in zip(data, pad)])
+        # The unconstrained minimizer -Hinv (F x_0 + f) and minimum, affine and quadratic in
+        # x_0 (one small product per step instead of the batched solve).
+        HF = np.einsum("sij,sjk->sik", self.Hinv, self.F)
+        Hf = np.einsum("sij,sj->si", self.Hinv, self.f)
+        self.M, self.m0 = -HF, -Hf
+        self.Yfree = self.Y - np.einsum("sji,sjk->sik", self.F, HF)
+        self.Yfree = 0.5 * (self.Yfree + self.Yfree.transpose(0, 2, 1))
+        self.yfree = self.y - np.einsum("sji,sj->si", self.F, Hf)
+        self.wfree = self.w - np.einsum("si,si->s", self.f, Hf)
+
+    def minima(self, x0: np.ndarray) -> np.ndarray:
+        """The unconstrained minimum of every sequence's cost at ``x0`` (lower bounds).
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        """
+        return (self.Yfree @ x0) @ x0 + 2.0 * (self.yfree @ x0) + self.wfree
+
+    def minimizer(self, k: int, x0: np.ndarray) -> np.ndarray:
+        """The unconstrained minimizer of sequence ``k`` at ``x0``.
+
+        Parameters
+        ----------
+        k : int
+            Its position.
+        x0 : (n,) ndarray
+        """
+        return self.M[k] @ x0 + self.m0[k]
