@@ -1,7 +1,8 @@
 """Box Valkyrie: the certified MPC's time per control step in the worst case, first steps apart.
 
 Run ``python3 benchmarks/mpc_realtime.py [--quick] [--out DIR] [--cases layout:N ...]
-[--methods exact bounded bounded/branch-and-bound] [--angles DEG ...]``. Per case (layout of
+[--methods exact bounded bounded+cuts bounded/branch-and-bound] [--angles DEG ...]
+[--realtime]``. Per case (layout of
 ``pwaqr_drake.systems.box_valkyrie.LAYOUTS`` and horizon ``N``): the no-contact SDP4 of the
 push-envelope experiment as the terminal set (``push_search.certified_envelope`` at the quick
 size), the contact-aware certified MPC (``push_mpc.certified_mpc``), its certified envelope per
@@ -17,11 +18,18 @@ the timings: the machine is shared. ``--angles`` replaces the push directions
 (``push_search.PUSH_ANGLES``, degrees) of the terminal set, the envelope and the runs: fewer
 directions make a smaller problem (the test of the script runs one).
 
+The cyclic garbage collector is frozen after the setup and held off during each step (as
+a control thread would); ``--realtime`` asks for ``SCHED_FIFO`` (recorded in the output, with
+the refusal when it is not permitted). ``bounded+cuts`` prepares the Farkas cuts of
+:mod:`pwaqr_drake.mpc.farkas_cuts` offline (:data:`PREPARE_FRACTIONS`; their count and time
+are recorded).
+
 Writes ``DIR/mpc_realtime.json`` (``DIR`` = ``benchmarks/results/mpc_realtime[_quick]``) and
 prints a Markdown table.
 """
 
 import argparse
+import gc
 import json
 import os
 import time
@@ -40,9 +48,14 @@ from pwaqr_drake.systems.box_valkyrie.model import push_costs
 PERIOD = 0.05
 DEFAULT_CASES = ("slippery:3", "slippery_fast:5", "corridor:3")
 QUICK_CASES = ("slippery:3",)
-#: The CertifiedMPC options compared: today's cone re-solves, the bounded first step, and the
-#: bounded first step with the branch and bound over mode sequences.
-METHODS = ("exact", "bounded", "bounded/branch-and-bound")
+#: The CertifiedMPC options compared: the cone re-solves, the bounded first step, the bounded
+#: first step with the Farkas cuts prepared offline (``+cuts``, :meth:`CertifiedMPC.prepare`
+#: at :data:`PREPARE_FRACTIONS` of the envelope along every push direction), and the bounded
+#: first step with the branch and bound over mode sequences.
+METHODS = ("exact", "bounded", "bounded+cuts", "bounded/branch-and-bound")
+#: The pushes the cuts are prepared at, as fractions of the certified envelope (none of them
+#: the 25/50/75 % pushes that are measured; 100 % is the envelope's boundary).
+PREPARE_FRACTIONS = tuple(np.linspace(0.04, 1.0, 12))
 
 
 def law_unit() -> float:
@@ -73,9 +86,15 @@ class CPUTimed:
         return self.mpc.solve(x0)
 
     def solve_receding(self, x):
+        # The cyclic garbage collector is held off during the step (a control thread runs
+        # it between steps); what the setup allocated is frozen out of its scans (main()).
+        gc.disable()
         start = time.thread_time()
-        solution = self.mpc.solve_receding(x)
-        self.runs[-1].append(time.thread_time() - start)
+        try:
+            solution = self.mpc.solve_receding(x)
+        finally:
+            self.runs[-1].append(time.thread_time() - start)
+            gc.enable()
         return solution
 
     def control(self, x):
@@ -105,8 +124,16 @@ def run_case(layout: str, horizon: int, methods, unit: float, angles=PUSH_ANGLES
     for method in methods:
         # "first_step" or "first_step/search" (CertifiedMPC's options).
         first_step, _, search = method.partition("/")
-        online = CPUTimed(certified_mpc(params, terminal, horizon, first_step=first_step,
-                                        search=search or "enumerate"))
+        first_step, cuts, _ = first_step.partition("+")
+        mpc = certified_mpc(params, terminal, horizon, first_step=first_step,
+                            search=search or "enumerate")
+        prepared = time.perf_counter()
+        cut_count = mpc.prepare([push_state(a, f * e) for a, e in zip(angles, envelope)
+                                 for f in PREPARE_FRACTIONS]) if cuts else 0
+        prepare_seconds = time.perf_counter() - prepared
+        gc.collect()
+        gc.freeze()
+        online = CPUTimed(mpc)
         solutions = []
 
         def make(online=online):
@@ -120,8 +147,9 @@ def run_case(layout: str, horizon: int, methods, unit: float, angles=PUSH_ANGLES
         every = [t for run in times for t in run]
         first_solutions = [c.solutions[0] for c in solutions if c.solutions]
         cpu = [run for run in online.runs if run]
+        gc.unfreeze()
         record["methods"][method] = {
-            "uptime": os.getloadavg(),
+            "uptime": os.getloadavg(), "cuts": cut_count, "prepare_seconds": prepare_seconds,
             "all": statistics(every, unit), "first": statistics(firsts, unit),
             "later": statistics(later, unit),
             "cpu_all": statistics([t for run in cpu for t in run], unit),
@@ -138,7 +166,8 @@ def run_case(layout: str, horizon: int, methods, unit: float, angles=PUSH_ANGLES
 def table(document: dict) -> str:
     """The runs as a Markdown table (ms; law steps in brackets)."""
     unit = document["law_step_us"]
-    lines = [f"PL law step {unit:.2f} us; load average {document['uptime']}",
+    lines = [f"PL law step {unit:.2f} us; load average {document['uptime']}; scheduler "
+             f"{document['scheduler']}",
              "| layout | N | method | steps | sequences visited (median) | median ms | p99 ms | "
              "max ms | first median ms | first max ms | CPU median / p99 / max ms | CPU first "
              "max ms | max QPs / cones (first) | max / period |",
@@ -167,12 +196,22 @@ def main(argv=None) -> int:
                         help="first_step[/search] options of CertifiedMPC to compare")
     parser.add_argument("--angles", nargs="+", type=float, default=list(PUSH_ANGLES),
                         help="push directions in degrees (default push_search.PUSH_ANGLES)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="run under SCHED_FIFO (priority 10) when the system permits it")
     args = parser.parse_args(argv)
+    scheduler = "default (SCHED_OTHER)"
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            scheduler = "SCHED_FIFO 10"
+        except (PermissionError, OSError) as error:
+            scheduler = f"default (SCHED_FIFO refused: {error})"
     out = args.out or (Path(__file__).parent / "results"
                        / ("mpc_realtime_quick" if args.quick else "mpc_realtime"))
     cases = args.cases or (QUICK_CASES if args.quick else DEFAULT_CASES)
     unit = law_unit()
     document = {"law_step_us": unit * 1e6, "uptime": os.getloadavg(), "period_ms": PERIOD * 1e3,
+                "scheduler": scheduler, "gc": "frozen after setup, disabled during each step",
                 "cases": []}
     for case in cases:
         layout, horizon = case.split(":")

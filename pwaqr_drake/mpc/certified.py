@@ -73,6 +73,7 @@ from .feasible_set import MPCFeasibleSet
 from .first_step import FirstStep, SequenceDecisions
 from .options import choice
 from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
+from .pruned_feasible_set import PrunedFeasibleSet
 from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone
 from .sequence_program import ANSWERED, SequenceProgram
 from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
@@ -243,9 +244,16 @@ class CertifiedMPC:
         return sum(self.cuts[self.pwa.mode_of(x)].learn(x)
                    for x in map(self._checked_state, states))
 
-    def feasible_set(self) -> MPCFeasibleSet:
+    def feasible_set(self, pruned: bool | None = None) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
-        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`).
+        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`, or with ``pruned`` the same
+        set with its sequences reached through their prefixes,
+        :class:`~pwaqr_drake.mpc.pruned_feasible_set.PrunedFeasibleSet`).
+
+        Parameters
+        ----------
+        pruned : bool, optional
+            None: pruned when the MPC searches by branch and bound (any horizon).
 
         Raises
         ------
@@ -257,7 +265,9 @@ class CertifiedMPC:
             raise MethodError("CertifiedMPC(level=None) imposes no terminal level: its "
                               "feasible set is not certified invariant (build it with "
                               "level='invariant')")
-        return MPCFeasibleSet(self.problem)
+        if pruned is None:
+            pruned = self.search is SequenceSearch.BRANCH_AND_BOUND
+        return PrunedFeasibleSet(self.problem) if pruned else MPCFeasibleSet(self.problem)
 
     def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
