@@ -50,12 +50,15 @@ DEFAULT_CASES = ("slippery:3", "slippery_fast:5", "corridor:3")
 QUICK_CASES = ("slippery:3",)
 #: The CertifiedMPC options compared: the cone re-solves, the bounded first step, the bounded
 #: first step with the Farkas cuts prepared offline (``+cuts``, :meth:`CertifiedMPC.prepare`
-#: at :data:`PREPARE_FRACTIONS` of the envelope along every push direction), and the bounded
+#: at :data:`PREPARE_FRACTIONS` of the envelope along every push direction and on
+#: :data:`ROLLOUT` steps of the model's closed loop from each), and the bounded
 #: first step with the branch and bound over mode sequences.
 METHODS = ("exact", "bounded", "bounded+cuts", "bounded/branch-and-bound")
 #: The pushes the cuts are prepared at, as fractions of the certified envelope (none of them
 #: the 25/50/75 % pushes that are measured; 100 % is the envelope's boundary).
 PREPARE_FRACTIONS = tuple(np.linspace(0.04, 1.0, 12))
+#: Steps of the closed loop on the model from each of them that may learn cuts too.
+ROLLOUT = 60
 
 
 def law_unit() -> float:
@@ -129,7 +132,7 @@ def run_case(layout: str, horizon: int, methods, unit: float, angles=PUSH_ANGLES
                             search=search or "enumerate")
         prepared = time.perf_counter()
         cut_count = mpc.prepare([push_state(a, f * e) for a, e in zip(angles, envelope)
-                                 for f in PREPARE_FRACTIONS]) if cuts else 0
+                                 for f in PREPARE_FRACTIONS], ROLLOUT) if cuts else 0
         prepare_seconds = time.perf_counter() - prepared
         gc.collect()
         gc.freeze()

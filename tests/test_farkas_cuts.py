@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from pwaqr_drake import MethodError, OptionError, ShapeError
+from pwaqr_drake import OptionError, ShapeError
 from pwaqr_drake.mpc.certified import CertifiedMPC
 from pwaqr_drake.mpc.farkas_cuts import farkas_vector
 from pwaqr_drake.systems import four_cell, pendulum_wall
@@ -77,17 +77,24 @@ def test_prepared_mpc_returns_the_same_plans_and_solves_fewer_qps(pendulum_mpcs)
     assert solved >= 10 and fewer >= 3
 
 
-def test_four_cell_prepared_receding_horizon_matches(four_cell_sdp2):
+def test_four_cell_prepared_with_rollouts_matches_in_closed_loop(four_cell_sdp2):
     pwa, sdp2 = four_cell_sdp2
-    for horizon in (2, 3):
-        plain = CertifiedMPC(pwa, sdp2, horizon, four_cell.Q, four_cell.R)
-        prepared = CertifiedMPC(pwa, sdp2, horizon, four_cell.Q, four_cell.R)
-        prepared.prepare(np.random.default_rng(4).uniform(-6, 6, size=(10, 2)))
-        for x0 in np.random.default_rng(5).uniform(-6, 6, size=(8, 2)):
-            a, b = plain.solve(x0), prepared.solve(x0)
+    args = (pwa, sdp2, 3, four_cell.Q, four_cell.R)
+    kwargs = dict(input_bounds=([-1.0], [1.0]))
+    plain, prepared = CertifiedMPC(*args, **kwargs), CertifiedMPC(*args, **kwargs)
+    starts = np.random.default_rng(4).uniform(-12, 12, size=(4, 2))
+    held = prepared.prepare(starts)
+    assert prepared.prepare(starts, rollout=8) >= held
+    for x in np.random.default_rng(5).uniform(-12, 12, size=(3, 2)):
+        plain.reset(), prepared.reset()
+        for _ in range(6):
+            a, b = plain.solve_receding(x), prepared.solve_receding(x)
             assert a.status is b.status
-            if a.success:
-                assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
+            if not a.success:
+                break
+            assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
+            i = pwa.mode_of(x)
+            x = pwa.A[i] @ x + pwa.B[i] @ a.inputs[0] + pwa.c[i]
 
 
 def test_farkas_vector_certifies_empty_rows_only():
@@ -100,7 +107,7 @@ def test_farkas_vector_certifies_empty_rows_only():
     assert farkas_vector(A, np.array([1.0, 1.0, 5.0])) is None       # feasible: no vector
 
 
-def test_bad_input(pendulum_mpcs, four_cell_sdp2):
+def test_bad_input(pendulum_mpcs):
     pwa, _, prepared, _, _ = pendulum_mpcs
     cuts = prepared.cuts[0]
     with pytest.raises(OptionError, match="nonnegative"):
@@ -111,7 +118,30 @@ def test_bad_input(pendulum_mpcs, four_cell_sdp2):
         cuts.learn(np.zeros(3))
     with pytest.raises(ShapeError):
         prepared.prepare(np.zeros((2, 5)))
-    pwa4, sdp2 = four_cell_sdp2
-    searched = CertifiedMPC(pwa4, sdp2, 2, four_cell.Q, four_cell.R, search="branch-and-bound")
-    with pytest.raises(MethodError, match="branch-and-bound"):
-        searched.prepare(np.zeros((1, 2)))
+    with pytest.raises(OptionError, match="rollout"):
+        prepared.prepare(np.zeros((1, 2)), rollout=-1)
+
+
+@pytest.mark.parametrize("horizon", [3, 5])
+def test_branch_and_bound_prepared_returns_the_enumerations_optimum(four_cell_sdp2, horizon):
+    pwa, sdp2 = four_cell_sdp2
+    args = (pwa, sdp2, horizon, four_cell.Q, four_cell.R)
+    kwargs = dict(input_bounds=([-1.0], [1.0]))
+    reference = CertifiedMPC(*args, **kwargs, search="branch-and-bound")
+    prepared = CertifiedMPC(*args, **kwargs, search="branch-and-bound")
+    assert prepared.prepare(np.random.default_rng(8).uniform(-12, 12, size=(6, 2))) > 0
+    fewer = 0
+    for x0 in np.random.default_rng(9).uniform(-12, 12, size=(6, 2)):
+        a, b = reference.solve(x0), prepared.solve(x0)
+        assert a.status is b.status
+        if a.success:
+            assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
+            fewer += b.qps < a.qps
+    assert fewer >= 2
+    if horizon == 3:
+        enumerated = CertifiedMPC(*args, **kwargs)
+        for x0 in np.random.default_rng(10).uniform(-12, 12, size=(4, 2)):
+            a, b = enumerated.solve(x0), prepared.solve(x0)
+            assert a.status is b.status
+            if a.success:
+                assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)

@@ -68,7 +68,7 @@ from ..model.tighten import planning_cells
 from ..records import SolveStatus
 from ..validation import integer, real
 from .condense import CondensedSequence, SequenceGroup, condense
-from .farkas_cuts import FarkasCuts
+from .farkas_cuts import FarkasCuts, prepare_cuts
 from .feasible_set import MPCFeasibleSet
 from .first_step import FirstStep, SequenceDecisions
 from .options import choice
@@ -219,30 +219,35 @@ class CertifiedMPC:
             self._condensed[sequence] = condense(self.problem.rows(sequence))
         return self._condensed[sequence]
 
-    def prepare(self, states: ArrayLike) -> int:
+    def prepare(self, states: ArrayLike, rollout: int = 0) -> int:
         """Find the Farkas cuts (:mod:`.farkas_cuts`) of the sequences at ``states``
         (offline): lower bounds that see a sequence's rows, valid at every state, which let
-        the enumeration skip the sequences whose rows are empty; returns the cuts added. The
-        plans and the optimum are those without them (the bounds are weak-duality bounds).
+        the search skip the sequences whose rows are empty or whose cost is high; returns
+        the cuts held. The plans and the optimum are those without them (the bounds are
+        weak-duality bounds). With branch and bound the cuts are those of the prefixes and
+        sequences its search visits (which it also condenses).
 
         Parameters
         ----------
         states : (k, n) array_like
             States like those the MPC will start from (e.g. pushes of the envelope).
+        rollout : int, default 0
+            Also run the MPC's closed loop on its own model from each state for up to this
+            many steps, and learn at every step that solved more than
+            :data:`~.farkas_cuts.ROLLOUT_QPS`
+            QPs (the states it will meet after the first step; :func:`.farkas_cuts.prepare_cuts`). The stored plan is
+            forgotten afterwards.
 
         Raises
         ------
-        MethodError
-            The MPC searches by branch and bound (its prefixes have no cuts).
         ShapeError
             A state of the wrong shape.
+        OptionError
+            ``rollout`` is negative.
         """
-        if self.cuts is None:
-            raise MethodError("CertifiedMPC.prepare: Farkas cuts serve the enumeration; this "
-                              "MPC was built with search='branch-and-bound'")
-        states = np.atleast_2d(np.asarray(states, dtype=float))
-        return sum(self.cuts[self.pwa.mode_of(x)].learn(x)
-                   for x in map(self._checked_state, states))
+        states = [self._checked_state(x) for x in np.atleast_2d(np.asarray(states,
+                                                                           dtype=float))]
+        return prepare_cuts(self, states, integer(rollout, "rollout", minimum=0))
 
     def feasible_set(self, pruned: bool | None = None) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``

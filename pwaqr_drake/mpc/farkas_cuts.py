@@ -37,12 +37,15 @@ from ctypes import c_int
 import numpy as np
 from scipy.optimize import linprog
 
-from ..errors import OptionError
+from ..errors import OptionError, OutsideDomainError
 from ..validation import as_array, integer
 from .condense import SequenceGroup
 from .qp import DAQP_INFEASIBLE, DAQP_SOLVED, PRIMAL_TOLERANCE
 
-__all__ = ["CUT_MARGIN", "FarkasCuts"]
+__all__ = ["CUT_MARGIN", "ROLLOUT_QPS", "FarkasCuts", "farkas_vector", "prepare_cuts"]
+
+#: A step of :func:`prepare_cuts`'s rollouts that solves more QPs learns cuts.
+ROLLOUT_QPS = 4
 
 #: A cut counts at ``x_0`` only when ``alpha`` is below ``-CUT_MARGIN (1 + y'|rhs|)``: clear of
 #: the rounding of its own evaluation.
@@ -180,6 +183,8 @@ class FarkasCuts:
         bounds = self.bounds(x0, minima)
         added = 0
         for k, data in enumerate(group.raw):
+            if not len(data.b):
+                continue                             # no rows: its free minimum is exact
             g, rhs = data.F @ x0 + data.f, data.b + data.E @ x0
             U, _, flag, info = daqp.solve(2.0 * data.H, 2.0 * g, data.A, rhs,
                                           np.full(len(rhs), -1e30),
@@ -229,3 +234,48 @@ def farkas_vector(A: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
     z[z < SUPPORT * float(np.max(z))] = 0.0
     last = int(np.flatnonzero(z)[-1]) + 1
     return (z / scale)[:last]
+
+
+def prepare_cuts(mpc, states: list, rollout: int) -> int:
+    """:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.prepare`: cuts at ``states``, then at
+    the steps of the closed loop on the MPC's own model from each (up to ``rollout`` steps)
+    that solved more than :data:`ROLLOUT_QPS` QPs; returns the cuts held.
+
+    Parameters
+    ----------
+    mpc : CertifiedMPC
+    states : list of (n,) ndarray
+        Checked states.
+    rollout : int
+    """
+    pwa = mpc.pwa
+
+    def learn(x):
+        if mpc.cuts is not None:
+            mpc.cuts[pwa.mode_of(x)].learn(x)
+            return
+        mpc.prefixes.learning = True             # the nodes the search visits from x
+        try:
+            mpc.solve(x)
+        finally:
+            mpc.prefixes.learning = False
+
+    for x in states:
+        learn(x)
+    for x in states:
+        mpc.reset()
+        for _ in range(rollout):
+            solution = mpc.solve_receding(x)
+            if not solution.success:
+                break
+            if solution.qps > ROLLOUT_QPS:
+                learn(x)
+            i = pwa.mode_of(x)
+            x = pwa.A[i] @ x + pwa.B[i] @ solution.inputs[0] + pwa.c[i]
+            try:
+                pwa.mode_of(x)
+            except OutsideDomainError:
+                break
+    mpc.reset()
+    cuts = mpc.cuts.values() if mpc.cuts is not None else mpc.prefixes.cuts.values()
+    return sum(each.count for each in cuts)

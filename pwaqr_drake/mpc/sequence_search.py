@@ -35,7 +35,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..model.quadratic import PiecewiseQuadratic
-from .condense import CondensedSequence, condense
+from .condense import CondensedSequence, SequenceGroup, condense
+from .farkas_cuts import FarkasCuts
 from .first_step import daqp_solve, dual_bound, row_bound
 from .options import NamedEnum
 from .problem import TerminalKind, TerminalPiece
@@ -84,6 +85,31 @@ class PrefixBounds:
             self.problems[length] = replace(problem, horizon=length, pieces=(tail,))
         self.tail = min(global_minimum(p.P, p.q, p.r) for p in problem.pieces)
         self.cache = {}
+        #: Node (prefix or full sequence) -> its Farkas cuts (:mod:`.farkas_cuts`), found
+        #: while :attr:`learning` (:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.prepare`).
+        self.cuts = {}
+        self.learning = False
+
+    def cut_bound(self, node: tuple, data: CondensedSequence, x0: np.ndarray,
+                  unconstrained: float) -> float:
+        """The node's bound by its cuts at ``x0`` (at least ``unconstrained``, its free
+        minimum); while :attr:`learning`, the node first learns cuts at ``x0``.
+
+        Parameters
+        ----------
+        node : tuple of int
+            A prefix, or a full sequence with its piece.
+        data : CondensedSequence
+            Its QP.
+        x0 : (n,) ndarray
+        unconstrained : float
+        """
+        if self.learning:
+            self.cuts.setdefault(node, FarkasCuts(SequenceGroup([data]))).learn(x0)
+        cuts = self.cuts.get(node)
+        if cuts is None:
+            return unconstrained
+        return float(cuts.bounds(x0, np.array([unconstrained]))[0])
 
     def data(self, prefix: tuple) -> CondensedSequence:
         """The condensed QP of the prefix's steps, ``x_{k+1}`` free.
@@ -111,10 +137,10 @@ class PrefixBounds:
         data = self.data(prefix)
         g = data.F @ x0 + data.f
         j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
-        unconstrained = j0 - float(g @ data.Hinv @ g)
+        unconstrained = self.cut_bound(prefix, data, x0, j0 - float(g @ data.Hinv @ g))
         A = data.A
-        if not len(A):
-            return unconstrained + self.tail
+        if not len(A) or unconstrained + self.tail >= incumbent:
+            return unconstrained + self.tail     # no rows, or pruned by its cuts
         rhs = data.b + data.E @ x0
         answer = daqp_solve(data.H, g, A, rhs)
         if answer is None:
@@ -190,8 +216,11 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
                 nodes += 1
                 pushed.append((max(lower, bounds.bound(child, x0, decisions.best_cost)), child))
             else:
-                pushed += [(max(lower, leaf_bound(mpc.condensed(child + (j,)), x0)), child + (j,))
-                           for j in range(len(problem.pieces))]
+                for j in range(len(problem.pieces)):
+                    data = mpc.condensed(child + (j,))
+                    pushed.append((max(lower, bounds.cut_bound(child + (j,), data, x0,
+                                                               leaf_bound(data, x0))),
+                                   child + (j,)))
         for bound, item in pushed:
             if bound < decisions.best_cost:
                 heapq.heappush(heap, (bound, next(counter), item))
