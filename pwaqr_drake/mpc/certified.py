@@ -206,6 +206,9 @@ class CertifiedMPC:
                      if enumerate_all else None)
         self.prefixes = None if enumerate_all else PrefixBounds(self)
         self._plan = None
+        #: Sequence -> the terminal level's multiplier of its last optimal level search
+        #: (:func:`.first_step.level_search`'s warm start).
+        self.level_hints = {}
 
     def condensed(self, sequence: tuple) -> CondensedSequence:
         """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once).
@@ -383,7 +386,7 @@ class CertifiedMPC:
         start = time.perf_counter()
         shift_cost = np.nan if shift is None else self.condensed(shift[0]).cost(shift[1], x0)
         decisions = SequenceDecisions(x0, self.first_step is FirstStep.BOUNDED,
-                                      self._cone_step, shift, shift_cost)
+                                      self._cone_step, shift, shift_cost, self.level_hints)
         if self.prefixes is not None:
             visited = branch_and_bound(self.prefixes, x0, decisions)
         else:

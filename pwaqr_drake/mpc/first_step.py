@@ -43,7 +43,7 @@ from .condense import CondensedSequence
 from .options import NamedEnum
 from .qp import DAQP_SOLVED, PRIMAL_TOLERANCE, feasible, plan_quadratic, solve_qp
 
-__all__ = ["GAP", "ITERATIONS", "MAX_SOLVES", "FirstStep", "SequenceDecisions", "daqp_solve",
+__all__ = ["BRACKET", "GAP", "ITERATIONS", "MAX_SOLVES", "FirstStep", "SequenceDecisions", "daqp_solve",
            "dual_bound", "level_search", "row_bound"]
 
 #: Relative gap between a plan's cost and the best bound at which the search stops.
@@ -55,6 +55,8 @@ MAX_SOLVES = 40
 ITERATIONS = 500
 #: Decades of ``mu`` searched for a bracket above the first guess.
 MAX_DECADES = 12
+#: The relative bracket around a hinted ``mu`` (:func:`level_search`).
+BRACKET = 0.02
 
 
 class FirstStep(NamedEnum):
@@ -159,7 +161,8 @@ def row_bound(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.nd
 
 
 def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
-                 piece, incumbent: float) -> tuple[SolveStatus, np.ndarray | None, float]:
+                 piece, incumbent: float,
+                 hints: dict | None = None) -> tuple[SolveStatus, np.ndarray | None, float]:
     """The sequence's optimum with the level of ``piece`` by DAQP QPs (module docstring):
     ``(status, U, bound)``.
 
@@ -180,6 +183,10 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
     incumbent : float
         The cost of the best plan held (``inf`` if none): the search stops once a bound
         reaches it.
+    hints : dict, optional
+        Sequence -> the ``mu*`` of its last optimal search (read as the first guess, with a
+        bracket of :data:`BRACKET` around it, and written on success): a warm start, which
+        changes the number of QPs, not what is returned (the same stopping rule).
     """
     H, A = data.H, data.A
     G, h, v0 = plan_quadratic(data, x0, piece)
@@ -202,8 +209,11 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
     if answer is None or answer[1] <= 0.0:
         return SolveStatus.UNRESOLVED, None, best   # the caller's own QP decides
     low, excess_low = (0.0, answer[0]), answer[1]
-    # The first guess balances the cost's and the level's curvature.
-    mu = float(np.trace(H) / max(np.trace(G), 1e-300))
+    sequence = data.rows.sequence
+    guess = None if hints is None else hints.get(sequence)
+    # The first guess: the hint, else the balance of the cost's and the level's curvature.
+    mu = float(np.trace(H) / max(np.trace(G), 1e-300)) if guess is None else guess
+    step = 10.0 if guess is None else 1.0 + BRACKET
     high = None
     for _ in range(MAX_DECADES):
         answer = at(mu)
@@ -213,7 +223,15 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
             high = (mu, answer[0], answer[1])
             break
         low, excess_low = (mu, answer[0]), answer[1]
-        mu *= 10.0
+        mu, step = mu * step, 10.0
+    if high is not None and guess is not None and low[0] == 0.0 and best < incumbent:
+        # The hint already meets the level: a point just below it closes the bracket.
+        mu = high[0] / (1.0 + BRACKET)
+        answer = at(mu)
+        if answer is not None and answer[1] > 0.0:
+            low, excess_low = (mu, answer[0]), answer[1]
+        elif answer is not None:
+            high = (mu, answer[0], answer[1])
     if best >= incumbent or high is None:
         return SolveStatus.UNRESOLVED, None, best
     f_low, f_high, kept = excess_low, high[2], None
@@ -221,6 +239,8 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
         U = high[1]
         cost = float(U @ H @ U + 2.0 * g @ U + j0)
         if cost - best <= GAP * (1.0 + abs(cost)) and feasible(data, U, x0, piece):
+            if hints is not None:
+                hints[sequence] = high[0]
             return SolveStatus.OPTIMAL, U, best
         if best >= incumbent or solves >= MAX_SOLVES:
             return SolveStatus.UNRESOLVED, None, best
@@ -258,11 +278,13 @@ class SequenceDecisions:
     shift : (sequence, U) or None
         The incumbent to start from, with its cost ``shift_cost``.
     shift_cost : float, default inf
+    hints : dict, optional
+        The level searches' warm starts (:func:`level_search`).
     """
 
     def __init__(self, x0, bounded: bool, cone_step, shift=None,
-                 shift_cost: float = np.inf) -> None:
-        self.x0, self.bounded, self.cone_step = x0, bounded, cone_step
+                 shift_cost: float = np.inf, hints: dict | None = None) -> None:
+        self.x0, self.bounded, self.cone_step, self.hints = x0, bounded, cone_step, hints
         self.best_cost, self.best_plan = (np.inf, None) if shift is None else (shift_cost, shift)
         self.used_shift = shift is not None
         self.qps = self.cones = self.unresolved = 0
@@ -303,7 +325,8 @@ class SequenceDecisions:
         elif not self.bounded:
             self._cone(sequence, data, g, rhs)
         elif status is SolveStatus.OPTIMAL:
-            outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost)
+            outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost,
+                                             self.hints)
             if outcome is SolveStatus.OPTIMAL:
                 self.offer(sequence, U, data.cost(U, x0))
             elif lower < self.best_cost:          # else pruned by its bound
