@@ -212,7 +212,8 @@ def test_lcs_benchmarks_quick_writes_its_json(tmp_path):
 def test_mpc_realtime_writes_its_json_with_the_law_step_ratios(tmp_path):
     # One push direction at N = 1 keeps this fast; --quick runs the six at N = 3.
     assert load("mpc_realtime").main(["--quick", "--cases", "slippery:1", "--methods", "bounded",
-                                      "exact", "--angles", "0", "--out", str(tmp_path)]) == 0
+                                      "exact", "bounded+cuts", "--angles", "0", "--out",
+                                      str(tmp_path)]) == 0
     saved = json.loads((tmp_path / "mpc_realtime.json").read_text())
     unit = saved["law_step_us"] * 1e-3                   # ms
     assert unit > 0 and saved["law_step_us_after"] > 0 and saved["period_ms"] == 50.0
@@ -220,7 +221,10 @@ def test_mpc_realtime_writes_its_json_with_the_law_step_ratios(tmp_path):
     assert (case["layout"], case["horizon"], case["angles"]) == ("slippery", 1, [0.0])
     assert len(case["certified"]) == 1 and case["certified"][0] > 0
     assert case["terminal_seconds"] > 0 and case["build_seconds"] > 0
-    assert list(case["methods"]) == ["bounded", "exact"]
+    assert list(case["methods"]) == ["bounded", "exact", "bounded+cuts"]
+    assert saved["scheduler"].startswith("default") and "disabled" in saved["gc"]
+    assert case["methods"]["bounded+cuts"]["prepare_seconds"] > 0
+    assert case["methods"]["bounded"]["cuts"] == 0 <= case["methods"]["bounded+cuts"]["cuts"]
     for m in case["methods"].values():
         # Every certified push (the four fractions of the one envelope) recovered, no failed
         # step; one first step per run.
@@ -228,7 +232,7 @@ def test_mpc_realtime_writes_its_json_with_the_law_step_ratios(tmp_path):
         assert m["first"]["count"] == m["cpu_first"]["count"] == len(CERTIFIED_FRACTIONS)
         assert m["all"]["count"] == m["first"]["count"] + m["later"]["count"]
         assert m["cpu_all"]["count"] == m["all"]["count"]
-        assert m["first_qps_max"] >= 1 and m["first_cones_max"] >= 0
+        assert m["first_qps_max"] >= 0 and m["first_cones_max"] >= 0
         assert m["sequences_median"] >= 1
         for key in ("all", "first", "later", "cpu_all", "cpu_first"):
             stats = m[key]

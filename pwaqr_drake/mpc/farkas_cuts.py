@@ -39,10 +39,11 @@ from scipy.optimize import linprog
 
 from ..errors import OptionError, OutsideDomainError
 from ..validation import as_array, integer
-from .condense import SequenceGroup
+from .condense import CondensedSequence
 from .qp import DAQP_INFEASIBLE, DAQP_SOLVED, PRIMAL_TOLERANCE
 
-__all__ = ["CUT_MARGIN", "ROLLOUT_QPS", "FarkasCuts", "farkas_vector", "prepare_cuts"]
+__all__ = ["CUT_MARGIN", "ROLLOUT_QPS", "FarkasCuts", "SingleSequence", "farkas_vector",
+           "prepare_cuts"]
 
 #: A step of :func:`prepare_cuts`'s rollouts that solves more QPs learns cuts.
 ROLLOUT_QPS = 4
@@ -64,8 +65,9 @@ class FarkasCuts:
 
     Parameters
     ----------
-    group : SequenceGroup
-        The condensed sequences of that first mode.
+    group : SequenceGroup or SingleSequence
+        The condensed sequences of that first mode (or one node of the branch and bound):
+        its ``raw`` sequences and their ``minima(x0)``.
 
     Attributes
     ----------
@@ -75,9 +77,9 @@ class FarkasCuts:
         (sequence, cut) pairs whose bound is evaluated online.
     """
 
-    def __init__(self, group: SequenceGroup) -> None:
+    def __init__(self, group) -> None:
         self.group = group
-        n = group.F.shape[2]
+        n = group.raw[0].F.shape[1]
         self.count = 0
         # Per pair: its sequence, alpha = K x_0 + k, beta, and the scale of y'|rhs| (Y, y0).
         self._index = np.zeros(0, dtype=int)
@@ -177,7 +179,7 @@ class FarkasCuts:
         """
         import daqp
 
-        x0 = as_array(x0, (self.group.F.shape[2],), "x0")
+        x0 = as_array(x0, (self.group.raw[0].F.shape[1],), "x0")
         group = self.group
         minima = group.minima(x0)
         bounds = self.bounds(x0, minima)
@@ -208,6 +210,31 @@ class FarkasCuts:
                 added += 1
                 bounds = self.bounds(x0, minima)
         return added
+
+
+class SingleSequence:
+    """One condensed QP in the form :class:`FarkasCuts` reads (``raw``, ``minima``), without
+    the stacked arrays of a :class:`~.condense.SequenceGroup`: a node of the branch and bound.
+
+    Parameters
+    ----------
+    data : CondensedSequence
+    """
+
+    def __init__(self, data: CondensedSequence) -> None:
+        self.raw = [data]
+
+    def minima(self, x0: np.ndarray) -> np.ndarray:
+        """The unconstrained minimum at ``x0``, as a one-entry array.
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        """
+        data = self.raw[0]
+        g = data.F @ x0 + data.f
+        return np.array([float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w
+                               - g @ data.Hinv @ g)])
 
 
 def farkas_vector(A: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:

@@ -35,8 +35,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..model.quadratic import PiecewiseQuadratic
-from .condense import CondensedSequence, SequenceGroup, condense
-from .farkas_cuts import FarkasCuts
+from .condense import CondensedSequence, condense
+from .farkas_cuts import FarkasCuts, SingleSequence
 from .first_step import daqp_solve, dual_bound, row_bound
 from .options import NamedEnum
 from .problem import TerminalKind, TerminalPiece
@@ -105,7 +105,7 @@ class PrefixBounds:
         unconstrained : float
         """
         if self.learning:
-            self.cuts.setdefault(node, FarkasCuts(SequenceGroup([data]))).learn(x0)
+            self.cuts.setdefault(node, FarkasCuts(SingleSequence(data))).learn(x0)
         cuts = self.cuts.get(node)
         if cuts is None:
             return unconstrained
@@ -137,10 +137,14 @@ class PrefixBounds:
         data = self.data(prefix)
         g = data.F @ x0 + data.f
         j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
-        unconstrained = self.cut_bound(prefix, data, x0, j0 - float(g @ data.Hinv @ g))
+        free = j0 - float(g @ data.Hinv @ g)
+        unconstrained = self.cut_bound(prefix, data, x0, free)
         A = data.A
-        if not len(A) or unconstrained + self.tail >= incumbent:
-            return unconstrained + self.tail     # no rows, or pruned by its cuts
+        if not len(A) or unconstrained + self.tail >= incumbent or (
+                unconstrained > free and not self.learning):
+            # No rows, pruned by its cuts, or bounded by them: a cut from a nearby state is
+            # nearly the QP's own bound, at no QP (a weaker bound only prunes less).
+            return unconstrained + self.tail
         rhs = data.b + data.E @ x0
         answer = daqp_solve(data.H, g, A, rhs)
         if answer is None:
