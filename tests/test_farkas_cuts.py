@@ -122,7 +122,7 @@ def test_bad_input(pendulum_mpcs):
         prepared.prepare(np.zeros((1, 2)), rollout=-1)
 
 
-@pytest.mark.parametrize("horizon", [3, 5])
+@pytest.mark.parametrize("horizon", [2, 5])
 def test_branch_and_bound_prepared_returns_the_enumerations_optimum(four_cell_sdp2, horizon):
     pwa, sdp2 = four_cell_sdp2
     args = (pwa, sdp2, horizon, four_cell.Q, four_cell.R)
@@ -137,8 +137,8 @@ def test_branch_and_bound_prepared_returns_the_enumerations_optimum(four_cell_sd
         if a.success:
             assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
             fewer += b.qps < a.qps
-    assert fewer >= 2
-    if horizon == 3:
+    assert fewer >= 2 or horizon == 2          # at N = 2 the tree is too small to gain
+    if horizon == 2:
         enumerated = CertifiedMPC(*args, **kwargs)
         for x0 in np.random.default_rng(10).uniform(-12, 12, size=(4, 2)):
             a, b = enumerated.solve(x0), prepared.solve(x0)

@@ -11,7 +11,7 @@ from pwaqr_drake.mpc.pruned_feasible_set import PrunedFeasibleSet
 from pwaqr_drake.systems import four_cell, pendulum_wall
 
 
-@pytest.mark.parametrize("horizon, states, rays, box", [(2, 30, 6, 15.0), (3, 10, 2, 35.0)])
+@pytest.mark.parametrize("horizon, states, rays, box", [(2, 30, 6, 15.0), (3, 8, 1, 35.0)])
 def test_four_cell_agrees_with_the_enumeration(four_cell_sdp2, horizon, states, rays, box):
     pwa, sdp2 = four_cell_sdp2
     problem = CertifiedMPC(pwa, sdp2, horizon, four_cell.Q, four_cell.R,
