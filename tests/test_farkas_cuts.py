@@ -145,3 +145,36 @@ def test_branch_and_bound_prepared_returns_the_enumerations_optimum(four_cell_sd
             assert a.status is b.status
             if a.success:
                 assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def random_family():
+    from pwaqr_drake.synthesis.pl import synthesize_pl
+    from pwaqr_drake.testing import certifiable_family
+
+    pwa = certifiable_family(3, 3, 1, seed=4, bounded=True)
+    Q, R = np.eye(3), np.eye(1)
+    return pwa, synthesize_pl(pwa, Q, R), Q, R
+
+
+@pytest.mark.parametrize("horizon", [2, 3])
+def test_random_pwa_prepared_searches_return_the_plain_optimum(random_family, horizon):
+    pwa, result, Q, R = random_family
+    args = (pwa, result, horizon, Q, R)
+    kwargs = dict(input_bounds=([-2.0], [2.0]))
+    plain = CertifiedMPC(*args, **kwargs)
+    prepared = CertifiedMPC(*args, **kwargs)
+    searched = CertifiedMPC(*args, **kwargs, search="branch-and-bound")
+    rng = np.random.default_rng(horizon)
+    samples = rng.uniform(-1.5, 1.5, size=(8, 3))
+    prepared.prepare(samples), searched.prepare(samples)
+    solved = qps_plain = qps_prepared = 0
+    for x0 in rng.uniform(-1.5, 1.5, size=(8, 3)):
+        a, b, c = plain.solve(x0), prepared.solve(x0), searched.solve(x0)
+        assert a.status is b.status is c.status
+        qps_plain, qps_prepared = qps_plain + a.qps, qps_prepared + b.qps
+        if a.success:
+            solved += 1
+            assert b.cost == pytest.approx(a.cost, rel=1e-7, abs=1e-9)
+            assert c.cost == pytest.approx(a.cost, rel=1e-6, abs=1e-9)
+    assert solved >= 3 and qps_prepared < qps_plain

@@ -54,6 +54,8 @@ CUT_MARGIN = 1e-9
 #: A sequence whose cuts bound it to within this (relative) of its optimum at a state gets no
 #: new cut there.
 TIGHT = 1e-3
+#: The largest rise of a bound over the free minimum (finite: see :meth:`FarkasCuts.bounds`).
+MAX_GAIN = 1e300
 #: A bound this far (relative) above the unconstrained minimum rules a sequence out.
 RULED_OUT = 1e6
 #: Entries of an LP's vector below this times its largest entry are rounding (dropped).
@@ -112,7 +114,9 @@ class FarkasCuts:
             return best
         index = self._index[useful]
         with np.errstate(divide="ignore", over="ignore"):
-            gain = alpha[useful] ** 2 / (4.0 * self._beta[useful])
+            # Finite always: a bound prunes against a plan held, never in place of a proof
+            # that no plan exists (an infinite one would end the search without a plan).
+            gain = np.minimum(alpha[useful] ** 2 / (4.0 * self._beta[useful]), MAX_GAIN)
         np.maximum.at(best, index, best[index] + gain)
         return best
 
