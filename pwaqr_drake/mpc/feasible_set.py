@@ -119,6 +119,11 @@ class MPCFeasibleSet:
             first = self.pwa.mode_of(x)
         except OutsideDomainError:
             return False
+        return self._any_plan(first, x)
+
+    def _any_plan(self, first, x):
+        """Whether a sequence of first mode ``first`` has a plan from ``x`` (the hook of
+        :class:`~.pruned_feasible_set.PrunedFeasibleSet`)."""
         return any(self._decides(data, x) for data in self.data[first] if not data.empty)
 
     def _decides(self, data, x):

@@ -19,7 +19,7 @@ that starts with ``p`` has these rows and more, so
   special case of the enumeration) and, for :meth:`~PrunedFeasibleSet.largest_scaling`,
   a prefix whose max ``t`` lies below the reach already certified by the intervals found
   (best first, largest max ``t`` first): an interval inside ``[0, reach)`` cannot move the
-  first exit.
+  first exit (``covering_sequences`` then chains the intervals kept, the same reach).
 
 What is certified is unchanged: the intervals kept are those of the enumeration, computed and
 re-checked by the same programs; a dropped prefix can only remove intervals, which shrinks
@@ -35,9 +35,10 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import OutsideDomainError, SolverFailure
+from ..errors import SolverFailure
+from ..model.polyhedra import contains
 from ..model.quadratic import PiecewiseQuadratic
-from ..validation import as_array, real
+from ..validation import real
 from .feasible_set import CERTIFICATION_SLACK, MPCFeasibleSet, SequenceInterval
 from .problem import MPCProblem, TerminalKind, TerminalPiece
 from .sequence_program import SequenceProgram
@@ -104,26 +105,16 @@ class PrunedFeasibleSet(MPCFeasibleSet):
     def _full(self, node):
         return len(node) == self.problem.horizon + 1
 
-    def contains(self, x: ArrayLike) -> bool:
-        """As :meth:`.feasible_set.MPCFeasibleSet.contains`, a prefix without a plan at
-        ``x`` dropped with every sequence that starts with it.
+    def _any_plan(self, first, x):
+        """Membership (:meth:`~.feasible_set.MPCFeasibleSet.contains`) through the prefixes
+        of ``first``: a prefix without a plan at ``x`` is dropped with its extensions."""
+        return self._depth_first(first, lambda data: self._decides(data, x), strict=True)
 
-        Parameters
-        ----------
-        x : (n,) array_like
-
-        Raises
-        ------
-        ShapeError, ModelError
-            ``x`` is not ``n`` finite numbers.
-        SolverFailure
-            A sequence could not be decided.
-        """
-        x = as_array(x, (self.pwa.num_states,), "state x")
-        try:
-            first = self.pwa.mode_of(x)
-        except OutsideDomainError:
-            return False
+    def _depth_first(self, first, has_plan, strict):
+        """Whether a full sequence of first mode ``first`` passes ``has_plan``, depth first,
+        a prefix that fails it dropped with every sequence that starts with it (a prefix
+        without a verdict is expanded; a full sequence without one raises when ``strict``,
+        else it fails)."""
         stack = [(first,)]
         while stack:
             node = stack.pop()
@@ -131,20 +122,21 @@ class PrunedFeasibleSet(MPCFeasibleSet):
             if data.empty:
                 continue
             try:
-                feasible = self._decides(data, x)
+                passed = has_plan(data)
             except SolverFailure:
-                if self._full(node):
+                if self._full(node) and strict:
                     raise
-                feasible = True               # no verdict on the prefix: expand it
-            if feasible:
+                passed = not self._full(node)
+            if passed:
                 if self._full(node):
                     return True
                 stack.extend(reversed(self._children(node)))
         return False
 
-    def _intervals(self, d, o, reach_pruning=False):
+    def _intervals(self, d, o, reach_pruning=True):
         """The certified intervals of the sequences whose prefixes the ray keeps (module
-        docstring); with ``reach_pruning``, only those that may move the first exit."""
+        docstring); with ``reach_pruning`` (``largest_scaling`` and ``covering_sequences``
+        of the enumeration's class), only those that may move the first exit."""
         self.left_out = []
         intervals, heap, counter = [], [], itertools.count()
         reach = 0.0
@@ -201,39 +193,24 @@ class PrunedFeasibleSet(MPCFeasibleSet):
 
     def _segment_holds(self, mode, a, b):
         """As the enumeration's: some sequence of first mode ``mode`` has exact plans at
-        both ends ``a``, ``b``, its prefixes dropped where either end has none."""
-        stack = [(mode,)]
-        while stack:
-            node = stack.pop()
-            data = self._program(node)
-            if data.empty:
-                continue
-            try:
-                both = self._decides(data, a) and (np.array_equal(a, b)
-                                                   or self._decides(data, b))
-            except SolverFailure:
-                if self._full(node):
-                    continue
-                both = True
-            if both:
-                if self._full(node):
-                    return True
-                stack.extend(self._children(node))
-        return False
+        both ends ``a``, ``b`` in its start cell, its prefixes dropped where either end has
+        none."""
+        def both(data):
+            return (contains(data.H0, data.h0, a) and contains(data.H0, data.h0, b)
+                    and self._decides(data, a)
+                    and (np.array_equal(a, b) or self._decides(data, b)))
 
-    def largest_scaling(self, direction: ArrayLike, origin: ArrayLike | None = None) -> float:
-        """As :meth:`.feasible_set.MPCFeasibleSet.largest_scaling`, the prefixes visited
-        best first (largest max ``t``) and dropped once their max ``t`` lies below the reach
-        certified so far.
+        return self._depth_first(mode, both, strict=False)
+
+    def ray_intervals(self, direction: ArrayLike, origin: ArrayLike | None = None) -> tuple:
+        """Every sequence's certified interval along the ray, as the enumeration's
+        (:meth:`.feasible_set.MPCFeasibleSet.ray_intervals`), only the prefixes without a
+        plan along it dropped (no reach pruning: every interval is returned).
 
         Parameters
         ----------
         direction, origin : (n,) array_like
-            As :meth:`ray_intervals`.
-
-        Raises
-        ------
-        As :meth:`ray_intervals`.
+            As the enumeration's.
         """
         d, o = self._ray(direction, origin)
-        return self._cover(self._intervals(d, o, reach_pruning=True), d, o)[1]
+        return self._intervals(d, o, reach_pruning=False)
