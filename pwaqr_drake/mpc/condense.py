@@ -7,8 +7,8 @@ states are affine in the stacked inputs ``U = (u_0, .., u_{N-1})`` and ``x_0``:
 polytope rows are ``A U <= b + E x_0``. :func:`condense` reads the sequence's rows from
 :meth:`~pwaqr_drake.mpc.problem.MPCProblem.rows` (the one writer) into a
 :class:`CondensedSequence`; :class:`SequenceGroup` stacks the sequences that start in one
-mode, so that their unconstrained minimizers (lower bounds on their QPs) are one batched
-linear map of ``x_0``.
+mode, so that their unconstrained minima (lower bounds on their QPs) are one batched
+quadratic of ``x_0``.
 """
 
 from dataclasses import dataclass
@@ -136,8 +136,9 @@ def condense(rows: SequenceRows) -> CondensedSequence:
 
 
 class SequenceGroup:
-    """The condensed QPs of every mode sequence that starts in one mode, with the data of the
-    batched unconstrained step stacked (constraint rows padded with the trivial ``0 <= 1``).
+    """The condensed QPs of every mode sequence that starts in one mode, with their
+    unconstrained minimizers ``M x_0 + m0`` and minima ``x_0'Y_free x_0 + 2 y_free'x_0 +
+    w_free`` stacked (lower bounds on their QPs: one small product per step).
 
     Parameters
     ----------
@@ -156,24 +157,15 @@ class SequenceGroup:
         self.raw = list(data)
         self.sequences = [d.rows.sequence for d in self.raw]
         self.index = {sequence: k for k, sequence in enumerate(self.sequences)}
-        rows = max(len(d.b) for d in data)
-        for key in ("Hinv", "F", "f", "Y", "y", "w"):
-            setattr(self, key, np.array([getattr(d, key) for d in data]))
-        pad = [rows - len(d.b) for d in data]
-        self.A = np.array([np.vstack([d.A, np.zeros((p, d.A.shape[1]))])
-                           for d, p in zip(data, pad)])
-        self.E = np.array([np.vstack([d.E, np.zeros((p, d.E.shape[1]))])
-                           for d, p in zip(data, pad)])
-        self.b = np.array([np.concatenate([d.b, np.ones(p)]) for d, p in zip(data, pad)])
-        # The unconstrained minimizer -Hinv (F x_0 + f) and minimum, affine and quadratic in
-        # x_0 (one small product per step instead of the batched solve).
-        HF = np.einsum("sij,sjk->sik", self.Hinv, self.F)
-        Hf = np.einsum("sij,sj->si", self.Hinv, self.f)
+        Hinv, F, f = (np.array([getattr(d, key) for d in data]) for key in ("Hinv", "F", "f"))
+        Y, y, w = (np.array([getattr(d, key) for d in data]) for key in ("Y", "y", "w"))
+        HF = np.einsum("sij,sjk->sik", Hinv, F)
+        Hf = np.einsum("sij,sj->si", Hinv, f)
         self.M, self.m0 = -HF, -Hf
-        self.Yfree = self.Y - np.einsum("sji,sjk->sik", self.F, HF)
-        self.Yfree = 0.5 * (self.Yfree + self.Yfree.transpose(0, 2, 1))
-        self.yfree = self.y - np.einsum("sji,sj->si", self.F, Hf)
-        self.wfree = self.w - np.einsum("si,si->s", self.f, Hf)
+        Yfree = Y - np.einsum("sji,sjk->sik", F, HF)
+        self.Yfree = 0.5 * (Yfree + Yfree.transpose(0, 2, 1))
+        self.yfree = y - np.einsum("sji,sj->si", F, Hf)
+        self.wfree = w - np.einsum("si,si->s", f, Hf)
 
     def minima(self, x0: np.ndarray) -> np.ndarray:
         """The unconstrained minimum of every sequence's cost at ``x0`` (lower bounds).
