@@ -159,8 +159,9 @@ def main(argv=None) -> int:
         document["cases"].append(run_case(layout, horizon, search, args.steps, terminals,
                                           tuple(args.angles)))
         print(table(document), flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "mpc_horizons.json").write_text(json.dumps(document, indent=2))
+        # Written after every case: a long run keeps what it measured.
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "mpc_horizons.json").write_text(json.dumps(document, indent=2))
     print(f"wrote {out / 'mpc_horizons.json'}")
     return 0
 
