@@ -5,9 +5,10 @@ Run ``python3 benchmarks/mpc_horizons.py [--quick] [--out DIR] [--cases layout:N
 ``N``, ``search`` ``enumerate`` or ``branch-and-bound``; by default the enumeration up to
 :data:`ENUMERATE_UP_TO` and the branch and bound beyond): the certified MPC of
 ``push_mpc.certified_mpc`` (the bounded first step) into the no-contact SDP4 terminal set,
-its Farkas cuts prepared as in ``mpc_realtime.py`` (``CertifiedMPC.prepare``, with rollouts),
-its certified envelope per push direction (``CertifiedMPC.feasible_set``: the enumeration's,
-or through prefixes with branch and bound) against the model limit with contact
+its Farkas cuts prepared as in ``mpc_realtime.py`` (``CertifiedMPC.prepare``, with shorter
+rollouts and fewer pushes: :data:`PREPARE_FRACTIONS`, :data:`ROLLOUT`),
+its certified envelope per push direction (``CertifiedMPC.feasible_set(pruned=True)``, the
+feasible set through prefixes: the enumeration's envelope) against the model limit with contact
 (``experiments.model_limit.model_limit``, the same margin), and the closed loop **on the
 model** (not the contact plant: ``mpc_realtime.py`` runs the plant) from the pushes at
 25/50/75/100 % of the envelope in every direction for ``K`` steps, a fresh plan per push.
@@ -44,8 +45,8 @@ DEFAULT_CASES = ("slippery:3", "slippery:4", "slippery:5", "slippery:6",
 QUICK_CASES = ("slippery:3", "slippery:4:branch-and-bound")
 #: The pushes the cuts are prepared at (fractions of the envelope), and the rollout steps
 #: per search (the branch and bound's steps cost more: fewer).
-PREPARE_FRACTIONS = tuple(np.linspace(0.04, 1.0, 12))
-ROLLOUT = {"enumerate": 60, "branch-and-bound": 10}
+PREPARE_FRACTIONS = tuple(np.linspace(0.04, 1.0, 8))
+ROLLOUT = {"enumerate": 30, "branch-and-bound": 5}
 
 
 def stats(values) -> dict:
@@ -83,7 +84,9 @@ def run_case(layout, horizon, search, steps, terminals, angles=PUSH_ANGLES) -> d
     start = time.perf_counter()
     mpc = certified_mpc(params, terminals[layout], horizon, search=search)
     built = time.perf_counter()
-    region = mpc.feasible_set()
+    # The feasible set through prefixes: the enumeration's envelope (tests/
+    # test_pruned_feasible_set.py), without its programs for every sequence.
+    region = mpc.feasible_set(pruned=True)
     envelope = [float(region.largest_scaling(push_state(a, 1.0))) for a in angles]
     programs = getattr(region, "programs", None)
     del region                                 # its programs are not needed online
@@ -143,7 +146,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output directory")
     parser.add_argument("--cases", nargs="+", default=None,
                         help="layout:horizon[:search] (search enumerate or branch-and-bound)")
-    parser.add_argument("--steps", type=int, default=30, help="closed-loop steps per push")
+    parser.add_argument("--steps", type=int, default=20, help="closed-loop steps per push")
     parser.add_argument("--angles", nargs="+", type=float, default=list(PUSH_ANGLES),
                         help="push directions in degrees (default push_search.PUSH_ANGLES)")
     args = parser.parse_args(argv)
