@@ -24,7 +24,7 @@ by it). A prefix of all ``N`` modes is closed by its terminal pieces: each full 
 decided as in the enumeration (:class:`.first_step.SequenceDecisions`), so the plan, the
 pruning of the level and the cone re-solves are those of the enumeration, and the optimum is
 the same (to the level search's gap). The search stops with the incumbent after
-:data:`MAX_NODES` prefix QPs; the step is then "suboptimal" (or "unresolved" without a plan),
+:data:`MAX_NODES` prefix bounds; the step is then "suboptimal" (or "unresolved" without a plan),
 never "optimal".
 """
 
@@ -45,7 +45,7 @@ from .qp import feasible
 __all__ = ["MAX_NODES", "PrefixBounds", "SequenceSearch", "branch_and_bound",
            "global_minimum"]
 
-#: Prefix QPs one step may solve before it returns its incumbent (not proven optimal).
+#: Prefix bounds one step may compute before it returns its incumbent (not proven optimal).
 MAX_NODES = 5000
 
 
@@ -89,6 +89,8 @@ class PrefixBounds:
         #: while :attr:`learning` (:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.prepare`).
         self.cuts = {}
         self.learning = False
+        #: Prefix QPs solved so far (a node bounded by its cuts solves none).
+        self.qps = 0
 
     def cut_bound(self, node: tuple, data: CondensedSequence, x0: np.ndarray,
                   unconstrained: float) -> float:
@@ -146,6 +148,7 @@ class PrefixBounds:
             # nearly the QP's own bound, at no QP (a weaker bound only prunes less).
             return unconstrained + self.tail
         rhs = data.b + data.E @ x0
+        self.qps += 1
         answer = daqp_solve(data.H, g, A, rhs)
         if answer is None:
             best = max(unconstrained, row_bound(data, g, rhs, x0, incumbent - self.tail))
@@ -194,6 +197,7 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
     N, modes = problem.horizon, problem.modes
     counter = itertools.count()
     root = (problem.system.mode_of(x0),)
+    qps = bounds.qps
     heap = [(bounds.bound(root, x0) if N > 1 else -np.inf, next(counter), root)]
     nodes, visited = 1, 0
     while heap:
@@ -228,7 +232,7 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
         for bound, item in pushed:
             if bound < decisions.best_cost:
                 heapq.heappush(heap, (bound, next(counter), item))
-    decisions.qps += nodes
+    decisions.qps += bounds.qps - qps
     decisions.settle()
     return visited
 
