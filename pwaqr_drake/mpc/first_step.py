@@ -162,7 +162,8 @@ def row_bound(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.nd
 
 def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np.ndarray,
                  piece, incumbent: float,
-                 hints: dict | None = None) -> tuple[SolveStatus, np.ndarray | None, float]:
+                 hints: dict | None = None,
+                 start: np.ndarray | None = None) -> tuple[SolveStatus, np.ndarray | None, float]:
     """The sequence's optimum with the level of ``piece`` by DAQP QPs (module docstring):
     ``(status, U, bound)``.
 
@@ -187,6 +188,10 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
         Sequence -> the ``mu*`` of its last optimal search (read as the first guess, with a
         bracket of :data:`BRACKET` around it, and written on success): a warm start, which
         changes the number of QPs, not what is returned (the same stopping rule).
+    start : ndarray, optional
+        The sequence's QP solution without the level (``mu = 0``), when the caller has one:
+        it is not solved again (so its bound, the optimum without the level, is not counted:
+        a weaker bound only prunes less).
     """
     H, A = data.H, data.A
     G, h, v0 = plan_quadratic(data, x0, piece)
@@ -205,7 +210,9 @@ def level_search(data: CondensedSequence, g: np.ndarray, rhs: np.ndarray, x0: np
         best = max(best, dual_bound(H, g, j0, G, h, v0, c, A, rhs, lam, mu))
         return U, float(U @ G @ U + 2.0 * h @ U + v0) - c
 
-    answer = at(0.0)
+    # mu = 0 is the sequence's own QP: the caller's checked solution when it gives one.
+    answer = at(0.0) if start is None else (start, float(start @ G @ start + 2.0 * h @ start
+                                                         + v0) - c)
     if answer is None or answer[1] <= 0.0:
         return SolveStatus.UNRESOLVED, None, best   # the caller's own QP decides
     low, excess_low = (0.0, answer[0]), answer[1]
@@ -326,7 +333,7 @@ class SequenceDecisions:
             self._cone(sequence, data, g, rhs)
         elif status is SolveStatus.OPTIMAL:
             outcome, U, lower = level_search(data, g, rhs, x0, piece, self.best_cost,
-                                             self.hints)
+                                             self.hints, U)
             if outcome is SolveStatus.OPTIMAL:
                 self.offer(sequence, U, data.cost(U, x0))
             elif lower < self.best_cost:          # else pruned by its bound
