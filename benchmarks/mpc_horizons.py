@@ -142,7 +142,7 @@ def table(document: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the slippery floor at N = 3, 6")
+    parser.add_argument("--quick", action="store_true", help="the slippery floor at N = 3, and N = 4 by branch and bound")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
     parser.add_argument("--cases", nargs="+", default=None,
                         help="layout:horizon[:search] (search enumerate or branch-and-bound)")
