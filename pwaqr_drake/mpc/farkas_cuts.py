@@ -1,4 +1,5 @@
-"""Lower bounds on the sequences of a certified MPC that see their rows: Farkas cuts.
+"""Lower bounds on the sequences of a certified MPC that see their rows: Farkas and
+multiplier cuts (``docs/math.md``, "Lower bounds that see the rows").
 
 The enumeration of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC` visits the sequences of
 a first mode in the order of their unconstrained minima. Far from the origin most sequences
@@ -29,7 +30,12 @@ that share the prefix of modes those rows belong to). :meth:`FarkasCuts.learn` f
 given states (offline): every sequence whose rows DAQP calls empty and no cut yet bounds gets
 one, from the LP ``min w'y`` s.t. ``A'y = 0``, ``rhs'y = -1``, ``y >= 0`` (HiGHS) with
 weights ``w`` growing with the row index, so that the vector leans on early rows and is
-shared widely.
+shared widely; every sequence DAQP solves gets its optimal multipliers (the bound is then its
+optimum at that state, and close to it nearby), unless its cuts are already that tight.
+:func:`prepare_cuts` learns at given states and on the model's closed loop from them
+(:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.prepare`); the branch and bound keeps the cuts
+of each prefix and sequence it visits (:class:`SingleSequence`). The finite cap
+:data:`MAX_GAIN` keeps a bound from ever standing in for a proof that no plan exists.
 """
 
 from ctypes import c_int
