@@ -68,10 +68,12 @@ from ..model.tighten import planning_cells
 from ..records import SolveStatus
 from ..validation import integer, real
 from .condense import CondensedSequence, SequenceGroup, condense
+from .farkas_cuts import FarkasCuts, prepare_cuts
 from .feasible_set import MPCFeasibleSet
 from .first_step import FirstStep, SequenceDecisions
 from .options import choice
 from .problem import TerminalKind, TerminalPiece, certified_problem, check_piece, input_rows
+from .pruned_feasible_set import PrunedFeasibleSet
 from .qp import FEASIBILITY_TOLERANCE, feasible, solve_cone
 from .sequence_program import ANSWERED, SequenceProgram
 from .sequence_search import PrefixBounds, SequenceSearch, branch_and_bound
@@ -212,8 +214,14 @@ class CertifiedMPC:
         self.groups = {first: SequenceGroup([self.condensed(sequence) for sequence in
                                              self.problem.sequences(first)])
                        for first in range(pwa.num_modes)} if enumerate_all else None
+        #: First mode -> its Farkas cuts (:mod:`.farkas_cuts`, found by :meth:`prepare`).
+        self.cuts = ({first: FarkasCuts(group) for first, group in self.groups.items()}
+                     if enumerate_all else None)
         self.prefixes = None if enumerate_all else PrefixBounds(self)
         self._plan = None
+        #: Sequence -> the terminal level's multiplier of its last optimal level search
+        #: (:func:`.first_step.level_search`'s warm start).
+        self.level_hints = {}
 
     def condensed(self, sequence: tuple) -> CondensedSequence:
         """The condensed QP of ``sequence`` (:func:`~.condense.condense`, built once).
@@ -227,9 +235,46 @@ class CertifiedMPC:
             self._condensed[sequence] = condense(self.problem.rows(sequence))
         return self._condensed[sequence]
 
-    def feasible_set(self) -> MPCFeasibleSet:
+    def prepare(self, states: ArrayLike, rollout: int = 0) -> int:
+        """Find the Farkas cuts (:mod:`.farkas_cuts`) of the sequences at ``states``
+        (offline): lower bounds that see a sequence's rows, valid at every state, which let
+        the search skip the sequences whose rows are empty or whose cost is high; returns
+        the cuts held. The plans and the optimum are those without them (the bounds are
+        weak-duality bounds). With branch and bound the cuts are those of the prefixes and
+        sequences its search visits (which it also condenses).
+
+        Parameters
+        ----------
+        states : (k, n) array_like
+            States like those the MPC will start from (e.g. pushes of the envelope).
+        rollout : int, default 0
+            Also run the MPC's closed loop on its own model from each state for up to this
+            many steps, and learn at every step that solved more than
+            :data:`~.farkas_cuts.ROLLOUT_QPS`
+            QPs (the states it will meet after the first step; :func:`.farkas_cuts.prepare_cuts`). The stored plan is
+            forgotten afterwards.
+
+        Raises
+        ------
+        ShapeError
+            A state of the wrong shape.
+        OptionError
+            ``rollout`` is negative.
+        """
+        states = [self._checked_state(x) for x in np.atleast_2d(np.asarray(states,
+                                                                           dtype=float))]
+        return prepare_cuts(self, states, integer(rollout, "rollout", minimum=0))
+
+    def feasible_set(self, pruned: bool | None = None) -> MPCFeasibleSet:
         """The certified region of this MPC: its feasible set ``X_N``
-        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`).
+        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`, or with ``pruned`` the same
+        set with its sequences reached through their prefixes,
+        :class:`~pwaqr_drake.mpc.pruned_feasible_set.PrunedFeasibleSet`).
+
+        Parameters
+        ----------
+        pruned : bool, optional
+            None: pruned when the MPC searches by branch and bound (any horizon).
 
         Raises
         ------
@@ -241,7 +286,9 @@ class CertifiedMPC:
             raise MethodError("CertifiedMPC(level=None) imposes no terminal level: its "
                               "feasible set is not certified invariant (build it with "
                               "level='invariant')")
-        return MPCFeasibleSet(self.problem)
+        if pruned is None:
+            pruned = self.search is SequenceSearch.BRANCH_AND_BOUND
+        return PrunedFeasibleSet(self.problem) if pruned else MPCFeasibleSet(self.problem)
 
     def bound(self, x: np.ndarray) -> float:
         """``min_t V_t(x)`` over the certified functions whose ``Omega_c`` contains ``x`` (inf
@@ -352,27 +399,22 @@ class CertifiedMPC:
         start = time.perf_counter()
         shift_cost = np.nan if shift is None else self.condensed(shift[0]).cost(shift[1], x0)
         decisions = SequenceDecisions(x0, self.first_step is FirstStep.BOUNDED,
-                                      self._cone_step, shift, shift_cost)
+                                      self._cone_step, shift, shift_cost, self.level_hints)
         if self.prefixes is not None:
             visited = branch_and_bound(self.prefixes, x0, decisions)
         else:
             group = self.groups[pwa.mode_of(x0)]
-            g_all = group.F @ x0 + group.f
-            free = -np.einsum("sij,sj->si", group.Hinv, g_all)
-            bounds = (np.einsum("ij,sij->s", np.outer(x0, x0), group.Y) + 2.0 * group.y @ x0
-                      + group.w + np.einsum("si,si->s", g_all, free))
-            rhs_all = group.b + group.E @ x0
-            inside = np.all(np.einsum("sij,sj->si", group.A, free) <= rhs_all
-                            + FEASIBILITY_TOLERANCE * (1.0 + np.abs(rhs_all)), axis=1)
+            bounds = self.cuts[pwa.mode_of(x0)].bounds(x0, group.minima(x0))
             for index in np.argsort(bounds):
                 if bounds[index] >= decisions.best_cost:
                     break
                 sequence, data = group.sequences[index], group.raw[index]
-                if inside[index] and feasible(data, free[index], x0, data.rows.piece):
-                    decisions.offer(sequence, free[index], bounds[index])
+                free = group.minimizer(index, x0)
+                if feasible(data, free, x0, data.rows.piece):
+                    decisions.offer(sequence, free, data.cost(free, x0))
                 else:
-                    decisions.visit(sequence, data, g_all[index],
-                                    rhs_all[index][:len(data.b)], bounds[index])
+                    decisions.visit(sequence, data, data.F @ x0 + data.f,
+                                    data.b + data.E @ x0, bounds[index])
             decisions.settle()
             visited = len(group.sequences)
         seconds = time.perf_counter() - start

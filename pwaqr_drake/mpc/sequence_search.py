@@ -24,7 +24,7 @@ by it). A prefix of all ``N`` modes is closed by its terminal pieces: each full 
 decided as in the enumeration (:class:`.first_step.SequenceDecisions`), so the plan, the
 pruning of the level and the cone re-solves are those of the enumeration, and the optimum is
 the same (to the level search's gap). The search stops with the incumbent after
-:data:`MAX_NODES` prefix QPs; the step is then "suboptimal" (or "unresolved" without a plan),
+:data:`MAX_NODES` prefix bounds; the step is then "suboptimal" (or "unresolved" without a plan),
 never "optimal".
 """
 
@@ -36,6 +36,7 @@ import numpy as np
 
 from ..model.quadratic import PiecewiseQuadratic
 from .condense import CondensedSequence, condense
+from .farkas_cuts import FarkasCuts, SingleSequence
 from .first_step import daqp_solve, dual_bound, row_bound
 from .options import NamedEnum
 from .problem import TerminalKind, TerminalPiece
@@ -44,7 +45,7 @@ from .qp import feasible
 __all__ = ["MAX_NODES", "PrefixBounds", "SequenceSearch", "branch_and_bound",
            "global_minimum"]
 
-#: Prefix QPs one step may solve before it returns its incumbent (not proven optimal).
+#: Prefix bounds one step may compute before it returns its incumbent (not proven optimal).
 MAX_NODES = 5000
 
 
@@ -84,6 +85,33 @@ class PrefixBounds:
             self.problems[length] = replace(problem, horizon=length, pieces=(tail,))
         self.tail = min(global_minimum(p.P, p.q, p.r) for p in problem.pieces)
         self.cache = {}
+        #: Node (prefix or full sequence) -> its Farkas cuts (:mod:`.farkas_cuts`), found
+        #: while :attr:`learning` (:meth:`~pwaqr_drake.mpc.certified.CertifiedMPC.prepare`).
+        self.cuts = {}
+        self.learning = False
+        #: Prefix QPs solved so far (a node bounded by its cuts solves none).
+        self.qps = 0
+
+    def cut_bound(self, node: tuple, data: CondensedSequence, x0: np.ndarray,
+                  unconstrained: float) -> float:
+        """The node's bound by its cuts at ``x0`` (at least ``unconstrained``, its free
+        minimum); while :attr:`learning`, the node first learns cuts at ``x0``.
+
+        Parameters
+        ----------
+        node : tuple of int
+            A prefix, or a full sequence with its piece.
+        data : CondensedSequence
+            Its QP.
+        x0 : (n,) ndarray
+        unconstrained : float
+        """
+        if self.learning:
+            self.cuts.setdefault(node, FarkasCuts(SingleSequence(data))).learn(x0)
+        cuts = self.cuts.get(node)
+        if cuts is None:
+            return unconstrained
+        return float(cuts.bounds(x0, np.array([unconstrained]))[0])
 
     def data(self, prefix: tuple) -> CondensedSequence:
         """The condensed QP of the prefix's steps, ``x_{k+1}`` free.
@@ -111,11 +139,16 @@ class PrefixBounds:
         data = self.data(prefix)
         g = data.F @ x0 + data.f
         j0 = float(x0 @ data.Y @ x0 + 2.0 * data.y @ x0 + data.w)
-        unconstrained = j0 - float(g @ data.Hinv @ g)
+        free = j0 - float(g @ data.Hinv @ g)
+        unconstrained = self.cut_bound(prefix, data, x0, free)
         A = data.A
-        if not len(A):
+        if not len(A) or unconstrained + self.tail >= incumbent or (
+                unconstrained > free and not self.learning):
+            # No rows, pruned by its cuts, or bounded by them: a cut from a nearby state is
+            # nearly the QP's own bound, at no QP (a weaker bound only prunes less).
             return unconstrained + self.tail
         rhs = data.b + data.E @ x0
+        self.qps += 1
         answer = daqp_solve(data.H, g, A, rhs)
         if answer is None:
             best = max(unconstrained, row_bound(data, g, rhs, x0, incumbent - self.tail))
@@ -164,6 +197,7 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
     N, modes = problem.horizon, problem.modes
     counter = itertools.count()
     root = (problem.system.mode_of(x0),)
+    qps = bounds.qps
     heap = [(bounds.bound(root, x0) if N > 1 else -np.inf, next(counter), root)]
     nodes, visited = 1, 0
     while heap:
@@ -190,12 +224,15 @@ def branch_and_bound(bounds: PrefixBounds, x0: np.ndarray, decisions) -> int:
                 nodes += 1
                 pushed.append((max(lower, bounds.bound(child, x0, decisions.best_cost)), child))
             else:
-                pushed += [(max(lower, leaf_bound(mpc.condensed(child + (j,)), x0)), child + (j,))
-                           for j in range(len(problem.pieces))]
+                for j in range(len(problem.pieces)):
+                    data = mpc.condensed(child + (j,))
+                    pushed.append((max(lower, bounds.cut_bound(child + (j,), data, x0,
+                                                               leaf_bound(data, x0))),
+                                   child + (j,)))
         for bound, item in pushed:
             if bound < decisions.best_cost:
                 heapq.heappush(heap, (bound, next(counter), item))
-    decisions.qps += nodes
+    decisions.qps += bounds.qps - qps
     decisions.settle()
     return visited
 
