@@ -307,3 +307,97 @@ def test_robust_feasible_set_slice_reaches_its_largest_scalings(robust):
             d = sign * np.eye(2)[axis]
             assert np.max(corners @ d) >= region.largest_scaling(d) * (1.0 - 1e-6)
     assert np.min(corners[:, 0]) < 0.0 and np.max(corners[:, 0]) > 1.0
+
+
+def bounded(frac=0.6):
+    uncertain = two_mode(spread=0.1, w=0.01)
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    bounds = (-U_BOUND * np.ones(1), U_BOUND * np.ones(1))
+    return RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=bounds,
+                              error_bound=frac)
+
+
+def model_error(uncertain, i, A, B, c, x, u):
+    pwa = uncertain.nominal
+    return (A - pwa.A[i]) @ x + (B - pwa.B[i]) @ u + (c - pwa.c[i])
+
+
+def test_model_error_bound_holds_on_vertex_plants_and_in_closed_loop():
+    mpc = bounded()
+    uncertain, bound = mpc.uncertain, mpc.tube.bound
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    assert np.all(bound.upper[:, 0] < 0.7 * mpc.tube.fraction_bound(1.0, 0).upper[:, 0])
+    region = mpc.feasible_set()
+    rng = np.random.default_rng(11)
+
+    def inside(i, d):
+        y = bound.basis.T @ d
+        assert np.allclose(bound.basis @ y, d, atol=1e-12)         # d in the error subspace
+        return np.all(y >= bound.lower[i] - 1e-9) and np.all(y <= bound.upper[i] + 1e-9)
+
+    plans = 0
+    for direction in (np.array([1.0, -1.0]), np.array([-1.0, 0.4]), np.array([0.0, 1.0])):
+        x0 = 0.98 * region.largest_scaling(direction) * direction
+        solution = mpc.solve(x0)
+        assert solution.success
+        # Brute force: each vertex model stepped with its own matrices along the whole plan
+        # (the plan's inputs, disturbances at the vertices) keeps the planned modes and
+        # the plan's model error bound at every step.
+        for v, corner in itertools.product(range(4), range(4)):
+            x = x0
+            for k, i in enumerate(solution.modes):
+                assert pwa.mode_of(x) == i
+                A, B, c = uncertain.vertices[i][v]
+                u = solution.inputs[k]
+                assert inside(i, model_error(uncertain, i, A, B, c, x, u))
+                x = A @ x + B @ u + c + W.matrix @ W.vertices[corner]
+            assert contains_terminal(mpc, x, solution)
+            plans += 1
+    assert plans == 48
+    # Closed loops on time-varying random and vertex plants: a plan at every step, the
+    # planned mode, the model error inside the bound.
+    for direction, vertex_only in itertools.product(
+            (np.array([1.0, -1.0]), np.array([0.0, 1.0])), (False, True)):
+        x = 0.99 * region.largest_scaling(direction) * direction
+        mpc.reset()
+        for _ in range(30):
+            solution = mpc.solve_receding(x)
+            assert solution.success, x
+            i = pwa.mode_of(x)
+            weights = (np.eye(4)[rng.integers(4)] if vertex_only else rng.dirichlet(np.ones(4)))
+            A, B, c = (sum(w * part for w, part in zip(weights, parts))
+                       for parts in zip(*uncertain.vertices[i]))
+            u = solution.inputs[0]
+            assert inside(i, model_error(uncertain, i, A, B, c, x, u))
+            w = W.vertices[rng.integers(4)] if vertex_only else W.sample(rng, 1)[0]
+            x = A @ x + B @ u + c + W.matrix @ w
+            assert pwa.mode_of(x) == solution.modes[1]
+        assert np.linalg.norm(x) < 0.1
+
+
+def contains_terminal(mpc, x, solution):
+    """The plant's x_N in the terminal cell moved in by nothing more than the tube's last
+    step: the terminal polytope plus the support of E_N (rows of O_0 hold for x_N)."""
+    piece = mpc.problem.pieces[solution.terminal_piece]
+    H, h = piece.H, piece.h
+    reach = mpc.tube.support(tuple(solution.modes), H)
+    return np.all(H @ x <= h + reach + 1e-9)
+
+
+def test_model_error_bound_refusals():
+    mpc = bounded()
+    basis = mpc.tube.bound.basis
+    from pwaqr_drake.errors import OptionError
+    from pwaqr_drake.mpc.tube import ErrorBound
+    with pytest.raises(ShapeError, match="lower <= upper"):
+        ErrorBound(basis, np.ones((2, 2)), np.zeros((2, 2)))
+    with pytest.raises(ShapeError, match="ErrorBound or None"):
+        ErrorTube(mpc.uncertain, mpc.tube.inputs, bound=(0.0, 1.0))
+    with pytest.raises(ShapeError, match="a box per mode"):
+        ErrorTube(mpc.uncertain, mpc.tube.inputs, ErrorBound(basis, np.zeros((1, 2)),
+                                                             np.ones((1, 2))))
+    with pytest.raises(OptionError, match="fraction"):
+        mpc.tube.fraction_bound(0.0, 0)
+    # A bound too small for the terminal law's own steps: no robust terminal polytope.
+    with pytest.raises(MethodError, match="robust_terminal"):
+        bounded(frac=1e-3)

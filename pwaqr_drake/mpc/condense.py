@@ -116,6 +116,11 @@ def condense(rows: SequenceRows) -> CondensedSequence:
         select = np.zeros((m, N * m))
         select[:, k * m:(k + 1) * m] = np.eye(m)
         A_rows.append(Fu @ select), b_rows.append(fu), E_rows.append(np.zeros((len(fu), n)))
+        if rows.couplings:
+            # Hx x_k + Hu u_k <= h with x_k = Phi x_0 + Gam U + phi.
+            Hx, Hu, hk = rows.couplings[k]
+            A_rows.append(Hx @ Gam + Hu @ select), b_rows.append(hk - Hx @ phi)
+            E_rows.append(-Hx @ Phi)
         Phi, Gam, phi = A @ Phi, A @ Gam + B @ select, A @ phi + c
     V = rows.piece.V
     P, q = V.P[0], V.q[0]

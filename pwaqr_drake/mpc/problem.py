@@ -157,6 +157,10 @@ class SequenceRows(CompactRepr):
         The rows of every ``u_k``.
     terminal : (H, h)
         The rows of ``x_N`` (the piece's polytope).
+    couplings : tuple of (Hx, Hu, h)
+        Per step ``k = 0 .. N-1``, rows ``Hx x_k + Hu u_k <= h`` of the state and input of
+        that step (robust MPC's model error rows, :meth:`~.tube.ErrorTube.error_rows`); empty
+        (no steps) for the nominal problem.
     """
 
     sequence: tuple
@@ -168,6 +172,7 @@ class SequenceRows(CompactRepr):
     stages: tuple
     inputs: tuple
     terminal: tuple
+    couplings: tuple = ()
 
     @property
     def horizon(self) -> int:
@@ -212,7 +217,9 @@ class MPCProblem(CompactRepr):
     tightening : TubeTightening or None
         Robust MPC (:mod:`.tube`): the rows of each planned state ``x_k``, ``1 <= k <= N-1``,
         moved in by the error set of the modes before it (the terminal pieces of robust MPC
-        are moved in already, :mod:`.tube_terminal`); None for the nominal problem.
+        are moved in already, :mod:`.tube_terminal`), and with a model error bound the rows
+        of every step's ``(x_k, u_k)`` that keep the model error in it
+        (:attr:`SequenceRows.couplings`); None for the nominal problem.
     """
 
     system: PiecewiseAffineSystem
@@ -307,16 +314,19 @@ class MPCProblem(CompactRepr):
                               f"terminal piece below {len(self.pieces)}; got {sequence!r}")
         pwa, piece, tube = self.system, self.pieces[j], self.tightening
         stages = tuple(self.stage_cells[i] for i in modes[1:])
+        couplings = ()
         if tube is not None:
             # x_k after the modes s_0 .. s_{k-1} keeps the support of their error set E_k.
             stages = tuple(tube.rows(modes[:k], i, *cell)
                            for k, (i, cell) in enumerate(zip(modes[1:], stages), start=1))
+            if tube.tube.bound is not None:
+                couplings = tuple(tube.couplings(modes[:k], i) for k, i in enumerate(modes))
         return SequenceRows(
             sequence=sequence, modes=tuple(modes), piece=piece,
             dynamics=tuple((pwa.A[i], pwa.B[i], pwa.c[i]) for i in modes),
             costs=tuple((self.Q[i], self.R[i]) for i in modes),
             start=self.start_cells[modes[0]], stages=stages,
-            inputs=self.inputs, terminal=(piece.H, piece.h))
+            inputs=self.inputs, terminal=(piece.H, piece.h), couplings=couplings)
 
 
 def input_rows(input_bounds: tuple | HPolyhedron | None, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ from .certified import CertifiedMPC
 from .first_step import FirstStep
 from .problem import input_rows
 from .sequence_search import SequenceSearch
-from .tube import ErrorTube, TubeTightening
+from .tube import ErrorBound, ErrorTube, TubeTightening
 from .tube_terminal import robust_terminal
 
 __all__ = ["RobustCertifiedMPC"]
@@ -62,6 +62,12 @@ class RobustCertifiedMPC(CertifiedMPC):
         As :class:`~.certified.CertifiedMPC`.
     terminal_mode : int, default 0
         The mode of the terminal law (with ``c = 0``).
+    error_bound : float or ErrorBound, optional
+        The model error bound ``D-bar`` that the plans keep every step's model error in
+        (:mod:`.tube`; ``docs/math.md``, "State-dependent error bounds"): an
+        :class:`~.tube.ErrorBound`, or a fraction in ``(0, 1]`` of the way from the terminal
+        mode's offsets to the whole-cell box (:meth:`~.tube.ErrorTube.fraction_bound`).
+        None: the whole-cell sets, no model error rows.
 
     Attributes
     ----------
@@ -87,7 +93,8 @@ class RobustCertifiedMPC(CertifiedMPC):
                  Q: ArrayLike, R: ArrayLike, input_bounds: tuple | HPolyhedron | None = None,
                  margin: float = 1e-4, first_step: FirstStep | str = FirstStep.BOUNDED,
                  search: SequenceSearch | str = SequenceSearch.ENUMERATE,
-                 max_sequences: int = 4096, terminal_mode: int = 0) -> None:
+                 max_sequences: int = 4096, terminal_mode: int = 0,
+                 error_bound: float | ErrorBound | None = None) -> None:
         if not isinstance(uncertain, UncertainPWA):
             raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
         pwa = uncertain.nominal
@@ -95,6 +102,10 @@ class RobustCertifiedMPC(CertifiedMPC):
         mode = integer(terminal_mode, "terminal_mode", minimum=0, maximum=pwa.num_modes - 1)
         Qs, Rs = pwa.per_mode_costs(Q, R)
         self.uncertain, self.tube = uncertain, ErrorTube(uncertain, inputs)
+        if error_bound is not None:
+            bound = (error_bound if isinstance(error_bound, ErrorBound)
+                     else self.tube.fraction_bound(error_bound, mode))
+            self.tube = ErrorTube(uncertain, inputs, bound)
         self.terminal = robust_terminal(self.tube, K, P, mode, integer(horizon, "horizon",
                                                                        minimum=1),
                                         planning_cells(pwa, margin)[mode], inputs, Qs[mode],

@@ -64,9 +64,11 @@ class SequenceProgram:
         self.beq = np.concatenate([c for _, _, c in self.dynamics])
         blocks, bounds = [], []
 
-        def add(H, h, where):
+        def add(H, h, where, G=None, other=None):
             block = np.zeros((len(h), self.size))
             block[:, where] = H
+            if G is not None:
+                block[:, other] = G
             blocks.append(block)
             bounds.append(h)
 
@@ -78,6 +80,9 @@ class SequenceProgram:
             if k > 0:
                 add(*rows.stages[k - 1], x(k))
             add(*rows.inputs, u(k))
+            if rows.couplings:
+                Hx, Hu, hk = rows.couplings[k]
+                add(Hx, hk, x(k), Hu, u(k))
         piece = rows.piece
         add(*rows.terminal, x(N))
         unit = normalized_rows(np.vstack(blocks), np.concatenate(bounds))

@@ -17,6 +17,14 @@ support in a direction ``a`` is the sum of the supports of the ``D_{s_j}`` in th
 (:func:`~pwaqr_drake.model.cells.maximize`). Rows of the plan tightened by these supports hold
 for the plant (``docs/math.md``, "Robust certified MPC: tubes").
 
+With a *model error bound* ``D-bar`` (:class:`ErrorBound`, a box in the error subspace) the
+additive set of every mode is ``D-bar ⊕ E W`` instead: the plan itself then keeps the model
+error of each of its steps in ``D-bar``, by the rows ``d^v(z_k, v_k) = (A^v - A) z_k +
+(B^v - B) v_k + (c^v - c) in D-bar ⊖ (A^v - A) E_k`` for every vertex model ``v``
+(:meth:`ErrorTube.error_rows`; exact in the measured ``x_0`` at ``k = 0``), affine in the plan.
+The bound is then the plan's own, not the whole cell's (``docs/math.md``, "State-dependent
+error bounds").
+
 :class:`ErrorTube` computes and caches those supports; :class:`TubeTightening` is the hook of
 :class:`~.problem.MPCProblem` that moves each planned row in by them.
 """
@@ -26,14 +34,64 @@ import itertools
 import numpy as np
 
 from ..errors import MethodError, ModelError, ShapeError
+from ..validation import real
 from ..model.cells import cell_region, maximize
 from ..model.uncertainty import UncertainPWA
 
-__all__ = ["ErrorTube", "TubeTightening"]
+__all__ = ["ErrorBound", "ErrorTube", "TubeTightening"]
 
 #: Entries of a direction or a model difference below this (relative to its largest entry)
 #: are taken as zero: a row the error cannot reach is not tightened by rounding.
 ZERO = 1e-12
+
+
+class ErrorBound:
+    """The model error bound ``D-bar_s = {U y : lower_s <= y <= upper_s}`` per mode ``s``, in
+    an orthonormal basis ``U`` of the error subspace (:meth:`ErrorTube.error_subspace`).
+
+    Parameters
+    ----------
+    basis : ndarray, shape (n, r)
+    lower, upper : ndarray, shape (s, r)
+        Per mode, ``lower <= upper``.
+
+    Raises
+    ------
+    ShapeError
+        Wrong shapes, or ``lower > upper`` somewhere.
+    """
+
+    def __init__(self, basis: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        basis = np.asarray(basis, dtype=float)
+        lower, upper = (np.atleast_2d(np.asarray(part, dtype=float)) for part in (lower, upper))
+        r = basis.shape[1] if basis.ndim == 2 else -1
+        if (lower.shape != upper.shape or lower.shape[1:] != (r,)
+                or not np.all(lower <= upper)):
+            raise ShapeError(f"an ErrorBound needs lower <= upper of shape (modes, {r}); got "
+                             f"{lower!r} and {upper!r}")
+        self.basis, self.lower, self.upper = basis, lower, upper
+
+    def support(self, mode: int, directions: np.ndarray) -> np.ndarray:
+        """``max_{d in D-bar_s} a'd`` per row ``a`` of ``directions`` (k, n).
+
+        Parameters
+        ----------
+        mode : int
+        directions : ndarray, shape (k, n)
+        """
+        y = np.atleast_2d(directions) @ self.basis
+        return np.maximum(y * self.lower[mode], y * self.upper[mode]).sum(axis=1)
+
+    def rows(self, mode: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(G, g)`` with ``d in D-bar_s`` iff ``G d <= g`` for ``d`` in the error subspace:
+        ``+-U'``.
+
+        Parameters
+        ----------
+        mode : int
+        """
+        return (np.vstack([self.basis.T, -self.basis.T]),
+                np.concatenate([self.upper[mode], -self.lower[mode]]))
 
 
 class ErrorTube:
@@ -48,6 +106,9 @@ class ErrorTube:
     inputs : (F, f)
         The input set ``U = {u : F u <= f}``; it must be bounded where a vertex model's ``B``
         differs from the nominal one.
+    bound : ErrorBound, optional
+        ``D-bar``: the additive set of every mode is ``D-bar ⊕ E W`` and the plans keep their
+        model error in it (:meth:`error_rows`); None: the whole-cell sets ``D_s``.
 
     Raises
     ------
@@ -58,7 +119,8 @@ class ErrorTube:
         is unbounded in a direction the model error grows along.
     """
 
-    def __init__(self, uncertain: UncertainPWA, inputs: tuple) -> None:
+    def __init__(self, uncertain: UncertainPWA, inputs: tuple,
+                 bound: ErrorBound | None = None) -> None:
         if not isinstance(uncertain, UncertainPWA):
             raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
         self.uncertain = uncertain
@@ -84,6 +146,14 @@ class ErrorTube:
                 h = np.concatenate([h, f])
             self._joint.append((H, h, uses_inputs))
         self._additive = {}
+        if bound is not None and not isinstance(bound, ErrorBound):
+            raise ShapeError(f"bound must be an ErrorBound or None; got {type(bound).__name__}")
+        if bound is not None and (bound.basis.shape[0] != n
+                                  or len(bound.lower) != pwa.num_modes):
+            raise ShapeError(f"the ErrorBound must have a basis of {n} rows and a box per "
+                             f"mode ({pwa.num_modes})")
+        #: ``D-bar`` (:class:`ErrorBound`) or None.
+        self.bound = bound
 
     @property
     def num_states(self) -> int:
@@ -111,6 +181,10 @@ class ErrorTube:
         # A support is positively homogeneous: cache it for the direction of unit max-norm.
         a = a / scale
         key = (mode, np.round(a, 12).tobytes())
+        if key not in self._additive and self.bound is not None:
+            W = self.uncertain.disturbance
+            self._additive[key] = float(self.bound.support(mode, a[None, :])[0]) + (
+                0.0 if W is None else float(W.support(a[None, :])[0]))
         if key not in self._additive:
             H, h, uses_inputs = self._joint[mode]
             best = -np.inf
@@ -150,6 +224,62 @@ class ErrorTube:
                 return basis
             basis = U[:, :rank]
             spanned = np.column_stack([A @ basis for A in pwa.A])
+
+    def fraction_bound(self, fraction: float, mode: int) -> ErrorBound:
+        """Per mode ``s``, ``D-bar_s`` a ``fraction`` of the way from the box of the offsets of
+        ``mode`` (the model errors ``c^v - c`` at ``z = 0, v = 0``, which the bound must hold
+        for the plans to come to rest there) to the box of the whole-cell set ``D_s`` (without
+        ``E W``), in the basis of :meth:`error_subspace`.
+
+        Parameters
+        ----------
+        fraction : float
+            In ``(0, 1]``.
+        mode : int
+            The terminal law's mode.
+
+        Raises
+        ------
+        OptionError
+            ``fraction`` outside ``(0, 1]``.
+        """
+        fraction = real(fraction, "fraction", lower=0.0, upper=1.0, strict=True)
+        basis, W = self.error_subspace(), self.uncertain.disturbance
+        whole = ErrorTube(self.uncertain, self.inputs)
+
+        def side(s, a):
+            w = 0.0 if W is None else float(W.support(a[None, :])[0])
+            return whole.additive_support(s, a) - w
+        modes = range(self.uncertain.nominal.num_modes)
+        lower = np.array([[-side(s, -e) for e in basis.T] for s in modes])
+        upper = np.array([[side(s, e) for e in basis.T] for s in modes])
+        offsets = np.array([basis.T @ dc for _, _, dc in self.differences[mode]])
+        rest_lower, rest_upper = np.min(offsets, axis=0), np.max(offsets, axis=0)
+        return ErrorBound(basis, rest_lower + fraction * (lower - rest_lower),
+                          rest_upper + fraction * (upper - rest_upper))
+
+    def error_rows(self, prefix: tuple, mode: int) -> tuple:
+        """``(Hx, Hu, h)``: the rows ``Hx z + Hu v <= h`` that keep the model error of a planned
+        step ``(z, v)`` in mode ``mode`` after the modes ``prefix`` inside ``D-bar`` for every
+        plant: ``G d^v(z, v) <= g - sigma_{E_k}((A^v - A)' G')`` per vertex model ``v``, with
+        ``(G, g)`` the rows of ``D-bar`` (:meth:`ErrorBound.rows`) and ``E_k`` the error set
+        after ``prefix`` (zero for the empty prefix: ``x_0`` is measured). Empty without a
+        bound.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+        mode : int
+        """
+        n, m = self.num_states, self.uncertain.nominal.num_inputs
+        if self.bound is None:
+            return np.zeros((0, n)), np.zeros((0, m)), np.zeros(0)
+        G, g = self.bound.rows(mode)
+        Hx, Hu, h = [], [], []
+        for dA, dB, dc in self.differences[mode]:
+            second = self.support(tuple(prefix), G @ dA)
+            Hx.append(G @ dA), Hu.append(G @ dB), h.append(g - G @ dc - second)
+        return np.vstack(Hx), np.vstack(Hu), np.concatenate(h)
 
     def support(self, prefix: tuple, H: np.ndarray) -> np.ndarray:
         """``max_{e in E_k} a' e`` for each row ``a`` of ``H``, with ``E_k`` the error set after
@@ -226,3 +356,19 @@ class TubeTightening:
         if cache not in self._rows:
             self._rows[cache] = h - self.tube.support(tuple(prefix), H)
         return H, self._rows[cache]
+
+    def couplings(self, prefix: tuple, mode: int) -> tuple:
+        """The model error rows ``(Hx, Hu, h)`` of a planned step in ``mode`` after ``prefix``
+        (:meth:`ErrorTube.error_rows`; no rows without a bound).
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            The modes before the step.
+        mode : int
+            The step's mode.
+        """
+        cache = (tuple(prefix), "error", mode)
+        if cache not in self._rows:
+            self._rows[cache] = self.tube.error_rows(tuple(prefix), mode)
+        return self._rows[cache]

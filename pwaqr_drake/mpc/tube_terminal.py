@@ -79,9 +79,11 @@ def _box_support(box, directions):
     return np.maximum(coordinates * lower, coordinates * upper).sum(axis=1)
 
 
-def _first_polytope(tube, K, N, cell, inputs):
+def _first_polytope(tube, K, N, cell, inputs, mode):
     """The box of ``Delta`` and ``O_0``: the cell's rows moved in by the strictest ``E_N``,
-    the law's input rows by ``K Delta``; with the moves of the cell's rows."""
+    the law's input rows by ``K Delta``, and with a model error bound the law's model error
+    rows (:meth:`~.tube.ErrorTube.error_rows` at ``(z, K z)``, ``z`` in ``O ⊕ Delta``, after
+    the strictest ``E_{N-1}``); with the moves of the cell's rows."""
     pwa = tube.uncertain.nominal
     basis = tube.error_subspace()
     box = (basis, -np.array([tube.propagated_support(N, -e) for e in basis.T]),
@@ -92,7 +94,15 @@ def _first_polytope(tube, K, N, cell, inputs):
     F, f = (np.asarray(part, dtype=float) for part in inputs)
     G = np.vstack([H, F @ K])
     g = np.concatenate([h - worst_error, f - _box_support(box, F @ K)])
-    return box, G, g, np.concatenate([worst_error, np.zeros(len(f))])
+    if tube.bound is not None:
+        # The terminal law's step of the shifted plan starts at z + delta after N - 1 steps
+        # of error: its model error must stay in D-bar like every planned step's.
+        Hx, Hu, _ = tube.error_rows((), mode)
+        bound = np.min([tube.error_rows(prefix, mode)[2] for prefix in
+                        itertools.product(range(pwa.num_modes), repeat=N - 1)], axis=0)
+        rows = Hx + Hu @ K
+        G, g = np.vstack([G, rows]), np.concatenate([g, bound - _box_support(box, rows)])
+    return box, G, g, np.concatenate([worst_error, np.zeros(len(g) - len(worst_error))])
 
 
 def terminal_demand(tube: ErrorTube, K: np.ndarray, mode: int, horizon: int, cell: tuple,
@@ -121,7 +131,7 @@ def terminal_demand(tube: ErrorTube, K: np.ndarray, mode: int, horizon: int, cel
     s = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
     N = integer(horizon, "horizon", minimum=1)
     K = as_array(K, (pwa.num_inputs, pwa.num_states), "K")
-    box, G, g, moved = _first_polytope(tube, K, N, cell, inputs)
+    box, G, g, moved = _first_polytope(tube, K, N, cell, inputs, s)
     A_T = pwa.A[s] + pwa.B[s] @ K
     need, power = np.zeros(len(g)), A_T.copy()
     for _ in range(steps):
@@ -177,7 +187,7 @@ def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, ho
     if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
         raise MethodError(f"robust_terminal: V does not decrease by the stage cost under the "
                           f"law (largest eigenvalue {worst:.3g})")
-    box, G, g, _ = _first_polytope(tube, K, N, cell, inputs)
+    box, G, g, _ = _first_polytope(tube, K, N, cell, inputs, s)
     rows = normalized_rows(G, g)
     if rows is None or maximize(*rows, np.zeros(n)) is None:
         raise MethodError("robust_terminal: the planning cell moved in by the error sets "
