@@ -19,6 +19,7 @@ vertex models with the set's disturbances.
 """
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,8 +33,10 @@ from ...mpc.problem import input_rows
 from ...mpc.robust import RobustCertifiedMPC
 from ...mpc.tube import ErrorTube
 from ...mpc.tube_terminal import terminal_demand
-from ...systems.box_valkyrie.layout import (COM, HAND_X, BoxValkyrieParameters, LAYOUTS,
-                                            push_state, state_names)
+from ...systems.box_valkyrie.layout import (COM, HAND_X, UNCOVERED_EVENTS, EVENT_NAMES,
+                                            BoxValkyrieParameters, LAYOUTS, from_pwa_state,
+                                            push_state, state_map, state_names)
+from ...systems.box_valkyrie.plant import plant_step
 from ...systems.box_valkyrie.model import (input_bounds, make_system, planning_parameters,
                                            push_costs, uncertain_system)
 from ...systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
@@ -41,10 +44,10 @@ from ..contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from ..report import Row
 from ..serialize import write_json
 from .push_search import PUSH_ANGLES
-from .robust_baseline import parts, robust_envelope
+from .robust_baseline import disturbance_policies, parts, robust_envelope
 
 __all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
-           "part_row", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
+           "part_row", "plant_runs", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
 HORIZON = 3
@@ -173,8 +176,72 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
             "wall_ms": ms(wall), "cpu_ms": ms(cpu), "first_ms": ms(first), "load": load}
 
 
+def plant_runs(mpc: RobustCertifiedMPC, params: BoxValkyrieParameters,
+               intervals: UncertaintyIntervals, speeds: Sequence[float],
+               angles: Sequence[float] = PUSH_ANGLES, fractions=(0.99, 0.5),
+               random_bodies: int = 2, steps: int = 30, seed: int = 0) -> dict:
+    """``mpc`` on the 20-state contact plant (:func:`~pwaqr_drake.systems.box_valkyrie.plant.
+    plant_step`) with the bodies of ``intervals`` (its 16 corners and ``random_bodies`` drawn
+    at random, constant over a run) and the disturbances of
+    :func:`~.robust_baseline.disturbance_policies` (random, and each vertex held), from
+    ``fraction * speed`` along each angle. Every step must have a plan, keep the plant in the
+    planned mode and raise no uncovered event (a foot lift, a slide, an overload, a reach or
+    speed limit): each failure is counted with its kind.
+
+    Parameters
+    ----------
+    mpc : RobustCertifiedMPC
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+        The set ``mpc`` is robust for.
+    speeds : Sequence[float]
+        Per angle, the robust envelope.
+    angles : Sequence[float], default PUSH_ANGLES
+    fractions : tuple, default (0.99, 0.5)
+    random_bodies : int, default 2
+    steps : int, default 30
+    seed : int, default 0
+    """
+    generator = np.random.default_rng(seed)
+    bodies = intervals.corners(params) + [intervals.sample(params, generator)
+                                          for _ in range(random_bodies)]
+    sources = disturbance_policies(intervals, params.time_step, seed)
+    T, t = state_map(params)
+    pwa = mpc.pwa
+    failures = {"no plan": 0, "mode": 0, **dict.fromkeys(UNCOVERED_EVENTS, 0)}
+    runs = failed = 0
+    for angle, speed in zip(angles, speeds):
+        for fraction in fractions:
+            start = from_pwa_state(params, push_state(angle, fraction * speed))
+            for body, source in itertools.product(bodies, sources):
+                x, kinds = start.copy(), set()
+                mpc.reset()
+                for k in range(steps):
+                    z = T @ x + t
+                    solution = mpc.solve_receding(z)
+                    if not solution.success:
+                        kinds.add("no plan")
+                        break
+                    x, events = plant_step(params, x, solution.inputs[0], source.step_value(k),
+                                           body)
+                    kinds |= {name for name, e in zip(EVENT_NAMES, events)
+                              if e and name in UNCOVERED_EVENTS}
+                    planned = (solution.modes[1] if len(solution.modes) > 1 else
+                               mpc.problem.pieces[solution.terminal_piece].mode)
+                    if pwa.mode_of(T @ x + t) != planned:
+                        kinds.add("mode")
+                    if kinds:
+                        break
+                runs += 1
+                failed += bool(kinds)
+                for kind in kinds:
+                    failures[kind] += 1
+    return {"runs": runs, "failed": failed, "failures": failures}
+
+
 def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
-             angles: Sequence[float]) -> dict:
+             angles: Sequence[float], **options) -> dict:
     """The robust MPC on one set: its envelope per angle and build time, or what binds.
 
     Parameters
@@ -183,17 +250,22 @@ def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, hor
     intervals : UncertaintyIntervals
     horizon : int
     angles : Sequence[float]
+    **options
+        Passed to :func:`robust_mpc` (e.g. ``error_bound``, a fraction).
     """
     start = time.perf_counter()
     try:
-        mpc = robust_mpc(params, intervals, horizon)
+        mpc = robust_mpc(params, intervals, horizon, **options)
     except MethodError as error:
         planned = planning_parameters(params, intervals)
         Q, R = push_costs(planned)[COST]
         K, _ = terminal_law(planned, Q, R)
         uncertain = uncertain_system(params, intervals)
         inputs = input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
-        demand = terminal_demand(ErrorTube(uncertain, inputs), K, 0, horizon,
+        tube = ErrorTube(uncertain, inputs)
+        if options.get("error_bound") is not None:
+            tube = ErrorTube(uncertain, inputs, tube.fraction_bound(options["error_bound"], 0))
+        demand = terminal_demand(tube, K, 0, horizon,
                                  planning_cells(uncertain.nominal, 1e-4)[0], inputs)
         names = state_names()
         return {"certified": False, "message": str(error),
@@ -225,7 +297,7 @@ def scaled(nominal: UncertaintyIntervals, part: UncertaintyIntervals,
 
 
 def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, horizon: int,
-                     angles: Sequence[float], steps: int = FRACTION_STEPS) -> dict:
+                     angles: Sequence[float], steps: int = FRACTION_STEPS, **options) -> dict:
     """The largest fraction of ``part`` (:func:`scaled` toward the nominal body) whose robust
     MPC exists, by bisection, with its envelope: how far each part of the set can go.
 
@@ -236,13 +308,15 @@ def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, 
     horizon : int
     angles : Sequence[float]
     steps : int, default FRACTION_STEPS
+    **options
+        Passed to :func:`part_row`.
     """
     nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
                                    (params.stiffness,) * 2, (params.mass,) * 2)
     low, high, best = 0.0, 1.0, None
     for _ in range(steps):
         fraction = 0.5 * (low + high)
-        row = part_row(params, scaled(nominal, part, fraction), horizon, angles)
+        row = part_row(params, scaled(nominal, part, fraction), horizon, angles, **options)
         if row["certified"]:
             low, best = fraction, row
         else:
