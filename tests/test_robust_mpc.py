@@ -398,6 +398,49 @@ def test_model_error_bound_refusals():
                                                              np.ones((1, 2))))
     with pytest.raises(OptionError, match="fraction"):
         mpc.tube.fraction_bound(0.0, 0)
+    with pytest.raises(ShapeError, match="one per coordinate"):
+        mpc.tube.fraction_bound([0.5, 0.5, 0.5], 0)
+    # Per coordinate: the velocity coordinate's box is interpolated by its own fraction.
+    per = mpc.tube.fraction_bound([0.3, 1.0], 0)
+    assert per.upper[:, 0] == pytest.approx(mpc.tube.fraction_bound(0.3, 0).upper[:, 0])
     # A bound too small for the terminal law's own steps: no robust terminal polytope.
     with pytest.raises(MethodError, match="robust_terminal"):
         bounded(frac=1e-3)
+
+
+def test_box_valkyrie_mass_interval_certified_with_the_error_bound_and_kept_on_the_plant():
+    from pwaqr_drake.experiments.box_valkyrie import robust_mpc as rm
+    from pwaqr_drake.experiments.box_valkyrie.robust_baseline import parts
+    from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS, push_state
+    from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY
+
+    params = LAYOUTS["slippery"]
+    mass = parts(params, SLIPPERY_UNCERTAINTY)["mass"]
+    # The whole-cell tube has no robust terminal polytope for the mass interval at N = 2.
+    assert not rm.part_row(params, mass, 2, (0.0,))["certified"]
+    mpc = rm.robust_mpc(params, mass, 2, error_bound=0.2)
+    uncertain = mpc.uncertain
+    # The vertex models differ only where the error subspace is not: no second-order term.
+    basis = mpc.tube.error_subspace()
+    for i, models in enumerate(uncertain.vertices):
+        for A, _, _ in models:
+            assert np.allclose((A - uncertain.nominal.A[i]) @ basis, 0.0, atol=1e-9)
+    speed = rm.envelope(mpc, (0.0,))[0]
+    assert 0.4 < speed < 2.0
+    # Brute force: each vertex body's PWA model along the plan keeps the bound and the modes.
+    solution = mpc.solve(0.99 * speed * push_state(0.0, 1.0))
+    assert solution.success
+    bound = mpc.tube.bound
+    for v in range(2):
+        x = solution.x0
+        for k, i in enumerate(solution.modes):
+            assert uncertain.nominal.mode_of(x) == i
+            A, B, c = uncertain.vertices[i][v]
+            y = bound.basis.T @ ((A - uncertain.nominal.A[i]) @ x + c - uncertain.nominal.c[i])
+            assert np.all(y <= bound.upper[i] + 1e-9) and np.all(y >= bound.lower[i] - 1e-9)
+            x = A @ x + B @ solution.inputs[k] + c
+    # On the 20-state contact plant, the 16 corner bodies: a plan at every step, the planned
+    # mode, no uncovered event.
+    runs = rm.plant_runs(mpc, params, mass, (speed,), (0.0,), fractions=(0.99,),
+                         random_bodies=0, steps=10)
+    assert runs["runs"] == 16 and runs["failed"] == 0, runs

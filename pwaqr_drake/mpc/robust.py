@@ -62,11 +62,12 @@ class RobustCertifiedMPC(CertifiedMPC):
         As :class:`~.certified.CertifiedMPC`.
     terminal_mode : int, default 0
         The mode of the terminal law (with ``c = 0``).
-    error_bound : float or ErrorBound, optional
+    error_bound : float, array_like or ErrorBound, optional
         The model error bound ``D-bar`` that the plans keep every step's model error in
         (:mod:`.tube`; ``docs/math.md``, "State-dependent error bounds"): an
-        :class:`~.tube.ErrorBound`, or a fraction in ``(0, 1]`` of the way from the terminal
-        mode's offsets to the whole-cell box (:meth:`~.tube.ErrorTube.fraction_bound`).
+        :class:`~.tube.ErrorBound`, or a fraction in ``(0, 1]`` (or one per coordinate of the
+        error subspace) of the way from the terminal mode's offsets to the whole-cell box
+        (:meth:`~.tube.ErrorTube.fraction_bound`).
         None: the whole-cell sets, no model error rows.
 
     Attributes
@@ -94,7 +95,7 @@ class RobustCertifiedMPC(CertifiedMPC):
                  margin: float = 1e-4, first_step: FirstStep | str = FirstStep.BOUNDED,
                  search: SequenceSearch | str = SequenceSearch.ENUMERATE,
                  max_sequences: int = 4096, terminal_mode: int = 0,
-                 error_bound: float | ErrorBound | None = None) -> None:
+                 error_bound: float | ArrayLike | ErrorBound | None = None) -> None:
         if not isinstance(uncertain, UncertainPWA):
             raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
         pwa = uncertain.nominal

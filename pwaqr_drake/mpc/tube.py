@@ -233,8 +233,8 @@ class ErrorTube:
 
         Parameters
         ----------
-        fraction : float
-            In ``(0, 1]``.
+        fraction : float or array_like, shape (r,)
+            In ``(0, 1]``; one per coordinate of the basis, or one for all.
         mode : int
             The terminal law's mode.
 
@@ -242,9 +242,18 @@ class ErrorTube:
         ------
         OptionError
             ``fraction`` outside ``(0, 1]``.
+        ShapeError
+            ``fraction`` of another length than the basis.
         """
-        fraction = real(fraction, "fraction", lower=0.0, upper=1.0, strict=True)
-        basis, W = self.error_subspace(), self.uncertain.disturbance
+        basis = self.error_subspace()
+        values = np.broadcast_to(np.asarray(fraction, dtype=float), (basis.shape[1],)) if (
+            np.ndim(fraction) == 0 or np.shape(fraction) == (basis.shape[1],)) else None
+        if values is None:
+            raise ShapeError(f"fraction must be a number or {basis.shape[1]} numbers (one per "
+                             f"coordinate of the error subspace); got {fraction!r}")
+        fraction = np.array([real(f, "fraction", lower=0.0, upper=1.0, strict=True)
+                             for f in values])
+        W = self.uncertain.disturbance
         whole = ErrorTube(self.uncertain, self.inputs)
 
         def side(s, a):

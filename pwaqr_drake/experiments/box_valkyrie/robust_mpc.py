@@ -9,10 +9,16 @@ moved in by the error tube of the set's vertex models and disturbance
 no-contact LQR of :func:`terminal_law` (:mod:`pwaqr_drake.mpc.tube_terminal`). The robust
 envelope along a push direction is ``largest_scaling`` of its feasible set.
 
+With ``error_bound`` (passed to :func:`robust_mpc`) the plans keep their own model error in a
+box instead of the tube bounding it over the whole cell (``docs/math.md``, "State-dependent
+error bounds"); :func:`plant_runs` re-checks a robust MPC on the 20-state contact plant with
+bodies of the set.
+
 :func:`run` reports, per part of the set (:func:`~.robust_baseline.parts`: friction,
 stiffness, mass, disturbance, friction with the disturbance, all), the robust envelope per
 push direction or, where no robust terminal set exists, the rows that the error makes
-impossible (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`); beside it the same
+impossible (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`) and the largest share certified with
+the error bound :data:`ERROR_BOUND`; beside it the same
 construction without uncertainty (the nominal MPC) and the robust no-contact envelope
 (:func:`~.robust_baseline.robust_envelope`), and the step times of closed loops on the
 vertex models with the set's disturbances.
@@ -46,7 +52,7 @@ from ..serialize import write_json
 from .push_search import PUSH_ANGLES
 from .robust_baseline import disturbance_policies, parts, robust_envelope
 
-__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
+__all__ = ["ERROR_BOUND", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
            "part_row", "plant_runs", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
@@ -62,6 +68,9 @@ PENETRATION_WEIGHT = 1e3
 STEPS = 40
 #: Bisection steps of :func:`largest_fraction`.
 FRACTION_STEPS = 6
+#: The fraction of :meth:`~pwaqr_drake.mpc.tube.ErrorTube.fraction_bound` of the
+#: state-dependent error bound that :func:`run` measures beside the whole-cell tube.
+ERROR_BOUND = 0.2
 
 
 def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
@@ -360,6 +369,9 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
                 row["closed_loop"] = closed_loop_times(mpc, row["envelope"], angles)
             if mpc is None:
                 row["largest"] = largest_fraction(params, part, horizon, angles)
+                # The state-dependent bound (docs/math.md, "State-dependent error bounds").
+                row["largest_bounded"] = largest_fraction(params, part, horizon, angles,
+                                                          error_bound=ERROR_BOUND)
             document["parts"][f"N={horizon} {name}"] = row
     document["no_contact"] = {}
     for name in ("all", "friction and disturbance"):
@@ -398,6 +410,13 @@ def rows(result: Measurement) -> list[Row]:
                     "this part" + ("" if largest["envelope"] is None else
                                    f" (envelope {min(largest['envelope']):.3f} m/s)"))
         out.append(Row("box_valkyrie.robust_mpc", f"robust envelope, {name}", ours, None, note))
+        if "largest_bounded" in part:
+            bounded = part["largest_bounded"]
+            out.append(Row("box_valkyrie.robust_mpc",
+                           f"certified share with error_bound={ERROR_BOUND}, {name}",
+                           f"{100 * bounded['fraction']:.1f} %", None,
+                           "no share certified" if bounded["envelope"] is None else
+                           f"envelope there {min(bounded['envelope']):.3f} m/s"))
         if "closed_loop" in part:
             loop = part["closed_loop"]
             out.append(Row("box_valkyrie.robust_mpc", f"step time, {name}",
