@@ -39,7 +39,7 @@ from ...mpc.problem import input_rows
 from ...mpc.robust import RobustCertifiedMPC
 from ...mpc.tube import ErrorTube
 from ...mpc.tube_terminal import terminal_demand
-from ...systems.box_valkyrie.layout import (COM, HAND_X, UNCOVERED_EVENTS, EVENT_NAMES,
+from ...systems.box_valkyrie.layout import (COM, HAND_X, UNCOVERED_EVENTS, EVENT_NAMES, VEL,
                                             BoxValkyrieParameters, LAYOUTS, from_pwa_state,
                                             push_state, state_map, state_names)
 from ...systems.box_valkyrie.plant import plant_step
@@ -52,7 +52,8 @@ from ..serialize import write_json
 from .push_search import PUSH_ANGLES
 from .robust_baseline import disturbance_policies, parts, robust_envelope
 
-__all__ = ["ERROR_BOUND", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
+__all__ = ["ERROR_BOUND", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope",
+           "largest_bound", "largest_fraction", "split_fraction", "VERTICAL_RATIO",
            "part_row", "plant_runs", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
@@ -71,6 +72,8 @@ FRACTION_STEPS = 6
 #: The fraction of :meth:`~pwaqr_drake.mpc.tube.ErrorTube.fraction_bound` of the
 #: state-dependent error bound that :func:`run` measures beside the whole-cell tube.
 ERROR_BOUND = 0.2
+#: The vertical fraction of the error bound over the horizontal one in :func:`largest_bound`.
+VERTICAL_RATIO = 1.0 / 3.0
 
 
 def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
@@ -114,6 +117,30 @@ def robust_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     K, P = terminal_law(planned, Q, R)
     return RobustCertifiedMPC(uncertain_system(params, intervals), K, P, horizon, Q, R,
                               input_bounds=input_bounds(planned), **options)
+
+
+def split_fraction(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+                   horizontal: float, vertical: float) -> np.ndarray:
+    """The per-coordinate ``error_bound`` fractions (:meth:`~pwaqr_drake.mpc.tube.ErrorTube.
+    fraction_bound`) with ``vertical`` for the coordinates of the error subspace that point
+    mostly along the vertical CoM position or velocity and ``horizontal`` for the others: the
+    vertical error is what the terminal polytope's foot reach rows must absorb, the horizontal
+    one (the hands' forces) what the pushes need.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    horizontal, vertical : float
+        In ``(0, 1]``.
+    """
+    planned = planning_parameters(params, intervals)
+    uncertain = uncertain_system(params, intervals)
+    basis = ErrorTube(uncertain, input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
+                      ).error_subspace()
+    up = {COM[1], VEL[1]}
+    return np.array([vertical if int(np.argmax(np.abs(column))) in up else horizontal
+                     for column in basis.T])
 
 
 def envelope(mpc: RobustCertifiedMPC, angles: Sequence[float] = PUSH_ANGLES) -> tuple:
@@ -331,6 +358,38 @@ def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, 
         else:
             high = fraction
     return {"fraction": low,
+            "envelope": None if best is None else best["envelope"]}
+
+
+def largest_bound(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
+                  angles: Sequence[float], steps: int = FRACTION_STEPS,
+                  vertical: float = VERTICAL_RATIO) -> dict:
+    """The largest horizontal ``error_bound`` fraction ``f`` (:func:`split_fraction`, the
+    vertical one ``vertical * f``) whose robust MPC on ``intervals`` exists, by bisection on
+    ``(0, 1]``, with its envelope: a larger bound lets the plans use larger forces (a larger
+    envelope) until the terminal polytope no longer exists.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    horizon : int
+    angles : Sequence[float]
+    steps : int, default FRACTION_STEPS
+    vertical : float, default VERTICAL_RATIO
+        The vertical fraction over the horizontal one.
+    """
+    low, high, best = 0.0, 1.0, None
+    for _ in range(steps):
+        fraction = 0.5 * (low + high)
+        row = part_row(params, intervals, horizon, angles,
+                       error_bound=split_fraction(params, intervals, fraction,
+                                                  vertical * fraction))
+        if row["certified"]:
+            low, best = fraction, row
+        else:
+            high = fraction
+    return {"horizontal": low, "vertical": vertical * low,
             "envelope": None if best is None else best["envelope"]}
 
 
