@@ -444,3 +444,26 @@ def test_box_valkyrie_mass_interval_certified_with_the_error_bound_and_kept_on_t
     runs = rm.plant_runs(mpc, params, mass, (speed,), (0.0,), fractions=(0.99,),
                          random_bodies=0, steps=10)
     assert runs["runs"] == 16 and runs["failed"] == 0, runs
+
+
+def test_box_valkyrie_split_bound_certifies_a_third_of_the_whole_set_at_push_speeds():
+    from pwaqr_drake.experiments.box_valkyrie import robust_mpc as rm
+    from pwaqr_drake.systems.box_valkyrie.layout import COM, LAYOUTS, VEL
+    from pwaqr_drake.systems.box_valkyrie.uncertainty import (SLIPPERY_UNCERTAINTY,
+                                                              UncertaintyIntervals)
+
+    params = LAYOUTS["slippery"]
+    nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
+                                   (params.stiffness,) * 2, (params.mass,) * 2)
+    part = rm.scaled(nominal, SLIPPERY_UNCERTAINTY, 0.3)
+    # 30 % of the whole set is beyond the whole-cell tube at N = 2 (its share: 17.2 %).
+    assert not rm.part_row(params, part, 2, (0.0,))["certified"]
+    fractions = rm.split_fraction(params, part, 0.7, 0.23)
+    mpc = rm.robust_mpc(params, part, 2, error_bound=fractions)
+    basis = mpc.tube.bound.basis
+    for column, fraction in zip(basis.T, fractions):
+        vertical = int(np.argmax(np.abs(column))) in (COM[1], VEL[1])
+        assert fraction == (0.23 if vertical else 0.7)
+    assert sorted(set(fractions)) == [0.23, 0.7]
+    speed = rm.envelope(mpc, (0.0,))[0]
+    assert speed > 1.2                        # measured 1.30 m/s (docs/math.md)

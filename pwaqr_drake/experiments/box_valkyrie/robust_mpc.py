@@ -332,6 +332,20 @@ def scaled(nominal: UncertaintyIntervals, part: UncertaintyIntervals,
         nominal.disturbance + fraction * (part.disturbance - nominal.disturbance))
 
 
+def _bisect(row_of, steps):
+    """The largest ``f`` in ``(0, 1]`` found by ``steps`` bisection steps with
+    ``row_of(f)["certified"]``, and that row (0 and None when none is)."""
+    low, high, best = 0.0, 1.0, None
+    for _ in range(steps):
+        fraction = 0.5 * (low + high)
+        row = row_of(fraction)
+        if row["certified"]:
+            low, best = fraction, row
+        else:
+            high = fraction
+    return low, best
+
+
 def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, horizon: int,
                      angles: Sequence[float], steps: int = FRACTION_STEPS, **options) -> dict:
     """The largest fraction of ``part`` (:func:`scaled` toward the nominal body) whose robust
@@ -349,14 +363,8 @@ def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, 
     """
     nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
                                    (params.stiffness,) * 2, (params.mass,) * 2)
-    low, high, best = 0.0, 1.0, None
-    for _ in range(steps):
-        fraction = 0.5 * (low + high)
-        row = part_row(params, scaled(nominal, part, fraction), horizon, angles, **options)
-        if row["certified"]:
-            low, best = fraction, row
-        else:
-            high = fraction
+    low, best = _bisect(lambda f: part_row(params, scaled(nominal, part, f), horizon, angles,
+                                           **options), steps)
     return {"fraction": low,
             "envelope": None if best is None else best["envelope"]}
 
@@ -373,22 +381,16 @@ def largest_bound(params: BoxValkyrieParameters, intervals: UncertaintyIntervals
     ----------
     params : BoxValkyrieParameters
     intervals : UncertaintyIntervals
+        The set (e.g. a share of issue 27's, :func:`scaled`).
     horizon : int
     angles : Sequence[float]
     steps : int, default FRACTION_STEPS
     vertical : float, default VERTICAL_RATIO
         The vertical fraction over the horizontal one.
     """
-    low, high, best = 0.0, 1.0, None
-    for _ in range(steps):
-        fraction = 0.5 * (low + high)
-        row = part_row(params, intervals, horizon, angles,
-                       error_bound=split_fraction(params, intervals, fraction,
-                                                  vertical * fraction))
-        if row["certified"]:
-            low, best = fraction, row
-        else:
-            high = fraction
+    low, best = _bisect(lambda f: part_row(params, intervals, horizon, angles,
+                                           error_bound=split_fraction(params, intervals, f,
+                                                                      vertical * f)), steps)
     return {"horizontal": low, "vertical": vertical * low,
             "envelope": None if best is None else best["envelope"]}
 
