@@ -3,25 +3,20 @@
 :func:`robust_mpc` builds a :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` for a layout
 and an :class:`~pwaqr_drake.systems.box_valkyrie.uncertainty.UncertaintyIntervals`: the plan
 is made on the model of :func:`~pwaqr_drake.systems.box_valkyrie.model.planning_parameters`
-(the cones at the least friction, the force bounds at the largest stiffness), its rows are
-moved in by the error tube of the set's vertex models and disturbance
-(:mod:`pwaqr_drake.mpc.tube`), and the terminal set is the robust invariant polytope of the
-no-contact LQR of :func:`terminal_law` (:mod:`pwaqr_drake.mpc.tube_terminal`). The robust
-envelope along a push direction is ``largest_scaling`` of its feasible set.
-
-With ``error_bound`` (passed to :func:`robust_mpc`) the plans keep their own model error in a
-box instead of the tube bounding it over the whole cell (``docs/math.md``, "State-dependent
-error bounds"); :func:`plant_runs` re-checks a robust MPC on the 20-state contact plant with
-bodies of the set.
+(cones at the least friction, force bounds at the largest stiffness), its rows moved in by the
+error tube of the set (:mod:`pwaqr_drake.mpc.tube`; with ``error_bound`` the plans keep their
+own model error in a box, ``docs/math.md``, "State-dependent error bounds"), and the terminal
+set is the robust invariant polytope of the no-contact LQR of :func:`terminal_law`
+(:mod:`pwaqr_drake.mpc.tube_terminal`). The robust envelope along a push direction is
+``largest_scaling`` of its feasible set; :func:`plant_runs` re-checks on the 20-state plant.
 
 :func:`run` reports, per part of the set (:func:`~.robust_baseline.parts`: friction,
 stiffness, mass, disturbance, friction with the disturbance, all), the robust envelope per
-push direction or, where no robust terminal set exists, the rows that the error makes
-impossible (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`) and the largest share certified with
-the error bound :data:`ERROR_BOUND`; beside it the same
-construction without uncertainty (the nominal MPC) and the robust no-contact envelope
-(:func:`~.robust_baseline.robust_envelope`), and the step times of closed loops on the
-vertex models with the set's disturbances.
+push direction or, where no robust terminal set exists, what binds
+(:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`) and the largest shares certified
+without and with the error bound :data:`ERROR_BOUND`; beside it the nominal MPC, the robust
+no-contact envelope (:func:`~.robust_baseline.robust_envelope`), and the step times of closed
+loops on the vertex models with the set's disturbances.
 """
 
 import dataclasses
@@ -110,13 +105,24 @@ def robust_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     horizon : int, default HORIZON
     **options
         Passed to :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` (``margin``,
-        ``first_step``, ``search``).
+        ``first_step``, ``search``, ``error_bound``); ``error_split=(horizontal, vertical)``
+        is the ``error_bound`` of :func:`split_fraction`.
     """
+    options = _resolved(params, intervals, options)
     planned = planning_parameters(params, intervals)
     Q, R = push_costs(planned)[COST]
     K, P = terminal_law(planned, Q, R)
     return RobustCertifiedMPC(uncertain_system(params, intervals), K, P, horizon, Q, R,
                               input_bounds=input_bounds(planned), **options)
+
+
+def _resolved(params, intervals, options):
+    """``options`` with an ``error_split`` turned into its ``error_bound``."""
+    options = dict(options)
+    split = options.pop("error_split", None)
+    if split is not None:
+        options["error_bound"] = split_fraction(params, intervals, *split)
+    return options
 
 
 def split_fraction(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
@@ -216,13 +222,11 @@ def plant_runs(mpc: RobustCertifiedMPC, params: BoxValkyrieParameters,
                intervals: UncertaintyIntervals, speeds: Sequence[float],
                angles: Sequence[float] = PUSH_ANGLES, fractions=(0.99, 0.5),
                random_bodies: int = 2, steps: int = 30, seed: int = 0) -> dict:
-    """``mpc`` on the 20-state contact plant (:func:`~pwaqr_drake.systems.box_valkyrie.plant.
-    plant_step`) with the bodies of ``intervals`` (its 16 corners and ``random_bodies`` drawn
-    at random, constant over a run) and the disturbances of
-    :func:`~.robust_baseline.disturbance_policies` (random, and each vertex held), from
-    ``fraction * speed`` along each angle. Every step must have a plan, keep the plant in the
-    planned mode and raise no uncovered event (a foot lift, a slide, an overload, a reach or
-    speed limit): each failure is counted with its kind.
+    """``mpc`` on the 20-state plant (:func:`~pwaqr_drake.systems.box_valkyrie.plant.plant_step`)
+    with the 16 corner bodies of ``intervals`` and ``random_bodies`` random ones (constant over a
+    run), each disturbance of :func:`~.robust_baseline.disturbance_policies`, from ``fraction *
+    speed`` along each angle: a step without a plan, out of the planned mode or with an
+    uncovered event fails the run (counted per kind).
 
     Parameters
     ----------
@@ -299,6 +303,7 @@ def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, hor
         uncertain = uncertain_system(params, intervals)
         inputs = input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
         tube = ErrorTube(uncertain, inputs)
+        options = _resolved(params, intervals, options)
         if options.get("error_bound") is not None:
             tube = ErrorTube(uncertain, inputs, tube.fraction_bound(options["error_bound"], 0))
         demand = terminal_demand(tube, K, 0, horizon,
