@@ -354,6 +354,16 @@ def test_model_error_bound_holds_on_vertex_plants_and_in_closed_loop():
             assert contains_terminal(mpc, x, solution)
             plans += 1
     assert plans == 48
+    # Branch and bound and the exact first step read the error rows too: the same plans.
+    searched = RobustCertifiedMPC(uncertain, mpc.terminal.piece.K, mpc.terminal.piece.P, 3, Q,
+                                  R, input_bounds=(-U_BOUND * np.ones(1), U_BOUND * np.ones(1)),
+                                  search="branch-and-bound", first_step="exact",
+                                  error_bound=0.6)
+    for direction in (np.array([1.0, -1.0]), np.array([-1.0, 0.4])):
+        x0 = 0.95 * region.largest_scaling(direction) * direction
+        ours, theirs = searched.solve(x0), mpc.solve(x0)
+        assert ours.success and theirs.success
+        assert ours.cost == pytest.approx(theirs.cost, rel=1e-6, abs=1e-9)
     # Closed loops on time-varying random and vertex plants: a plan at every step, the
     # planned mode, the model error inside the bound.
     for direction, vertex_only in itertools.product(

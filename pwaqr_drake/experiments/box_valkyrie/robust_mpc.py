@@ -14,7 +14,7 @@ set is the robust invariant polytope of the no-contact LQR of :func:`terminal_la
 stiffness, mass, disturbance, friction with the disturbance, all), the robust envelope per
 push direction or, where no robust terminal set exists, what binds
 (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`) and the largest shares certified
-without and with the error bound :data:`ERROR_BOUND`; beside it the nominal MPC, the robust
+without and with the error bound :data:`ERROR_SPLIT`; beside it the nominal MPC, the robust
 no-contact envelope (:func:`~.robust_baseline.robust_envelope`), and the step times of closed
 loops on the vertex models with the set's disturbances.
 """
@@ -47,7 +47,7 @@ from ..serialize import write_json
 from .push_search import PUSH_ANGLES
 from .robust_baseline import disturbance_policies, parts, robust_envelope
 
-__all__ = ["ERROR_BOUND", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope",
+__all__ = ["ERROR_SPLIT", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope",
            "largest_bound", "largest_fraction", "split_fraction", "VERTICAL_RATIO",
            "part_row", "plant_runs", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
@@ -64,9 +64,9 @@ PENETRATION_WEIGHT = 1e3
 STEPS = 40
 #: Bisection steps of :func:`largest_fraction`.
 FRACTION_STEPS = 6
-#: The fraction of :meth:`~pwaqr_drake.mpc.tube.ErrorTube.fraction_bound` of the
-#: state-dependent error bound that :func:`run` measures beside the whole-cell tube.
-ERROR_BOUND = 0.2
+#: The (horizontal, vertical) fractions of the state-dependent error bound
+#: (:func:`split_fraction`) that :func:`run` measures beside the whole-cell tube.
+ERROR_SPLIT = (0.45, 0.15)
 #: The vertical fraction of the error bound over the horizontal one in :func:`largest_bound`.
 VERTICAL_RATIO = 1.0 / 3.0
 
@@ -437,7 +437,7 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
                 row["largest"] = largest_fraction(params, part, horizon, angles)
                 # The state-dependent bound (docs/math.md, "State-dependent error bounds").
                 row["largest_bounded"] = largest_fraction(params, part, horizon, angles,
-                                                          error_bound=ERROR_BOUND)
+                                                          error_split=ERROR_SPLIT)
             document["parts"][f"N={horizon} {name}"] = row
     document["no_contact"] = {}
     for name in ("all", "friction and disturbance"):
@@ -479,7 +479,7 @@ def rows(result: Measurement) -> list[Row]:
         if "largest_bounded" in part:
             bounded = part["largest_bounded"]
             out.append(Row("box_valkyrie.robust_mpc",
-                           f"certified share with error_bound={ERROR_BOUND}, {name}",
+                           f"certified share with error_split={ERROR_SPLIT}, {name}",
                            f"{100 * bounded['fraction']:.1f} %", None,
                            "no share certified" if bounded["envelope"] is None else
                            f"envelope there {min(bounded['envelope']):.3f} m/s"))
