@@ -476,4 +476,4 @@ def test_box_valkyrie_split_bound_certifies_a_third_of_the_whole_set_at_push_spe
         assert fraction == (0.23 if vertical else 0.7)
     assert sorted(set(fractions)) == [0.23, 0.7]
     speed = rm.envelope(mpc, (0.0,))[0]
-    assert speed > 1.2                        # measured 1.30 m/s (docs/math.md)
+    assert speed > 1.2                        # measured 1.273 m/s
