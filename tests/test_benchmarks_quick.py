@@ -275,3 +275,17 @@ def test_robust_baseline_writes_its_json_and_the_runs_on_perturbed_plants(tmp_pa
     assert nominal["runs"]["runs"] == runs["runs"]
     assert 0 <= nominal["runs"]["left_region"] <= nominal["runs"]["failures"] <= runs["runs"]
     assert nominal["cpu_seconds"] > 0
+
+
+def test_robust_error_bound_quick_writes_its_json(tmp_path):
+    # N = 2 on 30 % of the whole set: beyond the whole-cell tube, certified with the split
+    # bound, and the corner bodies on the 20-state plant (about 3 s).
+    assert load("robust_error_bound").main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "robust_error_bound_quick.json").read_text())
+    (row,) = saved["rows"]
+    assert row["horizon"] == 2 and row["share"] == 0.3 and not row["whole_cell"]["certified"]
+    bound = row["bound"]
+    assert 0 < bound["vertical"] < bound["horizontal"] <= 1
+    assert bound["envelope"][0] > 1.0
+    assert row["plant"]["runs"] == 16 * 5 and row["plant"]["failed"] == 0
+    assert row["closed_loop"]["failures"] == 0
