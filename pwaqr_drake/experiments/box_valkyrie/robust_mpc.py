@@ -3,22 +3,24 @@
 :func:`robust_mpc` builds a :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` for a layout
 and an :class:`~pwaqr_drake.systems.box_valkyrie.uncertainty.UncertaintyIntervals`: the plan
 is made on the model of :func:`~pwaqr_drake.systems.box_valkyrie.model.planning_parameters`
-(the cones at the least friction, the force bounds at the largest stiffness), its rows are
-moved in by the error tube of the set's vertex models and disturbance
-(:mod:`pwaqr_drake.mpc.tube`), and the terminal set is the robust invariant polytope of the
-no-contact LQR of :func:`terminal_law` (:mod:`pwaqr_drake.mpc.tube_terminal`). The robust
-envelope along a push direction is ``largest_scaling`` of its feasible set.
+(cones at the least friction, force bounds at the largest stiffness), its rows moved in by the
+error tube of the set (:mod:`pwaqr_drake.mpc.tube`; with ``error_bound`` the plans keep their
+own model error in a box, ``docs/math.md``, "State-dependent error bounds"), and the terminal
+set is the robust invariant polytope of the no-contact LQR of :func:`terminal_law`
+(:mod:`pwaqr_drake.mpc.tube_terminal`). The robust envelope along a push direction is
+``largest_scaling`` of its feasible set; :func:`plant_runs` re-checks on the 20-state plant.
 
 :func:`run` reports, per part of the set (:func:`~.robust_baseline.parts`: friction,
 stiffness, mass, disturbance, friction with the disturbance, all), the robust envelope per
-push direction or, where no robust terminal set exists, the rows that the error makes
-impossible (:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`); beside it the same
-construction without uncertainty (the nominal MPC) and the robust no-contact envelope
-(:func:`~.robust_baseline.robust_envelope`), and the step times of closed loops on the
-vertex models with the set's disturbances.
+push direction or, where no robust terminal set exists, what binds
+(:func:`~pwaqr_drake.mpc.tube_terminal.terminal_demand`) and the largest shares certified
+without and with the error bound :data:`ERROR_SPLIT`; beside it the nominal MPC, the robust
+no-contact envelope (:func:`~.robust_baseline.robust_envelope`), and the step times of closed
+loops on the vertex models with the set's disturbances.
 """
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,8 +34,10 @@ from ...mpc.problem import input_rows
 from ...mpc.robust import RobustCertifiedMPC
 from ...mpc.tube import ErrorTube
 from ...mpc.tube_terminal import terminal_demand
-from ...systems.box_valkyrie.layout import (COM, HAND_X, BoxValkyrieParameters, LAYOUTS,
-                                            push_state, state_names)
+from ...systems.box_valkyrie.layout import (COM, HAND_X, UNCOVERED_EVENTS, EVENT_NAMES, VEL,
+                                            BoxValkyrieParameters, LAYOUTS, from_pwa_state,
+                                            push_state, state_map, state_names)
+from ...systems.box_valkyrie.plant import plant_step
 from ...systems.box_valkyrie.model import (input_bounds, make_system, planning_parameters,
                                            push_costs, uncertain_system)
 from ...systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
@@ -41,10 +45,11 @@ from ..contract import DEFAULT_SIZE, Measurement, Size, experiment_size
 from ..report import Row
 from ..serialize import write_json
 from .push_search import PUSH_ANGLES
-from .robust_baseline import parts, robust_envelope
+from .robust_baseline import disturbance_policies, parts, robust_envelope
 
-__all__ = ["HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope", "largest_fraction",
-           "part_row", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
+__all__ = ["ERROR_SPLIT", "HORIZON", "PENETRATION_WEIGHT", "closed_loop_times", "envelope",
+           "largest_bound", "largest_fraction", "split_fraction", "VERTICAL_RATIO",
+           "part_row", "plant_runs", "robust_mpc", "run", "rows", "scaled", "terminal_law"]
 
 #: The horizon of the robust MPC (the nominal MPC certifies 2.0 m/s at it on the slippery floor).
 HORIZON = 3
@@ -59,6 +64,11 @@ PENETRATION_WEIGHT = 1e3
 STEPS = 40
 #: Bisection steps of :func:`largest_fraction`.
 FRACTION_STEPS = 6
+#: The (horizontal, vertical) fractions of the state-dependent error bound
+#: (:func:`split_fraction`) that :func:`run` measures beside the whole-cell tube.
+ERROR_SPLIT = (0.45, 0.15)
+#: The vertical fraction of the error bound over the horizontal one in :func:`largest_bound`.
+VERTICAL_RATIO = 1.0 / 3.0
 
 
 def terminal_law(params: BoxValkyrieParameters, Q: np.ndarray, R: np.ndarray
@@ -95,13 +105,48 @@ def robust_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     horizon : int, default HORIZON
     **options
         Passed to :class:`~pwaqr_drake.mpc.robust.RobustCertifiedMPC` (``margin``,
-        ``first_step``, ``search``).
+        ``first_step``, ``search``, ``error_bound``); ``error_split=(horizontal, vertical)``
+        is the ``error_bound`` of :func:`split_fraction`.
     """
+    options = _resolved(params, intervals, options)
     planned = planning_parameters(params, intervals)
     Q, R = push_costs(planned)[COST]
     K, P = terminal_law(planned, Q, R)
     return RobustCertifiedMPC(uncertain_system(params, intervals), K, P, horizon, Q, R,
                               input_bounds=input_bounds(planned), **options)
+
+
+def _resolved(params, intervals, options):
+    """``options`` with an ``error_split`` turned into its ``error_bound``."""
+    options = dict(options)
+    split = options.pop("error_split", None)
+    if split is not None:
+        options["error_bound"] = split_fraction(params, intervals, *split)
+    return options
+
+
+def split_fraction(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
+                   horizontal: float, vertical: float) -> np.ndarray:
+    """The per-coordinate ``error_bound`` fractions (:meth:`~pwaqr_drake.mpc.tube.ErrorTube.
+    fraction_bound`) with ``vertical`` for the coordinates of the error subspace that point
+    mostly along the vertical CoM position or velocity and ``horizontal`` for the others: the
+    vertical error is what the terminal polytope's foot reach rows must absorb, the horizontal
+    one (the hands' forces) what the pushes need.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    horizontal, vertical : float
+        In ``(0, 1]``.
+    """
+    planned = planning_parameters(params, intervals)
+    uncertain = uncertain_system(params, intervals)
+    basis = ErrorTube(uncertain, input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
+                      ).error_subspace()
+    up = {COM[1], VEL[1]}
+    return np.array([vertical if int(np.argmax(np.abs(column))) in up else horizontal
+                     for column in basis.T])
 
 
 def envelope(mpc: RobustCertifiedMPC, angles: Sequence[float] = PUSH_ANGLES) -> tuple:
@@ -173,8 +218,70 @@ def closed_loop_times(mpc: RobustCertifiedMPC, speeds: Sequence[float],
             "wall_ms": ms(wall), "cpu_ms": ms(cpu), "first_ms": ms(first), "load": load}
 
 
+def plant_runs(mpc: RobustCertifiedMPC, params: BoxValkyrieParameters,
+               intervals: UncertaintyIntervals, speeds: Sequence[float],
+               angles: Sequence[float] = PUSH_ANGLES, fractions=(0.99, 0.5),
+               random_bodies: int = 2, steps: int = 30, seed: int = 0) -> dict:
+    """``mpc`` on the 20-state plant (:func:`~pwaqr_drake.systems.box_valkyrie.plant.plant_step`)
+    with the 16 corner bodies of ``intervals`` and ``random_bodies`` random ones (constant over a
+    run), each disturbance of :func:`~.robust_baseline.disturbance_policies`, from ``fraction *
+    speed`` along each angle: a step without a plan, out of the planned mode or with an
+    uncovered event fails the run (counted per kind).
+
+    Parameters
+    ----------
+    mpc : RobustCertifiedMPC
+    params : BoxValkyrieParameters
+        The nominal parameters.
+    intervals : UncertaintyIntervals
+        The set ``mpc`` is robust for.
+    speeds : Sequence[float]
+        Per angle, the robust envelope.
+    angles : Sequence[float], default PUSH_ANGLES
+    fractions : tuple, default (0.99, 0.5)
+    random_bodies : int, default 2
+    steps : int, default 30
+    seed : int, default 0
+    """
+    generator = np.random.default_rng(seed)
+    bodies = intervals.corners(params) + [intervals.sample(params, generator)
+                                          for _ in range(random_bodies)]
+    sources = disturbance_policies(intervals, params.time_step, seed)
+    T, t = state_map(params)
+    pwa = mpc.pwa
+    failures = {"no plan": 0, "mode": 0, **dict.fromkeys(UNCOVERED_EVENTS, 0)}
+    runs = failed = 0
+    for angle, speed in zip(angles, speeds):
+        for fraction in fractions:
+            start = from_pwa_state(params, push_state(angle, fraction * speed))
+            for body, source in itertools.product(bodies, sources):
+                x, kinds = start.copy(), set()
+                mpc.reset()
+                for k in range(steps):
+                    z = T @ x + t
+                    solution = mpc.solve_receding(z)
+                    if not solution.success:
+                        kinds.add("no plan")
+                        break
+                    x, events = plant_step(params, x, solution.inputs[0], source.step_value(k),
+                                           body)
+                    kinds |= {name for name, e in zip(EVENT_NAMES, events)
+                              if e and name in UNCOVERED_EVENTS}
+                    planned = (solution.modes[1] if len(solution.modes) > 1 else
+                               mpc.problem.pieces[solution.terminal_piece].mode)
+                    if pwa.mode_of(T @ x + t) != planned:
+                        kinds.add("mode")
+                    if kinds:
+                        break
+                runs += 1
+                failed += bool(kinds)
+                for kind in kinds:
+                    failures[kind] += 1
+    return {"runs": runs, "failed": failed, "failures": failures}
+
+
 def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
-             angles: Sequence[float]) -> dict:
+             angles: Sequence[float], **options) -> dict:
     """The robust MPC on one set: its envelope per angle and build time, or what binds.
 
     Parameters
@@ -183,17 +290,23 @@ def part_row(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, hor
     intervals : UncertaintyIntervals
     horizon : int
     angles : Sequence[float]
+    **options
+        Passed to :func:`robust_mpc` (e.g. ``error_bound``, a fraction).
     """
     start = time.perf_counter()
     try:
-        mpc = robust_mpc(params, intervals, horizon)
+        mpc = robust_mpc(params, intervals, horizon, **options)
     except MethodError as error:
         planned = planning_parameters(params, intervals)
         Q, R = push_costs(planned)[COST]
         K, _ = terminal_law(planned, Q, R)
         uncertain = uncertain_system(params, intervals)
         inputs = input_rows(input_bounds(planned), uncertain.nominal.num_inputs)
-        demand = terminal_demand(ErrorTube(uncertain, inputs), K, 0, horizon,
+        tube = ErrorTube(uncertain, inputs)
+        options = _resolved(params, intervals, options)
+        if options.get("error_bound") is not None:
+            tube = ErrorTube(uncertain, inputs, tube.fraction_bound(options["error_bound"], 0))
+        demand = terminal_demand(tube, K, 0, horizon,
                                  planning_cells(uncertain.nominal, 1e-4)[0], inputs)
         names = state_names()
         return {"certified": False, "message": str(error),
@@ -224,8 +337,22 @@ def scaled(nominal: UncertaintyIntervals, part: UncertaintyIntervals,
         nominal.disturbance + fraction * (part.disturbance - nominal.disturbance))
 
 
+def _bisect(row_of, steps):
+    """The largest ``f`` in ``(0, 1]`` found by ``steps`` bisection steps with
+    ``row_of(f)["certified"]``, and that row (0 and None when none is)."""
+    low, high, best = 0.0, 1.0, None
+    for _ in range(steps):
+        fraction = 0.5 * (low + high)
+        row = row_of(fraction)
+        if row["certified"]:
+            low, best = fraction, row
+        else:
+            high = fraction
+    return low, best
+
+
 def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, horizon: int,
-                     angles: Sequence[float], steps: int = FRACTION_STEPS) -> dict:
+                     angles: Sequence[float], steps: int = FRACTION_STEPS, **options) -> dict:
     """The largest fraction of ``part`` (:func:`scaled` toward the nominal body) whose robust
     MPC exists, by bisection, with its envelope: how far each part of the set can go.
 
@@ -236,18 +363,40 @@ def largest_fraction(params: BoxValkyrieParameters, part: UncertaintyIntervals, 
     horizon : int
     angles : Sequence[float]
     steps : int, default FRACTION_STEPS
+    **options
+        Passed to :func:`part_row`.
     """
     nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
                                    (params.stiffness,) * 2, (params.mass,) * 2)
-    low, high, best = 0.0, 1.0, None
-    for _ in range(steps):
-        fraction = 0.5 * (low + high)
-        row = part_row(params, scaled(nominal, part, fraction), horizon, angles)
-        if row["certified"]:
-            low, best = fraction, row
-        else:
-            high = fraction
+    low, best = _bisect(lambda f: part_row(params, scaled(nominal, part, f), horizon, angles,
+                                           **options), steps)
     return {"fraction": low,
+            "envelope": None if best is None else best["envelope"]}
+
+
+def largest_bound(params: BoxValkyrieParameters, intervals: UncertaintyIntervals, horizon: int,
+                  angles: Sequence[float], steps: int = FRACTION_STEPS,
+                  vertical: float = VERTICAL_RATIO) -> dict:
+    """The largest horizontal ``error_bound`` fraction ``f`` (:func:`split_fraction`, the
+    vertical one ``vertical * f``) whose robust MPC on ``intervals`` exists, by bisection on
+    ``(0, 1]``, with its envelope: a larger bound lets the plans use larger forces (a larger
+    envelope) until the terminal polytope no longer exists.
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+        The set (e.g. a share of issue 27's, :func:`scaled`).
+    horizon : int
+    angles : Sequence[float]
+    steps : int, default FRACTION_STEPS
+    vertical : float, default VERTICAL_RATIO
+        The vertical fraction over the horizontal one.
+    """
+    low, best = _bisect(lambda f: part_row(params, intervals, horizon, angles,
+                                           error_bound=split_fraction(params, intervals, f,
+                                                                      vertical * f)), steps)
+    return {"horizontal": low, "vertical": vertical * low,
             "envelope": None if best is None else best["envelope"]}
 
 
@@ -286,6 +435,9 @@ def run(out_dir: Path | str, size: Size | str = DEFAULT_SIZE, layout: str = "sli
                 row["closed_loop"] = closed_loop_times(mpc, row["envelope"], angles)
             if mpc is None:
                 row["largest"] = largest_fraction(params, part, horizon, angles)
+                # The state-dependent bound (docs/math.md, "State-dependent error bounds").
+                row["largest_bounded"] = largest_fraction(params, part, horizon, angles,
+                                                          error_split=ERROR_SPLIT)
             document["parts"][f"N={horizon} {name}"] = row
     document["no_contact"] = {}
     for name in ("all", "friction and disturbance"):
@@ -324,6 +476,13 @@ def rows(result: Measurement) -> list[Row]:
                     "this part" + ("" if largest["envelope"] is None else
                                    f" (envelope {min(largest['envelope']):.3f} m/s)"))
         out.append(Row("box_valkyrie.robust_mpc", f"robust envelope, {name}", ours, None, note))
+        if "largest_bounded" in part:
+            bounded = part["largest_bounded"]
+            out.append(Row("box_valkyrie.robust_mpc",
+                           f"certified share with error_split={ERROR_SPLIT}, {name}",
+                           f"{100 * bounded['fraction']:.1f} %", None,
+                           "no share certified" if bounded["envelope"] is None else
+                           f"envelope there {min(bounded['envelope']):.3f} m/s"))
         if "closed_loop" in part:
             loop = part["closed_loop"]
             out.append(Row("box_valkyrie.robust_mpc", f"step time, {name}",
