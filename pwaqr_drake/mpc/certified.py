@@ -249,10 +249,9 @@ class CertifiedMPC:
             States like those the MPC will start from (e.g. pushes of the envelope).
         rollout : int, default 0
             Also run the MPC's closed loop on its own model from each state for up to this
-            many steps, and learn at every step that solved more than
-            :data:`~.farkas_cuts.ROLLOUT_QPS`
-            QPs (the states it will meet after the first step; :func:`.farkas_cuts.prepare_cuts`). The stored plan is
-            forgotten afterwards.
+            many steps and learn at every step that solved more than
+            :data:`~.farkas_cuts.ROLLOUT_QPS` QPs (the states met after the first step,
+            :func:`.farkas_cuts.prepare_cuts`); the stored plan is forgotten afterwards.
 
         Raises
         ------
@@ -261,15 +260,12 @@ class CertifiedMPC:
         OptionError
             ``rollout`` is negative.
         """
-        states = [self._checked_state(x) for x in np.atleast_2d(np.asarray(states,
-                                                                           dtype=float))]
+        states = [self._checked_state(x) for x in np.atleast_2d(np.asarray(states, float))]
         return prepare_cuts(self, states, integer(rollout, "rollout", minimum=0))
 
     def feasible_set(self, pruned: bool | None = None) -> MPCFeasibleSet:
-        """The certified region of this MPC: its feasible set ``X_N``
-        (:class:`~pwaqr_drake.mpc.feasible_set.MPCFeasibleSet`, or with ``pruned`` the same
-        set with its sequences reached through their prefixes,
-        :class:`~pwaqr_drake.mpc.pruned_feasible_set.PrunedFeasibleSet`).
+        """The certified region of this MPC: its feasible set ``X_N`` (:class:`.MPCFeasibleSet`,
+        or with ``pruned`` the same set reached through prefixes, :class:`.PrunedFeasibleSet`).
 
         Parameters
         ----------
