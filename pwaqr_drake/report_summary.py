@@ -32,6 +32,9 @@ FIGURES = {
                                  "slower, the caption gives the time)",
     "cartpole_meshcat.html": "Drake's cart-pole under SDP2 (= LQR) from 1 m off centre and "
                              "0.25 rad from upright, recorded until it has settled",
+    "walled_cartpole.html": "Drake's cart-pole between two compliant walls (a MultibodyPlant "
+                            "and its contact simulation) under the SDP2* law of the LCS "
+                            "derived from the plant, from the widest recovered pole angle",
 }
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import pwaqr_drake.synthesis.pl as synthesis
+from pwaqr_drake.model.cells import automatic_slabs
 from pwaqr_drake import synthesize_pl
 from pwaqr_drake.errors import MethodError
 from pwaqr_drake.synthesis.methods import METHODS, get_method
@@ -51,7 +51,7 @@ def test_a_hidden_change_of_coordinates_gives_the_same_certified_bound(system):
     pwa = module.make_system()
     method, x0 = ("SDP1", four_cell.PAPER_X0) if system == "four_cell" else ("SDP1*", [2.0, 0.0])
     S = np.random.default_rng(3).standard_normal((2, 2)) + 2 * np.eye(2)
-    slabs = synthesis.automatic_slabs(pwa) if system == "spring_wall" else None
+    slabs = automatic_slabs(pwa) if system == "spring_wall" else None
     hidden, Q, R, *moved = change_coordinates(pwa, S, module.Q, module.R, slabs)
     slabs = moved[0] if moved else None
     ours = synthesize_pl(pwa, module.Q, module.R, method=method, x0=x0)

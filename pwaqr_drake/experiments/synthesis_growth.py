@@ -4,7 +4,7 @@ The family is :func:`pwaqr_drake.testing.certifiable_family` with its box as the
 (``bounded=True``: the cells tile it, so the cover check is cheap at 64 cells), ``S`` all
 ``s^2`` pairs, ``Q = I``, ``R = I``, the whole :func:`pwaqr_drake.synthesize_pl` as a user
 calls it. Each case runs in a fresh process (its peak resident memory is that process's
-``ru_maxrss``) once per ``pair_form``: ``"pair"`` (one block per pair), ``"shared"`` (a
+high-water mark, :func:`peak_resident_memory`) once per ``pair_form``: ``"pair"`` (one block per pair), ``"shared"`` (a
 successor bound per mode, exact) and ``"hub"`` (the bounds through one common ``U``,
 sufficient; :mod:`pwaqr_drake.synthesis.successor`), in the same run, with the ratios of each
 form over the shared one (the exact form the hub replaces). Each certified result is
@@ -90,6 +90,21 @@ class GrowthResult:
     json: Path | None = None
 
 
+def peak_resident_memory() -> float:
+    """This process's peak resident memory in bytes: Linux's ``VmHWM``, the high-water mark
+    of the process image, which starts afresh at ``exec`` (``ru_maxrss`` does not: it keeps
+    the resident size of the process that forked, so a worker spawned by a large parent, a
+    test session of a gigabyte, would report the parent's size); ``ru_maxrss`` elsewhere."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return 1e3 * float(line.split()[1])
+    except OSError:
+        pass
+    return 1e3 * resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord:
     """Synthesize SDP2 on one family member in this process (the child of :func:`run`).
 
@@ -130,7 +145,7 @@ def run_case(case: tuple, form: str, memory_limit: float | None) -> GrowthRecord
     iterations = [p.iterations for p in result.report.passes]
     return GrowthRecord(
         **common, wall_time=wall, cpu_time=cpu,
-        peak_memory=1e3 * resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        peak_memory=peak_resident_memory(),
         passes=len(iterations),
         iterations=sum(iterations) if iterations and None not in iterations else None,
         status=CaseStatus.CERTIFIED if result.success else CaseStatus.FAILED,

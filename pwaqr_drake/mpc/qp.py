@@ -57,7 +57,8 @@ def _cone_settings():
 
 def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> bool:
     """Whether the inputs ``U`` from ``x0`` make a plan of the sequence: re-simulated with its
-    modes' ``A, B, c``, every planned state, input and the terminal state in its rows by the
+    modes' ``A, B, c``, every planned state, input, coupled state and input
+    (:attr:`~.problem.SequenceRows.couplings`) and the terminal state in its rows by the
     package's membership rule (:func:`~pwaqr_drake.model.polyhedra.contains`) at the relative
     :data:`FEASIBILITY_TOLERANCE` of normalized rows, with the plan's largest state (input)
     as the size of its rounding and at least the sequence's own unit (:func:`_units`: the
@@ -87,6 +88,9 @@ def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> b
     checks = [(x, cell, size) for x, cell in zip(states[1:-1], rows.stages)]
     checks += [(u, rows.inputs, size_u) for u in inputs]
     checks.append((states[-1], rows.terminal, size))
+    # A robust problem's rows on a step's state and input together (its model error bound).
+    checks += [(np.concatenate([x, u]), (np.hstack([Hx, Hu]), h), max(size, size_u))
+               for x, u, (Hx, Hu, h) in zip(states, inputs, rows.couplings)]
     if not all(contains(H, h, value, FEASIBILITY_TOLERANCE, scale)
                for value, (H, h), scale in checks if len(h)):
         return False
