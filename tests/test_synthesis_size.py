@@ -179,8 +179,8 @@ def test_hub_bound_from_x0_is_no_lower_than_the_shared_one():
 
 
 def test_estimate_bounds_the_measured_peak_of_a_hub_synthesis():
-    # A fresh process (its ru_maxrss is this synthesis's peak): measured 0.31 GB for an
-    # estimate of 0.49 GB at (8, 12, 4), 64 pairs, the hub form "auto" takes there.
+    # A fresh process (its VmHWM, peak_resident_memory, is this synthesis's peak): measured
+    # 0.31 GB for an estimate of 0.49 GB at (8, 12, 4), 64 pairs, the hub form "auto" takes.
     with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
         record = pool.submit(synthesis_growth.run_case, (8, 12, 4), "auto", None).result()
     assert record.status is synthesis_growth.CaseStatus.CERTIFIED, record.message
