@@ -3,6 +3,7 @@ solver and brute force along rays."""
 
 import os
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -248,13 +249,18 @@ def test_an_unsolved_program_is_a_failure_never_a_verdict(hole, monkeypatch):
     import clarabel
 
     from pwaqr_drake import SolverFailure
-    from pwaqr_drake.mpc.sequence_program import SequenceProgram
+    from pwaqr_drake.mpc import sequence_program
 
-    def stalled(self, origin, D, *args, **kwargs):
-        return (clarabel.SolverStatus.MaxIterations, np.zeros(self.size), np.zeros(D.shape[1]),
-                1.0)
+    class Stalled:
+        # Clarabel stopping at its iteration limit, at the origin with zero multipliers.
+        def __init__(self, P, c, A, b, cones, settings):
+            self.size, self.rows = len(c), len(b)
 
-    monkeypatch.setattr(SequenceProgram, "solve", stalled)
+        def solve(self):
+            return SimpleNamespace(status=clarabel.SolverStatus.MaxIterations,
+                                   x=np.zeros(self.size), z=np.zeros(self.rows))
+
+    monkeypatch.setattr(sequence_program.clarabel, "DefaultSolver", Stalled)
     with pytest.raises(SolverFailure, match="MaxIterations"):
         hole.contains([2.0])
     with pytest.raises(SolverFailure, match="MaxIterations"):

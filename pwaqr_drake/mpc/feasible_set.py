@@ -134,24 +134,27 @@ class MPCFeasibleSet:
         SolverFailure
             The sequence could not be decided.
         """
-        empty = np.zeros((len(x), 0))
-        status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
+        status, v, e, bound = data.phase_one(x)
         if status in ANSWERED:
             rows, level = data.room(data.simulate(x, v))
             # The re-simulated plan is the proof; the status only says it is worth checking.
             if min(rows, level) >= -FEASIBILITY_TOLERANCE:
                 return True
-            if e > FEASIBILITY_TOLERANCE and (
-                    status == clarabel.SolverStatus.Solved
-                    or data.solve(x, empty, None, None, 0.0, elastic=False)[0]
-                    == clarabel.SolverStatus.PrimalInfeasible):
-                # Infeasible: the phase-1 optimum is positive, and when that optimum is
-                # only "almost" solved, the program itself is certified infeasible.
-                return False
+        if bound > FEASIBILITY_TOLERANCE:
+            # Infeasible by weak duality: Clarabel's multipliers, evaluated here, bound the
+            # phase-1 optimum above the tolerance (whatever its status said).
+            return False
+        if status in ANSWERED and e > FEASIBILITY_TOLERANCE and (
+                status == clarabel.SolverStatus.Solved
+                or data.solve(x, np.zeros((len(x), 0)), None, None, 0.0, elastic=False)[0]
+                == clarabel.SolverStatus.PrimalInfeasible):
+            # Infeasible: the phase-1 optimum is positive, and when that optimum is only
+            # "almost" solved, the program itself is certified infeasible.
+            return False
         raise SolverFailure(f"MPCFeasibleSet.contains: the phase-1 program of sequence "
                             f"{data.sequence} at x = {x} ended with status {status} and no "
-                            "verdict (its plan fails the re-check, or e is within the "
-                            "tolerance)")
+                            f"verdict (its plan fails the re-check, or e = {e:.3g} is within "
+                            f"the tolerance, and its multipliers bound e only by {bound:.3g})")
 
     # --- rays ---------------------------------------------------------------------------
 

@@ -37,6 +37,11 @@ def _solver_settings():
                               "tol_gap_rel": SOLVER_TOLERANCE, "tol_feas": SOLVER_TOLERANCE})
 
 
+#: The least weight of the level in :meth:`SequenceProgram.phase_one_bound` (a weight that
+#: small costs the bound at most about that much relative to the level).
+LEVEL_WEIGHT = 1e-9
+
+
 #: Statuses whose solution is worth re-checking; "AlmostSolved" solutions count only when the
 #: re-simulated plan passes the check (it is then a proof of feasibility on its own).
 ANSWERED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
@@ -191,6 +196,15 @@ class SequenceProgram:
         slack : float
         elastic : bool
         """
+        p = D.shape[1]
+        status, values, _ = self._program(origin, D, lower, cost, slack, elastic)
+        return (status, values[:self.size], values[self.size:self.size + p],
+                float(values[self.size + p]) if elastic else None)
+
+    def _program(self, origin, D, lower, cost, slack, elastic):
+        """The program of :meth:`solve`, assembled and solved: ``(status, x, z)`` with
+        Clarabel's primal ``x`` (``v``, ``tau``, then ``e``) and dual ``z`` (the rows in
+        the order of the cones: equalities, inequalities, the level's cone)."""
         n, size = self.n, self.size
         p = D.shape[1]
         total = size + p + (1 if elastic else 0)
@@ -249,11 +263,87 @@ class SequenceProgram:
             c[e] = 1.0
         elif cost is not None:
             c[size:size + p] = cost
-        A = sp.csc_matrix(np.vstack(blocks))
-        P = sp.csc_matrix((total, total))
-        solution = clarabel.DefaultSolver(P, c, A, np.concatenate(rhs), cones,
+        solution = clarabel.DefaultSolver(sp.csc_matrix((total, total)), c,
+                                          sp.csc_matrix(np.vstack(blocks)),
+                                          np.concatenate(rhs), cones,
                                           _solver_settings()).solve()
-        status = solution.status
-        values = np.asarray(solution.x, dtype=float)
-        return (status, values[:size], values[size:size + p],
-                float(values[e]) if elastic else None)
+        return (solution.status, np.asarray(solution.x, dtype=float),
+                np.asarray(solution.z, dtype=float))
+
+    def phase_one(self, x0):
+        """The phase-1 program of :meth:`solve` at ``x0`` (``elastic``, no slack):
+        ``(status, v, e, bound)`` with Clarabel's plan ``v`` and least relaxation ``e``, and
+        :meth:`phase_one_bound` at Clarabel's multipliers (a lower bound of the optimum
+        whatever the status: Clarabel's numbers, re-evaluated here).
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        """
+        status, values, duals = self._program(x0, np.zeros((self.n, 0)), None, None, 0.0,
+                                              elastic=True)
+        # z: the equalities, then the planned rows, the floor e >= -1, then the level's cone,
+        # whose first two entries carry the level's multiplier (both read e with -1).
+        first = self.n + len(self.beq)
+        rows = duals[first:first + len(self.g)]
+        level = (float(duals[first + len(self.g) + 1] + duals[first + len(self.g) + 2])
+                 if self.cone is not None else 0.0)
+        return (status, values[:self.size], float(values[self.size]),
+                self.phase_one_bound(x0, rows, level))
+
+    @functools.cached_property
+    def _input_map(self):
+        """``T`` with ``v = simulate(x_0, 0) + T U`` for the stacked inputs ``U`` (the
+        dynamics' linear part, propagated step by step)."""
+        m = self.m
+        T = np.zeros((self.size, m * self.N))
+        for k, (A, B, _) in enumerate(self.dynamics):
+            T[self.x(k + 1)] = A @ T[self.x(k)]
+            T[self.x(k + 1), k * m:(k + 1) * m] += B
+            T[self.u(k), k * m:(k + 1) * m] = np.eye(m)
+        return T
+
+    def phase_one_bound(self, x0, rows, level):
+        """A lower bound of the phase-1 optimum ``e*`` at ``x0`` (:meth:`phase_one`) from any
+        multipliers, by weak duality: ``-inf`` when none follows.
+
+        Every plan ``v`` (inputs ``U``, states by the dynamics from ``x0``) with relaxation
+        ``e`` has ``G_i v - g_i <= e`` and ``f(x_N) - level <= e`` (``f = |C x|^2 + 2 q'x +
+        r``, the scaled ``V`` of the cone), so for weights ``y >= 0``, ``lam >= 0`` of sum 1,
+        ``e >= y'(G v - g) + lam (f(x_N) - level)``, a convex quadratic in ``U`` whose
+        minimum (closed form; ``lam`` at least :data:`LEVEL_WEIGHT`, so that it is strictly
+        convex when ``U -> x_N`` is injective) bounds ``e*`` from below. Any weights give a valid
+        bound; the solver's multipliers give the tight one (the phase-1 program is strictly
+        feasible, so strong duality holds). Without a level the minimum of a linear function
+        is finite only for an exact Farkas vector: ``-inf``.
+
+        Parameters
+        ----------
+        x0 : (n,) ndarray
+        rows : (len(g),) ndarray
+            Multipliers of the planned rows (negative entries are taken as 0).
+        level : float
+            Multiplier of the level.
+        """
+        y = np.clip(np.nan_to_num(rows, nan=0.0), 0.0, None)
+        lam = max(float(np.nan_to_num(level, nan=0.0)), 0.0)
+        total = float(np.sum(y)) + lam
+        if self.cone is None or not np.isfinite(total) or total <= 0.0:
+            return -np.inf
+        y, lam = y / total, lam / total
+        if lam < LEVEL_WEIGHT:
+            # Mixed with the level alone (still of sum 1): strictly convex in U.
+            y, lam = (1.0 - LEVEL_WEIGHT) * y, (1.0 - LEVEL_WEIGHT) * lam + LEVEL_WEIGHT
+        C, q, r, c = self.cone
+        base = self.simulate(x0, np.zeros(self.size))
+        T, x_N = self._input_map, base[self.x(self.N)]
+        CT = C @ T[self.x(self.N)]
+        M = lam * CT.T @ CT
+        linear = T.T @ (self.G.T @ y) + 2.0 * lam * T[self.x(self.N)].T @ (C.T @ (C @ x_N) + q)
+        constant = y @ (self.G @ base - self.g) + lam * (
+            float(np.sum((C @ x_N) ** 2) + 2.0 * q @ x_N + r) - c)
+        w, W = np.linalg.eigh(M)
+        if len(w) and w[0] <= 1e-12 * w[-1]:
+            return -np.inf
+        along = W.T @ linear
+        return float(constant - np.sum(along ** 2 / (4.0 * w)))
