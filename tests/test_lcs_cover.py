@@ -25,18 +25,32 @@ LINE = HPolyhedron(np.array([[1.0], [-1.0]]), np.array([1.0, 1.0]))
 
 
 @pytest.mark.parametrize("seed", [1, 2, 4])
-def test_a_proven_cover_agrees_with_the_lp_checks(seed):
+def test_a_proven_cover_agrees_with_the_lp_checks(seed, monkeypatch):
     pwa = PiecewiseAffineSystem.from_lcs(**random_lcs(seed), domain=SMALL)
     assert pwa.partition and pwa.lcs.partition
     assert 1 < pwa.num_modes and pwa.lcs.lps < 2 ** 5     # grown by adjacency, not brute force
     assert pwa.uncovered_pieces() == ()
-    # The LP set difference may keep a face the cells share, written twice up to rounding (its
-    # own LPs' resolution is above the cover's floor): each piece it reports must then have
-    # no interior, by an LP of our own with the domain's rows.
+    # The LP set difference meets faces the cells share, written twice up to rounding, where
+    # the ball LP's tolerance claims radii of 1e-12 to 3e-11 (above the cover's floor) at
+    # centres outside the part by as much; each is dropped by its zero-width certificate (it
+    # reported 1, 7 and 1 such pieces before). HiGHS (scipy, not the code under test) agrees
+    # that those parts have no interior: here every part the splitting drops as of zero
+    # width is checked.
     scale = cover.cover_scale(pwa.domain, pwa.cells)
-    for H, h in cover.uncovered_pieces(pwa.domain, pwa.cells):
-        assert inscribed_radius(np.vstack([H, pwa.domain.A()]),
-                                np.concatenate([h, pwa.domain.b()])) < 1e-9 * scale
+    dropped = []
+    proven = cover._Splitter.zero_width
+
+    def recorded(self, H, h):
+        verdict = proven(self, H, h)
+        if verdict:
+            dropped.append((H, h))
+        return verdict
+
+    monkeypatch.setattr(cover._Splitter, "zero_width", recorded)
+    assert cover.uncovered_pieces(pwa.domain, pwa.cells) == ()
+    assert dropped
+    for H, h in dropped:
+        assert inscribed_radius(H, h) < 1e-13 * scale
     assert cover.overlaps(pwa.domain, pwa.cells) == ()
 
 

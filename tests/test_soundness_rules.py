@@ -113,6 +113,32 @@ def test_shared_faces_written_twice_leave_no_gap():
     assert uncovered_pieces(domain, cells) == ()
 
 
+@pytest.mark.parametrize("width, found", [(0.0, False), (2e-13, True), (1e-11, True)])
+def test_a_claimed_interior_is_dropped_only_when_proven_of_zero_width(monkeypatch, width,
+                                                                      found):
+    # The cells x_0 <= 0 and x_0 >= width (rows of other lengths, so that their unit rows
+    # differ by rounding where width = 0) in the unit square, with the ball LP made lenient as
+    # the LCS models found it: below 1e-11 it claims 1e-11 (above the floor 1e-12) at its own
+    # centre. The strip of zero width is dropped by its dual certificate; a strip of half-width
+    # 1e-13 (above ZERO_WIDTH, below the floor) is kept on the LP's word, and one of
+    # half-width 5e-12 has a verified centre.
+    from pwaqr_drake.model import cover
+    exact = cover.inscribed_ball
+
+    def lenient(H, h):
+        radius, centre = exact(H, h)
+        return (1e-11 if 0.0 <= radius < 1e-11 else radius), centre
+
+    monkeypatch.setattr(cover, "inscribed_ball", lenient)
+    a = np.array([[0.3, -0.7]]) / np.linalg.norm([0.3, -0.7])
+    cells = [HPolyhedron(a * 7.0, np.zeros(1)), HPolyhedron(-a * 3.0, np.array([-3.0 * width]))]
+    pieces = uncovered_pieces(box([-1.0, -1.0], [1.0, 1.0]), cells)
+    assert bool(pieces) == found
+    middle = 0.5 * width * a[0]
+    assert all(any(contains(H, h, middle + s * np.array([0.7, 0.3])) for H, h in pieces)
+               for s in (0.0, 0.5, -0.5)) == found
+
+
 def test_ray_interval_agrees_with_contains():
     rng = np.random.default_rng(0)
     for _ in range(40):

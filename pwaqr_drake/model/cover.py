@@ -8,7 +8,9 @@ only full-dimensional sets count, those whose largest inscribed ball has a radiu
 (:func:`cover_scale`), so cells that only share a boundary neither overlap nor leave a gap
 between them. A part of the domain thinner than that still counts as a gap down to
 :data:`ROUNDING_FLOOR` times the scale (a shared face written twice, up to rounding, leaves
-no gap): the membership slack of :func:`~pwaqr_drake.model.polyhedra.contains` is per
+no gap: where the LP's own tolerance claims a radius above the floor at a centre outside the
+part, a dual certificate that its radius is below :data:`ZERO_WIDTH` times the scale drops
+it): the membership slack of :func:`~pwaqr_drake.model.polyhedra.contains` is per
 coordinate, ``tol (|b| + sum_j |a_j| |x_j|)`` on a unit row, which has no lower bound in
 ``|x|`` (a row ``x_0 <= 0`` at ``x = (0, 1e3)`` has slack 0), so a thin part can hold states
 in no cell wherever it lies, and only the LPs' own resolution is a reason to drop it. A
@@ -34,6 +36,7 @@ rows made redundant by the domain or the other rows removed (``HPolyhedron.FindR
 import numpy as np
 from pydrake.geometry.optimization import HPolyhedron
 from pydrake.solvers import MathematicalProgram, SolutionResult, Solve
+from scipy.optimize import linprog
 
 from ..errors import ModelError
 from .polyhedra import MEMBERSHIP_TOLERANCE, inscribed_ball
@@ -51,6 +54,12 @@ GAP_TOLERANCE = MEMBERSHIP_TOLERANCE
 
 #: Below this times :func:`cover_scale` an inscribed radius is rounding (module docstring).
 ROUNDING_FLOOR = 1e-12
+
+#: A part whose inscribed radius is proven below this times :func:`cover_scale` (weak
+#: duality, evaluated here) has no width: a face written twice up to rounding (measured:
+#: below 1.1e-15 on the LCS test models), far below :data:`ROUNDING_FLOOR`, so that no
+#: strip the LPs resolve is dropped by it.
+ZERO_WIDTH = 1e-14
 
 #: The most LPs :func:`uncovered_pieces` solves before it gives up (module docstring).
 MAX_COVER_LPS = 20_000
@@ -133,29 +142,66 @@ def overlaps(domain, cells, scale=None, tolerance=COVER_TOLERANCE) -> tuple:
 class _Splitter:
     """The set difference of :func:`uncovered_pieces`, counting its LPs."""
 
-    def __init__(self, domain, scale, limit, tolerance):
+    def __init__(self, domain, scale, limit, tolerance, reach):
         self.H_dom, self.h_dom = _normalized(domain.A(), domain.b())
         self.scale, self.limit, self.tolerance, self.solved = scale, limit, tolerance, 0
+        self.reach = reach
 
-    def interior(self, H, h):
-        """Whether ``{H x <= h} ∩ 𝕏`` is full-dimensional."""
+    def count(self):
+        """Count one LP, refusing beyond the limit."""
         self.solved += 1
         if self.solved > self.limit:
             raise ModelError(f"the cell cover check needs more than {self.limit} LPs "
                              "(MAX_COVER_LPS): too many cells and facets for the exact set "
                              "difference")
+
+    def interior(self, H, h):
+        """Whether ``{H x <= h} ∩ 𝕏`` is full-dimensional."""
+        self.count()
         return self.witness(H, h) is not None
 
     def witness(self, H, h):
         """The centre of the largest ball in ``{H x <= h} ∩ 𝕏`` when its radius exceeds the
-        tolerance, else None."""
+        tolerance, else None.
+
+        The LP's radius is believed when its centre holds a ball of radius above the
+        tolerance (evaluated here), or when no certificate says otherwise: a part is dropped
+        when the LP says it is thin, or when :meth:`zero_width` proves it has no width at all
+        (a face two cells share, written twice up to rounding, where the LP's own tolerance
+        returns a radius of ``1e-12`` at a centre outside the part by as much)."""
         H, h = np.vstack([H, self.H_dom]), np.concatenate([h, self.h_dom])
         radius, centre = _radius(H, h, self.scale)
         # A part thin at the data's scale is still a gap for the per-coordinate membership
         # rule wherever it lies, down to the LPs' resolution (module docstring); a caller's
         # coarser tolerance ignores the parts below it.
-        floor = ROUNDING_FLOOR if self.tolerance <= GAP_TOLERANCE else self.tolerance
-        return centre if radius > floor * self.scale else None
+        floor = self.scale * (ROUNDING_FLOOR if self.tolerance <= GAP_TOLERANCE
+                              else self.tolerance)
+        if radius <= floor:
+            return None
+        if float(np.min(h - H @ centre, initial=np.inf)) > floor or not self.zero_width(H, h):
+            return centre
+        return None
+
+    def zero_width(self, H, h):
+        """Whether ``{H x <= h}`` (unit rows, the domain's among them) provably holds no ball
+        of radius above :data:`ZERO_WIDTH` times the scale: by weak duality of the ball LP
+        ``max r, H x + r 1 <= h``, for ``y >= 0`` of sum 1 every ball has ``r = y'(r 1) <=
+        y'(h - H x) <= h'y + |H'y|_1 |x|_inf``, with ``|x|_inf`` at most the domain's reach.
+        ``y`` is HiGHS's dual, the bound evaluated here (any ``y`` gives a valid one)."""
+        if not np.isfinite(self.reach):
+            return False
+        self.count()
+        n = H.shape[1]
+        found = linprog(np.r_[np.zeros(n), -1.0], A_ub=np.c_[H, np.ones(len(h))], b_ub=h,
+                        bounds=[(None, None)] * (n + 1), method="highs")
+        if found.status != 0:
+            return False
+        y = np.clip(-np.asarray(found.ineqlin.marginals, dtype=float), 0.0, None)
+        total = float(np.sum(y))
+        if not np.isfinite(total) or total <= 0.0:
+            return False
+        y = y / total
+        return float(h @ y + np.sum(np.abs(H.T @ y)) * self.reach) <= ZERO_WIDTH * self.scale
 
     def on_domain(self, H, h):
         """The rows of ``(H, h)`` that are not rows of the domain."""
@@ -255,12 +301,16 @@ def uncovered_pieces(domain, cells, covered=(), scale=None, limit=MAX_COVER_LPS,
     # The set difference runs in per-coordinate units z = x / D (D from the domain's
     # extents): in a state vector mixing micro-units and units of 1e3 a strip along the small
     # coordinate is as thick for the LPs as it is in its own unit.
-    D = coordinate_units(domain)
+    extents = _extents(domain)
+    D = _units(extents)
     domain = HPolyhedron(domain.A() * D, domain.b())
     cells = [HPolyhedron(cell.A() * D, cell.b()) for cell in cells]
     covered = [(np.asarray(H, dtype=float) * D, h) for H, h in covered]
     scale = cover_scale(domain, cells) if scale is None else scale
-    splitter = _Splitter(domain, scale, limit, tolerance)
+    # |z|_inf over the domain, twice the LPs' extents (room for their accuracy): the bound
+    # of the thinness certificate (_Splitter.thin); inf where the domain is unbounded.
+    reach = 2.0 * float(np.max(extents / D)) if np.all(extents > 0) else np.inf
+    splitter = _Splitter(domain, scale, limit, tolerance, reach)
     n = domain.ambient_dimension()
     pieces = [(np.zeros((0, n)), np.zeros(0))]
     if not splitter.interior(*pieces[0]):
@@ -292,6 +342,21 @@ def coordinate_units(domain) -> np.ndarray:
     ----------
     domain : HPolyhedron
     """
+    return _units(_extents(domain))
+
+
+def _units(extents):
+    """:func:`coordinate_units` from the extents of :func:`_extents`."""
+    finite = np.isfinite(extents) & (extents > 0)
+    if not np.any(finite):
+        return np.ones(len(extents))
+    largest = float(np.max(extents[finite]))
+    return np.where(finite, extents / largest, 1.0)
+
+
+def _extents(domain):
+    """Per coordinate the largest ``|x_j|`` over the domain (``inf`` where it is unbounded
+    or an LP fails; 1 without rows)."""
     H, h = _normalized(domain.A(), domain.b())
     n = domain.ambient_dimension()
     extents = np.ones(n)
@@ -310,8 +375,4 @@ def coordinate_units(domain) -> np.ndarray:
                 break
             reach = max(reach, abs(float(result.GetSolution(x)[j])))
         extents[j] = reach
-    finite = np.isfinite(extents) & (extents > 0)
-    if not np.any(finite):
-        return np.ones(n)
-    largest = float(np.max(extents[finite]))
-    return np.where(finite, extents / largest, 1.0)
+    return extents
