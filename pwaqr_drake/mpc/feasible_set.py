@@ -98,10 +98,12 @@ class MPCFeasibleSet:
         planned row (and the scaled level) must be relaxed for a plan to exist; it is always
         feasible. A plan whose re-simulation meets every row to within
         :data:`~pwaqr_drake.mpc.qp.FEASIBILITY_TOLERANCE` (the online solver's own
-        acceptance) proves the sequence feasible. It is infeasible only when the phase-1
-        optimum exceeds that tolerance and Clarabel reports it solved, or reports it almost
-        solved and certifies the unrelaxed program infeasible. Anything else is a failure,
-        never a verdict.
+        acceptance) proves the sequence feasible. It is infeasible when the lower bound of
+        the phase-1 optimum that Clarabel's multipliers give by weak duality
+        (:meth:`~.sequence_program.SequenceProgram.phase_one_bound`, evaluated here, whatever
+        the status) exceeds that tolerance, or when the optimum exceeds it and Clarabel
+        reports it solved, or almost solved and certifies the unrelaxed program infeasible.
+        Anything else is a failure, never a verdict.
 
         Parameters
         ----------
