@@ -285,6 +285,9 @@ class SequenceProgram:
         # z: the equalities, then the planned rows, the floor e >= -1, then the level's cone,
         # whose first two entries carry the level's multiplier (both read e with -1).
         first = self.n + len(self.beq)
+        expected = first + len(self.g) + 1 + (0 if self.cone is None else 2 + len(self.cone[0]))
+        if len(duals) != expected:
+            duals = np.zeros(expected)      # no multipliers returned: no bound
         rows = duals[first:first + len(self.g)]
         level = (float(duals[first + len(self.g) + 1] + duals[first + len(self.g) + 2])
                  if self.cone is not None else 0.0)
