@@ -28,28 +28,21 @@ shift, rebuilt at the measured state and accepted only if it is feasible there; 
 whose QP has no confirmed answer is skipped, and the shift is the fallback.
 :func:`.decrease.check_decrease` checks both inequalities on sampled steps.
 
-The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1}, j)`` (the
-"enumerate all mode switch sequences" approach of Section I). Each is a strictly convex QP in
-the stacked inputs, condensed offline (:mod:`.condense`). Online, the unconstrained minimizers
-of every sequence (lower bounds on their QPs) are one batched linear map of ``x_0``; the
-sequences are visited in the order of their bounds, from the shift's cost or none, and stop
-once the bound reaches the best feasible cost (``search="branch-and-bound"``: best first over
-mode-sequence prefixes instead, :mod:`.sequence_search`). A constrained QP is solved by DAQP;
-a sequence whose terminal state misses the level by DAQP QPs over a multiplier of the level,
-pruned by a dual bound (:mod:`.first_step`, the bounded first step); what that leaves, or DAQP
-does not solve, after every other sequence, unless a dual bound prunes it, by Clarabel with
-the level as a cone (:mod:`.qp`), which drops a sequence as infeasible only when the least
-terminal value over its rows (a separate QP) confirms it.
+The problem is solved exactly by enumeration of the sequences ``(s_0, .., s_{N-1}, j)``
+(Section I's approach), each a strictly convex QP in the stacked inputs condensed offline
+(:mod:`.condense`), visited in the order of their unconstrained minima (one batched linear map
+of ``x_0``) from the shift's cost, and stopped once the bound reaches the best feasible cost;
+or by branch and bound over prefixes (:mod:`.sequence_search`). A QP is solved by DAQP, a
+terminal level by the bounded first step (:mod:`.first_step`) and what is left by Clarabel
+with the level as a cone (:mod:`.qp`), a sequence dropped only on confirmed infeasibility.
 
-Caveat (margin 0): on a boundary shared by two cells the plan may use either mode, while the
-plant uses the lowest index (:meth:`PiecewiseAffineSystem.mode_of`); the shift may then be
-refused at the next step (the exact solve decides), and where the PWA model is discontinuous
-there the plant's successor may differ from the plan's. A margin ``> 0`` removes both.
+Caveat (margin 0): on a face shared by two cells the plan may use either mode, the plant the
+lowest index (:meth:`PiecewiseAffineSystem.mode_of`), so the shift may be refused and a
+discontinuous model's successor differ; a margin ``> 0`` removes both.
 
-:class:`CertifiedMPC` is a thin online shell (it meets :class:`~.solution.RecedingHorizon`):
-the problem is an :class:`~.problem.MPCProblem` (:func:`~.problem.certified_problem`), whose
-rows every form reads: the condensed QPs here, the feasible set (:meth:`CertifiedMPC.
-feasible_set`) and the phase-1 program.
+:class:`CertifiedMPC` is a thin online shell (:class:`~.solution.RecedingHorizon`) on an
+:class:`~.problem.MPCProblem` (:func:`~.problem.certified_problem`), whose rows every form
+reads: the condensed QPs, the feasible set and the phase-1 program.
 """
 
 import sys
@@ -187,8 +180,7 @@ class CertifiedMPC:
                                                   "invariant" if level is None else level,
                                                   stage_cells)
                                for r in results)
-        #: False when the terminal constraint is dropped (level=None): the feasible set is
-        #: then not a certified region.
+        #: False with level=None (no terminal constraint): no certified region.
         self.certified = level is not None or not results
         if local_terminal is not None:
             check_local_terminal(local_terminal, stage_cells)
@@ -309,12 +301,15 @@ class CertifiedMPC:
             raise ShapeError(f"x0 must be a finite vector of shape ({n},); got {x0!r}")
         return x0
 
-    def solve(self, x0: ArrayLike) -> MPCSolution:
-        """The exact optimum from ``x0`` by enumeration (no stored plan is used or changed).
+    def solve(self, x0: ArrayLike, incumbent: tuple | None = None) -> MPCSolution:
+        """The exact optimum from ``x0`` (no stored plan is used or changed).
 
         Parameters
         ----------
         x0 : (n,) array_like
+        incumbent : (sequence, U), optional
+            A plan to start the search from (e.g. the tail of a longer plan); used only when it
+            passes the plan check (:func:`.qp.feasible`) at ``x0``.
 
         Raises
         ------
@@ -323,7 +318,13 @@ class CertifiedMPC:
         OutsideDomainError
             ``x0`` lies outside the domain.
         """
-        return self._search(self._checked_state(x0), None)
+        x0 = self._checked_state(x0)
+        if incumbent is not None:
+            data = self.condensed(tuple(incumbent[0]))
+            U = np.asarray(incumbent[1], dtype=float).reshape(-1)
+            incumbent = (data.rows.sequence, U) if (U.shape == (data.H.shape[0],) and feasible(
+                data, U, x0, data.rows.piece)) else None
+        return self._search(x0, incumbent)
 
     def shift(self, x: ArrayLike) -> tuple | None:
         """The shift of the stored plan rebuilt at the measured ``x``: ``(sequence, U)``, or

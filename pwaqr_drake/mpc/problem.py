@@ -56,6 +56,10 @@ class TerminalKind(enum.Enum):
     INVARIANT
         The piece's own set ``{H x <= h, V(x) <= level}`` is invariant (the LQR piece,
         :func:`subsystem_terminal`, a piece given by hand): the successor lies in it.
+    PLANT
+        The polytope holds the *plant's* state and is robustly invariant for the plant under
+        the law (:func:`~.plant_invariant.plant_invariant`): with a tube the plan's ``x_N``
+        keeps its rows moved in by the error set of the sequence, so the plant lands in it.
     COST
         A terminal cost on a terminal set without a law (:class:`~pwaqr_drake.mpc.hybrid.
         HybridMPC`'s ``x_N'P_N x_N`` on ``X ∩ X_N``): nothing to shift.
@@ -67,6 +71,7 @@ class TerminalKind(enum.Enum):
 
     CELL = "cell"
     INVARIANT = "invariant"
+    PLANT = "plant"
     COST = "cost"
     REST = "rest"
     FREE = "free"
@@ -319,14 +324,18 @@ class MPCProblem(CompactRepr):
             # x_k after the modes s_0 .. s_{k-1} keeps the support of their error set E_k.
             stages = tuple(tube.rows(modes[:k], i, *cell)
                            for k, (i, cell) in enumerate(zip(modes[1:], stages), start=1))
-            if tube.tube.bound is not None:
+            if tube.coupled:
                 couplings = tuple(tube.couplings(modes[:k], i) for k, i in enumerate(modes))
+        terminal = (piece.H, piece.h)
+        if tube is not None and piece.kind is TerminalKind.PLANT:
+            # The plant's x_N = z_N + e_N must lie in the piece: z_N keeps the support of E_N.
+            terminal = tube.rows(tuple(modes), ("terminal", j), *terminal)
         return SequenceRows(
             sequence=sequence, modes=tuple(modes), piece=piece,
             dynamics=tuple((pwa.A[i], pwa.B[i], pwa.c[i]) for i in modes),
             costs=tuple((self.Q[i], self.R[i]) for i in modes),
             start=self.start_cells[modes[0]], stages=stages,
-            inputs=self.inputs, terminal=(piece.H, piece.h), couplings=couplings)
+            inputs=self.inputs, terminal=terminal, couplings=couplings)
 
 
 def input_rows(input_bounds: tuple | HPolyhedron | None, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -346,7 +355,7 @@ def input_rows(input_bounds: tuple | HPolyhedron | None, m: int) -> tuple[np.nda
 
 def check_piece(pwa: PiecewiseAffineSystem, k: int, piece: TerminalPiece) -> TerminalPiece:
     """A terminal piece given by hand, checked against ``pwa`` (float arrays, a convex
-    ``V`` of one piece, a mode of ``pwa``, a positive level or None, kind ``INVARIANT``).
+    ``V`` of one piece, a mode of ``pwa``, a positive level or None, kind ``INVARIANT`` or ``PLANT``).
 
     Parameters
     ----------
@@ -368,9 +377,9 @@ def check_piece(pwa: PiecewiseAffineSystem, k: int, piece: TerminalPiece) -> Ter
     what = f"CertifiedMPC: terminal piece {k}"
     if not isinstance(piece, TerminalPiece) or not isinstance(piece.V, PiecewiseQuadratic):
         raise ShapeError(f"{what} must be a TerminalPiece with a PiecewiseQuadratic V")
-    if piece.kind is not TerminalKind.INVARIANT:
-        raise OptionError(f"{what}: a piece given by hand must be of kind INVARIANT (its own "
-                          f"set invariant under its law); got {piece.kind}")
+    if piece.kind not in (TerminalKind.INVARIANT, TerminalKind.PLANT):
+        raise OptionError(f"{what}: a piece given by hand must be of kind INVARIANT or PLANT "
+                          f"(its own set invariant under its law); got {piece.kind}")
     if piece.V.num_pieces != 1:
         raise ShapeError(f"{what}: V must have one piece; got {piece.V.num_pieces}")
     rows = np.shape(piece.H)[0] if np.ndim(piece.H) == 2 else -1
@@ -384,7 +393,7 @@ def check_piece(pwa: PiecewiseAffineSystem, k: int, piece: TerminalPiece) -> Ter
     return TerminalPiece(
         V, as_array(piece.H, (rows, n), f"{what}: H"), as_array(piece.h, (rows,), f"{what}: h"),
         level, as_array(piece.K, (m, n), f"{what}: K"), as_array(piece.b, (m,), f"{what}: b"),
-        mode, str(piece.source), TerminalKind.INVARIANT)
+        mode, str(piece.source), piece.kind)
 
 
 def certified_problem(pwa: PiecewiseAffineSystem, horizon: int, Q: tuple, R: tuple,

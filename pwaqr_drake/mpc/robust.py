@@ -28,13 +28,37 @@ from .sequence_search import SequenceSearch
 from .tube import ErrorBound, ErrorTube, TubeTightening
 from .tube_terminal import robust_terminal
 
-__all__ = ["RobustCertifiedMPC"]
+__all__ = ["RobustCertifiedMPC", "robust_tube"]
 
 
 def _psd_root(M):
     """``S`` with ``S S' = M`` for a symmetric positive semidefinite ``M``."""
     w, U = np.linalg.eigh(0.5 * (M + M.T))
     return U * np.sqrt(np.clip(w, 0.0, None))
+
+
+def robust_tube(uncertain: UncertainPWA, inputs: tuple,
+                error_bound: "float | ArrayLike | ErrorBound | None", mode: int,
+                feedback: ArrayLike | None = None) -> ErrorTube:
+    """The error tube of a robust MPC: the whole-cell sets (``error_bound=None``), or with the
+    model error bound ``D-bar`` (an :class:`~.tube.ErrorBound`, or the fractions of
+    :meth:`~.tube.ErrorTube.fraction_bound` toward the whole-cell box from the offsets of
+    ``mode``).
+
+    Parameters
+    ----------
+    uncertain : UncertainPWA
+    inputs : (F, f)
+        ``U``.
+    error_bound : float, array_like, ErrorBound or None
+    mode : int
+        The terminal law's mode.
+    feedback : array_like, shape (m, n), optional
+        ``K_e`` of the tube (:class:`~.tube.ErrorTube`).
+    """
+    if error_bound is not None and not isinstance(error_bound, ErrorBound):
+        error_bound = ErrorTube(uncertain, inputs).fraction_bound(error_bound, mode)
+    return ErrorTube(uncertain, inputs, error_bound, feedback)
 
 
 class RobustCertifiedMPC(CertifiedMPC):
@@ -102,11 +126,7 @@ class RobustCertifiedMPC(CertifiedMPC):
         inputs = input_rows(input_bounds, pwa.num_inputs)
         mode = integer(terminal_mode, "terminal_mode", minimum=0, maximum=pwa.num_modes - 1)
         Qs, Rs = pwa.per_mode_costs(Q, R)
-        self.uncertain, self.tube = uncertain, ErrorTube(uncertain, inputs)
-        if error_bound is not None:
-            bound = (error_bound if isinstance(error_bound, ErrorBound)
-                     else self.tube.fraction_bound(error_bound, mode))
-            self.tube = ErrorTube(uncertain, inputs, bound)
+        self.uncertain, self.tube = uncertain, robust_tube(uncertain, inputs, error_bound, mode)
         self.terminal = robust_terminal(self.tube, K, P, mode, integer(horizon, "horizon",
                                                                        minimum=1),
                                         planning_cells(pwa, margin)[mode], inputs, Qs[mode],

@@ -34,7 +34,7 @@ import itertools
 import numpy as np
 
 from ..errors import MethodError, ModelError, ShapeError
-from ..validation import real
+from ..validation import as_array, real
 from ..model.cells import cell_region, maximize
 from ..model.uncertainty import UncertainPWA
 
@@ -120,7 +120,7 @@ class ErrorTube:
     """
 
     def __init__(self, uncertain: UncertainPWA, inputs: tuple,
-                 bound: ErrorBound | None = None) -> None:
+                 bound: ErrorBound | None = None, feedback: np.ndarray | None = None) -> None:
         if not isinstance(uncertain, UncertainPWA):
             raise ShapeError(f"uncertain must be an UncertainPWA; got {type(uncertain).__name__}")
         self.uncertain = uncertain
@@ -154,6 +154,11 @@ class ErrorTube:
                              f"mode ({pwa.num_modes})")
         #: ``D-bar`` (:class:`ErrorBound`) or None.
         self.bound = bound
+        #: ``K_e`` (m, n) or None: the plant's input is ``v_k + K_e e_k`` in the tube.
+        self.feedback = None if feedback is None else as_array(feedback, (m, n), "feedback")
+        #: Per mode, the matrix that carries the error one step: ``A_s + B_s K_e``.
+        self.closed = tuple(pwa.A[i] + (0.0 if feedback is None else pwa.B[i] @ self.feedback)
+                            for i in range(pwa.num_modes))
 
     @property
     def num_states(self) -> int:
@@ -207,8 +212,9 @@ class ErrorTube:
     def error_subspace(self) -> np.ndarray:
         """An orthonormal basis ``U`` (n, r) of the smallest subspace that holds every additive
         term (the model differences' columns and affine terms, ``E``) and is invariant under every
-        nominal ``A_s``: every error set lies in it, and a row ``a`` with ``U'a = 0`` is never
-        tightened (e.g. the box Valkyrie's contact rows, which its error never reaches)."""
+        nominal ``A_s``: without a feedback every error set lies in it, and a row ``a`` with
+        ``U'a = 0`` is never tightened (e.g. the box Valkyrie's contact rows, which its error
+        never reaches); every model error lies in it in any case (the basis of ``D-bar``)."""
         pwa = self.uncertain.nominal
         W = self.uncertain.disturbance
         columns = [np.column_stack([dA, dB, dc]) for mode in self.differences
@@ -233,8 +239,9 @@ class ErrorTube:
 
         Parameters
         ----------
-        fraction : float or array_like, shape (r,)
-            In ``(0, 1]``; one per coordinate of the basis, or one for all.
+        fraction : float or array_like, shape (r,) or (modes, r)
+            In ``(0, 1]``; one for all, one per coordinate of the basis, or one per mode and
+            coordinate.
         mode : int
             The terminal law's mode.
 
@@ -246,13 +253,15 @@ class ErrorTube:
             ``fraction`` of another length than the basis.
         """
         basis = self.error_subspace()
-        values = np.broadcast_to(np.asarray(fraction, dtype=float), (basis.shape[1],)) if (
-            np.ndim(fraction) == 0 or np.shape(fraction) == (basis.shape[1],)) else None
-        if values is None:
-            raise ShapeError(f"fraction must be a number or {basis.shape[1]} numbers (one per "
-                             f"coordinate of the error subspace); got {fraction!r}")
-        fraction = np.array([real(f, "fraction", lower=0.0, upper=1.0, strict=True)
-                             for f in values])
+        r, count = basis.shape[1], self.uncertain.nominal.num_modes
+        if np.ndim(fraction) > 2 or np.shape(fraction) not in ((), (r,), (count, r)):
+            raise ShapeError(f"fraction must be a number, {r} numbers (one per coordinate of "
+                             f"the error subspace) or ({count}, {r}) (per mode); got "
+                             f"{fraction!r}")
+        fraction = np.broadcast_to(np.array(
+            [real(f, "fraction", lower=0.0, upper=1.0, strict=True)
+             for f in np.ravel(np.asarray(fraction, dtype=float))]).reshape(np.shape(fraction)),
+            (count, r))
         W = self.uncertain.disturbance
         whole = ErrorTube(self.uncertain, self.inputs)
 
@@ -286,9 +295,27 @@ class ErrorTube:
         G, g = self.bound.rows(mode)
         Hx, Hu, h = [], [], []
         for dA, dB, dc in self.differences[mode]:
-            second = self.support(tuple(prefix), G @ dA)
+            # The plant's (x, u) = (z + e, v + K_e e): its error moves by (dA + dB K_e) e.
+            moved = dA if self.feedback is None else dA + dB @ self.feedback
+            second = self.support(tuple(prefix), G @ moved)
             Hx.append(G @ dA), Hu.append(G @ dB), h.append(g - G @ dc - second)
         return np.vstack(Hx), np.vstack(Hu), np.concatenate(h)
+
+    def input_rows(self, prefix: tuple) -> tuple:
+        """``(Hx, Hu, h)``: with a feedback ``K_e``, the input rows of a planned step after the
+        modes ``prefix``, ``F v <= f - sigma_{E_k}(K_e' F')``, so that the plant's input
+        ``v + K_e e`` stays in ``U``; empty without a feedback, input bounds or a prefix.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+        """
+        n, m = self.num_states, self.uncertain.nominal.num_inputs
+        F, f = self.inputs
+        if self.feedback is None or not len(prefix) or not len(f):
+            return np.zeros((0, n)), np.zeros((0, m)), np.zeros(0)
+        return (np.zeros((len(f), n)), F,
+                f - self.support(tuple(prefix), F @ self.feedback))
 
     def support(self, prefix: tuple, H: np.ndarray) -> np.ndarray:
         """``max_{e in E_k} a' e`` for each row ``a`` of ``H``, with ``E_k`` the error set after
@@ -299,14 +326,13 @@ class ErrorTube:
         prefix : tuple of int
         H : ndarray, shape (r, n)
         """
-        pwa = self.uncertain.nominal
         H = np.asarray(H, dtype=float)
         total = np.zeros(H.shape[0])
         directions = H.copy()             # Phi_{k,j}' a, from j = k - 1 down to 0
         for j in range(len(prefix) - 1, -1, -1):
             s = prefix[j]
             total += [self.additive_support(s, a) for a in directions]
-            directions = directions @ pwa.A[s]
+            directions = directions @ self.closed[s]
         return total
 
     def propagated_support(self, horizon: int, direction: np.ndarray) -> float:
@@ -325,7 +351,7 @@ class ErrorTube:
         for later in itertools.product(range(pwa.num_modes), repeat=horizon - 1):
             a = np.asarray(direction, dtype=float)
             for s in reversed(later):
-                a = a @ pwa.A[s]
+                a = a @ self.closed[s]
             best = max(best, max(self.additive_support(s0, a) for s0 in range(pwa.num_modes)))
         return best
 
@@ -366,9 +392,16 @@ class TubeTightening:
             self._rows[cache] = h - self.tube.support(tuple(prefix), H)
         return H, self._rows[cache]
 
+    @property
+    def coupled(self) -> bool:
+        """Whether the planned steps have rows in both state and input (a bound or a
+        feedback)."""
+        return self.tube.bound is not None or self.tube.feedback is not None
+
     def couplings(self, prefix: tuple, mode: int) -> tuple:
-        """The model error rows ``(Hx, Hu, h)`` of a planned step in ``mode`` after ``prefix``
-        (:meth:`ErrorTube.error_rows`; no rows without a bound).
+        """The rows ``(Hx, Hu, h)`` of a planned step in ``mode`` after ``prefix``: the model
+        error rows (:meth:`ErrorTube.error_rows`, with a bound) and the input rows of the
+        feedback (:meth:`ErrorTube.input_rows`).
 
         Parameters
         ----------
@@ -379,5 +412,7 @@ class TubeTightening:
         """
         cache = (tuple(prefix), "error", mode)
         if cache not in self._rows:
-            self._rows[cache] = self.tube.error_rows(tuple(prefix), mode)
+            parts = (self.tube.error_rows(tuple(prefix), mode), self.tube.input_rows(prefix))
+            self._rows[cache] = tuple(np.concatenate(rows) if rows[0].ndim == 1
+                                      else np.vstack(rows) for rows in zip(*parts))
         return self._rows[cache]

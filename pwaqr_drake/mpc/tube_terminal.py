@@ -33,7 +33,7 @@ from ..validation import as_array, integer
 from .problem import TerminalKind, TerminalPiece
 from .tube import ErrorTube
 
-__all__ = ["RobustTerminal", "robust_terminal", "terminal_demand"]
+__all__ = ["RobustTerminal", "check_terminal_cost", "robust_terminal", "terminal_demand"]
 
 #: The relative slack of the certified decrease ``A_T'P A_T - P + Q + K'RK <= 0`` (in units of
 #: ``||P||``) accepted when the terminal cost is re-checked.
@@ -70,6 +70,39 @@ class RobustTerminal(CompactRepr):
     upper: np.ndarray
     steps: int
     rows: int
+
+
+def check_terminal_cost(pwa, mode: int, K: np.ndarray, P: np.ndarray, Q: np.ndarray,
+                        R: np.ndarray, what: str) -> None:
+    """Refuse a terminal law whose mode has ``c != 0`` (the origin is not its fixed point) or
+    whose cost does not decrease by the stage cost on the nominal model:
+    ``A_T'P A_T - P + Q + K'R K <= 0`` to :data:`DECREASE_TOLERANCE` in units of ``||P||``.
+
+    Parameters
+    ----------
+    pwa : PiecewiseAffineSystem
+        The nominal system.
+    mode : int
+    K : ndarray, shape (m, n)
+    P : ndarray, shape (n, n)
+    Q, R : ndarray
+    what : str
+        The caller, for the message.
+
+    Raises
+    ------
+    MethodError
+        Either condition fails (the message names which).
+    """
+    if np.any(pwa.c[mode]):
+        raise MethodError(f"{what}: mode {mode} has c != 0 (the origin is not its fixed "
+                          "point under u = K x)")
+    A_T = pwa.A[mode] + pwa.B[mode] @ K
+    decrease = A_T.T @ P @ A_T - P + Q + K.T @ R @ K
+    worst = float(np.max(np.linalg.eigvalsh(0.5 * (decrease + decrease.T))))
+    if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
+        raise MethodError(f"{what}: V does not decrease by the stage cost under the "
+                          f"law (largest eigenvalue {worst:.3g})")
 
 
 def _box_support(box, directions):
@@ -178,15 +211,12 @@ def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, ho
     s = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
     N = integer(horizon, "horizon", minimum=1)
     K, P = as_array(K, (m, n), "K"), as_array(P, (n, n), "P")
-    if np.any(pwa.c[s]):
-        raise MethodError(f"robust_terminal: mode {s} has c != 0 (the origin is not its fixed "
-                          "point under u = K x)")
+    if tube.feedback is not None:
+        raise MethodError("robust_terminal: the shift's terminal polytope is for plans applied "
+                          "as planned (u = v); a tube with a feedback needs the plant-side "
+                          "terminal set (mpc.dual_mode.DualModeMPC)")
+    check_terminal_cost(pwa, s, K, P, Q, R, "robust_terminal")
     A_T = pwa.A[s] + pwa.B[s] @ K
-    decrease = A_T.T @ P @ A_T - P + Q + K.T @ R @ K
-    worst = float(np.max(np.linalg.eigvalsh(0.5 * (decrease + decrease.T))))
-    if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
-        raise MethodError(f"robust_terminal: V does not decrease by the stage cost under the "
-                          f"law (largest eigenvalue {worst:.3g})")
     box, G, g, _ = _first_polytope(tube, K, N, cell, inputs, s)
     rows = normalized_rows(G, g)
     if rows is None or maximize(*rows, np.zeros(n)) is None:
