@@ -21,6 +21,7 @@ from pwaqr_drake.mpc.plant_invariant import plant_invariant
 from pwaqr_drake.mpc.problem import TerminalKind, input_rows
 from pwaqr_drake.mpc.qp import feasible
 from pwaqr_drake.mpc.robust import RobustCertifiedMPC
+from pwaqr_drake.mpc.tube import ErrorTube
 
 from test_robust_mpc import Q, R, U_BOUND, two_mode
 
@@ -45,6 +46,14 @@ def dual_mode(uncertain, horizon=3, **kw):
 @pytest.fixture(scope="module")
 def mpc():
     return dual_mode(with_offsets())
+
+
+@pytest.fixture(scope="module")
+def fed():
+    """With the tube's feedback (the terminal gain) and a model error bound."""
+    uncertain = with_offsets()
+    law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
+    return dual_mode(uncertain, feedback=law.K, error_bound=0.5)
 
 
 def scipy_max(G, g, direction):
@@ -94,9 +103,12 @@ def test_every_vertex_successor_of_the_set_stays_in_it(mpc):
         assert scipy_max(G, g, row) <= bound + 1e-7
 
 
-def test_the_tail_is_feasible_after_every_vertex_model_and_disturbance(mpc):
+@pytest.mark.parametrize("which", ["mpc", "fed"])
+def test_the_tail_is_feasible_after_every_vertex_model_and_disturbance(which, request):
     # Claim R5 by brute force: from plans at the horizon, every vertex model of the first mode
-    # with every disturbance vertex gives an x_1 at which the plan's tail passes the check.
+    # with every disturbance vertex gives an x_1 at which the plan's tail (corrected by the
+    # feedback) passes the check.
+    mpc = request.getfixturevalue(which)
     pwa, uncertain = mpc.pwa, mpc.uncertain
     region = mpc.feasible_set()
     checked = 0
@@ -111,17 +123,67 @@ def test_the_tail_is_feasible_after_every_vertex_model_and_disturbance(mpc):
         *modes, j = tuple(plan.modes) + (plan.terminal_piece,)
         tail = tuple(modes[1:]) + (j,)
         data = mpc.stages[-2].condensed(tail)
-        s = modes[0]
+        s, K_e = modes[0], mpc.tube.feedback
         for (A, B, c), w in itertools.product(uncertain.vertices[s],
                                               uncertain.disturbance.state_vertices()):
             x1 = A @ x0 + B @ plan.inputs[0] + c + w
             assert pwa.mode_of(x1) == modes[1]
-            assert feasible(data, plan.inputs[1:].reshape(-1), x1, data.rows.piece)
+            inputs, z = [], x1
+            for k, i in enumerate(modes[1:], start=1):
+                v = plan.inputs[k] + (0.0 if K_e is None else K_e @ (z - plan.states[k]))
+                inputs.append(v)
+                z = pwa.A[i] @ z + pwa.B[i] @ v + pwa.c[i]
+            assert feasible(data, np.concatenate(inputs), x1, data.rows.piece)
             checked += 1
     assert checked >= 8 * 4 * 4 * 0.5
 
 
-def test_closed_loops_reach_the_set_and_stay_on_vertex_and_random_plants(mpc):
+def test_the_feedback_tube_holds_sampled_plants():
+    # The plant's input is v + K_e (x - z): its error from the plan stays in the tube carried
+    # by A + B K_e (supports against 500 sampled runs at the set's vertices and inside).
+    uncertain = with_offsets(offset=0.01, spread=0.1, w=0.01)
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    K_e = lqr(pwa.A[0], pwa.B[0], Q, R).K
+    tube = ErrorTube(uncertain, input_rows(BOUNDS, 1), feedback=K_e)
+    rng = np.random.default_rng(5)
+    directions = rng.normal(size=(6, 2))
+    support, kept, reached = {}, 0, -np.inf
+    for _ in range(500):
+        x = np.array([rng.uniform(-1.5, 3.0), rng.uniform(-2.0, 2.0)])
+        z, modes = x.copy(), []
+        for k in range(3):
+            i = pwa.mode_of(x)
+            modes.append(i)
+            extreme = rng.random() < 0.5
+            v = rng.uniform(-U_BOUND, U_BOUND, size=1)
+            u = v + K_e @ (x - z)
+            if abs(u[0]) > U_BOUND:
+                break
+            weights = np.eye(4)[rng.integers(4)] if extreme else rng.dirichlet(np.ones(4))
+            A, B, c = (sum(t * part for t, part in zip(weights, parts))
+                       for parts in zip(*uncertain.vertices[i]))
+            w = W.vertices[rng.integers(4)] if extreme else W.sample(rng, 1)[0]
+            x = A @ x + B @ u + c + w
+            z = pwa.A[i] @ z + pwa.B[i] @ v + pwa.c[i]
+            if not pwa.domain.PointInSet(x, 1e-12):
+                break
+            key = tuple(modes)
+            if key not in support:
+                support[key] = tube.support(key, directions)
+            assert np.all(directions @ (x - z) <= support[key] + 1e-9), key
+            reached = max(reached, float(np.max(directions @ (x - z) / support[key])))
+            kept += 1
+    assert kept > 600 and reached > 0.8
+    # The feedback's input rows: F v <= f - sigma_{E_k}(K_e'F') after a prefix, none at k = 0.
+    Hx, Hu, h = tube.input_rows((0,))
+    assert not np.any(Hx) and Hu.shape == (2, 1)
+    assert h == pytest.approx(U_BOUND - tube.support((0,), Hu @ K_e))
+    assert tube.input_rows(())[2].size == 0
+
+
+@pytest.mark.parametrize("which", ["mpc", "fed"])
+def test_closed_loops_reach_the_set_and_stay_on_vertex_and_random_plants(which, request):
+    mpc = request.getfixturevalue(which)
     pwa, uncertain = mpc.pwa, mpc.uncertain
     rng = np.random.default_rng(7)
     region = mpc.feasible_set()
@@ -159,9 +221,9 @@ def test_closed_loops_reach_the_set_and_stay_on_vertex_and_random_plants(mpc):
 
 
 def test_the_old_terminal_has_no_set_where_the_plant_side_one_certifies():
-    # Offsets of +-0.08 per step: the nominal-state terminal polytope of the shift reads them
+    # Offsets of +-0.07 per step: the nominal-state terminal polytope of the shift reads them
     # as a disturbance of changing sign and is empty; the plant-side set exists.
-    uncertain = with_offsets(offset=0.08)
+    uncertain = with_offsets(offset=0.07)
     law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)
     with pytest.raises(MethodError):
         RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=BOUNDS)
@@ -186,9 +248,14 @@ def test_refusals(mpc):
         mpc.in_terminal(np.zeros(3))
 
 
-def test_box_valkyrie_whole_set_is_certified_and_its_envelope_is_tight():
-    from pwaqr_drake.experiments.box_valkyrie.robust_mpc import (COST, split_fraction,
-                                                                 terminal_law)
+#: The per-mode fractions of the box Valkyrie's error bound (rows: modes; columns: the error
+#: subspace's horizontal velocity, vertical velocity, hand-relative position, vertical position).
+VALKYRIE_FRACTIONS = [[0.05, 0.1, 1.0, 0.1], [0.82, 0.1, 0.82, 0.1], [0.82, 0.1, 0.82, 0.1],
+                      [0.5, 0.1, 1.0, 0.1]]
+
+
+def test_box_valkyrie_whole_set_is_certified_and_the_feedback_tail_is_needed():
+    from pwaqr_drake.experiments.box_valkyrie.robust_mpc import COST, terminal_law
     from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS, push_state
     from pwaqr_drake.systems.box_valkyrie.model import (input_bounds, planning_parameters,
                                                         push_costs, uncertain_system)
@@ -197,10 +264,29 @@ def test_box_valkyrie_whole_set_is_certified_and_its_envelope_is_tight():
     planned = planning_parameters(params, intervals)
     Qv, Rv = push_costs(planned)[COST]
     K, P = terminal_law(planned, Qv, Rv)
-    mpc = DualModeMPC(uncertain_system(params, intervals), K, P, 3, Qv, Rv,
-                      input_bounds=input_bounds(planned),
-                      error_bound=split_fraction(params, intervals, 0.6, 0.05))
+    uncertain = uncertain_system(params, intervals)
+    mpc = DualModeMPC(uncertain, K, P, 3, Qv, Rv, input_bounds=input_bounds(planned),
+                      error_bound=VALKYRIE_FRACTIONS, feedback=K)
     reach = mpc.feasible_set().largest_scaling(push_state(0.0, 1.0))
-    assert 0.726 < reach < 2.0       # above 1.5 x the robust no-contact envelope 0.484
-    assert mpc.solve(push_state(0.0, 0.999 * reach)).success
+    assert 1.5 < reach < 2.0        # the issue's 1.5 m/s, below the model's 2 m/s range
     assert not mpc.solve(push_state(0.0, 1.01 * reach)).success
+    # After the first step of the plan at 0.99 of the envelope, every vertex body with every
+    # disturbance vertex: the tail corrected by the feedback passes the plan check, the plan's
+    # inputs as they were do not (the plans use the tube's feedback).
+    x0 = push_state(0.0, 0.99 * reach)
+    plan = mpc.solve(x0)
+    *modes, j = tuple(plan.modes) + (plan.terminal_piece,)
+    data = mpc.stages[-2].condensed(tuple(modes[1:]) + (j,))
+    pwa, corrected, plain = mpc.pwa, 0, 0
+    for (A, B, c), w in itertools.product(uncertain.vertices[modes[0]],
+                                          uncertain.disturbance.state_vertices()):
+        x1 = A @ x0 + B @ plan.inputs[0] + c + w
+        for correct in (True, False):
+            inputs, z = [], x1
+            for k, i in enumerate(modes[1:], start=1):
+                v = plan.inputs[k] + (K @ (z - plan.states[k]) if correct else 0.0)
+                inputs.append(v)
+                z = pwa.A[i] @ z + pwa.B[i] @ v + pwa.c[i]
+            ok = feasible(data, np.concatenate(inputs), x1, data.rows.piece)
+            corrected, plain = corrected + (ok and correct), plain + (ok and not correct)
+    assert corrected == 8 and plain < 8

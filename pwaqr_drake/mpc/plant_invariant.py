@@ -42,6 +42,10 @@ __all__ = ["PlantInvariant", "plant_invariant"]
 #: size of its image), the accuracy of the scale-free LPs of :func:`~pwaqr_drake.model.cells.
 #: maximize`.
 RECHECK_TOLERANCE = 1e-7
+#: The most rows :func:`plant_invariant` builds before it gives up: each row spawns one per
+#: vertex model, so a recursion that converges slowly (or toward the empty set) grows them
+#: geometrically, and each costs an LP over all of them.
+MAX_ROWS = 4000
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -120,7 +124,7 @@ def _recheck(models, uncertain, G, g):
 
 def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode: int,
                     cell: tuple, inputs: tuple, Q: np.ndarray, R: np.ndarray,
-                    source: str = "plant invariant") -> PlantInvariant:
+                    source: str = "plant invariant", max_rows: int = MAX_ROWS) -> PlantInvariant:
     """The largest polytope ``T`` of the module docstring for the law ``u = K x`` of ``mode``
     and the terminal cost ``V = x'P x``.
 
@@ -146,6 +150,8 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
     Q, R : ndarray
         The stage cost of ``mode``.
     source : str, default "plant invariant"
+    max_rows : int, default MAX_ROWS
+        Refuse (``MethodError``) once ``T`` has more rows.
 
     Raises
     ------
@@ -153,7 +159,8 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
         ``uncertain`` of the wrong type, ``K`` or ``P`` of the wrong shape.
     MethodError
         ``mode`` has ``c != 0`` on the nominal model, ``V`` does not decrease, ``T`` is empty,
-        the recursion does not stop within :data:`~.tube_terminal.MAX_STEPS`, or the re-check
+        the recursion does not stop within :data:`~.tube_terminal.MAX_STEPS` steps or
+        ``max_rows`` rows, or the re-check
         finds a row that is not invariant (the message names which).
     """
     if not isinstance(uncertain, UncertainPWA):
@@ -162,6 +169,7 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
     n, m = pwa.num_states, pwa.num_inputs
     s = integer(mode, "mode", minimum=0, maximum=pwa.num_modes - 1)
     K, P = as_array(K, (m, n), "K"), as_array(P, (n, n), "P")
+    max_rows = integer(max_rows, "max_rows", minimum=1)
     check_terminal_cost(pwa, s, K, P, Q, R, "plant_invariant")
     models = _models(uncertain, s, K)
     H, h = (np.asarray(part, dtype=float) for part in cell)
@@ -192,6 +200,10 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
             break
         newest = (np.array(added_G), np.array(added_g))
         G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
+        if len(g) > max_rows:
+            raise MethodError(f"plant_invariant: more than {max_rows} rows after {step} "
+                              "pre-image steps (the recursion converges too slowly, or toward "
+                              "the empty set: a smaller set, or a faster law)")
         if maximize(G, g, np.zeros(n)) is None:
             raise MethodError(f"plant_invariant: the invariant polytope is empty at pre-image "
                               f"step {step}")
