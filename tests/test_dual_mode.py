@@ -218,6 +218,11 @@ def test_closed_loops_reach_the_set_and_stay_on_vertex_and_random_plants(which, 
             assert mpc.remaining == 0
             runs += 1
     assert mpc.restarts == 0 and runs == 12
+    # A second push in the terminal phase (outside T) is planned for at the horizon again.
+    pushes = [0.99 * region.largest_scaling(d) * d for d in np.eye(2)]
+    push = next(x for x in pushes if not mpc.in_terminal(x))
+    solution = mpc.solve_receding(push)
+    assert solution.success and mpc.remaining == mpc.horizon and solution.inputs.shape[0] == 3
 
 
 def test_the_old_terminal_has_no_set_where_the_plant_side_one_certifies():

@@ -14,7 +14,8 @@ disturbance). Online:
   tail is feasible whatever model and disturbance acted (``docs/math.md``, "Robust certified
   MPC: the plant-side terminal set", Claim R5), so a step without a plan cannot happen;
 * once the plant is in ``T`` (by the membership rule) or the last planned input has been
-  applied, the terminal law ``u = K x`` is applied for good (until :meth:`DualModeMPC.reset`).
+  applied, the terminal law ``u = K x`` is applied for as long as the plant stays in ``T``
+  (every plant of the set does); a state outside it is a new push, planned for at ``N``.
 
 So at most ``N`` planned steps follow a push, and from then on ``T``'s invariance keeps every
 row of its cell on every plant of the set. The certified region is the feasible set of the
@@ -45,6 +46,11 @@ from .solution import MPCSolution, MPCSolveError
 from .tube import ErrorBound, TubeTightening
 
 __all__ = ["DualModeMPC"]
+
+#: In the terminal phase the plant counts as in ``T`` within this relative slack of the
+#: membership rule (the plans' acceptance is at ``1e-7``); beyond it the plant has left ``T``,
+#: which no plant of the set does, so a new push is planned for at the horizon ``N``.
+REENTRY_TOLERANCE = 1e-6
 
 
 class DualModeMPC:
@@ -243,10 +249,15 @@ class DualModeMPC:
             The measured state.
         """
         x, start = self._checked_state(x), time.perf_counter()
-        if self.remaining in (0, 1) or self.terminal.contains(x):
-            # The plant is in T (a plan's last input has put it there, Claim R5): the law.
+        piece = self.terminal.piece
+        held = self.remaining == 0 and contains(piece.H, piece.h, x, REENTRY_TOLERANCE)
+        if self.remaining == 1 or held or self.terminal.contains(x):
+            # The plant is in T (a plan's last input has put it there, Claim R6): the law.
             self.remaining, self._plan = 0, None
             return self._terminal_step(x, start)
+        if self.remaining == 0:
+            # T is invariant for every plant of the set: leaving it is a new push.
+            self.remaining = None
         tail = self._tail(x)
         if tail is None and self.remaining is not None:
             self.restarts += 1

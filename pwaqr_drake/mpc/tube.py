@@ -25,6 +25,12 @@ error of each of its steps in ``D-bar``, by the rows ``d^v(z_k, v_k) = (A^v - A)
 The bound is then the plan's own, not the whole cell's (``docs/math.md``, "State-dependent
 error bounds").
 
+With a *feedback* ``K_e`` (``ErrorTube(feedback=...)``) the tube is that of the plant's input
+``v_k + K_e e_k``: the error is carried by ``A_s + B_s K_e``, the error rows see
+``(A^v - A) + (B^v - B) K_e``, and the inputs of later steps keep ``K_e E_k`` inside ``U``
+(:meth:`ErrorTube.input_rows`); the dual-mode controller of :mod:`.dual_mode` uses it
+(``docs/math.md``, "Robust certified MPC: the plant-side terminal set").
+
 :class:`ErrorTube` computes and caches those supports; :class:`TubeTightening` is the hook of
 :class:`~.problem.MPCProblem` that moves each planned row in by them.
 """
@@ -109,6 +115,10 @@ class ErrorTube:
     bound : ErrorBound, optional
         ``D-bar``: the additive set of every mode is ``D-bar ⊕ E W`` and the plans keep their
         model error in it (:meth:`error_rows`); None: the whole-cell sets ``D_s``.
+    feedback : ndarray, shape (m, n), optional
+        ``K_e``: the plant's input in the tube is ``v_k + K_e e_k``, so the error is carried by
+        ``A_s + B_s K_e`` and the inputs of later steps keep ``K_e E_k`` in ``U``
+        (:meth:`input_rows`); None: ``u_k = v_k``.
 
     Raises
     ------
