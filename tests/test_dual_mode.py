@@ -8,6 +8,7 @@ import itertools
 
 import numpy as np
 import pytest
+from pydrake.geometry.optimization import HPolyhedron
 from scipy.optimize import linprog
 
 from pwaqr_drake.errors import MethodError, MismatchError, ShapeError
@@ -234,6 +235,31 @@ def test_the_old_terminal_has_no_set_where_the_plant_side_one_certifies():
         RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=BOUNDS)
     mpc = dual_mode(uncertain)
     assert mpc.feasible_set().largest_scaling(np.array([1.0, 0.0])) > 0.9
+
+
+def rescaled(uncertain, S):
+    """The same system and set in the coordinates ``x = diag(S) x'``."""
+    S = np.diag(S)
+    Si, pwa, W = np.linalg.inv(S), uncertain.nominal, uncertain.disturbance
+    nominal = PiecewiseAffineSystem(
+        [Si @ A @ S for A in pwa.A], [Si @ B for B in pwa.B], [Si @ c for c in pwa.c],
+        cells=[HPolyhedron(c.A() @ S, c.b()) for c in pwa.cells],
+        domain=HPolyhedron(pwa.domain.A() @ S, pwa.domain.b()))
+    vertices = [[(Si @ A @ S, Si @ B, Si @ c) for A, B, c in models]
+                for models in uncertain.vertices]
+    return UncertainPWA(nominal, vertices, DisturbanceSet(W.vertices, Si @ W.matrix)), S
+
+
+def test_a_set_the_first_lp_solver_gets_wrong_is_refused_by_the_second():
+    # In x = diag(1e-3, 1e3) x' CLP stops short of a row's maximum over the elongated T (5.0e-4
+    # where HiGHS and the vertices give 6.0e-4: a vertex of T then has its successor outside T
+    # by 7e-6); the re-check by a second solver refuses the set instead of certifying it.
+    uncertain, S = rescaled(with_offsets(), (1e-3, 1e3))
+    law = lqr(with_offsets().nominal.A[0], with_offsets().nominal.B[0], Q, R)
+    K, P = law.K @ S, S @ law.P @ S
+    with pytest.raises(MethodError, match="re-check"):
+        DualModeMPC(uncertain, K, P, 3, S @ Q @ S, R, input_bounds=BOUNDS, feedback=K,
+                    error_bound=0.5)
 
 
 def test_refusals(mpc):

@@ -47,9 +47,9 @@ from .tube import ErrorBound, TubeTightening
 
 __all__ = ["DualModeMPC"]
 
-#: In the terminal phase the plant counts as in ``T`` within this relative slack of the
-#: membership rule (the plans' acceptance is at ``1e-7``); beyond it the plant has left ``T``,
-#: which no plant of the set does, so a new push is planned for at the horizon ``N``.
+#: After a plan's last step and in the terminal phase the plant counts as in ``T`` within this
+#: relative slack of the membership rule (the plans' acceptance is at ``1e-7``); beyond it the
+#: plant has left ``T``, which no plant of the set does, so a new push is planned for at ``N``.
 REENTRY_TOLERANCE = 1e-6
 
 
@@ -250,14 +250,16 @@ class DualModeMPC:
         """
         x, start = self._checked_state(x), time.perf_counter()
         piece = self.terminal.piece
-        held = self.remaining == 0 and contains(piece.H, piece.h, x, REENTRY_TOLERANCE)
-        if self.remaining == 1 or held or self.terminal.contains(x):
-            # The plant is in T (a plan's last input has put it there, Claim R6): the law.
+        # After a plan's last input (Claim R6) or in the terminal phase the plant is in T up to
+        # the plans' acceptance slack; beyond it, it has left T, which no plant of the set
+        # does: a new push, planned for at N.
+        held = (self.remaining in (0, 1)
+                and contains(piece.H, piece.h, x, REENTRY_TOLERANCE))
+        if held or self.terminal.contains(x):
             self.remaining, self._plan = 0, None
             return self._terminal_step(x, start)
-        if self.remaining == 0:
-            # T is invariant for every plant of the set: leaving it is a new push.
-            self.remaining = None
+        if self.remaining in (0, 1):
+            self.remaining, self._plan = None, None
         tail = self._tail(x)
         if tail is None and self.remaining is not None:
             self.restarts += 1

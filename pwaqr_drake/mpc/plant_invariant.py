@@ -25,6 +25,7 @@ by the tube, :class:`~.problem.TerminalKind` ``PLANT``); the dual-mode controlle
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
 from ..errors import MethodError, ShapeError
 from ..model.cells import maximize, normalized_rows
@@ -108,17 +109,28 @@ def _preimage_rows(models, uncertain, G, g):
             np.concatenate([g - G @ c - support for _, c in models]))
 
 
+def _highs_maximum(G, g, direction):
+    """``max direction'x`` over ``{G x <= g}`` by HiGHS (a second solver), or None when it
+    does not report an optimum. Its point may miss a row by HiGHS's feasibility tolerance;
+    the value then can only overstate the maximum, which makes the re-check stricter."""
+    found = linprog(-direction, A_ub=G, b_ub=g, bounds=[(None, None)] * G.shape[1],
+                    method="highs")
+    return float(direction @ found.x) if found.status == 0 else None
+
+
 def _recheck(models, uncertain, G, g):
     """The largest relative excess of a successor row over all of ``T``: ``max_x G_k (A_v x +
-    c_v) + sigma_W(G_k) - g_k`` per row and model, by a scale-free LP each, in units of
-    ``|g_k| + |G_k A_v|``; ``inf`` when an LP has no answer (never read as invariant)."""
+    c_v) + sigma_W(G_k) - g_k`` per row and model, in units of ``|g_k| + |G_k A_v|``, by two
+    solvers (the scale-free LP of :func:`~pwaqr_drake.model.cells.maximize` and HiGHS; the
+    larger value counts, since CLP can stop short of the optimum on an elongated polytope);
+    ``inf`` when either has no answer (never read as invariant)."""
     moved, bound = _preimage_rows(models, uncertain, G, g)
     worst = -np.inf
     for row, b in zip(moved, bound):
-        top = maximize(G, g, row)
-        if top is None:
+        tops = (maximize(G, g, row), _highs_maximum(G, g, row))
+        if any(top is None for top in tops):
             return np.inf
-        worst = max(worst, (top - b) / (abs(b) + float(np.linalg.norm(row)) + 1e-300))
+        worst = max(worst, (max(tops) - b) / (abs(b) + float(np.linalg.norm(row)) + 1e-300))
     return worst
 
 

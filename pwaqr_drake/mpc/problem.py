@@ -221,10 +221,11 @@ class MPCProblem(CompactRepr):
     pieces : tuple of TerminalPiece
     tightening : TubeTightening or None
         Robust MPC (:mod:`.tube`): the rows of each planned state ``x_k``, ``1 <= k <= N-1``,
-        moved in by the error set of the modes before it (the terminal pieces of robust MPC
-        are moved in already, :mod:`.tube_terminal`), and with a model error bound the rows
-        of every step's ``(x_k, u_k)`` that keep the model error in it
-        (:attr:`SequenceRows.couplings`); None for the nominal problem.
+        moved in by the error set of the modes before it, the rows of a ``PLANT`` terminal
+        piece by the error set of the whole sequence (an ``INVARIANT`` piece of
+        :mod:`.tube_terminal` is moved in already), and with a model error bound or a
+        feedback the rows of every step's ``(x_k, u_k)`` (:attr:`SequenceRows.couplings`);
+        None for the nominal problem.
     """
 
     system: PiecewiseAffineSystem
