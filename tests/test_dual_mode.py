@@ -262,6 +262,37 @@ def test_a_set_the_first_lp_solver_gets_wrong_is_refused_by_the_second():
                     error_bound=0.5)
 
 
+def test_plans_in_coordinates_of_very_different_units_keep_their_rows():
+    # x = diag(1e3, 1e-3) x': the plan check judges each coordinate in its own unit, so no
+    # accepted plan misses a small coordinate's rows (with one size for all, 307 of 352 such
+    # closed loops left a planning cell or T).
+    uncertain, S = rescaled(with_offsets(), (1e3, 1e-3))
+    law = lqr(with_offsets().nominal.A[0], with_offsets().nominal.B[0], Q, R)
+    mpc = DualModeMPC(uncertain, law.K @ S, S @ law.P @ S, 3, S @ Q @ S, R, input_bounds=BOUNDS)
+    pwa, cells = mpc.pwa, planning_cells(mpc.pwa, 1e-4)
+    W = uncertain.disturbance.state_vertices()
+    piece = mpc.terminal.piece
+    starts = [x for x in (np.array([a, b]) / np.diag(S) for a, b in itertools.product(
+        np.linspace(0.9, 1.5, 7), np.linspace(-2.0, -0.5, 7))) if mpc.solve(x).success]
+    assert len(starts) >= 5
+    for x0 in starts:
+        mpc.reset()
+        x = x0
+        for step in range(10):
+            solution = mpc.solve_receding(x)
+            assert solution.success
+            # The adversary: the vertex successor farthest out of T.
+            candidates = [A @ x + B @ solution.inputs[0] + c + w
+                          for A, B, c in uncertain.vertices[pwa.mode_of(x)] for w in W]
+            x = max(candidates, key=lambda y: np.max(piece.H @ y - piece.h))
+            # The plant lands in the planning cell of the plan's next mode, or in T.
+            if len(solution.modes) > 1:
+                assert contains(*cells[solution.modes[1]], x)
+            else:
+                assert contains(piece.H, piece.h, x, 1e-6)
+    assert mpc.restarts == 0
+
+
 def test_refusals(mpc):
     uncertain = mpc.uncertain
     law = lqr(uncertain.nominal.A[0], uncertain.nominal.B[0], Q, R)

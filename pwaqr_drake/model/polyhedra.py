@@ -170,11 +170,12 @@ def state_norm(states) -> np.ndarray:
 
 
 def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
-                     size: float | None = None) -> np.ndarray:
+                     size: "float | np.ndarray | None" = None) -> np.ndarray:
     """``(k,)``: how far ``H x`` may exceed ``h`` row by row (the membership rule):
-    ``tolerance * (|h_k| + sum_j |H_kj| |x_j|)``, or ``tolerance * (|h_k| + |H_k| size)`` when
-    ``size`` is given (a plan's check, in normalized units, gives the norm of its largest
-    state, the scale of its rounding).
+    ``tolerance * (|h_k| + sum_j |H_kj| |x_j|)``; with ``size`` per coordinate (a plan's check
+    gives each coordinate's largest ``|x_j|`` along the plan, the scale of its rounding)
+    ``tolerance * (|h_k| + sum_j |H_kj| size_j)``, unchanged by a diagonal change of units;
+    with one number, ``tolerance * (|h_k| + |H_k| size)``.
 
     Parameters
     ----------
@@ -182,12 +183,15 @@ def membership_slack(H, h, x, tolerance: float = MEMBERSHIP_TOLERANCE,
     h : ndarray, shape (k,)
     x : array_like, shape (n,)
     tolerance : float, default MEMBERSHIP_TOLERANCE
-    size : float, optional
-        The scale of ``x`` the slack grows with; ``|x|`` when omitted.
+    size : float or ndarray of shape (n,), optional
+        The scale of ``x`` the slack grows with (one per coordinate, or one for all);
+        ``|x_j|`` when omitted.
     """
     H = np.asarray(H, dtype=float)
     if size is None:
         terms = np.abs(H) @ np.abs(np.asarray(x, dtype=float))
+    elif np.ndim(size) == 1:
+        terms = np.abs(H) @ np.asarray(size, dtype=float)
     else:
         terms = np.linalg.norm(H, axis=1) * float(size)
     return tolerance * (np.abs(np.asarray(h, dtype=float)) + terms)

@@ -26,7 +26,7 @@ from ctypes import c_int
 import numpy as np
 import scipy.sparse
 
-from ..model.polyhedra import contains, state_norm
+from ..model.polyhedra import contains
 from ..model.quadratic import least_value
 from ..records import SolveStatus
 from ..sdp.conic import clarabel_settings
@@ -60,10 +60,12 @@ def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> b
     modes' ``A, B, c``, every planned state, input, coupled state and input
     (:attr:`~.problem.SequenceRows.couplings`) and the terminal state in its rows by the
     package's membership rule (:func:`~pwaqr_drake.model.polyhedra.contains`) at the relative
-    :data:`FEASIBILITY_TOLERANCE` of normalized rows, with the plan's largest state (input)
-    as the size of its rounding and at least the sequence's own unit (:func:`_units`: the
-    median facet distance of its rows or the radius of its terminal sublevel set, so that a
-    plan converging to the origin is judged in the problem's unit), and ``V(x_N)`` within a relative :data:`FEASIBILITY_TOLERANCE` of the level. The
+    :data:`FEASIBILITY_TOLERANCE` of normalized rows, with each coordinate's largest value
+    along the plan as the size of its rounding and at least the sequence's own unit along it
+    (:func:`_units`: where its rows cross that axis, or its terminal sublevel set's extent, so
+    that a plan converging to the origin is judged in the problem's unit, and a coordinate in
+    small units not in a large one's), and ``V(x_N)`` within a relative
+    :data:`FEASIBILITY_TOLERANCE` of the level. The
     one acceptance rule of every plan of :class:`~pwaqr_drake.mpc.certified.CertifiedMPC`
     (the hybrid MPC's plans pass the same rule in :mod:`pwaqr_drake.mpc.plan_check`).
 
@@ -82,14 +84,15 @@ def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> b
         states.append(A @ states[-1] + B @ u + c)
     if not (np.all(np.isfinite(states)) and np.all(np.isfinite(inputs))):
         return False
+    # Per coordinate, so that a coordinate in small units is not judged in a large one's.
     state_unit, input_unit = _units(data)
-    size = max(float(np.max(state_norm(np.array(states)))), state_unit)
-    size_u = max(float(np.max(state_norm(inputs), initial=0.0)), input_unit)
+    size = np.maximum(np.max(np.abs(np.array(states)), axis=0), state_unit)
+    size_u = np.maximum(np.max(np.abs(inputs), axis=0, initial=0.0), input_unit)
     checks = [(x, cell, size) for x, cell in zip(states[1:-1], rows.stages)]
     checks += [(u, rows.inputs, size_u) for u in inputs]
     checks.append((states[-1], rows.terminal, size))
     # A robust problem's rows on a step's state and input together (its model error bound).
-    checks += [(np.concatenate([x, u]), (np.hstack([Hx, Hu]), h), max(size, size_u))
+    checks += [(np.concatenate([x, u]), (np.hstack([Hx, Hu]), h), np.concatenate([size, size_u]))
                for x, u, (Hx, Hu, h) in zip(states, inputs, rows.couplings)]
     if not all(contains(H, h, value, FEASIBILITY_TOLERANCE, scale)
                for value, (H, h), scale in checks if len(h)):
@@ -103,20 +106,38 @@ def feasible(data: CondensedSequence, U: np.ndarray, x0: np.ndarray, piece) -> b
 _UNITS = weakref.WeakKeyDictionary()
 
 
+def _axis_units(H, h, fallback):
+    """Per coordinate ``j``, the median distance ``|h_k / H_kj|`` at which the rows that move
+    with ``x_j`` (``|H_kj|`` at least ``1e-3`` of the row's largest entry, ``h_k != 0``) cross
+    its axis: a length in ``x_j``'s own unit; ``fallback`` for a coordinate no such row has."""
+    H, h = np.asarray(H, dtype=float), np.asarray(h, dtype=float)
+    units = np.full(H.shape[1], float(fallback))
+    if not len(h):
+        return units
+    largest = np.max(np.abs(H), axis=1, keepdims=True)
+    for j in range(H.shape[1]):
+        moves = (np.abs(H[:, j]) >= 1e-3 * largest[:, 0]) & (h != 0) & (largest[:, 0] > 0)
+        if np.any(moves):
+            units[j] = float(np.median(np.abs(h[moves] / H[moves, j])))
+    return units
+
+
 def _units(data):
-    """``(state unit, input unit)`` of a sequence: the median nonzero facet distance of its
-    state rows (start, stages, terminal), and at least the radius ``sqrt(c / |P|)`` of its
-    terminal sublevel set; the median facet distance of its input rows. A unit the rows do not
-    give (every row through the origin, no level) is 1."""
+    """``(state units, input units)`` of a sequence, per coordinate: where its state rows
+    (start, stages, terminal) cross each axis (:func:`_axis_units`), and at least the extent
+    ``sqrt(c (P^-1)_jj)`` of its terminal sublevel set along it; the same for the input rows.
+    A coordinate the rows do not give takes the median nonzero facet distance (1 when every
+    row passes through the origin)."""
     if data not in _UNITS:
         rows, piece = data.rows, data.rows.piece
         state = [rows.start, *rows.stages, rows.terminal]
-        unit = median_facet_distance(np.vstack([H for H, _ in state]),
-                                     np.concatenate([h for _, h in state]))
-        size = float(np.linalg.norm(piece.P, 2))
-        if piece.level is not None and piece.level > 0 and size > 0:
-            unit = max(unit, float(np.sqrt(piece.level / size)))
-        _UNITS[data] = (unit or 1.0, median_facet_distance(*rows.inputs) or 1.0)
+        H, h = np.vstack([H for H, _ in state]), np.concatenate([h for _, h in state])
+        unit = _axis_units(H, h, median_facet_distance(H, h) or 1.0)
+        if piece.level is not None and piece.level > 0:
+            inverse = np.linalg.pinv(piece.P)
+            unit = np.maximum(unit, np.sqrt(piece.level * np.clip(np.diag(inverse), 0, None)))
+        _UNITS[data] = (unit, _axis_units(*rows.inputs,
+                                          median_facet_distance(*rows.inputs) or 1.0))
     return _UNITS[data]
 
 
