@@ -35,7 +35,7 @@ from ..model.uncertainty import UncertainPWA
 from ..records import CompactRepr
 from ..validation import as_array, integer
 from .problem import TerminalKind, TerminalPiece
-from .tube_terminal import CUT_TOLERANCE, MAX_STEPS, check_terminal_cost
+from .tube_terminal import check_terminal_cost, preimage_recursion
 
 __all__ = ["PlantInvariant", "plant_invariant"]
 
@@ -189,39 +189,8 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
     rows = normalized_rows(np.vstack([H, F @ K]), np.concatenate([h, f]))
     if rows is None or maximize(*rows, np.zeros(n)) is None:
         raise MethodError("plant_invariant: the planning cell with the law's input rows is empty")
-    G, g = rows
-    newest = rows
-    for step in range(1, MAX_STEPS + 1):
-        moved, bound = _preimage_rows(models, uncertain, *newest)
-        added_G, added_g = [], []
-        for row, b in zip(moved, bound):
-            size = float(np.linalg.norm(row))
-            if size == 0.0:
-                if b < 0:
-                    raise MethodError("plant_invariant: no polytope is robustly invariant (an "
-                                      "offset or the disturbance alone leaves a row)")
-                continue
-            top = maximize(G, g, row)
-            if top is None:
-                raise MethodError(f"plant_invariant: the invariant polytope is empty at "
-                                  f"pre-image step {step}")
-            if top > b + CUT_TOLERANCE * (abs(b) + size):
-                added_G.append(row / size)
-                added_g.append(b / size)
-        if not added_G:
-            break
-        newest = (np.array(added_G), np.array(added_g))
-        G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
-        if len(g) > max_rows:
-            raise MethodError(f"plant_invariant: more than {max_rows} rows after {step} "
-                              "pre-image steps (the recursion converges too slowly, or toward "
-                              "the empty set: a smaller set, or a faster law)")
-        if maximize(G, g, np.zeros(n)) is None:
-            raise MethodError(f"plant_invariant: the invariant polytope is empty at pre-image "
-                              f"step {step}")
-    else:
-        raise MethodError(f"plant_invariant: the pre-image recursion still cuts after "
-                          f"{MAX_STEPS} steps (the law contracts too slowly for the set)")
+    G, g, step = preimage_recursion(
+        rows, lambda H, h: _preimage_rows(models, uncertain, H, h), "plant_invariant", max_rows)
     excess = _recheck(models, uncertain, G, g)
     if not excess <= RECHECK_TOLERANCE:
         raise MethodError(f"plant_invariant: the re-check finds a successor row outside T "

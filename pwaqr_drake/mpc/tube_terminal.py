@@ -33,7 +33,8 @@ from ..validation import as_array, integer
 from .problem import TerminalKind, TerminalPiece
 from .tube import ErrorTube
 
-__all__ = ["RobustTerminal", "check_terminal_cost", "robust_terminal", "terminal_demand"]
+__all__ = ["RobustTerminal", "check_terminal_cost", "preimage_recursion", "robust_terminal",
+           "terminal_demand"]
 
 #: The relative slack of the certified decrease ``A_T'P A_T - P + Q + K'RK <= 0`` (in units of
 #: ``||P||``) accepted when the terminal cost is re-checked.
@@ -103,6 +104,64 @@ def check_terminal_cost(pwa, mode: int, K: np.ndarray, P: np.ndarray, Q: np.ndar
     if worst > DECREASE_TOLERANCE * max(float(np.linalg.norm(P, 2)), 1.0):
         raise MethodError(f"{what}: V does not decrease by the stage cost under the "
                           f"law (largest eigenvalue {worst:.3g})")
+
+
+def preimage_recursion(rows: tuple, successor_rows, what: str,
+                       max_rows: float = np.inf) -> tuple:
+    """The largest subset of ``{G x <= g}`` (``rows``, unit rows) that contains the pre-image
+    of itself: from the rows added at each step, ``successor_rows(H, h)`` gives the rows
+    ``(M, b)`` whose half-spaces ``{x : M x <= b}`` the set must lie in; a row is kept only
+    when an LP shows it cuts, and the recursion stops when none does. Returns ``(G, g, steps)``.
+
+    Parameters
+    ----------
+    rows : (G, g)
+        The first set, unit rows.
+    successor_rows : callable
+        ``(H, h) -> (M, b)`` for the newest rows.
+    what : str
+        The caller, for the messages.
+    max_rows : float, default inf
+        Refuse once the set has more rows.
+
+    Raises
+    ------
+    MethodError
+        The set becomes empty, has not stopped within :data:`MAX_STEPS`, has more than
+        ``max_rows`` rows, or a zero row of the image exceeds its bound.
+    """
+    G, g = rows
+    n = G.shape[1]
+    newest = rows
+    for step in range(1, MAX_STEPS + 1):
+        added_G, added_g = [], []
+        for row, b in zip(*successor_rows(*newest)):
+            size = float(np.linalg.norm(row))
+            if size == 0.0:
+                if b < 0:
+                    raise MethodError(f"{what}: no polytope is robustly invariant (an offset "
+                                      "or the error alone leaves a row)")
+                continue
+            top = maximize(G, g, row)
+            if top is None:
+                raise MethodError(f"{what}: the invariant polytope is empty at pre-image "
+                                  f"step {step}")
+            if top > b + CUT_TOLERANCE * (abs(b) + size):
+                added_G.append(row / size)
+                added_g.append(b / size)
+        if not added_G:
+            return G, g, step
+        newest = (np.array(added_G), np.array(added_g))
+        G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
+        if len(g) > max_rows:
+            raise MethodError(f"{what}: more than {max_rows} rows after {step} pre-image steps "
+                              "(the recursion converges too slowly, or toward the empty set: "
+                              "a smaller set, or a faster law)")
+        if maximize(G, g, np.zeros(n)) is None:
+            raise MethodError(f"{what}: the invariant polytope is empty at pre-image step "
+                              f"{step}")
+    raise MethodError(f"{what}: the pre-image recursion still cuts after {MAX_STEPS} steps "
+                      "(the law contracts too slowly for the error)")
 
 
 def _box_support(box, directions):
@@ -222,37 +281,9 @@ def robust_terminal(tube: ErrorTube, K: np.ndarray, P: np.ndarray, mode: int, ho
     if rows is None or maximize(*rows, np.zeros(n)) is None:
         raise MethodError("robust_terminal: the planning cell moved in by the error sets "
                           "(and the law's inputs) is empty")
-    G, g = rows
-    newest = (G, g)
-    for step in range(1, MAX_STEPS + 1):
-        # A_T (z + delta) in {G x <= g} for every delta: G A_T z <= g - max_delta G A_T delta.
-        moved = newest[0] @ A_T
-        bound = newest[1] - _box_support(box, moved)
-        added_G, added_g = [], []
-        for row, b in zip(moved, bound):
-            size = float(np.linalg.norm(row))
-            if size == 0.0:
-                if b < 0:
-                    raise MethodError("robust_terminal: no polytope is robustly invariant "
-                                      "(a row of the error's image exceeds its bound)")
-                continue
-            top = maximize(G, g, row)
-            if top is None:
-                raise MethodError(f"robust_terminal: the invariant polytope is empty at pre-image "
-                                  f"step {step}")
-            if top > b + CUT_TOLERANCE * (abs(b) + size):
-                added_G.append(row / size)
-                added_g.append(b / size)
-        if not added_G:
-            break
-        newest = (np.array(added_G), np.array(added_g))
-        G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
-        if maximize(G, g, np.zeros(n)) is None:
-            raise MethodError(f"robust_terminal: the invariant polytope is empty at pre-image "
-                              f"step {step}")
-    else:
-        raise MethodError(f"robust_terminal: the pre-image recursion still cuts after "
-                          f"{MAX_STEPS} steps (the law contracts too slowly for the error)")
+    # A_T (z + delta) in {G x <= g} for every delta: G A_T z <= g - max_delta G A_T delta.
+    G, g, step = preimage_recursion(
+        rows, lambda H, h: (H @ A_T, h - _box_support(box, H @ A_T)), "robust_terminal")
     piece = TerminalPiece(V=PiecewiseQuadratic.of(P), H=G, h=g, level=None, K=K,
                           b=np.zeros(m), mode=s, source=source, kind=TerminalKind.INVARIANT)
     return RobustTerminal(piece, *box, step, len(g))
