@@ -1,0 +1,263 @@
+"""The box Valkyrie's robust certified MPC in dual mode (:class:`~pwaqr_drake.mpc.dual_mode.
+DualModeMPC`) on issue 27's whole set: its time per control step, the first step of a push
+apart, against the old tube MPC and the nominal certified MPC in the same run.
+
+The configuration is that of ``tests/test_dual_mode.py`` on the slippery floor
+(:data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`): ``N = 3``, the
+terminal law of :func:`~pwaqr_drake.experiments.box_valkyrie.robust_mpc.terminal_law` as the
+plant-side terminal law and as the tube's feedback, the per-mode error-bound fractions
+:data:`FRACTIONS`. Recorded: the build time (wall and CPU) and the envelope per push direction
+(``largest_scaling`` of the horizon-``N`` feasible set) and its time; closed loops from
+:data:`FRACTIONS_OF_ENVELOPE` of the envelope along every direction of ``PUSH_ANGLES``, each
+step on a vertex model of the plant's mode (chosen at random) or a random convex combination
+of them, with a vertex or a random disturbance of the set (:data:`PLANTS`); per step the wall
+clock and the CPU time (``time.process_time``), split into the first planned step (horizon
+``N``, no incumbent), the later planned steps (horizons ``N - 1 .. 1`` with the corrected tail
+of the last plan) and the terminal law's steps: median, 95th percentile and max, with the load
+average. The first step is also timed with the Farkas cuts of :meth:`DualModeMPC.prepare` at
+:data:`PREPARE_FRACTIONS` of the envelope (offline; their count and time recorded) and with
+``search="branch-and-bound"`` (:data:`VARIANTS`).
+
+Baselines in the same run, the same protocol: the old tube MPC (:class:`~pwaqr_drake.mpc.
+robust.RobustCertifiedMPC`, receding with the shift) with ``error_split=`` :data:`OLD_SPLIT` on
+:data:`OLD_SHARE` of the set (:func:`~pwaqr_drake.experiments.box_valkyrie.robust_mpc.scaled`;
+on the whole set it has no terminal set), on that share's plants; the nominal certified MPC
+(:class:`~pwaqr_drake.mpc.certified.CertifiedMPC`, the same horizon, costs and ``T``'s terminal
+piece, no tube) on the nominal model. The cyclic garbage collector is frozen after each setup
+and held off during each step (as a control thread would).
+
+Run ``python3 benchmarks/robust_dual_mode.py [--quick] [--out DIR_OR_JSON]``; writes
+``benchmarks/results/robust_dual_mode[_quick].json``. Quick: one direction, one fraction, the
+vertex plants, the default variant (a few seconds); the full run a few minutes.
+"""
+
+import argparse
+import gc
+import itertools
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pwaqr_drake.experiments.box_valkyrie import robust_mpc as rm
+from pwaqr_drake.experiments.serialize import write_json
+from pwaqr_drake.model.uncertainty import UncertainPWA
+from pwaqr_drake.mpc.certified import CertifiedMPC
+from pwaqr_drake.mpc.dual_mode import DualModeMPC
+from pwaqr_drake.systems.box_valkyrie.layout import LAYOUTS, push_state
+from pwaqr_drake.systems.box_valkyrie.model import (input_bounds, planning_parameters,
+                                                    push_costs, uncertain_system)
+from pwaqr_drake.systems.box_valkyrie.uncertainty import SLIPPERY_UNCERTAINTY, UncertaintyIntervals
+
+RESULTS = Path(__file__).resolve().parent / "results"
+HORIZON = 3
+#: The per-mode error-bound fractions (rows: modes; columns: the error subspace's horizontal
+#: velocity, vertical velocity, hand-relative position, vertical position).
+FRACTIONS = [[0.05, 0.1, 1.0, 0.1], [0.82, 0.1, 0.82, 0.1], [0.82, 0.1, 0.82, 0.1],
+             [0.5, 0.1, 1.0, 0.1]]
+FRACTIONS_OF_ENVELOPE = (0.999, 0.7, 0.4)
+#: (model, disturbance): a vertex model or a random convex combination, a vertex or a random
+#: point of the disturbance set.
+PLANTS = tuple(itertools.product(("vertex", "random"), ("vertex", "random")))
+#: DualModeMPC options compared (name: constructor options, whether to prepare cuts).
+VARIANTS = {"default": ({}, False), "+cuts": ({}, True),
+            "branch-and-bound": ({"search": "branch-and-bound"}, False),
+            "branch-and-bound+cuts": ({"search": "branch-and-bound"}, True)}
+#: The pushes the cuts are prepared at, as fractions of the envelope (none of them measured).
+PREPARE_FRACTIONS = tuple(np.linspace(0.05, 0.95, 10))
+#: The share of the whole set and the error split of the old tube MPC's baseline (the largest
+#: share it certifies with that split, ``largest_fraction``).
+OLD_SHARE, OLD_SPLIT = 0.406, (0.45, 0.15)
+STEPS = 12
+
+
+def load():
+    """The load average (1, 5, 15 min)."""
+    return Path("/proc/loadavg").read_text().split()[:3]
+
+
+def stats(seconds) -> dict:
+    """Count, median, 95th percentile and max of ``seconds`` in ms (None when empty)."""
+    ms = 1e3 * np.asarray(seconds, dtype=float)
+    if ms.size == 0:
+        return None
+    return {"count": int(ms.size), "median_ms": float(np.median(ms)),
+            "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(np.max(ms))}
+
+
+def timed(build):
+    """``(value, wall s, CPU s)`` of ``build()``."""
+    start, clock = time.perf_counter(), time.process_time()
+    value = build()
+    return value, time.perf_counter() - start, time.process_time() - clock
+
+
+def setup():
+    """The planning parameters' costs, terminal law and the whole set's system."""
+    params = LAYOUTS["slippery"]
+    planned = planning_parameters(params, SLIPPERY_UNCERTAINTY)
+    Q, R = push_costs(planned)[rm.COST]
+    K, P = rm.terminal_law(planned, Q, R)
+    return params, planned, Q, R, K, P, uncertain_system(params, SLIPPERY_UNCERTAINTY)
+
+
+def envelope(mpc, angles):
+    """Per angle the largest push in ``mpc``'s feasible set, with its wall and CPU time."""
+    return timed(lambda: [float(mpc.feasible_set().largest_scaling(push_state(a, 1.0)))
+                          for a in angles])
+
+
+def kind_of(mpc, step):
+    """The kind of the step just made: ``first`` (horizon ``N``, no incumbent), ``later_h<k>``
+    (a plan at horizon ``k < N`` with the tail), ``terminal`` (the law); ``shift`` for the
+    receding baselines' steps after the first."""
+    if isinstance(mpc, DualModeMPC):
+        return {0: "terminal", mpc.horizon: "first"}.get(mpc.remaining,
+                                                          f"later_h{mpc.remaining}")
+    return "first" if step == 0 else "shift"
+
+
+def grouped(values: dict) -> dict:
+    """``values`` per kind with the groups ``later`` (every ``later_h<k>``), ``planned``
+    (every step that made a plan) and ``all``."""
+    groups = {"later": [k for k in values if k.startswith("later_h")],
+              "planned": [k for k in values if k != "terminal"], "all": list(values)}
+    return values | {name: [v for k in kinds for v in values[k]]
+                     for name, kinds in groups.items() if kinds}
+
+
+def closed_loops(mpc, uncertain, speeds, angles, fractions, plants, steps, seed=0):
+    """Closed loops of ``mpc`` on the plants of ``uncertain`` (module docstring): the wall
+    and CPU step times per kind, the runs, the steps without a plan or out of the domain."""
+    rng = np.random.default_rng(seed)
+    pwa, W = uncertain.nominal, uncertain.disturbance
+    corners = None if W is None else W.state_vertices()
+    wall, cpu, qps, cones = {}, {}, {}, {}
+    runs = failures = 0
+    gc.collect()
+    gc.freeze()
+    for (angle, speed), fraction, (model, disturbance) in itertools.product(
+            zip(angles, speeds), fractions, plants):
+        x = push_state(angle, fraction * speed)
+        mpc.reset()
+        runs += 1
+        for k in range(steps):
+            gc.disable()
+            start, clock = time.perf_counter(), time.process_time()
+            try:
+                solution = mpc.solve_receding(x)
+            finally:
+                elapsed, used = time.perf_counter() - start, time.process_time() - clock
+                gc.enable()
+            kind = kind_of(mpc, k)
+            wall.setdefault(kind, []).append(elapsed)
+            cpu.setdefault(kind, []).append(used)
+            qps.setdefault(kind, []).append(solution.qps)
+            cones.setdefault(kind, []).append(solution.cones)
+            if not solution.success:
+                failures += 1
+                break
+            models = uncertain.vertices[pwa.mode_of(x)]
+            if model == "vertex":
+                A, B, c = models[rng.integers(len(models))]
+            else:
+                weights = rng.dirichlet(np.ones(len(models)))
+                A, B, c = (sum(w * np.asarray(m[i]) for w, m in zip(weights, models))
+                           for i in range(3))
+            x = A @ x + B @ solution.inputs[0] + c
+            if corners is not None:
+                x = x + (corners[rng.integers(len(corners))] if disturbance == "vertex"
+                         else W.matrix @ W.sample(rng, 1)[0])
+            if not pwa.domain.PointInSet(x, 1e-9):
+                failures += 1
+                break
+    gc.unfreeze()
+    return {"runs": runs, "failures": failures, "restarts": getattr(mpc, "restarts", None),
+            "wall": {kind: stats(v) for kind, v in grouped(wall).items()},
+            "cpu": {kind: stats(v) for kind, v in grouped(cpu).items()},
+            "qps_max": {kind: max(v) for kind, v in grouped(qps).items()},
+            "cones_max": {kind: max(v) for kind, v in grouped(cones).items()}, "load": load()}
+
+
+def dual_mode(quick, angles, fractions, plants):
+    """The DualModeMPC per variant: build, envelope, prepare and closed-loop times; and the
+    terminal piece of ``T``."""
+    params, planned, Q, R, K, P, uncertain = setup()
+    rows = {}
+    for name, (options, cuts) in itertools.islice(VARIANTS.items(), 1 if quick else None):
+        mpc, build_s, build_cpu = timed(lambda: DualModeMPC(
+            uncertain, K, P, HORIZON, Q, R, input_bounds=input_bounds(planned),
+            error_bound=FRACTIONS, feedback=K, **options))
+        speeds, env_s, env_cpu = envelope(mpc, angles)
+        row = {"build_s": [build_s, build_cpu], "terminal_rows": mpc.terminal.rows,
+               "envelope": speeds, "envelope_s": [env_s, env_cpu], "load_after_build": load()}
+        if cuts:
+            count, prep_s, prep_cpu = timed(lambda: mpc.prepare(
+                [push_state(a, f * s) for a, s in zip(angles, speeds) for f in PREPARE_FRACTIONS]))
+            row |= {"cuts": count, "prepare_s": [prep_s, prep_cpu]}
+        row["closed_loop"] = closed_loops(mpc, uncertain, speeds, angles, fractions, plants,
+                                          STEPS)
+        rows[name] = row
+    return rows, mpc.terminal.piece
+
+
+def baselines(angles, fractions, plants, terminal):
+    """The old tube MPC on :data:`OLD_SHARE` of the set and the nominal certified MPC with the
+    ``terminal`` piece (``T``'s: invariant for every model of the set, the nominal one too)."""
+    params, planned, Q, R, K, P, uncertain = setup()
+    nominal = UncertaintyIntervals((params.foot_friction,) * 2, (params.friction,) * 2,
+                                   (params.stiffness,) * 2, (params.mass,) * 2)
+    share = rm.scaled(nominal, SLIPPERY_UNCERTAINTY, OLD_SHARE)
+    old, build_s, build_cpu = timed(lambda: rm.robust_mpc(params, share, HORIZON,
+                                                          error_split=OLD_SPLIT))
+    speeds, env_s, env_cpu = envelope(old, angles)
+    rows = {"old_tube": {"share": OLD_SHARE, "error_split": OLD_SPLIT,
+                         "build_s": [build_s, build_cpu], "envelope": speeds,
+                         "envelope_s": [env_s, env_cpu],
+                         "closed_loop": closed_loops(old, old.uncertain, speeds, angles,
+                                                     fractions, plants, STEPS)}}
+    mpc, build_s, build_cpu = timed(lambda: CertifiedMPC(uncertain.nominal, [terminal], HORIZON,
+                                                         Q, R, input_bounds=input_bounds(planned)))
+    speeds, env_s, env_cpu = envelope(mpc, angles)
+    exact = UncertainPWA(uncertain.nominal, tuple(((a, b, c),) for a, b, c in zip(
+        uncertain.nominal.A, uncertain.nominal.B, uncertain.nominal.c)))
+    rows["nominal"] = {"build_s": [build_s, build_cpu], "envelope": speeds,
+                       "envelope_s": [env_s, env_cpu],
+                       "closed_loop": closed_loops(mpc, exact, speeds, angles, fractions,
+                                                   (("vertex", "vertex"),), STEPS)}
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="one direction and fraction, vertex plants, default variant")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="folder or JSON file")
+    args = parser.parse_args(argv)
+    angles = (0.0,) if args.quick else rm.PUSH_ANGLES
+    fractions = FRACTIONS_OF_ENVELOPE[:1] if args.quick else FRACTIONS_OF_ENVELOPE
+    plants = PLANTS[:1] if args.quick else PLANTS
+    document = {"quick": args.quick, "horizon": HORIZON, "fractions": FRACTIONS,
+                "angles": list(angles), "push_fractions": list(fractions),
+                "plants": [list(p) for p in plants], "steps": STEPS, "load_before": load()}
+    document["dual_mode"], terminal = dual_mode(args.quick, angles, fractions, plants)
+    document["baselines"] = baselines(angles, fractions, plants, terminal)
+    document["load_after"] = load()
+    out = args.out if args.out.suffix == ".json" else args.out / (
+        f"robust_dual_mode{'_quick' if args.quick else ''}.json")
+    write_json(out, document)
+    for name, row in {**document["dual_mode"], **document["baselines"]}.items():
+        loop = row["closed_loop"]
+        parts = ", ".join(f"{kind} {s['median_ms']:.2f}/{s['p95_ms']:.2f}/{s['max_ms']:.1f} "
+                          f"(CPU {loop['cpu'][kind]['median_ms']:.2f}/"
+                          f"{loop['cpu'][kind]['max_ms']:.1f}; QPs {loop['qps_max'][kind]}, cones "
+                          f"{loop['cones_max'][kind]})"
+                          for kind, s in loop["wall"].items())
+        print(f"{name}: envelope {min(row['envelope']):.3f} m/s; {loop['runs']} runs, "
+              f"{loop['failures']} failed; ms median/p95/max: {parts}; load {loop['load']}")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
