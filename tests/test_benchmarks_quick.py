@@ -293,3 +293,24 @@ def test_robust_error_bound_quick_writes_its_json(tmp_path):
     assert bound["envelope"][0] > 1.0
     assert row["plant"]["runs"] == 16 * 5 and row["plant"]["failed"] == 0
     assert row["closed_loop"]["failures"] == 0
+
+
+def test_robust_dual_mode_quick_writes_its_json(tmp_path):
+    # One push at 0.999 of the envelope at 0 degrees on vertex plants (about 6 s of CPU time):
+    # N = 3 planned steps (first, then the tail at horizons 2 and 1), then the terminal law.
+    module = load("robust_dual_mode")
+    assert module.main(["--quick", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "robust_dual_mode_quick.json").read_text())
+    row = saved["dual_mode"]["default"]
+    assert list(saved["dual_mode"]) == ["default"]
+    assert 1.5 < row["envelope"][0] < 2.0 and row["terminal_rows"] > 0
+    loop = row["closed_loop"]
+    assert loop["runs"] == 1 and loop["failures"] == 0 and loop["restarts"] == 0
+    counts = {kind: loop["wall"][kind]["count"] for kind in loop["wall"]}
+    assert counts == {"first": 1, "later_h2": 1, "later_h1": 1, "terminal": module.STEPS - 3,
+                      "later": 2, "planned": 3, "all": module.STEPS}
+    assert all(0 < s["median_ms"] <= s["p95_ms"] <= s["max_ms"] for s in loop["cpu"].values())
+    old = saved["baselines"]["old_tube"]
+    assert old["share"] == module.OLD_SHARE and old["closed_loop"]["failures"] == 0
+    assert set(old["closed_loop"]["wall"]) == {"first", "shift", "planned", "all"}
+    assert saved["baselines"]["nominal"]["envelope"][0] == pytest.approx(2.0, abs=1e-6)
