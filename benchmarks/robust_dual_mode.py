@@ -14,9 +14,12 @@ of them, with a vertex or a random disturbance of the set (:data:`PLANTS`); per 
 clock and the CPU time (``time.process_time``), split into the first planned step (horizon
 ``N``, no incumbent), the later planned steps (horizons ``N - 1 .. 1`` with the corrected tail
 of the last plan) and the terminal law's steps: median, 95th percentile and max, with the load
-average. The first step is also timed with the Farkas cuts of :meth:`DualModeMPC.prepare` at
-:data:`PREPARE_FRACTIONS` of the envelope (offline; their count and time recorded) and with
-``search="branch-and-bound"`` (:data:`VARIANTS`).
+average. The full run also sweeps the first step of a push (no stored plan) over
+:data:`SWEEP_FRACTIONS` of the envelope along the 24 directions of :data:`SWEEP_ANGLES` (240
+pushes; its worst case and the slowest push). Each is also timed with the Farkas cuts of
+:meth:`DualModeMPC.prepare` at :data:`PREPARE_FRACTIONS` of the envelope along the six or the
+24 directions (offline; their count and time recorded; no prepared state is a measured one) and
+with ``search="branch-and-bound"`` (:data:`VARIANTS`).
 
 Baselines in the same run, the same protocol: the old tube MPC (:class:`~pwaqr_drake.mpc.
 robust.RobustCertifiedMPC`, receding with the shift) with ``error_split=`` :data:`OLD_SPLIT` on
@@ -28,7 +31,7 @@ and held off during each step (as a control thread would).
 
 Run ``python3 benchmarks/robust_dual_mode.py [--quick] [--out DIR_OR_JSON]``; writes
 ``benchmarks/results/robust_dual_mode[_quick].json``. Quick: one direction, one fraction, the
-vertex plants, the default variant (a few seconds); the full run a few minutes.
+vertex plants, the default variant, no sweep (about 10 s); the full run about 2 minutes.
 """
 
 import argparse
@@ -59,16 +62,22 @@ FRACTIONS_OF_ENVELOPE = (0.999, 0.7, 0.4)
 #: (model, disturbance): a vertex model or a random convex combination, a vertex or a random
 #: point of the disturbance set.
 PLANTS = tuple(itertools.product(("vertex", "random"), ("vertex", "random")))
-#: DualModeMPC options compared (name: constructor options, whether to prepare cuts).
-VARIANTS = {"default": ({}, False), "+cuts": ({}, True),
-            "branch-and-bound": ({"search": "branch-and-bound"}, False),
-            "branch-and-bound+cuts": ({"search": "branch-and-bound"}, True)}
+#: DualModeMPC options compared (name: constructor options, the directions the cuts are
+#: prepared along: None for no cuts, "push" for the closed loops' six, "sweep" for the 24 of
+#: the first-step sweep).
+VARIANTS = {"default": ({}, None), "+cuts": ({}, "push"), "+cuts (24 directions)": ({}, "sweep"),
+            "branch-and-bound": ({"search": "branch-and-bound"}, None),
+            "branch-and-bound+cuts": ({"search": "branch-and-bound"}, "sweep")}
 #: The pushes the cuts are prepared at, as fractions of the envelope (none of them measured).
 PREPARE_FRACTIONS = tuple(np.linspace(0.05, 0.95, 10))
 #: The share of the whole set and the error split of the old tube MPC's baseline (the largest
 #: share it certifies with that split, ``largest_fraction``).
 OLD_SHARE, OLD_SPLIT = 0.406, (0.45, 0.15)
 STEPS = 12
+#: The first-step sweep (full run): pushes at these fractions of the envelope along every one
+#: of :data:`SWEEP_ANGLES` (degrees), each the first step of a push (no stored plan).
+SWEEP_ANGLES = tuple(np.arange(0.0, 360.0, 15.0))
+SWEEP_FRACTIONS = tuple(np.linspace(0.1, 0.999, 10))
 
 
 def load():
@@ -179,11 +188,41 @@ def closed_loops(mpc, uncertain, speeds, angles, fractions, plants, steps, seed=
             "cones_max": {kind: max(v) for kind, v in grouped(cones).items()}, "load": load()}
 
 
+def first_steps(mpc, angles, speeds):
+    """The first step of a push from :data:`SWEEP_FRACTIONS` of the envelope ``speeds`` along
+    each of ``angles`` (after the closed loops: what they condensed or learned is kept): wall
+    and CPU times, QPs and cones, the steps without a plan, the slowest push."""
+    wall, cpu, qps, cones, failures = [], [], [], [], 0
+    gc.collect()
+    gc.freeze()
+    for (angle, speed), fraction in itertools.product(zip(angles, speeds), SWEEP_FRACTIONS):
+        mpc.reset()
+        gc.disable()
+        start, clock = time.perf_counter(), time.process_time()
+        try:
+            solution = mpc.solve_receding(push_state(angle, fraction * speed))
+        finally:
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - clock)
+            gc.enable()
+        qps.append(solution.qps)
+        cones.append(solution.cones)
+        failures += not solution.success
+    gc.unfreeze()
+    slowest = int(np.argmax(cpu))
+    return {"pushes": len(wall), "failures": failures, "envelope": speeds,
+            "wall": stats(wall), "cpu": stats(cpu),
+            "qps_max": max(qps), "cones_max": max(cones),
+            "slowest": {"angle": float(angles[slowest // len(SWEEP_FRACTIONS)]),
+                        "fraction": float(SWEEP_FRACTIONS[slowest % len(SWEEP_FRACTIONS)]),
+                        "qps": qps[slowest], "cones": cones[slowest]}, "load": load()}
+
+
 def dual_mode(quick, angles, fractions, plants):
     """The DualModeMPC per variant: build, envelope, prepare and closed-loop times; and the
     terminal piece of ``T``."""
     params, planned, Q, R, K, P, uncertain = setup()
-    rows = {}
+    rows, sweep = {}, None
     for name, (options, cuts) in itertools.islice(VARIANTS.items(), 1 if quick else None):
         mpc, build_s, build_cpu = timed(lambda: DualModeMPC(
             uncertain, K, P, HORIZON, Q, R, input_bounds=input_bounds(planned),
@@ -191,17 +230,24 @@ def dual_mode(quick, angles, fractions, plants):
         speeds, env_s, env_cpu = envelope(mpc, angles)
         row = {"build_s": [build_s, build_cpu], "terminal_rows": mpc.terminal.rows,
                "envelope": speeds, "envelope_s": [env_s, env_cpu], "load_after_build": load()}
+        if sweep is None and not quick:
+            # The same problem in every variant: one envelope of the 24 directions.
+            sweep, sweep_s, sweep_cpu = envelope(mpc, SWEEP_ANGLES)
+            row |= {"sweep_envelope": sweep, "sweep_envelope_s": [sweep_s, sweep_cpu]}
         if cuts:
+            directions = zip(angles, speeds) if cuts == "push" else zip(SWEEP_ANGLES, sweep)
             count, prep_s, prep_cpu = timed(lambda: mpc.prepare(
-                [push_state(a, f * s) for a, s in zip(angles, speeds) for f in PREPARE_FRACTIONS]))
-            row |= {"cuts": count, "prepare_s": [prep_s, prep_cpu]}
+                [push_state(a, f * s) for a, s in directions for f in PREPARE_FRACTIONS]))
+            row |= {"cuts": count, "cuts_along": cuts, "prepare_s": [prep_s, prep_cpu]}
         row["closed_loop"] = closed_loops(mpc, uncertain, speeds, angles, fractions, plants,
                                           STEPS)
+        if not quick:
+            row["first_steps"] = first_steps(mpc, SWEEP_ANGLES, sweep)
         rows[name] = row
     return rows, mpc.terminal.piece
 
 
-def baselines(angles, fractions, plants, terminal):
+def baselines(quick, angles, fractions, plants, terminal):
     """The old tube MPC on :data:`OLD_SHARE` of the set and the nominal certified MPC with the
     ``terminal`` piece (``T``'s: invariant for every model of the set, the nominal one too)."""
     params, planned, Q, R, K, P, uncertain = setup()
@@ -216,6 +262,10 @@ def baselines(angles, fractions, plants, terminal):
                          "envelope_s": [env_s, env_cpu],
                          "closed_loop": closed_loops(old, old.uncertain, speeds, angles,
                                                      fractions, plants, STEPS)}}
+    if not quick:
+        old_sweep, sweep_s, sweep_cpu = envelope(old, SWEEP_ANGLES)
+        rows["old_tube"] |= {"sweep_envelope_s": [sweep_s, sweep_cpu],
+                             "first_steps": first_steps(old, SWEEP_ANGLES, old_sweep)}
     mpc, build_s, build_cpu = timed(lambda: CertifiedMPC(uncertain.nominal, [terminal], HORIZON,
                                                          Q, R, input_bounds=input_bounds(planned)))
     speeds, env_s, env_cpu = envelope(mpc, angles)
@@ -241,7 +291,7 @@ def main(argv=None):
                 "angles": list(angles), "push_fractions": list(fractions),
                 "plants": [list(p) for p in plants], "steps": STEPS, "load_before": load()}
     document["dual_mode"], terminal = dual_mode(args.quick, angles, fractions, plants)
-    document["baselines"] = baselines(angles, fractions, plants, terminal)
+    document["baselines"] = baselines(args.quick, angles, fractions, plants, terminal)
     document["load_after"] = load()
     out = args.out if args.out.suffix == ".json" else args.out / (
         f"robust_dual_mode{'_quick' if args.quick else ''}.json")
@@ -255,6 +305,13 @@ def main(argv=None):
                           for kind, s in loop["wall"].items())
         print(f"{name}: envelope {min(row['envelope']):.3f} m/s; {loop['runs']} runs, "
               f"{loop['failures']} failed; ms median/p95/max: {parts}; load {loop['load']}")
+        if "first_steps" in row:
+            sweep = row["first_steps"]
+            print(f"  first-step sweep: {sweep['pushes']} pushes, {sweep['failures']} failed; "
+                  f"wall {sweep['wall']['median_ms']:.2f}/{sweep['wall']['p95_ms']:.2f}/"
+                  f"{sweep['wall']['max_ms']:.1f}, CPU {sweep['cpu']['median_ms']:.2f}/"
+                  f"{sweep['cpu']['p95_ms']:.2f}/{sweep['cpu']['max_ms']:.1f} ms; slowest "
+                  f"{sweep['slowest']}; load {sweep['load']}")
     print(f"wrote {out}")
     return 0
 
