@@ -64,8 +64,10 @@ FRACTIONS_OF_ENVELOPE = (0.999, 0.7, 0.4)
 PLANTS = tuple(itertools.product(("vertex", "random"), ("vertex", "random")))
 #: DualModeMPC options compared (name: constructor options, the directions the cuts are
 #: prepared along: None for no cuts, "push" for the closed loops' six, "sweep" for the 24 of
-#: the first-step sweep).
+#: the first-step sweep, "rollout" for those and the later stages at the states of
+#: :func:`rollout_states`).
 VARIANTS = {"default": ({}, None), "+cuts": ({}, "push"), "+cuts (24 directions)": ({}, "sweep"),
+            "+cuts (24 directions, rollout)": ({}, "rollout"),
             "branch-and-bound": ({"search": "branch-and-bound"}, None),
             "branch-and-bound+cuts": ({"search": "branch-and-bound"}, "sweep")}
 #: The pushes the cuts are prepared at, as fractions of the envelope (none of them measured).
@@ -218,6 +220,36 @@ def first_steps(mpc, angles, speeds):
                         "qps": qps[slowest], "cones": cones[slowest]}, "load": load()}
 
 
+def rollout_states(mpc, states):
+    """Per planned horizon ``h < N``, the states the dual-mode loop on the nominal model (each
+    plan's predicted successor) plans at ``h`` from, starting at each of ``states``: where the
+    later stages' cuts are learned (the nominal successors, not the measured plants')."""
+    seen = {h: [] for h in range(1, mpc.horizon)}
+    for x in states:
+        mpc.reset()
+        for _ in range(mpc.horizon):
+            solution = mpc.solve_receding(x)
+            if not solution.success or mpc.remaining == 0:
+                break
+            if mpc.remaining < mpc.horizon:
+                seen[mpc.remaining].append(x)
+            x = solution.states[1]
+    mpc.reset()
+    return seen
+
+
+def prepared(mpc, states, rollout):
+    """The cuts of :meth:`DualModeMPC.prepare` at ``states``, and with ``rollout`` those of
+    each later stage at its :func:`rollout_states`: the cuts held."""
+    if not rollout:
+        return mpc.prepare(states)
+    held = [stage.prepare(states) for stage in mpc.stages]      # DualModeMPC.prepare, per stage
+    for h, seen in rollout_states(mpc, states).items():
+        if seen:
+            held[h - 1] = mpc.stages[h - 1].prepare(seen)
+    return sum(held)
+
+
 def dual_mode(quick, angles, fractions, plants):
     """The DualModeMPC per variant: build, envelope, prepare and closed-loop times; and the
     terminal piece of ``T``."""
@@ -236,8 +268,9 @@ def dual_mode(quick, angles, fractions, plants):
             row |= {"sweep_envelope": sweep, "sweep_envelope_s": [sweep_s, sweep_cpu]}
         if cuts:
             directions = zip(angles, speeds) if cuts == "push" else zip(SWEEP_ANGLES, sweep)
-            count, prep_s, prep_cpu = timed(lambda: mpc.prepare(
-                [push_state(a, f * s) for a, s in directions for f in PREPARE_FRACTIONS]))
+            count, prep_s, prep_cpu = timed(lambda: prepared(
+                mpc, [push_state(a, f * s) for a, s in directions for f in PREPARE_FRACTIONS],
+                cuts == "rollout"))
             row |= {"cuts": count, "cuts_along": cuts, "prepare_s": [prep_s, prep_cpu]}
         row["closed_loop"] = closed_loops(mpc, uncertain, speeds, angles, fractions, plants,
                                           STEPS)
