@@ -187,7 +187,9 @@ def closed_loops(mpc, uncertain, speeds, angles, fractions, plants, steps, seed=
             "wall": {kind: stats(v) for kind, v in grouped(wall).items()},
             "cpu": {kind: stats(v) for kind, v in grouped(cpu).items()},
             "qps_max": {kind: max(v) for kind, v in grouped(qps).items()},
-            "cones_max": {kind: max(v) for kind, v in grouped(cones).items()}, "load": load()}
+            "cones_max": {kind: max(v) for kind, v in grouped(cones).items()},
+            "cone_steps": {kind: sum(c > 0 for c in v) for kind, v in grouped(cones).items()},
+            "load": load()}
 
 
 def first_steps(mpc, angles, speeds):
@@ -334,7 +336,7 @@ def main(argv=None):
         parts = ", ".join(f"{kind} {s['median_ms']:.2f}/{s['p95_ms']:.2f}/{s['max_ms']:.1f} "
                           f"(CPU {loop['cpu'][kind]['median_ms']:.2f}/"
                           f"{loop['cpu'][kind]['max_ms']:.1f}; QPs {loop['qps_max'][kind]}, cones "
-                          f"{loop['cones_max'][kind]})"
+                          f"{loop['cones_max'][kind]} in {loop['cone_steps'][kind]} steps)"
                           for kind, s in loop["wall"].items())
         print(f"{name}: envelope {min(row['envelope']):.3f} m/s; {loop['runs']} runs, "
               f"{loop['failures']} failed; ms median/p95/max: {parts}; load {loop['load']}")
