@@ -120,11 +120,11 @@ def envelope(mpc, angles):
 
 def kind_of(mpc, step):
     """The kind of the step just made: ``first`` (horizon ``N``, no incumbent), ``later_h<k>``
-    (a plan at horizon ``k < N`` with the tail), ``terminal`` (the law); ``shift`` for the
-    receding baselines' steps after the first."""
+    (a plan at horizon ``k < N`` with the tail), ``terminal`` (the law), ``failed`` (no plan);
+    ``shift`` for the receding baselines' steps after the first."""
     if isinstance(mpc, DualModeMPC):
-        return {0: "terminal", mpc.horizon: "first"}.get(mpc.remaining,
-                                                          f"later_h{mpc.remaining}")
+        return {None: "failed", 0: "terminal", mpc.horizon: "first"}.get(
+            mpc.remaining, f"later_h{mpc.remaining}")
     return "first" if step == 0 else "shift"
 
 
@@ -132,7 +132,8 @@ def grouped(values: dict) -> dict:
     """``values`` per kind with the groups ``later`` (every ``later_h<k>``), ``planned``
     (every step that made a plan) and ``all``."""
     groups = {"later": [k for k in values if k.startswith("later_h")],
-              "planned": [k for k in values if k != "terminal"], "all": list(values)}
+              "planned": [k for k in values if k not in ("terminal", "failed")],
+              "all": list(values)}
     return values | {name: [v for k in kinds for v in values[k]]
                      for name, kinds in groups.items() if kinds}
 
