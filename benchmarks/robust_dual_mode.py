@@ -72,8 +72,8 @@ VARIANTS = {"default": ({}, None), "+cuts": ({}, "push"), "+cuts (24 directions)
             "branch-and-bound+cuts": ({"search": "branch-and-bound"}, "sweep")}
 #: The pushes the cuts are prepared at, as fractions of the envelope (none of them measured).
 PREPARE_FRACTIONS = tuple(np.linspace(0.05, 0.95, 10))
-#: The share of the whole set and the error split of the old tube MPC's baseline (the largest
-#: share it certifies with that split, ``largest_fraction``).
+#: The share of the whole set and the error split of the old tube MPC's baseline: a share it
+#: certifies with that split (``largest_fraction``'s answer for it, not re-bisected here).
 OLD_SHARE, OLD_SPLIT = 0.406, (0.45, 0.15)
 STEPS = 12
 #: The first-step sweep (full run): pushes at these fractions of the envelope along every one
