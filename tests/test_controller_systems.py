@@ -45,6 +45,10 @@ def test_closed_loop_of_an_mpc_controller_matches_the_mpc_policy():
     # One solve per distinct state (Drake caches u between the update and the loggers).
     assert len(controller.solutions) == len(controller.step_times) == 6
     assert all(s.success for s in controller.solutions)
+    # CPU seconds per solve beside the wall clock's: one each, non-negative, and at most what
+    # the machine's two cores give in the wall time (plus the clocks' resolution).
+    assert len(controller.cpu_times) == 6 and min(controller.cpu_times) >= 0.0
+    assert sum(controller.cpu_times) <= 2 * sum(controller.step_times) + 6 * 1e-3
 
 
 def test_closed_loop_of_a_system_with_ports_x_and_u():

@@ -347,8 +347,9 @@ class MPCController(LeafSystem):
 
     Every solve is kept, in order, in :attr:`solutions` (each an
     :class:`~pwaqr_drake.mpc.solution.MPCSolution`, with its ``status`` and
-    ``shift_feasible`` flag) and :attr:`step_times` (seconds around the call, the online
-    cost of a control step). A solve without a plan raises
+    ``shift_feasible`` flag), :attr:`step_times` (wall-clock seconds around the call, the
+    online cost of a control step) and :attr:`cpu_times` (this process's CPU seconds of the
+    same calls: on a shared machine the wall clock also counts the waits for a core). A solve without a plan raises
     :class:`~pwaqr_drake.mpc.hybrid.MPCSolveError` (after being kept): the simulation stops
     with the MPC's own error, which a caller tells apart from a PWA law's
     :class:`~pwaqr_drake.errors.OutsideDomainError`.
@@ -388,6 +389,7 @@ class MPCController(LeafSystem):
         self.DeclareInitializationPublishEvent(self._initialize)
         self._solutions: list[MPCSolution] = []
         self._step_times: list[float] = []
+        self._cpu_times: list[float] = []
         self._x_port = self.DeclareVectorInputPort(name="x", size=mpc.pwa.num_states)
         self._u_port = self.DeclareVectorOutputPort(name="u", size=mpc.pwa.num_inputs,
                                                     calc=self._calc_u)
@@ -407,6 +409,11 @@ class MPCController(LeafSystem):
     def step_times(self) -> Sequence[float]:
         """The seconds of each solve of :attr:`solutions`."""
         return tuple(self._step_times)
+
+    @property
+    def cpu_times(self) -> Sequence[float]:
+        """The CPU seconds (``time.process_time``) of each solve of :attr:`solutions`."""
+        return tuple(self._cpu_times)
 
     def get_input_port_x(self) -> InputPort:
         """The state input port ``x``."""
@@ -432,11 +439,12 @@ class MPCController(LeafSystem):
         MPCSolveError
             The MPC found no plan from ``x``.
         """
-        start = time.perf_counter()
+        start, clock = time.perf_counter(), time.process_time()
         try:
             solution = self._solve(np.asarray(x, dtype=float))
         finally:
             self._step_times.append(time.perf_counter() - start)
+            self._cpu_times.append(time.process_time() - clock)
         self._solutions.append(solution)
         if not solution.success:
             raise MPCSolveError(f"the MPC has no plan from x = {solution.x0}: {solution.status}")
