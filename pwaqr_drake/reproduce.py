@@ -129,8 +129,8 @@ EXPERIMENTS = {
         full_time="about 78 min measured (four layouts, one process each, under load)"),
     "robust_runs": Experiment(
         "box_valkyrie.robust_runs", "The box Valkyrie under model error: robustly certified "
-        "pushes (the robust certified MPC on the part of the stated set it certifies, the "
-        "robust no-contact law on the whole set) on perturbed contact plants (bodies at the "
+        "pushes (the robust certified MPC with the plant-side terminal set and the robust "
+        "no-contact law, both certified on the whole stated set) on perturbed contact plants (bodies at the "
         "corners of the set and drawn from it, random and adversarial disturbances), the "
         "nominal certified MPC on the same runs.", quick="three directions, pushes at 50 and "
         "100 % of the robust envelope, 3 bodies (the distinct corners of the least and largest "
@@ -140,9 +140,10 @@ EXPERIMENTS = {
         "adversarial disturbances (2016 runs per controller and robust controller)",
         full_time="26 min measured (one Dask worker, load average 5 to 10)", parallel=True),
     "robust_price": Experiment(
-        "box_valkyrie.robust_price", "The price of robustness: the robust certified envelope "
-        "against each part of the uncertainty (friction, stiffness, mass, disturbance) and "
-        "the whole stated set.", quick="the nominal model, 10 % friction error and the whole "
+        "box_valkyrie.robust_price", "The price of robustness: the robust certified envelopes "
+        "(the robust MPC with the nominal and with the plant-side terminal set, the robust "
+        "no-contact law) against each part of the uncertainty (friction, stiffness, mass, "
+        "disturbance) and the whole stated set.", quick="the nominal model, 10 % friction error and the whole "
         "set, two directions, a coarse search (3 bisection steps)", full="friction 0/5/10/20 "
         "%, stiffness +-10/20 %, mass +-5/10 %, disturbance 0/0.01/0.02 m/s per step and the "
         "whole set, six directions, 7 bisection steps", parallel=True),

@@ -22,6 +22,7 @@ from pydrake.systems.framework import System
 from ...drake.systems import MPCController
 from ...errors import OutsideDomainError
 from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.dual_mode import DualModeMPC
 from ...mpc.solution import MPCSolveError
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import (EVENT_NAMES, UNCOVERED_EVENTS, BoxValkyrieParameters,
@@ -228,7 +229,13 @@ class PlantRun(CompactRepr):
     recovered : bool
         Settled, no uncovered event, a plan at every step.
     step_times : tuple of float
-        The seconds of each control step of an MPC (empty for a law).
+        The wall-clock seconds of each control step of an MPC (empty for a law).
+    cpu_times : tuple of float
+        The CPU seconds of the same steps.
+    planned_steps : int or None
+        For an MPC with a terminal phase (:class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC`),
+        the steps it planned before the measured state entered its terminal set (from then
+        on it applies the terminal law); None when every step plans.
     """
 
     angle: float
@@ -239,6 +246,28 @@ class PlantRun(CompactRepr):
     offset: float
     recovered: bool
     step_times: tuple[float, ...] = ()
+    cpu_times: tuple[float, ...] = ()
+    planned_steps: int | None = None
+
+
+def planned_steps(controller: MPCController) -> int | None:
+    """The steps ``controller`` planned before its MPC's terminal phase, for a
+    :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (None for an MPC without one): its
+    solves read by its own rule, the terminal law from the first state in its terminal set
+    or right after a one-step plan (a plan of ``h`` steps has ``h`` inputs).
+
+    Parameters
+    ----------
+    controller : MPCController
+    """
+    mpc = controller.mpc
+    if not isinstance(mpc, DualModeMPC):
+        return None
+    solutions = controller.solutions
+    for k, solution in enumerate(solutions):
+        if mpc.in_terminal(solution.x0) or (k > 0 and len(solutions[k - 1].inputs) == 1):
+            return k
+    return len(solutions)
 
 
 def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrieParameters,
@@ -283,7 +312,10 @@ def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxVal
     T, t = state_map(params)
     end = PwaState(T @ plant.get_output_port_x().Eval(plant.GetMyContextFromRoot(context)) + t)
     settled = bool(np.hypot(end.com_vx, end.com_vz) <= settle_speed)
-    times = tuple(loop.controller.step_times) if isinstance(loop.controller, MPCController) else ()
+    mpc = loop.controller if isinstance(loop.controller, MPCController) else None
     return PlantRun(float(angle), float(speed), uncovered, no_plan, settled,
                     float(max(abs(end.com_x), abs(end.com_z))),
-                    bool(settled and not uncovered and no_plan is None), times)
+                    bool(settled and not uncovered and no_plan is None),
+                    () if mpc is None else tuple(mpc.step_times),
+                    () if mpc is None else tuple(mpc.cpu_times),
+                    None if mpc is None else planned_steps(mpc))

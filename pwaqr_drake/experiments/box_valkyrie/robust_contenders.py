@@ -4,7 +4,9 @@ A :class:`Contender` is a controller whose certified pushes :mod:`.robust_runs` 
 perturbed plants: its name, the controller (a law, or an MPC of the receding-horizon
 protocol, given a fresh :class:`~pwaqr_drake.drake.systems.MPCController` per run), its
 certified envelope per direction and the model or set it is certified on.
-:func:`robust_certified_mpc` is the robust certified MPC of :mod:`.robust_mpc` (tube MPC);
+:func:`robust_certified_mpc` is the robust certified MPC (tube MPC) of :mod:`.robust_mpc`, or
+where its terminal set does not exist the one with the plant-side terminal set of
+:mod:`.robust_dual`;
 :func:`robust_law` the robust no-contact PL law of :mod:`.robust_baseline`; :func:`nominal_mpc`
 the nominal contact-aware certified MPC of :mod:`.push_mpc`, certified on the nominal model
 only.
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 from ...drake.systems import MPCController
 from ...errors import OptionError
 from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.dual_mode import DualModeMPC
 from ...mpc.solution import RecedingHorizon
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import BoxValkyrieParameters, push_state
@@ -26,8 +29,8 @@ from ...systems.box_valkyrie.uncertainty import UncertaintyIntervals
 from .push_mpc import certified_mpc
 from .push_search import PUSH_ANGLES, certified_envelope
 from .robust_baseline import RATES, SPEED_STEPS, robust_envelope
+from .robust_dual import robust_controller
 from .robust_mpc import envelope as robust_mpc_envelope
-from .robust_mpc import robust_mpc
 
 __all__ = ["NOMINAL_HORIZON", "Contender", "certified_part", "describe_set", "nominal_mpc",
            "robust_certified_mpc", "robust_law"]
@@ -148,15 +151,21 @@ def certified_part(params: BoxValkyrieParameters,
 
 
 def robust_certified_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
-                         angles: Sequence[float] = PUSH_ANGLES) -> Contender:
-    """The robust certified MPC (:func:`~.robust_mpc.robust_mpc`) on ``intervals`` and its
-    envelope (its feasible set's ``largest_scaling`` per angle).
+                         angles: Sequence[float] = PUSH_ANGLES, terminal: str = "auto",
+                         horizon: int | None = None) -> Contender:
+    """The robust certified MPC (:func:`~.robust_dual.robust_controller`: by default the tube
+    MPC of :func:`~.robust_mpc.robust_mpc`, or the plant-terminal one of
+    :func:`~.robust_dual.dual_mode_mpc` where the former has no terminal set) on ``intervals``
+    and its envelope (its feasible set's ``largest_scaling`` per angle).
 
     Parameters
     ----------
     params : BoxValkyrieParameters
     intervals : UncertaintyIntervals
     angles : Sequence[float], default PUSH_ANGLES
+    terminal : {"auto", "nominal", "plant"}, default "auto"
+    horizon : int, optional
+        By default the builder's.
 
     Raises
     ------
@@ -164,7 +173,10 @@ def robust_certified_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIn
         The robust MPC is not certified on ``intervals`` (its reason).
     """
     start = time.perf_counter()
-    mpc = robust_mpc(params, intervals)
+    mpc = robust_controller(params, intervals, terminal, horizon)
     envelope = robust_mpc_envelope(mpc, angles)
-    return Contender(f"robust certified MPC N={mpc.problem.horizon}", mpc, tuple(angles),
-                     envelope, describe_set(intervals), time.perf_counter() - start)
+    plant = isinstance(mpc, DualModeMPC)
+    name = (f"robust certified MPC N={mpc.horizon if plant else mpc.problem.horizon}"
+            + (", plant terminal" if plant else ""))
+    return Contender(name, mpc, tuple(angles), envelope, describe_set(intervals),
+                     time.perf_counter() - start)

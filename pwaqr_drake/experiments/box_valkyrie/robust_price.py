@@ -8,13 +8,15 @@ SLIPPERY_UNCERTAINTY`): per set, the robust certified envelope per push directio
 horizontal one (the least over the 0 and 180 degree pushes), as rows and a figure.
 
 The envelope of a set is a function ``(params, intervals, angles, size) -> envelope per
-angle``, one per controller of :data:`ENVELOPES`: the robust certified MPC's
-(:func:`mpc_envelope`, 0 where it is not certified) and the robust no-contact PL
-certificate's (:func:`baseline_envelope`, the baseline of the comparison); a caller gives
-others through :func:`run`'s ``envelopes``.
+angle``, one per controller of :data:`ENVELOPES`: the robust certified MPC's with the nominal
+state's terminal set (:func:`mpc_envelope`, 0 where it is not certified), with the plant-side
+terminal set (the same with ``terminal="plant"``, :mod:`.robust_dual`) and the robust
+no-contact PL certificate's (:func:`baseline_envelope`, the baseline of the comparison); a
+caller gives others through :func:`run`'s ``envelopes``.
 """
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -34,6 +36,7 @@ from ..sweep import run_tasks
 from .push_search import PUSH_ANGLES
 from .robust_baseline import RATES, SPEED_STEPS, robust_envelope
 from .robust_contenders import robust_certified_mpc
+from .robust_dual import PLANT_HORIZON
 from .robust_runs import load_average
 
 __all__ = ["ENVELOPES", "LEVELS", "SIZES", "PriceCurve", "PricePoint", "PriceSize",
@@ -135,7 +138,8 @@ def baseline_envelope(params: BoxValkyrieParameters, intervals: UncertaintyInter
 
 
 def mpc_envelope(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
-                 angles: Sequence[float], size: PriceSize) -> tuple[float, ...]:
+                 angles: Sequence[float], size: PriceSize,
+                 terminal: str = "nominal") -> tuple[float, ...]:
     """The robust certified MPC's envelope per angle
     (:func:`~.robust_contenders.robust_certified_mpc`); 0 in every direction where it is not
     certified on ``intervals`` (``MethodError``: no robust terminal set, or an empty cell once
@@ -148,15 +152,21 @@ def mpc_envelope(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
     angles : Sequence[float]
     size : PriceSize
         Unused: the MPC's envelope is exact, not searched.
+    terminal : {"nominal", "plant", "auto"}, default "nominal"
+        Its terminal set (:func:`~.robust_dual.robust_controller`).
     """
     try:
-        return robust_certified_mpc(params, intervals, angles).envelope
+        return robust_certified_mpc(params, intervals, angles, terminal).envelope
     except MethodError:
         return (0.0,) * len(angles)
 
 
-#: The envelope function of each controller the curve shows by default.
-ENVELOPES = {"robust certified MPC N=3": mpc_envelope, "robust no-contact PL": baseline_envelope}
+#: The envelope function of each controller the curve shows by default: the robust MPC with
+#: each terminal set (:data:`~.robust_dual.PLANT_HORIZON` for the plant one), the law.
+ENVELOPES = {"robust certified MPC N=3": mpc_envelope,
+             f"robust certified MPC N={PLANT_HORIZON}, plant terminal":
+                 functools.partial(mpc_envelope, terminal="plant"),
+             "robust no-contact PL": baseline_envelope}
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -10,9 +10,10 @@ predicted next state). The nominal certified MPC (certified on the nominal model
 the same pushes on the same plants beside it: its failures are counted, not assumed.
 
 The controllers are :class:`~.robust_contenders.Contender` s; by default
-(:func:`default_blocks`) the robust certified MPC (tube MPC, :mod:`.robust_mpc`) on the stated
-set :data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY`, or on the part
-of it that it certifies, and the robust no-contact PL law on the whole set. A run
+(:func:`default_blocks`) the robust certified MPC on the stated set
+:data:`~pwaqr_drake.systems.box_valkyrie.uncertainty.SLIPPERY_UNCERTAINTY` (there the tube
+MPC of :mod:`.robust_mpc` has no terminal set, so it is the one with the plant-side terminal
+set, :mod:`.robust_dual`) and the robust no-contact PL law on the same set. A run
 (:func:`~.push_runs.perturbed_run`) recovers when no uncovered plant event happens (a foot
 slides or lifts, a hand slips, a reach, force, speed or limb-speed limit exceeded), the
 controller has an input at every step and the CoM comes to rest; the runs go in batches (one
@@ -189,7 +190,15 @@ class ContenderRuns(CompactRepr):
     failures : tuple of str
         The first few failed runs, in words.
     step_times : StepTimes or None
-        Of an MPC, over every run.
+        Of an MPC, over every run: wall-clock ms per control step.
+    cpu_times : StepTimes or None
+        The same steps' CPU ms (this process's).
+    planning_times, planning_cpu_times : StepTimes or None
+        Wall and CPU ms of the steps that planned (for an MPC with a terminal phase, those
+        before the plant entered its terminal set; else every step).
+    most_planned : int or None
+        For an MPC with a terminal phase, the most steps a run planned before the plant was
+        in the terminal set (at most the horizon); None otherwise.
     seconds : float
     """
 
@@ -206,6 +215,10 @@ class ContenderRuns(CompactRepr):
     largest_offset: float
     failures: tuple
     step_times: StepTimes | None
+    cpu_times: StepTimes | None
+    planning_times: StepTimes | None
+    planning_cpu_times: StepTimes | None
+    most_planned: int | None
     seconds: float
 
 
@@ -238,6 +251,11 @@ def summarize(contender: Contender, runs: Sequence[tuple[str, str, PlantRun]], s
         not_settled=sum(not r.settled and not r.uncovered and r.no_plan is None for r in plain),
         largest_offset=max((r.offset for r in plain if r.recovered), default=float("nan")),
         failures=failures[:10], step_times=StepTimes.of([r.step_times for r in plain]),
+        cpu_times=StepTimes.of([r.cpu_times for r in plain]),
+        planning_times=StepTimes.of([r.step_times[:r.planned_steps] for r in plain]),
+        planning_cpu_times=StepTimes.of([r.cpu_times[:r.planned_steps] for r in plain]),
+        most_planned=max((r.planned_steps for r in plain if r.planned_steps is not None),
+                         default=None),
         seconds=seconds)
 
 
@@ -345,9 +363,11 @@ def load_average() -> str:
 def default_blocks(params: BoxValkyrieParameters, stated: UncertaintyIntervals,
                    size: MonteCarloSize) -> list[tuple[Contender, UncertaintyIntervals, str]]:
     """The robust controllers and the sets they run on: the robust certified MPC on
-    ``stated``, or, where it refuses it (``MethodError``), on its friction and disturbance
-    part (:func:`~.robust_contenders.certified_part`), the reason kept; the robust
-    no-contact PL law on ``stated``.
+    ``stated`` (:func:`~.robust_contenders.robust_certified_mpc`: the nominal state's terminal
+    set, or the plant-side one where that does not exist), or, where it refuses it
+    (``MethodError``), on its friction and disturbance part
+    (:func:`~.robust_contenders.certified_part`), the reason kept; the robust no-contact PL
+    law on ``stated``.
 
     Parameters
     ----------
@@ -432,13 +452,24 @@ def rows(result: MonteCarloResult) -> list[Row]:
                            f"{c.largest_offset * 1e3:.1f} mm"
                            + ("; first: " + c.failures[0] if c.failures else "")))
             if c.step_times is not None:
-                t = c.step_times
+                t, cpu = c.step_times, c.cpu_times
+                plan, plan_cpu = c.planning_times, c.planning_cpu_times
                 out.append(Row(name, f"{c.name}: ms per control step, median / worst",
                                f"{t.median:.2f} / {max(t.worst, t.first_max):.2f}", None,
                                f"{t.steps + t.runs} steps of {t.runs} runs, wall clock; later "
                                f"steps p95 {t.p95:.2f}, worst {t.worst:.2f}; first step of a "
                                f"push (no plan to shift) median {t.first_median:.2f}, worst "
-                               f"{t.first_max:.2f}"))
+                               f"{t.first_max:.2f}; CPU median {cpu.median:.2f}, worst "
+                               f"{max(cpu.worst, cpu.first_max):.2f}"))
+                if c.most_planned is not None:
+                    out.append(Row(name, f"{c.name}: ms per planning step, median / worst",
+                                   f"{plan.median:.2f} / {max(plan.worst, plan.first_max):.2f}",
+                                   None, f"the steps before the plant was in the terminal set "
+                                   f"(at most {c.most_planned} per run, then u = K x), wall "
+                                   f"clock; first step median {plan.first_median:.2f}; CPU "
+                                   f"median {plan_cpu.median:.2f} (first "
+                                   f"{plan_cpu.first_median:.2f}), worst "
+                                   f"{max(plan_cpu.worst, plan_cpu.first_max):.2f}"))
     out.append(Row(name, "runs per controller and block; bodies; steps; seconds (CPU); load",
                    f"{result.blocks[0].contenders[0].runs}; {result.bodies}; {result.steps}; "
                    f"{result.seconds:.0f} ({result.cpu_seconds:.0f}); {result.load}"))
