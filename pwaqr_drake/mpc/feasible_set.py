@@ -98,10 +98,12 @@ class MPCFeasibleSet:
         planned row (and the scaled level) must be relaxed for a plan to exist; it is always
         feasible. A plan whose re-simulation meets every row to within
         :data:`~pwaqr_drake.mpc.qp.FEASIBILITY_TOLERANCE` (the online solver's own
-        acceptance) proves the sequence feasible. It is infeasible only when the phase-1
-        optimum exceeds that tolerance and Clarabel reports it solved, or reports it almost
-        solved and certifies the unrelaxed program infeasible. Anything else is a failure,
-        never a verdict.
+        acceptance) proves the sequence feasible. It is infeasible when the lower bound of
+        the phase-1 optimum that Clarabel's multipliers give by weak duality
+        (:meth:`~.sequence_program.SequenceProgram.phase_one_bound`, evaluated here, whatever
+        the status) exceeds that tolerance, or when the optimum exceeds it and Clarabel
+        reports it solved, or almost solved and certifies the unrelaxed program infeasible.
+        Anything else is a failure, never a verdict.
 
         Parameters
         ----------
@@ -134,24 +136,27 @@ class MPCFeasibleSet:
         SolverFailure
             The sequence could not be decided.
         """
-        empty = np.zeros((len(x), 0))
-        status, v, _, e = data.solve(x, empty, None, None, 0.0, elastic=True)
+        status, v, e, bound = data.phase_one(x)
         if status in ANSWERED:
             rows, level = data.room(data.simulate(x, v))
             # The re-simulated plan is the proof; the status only says it is worth checking.
             if min(rows, level) >= -FEASIBILITY_TOLERANCE:
                 return True
-            if e > FEASIBILITY_TOLERANCE and (
-                    status == clarabel.SolverStatus.Solved
-                    or data.solve(x, empty, None, None, 0.0, elastic=False)[0]
-                    == clarabel.SolverStatus.PrimalInfeasible):
-                # Infeasible: the phase-1 optimum is positive, and when that optimum is
-                # only "almost" solved, the program itself is certified infeasible.
-                return False
+        if bound > FEASIBILITY_TOLERANCE:
+            # Infeasible by weak duality: Clarabel's multipliers, evaluated here, bound the
+            # phase-1 optimum above the tolerance (whatever its status said).
+            return False
+        if status in ANSWERED and e > FEASIBILITY_TOLERANCE and (
+                status == clarabel.SolverStatus.Solved
+                or data.solve(x, np.zeros((len(x), 0)), None, None, 0.0, elastic=False)[0]
+                == clarabel.SolverStatus.PrimalInfeasible):
+            # Infeasible: the phase-1 optimum is positive, and when that optimum is only
+            # "almost" solved, the program itself is certified infeasible.
+            return False
         raise SolverFailure(f"MPCFeasibleSet.contains: the phase-1 program of sequence "
                             f"{data.sequence} at x = {x} ended with status {status} and no "
-                            "verdict (its plan fails the re-check, or e is within the "
-                            "tolerance)")
+                            f"verdict (its plan fails the re-check, or e = {e:.3g} is within "
+                            f"the tolerance, and its multipliers bound e only by {bound:.3g})")
 
     # --- rays ---------------------------------------------------------------------------
 
