@@ -58,7 +58,7 @@ def test_pushes_at_the_envelope_recover_on_the_extreme_plants(dual):
                                        make_system(planning_parameters(PARAMS, SET)))
     T, t = state_map(PARAMS)
     for angle, speed in zip(ANGLES, speeds):
-        assert speed > 0.9   # the whole set is certified, far above the no-contact 0.484
+        assert speed >= 1.5   # issue 27: 1.5 m/s horizontally on the whole set
         for body in (low, high):
             x = from_pwa_state(PARAMS, push_state(angle, 0.999 * speed))
             mpc.reset()

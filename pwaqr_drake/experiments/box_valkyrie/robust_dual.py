@@ -2,8 +2,10 @@
 
 :func:`dual_mode_mpc` builds a :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` for a layout
 and an :class:`~pwaqr_drake.systems.box_valkyrie.uncertainty.UncertaintyIntervals`: the same
-planning model, costs, terminal law and error tube as :func:`~.robust_mpc.robust_mpc`, but its
-terminal set is the robust invariant polytope of the PLANT under the terminal law
+planning model, costs and terminal law as :func:`~.robust_mpc.robust_mpc`, an error tube with
+the terminal law's gain as its ancillary feedback and a per-mode error bound
+(:func:`plant_fractions`), and as terminal set the robust invariant polytope of the PLANT
+under the terminal law
 (:mod:`pwaqr_drake.mpc.plant_invariant`: every vertex model with its own offset, every
 disturbance), which exists on the whole stated set where the nominal state's terminal set of
 :func:`~.robust_mpc.robust_mpc` does not. A plan must bring the plant into that set within
@@ -15,28 +17,64 @@ one where it exists, the plant one otherwise), the builder of the robust contend
 (:mod:`.robust_contenders`) and of the price of robustness (:mod:`.robust_price`).
 """
 
+import numpy as np
+
 from ...errors import MethodError, OptionError
 from ...mpc.dual_mode import DualModeMPC
+from ...mpc.problem import input_rows
 from ...mpc.robust import RobustCertifiedMPC
-from ...systems.box_valkyrie.layout import BoxValkyrieParameters
+from ...mpc.tube import ErrorTube
+from ...systems.box_valkyrie.layout import COM, VEL, BoxValkyrieParameters
 from ...systems.box_valkyrie.model import (input_bounds, planning_parameters, push_costs,
                                            uncertain_system)
 from ...systems.box_valkyrie.uncertainty import UncertaintyIntervals
 from .robust_mpc import COST, robust_mpc, split_fraction, terminal_law
 
-__all__ = ["PLANT_HORIZON", "PLANT_SPLITS", "TERMINALS", "dual_mode_mpc", "robust_controller"]
+__all__ = ["ERROR_KINDS", "PLANT_FRACTIONS", "PLANT_HORIZON", "TERMINALS", "dual_mode_mpc",
+           "plant_fractions", "robust_controller"]
 
-#: Per horizon, the ``(horizontal, vertical)`` fractions of the state-dependent error bound
-#: (:func:`~.robust_mpc.split_fraction`) of the plant-terminal MPC on the slippery floor's
-#: stated set: the largest envelopes measured (``docs/box_valkyrie.md``, "The plant-side
-#: terminal set"). A larger horizontal fraction leaves the plans larger forces; the vertical
-#: error must stay small, since the terminal set's foot reach rows absorb it.
-PLANT_SPLITS = {2: (0.8, 0.05), 3: (0.6, 0.05)}
-#: The horizon of the plant-terminal MPC the experiments run: at its split it certifies the
-#: largest horizontal envelope of :data:`PLANT_SPLITS` on the stated set.
-PLANT_HORIZON = 2
+#: Per mode (no contact, left hand, right hand, both hands) and kind of error coordinate
+#: (:data:`ERROR_KINDS`), the fraction of the state-dependent error bound
+#: (:meth:`~pwaqr_drake.mpc.tube.ErrorTube.fraction_bound`: from the offsets of the
+#: no-contact mode toward the whole cell) that the plant-terminal MPC's plans keep their model
+#: error in: the largest horizontal envelope measured on the stated set at horizon 3 with the
+#: tube's feedback ``K`` (``docs/box_valkyrie.md``, "The plant-side terminal set"). Small
+#: vertical fractions leave room in the terminal set's foot reach rows; the hand modes need
+#: the horizontal error room that the wall forces make.
+PLANT_FRACTIONS = np.array([[0.05, 0.1, 1.0, 0.1],
+                            [0.82, 0.1, 0.82, 0.1],
+                            [0.82, 0.1, 0.82, 0.1],
+                            [0.5, 0.1, 1.0, 0.1]])
+#: The kinds of error coordinates, the columns of :data:`PLANT_FRACTIONS`: a basis vector of
+#: the error subspace is of the kind of the state it points along most (the CoM's horizontal
+#: or vertical velocity or its height; otherwise the hands' positions relative to the CoM).
+ERROR_KINDS = ("horizontal velocity", "vertical velocity", "hand position", "height")
+#: The horizon of the plant-terminal MPC (the first plan's; at most that many planned steps).
+PLANT_HORIZON = 3
 #: The terminal sets :func:`robust_controller` builds.
 TERMINALS = ("auto", "nominal", "plant")
+
+
+def plant_fractions(params: BoxValkyrieParameters,
+                    intervals: UncertaintyIntervals) -> np.ndarray | None:
+    """:data:`PLANT_FRACTIONS` per coordinate of the error subspace of ``intervals``
+    (:meth:`~pwaqr_drake.mpc.tube.ErrorTube.error_subspace`, each column by its
+    :data:`ERROR_KINDS`), shape ``(modes, r)``; None when the set has no model error
+    (``r = 0``: friction alone, planned exactly at its least value).
+
+    Parameters
+    ----------
+    params : BoxValkyrieParameters
+    intervals : UncertaintyIntervals
+    """
+    uncertain = uncertain_system(params, intervals)
+    basis = ErrorTube(uncertain, input_rows(input_bounds(planning_parameters(params, intervals)),
+                                            uncertain.nominal.num_inputs)).error_subspace()
+    if basis.shape[1] == 0:
+        return None
+    kinds = {VEL[0]: 0, VEL[1]: 1, COM[1]: 3}
+    return PLANT_FRACTIONS[:, [kinds.get(int(np.argmax(np.abs(column))), 2)
+                               for column in basis.T]]
 
 
 def dual_mode_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
@@ -51,12 +89,12 @@ def dual_mode_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals
     intervals : UncertaintyIntervals
     horizon : int, default PLANT_HORIZON
     error_split : (float, float), optional
-        ``(horizontal, vertical)`` fractions of :func:`~.robust_mpc.split_fraction`; by default
-        ``PLANT_SPLITS[horizon]`` unless ``options`` gives an ``error_bound``, or none for a
-        horizon without an entry (the whole-cell tube).
+        ``(horizontal, vertical)`` fractions of :func:`~.robust_mpc.split_fraction` instead
+        of :func:`plant_fractions` (the default unless ``options`` gives an ``error_bound``).
     **options
         Passed to :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (``margin``, ``first_step``,
-        ``search``, ``max_sequences``, ``error_bound``).
+        ``search``, ``max_sequences``, ``error_bound``, ``feedback``: by default the terminal
+        law's ``K``, the tube's ancillary feedback).
 
     Raises
     ------
@@ -65,15 +103,16 @@ def dual_mode_mpc(params: BoxValkyrieParameters, intervals: UncertaintyIntervals
     MethodError
         As :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (no plant-side terminal set).
     """
-    if error_split is not None and options.get("error_bound") is not None:
+    if error_split is not None and "error_bound" in options:
         raise OptionError("give error_split or error_bound, not both")
-    if error_split is None and options.get("error_bound") is None:
-        error_split = PLANT_SPLITS.get(horizon)
     if error_split is not None:
         options["error_bound"] = split_fraction(params, intervals, *error_split)
+    elif "error_bound" not in options:
+        options["error_bound"] = plant_fractions(params, intervals)
     planned = planning_parameters(params, intervals)
     Q, R = push_costs(planned)[COST]
     K, P = terminal_law(planned, Q, R)
+    options.setdefault("feedback", K)
     return DualModeMPC(uncertain_system(params, intervals), K, P, horizon, Q, R,
                        input_bounds=input_bounds(planned), **options)
 
