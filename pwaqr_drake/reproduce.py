@@ -138,7 +138,9 @@ EXPERIMENTS = {
         "(36 runs per controller and robust controller)", full="six directions, 25/50/75/100 % of the "
         "envelope, 42 bodies (the distinct corners of the set, then drawn ones), random and "
         "adversarial disturbances (2016 runs per controller and robust controller)",
-        full_time="26 min measured (one Dask worker, load average 5 to 10)", parallel=True),
+        full_time="13 min measured for the robust MPC's block alone in one process (load average "
+        "about 3.5); both blocks took 26 min on one Dask worker before the plant-side terminal "
+        "set (load 5 to 10)", parallel=True),
     "robust_price": Experiment(
         "box_valkyrie.robust_price", "The price of robustness: the robust certified envelopes "
         "(the robust MPC with the nominal and with the plant-side terminal set, the robust "
