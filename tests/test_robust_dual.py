@@ -94,7 +94,9 @@ def test_a_diagram_run_counts_the_planning_steps(dual):
     run = perturbed_run(MPCController(mpc), PARAMS, 180.0, 0.75 * speeds[1], body, adversary,
                         40, 0.01 + np.sqrt(2.0) * SET.disturbance)
     assert run.recovered and not run.uncovered and run.no_plan is None
-    assert 1 <= run.planned_steps <= mpc.horizon
+    # It planned at the first steps only (then the terminal law), at most the horizon's.
+    assert 1 <= len(run.planned_steps) <= mpc.horizon
+    assert run.planned_steps == tuple(range(len(run.planned_steps)))
     # A solve per step and one at the end state (the logger reads the last input).
     assert len(run.step_times) == len(run.cpu_times) == 41
 

@@ -232,10 +232,10 @@ class PlantRun(CompactRepr):
         The wall-clock seconds of each control step of an MPC (empty for a law).
     cpu_times : tuple of float
         The CPU seconds of the same steps.
-    planned_steps : int or None
+    planned_steps : tuple of int or None
         For an MPC with a terminal phase (:class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC`),
-        the steps it planned before the measured state entered its terminal set (from then
-        on it applies the terminal law); None when every step plans.
+        the steps at which it planned (:func:`planned_steps`; the others applied the terminal
+        law); None when every step plans.
     """
 
     angle: float
@@ -247,27 +247,23 @@ class PlantRun(CompactRepr):
     recovered: bool
     step_times: tuple[float, ...] = ()
     cpu_times: tuple[float, ...] = ()
-    planned_steps: int | None = None
+    planned_steps: tuple[int, ...] | None = None
 
 
-def planned_steps(controller: MPCController) -> int | None:
-    """The steps ``controller`` planned before its MPC's terminal phase, for a
-    :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (None for an MPC without one): its
-    solves read by its own rule, the terminal law from the first state in its terminal set
-    or right after a one-step plan (a plan of ``h`` steps has ``h`` inputs).
+def planned_steps(controller: MPCController) -> tuple[int, ...] | None:
+    """The steps at which ``controller`` planned, for a
+    :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (None for an MPC without a terminal
+    phase): its solves that searched mode sequences (a plan), not the terminal law's steps
+    (which search none). After a push they are the first steps, at most the horizon; a plan
+    after a terminal step means the plant left the terminal set.
 
     Parameters
     ----------
     controller : MPCController
     """
-    mpc = controller.mpc
-    if not isinstance(mpc, DualModeMPC):
+    if not isinstance(controller.mpc, DualModeMPC):
         return None
-    solutions = controller.solutions
-    for k, solution in enumerate(solutions):
-        if mpc.in_terminal(solution.x0) or (k > 0 and len(solutions[k - 1].inputs) == 1):
-            return k
-    return len(solutions)
+    return tuple(k for k, solution in enumerate(controller.solutions) if solution.sequences > 0)
 
 
 def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrieParameters,

@@ -194,11 +194,14 @@ class ContenderRuns(CompactRepr):
     cpu_times : StepTimes or None
         The same steps' CPU ms (this process's).
     planning_times, planning_cpu_times : StepTimes or None
-        Wall and CPU ms of the steps that planned (for an MPC with a terminal phase, those
-        before the plant entered its terminal set; else every step).
+        Wall and CPU ms of the steps that planned (for an MPC with a terminal phase, not the
+        terminal law's steps; else every step).
     most_planned : int or None
-        For an MPC with a terminal phase, the most steps a run planned before the plant was
-        in the terminal set (at most the horizon); None otherwise.
+        For an MPC with a terminal phase, the most steps a run planned (at most the horizon
+        when the plant never leaves the terminal set); None otherwise.
+    replanned_runs : int or None
+        For an MPC with a terminal phase, the runs with a plan after a terminal step (the
+        plant left the terminal set); None otherwise.
     seconds : float
     """
 
@@ -219,6 +222,7 @@ class ContenderRuns(CompactRepr):
     planning_times: StepTimes | None
     planning_cpu_times: StepTimes | None
     most_planned: int | None
+    replanned_runs: int | None
     seconds: float
 
 
@@ -236,6 +240,7 @@ def summarize(contender: Contender, runs: Sequence[tuple[str, str, PlantRun]], s
         Its share of the run time.
     """
     plain = [run for _, _, run in runs]
+    phased = [r for r in plain if r.planned_steps is not None]
     stopped = [r for r in plain if r.no_plan is not None]
     failures = tuple(
         f"{r.angle:g}° {r.speed:.3f} m/s, {label}, {kind}: "
@@ -252,11 +257,24 @@ def summarize(contender: Contender, runs: Sequence[tuple[str, str, PlantRun]], s
         largest_offset=max((r.offset for r in plain if r.recovered), default=float("nan")),
         failures=failures[:10], step_times=StepTimes.of([r.step_times for r in plain]),
         cpu_times=StepTimes.of([r.cpu_times for r in plain]),
-        planning_times=StepTimes.of([r.step_times[:r.planned_steps] for r in plain]),
-        planning_cpu_times=StepTimes.of([r.cpu_times[:r.planned_steps] for r in plain]),
-        most_planned=max((r.planned_steps for r in plain if r.planned_steps is not None),
-                         default=None),
+        planning_times=StepTimes.of([planning(r, r.step_times) for r in plain]),
+        planning_cpu_times=StepTimes.of([planning(r, r.cpu_times) for r in plain]),
+        most_planned=None if not phased else max(len(r.planned_steps) for r in phased),
+        replanned_runs=None if not phased else sum(
+            r.planned_steps != tuple(range(len(r.planned_steps))) for r in phased),
         seconds=seconds)
+
+
+def planning(run: PlantRun, times: Sequence[float]) -> list[float]:
+    """The entries of ``times`` (one per step of ``run``) at the steps that planned: all of
+    them for an MPC without a terminal phase.
+
+    Parameters
+    ----------
+    run : PlantRun
+    times : Sequence[float]
+    """
+    return list(times) if run.planned_steps is None else [times[k] for k in run.planned_steps]
 
 
 def plant_runs(params: BoxValkyrieParameters, intervals: UncertaintyIntervals,
@@ -464,9 +482,10 @@ def rows(result: MonteCarloResult) -> list[Row]:
                 if c.most_planned is not None:
                     out.append(Row(name, f"{c.name}: ms per planning step, median / worst",
                                    f"{plan.median:.2f} / {max(plan.worst, plan.first_max):.2f}",
-                                   None, f"the steps before the plant was in the terminal set "
-                                   f"(at most {c.most_planned} per run, then u = K x), wall "
-                                   f"clock; first step median {plan.first_median:.2f}; CPU "
+                                   None, f"the steps that planned (at most {c.most_planned} "
+                                   f"per run, the others u = K x; {c.replanned_runs} runs "
+                                   "planned again after the terminal law), wall clock; first "
+                                   f"step median {plan.first_median:.2f}; CPU "
                                    f"median {plan_cpu.median:.2f} (first "
                                    f"{plan_cpu.first_median:.2f}), worst "
                                    f"{max(plan_cpu.worst, plan_cpu.first_max):.2f}"))
