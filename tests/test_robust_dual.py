@@ -111,3 +111,11 @@ def test_the_terminal_choice_and_the_refusals():
         rd.robust_controller(PARAMS, SET, "cell")
     with pytest.raises(OptionError, match="error_split or error_bound"):
         rd.dual_mode_mpc(PARAMS, SET, error_split=(0.5, 0.05), error_bound=0.5)
+
+
+def test_the_error_fractions_follow_the_error_coordinates():
+    """On the stated set the error subspace's coordinates are, in order, the CoM's horizontal
+    velocity, its vertical velocity, the hands relative to the CoM and its height: the
+    measured table as it is. Without model error (friction alone) there is no bound."""
+    np.testing.assert_array_equal(rd.plant_fractions(PARAMS, SET), rd.PLANT_FRACTIONS)
+    assert rd.plant_fractions(PARAMS, bv.UncertaintyIntervals.relative(PARAMS, (0.9, 1.0))) is None
