@@ -8,6 +8,7 @@ import itertools
 
 import numpy as np
 import pytest
+from pydrake.geometry.optimization import HPolyhedron
 from scipy.optimize import linprog
 
 from pwaqr_drake.errors import MethodError, MismatchError, ShapeError
@@ -234,6 +235,62 @@ def test_the_old_terminal_has_no_set_where_the_plant_side_one_certifies():
         RobustCertifiedMPC(uncertain, law.K, law.P, 3, Q, R, input_bounds=BOUNDS)
     mpc = dual_mode(uncertain)
     assert mpc.feasible_set().largest_scaling(np.array([1.0, 0.0])) > 0.9
+
+
+def rescaled(uncertain, S):
+    """The same system and set in the coordinates ``x = diag(S) x'``."""
+    S = np.diag(S)
+    Si, pwa, W = np.linalg.inv(S), uncertain.nominal, uncertain.disturbance
+    nominal = PiecewiseAffineSystem(
+        [Si @ A @ S for A in pwa.A], [Si @ B for B in pwa.B], [Si @ c for c in pwa.c],
+        cells=[HPolyhedron(c.A() @ S, c.b()) for c in pwa.cells],
+        domain=HPolyhedron(pwa.domain.A() @ S, pwa.domain.b()))
+    vertices = [[(Si @ A @ S, Si @ B, Si @ c) for A, B, c in models]
+                for models in uncertain.vertices]
+    return UncertainPWA(nominal, vertices, DisturbanceSet(W.vertices, Si @ W.matrix)), S
+
+
+def test_a_set_the_first_lp_solver_gets_wrong_is_refused_by_the_second():
+    # In x = diag(1e-3, 1e3) x' CLP stops short of a row's maximum over the elongated T (5.0e-4
+    # where HiGHS and the vertices give 6.0e-4: a vertex of T then has its successor outside T
+    # by 7e-6); the re-check by a second solver refuses the set instead of certifying it.
+    uncertain, S = rescaled(with_offsets(), (1e-3, 1e3))
+    law = lqr(with_offsets().nominal.A[0], with_offsets().nominal.B[0], Q, R)
+    K, P = law.K @ S, S @ law.P @ S
+    with pytest.raises(MethodError, match="re-check"):
+        DualModeMPC(uncertain, K, P, 3, S @ Q @ S, R, input_bounds=BOUNDS, feedback=K,
+                    error_bound=0.5)
+
+
+def test_plans_in_coordinates_of_very_different_units_keep_their_rows():
+    # x = diag(1e3, 1e-3) x': the plan check judges each coordinate in its own unit, so no
+    # accepted plan misses a small coordinate's rows (with one size for all, 307 of 352 such
+    # closed loops left a planning cell or T).
+    uncertain, S = rescaled(with_offsets(), (1e3, 1e-3))
+    law = lqr(with_offsets().nominal.A[0], with_offsets().nominal.B[0], Q, R)
+    mpc = DualModeMPC(uncertain, law.K @ S, S @ law.P @ S, 3, S @ Q @ S, R, input_bounds=BOUNDS)
+    pwa, cells = mpc.pwa, planning_cells(mpc.pwa, 1e-4)
+    W = uncertain.disturbance.state_vertices()
+    piece = mpc.terminal.piece
+    starts = [x for x in (np.array([a, b]) / np.diag(S) for a, b in itertools.product(
+        np.linspace(0.9, 1.5, 7), np.linspace(-2.0, -0.5, 7))) if mpc.solve(x).success]
+    assert len(starts) >= 5
+    for x0 in starts:
+        mpc.reset()
+        x = x0
+        for step in range(10):
+            solution = mpc.solve_receding(x)
+            assert solution.success
+            # The adversary: the vertex successor farthest out of T.
+            candidates = [A @ x + B @ solution.inputs[0] + c + w
+                          for A, B, c in uncertain.vertices[pwa.mode_of(x)] for w in W]
+            x = max(candidates, key=lambda y: np.max(piece.H @ y - piece.h))
+            # The plant lands in the planning cell of the plan's next mode, or in T.
+            if len(solution.modes) > 1:
+                assert contains(*cells[solution.modes[1]], x)
+            else:
+                assert contains(piece.H, piece.h, x, 1e-6)
+    assert mpc.restarts == 0
 
 
 def test_refusals(mpc):

@@ -25,6 +25,7 @@ by the tube, :class:`~.problem.TerminalKind` ``PLANT``); the dual-mode controlle
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 
 from ..errors import MethodError, ShapeError
 from ..model.cells import maximize, normalized_rows
@@ -34,7 +35,7 @@ from ..model.uncertainty import UncertainPWA
 from ..records import CompactRepr
 from ..validation import as_array, integer
 from .problem import TerminalKind, TerminalPiece
-from .tube_terminal import CUT_TOLERANCE, MAX_STEPS, check_terminal_cost
+from .tube_terminal import check_terminal_cost, preimage_recursion
 
 __all__ = ["PlantInvariant", "plant_invariant"]
 
@@ -108,17 +109,28 @@ def _preimage_rows(models, uncertain, G, g):
             np.concatenate([g - G @ c - support for _, c in models]))
 
 
+def _highs_maximum(G, g, direction):
+    """``max direction'x`` over ``{G x <= g}`` by HiGHS (a second solver), or None when it
+    does not report an optimum. Its point may miss a row by HiGHS's feasibility tolerance;
+    the value then can only overstate the maximum, which makes the re-check stricter."""
+    found = linprog(-direction, A_ub=G, b_ub=g, bounds=[(None, None)] * G.shape[1],
+                    method="highs")
+    return float(direction @ found.x) if found.status == 0 else None
+
+
 def _recheck(models, uncertain, G, g):
     """The largest relative excess of a successor row over all of ``T``: ``max_x G_k (A_v x +
-    c_v) + sigma_W(G_k) - g_k`` per row and model, by a scale-free LP each, in units of
-    ``|g_k| + |G_k A_v|``; ``inf`` when an LP has no answer (never read as invariant)."""
+    c_v) + sigma_W(G_k) - g_k`` per row and model, in units of ``|g_k| + |G_k A_v|``, by two
+    solvers (the scale-free LP of :func:`~pwaqr_drake.model.cells.maximize` and HiGHS; the
+    larger value counts, since CLP can stop short of the optimum on an elongated polytope);
+    ``inf`` when either has no answer (never read as invariant)."""
     moved, bound = _preimage_rows(models, uncertain, G, g)
     worst = -np.inf
     for row, b in zip(moved, bound):
-        top = maximize(G, g, row)
-        if top is None:
+        tops = (maximize(G, g, row), _highs_maximum(G, g, row))
+        if any(top is None for top in tops):
             return np.inf
-        worst = max(worst, (top - b) / (abs(b) + float(np.linalg.norm(row)) + 1e-300))
+        worst = max(worst, (max(tops) - b) / (abs(b) + float(np.linalg.norm(row)) + 1e-300))
     return worst
 
 
@@ -177,39 +189,8 @@ def plant_invariant(uncertain: UncertainPWA, K: np.ndarray, P: np.ndarray, mode:
     rows = normalized_rows(np.vstack([H, F @ K]), np.concatenate([h, f]))
     if rows is None or maximize(*rows, np.zeros(n)) is None:
         raise MethodError("plant_invariant: the planning cell with the law's input rows is empty")
-    G, g = rows
-    newest = rows
-    for step in range(1, MAX_STEPS + 1):
-        moved, bound = _preimage_rows(models, uncertain, *newest)
-        added_G, added_g = [], []
-        for row, b in zip(moved, bound):
-            size = float(np.linalg.norm(row))
-            if size == 0.0:
-                if b < 0:
-                    raise MethodError("plant_invariant: no polytope is robustly invariant (an "
-                                      "offset or the disturbance alone leaves a row)")
-                continue
-            top = maximize(G, g, row)
-            if top is None:
-                raise MethodError(f"plant_invariant: the invariant polytope is empty at "
-                                  f"pre-image step {step}")
-            if top > b + CUT_TOLERANCE * (abs(b) + size):
-                added_G.append(row / size)
-                added_g.append(b / size)
-        if not added_G:
-            break
-        newest = (np.array(added_G), np.array(added_g))
-        G, g = np.vstack([G, newest[0]]), np.concatenate([g, newest[1]])
-        if len(g) > max_rows:
-            raise MethodError(f"plant_invariant: more than {max_rows} rows after {step} "
-                              "pre-image steps (the recursion converges too slowly, or toward "
-                              "the empty set: a smaller set, or a faster law)")
-        if maximize(G, g, np.zeros(n)) is None:
-            raise MethodError(f"plant_invariant: the invariant polytope is empty at pre-image "
-                              f"step {step}")
-    else:
-        raise MethodError(f"plant_invariant: the pre-image recursion still cuts after "
-                          f"{MAX_STEPS} steps (the law contracts too slowly for the set)")
+    G, g, step = preimage_recursion(
+        rows, lambda H, h: _preimage_rows(models, uncertain, H, h), "plant_invariant", max_rows)
     excess = _recheck(models, uncertain, G, g)
     if not excess <= RECHECK_TOLERANCE:
         raise MethodError(f"plant_invariant: the re-check finds a successor row outside T "
