@@ -22,6 +22,7 @@ from pydrake.systems.framework import System
 from ...drake.systems import MPCController
 from ...errors import OutsideDomainError
 from ...model.control import PiecewiseAffineControlLaw
+from ...mpc.dual_mode import DualModeMPC
 from ...mpc.solution import MPCSolveError
 from ...records import CompactRepr
 from ...systems.box_valkyrie.layout import (EVENT_NAMES, UNCOVERED_EVENTS, BoxValkyrieParameters,
@@ -228,7 +229,13 @@ class PlantRun(CompactRepr):
     recovered : bool
         Settled, no uncovered event, a plan at every step.
     step_times : tuple of float
-        The seconds of each control step of an MPC (empty for a law).
+        The wall-clock seconds of each control step of an MPC (empty for a law).
+    cpu_times : tuple of float
+        The CPU seconds of the same steps.
+    planned_steps : tuple of int or None
+        For an MPC with a terminal phase (:class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC`),
+        the steps at which it planned (:func:`planned_steps`; the others applied the terminal
+        law); None when every step plans.
     """
 
     angle: float
@@ -239,6 +246,24 @@ class PlantRun(CompactRepr):
     offset: float
     recovered: bool
     step_times: tuple[float, ...] = ()
+    cpu_times: tuple[float, ...] = ()
+    planned_steps: tuple[int, ...] | None = None
+
+
+def planned_steps(controller: MPCController) -> tuple[int, ...] | None:
+    """The steps at which ``controller`` planned, for a
+    :class:`~pwaqr_drake.mpc.dual_mode.DualModeMPC` (None for an MPC without a terminal
+    phase): its solves that searched mode sequences (a plan), not the terminal law's steps
+    (which search none). After a push they are the first steps, at most the horizon; a plan
+    after a terminal step means the plant left the terminal set.
+
+    Parameters
+    ----------
+    controller : MPCController
+    """
+    if not isinstance(controller.mpc, DualModeMPC):
+        return None
+    return tuple(k for k, solution in enumerate(controller.solutions) if solution.sequences > 0)
 
 
 def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxValkyrieParameters,
@@ -283,7 +308,10 @@ def perturbed_run(controller: System | PiecewiseAffineControlLaw, params: BoxVal
     T, t = state_map(params)
     end = PwaState(T @ plant.get_output_port_x().Eval(plant.GetMyContextFromRoot(context)) + t)
     settled = bool(np.hypot(end.com_vx, end.com_vz) <= settle_speed)
-    times = tuple(loop.controller.step_times) if isinstance(loop.controller, MPCController) else ()
+    mpc = loop.controller if isinstance(loop.controller, MPCController) else None
     return PlantRun(float(angle), float(speed), uncovered, no_plan, settled,
                     float(max(abs(end.com_x), abs(end.com_z))),
-                    bool(settled and not uncovered and no_plan is None), times)
+                    bool(settled and not uncovered and no_plan is None),
+                    () if mpc is None else tuple(mpc.step_times),
+                    () if mpc is None else tuple(mpc.cpu_times),
+                    None if mpc is None else planned_steps(mpc))
