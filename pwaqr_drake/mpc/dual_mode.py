@@ -30,7 +30,7 @@ from pydrake.geometry.optimization import HPolyhedron
 
 from ..errors import ShapeError
 from ..model.fingerprint import Fingerprint
-from ..model.polyhedra import contains
+from ..model.polyhedra import MEMBERSHIP_TOLERANCE, contains
 from ..model.tighten import planning_cells
 from ..model.uncertainty import UncertainPWA
 from ..records import SolveStatus
@@ -253,12 +253,12 @@ class DualModeMPC:
         # After a plan's last input (Claim R6) or in the terminal phase the plant is in T up to
         # the plans' acceptance slack; beyond it, it has left T, which no plant of the set
         # does: a new push, planned for at N.
-        held = (self.remaining in (0, 1)
-                and contains(piece.H, piece.h, x, REENTRY_TOLERANCE))
-        if held or self.terminal.contains(x):
+        ending = self.remaining in (0, 1)
+        if contains(piece.H, piece.h, x,
+                    REENTRY_TOLERANCE if ending else MEMBERSHIP_TOLERANCE):
             self.remaining, self._plan = 0, None
             return self._terminal_step(x, start)
-        if self.remaining in (0, 1):
+        if ending:
             self.remaining, self._plan = None, None
         tail = self._tail(x)
         if tail is None and self.remaining is not None:
